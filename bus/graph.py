@@ -1,0 +1,358 @@
+"""The graph file: loading (safe YAML, with line numbers), checking, and resolving endpoints.
+
+A graph is a list of nodes; each has an `id`, a `type` (a key of `nodes.NODE_TYPES`), `params`,
+`inputs` written dora's way (`name: node/output`, or `name: {source: node/output, mode:
+reliable|latest, queue: N}`) and `outputs` naming each output's message type. The topic of an
+output is `<node id>/<output name>`. `check_graph` finds unknown node types and parameters,
+dangling inputs, type mismatches across an edge and cycles, without starting anything, and names
+the file and line of each problem.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from msgs import MESSAGE_TYPES
+
+from .params import ParamError, resolve_params
+from .transport import LATEST, RELIABLE
+
+ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+TOP_KEYS = {"name", "description", "transport", "bind", "keys", "base_port", "nodes"}
+NODE_KEYS = {"id", "type", "params", "inputs", "outputs", "host", "port", "respawn", "description"}
+INPUT_KEYS = {"source", "mode", "queue"}
+
+
+class GraphError(ValueError):
+    """One or more problems in a graph file, each naming file and line."""
+
+    def __init__(self, problems: list[str]):
+        self.problems = problems
+        super().__init__("\n".join(problems))
+
+
+@dataclass
+class InputSpec:
+    name: str
+    source_node: str
+    source_output: str
+    mode: str = RELIABLE
+    queue: int = 2
+    line: int = 0
+
+    @property
+    def topic(self) -> str:
+        return f"{self.source_node}/{self.source_output}"
+
+
+@dataclass
+class NodeSpec:
+    id: str
+    type: str
+    params: dict = field(default_factory=dict)
+    inputs: dict = field(default_factory=dict)     # name -> InputSpec
+    outputs: dict = field(default_factory=dict)    # name -> message type name
+    host: str | None = None
+    port: int | None = None
+    respawn: bool = True
+    line: int = 0
+    param_lines: dict = field(default_factory=dict)
+
+
+@dataclass
+class Graph:
+    path: str
+    name: str
+    nodes: dict            # id -> NodeSpec (file order)
+    transport: str = "ipc"
+    bind: str = "127.0.0.1"
+    keys: str | None = None
+    base_port: int = 27500
+
+    def consumers(self, node_id: str, output: str) -> list[tuple[str, InputSpec]]:
+        return [(n.id, i) for n in self.nodes.values() for i in n.inputs.values()
+                if i.source_node == node_id and i.source_output == output]
+
+    def topological_order(self) -> list[str]:
+        order, seen = [], set()
+
+        def visit(nid):
+            if nid in seen:
+                return
+            seen.add(nid)
+            for i in self.nodes[nid].inputs.values():
+                if i.source_node in self.nodes:
+                    visit(i.source_node)
+            order.append(nid)
+
+        for nid in self.nodes:
+            visit(nid)
+        return order
+
+    def sources(self) -> list[str]:
+        return [n.id for n in self.nodes.values() if not n.inputs]
+
+
+def _lines(node: yaml.Node) -> Any:
+    """Mirror of the composed YAML tree holding the 1-based line of every value."""
+    if isinstance(node, yaml.MappingNode):
+        return {"__line__": node.start_mark.line + 1,
+                **{k.value: (_lines(v), k.start_mark.line + 1) for k, v in node.value if isinstance(k, yaml.ScalarNode)}}
+    if isinstance(node, yaml.SequenceNode):
+        return {"__line__": node.start_mark.line + 1, "__items__": [_lines(v) for v in node.value]}
+    return {"__line__": node.start_mark.line + 1}
+
+
+def _duplicate_keys(node: yaml.Node, path: str, out: list):
+    if isinstance(node, yaml.MappingNode):
+        seen = {}
+        for k, v in node.value:
+            if isinstance(k, yaml.ScalarNode):
+                if k.value in seen:
+                    out.append(f"{path}:{k.start_mark.line + 1}: duplicate key {k.value!r} "
+                               f"(first at line {seen[k.value]})")
+                seen[k.value] = k.start_mark.line + 1
+            _duplicate_keys(v, path, out)
+    elif isinstance(node, yaml.SequenceNode):
+        for v in node.value:
+            _duplicate_keys(v, path, out)
+
+
+def parse_graph(text: str, path: str = "<graph>") -> tuple[Graph, list[str]]:
+    """Parse graph text into a Graph and the list of structural problems found on the way."""
+    try:
+        data = yaml.safe_load(text)
+        tree = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}" if mark else path
+        raise GraphError([f"{where}: not valid YAML: {getattr(e, 'problem', None) or e}"]) from None
+    problems: list[str] = []
+    if not isinstance(data, dict):
+        raise GraphError([f"{path}:1: a graph is a mapping with a 'nodes' list"])
+    _duplicate_keys(tree, path, problems)
+    lines = _lines(tree)
+    top_line = lambda k: lines.get(k, ({}, 1))[1]  # noqa: E731
+    for k in sorted(set(data) - TOP_KEYS):
+        problems.append(f"{path}:{top_line(k)}: unknown top-level key {k!r} (known: {sorted(TOP_KEYS)})")
+    transport = data.get("transport", "ipc")
+    if transport not in ("ipc", "tcp"):
+        problems.append(f"{path}:{top_line('transport')}: transport must be ipc or tcp, got {transport!r}")
+    g = Graph(path=path, name=str(data.get("name", Path(path).stem)), nodes={}, transport=transport,
+              bind=str(data.get("bind", "127.0.0.1")), keys=data.get("keys"),
+              base_port=int(data.get("base_port", 27500)) if isinstance(data.get("base_port", 0), int) else 27500)
+    nodes = data.get("nodes")
+    if not isinstance(nodes, list) or not nodes:
+        raise GraphError(problems + [f"{path}:{top_line('nodes')}: 'nodes' must be a non-empty list"])
+    node_lines = lines["nodes"][0].get("__items__", [])
+    for idx, nd in enumerate(nodes):
+        nl = node_lines[idx] if idx < len(node_lines) else {"__line__": 0}
+        line = nl["__line__"]
+        at = lambda k, nl=nl, line=line: nl.get(k, ({}, line))[1] if isinstance(nl, dict) else line  # noqa: E731
+        if not isinstance(nd, dict):
+            problems.append(f"{path}:{line}: node {idx} is not a mapping")
+            continue
+        for k in sorted(set(nd) - NODE_KEYS):
+            problems.append(f"{path}:{at(k)}: node {nd.get('id', idx)!r}: unknown key {k!r} (known: {sorted(NODE_KEYS)})")
+        nid = nd.get("id")
+        if not isinstance(nid, str) or not ID_RE.match(nid):
+            problems.append(f"{path}:{at('id')}: node {idx}: 'id' must be a name like capture_1, got {nid!r}")
+            continue
+        if nid in g.nodes:
+            problems.append(f"{path}:{at('id')}: duplicate node id {nid!r} (first at line {g.nodes[nid].line})")
+            continue
+        params = nd.get("params") or {}
+        if not isinstance(params, dict):
+            problems.append(f"{path}:{at('params')}: node {nid!r}: params must be a mapping")
+            params = {}
+        spec = NodeSpec(id=nid, type=str(nd.get("type", "")), params=dict(params), line=line,
+                        host=nd.get("host"), port=nd.get("port"), respawn=bool(nd.get("respawn", True)))
+        pl = nl.get("params", ({}, line))[0] if isinstance(nl, dict) else {}
+        spec.param_lines = {k: v[1] for k, v in pl.items() if k != "__line__"} if isinstance(pl, dict) else {}
+        if "type" not in nd:
+            problems.append(f"{path}:{line}: node {nid!r}: missing 'type'")
+        ins = nd.get("inputs") or {}
+        il = nl.get("inputs", ({}, line))[0] if isinstance(nl, dict) else {}
+        if not isinstance(ins, dict):
+            problems.append(f"{path}:{at('inputs')}: node {nid!r}: inputs must be a mapping name: node/output")
+            ins = {}
+        for name, src in ins.items():
+            iline = il.get(name, ({}, line))[1] if isinstance(il, dict) else line
+            mode, queue = RELIABLE, 2
+            if isinstance(src, dict):
+                for k in sorted(set(src) - INPUT_KEYS):
+                    problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: unknown key {k!r}")
+                mode, queue, src = src.get("mode", RELIABLE), src.get("queue", 2), src.get("source")
+            if not isinstance(src, str) or src.count("/") != 1 or not all(src.split("/")):
+                problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: source must be 'node/output', got {src!r}")
+                continue
+            if mode not in (RELIABLE, LATEST):
+                problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: mode must be reliable or latest, got {mode!r}")
+            if isinstance(queue, bool) or not isinstance(queue, int) or queue < 1:
+                problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: queue must be a positive integer")
+                queue = 2
+            sn, so = src.split("/")
+            spec.inputs[name] = InputSpec(name, sn, so, mode, queue, iline)
+        outs = nd.get("outputs") or {}
+        if not isinstance(outs, dict):
+            problems.append(f"{path}:{at('outputs')}: node {nid!r}: outputs must be a mapping name: MessageType")
+            outs = {}
+        for name, tname in outs.items():
+            if tname not in MESSAGE_TYPES:
+                problems.append(f"{path}:{at('outputs')}: node {nid!r} output {name!r}: unknown message type "
+                                f"{tname!r} (known: {sorted(MESSAGE_TYPES)})")
+            spec.outputs[name] = tname
+        g.nodes[nid] = spec
+    return g, problems
+
+
+def load_graph(path: str | Path, overrides: list[str] = (), check: bool = True) -> Graph:
+    """Read, apply `--set node.param=value` overrides and check a graph; raises GraphError."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as e:
+        raise GraphError([f"{p}: cannot read the graph file ({e.strerror})"]) from None
+    g, problems = parse_graph(text, str(p))
+    problems += apply_overrides(g, overrides)
+    if check:
+        problems += check_graph(g)
+    if problems:
+        raise GraphError(problems)
+    return g
+
+
+def apply_overrides(g: Graph, overrides) -> list[str]:
+    from .params import parse_value
+
+    problems = []
+    for ov in overrides:
+        key, eq, value = ov.partition("=")
+        nid, dot, pname = key.partition(".")
+        if not eq or not dot or not pname:
+            problems.append(f"--set {ov!r}: expected node.param=value")
+        elif nid not in g.nodes:
+            problems.append(f"--set {ov!r}: no node {nid!r} in {g.path} (nodes: {list(g.nodes)})")
+        else:
+            g.nodes[nid].params[pname] = parse_value(value)
+    return problems
+
+
+def check_graph(g: Graph) -> list[str]:
+    """Every problem the graph has before anything is started."""
+    from nodes import node_class
+
+    problems: list[str] = []
+    classes = {}
+    for n in g.nodes.values():
+        try:
+            cls = classes[n.id] = node_class(n.type)
+        except KeyError as e:
+            problems.append(f"{g.path}:{n.line}: node {n.id!r}: {e.args[0]}")
+            continue
+        try:
+            resolve_params(cls.params, n.params, f"{g.path}:{n.line}: node {n.id!r}")
+        except ParamError as e:
+            msg = str(e)
+            for pname, pline in n.param_lines.items():
+                if f"parameter {pname}:" in msg:
+                    msg = msg.replace(f"{g.path}:{n.line}:", f"{g.path}:{pline}:", 1)
+            problems.append(msg)
+        declared_out = cls.output_types(n)
+        for oname, tname in n.outputs.items():
+            if oname not in declared_out:
+                problems.append(f"{g.path}:{n.line}: node {n.id!r} ({n.type}) has no output {oname!r} "
+                                f"(outputs: {sorted(declared_out)})")
+            elif declared_out[oname] and declared_out[oname].TYPE != tname:
+                problems.append(f"{g.path}:{n.line}: node {n.id!r} output {oname!r} is {declared_out[oname].TYPE}, "
+                                f"the graph says {tname}")
+        declared_in = cls.input_types(n)
+        for iname, spec in n.inputs.items():
+            if iname not in declared_in:
+                problems.append(f"{g.path}:{spec.line}: node {n.id!r} ({n.type}) has no input {iname!r} "
+                                f"(inputs: {sorted(declared_in)})")
+        for iname, (itype, required) in declared_in.items():
+            if required and iname not in n.inputs:
+                problems.append(f"{g.path}:{n.line}: node {n.id!r} ({n.type}): required input {iname!r} is not connected")
+    for n in g.nodes.values():
+        for spec in n.inputs.values():
+            edge = f"edge {spec.topic} -> {n.id}.{spec.name}"
+            src = g.nodes.get(spec.source_node)
+            if src is None:
+                problems.append(f"{g.path}:{spec.line}: {edge}: dangling input, no node {spec.source_node!r}")
+                continue
+            if spec.source_output not in src.outputs:
+                problems.append(f"{g.path}:{spec.line}: {edge}: dangling input, node {src.id!r} lists no output "
+                                f"{spec.source_output!r} (outputs: {sorted(src.outputs)})")
+                continue
+            out_t = src.outputs[spec.source_output]
+            cls = classes.get(n.id)
+            want = cls.input_types(n).get(spec.name, (None, False))[0] if cls else None
+            if want is not None and out_t != want.TYPE:
+                problems.append(f"{g.path}:{spec.line}: {edge}: type mismatch, {src.id}/{spec.source_output} "
+                                f"publishes {out_t} but {n.id}.{spec.name} takes {want.TYPE}")
+    problems += _cycles(g)
+    return problems
+
+
+def _cycles(g: Graph) -> list[str]:
+    state, stack, out = {}, [], []
+
+    def visit(nid):
+        state[nid] = 1
+        stack.append(nid)
+        for spec in g.nodes[nid].inputs.values():
+            up = spec.source_node
+            if up not in g.nodes:
+                continue
+            if state.get(up) == 1:
+                cyc = stack[stack.index(up):] + [up]
+                out.append(f"{g.path}:{spec.line}: cycle {' <- '.join(cyc)} (edge {spec.topic} -> {nid}.{spec.name})")
+            elif up not in state:
+                visit(up)
+        stack.pop()
+        state[nid] = 2
+
+    for nid in g.nodes:
+        if nid not in state:
+            visit(nid)
+    return out
+
+
+def endpoints(g: Graph, node_id: str, run_dir: str) -> dict:
+    """The reliable and latest endpoints of a node's publisher (connect side and bind side)."""
+    n = g.nodes[node_id]
+    if g.transport == "ipc":
+        base = f"ipc://{run_dir}/{node_id}"
+        return {"reliable": base + ".r", "latest": base + ".l", "bind_reliable": base + ".r", "bind_latest": base + ".l"}
+    idx = list(g.nodes).index(node_id)
+    port = n.port if isinstance(n.port, int) else g.base_port + 2 * idx
+    host = n.host or "127.0.0.1"
+    bind_host = g.bind if n.host in (None, "localhost", "127.0.0.1") else n.host
+    return {"reliable": f"tcp://{host}:{port}", "latest": f"tcp://{host}:{port + 1}",
+            "bind_reliable": f"tcp://{bind_host}:{port}", "bind_latest": f"tcp://{bind_host}:{port + 1}"}
+
+
+def node_runtime_spec(g: Graph, node_id: str, run_dir: str, control: str | None,
+                      extra_subscribers: dict | None = None) -> dict:
+    """Everything a node process needs, as JSON-able data (written by the supervisor)."""
+    n = g.nodes[node_id]
+    outputs = {}
+    for oname in n.outputs:
+        expect = {RELIABLE: 0, LATEST: 0}
+        for _, spec in g.consumers(node_id, oname):
+            expect[spec.mode] += 1
+        for mode, k in (extra_subscribers or {}).get(f"{node_id}/{oname}", {}).items():
+            expect[mode] += k
+        outputs[oname] = {"topic": f"{node_id}/{oname}", "expect": expect}
+    inputs = {}
+    for iname, spec in n.inputs.items():
+        ep = endpoints(g, spec.source_node, run_dir)
+        inputs[iname] = {"topic": spec.topic, "endpoint": ep[spec.mode], "mode": spec.mode, "queue": spec.queue}
+    return {"id": node_id, "type": n.type, "params": n.params, "inputs": inputs, "outputs": outputs,
+            "endpoints": endpoints(g, node_id, run_dir), "control": control,
+            "keys": (g.keys or str(Path(g.path).resolve().parent / ".keys")) if g.transport == "tcp" else None}

@@ -1,0 +1,226 @@
+"""Run one node in a real process, fed from here: single-node replay and per-edge tests.
+
+`run_isolated` starts the node alone (`python -m bus.run`), impersonates the publishers of its
+inputs (same topics, same endpoints, lossless), sends the given messages, collects everything
+the node publishes until its end-of-stream, and returns it. `replay_node` does that with the
+inputs logged in an MCAP file and compares the outputs with the logged ones, field by field.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import zmq
+
+from msgs import EndOfStream, Message, decode, encode
+from msgs.schema import ArrayField
+from nodes import node_class
+
+from .graph import Graph
+from .transport import RELIABLE, Publisher, Subscription
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass
+class IsolatedRun:
+    outputs: dict                 # output name -> list of Message (end-of-stream excluded)
+    returncode: int | None
+    log: str
+    eos: dict = field(default_factory=dict)   # output name -> EndOfStream received
+
+
+def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[str, Message]],
+                 input_topics: dict[str, str], speed: float = 0.0, log_times_ns: list[int] | None = None,
+                 timeout_s: float = 120.0, send_eos: bool = True, raw_feed: list[tuple[str, list]] | None = None,
+                 ) -> IsolatedRun:
+    """Feed `feed` [(topic, msg)] to a node whose inputs are `input_topics` {input: topic}.
+
+    `raw_feed` [(topic, frames)] sends pre-encoded (possibly malformed) frames first.
+    """
+    cls = node_class(node_type)
+    out_names = list(cls.output_types({"id": node_id, "params": params}))
+    run_dir = tempfile.mkdtemp(prefix="mocap-h-", dir="/tmp")
+    ctx = zmq.Context()
+    pubs: dict[str, Publisher] = {}
+    proc = None
+    try:
+        for topic in set(input_topics.values()):
+            up = topic.split("/")[0]
+            if up not in pubs:
+                pubs[up] = Publisher(ctx, f"ipc://{run_dir}/{up}.r", f"ipc://{run_dir}/{up}.l")
+        # hwm 0 = unbounded: the collector must never push back on the node it watches
+        collectors = {o: Subscription(ctx, o, f"{node_id}/{o}", f"ipc://{run_dir}/{node_id}.r", RELIABLE, hwm=0)
+                      for o in out_names}
+        spec = {"id": node_id, "type": node_type, "params": params,
+                "inputs": {i: {"topic": t, "endpoint": f"ipc://{run_dir}/{t.split('/')[0]}.r", "mode": RELIABLE,
+                               "queue": 2} for i, t in input_topics.items()},
+                "outputs": {o: {"topic": f"{node_id}/{o}", "expect": {RELIABLE: 1}} for o in out_names},
+                "endpoints": {k: f"ipc://{run_dir}/{node_id}.{m}" for k, m in
+                              (("reliable", "r"), ("latest", "l"), ("bind_reliable", "r"), ("bind_latest", "l"))},
+                "control": None}
+        spec_path = Path(run_dir) / "spec.json"
+        spec_path.write_text(json.dumps(spec))
+        env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
+        logf = open(Path(run_dir) / "node.log", "w+b")
+        proc = subprocess.Popen([sys.executable, "-m", "bus.run", str(spec_path)], stdout=logf,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        deadline = time.monotonic() + timeout_s
+        for up, pub in pubs.items():
+            want = {(t, RELIABLE): list(input_topics.values()).count(t)
+                    for t in set(input_topics.values()) if t.split("/")[0] == up}
+            short = pub.wait_for(want, timeout_s, lambda: proc.poll() is not None)
+            if short:
+                raise RuntimeError(f"{node_id} never subscribed to {short}: {_read(logf)}")
+        outputs = {o: [] for o in out_names}
+        eos: dict = {}
+        poller = zmq.Poller()
+        for c in collectors.values():
+            poller.register(c.socket, zmq.POLLIN)
+        by_sock = {c.socket: c for c in collectors.values()}
+
+        def drain(wait_ms: int) -> None:
+            for sock, _ in poller.poll(wait_ms):
+                c = by_sock[sock]
+                for frames in c.recv_ready(limit=1000):
+                    m = decode(frames, None, c.topic)
+                    if isinstance(m, EndOfStream):
+                        eos[c.name] = m
+                    else:
+                        outputs[c.name].append(_own(m))
+
+        seqs: dict[str, int] = {}
+        t0 = time.monotonic()
+        for topic, frames in raw_feed or []:
+            pubs[topic.split("/")[0]].send(topic, frames)
+        for k, (topic, msg) in enumerate(feed):
+            if speed > 0 and log_times_ns:
+                target = t0 + (log_times_ns[k] - log_times_ns[0]) / 1e9 / speed
+                while time.monotonic() < target:
+                    drain(int(max(0, min(10, (target - time.monotonic()) * 1000))))
+            pubs[topic.split("/")[0]].send(topic, encode(msg, topic))
+            seqs[topic] = msg.seq
+            drain(0)
+        if send_eos:
+            for topic in set(input_topics.values()):
+                if not any(t == topic and isinstance(m, EndOfStream) for t, m in feed):
+                    last = seqs.get(topic, -1)
+                    pubs[topic.split("/")[0]].send(topic, encode(EndOfStream(seq=last + 1, last_seq=last), topic))
+        while len(eos) < len(out_names) and time.monotonic() < deadline:
+            drain(100)
+            if proc.poll() is not None:
+                drain(200)
+                break
+        rc = None
+        try:
+            rc = proc.wait(timeout=max(1.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+        return IsolatedRun(outputs, rc, _read(logf), eos)
+    finally:
+        if proc is not None and proc.poll() is None:
+            os.killpg(proc.pid, 9)
+            proc.wait()
+        for p in pubs.values():
+            p.close(linger_ms=0)
+        ctx.destroy(linger=0)
+        shutil.rmtree(run_dir, ignore_errors=True)
+
+
+def _read(f) -> str:
+    f.flush()
+    f.seek(0)
+    return f.read().decode("utf-8", "replace")
+
+
+def _own(m: Message) -> Message:
+    """Copy received arrays out of the socket's buffers so the message outlives them."""
+    for f in m.array_fields():
+        setattr(m, f.name, np.array(getattr(m, f.name)))
+    return m
+
+
+# ---- comparing two runs ---------------------------------------------------------------------
+
+def compare_streams(expected: list[Message], got: list[Message], topic: str) -> list[str]:
+    """Per-field report (max difference, first differing seq); empty when identical."""
+    report = []
+    if len(expected) != len(got):
+        report.append(f"{topic}: {len(got)} message(s), the log has {len(expected)}")
+    worst: dict[str, list] = {}
+    for e, g in zip(expected, got):
+        if type(e) is not type(g):
+            report.append(f"{topic} seq {e.seq}: type {g.TYPE}, the log has {e.TYPE}")
+            break
+        for name, diff in _field_diffs(e, g):
+            w = worst.setdefault(name, [0.0, e.seq])
+            if diff > w[0]:
+                w[0] = diff
+    for name, (diff, first) in sorted(worst.items()):
+        report.append(f"{topic} field {name}: max difference {diff:.6g}, first differing seq {first}")
+    return report
+
+
+def _field_diffs(e: Message, g: Message):
+    if e.seq != g.seq:
+        yield "seq", float(abs(e.seq - g.seq))
+    if not (e.stamp == g.stamp or (np.isnan(e.stamp) and np.isnan(g.stamp))):
+        yield "stamp", abs(e.stamp - g.stamp)
+    for f in e.FIELDS:
+        a, b = getattr(e, f.name), getattr(g, f.name)
+        if isinstance(f, ArrayField):
+            a, b = np.asarray(a), np.asarray(b)
+            if a.shape != b.shape:
+                yield f.name, float("inf")
+            elif a.dtype.kind == "f":
+                nan_a, nan_b = np.isnan(a), np.isnan(b)
+                if (nan_a != nan_b).any():
+                    yield f.name, float("inf")
+                elif not np.array_equal(a[~nan_a], b[~nan_b]):
+                    yield f.name, float(np.max(np.abs(a[~nan_a] - b[~nan_b])))
+            elif not np.array_equal(a, b):
+                yield f.name, float(np.max(np.abs(a.astype(np.float64) - b.astype(np.float64))))
+        elif a != b and not (isinstance(a, float) and isinstance(b, float) and np.isnan(a) and np.isnan(b)):
+            yield f.name, float(abs(a - b)) if isinstance(a, (int, float)) and isinstance(b, (int, float)) else float("inf")
+
+
+def replay_node(graph: Graph, node_id: str, log_path: str, speed: float = 0.0,
+                record: str | None = None) -> tuple[int, list[str]]:
+    """Feed a node its logged inputs, compare its outputs with the logged ones: (status, report)."""
+    from .record import McapLog, read_log
+
+    n = graph.nodes[node_id]
+    in_topics = {i: s.topic for i, s in n.inputs.items()}
+    out_topics = {f"{node_id}/{o}": o for o in n.outputs}
+    feed, times, expected = [], [], {t: [] for t in out_topics}
+    for lm in read_log(log_path, set(in_topics.values()) | set(out_topics)):
+        if lm.topic in out_topics:
+            if not isinstance(lm.msg, EndOfStream):
+                expected[lm.topic].append(lm.msg)
+        else:
+            feed.append((lm.topic, lm.msg))
+            times.append(lm.log_time_ns)
+    missing = [t for t in in_topics.values() if not any(ft == t for ft, _ in feed)]
+    if missing:
+        return 2, [f"{log_path}: no messages on {missing}, the inputs of {node_id}"]
+    res = run_isolated(n.type, node_id, n.params, feed, in_topics, speed=speed, log_times_ns=times)
+    report = []
+    if res.returncode not in (0, None):
+        report.append(f"{node_id} exited with status {res.returncode}:\n{res.log}")
+    for topic, oname in out_topics.items():
+        report += compare_streams(expected[topic], res.outputs.get(oname, []), topic)
+    if record:
+        log = McapLog(record)
+        for topic, oname in out_topics.items():
+            for m in res.outputs.get(oname, []):
+                log.write(topic, m)
+        log.close()
+    return (1 if report else 0), report

@@ -1,0 +1,341 @@
+"""The node base class and its process runtime.
+
+A node is a small class (like rclpy's minimal publisher/subscriber): it declares `inputs`,
+`outputs` and typed `params`, gets `on_message(input, msg)` per message, calls `publish`, and
+flushes in `on_end()` at end of stream. A source overrides `run()` instead and returns when its
+stream ends. The base does the rest: sockets, waiting for subscribers, decoding and checking every
+message (a malformed one is logged, counted and skipped), seq bookkeeping, end-of-stream
+propagation, SIGINT/SIGTERM (stop, flush, send end-of-stream), and status reports to the
+supervisor.
+
+Every node module ends with `if __name__ == "__main__": main(TheNode)`, so any node can be
+started alone: `python -m nodes.scaler --id scaler --set warmup_s=2 --input effectors=length/effectors`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+from typing import ClassVar
+
+import zmq
+
+from msgs import EndOfStream, Message, MessageError, decode, encode
+
+from .params import Param, ParamError, parse_value, resolve_params
+from .transport import LATEST, RELIABLE, CurveKeys, Publisher, Subscription
+
+STATS_PERIOD_S = 0.5
+SUBSCRIBER_WAIT_S = 60.0
+
+
+@dataclass(frozen=True)
+class Input:
+    """An input declaration: its message type and whether the graph must connect it."""
+
+    type: type
+    required: bool = True
+
+
+class Node:
+    type_name: ClassVar[str] = "node"
+    inputs: ClassVar[dict] = {}    # name -> Message subclass or Input
+    outputs: ClassVar[dict] = {}   # name -> Message subclass
+    params: ClassVar[dict] = {}    # name -> Param
+
+    # ---- declarations (overridable for nodes whose ports depend on the graph) ----------
+    @classmethod
+    def input_types(cls, spec=None) -> dict:
+        return {k: (v.type, v.required) if isinstance(v, Input) else (v, True) for k, v in cls.inputs.items()}
+
+    @classmethod
+    def output_types(cls, spec=None) -> dict:
+        return dict(cls.outputs)
+
+    # ---- hooks ---------------------------------------------------------------------------
+    def setup(self) -> None:
+        """Called once before the graph goes live (open files, load calibration)."""
+
+    def on_message(self, input_name: str, msg: Message) -> None:
+        """One decoded, checked message on `input_name`."""
+
+    def on_input_end(self, input_name: str) -> None:
+        """End of stream on one input."""
+
+    def on_end(self) -> None:
+        """Every input has ended (or the node is stopping): flush what is buffered."""
+
+    def run(self) -> None:
+        """Sources only: produce the stream, publish, return at its end. Check `self.stopping`."""
+
+    # ---- runtime ---------------------------------------------------------------------------
+    def __init__(self, spec: dict, context: zmq.Context | None = None):
+        self.spec = spec
+        self.id = spec["id"]
+        self.log = logging.getLogger(self.id)
+        self.p = resolve_params(self.params, spec.get("params", {}), f"node {self.id!r}")
+        self.ctx = context or zmq.Context.instance()
+        self.stopping = False
+        self.errors = 0
+        self._in_types = self.input_types(spec)
+        self._out_types = self.output_types(spec)
+        self._seq = {o: int(spec.get("seq_start", {}).get(o, 0)) for o in self._out_types}
+        self._frames_out = {o: 0 for o in self._out_types}
+        self._topics = {o: spec.get("outputs", {}).get(o, {}).get("topic", f"{self.id}/{o}") for o in self._out_types}
+        self._keys = CurveKeys.load_or_create(spec["keys"]) if spec.get("keys") else None
+        ep = spec.get("endpoints")
+        self._publisher = None
+        if ep and self._out_types:
+            self._publisher = Publisher(self.ctx, ep["bind_reliable"], ep["bind_latest"], self._keys)
+            self._publisher.stop_requested = lambda: self.stopping
+        self._subs: dict[str, Subscription] = {}
+        for name, ispec in spec.get("inputs", {}).items():
+            self._subs[name] = Subscription(self.ctx, name, ispec["topic"], ispec["endpoint"],
+                                            ispec.get("mode", RELIABLE), ispec.get("queue", 2), self._keys)
+        self._control = None
+        if spec.get("control"):
+            self._control = self.ctx.socket(zmq.PUSH)
+            self._control.linger = 2000
+            self._control.sndhwm = 100
+            self._control.connect(spec["control"])
+        self._last_stats = 0.0
+        self._malformed_logged = 0
+        self._error_logged = 0
+        self._total: int | None = None
+
+    def publish(self, output: str, msg: Message) -> None:
+        """Send `msg` on an output; its seq is set here (per-topic, from 0, no gaps)."""
+        msg.seq = self._seq[output]
+        self._seq[output] += 1
+        frames = encode(msg, self._topics[output])
+        if self._publisher is not None:
+            self._publisher.send(self._topics[output], frames)
+        self._frames_out[output] += msg.frames()
+        self._maybe_report()
+
+    def set_total(self, frames: int | None) -> None:
+        """Sources: how many frames the stream will have (progress display)."""
+        self._total = frames
+
+    def pace(self, stamp: float, speed: float, t0: list) -> None:
+        """Sleep until `stamp` (seconds of the stream) at `speed` (0 = no waiting); t0 = [start]."""
+        if speed <= 0:
+            return
+        if not t0:
+            t0.append(time.monotonic() - stamp / speed)
+        delay = t0[0] + stamp / speed - time.monotonic()
+        while delay > 0 and not self.stopping:
+            time.sleep(min(delay, 0.1))
+            delay = t0[0] + stamp / speed - time.monotonic()
+
+    def report(self, event: str, **data) -> None:
+        if self._control is None:
+            return
+        try:
+            self._control.send(json.dumps({"node": self.id, "event": event, "pid": os.getpid(), **data}).encode(),
+                               zmq.NOBLOCK)
+        except zmq.Again:
+            pass
+
+    def stats(self) -> dict:
+        return {"inputs": {n: s.stats.as_dict() for n, s in self._subs.items()},
+                "outputs": {self._topics[o]: {"sent": self._seq[o], "last_seq": self._seq[o] - 1,
+                                              "frames": self._frames_out[o]} for o in self._out_types},
+                "errors": self.errors, "total": self._total}
+
+    def _maybe_report(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if force or now - self._last_stats > STATS_PERIOD_S:
+            self._last_stats = now
+            self.report("stats", **self.stats())
+
+    def _on_signal(self, signum, frame):
+        if self.stopping:
+            return
+        self.stopping = True
+        self.log.info("stopping on %s: flushing", signal.Signals(signum).name)
+
+    def _wait_for_subscribers(self) -> None:
+        if self._publisher is None:
+            return
+        expected = {}
+        for o, ospec in self.spec.get("outputs", {}).items():
+            for mode in (RELIABLE, LATEST):
+                k = ospec.get("expect", {}).get(mode, 0)
+                if k:
+                    expected[(ospec["topic"], mode)] = k
+        if not expected:
+            return
+        short = self._publisher.wait_for(expected, self.spec.get("subscriber_wait_s", SUBSCRIBER_WAIT_S),
+                                         lambda: self.stopping)
+        if short and not self.stopping:
+            self.log.warning("going live without every subscriber: missing %s", short)
+
+    def _handle(self, name: str, sub: Subscription, frames) -> None:
+        itype = self._in_types[name][0]
+        try:
+            msg = decode(frames, itype, sub.topic)
+        except MessageError as e:
+            sub.stats.malformed += 1
+            if self._malformed_logged < 20 or sub.stats.malformed % 1000 == 0:
+                self._malformed_logged += 1
+                self.log.warning("malformed message #%d on input %s: %s", sub.stats.malformed, name, e)
+            return
+        first = sub.stats.received == 0
+        skipped = sub.stats.observe(msg.seq)
+        if first:
+            self.report("first", input=name, topic=sub.topic, seq=msg.seq)
+        if skipped:
+            self.log.warning("input %s (%s): %d message(s) missing before seq %d", name, sub.topic, skipped, msg.seq)
+        if isinstance(msg, EndOfStream):
+            # The marker takes the seq after the last data message, so observe() has already
+            # counted any lost tail; it is not data itself.
+            sub.stats.received -= 1
+            sub.stats.last_seq = msg.last_seq
+            sub.stats.eos = True
+            self.on_input_end(name)
+            return
+        sub.stats.frames += msg.frames()
+        try:
+            self.on_message(name, msg)
+        except Exception as e:  # a bad message or a bug: log, count, go on
+            self.errors += 1
+            if self._error_logged < 20:
+                self._error_logged += 1
+                detail = "" if isinstance(e, ValueError) else "\n" + traceback.format_exc()
+                self.log.error("input %s topic %s seq %d: %s: %s%s", name, sub.topic, msg.seq,
+                               type(e).__name__, e, detail)
+        self._maybe_report()
+
+    def _loop(self) -> None:
+        poller = zmq.Poller()
+        for s in self._subs.values():
+            poller.register(s.socket, zmq.POLLIN)
+        by_socket = {s.socket: (n, s) for n, s in self._subs.items()}
+        while not self.stopping and not all(s.stats.eos for s in self._subs.values()):
+            events = dict(poller.poll(100))
+            for sock in events:
+                name, sub = by_socket[sock]
+                for frames in sub.recv_ready():
+                    self._handle(name, sub, frames)
+            self._maybe_report()
+
+    def _finish(self, reason: str) -> None:
+        try:
+            self.on_end()
+        except Exception as e:
+            self.errors += 1
+            self.log.error("flush failed: %s: %s\n%s", type(e).__name__, e, traceback.format_exc())
+        stopping, self.stopping = self.stopping, False  # let end-of-stream through back-pressure
+        for o in self._out_types:
+            msg = EndOfStream(seq=self._seq[o], stamp=0.0, last_seq=self._seq[o] - 1, reason=reason)
+            if self._publisher is not None:
+                self._publisher.send(self._topics[o], encode(msg, self._topics[o]))
+        self.stopping = stopping
+
+    def serve(self) -> int:
+        """Run the node to the end of its stream; returns the process exit status."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+        try:
+            self.setup()
+        except Exception as e:
+            self.log.error("setup failed: %s: %s", type(e).__name__, e)
+            if not isinstance(e, (ValueError, OSError)):
+                self.log.error("%s", traceback.format_exc())
+            self.report("failed", reason=str(e))
+            return 1
+        self._wait_for_subscribers()
+        self.report("ready")
+        reason = "done"
+        try:
+            if self._subs:
+                self._loop()
+            else:
+                self.run()
+            if self.stopping:
+                reason = "stopped"
+        except zmq.Again:
+            reason = "stopped"
+        except Exception as e:
+            self.log.error("%s: %s\n%s", type(e).__name__, e, traceback.format_exc())
+            self.report("failed", reason=str(e))
+            self._finish("failed")
+            return 1
+        self._finish(reason)
+        self._maybe_report(force=True)
+        self.report("done", reason=reason, **self.stats())
+        self.close()
+        return 0
+
+    def close(self) -> None:
+        if self._publisher is not None:
+            self._publisher.close()
+        for s in self._subs.values():
+            s.close()
+        if self._control is not None:
+            self._control.close()
+
+
+def setup_logging(node_id: str) -> None:
+    logging.basicConfig(level=os.environ.get("MOCAP_LOG", "INFO"), stream=sys.stderr,
+                        format="%(levelname)s %(message)s")
+
+
+def run_spec(cls: type[Node], spec: dict) -> int:
+    setup_logging(spec["id"])
+    try:
+        node = cls(spec)
+    except (ParamError, OSError, zmq.ZMQError, ValueError) as e:
+        logging.getLogger(spec["id"]).error("cannot start: %s", e)
+        return 2
+    return node.serve()
+
+
+def main(cls: type[Node], argv=None) -> int:
+    """Start one node alone: its parameters with --set, its inputs with --input."""
+    ap = argparse.ArgumentParser(prog=f"python -m nodes.{cls.type_name}",
+                                 description=(cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else None,
+                                 epilog="parameters:\n" + "\n".join(
+                                     f"  {n} ({p.type.__name__}, default {p.default!r}) {p.help}"
+                                     for n, p in cls.params.items()),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--id", default=cls.type_name, help="node id (its topics are ID/output)")
+    ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE")
+    ap.add_argument("--input", action="append", default=[], metavar="NAME=NODE/OUTPUT[@ENDPOINT]",
+                    help="connect an input; the endpoint defaults to NODE's ipc endpoint in --run-dir")
+    ap.add_argument("--mode", choices=[RELIABLE, LATEST], default=RELIABLE)
+    ap.add_argument("--run-dir", default=os.environ.get("MOCAP_RUN_DIR", f"/tmp/mocap-{os.getuid()}"))
+    ap.add_argument("--wait-subscribers", type=int, default=0,
+                    help="wait for this many subscribers on each output before going live")
+    a = ap.parse_args(argv)
+    os.makedirs(a.run_dir, exist_ok=True)
+    params = {}
+    for s in a.set:
+        k, eq, v = s.partition("=")
+        if not eq:
+            ap.error(f"--set {s!r}: expected PARAM=VALUE")
+        params[k] = parse_value(v)
+    inputs = {}
+    for s in a.input:
+        name, eq, src = s.partition("=")
+        src, at, ep = src.partition("@")
+        if not eq or src.count("/") != 1:
+            ap.error(f"--input {s!r}: expected NAME=NODE/OUTPUT")
+        node = src.split("/")[0]
+        suffix = ".r" if a.mode == RELIABLE else ".l"
+        inputs[name] = {"topic": src, "endpoint": ep or f"ipc://{a.run_dir}/{node}{suffix}", "mode": a.mode, "queue": 2}
+    base = f"ipc://{a.run_dir}/{a.id}"
+    spec = {"id": a.id, "type": cls.type_name, "params": params, "inputs": inputs,
+            "outputs": {o: {"topic": f"{a.id}/{o}", "expect": {RELIABLE: a.wait_subscribers}}
+                        for o in cls.output_types()},
+            "endpoints": {"reliable": base + ".r", "latest": base + ".l",
+                          "bind_reliable": base + ".r", "bind_latest": base + ".l"},
+            "control": None}
+    return run_spec(cls, spec)

@@ -1,0 +1,280 @@
+"""The supervisor: one process (and process group) per node, respawn, shutdown, progress, summary.
+
+It starts every node with `python -m bus.run SPEC.json`, prefixes each node's log lines with its
+id, and listens on a control socket for the nodes' reports (ready, stats, first message, done).
+- A node that dies is respawned with backoff (0.5 s doubling to 5 s, at most `max_restarts`);
+  its outputs continue their seq from the last count it reported, and the messages it missed
+  while down are reported as a gap (from the seq it last saw and the first it sees again).
+- The run ends when every node has finished: sources send end-of-stream, every node flushes and
+  passes it on, sinks finish last.
+- Ctrl-C / SIGTERM: stop the sources, give the others `grace_s` to flush and finish, then
+  SIGTERM every group, then SIGKILL. No process is left behind (atexit kills remaining groups).
+- Exit status: 0 when every node finished cleanly and never died; 1 otherwise.
+"""
+from __future__ import annotations
+
+import atexit
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zmq
+
+from msgs import MESSAGE_TYPES
+
+from .graph import Graph, endpoints, node_runtime_spec
+from .transport import RELIABLE
+
+ROOT = Path(__file__).resolve().parents[1]
+_print_lock = threading.Lock()
+
+
+def say(line: str, stream=None) -> None:
+    with _print_lock:
+        print(line, file=stream or sys.stderr, flush=True)
+
+
+@dataclass
+class Child:
+    id: str
+    spec: dict
+    respawn: bool = True
+    proc: subprocess.Popen | None = None
+    restarts: int = 0
+    next_start: float = 0.0
+    finished: bool = False
+    failed: bool = False
+    died: int = 0
+    stats: dict = field(default_factory=dict)
+    last_input_seq: dict = field(default_factory=dict)
+    reader: threading.Thread | None = None
+
+
+class Supervisor:
+    def __init__(self, graph: Graph, record: str | None = None, record_topics: list[str] | None = None,
+                 only: list[str] | None = None, progress: bool = True, grace_s: float = 5.0,
+                 max_restarts: int = 5, extra_specs: dict | None = None, quiet: bool = False):
+        self.graph = graph
+        self.run_dir = tempfile.mkdtemp(prefix="mocap-", dir="/tmp")
+        self.control_ep = f"ipc://{self.run_dir}/control"
+        self.progress, self.grace_s, self.max_restarts, self.quiet = progress, grace_s, max_restarts, quiet
+        self.children: dict[str, Child] = {}
+        self.gaps: list[str] = []
+        self.outputs: list[str] = []
+        self._stop_requested = 0
+        self._t0 = time.monotonic()
+        ids = only or list(graph.nodes)
+        extra_subs: dict = {}
+        rec_inputs = {}
+        if record:
+            topics = record_topics or [f"{n.id}/{o}" for n in graph.nodes.values() for o in n.outputs if n.id in ids]
+            for i, topic in enumerate(topics):
+                nid, _, out = topic.partition("/")
+                if nid not in graph.nodes or out not in graph.nodes[nid].outputs:
+                    raise ValueError(f"--record: no topic {topic!r} in {graph.path}")
+                extra_subs.setdefault(topic, {}).setdefault(RELIABLE, 0)
+                extra_subs[topic][RELIABLE] += 1
+                rec_inputs[f"t{i}"] = topic
+        for nid in ids:
+            spec = node_runtime_spec(graph, nid, self.run_dir, self.control_ep, extra_subs)
+            spec.update((extra_specs or {}).get(nid, {}))
+            self.children[nid] = Child(nid, spec, respawn=graph.nodes[nid].respawn)
+        if record:
+            spec = {"id": "_recorder", "type": "recorder", "params": {}, "outputs": {}, "endpoints": None,
+                    "control": self.control_ep, "record_path": str(record),
+                    "record_types": {n: graph.nodes[t.split("/")[0]].outputs[t.split("/")[1]] for n, t in rec_inputs.items()},
+                    "inputs": {n: {"topic": t, "endpoint": endpoints(graph, t.split("/")[0], self.run_dir)[RELIABLE],
+                                   "mode": RELIABLE, "queue": 2} for n, t in rec_inputs.items()}}
+            self.children["_recorder"] = Child("_recorder", spec, respawn=False)
+        atexit.register(self._kill_all)
+
+    # ---- processes ----------------------------------------------------------------------
+    def _start(self, c: Child) -> None:
+        spec = dict(c.spec)
+        if c.restarts:
+            spec["seq_start"] = {o: c.stats.get("outputs", {}).get(f"{c.id}/{o}", {}).get("sent", 0)
+                                 for o in spec.get("outputs", {})}
+            spec["incarnation"] = c.restarts
+        path = Path(self.run_dir) / f"{c.id}.json"
+        path.write_text(json.dumps(spec))
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+        c.proc = subprocess.Popen([sys.executable, "-m", "bus.run", str(path)], cwd=os.getcwd(), env=env,
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                  start_new_session=True)
+        c.reader = threading.Thread(target=self._pump, args=(c.id, c.proc), daemon=True)
+        c.reader.start()
+
+    def _pump(self, nid: str, proc: subprocess.Popen) -> None:
+        for raw in iter(proc.stdout.readline, b""):
+            if not self.quiet:
+                say(f"[{nid}] {raw.decode('utf-8', 'replace').rstrip()}")
+        proc.stdout.close()
+
+    def _signal_group(self, c: Child, sig) -> None:
+        if c.proc is not None and c.proc.poll() is None:
+            try:
+                os.killpg(c.proc.pid, sig)
+            except (ProcessLookupError, PermissionError):
+                pass
+
+    def _kill_all(self) -> None:
+        for c in self.children.values():
+            self._signal_group(c, signal.SIGKILL)
+        for c in self.children.values():
+            if c.proc is not None:
+                try:
+                    c.proc.wait(timeout=2)
+                except subprocess.TimeoutExpired:
+                    pass
+
+    # ---- control reports --------------------------------------------------------------
+    def _on_report(self, rep: dict) -> None:
+        c = self.children.get(rep.get("node"))
+        if c is None:
+            return
+        ev = rep.get("event")
+        if ev in ("stats", "done"):
+            c.stats = rep
+            for name, st in rep.get("inputs", {}).items():
+                c.last_input_seq[name] = st.get("last_seq", -1)
+        elif ev == "first" and c.restarts:
+            before = c.last_input_seq.get(rep["input"], -1)
+            missed = rep["seq"] - before - 1
+            if missed > 0:
+                msg = (f"{c.id} missed {missed} message(s) on {rep['topic']} while down "
+                       f"(seq {before + 1}..{rep['seq'] - 1})")
+                self.gaps.append(msg)
+                say(f"[supervisor] gap: {msg}")
+        elif ev == "outputs":
+            self.outputs.extend(rep.get("paths", []))
+
+    # ---- the run ------------------------------------------------------------------------
+    def _on_signal(self, signum, frame) -> None:
+        self._stop_requested += 1
+        say(f"[supervisor] {signal.Signals(signum).name}: stopping"
+            + (" (again: escalating)" if self._stop_requested > 1 else ""))
+
+    def _progress_line(self) -> str | None:
+        total = sum((c.stats.get("total") or 0) for c in self.children.values()
+                    if not c.spec.get("inputs") and c.stats)
+        sinks = [c for c in self.children.values() if c.spec.get("inputs") and not c.spec.get("outputs")
+                 and c.id != "_recorder"]
+        if not sinks:
+            return None
+        done = min(sum(st.get("frames", 0) for st in c.stats.get("inputs", {}).values()) if c.stats else 0
+                   for c in sinks)
+        el = time.monotonic() - self._t0
+        rate = done / el if el > 0 else 0.0
+        if total:
+            left = (total - done) / rate if rate > 0 else float("inf")
+            return f"[progress] {done}/{total} frames ({100 * done / total:.0f}%), {rate:.0f} frames/s, " \
+                   f"{'?' if left == float('inf') else f'{max(left, 0):.0f} s'} left"
+        return f"[progress] {done} frames, {rate:.0f} frames/s"
+
+    def run(self) -> int:
+        ctx = zmq.Context.instance()
+        ctl = ctx.socket(zmq.PULL)
+        ctl.bind(self.control_ep)
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            for c in self.children.values():
+                self._start(c)
+            phase, phase_t = 0, 0.0
+            last_progress = 0.0
+            while True:
+                while ctl.poll(50):
+                    try:
+                        self._on_report(json.loads(ctl.recv()))
+                    except ValueError:
+                        pass
+                now = time.monotonic()
+                for c in self.children.values():
+                    self._reap(c, now, stopping=phase > 0)
+                if all(c.finished or c.failed for c in self.children.values()):
+                    break
+                if self._stop_requested and phase == 0:
+                    phase, phase_t = 1, now
+                    for c in self.children.values():
+                        if not c.spec.get("inputs"):
+                            self._signal_group(c, signal.SIGTERM)
+                if phase == 1 and (now - phase_t > self.grace_s or self._stop_requested > 1):
+                    phase, phase_t = 2, now
+                    for c in self.children.values():
+                        self._signal_group(c, signal.SIGTERM)
+                if phase == 2 and (now - phase_t > 3.0 or self._stop_requested > 2):
+                    phase = 3
+                    say("[supervisor] nodes still running after SIGTERM: SIGKILL")
+                    self._kill_all()
+                if self.progress and now - last_progress > 1.0:
+                    last_progress = now
+                    line = self._progress_line()
+                    if line:
+                        say(line)
+            while ctl.poll(100):
+                try:
+                    self._on_report(json.loads(ctl.recv()))
+                except ValueError:
+                    pass
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            self._kill_all()
+            for c in self.children.values():
+                if c.reader is not None:
+                    c.reader.join(timeout=2)
+            ctl.close(linger=0)
+            shutil.rmtree(self.run_dir, ignore_errors=True)
+        self._summary()
+        bad = any(c.failed or c.died for c in self.children.values())
+        return 1 if bad else 0
+
+    def _reap(self, c: Child, now: float, stopping: bool) -> None:
+        if c.finished or c.failed:
+            return
+        if c.proc is None:
+            if now >= c.next_start and not stopping:
+                say(f"[supervisor] respawning {c.id} (restart {c.restarts})")
+                self._start(c)
+            elif stopping:
+                c.failed = True
+            return
+        rc = c.proc.poll()
+        if rc is None:
+            return
+        if rc == 0:
+            c.finished = True
+            return
+        how = f"signal {signal.Signals(-rc).name}" if rc < 0 else f"status {rc}"
+        c.died += 1
+        if stopping or not c.respawn or c.restarts >= self.max_restarts or rc == 2 or not c.spec.get("inputs"):
+            say(f"[supervisor] {c.id} ended with {how}" + ("" if stopping else "; not respawned"))
+            c.failed = True
+            return
+        c.restarts += 1
+        backoff = min(0.5 * 2 ** (c.restarts - 1), 5.0)
+        say(f"[supervisor] {c.id} died ({how}); respawning in {backoff:.1f} s")
+        c.proc = None
+        c.next_start = now + backoff
+
+    def _summary(self) -> None:
+        lines = []
+        for c in self.children.values():
+            for name, st in c.stats.get("inputs", {}).items():
+                issues = [f"{k} {st[k]}" for k in ("missing", "dropped", "malformed", "restarts") if st.get(k)]
+                if issues:
+                    lines.append(f"  {c.id}.{name} ({st['topic']}): received {st['received']}, " + ", ".join(issues))
+            if c.stats.get("errors"):
+                lines.append(f"  {c.id}: {c.stats['errors']} message(s) rejected with an error")
+            if c.died:
+                lines.append(f"  {c.id}: died {c.died} time(s), restarted {c.restarts}")
+        lines += [f"  {g}" for g in self.gaps]
+        say("[supervisor] drops and gaps:\n" + "\n".join(lines) if lines else "[supervisor] no drops, no gaps")

@@ -1,0 +1,90 @@
+#!/usr/bin/env python3
+"""Check, launch, record and replay a node graph.
+
+    python launch.py [GRAPH] [--set node.param=value]... [--record FILE.mcap] [--only NODE[,NODE]]
+                     [--replay FILE.mcap] [--speed X] [--check]
+
+GRAPH defaults to graph.yaml beside this file. Exit status: 0 success, 1 a node failed (or a
+replay differs from its log), 2 the graph or the command line is wrong.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+sys.path.insert(0, str(ROOT))
+
+from bus.graph import GraphError, load_graph  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="launch.py", description=__doc__.split("\n\n")[0])
+    ap.add_argument("graph", nargs="?", default=str(ROOT / "graph.yaml"))
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a parameter")
+    ap.add_argument("--record", metavar="FILE.mcap", help="record topics to MCAP")
+    ap.add_argument("--topics", metavar="T1,T2", help="with --record: only these topics")
+    ap.add_argument("--only", metavar="NODE[,NODE]", help="start only these nodes (with --replay: one node)")
+    ap.add_argument("--replay", metavar="FILE.mcap", help="with --only NODE: feed it its logged inputs and compare")
+    ap.add_argument("--speed", type=float, help="source / replay speed: 1 = recorded timing, 0 = flat out")
+    ap.add_argument("--check", action="store_true", help="check the graph and exit")
+    ap.add_argument("--quiet", action="store_true", help="hide the nodes' log lines")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    overrides = list(a.set)
+    try:
+        g = load_graph(a.graph, overrides)
+        if a.speed is not None and not a.replay:
+            from nodes import node_class
+
+            for n in g.nodes.values():
+                if not n.inputs and "speed" in node_class(n.type).params and "speed" not in n.params:
+                    n.params["speed"] = a.speed
+    except GraphError as e:
+        print(f"graph check failed ({len(e.problems)} problem(s)):", file=sys.stderr)
+        for p in e.problems:
+            print(f"  {p}", file=sys.stderr)
+        return 2
+    if a.check:
+        edges = sum(len(n.inputs) for n in g.nodes.values())
+        print(f"{a.graph}: OK ({len(g.nodes)} nodes, {edges} edges, transport {g.transport})")
+        return 0
+    only = [s for s in a.only.split(",") if s] if a.only else None
+    for nid in only or []:
+        if nid not in g.nodes:
+            print(f"--only: no node {nid!r} in {a.graph} (nodes: {list(g.nodes)})", file=sys.stderr)
+            return 2
+    if a.replay:
+        if not only or len(only) != 1:
+            print("--replay needs --only NODE (one node)", file=sys.stderr)
+            return 2
+        from bus.harness import replay_node
+
+        status, report = replay_node(g, only[0], a.replay, speed=a.speed or 0.0, record=a.record)
+        if status == 0:
+            print(f"replay of {only[0]} from {a.replay}: outputs identical to the log")
+        else:
+            print(f"replay of {only[0]} from {a.replay}: outputs differ from the log" if status == 1
+                  else "replay failed:")
+            for line in report:
+                print(f"  {line}")
+        return status
+    from bus.supervisor import Supervisor
+
+    try:
+        sup = Supervisor(g, record=a.record, record_topics=a.topics.split(",") if a.topics else None, only=only,
+                         progress=not a.no_progress, quiet=a.quiet)
+    except ValueError as e:
+        print(e, file=sys.stderr)
+        return 2
+    status = sup.run()
+    if a.record:
+        print(f"[launch] recorded to {a.record}", file=sys.stderr)
+    if sup.outputs:
+        print(f"outputs written to: {', '.join(dict.fromkeys(sup.outputs))}")
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

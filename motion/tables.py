@@ -1,0 +1,107 @@
+"""The project's CSV tables as text <-> arrays: positions and joint angles (the paper's columns).
+
+Parsing is strict and names the place of every problem (`TableError`: source, line, column): a
+missing column, text in a number, a non-monotonic time. A missing value is an empty cell or
+`nan`; `inf` is not a value either, so it too becomes missing and is counted in `nonfinite`.
+"""
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass
+
+import numpy as np
+
+from .body import JOINT_COLUMNS, POSITION_COLUMNS
+
+
+class TableError(ValueError):
+    def __init__(self, reason: str, source: str, line: int | None = None, column: str | None = None):
+        self.reason, self.source, self.line, self.column = reason, source, line, column
+        where = source + (f":{line}" if line is not None else "") + (f" column {column}" if column else "")
+        super().__init__(f"{where}: {reason}")
+
+
+@dataclass
+class Table:
+    times: np.ndarray       # (N,)
+    values: np.ndarray      # (N, C) float64, NaN where missing
+    columns: tuple
+    nonfinite: int = 0      # cells that held inf/-inf (now NaN)
+
+
+def parse_table(text: str, columns: tuple, source: str = "<csv>") -> Table:
+    """Parse a CSV with a header `time, *columns` (extra columns are ignored, order is free)."""
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = next(reader)
+    except StopIteration:
+        raise TableError("the file is empty (expected a header row)", source, 1) from None
+    header = [h.strip() for h in header]
+    want = ("time",) + tuple(columns)
+    missing = [c for c in want if c not in header]
+    if missing:
+        raise TableError(f"missing column(s) {missing} in the header", source, 1)
+    idx = [header.index(c) for c in want]
+    times, rows, nonfinite = [], [], 0
+    for lineno, row in enumerate(reader, start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) < len(header):
+            raise TableError(f"{len(row)} cells, the header has {len(header)}", source, lineno)
+        vals = []
+        for c, i in zip(want, idx):
+            cell = row[i].strip()
+            if cell == "" or cell.lower() == "nan":
+                v = float("nan")
+            else:
+                try:
+                    v = float(cell)
+                except ValueError:
+                    raise TableError(f"{cell[:30]!r} is not a number", source, lineno, c) from None
+                if not np.isfinite(v):
+                    nonfinite += 1
+                    v = float("nan")
+            vals.append(v)
+        if not np.isfinite(vals[0]):
+            raise TableError("time is missing", source, lineno, "time")
+        if times and vals[0] <= times[-1]:
+            raise TableError(f"time {vals[0]} does not increase (previous row {times[-1]})", source, lineno, "time")
+        times.append(vals[0])
+        rows.append(vals[1:])
+    if not rows:
+        raise TableError("no data rows", source, 2)
+    return Table(np.asarray(times), np.asarray(rows, dtype=np.float64), tuple(columns), nonfinite)
+
+
+def parse_positions_csv(text: str, source: str = "<csv>") -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """-> times (N,), positions (N,5,3) with NaN where missing, valid (N,5), count of inf cells."""
+    t = parse_table(text, POSITION_COLUMNS, source)
+    pos = t.values.reshape(-1, 5, 3)
+    valid = np.isfinite(pos).all(axis=2)
+    pos = np.where(valid[..., None], pos, np.nan)
+    return t.times, pos, valid, t.nonfinite
+
+
+def parse_joints_csv(text: str, source: str = "<csv>") -> tuple[np.ndarray, np.ndarray]:
+    """-> times (N,), joints (N,15) in JOINT_COLUMNS units, NaN where missing."""
+    t = parse_table(text, JOINT_COLUMNS, source)
+    return t.times, t.values
+
+
+def format_table(times: np.ndarray, values: np.ndarray, columns: tuple) -> str:
+    """CSV text with a header; NaN written as an empty cell; full float64 precision (repr)."""
+    out = io.StringIO()
+    out.write(",".join(("time",) + tuple(columns)) + "\n")
+    vals = np.asarray(values, dtype=np.float64).reshape(len(times), -1)
+    for t, row in zip(np.asarray(times, dtype=np.float64), vals):
+        out.write(repr(float(t)) + "," + ",".join("" if not np.isfinite(v) else repr(float(v)) for v in row) + "\n")
+    return out.getvalue()
+
+
+def format_positions_csv(times, positions) -> str:
+    return format_table(times, np.asarray(positions).reshape(len(times), 15), POSITION_COLUMNS)
+
+
+def format_joints_csv(times, joints) -> str:
+    return format_table(times, joints, JOINT_COLUMNS)

@@ -1,0 +1,90 @@
+"""What several nodes share: building messages from arrays, buffering a clip, publishing blocks."""
+from __future__ import annotations
+
+import numpy as np
+
+from msgs import EffectorFrame, Flag, JointFrame
+
+
+def effector_frame(stamps, positions, valid, confidence=None, flags=None, scale=float("nan"),
+                   source: str = "") -> EffectorFrame:
+    """An EffectorFrame from arrays; invalid positions become NaN (never zero)."""
+    stamps = np.asarray(stamps, dtype=np.float64).reshape(-1)
+    valid = np.asarray(valid, dtype=bool) & np.isfinite(positions).all(axis=-1)
+    positions = np.where(valid[..., None], positions, np.nan)
+    n = len(stamps)
+    if confidence is None:
+        confidence = valid.astype(np.float32)
+    if flags is None:
+        flags = np.where(valid, Flag.OK, Flag.MISSING).astype(np.uint8)
+    return EffectorFrame(stamp=float(stamps[0]) if n else 0.0, stamps=stamps, positions=positions, valid=valid,
+                         confidence=np.asarray(confidence, dtype=np.float32), flags=np.asarray(flags, dtype=np.uint8),
+                         scale=float(scale), source=source)
+
+
+def joint_frame(stamps, values, valid, flags=None, scale=float("nan"), names=None) -> JointFrame:
+    from motion.body import JOINT_COLUMNS
+
+    stamps = np.asarray(stamps, dtype=np.float64).reshape(-1)
+    valid = np.asarray(valid, dtype=bool) & np.isfinite(values)
+    values = np.where(valid, values, np.nan)
+    if flags is None:
+        flags = np.where(valid, Flag.OK, Flag.MISSING).astype(np.uint8)
+    return JointFrame(stamp=float(stamps[0]) if len(stamps) else 0.0, names=list(names or JOINT_COLUMNS),
+                      stamps=stamps, values=values, valid=valid, flags=np.asarray(flags, dtype=np.uint8),
+                      scale=float(scale))
+
+
+def sanitize_effectors(msg: EffectorFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions, valid, flags of a received frame; non-finite values become invalid (MISSING)."""
+    pos = np.array(msg.positions, dtype=np.float64)
+    finite = np.isfinite(pos).all(axis=-1)
+    valid = np.asarray(msg.valid, dtype=bool) & finite
+    flags = np.array(msg.flags, dtype=np.uint8)
+    flags[~valid & (flags == Flag.OK)] = Flag.MISSING
+    pos[~valid] = np.nan
+    return pos, valid, flags
+
+
+class ClipBuffer:
+    """Collects the blocks of a stream (offline nodes work on the whole clip at end of stream)."""
+
+    def __init__(self):
+        self.parts: dict[str, list] = {}
+
+    def add(self, **arrays) -> None:
+        for k, v in arrays.items():
+            self.parts.setdefault(k, []).append(np.asarray(v))
+
+    def __len__(self) -> int:
+        first = next(iter(self.parts.values()), [])
+        return sum(len(a) for a in first)
+
+    def get(self, name: str) -> np.ndarray:
+        return np.concatenate(self.parts[name]) if self.parts.get(name) else np.empty((0,))
+
+
+def blocks(n: int, size: int):
+    """Slices cutting n frames into blocks of `size` (size <= 0: one block)."""
+    size = n if size <= 0 else size
+    for i in range(0, n, max(size, 1)):
+        yield slice(i, min(i + size, n))
+
+
+DEFAULT_CHARACTER = str(__import__("pathlib").Path(__file__).resolve().parents[1] / "characters" / "default.yaml")
+
+
+def load_character(path: str):
+    """A character YAML (safe_load) -> motion.body.Character; errors name the file."""
+    import yaml
+
+    from motion.body import Character
+
+    try:
+        with open(path) as f:
+            data = yaml.safe_load(f)
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read the character file ({e.strerror})") from None
+    except yaml.YAMLError as e:
+        raise ValueError(f"{path}: not valid YAML ({e})") from None
+    return Character.from_mapping(data, path)
