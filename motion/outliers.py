@@ -1,0 +1,179 @@
+"""Gross-outlier detection on effector tracks: which samples are not where the effector was.
+
+This module owns the seed's "remove points far from the trajectory" step, made robust: per
+effector, a sample is an outlier when it lies far from a *robust reference trajectory* built
+from its neighbours in time, not from the clip as a whole. A detector that locks onto the wrong
+blob produces bursts of several consecutive wrong frames, so the reference must ignore bursts:
+
+1. A running repeated-median line over ``4 * max_burst + 1`` valid samples (two bursts in one
+   window are still less than half of it) gives a first reference that bursts cannot drag and
+   that follows a moving effector without lag; samples far from it are set aside.
+2. A smoothing cubic spline (cut-off ``reference_cutoff_hz``, :mod:`motion.splines`) is fitted
+   to the samples not set aside and every valid sample is tested against it again, so samples
+   the median set aside wrongly on fast motion come back, and bursts the median missed show up.
+   This repeats until the set of outliers stops changing (at most ``max_iter`` times).
+
+A sample is an outlier when its residual, scaled per coordinate by a robust noise scale (1.4826
+x MAD of the inliers' residuals), has a length above ``n_sigma`` AND its length in metres is
+above ``floor_m`` (so a very clean track does not make every small wobble an outlier).
+
+Outliers are *marked* (returned as a mask for the caller to clear from ``valid``); no frame is
+dropped and no value is overwritten. Works on a whole clip or on a window; in a live window the
+decisions for the last ``max_burst + 1`` samples are provisional (the samples after them that
+would expose a burst have not arrived yet), so a live node should settle a sample's decision
+only once it is that far behind the window's newest sample.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+from scipy.interpolate import make_smoothing_spline
+
+from .splines import MIN_SEGMENT_SAMPLES, smoothing_lambda, valid_segments
+
+__all__ = ["OutlierError", "detect_outliers", "running_repeated_median", "settle_lag_samples"]
+
+# Robust scale of a Gaussian from its median absolute deviation.
+_MAD_TO_SIGMA = 1.4826
+
+
+class OutlierError(ValueError):
+    """Bad input to outlier detection (shapes or parameters)."""
+
+
+def _window_starts(n: int, width: int) -> np.ndarray:
+    """Start index of each sample's window of ``width`` rows: centred, shifted inward at the ends."""
+    return np.clip(np.arange(n) - width // 2, 0, max(n - width, 0))
+
+
+def running_repeated_median(times: np.ndarray, values: np.ndarray, half_width: int) -> np.ndarray:
+    """Robust local line through (N, D) ``values``, evaluated at each sample's own time.
+
+    Each sample gets the repeated-median regression line (Siegel: slope = median over i of the
+    median over j of the pairwise slopes; intercept = median of the detrended values) of the
+    2*half_width+1 samples around it; at the ends the window is shifted inward, not cut, so it
+    always holds that many samples. It breaks down only when half a window is wrong, and unlike a
+    running median it follows a moving effector without lagging (the robust filter of Davies,
+    Fried and Gather 2004 for on-line signals). Assumes finite values.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    values = np.asarray(values, dtype=np.float64)
+    n = times.size
+    width = min(2 * half_width + 1, n)
+    idx = _window_starts(n, width)[:, None] + np.arange(width)  # (N, W)
+    tw = times[idx] - times[:, None]                              # times relative to the sample
+    yw = values[idx]                                              # (N, W, D)
+    # Pairs (i, j) with j != i: for each i, the other width-1 samples of the window.
+    others = np.array([[j for j in range(width) if j != i] for i in range(width)], dtype=np.intp)
+    dt = tw[:, others] - tw[:, :, None]                           # (N, W, W-1): t_j - t_i
+    dy = yw[:, others, :] - yw[:, :, None, :]                     # (N, W, W-1, D)
+    slope = np.median(np.median(dy / dt[..., None], axis=2), axis=1)   # (N, D)
+    intercept = np.median(yw - slope[:, None, :] * tw[..., None], axis=1)
+    return intercept  # the line at t = the sample's own time
+
+
+def settle_lag_samples(max_burst: int = 4) -> int:
+    """How many samples behind the newest one a live window's decision becomes final."""
+    return int(max_burst) + 1
+
+
+def _robust_sigma(residuals: np.ndarray, minimum: float) -> np.ndarray:
+    """Per-coordinate noise scale of (K, 3) residuals: 1.4826 * MAD, never below ``minimum``."""
+    med = np.median(residuals, axis=0)
+    sigma = _MAD_TO_SIGMA * np.median(np.abs(residuals - med), axis=0)
+    return np.maximum(sigma, minimum)
+
+
+def _reference_spline(t, x, keep, cutoff_hz, max_gap_s, fallback):
+    """Smoothing-spline reference through the kept samples, evaluated at every sample time.
+
+    Unlike the output fit, the reference is extrapolated from the nearest segment over the
+    samples set aside at a segment's ends (the first frames of a clip are tested too); samples
+    more than max_gap_s from any segment keep the ``fallback`` reference.
+    """
+    reference = fallback.copy()
+    distance = np.full(t.size, np.inf)
+    for seg in valid_segments(t, keep, max_gap_s):
+        if seg.size < MIN_SEGMENT_SAMPLES:
+            continue
+        ts = t[seg]
+        lam = smoothing_lambda(cutoff_hz, float(np.median(np.diff(ts))))
+        spline = make_smoothing_spline(ts, x[seg], lam=lam)
+        d = np.maximum(ts[0] - t, 0.0) + np.maximum(t - ts[-1], 0.0)
+        use = (d < distance) & (d <= max_gap_s)
+        if use.any():
+            reference[use] = spline(t[use])
+            distance[use] = d[use]
+    return reference
+
+
+def _detect_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cutoff_hz, max_iter, max_gap_s):
+    """Outlier mask (N,) for one effector's (N, 3) track with validity ``ok`` (N,)."""
+    n = track.shape[0]
+    mask = np.zeros(n, dtype=bool)
+    idx = np.flatnonzero(ok)
+    if idx.size < 2 * max_burst + 3:
+        return mask  # too few samples to tell a burst from the motion
+    x = track[idx]
+    t = times[idx]
+    # Tiny scale floor so that a noise-free track does not divide by zero.
+    sigma_floor = 1e-4
+
+    def classify(residual, inliers):
+        sigma = _robust_sigma(residual[inliers] if inliers.sum() >= 8 else residual, sigma_floor)
+        scaled = np.linalg.norm(residual / sigma, axis=1)
+        metres = np.linalg.norm(residual, axis=1)
+        return (scaled > n_sigma) & (metres > floor_m)
+
+    # 1. running repeated-median line over the valid samples only (a window wide enough that
+    #    two bursts in it are still fewer than half its samples).
+    reference = running_repeated_median(t, x, 2 * max_burst)
+    outlier = classify(x - reference, np.ones(idx.size, dtype=bool))
+
+    # 2. spline reference from the inliers; re-test every sample.
+    for _ in range(max_iter):
+        keep = ~outlier
+        fitted = _reference_spline(t, x, keep, reference_cutoff_hz, max_gap_s, reference)
+        new = classify(x - fitted, keep)
+        if np.array_equal(new, outlier):
+            break
+        outlier = new
+    mask[idx[outlier]] = True
+    return mask
+
+
+def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float = 5.0,
+                    floor_m: float = 0.05, reference_cutoff_hz: float = 10.0, max_iter: int = 5,
+                    max_gap_s: float = 0.25) -> np.ndarray:
+    """Mask (N, 5) of gross outliers among the valid samples of effector tracks.
+
+    times (N,) s strictly increasing; positions (N, E, 3) m (NaN where missing); valid (N, E).
+    max_burst: the longest run of consecutive wrong frames the reference must ignore.
+    n_sigma: threshold on the residual scaled by the robust noise scale; floor_m: minimum
+    residual in metres for an outlier. reference_cutoff_hz: smoothing of the reference spline.
+    max_gap_s: gaps the reference spline may bridge. Invalid samples are never marked.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[2] != 3:
+        raise OutlierError(f"positions: expected shape (N, E, 3), got {positions.shape}")
+    n, e, _ = positions.shape
+    if times.shape != (n,):
+        raise OutlierError(f"times: expected shape ({n},) to match positions, got {times.shape}")
+    valid = np.asarray(valid, dtype=bool)
+    if valid.shape != (n, e):
+        raise OutlierError(f"valid: expected shape ({n}, {e}) to match positions, got {valid.shape}")
+    if int(max_burst) != max_burst or max_burst < 1:
+        raise OutlierError(f"max_burst: expected a whole number of frames >= 1, got {max_burst!r}")
+    for name, v in (("n_sigma", n_sigma), ("reference_cutoff_hz", reference_cutoff_hz)):
+        if not (np.isfinite(v) and v > 0):
+            raise OutlierError(f"{name}: expected a positive number, got {v!r}")
+    if not (np.isfinite(floor_m) and floor_m >= 0):
+        raise OutlierError(f"floor_m: expected metres >= 0, got {floor_m!r}")
+    ok = valid & np.all(np.isfinite(positions), axis=2)
+    mask = np.zeros((n, e), dtype=bool)
+    for k in range(e):
+        mask[:, k] = _detect_one(times, positions[:, k], ok[:, k], int(max_burst), float(n_sigma),
+                                 float(floor_m), float(reference_cutoff_hz), int(max_iter), float(max_gap_s))
+    return mask

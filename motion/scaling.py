@@ -1,0 +1,80 @@
+"""Scaling the actor to the character by head height (the seed's scale = character / actor Head Y).
+
+This module owns how tall the actor is, measured from the tracks themselves, and the scaling of
+positions. The seed takes the Head Y of the capture; a single frame or the clip's median is
+pulled by crouches, jumps, outliers and missing frames, so the actor's head height is estimated
+as the *mode* of the valid Head Y samples: the height where the head spends most of its time,
+which is the upright height for standing, walking and running, and also for a clip that
+crouches and jumps only briefly.
+
+Estimator (:func:`estimate_actor_head_height`): a Gaussian kernel density of the valid Head Y
+samples with bandwidth ``bandwidth_m`` (2 cm, about the vertical bob of a walking head) is
+evaluated on a 1 mm grid; the peak is refined to the median of the samples within one bandwidth
+of it. Gross outliers (a few per cent, spread over tens of centimetres) barely change the
+density; Gaussian noise of 5-15 mm widens the peak without moving it. Offline it is run over the
+whole clip; live, over a warm-up window of the first seconds (the actor should stand or walk
+upright then: the estimate can only be as upright as the window).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["ScalingError", "estimate_actor_head_height", "head_height_scale", "scale_positions"]
+
+
+class ScalingError(ValueError):
+    """Bad input to head-height estimation or scaling."""
+
+
+def estimate_actor_head_height(positions, valid, bandwidth_m: float = 0.02, min_samples: int = 10) -> float:
+    """The actor's upright head height (m): the mode of the valid Head Y samples (see the module).
+
+    positions (N, 5, 3) in EFFECTORS order, or (N, 3) head positions; valid (N, 5) or (N,).
+    Raises ScalingError when fewer than ``min_samples`` valid head samples are given.
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    if positions.ndim == 3 and positions.shape[2] == 3:
+        head, ok = positions[:, 0, 1], (valid[:, 0] if valid.ndim == 2 else valid)
+    elif positions.ndim == 2 and positions.shape[1] == 3:
+        head, ok = positions[:, 1], valid
+    else:
+        raise ScalingError(f"positions: expected shape (N, 5, 3) or (N, 3), got {positions.shape}")
+    if ok.shape != head.shape:
+        raise ScalingError(f"valid: expected {head.shape[0]} head flags to match positions, got shape {valid.shape}")
+    if not (np.isfinite(bandwidth_m) and bandwidth_m > 0):
+        raise ScalingError(f"bandwidth_m: expected positive metres, got {bandwidth_m!r}")
+    y = head[ok & np.isfinite(head)]
+    if y.size < min_samples:
+        raise ScalingError(f"head height: only {y.size} valid Head samples, need at least {min_samples}")
+    grid = np.arange(y.min() - bandwidth_m, y.max() + bandwidth_m, 0.001)
+    # Kernel density in chunks of the grid keeps memory at (chunk x N) for long clips.
+    density = np.concatenate([
+        np.exp(-0.5 * ((g[:, None] - y[None, :]) / bandwidth_m) ** 2).sum(axis=1)
+        for g in np.array_split(grid, max(1, grid.size // 256))
+    ])
+    peak = grid[int(np.argmax(density))]
+    near = y[np.abs(y - peak) <= bandwidth_m]
+    return float(np.median(near)) if near.size else float(peak)
+
+
+def head_height_scale(character_head_height: float, actor_head_height: float) -> float:
+    """The seed's scale factor: character head height / actor head height."""
+    for name, v in (("character_head_height", character_head_height), ("actor_head_height", actor_head_height)):
+        if not (np.isfinite(v) and v > 0):
+            raise ScalingError(f"{name}: expected a positive height in metres, got {v!r}")
+    return float(character_head_height) / float(actor_head_height)
+
+
+def scale_positions(positions, scale: float) -> np.ndarray:
+    """All positions (..., 3) multiplied by ``scale`` about the world origin.
+
+    The origin is on the floor (Y = 0), so the floor stays at Y = 0 and heights scale with the
+    actor; X and Z scale about the origin too, which keeps strides in proportion. NaN stays NaN.
+    """
+    if not (np.isfinite(scale) and scale > 0):
+        raise ScalingError(f"scale: expected a positive number, got {scale!r}")
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim == 0 or positions.shape[-1] != 3:
+        raise ScalingError(f"positions: expected a last axis of 3 coordinates, got shape {positions.shape}")
+    return positions * float(scale)

@@ -1,0 +1,104 @@
+"""csv_sink: writes what the positions path produced (the motion pipeline's file outputs).
+
+In `dir`: joints.csv (final joint angles), effectors.csv (the character's end-effectors by FK of
+those angles, same times), flags.csv (one row per input frame: ok / missing / outlier / length
+per effector), summary.json (frames in/out, scale, rejected counts, the character). It buffers
+everything and writes at end of stream, so the order in which its inputs arrive does not matter.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from bus.node import Input, Node, main
+from bus.params import Param
+from msgs import EffectorFrame, Flag, JointFrame
+
+from .common import DEFAULT_CHARACTER, ClipBuffer, load_character
+
+FLAG_WORDS = np.array([Flag.NAMES.get(i, "ok") for i in range(256)], dtype=object)
+
+
+class CsvSink(Node):
+    """Writes joints.csv, effectors.csv, flags.csv and summary.json."""
+
+    type_name = "csv_sink"
+    inputs = {
+        "joints": JointFrame,
+        "flags": Input(EffectorFrame, required=False),
+        "checked": Input(JointFrame, required=False),
+    }
+    outputs = {}
+    params = {
+        "dir": Param(str, "out", "output folder"),
+        "character": Param(str, DEFAULT_CHARACTER, "character YAML (for effectors.csv by FK)"),
+    }
+
+    def setup(self) -> None:
+        self.character = load_character(self.p["character"])
+        self.bufs: dict[str, ClipBuffer] = {}
+        self.scale = float("nan")
+
+    def on_message(self, input_name: str, msg) -> None:
+        b = self.bufs.setdefault(input_name, ClipBuffer())
+        if isinstance(msg, JointFrame):
+            b.add(stamps=msg.stamps, values=msg.values, valid=msg.valid, flags=msg.flags)
+            if input_name == "joints" and np.isfinite(msg.scale):
+                self.scale = msg.scale
+        else:
+            b.add(stamps=msg.stamps, positions=msg.positions, valid=msg.valid, flags=msg.flags)
+            if np.isfinite(msg.scale):
+                self.scale = msg.scale
+
+    def out_dir(self) -> str:
+        return self.p["dir"]
+
+    def summary(self) -> dict:
+        flags = self.bufs.get("flags")
+        eflags = flags.get("flags") if flags is not None else np.zeros((0, 5), np.uint8)
+        checked = self.bufs.get("checked")
+        jflags = checked.get("flags") if checked is not None else np.zeros((0, 15), np.uint8)
+        joints = self.bufs.get("joints")
+        return {
+            "frames_in": int(len(eflags)) if flags is not None else None,
+            "frames_out": int(len(joints)) if joints is not None else 0,
+            "scale": None if not np.isfinite(self.scale) else float(self.scale),
+            "rejected": {"outlier": int((eflags == Flag.OUTLIER).sum()), "length": int((eflags == Flag.LENGTH).sum()),
+                         "joint_limit": int((jflags == Flag.JOINT_LIMIT).sum())},
+            "character": self.character.to_dict(),
+        }
+
+    def write_outputs(self) -> list[str]:
+        from motion.body import EFFECTORS, forward_kinematics
+        from motion.tables import format_joints_csv, format_positions_csv, format_table
+
+        out = Path(self.out_dir())
+        out.mkdir(parents=True, exist_ok=True)
+        written = []
+        joints = self.bufs.get("joints")
+        if joints is not None and len(joints):
+            t, values = joints.get("stamps"), np.where(joints.get("valid"), joints.get("values"), np.nan)
+            (out / "joints.csv").write_text(format_joints_csv(t, values))
+            (out / "effectors.csv").write_text(format_positions_csv(t, forward_kinematics(values, self.character)))
+            written += ["joints.csv", "effectors.csv"]
+        flags = self.bufs.get("flags")
+        if flags is not None and len(flags):
+            words = FLAG_WORDS[flags.get("flags")]
+            lines = ["time," + ",".join(EFFECTORS)]
+            lines += [repr(float(t)) + "," + ",".join(row) for t, row in zip(flags.get("stamps"), words)]
+            (out / "flags.csv").write_text("\n".join(lines) + "\n")
+            written.append("flags.csv")
+        (out / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
+        written.append("summary.json")
+        return [str(out / w) for w in written]
+
+    def on_end(self) -> None:
+        paths = self.write_outputs()
+        self.report("outputs", paths=[self.out_dir()])
+        self.log.info("wrote %s", ", ".join(Path(p).name for p in paths))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(CsvSink))

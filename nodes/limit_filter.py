@@ -1,0 +1,112 @@
+"""limit_filter: rejects anatomically impossible angles, averages over fixed intervals, re-fits.
+
+motion.limits: `apply_joint_limits` (preset `human` by default, or the seed's Table 1 `seed`),
+then `average_intervals` (angles unwrapped first, wrapped after) and `refit_joint_curves`
+(cubic B-splines) evaluated at the input's times. Outputs `joints` (the final curves) and
+`checked` (the input values with the rejected ones flagged JOINT_LIMIT and invalid), which the
+renderer plots and the sinks count. Offline it works on the whole clip at end of stream; live it
+emits each frame `lag_s` late, computed from the frames in [t - history_s, t + lag_s] (the
+intervals are aligned to t = 0, so windows average the same intervals as the offline run).
+"""
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from bus.node import Node, main
+from bus.params import Param
+from msgs import Flag, JointFrame
+
+from .common import ClipBuffer, blocks, joint_frame
+
+
+def limit_and_refit(t, values, valid, preset: str, interval_s: float, out_times):
+    """(checked_valid, rejected, fitted, fitted_valid) for one clip or window."""
+    from motion.limits import apply_joint_limits, average_intervals, refit_joint_curves
+
+    ok, rejected = apply_joint_limits(values, valid, preset)
+    t_mid, mean, mean_ok = average_intervals(t, values, ok, interval_s)
+    if len(t_mid) >= 2:
+        # The interval means sit half an interval inside the clip's ends: hold the curves over
+        # that last half interval instead of leaving the first and last frames without a value.
+        edge = (out_times >= t_mid[0] - interval_s) & (out_times <= t_mid[-1] + interval_s)
+        at = np.where(edge, np.clip(out_times, t_mid[0], t_mid[-1]), out_times)
+        fitted, fit_ok = refit_joint_curves(t_mid, mean, mean_ok, at)
+    else:
+        fitted, fit_ok = np.full((len(out_times), values.shape[1]), np.nan), np.zeros((len(out_times), values.shape[1]), bool)
+    return ok, rejected, fitted, fit_ok
+
+
+class LimitFilter(Node):
+    """Joint limits, interval averaging and B-spline re-fit of the joint curves."""
+
+    type_name = "limit_filter"
+    inputs = {"joints": JointFrame}
+    outputs = {"joints": JointFrame, "checked": JointFrame}
+    params = {
+        "preset": Param(str, "human", "joint-limit preset", ("human", "seed")),
+        "interval_s": Param(float, 0.05, "averaging interval"),
+        "live": Param(bool, False, "emit frame by frame with a fixed lag"),
+        "lag_s": Param(float, 0.2, "live: output delay"),
+        "history_s": Param(float, 1.0, "live: frames kept before the output time"),
+        "block": Param(int, 240, "offline: frames per published message"),
+    }
+
+    def setup(self) -> None:
+        self.buf = ClipBuffer()
+        self.window: deque = deque()
+        self.last_out = -np.inf
+        self.scale = float("nan")
+
+    def on_message(self, input_name: str, msg: JointFrame) -> None:
+        self.scale = msg.scale
+        values = np.array(msg.values, dtype=np.float64)
+        valid = np.asarray(msg.valid, dtype=bool) & np.isfinite(values)
+        flags = np.array(msg.flags)
+        if not self.p["live"]:
+            self.buf.add(stamps=msg.stamps, values=values, valid=valid, flags=flags)
+            return
+        for i in range(len(msg.stamps)):
+            self.window.append((msg.stamps[i], values[i], valid[i], flags[i]))
+            self._emit_due(msg.stamps[i])
+
+    def _emit_due(self, newest: float, flush: bool = False) -> None:
+        while self.window and self.window[0][0] < newest - self.p["lag_s"] - self.p["history_s"]:
+            self.window.popleft()
+        t_all = np.array([w[0] for w in self.window])
+        todo = [t for t in (w[0] for w in self.window) if t > self.last_out
+                and (flush or t <= newest - self.p["lag_s"])]
+        if not todo:
+            return
+        values = np.stack([w[1] for w in self.window])
+        valid = np.stack([w[2] for w in self.window])
+        flags = np.stack([w[3] for w in self.window])
+        ok, rejected, fitted, fit_ok = limit_and_refit(t_all, values, valid, self.p["preset"], self.p["interval_s"],
+                                                      np.array(todo))
+        idx = np.searchsorted(t_all, todo)
+        f = flags[idx].copy()
+        f[rejected[idx]] = Flag.JOINT_LIMIT
+        self.publish("checked", joint_frame(t_all[idx], values[idx], ok[idx], f, self.scale))
+        self.publish("joints", joint_frame(np.array(todo), fitted, fit_ok, scale=self.scale))
+        self.last_out = todo[-1]
+
+    def on_end(self) -> None:
+        if self.p["live"]:
+            if self.window:
+                self._emit_due(self.window[-1][0], flush=True)
+            return
+        if not len(self.buf):
+            return
+        t, values, valid, flags = (self.buf.get(k) for k in ("stamps", "values", "valid", "flags"))
+        ok, rejected, fitted, fit_ok = limit_and_refit(t, values, valid, self.p["preset"], self.p["interval_s"], t)
+        flags = flags.copy()
+        flags[rejected] = Flag.JOINT_LIMIT
+        self.log.info("%d angle value(s) outside the %s limits in %d frames", int(rejected.sum()), self.p["preset"], len(t))
+        for sl in blocks(len(t), self.p["block"]):
+            self.publish("checked", joint_frame(t[sl], values[sl], ok[sl], flags[sl], self.scale))
+            self.publish("joints", joint_frame(t[sl], fitted[sl], fit_ok[sl], scale=self.scale))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(LimitFilter))

@@ -1,0 +1,79 @@
+"""scaler: scales the actor to the character by head height (motion.scaling).
+
+scale = character head_height / actor head height. Offline the actor's head height is estimated
+over the whole clip; live from a warm-up window of `warmup_s` seconds, whose frames are held
+back until the estimate exists (so every frame leaves with the same scale). The factor travels
+in each message's `scale` field.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from bus.node import Node, main
+from bus.params import Param
+from msgs import EffectorFrame
+
+from .common import DEFAULT_CHARACTER, ClipBuffer, blocks, effector_frame, load_character, sanitize_effectors
+
+
+class Scaler(Node):
+    """Actor-to-character scaling by head height."""
+
+    type_name = "scaler"
+    inputs = {"effectors": EffectorFrame}
+    outputs = {"effectors": EffectorFrame}
+    params = {
+        "character": Param(str, DEFAULT_CHARACTER, "character YAML"),
+        "live": Param(bool, False, "estimate from a warm-up window instead of the whole clip"),
+        "warmup_s": Param(float, 2.0, "live: seconds of warm-up"),
+        "actor_head_height": Param(float, 0.0, "if > 0, use this actor head height (m) instead of estimating"),
+        "block": Param(int, 240, "offline: frames per published message"),
+    }
+
+    def setup(self) -> None:
+        self.character = load_character(self.p["character"])
+        self.buf = ClipBuffer()
+        self.scale = self.character.head_height / self.p["actor_head_height"] if self.p["actor_head_height"] > 0 else None
+        self.source = ""
+
+    def _estimate(self) -> None:
+        from motion.scaling import estimate_actor_head_height
+
+        pos, valid = self.buf.get("positions"), self.buf.get("valid")
+        actor = estimate_actor_head_height(pos, valid)
+        self.scale = self.character.head_height / actor
+        self.log.info("actor head height %.3f m -> scale %.4f", actor, self.scale)
+
+    def _publish(self, t, pos, valid, conf, flags) -> None:
+        from motion.scaling import scale_positions
+
+        out = scale_positions(pos, self.scale)
+        for sl in blocks(len(t), self.p["block"]):
+            self.publish("effectors", effector_frame(t[sl], out[sl], valid[sl], conf[sl], flags[sl], self.scale,
+                                                     self.source))
+
+    def on_message(self, input_name: str, msg: EffectorFrame) -> None:
+        pos, valid, flags = sanitize_effectors(msg)
+        self.source = msg.source
+        if self.scale is not None:
+            self._publish(msg.stamps, pos, valid, msg.confidence, flags)
+            return
+        self.buf.add(stamps=msg.stamps, positions=pos, valid=valid, flags=flags, confidence=msg.confidence)
+        t = self.buf.get("stamps")
+        if self.p["live"] and t[-1] - t[0] >= self.p["warmup_s"] and self.buf.get("valid")[:, 0].any():
+            self._flush_buffer()
+
+    def _flush_buffer(self) -> None:
+        if self.scale is None:
+            self._estimate()
+        self._publish(self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid"),
+                      self.buf.get("confidence"), self.buf.get("flags"))
+        self.buf = ClipBuffer()
+
+    def on_end(self) -> None:
+        if len(self.buf):
+            self._flush_buffer()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(Scaler))

@@ -1,0 +1,77 @@
+"""spline_fitter: cubic B-splines through the valid samples, resampled to a uniform rate.
+
+Offline (default) it fits the whole clip at end of stream (motion.splines.fit_positions) on a
+uniform grid at `rate_hz` (0 = the input's rate), bridging gaps up to `max_gap_s`. Live it runs
+motion.splines.LaggedSplineFitter: each frame leaves `lag_s` seconds late, fitted from the
+samples in [t - history_s, t + lag_s], at the input's own times. Smoothing: GCV (`cutoff_hz` 0)
+or a cutoff in Hz.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from bus.node import Node, main
+from bus.params import Param
+from msgs import EffectorFrame
+
+from .common import ClipBuffer, blocks, effector_frame, sanitize_effectors
+
+
+class SplineFitter(Node):
+    """B-spline fitting and gap filling of end-effector tracks."""
+
+    type_name = "spline_fitter"
+    inputs = {"effectors": EffectorFrame}
+    outputs = {"effectors": EffectorFrame}
+    params = {
+        "rate_hz": Param(float, 0.0, "output rate; 0 = the input's median rate"),
+        "cutoff_hz": Param(float, 0.0, "smoothing from a cutoff frequency; 0 = choose by GCV"),
+        "max_gap_s": Param(float, 0.25, "longest gap to fill; longer gaps stay invalid"),
+        "live": Param(bool, False, "fixed-lag fitting frame by frame"),
+        "lag_s": Param(float, 0.25, "live: output delay"),
+        "history_s": Param(float, 1.0, "live: samples kept before the output time"),
+        "block": Param(int, 240, "offline: frames per published message"),
+    }
+
+    def setup(self) -> None:
+        from motion.splines import LaggedSplineFitter
+
+        self.buf = ClipBuffer()
+        self.scale, self.source = float("nan"), ""
+        self.smooth = {"smoothing": "gcv", "cutoff_hz": self.p["cutoff_hz"] or None}
+        self.fitter = LaggedSplineFitter(self.p["lag_s"], self.p["history_s"], max_gap_s=self.p["max_gap_s"],
+                                         **self.smooth) if self.p["live"] else None
+
+    def on_message(self, input_name: str, msg: EffectorFrame) -> None:
+        pos, valid, _ = sanitize_effectors(msg)
+        self.scale, self.source = msg.scale, msg.source
+        if self.fitter is None:
+            self.buf.add(stamps=msg.stamps, positions=pos, valid=valid)
+            return
+        for i in range(len(msg.stamps)):
+            self._publish_live(self.fitter.push(msg.stamps[i], pos[i].reshape(15), np.repeat(valid[i], 3)))
+
+    def _publish_live(self, outputs) -> None:
+        for t, fitted, ok in outputs:
+            ok5 = np.asarray(ok).reshape(5, 3).all(axis=1)
+            self.publish("effectors", effector_frame([t], fitted.reshape(1, 5, 3), ok5[None], scale=self.scale,
+                                                     source=self.source))
+
+    def on_end(self) -> None:
+        if self.fitter is not None:
+            self._publish_live(self.fitter.flush())
+            return
+        if len(self.buf) < 2:
+            return
+        from motion.splines import fit_positions, resample_uniform
+
+        t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
+        grid = resample_uniform(t, self.p["rate_hz"] or None)
+        fitted, ok = fit_positions(t, pos, valid, grid, max_gap_s=self.p["max_gap_s"], **self.smooth)
+        for sl in blocks(len(grid), self.p["block"]):
+            self.publish("effectors", effector_frame(grid[sl], fitted[sl], ok[sl], scale=self.scale,
+                                                     source=self.source))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(SplineFitter))

@@ -1,0 +1,227 @@
+"""Calibrate a stereo pair from board images and write the calibration YAML of the conventions.
+
+    python -m tools.calibrate --board chessboard --cols 9 --rows 6 --square 0.025 \\
+        --left 'left*.jpg' --right 'right*.jpg' --out calib.yaml [--floor-left IMG --floor-right IMG]
+    python -m tools.calibrate --board charuco --dict DICT_6X6_250 --squares-x 5 --squares-y 7 \\
+        --square 0.04 --marker 0.02 --left 'cam0/*.png' --right 'cam1/*.png' --out calib.yaml
+
+Left and right images pair by the part of their names the wildcards match (left01.jpg with
+right01.jpg). The tool finds the board in every pair, calibrates both cameras and the pair, drops
+views whose reprojection RMS is far off and calibrates again, prints the RMS per view and overall,
+names every pair it dropped and why, and places the world from a board lying on the floor when
+one pair of it is given. A thin layer over motion.markers (boards) and motion.stereo.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import re
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from motion.markers import BoardNotFound, ChessboardTarget, CharucoTarget, match_board_views
+from motion.stereo import CalibrationError, calibrate_stereo, world_from_floor_board
+
+
+class ToolError(Exception):
+    """A problem with the tool's inputs, reported as one line."""
+
+
+def _glob_regex(pattern: str) -> re.Pattern:
+    """The glob as a regex whose groups are what each wildcard matched."""
+    out, i = [], 0
+    while i < len(pattern):
+        ch = pattern[i]
+        if pattern.startswith("**", i):
+            out.append("(.*)")
+            i += 2
+        elif ch == "*":
+            out.append("([^/]*)")
+            i += 1
+        elif ch == "?":
+            out.append("([^/])")
+            i += 1
+        elif ch == "[":
+            j = pattern.find("]", i + 1)
+            if j < 0:
+                out.append(re.escape(ch))
+                i += 1
+            else:
+                body = pattern[i + 1:j].replace("\\", "\\\\")
+                if body.startswith("!"):
+                    body = "^" + body[1:]
+                out.append(f"([{body}])")
+                i = j + 1
+        else:
+            out.append(re.escape(ch))
+            i += 1
+    return re.compile("".join(out) + r"\Z")
+
+
+def pair_images(left_glob: str, right_glob: str) -> tuple[list[tuple[str, str]], list[str]]:
+    """Pairs (left, right) matched by their wildcard parts, and notes on files left unpaired."""
+    lefts = sorted(glob.glob(left_glob, recursive=True))
+    rights = sorted(glob.glob(right_glob, recursive=True))
+    if not lefts:
+        raise ToolError(f"--left {left_glob!r} matches no file")
+    if not rights:
+        raise ToolError(f"--right {right_glob!r} matches no file")
+    rl, rr = _glob_regex(left_glob), _glob_regex(right_glob)
+    key_l = {m.groups(): p for p in lefts if (m := rl.match(p))}
+    key_r = {m.groups(): p for p in rights if (m := rr.match(p))}
+    common = sorted(set(key_l) & set(key_r))
+    notes = []
+    if common:
+        pairs = [(key_l[k], key_r[k]) for k in common]
+        notes += [f"{key_l[k]}: no right image with the same name part" for k in sorted(set(key_l) - set(key_r))]
+        notes += [f"{key_r[k]}: no left image with the same name part" for k in sorted(set(key_r) - set(key_l))]
+    elif len(lefts) == len(rights):
+        pairs = list(zip(lefts, rights))
+        notes.append("left and right names share no wildcard part: paired in sorted order")
+    else:
+        raise ToolError(f"cannot pair {len(lefts)} left with {len(rights)} right images (no common name parts)")
+    return pairs, notes
+
+
+def _make_board(args) -> ChessboardTarget | CharucoTarget:
+    if args.board == "chessboard":
+        if args.cols is None or args.rows is None:
+            raise ToolError("--board chessboard needs --cols and --rows (inner corners)")
+        return ChessboardTarget(args.cols, args.rows, args.square)
+    if args.squares_x is None or args.squares_y is None or args.marker is None:
+        raise ToolError("--board charuco needs --squares-x, --squares-y and --marker")
+    return CharucoTarget(args.squares_x, args.squares_y, args.square, args.marker, args.dict, args.legacy)
+
+
+def _read(path: str) -> np.ndarray:
+    img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise BoardNotFound(f"cannot read {path} as an image")
+    return img
+
+
+def collect_views(board, pairs, min_points: int = 6):
+    """Detect the board in every pair -> (views [(name, obj, L, R)], dropped [(name, reason)], image size)."""
+    views, dropped, size = [], [], None
+    for left, right in pairs:
+        name = f"{Path(left).name} + {Path(right).name}"
+        try:
+            a, b = _read(left), _read(right)
+            if a.shape != b.shape:
+                raise BoardNotFound(f"left is {a.shape[1]}x{a.shape[0]} but right is {b.shape[1]}x{b.shape[0]} px")
+            here = (a.shape[1], a.shape[0])
+            if size is None:
+                size = here
+            elif here != size:
+                raise BoardNotFound(f"images are {here[0]}x{here[1]} px, the first pair's are {size[0]}x{size[1]}")
+            obj, L, R = match_board_views(board.detect(a), board.detect(b), min_points)
+        except BoardNotFound as exc:
+            dropped.append((name, str(exc)))
+            continue
+        views.append((name, obj, L, R))
+    return views, dropped, size
+
+
+def run(args) -> int:
+    board = _make_board(args)
+    pairs, notes = pair_images(args.left, args.right)
+    for n in notes:
+        print(f"note: {n}")
+    views, dropped, size = collect_views(board, pairs)
+    if len(views) < 3:
+        for name, why in dropped:
+            print(f"dropped {name}: {why}")
+        raise ToolError(f"only {len(views)} usable pairs of {len(pairs)} (need at least 3)")
+
+    def calibrate(vs):
+        return calibrate_stereo([v[1] for v in vs], [v[2] for v in vs], [v[3] for v in vs], size,
+                                refine_intrinsics=args.refine_intrinsics)
+
+    calib, per_view, rms = calibrate(views)
+    # Views far worse than the rest (a blurred or misdetected board) are dropped once.
+    limit = max(args.max_view_rms, 3.0 * float(np.median(per_view.max(axis=1))))
+    bad = per_view.max(axis=1) > limit
+    if bad.any() and (~bad).sum() >= 3:
+        for v, e in zip(np.array(views, dtype=object)[bad], per_view[bad]):
+            dropped.append((v[0], f"reprojection RMS {e.max():.2f} px > {limit:.2f} px (left {e[0]:.2f}, right {e[1]:.2f})"))
+        views = [v for v, b in zip(views, bad) if not b]
+        calib, per_view, rms = calibrate(views)
+
+    print(f"{len(views)} of {len(pairs)} pairs used, images {size[0]}x{size[1]} px")
+    print(f"{'pair':<40} {'left px':>8} {'right px':>8}")
+    for (name, *_), (el, er) in zip(views, per_view):
+        print(f"{name:<40} {el:8.3f} {er:8.3f}")
+    for name, why in dropped:
+        print(f"dropped {name}: {why}")
+    print(f"overall stereo RMS {rms:.3f} px")
+    square = args.square
+    print(f"baseline {calib.baseline:.4f} m = {calib.baseline / square:.3f} squares; "
+          f"T = {np.array2string(calib.T, precision=4)}; fx left {calib.K1[0, 0]:.1f} px, right {calib.K2[0, 0]:.1f} px")
+
+    if args.floor_left or args.floor_right:
+        if not (args.floor_left and args.floor_right):
+            raise ToolError("--floor-left and --floor-right go together")
+        try:
+            fa, fb = _read(args.floor_left), _read(args.floor_right)
+            calib.check_image_size(fa.shape[1], fa.shape[0], f"floor image {args.floor_left}")
+            calib.check_image_size(fb.shape[1], fb.shape[0], f"floor image {args.floor_right}")
+            obj, L, R = match_board_views(board.detect(fa), board.detect(fb))
+        except BoardNotFound as exc:
+            raise ToolError(f"floor pair {args.floor_left} + {args.floor_right}: {exc}") from None
+        R_world, t_world, residual = world_from_floor_board(calib, obj, L, R, forward=args.forward,
+                                                            board_thickness=args.board_thickness)
+        calib = calib.with_world(R_world, t_world)
+        height = calib.camera_centres_world()[:, 1]
+        print(f"floor from the board: fit residual {residual * 1000:.1f} mm, cameras {height[0]:.3f} m "
+              f"and {height[1]:.3f} m above the floor")
+    else:
+        print("note: no floor pair given: the world is provisional (left camera assumed level, origin at it); "
+              "place it with --floor-left/--floor-right or from the feet (motion.stereo.world_from_feet)")
+    calib.save_calibration(args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m tools.calibrate", description=__doc__.split("\n\n")[0])
+    p.add_argument("--board", choices=("chessboard", "charuco"), required=True)
+    p.add_argument("--cols", type=int, help="chessboard inner corners along a row")
+    p.add_argument("--rows", type=int, help="chessboard inner corners along a column")
+    p.add_argument("--square", type=float, required=True, help="square size, metres")
+    p.add_argument("--dict", default="DICT_6X6_250", help="ChArUco marker dictionary")
+    p.add_argument("--squares-x", type=int, dest="squares_x")
+    p.add_argument("--squares-y", type=int, dest="squares_y")
+    p.add_argument("--marker", type=float, help="ChArUco marker size, metres")
+    p.add_argument("--legacy", action="store_true", help="ChArUco board of OpenCV < 4.6 layout (even rows)")
+    p.add_argument("--left", required=True, help="glob of the left images (quote it)")
+    p.add_argument("--right", required=True, help="glob of the right images (quote it)")
+    p.add_argument("--out", required=True, help="calibration YAML to write")
+    p.add_argument("--floor-left", dest="floor_left", help="left image of a board lying on the floor")
+    p.add_argument("--floor-right", dest="floor_right", help="right image of the same")
+    p.add_argument("--forward", default="toward_camera",
+                   help="world +Z from the floor board: toward_camera (default), away_from_camera, +x, -x, +y, -y")
+    p.add_argument("--board-thickness", type=float, default=0.0, dest="board_thickness", help="metres")
+    p.add_argument("--max-view-rms", type=float, default=1.0, dest="max_view_rms",
+                   help="drop views above this RMS (px) or 3x the median, whichever is larger")
+    p.add_argument("--refine-intrinsics", action="store_true", dest="refine_intrinsics",
+                   help="refine both cameras' intrinsics in the stereo step (default: fixed)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if not args.square > 0:
+        print("calibrate: error: --square must be positive", file=sys.stderr)
+        return 2
+    try:
+        return run(args)
+    except (ToolError, CalibrationError, ValueError) as exc:
+        print(f"calibrate: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

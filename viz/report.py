@@ -1,0 +1,253 @@
+"""The run's summary as a short self-contained HTML page and as text for the terminal.
+
+The summary is a plain dict (every field optional; unknown fields are listed under "Other"):
+
+    {
+      "title": "walk 07_03",
+      "frames_in": 416, "frames_out": 398,          # frames entering the pipeline / in the animation
+      "scale": 0.973,                               # character head height / actor head height
+      "stages": {                                   # what each stage rejected, in pipeline order
+          "outliers": 14,                           # a count, or
+          "limb lengths": {"rejected": 4, "of": 402, "unit": "frames", "note": "..."},
+      },
+      "accuracy": {                                 # when a ground truth is known
+          "effector_rmse_mm": 11.2,                 # a number, or per effector / joint:
+          "joint_rmse_deg": {"L_Elbow_Angle": 3.1, ...},
+      },
+    }
+
+The page has inline CSS and no scripts; the PNGs are linked by their paths relative to the page
+(or embedded as data URIs with ``embed_images=True``, for a single file to mail around).
+"""
+from __future__ import annotations
+
+import base64
+import html
+import math
+import numbers
+from pathlib import Path, PurePosixPath
+from typing import Any, Mapping
+
+KNOWN_FIELDS = ("title", "frames_in", "frames_out", "scale", "stages", "accuracy")
+ACCURACY_FIELDS = {"effector_rmse_mm": ("End-effector RMSE", "mm", 1), "joint_rmse_deg": ("Joint RMSE", "deg", 2)}
+
+_CSS = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
+h1 { font-size: 1.4em; } h2 { font-size: 1.1em; margin-top: 1.6em; }
+table { border-collapse: collapse; margin: 0.4em 0; }
+th, td { border-bottom: 1px solid #ddd; padding: 0.25em 0.9em; text-align: left; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; }
+img { max-width: 100%; border: 1px solid #ccc; margin: 0.5em 0; }
+.note { color: #666; font-size: 0.9em; }
+"""
+
+
+class ReportInputError(ValueError):
+    """A summary field of the wrong type (names the field)."""
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars -> Python scalars (without importing numpy)."""
+    item = getattr(value, "item", None)
+    if callable(item) and getattr(value, "shape", None) == ():
+        return item()
+    return value
+
+
+def _count(value: Any, where: str) -> int:
+    value = _plain(value)
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+        raise ReportInputError(f"summary[{where}] must be a non-negative integer, got {value!r}")
+    return int(value)
+
+
+def _number(value: Any, where: str) -> float:
+    value = _plain(value)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ReportInputError(f"summary[{where}] must be a number, got {value!r}")
+    return float(value)
+
+
+def _stages(stages: Any) -> list[dict]:
+    if not isinstance(stages, Mapping):
+        raise ReportInputError(f"summary['stages'] must be a mapping of stage name -> count, got {type(stages).__name__}")
+    rows = []
+    for name, value in stages.items():
+        where = f"'stages'][{name!r}"
+        if isinstance(value, Mapping):
+            unknown = sorted(set(value) - {"rejected", "of", "unit", "note"})
+            if unknown or "rejected" not in value:
+                raise ReportInputError(f"summary[{where}] needs 'rejected' and may have 'of', 'unit', 'note'; "
+                                       f"got keys {sorted(value)}")
+            rows.append({"name": str(name), "rejected": _count(value["rejected"], where + "]['rejected'"),
+                         "of": None if value.get("of") is None else _count(value["of"], where + "]['of'"),
+                         "unit": str(value.get("unit", "")), "note": str(value.get("note", ""))})
+        else:
+            rows.append({"name": str(name), "rejected": _count(value, where), "of": None, "unit": "", "note": ""})
+    return rows
+
+
+def _accuracy(accuracy: Any) -> list[dict]:
+    if not isinstance(accuracy, Mapping):
+        raise ReportInputError(f"summary['accuracy'] must be a mapping, got {type(accuracy).__name__}")
+    sections = []
+    for key, value in accuracy.items():
+        label, unit, digits = ACCURACY_FIELDS.get(key, (str(key), "", 3))
+        where = f"'accuracy'][{key!r}"
+        if isinstance(value, Mapping):
+            items = [(str(k), _number(v, f"{where}][{k!r}")) for k, v in value.items()]
+        else:
+            items = [("all", _number(value, where))]
+        sections.append({"label": label, "unit": unit, "digits": digits, "items": items})
+    return sections
+
+
+def _flatten(prefix: str, value: Any, out: list) -> None:
+    if isinstance(value, Mapping):
+        for k, v in value.items():
+            _flatten(f"{prefix}.{k}", v, out)
+    elif isinstance(value, (list, tuple)):
+        out.append((prefix, ", ".join(str(_plain(v)) for v in value)))
+    else:
+        out.append((prefix, _plain(value)))
+
+
+def _normalise(summary: Mapping) -> dict:
+    if not isinstance(summary, Mapping):
+        raise ReportInputError(f"summary must be a mapping, got {type(summary).__name__}")
+    out: dict = {"title": str(summary.get("title", "Motion capture run"))}
+    out["frames_in"] = None if summary.get("frames_in") is None else _count(summary["frames_in"], "'frames_in'")
+    out["frames_out"] = None if summary.get("frames_out") is None else _count(summary["frames_out"], "'frames_out'")
+    out["scale"] = None if summary.get("scale") is None else _number(summary["scale"], "'scale'")
+    out["stages"] = _stages(summary["stages"]) if summary.get("stages") is not None else []
+    out["accuracy"] = _accuracy(summary["accuracy"]) if summary.get("accuracy") is not None else []
+    other: list = []
+    for key, value in summary.items():
+        if key not in KNOWN_FIELDS:
+            _flatten(str(key), value, other)
+    out["other"] = other
+    return out
+
+
+def _fmt(value: float | None, digits: int) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    return f"{value:.{digits}f}"
+
+
+def _fmt_other(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def _rejected_text(row: dict) -> str:
+    text = f"{row['rejected']}"
+    if row["of"] is not None:
+        pct = 100.0 * row["rejected"] / row["of"] if row["of"] else 0.0
+        text += f" of {row['of']} ({pct:.1f}%)"
+    if row["unit"]:
+        text += f" {row['unit']}"
+    return text
+
+
+def format_summary_text(summary: Mapping) -> str:
+    """The summary as aligned plain text for the terminal."""
+    s = _normalise(summary)
+    lines = [s["title"], "=" * len(s["title"])]
+    if s["frames_in"] is not None or s["frames_out"] is not None:
+        lines.append(f"frames in / out : {s['frames_in'] if s['frames_in'] is not None else 'n/a'} / "
+                     f"{s['frames_out'] if s['frames_out'] is not None else 'n/a'}")
+    if s["scale"] is not None:
+        lines.append(f"scale           : {s['scale']:.4f}")
+    if s["stages"]:
+        lines.append("rejected per stage:")
+        width = max(len(r["name"]) for r in s["stages"])
+        for r in s["stages"]:
+            note = f"  ({r['note']})" if r["note"] else ""
+            lines.append(f"  {r['name']:<{width}} : {_rejected_text(r)}{note}")
+    for sec in s["accuracy"]:
+        unit = f" ({sec['unit']})" if sec["unit"] else ""
+        if len(sec["items"]) == 1 and sec["items"][0][0] == "all":
+            lines.append(f"{sec['label']}{unit}: {_fmt(sec['items'][0][1], sec['digits'])}")
+        else:
+            lines.append(f"{sec['label']}{unit}:")
+            width = max(len(k) for k, _ in sec["items"])
+            lines += [f"  {k:<{width}} : {_fmt(v, sec['digits'])}" for k, v in sec["items"]]
+    if s["other"]:
+        lines.append("other:")
+        width = max(len(k) for k, _ in s["other"])
+        lines += [f"  {k:<{width}} : {_fmt_other(v)}" for k, v in s["other"]]
+    return "\n".join(lines) + "\n"
+
+
+def _table(rows: list[tuple], header: tuple | None = None, numeric_cols: tuple = ()) -> str:
+    out = ["<table>"]
+    if header:
+        out.append("<tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr>")
+    for row in rows:
+        cells = []
+        for i, cell in enumerate(row):
+            cls = ' class="num"' if i in numeric_cols else ""
+            cells.append(f"<td{cls}>{html.escape(str(cell))}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
+def _image_src(page_dir: Path, rel: str, embed: bool) -> str:
+    if not isinstance(rel, str) or not rel:
+        raise ReportInputError(f"images: expected a relative PNG path, got {rel!r}")
+    if PurePosixPath(rel).is_absolute() or Path(rel).is_absolute():
+        raise ReportInputError(f"images: {rel!r} must be relative to the report's folder {page_dir}")
+    file = page_dir / rel
+    if not file.is_file():
+        raise ReportInputError(f"images: {rel!r} not found at {file}")
+    if not embed:
+        return html.escape(PurePosixPath(*Path(rel).parts).as_posix(), quote=True)
+    data = file.read_bytes()
+    if not data.startswith(b"\x89PNG\r\n\x1a\n"):
+        raise ReportInputError(f"images: {file} is not a PNG file")
+    return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
+
+
+def write_report(path, summary: Mapping, images: list[str] = (), embed_images: bool = False) -> Path:
+    """Write the HTML report to ``path``; ``images`` are PNG paths relative to the page's folder."""
+    path = Path(path)
+    if path.suffix.lower() not in (".html", ".htm"):
+        raise ReportInputError(f"{path}: the report must be an .html file")
+    s = _normalise(summary)
+    page_dir = path.parent
+    srcs = [(rel, _image_src(page_dir, rel, embed_images)) for rel in images]
+
+    body = [f"<h1>{html.escape(s['title'])}</h1>"]
+    overview = []
+    if s["frames_in"] is not None:
+        overview.append(("Frames in", s["frames_in"]))
+    if s["frames_out"] is not None:
+        overview.append(("Frames out", s["frames_out"]))
+    if s["scale"] is not None:
+        overview.append(("Scale (character / actor head height)", f"{s['scale']:.4f}"))
+    if overview:
+        body += ["<h2>Overview</h2>", _table(overview, numeric_cols=(1,))]
+    if s["stages"]:
+        rows = [(r["name"], _rejected_text(r), r["note"]) for r in s["stages"]]
+        body += ["<h2>Rejected per stage</h2>", _table(rows, ("stage", "rejected", "note"), numeric_cols=(1,))]
+    if s["accuracy"]:
+        body.append("<h2>Accuracy against the ground truth</h2>")
+        for sec in s["accuracy"]:
+            unit = f" ({sec['unit']})" if sec["unit"] else ""
+            rows = [(k, _fmt(v, sec["digits"])) for k, v in sec["items"]]
+            body += [f"<p>{html.escape(sec['label'] + unit)}</p>", _table(rows, numeric_cols=(1,))]
+    if s["other"]:
+        body += ["<h2>Other</h2>", _table([(k, _fmt_other(v)) for k, v in s["other"]], numeric_cols=(1,))]
+    if srcs:
+        body.append("<h2>Plots</h2>")
+        body += [f'<figure><img src="{src}" alt="{html.escape(rel, quote=True)}">'
+                 f'<figcaption class="note">{html.escape(rel)}</figcaption></figure>' for rel, src in srcs]
+    page = ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            f"<title>{html.escape(s['title'])}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
+            + "\n".join(body) + "\n</body>\n</html>\n")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(page, encoding="utf-8")
+    return path
