@@ -5,7 +5,12 @@
                      [--replay FILE.mcap] [--speed X] [--check]
 
 GRAPH defaults to graph.yaml beside this file. Exit status: 0 success, 1 a node failed (or a
-replay differs from its log), 2 the graph or the command line is wrong.
+replay differs from its log), 2 the graph or the command line is wrong, 128 + the signal after a
+clean shutdown on Ctrl-C (130) or SIGTERM (143).
+
+`--only` starts part of a graph; the inputs of those nodes whose publishers are not started are
+fed from outside, e.g. by `python -m tools.bag play LOG.mcap` (the running graph is found through
+bus.registry). `python -m tools.topic list|echo|hz` looks at a running graph.
 """
 from __future__ import annotations
 
@@ -36,7 +41,7 @@ def main(argv=None) -> int:
     try:
         g = load_graph(a.graph, overrides)
         if a.speed is not None and not a.replay:
-            from nodes import node_class
+            from bus.graph import node_class
 
             for n in g.nodes.values():
                 if not n.inputs and "speed" in node_class(n.type).params and "speed" not in n.params:

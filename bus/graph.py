@@ -9,6 +9,7 @@ the file and line of each problem.
 """
 from __future__ import annotations
 
+import importlib
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +26,30 @@ ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 TOP_KEYS = {"name", "description", "transport", "bind", "keys", "base_port", "nodes"}
 NODE_KEYS = {"id", "type", "params", "inputs", "outputs", "host", "port", "respawn", "description"}
 INPUT_KEYS = {"source", "mode", "queue"}
+
+
+# Node types the runtime itself provides (beside nodes.NODE_TYPES).
+BUS_NODE_TYPES = {"relay": "bus.relay:Relay", "recorder": "bus.record:Recorder"}
+TYPE_PATH_RE = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
+
+
+def node_class(type_name: str):
+    """The class of a graph's `type:`: a name of nodes.NODE_TYPES or of the runtime's own types
+    (relay, recorder), or `package.module:Class` for a node defined elsewhere (tests, plugins).
+    KeyError naming the known types when there is none; ImportError when its module is broken."""
+    from nodes import NODE_TYPES
+
+    target = NODE_TYPES.get(type_name) or BUS_NODE_TYPES.get(type_name)
+    if target is None and isinstance(type_name, str) and TYPE_PATH_RE.match(type_name):
+        target = type_name
+    if target is None:
+        raise KeyError(f"unknown node type {type_name!r} (known: {sorted(set(NODE_TYPES) | set(BUS_NODE_TYPES))}, "
+                       f"or package.module:Class)")
+    module, _, cls_name = target.partition(":")
+    cls = getattr(importlib.import_module(module), cls_name, None)
+    if cls is None:
+        raise KeyError(f"node type {type_name!r}: module {module} has no class {cls_name}")
+    return cls
 
 
 class GraphError(ValueError):
@@ -244,8 +269,6 @@ def apply_overrides(g: Graph, overrides) -> list[str]:
 
 def check_graph(g: Graph) -> list[str]:
     """Every problem the graph has before anything is started."""
-    from nodes import node_class
-
     problems: list[str] = []
     classes = {}
     for n in g.nodes.values():
@@ -253,6 +276,10 @@ def check_graph(g: Graph) -> list[str]:
             cls = classes[n.id] = node_class(n.type)
         except KeyError as e:
             problems.append(f"{g.path}:{n.line}: node {n.id!r}: {e.args[0]}")
+            continue
+        except Exception as e:  # registered, but its module does not import (not written yet, broken)
+            problems.append(f"{g.path}:{n.line}: node {n.id!r}: node type {n.type!r} cannot be loaded: "
+                            f"{type(e).__name__}: {e}")
             continue
         try:
             resolve_params(cls.params, n.params, f"{g.path}:{n.line}: node {n.id!r}")
@@ -338,14 +365,19 @@ def endpoints(g: Graph, node_id: str, run_dir: str) -> dict:
 
 
 def node_runtime_spec(g: Graph, node_id: str, run_dir: str, control: str | None,
-                      extra_subscribers: dict | None = None) -> dict:
-    """Everything a node process needs, as JSON-able data (written by the supervisor)."""
+                      extra_subscribers: dict | None = None, running: set | None = None) -> dict:
+    """Everything a node process needs, as JSON-able data (written by the supervisor).
+
+    `running`: the nodes started in this run (all by default); a node waits for the consumers
+    among them (and `extra_subscribers`, e.g. the recorder) before it publishes its first message.
+    """
     n = g.nodes[node_id]
     outputs = {}
     for oname in n.outputs:
         expect = {RELIABLE: 0, LATEST: 0}
-        for _, spec in g.consumers(node_id, oname):
-            expect[spec.mode] += 1
+        for cid, spec in g.consumers(node_id, oname):
+            if running is None or cid in running:
+                expect[spec.mode] += 1
         for mode, k in (extra_subscribers or {}).get(f"{node_id}/{oname}", {}).items():
             expect[mode] += k
         outputs[oname] = {"topic": f"{node_id}/{oname}", "expect": expect}
@@ -354,5 +386,13 @@ def node_runtime_spec(g: Graph, node_id: str, run_dir: str, control: str | None,
         ep = endpoints(g, spec.source_node, run_dir)
         inputs[iname] = {"topic": spec.topic, "endpoint": ep[spec.mode], "mode": spec.mode, "queue": spec.queue}
     return {"id": node_id, "type": n.type, "params": n.params, "inputs": inputs, "outputs": outputs,
-            "endpoints": endpoints(g, node_id, run_dir), "control": control,
-            "keys": (g.keys or str(Path(g.path).resolve().parent / ".keys")) if g.transport == "tcp" else None}
+            "endpoints": endpoints(g, node_id, run_dir), "control": control, "keys": keys_dir(g)}
+
+
+def keys_dir(g: Graph) -> str | None:
+    """The CURVE keys of a tcp graph: `keys:` in the file, else .keys/ beside it; None for ipc."""
+    if g.transport != "tcp":
+        return None
+    if g.keys:
+        return str((Path(g.path).resolve().parent / str(g.keys)).resolve())
+    return str(Path(g.path).resolve().parent / ".keys")

@@ -1,12 +1,34 @@
-"""Run one node in a real process, fed from here: single-node replay and per-edge tests.
+"""Run one node in a real process, fed from here: per-edge tests and single-node replay.
 
-`run_isolated` starts the node alone (`python -m bus.run`), impersonates the publishers of its
-inputs (same topics, same endpoints, lossless), sends the given messages, collects everything
-the node publishes until its end-of-stream, and returns it. `replay_node` does that with the
-inputs logged in an MCAP file and compares the outputs with the logged ones, field by field.
+`feed_edge` is the helper for per-edge integration tests: it takes a node of a graph file (its
+type, parameters and input topics from the graph), starts it alone in a real process
+(`python -m bus.run`, exactly as the supervisor would), plays the given messages into its
+inputs over the real transport, and returns everything the node published until its
+end-of-stream, with its log, exit status and final input/output statistics:
+
+    from bus.harness import feed_edge
+    from nodes.common import effector_frame
+
+    def test_smoother_passes_frames_through(tmp_path):
+        frames = [effector_frame([i / 60], positions[i:i + 1], valid[i:i + 1]) for i in range(10)]
+        run = feed_edge("graphs/positions.yaml", "smooth", {"effectors": frames},
+                        params={"method": "none"})            # overrides of the graph's params
+        assert run.returncode == 0, run.log
+        out = run.outputs["effectors"]                         # list of messages, in order
+        assert run.stats["inputs"]["effectors"]["received"] == 10
+
+Messages are given per input name ({input: [msg, ...]}, sent input after input) or as one
+interleaved list [(input, msg), ...]; their seq is renumbered per input from 0 (renumber=False
+keeps yours, e.g. to test gap handling), and end-of-stream follows on every input. `raw_feed`
+[(input, frames)] sends hand-made (possibly malformed) wire frames first. A node that fails in
+setup comes back with its non-zero `returncode` and its `log`, not an exception.
+
+`run_isolated` is the same by node type and topics (no graph needed); `replay_node` feeds a node
+its inputs logged in an MCAP file and compares its outputs with the logged ones, field by field.
 """
 from __future__ import annotations
 
+import copy
 import json
 import os
 import shutil
@@ -22,9 +44,8 @@ import zmq
 
 from msgs import EndOfStream, Message, decode, encode
 from msgs.schema import ArrayField
-from nodes import node_class
 
-from .graph import Graph
+from .graph import Graph, load_graph, node_class
 from .transport import RELIABLE, Publisher, Subscription
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,9 +54,14 @@ ROOT = Path(__file__).resolve().parents[1]
 @dataclass
 class IsolatedRun:
     outputs: dict                 # output name -> list of Message (end-of-stream excluded)
-    returncode: int | None
-    log: str
-    eos: dict = field(default_factory=dict)   # output name -> EndOfStream received
+    returncode: int | None        # None: still running at the timeout (then killed)
+    log: str                      # the node's stdout and stderr
+    eos: dict = field(default_factory=dict)    # output name -> EndOfStream received
+    stats: dict = field(default_factory=dict)  # the node's last report: inputs (received, missing,
+    #                                            malformed, ...), outputs (sent), errors
+
+    def input_stats(self, name: str) -> dict:
+        return self.stats.get("inputs", {}).get(name, {})
 
 
 def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[str, Message]],
@@ -44,7 +70,8 @@ def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[st
                  ) -> IsolatedRun:
     """Feed `feed` [(topic, msg)] to a node whose inputs are `input_topics` {input: topic}.
 
-    `raw_feed` [(topic, frames)] sends pre-encoded (possibly malformed) frames first.
+    `raw_feed` [(topic, frames)] sends pre-encoded (possibly malformed) frames first. With
+    `speed` > 0 and `log_times_ns` (one per feed message) the feed keeps its logged timing.
     """
     cls = node_class(node_type)
     out_names = list(cls.output_types({"id": node_id, "params": params}))
@@ -52,6 +79,8 @@ def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[st
     ctx = zmq.Context()
     pubs: dict[str, Publisher] = {}
     proc = None
+    logf = None
+    reports: list[dict] = []
     try:
         for topic in set(input_topics.values()):
             up = topic.split("/")[0]
@@ -60,25 +89,45 @@ def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[st
         # hwm 0 = unbounded: the collector must never push back on the node it watches
         collectors = {o: Subscription(ctx, o, f"{node_id}/{o}", f"ipc://{run_dir}/{node_id}.r", RELIABLE, hwm=0)
                       for o in out_names}
+        control = ctx.socket(zmq.PULL)
+        control.bind(f"ipc://{run_dir}/control")
         spec = {"id": node_id, "type": node_type, "params": params,
                 "inputs": {i: {"topic": t, "endpoint": f"ipc://{run_dir}/{t.split('/')[0]}.r", "mode": RELIABLE,
                                "queue": 2} for i, t in input_topics.items()},
                 "outputs": {o: {"topic": f"{node_id}/{o}", "expect": {RELIABLE: 1}} for o in out_names},
                 "endpoints": {k: f"ipc://{run_dir}/{node_id}.{m}" for k, m in
                               (("reliable", "r"), ("latest", "l"), ("bind_reliable", "r"), ("bind_latest", "l"))},
-                "control": None}
+                "control": f"ipc://{run_dir}/control", "supervisor_pid": os.getpid()}
         spec_path = Path(run_dir) / "spec.json"
         spec_path.write_text(json.dumps(spec))
-        env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
         logf = open(Path(run_dir) / "node.log", "w+b")
         proc = subprocess.Popen([sys.executable, "-m", "bus.run", str(spec_path)], stdout=logf,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
         deadline = time.monotonic() + timeout_s
+
+        def reports_in() -> None:
+            while True:
+                try:
+                    reports.append(json.loads(control.recv(zmq.NOBLOCK)))
+                except zmq.Again:
+                    return
+                except ValueError:
+                    pass
+
+        def last_stats() -> dict:
+            reports_in()
+            st = [r for r in reports if r.get("event") in ("stats", "done")]
+            return st[-1] if st else {}
+
         for up, pub in pubs.items():
             want = {(t, RELIABLE): list(input_topics.values()).count(t)
                     for t in set(input_topics.values()) if t.split("/")[0] == up}
-            short = pub.wait_for(want, timeout_s, lambda: proc.poll() is not None)
+            short = pub.wait_for(want, max(deadline - time.monotonic(), 0.1), lambda: proc.poll() is not None)
             if short:
+                if proc.poll() is not None:  # it ended before subscribing (bad params, setup failed)
+                    return IsolatedRun({o: [] for o in out_names}, proc.returncode, _read(logf), {}, last_stats())
                 raise RuntimeError(f"{node_id} never subscribed to {short}: {_read(logf)}")
         outputs = {o: [] for o in out_names}
         eos: dict = {}
@@ -94,6 +143,7 @@ def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[st
                     m = decode(frames, None, c.topic)
                     if isinstance(m, EndOfStream):
                         eos[c.name] = m
+                        c.unsubscribe()
                     else:
                         outputs[c.name].append(_own(m))
 
@@ -101,6 +151,7 @@ def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[st
         t0 = time.monotonic()
         for topic, frames in raw_feed or []:
             pubs[topic.split("/")[0]].send(topic, frames)
+            drain(0)
         for k, (topic, msg) in enumerate(feed):
             if speed > 0 and log_times_ns:
                 target = t0 + (log_times_ns[k] - log_times_ns[0]) / 1e9 / speed
@@ -113,7 +164,8 @@ def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[st
             for topic in set(input_topics.values()):
                 if not any(t == topic and isinstance(m, EndOfStream) for t, m in feed):
                     last = seqs.get(topic, -1)
-                    pubs[topic.split("/")[0]].send(topic, encode(EndOfStream(seq=last + 1, last_seq=last), topic))
+                    pubs[topic.split("/")[0]].send_final(topic, encode(EndOfStream(seq=last + 1, last_seq=last),
+                                                                       topic))
         while len(eos) < len(out_names) and time.monotonic() < deadline:
             drain(100)
             if proc.poll() is not None:
@@ -124,15 +176,47 @@ def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[st
             rc = proc.wait(timeout=max(1.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             pass
-        return IsolatedRun(outputs, rc, _read(logf), eos)
+        time.sleep(0.01)
+        return IsolatedRun(outputs, rc, _read(logf), eos, last_stats())
     finally:
         if proc is not None and proc.poll() is None:
             os.killpg(proc.pid, 9)
             proc.wait()
+        if logf is not None:
+            logf.close()
         for p in pubs.values():
             p.close(linger_ms=0)
         ctx.destroy(linger=0)
         shutil.rmtree(run_dir, ignore_errors=True)
+
+
+def feed_edge(graph_path, node_id: str, messages, params: dict | None = None, renumber: bool = True,
+              raw_feed: list[tuple[str, list]] | None = None, timeout_s: float = 60.0) -> IsolatedRun:
+    """Run node `node_id` of the graph file alone and feed its inputs (see the module docstring).
+
+    messages: {input name: [Message, ...]} or [(input name, Message), ...].
+    params: overrides of the node's graph parameters. raw_feed: [(input name, frames)] first.
+    """
+    g = graph_path if isinstance(graph_path, Graph) else load_graph(graph_path)
+    if node_id not in g.nodes:
+        raise KeyError(f"no node {node_id!r} in {g.path} (nodes: {list(g.nodes)})")
+    n = g.nodes[node_id]
+    topics = {i: s.topic for i, s in n.inputs.items()}
+    pairs = [(i, m) for i, ms in messages.items() for m in ms] if isinstance(messages, dict) else list(messages)
+    unknown = sorted({i for i, _ in pairs} - set(topics) | {i for i, _ in raw_feed or []} - set(topics))
+    if unknown:
+        raise KeyError(f"node {node_id!r} has no input(s) {unknown} (inputs: {sorted(topics)})")
+    next_seq: dict[str, int] = {}
+    feed = []
+    for i, m in pairs:
+        if renumber:
+            m = copy.copy(m)
+            m.seq = next_seq.get(i, 0)
+            next_seq[i] = m.seq + 1
+        feed.append((topics[i], m))
+    merged = {**n.params, **(params or {})}
+    return run_isolated(n.type, node_id, merged, feed, topics, timeout_s=timeout_s,
+                        raw_feed=[(topics[i], fr) for i, fr in raw_feed or []])
 
 
 def _read(f) -> str:

@@ -16,8 +16,10 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import mmap
 import os
 import signal
+import struct
 import sys
 import time
 import traceback
@@ -33,6 +35,42 @@ from .transport import LATEST, RELIABLE, CurveKeys, Publisher, Subscription
 
 STATS_PERIOD_S = 0.5
 SUBSCRIBER_WAIT_S = 60.0
+EOS_WAIT_S = 15.0  # at the end, how long to wait for a (respawning) consumer to subscribe again
+
+
+class SeqState:
+    """The seq counters of a running node in a small shared file (mmap), updated per message.
+
+    One int64 per input (the last seq fully handled) then one per output (messages sent), in
+    name order. A node killed with SIGKILL cannot report anything, but the kernel keeps what it
+    wrote to a shared mapping: the supervisor reads this file to restart the node's outputs at
+    the right seq and to report exactly which input messages were lost while it was down.
+    """
+
+    def __init__(self, path: str, inputs, outputs, create: bool = True):
+        self.inputs, self.outputs = sorted(inputs), sorted(outputs)
+        self.slot = {("in", n): i for i, n in enumerate(self.inputs)}
+        self.slot.update({("out", n): len(self.inputs) + i for i, n in enumerate(self.outputs)})
+        self.size = 8 * max(len(self.slot), 1)
+        flags = os.O_RDWR | (os.O_CREAT if create else 0)
+        fd = os.open(path, flags, 0o600)
+        try:
+            if os.fstat(fd).st_size != self.size:
+                os.ftruncate(fd, self.size)
+            self._mm = mmap.mmap(fd, self.size)
+        finally:
+            os.close(fd)
+
+    def set(self, kind: str, name: str, value: int) -> None:
+        struct.pack_into("<q", self._mm, 8 * self.slot[(kind, name)], value)
+
+    def read(self) -> dict:
+        vals = struct.unpack_from(f"<{len(self.slot)}q", self._mm, 0) if self.slot else ()
+        return {"inputs": {n: vals[i] for (k, n), i in self.slot.items() if k == "in"},
+                "outputs": {n: vals[i] for (k, n), i in self.slot.items() if k == "out"}}
+
+    def close(self) -> None:
+        self._mm.close()
 
 
 @dataclass(frozen=True)
@@ -89,15 +127,27 @@ class Node:
         self._frames_out = {o: 0 for o in self._out_types}
         self._topics = {o: spec.get("outputs", {}).get(o, {}).get("topic", f"{self.id}/{o}") for o in self._out_types}
         self._keys = CurveKeys.load_or_create(spec["keys"]) if spec.get("keys") else None
+        self._signals = 0
         ep = spec.get("endpoints")
         self._publisher = None
         if ep and self._out_types:
             self._publisher = Publisher(self.ctx, ep["bind_reliable"], ep["bind_latest"], self._keys)
             self._publisher.stop_requested = lambda: self.stopping
         self._subs: dict[str, Subscription] = {}
+        resume = spec.get("resume", {})
         for name, ispec in spec.get("inputs", {}).items():
-            self._subs[name] = Subscription(self.ctx, name, ispec["topic"], ispec["endpoint"],
-                                            ispec.get("mode", RELIABLE), ispec.get("queue", 2), self._keys)
+            sub = self._subs[name] = Subscription(self.ctx, name, ispec["topic"], ispec["endpoint"],
+                                                  ispec.get("mode", RELIABLE), ispec.get("queue", 2), self._keys)
+            last = resume.get(name)
+            if isinstance(last, int) and last >= 0:  # a respawn: go on from where the last one stopped
+                sub.stats.first_seq = sub.stats.last_seq = last
+        self._state = None
+        if spec.get("state"):
+            self._state = SeqState(spec["state"], self._subs, self._out_types)
+            for o in self._out_types:
+                self._state.set("out", o, self._seq[o])
+            for n, sub in self._subs.items():
+                self._state.set("in", n, sub.stats.last_seq)
         self._control = None
         if spec.get("control"):
             self._control = self.ctx.socket(zmq.PUSH)
@@ -116,6 +166,8 @@ class Node:
         frames = encode(msg, self._topics[output])
         if self._publisher is not None:
             self._publisher.send(self._topics[output], frames)
+        if self._state is not None:
+            self._state.set("out", output, self._seq[output])
         self._frames_out[output] += msg.frames()
         self._maybe_report()
 
@@ -156,7 +208,9 @@ class Node:
             self.report("stats", **self.stats())
 
     def _on_signal(self, signum, frame):
-        if self.stopping:
+        self._signals += 1
+        if self._signals > 1:
+            self.stopping = True  # again: give up waiting (back-pressure, end-of-stream delivery)
             return
         self.stopping = True
         self.log.info("stopping on %s: flushing", signal.Signals(signum).name)
@@ -181,14 +235,16 @@ class Node:
         itype = self._in_types[name][0]
         try:
             msg = decode(frames, itype, sub.topic)
-        except MessageError as e:
+        except Exception as e:  # MessageError; anything else would be a codec bug: never fatal
             sub.stats.malformed += 1
             if self._malformed_logged < 20 or sub.stats.malformed % 1000 == 0:
                 self._malformed_logged += 1
-                self.log.warning("malformed message #%d on input %s: %s", sub.stats.malformed, name, e)
+                detail = "" if isinstance(e, MessageError) else f" (unexpected {type(e).__name__})"
+                self.log.warning("malformed message #%d on input %s: %s%s", sub.stats.malformed, name, e, detail)
             return
         first = sub.stats.received == 0
-        skipped = sub.stats.observe(msg.seq)
+        skipped = sub.stats.observe(msg.seq, sub.discarded)
+        sub.discarded = 0
         if first:
             self.report("first", input=name, topic=sub.topic, seq=msg.seq)
         if skipped:
@@ -199,6 +255,9 @@ class Node:
             sub.stats.received -= 1
             sub.stats.last_seq = msg.last_seq
             sub.stats.eos = True
+            sub.unsubscribe()
+            if self._state is not None:
+                self._state.set("in", name, msg.last_seq)
             self.on_input_end(name)
             return
         sub.stats.frames += msg.frames()
@@ -211,20 +270,61 @@ class Node:
                 detail = "" if isinstance(e, ValueError) else "\n" + traceback.format_exc()
                 self.log.error("input %s topic %s seq %d: %s: %s%s", name, sub.topic, msg.seq,
                                type(e).__name__, e, detail)
+        if self._state is not None:
+            self._state.set("in", name, msg.seq)
         self._maybe_report()
+
+    def _end_inputs_ended_upstream(self) -> None:
+        """A respawn whose upstream already finished: that input will never see its end-of-stream."""
+        for name, last in self.spec.get("ended_inputs", {}).items():
+            sub = self._subs.get(name)
+            if sub is None or sub.stats.eos:
+                continue
+            lost = max(int(last) - sub.stats.last_seq, 0)
+            if lost:
+                sub.stats.gaps += 1
+                sub.stats.missing += lost
+                self.log.warning("input %s (%s): its publisher finished while this node was down; "
+                                 "%d message(s) missing after seq %d", name, sub.topic, lost, sub.stats.last_seq)
+            sub.stats.last_seq = max(sub.stats.last_seq, int(last))
+            sub.stats.eos = True
+            self.on_input_end(name)
 
     def _loop(self) -> None:
         poller = zmq.Poller()
         for s in self._subs.values():
             poller.register(s.socket, zmq.POLLIN)
         by_socket = {s.socket: (n, s) for n, s in self._subs.items()}
-        while not self.stopping and not all(s.stats.eos for s in self._subs.values()):
-            events = dict(poller.poll(100))
-            for sock in events:
+        subs = list(self._subs.values())
+        self._end_inputs_ended_upstream()
+        while not self.stopping and not all(s.stats.eos for s in subs):
+            events = poller.poll(100)
+            for sock, _ in events:
                 name, sub = by_socket[sock]
                 for frames in sub.recv_ready():
                     self._handle(name, sub, frames)
             self._maybe_report()
+
+    def _await_consumers(self) -> None:
+        """Before end-of-stream: a consumer that is down (being respawned) gets time to come back."""
+        if self._publisher is None:
+            return
+        expected = {}
+        for o, ospec in self.spec.get("outputs", {}).items():
+            for mode in (RELIABLE, LATEST):
+                k = ospec.get("expect", {}).get(mode, 0)
+                if k:
+                    expected[(ospec["topic"], mode)] = k
+        if not expected:
+            return
+        self._publisher.poll_subscriptions()
+        short = {k: n - self._publisher.count(*k) for k, n in expected.items() if self._publisher.count(*k) < n}
+        if not short:
+            return
+        self.log.info("waiting up to %.0f s for %s to subscribe again before end-of-stream", EOS_WAIT_S, short)
+        short = self._publisher.wait_for(expected, EOS_WAIT_S, lambda: self._signals > 1)
+        if short:
+            self.log.warning("sending end-of-stream without %s", short)
 
     def _finish(self, reason: str) -> None:
         try:
@@ -232,12 +332,32 @@ class Node:
         except Exception as e:
             self.errors += 1
             self.log.error("flush failed: %s: %s\n%s", type(e).__name__, e, traceback.format_exc())
-        stopping, self.stopping = self.stopping, False  # let end-of-stream through back-pressure
-        for o in self._out_types:
-            msg = EndOfStream(seq=self._seq[o], stamp=0.0, last_seq=self._seq[o] - 1, reason=reason)
-            if self._publisher is not None:
-                self._publisher.send(self._topics[o], encode(msg, self._topics[o]))
+        if self._publisher is None:
+            return
+        # Let end-of-stream through back-pressure; only a second signal gives up on it.
+        stopping, self.stopping = self.stopping, self._signals > 1
+        try:
+            self._await_consumers()
+            for o in self._out_types:
+                msg = EndOfStream(seq=self._seq[o], stamp=0.0, last_seq=self._seq[o] - 1, reason=reason)
+                self._publisher.send_final(self._topics[o], encode(msg, self._topics[o]))
+        except zmq.Again:
+            self.log.warning("stopped again: end-of-stream not sent to every consumer")
         self.stopping = stopping
+
+    def summary_line(self) -> str:
+        """One line of what went in and out (logged at the end; tests and people read it)."""
+        parts = []
+        for n, s in self._subs.items():
+            st = s.stats
+            extra = "".join(f", {k} {getattr(st, k)}" for k in ("missing", "dropped", "malformed", "restarts")
+                            if getattr(st, k))
+            parts.append(f"in {n} ({st.topic}): received {st.received}{extra}")
+        for o in self._out_types:
+            parts.append(f"out {self._topics[o]}: sent {self._seq[o]}")
+        if self.errors:
+            parts.append(f"errors {self.errors}")
+        return "; ".join(parts) or "no inputs or outputs"
 
     def serve(self) -> int:
         """Run the node to the end of its stream; returns the process exit status."""
@@ -269,6 +389,7 @@ class Node:
             self._finish("failed")
             return 1
         self._finish(reason)
+        self.log.info("%s: %s", reason, self.summary_line())
         self._maybe_report(force=True)
         self.report("done", reason=reason, **self.stats())
         self.close()
@@ -276,11 +397,17 @@ class Node:
 
     def close(self) -> None:
         if self._publisher is not None:
-            self._publisher.close()
+            # Exit only once every consumer has taken its end-of-stream (or gone).
+            left = self._publisher.drain(list(self._topics.values()), lambda: self._signals > 1)
+            if left:
+                self.log.warning("exiting while %s still subscribe (end-of-stream may not have reached them)", left)
+            self._publisher.close(linger_ms=0 if left else 1000)
         for s in self._subs.values():
             s.close()
         if self._control is not None:
             self._control.close()
+        if self._state is not None:
+            self._state.close()
 
 
 def setup_logging(node_id: str) -> None:

@@ -2,18 +2,41 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import sys
 
-from nodes import node_class
-
+from .graph import node_class
 from .node import run_spec
+
+
+def _die_with_parent(parent_pid: int | None) -> None:
+    """Linux: SIGTERM this node when the supervisor dies, even by SIGKILL (no orphans left running)."""
+    if not parent_pid:
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent_pid:  # it died before prctl took effect
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     with open(argv[0]) as f:
         spec = json.load(f)
-    return run_spec(node_class(spec["type"]), spec)
+    _die_with_parent(spec.get("supervisor_pid"))
+    try:
+        cls = node_class(spec["type"])
+    except Exception as e:
+        print(f"ERROR cannot load node type {spec.get('type')!r}: {type(e).__name__}: {e}", file=sys.stderr)
+        return 2
+    return run_spec(cls, spec)
 
 
 if __name__ == "__main__":

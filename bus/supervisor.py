@@ -2,14 +2,21 @@
 
 It starts every node with `python -m bus.run SPEC.json`, prefixes each node's log lines with its
 id, and listens on a control socket for the nodes' reports (ready, stats, first message, done).
-- A node that dies is respawned with backoff (0.5 s doubling to 5 s, at most `max_restarts`);
-  its outputs continue their seq from the last count it reported, and the messages it missed
-  while down are reported as a gap (from the seq it last saw and the first it sees again).
+- A node that dies is respawned with backoff (0.5 s doubling to 5 s, at most `max_restarts`).
+  Each node keeps its seq counters in a small shared file (`bus.node.SeqState`), so even after a
+  SIGKILL its outputs continue at the exact next seq and the input messages it lost while down
+  are reported as a gap (a `[supervisor] gap:` line and the summary). Its upstream waits for it
+  to subscribe again before sending end-of-stream; if the upstream has already finished, the new
+  process is told so and that input ends at once (the lost tail is reported as a gap too).
 - The run ends when every node has finished: sources send end-of-stream, every node flushes and
   passes it on, sinks finish last.
 - Ctrl-C / SIGTERM: stop the sources, give the others `grace_s` to flush and finish, then
-  SIGTERM every group, then SIGKILL. No process is left behind (atexit kills remaining groups).
-- Exit status: 0 when every node finished cleanly and never died; 1 otherwise.
+  SIGTERM every group, then SIGKILL. No process is left behind: nodes are killed with their
+  process groups at exit, and each node dies with the supervisor (PR_SET_PDEATHSIG) even when
+  the supervisor itself is killed.
+- While it runs, the run is announced in `bus.registry` (run dir, endpoints, pids) for tools.
+- Exit status: 0 when every node finished cleanly and never died; 1 otherwise; after a clean
+  shutdown on a signal, 128 + the signal (130 for Ctrl-C, 143 for SIGTERM).
 """
 from __future__ import annotations
 
@@ -28,10 +35,10 @@ from pathlib import Path
 
 import zmq
 
-from msgs import MESSAGE_TYPES
-
-from .graph import Graph, endpoints, node_runtime_spec
-from .transport import RELIABLE
+from . import registry
+from .graph import Graph, endpoints, keys_dir, node_runtime_spec
+from .node import SeqState
+from .transport import LATEST, RELIABLE, CurveKeys
 
 ROOT = Path(__file__).resolve().parents[1]
 _print_lock = threading.Lock()
@@ -55,6 +62,7 @@ class Child:
     died: int = 0
     stats: dict = field(default_factory=dict)
     last_input_seq: dict = field(default_factory=dict)
+    seq_start: dict = field(default_factory=dict)
     reader: threading.Thread | None = None
 
 
@@ -63,17 +71,17 @@ class Supervisor:
                  only: list[str] | None = None, progress: bool = True, grace_s: float = 5.0,
                  max_restarts: int = 5, extra_specs: dict | None = None, quiet: bool = False):
         self.graph = graph
-        self.run_dir = tempfile.mkdtemp(prefix="mocap-", dir="/tmp")
-        self.control_ep = f"ipc://{self.run_dir}/control"
         self.progress, self.grace_s, self.max_restarts, self.quiet = progress, grace_s, max_restarts, quiet
         self.children: dict[str, Child] = {}
         self.gaps: list[str] = []
         self.outputs: list[str] = []
         self._stop_requested = 0
+        self._stop_signal = 0
         self._t0 = time.monotonic()
         ids = only or list(graph.nodes)
-        extra_subs: dict = {}
+        self.only = set(ids)
         rec_inputs = {}
+        extra_subs: dict = {}
         if record:
             topics = record_topics or [f"{n.id}/{o}" for n in graph.nodes.values() for o in n.outputs if n.id in ids]
             for i, topic in enumerate(topics):
@@ -83,26 +91,40 @@ class Supervisor:
                 extra_subs.setdefault(topic, {}).setdefault(RELIABLE, 0)
                 extra_subs[topic][RELIABLE] += 1
                 rec_inputs[f"t{i}"] = topic
+        self.keys = keys_dir(graph)
+        if self.keys:  # made once here, before any node starts, so that all of them share it
+            CurveKeys.load_or_create(self.keys)
+        self.run_dir = tempfile.mkdtemp(prefix="mocap-", dir="/tmp")
+        self.control_ep = f"ipc://{self.run_dir}/control"
+        self.extra_subs = extra_subs
         for nid in ids:
-            spec = node_runtime_spec(graph, nid, self.run_dir, self.control_ep, extra_subs)
+            spec = node_runtime_spec(graph, nid, self.run_dir, self.control_ep, extra_subs, running=self.only)
             spec.update((extra_specs or {}).get(nid, {}))
             self.children[nid] = Child(nid, spec, respawn=graph.nodes[nid].respawn)
         if record:
             spec = {"id": "_recorder", "type": "recorder", "params": {}, "outputs": {}, "endpoints": None,
-                    "control": self.control_ep, "record_path": str(record),
+                    "control": self.control_ep, "record_path": str(record), "keys": self.keys,
                     "record_types": {n: graph.nodes[t.split("/")[0]].outputs[t.split("/")[1]] for n, t in rec_inputs.items()},
                     "inputs": {n: {"topic": t, "endpoint": endpoints(graph, t.split("/")[0], self.run_dir)[RELIABLE],
                                    "mode": RELIABLE, "queue": 2} for n, t in rec_inputs.items()}}
             self.children["_recorder"] = Child("_recorder", spec, respawn=False)
+        for c in self.children.values():
+            c.spec["supervisor_pid"] = os.getpid()
+            c.spec["state"] = str(Path(self.run_dir) / f"{c.id}.state")
+        self.external = sorted({i.topic for nid in ids for i in graph.nodes[nid].inputs.values()
+                                if i.source_node not in self.only})
         atexit.register(self._kill_all)
 
     # ---- processes ----------------------------------------------------------------------
     def _start(self, c: Child) -> None:
         spec = dict(c.spec)
         if c.restarts:
-            spec["seq_start"] = {o: c.stats.get("outputs", {}).get(f"{c.id}/{o}", {}).get("sent", 0)
-                                 for o in spec.get("outputs", {})}
+            spec["seq_start"] = dict(c.seq_start)
+            spec["resume"] = dict(c.last_input_seq)
             spec["incarnation"] = c.restarts
+            ended = self._ended_inputs(c)
+            if ended:
+                spec["ended_inputs"] = ended
         path = Path(self.run_dir) / f"{c.id}.json"
         path.write_text(json.dumps(spec))
         env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -112,6 +134,33 @@ class Supervisor:
                                   start_new_session=True)
         c.reader = threading.Thread(target=self._pump, args=(c.id, c.proc), daemon=True)
         c.reader.start()
+
+    def _ended_inputs(self, c: Child) -> dict:
+        """Inputs of a respawning node whose publisher has already finished: {input: its last seq}."""
+        out = {}
+        for name, ispec in c.spec.get("inputs", {}).items():
+            up_id, _, oname = ispec["topic"].partition("/")
+            up = self.children.get(up_id)
+            if up is None or not up.finished:
+                continue
+            last = self._read_state(up).get("outputs", {}).get(oname, 0) - 1
+            out[name] = last
+            self._gap(c, name, ispec["topic"], c.last_input_seq.get(name, -1), last + 1,
+                      f"(its publisher {up_id} finished while {c.id} was down)")
+        return out
+
+    def _read_state(self, c: Child) -> dict:
+        path = c.spec.get("state")
+        if not path or not os.path.exists(path):
+            return {}
+        try:
+            st = SeqState(path, c.spec.get("inputs", {}), c.spec.get("outputs", {}), create=False)
+        except (OSError, ValueError):
+            return {}
+        try:
+            return st.read()
+        finally:
+            st.close()
 
     def _pump(self, nid: str, proc: subprocess.Popen) -> None:
         for raw in iter(proc.stdout.readline, b""):
@@ -136,6 +185,35 @@ class Supervisor:
                 except subprocess.TimeoutExpired:
                     pass
 
+    # ---- announcing the run (for tools.topic and tools.bag) ------------------------------
+    def run_info(self) -> dict:
+        g = self.graph
+        nodes = {nid: {"type": n.type, "running": nid in self.children,
+                       "pid": self.children[nid].proc.pid if nid in self.children and self.children[nid].proc else None}
+                 for nid, n in g.nodes.items()}
+        topics = {}
+        for nid, n in g.nodes.items():
+            ep = endpoints(g, nid, self.run_dir)
+            for oname, tname in n.outputs.items():
+                topic = f"{nid}/{oname}"
+                consumers = {RELIABLE: 0, LATEST: 0}
+                for cid, spec in g.consumers(nid, oname):
+                    if cid in self.only:
+                        consumers[spec.mode] += 1
+                for mode, k in self.extra_subs.get(topic, {}).items():
+                    consumers[mode] += k
+                topics[topic] = {"type": tname, "node": nid, "published_here": nid in self.children,
+                                 "consumers": consumers, **ep}
+        return {"pid": os.getpid(), "graph": str(Path(g.path).resolve()), "name": g.name, "run_dir": self.run_dir,
+                "transport": g.transport, "keys": self.keys, "started": time.time(), "nodes": nodes,
+                "topics": topics, "external_inputs": self.external}
+
+    def _announce(self) -> None:
+        try:
+            registry.announce(self.run_info())
+        except OSError as e:
+            say(f"[supervisor] cannot announce the run in {registry.home()}: {e}")
+
     # ---- control reports --------------------------------------------------------------
     def _on_report(self, rep: dict) -> None:
         c = self.children.get(rep.get("node"))
@@ -144,38 +222,35 @@ class Supervisor:
         ev = rep.get("event")
         if ev in ("stats", "done"):
             c.stats = rep
-            for name, st in rep.get("inputs", {}).items():
-                c.last_input_seq[name] = st.get("last_seq", -1)
-        elif ev == "first" and c.restarts:
-            before = c.last_input_seq.get(rep["input"], -1)
-            missed = rep["seq"] - before - 1
-            if missed > 0:
-                msg = (f"{c.id} missed {missed} message(s) on {rep['topic']} while down "
-                       f"(seq {before + 1}..{rep['seq'] - 1})")
-                self.gaps.append(msg)
-                say(f"[supervisor] gap: {msg}")
+        elif ev == "first" and c.restarts and isinstance(rep.get("seq"), int):
+            self._gap(c, rep.get("input"), rep.get("topic"), c.last_input_seq.get(rep.get("input"), -1), rep["seq"])
         elif ev == "outputs":
             self.outputs.extend(rep.get("paths", []))
+
+    def _gap(self, c: Child, name, topic, last_seen: int, next_seq: int, why: str = "") -> None:
+        missed = next_seq - last_seen - 1
+        if missed > 0:
+            msg = (f"{c.id} missed {missed} message(s) on {topic} while down (seq {last_seen + 1}..{next_seq - 1})"
+                   + (f" {why}" if why else ""))
+            self.gaps.append(msg)
+            say(f"[supervisor] gap: {msg}")
 
     # ---- the run ------------------------------------------------------------------------
     def _on_signal(self, signum, frame) -> None:
         self._stop_requested += 1
+        self._stop_signal = self._stop_signal or signum
         say(f"[supervisor] {signal.Signals(signum).name}: stopping"
             + (" (again: escalating)" if self._stop_requested > 1 else ""))
 
     def _progress_line(self) -> str | None:
         total = sum((c.stats.get("total") or 0) for c in self.children.values()
                     if not c.spec.get("inputs") and c.stats)
-        # Frames done: what the sources' direct consumers have taken in (offline stages further
-        # down hold the clip until its end, so they would show nothing until then).
-        src_topics = {ospec["topic"] for c in self.children.values() if not c.spec.get("inputs")
-                      for ospec in c.spec.get("outputs", {}).values()}
-        firsts = [c for c in self.children.values() if c.id != "_recorder"
-                  and any(i["topic"] in src_topics for i in c.spec.get("inputs", {}).values())]
-        if not firsts:
+        sinks = [c for c in self.children.values() if c.spec.get("inputs") and not c.spec.get("outputs")
+                 and c.id != "_recorder"]
+        if not sinks:
             return None
-        done = min(max((st.get("frames", 0) for st in c.stats.get("inputs", {}).values()
-                        if st.get("topic") in src_topics), default=0) if c.stats else 0 for c in firsts)
+        done = min(sum(st.get("frames", 0) for st in c.stats.get("inputs", {}).values()) if c.stats else 0
+                   for c in sinks)
         el = time.monotonic() - self._t0
         rate = done / el if el > 0 else 0.0
         if total:
@@ -192,6 +267,10 @@ class Supervisor:
         try:
             for c in self.children.values():
                 self._start(c)
+            self._announce()
+            if self.external:
+                say(f"[supervisor] inputs from outside this run: {', '.join(self.external)} "
+                    f"(feed them, e.g. python -m tools.bag play LOG.mcap --run {os.getpid()})")
             phase, phase_t = 0, 0.0
             last_progress = 0.0
             while True:
@@ -232,14 +311,16 @@ class Supervisor:
             for s, h in old.items():
                 signal.signal(s, h)
             self._kill_all()
+            registry.withdraw(os.getpid())
             for c in self.children.values():
                 if c.reader is not None:
                     c.reader.join(timeout=2)
             ctl.close(linger=0)
             shutil.rmtree(self.run_dir, ignore_errors=True)
         self._summary()
-        bad = any(c.failed or c.died for c in self.children.values())
-        return 1 if bad else 0
+        if any(c.failed or c.died for c in self.children.values()):
+            return 1
+        return 128 + int(self._stop_signal) if self._stop_signal else 0
 
     def _reap(self, c: Child, now: float, stopping: bool) -> None:
         if c.finished or c.failed:
@@ -248,6 +329,7 @@ class Supervisor:
             if now >= c.next_start and not stopping:
                 say(f"[supervisor] respawning {c.id} (restart {c.restarts})")
                 self._start(c)
+                self._announce()
             elif stopping:
                 c.failed = True
             return
@@ -263,6 +345,9 @@ class Supervisor:
             say(f"[supervisor] {c.id} ended with {how}" + ("" if stopping else "; not respawned"))
             c.failed = True
             return
+        state = self._read_state(c)  # what the dead process had really handled and sent
+        c.last_input_seq.update(state.get("inputs", {}))
+        c.seq_start.update(state.get("outputs", {}))
         c.restarts += 1
         backoff = min(0.5 * 2 ** (c.restarts - 1), 5.0)
         say(f"[supervisor] {c.id} died ({how}); respawning in {backoff:.1f} s")
@@ -280,5 +365,5 @@ class Supervisor:
                 lines.append(f"  {c.id}: {c.stats['errors']} message(s) rejected with an error")
             if c.died:
                 lines.append(f"  {c.id}: died {c.died} time(s), restarted {c.restarts}")
-        lines += [f"  {g}" for g in self.gaps]
+        lines += [f"  gap: {g}" for g in self.gaps]
         say("[supervisor] drops and gaps:\n" + "\n".join(lines) if lines else "[supervisor] no drops, no gaps")

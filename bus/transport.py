@@ -10,7 +10,11 @@ until every subscriber the graph expects has subscribed (the slow-joiner problem
 on a socket only while somebody listens to that topic there.
 
 Every received message's `seq` is checked against the last one per topic: gaps and drops are
-counted (`InputStats`), never silent.
+counted (`InputStats`), never silent. End-of-stream is never dropped, not even on a latest
+socket (`Publisher.send_final` blocks for it).
+
+Frames are sent with `copy=False`: pyzmq copies the small ones anyway (below its copy threshold,
+64 KiB) and sends the big ones (images) from the array's own memory, without a copy.
 """
 from __future__ import annotations
 
@@ -26,6 +30,7 @@ from msgs import topic_frame
 RELIABLE, LATEST = "reliable", "latest"
 RELIABLE_HWM = 1000  # messages per pipe before back-pressure
 LATEST_HWM = 4
+LATEST_DRAIN_S = 10.0  # at exit, how long to wait for latest subscribers to take end-of-stream
 
 
 @dataclass
@@ -42,13 +47,26 @@ class CurveKeys:
     def load_or_create(cls, keys_dir: str) -> "CurveKeys":
         import zmq.auth
 
-        os.makedirs(keys_dir, exist_ok=True)
         pub_dir = os.path.join(keys_dir, "public")
-        os.makedirs(pub_dir, exist_ok=True)
-        for name in ("server", "client"):
-            if not os.path.exists(os.path.join(keys_dir, f"{name}.key_secret")):
-                zmq.auth.create_certificates(keys_dir, name)
-                os.replace(os.path.join(keys_dir, f"{name}.key"), os.path.join(pub_dir, f"{name}.key"))
+        if not os.path.exists(os.path.join(keys_dir, "client.key_secret")):
+            # Made in a private directory and renamed into place in one step, so processes that
+            # start together all end up with the same keys (the loser of the race uses the winner's).
+            import shutil
+            import tempfile
+
+            tmp = tempfile.mkdtemp(prefix=".keys-", dir=os.path.dirname(os.path.abspath(keys_dir)))
+            os.makedirs(os.path.join(tmp, "public"))
+            for name in ("server", "client"):
+                zmq.auth.create_certificates(tmp, name)
+                os.replace(os.path.join(tmp, f"{name}.key"), os.path.join(tmp, "public", f"{name}.key"))
+            for name in ("server", "client"):
+                os.chmod(os.path.join(tmp, f"{name}.key_secret"), 0o600)
+            try:
+                os.rename(tmp, keys_dir)  # atomic; fails when keys_dir exists and is not empty
+            except OSError:
+                shutil.rmtree(tmp, ignore_errors=True)
+        elif not os.path.isdir(pub_dir):
+            raise ValueError(f"{keys_dir}: CURVE keys without their public/ directory")
         sp, ss = zmq.auth.load_certificate(os.path.join(keys_dir, "server.key_secret"))
         cp, cs = zmq.auth.load_certificate(os.path.join(keys_dir, "client.key_secret"))
         return cls(sp, ss, cp, cs, pub_dir)
@@ -127,26 +145,36 @@ class Publisher:
             time.sleep(0.005)
 
     def send(self, topic: str, frames: list) -> None:
-        if time.monotonic() - self._last_poll > 0.05:
+        """Send one message: blocking (back-pressure) on reliable, never waiting on latest."""
+        now = time.monotonic()
+        if now - self._last_poll > 0.05:
             self.poll_subscriptions()
         key = topic_frame(topic)
-        big = sum(len(memoryview(f)) if not isinstance(f, bytes) else len(f) for f in frames) > 65536
-        for mode, s in self.sockets.items():
-            if self.subscribers[mode][key] <= 0:
-                continue
-            if mode == RELIABLE:
-                self._send_blocking(s, frames, big)
-            else:
-                try:
-                    s.send_multipart(frames, flags=zmq.NOBLOCK, copy=not big)
-                except zmq.Again:
-                    pass  # latest: never wait; the subscriber sees the gap in seq
+        if self.subscribers[RELIABLE][key] > 0:
+            self._send_blocking(self.sockets[RELIABLE], frames)
+        if self.subscribers[LATEST][key] > 0:
+            # latest: never wait; a full pipe drops here and the subscriber sees the gap in seq
+            self.sockets[LATEST].send_multipart(frames, flags=zmq.NOBLOCK, copy=False)
 
-    def _send_blocking(self, s: zmq.Socket, frames: list, big: bool) -> None:
+    def send_final(self, topic: str, frames: list) -> None:
+        """Send end-of-stream: like `send`, but waiting for room on the latest socket as well."""
+        self.poll_subscriptions()
+        key = topic_frame(topic)
+        if self.subscribers[RELIABLE][key] > 0:
+            self._send_blocking(self.sockets[RELIABLE], frames)
+        if self.subscribers[LATEST][key] > 0:
+            s = self.sockets[LATEST]
+            s.setsockopt(zmq.XPUB_NODROP, 1)  # for this one message: EAGAIN instead of a drop
+            try:
+                self._send_blocking(s, frames)
+            finally:
+                s.setsockopt(zmq.XPUB_NODROP, 0)
+
+    def _send_blocking(self, s: zmq.Socket, frames: list) -> None:
         # Back-pressure: wait while the pipe is full, but wake up to honour a stop request.
         while True:
             try:
-                s.send_multipart(frames, flags=zmq.NOBLOCK, copy=not big)
+                s.send_multipart(frames, flags=zmq.NOBLOCK, copy=False)
                 return
             except zmq.Again:
                 if self.stop_requested():
@@ -154,7 +182,30 @@ class Publisher:
                 s.poll(100, zmq.POLLOUT)
                 self.poll_subscriptions()
 
-    def close(self, linger_ms: int = 10_000) -> None:
+    def drain(self, topics, stop=lambda: False, latest_timeout_s: float = LATEST_DRAIN_S) -> dict:
+        """Wait until every subscriber of `topics` has gone; returns those still there.
+
+        A consumer unsubscribes when it has received a topic's end-of-stream (or its pipe goes
+        when it exits or dies), so once a topic has no subscribers left, everything sent on it
+        has been delivered. ZeroMQ alone cannot promise that: a process that exits with messages
+        still queued loses them, linger or not. Reliable subscribers are waited for as long as it
+        takes (unless `stop()`), latest ones at most `latest_timeout_s`.
+        """
+        keys = [topic_frame(t) for t in topics]
+        deadline = time.monotonic() + latest_timeout_s
+        poller = zmq.Poller()
+        for s in self.sockets.values():
+            poller.register(s, zmq.POLLIN)
+        while True:
+            self.poll_subscriptions()
+            left = {(k[:-1].decode(), mode): self.subscribers[mode][k] for mode in (RELIABLE, LATEST)
+                    for k in keys if self.subscribers[mode][k] > 0}
+            reliable_left = any(mode == RELIABLE for _, mode in left)
+            if not left or (not reliable_left and time.monotonic() > deadline) or stop():
+                return left
+            poller.poll(50)
+
+    def close(self, linger_ms: int = 1000) -> None:
         for s in self.sockets.values():
             s.close(linger=linger_ms)
 
@@ -174,17 +225,24 @@ class InputStats:
     restarts: int = 0      # publisher restarted (seq went back)
     eos: bool = False
 
-    def observe(self, seq: int) -> int:
-        """Record a seq; returns how many messages were skipped before it (0 = in order)."""
+    def observe(self, seq: int, discarded: int = 0) -> int:
+        """Record a seq; returns how many messages were lost in transport before it (0 = in order).
+
+        `discarded`: messages this input's latest queue dropped since the last observed one; they
+        are part of the jump in seq but counted as `dropped`, not `missing`.
+        """
         skipped = 0
         if self.last_seq < 0 and self.first_seq < 0:
             self.first_seq = seq
+            if seq > 0:  # the stream began before we joined (a late start or a respawn)
+                skipped = max(seq - discarded, 0)
         elif seq > self.last_seq + 1:
-            skipped = seq - self.last_seq - 1
-            self.gaps += 1
-            self.missing += skipped
+            skipped = max(seq - self.last_seq - 1 - discarded, 0)
         elif seq <= self.last_seq:
             self.restarts += 1
+        if skipped:
+            self.gaps += 1
+            self.missing += skipped
         self.last_seq = seq
         self.received += 1
         return skipped
@@ -208,23 +266,39 @@ class Subscription:
         self.socket = s
         self.stats = InputStats(topic, mode)
         self.queue: collections.deque = collections.deque(maxlen=max(queue, 1))
+        self.discarded = 0  # dropped by the latest queue since the last message handed out
 
     def recv_ready(self, limit: int = 64) -> list:
         """Frames lists available now. A 'latest' input keeps only the newest `queue` of them."""
         out = []
-        for _ in range(limit if self.mode == RELIABLE else 1 << 30):
+        recv = self.socket.recv_multipart
+        if self.mode == RELIABLE:
+            for _ in range(limit):
+                try:
+                    out.append(recv(zmq.NOBLOCK, copy=False))
+                except zmq.Again:
+                    break
+            return out
+        q = self.queue
+        while True:
             try:
-                out.append(self.socket.recv_multipart(zmq.NOBLOCK, copy=False))
+                fr = recv(zmq.NOBLOCK, copy=False)
             except zmq.Again:
                 break
-        if self.mode == LATEST:
-            for fr in out:
-                if len(self.queue) == self.queue.maxlen:
-                    self.stats.dropped += 1
-                self.queue.append(fr)
-            out = list(self.queue)
-            self.queue.clear()
+            if len(q) == q.maxlen:
+                self.stats.dropped += 1
+                self.discarded += 1
+            q.append(fr)
+        out = list(q)
+        q.clear()
         return out
+
+    def unsubscribe(self) -> None:
+        """After end-of-stream: tells the publisher this subscriber has everything (see drain)."""
+        try:
+            self.socket.setsockopt(zmq.UNSUBSCRIBE, topic_frame(self.topic))
+        except zmq.ZMQError:
+            pass
 
     def close(self) -> None:
         self.socket.close(linger=0)

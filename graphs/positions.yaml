@@ -1,5 +1,9 @@
-# The seed's motion pipeline from a positions file (CSV with the paper's columns, or a BVH clip).
+# The seed's motion pipeline from a positions file (CSV with the paper's columns, or a BVH clip),
+# offline: each stage works on the whole clip at its end of stream (the result does not depend on
+# source.block). For the live form of every stage see positions_live.yaml.
 #   python launch.py graphs/positions.yaml --set source.path=FILE --set sink.dir=DIR
+# A character other than characters/default.yaml goes on every node that has a `character`:
+#   --set scaler.character=C.yaml --set lengths.character=C.yaml --set ik.character=C.yaml --set sink.character=C.yaml
 name: positions
 nodes:
   - id: source

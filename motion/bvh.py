@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from motion.body import EFFECTORS, LIMBS, Character, limb_bases
+from motion.scaling import estimate_actor_head_height
 
 _CHANNEL_NAMES = {
     "xposition": "Xposition", "yposition": "Yposition", "zposition": "Zposition",
@@ -443,7 +444,11 @@ def clip_effector_tracks(clip: BvhClip, source: str | None = None, *, unit_m: fl
 def fit_character_to_actor(tracks: EffectorTracks, reach_quantile: float | None = 99.5) -> Character:
     """A character with the actor's dimensions, measured over the clip.
 
-    head_height: median head height; shoulder/hip half width and drop: median offsets of the
+    head_height: the actor's head height as the scaler measures it
+    (:func:`motion.scaling.estimate_actor_head_height`, the top of Head Y's bob), so that scaling a
+    clip to the character fitted to its own actor gives a scale of exactly 1 (a median or a
+    standing height would differ from the scaler's estimate by a few per cent on a run or a jump,
+    enough to put straight limbs out of reach); shoulder/hip half width and drop: median offsets of the
     actor's shoulders/hips from the head in the heading-aligned frame, left and right averaged
     (the model has no forward offset and no torso rotation, so the Z offset is dropped);
     segment lengths: the median bone lengths between bases, middles and end-effectors, the longer
@@ -463,7 +468,7 @@ def fit_character_to_actor(tracks: EffectorTracks, reach_quantile: float | None 
     seg2 = np.median(np.linalg.norm(tracks.positions[:, 1:] - tracks.middles, axis=-1), axis=0)
     med = np.median(off, axis=0)                                                               # (4, 3)
     character = Character(
-        head_height=float(np.median(head[:, 1])),
+        head_height=estimate_actor_head_height(tracks.positions, np.isfinite(tracks.positions).all(axis=2)),
         shoulder_half_width=float(0.5 * (med[0, 0] - med[1, 0])),
         shoulder_drop=float(-0.5 * (med[0, 1] + med[1, 1])),
         hip_half_width=float(0.5 * (med[2, 0] - med[3, 0])),

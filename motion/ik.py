@@ -80,21 +80,30 @@ def _limb_name(limb: str, side: str | None) -> str:
     return ("Left" if side == "left" else "Right") + ("Arm" if limb == "arm" else "Leg")
 
 
-def _continuous_theta1(az: np.ndarray, defined: np.ndarray, centre: float, theta1_prev) -> tuple[np.ndarray, float]:
-    """θ1 per frame (unwrapped, degrees): the azimuth branch nearest the previous frame's θ1."""
+def _continuous_theta1(az: np.ndarray, defined: np.ndarray, centre: float, theta1_prev,
+                       clear: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """θ1 per frame (unwrapped, degrees): the azimuth branch nearest the previous frame's θ1.
+
+    Without ``theta1_prev`` the branch is anchored at the first ``clear`` frame (target well away
+    from the base's vertical, so its azimuth is not the azimuth of noise), canonical there, and
+    unwrapped forwards and backwards from it.
+    """
     n = az.shape[0]
     idx = np.flatnonzero(defined)
-    if theta1_prev is not None and np.isfinite(theta1_prev):
-        start = float(theta1_prev)
-    elif idx.size:
-        start = centre + (np.mod(az[idx[0]] - centre + 90.0, 180.0) - 90.0)
-    else:
-        start = centre
     if not idx.size:
+        start = float(theta1_prev) if theta1_prev is not None and np.isfinite(theta1_prev) else centre
         return np.full(n, start), start
-    seq = np.unwrap(np.concatenate([[start], az[idx]]), period=180.0)[1:]
+    if theta1_prev is not None and np.isfinite(theta1_prev):
+        seq = np.unwrap(np.concatenate([[float(theta1_prev)], az[idx]]), period=180.0)[1:]
+    else:
+        good = np.flatnonzero(clear[idx]) if clear is not None else np.empty(0, int)
+        k = int(good[0]) if good.size else 0
+        anchor = centre + (np.mod(az[idx[k]] - centre + 90.0, 180.0) - 90.0)
+        fwd = np.unwrap(np.concatenate([[anchor], az[idx[k:]]]), period=180.0)[1:]
+        back = np.unwrap(np.concatenate([[anchor], az[idx[:k + 1]][::-1]]), period=180.0)[1:][::-1]
+        seq = np.concatenate([back[:-1], fwd])
     pos = np.searchsorted(idx, np.arange(n), side="right") - 1
-    theta1 = np.where(pos >= 0, seq[np.clip(pos, 0, None)], start)
+    theta1 = np.where(pos >= 0, seq[np.clip(pos, 0, None)], seq[0])
     return theta1, float(seq[-1])
 
 
@@ -132,7 +141,7 @@ def solve_limb_ik(base, target, l1: float, l2: float, limb: str = "arm", theta1_
     defined = ok & (rho > hold)
     az = np.degrees(np.arctan2(-d[:, 2], d[:, 0]))
     centre = BEND_PLANE_CENTRE_DEG[name]
-    theta1, last = _continuous_theta1(az, defined, centre, theta1_prev)
+    theta1, last = _continuous_theta1(az, defined, centre, theta1_prev, clear=rho > 0.15 * (l1 + l2))
 
     t1 = np.radians(theta1)
     alpha = d[:, 0] * np.cos(t1) - d[:, 2] * np.sin(t1)   # d · h

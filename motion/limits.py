@@ -18,11 +18,14 @@ flexion only, never hyperextension). θ1 arcs 180° wide plus θ2 within ±90° 
 in front of the shoulder's diagonal and the foot in front of the hip: a walk's back swing fails.
 
 ``"human"`` (the default), what differs from the seed and why:
-- No θ1 or θ2 arc. Hands and feet go behind the shoulder and hip in every walk; what a shoulder
-  or hip cannot do is described as directions the upper arm or thigh cannot point in (cones,
-  representation-free): the upper arm within 30° of straight medial (through the chest), the
-  thigh within 35° of straight up (through the belly, hip flexion > 145°), within 30° of
-  straight medial (through the other leg) or within 30° of straight back (hip extension > 60°).
+- No θ2 arc, and the θ1 arcs are ``motion.ik``'s canonical half-planes (left arm −135°…45°,
+  legs −180°…0°): 180° wide, so they reject nothing by themselves - every pose has exactly one
+  representation inside - they only fix the representation the flexion is read in. Hands and
+  feet go behind the shoulder and hip in every walk; what a shoulder or hip cannot do is
+  described as directions the upper arm or thigh cannot point in (cones, representation-free):
+  the upper arm within 30° of straight medial (through the chest), the thigh within 35° of
+  straight up (through the belly, hip flexion > 145°), within 30° of straight medial (through
+  the other leg) or within 30° of straight back (hip extension > 60°).
 - Flexion −10°…165° for elbows and knees: bent the wrong way by more than 10° is rejected (a
   knee bent backwards, an elbow bent forwards); the 10° allow the small hyperextension people
   have and the model's vertical-plane approximation.
@@ -40,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from motion.body import ANGLE_SLICE, JOINT_COLUMNS, LIMBS
-from motion.ik import FLEXION_SIGN, LIMB_KINDS, wrap180
+from motion.ik import BEND_PLANE_CENTRE_DEG, FLEXION_SIGN, LIMB_KINDS, wrap180
 from motion.splines import fit_bspline
 
 _EPS_DEG = 1e-9
@@ -84,6 +87,11 @@ class JointLimits:
             raise ValueError(f"unknown joint-limit preset {name!r}; expected one of {sorted(PRESETS)}") from None
 
 
+def _canonical_arc(limb: str) -> tuple[float, float]:
+    centre = BEND_PLANE_CENTRE_DEG[limb]
+    return (centre - 90.0, centre + 90.0)
+
+
 PRESETS = {
     "seed": JointLimits(
         "seed",
@@ -92,8 +100,9 @@ PRESETS = {
     ),
     "human": JointLimits(
         "human",
-        arm=LimbLimits(flexion=(-10.0, 165.0), forbidden=(((-1.0, 0.0, 0.0), 30.0),)),
-        leg=LimbLimits(flexion=(-10.0, 165.0), forbidden=(
+        arm=LimbLimits(theta1=_canonical_arc("LeftArm"), flexion=(-10.0, 165.0),
+                       forbidden=(((-1.0, 0.0, 0.0), 30.0),)),
+        leg=LimbLimits(theta1=_canonical_arc("LeftLeg"), flexion=(-10.0, 165.0), forbidden=(
             ((0.0, 1.0, 0.0), 35.0), ((-1.0, 0.0, 0.0), 30.0), ((0.0, 0.0, -1.0), 30.0))),
     ),
 }

@@ -28,9 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from scipy.interpolate import make_smoothing_spline
-
-from .splines import MIN_SEGMENT_SAMPLES, smoothing_lambda, valid_segments
+from .splines import MIN_SEGMENT_SAMPLES, smoothing_lambda, smoothing_spline, valid_segments
 
 __all__ = ["OutlierError", "detect_outliers", "running_repeated_median", "settle_lag_samples"]
 
@@ -99,7 +97,7 @@ def _reference_spline(t, x, keep, cutoff_hz, max_gap_s, fallback):
             continue
         ts = t[seg]
         lam = smoothing_lambda(cutoff_hz, float(np.median(np.diff(ts))))
-        spline = make_smoothing_spline(ts, x[seg], lam=lam)
+        spline = smoothing_spline(ts, x[seg], lam)
         d = np.maximum(ts[0] - t, 0.0) + np.maximum(t - ts[-1], 0.0)
         use = (d < distance) & (d <= max_gap_s)
         if use.any():

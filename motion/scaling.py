@@ -1,19 +1,21 @@
 """Scaling the actor to the character by head height (the seed's scale = character / actor Head Y).
 
 This module owns how tall the actor is, measured from the tracks themselves, and the scaling of
-positions. The seed takes the Head Y of the capture; a single frame or the clip's median is
-pulled by crouches, jumps, outliers and missing frames, so the actor's head height is estimated
-as the *mode* of the valid Head Y samples: the height where the head spends most of its time,
-which is the upright height for standing, walking and running, and also for a clip that
-crouches and jumps only briefly.
+positions. The seed takes the Head Y of the capture; the character's head_height is its
+*upright* (standing) head height, so the actor's must be measured upright too. A single frame or
+the clip's median is pulled by crouches, jumps, outliers and missing frames, and the head of a
+walking or running actor spends most of its time 2-3 % below its upright height (the knees are
+bent except at mid-stance). A scale that comes out too big by even 1 % puts nearly straight
+limbs out of reach (the IK then straightens them: knee angles off by 10-20 degrees), while one too
+small only bends them a little more; so the estimator aims at the top of the head's bob.
 
 Estimator (:func:`estimate_actor_head_height`): a Gaussian kernel density of the valid Head Y
-samples with bandwidth ``bandwidth_m`` (2 cm, about the vertical bob of a walking head) is
-evaluated on a 1 mm grid; the peak is refined to the median of the samples within one bandwidth
-of it. Gross outliers (a few per cent, spread over tens of centimetres) barely change the
-density; Gaussian noise of 5-15 mm widens the peak without moving it. Offline it is run over the
-whole clip; live, over a warm-up window of the first seconds (the actor should stand or walk
-upright then: the estimate can only be as upright as the window).
+samples with bandwidth ``bandwidth_m`` (2 cm) is evaluated on a 1 mm grid and its peak, the mode,
+found (gross outliers, a few per cent spread over tens of centimetres, barely move it); then the
+``upper_quantile`` (98 %) of the samples within ``window_m`` (25 cm) of the mode is the upright
+height: the top of a walk's or run's bob, the standing height of a clip that stands, slightly
+high (the safe side) for a clip that jumps. Offline it is run over the whole clip; live, over a
+warm-up window of the first seconds (the estimate can only be as upright as the window).
 """
 from __future__ import annotations
 
@@ -26,8 +28,9 @@ class ScalingError(ValueError):
     """Bad input to head-height estimation or scaling."""
 
 
-def estimate_actor_head_height(positions, valid, bandwidth_m: float = 0.02, min_samples: int = 10) -> float:
-    """The actor's upright head height (m): the mode of the valid Head Y samples (see the module).
+def estimate_actor_head_height(positions, valid, bandwidth_m: float = 0.02, min_samples: int = 10,
+                               upper_quantile: float = 0.98, window_m: float = 0.25) -> float:
+    """The actor's upright head height (m): the top of the valid Head Y samples near their mode (see the module).
 
     positions (N, 5, 3) in EFFECTORS order, or (N, 3) head positions; valid (N, 5) or (N,).
     Raises ScalingError when fewer than ``min_samples`` valid head samples are given.
@@ -54,8 +57,8 @@ def estimate_actor_head_height(positions, valid, bandwidth_m: float = 0.02, min_
         for g in np.array_split(grid, max(1, grid.size // 256))
     ])
     peak = grid[int(np.argmax(density))]
-    near = y[np.abs(y - peak) <= bandwidth_m]
-    return float(np.median(near)) if near.size else float(peak)
+    near = y[np.abs(y - peak) <= window_m]
+    return float(np.quantile(near, upper_quantile)) if near.size else float(peak)
 
 
 def head_height_scale(character_head_height: float, actor_head_height: float) -> float:

@@ -4,8 +4,9 @@ This module owns the seed's "fit B-splines to the valid samples" step (for posit
 for joint angles): one smoothing cubic spline per column and per *segment* of valid data. A
 segment ends where the valid samples are more than ``max_gap_s`` apart; gaps shorter than that
 are bridged by the spline, longer ones stay invalid in the output (nothing is invented across
-them). The splines are scipy's ``make_smoothing_spline`` (a natural cubic spline with a knot at
-every sample, returned as a ``BSpline``), minimising
+them). The splines are cubic smoothing splines (natural cubic splines with a knot at every
+sample, the solution scipy's ``make_smoothing_spline`` computes; here by Reinsch's banded
+algorithm, :func:`smoothing_spline`), minimising
 
     sum_i (y_i - f(t_i))^2 + lam * integral f''(t)^2 dt.
 
@@ -33,12 +34,13 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-from scipy.interpolate import make_smoothing_spline
+from scipy.interpolate import CubicSpline
+from scipy.linalg import solveh_banded
 from scipy.optimize import minimize_scalar
 
 __all__ = [
     "SplineError", "smoothing_lambda", "fit_bspline", "fit_positions", "resample_uniform",
-    "LaggedSplineFitter", "fit_lagged", "valid_segments", "gcv_lambda",
+    "LaggedSplineFitter", "fit_lagged", "valid_segments", "gcv_lambda", "smoothing_spline",
 ]
 
 # Fewest samples a segment needs for a cubic smoothing spline (scipy needs at least 5).
@@ -83,6 +85,55 @@ def valid_segments(times: np.ndarray, valid: np.ndarray, max_gap_s: float) -> li
         return []
     breaks = np.flatnonzero(np.diff(times[idx]) > max_gap_s + _TIME_TOL) + 1
     return np.split(idx, breaks)
+
+
+def smoothing_spline(times, values, lam) -> CubicSpline:
+    """The cubic smoothing spline of values (n, D) or (n,) at strictly increasing times (n >= 3).
+
+    Minimises sum_i (y_i - f(t_i))^2 + lam * integral f''^2, the same problem and solution as
+    scipy's make_smoothing_spline(t, y, lam=lam) (a natural cubic spline with a knot at every
+    sample), solved by Reinsch's O(n) banded algorithm (Green and Silverman 1994, sec. 2.3.3):
+    (R + lam Q^T Q) gamma = Q^T y, fitted knot values g = y - lam Q gamma. The result is the
+    natural cubic interpolant of g, returned as a CubicSpline (evaluate it like a BSpline).
+    lam: a scalar, or one value per column. scipy's version costs ~10x more per call (Python loops),
+    which matters for the live fitter that refits a window at every sample.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    y = np.asarray(values, dtype=np.float64)
+    one = y.ndim == 1
+    y2 = y[:, None] if one else y.reshape(y.shape[0], -1)
+    n = t.size
+    if n < 3 or y2.shape[0] != n:
+        raise SplineError(f"smoothing_spline: need at least 3 samples matching times ({n}), got shape {y.shape}")
+    lam = np.broadcast_to(np.asarray(lam, dtype=np.float64), (y2.shape[1],))
+    if np.any(~np.isfinite(lam)) or np.any(lam < 0):
+        raise SplineError(f"smoothing_spline: lam must be finite and >= 0, got {lam!r}")
+    h = np.diff(t)
+    # Columns of Q (second divided differences): rows j, j+1, j+2 hold q0, q1, q2.
+    q0, q2 = 1.0 / h[:-1], 1.0 / h[1:]
+    q1 = -q0 - q2
+    qty = q0[:, None] * y2[:-2] + q1[:, None] * y2[1:-1] + q2[:, None] * y2[2:]     # Q^T y (n-2, D)
+    # Upper banded storage of the symmetric pentadiagonal Q^T Q and tridiagonal R.
+    qtq = np.zeros((3, n - 2))
+    qtq[2] = q0 ** 2 + q1 ** 2 + q2 ** 2
+    qtq[1, 1:] = q1[:-1] * q0[1:] + q2[:-1] * q1[1:]
+    qtq[0, 2:] = q2[:-2] * q0[2:]
+    r = np.zeros((3, n - 2))
+    r[2] = (h[:-1] + h[1:]) / 3.0
+    r[1, 1:] = h[1:-1] / 6.0
+    g = y2.copy()
+    for value in np.unique(lam):
+        if value == 0.0:
+            continue  # interpolation: g = y
+        cols = np.flatnonzero(lam == value)
+        gamma = solveh_banded(r + value * qtq, qty[:, cols])
+        lq = value * gamma
+        # g = y - lam Q gamma
+        g[:-2, cols] -= q0[:, None] * lq
+        g[1:-1, cols] -= q1[:, None] * lq
+        g[2:, cols] -= q2[:, None] * lq
+    g = g[:, 0] if one else g.reshape(y.shape)
+    return CubicSpline(t, g, axis=0, bc_type="natural")
 
 
 def _penalty_eigen(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -159,23 +210,25 @@ def gcv_lambda(times, values) -> np.ndarray:
     return lam[0] if one else lam
 
 
-def _resolve_lambda(smoothing, cutoff_hz, sample_interval_s):
-    """lam for make_smoothing_spline: None means GCV."""
+def _resolve_lambda(smoothing, cutoff_hz):
+    """What the fit uses for lam: None (GCV per segment), "cutoff", a float, or a (D,) array."""
     if cutoff_hz is not None:
         if not (isinstance(smoothing, str) and smoothing == "gcv"):
             raise SplineError("cutoff_hz sets the smoothing itself; leave smoothing at 'gcv' when giving it "
                               f"(got smoothing={smoothing!r})")
-        return smoothing_lambda(cutoff_hz, sample_interval_s)
+        smoothing_lambda(cutoff_hz, 1.0)  # validates the frequency
+        return "cutoff"
     if smoothing is None:
         return 0.0
     if isinstance(smoothing, str):
         if smoothing != "gcv":
             raise SplineError(f"smoothing: expected 'gcv', a non-negative number or None, got {smoothing!r}")
         return None
-    lam = float(smoothing)
-    if not (np.isfinite(lam) and lam >= 0):
-        raise SplineError(f"smoothing: a numeric lam must be finite and >= 0, got {smoothing!r}")
-    return lam
+    lam = np.asarray(smoothing, dtype=np.float64)
+    if lam.ndim > 1 or not np.all(np.isfinite(lam)) or np.any(lam < 0):
+        raise SplineError(f"smoothing: a numeric lam must be finite and >= 0 (a number or one per column), "
+                          f"got {smoothing!r}")
+    return float(lam) if lam.ndim == 0 else lam
 
 
 def _fit_columns(times, values, valid_rows, out_times, lam_spec, cutoff_hz, max_gap_s, fitted, ok, cols):
@@ -184,21 +237,20 @@ def _fit_columns(times, values, valid_rows, out_times, lam_spec, cutoff_hz, max_
         if seg.size < MIN_SEGMENT_SAMPLES:
             continue  # too short for a cubic; its output stays invalid
         t = times[seg]
-        y = values[np.ix_(seg, cols)]
-        lam = lam_spec
-        if cutoff_hz is not None:
-            lam = smoothing_lambda(cutoff_hz, float(np.median(np.diff(t))))
-        elif lam is None:
-            lam = gcv_lambda(t, y)
         inside = (out_times >= t[0] - _TIME_TOL) & (out_times <= t[-1] + _TIME_TOL)
         if not inside.any():
             continue
+        y = values[np.ix_(seg, cols)]
+        if isinstance(lam_spec, str):
+            lam = smoothing_lambda(cutoff_hz, float(np.median(np.diff(t))))
+        elif lam_spec is None:
+            lam = gcv_lambda(t, y)
+        elif np.ndim(lam_spec) == 1:
+            lam = lam_spec[cols]
+        else:
+            lam = lam_spec
         at = np.clip(out_times[inside], t[0], t[-1])
-        if np.ndim(lam) == 0:
-            fitted[np.ix_(inside, cols)] = make_smoothing_spline(t, y, lam=lam)(at)
-        else:  # one lam per column (GCV): scipy takes a scalar lam only
-            for j, c in enumerate(cols):
-                fitted[inside, c] = make_smoothing_spline(t, y[:, j], lam=float(lam[j]))(at)
+        fitted[np.ix_(inside, cols)] = smoothing_spline(t, y, lam)(at)
         ok[np.ix_(inside, cols)] = True
 
 
@@ -207,7 +259,7 @@ def fit_bspline(times, values, valid, out_times, smoothing="gcv", cutoff_hz=None
 
     times (N,) s, strictly increasing; values (N, D) or (N,); valid (N,) shared by all columns, or
     (N, D) per column (NaN values count as invalid either way); out_times (M,) s.
-    smoothing: "gcv" | lam >= 0 | None (interpolate); cutoff_hz: choose lam from a cut-off
+    smoothing: "gcv" | lam >= 0 (or one per column, shape (D,)) | None (interpolate); cutoff_hz: choose lam from a cut-off
     frequency instead (see the module docstring). max_gap_s: the longest run without valid
     samples that the spline may bridge.
 
@@ -233,7 +285,9 @@ def fit_bspline(times, values, valid, out_times, smoothing="gcv", cutoff_hz=None
         raise SplineError(f"valid: expected shape ({n},) or ({n}, {d}), got {valid.shape}")
     if not (np.isfinite(max_gap_s) and max_gap_s >= 0):
         raise SplineError(f"max_gap_s: expected seconds >= 0, got {max_gap_s!r}")
-    lam_spec = _resolve_lambda(smoothing, cutoff_hz, 1.0)
+    lam_spec = _resolve_lambda(smoothing, cutoff_hz)
+    if np.ndim(lam_spec) == 1 and lam_spec.shape != (d,):
+        raise SplineError(f"smoothing: one lam per column needs {d} values, got {lam_spec.shape[0]}")
 
     finite = np.isfinite(values)
     per_column = (valid[:, None] if shared else valid) & finite
@@ -307,15 +361,19 @@ class LaggedSplineFitter:
     only (see the module docstring for how this differs from the offline fit). ``flush`` emits
     the outputs still pending at the end of a stream, from the samples there are.
     Each output is (t, fitted (D,), valid (D,) or bool) with valid shaped as pushed.
+
+    With GCV smoothing, lam (one per column) is re-chosen from the current window every
+    ``gcv_interval_s`` seconds of output and held in between (0: at every output), so that the
+    cost per sample is one banded solve, not a GCV search.
     """
 
     def __init__(self, lag_s: float, history_s: float = 1.0, smoothing="gcv", cutoff_hz=None,
-                 max_gap_s: float = 0.25):
+                 max_gap_s: float = 0.25, gcv_interval_s: float = 0.5):
         if not (np.isfinite(lag_s) and lag_s >= 0):
             raise SplineError(f"lag_s: expected seconds >= 0, got {lag_s!r}")
         if not (np.isfinite(history_s) and history_s > 0):
             raise SplineError(f"history_s: expected seconds > 0, got {history_s!r}")
-        _resolve_lambda(smoothing, cutoff_hz, 1.0)  # fail early on bad smoothing parameters
+        _resolve_lambda(smoothing, cutoff_hz)  # fail early on bad smoothing parameters
         self.lag_s, self.history_s = float(lag_s), float(history_s)
         self.smoothing, self.cutoff_hz, self.max_gap_s = smoothing, cutoff_hz, float(max_gap_s)
         self._times: deque = deque()
@@ -323,6 +381,12 @@ class LaggedSplineFitter:
         self._valid: deque = deque()
         self._pending: deque = deque()  # sample times still waiting for their output
         self._shared: bool | None = None
+        if not (np.isfinite(gcv_interval_s) and gcv_interval_s >= 0):
+            raise SplineError(f"gcv_interval_s: expected seconds >= 0, got {gcv_interval_s!r}")
+        self.gcv_interval_s = float(gcv_interval_s)
+        self._gcv = cutoff_hz is None and isinstance(smoothing, str) and smoothing == "gcv"
+        self._lam: np.ndarray | None = None   # held GCV lam per column
+        self._lam_time = -np.inf
 
     def push(self, time: float, values, valid) -> list:
         """Add one sample; returns the outputs that became due (possibly none)."""
@@ -365,12 +429,39 @@ class LaggedSplineFitter:
         keep = (times >= t - self.history_s - _TIME_TOL) & (times <= t + self.lag_s + _TIME_TOL)
         values = np.stack(list(self._values))[keep]
         valid = np.stack(list(self._valid))[keep]
-        fitted, ok = fit_bspline(times[keep], values, valid, np.array([t]), smoothing=self.smoothing,
+        smoothing = self.smoothing
+        if self._gcv:
+            if self._lam is None or t - self._lam_time >= self.gcv_interval_s - _TIME_TOL:
+                lam = self._window_gcv(times[keep], values, valid)
+                if lam is not None:
+                    self._lam, self._lam_time = lam, t
+            if self._lam is not None:
+                smoothing = self._lam
+        fitted, ok = fit_bspline(times[keep], values, valid, np.array([t]), smoothing=smoothing,
                                  cutoff_hz=self.cutoff_hz, max_gap_s=self.max_gap_s)
         return t, fitted[0], (bool(ok[0]) if self._shared else ok[0])
 
 
-def fit_lagged(times, values, valid, lag_s, history_s=1.0, smoothing="gcv", cutoff_hz=None, max_gap_s=0.25):
+    def _window_gcv(self, times, values, valid):
+        """GCV lam per column from the longest segment of each column in the window, or None."""
+        d = values.shape[1]
+        per_column = (valid[:, None] if valid.ndim == 1 else valid) & np.isfinite(values)
+        lam = np.full(d, np.nan) if self._lam is None else self._lam.copy()
+        for c in range(d):
+            segs = [s for s in valid_segments(times, per_column[:, c], self.max_gap_s)
+                    if s.size >= MIN_SEGMENT_SAMPLES]
+            if segs:
+                seg = max(segs, key=len)
+                lam[c] = gcv_lambda(times[seg], values[seg, c])
+        if np.all(np.isnan(lam)):
+            return None
+        # A column never seen yet borrows the typical lam of the others.
+        lam[np.isnan(lam)] = np.exp(np.nanmedian(np.log(lam)))
+        return lam
+
+
+def fit_lagged(times, values, valid, lag_s, history_s=1.0, smoothing="gcv", cutoff_hz=None, max_gap_s=0.25,
+               gcv_interval_s=0.5):
     """What the live stage outputs over a whole recording: (fitted (N, D), valid_out like valid).
 
     Feeds the samples one by one to a :class:`LaggedSplineFitter` and collects its outputs at the
@@ -383,7 +474,7 @@ def fit_lagged(times, values, valid, lag_s, history_s=1.0, smoothing="gcv", cuto
     valid = np.asarray(valid, dtype=bool)
     if valid.shape not in ((times.size,), values.shape):
         raise SplineError(f"valid: expected shape ({times.size},) or {values.shape}, got {valid.shape}")
-    fitter = LaggedSplineFitter(lag_s, history_s, smoothing, cutoff_hz, max_gap_s)
+    fitter = LaggedSplineFitter(lag_s, history_s, smoothing, cutoff_hz, max_gap_s, gcv_interval_s)
     outputs = []
     for i in range(times.size):
         outputs.extend(fitter.push(times[i], values[i], valid[i]))

@@ -34,7 +34,7 @@ def _rotation_error(R: np.ndarray) -> float:
     return float(np.abs(R @ R.T - np.eye(3)).max() + abs(np.linalg.det(R) - 1.0))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StereoCalibration:
     """Both cameras of the pair (OpenCV conventions) and the left camera -> world transform.
 

@@ -78,15 +78,16 @@ def generated_walk(duration_s: float, fps: float, seed: int = 0, character: Char
     ankle = ch.head_height - ch.hip_drop - leg              # foot marker height standing
     clearance = 0.05 * leg / 0.85
     heel_rise = 0.04 * leg / 0.85
-    bob = 0.018 * leg / 0.85
+    bob = 0.028 * leg / 0.85                                # half the head's vertical range
 
     z0 = -0.5 * speed * duration_s
     cyc = cadence * t + phase0                              # gait cycles (left leg)
     head = np.zeros((n, 3))
     head[:, 2] = z0 + speed * t
-    # Highest at each mid-stance (twice a cycle), lowest near heel strike; mean kept low
-    # enough for the leg to reach the floor at heel strike and toe off.
-    head[:, 1] = ch.head_height - 0.045 * leg / 0.85 + bob * np.cos(4 * np.pi * (cyc - stance / 2))
+    # Highest at each mid-stance (twice a cycle), nearly upright there (the standing head height,
+    # less 6 mm: the stance knee is almost straight, as in real walking), lowest near heel strike,
+    # low enough for the leg to reach the floor at heel strike and toe off.
+    head[:, 1] = ch.head_height - 0.006 * leg / 0.85 - bob + bob * np.cos(4 * np.pi * (cyc - stance / 2))
 
     joints = np.zeros((n, 15))
     joints[:, 0:3] = head
@@ -155,16 +156,17 @@ class StereoRig:
 
     @classmethod
     def looking_at(cls, centre_a, centre_b, target, image_size=(640, 480), focal_px: float = 554.0,
-                   distortion=(0.0, 0.0, 0.0, 0.0, 0.0), **kwargs) -> "StereoRig":
-        """Two cameras at world positions centre_a, centre_b aimed at target; the one whose partner
-        is on its image right becomes the left camera (as in OpenCV's samples, T along −X)."""
+                   distortion=(0.0, 0.0, 0.0, 0.0, 0.0), target_b=None, **kwargs) -> "StereoRig":
+        """Two cameras at world positions centre_a, centre_b aimed at target (camera b at target_b
+        when given); the one whose partner is on its image right becomes the left camera (as in
+        OpenCV's samples, T along −X). Both are level (no roll) and share K and distortion."""
         w, h = image_size
         K = np.array([[focal_px, 0, (w - 1) / 2.0], [0, focal_px, (h - 1) / 2.0], [0, 0, 1.0]])
         D = np.asarray(distortion, float)
         cams = []
-        for c in (centre_a, centre_b):
+        for c, tg in ((centre_a, target), (centre_b, target if target_b is None else target_b)):
             c = np.asarray(c, float)
-            cams.append((_look_at(c, target), c))
+            cams.append((_look_at(c, tg), c))
         (Ra, ca), (Rb, cb) = cams
         if (Ra @ (cb - ca))[0] < 0:       # b is on a's image left: swap
             (Ra, ca), (Rb, cb) = (Rb, cb), (Ra, ca)
@@ -175,15 +177,27 @@ class StereoRig:
         return cls(calibration=calib, **kwargs)
 
 
-def default_rig(distortion=(0.0, 0.0, 0.0, 0.0, 0.0), character: Character | None = None) -> StereoRig:
+def default_rig(distortion=(0.0, 0.0, 0.0, 0.0, 0.0), character: Character | None = None,
+                walkway_half_length: float = 3.0) -> StereoRig:
     """The synthetic rig: 640×480, f = 554 px (60° wide), cameras 1.3 m high, 5.5 m from the
-    centre of the walkway, on the walker's front-right at 25° and 70° from its path (a baseline
-    of about 4 m), both aimed at (0, 0.85, 0). A walk of about ±2.5 m along Z stays in view."""
-    target = np.array([0.0, 0.85, 0.0])
-    r, height = 5.5, 1.3
-    centres = [np.array([-r * np.sin(np.radians(a)), height, r * np.cos(np.radians(a))]) for a in (25.0, 70.0)]
+    centre of the walkway (the Z axis), in front of the walker 40° to its left and to its right
+    (a baseline of about 7 m): each side of the body is seen by both cameras most of the time
+    (a rig of both cameras on one side loses the far hand and foot behind the body ~40 % of the
+    time). Each camera is aimed at the point of the walkway that centres Z = ±walkway_half_length
+    in its image, so the generated walk stays in view."""
+    r, height, aim_y = 5.5, 1.3, 0.85
+    ends = np.array([[0.0, aim_y, -walkway_half_length], [0.0, aim_y, walkway_half_length]])
+    centres, targets = [], []
+    for a in (-40.0, 40.0):
+        c = np.array([-r * np.sin(np.radians(a)), height, r * np.cos(np.radians(a))])
+        # The bisector of the directions to both ends, met on the walkway.
+        d = ends - c
+        bis = d[0] / np.linalg.norm(d[0]) + d[1] / np.linalg.norm(d[1])
+        s = -c[0] / bis[0]
+        centres.append(c)
+        targets.append(c + s * bis)
     kw = {} if character is None else {"character": character}
-    return StereoRig.looking_at(centres[0], centres[1], target, distortion=distortion, **kw)
+    return StereoRig.looking_at(centres[0], centres[1], targets[0], target_b=targets[1], distortion=distortion, **kw)
 
 
 # ---- rendering ----------------------------------------------------------------------------------

@@ -1,13 +1,23 @@
 """csv_sink: writes what the positions path produced (the motion pipeline's file outputs).
 
-In `dir`: joints.csv (final joint angles), effectors.csv (the character's end-effectors by FK of
-those angles, same times), flags.csv (one row per input frame: ok / missing / outlier / length
-per effector), summary.json (frames in/out, scale, rejected counts, the character). It buffers
-everything and writes at end of stream, so the order in which its inputs arrive does not matter.
+In `dir`: joints.csv (final joint angles, JOINT_COLUMNS), effectors.csv (the character's
+end-effectors by FK of those angles, same times, POSITION_COLUMNS), flags.csv (one row per input
+frame: time, then ok / missing / outlier / length per effector) and summary.json:
+  frames_in    rows of flags.csv (input frames), null when `flags` is not connected
+  frames_out   rows of joints.csv
+  scale        the actor-to-character scale the frames carried
+  missing      effector samples missing on input (empty, nan or inf cells, frames not seen)
+  rejected     outlier: effector samples flagged by outlier_filter; length: hands/feet flagged by
+               length_check (limb-frames); joint_limit: limb-frames with an angle outside the
+               limits (from `checked`)
+  character    the character's YAML fields (the one effectors.csv is computed with)
+It buffers everything and writes at end of stream, so the order in which its inputs arrive does
+not matter. A value is written as an empty cell where it is missing.
 """
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -40,8 +50,10 @@ class CsvSink(Node):
         self.character = load_character(self.p["character"])
         self.bufs: dict[str, ClipBuffer] = {}
         self.scale = float("nan")
+        self.last_wall = None
 
     def on_message(self, input_name: str, msg) -> None:
+        self.last_wall = time.time()
         b = self.bufs.setdefault(input_name, ClipBuffer())
         if isinstance(msg, JointFrame):
             b.add(stamps=msg.stamps, values=msg.values, valid=msg.valid, flags=msg.flags)
@@ -61,12 +73,14 @@ class CsvSink(Node):
         checked = self.bufs.get("checked")
         jflags = checked.get("flags") if checked is not None else np.zeros((0, 15), np.uint8)
         joints = self.bufs.get("joints")
+        limb_rejected = (jflags[:, 3:].reshape(len(jflags), 4, 3) == Flag.JOINT_LIMIT).any(axis=2)
         return {
             "frames_in": int(len(eflags)) if flags is not None else None,
             "frames_out": int(len(joints)) if joints is not None else 0,
             "scale": None if not np.isfinite(self.scale) else float(self.scale),
+            "missing": int((eflags == Flag.MISSING).sum()),
             "rejected": {"outlier": int((eflags == Flag.OUTLIER).sum()), "length": int((eflags == Flag.LENGTH).sum()),
-                         "joint_limit": int((jflags == Flag.JOINT_LIMIT).sum())},
+                         "joint_limit": int(limb_rejected.sum())},
             "character": self.character.to_dict(),
         }
 
@@ -95,6 +109,8 @@ class CsvSink(Node):
         return [str(out / w) for w in written]
 
     def on_end(self) -> None:
+        if self.last_wall is not None:  # for benchmarks (bench/throughput.py reads it)
+            self.log.info("last message at wall time %.6f", self.last_wall)
         paths = self.write_outputs()
         self.report("outputs", paths=[self.out_dir()])
         self.log.info("wrote %s", ", ".join(Path(p).name for p in paths))

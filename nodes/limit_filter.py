@@ -2,11 +2,21 @@
 
 motion.limits: `apply_joint_limits` (preset `human` by default, or the seed's Table 1 `seed`),
 then `average_intervals` (angles unwrapped first, wrapped after) and `refit_joint_curves`
-(cubic B-splines) evaluated at the input's times. Outputs `joints` (the final curves) and
-`checked` (the input values with the rejected ones flagged JOINT_LIMIT and invalid), which the
-renderer plots and the sinks count. Offline it works on the whole clip at end of stream; live it
-emits each frame `lag_s` late, computed from the frames in [t - history_s, t + lag_s] (the
-intervals are aligned to t = 0, so windows average the same intervals as the offline run).
+(cubic B-splines through the interval means, bridging rejected stretches up to `max_gap_s`)
+evaluated at the input's times. Outputs `joints` (the final curves) and `checked` (the input
+values with the rejected ones flagged JOINT_LIMIT and invalid), which the renderer plots and the
+sinks count. Offline it works on the whole clip at end of stream; live it emits each frame
+`lag_s` late, computed from the frames in [t - history_s, t + lag_s] (the intervals are centred
+on whole multiples of interval_s from t = 0, so windows average the same intervals as the
+offline run).
+
+Why the default interval is 1/120 s, not the paper's coarser averaging: the angles come from
+spline-smoothed positions already, and an interval mean is a box filter (a 50 ms box loses 4 %
+of a 3 Hz swing; with 120 fps mocap it put 13-34 mm of error on *clean* clips, and it averages
+across the instants where the model's elbow or knee flips side). With intervals no longer than
+a frame of the input, each interval holds one sample, the re-fit passes through the kept angles
+and only fills the rejected ones. Coarser intervals remain a parameter (e.g. for noisier,
+unsmoothed angles).
 """
 from __future__ import annotations
 
@@ -21,18 +31,18 @@ from msgs import Flag, JointFrame
 from .common import ClipBuffer, blocks, joint_frame
 
 
-def limit_and_refit(t, values, valid, preset: str, interval_s: float, out_times):
+def limit_and_refit(t, values, valid, preset: str, interval_s: float, out_times, max_gap_s: float = 0.25):
     """(checked_valid, rejected, fitted, fitted_valid) for one clip or window."""
     from motion.limits import apply_joint_limits, average_intervals, refit_joint_curves
 
     ok, rejected = apply_joint_limits(values, valid, preset)
-    t_mid, mean, mean_ok = average_intervals(t, values, ok, interval_s)
+    t_mid, mean, mean_ok = average_intervals(t, values, ok, interval_s, origin_s=-0.5 * interval_s)
     if len(t_mid) >= 2:
         # The interval means sit half an interval inside the clip's ends: hold the curves over
         # that last half interval instead of leaving the first and last frames without a value.
         edge = (out_times >= t_mid[0] - interval_s) & (out_times <= t_mid[-1] + interval_s)
         at = np.where(edge, np.clip(out_times, t_mid[0], t_mid[-1]), out_times)
-        fitted, fit_ok = refit_joint_curves(t_mid, mean, mean_ok, at)
+        fitted, fit_ok = refit_joint_curves(t_mid, mean, mean_ok, at, max_gap_s=max(max_gap_s, interval_s))
     else:
         fitted, fit_ok = np.full((len(out_times), values.shape[1]), np.nan), np.zeros((len(out_times), values.shape[1]), bool)
     return ok, rejected, fitted, fit_ok
@@ -46,7 +56,8 @@ class LimitFilter(Node):
     outputs = {"joints": JointFrame, "checked": JointFrame}
     params = {
         "preset": Param(str, "human", "joint-limit preset", ("human", "seed")),
-        "interval_s": Param(float, 0.05, "averaging interval"),
+        "interval_s": Param(float, 1.0 / 120.0, "averaging interval (see the module docstring)"),
+        "max_gap_s": Param(float, 0.25, "longest run of rejected or missing angles the re-fit bridges"),
         "live": Param(bool, False, "emit frame by frame with a fixed lag"),
         "lag_s": Param(float, 0.2, "live: output delay"),
         "history_s": Param(float, 1.0, "live: frames kept before the output time"),
@@ -83,7 +94,7 @@ class LimitFilter(Node):
         valid = np.stack([w[2] for w in self.window])
         flags = np.stack([w[3] for w in self.window])
         ok, rejected, fitted, fit_ok = limit_and_refit(t_all, values, valid, self.p["preset"], self.p["interval_s"],
-                                                      np.array(todo))
+                                                      np.array(todo), self.p["max_gap_s"])
         idx = np.searchsorted(t_all, todo)
         f = flags[idx].copy()
         f[rejected[idx]] = Flag.JOINT_LIMIT
@@ -99,7 +110,8 @@ class LimitFilter(Node):
         if not len(self.buf):
             return
         t, values, valid, flags = (self.buf.get(k) for k in ("stamps", "values", "valid", "flags"))
-        ok, rejected, fitted, fit_ok = limit_and_refit(t, values, valid, self.p["preset"], self.p["interval_s"], t)
+        ok, rejected, fitted, fit_ok = limit_and_refit(t, values, valid, self.p["preset"], self.p["interval_s"], t,
+                                                      self.p["max_gap_s"])
         flags = flags.copy()
         flags[rejected] = Flag.JOINT_LIMIT
         self.log.info("%d angle value(s) outside the %s limits in %d frames", int(rejected.sum()), self.p["preset"], len(t))

@@ -1,7 +1,11 @@
 """outlier_filter: marks samples far from their effector's trajectory invalid (motion.outliers).
 
-Offline (default) it detects over the whole clip at end of stream; live it decides each frame
-once it is `settle` frames behind the newest one, from a sliding window of `window_s` seconds.
+Offline (default) it detects over the whole clip at end of stream, so the result does not depend
+on how the stream was cut into messages. Live it keeps a sliding window of the last `window_s`
+seconds and decides a frame once it is `settle` frames behind the newest one (the samples that
+would expose a burst have arrived by then: motion.outliers.settle_lag_samples); detection runs
+every `stride` frames and settles every frame that became due, so each frame leaves between
+`settle` and `settle + stride - 1` frames late, one frame per message.
 No frame is dropped and no value filled: an outlier becomes invalid, NaN, flag OUTLIER.
 """
 from __future__ import annotations
@@ -30,18 +34,23 @@ class OutlierFilter(Node):
         "reference_cutoff_hz": Param(float, 10.0, "smoothing of the reference trajectory"),
         "live": Param(bool, False, "decide frame by frame from a sliding window"),
         "window_s": Param(float, 2.0, "live: the window's length"),
+        "stride": Param(int, 12, "live: run the detection every this many frames"),
         "block": Param(int, 240, "offline: frames per published message"),
     }
 
     def setup(self) -> None:
-        self.buf = ClipBuffer()
-        self.window: deque = deque()
-        self.scale = float("nan")
-        self.source = ""
-        self.kw = {k: self.p[k] for k in ("max_burst", "n_sigma", "floor_m", "reference_cutoff_hz")}
         from motion.outliers import settle_lag_samples
 
+        self.buf = ClipBuffer()
+        self.scale, self.source = float("nan"), ""
+        self.kw = {k: self.p[k] for k in ("max_burst", "n_sigma", "floor_m", "reference_cutoff_hz")}
         self.settle = settle_lag_samples(self.p["max_burst"])
+        self.stride = max(1, self.p["stride"])
+        # live: the window, one entry per frame (t, positions, valid, flags, confidence)
+        self.window: deque = deque()
+        self.first = 0        # stream index of window[0]
+        self.next_out = 0     # stream index of the next frame to publish
+        self.received = 0
 
     def _detect(self, t, pos, valid):
         from motion.outliers import detect_outliers
@@ -55,30 +64,37 @@ class OutlierFilter(Node):
             self.buf.add(stamps=msg.stamps, positions=pos, valid=valid, flags=flags, confidence=msg.confidence)
             return
         for i in range(len(msg.stamps)):
-            self.window.append((msg.stamps[i], pos[i], valid[i], flags[i], msg.confidence[i]))
-            if len(self.window) > self.settle:
-                self._emit_live(len(self.window) - 1 - self.settle)
-        span = self.p["window_s"]
-        while self.window and self.window[-1][0] - self.window[0][0] > span and len(self.window) > self.settle + 1:
-            self.window.popleft()
+            self.window.append((float(msg.stamps[i]), pos[i], valid[i], flags[i], msg.confidence[i]))
+            self.received += 1
+            due = self.received - self.settle
+            if due - self.next_out >= self.stride:
+                self._settle(due)
+            # forget frames that are published and older than the window
+            while (self.first < self.next_out and len(self.window) > 1
+                   and self.window[-1][0] - self.window[0][0] > self.p["window_s"]):
+                self.window.popleft()
+                self.first += 1
 
-    def _emit_live(self, k: int) -> None:
+    def _settle(self, upto: int) -> None:
+        """Decide and publish frames next_out .. upto-1 (stream indices) from the current window."""
+        if upto <= self.next_out:
+            return
         t = np.array([w[0] for w in self.window])
         pos = np.stack([w[1] for w in self.window])
         valid = np.stack([w[2] for w in self.window])
-        mask = self._detect(t, pos, valid) if len(t) >= 8 else np.zeros_like(valid)
-        _, p, v, f, c = self.window[k]
-        v, f, p = v & ~mask[k], f.copy(), p.copy()
-        f[mask[k]] = Flag.OUTLIER
-        p[~v] = np.nan
-        self.publish("effectors", effector_frame(t[k:k + 1], p[None], v[None], c[None], f[None], self.scale,
-                                                 self.source))
+        mask = self._detect(t, pos, valid)
+        for k in range(self.next_out - self.first, upto - self.first):
+            _, p, v, f, c = self.window[k]
+            bad = mask[k]
+            f = f.copy()
+            f[bad] = Flag.OUTLIER
+            self.publish("effectors", effector_frame(t[k:k + 1], p[None], (v & ~bad)[None], c[None], f[None],
+                                                     self.scale, self.source))
+        self.next_out = upto
 
     def on_end(self) -> None:
         if self.p["live"]:
-            n = len(self.window)
-            for k in range(max(0, n - self.settle), n):
-                self._emit_live(k)
+            self._settle(self.received)
             return
         if not len(self.buf):
             return

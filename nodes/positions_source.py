@@ -1,6 +1,18 @@
-"""positions_source: publishes a positions CSV (the paper's columns) or a BVH clip as EffectorFrames."""
+"""positions_source: publishes a positions CSV (the paper's columns) or a BVH clip as EffectorFrames.
+
+CSV: motion.tables.parse_positions_csv (a missing column, text in a number or a time that does
+not increase is an error naming file, line and column; an empty, `nan` or `inf` cell is a missing
+sample, and the inf cells are counted in the log). BVH: motion.bvh (the five end-effectors by FK,
+in metres, turned to face +Z, the glitched leading frames dropped).
+
+The file is read in `run()`, not `setup()`: a file that cannot be read then fails the node *after*
+the graph is live, so the runtime still sends end-of-stream downstream and every other node
+finishes (the error is logged with its place, and the node's exit status is 1). `block` frames
+go in each message (1 = live-style); the frames are the same whatever the block.
+"""
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -12,13 +24,19 @@ from msgs import EffectorFrame
 from .common import blocks, effector_frame
 
 
+class PositionsFileError(ValueError):
+    """A positions file that cannot be used (the message names the file and the place)."""
+
+
 def load_positions(path: str):
-    """times, positions (N,5,3), valid (N,5) from a .csv or .bvh file (errors name file and line)."""
+    """times (N,), positions (N,5,3), valid (N,5), count of inf cells, from a .csv or .bvh file."""
+    if not path:
+        raise PositionsFileError("parameter path is not set (a positions .csv or a .bvh clip)")
     p = Path(path)
     try:
         text = p.read_text()
     except (OSError, UnicodeDecodeError) as e:
-        raise ValueError(f"{path}: cannot read ({getattr(e, 'strerror', None) or e})") from None
+        raise PositionsFileError(f"{path}: cannot read ({getattr(e, 'strerror', None) or e})") from None
     if p.suffix.lower() == ".bvh":
         from motion.bvh import clip_effector_tracks, parse_bvh
 
@@ -37,27 +55,29 @@ class PositionsSource(Node):
     outputs = {"effectors": EffectorFrame}
     params = {
         "path": Param(str, "", "a positions .csv or a .bvh clip"),
-        "block": Param(int, 240, "frames per message (1 = live-style, one frame a message)"),
+        "block": Param(int, 240, "frames per message (1 = live-style, one frame a message; 0 = the whole clip)"),
         "speed": Param(float, 0.0, "1 = recorded timing, 0 = as fast as possible"),
     }
 
-    def setup(self) -> None:
-        if not self.p["path"]:
-            raise ValueError("parameter path is not set (a .csv or .bvh file)")
-        self.times, self.positions, self.valid, nonfinite = load_positions(self.p["path"])
-        if nonfinite:
-            self.log.warning("%s: %d cell(s) held inf; they are treated as missing", self.p["path"], nonfinite)
-        self.set_total(len(self.times))
-        self.log.info("%s: %d frames, %.2f s", self.p["path"], len(self.times), self.times[-1] - self.times[0])
-
     def run(self) -> None:
+        path = self.p["path"]
+        times, positions, valid, nonfinite = load_positions(path)
+        if nonfinite:
+            self.log.warning("%s: %d cell(s) held inf; they are treated as missing", path, nonfinite)
+        missing = int((~valid).sum())
+        if missing:
+            self.log.info("%s: %d of %d effector samples missing (empty, nan or inf)", path, missing, valid.size)
+        self.set_total(len(times))
+        self.log.info("%s: %d frames, %.2f s", path, len(times), times[-1] - times[0])
+        source = Path(path).name
         t0: list = []
-        for sl in blocks(len(self.times), self.p["block"]):
+        # The wall time of the first message, for benchmarks (bench/throughput.py reads it).
+        self.log.info("first message at wall time %.6f", time.time())
+        for sl in blocks(len(times), self.p["block"]):
             if self.stopping:
                 return
-            self.pace(self.times[sl][-1] - self.times[0], self.p["speed"], t0)
-            self.publish("effectors", effector_frame(self.times[sl], self.positions[sl], self.valid[sl],
-                                                     source=Path(self.p["path"]).name))
+            self.pace(times[sl][-1] - times[0], self.p["speed"], t0)
+            self.publish("effectors", effector_frame(times[sl], positions[sl], valid[sl], source=source))
 
 
 if __name__ == "__main__":

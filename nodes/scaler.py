@@ -2,8 +2,10 @@
 
 scale = character head_height / actor head height. Offline the actor's head height is estimated
 over the whole clip; live from a warm-up window of `warmup_s` seconds, whose frames are held
-back until the estimate exists (so every frame leaves with the same scale). The factor travels
-in each message's `scale` field.
+back until the estimate exists (so every frame leaves with the same scale; a clip shorter than
+the warm-up is estimated at its end, like offline). The factor travels in each message's `scale`
+field. With an actor-fitted character (motion.bvh.fit_character_to_actor uses the same estimator
+for its head_height) the scale of a clean clip is exactly 1.
 """
 from __future__ import annotations
 
@@ -14,6 +16,10 @@ from bus.params import Param
 from msgs import EffectorFrame
 
 from .common import DEFAULT_CHARACTER, ClipBuffer, blocks, effector_frame, load_character, sanitize_effectors
+
+
+# Fewest valid head samples the live warm-up waits for (the estimator's own minimum).
+MIN_HEAD_SAMPLES = 10
 
 
 class Scaler(Node):
@@ -27,28 +33,32 @@ class Scaler(Node):
         "live": Param(bool, False, "estimate from a warm-up window instead of the whole clip"),
         "warmup_s": Param(float, 2.0, "live: seconds of warm-up"),
         "actor_head_height": Param(float, 0.0, "if > 0, use this actor head height (m) instead of estimating"),
-        "block": Param(int, 240, "offline: frames per published message"),
+        "block": Param(int, 240, "offline: frames per published message (live: one)"),
     }
 
     def setup(self) -> None:
         self.character = load_character(self.p["character"])
         self.buf = ClipBuffer()
-        self.scale = self.character.head_height / self.p["actor_head_height"] if self.p["actor_head_height"] > 0 else None
+        self.scale = None
+        if self.p["actor_head_height"] > 0:
+            from motion.scaling import head_height_scale
+
+            self.scale = head_height_scale(self.character.head_height, self.p["actor_head_height"])
         self.source = ""
 
     def _estimate(self) -> None:
-        from motion.scaling import estimate_actor_head_height
+        from motion.scaling import estimate_actor_head_height, head_height_scale
 
         pos, valid = self.buf.get("positions"), self.buf.get("valid")
-        actor = estimate_actor_head_height(pos, valid)
-        self.scale = self.character.head_height / actor
+        actor = estimate_actor_head_height(pos, valid, min_samples=MIN_HEAD_SAMPLES)
+        self.scale = head_height_scale(self.character.head_height, actor)
         self.log.info("actor head height %.3f m -> scale %.4f", actor, self.scale)
 
     def _publish(self, t, pos, valid, conf, flags) -> None:
         from motion.scaling import scale_positions
 
         out = scale_positions(pos, self.scale)
-        for sl in blocks(len(t), self.p["block"]):
+        for sl in blocks(len(t), 1 if self.p["live"] else self.p["block"]):
             self.publish("effectors", effector_frame(t[sl], out[sl], valid[sl], conf[sl], flags[sl], self.scale,
                                                      self.source))
 
@@ -60,7 +70,8 @@ class Scaler(Node):
             return
         self.buf.add(stamps=msg.stamps, positions=pos, valid=valid, flags=flags, confidence=msg.confidence)
         t = self.buf.get("stamps")
-        if self.p["live"] and t[-1] - t[0] >= self.p["warmup_s"] and self.buf.get("valid")[:, 0].any():
+        if (self.p["live"] and t[-1] - t[0] >= self.p["warmup_s"]
+                and self.buf.get("valid")[:, 0].sum() >= MIN_HEAD_SAMPLES):
             self._flush_buffer()
 
     def _flush_buffer(self) -> None:

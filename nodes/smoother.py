@@ -1,7 +1,16 @@
-"""smoother: a swappable position filter (baselines of the benchmark, or none = pass-through).
+"""smoother: a swappable position filter (the benchmark's baselines, or none = pass-through).
 
-Offline (live=false) it buffers the clip and filters it whole at end of stream; live it filters
-each block as it comes (causal filters only: none, one_euro).
+It takes the place of outlier_filter + spline_fitter in a positions graph (motion.filters):
+- none: the samples as they come;
+- hampel_butterworth: Pose2Sim's default, a Hampel filter (window 7, 2 sigma) then a zero-phase
+  Butterworth low-pass (4th order, 6 Hz), gaps up to max_gap_s filled first;
+- butterworth: the Butterworth alone (the oracle of the benchmark feeds it the noisy samples with
+  the known outliers removed);
+- one_euro: the One Euro filter (causal);
+- kalman_rts: a constant-velocity Kalman filter with a Rauch-Tung-Striebel smoother.
+Offline (live=false) it buffers the clip and filters it whole at end of stream. Live it filters
+frame by frame as the frames come, which only a causal method can do (none, one_euro); the One
+Euro filter's state is kept across messages, so live and offline give the same output.
 """
 from __future__ import annotations
 
@@ -14,23 +23,27 @@ from msgs import EffectorFrame
 from .common import ClipBuffer, blocks, effector_frame, sanitize_effectors
 
 METHODS = ("none", "hampel_butterworth", "one_euro", "kalman_rts", "butterworth")
+CAUSAL = ("none", "one_euro")
 
 
 def apply_method(method: str, times, positions, valid, p: dict):
+    """(positions, valid) after the named baseline filter over a whole clip."""
     if method == "none":
         return positions, valid
     from motion import filters
 
     if method == "hampel_butterworth":
-        pos, val = filters.hampel_filter(times, positions, valid, window=7, n_sigma=2.0)
-        return filters.butterworth_zero_phase(times, pos, val, order=4, cutoff_hz=p["cutoff_hz"])
+        pos, val = filters.hampel_filter(times, positions, valid, window=p["hampel_window"], n_sigma=p["hampel_sigma"])
+        return filters.butterworth_zero_phase(times, pos, val, order=p["order"], cutoff_hz=p["cutoff_hz"],
+                                              max_gap_s=p["max_gap_s"])
     if method == "butterworth":
-        return filters.butterworth_zero_phase(times, positions, valid, order=4, cutoff_hz=p["cutoff_hz"])
+        return filters.butterworth_zero_phase(times, positions, valid, order=p["order"], cutoff_hz=p["cutoff_hz"],
+                                              max_gap_s=p["max_gap_s"])
     if method == "one_euro":
         return filters.one_euro_filter(times, positions, valid)
     if method == "kalman_rts":
-        return filters.kalman_rts_smoother(times, positions, valid)
-    raise ValueError(f"unknown method {method!r}")
+        return filters.kalman_rts_smoother(times, positions, valid, max_gap_s=p["max_gap_s"])
+    raise ValueError(f"unknown method {method!r} (known: {list(METHODS)})")
 
 
 class Smoother(Node):
@@ -42,20 +55,40 @@ class Smoother(Node):
     params = {
         "method": Param(str, "none", "filter", METHODS),
         "cutoff_hz": Param(float, 6.0, "Butterworth cutoff"),
-        "live": Param(bool, False, "filter block by block (causal methods) instead of the whole clip"),
+        "order": Param(int, 4, "Butterworth order of the forward-backward pass"),
+        "hampel_window": Param(int, 7, "Hampel window (samples)"),
+        "hampel_sigma": Param(float, 2.0, "Hampel threshold (robust sigmas)"),
+        "max_gap_s": Param(float, 0.25, "longest gap the Butterworth and Kalman methods fill"),
+        "live": Param(bool, False, "filter frame by frame (causal methods only: none, one_euro)"),
         "block": Param(int, 240, "offline: frames per published message"),
     }
 
     def setup(self) -> None:
+        if self.p["live"] and self.p["method"] not in CAUSAL:
+            raise ValueError(f"method {self.p['method']!r} looks at future samples; live needs one of {list(CAUSAL)}")
         self.buf = ClipBuffer()
-        self.scale = float("nan")
+        self.scale, self.source = float("nan"), ""
+        self.one_euro = None
+        if self.p["method"] == "one_euro":
+            import inspect
+
+            from motion.filters import OneEuroFilter, one_euro_filter
+
+            # The whole-clip function's parameters, so that live == offline.
+            sig = inspect.signature(one_euro_filter).parameters
+            self.one_euro = OneEuroFilter(**{k: sig[k].default for k in ("min_cutoff", "beta", "d_cutoff")})
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, flags = sanitize_effectors(msg)
-        self.scale = msg.scale
-        if self.p["live"] or self.p["method"] == "none":
-            out, ok = apply_method(self.p["method"], msg.stamps, pos, valid, self.p)
-            self.publish("effectors", effector_frame(msg.stamps, out, ok, msg.confidence, flags, msg.scale, msg.source))
+        self.scale, self.source = msg.scale, msg.source
+        if self.p["method"] == "none":
+            self.publish("effectors", effector_frame(msg.stamps, pos, valid, msg.confidence, flags, msg.scale, msg.source))
+        elif self.p["live"]:  # one_euro, stateful across messages
+            x = pos.reshape(len(pos), 15)
+            ok = np.repeat(valid, 3, axis=1)
+            out = np.stack([self.one_euro.step(float(msg.stamps[i]), x[i], ok[i]) for i in range(len(x))])
+            self.publish("effectors", effector_frame(msg.stamps, out.reshape(-1, 5, 3), valid, msg.confidence, flags,
+                                                     msg.scale, msg.source))
         else:
             self.buf.add(stamps=msg.stamps, positions=pos, valid=valid, flags=flags, confidence=msg.confidence)
 
@@ -66,7 +99,8 @@ class Smoother(Node):
         out, ok = apply_method(self.p["method"], t, pos, valid, self.p)
         flags, conf = self.buf.get("flags"), self.buf.get("confidence")
         for sl in blocks(len(t), self.p["block"]):
-            self.publish("effectors", effector_frame(t[sl], out[sl], ok[sl], conf[sl], flags[sl], self.scale))
+            self.publish("effectors", effector_frame(t[sl], out[sl], ok[sl], conf[sl], flags[sl], self.scale,
+                                                     self.source))
 
 
 if __name__ == "__main__":

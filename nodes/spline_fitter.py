@@ -1,10 +1,14 @@
-"""spline_fitter: cubic B-splines through the valid samples, resampled to a uniform rate.
+"""spline_fitter: cubic smoothing B-splines through the valid samples, gaps bridged (motion.splines).
 
-Offline (default) it fits the whole clip at end of stream (motion.splines.fit_positions) on a
-uniform grid at `rate_hz` (0 = the input's rate), bridging gaps up to `max_gap_s`. Live it runs
-motion.splines.LaggedSplineFitter: each frame leaves `lag_s` seconds late, fitted from the
-samples in [t - history_s, t + lag_s], at the input's own times. Smoothing: GCV (`cutoff_hz` 0)
-or a cutoff in Hz.
+Offline (default) it fits the whole clip at end of stream (motion.splines.fit_positions), bridging
+gaps up to `max_gap_s`, and evaluates the fit at the input's own times (`rate_hz` 0: one output
+frame per input frame, the times the live form uses too) or on a uniform grid at `rate_hz`.
+Live it runs motion.splines.LaggedSplineFitter: each frame leaves `lag_s` seconds late, fitted
+from the samples in [t - history_s, t + lag_s], at the input's own times, one frame per message;
+as lag_s and history_s grow it converges to the offline fit (tests/test_positions_graph.py).
+Smoothing: GCV per effector and segment (`cutoff_hz` 0; best on the benchmark, see
+bench/RESULTS.md) or a fixed cut-off in Hz (cheaper per live frame, and the same lam in every
+window, so the live output converges to the offline one exactly).
 """
 from __future__ import annotations
 
@@ -24,7 +28,7 @@ class SplineFitter(Node):
     inputs = {"effectors": EffectorFrame}
     outputs = {"effectors": EffectorFrame}
     params = {
-        "rate_hz": Param(float, 0.0, "output rate; 0 = the input's median rate"),
+        "rate_hz": Param(float, 0.0, "offline output rate; 0 = at the input's own times"),
         "cutoff_hz": Param(float, 0.0, "smoothing from a cutoff frequency; 0 = choose by GCV"),
         "max_gap_s": Param(float, 0.25, "longest gap to fill; longer gaps stay invalid"),
         "live": Param(bool, False, "fixed-lag fitting frame by frame"),
@@ -61,12 +65,12 @@ class SplineFitter(Node):
         if self.fitter is not None:
             self._publish_live(self.fitter.flush())
             return
-        if len(self.buf) < 2:
+        if not len(self.buf):
             return
         from motion.splines import fit_positions, resample_uniform
 
         t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
-        grid = resample_uniform(t, self.p["rate_hz"] or None)
+        grid = resample_uniform(t, self.p["rate_hz"]) if self.p["rate_hz"] > 0 and len(t) > 1 else t
         fitted, ok = fit_positions(t, pos, valid, grid, max_gap_s=self.p["max_gap_s"], **self.smooth)
         for sl in blocks(len(grid), self.p["block"]):
             self.publish("effectors", effector_frame(grid[sl], fitted[sl], ok[sl], scale=self.scale,

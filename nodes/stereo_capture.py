@@ -2,22 +2,28 @@
 
 Sources (`source`):
 - `synthetic`: two virtual cameras (motion.synthetic.default_rig) render a motion — the project's
-  own generated walk (`motion` empty) or a BVH clip (`motion` = path) — with the default colour
-  markers over a simple body, image noise and occluders. It writes the matching calibration to
-  `calibration_out` before the first pair, publishes the true end-effectors on `truth` and the
-  true joint values (generated walk only) on `truth_joints`; `save_dir` also writes the pairs as a
-  stereo recording folder.
+  own generated walk (`motion` empty) or a BVH clip (`motion` = path, re-centred on the rig's
+  walkway and drawn with the actor's own shoulders, hips, elbows and knees) — with the default
+  colour markers, image noise and occluders. It writes the matching calibration to
+  `calibration_out` (atomically) before the first pair, publishes the true end-effectors on
+  `truth` and the true joint values (generated walk only) on `truth_joints`; `save_dir` also
+  writes the pairs as a stereo recording folder (left/, right/, timestamps.csv).
 - `images`: a stereo recording folder (`path` with left/ and right/, sorted names pair them,
-  optional timestamps.csv `frame,time`).
+  optional timestamps.csv `frame,time`). An unreadable image or a pair of two sizes is logged
+  with its file name, counted and skipped; the stream goes on.
 - `video`: two video files (`left`, `right`).
-- `camera`: two device indices (`left`, `right`), or one side-by-side device (`left`, `right`
-  empty) split in half. A camera that disconnects is reported and reopened every second.
+- `camera`: two device indices or paths (`left`, `right`), or one side-by-side device (`right`
+  empty) split in half. A camera that cannot be opened or stops delivering is reported (log and
+  a `camera` status event) and reopened every `retry_s` seconds while the graph keeps running,
+  until stopped or `max_frames` pairs have been published.
 File and synthetic sources are lossless and honour `speed`; live cameras are read as fast as they
-deliver (the graph's `latest` inputs drop old pairs downstream).
+deliver with a one-frame driver buffer, and stamped on arrival: a live graph connects the
+consumers of `frames` with `mode: latest` so that old pairs are dropped, never queued.
 """
 from __future__ import annotations
 
 import csv
+import os
 import time
 from pathlib import Path
 
@@ -36,6 +42,8 @@ IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 def list_recording(folder: str) -> tuple[list[Path], list[Path], np.ndarray | None]:
     """Left and right image paths of a stereo recording folder, and its timestamps (or None)."""
     root = Path(folder)
+    if not root.is_dir():
+        raise ValueError(f"{root}: stereo recording folder not found")
     sides = []
     for side in ("left", "right"):
         d = root / side
@@ -44,27 +52,69 @@ def list_recording(folder: str) -> tuple[list[Path], list[Path], np.ndarray | No
         sides.append(sorted(p for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES))
     left, right = sides
     if len(left) != len(right):
-        raise ValueError(f"{root}: left/ has {len(left)} images but right/ has {len(right)}")
+        raise ValueError(f"{root}: left/ has {len(left)} images but right/ has {len(right)} "
+                         "(sorted names pair them: the counts must match)")
     if not left:
-        raise ValueError(f"{root}: no images in left/ and right/")
+        raise ValueError(f"{root}: no images in left/ and right/ (suffixes {sorted(IMAGE_SUFFIXES)})")
     stamps = None
     ts = root / "timestamps.csv"
     if ts.exists():
         with open(ts, newline="") as f:
-            rows = list(csv.reader(f))
+            rows = [r for r in csv.reader(f)]
         if not rows or [c.strip() for c in rows[0][:2]] != ["frame", "time"]:
             raise ValueError(f"{ts}:1: expected the header frame,time")
         stamps = np.full(len(left), np.nan)
         for lineno, row in enumerate(rows[1:], start=2):
+            if not row or not "".join(row).strip():
+                continue
             try:
                 k, t = int(row[0]), float(row[1])
             except (ValueError, IndexError):
                 raise ValueError(f"{ts}:{lineno}: expected an integer frame and a number time, got {row}") from None
+            if not np.isfinite(t):
+                raise ValueError(f"{ts}:{lineno}: time {row[1]!r} is not a finite number")
             if 0 <= k < len(left):
                 stamps[k] = t
         if np.isnan(stamps).any():
             raise ValueError(f"{ts}: no time for frame(s) {np.flatnonzero(np.isnan(stamps))[:10].tolist()}")
+        if np.any(np.diff(stamps) < 0):
+            k = int(np.flatnonzero(np.diff(stamps) < 0)[0]) + 1
+            raise ValueError(f"{ts}: time goes backwards at frame {k} ({stamps[k - 1]!r} -> {stamps[k]!r})")
     return left, right, stamps
+
+
+def synthetic_motion(motion: str, fps: float, duration_s: float, seed: int, character):
+    """What the synthetic source renders: (stamps (N,), truth effectors (N, 5, 3), body points
+    {name: (N, 3)} for the renderer, true joints (N, 15) or None).
+
+    motion empty: motion.synthetic.generated_walk. motion = a BVH path: its effector tracks
+    (motion.bvh.clip_effector_tracks) taken every round(clip fps / fps) frames and shifted
+    horizontally so the middle of their X and Z extent is the rig's walkway centre (a clip
+    walks off from its first frame; un-centred, it would leave the cameras' view).
+    """
+    from motion import synthetic
+    from motion.body import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, skeleton_points
+
+    if not motion:
+        stamps, joints, truth = synthetic.generated_walk(duration_s, fps, seed, character)
+        return stamps, truth, skeleton_points(joints, character), joints
+    from motion.bvh import clip_effector_tracks, parse_bvh
+
+    try:
+        text = Path(motion).read_text()
+    except OSError as e:
+        raise ValueError(f"{motion}: cannot read the motion ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{motion}: not a text (BVH) file") from None
+    tracks = clip_effector_tracks(parse_bvh(text, motion), motion)
+    keep = np.arange(0, tracks.n_frames, max(1, int(round(tracks.fps / fps))))
+    every = np.concatenate([tracks.positions, tracks.bases, tracks.middles], axis=1)[keep]
+    lo, hi = np.nanmin(every.reshape(-1, 3), axis=0), np.nanmax(every.reshape(-1, 3), axis=0)
+    shift = np.array([0.5 * (lo[0] + hi[0]), 0.0, 0.5 * (lo[2] + hi[2])])
+    every = every - shift
+    truth = every[:, :5]
+    body = {name: every[:, i] for i, name in enumerate(EFFECTORS + LIMB_BASES + LIMB_MIDDLES)}
+    return tracks.times[keep], truth, body, None
 
 
 class StereoCapture(Node):
@@ -75,8 +125,8 @@ class StereoCapture(Node):
     params = {
         "source": Param(str, "synthetic", "where the pairs come from", ("synthetic", "images", "video", "camera")),
         "path": Param(str, "", "images: the recording folder"),
-        "left": Param(str, "", "video: left file; camera: left device index"),
-        "right": Param(str, "", "video: right file; camera: right device index (empty: side-by-side)"),
+        "left": Param(str, "", "video: left file; camera: left device index or path (empty: 0)"),
+        "right": Param(str, "", "video: right file; camera: right device index or path (empty: side-by-side)"),
         "fps": Param(float, 30.0, "synthetic frame rate; images without timestamps.csv; camera request"),
         "speed": Param(float, 0.0, "file/synthetic sources: 1 = recorded timing, 0 = as fast as possible"),
         "motion": Param(str, "", "synthetic: a BVH clip to render; empty = the generated walk"),
@@ -89,11 +139,17 @@ class StereoCapture(Node):
         "calibration_out": Param(str, "out/calib.yaml", "synthetic: where the rig's calibration is written"),
         "save_dir": Param(str, "", "synthetic: also write the pairs as a stereo recording folder"),
         "max_frames": Param(int, 0, "stop after this many pairs (0 = all)"),
+        "retry_s": Param(float, 1.0, "camera: seconds between attempts to (re)open a camera"),
     }
 
     def setup(self) -> None:
         src = self.p["source"]
-        self.count = 0
+        if self.p["max_frames"] < 0:
+            raise ValueError(f"parameter max_frames must be >= 0, got {self.p['max_frames']}")
+        if self.p["speed"] < 0 or not np.isfinite(self.p["speed"]):
+            raise ValueError(f"parameter speed must be >= 0, got {self.p['speed']}")
+        if not self.p["fps"] > 0:
+            raise ValueError(f"parameter fps must be > 0, got {self.p['fps']}")
         if src == "synthetic":
             self._setup_synthetic()
         elif src == "images":
@@ -104,58 +160,64 @@ class StereoCapture(Node):
             self.stamps = stamps if stamps is not None else np.arange(n) / self.p["fps"]
             self.set_total(self._limit(n))
         elif src == "video":
-            self.caps = [self._open_video(self.p["left"]), self._open_video(self.p["right"])]
-            n = int(min(c.get(cv2.CAP_PROP_FRAME_COUNT) for c in self.caps))
+            self.caps = [self._open_video(self.p["left"], "left"), self._open_video(self.p["right"], "right")]
+            counts = [int(c.get(cv2.CAP_PROP_FRAME_COUNT)) for c in self.caps]
+            if counts[0] != counts[1] and min(counts) > 0:
+                self.log.warning("video: %s has %d frames but %s has %d; stopping at the shorter",
+                                 self.p["left"], counts[0], self.p["right"], counts[1])
+            rates = [c.get(cv2.CAP_PROP_FPS) for c in self.caps]
+            if rates[0] > 0 and rates[1] > 0 and abs(rates[0] - rates[1]) > 1e-3 * rates[0]:
+                self.log.warning("video: %s runs at %.3f fps but %s at %.3f fps; timing follows the left",
+                                 self.p["left"], rates[0], self.p["right"], rates[1])
+            n = min(counts)
             self.set_total(self._limit(n) if n > 0 else None)
         else:
+            if not self.p["retry_s"] > 0:
+                raise ValueError(f"parameter retry_s must be > 0, got {self.p['retry_s']}")
             self.caps = None
 
     def _limit(self, n: int) -> int:
         return min(n, self.p["max_frames"]) if self.p["max_frames"] > 0 else n
 
-    def _open_video(self, path: str):
-        if not path or not Path(path).is_file():
-            raise ValueError(f"video source: file {path!r} not found (set parameters left and right)")
+    def _open_video(self, path: str, side: str):
+        if not path:
+            raise ValueError(f"source video needs parameter {side} (the {side} camera's video file)")
+        if not Path(path).is_file():
+            raise ValueError(f"{path}: {side} video file not found")
         cap = cv2.VideoCapture(path)
         if not cap.isOpened():
-            raise ValueError(f"{path}: cannot be opened as a video")
+            raise ValueError(f"{path}: cannot be opened as a video ({side})")
         return cap
 
     def _setup_synthetic(self) -> None:
         from motion import synthetic
-        from motion.body import skeleton_points
 
         character = load_character(self.p["character"])
         self.rig = synthetic.default_rig(character=character)
-        self.truth_joints = None
-        if self.p["motion"]:
-            from motion.bvh import clip_effector_tracks, parse_bvh
-
-            path = self.p["motion"]
-            try:
-                text = Path(path).read_text()
-            except OSError as e:
-                raise ValueError(f"{path}: cannot read the motion ({e.strerror})") from None
-            tracks = clip_effector_tracks(parse_bvh(text, path), path)
-            keep = np.arange(0, tracks.n_frames, max(1, int(round(tracks.fps / self.p["fps"]))))
-            self.stamps = tracks.times[keep]
-            self.truth = tracks.positions[keep]
-            self.bodies = [None] * len(keep)
-        else:
-            self.stamps, self.truth_joints, self.truth = synthetic.generated_walk(
-                self.p["duration_s"], self.p["fps"], self.p["seed"], character)
-            pts = skeleton_points(self.truth_joints, character)
-            self.bodies = [{k: v[i] for k, v in pts.items()} for i in range(len(self.stamps))]
+        self.stamps, self.truth, self.bodies, self.truth_joints = synthetic_motion(
+            self.p["motion"], self.p["fps"], self.p["duration_s"], self.p["seed"], character)
         out = Path(self.p["calibration_out"])
         out.parent.mkdir(parents=True, exist_ok=True)
-        self.rig.calibration.save_calibration(out)
+        # Write then rename: a triangulate node reading the file never sees half of it.
+        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+        self.rig.calibration.save_calibration(tmp)
+        os.replace(tmp, out)
         self.rng = np.random.default_rng(self.p["seed"])
         if self.p["save_dir"]:
+            stale = 0
             for side in ("left", "right"):
-                (Path(self.p["save_dir"]) / side).mkdir(parents=True, exist_ok=True)
+                d = Path(self.p["save_dir"]) / side
+                d.mkdir(parents=True, exist_ok=True)
+                # An earlier recording's frames would pair with this one's: replace them (only the
+                # files this source names, 000000.png ...).
+                for old in d.glob("[0-9][0-9][0-9][0-9][0-9][0-9].png"):
+                    old.unlink()
+                    stale += 1
+            if stale:
+                self.log.info("save_dir %s: replaced an earlier recording (%d images)", self.p["save_dir"], stale)
         self.set_total(self._limit(len(self.stamps)))
-        self.log.info("synthetic: %d pairs at %.0f fps, calibration in %s", self._limit(len(self.stamps)),
-                      self.p["fps"], out)
+        self.log.info("synthetic: %d pairs at %.0f fps of %s, calibration in %s", self._limit(len(self.stamps)),
+                      self.p["fps"], self.p["motion"] or "the generated walk", out)
 
     def run(self) -> None:
         {"synthetic": self._run_synthetic, "images": self._run_images,
@@ -173,16 +235,19 @@ class StereoCapture(Node):
         save = Path(self.p["save_dir"]) if self.p["save_dir"] else None
         if save:
             (save / "timestamps.csv").write_text("frame,time\n" + "".join(
-                f"{i},{self.stamps[i]!r}\n" for i in range(n)))
+                f"{i},{float(self.stamps[i])!r}\n" for i in range(n)))
         for i in range(n):
             if self.stopping:
                 return
             self.pace(self.stamps[i] - self.stamps[0], self.p["speed"], t0)
-            left, right = render_stereo_pair(self.rig, self.bodies[i], self.truth[i], self.p["marker_radius_m"],
+            body = {k: v[i] for k, v in self.bodies.items()}
+            left, right = render_stereo_pair(self.rig, body, self.truth[i], self.p["marker_radius_m"],
                                              self.p["noise_sigma"], self.rng, self.p["occluders"])
             if save:
-                cv2.imwrite(str(save / "left" / f"{i:06d}.png"), left)
-                cv2.imwrite(str(save / "right" / f"{i:06d}.png"), right)
+                for side, img in (("left", left), ("right", right)):
+                    path = save / side / f"{i:06d}.png"
+                    if not cv2.imwrite(str(path), img):
+                        raise OSError(f"{path}: cannot write the image")
             self._pair(self.stamps[i], left, right, i)
             self.publish("truth", effector_frame(self.stamps[i:i + 1], self.truth[i:i + 1], np.ones((1, 5), bool),
                                                  source="synthetic truth"))
@@ -201,71 +266,131 @@ class StereoCapture(Node):
                 img = cv2.imread(str(p), cv2.IMREAD_COLOR)
                 if img is None:
                     self.errors += 1
-                    self.log.error("%s: unreadable image; pair %d skipped", p, i)
+                    self.log.error("%s: unreadable image (not an image file or damaged); pair %d skipped", p, i)
                     break
                 imgs.append(img)
             if len(imgs) != 2:
                 continue
             if imgs[0].shape != imgs[1].shape:
                 self.errors += 1
-                self.log.error("pair %d: %s is %s but %s is %s; skipped", i, self.left_paths[i].name,
-                               imgs[0].shape[:2], self.right_paths[i].name, imgs[1].shape[:2])
+                self.log.error("pair %d: %s is %dx%d px but %s is %dx%d px; skipped", i, self.left_paths[i],
+                               imgs[0].shape[1], imgs[0].shape[0], self.right_paths[i],
+                               imgs[1].shape[1], imgs[1].shape[0])
                 continue
             self._pair(self.stamps[i], imgs[0], imgs[1], i)
 
     def _run_video(self) -> None:
         t0: list = []
-        fps = self.caps[0].get(cv2.CAP_PROP_FPS) or self.p["fps"]
+        fps = self.caps[0].get(cv2.CAP_PROP_FPS)
+        fps = fps if fps and fps > 0 else self.p["fps"]
         i = 0
         while not self.stopping and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
             ok_l, left = self.caps[0].read()
             ok_r, right = self.caps[1].read()
             if not (ok_l and ok_r):
+                if ok_l != ok_r:
+                    self.log.warning("video: %s ended after %d frames, the other file goes on; stopping",
+                                     self.p["left"] if not ok_l else self.p["right"], i)
                 break
             self.pace(i / fps, self.p["speed"], t0)
-            self._pair(i / fps, left, right, i)
+            if left.shape != right.shape:
+                self.errors += 1
+                self.log.error("video frame %d: left is %dx%d px but right is %dx%d px; skipped", i,
+                               left.shape[1], left.shape[0], right.shape[1], right.shape[0])
+            else:
+                self._pair(i / fps, left, right, i)
             i += 1
+        for c in self.caps:
+            c.release()
+
+    # ---- live cameras --------------------------------------------------------------------
+    def _camera_name(self) -> str:
+        return f"{self.p['left'] or '0'}+{self.p['right']}" if self.p["right"] else \
+            f"{self.p['left'] or '0'} (side-by-side)"
 
     def _open_cameras(self):
-        def dev(s):
-            return int(s) if s.strip().lstrip("-").isdigit() else s
-        if self.p["right"]:
-            caps = [cv2.VideoCapture(dev(self.p["left"] or "0")), cv2.VideoCapture(dev(self.p["right"]))]
-        else:
-            caps = [cv2.VideoCapture(dev(self.p["left"] or "0"))]
-        if not all(c.isOpened() for c in caps):
-            for c in caps:
-                c.release()
-            return None
+        def device(s: str):
+            s = s.strip()
+            return int(s) if s.lstrip("-").isdigit() else s
+        names = [self.p["left"] or "0"] + ([self.p["right"]] if self.p["right"] else [])
+        caps = []
+        for name in names:
+            cap = cv2.VideoCapture(device(name))
+            if not cap.isOpened():
+                for c in caps + [cap]:
+                    c.release()
+                return None
+            # The newest frame, not a queue of old ones; ask for the rate (a driver may refuse both).
+            cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
+            cap.set(cv2.CAP_PROP_FPS, self.p["fps"])
+            caps.append(cap)
         return caps
+
+    def _read_cameras(self, caps):
+        """(stamp, left, right) or None when a camera delivered nothing."""
+        # Grab on every camera first, then decode: the two exposures stay as close as possible.
+        grabbed = [c.grab() for c in caps]
+        stamp = time.monotonic()
+        if not all(grabbed):
+            return None
+        frames = [c.retrieve() for c in caps]
+        if not all(ok and img is not None for ok, img in frames):
+            return None
+        if len(frames) == 1:
+            img = frames[0][1]
+            w = img.shape[1] // 2
+            left, right = img[:, :w], img[:, w:2 * w]
+        else:
+            left, right = frames[0][1], frames[1][1]
+        return stamp, np.ascontiguousarray(left), np.ascontiguousarray(right)
+
+    def _wait(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while not self.stopping and time.monotonic() < end:
+            time.sleep(min(0.05, max(end - time.monotonic(), 0.0)))
 
     def _run_camera(self) -> None:
         start = time.monotonic()
-        i = 0
+        i, attempts, disconnects = 0, 0, 0
+        name = self._camera_name()
         while not self.stopping and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
             if self.caps is None:
                 self.caps = self._open_cameras()
                 if self.caps is None:
+                    attempts += 1
                     self.errors += 1
-                    self.log.warning("camera %s/%s not available; retrying in 1 s", self.p["left"] or "0",
-                                     self.p["right"] or "(side-by-side)")
-                    time.sleep(1.0)
+                    if attempts <= 3 or attempts % 10 == 0:
+                        self.log.warning("camera %s not available (attempt %d); retrying every %g s",
+                                         name, attempts, self.p["retry_s"])
+                    self.report("camera", state="unavailable", camera=name, attempts=attempts)
+                    self._wait(self.p["retry_s"])
                     continue
-            frames = [c.read() for c in self.caps]
-            if not all(ok for ok, _ in frames):
-                self.log.warning("camera disconnected after %d pairs; reopening", i)
+                self.log.info("camera %s open%s", name, f" after {attempts} failed attempt(s)" if attempts else "")
+                self.report("camera", state="open", camera=name, attempts=attempts)
+                attempts = 0
+            got = self._read_cameras(self.caps)
+            if got is None:
+                disconnects += 1
+                self.errors += 1
+                self.log.warning("camera %s stopped delivering after %d pairs (disconnect %d); reopening",
+                                 name, i, disconnects)
+                self.report("camera", state="disconnected", camera=name, pairs=i, disconnects=disconnects)
                 for c in self.caps:
                     c.release()
                 self.caps = None
+                self._wait(min(self.p["retry_s"], 0.2))
                 continue
-            if len(frames) == 1:
-                img = frames[0][1]
-                w = img.shape[1] // 2
-                left, right = img[:, :w], img[:, w:2 * w]
-            else:
-                left, right = frames[0][1], frames[1][1]
-            self._pair(time.monotonic() - start, np.ascontiguousarray(left), np.ascontiguousarray(right), i)
+            stamp, left, right = got
+            if left.shape != right.shape:
+                self.errors += 1
+                self.log.error("camera %s: left frame is %dx%d px but right is %dx%d px; pair skipped", name,
+                               left.shape[1], left.shape[0], right.shape[1], right.shape[0])
+                continue
+            self._pair(stamp - start, left, right, i)
             i += 1
+        if self.caps is not None:
+            for c in self.caps:
+                c.release()
 
 
 if __name__ == "__main__":

@@ -1,13 +1,21 @@
 """triangulate: marker detection in both views and triangulation into world-frame end-effectors.
 
 Detectors (`detector`): `color` (motion.markers.ColorMarkerDetector, HSV ranges per effector,
-searching near the last position first) or `aruco` (DICT_4X4_50, ids 0-4). Then
-motion.stereo.StereoCalibration.triangulate: undistort, triangulate, reprojection error, the
-epipolar check and the world transform. An effector not seen in both views, off its epipolar
-line or with a reprojection error above `max_reprojection_px` is invalid (NaN), never zero.
-The calibration is read at the first pair (a synthetic capture writes it in its setup).
+searching near the last position first) or `aruco` (motion.markers.ArucoMarkerDetector,
+DICT_4X4_50, ids 0-4). Then motion.stereo.StereoCalibration: undistort, triangulate, reprojection
+error, the epipolar check and the world transform. An effector not seen in both views, farther
+than `max_epipolar_px` from its epipolar line, or with a reprojection error above
+`max_reprojection_px` is invalid (NaN, flag MISSING), never zero; each reason is counted per
+effector and summed up in the log at the end and in the status reports.
+
+The calibration (`calibration`) is read at the first pair, so a synthetic capture can write it in
+its setup. A calibration that is missing, unreadable or incomplete stops the node with a clear
+error (end of stream downstream, exit status 2: a configuration error is not respawned). A pair
+whose images do not have the calibrated size is an error naming the pair, counted and skipped.
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
@@ -17,17 +25,59 @@ from msgs import EffectorFrame, Flag, StereoDetections, StereoFrame
 
 from .common import effector_frame
 
+# Why an effector of a pair is invalid, in the order they are checked.
+INVALID_REASONS = ("not_in_left", "not_in_right", "off_epipolar", "reprojection")
+
+
+class PairTriangulation(NamedTuple):
+    """One pair's markers: world positions (5, 3) (NaN when invalid), valid (5,), confidence (5,),
+    pixel centres and found flags per view, reprojection error (5,) px (NaN unless seen in both),
+    epipolar distance (5,) px, and the invalid reason per effector (index into INVALID_REASONS, -1: valid)."""
+
+    positions: np.ndarray
+    valid: np.ndarray
+    confidence: np.ndarray
+    left_px: np.ndarray
+    right_px: np.ndarray
+    found_left: np.ndarray
+    found_right: np.ndarray
+    reprojection_error: np.ndarray
+    epipolar_px: np.ndarray
+    reason: np.ndarray
+
+
+def triangulate_pair(calibration, detectors, left: np.ndarray, right: np.ndarray,
+                     max_reprojection_px: float, max_epipolar_px: float) -> PairTriangulation:
+    """Detect the five markers in both images (one detector per camera) and triangulate them."""
+    (cl, fl, kl), (cr, fr, kr) = detectors[0].detect(left), detectors[1].detect(right)
+    both = fl & fr
+    ml = np.where(both[:, None], cl, np.nan)
+    mr = np.where(both[:, None], cr, np.nan)
+    pts, err = calibration.triangulate(ml, mr)
+    epi = calibration.epipolar_distance(ml, mr)
+    off_line = both & ~(epi <= max_epipolar_px)
+    bad_fit = both & ~off_line & ~(err <= max_reprojection_px)    # NaN error (behind a camera) too
+    valid = both & ~off_line & ~bad_fit & np.isfinite(pts).all(axis=1)
+    reason = np.select([~fl, ~fr, off_line, bad_fit | ~valid], [0, 1, 2, 3], -1)
+    pts = np.where(valid[:, None], pts, np.nan)
+    conf = np.where(valid, np.minimum(kl, kr), 0.0).astype(np.float32)
+    return PairTriangulation(pts, valid, conf, cl, cr, fl, fr, np.where(both, err, np.nan), epi, reason)
+
 
 class Triangulate(Node):
     """Detects the five markers in a stereo pair and triangulates them."""
 
     type_name = "triangulate"
+    fatal: str | None = None     # set when the calibration cannot be used: the node stops
     inputs = {"frames": StereoFrame}
     outputs = {"effectors": EffectorFrame, "detections": StereoDetections}
     params = {
         "calibration": Param(str, "out/calib.yaml", "stereo calibration YAML (conventions' format)"),
         "detector": Param(str, "color", "marker detector", ("color", "aruco")),
         "hues": Param(dict, {}, "color: OpenCV hue per effector name, overriding the conventions' colours"),
+        "min_fill": Param(float, None, "color: blobs less disc-like than this (a partly hidden marker, whose "
+                                       "centre is biased) are not used; empty: the detector's default "
+                                       "(bench/RESULTS.md measures the trade-off)"),
         "max_reprojection_px": Param(float, 3.0, "larger reprojection errors make the effector invalid"),
         "max_epipolar_px": Param(float, 4.0, "farther from the epipolar line makes the effector invalid"),
     }
@@ -35,40 +85,94 @@ class Triangulate(Node):
     def setup(self) -> None:
         from motion.markers import ArucoMarkerDetector, ColorMarkerDetector, HsvRange
 
+        for name in ("max_reprojection_px", "max_epipolar_px"):
+            if not self.p[name] > 0:
+                raise ValueError(f"parameter {name} must be > 0, got {self.p[name]}")
         if self.p["detector"] == "aruco":
             self.detectors = [ArucoMarkerDetector(), ArucoMarkerDetector()]
         else:
-            ranges = {name: HsvRange(int(h)) for name, h in self.p["hues"].items()}
-            self.detectors = [ColorMarkerDetector(ranges), ColorMarkerDetector(ranges)]
+            ranges = {}
+            for name, h in self.p["hues"].items():
+                if isinstance(h, bool) or not isinstance(h, (int, float)) or not float(h).is_integer():
+                    raise ValueError(f"parameter hues: {name}: expected an OpenCV hue 0..179, got {h!r}")
+                ranges[name] = HsvRange(int(h))
+            kw = {}
+            if self.p["min_fill"] is not None:
+                if not 0.0 <= self.p["min_fill"] <= 1.0:
+                    raise ValueError(f"parameter min_fill must be in 0..1, got {self.p['min_fill']}")
+                kw["min_fill"] = self.p["min_fill"]
+            self.detectors = [ColorMarkerDetector(ranges, **kw) for _ in range(2)]
         self.calib = None
+        self.fatal = None
+        self.pairs = 0
+        self.valid_count = np.zeros(5, np.int64)
+        self.invalid_count = np.zeros((len(INVALID_REASONS), 5), np.int64)
 
-    def _calibration(self):
-        if self.calib is None:
-            from motion.stereo import load_calibration
+    def _load_calibration(self) -> bool:
+        from motion.stereo import load_calibration
 
+        try:
             self.calib = load_calibration(self.p["calibration"])
-            self.log.info("calibration %s: baseline %.3f m, rms %.3f px", self.p["calibration"],
-                          self.calib.baseline, self.calib.rms)
-        return self.calib
+        except ValueError as e:   # CalibrationError: names the file and what is wrong
+            self.fatal = str(e)
+            self.log.error("cannot triangulate: %s", e)
+            self.report("failed", reason=self.fatal)
+            self.stopping = True
+            return False
+        self.log.info("calibration %s: %dx%d px, baseline %.3f m, rms %.3f px", self.p["calibration"],
+                      self.calib.image_width, self.calib.image_height, self.calib.baseline, self.calib.rms)
+        return True
 
     def on_message(self, input_name: str, msg: StereoFrame) -> None:
-        calib = self._calibration()
-        h, w = msg.left.shape[:2]
-        calib.check_image_size(w, h, f"topic {self._subs[input_name].topic} seq {msg.seq}")
-        (cl, fl, kl), (cr, fr, kr) = (d.detect(np.asarray(img)) for d, img in
-                                      zip(self.detectors, (msg.left, msg.right)))
-        both = fl & fr
-        pts, err = calib.triangulate(np.where(both[:, None], cl, np.nan), np.where(both[:, None], cr, np.nan),
-                                     max_epipolar_px=self.p["max_epipolar_px"])
-        valid = both & np.isfinite(pts).all(axis=1) & (np.nan_to_num(err, nan=np.inf) <= self.p["max_reprojection_px"])
-        flags = np.where(valid, Flag.OK, Flag.MISSING).astype(np.uint8)
-        conf = np.where(valid, np.minimum(kl, kr), 0.0)
+        if self.fatal is not None or (self.calib is None and not self._load_calibration()):
+            return
+        for side, img in (("left", msg.left), ("right", msg.right)):
+            h, w = img.shape[:2]
+            if (w, h) != self.calib.image_size:
+                raise ValueError(f"pair {msg.frame_index} ({msg.source}, topic {self._subs[input_name].topic} seq "
+                                 f"{msg.seq}): the {side} image is {w}x{h} px but {self.p['calibration']} was "
+                                 f"calibrated at {self.calib.image_width}x{self.calib.image_height} px; pair skipped")
+        r = triangulate_pair(self.calib, self.detectors, np.asarray(msg.left), np.asarray(msg.right),
+                             self.p["max_reprojection_px"], self.p["max_epipolar_px"])
+        self.pairs += 1
+        self.valid_count += r.valid
+        for k in range(len(INVALID_REASONS)):
+            self.invalid_count[k] += r.reason == k
         stamps = np.array([msg.stamp])
-        self.publish("effectors", effector_frame(stamps, pts[None], valid[None], conf[None], flags[None],
-                                                 source=msg.source))
-        self.publish("detections", StereoDetections(stamp=msg.stamp, stamps=stamps, left_px=cl[None],
-                                                    right_px=cr[None], found_left=fl[None], found_right=fr[None],
-                                                    reprojection_error=np.where(both, err, np.nan)[None]))
+        flags = np.where(r.valid, Flag.OK, Flag.MISSING).astype(np.uint8)
+        self.publish("effectors", effector_frame(stamps, r.positions[None], r.valid[None], r.confidence[None],
+                                                 flags[None], source=msg.source))
+        self.publish("detections", StereoDetections(stamp=msg.stamp, stamps=stamps, left_px=r.left_px[None],
+                                                    right_px=r.right_px[None], found_left=r.found_left[None],
+                                                    found_right=r.found_right[None],
+                                                    reprojection_error=r.reprojection_error[None]))
+
+    def counts(self) -> dict:
+        """Per effector: pairs valid and invalid by reason."""
+        from motion.body import EFFECTORS
+
+        return {e: {"valid": int(self.valid_count[i]),
+                    **{why: int(self.invalid_count[k, i]) for k, why in enumerate(INVALID_REASONS)}}
+                for i, e in enumerate(EFFECTORS)}
+
+    def stats(self) -> dict:
+        s = super().stats()
+        if hasattr(self, "valid_count"):
+            s["effectors"] = self.counts()
+        return s
+
+    def on_end(self) -> None:
+        if self.fatal is not None or not self.pairs:
+            return
+        parts = []
+        for e, c in self.counts().items():
+            why = ", ".join(f"{k} {v}" for k, v in c.items() if k != "valid" and v)
+            parts.append(f"{e} {c['valid']}/{self.pairs}" + (f" ({why})" if why else ""))
+        self.log.info("%d pairs; valid per effector: %s", self.pairs, "; ".join(parts))
+
+    def serve(self) -> int:
+        rc = super().serve()
+        return 2 if self.fatal is not None and rc == 0 else rc
 
 
 if __name__ == "__main__":

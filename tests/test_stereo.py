@@ -221,9 +221,9 @@ def test_world_from_floor_board_recovers_the_rig_world():
     square = 0.12
     board = ChessboardTarget(9, 6, square)
     tex, offset = chessboard_texture(9, 6, 40, 40)
-    # Board on the floor: its x along world +X, its y along world -Z, its normal up.
-    Rb = np.column_stack([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
-    tb = np.array([-4 * square, 0.0, 2.5 * square])      # board centre at the world origin
+    # Board face up on the floor (OpenCV board z into it), its y along world -Z.
+    Rb = np.column_stack([[-1.0, 0, 0], [0, 0, -1.0], [0, -1.0, 0]])
+    tb = np.array([4 * square, 0.0, 2.5 * square])       # board centre at the world origin
     left, right = render_planar_target(rig, tex, square / 40, Rb, tb, (offset * square,) * 2, supersample=1)
     obj, L, R = match_board_views(board.detect(left), board.detect(right))
     R_world, t_world, residual = world_from_floor_board(rig.calibration, obj, L, R, forward="y_toward_camera")
@@ -262,6 +262,6 @@ def test_world_from_feet_of_the_generated_walk():
     with pytest.raises(CalibrationError, match="travel only"):
         world_from_feet(still)
     with pytest.raises(CalibrationError, match="stance foot positions"):
-        world_from_feet(feet_cam[:4])
+        world_from_feet(feet_cam[:2])
     with pytest.raises(ValueError, match="expected \\(frames, feet, 3\\)"):
         world_from_feet(np.zeros((10, 2, 2)))

@@ -126,6 +126,8 @@ def collect_views(board, pairs, min_points: int = 6):
 
 
 def run(args) -> int:
+    if bool(args.floor_left) != bool(args.floor_right):
+        raise ToolError("--floor-left and --floor-right go together")
     board = _make_board(args)
     pairs, notes = pair_images(args.left, args.right)
     for n in notes:
@@ -161,9 +163,7 @@ def run(args) -> int:
     print(f"baseline {calib.baseline:.4f} m = {calib.baseline / square:.3f} squares; "
           f"T = {np.array2string(calib.T, precision=4)}; fx left {calib.K1[0, 0]:.1f} px, right {calib.K2[0, 0]:.1f} px")
 
-    if args.floor_left or args.floor_right:
-        if not (args.floor_left and args.floor_right):
-            raise ToolError("--floor-left and --floor-right go together")
+    if args.floor_left:
         try:
             fa, fb = _read(args.floor_left), _read(args.floor_right)
             calib.check_image_size(fa.shape[1], fa.shape[0], f"floor image {args.floor_left}")

@@ -1,0 +1,78 @@
+"""The whole seed graph end to end (graph.yaml): pixels in, a character animation out.
+
+Runs `python launch.py` on a short generated walk (no outside file needed) and checks what a user
+gets: the BVH (read back by the independent parser bvhio: its head, hand and foot joints sit
+where effectors.csv says), the CSVs, the video, the plots, the report and the accuracy against
+the synthetic truth.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from motion.body import EFFECTORS
+from motion.tables import parse_joints_csv, parse_positions_csv
+from tests.conftest import ROOT
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("seed")
+    cmd = [sys.executable, "launch.py", "--no-progress",
+           "--set", "capture.duration_s=3", "--set", f"capture.calibration_out={out}/calib.yaml",
+           "--set", f"triangulate.calibration={out}/calib.yaml", "--set", f"renderer.out_dir={out}"]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    return out, res
+
+
+def test_default_graph_writes_every_output(default_run):
+    out, res = default_run
+    for name in ("motion.bvh", "joints.csv", "effectors.csv", "flags.csv", "summary.json", "video.mp4",
+                 "effectors.png", "joints.png", "report.html", "calib.yaml"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert f"outputs written to: {out}" in res.stdout.strip().splitlines()[-1]
+
+
+def test_default_graph_is_accurate_against_the_synthetic_truth(default_run):
+    out, _ = default_run
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames_in"] == 90 and summary["frames_out"] == 90
+    assert 0.9 < summary["scale"] < 1.1
+    # The rendered markers are triangulated to millimetres; after the whole chain the
+    # character's end-effectors stay within a few centimetres of the scaled truth.
+    assert summary["accuracy"]["effector_rmse_mm"] < 40.0, summary["accuracy"]
+    t, joints = parse_joints_csv((out / "joints.csv").read_text(), "joints.csv")
+    assert np.isfinite(joints).all(axis=1).mean() > 0.9
+
+
+def test_bvh_joints_sit_where_effectors_csv_says(default_run, tmp_path):
+    bvhio = pytest.importorskip("bvhio")
+    out, _ = default_run
+    t, eff, valid, _ = parse_positions_csv((out / "effectors.csv").read_text(), "effectors.csv")
+    root = bvhio.readAsHierarchy(str(out / "motion.bvh"))
+    frames = bvhio.readAsBvh(str(out / "motion.bvh")).FrameCount
+    assert frames == len(t)
+    joints = {n: root.filter(n, isEqual=True, caseSensitive=True)[0] for n in EFFECTORS}
+    worst = 0.0
+    for i in range(frames):
+        root.loadPose(i)
+        for k, n in enumerate(EFFECTORS):
+            if valid[i, k]:
+                worst = max(worst, float(np.abs(np.array(joints[n].PositionWorld) - eff[i, k]).max()))
+    assert worst < 1e-3, f"BVH joint off effectors.csv by {worst * 1000:.3f} mm"
+
+
+def test_video_has_a_frame_per_output_frame(default_run):
+    out, _ = default_run
+    cap = cv2.VideoCapture(str(out / "video.mp4"))
+    n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, frame = cap.read()
+    cap.release()
+    assert ok and n == 90
+    assert frame.shape[1] > frame.shape[0]  # skeleton beside the two camera views

@@ -1,0 +1,203 @@
+"""Spline fitting: the smoothing spline itself, lam choice, gaps and segments, resampling, live lag."""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+from scipy.interpolate import make_smoothing_spline
+
+from motion.bvh import clip_effector_tracks, parse_bvh
+from motion.filters import butterworth_zero_phase, hampel_filter
+from motion.noise import corrupt_tracks
+from motion.outliers import detect_outliers
+from motion.splines import (
+    LaggedSplineFitter, SplineError, fit_bspline, fit_lagged, fit_positions, gcv_lambda, resample_uniform,
+    smoothing_lambda, smoothing_spline,
+)
+
+
+@functools.lru_cache(maxsize=None)
+def _tracks(path):
+    return clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
+
+
+def _rms_mm(a, b):
+    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=-1))) * 1000)
+
+
+def test_smoothing_spline_is_scipys_smoothing_spline():
+    rng = np.random.default_rng(0)
+    t = np.cumsum(rng.uniform(0.004, 0.012, 120))
+    y = rng.standard_normal((120, 3))
+    at = np.linspace(t[0], t[-1], 777)
+    for lam in (0.0, 1e-7, 1e-5, 1e-3):
+        ours = smoothing_spline(t, y, lam)
+        ref = make_smoothing_spline(t, y, lam=lam)
+        np.testing.assert_allclose(ours(at), ref(at), atol=1e-9)
+        np.testing.assert_allclose(ours(at, 1), ref(at, 1), rtol=1e-7, atol=1e-7)
+    # one lam per column is the same as separate fits
+    per = smoothing_spline(t, y, [1e-6, 1e-4, 0.0])
+    for c, lam in enumerate([1e-6, 1e-4, 0.0]):
+        np.testing.assert_allclose(per(at)[:, c], smoothing_spline(t, y[:, c], lam)(at), atol=1e-12)
+
+
+@pytest.mark.parametrize("cutoff", [3.0, 6.0])
+def test_cutoff_maps_to_a_second_order_butterworth_response(cutoff):
+    t = np.arange(4800) / 120.0
+    ratios = []
+    for f in (cutoff / 2, cutoff, 2 * cutoff):
+        y = np.sin(2 * np.pi * f * t)
+        fitted, ok = fit_bspline(t, y, np.ones(t.size, bool), t, cutoff_hz=cutoff)
+        mid = slice(1200, 3600)
+        ratios.append(fitted[mid].std() / y[mid].std())
+    expected = [1 / (1 + (k) ** 4) for k in (0.5, 1.0, 2.0)]
+    np.testing.assert_allclose(ratios, expected, atol=2e-3)
+    assert smoothing_lambda(cutoff, 1 / 120) == pytest.approx(1 / ((1 / 120) * (2 * np.pi * cutoff) ** 4))
+
+
+def test_gcv_choice_is_at_least_as_good_as_scipys():
+    rng = np.random.default_rng(1)
+    t = np.arange(240) / 120.0
+    truth = 0.3 * np.sin(2 * np.pi * 1.3 * t) + 0.1 * np.cos(2 * np.pi * 3.1 * t)
+    y = truth + rng.normal(0, 0.01, t.size)
+    lam = gcv_lambda(t, y)
+    ours = smoothing_spline(t, y, lam)(t)
+    scipy_fit = make_smoothing_spline(t, y)(t)   # scipy's own GCV search
+    err_ours = np.sqrt(np.mean((ours - truth) ** 2))
+    err_scipy = np.sqrt(np.mean((scipy_fit - truth) ** 2))
+    assert err_ours <= 1.05 * err_scipy
+    assert err_ours < 0.6 * 0.01   # well below the noise
+
+
+def test_short_gaps_are_bridged_long_gaps_stay_invalid_and_segments_are_separate():
+    t = np.arange(600) / 120.0
+    y = np.stack([np.sin(2 * np.pi * 0.8 * t), np.cos(2 * np.pi * 0.5 * t)], axis=1)
+    valid = np.ones(t.size, bool)
+    valid[100:120] = False             # 0.17 s: bridged
+    valid[300:360] = False             # 0.5 s: not bridged
+    fitted, ok = fit_bspline(t, y, valid, t, smoothing=None, max_gap_s=0.25)
+    assert ok[100:120].all() and not ok[300:360].any() and ok[:300].all() and ok[360:].all()
+    np.testing.assert_allclose(fitted[100:120], y[100:120], atol=3e-3)
+    assert np.isnan(fitted[300:360]).all()
+    # the second segment is fitted on its own: changing the first does not touch it
+    y2 = y.copy()
+    y2[:300] += 5.0
+    fitted2, _ = fit_bspline(t, y2, valid, t, smoothing=1e-5, max_gap_s=0.25)
+    fitted1, _ = fit_bspline(t, y, valid, t, smoothing=1e-5, max_gap_s=0.25)
+    np.testing.assert_allclose(fitted2[360:], fitted1[360:], atol=1e-12)
+
+
+def test_per_column_validity_nan_values_and_no_extrapolation():
+    t = np.arange(200) / 100.0
+    y = np.stack([t, t ** 2, np.sin(t)], axis=1)
+    valid = np.ones((200, 3), bool)
+    valid[50:80, 1] = False            # column 1 loses 0.3 s: a long gap for it only
+    y[150, 2] = np.nan                 # a NaN value counts as missing
+    out_t = np.linspace(-0.5, 2.5, 301)
+    fitted, ok = fit_bspline(t, y, valid, out_t, smoothing=None, max_gap_s=0.25)
+    assert ok.shape == (301, 3)
+    inside = (out_t >= -1e-9) & (out_t <= t[-1] + 1e-9)
+    np.testing.assert_array_equal(ok[:, 0], inside)
+    gap = (out_t > t[49]) & (out_t < t[80])
+    assert not ok[gap, 1].any() and ok[gap, 0].all()
+    np.testing.assert_allclose(fitted[inside & ~gap, 1], out_t[inside & ~gap] ** 2, atol=1e-3)
+    assert ok[inside, 2].all()
+    # shared validity: a row is valid only when every column is
+    _, ok_rows = fit_bspline(t, y, valid[:, 0], out_t, smoothing=None)
+    assert ok_rows.shape == (301,) and ok_rows[inside].all() and not ok_rows[~inside].any()
+
+
+def test_too_short_segment_is_invalid():
+    t = np.arange(30) / 120.0
+    valid = np.zeros(30, bool)
+    valid[10:14] = True                # 4 samples: below a cubic's minimum of 5
+    fitted, ok = fit_bspline(t, np.ones(30), valid, t)
+    assert not ok.any() and np.isnan(fitted).all()
+
+
+def test_resample_uniform():
+    t = np.cumsum(np.r_[0.0, np.full(99, 1 / 60)]) + 2.0
+    grid = resample_uniform(t)
+    np.testing.assert_allclose(grid, t, atol=1e-12)
+    grid = resample_uniform(t, rate=120.0)
+    assert grid[0] == 2.0 and grid[-1] <= t[-1] + 1e-12 and grid.size == 199
+    np.testing.assert_allclose(np.diff(grid), 1 / 120.0)
+
+
+def test_bad_input_is_named():
+    t = np.arange(10) / 10.0
+    with pytest.raises(SplineError, match="increase"):
+        fit_bspline(t[::-1], np.zeros(10), np.ones(10, bool), t)
+    with pytest.raises(SplineError, match="smoothing"):
+        fit_bspline(t, np.zeros(10), np.ones(10, bool), t, smoothing="loess")
+    with pytest.raises(SplineError, match="cutoff_hz"):
+        fit_bspline(t, np.zeros(10), np.ones(10, bool), t, smoothing=1e-3, cutoff_hz=6)
+    with pytest.raises(SplineError, match="valid"):
+        fit_bspline(t, np.zeros((10, 2)), np.ones((10, 3), bool), t)
+    with pytest.raises(SplineError, match="cutoff_hz"):
+        smoothing_lambda(-1.0, 0.01)
+    with pytest.raises(SplineError, match="does not follow"):
+        f = LaggedSplineFitter(0.1)
+        f.push(1.0, [0.0], True)
+        f.push(1.0, [0.0], True)
+
+
+def _real_piece(mocap_clips, seconds=2.5):
+    tracks = _tracks(mocap_clips[0])
+    n = min(tracks.n_frames, int(seconds * tracks.fps))
+    noisy, valid, _ = corrupt_tracks(tracks.times[:n], tracks.positions[:n], seed=1, outlier_rate=0.0)
+    return tracks.times[:n], noisy.reshape(n, 15), np.repeat(valid, 3, axis=1), tracks.positions[:n].reshape(n, 15)
+
+
+def test_lagged_output_converges_to_offline_as_lag_grows(mocap_clips):
+    t, values, valid, _ = _real_piece(mocap_clips, seconds=1.5)
+    offline, ok_off = fit_bspline(t, values, valid, t, cutoff_hz=6.0)
+    errors = []
+    for lag in (0.0, 0.05, 0.15, 0.3):
+        live, ok_live = fit_lagged(t, values, valid, lag, history_s=0.5, cutoff_hz=6.0)
+        both = ok_off & ok_live
+        errors.append(float(np.sqrt(np.mean((live - offline)[both] ** 2))) * 1000)
+    assert all(a > b for a, b in zip(errors, errors[1:])), errors
+    assert errors[0] > 1.0 and errors[-1] < 0.05, errors
+
+
+def test_lagged_gcv_improves_with_lag_and_beats_the_raw_noise(mocap_clips):
+    t, values, valid, truth = _real_piece(mocap_clips, seconds=1.5)
+    raw = np.sqrt(np.nanmean((values - truth)[valid] ** 2)) * 1000
+    err = []
+    for lag in (0.0, 0.15):
+        live, ok = fit_lagged(t, values, valid, lag, history_s=0.5)
+        err.append(np.sqrt(np.mean((live - truth)[ok] ** 2)) * 1000)
+    # at zero lag the newest sample sits on the spline's free end (worse than raw on fast feet);
+    # 0.15 s of look-ahead is enough to halve the noise
+    assert err[1] < 0.5 * err[0]
+    assert err[1] < 0.5 * raw
+
+
+def test_lagged_fitter_emits_each_sample_once_after_its_lag():
+    f = LaggedSplineFitter(lag_s=0.05, history_s=0.3, cutoff_hz=5.0)
+    t = np.arange(40) / 100.0
+    emitted = []
+    for i, ti in enumerate(t):
+        for out_t, value, ok in f.push(ti, [np.sin(ti), ti], True):
+            assert out_t <= ti - 0.05 + 1e-9      # never before its lag has passed
+            emitted.append(out_t)
+    emitted += [o[0] for o in f.flush()]
+    np.testing.assert_allclose(emitted, t)
+
+
+def test_outliers_then_splines_beat_raw_and_hampel_butterworth_on_real_clips(mocap_clips):
+    """A loose guard of the end-to-end accuracy (bench numbers are in the report, not here)."""
+    for path in mocap_clips[:3]:
+        tracks = _tracks(path)
+        noisy, valid, _ = corrupt_tracks(tracks.times, tracks.positions, seed=2)
+        mask = detect_outliers(tracks.times, noisy, valid)
+        fitted, ok = fit_positions(tracks.times, noisy, valid & ~mask)
+        base, base_ok = butterworth_zero_phase(tracks.times, *hampel_filter(tracks.times, noisy, valid))
+        common = ok & base_ok & valid
+        ours = _rms_mm(fitted[common], tracks.positions[common])
+        hb = _rms_mm(base[common], tracks.positions[common])
+        raw = _rms_mm(noisy[common], tracks.positions[common])
+        assert ours < 0.6 * hb and ours < 0.3 * raw, (path.name, ours, hb, raw)
+        assert ok.mean() > 0.97
