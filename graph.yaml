@@ -7,7 +7,7 @@ nodes:
     type: stereo_capture
     params:
       source: synthetic
-      duration_s: 8.0
+      duration_s: 6.0          # the walkway the rig sees is about 6 m long
       fps: 30
       noise_sigma: 2.0
       occluders: 0
@@ -35,6 +35,8 @@ nodes:
     outputs: {effectors: EffectorFrame}
   - id: spline
     type: spline_fitter
+    # a swinging hand hides behind the hip from both front cameras for up to ~0.45 s a stride
+    params: {max_gap_s: 0.5}
     inputs: {effectors: lengths/effectors}
     outputs: {effectors: EffectorFrame}
   - id: ik

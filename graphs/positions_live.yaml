@@ -11,13 +11,13 @@ nodes:
     params: {path: "", block: 1, speed: 0}
     outputs: {effectors: EffectorFrame}
   - id: outliers
-    params: {live: true}
     type: outlier_filter
+    params: {live: true}
     inputs: {effectors: source/effectors}
     outputs: {effectors: EffectorFrame}
   - id: scaler
-    params: {live: true}
     type: scaler
+    params: {live: true}
     inputs: {effectors: outliers/effectors}
     outputs: {effectors: EffectorFrame}
   - id: lengths
@@ -25,18 +25,18 @@ nodes:
     inputs: {effectors: scaler/effectors}
     outputs: {effectors: EffectorFrame}
   - id: spline
-    params: {live: true, cutoff_hz: 6.0}
     type: spline_fitter
+    params: {live: true, cutoff_hz: 6.0}
     inputs: {effectors: lengths/effectors}
     outputs: {effectors: EffectorFrame}
   - id: ik
-    params: {live: true}
     type: ik_solver
+    params: {live: true}
     inputs: {effectors: spline/effectors}
     outputs: {joints: JointFrame}
   - id: limits
-    params: {live: true}
     type: limit_filter
+    params: {live: true}
     inputs: {joints: ik/joints}
     outputs: {joints: JointFrame, checked: JointFrame}
   - id: sink

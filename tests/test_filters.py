@@ -172,7 +172,7 @@ def test_baselines_reduce_noise_on_real_clips(mocap_clips):
             "hampel": hampel_filter(tr.times, noisy, valid),
             # the defaults are tuned for tracks with outliers; without them a fast-following beta wins
             "one_euro": one_euro_filter(tr.times, noisy, valid, min_cutoff=6.0, beta=30.0),
-            "kalman": kalman_rts_smoother(tr.times, noisy, valid),
+            "kalman": kalman_rts_smoother(tr.times, noisy, valid, accel_psd=10.0, meas_std=0.01),
             "oracle": oracle_filter(tr.times, noisy, valid, truth),
         }.items():
             err = np.sqrt(np.mean(np.sum((out - tr.positions)[ok & valid] ** 2, axis=-1)))
