@@ -26,7 +26,7 @@ nodes:
     outputs: {effectors: EffectorFrame}
   - id: spline
     type: spline_fitter
-    params: {live: true, cutoff_hz: 6.0}
+    params: {live: true}
     inputs: {effectors: lengths/effectors}
     outputs: {effectors: EffectorFrame}
   - id: ik

@@ -18,6 +18,8 @@ first (:mod:`motion.splines`) if the input's rate is not uniform.
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
@@ -83,7 +85,6 @@ def hampel_filter(times, positions, valid, window: int = 7, n_sigma: float = 2.0
     x = np.where(valid[..., None], positions, np.nan).reshape(n, 3 * e)
     padded = np.pad(x, ((half, half), (0, 0)), constant_values=np.nan)
     windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1, axis=0)  # (N, D, W)
-    import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # windows with no valid sample
         med = np.nanmedian(windows, axis=-1)
@@ -92,12 +93,6 @@ def hampel_filter(times, positions, valid, window: int = 7, n_sigma: float = 2.0
     out = np.where(replace, med, x).reshape(n, e, 3)
     out[~valid] = np.nan
     return out, valid.copy()
-
-
-def _fill_segments(times, track, ok, max_gap_s):
-    """Cubic interpolation of one (N, 3) track across gaps <= max_gap_s: (filled, segments)."""
-    filled, covered = fit_bspline(times, track, ok, times, smoothing=None, max_gap_s=max_gap_s)
-    return filled, covered
 
 
 def butterworth_zero_phase(times, positions, valid, order: int = 4, cutoff_hz: float = 6.0,
@@ -120,7 +115,9 @@ def butterworth_zero_phase(times, positions, valid, order: int = 4, cutoff_hz: f
     out = np.full_like(positions, np.nan)
     ok_out = np.zeros((n, e), dtype=bool)
     for k in range(e):
-        filled, covered = _fill_segments(times, positions[:, k], valid[:, k], max_gap_s)
+        # cubic (natural spline) interpolation across gaps <= max_gap_s, as Pose2Sim fills before filtering
+        filled, covered = fit_bspline(times, positions[:, k], valid[:, k], times, smoothing=None,
+                                      max_gap_s=max_gap_s)
         for seg in _runs(covered):
             block = filled[seg]
             # Short segments: shrink the edge padding so filtfilt still runs.

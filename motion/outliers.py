@@ -10,7 +10,7 @@ blob produces bursts of several consecutive wrong frames, so the reference must 
    that follows a moving effector without lag; samples far from it are set aside.
 2. A smoothing cubic spline (cut-off ``reference_cutoff_hz``, :mod:`motion.splines`) is fitted
    to the samples not set aside and every valid sample is tested against it again, so samples
-   the median set aside wrongly on fast motion come back, and bursts the median missed show up.
+   the first reference set aside wrongly come back, and bursts it missed show up.
    This repeats until the set of outliers stops changing (at most ``max_iter`` times).
 
 A sample is an outlier when its residual, scaled per coordinate by a robust noise scale (1.4826
@@ -26,7 +26,6 @@ only once it is that far behind the window's newest sample.
 from __future__ import annotations
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from .splines import MIN_SEGMENT_SAMPLES, smoothing_lambda, smoothing_spline, valid_segments
 
@@ -34,6 +33,8 @@ __all__ = ["OutlierError", "detect_outliers", "running_repeated_median", "settle
 
 # Robust scale of a Gaussian from its median absolute deviation.
 _MAD_TO_SIGMA = 1.4826
+# Rows of the running repeated median computed at once (bounds its memory for long clips).
+_RRM_CHUNK_ROWS = 256
 
 
 class OutlierError(ValueError):
@@ -59,15 +60,21 @@ def running_repeated_median(times: np.ndarray, values: np.ndarray, half_width: i
     values = np.asarray(values, dtype=np.float64)
     n = times.size
     width = min(2 * half_width + 1, n)
-    idx = _window_starts(n, width)[:, None] + np.arange(width)  # (N, W)
-    tw = times[idx] - times[:, None]                              # times relative to the sample
-    yw = values[idx]                                              # (N, W, D)
+    starts = _window_starts(n, width)
     # Pairs (i, j) with j != i: for each i, the other width-1 samples of the window.
     others = np.array([[j for j in range(width) if j != i] for i in range(width)], dtype=np.intp)
-    dt = tw[:, others] - tw[:, :, None]                           # (N, W, W-1): t_j - t_i
-    dy = yw[:, others, :] - yw[:, :, None, :]                     # (N, W, W-1, D)
-    slope = np.median(np.median(dy / dt[..., None], axis=2), axis=1)   # (N, D)
-    intercept = np.median(yw - slope[:, None, :] * tw[..., None], axis=1)
+    intercept = np.empty(values.shape, dtype=np.float64)
+    # Rows in chunks: the pairwise slopes are (rows, W, W-1, D), so a long clip in one piece would
+    # need hundreds of MB; chunks keep them in cache (twice as fast) with the same result.
+    for a in range(0, n, _RRM_CHUNK_ROWS):
+        b = min(a + _RRM_CHUNK_ROWS, n)
+        idx = starts[a:b, None] + np.arange(width)                    # (C, W)
+        tw = times[idx] - times[a:b, None]                            # times relative to the sample
+        yw = values[idx]                                              # (C, W, D)
+        dt = tw[:, others] - tw[:, :, None]                           # (C, W, W-1): t_j - t_i
+        dy = yw[:, others, :] - yw[:, :, None, :]                     # (C, W, W-1, D)
+        slope = np.median(np.median(dy / dt[..., None], axis=2), axis=1)   # (C, D)
+        intercept[a:b] = np.median(yw - slope[:, None, :] * tw[..., None], axis=1)
     return intercept  # the line at t = the sample's own time
 
 

@@ -23,7 +23,8 @@ Estimator (:func:`estimate_actor_head_height`), over the valid Head Y samples in
 
 Measured on the five mocap clips, corrupted by motion.noise (4 seeds): the estimate moves by at
 most 9 mm (walks: 2 mm) against the clean clip. Offline it is run over the whole clip; live, over
-a warm-up window of the first seconds (the estimate can only be as upright as the window).
+a warm-up window of the first seconds (the estimate can only be as upright as the window: in
+clip 07_03 the head rises 8 cm over the clip, and its first 1.5 s read 4.5 cm low).
 """
 from __future__ import annotations
 

@@ -47,6 +47,8 @@ __all__ = [
 MIN_SEGMENT_SAMPLES = 5
 # GCV works on blocks of at most this many samples (its cost grows with the cube of the block).
 GCV_BLOCK_SAMPLES = 600
+# GCV looks at no more than this many blocks of a segment (evenly spread; see gcv_lambda).
+GCV_MAX_BLOCKS = 8
 # Output times this close to a segment's first/last sample still belong to it (float round-off).
 _TIME_TOL = 1e-9
 
@@ -193,8 +195,9 @@ def gcv_lambda(times, values) -> np.ndarray:
     eigen-decomposition of the penalty matrix, on a log-lam grid refined by a bounded search.
     (scipy's own lam=None search does the same criterion with a linear-scale bound of (0, n) and a
     slow pure-Python trace; this is faster and resolves the small lam of densely sampled data.)
-    Long inputs are cut into blocks of GCV_BLOCK_SAMPLES and the block choices are combined by
-    their median in log lam: lam reflects the signal and noise spectra, not the clip's length.
+    Long inputs are cut into blocks of GCV_BLOCK_SAMPLES and the choices of at most
+    GCV_MAX_BLOCKS of them, evenly spread, are combined by their median in log lam: lam reflects
+    the signal and noise spectra, not the clip's length.
     """
     t = _check_times(times)
     y = np.asarray(values, dtype=np.float64)
@@ -205,7 +208,10 @@ def gcv_lambda(times, values) -> np.ndarray:
                           f"got shape {np.shape(values)}")
     blocks = max(1, int(round(t.size / GCV_BLOCK_SAMPLES)))
     edges = np.linspace(0, t.size, blocks + 1).astype(int)
-    logs = np.stack([np.log(_gcv_block(t[a:b], y[a:b])) for a, b in zip(edges[:-1], edges[1:])])
+    # At most GCV_MAX_BLOCKS of them, spread evenly over the input: the cost of a long clip stays
+    # that of a few blocks (each is O(block^3)), and lam is a median over them anyway.
+    pick = np.unique(np.linspace(0, blocks - 1, min(blocks, GCV_MAX_BLOCKS)).round().astype(int))
+    logs = np.stack([np.log(_gcv_block(t[edges[k]:edges[k + 1]], y[edges[k]:edges[k + 1]])) for k in pick])
     lam = np.exp(np.median(logs, axis=0))
     return lam[0] if one else lam
 
@@ -447,12 +453,16 @@ class LaggedSplineFitter:
         d = values.shape[1]
         per_column = (valid[:, None] if valid.ndim == 1 else valid) & np.isfinite(values)
         lam = np.full(d, np.nan) if self._lam is None else self._lam.copy()
+        # Columns with one validity pattern (an effector's coordinates) share one GCV search.
+        groups: dict[bytes, list[int]] = {}
         for c in range(d):
-            segs = [s for s in valid_segments(times, per_column[:, c], self.max_gap_s)
+            groups.setdefault(np.packbits(per_column[:, c]).tobytes(), []).append(c)
+        for cols in groups.values():
+            segs = [s for s in valid_segments(times, per_column[:, cols[0]], self.max_gap_s)
                     if s.size >= MIN_SEGMENT_SAMPLES]
             if segs:
                 seg = max(segs, key=len)
-                lam[c] = gcv_lambda(times[seg], values[seg, c])
+                lam[cols] = gcv_lambda(times[seg], values[np.ix_(seg, cols)])
         if np.all(np.isnan(lam)):
             return None
         # A column never seen yet borrows the typical lam of the others.

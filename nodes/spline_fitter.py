@@ -4,11 +4,14 @@ Offline (default) it fits the whole clip at end of stream (motion.splines.fit_po
 gaps up to `max_gap_s`, and evaluates the fit at the input's own times (`rate_hz` 0: one output
 frame per input frame, the times the live form uses too) or on a uniform grid at `rate_hz`.
 Live it runs motion.splines.LaggedSplineFitter: each frame leaves `lag_s` seconds late, fitted
-from the samples in [t - history_s, t + lag_s], at the input's own times, one frame per message;
-as lag_s and history_s grow it converges to the offline fit (tests/test_positions_graph.py).
-Smoothing: GCV per effector and segment (`cutoff_hz` 0; best on the benchmark, see
-bench/RESULTS.md) or a fixed cut-off in Hz (cheaper per live frame, and the same lam in every
-window, so the live output converges to the offline one exactly).
+from the samples in [t - history_s, t + lag_s], at the input's own times, one frame per message.
+
+Smoothing: `cutoff_hz` > 0 fixes it by a cut-off frequency; 0 (default) chooses: offline, GCV per
+effector and segment (the most accurate on the benchmark, bench/RESULTS.md); live, 6 Hz. GCV in
+every live window is unstable (lam jumps from window to window: on a noisy walk the output moved
+up to 0.39 m from the offline fit, and did not converge as the lag grew), while a fixed lam makes
+the live output converge to the offline fit of the same lam (0.3 mm at lag 0.2 s, 2 um at 0.4 s;
+tests/test_positions_graph.py).
 """
 from __future__ import annotations
 
@@ -21,6 +24,10 @@ from msgs import EffectorFrame
 from .common import ClipBuffer, blocks, effector_frame, sanitize_effectors
 
 
+# The live form's smoothing when cutoff_hz is 0 (see the module docstring).
+LIVE_CUTOFF_HZ = 6.0
+
+
 class SplineFitter(Node):
     """B-spline fitting and gap filling of end-effector tracks."""
 
@@ -29,7 +36,7 @@ class SplineFitter(Node):
     outputs = {"effectors": EffectorFrame}
     params = {
         "rate_hz": Param(float, 0.0, "offline output rate; 0 = at the input's own times"),
-        "cutoff_hz": Param(float, 0.0, "smoothing from a cutoff frequency; 0 = choose by GCV"),
+        "cutoff_hz": Param(float, 0.0, "smoothing cut-off (Hz); 0 = GCV offline, LIVE_CUTOFF_HZ live"),
         "max_gap_s": Param(float, 0.25, "longest gap to fill; longer gaps stay invalid"),
         "live": Param(bool, False, "fixed-lag fitting frame by frame"),
         "lag_s": Param(float, 0.25, "live: output delay"),
@@ -42,7 +49,8 @@ class SplineFitter(Node):
 
         self.buf = ClipBuffer()
         self.scale, self.source = float("nan"), ""
-        self.smooth = {"smoothing": "gcv", "cutoff_hz": self.p["cutoff_hz"] or None}
+        cutoff = self.p["cutoff_hz"] or (LIVE_CUTOFF_HZ if self.p["live"] else None)
+        self.smooth = {"smoothing": "gcv", "cutoff_hz": cutoff}
         self.fitter = LaggedSplineFitter(self.p["lag_s"], self.p["history_s"], max_gap_s=self.p["max_gap_s"],
                                          **self.smooth) if self.p["live"] else None
 

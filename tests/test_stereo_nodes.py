@@ -272,15 +272,16 @@ def test_absent_camera_is_retried_until_the_node_is_stopped(tmp_path):
         assert proc.poll() is None, f"the node gave up instead of retrying:\n{text}"
         assert "not available (attempt 3)" in text, text
         proc.send_signal(signal.SIGTERM)
-        rc = proc.wait(timeout=20)
         eos = None
-        end = time.monotonic() + 5
+        end = time.monotonic() + 20
         while eos is None and time.monotonic() < end:
             if sub.socket.poll(100):
                 for frames in sub.recv_ready():
                     m = decode(frames, None, "cam/frames")
                     assert isinstance(m, EndOfStream), "an absent camera published a pair"
                     eos = m
+        sub.close()                      # the node exits once its consumers have their end-of-stream
+        rc = proc.wait(timeout=20)
         text = (tmp_path / "node.log").read_text(errors="replace")
         assert rc == 0, text
         assert eos is not None and eos.reason == "stopped" and eos.last_seq == -1

@@ -1,0 +1,325 @@
+"""Benchmark of the motion pipeline's throughput: the positions graph against the same functions in one process.
+
+Input: a real clip (CMU 07_03, a walk at 120 fps) played forwards and backwards until it lasts
+`--minutes` (5 by default: 36,000 frames), corrupted by motion.noise (fixed seed) and written as
+a positions CSV; the character fitted to the actor.
+
+- In one process: the offline graph's stages as plain calls of the same functions with the same
+  parameters (motion.outliers.detect_outliers, the scaler's estimate and scale, the length check,
+  motion.splines.fit_positions, motion.ik.solve_ik, nodes.limit_filter.limit_and_refit, FK), timed
+  from arrays in to arrays out.
+- The graph (`python launch.py graphs/positions.yaml` in a subprocess), flat out and lossless:
+  timed from the source's first message to the sink's last one (both nodes log the wall time),
+  with the start-up (launch to the first message: processes, imports, reading the CSV) reported
+  separately. Once with 240 frames a message, once with 1; the two runs' files must be identical,
+  and equal to the in-process result.
+- The live graph (graphs/positions_live.yaml: one frame a message, every stage with its lag) on
+  `--live-minutes` of the same input, flat out, sampling every node's RSS from /proc/PID/status
+  once a second: memory must stay flat (the offline stages hold the clip by design; the live ones
+  only their windows).
+
+    python bench/throughput.py            # full run, prints the numbers
+    python bench/throughput.py --write    # ... and writes the section of bench/RESULTS.md
+    python bench/throughput.py --quick    # 20 s of input, no live run
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+for p in (ROOT, ROOT / "bench"):
+    if str(p) not in sys.path:
+        sys.path.insert(0, str(p))
+
+from accuracy import MOCAP, load_graph, with_character, write_graph  # noqa: E402
+from motion.body import forward_kinematics  # noqa: E402
+from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh  # noqa: E402
+from motion.ik import solve_ik  # noqa: E402
+from motion.lengths import check_limb_lengths  # noqa: E402
+from motion.noise import corrupt_tracks  # noqa: E402
+from motion.outliers import detect_outliers  # noqa: E402
+from motion.scaling import estimate_actor_head_height, head_height_scale, scale_positions  # noqa: E402
+from motion.splines import fit_positions  # noqa: E402
+from motion.tables import format_positions_csv, parse_joints_csv, parse_positions_csv  # noqa: E402
+from nodes.limit_filter import limit_and_refit  # noqa: E402
+from nodes.scaler import MIN_HEAD_SAMPLES  # noqa: E402
+
+SECTION = "Motion pipeline throughput"
+CLIP = "07_03"
+FPS = 120.0
+WALL_RE = {"first": re.compile(r"\[source\].*first message at wall time ([0-9.]+)"),
+           "last": re.compile(r"\[sink\].*last message at wall time ([0-9.]+)")}
+
+
+def long_input(minutes: float, work: Path, seed: int = 7):
+    """A CSV of `minutes` of the clip played forwards and backwards, corrupted; and its character YAML."""
+    path = MOCAP / f"{CLIP}.bvh"
+    tracks = clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
+    character = fit_character_to_actor(tracks)
+    p = tracks.positions
+    cycle = np.concatenate([p, p[-2:0:-1]])     # forwards then backwards: no jump at the seams
+    n = int(round(minutes * 60 * FPS))
+    clean = np.tile(cycle, (int(np.ceil(n / len(cycle))), 1, 1))[:n]
+    times = np.arange(n) / FPS
+    noisy, valid, _ = corrupt_tracks(times, clean, seed)
+    work.mkdir(parents=True, exist_ok=True)
+    csv = work / f"{CLIP}_{minutes:g}min.csv"
+    csv.write_text(format_positions_csv(times, np.where(valid[..., None], noisy, np.nan)))
+    ch = work / "character.yaml"
+    ch.write_text(yaml.safe_dump(character.to_dict(), sort_keys=False))
+    return csv, ch, character
+
+
+def in_process(times, positions, valid, character, graph: dict):
+    """The offline graph's stages called in one process; (joints, effectors, seconds per stage)."""
+    p = {n["id"]: n.get("params", {}) for n in graph["nodes"]}
+    out = {}
+    t0 = time.perf_counter()
+    mask = detect_outliers(times, positions, valid)
+    valid = valid & ~mask
+    out["outliers"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    scale = head_height_scale(character.head_height, estimate_actor_head_height(positions, valid,
+                                                                              min_samples=MIN_HEAD_SAMPLES))
+    positions = scale_positions(positions, scale)
+    out["scaler"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    valid = valid & ~check_limb_lengths(positions, valid, character)
+    out["lengths"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fitted, ok = fit_positions(times, positions, valid, times, max_gap_s=p["spline"].get("max_gap_s", 0.25))
+    out["spline"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sol = solve_ik(fitted, ok, character, np.full(4, np.nan))
+    out["ik"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    _, _, joints, jok = limit_and_refit(times, sol.joints, sol.valid, "human", 1.0 / 120.0, times, 0.25)
+    joints = np.where(jok, joints, np.nan)
+    out["limits"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    effectors = forward_kinematics(joints, character)
+    out["fk"] = time.perf_counter() - t0
+    return joints, effectors, out
+
+
+class RssSampler(threading.Thread):
+    """Samples VmRSS of every node process (children of `pid` running bus.run) once a period."""
+
+    def __init__(self, pid: int, period_s: float = 1.0):
+        super().__init__(daemon=True)
+        self.pid, self.period = pid, period_s
+        self.samples: dict[str, list[tuple[float, float]]] = {}
+        self.stop = threading.Event()
+
+    def _children(self):
+        for d in os.listdir("/proc"):
+            if not d.isdigit():
+                continue
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+                if ppid != self.pid:
+                    continue
+                with open(f"/proc/{d}/cmdline", "rb") as f:
+                    args = f.read().split(b"\0")
+            except (OSError, ValueError, IndexError):
+                continue
+            if b"bus.run" in args:
+                spec = Path(args[args.index(b"bus.run") + 1].decode())
+                yield int(d), spec.stem
+
+    def run(self) -> None:
+        t0 = time.monotonic()
+        while not self.stop.is_set():
+            for pid, node in self._children():
+                try:
+                    with open(f"/proc/{pid}/status") as f:
+                        kb = next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
+                except (OSError, StopIteration):
+                    continue
+                self.samples.setdefault(node, []).append((time.monotonic() - t0, kb / 1024.0))
+            self.stop.wait(self.period)
+
+
+def run_graph(graph_path: Path, source: Path, out: Path, sample_rss: bool = False) -> dict:
+    """Launch a graph and time it from the first message to the last (and its start-up)."""
+    cmd = [sys.executable, str(ROOT / "launch.py"), str(graph_path), "--set", f"source.path={source}",
+           "--set", f"sink.dir={out}", "--no-progress"]
+    started = time.time()
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sampler = RssSampler(proc.pid) if sample_rss else None
+    if sampler:
+        sampler.start()
+    stdout, stderr = proc.communicate(timeout=7200)
+    ended = time.time()
+    if sampler:
+        sampler.stop.set()
+        sampler.join()
+    if proc.returncode != 0:
+        raise RuntimeError(f"{graph_path}: launch.py exited {proc.returncode}:\n{stderr[-3000:]}")
+    walls = {}
+    for k, rx in WALL_RE.items():
+        m = rx.search(stderr)
+        if not m:
+            raise RuntimeError(f"{graph_path}: no '{k} message at wall time' line in the log")
+        walls[k] = float(m.group(1))
+    return {"startup_s": walls["first"] - started, "pipeline_s": walls["last"] - walls["first"],
+            "total_s": ended - started, "rss": sampler.samples if sampler else {}}
+
+
+def rss_summary(samples: dict) -> dict:
+    """Per node: RSS (MB) after the first tenth of the run, at the middle, at the end; growth."""
+    out = {}
+    for node, s in sorted(samples.items()):
+        if len(s) < 5:
+            continue
+        mb = np.array([v for _, v in s])
+        k = len(mb)
+        early, mid, late = mb[k // 10], mb[k // 2], mb[-1]
+        out[node] = {"early": early, "mid": mid, "end": late, "max": mb.max(), "growth": late - early}
+    return out
+
+
+def files_identical(a: Path, b: Path) -> bool:
+    return all((a / f).read_bytes() == (b / f).read_bytes()
+               for f in ("joints.csv", "effectors.csv", "flags.csv", "summary.json"))
+
+
+def format_section(r: dict) -> str:
+    n, dur = r["frames"], r["frames"] / FPS
+    lines = [f"## {SECTION}", "",
+             f"`python bench/throughput.py --write` ({r['date']}, {r['machine']}, 2 cores shared with other work). "
+             f"Input: {n} frames ({dur / 60:.1f} min at 120 fps: clip {CLIP} forwards and backwards, corrupted "
+             "by motion.noise), the actor's character. Graph times run from the source's first message to the "
+             "sink's last; start-up (processes, imports, reading the CSV) is reported apart. Method: "
+             "bench/throughput.py's docstring.", "",
+             "| run | frames a message | start-up (s) | first→last message (s) | frames/s | vs one process | "
+             "real-time factor |",
+             "|---|---:|---:|---:|---:|---:|---:|",
+             f"| one process (same functions) | – | – | {r['inproc_s']:.2f} | {n / r['inproc_s']:.0f} | 1 | "
+             f"{dur / r['inproc_s']:.1f}x |"]
+    for key, label, blk in (("graph240", "graph, offline", 240), ("graph1", "graph, offline", 1)):
+        g = r[key]
+        fps = n / g["pipeline_s"]
+        lines.append(f"| {label} | {blk} | {g['startup_s']:.2f} | {g['pipeline_s']:.2f} | {fps:.0f} | "
+                     f"{fps / (n / r['inproc_s']):.2f} | {dur / g['pipeline_s']:.1f}x |")
+    if r.get("live"):
+        g, nl = r["live"], r["live_frames"]
+        lines.append(f"| graph, live ({nl} frames) | 1 | {g['startup_s']:.2f} | {g['pipeline_s']:.2f} | "
+                     f"{nl / g['pipeline_s']:.0f} | – | {nl / FPS / g['pipeline_s']:.2f}x |")
+    lines += ["", "In one process, seconds per stage: "
+              + ", ".join(f"{k} {v:.2f}" for k, v in r["stages"].items()) + ".", "",
+              f"- The two offline graph runs (240 and 1 frames a message) wrote identical files: "
+              f"**{'yes' if r['same_blocks'] else 'NO'}**; the graph's joints.csv against the in-process result: "
+              f"largest difference {r['vs_inproc']:.3g} (0 = bit-identical).",
+              f"- Targets: graph/one-process ratio ≥ 0.5: **{'met' if r['ratio'] >= 0.5 else 'missed'}** "
+              f"({r['ratio']:.2f}); real-time factor ≥ 20x for 120 fps: "
+              f"**{'met' if r['rtf'] >= 20 else 'missed'}** ({r['rtf']:.1f}x, offline graph, 240 frames a message)."]
+    if r.get("rss"):
+        lines += ["", f"Live graph memory (RSS, MB, sampled once a second over {r['live']['pipeline_s']:.0f} s "
+                      f"of flat-out running on {r['live_frames']} frames):", "",
+                  "| node | after 10 % | middle | end | max | end − 10 % |", "|---|---:|---:|---:|---:|---:|"]
+        for node, m in r["rss"].items():
+            lines.append(f"| {node} | {m['early']:.1f} | {m['mid']:.1f} | {m['end']:.1f} | {m['max']:.1f} | "
+                         f"{m['growth']:+.1f} |")
+        flat = all(abs(m["growth"]) <= 10.0 for node, m in r["rss"].items() if node != "sink")
+        lines += ["", f"- Flat memory in the live stages (growth ≤ 10 MB): **{'met' if flat else 'missed'}**. "
+                  "The sink buffers every frame it writes by design (it writes the files at end of stream); the "
+                  "offline stages hold the whole clip by design (they fit it whole)."]
+    lines += ["", r.get("notes", "").strip(), ""]
+    return "\n".join(lines)
+
+
+def write_section(text: str, path: Path = ROOT / "bench" / "RESULTS.md") -> None:
+    old = path.read_text() if path.exists() else "# Benchmark results\n"
+    pattern = re.compile(rf"^## {re.escape(SECTION)}[ \t]*\n.*?(?=^## |\Z)", re.S | re.M)
+    block = text.rstrip() + "\n\n"
+    new = pattern.sub(lambda m: block, old) if pattern.search(old) else old.rstrip() + "\n\n" + block
+    path.write_text(new)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--minutes", type=float, default=5.0, help="length of the offline input")
+    ap.add_argument("--live-minutes", type=float, default=3.0, help="length of the live input (0: no live run)")
+    ap.add_argument("--work", help="folder for inputs and outputs (default: a temporary one)")
+    ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
+    ap.add_argument("--quick", action="store_true", help="20 s of input, no live run")
+    a = ap.parse_args(argv)
+    if a.quick:
+        a.minutes, a.live_minutes = 1.0 / 3.0, 0.0
+    work = Path(a.work) if a.work else Path(tempfile.mkdtemp(prefix="throughput-", dir="/tmp"))
+    csv, ch_path, character = long_input(a.minutes, work)
+    graph = with_character(load_graph("positions.yaml"), ch_path)
+    g240 = write_graph(graph, work / "positions.yaml")
+    g1 = write_graph(json_copy_with(graph, "source", block=1), work / "positions_block1.yaml")
+
+    times, positions, valid, _ = parse_positions_csv(csv.read_text(), str(csv))
+    joints, _, stages = in_process(times, positions, valid, character, graph)
+    r = {"frames": len(times), "inproc_s": sum(stages.values()), "stages": stages,
+         "date": datetime.date.today().isoformat(), "machine": f"{platform.machine()}, {platform.python_version()}"}
+    print(f"in one process: {r['inproc_s']:.2f} s ({len(times) / r['inproc_s']:.0f} frames/s); "
+          + ", ".join(f"{k} {v:.2f}" for k, v in stages.items()), flush=True)
+    for key, g in (("graph240", g240), ("graph1", g1)):
+        r[key] = run_graph(g, csv, work / key)
+        print(f"{key}: start-up {r[key]['startup_s']:.2f} s, first->last {r[key]['pipeline_s']:.2f} s "
+              f"({len(times) / r[key]['pipeline_s']:.0f} frames/s), total {r[key]['total_s']:.2f} s", flush=True)
+    r["same_blocks"] = files_identical(work / "graph240", work / "graph1")
+    _, gj = parse_joints_csv((work / "graph240" / "joints.csv").read_text())
+    both = np.isfinite(gj) & np.isfinite(joints)
+    r["vs_inproc"] = float(np.max(np.abs(gj[both] - joints[both]))) if both.any() else float("nan")
+    if (np.isfinite(gj) != np.isfinite(joints)).any():
+        r["vs_inproc"] = float("inf")
+    r["ratio"] = r["inproc_s"] / r["graph240"]["pipeline_s"]
+    r["rtf"] = len(times) / FPS / r["graph240"]["pipeline_s"]
+    print(f"identical across block sizes: {r['same_blocks']}; graph vs one process: {r['vs_inproc']:.3g}; "
+          f"ratio {r['ratio']:.2f}, real-time factor {r['rtf']:.1f}x", flush=True)
+    if a.live_minutes > 0:
+        live_csv, _, _ = long_input(a.live_minutes, work / "live")
+        live = with_character(load_graph("positions_live.yaml"), ch_path)
+        gl = write_graph(live, work / "positions_live.yaml")
+        r["live"] = run_graph(gl, live_csv, work / "live_out", sample_rss=True)
+        r["live_frames"] = int(round(a.live_minutes * 60 * FPS))
+        r["rss"] = rss_summary(r["live"]["rss"])
+        print(f"live: start-up {r['live']['startup_s']:.2f} s, first->last {r['live']['pipeline_s']:.2f} s "
+              f"({r['live_frames'] / r['live']['pipeline_s']:.0f} frames/s)", flush=True)
+        for node, m in r["rss"].items():
+            print(f"  {node:10s} RSS {m['early']:.1f} -> {m['mid']:.1f} -> {m['end']:.1f} MB (max {m['max']:.1f})")
+    r["notes"] = NOTES
+    if a.write:
+        write_section(format_section(r))
+        print(f"wrote the '{SECTION}' section of bench/RESULTS.md")
+    return 0
+
+
+def json_copy_with(graph: dict, node_id: str, **params) -> dict:
+    from accuracy import with_params
+
+    return with_params(graph, node_id, **params)
+
+
+NOTES = """
+Where the time goes: the offline graph runs its stages one after the other (each fits the whole
+clip at its end of stream), so it cannot beat one process; what it adds is the messages (encode,
+send, decode, concatenate) and, with one frame a message, the per-message overhead on the first
+edge. The live graph recomputes a window per frame in three stages (outliers every 12 frames over
+2 s, the spline over 1.25 s, the limit filter over 1.2 s), which costs far more per frame than
+one pass over the clip, but its stages run concurrently.
+"""
+
+
+if __name__ == "__main__":
+    sys.exit(main())

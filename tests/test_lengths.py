@@ -1,0 +1,114 @@
+"""The seed's limb-length check (eq. 1): reachable poses pass, overstretched limbs are flagged."""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from motion.body import Character, forward_kinematics, limb_bases
+from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
+from motion.lengths import LengthCheckError, check_limb_lengths, limb_reach_ratio
+from motion.noise import corrupt_tracks
+
+CHAR = Character()
+
+
+@functools.lru_cache(maxsize=None)
+def _tracks(path):
+    return clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
+
+
+def _poses(n=500, seed=0):
+    """Random reachable poses through the conventions' FK (head 1.5 m up, angles anywhere)."""
+    rng = np.random.default_rng(seed)
+    joints = np.zeros((n, 15))
+    joints[:, 0:3] = [0.0, 1.5, 0.0]
+    joints[:, 3:] = rng.uniform(-180, 180, (n, 12))
+    return forward_kinematics(joints, CHAR)
+
+
+def test_reachable_poses_pass_and_straight_limbs_sit_at_ratio_one():
+    pos = _poses()
+    valid = np.ones(pos.shape[:2], dtype=bool)
+    assert not check_limb_lengths(pos, valid, CHAR).any()
+    straight = np.zeros((1, 15))
+    straight[0, 0:3] = [0, 1.5, 0]
+    straight[0, 4::3] = -90.0       # every limb hanging straight down (theta3 = 0)
+    np.testing.assert_allclose(limb_reach_ratio(forward_kinematics(straight, CHAR), CHAR), 1.0)
+
+
+@pytest.mark.parametrize("stretch, flagged", [(1.03, False), (1.08, True)])
+def test_overstretched_effectors_are_flagged_beyond_the_tolerance(stretch, flagged):
+    pos = _poses(n=50, seed=1)
+    bases = limb_bases(pos[:, 0], CHAR)
+    full = CHAR.limb_lengths().sum(axis=1)
+    # put the right foot (limb 3) exactly `stretch` x its full length from its hip
+    d = pos[:, 4] - bases[:, 3]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    pos[:, 4] = bases[:, 3] + stretch * full[3] * d
+    mask = check_limb_lengths(pos, np.ones((50, 5), bool), CHAR, tolerance=0.05)
+    assert mask[:, 4].all() == flagged and mask[:, 4].any() == flagged
+    assert not mask[:, :4].any()
+
+
+def test_head_never_flagged_and_unjudgeable_samples_left_alone():
+    pos = _poses(n=20, seed=2)
+    pos[:, 1] += [5.0, 0.0, 0.0]            # every left hand far away
+    valid = np.ones((20, 5), dtype=bool)
+    valid[:5, 1] = False                     # invalid hand: not judged
+    valid[5:10, 0] = False                   # head unknown, so the base is unknown: not judged
+    pos[10, 0] = np.nan                      # NaN head claimed valid: not judged either
+    mask = check_limb_lengths(pos, valid, CHAR)
+    assert not mask[:, 0].any()
+    assert not mask[:11, 1].any() and mask[11:, 1].all()
+
+
+def test_window_and_single_frame_forms():
+    pos = _poses(n=10, seed=3)
+    pos[4, 2] += [0.0, -3.0, 0.0]
+    valid = np.ones((10, 5), dtype=bool)
+    whole = check_limb_lengths(pos, valid, CHAR)
+    one = check_limb_lengths(pos[4], valid[4], CHAR)
+    assert one.shape == (5,)
+    np.testing.assert_array_equal(one, whole[4])
+
+
+def test_bad_input_is_named():
+    pos = _poses(n=3)
+    with pytest.raises(LengthCheckError, match="positions"):
+        check_limb_lengths(pos[:, :4], np.ones((3, 4), bool), CHAR)
+    with pytest.raises(LengthCheckError, match="valid"):
+        check_limb_lengths(pos, np.ones((3, 4), bool), CHAR)
+    with pytest.raises(LengthCheckError, match="tolerance"):
+        check_limb_lengths(pos, np.ones((3, 5), bool), CHAR, tolerance=-0.1)
+    with pytest.raises(LengthCheckError, match="character"):
+        check_limb_lengths(pos, np.ones((3, 5), bool), {"thigh": 0.4})
+
+
+def test_real_clips_within_reach_of_the_actors_character(mocap_clips):
+    """Real motion fits its own actor's limbs; triangulation noise alone rarely breaks the 5 %."""
+    for path in mocap_clips:
+        tracks = _tracks(path)
+        actor = fit_character_to_actor(tracks)
+        valid = np.ones((tracks.n_frames, 5), dtype=bool)
+        assert check_limb_lengths(tracks.positions, valid, actor).mean() <= 0.002, path.name
+        noisy, nvalid, _ = corrupt_tracks(tracks.times, tracks.positions, seed=3, outlier_rate=0.0)
+        assert check_limb_lengths(noisy, nvalid, actor)[:, 1:].mean() <= 0.01, path.name
+
+
+def test_real_outliers_that_overstretch_are_caught(mocap_clips):
+    """Outliers pulling a hand or foot away from its limb base are flagged; others need outliers.py."""
+    for path in mocap_clips:
+        tracks = _tracks(path)
+        actor = fit_character_to_actor(tracks)
+        noisy, valid, truth = corrupt_tracks(tracks.times, tracks.positions, seed=6)
+        mask = check_limb_lengths(noisy, valid, actor)
+        clean_head = ~truth[:, :1]
+        ratio = limb_reach_ratio(noisy, actor)
+        stretched = truth[:, 1:] & clean_head & (ratio > 1.15)
+        assert stretched.any(), path.name
+        assert mask[:, 1:][stretched].all(), path.name
+        # a wrong head moves every base: flags then fall on limbs whose effector is fine
+        judged_clean = ~truth[:, 1:] & clean_head & valid[:, 1:]
+        assert mask[:, 1:][judged_clean].mean() <= 0.01, path.name

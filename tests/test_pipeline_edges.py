@@ -1,0 +1,204 @@
+"""Per-edge integration tests of the positions path, on real mocap data.
+
+Each test runs one node of graphs/positions.yaml alone in a real process (bus.harness.feed_edge:
+`python -m bus.run`, the real transport), feeds it what its upstream node really sends (the
+upstream's own output, from the previous edge, when that is cheap) and checks its output against
+the motion.* function the node is meant to be a thin wrapper of, and against the truth of the
+clip where there is one. Clip: CMU 16_36 (a run, the shortest clip), corrupted with a fixed seed.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+from bus.harness import feed_edge
+from motion.body import forward_kinematics
+from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
+from motion.ik import solve_ik
+from motion.lengths import check_limb_lengths
+from motion.noise import corrupt_tracks
+from motion.outliers import detect_outliers
+from motion.scaling import estimate_actor_head_height
+from motion.splines import fit_positions
+from motion.tables import format_positions_csv
+from msgs import Flag
+from nodes.common import effector_frame, joint_frame
+from nodes.limit_filter import limit_and_refit
+from tests.conftest import ROOT
+
+GRAPH = ROOT / "graphs" / "positions.yaml"
+
+
+def cat(msgs, name):
+    return np.concatenate([np.asarray(getattr(m, name)) for m in msgs])
+
+
+def frames(t, pos, valid, flags=None, block=40, scale=float("nan")):
+    out = []
+    for a in range(0, len(t), block):
+        sl = slice(a, a + block)
+        out.append(effector_frame(t[sl], pos[sl], valid[sl], flags=None if flags is None else flags[sl], scale=scale))
+    return out
+
+
+@pytest.fixture(scope="module")
+def clip(mocap_clips, tmp_path_factory):
+    path = next(p for p in mocap_clips if p.stem == "16_36")
+    tracks = clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
+    character = fit_character_to_actor(tracks)
+    work = tmp_path_factory.mktemp("edges")
+    ch_path = work / "character.yaml"
+    ch_path.write_text(yaml.safe_dump(character.to_dict()))
+    noisy, valid, truth = corrupt_tracks(tracks.times, tracks.positions, seed=1003)
+    csv = work / "noisy.csv"
+    csv.write_text(format_positions_csv(tracks.times, np.where(valid[..., None], noisy, np.nan)))
+    return {"tracks": tracks, "character": character, "character_path": str(ch_path), "noisy": noisy,
+            "valid": valid, "truth": truth, "csv": str(csv), "work": work}
+
+
+@pytest.fixture(scope="module")
+def source_out(clip):
+    run = feed_edge(GRAPH, "source", {}, params={"path": clip["csv"], "block": 50})
+    assert run.returncode == 0, run.log
+    return run.outputs["effectors"]
+
+
+@pytest.fixture(scope="module")
+def outliers_out(clip, source_out):
+    run = feed_edge(GRAPH, "outliers", {"effectors": source_out})
+    assert run.returncode == 0, run.log
+    return run.outputs["effectors"]
+
+
+def test_source_publishes_the_csv_in_blocks(clip, source_out):
+    t = clip["tracks"].times
+    assert [len(m.stamps) for m in source_out] == [min(50, len(t) - a) for a in range(0, len(t), 50)]
+    np.testing.assert_array_equal(cat(source_out, "stamps"), t)
+    np.testing.assert_array_equal(cat(source_out, "valid"), clip["valid"])
+    pos = cat(source_out, "positions")
+    np.testing.assert_array_equal(pos[clip["valid"]], clip["noisy"][clip["valid"]])
+    assert np.isnan(pos[~clip["valid"]]).all()
+    assert (cat(source_out, "flags")[~clip["valid"]] == Flag.MISSING).all()
+
+
+def test_source_to_outlier_filter_finds_the_bursts(clip, source_out, outliers_out):
+    t = cat(outliers_out, "stamps")
+    np.testing.assert_array_equal(t, clip["tracks"].times)
+    flagged = cat(outliers_out, "flags") == Flag.OUTLIER
+    # The node is motion.outliers.detect_outliers over the whole clip, nothing else.
+    expected = detect_outliers(t, cat(source_out, "positions"), cat(source_out, "valid"))
+    np.testing.assert_array_equal(flagged, expected)
+    truth, seen = clip["truth"], clip["valid"]
+    assert (flagged & truth).sum() >= 0.99 * truth.sum()
+    assert (flagged & ~truth).sum() <= 0.01 * (seen & ~truth).sum()
+    valid = cat(outliers_out, "valid")
+    assert not (valid & flagged).any() and np.isnan(cat(outliers_out, "positions")[flagged]).all()
+
+
+def test_outlier_filter_to_scaler_scales_by_head_height(clip, outliers_out):
+    run = feed_edge(GRAPH, "scaler", {"effectors": outliers_out}, params={"character": clip["character_path"]})
+    assert run.returncode == 0, run.log
+    out = run.outputs["effectors"]
+    pos_in, valid_in = cat(outliers_out, "positions"), cat(outliers_out, "valid")
+    scale = clip["character"].head_height / estimate_actor_head_height(pos_in, valid_in)
+    assert {m.scale for m in out} == {scale}
+    # the actor's own character: the scale of the noisy clip is within 2 % of 1
+    assert abs(scale - 1.0) < 0.02
+    np.testing.assert_array_equal(cat(out, "positions")[valid_in], pos_in[valid_in] * scale)
+    np.testing.assert_array_equal(cat(out, "flags"), cat(outliers_out, "flags"))
+    np.testing.assert_array_equal(cat(out, "stamps"), cat(outliers_out, "stamps"))
+
+
+def test_scaler_to_length_check_rejects_only_what_the_limbs_cannot_reach(clip):
+    tracks, ch = clip["tracks"], clip["character"]
+    valid = np.ones(tracks.positions.shape[:2], bool)
+    msgs = frames(tracks.times, tracks.positions, valid, scale=1.0)
+    run = feed_edge(GRAPH, "lengths", {"effectors": msgs}, params={"character": clip["character_path"]})
+    assert run.returncode == 0, run.log
+    assert not (cat(run.outputs["effectors"], "flags") == Flag.LENGTH).any()   # clean motion, the actor's limbs
+    # A character with legs 10 % shorter: the feet that reach further are rejected, exactly as
+    # motion.lengths says, and nothing else changes.
+    short = dict(ch.to_dict(), thigh=0.9 * ch.thigh, shin=0.9 * ch.shin)
+    path = clip["work"] / "short_legs.yaml"
+    path.write_text(yaml.safe_dump(short))
+    run = feed_edge(GRAPH, "lengths", {"effectors": msgs}, params={"character": str(path)})
+    out = run.outputs["effectors"]
+    from motion.body import Character
+    expected = check_limb_lengths(tracks.positions, valid, Character(**short))
+    assert expected[:, 3:].mean() > 0.1 and not expected[:, :3].any()
+    np.testing.assert_array_equal(cat(out, "flags") == Flag.LENGTH, expected)
+    np.testing.assert_array_equal(cat(out, "valid"), ~expected)
+
+
+def test_spline_fitter_to_ik_solver(clip, outliers_out):
+    run = feed_edge(GRAPH, "spline", {"effectors": outliers_out})
+    assert run.returncode == 0, run.log
+    spline_out = run.outputs["effectors"]
+    t_in = cat(outliers_out, "stamps")
+    fitted, ok = fit_positions(t_in, cat(outliers_out, "positions"), cat(outliers_out, "valid"), t_in)
+    np.testing.assert_array_equal(cat(spline_out, "stamps"), t_in)   # rate_hz 0: the input's own times
+    np.testing.assert_array_equal(cat(spline_out, "positions")[ok], fitted[ok])
+    assert ok.mean() > 0.99   # the dropouts (<= 12 frames) are bridged
+    # against the clean clip: the fit is within 15 mm RMS of the truth (noise 5-15 mm, outliers removed)
+    err = np.linalg.norm(fitted - clip["tracks"].positions, axis=-1)[ok]
+    assert np.sqrt(np.mean(err ** 2)) < 0.015
+
+    run = feed_edge(GRAPH, "ik", {"effectors": spline_out}, params={"character": clip["character_path"]})
+    assert run.returncode == 0, run.log
+    joints = run.outputs["joints"]
+    sol = solve_ik(cat(spline_out, "positions"), cat(spline_out, "valid"), clip["character"])
+    np.testing.assert_array_equal(cat(joints, "values"), sol.joints)     # offline: one call, bit-identical
+    np.testing.assert_array_equal(cat(joints, "valid"), sol.valid)
+    unreachable = (cat(joints, "flags")[:, 3:].reshape(-1, 4, 3) == Flag.UNREACHABLE).all(axis=2)
+    np.testing.assert_array_equal(unreachable, sol.unreachable)
+    # FK of the angles puts every reachable hand and foot back where the spline put it
+    eff = forward_kinematics(sol.joints, clip["character"])
+    reach = ok[:, 1:] & ~sol.unreachable
+    d = np.linalg.norm(eff[:, 1:] - fitted[:, 1:], axis=-1)[reach]
+    assert d.max() < 1e-9
+
+    # live: message by message, θ1 carried across messages: the same angles to rounding
+    single = [effector_frame(m.stamps[i:i + 1], m.positions[i:i + 1], m.valid[i:i + 1], scale=m.scale)
+              for m in spline_out for i in range(len(m.stamps))]
+    run = feed_edge(GRAPH, "ik", {"effectors": single}, params={"character": clip["character_path"], "live": True})
+    live = run.outputs["joints"]
+    assert len(live) == len(single)
+    np.testing.assert_allclose(cat(live, "values"), sol.joints, atol=1e-9, equal_nan=True)
+
+
+def test_ik_solver_to_limit_filter(clip):
+    tracks = clip["tracks"]
+    valid = np.ones(tracks.positions.shape[:2], bool)
+    sol = solve_ik(tracks.positions, valid, clip["character"])
+    flags = np.where(sol.valid, Flag.OK, Flag.MISSING).astype(np.uint8)
+    # an elbow bent backwards in 5 frames of the right arm: the limit filter must reject them
+    values = sol.joints.copy()
+    values[60:65, 8] = -40.0
+    msgs = [joint_frame(tracks.times[a:a + 40], values[a:a + 40], sol.valid[a:a + 40], flags[a:a + 40], 1.0)
+            for a in range(0, len(values), 40)]
+    run = feed_edge(GRAPH, "limits", {"joints": msgs})
+    assert run.returncode == 0, run.log
+    checked, joints = run.outputs["checked"], run.outputs["joints"]
+    ok, rejected, fitted, fit_ok = limit_and_refit(tracks.times, values, sol.valid, "human", 1 / 120, tracks.times)
+    assert rejected[60:65, 8].all()
+    np.testing.assert_array_equal(cat(checked, "flags") == Flag.JOINT_LIMIT, rejected)
+    np.testing.assert_array_equal(cat(checked, "valid"), ok)
+    np.testing.assert_array_equal(cat(joints, "values"), fitted)
+    np.testing.assert_array_equal(cat(joints, "stamps"), tracks.times)
+    # the re-fit fills the rejected frames from their neighbours: close to the true elbow again
+    assert np.abs(cat(joints, "values")[60:65, 8] - sol.joints[60:65, 8]).max() < 5.0
+
+
+def test_outlier_filter_live_decides_each_frame_once_with_a_lag(clip, source_out):
+    single = [effector_frame(m.stamps[i:i + 1], m.positions[i:i + 1], m.valid[i:i + 1])
+              for m in source_out for i in range(len(m.stamps))]
+    run = feed_edge(GRAPH, "outliers", {"effectors": single}, params={"live": True})
+    assert run.returncode == 0, run.log
+    out = run.outputs["effectors"]
+    assert [len(m.stamps) for m in out] == [1] * len(single)
+    np.testing.assert_array_equal(cat(out, "stamps"), clip["tracks"].times)
+    flagged = cat(out, "flags") == Flag.OUTLIER
+    truth, seen = clip["truth"], clip["valid"]
+    assert (flagged & truth).sum() >= 0.97 * truth.sum()
+    assert (flagged & ~truth).sum() <= 0.02 * (seen & ~truth).sum()
