@@ -232,6 +232,8 @@ class Node:
             self.log.warning("going live without every subscriber: missing %s", short)
 
     def _handle(self, name: str, sub: Subscription, frames) -> None:
+        if sub.stats.eos:  # still in flight after end-of-stream (a repeated one on latest): ignore
+            return
         itype = self._in_types[name][0]
         try:
             msg = decode(frames, itype, sub.topic)

@@ -245,12 +245,16 @@ class Supervisor:
     def _progress_line(self) -> str | None:
         total = sum((c.stats.get("total") or 0) for c in self.children.values()
                     if not c.spec.get("inputs") and c.stats)
-        sinks = [c for c in self.children.values() if c.spec.get("inputs") and not c.spec.get("outputs")
-                 and c.id != "_recorder"]
-        if not sinks:
+        # Frames done: what the sources' direct consumers have taken in (offline stages further
+        # down hold the clip until its end, so they would show nothing until then).
+        src_topics = {ospec["topic"] for c in self.children.values() if not c.spec.get("inputs")
+                      for ospec in c.spec.get("outputs", {}).values()}
+        firsts = [c for c in self.children.values() if c.id != "_recorder"
+                  and any(i["topic"] in src_topics for i in c.spec.get("inputs", {}).values())]
+        if not firsts:
             return None
-        done = min(sum(st.get("frames", 0) for st in c.stats.get("inputs", {}).values()) if c.stats else 0
-                   for c in sinks)
+        done = min(max((st.get("frames", 0) for st in c.stats.get("inputs", {}).values()
+                        if st.get("topic") in src_topics), default=0) if c.stats else 0 for c in firsts)
         el = time.monotonic() - self._t0
         rate = done / el if el > 0 else 0.0
         if total:

@@ -118,6 +118,7 @@ class Publisher:
             self.sockets[mode] = s
         self.subscribers = {RELIABLE: collections.Counter(), LATEST: collections.Counter()}
         self._last_poll = 0.0
+        self._final: dict = {}  # topic -> end-of-stream frames (re-sent on latest by drain)
         self.stop_requested = lambda: False
 
     def poll_subscriptions(self) -> None:
@@ -157,18 +158,17 @@ class Publisher:
             self.sockets[LATEST].send_multipart(frames, flags=zmq.NOBLOCK, copy=False)
 
     def send_final(self, topic: str, frames: list) -> None:
-        """Send end-of-stream: like `send`, but waiting for room on the latest socket as well."""
+        """Send end-of-stream: blocking on reliable; on latest it is also kept and sent again by
+        `drain` until every latest subscriber has taken it. (A lossy XPUB that has dropped for a
+        full pipe stops writing to it until the reader catches up, and a message sent meanwhile
+        "succeeds" without reaching it: a single send cannot be trusted there.)"""
         self.poll_subscriptions()
         key = topic_frame(topic)
         if self.subscribers[RELIABLE][key] > 0:
             self._send_blocking(self.sockets[RELIABLE], frames)
+        self._final[topic] = frames
         if self.subscribers[LATEST][key] > 0:
-            s = self.sockets[LATEST]
-            s.setsockopt(zmq.XPUB_NODROP, 1)  # for this one message: EAGAIN instead of a drop
-            try:
-                self._send_blocking(s, frames)
-            finally:
-                s.setsockopt(zmq.XPUB_NODROP, 0)
+            self.sockets[LATEST].send_multipart(frames, flags=zmq.NOBLOCK, copy=False)
 
     def _send_blocking(self, s: zmq.Socket, frames: list) -> None:
         # Back-pressure: wait while the pipe is full, but wake up to honour a stop request.
@@ -196,6 +196,7 @@ class Publisher:
         poller = zmq.Poller()
         for s in self.sockets.values():
             poller.register(s, zmq.POLLIN)
+        last_resend = time.monotonic()
         while True:
             self.poll_subscriptions()
             left = {(k[:-1].decode(), mode): self.subscribers[mode][k] for mode in (RELIABLE, LATEST)
@@ -203,6 +204,11 @@ class Publisher:
             reliable_left = any(mode == RELIABLE for _, mode in left)
             if not left or (not reliable_left and time.monotonic() > deadline) or stop():
                 return left
+            if time.monotonic() - last_resend > 0.1:
+                last_resend = time.monotonic()
+                for (topic, mode) in left:
+                    if mode == LATEST and topic in self._final:
+                        self.sockets[LATEST].send_multipart(self._final[topic], flags=zmq.NOBLOCK, copy=False)
             poller.poll(50)
 
     def close(self, linger_ms: int = 1000) -> None:

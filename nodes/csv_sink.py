@@ -68,10 +68,10 @@ class CsvSink(Node):
         return self.p["dir"]
 
     def summary(self) -> dict:
-        flags = self.bufs.get("flags")
-        eflags = flags.get("flags") if flags is not None else np.zeros((0, 5), np.uint8)
+        flags = self.bufs.get("flags", ClipBuffer() if "flags" in self.spec.get("inputs", {}) else None)
+        eflags = flags.get("flags").reshape(-1, 5) if flags is not None else np.zeros((0, 5), np.uint8)
         checked = self.bufs.get("checked")
-        jflags = checked.get("flags") if checked is not None else np.zeros((0, 15), np.uint8)
+        jflags = checked.get("flags").reshape(-1, 15) if checked is not None else np.zeros((0, 15), np.uint8)
         joints = self.bufs.get("joints")
         limb_rejected = (jflags[:, 3:].reshape(len(jflags), 4, 3) == Flag.JOINT_LIMIT).any(axis=2)
         return {
@@ -85,23 +85,28 @@ class CsvSink(Node):
         }
 
     def write_outputs(self) -> list[str]:
-        from motion.body import EFFECTORS, forward_kinematics
-        from motion.tables import format_joints_csv, format_positions_csv, format_table
+        from motion.body import EFFECTORS, JOINT_COLUMNS, POSITION_COLUMNS, forward_kinematics
+        from motion.tables import format_joints_csv, format_positions_csv
 
         out = Path(self.out_dir())
         out.mkdir(parents=True, exist_ok=True)
-        written = []
+        written = ["joints.csv", "effectors.csv"]
+        # Always written, with a header and no rows when nothing came (a stale file from an
+        # earlier run in the same folder must not pass for this run's output).
         joints = self.bufs.get("joints")
         if joints is not None and len(joints):
             t, values = joints.get("stamps"), np.where(joints.get("valid"), joints.get("values"), np.nan)
             (out / "joints.csv").write_text(format_joints_csv(t, values))
             (out / "effectors.csv").write_text(format_positions_csv(t, forward_kinematics(values, self.character)))
-            written += ["joints.csv", "effectors.csv"]
-        flags = self.bufs.get("flags")
-        if flags is not None and len(flags):
-            words = FLAG_WORDS[flags.get("flags")]
+        else:
+            (out / "joints.csv").write_text(",".join(("time",) + JOINT_COLUMNS) + "\n")
+            (out / "effectors.csv").write_text(",".join(("time",) + POSITION_COLUMNS) + "\n")
+        flags = self.bufs.get("flags", ClipBuffer() if "flags" in self.spec.get("inputs", {}) else None)
+        if flags is not None:
             lines = ["time," + ",".join(EFFECTORS)]
-            lines += [repr(float(t)) + "," + ",".join(row) for t, row in zip(flags.get("stamps"), words)]
+            if len(flags):
+                words = FLAG_WORDS[flags.get("flags")]
+                lines += [repr(float(t)) + "," + ",".join(row) for t, row in zip(flags.get("stamps"), words)]
             (out / "flags.csv").write_text("\n".join(lines) + "\n")
             written.append("flags.csv")
         (out / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")

@@ -76,8 +76,8 @@ class Triangulate(Node):
         "detector": Param(str, "color", "marker detector", ("color", "aruco")),
         "hues": Param(dict, {}, "color: OpenCV hue per effector name, overriding the conventions' colours"),
         "min_fill": Param(float, None, "color: blobs less disc-like than this (a partly hidden marker, whose "
-                                       "centre is biased) are not used; empty: the detector's default "
-                                       "(bench/RESULTS.md measures the trade-off)"),
+                                       "centre is biased) are not used; unset: the colour detector's own "
+                                       "bar (bench/RESULTS.md measures the trade-off)"),
         "max_reprojection_px": Param(float, 3.0, "larger reprojection errors make the effector invalid"),
         "max_epipolar_px": Param(float, 4.0, "farther from the epipolar line makes the effector invalid"),
     }

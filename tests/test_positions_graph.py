@@ -90,12 +90,12 @@ def test_clean_clip_files_hold_the_papers_columns_and_the_clip(clip, clean_run):
     assert np.isfinite(joints).all() and eff_valid.all()
     # effectors.csv is FK of joints.csv with the character of the run
     np.testing.assert_allclose(eff, forward_kinematics(joints, ch), atol=1e-12)
-    # clean motion, the actor's own character: the scale is 1 and the pipeline returns the clip to a
-    # few millimetres (the spline smooths the mocap a little) and its angles to about a degree
+    # clean motion, the actor's own character: the scale is 1, GCV hardly smooths clean mocap, and
+    # the pipeline gives the clip back (measured: 0.004 mm and 0.003° RMS)
     err = np.linalg.norm(eff - tracks.positions, axis=-1)
-    assert np.sqrt(np.mean(err ** 2)) < 0.004, np.sqrt(np.mean(err ** 2))
+    assert np.sqrt(np.mean(err ** 2)) < 0.0002, np.sqrt(np.mean(err ** 2))
     truth = solve_ik(tracks.positions, np.ones((n, 5), bool), ch).joints
-    assert np.sqrt(np.mean(wrap180(joints[:, 3:] - truth[:, 3:]) ** 2)) < 2.0
+    assert np.sqrt(np.mean(wrap180(joints[:, 3:] - truth[:, 3:]) ** 2)) < 0.1
 
     head, tf, words = read_flags(clean_run / "flags.csv")
     assert head == ["time", *EFFECTORS]
@@ -126,7 +126,7 @@ def test_noisy_clip_outliers_are_flagged_and_the_fit_is_close(clip, noisy_runs):
     _, eff, ok, _ = parse_positions_csv((out / "effectors.csv").read_text())
     assert ok.all()   # dropouts and rejected samples are bridged
     err = np.linalg.norm(eff - tracks.positions * s["scale"], axis=-1)
-    assert np.sqrt(np.mean(err ** 2)) < 0.010   # 5-15 mm noise and 4 % outliers in, under 1 cm out
+    assert np.sqrt(np.mean(err ** 2)) < 0.007   # 5-15 mm noise and 4 % outliers in (measured 4.3 mm out)
 
 
 def test_offline_result_is_identical_whatever_the_block_size(noisy_runs):
@@ -145,9 +145,9 @@ def test_live_graph_writes_every_frame_close_to_the_offline_result(clip, noisy_r
     to, eo, _, _ = parse_positions_csv((offline / "effectors.csv").read_text())
     np.testing.assert_array_equal(tl, to)
     assert okl.all()
-    # different estimators (a 2 s warm-up for the scale, a lagged 6 Hz spline): centimetres apart at most
+    # other estimators (a 2 s warm-up for the scale, a lagged 6 Hz spline; measured 5.6 mm RMS)
     err = np.linalg.norm(el - clip["tracks"].positions, axis=-1)
-    assert np.sqrt(np.mean(err ** 2)) < 0.015
+    assert np.sqrt(np.mean(err ** 2)) < 0.009
     _, wl = read_flags(live / "flags.csv")[1:]
     _, wo = read_flags(offline / "flags.csv")[1:]
     assert ((wl == "outlier") == (wo == "outlier")).mean() > 0.99
@@ -169,5 +169,6 @@ def test_live_spline_converges_to_the_offline_fit_as_the_lag_grows(clip):
         np.testing.assert_array_equal(np.concatenate([m.stamps for m in out]), t)
         both = ok & np.concatenate([m.valid for m in out])
         errors.append(np.abs(pos - offline)[both].max())
+    print("live spline, largest difference from offline (m) at lag 0.05/0.12/0.3 s:", errors)
     assert errors[0] > errors[1] > errors[2], errors
-    assert errors[2] < 2e-4, errors   # 0.3 s of look-ahead: within 0.2 mm of the offline fit
+    assert errors[2] < 5e-5, errors   # 0.3 s of look-ahead: within 0.05 mm of the offline fit (measured 0.012)

@@ -5,7 +5,6 @@ and a small run of bench/stereo.py."""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from bench.stereo import accuracy, section, throughput, write_section
 from bus.harness import run_isolated

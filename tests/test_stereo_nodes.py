@@ -250,6 +250,20 @@ def test_camera_that_disconnects_is_reopened_and_the_stream_goes_on(tmp_path):
         assert np.abs(frames[k].right.astype(int) - written[0][:, 160:]).mean() < 6
 
 
+def test_camera_pair_of_two_devices(tmp_path):
+    # Two "devices" (files opened through the camera path): grabbed together, one pair per grab.
+    lw = _write_video(tmp_path / "a.mp4", 6)
+    rw = _write_video(tmp_path / "b.mp4", 6, shift=12)
+    res = run_isolated("stereo_capture", "cap", {"source": "camera", "left": str(tmp_path / "a.mp4"),
+                                                 "right": str(tmp_path / "b.mp4"), "max_frames": 4}, [], {},
+                       timeout_s=60)
+    assert res.returncode == 0, res.log
+    frames = res.outputs["frames"]
+    assert len(frames) == 4 and all(m.source == "camera" for m in frames)
+    for m, a, b in zip(frames, lw, rw):
+        assert np.abs(m.left.astype(int) - a).mean() < 6 and np.abs(m.right.astype(int) - b).mean() < 6
+
+
 def test_absent_camera_is_retried_until_the_node_is_stopped(tmp_path):
     """No such device: the node reports it and keeps retrying (the graph keeps running) until SIGTERM,
     then ends its streams with an end-of-stream and exits 0."""
