@@ -1,7 +1,7 @@
 """Benchmark of the stereo front end: marker detection + triangulation, speed and accuracy.
 
 Speed: 640x480 pairs rendered by the synthetic rig (the generated walk), detected with the colour
-detector and triangulated exactly as the triangulate node does (nodes.triangulate.triangulate_pair),
+detector and triangulated exactly as the triangulate node does (motion.stereo.triangulate_pair),
 in one process; beside it, in the same run and interleaved pass by pass, the floor of a bare
 cv2.cvtColor(BGR2HSV) + cv2.inRange over both full images. Reported: pairs/s of each and their
 ratio (the median of the per-pass ratios, which a shared machine's load changes less).
@@ -38,7 +38,7 @@ from motion.body import Character  # noqa: E402
 from motion.markers import ColorMarkerDetector, DEFAULT_HSV_RANGES  # noqa: E402
 from motion.synthetic import default_rig, render_stereo_pair  # noqa: E402
 from nodes.stereo_capture import synthetic_motion  # noqa: E402
-from nodes.triangulate import triangulate_pair  # noqa: E402
+from motion.stereo import triangulate_pair  # noqa: E402
 
 MAX_REPROJECTION_PX = 3.0     # the triangulate node's defaults
 MAX_EPIPOLAR_PX = 4.0

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import cv2
 import numpy as np
@@ -499,3 +499,44 @@ def world_from_feet(foot_points_camera: np.ndarray, stance_height: float | None 
 def save_calibration(calibration: StereoCalibration, path: str | Path) -> None:
     """Write `calibration` to `path` as the conventions' YAML (same as calibration.save_calibration)."""
     calibration.save_calibration(path)
+
+
+# ---- one stereo pair of marker images -------------------------------------------------------
+
+# Why an effector of a pair is invalid, in the order they are checked.
+INVALID_REASONS = ("not_in_left", "not_in_right", "off_epipolar", "reprojection")
+
+
+class PairTriangulation(NamedTuple):
+    """One pair's markers: world positions (5, 3) (NaN when invalid), valid (5,), confidence (5,),
+    pixel centres and found flags per view, reprojection error (5,) px (NaN unless seen in both),
+    epipolar distance (5,) px, and the invalid reason per effector (index into INVALID_REASONS, -1: valid)."""
+
+    positions: np.ndarray
+    valid: np.ndarray
+    confidence: np.ndarray
+    left_px: np.ndarray
+    right_px: np.ndarray
+    found_left: np.ndarray
+    found_right: np.ndarray
+    reprojection_error: np.ndarray
+    epipolar_px: np.ndarray
+    reason: np.ndarray
+
+
+def triangulate_pair(calibration, detectors, left: np.ndarray, right: np.ndarray,
+                     max_reprojection_px: float, max_epipolar_px: float) -> PairTriangulation:
+    """Detect the five markers in both images (one detector per camera) and triangulate them."""
+    (cl, fl, kl), (cr, fr, kr) = detectors[0].detect(left), detectors[1].detect(right)
+    both = fl & fr
+    ml = np.where(both[:, None], cl, np.nan)
+    mr = np.where(both[:, None], cr, np.nan)
+    pts, err = calibration.triangulate(ml, mr)
+    epi = calibration.epipolar_distance(ml, mr)
+    off_line = both & ~(epi <= max_epipolar_px)
+    bad_fit = both & ~off_line & ~(err <= max_reprojection_px)    # NaN error (behind a camera) too
+    valid = both & ~off_line & ~bad_fit & np.isfinite(pts).all(axis=1)
+    reason = np.select([~fl, ~fr, off_line, bad_fit | ~valid], [0, 1, 2, 3], -1)
+    pts = np.where(valid[:, None], pts, np.nan)
+    conf = np.where(valid, np.minimum(kl, kr), 0.0).astype(np.float32)
+    return PairTriangulation(pts, valid, conf, cl, cr, fl, fr, np.where(both, err, np.nan), epi, reason)

@@ -81,7 +81,10 @@ class _Tap:
                     continue
                 if self.sub.stats.eos:
                     continue
-                self.sub.stats.observe(m.seq, self.sub.discarded)
+                st = self.sub.stats
+                if st.received == 0 and st.first_seq < 0:  # joining a running stream is no loss
+                    st.first_seq = st.last_seq = m.seq - 1
+                st.observe(m.seq, self.sub.discarded)
                 self.sub.discarded = 0
                 if isinstance(m, EndOfStream):
                     self.sub.stats.eos = True

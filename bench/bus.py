@@ -1,0 +1,368 @@
+"""Benchmark of the message bus against raw pyzmq, in the same run.
+
+    python bench/bus.py             # measure and print
+    python bench/bus.py --write     # ... and write the "Bus" section of bench/RESULTS.md
+    python bench/bus.py --quick     # fewer samples (a smoke run)
+
+Topology of every measurement: this process publishes, N relay processes pass each message on,
+this process receives. *raw*: the relays are bare pyzmq loops (SUB -> XPUB with XPUB_NODROP,
+recv_multipart/send_multipart of the frames as they are, nothing decoded); the receiving side
+reads the seq from the header without checking anything. *bus*: the relays are `bus.relay`
+nodes run by `python -m bus.run` exactly as the supervisor starts them (decode and validate every
+message, renumber, encode, publish with back-pressure), and this process encodes with
+`msgs.encode` and decodes with `msgs.decode`. Both use the same sockets and ipc endpoints.
+
+- Per-hop latency: one message in flight at a time through one relay (publisher -> relay ->
+  receiver = 2 hops), half the round trip, p50 and p99.
+- Throughput: as many messages as the relay takes (reliable mode, back-pressure), received
+  messages / elapsed; every seq must arrive (loss is counted, never hidden).
+- A chain of nine relays at 60 Hz (end-to-end latency) and flat out (throughput, loss).
+Messages: an EffectorFrame of 1 frame (small) and a 640x480 StereoFrame (two 921 600-byte images).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import shutil
+import statistics
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+import zmq  # noqa: E402
+
+SECTION = "Bus"
+_PREFIX = struct.Struct("<4sqd")
+
+
+# ---- the raw relay (a process of its own) ---------------------------------------------------
+
+def raw_relay(inp: str, out: str, topic_in: str) -> int:
+    ctx = zmq.Context()
+    pub = ctx.socket(zmq.XPUB)
+    pub.setsockopt(zmq.XPUB_NODROP, 1)
+    pub.sndhwm = 1000
+    pub.bind(out)
+    sub = ctx.socket(zmq.SUB)
+    sub.rcvhwm = 1000
+    sub.connect(inp)
+    sub.setsockopt(zmq.SUBSCRIBE, topic_in.encode() + b"\0")
+    pub.recv()  # the downstream subscription: only then subscribe upstream (readiness in order)
+    poller = zmq.Poller()
+    poller.register(sub, zmq.POLLIN)
+    while True:
+        poller.poll(100)
+        for _ in range(64):
+            try:
+                frames = sub.recv_multipart(zmq.NOBLOCK, copy=False)
+            except zmq.Again:
+                break
+            if len(frames) == 2 and frames[1].bytes == b"quit":
+                return 0
+            pub.send_multipart(frames, copy=False)
+
+
+# ---- a chain of relays ----------------------------------------------------------------------
+
+class Chain:
+    """Publisher here -> `hops` relay processes -> receiver here."""
+
+    def __init__(self, kind: str, hops: int, msg_type: str):
+        from bus.transport import RELIABLE, Publisher, Subscription
+
+        self.kind, self.hops, self.msg_type = kind, hops, msg_type
+        self.dir = tempfile.mkdtemp(prefix="mocap-bench-", dir="/tmp")
+        self.ctx = zmq.Context()
+        self.procs = []
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        self.topic = "src/out"
+        names = [f"r{i}" for i in range(hops)]
+        for i, name in enumerate(names):
+            up = "src" if i == 0 else names[i - 1]
+            topic_in = f"{up}/out"
+            if kind == "raw":
+                cmd = [sys.executable, str(Path(__file__).resolve()), "--raw-relay",
+                       f"ipc://{self.dir}/{up}.r", f"ipc://{self.dir}/{name}.r", topic_in]
+            else:
+                spec = {"id": name, "type": "relay", "params": {"msg_type": msg_type},
+                        "inputs": {"in": {"topic": topic_in, "endpoint": f"ipc://{self.dir}/{up}.r",
+                                          "mode": RELIABLE, "queue": 2}},
+                        "outputs": {"out": {"topic": f"{name}/out", "expect": {RELIABLE: 1}}},
+                        "endpoints": {"reliable": f"ipc://{self.dir}/{name}.r", "latest": f"ipc://{self.dir}/{name}.l",
+                                      "bind_reliable": f"ipc://{self.dir}/{name}.r",
+                                      "bind_latest": f"ipc://{self.dir}/{name}.l"},
+                        "control": None, "supervisor_pid": os.getpid()}
+                path = Path(self.dir) / f"{name}.json"
+                path.write_text(json.dumps(spec))
+                cmd = [sys.executable, "-m", "bus.run", str(path)]
+            self.procs.append(subprocess.Popen(cmd, env=env, cwd=str(ROOT), stdout=subprocess.DEVNULL,
+                                               stderr=subprocess.DEVNULL, start_new_session=True))
+        self.out_topic = f"{names[-1]}/out"
+        self.pub = Publisher(self.ctx, f"ipc://{self.dir}/src.r", f"ipc://{self.dir}/src.l")
+        self.sub = Subscription(self.ctx, "sink", self.out_topic, f"ipc://{self.dir}/{names[-1]}.r", RELIABLE)
+        short = self.pub.wait_for({(self.topic, RELIABLE): 1}, 60.0)
+        if short:
+            raise RuntimeError(f"{kind} chain did not come up: {short}")
+        self.poller = zmq.Poller()
+        self.poller.register(self.sub.socket, zmq.POLLIN)
+        if kind == "raw":
+            # The raw publisher sends whatever; the bus one only where somebody listens (as here).
+            self.send_frames = lambda frames: self.pub.sockets[RELIABLE].send_multipart(frames, copy=False)
+        else:
+            self.send_frames = lambda frames: self.pub.send(self.topic, frames)
+        self._warm()
+
+    def _warm(self) -> None:
+        msg = make_message(self.msg_type)
+        for i in range(20):
+            self.send(msg, i)
+            self.receive(5000)
+        self.seq = 20
+
+    def send(self, msg, seq: int) -> None:
+        from msgs import encode
+
+        msg.seq = seq
+        msg.stamp = time.perf_counter()
+        frames = encode(msg, self.topic)
+        if self.kind == "raw":
+            frames = [frames[0]] + frames[1:]
+        self.send_frames(frames)
+
+    def receive(self, timeout_ms: int):
+        """(seq, stamp) of the next message, or None."""
+        from msgs import MESSAGE_TYPES, decode
+
+        if not self.poller.poll(timeout_ms):
+            return None
+        frames = self.sub.socket.recv_multipart(copy=False)
+        if self.kind == "raw":
+            _, seq, stamp = _PREFIX.unpack_from(frames[1].buffer)
+            return seq, stamp
+        m = decode(frames, MESSAGE_TYPES[self.msg_type], self.out_topic)
+        return m.seq, m.stamp
+
+    def close(self) -> None:
+        for p in self.procs:
+            try:
+                os.killpg(p.pid, 9)
+            except ProcessLookupError:
+                pass
+            p.wait()
+        self.pub.close(linger_ms=0)
+        self.sub.close()
+        self.ctx.destroy(linger=0)
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def make_message(msg_type: str):
+    from msgs import EffectorFrame, StereoFrame
+
+    if msg_type == "EffectorFrame":
+        pos = np.random.default_rng(0).normal(size=(1, 5, 3))
+        return EffectorFrame(stamps=np.zeros(1), positions=pos, valid=np.ones((1, 5), bool),
+                             confidence=np.ones((1, 5), np.float32), flags=np.zeros((1, 5), np.uint8),
+                             scale=float("nan"), source="bench")
+    img = np.random.default_rng(0).integers(0, 255, size=(480, 640, 3), dtype=np.uint8)
+    return StereoFrame(left=img, right=img.copy(), frame_index=0, source="bench")
+
+
+# ---- measurements ---------------------------------------------------------------------------
+
+def latency(chain: Chain, n: int) -> list[float]:
+    """Seconds from send to receipt, one message in flight at a time."""
+    msg = make_message(chain.msg_type)
+    out = []
+    for _ in range(n):
+        chain.send(msg, chain.seq)
+        chain.seq += 1
+        got = chain.receive(10_000)
+        if got is None:
+            raise RuntimeError("a message did not come back")
+        out.append(time.perf_counter() - got[1])
+    return out
+
+
+def paced(chain: Chain, n: int, rate_hz: float) -> tuple[list[float], int]:
+    """Latencies at a fixed send rate, and how many messages were lost."""
+    msg = make_message(chain.msg_type)
+    first = chain.seq
+    lat, seen = [], set()
+    t0 = time.perf_counter()
+    for k in range(n):
+        target = t0 + k / rate_hz
+        while True:
+            wait = target - time.perf_counter()
+            if wait <= 0:
+                break
+            got = chain.receive(max(int(wait * 1000), 0))
+            if got is not None:
+                seen.add(got[0])
+                lat.append(time.perf_counter() - got[1])
+        chain.send(msg, chain.seq)
+        chain.seq += 1
+    while len(seen) < n:
+        got = chain.receive(5000)
+        if got is None:
+            break
+        seen.add(got[0])
+        lat.append(time.perf_counter() - got[1])
+    lost = n - len({s for s in seen if first <= s < first + n}) if chain.kind == "raw" else n - len(seen)
+    return lat, lost
+
+
+def throughput(chain: Chain, n: int) -> tuple[float, int]:
+    """Messages/s flat out (reliable, back-pressure) and how many were lost (seq not received)."""
+    msg = make_message(chain.msg_type)
+    first_seq = chain.seq if chain.kind == "raw" else None
+    received = 0
+    seqs_ok = True
+    expect = None
+    t0 = time.perf_counter()
+    sent = 0
+    while received < n:
+        # Send while the pipe takes it; receive what has come back.
+        while sent < n and sent - received < 800:
+            chain.send(msg, chain.seq)
+            chain.seq += 1
+            sent += 1
+        got = chain.receive(5000 if sent >= n else 0)
+        while got is not None:
+            if expect is not None and got[0] != expect:
+                seqs_ok = False
+            expect = got[0] + 1
+            received += 1
+            got = chain.receive(0) if received < n else None
+        if sent >= n and received < n and got is None:
+            if not chain.poller.poll(5000):
+                break
+    el = time.perf_counter() - t0
+    del first_seq
+    lost = n - received + (0 if seqs_ok else 1)
+    return received / el, lost
+
+
+def pct(xs, q) -> float:
+    xs = sorted(xs)
+    return xs[min(int(q / 100 * len(xs)), len(xs) - 1)]
+
+
+def machine() -> str:
+    model = "?"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"nproc {os.cpu_count()}, {model}, Python {platform.python_version()}, pyzmq {zmq.__version__}, " \
+           f"libzmq {zmq.zmq_version()}"
+
+
+def run(quick: bool) -> dict:
+    k = 0.25 if quick else 1.0
+    res: dict = {}
+    for msg_type, n_lat, n_thr in (("EffectorFrame", int(2000 * k), int(5000 * k)),
+                                   ("StereoFrame", int(300 * k), int(300 * k))):
+        for kind in ("raw", "bus"):
+            c = Chain(kind, 1, msg_type)
+            try:
+                lat = latency(c, n_lat)
+                thr, lost = throughput(c, n_thr)
+            finally:
+                c.close()
+            res[(msg_type, kind, "hop")] = {"p50_us": pct(lat, 50) / 2 * 1e6, "p99_us": pct(lat, 99) / 2 * 1e6,
+                                            "msgs_s": thr, "lost": lost, "n_lat": n_lat, "n_thr": n_thr}
+            print(f"{msg_type:13} {kind:3} 1 relay: per hop p50 {res[(msg_type, kind, 'hop')]['p50_us']:.0f} us "
+                  f"p99 {res[(msg_type, kind, 'hop')]['p99_us']:.0f} us; {thr:.0f} msg/s, lost {lost}", flush=True)
+    for kind in ("raw", "bus"):
+        c = Chain(kind, 9, "EffectorFrame")
+        try:
+            lat, lost60 = paced(c, int(300 * k), 60.0)
+            thr, lost = throughput(c, int(3000 * k))
+        finally:
+            c.close()
+        res[("chain9", kind)] = {"p50_us": pct(lat, 50) * 1e6, "p99_us": pct(lat, 99) * 1e6, "lost60": lost60,
+                                 "msgs_s": thr, "lost": lost, "n60": int(300 * k), "n_thr": int(3000 * k)}
+        print(f"chain of 9 {kind:3}: 60 Hz end-to-end p50 {pct(lat, 50) * 1e3:.2f} ms p99 {pct(lat, 99) * 1e3:.2f} ms "
+              f"lost {lost60}; flat out {thr:.0f} msg/s lost {lost}", flush=True)
+    return res
+
+
+def report(res: dict) -> str:
+    today = datetime.date.today().isoformat()
+    lines = [f"## {SECTION}", "",
+             f"`python bench/bus.py --write`, {today}; {machine()} (a 2-core machine shared with other work: "
+             "absolute numbers move from run to run, the raw/bus ratio of the same run less).", "",
+             "This process publishes, relay processes pass every message on, this process receives; *raw* = bare "
+             "pyzmq relays forwarding the frames untouched (same sockets: XPUB with XPUB_NODROP -> SUB over ipc), "
+             "*bus* = `bus.relay` nodes under `python -m bus.run` (decode + validate, renumber, encode, publish with "
+             "back-pressure) and `msgs.encode`/`msgs.decode` at both ends. Per hop = half the time through one relay, "
+             "one message in flight. Throughput = flat out, reliable mode; lost = messages that never arrived.", "",
+             "| message | | per hop p50 | per hop p99 | msgs/s (1 relay) | lost |", "|---|---|---|---|---|---|"]
+    for msg_type, label in (("EffectorFrame", "EffectorFrame, 1 frame"), ("StereoFrame", "StereoFrame 640x480")):
+        for kind in ("raw", "bus"):
+            r = res[(msg_type, kind, "hop")]
+            lines.append(f"| {label} | {kind} | {r['p50_us']:.0f} us | {r['p99_us']:.0f} us | {r['msgs_s']:.0f} | "
+                         f"{r['lost']} of {r['n_thr']} |")
+    lines += ["", "| chain of 9 relays, EffectorFrame | | 60 Hz: end-to-end p50 | p99 | lost | flat out msgs/s | lost |",
+              "|---|---|---|---|---|---|---|"]
+    for kind in ("raw", "bus"):
+        r = res[("chain9", kind)]
+        lines.append(f"| | {kind} | {r['p50_us'] / 1e3:.2f} ms | {r['p99_us'] / 1e3:.2f} ms | {r['lost60']} of {r['n60']} | "
+                     f"{r['msgs_s']:.0f} | {r['lost']} of {r['n_thr']} |")
+    small = res[("EffectorFrame", "bus", "hop")]["p50_us"] / res[("EffectorFrame", "raw", "hop")]["p50_us"]
+    big = res[("StereoFrame", "bus", "hop")]["p50_us"] / res[("StereoFrame", "raw", "hop")]["p50_us"]
+    lost = sum(res[k]["lost"] for k in res if k[1] == "bus" or (len(k) == 2 and k[1] == "bus")) + \
+        res[("chain9", "bus")]["lost60"]
+    lines += ["", f"Per hop p50, bus / raw: small messages {small:.2f}x (target <= 1.5x: "
+              f"{'met' if small <= 1.5 else 'MISSED'}), images {big:.2f}x. Loss in reliable mode at full speed: "
+              f"{lost} ({'met' if lost == 0 else 'MISSED'}, target 0)."]
+    return "\n".join(lines) + "\n"
+
+
+def write_section(text: str, path: Path = ROOT / "bench" / "RESULTS.md") -> None:
+    """Replace (or append) the '## Bus' section of RESULTS.md, leaving the other sections alone."""
+    old = path.read_text() if path.exists() else "# Benchmark results\n"
+    lines = old.splitlines(keepends=True)
+    start = next((i for i, l in enumerate(lines) if l.strip() == f"## {SECTION}"), None)
+    if start is None:
+        new = old.rstrip("\n") + "\n\n" + text
+    else:
+        end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+        new = "".join(lines[:start]) + text + ("\n" if end < len(lines) else "") + "".join(lines[end:])
+    path.write_text(new)
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "--raw-relay":
+        return raw_relay(*argv[1:4])
+    ap = argparse.ArgumentParser(prog="python bench/bus.py", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--write", action="store_true", help="write the Bus section of bench/RESULTS.md")
+    ap.add_argument("--quick", action="store_true", help="fewer samples")
+    a = ap.parse_args(argv)
+    res = run(a.quick)
+    text = report(res)
+    print()
+    print(text)
+    if a.write:
+        write_section(text)
+        print(f"wrote the '{SECTION}' section of bench/RESULTS.md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
