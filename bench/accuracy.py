@@ -14,8 +14,8 @@ For each clip in ../shared/data/mocap/:
   baselines as swapped-in nodes of the same graph (outlier_filter + spline_fitter replaced by a
   `smoother` node: none, hampel_butterworth = Pose2Sim's default, one_euro, kalman_rts); the
   oracle (the noisy CSV with the known outliers removed -> smoother butterworth 6 Hz); the
-  pipeline with the scaler given the clean clip's actor head height (`pipeline_true_scale`,
-  `pipeline_live_true_scale`: a diagnosis, the error the scale estimate adds); and the pipeline on the clean clip itself (the
+  same runs again with the scaler given the clean clip's actor head height (`@true scale`: a
+  diagnosis, the error the scale estimate adds); and the pipeline on the clean clip itself (the
   BVH) for the rejection rates of clean motion.
 
 Metrics, from the files the graph writes: end-effector RMSE (mm) of effectors.csv against the
@@ -32,6 +32,12 @@ and false-positive rate (flags.csv against the truth mask); frames covered (inpu
     python bench/accuracy.py --quick      # one short clip, offline pipeline and one baseline
 """
 from __future__ import annotations
+
+import os
+
+# One BLAS thread per process (inherited by every node): 8 node processes share 2 cores.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
 import csv
@@ -70,6 +76,7 @@ WALKS = ("07_03", "16_15", "xia_neutral_walk_01")
 SINGULAR_STEP_DEG = 20.0
 SINGULAR_HALF_WIDTH = 3
 PLOT_CLIP = "07_03"
+TRUE_SCALE = "@true scale"
 
 
 # ---- graphs and launches (bench/throughput.py uses these too) --------------------------------
@@ -325,29 +332,29 @@ def clean_rejections(clip: Clip, graph: dict, work: Path) -> dict:
             "eff_mm": effector_rmse_mm(run, clip), "angles": angle_errors(run, clip)}
 
 
-def bench_clip(path: Path, index: int, work: Path, variants, quick: bool = False) -> tuple[list[Result], dict, Clip]:
+def bench_clip(path: Path, index: int, work: Path, variants, true_scale: bool = True) -> tuple[list[Result], dict, Clip]:
+    """Every variant on one clip; with true_scale, each also with the scaler given the clean
+    clip's actor head height (suffix `@true scale`: a diagnosis, the error the scale estimate adds)."""
     clip = load_clip(path, seed=1000 + index)
     files = write_inputs(clip, work)
     base = with_character(load_graph("positions.yaml"), files["character"])
     live = with_character(load_graph("positions_live.yaml"), files["character"])
-    results = []
+    runs = []
     if "pipeline" in variants:
-        results.append(run_variant("pipeline", base, files["noisy"], clip, work, True))
-    if "true_scale" in variants:  # diagnosis: the same, with the scale the clean clip gives
-        results.append(run_variant("pipeline_true_scale", with_params(base, "scaler", actor_head_height=clip.actor_head_height),
-                                   files["noisy"], clip, work, True))
+        runs.append(("pipeline", base, files["noisy"], True))
     if "live" in variants:
-        results.append(run_variant("pipeline_live", live, files["noisy"], clip, work, True))
-    if "live_true_scale" in variants:
-        results.append(run_variant("pipeline_live_true_scale",
-                                   with_params(live, "scaler", actor_head_height=clip.actor_head_height),
-                                   files["noisy"], clip, work, True))
+        runs.append(("pipeline_live", live, files["noisy"], True))
     for m in BASELINES:
         if m in variants:
-            results.append(run_variant(m, baseline_graph(base, m), files["noisy"], clip, work, False))
+            runs.append((m, baseline_graph(base, m), files["noisy"], False))
     if "oracle" in variants:
-        results.append(run_variant("oracle", baseline_graph(base, "butterworth", cutoff_hz=6.0), files["oracle"],
-                                   clip, work, False))
+        runs.append(("oracle", baseline_graph(base, "butterworth", cutoff_hz=6.0), files["oracle"], False))
+    results = []
+    for name, graph, source, outliers in runs:
+        results.append(run_variant(name, graph, source, clip, work, outliers))
+        if true_scale:
+            fixed = with_params(graph, "scaler", actor_head_height=clip.actor_head_height)
+            results.append(run_variant(name + TRUE_SCALE, fixed, source, clip, work, outliers))
     clean = clean_rejections(clip, base, work) if "clean" in variants else {}
     return results, clean, clip
 
@@ -380,19 +387,21 @@ def targets(results: list[Result], clean: dict) -> list[tuple[str, bool, str]]:
     for r in results:
         by.setdefault(r.clip, {})[r.variant] = r
     out = []
-    rows, ok_all = [], True
-    for c, v in by.items():
-        if "pipeline" not in v:
-            continue
-        base = [v[m].eff_mm for m in BASELINES if m in v]
-        best = min(base) if base else float("inf")
-        ora = v["oracle"].eff_mm if "oracle" in v else float("nan")
-        p = v["pipeline"].eff_mm
-        ok = p < best and p <= 1.1 * ora
-        ok_all &= ok
-        rows.append(f"{c} {p:.1f} mm vs best baseline {best:.1f}, oracle {ora:.1f}")
-    out.append(("end-effector RMSE below every non-oracle baseline and within 1.1x of the oracle, every clip",
-                ok_all, "; ".join(rows)))
+    for suffix, what in (("", ""), (TRUE_SCALE, ", all at the clean clip's scale (diagnosis)")):
+        rows, ok_all = [], True
+        for c, v in by.items():
+            if "pipeline" + suffix not in v:
+                continue
+            base = [v[m + suffix].eff_mm for m in BASELINES if m + suffix in v]
+            best = min(base) if base else float("inf")
+            ora = v["oracle" + suffix].eff_mm if "oracle" + suffix in v else float("nan")
+            p = v["pipeline" + suffix].eff_mm
+            ok = p < best and p <= 1.1 * ora
+            ok_all &= ok
+            rows.append(f"{c} {p:.1f} mm vs best baseline {best:.1f}, oracle {ora:.1f}")
+        if rows:
+            out.append(("end-effector RMSE below every non-oracle baseline and within 1.1x of the oracle, every clip"
+                        + what, ok_all, "; ".join(rows)))
     walks = [(c, v["pipeline"].angles["matched"]) for c, v in by.items() if c in WALKS and "pipeline" in v]
     out.append(("joint-angle RMSE < 3° on the walks (pose-matched)", all(a < 3.0 for _, a in walks),
                 ", ".join(f"{c} {a:.2f}°" for c, a in walks)))
@@ -426,10 +435,26 @@ def format_section(results: list[Result], clean: dict, meta: dict) -> str:
              "outlier recall | false pos. | frames covered |",
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in results:
+        if r.variant.endswith(TRUE_SCALE):
+            continue
         a = r.angles
         lines.append(f"| {r.clip} | {r.variant} | {_f(r.eff_mm)} | {_f(a['plain'], 2)} | {_f(a['matched'], 2)} | "
                      f"{_f(a['away'], 2)} | {_f(a['singular_share'], 0, True)} | {_f(r.recall, 1, True)} | "
                      f"{_f(r.fp, 2, True)} | {_f(r.covered, 1, True)} |")
+    fixed = [r for r in results if r.variant.endswith(TRUE_SCALE)]
+    if fixed:
+        est = {(r.clip, r.variant): r for r in results}
+        lines += ["", "Diagnosis: the same runs with the scaler given the clean clip's actor head height "
+                  "(`scaler.actor_head_height`), so the scale is exactly right; the difference to the table above "
+                  "is what the scale estimate adds.", "",
+                  "| clip | variant | scale estimated above | effectors RMSE (mm) at the true scale | "
+                  "angles pose (°) | off-sing. (°) |", "|---|---|---:|---:|---:|---:|"]
+        for r in fixed:
+            name = r.variant[:-len(TRUE_SCALE)]
+            above = est.get((r.clip, name))
+            sc = above.summary.get("scale") if above else None
+            lines.append(f"| {r.clip} | {name} | {_f(sc, 4)} | {_f(r.eff_mm)} | {_f(r.angles['matched'], 2)} | "
+                         f"{_f(r.angles['away'], 2)} |")
     if clean:
         lines += ["", "The offline pipeline on the clean clips (the BVH as input):", "",
                   "| clip | frames | length rejections | joint-limit rejections (limb-frames) | share of limb-frames | "
@@ -487,15 +512,17 @@ def main(argv=None) -> int:
     ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md and the plot")
     ap.add_argument("--quick", action="store_true", help="one short clip, pipeline + one baseline + oracle")
     ap.add_argument("--only", help="comma-separated clip names")
+    ap.add_argument("--no-true-scale", action="store_true", help="skip the runs at the clean clip's scale")
     a = ap.parse_args(argv)
     clips = sorted(Path(a.clips).glob("*.bvh"))
     if not clips:
         print(f"no BVH clips in {a.clips}", file=sys.stderr)
         return 2
-    variants = {"pipeline", "true_scale", "live", "live_true_scale", *BASELINES, "oracle", "clean"}
+    variants = {"pipeline", "live", *BASELINES, "oracle", "clean"}
     if a.quick:
         clips = [min(clips, key=lambda p: p.stat().st_size)]
         variants = {"pipeline", "hampel_butterworth", "oracle"}
+    true_scale = not (a.quick or a.no_true_scale)
     if a.only:
         clips = [c for c in clips if c.stem in a.only.split(",")]
     work = Path(a.work) if a.work else Path(tempfile.mkdtemp(prefix="accuracy-", dir="/tmp"))
@@ -504,7 +531,7 @@ def main(argv=None) -> int:
     for i, path in enumerate(sorted(Path(a.clips).glob("*.bvh"))):
         if path not in clips:
             continue
-        res, cl, clip = bench_clip(path, i, work / path.stem, variants)
+        res, cl, clip = bench_clip(path, i, work / path.stem, variants, true_scale)
         loaded[clip.name] = clip
         results += res
         if cl:

@@ -43,12 +43,15 @@ import numpy as np  # noqa: E402
 import zmq  # noqa: E402
 
 SECTION = "Bus"
+KINDS = ("pyzmq", "raw", "bus")
 _PREFIX = struct.Struct("<4sqd")
 
 
 # ---- the raw relay (a process of its own) ---------------------------------------------------
 
-def raw_relay(inp: str, out: str, topic_in: str) -> int:
+def raw_relay(inp: str, out: str, topic_in: str, loops: str) -> int:
+    from bus.transport import recv_frames, send_frames
+
     ctx = zmq.Context()
     pub = ctx.socket(zmq.XPUB)
     pub.setsockopt(zmq.XPUB_NODROP, 1)
@@ -65,12 +68,18 @@ def raw_relay(inp: str, out: str, topic_in: str) -> int:
         poller.poll(100)
         for _ in range(64):
             try:
-                frames = sub.recv_multipart(zmq.NOBLOCK, copy=False)
+                frames = recv_frames(sub) if loops == "bus" else sub.recv_multipart(zmq.NOBLOCK, copy=False)
             except zmq.Again:
                 break
-            if len(frames) == 2 and frames[1].bytes == b"quit":
-                return 0
-            pub.send_multipart(frames, copy=False)
+            if loops == "bus":
+                while True:  # the bus's loop: send_frames, waiting on a full pipe
+                    try:
+                        send_frames(pub, frames)
+                        break
+                    except zmq.Again:
+                        pub.poll(100, zmq.POLLOUT)
+            else:
+                pub.send_multipart(frames, copy=False)
 
 
 # ---- a chain of relays ----------------------------------------------------------------------
@@ -91,9 +100,10 @@ class Chain:
         for i, name in enumerate(names):
             up = "src" if i == 0 else names[i - 1]
             topic_in = f"{up}/out"
-            if kind == "raw":
+            if kind in ("pyzmq", "raw"):
                 cmd = [sys.executable, str(Path(__file__).resolve()), "--raw-relay",
-                       f"ipc://{self.dir}/{up}.r", f"ipc://{self.dir}/{name}.r", topic_in]
+                       f"ipc://{self.dir}/{up}.r", f"ipc://{self.dir}/{name}.r", self.topic,
+                       "bus" if kind == "raw" else "pyzmq"]
             else:
                 spec = {"id": name, "type": "relay", "params": {"msg_type": msg_type},
                         "inputs": {"in": {"topic": topic_in, "endpoint": f"ipc://{self.dir}/{up}.r",
@@ -108,7 +118,9 @@ class Chain:
                 cmd = [sys.executable, "-m", "bus.run", str(path)]
             self.procs.append(subprocess.Popen(cmd, env=env, cwd=str(ROOT), stdout=subprocess.DEVNULL,
                                                stderr=subprocess.DEVNULL, start_new_session=True))
-        self.out_topic = f"{names[-1]}/out"
+        # raw relays forward the frames untouched, topic frame included
+        self.raw = kind in ("pyzmq", "raw")
+        self.out_topic = self.topic if self.raw else f"{names[-1]}/out"
         self.pub = Publisher(self.ctx, f"ipc://{self.dir}/src.r", f"ipc://{self.dir}/src.l")
         self.sub = Subscription(self.ctx, "sink", self.out_topic, f"ipc://{self.dir}/{names[-1]}.r", RELIABLE)
         short = self.pub.wait_for({(self.topic, RELIABLE): 1}, 60.0)
@@ -116,9 +128,10 @@ class Chain:
             raise RuntimeError(f"{kind} chain did not come up: {short}")
         self.poller = zmq.Poller()
         self.poller.register(self.sub.socket, zmq.POLLIN)
-        if kind == "raw":
-            # The raw publisher sends whatever; the bus one only where somebody listens (as here).
+        if kind == "pyzmq":
             self.send_frames = lambda frames: self.pub.sockets[RELIABLE].send_multipart(frames, copy=False)
+        elif kind == "raw":
+            self.send_frames = lambda frames: self.pub._send_blocking(self.pub.sockets[RELIABLE], frames)
         else:
             self.send_frames = lambda frames: self.pub.send(self.topic, frames)
         self._warm()
@@ -127,7 +140,8 @@ class Chain:
         msg = make_message(self.msg_type)
         for i in range(20):
             self.send(msg, i)
-            self.receive(5000)
+            if self.receive(10_000) is None:
+                raise RuntimeError(f"{self.kind} chain: no message came through")
         self.seq = 20
 
     def send(self, msg, seq: int) -> None:
@@ -135,19 +149,21 @@ class Chain:
 
         msg.seq = seq
         msg.stamp = time.perf_counter()
-        frames = encode(msg, self.topic)
-        if self.kind == "raw":
-            frames = [frames[0]] + frames[1:]
-        self.send_frames(frames)
+        self.send_frames(encode(msg, self.topic))
 
     def receive(self, timeout_ms: int):
         """(seq, stamp) of the next message, or None."""
         from msgs import MESSAGE_TYPES, decode
 
+        from bus.transport import recv_frames
+
         if not self.poller.poll(timeout_ms):
             return None
-        frames = self.sub.socket.recv_multipart(copy=False)
-        if self.kind == "raw":
+        if self.kind == "pyzmq":
+            frames = self.sub.socket.recv_multipart(copy=False)
+        else:
+            frames = recv_frames(self.sub.socket)
+        if self.raw:
             _, seq, stamp = _PREFIX.unpack_from(frames[1].buffer)
             return seq, stamp
         m = decode(frames, MESSAGE_TYPES[self.msg_type], self.out_topic)
@@ -197,8 +213,7 @@ def latency(chain: Chain, n: int) -> list[float]:
 def paced(chain: Chain, n: int, rate_hz: float) -> tuple[list[float], int]:
     """Latencies at a fixed send rate, and how many messages were lost."""
     msg = make_message(chain.msg_type)
-    first = chain.seq
-    lat, seen = [], set()
+    lat, seen = [], 0
     t0 = time.perf_counter()
     for k in range(n):
         target = t0 + k / rate_hz
@@ -208,49 +223,46 @@ def paced(chain: Chain, n: int, rate_hz: float) -> tuple[list[float], int]:
                 break
             got = chain.receive(max(int(wait * 1000), 0))
             if got is not None:
-                seen.add(got[0])
+                seen += 1
                 lat.append(time.perf_counter() - got[1])
         chain.send(msg, chain.seq)
         chain.seq += 1
-    while len(seen) < n:
+    while seen < n:
         got = chain.receive(5000)
         if got is None:
             break
-        seen.add(got[0])
+        seen += 1
         lat.append(time.perf_counter() - got[1])
-    lost = n - len({s for s in seen if first <= s < first + n}) if chain.kind == "raw" else n - len(seen)
-    return lat, lost
+    return lat, n - seen
 
 
 def throughput(chain: Chain, n: int) -> tuple[float, int]:
-    """Messages/s flat out (reliable, back-pressure) and how many were lost (seq not received)."""
+    """Messages/s flat out (reliable, back-pressure) and how many were lost (never received).
+
+    At most `window` messages are in flight, fewer than the pipes hold, so that this process
+    (publisher and receiver at once) cannot block itself."""
     msg = make_message(chain.msg_type)
-    first_seq = chain.seq if chain.kind == "raw" else None
-    received = 0
-    seqs_ok = True
-    expect = None
+    window = 500 if chain.msg_type == "EffectorFrame" else 20
+    expect = chain.seq
+    received = out_of_order = sent = 0
     t0 = time.perf_counter()
-    sent = 0
     while received < n:
-        # Send while the pipe takes it; receive what has come back.
-        while sent < n and sent - received < 800:
+        while sent < n and sent - received < window:
             chain.send(msg, chain.seq)
             chain.seq += 1
             sent += 1
-        got = chain.receive(5000 if sent >= n else 0)
+        got = chain.receive(5000)
         while got is not None:
-            if expect is not None and got[0] != expect:
-                seqs_ok = False
+            out_of_order += got[0] != expect
             expect = got[0] + 1
             received += 1
-            got = chain.receive(0) if received < n else None
-        if sent >= n and received < n and got is None:
-            if not chain.poller.poll(5000):
-                break
+            got = chain.receive(0)
+        if got is None and received < sent and not chain.poller.poll(5000):
+            break  # nothing more is coming: the rest is lost
     el = time.perf_counter() - t0
-    del first_seq
-    lost = n - received + (0 if seqs_ok else 1)
-    return received / el, lost
+    if out_of_order:
+        print(f"  {out_of_order} message(s) out of order", file=sys.stderr)
+    return received / el, n - received + out_of_order
 
 
 def pct(xs, q) -> float:
@@ -276,7 +288,7 @@ def run(quick: bool) -> dict:
     res: dict = {}
     for msg_type, n_lat, n_thr in (("EffectorFrame", int(2000 * k), int(5000 * k)),
                                    ("StereoFrame", int(300 * k), int(300 * k))):
-        for kind in ("raw", "bus"):
+        for kind in KINDS:
             c = Chain(kind, 1, msg_type)
             try:
                 lat = latency(c, n_lat)
@@ -287,7 +299,7 @@ def run(quick: bool) -> dict:
                                             "msgs_s": thr, "lost": lost, "n_lat": n_lat, "n_thr": n_thr}
             print(f"{msg_type:13} {kind:3} 1 relay: per hop p50 {res[(msg_type, kind, 'hop')]['p50_us']:.0f} us "
                   f"p99 {res[(msg_type, kind, 'hop')]['p99_us']:.0f} us; {thr:.0f} msg/s, lost {lost}", flush=True)
-    for kind in ("raw", "bus"):
+    for kind in KINDS:
         c = Chain(kind, 9, "EffectorFrame")
         try:
             lat, lost60 = paced(c, int(300 * k), 60.0)
@@ -313,20 +325,19 @@ def report(res: dict) -> str:
              "one message in flight. Throughput = flat out, reliable mode; lost = messages that never arrived.", "",
              "| message | | per hop p50 | per hop p99 | msgs/s (1 relay) | lost |", "|---|---|---|---|---|---|"]
     for msg_type, label in (("EffectorFrame", "EffectorFrame, 1 frame"), ("StereoFrame", "StereoFrame 640x480")):
-        for kind in ("raw", "bus"):
+        for kind in KINDS:
             r = res[(msg_type, kind, "hop")]
             lines.append(f"| {label} | {kind} | {r['p50_us']:.0f} us | {r['p99_us']:.0f} us | {r['msgs_s']:.0f} | "
                          f"{r['lost']} of {r['n_thr']} |")
     lines += ["", "| chain of 9 relays, EffectorFrame | | 60 Hz: end-to-end p50 | p99 | lost | flat out msgs/s | lost |",
               "|---|---|---|---|---|---|---|"]
-    for kind in ("raw", "bus"):
+    for kind in KINDS:
         r = res[("chain9", kind)]
         lines.append(f"| | {kind} | {r['p50_us'] / 1e3:.2f} ms | {r['p99_us'] / 1e3:.2f} ms | {r['lost60']} of {r['n60']} | "
                      f"{r['msgs_s']:.0f} | {r['lost']} of {r['n_thr']} |")
     small = res[("EffectorFrame", "bus", "hop")]["p50_us"] / res[("EffectorFrame", "raw", "hop")]["p50_us"]
     big = res[("StereoFrame", "bus", "hop")]["p50_us"] / res[("StereoFrame", "raw", "hop")]["p50_us"]
-    lost = sum(res[k]["lost"] for k in res if k[1] == "bus" or (len(k) == 2 and k[1] == "bus")) + \
-        res[("chain9", "bus")]["lost60"]
+    lost = sum(r["lost"] for k, r in res.items() if k[1] == "bus") + res[("chain9", "bus")]["lost60"]
     lines += ["", f"Per hop p50, bus / raw: small messages {small:.2f}x (target <= 1.5x: "
               f"{'met' if small <= 1.5 else 'MISSED'}), images {big:.2f}x. Loss in reliable mode at full speed: "
               f"{lost} ({'met' if lost == 0 else 'MISSED'}, target 0)."]
@@ -349,7 +360,7 @@ def write_section(text: str, path: Path = ROOT / "bench" / "RESULTS.md") -> None
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--raw-relay":
-        return raw_relay(*argv[1:4])
+        return raw_relay(*argv[1:5])
     ap = argparse.ArgumentParser(prog="python bench/bus.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", action="store_true", help="write the Bus section of bench/RESULTS.md")
     ap.add_argument("--quick", action="store_true", help="fewer samples")

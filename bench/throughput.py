@@ -24,9 +24,16 @@ a positions CSV; the character fitted to the actor.
 """
 from __future__ import annotations
 
+import os
+
+# One BLAS thread per process, here and in every node (inherited): eight node processes share two
+# cores, and OpenBLAS's threads then spin against each other (an eigh of 600x600, the GCV's unit
+# of work, took 0.83 s with 2 threads under load against 0.13 s with 1).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 import argparse
 import datetime
-import os
 import platform
 import re
 import subprocess
@@ -198,24 +205,30 @@ def files_identical(a: Path, b: Path) -> bool:
                for f in ("joints.csv", "effectors.csv", "flags.csv", "summary.json"))
 
 
+def _spread(values) -> str:
+    return "runs " + ", ".join(f"{v:.1f}" for v in values)
+
+
 def format_section(r: dict) -> str:
     n, dur = r["frames"], r["frames"] / FPS
     lines = [f"## {SECTION}", "",
              f"`python bench/throughput.py --write` ({r['date']}, {r['machine']}, 2 cores shared with other work). "
              f"Input: {n} frames ({dur / 60:.1f} min at 120 fps: clip {CLIP} forwards and backwards, corrupted "
              "by motion.noise), the actor's character. Graph times run from the source's first message to the "
-             "sink's last; start-up (processes, imports, reading the CSV) is reported apart. Method: "
-             "bench/throughput.py's docstring.", "",
+             "sink's last; start-up (processes, imports, reading the CSV) is reported apart; each offline "
+             f"measurement ran {r['repeat']} times, interleaved, and the median is shown (all runs in brackets). "
+             "BLAS is single-threaded in every process (OPENBLAS_NUM_THREADS=1: 8 node processes share 2 cores). "
+             "Method: bench/throughput.py's docstring.", "",
              "| run | frames a message | start-up (s) | first→last message (s) | frames/s | vs one process | "
              "real-time factor |",
              "|---|---:|---:|---:|---:|---:|---:|",
-             f"| one process (same functions) | – | – | {r['inproc_s']:.2f} | {n / r['inproc_s']:.0f} | 1 | "
-             f"{dur / r['inproc_s']:.1f}x |"]
+             f"| one process (same functions) | – | – | {r['inproc_s']:.2f} ({_spread(r['inproc_all'])}) | "
+             f"{n / r['inproc_s']:.0f} | 1 | {dur / r['inproc_s']:.1f}x |"]
     for key, label, blk in (("graph240", "graph, offline", 240), ("graph1", "graph, offline", 1)):
         g = r[key]
         fps = n / g["pipeline_s"]
-        lines.append(f"| {label} | {blk} | {g['startup_s']:.2f} | {g['pipeline_s']:.2f} | {fps:.0f} | "
-                     f"{fps / (n / r['inproc_s']):.2f} | {dur / g['pipeline_s']:.1f}x |")
+        lines.append(f"| {label} | {blk} | {g['startup_s']:.2f} | {g['pipeline_s']:.2f} ({_spread(r[key + '_all'])}) | "
+                     f"{fps:.0f} | {fps / (n / r['inproc_s']):.2f} | {dur / g['pipeline_s']:.1f}x |")
     if r.get("live"):
         g, nl = r["live"], r["live_frames"]
         lines.append(f"| graph, live ({nl} frames) | 1 | {g['startup_s']:.2f} | {g['pipeline_s']:.2f} | "
@@ -258,6 +271,7 @@ def main(argv=None) -> int:
     ap.add_argument("--work", help="folder for inputs and outputs (default: a temporary one)")
     ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
     ap.add_argument("--quick", action="store_true", help="20 s of input, no live run")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each offline measurement (the median is kept)")
     a = ap.parse_args(argv)
     if a.quick:
         a.minutes, a.live_minutes = 1.0 / 3.0, 0.0
@@ -268,15 +282,29 @@ def main(argv=None) -> int:
     g1 = write_graph(json_copy_with(graph, "source", block=1), work / "positions_block1.yaml")
 
     times, positions, valid, _ = parse_positions_csv(csv.read_text(), str(csv))
-    joints, _, stages = in_process(times, positions, valid, character, graph)
-    r = {"frames": len(times), "inproc_s": sum(stages.values()), "stages": stages,
-         "date": datetime.date.today().isoformat(), "machine": f"{platform.machine()}, {platform.python_version()}"}
-    print(f"in one process: {r['inproc_s']:.2f} s ({len(times) / r['inproc_s']:.0f} frames/s); "
-          + ", ".join(f"{k} {v:.2f}" for k, v in stages.items()), flush=True)
-    for key, g in (("graph240", g240), ("graph1", g1)):
-        r[key] = run_graph(g, csv, work / key)
-        print(f"{key}: start-up {r[key]['startup_s']:.2f} s, first->last {r[key]['pipeline_s']:.2f} s "
-              f"({len(times) / r[key]['pipeline_s']:.0f} frames/s), total {r[key]['total_s']:.2f} s", flush=True)
+    repeat = 1 if a.quick else max(1, a.repeat)
+    r = {"frames": len(times), "date": datetime.date.today().isoformat(), "repeat": repeat,
+         "machine": f"{platform.machine()}, {platform.python_version()}"}
+    # Interleaved: one process, graph (240), graph (1), again; the median of each is kept, so a
+    # burst of load on the shared machine hits one run, not one side of the comparison.
+    runs = {"inproc": [], "graph240": [], "graph1": []}
+    for k in range(repeat):
+        joints, _, stages = in_process(times, positions, valid, character, graph)
+        runs["inproc"].append((sum(stages.values()), stages))
+        print(f"in one process: {sum(stages.values()):.2f} s ({len(times) / sum(stages.values()):.0f} frames/s); "
+              + ", ".join(f"{s_} {v:.2f}" for s_, v in stages.items()), flush=True)
+        for key, g in (("graph240", g240), ("graph1", g1)):
+            res = run_graph(g, csv, work / key)
+            runs[key].append(res)
+            print(f"{key}: start-up {res['startup_s']:.2f} s, first->last {res['pipeline_s']:.2f} s "
+                  f"({len(times) / res['pipeline_s']:.0f} frames/s), total {res['total_s']:.2f} s", flush=True)
+    med = sorted(runs["inproc"], key=lambda x: x[0])[len(runs["inproc"]) // 2]
+    r["inproc_s"], r["stages"] = med
+    r["inproc_all"] = [x[0] for x in runs["inproc"]]
+    for key in ("graph240", "graph1"):
+        ordered = sorted(runs[key], key=lambda x: x["pipeline_s"])
+        r[key] = ordered[len(ordered) // 2]
+        r[key + "_all"] = [x["pipeline_s"] for x in runs[key]]
     r["same_blocks"] = files_identical(work / "graph240", work / "graph1")
     _, gj = parse_joints_csv((work / "graph240" / "joints.csv").read_text())
     both = np.isfinite(gj) & np.isfinite(joints)

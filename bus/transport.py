@@ -13,8 +13,8 @@ Every received message's `seq` is checked against the last one per topic: gaps a
 counted (`InputStats`), never silent. End-of-stream is never dropped, not even on a latest
 socket (`Publisher.send_final` blocks for it).
 
-Frames are sent with `copy=False`: pyzmq copies the small ones anyway (below its copy threshold,
-64 KiB) and sends the big ones (images) from the array's own memory, without a copy.
+Frames go out through `send_frames`: small ones (bytes) are copied into ZeroMQ, big arrays
+(images) are sent from the array's own memory, without a copy.
 """
 from __future__ import annotations
 
@@ -28,6 +28,32 @@ import zmq
 from msgs import topic_frame
 
 RELIABLE, LATEST = "reliable", "latest"
+_NB = int(zmq.NOBLOCK)
+_MORE = int(zmq.SNDMORE)
+
+
+def send_frames(sock: zmq.Socket, frames) -> None:
+    """Send one multipart message without waiting: zmq.Again when there is no room (then nothing
+    was sent). Faster than pyzmq's send_multipart (no per-frame type checks, plain int flags).
+    Only the first frame can meet a full pipe: ZeroMQ takes the rest of a message it has begun."""
+    last = len(frames) - 1
+    send = sock.send
+    f = frames[0]
+    send(f, _NB | _MORE if last else _NB, copy=f.__class__ is bytes)
+    for i in range(1, last + 1):
+        f = frames[i]
+        # bytes (small by construction) are copied; arrays go zero-copy above pyzmq's threshold
+        send(f, _MORE if i < last else 0, copy=f.__class__ is bytes)
+
+
+def recv_frames(sock: zmq.Socket) -> list:
+    """One multipart message as zmq.Frames, without waiting (zmq.Again when none is there)."""
+    f = sock.recv(_NB, copy=False)
+    out = [f]
+    while f.more:
+        f = sock.recv(_NB, copy=False)
+        out.append(f)
+    return out
 RELIABLE_HWM = 1000  # messages per pipe before back-pressure
 LATEST_HWM = 4
 LATEST_DRAIN_S = 10.0  # at exit, how long to wait for latest subscribers to take end-of-stream
@@ -155,7 +181,10 @@ class Publisher:
             self._send_blocking(self.sockets[RELIABLE], frames)
         if self.subscribers[LATEST][key] > 0:
             # latest: never wait; a full pipe drops here and the subscriber sees the gap in seq
-            self.sockets[LATEST].send_multipart(frames, flags=zmq.NOBLOCK, copy=False)
+            try:
+                send_frames(self.sockets[LATEST], frames)
+            except zmq.Again:
+                pass
 
     def send_final(self, topic: str, frames: list) -> None:
         """Send end-of-stream: blocking on reliable; on latest it is also kept and sent again by
@@ -168,13 +197,16 @@ class Publisher:
             self._send_blocking(self.sockets[RELIABLE], frames)
         self._final[topic] = frames
         if self.subscribers[LATEST][key] > 0:
-            self.sockets[LATEST].send_multipart(frames, flags=zmq.NOBLOCK, copy=False)
+            try:
+                send_frames(self.sockets[LATEST], frames)
+            except zmq.Again:
+                pass  # drain sends it again
 
     def _send_blocking(self, s: zmq.Socket, frames: list) -> None:
         # Back-pressure: wait while the pipe is full, but wake up to honour a stop request.
         while True:
             try:
-                s.send_multipart(frames, flags=zmq.NOBLOCK, copy=False)
+                send_frames(s, frames)
                 return
             except zmq.Again:
                 if self.stop_requested():
@@ -208,7 +240,10 @@ class Publisher:
                 last_resend = time.monotonic()
                 for (topic, mode) in left:
                     if mode == LATEST and topic in self._final:
-                        self.sockets[LATEST].send_multipart(self._final[topic], flags=zmq.NOBLOCK, copy=False)
+                        try:
+                            send_frames(self.sockets[LATEST], self._final[topic])
+                        except zmq.Again:
+                            pass
             poller.poll(50)
 
     def close(self, linger_ms: int = 1000) -> None:
@@ -277,18 +312,18 @@ class Subscription:
     def recv_ready(self, limit: int = 64) -> list:
         """Frames lists available now. A 'latest' input keeps only the newest `queue` of them."""
         out = []
-        recv = self.socket.recv_multipart
+        sock = self.socket
         if self.mode == RELIABLE:
             for _ in range(limit):
                 try:
-                    out.append(recv(zmq.NOBLOCK, copy=False))
+                    out.append(recv_frames(sock))
                 except zmq.Again:
                     break
             return out
         q = self.queue
         while True:
             try:
-                fr = recv(zmq.NOBLOCK, copy=False)
+                fr = recv_frames(sock)
             except zmq.Again:
                 break
             if len(q) == q.maxlen:

@@ -48,7 +48,7 @@ MIN_SEGMENT_SAMPLES = 5
 # GCV works on blocks of at most this many samples (its cost grows with the cube of the block).
 GCV_BLOCK_SAMPLES = 600
 # GCV looks at no more than this many blocks of a segment (evenly spread; see gcv_lambda).
-GCV_MAX_BLOCKS = 8
+GCV_MAX_BLOCKS = 4
 # Output times this close to a segment's first/last sample still belong to it (float round-off).
 _TIME_TOL = 1e-9
 

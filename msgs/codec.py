@@ -1,14 +1,17 @@
 """The one codec of the project: messages <-> wire frames, and messages <-> JSON (for MCAP).
 
 Wire form (a ZeroMQ multipart message):
-    [topic + b"\\0", header, one raw buffer per array field in schema order]
-The header is a 20-byte prefix (magic b"MCB1", seq as int64, stamp as float64, little-endian)
-followed by JSON: the type name, schema fingerprint, the scalar fields and each array's dtype and
-shape. seq and stamp change with every message and sit in the binary prefix, so the JSON part is
-usually the same from one message to the next: both sides cache it (encode by the values it was
-built from, decode by its exact bytes, after full validation), which keeps framing and validation
-cheap for small messages. Arrays travel as their own buffers, so an image is never copied into a
-bigger blob; on receipt they are read-only `np.ndarray` views of the received frames.
+    [topic + b"\\0", header, one raw buffer per array field in schema order]      (magic MCB1)
+    [topic + b"\\0", header, every array's raw bytes at 8-byte aligned offsets]   (magic MCP1)
+The second, packed form is used when the arrays hold at most 64 KiB together: one frame instead
+of one per array halves the per-message socket work of small messages. The header is a 20-byte
+prefix (magic, seq as int64, stamp as float64, little-endian) followed by JSON: the type name,
+schema fingerprint, the scalar fields and each array's dtype and shape. seq and stamp change with
+every message and sit in the binary prefix, so the JSON part is usually the same from one message
+to the next: both sides cache it (encode by the values it was built from, decode by its exact
+bytes, after full validation), which keeps framing and validation cheap for small messages. Big
+arrays travel as their own buffers, so an image is never copied into a bigger blob; on receipt
+arrays are read-only `np.ndarray` views of the received frames.
 
 `decode` trusts nothing: magic, type, fingerprint, seq, every dtype, shape, named dimension,
 buffer size and bool content are checked, and any mismatch raises `MessageError` naming topic,
@@ -35,7 +38,9 @@ _JSON_SCALARS = {"float": "number", "int": "integer", "str": "string", "bool": "
 _JSON_DTYPES = {"f": "number", "i": "integer", "u": "integer", "b": "boolean"}
 MAX_HEADER_BYTES = 1 << 16
 MAX_SEQ = (1 << 63) - 1
-MAGIC = b"MCB1"
+MAGIC = b"MCB1"         # one frame per array
+MAGIC_PACKED = b"MCP1"  # all arrays in one frame, each at an 8-byte aligned offset (small messages)
+PACK_LIMIT = 1 << 16    # arrays are packed when they hold at most this many bytes together
 _PREFIX = struct.Struct("<4sqd")
 _PREFIX_LEN = _PREFIX.size
 _CACHE_LIMIT = 512
@@ -176,10 +181,10 @@ def encode(msg: Message, topic: str) -> list:
         arrays.append(_as_field_array(f, getattr(msg, name), topic, seq, dt))
     try:
         key = (tuple(a.shape for a in arrays), tuple(_key(getattr(msg, f.name)) for f in plan.scalars))
-        body = plan.enc_cache.get(key)
+        entry = plan.enc_cache.get(key)
     except TypeError:  # an unhashable value (the check below will name it): no caching
-        key, body = None, None
-    if body is None:
+        key, entry = None, None
+    if entry is None:
         dims: dict = {}
         shapes = []
         for (f, _, dtname, _, _), a in zip(plan.arrays, arrays):
@@ -187,15 +192,26 @@ def encode(msg: Message, topic: str) -> list:
             shapes.append([dtname, list(a.shape)])
         scalars = {f.name: _check_scalar(f, _native(getattr(msg, f.name)), topic, seq) for f in plan.scalars}
         body = _ENC.encode({"t": msg.TYPE, "fp": plan.fp, "s": scalars, "a": shapes}).encode()
+        sizes = [a.nbytes for a in arrays]
+        packed = len(arrays) > 1 and sum(sizes) + 8 * len(sizes) <= PACK_LIMIT
+        entry = (body, packed, tuple(b"\0" * (-n % 8) for n in sizes))
         if key is not None:
             _bound(plan.enc_cache)
-            plan.enc_cache[key] = body
+            plan.enc_cache[key] = entry
+    body, packed, pads = entry
     stamp = msg.stamp
     if type(stamp) is not float:
         try:
             stamp = float(stamp)
         except (TypeError, ValueError, OverflowError):
             raise MessageError(f"stamp must be a number, got {stamp!r}", topic, seq, "stamp") from None
+    if packed:
+        parts = []
+        for a, pad in zip(arrays, pads):
+            parts.append(a.tobytes())
+            if pad:
+                parts.append(pad)
+        return [topic_frame(topic), _PREFIX.pack(MAGIC_PACKED, seq, stamp) + body, b"".join(parts)]
     return [topic_frame(topic), _PREFIX.pack(MAGIC, seq, stamp) + body] + arrays
 
 
@@ -210,7 +226,7 @@ def _parse_header(body: bytes, topic, seq) -> dict:
 
 
 def _header_body(plan: _Plan, body: bytes, topic, seq):
-    """Validated (scalar values, shapes, byte sizes) of a header's JSON part."""
+    """Validated (scalar values, shapes, byte sizes, packed offsets, packed size) of a header's JSON part."""
     header = _parse_header(body, topic, seq)
     if header.get("t") != plan.cls.TYPE:  # e.g. {"t":"A",...,"t":"B"}
         raise MessageError(f"header names type {str(header.get('t'))[:40]!r} after {plan.cls.TYPE}",
@@ -241,7 +257,11 @@ def _header_body(plan: _Plan, body: bytes, topic, seq):
         shape = tuple(spec[1])
         shapes.append(shape)
         sizes.append(math.prod(shape) * dt.itemsize)
-    return values, tuple(shapes), tuple(sizes)
+    offsets, pos = [], 0
+    for n in sizes:
+        offsets.append(pos)
+        pos += n + (-n % 8)
+    return values, tuple(shapes), tuple(sizes), tuple(offsets), pos
 
 
 def decode(frames: Sequence, expected: type[Message] | None = None, topic: str | None = None) -> Message:
@@ -257,7 +277,8 @@ def decode(frames: Sequence, expected: type[Message] | None = None, topic: str |
     hb = bytes(memoryview(frames[1]))
     if len(hb) > MAX_HEADER_BYTES:
         raise MessageError(f"header of {len(hb)} bytes is too large", topic)
-    if len(hb) < _PREFIX_LEN or hb[:4] != MAGIC:
+    magic = hb[:4]
+    if len(hb) < _PREFIX_LEN or (magic != MAGIC and magic != MAGIC_PACKED):
         raise MessageError("header does not start with the codec's magic bytes (not a message of this "
                            "codec, or another version of it)", topic, "?", "header")
     _, seq, stamp = _PREFIX.unpack_from(hb)
@@ -284,27 +305,40 @@ def decode(frames: Sequence, expected: type[Message] | None = None, topic: str |
         digest = _header_body(plan, body, topic, seq)
         _bound(plan.dec_cache)
         plan.dec_cache[body] = digest
-    values, shapes, sizes = digest
-    if n != plan.n_frames:
-        raise MessageError(f"expected {plan.n_frames - 2} array buffers, got {n - 2}", topic, seq, "arrays")
+    values, shapes, sizes, offsets, total = digest
     msg = cls.__new__(cls)
     d = msg.__dict__
     d.update(values)
     d["seq"] = seq
     d["stamp"] = stamp
-    i = 2
-    for (f, name, _, dt, _), shape, size in zip(plan.arrays, shapes, sizes):
-        buf = memoryview(frames[i])
-        i += 1
-        if buf.nbytes != size:
-            raise MessageError(f"buffer holds {buf.nbytes} bytes, shape {list(shape)} needs {size}", topic, seq, name)
-        a = np.ndarray(shape, dt, buffer=buf)
-        a.flags.writeable = False
-        d[name] = a
-    for k in plan.bools:
-        name = plan.arrays[k][1]
-        if bytes(memoryview(frames[2 + k])).translate(None, b"\0\1"):
-            raise MessageError("bool array holds values other than 0 and 1", topic, seq, name)
+    if magic == MAGIC_PACKED:
+        if n != 3 or len(plan.arrays) < 2:
+            raise MessageError(f"a packed {cls.TYPE} has 3 frames, got {n}", topic, seq, "arrays")
+        # Small by definition: one copy into bytes makes every view read-only at no further cost.
+        buf = bytes(memoryview(frames[2]))
+        if len(buf) != total:
+            raise MessageError(f"packed arrays hold {len(buf)} bytes, the shapes need {total}", topic, seq, "arrays")
+        for (f, name, _, dt, _), shape, off in zip(plan.arrays, shapes, offsets):
+            d[name] = np.ndarray(shape, dt, buffer=buf, offset=off)
+        for k in plan.bools:
+            if bytes(buf[offsets[k]:offsets[k] + sizes[k]]).translate(None, b"\0\1"):
+                raise MessageError("bool array holds values other than 0 and 1", topic, seq, plan.arrays[k][1])
+    else:
+        if n != plan.n_frames:
+            raise MessageError(f"expected {plan.n_frames - 2} array buffers, got {n - 2}", topic, seq, "arrays")
+        i = 2
+        for (f, name, _, dt, _), shape, size in zip(plan.arrays, shapes, sizes):
+            buf = memoryview(frames[i])
+            i += 1
+            if buf.nbytes != size:
+                raise MessageError(f"buffer holds {buf.nbytes} bytes, shape {list(shape)} needs {size}",
+                                   topic, seq, name)
+            a = np.ndarray(shape, dt, buffer=buf)
+            a.flags.writeable = False
+            d[name] = a
+        for k in plan.bools:
+            if bytes(memoryview(frames[2 + k])).translate(None, b"\0\1"):
+                raise MessageError("bool array holds values other than 0 and 1", topic, seq, plan.arrays[k][1])
     for name in plan.lists:  # lists are mutable: each message gets its own
         d[name] = list(d[name])
     return msg

@@ -8,6 +8,7 @@ the synthetic truth.
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -76,3 +77,25 @@ def test_video_has_a_frame_per_output_frame(default_run):
     cap.release()
     assert ok and n == 90
     assert frame.shape[1] > frame.shape[0]  # skeleton beside the two camera views
+
+
+def test_blender_imports_the_bvh_with_joints_where_effectors_csv_says(default_run, tmp_path):
+    """Blender's own BVH importer at its defaults (Y up, -Z forward, scale 1): no fixing needed."""
+    blender = shutil.which("blender")
+    if blender is None:
+        pytest.skip("Blender is not installed (apt-get install blender); .ci/run installs it")
+    out, _ = default_run
+    dump = tmp_path / "blender.json"
+    res = subprocess.run([blender, "-b", "--factory-startup", "--python", str(ROOT / "tests" / "blender_probe.py"),
+                          "--", str(out / "motion.bvh"), str(dump)], capture_output=True, text=True, timeout=300)
+    assert dump.exists(), res.stdout[-2000:] + res.stderr[-2000:]
+    got = json.loads(dump.read_text())["pos"]
+    t, eff, valid, _ = parse_positions_csv((out / "effectors.csv").read_text(), "effectors.csv")
+    assert len(got) == len(t)
+    worst = 0.0
+    for i, frame in enumerate(got):
+        for k, name in enumerate(EFFECTORS):
+            if valid[i, k]:
+                x, y, z = frame[name]                     # Blender is Z up: (x, -z, y) of the BVH's Y-up frame
+                worst = max(worst, float(np.abs(np.array([x, z, -y]) - eff[i, k]).max()))
+    assert worst < 1e-3, f"Blender puts a joint {worst * 1000:.3f} mm off effectors.csv"
