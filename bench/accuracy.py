@@ -326,10 +326,18 @@ def clean_rejections(clip: Clip, graph: dict, work: Path) -> dict:
     run = read_run(work / "clean")
     s = run.summary
     limb_frames = 4 * s["frames_in"]
-    return {"frames": s["frames_in"], "length": s["rejected"]["length"], "joint_limit": s["rejected"]["joint_limit"],
-            "rejected_share": (s["rejected"]["length"] + s["rejected"]["joint_limit"]) / limb_frames,
-            "outlier_flags": s["rejected"]["outlier"], "scale": s["scale"],
-            "eff_mm": effector_rmse_mm(run, clip), "angles": angle_errors(run, clip)}
+    out = {"frames": s["frames_in"], "length": s["rejected"]["length"], "joint_limit": s["rejected"]["joint_limit"],
+           "rejected_share": (s["rejected"]["length"] + s["rejected"]["joint_limit"]) / limb_frames,
+           "outlier_flags": s["rejected"]["outlier"], "scale": s["scale"],
+           "eff_mm": effector_rmse_mm(run, clip), "angles": angle_errors(run, clip)}
+    # the same with the paper's coarser angle averaging (50 ms intervals), to show what it costs
+    gpath = write_graph(with_params(graph, "limits", interval_s=0.05), work / "clean_avg50.yaml")
+    res = launch(gpath, clip.path, work / "clean_avg50")
+    if res.returncode != 0:
+        raise RuntimeError(f"{clip.name} clean_avg50: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
+    run = read_run(work / "clean_avg50")
+    out["avg50_eff_mm"], out["avg50_angles"] = effector_rmse_mm(run, clip), angle_errors(run, clip)
+    return out
 
 
 def bench_clip(path: Path, index: int, work: Path, variants, true_scale: bool = True) -> tuple[list[Result], dict, Clip]:
@@ -368,7 +376,8 @@ def plot_clip(clip: Clip, work: Path, png: Path) -> Path:
     k = match_rows(run.flag_times, clip.times)
     raw = np.where(clip.noisy_valid[..., None], clip.noisy, np.nan)[k] * scale
     flags = run.flags
-    return plot_effector_curves(png, run.flag_times, raw, flags != "outlier", run.flag_times, raw,
+    filtered = np.where((flags == "outlier")[..., None], np.nan, raw)   # what the length check saw
+    return plot_effector_curves(png, run.flag_times, raw, flags != "outlier", run.flag_times, filtered,
                                 flags != "length", run.effector_times, run.effectors,
                                 truth=(clip.times, clip.clean))
 
@@ -458,12 +467,14 @@ def format_section(results: list[Result], clean: dict, meta: dict) -> str:
     if clean:
         lines += ["", "The offline pipeline on the clean clips (the BVH as input):", "",
                   "| clip | frames | length rejections | joint-limit rejections (limb-frames) | share of limb-frames | "
-                  "outlier flags | effectors RMSE (mm) | angles pose (°) |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|"]
+                  "outlier flags | effectors RMSE (mm) | angles pose (°) | with 50 ms angle averaging: effectors (mm) | "
+                  "angles pose (°) |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for c, x in clean.items():
             lines.append(f"| {c} | {x['frames']} | {x['length']} | {x['joint_limit']} | "
-                         f"{_f(x['rejected_share'], 2, True)} | {x['outlier_flags']} | {_f(x['eff_mm'])} | "
-                         f"{_f(x['angles']['matched'], 2)} |")
+                         f"{_f(x['rejected_share'], 2, True)} | {x['outlier_flags']} | {_f(x['eff_mm'], 3)} | "
+                         f"{_f(x['angles']['matched'], 3)} | {_f(x.get('avg50_eff_mm'))} | "
+                         f"{_f(x.get('avg50_angles', {}).get('matched'), 2)} |")
     lines += ["", "Targets:", ""]
     for name, met, detail in targets(results, clean):
         lines.append(f"- {'**met**' if met else '**missed**'}: {name} ({detail})")
@@ -475,24 +486,40 @@ def format_section(results: list[Result], clean: dict, meta: dict) -> str:
 
 NOTES = """
 Why the numbers are what they are:
-- The pipeline's end-effectors are within a few per cent of its spline fit: FK(IK(p)) = p for a
-  reachable p, so the effector error is the fit's (GCV smoothing per effector, best of the
-  fixed cut-offs tried), plus the scale the scaler estimates from the noisy head (its upper
-  quantile moves by the noise) and the few straight limbs that cannot reach.
+- End-effectors: FK(IK(p)) = p for a reachable p, so the pipeline's effector error is its spline
+  fit's (GCV per effector: 5-10 % below the best fixed cut-off on these clips) plus the scale
+  error times the distance from the origin (positions scale about the world origin, and a clip
+  travels 3-5 m). At the true scale the pipeline beats every baseline and the oracle on every
+  clip. With its own estimate it misses on 16_36 (the run): motion.scaling.estimate_actor_head_height
+  is unstable there: removing any one of several head samples (here frame 165, the pipeline's one
+  false-positive head outlier) moves it between 1.418 m and 1.398 m (-1.5 %), seemingly because
+  the run's 13 cm bob is wider than the estimator's 10 cm cap above the mode, so the result follows
+  whichever side of the bob the mode falls on (compare 16_36 in the two tables; measured with the
+  estimator of this run; reproduce: corrupt_tracks(seed 1003), then the estimate with the truth
+  outliers removed, with and without head sample 165). The baselines suffer from the same
+  estimator (hampel_butterworth and kalman_rts on 16_15).
 - Joint angles: the model's IK is singular where a hand or foot passes under its limb base (θ1 is
-  the azimuth of a nearly vertical limb) and where the limb's plane turns through the frontal
-  plane (the elbow or knee flips side: a step of 2γ in θ3 within one frame, in the truth too).
-  A fit that moves such an instant by one frame is off by tens of degrees there; those few
-  limb-frames carry most of the squared error (compare *pose* and *off-sing.*). Away from them
-  the angles are within about 2°. This is a property of the 15-DOF model (no torso rotation,
-  bases at fixed offsets from the head), not of the smoothing.
-- The limit filter's averaging: with the paper's coarse averaging (e.g. 50 ms intervals) the
-  clean clips alone got 11-34 mm of effector error and 5-9° of angle error (a box filter over
-  fast swings, and averages across the flips above), so the graph averages over one frame
-  (`limits.interval_s` = 1/120 s) and lets the re-fit fill only the rejected angles.
-- Live: one frame per message, each stage with its lag (about 0.6 s in all); the scaler's
-  estimate comes from the first 2 s only, and the spline uses a fixed 6 Hz cut-off (GCV in every
-  window costs ~20 ms a frame).
+  the azimuth of a nearly vertical limb and spins) and where the limb's plane turns through the
+  frontal plane (the elbow or knee flips side: θ3 steps by 2γ within one frame, in the truth too).
+  A fit that moves such an instant by a frame is tens of degrees off there, and those 7-11 % of
+  limb-frames carry most of the squared error (*pose* against *off-sing.*); away from them the
+  walks' angles are within about 2°. That is the 15-DOF model (no torso rotation, bases at fixed
+  offsets from the head), not the smoothing: the oracle's angles are worse than the pipeline's.
+  *plain* is far above *pose* on 07_03 because θ1 continuity took the other representation of the
+  same poses for part of the clip.
+- Clean clips: the only rejections are 10 frames of 16_36's right arm, where the run swings the hand
+  across the chest: with the model's shoulder fixed beside the head (the actor's torso turns) the
+  only elbow-forward pose points the upper arm 24° off straight medial, into the chest, which the
+  `human` limits reject (1.3 % of the clip's limb-frames, 5.4 % of that arm's).
+- Angle averaging: with the paper's coarser averaging (50 ms intervals, last columns of the clean
+  table) the clean clips get centimetres of error: a box filter over fast swings, and averages
+  across the flips above. The graph averages over one frame (`limits.interval_s` = 1/120 s) and the
+  re-fit only fills the rejected angles.
+- Live: one frame a message, each stage with its lag (outliers 5-16 frames, spline 0.25 s, limits
+  0.2 s); the spline uses a fixed 6 Hz cut-off (GCV in every window is unstable). Its big misses
+  are the scale again: the live scaler estimates from the first 2 s only, and in 07_03 the head is
+  4-5 cm lower then than over the clip; at the true scale the live graph is within about 10 % of
+  the offline one.
 """
 
 

@@ -36,8 +36,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+# This file is bench/bus.py: its own directory must not come first on sys.path, or `import bus`
+# would find this script instead of the bus package.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 import zmq  # noqa: E402
@@ -117,7 +119,7 @@ class Chain:
                 path.write_text(json.dumps(spec))
                 cmd = [sys.executable, "-m", "bus.run", str(path)]
             self.procs.append(subprocess.Popen(cmd, env=env, cwd=str(ROOT), stdout=subprocess.DEVNULL,
-                                               stderr=subprocess.DEVNULL, start_new_session=True))
+                                               start_new_session=True))
         # raw relays forward the frames untouched, topic frame included
         self.raw = kind in ("pyzmq", "raw")
         self.out_topic = self.topic if self.raw else f"{names[-1]}/out"
@@ -284,32 +286,52 @@ def machine() -> str:
 
 
 def run(quick: bool) -> dict:
+    """Every measurement in rounds, the kinds taking turns inside a round (the machine is shared:
+    load that comes and goes then hits every kind alike); the median round is reported."""
+    rounds = 1 if quick else 3
     k = 0.25 if quick else 1.0
     res: dict = {}
-    for msg_type, n_lat, n_thr in (("EffectorFrame", int(2000 * k), int(5000 * k)),
-                                   ("StereoFrame", int(300 * k), int(300 * k))):
+    for msg_type, n_lat, n_thr in (("EffectorFrame", int(1000 * k), int(3000 * k)),
+                                   ("StereoFrame", int(150 * k), int(150 * k))):
+        rows: dict = {kind: [] for kind in KINDS}
+        for _ in range(rounds):
+            for kind in KINDS:
+                c = Chain(kind, 1, msg_type)
+                try:
+                    lat = latency(c, n_lat)
+                    thr, lost = throughput(c, n_thr)
+                finally:
+                    c.close()
+                rows[kind].append((pct(lat, 50) / 2 * 1e6, pct(lat, 99) / 2 * 1e6, thr, lost))
+                print(f"{msg_type:13} {kind:5} 1 relay: per hop p50 {rows[kind][-1][0]:.0f} us "
+                      f"p99 {rows[kind][-1][1]:.0f} us; {thr:.0f} msg/s, lost {lost}", flush=True)
         for kind in KINDS:
-            c = Chain(kind, 1, msg_type)
+            r = rows[kind]
+            res[(msg_type, kind, "hop")] = {"p50_us": statistics.median(x[0] for x in r),
+                                            "p99_us": statistics.median(x[1] for x in r),
+                                            "msgs_s": statistics.median(x[2] for x in r),
+                                            "lost": sum(x[3] for x in r), "n_lat": n_lat * rounds,
+                                            "n_thr": n_thr * rounds}
+    rows = {kind: [] for kind in KINDS}
+    n60, n_thr = int(300 * k), int(3000 * k)
+    for _ in range(rounds):
+        for kind in KINDS:
+            c = Chain(kind, 9, "EffectorFrame")
             try:
-                lat = latency(c, n_lat)
+                lat, lost60 = paced(c, n60, 60.0)
                 thr, lost = throughput(c, n_thr)
             finally:
                 c.close()
-            res[(msg_type, kind, "hop")] = {"p50_us": pct(lat, 50) / 2 * 1e6, "p99_us": pct(lat, 99) / 2 * 1e6,
-                                            "msgs_s": thr, "lost": lost, "n_lat": n_lat, "n_thr": n_thr}
-            print(f"{msg_type:13} {kind:3} 1 relay: per hop p50 {res[(msg_type, kind, 'hop')]['p50_us']:.0f} us "
-                  f"p99 {res[(msg_type, kind, 'hop')]['p99_us']:.0f} us; {thr:.0f} msg/s, lost {lost}", flush=True)
+            rows[kind].append((pct(lat, 50) * 1e6, pct(lat, 99) * 1e6, lost60, thr, lost))
+            print(f"chain of 9 {kind:5}: 60 Hz end-to-end p50 {rows[kind][-1][0] / 1e3:.2f} ms "
+                  f"p99 {rows[kind][-1][1] / 1e3:.2f} ms lost {lost60}; flat out {thr:.0f} msg/s lost {lost}", flush=True)
     for kind in KINDS:
-        c = Chain(kind, 9, "EffectorFrame")
-        try:
-            lat, lost60 = paced(c, int(300 * k), 60.0)
-            thr, lost = throughput(c, int(3000 * k))
-        finally:
-            c.close()
-        res[("chain9", kind)] = {"p50_us": pct(lat, 50) * 1e6, "p99_us": pct(lat, 99) * 1e6, "lost60": lost60,
-                                 "msgs_s": thr, "lost": lost, "n60": int(300 * k), "n_thr": int(3000 * k)}
-        print(f"chain of 9 {kind:3}: 60 Hz end-to-end p50 {pct(lat, 50) * 1e3:.2f} ms p99 {pct(lat, 99) * 1e3:.2f} ms "
-              f"lost {lost60}; flat out {thr:.0f} msg/s lost {lost}", flush=True)
+        r = rows[kind]
+        res[("chain9", kind)] = {"p50_us": statistics.median(x[0] for x in r),
+                                 "p99_us": statistics.median(x[1] for x in r),
+                                 "lost60": sum(x[2] for x in r), "msgs_s": statistics.median(x[3] for x in r),
+                                 "lost": sum(x[4] for x in r), "n60": n60 * rounds, "n_thr": n_thr * rounds}
+    res["rounds"] = rounds
     return res
 
 
@@ -337,7 +359,8 @@ def report(res: dict) -> str:
                      f"{r['msgs_s']:.0f} | {r['lost']} of {r['n_thr']} |")
     small = res[("EffectorFrame", "bus", "hop")]["p50_us"] / res[("EffectorFrame", "raw", "hop")]["p50_us"]
     big = res[("StereoFrame", "bus", "hop")]["p50_us"] / res[("StereoFrame", "raw", "hop")]["p50_us"]
-    lost = sum(r["lost"] for k, r in res.items() if k[1] == "bus") + res[("chain9", "bus")]["lost60"]
+    lost = sum(r["lost"] for k, r in res.items() if isinstance(k, tuple) and k[1] == "bus") + \
+        res[("chain9", "bus")]["lost60"]
     lines += ["", f"Per hop p50, bus / raw: small messages {small:.2f}x (target <= 1.5x: "
               f"{'met' if small <= 1.5 else 'MISSED'}), images {big:.2f}x. Loss in reliable mode at full speed: "
               f"{lost} ({'met' if lost == 0 else 'MISSED'}, target 0)."]

@@ -342,10 +342,12 @@ def json_copy_with(graph: dict, node_id: str, **params) -> dict:
 NOTES = """
 Where the time goes: the offline graph runs its stages one after the other (each fits the whole
 clip at its end of stream), so it cannot beat one process; what it adds is the messages (encode,
-send, decode, concatenate) and, with one frame a message, the per-message overhead on the first
-edge. The live graph recomputes a window per frame in three stages (outliers every 12 frames over
-2 s, the spline over 1.25 s, the limit filter over 1.2 s), which costs far more per frame than
-one pass over the clip, but its stages run concurrently.
+send, decode, concatenate) and, with one frame a message, the per-message cost on the first edge.
+The outlier detection (the running repeated median) and the spline's GCV are most of the work.
+The live graph recomputes a window for every frame in three stages (outliers every 12 frames over
+1 s, the spline over 0.75 s, the limit filter over 0.7 s), 3-5 ms a frame each on this machine;
+its stages run concurrently, but on two shared cores flat out it stays below 120 frames/s: it
+keeps up with a live source at the rate in the table, not with 120 fps mocap.
 """
 
 

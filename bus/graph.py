@@ -86,6 +86,7 @@ class NodeSpec:
     respawn: bool = True
     line: int = 0
     param_lines: dict = field(default_factory=dict)
+    type_line: int = 0
 
 
 @dataclass
@@ -195,7 +196,8 @@ def parse_graph(text: str, path: str = "<graph>") -> tuple[Graph, list[str]]:
             problems.append(f"{path}:{at('params')}: node {nid!r}: params must be a mapping")
             params = {}
         spec = NodeSpec(id=nid, type=str(nd.get("type", "")), params=dict(params), line=line,
-                        host=nd.get("host"), port=nd.get("port"), respawn=bool(nd.get("respawn", True)))
+                        host=nd.get("host"), port=nd.get("port"), respawn=bool(nd.get("respawn", True)),
+                        type_line=at("type"))
         pl = nl.get("params", ({}, line))[0] if isinstance(nl, dict) else {}
         spec.param_lines = {k: v[1] for k, v in pl.items() if k != "__line__"} if isinstance(pl, dict) else {}
         if "type" not in nd:
@@ -272,23 +274,28 @@ def check_graph(g: Graph) -> list[str]:
     problems: list[str] = []
     classes = {}
     for n in g.nodes.values():
+        tline = n.type_line or n.line
         try:
             cls = classes[n.id] = node_class(n.type)
         except KeyError as e:
-            problems.append(f"{g.path}:{n.line}: node {n.id!r}: {e.args[0]}")
+            problems.append(f"{g.path}:{tline}: node {n.id!r}: {e.args[0]}")
             continue
         except Exception as e:  # registered, but its module does not import (not written yet, broken)
-            problems.append(f"{g.path}:{n.line}: node {n.id!r}: node type {n.type!r} cannot be loaded: "
+            problems.append(f"{g.path}:{tline}: node {n.id!r}: node type {n.type!r} cannot be loaded: "
                             f"{type(e).__name__}: {e}")
             continue
-        try:
-            resolve_params(cls.params, n.params, f"{g.path}:{n.line}: node {n.id!r}")
-        except ParamError as e:
-            msg = str(e)
-            for pname, pline in n.param_lines.items():
-                if f"parameter {pname}:" in msg:
-                    msg = msg.replace(f"{g.path}:{n.line}:", f"{g.path}:{pline}:", 1)
-            problems.append(msg)
+        unknown = sorted(set(n.params) - set(cls.params))
+        if unknown:  # named at the line of the first unknown one
+            first = min((n.param_lines.get(u, n.line) for u in unknown))
+            problems.append(f"{g.path}:{first}: node {n.id!r}: unknown parameter(s) {unknown}; "
+                            f"known: {sorted(cls.params)}")
+        for pname, value in n.params.items():
+            if pname in cls.params:
+                try:
+                    cls.params[pname].coerce(value, f"{g.path}:{n.param_lines.get(pname, n.line)}: node {n.id!r}: "
+                                                    f"parameter {pname}")
+                except ParamError as e:
+                    problems.append(str(e))
         declared_out = cls.output_types(n)
         for oname, tname in n.outputs.items():
             if oname not in declared_out:

@@ -203,7 +203,8 @@ def feed_edge(graph_path, node_id: str, messages, params: dict | None = None, re
     n = g.nodes[node_id]
     topics = {i: s.topic for i, s in n.inputs.items()}
     pairs = [(i, m) for i, ms in messages.items() for m in ms] if isinstance(messages, dict) else list(messages)
-    unknown = sorted({i for i, _ in pairs} - set(topics) | {i for i, _ in raw_feed or []} - set(topics))
+    named = (set(messages) if isinstance(messages, dict) else {i for i, _ in pairs}) | {i for i, _ in raw_feed or []}
+    unknown = sorted(named - set(topics))
     if unknown:
         raise KeyError(f"node {node_id!r} has no input(s) {unknown} (inputs: {sorted(topics)})")
     next_seq: dict[str, int] = {}
@@ -308,3 +309,108 @@ def replay_node(graph: Graph, node_id: str, log_path: str, speed: float = 0.0,
                 log.write(topic, m)
         log.close()
     return (1 if report else 0), report
+
+
+# ---- a whole graph as a subprocess (fault and tool tests) -------------------------------------
+
+class GraphProcess:
+    """`python launch.py GRAPH ARGS...` in a process of its own, announced in its own MOCAP_HOME.
+
+        with GraphProcess(graph_path, "--record", str(log), home=tmp_path / "home") as g:
+            info = g.wait_announced()          # bus.registry's record: run dir, topics, pids
+            g.wait_until(lambda: g.sent("a", "effectors") >= 10)
+            os.kill(info["nodes"]["a"]["pid"], signal.SIGKILL)
+            status = g.wait()                  # exit status; g.output() is its stdout + stderr
+
+    The launcher and its nodes are killed (process group) on leaving the block if still running.
+    `env` adds variables (every node inherits them: a tag there finds the run's processes).
+    """
+
+    def __init__(self, graph_path, *args: str, home, env: dict | None = None):
+        self.home = Path(home)
+        self.home.mkdir(parents=True, exist_ok=True)
+        self._log = open(self.home / f"launch-{os.getpid()}-{id(self)}.log", "w+b")
+        full_env = dict(os.environ, MOCAP_HOME=str(self.home), PYTHONUNBUFFERED="1", **(env or {}))
+        self.proc = subprocess.Popen([sys.executable, str(ROOT / "launch.py"), str(graph_path), *args],
+                                     stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                     env=full_env, start_new_session=True)
+        self.info: dict | None = None
+
+    def __enter__(self) -> "GraphProcess":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.kill()
+
+    def output(self) -> str:
+        return _read(self._log)
+
+    def wait_announced(self, timeout_s: float = 60.0) -> dict:
+        """The run's record in bus.registry, once the supervisor has started every node."""
+        path = self.home / "runs" / f"{self.proc.pid}.json"
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if path.exists():
+                try:
+                    self.info = json.loads(path.read_text())
+                    return self.info
+                except ValueError:
+                    pass  # being replaced: read again
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"launch.py exited with {self.proc.returncode} before announcing:\n{self.output()}")
+            time.sleep(0.02)
+        raise TimeoutError(f"launch.py did not announce its run within {timeout_s} s:\n{self.output()}")
+
+    def refresh(self) -> dict:
+        path = self.home / "runs" / f"{self.proc.pid}.json"
+        try:
+            self.info = json.loads(path.read_text())
+        except (OSError, ValueError):
+            pass
+        return self.info
+
+    def state(self, node_id: str) -> dict:
+        """A running node's seq counters (bus.node.SeqState): {"inputs": {..}, "outputs": {..}}."""
+        from .node import SeqState
+
+        info = self.info or self.wait_announced()
+        path = Path(info["run_dir"]) / f"{node_id}.state"
+        if not path.exists():
+            return {"inputs": {}, "outputs": {}}
+        spec = json.loads((Path(info["run_dir"]) / f"{node_id}.json").read_text())
+        st = SeqState(str(path), spec.get("inputs", {}), spec.get("outputs", {}), create=False)
+        try:
+            return st.read()
+        finally:
+            st.close()
+
+    def sent(self, node_id: str, output: str) -> int:
+        """Messages a node has published on an output so far."""
+        try:
+            return self.state(node_id)["outputs"].get(output, 0)
+        except (OSError, ValueError):
+            return 0
+
+    def wait_until(self, cond, timeout_s: float = 60.0, what: str = "the condition") -> None:
+        deadline = time.monotonic() + timeout_s
+        while not cond():
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"launch.py ended ({self.proc.returncode}) before {what}:\n{self.output()}")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no {what} within {timeout_s} s:\n{self.output()}")
+            time.sleep(0.02)
+
+    def wait(self, timeout_s: float = 120.0) -> int:
+        try:
+            return self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            raise TimeoutError(f"launch.py still running after {timeout_s} s:\n{self.output()}") from None
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, 9)
+            except ProcessLookupError:
+                pass
+            self.proc.wait()
+        self._log.close()

@@ -5,8 +5,15 @@ A node is a small class (like rclpy's minimal publisher/subscriber): it declares
 flushes in `on_end()` at end of stream. A source overrides `run()` instead and returns when its
 stream ends. The base does the rest: sockets, waiting for subscribers, decoding and checking every
 message (a malformed one is logged, counted and skipped), seq bookkeeping, end-of-stream
-propagation, SIGINT/SIGTERM (stop, flush, send end-of-stream), and status reports to the
-supervisor.
+propagation, SIGINT/SIGTERM (stop, flush, send end-of-stream; a second signal gives up waiting),
+and status reports to the supervisor.
+
+The end of a stream, in order: the node flushes (`on_end`), waits (bounded) for any consumer that
+is down to subscribe again, sends end-of-stream on every output, and exits only once every
+consumer has taken it (a consumer unsubscribes from a topic on its end-of-stream; see
+`Publisher.drain`), so nothing still queued is lost at exit. A node whose `setup` fails sends
+end-of-stream with reason "failed", so its consumers finish instead of waiting. The seq counters
+live in a small shared file (`SeqState`) that outlives a SIGKILL, for exact gap accounting.
 
 Every node module ends with `if __name__ == "__main__": main(TheNode)`, so any node can be
 started alone: `python -m nodes.scaler --id scaler --set warmup_s=2 --input effectors=length/effectors`.
@@ -35,7 +42,8 @@ from .transport import LATEST, RELIABLE, CurveKeys, Publisher, Subscription
 
 STATS_PERIOD_S = 0.5
 SUBSCRIBER_WAIT_S = 60.0
-EOS_WAIT_S = 15.0  # at the end, how long to wait for a (respawning) consumer to subscribe again
+EOS_WAIT_S = 15.0
+_Q = struct.Struct("<q")  # at the end, how long to wait for a (respawning) consumer to subscribe again
 
 
 class SeqState:
@@ -62,7 +70,7 @@ class SeqState:
             os.close(fd)
 
     def set(self, kind: str, name: str, value: int) -> None:
-        struct.pack_into("<q", self._mm, 8 * self.slot[(kind, name)], value)
+        _Q.pack_into(self._mm, 8 * self.slot[(kind, name)], value)
 
     def read(self) -> dict:
         vals = struct.unpack_from(f"<{len(self.slot)}q", self._mm, 0) if self.slot else ()
@@ -163,9 +171,10 @@ class Node:
         """Send `msg` on an output; its seq is set here (per-topic, from 0, no gaps)."""
         msg.seq = self._seq[output]
         self._seq[output] += 1
-        frames = encode(msg, self._topics[output])
+        topic = self._topics[output]
+        frames = encode(msg, topic)
         if self._publisher is not None:
-            self._publisher.send(self._topics[output], frames)
+            self._publisher.send(topic, frames)
         if self._state is not None:
             self._state.set("out", output, self._seq[output])
         self._frames_out[output] += msg.frames()
@@ -328,12 +337,13 @@ class Node:
         if short:
             self.log.warning("sending end-of-stream without %s", short)
 
-    def _finish(self, reason: str) -> None:
-        try:
-            self.on_end()
-        except Exception as e:
-            self.errors += 1
-            self.log.error("flush failed: %s: %s\n%s", type(e).__name__, e, traceback.format_exc())
+    def _finish(self, reason: str, flush: bool = True) -> None:
+        if flush:
+            try:
+                self.on_end()
+            except Exception as e:
+                self.errors += 1
+                self.log.error("flush failed: %s: %s\n%s", type(e).__name__, e, traceback.format_exc())
         if self._publisher is None:
             return
         # Let end-of-stream through back-pressure; only a second signal gives up on it.
@@ -371,7 +381,12 @@ class Node:
             self.log.error("setup failed: %s: %s", type(e).__name__, e)
             if not isinstance(e, (ValueError, OSError)):
                 self.log.error("%s", traceback.format_exc())
-            self.report("failed", reason=str(e))
+            self.report("failed", reason=str(e), phase="setup")
+            # The consumers are told too (end-of-stream, reason "failed"), so they finish instead
+            # of waiting for a stream that will never come.
+            self._wait_for_subscribers()
+            self._finish("failed", flush=False)
+            self.close()
             return 1
         self._wait_for_subscribers()
         self.report("ready")

@@ -55,8 +55,9 @@ class McapLog:
         cid = self._channel(topic, type(msg))
         data = pack_frames(encode(msg, topic)) if msg.TYPE in BINARY_TYPES else to_json(msg)
         stamp_ns = int(msg.stamp * 1e9) if msg.stamp == msg.stamp and msg.stamp >= 0 else 0
+        # MCAP's sequence is 32 bits; the message's full seq is in its data either way.
         self._w.add_message(cid, log_time=log_time_ns or time.time_ns(), data=data,
-                            publish_time=stamp_ns, sequence=msg.seq)
+                            publish_time=stamp_ns, sequence=msg.seq & 0xFFFFFFFF)
         self.count += 1
 
     def close(self) -> None:

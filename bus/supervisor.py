@@ -59,6 +59,7 @@ class Child:
     next_start: float = 0.0
     finished: bool = False
     failed: bool = False
+    setup_failed: bool = False
     died: int = 0
     stats: dict = field(default_factory=dict)
     last_input_seq: dict = field(default_factory=dict)
@@ -224,6 +225,8 @@ class Supervisor:
             c.stats = rep
         elif ev == "first" and c.restarts and isinstance(rep.get("seq"), int):
             self._gap(c, rep.get("input"), rep.get("topic"), c.last_input_seq.get(rep.get("input"), -1), rep["seq"])
+        elif ev == "failed" and rep.get("phase") == "setup":
+            c.setup_failed = True  # its configuration: a respawn would fail the same way
         elif ev == "outputs":
             self.outputs.extend(rep.get("paths", []))
 
@@ -345,7 +348,8 @@ class Supervisor:
             return
         how = f"signal {signal.Signals(-rc).name}" if rc < 0 else f"status {rc}"
         c.died += 1
-        if stopping or not c.respawn or c.restarts >= self.max_restarts or rc == 2 or not c.spec.get("inputs"):
+        if (stopping or not c.respawn or c.restarts >= self.max_restarts or rc == 2 or c.setup_failed
+                or not c.spec.get("inputs")):
             say(f"[supervisor] {c.id} ended with {how}" + ("" if stopping else "; not respawned"))
             c.failed = True
             return

@@ -11,7 +11,8 @@ on a socket only while somebody listens to that topic there.
 
 Every received message's `seq` is checked against the last one per topic: gaps and drops are
 counted (`InputStats`), never silent. End-of-stream is never dropped, not even on a latest
-socket (`Publisher.send_final` blocks for it).
+socket (`Publisher.send_final` and `drain` repeat it there until it is taken), and a publisher
+leaves only when its subscribers have unsubscribed after their end-of-stream (`drain`).
 
 Frames go out through `send_frames`: small ones (bytes) are copied into ZeroMQ, big arrays
 (images) are sent from the array's own memory, without a copy.

@@ -69,6 +69,7 @@ class _Plan:
         self.bools = tuple(i for i, a in enumerate(self.arrays) if a[3] == np.bool_)
         self.scalars = cls.scalar_fields()
         self.lists = tuple(f.name for f in self.scalars if f.kind == "strs")
+        self.names = tuple(a[1] for a in self.arrays)
         self.n_frames = 2 + len(self.arrays)
         self.enc_cache: dict = {}   # (shapes, scalar values) -> header JSON bytes
         self.dec_cache: dict = {}   # header JSON bytes -> (scalar values, shapes, byte sizes)
@@ -178,7 +179,11 @@ def encode(msg: Message, topic: str) -> list:
         raise MessageError(f"seq must be a non-negative 64-bit integer, got {seq!r}", topic, seq, "seq")
     arrays = []
     for f, name, _, dt, _ in plan.arrays:
-        arrays.append(_as_field_array(f, getattr(msg, name), topic, seq, dt))
+        v = getattr(msg, name)
+        # The common case (an ndarray of the field's dtype) costs two checks; contiguity matters
+        # only for arrays sent as their own frames and is ensured below for those.
+        arrays.append(v if v.__class__ is np.ndarray and (v.dtype is dt or v.dtype == dt)
+                      else _as_field_array(f, v, topic, seq, dt))
     try:
         key = (tuple(a.shape for a in arrays), tuple(_key(getattr(msg, f.name)) for f in plan.scalars))
         entry = plan.enc_cache.get(key)
@@ -212,7 +217,8 @@ def encode(msg: Message, topic: str) -> list:
             if pad:
                 parts.append(pad)
         return [topic_frame(topic), _PREFIX.pack(MAGIC_PACKED, seq, stamp) + body, b"".join(parts)]
-    return [topic_frame(topic), _PREFIX.pack(MAGIC, seq, stamp) + body] + arrays
+    return [topic_frame(topic), _PREFIX.pack(MAGIC, seq, stamp) + body] + [
+        a if a.flags.c_contiguous else np.ascontiguousarray(a) for a in arrays]
 
 
 def _parse_header(body: bytes, topic, seq) -> dict:
@@ -261,7 +267,11 @@ def _header_body(plan: _Plan, body: bytes, topic, seq):
     for n in sizes:
         offsets.append(pos)
         pos += n + (-n % 8)
-    return values, tuple(shapes), tuple(sizes), tuple(offsets), pos
+    # The packed layout as one structured dtype: a single view of the frame yields every array
+    # (field access), cheaper than one np.ndarray per array.
+    record = np.dtype({"names": [a[1] for a in plan.arrays], "formats": [(a[3], sh) for a, sh in zip(plan.arrays, shapes)],
+                       "offsets": offsets, "itemsize": pos}) if len(plan.arrays) > 1 else None
+    return values, tuple(shapes), tuple(sizes), tuple(offsets), pos, record
 
 
 def decode(frames: Sequence, expected: type[Message] | None = None, topic: str | None = None) -> Message:
@@ -305,7 +315,7 @@ def decode(frames: Sequence, expected: type[Message] | None = None, topic: str |
         digest = _header_body(plan, body, topic, seq)
         _bound(plan.dec_cache)
         plan.dec_cache[body] = digest
-    values, shapes, sizes, offsets, total = digest
+    values, shapes, sizes, offsets, total, record = digest
     msg = cls.__new__(cls)
     d = msg.__dict__
     d.update(values)
@@ -318,8 +328,9 @@ def decode(frames: Sequence, expected: type[Message] | None = None, topic: str |
         buf = bytes(memoryview(frames[2]))
         if len(buf) != total:
             raise MessageError(f"packed arrays hold {len(buf)} bytes, the shapes need {total}", topic, seq, "arrays")
-        for (f, name, _, dt, _), shape, off in zip(plan.arrays, shapes, offsets):
-            d[name] = np.ndarray(shape, dt, buffer=buf, offset=off)
+        rec = np.ndarray((), record, buffer=buf)
+        for name in plan.names:
+            d[name] = rec[name]
         for k in plan.bools:
             if bytes(buf[offsets[k]:offsets[k] + sizes[k]]).translate(None, b"\0\1"):
                 raise MessageError("bool array holds values other than 0 and 1", topic, seq, plan.arrays[k][1])

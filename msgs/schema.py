@@ -97,10 +97,15 @@ class Message:
 
     def frames(self) -> int:
         """Frames carried (the length of the 'N' dimension), 1 for single-frame types."""
-        for f in self.array_fields():
-            if f.shape and f.shape[0] == "N":
-                return int(np.shape(getattr(self, f.name))[0])
-        return 1
+        cls = type(self)
+        name = cls.__dict__.get("_n_field", False)
+        if name is False:
+            name = next((f.name for f in cls.array_fields() if f.shape and f.shape[0] == "N"), None)
+            cls._n_field = name
+        if name is None:
+            return 1
+        v = getattr(self, name)
+        return v.shape[0] if type(v) is np.ndarray else int(np.shape(v)[0])
 
     def __repr__(self) -> str:
         parts = [f"seq={self.seq}", f"stamp={self.stamp:.6f}"]

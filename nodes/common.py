@@ -1,6 +1,8 @@
 """What several nodes share: building messages from arrays, buffering a clip, publishing blocks."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from msgs import EffectorFrame, Flag, JointFrame
@@ -23,6 +25,7 @@ def effector_frame(stamps, positions, valid, confidence=None, flags=None, scale=
 
 
 def joint_frame(stamps, values, valid, flags=None, scale=float("nan"), names=None) -> JointFrame:
+    """A JointFrame from arrays; invalid values become NaN."""
     from motion.body import JOINT_COLUMNS
 
     stamps = np.asarray(stamps, dtype=np.float64).reshape(-1)
@@ -71,7 +74,7 @@ def blocks(n: int, size: int):
         yield slice(i, min(i + size, n))
 
 
-DEFAULT_CHARACTER = str(__import__("pathlib").Path(__file__).resolve().parents[1] / "characters" / "default.yaml")
+DEFAULT_CHARACTER = str(Path(__file__).resolve().parents[1] / "characters" / "default.yaml")
 
 
 def load_character(path: str):

@@ -60,7 +60,7 @@ class LimitFilter(Node):
         "max_gap_s": Param(float, 0.25, "longest run of rejected or missing angles the re-fit bridges"),
         "live": Param(bool, False, "emit frame by frame with a fixed lag"),
         "lag_s": Param(float, 0.2, "live: output delay"),
-        "history_s": Param(float, 1.0, "live: frames kept before the output time"),
+        "history_s": Param(float, 0.5, "live: frames kept before the output time"),
         "block": Param(int, 240, "offline: frames per published message"),
     }
 
@@ -98,8 +98,9 @@ class LimitFilter(Node):
         idx = np.searchsorted(t_all, todo)
         f = flags[idx].copy()
         f[rejected[idx]] = Flag.JOINT_LIMIT
-        self.publish("checked", joint_frame(t_all[idx], values[idx], ok[idx], f, self.scale))
-        self.publish("joints", joint_frame(np.array(todo), fitted, fit_ok, scale=self.scale))
+        for k, i in enumerate(idx):  # one frame a message, also for the tail flushed at the end
+            self.publish("checked", joint_frame(t_all[i:i + 1], values[i:i + 1], ok[i:i + 1], f[k:k + 1], self.scale))
+            self.publish("joints", joint_frame(t_all[i:i + 1], fitted[k:k + 1], fit_ok[k:k + 1], scale=self.scale))
         self.last_out = todo[-1]
 
     def on_end(self) -> None:

@@ -7,6 +7,8 @@ would expose a burst have arrived by then: motion.outliers.settle_lag_samples); 
 every `stride` frames and settles every frame that became due, so each frame leaves between
 `settle` and `settle + stride - 1` frames late, one frame per message.
 No frame is dropped and no value filled: an outlier becomes invalid, NaN, flag OUTLIER.
+Live cost: one detection over a 1 s window is ~30 ms, so 2-3 ms a frame with the default stride;
+a 2 s window found the same outliers on the mocap benchmark at twice the cost.
 """
 from __future__ import annotations
 
@@ -33,7 +35,7 @@ class OutlierFilter(Node):
         "floor_m": Param(float, 0.05, "smallest residual that can be an outlier (m)"),
         "reference_cutoff_hz": Param(float, 10.0, "smoothing of the reference trajectory"),
         "live": Param(bool, False, "decide frame by frame from a sliding window"),
-        "window_s": Param(float, 2.0, "live: the window's length"),
+        "window_s": Param(float, 1.0, "live: the window's length"),
         "stride": Param(int, 12, "live: run the detection every this many frames"),
         "block": Param(int, 240, "offline: frames per published message"),
     }

@@ -40,7 +40,7 @@ class SplineFitter(Node):
         "max_gap_s": Param(float, 0.25, "longest gap to fill; longer gaps stay invalid"),
         "live": Param(bool, False, "fixed-lag fitting frame by frame"),
         "lag_s": Param(float, 0.25, "live: output delay"),
-        "history_s": Param(float, 1.0, "live: samples kept before the output time"),
+        "history_s": Param(float, 0.5, "live: samples kept before the output time"),
         "block": Param(int, 240, "offline: frames per published message"),
     }
 

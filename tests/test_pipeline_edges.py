@@ -189,6 +189,19 @@ def test_ik_solver_to_limit_filter(clip):
     # the re-fit fills the rejected frames from their neighbours: close to the true elbow again
     assert np.abs(cat(joints, "values")[60:65, 8] - sol.joints[60:65, 8]).max() < 5.0
 
+    # live: one frame a message, `lag_s` late; the same rejections, the same curves where the
+    # angles were kept (the re-fit passes through them) and close ones across the filled gap
+    single = [joint_frame(tracks.times[i:i + 1], values[i:i + 1], sol.valid[i:i + 1], flags[i:i + 1], 1.0)
+              for i in range(len(values))]
+    run = feed_edge(GRAPH, "limits", {"joints": single}, params={"live": True})
+    assert run.returncode == 0, run.log
+    live_checked, live_joints = run.outputs["checked"], run.outputs["joints"]
+    assert len(live_joints) == len(live_checked) == len(values)
+    assert all(len(m.stamps) == 1 for m in live_joints)
+    np.testing.assert_array_equal(cat(live_checked, "flags"), cat(checked, "flags"))
+    np.testing.assert_allclose(cat(live_joints, "values")[ok], fitted[ok], atol=1e-9)
+    assert np.abs(cat(live_joints, "values")[60:65, 8] - fitted[60:65, 8]).max() < 0.5
+
 
 def test_outlier_filter_live_decides_each_frame_once_with_a_lag(clip, source_out):
     single = [effector_frame(m.stamps[i:i + 1], m.positions[i:i + 1], m.valid[i:i + 1])
@@ -202,3 +215,60 @@ def test_outlier_filter_live_decides_each_frame_once_with_a_lag(clip, source_out
     truth, seen = clip["truth"], clip["valid"]
     assert (flagged & truth).sum() >= 0.97 * truth.sum()
     assert (flagged & ~truth).sum() <= 0.02 * (seen & ~truth).sum()
+
+
+def test_source_reads_a_bvh_clip_in_the_shared_frame(mocap_clips):
+    path = next(p for p in mocap_clips if p.stem == "07_03")
+    run = feed_edge(GRAPH, "source", {}, params={"path": str(path), "block": 100})
+    assert run.returncode == 0, run.log
+    out = run.outputs["effectors"]
+    tracks = clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
+    t, pos = cat(out, "stamps"), cat(out, "positions")
+    np.testing.assert_array_equal(pos, tracks.positions)     # exactly motion.bvh's tracks
+    np.testing.assert_array_equal(t, tracks.times)
+    # the Daz clips' 4 glitched leading frames are dropped; the times start at 0 at 120 fps
+    header = path.read_text().split("MOTION", 1)[1].split()
+    assert len(t) == int(header[header.index("Frames:") + 1]) - 4 and t[0] == 0.0
+    assert np.allclose(np.diff(t), 1 / 120, rtol=1e-4)
+    # metres, +Y up, floor at 0, walking towards +Z with the actor's left on +X
+    assert 1.3 < np.median(pos[:, 0, 1]) < 1.6
+    assert abs(np.percentile(np.minimum(pos[:, 3, 1], pos[:, 4, 1]), 5)) < 1e-9
+    assert pos[-1, 0, 2] - pos[0, 0, 2] > 2.0 and abs(pos[-1, 0, 0] - pos[0, 0, 0]) < 0.5
+    assert np.mean(pos[:, 1, 0] - pos[:, 2, 0]) > 0.2 and np.mean(pos[:, 3, 0] - pos[:, 4, 0]) > 0.05
+
+
+def test_limit_filter_to_csv_sink_writes_what_it_receives(clip, tmp_path):
+    tracks, ch = clip["tracks"], clip["character"]
+    n = tracks.n_frames
+    sol = solve_ik(tracks.positions, np.ones((n, 5), bool), ch)
+    valid = sol.valid.copy()
+    valid[50:53, 3:6] = False                       # a left arm the filter could not fill
+    jflags = np.where(valid, Flag.OK, Flag.MISSING).astype(np.uint8)
+    jflags[20, 9:12] = Flag.JOINT_LIMIT
+    eflags = np.zeros((n, 5), np.uint8)
+    eflags[5, 1], eflags[6, 2], eflags[7, 0] = Flag.OUTLIER, Flag.LENGTH, Flag.MISSING
+    feed = []
+    for a in range(0, n, 60):
+        sl = slice(a, a + 60)
+        feed.append(("joints", joint_frame(tracks.times[sl], sol.joints[sl], valid[sl], scale=0.97)))
+        feed.append(("checked", joint_frame(tracks.times[sl], sol.joints[sl], valid[sl], jflags[sl], 0.97)))
+        feed.append(("flags", effector_frame(tracks.times[sl], tracks.positions[sl], eflags[sl] != Flag.MISSING,
+                                             flags=eflags[sl], scale=0.97)))
+    out = tmp_path / "sink"
+    run = feed_edge(GRAPH, "sink", feed, params={"dir": str(out), "character": clip["character_path"]})
+    assert run.returncode == 0, run.log
+    from motion.tables import parse_joints_csv, parse_positions_csv
+    t, joints = parse_joints_csv((out / "joints.csv").read_text())
+    np.testing.assert_array_equal(t, tracks.times)
+    np.testing.assert_array_equal(joints, np.where(valid, sol.joints, np.nan))
+    te, eff, _, _ = parse_positions_csv((out / "effectors.csv").read_text())
+    np.testing.assert_array_equal(eff, forward_kinematics(np.where(valid, sol.joints, np.nan), ch))
+    assert np.isnan(eff[50:53, 1]).all() and np.isfinite(eff[50:53, 2]).all()
+    lines = (out / "flags.csv").read_text().splitlines()
+    assert lines[0] == "time,Head,LeftHand,RightHand,LeftFoot,RightFoot" and len(lines) == n + 1
+    assert lines[6].split(",")[2] == "outlier" and lines[7].split(",")[3] == "length"
+    assert lines[8].split(",")[1] == "missing" and lines[9].split(",")[1:] == ["ok"] * 5
+    import json
+    s = json.loads((out / "summary.json").read_text())
+    assert s == {"frames_in": n, "frames_out": n, "scale": 0.97, "missing": 1,
+                 "rejected": {"outlier": 1, "length": 1, "joint_limit": 1}, "character": ch.to_dict()}

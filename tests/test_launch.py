@@ -1,0 +1,230 @@
+"""launch.py end to end: a killed node, Ctrl-C, replay, and the bag and topic tools on live graphs."""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bus.harness import GraphProcess
+from bus.record import log_summary, read_log
+from motion.tables import format_positions_csv
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def clip_csv(path: Path, n: int) -> Path:
+    t = np.arange(n) / 60.0
+    pos = np.cumsum(np.random.default_rng(n).normal(scale=0.01, size=(n, 5, 3)), axis=0) + [0, 1, 0]
+    path.write_text(format_positions_csv(t, pos))
+    return path
+
+
+def chain(tmp_path: Path, n: int, speed: float, block: int = 1, method: str = "none") -> Path:
+    """src -> a -> b, a positions clip of n frames at 60 Hz played at `speed`."""
+    csv = clip_csv(tmp_path / f"clip{n}.csv", n)
+    g = tmp_path / "chain.yaml"
+    g.write_text(f"""\
+nodes:
+  - id: src
+    type: positions_source
+    params: {{path: {csv}, block: {block}, speed: {speed}}}
+    outputs: {{effectors: EffectorFrame}}
+  - id: a
+    type: smoother
+    params: {{method: {method}}}
+    inputs: {{effectors: src/effectors}}
+    outputs: {{effectors: EffectorFrame}}
+  - id: b
+    type: smoother
+    inputs: {{effectors: a/effectors}}
+    outputs: {{effectors: EffectorFrame}}
+""")
+    return g
+
+
+def tagged_pids(tag: str) -> list[int]:
+    """Processes whose environment carries the tag (children inherit it, orphans keep it)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            env = (d / "environ").read_bytes()
+            state = next((ln for ln in (d / "status").read_text().splitlines() if ln.startswith("State:")), "")
+        except OSError:
+            continue
+        if f"MOCAP_TEST_TAG={tag}".encode() in env.split(b"\0") and "zombie" not in state:
+            out.append(int(d.name))
+    return out
+
+
+def run_tool(home: Path, *args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout,
+                          env=dict(os.environ, MOCAP_HOME=str(home)))
+
+
+def test_sigkill_of_a_middle_node_is_respawned_and_the_gap_reported(tmp_path):
+    n = 300  # 5 s at 60 Hz
+    log = tmp_path / "run.mcap"
+    with GraphProcess(chain(tmp_path, n, speed=1.0), "--record", str(log), "--no-progress",
+                      home=tmp_path / "home") as g:
+        info = g.wait_announced()
+        g.wait_until(lambda: g.sent("a", "effectors") >= 20, what="a's 20th message")
+        os.kill(info["nodes"]["a"]["pid"], signal.SIGKILL)
+        g.wait_until(lambda: (g.refresh() or {}).get("nodes", {}).get("a", {}).get("pid") != info["nodes"]["a"]["pid"],
+                     what="a's respawn")
+        status = g.wait(120)
+        out = g.output()
+    assert status == 1, out  # the run completed, but a node died: not a clean run
+    assert "[supervisor] a died (signal SIGKILL); respawning in 0.5 s" in out
+    assert "[supervisor] respawning a (restart 1)" in out
+    m = re.search(r"\[supervisor\] gap: a missed (\d+) message\(s\) on src/effectors while down \(seq (\d+)\.\.(\d+)\)",
+                  out)
+    assert m, out
+    missed, first, last = map(int, m.groups())
+    assert missed == last - first + 1 > 0
+    assert "a: died 1 time(s), restarted 1" in out and f"gap: a missed {missed} message(s)" in out  # summary
+    # Exact accounting, seq by seq: the recorder got every source message; what a published is
+    # what it handled (lost only inside the gap, and in its own send queue when it was killed:
+    # then the recording shows that as a gap of a/effectors); b got all that a published.
+    s = log_summary(str(log))["topics"]
+    assert s["src/effectors"]["count"] == n and s["src/effectors"]["missing"] == 0
+    a_out = s["a/effectors"]
+    assert a_out["count"] + a_out["missing"] + missed == n
+    seqs = [lm.msg.seq for lm in read_log(str(log), {"a/effectors"})]
+    assert seqs == sorted(set(seqs))  # the respawn went on at the next seq: no seq twice
+    assert s["b/effectors"]["count"] == a_out["count"]
+
+
+def test_sigint_leaves_no_process_and_a_readable_recording(tmp_path):
+    tag = uuid.uuid4().hex
+    log = tmp_path / "run.mcap"
+    with GraphProcess(chain(tmp_path, 600, speed=1.0), "--record", str(log), "--no-progress",
+                      home=tmp_path / "home", env={"MOCAP_TEST_TAG": tag}) as g:
+        g.wait_announced()
+        g.wait_until(lambda: g.sent("b", "effectors") >= 10, what="b's 10th message")
+        assert len(tagged_pids(tag)) == 5  # launch.py, src, a, b, the recorder
+        g.proc.send_signal(signal.SIGINT)
+        status = g.wait(60)
+        out = g.output()
+    assert status == 130, out
+    assert "[supervisor] SIGINT: stopping" in out
+    deadline = time.monotonic() + 5
+    while tagged_pids(tag) and time.monotonic() < deadline:  # (exiting processes take a moment)
+        time.sleep(0.05)
+    assert tagged_pids(tag) == []
+    msgs = list(read_log(str(log)))
+    counts = {t: sum(1 for lm in msgs if lm.topic == t and lm.msg.TYPE != "EndOfStream") for t in
+              ("src/effectors", "a/effectors", "b/effectors")}
+    assert 10 <= counts["b/effectors"] == counts["a/effectors"] == counts["src/effectors"] < 600
+    assert all(any(lm.topic == t and lm.msg.TYPE == "EndOfStream" for lm in msgs) for t in counts)
+    assert not (tmp_path / "home" / "runs" / f"{g.proc.pid}.json").exists()  # no stale announcement
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """A whole run of src -> a (butterworth) -> b, recorded."""
+    d = tmp_path_factory.mktemp("recorded")
+    graph = chain(d, 240, speed=0.0, block=60, method="butterworth")
+    log = d / "run.mcap"
+    r = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(graph), "--record", str(log), "--quiet",
+                        "--no-progress"], capture_output=True, text=True, timeout=120,
+                       env=dict(os.environ, MOCAP_HOME=str(d / "home")))
+    assert r.returncode == 0, r.stderr
+    return graph, log
+
+
+def test_replay_of_a_node_reproduces_its_logged_outputs(recorded):
+    graph, log = recorded
+    r = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(graph), "--only", "a", "--replay", str(log)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"replay of a from {log}: outputs identical to the log" in r.stdout
+
+
+def test_replay_with_a_changed_parameter_reports_each_field(recorded):
+    graph, log = recorded
+    r = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(graph), "--only", "a", "--replay", str(log),
+                        "--set", "a.cutoff_hz=2.5"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "outputs differ from the log" in r.stdout
+    m = re.search(r"a/effectors field positions: max difference ([0-9.e+-]+), first differing seq (\d+)", r.stdout)
+    assert m, r.stdout
+    assert float(m.group(1)) > 0 and int(m.group(2)) == 0
+    assert "field stamps" not in r.stdout and "field valid" not in r.stdout  # only what changed
+
+
+def test_bag_info_lists_topics_counts_rates_and_gaps(recorded):
+    _, log = recorded
+    r = run_tool(log.parent / "home", "tools.bag", "info", str(log))
+    assert r.returncode == 0, r.stderr
+    # the source sends 4 blocks of 60 frames; a (offline Butterworth) and b pass the clip on whole
+    assert f"{log}: 3 topic(s), 6 message(s), duration" in r.stdout
+    assert re.search(r"src/effectors\s+EffectorFrame\s+4\s+[0-9.]+\s+0\s+0\s+end-of-stream", r.stdout), r.stdout
+    assert re.search(r"a/effectors\s+EffectorFrame\s+1\s+0\.00\s+0\s+0\s+end-of-stream", r.stdout), r.stdout
+    r = run_tool(log.parent / "home", "tools.bag", "info", str(log), "--json")
+    import json
+
+    info = json.loads(r.stdout)
+    assert info["topics"]["src/effectors"]["count"] == 4 and info["topics"]["src/effectors"]["gaps"] == 0
+
+
+def test_bag_play_feeds_part_of_a_graph(recorded, tmp_path):
+    """The logged source feeds `--only a,b`: a's and b's outputs equal the recorded ones."""
+    graph, log = recorded
+    home = tmp_path / "home"
+    out_log = tmp_path / "played.mcap"
+    with GraphProcess(graph, "--only", "a,b", "--record", str(out_log), "--no-progress", home=home) as g:
+        info = g.wait_announced()
+        assert info["external_inputs"] == ["src/effectors"]
+        r = run_tool(home, "tools.bag", "play", str(log), "--topics", "src/effectors", "--speed", "0")
+        assert r.returncode == 0, r.stderr
+        assert "src/effectors: 4 message(s) played" in r.stderr
+        assert g.wait(60) == 0, g.output()
+    want = {t: [lm.msg for lm in read_log(str(log), {t})] for t in ("a/effectors", "b/effectors")}
+    got = {t: [lm.msg for lm in read_log(str(out_log), {t})] for t in want}
+    assert got == want
+
+
+def test_bag_play_refuses_a_topic_whose_publisher_runs(recorded, tmp_path):
+    graph, log = recorded
+    home = tmp_path / "home"
+    with GraphProcess(graph, "--only", "src,a", "--no-progress", home=home) as g:
+        g.wait_announced()
+        r = run_tool(home, "tools.bag", "play", str(log), "--topics", "src/effectors")
+        assert r.returncode == 1
+        assert "its publisher 'src' is running" in r.stderr
+        g.proc.send_signal(signal.SIGINT)
+        g.wait(60)
+    r = run_tool(home, "tools.bag", "play", str(log))
+    assert r.returncode == 1 and "no running graph" in r.stderr
+
+
+def test_topic_list_echo_and_hz_on_a_running_graph(tmp_path):
+    home = tmp_path / "home"
+    with GraphProcess(chain(tmp_path, 600, speed=1.0), "--no-progress", home=home) as g:
+        info = g.wait_announced()
+        r = run_tool(home, "tools.topic", "list")
+        assert r.returncode == 0, r.stderr
+        assert f"(supervisor {info['pid']}, ipc" in r.stdout
+        assert re.search(r"a/effectors\s+EffectorFrame\s+publisher a \(running\); consumers: reliable 1", r.stdout)
+        r = run_tool(home, "tools.topic", "echo", "a/effectors", "-n", "3")
+        assert r.returncode == 0, r.stderr
+        seqs = [int(s) for s in re.findall(r"^EffectorFrame\(seq=(\d+)", r.stdout, re.M)]
+        assert len(seqs) == 3 and seqs == sorted(seqs)
+        r = run_tool(home, "tools.topic", "--run", str(info["pid"]), "hz", "b/effectors", "--window", "0.5", "-n", "2")
+        assert r.returncode == 0, r.stderr
+        rates = [float(x) for x in re.findall(r"b/effectors: ([0-9.]+) msg/s published", r.stdout)]
+        assert len(rates) == 2 and all(r > 0 for r in rates), r.stdout
+        # introspection never held the graph back: every message still went through b
+        g.proc.send_signal(signal.SIGINT)
+        g.wait(60)
+        assert "no drops, no gaps" in g.output()
