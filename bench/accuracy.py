@@ -501,7 +501,7 @@ Why the numbers are what they are:
 - Joint angles: the model's IK is singular where a hand or foot passes under its limb base (θ1 is
   the azimuth of a nearly vertical limb and spins) and where the limb's plane turns through the
   frontal plane (the elbow or knee flips side: θ3 steps by 2γ within one frame, in the truth too).
-  A fit that moves such an instant by a frame is tens of degrees off there, and those 7-11 % of
+  A fit that moves such an instant by a frame is tens of degrees off there, and those 7-18 % of
   limb-frames carry most of the squared error (*pose* against *off-sing.*); away from them the
   walks' angles are within about 2°. That is the 15-DOF model (no torso rotation, bases at fixed
   offsets from the head), not the smoothing: the oracle's angles are worse than the pipeline's.
@@ -510,7 +510,8 @@ Why the numbers are what they are:
 - Clean clips: the only rejections are 10 frames of 16_36's right arm, where the run swings the hand
   across the chest: with the model's shoulder fixed beside the head (the actor's torso turns) the
   only elbow-forward pose points the upper arm 24° off straight medial, into the chest, which the
-  `human` limits reject (1.3 % of the clip's limb-frames, 5.4 % of that arm's).
+  `human` limits reject (1.3 % of the clip's limb-frames, 5.4 % of that arm's). The outlier
+  filter also flags 5 clean samples of the run (0.5 %: its fastest swings).
 - Angle averaging: with the paper's coarser averaging (50 ms intervals, last columns of the clean
   table) the clean clips get centimetres of error: a box filter over fast swings, and averages
   across the flips above. The graph averages over one frame (`limits.interval_s` = 1/120 s) and the
@@ -518,8 +519,8 @@ Why the numbers are what they are:
 - Live: one frame a message, each stage with its lag (outliers 5-16 frames, spline 0.25 s, limits
   0.2 s); the spline uses a fixed 6 Hz cut-off (GCV in every window is unstable). Its big misses
   are the scale again: the live scaler estimates from the first 2 s only, and in 07_03 the head is
-  4-5 cm lower then than over the clip; at the true scale the live graph is within about 10 % of
-  the offline one.
+  4-5 cm lower then than over the clip; at the true scale the live graph's effectors are 5-12 %
+  above the offline ones.
 """
 
 

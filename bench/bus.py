@@ -338,13 +338,18 @@ def run(quick: bool) -> dict:
 def report(res: dict) -> str:
     today = datetime.date.today().isoformat()
     lines = [f"## {SECTION}", "",
-             f"`python bench/bus.py --write`, {today}; {machine()} (a 2-core machine shared with other work: "
-             "absolute numbers move from run to run, the raw/bus ratio of the same run less).", "",
-             "This process publishes, relay processes pass every message on, this process receives; *raw* = bare "
-             "pyzmq relays forwarding the frames untouched (same sockets: XPUB with XPUB_NODROP -> SUB over ipc), "
-             "*bus* = `bus.relay` nodes under `python -m bus.run` (decode + validate, renumber, encode, publish with "
-             "back-pressure) and `msgs.encode`/`msgs.decode` at both ends. Per hop = half the time through one relay, "
-             "one message in flight. Throughput = flat out, reliable mode; lost = messages that never arrived.", "",
+             f"`python bench/bus.py --write`, {today}; {machine()}. A 2-core machine shared with other work: "
+             "absolute numbers move from run to run (so does the ratio, by some 0.1-0.3x); each row is the median of "
+             f"{res['rounds']} rounds in which the three kinds take turns.", "",
+             "This process publishes, relay processes pass every message on, this process receives, over ipc, through "
+             "the same sockets (XPUB with XPUB_NODROP -> SUB). *pyzmq*: bare relays written the plain pyzmq way "
+             "(`recv_multipart`/`send_multipart`), forwarding the frames untouched, nothing decoded. *raw*: the same "
+             "bare relays with the bus's own frame loops (`bus.transport.recv_frames`/`send_frames`, about twice "
+             "as fast as pyzmq's multipart calls): the transport floor of the bus. *bus*: `bus.relay` nodes under "
+             "`python -m bus.run` as the supervisor starts them (decode + validate every message, seq accounting, "
+             "renumber, encode, publish with back-pressure), `msgs.encode`/`msgs.decode` at both ends. Per hop = half "
+             "the time through one relay (2 hops), one message in flight. Throughput = flat out, reliable mode. "
+             "lost = messages that never arrived (seq checked).", "",
              "| message | | per hop p50 | per hop p99 | msgs/s (1 relay) | lost |", "|---|---|---|---|---|---|"]
     for msg_type, label in (("EffectorFrame", "EffectorFrame, 1 frame"), ("StereoFrame", "StereoFrame 640x480")):
         for kind in KINDS:
@@ -357,13 +362,26 @@ def report(res: dict) -> str:
         r = res[("chain9", kind)]
         lines.append(f"| | {kind} | {r['p50_us'] / 1e3:.2f} ms | {r['p99_us'] / 1e3:.2f} ms | {r['lost60']} of {r['n60']} | "
                      f"{r['msgs_s']:.0f} | {r['lost']} of {r['n_thr']} |")
-    small = res[("EffectorFrame", "bus", "hop")]["p50_us"] / res[("EffectorFrame", "raw", "hop")]["p50_us"]
-    big = res[("StereoFrame", "bus", "hop")]["p50_us"] / res[("StereoFrame", "raw", "hop")]["p50_us"]
+    hop = {k: res[("EffectorFrame", k, "hop")]["p50_us"] for k in KINDS}
+    big = {k: res[("StereoFrame", k, "hop")]["p50_us"] for k in KINDS}
     lost = sum(r["lost"] for k, r in res.items() if isinstance(k, tuple) and k[1] == "bus") + \
         res[("chain9", "bus")]["lost60"]
-    lines += ["", f"Per hop p50, bus / raw: small messages {small:.2f}x (target <= 1.5x: "
-              f"{'met' if small <= 1.5 else 'MISSED'}), images {big:.2f}x. Loss in reliable mode at full speed: "
-              f"{lost} ({'met' if lost == 0 else 'MISSED'}, target 0)."]
+    verdict = lambda x: "met" if x <= 1.5 else "MISSED"  # noqa: E731
+    lines += ["", f"Per hop p50 of small messages (EffectorFrame), bus / pyzmq: {hop['bus'] / hop['pyzmq']:.2f}x "
+              f"(target <= 1.5x: {verdict(hop['bus'] / hop['pyzmq'])}); bus / raw (the bus's own transport floor): "
+              f"{hop['bus'] / hop['raw']:.2f}x ({verdict(hop['bus'] / hop['raw'])}). Images (StereoFrame 640x480): "
+              f"bus / pyzmq {big['bus'] / big['pyzmq']:.2f}x, bus / raw {big['bus'] / big['raw']:.2f}x (sent from the "
+              f"arrays' memory, no copy). Loss in reliable mode at full speed: {lost} "
+              f"({'met' if lost == 0 else 'MISSED'}, target 0).", "",
+              "What the bus costs per message and node (decode 11 us, encode 7 us for an EffectorFrame in a tight "
+              "loop, `python -m timeit` style, plus seq accounting and the node loop) is Python time; the rest of a "
+              "hop is the wake-up of the receiving process. In the 60 Hz chain every relay sleeps between messages "
+              "and does that Python work with cold caches, so the chain's end-to-end latency is where the bus is "
+              "furthest from the bare relays (it is still far below a frame period). Optimisations made for these numbers: header caches "
+              "(the JSON part of a header is validated once per distinct header, seq and stamp travel as a binary "
+              "prefix), small arrays packed into one frame and decoded through one structured view, frame loops "
+              "without pyzmq's per-frame checks and enum flag arithmetic, images sent zero-copy (the old transport "
+              "computed the 'big' threshold from the first dimension and copied every image)."]
     return "\n".join(lines) + "\n"
 
 
@@ -387,9 +405,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python bench/bus.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", action="store_true", help="write the Bus section of bench/RESULTS.md")
     ap.add_argument("--quick", action="store_true", help="fewer samples")
+    ap.add_argument("--note", help="a paragraph to add to the section (e.g. other runs of the day)")
     a = ap.parse_args(argv)
     res = run(a.quick)
     text = report(res)
+    if a.note:
+        text += "\n" + a.note.strip() + "\n"
     print()
     print(text)
     if a.write:

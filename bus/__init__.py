@@ -1,1 +1,4 @@
-"""The runtime: node base class, transport, graph loading and checking, supervisor, recorder and replay."""
+"""The runtime: node base class (node), transport (transport), graph loading and checking (graph),
+supervisor (supervisor), MCAP recorder and reader (record), single-node harness and replay
+(harness), the registry of running graphs for tools (registry), and the runtime's own node
+types: relay and recorder."""

@@ -19,7 +19,7 @@ import yaml
 
 from msgs import MESSAGE_TYPES
 
-from .params import ParamError, resolve_params
+from .params import ParamError
 from .transport import LATEST, RELIABLE
 
 ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -382,12 +382,14 @@ def node_runtime_spec(g: Graph, node_id: str, run_dir: str, control: str | None,
     outputs = {}
     for oname in n.outputs:
         expect = {RELIABLE: 0, LATEST: 0}
+        consumers: dict = {RELIABLE: [], LATEST: []}
         for cid, spec in g.consumers(node_id, oname):
             if running is None or cid in running:
                 expect[spec.mode] += 1
+                consumers[spec.mode].append(cid)
         for mode, k in (extra_subscribers or {}).get(f"{node_id}/{oname}", {}).items():
             expect[mode] += k
-        outputs[oname] = {"topic": f"{node_id}/{oname}", "expect": expect}
+        outputs[oname] = {"topic": f"{node_id}/{oname}", "expect": expect, "consumers": consumers}
     inputs = {}
     for iname, spec in n.inputs.items():
         ep = endpoints(g, spec.source_node, run_dir)

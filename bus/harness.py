@@ -9,13 +9,16 @@ end-of-stream, with its log, exit status and final input/output statistics:
     from bus.harness import feed_edge
     from nodes.common import effector_frame
 
-    def test_smoother_passes_frames_through(tmp_path):
+    def test_outlier_filter_edge(tmp_path):
         frames = [effector_frame([i / 60], positions[i:i + 1], valid[i:i + 1]) for i in range(10)]
-        run = feed_edge("graphs/positions.yaml", "smooth", {"effectors": frames},
-                        params={"method": "none"})            # overrides of the graph's params
+        run = feed_edge(ROOT / "graphs" / "positions.yaml", "outliers", {"effectors": frames},
+                        params={...})                          # overrides of the graph's params
         assert run.returncode == 0, run.log
         out = run.outputs["effectors"]                         # list of messages, in order
-        assert run.stats["inputs"]["effectors"]["received"] == 10
+        assert run.input_stats("effectors")["received"] == 10  # also missing, malformed, eos
+
+For a whole graph in a subprocess (fault tests, tools), `GraphProcess` below runs launch.py in
+its own MOCAP_HOME and gives its announced run (run dir, pids) and the nodes' seq counters.
 
 Messages are given per input name ({input: [msg, ...]}, sent input after input) or as one
 interleaved list [(input, msg), ...]; their seq is renumbered per input from 0 (renumber=False

@@ -21,6 +21,7 @@ started alone: `python -m nodes.scaler --id scaler --set warmup_s=2 --input effe
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import mmap
@@ -168,13 +169,17 @@ class Node:
         self._total: int | None = None
 
     def publish(self, output: str, msg: Message) -> None:
-        """Send `msg` on an output; its seq is set here (per-topic, from 0, no gaps)."""
-        msg.seq = self._seq[output]
-        self._seq[output] += 1
+        """Send `msg` on an output; its seq is set here (per-topic, from 0, no gaps).
+
+        A message that does not fit its schema raises MessageError and uses up no seq. Arrays
+        of more than 64 KiB (images) go out from their own memory: do not modify them afterwards.
+        """
+        seq = msg.seq = self._seq[output]
         topic = self._topics[output]
         frames = encode(msg, topic)
         if self._publisher is not None:
             self._publisher.send(topic, frames)
+        self._seq[output] = seq + 1
         if self._state is not None:
             self._state.set("out", output, self._seq[output])
         self._frames_out[output] += msg.frames()
@@ -224,19 +229,47 @@ class Node:
         self.stopping = True
         self.log.info("stopping on %s: flushing", signal.Signals(signum).name)
 
-    def _wait_for_subscribers(self) -> None:
-        if self._publisher is None:
-            return
+    def _expected_subscribers(self) -> dict:
         expected = {}
         for o, ospec in self.spec.get("outputs", {}).items():
             for mode in (RELIABLE, LATEST):
                 k = ospec.get("expect", {}).get(mode, 0)
                 if k:
                     expected[(ospec["topic"], mode)] = k
-        if not expected:
-            return
-        short = self._publisher.wait_for(expected, self.spec.get("subscriber_wait_s", SUBSCRIBER_WAIT_S),
-                                         lambda: self.stopping)
+        return expected
+
+    def _gone(self) -> set:
+        """Consumers the supervisor has given up on (failed, not respawned): nobody to wait for."""
+        d = self.spec.get("gone_dir")
+        if not d:
+            return set()
+        try:
+            return {f[:-5] for f in os.listdir(d) if f.endswith(".gone")}
+        except OSError:
+            return set()
+
+    def _wait_consumers(self, timeout: float, stop) -> dict:
+        """Wait until each output has its expected subscribers, except those of consumers that are
+        gone for good; returns the shortfall left."""
+        expected = self._expected_subscribers()
+        if self._publisher is None or not expected:
+            return {}
+        consumers = {ospec["topic"]: ospec.get("consumers", {}) for ospec in self.spec.get("outputs", {}).values()}
+        deadline = time.monotonic() + timeout
+        while True:
+            short = self._publisher.wait_for(expected, min(0.2, max(deadline - time.monotonic(), 0)), stop)
+            if short:
+                gone = self._gone()
+                if gone:
+                    for (topic, mode), n in list(short.items()):
+                        k = sum(1 for c in consumers.get(topic, {}).get(mode, []) if c in gone)
+                        if k >= n:
+                            del short[(topic, mode)]
+            if not short or stop() or time.monotonic() >= deadline:
+                return short
+
+    def _wait_for_subscribers(self) -> None:
+        short = self._wait_consumers(self.spec.get("subscriber_wait_s", SUBSCRIBER_WAIT_S), lambda: self.stopping)
         if short and not self.stopping:
             self.log.warning("going live without every subscriber: missing %s", short)
 
@@ -318,22 +351,17 @@ class Node:
 
     def _await_consumers(self) -> None:
         """Before end-of-stream: a consumer that is down (being respawned) gets time to come back."""
-        if self._publisher is None:
-            return
-        expected = {}
-        for o, ospec in self.spec.get("outputs", {}).items():
-            for mode in (RELIABLE, LATEST):
-                k = ospec.get("expect", {}).get(mode, 0)
-                if k:
-                    expected[(ospec["topic"], mode)] = k
-        if not expected:
+        expected = self._expected_subscribers()
+        if self._publisher is None or not expected:
             return
         self._publisher.poll_subscriptions()
-        short = {k: n - self._publisher.count(*k) for k, n in expected.items() if self._publisher.count(*k) < n}
+        if all(self._publisher.count(*k) >= n for k, n in expected.items()):
+            return
+        short = self._wait_consumers(0.0, lambda: self._signals > 1)  # the gone ones aside
         if not short:
             return
         self.log.info("waiting up to %.0f s for %s to subscribe again before end-of-stream", EOS_WAIT_S, short)
-        short = self._publisher.wait_for(expected, EOS_WAIT_S, lambda: self._signals > 1)
+        short = self._wait_consumers(EOS_WAIT_S, lambda: self._signals > 1)
         if short:
             self.log.warning("sending end-of-stream without %s", short)
 
@@ -388,6 +416,9 @@ class Node:
             self._finish("failed", flush=False)
             self.close()
             return 1
+        # Everything made so far (modules, the clip, calibration) lives as long as the process:
+        # keep the garbage collector from walking it again and again on the message path.
+        gc.freeze()
         self._wait_for_subscribers()
         self.report("ready")
         reason = "done"

@@ -79,6 +79,7 @@ class Supervisor:
         self._stop_requested = 0
         self._stop_signal = 0
         self._t0 = time.monotonic()
+        self._started = time.time()
         ids = only or list(graph.nodes)
         self.only = set(ids)
         rec_inputs = {}
@@ -112,6 +113,11 @@ class Supervisor:
         for c in self.children.values():
             c.spec["supervisor_pid"] = os.getpid()
             c.spec["state"] = str(Path(self.run_dir) / f"{c.id}.state")
+            c.spec["gone_dir"] = self.run_dir
+            if record:  # the recorder is a consumer of every recorded topic
+                for ospec in c.spec.get("outputs", {}).values():
+                    if ospec["topic"] in extra_subs:
+                        ospec.setdefault("consumers", {}).setdefault(RELIABLE, []).append("_recorder")
         self.external = sorted({i.topic for nid in ids for i in graph.nodes[nid].inputs.values()
                                 if i.source_node not in self.only})
         atexit.register(self._kill_all)
@@ -206,7 +212,7 @@ class Supervisor:
                 topics[topic] = {"type": tname, "node": nid, "published_here": nid in self.children,
                                  "consumers": consumers, **ep}
         return {"pid": os.getpid(), "graph": str(Path(g.path).resolve()), "name": g.name, "run_dir": self.run_dir,
-                "transport": g.transport, "keys": self.keys, "started": time.time(), "nodes": nodes,
+                "transport": g.transport, "keys": self.keys, "started": self._started, "nodes": nodes,
                 "topics": topics, "external_inputs": self.external}
 
     def _announce(self) -> None:
@@ -339,6 +345,7 @@ class Supervisor:
                 self._announce()
             elif stopping:
                 c.failed = True
+                self._mark_gone(c)
             return
         rc = c.proc.poll()
         if rc is None:
@@ -352,6 +359,7 @@ class Supervisor:
                 or not c.spec.get("inputs")):
             say(f"[supervisor] {c.id} ended with {how}" + ("" if stopping else "; not respawned"))
             c.failed = True
+            self._mark_gone(c)
             return
         state = self._read_state(c)  # what the dead process had really handled and sent
         c.last_input_seq.update(state.get("inputs", {}))
@@ -361,6 +369,13 @@ class Supervisor:
         say(f"[supervisor] {c.id} died ({how}); respawning in {backoff:.1f} s")
         c.proc = None
         c.next_start = now + backoff
+
+    def _mark_gone(self, c: Child) -> None:
+        """Tell its publishers not to wait for this node any more (see Node._wait_consumers)."""
+        try:
+            (Path(self.run_dir) / f"{c.id}.gone").touch()
+        except OSError:
+            pass
 
     def _summary(self) -> None:
         lines = []

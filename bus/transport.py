@@ -22,7 +22,7 @@ from __future__ import annotations
 import collections
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import zmq
 
@@ -115,6 +115,13 @@ def _secure_server(ctx: zmq.Context, sock: zmq.Socket, keys: CurveKeys | None):
     sock.curve_secretkey = keys.server_secret
     sock.curve_publickey = keys.server_public
     sock.curve_server = True
+
+
+def stop_authenticator(ctx: zmq.Context) -> None:
+    """Stop the CURVE authenticator thread of a context (before destroying the context)."""
+    auth = _authenticators.pop(id(ctx), None)
+    if auth is not None:
+        auth.stop()
 
 
 def _secure_client(sock: zmq.Socket, keys: CurveKeys | None):

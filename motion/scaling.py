@@ -13,22 +13,30 @@ Estimator (:func:`estimate_actor_head_height`), over the valid Head Y samples in
 
 1. a running median over ``smooth_samples`` (17) samples removes outlier bursts (up to 8 frames)
    and most of the triangulation noise, which would otherwise push a high quantile up;
-2. the mode of the smoothed heights (a Gaussian kernel density, bandwidth ``bandwidth_m`` 2 cm,
-   on a 1 mm grid) is where the head spends most of its time;
+2. the mode of the smoothed heights (a Gaussian kernel density, bandwidth ``bandwidth_m`` 4 cm,
+   on a 1 mm grid) is where the head spends most of its time; 4 cm rather than less because a
+   run's heights are bimodal (the two ends of its bob) and a narrower kernel lets the mode jump
+   between them when one sample comes or goes (16_36: 1.5 % of scale from one head sample);
 3. the ``upper_quantile`` (98 %) of the smoothed heights from ``window_m`` (25 cm) below the mode
    to ``above_m`` (10 cm) above it is the upright height: the top of a walk's or run's bob (a
-   run bobs ~13 cm), the standing height of a clip that stands. The 10 cm cap keeps a jump's
-   flight out (13_32: 1.43 m against 1.39 m standing, on the safe high side; without the cap
-   1.61 m), and a crouch is below the mode.
+   run bobs ~13 cm), the standing height of a clip that stands. The cap keeps most of a jump's
+   flight out (13_32: 1.42 m against 1.39 m standing, on the safe high side; without the
+   cap 1.61 m), and a crouch is below the mode.
 
-Measured on the five mocap clips, corrupted by motion.noise (4 seeds): the estimate moves by at
-most 9 mm (walks: 2 mm) against the clean clip. Offline it is run over the whole clip; live, over
-a warm-up window of the first seconds (the estimate can only be as upright as the window: in
-clip 07_03 the head rises 8 cm over the clip, and its first 1.5 s read 4.5 cm low).
+Measured on the five mocap clips, corrupted by motion.noise (seeds 1000-1003, outliers removed by
+motion.outliers): against the clean clip the estimate moves by at most 0.17 % on the walks and
+the run, and by at most 0.19 % when any one head sample is dropped; the jump (13_32: 1.42 m) is
+the weak case, 1.5 % and 0.4 %, because its flight begins near the cap. The lengths above are for
+a head at 1.4 m (``REFERENCE_HEAD_M``) and scale with the actor's median head height, so the
+estimate is scale-equivariant. Offline it is run over the whole clip; live, over a warm-up window
+of the first seconds (the estimate can only be as upright as the window: in clip 07_03 the head
+rises 8 cm over the clip, and its first 1.5 s read 4.5 cm low).
 """
 from __future__ import annotations
 
 import numpy as np
+
+REFERENCE_HEAD_M = 1.4  # the head height the estimator's lengths are given for
 
 __all__ = ["ScalingError", "estimate_actor_head_height", "head_height_scale", "scale_positions"]
 
@@ -45,7 +53,7 @@ def _running_median(y: np.ndarray, width: int) -> np.ndarray:
     return np.nanmedian(windows, axis=-1)
 
 
-def estimate_actor_head_height(positions, valid, bandwidth_m: float = 0.02, min_samples: int = 10,
+def estimate_actor_head_height(positions, valid, bandwidth_m: float = 0.04, min_samples: int = 10,
                                upper_quantile: float = 0.98, window_m: float = 0.25, above_m: float = 0.10,
                                smooth_samples: int = 17) -> float:
     """The actor's upright head height (m): the top of Head Y's bob near its mode (see the module).
@@ -74,7 +82,11 @@ def estimate_actor_head_height(positions, valid, bandwidth_m: float = 0.02, min_
     if y.size < min_samples:
         raise ScalingError(f"head height: only {y.size} valid Head samples, need at least {min_samples}")
     y = _running_median(y, int(smooth_samples))
-    grid = np.arange(y.min() - bandwidth_m, y.max() + bandwidth_m, 0.001)
+    # The lengths are for an actor whose head is at REFERENCE_HEAD_M; they scale with the actor
+    # (by the median height), so scaling the tracks scales the estimate by the same factor.
+    k = float(np.median(y)) / REFERENCE_HEAD_M
+    bandwidth_m, window_m, above_m = bandwidth_m * k, window_m * k, above_m * k
+    grid = np.arange(y.min() - bandwidth_m, y.max() + bandwidth_m, 0.001 * k)
     # Kernel density in chunks of the grid keeps memory at (chunk x N) for long clips.
     density = np.concatenate([
         np.exp(-0.5 * ((g[:, None] - y[None, :]) / bandwidth_m) ** 2).sum(axis=1)

@@ -70,6 +70,8 @@ class _Plan:
         self.scalars = cls.scalar_fields()
         self.lists = tuple(f.name for f in self.scalars if f.kind == "strs")
         self.names = tuple(a[1] for a in self.arrays)
+        own = {"float": float, "int": int, "str": str, "bool": bool, "strs": None}
+        self.key_classes = tuple((f.name, own[f.kind]) for f in self.scalars)
         self.n_frames = 2 + len(self.arrays)
         self.enc_cache: dict = {}   # (shapes, scalar values) -> header JSON bytes
         self.dec_cache: dict = {}   # header JSON bytes -> (scalar values, shapes, byte sizes)
@@ -91,10 +93,10 @@ def _native(v):
 
 
 def _key(v):
-    """A cache key that tells apart what JSON tells apart (nan, -0.0, 1 vs 1.0 vs True)."""
+    """The cache key of a value that is not of its field's own class (see encode)."""
     c = v.__class__
-    if c is float or isinstance(v, (float, np.floating)):
-        return repr(float(v))
+    if isinstance(v, (float, np.floating)):
+        return (float, repr(float(v)))
     if c is list or c is tuple:
         return (list, tuple(v))
     return (c, v)
@@ -184,8 +186,16 @@ def encode(msg: Message, topic: str) -> list:
         # only for arrays sent as their own frames and is ensured below for those.
         arrays.append(v if v.__class__ is np.ndarray and (v.dtype is dt or v.dtype == dt)
                       else _as_field_array(f, v, topic, seq, dt))
+    # The header cache key: array shapes and scalar values, each value tagged where JSON would
+    # tell apart what == does not (nan, -0.0, 1 vs 1.0 vs True): a value of the field's own
+    # class stands for itself (a float by its repr), any other by (class, value).
+    skey = []
+    for name, own in plan.key_classes:
+        v = getattr(msg, name)
+        c = v.__class__
+        skey.append((repr(v) if c is float else v) if c is own else _key(v))
     try:
-        key = (tuple(a.shape for a in arrays), tuple(_key(getattr(msg, f.name)) for f in plan.scalars))
+        key = (tuple([a.shape for a in arrays]), tuple(skey))
         entry = plan.enc_cache.get(key)
     except TypeError:  # an unhashable value (the check below will name it): no caching
         key, entry = None, None

@@ -9,8 +9,6 @@ for its head_height) the scale of a clean clip is exactly 1.
 """
 from __future__ import annotations
 
-import numpy as np
-
 from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame

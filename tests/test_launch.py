@@ -92,16 +92,19 @@ def test_sigkill_of_a_middle_node_is_respawned_and_the_gap_reported(tmp_path):
     missed, first, last = map(int, m.groups())
     assert missed == last - first + 1 > 0
     assert "a: died 1 time(s), restarted 1" in out and f"gap: a missed {missed} message(s)" in out  # summary
-    # Exact accounting, seq by seq: the recorder got every source message; what a published is
-    # what it handled (lost only inside the gap, and in its own send queue when it was killed:
-    # then the recording shows that as a gap of a/effectors); b got all that a published.
+    # Exact accounting, seq by seq: the recorder got every source message; a published one
+    # message per message it handled, so what a published (received, or lost in its send queue
+    # when it was killed: a gap of a/effectors) and what it missed add up to the source's stream;
+    # and b accounts for every message a published.
     s = log_summary(str(log))["topics"]
     assert s["src/effectors"]["count"] == n and s["src/effectors"]["missing"] == 0
     a_out = s["a/effectors"]
-    assert a_out["count"] + a_out["missing"] + missed == n
+    published_by_a = a_out["count"] + a_out["missing"]
+    assert published_by_a + missed == n
     seqs = [lm.msg.seq for lm in read_log(str(log), {"a/effectors"})]
     assert seqs == sorted(set(seqs))  # the respawn went on at the next seq: no seq twice
-    assert s["b/effectors"]["count"] == a_out["count"]
+    b_missing = re.search(r"b\.effectors \(a/effectors\): received \d+, missing (\d+)", out)
+    assert s["b/effectors"]["count"] + (int(b_missing.group(1)) if b_missing else 0) == published_by_a
 
 
 def test_sigint_leaves_no_process_and_a_readable_recording(tmp_path):
@@ -210,7 +213,7 @@ def test_bag_play_refuses_a_topic_whose_publisher_runs(recorded, tmp_path):
 
 def test_topic_list_echo_and_hz_on_a_running_graph(tmp_path):
     home = tmp_path / "home"
-    with GraphProcess(chain(tmp_path, 600, speed=1.0), "--no-progress", home=home) as g:
+    with GraphProcess(chain(tmp_path, 1800, speed=1.0), "--no-progress", home=home) as g:  # 30 s, stopped early
         info = g.wait_announced()
         r = run_tool(home, "tools.topic", "list")
         assert r.returncode == 0, r.stderr

@@ -172,3 +172,20 @@ def test_live_spline_converges_to_the_offline_fit_as_the_lag_grows(clip):
     print("live spline, largest difference from offline (m) at lag 0.05/0.12/0.3 s:", errors)
     assert errors[0] > errors[1] > errors[2], errors
     assert errors[2] < 5e-5, errors   # 0.3 s of look-ahead: within 0.05 mm of the offline fit (measured 0.012)
+
+
+def test_accuracy_bench_runs_and_the_pipeline_beats_the_oracle(mocap_clips, tmp_path):
+    """A tiny run of bench/accuracy.py's own code (the real graphs, one clip, two variants)."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    import accuracy
+
+    index = [p.stem for p in mocap_clips].index(CLIP)
+    results, _, clip = accuracy.bench_clip(mocap_clips[index], index, tmp_path, {"pipeline", "oracle"},
+                                           true_scale=False)
+    by = {r.variant: r for r in results}
+    assert set(by) == {"pipeline", "oracle"}
+    p, o = by["pipeline"], by["oracle"]
+    # measured 5.2 mm against the oracle's 7.6 mm; the outliers are all found
+    assert p.eff_mm < 1.1 * o.eff_mm and p.eff_mm < 8.0, (p.eff_mm, o.eff_mm)
+    assert p.recall >= 0.99 and p.fp <= 0.01 and p.covered == 1.0
+    assert p.angles["matched"] <= p.angles["plain"] + 1e-9 and p.angles["away"] < p.angles["matched"]

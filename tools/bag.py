@@ -54,7 +54,7 @@ def info(path: str, as_json: bool = False) -> int:
 def play(path: str, topics: list[str] | None, speed: float, which: str | None, wait_s: float) -> int:
     import zmq
 
-    from bus.transport import LATEST, RELIABLE, CurveKeys, Publisher
+    from bus.transport import LATEST, RELIABLE, CurveKeys, Publisher, stop_authenticator
     from msgs import EndOfStream, encode
 
     try:
@@ -151,6 +151,7 @@ def play(path: str, topics: list[str] | None, speed: float, which: str | None, w
         if left:
             print(f"[bag] {left} still subscribed at exit", file=sys.stderr)
         p.close(linger_ms=0 if left else 1000)
+    stop_authenticator(ctx)
     ctx.destroy(linger=0)
     el = time.monotonic() - t0
     for t in wanted:
