@@ -66,6 +66,7 @@ from motion.ik import solve_ik, wrap180  # noqa: E402
 from motion.noise import corrupt_tracks  # noqa: E402
 from motion.scaling import estimate_actor_head_height, head_height_scale  # noqa: E402
 from motion.tables import format_positions_csv, parse_joints_csv, parse_positions_csv  # noqa: E402
+from bench import results  # noqa: E402
 
 MOCAP = ROOT.parent / "shared" / "data" / "mocap"
 SECTION = "Motion pipeline accuracy"
@@ -80,6 +81,7 @@ TRUE_SCALE = "@true scale"
 
 
 # ---- graphs and launches (bench/throughput.py uses these too) --------------------------------
+
 
 def load_graph(name: str) -> dict:
     """A graph of graphs/ as a plain dict (yaml.safe_load)."""
@@ -524,14 +526,9 @@ Why the numbers are what they are:
 """
 
 
-def write_section(text: str, path: Path = ROOT / "bench" / "RESULTS.md") -> None:
+def write_section(text: str, path: Path = results.RESULTS) -> None:
     """Replace (or append) this benchmark's section of RESULTS.md, leaving the other sections alone."""
-    old = path.read_text() if path.exists() else "# Benchmark results\n"
-    pattern = re.compile(rf"^## {re.escape(SECTION)}[ \t]*\n.*?(?=^## |\Z)", re.S | re.M)
-    block = text.rstrip() + "\n\n"
-    new = pattern.sub(lambda m: block, old) if pattern.search(old) else old.rstrip() + "\n\n" + block
-    path.write_text(new)
-
+    results.write_section(SECTION, text, path)
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

@@ -43,6 +43,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 import zmq  # noqa: E402
+from bench import results  # noqa: E402
 
 SECTION = "Bus"
 KINDS = ("pyzmq", "raw", "bus")
@@ -50,6 +51,7 @@ _PREFIX = struct.Struct("<4sqd")
 
 
 # ---- the raw relay (a process of its own) ---------------------------------------------------
+
 
 def raw_relay(inp: str, out: str, topic_in: str, loops: str) -> int:
     from bus.transport import recv_frames, send_frames
@@ -385,18 +387,9 @@ def report(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_section(text: str, path: Path = ROOT / "bench" / "RESULTS.md") -> None:
-    """Replace (or append) the '## Bus' section of RESULTS.md, leaving the other sections alone."""
-    old = path.read_text() if path.exists() else "# Benchmark results\n"
-    lines = old.splitlines(keepends=True)
-    start = next((i for i, l in enumerate(lines) if l.strip() == f"## {SECTION}"), None)
-    if start is None:
-        new = old.rstrip("\n") + "\n\n" + text
-    else:
-        end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
-        new = "".join(lines[:start]) + text + ("\n" if end < len(lines) else "") + "".join(lines[end:])
-    path.write_text(new)
-
+def write_section(text: str, path: Path = results.RESULTS) -> None:
+    """Replace (or append) this benchmark's section of RESULTS.md, leaving the other sections alone."""
+    results.write_section(SECTION, text, path)
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv

@@ -39,11 +39,13 @@ from motion.markers import ColorMarkerDetector, DEFAULT_HSV_RANGES  # noqa: E402
 from motion.synthetic import default_rig, render_stereo_pair  # noqa: E402
 from nodes.stereo_capture import synthetic_motion  # noqa: E402
 from motion.stereo import triangulate_pair  # noqa: E402
+from bench import results  # noqa: E402
 
 MAX_REPROJECTION_PX = 3.0     # the triangulate node's defaults
 MAX_EPIPOLAR_PX = 4.0
 MIN_FILL = None               # the triangulate node's default: the colour detector's own
 SHARED_DATA = Path(os.environ.get("MOCAP_SHARED_DATA", ROOT.parent / "shared" / "data"))
+
 
 
 def render_sequence(motion: str = "", n: int | None = None, fps: float = 30.0, duration_s: float = 8.0,
@@ -186,16 +188,9 @@ def section(speed: dict, acc: dict, marker_radius_m: float, fps: float) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_section(text: str, path: Path = ROOT / "bench" / "RESULTS.md") -> None:
-    """Replace (or append) the '## Stereo' section of RESULTS.md, leaving the other sections alone."""
-    old = path.read_text() if path.exists() else "# Benchmark results\n"   # re-read right before writing
-    pattern = re.compile(r"^## Stereo[ \t]*\n.*?(?=^## |\Z)", re.S | re.M)
-    if pattern.search(old):
-        new = pattern.sub(lambda _: text + "\n", old, count=1)
-    else:
-        new = old.rstrip("\n") + "\n\n" + text
-    path.write_text(new)
-
+def write_section(text: str, path: Path = results.RESULTS) -> None:
+    """Replace (or append) this benchmark's section of RESULTS.md, leaving the other sections alone."""
+    results.write_section("Stereo", text, path)
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

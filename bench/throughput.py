@@ -63,12 +63,14 @@ from motion.splines import fit_positions  # noqa: E402
 from motion.tables import format_positions_csv, parse_joints_csv, parse_positions_csv  # noqa: E402
 from nodes.limit_filter import limit_and_refit  # noqa: E402
 from nodes.scaler import MIN_HEAD_SAMPLES  # noqa: E402
+from bench import results  # noqa: E402
 
 SECTION = "Motion pipeline throughput"
 CLIP = "07_03"
 FPS = 120.0
 WALL_RE = {"first": re.compile(r"\[source\].*first message at wall time ([0-9.]+)"),
            "last": re.compile(r"\[sink\].*last message at wall time ([0-9.]+)")}
+
 
 
 def long_input(minutes: float, work: Path, seed: int = 7):
@@ -256,13 +258,9 @@ def format_section(r: dict) -> str:
     return "\n".join(lines)
 
 
-def write_section(text: str, path: Path = ROOT / "bench" / "RESULTS.md") -> None:
-    old = path.read_text() if path.exists() else "# Benchmark results\n"
-    pattern = re.compile(rf"^## {re.escape(SECTION)}[ \t]*\n.*?(?=^## |\Z)", re.S | re.M)
-    block = text.rstrip() + "\n\n"
-    new = pattern.sub(lambda m: block, old) if pattern.search(old) else old.rstrip() + "\n\n" + block
-    path.write_text(new)
-
+def write_section(text: str, path: Path = results.RESULTS) -> None:
+    """Replace (or append) this benchmark's section of RESULTS.md, leaving the other sections alone."""
+    results.write_section(SECTION, text, path)
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

@@ -16,9 +16,11 @@ Choices where a BVH file says nothing:
 - Heading. The actor's left is the average over the clip of the horizontal shoulder and hip
   vectors (left minus right). The clip is turned about +Y so that this is +X; with +Y up that makes
   the actor face +Z. The first kept frame's mid-hip is moved to X = Z = 0.
-- Floor. The end-effectors of the feet are the ankles (``lFoot``/``LeftFoot``), so the floor is put
-  where the planted ankle is: the 5th percentile of the lower ankle's height over the clip goes
-  to Y = 0 (a percentile, not the minimum, so one odd frame does not move the floor).
+- Floor. The end-effectors of the feet are the ankles (``lFoot``/``LeftFoot``), which stand above
+  the floor: the planted ankle (the 5th percentile of the lower ankle's height over the clip, a
+  percentile so one odd frame does not move the floor) is put at ``PLANTED_ANKLE_FRACTION`` of the
+  actor's median head height above it, so Y = 0 is the floor (about 7.5 cm below the ankle of a
+  1.4 m head: the default character's proportion, 0.08 m under a 1.47 m ankle-to-head height).
 - Glitches. Leading frames are dropped until the first frame from which every end-effector moves
   slower than ``max_speed`` (8 m/s) for ``settle_frames`` steps in a row.
 - Position channels add to the joint's OFFSET (the root's OFFSET is zero in every clip we read).
@@ -61,6 +63,8 @@ MIDDLE_JOINTS = {
 # Candidate units of a BVH file, metres per file unit.
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
 _ANKLE_TO_HEAD_M = 1.45
+# Height of a planted ankle above the floor, as a fraction of the head's height above the ankle.
+PLANTED_ANKLE_FRACTION = 0.08 / 1.47
 
 
 class BvhError(ValueError):
@@ -429,8 +433,9 @@ def clip_effector_tracks(clip: BvhClip, source: str | None = None, *, unit_m: fl
     rot = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
     world = world @ rot.T
     hips0 = 0.5 * (world[0, 7] + world[0, 8])
-    floor = np.percentile(np.minimum(world[:, 3, 1], world[:, 4, 1]), 5.0)
-    world = world - np.array([hips0[0], floor, hips0[2]])
+    planted = np.percentile(np.minimum(world[:, 3, 1], world[:, 4, 1]), 5.0)
+    ankle_height = PLANTED_ANKLE_FRACTION * float(np.median(world[:, 0, 1]) - planted)
+    world = world - np.array([hips0[0], planted - ankle_height, hips0[2]])
 
     n = world.shape[0]
     names = {e: n_ for e, n_ in zip(EFFECTORS, eff)}

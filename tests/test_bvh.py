@@ -171,9 +171,11 @@ def test_heading_floor_and_glitches(clips):
             assert travel[2] > 2.0 and abs(travel[0]) < 0.3 * travel[2], (name, travel)
         else:
             assert travel[2] > 0.5, (name, travel)  # a forward jump
-        # Floor: the planted ankle at Y = 0; nothing far below it.
+        # Floor: the planted ankle a few cm above Y = 0 (in the character's proportion); no foot below it.
         low = np.minimum(tr.positions[:, 3, 1], tr.positions[:, 4, 1])
-        assert abs(np.percentile(low, 5)) < 1e-9 and low.min() > -0.03, name
+        planted = np.percentile(low, 5)
+        assert planted == pytest.approx(0.08 / 1.47 * (np.median(tr.positions[:, 0, 1]) - planted), abs=1e-9), name
+        assert 0.06 < planted < 0.09 and low.min() > 0.03, name
         assert 1.2 < np.median(tr.positions[:, 0, 1]) < 1.6, name
         # Leading glitches (Daz clips: 4 frames at 20-70 m/s) are dropped, nothing else is.
         assert tr.first_frame == (0 if name.startswith("xia") else 4), name

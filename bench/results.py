@@ -1,0 +1,19 @@
+"""bench/RESULTS.md: one section per benchmark, each rewritten by its own script, the rest kept."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
+
+
+def write_section(section: str, text: str, path: Path = RESULTS) -> None:
+    """Replace (or append) the `## section` part of RESULTS.md with `text` (which starts with that heading).
+
+    The file is re-read right before writing, so benchmarks run one after another keep each other's sections.
+    """
+    old = path.read_text() if path.exists() else "# Benchmark results\n"
+    pattern = re.compile(rf"^## {re.escape(section)}[ \t]*\n.*?(?=^## |\Z)", re.S | re.M)
+    block = text.rstrip("\n") + "\n\n"
+    new = pattern.sub(lambda _: block, old, count=1) if pattern.search(old) else old.rstrip("\n") + "\n\n" + block
+    path.write_text(new.rstrip("\n") + "\n")
