@@ -23,6 +23,7 @@ import warnings
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
+from .body import check_tracks
 from .splines import fit_bspline, valid_segments
 
 __all__ = [
@@ -38,21 +39,7 @@ class FilterError(ValueError):
 
 
 def _check_tracks(times, positions, valid):
-    times = np.asarray(times, dtype=np.float64)
-    positions = np.asarray(positions, dtype=np.float64)
-    if positions.ndim != 3 or positions.shape[2] != 3:
-        raise FilterError(f"positions: expected shape (N, E, 3), got {positions.shape}")
-    n, e, _ = positions.shape
-    if times.shape != (n,):
-        raise FilterError(f"times: expected shape ({n},) to match positions, got {times.shape}")
-    if n > 1 and not np.all(np.diff(times) > 0):
-        bad = int(np.flatnonzero(~(np.diff(times) > 0))[0]) + 1
-        raise FilterError(f"times: must increase strictly; index {bad} does not")
-    valid = np.asarray(valid, dtype=bool)
-    if valid.shape != (n, e):
-        raise FilterError(f"valid: expected shape ({n}, {e}) to match positions, got {valid.shape}")
-    valid = valid & np.all(np.isfinite(positions), axis=2)
-    return times, positions, valid
+    return check_tracks(times, positions, valid, FilterError)
 
 
 def _sample_rate(times: np.ndarray) -> float:

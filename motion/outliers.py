@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .body import check_tracks
 from .splines import MIN_SEGMENT_SAMPLES, smoothing_lambda, smoothing_spline, valid_segments
 
 __all__ = ["OutlierError", "detect_outliers", "running_repeated_median", "settle_lag_samples"]
@@ -159,16 +160,8 @@ def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float 
     residual in metres for an outlier. reference_cutoff_hz: smoothing of the reference spline.
     max_gap_s: gaps the reference spline may bridge. Invalid samples are never marked.
     """
-    times = np.asarray(times, dtype=np.float64)
-    positions = np.asarray(positions, dtype=np.float64)
-    if positions.ndim != 3 or positions.shape[2] != 3:
-        raise OutlierError(f"positions: expected shape (N, E, 3), got {positions.shape}")
+    times, positions, valid = check_tracks(times, positions, valid, OutlierError)
     n, e, _ = positions.shape
-    if times.shape != (n,):
-        raise OutlierError(f"times: expected shape ({n},) to match positions, got {times.shape}")
-    valid = np.asarray(valid, dtype=bool)
-    if valid.shape != (n, e):
-        raise OutlierError(f"valid: expected shape ({n}, {e}) to match positions, got {valid.shape}")
     if int(max_burst) != max_burst or max_burst < 1:
         raise OutlierError(f"max_burst: expected a whole number of frames >= 1, got {max_burst!r}")
     for name, v in (("n_sigma", n_sigma), ("reference_cutoff_hz", reference_cutoff_hz)):
@@ -176,7 +169,7 @@ def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float 
             raise OutlierError(f"{name}: expected a positive number, got {v!r}")
     if not (np.isfinite(floor_m) and floor_m >= 0):
         raise OutlierError(f"floor_m: expected metres >= 0, got {floor_m!r}")
-    ok = valid & np.all(np.isfinite(positions), axis=2)
+    ok = valid  # check_tracks has already made non-finite positions invalid
     mask = np.zeros((n, e), dtype=bool)
     for k in range(e):
         mask[:, k] = _detect_one(times, positions[:, k], ok[:, k], int(max_burst), float(n_sigma),
