@@ -230,9 +230,10 @@ def test_source_reads_a_bvh_clip_in_the_shared_frame(mocap_clips):
     header = path.read_text().split("MOTION", 1)[1].split()
     assert len(t) == int(header[header.index("Frames:") + 1]) - 4 and t[0] == 0.0
     assert np.allclose(np.diff(t), 1 / 120, rtol=1e-4)
-    # metres, +Y up, floor at 0, walking towards +Z with the actor's left on +X
-    assert 1.3 < np.median(pos[:, 0, 1]) < 1.6
-    assert abs(np.percentile(np.minimum(pos[:, 3, 1], pos[:, 4, 1]), 5)) < 1e-9
+    # metres, +Y up, floor at 0 under the planted ankle, walking towards +Z with the actor's left on +X
+    assert 1.3 < np.median(pos[:, 0, 1]) < 1.7
+    planted = np.percentile(np.minimum(pos[:, 3, 1], pos[:, 4, 1]), 5)
+    assert 0.06 < planted < 0.09
     assert pos[-1, 0, 2] - pos[0, 0, 2] > 2.0 and abs(pos[-1, 0, 0] - pos[0, 0, 0]) < 0.5
     assert np.mean(pos[:, 1, 0] - pos[:, 2, 0]) > 0.2 and np.mean(pos[:, 3, 0] - pos[:, 4, 0]) > 0.05
 
