@@ -62,7 +62,7 @@ if str(ROOT) not in sys.path:
 
 from motion.body import EFFECTORS, Character  # noqa: E402
 from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh  # noqa: E402
-from motion.ik import solve_ik, wrap180  # noqa: E402
+from motion.ik import pose_angle_difference, solve_ik, wrap180  # noqa: E402
 from motion.noise import corrupt_tracks  # noqa: E402
 from motion.scaling import estimate_actor_head_height, head_height_scale  # noqa: E402
 from motion.tables import format_positions_csv, parse_joints_csv, parse_positions_csv  # noqa: E402
@@ -256,13 +256,9 @@ def angle_errors(run: RunFiles, clip: Clip) -> dict:
     """Joint-angle RMSEs (degrees): plain wrapped, pose-matched, pose-matched off singular frames."""
     k = match_rows(run.joint_times, clip.times)
     ok = k >= 0
-    got = run.joints[ok, 3:].reshape(-1, 4, 3)
-    ref = clip.truth_joints[k[ok], 3:].reshape(-1, 4, 3)
-    plain = wrap180(got - ref)
-    other = np.stack([got[..., 0] + 180.0, 180.0 - got[..., 1], -got[..., 2]], axis=-1)
-    alt = wrap180(other - ref)
-    use_alt = np.nansum(alt ** 2, axis=-1) < np.nansum(plain ** 2, axis=-1)
-    matched = np.where(use_alt[..., None], alt, plain)
+    got, ref = run.joints[ok], clip.truth_joints[k[ok]]
+    plain = wrap180(got[:, 3:] - ref[:, 3:]).reshape(-1, 4, 3)
+    matched = pose_angle_difference(got, ref).reshape(-1, 4, 3)
     away = ~singular_frames(clip.truth_joints)[k[ok]]
 
     def rms(x):

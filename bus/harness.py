@@ -104,6 +104,7 @@ def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[st
         spec_path = Path(run_dir) / "spec.json"
         spec_path.write_text(json.dumps(spec))
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the supervisor starts nodes
         env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
         logf = open(Path(run_dir) / "node.log", "w+b")
         proc = subprocess.Popen([sys.executable, "-m", "bus.run", str(spec_path)], stdout=logf,

@@ -135,6 +135,8 @@ class Supervisor:
         path = Path(self.run_dir) / f"{c.id}.json"
         path.write_text(json.dumps(spec))
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # One process a stage already uses the cores; threaded BLAS inside each only thrashes them.
+        env.setdefault("OPENBLAS_NUM_THREADS", "1")
         env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
         c.proc = subprocess.Popen([sys.executable, "-m", "bus.run", str(path)], cwd=os.getcwd(), env=env,
                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,

@@ -473,7 +473,8 @@ def fit_character_to_actor(tracks: EffectorTracks, reach_quantile: float | None 
     seg2 = np.median(np.linalg.norm(tracks.positions[:, 1:] - tracks.middles, axis=-1), axis=0)
     med = np.median(off, axis=0)                                                               # (4, 3)
     character = Character(
-        head_height=estimate_actor_head_height(tracks.positions, np.isfinite(tracks.positions).all(axis=2)),
+        head_height=estimate_actor_head_height(tracks.positions, np.isfinite(tracks.positions).all(axis=2),
+                                                rate_hz=tracks.fps),
         shoulder_half_width=float(0.5 * (med[0, 0] - med[1, 0])),
         shoulder_drop=float(-0.5 * (med[0, 1] + med[1, 1])),
         hip_half_width=float(0.5 * (med[2, 0] - med[3, 0])),

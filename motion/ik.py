@@ -227,3 +227,16 @@ def solve_ik(effectors, valid, character: Character, theta1_prev=None, *, hold_r
         held[:, i] = sol.held
         last[i] = sol.theta1_last
     return JointSolution(joints=joints, valid=jvalid, unreachable=unreachable, held=held, theta1_last=last)
+
+
+def pose_angle_difference(joints, reference) -> np.ndarray:
+    """Angle differences (..., 12) degrees between two joint frames (..., 15), per limb in the
+    representation of ``joints`` nearer ``reference``: (θ1, θ2, θ3) and (θ1 + 180°, 180° − θ2, −θ3)
+    are one pose, so comparing poses must not count the choice between them as an error."""
+    got = np.asarray(joints, dtype=np.float64)[..., 3:].reshape(*np.shape(joints)[:-1], 4, 3)
+    ref = np.asarray(reference, dtype=np.float64)[..., 3:].reshape(*np.shape(reference)[:-1], 4, 3)
+    plain = wrap180(got - ref)
+    other = np.stack([got[..., 0] + 180.0, 180.0 - got[..., 1], -got[..., 2]], axis=-1)
+    alt = wrap180(other - ref)
+    use_alt = np.nansum(alt ** 2, axis=-1) < np.nansum(plain ** 2, axis=-1)
+    return np.where(use_alt[..., None], alt, plain).reshape(*plain.shape[:-2], 12)

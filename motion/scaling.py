@@ -11,7 +11,8 @@ small only bends them a little more; so the estimator aims at the top of the hea
 
 Estimator (:func:`estimate_actor_head_height`), over the valid Head Y samples in time order:
 
-1. a running median over ``smooth_samples`` (17) samples removes outlier bursts (up to 8 frames)
+1. a running median over ``smooth_samples`` (17; with ``rate_hz``, the same 0.14 s at that rate)
+   samples removes outlier bursts (up to 8 frames at 120 Hz)
    and most of the triangulation noise, which would otherwise push a high quantile up;
 2. the mode of the smoothed heights (a Gaussian kernel density, bandwidth ``bandwidth_m`` 4 cm,
    on a 1 mm grid) is where the head spends most of its time; 4 cm rather than less because a
@@ -37,6 +38,7 @@ from __future__ import annotations
 import numpy as np
 
 REFERENCE_HEAD_M = 1.4  # the head height the estimator's lengths are given for
+SMOOTH_S = 17 / 120.0   # the running median's span: 17 samples of 120 Hz mocap
 
 __all__ = ["ScalingError", "estimate_actor_head_height", "head_height_scale", "scale_positions"]
 
@@ -55,7 +57,7 @@ def _running_median(y: np.ndarray, width: int) -> np.ndarray:
 
 def estimate_actor_head_height(positions, valid, bandwidth_m: float = 0.04, min_samples: int = 10,
                                upper_quantile: float = 0.98, window_m: float = 0.25, above_m: float = 0.10,
-                               smooth_samples: int = 17) -> float:
+                               smooth_samples: int = 17, rate_hz: float | None = None) -> float:
     """The actor's upright head height (m): the top of Head Y's bob near its mode (see the module).
 
     positions (N, 5, 3) in EFFECTORS order, or (N, 3) head positions, in time order; valid (N, 5)
@@ -76,6 +78,11 @@ def estimate_actor_head_height(positions, valid, bandwidth_m: float = 0.04, min_
             raise ScalingError(f"{name}: expected positive metres, got {v!r}")
     if not (0.0 < upper_quantile <= 1.0):
         raise ScalingError(f"upper_quantile: expected a fraction in (0, 1], got {upper_quantile!r}")
+    if rate_hz is not None:
+        # The smoothing is 17 samples at 120 Hz: the same 0.14 s at any rate (odd, at least 1).
+        if not (np.isfinite(rate_hz) and rate_hz > 0):
+            raise ScalingError(f"rate_hz: expected a positive rate, got {rate_hz!r}")
+        smooth_samples = max(1, int(round(SMOOTH_S * rate_hz)) | 1)
     if int(smooth_samples) != smooth_samples or smooth_samples < 1:
         raise ScalingError(f"smooth_samples: expected a whole number >= 1, got {smooth_samples!r}")
     y = head[ok & np.isfinite(head)]

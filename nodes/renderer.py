@@ -94,10 +94,10 @@ class Renderer(CsvSink):
         tj = self.bufs.get("truth_joints")
         if tj is not None and len(tj):
             from motion.body import JOINT_COLUMNS
+            from motion.ik import pose_angle_difference
 
             true = _interp(tj.get("stamps"), np.unwrap(tj.get("values"), period=360, axis=0), t)
-            d = values[:, 3:] - true[:, 3:]
-            d = (d + 180.0) % 360.0 - 180.0
+            d = pose_angle_difference(values, true)   # the two representations of a pose are one
             per = {}
             for c, name in enumerate(JOINT_COLUMNS[3:]):
                 ok = np.isfinite(d[:, c])

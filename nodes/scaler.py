@@ -9,6 +9,8 @@ for its head_height) the scale of a clean clip is exactly 1.
 """
 from __future__ import annotations
 
+import numpy as np
+
 from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame
@@ -47,8 +49,9 @@ class Scaler(Node):
     def _estimate(self) -> None:
         from motion.scaling import estimate_actor_head_height, head_height_scale
 
-        pos, valid = self.buf.get("positions"), self.buf.get("valid")
-        actor = estimate_actor_head_height(pos, valid, min_samples=MIN_HEAD_SAMPLES)
+        pos, valid, t = self.buf.get("positions"), self.buf.get("valid"), self.buf.get("stamps")
+        rate = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else None
+        actor = estimate_actor_head_height(pos, valid, min_samples=MIN_HEAD_SAMPLES, rate_hz=rate)
         self.scale = head_height_scale(self.character.head_height, actor)
         self.log.info("actor head height %.3f m -> scale %.4f", actor, self.scale)
 

@@ -5,7 +5,11 @@ import os
 import sys
 from pathlib import Path
 
-import pytest
+# Node processes run BLAS single-threaded (bus.supervisor); so does the test process, before numpy
+# loads, so a stage computed here and in a node process rounds the same way.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import pytest  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
