@@ -56,7 +56,9 @@ _REL_REACH_TOL = 1e-12
 def wrap180(deg):
     """Angles (degrees) wrapped to (−180, 180]."""
     deg = np.asarray(deg, dtype=np.float64)
-    return 180.0 - np.mod(180.0 - deg, 360.0)
+    out = 180.0 - np.mod(180.0 - deg, 360.0)
+    # np.mod of a tiny negative number is 360.0 exactly: that would give -180, outside the range.
+    return np.where(out <= -180.0, out + 360.0, out)[()]
 
 
 @dataclass(frozen=True)
