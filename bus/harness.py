@@ -49,6 +49,7 @@ from msgs import EndOfStream, Message, decode, encode
 from msgs.schema import ArrayField
 
 from .graph import Graph, load_graph, node_class
+from .run import node_command
 from .transport import RELIABLE, Publisher, Subscription
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -103,11 +104,9 @@ def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[st
                 "control": f"ipc://{run_dir}/control", "supervisor_pid": os.getpid()}
         spec_path = Path(run_dir) / "spec.json"
         spec_path.write_text(json.dumps(spec))
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        env.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the supervisor starts nodes
-        env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+        argv, env = node_command(str(spec_path))
         logf = open(Path(run_dir) / "node.log", "w+b")
-        proc = subprocess.Popen([sys.executable, "-m", "bus.run", str(spec_path)], stdout=logf,
+        proc = subprocess.Popen(argv, stdout=logf,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
         deadline = time.monotonic() + timeout_s
 

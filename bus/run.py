@@ -10,6 +10,18 @@ from .graph import node_class
 from .node import run_spec
 
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def node_command(spec_path: str) -> tuple[list[str], dict]:
+    """The argv and environment of a node process for a spec file (supervisor and harness alike)."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    # One process a stage already uses the cores; threaded BLAS inside each only thrashes them.
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    env["PYTHONPATH"] = os.pathsep.join([ROOT] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    return [sys.executable, "-m", "bus.run", str(spec_path)], env
+
+
 def _die_with_parent(parent_pid: int | None) -> None:
     """Linux: SIGTERM this node when the supervisor dies, even by SIGKILL (no orphans left running)."""
     if not parent_pid:

@@ -38,9 +38,9 @@ import zmq
 from . import registry
 from .graph import Graph, endpoints, keys_dir, node_runtime_spec
 from .node import SeqState
+from .run import node_command
 from .transport import LATEST, RELIABLE, CurveKeys
 
-ROOT = Path(__file__).resolve().parents[1]
 _print_lock = threading.Lock()
 
 
@@ -134,11 +134,8 @@ class Supervisor:
                 spec["ended_inputs"] = ended
         path = Path(self.run_dir) / f"{c.id}.json"
         path.write_text(json.dumps(spec))
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        # One process a stage already uses the cores; threaded BLAS inside each only thrashes them.
-        env.setdefault("OPENBLAS_NUM_THREADS", "1")
-        env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
-        c.proc = subprocess.Popen([sys.executable, "-m", "bus.run", str(path)], cwd=os.getcwd(), env=env,
+        argv, env = node_command(str(path))
+        c.proc = subprocess.Popen(argv, cwd=os.getcwd(), env=env,
                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                   start_new_session=True)
         c.reader = threading.Thread(target=self._pump, args=(c.id, c.proc), daemon=True)

@@ -74,6 +74,15 @@ def blocks(n: int, size: int):
         yield slice(i, min(i + size, n))
 
 
+def publish_effector_blocks(node, output: str, block: int, stamps, positions, valid, confidence=None, flags=None,
+                            scale=float("nan"), source: str = "") -> None:
+    """Publish a whole clip of effectors on `output` as messages of `block` frames (<= 0: one)."""
+    for sl in blocks(len(stamps), block):
+        node.publish(output, effector_frame(stamps[sl], positions[sl], valid[sl],
+                                            None if confidence is None else confidence[sl],
+                                            None if flags is None else flags[sl], scale, source))
+
+
 DEFAULT_CHARACTER = str(Path(__file__).resolve().parents[1] / "characters" / "default.yaml")
 
 

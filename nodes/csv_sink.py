@@ -67,8 +67,25 @@ class CsvSink(Node):
     def out_dir(self) -> str:
         return self.p["dir"]
 
+    def flags_buffer(self) -> ClipBuffer | None:
+        """The per-input-frame flags (empty when wired but silent, None when not wired)."""
+        return self.bufs.get("flags", ClipBuffer() if "flags" in self.spec.get("inputs", {}) else None)
+
+    def final_motion(self):
+        """(times, joint values with NaN where invalid, the character's end-effectors by FK), or
+        None when no joint frame arrived; computed once, for every file that needs it."""
+        if not hasattr(self, "_final"):
+            from motion.body import forward_kinematics
+
+            joints = self.bufs.get("joints")
+            self._final = None
+            if joints is not None and len(joints):
+                t, values = joints.get("stamps"), np.where(joints.get("valid"), joints.get("values"), np.nan)
+                self._final = t, values, forward_kinematics(values, self.character)
+        return self._final
+
     def summary(self) -> dict:
-        flags = self.bufs.get("flags", ClipBuffer() if "flags" in self.spec.get("inputs", {}) else None)
+        flags = self.flags_buffer()
         eflags = flags.get("flags").reshape(-1, 5) if flags is not None else np.zeros((0, 5), np.uint8)
         checked = self.bufs.get("checked")
         jflags = checked.get("flags").reshape(-1, 15) if checked is not None else np.zeros((0, 15), np.uint8)
@@ -85,7 +102,7 @@ class CsvSink(Node):
         }
 
     def write_outputs(self) -> list[str]:
-        from motion.body import EFFECTORS, JOINT_COLUMNS, POSITION_COLUMNS, forward_kinematics
+        from motion.body import EFFECTORS, JOINT_COLUMNS, POSITION_COLUMNS
         from motion.tables import format_joints_csv, format_positions_csv
 
         out = Path(self.out_dir())
@@ -93,15 +110,15 @@ class CsvSink(Node):
         written = ["joints.csv", "effectors.csv"]
         # Always written, with a header and no rows when nothing came (a stale file from an
         # earlier run in the same folder must not pass for this run's output).
-        joints = self.bufs.get("joints")
-        if joints is not None and len(joints):
-            t, values = joints.get("stamps"), np.where(joints.get("valid"), joints.get("values"), np.nan)
+        final = self.final_motion()
+        if final is not None:
+            t, values, effectors = final
             (out / "joints.csv").write_text(format_joints_csv(t, values))
-            (out / "effectors.csv").write_text(format_positions_csv(t, forward_kinematics(values, self.character)))
+            (out / "effectors.csv").write_text(format_positions_csv(t, effectors))
         else:
             (out / "joints.csv").write_text(",".join(("time",) + JOINT_COLUMNS) + "\n")
             (out / "effectors.csv").write_text(",".join(("time",) + POSITION_COLUMNS) + "\n")
-        flags = self.bufs.get("flags", ClipBuffer() if "flags" in self.spec.get("inputs", {}) else None)
+        flags = self.flags_buffer()
         if flags is not None:
             lines = ["time," + ",".join(EFFECTORS)]
             if len(flags):
@@ -109,7 +126,8 @@ class CsvSink(Node):
                 lines += [repr(float(t)) + "," + ",".join(row) for t, row in zip(flags.get("stamps"), words)]
             (out / "flags.csv").write_text("\n".join(lines) + "\n")
             written.append("flags.csv")
-        (out / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
+        self.written_summary = self.summary()
+        (out / "summary.json").write_text(json.dumps(self.written_summary, indent=2) + "\n")
         written.append("summary.json")
         return [str(out / w) for w in written]
 

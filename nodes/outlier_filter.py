@@ -20,7 +20,7 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame, Flag
 
-from .common import ClipBuffer, blocks, effector_frame, sanitize_effectors
+from .common import ClipBuffer, effector_frame, publish_effector_blocks, sanitize_effectors
 
 
 class OutlierFilter(Node):
@@ -106,9 +106,7 @@ class OutlierFilter(Node):
         valid = valid & ~mask
         flags[mask] = Flag.OUTLIER
         self.log.info("%d outlier sample(s) in %d frames", int(mask.sum()), len(t))
-        for sl in blocks(len(t), self.p["block"]):
-            self.publish("effectors", effector_frame(t[sl], pos[sl], valid[sl], conf[sl], flags[sl], self.scale,
-                                                     self.source))
+        publish_effector_blocks(self, "effectors", self.p["block"], t, pos, valid, conf, flags, self.scale, self.source)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,6 @@ buffered and written at end of stream; stereo pairs are kept at half size to bou
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import cv2
@@ -42,9 +41,7 @@ class Renderer(CsvSink):
 
     type_name = "renderer"
     inputs = {
-        "joints": JointFrame,
-        "flags": Input(EffectorFrame, required=False),
-        "checked": Input(JointFrame, required=False),
+        **CsvSink.inputs,
         "raw": Input(EffectorFrame, required=False),
         "fitted": Input(EffectorFrame, required=False),
         "frames": Input(StereoFrame, required=False),
@@ -80,6 +77,15 @@ class Renderer(CsvSink):
         else:
             super().on_message(input_name, msg)
 
+    def summary(self) -> dict:
+        """csv_sink's summary, plus the accuracy when a ground truth is wired."""
+        summary = super().summary()
+        final = self.final_motion()
+        acc = self.accuracy(*final) if final is not None else {}
+        if acc:
+            summary["accuracy"] = acc
+        return summary
+
     def accuracy(self, t, values, effectors) -> dict:
         acc = {}
         truth = self.bufs.get("truth")
@@ -108,7 +114,6 @@ class Renderer(CsvSink):
         return acc
 
     def write_outputs(self) -> list[str]:
-        from motion.body import forward_kinematics
         from motion.character_bvh import format_character_bvh
         from viz.plots import plot_effector_curves, plot_joint_curves
         from viz.report import format_summary_text, write_report
@@ -116,12 +121,11 @@ class Renderer(CsvSink):
 
         written = super().write_outputs()
         out = Path(self.out_dir())
-        joints = self.bufs.get("joints")
-        if joints is None or not len(joints):
+        final = self.final_motion()
+        if final is None:
             self.log.warning("no joint frames arrived: only the summary is written")
             return written
-        t = joints.get("stamps")
-        values = np.where(joints.get("valid"), joints.get("values"), np.nan)
+        t, values, _ = final
         # The BVH needs a value in every channel: hold the last valid value across gaps.
         filled = values.copy()
         for c in range(filled.shape[1]):
@@ -132,17 +136,10 @@ class Renderer(CsvSink):
                 filled[:, c] = 0.0
         (out / "motion.bvh").write_text(format_character_bvh(t, filled, self.character))
         written.append(str(out / "motion.bvh"))
-        effectors = forward_kinematics(values, self.character)
-        summary = self.summary()
+        summary = dict(self.written_summary)   # as summary.json has it, plus the report's headings
         summary["title"] = f"{self.id}: {len(t)} frames"
         summary["stages"] = {"outliers": summary["rejected"]["outlier"], "limb lengths": summary["rejected"]["length"],
                              "joint limits": summary["rejected"]["joint_limit"]}
-        acc = self.accuracy(t, values, effectors)
-        if acc:
-            summary["accuracy"] = acc
-            full = json.loads((out / "summary.json").read_text())
-            full["accuracy"] = acc
-            (out / "summary.json").write_text(json.dumps(full, indent=2) + "\n")
         images = []
         if self.p["plots"]:
             raw, flt, fit = self.bufs.get("raw"), self.bufs.get("flags"), self.bufs.get("fitted")

@@ -15,7 +15,7 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame
 
-from .common import DEFAULT_CHARACTER, ClipBuffer, blocks, effector_frame, load_character, sanitize_effectors
+from .common import DEFAULT_CHARACTER, ClipBuffer, load_character, publish_effector_blocks, sanitize_effectors
 
 
 # Fewest valid head samples the live warm-up waits for (the estimator's own minimum).
@@ -59,9 +59,8 @@ class Scaler(Node):
         from motion.scaling import scale_positions
 
         out = scale_positions(pos, self.scale)
-        for sl in blocks(len(t), 1 if self.p["live"] else self.p["block"]):
-            self.publish("effectors", effector_frame(t[sl], out[sl], valid[sl], conf[sl], flags[sl], self.scale,
-                                                     self.source))
+        publish_effector_blocks(self, "effectors", 1 if self.p["live"] else self.p["block"], t, out, valid, conf,
+                                flags, self.scale, self.source)
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, flags = sanitize_effectors(msg)

@@ -20,7 +20,7 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame
 
-from .common import ClipBuffer, blocks, effector_frame, sanitize_effectors
+from .common import ClipBuffer, effector_frame, publish_effector_blocks, sanitize_effectors
 
 METHODS = ("none", "hampel_butterworth", "one_euro", "kalman_rts", "butterworth")
 CAUSAL = ("none", "one_euro")
@@ -98,9 +98,7 @@ class Smoother(Node):
         t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
         out, ok = apply_method(self.p["method"], t, pos, valid, self.p)
         flags, conf = self.buf.get("flags"), self.buf.get("confidence")
-        for sl in blocks(len(t), self.p["block"]):
-            self.publish("effectors", effector_frame(t[sl], out[sl], ok[sl], conf[sl], flags[sl], self.scale,
-                                                     self.source))
+        publish_effector_blocks(self, "effectors", self.p["block"], t, out, ok, conf, flags, self.scale, self.source)
 
 
 if __name__ == "__main__":

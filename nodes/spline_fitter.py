@@ -21,7 +21,7 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame
 
-from .common import ClipBuffer, blocks, effector_frame, sanitize_effectors
+from .common import ClipBuffer, effector_frame, publish_effector_blocks, sanitize_effectors
 
 
 # The live form's smoothing when cutoff_hz is 0 (see the module docstring).
@@ -80,9 +80,8 @@ class SplineFitter(Node):
         t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
         grid = resample_uniform(t, self.p["rate_hz"]) if self.p["rate_hz"] > 0 and len(t) > 1 else t
         fitted, ok = fit_positions(t, pos, valid, grid, max_gap_s=self.p["max_gap_s"], **self.smooth)
-        for sl in blocks(len(grid), self.p["block"]):
-            self.publish("effectors", effector_frame(grid[sl], fitted[sl], ok[sl], scale=self.scale,
-                                                     source=self.source))
+        publish_effector_blocks(self, "effectors", self.p["block"], grid, fitted, ok, scale=self.scale,
+                                source=self.source)
 
 
 if __name__ == "__main__":
