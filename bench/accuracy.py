@@ -269,6 +269,59 @@ def angle_errors(run: RunFiles, clip: Clip) -> dict:
             "singular_share": float(1.0 - away.mean())}
 
 
+def truth_flips(truth_joints: np.ndarray) -> np.ndarray:
+    """(N, 4) limb-frames on either side of a step of the truth's *pose* (θ2 or θ3 moving > 20° in
+    one frame once the representation is matched): the elbow or knee changing side."""
+    step = pose_angle_difference(truth_joints[1:], truth_joints[:-1]).reshape(-1, 4, 3)
+    flip = (np.abs(step[..., 1:]) > SINGULAR_STEP_DEG).any(axis=2)
+    mark = np.zeros((len(truth_joints), 4), dtype=bool)
+    mark[:-1] |= flip
+    mark[1:] |= flip
+    return mark
+
+
+def angle_budget(clip: Clip) -> dict:
+    """Where the walks' joint-angle error comes from, with the offline stages in one process
+    (bench/throughput.py's in_process, the library functions the graph's nodes call): pose-matched
+    RMSE of the pipeline, then with the feet, and the head and feet, put exactly in place of the
+    fitted ones before the IK; and the share of the squared error carried by the limb-frames on
+    either side of the truth's own elbow/knee side flips."""
+    from bench.throughput import in_process
+
+    graph = load_graph("positions.yaml")
+    noisy = np.where(clip.noisy_valid[..., None], clip.noisy, np.nan)
+    out = {}
+    for name, given in (("pipeline", ()), ("feet exact", (3, 4)), ("head and feet exact", (0, 3, 4))):
+        exact = np.full_like(clip.clean, np.nan)
+        exact[:, list(given)] = clip.clean[:, list(given)]
+        joints, _, _ = in_process(clip.times, noisy, clip.noisy_valid, clip.character, graph,
+                                  exact=exact if given else None)
+        d = pose_angle_difference(joints, clip.truth_joints).reshape(-1, 4, 3)
+        out[name] = float(np.sqrt(np.nanmean(d ** 2)))
+        if name == "pipeline":
+            flips = truth_flips(clip.truth_joints)
+            sq = np.nansum(d ** 2, axis=2)
+            out["flip_share"] = float(flips.mean())
+            out["flip_error_share"] = float(sq[flips].sum() / sq.sum())
+            out["without_flips"] = float(np.sqrt(np.nanmean(d[~flips] ** 2)))
+            # a flip is on time when the pipeline's pose matches the truth's on both of its frames
+            step = pose_angle_difference(clip.truth_joints[1:], clip.truth_joints[:-1]).reshape(-1, 4, 3)
+            f, limb = np.nonzero((np.abs(step[..., 1:]) > SINGULAR_STEP_DEG).any(axis=2))
+            near = np.abs(d[..., 1:]).max(axis=2) < SINGULAR_STEP_DEG
+            out["flips"] = int(f.size)
+            out["flips_on_time"] = int((near[f, limb] & near[f + 1, limb]).sum())
+    # The same noise level (5 mm across, 15 mm along the depth) without dropouts or outliers, five
+    # other seeds: how much of the figure is which frames the noise happens to put a flip on.
+    spread = []
+    for seed in range(5):
+        noisy_only, valid, _ = corrupt_tracks(clip.times, clip.clean / clip.scale, 500 + seed,
+                                              dropout_rate=0.0, outlier_rate=0.0)
+        joints, _, _ = in_process(clip.times, noisy_only, valid, clip.character, graph)
+        spread.append(float(np.sqrt(np.nanmean(pose_angle_difference(joints, clip.truth_joints) ** 2))))
+    out["noise_only_seeds"] = spread
+    return out
+
+
 def outlier_scores(run: RunFiles, clip: Clip) -> tuple[float, float]:
     """(recall, false-positive rate) of the `outlier` flags against the truth mask."""
     k = match_rows(run.flag_times, clip.times)
@@ -394,15 +447,19 @@ def targets(results: list[Result], clean: dict) -> list[tuple[str, bool, str]]:
     for r in results:
         by.setdefault(r.clip, {})[r.variant] = r
     out = []
-    for suffix, what in (("", ""), (TRUE_SCALE, ", all at the clean clip's scale (diagnosis)")):
+    for variant, suffix, what in (("pipeline", "", ""),
+                                  ("pipeline", TRUE_SCALE, ", all at the clean clip's scale (diagnosis)"),
+                                  ("pipeline_live", "", ", live pipeline"),
+                                  ("pipeline_live", TRUE_SCALE, ", live pipeline, all at the clean clip's scale "
+                                                                "(diagnosis)")):
         rows, ok_all = [], True
         for c, v in by.items():
-            if "pipeline" + suffix not in v:
+            if variant + suffix not in v:
                 continue
             base = [v[m + suffix].eff_mm for m in BASELINES if m + suffix in v]
             best = min(base) if base else float("inf")
             ora = v["oracle" + suffix].eff_mm if "oracle" + suffix in v else float("nan")
-            p = v["pipeline" + suffix].eff_mm
+            p = v[variant + suffix].eff_mm
             ok = p < best and p <= 1.1 * ora
             ok_all &= ok
             rows.append(f"{c} {p:.1f} mm vs best baseline {best:.1f}, oracle {ora:.1f}")
@@ -462,6 +519,23 @@ def format_section(results: list[Result], clean: dict, meta: dict) -> str:
             sc = above.summary.get("scale") if above else None
             lines.append(f"| {r.clip} | {name} | {_f(sc, 4)} | {_f(r.eff_mm)} | {_f(r.angles['matched'], 2)} | "
                          f"{_f(r.angles['away'], 2)} |")
+    budget = meta.get("budget") or {}
+    if budget:
+        lines += ["", "Diagnosis of the walks' joint-angle error (`angle_budget`: the offline stages in one process, "
+                  "the same library calls as the graph's nodes): pose-matched RMSE as above, then with the feet, and "
+                  "the head and the feet, put exactly in place of the fitted ones before the IK; and the limb-frames "
+                  "on either side of the truth's own elbow/knee side flips (its pose stepping > 20° in one frame), "
+                  "their share of all limb-frames and of the squared error, and the RMSE without them.", "",
+                  "| clip | pipeline (°) | feet exact (°) | head and feet exact (°) | truth flips | on time in "
+                  "the pipeline | flip frames | their share of the squared error | without them (°) | noise only, "
+                  "5 other seeds (°) |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+        for c, b in budget.items():
+            lines.append(f"| {c} | {_f(b['pipeline'], 2)} | {_f(b['feet exact'], 2)} | "
+                         f"{_f(b['head and feet exact'], 2)} | {b['flips']} | {b['flips_on_time']} | "
+                         f"{_f(b['flip_share'], 1, True)} | "
+                         f"{_f(b['flip_error_share'], 0, True)} | {_f(b['without_flips'], 2)} | "
+                         f"{', '.join(_f(x, 2) for x in b['noise_only_seeds'])} |")
     if clean:
         lines += ["", "The offline pipeline on the clean clips (the BVH as input):", "",
                   "| clip | frames | length rejections | joint-limit rejections (limb-frames) | share of limb-frames | "
@@ -488,37 +562,43 @@ Why the numbers are what they are:
   fit's (GCV per effector: 5-10 % below the best fixed cut-off on these clips) plus the scale
   error times the distance from the origin (positions scale about the world origin, and a clip
   travels 3-5 m). At the true scale the pipeline beats every baseline and the oracle on every
-  clip. With its own estimate it misses on 16_36 (the run): motion.scaling.estimate_actor_head_height
-  is unstable there: removing any one of several head samples (here frame 165, the pipeline's one
-  false-positive head outlier) moves it between 1.418 m and 1.398 m (-1.5 %), seemingly because
-  the run's 13 cm bob is wider than the estimator's 10 cm cap above the mode, so the result follows
-  whichever side of the bob the mode falls on (compare 16_36 in the two tables; measured with the
-  estimator of this run; reproduce: corrupt_tracks(seed 1003), then the estimate with the truth
-  outliers removed, with and without head sample 165). The baselines suffer from the same
-  estimator (hampel_butterworth and kalman_rts on 16_15).
+  clip. With its own estimate (motion.scaling.estimate_actor_head_height on the outlier-filtered
+  head) the offline scale is within 0.5 % of the clean clip's on every clip (second table); what
+  it still adds is visible on 13_32, the jump (0.4 % low: 8.0 mm against 6.4 mm). The baselines'
+  heads, with their outliers smoothed in rather than removed, mislead the same estimator more
+  (hampel_butterworth 2 % low on 16_15).
 - Joint angles: the model's IK is singular where a hand or foot passes under its limb base (θ1 is
   the azimuth of a nearly vertical limb and spins) and where the limb's plane turns through the
-  frontal plane (the elbow or knee flips side: θ3 steps by 2γ within one frame, in the truth too).
-  A fit that moves such an instant by a frame is tens of degrees off there, and those 7-18 % of
-  limb-frames carry most of the squared error (*pose* against *off-sing.*); away from them the
-  walks' angles are within about 2°. That is the 15-DOF model (no torso rotation, bases at fixed
-  offsets from the head), not the smoothing: the oracle's angles are worse than the pipeline's.
-  *plain* is far above *pose* on 07_03 because θ1 continuity took the other representation of the
-  same poses for part of the clip.
-- Clean clips: the only rejections are 10 frames of 16_36's right arm, where the run swings the hand
+  frontal plane: there the elbow or knee flips side (medial to lateral) between one frame and the
+  next, in the truth too, because a vertical-plane limb cannot keep a bent knee forward while the
+  foot passes beside its hip. Which frame that flip falls on is set by the sign of a few
+  millimetres (the foot's forward offset from the hip), so 5-15 mm of noise moves some flips by a
+  frame, and each one moved costs ~70° on one limb-frame. The angle budget table shows it: 1-2 % of
+  the limb-frames (the two beside each truth flip) carry half to four fifths of the squared error;
+  without them the walks are at 1.8-2.5°; giving the IK the exact feet, or the exact head and feet,
+  still leaves flips to chance on the hands; and the same noise with other seeds (no outliers, no
+  dropouts) scatters the figure across the 3° target. That is the 15-DOF model (no torso rotation,
+  bases at fixed offsets from the head), not the filter: the oracle's angles are worse than the
+  pipeline's, and no smoothing decides a sign that the noise hides. *plain* is far above *pose* on
+  07_03 because of its last 16 frames: the truth's right foot passes within millimetres of
+  straight under the hip (its θ1 jumps 85° and back in two frames), the pipeline's θ1 turns the
+  other way there and ends the clip in the other representation of the same poses.
+- Clean clips: the only rejections are 4 frames of 16_36's right arm, where the run swings the hand
   across the chest: with the model's shoulder fixed beside the head (the actor's torso turns) the
-  only elbow-forward pose points the upper arm 24° off straight medial, into the chest, which the
-  `human` limits reject (1.3 % of the clip's limb-frames, 5.4 % of that arm's). The outlier
-  filter also flags 5 clean samples of the run (0.5 %: its fastest swings).
+  only elbow-forward pose points the upper arm 24° off straight medial, which the `human` limits
+  take for the chest (0.5 % of the clip's limb-frames; the cone is 25°, see motion/limits.py). The
+  outlier filter also flags 5 clean samples of the run (0.5 %: its fastest swings).
 - Angle averaging: with the paper's coarser averaging (50 ms intervals, last columns of the clean
   table) the clean clips get centimetres of error: a box filter over fast swings, and averages
   across the flips above. The graph averages over one frame (`limits.interval_s` = 1/120 s) and the
   re-fit only fills the rejected angles.
 - Live: one frame a message, each stage with its lag (outliers 5-16 frames, spline 0.25 s, limits
   0.2 s); the spline uses a fixed 6 Hz cut-off (GCV in every window is unstable). Its big misses
-  are the scale again: the live scaler estimates from the first 2 s only, and in 07_03 the head is
-  4-5 cm lower then than over the clip; at the true scale the live graph's effectors are 5-12 %
-  above the offline ones.
+  are the scale again: the live scaler estimates from the first 2 s only (the clips last 1.5-4 s),
+  and in 07_03 the actor is still speeding up then, the head about 3 cm lower than over the rest
+  of the clip (estimate 1.6 % low, scale 1.7 % high); 13_32 jumps in its first 2 s. At the true
+  scale the live graph's effectors are 5-12 % above the offline ones and within 1.1x of the
+  oracle on every clip.
 """
 
 
@@ -569,6 +649,10 @@ def main(argv=None) -> int:
     meta = {"date": datetime.date.today().isoformat(), "machine": f"{platform.machine()}, {platform.python_version()}",
             "wall": time.monotonic() - t0, "notes": NOTES,
             "scales": ", ".join(f"{c.name} {c.scale:.4f}" for c in loaded.values())}
+    if true_scale:
+        meta["budget"] = {c.name: angle_budget(c) for c in loaded.values() if c.name in WALKS}
+        for c, b in meta["budget"].items():
+            print(f"{c:24s} angle budget: {b}", flush=True)
     for name, met, detail in targets(results, clean):
         print(f"{'MET   ' if met else 'MISSED'} {name}: {detail}")
     if a.write:

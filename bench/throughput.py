@@ -92,8 +92,12 @@ def long_input(minutes: float, work: Path, seed: int = 7):
     return csv, ch, character
 
 
-def in_process(times, positions, valid, character, graph: dict):
-    """The offline graph's stages called in one process; (joints, effectors, seconds per stage)."""
+def in_process(times, positions, valid, character, graph: dict, exact=None):
+    """The offline graph's stages called in one process; (joints, effectors, seconds per stage).
+
+    exact: optional (N, 5, 3) with NaN except for effectors to put in place of the fitted ones
+    before the IK (bench/accuracy.py's angle-error budget: "what if this effector were exact").
+    """
     p = {n["id"]: n.get("params", {}) for n in graph["nodes"]}
     out = {}
     t0 = time.perf_counter()
@@ -111,6 +115,10 @@ def in_process(times, positions, valid, character, graph: dict):
     t0 = time.perf_counter()
     fitted, ok = fit_positions(times, positions, valid, times, max_gap_s=p["spline"].get("max_gap_s", 0.25))
     out["spline"] = time.perf_counter() - t0
+    if exact is not None:
+        given = np.isfinite(exact).all(axis=2)
+        fitted = np.where(given[..., None], exact, fitted)
+        ok = ok | given
     t0 = time.perf_counter()
     sol = solve_ik(fitted, ok, character, np.full(4, np.nan))
     out["ik"] = time.perf_counter() - t0

@@ -23,9 +23,14 @@ in front of the shoulder's diagonal and the foot in front of the hip: a walk's b
   representation inside - they only fix the representation the flexion is read in. Hands and
   feet go behind the shoulder and hip in every walk; what a shoulder or hip cannot do is
   described as directions the upper arm or thigh cannot point in (cones, representation-free):
-  the upper arm within 30° of straight medial (through the chest), the thigh within 35° of
-  straight up (through the belly, hip flexion > 145°), within 30° of straight medial (through
-  the other leg) or within 30° of straight back (hip extension > 60°).
+  the upper arm within 25° of straight medial (through the chest: horizontal adduction more
+  than 65° past straight ahead), the thigh within 35° of straight up (through the belly, hip
+  flexion > 145°), within 30° of straight medial (through the other leg) or within 30° of
+  straight back (hip extension > 60°). Why 25° and not the shoulder's own ~45° of horizontal
+  adduction past straight ahead: the model's shoulders sit at fixed offsets from the head, so
+  the torso's turn (±15-20° in a run) and the shoulder blade's reach show up as extra adduction;
+  with a 30° cone, 10 of the clean run 16_36's 186 right-arm frames were rejected (the hand
+  swinging across the chest, the upper arm 24-30° from straight medial in the model), 4 with 25°.
 - Flexion −10°…165° for elbows and knees: bent the wrong way by more than 10° is rejected (a
   knee bent backwards, an elbow bent forwards); the 10° allow the small hyperextension people
   have and the model's vertical-plane approximation.
@@ -101,7 +106,7 @@ PRESETS = {
     "human": JointLimits(
         "human",
         arm=LimbLimits(theta1=_canonical_arc("LeftArm"), flexion=(-10.0, 165.0),
-                       forbidden=(((-1.0, 0.0, 0.0), 30.0),)),
+                       forbidden=(((-1.0, 0.0, 0.0), 25.0),)),
         leg=LimbLimits(theta1=_canonical_arc("LeftLeg"), flexion=(-10.0, 165.0), forbidden=(
             ((0.0, 1.0, 0.0), 35.0), ((-1.0, 0.0, 0.0), 30.0), ((0.0, 0.0, -1.0), 30.0))),
     ),

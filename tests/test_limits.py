@@ -55,8 +55,10 @@ def test_bent_backwards_knee_and_elbow_are_rejected_by_both_presets():
 def test_limbs_through_the_torso_are_rejected_by_human():
     cases = {
         # (θ1, θ2, θ3) -> rejected; upper arm / thigh directions in the world frame (+X = left).
-        "LeftArm": ([[180.0, 0.0, 30.0], [-90.0, 0.0, 30.0], [0.0, 0.0, 30.0], [170.0, -20.0, 20.0]],
-                    [True, False, False, True]),                   # medial, forward, lateral, medial-down
+        # medial, forward, lateral, medial-down; the cone's edge: 24° and 26° below straight medial
+        "LeftArm": ([[180.0, 0.0, 30.0], [-90.0, 0.0, 30.0], [0.0, 0.0, 30.0], [170.0, -20.0, 20.0],
+                     [180.0, -24.0, -30.0], [180.0, -26.0, -30.0]],
+                    [True, False, False, True, True, False]),
         "RightArm": ([[0.0, 0.0, 30.0], [-90.0, 0.0, 30.0]], [True, False]),
         "LeftLeg": ([[-90.0, 75.0, -90.0], [-90.0, 40.0, -120.0], [180.0, -10.0, -30.0], [90.0, -20.0, -10.0]],
                     [True, False, True, True]),                     # up, tucked, medial, far behind
@@ -121,8 +123,9 @@ def test_presets_on_the_real_clips(real_joints):
         assert human.mean() <= 0.01 and human.max() <= 0.01, (name, human)
         # The literal table rejects much of real motion (the back swing of hands and feet).
         assert seed.mean() > 0.2 and seed[:2].mean() > 0.4, (name, seed)
-        # On the fitted character's fixed bases (what the pipeline sees) human still passes nearly all.
-        assert human_char.mean() <= 0.02, (name, human_char)
+        # On the fitted character's fixed bases (what the pipeline sees) human still passes nearly
+        # all: the bound for clean clips, 1 % of limb-frames.
+        assert human_char.mean() <= 0.01, (name, human_char)
     assert len(report) == 5, report
 
 

@@ -189,3 +189,9 @@ def test_accuracy_bench_runs_and_the_pipeline_beats_the_oracle(mocap_clips, tmp_
     assert p.eff_mm < 1.1 * o.eff_mm and p.eff_mm < 8.0, (p.eff_mm, o.eff_mm)
     assert p.recall >= 0.99 and p.fp <= 0.01 and p.covered == 1.0
     assert p.angles["matched"] <= p.angles["plain"] + 1e-9 and p.angles["away"] < p.angles["matched"]
+    # The angle-error budget runs the same stages in one process: it must reproduce the graph's figure,
+    # and the frames beside the truth's own knee/elbow flips (~2 % of limb-frames) carry most of the error.
+    budget = accuracy.angle_budget(clip)
+    assert abs(budget["pipeline"] - p.angles["matched"]) < 0.02, (budget, p.angles)
+    assert budget["flip_share"] < 0.05 and budget["flip_error_share"] > 0.3, budget
+    assert budget["without_flips"] < budget["pipeline"] and budget["head and feet exact"] < budget["pipeline"], budget
