@@ -575,9 +575,11 @@ Why the numbers are what they are:
   millimetres (the foot's forward offset from the hip), so 5-15 mm of noise moves some flips by a
   frame, and each one moved costs ~70° on one limb-frame. The angle budget table shows it: 1-2 % of
   the limb-frames (the two beside each truth flip) carry half to four fifths of the squared error;
-  without them the walks are at 1.8-2.5°; giving the IK the exact feet, or the exact head and feet,
-  still leaves flips to chance on the hands; and the same noise with other seeds (no outliers, no
-  dropouts) scatters the figure across the 3° target. That is the 15-DOF model (no torso rotation,
+  without them the walks are at 1.8-2.5°; the pipeline puts 18 of the 34 truth flips on their
+  frame; giving the IK the exact feet, or the exact head and feet, still leaves flips to chance
+  (on the hands too); and the same noise with five other seeds (no outliers, no dropouts) gives
+  3.4-4.2° on 07_03, 2.7-4.2° on 16_15 and 2.4-4.7° on xia_neutral_walk_01, a lottery of which
+  flips land on their frame rather than a bias. That is the 15-DOF model (no torso rotation,
   bases at fixed offsets from the head), not the filter: the oracle's angles are worse than the
   pipeline's, and no smoothing decides a sign that the noise hides. *plain* is far above *pose* on
   07_03 because of its last 16 frames: the truth's right foot passes within millimetres of
