@@ -270,14 +270,10 @@ def angle_errors(run: RunFiles, clip: Clip) -> dict:
 
 
 def truth_flips(truth_joints: np.ndarray) -> np.ndarray:
-    """(N, 4) limb-frames on either side of a step of the truth's *pose* (θ2 or θ3 moving > 20° in
-    one frame once the representation is matched): the elbow or knee changing side."""
+    """(N-1, 4): between frames f and f+1 the truth's *pose* steps (θ2 or θ3 moving > 20° in one
+    frame once the representation is matched), i.e. the elbow or knee changes side."""
     step = pose_angle_difference(truth_joints[1:], truth_joints[:-1]).reshape(-1, 4, 3)
-    flip = (np.abs(step[..., 1:]) > SINGULAR_STEP_DEG).any(axis=2)
-    mark = np.zeros((len(truth_joints), 4), dtype=bool)
-    mark[:-1] |= flip
-    mark[1:] |= flip
-    return mark
+    return (np.abs(step[..., 1:]) > SINGULAR_STEP_DEG).any(axis=2)
 
 
 def angle_budget(clip: Clip) -> dict:
@@ -299,14 +295,16 @@ def angle_budget(clip: Clip) -> dict:
         d = pose_angle_difference(joints, clip.truth_joints).reshape(-1, 4, 3)
         out[name] = float(np.sqrt(np.nanmean(d ** 2)))
         if name == "pipeline":
-            flips = truth_flips(clip.truth_joints)
+            flip = truth_flips(clip.truth_joints)
+            beside = np.zeros(d.shape[:2], dtype=bool)   # the limb-frames on either side of a flip
+            beside[:-1] |= flip
+            beside[1:] |= flip
             sq = np.nansum(d ** 2, axis=2)
-            out["flip_share"] = float(flips.mean())
-            out["flip_error_share"] = float(sq[flips].sum() / sq.sum())
-            out["without_flips"] = float(np.sqrt(np.nanmean(d[~flips] ** 2)))
+            out["flip_share"] = float(beside.mean())
+            out["flip_error_share"] = float(sq[beside].sum() / sq.sum())
+            out["without_flips"] = float(np.sqrt(np.nanmean(d[~beside] ** 2)))
             # a flip is on time when the pipeline's pose matches the truth's on both of its frames
-            step = pose_angle_difference(clip.truth_joints[1:], clip.truth_joints[:-1]).reshape(-1, 4, 3)
-            f, limb = np.nonzero((np.abs(step[..., 1:]) > SINGULAR_STEP_DEG).any(axis=2))
+            f, limb = np.nonzero(flip)
             near = np.abs(d[..., 1:]).max(axis=2) < SINGULAR_STEP_DEG
             out["flips"] = int(f.size)
             out["flips_on_time"] = int((near[f, limb] & near[f + 1, limb]).sum())
