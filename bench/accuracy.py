@@ -45,7 +45,6 @@ import datetime
 import io
 import json
 import platform
-import re
 import subprocess
 import sys
 import tempfile
@@ -288,10 +287,11 @@ def angle_budget(clip: Clip) -> dict:
     noisy = np.where(clip.noisy_valid[..., None], clip.noisy, np.nan)
     out = {}
     for name, given in (("pipeline", ()), ("feet exact", (3, 4)), ("head and feet exact", (0, 3, 4))):
-        exact = np.full_like(clip.clean, np.nan)
-        exact[:, list(given)] = clip.clean[:, list(given)]
-        joints, _, _ = in_process(clip.times, noisy, clip.noisy_valid, clip.character, graph,
-                                  exact=exact if given else None)
+        exact = None
+        if given:
+            exact = np.full_like(clip.clean, np.nan)
+            exact[:, list(given)] = clip.clean[:, list(given)]
+        joints, _, _ = in_process(clip.times, noisy, clip.noisy_valid, clip.character, graph, exact=exact)
         d = pose_angle_difference(joints, clip.truth_joints).reshape(-1, 4, 3)
         out[name] = float(np.sqrt(np.nanmean(d ** 2)))
         if name == "pipeline":

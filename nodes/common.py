@@ -5,7 +5,11 @@ from pathlib import Path
 
 import numpy as np
 
+from bus.params import Param
 from msgs import EffectorFrame, Flag, JointFrame
+
+# The offline block size every filtering node publishes in (results do not depend on it).
+BLOCK_PARAM = Param(int, 240, "offline: frames per published message (live: one)")
 
 
 def effector_frame(stamps, positions, valid, confidence=None, flags=None, scale=float("nan"),
@@ -54,14 +58,17 @@ class ClipBuffer:
 
     def __init__(self):
         self.parts: dict[str, list] = {}
+        self.frames = 0   # frames added (the length of the first array of each add)
 
     def add(self, **arrays) -> None:
-        for k, v in arrays.items():
-            self.parts.setdefault(k, []).append(np.asarray(v))
+        for i, (k, v) in enumerate(arrays.items()):
+            v = np.asarray(v)
+            self.parts.setdefault(k, []).append(v)
+            if i == 0:
+                self.frames += len(v)
 
     def __len__(self) -> int:
-        first = next(iter(self.parts.values()), [])
-        return sum(len(a) for a in first)
+        return self.frames
 
     def get(self, name: str) -> np.ndarray:
         return np.concatenate(self.parts[name]) if self.parts.get(name) else np.empty((0,))

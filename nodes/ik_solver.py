@@ -15,7 +15,7 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame, Flag, JointFrame
 
-from .common import DEFAULT_CHARACTER, ClipBuffer, blocks, joint_frame, load_character, sanitize_effectors
+from .common import BLOCK_PARAM, DEFAULT_CHARACTER, ClipBuffer, blocks, joint_frame, load_character, sanitize_effectors
 
 
 class IkSolver(Node):
@@ -28,7 +28,7 @@ class IkSolver(Node):
         "character": Param(str, DEFAULT_CHARACTER, "character YAML"),
         "hold_radius": Param(float, 0.0, "hold θ1 while the target is this close to the base's vertical (m)"),
         "live": Param(bool, False, "solve each message as it comes (offline: the whole clip at its end)"),
-        "block": Param(int, 240, "offline: frames per published message"),
+        "block": BLOCK_PARAM,
     }
 
     def setup(self) -> None:

@@ -28,7 +28,7 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import Flag, JointFrame
 
-from .common import ClipBuffer, blocks, joint_frame
+from .common import BLOCK_PARAM, ClipBuffer, blocks, joint_frame
 
 
 def limit_and_refit(t, values, valid, preset: str, interval_s: float, out_times, max_gap_s: float = 0.25):
@@ -61,7 +61,7 @@ class LimitFilter(Node):
         "live": Param(bool, False, "emit frame by frame with a fixed lag"),
         "lag_s": Param(float, 0.2, "live: output delay"),
         "history_s": Param(float, 0.5, "live: frames kept before the output time"),
-        "block": Param(int, 240, "offline: frames per published message"),
+        "block": BLOCK_PARAM,
     }
 
     def setup(self) -> None:

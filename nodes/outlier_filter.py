@@ -20,7 +20,7 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame, Flag
 
-from .common import ClipBuffer, effector_frame, publish_effector_blocks, sanitize_effectors
+from .common import BLOCK_PARAM, ClipBuffer, effector_frame, publish_effector_blocks, sanitize_effectors
 
 
 class OutlierFilter(Node):
@@ -37,7 +37,7 @@ class OutlierFilter(Node):
         "live": Param(bool, False, "decide frame by frame from a sliding window"),
         "window_s": Param(float, 1.0, "live: the window's length"),
         "stride": Param(int, 12, "live: run the detection every this many frames"),
-        "block": Param(int, 240, "offline: frames per published message"),
+        "block": BLOCK_PARAM,
     }
 
     def setup(self) -> None:

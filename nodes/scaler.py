@@ -15,7 +15,8 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame
 
-from .common import DEFAULT_CHARACTER, ClipBuffer, load_character, publish_effector_blocks, sanitize_effectors
+from .common import (BLOCK_PARAM, DEFAULT_CHARACTER, ClipBuffer, load_character, publish_effector_blocks,
+                     sanitize_effectors)
 
 
 # Fewest valid head samples the live warm-up waits for (the estimator's own minimum).
@@ -33,7 +34,7 @@ class Scaler(Node):
         "live": Param(bool, False, "estimate from a warm-up window instead of the whole clip"),
         "warmup_s": Param(float, 2.0, "live: seconds of warm-up"),
         "actor_head_height": Param(float, 0.0, "if > 0, use this actor head height (m) instead of estimating"),
-        "block": Param(int, 240, "offline: frames per published message (live: one)"),
+        "block": BLOCK_PARAM,
     }
 
     def setup(self) -> None:
@@ -68,10 +69,15 @@ class Scaler(Node):
         if self.scale is not None:
             self._publish(msg.stamps, pos, valid, msg.confidence, flags)
             return
+        if len(msg.stamps) == 0:
+            return
+        if not len(self.buf):
+            self.warmup_start, self.head_samples = float(msg.stamps[0]), 0
         self.buf.add(stamps=msg.stamps, positions=pos, valid=valid, flags=flags, confidence=msg.confidence)
-        t = self.buf.get("stamps")
-        if (self.p["live"] and t[-1] - t[0] >= self.p["warmup_s"]
-                and self.buf.get("valid")[:, 0].sum() >= MIN_HEAD_SAMPLES):
+        # counted as the frames come, not re-read from the whole buffer at every message
+        self.head_samples += int(valid[:, 0].sum())
+        if (self.p["live"] and float(msg.stamps[-1]) - self.warmup_start >= self.p["warmup_s"]
+                and self.head_samples >= MIN_HEAD_SAMPLES):
             self._flush_buffer()
 
     def _flush_buffer(self) -> None:

@@ -20,7 +20,7 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame
 
-from .common import ClipBuffer, effector_frame, publish_effector_blocks, sanitize_effectors
+from .common import BLOCK_PARAM, ClipBuffer, effector_frame, publish_effector_blocks, sanitize_effectors
 
 METHODS = ("none", "hampel_butterworth", "one_euro", "kalman_rts", "butterworth")
 CAUSAL = ("none", "one_euro")
@@ -60,7 +60,7 @@ class Smoother(Node):
         "hampel_sigma": Param(float, 2.0, "Hampel threshold (robust sigmas)"),
         "max_gap_s": Param(float, 0.25, "longest gap the Butterworth and Kalman methods fill"),
         "live": Param(bool, False, "filter frame by frame (causal methods only: none, one_euro)"),
-        "block": Param(int, 240, "offline: frames per published message"),
+        "block": BLOCK_PARAM,
     }
 
     def setup(self) -> None:

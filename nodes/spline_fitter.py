@@ -21,7 +21,7 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame
 
-from .common import ClipBuffer, effector_frame, publish_effector_blocks, sanitize_effectors
+from .common import BLOCK_PARAM, ClipBuffer, effector_frame, publish_effector_blocks, sanitize_effectors
 
 
 # The live form's smoothing when cutoff_hz is 0 (see the module docstring).
@@ -41,7 +41,7 @@ class SplineFitter(Node):
         "live": Param(bool, False, "fixed-lag fitting frame by frame"),
         "lag_s": Param(float, 0.25, "live: output delay"),
         "history_s": Param(float, 0.5, "live: samples kept before the output time"),
-        "block": Param(int, 240, "offline: frames per published message"),
+        "block": BLOCK_PARAM,
     }
 
     def setup(self) -> None:

@@ -32,3 +32,24 @@ def mocap_clips(shared_data) -> list[Path]:
     if not clips:
         pytest.skip(f"no BVH clips in {shared_data / 'mocap'}")
     return clips
+
+
+def noisy_clip(path: Path, seed: int, work: Path) -> dict:
+    """A real clip, its actor-fitted character (YAML in `work`) and a corrupted copy as a positions
+    CSV (`work`/noisy.csv): what the pipeline tests feed the graph and its nodes."""
+    import numpy as np
+    import yaml
+
+    from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
+    from motion.noise import corrupt_tracks
+    from motion.tables import format_positions_csv
+
+    tracks = clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
+    character = fit_character_to_actor(tracks)
+    ch_path = work / "character.yaml"
+    ch_path.write_text(yaml.safe_dump(character.to_dict()))
+    noisy, valid, truth = corrupt_tracks(tracks.times, tracks.positions, seed=seed)
+    csv_path = work / "noisy.csv"
+    csv_path.write_text(format_positions_csv(tracks.times, np.where(valid[..., None], noisy, np.nan)))
+    return {"bvh": path, "tracks": tracks, "character": character, "character_path": ch_path, "csv": csv_path,
+            "noisy": noisy, "valid": valid, "truth": truth, "work": work}

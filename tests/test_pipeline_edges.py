@@ -14,18 +14,16 @@ import yaml
 
 from bus.harness import feed_edge
 from motion.body import forward_kinematics
-from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
+from motion.bvh import clip_effector_tracks, parse_bvh
 from motion.ik import solve_ik
 from motion.lengths import check_limb_lengths
-from motion.noise import corrupt_tracks
 from motion.outliers import detect_outliers
 from motion.scaling import estimate_actor_head_height
 from motion.splines import fit_positions
-from motion.tables import format_positions_csv
 from msgs import Flag
 from nodes.common import effector_frame, joint_frame
 from nodes.limit_filter import limit_and_refit
-from tests.conftest import ROOT
+from tests.conftest import ROOT, noisy_clip
 
 GRAPH = ROOT / "graphs" / "positions.yaml"
 
@@ -45,16 +43,9 @@ def frames(t, pos, valid, flags=None, block=40, scale=float("nan")):
 @pytest.fixture(scope="module")
 def clip(mocap_clips, tmp_path_factory):
     path = next(p for p in mocap_clips if p.stem == "16_36")
-    tracks = clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
-    character = fit_character_to_actor(tracks)
-    work = tmp_path_factory.mktemp("edges")
-    ch_path = work / "character.yaml"
-    ch_path.write_text(yaml.safe_dump(character.to_dict()))
-    noisy, valid, truth = corrupt_tracks(tracks.times, tracks.positions, seed=1003)
-    csv = work / "noisy.csv"
-    csv.write_text(format_positions_csv(tracks.times, np.where(valid[..., None], noisy, np.nan)))
-    return {"tracks": tracks, "character": character, "character_path": str(ch_path), "noisy": noisy,
-            "valid": valid, "truth": truth, "csv": str(csv), "work": work}
+    out = noisy_clip(path, 1003, tmp_path_factory.mktemp("edges"))
+    # node parameters travel as JSON: paths as strings
+    return {**out, "csv": str(out["csv"]), "character_path": str(out["character_path"])}
 
 
 @pytest.fixture(scope="module")

@@ -20,13 +20,11 @@ import yaml
 
 from bus.harness import feed_edge
 from motion.body import EFFECTORS, JOINT_COLUMNS, POSITION_COLUMNS, forward_kinematics
-from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
 from motion.ik import solve_ik, wrap180
-from motion.noise import corrupt_tracks
 from motion.splines import fit_positions
-from motion.tables import format_positions_csv, parse_joints_csv, parse_positions_csv
+from motion.tables import parse_joints_csv, parse_positions_csv
 from nodes.common import effector_frame
-from tests.conftest import ROOT
+from tests.conftest import ROOT, noisy_clip
 
 CLIP = "xia_neutral_walk_01"
 
@@ -51,16 +49,7 @@ def read_flags(path):
 @pytest.fixture(scope="module")
 def clip(mocap_clips, tmp_path_factory):
     path = next(p for p in mocap_clips if p.stem == CLIP)
-    tracks = clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
-    character = fit_character_to_actor(tracks)
-    work = tmp_path_factory.mktemp("positions")
-    ch_path = work / "character.yaml"
-    ch_path.write_text(yaml.safe_dump(character.to_dict()))
-    noisy, valid, truth = corrupt_tracks(tracks.times, tracks.positions, seed=11)
-    csv_path = work / "noisy.csv"
-    csv_path.write_text(format_positions_csv(tracks.times, np.where(valid[..., None], noisy, np.nan)))
-    return {"bvh": path, "tracks": tracks, "character": character, "character_path": ch_path, "csv": csv_path,
-            "noisy": noisy, "valid": valid, "truth": truth, "work": work}
+    return noisy_clip(path, 11, tmp_path_factory.mktemp("positions"))
 
 
 @pytest.fixture(scope="module")
