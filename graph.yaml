@@ -27,6 +27,9 @@ nodes:
     outputs: {effectors: EffectorFrame}
   - id: scaler
     type: scaler
+    # auto: the actor's body estimated from the capture (motion.actor), used by every later stage
+    # and written as out/actor.yaml; or a character YAML to retarget onto (retarget: limbs)
+    params: {character: auto}
     inputs: {effectors: outliers/effectors}
     outputs: {effectors: EffectorFrame}
   - id: lengths

@@ -5,9 +5,10 @@ Input: a real clip (CMU 07_03, a walk at 120 fps) played forwards and backwards 
 a positions CSV; the character fitted to the actor.
 
 - In one process: the offline graph's stages as plain calls of the same functions with the same
-  parameters (motion.outliers.detect_outliers, the scaler's estimate and scale, the length check,
-  motion.splines.fit_positions, motion.ik.solve_ik, nodes.limit_filter.limit_and_refit, FK), timed
-  from arrays in to arrays out.
+  parameters (motion.outliers.detect_outliers, the scaler's motion.actor.estimate_actor and
+  motion.retarget onto the named character, motion.lengths.clamp_limb_lengths with the noise's
+  tolerance, motion.splines.fit_positions, motion.ik.solve_ik, motion.limits.limit_and_refit,
+  FK), timed from arrays in to arrays out (`in_process`, which bench/accuracy.py uses too).
 - The graph (`python launch.py graphs/positions.yaml` in a subprocess), flat out and lossless:
   timed from the source's first message to the sink's last one (both nodes log the wall time),
   with the start-up (launch to the first message: processes, imports, reading the CSV) reported
@@ -55,14 +56,13 @@ from accuracy import MOCAP, load_graph, with_character, write_graph  # noqa: E40
 from motion.body import forward_kinematics  # noqa: E402
 from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh  # noqa: E402
 from motion.ik import solve_ik  # noqa: E402
-from motion.lengths import check_limb_lengths  # noqa: E402
+from motion.lengths import clamp_limb_lengths  # noqa: E402
 from motion.noise import corrupt_tracks  # noqa: E402
 from motion.outliers import detect_outliers  # noqa: E402
-from motion.scaling import estimate_actor_head_height, head_height_scale, scale_positions  # noqa: E402
+from motion.scaling import head_height_scale  # noqa: E402
 from motion.splines import fit_positions  # noqa: E402
 from motion.tables import format_positions_csv, parse_joints_csv, parse_positions_csv  # noqa: E402
-from nodes.limit_filter import limit_and_refit  # noqa: E402
-from nodes.scaler import MIN_HEAD_SAMPLES  # noqa: E402
+from motion.limits import limit_and_refit  # noqa: E402
 from bench import results  # noqa: E402
 
 SECTION = "Motion pipeline throughput"
@@ -92,44 +92,84 @@ def long_input(minutes: float, work: Path, seed: int = 7):
     return csv, ch, character
 
 
-def in_process(times, positions, valid, character, graph: dict, exact=None):
+def _param(graph_params: dict, node_type: str, name: str):
+    """A node's parameter as the graph gives it, else the node type's default (kept in step)."""
+    from nodes import node_class
+
+    return graph_params.get(name, node_class(node_type).params[name].default)
+
+
+def in_process(times, positions, valid, character, graph: dict, exact=None, actor=None):
     """The offline graph's stages called in one process; (joints, effectors, seconds per stage).
 
+    The same library calls with the same parameters as the nodes (nodes/scaler.py,
+    nodes/length_check.py, ...). character: a motion.body.Character the graph's nodes are set to,
+    or None for `character: auto` (the actor's body estimated from the tracks is the character).
+    actor: the actor's body when known (the scaler's `actor` file), else estimated from the tracks.
     exact: optional (N, 5, 3) with NaN except for effectors to put in place of the fitted ones
     before the IK (bench/accuracy.py's angle-error budget: "what if this effector were exact").
+    Returns (joints, effectors, seconds per stage, the body the IK used).
     """
+    from motion.actor import estimate_actor
+    from motion.retarget import retarget_pose, retarget_positions
+
     p = {n["id"]: n.get("params", {}) for n in graph["nodes"]}
     out = {}
     t0 = time.perf_counter()
     mask = detect_outliers(times, positions, valid)
     valid = valid & ~mask
+    positions = np.where(valid[..., None], positions, np.nan)   # as a message carries them (NaN = invalid)
     out["outliers"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    scale = head_height_scale(character.head_height, estimate_actor_head_height(positions, valid,
-                                                                              min_samples=MIN_HEAD_SAMPLES))
-    positions = scale_positions(positions, scale)
+    noise = float("nan")
+    if actor is None:
+        est = estimate_actor(times, positions, valid)
+        actor = est.character
+        noise = float(np.nanmax(est.noise_m[1:])) if np.isfinite(est.noise_m[1:]).any() else float("nan")
+    if character is None:
+        body, scale = actor, 1.0
+    else:
+        body = character
+        scale = head_height_scale(character.head_height, actor.head_height)
+        mode = _param(p["scaler"], "scaler", "retarget")
+        noise *= scale
+        if mode in ("limbs", "pose"):
+            ratio = character.limb_lengths().sum(axis=1) / (scale * actor.limb_lengths().sum(axis=1))
+            noise *= float(ratio.max())
+        if mode == "pose":
+            positions = retarget_pose(positions, actor, character)[0]
+        else:
+            positions = retarget_positions(positions, actor, character, mode)[0]
     out["scaler"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    valid = valid & ~check_limb_lengths(positions, valid, character)
+    lp = p["lengths"]
+    tol = (max(_param(lp, "length_check", "min_tolerance_m"), _param(lp, "length_check", "noise_sigmas") * noise)
+           if np.isfinite(noise) else _param(lp, "length_check", "unknown_noise_tolerance_m"))
+    positions, _, bad = clamp_limb_lengths(positions, valid, body, tol)
+    valid = valid & ~bad
     out["lengths"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    fitted, ok = fit_positions(times, positions, valid, times, max_gap_s=p["spline"].get("max_gap_s", 0.25))
+    fitted, ok = fit_positions(times, positions, valid, times,
+                               max_gap_s=_param(p["spline"], "spline_fitter", "max_gap_s"))
     out["spline"] = time.perf_counter() - t0
     if exact is not None:
         given = np.isfinite(exact).all(axis=2)
         fitted = np.where(given[..., None], exact, fitted)
         ok = ok | given
     t0 = time.perf_counter()
-    sol = solve_ik(fitted, ok, character, np.full(4, np.nan))
+    sol = solve_ik(fitted, ok, body, np.full(4, np.nan))
     out["ik"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    _, _, joints, jok = limit_and_refit(times, sol.joints, sol.valid, "human", 1.0 / 120.0, times, 0.25)
+    lim = p["limits"]
+    _, _, joints, jok = limit_and_refit(times, sol.joints, sol.valid, _param(lim, "limit_filter", "preset"),
+                                        _param(lim, "limit_filter", "interval_s"), times,
+                                        _param(lim, "limit_filter", "max_gap_s"))
     joints = np.where(jok, joints, np.nan)
     out["limits"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    effectors = forward_kinematics(joints, character)
+    effectors = forward_kinematics(joints, body)
     out["fk"] = time.perf_counter() - t0
-    return joints, effectors, out
+    return joints, effectors, out, body
 
 
 class RssSampler(threading.Thread):
@@ -295,7 +335,7 @@ def main(argv=None) -> int:
     # burst of load on the shared machine hits one run, not one side of the comparison.
     runs = {"inproc": [], "graph240": [], "graph1": []}
     for k in range(repeat):
-        joints, _, stages = in_process(times, positions, valid, character, graph)
+        joints, _, stages, _ = in_process(times, positions, valid, character, graph)
         runs["inproc"].append((sum(stages.values()), stages))
         print(f"in one process: {sum(stages.values()):.2f} s ({len(times) / sum(stages.values()):.0f} frames/s); "
               + ", ".join(f"{s_} {v:.2f}" for s_, v in stages.items()), flush=True)

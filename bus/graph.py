@@ -1,17 +1,29 @@
 """The graph file: loading (safe YAML, with line numbers), checking, and resolving endpoints.
 
-A graph is a list of nodes; each has an `id`, a `type` (a key of `nodes.NODE_TYPES`), `params`,
+A graph is a list of nodes; each has an `id`, a `type` (a registered node type name, see below),
+`params`,
 `inputs` written dora's way (`name: node/output`, or `name: {source: node/output, mode:
 reliable|latest, queue: N}`) and `outputs` naming each output's message type. The topic of an
 output is `<node id>/<output name>`. `check_graph` finds unknown node types and parameters,
 dangling inputs, type mismatches across an edge and cycles, without starting anything, and names
 the file and line of each problem.
+
+Node types: the runtime knows none by name. A type name is looked up in the registries that
+installed packages declare in the entry-point group ``mocap_curves.node_types`` (each entry a
+mapping of type name -> ``"module:Class"``; this project's is ``nodes:NODE_TYPES``, declared in
+pyproject.toml), or in a mapping the caller hands in (``types=``, kept on the Graph), then among
+the runtime's own types (relay, recorder); ``package.module:Class`` names a class directly.
+Classes are imported only when a graph uses them, and a node process is given its class path by
+the supervisor (``"class"`` in its spec), so it looks nothing up.
 """
 from __future__ import annotations
 
+import functools
 import importlib
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
@@ -28,23 +40,46 @@ NODE_KEYS = {"id", "type", "params", "inputs", "outputs", "host", "port", "respa
 INPUT_KEYS = {"source", "mode", "queue"}
 
 
-# Node types the runtime itself provides (beside nodes.NODE_TYPES).
+# Node types the runtime itself provides (beside the registered ones).
 BUS_NODE_TYPES = {"relay": "bus.relay:Relay", "recorder": "bus.record:Recorder"}
 TYPE_PATH_RE = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
+NODE_TYPES_GROUP = "mocap_curves.node_types"
 
 
-def node_class(type_name: str):
-    """The class of a graph's `type:`: a name of nodes.NODE_TYPES or of the runtime's own types
-    (relay, recorder), or `package.module:Class` for a node defined elsewhere (tests, plugins).
-    KeyError naming the known types when there is none; ImportError when its module is broken."""
-    from nodes import NODE_TYPES
+@functools.cache
+def registered_node_types() -> dict:
+    """type name -> "module:Class" from every registry in the entry-point group NODE_TYPES_GROUP
+    (registries in entry-point name order; the first to name a type wins)."""
+    types: dict = {}
+    for ep in sorted(entry_points(group=NODE_TYPES_GROUP), key=lambda e: e.name):
+        registry = ep.load()
+        if not isinstance(registry, Mapping):
+            raise TypeError(f"entry point {ep.name} = {ep.value} (group {NODE_TYPES_GROUP}) is a "
+                            f"{type(registry).__name__}, not a mapping of node type names to 'module:Class'")
+        for name, target in registry.items():
+            types.setdefault(name, target)
+    return types
 
-    target = NODE_TYPES.get(type_name) or BUS_NODE_TYPES.get(type_name)
+
+def node_target(type_name: str, types: Mapping | None = None) -> str:
+    """The ``"module:Class"`` of a graph's `type:` (see the module docstring); KeyError naming the
+    known types when there is none."""
+    known = registered_node_types() if types is None else types
+    target = known.get(type_name) or BUS_NODE_TYPES.get(type_name)
     if target is None and isinstance(type_name, str) and TYPE_PATH_RE.match(type_name):
         target = type_name
     if target is None:
-        raise KeyError(f"unknown node type {type_name!r} (known: {sorted(set(NODE_TYPES) | set(BUS_NODE_TYPES))}, "
-                       f"or package.module:Class)")
+        hint = "" if known else (f"; no node types are registered (entry-point group {NODE_TYPES_GROUP}: "
+                                 f"is the project installed? pip install -e .)")
+        raise KeyError(f"unknown node type {type_name!r} (known: {sorted(set(known) | set(BUS_NODE_TYPES))}, "
+                       f"or package.module:Class){hint}")
+    return target
+
+
+def node_class(type_name: str, types: Mapping | None = None):
+    """The class of a graph's `type:` (``types``: a registry handed in instead of the registered
+    ones). KeyError naming the known types when there is none; ImportError when its module is broken."""
+    target = node_target(type_name, types)
     module, _, cls_name = target.partition(":")
     cls = getattr(importlib.import_module(module), cls_name, None)
     if cls is None:
@@ -98,6 +133,7 @@ class Graph:
     bind: str = "127.0.0.1"
     keys: str | None = None
     base_port: int = 27500
+    types: Mapping | None = None   # node type registry handed in by the caller; None: the registered ones
 
     def consumers(self, node_id: str, output: str) -> list[tuple[str, InputSpec]]:
         return [(n.id, i) for n in self.nodes.values() for i in n.inputs.values()
@@ -237,14 +273,18 @@ def parse_graph(text: str, path: str = "<graph>") -> tuple[Graph, list[str]]:
     return g, problems
 
 
-def load_graph(path: str | Path, overrides: list[str] = (), check: bool = True) -> Graph:
-    """Read, apply `--set node.param=value` overrides and check a graph; raises GraphError."""
+def load_graph(path: str | Path, overrides: list[str] = (), check: bool = True,
+               types: Mapping | None = None) -> Graph:
+    """Read, apply `--set node.param=value` overrides and check a graph; raises GraphError.
+
+    ``types``: a node type registry (name -> "module:Class") instead of the registered ones."""
     p = Path(path)
     try:
         text = p.read_text()
     except OSError as e:
         raise GraphError([f"{p}: cannot read the graph file ({e.strerror})"]) from None
     g, problems = parse_graph(text, str(p))
+    g.types = types
     problems += apply_overrides(g, overrides)
     if check:
         problems += check_graph(g)
@@ -276,7 +316,7 @@ def check_graph(g: Graph) -> list[str]:
     for n in g.nodes.values():
         tline = n.type_line or n.line
         try:
-            cls = classes[n.id] = node_class(n.type)
+            cls = classes[n.id] = node_class(n.type, g.types)
         except KeyError as e:
             problems.append(f"{g.path}:{tline}: node {n.id!r}: {e.args[0]}")
             continue
@@ -394,7 +434,8 @@ def node_runtime_spec(g: Graph, node_id: str, run_dir: str, control: str | None,
     for iname, spec in n.inputs.items():
         ep = endpoints(g, spec.source_node, run_dir)
         inputs[iname] = {"topic": spec.topic, "endpoint": ep[spec.mode], "mode": spec.mode, "queue": spec.queue}
-    return {"id": node_id, "type": n.type, "params": n.params, "inputs": inputs, "outputs": outputs,
+    return {"id": node_id, "type": n.type, "class": node_target(n.type, g.types), "params": n.params,
+            "inputs": inputs, "outputs": outputs,
             "endpoints": endpoints(g, node_id, run_dir), "control": control, "keys": keys_dir(g)}
 
 

@@ -48,7 +48,7 @@ import zmq
 from msgs import EndOfStream, Message, decode, encode
 from msgs.schema import ArrayField
 
-from .graph import Graph, load_graph, node_class
+from .graph import Graph, load_graph, node_class, node_target
 from .run import node_command
 from .transport import RELIABLE, Publisher, Subscription
 
@@ -71,13 +71,14 @@ class IsolatedRun:
 def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[str, Message]],
                  input_topics: dict[str, str], speed: float = 0.0, log_times_ns: list[int] | None = None,
                  timeout_s: float = 120.0, send_eos: bool = True, raw_feed: list[tuple[str, list]] | None = None,
-                 ) -> IsolatedRun:
+                 types=None) -> IsolatedRun:
     """Feed `feed` [(topic, msg)] to a node whose inputs are `input_topics` {input: topic}.
 
     `raw_feed` [(topic, frames)] sends pre-encoded (possibly malformed) frames first. With
     `speed` > 0 and `log_times_ns` (one per feed message) the feed keeps its logged timing.
+    `types`: a node type registry instead of the registered ones (bus.graph).
     """
-    cls = node_class(node_type)
+    cls = node_class(node_type, types)
     out_names = list(cls.output_types({"id": node_id, "params": params}))
     run_dir = tempfile.mkdtemp(prefix="mocap-h-", dir="/tmp")
     ctx = zmq.Context()
@@ -95,7 +96,7 @@ def run_isolated(node_type: str, node_id: str, params: dict, feed: list[tuple[st
                       for o in out_names}
         control = ctx.socket(zmq.PULL)
         control.bind(f"ipc://{run_dir}/control")
-        spec = {"id": node_id, "type": node_type, "params": params,
+        spec = {"id": node_id, "type": node_type, "class": node_target(node_type, types), "params": params,
                 "inputs": {i: {"topic": t, "endpoint": f"ipc://{run_dir}/{t.split('/')[0]}.r", "mode": RELIABLE,
                                "queue": 2} for i, t in input_topics.items()},
                 "outputs": {o: {"topic": f"{node_id}/{o}", "expect": {RELIABLE: 1}} for o in out_names},
@@ -220,7 +221,7 @@ def feed_edge(graph_path, node_id: str, messages, params: dict | None = None, re
         feed.append((topics[i], m))
     merged = {**n.params, **(params or {})}
     return run_isolated(n.type, node_id, merged, feed, topics, timeout_s=timeout_s,
-                        raw_feed=[(topics[i], fr) for i, fr in raw_feed or []])
+                        raw_feed=[(topics[i], fr) for i, fr in raw_feed or []], types=g.types)
 
 
 def _read(f) -> str:
@@ -299,7 +300,7 @@ def replay_node(graph: Graph, node_id: str, log_path: str, speed: float = 0.0,
     missing = [t for t in in_topics.values() if not any(ft == t for ft, _ in feed)]
     if missing:
         return 2, [f"{log_path}: no messages on {missing}, the inputs of {node_id}"]
-    res = run_isolated(n.type, node_id, n.params, feed, in_topics, speed=speed, log_times_ns=times)
+    res = run_isolated(n.type, node_id, n.params, feed, in_topics, speed=speed, log_times_ns=times, types=graph.types)
     report = []
     if res.returncode not in (0, None):
         report.append(f"{node_id} exited with status {res.returncode}:\n{res.log}")

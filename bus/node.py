@@ -365,15 +365,20 @@ class Node:
         if short:
             self.log.warning("sending end-of-stream without %s", short)
 
-    def _finish(self, reason: str, flush: bool = True) -> None:
+    def _finish(self, reason: str, flush: bool = True) -> str | None:
+        """Flush, then end-of-stream on every output; returns why the flush failed (None: it did not)."""
+        failed = None
         if flush:
             try:
                 self.on_end()
             except Exception as e:
                 self.errors += 1
-                self.log.error("flush failed: %s: %s\n%s", type(e).__name__, e, traceback.format_exc())
+                failed = f"{type(e).__name__}: {e}"
+                # bad input (ValueError, OSError) is said plainly; anything else is a bug: with its traceback
+                plain = isinstance(e, (ValueError, OSError))
+                self.log.error("flush failed: %s%s", failed, "" if plain else "\n" + traceback.format_exc())
         if self._publisher is None:
-            return
+            return failed
         # Let end-of-stream through back-pressure; only a second signal gives up on it.
         stopping, self.stopping = self.stopping, self._signals > 1
         try:
@@ -384,6 +389,7 @@ class Node:
         except zmq.Again:
             self.log.warning("stopped again: end-of-stream not sent to every consumer")
         self.stopping = stopping
+        return failed
 
     def summary_line(self) -> str:
         """One line of what went in and out (logged at the end; tests and people read it)."""
@@ -436,9 +442,15 @@ class Node:
             self.report("failed", reason=str(e))
             self._finish("failed")
             return 1
-        self._finish(reason)
+        # An offline stage works at its flush: one that fails there has lost the whole clip, which
+        # is a failed node (exit 1), not a counted bad message.
+        failed = self._finish(reason)
         self.log.info("%s: %s", reason, self.summary_line())
         self._maybe_report(force=True)
+        if failed is not None:
+            self.report("failed", reason=failed, phase="flush")
+            self.close()
+            return 1
         self.report("done", reason=reason, **self.stats())
         self.close()
         return 0

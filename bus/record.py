@@ -3,7 +3,7 @@
 One channel per topic with its schema registered; the MCAP `sequence` is the message's `seq`,
 `log_time` the time it was received (ns, for replay timing), `publish_time` its stamp (ns).
 Non-image messages are JSON with a JSON Schema (Foxglove and any MCAP reader show them); a
-`StereoFrame` is stored as its wire frames packed into one blob (message encoding
+`StereoFrame` (and `CameraFrame`) is stored as its wire frames packed into one blob (message encoding
 `x-mocap-frames`, schema encoding `x-mocap-schema` = the canonical schema text), so images are
 stored losslessly without a base64 blow-up. End-of-stream markers are recorded too (as JSON) so a
 replay ends exactly where the run did.
@@ -23,7 +23,9 @@ from msgs import (MESSAGE_TYPES, EndOfStream, Message, MessageError, StereoFrame
 
 from .node import Node
 
-BINARY_TYPES = {StereoFrame.TYPE}
+# Image messages go in as their wire frames (JSON would spell out every pixel); CameraFrame: one
+# camera's image (msgs.types, the markerless capture).
+BINARY_TYPES = {StereoFrame.TYPE, "CameraFrame"}
 
 
 class McapLog:

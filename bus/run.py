@@ -1,4 +1,8 @@
-"""Process entry of a node started by the supervisor: `python -m bus.run SPEC.json`."""
+"""Process entry of a node started by the supervisor: `python -m bus.run SPEC.json`.
+
+The spec names the node's class (``"class": "module:Class"``, resolved by whoever wrote it), so a
+node process looks no type name up; a spec with only a ``type`` is resolved as a graph would be.
+"""
 from __future__ import annotations
 
 import json
@@ -44,7 +48,7 @@ def main(argv=None) -> int:
         spec = json.load(f)
     _die_with_parent(spec.get("supervisor_pid"))
     try:
-        cls = node_class(spec["type"])
+        cls = node_class(spec.get("class") or spec["type"])
     except Exception as e:
         print(f"ERROR cannot load node type {spec.get('type')!r}: {type(e).__name__}: {e}", file=sys.stderr)
         return 2

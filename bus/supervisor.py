@@ -36,7 +36,7 @@ from pathlib import Path
 import zmq
 
 from . import registry
-from .graph import Graph, endpoints, keys_dir, node_runtime_spec
+from .graph import BUS_NODE_TYPES, Graph, endpoints, keys_dir, node_runtime_spec
 from .node import SeqState
 from .run import node_command
 from .transport import LATEST, RELIABLE, CurveKeys
@@ -104,7 +104,8 @@ class Supervisor:
             spec.update((extra_specs or {}).get(nid, {}))
             self.children[nid] = Child(nid, spec, respawn=graph.nodes[nid].respawn)
         if record:
-            spec = {"id": "_recorder", "type": "recorder", "params": {}, "outputs": {}, "endpoints": None,
+            spec = {"id": "_recorder", "type": "recorder", "class": BUS_NODE_TYPES["recorder"], "params": {},
+                    "outputs": {}, "endpoints": None,
                     "control": self.control_ep, "record_path": str(record), "keys": self.keys,
                     "record_types": {n: graph.nodes[t.split("/")[0]].outputs[t.split("/")[1]] for n, t in rec_inputs.items()},
                     "inputs": {n: {"topic": t, "endpoint": endpoints(graph, t.split("/")[0], self.run_dir)[RELIABLE],
@@ -230,8 +231,9 @@ class Supervisor:
             c.stats = rep
         elif ev == "first" and c.restarts and isinstance(rep.get("seq"), int):
             self._gap(c, rep.get("input"), rep.get("topic"), c.last_input_seq.get(rep.get("input"), -1), rep["seq"])
-        elif ev == "failed" and rep.get("phase") == "setup":
-            c.setup_failed = True  # its configuration: a respawn would fail the same way
+        elif ev == "failed" and rep.get("phase") in ("setup", "flush"):
+            # its configuration, or its whole input at end of stream: a respawn would fail the same way
+            c.setup_failed = True
         elif ev == "outputs":
             self.outputs.extend(rep.get("paths", []))
 

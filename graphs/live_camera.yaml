@@ -2,6 +2,8 @@
 #   python launch.py graphs/live_camera.yaml --set capture.left=0 --set capture.right=1 \
 #       --set triangulate.calibration=calib.yaml
 # Ctrl-C ends the take: every node flushes and the renderer writes out/live/.
+# Markers: colour (default) or --set triangulate.detector=aruco. No markers (body keypoints, one
+# detector process per camera): graphs/live_pose.yaml, the same stages after triangulate.
 name: live_camera
 nodes:
   - id: capture

@@ -2,8 +2,10 @@
 # offline: each stage works on the whole clip at its end of stream (the result does not depend on
 # source.block). For the live form of every stage see positions_live.yaml.
 #   python launch.py graphs/positions.yaml --set source.path=FILE --set sink.dir=DIR
-# A character other than characters/default.yaml goes on every node that has a `character`:
-#   --set scaler.character=C.yaml --set lengths.character=C.yaml --set ik.character=C.yaml --set sink.character=C.yaml
+# Every `character` is `auto` (the node default): the scaler estimates the actor's body from the
+# tracks (motion.actor) and the later stages use it from the messages; sink.dir gets actor.yaml.
+# Onto a character of your own (retargeted limb by limb; scaler.retarget=head_height: the seed's
+# pure scaling):  --set scaler.character=C.yaml  (the later stages take it from the messages)
 name: positions
 nodes:
   - id: source
@@ -16,6 +18,7 @@ nodes:
     outputs: {effectors: EffectorFrame}
   - id: scaler
     type: scaler
+    params: {character: auto}
     inputs: {effectors: outliers/effectors}
     outputs: {effectors: EffectorFrame}
   - id: lengths

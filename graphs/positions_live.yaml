@@ -2,8 +2,10 @@
 # emits each frame as soon as it can (outliers, spline and limits with a fixed lag, the scaler
 # after a warm-up, IK frame by frame). Same files out as positions.yaml; latency about 0.6 s.
 #   python launch.py graphs/positions_live.yaml --set source.path=FILE --set sink.dir=DIR
-# A character other than characters/default.yaml goes on every node that has a `character`:
-#   --set scaler.character=C.yaml --set lengths.character=C.yaml --set ik.character=C.yaml --set sink.character=C.yaml
+# Every `character` is `auto` (the node default): the scaler estimates the actor's body from the
+# tracks (motion.actor) and the later stages use it from the messages; sink.dir gets actor.yaml.
+# Onto a character of your own (retargeted limb by limb; scaler.retarget=head_height: the seed's
+# pure scaling):  --set scaler.character=C.yaml  (the later stages take it from the messages)
 name: positions_live
 nodes:
   - id: source
@@ -17,7 +19,7 @@ nodes:
     outputs: {effectors: EffectorFrame}
   - id: scaler
     type: scaler
-    params: {live: true}
+    params: {live: true, character: auto}
     inputs: {effectors: outliers/effectors}
     outputs: {effectors: EffectorFrame}
   - id: lengths

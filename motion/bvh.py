@@ -7,6 +7,13 @@ frame (``clip_effector_tracks``) and a character with the actor's own dimensions
 (``fit_character_to_actor``). Text in, arrays out: the caller reads the file.
 
 Choices where a BVH file says nothing:
+- Joints. The five end-effectors (wrists and ankles for hands and feet), the shoulder and hip
+  joints and the elbows and knees are found by name (``find_joints``) in the naming families of
+  ``RIG_NAMINGS`` -- CMU/Daz ``lHand``, MotionBuilder/HumanIK ``LeftHand``, Mixamo
+  ``mixamorig:LeftHand``, Unreal/Bandai-Namco ``hand_l``/``Hand_L``, Unity ``LeftUpperArm``, SMPL
+  ``L_Wrist``, this project's own ``LeftElbow`` -- whatever the case, the separators and any prefix
+  (a namespace or ``Character1_``). Anything else is named role by role (``joints=``,
+  ``parse_joint_map``); an unknown rig is an error listing the joints the file has.
 - Units. BVH has no unit field, so the unit is decided from the size of the skeleton: the bone path
   from a foot (ankle) up to the head, summed over the OFFSETs (pose independent), is a person's
   ankle-to-head-base length, about 1.2-1.7 m. Of the candidate units (m, cm, mm, inch and the CMU
@@ -27,11 +34,13 @@ Choices where a BVH file says nothing:
 """
 from __future__ import annotations
 
+import difflib
+import re
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from motion.body import EFFECTORS, LIMBS, Character, limb_bases
+from motion.body import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, LIMBS, Character, limb_bases
 from motion.scaling import estimate_actor_head_height
 
 _CHANNEL_NAMES = {
@@ -39,26 +48,61 @@ _CHANNEL_NAMES = {
     "xrotation": "Xrotation", "yrotation": "Yrotation", "zrotation": "Zrotation",
 }
 
-# Joint names per role, Daz-style (cgspeed CMU conversions) first, MotionBuilder-style second.
-EFFECTOR_JOINTS = {
-    "Head": ("head", "Head"),
-    "LeftHand": ("lHand", "LeftHand"),
-    "RightHand": ("rHand", "RightHand"),
-    "LeftFoot": ("lFoot", "LeftFoot"),
-    "RightFoot": ("rFoot", "RightFoot"),
-}
-BASE_JOINTS = {
-    "LeftArm": ("lShldr", "LeftArm"),
-    "RightArm": ("rShldr", "RightArm"),
-    "LeftLeg": ("lThigh", "LeftUpLeg"),
-    "RightLeg": ("rThigh", "RightUpLeg"),
-}
-MIDDLE_JOINTS = {
-    "LeftArm": ("lForeArm", "LeftForeArm"),
-    "RightArm": ("rForeArm", "RightForeArm"),
-    "LeftLeg": ("lShin", "LeftLeg"),
-    "RightLeg": ("rShin", "RightLeg"),
-}
+# The 13 joints the pipeline reads, by role: the five end-effectors, the limb bases (shoulder and
+# hip joints) and the middles (elbow and knee joints), in the names of motion.body.
+ROLES = EFFECTORS + LIMB_BASES + LIMB_MIDDLES
+# ``joints=`` also accepts the keys of EffectorTracks.joint_names for the bases and middles.
+_ROLE_ALIASES = {**{f"{l}.base": b for l, b in zip(LIMBS, LIMB_BASES)},
+                 **{f"{l}.middle": m for l, m in zip(LIMBS, LIMB_MIDDLES)}}
+
+
+@dataclass(frozen=True)
+class RigNaming:
+    """One family of skeleton names: a template per body part, ``{s}`` standing for the side token.
+
+    Several templates for one part are alternatives within the family (Unreal ``thigh_l``,
+    Bandai-Namco ``UpperLeg_L``).
+    """
+
+    name: str
+    sides: tuple[str, str]            # the side token for left, right
+    parts: dict                       # part -> templates; parts: head hand foot shoulder hip elbow knee
+
+    def candidates(self, role: str) -> tuple[str, ...]:
+        if role == "Head":
+            return self.parts["head"]
+        side = self.sides[0] if role.startswith("Left") else self.sides[1]
+        part = {"Hand": "hand", "Foot": "foot", "Shoulder": "shoulder", "Hip": "hip", "Elbow": "elbow",
+                "Knee": "knee"}[role.removeprefix("Left").removeprefix("Right")]
+        return tuple(t.format(s=side) for t in self.parts[part])
+
+
+# Tried in this order; the first family that names all 13 joints wins. The order matters where two
+# families share a name for different joints: HumanIK's ``LeftShoulder`` is the clavicle (its
+# shoulder joint is ``LeftArm``), the anatomical family's is the shoulder joint, so HumanIK goes
+# first; SMPL's ``L_Hand``/``L_Foot`` are the fingers and toes, its wrist and ankle ``L_Wrist``/
+# ``L_Ankle``. Hands are wrists and feet are ankles in every family (CONVENTIONS.md).
+RIG_NAMINGS = (
+    RigNaming("CMU/Daz", ("l", "r"), {
+        "head": ("head",), "hand": ("{s}Hand",), "foot": ("{s}Foot",), "shoulder": ("{s}Shldr",),
+        "elbow": ("{s}ForeArm",), "hip": ("{s}Thigh",), "knee": ("{s}Shin",)}),
+    RigNaming("MotionBuilder/HumanIK/Mixamo", ("Left", "Right"), {
+        "head": ("Head",), "hand": ("{s}Hand",), "foot": ("{s}Foot",), "shoulder": ("{s}Arm",),
+        "elbow": ("{s}ForeArm",), "hip": ("{s}UpLeg",), "knee": ("{s}Leg",)}),
+    RigNaming("Unreal/Bandai-Namco/Blender", ("l", "r"), {
+        "head": ("head",), "hand": ("hand_{s}",), "foot": ("foot_{s}",),
+        "shoulder": ("upperarm_{s}",), "elbow": ("lowerarm_{s}", "forearm_{s}"),
+        "hip": ("thigh_{s}", "upperleg_{s}"), "knee": ("calf_{s}", "lowerleg_{s}", "shin_{s}")}),
+    RigNaming("Unity/VRM humanoid", ("Left", "Right"), {
+        "head": ("Head",), "hand": ("{s}Hand",), "foot": ("{s}Foot",), "shoulder": ("{s}UpperArm",),
+        "elbow": ("{s}LowerArm",), "hip": ("{s}UpperLeg",), "knee": ("{s}LowerLeg",)}),
+    RigNaming("SMPL", ("L", "R"), {
+        "head": ("Head",), "hand": ("{s}_Wrist",), "foot": ("{s}_Ankle",), "shoulder": ("{s}_Shoulder",),
+        "elbow": ("{s}_Elbow",), "hip": ("{s}_Hip",), "knee": ("{s}_Knee",)}),
+    RigNaming("anatomical (this project's own BVH)", ("Left", "Right"), {
+        "head": ("Head",), "hand": ("{s}Hand", "{s}Wrist"), "foot": ("{s}Foot", "{s}Ankle"),
+        "shoulder": ("{s}Shoulder",), "elbow": ("{s}Elbow",), "hip": ("{s}Hip",), "knee": ("{s}Knee",)}),
+)
 
 # Candidate units of a BVH file, metres per file unit.
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
@@ -369,11 +413,139 @@ class EffectorTracks:
         return self.times.shape[0]
 
 
-def _pick(clip: BvhClip, role: str, candidates: tuple[str, ...], source: str) -> str:
-    for name in candidates:
+_SEPARATORS = ":|_.- "
+
+
+def _key(name: str) -> str:
+    """A name compared whatever its case and separators: ``Hand_L``, ``hand.l`` and ``handL`` agree."""
+    return re.sub(r"[:|_.\- ]", "", name).lower()
+
+
+def _tails(name: str) -> list[tuple[int, str]]:
+    """(rank, key) of the name without each possible prefix: rank 0 the name after any namespace
+    (``mixamorig:``, ``Armature|``), rank 1 what follows a separator, a digit or a lower-to-upper
+    case step (``Character1_LeftHand``, ``Bip01Head``, ``rigLeftHand``)."""
+    bare = re.split(r"[:|]", name)[-1]
+    out = [(0, _key(bare))]
+    for k in range(1, len(bare)):
+        a, b = bare[k - 1], bare[k]
+        if a in _SEPARATORS or (a.isdigit() and not b.isdigit()) or (a.islower() and b.isupper()):
+            tail = _key(bare[k:])
+            if tail:
+                out.append((1, tail))
+    return out
+
+
+def _match(tails: dict, candidates: tuple[str, ...]) -> tuple[int, list[str]]:
+    """The joints whose name (or a prefix-free tail of it) is one of the candidates, at the best rank."""
+    keys = {_key(c) for c in candidates}
+    best, found = 2, []
+    for joint, ts in tails.items():
+        rank = min((r for r, t in ts if t in keys), default=2)
+        if rank < best:
+            best, found = rank, [joint]
+        elif rank == best and rank < 2:
+            found.append(joint)
+    return best, found
+
+
+def parse_joint_map(text: str, where: str = "joints") -> dict:
+    """``"LeftHand=wrist_L,RightHand=wrist_R"`` -> {role: joint name}; roles are ``ROLES`` (or the
+    ``LeftArm.base`` style keys of EffectorTracks.joint_names). ``where`` names the field in errors."""
+    out: dict[str, str] = {}
+    for item in (text or "").split(","):
+        item = item.strip()
+        if not item:
+            continue
+        role, eq, joint = (x.strip() for x in item.partition("="))
+        role = _ROLE_ALIASES.get(role, role)
+        if not eq or not role or not joint:
+            raise BvhError(f"{where}: {item!r} is not ROLE=JOINT (e.g. LeftHand=hand_l)")
+        if role not in ROLES:
+            raise BvhError(f"{where}: {role!r} is not a role; the roles are {', '.join(ROLES)}")
+        if role in out:
+            raise BvhError(f"{where}: {role} is given twice")
+        out[role] = joint
+    return out
+
+
+def _joint_list(clip: BvhClip) -> str:
+    return ", ".join(clip.joint_names)
+
+
+def find_joints(clip: BvhClip, joints: dict | None = None, source: str | None = None,
+                where: str = "joints") -> dict:
+    """The clip's joint for each of ``ROLES``: {role: joint name}.
+
+    ``joints`` (role -> name, from :func:`parse_joint_map`) names any of them outright; a name not
+    in the file is an error naming the file, the field and the joint (a case-insensitive match is
+    accepted when it is the only one). The rest are found by name in the first of ``RIG_NAMINGS``
+    that names them all, whatever the case and whatever prefix the names carry. Each limb's joints
+    must form a chain (base above middle above end-effector). No family naming them all is an
+    error listing the joints the file has.
+    """
+    source = clip.source if source is None else source
+    found: dict[str, str] = {}
+    for role, name in (joints or {}).items():
+        role = _ROLE_ALIASES.get(role, role)
+        if role not in ROLES:
+            raise BvhError(f"{source}: {where}: {role!r} is not a role; the roles are {', '.join(ROLES)}")
         if name in clip.joint_names:
-            return name
-    raise BvhError(f"{source}: no joint for {role} (looked for {' or '.join(candidates)})")
+            found[role] = name
+            continue
+        folded = [j for j in clip.joint_names if j.lower() == name.lower()]
+        if len(folded) == 1:
+            found[role] = folded[0]
+            continue
+        lower = {j.lower(): j for j in clip.joint_names}
+        near = [lower[j] for j in difflib.get_close_matches(name.lower(), list(lower), n=3, cutoff=0.5)]
+        hint = f" (did you mean {' or '.join(near)}?)" if near else ""
+        raise BvhError(f"{source}: {where}: {role}={name}: the file has no joint {name!r}{hint}; "
+                       f"its joints: {_joint_list(clip)}")
+    rest = [r for r in ROLES if r not in found]
+    if rest:
+        tails = {j: _tails(j) for j in clip.joint_names}
+        nearest = None
+        for naming in RIG_NAMINGS:
+            picked, missing, ambiguous = {}, [], []
+            for role in rest:
+                _, hits = _match(tails, naming.candidates(role))
+                if len(hits) == 1:
+                    picked[role] = hits[0]
+                elif hits:
+                    ambiguous.append(f"{role} ({' or '.join(hits)})")
+                else:
+                    missing.append(f"{role} ({' or '.join(naming.candidates(role))})")
+            if not missing and not ambiguous:
+                found.update(picked)
+                break
+            if nearest is None or len(missing) + len(ambiguous) < nearest[0]:
+                nearest = (len(missing) + len(ambiguous), naming.name, missing, ambiguous)
+        else:
+            _, name, missing, ambiguous = nearest
+            what = "; ".join(x for x in (f"no joint for {', '.join(missing)}" if missing else "",
+                                         f"more than one joint for {', '.join(ambiguous)}" if ambiguous else "")
+                             if x)
+            raise BvhError(f"{source}: unknown rig: no known naming ({', '.join(n.name for n in RIG_NAMINGS)}) "
+                           f"names all of {', '.join(ROLES)}; nearest {name}: {what}. The file's joints: "
+                           f"{_joint_list(clip)}. Name the joints with {where}=ROLE=JOINT,... "
+                           f"(e.g. LeftHand=NAME,RightHand=NAME)")
+    _check_chains(clip, found, source, where)
+    return {r: found[r] for r in ROLES}
+
+
+def _check_chains(clip: BvhClip, found: dict, source: str, where: str) -> None:
+    def ancestors(name: str) -> set[str]:
+        out, j = set(), clip.parents[clip.index(name)]
+        while j >= 0:
+            out.add(clip.joint_names[j])
+            j = clip.parents[j]
+        return out
+    for base, mid, eff in zip(LIMB_BASES, LIMB_MIDDLES, EFFECTORS[1:]):
+        up = ancestors(found[eff])
+        if found[mid] not in up or found[base] not in ancestors(found[mid]):
+            raise BvhError(f"{source}: {where}: {base}={found[base]}, {mid}={found[mid]}, {eff}={found[eff]} "
+                           f"are not one limb (each must be an ancestor of the next in the hierarchy)")
 
 
 def skeleton_unit(clip: BvhClip, foot: str, head: str) -> float:
@@ -402,16 +574,19 @@ def _first_settled_frame(positions: np.ndarray, dt: float, max_speed: float, set
     return len(ok) + 1
 
 
-def clip_effector_tracks(clip: BvhClip, source: str | None = None, *, unit_m: float | None = None,
-                         max_speed: float = 8.0, settle_frames: int = 3) -> EffectorTracks:
+def clip_effector_tracks(clip: BvhClip, source: str | None = None, *, joints: dict | None = None,
+                         unit_m: float | None = None, max_speed: float = 8.0,
+                         settle_frames: int = 3) -> EffectorTracks:
     """The clip's five end-effectors, limb bases and middles in metres, in the conventions' frame.
 
-    See the module docstring for the unit, heading, floor and glitch rules.
+    The joints are found by :func:`find_joints` (``joints``: role -> name for any it should not
+    guess). See the module docstring for the unit, heading, floor and glitch rules.
     """
     source = clip.source if source is None else source
-    eff = [_pick(clip, e, EFFECTOR_JOINTS[e], source) for e in EFFECTORS]
-    base = [_pick(clip, f"{l} base", BASE_JOINTS[l], source) for l in LIMBS]
-    mid = [_pick(clip, f"{l} middle", MIDDLE_JOINTS[l], source) for l in LIMBS]
+    roles = find_joints(clip, joints, source)
+    eff = [roles[r] for r in EFFECTORS]
+    base = [roles[r] for r in LIMB_BASES]
+    mid = [roles[r] for r in LIMB_MIDDLES]
     if unit_m is None:
         unit_m = skeleton_unit(clip, eff[3], eff[0])
     elif not (np.isfinite(unit_m) and unit_m > 0):

@@ -242,3 +242,35 @@ def pose_angle_difference(joints, reference) -> np.ndarray:
     alt = wrap180(other - ref)
     use_alt = np.nansum(alt ** 2, axis=-1) < np.nansum(plain ** 2, axis=-1)
     return np.where(use_alt[..., None], alt, plain).reshape(*plain.shape[:-2], 12)
+
+
+# A limb's pose stepping by more than this in one frame (θ2 or θ3, representations matched) is
+# its elbow or knee changing side: the one pose change the model cannot make smoothly (see 1.).
+SIDE_FLIP_STEP_DEG = 20.0
+
+
+def side_flips(joints, step_deg: float = SIDE_FLIP_STEP_DEG) -> np.ndarray:
+    """(N-1, 4) bool: between frames f and f+1 the limb's elbow or knee changes side: in the
+    representation of frame f+1 nearer frame f, θ3 changes sign and θ2 or θ3 moves more than
+    ``step_deg`` (the sign alone would also catch a limb passing through straight; the step alone
+    a fast swing at a low frame rate: a generated walk's knee extends 22° in one frame at 30 fps)."""
+    joints = np.asarray(joints, dtype=np.float64)
+    step = pose_angle_difference(joints[1:], joints[:-1]).reshape(-1, len(LIMBS), 3)
+    theta3 = joints[:-1, 3:].reshape(-1, len(LIMBS), 3)[..., 2]
+    crosses = theta3 * (theta3 + step[..., 2]) < 0
+    return crosses & (np.abs(step[..., 1:]) > step_deg).any(axis=2)
+
+
+def beside_side_flips(joints, half_width_frames: float = 1.0, step_deg: float = SIDE_FLIP_STEP_DEG) -> np.ndarray:
+    """(N, 4) bool: the limb-frames within ``half_width_frames`` of one of the limb's own side
+    flips (a flip is at the instant between its two frames, so 1 marks those two frames).
+
+    Accuracy against a truth leaves these out (issue #10's decision): the 15-DOF body cannot
+    follow a flip, and which frame noise puts it on is chance."""
+    n = len(joints)
+    flips = side_flips(joints, step_deg) if n > 1 else np.zeros((0, len(LIMBS)), dtype=bool)
+    out = np.zeros((n, len(LIMBS)), dtype=bool)
+    frames = np.arange(n, dtype=np.float64)
+    for f, limb in zip(*np.nonzero(flips)):
+        out[np.abs(frames - (f + 0.5)) <= half_width_frames, limb] = True
+    return out

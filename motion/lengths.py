@@ -7,6 +7,13 @@ foot farther from its hip than thigh + shin, by more than the factor (1 + tolera
 reached by the character's IK and is marked invalid. The positions must already be scaled to
 the character (:mod:`motion.scaling`). Per frame and stateless, so it runs the same on a clip
 and on a live window.
+
+A length check that knows the noise (:func:`clamp_limb_lengths`, issue #10.3): straight arms and
+legs are the most common poses there are, and measurement noise puts half of them a little
+beyond reach. An effector beyond its limb's reach by at most ``tolerance_m`` (the node derives it
+from the measured jitter of the tracks, ``motion.actor.noise_per_effector``: a few sigma) is
+pulled radially onto the reach sphere and flagged clamped (still valid); beyond that it is
+rejected, as the seed does.
 """
 from __future__ import annotations
 
@@ -14,7 +21,7 @@ import numpy as np
 
 from .body import Character, limb_bases
 
-__all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths"]
+__all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths", "clamp_limb_lengths"]
 
 
 class LengthCheckError(ValueError):
@@ -62,3 +69,36 @@ def check_limb_lengths(positions, valid, character: Character, tolerance: float 
     mask = np.zeros(valid.shape, dtype=bool)
     mask[..., 1:] = beyond & judged
     return mask
+
+
+def clamp_limb_lengths(positions, valid, character: Character, tolerance_m=0.0
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(positions, clamped (..., 5), rejected (..., 5)) for effectors beyond their limb's reach.
+
+    tolerance_m: metres beyond the full limb length (a scalar, or one per hand and foot (4,) in
+    LIMBS order). Beyond reach by at most that: the effector is moved along the line from its base
+    onto the reach sphere (clamped); beyond by more: rejected (its position is left as it was).
+    Only samples whose effector and head are both valid are judged; the head is never flagged.
+    """
+    positions, valid = _check(positions, valid)
+    if not isinstance(character, Character):
+        raise LengthCheckError(f"character: expected a motion.body.Character, got {type(character).__name__}")
+    tol = np.broadcast_to(np.asarray(tolerance_m, dtype=np.float64), (4,)) if np.ndim(tolerance_m) <= 1 else None
+    if tol is None or not (np.all(np.isfinite(tol)) and np.all(tol >= 0)):
+        raise LengthCheckError(f"tolerance_m: expected metres >= 0 (a scalar or 4 values), got {tolerance_m!r}")
+    full = character.limb_lengths().sum(axis=1)                               # (4,)
+    bases = limb_bases(positions[..., 0, :], character)
+    v = positions[..., 1:, :] - bases
+    reach = np.linalg.norm(v, axis=-1)
+    judged = valid[..., 1:] & valid[..., :1]
+    with np.errstate(invalid="ignore"):
+        over = np.where(judged, reach - full, -np.inf)
+    rej, clamp = over > tol, (over > 0) & (over <= tol)
+    out = positions.copy()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        pulled = bases + v * (full / reach)[..., None]
+    out[..., 1:, :] = np.where(clamp[..., None], pulled, positions[..., 1:, :])
+    shape = valid.shape
+    clamped, rejected = np.zeros(shape, dtype=bool), np.zeros(shape, dtype=bool)
+    clamped[..., 1:], rejected[..., 1:] = clamp, rej
+    return out, clamped, rejected

@@ -278,3 +278,28 @@ def refit_joint_curves(t_samples, values, valid, out_times, smoothing=None, max_
     fitted, valid_out = fit_bspline(t_samples, work, ok, out_times, smoothing=smoothing, max_gap_s=max_gap_s)
     fitted[:, angle] = wrap180(fitted[:, angle])
     return fitted, valid_out
+
+
+def limit_and_refit(t, values, valid, limits: JointLimits | str, interval_s: float, out_times,
+                    max_gap_s: float = 0.25):
+    """The seed's three steps on one clip or window: (checked_valid, rejected, fitted, fitted_valid).
+
+    ``apply_joint_limits`` (``limits`` a preset name or a JointLimits), ``average_intervals`` over
+    intervals centred on whole multiples of ``interval_s`` from t = 0 (so a live window averages
+    the same intervals as the whole clip), then ``refit_joint_curves`` evaluated at ``out_times``,
+    bridging rejected or missing stretches up to ``max_gap_s`` (at least one interval).
+    checked_valid/rejected: (N, 15) at ``t``; fitted/fitted_valid: (len(out_times), 15).
+    """
+    out_times = np.asarray(out_times, dtype=np.float64)
+    ok, rejected = apply_joint_limits(values, valid, limits)
+    t_mid, mean, mean_ok = average_intervals(t, values, ok, interval_s, origin_s=-0.5 * interval_s)
+    if len(t_mid) >= 2:
+        # The interval means sit half an interval inside the clip's ends: hold the curves over
+        # that last half interval instead of leaving the first and last frames without a value.
+        edge = (out_times >= t_mid[0] - interval_s) & (out_times <= t_mid[-1] + interval_s)
+        at = np.where(edge, np.clip(out_times, t_mid[0], t_mid[-1]), out_times)
+        fitted, fit_ok = refit_joint_curves(t_mid, mean, mean_ok, at, max_gap_s=max(max_gap_s, interval_s))
+    else:
+        fitted = np.full((len(out_times), values.shape[1]), np.nan)
+        fit_ok = np.zeros((len(out_times), values.shape[1]), bool)
+    return ok, rejected, fitted, fit_ok

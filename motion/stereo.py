@@ -5,7 +5,9 @@ and the left-camera -> world transform (``design/CONVENTIONS.md``: +Y up, floor 
 character faces +Z) — with its file format (OpenCV FileStorage YAML), triangulation of matched
 image points, the epipolar check, stereo calibration over detected board corners, and the two ways
 of placing the world: a board lying on the floor, or a floor fitted to the feet of a recording.
-Nothing downstream of `StereoCalibration.triangulate` sees a camera frame.
+Nothing downstream of `StereoCalibration.triangulate` sees a camera frame. Files with more than
+two cameras are motion.multiview's (`CameraGroup`, `load_camera_group`); `load_calibration(path,
+cameras=(a, b))` picks a pair of them by name.
 """
 from __future__ import annotations
 
@@ -40,7 +42,8 @@ class StereoCalibration:
 
     K1, D1 / K2, D2: intrinsics and distortion of the left / right camera. R, T: a point x in the
     left camera frame is R·x + T in the right one (metres). R_world, t_world: left camera frame ->
-    world, X = R_world·x + t_world. rms: the calibration's reprojection RMS (px).
+    world, X = R_world·x + t_world. rms: the calibration's reprojection RMS (px). image_size2: the
+    right camera's (width, height) when it differs from the left one's; None: the same.
     """
 
     image_width: int
@@ -55,6 +58,7 @@ class StereoCalibration:
     t_world: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rms: float = 0.0
     source: str = field(default="calibration", compare=False)
+    image_size2: tuple[int, int] | None = None
 
     def __post_init__(self):
         src = self.source
@@ -87,6 +91,13 @@ class StereoCalibration:
         if not np.isfinite(self.rms) or self.rms < 0:
             raise CalibrationError(f"{src}: key 'rms' must be a non-negative number, got {self.rms!r}")
         object.__setattr__(self, "rms", float(self.rms))
+        if self.image_size2 is not None:
+            size2 = tuple(self.image_size2)
+            if len(size2) != 2 or not all(not isinstance(v, bool) and float(v).is_integer() and v > 0 for v in size2):
+                raise CalibrationError(f"{src}: keys 'image_width2', 'image_height2' must be positive integers, "
+                                       f"got {self.image_size2!r}")
+            size2 = (int(size2[0]), int(size2[1]))
+            object.__setattr__(self, "image_size2", None if size2 == (self.image_width, self.image_height) else size2)
         if np.linalg.norm(self.T) == 0:
             raise CalibrationError(f"{src}: key 'T' is zero: the two cameras cannot be at the same place")
         # Derived, cached for the per-frame path.
@@ -96,6 +107,11 @@ class StereoCalibration:
     @property
     def image_size(self) -> tuple[int, int]:
         return self.image_width, self.image_height
+
+    @property
+    def right_image_size(self) -> tuple[int, int]:
+        """(width, height) of the right camera's images."""
+        return self.image_size2 if self.image_size2 is not None else self.image_size
 
     @property
     def baseline(self) -> float:
@@ -110,12 +126,14 @@ class StereoCalibration:
     def with_world(self, R_world: np.ndarray, t_world: np.ndarray) -> "StereoCalibration":
         return dataclasses.replace(self, R_world=np.asarray(R_world, float), t_world=np.asarray(t_world, float))
 
-    def check_image_size(self, width: int, height: int, where: str = "images") -> None:
-        """A clear error when images do not have the size the cameras were calibrated at."""
-        if (int(width), int(height)) != self.image_size:
+    def check_image_size(self, width: int, height: int, where: str = "images", camera: int = 1) -> None:
+        """A clear error when images of camera 1 (left) or 2 (right) do not have their calibrated size."""
+        size = self.image_size if camera == 1 else self.right_image_size
+        if (int(width), int(height)) != size:
+            which = "" if self.image_size2 is None else f" ({'left' if camera == 1 else 'right'} camera)"
             raise CalibrationError(
                 f"image size mismatch: {where} are {width}x{height} px but {self.source} was calibrated "
-                f"at {self.image_width}x{self.image_height} px")
+                f"at {size[0]}x{size[1]} px{which}")
 
     def fundamental_matrix(self) -> np.ndarray:
         """F with x_right^T F x_left = 0 in (distorted-free) pixel coordinates."""
@@ -252,6 +270,9 @@ class StereoCalibration:
             fs.write("R_world", self.R_world)
             fs.write("t_world", self.t_world.reshape(3, 1))
             fs.write("rms", float(self.rms))
+            if self.image_size2 is not None:
+                fs.write("image_width2", int(self.image_size2[0]))
+                fs.write("image_height2", int(self.image_size2[1]))
         finally:
             fs.release()
 
@@ -267,8 +288,18 @@ def _normalise(pts: np.ndarray, K: np.ndarray, D: np.ndarray) -> np.ndarray:
     return out
 
 
-def load_calibration(path: str | Path) -> StereoCalibration:
-    """Read a calibration YAML; a missing file, unparsable file or missing key is a CalibrationError."""
+def load_calibration(path: str | Path, cameras: Sequence[str] | None = None) -> StereoCalibration:
+    """Read a calibration YAML; a missing file, unparsable file or missing key is a CalibrationError.
+
+    cameras: two camera names of a file with more (camera_names; motion.multiview.load_camera_group)
+    to use as the left and right camera; default cameras 1 and 2.
+    """
+    if cameras is not None:
+        from motion.multiview import load_camera_group   # the N-camera file; imports this module
+
+        if len(cameras) != 2:
+            raise CalibrationError(f"{path}: a stereo pair is two cameras, got {list(cameras)}")
+        return load_camera_group(path).stereo(cameras[0], cameras[1])
     path = Path(path)
     if not path.is_file():
         raise CalibrationError(f"{path}: calibration file not found")
@@ -295,6 +326,12 @@ def load_calibration(path: str | Path) -> StereoCalibration:
                 if mat is None:
                     raise CalibrationError(f"{path}: key {key!r} must be an opencv-matrix")
                 values[key] = mat
+        # The right camera's own size (written when it differs; absent in most files).
+        w2, h2 = fs.getNode("image_width2"), fs.getNode("image_height2")
+        if not (w2.empty() or w2.isNone() or h2.empty() or h2.isNone()):
+            if not ((w2.isInt() or w2.isReal()) and (h2.isInt() or h2.isReal())):
+                raise CalibrationError(f"{path}: keys 'image_width2', 'image_height2' must be numbers")
+            values["image_size2"] = (w2.real(), h2.real())
     finally:
         fs.release()
     return StereoCalibration(source=str(path), **values)

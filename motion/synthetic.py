@@ -57,8 +57,9 @@ def generated_walk(duration_s: float, fps: float, seed: int = 0, character: Char
     (N, 5, 3) = forward_kinematics(joints)). The head moves forward at about 1 m/s with a vertical
     bob (highest at mid-stance); the feet are planted on the floor during stance (the knee angle
     and hip angles come from a planar IK of the foot path) and swing forward with clearance; the
-    arms swing opposite to the legs with a little elbow flexion. Legs and arms keep θ1 constant
-    (legs −90°: a sagittal plane; arms ∓8° out of it). `seed` varies speed, cadence, phase, arm
+    arms swing opposite to the legs, in front of the shoulders, with a little elbow flexion (see
+    the comment at the arms). Legs and arms keep θ1 constant (legs −90°: a sagittal plane; arms
+    ∓12° out of it). `seed` varies speed, cadence, phase, arm
     swing and a slow wobble; the same seed gives the same walk.
     """
     if not np.isfinite(duration_s) or duration_s <= 0 or not np.isfinite(fps) or fps <= 0:
@@ -114,15 +115,24 @@ def generated_walk(duration_s: float, fps: float, seed: int = 0, character: Char
         joints[:, col + 1] = t2
         joints[:, col + 2] = t3
 
-    arm_amp = rng.uniform(0.85, 1.15) * 18.0
+    # The arms swing about 9° forward of hanging, ±13° (more forward than back), the elbows
+    # flexing 20-40° as they come forward, in planes turned 12° out of the sagittal one. The
+    # model's shoulder sits at the head's depth, in front of a person's shoulder joint, so the
+    # hands stay 2-35 cm in front of it (median 20) and up to 7 cm outside it (median 4; the real
+    # walks, measured from the same model bases: median 0-12 cm in front, 4-9 cm outside). A
+    # swing through the vertical would put each hand straight under its shoulder once a stride,
+    # where its limb plane (θ1) is undefined, just when the hand is beside the hip and hidden from
+    # the far camera: the earlier ±18° swing about 2° forward had 28 % of the hand samples hidden
+    # and the bridged hands' θ1 off by 30° RMS in the default run.
+    arm_amp = rng.uniform(0.85, 1.15) * 13.0
     for side, sign in ((0, 1.0), (1, -1.0)):
         # Each arm swings forward as the opposite leg does (max at the opposite heel strike).
         c = cyc + (0.5 if side == 0 else 0.0)
         swing = np.cos(2 * np.pi * c)
         col = 3 + 3 * side
-        joints[:, col] = -90.0 + sign * 8.0
-        joints[:, col + 1] = -88.0 + arm_amp * swing + _smooth_wobble(t, rng, 2.0)
-        joints[:, col + 2] = 18.0 + 9.0 * (swing + 1.0) + _smooth_wobble(t, rng, 2.0)
+        joints[:, col] = -90.0 + sign * 12.0
+        joints[:, col + 1] = -81.0 + arm_amp * swing + _smooth_wobble(t, rng, 2.0)
+        joints[:, col + 2] = 20.0 + 10.0 * (swing + 1.0) + _smooth_wobble(t, rng, 2.0)
 
     positions = forward_kinematics(joints, ch)
     return t, joints, positions

@@ -388,16 +388,30 @@ def _array_to_json(a: np.ndarray):
     return a.tolist()
 
 
+# JSON key of the named dimensions of a message whose empty arrays would lose them (nested lists
+# cannot say how long an inner axis of an empty array is).
+DIMS_KEY = "_dims"
+
+
 def to_json(msg: Message) -> bytes:
     out = {"seq": msg.seq, "stamp": _json_float(float(msg.stamp))}
+    dims: dict = {}
+    lossy = False
     for f in msg.FIELDS:
         v = getattr(msg, f.name)
         if isinstance(f, ArrayField):
-            out[f.name] = _array_to_json(_as_field_array(f, v, "json", msg.seq))
+            a = _as_field_array(f, v, "json", msg.seq)
+            for want, got in zip(f.shape, a.shape):
+                if isinstance(want, str):
+                    dims.setdefault(want, int(got))
+            lossy |= a.size == 0 and a.ndim > 1
+            out[f.name] = _array_to_json(a)
         elif f.kind == "float":
             out[f.name] = None if v is None else _json_float(float(v))
         else:
             out[f.name] = _native(v)
+    if lossy:
+        out[DIMS_KEY] = dims
     return json.dumps(out, separators=(",", ":"), allow_nan=False).encode()
 
 
@@ -466,14 +480,18 @@ def from_json(cls: type[Message], data: bytes, topic: str = "?") -> Message:
             values[f.name] = _check_scalar(f, v, topic, seq)
     msg = cls(seq=seq, stamp=stamp, **values)
     dims: dict = {}
+    known = d.get(DIMS_KEY, {})
+    if not isinstance(known, dict) or not all(isinstance(k, str) and type(v) is int and 0 <= v <= 1 << 31
+                                              for k, v in known.items()):
+        raise MessageError("must map dimension names to sizes", topic, seq, DIMS_KEY)
     for f in cls.array_fields():
         a = getattr(msg, f.name)
         if a.size == 0 and a.ndim != len(f.shape):
             # Nested lists lose the dimensions after the first empty one: the fixed ones are known,
-            # a named one is taken from another field where it survived (else it is empty).
+            # a named one is taken from DIMS_KEY or another field where it survived (else it is empty).
             fill = list(a.shape[:len(f.shape)])
             for want in f.shape[len(fill):]:
-                fill.append(want if isinstance(want, int) else dims.get(want, 0))
+                fill.append(want if isinstance(want, int) else dims.get(want, known.get(want, 0)))
             a = a.reshape(fill)
             setattr(msg, f.name, a)
         _check_shape(f, a.shape, dims, topic, seq)
@@ -507,8 +525,11 @@ def json_schema(cls: type[Message]) -> dict:
             props[f.name] = dict(number)
         else:
             props[f.name] = {"type": _JSON_SCALARS[f.kind]}
+    required = list(props)
+    props[DIMS_KEY] = {"type": "object", "additionalProperties": {"type": "integer", "minimum": 0},
+                       "description": "sizes of the named dimensions; written only when an empty array would lose one"}
     return {"title": cls.TYPE, "description": f"{cls.TYPE} v{cls.VERSION} fingerprint {cls.fingerprint()}",
-            "type": "object", "properties": props, "required": list(props)}
+            "type": "object", "properties": props, "required": required}
 
 
 # ---- packing wire frames into one blob (image recordings) ----------------------------------

@@ -20,7 +20,14 @@ class Flag:
     LENGTH = 3       # length_check: farther than the limb can reach
     JOINT_LIMIT = 4  # limit_filter
     UNREACHABLE = 5  # ik_solver: straight limb towards an unreachable target
-    NAMES = {0: "ok", 1: "missing", 2: "outlier", 3: "length", 4: "joint_limit", 5: "unreachable"}
+    CLAMPED = 6      # length_check: beyond reach by less than the noise, pulled onto the reach sphere (valid)
+    NAMES = {0: "ok", 1: "missing", 2: "outlier", 3: "length", 4: "joint_limit", 5: "unreachable", 6: "clamped"}
+
+
+# The `character` field of EffectorFrame and JointFrame (v2): set by the scaler, passed on
+# verbatim by every later stage, read by the nodes whose `character` is `auto` (issue #10).
+BODY_DOC = ("the body the values are on, JSON (nodes.common.body_json): character and actor (the 9 "
+            "character fields each), noise_m, retarget; '' = not known (before the scaler)")
 
 
 class StereoFrame(Message):
@@ -40,7 +47,7 @@ class EffectorFrame(Message):
     """Five end-effector positions per frame (world frame, metres), a block of N frames."""
 
     TYPE = "EffectorFrame"
-    VERSION = 1
+    VERSION = 2
     FIELDS = (
         A("stamps", "float64", ("N",), "seconds from the start of the capture"),
         A("positions", "float64", ("N", 5, 3), "Head, LeftHand, RightHand, LeftFoot, RightFoot; NaN when invalid"),
@@ -49,6 +56,7 @@ class EffectorFrame(Message):
         A("flags", "uint8", ("N", 5), "Flag codes: why a value is invalid"),
         S("scale", "float", float("nan"), "actor-to-character scale applied (NaN: not scaled)"),
         S("source", "str", ""),
+        S("character", "str", "", BODY_DOC),
     )
 
 
@@ -56,7 +64,7 @@ class JointFrame(Message):
     """The 15 degrees of freedom per frame (root position m, angles degrees), a block of N frames."""
 
     TYPE = "JointFrame"
-    VERSION = 1
+    VERSION = 2
     FIELDS = (
         S("names", "strs", (), "the 15 column names of the conventions"),
         A("stamps", "float64", ("N",)),
@@ -64,6 +72,7 @@ class JointFrame(Message):
         A("valid", "bool", ("N", 15)),
         A("flags", "uint8", ("N", 15), "Flag codes"),
         S("scale", "float", float("nan")),
+        S("character", "str", "", BODY_DOC),
     )
 
 
@@ -93,4 +102,72 @@ class EndOfStream(Message):
     )
 
 
-MESSAGE_TYPES = {t.TYPE: t for t in (StereoFrame, EffectorFrame, JointFrame, StereoDetections, EndOfStream)}
+class CameraFrame(Message):
+    """One camera's image of a synchronised capture (BGR, uint8): what a per-camera detector takes.
+
+    The capture publishes one per camera and frame (`frame_index` pairs them across cameras), so
+    a detector receives only its own camera's image."""
+
+    TYPE = "CameraFrame"
+    VERSION = 1
+    FIELDS = (
+        A("image", "uint8", ("H", "W", 3), "BGR"),
+        S("frame_index", "int", 0, "index of the frame in its recording; the same instant in every camera"),
+        S("camera", "str", "", "which camera: left, right (or a name)"),
+        S("source", "str", "", "where the image comes from (device, file)"),
+    )
+
+
+class CameraKeypoints(Message):
+    """One camera's 2D body keypoints and its five end-effectors in pixels, a block of N frames.
+
+    `effectors_reason` / `keypoints_reason` say why a value is missing (NaN pixels): codes into
+    motion.pose.MISSING_REASONS (0 ok, 1 no person, 2 low confidence, 3 outside image, 4 another
+    person)."""
+
+    TYPE = "CameraKeypoints"
+    VERSION = 1
+    FIELDS = (
+        A("stamps", "float64", ("N",), "seconds from the start of the capture"),
+        A("frame_index", "int64", ("N",), "index of each frame in its recording"),
+        S("camera", "str", "", "which camera: left, right (or a name)"),
+        S("source", "str", ""),
+        S("image_width", "int", 0, "pixels"),
+        S("image_height", "int", 0, "pixels"),
+        A("effectors_px", "float64", ("N", 5, 2), "Head, LeftHand, RightHand, LeftFoot, RightFoot (x, y); NaN missing"),
+        A("effectors_conf", "float32", ("N", 5), "detector visibility 0..1"),
+        A("effectors_reason", "uint8", ("N", 5), "why missing: motion.pose.MISSING_REASONS"),
+        S("keypoint_names", "strs", (), "the K keypoints (motion.pose.KEYPOINT_NAMES)"),
+        A("keypoints_px", "float64", ("N", "K", 2), "NaN missing"),
+        A("keypoints_conf", "float32", ("N", "K")),
+        A("keypoints_reason", "uint8", ("N", "K")),
+    )
+
+
+class PoseDetections(Message):
+    """Body keypoints in both views of each triangulated pair (what the renderer draws) and, per
+    effector, why it is not triangulated (`status`: codes into motion.pose.PAIR_STATUS), a block of N."""
+
+    TYPE = "PoseDetections"
+    VERSION = 1
+    FIELDS = (
+        A("stamps", "float64", ("N",)),
+        A("frame_index", "int64", ("N",)),
+        S("image_width", "int", 0, "pixels of the images the pixels refer to"),
+        S("image_height", "int", 0),
+        A("left_px", "float64", ("N", 5, 2), "effectors in the left view; NaN missing"),
+        A("right_px", "float64", ("N", 5, 2)),
+        A("found_left", "bool", ("N", 5)),
+        A("found_right", "bool", ("N", 5)),
+        A("reprojection_error", "float64", ("N", 5), "pixels; NaN when not triangulated"),
+        A("status", "uint8", ("N", 5), "0 triangulated, else why not: motion.pose.PAIR_STATUS"),
+        S("keypoint_names", "strs", ()),
+        A("left_keypoints_px", "float64", ("N", "K", 2)),
+        A("right_keypoints_px", "float64", ("N", "K", 2)),
+        A("left_keypoints_conf", "float32", ("N", "K")),
+        A("right_keypoints_conf", "float32", ("N", "K")),
+    )
+
+
+MESSAGE_TYPES = {t.TYPE: t for t in (StereoFrame, EffectorFrame, JointFrame, StereoDetections, EndOfStream,
+                                     CameraFrame, CameraKeypoints, PoseDetections)}

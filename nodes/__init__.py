@@ -1,7 +1,9 @@
 """Node types: one short module each (parameters, decode -> motion.* -> publish).
 
 `NODE_TYPES` maps a graph's `type:` to its class; classes are imported when first asked for, so
-checking a graph does not load what it does not use.
+checking a graph does not load what it does not use. The runtime (bus.graph) knows no node type:
+it finds this mapping through the entry-point group `mocap_curves.node_types` that pyproject.toml
+declares (`mocap-curves = "nodes:NODE_TYPES"`), beside any other package's.
 """
 from __future__ import annotations
 
@@ -21,11 +23,12 @@ NODE_TYPES = {
     "csv_sink": "nodes.csv_sink:CsvSink",
     "smoother": "nodes.smoother:Smoother",
     "recorder": "bus.record:Recorder",
+    "pose_detector": "nodes.pose_detector:PoseDetectorNode",
 }
 
 
 def node_class(type_name: str):
-    """The class of a node type; KeyError naming the known types when there is none."""
+    """The class of one of this project's node types; KeyError naming the known types when there is none."""
     target = NODE_TYPES.get(type_name)
     if target is None:
         raise KeyError(f"unknown node type {type_name!r} (known: {sorted(NODE_TYPES)})")

@@ -13,7 +13,7 @@ BLOCK_PARAM = Param(int, 240, "offline: frames per published message (live: one)
 
 
 def effector_frame(stamps, positions, valid, confidence=None, flags=None, scale=float("nan"),
-                   source: str = "") -> EffectorFrame:
+                   source: str = "", character: str = "") -> EffectorFrame:
     """An EffectorFrame from arrays; invalid positions become NaN (never zero)."""
     stamps = np.asarray(stamps, dtype=np.float64).reshape(-1)
     valid = np.asarray(valid, dtype=bool) & np.isfinite(positions).all(axis=-1)
@@ -25,10 +25,10 @@ def effector_frame(stamps, positions, valid, confidence=None, flags=None, scale=
         flags = np.where(valid, Flag.OK, Flag.MISSING).astype(np.uint8)
     return EffectorFrame(stamp=float(stamps[0]) if n else 0.0, stamps=stamps, positions=positions, valid=valid,
                          confidence=np.asarray(confidence, dtype=np.float32), flags=np.asarray(flags, dtype=np.uint8),
-                         scale=float(scale), source=source)
+                         scale=float(scale), source=source, character=character)
 
 
-def joint_frame(stamps, values, valid, flags=None, scale=float("nan"), names=None) -> JointFrame:
+def joint_frame(stamps, values, valid, flags=None, scale=float("nan"), names=None, character: str = "") -> JointFrame:
     """A JointFrame from arrays; invalid values become NaN."""
     from motion.body import JOINT_COLUMNS
 
@@ -39,7 +39,7 @@ def joint_frame(stamps, values, valid, flags=None, scale=float("nan"), names=Non
         flags = np.where(valid, Flag.OK, Flag.MISSING).astype(np.uint8)
     return JointFrame(stamp=float(stamps[0]) if len(stamps) else 0.0, names=list(names or JOINT_COLUMNS),
                       stamps=stamps, values=values, valid=valid, flags=np.asarray(flags, dtype=np.uint8),
-                      scale=float(scale))
+                      scale=float(scale), character=character)
 
 
 def sanitize_effectors(msg: EffectorFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -82,15 +82,79 @@ def blocks(n: int, size: int):
 
 
 def publish_effector_blocks(node, output: str, block: int, stamps, positions, valid, confidence=None, flags=None,
-                            scale=float("nan"), source: str = "") -> None:
+                            scale=float("nan"), source: str = "", character: str = "") -> None:
     """Publish a whole clip of effectors on `output` as messages of `block` frames (<= 0: one)."""
     for sl in blocks(len(stamps), block):
         node.publish(output, effector_frame(stamps[sl], positions[sl], valid[sl],
                                             None if confidence is None else confidence[sl],
-                                            None if flags is None else flags[sl], scale, source))
+                                            None if flags is None else flags[sl], scale, source, character))
 
 
 DEFAULT_CHARACTER = str(Path(__file__).resolve().parents[1] / "characters" / "default.yaml")
+# `character: auto` (every node's default): the actor's own body, estimated from the capture by the
+# scaler (motion.actor) and carried to the later stages in each message's `character` field.
+AUTO = "auto"
+
+
+def character_param(doc: str = "character YAML, or auto: the body the scaler estimated (in the messages)"):
+    return Param(str, AUTO, doc)
+
+
+def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "") -> str:
+    """The `character` field of EffectorFrame/JointFrame: the body the values are on (JSON)."""
+    import json
+
+    return json.dumps({"character": character.to_dict(), "actor": None if actor is None else actor.to_dict(),
+                       "noise_m": None if not np.isfinite(noise_m) else float(noise_m), "retarget": retarget},
+                      sort_keys=True)
+
+
+def parse_body(text: str, where: str = "message field character") -> dict | None:
+    """The `character` field parsed: {"character": Character, "actor": Character | None,
+    "noise_m": float (NaN unknown), "retarget": str}; None for ''. Errors name the field."""
+    import json
+
+    from motion.body import Character
+
+    if not text:
+        return None
+    try:
+        d = json.loads(text)
+        body = {"character": Character.from_mapping(d["character"], f"{where}.character"),
+                "actor": None if d.get("actor") is None else Character.from_mapping(d["actor"], f"{where}.actor"),
+                "noise_m": float("nan") if d.get("noise_m") is None else float(d["noise_m"]),
+                "retarget": str(d.get("retarget", ""))}
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{where}: not a body description ({e})") from None
+    return body
+
+
+class CharacterSource:
+    """A node's `character` parameter: a YAML file loaded at setup, or `auto`: the body in the
+    messages (the first non-empty `character` field; the scaler fixes it for the take)."""
+
+    def __init__(self, param: str):
+        self.auto = param == AUTO
+        self.character = None if self.auto else load_character(param)
+        self.body_text = ""
+
+    def update(self, msg) -> None:
+        text = getattr(msg, "character", "")
+        if text and text != self.body_text:
+            body = parse_body(text)
+            self.body_text = text
+            if self.auto:
+                self.character = body["character"]
+
+    def get(self, log=None):
+        """The character; `auto` with no body in any message yet (no scaler upstream: a node fed
+        directly) falls back to characters/default.yaml, said once on `log`."""
+        if self.character is None:
+            if log is not None:
+                log.warning("character: auto, but no message carries a body (no scaler upstream?): "
+                            "using %s", DEFAULT_CHARACTER)
+            self.character = load_character(DEFAULT_CHARACTER)
+        return self.character
 
 
 def load_character(path: str):
@@ -99,6 +163,8 @@ def load_character(path: str):
 
     from motion.body import Character
 
+    if path == AUTO:
+        raise ValueError("character: 'auto' is the body the scaler estimates, not a file")
     try:
         with open(path) as f:
             data = yaml.safe_load(f)

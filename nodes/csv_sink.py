@@ -2,7 +2,8 @@
 
 In `dir`: joints.csv (final joint angles, JOINT_COLUMNS), effectors.csv (the character's
 end-effectors by FK of those angles, same times, POSITION_COLUMNS), flags.csv (one row per input
-frame: time, then ok / missing / outlier / length per effector) and summary.json:
+frame: time, then ok / missing / outlier / length / clamped per effector), actor.yaml (the actor's
+body, when the scaler estimated or was given one) and summary.json:
   frames_in    rows of flags.csv (input frames), null when `flags` is not connected
   frames_out   rows of joints.csv
   scale        the actor-to-character scale the frames carried
@@ -10,7 +11,16 @@ frame: time, then ok / missing / outlier / length per effector) and summary.json
   rejected     outlier: effector samples flagged by outlier_filter; length: hands/feet flagged by
                length_check (limb-frames); joint_limit: limb-frames with an angle outside the
                limits (from `checked`)
-  character    the character's YAML fields (the one effectors.csv is computed with)
+  clamped      hands/feet length_check pulled onto the reach sphere (beyond reach by less than the
+               noise; valid, not counted as rejected)
+  character    the character's YAML fields (the one effectors.csv is computed with; `character:
+               auto`: the body in the messages, i.e. the estimated actor or the scaler's character)
+  actor        the actor's body as the scaler estimated it (or was given), null when not known;
+               also written as actor.yaml, a character file the user can reuse (`--set
+               scaler.actor=actor.yaml` skips the live warm-up, `…character=actor.yaml` reuses it)
+  noise_m      the hands' and feet's measured jitter (m, in the character's size), null if unknown
+  retarget     how the actor was put on the character: auto (the actor is the character), limbs,
+               pose or head_height (motion.retarget)
 It buffers everything and writes at end of stream, so the order in which its inputs arrive does
 not matter. A value is written as an empty cell where it is missing.
 """
@@ -26,7 +36,7 @@ from bus.node import Input, Node, main
 from bus.params import Param
 from msgs import EffectorFrame, Flag, JointFrame
 
-from .common import DEFAULT_CHARACTER, ClipBuffer, load_character
+from .common import CharacterSource, ClipBuffer, character_param, parse_body
 
 FLAG_WORDS = np.array([Flag.NAMES.get(i, "ok") for i in range(256)], dtype=object)
 
@@ -43,17 +53,23 @@ class CsvSink(Node):
     outputs = {}
     params = {
         "dir": Param(str, "out", "output folder"),
-        "character": Param(str, DEFAULT_CHARACTER, "character YAML (for effectors.csv by FK)"),
+        "character": character_param("character YAML (for effectors.csv by FK), or auto: the body in the messages"),
     }
 
+    @property
+    def character(self):
+        """The character effectors.csv (and the renderer's BVH and video) is computed with."""
+        return self.characters.get(self.log)
+
     def setup(self) -> None:
-        self.character = load_character(self.p["character"])
+        self.characters = CharacterSource(self.p["character"])
         self.bufs: dict[str, ClipBuffer] = {}
         self.scale = float("nan")
         self.last_wall = None
 
     def on_message(self, input_name: str, msg) -> None:
         self.last_wall = time.time()
+        self.characters.update(msg)
         b = self.bufs.setdefault(input_name, ClipBuffer())
         if isinstance(msg, JointFrame):
             b.add(stamps=msg.stamps, values=msg.values, valid=msg.valid, flags=msg.flags)
@@ -91,6 +107,9 @@ class CsvSink(Node):
         jflags = checked.get("flags").reshape(-1, 15) if checked is not None else np.zeros((0, 15), np.uint8)
         joints = self.bufs.get("joints")
         limb_rejected = (jflags[:, 3:].reshape(len(jflags), 4, 3) == Flag.JOINT_LIMIT).any(axis=2)
+        body = parse_body(self.characters.body_text) if self.characters.body_text else None
+        character = self.characters.character
+        noise = body["noise_m"] if body is not None else float("nan")
         return {
             "frames_in": int(len(eflags)) if flags is not None else None,
             "frames_out": int(len(joints)) if joints is not None else 0,
@@ -98,7 +117,11 @@ class CsvSink(Node):
             "missing": int((eflags == Flag.MISSING).sum()),
             "rejected": {"outlier": int((eflags == Flag.OUTLIER).sum()), "length": int((eflags == Flag.LENGTH).sum()),
                          "joint_limit": int(limb_rejected.sum())},
-            "character": self.character.to_dict(),
+            "clamped": int((eflags == Flag.CLAMPED).sum()),
+            "character": None if character is None else character.to_dict(),
+            "actor": None if body is None or body["actor"] is None else body["actor"].to_dict(),
+            "noise_m": float(noise) if np.isfinite(noise) else None,
+            "retarget": None if body is None else body["retarget"],
         }
 
     def write_outputs(self) -> list[str]:
@@ -127,6 +150,17 @@ class CsvSink(Node):
             (out / "flags.csv").write_text("\n".join(lines) + "\n")
             written.append("flags.csv")
         self.written_summary = self.summary()
+        if self.written_summary["actor"] is not None:
+            from motion.actor import character_yaml
+            from motion.body import Character
+
+            (out / "actor.yaml").write_text(character_yaml(
+                Character.from_mapping(self.written_summary["actor"]),
+                "The actor's body, as the scaler estimated it from the capture (motion.actor) or was given it.\n"
+                "A character file: --set scaler.actor=actor.yaml (no warm-up) or --set scaler.character=actor.yaml."))
+            written.append("actor.yaml")
+        elif (out / "actor.yaml").exists():   # an earlier run's must not pass for this run's
+            (out / "actor.yaml").unlink()
         (out / "summary.json").write_text(json.dumps(self.written_summary, indent=2) + "\n")
         written.append("summary.json")
         return [str(out / w) for w in written]

@@ -5,7 +5,9 @@ previous frame's θ1). Offline (default) the node solves the whole clip in one c
 stream, so its output is bit-identical whatever the block size of its input. Live it solves each
 message as it comes and carries the last θ1 per limb to the next one (the same angles to
 rounding, ~1e-13°). An unreachable target gives the straight limb towards it, flagged
-UNREACHABLE (still valid).
+UNREACHABLE (still valid). `character: auto` (the default) solves for the body in the messages
+(the scaler's estimate of the actor, or its named character) and passes that body on in each
+JointFrame's `character` field.
 """
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame, Flag, JointFrame
 
-from .common import BLOCK_PARAM, DEFAULT_CHARACTER, ClipBuffer, blocks, joint_frame, load_character, sanitize_effectors
+from .common import BLOCK_PARAM, CharacterSource, ClipBuffer, blocks, character_param, joint_frame, sanitize_effectors
 
 
 class IkSolver(Node):
@@ -25,14 +27,15 @@ class IkSolver(Node):
     inputs = {"effectors": EffectorFrame}
     outputs = {"joints": JointFrame}
     params = {
-        "character": Param(str, DEFAULT_CHARACTER, "character YAML"),
+        "character": character_param(),
         "hold_radius": Param(float, 0.0, "hold θ1 while the target is this close to the base's vertical (m)"),
         "live": Param(bool, False, "solve each message as it comes (offline: the whole clip at its end)"),
         "block": BLOCK_PARAM,
     }
 
     def setup(self) -> None:
-        self.character = load_character(self.p["character"])
+        self.character = CharacterSource(self.p["character"])
+        self.body = ""        # the body description, passed on to the joints (nodes.common.body_json)
         self.theta1 = np.full(4, np.nan)
         self.buf = ClipBuffer()
         self.scale = float("nan")
@@ -40,17 +43,20 @@ class IkSolver(Node):
     def _solve(self, stamps, pos, valid) -> None:
         from motion.ik import solve_ik
 
-        sol = solve_ik(pos, valid, self.character, self.theta1, hold_radius=self.p["hold_radius"])
+        sol = solve_ik(pos, valid, self.character.get(self.log), self.theta1, hold_radius=self.p["hold_radius"])
         self.theta1 = np.where(np.isfinite(sol.theta1_last), sol.theta1_last, self.theta1)
         flags = np.where(sol.valid, Flag.OK, Flag.MISSING).astype(np.uint8)
         for i in range(4):
             flags[sol.unreachable[:, i], 3 + 3 * i: 6 + 3 * i] = Flag.UNREACHABLE
         for sl in blocks(len(stamps), 0 if self.p["live"] else self.p["block"]):
-            self.publish("joints", joint_frame(stamps[sl], sol.joints[sl], sol.valid[sl], flags[sl], self.scale))
+            self.publish("joints", joint_frame(stamps[sl], sol.joints[sl], sol.valid[sl], flags[sl], self.scale,
+                                                 character=self.body))
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, _ = sanitize_effectors(msg)
         self.scale = msg.scale
+        self.character.update(msg)
+        self.body = msg.character or self.body
         if self.p["live"]:
             self._solve(np.asarray(msg.stamps, dtype=np.float64), pos, valid)
         else:

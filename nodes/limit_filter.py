@@ -1,7 +1,7 @@
 """limit_filter: rejects anatomically impossible angles, averages over fixed intervals, re-fits.
 
-motion.limits: `apply_joint_limits` (preset `human` by default, or the seed's Table 1 `seed`),
-then `average_intervals` (angles unwrapped first, wrapped after) and `refit_joint_curves`
+The algorithm is motion.limits.limit_and_refit: `apply_joint_limits` (preset `human` by default,
+or the seed's Table 1 `seed`), then `average_intervals` (angles unwrapped first, wrapped after) and `refit_joint_curves`
 (cubic B-splines through the interval means, bridging rejected stretches up to `max_gap_s`)
 evaluated at the input's times. Outputs `joints` (the final curves) and `checked` (the input
 values with the rejected ones flagged JOINT_LIMIT and invalid), which the renderer plots and the
@@ -26,26 +26,10 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
+from motion.limits import limit_and_refit
 from msgs import Flag, JointFrame
 
 from .common import BLOCK_PARAM, ClipBuffer, blocks, joint_frame
-
-
-def limit_and_refit(t, values, valid, preset: str, interval_s: float, out_times, max_gap_s: float = 0.25):
-    """(checked_valid, rejected, fitted, fitted_valid) for one clip or window."""
-    from motion.limits import apply_joint_limits, average_intervals, refit_joint_curves
-
-    ok, rejected = apply_joint_limits(values, valid, preset)
-    t_mid, mean, mean_ok = average_intervals(t, values, ok, interval_s, origin_s=-0.5 * interval_s)
-    if len(t_mid) >= 2:
-        # The interval means sit half an interval inside the clip's ends: hold the curves over
-        # that last half interval instead of leaving the first and last frames without a value.
-        edge = (out_times >= t_mid[0] - interval_s) & (out_times <= t_mid[-1] + interval_s)
-        at = np.where(edge, np.clip(out_times, t_mid[0], t_mid[-1]), out_times)
-        fitted, fit_ok = refit_joint_curves(t_mid, mean, mean_ok, at, max_gap_s=max(max_gap_s, interval_s))
-    else:
-        fitted, fit_ok = np.full((len(out_times), values.shape[1]), np.nan), np.zeros((len(out_times), values.shape[1]), bool)
-    return ok, rejected, fitted, fit_ok
 
 
 class LimitFilter(Node):
@@ -69,9 +53,11 @@ class LimitFilter(Node):
         self.window: deque = deque()
         self.last_out = -np.inf
         self.scale = float("nan")
+        self.character = ""   # the body the angles are on, passed on verbatim (msgs.types.BODY_DOC)
 
     def on_message(self, input_name: str, msg: JointFrame) -> None:
         self.scale = msg.scale
+        self.character = msg.character
         values = np.array(msg.values, dtype=np.float64)
         valid = np.asarray(msg.valid, dtype=bool) & np.isfinite(values)
         flags = np.array(msg.flags)
@@ -99,8 +85,10 @@ class LimitFilter(Node):
         f = flags[idx].copy()
         f[rejected[idx]] = Flag.JOINT_LIMIT
         for k, i in enumerate(idx):  # one frame a message, also for the tail flushed at the end
-            self.publish("checked", joint_frame(t_all[i:i + 1], values[i:i + 1], ok[i:i + 1], f[k:k + 1], self.scale))
-            self.publish("joints", joint_frame(t_all[i:i + 1], fitted[k:k + 1], fit_ok[k:k + 1], scale=self.scale))
+            self.publish("checked", joint_frame(t_all[i:i + 1], values[i:i + 1], ok[i:i + 1], f[k:k + 1], self.scale,
+                                                 character=self.character))
+            self.publish("joints", joint_frame(t_all[i:i + 1], fitted[k:k + 1], fit_ok[k:k + 1], scale=self.scale,
+                                                 character=self.character))
         self.last_out = todo[-1]
 
     def on_end(self) -> None:
@@ -117,8 +105,8 @@ class LimitFilter(Node):
         flags[rejected] = Flag.JOINT_LIMIT
         self.log.info("%d angle value(s) outside the %s limits in %d frames", int(rejected.sum()), self.p["preset"], len(t))
         for sl in blocks(len(t), self.p["block"]):
-            self.publish("checked", joint_frame(t[sl], values[sl], ok[sl], flags[sl], self.scale))
-            self.publish("joints", joint_frame(t[sl], fitted[sl], fit_ok[sl], scale=self.scale))
+            self.publish("checked", joint_frame(t[sl], values[sl], ok[sl], flags[sl], self.scale, character=self.character))
+            self.publish("joints", joint_frame(t[sl], fitted[sl], fit_ok[sl], scale=self.scale, character=self.character))
 
 
 if __name__ == "__main__":

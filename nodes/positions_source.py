@@ -3,7 +3,9 @@
 CSV: motion.tables.parse_positions_csv (a missing column, text in a number or a time that does
 not increase is an error naming file, line and column; an empty, `nan` or `inf` cell is a missing
 sample, and the inf cells are counted in the log). BVH: motion.bvh (the five end-effectors by FK,
-in metres, turned to face +Z, the glitched leading frames dropped).
+in metres, turned to face +Z, the glitched leading frames dropped); its joints are found by name in
+the common rigs' namings (motion.bvh.RIG_NAMINGS), and `joints` names any others role by role
+(`--set source.joints=LeftHand=wrist_L,RightHand=wrist_R`; the roles are motion.bvh.ROLES).
 
 The file is read in `run()`, not `setup()`: a file that cannot be read then fails the node *after*
 the graph is live, so the runtime still sends end-of-stream downstream and every other node
@@ -28,8 +30,10 @@ class PositionsFileError(ValueError):
     """A positions file that cannot be used (the message names the file and the place)."""
 
 
-def load_positions(path: str):
-    """times (N,), positions (N,5,3), valid (N,5), count of inf cells, from a .csv or .bvh file."""
+def load_positions(path: str, joints: str = ""):
+    """times (N,), positions (N,5,3), valid (N,5), count of inf cells, from a .csv or .bvh file.
+
+    ``joints``: the BVH joint of any role the rig's naming does not give (``ROLE=JOINT,...``)."""
     if not path:
         raise PositionsFileError("parameter path is not set (a positions .csv or a .bvh clip)")
     p = Path(path)
@@ -38,11 +42,14 @@ def load_positions(path: str):
     except (OSError, UnicodeDecodeError) as e:
         raise PositionsFileError(f"{path}: cannot read ({getattr(e, 'strerror', None) or e})") from None
     if p.suffix.lower() == ".bvh":
-        from motion.bvh import clip_effector_tracks, parse_bvh
+        from motion.bvh import clip_effector_tracks, parse_bvh, parse_joint_map
 
-        tracks = clip_effector_tracks(parse_bvh(text, str(p)), str(p))
+        mapping = parse_joint_map(joints, f"{p}: parameter joints")
+        tracks = clip_effector_tracks(parse_bvh(text, str(p)), str(p), joints=mapping)
         valid = np.isfinite(tracks.positions).all(axis=2)
         return tracks.times, tracks.positions, valid, 0
+    if joints:
+        raise PositionsFileError(f"{path}: parameter joints names BVH joints, but this is not a .bvh file")
     from motion.tables import parse_positions_csv
 
     return parse_positions_csv(text, str(p))
@@ -55,13 +62,15 @@ class PositionsSource(Node):
     outputs = {"effectors": EffectorFrame}
     params = {
         "path": Param(str, "", "a positions .csv or a .bvh clip"),
+        "joints": Param(str, "", "BVH only: ROLE=JOINT,... for joints the rig's naming does not give "
+                                 "(roles: Head, LeftHand, ..., LeftShoulder, LeftHip, LeftElbow, LeftKnee, ...)"),
         "block": Param(int, 240, "frames per message (1 = live-style, one frame a message; 0 = the whole clip)"),
         "speed": Param(float, 0.0, "1 = recorded timing, 0 = as fast as possible"),
     }
 
     def run(self) -> None:
         path = self.p["path"]
-        times, positions, valid, nonfinite = load_positions(path)
+        times, positions, valid, nonfinite = load_positions(path, self.p["joints"])
         if nonfinite:
             self.log.warning("%s: %d cell(s) held inf; they are treated as missing", path, nonfinite)
         missing = int((~valid).sum())

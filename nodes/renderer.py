@@ -1,10 +1,17 @@
 """renderer: the final animation and what a user looks at (motion.character_bvh, viz.*).
 
 Takes the final JointFrames (and, when wired, the per-frame flags, the joint values before the
-limit filter, the raw and fitted end-effectors, the stereo pairs with their detections and a
-ground truth) and writes to `out_dir`: motion.bvh, joints.csv, effectors.csv, flags.csv,
-summary.json (as csv_sink), video.mp4, effectors.png, joints.png and report.html. Everything is
-buffered and written at end of stream; stereo pairs are kept at half size to bound memory.
+limit filter, the raw and fitted end-effectors, the stereo pairs with their detections — marker
+centres (`detections`) or body keypoints (`pose`, triangulate's PoseDetections) — and a ground
+truth) and writes to `out_dir`: motion.bvh, joints.csv, effectors.csv, flags.csv, summary.json (as
+csv_sink), video.mp4, effectors.png, joints.png and report.html. Everything is buffered and written
+at end of stream; camera images are kept `image_height` px high and JPEG-compressed (a few tens of
+KB a view), so a long take of a high-resolution capture does not fill the memory.
+
+With `pose` (or `detections`) and `flags` wired, the summary and the report count per effector the
+frames kept and why the others are missing: not detected in the left or right camera (no person,
+low confidence, outside the image, another person), seen in both but not triangulated (off the
+epipolar line, reprojection error), no partner frame, or rejected (outlier, length, joint limit).
 """
 from __future__ import annotations
 
@@ -16,6 +23,7 @@ import numpy as np
 from bus.node import Input
 from bus.params import Param
 from msgs import EffectorFrame, JointFrame, StereoDetections, StereoFrame
+from msgs.types import PoseDetections
 
 from .common import ClipBuffer
 from .csv_sink import CsvSink
@@ -36,6 +44,20 @@ def _interp(t_src, v_src, t_dst):
     return out.reshape((len(t_dst),) + v_src.shape[1:])
 
 
+_VIEW_WHY = {1: "no person", 2: "low conf", 3: "outside", 4: "other person"}
+
+
+class _LazyPairs:
+    """The camera images of each video frame, decoded and drawn when the video writer asks."""
+
+    def __init__(self, node, stamps, picks):
+        self.node, self.stamps, self.picks = node, stamps, picks
+
+    def __iter__(self):
+        for k in self.picks:
+            yield self.node.drawn_pair(self.stamps[k])
+
+
 class Renderer(CsvSink):
     """Writes the BVH, CSVs, video, plots and report of a run."""
 
@@ -46,6 +68,7 @@ class Renderer(CsvSink):
         "fitted": Input(EffectorFrame, required=False),
         "frames": Input(StereoFrame, required=False),
         "detections": Input(StereoDetections, required=False),
+        "pose": Input(PoseDetections, required=False),
         "truth": Input(EffectorFrame, required=False),
         "truth_joints": Input(JointFrame, required=False),
     }
@@ -57,6 +80,7 @@ class Renderer(CsvSink):
         "plots": Param(bool, True, "write effectors.png and joints.png"),
         "codec": Param(str, "mp4v", "video codec: mp4v (cv2) or h264 (browser-playable, imageio-ffmpeg)",
                        ("mp4v", "h264")),
+        "image_height": Param(int, 240, "camera images are kept this many px high for the video (at most their own)"),
     }
 
     def out_dir(self) -> str:
@@ -64,13 +88,31 @@ class Renderer(CsvSink):
 
     def setup(self) -> None:
         super().setup()
-        self.pairs: dict[float, tuple] = {}
+        if self.p["image_height"] < 16:
+            raise ValueError(f"parameter image_height must be >= 16 px, got {self.p['image_height']}")
+        self.pairs: dict[float, tuple] = {}   # stamp -> (left JPEG, right JPEG, px scale of the kept images)
+
+    def _keep(self, img: np.ndarray) -> tuple[bytes, float]:
+        h = self.p["image_height"]
+        if img.shape[0] > h:
+            img = cv2.resize(img, (max(2, round(img.shape[1] * h / img.shape[0])), h), interpolation=cv2.INTER_AREA)
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 92])
+        if not ok:
+            raise ValueError(f"cannot JPEG-encode a {img.shape} camera image")
+        return buf.tobytes(), img.shape[0]
 
     def on_message(self, input_name: str, msg) -> None:
         if isinstance(msg, StereoFrame):
-            half = [cv2.resize(np.asarray(im), None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
-                    for im in (msg.left, msg.right)]
-            self.pairs[msg.stamp] = tuple(half)
+            (left, h), (right, _) = self._keep(np.asarray(msg.left)), self._keep(np.asarray(msg.right))
+            # The scale from the message's pixels to the kept image's (a preview may itself be scaled:
+            # detections then say the size their pixels refer to).
+            self.pairs[msg.stamp] = (left, right, h / np.asarray(msg.left).shape[0], h)
+        elif isinstance(msg, PoseDetections):
+            b = self.bufs.setdefault(input_name, ClipBuffer())
+            b.add(stamps=msg.stamps, left=msg.left_px, right=msg.right_px, fl=msg.found_left, fr=msg.found_right,
+                  status=msg.status, lk=msg.left_keypoints_px, rk=msg.right_keypoints_px,
+                  height=np.full(len(msg.stamps), msg.image_height, np.int64))
+            self.keypoint_names = list(msg.keypoint_names)
         elif isinstance(msg, StereoDetections):
             b = self.bufs.setdefault(input_name, ClipBuffer())
             b.add(stamps=msg.stamps, left=msg.left_px, right=msg.right_px, fl=msg.found_left, fr=msg.found_right)
@@ -84,9 +126,73 @@ class Renderer(CsvSink):
         acc = self.accuracy(*final) if final is not None else {}
         if acc:
             summary["accuracy"] = acc
+        missing = self.missing_by_effector()
+        if missing:
+            summary["missing_by_effector"] = missing
         return summary
 
+    def missing_by_effector(self) -> dict:
+        """{effector: {"frames", "ok", reason: frames}} over the frames of `flags` (or of `raw` when
+        `flags` sent nothing): a MISSING flag takes its reason from the detections of the nearest
+        pair (pose status, or the marker found flags); the other flags are the stages' rejections."""
+        from motion.body import EFFECTORS
+        from msgs import Flag
+
+        flags = self.flags_buffer()
+        if flags is None or not len(flags):
+            # A later stage sent nothing (it failed, or had nothing to work on): what triangulate
+            # measured still says why each frame is missing.
+            flags = self.bufs.get("raw")
+            if flags is None or not len(flags):
+                return {}
+        t, f = flags.get("stamps"), flags.get("flags").reshape(-1, 5)
+        why = np.full(f.shape, "missing", dtype=object)
+        pose, det = self.bufs.get("pose"), self.bufs.get("detections")
+        if pose is not None and len(pose):
+            from motion.pose import PAIR_STATUS
+
+            st = np.array(_at(pose.get("stamps"), pose.get("status").reshape(-1, 5), t))
+            why = np.array(PAIR_STATUS, dtype=object)[st]
+            why[st == 0] = "missing"
+        elif det is not None and len(det):
+            fl = np.array(_at(det.get("stamps"), det.get("fl").reshape(-1, 5), t))
+            fr = np.array(_at(det.get("stamps"), det.get("fr").reshape(-1, 5), t))
+            why = np.where(~fl, "left: not found", np.where(~fr, "right: not found", "not triangulated")).astype(object)
+        out = {}
+        chk = self.bufs.get("checked")
+        limb_rejected = None
+        if chk is not None and len(chk):
+            jf = chk.get("flags").reshape(-1, 15)[:, 3:].reshape(-1, 4, 3)
+            limb_rejected = np.array(_at(chk.get("stamps"), (jf == Flag.JOINT_LIMIT).any(axis=2), t))
+        for i, e in enumerate(EFFECTORS):
+            c = {"frames": int(len(t)), "ok": int((f[:, i] == Flag.OK).sum())}
+            miss = f[:, i] == Flag.MISSING
+            for r in dict.fromkeys(why[miss, i]):
+                c[str(r)] = int((why[miss, i] == r).sum())
+            for code, name in Flag.NAMES.items():
+                if code not in (Flag.OK, Flag.MISSING) and (f[:, i] == code).any():
+                    c[name] = int((f[:, i] == code).sum())
+            if limb_rejected is not None and i > 0:
+                ok = f[:, i] == Flag.OK
+                n = int((limb_rejected[:, i - 1] & ok).sum())
+                if n:
+                    c["ok"] -= n
+                    c["joint limit"] = n
+            out[e] = c
+        return out
+
     def accuracy(self, t, values, effectors) -> dict:
+        """Accuracy against a wired ground truth (summary.json's "accuracy"; issue #10's definition).
+
+        effector_rmse_mm over the output's valid samples (effector_coverage: their share of
+        frames x effectors). Joint angles pose-matched (motion.ik.pose_angle_difference: the two
+        representations of a pose are one), leaving out the limb-frames beside the truth's own
+        elbow/knee side flips (motion.ik.beside_side_flips, the frames on either side of each),
+        which the 15-DOF body cannot follow: joint_rmse_deg (the target), with the flips'
+        limb-frames counted and their RMSE reported separately, and joint_rmse_all_deg over every
+        frame. knee_frames_straight_where_bent: knee-frames held within 5° of straight where the
+        truth bends the knee by 15° or more.
+        """
         acc = {}
         truth = self.bufs.get("truth")
         scale = self.scale if np.isfinite(self.scale) else 1.0
@@ -97,34 +203,75 @@ class Renderer(CsvSink):
             ok = np.isfinite(err)
             if ok.any():
                 acc["effector_rmse_mm"] = float(1000 * np.sqrt(np.mean(err[ok] ** 2)))
+                acc["effector_coverage"] = float(ok[np.isfinite(true).all(axis=-1)].mean())
         tj = self.bufs.get("truth_joints")
         if tj is not None and len(tj):
-            from motion.body import JOINT_COLUMNS
-            from motion.ik import pose_angle_difference
+            from motion.ik import beside_side_flips, pose_angle_difference
 
             true = _interp(tj.get("stamps"), np.unwrap(tj.get("values"), period=360, axis=0), t)
-            d = pose_angle_difference(values, true)   # the two representations of a pose are one
-            per = {}
-            for c, name in enumerate(JOINT_COLUMNS[3:]):
-                ok = np.isfinite(d[:, c])
-                if ok.any():
-                    per[name] = float(np.sqrt(np.mean(d[ok, c] ** 2)))
-            if per:
-                acc["joint_rmse_deg"] = float(np.sqrt(np.mean(np.square(list(per.values())))))
+            d = pose_angle_difference(values, true).reshape(len(t), 4, 3)
+            flip = beside_side_flips(true)                         # (N, 4) limb-frames beside a flip
+            sq = d ** 2
+
+            def rms(mask):   # over the limb-frames in mask (N, 4), the three angles of each
+                x = sq[mask]
+                x = x[np.isfinite(x)]
+                return float(np.sqrt(x.mean())) if x.size else None
+
+            for key, mask in (("joint_rmse_deg", ~flip), ("joint_rmse_all_deg", np.ones_like(flip)),
+                              ("joint_rmse_flip_frames_deg", flip)):
+                v = rms(mask)
+                if v is not None:
+                    acc[key] = v
+            acc["joint_flip_limb_frames"] = int(flip.sum())
+            knee = np.abs(values[:, [11, 14]])
+            bent = np.abs(true[:, [11, 14]]) >= 15.0
+            acc["knee_frames_straight_where_bent"] = int((bent & (knee < 5.0)).sum())
         return acc
+
+    def drawn_pair(self, stamp: float) -> tuple:
+        """The kept images of the pair at `stamp` with their detections (pose keypoints or markers) drawn."""
+        from viz.video import draw_detections, draw_keypoints
+
+        jl, jr, factor, h = self.pairs[stamp]
+        left, right = (cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR) for b in (jl, jr))
+        if not hasattr(self, "_drawn_from"):   # the buffers' arrays, concatenated once
+            self._drawn_from = {name: {k: b.get(k) for k in b.parts} for name in ("pose", "detections")
+                                if (b := self.bufs.get(name)) is not None and len(b)}
+        pose, det = self._drawn_from.get("pose"), self._drawn_from.get("detections")
+        if pose is not None:
+            k = int(np.argmin(np.abs(pose["stamps"] - stamp)))
+            scale = h / float(pose["height"][k]) if pose["height"][k] > 0 else factor
+            st = pose["status"].reshape(-1, 5)[k]
+            views = []
+            for img, side, px, kp, found in ((left, "left", "left", "lk", "fl"), (right, "right", "right", "rk", "fr")):
+                base = 0 if side == "left" else 4
+                why = [_VIEW_WHY.get(int(c) - base, "") if base < int(c) <= base + 4 else "" for c in st]
+                views.append(draw_keypoints(img, pose[kp][k] * scale, self.keypoint_names, pose[px][k] * scale,
+                                            pose[found][k], why))
+            return tuple(views)
+        if det is not None:
+            k = int(np.argmin(np.abs(det["stamps"] - stamp)))
+            left = draw_detections(left, det["left"][k] * factor, det["fl"][k])
+            right = draw_detections(right, det["right"][k] * factor, det["fr"][k])
+        return left, right
 
     def write_outputs(self) -> list[str]:
         from motion.character_bvh import format_character_bvh
         from viz.plots import plot_effector_curves, plot_joint_curves
         from viz.report import format_summary_text, write_report
-        from viz.video import draw_detections, write_skeleton_video
+        from viz.video import write_skeleton_video
 
         written = super().write_outputs()
         out = Path(self.out_dir())
         final = self.final_motion()
         if final is None:
-            self.log.warning("no joint frames arrived: only the summary is written")
-            return written
+            self.log.warning("no joint frames arrived: only the summary and the report are written")
+            summary = dict(self.written_summary, title=f"{self.id}: no frames animated")
+            write_report(out / "report.html", summary, [])
+            for line in format_summary_text(summary).splitlines():
+                self.log.info("%s", line)
+            return written + [str(out / "report.html")]
         t, values, _ = final
         # The BVH needs a value in every channel: hold the last valid value across gaps.
         filled = values.copy()
@@ -164,16 +311,8 @@ class Renderer(CsvSink):
             cams = None
             if self.pairs:
                 stamps = np.array(sorted(self.pairs))
-                det = self.bufs.get("detections")
-                drawn = []
-                for s in stamps:
-                    left, right = self.pairs[s]
-                    if det is not None and len(det):
-                        k = int(np.argmin(np.abs(det.get("stamps") - s)))
-                        left = draw_detections(left, det.get("left")[k] * 0.5, det.get("fl")[k])
-                        right = draw_detections(right, det.get("right")[k] * 0.5, det.get("fr")[k])
-                    drawn.append((left, right))
-                cams = _at(stamps, drawn, t)
+                # Decoded and drawn per video frame, lazily: the kept JPEGs stay the only copy.
+                cams = _LazyPairs(self, stamps, _at(stamps, list(range(len(stamps))), t))
             write_skeleton_video(out / "video.mp4", t, values, self.character, camera_frames=cams,
                                  view=self.p["view"], codec=self.p["codec"])
             written.append(str(out / "video.mp4"))

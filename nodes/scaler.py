@@ -1,11 +1,23 @@
-"""scaler: scales the actor to the character by head height (motion.scaling).
+"""scaler: the actor's body from the capture (motion.actor), and the actor scaled or retargeted
+onto the character (motion.scaling, motion.retarget).
 
-scale = character head_height / actor head height. Offline the actor's head height is estimated
-over the whole clip; live from a warm-up window of `warmup_s` seconds, whose frames are held
-back until the estimate exists (so every frame leaves with the same scale; a clip shorter than
-the warm-up is estimated at its end, like offline). The factor travels in each message's `scale`
-field. With an actor-fitted character (motion.bvh.fit_character_to_actor uses the same estimator
-for its head_height) the scale of a clean clip is exactly 1.
+`character: auto` (the default): the character IS the actor: its body is estimated from the
+tracks (offline over the whole clip; live from a warm-up window of `warmup_s` seconds, whose
+frames are held back until the estimate exists, then fixed for the take; `actor: actor.yaml`
+from an earlier take skips the warm-up) and the positions leave unchanged, scale 1.
+A named character (`character: hero.yaml`): scale = character head_height / actor head height
+(the seed), and with `retarget: limbs` (the default) each hand and foot is put at the same
+fraction of the character's limb as it was of the actor's, in the same direction from its base
+(motion.retarget); `retarget: pose` puts the actor's joint angles on the character instead (the
+joint limits then judge the same pose; 0.54 % instead of 1.08 % of the clean run 16_36's
+limb-frames rejected on characters/default.yaml, but the IK passes 20-25 % more noise through,
+with heavier tails); `retarget: head_height` is the seed's pure scaling. `actor_head_height` > 0 gives the actor's height instead
+of measuring it (with a named character and no `actor` file, retargeting then falls back to
+head_height scaling: the actor's limbs are not known).
+
+Every message leaves with the body it is on in its `character` field (nodes.common.body_json:
+the character, the actor estimate, the tracks' jitter in the character's metres, the retarget
+mode), which the later stages with `character: auto` use.
 """
 from __future__ import annotations
 
@@ -15,22 +27,26 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame
 
-from .common import (BLOCK_PARAM, DEFAULT_CHARACTER, ClipBuffer, load_character, publish_effector_blocks,
-                     sanitize_effectors)
+from .common import (AUTO, BLOCK_PARAM, CharacterSource, ClipBuffer, body_json, character_param, load_character,
+                     publish_effector_blocks, sanitize_effectors)
 
 
-# Fewest valid head samples the live warm-up waits for (the estimator's own minimum).
-MIN_HEAD_SAMPLES = 10
+# Live: a warm-up too sparse for the body is tried again after this much more of the stream (each
+# try reads the whole buffer).
+RETRY_S = 0.5
 
 
 class Scaler(Node):
-    """Actor-to-character scaling by head height."""
+    """The actor's body, and actor-to-character scaling or retargeting."""
 
     type_name = "scaler"
     inputs = {"effectors": EffectorFrame}
     outputs = {"effectors": EffectorFrame}
     params = {
-        "character": Param(str, DEFAULT_CHARACTER, "character YAML"),
+        "character": character_param("character YAML, or auto: the actor's own body estimated from the tracks"),
+        "retarget": Param(str, "limbs", "a named character: per-limb reach (limbs), the actor's joint angles (pose) "
+                          "or the seed's scaling (head_height)", ("limbs", "pose", "head_height")),
+        "actor": Param(str, "", "the actor's body (a character YAML, e.g. an earlier take's actor.yaml): no estimate"),
         "live": Param(bool, False, "estimate from a warm-up window instead of the whole clip"),
         "warmup_s": Param(float, 2.0, "live: seconds of warm-up"),
         "actor_head_height": Param(float, 0.0, "if > 0, use this actor head height (m) instead of estimating"),
@@ -38,58 +54,113 @@ class Scaler(Node):
     }
 
     def setup(self) -> None:
-        self.character = load_character(self.p["character"])
+        self.named = CharacterSource(self.p["character"]).character   # None for auto
         self.buf = ClipBuffer()
-        self.scale = None
-        if self.p["actor_head_height"] > 0:
-            from motion.scaling import head_height_scale
+        self.actor = load_character(self.p["actor"]) if self.p["actor"] else None
+        if self.actor is not None and self.p["actor_head_height"] > 0:
+            from dataclasses import replace
 
-            self.scale = head_height_scale(self.character.head_height, self.p["actor_head_height"])
+            self.actor = replace(self.actor, head_height=self.p["actor_head_height"])
+        self.noise = float("nan")
+        self.theta1 = None        # retarget pose: the IK's θ1 per limb, carried along the stream
+        self.ready = False
+        if self.actor is not None or (self.named is not None and self.p["actor_head_height"] > 0):
+            self._prepare()
         self.source = ""
+        self.estimate_error = None
+        self.next_try = -np.inf
+
+    def _prepare(self) -> None:
+        """Fix the scale, the retarget and the body text for the take (the actor is known)."""
+        from motion.scaling import head_height_scale
+
+        if self.named is None:
+            self.character, self.scale, self.mode = self.actor, 1.0, ""
+        else:
+            self.character = self.named
+            actor_h = self.actor.head_height if self.actor is not None else self.p["actor_head_height"]
+            self.scale = head_height_scale(self.named.head_height, actor_h)
+            self.mode = self.p["retarget"] if self.actor is not None else "head_height"
+            if self.mode != self.p["retarget"]:
+                self.log.warning("retarget: the actor's limbs are not known (actor_head_height without an actor "
+                                 "file): head_height scaling")
+        noise = self.noise * self.scale
+        if self.mode in ("limbs", "pose"):   # the limbs are stretched by the ratio of the two bodies' limbs
+            ratio = self.named.limb_lengths().sum(axis=1) / (self.scale * self.actor.limb_lengths().sum(axis=1))
+            noise *= float(ratio.max())
+        self.body = body_json(self.character, self.actor, noise, self.mode or AUTO)
+        self.ready = True
 
     def _estimate(self) -> None:
-        from motion.scaling import estimate_actor_head_height, head_height_scale
+        from motion.actor import estimate_actor
 
-        pos, valid, t = self.buf.get("positions"), self.buf.get("valid"), self.buf.get("stamps")
-        rate = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else None
-        actor = estimate_actor_head_height(pos, valid, min_samples=MIN_HEAD_SAMPLES, rate_hz=rate)
-        self.scale = head_height_scale(self.character.head_height, actor)
-        self.log.info("actor head height %.3f m -> scale %.4f", actor, self.scale)
+        t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
+        h = self.p["actor_head_height"] if self.p["actor_head_height"] > 0 else None
+        est = estimate_actor(t, pos, valid, head_height=h)
+        self.actor = est.character
+        self.noise = float(np.nanmax(est.noise_m[1:])) if np.isfinite(est.noise_m[1:]).any() else float("nan")
+        self._prepare()
+        self.log.info("actor: %s; jitter %.1f mm -> scale %.4f, retarget %s",
+                      ", ".join(f"{k} {v:.3f}" for k, v in self.actor.to_dict().items()), 1000 * self.noise,
+                      self.scale, self.mode or "none (character auto)")
 
     def _publish(self, t, pos, valid, conf, flags) -> None:
-        from motion.scaling import scale_positions
+        from motion.retarget import retarget_pose, retarget_positions
 
-        out = scale_positions(pos, self.scale)
+        if self.named is None:
+            out = pos                     # character auto: the actor is the character
+        elif self.actor is None:
+            out = pos * self.scale        # only the actor's height is known
+        elif self.mode == "pose":         # the IK's θ1 carried along the stream, as the IK node does
+            out, _, self.theta1 = retarget_pose(pos, self.actor, self.named, self.theta1)
+        else:
+            out, _ = retarget_positions(pos, self.actor, self.named, self.mode)
         publish_effector_blocks(self, "effectors", 1 if self.p["live"] else self.p["block"], t, out, valid, conf,
-                                flags, self.scale, self.source)
+                                flags, self.scale, self.source, self.body)
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, flags = sanitize_effectors(msg)
         self.source = msg.source
-        if self.scale is not None:
+        if self.ready:
             self._publish(msg.stamps, pos, valid, msg.confidence, flags)
             return
         if len(msg.stamps) == 0:
             return
         if not len(self.buf):
-            self.warmup_start, self.head_samples = float(msg.stamps[0]), 0
+            self.warmup_start = float(msg.stamps[0])
         self.buf.add(stamps=msg.stamps, positions=pos, valid=valid, flags=flags, confidence=msg.confidence)
-        # counted as the frames come, not re-read from the whole buffer at every message
-        self.head_samples += int(valid[:, 0].sum())
-        if (self.p["live"] and float(msg.stamps[-1]) - self.warmup_start >= self.p["warmup_s"]
-                and self.head_samples >= MIN_HEAD_SAMPLES):
+        now = float(msg.stamps[-1])
+        if self.p["live"] and now - self.warmup_start >= self.p["warmup_s"] and now >= self.next_try:
+            from motion.actor import ActorError
+
+            try:
+                self._estimate()
+            except ActorError as e:      # not enough seen yet: keep warming up (said once)
+                if self.estimate_error is None:
+                    self.log.warning("warm-up goes on: %s", e)
+                self.estimate_error = e
+                self.next_try = now + RETRY_S
+                return
             self._flush_buffer()
 
     def _flush_buffer(self) -> None:
-        if self.scale is None:
+        if not self.ready:
             self._estimate()
         self._publish(self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid"),
                       self.buf.get("confidence"), self.buf.get("flags"))
         self.buf = ClipBuffer()
 
     def on_end(self) -> None:
-        if len(self.buf):
+        from motion.actor import ActorError
+
+        if not len(self.buf):
+            return
+        try:
             self._flush_buffer()
+        except ActorError as e:
+            # bad input, not a bug: said plainly, nothing published, and the node fails (the clip is lost)
+            raise ActorError(f"the actor's body cannot be estimated from this clip: {e} (or give the body: --set "
+                             "scaler.actor=FILE, a character YAML)") from None
 
 
 if __name__ == "__main__":

@@ -49,6 +49,7 @@ class SplineFitter(Node):
 
         self.buf = ClipBuffer()
         self.scale, self.source = float("nan"), ""
+        self.character = ""   # the body description, passed on (nodes.common.body_json)
         cutoff = self.p["cutoff_hz"] or (LIVE_CUTOFF_HZ if self.p["live"] else None)
         self.smooth = {"smoothing": "gcv", "cutoff_hz": cutoff}
         self.fitter = LaggedSplineFitter(self.p["lag_s"], self.p["history_s"], max_gap_s=self.p["max_gap_s"],
@@ -57,6 +58,7 @@ class SplineFitter(Node):
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, _ = sanitize_effectors(msg)
         self.scale, self.source = msg.scale, msg.source
+        self.character = msg.character or self.character
         if self.fitter is None:
             self.buf.add(stamps=msg.stamps, positions=pos, valid=valid)
             return
@@ -67,7 +69,7 @@ class SplineFitter(Node):
         for t, fitted, ok in outputs:
             ok5 = np.asarray(ok).reshape(5, 3).all(axis=1)
             self.publish("effectors", effector_frame([t], fitted.reshape(1, 5, 3), ok5[None], scale=self.scale,
-                                                     source=self.source))
+                                                     source=self.source, character=self.character))
 
     def on_end(self) -> None:
         if self.fitter is not None:
@@ -81,7 +83,7 @@ class SplineFitter(Node):
         grid = resample_uniform(t, self.p["rate_hz"]) if self.p["rate_hz"] > 0 and len(t) > 1 else t
         fitted, ok = fit_positions(t, pos, valid, grid, max_gap_s=self.p["max_gap_s"], **self.smooth)
         publish_effector_blocks(self, "effectors", self.p["block"], grid, fitted, ok, scale=self.scale,
-                                source=self.source)
+                                source=self.source, character=self.character)
 
 
 if __name__ == "__main__":

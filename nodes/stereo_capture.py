@@ -11,18 +11,25 @@ Sources (`source`):
 - `images`: a stereo recording folder (`path` with left/ and right/, sorted names pair them,
   optional timestamps.csv `frame,time`). An unreadable image or a pair of two sizes is logged
   with its file name, counted and skipped; the stream goes on.
-- `video`: two video files (`left`, `right`).
+- `video`: two video files (`left`, `right`), read by media.recordings.VideoPairReader: videos whose
+  rates or lengths differ are paired by time stamp (the slower camera is the clock) and the
+  mismatch is logged; a video that cannot be opened stops the node at setup with a message naming
+  the file, one that ends before its header's frame count ends the stream with a warning naming
+  the file and the frame.
 - `camera`: two device indices or paths (`left`, `right`), or one side-by-side device (`right`
   empty) split in half. A camera that cannot be opened or stops delivering is reported (log and
   a `camera` status event) and reopened every `retry_s` seconds while the graph keeps running,
   until stopped or `max_frames` pairs have been published.
+Outputs: `frames` (StereoFrame, both images), `left` and `right` (CameraFrame, one camera's image
+each, the same `frame_index`: a per-camera detector subscribes to its own camera only and receives
+half the bytes), `preview` (StereoFrame scaled to `preview_height` px, published only when that is
+> 0: what the renderer keeps of a high-resolution capture) and the synthetic truths.
 File and synthetic sources are lossless and honour `speed`; live cameras are read as fast as they
 deliver with a one-frame driver buffer, and stamped on arrival: a live graph connects the
 consumers of `frames` with `mode: latest` so that old pairs are dropped, never queued.
 """
 from __future__ import annotations
 
-import csv
 import os
 import time
 from pathlib import Path
@@ -32,55 +39,19 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
+from bus.transport import RELIABLE
+from media.recordings import VideoPairReader, list_recording  # noqa: F401 (list_recording: re-exported)
 from msgs import EffectorFrame, JointFrame, StereoFrame
+from msgs.types import CameraFrame
 
 from .common import DEFAULT_CHARACTER, effector_frame, joint_frame, load_character
 
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
-
-
-def list_recording(folder: str) -> tuple[list[Path], list[Path], np.ndarray | None]:
-    """Left and right image paths of a stereo recording folder, and its timestamps (or None)."""
-    root = Path(folder)
-    if not root.is_dir():
-        raise ValueError(f"{root}: stereo recording folder not found")
-    sides = []
-    for side in ("left", "right"):
-        d = root / side
-        if not d.is_dir():
-            raise ValueError(f"{root}: no {side}/ folder (a stereo recording has left/ and right/)")
-        sides.append(sorted(p for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES))
-    left, right = sides
-    if len(left) != len(right):
-        raise ValueError(f"{root}: left/ has {len(left)} images but right/ has {len(right)} "
-                         "(sorted names pair them: the counts must match)")
-    if not left:
-        raise ValueError(f"{root}: no images in left/ and right/ (suffixes {sorted(IMAGE_SUFFIXES)})")
-    stamps = None
-    ts = root / "timestamps.csv"
-    if ts.exists():
-        with open(ts, newline="") as f:
-            rows = [r for r in csv.reader(f)]
-        if not rows or [c.strip() for c in rows[0][:2]] != ["frame", "time"]:
-            raise ValueError(f"{ts}:1: expected the header frame,time")
-        stamps = np.full(len(left), np.nan)
-        for lineno, row in enumerate(rows[1:], start=2):
-            if not row or not "".join(row).strip():
-                continue
-            try:
-                k, t = int(row[0]), float(row[1])
-            except (ValueError, IndexError):
-                raise ValueError(f"{ts}:{lineno}: expected an integer frame and a number time, got {row}") from None
-            if not np.isfinite(t):
-                raise ValueError(f"{ts}:{lineno}: time {row[1]!r} is not a finite number")
-            if 0 <= k < len(left):
-                stamps[k] = t
-        if np.isnan(stamps).any():
-            raise ValueError(f"{ts}: no time for frame(s) {np.flatnonzero(np.isnan(stamps))[:10].tolist()}")
-        if np.any(np.diff(stamps) < 0):
-            k = int(np.flatnonzero(np.diff(stamps) < 0)[0]) + 1
-            raise ValueError(f"{ts}: time goes backwards at frame {k} ({stamps[k - 1]!r} -> {stamps[k]!r})")
-    return left, right, stamps
+# Messages a reliable consumer's pipe holds before the capture waits for it. Images are megabytes
+# (a 1080x1920 pair is 12 MB): a consumer slower than the capture (a pose detector) must hold the
+# capture back after a few frames, instead of ZeroMQ queueing the whole video in memory (the
+# transport's default is 1000 messages a pipe). Set on the bound socket before (and, libzmq >= 4.2,
+# also after) the consumers connect.
+IMAGE_PIPE_MESSAGES = 4
 
 
 def synthetic_motion(motion: str, fps: float, duration_s: float, seed: int, character):
@@ -121,7 +92,8 @@ class StereoCapture(Node):
     """Publishes synchronised stereo pairs."""
 
     type_name = "stereo_capture"
-    outputs = {"frames": StereoFrame, "truth": EffectorFrame, "truth_joints": JointFrame}
+    outputs = {"frames": StereoFrame, "left": CameraFrame, "right": CameraFrame, "preview": StereoFrame,
+               "truth": EffectorFrame, "truth_joints": JointFrame}
     params = {
         "source": Param(str, "synthetic", "where the pairs come from", ("synthetic", "images", "video", "camera")),
         "path": Param(str, "", "images: the recording folder"),
@@ -140,9 +112,12 @@ class StereoCapture(Node):
         "save_dir": Param(str, "", "synthetic: also write the pairs as a stereo recording folder"),
         "max_frames": Param(int, 0, "stop after this many pairs (0 = all)"),
         "retry_s": Param(float, 1.0, "camera: seconds between attempts to (re)open a camera"),
+        "preview_height": Param(int, 0, "also publish both images scaled to this height on `preview` (0: not)"),
     }
 
     def setup(self) -> None:
+        if self._publisher is not None:
+            self._publisher.sockets[RELIABLE].sndhwm = IMAGE_PIPE_MESSAGES
         src = self.p["source"]
         if self.p["max_frames"] < 0:
             raise ValueError(f"parameter max_frames must be >= 0, got {self.p['max_frames']}")
@@ -150,6 +125,9 @@ class StereoCapture(Node):
             raise ValueError(f"parameter speed must be >= 0, got {self.p['speed']}")
         if not self.p["fps"] > 0:
             raise ValueError(f"parameter fps must be > 0, got {self.p['fps']}")
+        if self.p["preview_height"] < 0:
+            raise ValueError(f"parameter preview_height must be >= 0, got {self.p['preview_height']}")
+        self.sizes_differ = False
         if src == "synthetic":
             self._setup_synthetic()
         elif src == "images":
@@ -160,17 +138,15 @@ class StereoCapture(Node):
             self.stamps = stamps if stamps is not None else np.arange(n) / self.p["fps"]
             self.set_total(self._limit(n))
         elif src == "video":
-            self.caps = [self._open_video(self.p["left"], "left"), self._open_video(self.p["right"], "right")]
-            counts = [int(c.get(cv2.CAP_PROP_FRAME_COUNT)) for c in self.caps]
-            if counts[0] != counts[1] and min(counts) > 0:
-                self.log.warning("video: %s has %d frames but %s has %d; stopping at the shorter",
-                                 self.p["left"], counts[0], self.p["right"], counts[1])
-            rates = [c.get(cv2.CAP_PROP_FPS) for c in self.caps]
-            if rates[0] > 0 and rates[1] > 0 and abs(rates[0] - rates[1]) > 1e-3 * rates[0]:
-                self.log.warning("video: %s runs at %.3f fps but %s at %.3f fps; timing follows the left",
-                                 self.p["left"], rates[0], self.p["right"], rates[1])
-            n = min(counts)
-            self.set_total(self._limit(n) if n > 0 else None)
+            self.videos = VideoPairReader(self.p["left"], self.p["right"], self.p["fps"])
+            for note in self.videos.notes:
+                self.log.warning("video: %s", note)
+            l, r = self.videos.videos
+            self.sizes_differ = (l.width, l.height) != (r.width, r.height)
+            self.log.info("video: %s (%dx%d, %.3f fps, %s frames) + %s (%dx%d, %.3f fps, %s frames)", l.path, l.width,
+                          l.height, l.fps, l.frame_count, r.path, r.width, r.height, r.fps, r.frame_count)
+            n = self.videos.expected_pairs()
+            self.set_total(self._limit(n) if n else None)
         else:
             if not self.p["retry_s"] > 0:
                 raise ValueError(f"parameter retry_s must be > 0, got {self.p['retry_s']}")
@@ -178,16 +154,6 @@ class StereoCapture(Node):
 
     def _limit(self, n: int) -> int:
         return min(n, self.p["max_frames"]) if self.p["max_frames"] > 0 else n
-
-    def _open_video(self, path: str, side: str):
-        if not path:
-            raise ValueError(f"source video needs parameter {side} (the {side} camera's video file)")
-        if not Path(path).is_file():
-            raise ValueError(f"{path}: {side} video file not found")
-        cap = cv2.VideoCapture(path)
-        if not cap.isOpened():
-            raise ValueError(f"{path}: cannot be opened as a video ({side})")
-        return cap
 
     def _setup_synthetic(self) -> None:
         from motion import synthetic
@@ -223,9 +189,21 @@ class StereoCapture(Node):
         {"synthetic": self._run_synthetic, "images": self._run_images,
          "video": self._run_video, "camera": self._run_camera}[self.p["source"]]()
 
-    def _pair(self, stamp: float, left, right, index: int) -> None:
-        self.publish("frames", StereoFrame(stamp=float(stamp), left=left, right=right, frame_index=index,
-                                           source=self.p["source"]))
+    def _pair(self, stamp: float, left, right, index: int, names=("left", "right")) -> None:
+        src = self.p["source"]
+        for cam, img, name in (("left", left, names[0]), ("right", right, names[1])):
+            self.publish(cam, CameraFrame(stamp=float(stamp), image=img, frame_index=index, camera=cam,
+                                          source=name if name != cam else src))
+        if self.sizes_differ:
+            return   # a StereoFrame holds two images of one size; the per-camera frames went out
+        self.publish("frames", StereoFrame(stamp=float(stamp), left=left, right=right, frame_index=index, source=src))
+        h = self.p["preview_height"]
+        if h > 0:
+            small = [img if img.shape[0] <= h else
+                     cv2.resize(img, (max(1, round(img.shape[1] * h / img.shape[0])), h), interpolation=cv2.INTER_AREA)
+                     for img in (left, right)]
+            self.publish("preview", StereoFrame(stamp=float(stamp), left=small[0], right=small[1], frame_index=index,
+                                                source=src))
 
     def _run_synthetic(self) -> None:
         from motion.synthetic import render_stereo_pair
@@ -281,27 +259,23 @@ class StereoCapture(Node):
 
     def _run_video(self) -> None:
         t0: list = []
-        fps = self.caps[0].get(cv2.CAP_PROP_FPS)
-        fps = fps if fps and fps > 0 else self.p["fps"]
+        names = tuple(v.path for v in self.videos.videos)
         i = 0
-        while not self.stopping and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
-            ok_l, left = self.caps[0].read()
-            ok_r, right = self.caps[1].read()
-            if not (ok_l and ok_r):
-                if ok_l != ok_r:
-                    self.log.warning("video: %s ended after %d frames, the other file goes on; stopping",
-                                     self.p["left"] if not ok_l else self.p["right"], i)
-                break
-            self.pace(i / fps, self.p["speed"], t0)
-            if left.shape != right.shape:
-                self.errors += 1
-                self.log.error("video frame %d: left is %dx%d px but right is %dx%d px; skipped", i,
-                               left.shape[1], left.shape[0], right.shape[1], right.shape[0])
+        try:
+            for stamp, left, right, _ in self.videos.pairs():
+                if self.stopping or (self.p["max_frames"] > 0 and i >= self.p["max_frames"]):
+                    break
+                self.pace(stamp, self.p["speed"], t0)
+                self._pair(stamp, left, right, i, names)
+                i += 1
             else:
-                self._pair(i / fps, left, right, i)
-            i += 1
-        for c in self.caps:
-            c.release()
+                if self.videos.ended and "cannot be read" in self.videos.ended:
+                    self.errors += 1
+                    self.log.warning("video: %s; the stream ends after %d pairs", self.videos.ended, i)
+                else:
+                    self.log.info("video: %d pairs (%s)", i, self.videos.ended)
+        finally:
+            self.videos.close()
 
     # ---- live cameras --------------------------------------------------------------------
     def _camera_name(self) -> str:

@@ -8,6 +8,19 @@ than `max_epipolar_px` from its epipolar line, or with a reprojection error abov
 `max_reprojection_px` is invalid (NaN, flag MISSING), never zero; each reason is counted per
 effector and summed up in the log at the end and in the status reports.
 
+`pose` (markerless): the node takes two CameraKeypoints streams, `left` and `right` (one
+`pose_detector` node per camera, motion.pose), joins them by frame index, undoes a view's
+left/right label swaps (`left_right`: motion.multiview.resolve_left_right, frame by frame with the
+last known positions as the continuity reference) and triangulates the five effectors seen in both
+views (motion.pose.triangulate_pose_views: confidence-weighted DLT, epipolar and reprojection
+checks). Its `detections` output is then a PoseDetections: both views' effectors and keypoints
+(shoulders and hips too), with the swaps undone, and per effector why it is not triangulated (not
+detected in the left or right view and why, no partner frame, off the epipolar line, reprojection
+error). The join buffers at most `max_pending` frames:
+the streams come in frame order, so a frame still waiting when the other camera has gone past it
+(or has ended, or the buffer is full) has no partner; it is published all missing (status "no
+partner frame"), counted and reported.
+
 The calibration (`calibration`) is read at the first pair, so a synthetic capture can write it in
 its setup. A calibration that is missing, unreadable or incomplete stops the node with a clear
 error (end of stream downstream, exit status 2: a configuration error is not respawned). A pair
@@ -21,11 +34,21 @@ from bus.node import Node, main
 from bus.params import Param
 from motion.stereo import INVALID_REASONS, triangulate_pair
 from msgs import EffectorFrame, Flag, StereoDetections, StereoFrame
+from msgs.types import CameraKeypoints, PoseDetections
 
 from .common import effector_frame
 
+
+def _detector_param(spec) -> str:
+    """The `detector` parameter of a node spec (a graph's node or a process spec dict)."""
+    params = getattr(spec, "params", None) if spec is not None and not isinstance(spec, dict) else \
+        (spec or {}).get("params", {})
+    value = (params or {}).get("detector", "color")
+    return value if isinstance(value, str) else "color"
+
+
 class Triangulate(Node):
-    """Detects the five markers in a stereo pair and triangulates them."""
+    """Detects the five markers in a stereo pair (or joins two cameras' body keypoints) and triangulates them."""
 
     type_name = "triangulate"
     fatal: str | None = None     # set when the calibration cannot be used: the node stops
@@ -33,7 +56,12 @@ class Triangulate(Node):
     outputs = {"effectors": EffectorFrame, "detections": StereoDetections}
     params = {
         "calibration": Param(str, "out/calib.yaml", "stereo calibration YAML (conventions' format)"),
-        "detector": Param(str, "color", "marker detector", ("color", "aruco")),
+        "cameras": Param(list, [], "two camera names of a calibration with more cameras, as left and right "
+                                   "(empty: cameras 1 and 2)"),
+        "detector": Param(str, "color", "marker detector; pose: body keypoints from two pose_detector nodes",
+                          ("color", "aruco", "pose")),
+        "max_pending": Param(int, 60, "pose: frames waiting for the other camera's keypoints at most"),
+        "left_right": Param(bool, True, "pose: undo single views' left/right label swaps before triangulating"),
         "hues": Param(dict, {}, "color: OpenCV hue per effector name, overriding the conventions' colours"),
         "min_fill": Param(float, None, "color: blobs less disc-like than this (a partly hidden marker, whose "
                                        "centre is biased) are not used; unset: the colour detector's own "
@@ -42,13 +70,42 @@ class Triangulate(Node):
         "max_epipolar_px": Param(float, 4.0, "farther from the epipolar line makes the effector invalid"),
     }
 
+    @classmethod
+    def input_types(cls, spec=None) -> dict:
+        if _detector_param(spec) == "pose":
+            return {"left": (CameraKeypoints, True), "right": (CameraKeypoints, True)}
+        return super().input_types(spec)
+
+    @classmethod
+    def output_types(cls, spec=None) -> dict:
+        if _detector_param(spec) == "pose":
+            return {"effectors": EffectorFrame, "detections": PoseDetections}
+        return super().output_types(spec)
+
     def setup(self) -> None:
         from motion.markers import ArucoMarkerDetector, ColorMarkerDetector, HsvRange
 
         for name in ("max_reprojection_px", "max_epipolar_px"):
             if not self.p[name] > 0:
                 raise ValueError(f"parameter {name} must be > 0, got {self.p[name]}")
-        if self.p["detector"] == "aruco":
+        if self.p["cameras"] and (len(self.p["cameras"]) != 2 or not all(isinstance(c, str) for c in self.p["cameras"])):
+            raise ValueError(f"parameter cameras must be two camera names, got {self.p['cameras']!r}")
+        if self.p["max_pending"] < 1:
+            raise ValueError(f"parameter max_pending must be >= 1, got {self.p['max_pending']}")
+        self.pose = self.p["detector"] == "pose"
+        if self.pose:
+            from motion.pose import PAIR_STATUS
+
+            self.pending: dict[int, dict] = {}    # frame_index -> {camera: one-frame row}
+            self.latest = {"left": -1, "right": -1}
+            self.ended: set[str] = set()
+            self.last_published = -1
+            self.no_partner = {"left": 0, "right": 0}   # frames of that camera without the other's
+            self.status_count = np.zeros((len(PAIR_STATUS), 5), np.int64)
+            self.previous = np.full((5, 3), np.nan)    # last known effector positions (swap continuity)
+            self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
+            self.detectors = None
+        elif self.p["detector"] == "aruco":
             self.detectors = [ArucoMarkerDetector(), ArucoMarkerDetector()]
         else:
             ranges = {}
@@ -72,7 +129,7 @@ class Triangulate(Node):
         from motion.stereo import load_calibration
 
         try:
-            self.calib = load_calibration(self.p["calibration"])
+            self.calib = load_calibration(self.p["calibration"], self.p["cameras"] or None)
         except ValueError as e:   # CalibrationError: names the file and what is wrong
             self.fatal = str(e)
             self.log.error("cannot triangulate: %s", e)
@@ -83,8 +140,11 @@ class Triangulate(Node):
                       self.calib.image_width, self.calib.image_height, self.calib.baseline, self.calib.rms)
         return True
 
-    def on_message(self, input_name: str, msg: StereoFrame) -> None:
+    def on_message(self, input_name: str, msg) -> None:
         if self.fatal is not None or (self.calib is None and not self._load_calibration()):
+            return
+        if self.pose:
+            self._on_keypoints(input_name, msg)
             return
         for side, img in (("left", msg.left), ("right", msg.right)):
             h, w = img.shape[:2]
@@ -107,10 +167,106 @@ class Triangulate(Node):
                                                     found_right=r.found_right[None],
                                                     reprojection_error=r.reprojection_error[None]))
 
+    # ---- pose: two keypoint streams joined by frame index --------------------------------------
+    def _on_keypoints(self, side: str, msg: CameraKeypoints) -> None:
+        w, h = msg.image_width, msg.image_height
+        size = self.calib.image_size if side == "left" else self.calib.right_image_size
+        if (w, h) != size:
+            raise ValueError(f"{side} camera, frame {int(msg.frame_index[0]) if len(msg.frame_index) else '?'} "
+                             f"({msg.source or 'unknown source'}): the image is {w}x{h} px but {self.p['calibration']} "
+                             f"was calibrated at {size[0]}x{size[1]} px; skipped")
+        for k in range(len(msg.stamps)):
+            idx = int(msg.frame_index[k])
+            if idx <= self.last_published:
+                self.log.warning("%s camera: frame %d came after frame %d was published; dropped", side, idx,
+                                 self.last_published)
+                self.errors += 1
+                continue
+            self.pending.setdefault(idx, {})[side] = {
+                "stamp": float(msg.stamps[k]), "px": msg.effectors_px[k], "conf": msg.effectors_conf[k],
+                "reason": msg.effectors_reason[k], "kpx": msg.keypoints_px[k], "kconf": msg.keypoints_conf[k],
+                "names": list(msg.keypoint_names)}
+            self.latest[side] = max(self.latest[side], idx)
+        self._flush()
+
+    def on_input_end(self, input_name: str) -> None:
+        if getattr(self, "pose", False):
+            self.ended.add(input_name)
+            if self.calib is not None:
+                self._flush()
+
+    def _flush(self, everything: bool = False) -> None:
+        """Publish, in frame order, every pending frame that is complete or can no longer be."""
+        while self.pending:
+            idx = min(self.pending)
+            got = self.pending[idx]
+            if len(got) < 2:
+                other = "right" if "left" in got else "left"
+                hopeless = (everything or other in self.ended or self.latest[other] > idx
+                            or len(self.pending) > self.p["max_pending"])
+                if not hopeless:
+                    # The other camera has not reached this frame yet. Every later frame waits
+                    # too: pairs go out in frame order (stamps only increase downstream).
+                    return
+            del self.pending[idx]
+            self._publish_pose(idx, got)
+
+    def _publish_pose(self, idx: int, got: dict) -> None:
+        from motion.pose import KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, triangulate_pose_views
+
+        k = len(next(iter(got.values()))["names"]) or len(KEYPOINT_NAMES)
+        blank = {"px": np.full((5, 2), np.nan), "conf": np.zeros(5, np.float32), "reason": np.full(5, NO_PERSON, np.uint8),
+                 "kpx": np.full((k, 2), np.nan), "kconf": np.zeros(k, np.float32)}
+        left, right = got.get("left", blank), got.get("right", blank)
+        stamp = got["left"]["stamp"] if "left" in got else got["right"]["stamp"]
+        views = {f: np.stack([left[f], right[f]]) for f in ("px", "conf", "reason", "kpx", "kconf")}
+        if len(got) == 2:
+            r = triangulate_pose_views(self.calib, views["px"], views["conf"], views["reason"], views["kpx"],
+                                       views["kconf"], self.previous, self.p["max_reprojection_px"],
+                                       self.p["max_epipolar_px"], self.p["left_right"])
+            positions, valid, conf, err, status = r.positions, r.valid, r.confidence, r.reprojection_error, r.status
+            views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
+            self.previous = np.where(np.isfinite(positions), positions, self.previous)
+            for v, side in enumerate(("left", "right")):
+                self.swaps[side] += bool(r.swapped[v].any())
+        else:
+            side = next(iter(got))
+            self.no_partner[side] += 1
+            if self.no_partner[side] <= 5 or self.no_partner[side] % 100 == 0:
+                self.log.warning("frame %d: keypoints of the %s camera only (no partner frame from the other, "
+                                 "%d so far); published as missing", idx, side, self.no_partner[side])
+            positions, valid = np.full((5, 3), np.nan), np.zeros(5, bool)
+            conf, err = np.zeros(5, np.float32), np.full(5, np.nan)
+            status = np.full(5, NO_PARTNER, np.uint8)
+        self.pairs += 1
+        self.last_published = idx
+        self.valid_count += valid
+        for c in range(self.status_count.shape[0]):
+            self.status_count[c] += status == c
+        stamps = np.array([stamp])
+        flags = np.where(valid, Flag.OK, Flag.MISSING).astype(np.uint8)
+        self.publish("effectors", effector_frame(stamps, positions[None], valid[None], conf[None], flags[None],
+                                                 source="pose"))
+        names = next(iter(got.values()))["names"] or list(KEYPOINT_NAMES)
+        self.publish("detections", PoseDetections(
+            stamp=stamp, stamps=stamps, frame_index=np.array([idx], np.int64),
+            image_width=self.calib.image_width, image_height=self.calib.image_height,
+            left_px=views["px"][0][None], right_px=views["px"][1][None],
+            found_left=(views["reason"][0] == 0)[None], found_right=(views["reason"][1] == 0)[None],
+            reprojection_error=err[None], status=status[None], keypoint_names=names,
+            left_keypoints_px=views["kpx"][0][None], right_keypoints_px=views["kpx"][1][None],
+            left_keypoints_conf=views["kconf"][0][None], right_keypoints_conf=views["kconf"][1][None]))
+
     def counts(self) -> dict:
         """Per effector: pairs valid and invalid by reason."""
         from motion.body import EFFECTORS
 
+        if getattr(self, "pose", False):
+            from motion.pose import PAIR_STATUS
+
+            return {e: {"valid": int(self.valid_count[i]),
+                        **{why: int(self.status_count[c, i]) for c, why in enumerate(PAIR_STATUS) if c}}
+                    for i, e in enumerate(EFFECTORS)}
         return {e: {"valid": int(self.valid_count[i]),
                     **{why: int(self.invalid_count[k, i]) for k, why in enumerate(INVALID_REASONS)}}
                 for i, e in enumerate(EFFECTORS)}
@@ -119,9 +275,20 @@ class Triangulate(Node):
         s = super().stats()
         if hasattr(self, "valid_count"):
             s["effectors"] = self.counts()
+        if getattr(self, "pose", False):
+            s["left_right_swaps"] = dict(self.swaps)
+            s["no_partner"] = dict(self.no_partner)
         return s
 
     def on_end(self) -> None:
+        if getattr(self, "pose", False) and self.fatal is None and self.calib is not None:
+            self._flush(everything=True)
+            if self.p["left_right"] and self.pairs:
+                self.log.info("left/right labels exchanged (hands or feet) in %d frame(s) of the left camera and "
+                              "%d of the right", self.swaps["left"], self.swaps["right"])
+            if any(self.no_partner.values()):
+                self.log.warning("%d frame(s) of the left camera and %d of the right had no partner frame",
+                                 self.no_partner["left"], self.no_partner["right"])
         if self.fatal is not None or not self.pairs:
             return
         parts = []

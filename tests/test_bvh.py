@@ -1,13 +1,15 @@
 """motion.bvh: parsing, FK with per-joint channel orders, the clips' world frame, bad input."""
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from motion.body import limb_bases
-from motion.bvh import (UNITS_M, BvhError, bvh_world_positions, clip_effector_tracks, fit_character_to_actor,
-                        parse_bvh)
+from motion.bvh import (UNITS_M, BvhError, bvh_world_positions, clip_effector_tracks, find_joints,
+                        fit_character_to_actor, parse_bvh, parse_joint_map)
 
 # The README's table of the real clips: frames, and the skeleton's joint count.
 CLIPS = {
@@ -115,7 +117,8 @@ def test_bad_input_names_source_line_and_problem(edit, where, what):
 
 def test_missing_effector_joint_is_named():
     clip = parse_bvh(SMALL, "small.bvh")
-    with pytest.raises(BvhError, match=r"small.bvh: no joint for LeftHand \(looked for lHand or LeftHand\)"):
+    with pytest.raises(BvhError, match=r"small.bvh: unknown rig: .* no joint for LeftHand \(lHand\).* The file's "
+                                       r"joints: hips, spine, head, leg\."):
         clip_effector_tracks(clip)
 
 
@@ -223,3 +226,126 @@ def test_bad_real_file_is_reported_with_its_line(clips):
         parse_bvh("".join(broken), "07_03.bvh")
     with pytest.raises(BvhError, match=r"07_03.bvh, line \d+: file ends after 99 of the 416 frames"):
         parse_bvh("".join(lines[:275 + 99]), "07_03.bvh")
+
+
+# ---- the rigs people have: joints found by name ----------------------------------------------
+
+def renamed(text: str, names) -> str:
+    """The BVH text with its joints renamed: ``names`` a dict (old -> new, others kept) or a function."""
+    rename = names if callable(names) else (lambda n: names.get(n, n))
+    return re.sub(r"^(\s*(?:ROOT|JOINT)\s+)(\S+)", lambda m: m.group(1) + rename(m.group(2)), text, flags=re.M)
+
+
+def sided(pairs: dict) -> dict:
+    """Left-side renames plus the same for the right side (Left->Right, L->R, l->r in the new name)."""
+    out = dict(pairs)
+    for old, new in pairs.items():
+        r_old = old.replace("Left", "Right").replace("LThumb", "RThumb").replace("LHip", "RHip")
+        r_new = (new.replace("Left", "Right").replace("_L", "_R").replace("_l", "_r").replace("L_", "R_")
+                 .replace(".L", ".R"))
+        out[r_old] = r_new
+    return out
+
+
+# Xia's HumanIK names (LeftShoulder is the clavicle, LeftArm the shoulder joint, LeftToeBase the toe,
+# LeftFingerBase the fingers) renamed in each family's own way, traps included: Bandai-Namco and
+# Unreal have a clavicle too, SMPL's L_Hand / L_Foot are the fingers / the toes.
+XIA_RIGS = {
+    "Mixamo": lambda n: "mixamorig:" + n,
+    "MotionBuilder with a character prefix": lambda n: "Character1_" + n,
+    "HumanIK in lower case": str.lower,
+    "Bandai-Namco": sided({"LeftShoulder": "Shoulder_L", "LeftArm": "UpperArm_L", "LeftForeArm": "LowerArm_L",
+                           "LeftHand": "Hand_L", "LeftFingerBase": "Fingers_L", "LeftUpLeg": "UpperLeg_L",
+                           "LeftLeg": "LowerLeg_L", "LeftFoot": "Foot_L", "LeftToeBase": "Toes_L"}),
+    "Unreal": sided({"Hips": "pelvis", "Head": "head", "Neck": "neck_01", "LeftShoulder": "clavicle_l",
+                     "LeftArm": "upperarm_l", "LeftForeArm": "lowerarm_l", "LeftHand": "hand_l",
+                     "LeftUpLeg": "thigh_l", "LeftLeg": "calf_l", "LeftFoot": "foot_l", "LeftToeBase": "ball_l"}),
+    "Blender Rigify": sided({"Head": "head", "LeftArm": "upper_arm.L", "LeftForeArm": "forearm.L",
+                             "LeftHand": "hand.L", "LeftUpLeg": "thigh.L", "LeftLeg": "shin.L", "LeftFoot": "foot.L"}),
+    "SMPL": sided({"Hips": "Pelvis", "LeftShoulder": "L_Collar", "LeftArm": "L_Shoulder", "LeftForeArm": "L_Elbow",
+                   "LeftHand": "L_Wrist", "LeftFingerBase": "L_Hand", "LeftUpLeg": "L_Hip", "LeftLeg": "L_Knee",
+                   "LeftFoot": "L_Ankle", "LeftToeBase": "L_Foot"}),
+    "Unity humanoid": sided({"LeftArm": "LeftUpperArm", "LeftForeArm": "LeftLowerArm", "LeftUpLeg": "LeftUpperLeg",
+                             "LeftLeg": "LeftLowerLeg"}),
+    "this project's anatomical names": sided({"LeftShoulder": "LeftCollar", "LeftArm": "LeftShoulder",
+                                              "LeftForeArm": "LeftElbow", "LeftHand": "LeftWrist",
+                                              "LeftUpLeg": "LeftHip", "LeftLeg": "LeftKnee",
+                                              "LeftFoot": "LeftAnkle"}),
+}
+DAZ_RIGS = {
+    "Daz in upper case": str.upper,
+    "Daz with a namespace": lambda n: "Armature|" + n,
+}
+
+
+def _same_tracks(a, b, renamer):
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.bases, b.bases)
+    np.testing.assert_array_equal(a.middles, b.middles)
+    assert a.unit_m == b.unit_m and a.first_frame == b.first_frame
+    assert b.joint_names == {role: renamer(name) for role, name in a.joint_names.items()}
+
+
+@pytest.mark.parametrize("clip_name, rigs", [("xia_neutral_walk_01.bvh", XIA_RIGS), ("07_03.bvh", DAZ_RIGS)])
+def test_every_rig_naming_gives_the_original_tracks(clips, clip_name, rigs):
+    path, clip = clips[clip_name]
+    text = path.read_text()
+    original = clip_effector_tracks(clip)
+    for rig, names in rigs.items():
+        renamer = names if callable(names) else (lambda n, d=names: d.get(n, n))
+        other = clip_effector_tracks(parse_bvh(renamed(text, names), f"{rig}.bvh"))
+        try:
+            _same_tracks(original, other, renamer)
+        except AssertionError as e:
+            raise AssertionError(f"{rig}: {e}") from None
+
+
+def test_an_unknown_rig_fails_naming_the_joints_it_has(clips):
+    path, clip = clips["xia_neutral_walk_01.bvh"]
+    anon = {n: f"j{i}" for i, n in enumerate(clip.joint_names)}
+    with pytest.raises(BvhError) as e:
+        clip_effector_tracks(parse_bvh(renamed(path.read_text(), anon), "anon.bvh"))
+    msg = str(e.value)
+    assert msg.startswith("anon.bvh: unknown rig") and "j0, j1, j2" in msg and "j30" in msg, msg
+    assert "joints=" in msg and "LeftHand=" in msg, msg
+
+
+def test_joints_name_any_rig_role_by_role(clips):
+    path, clip = clips["xia_neutral_walk_01.bvh"]
+    anon = {n: f"j{i}" for i, n in enumerate(clip.joint_names)}
+    original = clip_effector_tracks(clip)
+    text = "".join(f"{role}={anon[name]}," for role, name in find_joints(clip).items())
+    mapping = parse_joint_map(text)
+    other = clip_effector_tracks(parse_bvh(renamed(path.read_text(), anon), "anon.bvh"), joints=mapping)
+    _same_tracks(original, other, anon.get)
+    # Only some roles named: the rest still found by the rig's naming.
+    prefixed = parse_bvh(renamed(path.read_text(), {"LeftHand": "wristL", "RightHand": "wristR"}), "two.bvh")
+    with pytest.raises(BvhError, match="two.bvh: unknown rig.*nearest MotionBuilder/HumanIK/Mixamo: no joint for "
+                                       r"LeftHand \(LeftHand\), RightHand \(RightHand\)"):
+        clip_effector_tracks(prefixed)
+    other = clip_effector_tracks(prefixed, joints=parse_joint_map("LeftHand=wristL, RightHand=wristR"))
+    _same_tracks(original, other, lambda n: {"LeftHand": "wristL", "RightHand": "wristR"}.get(n, n))
+
+
+def test_bad_joints_name_the_file_the_field_and_the_joint(clips):
+    clip = clips["07_03.bvh"][1]
+    with pytest.raises(BvhError, match=r"07_03.bvh: joints: LeftHand=lhnd: the file has no joint 'lhnd' "
+                                       r"\(did you mean lHand.*\); its joints: hip, abdomen"):
+        clip_effector_tracks(clip, joints={"LeftHand": "lhnd"})
+    # Case is forgiven when it picks one joint; a limb that is not a chain is not.
+    assert clip_effector_tracks(clip, joints={"LeftHand": "LHAND"}).joint_names["LeftHand"] == "lHand"
+    with pytest.raises(BvhError, match=r"joints: LeftShoulder=lForeArm, LeftElbow=lShldr, LeftHand=lHand are not "
+                                       "one limb"):
+        clip_effector_tracks(clip, joints={"LeftShoulder": "lForeArm", "LeftElbow": "lShldr"})
+    for text, what in (("LeftHand", "'LeftHand' is not ROLE=JOINT"), ("LeftToe=x", "'LeftToe' is not a role"),
+                       ("LeftHand=a,LeftHand=b", "LeftHand is given twice"), ("=x", "'=x' is not ROLE=JOINT")):
+        with pytest.raises(BvhError, match=f"^f.bvh: parameter joints: {what}"):
+            parse_joint_map(text, "f.bvh: parameter joints")
+    assert parse_joint_map("LeftArm.base=a, LeftLeg.middle=b") == {"LeftShoulder": "a", "LeftKnee": "b"}
+
+
+def test_two_joints_for_one_role_is_an_error_not_a_guess(clips):
+    path, _ = clips["xia_neutral_walk_01.bvh"]
+    text = renamed(path.read_text(), lambda n: "B_LeftHand" if n == "LeftFingerBase" else "A_" + n)
+    with pytest.raises(BvhError, match=r"more than one joint for LeftHand \(A_LeftHand or B_LeftHand\)"):
+        clip_effector_tracks(parse_bvh(text, "two_hands.bvh"))

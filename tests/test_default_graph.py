@@ -21,15 +21,33 @@ from motion.tables import parse_joints_csv, parse_positions_csv
 from tests.conftest import ROOT
 
 
-@pytest.fixture(scope="module")
-def default_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("seed")
+def launch_default(out, *sets):
     cmd = [sys.executable, "launch.py", "--no-progress",
            "--set", "capture.duration_s=3", "--set", f"capture.calibration_out={out}/calib.yaml",
            "--set", f"triangulate.calibration={out}/calib.yaml", "--set", f"renderer.out_dir={out}"]
+    for s in sets:
+        cmd += ["--set", s]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout + res.stderr
     return out, res
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory):
+    return launch_default(tmp_path_factory.mktemp("seed"))
+
+
+@pytest.fixture(scope="module")
+def known_actor_run(tmp_path_factory):
+    """The same walk with the walker's own body given (the synthetic actor is characters/default.yaml)."""
+    body = ROOT / "characters" / "default.yaml"
+    sets = [f"scaler.actor={body}"] + [f"{n}.character={body}" for n in ("scaler", "lengths", "ik", "renderer")]
+    return launch_default(tmp_path_factory.mktemp("known"), "renderer.video=false", *sets)
+
+
+# Issue #10's targets for the default run: joint angles pose-matched without the limb-frames
+# beside the truth's own elbow/knee side flips (nodes/renderer.py accuracy()).
+JOINT_TARGET_DEG, EFFECTOR_TARGET_MM = 4.0, 8.0
 
 
 def test_default_graph_writes_every_output(default_run):
@@ -45,11 +63,34 @@ def test_default_graph_is_accurate_against_the_synthetic_truth(default_run):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["frames_in"] == 90 and summary["frames_out"] == 90
     assert 0.9 < summary["scale"] < 1.1
-    # The rendered markers are triangulated to millimetres; after the whole chain the
-    # character's end-effectors stay within a few centimetres of the scaled truth.
-    assert summary["accuracy"]["effector_rmse_mm"] < 40.0, summary["accuracy"]
+    acc = summary["accuracy"]
+    # The rendered markers are triangulated to a millimetre or two, and the hands pass in front
+    # of the hips (not hidden behind them): the character's end-effectors stay within millimetres
+    # of the truth in nearly every frame (before: 14 mm, the hands bridged while hidden).
+    assert acc["effector_rmse_mm"] <= EFFECTOR_TARGET_MM and acc["effector_coverage"] >= 0.95, acc
+    assert acc["knee_frames_straight_where_bent"] == 0, acc
+    # The generated walk's truth has no elbow or knee side flip: every limb-frame is compared.
+    assert acc["joint_flip_limb_frames"] == 0 and acc["joint_rmse_all_deg"] == acc["joint_rmse_deg"], acc
     t, joints = parse_joints_csv((out / "joints.csv").read_text(), "joints.csv")
-    assert np.isfinite(joints).all(axis=1).mean() > 0.8   # hands hide behind the hips now and then
+    assert np.isfinite(joints).all(axis=1).mean() > 0.95
+
+
+def test_default_graph_knowing_the_actor_meets_the_angle_target(known_actor_run):
+    out, _ = known_actor_run
+    summary = json.loads((out / "summary.json").read_text())
+    acc = summary["accuracy"]
+    assert summary["scale"] == 1.0, summary["scale"]
+    assert acc["joint_rmse_deg"] <= JOINT_TARGET_DEG and acc["effector_rmse_mm"] <= EFFECTOR_TARGET_MM, acc
+    assert acc["knee_frames_straight_where_bent"] == 0, acc
+
+
+@pytest.mark.xfail(strict=True, reason="the body estimated from the tracks (character: auto, motion.actor) is "
+                   "not the walker's: shoulder_half_width -35 %, shin +15 %, thigh -9 %; the angles of a body even "
+                   "2 % off each way are 5.6 deg from the truth's (knees 11 deg)")
+def test_default_graph_meets_the_angle_target(default_run):
+    out, _ = default_run
+    acc = json.loads((out / "summary.json").read_text())["accuracy"]
+    assert acc["joint_rmse_deg"] <= JOINT_TARGET_DEG, acc
 
 
 def test_bvh_joints_sit_where_effectors_csv_says(default_run, tmp_path):
@@ -99,3 +140,18 @@ def test_blender_imports_the_bvh_with_joints_where_effectors_csv_says(default_ru
                 x, y, z = frame[name]                     # Blender is Z up: (x, -z, y) of the BVH's Y-up frame
                 worst = max(worst, float(np.abs(np.array([x, z, -y]) - eff[i, k]).max()))
     assert worst < 1e-3, f"Blender puts a joint {worst * 1000:.3f} mm off effectors.csv"
+
+
+def test_the_projects_own_bvh_reads_back_as_a_source(default_run):
+    """motion.bvh finds this project's own joint names (the anatomical family) in motion.bvh, and
+    the tracks it reads are effectors.csv's (up to the source's floor and origin shift)."""
+    from motion.bvh import clip_effector_tracks, parse_bvh
+
+    out, _ = default_run
+    tracks = clip_effector_tracks(parse_bvh((out / "motion.bvh").read_text(), "motion.bvh"))
+    assert tracks.joint_names["LeftArm.base"] == "LeftShoulder" and tracks.joint_names["LeftLeg.middle"] == "LeftKnee"
+    _, eff, valid, _ = parse_positions_csv((out / "effectors.csv").read_text(), "effectors.csv")
+    rows = valid.all(axis=1)[tracks.first_frame:]
+    got = (tracks.positions - tracks.positions[:, :1])[rows]
+    want = (eff - eff[:, :1])[tracks.first_frame:][rows]
+    assert np.abs(got - want).max() < 1e-3

@@ -8,7 +8,7 @@ import pytest
 
 from motion.body import Character, forward_kinematics, limb_bases
 from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
-from motion.lengths import LengthCheckError, check_limb_lengths, limb_reach_ratio
+from motion.lengths import LengthCheckError, check_limb_lengths, clamp_limb_lengths, limb_reach_ratio
 from motion.noise import corrupt_tracks
 
 CHAR = Character()
@@ -112,3 +112,82 @@ def test_real_outliers_that_overstretch_are_caught(mocap_clips):
         # a wrong head moves every base: flags then fall on limbs whose effector is fine
         judged_clean = ~truth[:, 1:] & clean_head & valid[:, 1:]
         assert mask[:, 1:][judged_clean].mean() <= 0.01, path.name
+
+
+# --- the length check that knows the noise (clamp_limb_lengths) -------------------------------
+
+def _stretched(stretch_m, limb=3, n=40, seed=4):
+    """Reachable poses with one limb's effector put `stretch_m` beyond its full reach."""
+    pos = _poses(n=n, seed=seed)
+    bases = limb_bases(pos[:, 0], CHAR)
+    full = CHAR.limb_lengths().sum(axis=1)
+    d = pos[:, limb + 1] - bases[:, limb]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    pos[:, limb + 1] = bases[:, limb] + (full[limb] + stretch_m) * d
+    return pos, d, bases
+
+
+def test_within_the_tolerance_an_effector_is_pulled_onto_the_reach_sphere_along_its_direction():
+    pos, d, bases = _stretched(0.012)
+    valid = np.ones((len(pos), 5), bool)
+    out, clamped, rejected = clamp_limb_lengths(pos, valid, CHAR, tolerance_m=0.02)
+    assert clamped[:, 4].all() and not clamped[:, :4].any() and not rejected.any()
+    full = CHAR.limb_lengths().sum(axis=1)[3]
+    np.testing.assert_allclose(out[:, 4], bases[:, 3] + full * d, atol=1e-12)
+    np.testing.assert_array_equal(out[:, :4], pos[:, :4])
+    np.testing.assert_allclose(limb_reach_ratio(out, CHAR)[:, 3], 1.0, atol=1e-12)
+
+
+def test_beyond_the_tolerance_it_is_rejected_and_left_where_it_was():
+    pos, _, _ = _stretched(0.05, limb=0)
+    valid = np.ones((len(pos), 5), bool)
+    out, clamped, rejected = clamp_limb_lengths(pos, valid, CHAR, tolerance_m=[0.02, 0.02, 0.02, 0.02])
+    assert rejected[:, 1].all() and not rejected[:, [0, 2, 3, 4]].any() and not clamped.any()
+    np.testing.assert_array_equal(out, pos)
+    # the seed's rule is the tolerance 0 (anything beyond reach is rejected)
+    _, c0, r0 = clamp_limb_lengths(_stretched(0.001)[0], valid, CHAR, 0.0)
+    assert r0[:, 4].all() and not c0.any()
+
+
+def test_reachable_and_unjudgeable_samples_are_untouched():
+    pos = _poses(n=50, seed=7)
+    valid = np.ones((50, 5), bool)
+    out, clamped, rejected = clamp_limb_lengths(pos, valid, CHAR, 0.01)
+    np.testing.assert_array_equal(out, pos)
+    assert not clamped.any() and not rejected.any()
+    far, _, _ = _stretched(0.5)
+    valid[:10, 0] = False                      # no head: base unknown
+    valid[10:20, 4] = False                    # the foot itself invalid
+    _, clamped, rejected = clamp_limb_lengths(far[:40], valid[:40], CHAR, 0.01)
+    assert not rejected[:20].any() and rejected[20:, 4].all() and not clamped.any()
+
+
+def test_clamp_bad_input_is_named():
+    pos = _poses(n=3)
+    valid = np.ones((3, 5), bool)
+    with pytest.raises(LengthCheckError, match="tolerance_m"):
+        clamp_limb_lengths(pos, valid, CHAR, -0.01)
+    with pytest.raises(LengthCheckError, match="tolerance_m"):
+        clamp_limb_lengths(pos, valid, CHAR, [0.01, np.nan, 0.0, 0.0])
+    with pytest.raises(LengthCheckError, match="character"):
+        clamp_limb_lengths(pos, valid, None, 0.01)
+
+
+def test_real_noisy_clips_are_clamped_not_rejected_within_three_sigma_of_their_jitter(mocap_clips):
+    """The actor estimated from the noisy clip itself, the tolerance 3 sigma of its measured jitter:
+    noise alone rejects (almost) no hand or foot of a clean pose."""
+    from motion.actor import estimate_actor
+    from motion.outliers import detect_outliers
+
+    for path in mocap_clips:
+        tracks = _tracks(path)
+        noisy, valid, truth = corrupt_tracks(tracks.times, tracks.positions, seed=3, outlier_rate=0.0)
+        valid = valid & ~detect_outliers(tracks.times, noisy, valid)
+        est = estimate_actor(tracks.times, noisy, valid)
+        tol = 3.0 * float(np.max(est.noise_m[1:]))
+        _, clamped, rejected = clamp_limb_lengths(noisy, valid, est.character, tol)
+        seed_rule = check_limb_lengths(noisy, valid, est.character, tolerance=0.0)
+        print(path.stem, f"tolerance {1000 * tol:.0f} mm: clamped {clamped.mean():.2%}, rejected {rejected.mean():.2%}"
+              f" (seed rule at the same lengths {seed_rule.mean():.2%})")
+        assert rejected[:, 1:].mean() <= 0.005, path.stem
+        assert clamped.any(), path.stem

@@ -181,3 +181,56 @@ def test_a_malformed_wire_message_is_counted_and_skipped(mocap_clips):
     assert run.input_stats("effectors").get("malformed") == 1, run.stats
     assert "malformed message" in run.log
     assert sum(len(m.stamps) for m in run.outputs["effectors"]) == len(valid)
+
+
+def _run_graph(csv_path, out, *sets):
+    cmd = [sys.executable, "launch.py", str(GRAPH), "--no-progress", "--set", f"source.path={csv_path}",
+           "--set", f"sink.dir={out}"]
+    for s in sets:
+        cmd += ["--set", s]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+
+def test_a_clip_too_short_or_too_sparse_for_a_body_says_what_is_missing_and_how_much_is_needed(mocap_clips,
+                                                                                              tmp_path):
+    clip = next(p for p in mocap_clips if p.stem == "07_03")
+    tracks = clip_effector_tracks(parse_bvh(clip.read_text(), str(clip)), str(clip))
+    short = tmp_path / "short.csv"
+    short.write_text(format_positions_csv(tracks.times[:60], tracks.positions[:60]))
+    run = _run_graph(short, tmp_path / "short")
+    log = run.stdout + run.stderr
+    # the scaler says why and publishes nothing; the clip is lost, so the node and the run fail (exit 1)
+    # while every other node still finishes and writes what it has
+    assert "scaler: 1 message(s) rejected with an error" in log, log
+    assert run.returncode == 1, log
+    assert json.loads((tmp_path / "short" / "summary.json").read_text())["frames_out"] == 0
+    assert "the actor's body cannot be estimated from this clip" in log and "head: valid samples span 0.49 s; the body estimate needs at least 1.0 s" in log, log
+    sparse = tracks.positions.copy()
+    sparse[30:, 1] = np.nan                      # the left hand lost after a quarter of a second
+    path = tmp_path / "sparse.csv"
+    path.write_text(format_positions_csv(tracks.times, sparse))
+    run = _run_graph(path, tmp_path / "sparse")
+    log = run.stdout + run.stderr
+    assert "LeftHand: 30 valid sample(s)" in log and "needs at least 60 (0.50 s at 120 Hz)" in log, log
+    # a known actor needs no estimate: the same short clip runs
+    actor = tmp_path / "actor.yaml"
+    actor.write_text((ROOT / "characters" / "default.yaml").read_text())
+    run = _run_graph(short, tmp_path / "known", f"scaler.actor={actor}")
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert json.loads((tmp_path / "known" / "summary.json").read_text())["frames_out"] == 60
+
+
+@pytest.mark.parametrize("text, field", [
+    ("head_height: 1.5\nshoulder_half_width: 0.18\nshoulder_drop: 0.13\nhip_half_width: 0.09\nhip_drop: 0.62\n"
+     "upper_arm: 0.29\nforearm: 0.26\nthigh: 0.43\n", "missing character field(s) ['shin']"),
+    ("head_height: 1.5\nshoulder_half_width: 0.18\nshoulder_drop: 0.13\nhip_half_width: 0.09\nhip_drop: 0.62\n"
+     "upper_arm: 0.29\nforearm: -0.26\nthigh: 0.43\nshin: 0.42\n", "field 'forearm' must be a positive number"),
+])
+def test_a_character_yaml_with_a_missing_or_negative_length_names_file_and_field(tmp_path, text, field):
+    hero = tmp_path / "hero.yaml"
+    hero.write_text(text)
+    clip = tmp_path / "clip.csv"
+    clip.write_text("\n".join([HEADER] + rows(200)) + "\n")
+    run = _run_graph(clip, tmp_path / "out", f"scaler.character={hero}")
+    log = run.stdout + run.stderr
+    assert run.returncode != 0 and f"{hero}: {field}" in log, log

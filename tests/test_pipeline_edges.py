@@ -16,13 +16,12 @@ from bus.harness import feed_edge
 from motion.body import forward_kinematics
 from motion.bvh import clip_effector_tracks, parse_bvh
 from motion.ik import solve_ik
-from motion.lengths import check_limb_lengths
 from motion.outliers import detect_outliers
 from motion.scaling import estimate_actor_head_height
 from motion.splines import fit_positions
 from msgs import Flag
-from nodes.common import effector_frame, joint_frame
-from nodes.limit_filter import limit_and_refit
+from nodes.common import effector_frame, joint_frame, parse_body
+from motion.limits import limit_and_refit
 from tests.conftest import ROOT, noisy_clip
 
 GRAPH = ROOT / "graphs" / "positions.yaml"
@@ -88,7 +87,8 @@ def test_source_to_outlier_filter_finds_the_bursts(clip, source_out, outliers_ou
 
 
 def test_outlier_filter_to_scaler_scales_by_head_height(clip, outliers_out):
-    run = feed_edge(GRAPH, "scaler", {"effectors": outliers_out}, params={"character": clip["character_path"]})
+    run = feed_edge(GRAPH, "scaler", {"effectors": outliers_out}, params={"character": clip["character_path"],
+                                                                          "retarget": "head_height"})
     assert run.returncode == 0, run.log
     out = run.outputs["effectors"]
     pos_in, valid_in = cat(outliers_out, "positions"), cat(outliers_out, "valid")
@@ -99,6 +99,25 @@ def test_outlier_filter_to_scaler_scales_by_head_height(clip, outliers_out):
     np.testing.assert_array_equal(cat(out, "positions")[valid_in], pos_in[valid_in] * scale)
     np.testing.assert_array_equal(cat(out, "flags"), cat(outliers_out, "flags"))
     np.testing.assert_array_equal(cat(out, "stamps"), cat(outliers_out, "stamps"))
+    # every message says which body it is on: the named character, the estimated actor, the mode
+    body = parse_body(out[0].character)
+    assert {m.character for m in out} == {out[0].character} and body["retarget"] == "head_height"
+    assert body["character"] == clip["character"] and body["actor"] is not None and body["noise_m"] > 0
+
+
+def test_scaler_auto_estimates_the_actor_and_leaves_the_positions_alone(clip, outliers_out):
+    from motion.actor import estimate_actor
+
+    run = feed_edge(GRAPH, "scaler", {"effectors": outliers_out})
+    assert run.returncode == 0, run.log
+    out = run.outputs["effectors"]
+    pos_in, valid_in = cat(outliers_out, "positions"), cat(outliers_out, "valid")
+    assert {m.scale for m in out} == {1.0}
+    np.testing.assert_array_equal(cat(out, "positions")[valid_in], pos_in[valid_in])
+    body = parse_body(out[0].character)
+    est = estimate_actor(cat(outliers_out, "stamps"), pos_in, valid_in)
+    assert body["character"] == body["actor"] == est.character and body["retarget"] == "auto"
+    assert body["noise_m"] == pytest.approx(float(np.max(est.noise_m[1:])))
 
 
 def test_scaler_to_length_check_rejects_only_what_the_limbs_cannot_reach(clip):
@@ -116,10 +135,14 @@ def test_scaler_to_length_check_rejects_only_what_the_limbs_cannot_reach(clip):
     run = feed_edge(GRAPH, "lengths", {"effectors": msgs}, params={"character": str(path)})
     out = run.outputs["effectors"]
     from motion.body import Character
-    expected = check_limb_lengths(tracks.positions, valid, Character(**short))
-    assert expected[:, 3:].mean() > 0.1 and not expected[:, :3].any()
+    from motion.lengths import clamp_limb_lengths
+    # no jitter measured (no scaler upstream): the node's unknown-noise tolerance, 3 cm
+    pulled, clamped, expected = clamp_limb_lengths(tracks.positions, valid, Character(**short), 0.03)
+    assert expected[:, 3:].mean() > 0.1 and not expected[:, :3].any() and clamped[:, 3:].any()
     np.testing.assert_array_equal(cat(out, "flags") == Flag.LENGTH, expected)
+    np.testing.assert_array_equal(cat(out, "flags") == Flag.CLAMPED, clamped)
     np.testing.assert_array_equal(cat(out, "valid"), ~expected)
+    np.testing.assert_allclose(cat(out, "positions")[clamped], pulled[clamped], atol=1e-12)
 
 
 def test_spline_fitter_to_ik_solver(clip, outliers_out):
@@ -263,4 +286,5 @@ def test_limit_filter_to_csv_sink_writes_what_it_receives(clip, tmp_path):
     import json
     s = json.loads((out / "summary.json").read_text())
     assert s == {"frames_in": n, "frames_out": n, "scale": 0.97, "missing": 1,
-                 "rejected": {"outlier": 1, "length": 1, "joint_limit": 1}, "character": ch.to_dict()}
+                 "rejected": {"outlier": 1, "length": 1, "joint_limit": 1}, "clamped": 0, "character": ch.to_dict(),
+                 "actor": None, "noise_m": None, "retarget": None}

@@ -10,6 +10,19 @@ right01.jpg). The tool finds the board in every pair, calibrates both cameras an
 views whose reprojection RMS is far off and calibrates again, prints the RMS per view and overall,
 names every pair it dropped and why, and places the world from a board lying on the floor when
 one pair of it is given. A thin layer over motion.markers (boards) and motion.stereo.
+
+Calibrations from other tools (Qualisys QTM .qca.txt XML, Pose2Sim / Anipose TOML) and back:
+
+    python -m tools.calibrate import --from qualisys Calib.qca.txt --cameras cam01,cam02 --out calib.yaml \\
+        [--image-size cam01=1080x1920 ...] [--crop topleft|centre|bottomright]
+    python -m tools.calibrate import --from pose2sim Calib.toml [--cameras ...] --out calib.yaml
+    python -m tools.calibrate import --to pose2sim calib.yaml --out Calib.toml
+
+The world becomes the conventions' (+Y up = the lab's +Z, floor Y = 0; motion.calibration_formats).
+Without --cameras every camera of the file is kept (in file order); with two or more the YAML
+holds them all (camera_count, camera_names, K3 …), the first two as the stereo pair. --image-size
+gives the size of a camera's images; one that differs from the calibrated size is an error unless
+--crop says which window of the sensor the images are (motion.multiview.CameraGroup.fit_to_images).
 """
 from __future__ import annotations
 
@@ -211,7 +224,83 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _parse_size(text: str) -> tuple[str, tuple[int, int]]:
+    name, sep, size = text.partition("=")
+    w, x, h = size.lower().partition("x")
+    if not sep or not x or not w.isdigit() or not h.isdigit() or not name:
+        raise ToolError(f"--image-size {text!r}: expected NAME=WIDTHxHEIGHT, e.g. cam01=1080x1920")
+    return name, (int(w), int(h))
+
+
+def run_import(args) -> int:
+    from motion.calibration_formats import format_pose2sim_toml, parse_pose2sim_toml, parse_qca
+    from motion.multiview import load_camera_group
+
+    if (args.source_format is None) == (args.target_format is None):
+        raise ToolError("import: give exactly one of --from (qualisys, pose2sim) or --to (pose2sim)")
+    path = Path(args.file)
+    if not path.is_file():
+        raise ToolError(f"{path}: file not found")
+    cameras = [c.strip() for c in args.cameras.split(",") if c.strip()] if args.cameras else None
+    if cameras is not None and len(cameras) < 2:
+        raise ToolError(f"--cameras {args.cameras!r}: name at least two cameras")
+    if args.target_format:
+        group = load_camera_group(path)
+        if cameras:
+            group = group.subset(cameras)
+        Path(args.out).write_text(format_pose2sim_toml(group))
+        print(f"{path}: {len(group)} cameras ({', '.join(group.names)}) written to {args.out} as Pose2Sim TOML "
+              "(world turned to +Z up)")
+        return 0
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise ToolError(f"{path}: not a text file") from None
+    parse = parse_qca if args.source_format == "qualisys" else parse_pose2sim_toml
+    group = parse(text, str(path), cameras)
+    sizes = dict(_parse_size(s) for s in args.image_size)
+    unknown = sorted(set(sizes) - set(group.names))
+    if unknown:
+        raise ToolError(f"--image-size names {', '.join(unknown)}, not among the cameras {', '.join(group.names)}")
+    group, notes = group.fit_to_images(sizes, crop=args.crop)
+    for n in notes:
+        print(f"note: {n}")
+    group.save(args.out)
+    for cam in group.cameras:
+        c = cam.centre()
+        print(f"{cam.name}: {cam.width}x{cam.height} px, f {cam.K[0, 0]:.1f} px, centre ({cam.K[0, 2]:.1f}, "
+              f"{cam.K[1, 2]:.1f}) px, at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m")
+    print(f"wrote {args.out} ({len(group)} cameras; stereo pair {group.names[0]} + {group.names[1]})")
+    return 0
+
+
+def build_import_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m tools.calibrate import",
+                                description="Convert a Qualisys or Pose2Sim calibration to the conventions' "
+                                            "YAML, or the YAML to Pose2Sim TOML")
+    p.add_argument("file", help="the calibration to read")
+    p.add_argument("--from", dest="source_format", choices=("qualisys", "pose2sim"),
+                   help="read FILE as Qualisys .qca.txt XML or Pose2Sim/Anipose TOML")
+    p.add_argument("--to", dest="target_format", choices=("pose2sim",), help="write FILE (our YAML) as Pose2Sim TOML")
+    p.add_argument("--cameras", help="comma-separated camera names to keep, in this order (default: all)")
+    p.add_argument("--image-size", dest="image_size", action="append", default=[], metavar="NAME=WxH",
+                   help="a camera's image size, when its images differ from the calibration (repeatable)")
+    p.add_argument("--crop", default="error", choices=("error", "topleft", "centre", "bottomright"),
+                   help="what images smaller than calibrated are: the sensor window anchored at its top-left "
+                        "(principal point unchanged), centre or bottom-right; default: an error")
+    p.add_argument("--out", required=True, help="file to write")
+    return p
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["import"]:
+        args = build_import_parser().parse_args(argv[1:])
+        try:
+            return run_import(args)
+        except (ToolError, CalibrationError, ValueError, OSError) as exc:
+            print(f"calibrate: error: {exc}", file=sys.stderr)
+            return 2
     args = build_parser().parse_args(argv)
     if not args.square > 0:
         print("calibrate: error: --square must be positive", file=sys.stderr)

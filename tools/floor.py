@@ -18,7 +18,7 @@ import numpy as np
 
 from motion.markers import ArucoMarkerDetector, ColorMarkerDetector
 from motion.stereo import CalibrationError, load_calibration, world_from_feet
-from nodes.stereo_capture import list_recording
+from media.recordings import list_recording
 
 FEET = (3, 4)  # LeftFoot, RightFoot in EFFECTORS order
 

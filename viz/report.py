@@ -10,6 +10,9 @@ The summary is a plain dict (every field optional; unknown fields are listed und
           "outliers": 14,                           # a count, or
           "limb lengths": {"rejected": 4, "of": 402, "unit": "frames", "note": "..."},
       },
+      "missing_by_effector": {                      # per effector: frames by why it is not in the motion
+          "Head": {"frames": 100, "ok": 90, "left: low confidence": 6, "outlier": 4}, ...
+      },
       "accuracy": {                                 # when a ground truth is known
           "effector_rmse_mm": 11.2,                 # a number, or per effector / joint:
           "joint_rmse_deg": {"L_Elbow_Angle": 3.1, ...},
@@ -28,7 +31,7 @@ import numbers
 from pathlib import Path, PurePosixPath
 from typing import Any, Mapping
 
-KNOWN_FIELDS = ("title", "frames_in", "frames_out", "scale", "stages", "accuracy")
+KNOWN_FIELDS = ("title", "frames_in", "frames_out", "scale", "stages", "missing_by_effector", "accuracy")
 ACCURACY_FIELDS = {"effector_rmse_mm": ("End-effector RMSE", "mm", 1), "joint_rmse_deg": ("Joint RMSE", "deg", 2)}
 
 _CSS = """
@@ -102,6 +105,23 @@ def _accuracy(accuracy: Any) -> list[dict]:
     return sections
 
 
+def _missing(value: Any) -> tuple[list[str], list[tuple[str, list[int]]]]:
+    """missing_by_effector -> (effector names, [(reason, count per effector)]), reasons in first-seen order."""
+    if not isinstance(value, Mapping):
+        raise ReportInputError(f"summary['missing_by_effector'] must be a mapping, got {type(value).__name__}")
+    names = [str(k) for k in value]
+    reasons: list[str] = []
+    for e, per in value.items():
+        if not isinstance(per, Mapping):
+            raise ReportInputError(f"summary['missing_by_effector'][{e!r}] must be a mapping of reason -> frames")
+        for r, n in per.items():
+            _count(n, f"'missing_by_effector'][{e!r}][{r!r}")
+            if str(r) not in reasons:
+                reasons.append(str(r))
+    rows = [(r, [_count(value[e].get(r, 0), f"'missing_by_effector'][{e!r}][{r!r}") for e in value]) for r in reasons]
+    return names, rows
+
+
 def _flatten(prefix: str, value: Any, out: list) -> None:
     if isinstance(value, Mapping):
         for k, v in value.items():
@@ -121,6 +141,7 @@ def _normalise(summary: Mapping) -> dict:
     out["scale"] = None if summary.get("scale") is None else _number(summary["scale"], "'scale'")
     out["stages"] = _stages(summary["stages"]) if summary.get("stages") is not None else []
     out["accuracy"] = _accuracy(summary["accuracy"]) if summary.get("accuracy") is not None else []
+    out["missing"] = _missing(summary["missing_by_effector"]) if summary.get("missing_by_effector") else None
     other: list = []
     for key, value in summary.items():
         if key not in KNOWN_FIELDS:
@@ -166,6 +187,12 @@ def format_summary_text(summary: Mapping) -> str:
         for r in s["stages"]:
             note = f"  ({r['note']})" if r["note"] else ""
             lines.append(f"  {r['name']:<{width}} : {_rejected_text(r)}{note}")
+    if s["missing"] is not None:
+        names, rows = s["missing"]
+        width = max(len(r) for r, _ in rows)
+        lines.append("frames per effector (missing: why):")
+        lines.append(f"  {'':<{width}}   " + " ".join(f"{n:>9}" for n in names))
+        lines += [f"  {r:<{width}} : " + " ".join(f"{c:>9}" for c in counts) for r, counts in rows]
     for sec in s["accuracy"]:
         unit = f" ({sec['unit']})" if sec["unit"] else ""
         if len(sec["items"]) == 1 and sec["items"][0][0] == "all":
@@ -233,6 +260,14 @@ def write_report(path, summary: Mapping, images: list[str] = (), embed_images: b
     if s["stages"]:
         rows = [(r["name"], _rejected_text(r), r["note"]) for r in s["stages"]]
         body += ["<h2>Rejected per stage</h2>", _table(rows, ("stage", "rejected", "note"), numeric_cols=(1,))]
+    if s["missing"] is not None:
+        names, rows = s["missing"]
+        body += ["<h2>Frames per effector: kept, and why missing or rejected</h2>",
+                 _table([(r, *counts) for r, counts in rows], ("", *names), numeric_cols=tuple(range(1, len(names) + 1))),
+                 '<p class="note">"left: …" / "right: …": not detected in that camera (no person, low confidence, '
+                 'outside the image, another person); "off epipolar line" / "reprojection error": seen in both '
+                 'but not triangulated; "no partner frame": one camera\'s frame only; outlier, length, '
+                 'joint limit: rejected by those stages.</p>']
     if s["accuracy"]:
         body.append("<h2>Accuracy against the ground truth</h2>")
         for sec in s["accuracy"]:

@@ -238,11 +238,12 @@ def _as_bgr(image, what: str) -> np.ndarray:
     raise VideoInputError(f"{what} must be (H, W) or (H, W, 3), got shape {img.shape}")
 
 
-def draw_detections(image, centres, found) -> np.ndarray:
+def draw_detections(image, centres, found, why=None) -> np.ndarray:
     """A BGR copy of ``image`` with the five detected markers drawn (EFFECTORS order).
 
     centres (5, 2) pixels (x, y); found (5,) bool. A found marker gets a ring and a cross in its
-    marker colour and its label; markers not found are listed in the image's bottom-left corner.
+    marker colour and its label; markers not found are listed in the image's bottom-left corner,
+    each with its reason from `why` (5 short strings, optional: "low conf", "no person", ...).
     """
     img = _as_bgr(image, "image")
     c = np.asarray(centres, dtype=np.float64)
@@ -259,6 +260,8 @@ def draw_detections(image, centres, found) -> np.ndarray:
         if not f[k] or not np.all(np.isfinite(c[k])):
             if f[k]:
                 missing.append(f"{EFFECTOR_LABELS[name]} (no centre)")
+            elif why is not None and why[k]:
+                missing.append(f"{EFFECTOR_LABELS[name]} ({why[k]})")
             else:
                 missing.append(EFFECTOR_LABELS[name])
             continue
@@ -273,6 +276,42 @@ def draw_detections(image, centres, found) -> np.ndarray:
     if missing:
         _text(img, "not found: " + " ".join(missing), (8, h - 10), 0.5 * scale, (90, 90, 255), outline=True)
     return img
+
+
+# Body-keypoint bones drawn under the effectors (names of motion.pose.KEYPOINT_NAMES), per side.
+KEYPOINT_BONES = (
+    ("left_ear", "right_ear", "centre"), ("left_shoulder", "right_shoulder", "centre"),
+    ("left_hip", "right_hip", "centre"), ("left_shoulder", "left_hip", "left"), ("right_shoulder", "right_hip", "right"),
+    ("left_shoulder", "left_elbow", "left"), ("left_elbow", "left_wrist", "left"),
+    ("right_shoulder", "right_elbow", "right"), ("right_elbow", "right_wrist", "right"),
+    ("left_hip", "left_knee", "left"), ("left_knee", "left_ankle", "left"),
+    ("right_hip", "right_knee", "right"), ("right_knee", "right_ankle", "right"),
+)
+
+
+def draw_keypoints(image, keypoints_px, keypoint_names, centres, found, why=None) -> np.ndarray:
+    """A BGR copy of ``image`` with a person's body keypoints (bones coloured per side, the person's
+    own left in SIDE_COLOURS["left"]) and the five effectors over them (`draw_detections`).
+
+    keypoints_px (K, 2) pixels, NaN where missing; keypoint_names (K,) names as motion.pose's.
+    """
+    img = _as_bgr(image, "image")
+    kp = np.asarray(keypoints_px, dtype=np.float64)
+    names = list(keypoint_names)
+    if kp.shape != (len(names), 2):
+        raise VideoInputError(f"keypoints_px must have shape ({len(names)}, 2) like keypoint_names, got {kp.shape}")
+    at = {n: kp[i] for i, n in enumerate(names)}
+    width = max(1, int(round(img.shape[0] / 320)))
+    for a, b, side in KEYPOINT_BONES:
+        pa, pb = at.get(a), at.get(b)
+        if pa is None or pb is None or not (np.isfinite(pa).all() and np.isfinite(pb).all()):
+            continue
+        cv2.line(img, _pt(pa), _pt(pb), (0, 0, 0), width + 2, cv2.LINE_AA, shift=4)
+        cv2.line(img, _pt(pa), _pt(pb), SIDE_COLOURS[side], width, cv2.LINE_AA, shift=4)
+    for p in kp:
+        if np.isfinite(p).all():
+            cv2.circle(img, _pt(p), (width + 1) * 16, (235, 235, 235), -1, cv2.LINE_AA, shift=4)
+    return draw_detections(img, centres, found, why)
 
 
 def _fit_height(img: np.ndarray, height: int, width: int | None = None) -> np.ndarray:

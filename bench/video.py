@@ -1,0 +1,495 @@
+"""Benchmark of markerless capture on real video: each camera pair of the Pose2Sim demo against all four.
+
+The demo (../shared/data/pose2sim_demo: four synchronised 60 fps cameras, 100 frames, a Qualisys
+calibration) is read with motion.calibration_formats.parse_qca and fitted to the videos (cam01/cam02
+are 1080 px wide, calibrated at 1088: the top-left window, motion.multiview.CameraGroup.fit_to_images).
+MediaPipe (motion.pose.detect_video, default PoseDetector) finds the keypoints in every camera.
+
+- reference: the five effectors triangulated from all four cameras (motion.multiview: confidence-
+  weighted DLT dropping views that disagree) after the left/right fix (resolve_left_right, facing
+  from the four-camera nose and head);
+- each of the six pairs: the same from the pair's two views alone, raw (detector labels) and with
+  the left/right fix (facing from the pair's own nose and head);
+- the whole pipeline: the fixed pair's effectors as a positions CSV through graphs/positions.yaml
+  (`python launch.py` in a subprocess, its default character handling), turned about +Y so that the
+  person faces +Z as the body model does (motion.multiview.heading_rotation from the set's own
+  triangulated shoulders and hips; the conventions' "heading of real clips") and turned back after;
+  the character's effectors (effectors.csv) divided by the run's scale (summary.json) back to the
+  actor's size. The same runs in the lab's heading are kept for the coverage comparison;
+- a diagnostic of what limits a pair: the table again with every camera's principal point moved by
+  the constant offset that makes the four views agree (motion.multiview.refine_principal_points).
+
+Per pair and effector: median and 95th percentile of the 3D distance to the reference (mm, frames
+where both exist), the share of frames with all five effectors, the frames without all five after
+the pipeline by the stage that lost them (flags.csv, effectors.csv), the left/right swaps found per
+camera; the reference's reprojection error and dropped observations per camera.
+
+    python bench/video.py            # prints the tables
+    python bench/video.py --write    # ... and writes the "Markerless video" section of bench/RESULTS.md
+    python bench/video.py --detector video=false --min-visibility 0.3   # other detector settings
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
+import datetime
+import itertools
+import json
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bench import results  # noqa: E402
+from bench.accuracy import launch  # noqa: E402
+from motion.body import EFFECTORS  # noqa: E402
+from motion.calibration_formats import parse_qca  # noqa: E402
+from motion.multiview import (facing_from_head, heading_rotation, refine_principal_points,  # noqa: E402
+                              resolve_left_right)
+from motion.tables import format_positions_csv, parse_positions_csv  # noqa: E402
+
+SECTION = "Markerless video"
+DEMO = ROOT.parent / "shared" / "data" / "pose2sim_demo"
+CAMERAS = ("cam01", "cam02", "cam03", "cam04")
+FPS = 60.0
+CROP = "topleft"
+MAX_REPROJECTION_PX = 20.0
+TARGET_MEDIAN_MM, TARGET_P95_MM, TARGET_ALL5 = 40.0, 120.0, 0.95
+
+
+def load_demo(demo: Path, min_visibility: float = 0.5, detector_kw: dict | None = None):
+    """(camera group fitted to the videos, notes, {camera: PoseTrack}, detection seconds);
+    detector_kw: further motion.pose.PoseDetector options (video, smooth, min_detection_confidence, ...)."""
+    from motion.pose import detect_video
+
+    qca = demo / "calibration" / "Calib.qca.txt"
+    group = parse_qca(qca.read_text(), str(qca), list(CAMERAS))
+    sizes, tracks = {}, {}
+    t0 = time.perf_counter()
+    for name in CAMERAS:
+        video = demo / "videos" / f"{name}.mp4"
+        cap = cv2.VideoCapture(str(video))
+        sizes[name] = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        cap.release()
+        tracks[name] = detect_video(str(video), min_visibility=min_visibility, **(detector_kw or {}))
+    seconds = time.perf_counter() - t0
+    group, notes = group.fit_to_images(sizes, crop=CROP, where="videos")
+    return group, notes, tracks, seconds
+
+
+# Body keypoints that give the heading (left minus right): shoulders, then hips. A view's hands
+# swap carries its shoulders with it, its feet swap its hips (motion.pose's swap chains).
+TORSO = ("left_shoulder", "right_shoulder", "left_hip", "right_hip")
+
+
+class Stacked(NamedTuple):
+    px: np.ndarray       # (V, T, 5, 2) effector pixels, NaN missing
+    conf: np.ndarray     # (V, T, 5), 0 where missing
+    nose: np.ndarray     # (V, T, 2)
+    nconf: np.ndarray    # (V, T)
+    torso: np.ndarray    # (V, T, 4, 2) TORSO pixels
+    tconf: np.ndarray    # (V, T, 4)
+
+    def views(self, idx) -> "Stacked":
+        return Stacked(*(a[list(idx)] for a in self))
+
+
+def stacked(tracks, names) -> Stacked:
+    from motion.pose import KEYPOINT_NAMES
+
+    def kp(which):
+        idx = [KEYPOINT_NAMES.index(k) for k in which]
+        p = np.stack([tracks[n].keypoints_px[:, idx] for n in names])
+        c = np.stack([tracks[n].keypoints_conf[:, idx] for n in names])
+        return p, np.where(np.isfinite(p).all(-1), c, 0.0)
+
+    px = np.stack([tracks[n].effectors_px for n in names])
+    conf = np.stack([np.where(np.isfinite(tracks[n].effectors_px).all(-1), tracks[n].effectors_conf, 0.0)
+                     for n in names])
+    nose, nconf = kp(("nose",))
+    torso, tconf = kp(TORSO)
+    return Stacked(px, conf, nose[:, :, 0], nconf[:, :, 0], torso, tconf)
+
+
+class Triangulated(NamedTuple):
+    points: np.ndarray   # (T, 5, 3) world, NaN where invalid
+    valid: np.ndarray    # (T, 5)
+    swaps: np.ndarray    # (V,) frames with a swap per view
+    rotation: np.ndarray  # (3, 3) heading_rotation from the set's own shoulders and hips
+    points_px: np.ndarray  # (V, T, 5, 2) the effector pixels with the left/right fix applied
+    confidence: np.ndarray  # (V, T, 5)
+
+
+def triangulate(group, s: Stacked, fix: bool) -> Triangulated:
+    """One camera set's effectors, raw or with the left/right fix, and its heading."""
+    raw = group.triangulate(s.px, s.conf, max_reprojection_px=MAX_REPROJECTION_PX)
+    swapped = np.zeros((len(group), s.px.shape[1], 2), bool)
+    points, valid, fixed_px, fixed_conf = raw.points, raw.valid, s.px, s.conf
+    if fix:
+        nose3 = group.triangulate(s.nose[:, :, None], s.nconf[:, :, None],
+                                  max_reprojection_px=MAX_REPROJECTION_PX).points[:, 0]
+        lr = resolve_left_right(group, s.px, s.conf, facing=facing_from_head(nose3, raw.points[:, 0]))
+        r = group.triangulate(lr.points_px, lr.confidence, max_reprojection_px=MAX_REPROJECTION_PX)
+        points, valid, swapped, fixed_px, fixed_conf = r.points, r.valid, lr.swapped, lr.points_px, lr.confidence
+    tp, tc = s.torso.copy(), s.tconf.copy()
+    for g, (a, b) in enumerate(((0, 1), (2, 3))):
+        m = swapped[:, :, g]
+        tp[m, a], tp[m, b] = s.torso[m, b], s.torso[m, a]
+        tc[m, a], tc[m, b] = s.tconf[m, b], s.tconf[m, a]
+    t3 = group.triangulate(tp, tc, max_reprojection_px=MAX_REPROJECTION_PX).points
+    rot = heading_rotation((t3[:, 0] - t3[:, 1]) + (t3[:, 2] - t3[:, 3]))
+    return Triangulated(points, valid, swapped.any(axis=2).sum(axis=1), rot, fixed_px, fixed_conf)
+
+
+def distances_mm(points, reference):
+    """(median (5,), p95 (5,), frames compared (5,)) of the 3D distance, mm."""
+    d = np.linalg.norm(points - reference, axis=-1) * 1000.0
+    med, p95, n = np.full(5, np.nan), np.full(5, np.nan), np.zeros(5, int)
+    for e in range(5):
+        ok = np.isfinite(d[:, e])
+        n[e] = ok.sum()
+        if ok.any():
+            med[e], p95[e] = np.median(d[ok, e]), np.percentile(d[ok, e], 95)
+    return med, p95, n
+
+
+def run_pipeline(points, work: Path, name: str, rotation=None):
+    """The positions graph on these effectors, turned by `rotation` (the heading: the body model
+    faces +Z) on the way in and back on the way out; (actor-size world effectors (T, 5, 3), scale,
+    launch, the run's folder)."""
+    rot = np.eye(3) if rotation is None else np.asarray(rotation, np.float64)
+    times = np.arange(len(points)) / FPS
+    csv_path = work / f"{name}.csv"
+    csv_path.write_text(format_positions_csv(times, points @ rot.T))
+    out = work / name
+    res = launch(ROOT / "graphs" / "positions.yaml", csv_path, out, timeout_s=600)
+    if res.returncode != 0:
+        raise RuntimeError(f"{name}: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
+    summary = json.loads((out / "summary.json").read_text())
+    scale = summary.get("scale") or 1.0
+    full = np.full(points.shape, np.nan)
+    if not summary.get("frames_out"):
+        # The graph ran but wrote no frames (e.g. the scaler could not estimate the body): every
+        # effector of the pair is missing after the pipeline; the table says so.
+        return full, scale, res, out
+    et, eff, _, _ = parse_positions_csv((out / "effectors.csv").read_text(), str(out / "effectors.csv"))
+    rows = np.rint(et * FPS).astype(int)
+    keep = (rows >= 0) & (rows < len(points)) & (np.abs(rows / FPS - et) < 1e-6)
+    full[rows[keep]] = (eff[keep] / scale) @ rot
+    return full, scale, res, out
+
+
+def stage_losses(run_dir: Path, points: np.ndarray) -> dict:
+    """Why a run's frames lack one of the five effectors: each such frame counted once, by the first
+    stage that lost one of its effectors — `triangulation` (missing in the input), then `outlier`
+    and `length` (flags.csv), then `limits` (flagged ok but absent from effectors.csv: the joint-limit
+    filter rejected that limb)."""
+    import csv
+    import io
+
+    out = {"triangulation": 0, "outlier": 0, "length": 0, "limits": 0, "no output": 0}
+    if not json.loads((run_dir / "summary.json").read_text()).get("frames_out"):
+        out["no output"] = len(points)
+        return out
+    rows = list(csv.reader(io.StringIO((run_dir / "flags.csv").read_text())))[1:]
+    flags = np.array([r[1:] for r in rows])
+    et, eff, _, _ = parse_positions_csv((run_dir / "effectors.csv").read_text(), str(run_dir / "effectors.csv"))
+    have = np.zeros(points.shape[:2], bool)
+    idx = np.rint(et * FPS).astype(int)
+    keep = (idx >= 0) & (idx < len(have))
+    have[idx[keep]] = np.isfinite(eff[keep]).all(-1)
+    inp = np.isfinite(points).all(-1)
+    for t in np.nonzero(~have.all(axis=1))[0]:
+        lost = ~have[t]
+        f = set(flags[t][lost]) if t < len(flags) else set()
+        key = ("triangulation" if (~inp[t] & lost).any() else "outlier" if "outlier" in f else
+               "length" if "length" in f else "limits")
+        out[key] += 1
+    return out
+
+
+def ray_angle_deg(group, a: int, b: int, point: np.ndarray) -> float:
+    """Angle (degrees) at `point` between the directions to cameras a and b (180: facing each other)."""
+    u, w = group.cameras[a].centre() - point, group.cameras[b].centre() - point
+    return float(np.degrees(np.arccos(np.clip(u @ w / np.linalg.norm(u) / np.linalg.norm(w), -1, 1))))
+
+
+def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = True,
+          detector_kw: dict | None = None) -> dict:
+    if detector_kw:
+        group, notes, tracks, detect_s = load_demo(demo, min_visibility, detector_kw)
+    else:
+        group, notes, tracks, detect_s = load_demo(demo, min_visibility)
+    st = stacked(tracks, CAMERAS)
+    ref = triangulate(group, st, fix=True)
+    fit = group.triangulate(ref.points_px, ref.confidence, max_reprojection_px=MAX_REPROJECTION_PX)
+    centre = np.nanmedian(ref.points[:, 0], axis=0)
+    out = {"notes": notes, "detect_s": detect_s, "frames": int(st.px.shape[1]), "min_visibility": min_visibility,
+           "detector": dict(detector_kw or {}),
+           "reference_error_px": [float(np.nanmedian(e)) for e in fit.errors.reshape(len(group), -1)],
+           "reference_error_p95_px": [float(np.nanpercentile(e, 95)) for e in fit.errors.reshape(len(group), -1)],
+           "reference_dropped": (fit.dropped_per_view() / np.maximum((ref.confidence > 0).reshape(len(group), -1)
+                                                                    .sum(axis=1), 1)).tolist(),
+           "heading": heading, "reference_all5": float(ref.valid.all(axis=1).mean()),
+           "reference_swaps": dict(zip(CAMERAS, ref.swaps.tolist())), "pairs": [],
+           "detected": {n: np.isfinite(st.px[i]).all(-1).mean(axis=0).tolist() for i, n in enumerate(CAMERAS)},
+           "reference_heading_deg": float(np.degrees(np.arctan2(ref.rotation[0, 2], ref.rotation[0, 0])))}
+    ref_pipe, ref_scale, ref_res, ref_dir = run_pipeline(ref.points, work, "reference",
+                                                         ref.rotation if heading else None)
+    med, p95, _ = distances_mm(ref_pipe, ref.points)
+    out["reference_pipeline"] = {"median": med.tolist(), "p95": p95.tolist(), "scale": ref_scale,
+                                 "all5": float(np.isfinite(ref_pipe).all(-1).all(-1).mean()),
+                                 "lost": stage_losses(ref_dir, ref.points),
+                                 "rejected": json.loads((ref_dir / "summary.json").read_text()).get("rejected", {})}
+    for a, b in itertools.combinations(range(4), 2):
+        names = [CAMERAS[a], CAMERAS[b]]
+        sub, s2 = group.subset(names), st.views((a, b))
+        raw = triangulate(sub, s2, fix=False)
+        fixed = triangulate(sub, s2, fix=True)
+        pipe, scale, res, run_dir = run_pipeline(fixed.points, work, f"{names[0]}_{names[1]}",
+                                                 fixed.rotation if heading else None)
+        row = {"pair": names, "swaps": dict(zip(names, fixed.swaps.tolist())), "scale": scale, "wall_s": res.wall_s,
+               "lost": stage_losses(run_dir, fixed.points), "angle_deg": ray_angle_deg(group, a, b, centre),
+               "heading_deg": float(np.degrees(np.arctan2(fixed.rotation[0, 2], fixed.rotation[0, 0])))}
+        for key, pts, valid in (("raw", raw.points, raw.valid), ("fixed", fixed.points, fixed.valid),
+                                ("pipeline", pipe, None)):
+            med, p95, n = distances_mm(pts, ref.points)
+            ok = np.isfinite(pts).all(axis=-1) if valid is None else valid
+            row[key] = {"median": med.tolist(), "p95": p95.tolist(), "n": n.tolist(),
+                        "all5": float(ok.all(axis=1).mean())}
+        if heading:
+            # The same run in the lab's heading, for the coverage the heading turn buys.
+            lab, _, _, lab_dir = run_pipeline(fixed.points, work, f"lab_heading_{names[0]}_{names[1]}")
+            row["lab_heading"] = {"all5": float(np.isfinite(lab).all(-1).all(-1).mean()),
+                                  "lost": stage_losses(lab_dir, fixed.points)}
+        out["pairs"].append(row)
+    if heading:
+        lab, _, _, lab_dir = run_pipeline(ref.points, work, "lab_heading_reference")
+        out["reference_pipeline"]["lab_heading"] = {"all5": float(np.isfinite(lab).all(-1).all(-1).mean()),
+                                                    "lost": stage_losses(lab_dir, ref.points)}
+    out["refined"] = refined_diagnostic(group, st, ref, work, heading)
+    return out
+
+
+def refined_diagnostic(group, st: Stacked, ref: Triangulated, work: Path, heading: bool) -> dict:
+    """What limits a pair: the same measure with every camera's principal point moved by the constant
+    image offset that makes the four views agree (motion.multiview.refine_principal_points on the
+    reference's left/right-fixed keypoints). Uses all four cameras: a diagnostic, not a pair's result."""
+    ref_px = ref.points_px
+    rf = refine_principal_points(group, ref_px, ref.confidence)
+    g2 = rf.group
+    ref2 = triangulate(g2, st, fix=True)
+    out = {"offsets": rf.offsets.tolist(), "error_before": rf.error_before.tolist(),
+           "error_after": rf.error_after.tolist(), "pairs": []}
+    for a, b in itertools.combinations(range(4), 2):
+        names = [CAMERAS[a], CAMERAS[b]]
+        fixed = triangulate(g2.subset(names), st.views((a, b)), fix=True)
+        pipe, _, _, _ = run_pipeline(fixed.points, work, f"refined_{names[0]}_{names[1]}",
+                                     fixed.rotation if heading else None)
+        row = {"pair": names}
+        for key, pts in (("fixed", fixed.points), ("pipeline", pipe)):
+            med, p95, _ = distances_mm(pts, ref2.points)
+            row[key] = {"median": med.tolist(), "p95": p95.tolist(),
+                        "all5": float(np.isfinite(pts).all(-1).all(-1).mean())}
+        out["pairs"].append(row)
+    return out
+
+
+def _f(x, digits=0):
+    return "—" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def targets(r: dict) -> list[tuple[str, bool, str]]:
+    pipe_med = np.array([p["pipeline"]["median"] for p in r["pairs"]])
+    pipe_p95 = np.array([p["pipeline"]["p95"] for p in r["pairs"]])
+    raw_med = np.array([p["raw"]["median"] for p in r["pairs"]])
+    raw_p95 = np.array([p["raw"]["p95"] for p in r["pairs"]])
+    all5 = np.array([p["pipeline"]["all5"] for p in r["pairs"]])
+    names = [" + ".join(p["pair"]) for p in r["pairs"]]
+
+    def by(ok):
+        met = [n for n, o in zip(names, ok) if o]
+        return "; met by " + (", ".join(met) if met else "none")
+
+    with np.errstate(invalid="ignore"):
+        med_ok = np.nanmax(pipe_med, axis=1) <= TARGET_MEDIAN_MM
+        p95_ok = np.nanmax(pipe_p95, axis=1) <= TARGET_P95_MM
+        aim_ok = np.nanmax(pipe_med, axis=1) <= 25.0
+    never_ok = np.all(pipe_med <= raw_med + 1e-9, axis=1) & np.all(pipe_p95 <= raw_p95 + 1e-9, axis=1)
+    return [
+        (f"every effector's median ≤ {TARGET_MEDIAN_MM:.0f} mm after the pipeline, every pair",
+         bool(np.nanmax(pipe_med) <= TARGET_MEDIAN_MM), f"worst {_f(np.nanmax(pipe_med))} mm" + by(med_ok)),
+        (f"every effector's p95 ≤ {TARGET_P95_MM:.0f} mm after the pipeline, every pair",
+         bool(np.nanmax(pipe_p95) <= TARGET_P95_MM), f"worst {_f(np.nanmax(pipe_p95))} mm" + by(p95_ok)),
+        (f"≥ {TARGET_ALL5:.0%} of frames with all five effectors after the pipeline", bool(all5.min() >= TARGET_ALL5),
+         f"lowest {all5.min():.0%}" + by(all5 >= TARGET_ALL5)),
+        ("the pipeline never farther from the reference than the raw pair (median and p95, per effector)",
+         bool(never_ok.all()),
+         f"{int((pipe_med > raw_med).sum())} medians and {int((pipe_p95 > raw_p95).sum())} p95s of 30 farther"
+         + by(never_ok)),
+        ("aim: every median ≤ 25 mm after the pipeline", bool(np.nanmax(pipe_med) <= 25.0),
+         f"worst {_f(np.nanmax(pipe_med))} mm" + by(aim_ok)),
+    ]
+
+
+def _cells(s: dict) -> list[str]:
+    return [f"{_f(m)} / {_f(q)}" for m, q in zip(s["median"], s["p95"])]
+
+
+def _lost(d: dict) -> str:
+    parts = [f"{k} {v}" for k, v in d.items() if v]
+    return ", ".join(parts) if parts else "—"
+
+
+def format_section(r: dict, meta: dict) -> str:
+    short = {"Head": "Head", "LeftHand": "LHand", "RightHand": "RHand", "LeftFoot": "LFoot", "RightFoot": "RFoot"}
+    eff = " | ".join(short[e] for e in EFFECTORS)
+    det = ", ".join(f"{k}={v}" for k, v in r.get("detector", {}).items()) or "default PoseDetector"
+    rp = r["reference_pipeline"]
+    lines = [f"## {SECTION}", "",
+             f"Measured on {meta['date']} on {meta['machine']} (Python {meta['python']}, OpenCV {cv2.__version__}); "
+             f"`python bench/video.py --write`. The Pose2Sim demo's four 60 fps cameras, {r['frames']} frames; "
+             f"MediaPipe Pose (motion.pose, {det}, min_visibility {r['min_visibility']:g}) in every camera "
+             f"({r['detect_s']:.0f} s for the {4 * r['frames']} images). The QCA calibration through "
+             "motion.calibration_formats, cam01/cam02 taken as the top-left 1080 px of their 1088 px sensor.", "",
+             "Reference: the five effectors triangulated from all four cameras (confidence-weighted DLT, a view "
+             f"more than {MAX_REPROJECTION_PX:.0f} px off dropped) after the left/right fix; "
+             f"{r['reference_all5']:.0%} of its frames have all five. Its reprojection error per camera, median / p95: "
+             + ", ".join(f"{n} {m:.0f} / {q:.0f} px" for n, m, q in zip(CAMERAS, r["reference_error_px"],
+                                                                        r["reference_error_p95_px"]))
+             + "; observations dropped: " + ", ".join(f"{n} {d:.0%}" for n, d in zip(CAMERAS, r["reference_dropped"]))
+             + ". Left/right swaps it found per camera: "
+             + ", ".join(f"{k} {v}" for k, v in r["reference_swaps"].items())
+             + " (cam02's detector swaps hands and feet in frames 41–75).", "",
+             "Each pair (in brackets the angle at the person between its two cameras — near 180° they face each "
+             "other and depth along their line is poorly seen — and the heading turn of its own): triangulated from its two views alone, raw "
+             "(the detector's labels) and with the left/right fix (motion.multiview.resolve_left_right, the facing "
+             "from the pair's own nose and head); then the fixed pair through `graphs/positions.yaml` (`launch.py`, "
+             "default character handling), turned about +Y so that the person faces +Z as the body model does "
+             "(motion.multiview.heading_rotation from the pair's own shoulders and hips: "
+             + f"{r['reference_heading_deg']:.0f}° on the reference; the lab's person faces +X) and turned back, the "
+             "character's effectors divided by the run's scale. 3D distance to the reference, mm, median / p95; "
+             "`lost` counts the frames without all five after the pipeline by the first stage that lost one "
+             "(triangulation: not triangulated; outlier and length: flags.csv; limits: the joint-limit filter):", "",
+             f"| pair | stage | {eff} | all five | lost | L/R swaps found |",
+             "|" + "---|" * (len(EFFECTORS) + 5)]
+    for p in r["pairs"]:
+        for key, label in (("raw", "triangulated, raw"), ("fixed", "triangulated, L/R fixed"), ("pipeline", "pipeline")):
+            s = p[key]
+            swaps = ", ".join(f"{k} {v}" for k, v in p["swaps"].items()) if key == "fixed" else ""
+            pair = " + ".join(p["pair"]) + f" ({p['angle_deg']:.0f}°; turned {p['heading_deg']:.0f}°)" if key == "raw" else ""
+            lost = _lost(p["lost"]) if key == "pipeline" else ""
+            lines.append(f"| {pair} | {label} | " + " | ".join(_cells(s)) + f" | {s['all5']:.0%} | {lost} | {swaps} |")
+    lines += ["", "The pipeline on the reference itself (what the body model and filters change, the same "
+              "measure): " + ", ".join(f"{short[e]} {_f(m)} / {_f(q)}" for e, m, q in zip(EFFECTORS, rp["median"], rp["p95"]))
+              + f" mm (scale {rp['scale']:.3f}); all five in {rp['all5']:.0%} of frames."]
+    if "lab_heading" in rp:
+        lines += ["", "Without the heading turn (`--no-heading`: the lab's heading, the person facing the body "
+                  "model's side), frames with all five after the pipeline: reference "
+                  f"{rp['lab_heading']['all5']:.0%} (lost: {_lost(rp['lab_heading']['lost'])}); "
+                  + "; ".join(f"{' + '.join(p['pair'])} {p['lab_heading']['all5']:.0%} ({_lost(p['lab_heading']['lost'])})"
+                              for p in r["pairs"] if "lab_heading" in p)
+                  + ". The fixed shoulder and hip offsets of the model then point along the person's front and back "
+                  "and the joint-limit and length filters reject real poses."]
+    lines += ["", "| target | met | result |", "|---|---|---|"]
+    for name, ok, detail in targets(r):
+        lines.append(f"| {name} | {'yes' if ok else 'no'} | {detail} |")
+    rf = r["refined"]
+    lines += ["", "What limits a pair — the calibration's agreement with these videos, then the pair's geometry, "
+              "then the detector. The four views disagree by a constant image offset per camera: moving each "
+              "camera's principal point by the offset that makes the four views agree on the reference's keypoints "
+              "(motion.multiview.refine_principal_points; offsets "
+              + ", ".join(f"{n} ({o[0]:+.0f}, {o[1]:+.0f}) px" for n, o in zip(CAMERAS, rf["offsets"]))
+              + ", after the part a common 3D shift explains is removed) takes the reference's median reprojection error "
+              "per camera from " + ", ".join(f"{b:.0f}" for b in rf["error_before"]) + " to "
+              + ", ".join(f"{a:.0f}" for a in rf["error_after"]) + " px. The same table with those principal points "
+              "(pairs and reference alike; a diagnostic, since it uses all four cameras):", "",
+              f"| pair | stage | {eff} | all five |", "|" + "---|" * (len(EFFECTORS) + 3)]
+    for p in rf["pairs"]:
+        for key, label in (("fixed", "triangulated, L/R fixed"), ("pipeline", "pipeline")):
+            s = p[key]
+            pair = " + ".join(p["pair"]) if key == "fixed" else ""
+            lines.append(f"| {pair} | {label} | " + " | ".join(_cells(s)) + f" | {s['all5']:.0%} |")
+    lines += ["", "So most of a well-placed pair's distance from the reference is a constant bias of its two "
+              "cameras against the other two, not noise the filters could remove; what remains on the pairs whose "
+              "cameras face each other is depth along their common line. The effectors found per camera (Head, "
+              "LHand, RHand, LFoot, RFoot): "
+              + "; ".join(f"{n} " + "/".join(f"{v:.0%}" for v in d) for n, d in r["detected"].items())
+              + " — cam03 films the person from behind and does not see the right wrist in the frames missing "
+              "from every pair with cam03 (at the start and the end of the clip, where no gap filling can "
+              "reach); a lower visibility threshold admits MediaPipe's guesses of the hidden wrist, which fail the "
+              "pair's reprojection check or, where the cameras face each other, pass it and add error.", ""]
+    for n in r["notes"]:
+        lines.append(f"- {n}")
+    return "\n".join(lines) + "\n"
+
+
+def machine() -> str:
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{os.cpu_count()} cores, {model}, {platform.system()}"
+
+
+def detector_options(items) -> dict:
+    """["video=false", "min_detection_confidence=0.3"] -> {"video": False, "min_detection_confidence": 0.3}."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"bench/video.py: --detector wants KEY=VALUE, got {item!r}")
+        low = value.strip().lower()
+        out[key.strip()] = True if low == "true" else False if low == "false" else float(value)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
+    ap.add_argument("--demo", default=str(DEMO), help="the pose2sim_demo folder")
+    ap.add_argument("--work", help="keep the runs' files here (default: a temporary folder)")
+    ap.add_argument("--min-visibility", type=float, default=0.5, dest="min_visibility",
+                    help="PoseDetector's keypoint visibility threshold (default 0.5, the detector's own)")
+    ap.add_argument("--detector", action="append", default=[], metavar="KEY=VALUE",
+                    help="a motion.pose.PoseDetector option, e.g. video=false, smooth=true, "
+                         "min_detection_confidence=0.3 (repeatable)")
+    ap.add_argument("--no-heading", action="store_false", dest="heading",
+                    help="feed the pipeline the lab's heading instead of turning each camera set's person to face +Z")
+    a = ap.parse_args(argv)
+    demo = Path(a.demo)
+    if not (demo / "calibration" / "Calib.qca.txt").is_file():
+        print(f"bench/video.py: the Pose2Sim demo is not at {demo}", file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(a.work) if a.work else Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        r = bench(demo, work, a.min_visibility, a.heading, detector_options(a.detector))
+    meta = {"date": datetime.date.today().isoformat(), "python": platform.python_version(), "machine": machine()}
+    text = format_section(r, meta)
+    print(text)
+    if a.write:
+        results.write_section(SECTION, text)
+        print(f"wrote the {SECTION!r} section of {results.RESULTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

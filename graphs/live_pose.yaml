@@ -1,0 +1,72 @@
+# Live markerless capture from two cameras: one MediaPipe Pose detector per camera, every later
+# stage in its live form.
+#   python launch.py graphs/live_pose.yaml --set capture.left=0 --set capture.right=1 \
+#       --set triangulate.calibration=calib.yaml
+# Each detector takes the newest image of its camera (`latest`: a detector slower than the camera
+# drops old frames instead of queueing them). Two detectors of the same speed mostly take the same
+# frames (the demo at 60 fps on a loaded 2-core machine: ~50 of 100 frames each, ~40 pairs); the
+# others have no partner: triangulate pairs by frame index, publishes a frame seen by one camera
+# only as missing and counts it ("no partner frame" in the log and the report).
+# Ctrl-C ends the take; the renderer writes out/live/.
+name: live_pose
+nodes:
+  - id: capture
+    type: stereo_capture
+    params: {source: camera, left: "0", right: "1", fps: 30, preview_height: 480}
+    outputs: {left: CameraFrame, right: CameraFrame, preview: StereoFrame}
+  - id: pose_left
+    type: pose_detector
+    params: {camera: left}
+    inputs:
+      image: {source: capture/left, mode: latest, queue: 1}
+    outputs: {keypoints: CameraKeypoints}
+  - id: pose_right
+    type: pose_detector
+    params: {camera: right}
+    inputs:
+      image: {source: capture/right, mode: latest, queue: 1}
+    outputs: {keypoints: CameraKeypoints}
+  - id: triangulate
+    type: triangulate
+    params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0}
+    inputs: {left: pose_left/keypoints, right: pose_right/keypoints}
+    outputs: {effectors: EffectorFrame, detections: PoseDetections}
+  - id: outliers
+    type: outlier_filter
+    params: {live: true}
+    inputs: {effectors: triangulate/effectors}
+    outputs: {effectors: EffectorFrame}
+  - id: scaler
+    type: scaler
+    params: {live: true, warmup_s: 2.0}
+    inputs: {effectors: outliers/effectors}
+    outputs: {effectors: EffectorFrame}
+  - id: lengths
+    type: length_check
+    inputs: {effectors: scaler/effectors}
+    outputs: {effectors: EffectorFrame}
+  - id: spline
+    type: spline_fitter
+    params: {live: true, lag_s: 0.2, cutoff_hz: 6.0}
+    inputs: {effectors: lengths/effectors}
+    outputs: {effectors: EffectorFrame}
+  - id: ik
+    type: ik_solver
+    inputs: {effectors: spline/effectors}
+    outputs: {joints: JointFrame}
+  - id: limits
+    type: limit_filter
+    params: {live: true}
+    inputs: {joints: ik/joints}
+    outputs: {joints: JointFrame, checked: JointFrame}
+  - id: renderer
+    type: renderer
+    params: {out_dir: out/live, image_height: 480}
+    inputs:
+      joints: limits/joints
+      checked: limits/checked
+      flags: lengths/effectors
+      raw: triangulate/effectors
+      fitted: spline/effectors
+      frames: {source: capture/preview, mode: latest, queue: 4}
+      pose: triangulate/detections

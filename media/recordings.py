@@ -1,0 +1,182 @@
+"""Readers of recordings: a stereo recording folder (`list_recording`) and two (or more) video files
+paired by time stamp (`VideoPairReader`).
+
+This module owns the recording formats of ``design/CONVENTIONS.md`` ("Files on disk": a folder with
+`left/`, `right/` and an optional `timestamps.csv`, or two video files) and their errors: every
+message names the file (and line or frame) it is about. It imports nothing of the project, so
+nodes (stereo_capture), tools (floor) and benchmarks share it.
+
+Video pairing: each frame's time is the video's own time stamp (CAP_PROP_POS_MSEC after the read;
+frame index / fps when the container gives none). The camera with the lower frame rate is the
+clock; each of its frames is paired with the other camera's nearest frame in time, within half a
+frame period of the slower camera. Two videos of the same rate and length pair frame by frame; a
+mismatch in rate or length is reported once (`VideoPairReader.notes`), frames of the faster camera
+that fall between are skipped, and the pairs end with the shorter video. A video that stops before
+its header's frame count is reported with its file and frame (`VideoPairReader.ended_early`).
+"""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
+
+
+def list_recording(folder: str) -> tuple[list[Path], list[Path], np.ndarray | None]:
+    """Left and right image paths of a stereo recording folder, and its timestamps (or None)."""
+    root = Path(folder)
+    if not root.is_dir():
+        raise ValueError(f"{root}: stereo recording folder not found")
+    sides = []
+    for side in ("left", "right"):
+        d = root / side
+        if not d.is_dir():
+            raise ValueError(f"{root}: no {side}/ folder (a stereo recording has left/ and right/)")
+        sides.append(sorted(p for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES))
+    left, right = sides
+    if len(left) != len(right):
+        raise ValueError(f"{root}: left/ has {len(left)} images but right/ has {len(right)} "
+                         "(sorted names pair them: the counts must match)")
+    if not left:
+        raise ValueError(f"{root}: no images in left/ and right/ (suffixes {sorted(IMAGE_SUFFIXES)})")
+    stamps = None
+    ts = root / "timestamps.csv"
+    if ts.exists():
+        with open(ts, newline="") as f:
+            rows = [r for r in csv.reader(f)]
+        if not rows or [c.strip() for c in rows[0][:2]] != ["frame", "time"]:
+            raise ValueError(f"{ts}:1: expected the header frame,time")
+        stamps = np.full(len(left), np.nan)
+        for lineno, row in enumerate(rows[1:], start=2):
+            if not row or not "".join(row).strip():
+                continue
+            try:
+                k, t = int(row[0]), float(row[1])
+            except (ValueError, IndexError):
+                raise ValueError(f"{ts}:{lineno}: expected an integer frame and a number time, got {row}") from None
+            if not np.isfinite(t):
+                raise ValueError(f"{ts}:{lineno}: time {row[1]!r} is not a finite number")
+            if 0 <= k < len(left):
+                stamps[k] = t
+        if np.isnan(stamps).any():
+            raise ValueError(f"{ts}: no time for frame(s) {np.flatnonzero(np.isnan(stamps))[:10].tolist()}")
+        if np.any(np.diff(stamps) < 0):
+            k = int(np.flatnonzero(np.diff(stamps) < 0)[0]) + 1
+            raise ValueError(f"{ts}: time goes backwards at frame {k} ({stamps[k - 1]!r} -> {stamps[k]!r})")
+    return left, right, stamps
+
+
+class VideoReader:
+    """One video file read frame by frame with its time stamps; errors name the file (and camera)."""
+
+    def __init__(self, path: str, camera: str = "", default_fps: float = 30.0):
+        self.path, self.camera = str(path), camera
+        if not path:
+            raise ValueError(f"no video file given for the {camera or 'a'} camera (parameter {camera or 'path'})")
+        if not Path(path).is_file():
+            raise ValueError(f"{path}: {camera + ' ' if camera else ''}video file not found")
+        self.cap = cv2.VideoCapture(self.path)
+        if not self.cap.isOpened():
+            self.cap.release()
+            raise ValueError(f"{path}: cannot be opened as a video{f' ({camera} camera)' if camera else ''}")
+        fps = self.cap.get(cv2.CAP_PROP_FPS)
+        self.fps_known = bool(fps and np.isfinite(fps) and fps > 0)
+        self.fps = float(fps) if self.fps_known else float(default_fps)
+        n = int(self.cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        self.frame_count = n if n > 0 else None     # the header's count (None: not given)
+        self.width = int(self.cap.get(cv2.CAP_PROP_FRAME_WIDTH))
+        self.height = int(self.cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        self.index = -1           # index of the last frame read
+        self._last_t = -np.inf
+
+    def read(self) -> tuple[float, np.ndarray] | None:
+        """(time s, BGR image) of the next frame, or None at the end (or an undecodable frame)."""
+        ok, img = self.cap.read()
+        if not ok or img is None:
+            return None
+        self.index += 1
+        t = self.cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
+        # Containers without time stamps give 0 (or repeat one): fall back to the frame rate.
+        if not np.isfinite(t) or (self.index > 0 and t <= self._last_t):
+            t = self.index / self.fps
+        self._last_t = t
+        return t, img
+
+    def ended_early(self) -> str | None:
+        """After read() returned None: a message when the video ended before its header's count."""
+        got = self.index + 1
+        if self.frame_count is not None and got < self.frame_count:
+            return (f"{self.path}: frame {got} cannot be read (the video ends or is damaged there; its header "
+                    f"says {self.frame_count} frames)")
+        return None
+
+    def close(self) -> None:
+        self.cap.release()
+
+
+class VideoPairReader:
+    """Two videos (left, right) paired by time stamp; `pairs()` yields (stamp, left, right, (il, ir)).
+
+    `notes` holds the mismatches found at opening (rates, frame counts, sizes) as sentences for the
+    log; `ended` says after the last pair which video ended and where.
+    """
+
+    def __init__(self, left: str, right: str, default_fps: float = 30.0):
+        self.videos = [VideoReader(left, "left", default_fps)]
+        try:
+            self.videos.append(VideoReader(right, "right", default_fps))
+        except ValueError:
+            self.videos[0].close()
+            raise
+        l, r = self.videos
+        self.notes: list[str] = []
+        self.ended: str | None = None
+        if abs(l.fps - r.fps) > 1e-3 * max(l.fps, r.fps):
+            self.notes.append(f"{l.path} runs at {l.fps:.3f} fps but {r.path} at {r.fps:.3f} fps: frames are paired "
+                              f"by time stamp, at the slower camera's rate")
+        if l.frame_count and r.frame_count and l.frame_count != r.frame_count:
+            self.notes.append(f"{l.path} has {l.frame_count} frames but {r.path} has {r.frame_count}: the pairs end "
+                              "with the shorter")
+        if (l.width, l.height) != (r.width, r.height):
+            self.notes.append(f"{l.path} is {l.width}x{l.height} px but {r.path} is {r.width}x{r.height} px")
+        # The slower camera is the clock; the other's nearest frame must lie within half its period.
+        self.clock = 0 if l.fps <= r.fps else 1
+        self.tolerance = 0.5 / min(l.fps, r.fps) + 1e-6
+
+    def expected_pairs(self) -> int | None:
+        """Pairs the headers promise (the clock camera's frames within the other's duration)."""
+        c, o = self.videos[self.clock], self.videos[1 - self.clock]
+        if c.frame_count is None or o.frame_count is None:
+            return None
+        return int(min(c.frame_count, int(np.floor((o.frame_count - 1) / o.fps * c.fps + 1e-6)) + 1))
+
+    def pairs(self):
+        c, o = self.videos[self.clock], self.videos[1 - self.clock]
+        cur, nxt = o.read(), None
+        if cur is not None:
+            nxt = o.read()
+        while True:
+            got = c.read()
+            if got is None:
+                self.ended = c.ended_early() or f"{c.path} ended after {c.index + 1} frames"
+                return
+            t, img = got
+            # Advance the other camera while its next frame is nearer in time.
+            while cur is not None and nxt is not None and abs(nxt[0] - t) <= abs(cur[0] - t):
+                cur, nxt = nxt, o.read()
+            if cur is None or (nxt is None and cur[0] < t - self.tolerance):
+                self.ended = o.ended_early() or f"{o.path} ended after {o.index + 1} frames"
+                return
+            if abs(cur[0] - t) > self.tolerance:
+                continue   # no frame of the other camera near this instant (it starts later)
+            other_index = o.index - (1 if nxt is not None else 0)
+            imgs = (img, cur[1]) if self.clock == 0 else (cur[1], img)
+            idx = (c.index, other_index) if self.clock == 0 else (other_index, c.index)
+            yield t, imgs[0], imgs[1], idx
+
+    def close(self) -> None:
+        for v in self.videos:
+            v.close()

@@ -1,0 +1,334 @@
+"""The actor's body estimated from the five end-effector tracks alone (no skeleton): issue #10.1.
+
+API (stable; the rest of this docstring says how and how well):
+
+    estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None) -> ActorEstimate
+        times (N,), positions (N, 5, 3) world frame in EFFECTORS order (NaN/invalid allowed),
+        valid (N, 5); head_height overrides the measured one. Raises ActorError (a ValueError)
+        naming what is missing and how much is needed when the clip is too short or too sparse.
+    ActorEstimate (frozen dataclass):
+        character: motion.body.Character   the actor's body (metres), usable as a character
+        noise_m:   np.ndarray (5,)         per-effector jitter (m, RMS over the three coordinates)
+        measured:  dict[str, str]          per Character field: how it was got ("measured",
+                                           "ratio of ...")
+        frames:    int                     frames with a valid head that were used
+        to_dict() -> dict                  JSON-able (summary.json's "actor")
+    character_yaml(character, comment="") -> str   a character YAML the user can reuse (safe_dump)
+    noise_per_effector(times, positions, valid, rate_hz=None) -> np.ndarray (5,)   the jitter alone
+
+What the tracks can tell, and what they cannot. Five points per frame carry no elbow, knee,
+shoulder or hip, so of the nine fields only some are measured; the others are anthropometric
+ratios of measured ones, and this module says which:
+
+- head_height (measured): :func:`motion.scaling.estimate_actor_head_height`, the top of the head's
+  bob (the scaler's own estimator, so a character estimated from a clip scales it by exactly 1).
+- stature below the head, ``V`` (measured): head_height minus the planted ankle's height (the 2nd
+  percentile of both feet's smoothed Y). Both are heights above the same floor, so a floor put a
+  few centimetres off cancels out (tests/test_positions_graph.py: the floor 5 cm off).
+- shoulder_half_width, shoulder_drop, hip_half_width, hip_drop (ratios of V): the model's bases
+  are fixed offsets from the head, and no track passes through them. Fitting a sphere to each
+  hand's and foot's reach envelope (the base is its centre) was tried and fails: a walk's arcs
+  span 40-60 degrees with the elbow or knee bending on one side of them, and the centre came out
+  10-50 cm off. Where the hands and feet sit sideways does not work either: in a walk the feet
+  land near the midline (median |x| 1-4 cm for hips 6-9 cm apart) and the hands 1.0-1.9 times
+  the shoulder width out. So the offsets are ratios of V (``OFFSET_RATIOS``).
+- arm and leg length, upper_arm + forearm and thigh + shin (measured): the 99.5th percentile of
+  the distance from the model's base (the offsets above) to the hand or foot, per side, the
+  longer side (the model has one length for both), divided by ``REACH_FRACTION`` (a walking arm
+  never straightens fully). Each sample is measured from the nearer of the two bases, so a
+  left/right confusion does not stretch a limb; samples more than 5 sigma (at least 5 cm) from
+  their running median are left out (outlier bursts); the distance series then gets a short
+  running median (0.06 s, which keeps the top of a run's push-off) and the noise left in it is
+  taken off (``DEBIAS_SIGMAS``).
+  Measured from the model's own bases, the lengths are what the length check and the IK need:
+  hands and feet are within reach of the bases they are checked from. An arm that never
+  stretches (a run's arms stay bent at 90 degrees: reach 0.42 of the arm) cannot be measured;
+  when the measured arm is below ``MIN_ARM_OF_LEG`` of the leg, the arm is the ratio
+  ``ARM_OF_LEG`` of the leg instead (``measured`` says so).
+- the split of each limb, upper_arm : forearm and thigh : shin (ratios): the elbow and the knee
+  are not tracked, and a hand's or foot's reach distribution only constrains the split through
+  the limb's most folded pose (reach |l1 - l2|), which walks, runs and jumps never come near.
+  ``SPLIT_RATIOS``.
+
+Robustness: the statistics use running medians over 0.14 s (17 samples at 120 Hz; an outlier
+burst of up to 8 frames is out-voted), trusted only where most of their window is seen (the ends
+of the clip and of gaps are left out: there a burst is half of what is left); missing samples are
+skipped; left/right confusions are handled by pooling both sides (nearer base, both feet's
+heights). The jitter ``noise_m`` is the robust spread of the samples' second differences
+(:func:`noise_per_effector`).
+
+How well. Settings chosen on 07_03, 16_36 and 13_32 (tuned); 16_15 and xia_neutral_walk_01
+held out. Estimate / ``motion.bvh.fit_character_to_actor`` (the clip's own skeleton) - 1, in per
+cent, clean clip | noisy (motion.noise seed 1000, outliers removed by motion.outliers); measured
+by tests/test_actor.py, which asserts 5 % on every field but the Xia clip's ratio fields:
+
+    clip      head    sh.w  sh.drop   hip.w hip.drop  u.arm forearm   thigh    shin    (arm     leg)
+    07_03  t     0|0     0|0   -2|-2     0|0   -1|-1   -1|-1   -1|-1     0|0     0|0   -1|-1     0|0
+    13_32  t     0|0     0|0   +3|+3    0|-1     0|0    +1|0   +1|+1     0|0    -1|0   +1|+1    -1|0
+    16_36  t     0|0   +1|+1   -2|-2   -1|-1   -1|-1   +1|+1   +1|+1    0|+1    0|+1   +1|+1    0|+1
+    16_15  h     0|0   -3|-3   -5|-5   -4|-4   -4|-4   -2|-2   -1|-2   +2|+2   +2|+2   -1|-2   +2|+2
+    xia    h     0|0 -42|-42 -30|-30 +48|+48   +4|+4     0|0 +27|+27 -12|-12   +7|+7 +11|+11   -2|-3
+
+(16_15's shoulder drop is -4.6 | -4.8 %, the closest to the target.)
+The four CMU clips share one skeleton (cgspeed's Daz conversion), so "held out" 16_15 tests a new
+motion and actor size, not new proportions; the Xia clip is the only other skeleton, and on it the
+measured fields (head height, the leg, the hip drop and the upper arm) are within 5 % and the
+ratios are not: its shoulders are 1.7x wider apart and 1.4x lower, its hips 0.65x as wide, its
+arm split 0.60 and leg split 0.50 against the tuned 0.543 and 0.448; the arm, measured from a
+shoulder put 8 cm too far in, comes out 11 % long. What that costs downstream is small: the
+lengths are measured from the model's own bases, so the length check and the IK reach where the
+hands and feet go (clean clips through graphs/positions.yaml with `character: auto`: 0-0.54 % of
+limb-frames rejected; tests/test_positions_graph.py).
+Robustness (tests/test_actor.py): four 6-frame outlier bursts of 30 cm left in (no outlier
+filter), left/right swaps of 3 % of the frames, 25 % of the samples missing and a 1/3 s gap
+together move no field by more than 1.1 % from the clean estimate; the 2 s live warm-up of a walk
+gives its legs within 5 %.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import yaml
+
+from .body import EFFECTORS, Character
+from .scaling import SMOOTH_S, ScalingError, estimate_actor_head_height
+
+__all__ = ["ActorError", "ActorEstimate", "estimate_actor", "noise_per_effector", "character_yaml",
+           "WINTER", "BIACROMIAL_OF_STATURE", "HEAD_LEVEL", "OFFSETS_OF_STATURE", "SPLIT_RATIOS", "REACH_FRACTION", "ARM_OF_STATURE"]
+
+# The priors, fractions of the stature H, none fitted to any clip. Winter, Biomechanics and Motor
+# Control of Human Movement (4th ed., 2009), Fig. 4.1 (after Drillis and Contini, 1966): landmark
+# heights above the floor, the hip breadth and the joint-to-joint segment lengths.
+WINTER = {"eye_height": 0.936, "chin_height": 0.870, "shoulder_height": 0.818, "hip_height": 0.530,
+          "ankle_height": 0.039, "hip_width": 0.191,
+          "upper_arm": 0.186, "forearm": 0.146, "thigh": 0.245, "shank": 0.246}
+# Winter's shoulder width (0.259 H) is the outer breadth across the deltoids, well outside the
+# joints. The shoulder joints instead from the biacromial breadth, whose stated application is
+# "the lateral separation of the centres of rotation of the upper limb": Pheasant and Haslegrave,
+# Bodyspace (3rd ed., 2006), British adults aged 19-65, 50th percentiles: men 400 mm for a stature
+# of 1740 mm, women 355 mm for 1610 mm; the mean of the two ratios.
+BIACROMIAL_OF_STATURE = 0.5 * (400.0 / 1740.0 + 355.0 / 1610.0)
+# Where the Head effector sits in Winter's heights: the midpoint of the ears (markerless) or the
+# base of the head (the BVH clips), both between the eyes (0.936) and the chin (0.870), which the
+# table does give; the midpoint of those two. V (the head above the planted ankle, measured) is then
+# (HEAD_LEVEL - ankle height) H, which gives the stature H.
+HEAD_LEVEL = 0.5 * (WINTER["eye_height"] + WINTER["chin_height"])
+# The model's base offsets from the head (fractions of H). The hip joints: Winter's hip breadth
+# is across both thighs at the level of the hip joints; each joint over the middle of its thigh is
+# a quarter of the breadth from the midline.
+OFFSETS_OF_STATURE = {
+    "shoulder_half_width": 0.5 * BIACROMIAL_OF_STATURE,
+    "shoulder_drop": HEAD_LEVEL - WINTER["shoulder_height"],
+    "hip_half_width": 0.25 * WINTER["hip_width"],
+    "hip_drop": HEAD_LEVEL - WINTER["hip_height"],
+}
+# Upper segment's share of the limb (Winter's segment lengths).
+SPLIT_RATIOS = {"arm": WINTER["upper_arm"] / (WINTER["upper_arm"] + WINTER["forearm"]),
+                "leg": WINTER["thigh"] / (WINTER["thigh"] + WINTER["shank"])}
+# The smoothed 99.5th percentile of reach from the model's base over the limb's length: a walking
+# arm never quite straightens. A setting of the measurement, not a body proportion; chosen (by the
+# previous version) on 07_03, 16_36 and 13_32 (arms 0.97-1.0, legs 0.996-1.0). With 1.0 for both,
+# the generated walker's arms (elbows a little bent throughout) read 1.5 % short and its arm angles
+# double (3.0 -> 6.4 deg).
+REACH_FRACTION = {"arm": 0.985, "leg": 0.998}
+REACH_QUANTILE = 99.5
+# The arm (shoulder to wrist) as a fraction of the stature (Winter's upper arm + forearm), used when
+# the arms never stretch: a measured arm below MIN_ARM_OF_LEG of the leg (Winter: 0.676) is a bent
+# arm's reach, not its length.
+ARM_OF_STATURE = WINTER["upper_arm"] + WINTER["forearm"]
+MIN_ARM_OF_LEG = 0.50
+# What the estimate needs: this much time, and this much of it seen, per hand and foot.
+MIN_SECONDS = 1.0
+MIN_SEEN_S = 0.5
+MIN_SAMPLES = 20
+# The running median is trusted where this share of its window is seen (positions; the reach
+# series, which needs the head and the effector both, half).
+FULL_WINDOW = 0.7
+REACH_WINDOW = 0.5
+# The reach series' running median (the bursts are gone by then): short, so that the peak of a
+# run's push-off (~9 frames at 120 Hz) keeps its top.
+REACH_S = 7 / 120.0
+DEBIAS_SIGMAS = 1.0
+# A sample this far from its running median is not used for the reach (m, or sigmas of the jitter).
+HAMPEL_M = 0.05
+HAMPEL_SIGMAS = 5.0
+
+
+class ActorError(ValueError):
+    """A clip the body cannot be estimated from (too short, too sparse) or a bad argument."""
+
+
+@dataclass(frozen=True)
+class ActorEstimate:
+    character: Character
+    noise_m: np.ndarray
+    measured: dict = field(default_factory=dict)
+    frames: int = 0
+
+    def to_dict(self) -> dict:
+        return {"character": self.character.to_dict(),
+                "noise_m": {e: float(v) for e, v in zip(EFFECTORS, self.noise_m)},
+                "measured": dict(self.measured), "frames": int(self.frames)}
+
+
+def _running(y: np.ndarray, width: int, fn) -> np.ndarray:
+    """Centred running statistic over `width` samples of (N, ...) along axis 0, NaN skipped."""
+    half = width // 2
+    if half == 0:
+        return y.copy()
+    pad = [(half, half)] + [(0, 0)] * (y.ndim - 1)
+    w = np.lib.stride_tricks.sliding_window_view(np.pad(y, pad, constant_values=np.nan), 2 * half + 1, axis=0)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # all-NaN windows (gaps) give NaN, as meant
+        return fn(w, axis=-1)
+
+
+def _rate(times: np.ndarray, rate_hz) -> float:
+    if rate_hz is not None:
+        if not (np.isfinite(rate_hz) and rate_hz > 0):
+            raise ActorError(f"rate_hz: expected a positive rate, got {rate_hz!r}")
+        return float(rate_hz)
+    if len(times) < 2:
+        raise ActorError(f"times: {len(times)} frame(s); the body estimate needs at least {MIN_SECONDS} s of frames")
+    return 1.0 / float(np.median(np.diff(times)))
+
+
+def _check(times, positions, valid):
+    times = np.asarray(times, dtype=np.float64)
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[1:] != (5, 3):
+        raise ActorError(f"positions: expected shape (N, 5, 3) in EFFECTORS order, got {positions.shape}")
+    if times.shape != (positions.shape[0],):
+        raise ActorError(f"times: expected shape ({positions.shape[0]},) to match positions, got {times.shape}")
+    valid = np.asarray(valid, dtype=bool)
+    if valid.shape != positions.shape[:2]:
+        raise ActorError(f"valid: expected shape {positions.shape[:2]} to match positions, got {valid.shape}")
+    valid = valid & np.isfinite(positions).all(axis=2)
+    return times, np.where(valid[..., None], positions, np.nan), valid
+
+
+def _smooth(positions: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(running median, running mean of the running median) of (N, 5, 3), NaN where unseen.
+
+    The median is NaN where fewer than ``FULL_WINDOW`` of its window's samples are seen (the ends
+    of the clip and of gaps): there a burst of outliers is half of what is left and wins."""
+    med = _running(positions, width, np.nanmedian)
+    seen = _running(np.isfinite(positions).astype(float), width, np.nansum)
+    med[seen < FULL_WINDOW * width] = np.nan
+    return med, np.where(np.isfinite(positions), _running(med, width, np.nanmean), np.nan)
+
+
+def noise_per_effector(times, positions, valid, rate_hz=None) -> np.ndarray:
+    """(5,) per-effector jitter (m): RMS over X, Y, Z of the robust spread of each sample about the
+    mean of its two neighbours (second differences over three consecutive seen samples, 1.4826
+    MAD / sqrt(1.5)): the high-frequency noise, outliers excluded by the MAD, missing samples
+    skipped. A residual about a running median was tried first: with samples missing, the
+    median's window is no longer centred on the sample and a moving hand reads as noise (a
+    clean run with 25 % missing read 10-17 mm). The motion's own second difference is a dt^2
+    (0.1-0.3 mm for a hand at 120 Hz; up to a few mm at 30 Hz, where this reads high). NaN for an
+    effector with fewer than MIN_SAMPLES such triples."""
+    times, positions, valid = _check(times, positions, valid)
+    return _noise(positions, valid)
+
+
+def _noise(positions, valid) -> np.ndarray:
+    out = np.full(5, np.nan)
+    for e in range(5):
+        ok = valid[1:-1, e] & valid[:-2, e] & valid[2:, e]
+        d = positions[1:-1, e] - 0.5 * (positions[:-2, e] + positions[2:, e])
+        d = d[ok]
+        if len(d) >= MIN_SAMPLES:
+            sig = 1.4826 * np.median(np.abs(d), axis=0) / np.sqrt(1.5)
+            out[e] = float(np.sqrt(np.mean(sig ** 2)))
+    return out
+
+
+def estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None) -> ActorEstimate:
+    """The actor's body from the five tracks (see the module docstring for how and how well)."""
+    times, positions, valid = _check(times, positions, valid)
+    rate = _rate(times, rate_hz)
+    head_ok = valid[:, 0]
+    span = float(times[head_ok][-1] - times[head_ok][0]) if head_ok.sum() > 1 else 0.0
+    need = max(MIN_SAMPLES, int(round(MIN_SEEN_S * rate)))
+    if span < MIN_SECONDS:
+        raise ActorError(f"head: valid samples span {span:.2f} s; the body estimate needs at least "
+                         f"{MIN_SECONDS} s of frames with the head seen")
+    for e in range(1, 5):
+        n = int((valid[:, e] & head_ok).sum())
+        if n < need:
+            raise ActorError(f"{EFFECTORS[e]}: {n} valid sample(s) together with the head ({n / rate:.2f} s); the "
+                             f"body estimate needs at least {need} ({need / rate:.2f} s at {rate:.0f} Hz) of each "
+                             f"hand and foot")
+    width = max(3, int(round(SMOOTH_S * rate)) | 1)
+    med, smooth = _smooth(positions, width)
+    noise = _noise(positions, valid)
+    if head_height is None:
+        try:
+            head_height = estimate_actor_head_height(positions, valid, rate_hz=rate)
+        except ScalingError as e:
+            raise ActorError(f"head: {e}") from None
+    elif not (np.isfinite(head_height) and head_height > 0):
+        raise ActorError(f"head_height: expected a positive height in metres, got {head_height!r}")
+    feet_y = smooth[:, 3:, 1][np.isfinite(smooth[:, 3:, 1])]
+    ankle = float(np.percentile(feet_y, 2.0))
+    v = head_height - ankle
+    if not v > 0.3:
+        raise ActorError(f"feet: the planted ankle ({ankle:.3f} m) is not below the head ({head_height:.3f} m) "
+                         f"by a body's height; are the feet tracks on the floor (Y up)?")
+    stature = v / (HEAD_LEVEL - WINTER["ankle_height"])
+    off = {k: r * stature for k, r in OFFSETS_OF_STATURE.items()}
+    measured = {k: f"prior {r:.4f} of the stature ({stature:.3f} m, from the head's height above the planted "
+                   f"ankle)" for k, r in OFFSETS_OF_STATURE.items()}
+    measured["head_height"] = "measured"
+    # Reach: the distance of each raw sample from the nearer of the two bases (its own frame's
+    # head), then a running median of that distance series. A median of the distances is a
+    # distance the limb did reach nearby in time; a distance from per-coordinate medians is not
+    # (with samples missing it mixes coordinates of different frames: a clean run's legs read
+    # 4 % long with 25 % of the samples gone). A mean on top would cut the peaks of fast limbs.
+    # Samples far from their own running median (more than 5 sigma of the jitter, at least 5 cm:
+    # what is left of an outlier burst) are left out first; the median's window is trusted
+    # (FULL_WINDOW seen), so a burst cannot be the median there.
+    far = np.linalg.norm(positions - med, axis=-1) > np.maximum(HAMPEL_M, HAMPEL_SIGMAS * np.nan_to_num(noise))
+    kept = np.where((far | ~np.isfinite(med).all(axis=-1))[..., None], np.nan, positions)
+    rel = kept[:, 1:] - kept[:, :1]                                                   # (N, 4, 3)
+
+    rwidth = max(3, int(round(REACH_S * rate)) | 1)
+
+    def reach(cols, half_width, drop):
+        bases = np.array([[half_width, -drop, 0.0], [-half_width, -drop, 0.0]])
+        out = []
+        for c in cols:          # per side, the longer one (the model has one length for both)
+            d = np.linalg.norm(rel[:, c, None, :] - bases[None], axis=-1).min(axis=1)  # the nearer base; NaN unseen
+            seen = _running(np.isfinite(d).astype(float), rwidth, np.nansum)
+            d = _running(d, rwidth, np.nanmedian)
+            # at the clip's ends the window is cut in half and a burst there wins: leave them out
+            inner = np.zeros(len(d), bool)
+            inner[width // 2: len(d) - width // 2] = True
+            d = d[np.isfinite(d) & (seen >= REACH_WINDOW * rwidth) & inner]
+            # the noise left after the running median (sigma sqrt(pi / 2w)) pushes an upper
+            # percentile up: take DEBIAS_SIGMAS of it off (tuned: noisy = clean on the tuned clips)
+            left = np.sqrt(noise[c + 1] ** 2 + noise[0] ** 2) * np.sqrt(np.pi / (2 * rwidth))
+            out.append(float(np.percentile(d, REACH_QUANTILE)) - DEBIAS_SIGMAS * (left if np.isfinite(left) else 0.0))
+        return max(out)
+
+    leg = reach([2, 3], off["hip_half_width"], off["hip_drop"]) / REACH_FRACTION["leg"]
+    arm = reach([0, 1], off["shoulder_half_width"], off["shoulder_drop"]) / REACH_FRACTION["arm"]
+    arm_how = "measured"
+    if arm < MIN_ARM_OF_LEG * leg:
+        arm, arm_how = ARM_OF_STATURE * stature, f"{ARM_OF_STATURE:.3f} of the stature (the arms never stretch in this clip)"
+    ua = SPLIT_RATIOS["arm"]
+    th = SPLIT_RATIOS["leg"]
+    character = Character(head_height=float(head_height), upper_arm=ua * arm, forearm=(1 - ua) * arm,
+                          thigh=th * leg, shin=(1 - th) * leg, **off)
+    measured.update({k: f"arm {arm_how}; split {ua:.3f} (prior)" for k in ("upper_arm", "forearm")})
+    measured.update({k: f"leg measured; split {th:.3f} (prior)" for k in ("thigh", "shin")})
+    return ActorEstimate(character=character, noise_m=noise,
+                         measured=measured, frames=int(head_ok.sum()))
+
+
+def character_yaml(character: Character, comment: str = "") -> str:
+    """A character YAML (the fields of characters/default.yaml) that nodes.common.load_character reads."""
+    head = "".join(f"# {line}\n" for line in comment.splitlines())
+    return head + yaml.safe_dump({k: round(float(v), 5) for k, v in character.to_dict().items()}, sort_keys=False)

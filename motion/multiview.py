@@ -1,0 +1,815 @@
+"""N calibrated cameras: the camera group, multi-view triangulation and left/right confusion.
+
+This module owns `Camera` (one camera: intrinsics, distortion, world -> camera pose, image size),
+`CameraGroup` (two or more cameras with names — the model is aniposelib's CameraGroup: one object
+owns a calibration and its triangulation), the group's file form (the conventions' calibration
+YAML with `camera_count`, `camera_names`, `K<i>`, `D<i>`, `R<i>`, `T<i>`), confidence-weighted
+multi-view DLT that drops views whose reprojection disagrees, the undoing of left/right swaps
+that markerless detectors make in single views (`resolve_left_right` on a clip, `LeftRightWindow`
+frame by frame over a trailing window), the heading of the triangulated person
+(`heading_rotation`: the conventions' "heading of real clips" for multi-view data) and a check of
+a calibration against the body keypoints it triangulates (`refine_principal_points`: the constant
+per-camera image offsets that make three or more views agree). Pure numpy/OpenCV on arrays, except
+`load_camera_group` / `CameraGroup.save`, which read and write the YAML like
+`motion.stereo.load_calibration` does.
+
+Frames: every camera's pose is world -> camera (x_cam = R·X + t, OpenCV camera axes), the world
+being the conventions' (+Y up, floor Y = 0, metres). The two-camera `StereoCalibration` is a view
+of the first two cameras (`CameraGroup.stereo`, `CameraGroup.from_stereo`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from itertools import product
+from pathlib import Path
+from typing import NamedTuple, Sequence
+
+import cv2
+import numpy as np
+
+from motion.stereo import CalibrationError, StereoCalibration, _normalise, _rotation_error, load_calibration
+
+# What a size mismatch between a calibration and its images may be taken to mean (see
+# CameraGroup.fit_to_images): the images are a crop of the calibrated sensor anchored at its
+# centre, at its top-left corner, or at its bottom-right corner.
+CROP_MODES = ("error", "centre", "topleft", "bottomright")
+
+
+@dataclass(frozen=True, eq=False)
+class Camera:
+    """One camera: K (3, 3), D (distortion, OpenCV order), R, t world -> camera, image size px."""
+
+    name: str
+    K: np.ndarray
+    D: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    width: int
+    height: int
+
+    def __post_init__(self):
+        where = f"camera {self.name!r}"
+        for key, shape in (("K", (3, 3)), ("R", (3, 3)), ("t", (3,))):
+            v = np.asarray(getattr(self, key), np.float64)
+            if key == "t":
+                v = v.reshape(-1)
+            if v.shape != shape or not np.all(np.isfinite(v)):
+                raise CalibrationError(f"{where}: {key} must be finite with shape {shape}, got {v.shape}")
+            object.__setattr__(self, key, v)
+        D = np.asarray(self.D, np.float64).reshape(-1)
+        if D.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(D)):
+            raise CalibrationError(f"{where}: D must have 0, 4, 5, 8, 12 or 14 finite coefficients, got {D.size}")
+        object.__setattr__(self, "D", D)
+        if _rotation_error(self.R) > 1e-4:
+            raise CalibrationError(f"{where}: R is not a rotation matrix")
+        if self.K[0, 0] <= 0 or self.K[1, 1] <= 0 or self.K[2, 2] != 1.0:
+            raise CalibrationError(f"{where}: K is not a camera matrix (fx, fy > 0, K[2,2] = 1)")
+        for key in ("width", "height"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not float(v).is_integer() or v <= 0:
+                raise CalibrationError(f"{where}: image {key} must be a positive integer, got {v!r}")
+            object.__setattr__(self, key, int(v))
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.width, self.height
+
+    @property
+    def P(self) -> np.ndarray:
+        """(3, 4) world -> normalised image coordinates ([R | t])."""
+        return np.hstack([self.R, self.t[:, None]])
+
+    def centre(self) -> np.ndarray:
+        """The camera centre in the world."""
+        return -self.R.T @ self.t
+
+    def normalise(self, px: np.ndarray) -> np.ndarray:
+        """Pixels (..., 2) -> undistorted normalised coordinates (..., 2); NaN kept."""
+        px = np.asarray(px, np.float64)
+        return _normalise(px.reshape(-1, 2), self.K, self.D).reshape(px.shape)
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World points (..., 3) -> pixels (..., 2) with distortion, and depth (...) (<= 0: behind; NaN pixels)."""
+        X = np.asarray(points, np.float64)
+        flat = X.reshape(-1, 3)
+        xc = flat @ self.R.T + self.t
+        uv = np.full((len(flat), 2), np.nan)
+        good = np.isfinite(xc).all(axis=1) & (xc[:, 2] > 1e-9)
+        if good.any():
+            p, _ = cv2.projectPoints(xc[good].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K, self.D)
+            uv[good] = p.reshape(-1, 2)
+        return uv.reshape(*X.shape[:-1], 2), xc[:, 2].reshape(X.shape[:-1])
+
+    def cropped(self, left: float, top: float, width: int, height: int) -> "Camera":
+        """The same camera seeing only the width x height window whose top-left is (left, top) px."""
+        K = self.K.copy()
+        K[0, 2] -= left
+        K[1, 2] -= top
+        return replace(self, K=K, width=width, height=height)
+
+
+@dataclass(frozen=True, eq=False)
+class CameraGroup:
+    """Two or more named cameras in one world; `triangulate` / `project` work on all of them."""
+
+    cameras: tuple[Camera, ...]
+    rms: float = 0.0
+    source: str = field(default="calibration", compare=False)
+
+    def __post_init__(self):
+        cams = tuple(self.cameras)
+        object.__setattr__(self, "cameras", cams)
+        if len(cams) < 2:
+            raise CalibrationError(f"{self.source}: a camera group needs at least 2 cameras, got {len(cams)}")
+        names = [c.name for c in cams]
+        if len(set(names)) != len(names):
+            raise CalibrationError(f"{self.source}: camera names repeat: {names}")
+        if not (np.isfinite(self.rms) and self.rms >= 0):
+            raise CalibrationError(f"{self.source}: rms must be a non-negative number, got {self.rms!r}")
+
+    def __len__(self) -> int:
+        return len(self.cameras)
+
+    @property
+    def names(self) -> list[str]:
+        return [c.name for c in self.cameras]
+
+    def index(self, name: str) -> int:
+        names = self.names
+        if name not in names:
+            raise CalibrationError(f"{self.source}: no camera {name!r}; the file has {', '.join(names)}")
+        return names.index(name)
+
+    def camera(self, name: str) -> Camera:
+        return self.cameras[self.index(name)]
+
+    def subset(self, names: Sequence[str]) -> "CameraGroup":
+        """The cameras named, in that order (a CalibrationError names the file and the names it has)."""
+        return replace(self, cameras=tuple(self.camera(n) for n in names))
+
+    # ---- the two-camera view -------------------------------------------------------------
+    @classmethod
+    def from_stereo(cls, calib: StereoCalibration, names: Sequence[str] = ("left", "right")) -> "CameraGroup":
+        R1 = calib.R_world.T
+        t1 = -R1 @ calib.t_world
+        c1 = Camera(names[0], calib.K1, calib.D1, R1, t1, calib.image_width, calib.image_height)
+        c2 = Camera(names[1], calib.K2, calib.D2, calib.R @ R1, calib.R @ t1 + calib.T, *calib.right_image_size)
+        return cls((c1, c2), rms=calib.rms, source=calib.source)
+
+    def stereo(self, first: str | int = 0, second: str | int = 1) -> StereoCalibration:
+        """Two of the cameras (by index or name) as a StereoCalibration, the first one as its left camera."""
+        a = self.cameras[first if isinstance(first, int) else self.index(first)]
+        b = self.cameras[second if isinstance(second, int) else self.index(second)]
+        R = b.R @ a.R.T
+        return StereoCalibration(image_width=a.width, image_height=a.height, K1=a.K, D1=a.D, K2=b.K, D2=b.D,
+                                 R=R, T=b.t - R @ a.t, R_world=a.R.T, t_world=-a.R.T @ a.t, rms=self.rms,
+                                 source=f"{self.source} [{a.name}, {b.name}]", image_size2=b.size)
+
+    # ---- images ----------------------------------------------------------------------------
+    def fit_to_images(self, sizes: dict[str, tuple[int, int]], crop: str = "error",
+                      where: str = "images") -> tuple["CameraGroup", list[str]]:
+        """The group for images of the given sizes {camera name: (width, height)}.
+
+        A camera whose images differ from its calibrated size is an error naming the file, the
+        camera and both sizes unless `crop` says what the images are: "centre" (the images are the
+        sensor's central window: the principal point moves by half the difference), "topleft"
+        (the sensor's top-left window: nothing moves) or "bottomright" (it moves by the whole
+        difference). Larger images than calibrated are always an error. Returns the group and one
+        note per camera changed, saying what was done.
+        """
+        if crop not in CROP_MODES:
+            raise CalibrationError(f"crop={crop!r}; expected one of {', '.join(CROP_MODES)}")
+        cams, notes = [], []
+        for cam in self.cameras:
+            if cam.name not in sizes:
+                cams.append(cam)
+                continue
+            w, h = (int(v) for v in sizes[cam.name])
+            if (w, h) == cam.size:
+                cams.append(cam)
+                continue
+            msg = (f"{self.source}: camera {cam.name!r} was calibrated at {cam.width}x{cam.height} px but its "
+                   f"{where} are {w}x{h} px")
+            if crop == "error" or w > cam.width or h > cam.height:
+                raise CalibrationError(msg + ("; if they are a crop of the sensor, say which window "
+                                              "(--crop / crop=topleft, centre or bottomright)" if crop == "error" else
+                                              "; images larger than the calibrated sensor cannot be a crop of it"))
+            frac = {"centre": 0.5, "topleft": 0.0, "bottomright": 1.0}[crop]
+            left, top = frac * (cam.width - w), frac * (cam.height - h)
+            cams.append(cam.cropped(left, top, w, h))
+            notes.append(msg + f": taken as the {crop} {w}x{h} crop of the sensor (principal point moved by "
+                               f"{-left + 0.0:g}, {-top + 0.0:g} px)")
+        return replace(self, cameras=tuple(cams)), notes
+
+    # ---- geometry ------------------------------------------------------------------------
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """World points (..., 3) -> pixels (V, ..., 2) in every camera (NaN behind a camera)."""
+        return np.stack([c.project(points)[0] for c in self.cameras])
+
+    def normalise(self, points_px: np.ndarray) -> np.ndarray:
+        """Pixels (V, ..., 2) -> undistorted normalised coordinates (V, ..., 2)."""
+        pts = np.asarray(points_px, np.float64)
+        self._check_views(pts)
+        return np.stack([c.normalise(p) for c, p in zip(self.cameras, pts)])
+
+    def _check_views(self, pts: np.ndarray) -> None:
+        if pts.ndim < 2 or pts.shape[0] != len(self) or pts.shape[-1] != 2:
+            raise ValueError(f"{self.source}: expected points of shape ({len(self)} views, ..., 2), got {pts.shape}")
+
+    def triangulate(self, points_px: np.ndarray, confidence: np.ndarray | None = None,
+                    max_reprojection_px: float = 20.0, min_views: int = 2,
+                    min_confidence: float = 0.0) -> "MultiViewPoints":
+        """Pixels (V, ..., 2) (NaN: not seen) and confidence (V, ...) -> world points; see triangulate_views."""
+        pts = np.asarray(points_px, np.float64)
+        self._check_views(pts)
+        return triangulate_views(self.normalise(pts), self.projections(), self.focal_lengths(), confidence,
+                                 max_reprojection_px, min_views, min_confidence)
+
+    def projections(self) -> np.ndarray:
+        """(V, 3, 4) world -> normalised coordinates of every camera."""
+        return np.stack([c.P for c in self.cameras])
+
+    def focal_lengths(self) -> np.ndarray:
+        """(V,) focal length px (mean of fx, fy): normalised distances times this read in pixels."""
+        return np.array([0.5 * (c.K[0, 0] + c.K[1, 1]) for c in self.cameras])
+
+    # ---- files -----------------------------------------------------------------------------
+    def save(self, path: str | Path) -> None:
+        """Write the conventions' calibration YAML: camera 1 and 2 as the stereo keys, 3..N as K<i>, ..."""
+        st = self.stereo(0, 1)
+        path = str(path)
+        fs = cv2.FileStorage(path, cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
+        if not fs.isOpened():
+            raise CalibrationError(f"{path}: cannot open for writing")
+        try:
+            fs.write("image_width", st.image_width)
+            fs.write("image_height", st.image_height)
+            fs.write("K1", st.K1)
+            fs.write("D1", st.D1.reshape(1, -1))
+            fs.write("K2", st.K2)
+            fs.write("D2", st.D2.reshape(1, -1))
+            fs.write("R", st.R)
+            fs.write("T", st.T.reshape(3, 1))
+            fs.write("R_world", st.R_world)
+            fs.write("t_world", st.t_world.reshape(3, 1))
+            fs.write("rms", float(self.rms))
+            fs.write("camera_count", len(self))
+            fs.startWriteStruct("camera_names", cv2.FileNode_SEQ)
+            for n in self.names:
+                fs.write("", n)
+            fs.endWriteStruct()
+            first = self.cameras[0]
+            for i, cam in enumerate(self.cameras[1:], start=2):
+                if i >= 3:
+                    R = cam.R @ first.R.T
+                    fs.write(f"K{i}", cam.K)
+                    fs.write(f"D{i}", cam.D.reshape(1, -1))
+                    fs.write(f"R{i}", R)
+                    fs.write(f"T{i}", (cam.t - R @ first.t).reshape(3, 1))
+                if cam.size != first.size:
+                    # Camera 2's own size too (an addition to the conventions' i = 3..N), which
+                    # load_calibration reads as StereoCalibration.image_size2.
+                    fs.write(f"image_width{i}", cam.width)
+                    fs.write(f"image_height{i}", cam.height)
+        finally:
+            fs.release()
+
+
+def load_camera_group(path: str | Path) -> CameraGroup:
+    """Read the conventions' calibration YAML with any number of cameras (2 when it has no camera_count).
+
+    Cameras are named by `camera_names` (default "left", "right" for a two-camera file, "cam<i>"
+    beyond). Errors name the file and the key.
+    """
+    path = Path(path)
+    st = load_calibration(path)
+    group = CameraGroup.from_stereo(st)
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    try:
+        def number(key, default=None):
+            node = fs.getNode(key)
+            if node.empty() or node.isNone():
+                if default is None:
+                    raise CalibrationError(f"{path}: missing key {key!r}")
+                return default
+            if not (node.isInt() or node.isReal()):
+                raise CalibrationError(f"{path}: key {key!r} must be a number")
+            return node.real()
+
+        def matrix(key):
+            node = fs.getNode(key)
+            if node.empty() or node.isNone():
+                raise CalibrationError(f"{path}: missing key {key!r} (camera_count says there is such a camera)")
+            mat = node.mat() if node.isMap() else None
+            if mat is None:
+                raise CalibrationError(f"{path}: key {key!r} must be an opencv-matrix")
+            return np.asarray(mat, np.float64)
+
+        count = number("camera_count", 2)
+        if not float(count).is_integer() or count < 2:
+            raise CalibrationError(f"{path}: key 'camera_count' must be an integer >= 2, got {count!r}")
+        count = int(count)
+        names_node = fs.getNode("camera_names")
+        if names_node.empty() or names_node.isNone():
+            names = ["left", "right"] if count == 2 else [f"cam{i}" for i in range(1, count + 1)]
+        else:
+            if not names_node.isSeq():
+                raise CalibrationError(f"{path}: key 'camera_names' must be a list of names")
+            names = [names_node.at(i).string() for i in range(names_node.size())]
+            if len(names) != count or not all(names):
+                raise CalibrationError(f"{path}: key 'camera_names' has {len(names)} names ({names}) "
+                                       f"but camera_count is {count}")
+        first, second = group.cameras
+        w0, h0 = first.size
+        cams = [replace(first, name=names[0]), replace(second, name=names[1])]
+        for i in range(3, count + 1):
+            R, T = matrix(f"R{i}"), matrix(f"T{i}").reshape(-1)
+            try:
+                cams.append(Camera(names[i - 1], matrix(f"K{i}"), matrix(f"D{i}"), R @ first.R, R @ first.t + T,
+                                   int(number(f"image_width{i}", w0)), int(number(f"image_height{i}", h0))))
+            except CalibrationError as exc:
+                raise CalibrationError(f"{path}: camera {i} ({names[i - 1]}): {exc}") from None
+    finally:
+        fs.release()
+    return CameraGroup(tuple(cams), rms=st.rms, source=str(path))
+
+
+# ---- multi-view triangulation ------------------------------------------------------------------
+
+class MultiViewPoints(NamedTuple):
+    """Triangulated points: world positions (..., 3) (NaN unless `valid`), valid (...), per view
+    (V, ...): reprojection error px against the final point (NaN where not seen or not valid),
+    `used` (in the final fit) and `dropped` (seen, but its reprojection disagreed and it was left out)."""
+
+    points: np.ndarray
+    valid: np.ndarray
+    errors: np.ndarray
+    used: np.ndarray
+    dropped: np.ndarray
+
+    def dropped_per_view(self) -> np.ndarray:
+        """(V,) how many observations of each view were dropped."""
+        return self.dropped.reshape(len(self.dropped), -1).sum(axis=1)
+
+
+def _dlt(norm: np.ndarray, P: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Weighted homogeneous DLT: norm (V, N, 2), P (V, 3, 4), weights (V, N) (0: unused) -> (N, 3)."""
+    V, N = w.shape
+    x = np.nan_to_num(norm)
+    rows = np.empty((N, 2 * V, 4))
+    # Each view gives x·P[2] - P[0] and y·P[2] - P[1], scaled by its weight.
+    rows[:, 0::2] = (x[..., 0:1] * P[:, None, 2] - P[:, None, 0]).transpose(1, 0, 2) * w.T[..., None]
+    rows[:, 1::2] = (x[..., 1:2] * P[:, None, 2] - P[:, None, 1]).transpose(1, 0, 2) * w.T[..., None]
+    out = np.full((N, 3), np.nan)
+    enough = (w > 0).sum(axis=0) >= 2
+    if enough.any():
+        _, _, vt = np.linalg.svd(rows[enough])
+        h = vt[:, -1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[enough] = h[:, :3] / h[:, 3:4]
+    return out
+
+
+def _view_errors(X: np.ndarray, norm: np.ndarray, P: np.ndarray, focal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reprojection error px (V, N) (undistorted, normalised distance times focal) and depth (V, N)."""
+    xc = np.einsum("vij,nj->vni", P[:, :, :3], X) + P[:, None, :, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        proj = xc[..., :2] / xc[..., 2:3]
+    err = np.linalg.norm(proj - norm, axis=-1) * focal[:, None]
+    return err, xc[..., 2]
+
+
+def triangulate_views(normalised: np.ndarray, projections: np.ndarray, focal: np.ndarray,
+                      confidence: np.ndarray | None = None, max_reprojection_px: float = 20.0,
+                      min_views: int = 2, min_confidence: float = 0.0) -> MultiViewPoints:
+    """Confidence-weighted multi-view DLT that drops the views that disagree.
+
+    normalised (V, ..., 2): undistorted normalised image points (NaN: not seen); projections
+    (V, 3, 4) world -> normalised; focal (V,) px; confidence (V, ...) (default 1; a view is used
+    where its confidence is > min_confidence). Every seen view is triangulated together, rows
+    weighted by confidence; while the worst view's reprojection error exceeds max_reprojection_px
+    and more than min_views remain, the view whose removal leaves the smallest worst error is
+    dropped. A point still off by more than that, seen by fewer than min_views, or behind a used
+    camera is invalid (NaN), never zero.
+    """
+    norm = np.asarray(normalised, np.float64)
+    P = np.asarray(projections, np.float64)
+    focal = np.asarray(focal, np.float64).reshape(-1)
+    V = norm.shape[0]
+    if norm.shape[-1] != 2 or P.shape != (V, 3, 4) or focal.shape != (V,):
+        raise ValueError(f"triangulate_views: points {norm.shape}, projections {P.shape} and focal {focal.shape} "
+                         f"must be (V, ..., 2), (V, 3, 4), (V,)")
+    if min_views < 2:
+        raise ValueError(f"triangulate_views: min_views must be >= 2, got {min_views}")
+    lead = norm.shape[1:-1]
+    n2 = norm.reshape(V, -1, 2)
+    N = n2.shape[1]
+    if confidence is None:
+        conf = np.ones((V, N))
+    else:
+        conf = np.asarray(confidence, np.float64)
+        if conf.shape != (V, *lead):
+            raise ValueError(f"triangulate_views: confidence {conf.shape} must be {(V, *lead)}")
+        conf = np.nan_to_num(conf.reshape(V, N), nan=0.0)
+    seen = np.isfinite(n2).all(axis=-1) & (conf > min_confidence)
+    w = np.where(seen, np.maximum(conf, 1e-6), 0.0)
+    X = _dlt(n2, P, w)
+    err, depth = _view_errors(X, n2, P, focal)
+    used = seen.copy()
+    for _ in range(max(0, V - min_views)):
+        worst = np.where(used, err, -np.inf).max(axis=0)
+        todo = (worst > max_reprojection_px) & (used.sum(axis=0) > min_views)
+        if not todo.any():
+            break
+        idx = np.nonzero(todo)[0]
+        best_err = np.full(len(idx), np.inf)
+        best_v = np.full(len(idx), -1)
+        best_X = np.full((len(idx), 3), np.nan)
+        for v in range(V):
+            cand = used[v, idx]
+            if not cand.any():
+                continue
+            wv = w[:, idx][:, cand] * used[:, idx][:, cand]
+            wv[v] = 0.0
+            Xv = _dlt(n2[:, idx][:, cand], P, wv)
+            ev, _ = _view_errors(Xv, n2[:, idx][:, cand], P, focal)
+            m = np.where(wv > 0, ev, -np.inf).max(axis=0)
+            m = np.where(np.isfinite(m), m, np.inf)
+            sel = np.nonzero(cand)[0]
+            better = m < best_err[sel]
+            best_err[sel[better]] = m[better]
+            best_v[sel[better]] = v
+            best_X[sel[better]] = Xv[better]
+        ok = best_v >= 0
+        used[best_v[ok], idx[ok]] = False
+        X[idx[ok]] = best_X[ok]
+        e2, d2 = _view_errors(X[idx], n2[:, idx], P, focal)
+        err[:, idx], depth[:, idx] = e2, d2
+    worst = np.where(used, err, -np.inf).max(axis=0)
+    behind = (used & ~(depth > 0)).any(axis=0)
+    valid = (used.sum(axis=0) >= min_views) & (worst <= max_reprojection_px) & ~behind & np.isfinite(X).all(axis=1)
+    dropped = seen & ~used & valid[None]
+    used &= valid[None]
+    X[~valid] = np.nan
+    errors = np.where(seen & valid[None], err, np.nan)
+    return MultiViewPoints(X.reshape(*lead, 3), valid.reshape(lead), errors.reshape(V, *lead),
+                           used.reshape(V, *lead), dropped.reshape(V, *lead))
+
+
+# ---- left/right confusion ----------------------------------------------------------------------
+
+# Swap groups of the five end-effectors (Head, LeftHand, RightHand, LeftFoot, RightFoot): the hands
+# and the feet are swapped independently (a detector often confuses only the legs). The head is
+# the ears' midpoint, which a left/right swap does not move.
+EFFECTOR_SWAP_GROUPS = (((1, 2),), ((3, 4),))
+
+
+class LeftRight(NamedTuple):
+    """The left/right decision: `points_px` (V, T, J, 2) and `confidence` (V, T, J) with the swaps
+    undone; `swapped` (V, T, G): the view's group g was swapped at that frame (input labels were
+    wrong); `points` (T, J, 3) the group points triangulated after the fix (NaN where unknown)."""
+
+    points_px: np.ndarray
+    confidence: np.ndarray
+    swapped: np.ndarray
+    points: np.ndarray
+
+    def swaps_per_view(self) -> np.ndarray:
+        """(V,) frames where a view had at least one group swapped."""
+        return self.swapped.any(axis=2).sum(axis=1)
+
+
+def _swap(arr: np.ndarray, pairs, mask: np.ndarray) -> np.ndarray:
+    """arr (T, J, ...) with each pair's two joints exchanged where mask (T,) is set."""
+    out = arr.copy()
+    for a, b in pairs:
+        out[mask, a], out[mask, b] = arr[mask, b], arr[mask, a]
+    return out
+
+
+def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np.ndarray | None = None,
+                       swap_groups=EFFECTOR_SWAP_GROUPS, facing: np.ndarray | None = None,
+                       previous: np.ndarray | None = None, cap_px: float = 40.0,
+                       reprojection_weight: float = 0.5, anatomy_weight: float = 0.02,
+                       up: Sequence[float] = (0.0, 1.0, 0.0), view_continuity_weight: float = 1.0,
+                       previous_px: np.ndarray | None = None) -> LeftRight:
+    """Undo left/right swaps of single views, and decide which of the two tracks is the person's left.
+
+    points_px (V, T, J, 2) pixels (NaN: not seen), confidence (V, T, J); swap_groups: per group,
+    the (left joint, right joint) index pairs that one swap exchanges (default: hands, feet).
+    Works on a whole clip (offline) and on one frame or a short block (live: pass `previous`,
+    the (J, 3) world points of the frame before, already resolved, and `previous_px`, the (V, J, 2)
+    pixels of the frame before with its swaps undone (`LeftRight.points_px[:, -1]`, NaN where a
+    view did not see a point), as the continuity references).
+
+    Per group, every frame has 2^V states (which views are swapped). A state's points are its
+    DLT triangulation; the labelling over the clip minimises, solved exactly by Viterbi, a cost
+    in metres-equivalent:
+    - geometry: reprojection_weight per observation times (min(error, cap_px) / cap_px)^2 — a
+      swapped view in three or four disagrees, and so does one of two unless the crossed points
+      happen to lie on each other's epipolar lines;
+    - continuity: the distance (m, mean over the group's points) they move from the previous
+      frame's points (their last known positions across gaps; `previous` before the first frame)
+      — what decides when two views' geometry cannot, and the only cue for a swap in every view;
+    - view continuity: view_continuity_weight times the mean over the views of how far (m, in the
+      image plane at the view's median depth: normalised distance times depth; mean over the
+      group's points seen now and within the last VIEW_TRACK_MAX_GAP frames)
+      the view's relabelled points move from the previous frame. A detector's swap exchanges two
+      image tracks from one frame to the next; following it costs nothing here, ignoring it
+      costs the jump. It decides where two views' crossed and uncrossed points both triangulate
+      and move plausibly in 3D (feet close together, one view swapping at mid-stance);
+    - anatomy: anatomy_weight times how far (m, up to 0.3) the left points lie on the person's
+      right, along up × facing (`facing` (T, 3): the person's horizontal facing direction, e.g.
+      `facing_from_head`), which over many frames decides which track is the person's left.
+    A swapped view costs 1 mm more, so ties keep the detector's labels.
+    """
+    pts = np.asarray(points_px, np.float64)
+    V, T, J = pts.shape[:3]
+    if pts.shape != (V, T, J, 2) or V != len(group):
+        raise ValueError(f"resolve_left_right: expected points ({len(group)} views, T, J, 2), got {pts.shape}")
+    conf = np.ones((V, T, J)) if confidence is None else np.nan_to_num(np.asarray(confidence, np.float64))
+    if conf.shape != (V, T, J):
+        raise ValueError(f"resolve_left_right: confidence {conf.shape} must be {(V, T, J)}")
+    norm = group.normalise(pts)
+    P, focal = group.projections(), group.focal_lengths()
+    up = np.asarray(up, np.float64)
+    left_dir = None if facing is None else np.cross(up, np.asarray(facing, np.float64).reshape(T, 3))
+    states = np.array(list(product((False, True), repeat=V)), bool)       # (S, V)
+    swapped = np.zeros((V, T, len(swap_groups)), bool)
+    out_pts, out_conf = pts.copy(), conf.copy()
+    world = np.full((T, J, 3), np.nan)
+    prev_norm = None
+    if previous_px is not None:
+        prev_norm = group.normalise(np.asarray(previous_px, np.float64).reshape(V, 1, J, 2))[:, 0]
+    for g, pairs in enumerate(swap_groups):
+        joints = [j for p in pairs for j in p]
+        local = [(2 * k, 2 * k + 1) for k in range(len(pairs))]
+        sub_n, sub_c = norm[:, :, joints], conf[:, :, joints]
+        sub_n = np.where((sub_c > 0)[..., None], sub_n, np.nan)
+        Xs, unary = [], []
+        for st in states:
+            n_s = np.stack([_swap(sub_n[v], local, np.full(T, st[v])) for v in range(V)])
+            c_s = np.stack([_swap(sub_c[v], local, np.full(T, st[v])) for v in range(V)])
+            w = (np.isfinite(n_s).all(axis=-1) & (c_s > 0)).reshape(V, -1)
+            X = _dlt(n_s.reshape(V, -1, 2), P, np.where(w, np.maximum(c_s.reshape(V, -1), 1e-6), 0.0))
+            e, _ = _view_errors(X, n_s.reshape(V, -1, 2), P, focal)
+            e = np.where(w, np.minimum(np.nan_to_num(e, nan=cap_px), cap_px) / cap_px, 0.0) ** 2
+            X = X.reshape(T, len(joints), 3)
+            u = reprojection_weight * e.reshape(V, T, -1).sum(axis=(0, 2)) + 1e-3 * st.sum()
+            if left_dir is not None:
+                with np.errstate(invalid="ignore"):
+                    side = np.einsum("tkc,tc->tk", X[:, 0::2] - X[:, 1::2], left_dir)
+                side = np.where(np.isfinite(side).any(axis=1), np.nanmean(np.where(np.isfinite(side), side, 0), axis=1), 0)
+                u = u + anatomy_weight * np.maximum(-np.clip(side, -0.3, 0.3), 0.0)
+            Xs.append(X)
+            unary.append(u)
+        step = None
+        if view_continuity_weight > 0:
+            step = view_continuity_weight * _view_steps(
+                sub_n, local, np.stack(Xs), P, None if prev_norm is None else prev_norm[:, joints],
+                None if previous is None else np.asarray(previous, np.float64)[joints])
+        choice = _viterbi(np.stack(Xs), np.stack(unary), None if previous is None else
+                          np.asarray(previous, np.float64)[joints], states, step)
+        total = states[choice].T                                             # (V, T)
+        swapped[:, :, g] = total
+        for v in range(V):
+            out_pts[v] = _swap(out_pts[v], pairs, total[v])
+            out_conf[v] = _swap(out_conf[v], pairs, total[v])
+        world[:, joints] = np.stack(Xs)[choice, np.arange(T)]
+    return LeftRight(out_pts, out_conf, swapped, world)
+
+
+# Frames a view's last position of a point is kept for the view-track term of resolve_left_right.
+VIEW_TRACK_MAX_GAP = 5
+
+
+def _view_steps(norm: np.ndarray, local, X: np.ndarray, P: np.ndarray,
+                previous: np.ndarray | None, previous_world: np.ndarray | None = None) -> np.ndarray:
+    """(V, T, 2, 2) cost (m) of view v going from labelling a (0: as detected, 1: swapped) at the
+    frame before to labelling b at frame t: the mean image-plane motion of the view's points.
+
+    norm (V, T, K, 2) normalised points of the group (NaN: not seen), local: the index pairs one
+    swap exchanges, X (S, T, K, 3) the states' triangulations (for each view's median depth; where
+    there are none, the depth of previous_world (K, 3), the points before frame 0; else 1 m),
+    previous (V, K, 2) normalised points before frame 0 (as detected there) or None. A point's last
+    known position is carried across gaps of up to VIEW_TRACK_MAX_GAP frames (over longer ones the
+    hands or feet may have crossed); a point with no position that recent, or unseen now, adds nothing.
+    """
+    V, T, K = norm.shape[:3]
+
+    def median_depth(pts):
+        z = np.einsum("vj,nj->vn", P[:, 2, :3], pts.reshape(-1, 3)) + P[:, 2, 3:4]
+        z = np.where(z > 0, z, np.nan)
+        ok = np.isfinite(z)
+        return np.array([np.median(z[v, ok[v]]) if ok[v].any() else np.nan for v in range(V)])
+
+    depth = median_depth(X)
+    if previous_world is not None:
+        depth = np.where(np.isfinite(depth), depth, median_depth(np.asarray(previous_world, np.float64)))
+    depth = np.where(np.isfinite(depth), depth, 1.0)
+    lab = np.stack([norm, np.stack([_swap(norm[v], local, np.ones(T, bool)) for v in range(V)])], axis=2)
+    # Last known positions, as detected, before each frame (V, T, K, 2).
+    seed = np.full((V, K, 2), np.nan) if previous is None else np.asarray(previous, np.float64)
+    last = np.empty_like(norm)
+    cur = seed.copy()
+    age = np.where(np.isfinite(cur).all(-1), 0, VIEW_TRACK_MAX_GAP + 1)
+    for t in range(T):
+        last[:, t] = np.where((age <= VIEW_TRACK_MAX_GAP)[..., None], cur, np.nan)
+        seen = np.isfinite(norm[:, t]).all(-1)
+        cur = np.where(seen[..., None], norm[:, t], cur)
+        age = np.where(seen, 0, age + 1)
+    last_lab = np.stack([last, np.stack([_swap(last[v], local, np.ones(T, bool)) for v in range(V)])], axis=2)
+    # d[v, t, a, b, k]: labelling b now against labelling a before.
+    d = np.linalg.norm(lab[:, :, None] - last_lab[:, :, :, None], axis=-1)
+    ok = np.isfinite(d)
+    mean = np.where(ok, d, 0.0).sum(-1) / np.maximum(ok.sum(-1), 1)
+    return mean * depth[:, None, None, None]
+
+
+def _viterbi(X: np.ndarray, unary: np.ndarray, previous: np.ndarray | None, states: np.ndarray | None = None,
+             step: np.ndarray | None = None) -> np.ndarray:
+    """(T,) state per frame minimising unary (S, T) plus the points' motion between frames.
+
+    X (S, T, K, 3): each state's points; motion is the mean distance (m) from the previous
+    frame's points of the chosen state, each point's last known position carried across gaps.
+    step (V, T, 2, 2) with states (S, V): per view, the cost of its labelling from one frame to
+    the next (`_view_steps`), averaged over the views (frame 0: against the labelling as detected).
+    """
+    S, T = unary.shape
+    trans = None
+    if step is not None:
+        si = states.astype(int)                                             # (S, V)
+        V = si.shape[1]
+        # trans[t, p, s] = mean over views of step[v, t, state p's bit, state s's bit]
+        trans = np.stack([step[v][:, si[:, v]][:, :, si[:, v]] for v in range(V)]).mean(axis=0)
+        unary = unary.copy()
+        unary[:, 0] += trans[0, 0]          # frame 0 from the previous frame's (resolved) labels
+
+    def moved(ref, cur):
+        d = np.linalg.norm(cur[None] - ref, axis=-1)                        # (S_prev, K)
+        ok = np.isfinite(d)
+        return np.where(ok.any(axis=1), np.where(ok, d, 0).sum(axis=1) / np.maximum(ok.sum(axis=1), 1), 0.0)
+
+    cost = unary[:, 0].copy()
+    if previous is not None:
+        cost += np.array([moved(previous[None], X[s, 0])[0] for s in range(S)])
+        refs = np.stack([np.where(np.isfinite(X[s, 0]), X[s, 0], previous) for s in range(S)])
+    else:
+        refs = X[:, 0].copy()
+    back = np.zeros((T, S), int)
+    for t in range(1, T):
+        new_cost, new_refs = np.empty(S), np.empty_like(refs)
+        for s in range(S):
+            cand = cost + moved(refs, X[s, t])
+            if trans is not None:
+                cand = cand + trans[t, :, s]
+            p = int(np.argmin(cand))
+            back[t, s] = p
+            new_cost[s] = cand[p] + unary[s, t]
+            new_refs[s] = np.where(np.isfinite(X[s, t]), X[s, t], refs[p])
+        cost, refs = new_cost, new_refs
+    path = np.zeros(T, int)
+    s = int(np.argmin(cost))
+    for t in range(T - 1, -1, -1):
+        path[t] = s
+        s = back[t, s]
+    return path
+
+
+class LeftRightWindow:
+    """The left/right fix frame by frame (live), decided over a trailing window of frames.
+
+    Frame by frame with only the previous frame as reference, one wrong first decision (a facing
+    read from a back view's guessed nose) is kept by continuity for the rest of the take; over a
+    window the anatomy and geometry of many frames outvote it. `push` takes one frame's pixels
+    (V, J, 2), confidences (V, J) and facing (3,) (or None), runs resolve_left_right over the last
+    `window` frames and returns the LeftRight of the newest frame (T = 1). Options of
+    resolve_left_right pass through `resolve_kw`.
+    """
+
+    def __init__(self, group: CameraGroup, window: int = 30, **resolve_kw):
+        if window < 1:
+            raise ValueError(f"LeftRightWindow: window must be >= 1 frame, got {window}")
+        self.group, self.window, self.resolve_kw = group, int(window), resolve_kw
+        self._px, self._conf, self._facing = [], [], []
+
+    def push(self, points_px: np.ndarray, confidence: np.ndarray | None = None,
+             facing: np.ndarray | None = None) -> LeftRight:
+        px = np.asarray(points_px, np.float64)
+        V = len(self.group)
+        if px.ndim != 3 or px.shape[0] != V or px.shape[2] != 2:
+            raise ValueError(f"LeftRightWindow.push: expected points ({V} views, J, 2), got {px.shape}")
+        conf = np.ones(px.shape[:2]) if confidence is None else np.asarray(confidence, np.float64)
+        self._px.append(px)
+        self._conf.append(conf)
+        self._facing.append(np.full(3, np.nan) if facing is None else np.asarray(facing, np.float64).reshape(3))
+        if len(self._px) > self.window:
+            del self._px[0], self._conf[0], self._facing[0]
+        lr = resolve_left_right(self.group, np.stack(self._px, axis=1), np.stack(self._conf, axis=1),
+                                facing=np.stack(self._facing), **self.resolve_kw)
+        return LeftRight(lr.points_px[:, -1:], lr.confidence[:, -1:], lr.swapped[:, -1:], lr.points[-1:])
+
+    def reset(self) -> None:
+        self._px, self._conf, self._facing = [], [], []
+
+
+def facing_from_head(nose: np.ndarray, head_centre: np.ndarray, up: Sequence[float] = (0.0, 1.0, 0.0)) -> np.ndarray:
+    """(T, 3) horizontal unit facing direction from the nose and the ears' midpoint (T, 3) (NaN where unknown).
+
+    Neither moves when a detector swaps left and right, so the facing they give can decide which
+    track is the person's left.
+    """
+    up = np.asarray(up, np.float64)
+    d = np.asarray(nose, np.float64) - np.asarray(head_centre, np.float64)
+    d = d - (d @ up)[..., None] * up
+    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 1e-6, d / n, np.nan)
+
+
+def heading_rotation(left: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation about +Y that turns the person's average left to +X, so that they face +Z.
+
+    left (..., 3): per frame, a left-minus-right vector of the body (e.g. left shoulder minus right
+    shoulder plus left hip minus right hip, triangulated; NaN where unknown). The average is that
+    of the horizontal unit vectors (each frame counts once, whatever its width), the rule of the
+    conventions' "heading of real clips" that motion.bvh applies to BVH clips. Apply it to points
+    as `points @ R.T`; `@ R` turns them back. ValueError when no frame gives a direction.
+    """
+    v = np.asarray(left, np.float64).reshape(-1, 3)[:, [0, 2]]
+    n = np.linalg.norm(v, axis=1)
+    ok = np.isfinite(n) & (n > 1e-9)
+    if not ok.any():
+        raise ValueError("heading_rotation: no finite left-right vector to take the heading from")
+    m = (v[ok] / n[ok, None]).mean(axis=0)
+    if np.hypot(*m) < 1e-6:
+        raise ValueError("heading_rotation: the left-right vectors cancel out; the heading is undefined")
+    phi = np.arctan2(m[1], m[0])
+    c, s = np.cos(phi), np.sin(phi)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+class PrincipalPointRefinement(NamedTuple):
+    """`group`: the cameras with their principal points moved by `offsets` (V, 2) px; the median
+    reprojection error per view (V,) px before and after (all views in every point, none dropped)."""
+
+    group: CameraGroup
+    offsets: np.ndarray
+    error_before: np.ndarray
+    error_after: np.ndarray
+
+
+def refine_principal_points(group: CameraGroup, points_px: np.ndarray, confidence: np.ndarray | None = None,
+                            iterations: int = 15) -> PrincipalPointRefinement:
+    """The constant image offset per camera that best makes its views agree on the points they see.
+
+    points_px (V, ..., 2) (NaN: not seen; labels already fixed, e.g. `LeftRight.points_px`),
+    confidence (V, ...). Alternates: triangulate with every view (confidence-weighted, none
+    dropped), then move each camera's principal point by the median of its residuals (detected
+    minus reprojected). A constant offset in one view is what an error in that camera's pose or
+    principal point (or a detector bias of that view) leaves; keypoint noise averages out.
+    Offsets that a translation of all the points would explain equally are removed at the end
+    (a least-squares 3D shift at the points' median, through each camera's projection Jacobian),
+    so what is left is the part the views disagree on. Needs 3 or more views: with two, every
+    offset across the epipolar lines is one a 3D shift explains, and along them nothing is seen.
+    """
+    pts = np.asarray(points_px, np.float64)
+    group._check_views(pts)
+    V = len(group)
+    if V < 3:
+        raise ValueError(f"refine_principal_points: needs 3 or more views, got {V}")
+
+    def residuals(g):
+        r = g.triangulate(pts, confidence, max_reprojection_px=np.inf)
+        proj = g.project(r.points)
+        res = (pts - proj).reshape(V, -1, 2)
+        return res, r.points
+
+    def shifted(off):
+        return replace(group, cameras=tuple(c.cropped(-o[0], -o[1], c.width, c.height)
+                                            for c, o in zip(group.cameras, off)))
+
+    res0, _ = residuals(group)
+    before = np.array([np.nanmedian(np.linalg.norm(res0[v], axis=-1)) for v in range(V)])
+    off = np.zeros((V, 2))
+    for _ in range(iterations):
+        res, X = residuals(shifted(off))
+        step = np.array([np.nanmedian(res[v], axis=0) if np.isfinite(res[v]).all(-1).any() else np.zeros(2)
+                         for v in range(V)])
+        off += np.nan_to_num(step)
+    # Remove what a common translation explains: o_v ~ J_v d for one 3D shift d.
+    centre = np.nanmedian(np.asarray(X, np.float64).reshape(-1, 3), axis=0)
+    if np.isfinite(centre).all():
+        g = shifted(off)
+        h = 1e-3
+        J = np.zeros((V, 2, 3))
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = h
+            J[:, :, k] = (g.project(centre + e) - g.project(centre - e)) / (2 * h)
+        d, *_ = np.linalg.lstsq(J.reshape(-1, 3), off.reshape(-1), rcond=None)
+        off = off - (J @ d)
+    refined = shifted(off)
+    res1, _ = residuals(refined)
+    after = np.array([np.nanmedian(np.linalg.norm(res1[v], axis=-1)) for v in range(V)])
+    return PrincipalPointRefinement(refined, off, before, after)

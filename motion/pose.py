@@ -1,0 +1,410 @@
+"""Markerless 2D body keypoints in one camera's images: MediaPipe Pose -> the five end-effectors.
+
+This module owns the mapping from a body-keypoint detector to the conventions' end-effectors
+(``design/CONVENTIONS.md``, "Markerless"): Head = the midpoint of the two ears, hands = the
+wrists, feet = the ankles, left and right being the person's own (MediaPipe's ``LEFT_*`` are the
+person's left). A keypoint whose visibility is below `min_visibility`, or which lies outside the
+image, is a missing sample: NaN pixels, never zero, with a reason code (`MISSING_REASONS`).
+
+The detector is MediaPipe's legacy ``solutions.pose`` at ``model_complexity=1`` — the one model
+shipped inside the mediapipe 0.10.21 wheel (complexities 0 and 2 download their model at run
+time, which this project never does). In video mode (the default) it tracks one person from frame
+to frame, so each camera needs its own `PoseDetector`.
+
+Two people in view: MediaPipe Pose finds one person, and once it has one it keeps tracking that
+one. When it loses the track it detects again and may pick up someone else. The detector
+therefore keeps the tracked person's torso centre: a detection whose torso centre is farther than
+`max_jump` torso lengths from the last accepted one is taken for another person — its effectors
+are missing (reason `other_person`) — until the same new position has been seen for
+`reacquire_frames` frames in a row (then it is the subject who really moved, or the subject is
+gone and the new person is all there is).
+
+`detect_images` runs a detector over a sequence of images; `detect_video` over a video file (the
+one reader of files here, kept so that benchmarks and tools share the loop that nodes run frame by
+frame).
+
+Two views of one instant: `triangulate_pose_views` undoes single-view left/right label swaps
+(motion.multiview.resolve_left_right) and triangulates the effectors (motion.multiview's
+confidence-weighted DLT, with an epipolar check); `PAIR_STATUS` names why an effector is not
+triangulated (which view did not see it and why, no partner frame, epipolar, reprojection).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable
+
+import cv2
+import numpy as np
+
+# MediaPipe Pose landmark indices (mediapipe.solutions.pose.PoseLandmark) of the keypoints kept.
+KEYPOINTS = {
+    "nose": 0, "left_ear": 7, "right_ear": 8,
+    "left_shoulder": 11, "right_shoulder": 12, "left_elbow": 13, "right_elbow": 14,
+    "left_wrist": 15, "right_wrist": 16, "left_hip": 23, "right_hip": 24,
+    "left_knee": 25, "right_knee": 26, "left_ankle": 27, "right_ankle": 28,
+}
+KEYPOINT_NAMES = tuple(KEYPOINTS)
+_MP_INDEX = np.array(list(KEYPOINTS.values()))
+_K = {n: i for i, n in enumerate(KEYPOINT_NAMES)}
+# Head, LeftHand, RightHand, LeftFoot, RightFoot as pairs of keypoints (averaged) or single ones.
+EFFECTOR_KEYPOINTS = (("left_ear", "right_ear"), ("left_wrist",), ("right_wrist",), ("left_ankle",),
+                      ("right_ankle",))
+
+# Why an effector (or keypoint) is missing, by code in `effectors_reason` / `keypoints_reason`.
+OK, NO_PERSON, LOW_CONFIDENCE, OUTSIDE_IMAGE, OTHER_PERSON = 0, 1, 2, 3, 4
+MISSING_REASONS = ("ok", "no_person", "low_confidence", "outside_image", "other_person")
+
+
+@dataclass
+class PoseResult:
+    """One image's detection. Pixels are (x, y), NaN where missing; confidences 0..1 (0: no person)."""
+
+    effectors_px: np.ndarray       # (5, 2) Head, LeftHand, RightHand, LeftFoot, RightFoot
+    effectors_conf: np.ndarray     # (5,)   visibility; the head's is the smaller of the ears'
+    effectors_reason: np.ndarray   # (5,)   uint8 code into MISSING_REASONS
+    keypoints_px: np.ndarray       # (K, 2) KEYPOINT_NAMES order
+    keypoints_conf: np.ndarray     # (K,)
+    keypoints_reason: np.ndarray   # (K,)   uint8
+    person: bool                   # a person was detected (even if taken for another one)
+    keypoint_names: tuple = KEYPOINT_NAMES
+
+    @property
+    def found(self) -> np.ndarray:
+        """(5,) bool: the effector was measured."""
+        return self.effectors_reason == OK
+
+
+def empty_result(reason: int = NO_PERSON) -> PoseResult:
+    """A result with every effector and keypoint missing for `reason`."""
+    k = len(KEYPOINT_NAMES)
+    return PoseResult(np.full((5, 2), np.nan), np.zeros(5, np.float32), np.full(5, reason, np.uint8),
+                      np.full((k, 2), np.nan), np.zeros(k, np.float32), np.full(k, reason, np.uint8), False)
+
+
+def effectors_from_keypoints(px: np.ndarray, conf: np.ndarray, width: int, height: int,
+                             min_visibility: float) -> PoseResult:
+    """The five effectors of one image from its keypoints (K, 2) px and visibilities (K,).
+
+    Pure: the mapping of the conventions, the visibility threshold and the image bounds.
+    """
+    px = np.array(px, dtype=np.float64).reshape(len(KEYPOINT_NAMES), 2)
+    conf = np.nan_to_num(np.asarray(conf, dtype=np.float32).reshape(-1), nan=0.0)
+    inside = np.isfinite(px).all(axis=1) & (px[:, 0] >= 0) & (px[:, 0] <= width - 1) \
+        & (px[:, 1] >= 0) & (px[:, 1] <= height - 1)
+    kreason = np.where(conf < min_visibility, LOW_CONFIDENCE, np.where(inside, OK, OUTSIDE_IMAGE)).astype(np.uint8)
+    kpx = np.where((kreason == OK)[:, None], px, np.nan)
+    epx = np.full((5, 2), np.nan)
+    econf = np.zeros(5, np.float32)
+    ereason = np.zeros(5, np.uint8)
+    for e, names in enumerate(EFFECTOR_KEYPOINTS):
+        idx = [_K[n] for n in names]
+        econf[e] = conf[idx].min()
+        bad = kreason[idx][kreason[idx] != OK]
+        # A head with one ear hidden is missing: one ear alone is a few cm off the head's centre.
+        ereason[e] = bad.max() if len(bad) else OK
+        if ereason[e] == OK:
+            epx[e] = kpx[idx].mean(axis=0)
+    return PoseResult(epx, econf, ereason, kpx, conf, kreason, True)
+
+
+def torso_centre_and_size(px: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre of shoulders and hips and the torso length (shoulder to hip midpoints), px; NaN when
+    any of the four is missing."""
+    s = px[[_K["left_shoulder"], _K["right_shoulder"]]]
+    h = px[[_K["left_hip"], _K["right_hip"]]]
+    if not (np.isfinite(s).all() and np.isfinite(h).all()):
+        return np.full(2, np.nan), float("nan")
+    sm, hm = s.mean(axis=0), h.mean(axis=0)
+    return 0.5 * (sm + hm), float(np.linalg.norm(sm - hm))
+
+
+class PersonContinuity:
+    """Keeps one person across frames: a detection far from the last accepted one is another person.
+
+    `check(raw_px)` (raw keypoints, before the visibility threshold) returns True when the
+    detection is the tracked person. Pure state machine, no detector inside (tested on its own).
+    """
+
+    def __init__(self, max_jump: float = 1.5, reacquire_frames: int = 5):
+        if not max_jump > 0:
+            raise ValueError(f"max_jump must be > 0 (torso lengths), got {max_jump}")
+        if reacquire_frames < 1:
+            raise ValueError(f"reacquire_frames must be >= 1, got {reacquire_frames}")
+        self.max_jump, self.reacquire_frames = float(max_jump), int(reacquire_frames)
+        self.reset()
+
+    def reset(self) -> None:
+        self.centre = None          # the tracked person's torso centre (px)
+        self.size = float("nan")
+        self.candidate = None       # a far-away detection seen in the last frames
+        self.candidate_frames = 0
+        self.switches = 0           # times a new person was accepted after a jump
+
+    def check(self, raw_px: np.ndarray) -> bool:
+        centre, size = torso_centre_and_size(raw_px)
+        if not np.isfinite(size) or size <= 0:
+            return True   # no torso to compare: nothing to say against it
+        if self.centre is None or np.linalg.norm(centre - self.centre) <= self.max_jump * max(size, self.size):
+            self.centre, self.size = centre, size
+            self.candidate, self.candidate_frames = None, 0
+            return True
+        if self.candidate is not None and np.linalg.norm(centre - self.candidate) <= self.max_jump * size:
+            self.candidate_frames += 1
+        else:
+            self.candidate_frames = 1
+        self.candidate = centre
+        if self.candidate_frames >= self.reacquire_frames:
+            self.centre, self.size = centre, size
+            self.candidate, self.candidate_frames = None, 0
+            self.switches += 1
+            return True
+        return False
+
+    def lost(self) -> None:
+        """No person in this frame: the next detection is compared with the last accepted one."""
+        self.candidate, self.candidate_frames = None, 0
+
+
+class PoseDetector:
+    """MediaPipe Pose (legacy solutions API, model_complexity=1) on BGR images of one camera.
+
+    min_visibility: keypoints below it are missing. video: track from frame to frame (one
+    detector per camera); False treats every image on its own. smooth: MediaPipe's own temporal
+    smoothing — off by default, because its lag depends on each view's image motion, so the two
+    views of one instant would be smoothed differently (the pipeline filters in 3D instead).
+    max_jump / reacquire_frames: see `PersonContinuity` (max_jump <= 0 turns it off).
+    """
+
+    def __init__(self, min_visibility: float = 0.5, video: bool = True, smooth: bool = False,
+                 min_detection_confidence: float = 0.5, min_tracking_confidence: float = 0.5,
+                 max_jump: float = 1.5, reacquire_frames: int = 5):
+        if not 0.0 <= min_visibility <= 1.0:
+            raise ValueError(f"min_visibility must be in 0..1, got {min_visibility}")
+        try:
+            from mediapipe.python.solutions import pose as mp_pose
+        except ImportError as e:  # the optional dependency: say how to get it
+            raise ImportError(f"the pose detector needs mediapipe 0.10.21 (pip install -e '.[pose]'): {e}") from None
+        self.min_visibility = float(min_visibility)
+        # model_complexity=1 only: its model ships in the wheel; 0 and 2 would download theirs.
+        self._pose = mp_pose.Pose(static_image_mode=not video, model_complexity=1, smooth_landmarks=smooth,
+                                  enable_segmentation=False, min_detection_confidence=min_detection_confidence,
+                                  min_tracking_confidence=min_tracking_confidence)
+        self.continuity = PersonContinuity(max_jump, reacquire_frames) if max_jump > 0 else None
+        self.frames = 0
+
+    def detect(self, image_bgr: np.ndarray) -> PoseResult:
+        """The person's keypoints and five effectors in one BGR uint8 image (H, W, 3)."""
+        img = np.asarray(image_bgr)
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise ValueError(f"expected a BGR uint8 image (H, W, 3), got {img.dtype} {img.shape}")
+        h, w = img.shape[:2]
+        self.frames += 1
+        out = self._pose.process(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+        if out.pose_landmarks is None:
+            if self.continuity is not None:
+                self.continuity.lost()
+            return empty_result(NO_PERSON)
+        lm = out.pose_landmarks.landmark
+        raw = np.array([(lm[i].x * w, lm[i].y * h) for i in _MP_INDEX], dtype=np.float64)
+        vis = np.array([lm[i].visibility for i in _MP_INDEX], dtype=np.float32)
+        if self.continuity is not None and not self.continuity.check(raw):
+            r = empty_result(OTHER_PERSON)
+            r.person = True
+            return r
+        return effectors_from_keypoints(raw, vis, w, h, self.min_visibility)
+
+    def close(self) -> None:
+        if self._pose is not None:
+            self._pose.close()
+            self._pose = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+@dataclass
+class PoseTrack:
+    """Detections over a sequence of N images, stacked (same fields as PoseResult, plus N)."""
+
+    effectors_px: np.ndarray      # (N, 5, 2)
+    effectors_conf: np.ndarray    # (N, 5)
+    effectors_reason: np.ndarray  # (N, 5)
+    keypoints_px: np.ndarray      # (N, K, 2)
+    keypoints_conf: np.ndarray    # (N, K)
+    person: np.ndarray            # (N,)
+    image_size: tuple = (0, 0)    # (width, height)
+    keypoint_names: tuple = KEYPOINT_NAMES
+
+    def __len__(self) -> int:
+        return len(self.person)
+
+
+def detect_images(images: Iterable[np.ndarray], detector: PoseDetector | None = None,
+                  max_frames: int = 0, **detector_kw) -> PoseTrack:
+    """Runs one detector (a new one from `detector_kw` when None, closed at the end) over images."""
+    own = detector is None
+    det = PoseDetector(**detector_kw) if own else detector
+    rows, size = [], (0, 0)
+    try:
+        for i, img in enumerate(images):
+            if max_frames > 0 and i >= max_frames:
+                break
+            size = (img.shape[1], img.shape[0])
+            rows.append(det.detect(img))
+    finally:
+        if own:
+            det.close()
+    k = len(KEYPOINT_NAMES)
+    if not rows:
+        return PoseTrack(np.empty((0, 5, 2)), np.empty((0, 5), np.float32), np.empty((0, 5), np.uint8),
+                         np.empty((0, k, 2)), np.empty((0, k), np.float32), np.empty(0, bool), size)
+    return PoseTrack(np.stack([r.effectors_px for r in rows]), np.stack([r.effectors_conf for r in rows]),
+                     np.stack([r.effectors_reason for r in rows]), np.stack([r.keypoints_px for r in rows]),
+                     np.stack([r.keypoints_conf for r in rows]), np.array([r.person for r in rows]), size)
+
+
+def detect_video(path: str, detector: PoseDetector | None = None, max_frames: int = 0,
+                 **detector_kw) -> PoseTrack:
+    """`detect_images` over a video file's frames; ValueError naming the file when it cannot be read."""
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise ValueError(f"{path}: cannot be opened as a video")
+
+    def frames():
+        try:
+            while True:
+                ok, img = cap.read()
+                if not ok:
+                    return
+                yield img
+        finally:
+            cap.release()
+
+    track = detect_images(frames(), detector, max_frames, **detector_kw)
+    if not len(track):
+        raise ValueError(f"{path}: no frame could be read")
+    return track
+
+
+# Why an effector of a pair is not triangulated (PoseDetections.status), in the order checked.
+PAIR_STATUS = ("ok",
+               "left: no person", "left: low confidence", "left: outside image", "left: other person",
+               "right: no person", "right: low confidence", "right: outside image", "right: other person",
+               "no partner frame", "off epipolar line", "reprojection error")
+NO_PARTNER, OFF_EPIPOLAR, REPROJECTION = 9, 10, 11
+
+
+def pair_status(left_reason: np.ndarray, right_reason: np.ndarray, off_epipolar: np.ndarray,
+                bad_reprojection: np.ndarray) -> np.ndarray:
+    """(…, 5) uint8 PAIR_STATUS codes from each view's MISSING_REASONS codes and the 3D checks:
+    the left view's reason first, then the right's, then the epipolar and reprojection tests."""
+    lr, rr = np.asarray(left_reason), np.asarray(right_reason)
+    return np.select([lr != OK, rr != OK, off_epipolar, bad_reprojection],
+                     [lr.astype(int), 4 + rr.astype(int), OFF_EPIPOLAR, REPROJECTION], OK).astype(np.uint8)
+
+
+def status_counts(status: np.ndarray) -> dict:
+    """{effector: {reason: frames}} over (N, 5) PAIR_STATUS codes (only reasons that occur, and ok)."""
+    from motion.body import EFFECTORS
+
+    s = np.asarray(status).reshape(-1, 5)
+    return {e: {PAIR_STATUS[c]: int((s[:, i] == c).sum()) for c in range(len(PAIR_STATUS))
+                if c == OK or (s[:, i] == c).any()} for i, e in enumerate(EFFECTORS)}
+
+
+# Keypoint chains a left/right swap of the hands or the feet carries with it (for drawing and for
+# later stages: a detector that mirrors the labels mirrors the whole limb).
+_SWAP_CHAINS = ((("left_shoulder", "right_shoulder"), ("left_elbow", "right_elbow"), ("left_wrist", "right_wrist")),
+                (("left_hip", "right_hip"), ("left_knee", "right_knee"), ("left_ankle", "right_ankle")))
+
+
+@dataclass
+class PoseTriangulation:
+    """One instant's effectors: world positions (5, 3) NaN unless valid, valid (5,), confidence (5,)
+    (the smaller of the two views', 0 when invalid), reprojection error (5,) px, status (5,)
+    PAIR_STATUS; and the views' labels after the left/right fix: effectors_px (V, 5, 2),
+    effectors_reason (V, 5), effectors_conf (V, 5), keypoints_px (V, K, 2), keypoints_conf (V, K),
+    swapped (V, 2) (hands, feet: that view's labels were exchanged)."""
+
+    positions: np.ndarray
+    valid: np.ndarray
+    confidence: np.ndarray
+    reprojection_error: np.ndarray
+    status: np.ndarray
+    effectors_px: np.ndarray
+    effectors_reason: np.ndarray
+    effectors_conf: np.ndarray
+    keypoints_px: np.ndarray
+    keypoints_conf: np.ndarray
+    swapped: np.ndarray
+
+
+def _swap_rows(a: np.ndarray, pairs, on: bool) -> np.ndarray:
+    a = a.copy()
+    if on:
+        for i, j in pairs:
+            a[[i, j]] = a[[j, i]]
+    return a
+
+
+def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_reason, keypoints_px=None,
+                           keypoints_conf=None, previous=None, max_reprojection_px: float = 15.0,
+                           max_epipolar_px: float = 30.0, fix_left_right: bool = True) -> PoseTriangulation:
+    """One instant seen by two views: undo single-view left/right swaps, then triangulate.
+
+    calibration: motion.stereo.StereoCalibration. effectors_px (2, 5, 2), effectors_conf (2, 5),
+    effectors_reason (2, 5) (MISSING_REASONS) of the left and right view; keypoints_px (2, K, 2)
+    and keypoints_conf (2, K) in KEYPOINT_NAMES order (the nose gives the facing direction).
+    previous (5, 3): the effectors' last known world positions (NaN: unknown), the continuity
+    reference of the swap decision. The fix is motion.multiview.resolve_left_right (hands and feet
+    independently; facing from the nose and the head), the triangulation the confidence-weighted DLT
+    of motion.multiview; an effector seen in both views but off its epipolar line by more than
+    `max_epipolar_px`, or reprojecting worse than `max_reprojection_px`, is not triangulated.
+    """
+    from motion.multiview import EFFECTOR_SWAP_GROUPS, CameraGroup, facing_from_head, resolve_left_right
+
+    px = np.array(effectors_px, np.float64).reshape(2, 5, 2)
+    reason = np.array(effectors_reason, np.uint8).reshape(2, 5)
+    conf = np.where(reason == OK, np.nan_to_num(np.asarray(effectors_conf, np.float64).reshape(2, 5)), 0.0)
+    px[reason != OK] = np.nan
+    k = len(KEYPOINT_NAMES)
+    kpx = np.full((2, k, 2), np.nan) if keypoints_px is None else np.array(keypoints_px, np.float64).reshape(2, k, 2)
+    kconf = np.zeros((2, k), np.float32) if keypoints_conf is None else \
+        np.array(keypoints_conf, np.float32).reshape(2, k)
+    group = CameraGroup.from_stereo(calibration)
+    swapped = np.zeros((2, len(EFFECTOR_SWAP_GROUPS)), bool)
+    if fix_left_right and (conf > 0).any():
+        nose = kpx[:, _K["nose"]][:, None, None]
+        nconf = np.where(np.isfinite(nose[:, 0, 0]).all(-1), kconf[:, _K["nose"]], 0.0)[:, None, None]
+        raw = group.triangulate(px[:, None], conf[:, None], max_reprojection_px=max_reprojection_px)
+        nose3 = group.triangulate(nose, nconf, max_reprojection_px=max_reprojection_px).points[:, 0]
+        prev = None if previous is None else np.asarray(previous, np.float64).reshape(5, 3)
+        lr = resolve_left_right(group, px[:, None], conf[:, None], facing=facing_from_head(nose3, raw.points[:, 0]),
+                                previous=prev)
+        swapped = lr.swapped[:, 0]
+        for v in range(2):
+            for g, pairs in enumerate(EFFECTOR_SWAP_GROUPS):
+                px[v] = _swap_rows(px[v], pairs, swapped[v, g])
+                conf[v] = _swap_rows(conf[v], pairs, swapped[v, g])
+                reason[v] = _swap_rows(reason[v], pairs, swapped[v, g])
+                chain = [(_K[a], _K[b]) for a, b in _SWAP_CHAINS[g]]
+                kpx[v] = _swap_rows(kpx[v], chain, swapped[v, g])
+                kconf[v] = _swap_rows(kconf[v], chain, swapped[v, g])
+    both = (reason == OK).all(axis=0)
+    epi = calibration.epipolar_distance(np.where(both[:, None], px[0], np.nan), np.where(both[:, None], px[1], np.nan))
+    off_line = both & ~(epi <= max_epipolar_px)
+    r = group.triangulate(np.where(off_line[None, :, None], np.nan, px), np.where(off_line[None], 0.0, conf),
+                          max_reprojection_px=max_reprojection_px)
+    err = np.nanmax(np.where(np.isfinite(r.errors), r.errors, -np.inf), axis=0)
+    err = np.where(np.isfinite(err), err, np.nan)
+    bad_fit = both & ~off_line & ~r.valid
+    status = pair_status(reason[0], reason[1], off_line, bad_fit)
+    valid = (status == OK) & r.valid
+    out_conf = np.where(valid, conf.min(axis=0), 0.0).astype(np.float32)
+    return PoseTriangulation(np.where(valid[:, None], r.points, np.nan), valid, out_conf,
+                             np.where(both & ~off_line, err, np.nan), status, px, reason,
+                             conf.astype(np.float32), kpx, kconf, swapped)
+

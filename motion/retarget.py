@@ -1,0 +1,128 @@
+"""Retargeting the actor's end-effectors onto a character of other proportions (issue #10.2).
+
+This module owns the mapping from the actor's body (``motion.actor``) to a chosen character:
+
+- ``head_height`` (the seed): every position times s = character head height / actor head
+  height, about the world origin (floor stays at Y = 0). A character whose limbs are longer or
+  shorter *relative to its height* than the actor's then gets hands and feet its limbs cannot
+  reach, or never stretches them.
+- ``limbs`` (the default for a named character): the head scaled by s as the seed does, then
+  each hand and foot placed from the *character's* limb base in the direction it had from the
+  *actor's* base, at the same fraction of the limb's length: reach / actor limb -> x character
+  limb. A straight arm stays straight, a bent one keeps its bend, whatever the proportions; a
+  frame is out of the character's reach exactly when it was out of the actor's.
+
+- ``pose``: the actor's joint angles (the seed's IK on the actor's body) put on the character
+  (its FK), the head scaled by s: the same pose, so the joint limits judge the character's frame
+  exactly as the actor's; a bent limb's reach fraction and direction then change a little where
+  the two bodies split their limbs differently (upper arm : forearm, thigh : shin).
+
+Pure and per frame (the same on a clip and on a live window). NaN stays NaN; a frame without
+its head (no bases) falls back to the seed's scaling for its hands and feet.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .body import Character, limb_bases
+from .scaling import head_height_scale
+
+__all__ = ["RetargetError", "RETARGET_MODES", "retarget_positions", "retarget_pose"]
+
+RETARGET_MODES = ("limbs", "pose", "head_height")
+
+
+class RetargetError(ValueError):
+    """Bad input to retargeting."""
+
+
+def retarget_positions(positions, actor: Character, character: Character, mode: str = "limbs"
+                       ) -> tuple[np.ndarray, float]:
+    """(positions on the character (..., 5, 3), the head-height scale s) from the actor's (..., 5, 3)."""
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim < 2 or positions.shape[-2:] != (5, 3):
+        raise RetargetError(f"positions: expected shape (..., 5, 3) in EFFECTORS order, got {positions.shape}")
+    for name, c in (("actor", actor), ("character", character)):
+        if not isinstance(c, Character):
+            raise RetargetError(f"{name}: expected a motion.body.Character, got {type(c).__name__}")
+    if mode not in RETARGET_MODES:
+        raise RetargetError(f"mode: expected one of {RETARGET_MODES}, got {mode!r}")
+    s = head_height_scale(character.head_height, actor.head_height)
+    if mode == "head_height":
+        return positions * s, s
+    if actor == character:
+        return positions.copy(), s
+    if mode == "pose":
+        flat = positions.reshape(-1, 5, 3)
+        return retarget_pose(flat, actor, character)[0].reshape(positions.shape), s
+    flat = positions.reshape(-1, 5, 3)
+    return _retarget_limbs(flat, actor, character, s).reshape(positions.shape), s
+
+
+def _retarget_limbs(positions, actor: Character, character: Character, s: float) -> np.ndarray:
+    """Mode ``limbs`` on (N, 5, 3): see the module docstring."""
+    from .body import forward_kinematics
+    from .ik import solve_ik
+
+    head = positions[:, 0]
+    valid = np.isfinite(positions).all(axis=-1)
+    # The actor's pose per frame. No θ1 is carried from the previous block: (θ1 + 180°, 180° − θ2,
+    # −θ3) is the same pose and the mapping below commutes with that swap, so whichever θ1 the IK
+    # picks gives the same output (the result does not depend on how a stream is cut into blocks).
+    joints = solve_ik(positions, valid, actor).joints
+    la, lc = actor.limb_lengths(), character.limb_lengths()                    # (4, 2)
+    frac = np.linalg.norm(positions[:, 1:] - limb_bases(head, actor), axis=-1) / la.sum(axis=1)   # (N, 4)
+    # The middle joint bent so that the character's reach is the same fraction of its limb, the
+    # upper segment's direction (θ1, θ2) kept: |l1 u + l2 f|^2 = l1^2 + l2^2 + 2 l1 l2 cos θ3.
+    d = np.minimum(frac, 1.0) * lc.sum(axis=1)
+    with np.errstate(invalid="ignore"):
+        cos3 = np.clip((d ** 2 - lc[:, 0] ** 2 - lc[:, 1] ** 2) / (2 * lc[:, 0] * lc[:, 1]), -1.0, 1.0)
+    t3 = joints[:, 5::3]
+    joints[:, 5::3] = np.where(t3 < 0, -1.0, 1.0) * np.degrees(np.arccos(cos3))
+    joints[:, 0:3] = head * s
+    out = forward_kinematics(joints, character)
+    # Beyond the actor's reach the IK points the straight limb at the target: the character's
+    # straight limb, stretched by the same fraction (the length check then judges it the same way).
+    base_c = limb_bases(head * s, character)
+    with np.errstate(invalid="ignore"):
+        beyond = frac > 1.0
+    out[:, 1:][beyond] = (base_c + (out[:, 1:] - base_c) * frac[..., None])[beyond]
+    # Without the head a frame's limb bases are unknown: its hands and feet get the seed's
+    # scaling rather than being lost (the head is bridged later by the spline).
+    no_head = ~valid[:, 0]
+    out[no_head, 1:] = positions[no_head, 1:] * s
+    out[~valid] = np.nan
+    return out
+
+
+def retarget_pose(positions, actor: Character, character: Character, theta1_prev=None
+                  ) -> tuple[np.ndarray, float, np.ndarray]:
+    """Mode ``pose`` with the IK's θ1 carried along a stream: (positions (N, 5, 3), s, theta1_last (4,)).
+
+    The actor's joint angles (motion.ik.solve_ik on the actor's body, θ1 continuous from
+    ``theta1_prev`` as the IK node keeps it) on the character (FK), the head scaled by s; an
+    effector beyond the actor's reach stays beyond the character's by the same fraction."""
+    from .body import forward_kinematics
+    from .ik import solve_ik
+
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[1:] != (5, 3):
+        raise RetargetError(f"positions: expected shape (N, 5, 3) in EFFECTORS order, got {positions.shape}")
+    s = head_height_scale(character.head_height, actor.head_height)
+    valid = np.isfinite(positions).all(axis=-1)
+    sol = solve_ik(positions, valid, actor, theta1_prev)
+    last = np.where(np.isfinite(sol.theta1_last), sol.theta1_last,
+                    np.full(4, np.nan) if theta1_prev is None else np.asarray(theta1_prev, dtype=np.float64))
+    joints = sol.joints.copy()
+    joints[:, 0:3] *= s
+    out = forward_kinematics(joints, character)
+    head = positions[:, 0]
+    frac = np.linalg.norm(positions[:, 1:] - limb_bases(head, actor), axis=-1) / actor.limb_lengths().sum(axis=1)
+    base_c = limb_bases(head * s, character)
+    with np.errstate(invalid="ignore"):
+        beyond = frac > 1.0
+    out[:, 1:][beyond] = (base_c + (out[:, 1:] - base_c) * frac[..., None])[beyond]
+    no_head = ~valid[:, 0]
+    out[no_head] = positions[no_head] * s
+    out[~valid] = np.nan
+    return out, s, last

@@ -1,0 +1,106 @@
+"""pose_detector: one camera's images -> its 2D body keypoints and five end-effectors (motion.pose).
+
+One node per camera, so the cameras' detectors run in parallel processes (MediaPipe tracks one
+person per stream, so each camera needs its own detector anyway). Input `image` (CameraFrame:
+stereo_capture's `left` or `right` output, so the node receives only its own camera's image);
+output `keypoints` (CameraKeypoints, one frame per message, the input's stamp and frame_index),
+which `triangulate` (detector=pose) joins with the other camera's by frame index.
+
+`camera` names the camera (left, right, or a name of a multi-camera calibration); an image
+whose own `camera` label says otherwise is an error naming both, counted and skipped (a miswired
+graph would otherwise triangulate one view against itself). A missing keypoint is NaN with its
+reason (no person, low confidence, outside the image, another person), never zero.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from bus.node import Node, main
+from bus.params import Param
+from bus.transport import RELIABLE
+from msgs.types import CameraFrame, CameraKeypoints
+
+
+def keypoints_message(result, stamp: float, frame_index: int, camera: str, source: str, width: int,
+                      height: int) -> CameraKeypoints:
+    """A one-frame CameraKeypoints from a motion.pose.PoseResult."""
+    return CameraKeypoints(stamp=float(stamp), stamps=np.array([stamp], np.float64),
+                           frame_index=np.array([frame_index], np.int64), camera=camera, source=source,
+                           image_width=int(width), image_height=int(height),
+                           effectors_px=result.effectors_px[None], effectors_conf=result.effectors_conf[None],
+                           effectors_reason=result.effectors_reason[None], keypoint_names=list(result.keypoint_names),
+                           keypoints_px=result.keypoints_px[None], keypoints_conf=result.keypoints_conf[None],
+                           keypoints_reason=result.keypoints_reason[None])
+
+
+class PoseDetectorNode(Node):
+    """Detects one person's body keypoints in one camera's images."""
+
+    type_name = "pose_detector"
+    inputs = {"image": CameraFrame}
+    outputs = {"keypoints": CameraKeypoints}
+    params = {
+        "camera": Param(str, "left", "the camera this node watches (left, right or a calibration's camera name)"),
+        "min_visibility": Param(float, 0.5, "keypoints below this MediaPipe visibility are missing"),
+        "max_jump": Param(float, 1.5, "a detection whose torso centre jumps farther than this many torso lengths "
+                                      "is another person (0: off)"),
+        "reacquire_frames": Param(int, 5, "frames a jumped-to person must persist to be accepted"),
+        "smooth": Param(bool, False, "MediaPipe's own temporal smoothing (off: the pipeline filters in 3D)"),
+    }
+
+    def setup(self) -> None:
+        from motion.pose import PoseDetector
+
+        if not self.p["camera"]:
+            raise ValueError("parameter camera must name the camera (left, right, ...)")
+        # Two images queued here at most (plus the capture's few, nodes.stereo_capture): a detector
+        # slower than the video's decoding holds the capture back instead of buffering the video.
+        for sub in self._subs.values():
+            if sub.mode == RELIABLE:
+                sub.socket.rcvhwm = 2
+        self.detector = PoseDetector(min_visibility=self.p["min_visibility"], smooth=self.p["smooth"],
+                                     max_jump=self.p["max_jump"], reacquire_frames=self.p["reacquire_frames"])
+        self.frames = 0
+        self.missing = np.zeros(5, np.int64)
+        self.no_person = 0
+
+    def on_message(self, input_name: str, msg: CameraFrame) -> None:
+        cam = self.p["camera"]
+        if msg.camera and msg.camera != cam:
+            raise ValueError(f"frame {msg.frame_index} ({msg.source}): the image is from camera {msg.camera!r} but "
+                             f"this detector watches {cam!r} (check the graph's edge); skipped")
+        img = np.asarray(msg.image)
+        r = self.detector.detect(img)
+        self.frames += 1
+        self.missing += ~r.found
+        self.no_person += not r.person
+        self.publish("keypoints", keypoints_message(r, msg.stamp, msg.frame_index, cam, msg.source,
+                                                    img.shape[1], img.shape[0]))
+
+    def stats(self) -> dict:
+        s = super().stats()
+        if hasattr(self, "missing"):
+            from motion.body import EFFECTORS
+
+            s["detections"] = {"frames": self.frames, "no_person": self.no_person,
+                               "missing": {e: int(self.missing[i]) for i, e in enumerate(EFFECTORS)}}
+        return s
+
+    def on_end(self) -> None:
+        if getattr(self, "detector", None) is None:
+            return
+        from motion.body import EFFECTORS
+
+        if self.frames:
+            self.log.info("camera %s: %d frames, no person in %d; missing per effector: %s", self.p["camera"],
+                          self.frames, self.no_person,
+                          ", ".join(f"{e} {int(self.missing[i])}" for i, e in enumerate(EFFECTORS)))
+        if self.detector.continuity is not None and self.detector.continuity.switches:
+            self.log.info("camera %s: the tracked person changed %d time(s) after a jump", self.p["camera"],
+                          self.detector.continuity.switches)
+        self.detector.close()
+        self.detector = None
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(PoseDetectorNode))

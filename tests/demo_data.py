@@ -1,0 +1,80 @@
+"""The Pose2Sim demo (../shared/data/pose2sim_demo) for tests and benchmarks, computed once per process.
+
+- `demo_dir(shared_data)`: the demo folder, or pytest.skip with a reason when it is absent.
+- `DEMO_CAMERAS`, `demo_video(shared_data, name)`, `demo_calibration_path(shared_data)`.
+- `demo_cameras(shared_data)`: the QCA calibration of all four cameras fitted to the videos
+  (cam01/cam02 are 1080 px wide, calibrated at 1088: taken as the top-left 1080 columns of the sensor, principal point unchanged — see
+  motion.multiview.CameraGroup.fit_to_images; reprojection picks it, tests/test_calibration_import.py).
+- `demo_tracks(shared_data)`: MediaPipe keypoints (motion.pose.detect_video, default
+  PoseDetector) of the 100 frames of every camera, {name: PoseTrack}; about 15 s of CPU once.
+- `demo_points(shared_data)`: the same stacked for multi-view use: effector pixels (4, 100, 5, 2),
+  confidences (4, 100, 5) (0 where missing) and nose pixels (4, 100, 2).
+
+Everything is cached with functools, so every test module of a session shares one detection.
+"""
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DEMO_CAMERAS = ("cam01", "cam02", "cam03", "cam04")
+DEMO_FPS = 60.0
+DEMO_CROP = "topleft"
+
+
+def demo_dir(shared_data: Path) -> Path:
+    d = Path(shared_data) / "pose2sim_demo"
+    if not (d / "calibration" / "Calib.qca.txt").is_file() or not (d / "videos").is_dir():
+        pytest.skip(f"the Pose2Sim demo is not at {d} (calibration/Calib.qca.txt and videos/)")
+    return d
+
+
+def demo_calibration_path(shared_data: Path) -> Path:
+    return demo_dir(shared_data) / "calibration" / "Calib.qca.txt"
+
+
+def demo_video(shared_data: Path, name: str) -> Path:
+    return demo_dir(shared_data) / "videos" / f"{name}.mp4"
+
+
+@functools.cache
+def demo_video_sizes(shared_data: Path) -> dict[str, tuple[int, int]]:
+    import cv2
+
+    sizes = {}
+    for name in DEMO_CAMERAS:
+        cap = cv2.VideoCapture(str(demo_video(shared_data, name)))
+        sizes[name] = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        cap.release()
+    return sizes
+
+
+@functools.cache
+def demo_cameras(shared_data: Path, crop: str = DEMO_CROP):
+    from motion.calibration_formats import parse_qca
+
+    path = demo_calibration_path(shared_data)
+    group = parse_qca(path.read_text(), str(path), list(DEMO_CAMERAS))
+    fitted, _ = group.fit_to_images(demo_video_sizes(shared_data), crop=crop, where="videos")
+    return fitted
+
+
+@functools.cache
+def demo_tracks(shared_data: Path) -> dict:
+    pose = pytest.importorskip("motion.pose", reason="motion.pose (mediapipe) is not importable")
+    return {name: pose.detect_video(str(demo_video(shared_data, name))) for name in DEMO_CAMERAS}
+
+
+@functools.cache
+def demo_points(shared_data: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from motion.pose import KEYPOINT_NAMES
+
+    tracks = demo_tracks(shared_data)
+    px = np.stack([tracks[n].effectors_px for n in DEMO_CAMERAS])
+    conf = np.stack([np.where(np.isfinite(tracks[n].effectors_px).all(axis=-1), tracks[n].effectors_conf, 0.0)
+                     for n in DEMO_CAMERAS])
+    nose = np.stack([tracks[n].keypoints_px[:, KEYPOINT_NAMES.index("nose")] for n in DEMO_CAMERAS])
+    return px, conf, nose

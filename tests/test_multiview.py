@@ -1,0 +1,393 @@
+"""N-camera groups, multi-view triangulation and the left/right fix (motion.multiview).
+
+Synthetic rigs run anywhere; the demo tests (the Pose2Sim recording's cam02 swaps the person's
+left and right hands and feet in frames 41-75) skip without ../shared/data.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from motion.multiview import (EFFECTOR_SWAP_GROUPS, Camera, CameraGroup, LeftRightWindow, facing_from_head,
+                              heading_rotation, load_camera_group, refine_principal_points, resolve_left_right)
+from motion.stereo import CalibrationError, StereoCalibration, load_calibration
+
+
+def look_at(centre, target=(0.0, 1.0, 0.0)):
+    """World -> OpenCV camera rotation and translation for a camera at `centre` looking at `target`."""
+    c = np.asarray(centre, float)
+    z = np.asarray(target, float) - c
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 1.0, 0.0])     # image right; image down = z × x
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z])
+    return R, -R @ c
+
+
+def ring(n=4, radius=4.0, sizes=None):
+    cams = []
+    for i in range(n):
+        a = 2 * np.pi * i / n + 0.3
+        R, t = look_at([radius * np.cos(a), 1.8, radius * np.sin(a)])
+        w, h = (sizes or {}).get(i, (1080, 1920))
+        K = np.array([[1500.0 + 20 * i, 0, w / 2 - 5 * i], [0, 1502.0, h / 2 + 3 * i], [0, 0, 1]])
+        D = np.array([-0.05 + 0.01 * i, 0.02, 0.001, -0.0005, 0.0])
+        cams.append(Camera(f"c{i + 1}", K, D, R, t, w, h))
+    return CameraGroup(tuple(cams), rms=0.3, source="synthetic")
+
+
+def body_clip(T=60, seed=0):
+    """(T, 5, 3) Head, LeftHand, RightHand, LeftFoot, RightFoot of a person facing +Z walking along +Z,
+    and (T, 3) their nose (ahead of the head), in the conventions' world (+X the person's left)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) / 60.0
+    z = 0.8 * t - 0.4
+    swing = 0.25 * np.sin(2 * np.pi * 1.0 * t)
+    pts = np.zeros((T, 5, 3))
+    pts[:, 0] = np.c_[np.zeros(T), np.full(T, 1.6), z]
+    pts[:, 1] = np.c_[np.full(T, 0.22), np.full(T, 0.85), z - swing]
+    pts[:, 2] = np.c_[np.full(T, -0.22), np.full(T, 0.85), z + swing]
+    pts[:, 3] = np.c_[np.full(T, 0.10), 0.08 + 0.05 * np.maximum(swing, 0), z + swing]
+    pts[:, 4] = np.c_[np.full(T, -0.10), 0.08 + 0.05 * np.maximum(-swing, 0), z - swing]
+    pts += rng.normal(0, 0.002, pts.shape)
+    nose = pts[:, 0] + [0.0, 0.0, 0.1]
+    return pts, nose
+
+
+def test_exact_recovery_in_four_views_and_per_view_errors():
+    g = ring()
+    X = np.random.default_rng(1).uniform([-0.8, 0, -0.8], [0.8, 2, 0.8], (50, 3))
+    px = g.project(X)
+    assert px.shape == (4, 50, 2)
+    r = g.triangulate(px)
+    np.testing.assert_allclose(r.points, X, atol=1e-6)
+    assert r.valid.all() and r.used.all() and not r.dropped.any()
+    assert np.nanmax(r.errors) < 1e-3
+
+
+def test_corrupted_view_is_dropped_and_counted():
+    g = ring()
+    X = np.random.default_rng(2).uniform([-0.5, 0.2, -0.5], [0.5, 1.8, 0.5], (40, 3))
+    px = g.project(X)
+    px[2, :10] += [60.0, -45.0]          # a wrong detection in view 3 for 10 points
+    r = g.triangulate(px, max_reprojection_px=10)
+    np.testing.assert_allclose(r.points, X, atol=1e-6)
+    assert r.dropped[2, :10].all() and not r.dropped[:, 10:].any() and not r.dropped[[0, 1, 3]].any()
+    assert r.dropped_per_view().tolist() == [0, 0, 10, 0]
+    assert (r.errors[2, :10] > 50).all()           # the dropped view's disagreement is reported
+
+
+def test_confidence_weights_the_views():
+    g = ring()
+    X = np.array([[0.1, 1.0, 0.2]])
+    px = g.project(X)
+    px[1] += [8.0, 0.0]                   # a small error, under the drop threshold
+    even = g.triangulate(px, max_reprojection_px=50).points
+    conf = np.array([[1.0], [0.05], [1.0], [1.0]])
+    weighted = g.triangulate(px, conf, max_reprojection_px=50).points
+    assert np.linalg.norm(weighted - X) < 0.3 * np.linalg.norm(even - X)
+
+
+def test_missing_disagreeing_and_behind_are_nan_never_zero():
+    g = ring(n=2)
+    X = np.array([[0.0, 1.0, 0.0], [0.2, 1.2, 0.1], [0.3, 0.5, -0.2]])
+    px = g.project(X)
+    px[0, 0] = np.nan                     # seen by one view only
+    px[1, 1] += [40.0, 0.0]               # two views that disagree: nothing says which is wrong
+    conf = np.ones((2, 3))
+    conf[1, 2] = 0.0                      # zero confidence = not seen
+    r = g.triangulate(px, conf, max_reprojection_px=10)
+    assert not r.valid.any() and np.isnan(r.points).all()
+    # Rays that meet behind camera 1 (its pixel is that of the point mirrored through its centre).
+    c = g.cameras[0].centre()
+    behind = c + (c - np.array([0.0, 1.0, 0.0])) * 0.5
+    assert np.isnan(g.project(behind[None])[0]).all()
+    rays = np.stack([g.cameras[0].project((2 * c - behind)[None])[0], g.cameras[1].project(behind[None])[0]])
+    r = g.triangulate(rays)
+    assert not r.valid[0] and np.isnan(r.points).all()
+
+
+def test_group_file_round_trip_and_two_camera_reader(tmp_path):
+    g = ring(n=4, sizes={2: (1088, 1920), 1: (1088, 1920)})
+    path = tmp_path / "calib.yaml"
+    g.save(path)
+    back = load_camera_group(path)
+    assert back.names == g.names and back.rms == pytest.approx(0.3)
+    for a, b in zip(g.cameras, back.cameras):
+        assert a.size == b.size
+        for k in ("K", "D", "R", "t"):
+            np.testing.assert_allclose(getattr(b, k), getattr(a, k), atol=1e-9)
+    st = load_calibration(path)               # the two-camera reader: cameras 1 and 2
+    assert isinstance(st, StereoCalibration) and st.image_size == (1080, 1920)
+    assert st.right_image_size == (1088, 1920)                  # image_width2 / image_height2
+    st.check_image_size(1088, 1920, "right frames", camera=2)
+    with pytest.raises(CalibrationError, match=r"right frames are 1080x1920 px .* at 1088x1920 px \(right camera\)"):
+        st.check_image_size(1080, 1920, "right frames", camera=2)
+    picked = load_calibration(path, cameras=["c3", "c1"])      # a pair by name from the N-camera file
+    assert picked.image_size == (1088, 1920) and picked.right_image_size == (1080, 1920)
+    X = np.array([[0.1, 1.1, -0.2], [0.0, 0.3, 0.4]])
+    px = g.project(X)
+    np.testing.assert_allclose(st.triangulate(px[0], px[1])[0], X, atol=1e-6)
+    # A pair picked by name, as a StereoCalibration, triangulates the same points.
+    pair = back.stereo("c4", "c3")
+    np.testing.assert_allclose(pair.triangulate(px[3], px[2])[0], X, atol=1e-6)
+    np.testing.assert_allclose(picked.triangulate(px[2], px[0])[0], X, atol=1e-6)
+    pair.save_calibration(tmp_path / "pair.yaml")                # a StereoCalibration keeps both sizes
+    assert load_calibration(tmp_path / "pair.yaml").right_image_size == (1088, 1920)
+    sub = back.subset(["c3", "c1"])
+    np.testing.assert_allclose(sub.triangulate(px[[2, 0]]).points, X, atol=1e-6)
+    with pytest.raises(CalibrationError, match=r"no camera 'c9'; the file has c1, c2, c3, c4"):
+        back.subset(["c1", "c9"])
+
+
+def test_from_stereo_matches_the_stereo_calibration():
+    g = ring(n=2)
+    st = g.stereo()
+    g2 = CameraGroup.from_stereo(st)
+    X = np.array([[0.2, 1.4, 0.1]])
+    np.testing.assert_allclose(g2.project(X), g.project(X), atol=1e-6)
+    assert g2.names == ["left", "right"]
+
+
+def test_size_mismatch_is_an_error_unless_the_crop_is_given():
+    g = ring(n=2, sizes={0: (1088, 1920), 1: (1088, 1920)})
+    with pytest.raises(CalibrationError, match=r"synthetic: camera 'c1' was calibrated at 1088x1920 px but its "
+                                               r"videos are 1080x1920 px.*crop"):
+        g.fit_to_images({"c1": (1080, 1920)}, where="videos")
+    for crop, shift in (("topleft", 0.0), ("centre", 4.0), ("bottomright", 8.0)):
+        fitted, notes = g.fit_to_images({"c1": (1080, 1920)}, crop=crop)
+        assert fitted.cameras[0].size == (1080, 1920) and fitted.cameras[1].size == (1088, 1920)
+        assert fitted.cameras[0].K[0, 2] == pytest.approx(g.cameras[0].K[0, 2] - shift)
+        assert len(notes) == 1 and crop in notes[0] and "c1" in notes[0]
+        # A point seen in the cropped image is where the crop puts it.
+        X = np.array([[0.0, 1.0, 0.0]])
+        assert fitted.cameras[0].project(X)[0][0, 0] == pytest.approx(g.cameras[0].project(X)[0][0, 0] - shift)
+    with pytest.raises(CalibrationError, match="larger than the calibrated"):
+        g.fit_to_images({"c1": (1920, 1920)}, crop="centre")
+
+
+def swap_views(px, view, frames, groups=EFFECTOR_SWAP_GROUPS):
+    out = px.copy()
+    for pairs in groups:
+        for a, b in pairs:
+            out[view, frames, a], out[view, frames, b] = px[view, frames, b], px[view, frames, a]
+    return out
+
+
+def test_swapped_view_is_detected_in_four_views():
+    g = ring()
+    pts, nose = body_clip()
+    px = g.project(pts)
+    bad = swap_views(px, 1, slice(20, 35))
+    head = pts[:, 0]
+    lr = resolve_left_right(g, bad, facing=facing_from_head(nose, head))
+    expect = np.zeros((4, 60), bool)
+    expect[1, 20:35] = True
+    np.testing.assert_array_equal(lr.swapped[:, :, 0], expect)
+    np.testing.assert_array_equal(lr.swapped[:, :, 1], expect)
+    assert lr.swaps_per_view().tolist() == [0, 15, 0, 0]
+    np.testing.assert_allclose(lr.points_px, px)
+    np.testing.assert_allclose(lr.points[:, 1:], pts[:, 1:], atol=1e-6)
+
+
+def test_two_views_single_swap_and_whole_clip_flip():
+    g = ring(n=2)
+    pts, nose = body_clip()
+    px = g.project(pts)
+    facing = facing_from_head(nose, pts[:, 0])
+    # One view swapped (hands only): geometry sees it; the anatomy says which view it was.
+    bad = swap_views(px, 0, slice(10, 30), groups=(EFFECTOR_SWAP_GROUPS[0],))
+    lr = resolve_left_right(g, bad, facing=facing)
+    assert lr.swapped[0, 10:30, 0].all() and lr.swapped[:, :, 0].sum() == 20 and not lr.swapped[:, :, 1].any()
+    # Both views swapped for the whole clip: invisible to geometry, undone by the anatomy.
+    both = swap_views(swap_views(px, 0, slice(None)), 1, slice(None))
+    lr = resolve_left_right(g, both, facing=facing)
+    assert lr.swapped.all()
+    np.testing.assert_allclose(lr.points_px, px)
+    # Without the facing, a flip in both views in the middle of the clip is undone by continuity.
+    mid = swap_views(swap_views(px, 0, slice(25, 45)), 1, slice(25, 45))
+    lr = resolve_left_right(g, mid)
+    assert lr.swapped[:, 25:45].all() and lr.swapped.sum() == 2 * 20 * 2
+
+
+def test_frame_by_frame_with_the_previous_frame_as_reference():
+    g = ring(n=2)
+    pts, _ = body_clip()
+    px = g.project(pts)
+    both = swap_views(swap_views(px, 0, slice(30, None)), 1, slice(30, None))
+    previous, swapped = None, []
+    for t in range(60):
+        lr = resolve_left_right(g, both[:, t:t + 1], previous=previous)
+        swapped.append(lr.swapped[:, 0])
+        previous = lr.points[0]
+    swapped = np.array(swapped)                  # (T, V, G)
+    assert not swapped[:30].any() and swapped[30:].all()
+
+
+def test_a_swap_while_the_other_view_is_blind_is_placed_by_the_view_track():
+    # View 1 loses the hands in frames 20-40; view 0 alone sees them, and its detector swaps them
+    # from frame 30 on. No 3D point exists in 20-40, so only view 0's own image tracks (the labels
+    # jumping between the hands at frame 30) say where the swap began.
+    g = ring(n=2)
+    pts, nose = body_clip()
+    px = g.project(pts)
+    conf = np.ones(px.shape[:3])
+    conf[1, 20:41, 1:3] = 0.0
+    bad = swap_views(px, 0, slice(30, None), groups=(EFFECTOR_SWAP_GROUPS[0],))
+    facing = facing_from_head(nose, pts[:, 0])
+    lr = resolve_left_right(g, bad, conf, facing=facing)
+    expect = np.zeros(60, bool)
+    expect[30:] = True
+    np.testing.assert_array_equal(lr.swapped[0, :, 0], expect)
+    assert not lr.swapped[1].any() and not lr.swapped[:, :, 1].any()
+    np.testing.assert_allclose(lr.points_px[0, :, 1:3], px[0, :, 1:3])
+    # Without the view-track term the frames before view 1 comes back keep the detector's labels.
+    blind = resolve_left_right(g, bad, conf, facing=facing, view_continuity_weight=0.0)
+    assert not blind.swapped[0, 30:41, 0].any() and blind.swapped[0, 41:, 0].all()
+    # Frame by frame (live), `previous_px` carries the view's track across the blind frames.
+    previous, previous_px, live = None, None, []
+    for t in range(60):
+        one = resolve_left_right(g, bad[:, t:t + 1], conf[:, t:t + 1], facing=facing[t:t + 1],
+                                 previous=previous, previous_px=previous_px)
+        live.append(one.swapped[0, 0, 0])
+        previous = np.where(np.isfinite(one.points[0]), one.points[0], previous if previous is not None else np.nan)
+        previous_px = np.where(conf[:, t, :, None] > 0, one.points_px[:, 0], previous_px if previous_px is not None
+                               else np.nan)
+    np.testing.assert_array_equal(np.array(live), expect)
+
+
+def test_live_window_outvotes_a_wrong_first_facing_that_frame_by_frame_keeps():
+    # The labels are right throughout, but the facing of the first 5 frames is backwards (a back
+    # view's guessed nose). Frame by frame with the previous frame as reference, the first
+    # decision (both views swapped: the anatomy says so) is kept for the whole take; over a
+    # 30-frame window the later frames outvote it.
+    g = ring(n=2)
+    pts, nose = body_clip()
+    px = g.project(pts)
+    facing = facing_from_head(nose, pts[:, 0])
+    facing[:5] *= -1
+    previous, chained = None, []
+    window, windowed = LeftRightWindow(g, window=30), []
+    for t in range(60):
+        one = resolve_left_right(g, px[:, t:t + 1], facing=facing[t:t + 1], previous=previous)
+        chained.append(one.swapped[:, 0].all())
+        previous = one.points[0]
+        windowed.append(window.push(px[:, t], None, facing[t]).swapped[:, 0])
+    windowed = np.array(windowed)                              # (T, V, G)
+    assert all(chained)
+    assert windowed[:3].all() and not windowed[15:].any()
+    with pytest.raises(ValueError, match="expected points"):
+        window.push(np.zeros((3, 5, 2)))
+
+
+def test_heading_rotation_turns_the_left_to_plus_x():
+    # A person facing +X has their left towards -Z.
+    left = np.array([[0.0, 0.0, -0.3], [0.02, 0.05, -0.25], [np.nan, np.nan, np.nan]])
+    R = heading_rotation(left)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    np.testing.assert_allclose(R[1], [0, 1, 0])
+    out = left[:2] @ R.T
+    assert (out[:, 0] > 0.24).all() and np.abs(out[:, 2]).max() < 0.03
+    np.testing.assert_allclose(np.array([[1.0, 0.0, 0.0]]) @ R.T @ R, [[1.0, 0.0, 0.0]], atol=1e-12)
+    with pytest.raises(ValueError, match="no finite"):
+        heading_rotation(np.full((3, 3), np.nan))
+    with pytest.raises(ValueError, match="cancel"):
+        heading_rotation(np.array([[1.0, 0, 0], [-1.0, 0, 0]]))
+
+
+def test_principal_point_refinement_finds_constant_view_offsets():
+    g = ring()
+    pts, _ = body_clip(T=40)
+    px = g.project(pts)
+    rng = np.random.default_rng(3)
+    shift = np.array([[12.0, 0.0], [0.0, 0.0], [0.0, -9.0], [0.0, 0.0]])
+    seen = px + shift[:, None, None] + rng.normal(0, 0.7, px.shape)
+    rf = refine_principal_points(g, seen)
+    assert (rf.error_before > 3.0).any() and (rf.error_after < 1.5).all()
+
+    def pairs_vs_all_mm(group):
+        ref = group.triangulate(seen, max_reprojection_px=np.inf).points
+        return [np.median(np.linalg.norm(group.subset([group.names[a], group.names[b]]).triangulate(
+            seen[[a, b]], max_reprojection_px=np.inf).points - ref, axis=-1)) * 1000
+            for a, b in [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]]
+
+    # Each pair sees a different share of the offsets: unrefined, pairs and all four disagree by
+    # centimetres; refined, by what the 0.7 px noise leaves.
+    assert min(pairs_vs_all_mm(g)) > 10.0 and max(pairs_vs_all_mm(rf.group)) < 8.0
+    with pytest.raises(ValueError, match="3 or more"):
+        refine_principal_points(g.subset(["c1", "c2"]), seen[:2])
+
+
+def test_bad_shapes_are_clear_errors():
+    g = ring(n=3)
+    with pytest.raises(ValueError, match=r"expected points of shape \(3 views"):
+        g.triangulate(np.zeros((2, 5, 2)))
+    with pytest.raises(ValueError, match="resolve_left_right"):
+        resolve_left_right(g, np.zeros((3, 5, 2)))
+
+
+# ---- the real demo ------------------------------------------------------------------------------
+
+def test_demo_cam02_swap_is_found(shared_data):
+    from tests.demo_data import demo_cameras, demo_points
+
+    g = demo_cameras(shared_data)
+    px, conf, nose = demo_points(shared_data)
+    raw = g.triangulate(px, conf)
+    nose3 = g.triangulate(nose[:, :, None], (np.isfinite(nose).all(-1) * 1.0)[:, :, None]).points[:, 0]
+    lr = resolve_left_right(g, px, conf, facing=facing_from_head(nose3, raw.points[:, 0]))
+    cam02 = lr.swapped[1]
+    # Hands and feet of cam02 in frames 41-75 (the detector's confusion), hardly anything else.
+    assert cam02[41:75, 0].mean() >= 0.8 and cam02[41:75, 1].mean() >= 0.7
+    others = lr.swapped.copy()
+    others[1, 41:76] = False
+    assert others.sum() <= 8
+    fixed = g.triangulate(lr.points_px, lr.confidence)
+    # After the fix cam02 is no longer the view that gets dropped most.
+    assert fixed.dropped_per_view()[1] < 0.5 * raw.dropped_per_view()[1]
+
+
+def test_demo_views_agree_after_refining_principal_points(shared_data):
+    # The demo's four views disagree by a constant offset per camera (up to ~15 px): refining the
+    # principal points from the keypoints lowers every camera's median reprojection error (8-16 px
+    # -> 6-7 px; the worst camera's by half), and the pair cam01 + cam04 then lands nearer the
+    # four-camera result (bench/RESULTS.md, "Markerless video").
+    from tests.demo_data import demo_cameras, demo_points
+
+    g = demo_cameras(shared_data)
+    px, conf, nose = demo_points(shared_data)
+    raw = g.triangulate(px, conf)
+    nose3 = g.triangulate(nose[:, :, None], (np.isfinite(nose).all(-1) * 1.0)[:, :, None]).points[:, 0]
+    lr = resolve_left_right(g, px, conf, facing=facing_from_head(nose3, raw.points[:, 0]))
+    rf = refine_principal_points(g, lr.points_px, lr.confidence)
+    assert (rf.error_after < 0.85 * rf.error_before).all() and (rf.error_after < 9.0).all()
+    assert rf.error_after.max() < 0.6 * rf.error_before.max()
+    assert np.abs(rf.offsets).max() < 30.0
+
+    def head_mm(group):
+        ref = group.triangulate(lr.points_px, lr.confidence).points[:, 0]
+        pair = group.subset(["cam01", "cam04"]).triangulate(lr.points_px[[0, 3]], lr.confidence[[0, 3]]).points[:, 0]
+        return np.nanmedian(np.linalg.norm(pair - ref, axis=-1)) * 1000
+
+    before, after = head_mm(g), head_mm(rf.group)
+    assert after < 0.7 * before, (before, after)
+
+
+def test_demo_person_faces_lab_plus_x(shared_data):
+    # The demo's person walks facing about +X of the world (their left is -Z): the body model,
+    # which faces +Z, needs the clip turned by about -90 degrees (bench/video.py does this).
+    from motion.pose import KEYPOINT_NAMES
+    from tests.demo_data import demo_cameras, demo_tracks, DEMO_CAMERAS
+
+    g = demo_cameras(shared_data)
+    tracks = demo_tracks(shared_data)
+    idx = [KEYPOINT_NAMES.index(k) for k in ("left_shoulder", "right_shoulder", "left_hip", "right_hip")]
+    kp = np.stack([tracks[n].keypoints_px[:, idx] for n in DEMO_CAMERAS])
+    kc = np.stack([np.where(np.isfinite(tracks[n].keypoints_px[:, idx]).all(-1), tracks[n].keypoints_conf[:, idx], 0.0)
+                   for n in DEMO_CAMERAS])
+    t3 = g.triangulate(kp, kc).points
+    R = heading_rotation((t3[:, 0] - t3[:, 1]) + (t3[:, 2] - t3[:, 3]))
+    angle = np.degrees(np.arctan2(R[0, 2], R[0, 0]))
+    assert -120 < angle < -60, angle

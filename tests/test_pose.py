@@ -1,0 +1,153 @@
+"""motion.pose: MediaPipe Pose -> the conventions' five end-effectors (a real demo frame, an empty
+image, the keypoint -> effector mapping, the two-people continuity rule)."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from motion import pose
+from motion.pose import (KEYPOINT_NAMES, LOW_CONFIDENCE, NO_PERSON, OK, OTHER_PERSON, OUTSIDE_IMAGE,
+                         PersonContinuity, PoseDetector, effectors_from_keypoints)
+
+K = {n: i for i, n in enumerate(KEYPOINT_NAMES)}
+
+
+def demo_frame(shared_data, cam: str = "cam01", index: int = 0) -> np.ndarray:
+    path = shared_data / "pose2sim_demo" / "videos" / f"{cam}.mp4"
+    if not path.exists():
+        pytest.skip(f"{path} not found")
+    cap = cv2.VideoCapture(str(path))
+    cap.set(cv2.CAP_PROP_POS_FRAMES, index)
+    ok, img = cap.read()
+    cap.release()
+    assert ok, f"{path}: frame {index} unreadable"
+    return img
+
+
+def test_real_demo_frame_five_effectors_on_the_person(shared_data):
+    img = demo_frame(shared_data)
+    with PoseDetector(video=False) as det:
+        r = det.detect(img)
+    assert r.person
+    assert (r.effectors_reason == OK).all(), r.effectors_reason
+    assert np.isfinite(r.effectors_px).all() and (r.effectors_conf >= 0.5).all()
+    # The subject stands in the left-middle of cam01's portrait frame (the bystander at the far left
+    # is smaller): every effector lies inside the box around him, none at zero.
+    x, y = r.effectors_px[:, 0], r.effectors_px[:, 1]
+    assert ((x > 150) & (x < 750) & (y > 250) & (y < 1300)).all(), r.effectors_px
+    head, lh, rh, lf, rf = r.effectors_px
+    # The head above the hands above the feet; he faces the camera, so his own left is image right.
+    assert head[1] < min(lh[1], rh[1]) < max(lh[1], rh[1]) < min(lf[1], rf[1])
+    assert lh[0] > rh[0]
+    # Head = the ears' midpoint; the shoulders and hips are kept for later stages.
+    ears = r.keypoints_px[[K["left_ear"], K["right_ear"]]]
+    np.testing.assert_allclose(head, ears.mean(axis=0))
+    for name in ("left_shoulder", "right_shoulder", "left_hip", "right_hip"):
+        assert np.isfinite(r.keypoints_px[K[name]]).all(), name
+
+
+def test_blank_image_everything_missing_never_zero():
+    with PoseDetector() as det:
+        for _ in range(3):
+            r = det.detect(np.full((480, 640, 3), 90, np.uint8))
+            assert not r.person
+            assert np.isnan(r.effectors_px).all() and np.isnan(r.keypoints_px).all()
+            assert (r.effectors_reason == NO_PERSON).all() and not r.found.any()
+            assert (r.effectors_conf == 0).all()
+
+
+def test_bad_image_is_a_clear_error():
+    with PoseDetector() as det:
+        with pytest.raises(ValueError, match="BGR uint8"):
+            det.detect(np.zeros((10, 10), np.uint8))
+    with pytest.raises(ValueError, match="min_visibility"):
+        PoseDetector(min_visibility=1.5)
+
+
+def _keypoints(dx: float = 0.0):
+    px = np.full((len(KEYPOINT_NAMES), 2), 100.0)
+    px[K["left_ear"]], px[K["right_ear"]] = (110 + dx, 50), (90 + dx, 50)
+    px[K["left_wrist"]], px[K["right_wrist"]] = (140 + dx, 150), (60 + dx, 150)
+    px[K["left_ankle"]], px[K["right_ankle"]] = (115 + dx, 300), (85 + dx, 300)
+    px[K["left_shoulder"]], px[K["right_shoulder"]] = (120 + dx, 80), (80 + dx, 80)
+    px[K["left_hip"]], px[K["right_hip"]] = (115 + dx, 180), (85 + dx, 180)
+    return px
+
+
+def test_effector_mapping_threshold_and_bounds():
+    px = _keypoints()
+    conf = np.full(len(KEYPOINT_NAMES), 0.9, np.float32)
+    conf[K["right_ear"]] = 0.3           # one ear hidden: the head is missing, not half an ear off
+    px[K["left_ankle"]] = (115, 400)     # below a 320 px high image
+    r = effectors_from_keypoints(px, conf, 200, 320, 0.5)
+    assert r.effectors_reason.tolist() == [LOW_CONFIDENCE, OK, OK, OUTSIDE_IMAGE, OK]
+    assert np.isnan(r.effectors_px[[0, 3]]).all()
+    np.testing.assert_allclose(r.effectors_px[1], (140, 150))   # LeftHand = the person's left wrist
+    np.testing.assert_allclose(r.effectors_px[4], (85, 300))
+    assert r.effectors_conf[0] == pytest.approx(0.3)            # head = min of the ears
+    conf[K["right_ear"]] = 0.9
+    r = effectors_from_keypoints(px, conf, 200, 320, 0.5)
+    np.testing.assert_allclose(r.effectors_px[0], (100, 50))    # the ears' midpoint
+
+
+def test_continuity_rejects_a_jump_to_another_person_then_reacquires():
+    c = PersonContinuity(max_jump=1.5, reacquire_frames=3)
+    assert c.check(_keypoints())
+    assert c.check(_keypoints(20))          # small motion: same person
+    far = _keypoints(600)                   # someone else across the image (torso 100 px long)
+    assert not c.check(far) and not c.check(far)
+    assert c.check(_keypoints(30))          # back to the subject: the candidate is forgotten
+    assert [c.check(far) for _ in range(3)] == [False, False, True]   # stays there: accepted
+    assert c.switches == 1
+
+
+def test_other_person_result_is_all_missing():
+    r = pose.empty_result(OTHER_PERSON)
+    assert (r.effectors_reason == OTHER_PERSON).all() and np.isnan(r.effectors_px).all()
+
+
+def test_real_person_jumping_across_the_image_is_taken_for_another_then_reacquired(shared_data):
+    # The demo's subject cut out and pasted at two places of a grey image: a detection that
+    # suddenly sits 530 px (over two torso lengths) away is another person until it stays there.
+    crop = demo_frame(shared_data)[250:1250, 150:700]
+
+    def canvas(*xs):
+        c = np.full((1920, 1080, 3), 128, np.uint8)
+        for x in xs:
+            c[400:1400, x:x + 550] = crop
+        return c
+
+    a, b, both = canvas(0), canvas(530), canvas(0, 530)
+    with PoseDetector(reacquire_frames=3) as det:
+        first = [det.detect(im) for im in (a, a)]
+        jumped = [det.detect(b) for _ in range(6)]
+        two = [det.detect(both) for _ in range(2)]
+    assert all(r.found.all() and np.nanmean(r.keypoints_px[:, 0]) < 540 for r in first)
+    seen = [r for r in jumped if r.person]
+    assert seen and (seen[0].effectors_reason == OTHER_PERSON).all()        # the first sight of "someone else"
+    accepted = [k for k, r in enumerate(jumped) if r.found.all()]
+    assert accepted and accepted[0] <= 4                                   # ... who stays: accepted
+    assert np.nanmean(jumped[accepted[0]].keypoints_px[:, 0]) > 540
+    # Two people in view: MediaPipe keeps tracking the one it has, the continuity agrees.
+    for r in two:
+        assert r.found.all() and np.nanmean(r.keypoints_px[:, 0]) > 540
+    assert det.continuity.switches == 1
+
+
+def test_draw_keypoints_bones_effectors_and_missing_reasons():
+    from viz.video import SIDE_COLOURS, VideoInputError, draw_keypoints
+
+    img = np.full((480, 320, 3), 60, np.uint8)
+    kp = _keypoints()
+    found = np.array([True, True, True, True, False])
+    centres = np.array([kp[K["left_ear"]] * 0.5 + kp[K["right_ear"]] * 0.5, kp[K["left_wrist"]], kp[K["right_wrist"]],
+                        kp[K["left_ankle"]], (np.nan, np.nan)])
+    out = draw_keypoints(img, kp, KEYPOINT_NAMES, centres, found, ["", "", "", "", "low conf"])
+    assert out.shape == img.shape and (img == 60).all()                       # a copy, the input untouched
+    # The person's left shin (knee (100, 100) -> ankle (115, 300)) in the left side's colour.
+    window = out[198:203, 104:111].reshape(-1, 3).astype(int)
+    assert np.abs(window - SIDE_COLOURS["left"]).sum(axis=1).min() < 60, window
+    assert (out[440:475, :200] != 60).any()                                   # "not found: RF (low conf)"
+    with pytest.raises(VideoInputError, match="keypoints_px must have shape"):
+        draw_keypoints(img, kp[:3], KEYPOINT_NAMES, centres, found)

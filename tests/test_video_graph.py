@@ -1,0 +1,152 @@
+"""graphs/video.yaml end to end: two video files -> one pose_detector per camera -> triangulate
+(detector=pose) -> the offline pipeline -> the renderer's BVH, video and report.
+
+On the Pose2Sim demo (cam01 + cam02, skips without ../shared), on rendered videos with no person
+in them (everything missing, nothing zero, the graph ends cleanly; runs anywhere) and on bad input
+(a file that is not a video; videos whose size is not the calibration's)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+
+from motion.body import EFFECTORS
+from motion.synthetic import default_rig
+from msgs import EndOfStream
+from tests.conftest import ROOT
+
+
+def run_video_graph(left, right, calibration, out, *extra, timeout=240):
+    cmd = [sys.executable, "launch.py", str(ROOT / "graphs" / "video.yaml"), "--no-progress",
+           "--set", f"capture.left={left}", "--set", f"capture.right={right}",
+           "--set", f"triangulate.calibration={calibration}", "--set", f"renderer.out_dir={out}", *extra]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    return res, res.stdout + res.stderr
+
+
+def video_frames(path) -> int:
+    cap = cv2.VideoCapture(str(path))
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    cap.release()
+    return n
+
+
+def test_demo_two_cameras_become_a_character(shared_data, tmp_path):
+    from tests.demo_data import demo_cameras, demo_video
+
+    calib = tmp_path / "calib.yaml"
+    demo_cameras(shared_data).save(calib)            # all four cameras; the graph picks the pair by name
+    res, log = run_video_graph(demo_video(shared_data, "cam01"), demo_video(shared_data, "cam02"), calib,
+                               tmp_path / "out", "--set", "triangulate.cameras=[cam01, cam02]")
+    assert res.returncode == 0, log[-4000:]
+    out = tmp_path / "out"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames_in"] == 100 and summary["frames_out"] == 100     # every frame of the demo
+    bvh = (out / "motion.bvh").read_text()
+    assert "HIERARCHY" in bvh and "Frames: 100" in bvh
+    assert video_frames(out / "video.mp4") == 100
+    cap = cv2.VideoCapture(str(out / "video.mp4"))
+    assert cap.get(cv2.CAP_PROP_FRAME_HEIGHT) == 480 and cap.get(cv2.CAP_PROP_FRAME_WIDTH) > 480 + 2 * 200
+    # Per effector: every frame accounted for, most of them kept, the rest with a reason.
+    missing = summary["missing_by_effector"]
+    assert set(missing) == set(EFFECTORS)
+    for e, c in missing.items():
+        assert c["frames"] == 100
+        assert c["ok"] >= 40, (e, c)
+        assert sum(v for k, v in c.items() if k != "frames") == 100, (e, c)   # clamped: kept, moved
+    assert missing["Head"]["ok"] >= 90
+    report = (out / "report.html").read_text()
+    assert "Frames per effector" in report and "LeftFoot" in report
+    # The detectors ran as their own processes, one per camera.
+    assert "[pose_left]" in log and "[pose_right]" in log and "camera left: 100 frames" in log
+
+
+def _blank_video(path, n=12, size=(640, 480), fps=30.0, seed=0):
+    """An MP4 of an empty, slightly noisy room: no person anywhere."""
+    rng = np.random.default_rng(seed)
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+    assert w.isOpened()
+    for i in range(n):
+        img = np.full((size[1], size[0], 3), (96, 104, 110), np.uint8)
+        cv2.rectangle(img, (0, size[1] * 2 // 3), (size[0], size[1]), (60, 70, 80), -1)   # a floor
+        img = np.clip(img + rng.normal(0, 3, img.shape), 0, 255).astype(np.uint8)
+        w.write(img)
+    w.release()
+
+
+def test_rendered_videos_with_no_person_everything_missing_nothing_zero(tmp_path):
+    from bus.record import read_log
+
+    _blank_video(tmp_path / "a.mp4", seed=1)
+    _blank_video(tmp_path / "b.mp4", seed=2)
+    calib = tmp_path / "calib.yaml"
+    default_rig().calibration.save_calibration(calib)
+    res, log = run_video_graph(tmp_path / "a.mp4", tmp_path / "b.mp4", calib, tmp_path / "out",
+                               "--record", str(tmp_path / "run.mcap"))
+    assert res.returncode in (0, 1), log[-4000:]         # ends; a stage may refuse an empty take
+    assert "camera left: 12 frames, no person in 12" in log and "camera right: 12 frames, no person in 12" in log
+    # Every frame reaches triangulate and leaves it all missing: NaN and flagged, never zero.
+    eff = [m.msg for m in read_log(str(tmp_path / "run.mcap"), {"triangulate/effectors"})
+           if not isinstance(m.msg, EndOfStream)]
+    assert sum(len(m.stamps) for m in eff) == 12
+    for m in eff:
+        assert np.isnan(m.positions).all() and not m.valid.any() and (m.confidence == 0).all()
+    # The report still says why, per effector, from what triangulate measured.
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    for e in EFFECTORS:
+        assert summary["missing_by_effector"][e] == {"frames": 12, "ok": 0, "left: no person": 12}, e
+    assert "Frames per effector" in (tmp_path / "out" / "report.html").read_text()
+
+
+def test_a_file_that_is_not_a_video_is_named_and_the_graph_ends(tmp_path):
+    bad = tmp_path / "broken.mp4"
+    bad.write_text("not a video")
+    _blank_video(tmp_path / "b.mp4", n=3)
+    calib = tmp_path / "calib.yaml"
+    default_rig().calibration.save_calibration(calib)
+    res, log = run_video_graph(bad, tmp_path / "b.mp4", calib, tmp_path / "out", timeout=120)
+    assert res.returncode == 1, log[-3000:]
+    assert f"{bad}: cannot be opened as a video (left camera)" in log
+
+
+def test_videos_of_another_size_than_the_calibration_are_named(tmp_path):
+    _blank_video(tmp_path / "a.mp4", n=4, size=(320, 240))
+    _blank_video(tmp_path / "b.mp4", n=4, size=(320, 240))
+    calib = tmp_path / "calib.yaml"
+    default_rig().calibration.save_calibration(calib)            # 640x480
+    res, log = run_video_graph(tmp_path / "a.mp4", tmp_path / "b.mp4", calib, tmp_path / "out", timeout=120)
+    assert f"left camera, frame 0 ({tmp_path / 'a.mp4'}): the image is 320x240 px but {calib} was calibrated " \
+           "at 640x480 px" in log, log[-3000:]
+    assert "right camera, frame 0" in log
+    assert res.returncode in (0, 1)      # the run ends (nothing to animate), it does not hang
+
+
+def test_live_pose_graph_on_the_demo_played_in_real_time(shared_data, tmp_path):
+    """graphs/live_pose.yaml with the demo's videos standing in for the cameras, at their own 60 fps:
+    each detector drops the frames it cannot keep up with (latest), the two need not drop the same
+    ones; every frame triangulate sees is accounted for (a partner, or "no partner frame")."""
+    from tests.demo_data import demo_cameras, demo_video
+
+    calib = tmp_path / "calib.yaml"
+    demo_cameras(shared_data).stereo("cam01", "cam02").save_calibration(calib)
+    cmd = [sys.executable, "launch.py", str(ROOT / "graphs" / "live_pose.yaml"), "--no-progress",
+           "--set", "capture.source=video", "--set", "capture.speed=1",
+           "--set", f"capture.left={demo_video(shared_data, 'cam01')}",
+           "--set", f"capture.right={demo_video(shared_data, 'cam02')}",
+           "--set", f"triangulate.calibration={calib}", "--set", f"renderer.out_dir={tmp_path / 'out'}",
+           "--set", "renderer.video=false"]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=240)
+    log = res.stdout + res.stderr
+    assert res.returncode in (0, 1), log[-4000:]     # 1.7 s of take: a live warm-up may refuse it
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    counts = summary["missing_by_effector"]["Head"]
+    assert 20 <= counts["frames"] <= 100
+    assert sum(v for k, v in counts.items() if k != "frames") == counts["frames"]
+    assert counts["ok"] >= 10
+    if "no partner frame" in counts:
+        assert "keypoints of the" in log and "camera only (no partner frame" in log
