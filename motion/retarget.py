@@ -55,44 +55,17 @@ def retarget_positions(positions, actor: Character, character: Character, mode: 
     if mode == "pose":
         flat = positions.reshape(-1, 5, 3)
         return retarget_pose(flat, actor, character)[0].reshape(positions.shape), s
-    flat = positions.reshape(-1, 5, 3)
-    return _retarget_limbs(flat, actor, character, s).reshape(positions.shape), s
-
-
-def _retarget_limbs(positions, actor: Character, character: Character, s: float) -> np.ndarray:
-    """Mode ``limbs`` on (N, 5, 3): see the module docstring."""
-    from .body import forward_kinematics
-    from .ik import solve_ik
-
-    head = positions[:, 0]
-    valid = np.isfinite(positions).all(axis=-1)
-    # The actor's pose per frame. No θ1 is carried from the previous block: (θ1 + 180°, 180° − θ2,
-    # −θ3) is the same pose and the mapping below commutes with that swap, so whichever θ1 the IK
-    # picks gives the same output (the result does not depend on how a stream is cut into blocks).
-    joints = solve_ik(positions, valid, actor).joints
-    la, lc = actor.limb_lengths(), character.limb_lengths()                    # (4, 2)
-    frac = np.linalg.norm(positions[:, 1:] - limb_bases(head, actor), axis=-1) / la.sum(axis=1)   # (N, 4)
-    # The middle joint bent so that the character's reach is the same fraction of its limb, the
-    # upper segment's direction (θ1, θ2) kept: |l1 u + l2 f|^2 = l1^2 + l2^2 + 2 l1 l2 cos θ3.
-    d = np.minimum(frac, 1.0) * lc.sum(axis=1)
-    with np.errstate(invalid="ignore"):
-        cos3 = np.clip((d ** 2 - lc[:, 0] ** 2 - lc[:, 1] ** 2) / (2 * lc[:, 0] * lc[:, 1]), -1.0, 1.0)
-    t3 = joints[:, 5::3]
-    joints[:, 5::3] = np.where(t3 < 0, -1.0, 1.0) * np.degrees(np.arccos(cos3))
-    joints[:, 0:3] = head * s
-    out = forward_kinematics(joints, character)
-    # Beyond the actor's reach the IK points the straight limb at the target: the character's
-    # straight limb, stretched by the same fraction (the length check then judges it the same way).
-    base_c = limb_bases(head * s, character)
-    with np.errstate(invalid="ignore"):
-        beyond = frac > 1.0
-    out[:, 1:][beyond] = (base_c + (out[:, 1:] - base_c) * frac[..., None])[beyond]
+    head = positions[..., 0, :]
+    v = positions[..., 1:, :] - limb_bases(head, actor)                      # (..., 4, 3)
+    frac = 1.0 / actor.limb_lengths().sum(axis=1)                            # per metre of the actor's limb
+    out = np.empty_like(positions)
+    out[..., 0, :] = head * s
+    out[..., 1:, :] = limb_bases(head * s, character) + v * (frac * character.limb_lengths().sum(axis=1))[:, None]
     # Without the head a frame's limb bases are unknown: its hands and feet get the seed's
     # scaling rather than being lost (the head is bridged later by the spline).
-    no_head = ~valid[:, 0]
-    out[no_head, 1:] = positions[no_head, 1:] * s
-    out[~valid] = np.nan
-    return out
+    no_head = ~np.isfinite(head).all(axis=-1)
+    out[no_head, 1:, :] = positions[no_head, 1:, :] * s
+    return out, s
 
 
 def retarget_pose(positions, actor: Character, character: Character, theta1_prev=None
