@@ -171,11 +171,12 @@ def section(rounds: list[dict]) -> str:
              "pose_detector x2, one process per camera -> triangulate detector=pose -> recorder) against the same "
              "decoding, the two detectors and the triangulation called in one process, one view after the other. "
              "Graph rate: triangulated pairs over the time between the first and the last (start-up apart); "
-             "one process: the same from the first decoded pair.", "",
-             "| round | graph pairs/s | one process pairs/s | ratio | graph start-up s | same effectors |",
-             "|---|---|---|---|---|---|"]
+             "one process: the same from the first decoded pair. Load: the 1-minute load average before the "
+             "round (other agents' work on the same 2 cores).", "",
+             "| round | load before | graph pairs/s | one process pairs/s | ratio | graph start-up s | same effectors |",
+             "|---|---|---|---|---|---|---|"]
     for i, r in enumerate(rounds, 1):
-        lines.append(f"| {i} | {r['graph']['rate']:.1f} | {r['process']['rate']:.1f} | "
+        lines.append(f"| {i} | {r.get('load', float('nan')):.1f} | {r['graph']['rate']:.1f} | {r['process']['rate']:.1f} | "
                      f"{r['graph']['rate'] / r['process']['rate']:.2f}x | {r['graph']['startup_s']:.1f} | "
                      f"{'yes' if r['same'] else 'NO'} |")
     met = "met" if np.median(g) >= TARGET else "missed"
@@ -201,11 +202,12 @@ def main(argv=None) -> int:
         calib = demo_calibration(work)
         graph = graph_yaml(work, left, right, calib)
         for i in range(a.rounds):
+            load = os.getloadavg()[0]
             g = run_graph(graph, work)
             p = run_in_process(left, right, calib)
             same = g["positions"].shape == p["positions"].shape and np.allclose(
                 g["positions"], p["positions"], equal_nan=True, rtol=0, atol=1e-9)
-            rounds.append({"graph": g, "process": p, "same": same})
+            rounds.append({"graph": g, "process": p, "same": same, "load": load})
             print(f"round {i + 1}: graph {g['rate']:.1f} pairs/s ({g['pairs']} pairs, start-up {g['startup_s']:.1f} s), "
                   f"one process {p['rate']:.1f} pairs/s, ratio {g['rate'] / p['rate']:.2f}x, same effectors {same}",
                   flush=True)
