@@ -88,6 +88,12 @@ midline, Xia's 0.119, the walker's 0.106): its walks' angles went from 3.7-4.8 t
 clean run 16_36 from 0.54 to 8.7 % of limb-frames rejected. The bodies differ by more than 5 % in
 every prior field, so no one set of ratios meets the 5 % target on all of them; these were kept
 because four of the five shared clips are on the Daz figure.
+A person who bends: the model's hips stay under the head, so a forward lean reads as a longer
+leg. On the Pose2Sim demo (a person bowing deeply, markerless, cam01 + cam02) the reach gives a
+leg of 0.83 of V (a human's is 0.57-0.62) and an arm of 0.48 (0.37-0.38): the body that reaches
+where the feet and hands go in this 15-DOF model, not the person's anatomy. Capping the limbs at
+a human's length (tried: 0.64 and 0.43 of V) gives the anatomy but then the length check rejects
+139 of 400 limb-frames there, against 10 with the measured reach; the measured reach is kept.
 Robustness (tests/test_actor.py): four 6-frame outlier bursts of 30 cm left in (no outlier
 filter), left/right swaps of 3 % of the frames, 25 % of the samples missing and a 1/3 s gap
 together move no field by more than 1.1 % from the clean estimate; the 2 s live warm-up of a walk
