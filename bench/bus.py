@@ -25,7 +25,6 @@ import argparse
 import datetime
 import json
 import os
-import platform
 import shutil
 import statistics
 import struct
@@ -275,16 +274,7 @@ def pct(xs, q) -> float:
 
 
 def machine() -> str:
-    model = "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"nproc {os.cpu_count()}, {model}, Python {platform.python_version()}, pyzmq {zmq.__version__}, " \
-           f"libzmq {zmq.zmq_version()}"
+    return results.machine(f"pyzmq {zmq.__version__}", f"libzmq {zmq.zmq_version()}")
 
 
 def run(quick: bool) -> dict:

@@ -29,7 +29,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
 import datetime
-import platform
 import subprocess
 import sys
 import tempfile
@@ -54,20 +53,12 @@ TARGET = 15.0
 def machine() -> str:
     import cv2
 
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     try:
         import mediapipe
         mp = mediapipe.__version__
     except Exception:  # noqa: BLE001 - only a label
         mp = "?"
-    return f"nproc {os.cpu_count()}, {cpu}, Python {platform.python_version()}, OpenCV {cv2.__version__}, mediapipe {mp}"
+    return results.machine(f"OpenCV {cv2.__version__}", f"mediapipe {mp}")
 
 
 def demo_calibration(work: Path) -> Path:

@@ -1,6 +1,8 @@
 """bench/RESULTS.md: one section per benchmark, each rewritten by its own script, the rest kept."""
 from __future__ import annotations
 
+import os
+import platform
 import re
 from pathlib import Path
 
@@ -17,3 +19,19 @@ def write_section(section: str, text: str, path: Path = RESULTS) -> None:
     block = text.rstrip("\n") + "\n\n"
     new = pattern.sub(lambda _: block, old, count=1) if pattern.search(old) else old.rstrip("\n") + "\n\n" + block
     path.write_text(new.rstrip("\n") + "\n")
+
+
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo), for the machine line of each section."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def machine(*extras: str) -> str:
+    """`nproc N, CPU, Python X` and the benchmark's own versions (extras)."""
+    return ", ".join([f"nproc {os.cpu_count()}", cpu_model(), f"Python {platform.python_version()}", *extras])

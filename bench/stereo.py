@@ -21,8 +21,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
-import re
 import sys
 import time
 from pathlib import Path
@@ -139,15 +137,7 @@ def _summary(err_mm: np.ndarray, valid: np.ndarray) -> dict:
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"nproc {os.cpu_count()}, {cpu}, Python {platform.python_version()}, OpenCV {cv2.__version__}"
+    return results.machine(f"OpenCV {cv2.__version__}")
 
 
 def section(speed: dict, acc: dict, marker_radius_m: float, fps: float) -> str:
