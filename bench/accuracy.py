@@ -539,7 +539,9 @@ def format_section(results: list[Result], clean: dict, meta: dict) -> str:
              "corrupted once with a fixed seed (1000 + its index). The body: estimated by the scaler from the "
              "noisy input itself (`character: auto`); `@known actor` rows give it the body fitted to the clip's own "
              f"skeleton. Split: motion.actor's settings were chosen on {', '.join(TUNED_CLIPS)}; "
-             f"{', '.join(HELD_OUT)} are held out.", "",
+             f"{', '.join(HELD_OUT)} are held out. The four CMU clips (07_03, 13_32, 16_15, 16_36, cgspeed's "
+             "Daz conversions) are one body: every subject was put on one Daz figure, so 16_15 is a held-out "
+             "motion, not a held-out body; xia_neutral_walk_01 is the only other skeleton.", "",
              "Angle columns: *plain* = wrapped differences as they come; *pose* = each limb-frame compared in "
              "the representation nearer the truth ((θ1, θ2, θ3) and (θ1+180°, 180°−θ2, −θ3) are one pose); "
              "*off flips* = pose-matched, leaving out the limb-frames beside the truth's own elbow/knee side flips "
