@@ -38,7 +38,7 @@ nodes:
     outputs: {effectors: EffectorFrame}
   - id: scaler
     type: scaler
-    params: {live: true, warmup_s: 2.0}
+    params: {live: true, warmup_s: 2.0, heading: auto}
     inputs: {effectors: outliers/effectors}
     outputs: {effectors: EffectorFrame}
   - id: lengths

@@ -39,6 +39,8 @@ nodes:
     outputs: {effectors: EffectorFrame}
   - id: scaler
     type: scaler
+    # the cameras' world seldom has the person facing +Z; the body model needs it (conventions)
+    params: {heading: auto}
     inputs: {effectors: outliers/effectors}
     outputs: {effectors: EffectorFrame}
   - id: lengths

@@ -146,3 +146,49 @@ def check_tracks(times, positions, valid, error: type[Exception] = ValueError):
     if valid.shape != (n, e):
         raise error(f"valid: expected shape ({n}, {e}) to match positions, got {valid.shape}")
     return times, positions, valid & np.all(np.isfinite(positions), axis=2)
+
+
+def heading_rotation(left: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation about +Y that turns the person's average left to +X, so that they face +Z.
+
+    left (..., 3): per frame, a left-minus-right vector of the body (e.g. left shoulder minus right
+    shoulder plus left hip minus right hip, triangulated; NaN where unknown). The average is that
+    of the horizontal unit vectors (each frame counts once, whatever its width), the rule of the
+    conventions' "heading of real clips" that motion.bvh applies to BVH clips. Apply it to points
+    as `points @ R.T`; `@ R` turns them back. ValueError when no frame gives a direction.
+    """
+    v = np.asarray(left, np.float64).reshape(-1, 3)[:, [0, 2]]
+    n = np.linalg.norm(v, axis=1)
+    ok = np.isfinite(n) & (n > 1e-9)
+    if not ok.any():
+        raise ValueError("heading_rotation: no finite left-right vector to take the heading from")
+    m = (v[ok] / n[ok, None]).mean(axis=0)
+    if np.hypot(*m) < 1e-6:
+        raise ValueError("heading_rotation: the left-right vectors cancel out; the heading is undefined")
+    return rotation_about_y(np.degrees(np.arctan2(m[1], m[0])))
+
+
+def rotation_about_y(deg: float) -> np.ndarray:
+    """(3, 3) the turn about +Y that heading_rotation gives (its angle: atan2(R[0, 2], R[0, 0]))."""
+    phi = np.radians(float(deg))
+    c, s = np.cos(phi), np.sin(phi)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def facing_rotation(positions, valid) -> np.ndarray:
+    """(3, 3) rotation about +Y that turns a capture of the five effectors to face +Z (apply as
+    ``positions @ R.T``): the conventions' heading rule (:func:`heading_rotation`) on the person's
+    left-right vector per frame, LeftHand - RightHand plus LeftFoot - RightFoot (either pair alone
+    where only it is seen). A walk's hands and feet swing forward and back in turn, so their
+    forward parts cancel over a clip and their sideways parts point to the person's left.
+    ValueError when no frame sees a pair."""
+    positions = np.asarray(positions, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool) & np.isfinite(positions).all(axis=-1)
+    left = np.zeros(positions.shape[:-2] + (3,))
+    seen = np.zeros(positions.shape[:-2], bool)
+    for a, b in ((1, 2), (3, 4)):
+        ok = valid[..., a] & valid[..., b]
+        left[ok] += positions[ok][:, a] - positions[ok][:, b]
+        seen |= ok
+    left[~seen] = np.nan
+    return heading_rotation(left)

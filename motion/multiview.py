@@ -27,6 +27,7 @@ from typing import NamedTuple, Sequence
 import cv2
 import numpy as np
 
+from motion.body import heading_rotation  # noqa: F401  (re-exported: the heading rule lives in motion.body)
 from motion.stereo import CalibrationError, StereoCalibration, _normalise, _rotation_error, load_calibration
 
 # What a size mismatch between a calibration and its images may be taken to mean (see
@@ -725,28 +726,6 @@ def facing_from_head(nose: np.ndarray, head_centre: np.ndarray, up: Sequence[flo
     n = np.linalg.norm(d, axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(n > 1e-6, d / n, np.nan)
-
-
-def heading_rotation(left: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation about +Y that turns the person's average left to +X, so that they face +Z.
-
-    left (..., 3): per frame, a left-minus-right vector of the body (e.g. left shoulder minus right
-    shoulder plus left hip minus right hip, triangulated; NaN where unknown). The average is that
-    of the horizontal unit vectors (each frame counts once, whatever its width), the rule of the
-    conventions' "heading of real clips" that motion.bvh applies to BVH clips. Apply it to points
-    as `points @ R.T`; `@ R` turns them back. ValueError when no frame gives a direction.
-    """
-    v = np.asarray(left, np.float64).reshape(-1, 3)[:, [0, 2]]
-    n = np.linalg.norm(v, axis=1)
-    ok = np.isfinite(n) & (n > 1e-9)
-    if not ok.any():
-        raise ValueError("heading_rotation: no finite left-right vector to take the heading from")
-    m = (v[ok] / n[ok, None]).mean(axis=0)
-    if np.hypot(*m) < 1e-6:
-        raise ValueError("heading_rotation: the left-right vectors cancel out; the heading is undefined")
-    phi = np.arctan2(m[1], m[0])
-    c, s = np.cos(phi), np.sin(phi)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
 class PrincipalPointRefinement(NamedTuple):

@@ -100,13 +100,16 @@ def character_param(doc: str = "character YAML, or auto: the body the scaler est
     return Param(str, AUTO, doc)
 
 
-def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "") -> str:
-    """The `character` field of EffectorFrame/JointFrame: the body the values are on (JSON)."""
+def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", heading_deg=float("nan")) -> str:
+    """The `character` field of EffectorFrame/JointFrame: the body the values are on (JSON);
+    `heading_deg` (only when the scaler turned the take) the turn about +Y it applied."""
     import json
 
-    return json.dumps({"character": character.to_dict(), "actor": None if actor is None else actor.to_dict(),
-                       "noise_m": None if not np.isfinite(noise_m) else float(noise_m), "retarget": retarget},
-                      sort_keys=True)
+    body = {"character": character.to_dict(), "actor": None if actor is None else actor.to_dict(),
+            "noise_m": None if not np.isfinite(noise_m) else float(noise_m), "retarget": retarget}
+    if np.isfinite(heading_deg):
+        body["heading_deg"] = float(heading_deg)
+    return json.dumps(body, sort_keys=True)
 
 
 def parse_body(text: str, where: str = "message field character") -> dict | None:
@@ -123,7 +126,8 @@ def parse_body(text: str, where: str = "message field character") -> dict | None
         body = {"character": Character.from_mapping(d["character"], f"{where}.character"),
                 "actor": None if d.get("actor") is None else Character.from_mapping(d["actor"], f"{where}.actor"),
                 "noise_m": float("nan") if d.get("noise_m") is None else float(d["noise_m"]),
-                "retarget": str(d.get("retarget", ""))}
+                "retarget": str(d.get("retarget", "")),
+                "heading_deg": float("nan") if d.get("heading_deg") is None else float(d["heading_deg"])}
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(f"{where}: not a body description ({e})") from None
     return body

@@ -19,6 +19,7 @@ body, when the scaler estimated or was given one) and summary.json:
                also written as actor.yaml, a character file the user can reuse (`--set
                scaler.actor=actor.yaml` skips the live warm-up, `…character=actor.yaml` reuses it)
   noise_m      the hands' and feet's measured jitter (m, in the character's size), null if unknown
+  heading_deg  the turn about +Y the scaler gave the take to face +Z (heading auto), else null
   retarget     how the actor was put on the character: auto (the actor is the character), limbs,
                pose or head_height (motion.retarget)
 It buffers everything and writes at end of stream, so the order in which its inputs arrive does
@@ -122,6 +123,7 @@ class CsvSink(Node):
             "actor": None if body is None or body["actor"] is None else body["actor"].to_dict(),
             "noise_m": float(noise) if np.isfinite(noise) else None,
             "retarget": None if body is None else body["retarget"],
+            "heading_deg": None if body is None or not np.isfinite(body["heading_deg"]) else body["heading_deg"],
         }
 
     def write_outputs(self) -> list[str]:

@@ -15,6 +15,13 @@ with heavier tails); `retarget: head_height` is the seed's pure scaling. `actor_
 of measuring it (with a named character and no `actor` file, retargeting then falls back to
 head_height scaling: the actor's limbs are not known).
 
+`heading: auto` turns the take about +Y so that the person faces +Z, as the conventions ask of
+every recording (motion.body.facing_rotation: the average left-right direction of the hands and
+feet; offline from the whole clip, live from the warm-up, then fixed), before the body is
+estimated: a camera's world seldom has the person facing its +Z, and the model has no root
+rotation (the joint limits judge a knee or elbow by where the body faces). The angle travels in
+the body text (`heading_deg`). `keep` (the default) leaves the world as it is.
+
 Every message leaves with the body it is on in its `character` field (nodes.common.body_json:
 the character, the actor estimate, the tracks' jitter in the character's metres, the retarget
 mode), which the later stages with `character: auto` use.
@@ -50,6 +57,8 @@ class Scaler(Node):
         "live": Param(bool, False, "estimate from a warm-up window instead of the whole clip"),
         "warmup_s": Param(float, 2.0, "live: seconds of warm-up"),
         "actor_head_height": Param(float, 0.0, "if > 0, use this actor head height (m) instead of estimating"),
+        "heading": Param(str, "keep", "keep the world's heading, or auto: turn the take about +Y so the person "
+                                      "faces +Z", ("keep", "auto")),
         "block": BLOCK_PARAM,
     }
 
@@ -62,6 +71,8 @@ class Scaler(Node):
 
             self.actor = replace(self.actor, head_height=self.p["actor_head_height"])
         self.noise = float("nan")
+        self.R = None             # heading auto: the turn about +Y, once known
+        self.heading_deg = float("nan")
         self.theta1 = None        # retarget pose: the IK's θ1 per limb, carried along the stream
         self.ready = False
         if self.actor is not None or (self.named is not None and self.p["actor_head_height"] > 0):
@@ -88,13 +99,35 @@ class Scaler(Node):
         if self.mode in ("limbs", "pose"):   # the limbs are stretched by the ratio of the two bodies' limbs
             ratio = self.named.limb_lengths().sum(axis=1) / (self.scale * self.actor.limb_lengths().sum(axis=1))
             noise *= float(ratio.max())
-        self.body = body_json(self.character, self.actor, noise, self.mode or AUTO)
+        self.body = body_json(self.character, self.actor, noise, self.mode or AUTO, self.heading_deg)
         self.ready = True
+
+    def _heading_known(self) -> bool:
+        return self.p["heading"] == "keep" or self.R is not None
+
+    def _estimate_heading(self) -> None:
+        """heading auto: the turn that makes the buffered take face +Z (fixed from then on)."""
+        from motion.actor import ActorError
+        from motion.body import facing_rotation
+
+        if self._heading_known():
+            return
+        try:
+            self.R = facing_rotation(self.buf.get("positions"), self.buf.get("valid"))
+        except ValueError as e:
+            raise ActorError(f"heading: {e} (no frame sees both hands or both feet)") from None
+        self.heading_deg = float(np.degrees(np.arctan2(self.R[0, 2], self.R[0, 0])))
+        self.log.info("heading: the take is turned by %.1f deg about +Y to face +Z", self.heading_deg)
+        if self.ready:          # a known actor: only the body text changes
+            self._prepare()
 
     def _estimate(self) -> None:
         from motion.actor import estimate_actor
 
+        self._estimate_heading()
         t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
+        if self.R is not None:
+            pos = pos @ self.R.T
         h = self.p["actor_head_height"] if self.p["actor_head_height"] > 0 else None
         est = estimate_actor(t, pos, valid, head_height=h)
         self.actor = est.character
@@ -107,6 +140,8 @@ class Scaler(Node):
     def _publish(self, t, pos, valid, conf, flags) -> None:
         from motion.retarget import retarget_pose, retarget_positions
 
+        if self.R is not None:
+            pos = pos @ self.R.T
         if self.named is None:
             out = pos                     # character auto: the actor is the character
         elif self.actor is None:
@@ -121,7 +156,7 @@ class Scaler(Node):
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, flags = sanitize_effectors(msg)
         self.source = msg.source
-        if self.ready:
+        if self.ready and self._heading_known():
             self._publish(msg.stamps, pos, valid, msg.confidence, flags)
             return
         if len(msg.stamps) == 0:
@@ -134,18 +169,19 @@ class Scaler(Node):
             from motion.actor import ActorError
 
             try:
-                self._estimate()
+                self._flush_buffer()
             except ActorError as e:      # not enough seen yet: keep warming up (said once)
                 if self.estimate_error is None:
                     self.log.warning("warm-up goes on: %s", e)
                 self.estimate_error = e
                 self.next_try = now + RETRY_S
                 return
-            self._flush_buffer()
 
     def _flush_buffer(self) -> None:
         if not self.ready:
             self._estimate()
+        else:
+            self._estimate_heading()
         self._publish(self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid"),
                       self.buf.get("confidence"), self.buf.get("flags"))
         self.buf = ClipBuffer()

@@ -120,6 +120,33 @@ def test_scaler_auto_estimates_the_actor_and_leaves_the_positions_alone(clip, ou
     assert body["noise_m"] == pytest.approx(float(np.max(est.noise_m[1:])))
 
 
+@pytest.mark.parametrize("live", [False, True])
+def test_scaler_heading_auto_turns_a_take_that_faces_elsewhere_back_to_face_plus_z(clip, live):
+    """A real clip (facing +Z) turned 70 deg about +Y, as a camera's world would have it: heading
+    auto turns it back (offline from the clip, live from the warm-up), and says by how much."""
+    from motion.body import rotation_about_y
+
+    tracks = clip["tracks"]
+    t, pos = tracks.times, tracks.positions
+    valid = np.isfinite(pos).all(axis=-1)
+    turned = pos @ rotation_about_y(70.0).T
+    msgs = frames(t, turned, valid, block=1 if live else 40)
+    run = feed_edge(GRAPH, "scaler", {"effectors": msgs}, params={"heading": "auto", "live": live})
+    assert run.returncode == 0, run.log
+    out = run.outputs["effectors"]
+    body = parse_body(out[0].character)
+    # the hands' and feet's average left-right direction: within a few degrees of the skeleton's
+    # shoulders and hips, which turned the BVH (this run: 4.6 deg apart)
+    assert body["heading_deg"] == pytest.approx(-70.0, abs=6.0), body["heading_deg"]
+    assert "turned by" in run.log, run.log
+    back = cat(out, "positions")
+    np.testing.assert_allclose(back[valid], (turned @ rotation_about_y(body["heading_deg"]).T)[valid], atol=1e-9)
+    # keep (the default) leaves the world alone
+    run = feed_edge(GRAPH, "scaler", {"effectors": frames(t, turned, valid)})
+    np.testing.assert_array_equal(cat(run.outputs["effectors"], "positions")[valid], turned[valid])
+    assert np.isnan(parse_body(run.outputs["effectors"][0].character)["heading_deg"])
+
+
 def test_scaler_to_length_check_rejects_only_what_the_limbs_cannot_reach(clip):
     tracks, ch = clip["tracks"], clip["character"]
     valid = np.ones(tracks.positions.shape[:2], bool)
@@ -287,4 +314,4 @@ def test_limit_filter_to_csv_sink_writes_what_it_receives(clip, tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s == {"frames_in": n, "frames_out": n, "scale": 0.97, "missing": 1,
                  "rejected": {"outlier": 1, "length": 1, "joint_limit": 1}, "clamped": 0, "character": ch.to_dict(),
-                 "actor": None, "noise_m": None, "retarget": None}
+                 "actor": None, "noise_m": None, "retarget": None, "heading_deg": None}
