@@ -438,15 +438,7 @@ def format_section(r: dict, meta: dict) -> str:
 
 
 def machine() -> str:
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{os.cpu_count()} cores, {model}, {platform.system()}"
+    return results.machine(platform.system())
 
 
 def detector_options(items) -> dict:

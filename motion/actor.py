@@ -107,7 +107,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
-from .body import EFFECTORS, Character
+from .body import EFFECTORS, Character, check_tracks
 from .scaling import SMOOTH_S, ScalingError, estimate_actor_head_height
 
 __all__ = ["ActorError", "ActorEstimate", "estimate_actor", "noise_per_effector", "character_yaml",
@@ -183,16 +183,10 @@ def _rate(times: np.ndarray, rate_hz) -> float:
 
 
 def _check(times, positions, valid):
-    times = np.asarray(times, dtype=np.float64)
     positions = np.asarray(positions, dtype=np.float64)
     if positions.ndim != 3 or positions.shape[1:] != (5, 3):
         raise ActorError(f"positions: expected shape (N, 5, 3) in EFFECTORS order, got {positions.shape}")
-    if times.shape != (positions.shape[0],):
-        raise ActorError(f"times: expected shape ({positions.shape[0]},) to match positions, got {times.shape}")
-    valid = np.asarray(valid, dtype=bool)
-    if valid.shape != positions.shape[:2]:
-        raise ActorError(f"valid: expected shape {positions.shape[:2]} to match positions, got {valid.shape}")
-    valid = valid & np.isfinite(positions).all(axis=2)
+    times, positions, valid = check_tracks(times, positions, valid, error=ActorError)
     return times, np.where(valid[..., None], positions, np.nan), valid
 
 
