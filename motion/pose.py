@@ -352,14 +352,16 @@ def _swap_rows(a: np.ndarray, pairs, on: bool) -> np.ndarray:
 
 def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_reason, keypoints_px=None,
                            keypoints_conf=None, previous=None, max_reprojection_px: float = 15.0,
-                           max_epipolar_px: float = 30.0, fix_left_right: bool = True) -> PoseTriangulation:
+                           max_epipolar_px: float = 30.0, fix_left_right: bool = True,
+                           left_right_window=None) -> PoseTriangulation:
     """One instant seen by two views: undo single-view left/right swaps, then triangulate.
 
     calibration: motion.stereo.StereoCalibration. effectors_px (2, 5, 2), effectors_conf (2, 5),
     effectors_reason (2, 5) (MISSING_REASONS) of the left and right view; keypoints_px (2, K, 2)
     and keypoints_conf (2, K) in KEYPOINT_NAMES order (the nose gives the facing direction).
     previous (5, 3): the effectors' last known world positions (NaN: unknown), the continuity
-    reference of the swap decision. The fix is motion.multiview.resolve_left_right (hands and feet
+    reference of the swap decision; with `left_right_window` (a motion.multiview.LeftRightWindow)
+    the decision is made over that trailing window of frames instead. The fix is motion.multiview.resolve_left_right (hands and feet
     independently; facing from the nose and the head), the triangulation the confidence-weighted DLT
     of motion.multiview; an effector seen in both views but off its epipolar line by more than
     `max_epipolar_px`, or reprojecting worse than `max_reprojection_px`, is not triangulated.
@@ -382,8 +384,11 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
         raw = group.triangulate(px[:, None], conf[:, None], max_reprojection_px=max_reprojection_px)
         nose3 = group.triangulate(nose, nconf, max_reprojection_px=max_reprojection_px).points[:, 0]
         prev = None if previous is None else np.asarray(previous, np.float64).reshape(5, 3)
-        lr = resolve_left_right(group, px[:, None], conf[:, None], facing=facing_from_head(nose3, raw.points[:, 0]),
-                                previous=prev)
+        facing = facing_from_head(nose3, raw.points[:, 0])
+        if left_right_window is not None:
+            lr = left_right_window.push(px, conf, facing[0])
+        else:
+            lr = resolve_left_right(group, px[:, None], conf[:, None], facing=facing, previous=prev)
         swapped = lr.swapped[:, 0]
         for v in range(2):
             for g, pairs in enumerate(EFFECTOR_SWAP_GROUPS):

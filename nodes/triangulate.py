@@ -10,8 +10,10 @@ effector and summed up in the log at the end and in the status reports.
 
 `pose` (markerless): the node takes two CameraKeypoints streams, `left` and `right` (one
 `pose_detector` node per camera, motion.pose), joins them by frame index, undoes a view's
-left/right label swaps (`left_right`: motion.multiview.resolve_left_right, frame by frame with the
-last known positions as the continuity reference) and triangulates the five effectors seen in both
+left/right label swaps (`left_right`: motion.multiview.resolve_left_right, decided per frame over
+a trailing window of `left_right_window` frames, motion.multiview.LeftRightWindow; with 1, frame by
+frame with the last known positions as the continuity reference, which can carry one wrong early
+decision through a whole take: on the demo's cam01 + cam03 it swapped all 100 frames) and triangulates the five effectors seen in both
 views (motion.pose.triangulate_pose_views: confidence-weighted DLT, epipolar and reprojection
 checks). Its `detections` output is then a PoseDetections: both views' effectors and keypoints
 (shoulders and hips too), with the swaps undone, and per effector why it is not triangulated (not
@@ -62,6 +64,8 @@ class Triangulate(Node):
                           ("color", "aruco", "pose")),
         "max_pending": Param(int, 60, "pose: frames waiting for the other camera's keypoints at most"),
         "left_right": Param(bool, True, "pose: undo single views' left/right label swaps before triangulating"),
+        "left_right_window": Param(int, 30, "pose: frames the left/right decision is made over (a trailing window, "
+                                            "motion.multiview.LeftRightWindow; 1: the previous frame only)"),
         "hues": Param(dict, {}, "color: OpenCV hue per effector name, overriding the conventions' colours"),
         "min_fill": Param(float, None, "color: blobs less disc-like than this (a partly hidden marker, whose "
                                        "centre is biased) are not used; unset: the colour detector's own "
@@ -103,6 +107,7 @@ class Triangulate(Node):
             self.no_partner = {"left": 0, "right": 0}   # frames of that camera without the other's
             self.status_count = np.zeros((len(PAIR_STATUS), 5), np.int64)
             self.previous = np.full((5, 3), np.nan)    # last known effector positions (swap continuity)
+            self.lr_window = None                       # the trailing window of the left/right decision
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
             self.detectors = None
         elif self.p["detector"] == "aruco":
@@ -136,6 +141,12 @@ class Triangulate(Node):
             self.report("failed", reason=self.fatal)
             self.stopping = True
             return False
+        if self.p["detector"] == "pose" and self.p["left_right"] and self.p["left_right_window"] > 1:
+            # Decided over a window, one wrong early decision (a back view's guessed nose) is outvoted
+            # instead of carried on by continuity (bench/RESULTS.md "Markerless video").
+            from motion.multiview import CameraGroup, LeftRightWindow
+
+            self.lr_window = LeftRightWindow(CameraGroup.from_stereo(self.calib), self.p["left_right_window"])
         self.log.info("calibration %s: %dx%d px, baseline %.3f m, rms %.3f px", self.p["calibration"],
                       self.calib.image_width, self.calib.image_height, self.calib.baseline, self.calib.rms)
         return True
@@ -223,7 +234,7 @@ class Triangulate(Node):
         if len(got) == 2:
             r = triangulate_pose_views(self.calib, views["px"], views["conf"], views["reason"], views["kpx"],
                                        views["kconf"], self.previous, self.p["max_reprojection_px"],
-                                       self.p["max_epipolar_px"], self.p["left_right"])
+                                       self.p["max_epipolar_px"], self.p["left_right"], self.lr_window)
             positions, valid, conf, err, status = r.positions, r.valid, r.confidence, r.reprojection_error, r.status
             views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
             self.previous = np.where(np.isfinite(positions), positions, self.previous)
