@@ -150,3 +150,50 @@ def test_live_pose_graph_on_the_demo_played_in_real_time(shared_data, tmp_path):
     assert counts["ok"] >= 10
     if "no partner frame" in counts:
         assert "keypoints of the" in log and "camera only (no partner frame" in log
+
+
+def _four_camera_reference(shared_data):
+    """The five effectors from all four demo cameras, left/right fixed over the whole clip (T, 5, 3)."""
+    from motion.multiview import facing_from_head, resolve_left_right
+    from tests.demo_data import demo_cameras, demo_points
+
+    group = demo_cameras(shared_data)
+    px, conf, nose = demo_points(shared_data)
+    raw = group.triangulate(px, conf, max_reprojection_px=20.0)
+    nconf = np.isfinite(nose).all(axis=-1).astype(float)
+    nose3 = group.triangulate(nose[:, :, None], nconf[:, :, None], max_reprojection_px=20.0).points[:, 0]
+    lr = resolve_left_right(group, px, conf, facing=facing_from_head(nose3, raw.points[:, 0]))
+    ref = group.triangulate(lr.points_px, lr.confidence, max_reprojection_px=20.0)
+    return np.where(ref.valid[..., None], ref.points, np.nan)
+
+
+def test_a_pair_with_a_back_view_keeps_left_and_right_and_lands_near_the_four_cameras(shared_data, tmp_path):
+    """cam01 + cam03: cam03 films the person's back. Decided frame by frame, one wrong early
+    left/right decision used to swap the whole take (every hand and foot a metre off); over the
+    trailing window the labels are the four cameras', and the character's effectors (turned back
+    from the graph's heading) land within loose bounds of the four-camera result."""
+    from motion.body import rotation_about_y
+    from motion.tables import parse_positions_csv
+    from tests.demo_data import demo_cameras, demo_video
+
+    calib = tmp_path / "calib.yaml"
+    demo_cameras(shared_data).save(calib)
+    res, log = run_video_graph(demo_video(shared_data, "cam01"), demo_video(shared_data, "cam03"), calib,
+                               tmp_path / "out", "--set", "triangulate.cameras=[cam01, cam03]")
+    assert res.returncode == 0, log[-4000:]
+    out = tmp_path / "out"
+    summary = json.loads((out / "summary.json").read_text())
+    # cam03 does not see the right wrist for much of the clip: with the labels right, that is the
+    # hand the pair misses (frame by frame it was the left: 44 of 100 kept)
+    missing = summary["missing_by_effector"]
+    assert missing["RightHand"]["ok"] < missing["LeftHand"]["ok"], missing
+    _, eff, _, _ = parse_positions_csv((out / "effectors.csv").read_text())
+    world = eff @ rotation_about_y(summary["heading_deg"])          # the graph turned the take to face +Z
+    ref = _four_camera_reference(shared_data)
+    d = np.linalg.norm(world - ref, axis=-1)                         # (T, 5), NaN where either is missing
+    med = np.nanmedian(d, axis=0)
+    print("cam01 + cam03 after the pipeline, median distance to the four cameras (mm):", np.round(1000 * med))
+    # measured: head 39, hands 34 / 91, feet 101 / 362 mm; decided frame by frame (left_right_window 1):
+    # hands 1035 / 1058, left foot 484 mm. The right foot stays the weak one: from the back, two views
+    # cannot always tell the feet apart (bench/RESULTS.md "Markerless video").
+    assert med[0] < 0.1 and med[1] < 0.15 and med[2] < 0.15 and med[3] < 0.2 and med[4] < 0.5, med
