@@ -229,10 +229,7 @@ def ray_angle_deg(group, a: int, b: int, point: np.ndarray) -> float:
 
 def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = True,
           detector_kw: dict | None = None) -> dict:
-    if detector_kw:
-        group, notes, tracks, detect_s = load_demo(demo, min_visibility, detector_kw)
-    else:
-        group, notes, tracks, detect_s = load_demo(demo, min_visibility)
+    group, notes, tracks, detect_s = load_demo(demo, min_visibility, detector_kw)
     st = stacked(tracks, CAMERAS)
     ref = triangulate(group, st, fix=True)
     fit = group.triangulate(ref.points_px, ref.confidence, max_reprojection_px=MAX_REPROJECTION_PX)

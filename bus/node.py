@@ -39,7 +39,7 @@ import zmq
 from msgs import EndOfStream, Message, MessageError, decode, encode
 
 from .params import Param, ParamError, parse_value, resolve_params
-from .transport import LATEST, RELIABLE, CurveKeys, Publisher, Subscription
+from .transport import LATEST, RELIABLE, RELIABLE_HWM, CurveKeys, Publisher, Subscription
 
 STATS_PERIOD_S = 0.5
 SUBSCRIBER_WAIT_S = 60.0
@@ -95,6 +95,9 @@ class Node:
     inputs: ClassVar[dict] = {}    # name -> Message subclass or Input
     outputs: ClassVar[dict] = {}   # name -> Message subclass
     params: ClassVar[dict] = {}    # name -> Param
+    # Messages a reliable consumer's pipe holds before publish waits for it (a node of large
+    # messages, e.g. images, lowers it so a slow consumer holds it back early).
+    reliable_hwm: ClassVar[int] = RELIABLE_HWM
 
     # ---- declarations (overridable for nodes whose ports depend on the graph) ----------
     @classmethod
@@ -140,7 +143,8 @@ class Node:
         ep = spec.get("endpoints")
         self._publisher = None
         if ep and self._out_types:
-            self._publisher = Publisher(self.ctx, ep["bind_reliable"], ep["bind_latest"], self._keys)
+            self._publisher = Publisher(self.ctx, ep["bind_reliable"], ep["bind_latest"], self._keys,
+                                        self.reliable_hwm)
             self._publisher.stop_requested = lambda: self.stopping
         self._subs: dict[str, Subscription] = {}
         resume = spec.get("resume", {})

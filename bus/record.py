@@ -2,10 +2,10 @@
 
 One channel per topic with its schema registered; the MCAP `sequence` is the message's `seq`,
 `log_time` the time it was received (ns, for replay timing), `publish_time` its stamp (ns).
-Non-image messages are JSON with a JSON Schema (Foxglove and any MCAP reader show them); a
-`StereoFrame` (and `CameraFrame`) is stored as its wire frames packed into one blob (message encoding
-`x-mocap-frames`, schema encoding `x-mocap-schema` = the canonical schema text), so images are
-stored losslessly without a base64 blow-up. End-of-stream markers are recorded too (as JSON) so a
+Non-image messages are JSON with a JSON Schema (Foxglove and any MCAP reader show them); an
+image message (`StereoFrame`, `CameraFrame`: BINARY_TYPES) is stored as its wire frames packed into
+one blob (message encoding `x-mocap-frames`, schema encoding `x-mocap-schema` = the canonical
+schema text), so images are stored losslessly without a base64 blow-up. End-of-stream markers are recorded too (as JSON) so a
 replay ends exactly where the run did.
 """
 from __future__ import annotations
@@ -18,14 +18,15 @@ from typing import Iterator
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from msgs import (MESSAGE_TYPES, EndOfStream, Message, MessageError, StereoFrame, decode, encode, from_json,
+from msgs import (MESSAGE_TYPES, EndOfStream, Message, MessageError, decode, encode, from_json,
                   json_schema, pack_frames, to_json, unpack_frames)
 
 from .node import Node
 
-# Image messages go in as their wire frames (JSON would spell out every pixel); CameraFrame: one
-# camera's image (msgs.types, the markerless capture).
-BINARY_TYPES = {StereoFrame.TYPE, "CameraFrame"}
+# Image messages (an array field of shape (H, W, ...)) go in as their wire frames: JSON would spell
+# out every pixel.
+BINARY_TYPES = {name for name, cls in MESSAGE_TYPES.items()
+                if any(tuple(f.shape[:2]) == ("H", "W") for f in cls.array_fields())}
 
 
 class McapLog:

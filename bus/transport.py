@@ -136,14 +136,14 @@ class Publisher:
     """The two XPUB sockets of one node id; `send` goes to each socket with a listener."""
 
     def __init__(self, ctx: zmq.Context, reliable_endpoint: str, latest_endpoint: str,
-                 keys: CurveKeys | None = None):
+                 keys: CurveKeys | None = None, reliable_hwm: int = RELIABLE_HWM):
         self.sockets = {}
         for mode, ep in ((RELIABLE, reliable_endpoint), (LATEST, latest_endpoint)):
             s = ctx.socket(zmq.XPUB)
             s.setsockopt(zmq.XPUB_VERBOSER, 1)  # every (un)subscription, so we can count them
             if mode == RELIABLE:
                 s.setsockopt(zmq.XPUB_NODROP, 1)
-                s.sndhwm = RELIABLE_HWM
+                s.sndhwm = reliable_hwm
             else:
                 s.sndhwm = LATEST_HWM
             s.linger = 10_000

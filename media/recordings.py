@@ -12,7 +12,7 @@ clock; each of its frames is paired with the other camera's nearest frame in tim
 frame period of the slower camera. Two videos of the same rate and length pair frame by frame; a
 mismatch in rate or length is reported once (`VideoPairReader.notes`), frames of the faster camera
 that fall between are skipped, and the pairs end with the shorter video. A video that stops before
-its header's frame count is reported with its file and frame (`VideoPairReader.ended_early`).
+its header's frame count is reported with its file and frame (`VideoPairReader.ended`, `damaged`).
 """
 from __future__ import annotations
 
@@ -121,7 +121,8 @@ class VideoPairReader:
     """Two videos (left, right) paired by time stamp; `pairs()` yields (stamp, left, right, (il, ir)).
 
     `notes` holds the mismatches found at opening (rates, frame counts, sizes) as sentences for the
-    log; `ended` says after the last pair which video ended and where.
+    log; `ended` says after the last pair which video ended and where, `damaged` whether it ended
+    before its header's frame count (VideoReader.ended_early).
     """
 
     def __init__(self, left: str, right: str, default_fps: float = 30.0):
@@ -134,6 +135,7 @@ class VideoPairReader:
         l, r = self.videos
         self.notes: list[str] = []
         self.ended: str | None = None
+        self.damaged = False
         if abs(l.fps - r.fps) > 1e-3 * max(l.fps, r.fps):
             self.notes.append(f"{l.path} runs at {l.fps:.3f} fps but {r.path} at {r.fps:.3f} fps: frames are paired "
                               f"by time stamp, at the slower camera's rate")
@@ -161,14 +163,14 @@ class VideoPairReader:
         while True:
             got = c.read()
             if got is None:
-                self.ended = c.ended_early() or f"{c.path} ended after {c.index + 1} frames"
+                self._end(c)
                 return
             t, img = got
             # Advance the other camera while its next frame is nearer in time.
             while cur is not None and nxt is not None and abs(nxt[0] - t) <= abs(cur[0] - t):
                 cur, nxt = nxt, o.read()
             if cur is None or (nxt is None and cur[0] < t - self.tolerance):
-                self.ended = o.ended_early() or f"{o.path} ended after {o.index + 1} frames"
+                self._end(o)
                 return
             if abs(cur[0] - t) > self.tolerance:
                 continue   # no frame of the other camera near this instant (it starts later)
@@ -176,6 +178,11 @@ class VideoPairReader:
             imgs = (img, cur[1]) if self.clock == 0 else (cur[1], img)
             idx = (c.index, other_index) if self.clock == 0 else (other_index, c.index)
             yield t, imgs[0], imgs[1], idx
+
+    def _end(self, v: VideoReader) -> None:
+        early = v.ended_early()
+        self.damaged = early is not None
+        self.ended = early or f"{v.path} ended after {v.index + 1} frames"
 
     def close(self) -> None:
         for v in self.videos:

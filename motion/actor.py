@@ -191,14 +191,15 @@ def _check(times, positions, valid):
 
 
 def _smooth(positions: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """(running median, running mean of the running median) of (N, 5, 3), NaN where unseen.
+    """(running median of (N, 5, 3), running mean of that median for the feet's Y (N, 2)), NaN
+    where unseen (only the feet's heights are used smoothed twice).
 
     The median is NaN where fewer than ``FULL_WINDOW`` of its window's samples are seen (the ends
     of the clip and of gaps): there a burst of outliers is half of what is left and wins."""
     med = _running(positions, width, np.nanmedian)
     seen = _running(np.isfinite(positions).astype(float), width, np.nansum)
     med[seen < FULL_WINDOW * width] = np.nan
-    return med, np.where(np.isfinite(positions), _running(med, width, np.nanmean), np.nan)
+    return med, np.where(np.isfinite(positions[:, 3:, 1]), _running(med[:, 3:, 1], width, np.nanmean), np.nan)
 
 
 def noise_per_effector(times, positions, valid, rate_hz=None) -> np.ndarray:
@@ -243,7 +244,7 @@ def estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None) -
                              f"body estimate needs at least {need} ({need / rate:.2f} s at {rate:.0f} Hz) of each "
                              f"hand and foot")
     width = max(3, int(round(SMOOTH_S * rate)) | 1)
-    med, smooth = _smooth(positions, width)
+    med, feet_y = _smooth(positions, width)
     noise = _noise(positions, valid)
     if head_height is None:
         try:
@@ -252,8 +253,7 @@ def estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None) -
             raise ActorError(f"head: {e}") from None
     elif not (np.isfinite(head_height) and head_height > 0):
         raise ActorError(f"head_height: expected a positive height in metres, got {head_height!r}")
-    feet_y = smooth[:, 3:, 1][np.isfinite(smooth[:, 3:, 1])]
-    ankle = float(np.percentile(feet_y, 2.0))
+    ankle = float(np.percentile(feet_y[np.isfinite(feet_y)], 2.0))
     v = head_height - ankle
     if not v > 0.3:
         raise ActorError(f"feet: the planted ankle ({ankle:.3f} m) is not below the head ({head_height:.3f} m) "

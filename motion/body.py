@@ -153,8 +153,9 @@ def heading_rotation(left: np.ndarray) -> np.ndarray:
 
     left (..., 3): per frame, a left-minus-right vector of the body (e.g. left shoulder minus right
     shoulder plus left hip minus right hip, triangulated; NaN where unknown). The average is that
-    of the horizontal unit vectors (each frame counts once, whatever its width), the rule of the
-    conventions' "heading of real clips" that motion.bvh applies to BVH clips. Apply it to points
+    of the horizontal unit vectors (each frame counts once, whatever its width), the conventions'
+    "heading of real clips" (motion.bvh turns BVH clips by the mean of the raw shoulder and hip
+    vectors instead, so wide frames count more there). Apply it to points
     as `points @ R.T`; `@ R` turns them back. ValueError when no frame gives a direction.
     """
     v = np.asarray(left, np.float64).reshape(-1, 3)[:, [0, 2]]

@@ -418,7 +418,7 @@ _SEPARATORS = ":|_.- "
 
 def _key(name: str) -> str:
     """A name compared whatever its case and separators: ``Hand_L``, ``hand.l`` and ``handL`` agree."""
-    return re.sub(r"[:|_.\- ]", "", name).lower()
+    return re.sub(f"[{re.escape(_SEPARATORS)}]", "", name).lower()
 
 
 def _tails(name: str) -> list[tuple[int, str]]:

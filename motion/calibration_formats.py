@@ -53,6 +53,15 @@ def _from_lab(name: str, K, D, R_lab, t_lab, width, height, source: str) -> Came
         raise CalibrationError(f"{source}: {exc}") from None
 
 
+def _chosen(found: dict, cameras: list[str] | None, source: str) -> list[str]:
+    """The camera names asked for (default: all the file's, in file order); unknown ones are an error."""
+    names = list(found) if cameras is None else list(cameras)
+    missing = [n for n in names if n not in found]
+    if missing:
+        raise CalibrationError(f"{source}: no camera {', '.join(map(repr, missing))}; the file has {', '.join(found)}")
+    return names
+
+
 # ---- Qualisys ----------------------------------------------------------------------------------
 def parse_qca(text: str, source: str = "QCA", cameras: list[str] | None = None) -> CameraGroup:
     """Qualisys Track Manager calibration XML -> CameraGroup (the cameras named, or all, in file order)."""
@@ -69,14 +78,10 @@ def parse_qca(text: str, source: str = "QCA", cameras: list[str] | None = None) 
     for i, node in enumerate(nodes):
         name = node.get("serial") or f"camera{i + 1}"
         found[name] = node
-    names = list(found) if cameras is None else list(cameras)
-    missing = [n for n in names if n not in found]
-    if missing:
-        raise CalibrationError(f"{source}: no camera {', '.join(map(repr, missing))}; the file has {', '.join(found)}")
+    names = _chosen(found, cameras, source)
     cams = [_qca_camera(found[n], n, source) for n in names]
     # QTM's avg-residual is a 3D residual in mm, not the pixel RMS the conventions' `rms` is: 0 (unknown).
-    rms = 0.0
-    return CameraGroup(tuple(cams), rms=rms, source=source)
+    return CameraGroup(tuple(cams), rms=0.0, source=source)
 
 
 def _qca_camera(node: ET.Element, name: str, source: str) -> Camera:
@@ -144,10 +149,7 @@ def parse_pose2sim_toml(text: str, source: str = "TOML", cameras: list[str] | No
         found[name] = (key, table)
     if len(found) < 2:
         raise CalibrationError(f"{source}: needs at least 2 camera tables, found {len(found)}")
-    names = list(found) if cameras is None else list(cameras)
-    missing = [n for n in names if n not in found]
-    if missing:
-        raise CalibrationError(f"{source}: no camera {', '.join(map(repr, missing))}; the file has {', '.join(found)}")
+    names = _chosen(found, cameras, source)
     cams = [_toml_camera(*found[n], n, source) for n in names]
     meta = doc.get("metadata", {})
     err = meta.get("error", 0.0) if isinstance(meta, dict) else 0.0

@@ -28,7 +28,8 @@ import cv2
 import numpy as np
 
 from motion.body import heading_rotation  # noqa: F401  (re-exported: the heading rule lives in motion.body)
-from motion.stereo import CalibrationError, StereoCalibration, _normalise, _rotation_error, load_calibration
+from motion.stereo import (CalibrationError, StereoCalibration, _is_camera_matrix, _is_positive_int, _normalise,
+                           _rotation_error, load_calibration)
 
 # What a size mismatch between a calibration and its images may be taken to mean (see
 # CameraGroup.fit_to_images): the images are a crop of the calibrated sensor anchored at its
@@ -63,11 +64,11 @@ class Camera:
         object.__setattr__(self, "D", D)
         if _rotation_error(self.R) > 1e-4:
             raise CalibrationError(f"{where}: R is not a rotation matrix")
-        if self.K[0, 0] <= 0 or self.K[1, 1] <= 0 or self.K[2, 2] != 1.0:
+        if not _is_camera_matrix(self.K):
             raise CalibrationError(f"{where}: K is not a camera matrix (fx, fy > 0, K[2,2] = 1)")
         for key in ("width", "height"):
             v = getattr(self, key)
-            if isinstance(v, bool) or not float(v).is_integer() or v <= 0:
+            if not _is_positive_int(v):
                 raise CalibrationError(f"{where}: image {key} must be a positive integer, got {v!r}")
             object.__setattr__(self, key, int(v))
 

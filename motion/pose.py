@@ -353,7 +353,7 @@ def _swap_rows(a: np.ndarray, pairs, on: bool) -> np.ndarray:
 def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_reason, keypoints_px=None,
                            keypoints_conf=None, previous=None, max_reprojection_px: float = 15.0,
                            max_epipolar_px: float = 30.0, fix_left_right: bool = True,
-                           left_right_window=None) -> PoseTriangulation:
+                           left_right_window=None, group=None) -> PoseTriangulation:
     """One instant seen by two views: undo single-view left/right swaps, then triangulate.
 
     calibration: motion.stereo.StereoCalibration. effectors_px (2, 5, 2), effectors_conf (2, 5),
@@ -365,6 +365,8 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     independently; facing from the nose and the head), the triangulation the confidence-weighted DLT
     of motion.multiview; an effector seen in both views but off its epipolar line by more than
     `max_epipolar_px`, or reprojecting worse than `max_reprojection_px`, is not triangulated.
+    group: `CameraGroup.from_stereo(calibration)`, built once by a caller that runs every frame
+    (default: built here).
     """
     from motion.multiview import EFFECTOR_SWAP_GROUPS, CameraGroup, facing_from_head, resolve_left_right
 
@@ -376,7 +378,8 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     kpx = np.full((2, k, 2), np.nan) if keypoints_px is None else np.array(keypoints_px, np.float64).reshape(2, k, 2)
     kconf = np.zeros((2, k), np.float32) if keypoints_conf is None else \
         np.array(keypoints_conf, np.float32).reshape(2, k)
-    group = CameraGroup.from_stereo(calibration)
+    if group is None:
+        group = CameraGroup.from_stereo(calibration)
     swapped = np.zeros((2, len(EFFECTOR_SWAP_GROUPS)), bool)
     if fix_left_right and (conf > 0).any():
         nose = kpx[:, _K["nose"]][:, None, None]

@@ -36,6 +36,16 @@ def _rotation_error(R: np.ndarray) -> float:
     return float(np.abs(R @ R.T - np.eye(3)).max() + abs(np.linalg.det(R) - 1.0))
 
 
+def _is_camera_matrix(K: np.ndarray) -> bool:
+    """fx, fy > 0 and K[2,2] = 1 (K finite, 3x3); shared with motion.multiview.Camera."""
+    return K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] == 1.0
+
+
+def _is_positive_int(v) -> bool:
+    """A whole number > 0 (an int, or a float with no fraction), not a bool."""
+    return not isinstance(v, bool) and float(v).is_integer() and v > 0
+
+
 @dataclass(frozen=True, eq=False)
 class StereoCalibration:
     """Both cameras of the pair (OpenCV conventions) and the left camera -> world transform.
@@ -81,11 +91,11 @@ class StereoCalibration:
                 raise CalibrationError(f"{src}: key {name!r} is not a rotation matrix")
         for name in ("K1", "K2"):
             K = getattr(self, name)
-            if K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1.0:
+            if not _is_camera_matrix(K):
                 raise CalibrationError(f"{src}: key {name!r} is not a camera matrix (fx, fy > 0, K[2,2] = 1)")
         for name in ("image_width", "image_height"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not float(v).is_integer() or v <= 0:
+            if not _is_positive_int(v):
                 raise CalibrationError(f"{src}: key {name!r} must be a positive integer, got {v!r}")
             object.__setattr__(self, name, int(v))
         if not np.isfinite(self.rms) or self.rms < 0:
@@ -93,7 +103,7 @@ class StereoCalibration:
         object.__setattr__(self, "rms", float(self.rms))
         if self.image_size2 is not None:
             size2 = tuple(self.image_size2)
-            if len(size2) != 2 or not all(not isinstance(v, bool) and float(v).is_integer() and v > 0 for v in size2):
+            if len(size2) != 2 or not all(_is_positive_int(v) for v in size2):
                 raise CalibrationError(f"{src}: keys 'image_width2', 'image_height2' must be positive integers, "
                                        f"got {self.image_size2!r}")
             size2 = (int(size2[0]), int(size2[1]))

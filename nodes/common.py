@@ -114,7 +114,8 @@ def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", h
 
 def parse_body(text: str, where: str = "message field character") -> dict | None:
     """The `character` field parsed: {"character": Character, "actor": Character | None,
-    "noise_m": float (NaN unknown), "retarget": str}; None for ''. Errors name the field."""
+    "noise_m": float (NaN unknown), "retarget": str, "heading_deg": float (NaN unknown)}; None for ''.
+    Errors name the field."""
     import json
 
     from motion.body import Character
@@ -135,18 +136,21 @@ def parse_body(text: str, where: str = "message field character") -> dict | None
 
 class CharacterSource:
     """A node's `character` parameter: a YAML file loaded at setup, or `auto`: the body in the
-    messages (the first non-empty `character` field; the scaler fixes it for the take)."""
+    messages (the first non-empty `character` field; the scaler fixes it for the take).
+    `body_text`/`body`: the last non-empty `character` field seen, and it parsed (parse_body; parsed
+    once per new text, None before any)."""
 
     def __init__(self, param: str):
         self.auto = param == AUTO
         self.character = None if self.auto else load_character(param)
         self.body_text = ""
+        self.body = None
 
     def update(self, msg) -> None:
         text = getattr(msg, "character", "")
         if text and text != self.body_text:
             body = parse_body(text)
-            self.body_text = text
+            self.body_text, self.body = text, body
             if self.auto:
                 self.character = body["character"]
 

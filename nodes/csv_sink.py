@@ -37,7 +37,7 @@ from bus.node import Input, Node, main
 from bus.params import Param
 from msgs import EffectorFrame, Flag, JointFrame
 
-from .common import CharacterSource, ClipBuffer, character_param, parse_body
+from .common import CharacterSource, ClipBuffer, character_param
 
 FLAG_WORDS = np.array([Flag.NAMES.get(i, "ok") for i in range(256)], dtype=object)
 
@@ -108,7 +108,7 @@ class CsvSink(Node):
         jflags = checked.get("flags").reshape(-1, 15) if checked is not None else np.zeros((0, 15), np.uint8)
         joints = self.bufs.get("joints")
         limb_rejected = (jflags[:, 3:].reshape(len(jflags), 4, 3) == Flag.JOINT_LIMIT).any(axis=2)
-        body = parse_body(self.characters.body_text) if self.characters.body_text else None
+        body = self.characters.body
         character = self.characters.character
         noise = body["noise_m"] if body is not None else float("nan")
         return {

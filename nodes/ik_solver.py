@@ -34,8 +34,7 @@ class IkSolver(Node):
     }
 
     def setup(self) -> None:
-        self.character = CharacterSource(self.p["character"])
-        self.body = ""        # the body description, passed on to the joints (nodes.common.body_json)
+        self.character = CharacterSource(self.p["character"])   # its body_text is passed on to the joints
         self.theta1 = np.full(4, np.nan)
         self.buf = ClipBuffer()
         self.scale = float("nan")
@@ -50,13 +49,12 @@ class IkSolver(Node):
             flags[sol.unreachable[:, i], 3 + 3 * i: 6 + 3 * i] = Flag.UNREACHABLE
         for sl in blocks(len(stamps), 0 if self.p["live"] else self.p["block"]):
             self.publish("joints", joint_frame(stamps[sl], sol.joints[sl], sol.valid[sl], flags[sl], self.scale,
-                                                 character=self.body))
+                                                 character=self.character.body_text))
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, _ = sanitize_effectors(msg)
         self.scale = msg.scale
         self.character.update(msg)
-        self.body = msg.character or self.body
         if self.p["live"]:
             self._solve(np.asarray(msg.stamps, dtype=np.float64), pos, valid)
         else:

@@ -17,7 +17,7 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame, Flag
 
-from .common import CharacterSource, character_param, effector_frame, parse_body, sanitize_effectors
+from .common import CharacterSource, character_param, effector_frame, sanitize_effectors
 
 
 class LengthCheck(Node):
@@ -40,13 +40,8 @@ class LengthCheck(Node):
                 raise ValueError(f"{k}: expected a number >= 0, got {self.p[k]!r}")
 
     def tolerance_m(self, msg) -> float:
-        if getattr(self, "_tol_for", None) == msg.character:   # one body a take: parsed once
-            return self._tol
-        self._tol_for, self._tol = msg.character, self._tolerance(msg)
-        return self._tol
-
-    def _tolerance(self, msg) -> float:
-        body = parse_body(msg.character) if msg.character else None
+        """The clamp tolerance for `msg` (after self.character.update(msg), which parsed its body once)."""
+        body = self.character.body if msg.character else None
         noise = body["noise_m"] if body is not None else float("nan")
         if not np.isfinite(noise):
             return self.p["unknown_noise_tolerance_m"]

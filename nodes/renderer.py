@@ -22,8 +22,7 @@ import numpy as np
 
 from bus.node import Input
 from bus.params import Param
-from msgs import EffectorFrame, JointFrame, StereoDetections, StereoFrame
-from msgs.types import PoseDetections
+from msgs import EffectorFrame, JointFrame, PoseDetections, StereoDetections, StereoFrame
 
 from .common import ClipBuffer
 from .csv_sink import CsvSink

@@ -105,7 +105,11 @@ class Scaler(Node):
     def _heading_known(self) -> bool:
         return self.p["heading"] == "keep" or self.R is not None
 
-    def _estimate_heading(self) -> None:
+    def _turn(self, pos):
+        """The positions turned to face +Z (heading auto, once known), else as they are."""
+        return pos if self.R is None else pos @ self.R.T
+
+    def _estimate_heading(self, pos, valid) -> None:
         """heading auto: the turn that makes the buffered take face +Z (fixed from then on)."""
         from motion.actor import ActorError
         from motion.body import facing_rotation
@@ -113,7 +117,7 @@ class Scaler(Node):
         if self._heading_known():
             return
         try:
-            self.R = facing_rotation(self.buf.get("positions"), self.buf.get("valid"))
+            self.R = facing_rotation(pos, valid)
         except ValueError as e:
             raise ActorError(f"heading: {e} (no frame sees both hands or both feet)") from None
         self.heading_deg = float(np.degrees(np.arctan2(self.R[0, 2], self.R[0, 0])))
@@ -121,13 +125,10 @@ class Scaler(Node):
         if self.ready:          # a known actor: only the body text changes
             self._prepare()
 
-    def _estimate(self) -> None:
+    def _estimate(self, t, pos, valid) -> None:
+        """The actor's body from the buffered take (`pos` already turned by the heading)."""
         from motion.actor import estimate_actor
 
-        self._estimate_heading()
-        t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
-        if self.R is not None:
-            pos = pos @ self.R.T
         h = self.p["actor_head_height"] if self.p["actor_head_height"] > 0 else None
         est = estimate_actor(t, pos, valid, head_height=h)
         self.actor = est.character
@@ -138,10 +139,9 @@ class Scaler(Node):
                       self.scale, self.mode or "none (character auto)")
 
     def _publish(self, t, pos, valid, conf, flags) -> None:
+        """Publish the actor's positions (`pos` already turned by the heading) on the character."""
         from motion.retarget import retarget_pose, retarget_positions
 
-        if self.R is not None:
-            pos = pos @ self.R.T
         if self.named is None:
             out = pos                     # character auto: the actor is the character
         elif self.actor is None:
@@ -157,7 +157,7 @@ class Scaler(Node):
         pos, valid, flags = sanitize_effectors(msg)
         self.source = msg.source
         if self.ready and self._heading_known():
-            self._publish(msg.stamps, pos, valid, msg.confidence, flags)
+            self._publish(msg.stamps, self._turn(pos), valid, msg.confidence, flags)
             return
         if len(msg.stamps) == 0:
             return
@@ -178,12 +178,12 @@ class Scaler(Node):
                 return
 
     def _flush_buffer(self) -> None:
+        t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
+        self._estimate_heading(pos, valid)
+        pos = self._turn(pos)          # turned once, for the estimate and the output both
         if not self.ready:
-            self._estimate()
-        else:
-            self._estimate_heading()
-        self._publish(self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid"),
-                      self.buf.get("confidence"), self.buf.get("flags"))
+            self._estimate(t, pos, valid)
+        self._publish(t, pos, valid, self.buf.get("confidence"), self.buf.get("flags"))
         self.buf = ClipBuffer()
 
     def on_end(self) -> None:

@@ -39,18 +39,15 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
-from bus.transport import RELIABLE
 from media.recordings import VideoPairReader, list_recording  # noqa: F401 (list_recording: re-exported)
-from msgs import EffectorFrame, JointFrame, StereoFrame
-from msgs.types import CameraFrame
+from msgs import CameraFrame, EffectorFrame, JointFrame, StereoFrame
 
 from .common import DEFAULT_CHARACTER, effector_frame, joint_frame, load_character
 
 # Messages a reliable consumer's pipe holds before the capture waits for it. Images are megabytes
 # (a 1080x1920 pair is 12 MB): a consumer slower than the capture (a pose detector) must hold the
 # capture back after a few frames, instead of ZeroMQ queueing the whole video in memory (the
-# transport's default is 1000 messages a pipe). Set on the bound socket before (and, libzmq >= 4.2,
-# also after) the consumers connect.
+# transport's default is 1000 messages a pipe). Node.reliable_hwm sets it on the socket before it binds.
 IMAGE_PIPE_MESSAGES = 4
 
 
@@ -92,6 +89,7 @@ class StereoCapture(Node):
     """Publishes synchronised stereo pairs."""
 
     type_name = "stereo_capture"
+    reliable_hwm = IMAGE_PIPE_MESSAGES
     outputs = {"frames": StereoFrame, "left": CameraFrame, "right": CameraFrame, "preview": StereoFrame,
                "truth": EffectorFrame, "truth_joints": JointFrame}
     params = {
@@ -116,8 +114,6 @@ class StereoCapture(Node):
     }
 
     def setup(self) -> None:
-        if self._publisher is not None:
-            self._publisher.sockets[RELIABLE].sndhwm = IMAGE_PIPE_MESSAGES
         src = self.p["source"]
         if self.p["max_frames"] < 0:
             raise ValueError(f"parameter max_frames must be >= 0, got {self.p['max_frames']}")
@@ -269,7 +265,7 @@ class StereoCapture(Node):
                 self._pair(stamp, left, right, i, names)
                 i += 1
             else:
-                if self.videos.ended and "cannot be read" in self.videos.ended:
+                if self.videos.damaged:
                     self.errors += 1
                     self.log.warning("video: %s; the stream ends after %d pairs", self.videos.ended, i)
                 else:

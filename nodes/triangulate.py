@@ -108,6 +108,7 @@ class Triangulate(Node):
             self.status_count = np.zeros((len(PAIR_STATUS), 5), np.int64)
             self.previous = np.full((5, 3), np.nan)    # last known effector positions (swap continuity)
             self.lr_window = None                       # the trailing window of the left/right decision
+            self.group = None                           # the calibration as a CameraGroup (at load)
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
             self.detectors = None
         elif self.p["detector"] == "aruco":
@@ -141,12 +142,15 @@ class Triangulate(Node):
             self.report("failed", reason=self.fatal)
             self.stopping = True
             return False
-        if self.p["detector"] == "pose" and self.p["left_right"] and self.p["left_right_window"] > 1:
-            # Decided over a window, one wrong early decision (a back view's guessed nose) is outvoted
-            # instead of carried on by continuity (bench/RESULTS.md "Markerless video").
+        if self.p["detector"] == "pose":
             from motion.multiview import CameraGroup, LeftRightWindow
 
-            self.lr_window = LeftRightWindow(CameraGroup.from_stereo(self.calib), self.p["left_right_window"])
+            # Built once here, not per frame in triangulate_pose_views.
+            self.group = CameraGroup.from_stereo(self.calib)
+            if self.p["left_right"] and self.p["left_right_window"] > 1:
+                # Decided over a window, one wrong early decision (a back view's guessed nose) is outvoted
+                # instead of carried on by continuity (bench/RESULTS.md "Markerless video").
+                self.lr_window = LeftRightWindow(self.group, self.p["left_right_window"])
         self.log.info("calibration %s: %dx%d px, baseline %.3f m, rms %.3f px", self.p["calibration"],
                       self.calib.image_width, self.calib.image_height, self.calib.baseline, self.calib.rms)
         return True
@@ -234,7 +238,8 @@ class Triangulate(Node):
         if len(got) == 2:
             r = triangulate_pose_views(self.calib, views["px"], views["conf"], views["reason"], views["kpx"],
                                        views["kconf"], self.previous, self.p["max_reprojection_px"],
-                                       self.p["max_epipolar_px"], self.p["left_right"], self.lr_window)
+                                       self.p["max_epipolar_px"], self.p["left_right"], self.lr_window,
+                                       group=self.group)
             positions, valid, conf, err, status = r.positions, r.valid, r.confidence, r.reprojection_error, r.status
             views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
             self.previous = np.where(np.isfinite(positions), positions, self.previous)

@@ -9,6 +9,9 @@
   PoseDetector) of the 100 frames of every camera, {name: PoseTrack}; about 15 s of CPU once.
 - `demo_points(shared_data)`: the same stacked for multi-view use: effector pixels (4, 100, 5, 2),
   confidences (4, 100, 5) (0 where missing) and nose pixels (4, 100, 2).
+- `demo_left_right(shared_data)`: all four cameras' effectors triangulated raw and with the
+  left/right fix over the whole clip (motion.multiview.resolve_left_right, the facing from the
+  nose and the head): (the cameras, raw MultiViewPoints, LeftRight).
 
 Everything is cached with functools, so every test module of a session shares one detection.
 """
@@ -78,3 +81,14 @@ def demo_points(shared_data: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
                      for n in DEMO_CAMERAS])
     nose = np.stack([tracks[n].keypoints_px[:, KEYPOINT_NAMES.index("nose")] for n in DEMO_CAMERAS])
     return px, conf, nose
+
+
+@functools.cache
+def demo_left_right(shared_data: Path):
+    from motion.multiview import facing_from_head, resolve_left_right
+
+    group = demo_cameras(shared_data)
+    px, conf, nose = demo_points(shared_data)
+    raw = group.triangulate(px, conf)
+    nose3 = group.triangulate(nose[:, :, None], (np.isfinite(nose).all(-1) * 1.0)[:, :, None]).points[:, 0]
+    return group, raw, resolve_left_right(group, px, conf, facing=facing_from_head(nose3, raw.points[:, 0]))

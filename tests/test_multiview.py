@@ -331,13 +331,9 @@ def test_bad_shapes_are_clear_errors():
 # ---- the real demo ------------------------------------------------------------------------------
 
 def test_demo_cam02_swap_is_found(shared_data):
-    from tests.demo_data import demo_cameras, demo_points
+    from tests.demo_data import demo_left_right
 
-    g = demo_cameras(shared_data)
-    px, conf, nose = demo_points(shared_data)
-    raw = g.triangulate(px, conf)
-    nose3 = g.triangulate(nose[:, :, None], (np.isfinite(nose).all(-1) * 1.0)[:, :, None]).points[:, 0]
-    lr = resolve_left_right(g, px, conf, facing=facing_from_head(nose3, raw.points[:, 0]))
+    g, raw, lr = demo_left_right(shared_data)
     cam02 = lr.swapped[1]
     # Hands and feet of cam02 in frames 41-75 (the detector's confusion), hardly anything else.
     assert cam02[41:75, 0].mean() >= 0.8 and cam02[41:75, 1].mean() >= 0.7
@@ -354,13 +350,9 @@ def test_demo_views_agree_after_refining_principal_points(shared_data):
     # principal points from the keypoints lowers every camera's median reprojection error (8-16 px
     # -> 6-7 px; the worst camera's by half), and the pair cam01 + cam04 then lands nearer the
     # four-camera result (bench/RESULTS.md, "Markerless video").
-    from tests.demo_data import demo_cameras, demo_points
+    from tests.demo_data import demo_left_right
 
-    g = demo_cameras(shared_data)
-    px, conf, nose = demo_points(shared_data)
-    raw = g.triangulate(px, conf)
-    nose3 = g.triangulate(nose[:, :, None], (np.isfinite(nose).all(-1) * 1.0)[:, :, None]).points[:, 0]
-    lr = resolve_left_right(g, px, conf, facing=facing_from_head(nose3, raw.points[:, 0]))
+    g, raw, lr = demo_left_right(shared_data)
     rf = refine_principal_points(g, lr.points_px, lr.confidence)
     assert (rf.error_after < 0.85 * rf.error_before).all() and (rf.error_after < 9.0).all()
     assert rf.error_after.max() < 0.6 * rf.error_before.max()

@@ -13,6 +13,7 @@ from bus.graph import (NODE_TYPES_GROUP, GraphError, load_graph, node_class, nod
 from bus.relay import Relay
 from nodes import NODE_TYPES
 from nodes.smoother import Smoother
+from tests.test_graph import write
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,8 +48,7 @@ def test_the_projects_types_come_from_the_entry_point_group():
 
 
 def test_a_registry_handed_in_replaces_the_registered_one(tmp_path):
-    path = tmp_path / "g.yaml"
-    path.write_text(GRAPH.format(src="my_source"))
+    path = write(tmp_path, GRAPH.format(src="my_source"))
     with pytest.raises(GraphError, match=r"node 'src': unknown node type 'my_source'"):
         load_graph(path)
     types = {"my_source": "nodes.positions_source:PositionsSource"}
@@ -56,7 +56,7 @@ def test_a_registry_handed_in_replaces_the_registered_one(tmp_path):
     assert node_runtime_spec(g, "src", str(tmp_path), None)["class"] == "nodes.positions_source:PositionsSource"
     assert node_runtime_spec(g, "tap", str(tmp_path), None)["class"] == "bus.relay:Relay"
     # Handed in, it is the whole registry: the project's own names are not looked up beside it.
-    path.write_text(GRAPH.format(src="positions_source"))
+    write(tmp_path, GRAPH.format(src="positions_source"))
     with pytest.raises(GraphError, match="unknown node type 'positions_source'"):
         load_graph(path, types=types)
     assert node_class("relay", {}) is Relay and node_class("bus.relay:Relay", {}) is Relay

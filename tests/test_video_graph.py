@@ -154,16 +154,10 @@ def test_live_pose_graph_on_the_demo_played_in_real_time(shared_data, tmp_path):
 
 def _four_camera_reference(shared_data):
     """The five effectors from all four demo cameras, left/right fixed over the whole clip (T, 5, 3)."""
-    from motion.multiview import facing_from_head, resolve_left_right
-    from tests.demo_data import demo_cameras, demo_points
+    from tests.demo_data import demo_left_right
 
-    group = demo_cameras(shared_data)
-    px, conf, nose = demo_points(shared_data)
-    raw = group.triangulate(px, conf, max_reprojection_px=20.0)
-    nconf = np.isfinite(nose).all(axis=-1).astype(float)
-    nose3 = group.triangulate(nose[:, :, None], nconf[:, :, None], max_reprojection_px=20.0).points[:, 0]
-    lr = resolve_left_right(group, px, conf, facing=facing_from_head(nose3, raw.points[:, 0]))
-    ref = group.triangulate(lr.points_px, lr.confidence, max_reprojection_px=20.0)
+    group, _, lr = demo_left_right(shared_data)
+    ref = group.triangulate(lr.points_px, lr.confidence)
     return np.where(ref.valid[..., None], ref.points, np.nan)
 
 
