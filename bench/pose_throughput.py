@@ -120,7 +120,13 @@ def run_in_process(left: Path, right: Path, calib_path: Path) -> dict:
     from motion.pose import PoseDetector, triangulate_pose_views
     from motion.stereo import load_calibration
 
+    from motion.multiview import CameraGroup, LeftRightWindow
+    from nodes.triangulate import Triangulate
+
     calib = load_calibration(calib_path)
+    # what the triangulate node does: the group built once, the left/right decision over its window
+    group = CameraGroup.from_stereo(calib)
+    window = LeftRightWindow(group, Triangulate.params["left_right_window"].default)
     detectors = [PoseDetector(), PoseDetector()]
     reader = VideoPairReader(str(left), str(right))
     out = []
@@ -136,7 +142,8 @@ def run_in_process(left: Path, right: Path, calib_path: Path) -> dict:
                                        np.stack([rl.effectors_reason, rr.effectors_reason]),
                                        np.stack([rl.keypoints_px, rr.keypoints_px]),
                                        np.stack([rl.keypoints_conf, rr.keypoints_conf]), previous,
-                                       TRI["max_reprojection_px"], TRI["max_epipolar_px"])
+                                       TRI["max_reprojection_px"], TRI["max_epipolar_px"],
+                                       left_right_window=window, group=group)
             previous = np.where(np.isfinite(r.positions), r.positions, previous)
             out.append(r.positions)
         dt = time.perf_counter() - t0
