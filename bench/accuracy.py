@@ -151,16 +151,21 @@ class Launch:
     started: float          # wall time (time.time()) when the launch process was started
 
 
-def launch(graph_path, source, out_dir, sets=(), timeout_s: float = 1800.0) -> Launch:
-    """`python launch.py GRAPH --set source.path=SOURCE --set sink.dir=OUT_DIR` in a subprocess."""
-    cmd = [sys.executable, str(ROOT / "launch.py"), str(graph_path), "--set", f"source.path={source}",
-           "--set", f"sink.dir={out_dir}", "--no-progress"]
+def launch_graph(graph_path, sets=(), extra=(), timeout_s: float = 1800.0) -> Launch:
+    """`python launch.py GRAPH --no-progress --set S ... EXTRA...` in a subprocess."""
+    cmd = [sys.executable, str(ROOT / "launch.py"), str(graph_path), "--no-progress"]
     for s in sets:
         cmd += ["--set", s]
+    cmd += list(extra)
     started = time.time()
     t0 = time.monotonic()
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
     return Launch(proc.returncode, proc.stderr, time.monotonic() - t0, started)
+
+
+def launch(graph_path, source, out_dir, sets=(), timeout_s: float = 1800.0) -> Launch:
+    """A positions graph: `launch.py GRAPH --set source.path=SOURCE --set sink.dir=OUT_DIR`."""
+    return launch_graph(graph_path, [f"source.path={source}", f"sink.dir={out_dir}", *sets], timeout_s=timeout_s)
 
 
 @dataclass

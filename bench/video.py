@@ -16,8 +16,13 @@ MediaPipe (motion.pose.detect_video, default PoseDetector) finds the keypoints i
   triangulated shoulders and hips; the conventions' "heading of real clips") and turned back after;
   the character's effectors (effectors.csv) divided by the run's scale (summary.json) back to the
   actor's size. The same runs in the lab's heading are kept for the coverage comparison;
-- a diagnostic of what limits a pair: the table again with every camera's principal point moved by
-  the constant offset that makes the four views agree (motion.multiview.refine_principal_points).
+- the graph, as a user runs it: graphs/video.yaml on each pair's two videos (`launch.py`, a
+  pose_detector process per camera, triangulate's own left/right fix and thresholds, the scaler's
+  heading turn), read from its recorded triangulate/effectors and its effectors.csv. The targets
+  are scored on these rows (and, separately, on the library path's);
+- what `tools.calibrate refine` buys, held out: every camera's principal point moved by the
+  constant offset that makes the four views agree (motion.multiview.refine_principal_points),
+  fitted on the first half of the clip and measured on the second half.
 
 Per pair and effector: median and 95th percentile of the 3D distance to the reference (mm, frames
 where both exist), the share of frames with all five effectors, the frames without all five after
@@ -54,11 +59,10 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
-from bench.accuracy import launch  # noqa: E402
-from motion.body import EFFECTORS  # noqa: E402
+from bench.accuracy import launch, launch_graph  # noqa: E402
+from motion.body import EFFECTORS, rotation_about_y  # noqa: E402
 from motion.calibration_formats import parse_qca  # noqa: E402
-from motion.multiview import (facing_from_head, heading_rotation, refine_principal_points,  # noqa: E402
-                              resolve_left_right)
+from motion.multiview import heading_rotation, refine_principal_points, resolve_left_right_offline  # noqa: E402
 from motion.tables import format_positions_csv, parse_positions_csv  # noqa: E402
 
 SECTION = "Markerless video"
@@ -139,9 +143,7 @@ def triangulate(group, s: Stacked, fix: bool) -> Triangulated:
     swapped = np.zeros((len(group), s.px.shape[1], 2), bool)
     points, valid, fixed_px, fixed_conf = raw.points, raw.valid, s.px, s.conf
     if fix:
-        nose3 = group.triangulate(s.nose[:, :, None], s.nconf[:, :, None],
-                                  max_reprojection_px=MAX_REPROJECTION_PX).points[:, 0]
-        lr = resolve_left_right(group, s.px, s.conf, facing=facing_from_head(nose3, raw.points[:, 0]))
+        lr = resolve_left_right_offline(group, s.px, s.conf, s.nose, s.nconf)
         r = group.triangulate(lr.points_px, lr.confidence, max_reprojection_px=MAX_REPROJECTION_PX)
         points, valid, swapped, fixed_px, fixed_conf = r.points, r.valid, lr.swapped, lr.points_px, lr.confidence
     tp, tc = s.torso.copy(), s.tconf.copy()
@@ -154,9 +156,12 @@ def triangulate(group, s: Stacked, fix: bool) -> Triangulated:
     return Triangulated(points, valid, swapped.any(axis=2).sum(axis=1), rot, fixed_px, fixed_conf)
 
 
-def distances_mm(points, reference):
-    """(median (5,), p95 (5,), frames compared (5,)) of the 3D distance, mm."""
+def distances_mm(points, reference, only=None):
+    """(median (5,), p95 (5,), frames compared (5,)) of the 3D distance, mm; `only` (T, 5): compare
+    those samples alone (e.g. the frames where another stage has the effector too)."""
     d = np.linalg.norm(points - reference, axis=-1) * 1000.0
+    if only is not None:
+        d = np.where(only, d, np.nan)
     med, p95, n = np.full(5, np.nan), np.full(5, np.nan), np.zeros(5, int)
     for e in range(5):
         ok = np.isfinite(d[:, e])
@@ -190,6 +195,42 @@ def run_pipeline(points, work: Path, name: str, rotation=None):
     keep = (rows >= 0) & (rows < len(points)) & (np.abs(rows / FPS - et) < 1e-6)
     full[rows[keep]] = (eff[keep] / scale) @ rot
     return full, scale, res, out
+
+
+def run_video_graph(demo: Path, calibration: Path, names, work: Path, frames: int, sets=()):
+    """graphs/video.yaml on one pair as a user runs it (`launch.py`, a pose_detector process per
+    camera, triangulate's left/right window, the scaler's heading turn), no video written.
+    (the triangulate node's effectors (T, 5, 3), the character's effectors turned back to the lab and
+    divided by the run's scale (T, 5, 3), the run's folder, the launch); NaN where missing."""
+    from bus.record import read_log
+    from msgs import EndOfStream
+
+    tag = f"graph_{names[0]}_{names[1]}"
+    out, log = work / tag, work / f"{tag}.mcap"
+    sets = [f"capture.left={demo / 'videos' / (names[0] + '.mp4')}",
+            f"capture.right={demo / 'videos' / (names[1] + '.mp4')}",
+            f"triangulate.calibration={calibration}", f"triangulate.cameras=[{names[0]}, {names[1]}]",
+            f"renderer.out_dir={out}", "renderer.video=false", *sets]
+    res = launch_graph(ROOT / "graphs" / "video.yaml", sets,
+                       ["--record", str(log), "--topics", "triangulate/effectors"], timeout_s=900)
+    if res.returncode != 0:
+        raise RuntimeError(f"{tag}: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
+    tri = np.full((frames, 5, 3), np.nan)
+    for m in read_log(str(log), {"triangulate/effectors"}):
+        if isinstance(m.msg, EndOfStream):
+            continue
+        rows = np.rint(np.asarray(m.msg.stamps) * FPS).astype(int)
+        ok = (rows >= 0) & (rows < frames)
+        tri[rows[ok]] = np.where(m.msg.valid[ok][..., None], m.msg.positions[ok], np.nan)
+    summary = json.loads((out / "summary.json").read_text())
+    full = np.full((frames, 5, 3), np.nan)
+    if summary.get("frames_out"):
+        et, eff, _, _ = parse_positions_csv((out / "effectors.csv").read_text(), str(out / "effectors.csv"))
+        rows = np.rint(et * FPS).astype(int)
+        keep = (rows >= 0) & (rows < frames)
+        turn_back = rotation_about_y(summary.get("heading_deg", 0.0))
+        full[rows[keep]] = (eff[keep] / (summary.get("scale") or 1.0)) @ turn_back
+    return tri, full, out, res
 
 
 def stage_losses(run_dir: Path, points: np.ndarray) -> dict:
@@ -251,6 +292,8 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
                                  "all5": float(np.isfinite(ref_pipe).all(-1).all(-1).mean()),
                                  "lost": stage_losses(ref_dir, ref.points),
                                  "rejected": json.loads((ref_dir / "summary.json").read_text()).get("rejected", {})}
+    calibration = work / "demo_calibration.yaml"
+    group.save(calibration)          # all four; each graph run picks its pair by name
     for a, b in itertools.combinations(range(4), 2):
         names = [CAMERAS[a], CAMERAS[b]]
         sub, s2 = group.subset(names), st.views((a, b))
@@ -267,41 +310,76 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
             ok = np.isfinite(pts).all(axis=-1) if valid is None else valid
             row[key] = {"median": med.tolist(), "p95": p95.tolist(), "n": n.tolist(),
                         "all5": float(ok.all(axis=1).mean())}
+        # As a user runs it: graphs/video.yaml, the detectors and the left/right fix in the nodes.
+        g_tri, g_pipe, g_dir, g_res = run_video_graph(demo, calibration, names, work, out["frames"])
+        g_summary = json.loads((g_dir / "summary.json").read_text())
+        have = np.isfinite(g_tri).all(axis=-1)
+        row["graph_wall_s"] = g_res.wall_s
+        row["graph_heading_deg"] = float(g_summary.get("heading_deg", 0.0))
+        row["graph_lost"] = stage_losses(g_dir, g_tri)
+        for key, pts in (("graph_triangulated", g_tri), ("graph", g_pipe)):
+            med, p95, n = distances_mm(pts, ref.points)
+            row[key] = {"median": med.tolist(), "p95": p95.tolist(), "n": n.tolist(),
+                        "all5": float(np.isfinite(pts).all(axis=-1).all(axis=1).mean())}
+        # "Never farther than the pair": both on the samples that triangulate and the pipeline
+        # have, so that the frames the pipeline adds (gaps bridged) count as coverage, not distance.
+        both = have & np.isfinite(g_pipe).all(axis=-1)
+        for key, pts in (("graph_triangulated_common", g_tri), ("graph_common", g_pipe)):
+            med, p95, n = distances_mm(pts, ref.points, only=both)
+            row[key] = {"median": med.tolist(), "p95": p95.tolist(), "n": n.tolist()}
         if heading:
             # The same run in the lab's heading, for the coverage the heading turn buys.
             lab, _, _, lab_dir = run_pipeline(fixed.points, work, f"lab_heading_{names[0]}_{names[1]}")
             row["lab_heading"] = {"all5": float(np.isfinite(lab).all(-1).all(-1).mean()),
                                   "lost": stage_losses(lab_dir, fixed.points)}
+        row["_arrays"] = (fixed.points, pipe)          # for the held-out refinement rows; not printed
         out["pairs"].append(row)
     if heading:
         lab, _, _, lab_dir = run_pipeline(ref.points, work, "lab_heading_reference")
         out["reference_pipeline"]["lab_heading"] = {"all5": float(np.isfinite(lab).all(-1).all(-1).mean()),
                                                     "lost": stage_losses(lab_dir, ref.points)}
-    out["refined"] = refined_diagnostic(group, st, ref, work, heading)
+    out["refined"] = refined_diagnostic(group, st, ref, work, heading, out["pairs"])
     return out
 
 
-def refined_diagnostic(group, st: Stacked, ref: Triangulated, work: Path, heading: bool) -> dict:
-    """What limits a pair: the same measure with every camera's principal point moved by the constant
-    image offset that makes the four views agree (motion.multiview.refine_principal_points on the
-    reference's left/right-fixed keypoints). Uses all four cameras: a diagnostic, not a pair's result."""
-    ref_px = ref.points_px
-    rf = refine_principal_points(group, ref_px, ref.confidence)
+def refined_diagnostic(group, st: Stacked, ref: Triangulated, work: Path, heading: bool, pairs: list) -> dict:
+    """What `python -m tools.calibrate refine` buys, held out: every camera's principal point moved by
+    the constant image offset that makes the four views agree (motion.multiview.refine_principal_points
+    on the reference's left/right-fixed keypoints) fitted on the first half of the clip; the pairs and
+    the reference with those cameras, measured on the second half only, beside the same frames with
+    the calibration as given (`pairs`: the main rows, with their arrays)."""
+    half = st.px.shape[1] // 2
+    fit_on = slice(0, half)
+    rf = refine_principal_points(group, ref.points_px[:, fit_on], ref.confidence[:, fit_on])
     g2 = rf.group
     ref2 = triangulate(g2, st, fix=True)
+    later = np.zeros(st.px.shape[1], bool)
+    later[half:] = True
+
+    def dist(pts, reference):
+        med, p95, _ = distances_mm(pts, reference, only=np.broadcast_to(later[:, None], pts.shape[:2]))
+        return {"median": med.tolist(), "p95": p95.tolist(),
+                "all5": float(np.isfinite(pts[later]).all(-1).all(-1).mean())}
+
     out = {"offsets": rf.offsets.tolist(), "error_before": rf.error_before.tolist(),
-           "error_after": rf.error_after.tolist(), "pairs": []}
-    for a, b in itertools.combinations(range(4), 2):
+           "error_after": rf.error_after.tolist(), "fit_frames": [0, half], "held_out_frames": [half, len(later)],
+           "pairs": []}
+    def reprojection(g):
+        """Median reprojection error per camera (px) on the held-out frames, every view used."""
+        px, conf = ref.points_px[:, later], ref.confidence[:, later]
+        e = np.linalg.norm(px - g.project(g.triangulate(px, conf, max_reprojection_px=np.inf).points), axis=-1)
+        return [float(np.nanmedian(e[v])) for v in range(len(g))]
+
+    out["held_out_error_before"], out["held_out_error_after"] = reprojection(group), reprojection(g2)
+    for (a, b), row in zip(itertools.combinations(range(4), 2), pairs):
         names = [CAMERAS[a], CAMERAS[b]]
         fixed = triangulate(g2.subset(names), st.views((a, b)), fix=True)
         pipe, _, _, _ = run_pipeline(fixed.points, work, f"refined_{names[0]}_{names[1]}",
                                      fixed.rotation if heading else None)
-        row = {"pair": names}
-        for key, pts in (("fixed", fixed.points), ("pipeline", pipe)):
-            med, p95, _ = distances_mm(pts, ref2.points)
-            row[key] = {"median": med.tolist(), "p95": p95.tolist(),
-                        "all5": float(np.isfinite(pts).all(-1).all(-1).mean())}
-        out["pairs"].append(row)
+        given_fixed, given_pipe = row["_arrays"]
+        out["pairs"].append({"pair": names, "given_fixed": dist(given_fixed, ref.points),
+                             "given_pipeline": dist(given_pipe, ref.points),
+                             "fixed": dist(fixed.points, ref2.points), "pipeline": dist(pipe, ref2.points)})
     return out
 
 
@@ -309,13 +387,22 @@ def _f(x, digits=0):
     return "—" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
 
 
-def targets(r: dict) -> list[tuple[str, bool, str]]:
-    pipe_med = np.array([p["pipeline"]["median"] for p in r["pairs"]])
-    pipe_p95 = np.array([p["pipeline"]["p95"] for p in r["pairs"]])
-    raw_med = np.array([p["raw"]["median"] for p in r["pairs"]])
-    raw_p95 = np.array([p["raw"]["p95"] for p in r["pairs"]])
-    all5 = np.array([p["pipeline"]["all5"] for p in r["pairs"]])
+def targets(r: dict, key: str = "graph") -> list[tuple[str, bool, str]]:
+    """The issue's targets on the rows `key`: "graph" (graphs/video.yaml as a user runs it; "never
+    farther" against its own triangulate node on the samples both have) or "pipeline" (the library
+    path; "never farther" against the raw pair, each on its own frames)."""
+    base, cmp = ("graph_triangulated_common", "graph_common") if key == "graph" else ("raw", "pipeline")
+    pipe_med = np.array([p[key]["median"] for p in r["pairs"]])
+    pipe_p95 = np.array([p[key]["p95"] for p in r["pairs"]])
+    cmp_med = np.array([p[cmp]["median"] for p in r["pairs"]])
+    cmp_p95 = np.array([p[cmp]["p95"] for p in r["pairs"]])
+    raw_med = np.array([p[base]["median"] for p in r["pairs"]])
+    raw_p95 = np.array([p[base]["p95"] for p in r["pairs"]])
+    all5 = np.array([p[key]["all5"] for p in r["pairs"]])
     names = [" + ".join(p["pair"]) for p in r["pairs"]]
+    never = ("the pipeline never farther from the reference than the pair after triangulate (median and p95, "
+             "per effector, on the samples both have)" if key == "graph" else
+             "the pipeline never farther from the reference than the raw pair (median and p95, per effector)")
 
     def by(ok):
         met = [n for n, o in zip(names, ok) if o]
@@ -325,7 +412,7 @@ def targets(r: dict) -> list[tuple[str, bool, str]]:
         med_ok = np.nanmax(pipe_med, axis=1) <= TARGET_MEDIAN_MM
         p95_ok = np.nanmax(pipe_p95, axis=1) <= TARGET_P95_MM
         aim_ok = np.nanmax(pipe_med, axis=1) <= 25.0
-    never_ok = np.all(pipe_med <= raw_med + 1e-9, axis=1) & np.all(pipe_p95 <= raw_p95 + 1e-9, axis=1)
+    never_ok = np.all(cmp_med <= raw_med + 1e-9, axis=1) & np.all(cmp_p95 <= raw_p95 + 1e-9, axis=1)
     return [
         (f"every effector's median ≤ {TARGET_MEDIAN_MM:.0f} mm after the pipeline, every pair",
          bool(np.nanmax(pipe_med) <= TARGET_MEDIAN_MM), f"worst {_f(np.nanmax(pipe_med))} mm" + by(med_ok)),
@@ -333,9 +420,9 @@ def targets(r: dict) -> list[tuple[str, bool, str]]:
          bool(np.nanmax(pipe_p95) <= TARGET_P95_MM), f"worst {_f(np.nanmax(pipe_p95))} mm" + by(p95_ok)),
         (f"≥ {TARGET_ALL5:.0%} of frames with all five effectors after the pipeline", bool(all5.min() >= TARGET_ALL5),
          f"lowest {all5.min():.0%}" + by(all5 >= TARGET_ALL5)),
-        ("the pipeline never farther from the reference than the raw pair (median and p95, per effector)",
-         bool(never_ok.all()),
-         f"{int((pipe_med > raw_med).sum())} medians and {int((pipe_p95 > raw_p95).sum())} p95s of 30 farther"
+        (never, bool(never_ok.all()),
+         f"{int((cmp_med > raw_med + 1e-9).sum())} medians and {int((cmp_p95 > raw_p95 + 1e-9).sum())} p95s of 30 "
+         f"farther (by at most {_f(np.nanmax(cmp_med - raw_med))} / {_f(np.nanmax(cmp_p95 - raw_p95))} mm)"
          + by(never_ok)),
         ("aim: every median ≤ 25 mm after the pipeline", bool(np.nanmax(pipe_med) <= 25.0),
          f"worst {_f(np.nanmax(pipe_med))} mm" + by(aim_ok)),
@@ -384,12 +471,26 @@ def format_section(r: dict, meta: dict) -> str:
              f"| pair | stage | {eff} | all five | lost | L/R swaps found |",
              "|" + "---|" * (len(EFFECTORS) + 5)]
     for p in r["pairs"]:
-        for key, label in (("raw", "triangulated, raw"), ("fixed", "triangulated, L/R fixed"), ("pipeline", "pipeline")):
+        for key, label in (("raw", "triangulated, raw"), ("fixed", "triangulated, L/R fixed"), ("pipeline", "pipeline"),
+                           ("graph_triangulated", "**graph**: triangulate node"),
+                           ("graph", f"**graph**: pipeline (turned {p['graph_heading_deg']:.0f}°)")):
             s = p[key]
             swaps = ", ".join(f"{k} {v}" for k, v in p["swaps"].items()) if key == "fixed" else ""
             pair = " + ".join(p["pair"]) + f" ({p['angle_deg']:.0f}°; turned {p['heading_deg']:.0f}°)" if key == "raw" else ""
-            lost = _lost(p["lost"]) if key == "pipeline" else ""
+            lost = _lost(p["lost"]) if key == "pipeline" else _lost(p["graph_lost"]) if key == "graph" else ""
             lines.append(f"| {pair} | {label} | " + " | ".join(_cells(s)) + f" | {s['all5']:.0%} | {lost} | {swaps} |")
+    lines += ["", "**graph** rows: `graphs/video.yaml` as a user runs it (`launch.py`; a pose_detector process per "
+              "camera; triangulate's left/right fix over the whole take (the graph's left_right_window 0), the facing from the pair's nose; the "
+              "scaler's `heading: auto`, the turn in brackets, undone here), read from its recorded "
+              "`triangulate/effectors` and its effectors.csv. "
+              + f"{sum(p['graph_wall_s'] for p in r['pairs']):.0f} s for the six runs. On the samples where both the "
+              "triangulate node and the pipeline have the effector (the frames the pipeline adds by bridging gaps "
+              "are coverage, not distance), median / p95 mm:", "",
+              f"| pair | stage | {eff} |", "|" + "---|" * (len(EFFECTORS) + 2)]
+    for p in r["pairs"]:
+        for key, label in (("graph_triangulated_common", "triangulate node"), ("graph_common", "pipeline")):
+            pair = " + ".join(p["pair"]) if key == "graph_triangulated_common" else ""
+            lines.append(f"| {pair} | {label} | " + " | ".join(_cells(p[key])) + " |")
     lines += ["", "The pipeline on the reference itself (what the body model and filters change, the same "
               "measure): " + ", ".join(f"{short[e]} {_f(m)} / {_f(q)}" for e, m, q in zip(EFFECTORS, rp["median"], rp["p95"]))
               + f" mm (scale {rp['scale']:.3f}); all five in {rp['all5']:.0%} of frames."]
@@ -401,25 +502,34 @@ def format_section(r: dict, meta: dict) -> str:
                               for p in r["pairs"] if "lab_heading" in p)
                   + ". The fixed shoulder and hip offsets of the model then point along the person's front and back "
                   "and the joint-limit and length filters reject real poses."]
-    lines += ["", "| target | met | result |", "|---|---|---|"]
-    for name, ok, detail in targets(r):
-        lines.append(f"| {name} | {'yes' if ok else 'no'} | {detail} |")
+    for key, head in (("graph", "The targets, as a user runs it (the **graph** rows):"),
+                      ("pipeline", "The same on the library path (the bench's own triangulation, the `pipeline` rows):")):
+        lines += ["", head, "", "| target | met | result |", "|---|---|---|"]
+        for name, ok, detail in targets(r, key):
+            lines.append(f"| {name} | {'yes' if ok else 'no'} | {detail} |")
     rf = r["refined"]
+    h0, h1 = rf["held_out_frames"]
     lines += ["", "What limits a pair — the calibration's agreement with these videos, then the pair's geometry, "
-              "then the detector. The four views disagree by a constant image offset per camera: moving each "
-              "camera's principal point by the offset that makes the four views agree on the reference's keypoints "
-              "(motion.multiview.refine_principal_points; offsets "
+              "then the detector. The four views disagree by a constant image offset per camera. "
+              "`python -m tools.calibrate refine` (3+ cameras; motion.multiview.refine_principal_points) moves each "
+              f"camera's principal point by the offset that makes the views agree; fitted here on frames "
+              f"{rf['fit_frames'][0]}–{rf['fit_frames'][1] - 1} only (offsets "
               + ", ".join(f"{n} ({o[0]:+.0f}, {o[1]:+.0f}) px" for n, o in zip(CAMERAS, rf["offsets"]))
-              + ", after the part a common 3D shift explains is removed) takes the reference's median reprojection error "
-              "per camera from " + ", ".join(f"{b:.0f}" for b in rf["error_before"]) + " to "
-              + ", ".join(f"{a:.0f}" for a in rf["error_after"]) + " px. The same table with those principal points "
-              "(pairs and reference alike; a diagnostic, since it uses all four cameras):", "",
-              f"| pair | stage | {eff} | all five |", "|" + "---|" * (len(EFFECTORS) + 3)]
+              + ", after the part a common 3D shift explains is removed), it takes the four-camera median "
+              f"reprojection error per camera on the held-out frames {h0}–{h1 - 1} from "
+              + ", ".join(f"{b:.1f}" for b in rf["held_out_error_before"]) + " to "
+              + ", ".join(f"{a:.1f}" for a in rf["held_out_error_after"]) + " px. On those held-out frames, each pair "
+              "with the calibration as given (against the reference as given) and refined (pair and reference "
+              "both with the refined cameras: what a user with 3+ cameras gets by refining once, then filming "
+              "with any two):", "",
+              f"| pair | calibration | stage | {eff} | all five |", "|" + "---|" * (len(EFFECTORS) + 4)]
     for p in rf["pairs"]:
-        for key, label in (("fixed", "triangulated, L/R fixed"), ("pipeline", "pipeline")):
+        for key, cal, label in (("given_fixed", "as given", "triangulated, L/R fixed"),
+                                ("given_pipeline", "", "pipeline"),
+                                ("fixed", "refined", "triangulated, L/R fixed"), ("pipeline", "", "pipeline")):
             s = p[key]
-            pair = " + ".join(p["pair"]) if key == "fixed" else ""
-            lines.append(f"| {pair} | {label} | " + " | ".join(_cells(s)) + f" | {s['all5']:.0%} |")
+            pair = " + ".join(p["pair"]) if key == "given_fixed" else ""
+            lines.append(f"| {pair} | {cal} | {label} | " + " | ".join(_cells(s)) + f" | {s['all5']:.0%} |")
     lines += ["", "So most of a well-placed pair's distance from the reference is a constant bias of its two "
               "cameras against the other two, not noise the filters could remove; what remains on the pairs whose "
               "cameras face each other is depth along their common line. The effectors found per camera (Head, "

@@ -30,7 +30,9 @@ nodes:
     type: triangulate
     # Body keypoints are a few px off each other in two views of a 1920 px image (the detector's
     # own scatter, not the calibration's): the marker defaults (3 and 4 px) would reject most.
-    params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0}
+    # A recorded take: the left/right labels decided over all of it (left_right_window 0).
+    params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0,
+             left_right_window: 0}
     inputs: {left: pose_left/keypoints, right: pose_right/keypoints}
     outputs: {effectors: EffectorFrame, detections: PoseDetections}
   - id: outliers

@@ -149,6 +149,11 @@ class CameraGroup:
         """The cameras named, in that order (a CalibrationError names the file and the names it has)."""
         return replace(self, cameras=tuple(self.camera(n) for n in names))
 
+    def with_cameras(self, cameras: Sequence[Camera]) -> "CameraGroup":
+        """This group with each camera of the same name as one of `cameras` replaced by it."""
+        by_name = {c.name: c for c in cameras}
+        return replace(self, cameras=tuple(by_name.get(c.name, c) for c in self.cameras))
+
     # ---- the two-camera view -------------------------------------------------------------
     @classmethod
     def from_stereo(cls, calib: StereoCalibration, names: Sequence[str] = ("left", "right")) -> "CameraGroup":
@@ -727,6 +732,25 @@ def facing_from_head(nose: np.ndarray, head_centre: np.ndarray, up: Sequence[flo
     n = np.linalg.norm(d, axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(n > 1e-6, d / n, np.nan)
+
+
+def resolve_left_right_offline(group: CameraGroup, points_px: np.ndarray, confidence: np.ndarray | None,
+                               nose_px: np.ndarray, nose_confidence: np.ndarray | None = None,
+                               **resolve_kw) -> LeftRight:
+    """`resolve_left_right` over a whole clip, the person's facing from the nose and the head.
+
+    points_px (V, T, 5, 2) effectors in the conventions' order (Head first), confidence (V, T, 5),
+    nose_px (V, T, 2) (NaN: not seen) and nose_confidence (V, T) (default: 1 where seen). The nose
+    and the ears' midpoint do not move when a detector swaps left and right, so their facing
+    (`facing_from_head`) decides which track is the person's left.
+    """
+    nose = np.asarray(nose_px, np.float64)
+    if nose_confidence is None:
+        nose_confidence = np.isfinite(nose).all(axis=-1) * 1.0
+    nose3 = group.triangulate(nose[:, :, None], np.asarray(nose_confidence)[:, :, None]).points[:, 0]
+    head = group.triangulate(np.asarray(points_px, np.float64)[:, :, :1],
+                             None if confidence is None else np.asarray(confidence)[:, :, :1]).points[:, 0]
+    return resolve_left_right(group, points_px, confidence, facing=facing_from_head(nose3, head), **resolve_kw)
 
 
 class PrincipalPointRefinement(NamedTuple):

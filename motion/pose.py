@@ -353,7 +353,7 @@ def _swap_rows(a: np.ndarray, pairs, on: bool) -> np.ndarray:
 def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_reason, keypoints_px=None,
                            keypoints_conf=None, previous=None, max_reprojection_px: float = 15.0,
                            max_epipolar_px: float = 30.0, fix_left_right: bool = True,
-                           left_right_window=None, group=None) -> PoseTriangulation:
+                           left_right_window=None, group=None, swapped=None) -> PoseTriangulation:
     """One instant seen by two views: undo single-view left/right swaps, then triangulate.
 
     calibration: motion.stereo.StereoCalibration. effectors_px (2, 5, 2), effectors_conf (2, 5),
@@ -366,7 +366,8 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     of motion.multiview; an effector seen in both views but off its epipolar line by more than
     `max_epipolar_px`, or reprojecting worse than `max_reprojection_px`, is not triangulated.
     group: `CameraGroup.from_stereo(calibration)`, built once by a caller that runs every frame
-    (default: built here).
+    (default: built here). swapped (2, G): the left/right decision already made (e.g. over a
+    whole take, motion.multiview.resolve_left_right_offline): applied as given, nothing decided.
     """
     from motion.multiview import EFFECTOR_SWAP_GROUPS, CameraGroup, facing_from_head, resolve_left_right
 
@@ -380,8 +381,10 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
         np.array(keypoints_conf, np.float32).reshape(2, k)
     if group is None:
         group = CameraGroup.from_stereo(calibration)
-    swapped = np.zeros((2, len(EFFECTOR_SWAP_GROUPS)), bool)
-    if fix_left_right and (conf > 0).any():
+    decided = swapped is not None
+    swapped = np.array(swapped, bool).reshape(2, len(EFFECTOR_SWAP_GROUPS)) if decided else \
+        np.zeros((2, len(EFFECTOR_SWAP_GROUPS)), bool)
+    if not decided and fix_left_right and (conf > 0).any():
         nose = kpx[:, _K["nose"]][:, None, None]
         nconf = np.where(np.isfinite(nose[:, 0, 0]).all(-1), kconf[:, _K["nose"]], 0.0)[:, None, None]
         raw = group.triangulate(px[:, None], conf[:, None], max_reprojection_px=max_reprojection_px)
@@ -393,6 +396,7 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
         else:
             lr = resolve_left_right(group, px[:, None], conf[:, None], facing=facing, previous=prev)
         swapped = lr.swapped[:, 0]
+    if swapped.any():
         for v in range(2):
             for g, pairs in enumerate(EFFECTOR_SWAP_GROUPS):
                 px[v] = _swap_rows(px[v], pairs, swapped[v, g])

@@ -13,7 +13,10 @@ effector and summed up in the log at the end and in the status reports.
 left/right label swaps (`left_right`: motion.multiview.resolve_left_right, decided per frame over
 a trailing window of `left_right_window` frames, motion.multiview.LeftRightWindow; with 1, frame by
 frame with the last known positions as the continuity reference, which can carry one wrong early
-decision through a whole take: on the demo's cam01 + cam03 it swapped all 100 frames) and triangulates the five effectors seen in both
+decision through a whole take: on the demo's cam01 + cam03 it swapped all 100 frames; with 0, over
+the whole take: every joined frame is held until both streams end, decided at once by
+motion.multiview.resolve_left_right_offline and then published in order — for recorded video,
+where the frames after a hard stretch help decide it too) and triangulates the five effectors seen in both
 views (motion.pose.triangulate_pose_views: confidence-weighted DLT, epipolar and reprojection
 checks). Its `detections` output is then a PoseDetections: both views' effectors and keypoints
 (shoulders and hips too), with the swaps undone, and per effector why it is not triangulated (not
@@ -65,7 +68,8 @@ class Triangulate(Node):
         "max_pending": Param(int, 60, "pose: frames waiting for the other camera's keypoints at most"),
         "left_right": Param(bool, True, "pose: undo single views' left/right label swaps before triangulating"),
         "left_right_window": Param(int, 30, "pose: frames the left/right decision is made over (a trailing window, "
-                                            "motion.multiview.LeftRightWindow; 1: the previous frame only)"),
+                                            "motion.multiview.LeftRightWindow; 1: the previous frame only; 0: the "
+                                            "whole take, decided at its end: recorded video)"),
         "hues": Param(dict, {}, "color: OpenCV hue per effector name, overriding the conventions' colours"),
         "min_fill": Param(float, None, "color: blobs less disc-like than this (a partly hidden marker, whose "
                                        "centre is biased) are not used; unset: the colour detector's own "
@@ -94,6 +98,9 @@ class Triangulate(Node):
                 raise ValueError(f"parameter {name} must be > 0, got {self.p[name]}")
         if self.p["cameras"] and (len(self.p["cameras"]) != 2 or not all(isinstance(c, str) for c in self.p["cameras"])):
             raise ValueError(f"parameter cameras must be two camera names, got {self.p['cameras']!r}")
+        if self.p["left_right_window"] < 0:
+            raise ValueError(f"parameter left_right_window must be >= 0 (0: the whole take), got "
+                             f"{self.p['left_right_window']}")
         if self.p["max_pending"] < 1:
             raise ValueError(f"parameter max_pending must be >= 1, got {self.p['max_pending']}")
         self.pose = self.p["detector"] == "pose"
@@ -108,6 +115,7 @@ class Triangulate(Node):
             self.status_count = np.zeros((len(PAIR_STATUS), 5), np.int64)
             self.previous = np.full((5, 3), np.nan)    # last known effector positions (swap continuity)
             self.lr_window = None                       # the trailing window of the left/right decision
+            self.take = None                            # left_right_window 0: every frame, held to the end
             self.group = None                           # the calibration as a CameraGroup (at load)
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
             self.detectors = None
@@ -151,6 +159,10 @@ class Triangulate(Node):
                 # Decided over a window, one wrong early decision (a back view's guessed nose) is outvoted
                 # instead of carried on by continuity (bench/RESULTS.md "Markerless video").
                 self.lr_window = LeftRightWindow(self.group, self.p["left_right_window"])
+            elif self.p["left_right"] and self.p["left_right_window"] == 0:
+                # A recorded take: decided once over all of it, the frames after a hard stretch as well
+                # as before it (the feet seen from the back, bench/RESULTS.md "Markerless video").
+                self.take = []
         self.log.info("calibration %s: %dx%d px, baseline %.3f m, rms %.3f px", self.p["calibration"],
                       self.calib.image_width, self.calib.image_height, self.calib.baseline, self.calib.rms)
         return True
@@ -227,6 +239,39 @@ class Triangulate(Node):
             self._publish_pose(idx, got)
 
     def _publish_pose(self, idx: int, got: dict) -> None:
+        if self.take is not None:
+            self.take.append((idx, got))
+            self.last_published = idx
+            return
+        self._emit_pose(idx, got)
+
+    def _publish_take(self) -> None:
+        """left_right_window 0: the left/right decision over the whole take, then every frame out in order."""
+        from motion.multiview import resolve_left_right_offline
+        from motion.pose import KEYPOINT_NAMES, OK
+
+        take, self.take = self.take, None
+        joined = [got for _, got in take if len(got) == 2]
+        decided = iter(())
+        if joined:
+            reason = np.array([[g[s]["reason"] for g in joined] for s in ("left", "right")])       # (2, T, 5)
+            px = np.array([[g[s]["px"] for g in joined] for s in ("left", "right")], np.float64)
+            px[reason != OK] = np.nan
+            conf = np.where(reason == OK, np.nan_to_num(np.array([[g[s]["conf"] for g in joined]
+                                                                   for s in ("left", "right")], np.float64)), 0.0)
+            nose = np.full(px.shape[:2] + (2,), np.nan)
+            for v, s in enumerate(("left", "right")):
+                for t, g in enumerate(joined):
+                    names = g[s]["names"] or list(KEYPOINT_NAMES)
+                    if "nose" in names:
+                        nose[v, t] = g[s]["kpx"][names.index("nose")]
+            lr = resolve_left_right_offline(self.group, px, conf, nose)
+            decided = iter(lr.swapped.transpose(1, 0, 2))                                      # (T, 2, G)
+            self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", len(joined))
+        for idx, got in take:
+            self._emit_pose(idx, got, next(decided) if len(got) == 2 else None)
+
+    def _emit_pose(self, idx: int, got: dict, swapped=None) -> None:
         from motion.pose import KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, triangulate_pose_views
 
         k = len(next(iter(got.values()))["names"]) or len(KEYPOINT_NAMES)
@@ -239,7 +284,7 @@ class Triangulate(Node):
             r = triangulate_pose_views(self.calib, views["px"], views["conf"], views["reason"], views["kpx"],
                                        views["kconf"], self.previous, self.p["max_reprojection_px"],
                                        self.p["max_epipolar_px"], self.p["left_right"], self.lr_window,
-                                       group=self.group)
+                                       group=self.group, swapped=swapped)
             positions, valid, conf, err, status = r.positions, r.valid, r.confidence, r.reprojection_error, r.status
             views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
             self.previous = np.where(np.isfinite(positions), positions, self.previous)
@@ -299,6 +344,8 @@ class Triangulate(Node):
     def on_end(self) -> None:
         if getattr(self, "pose", False) and self.fatal is None and self.calib is not None:
             self._flush(everything=True)
+            if self.take is not None:
+                self._publish_take()
             if self.p["left_right"] and self.pairs:
                 self.log.info("left/right labels exchanged (hands or feet) in %d frame(s) of the left camera and "
                               "%d of the right", self.swaps["left"], self.swaps["right"])

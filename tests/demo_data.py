@@ -85,10 +85,8 @@ def demo_points(shared_data: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @functools.cache
 def demo_left_right(shared_data: Path):
-    from motion.multiview import facing_from_head, resolve_left_right
+    from motion.multiview import resolve_left_right_offline
 
     group = demo_cameras(shared_data)
     px, conf, nose = demo_points(shared_data)
-    raw = group.triangulate(px, conf)
-    nose3 = group.triangulate(nose[:, :, None], (np.isfinite(nose).all(-1) * 1.0)[:, :, None]).points[:, 0]
-    return group, raw, resolve_left_right(group, px, conf, facing=facing_from_head(nose3, raw.points[:, 0]))
+    return group, group.triangulate(px, conf), resolve_left_right_offline(group, px, conf, nose)

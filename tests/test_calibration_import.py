@@ -178,3 +178,64 @@ def test_tool_errors_are_one_line_exit_2(tmp_path, capsys):
     assert "not valid TOML" in capsys.readouterr().err
     assert calibrate_main(["import", "--from", "qualisys", str(tmp_path / "none.qca"), "--out", str(out)]) == 2
     assert "file not found" in capsys.readouterr().err
+
+
+def test_refine_on_half_the_demo_makes_the_views_agree_on_the_other_half(shared_data, tmp_path, capsys):
+    """`calibrate refine`: the principal points fitted on frames 0-49 of the four demo videos; on
+    frames 50-99, which it never saw, every camera reprojects the four-camera keypoints closer."""
+    pytest.importorskip("mediapipe", reason="calibrate refine detects the person with MediaPipe (the pose extra)")
+    from tests.demo_data import demo_left_right, demo_video
+
+    calib, out = tmp_path / "calib.yaml", tmp_path / "refined.yaml"
+    demo_cameras(shared_data).save(calib)
+    videos = [f"--video={n}={demo_video(shared_data, n)}" for n in DEMO_CAMERAS]
+    assert calibrate_main(["refine", str(calib), *videos, "--frames", "50", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert printed.count("principal point moved by") == 4 and f"wrote {out}" in printed
+    group, _, lr = demo_left_right(shared_data)
+    refined = load_camera_group(out)
+    assert refined.names == group.names
+    for a, b in zip(group.cameras, refined.cameras):      # only the principal points move
+        np.testing.assert_allclose(a.R, b.R)
+        np.testing.assert_allclose(a.t, b.t)
+        np.testing.assert_allclose(a.K[[0, 1], [0, 1]], b.K[[0, 1], [0, 1]])
+        assert 0 < np.hypot(*(b.K[:2, 2] - a.K[:2, 2])) < 30
+
+    def held_out_error(g):
+        px, conf = lr.points_px[:, 50:], lr.confidence[:, 50:]
+        r = g.triangulate(px, conf, max_reprojection_px=np.inf)
+        e = np.linalg.norm(px - g.project(r.points), axis=-1)
+        return np.array([np.nanmedian(e[v]) for v in range(len(g))])
+
+    before, after = held_out_error(group), held_out_error(refined)
+    print("held-out median reprojection error per camera (px), before:", np.round(before, 1), "after:", np.round(after, 1))
+    assert (after < before).all() and after.max() < 0.75 * before.max(), (before, after)
+
+
+def test_refine_bad_input_is_one_line_exit_2(tmp_path, capsys):
+    qca = tmp_path / "c.qca.txt"
+    qca.write_text(small_qca(("a", "b", "c")))
+    calib, out = tmp_path / "calib.yaml", tmp_path / "o.yaml"
+    assert calibrate_main(["import", "--from", "qualisys", str(qca), "--out", str(calib)]) == 0
+    capsys.readouterr()
+    vids = [f"--video={n}={tmp_path / (n + '.mp4')}" for n in ("a", "b", "c")]
+    cases = [
+        ([str(calib), *vids[:2]], "give 3 or more cameras' videos"),
+        ([str(calib), *vids[:2], f"--video=q={tmp_path / 'q.mp4'}"], f"--video names q, not among the cameras of {calib} (a, b, c)"),
+        ([str(calib), *vids], f"--video a={tmp_path / 'a.mp4'}: file not found"),
+        ([str(calib), *vids, "--video", "a"], "--video 'a': expected CAMERA=VIDEO"),
+        ([str(calib), *vids, f"--video=a={tmp_path / 'x.mp4'}"], "--video: a camera is named twice"),
+        ([str(tmp_path / "none.yaml"), *vids], "none.yaml: file not found"),
+    ]
+    for args, message in cases:
+        assert calibrate_main(["refine", *args, "--out", str(out)]) == 2, args
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, (args, err)
+    assert not out.exists()
+
+
+def test_with_cameras_replaces_by_name():
+    g = parse_qca(small_qca(("a", "b", "c")), "x")
+    moved = g.camera("c").cropped(-5, 0, 640, 480)
+    out = g.with_cameras([moved])
+    assert out.names == ["a", "b", "c"] and out.camera("c") is moved and out.camera("a") is g.camera("a")

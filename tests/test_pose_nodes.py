@@ -50,8 +50,17 @@ def _keypoints(cam, idx, stamp, px, reason=None, size=(640, 480)):
                            keypoints_reason=np.zeros((1, k), np.uint8))
 
 
-@pytest.fixture(scope="module")
-def rig_run(tmp_path_factory):
+WHOLE_TAKE_MISS = (
+    "known limitation: decided over the whole take, this contrived take (a horizontal rig, where crossed hands "
+    "at one height triangulate consistently, plus a 40 px wrong match at frame 6 and a hand unseen at frame 7) "
+    "follows the wrong match's image track and labels frames 0-6 of the right view swapped; the trailing window "
+    "decides each frame from the frames before it and gets them right. On the demo's real video the whole take "
+    "is as good or better on every pair (bench/RESULTS.md, Markerless video)")
+
+
+@pytest.fixture(scope="module", params=[30, pytest.param(0, marks=pytest.mark.xfail(strict=True, reason=WHOLE_TAKE_MISS))],
+                ids=["trailing window", "whole take"])
+def rig_run(tmp_path_factory, request):
     d = tmp_path_factory.mktemp("pose-tri")
     rig = default_rig()
     calib = d / "calib.yaml"
@@ -80,13 +89,16 @@ def rig_run(tmp_path_factory):
         feed += left[k:k + 1] + right[k - 2:k - 1] if k >= 2 else left[k:k + 1]
     feed += right[len(left) - 2:]
     res = run_isolated("triangulate", "tri", {"calibration": str(calib), "detector": "pose",
-                                              "max_epipolar_px": 4.0, "max_reprojection_px": 3.0},
+                                              "max_epipolar_px": 4.0, "max_reprojection_px": 3.0,
+                                              "left_right_window": request.param},
                        feed, {"left": "pl/keypoints", "right": "pr/keypoints"}, timeout_s=90)
-    return res, stamps, truth
+    return res, stamps, truth, request.param
 
 
 def test_triangulate_pose_joins_by_frame_index_and_says_why_missing(rig_run):
-    res, stamps, truth = rig_run
+    """The same with the left/right decision over a trailing window (live) and over the whole take
+    (left_right_window 0, recorded video: every frame held to the end, then out in frame order)."""
+    res, stamps, truth, window = rig_run
     assert res.returncode == 0, res.log
     eff, det = res.outputs["effectors"], res.outputs["detections"]
     n = len(stamps)
@@ -117,6 +129,7 @@ def test_triangulate_pose_joins_by_frame_index_and_says_why_missing(rig_run):
     # Detections keep both views' keypoints (shoulders, hips ... for the renderer).
     assert list(det[0].keypoint_names) == list(KEYPOINT_NAMES)
     assert det[0].left_keypoints_px.shape == (1, len(KEYPOINT_NAMES), 2)
+    assert ("left/right decided over the whole take (9 frames seen by both cameras)" in res.log) == (window == 0)
 
 
 def test_renderer_counts_per_effector_why_frames_are_missing(tmp_path):

@@ -163,9 +163,9 @@ def _four_camera_reference(shared_data):
 
 def test_a_pair_with_a_back_view_keeps_left_and_right_and_lands_near_the_four_cameras(shared_data, tmp_path):
     """cam01 + cam03: cam03 films the person's back. Decided frame by frame, one wrong early
-    left/right decision used to swap the whole take (every hand and foot a metre off); over the
-    trailing window the labels are the four cameras', and the character's effectors (turned back
-    from the graph's heading) land within loose bounds of the four-camera result."""
+    left/right decision used to swap the whole take (every hand and foot a metre off); decided over
+    the whole take (graphs/video.yaml) the labels are the four cameras', and the character's
+    effectors (turned back from the graph's heading) land within loose bounds of the four-camera result."""
     from motion.body import rotation_about_y
     from motion.tables import parse_positions_csv
     from tests.demo_data import demo_cameras, demo_video
@@ -187,7 +187,9 @@ def test_a_pair_with_a_back_view_keeps_left_and_right_and_lands_near_the_four_ca
     d = np.linalg.norm(world - ref, axis=-1)                         # (T, 5), NaN where either is missing
     med = np.nanmedian(d, axis=0)
     print("cam01 + cam03 after the pipeline, median distance to the four cameras (mm):", np.round(1000 * med))
-    # measured: head 39, hands 34 / 91, feet 101 / 362 mm; decided frame by frame (left_right_window 1):
-    # hands 1035 / 1058, left foot 484 mm. The right foot stays the weak one: from the back, two views
-    # cannot always tell the feet apart (bench/RESULTS.md "Markerless video").
-    assert med[0] < 0.1 and med[1] < 0.15 and med[2] < 0.15 and med[3] < 0.2 and med[4] < 0.5, med
+    # measured: head 39, hands 34 / 91, feet 60 / 39 mm with the graph's decision over the whole take
+    # (left_right_window 0); over a trailing window of 30 frames the feet were 101 / 362 mm (from the
+    # back, the frames before a stretch cannot always tell the feet apart; the frames after it can),
+    # frame by frame (left_right_window 1) the hands 1035 / 1058 mm (bench/RESULTS.md "Markerless video").
+    assert "left/right decided over the whole take (100 frames seen by both cameras)" in log
+    assert med[0] < 0.1 and med[1] < 0.15 and med[2] < 0.15 and med[3] < 0.12 and med[4] < 0.12, med

@@ -18,6 +18,17 @@ Calibrations from other tools (Qualisys QTM .qca.txt XML, Pose2Sim / Anipose TOM
     python -m tools.calibrate import --from pose2sim Calib.toml [--cameras ...] --out calib.yaml
     python -m tools.calibrate import --to pose2sim calib.yaml --out Calib.toml
 
+A calibration of three or more cameras, refined from a take of a person filmed by them all:
+
+    python -m tools.calibrate refine calib.yaml --video cam01=cam01.mp4 --video cam02=cam02.mp4 \
+        --video cam03=cam03.mp4 [--frames 300] --out refined.yaml
+
+MediaPipe finds the person's keypoints in every video (motion.pose), left and right are fixed over
+the take (motion.multiview.resolve_left_right_offline), and each camera's principal point is moved
+by the constant image offset that makes the views agree (motion.multiview.refine_principal_points):
+what a camera knocked since its calibration, or a sensor window not quite the one assumed, leaves.
+Any pair of the refined cameras is then used as usual (`triangulate.cameras=[cam01, cam02]`).
+
 The world becomes the conventions' (+Y up = the lab's +Z, floor Y = 0; motion.calibration_formats).
 Without --cameras every camera of the file is kept (in file order); with two or more the YAML
 holds them all (camera_count, camera_names, K3 …), the first two as the stereo pair. --image-size
@@ -292,12 +303,90 @@ def build_import_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _parse_video(text: str) -> tuple[str, str]:
+    name, sep, path = text.partition("=")
+    if not sep or not name.strip() or not path.strip():
+        raise ToolError(f"--video {text!r}: expected CAMERA=VIDEO, e.g. cam01=cam01.mp4")
+    return name.strip(), path.strip()
+
+
+def run_refine(args) -> int:
+    from motion.multiview import load_camera_group, refine_principal_points, resolve_left_right_offline
+    from motion.pose import KEYPOINT_NAMES, detect_video
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise ToolError(f"{path}: file not found")
+    videos = dict(_parse_video(v) for v in args.video)
+    if len(videos) != len(args.video):
+        raise ToolError("--video: a camera is named twice")
+    if len(videos) < 3:
+        raise ToolError(f"refine: give 3 or more cameras' videos (--video CAMERA=FILE), got {len(videos)}: with two, "
+                        "every offset across the epipolar lines is one a shift of the person explains")
+    full = load_camera_group(path)
+    unknown = [n for n in videos if n not in full.names]
+    if unknown:
+        raise ToolError(f"--video names {', '.join(unknown)}, not among the cameras of {path} "
+                        f"({', '.join(full.names)})")
+    group = full.subset(list(videos))
+    tracks = {}
+    for name, video in videos.items():
+        if not Path(video).is_file():
+            raise ToolError(f"--video {name}={video}: file not found")
+        tr = detect_video(video, max_frames=args.frames, min_visibility=args.min_visibility)
+        w, h = tr.image_size
+        cam = group.camera(name)
+        if (w, h) != (cam.width, cam.height):
+            raise ToolError(f"{video}: the images are {w}x{h} px but camera {name!r} of {path} was calibrated at "
+                            f"{cam.width}x{cam.height} px (fit the calibration first: import --image-size/--crop)")
+        tracks[name] = tr
+        print(f"{name}: {video}: {len(tr)} frames, a person in {int(tr.person.sum())}")
+    T = min(len(t) for t in tracks.values())
+    if len({len(t) for t in tracks.values()}) > 1:
+        print(f"note: the videos differ in length; the first {T} frames of each are used")
+    names = group.names
+    px = np.stack([tracks[n].effectors_px[:T] for n in names])
+    conf = np.stack([np.where(np.isfinite(tracks[n].effectors_px[:T]).all(-1), tracks[n].effectors_conf[:T], 0.0)
+                     for n in names])
+    nose = np.stack([tracks[n].keypoints_px[:T, KEYPOINT_NAMES.index("nose")] for n in names])
+    seen = (conf > 0).sum(axis=0) >= 2
+    if seen.sum() < args.min_points:
+        raise ToolError(f"refine: only {int(seen.sum())} effector samples are seen by two or more cameras; "
+                        f"at least {args.min_points} are needed (a longer take, or one where the person is in view)")
+    lr = resolve_left_right_offline(group, px, conf, nose)
+    rf = refine_principal_points(group, lr.points_px, lr.confidence)
+    full.with_cameras(rf.group.cameras).save(args.out)     # cameras without a video stay as they were
+    for n, o, b, a, sw in zip(names, rf.offsets, rf.error_before, rf.error_after, lr.swaps_per_view()):
+        print(f"{n}: principal point moved by ({o[0]:+.1f}, {o[1]:+.1f}) px; median reprojection error "
+              f"{b:.1f} -> {a:.1f} px; left/right swaps undone in {int(sw)} frames")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def build_refine_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m tools.calibrate refine",
+                                description="Refine the principal points of 3 or more calibrated cameras from a "
+                                            "take of a person filmed by them all")
+    p.add_argument("file", help="the calibration YAML (camera_count >= 3)")
+    p.add_argument("--video", action="append", default=[], metavar="CAMERA=FILE",
+                   help="a camera's video of the take (repeatable; 3 or more)")
+    p.add_argument("--frames", type=int, default=0, help="use the first N frames of each video (default: all)")
+    p.add_argument("--min-visibility", type=float, default=0.5, dest="min_visibility",
+                   help="keypoints below this MediaPipe visibility are not used (default 0.5)")
+    p.add_argument("--min-points", type=int, default=100, dest="min_points",
+                   help="effector samples seen by 2+ cameras needed (default 100)")
+    p.add_argument("--out", required=True, help="the refined calibration YAML to write")
+    return p
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ["import"]:
-        args = build_import_parser().parse_args(argv[1:])
+    sub = {"import": (build_import_parser, run_import), "refine": (build_refine_parser, run_refine)}
+    if argv[:1] and argv[0] in sub:
+        build, run_sub = sub[argv[0]]
+        args = build().parse_args(argv[1:])
         try:
-            return run_import(args)
+            return run_sub(args)
         except (ToolError, CalibrationError, ValueError, OSError) as exc:
             print(f"calibrate: error: {exc}", file=sys.stderr)
             return 2
