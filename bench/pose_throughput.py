@@ -126,7 +126,8 @@ def run_in_process(left: Path, right: Path, calib_path: Path) -> dict:
     calib = load_calibration(calib_path)
     # what the triangulate node does: the group built once, the left/right decision over its window
     group = CameraGroup.from_stereo(calib)
-    window = LeftRightWindow(group, Triangulate.params["left_right_window"].default)
+    window = LeftRightWindow(group, Triangulate.params["left_right_window"].default,
+                             track_max_px=TRI["max_reprojection_px"])
     detectors = [PoseDetector(), PoseDetector()]
     reader = VideoPairReader(str(left), str(right))
     out = []

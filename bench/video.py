@@ -327,6 +327,19 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
         for key, pts in (("graph_triangulated_common", g_tri), ("graph_common", g_pipe)):
             med, p95, n = distances_mm(pts, ref.points, only=both)
             row[key] = {"median": med.tolist(), "p95": p95.tolist(), "n": n.tolist()}
+        # Against the other two cameras alone: their detections share nothing with the pair's, so
+        # E|X - R|^2 = E|X - T|^2 + E|R - T|^2 - 2 b_X.b_R for either stage X (T the truth, b the constant
+        # biases, which smoothing keeps): the difference of the two stages' mean squared distances
+        # to R is their difference to the truth, which the four-camera reference (half of whose
+        # views are the pair's own) cannot give.
+        others = [CAMERAS[i] for i in range(4) if i not in (a, b)]
+        ind = triangulate(group.subset(others), st.views([i for i in range(4) if i not in (a, b)]), fix=True).points
+        common = both & np.isfinite(ind).all(axis=-1)
+        with np.errstate(invalid="ignore"):
+            row["independent"] = {"cameras": others, "n": common.sum(axis=0).tolist(), **{
+                key: [float(np.sqrt(np.mean(np.sum((pts[common[:, e], e] - ind[common[:, e], e]) ** 2, axis=-1))) * 1000)
+                      if common[:, e].any() else float("nan") for e in range(5)]
+                for key, pts in (("triangulated_rms", g_tri), ("pipeline_rms", g_pipe))}}
         if heading:
             # The same run in the lab's heading, for the coverage the heading turn buys.
             lab, _, _, lab_dir = run_pipeline(fixed.points, work, f"lab_heading_{names[0]}_{names[1]}")
@@ -502,6 +515,22 @@ def format_section(r: dict, meta: dict) -> str:
                               for p in r["pairs"] if "lab_heading" in p)
                   + ". The fixed shoulder and hip offsets of the model then point along the person's front and back "
                   "and the joint-limit and length filters reject real poses."]
+    ind_t = np.array([p["independent"]["triangulated_rms"] for p in r["pairs"]])
+    ind_p = np.array([p["independent"]["pipeline_rms"] for p in r["pairs"]])
+    lines += ["", "Is the pipeline closer to the person, or only to the four cameras? Half of the reference's views "
+              "are the pair's own, so it shares the pair's detection noise, and a stage that removes that noise "
+              "looks farther from it. Against the other two cameras alone (independent detections; their own "
+              "error and constant bias add the same to both stages), the RMS distance (mm) of the graph's "
+              "triangulate node → its pipeline, on the samples all three have:", "",
+              f"| pair | other two | {eff} |", "|" + "---|" * (len(EFFECTORS) + 2)]
+    for p in r["pairs"]:
+        ind = p["independent"]
+        lines.append(f"| {' + '.join(p['pair'])} | {' + '.join(ind['cameras'])} | " + " | ".join(
+            f"{_f(t)} → {_f(q)} ({n})" for t, q, n in zip(ind["triangulated_rms"], ind["pipeline_rms"], ind["n"])) + " |")
+    with np.errstate(invalid="ignore"):
+        closer, farther = int((ind_p < ind_t).sum()), int((ind_p > ind_t).sum())
+    lines += ["", f"The pipeline is closer to the independent cameras in {closer} and farther in {farther} of the "
+              f"{int(np.isfinite(ind_t - ind_p).sum())} cells (samples in brackets)."]
     for key, head in (("graph", "The targets, as a user runs it (the **graph** rows):"),
                       ("pipeline", "The same on the library path (the bench's own triangulation, the `pipeline` rows):")):
         lines += ["", head, "", "| target | met | result |", "|---|---|---|"]

@@ -499,7 +499,7 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
                        previous: np.ndarray | None = None, cap_px: float = 40.0,
                        reprojection_weight: float = 0.5, anatomy_weight: float = 0.02,
                        up: Sequence[float] = (0.0, 1.0, 0.0), view_continuity_weight: float = 1.0,
-                       previous_px: np.ndarray | None = None) -> LeftRight:
+                       previous_px: np.ndarray | None = None, track_max_px: float | None = 20.0) -> LeftRight:
     """Undo left/right swaps of single views, and decide which of the two tracks is the person's left.
 
     points_px (V, T, J, 2) pixels (NaN: not seen), confidence (V, T, J); swap_groups: per group,
@@ -524,7 +524,11 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
       the view's relabelled points move from the previous frame. A detector's swap exchanges two
       image tracks from one frame to the next; following it costs nothing here, ignoring it
       costs the jump. It decides where two views' crossed and uncrossed points both triangulate
-      and move plausibly in 3D (feet close together, one view swapping at mid-stance);
+      and move plausibly in 3D (feet close together, one view swapping at mid-stance). An
+      observation that no labelling fits within `track_max_px` (default: CameraGroup.triangulate's
+      own 20 px; a caller passes its triangulation's threshold; None: no check) is a wrong match,
+      not a track: left out of its view's track, it cannot make the next frame's right labelling
+      look like a jump;
     - anatomy: anatomy_weight times how far (m, up to 0.3) the left points lie on the person's
       right, along up × facing (`facing` (T, 3): the person's horizontal facing direction, e.g.
       `facing_from_head`), which over many frames decides which track is the person's left.
@@ -554,12 +558,17 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
         sub_n, sub_c = norm[:, :, joints], conf[:, :, joints]
         sub_n = np.where((sub_c > 0)[..., None], sub_n, np.nan)
         Xs, unary = [], []
+        best_err = np.full(sub_n.shape[:3], np.inf)          # (V, T, K) px: the best any labelling gives
         for st in states:
             n_s = np.stack([_swap(sub_n[v], local, np.full(T, st[v])) for v in range(V)])
             c_s = np.stack([_swap(sub_c[v], local, np.full(T, st[v])) for v in range(V)])
             w = (np.isfinite(n_s).all(axis=-1) & (c_s > 0)).reshape(V, -1)
             X = _dlt(n_s.reshape(V, -1, 2), P, np.where(w, np.maximum(c_s.reshape(V, -1), 1e-6), 0.0))
             e, _ = _view_errors(X, n_s.reshape(V, -1, 2), P, focal)
+            if track_max_px is not None:
+                # per observation as detected (one swap exchanges the pair both ways)
+                e_det = np.stack([_swap(e.reshape(V, T, -1)[v], local, np.full(T, st[v])) for v in range(V)])
+                best_err = np.fmin(best_err, np.where(np.isfinite(e_det), e_det, np.inf))
             e = np.where(w, np.minimum(np.nan_to_num(e, nan=cap_px), cap_px) / cap_px, 0.0) ** 2
             X = X.reshape(T, len(joints), 3)
             u = reprojection_weight * e.reshape(V, T, -1).sum(axis=(0, 2)) + 1e-3 * st.sum()
@@ -572,8 +581,13 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
             unary.append(u)
         step = None
         if view_continuity_weight > 0:
+            track_n = sub_n
+            if track_max_px is not None:
+                # seen in one view only (no labelling triangulates it): kept, nothing says it is wrong
+                fits = (best_err <= track_max_px) | ~np.isfinite(best_err)
+                track_n = np.where(fits[..., None], sub_n, np.nan)
             step = view_continuity_weight * _view_steps(
-                sub_n, local, np.stack(Xs), P, None if prev_norm is None else prev_norm[:, joints],
+                track_n, local, np.stack(Xs), P, None if prev_norm is None else prev_norm[:, joints],
                 None if previous is None else np.asarray(previous, np.float64)[joints])
         choice = _viterbi(np.stack(Xs), np.stack(unary), None if previous is None else
                           np.asarray(previous, np.float64)[joints], states, step)

@@ -394,7 +394,8 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
         if left_right_window is not None:
             lr = left_right_window.push(px, conf, facing[0])
         else:
-            lr = resolve_left_right(group, px[:, None], conf[:, None], facing=facing, previous=prev)
+            lr = resolve_left_right(group, px[:, None], conf[:, None], facing=facing, previous=prev,
+                                    track_max_px=max_reprojection_px)
         swapped = lr.swapped[:, 0]
     if swapped.any():
         for v in range(2):

@@ -158,7 +158,8 @@ class Triangulate(Node):
             if self.p["left_right"] and self.p["left_right_window"] > 1:
                 # Decided over a window, one wrong early decision (a back view's guessed nose) is outvoted
                 # instead of carried on by continuity (bench/RESULTS.md "Markerless video").
-                self.lr_window = LeftRightWindow(self.group, self.p["left_right_window"])
+                self.lr_window = LeftRightWindow(self.group, self.p["left_right_window"],
+                                                 track_max_px=self.p["max_reprojection_px"])
             elif self.p["left_right"] and self.p["left_right_window"] == 0:
                 # A recorded take: decided once over all of it, the frames after a hard stretch as well
                 # as before it (the feet seen from the back, bench/RESULTS.md "Markerless video").
@@ -265,7 +266,8 @@ class Triangulate(Node):
                     names = g[s]["names"] or list(KEYPOINT_NAMES)
                     if "nose" in names:
                         nose[v, t] = g[s]["kpx"][names.index("nose")]
-            lr = resolve_left_right_offline(self.group, px, conf, nose)
+            lr = resolve_left_right_offline(self.group, px, conf, nose,
+                                            track_max_px=self.p["max_reprojection_px"])
             decided = iter(lr.swapped.transpose(1, 0, 2))                                      # (T, 2, G)
             self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", len(joined))
         for idx, got in take:

@@ -383,3 +383,31 @@ def test_demo_person_faces_lab_plus_x(shared_data):
     R = heading_rotation((t3[:, 0] - t3[:, 1]) + (t3[:, 2] - t3[:, 3]))
     angle = np.degrees(np.arctan2(R[0, 2], R[0, 0]))
     assert -120 < angle < -60, angle
+
+
+def test_a_wrong_match_is_no_image_track_for_the_left_right_decision():
+    """A horizontal stereo rig (crossed hands at one height triangulate consistently, so only the
+    tracks can tell), the right view's hands swapped at frame 8, its left hand a wrong match 40 px
+    off at frame 6 and its right hand unseen at frame 7. Over the whole take, with the wrong match
+    taken as the left hand's last image position, frame 7's right labelling looked like a jump and
+    the frames before it came out swapped; left out of the track (it fits no labelling within
+    track_max_px), only frame 8 is swapped."""
+    from motion.synthetic import default_rig, generated_walk
+
+    rig = default_rig()
+    stamps, _, truth = generated_walk(10 / 30, 30.0, 1)
+    n = len(stamps)
+    pl, pr, _ = rig.calibration.project(truth.reshape(-1, 3))
+    px = np.stack([pl.reshape(n, 5, 2), pr.reshape(n, 5, 2)])
+    px[1, 8, [1, 2]] = px[1, 8, [2, 1]]
+    px[1, 6, 1] += (0, 40)
+    px[1, 7, 2] = np.nan
+    conf = np.where(np.isfinite(px).all(-1), 0.9, 0.0)
+    g = CameraGroup.from_stereo(rig.calibration)
+    expect = np.zeros(n, int)
+    expect[8] = 1
+    fixed = resolve_left_right(g, px, conf, track_max_px=3.0)
+    np.testing.assert_array_equal(fixed.swapped[1, :, 0], expect)
+    assert not fixed.swapped[0].any()
+    followed = resolve_left_right(g, px, conf, track_max_px=None)      # the wrong match as a track
+    assert followed.swapped[1, :6, 0].all()

@@ -50,16 +50,7 @@ def _keypoints(cam, idx, stamp, px, reason=None, size=(640, 480)):
                            keypoints_reason=np.zeros((1, k), np.uint8))
 
 
-WHOLE_TAKE_MISS = (
-    "known limitation: decided over the whole take, this contrived take (a horizontal rig, where crossed hands "
-    "at one height triangulate consistently, plus a 40 px wrong match at frame 6 and a hand unseen at frame 7) "
-    "follows the wrong match's image track and labels frames 0-6 of the right view swapped; the trailing window "
-    "decides each frame from the frames before it and gets them right. On the demo's real video the whole take "
-    "is as good or better on every pair (bench/RESULTS.md, Markerless video)")
-
-
-@pytest.fixture(scope="module", params=[30, pytest.param(0, marks=pytest.mark.xfail(strict=True, reason=WHOLE_TAKE_MISS))],
-                ids=["trailing window", "whole take"])
+@pytest.fixture(scope="module", params=[30, 0], ids=["trailing window", "whole take"])
 def rig_run(tmp_path_factory, request):
     d = tmp_path_factory.mktemp("pose-tri")
     rig = default_rig()
