@@ -112,20 +112,10 @@ class Stacked(NamedTuple):
 
 
 def stacked(tracks, names) -> Stacked:
-    from motion.pose import KEYPOINT_NAMES
+    from motion.pose import stack_tracks
 
-    def kp(which):
-        idx = [KEYPOINT_NAMES.index(k) for k in which]
-        p = np.stack([tracks[n].keypoints_px[:, idx] for n in names])
-        c = np.stack([tracks[n].keypoints_conf[:, idx] for n in names])
-        return p, np.where(np.isfinite(p).all(-1), c, 0.0)
-
-    px = np.stack([tracks[n].effectors_px for n in names])
-    conf = np.stack([np.where(np.isfinite(tracks[n].effectors_px).all(-1), tracks[n].effectors_conf, 0.0)
-                     for n in names])
-    nose, nconf = kp(("nose",))
-    torso, tconf = kp(TORSO)
-    return Stacked(px, conf, nose[:, :, 0], nconf[:, :, 0], torso, tconf)
+    px, conf, kpx, kconf = stack_tracks([tracks[n] for n in names], ("nose", *TORSO))
+    return Stacked(px, conf, kpx[:, :, 0], kconf[:, :, 0], kpx[:, :, 1:], kconf[:, :, 1:])
 
 
 class Triangulated(NamedTuple):

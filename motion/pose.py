@@ -31,7 +31,7 @@ triangulated (which view did not see it and why, no partner frame, epipolar, rep
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import cv2
 import numpy as np
@@ -240,6 +240,22 @@ class PoseTrack:
 
     def __len__(self) -> int:
         return len(self.person)
+
+
+def stack_tracks(tracks: Sequence[PoseTrack], keypoints: Sequence[str] = ("nose",), frames: int | None = None):
+    """Several cameras' tracks of one take stacked for multi-view use (motion.multiview).
+
+    Returns (effector pixels (V, T, 5, 2), NaN where missing; their confidences (V, T, 5), 0 where
+    missing; the named keypoints' pixels (V, T, K, 2); their confidences (V, T, K), 0 where
+    missing), T = `frames` or the shortest track's length.
+    """
+    T = min(len(t) for t in tracks) if frames is None else int(frames)
+    idx = [KEYPOINT_NAMES.index(k) for k in keypoints]
+    px = np.stack([t.effectors_px[:T] for t in tracks])
+    conf = np.where(np.isfinite(px).all(-1), np.stack([t.effectors_conf[:T] for t in tracks]), 0.0)
+    kpx = np.stack([t.keypoints_px[:T][:, idx] for t in tracks])
+    kconf = np.where(np.isfinite(kpx).all(-1), np.stack([t.keypoints_conf[:T][:, idx] for t in tracks]), 0.0)
+    return px, conf, kpx, kconf
 
 
 def detect_images(images: Iterable[np.ndarray], detector: PoseDetector | None = None,

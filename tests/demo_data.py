@@ -73,13 +73,11 @@ def demo_tracks(shared_data: Path) -> dict:
 
 @functools.cache
 def demo_points(shared_data: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    from motion.pose import KEYPOINT_NAMES
+    from motion.pose import stack_tracks
 
     tracks = demo_tracks(shared_data)
-    px = np.stack([tracks[n].effectors_px for n in DEMO_CAMERAS])
-    conf = np.stack([np.where(np.isfinite(tracks[n].effectors_px).all(axis=-1), tracks[n].effectors_conf, 0.0)
-                     for n in DEMO_CAMERAS])
-    nose = np.stack([tracks[n].keypoints_px[:, KEYPOINT_NAMES.index("nose")] for n in DEMO_CAMERAS])
+    px, conf, nose, _ = stack_tracks([tracks[n] for n in DEMO_CAMERAS])
+    nose = nose[:, :, 0]
     return px, conf, nose
 
 

@@ -312,7 +312,7 @@ def _parse_video(text: str) -> tuple[str, str]:
 
 def run_refine(args) -> int:
     from motion.multiview import load_camera_group, refine_principal_points, resolve_left_right_offline
-    from motion.pose import KEYPOINT_NAMES, detect_video
+    from motion.pose import detect_video, stack_tracks
 
     path = Path(args.file)
     if not path.is_file():
@@ -345,15 +345,12 @@ def run_refine(args) -> int:
     if len({len(t) for t in tracks.values()}) > 1:
         print(f"note: the videos differ in length; the first {T} frames of each are used")
     names = group.names
-    px = np.stack([tracks[n].effectors_px[:T] for n in names])
-    conf = np.stack([np.where(np.isfinite(tracks[n].effectors_px[:T]).all(-1), tracks[n].effectors_conf[:T], 0.0)
-                     for n in names])
-    nose = np.stack([tracks[n].keypoints_px[:T, KEYPOINT_NAMES.index("nose")] for n in names])
+    px, conf, nose, nose_conf = stack_tracks([tracks[n] for n in names], ("nose",), T)
     seen = (conf > 0).sum(axis=0) >= 2
     if seen.sum() < args.min_points:
         raise ToolError(f"refine: only {int(seen.sum())} effector samples are seen by two or more cameras; "
                         f"at least {args.min_points} are needed (a longer take, or one where the person is in view)")
-    lr = resolve_left_right_offline(group, px, conf, nose)
+    lr = resolve_left_right_offline(group, px, conf, nose[:, :, 0], nose_conf[:, :, 0])
     rf = refine_principal_points(group, lr.points_px, lr.confidence)
     full.with_cameras(rf.group.cameras).save(args.out)     # cameras without a video stay as they were
     for n, o, b, a, sw in zip(names, rf.offsets, rf.error_before, rf.error_after, lr.swaps_per_view()):
