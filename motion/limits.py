@@ -39,7 +39,10 @@ in front of the shoulder's diagonal and the foot in front of the hip: a walk's b
 Not checked: a forearm or shin through the torso (needs the character's sizes, not just angles).
 
 Averaging is circular-safe: each angle column is unwrapped along time before the interval
-means, and every angle leaves wrapped to (−180°, 180°].
+means, and every angle leaves wrapped to (−180°, 180°]. A rejected or missing stretch is bridged
+by the re-fit, except where its two ends are different poses (an angle of the limb changing by
+more than ``POSE_CHANGE_DEG``: in this model a knee or elbow flipping to the other side of the
+limb's plane): there the limb is held at the nearer end's pose (``hold_across_pose_changes``).
 """
 from __future__ import annotations
 
@@ -280,6 +283,46 @@ def refit_joint_curves(t_samples, values, valid, out_times, smoothing=None, max_
     return fitted, valid_out
 
 
+# A limb's angles changing by more than this across a bridged gap: the two ends are different poses
+# (in this model, the knee or elbow on the other side of the limb's plane), not one motion.
+POSE_CHANGE_DEG = 90.0
+
+
+def hold_across_pose_changes(t_samples, values, valid, out_times, fitted, fitted_valid,
+                             max_change_deg: float = POSE_CHANGE_DEG) -> np.ndarray:
+    """`fitted` with each limb held at its nearer end's pose across a gap whose ends are different poses.
+
+    t_samples (K,), values (K, 15), valid (K, 15): the samples the curves were fitted to;
+    out_times (M,), fitted (M, 15), fitted_valid (M, 15): the fit. A gap is a run of samples
+    where a limb is not valid (rejected by the limits, or missing) between two where it is. When
+    one of the limb's angles differs by more than max_change_deg between those two ends, a
+    spline through the gap sweeps the limb through poses neither end has (on the Pose2Sim demo, a
+    knee bent 87° whose leg plane turns past frontal: the pose rule of motion.ik flips the knee
+    to the other side, the limits reject the medial one, and the bridge swung the foot 25-30 cm,
+    through the floor). Those output frames take the nearer end's angles instead: the limb
+    changes pose once, at the middle of the gap, as the model itself would at the flip.
+    """
+    out = np.array(fitted, dtype=np.float64, copy=True)
+    t_samples = np.asarray(t_samples, dtype=np.float64)
+    out_times = np.asarray(out_times, dtype=np.float64)
+    values = np.asarray(values, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    for i in range(len(LIMBS)):
+        cols = slice(3 + 3 * i, 6 + 3 * i)
+        ok = np.flatnonzero(valid[:, cols].all(axis=1) & np.isfinite(values[:, cols]).all(axis=1))
+        for k0, k1 in zip(ok[:-1], ok[1:]):
+            if k1 == k0 + 1:
+                continue
+            a, b = values[k0, cols], values[k1, cols]
+            if np.max(np.abs(wrap180(b - a))) <= max_change_deg:
+                continue
+            inside = (out_times > t_samples[k0]) & (out_times < t_samples[k1]) & fitted_valid[:, cols].all(axis=1)
+            nearer_a = out_times - t_samples[k0] <= t_samples[k1] - out_times
+            out[inside & nearer_a, cols] = a
+            out[inside & ~nearer_a, cols] = b
+    return out
+
+
 def limit_and_refit(t, values, valid, limits: JointLimits | str, interval_s: float, out_times,
                     max_gap_s: float = 0.25):
     """The seed's three steps on one clip or window: (checked_valid, rejected, fitted, fitted_valid).
@@ -287,7 +330,9 @@ def limit_and_refit(t, values, valid, limits: JointLimits | str, interval_s: flo
     ``apply_joint_limits`` (``limits`` a preset name or a JointLimits), ``average_intervals`` over
     intervals centred on whole multiples of ``interval_s`` from t = 0 (so a live window averages
     the same intervals as the whole clip), then ``refit_joint_curves`` evaluated at ``out_times``,
-    bridging rejected or missing stretches up to ``max_gap_s`` (at least one interval).
+    bridging rejected or missing stretches up to ``max_gap_s`` (at least one interval), each
+    limb held at the nearer end's pose across a gap between two different poses
+    (``hold_across_pose_changes``).
     checked_valid/rejected: (N, 15) at ``t``; fitted/fitted_valid: (len(out_times), 15).
     """
     out_times = np.asarray(out_times, dtype=np.float64)
@@ -299,6 +344,7 @@ def limit_and_refit(t, values, valid, limits: JointLimits | str, interval_s: flo
         edge = (out_times >= t_mid[0] - interval_s) & (out_times <= t_mid[-1] + interval_s)
         at = np.where(edge, np.clip(out_times, t_mid[0], t_mid[-1]), out_times)
         fitted, fit_ok = refit_joint_curves(t_mid, mean, mean_ok, at, max_gap_s=max(max_gap_s, interval_s))
+        fitted = hold_across_pose_changes(t_mid, mean, mean_ok, at, fitted, fit_ok)
     else:
         fitted = np.full((len(out_times), values.shape[1]), np.nan)
         fit_ok = np.zeros((len(out_times), values.shape[1]), bool)

@@ -209,3 +209,32 @@ def test_apply_joint_limits_bad_shapes():
     valid[0, 9:12] = False
     valid_out, rejected = apply_joint_limits(joints, valid)
     assert not rejected.any() and not valid_out[0, 9:12].any()
+
+
+def test_a_gap_between_two_different_poses_is_held_not_swept():
+    """A knee that flips side across a stretch the limits rejected (θ3 −80° before, +80° after):
+    a spline through the gap would straighten it and swing the thigh through poses neither end
+    has; the fit holds the nearer end's pose instead. A gap between two nearby poses is still
+    bridged by the spline, and frames outside any gap are untouched."""
+    from motion.limits import hold_across_pose_changes, refit_joint_curves
+
+    t = np.arange(30) / 60.0
+    values = np.zeros((30, 15))
+    values[:, 0:3] = [0.0, 1.6, 0.0]
+    leg = slice(9, 12)                                   # LeftLeg θ1, θ2, θ3
+    values[:, leg] = [-90.0, -30.0, -80.0]
+    values[14:, leg] = [-95.0, -140.0, 80.0]           # the other pose, after the gap
+    arm = slice(3, 6)                                    # LeftArm: one motion through its gap
+    values[:, arm] = np.linspace([-45.0, -80.0, 10.0], [-45.0, -50.0, 30.0], 30)
+    valid = np.ones((30, 15), bool)
+    valid[10:14, leg] = False                            # rejected by the limits
+    valid[10:14, arm] = False
+    fitted, ok = refit_joint_curves(t, values, valid, t, max_gap_s=0.25)
+    assert ok[10:14, leg].all() and np.abs(fitted[12, 11]) < 60.0     # the sweep: the knee nearly straight
+    held = hold_across_pose_changes(t, values, valid, t, fitted, ok)
+    np.testing.assert_allclose(held[10:12, leg], np.tile([-90.0, -30.0, -80.0], (2, 1)))   # nearer: before
+    np.testing.assert_allclose(held[12:14, leg], np.tile([-95.0, -140.0, 80.0], (2, 1)))   # nearer: after
+    np.testing.assert_allclose(held[:, arm], fitted[:, arm])                                # bridged as before
+    assert -80.0 < held[12, 4] < -50.0
+    np.testing.assert_allclose(held[:10], fitted[:10])
+    np.testing.assert_allclose(held[14:], fitted[14:])
