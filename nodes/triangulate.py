@@ -260,13 +260,14 @@ class Triangulate(Node):
             px[reason != OK] = np.nan
             conf = np.where(reason == OK, np.nan_to_num(np.array([[g[s]["conf"] for g in joined]
                                                                    for s in ("left", "right")], np.float64)), 0.0)
-            nose = np.full(px.shape[:2] + (2,), np.nan)
+            nose, nose_conf = np.full(px.shape[:2] + (2,), np.nan), np.zeros(px.shape[:2])
             for v, s in enumerate(("left", "right")):
                 for t, g in enumerate(joined):
                     names = g[s]["names"] or list(KEYPOINT_NAMES)
                     if "nose" in names:
                         nose[v, t] = g[s]["kpx"][names.index("nose")]
-            lr = resolve_left_right_offline(self.group, px, conf, nose,
+                        nose_conf[v, t] = g[s]["kconf"][names.index("nose")] if np.isfinite(nose[v, t]).all() else 0.0
+            lr = resolve_left_right_offline(self.group, px, conf, nose, nose_conf,
                                             track_max_px=self.p["max_reprojection_px"])
             decided = iter(lr.swapped.transpose(1, 0, 2))                                      # (T, 2, G)
             self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", len(joined))
