@@ -66,6 +66,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from motion.actor import HELD_OUT_CLIPS, TUNED_CLIPS  # noqa: E402
 from motion.body import EFFECTORS, Character  # noqa: E402
 from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh  # noqa: E402
 from motion.ik import SIDE_FLIP_STEP_DEG, beside_side_flips, pose_angle_difference, side_flips, solve_ik, wrap180  # noqa: E402,E501
@@ -83,8 +84,7 @@ WALKS = ("07_03", "16_15", "xia_neutral_walk_01")
 PLOT_CLIP = "07_03"
 KNOWN = "@known actor"
 # motion.actor's settings were chosen on these clips; the others are held out (its docstring).
-TUNED_CLIPS = ("07_03", "16_36", "13_32")
-HELD_OUT = ("16_15", "xia_neutral_walk_01")
+HELD_OUT = HELD_OUT_CLIPS
 DEFAULT_CHARACTER = ROOT / "characters" / "default.yaml"
 LENGTH_TARGET = 0.05    # each estimated body field within 5 % of the skeleton-fitted body
 
@@ -204,7 +204,6 @@ class Clip:
     character: Character
     truth_joints: np.ndarray    # (N, 15)
     scale: float
-    actor_head_height: float
     noisy: np.ndarray = field(default=None)
     noisy_valid: np.ndarray = field(default=None)
     truth_outliers: np.ndarray = field(default=None)
@@ -214,12 +213,11 @@ def load_clip(path: Path, seed: int) -> Clip:
     tracks = clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
     character = fit_character_to_actor(tracks)
     valid = np.isfinite(tracks.positions).all(axis=2)
-    actor = estimate_actor_head_height(tracks.positions, valid)
-    scale = head_height_scale(character.head_height, actor)
+    scale = head_height_scale(character.head_height, estimate_actor_head_height(tracks.positions, valid))
     clean = tracks.positions * scale
     truth = solve_ik(clean, valid, character).joints
     noisy, nvalid, outliers = corrupt_tracks(tracks.times, tracks.positions, seed)
-    return Clip(path.stem, path, tracks.times, clean, character, truth, scale, actor, noisy, nvalid, outliers)
+    return Clip(path.stem, path, tracks.times, clean, character, truth, scale, noisy, nvalid, outliers)
 
 
 def write_inputs(clip: Clip, work: Path) -> dict:
@@ -281,11 +279,6 @@ def body_errors(summary: dict, clip: Clip) -> dict:
     return {k: float(actor[k] / fitted[k] - 1.0) for k in fitted if k in actor}
 
 
-def truth_flips(truth_joints: np.ndarray) -> np.ndarray:
-    """(N-1, 4): between frames f and f+1 the truth's elbow or knee changes side (motion.ik.side_flips)."""
-    return side_flips(truth_joints)
-
-
 def angle_budget(clip: Clip) -> dict:
     """Where the walks' joint-angle error comes from, with the offline stages in one process
     (bench/throughput.py's in_process, the library functions the graph's nodes call), the actor
@@ -308,10 +301,8 @@ def angle_budget(clip: Clip) -> dict:
         d = pose_angle_difference(joints, clip.truth_joints).reshape(-1, 4, 3)
         out[name] = float(np.sqrt(np.nanmean(d ** 2)))
         if name == "pipeline":
-            flip = truth_flips(clip.truth_joints)
-            beside = np.zeros(d.shape[:2], dtype=bool)   # the limb-frames on either side of a flip
-            beside[:-1] |= flip
-            beside[1:] |= flip
+            flip = side_flips(clip.truth_joints)
+            beside = beside_side_flips(clip.truth_joints)    # the limb-frames on either side of a flip
             sq = np.nansum(d ** 2, axis=2)
             out["flip_share"] = float(beside.mean())
             out["flip_error_share"] = float(sq[beside].sum() / sq.sum())
@@ -387,9 +378,14 @@ def _clean_run(clip: Clip, graph: dict, work: Path, name: str):
         raise RuntimeError(f"{clip.name} {name}: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
     run = read_run(work / name)
     s = run.summary
-    rejected = s["rejected"]["length"] + s["rejected"]["joint_limit"]
     return run, {"length": s["rejected"]["length"], "joint_limit": s["rejected"]["joint_limit"],
-                 "clamped": s.get("clamped", 0), "rejected_share": rejected / (4 * s["frames_in"])}
+                 "clamped": s.get("clamped", 0), "rejected_share": limb_rejected_share(s)}
+
+
+def limb_rejected_share(summary: dict) -> float:
+    """The share of a run's limb-frames the length check or the joint limits rejected (summary.json)."""
+    rejected = summary["rejected"]["length"] + summary["rejected"]["joint_limit"]
+    return rejected / (4 * summary["frames_in"])
 
 
 def clean_rejections(clip: Clip, graph: dict, work: Path) -> dict:

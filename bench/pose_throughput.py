@@ -29,7 +29,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
 import datetime
-import subprocess
 import sys
 import tempfile
 import time
@@ -43,6 +42,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
+from bench.accuracy import launch_graph  # noqa: E402
 
 SECTION = "Markerless detection throughput"
 DEMO = Path(os.environ.get("MOCAP_SHARED_DATA", ROOT.parent / "shared" / "data")) / "pose2sim_demo"
@@ -62,19 +62,9 @@ def machine() -> str:
 
 
 def demo_calibration(work: Path) -> Path:
-    import cv2
+    from bench.video import demo_cameras
 
-    from motion.calibration_formats import parse_qca
-
-    qca = DEMO / "calibration" / "Calib.qca.txt"
-    sizes = {}
-    for cam in ("cam01", "cam02"):
-        cap = cv2.VideoCapture(str(DEMO / "videos" / f"{cam}.mp4"))
-        sizes[cam] = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
-        cap.release()
-    group = parse_qca(qca.read_text(), str(qca), ["cam01", "cam02"])
-    # cam01/cam02 are 1080 px wide, calibrated at 1088: the top-left 1080 columns (tests/demo_data.py).
-    group, _ = group.fit_to_images(sizes, crop="topleft", where="videos")
+    group, _ = demo_cameras(DEMO, ("cam01", "cam02"))
     path = work / "calib.yaml"
     group.stereo("cam01", "cam02").save_calibration(path)
     return path
@@ -102,10 +92,8 @@ def run_graph(graph: Path, work: Path) -> dict:
     from msgs import EndOfStream
 
     mcap = work / "tri.mcap"
-    t0 = time.monotonic()
-    res = subprocess.run([sys.executable, "launch.py", str(graph), "--no-progress", "--record", str(mcap),
-                          "--topics", "triangulate/effectors"], cwd=ROOT, capture_output=True, text=True, timeout=900)
-    wall = time.monotonic() - t0
+    res = launch_graph(graph, extra=["--record", str(mcap), "--topics", "triangulate/effectors"], timeout_s=900)
+    wall = res.wall_s
     if res.returncode != 0:
         raise RuntimeError(f"graph failed ({res.returncode}):\n{res.stderr[-3000:]}")
     logged = [m for m in read_log(str(mcap), {"triangulate/effectors"}) if not isinstance(m.msg, EndOfStream)]

@@ -56,7 +56,7 @@ from accuracy import MOCAP, load_graph, with_character, write_graph  # noqa: E40
 from motion.body import forward_kinematics  # noqa: E402
 from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh  # noqa: E402
 from motion.ik import solve_ik  # noqa: E402
-from motion.lengths import clamp_limb_lengths  # noqa: E402
+from motion.lengths import clamp_limb_lengths, clamp_tolerance  # noqa: E402
 from motion.noise import corrupt_tracks  # noqa: E402
 from motion.outliers import detect_outliers  # noqa: E402
 from motion.scaling import head_height_scale  # noqa: E402
@@ -111,7 +111,7 @@ def in_process(times, positions, valid, character, graph: dict, exact=None, acto
     Returns (joints, effectors, seconds per stage, the body the IK used).
     """
     from motion.actor import estimate_actor
-    from motion.retarget import retarget_pose, retarget_positions
+    from motion.retarget import noise_on_character, retarget_pose, retarget_positions
 
     p = {n["id"]: n.get("params", {}) for n in graph["nodes"]}
     out = {}
@@ -127,15 +127,12 @@ def in_process(times, positions, valid, character, graph: dict, exact=None, acto
         actor = est.character
         noise = float(np.nanmax(est.noise_m[1:])) if np.isfinite(est.noise_m[1:]).any() else float("nan")
     if character is None:
-        body, scale = actor, 1.0
+        body = actor
     else:
         body = character
         scale = head_height_scale(character.head_height, actor.head_height)
         mode = _param(p["scaler"], "scaler", "retarget")
-        noise *= scale
-        if mode in ("limbs", "pose"):
-            ratio = character.limb_lengths().sum(axis=1) / (scale * actor.limb_lengths().sum(axis=1))
-            noise *= float(ratio.max())
+        noise = noise_on_character(noise, actor, character, scale, mode)
         if mode == "pose":
             positions = retarget_pose(positions, actor, character)[0]
         else:
@@ -143,8 +140,8 @@ def in_process(times, positions, valid, character, graph: dict, exact=None, acto
     out["scaler"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     lp = p["lengths"]
-    tol = (max(_param(lp, "length_check", "min_tolerance_m"), _param(lp, "length_check", "noise_sigmas") * noise)
-           if np.isfinite(noise) else _param(lp, "length_check", "unknown_noise_tolerance_m"))
+    tol = clamp_tolerance(noise, *(_param(lp, "length_check", k) for k in
+                                   ("noise_sigmas", "min_tolerance_m", "unknown_noise_tolerance_m")))
     positions, _, bad = clamp_limb_lengths(positions, valid, body, tol)
     valid = valid & ~bad
     out["lengths"] = time.perf_counter() - t0

@@ -12,7 +12,7 @@ MediaPipe (motion.pose.detect_video, default PoseDetector) finds the keypoints i
   the left/right fix (facing from the pair's own nose and head);
 - the whole pipeline: the fixed pair's effectors as a positions CSV through graphs/positions.yaml
   (`python launch.py` in a subprocess, its default character handling), turned about +Y so that the
-  person faces +Z as the body model does (motion.multiview.heading_rotation from the set's own
+  person faces +Z as the body model does (motion.body.heading_rotation from the set's own
   triangulated shoulders and hips; the conventions' "heading of real clips") and turned back after;
   the character's effectors (effectors.csv) divided by the run's scale (summary.json) back to the
   actor's size. The same runs in the lab's heading are kept for the coverage comparison;
@@ -60,9 +60,10 @@ if str(ROOT) not in sys.path:
 
 from bench import results  # noqa: E402
 from bench.accuracy import launch, launch_graph  # noqa: E402
-from motion.body import EFFECTORS, rotation_about_y  # noqa: E402
+from motion.body import EFFECTORS, heading_rotation, rotation_about_y  # noqa: E402
 from motion.calibration_formats import parse_qca  # noqa: E402
-from motion.multiview import heading_rotation, refine_principal_points, resolve_left_right_offline  # noqa: E402
+from motion.multiview import (MultiViewPoints, median_reprojection_px, refine_principal_points,  # noqa: E402
+                              resolve_left_right_offline)
 from motion.tables import format_positions_csv, parse_positions_csv  # noqa: E402
 
 SECTION = "Markerless video"
@@ -74,24 +75,27 @@ MAX_REPROJECTION_PX = 20.0
 TARGET_MEDIAN_MM, TARGET_P95_MM, TARGET_ALL5 = 40.0, 120.0, 0.95
 
 
+def demo_cameras(demo: Path, names=CAMERAS):
+    """(the demo's QCA calibration of `names` fitted to their videos, the notes of what was fitted):
+    cam01/cam02 are 1080 px wide, calibrated at 1088 — the sensor's top-left window (CROP)."""
+    from media.recordings import video_size
+
+    qca = demo / "calibration" / "Calib.qca.txt"
+    group = parse_qca(qca.read_text(), str(qca), list(names))
+    sizes = {n: video_size(str(demo / "videos" / f"{n}.mp4")) for n in names}
+    return group.fit_to_images(sizes, crop=CROP, where="videos")
+
+
 def load_demo(demo: Path, min_visibility: float = 0.5, detector_kw: dict | None = None):
     """(camera group fitted to the videos, notes, {camera: PoseTrack}, detection seconds);
     detector_kw: further motion.pose.PoseDetector options (video, smooth, min_detection_confidence, ...)."""
     from motion.pose import detect_video
 
-    qca = demo / "calibration" / "Calib.qca.txt"
-    group = parse_qca(qca.read_text(), str(qca), list(CAMERAS))
-    sizes, tracks = {}, {}
+    group, notes = demo_cameras(demo)
     t0 = time.perf_counter()
-    for name in CAMERAS:
-        video = demo / "videos" / f"{name}.mp4"
-        cap = cv2.VideoCapture(str(video))
-        sizes[name] = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
-        cap.release()
-        tracks[name] = detect_video(str(video), min_visibility=min_visibility, **(detector_kw or {}))
-    seconds = time.perf_counter() - t0
-    group, notes = group.fit_to_images(sizes, crop=CROP, where="videos")
-    return group, notes, tracks, seconds
+    tracks = {name: detect_video(str(demo / "videos" / f"{name}.mp4"), min_visibility=min_visibility,
+                                 **(detector_kw or {})) for name in CAMERAS}
+    return group, notes, tracks, time.perf_counter() - t0
 
 
 # Body keypoints that give the heading (left minus right): shoulders, then hips. A view's hands
@@ -125,17 +129,18 @@ class Triangulated(NamedTuple):
     rotation: np.ndarray  # (3, 3) heading_rotation from the set's own shoulders and hips
     points_px: np.ndarray  # (V, T, 5, 2) the effector pixels with the left/right fix applied
     confidence: np.ndarray  # (V, T, 5)
+    fit: MultiViewPoints   # the triangulation of points_px (per view errors, dropped observations)
 
 
 def triangulate(group, s: Stacked, fix: bool) -> Triangulated:
     """One camera set's effectors, raw or with the left/right fix, and its heading."""
     raw = group.triangulate(s.px, s.conf, max_reprojection_px=MAX_REPROJECTION_PX)
     swapped = np.zeros((len(group), s.px.shape[1], 2), bool)
-    points, valid, fixed_px, fixed_conf = raw.points, raw.valid, s.px, s.conf
+    fit, fixed_px, fixed_conf = raw, s.px, s.conf
     if fix:
         lr = resolve_left_right_offline(group, s.px, s.conf, s.nose, s.nconf)
-        r = group.triangulate(lr.points_px, lr.confidence, max_reprojection_px=MAX_REPROJECTION_PX)
-        points, valid, swapped, fixed_px, fixed_conf = r.points, r.valid, lr.swapped, lr.points_px, lr.confidence
+        fit = group.triangulate(lr.points_px, lr.confidence, max_reprojection_px=MAX_REPROJECTION_PX)
+        swapped, fixed_px, fixed_conf = lr.swapped, lr.points_px, lr.confidence
     tp, tc = s.torso.copy(), s.tconf.copy()
     for g, (a, b) in enumerate(((0, 1), (2, 3))):
         m = swapped[:, :, g]
@@ -143,7 +148,7 @@ def triangulate(group, s: Stacked, fix: bool) -> Triangulated:
         tc[m, a], tc[m, b] = s.tconf[m, b], s.tconf[m, a]
     t3 = group.triangulate(tp, tc, max_reprojection_px=MAX_REPROJECTION_PX).points
     rot = heading_rotation((t3[:, 0] - t3[:, 1]) + (t3[:, 2] - t3[:, 3]))
-    return Triangulated(points, valid, swapped.any(axis=2).sum(axis=1), rot, fixed_px, fixed_conf)
+    return Triangulated(fit.points, fit.valid, swapped.any(axis=2).sum(axis=1), rot, fixed_px, fixed_conf, fit)
 
 
 def distances_mm(points, reference, only=None):
@@ -161,10 +166,28 @@ def distances_mm(points, reference, only=None):
     return med, p95, n
 
 
+def read_run_effectors(out: Path, summary: dict, frames: int, turn_back: np.ndarray,
+                       on_frame_times: bool = False) -> np.ndarray:
+    """A run's effectors.csv as (frames, 5, 3) by frame index (NaN where missing): divided by the
+    run's scale and turned back by `turn_back` (positions @ turn_back). A run that wrote no frames
+    (e.g. the scaler could not estimate the body) is all missing. on_frame_times: only rows whose
+    time is a frame's exactly."""
+    full = np.full((frames, 5, 3), np.nan)
+    if not summary.get("frames_out"):
+        return full
+    et, eff, _, _ = parse_positions_csv((out / "effectors.csv").read_text(), str(out / "effectors.csv"))
+    rows = np.rint(et * FPS).astype(int)
+    keep = (rows >= 0) & (rows < frames)
+    if on_frame_times:
+        keep &= np.abs(rows / FPS - et) < 1e-6
+    full[rows[keep]] = (eff[keep] / (summary.get("scale") or 1.0)) @ turn_back
+    return full
+
+
 def run_pipeline(points, work: Path, name: str, rotation=None):
     """The positions graph on these effectors, turned by `rotation` (the heading: the body model
-    faces +Z) on the way in and back on the way out; (actor-size world effectors (T, 5, 3), scale,
-    launch, the run's folder)."""
+    faces +Z) on the way in and back on the way out; (actor-size world effectors (T, 5, 3), the
+    run's summary, the run's folder)."""
     rot = np.eye(3) if rotation is None else np.asarray(rotation, np.float64)
     times = np.arange(len(points)) / FPS
     csv_path = work / f"{name}.csv"
@@ -174,24 +197,14 @@ def run_pipeline(points, work: Path, name: str, rotation=None):
     if res.returncode != 0:
         raise RuntimeError(f"{name}: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
     summary = json.loads((out / "summary.json").read_text())
-    scale = summary.get("scale") or 1.0
-    full = np.full(points.shape, np.nan)
-    if not summary.get("frames_out"):
-        # The graph ran but wrote no frames (e.g. the scaler could not estimate the body): every
-        # effector of the pair is missing after the pipeline; the table says so.
-        return full, scale, res, out
-    et, eff, _, _ = parse_positions_csv((out / "effectors.csv").read_text(), str(out / "effectors.csv"))
-    rows = np.rint(et * FPS).astype(int)
-    keep = (rows >= 0) & (rows < len(points)) & (np.abs(rows / FPS - et) < 1e-6)
-    full[rows[keep]] = (eff[keep] / scale) @ rot
-    return full, scale, res, out
+    return read_run_effectors(out, summary, len(points), rot, on_frame_times=True), summary, out
 
 
 def run_video_graph(demo: Path, calibration: Path, names, work: Path, frames: int, sets=()):
     """graphs/video.yaml on one pair as a user runs it (`launch.py`, a pose_detector process per
-    camera, triangulate's left/right window, the scaler's heading turn), no video written.
+    camera, triangulate's left/right fix, the scaler's heading turn), no video written.
     (the triangulate node's effectors (T, 5, 3), the character's effectors turned back to the lab and
-    divided by the run's scale (T, 5, 3), the run's folder, the launch); NaN where missing."""
+    divided by the run's scale (T, 5, 3), the run's summary, the run's folder, the launch); NaN where missing."""
     from bus.record import read_log
     from msgs import EndOfStream
 
@@ -213,35 +226,25 @@ def run_video_graph(demo: Path, calibration: Path, names, work: Path, frames: in
         ok = (rows >= 0) & (rows < frames)
         tri[rows[ok]] = np.where(m.msg.valid[ok][..., None], m.msg.positions[ok], np.nan)
     summary = json.loads((out / "summary.json").read_text())
-    full = np.full((frames, 5, 3), np.nan)
-    if summary.get("frames_out"):
-        et, eff, _, _ = parse_positions_csv((out / "effectors.csv").read_text(), str(out / "effectors.csv"))
-        rows = np.rint(et * FPS).astype(int)
-        keep = (rows >= 0) & (rows < frames)
-        turn_back = rotation_about_y(summary.get("heading_deg", 0.0))
-        full[rows[keep]] = (eff[keep] / (summary.get("scale") or 1.0)) @ turn_back
-    return tri, full, out, res
+    full = read_run_effectors(out, summary, frames, rotation_about_y(summary.get("heading_deg", 0.0)))
+    return tri, full, summary, out, res
 
 
-def stage_losses(run_dir: Path, points: np.ndarray) -> dict:
+def stage_losses(run_dir: Path, summary: dict, points: np.ndarray, output: np.ndarray) -> dict:
     """Why a run's frames lack one of the five effectors: each such frame counted once, by the first
-    stage that lost one of its effectors — `triangulation` (missing in the input), then `outlier`
-    and `length` (flags.csv), then `limits` (flagged ok but absent from effectors.csv: the joint-limit
-    filter rejected that limb)."""
+    stage that lost one of its effectors — `triangulation` (missing in the input `points`), then
+    `outlier` and `length` (flags.csv), then `limits` (flagged ok but missing from the run's
+    `output` (T, 5, 3): the joint-limit filter rejected that limb)."""
     import csv
     import io
 
     out = {"triangulation": 0, "outlier": 0, "length": 0, "limits": 0, "no output": 0}
-    if not json.loads((run_dir / "summary.json").read_text()).get("frames_out"):
+    if not summary.get("frames_out"):
         out["no output"] = len(points)
         return out
     rows = list(csv.reader(io.StringIO((run_dir / "flags.csv").read_text())))[1:]
     flags = np.array([r[1:] for r in rows])
-    et, eff, _, _ = parse_positions_csv((run_dir / "effectors.csv").read_text(), str(run_dir / "effectors.csv"))
-    have = np.zeros(points.shape[:2], bool)
-    idx = np.rint(et * FPS).astype(int)
-    keep = (idx >= 0) & (idx < len(have))
-    have[idx[keep]] = np.isfinite(eff[keep]).all(-1)
+    have = np.isfinite(output).all(-1)
     inp = np.isfinite(points).all(-1)
     for t in np.nonzero(~have.all(axis=1))[0]:
         lost = ~have[t]
@@ -263,7 +266,7 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
     group, notes, tracks, detect_s = load_demo(demo, min_visibility, detector_kw)
     st = stacked(tracks, CAMERAS)
     ref = triangulate(group, st, fix=True)
-    fit = group.triangulate(ref.points_px, ref.confidence, max_reprojection_px=MAX_REPROJECTION_PX)
+    fit = ref.fit
     centre = np.nanmedian(ref.points[:, 0], axis=0)
     out = {"notes": notes, "detect_s": detect_s, "frames": int(st.px.shape[1]), "min_visibility": min_visibility,
            "detector": dict(detector_kw or {}),
@@ -275,24 +278,24 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
            "reference_swaps": dict(zip(CAMERAS, ref.swaps.tolist())), "pairs": [],
            "detected": {n: np.isfinite(st.px[i]).all(-1).mean(axis=0).tolist() for i, n in enumerate(CAMERAS)},
            "reference_heading_deg": float(np.degrees(np.arctan2(ref.rotation[0, 2], ref.rotation[0, 0])))}
-    ref_pipe, ref_scale, ref_res, ref_dir = run_pipeline(ref.points, work, "reference",
-                                                         ref.rotation if heading else None)
+    ref_pipe, ref_summary, ref_dir = run_pipeline(ref.points, work, "reference", ref.rotation if heading else None)
     med, p95, _ = distances_mm(ref_pipe, ref.points)
-    out["reference_pipeline"] = {"median": med.tolist(), "p95": p95.tolist(), "scale": ref_scale,
+    out["reference_pipeline"] = {"median": med.tolist(), "p95": p95.tolist(), "scale": ref_summary.get("scale") or 1.0,
                                  "all5": float(np.isfinite(ref_pipe).all(-1).all(-1).mean()),
-                                 "lost": stage_losses(ref_dir, ref.points),
-                                 "rejected": json.loads((ref_dir / "summary.json").read_text()).get("rejected", {})}
+                                 "lost": stage_losses(ref_dir, ref_summary, ref.points, ref_pipe)}
     calibration = work / "demo_calibration.yaml"
     group.save(calibration)          # all four; each graph run picks its pair by name
-    for a, b in itertools.combinations(range(4), 2):
+    pairs = list(itertools.combinations(range(4), 2))
+    fixed_by_pair = {(a, b): triangulate(group.subset([CAMERAS[a], CAMERAS[b]]), st.views((a, b)), fix=True)
+                     for a, b in pairs}
+    for a, b in pairs:
         names = [CAMERAS[a], CAMERAS[b]]
-        sub, s2 = group.subset(names), st.views((a, b))
-        raw = triangulate(sub, s2, fix=False)
-        fixed = triangulate(sub, s2, fix=True)
-        pipe, scale, res, run_dir = run_pipeline(fixed.points, work, f"{names[0]}_{names[1]}",
-                                                 fixed.rotation if heading else None)
-        row = {"pair": names, "swaps": dict(zip(names, fixed.swaps.tolist())), "scale": scale, "wall_s": res.wall_s,
-               "lost": stage_losses(run_dir, fixed.points), "angle_deg": ray_angle_deg(group, a, b, centre),
+        raw = triangulate(group.subset(names), st.views((a, b)), fix=False)
+        fixed = fixed_by_pair[(a, b)]
+        pipe, summary, run_dir = run_pipeline(fixed.points, work, f"{names[0]}_{names[1]}",
+                                              fixed.rotation if heading else None)
+        row = {"pair": names, "swaps": dict(zip(names, fixed.swaps.tolist())),
+               "lost": stage_losses(run_dir, summary, fixed.points, pipe), "angle_deg": ray_angle_deg(group, a, b, centre),
                "heading_deg": float(np.degrees(np.arctan2(fixed.rotation[0, 2], fixed.rotation[0, 0])))}
         for key, pts, valid in (("raw", raw.points, raw.valid), ("fixed", fixed.points, fixed.valid),
                                 ("pipeline", pipe, None)):
@@ -301,12 +304,11 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
             row[key] = {"median": med.tolist(), "p95": p95.tolist(), "n": n.tolist(),
                         "all5": float(ok.all(axis=1).mean())}
         # As a user runs it: graphs/video.yaml, the detectors and the left/right fix in the nodes.
-        g_tri, g_pipe, g_dir, g_res = run_video_graph(demo, calibration, names, work, out["frames"])
-        g_summary = json.loads((g_dir / "summary.json").read_text())
+        g_tri, g_pipe, g_summary, g_dir, g_res = run_video_graph(demo, calibration, names, work, out["frames"])
         have = np.isfinite(g_tri).all(axis=-1)
         row["graph_wall_s"] = g_res.wall_s
         row["graph_heading_deg"] = float(g_summary.get("heading_deg", 0.0))
-        row["graph_lost"] = stage_losses(g_dir, g_tri)
+        row["graph_lost"] = stage_losses(g_dir, g_summary, g_tri, g_pipe)
         for key, pts in (("graph_triangulated", g_tri), ("graph", g_pipe)):
             med, p95, n = distances_mm(pts, ref.points)
             row[key] = {"median": med.tolist(), "p95": p95.tolist(), "n": n.tolist(),
@@ -322,8 +324,9 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
         # biases, which smoothing keeps): the difference of the two stages' mean squared distances
         # to R is their difference to the truth, which the four-camera reference (half of whose
         # views are the pair's own) cannot give.
-        others = [CAMERAS[i] for i in range(4) if i not in (a, b)]
-        ind = triangulate(group.subset(others), st.views([i for i in range(4) if i not in (a, b)]), fix=True).points
+        complement = tuple(i for i in range(4) if i not in (a, b))
+        others = [CAMERAS[i] for i in complement]
+        ind = fixed_by_pair[complement].points
         common = both & np.isfinite(ind).all(axis=-1)
         with np.errstate(invalid="ignore"):
             row["independent"] = {"cameras": others, "n": common.sum(axis=0).tolist(), **{
@@ -332,15 +335,15 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
                 for key, pts in (("triangulated_rms", g_tri), ("pipeline_rms", g_pipe))}}
         if heading:
             # The same run in the lab's heading, for the coverage the heading turn buys.
-            lab, _, _, lab_dir = run_pipeline(fixed.points, work, f"lab_heading_{names[0]}_{names[1]}")
+            lab, lab_summary, lab_dir = run_pipeline(fixed.points, work, f"lab_heading_{names[0]}_{names[1]}")
             row["lab_heading"] = {"all5": float(np.isfinite(lab).all(-1).all(-1).mean()),
-                                  "lost": stage_losses(lab_dir, fixed.points)}
+                                  "lost": stage_losses(lab_dir, lab_summary, fixed.points, lab)}
         row["_arrays"] = (fixed.points, pipe)          # for the held-out refinement rows; not printed
         out["pairs"].append(row)
     if heading:
-        lab, _, _, lab_dir = run_pipeline(ref.points, work, "lab_heading_reference")
+        lab, lab_summary, lab_dir = run_pipeline(ref.points, work, "lab_heading_reference")
         out["reference_pipeline"]["lab_heading"] = {"all5": float(np.isfinite(lab).all(-1).all(-1).mean()),
-                                                    "lost": stage_losses(lab_dir, ref.points)}
+                                                    "lost": stage_losses(lab_dir, lab_summary, ref.points, lab)}
     out["refined"] = refined_diagnostic(group, st, ref, work, heading, out["pairs"])
     return out
 
@@ -364,21 +367,16 @@ def refined_diagnostic(group, st: Stacked, ref: Triangulated, work: Path, headin
         return {"median": med.tolist(), "p95": p95.tolist(),
                 "all5": float(np.isfinite(pts[later]).all(-1).all(-1).mean())}
 
-    out = {"offsets": rf.offsets.tolist(), "error_before": rf.error_before.tolist(),
-           "error_after": rf.error_after.tolist(), "fit_frames": [0, half], "held_out_frames": [half, len(later)],
+    out = {"offsets": rf.offsets.tolist(), "fit_frames": [0, half], "held_out_frames": [half, len(later)],
            "pairs": []}
-    def reprojection(g):
-        """Median reprojection error per camera (px) on the held-out frames, every view used."""
-        px, conf = ref.points_px[:, later], ref.confidence[:, later]
-        e = np.linalg.norm(px - g.project(g.triangulate(px, conf, max_reprojection_px=np.inf).points), axis=-1)
-        return [float(np.nanmedian(e[v])) for v in range(len(g))]
-
-    out["held_out_error_before"], out["held_out_error_after"] = reprojection(group), reprojection(g2)
+    held = (ref.points_px[:, later], ref.confidence[:, later])
+    out["held_out_error_before"] = median_reprojection_px(group, *held).tolist()
+    out["held_out_error_after"] = median_reprojection_px(g2, *held).tolist()
     for (a, b), row in zip(itertools.combinations(range(4), 2), pairs):
         names = [CAMERAS[a], CAMERAS[b]]
         fixed = triangulate(g2.subset(names), st.views((a, b)), fix=True)
-        pipe, _, _, _ = run_pipeline(fixed.points, work, f"refined_{names[0]}_{names[1]}",
-                                     fixed.rotation if heading else None)
+        pipe, _, _ = run_pipeline(fixed.points, work, f"refined_{names[0]}_{names[1]}",
+                                  fixed.rotation if heading else None)
         given_fixed, given_pipe = row["_arrays"]
         out["pairs"].append({"pair": names, "given_fixed": dist(given_fixed, ref.points),
                              "given_pipeline": dist(given_pipe, ref.points),
@@ -447,7 +445,7 @@ def format_section(r: dict, meta: dict) -> str:
     det = ", ".join(f"{k}={v}" for k, v in r.get("detector", {}).items()) or "default PoseDetector"
     rp = r["reference_pipeline"]
     lines = [f"## {SECTION}", "",
-             f"Measured on {meta['date']} on {meta['machine']} (Python {meta['python']}, OpenCV {cv2.__version__}); "
+             f"Measured on {meta['date']} on {meta['machine']}; "
              f"`python bench/video.py --write`. The Pose2Sim demo's four 60 fps cameras, {r['frames']} frames; "
              f"MediaPipe Pose (motion.pose, {det}, min_visibility {r['min_visibility']:g}) in every camera "
              f"({r['detect_s']:.0f} s for the {4 * r['frames']} images). The QCA calibration through "
@@ -466,7 +464,7 @@ def format_section(r: dict, meta: dict) -> str:
              "(the detector's labels) and with the left/right fix (motion.multiview.resolve_left_right, the facing "
              "from the pair's own nose and head); then the fixed pair through `graphs/positions.yaml` (`launch.py`, "
              "default character handling), turned about +Y so that the person faces +Z as the body model does "
-             "(motion.multiview.heading_rotation from the pair's own shoulders and hips: "
+             "(motion.body.heading_rotation from the pair's own shoulders and hips: "
              + f"{r['reference_heading_deg']:.0f}° on the reference; the lab's person faces +X) and turned back, the "
              "character's effectors divided by the run's scale. 3D distance to the reference, mm, median / p95; "
              "`lost` counts the frames without all five after the pipeline by the first stage that lost one "
@@ -564,7 +562,7 @@ def format_section(r: dict, meta: dict) -> str:
 
 
 def machine() -> str:
-    return results.machine(platform.system())
+    return results.machine(platform.system(), f"OpenCV {cv2.__version__}")
 
 
 def detector_options(items) -> dict:
@@ -600,7 +598,7 @@ def main(argv=None) -> int:
         work = Path(a.work) if a.work else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         r = bench(demo, work, a.min_visibility, a.heading, detector_options(a.detector))
-    meta = {"date": datetime.date.today().isoformat(), "python": platform.python_version(), "machine": machine()}
+    meta = {"date": datetime.date.today().isoformat(), "machine": machine()}
     text = format_section(r, meta)
     print(text)
     if a.write:

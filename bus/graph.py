@@ -79,11 +79,16 @@ def node_target(type_name: str, types: Mapping | None = None) -> str:
 def node_class(type_name: str, types: Mapping | None = None):
     """The class of a graph's `type:` (``types``: a registry handed in instead of the registered
     ones). KeyError naming the known types when there is none; ImportError when its module is broken."""
-    target = node_target(type_name, types)
+    return load_node_class(node_target(type_name, types), type_name)
+
+
+def load_node_class(target: str, type_name: str = ""):
+    """The class a ``"module:Class"`` names (what a node process gets in its spec: no registry is
+    read); KeyError when the module has no such class."""
     module, _, cls_name = target.partition(":")
     cls = getattr(importlib.import_module(module), cls_name, None)
     if cls is None:
-        raise KeyError(f"node type {type_name!r}: module {module} has no class {cls_name}")
+        raise KeyError(f"node type {type_name or target!r}: module {module} has no class {cls_name}")
     return cls
 
 

@@ -38,7 +38,7 @@ import zmq
 
 from msgs import EndOfStream, Message, MessageError, decode, encode
 
-from .params import Param, ParamError, parse_value, resolve_params
+from .params import ParamError, parse_value, resolve_params
 from .transport import LATEST, RELIABLE, RELIABLE_HWM, CurveKeys, Publisher, Subscription
 
 STATS_PERIOD_S = 0.5

@@ -10,7 +10,7 @@ import os
 import signal
 import sys
 
-from .graph import node_class
+from .graph import load_node_class, node_class
 from .node import run_spec
 
 
@@ -48,7 +48,7 @@ def main(argv=None) -> int:
         spec = json.load(f)
     _die_with_parent(spec.get("supervisor_pid"))
     try:
-        cls = node_class(spec.get("class") or spec["type"])
+        cls = load_node_class(spec["class"], spec.get("type", "")) if spec.get("class") else node_class(spec["type"])
     except Exception as e:
         print(f"ERROR cannot load node type {spec.get('type')!r}: {type(e).__name__}: {e}", file=sys.stderr)
         return 2

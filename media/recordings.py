@@ -117,6 +117,15 @@ class VideoReader:
         self.cap.release()
 
 
+def video_size(path: str) -> tuple[int, int]:
+    """(width, height) px of a video file's frames; ValueError naming the file when it cannot be opened."""
+    reader = VideoReader(path)
+    try:
+        return reader.width, reader.height
+    finally:
+        reader.close()
+
+
 class VideoPairReader:
     """Two videos (left, right) paired by time stamp; `pairs()` yields (stamp, left, right, (il, ir)).
 

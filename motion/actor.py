@@ -101,17 +101,20 @@ gives its legs within 5 %.
 """
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 import yaml
 
 from .body import EFFECTORS, Character, check_tracks
-from .scaling import SMOOTH_S, ScalingError, estimate_actor_head_height
+from .scaling import SMOOTH_S, ScalingError, estimate_actor_head_height, running_statistic
 
 __all__ = ["ActorError", "ActorEstimate", "estimate_actor", "noise_per_effector", "character_yaml",
-           "OFFSET_RATIOS", "SPLIT_RATIOS", "REACH_FRACTION", "ARM_OF_LEG"]
+           "OFFSET_RATIOS", "SPLIT_RATIOS", "REACH_FRACTION", "ARM_OF_LEG", "TUNED_CLIPS", "HELD_OUT_CLIPS"]
+
+# The shared clips the settings below were chosen on, and the ones held out to report separately.
+TUNED_CLIPS = ("07_03", "16_36", "13_32")
+HELD_OUT_CLIPS = ("16_15", "xia_neutral_walk_01")
 
 # Base offsets from the head as fractions of V (head height above the planted ankle), tuned on
 # 07_03, 16_36, 13_32 (the CMU/Daz skeleton; the Xia skeleton has shoulders 1.7x wider apart).
@@ -160,18 +163,6 @@ class ActorEstimate:
                 "measured": dict(self.measured), "frames": int(self.frames)}
 
 
-def _running(y: np.ndarray, width: int, fn) -> np.ndarray:
-    """Centred running statistic over `width` samples of (N, ...) along axis 0, NaN skipped."""
-    half = width // 2
-    if half == 0:
-        return y.copy()
-    pad = [(half, half)] + [(0, 0)] * (y.ndim - 1)
-    w = np.lib.stride_tricks.sliding_window_view(np.pad(y, pad, constant_values=np.nan), 2 * half + 1, axis=0)
-    with np.errstate(all="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)   # all-NaN windows (gaps) give NaN, as meant
-        return fn(w, axis=-1)
-
-
 def _rate(times: np.ndarray, rate_hz) -> float:
     if rate_hz is not None:
         if not (np.isfinite(rate_hz) and rate_hz > 0):
@@ -196,10 +187,10 @@ def _smooth(positions: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
 
     The median is NaN where fewer than ``FULL_WINDOW`` of its window's samples are seen (the ends
     of the clip and of gaps): there a burst of outliers is half of what is left and wins."""
-    med = _running(positions, width, np.nanmedian)
-    seen = _running(np.isfinite(positions).astype(float), width, np.nansum)
+    med = running_statistic(positions, width, np.nanmedian)
+    seen = running_statistic(np.isfinite(positions).astype(float), width, np.nansum)
     med[seen < FULL_WINDOW * width] = np.nan
-    return med, np.where(np.isfinite(positions[:, 3:, 1]), _running(med[:, 3:, 1], width, np.nanmean), np.nan)
+    return med, np.where(np.isfinite(positions[:, 3:, 1]), running_statistic(med[:, 3:, 1], width, np.nanmean), np.nan)
 
 
 def noise_per_effector(times, positions, valid, rate_hz=None) -> np.ndarray:
@@ -280,8 +271,8 @@ def estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None) -
         out = []
         for c in cols:          # per side, the longer one (the model has one length for both)
             d = np.linalg.norm(rel[:, c, None, :] - bases[None], axis=-1).min(axis=1)  # the nearer base; NaN unseen
-            seen = _running(np.isfinite(d).astype(float), rwidth, np.nansum)
-            d = _running(d, rwidth, np.nanmedian)
+            seen = running_statistic(np.isfinite(d).astype(float), rwidth, np.nansum)
+            d = running_statistic(d, rwidth, np.nanmedian)
             # at the clip's ends the window is cut in half and a burst there wins: leave them out
             inner = np.zeros(len(d), bool)
             inner[width // 2: len(d) - width // 2] = True

@@ -436,7 +436,7 @@ def _tails(name: str) -> list[tuple[int, str]]:
     return out
 
 
-def _match(tails: dict, candidates: tuple[str, ...]) -> tuple[int, list[str]]:
+def _match(tails: dict, candidates: tuple[str, ...]) -> list[str]:
     """The joints whose name (or a prefix-free tail of it) is one of the candidates, at the best rank."""
     keys = {_key(c) for c in candidates}
     best, found = 2, []
@@ -446,7 +446,7 @@ def _match(tails: dict, candidates: tuple[str, ...]) -> tuple[int, list[str]]:
             best, found = rank, [joint]
         elif rank == best and rank < 2:
             found.append(joint)
-    return best, found
+    return found
 
 
 def parse_joint_map(text: str, where: str = "joints") -> dict:
@@ -509,7 +509,7 @@ def find_joints(clip: BvhClip, joints: dict | None = None, source: str | None = 
         for naming in RIG_NAMINGS:
             picked, missing, ambiguous = {}, [], []
             for role in rest:
-                _, hits = _match(tails, naming.candidates(role))
+                hits = _match(tails, naming.candidates(role))
                 if len(hits) == 1:
                     picked[role] = hits[0]
                 elif hits:
@@ -534,13 +534,19 @@ def find_joints(clip: BvhClip, joints: dict | None = None, source: str | None = 
     return {r: found[r] for r in ROLES}
 
 
+def _chain(clip: BvhClip, j: int) -> list[int]:
+    """Joint j and its ancestors up to the root, by index."""
+    out = []
+    while j >= 0:
+        out.append(j)
+        j = clip.parents[j]
+    return out
+
+
 def _check_chains(clip: BvhClip, found: dict, source: str, where: str) -> None:
     def ancestors(name: str) -> set[str]:
-        out, j = set(), clip.parents[clip.index(name)]
-        while j >= 0:
-            out.add(clip.joint_names[j])
-            j = clip.parents[j]
-        return out
+        return {clip.joint_names[j] for j in _chain(clip, clip.index(name))[1:]}
+
     for base, mid, eff in zip(LIMB_BASES, LIMB_MIDDLES, EFFECTORS[1:]):
         up = ancestors(found[eff])
         if found[mid] not in up or found[base] not in ancestors(found[mid]):
@@ -550,13 +556,7 @@ def _check_chains(clip: BvhClip, found: dict, source: str, where: str) -> None:
 
 def skeleton_unit(clip: BvhClip, foot: str, head: str) -> float:
     """Metres per file unit, decided from the ankle-to-head bone path (see the module docstring)."""
-    def chain(j: int) -> list[int]:
-        out = []
-        while j >= 0:
-            out.append(j)
-            j = clip.parents[j]
-        return out
-    a, b = chain(clip.index(foot)), chain(clip.index(head))
+    a, b = _chain(clip, clip.index(foot)), _chain(clip, clip.index(head))
     common = next(j for j in a if j in b)
     path = [j for j in a[: a.index(common)]] + [j for j in b[: b.index(common)]]
     length = float(sum(np.linalg.norm(clip.offsets[j]) for j in path))

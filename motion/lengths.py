@@ -71,6 +71,15 @@ def check_limb_lengths(positions, valid, character: Character, tolerance: float 
     return mask
 
 
+def clamp_tolerance(noise_m: float, noise_sigmas: float = 3.0, min_m: float = 0.005,
+                    unknown_m: float = 0.03) -> float:
+    """How far beyond reach (m) an effector is pulled onto the reach sphere rather than rejected:
+    noise_sigmas times the measured jitter, at least min_m; unknown_m when no jitter was measured."""
+    if not np.isfinite(noise_m):
+        return unknown_m
+    return max(min_m, noise_sigmas * noise_m)
+
+
 def clamp_limb_lengths(positions, valid, character: Character, tolerance_m=0.0
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(positions, clamped (..., 5), rejected (..., 5)) for effectors beyond their limb's reach.

@@ -6,8 +6,8 @@ owns a calibration and its triangulation), the group's file form (the convention
 YAML with `camera_count`, `camera_names`, `K<i>`, `D<i>`, `R<i>`, `T<i>`), confidence-weighted
 multi-view DLT that drops views whose reprojection disagrees, the undoing of left/right swaps
 that markerless detectors make in single views (`resolve_left_right` on a clip, `LeftRightWindow`
-frame by frame over a trailing window), the heading of the triangulated person
-(`heading_rotation`: the conventions' "heading of real clips" for multi-view data) and a check of
+frame by frame over a trailing window), the person's facing from the nose and the head
+(`facing_from_views`) and a check of
 a calibration against the body keypoints it triangulates (`refine_principal_points`: the constant
 per-camera image offsets that make three or more views agree). Pure numpy/OpenCV on arrays, except
 `load_camera_group` / `CameraGroup.save`, which read and write the YAML like
@@ -27,7 +27,6 @@ from typing import NamedTuple, Sequence
 import cv2
 import numpy as np
 
-from motion.body import heading_rotation  # noqa: F401  (re-exported: the heading rule lives in motion.body)
 from motion.stereo import (CalibrationError, StereoCalibration, _is_camera_matrix, _is_positive_int, _normalise,
                            _rotation_error, load_calibration)
 
@@ -748,6 +747,23 @@ def facing_from_head(nose: np.ndarray, head_centre: np.ndarray, up: Sequence[flo
         return np.where(n > 1e-6, d / n, np.nan)
 
 
+def facing_from_views(group: CameraGroup, head_px: np.ndarray, head_confidence: np.ndarray | None,
+                      nose_px: np.ndarray, nose_confidence: np.ndarray | None = None,
+                      max_reprojection_px: float = 20.0) -> np.ndarray:
+    """(T, 3) the person's horizontal facing (`facing_from_head`) from the head (the ears' midpoint)
+    and the nose seen in the views: head_px, nose_px (V, T, 2) (NaN: not seen), confidences (V, T)
+    (the nose's default: 1 where seen), each triangulated on its own."""
+    nose = np.asarray(nose_px, np.float64)
+    if nose_confidence is None:
+        nose_confidence = np.isfinite(nose).all(axis=-1) * 1.0
+    nose3 = group.triangulate(nose[:, :, None], np.asarray(nose_confidence)[:, :, None],
+                              max_reprojection_px=max_reprojection_px).points[:, 0]
+    head3 = group.triangulate(np.asarray(head_px, np.float64)[:, :, None],
+                              None if head_confidence is None else np.asarray(head_confidence)[:, :, None],
+                              max_reprojection_px=max_reprojection_px).points[:, 0]
+    return facing_from_head(nose3, head3)
+
+
 def resolve_left_right_offline(group: CameraGroup, points_px: np.ndarray, confidence: np.ndarray | None,
                                nose_px: np.ndarray, nose_confidence: np.ndarray | None = None,
                                **resolve_kw) -> LeftRight:
@@ -758,13 +774,9 @@ def resolve_left_right_offline(group: CameraGroup, points_px: np.ndarray, confid
     and the ears' midpoint do not move when a detector swaps left and right, so their facing
     (`facing_from_head`) decides which track is the person's left.
     """
-    nose = np.asarray(nose_px, np.float64)
-    if nose_confidence is None:
-        nose_confidence = np.isfinite(nose).all(axis=-1) * 1.0
-    nose3 = group.triangulate(nose[:, :, None], np.asarray(nose_confidence)[:, :, None]).points[:, 0]
-    head = group.triangulate(np.asarray(points_px, np.float64)[:, :, :1],
-                             None if confidence is None else np.asarray(confidence)[:, :, :1]).points[:, 0]
-    return resolve_left_right(group, points_px, confidence, facing=facing_from_head(nose3, head), **resolve_kw)
+    facing = facing_from_views(group, np.asarray(points_px, np.float64)[:, :, 0],
+                               None if confidence is None else np.asarray(confidence)[:, :, 0], nose_px, nose_confidence)
+    return resolve_left_right(group, points_px, confidence, facing=facing, **resolve_kw)
 
 
 class PrincipalPointRefinement(NamedTuple):
@@ -775,6 +787,15 @@ class PrincipalPointRefinement(NamedTuple):
     offsets: np.ndarray
     error_before: np.ndarray
     error_after: np.ndarray
+
+
+def median_reprojection_px(group: CameraGroup, points_px: np.ndarray, confidence: np.ndarray | None = None) -> np.ndarray:
+    """(V,) each camera's median reprojection error (px) of the points triangulated from every view
+    that sees them (none dropped): how well the views agree on points_px (V, ..., 2)."""
+    pts = np.asarray(points_px, np.float64)
+    r = group.triangulate(pts, confidence, max_reprojection_px=np.inf)
+    e = np.linalg.norm(pts - group.project(r.points), axis=-1).reshape(len(group), -1)
+    return np.array([np.nanmedian(e[v]) for v in range(len(group))])
 
 
 def refine_principal_points(group: CameraGroup, points_px: np.ndarray, confidence: np.ndarray | None = None,
@@ -807,8 +828,7 @@ def refine_principal_points(group: CameraGroup, points_px: np.ndarray, confidenc
         return replace(group, cameras=tuple(c.cropped(-o[0], -o[1], c.width, c.height)
                                             for c, o in zip(group.cameras, off)))
 
-    res0, _ = residuals(group)
-    before = np.array([np.nanmedian(np.linalg.norm(res0[v], axis=-1)) for v in range(V)])
+    before = median_reprojection_px(group, pts, confidence)
     off = np.zeros((V, 2))
     for _ in range(iterations):
         res, X = residuals(shifted(off))
@@ -828,6 +848,4 @@ def refine_principal_points(group: CameraGroup, points_px: np.ndarray, confidenc
         d, *_ = np.linalg.lstsq(J.reshape(-1, 3), off.reshape(-1), rcond=None)
         off = off - (J @ d)
     refined = shifted(off)
-    res1, _ = residuals(refined)
-    after = np.array([np.nanmedian(np.linalg.norm(res1[v], axis=-1)) for v in range(V)])
-    return PrincipalPointRefinement(refined, off, before, after)
+    return PrincipalPointRefinement(refined, off, before, median_reprojection_px(refined, pts, confidence))

@@ -366,6 +366,30 @@ def _swap_rows(a: np.ndarray, pairs, on: bool) -> np.ndarray:
     return a
 
 
+def usable_views(effectors_px, effectors_conf, effectors_reason) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (NaN) and confidences (0) of the observations a view's reason rules out; any leading shape."""
+    reason = np.asarray(effectors_reason, np.uint8)
+    px = np.array(effectors_px, np.float64)
+    px[reason != OK] = np.nan
+    return px, np.where(reason == OK, np.nan_to_num(np.asarray(effectors_conf, np.float64)), 0.0)
+
+
+def left_right_over_take(group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
+                         max_reprojection_px: float = 15.0) -> np.ndarray:
+    """(2, T, G) the left/right swaps of two views over a whole take, for `triangulate_pose_views(swapped=...)`.
+
+    effectors_px (2, T, 5, 2), effectors_conf and effectors_reason (2, T, 5), keypoints_px
+    (2, T, K, 2) and keypoints_conf (2, T, K) in KEYPOINT_NAMES order: motion.multiview.
+    resolve_left_right_offline, the facing from the nose, wrong matches judged by max_reprojection_px.
+    """
+    from motion.multiview import resolve_left_right_offline
+
+    px, conf = usable_views(effectors_px, effectors_conf, effectors_reason)
+    nose = np.asarray(keypoints_px, np.float64)[:, :, _K["nose"]]
+    nose_conf = np.where(np.isfinite(nose).all(-1), np.asarray(keypoints_conf, np.float64)[:, :, _K["nose"]], 0.0)
+    return resolve_left_right_offline(group, px, conf, nose, nose_conf, track_max_px=max_reprojection_px).swapped
+
+
 def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_reason, keypoints_px=None,
                            keypoints_conf=None, previous=None, max_reprojection_px: float = 15.0,
                            max_epipolar_px: float = 30.0, fix_left_right: bool = True,
@@ -385,12 +409,10 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     (default: built here). swapped (2, G): the left/right decision already made (e.g. over a
     whole take, motion.multiview.resolve_left_right_offline): applied as given, nothing decided.
     """
-    from motion.multiview import EFFECTOR_SWAP_GROUPS, CameraGroup, facing_from_head, resolve_left_right
+    from motion.multiview import EFFECTOR_SWAP_GROUPS, CameraGroup, facing_from_views, resolve_left_right
 
-    px = np.array(effectors_px, np.float64).reshape(2, 5, 2)
     reason = np.array(effectors_reason, np.uint8).reshape(2, 5)
-    conf = np.where(reason == OK, np.nan_to_num(np.asarray(effectors_conf, np.float64).reshape(2, 5)), 0.0)
-    px[reason != OK] = np.nan
+    px, conf = usable_views(np.reshape(effectors_px, (2, 5, 2)), np.reshape(effectors_conf, (2, 5)), reason)
     k = len(KEYPOINT_NAMES)
     kpx = np.full((2, k, 2), np.nan) if keypoints_px is None else np.array(keypoints_px, np.float64).reshape(2, k, 2)
     kconf = np.zeros((2, k), np.float32) if keypoints_conf is None else \
@@ -401,12 +423,10 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     swapped = np.array(swapped, bool).reshape(2, len(EFFECTOR_SWAP_GROUPS)) if decided else \
         np.zeros((2, len(EFFECTOR_SWAP_GROUPS)), bool)
     if not decided and fix_left_right and (conf > 0).any():
-        nose = kpx[:, _K["nose"]][:, None, None]
-        nconf = np.where(np.isfinite(nose[:, 0, 0]).all(-1), kconf[:, _K["nose"]], 0.0)[:, None, None]
-        raw = group.triangulate(px[:, None], conf[:, None], max_reprojection_px=max_reprojection_px)
-        nose3 = group.triangulate(nose, nconf, max_reprojection_px=max_reprojection_px).points[:, 0]
+        nose = kpx[:, None, _K["nose"]]
+        nconf = np.where(np.isfinite(nose).all(-1), kconf[:, None, _K["nose"]], 0.0)
+        facing = facing_from_views(group, px[:, None, 0], conf[:, None, 0], nose, nconf, max_reprojection_px)
         prev = None if previous is None else np.asarray(previous, np.float64).reshape(5, 3)
-        facing = facing_from_head(nose3, raw.points[:, 0])
         if left_right_window is not None:
             lr = left_right_window.push(px, conf, facing[0])
         else:

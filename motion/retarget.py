@@ -24,10 +24,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .body import Character, limb_bases
-from .scaling import head_height_scale
+from .body import Character, forward_kinematics, limb_bases
+from .ik import solve_ik
+from .lengths import limb_reach_ratio
+from .scaling import head_height_scale, scale_positions
 
-__all__ = ["RetargetError", "RETARGET_MODES", "retarget_positions", "retarget_pose"]
+__all__ = ["RetargetError", "RETARGET_MODES", "retarget_positions", "retarget_pose", "noise_on_character"]
 
 RETARGET_MODES = ("limbs", "pose", "head_height")
 
@@ -49,7 +51,7 @@ def retarget_positions(positions, actor: Character, character: Character, mode: 
         raise RetargetError(f"mode: expected one of {RETARGET_MODES}, got {mode!r}")
     s = head_height_scale(character.head_height, actor.head_height)
     if mode == "head_height":
-        return positions * s, s
+        return scale_positions(positions, s), s
     if actor == character:
         return positions.copy(), s
     if mode == "pose":
@@ -75,9 +77,6 @@ def retarget_pose(positions, actor: Character, character: Character, theta1_prev
     The actor's joint angles (motion.ik.solve_ik on the actor's body, θ1 continuous from
     ``theta1_prev`` as the IK node keeps it) on the character (FK), the head scaled by s; an
     effector beyond the actor's reach stays beyond the character's by the same fraction."""
-    from .body import forward_kinematics
-    from .ik import solve_ik
-
     positions = np.asarray(positions, dtype=np.float64)
     if positions.ndim != 3 or positions.shape[1:] != (5, 3):
         raise RetargetError(f"positions: expected shape (N, 5, 3) in EFFECTORS order, got {positions.shape}")
@@ -89,9 +88,8 @@ def retarget_pose(positions, actor: Character, character: Character, theta1_prev
     joints = sol.joints.copy()
     joints[:, 0:3] *= s
     out = forward_kinematics(joints, character)
-    head = positions[:, 0]
-    frac = np.linalg.norm(positions[:, 1:] - limb_bases(head, actor), axis=-1) / actor.limb_lengths().sum(axis=1)
-    base_c = limb_bases(head * s, character)
+    frac = limb_reach_ratio(positions, actor)
+    base_c = limb_bases(positions[:, 0] * s, character)
     with np.errstate(invalid="ignore"):
         beyond = frac > 1.0
     out[:, 1:][beyond] = (base_c + (out[:, 1:] - base_c) * frac[..., None])[beyond]
@@ -99,3 +97,18 @@ def retarget_pose(positions, actor: Character, character: Character, theta1_prev
     out[no_head] = positions[no_head] * s
     out[~valid] = np.nan
     return out, s, last
+
+
+def noise_on_character(noise_m: float, actor: Character, character: Character | None, scale: float,
+                       mode: str) -> float:
+    """The actor's measured jitter (m) as it lands on the character: times the head-height scale,
+    and with a per-limb retarget (``limbs``, ``pose``) times the largest ratio by which a limb is
+    stretched beyond that (what the length check's tolerance is derived from). No character
+    (``character: auto``): the actor's own."""
+    if character is None:
+        return noise_m
+    noise = noise_m * scale
+    if mode in ("limbs", "pose"):
+        ratio = character.limb_lengths().sum(axis=1) / (scale * actor.limb_lengths().sum(axis=1))
+        noise *= float(ratio.max())
+    return noise

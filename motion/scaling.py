@@ -35,6 +35,8 @@ rises 8 cm over the clip, and its first 1.5 s read 4.5 cm low).
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 REFERENCE_HEAD_M = 1.4  # the head height the estimator's lengths are given for
@@ -47,12 +49,22 @@ class ScalingError(ValueError):
     """Bad input to head-height estimation or scaling."""
 
 
+def running_statistic(y: np.ndarray, width: int, fn) -> np.ndarray:
+    """Centred running statistic `fn` (e.g. np.nanmedian) over `width` samples of (N, ...) along
+    axis 0, cut at the ends, NaN skipped (an all-NaN window gives NaN)."""
+    half = width // 2
+    if half == 0:
+        return y.copy()
+    pad = [(half, half)] + [(0, 0)] * (y.ndim - 1)
+    w = np.lib.stride_tricks.sliding_window_view(np.pad(y, pad, constant_values=np.nan), 2 * half + 1, axis=0)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # all-NaN windows (gaps) give NaN, as meant
+        return fn(w, axis=-1)
+
+
 def _running_median(y: np.ndarray, width: int) -> np.ndarray:
     """Centred running median over ``width`` samples (cut at the ends)."""
-    half = width // 2
-    padded = np.pad(y, (half, half), constant_values=np.nan)
-    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
-    return np.nanmedian(windows, axis=-1)
+    return running_statistic(y, width, np.nanmedian)
 
 
 def estimate_actor_head_height(positions, valid, bandwidth_m: float = 0.04, min_samples: int = 10,

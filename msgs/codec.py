@@ -395,22 +395,23 @@ DIMS_KEY = "_dims"
 
 def to_json(msg: Message) -> bytes:
     out = {"seq": msg.seq, "stamp": _json_float(float(msg.stamp))}
-    dims: dict = {}
-    lossy = False
+    arrays = []
     for f in msg.FIELDS:
         v = getattr(msg, f.name)
         if isinstance(f, ArrayField):
             a = _as_field_array(f, v, "json", msg.seq)
-            for want, got in zip(f.shape, a.shape):
-                if isinstance(want, str):
-                    dims.setdefault(want, int(got))
-            lossy |= a.size == 0 and a.ndim > 1
+            arrays.append((f, a))
             out[f.name] = _array_to_json(a)
         elif f.kind == "float":
             out[f.name] = None if v is None else _json_float(float(v))
         else:
             out[f.name] = _native(v)
-    if lossy:
+    if any(a.size == 0 and a.ndim > 1 for _, a in arrays):     # rare: only then are the dims written
+        dims: dict = {}
+        for f, a in arrays:
+            for want, got in zip(f.shape, a.shape):
+                if isinstance(want, str):
+                    dims.setdefault(want, int(got))
         out[DIMS_KEY] = dims
     return json.dumps(out, separators=(",", ":"), allow_nan=False).encode()
 

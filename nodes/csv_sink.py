@@ -152,12 +152,12 @@ class CsvSink(Node):
             (out / "flags.csv").write_text("\n".join(lines) + "\n")
             written.append("flags.csv")
         self.written_summary = self.summary()
-        if self.written_summary["actor"] is not None:
+        body = self.characters.body
+        if body is not None and body["actor"] is not None:      # what the summary's "actor" says
             from motion.actor import character_yaml
-            from motion.body import Character
 
             (out / "actor.yaml").write_text(character_yaml(
-                Character.from_mapping(self.written_summary["actor"]),
+                body["actor"],
                 "The actor's body, as the scaler estimated it from the capture (motion.actor) or was given it.\n"
                 "A character file: --set scaler.actor=actor.yaml (no warm-up) or --set scaler.character=actor.yaml."))
             written.append("actor.yaml")

@@ -41,11 +41,12 @@ class LengthCheck(Node):
 
     def tolerance_m(self, msg) -> float:
         """The clamp tolerance for `msg` (after self.character.update(msg), which parsed its body once)."""
+        from motion.lengths import clamp_tolerance
+
         body = self.character.body if msg.character else None
         noise = body["noise_m"] if body is not None else float("nan")
-        if not np.isfinite(noise):
-            return self.p["unknown_noise_tolerance_m"]
-        return max(self.p["min_tolerance_m"], self.p["noise_sigmas"] * noise)
+        return clamp_tolerance(noise, self.p["noise_sigmas"], self.p["min_tolerance_m"],
+                               self.p["unknown_noise_tolerance_m"])
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         from motion.lengths import clamp_limb_lengths

@@ -57,7 +57,7 @@ class LimitFilter(Node):
 
     def on_message(self, input_name: str, msg: JointFrame) -> None:
         self.scale = msg.scale
-        self.character = msg.character
+        self.character = msg.character or self.character     # the last body seen (scaler: one per take)
         values = np.array(msg.values, dtype=np.float64)
         valid = np.asarray(msg.valid, dtype=bool) & np.isfinite(values)
         flags = np.array(msg.flags)

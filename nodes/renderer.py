@@ -28,12 +28,16 @@ from .common import ClipBuffer
 from .csv_sink import CsvSink
 
 
-def _at(times_src, values, times_dst):
-    """Nearest-in-time rows of `values` for each of `times_dst` (camera frames for video frames)."""
+def _nearest(times_src, times_dst) -> np.ndarray:
+    """For each of `times_dst`, the index of the nearest of the sorted `times_src`."""
     idx = np.clip(np.searchsorted(times_src, times_dst), 0, len(times_src) - 1)
     prev = np.clip(idx - 1, 0, len(times_src) - 1)
-    pick = np.where(np.abs(times_src[prev] - times_dst) < np.abs(times_src[idx] - times_dst), prev, idx)
-    return [values[i] for i in pick]
+    return np.where(np.abs(times_src[prev] - times_dst) < np.abs(times_src[idx] - times_dst), prev, idx)
+
+
+def _at(times_src, values, times_dst):
+    """Nearest-in-time rows of `values` for each of `times_dst` (camera frames for video frames)."""
+    return [values[i] for i in _nearest(times_src, times_dst)]
 
 
 def _interp(t_src, v_src, t_dst):
@@ -43,7 +47,19 @@ def _interp(t_src, v_src, t_dst):
     return out.reshape((len(t_dst),) + v_src.shape[1:])
 
 
-_VIEW_WHY = {1: "no person", 2: "low conf", 3: "outside", 4: "other person"}
+# Short labels drawn beside a keypoint a view did not give, by its reason (motion.pose.PAIR_STATUS
+# names a view's reason "left: <reason>" or "right: <reason>").
+_VIEW_WHY = {"no person": "no person", "low confidence": "low conf", "outside image": "outside",
+             "other person": "other person"}
+
+
+def _view_why(status, side: str) -> list[str]:
+    """The short label of each effector that `side`'s view did not give (PAIR_STATUS codes), else ''."""
+    from motion.pose import PAIR_STATUS
+
+    prefix = f"{side}: "
+    return [_VIEW_WHY.get(PAIR_STATUS[int(c)][len(prefix):], "") if PAIR_STATUS[int(c)].startswith(prefix) else ""
+            for c in status]
 
 
 class _LazyPairs:
@@ -244,10 +260,8 @@ class Renderer(CsvSink):
             st = pose["status"].reshape(-1, 5)[k]
             views = []
             for img, side, px, kp, found in ((left, "left", "left", "lk", "fl"), (right, "right", "right", "rk", "fr")):
-                base = 0 if side == "left" else 4
-                why = [_VIEW_WHY.get(int(c) - base, "") if base < int(c) <= base + 4 else "" for c in st]
                 views.append(draw_keypoints(img, pose[kp][k] * scale, self.keypoint_names, pose[px][k] * scale,
-                                            pose[found][k], why))
+                                            pose[found][k], _view_why(st, side)))
             return tuple(views)
         if det is not None:
             k = int(np.argmin(np.abs(det["stamps"] - stamp)))
@@ -316,7 +330,7 @@ class Renderer(CsvSink):
             if self.pairs:
                 stamps = np.array(sorted(self.pairs))
                 # Decoded and drawn per video frame, lazily: the kept JPEGs stay the only copy.
-                cams = _LazyPairs(self, stamps, _at(stamps, list(range(len(stamps))), t))
+                cams = _LazyPairs(self, stamps, list(_nearest(stamps, t)))
             write_skeleton_video(out / "video.mp4", t, values, self.character, camera_frames=cams,
                                  view=self.p["view"], codec=self.p["codec"])
             written.append(str(out / "video.mp4"))

@@ -34,7 +34,7 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame
 
-from .common import (AUTO, BLOCK_PARAM, CharacterSource, ClipBuffer, body_json, character_param, load_character,
+from .common import (AUTO, BLOCK_PARAM, ClipBuffer, body_json, character_param, load_character,
                      publish_effector_blocks, sanitize_effectors)
 
 
@@ -63,7 +63,7 @@ class Scaler(Node):
     }
 
     def setup(self) -> None:
-        self.named = CharacterSource(self.p["character"]).character   # None for auto
+        self.named = None if self.p["character"] == AUTO else load_character(self.p["character"])
         self.buf = ClipBuffer()
         self.actor = load_character(self.p["actor"]) if self.p["actor"] else None
         if self.actor is not None and self.p["actor_head_height"] > 0:
@@ -83,6 +83,7 @@ class Scaler(Node):
 
     def _prepare(self) -> None:
         """Fix the scale, the retarget and the body text for the take (the actor is known)."""
+        from motion.retarget import noise_on_character
         from motion.scaling import head_height_scale
 
         if self.named is None:
@@ -95,10 +96,7 @@ class Scaler(Node):
             if self.mode != self.p["retarget"]:
                 self.log.warning("retarget: the actor's limbs are not known (actor_head_height without an actor "
                                  "file): head_height scaling")
-        noise = self.noise * self.scale
-        if self.mode in ("limbs", "pose"):   # the limbs are stretched by the ratio of the two bodies' limbs
-            ratio = self.named.limb_lengths().sum(axis=1) / (self.scale * self.actor.limb_lengths().sum(axis=1))
-            noise *= float(ratio.max())
+        noise = noise_on_character(self.noise, self.actor, self.named, self.scale, self.mode)
         self.body = body_json(self.character, self.actor, noise, self.mode or AUTO, self.heading_deg)
         self.ready = True
 

@@ -248,28 +248,18 @@ class Triangulate(Node):
 
     def _publish_take(self) -> None:
         """left_right_window 0: the left/right decision over the whole take, then every frame out in order."""
-        from motion.multiview import resolve_left_right_offline
-        from motion.pose import KEYPOINT_NAMES, OK
+        from motion.pose import left_right_over_take
 
         take, self.take = self.take, None
         joined = [got for _, got in take if len(got) == 2]
         decided = iter(())
         if joined:
-            reason = np.array([[g[s]["reason"] for g in joined] for s in ("left", "right")])       # (2, T, 5)
-            px = np.array([[g[s]["px"] for g in joined] for s in ("left", "right")], np.float64)
-            px[reason != OK] = np.nan
-            conf = np.where(reason == OK, np.nan_to_num(np.array([[g[s]["conf"] for g in joined]
-                                                                   for s in ("left", "right")], np.float64)), 0.0)
-            nose, nose_conf = np.full(px.shape[:2] + (2,), np.nan), np.zeros(px.shape[:2])
-            for v, s in enumerate(("left", "right")):
-                for t, g in enumerate(joined):
-                    names = g[s]["names"] or list(KEYPOINT_NAMES)
-                    if "nose" in names:
-                        nose[v, t] = g[s]["kpx"][names.index("nose")]
-                        nose_conf[v, t] = g[s]["kconf"][names.index("nose")] if np.isfinite(nose[v, t]).all() else 0.0
-            lr = resolve_left_right_offline(self.group, px, conf, nose, nose_conf,
-                                            track_max_px=self.p["max_reprojection_px"])
-            decided = iter(lr.swapped.transpose(1, 0, 2))                                      # (T, 2, G)
+            def stacked(key):    # (2, T, ...) of the left and the right camera
+                return np.array([[got[side][key] for got in joined] for side in ("left", "right")])
+
+            swapped = left_right_over_take(self.group, stacked("px"), stacked("conf"), stacked("reason"),
+                                           stacked("kpx"), stacked("kconf"), self.p["max_reprojection_px"])
+            decided = iter(swapped.transpose(1, 0, 2))                                          # (T, 2, G)
             self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", len(joined))
         for idx, got in take:
             self._emit_pose(idx, got, next(decided) if len(got) == 2 else None)

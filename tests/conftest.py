@@ -1,6 +1,7 @@
 """Shared test fixtures: where the real recordings are, and a clear skip when they are absent."""
 from __future__ import annotations
 
+import functools
 import os
 import sys
 from pathlib import Path
@@ -32,6 +33,15 @@ def mocap_clips(shared_data) -> list[Path]:
     if not clips:
         pytest.skip(f"no BVH clips in {shared_data / 'mocap'}")
     return clips
+
+
+@functools.cache
+def clip_tracks(path: Path):
+    """A BVH clip's five effector tracks (motion.bvh.clip_effector_tracks), parsed once per test
+    session for every module that uses it. Shared: copy before changing its arrays."""
+    from motion.bvh import clip_effector_tracks, parse_bvh
+
+    return clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
 
 
 def noisy_clip(path: Path, seed: int, work: Path) -> dict:

@@ -45,14 +45,9 @@ def demo_video(shared_data: Path, name: str) -> Path:
 
 @functools.cache
 def demo_video_sizes(shared_data: Path) -> dict[str, tuple[int, int]]:
-    import cv2
+    from media.recordings import video_size
 
-    sizes = {}
-    for name in DEMO_CAMERAS:
-        cap = cv2.VideoCapture(str(demo_video(shared_data, name)))
-        sizes[name] = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
-        cap.release()
-    return sizes
+    return {name: video_size(str(demo_video(shared_data, name))) for name in DEMO_CAMERAS}
 
 
 @functools.cache

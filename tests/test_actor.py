@@ -1,34 +1,27 @@
 """The actor's body from the five effector tracks alone (motion.actor), on the real clips.
 
-Settings were chosen on 07_03, 16_36 and 13_32 (TUNED); 16_15 and xia_neutral_walk_01 are held
+Settings were chosen on 07_03, 16_36 and 13_32 (motion.actor.TUNED_CLIPS); 16_15 and xia_neutral_walk_01 are held
 out. The reference is the body fitted from the clip's own skeleton (motion.bvh.fit_character_to_actor).
 """
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 
-from motion.actor import ActorError, character_yaml, estimate_actor, noise_per_effector
+from motion.actor import TUNED_CLIPS, ActorError, character_yaml, estimate_actor, noise_per_effector
 from motion.body import Character
-from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
+from motion.bvh import fit_character_to_actor
 from motion.noise import corrupt_tracks
 from motion.outliers import detect_outliers
 from nodes.common import load_character
+from tests.conftest import clip_tracks
 
-TUNED = {"07_03", "16_36", "13_32"}
 FIELDS = [f for f in Character().to_dict()]
 # What the tracks cannot tell on a skeleton unlike the tuned clips' (the Xia clip's shoulders are
 # 1.7x wider apart and lower, its hips narrower, its forearm shorter: the offsets and the splits are
 # ratios, see motion/actor.py); asserted within 5 % everywhere else.
 RATIO_MISSES = {"xia_neutral_walk_01": {"shoulder_half_width", "shoulder_drop", "hip_half_width", "forearm",
                                         "thigh", "shin", "arm"}}
-
-
-@functools.lru_cache(maxsize=None)
-def _tracks(path):
-    return clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
 
 
 def _errors(est: Character, ref: Character) -> dict:
@@ -47,12 +40,12 @@ def _noisy(tracks, seed=1000):
 def test_estimated_lengths_within_5_percent_of_the_skeleton_fitted_body(mocap_clips):
     rows = []
     for path in mocap_clips:
-        tracks = _tracks(path)
+        tracks = clip_tracks(path)
         ref = fit_character_to_actor(tracks)
         for kind in ("clean", "noisy"):
             pos, valid = (tracks.positions, np.ones((tracks.n_frames, 5), bool)) if kind == "clean" else _noisy(tracks)
             err = _errors(estimate_actor(tracks.times, pos, valid).character, ref)
-            group = "tuned" if path.stem in TUNED else "held-out"
+            group = "tuned" if path.stem in TUNED_CLIPS else "held-out"
             rows.append(f"{path.stem:22s} {group:8s} {kind:5s} " + " ".join(f"{k[:6]}{100 * v:+5.1f}" for k, v in err.items()))
             for k, v in err.items():
                 if k not in RATIO_MISSES.get(path.stem, ()):
@@ -63,7 +56,7 @@ def test_estimated_lengths_within_5_percent_of_the_skeleton_fitted_body(mocap_cl
 def test_robust_to_outlier_bursts_left_right_confusions_and_missing_samples(mocap_clips):
     rng = np.random.default_rng(5)
     for path in mocap_clips:
-        tracks = _tracks(path)
+        tracks = clip_tracks(path)
         n = tracks.n_frames
         clean = estimate_actor(tracks.times, tracks.positions, np.ones((n, 5), bool)).character
         pos = tracks.positions.copy()
@@ -90,7 +83,7 @@ def test_live_warm_up_of_two_seconds_gives_the_walks_legs(mocap_clips):
     for path in mocap_clips:
         if "walk" not in path.stem and path.stem not in ("07_03", "16_15"):
             continue
-        tracks = _tracks(path)
+        tracks = clip_tracks(path)
         first = tracks.times < 2.0
         est = estimate_actor(tracks.times[first], tracks.positions[first], np.ones((first.sum(), 5), bool)).character
         err = _errors(est, fit_character_to_actor(tracks))
@@ -98,7 +91,7 @@ def test_live_warm_up_of_two_seconds_gives_the_walks_legs(mocap_clips):
 
 
 def test_noise_is_the_high_frequency_jitter_not_the_motion_or_the_outliers(mocap_clips):
-    tracks = _tracks(mocap_clips[0])
+    tracks = clip_tracks(mocap_clips[0])
     n = tracks.n_frames
     clean = noise_per_effector(tracks.times, tracks.positions, np.ones((n, 5), bool))
     assert (clean < 0.002).all(), clean               # clean mocap: the motion is not noise
@@ -110,7 +103,7 @@ def test_noise_is_the_high_frequency_jitter_not_the_motion_or_the_outliers(mocap
 
 
 def test_the_estimate_is_a_character_file_the_user_can_reuse(mocap_clips, tmp_path):
-    tracks = _tracks(mocap_clips[0])
+    tracks = clip_tracks(mocap_clips[0])
     est = estimate_actor(tracks.times, tracks.positions, np.ones((tracks.n_frames, 5), bool))
     path = tmp_path / "actor.yaml"
     path.write_text(character_yaml(est.character, "estimated"))
@@ -122,7 +115,7 @@ def test_the_estimate_is_a_character_file_the_user_can_reuse(mocap_clips, tmp_pa
 
 
 def test_too_short_or_too_sparse_a_clip_says_what_is_missing_and_how_much_is_needed(mocap_clips):
-    tracks = _tracks(mocap_clips[0])
+    tracks = clip_tracks(mocap_clips[0])
     t, pos = tracks.times, tracks.positions
     with pytest.raises(ActorError, match=r"head: valid samples span 0\.49 s; the body estimate needs at least 1\.0 s"):
         estimate_actor(t[:60], pos[:60], np.ones((60, 5), bool))

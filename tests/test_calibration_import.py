@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from motion.calibration_formats import format_pose2sim_toml, parse_pose2sim_toml, parse_qca
-from motion.multiview import load_camera_group
+from motion.multiview import load_camera_group, median_reprojection_px
 from motion.stereo import CalibrationError, load_calibration
 from tests.demo_data import DEMO_CAMERAS, demo_calibration_path, demo_cameras, demo_tracks, demo_video_sizes
 from tools.calibrate import main as calibrate_main
@@ -201,13 +201,8 @@ def test_refine_on_half_the_demo_makes_the_views_agree_on_the_other_half(shared_
         np.testing.assert_allclose(a.K[[0, 1], [0, 1]], b.K[[0, 1], [0, 1]])
         assert 0 < np.hypot(*(b.K[:2, 2] - a.K[:2, 2])) < 30
 
-    def held_out_error(g):
-        px, conf = lr.points_px[:, 50:], lr.confidence[:, 50:]
-        r = g.triangulate(px, conf, max_reprojection_px=np.inf)
-        e = np.linalg.norm(px - g.project(r.points), axis=-1)
-        return np.array([np.nanmedian(e[v]) for v in range(len(g))])
-
-    before, after = held_out_error(group), held_out_error(refined)
+    held_out = (lr.points_px[:, 50:], lr.confidence[:, 50:])
+    before, after = median_reprojection_px(group, *held_out), median_reprojection_px(refined, *held_out)
     print("held-out median reprojection error per camera (px), before:", np.round(before, 1), "after:", np.round(after, 1))
     assert (after < before).all() and after.max() < 0.75 * before.max(), (before, after)
 

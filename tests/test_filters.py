@@ -1,24 +1,17 @@
 """The baseline smoothers: each does what its definition says, on synthetic and on real tracks."""
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 
-from motion.bvh import clip_effector_tracks, parse_bvh
 from motion.filters import (
     FilterError, OneEuroFilter, butterworth_zero_phase, hampel_filter, kalman_rts_smoother, one_euro_filter,
     oracle_filter,
 )
 from motion.noise import corrupt_tracks
+from tests.conftest import clip_tracks
 
 RATE = 120.0
-
-
-@functools.lru_cache(maxsize=None)
-def _tracks(path):
-    return clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
 
 
 def _tone(freq_hz, n=2400, amp=0.1):
@@ -164,7 +157,7 @@ def test_bad_parameters_are_named(call, word):
 def test_baselines_reduce_noise_on_real_clips(mocap_clips):
     """Noise only (no outliers): every smoother must beat the raw noisy tracks on real motion."""
     for path in mocap_clips[:3]:
-        tr = _tracks(path)
+        tr = clip_tracks(path)
         noisy, valid, truth = corrupt_tracks(tr.times, tr.positions, seed=4, outlier_rate=0.0)
         raw = np.sqrt(np.mean(np.sum((noisy - tr.positions)[valid] ** 2, axis=-1)))
         for name, (out, ok) in {

@@ -1,22 +1,16 @@
 """The seed's limb-length check (eq. 1): reachable poses pass, overstretched limbs are flagged."""
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 
 from motion.body import Character, forward_kinematics, limb_bases
-from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
+from motion.bvh import fit_character_to_actor
 from motion.lengths import LengthCheckError, check_limb_lengths, clamp_limb_lengths, limb_reach_ratio
 from motion.noise import corrupt_tracks
+from tests.conftest import clip_tracks
 
 CHAR = Character()
-
-
-@functools.lru_cache(maxsize=None)
-def _tracks(path):
-    return clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
 
 
 def _poses(n=500, seed=0):
@@ -89,7 +83,7 @@ def test_bad_input_is_named():
 def test_real_clips_within_reach_of_the_actors_character(mocap_clips):
     """Real motion fits its own actor's limbs; triangulation noise alone rarely breaks the 5 %."""
     for path in mocap_clips:
-        tracks = _tracks(path)
+        tracks = clip_tracks(path)
         actor = fit_character_to_actor(tracks)
         valid = np.ones((tracks.n_frames, 5), dtype=bool)
         assert check_limb_lengths(tracks.positions, valid, actor).mean() <= 0.002, path.name
@@ -100,7 +94,7 @@ def test_real_clips_within_reach_of_the_actors_character(mocap_clips):
 def test_real_outliers_that_overstretch_are_caught(mocap_clips):
     """Outliers pulling a hand or foot away from its limb base are flagged; others need outliers.py."""
     for path in mocap_clips:
-        tracks = _tracks(path)
+        tracks = clip_tracks(path)
         actor = fit_character_to_actor(tracks)
         noisy, valid, truth = corrupt_tracks(tracks.times, tracks.positions, seed=6)
         mask = check_limb_lengths(noisy, valid, actor)
@@ -180,7 +174,7 @@ def test_real_noisy_clips_are_clamped_not_rejected_within_three_sigma_of_their_j
     from motion.outliers import detect_outliers
 
     for path in mocap_clips:
-        tracks = _tracks(path)
+        tracks = clip_tracks(path)
         noisy, valid, truth = corrupt_tracks(tracks.times, tracks.positions, seed=3, outlier_rate=0.0)
         valid = valid & ~detect_outliers(tracks.times, noisy, valid)
         est = estimate_actor(tracks.times, noisy, valid)

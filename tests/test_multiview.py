@@ -8,8 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from motion.body import heading_rotation
 from motion.multiview import (EFFECTOR_SWAP_GROUPS, Camera, CameraGroup, LeftRightWindow, facing_from_head,
-                              heading_rotation, load_camera_group, refine_principal_points, resolve_left_right)
+                              load_camera_group, refine_principal_points, resolve_left_right)
 from motion.stereo import CalibrationError, StereoCalibration, load_calibration
 
 
@@ -370,15 +371,13 @@ def test_demo_views_agree_after_refining_principal_points(shared_data):
 def test_demo_person_faces_lab_plus_x(shared_data):
     # The demo's person walks facing about +X of the world (their left is -Z): the body model,
     # which faces +Z, needs the clip turned by about -90 degrees (bench/video.py does this).
-    from motion.pose import KEYPOINT_NAMES
+    from motion.pose import stack_tracks
     from tests.demo_data import demo_cameras, demo_tracks, DEMO_CAMERAS
 
     g = demo_cameras(shared_data)
     tracks = demo_tracks(shared_data)
-    idx = [KEYPOINT_NAMES.index(k) for k in ("left_shoulder", "right_shoulder", "left_hip", "right_hip")]
-    kp = np.stack([tracks[n].keypoints_px[:, idx] for n in DEMO_CAMERAS])
-    kc = np.stack([np.where(np.isfinite(tracks[n].keypoints_px[:, idx]).all(-1), tracks[n].keypoints_conf[:, idx], 0.0)
-                   for n in DEMO_CAMERAS])
+    _, _, kp, kc = stack_tracks([tracks[n] for n in DEMO_CAMERAS],
+                                ("left_shoulder", "right_shoulder", "left_hip", "right_hip"))
     t3 = g.triangulate(kp, kc).points
     R = heading_rotation((t3[:, 0] - t3[:, 1]) + (t3[:, 2] - t3[:, 3]))
     angle = np.degrees(np.arctan2(R[0, 2], R[0, 0]))

@@ -1,18 +1,11 @@
 """The benchmark's corruption model: seeded, the rates and magnitudes it promises, on real clips too."""
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 
-from motion.bvh import clip_effector_tracks, parse_bvh
 from motion.noise import NoiseModelError, corrupt_tracks
-
-
-@functools.lru_cache(maxsize=None)
-def _tracks(path):
-    return clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
+from tests.conftest import clip_tracks
 
 
 def _clean(n=600, rate=120.0):
@@ -116,7 +109,7 @@ def test_bad_shapes_are_named():
 
 def test_real_clips_corrupted_as_promised(mocap_clips):
     for path in mocap_clips:
-        tracks = _tracks(path)
+        tracks = clip_tracks(path)
         noisy, valid, truth = corrupt_tracks(tracks.times, tracks.positions, seed=11)
         n = tracks.n_frames
         np.testing.assert_array_equal(truth.sum(axis=0), np.full(5, round(0.04 * n)), err_msg=path.name)

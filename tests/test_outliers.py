@@ -1,19 +1,12 @@
 """Outlier detection: bursts found, clean samples kept, on the real clips corrupted by motion.noise."""
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 
-from motion.bvh import clip_effector_tracks, parse_bvh
 from motion.noise import corrupt_tracks
 from motion.outliers import OutlierError, detect_outliers, running_repeated_median, settle_lag_samples
-
-
-@functools.lru_cache(maxsize=None)
-def _tracks(path):
-    return clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
+from tests.conftest import clip_tracks
 
 
 def _swing(n=480, rate=120.0, seed=0, sigma=0.01):
@@ -82,7 +75,7 @@ def test_repeated_median_follows_motion_and_ignores_a_minority():
 
 def test_window_decisions_settle_like_the_whole_clip(mocap_clips):
     """Live use: a sliding 1 s window decides like the whole clip once a sample is settled."""
-    tracks = _tracks(mocap_clips[0])
+    tracks = clip_tracks(mocap_clips[0])
     noisy, valid, truth = corrupt_tracks(tracks.times, tracks.positions, seed=5)
     whole = detect_outliers(tracks.times, noisy, valid)
     lag = settle_lag_samples()
@@ -100,7 +93,7 @@ def test_window_decisions_settle_like_the_whole_clip(mocap_clips):
 def test_real_clips_recall_and_false_positive_targets(mocap_clips, seed):
     """Target: recall >= 99 % and false positives <= 1 % of clean samples, per clip."""
     for path in mocap_clips:
-        tracks = _tracks(path)
+        tracks = clip_tracks(path)
         noisy, valid, truth = corrupt_tracks(tracks.times, tracks.positions, seed=seed)
         mask = detect_outliers(tracks.times, noisy, valid)
         clean = valid & ~truth

@@ -22,7 +22,9 @@ import numpy as np
 import pytest
 import yaml
 
+from bench.accuracy import limb_rejected_share
 from bus.harness import feed_edge
+from motion.actor import TUNED_CLIPS
 from motion.body import EFFECTORS, JOINT_COLUMNS, POSITION_COLUMNS, forward_kinematics
 from motion.ik import solve_ik, wrap180
 from motion.splines import fit_positions
@@ -198,11 +200,6 @@ def test_accuracy_bench_runs_and_the_pipeline_beats_the_oracle(mocap_clips, tmp_
 
 # --- any actor, no skeleton given (issue #10): character auto, retargeting, the clamp ----------
 
-TUNED = {"07_03", "16_36", "13_32"}   # motion.actor's settings were chosen on these; the others held out
-
-
-def _limb_rejected(s):
-    return (s["rejected"]["length"] + s["rejected"]["joint_limit"]) / (4 * s["frames_in"])
 
 
 def _clean_csv(tracks, path, shift_y=0.0):
@@ -234,9 +231,9 @@ def test_clean_clips_with_character_auto_lose_at_most_1_percent_and_write_the_ac
     report = []
     for name, (tracks, out) in auto_runs.items():
         s = json.loads((out / "summary.json").read_text())
-        report.append(f"{name} ({'tuned' if name in TUNED else 'held-out'}): {_limb_rejected(s):.2%} rejected, "
+        report.append(f"{name} ({'tuned' if name in TUNED_CLIPS else 'held-out'}): {limb_rejected_share(s):.2%} rejected, "
                       f"{s['clamped']} clamped")
-        assert _limb_rejected(s) <= 0.01, (name, s["rejected"])
+        assert limb_rejected_share(s) <= 0.01, (name, s["rejected"])
         # the character IS the estimated actor, at scale 1, and it is written as a reusable file
         assert s["scale"] == 1.0 and s["retarget"] == "auto" and s["character"] == s["actor"]
         actor = load_character(str(out / "actor.yaml"))
@@ -261,7 +258,7 @@ def test_a_csv_with_the_floor_5_cm_off_still_passes_the_clean_clip_target(auto_r
         for shift in (0.05, -0.05):
             out = launch("positions.yaml", _clean_csv(tracks, tmp_path / f"{name}.csv", shift), tmp_path / name, None)
             s = json.loads((out / "summary.json").read_text())
-            assert _limb_rejected(s) <= 0.01, (name, shift, s["rejected"])
+            assert limb_rejected_share(s) <= 0.01, (name, shift, s["rejected"])
             ref = json.loads((base / "summary.json").read_text())
             # only the head height moves with the floor; the limbs are measured from the head
             assert s["actor"]["head_height"] == pytest.approx(ref["actor"]["head_height"] + shift, abs=1e-3)
@@ -285,14 +282,14 @@ def test_clean_clips_retargeted_onto_the_default_character_lose_at_most_1_percen
         out = launch("positions.yaml", auto.parent / f"{name}.csv", tmp_path / name, None,
                      f"scaler.character={DEFAULT_CHARACTER}", f"scaler.retarget={mode}")
         s = json.loads((out / "summary.json").read_text())
-        report.append(f"{name} ({'tuned' if name in TUNED else 'held-out'}): {_limb_rejected(s):.2%} rejected "
+        report.append(f"{name} ({'tuned' if name in TUNED_CLIPS else 'held-out'}): {limb_rejected_share(s):.2%} rejected "
                       f"(length {s['rejected']['length']}, joint_limit {s['rejected']['joint_limit']}), "
                       f"scale {s['scale']:.3f}")
         assert s["retarget"] == mode and s["character"] == yaml.safe_load(open(DEFAULT_CHARACTER))
         # the length check sees the same reach fractions as with the actor's own body
         assert s["rejected"]["length"] == json.loads((auto / "summary.json").read_text())["rejected"]["length"]
         limit = LIMBS_MISS.get(name, 0.01) if mode == "limbs" else 0.01
-        assert _limb_rejected(s) <= limit, (name, s["rejected"])
+        assert limb_rejected_share(s) <= limit, (name, s["rejected"])
     print(f"\nretargeted ({mode}) onto characters/default.yaml, clean clips:\n" + "\n".join(report))
 
 
@@ -301,7 +298,7 @@ def test_live_auto_fixes_the_body_after_the_warm_up_and_an_actor_file_skips_it(a
     tracks, offline = auto_runs[name]
     live = launch("positions_live.yaml", offline.parent / f"{name}.csv", tmp_path / "live", None)
     s = json.loads((live / "summary.json").read_text())
-    assert s["frames_in"] == s["frames_out"] == tracks.n_frames and _limb_rejected(s) <= 0.01
+    assert s["frames_in"] == s["frames_out"] == tracks.n_frames and limb_rejected_share(s) <= 0.01
     off = json.loads((offline / "summary.json").read_text())["actor"]
     for k in ("head_height", "thigh", "shin", "upper_arm", "forearm"):   # 2 s of a walk against the whole clip
         assert s["actor"][k] == pytest.approx(off[k], rel=0.05), k
@@ -309,7 +306,7 @@ def test_live_auto_fixes_the_body_after_the_warm_up_and_an_actor_file_skips_it(a
                    f"scaler.actor={offline / 'actor.yaml'}")
     s2 = json.loads((again / "summary.json").read_text())
     np.testing.assert_allclose(list(s2["actor"].values()), list(off.values()), atol=1e-5)
-    assert s2["frames_out"] == tracks.n_frames and _limb_rejected(s2) <= 0.01
+    assert s2["frames_out"] == tracks.n_frames and limb_rejected_share(s2) <= 0.01
 
 
 def test_a_foot_just_beyond_reach_is_clamped_and_one_far_beyond_is_rejected(auto_runs, tmp_path):

@@ -1,29 +1,23 @@
 """Retargeting onto a character of other proportions (motion.retarget), and the scaler node's modes."""
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 
 from bus.harness import feed_edge
 from motion.actor import estimate_actor
 from motion.body import Character, forward_kinematics, limb_bases
-from motion.bvh import clip_effector_tracks, parse_bvh
 from motion.lengths import limb_reach_ratio
 from motion.retarget import RetargetError, retarget_positions
-from nodes.common import DEFAULT_CHARACTER, effector_frame, load_character, parse_body
+from nodes.common import DEFAULT_CHARACTER, load_character, parse_body
 from tests.conftest import ROOT
+from tests.conftest import clip_tracks
+from tests.test_pipeline_edges import cat, frames
 
 ACTOR = Character(head_height=1.45, shoulder_half_width=0.12, shoulder_drop=0.12, hip_half_width=0.085,
                   hip_drop=0.58, upper_arm=0.28, forearm=0.24, thigh=0.37, shin=0.45)
 HERO = Character(head_height=1.9, shoulder_half_width=0.25, shoulder_drop=0.2, hip_half_width=0.12,
                  hip_drop=0.7, upper_arm=0.4, forearm=0.3, thigh=0.55, shin=0.5)   # long legs, long arms
-
-
-@functools.lru_cache(maxsize=None)
-def _tracks(path):
-    return clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
 
 
 def _poses(n=300, seed=0, actor=ACTOR):
@@ -69,17 +63,11 @@ def test_retarget_bad_input_is_named():
 
 
 def _feed(clip, block=60):
-    t, pos = clip.times, clip.positions
-    valid = np.ones((len(t), 5), bool)
-    return [effector_frame(t[a:a + block], pos[a:a + block], valid[a:a + block]) for a in range(0, len(t), block)]
-
-
-def cat(msgs, name):
-    return np.concatenate([getattr(m, name) for m in msgs])
+    return frames(clip.times, clip.positions, np.ones((len(clip.times), 5), bool), block=block)
 
 
 def test_scaler_retargets_a_real_clip_onto_a_named_character_limb_by_limb(mocap_clips, tmp_path):
-    tracks = _tracks(mocap_clips[0])
+    tracks = clip_tracks(mocap_clips[0])
     hero = tmp_path / "hero.yaml"
     hero.write_text("\n".join(f"{k}: {v}" for k, v in HERO.to_dict().items()))
     graph = ROOT / "graphs" / "positions.yaml"

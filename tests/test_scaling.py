@@ -1,19 +1,12 @@
 """Head-height scaling: a robust actor height, on real walks, a run and a jump, clean and corrupted."""
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 
-from motion.bvh import clip_effector_tracks, parse_bvh
 from motion.noise import corrupt_tracks
 from motion.scaling import ScalingError, estimate_actor_head_height, head_height_scale, scale_positions
-
-
-@functools.lru_cache(maxsize=None)
-def _tracks(path):
-    return clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
+from tests.conftest import clip_tracks
 
 
 def _head_track(n=1200, height=1.70, seed=0):
@@ -65,7 +58,7 @@ def test_scale_positions_keeps_the_floor_and_missing_values():
 
 
 def test_jump_clip_gives_the_standing_height_not_the_median(mocap_clips, shared_data):
-    tracks = _tracks(shared_data / "mocap" / "13_32.bvh")
+    tracks = clip_tracks(shared_data / "mocap" / "13_32.bvh")
     head_y = tracks.positions[:, 0, 1]
     standing = 0.5 * (head_y[:10].mean() + head_y[-10:].mean())   # stands still before and after
     valid = np.ones((tracks.n_frames, 5), dtype=bool)
@@ -77,7 +70,7 @@ def test_jump_clip_gives_the_standing_height_not_the_median(mocap_clips, shared_
 
 def test_real_clips_estimate_is_robust_to_corruption_and_scales(mocap_clips):
     for path in mocap_clips:
-        tracks = _tracks(path)
+        tracks = clip_tracks(path)
         valid = np.ones((tracks.n_frames, 5), dtype=bool)
         clean = estimate_actor_head_height(tracks.positions, valid)
         head_y = tracks.positions[:, 0, 1]
@@ -95,7 +88,7 @@ def test_live_warm_up_window_agrees_with_the_whole_walk(mocap_clips, shared_data
     # steady walks; in 07_03 the head rises 8 cm over the clip, so its first seconds read lower
     # (a warm-up window is only as upright as the actor during it)
     for name in ("16_15.bvh", "xia_neutral_walk_01.bvh"):
-        tracks = _tracks(shared_data / "mocap" / name)
+        tracks = clip_tracks(shared_data / "mocap" / name)
         valid = np.ones((tracks.n_frames, 5), dtype=bool)
         whole = estimate_actor_head_height(tracks.positions, valid)
         warm = int(1.5 * tracks.fps)

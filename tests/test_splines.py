@@ -1,13 +1,10 @@
 """Spline fitting: the smoothing spline itself, lam choice, gaps and segments, resampling, live lag."""
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 from scipy.interpolate import make_smoothing_spline
 
-from motion.bvh import clip_effector_tracks, parse_bvh
 from motion.filters import butterworth_zero_phase, hampel_filter
 from motion.noise import corrupt_tracks
 from motion.outliers import detect_outliers
@@ -15,11 +12,7 @@ from motion.splines import (
     LaggedSplineFitter, SplineError, fit_bspline, fit_lagged, fit_positions, gcv_lambda, resample_uniform,
     smoothing_lambda, smoothing_spline,
 )
-
-
-@functools.lru_cache(maxsize=None)
-def _tracks(path):
-    return clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
+from tests.conftest import clip_tracks
 
 
 def _rms_mm(a, b):
@@ -144,7 +137,7 @@ def test_bad_input_is_named():
 
 
 def _real_piece(mocap_clips, seconds=2.5):
-    tracks = _tracks(mocap_clips[0])
+    tracks = clip_tracks(mocap_clips[0])
     n = min(tracks.n_frames, int(seconds * tracks.fps))
     noisy, valid, _ = corrupt_tracks(tracks.times[:n], tracks.positions[:n], seed=1, outlier_rate=0.0)
     return tracks.times[:n], noisy.reshape(n, 15), np.repeat(valid, 3, axis=1), tracks.positions[:n].reshape(n, 15)
@@ -190,7 +183,7 @@ def test_lagged_fitter_emits_each_sample_once_after_its_lag():
 def test_outliers_then_splines_beat_raw_and_hampel_butterworth_on_real_clips(mocap_clips):
     """A loose guard of the end-to-end accuracy (bench numbers are in the report, not here)."""
     for path in mocap_clips[:3]:
-        tracks = _tracks(path)
+        tracks = clip_tracks(path)
         noisy, valid, _ = corrupt_tracks(tracks.times, tracks.positions, seed=2)
         mask = detect_outliers(tracks.times, noisy, valid)
         fitted, ok = fit_positions(tracks.times, noisy, valid & ~mask)

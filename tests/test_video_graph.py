@@ -19,8 +19,8 @@ from msgs import EndOfStream
 from tests.conftest import ROOT
 
 
-def run_video_graph(left, right, calibration, out, *extra, timeout=240):
-    cmd = [sys.executable, "launch.py", str(ROOT / "graphs" / "video.yaml"), "--no-progress",
+def run_video_graph(left, right, calibration, out, *extra, timeout=240, graph="video.yaml"):
+    cmd = [sys.executable, "launch.py", str(ROOT / "graphs" / graph), "--no-progress",
            "--set", f"capture.left={left}", "--set", f"capture.right={right}",
            "--set", f"triangulate.calibration={calibration}", "--set", f"renderer.out_dir={out}", *extra]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
@@ -134,14 +134,9 @@ def test_live_pose_graph_on_the_demo_played_in_real_time(shared_data, tmp_path):
 
     calib = tmp_path / "calib.yaml"
     demo_cameras(shared_data).stereo("cam01", "cam02").save_calibration(calib)
-    cmd = [sys.executable, "launch.py", str(ROOT / "graphs" / "live_pose.yaml"), "--no-progress",
-           "--set", "capture.source=video", "--set", "capture.speed=1",
-           "--set", f"capture.left={demo_video(shared_data, 'cam01')}",
-           "--set", f"capture.right={demo_video(shared_data, 'cam02')}",
-           "--set", f"triangulate.calibration={calib}", "--set", f"renderer.out_dir={tmp_path / 'out'}",
-           "--set", "renderer.video=false"]
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=240)
-    log = res.stdout + res.stderr
+    res, log = run_video_graph(demo_video(shared_data, "cam01"), demo_video(shared_data, "cam02"), calib,
+                               tmp_path / "out", "--set", "capture.source=video", "--set", "capture.speed=1",
+                               "--set", "renderer.video=false", graph="live_pose.yaml")
     assert res.returncode in (0, 1), log[-4000:]     # 1.7 s of take: a live warm-up may refuse it
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     counts = summary["missing_by_effector"]["Head"]

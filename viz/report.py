@@ -110,16 +110,14 @@ def _missing(value: Any) -> tuple[list[str], list[tuple[str, list[int]]]]:
     if not isinstance(value, Mapping):
         raise ReportInputError(f"summary['missing_by_effector'] must be a mapping, got {type(value).__name__}")
     names = [str(k) for k in value]
+    counts: list[dict] = []            # per effector {reason: frames}, each value checked once
     reasons: list[str] = []
     for e, per in value.items():
         if not isinstance(per, Mapping):
             raise ReportInputError(f"summary['missing_by_effector'][{e!r}] must be a mapping of reason -> frames")
-        for r, n in per.items():
-            _count(n, f"'missing_by_effector'][{e!r}][{r!r}")
-            if str(r) not in reasons:
-                reasons.append(str(r))
-    rows = [(r, [_count(value[e].get(r, 0), f"'missing_by_effector'][{e!r}][{r!r}") for e in value]) for r in reasons]
-    return names, rows
+        counts.append({str(r): _count(n, f"'missing_by_effector'][{e!r}][{r!r}") for r, n in per.items()})
+        reasons += [r for r in counts[-1] if r not in reasons]
+    return names, [(r, [c.get(r, 0) for c in counts]) for r in reasons]
 
 
 def _flatten(prefix: str, value: Any, out: list) -> None:
