@@ -105,17 +105,15 @@ def run_graph(graph: Path, work: Path) -> dict:
 
 def run_in_process(left: Path, right: Path, calib_path: Path) -> dict:
     from media.recordings import VideoPairReader
-    from motion.pose import PoseDetector, triangulate_pose_views
+    from motion.multiview import CameraGroup
+    from motion.pose import PoseDetector, left_right_window, triangulate_pose_views
     from motion.stereo import load_calibration
-
-    from motion.multiview import CameraGroup, LeftRightWindow
     from nodes.triangulate import Triangulate
 
     calib = load_calibration(calib_path)
     # what the triangulate node does: the group built once, the left/right decision over its window
     group = CameraGroup.from_stereo(calib)
-    window = LeftRightWindow(group, Triangulate.params["left_right_window"].default,
-                             track_max_px=TRI["max_reprojection_px"])
+    window = left_right_window(group, Triangulate.params["left_right_window"].default, TRI["max_reprojection_px"])
     detectors = [PoseDetector(), PoseDetector()]
     reader = VideoPairReader(str(left), str(right))
     out = []

@@ -62,8 +62,8 @@ from bench import results  # noqa: E402
 from bench.accuracy import launch, launch_graph  # noqa: E402
 from motion.body import EFFECTORS, heading_rotation, rotation_about_y  # noqa: E402
 from motion.calibration_formats import parse_qca  # noqa: E402
-from motion.multiview import (MultiViewPoints, median_reprojection_px, refine_principal_points,  # noqa: E402
-                              resolve_left_right_offline)
+from motion.multiview import MultiViewPoints, median_reprojection_px, refine_principal_points  # noqa: E402
+from motion.pose import left_right_of_views  # noqa: E402
 from motion.tables import format_positions_csv, parse_positions_csv  # noqa: E402
 
 SECTION = "Markerless video"
@@ -106,20 +106,23 @@ TORSO = ("left_shoulder", "right_shoulder", "left_hip", "right_hip")
 class Stacked(NamedTuple):
     px: np.ndarray       # (V, T, 5, 2) effector pixels, NaN missing
     conf: np.ndarray     # (V, T, 5), 0 where missing
-    nose: np.ndarray     # (V, T, 2)
-    nconf: np.ndarray    # (V, T)
-    torso: np.ndarray    # (V, T, 4, 2) TORSO pixels
-    tconf: np.ndarray    # (V, T, 4)
+    kpx: np.ndarray      # (V, T, K, 2) every keypoint (motion.pose.KEYPOINT_NAMES), NaN missing
+    kconf: np.ndarray    # (V, T, K), 0 where missing
 
     def views(self, idx) -> "Stacked":
         return Stacked(*(a[list(idx)] for a in self))
 
+    def keypoints(self, names) -> tuple[np.ndarray, np.ndarray]:
+        from motion.pose import KEYPOINT_NAMES
+
+        idx = [KEYPOINT_NAMES.index(n) for n in names]
+        return self.kpx[:, :, idx], self.kconf[:, :, idx]
+
 
 def stacked(tracks, names) -> Stacked:
-    from motion.pose import stack_tracks
+    from motion.pose import KEYPOINT_NAMES, stack_tracks
 
-    px, conf, kpx, kconf = stack_tracks([tracks[n] for n in names], ("nose", *TORSO))
-    return Stacked(px, conf, kpx[:, :, 0], kconf[:, :, 0], kpx[:, :, 1:], kconf[:, :, 1:])
+    return Stacked(*stack_tracks([tracks[n] for n in names], KEYPOINT_NAMES))
 
 
 class Triangulated(NamedTuple):
@@ -138,14 +141,15 @@ def triangulate(group, s: Stacked, fix: bool) -> Triangulated:
     swapped = np.zeros((len(group), s.px.shape[1], 2), bool)
     fit, fixed_px, fixed_conf = raw, s.px, s.conf
     if fix:
-        lr = resolve_left_right_offline(group, s.px, s.conf, s.nose, s.nconf)
+        lr = left_right_of_views(group, s.px, s.conf, s.kpx, s.kconf)
         fit = group.triangulate(lr.points_px, lr.confidence, max_reprojection_px=MAX_REPROJECTION_PX)
         swapped, fixed_px, fixed_conf = lr.swapped, lr.points_px, lr.confidence
-    tp, tc = s.torso.copy(), s.tconf.copy()
+    torso, tconf = s.keypoints(TORSO)
+    tp, tc = torso.copy(), tconf.copy()
     for g, (a, b) in enumerate(((0, 1), (2, 3))):
         m = swapped[:, :, g]
-        tp[m, a], tp[m, b] = s.torso[m, b], s.torso[m, a]
-        tc[m, a], tc[m, b] = s.tconf[m, b], s.tconf[m, a]
+        tp[m, a], tp[m, b] = torso[m, b], torso[m, a]
+        tc[m, a], tc[m, b] = tconf[m, b], tconf[m, a]
     t3 = group.triangulate(tp, tc, max_reprojection_px=MAX_REPROJECTION_PX).points
     rot = heading_rotation((t3[:, 0] - t3[:, 1]) + (t3[:, 2] - t3[:, 3]))
     return Triangulated(fit.points, fit.valid, swapped.any(axis=2).sum(axis=1), rot, fixed_px, fixed_conf, fit)

@@ -498,7 +498,8 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
                        previous: np.ndarray | None = None, cap_px: float = 40.0,
                        reprojection_weight: float = 0.5, anatomy_weight: float = 0.02,
                        up: Sequence[float] = (0.0, 1.0, 0.0), view_continuity_weight: float = 1.0,
-                       previous_px: np.ndarray | None = None, track_max_px: float | None = 20.0) -> LeftRight:
+                       previous_px: np.ndarray | None = None, track_max_px: float | None = 20.0,
+                       point_weights: np.ndarray | None = None) -> LeftRight:
     """Undo left/right swaps of single views, and decide which of the two tracks is the person's left.
 
     points_px (V, T, J, 2) pixels (NaN: not seen), confidence (V, T, J); swap_groups: per group,
@@ -531,7 +532,10 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
     - anatomy: anatomy_weight times how far (m, up to 0.3) the left points lie on the person's
       right, along up × facing (`facing` (T, 3): the person's horizontal facing direction, e.g.
       `facing_from_head`), which over many frames decides which track is the person's left.
-    A swapped view costs 1 mm more, so ties keep the detector's labels.
+    A swapped view costs 1 mm more, so ties keep the detector's labels. point_weights (J,): each
+    point's share of every term (the geometry's sum, the motions' and the anatomy's means; default
+    1 — e.g. a limb's other keypoints, grouped with its effector, lighter than the effector:
+    motion.pose.LIMB_LEFT_RIGHT).
     """
     pts = np.asarray(points_px, np.float64)
     V, T, J = pts.shape[:3]
@@ -556,6 +560,7 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
         local = [(2 * k, 2 * k + 1) for k in range(len(pairs))]
         sub_n, sub_c = norm[:, :, joints], conf[:, :, joints]
         sub_n = np.where((sub_c > 0)[..., None], sub_n, np.nan)
+        jw = np.ones(len(joints)) if point_weights is None else np.asarray(point_weights, np.float64)[joints]
         Xs, unary = [], []
         best_err = np.full(sub_n.shape[:3], np.inf)          # (V, T, K) px: the best any labelling gives
         for st in states:
@@ -570,11 +575,11 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
                 best_err = np.fmin(best_err, np.where(np.isfinite(e_det), e_det, np.inf))
             e = np.where(w, np.minimum(np.nan_to_num(e, nan=cap_px), cap_px) / cap_px, 0.0) ** 2
             X = X.reshape(T, len(joints), 3)
-            u = reprojection_weight * e.reshape(V, T, -1).sum(axis=(0, 2)) + 1e-3 * st.sum()
+            u = reprojection_weight * (e.reshape(V, T, -1) * jw).sum(axis=(0, 2)) + 1e-3 * st.sum()
             if left_dir is not None:
                 with np.errstate(invalid="ignore"):
                     side = np.einsum("tkc,tc->tk", X[:, 0::2] - X[:, 1::2], left_dir)
-                side = np.where(np.isfinite(side).any(axis=1), np.nanmean(np.where(np.isfinite(side), side, 0), axis=1), 0)
+                side = _weighted_mean(side, jw[0::2])
                 u = u + anatomy_weight * np.maximum(-np.clip(side, -0.3, 0.3), 0.0)
             Xs.append(X)
             unary.append(u)
@@ -587,9 +592,9 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
                 track_n = np.where(fits[..., None], sub_n, np.nan)
             step = view_continuity_weight * _view_steps(
                 track_n, local, np.stack(Xs), P, None if prev_norm is None else prev_norm[:, joints],
-                None if previous is None else np.asarray(previous, np.float64)[joints])
+                None if previous is None else np.asarray(previous, np.float64)[joints], jw)
         choice = _viterbi(np.stack(Xs), np.stack(unary), None if previous is None else
-                          np.asarray(previous, np.float64)[joints], states, step)
+                          np.asarray(previous, np.float64)[joints], states, step, jw)
         total = states[choice].T                                             # (V, T)
         swapped[:, :, g] = total
         for v in range(V):
@@ -603,8 +608,16 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
 VIEW_TRACK_MAX_GAP = 5
 
 
+def _weighted_mean(d: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Mean of d over its last axis, weighted (K,) and leaving NaN out; 0 where all are NaN."""
+    w = np.where(np.isfinite(d), 1.0 if weights is None else np.asarray(weights, np.float64), 0.0)
+    total = w.sum(-1)
+    return np.where(total > 0, (w * np.nan_to_num(d)).sum(-1) / np.where(total > 0, total, 1.0), 0.0)
+
+
 def _view_steps(norm: np.ndarray, local, X: np.ndarray, P: np.ndarray,
-                previous: np.ndarray | None, previous_world: np.ndarray | None = None) -> np.ndarray:
+                previous: np.ndarray | None, previous_world: np.ndarray | None = None,
+                weights: np.ndarray | None = None) -> np.ndarray:
     """(V, T, 2, 2) cost (m) of view v going from labelling a (0: as detected, 1: swapped) at the
     frame before to labelling b at frame t: the mean image-plane motion of the view's points.
 
@@ -614,6 +627,7 @@ def _view_steps(norm: np.ndarray, local, X: np.ndarray, P: np.ndarray,
     previous (V, K, 2) normalised points before frame 0 (as detected there) or None. A point's last
     known position is carried across gaps of up to VIEW_TRACK_MAX_GAP frames (over longer ones the
     hands or feet may have crossed); a point with no position that recent, or unseen now, adds nothing.
+    weights (K,): each point's share of the mean (default equal).
     """
     V, T, K = norm.shape[:3]
 
@@ -641,18 +655,16 @@ def _view_steps(norm: np.ndarray, local, X: np.ndarray, P: np.ndarray,
     last_lab = np.stack([last, np.stack([_swap(last[v], local, np.ones(T, bool)) for v in range(V)])], axis=2)
     # d[v, t, a, b, k]: labelling b now against labelling a before.
     d = np.linalg.norm(lab[:, :, None] - last_lab[:, :, :, None], axis=-1)
-    ok = np.isfinite(d)
-    mean = np.where(ok, d, 0.0).sum(-1) / np.maximum(ok.sum(-1), 1)
-    return mean * depth[:, None, None, None]
+    return _weighted_mean(d, weights) * depth[:, None, None, None]
 
 
 def _viterbi(X: np.ndarray, unary: np.ndarray, previous: np.ndarray | None, states: np.ndarray | None = None,
-             step: np.ndarray | None = None) -> np.ndarray:
+             step: np.ndarray | None = None, weights: np.ndarray | None = None) -> np.ndarray:
     """(T,) state per frame minimising unary (S, T) plus the points' motion between frames.
 
     X (S, T, K, 3): each state's points; motion is the mean distance (m) from the previous
-    frame's points of the chosen state, each point's last known position carried across gaps.
-    step (V, T, 2, 2) with states (S, V): per view, the cost of its labelling from one frame to
+    frame's points of the chosen state (weighted by `weights` (K,), default equal), each point's
+    last known position carried across gaps. step (V, T, 2, 2) with states (S, V): per view, the cost of its labelling from one frame to
     the next (`_view_steps`), averaged over the views (frame 0: against the labelling as detected).
     """
     S, T = unary.shape
@@ -666,9 +678,7 @@ def _viterbi(X: np.ndarray, unary: np.ndarray, previous: np.ndarray | None, stat
         unary[:, 0] += trans[0, 0]          # frame 0 from the previous frame's (resolved) labels
 
     def moved(ref, cur):
-        d = np.linalg.norm(cur[None] - ref, axis=-1)                        # (S_prev, K)
-        ok = np.isfinite(d)
-        return np.where(ok.any(axis=1), np.where(ok, d, 0).sum(axis=1) / np.maximum(ok.sum(axis=1), 1), 0.0)
+        return _weighted_mean(np.linalg.norm(cur[None] - ref, axis=-1), weights)      # (S_prev,)
 
     cost = unary[:, 0].copy()
     if previous is not None:

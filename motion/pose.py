@@ -336,6 +336,58 @@ def status_counts(status: np.ndarray) -> dict:
 _SWAP_CHAINS = ((("left_shoulder", "right_shoulder"), ("left_elbow", "right_elbow"), ("left_wrist", "right_wrist")),
                 (("left_hip", "right_hip"), ("left_knee", "right_knee"), ("left_ankle", "right_ankle")))
 
+# The left/right decision sees each limb whole: the effector pair and the rest of its chain. In two
+# views a crossed pair of ankles can happen to fit the epipolar geometry better than the right one
+# (on the demo's cam02 + cam03, frames 71-99: both feet near each other, each ankle detected
+# 15-25 px off); that a crossed hip, knee and ankle all fit is unlikely. The chain's keypoints weigh
+# LIMB_KEYPOINT_WEIGHT of an effector in the geometry, so that where a detector crosses the ankles
+# alone (its knees and hips right) the ankles still decide. Chosen on the tuning pairs cam01 + cam02
+# and cam03 + cam04 (0.1-0.5 alike there); bench/RESULTS.md "Markerless video".
+LIMB_KEYPOINT_WEIGHT = 0.3
+_LIMB_KEYPOINTS = [k for chain in _SWAP_CHAINS for pair in chain[:-1] for k in pair]   # shoulders, elbows, hips, knees
+# resolve_left_right's swap groups over `limb_points`: the hands with the shoulders and elbows, the
+# feet with the hips and knees.
+LIMB_SWAP_GROUPS = (((1, 2), (5, 6), (7, 8)), ((3, 4), (9, 10), (11, 12)))
+LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
+                   "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)]}
+
+
+def limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf) -> tuple[np.ndarray, np.ndarray]:
+    """(pixels (..., 13, 2), confidences (..., 13)): the five effectors, then the shoulders, elbows,
+    hips and knees (NaN and 0 where missing) — the points LIMB_LEFT_RIGHT's swap groups index.
+
+    effectors_px (..., 5, 2), effectors_conf (..., 5), keypoints_px (..., K, 2) and keypoints_conf
+    (..., K) in KEYPOINT_NAMES order, any leading shape (views, frames)."""
+    idx = [_K[k] for k in _LIMB_KEYPOINTS]
+    kpx = np.asarray(keypoints_px, np.float64)[..., idx, :]
+    kconf = np.where(np.isfinite(kpx).all(-1), np.nan_to_num(np.asarray(keypoints_conf, np.float64)[..., idx]), 0.0)
+    return (np.concatenate([np.asarray(effectors_px, np.float64), kpx], axis=-2),
+            np.concatenate([np.asarray(effectors_conf, np.float64), kconf], axis=-1))
+
+
+def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypoints_conf, **resolve_kw):
+    """The left/right fix of a clip seen by the cameras of `group`, each limb decided whole.
+
+    effectors_px (V, T, 5, 2) (NaN: not seen), effectors_conf (V, T, 5), keypoints_px (V, T, K, 2)
+    and keypoints_conf (V, T, K) in KEYPOINT_NAMES order. motion.multiview.resolve_left_right_offline
+    over `limb_points` (the facing from the nose and the head); returns its LeftRight with the
+    effectors alone (points_px (V, T, 5, 2), confidence, swapped (V, T, 2), points (T, 5, 3)).
+    """
+    from motion.multiview import LeftRight, resolve_left_right_offline
+
+    nose = np.asarray(keypoints_px, np.float64)[:, :, _K["nose"]]
+    nose_conf = np.where(np.isfinite(nose).all(-1), np.asarray(keypoints_conf, np.float64)[:, :, _K["nose"]], 0.0)
+    px, conf = limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf)
+    lr = resolve_left_right_offline(group, px, conf, nose, nose_conf, **{**LIMB_LEFT_RIGHT, **resolve_kw})
+    return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
+
+
+def left_right_window(group, window: int, max_reprojection_px: float = 15.0):
+    """A motion.multiview.LeftRightWindow that decides each limb whole, for `triangulate_pose_views`."""
+    from motion.multiview import LeftRightWindow
+
+    return LeftRightWindow(group, window, track_max_px=max_reprojection_px, **LIMB_LEFT_RIGHT)
+
 
 @dataclass
 class PoseTriangulation:
@@ -382,12 +434,8 @@ def left_right_over_take(group, effectors_px, effectors_conf, effectors_reason, 
     (2, T, K, 2) and keypoints_conf (2, T, K) in KEYPOINT_NAMES order: motion.multiview.
     resolve_left_right_offline, the facing from the nose, wrong matches judged by max_reprojection_px.
     """
-    from motion.multiview import resolve_left_right_offline
-
     px, conf = usable_views(effectors_px, effectors_conf, effectors_reason)
-    nose = np.asarray(keypoints_px, np.float64)[:, :, _K["nose"]]
-    nose_conf = np.where(np.isfinite(nose).all(-1), np.asarray(keypoints_conf, np.float64)[:, :, _K["nose"]], 0.0)
-    return resolve_left_right_offline(group, px, conf, nose, nose_conf, track_max_px=max_reprojection_px).swapped
+    return left_right_of_views(group, px, conf, keypoints_px, keypoints_conf, track_max_px=max_reprojection_px).swapped
 
 
 def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_reason, keypoints_px=None,
@@ -401,8 +449,9 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     and keypoints_conf (2, K) in KEYPOINT_NAMES order (the nose gives the facing direction).
     previous (5, 3): the effectors' last known world positions (NaN: unknown), the continuity
     reference of the swap decision; with `left_right_window` (a motion.multiview.LeftRightWindow)
-    the decision is made over that trailing window of frames instead. The fix is motion.multiview.resolve_left_right (hands and feet
-    independently; facing from the nose and the head), the triangulation the confidence-weighted DLT
+    the decision is made over that trailing window of frames instead (`left_right_window`). The fix
+    is motion.multiview.resolve_left_right (hands and feet independently, each limb whole: LIMB_LEFT_RIGHT;
+    facing from the nose and the head), the triangulation the confidence-weighted DLT
     of motion.multiview; an effector seen in both views but off its epipolar line by more than
     `max_epipolar_px`, or reprojecting worse than `max_reprojection_px`, is not triangulated.
     group: `CameraGroup.from_stereo(calibration)`, built once by a caller that runs every frame
@@ -426,12 +475,14 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
         nose = kpx[:, None, _K["nose"]]
         nconf = np.where(np.isfinite(nose).all(-1), kconf[:, None, _K["nose"]], 0.0)
         facing = facing_from_views(group, px[:, None, 0], conf[:, None, 0], nose, nconf, max_reprojection_px)
-        prev = None if previous is None else np.asarray(previous, np.float64).reshape(5, 3)
+        lpx, lconf = limb_points(px, conf, kpx, kconf)
         if left_right_window is not None:
-            lr = left_right_window.push(px, conf, facing[0])
+            lr = left_right_window.push(lpx, lconf, facing[0])
         else:
-            lr = resolve_left_right(group, px[:, None], conf[:, None], facing=facing, previous=prev,
-                                    track_max_px=max_reprojection_px)
+            prev = None if previous is None else np.vstack([np.asarray(previous, np.float64).reshape(5, 3),
+                                                            np.full((len(_LIMB_KEYPOINTS), 3), np.nan)])
+            lr = resolve_left_right(group, lpx[:, None], lconf[:, None], facing=facing, previous=prev,
+                                    track_max_px=max_reprojection_px, **LIMB_LEFT_RIGHT)
         swapped = lr.swapped[:, 0]
     if swapped.any():
         for v in range(2):

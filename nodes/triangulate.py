@@ -10,12 +10,13 @@ effector and summed up in the log at the end and in the status reports.
 
 `pose` (markerless): the node takes two CameraKeypoints streams, `left` and `right` (one
 `pose_detector` node per camera, motion.pose), joins them by frame index, undoes a view's
-left/right label swaps (`left_right`: motion.multiview.resolve_left_right, decided per frame over
-a trailing window of `left_right_window` frames, motion.multiview.LeftRightWindow; with 1, frame by
+left/right label swaps (`left_right`: motion.multiview.resolve_left_right, each limb decided whole —
+a hand with its elbow and shoulder, a foot with its knee and hip, motion.pose.LIMB_LEFT_RIGHT —
+per frame over a trailing window of `left_right_window` frames, motion.pose.left_right_window; with 1, frame by
 frame with the last known positions as the continuity reference, which can carry one wrong early
 decision through a whole take: on the demo's cam01 + cam03 it swapped all 100 frames; with 0, over
 the whole take: every joined frame is held until both streams end, decided at once by
-motion.multiview.resolve_left_right_offline and then published in order — for recorded video,
+motion.pose.left_right_over_take and then published in order — for recorded video,
 where the frames after a hard stretch help decide it too) and triangulates the five effectors seen in both
 views (motion.pose.triangulate_pose_views: confidence-weighted DLT, epipolar and reprojection
 checks). Its `detections` output is then a PoseDetections: both views' effectors and keypoints
@@ -151,15 +152,16 @@ class Triangulate(Node):
             self.stopping = True
             return False
         if self.p["detector"] == "pose":
-            from motion.multiview import CameraGroup, LeftRightWindow
+            from motion.multiview import CameraGroup
+            from motion.pose import left_right_window
 
             # Built once here, not per frame in triangulate_pose_views.
             self.group = CameraGroup.from_stereo(self.calib)
             if self.p["left_right"] and self.p["left_right_window"] > 1:
                 # Decided over a window, one wrong early decision (a back view's guessed nose) is outvoted
                 # instead of carried on by continuity (bench/RESULTS.md "Markerless video").
-                self.lr_window = LeftRightWindow(self.group, self.p["left_right_window"],
-                                                 track_max_px=self.p["max_reprojection_px"])
+                self.lr_window = left_right_window(self.group, self.p["left_right_window"],
+                                                   self.p["max_reprojection_px"])
             elif self.p["left_right"] and self.p["left_right_window"] == 0:
                 # A recorded take: decided once over all of it, the frames after a hard stretch as well
                 # as before it (the feet seen from the back, bench/RESULTS.md "Markerless video").

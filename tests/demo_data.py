@@ -8,10 +8,11 @@
 - `demo_tracks(shared_data)`: MediaPipe keypoints (motion.pose.detect_video, default
   PoseDetector) of the 100 frames of every camera, {name: PoseTrack}; about 15 s of CPU once.
 - `demo_points(shared_data)`: the same stacked for multi-view use: effector pixels (4, 100, 5, 2),
-  confidences (4, 100, 5) (0 where missing) and nose pixels (4, 100, 2).
+  confidences (4, 100, 5) (0 where missing), every keypoint's pixels (4, 100, K, 2) and
+  confidences (4, 100, K) (motion.pose.KEYPOINT_NAMES).
 - `demo_left_right(shared_data)`: all four cameras' effectors triangulated raw and with the
-  left/right fix over the whole clip (motion.multiview.resolve_left_right, the facing from the
-  nose and the head): (the cameras, raw MultiViewPoints, LeftRight).
+  left/right fix over the whole clip (motion.pose.left_right_of_views: each limb whole, the facing
+  from the nose and the head): (the cameras, raw MultiViewPoints, LeftRight).
 
 Everything is cached with functools, so every test module of a session shares one detection.
 """
@@ -67,19 +68,17 @@ def demo_tracks(shared_data: Path) -> dict:
 
 
 @functools.cache
-def demo_points(shared_data: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    from motion.pose import stack_tracks
+def demo_points(shared_data: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    from motion.pose import KEYPOINT_NAMES, stack_tracks
 
     tracks = demo_tracks(shared_data)
-    px, conf, nose, _ = stack_tracks([tracks[n] for n in DEMO_CAMERAS])
-    nose = nose[:, :, 0]
-    return px, conf, nose
+    return stack_tracks([tracks[n] for n in DEMO_CAMERAS], KEYPOINT_NAMES)
 
 
 @functools.cache
 def demo_left_right(shared_data: Path):
-    from motion.multiview import resolve_left_right_offline
+    from motion.pose import left_right_of_views
 
     group = demo_cameras(shared_data)
-    px, conf, nose = demo_points(shared_data)
-    return group, group.triangulate(px, conf), resolve_left_right_offline(group, px, conf, nose)
+    px, conf, kpx, kconf = demo_points(shared_data)
+    return group, group.triangulate(px, conf), left_right_of_views(group, px, conf, kpx, kconf)

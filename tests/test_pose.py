@@ -151,3 +151,96 @@ def test_draw_keypoints_bones_effectors_and_missing_reasons():
     assert (out[440:475, :200] != 60).any()                                   # "not found: RF (low conf)"
     with pytest.raises(VideoInputError, match="keypoints_px must have shape"):
         draw_keypoints(img, kp[:3], KEYPOINT_NAMES, centres, found)
+
+
+# ---- the left/right decision, each limb whole (motion.pose.left_right_of_views) -----------------
+
+def test_limb_points_append_the_chains_keypoints_missing_as_zero_confidence():
+    kpx = np.arange(2 * len(KEYPOINT_NAMES) * 2, dtype=float).reshape(2, len(KEYPOINT_NAMES), 2)
+    kpx[1, K["left_knee"]] = np.nan
+    kconf = np.full((2, len(KEYPOINT_NAMES)), 0.8)
+    px, conf = pose.limb_points(np.zeros((2, 5, 2)), np.ones((2, 5)), kpx, kconf)
+    assert px.shape == (2, 13, 2) and conf.shape == (2, 13)
+    # Each swap group: the effector pair, then the chain's pairs, left first (the hands: shoulders, elbows).
+    (hand, sh, el), (foot, hip, knee) = pose.LIMB_SWAP_GROUPS
+    assert hand == (1, 2) and foot == (3, 4)
+    np.testing.assert_array_equal(px[0, list(sh)], kpx[0, [K["left_shoulder"], K["right_shoulder"]]])
+    np.testing.assert_array_equal(px[0, list(el)], kpx[0, [K["left_elbow"], K["right_elbow"]]])
+    np.testing.assert_array_equal(px[0, list(hip)], kpx[0, [K["left_hip"], K["right_hip"]]])
+    np.testing.assert_array_equal(px[0, list(knee)], kpx[0, [K["left_knee"], K["right_knee"]]])
+    assert conf[1, knee[0]] == 0.0 and conf[0, knee[0]] == pytest.approx(0.8)
+    assert (pose.LIMB_LEFT_RIGHT["point_weights"][:5] == 1).all()
+    assert (pose.LIMB_LEFT_RIGHT["point_weights"][5:] == pose.LIMB_KEYPOINT_WEIGHT).all()
+
+
+def _standing_person(T=30):
+    """(T, K, 3) keypoints of a person facing +Z (+X their left), feet 12 cm apart, the left knee bent."""
+    body = {"nose": (0, 1.62, 0.1), "left_ear": (0.08, 1.6, 0), "right_ear": (-0.08, 1.6, 0),
+            "left_shoulder": (0.18, 1.4, 0), "right_shoulder": (-0.18, 1.4, 0), "left_elbow": (0.22, 1.1, 0),
+            "right_elbow": (-0.22, 1.1, 0), "left_wrist": (0.25, 0.85, 0.05), "right_wrist": (-0.25, 0.85, -0.05),
+            "left_hip": (0.1, 0.95, 0), "right_hip": (-0.1, 0.95, 0), "left_knee": (0.1, 0.47, 0.22),
+            "right_knee": (-0.1, 0.52, -0.03), "left_ankle": (0.06, 0.08, 0.05), "right_ankle": (-0.06, 0.08, 0.0)}
+    sway = 0.01 * np.sin(np.arange(T) / 5.0)
+    return np.array([body[n] for n in KEYPOINT_NAMES])[None] + np.c_[sway, 0 * sway, 0 * sway][:, None]
+
+
+def test_crossed_ankles_that_fit_two_views_are_not_taken_when_knees_and_hips_disagree():
+    # The demo's cam02 + cam03 (frames 71-99): both feet near each other and each ankle detected
+    # 15-25 px off, so that the crossed pairing fits the two views' epipolar geometry better than the
+    # right one. Built here exactly: view 2's ankles moved (19 px) onto the crossed epipolar lines,
+    # nothing swapped by the detector. The ankles alone take the crossing; with the knees and hips
+    # (the same limb, detected right) the labels stay as detected.
+    from motion.multiview import resolve_left_right_offline
+    from tests.test_multiview import ring
+
+    g = ring().subset(["c1", "c2"])
+    X = _standing_person()
+    T, k = X.shape[:2]
+    kpx = g.project(X.reshape(-1, 3)).reshape(2, T, k, 2)
+    cam = g.cameras[0]
+    la, ra = K["left_ankle"], K["right_ankle"]
+
+    def on_ray_nearest(px0, target):        # view 1's ray through px0, the point of it nearest `target` in view 2
+        d = cam.R.T @ np.r_[cam.normalise(px0[None])[0], 1.0]
+        ray = cam.centre() + np.linspace(2.0, 7.0, 5001)[:, None] * d / np.linalg.norm(d)
+        proj = g.project(ray)[1]
+        return proj[np.argmin(np.linalg.norm(proj - target, axis=1))]
+
+    moved = []
+    for t in range(T):
+        left, right = on_ray_nearest(kpx[0, t, ra], kpx[1, t, la]), on_ray_nearest(kpx[0, t, la], kpx[1, t, ra])
+        moved += [np.linalg.norm(left - kpx[1, t, la]), np.linalg.norm(right - kpx[1, t, ra])]
+        kpx[1, t, la], kpx[1, t, ra] = left, right
+    assert 10 < min(moved) and max(moved) < 25              # a detector's error, not a mislabel
+    kconf = np.full((2, T, k), 0.9)
+    heads = (kpx[:, :, K["left_ear"]] + kpx[:, :, K["right_ear"]]) / 2
+    px = np.stack([heads] + [kpx[:, :, K[n]] for n in ("left_wrist", "right_wrist", "left_ankle", "right_ankle")], axis=2)
+    conf = np.full((2, T, 5), 0.9)
+    ankles_alone = resolve_left_right_offline(g, px, conf, kpx[:, :, K["nose"]], kconf[:, :, K["nose"]])
+    assert ankles_alone.swapped[:, :, 1].any(axis=0).all()   # the crossing, every frame
+    whole = pose.left_right_of_views(g, px, conf, kpx, kconf)
+    assert not whole.swapped.any()
+    assert whole.points_px.shape == (2, T, 5, 2) and whole.points.shape == (T, 5, 3)
+    np.testing.assert_allclose(whole.points[:, 1:3], X[:, [K["left_wrist"], K["right_wrist"]]], atol=1e-6)
+    # The feet, triangulated from the detected (19 px off) ankles, stay on their own side.
+    assert (whole.points[:, 3, 0] > whole.points[:, 4, 0]).all()
+
+
+def test_demo_every_pair_labels_as_the_four_cameras_do(shared_data):
+    # Each pair's left/right decision against the four cameras' (which geometry alone settles):
+    # with the ankles alone cam02 + cam03 mislabelled 40 of its 400 view-frame-limb decisions
+    # (cam02's feet crossed from frame 71 to the end); each limb whole, 5 (bench/RESULTS.md).
+    from itertools import combinations
+
+    from tests.demo_data import DEMO_CAMERAS, demo_left_right, demo_points
+
+    group, _, ref = demo_left_right(shared_data)
+    px, conf, kpx, kconf = demo_points(shared_data)
+    wrong = {}
+    for a, b in combinations(range(len(DEMO_CAMERAS)), 2):
+        sub = group.subset([DEMO_CAMERAS[a], DEMO_CAMERAS[b]])
+        lr = pose.left_right_of_views(sub, px[[a, b]], conf[[a, b]], kpx[[a, b]], kconf[[a, b]])
+        wrong[DEMO_CAMERAS[a] + "+" + DEMO_CAMERAS[b]] = int((lr.swapped != ref.swapped[[a, b]]).sum())
+    print("left/right decisions differing from the four cameras':", wrong)
+    assert max(wrong.values()) <= 10, wrong
+    assert sum(wrong.values()) <= 20, wrong

@@ -24,7 +24,7 @@ A calibration of three or more cameras, refined from a take of a person filmed b
         --video cam03=cam03.mp4 [--frames 300] --out refined.yaml
 
 MediaPipe finds the person's keypoints in every video (motion.pose), left and right are fixed over
-the take (motion.multiview.resolve_left_right_offline), and each camera's principal point is moved
+the take (motion.pose.left_right_of_views), and each camera's principal point is moved
 by the constant image offset that makes the views agree (motion.multiview.refine_principal_points):
 what a camera knocked since its calibration, or a sensor window not quite the one assumed, leaves.
 Any pair of the refined cameras is then used as usual (`triangulate.cameras=[cam01, cam02]`).
@@ -311,8 +311,8 @@ def _parse_video(text: str) -> tuple[str, str]:
 
 
 def run_refine(args) -> int:
-    from motion.multiview import load_camera_group, refine_principal_points, resolve_left_right_offline
-    from motion.pose import detect_video, stack_tracks
+    from motion.multiview import load_camera_group, refine_principal_points
+    from motion.pose import KEYPOINT_NAMES, detect_video, left_right_of_views, stack_tracks
 
     path = Path(args.file)
     if not path.is_file():
@@ -345,12 +345,12 @@ def run_refine(args) -> int:
     if len({len(t) for t in tracks.values()}) > 1:
         print(f"note: the videos differ in length; the first {T} frames of each are used")
     names = group.names
-    px, conf, nose, nose_conf = stack_tracks([tracks[n] for n in names], ("nose",), T)
+    px, conf, kpx, kconf = stack_tracks([tracks[n] for n in names], KEYPOINT_NAMES, T)
     seen = (conf > 0).sum(axis=0) >= 2
     if seen.sum() < args.min_points:
         raise ToolError(f"refine: only {int(seen.sum())} effector samples are seen by two or more cameras; "
                         f"at least {args.min_points} are needed (a longer take, or one where the person is in view)")
-    lr = resolve_left_right_offline(group, px, conf, nose[:, :, 0], nose_conf[:, :, 0])
+    lr = left_right_of_views(group, px, conf, kpx, kconf)
     rf = refine_principal_points(group, lr.points_px, lr.confidence)
     full.with_cameras(rf.group.cameras).save(args.out)     # cameras without a video stay as they were
     for n, o, b, a, sw in zip(names, rf.offsets, rf.error_before, rf.error_after, lr.swaps_per_view()):
