@@ -6,10 +6,11 @@ are 1080 px wide, calibrated at 1088: the top-left window, motion.multiview.Came
 MediaPipe (motion.pose.detect_video, default PoseDetector) finds the keypoints in every camera.
 
 - reference: the five effectors triangulated from all four cameras (motion.multiview: confidence-
-  weighted DLT dropping views that disagree) after the left/right fix (resolve_left_right, facing
-  from the four-camera nose and head);
+  weighted DLT dropping views that disagree) after the left/right fix (motion.pose.left_right_of_views,
+  each limb whole, facing from the four-camera nose and head);
 - each of the six pairs: the same from the pair's two views alone, raw (detector labels) and with
-  the left/right fix (facing from the pair's own nose and head);
+  the left/right fix (facing from the pair's own nose and head) and the hands holding the take's
+  arm lengths (motion.pose.hands_holding_arm_lengths, what the graph's triangulate does);
 - the whole pipeline: the fixed pair's effectors as a positions CSV through graphs/positions.yaml
   (`python launch.py` in a subprocess, its default character handling), turned about +Y so that the
   person faces +Z as the body model does (motion.body.heading_rotation from the set's own
@@ -63,7 +64,7 @@ from bench.accuracy import launch, launch_graph  # noqa: E402
 from motion.body import EFFECTORS, heading_rotation, rotation_about_y  # noqa: E402
 from motion.calibration_formats import parse_qca  # noqa: E402
 from motion.multiview import MultiViewPoints, median_reprojection_px, refine_principal_points  # noqa: E402
-from motion.pose import left_right_of_views  # noqa: E402
+from motion.pose import hands_holding_arm_lengths, left_right_of_views, limb_points, swap_limb_points  # noqa: E402
 from motion.tables import format_positions_csv, parse_positions_csv  # noqa: E402
 
 SECTION = "Markerless video"
@@ -135,15 +136,21 @@ class Triangulated(NamedTuple):
     fit: MultiViewPoints   # the triangulation of points_px (per view errors, dropped observations)
 
 
-def triangulate(group, s: Stacked, fix: bool) -> Triangulated:
-    """One camera set's effectors, raw or with the left/right fix, and its heading."""
+def triangulate(group, s: Stacked, fix: bool, hold_arms: bool = False) -> Triangulated:
+    """One camera set's effectors, raw or with the left/right fix, and its heading; hold_arms: the
+    hands holding the take's arm lengths as well (what triangulate's hold_arm_lengths does)."""
     raw = group.triangulate(s.px, s.conf, max_reprojection_px=MAX_REPROJECTION_PX)
     swapped = np.zeros((len(group), s.px.shape[1], 2), bool)
     fit, fixed_px, fixed_conf = raw, s.px, s.conf
+    points = raw.points
     if fix:
         lr = left_right_of_views(group, s.px, s.conf, s.kpx, s.kconf)
         fit = group.triangulate(lr.points_px, lr.confidence, max_reprojection_px=MAX_REPROJECTION_PX)
         swapped, fixed_px, fixed_conf = lr.swapped, lr.points_px, lr.confidence
+        points = fit.points
+        if hold_arms:
+            limbs = swap_limb_points(*limb_points(s.px, s.conf, s.kpx, s.kconf), swapped)
+            points, _ = hands_holding_arm_lengths(group, *limbs, fit.points, fit.valid, None, MAX_REPROJECTION_PX)
     torso, tconf = s.keypoints(TORSO)
     tp, tc = torso.copy(), tconf.copy()
     for g, (a, b) in enumerate(((0, 1), (2, 3))):
@@ -152,7 +159,7 @@ def triangulate(group, s: Stacked, fix: bool) -> Triangulated:
         tc[m, a], tc[m, b] = tconf[m, b], tconf[m, a]
     t3 = group.triangulate(tp, tc, max_reprojection_px=MAX_REPROJECTION_PX).points
     rot = heading_rotation((t3[:, 0] - t3[:, 1]) + (t3[:, 2] - t3[:, 3]))
-    return Triangulated(fit.points, fit.valid, swapped.any(axis=2).sum(axis=1), rot, fixed_px, fixed_conf, fit)
+    return Triangulated(points, fit.valid, swapped.any(axis=2).sum(axis=1), rot, fixed_px, fixed_conf, fit)
 
 
 def distances_mm(points, reference, only=None):
@@ -290,7 +297,8 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
     calibration = work / "demo_calibration.yaml"
     group.save(calibration)          # all four; each graph run picks its pair by name
     pairs = list(itertools.combinations(range(4), 2))
-    fixed_by_pair = {(a, b): triangulate(group.subset([CAMERAS[a], CAMERAS[b]]), st.views((a, b)), fix=True)
+    fixed_by_pair = {(a, b): triangulate(group.subset([CAMERAS[a], CAMERAS[b]]), st.views((a, b)), fix=True,
+                                         hold_arms=True)
                      for a, b in pairs}
     for a, b in pairs:
         names = [CAMERAS[a], CAMERAS[b]]
@@ -330,7 +338,7 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
         # views are the pair's own) cannot give.
         complement = tuple(i for i in range(4) if i not in (a, b))
         others = [CAMERAS[i] for i in complement]
-        ind = fixed_by_pair[complement].points
+        ind = fixed_by_pair[complement].fit.points        # their plain triangulation, holding nothing
         common = both & np.isfinite(ind).all(axis=-1)
         with np.errstate(invalid="ignore"):
             row["independent"] = {"cameras": others, "n": common.sum(axis=0).tolist(), **{
@@ -378,7 +386,7 @@ def refined_diagnostic(group, st: Stacked, ref: Triangulated, work: Path, headin
     out["held_out_error_after"] = median_reprojection_px(g2, *held).tolist()
     for (a, b), row in zip(itertools.combinations(range(4), 2), pairs):
         names = [CAMERAS[a], CAMERAS[b]]
-        fixed = triangulate(g2.subset(names), st.views((a, b)), fix=True)
+        fixed = triangulate(g2.subset(names), st.views((a, b)), fix=True, hold_arms=True)
         pipe, _, _ = run_pipeline(fixed.points, work, f"refined_{names[0]}_{names[1]}",
                                   fixed.rotation if heading else None)
         given_fixed, given_pipe = row["_arrays"]
@@ -465,8 +473,10 @@ def format_section(r: dict, meta: dict) -> str:
              + " (cam02's detector swaps hands and feet in frames 41–75).", "",
              "Each pair (in brackets the angle at the person between its two cameras — near 180° they face each "
              "other and depth along their line is poorly seen — and the heading turn of its own): triangulated from its two views alone, raw "
-             "(the detector's labels) and with the left/right fix (motion.multiview.resolve_left_right, the facing "
-             "from the pair's own nose and head); then the fixed pair through `graphs/positions.yaml` (`launch.py`, "
+             "(the detector's labels) and with the left/right fix (motion.pose.left_right_of_views: "
+             "motion.multiview.resolve_left_right on each limb whole, the facing from the pair's own nose and "
+             "head) and the hands holding the take's arm lengths (motion.pose.hands_holding_arm_lengths, as "
+             "triangulate's hold_arm_lengths does; the reference holds nothing); then the fixed pair through `graphs/positions.yaml` (`launch.py`, "
              "default character handling), turned about +Y so that the person faces +Z as the body model does "
              "(motion.body.heading_rotation from the pair's own shoulders and hips: "
              + f"{r['reference_heading_deg']:.0f}° on the reference; the lab's person faces +X) and turned back, the "

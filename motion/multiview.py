@@ -462,6 +462,89 @@ def triangulate_views(normalised: np.ndarray, projections: np.ndarray, focal: np
                            used.reshape(V, *lead), dropped.reshape(V, *lead))
 
 
+def refine_with_bone_lengths(group: "CameraGroup", points_px: np.ndarray, confidence: np.ndarray | None,
+                             points: np.ndarray, bones: Sequence[tuple[int, int]], lengths: np.ndarray,
+                             used: np.ndarray | None = None, reprojection_px: float = 10.0,
+                             length_sigma: float = 0.03) -> np.ndarray:
+    """Triangulated points moved to agree with known bone lengths as well as with their views.
+
+    points_px (V, T, J, 2) (NaN: not seen), confidence (V, T, J) (default 1), points (T, J, 3) their
+    triangulation (NaN: not triangulated — left out and left NaN), bones: (a, b) index pairs into
+    J, lengths (B,) m (NaN: that bone unused), used (V, T, J): the observations the triangulation
+    kept (default: every seen one). Each frame's points minimise, robustly (soft L1, so one bad
+    keypoint cannot drag a limb), every used observation's reprojection error in units of
+    `reprojection_px` weighted by sqrt(confidence), plus each bone's length error (both ends
+    triangulated) in units of `length_sigma` m. Where two views' rays are near parallel (cameras
+    facing each other) the depth along them costs the views little, and the bones decide it.
+    Only points in a bone and seen by two views or more move; other known points hold the bones
+    they end. Returns (T, J, 3): the refined points, the others as given (NaN where `points` is).
+    Frames are independent, so a clip, a window or one frame (T = 1) are the same call.
+    """
+    from scipy.optimize import least_squares
+    from scipy.sparse import coo_matrix
+
+    pts = np.asarray(points_px, np.float64)
+    V, T, J = pts.shape[:3]
+    X0 = np.asarray(points, np.float64)
+    if X0.shape != (T, J, 3) or pts.shape != (V, T, J, 2) or V != len(group):
+        raise ValueError(f"refine_with_bone_lengths: points_px {pts.shape} and points {X0.shape} must be "
+                         f"({len(group)}, T, J, 2) and (T, J, 3)")
+    lengths = np.asarray(lengths, np.float64).reshape(-1)
+    if len(lengths) != len(bones):
+        raise ValueError(f"refine_with_bone_lengths: {len(bones)} bones but {len(lengths)} lengths")
+    conf = np.ones((V, T, J)) if confidence is None else np.nan_to_num(np.asarray(confidence, np.float64))
+    norm = group.normalise(pts)
+    known = np.isfinite(X0).all(-1)                                          # (T, J)
+    obs = np.isfinite(norm).all(-1) & (conf > 0) & known[None]
+    if used is not None:
+        obs &= np.asarray(used, bool)
+    in_bone = np.isin(np.arange(J), np.asarray(bones, int).reshape(-1))
+    # Free: in a bone and seen by two views or more; other known points hold the bones they end.
+    free = known & in_bone[None] & (obs.sum(axis=0) >= 2)
+    bone_rows = [(t, i) for i, (a, b) in enumerate(bones) if np.isfinite(lengths[i])
+                 for t in np.flatnonzero(known[:, a] & known[:, b] & (free[:, a] | free[:, b]))]
+    out = X0.copy()
+    if not bone_rows:
+        return out
+    flat = np.flatnonzero(free.ravel())
+    obs &= free[None]
+    ov, ot, oj = np.nonzero(obs)
+    P, focal = group.projections(), group.focal_lengths()
+    w = np.sqrt(conf[ov, ot, oj]) * focal[ov] / reprojection_px
+    bt = np.array([t for t, _ in bone_rows])
+    bi = np.array([i for _, i in bone_rows])
+    ia = bt * J + np.array([bones[i][0] for i in bi])                       # flat (t, j) of the bones' ends
+    ib = bt * J + np.array([bones[i][1] for i in bi])
+    io = ot * J + oj
+
+    def residuals(x):
+        X = X0.reshape(-1, 3).copy()
+        X[flat] = x.reshape(-1, 3)
+        xc = np.einsum("nij,nj->ni", P[ov, :, :3], X[io]) + P[ov, :, 3]
+        r_obs = ((xc[:, :2] / xc[:, 2:3] - norm[ov, ot, oj]) * w[:, None]).ravel()
+        r_bone = (np.linalg.norm(X[ia] - X[ib], axis=-1) - lengths[bi]) / length_sigma
+        return np.concatenate([r_obs, r_bone])
+
+    # Each residual depends on one point (an observation) or two (a bone): a sparse Jacobian.
+    var = np.full(T * J, -1)
+    var[flat] = np.arange(len(flat))
+    k = np.arange(3)
+    obs_rows = np.repeat(np.arange(2 * len(ov)), 3)
+    obs_cols = (np.repeat(3 * var[io], 2)[:, None] + k).ravel()
+    ends = np.stack([var[ia], var[ib]], axis=1)                             # (B, 2), -1: held
+    bone_rows_ = np.repeat(2 * len(ov) + np.arange(len(bt)), 2)
+    bone_var = ends.ravel()
+    keep = bone_var >= 0
+    bone_rows_, bone_var = np.repeat(bone_rows_[keep], 3), (3 * bone_var[keep][:, None] + k).ravel()
+    sparsity = coo_matrix((np.ones(len(obs_rows) + len(bone_rows_)),
+                           (np.concatenate([obs_rows, bone_rows_]), np.concatenate([obs_cols, bone_var]))),
+                          shape=(2 * len(ov) + len(bt), 3 * len(flat)))
+    fit = least_squares(residuals, X0.reshape(-1, 3)[flat].ravel(), jac_sparsity=sparsity.tocsr(), loss="soft_l1",
+                        x_scale="jac", method="trf")
+    out.reshape(-1, 3)[flat] = fit.x.reshape(-1, 3)
+    return out
+
+
 # ---- left/right confusion ----------------------------------------------------------------------
 
 # Swap groups of the five end-effectors (Head, LeftHand, RightHand, LeftFoot, RightFoot): the hands

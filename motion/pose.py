@@ -382,6 +382,73 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
     return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
 
 
+def swap_limb_points(limb_px, limb_conf, swapped) -> tuple[np.ndarray, np.ndarray]:
+    """`limb_points` (V, T, 13, 2) and (V, T, 13) with each view's swaps (V, T, 2) applied to whole limbs."""
+    from motion.multiview import _swap
+
+    px, conf = np.array(limb_px, np.float64), np.array(limb_conf, np.float64)
+    sw = np.asarray(swapped, bool)
+    for v in range(px.shape[0]):
+        for g, pairs in enumerate(LIMB_SWAP_GROUPS):
+            px[v], conf[v] = _swap(px[v], pairs, sw[v, :, g]), _swap(conf[v], pairs, sw[v, :, g])
+    return px, conf
+
+
+# The arms' bones over `limb_points` (shoulder-elbow, elbow-wrist; left, then right), whose lengths
+# over a take hold the hands where two views see their depth poorly (cameras facing each other:
+# on the demo's cam02 + cam04 the right hand went from 52 / 129 to 26 / 71 mm after the pipeline).
+# The legs are left out: with them the tuning pairs' feet came out farther (cam01 + cam02's left
+# foot 49 -> 55-62 mm median), the ankle and knee keypoints not holding a constant distance.
+ARM_BONES = ((5, 7), (7, 1), (6, 8), (8, 2))
+# How far (m) a bone may stretch before it costs what 10 px of reprojection costs; chosen on the
+# tuning pairs cam01 + cam02 and cam03 + cam04 (0.01-0.1 m alike there within a few mm).
+ARM_LENGTH_SIGMA = 0.03
+
+
+def arm_lengths(limb_xyz: np.ndarray) -> np.ndarray:
+    """(4,) ARM_BONES' lengths (m): the median over the frames where both ends are triangulated
+    (NaN for a bone never seen whole). limb_xyz (T, 13, 3): `limb_points` triangulated."""
+    X = np.asarray(limb_xyz, np.float64)
+    d = np.stack([np.linalg.norm(X[:, a] - X[:, b], axis=-1) for a, b in ARM_BONES], axis=1)
+    ok = np.isfinite(d)
+    return np.array([np.median(d[ok[:, i], i]) if ok[:, i].any() else np.nan for i in range(len(ARM_BONES))])
+
+
+def hands_holding_arm_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
+                              max_reprojection_px: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
+    """The triangulated hands moved to hold the arms' lengths (motion.multiview.refine_with_bone_lengths).
+
+    limb_px (V, T, 13, 2) and limb_conf (V, T, 13): `limb_points` with the left/right fix applied;
+    effector_points (T, 5, 3) and effector_valid (T, 5): their effectors' triangulation. lengths
+    (4,): ARM_BONES' lengths (default: `arm_lengths` of this clip). The shoulders and elbows are
+    triangulated here (a view off by more than max_reprojection_px dropped); a hand not triangulated
+    stays missing, and only the hands move. Returns (effector points (T, 5, 3), lengths (4,)).
+    """
+    t = group.triangulate(limb_px, limb_conf, max_reprojection_px=max_reprojection_px)
+    valid = np.asarray(effector_valid, bool)
+    eff = np.asarray(effector_points, np.float64)
+    X = t.points.copy()
+    X[:, :5] = np.where(valid[..., None], eff, np.nan)
+    if lengths is None:
+        lengths = arm_lengths(X)
+    from motion.multiview import refine_with_bone_lengths
+
+    moved = refine_with_bone_lengths(group, limb_px, limb_conf, X, ARM_BONES, lengths, used=t.used,
+                                     length_sigma=ARM_LENGTH_SIGMA)
+    out = eff.copy()
+    out[:, 1:3] = np.where(valid[:, 1:3, None], moved[:, 1:3], eff[:, 1:3])
+    return out, np.asarray(lengths, np.float64)
+
+
+def arm_lengths_over_take(group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
+                          swapped, max_reprojection_px: float = 15.0) -> np.ndarray:
+    """(4,) ARM_BONES' lengths over a take seen by the views of `group` (the arrays as for
+    `left_right_over_take`), its left/right decision `swapped` (V, T, 2) applied."""
+    px, conf = usable_views(effectors_px, effectors_conf, effectors_reason)
+    lp, lc = swap_limb_points(*limb_points(px, conf, keypoints_px, keypoints_conf), swapped)
+    return arm_lengths(group.triangulate(lp, lc, max_reprojection_px=max_reprojection_px).points)
+
+
 def left_right_window(group, window: int, max_reprojection_px: float = 15.0):
     """A motion.multiview.LeftRightWindow that decides each limb whole, for `triangulate_pose_views`."""
     from motion.multiview import LeftRightWindow
@@ -441,7 +508,8 @@ def left_right_over_take(group, effectors_px, effectors_conf, effectors_reason, 
 def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_reason, keypoints_px=None,
                            keypoints_conf=None, previous=None, max_reprojection_px: float = 15.0,
                            max_epipolar_px: float = 30.0, fix_left_right: bool = True,
-                           left_right_window=None, group=None, swapped=None) -> PoseTriangulation:
+                           left_right_window=None, group=None, swapped=None,
+                           arm_bone_lengths=None) -> PoseTriangulation:
     """One instant seen by two views: undo single-view left/right swaps, then triangulate.
 
     calibration: motion.stereo.StereoCalibration. effectors_px (2, 5, 2), effectors_conf (2, 5),
@@ -457,6 +525,8 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     group: `CameraGroup.from_stereo(calibration)`, built once by a caller that runs every frame
     (default: built here). swapped (2, G): the left/right decision already made (e.g. over a
     whole take, motion.multiview.resolve_left_right_offline): applied as given, nothing decided.
+    arm_bone_lengths (4,): ARM_BONES' lengths (e.g. `arm_lengths_over_take`): the triangulated hands are
+    moved to hold them (`hands_holding_arm_lengths`); None: the plain triangulation.
     """
     from motion.multiview import EFFECTOR_SWAP_GROUPS, CameraGroup, facing_from_views, resolve_left_right
 
@@ -504,7 +574,12 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     status = pair_status(reason[0], reason[1], off_line, bad_fit)
     valid = (status == OK) & r.valid
     out_conf = np.where(valid, conf.min(axis=0), 0.0).astype(np.float32)
-    return PoseTriangulation(np.where(valid[:, None], r.points, np.nan), valid, out_conf,
+    positions = np.where(valid[:, None], r.points, np.nan)
+    if arm_bone_lengths is not None and valid[1:3].any():
+        lp, lc = limb_points(px, conf, kpx, kconf)
+        positions = hands_holding_arm_lengths(group, lp[:, None], lc[:, None], positions[None], valid[None],
+                                              arm_bone_lengths, max_reprojection_px)[0][0]
+    return PoseTriangulation(positions, valid, out_conf,
                              np.where(both & ~off_line, err, np.nan), status, px, reason,
                              conf.astype(np.float32), kpx, kconf, swapped)
 

@@ -410,3 +410,59 @@ def test_a_wrong_match_is_no_image_track_for_the_left_right_decision():
     assert not fixed.swapped[0].any()
     followed = resolve_left_right(g, px, conf, track_max_px=None)      # the wrong match as a track
     assert followed.swapped[1, :6, 0].all()
+
+
+# ---- bone lengths -------------------------------------------------------------------------------
+
+def _arm_clip(T=40):
+    """(T, 4, 3): a head (in no bone), a shoulder, an elbow and a wrist swinging; bones 1-2, 2-3."""
+    t = np.arange(T) / 30.0
+    a = 0.6 * np.sin(2 * np.pi * 0.7 * t)
+    shoulder = np.c_[np.full(T, 0.2), np.full(T, 1.4), np.zeros(T)]
+    elbow = shoulder + 0.28 * np.c_[0.3 * np.ones(T), -np.cos(a), np.sin(a)] / np.hypot(0.3, 1.0)
+    wrist = elbow + 0.25 * np.c_[np.zeros(T), -np.cos(2 * a), np.sin(2 * a)]
+    head = np.c_[np.zeros(T), np.full(T, 1.6), np.zeros(T)]
+    return np.stack([head, shoulder, elbow, wrist], axis=1)
+
+
+def test_bone_lengths_pull_back_a_wrist_two_facing_cameras_put_deep():
+    # Two cameras facing each other across the person (the demo's cam02 + cam04): a wrist detected
+    # 20 px off in one view stays within a few px of both views' rays, but lands centimetres off in
+    # depth along their common line. The elbow and shoulder (seen right) and the forearm's length
+    # pull it back; nothing else moves.
+    from motion.multiview import refine_with_bone_lengths
+
+    g = ring(n=2)
+    X = _arm_clip()
+    T = len(X)
+    px = g.project(X.reshape(-1, 3)).reshape(2, T, 4, 2) + np.random.default_rng(3).normal(0, 1.0, (2, T, 4, 2))
+    px[1, :, 3, 0] += 20.0
+    px[1, 5, 0] = np.nan                            # a head seen by one view only: not triangulated
+    tri = g.triangulate(px, max_reprojection_px=50)
+    assert not tri.valid[5, 0] and np.nanmedian(tri.errors[:, :, 3]) < 12      # the views cannot tell
+    bones = ((1, 2), (2, 3))
+    held = refine_with_bone_lengths(g, px, None, tri.points, bones, np.array([0.28, 0.25]), used=tri.used)
+
+    def median_mm(pts, j):
+        return 1000 * np.median(np.linalg.norm(pts[:, j] - X[:, j], axis=-1))
+
+    assert median_mm(tri.points, 3) > 40 and median_mm(held, 3) < 0.7 * median_mm(tri.points, 3), \
+        (median_mm(tri.points, 3), median_mm(held, 3))
+    assert median_mm(held, 1) < 15 and median_mm(held, 2) < 15
+    assert abs(np.median(np.linalg.norm(held[:, 2] - held[:, 3], axis=-1)) - 0.25) < 0.01
+    # A point in no bone stays as triangulated, a missing one missing.
+    np.testing.assert_array_equal(held[:, 0], tri.points[:, 0])
+    assert np.isnan(held[5, 0]).all()
+    # Bones of unknown length hold nothing.
+    np.testing.assert_array_equal(refine_with_bone_lengths(g, px, None, tri.points, bones, [np.nan, np.nan]),
+                                  tri.points)
+
+
+def test_bone_lengths_bad_shapes_are_named():
+    from motion.multiview import refine_with_bone_lengths
+
+    g = ring(n=2)
+    with pytest.raises(ValueError, match="refine_with_bone_lengths"):
+        refine_with_bone_lengths(g, np.zeros((2, 3, 4, 2)), None, np.zeros((3, 5, 3)), ((0, 1),), [0.3])
+    with pytest.raises(ValueError, match="2 bones but 1 lengths"):
+        refine_with_bone_lengths(g, np.zeros((2, 3, 4, 2)), None, np.zeros((3, 4, 3)), ((0, 1), (1, 2)), [0.3])

@@ -244,3 +244,38 @@ def test_demo_every_pair_labels_as_the_four_cameras_do(shared_data):
     print("left/right decisions differing from the four cameras':", wrong)
     assert max(wrong.values()) <= 10, wrong
     assert sum(wrong.values()) <= 20, wrong
+
+
+def test_demo_hands_holding_arm_lengths_where_two_cameras_face_each_other(shared_data):
+    # cam02 + cam04 face each other (157 degrees at the person): the right hand's depth is poorly
+    # seen, and the take's arm lengths hold it (53 / 154 -> 35 / 88 mm median / p95 from the four
+    # cameras, measured); on the tuning pairs, which see depth well, the hands move a few mm either way.
+    from tests.demo_data import DEMO_CAMERAS, demo_left_right, demo_points
+
+    group, _, ref_lr = demo_left_right(shared_data)
+    ref = group.triangulate(ref_lr.points_px, ref_lr.confidence, max_reprojection_px=20.0).points
+    px, conf, kpx, kconf = demo_points(shared_data)
+    limbs = pose.limb_points(px, conf, kpx, kconf)
+
+    def hands_mm(names):
+        idx = [DEMO_CAMERAS.index(n) for n in names]
+        sub = group.subset(names)
+        lr = pose.left_right_of_views(sub, px[idx], conf[idx], kpx[idx], kconf[idx])
+        tri = sub.triangulate(lr.points_px, lr.confidence, max_reprojection_px=20.0)
+        lp, lc = pose.swap_limb_points(limbs[0][idx], limbs[1][idx], lr.swapped)
+        held, lengths = pose.hands_holding_arm_lengths(sub, lp, lc, tri.points, tri.valid, max_reprojection_px=20.0)
+        assert ((lengths > 0.2) & (lengths < 0.35)).all(), lengths            # a person's upper arms and forearms
+        np.testing.assert_array_equal(np.isfinite(held).all(-1), tri.valid)     # nothing gained or lost
+        np.testing.assert_array_equal(held[:, [0, 3, 4]], tri.points[:, [0, 3, 4]])
+        out = []
+        for pts in (tri.points, held):
+            d = 1000 * np.linalg.norm(pts[:, 1:3] - ref[:, 1:3], axis=-1)
+            out.append((np.nanmedian(d, axis=0), np.nanpercentile(d, 95, axis=0)))
+        return out
+
+    (med0, p950), (med1, p951) = hands_mm(["cam02", "cam04"])
+    print("cam02 + cam04 hands, plain -> holding the arm lengths (median, p95 mm):", med0, p950, med1, p951)
+    assert med1[1] < 0.8 * med0[1] and p951[1] < 0.8 * p950[1]
+    for names in (["cam01", "cam02"], ["cam03", "cam04"]):
+        (m0, q0), (m1, q1) = hands_mm(names)
+        assert (m1 < m0 + 5).all() and (q1 < q0 + 10).all(), (names, m0, q0, m1, q1)

@@ -182,9 +182,11 @@ def test_a_pair_with_a_back_view_keeps_left_and_right_and_lands_near_the_four_ca
     d = np.linalg.norm(world - ref, axis=-1)                         # (T, 5), NaN where either is missing
     med = np.nanmedian(d, axis=0)
     print("cam01 + cam03 after the pipeline, median distance to the four cameras (mm):", np.round(1000 * med))
-    # measured: head 39, hands 34 / 91, feet 60 / 39 mm with the graph's decision over the whole take
+    # measured: head 39, hands 31 / 80, feet 58 / 40 mm with the graph's decision over the whole take
+    # and the hands holding the take's arm lengths (hands 34 / 91 mm without)
     # (left_right_window 0); over a trailing window of 30 frames the feet were 101 / 362 mm (from the
     # back, the frames before a stretch cannot always tell the feet apart; the frames after it can),
     # frame by frame (left_right_window 1) the hands 1035 / 1058 mm (bench/RESULTS.md "Markerless video").
     assert "left/right decided over the whole take (100 frames seen by both cameras)" in log
+    assert "arm lengths over the take (upper arm, forearm; left, right):" in log
     assert med[0] < 0.1 and med[1] < 0.15 and med[2] < 0.15 and med[3] < 0.12 and med[4] < 0.12, med
