@@ -9,8 +9,8 @@ MediaPipe (motion.pose.detect_video, default PoseDetector) finds the keypoints i
   weighted DLT dropping views that disagree) after the left/right fix (motion.pose.left_right_of_views,
   each limb whole, facing from the four-camera nose and head);
 - each of the six pairs: the same from the pair's two views alone, raw (detector labels) and with
-  the left/right fix (facing from the pair's own nose and head) and the hands holding the take's
-  arm lengths (motion.pose.hands_holding_arm_lengths, what the graph's triangulate does);
+  the left/right fix (facing from the pair's own nose and head) and the head and hands holding the
+  take's bone lengths (motion.pose.effectors_holding_bone_lengths, what the graph's triangulate does);
 - the whole pipeline: the fixed pair's effectors as a positions CSV through graphs/positions.yaml
   (`python launch.py` in a subprocess, its default character handling), turned about +Y so that the
   person faces +Z as the body model does (motion.body.heading_rotation from the set's own
@@ -64,7 +64,7 @@ from bench.accuracy import launch, launch_graph  # noqa: E402
 from motion.body import EFFECTORS, heading_rotation, rotation_about_y  # noqa: E402
 from motion.calibration_formats import parse_qca  # noqa: E402
 from motion.multiview import MultiViewPoints, median_reprojection_px, refine_principal_points  # noqa: E402
-from motion.pose import hands_holding_arm_lengths, left_right_of_views, limb_points, swap_limb_points  # noqa: E402
+from motion.pose import effectors_holding_bone_lengths, left_right_of_views, limb_points, swap_limb_points  # noqa: E402
 from motion.tables import format_positions_csv, parse_positions_csv  # noqa: E402
 
 SECTION = "Markerless video"
@@ -136,9 +136,9 @@ class Triangulated(NamedTuple):
     fit: MultiViewPoints   # the triangulation of points_px (per view errors, dropped observations)
 
 
-def triangulate(group, s: Stacked, fix: bool, hold_arms: bool = False) -> Triangulated:
-    """One camera set's effectors, raw or with the left/right fix, and its heading; hold_arms: the
-    hands holding the take's arm lengths as well (what triangulate's hold_arm_lengths does)."""
+def triangulate(group, s: Stacked, fix: bool, hold_bones: bool = False) -> Triangulated:
+    """One camera set's effectors, raw or with the left/right fix, and its heading; hold_bones: the
+    head and hands holding the take's bone lengths as well (triangulate's hold_bone_lengths)."""
     raw = group.triangulate(s.px, s.conf, max_reprojection_px=MAX_REPROJECTION_PX)
     swapped = np.zeros((len(group), s.px.shape[1], 2), bool)
     fit, fixed_px, fixed_conf = raw, s.px, s.conf
@@ -148,9 +148,9 @@ def triangulate(group, s: Stacked, fix: bool, hold_arms: bool = False) -> Triang
         fit = group.triangulate(lr.points_px, lr.confidence, max_reprojection_px=MAX_REPROJECTION_PX)
         swapped, fixed_px, fixed_conf = lr.swapped, lr.points_px, lr.confidence
         points = fit.points
-        if hold_arms:
+        if hold_bones:
             limbs = swap_limb_points(*limb_points(s.px, s.conf, s.kpx, s.kconf), swapped)
-            points, _ = hands_holding_arm_lengths(group, *limbs, fit.points, fit.valid, None, MAX_REPROJECTION_PX)
+            points, _ = effectors_holding_bone_lengths(group, *limbs, fit.points, fit.valid, None, MAX_REPROJECTION_PX)
     torso, tconf = s.keypoints(TORSO)
     tp, tc = torso.copy(), tconf.copy()
     for g, (a, b) in enumerate(((0, 1), (2, 3))):
@@ -298,7 +298,7 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
     group.save(calibration)          # all four; each graph run picks its pair by name
     pairs = list(itertools.combinations(range(4), 2))
     fixed_by_pair = {(a, b): triangulate(group.subset([CAMERAS[a], CAMERAS[b]]), st.views((a, b)), fix=True,
-                                         hold_arms=True)
+                                         hold_bones=True)
                      for a, b in pairs}
     for a, b in pairs:
         names = [CAMERAS[a], CAMERAS[b]]
@@ -386,7 +386,7 @@ def refined_diagnostic(group, st: Stacked, ref: Triangulated, work: Path, headin
     out["held_out_error_after"] = median_reprojection_px(g2, *held).tolist()
     for (a, b), row in zip(itertools.combinations(range(4), 2), pairs):
         names = [CAMERAS[a], CAMERAS[b]]
-        fixed = triangulate(g2.subset(names), st.views((a, b)), fix=True, hold_arms=True)
+        fixed = triangulate(g2.subset(names), st.views((a, b)), fix=True, hold_bones=True)
         pipe, _, _ = run_pipeline(fixed.points, work, f"refined_{names[0]}_{names[1]}",
                                   fixed.rotation if heading else None)
         given_fixed, given_pipe = row["_arrays"]
@@ -475,8 +475,9 @@ def format_section(r: dict, meta: dict) -> str:
              "other and depth along their line is poorly seen — and the heading turn of its own): triangulated from its two views alone, raw "
              "(the detector's labels) and with the left/right fix (motion.pose.left_right_of_views: "
              "motion.multiview.resolve_left_right on each limb whole, the facing from the pair's own nose and "
-             "head) and the hands holding the take's arm lengths (motion.pose.hands_holding_arm_lengths, as "
-             "triangulate's hold_arm_lengths does; the reference holds nothing); then the fixed pair through `graphs/positions.yaml` (`launch.py`, "
+             "head) and the head and hands holding the take's bone lengths (motion.pose."
+             "effectors_holding_bone_lengths, as triangulate's hold_bone_lengths does; the reference holds "
+             "nothing); then the fixed pair through `graphs/positions.yaml` (`launch.py`, "
              "default character handling), turned about +Y so that the person faces +Z as the body model does "
              "(motion.body.heading_rotation from the pair's own shoulders and hips: "
              + f"{r['reference_heading_deg']:.0f}° on the reference; the lab's person faces +X) and turned back, the "

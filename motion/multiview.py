@@ -7,7 +7,8 @@ YAML with `camera_count`, `camera_names`, `K<i>`, `D<i>`, `R<i>`, `T<i>`), confi
 multi-view DLT that drops views whose reprojection disagrees, the undoing of left/right swaps
 that markerless detectors make in single views (`resolve_left_right` on a clip, `LeftRightWindow`
 frame by frame over a trailing window), the person's facing from the nose and the head
-(`facing_from_views`) and a check of
+(`facing_from_views`), triangulated points held to known bone lengths where
+the views see their depth poorly (`refine_with_bone_lengths`) and a check of
 a calibration against the body keypoints it triangulates (`refine_principal_points`: the constant
 per-camera image offsets that make three or more views agree). Pure numpy/OpenCV on arrays, except
 `load_camera_group` / `CameraGroup.save`, which read and write the YAML like

@@ -24,8 +24,10 @@ one reader of files here, kept so that benchmarks and tools share the loop that 
 frame).
 
 Two views of one instant: `triangulate_pose_views` undoes single-view left/right label swaps
-(motion.multiview.resolve_left_right) and triangulates the effectors (motion.multiview's
-confidence-weighted DLT, with an epipolar check); `PAIR_STATUS` names why an effector is not
+(motion.multiview.resolve_left_right, each limb decided whole over `limb_points`: LIMB_LEFT_RIGHT;
+over a clip `left_right_of_views`) and triangulates the effectors (motion.multiview's
+confidence-weighted DLT, with an epipolar check; given a take's bone lengths the head and hands
+hold them, `effectors_holding_bone_lengths`); `PAIR_STATUS` names why an effector is not
 triangulated (which view did not see it and why, no partner frame, epipolar, reprojection).
 """
 from __future__ import annotations
@@ -394,59 +396,64 @@ def swap_limb_points(limb_px, limb_conf, swapped) -> tuple[np.ndarray, np.ndarra
     return px, conf
 
 
-# The arms' bones over `limb_points` (shoulder-elbow, elbow-wrist; left, then right), whose lengths
-# over a take hold the hands where two views see their depth poorly (cameras facing each other:
-# on the demo's cam02 + cam04 the right hand went from 52 / 129 to 26 / 71 mm after the pipeline).
-# The legs are left out: with them the tuning pairs' feet came out farther (cam01 + cam02's left
-# foot 49 -> 55-62 mm median), the ankle and knee keypoints not holding a constant distance.
-ARM_BONES = ((5, 7), (7, 1), (6, 8), (8, 2))
+# The bones over `limb_points` whose lengths over a take hold the head and the hands where two views
+# see their depth poorly (cameras facing each other: on the demo's cam02 + cam04 the right hand went
+# from 52 / 129 to 32 / 75 mm after the pipeline, on cam01 + cam03 the head from 39 / 132 to 25 / 117
+# mm): the head (the ears' midpoint) to each shoulder, the upper arms, the
+# forearms. The legs are left out: with them the tuning pairs' feet came out farther (cam01 +
+# cam02's left foot 49 -> 55-62 mm median), the ankle and knee keypoints not holding a constant distance.
+UPPER_BODY_BONES = ((0, 5), (0, 6), (5, 7), (6, 8), (7, 1), (8, 2))
+UPPER_BODY_BONE_NAMES = ("head-left shoulder", "head-right shoulder", "left upper arm", "right upper arm",
+                         "left forearm", "right forearm")
 # How far (m) a bone may stretch before it costs what 10 px of reprojection costs; chosen on the
 # tuning pairs cam01 + cam02 and cam03 + cam04 (0.01-0.1 m alike there within a few mm).
-ARM_LENGTH_SIGMA = 0.03
+BONE_LENGTH_SIGMA = 0.03
 
 
-def arm_lengths(limb_xyz: np.ndarray) -> np.ndarray:
-    """(4,) ARM_BONES' lengths (m): the median over the frames where both ends are triangulated
-    (NaN for a bone never seen whole). limb_xyz (T, 13, 3): `limb_points` triangulated."""
+def bone_lengths(limb_xyz: np.ndarray) -> np.ndarray:
+    """(6,) UPPER_BODY_BONES' lengths (m): the median over the frames where both ends are
+    triangulated (NaN for a bone never seen whole). limb_xyz (T, 13, 3): `limb_points` triangulated."""
     X = np.asarray(limb_xyz, np.float64)
-    d = np.stack([np.linalg.norm(X[:, a] - X[:, b], axis=-1) for a, b in ARM_BONES], axis=1)
+    d = np.stack([np.linalg.norm(X[:, a] - X[:, b], axis=-1) for a, b in UPPER_BODY_BONES], axis=1)
     ok = np.isfinite(d)
-    return np.array([np.median(d[ok[:, i], i]) if ok[:, i].any() else np.nan for i in range(len(ARM_BONES))])
+    return np.array([np.median(d[ok[:, i], i]) if ok[:, i].any() else np.nan for i in range(len(UPPER_BODY_BONES))])
 
 
-def hands_holding_arm_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
-                              max_reprojection_px: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
-    """The triangulated hands moved to hold the arms' lengths (motion.multiview.refine_with_bone_lengths).
+def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
+                                   max_reprojection_px: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
+    """The triangulated head and hands moved to hold the upper body's bone lengths
+    (motion.multiview.refine_with_bone_lengths over UPPER_BODY_BONES).
 
     limb_px (V, T, 13, 2) and limb_conf (V, T, 13): `limb_points` with the left/right fix applied;
     effector_points (T, 5, 3) and effector_valid (T, 5): their effectors' triangulation. lengths
-    (4,): ARM_BONES' lengths (default: `arm_lengths` of this clip). The shoulders and elbows are
-    triangulated here (a view off by more than max_reprojection_px dropped); a hand not triangulated
-    stays missing, and only the hands move. Returns (effector points (T, 5, 3), lengths (4,)).
+    (6,): UPPER_BODY_BONES' lengths (default: `bone_lengths` of this clip). The shoulders and elbows
+    are triangulated here (a view off by more than max_reprojection_px dropped); an effector not
+    triangulated stays missing, and only the head and the hands move. Returns (effector points
+    (T, 5, 3), lengths (6,)).
     """
+    from motion.multiview import refine_with_bone_lengths
+
     t = group.triangulate(limb_px, limb_conf, max_reprojection_px=max_reprojection_px)
     valid = np.asarray(effector_valid, bool)
     eff = np.asarray(effector_points, np.float64)
     X = t.points.copy()
     X[:, :5] = np.where(valid[..., None], eff, np.nan)
     if lengths is None:
-        lengths = arm_lengths(X)
-    from motion.multiview import refine_with_bone_lengths
-
-    moved = refine_with_bone_lengths(group, limb_px, limb_conf, X, ARM_BONES, lengths, used=t.used,
-                                     length_sigma=ARM_LENGTH_SIGMA)
+        lengths = bone_lengths(X)
+    moved = refine_with_bone_lengths(group, limb_px, limb_conf, X, UPPER_BODY_BONES, lengths, used=t.used,
+                                     length_sigma=BONE_LENGTH_SIGMA)
     out = eff.copy()
-    out[:, 1:3] = np.where(valid[:, 1:3, None], moved[:, 1:3], eff[:, 1:3])
+    out[:, :3] = np.where(valid[:, :3, None], moved[:, :3], eff[:, :3])
     return out, np.asarray(lengths, np.float64)
 
 
-def arm_lengths_over_take(group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
-                          swapped, max_reprojection_px: float = 15.0) -> np.ndarray:
-    """(4,) ARM_BONES' lengths over a take seen by the views of `group` (the arrays as for
+def bone_lengths_over_take(group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
+                           swapped, max_reprojection_px: float = 15.0) -> np.ndarray:
+    """(6,) UPPER_BODY_BONES' lengths over a take seen by the views of `group` (the arrays as for
     `left_right_over_take`), its left/right decision `swapped` (V, T, 2) applied."""
     px, conf = usable_views(effectors_px, effectors_conf, effectors_reason)
     lp, lc = swap_limb_points(*limb_points(px, conf, keypoints_px, keypoints_conf), swapped)
-    return arm_lengths(group.triangulate(lp, lc, max_reprojection_px=max_reprojection_px).points)
+    return bone_lengths(group.triangulate(lp, lc, max_reprojection_px=max_reprojection_px).points)
 
 
 def left_right_window(group, window: int, max_reprojection_px: float = 15.0):
@@ -509,7 +516,7 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
                            keypoints_conf=None, previous=None, max_reprojection_px: float = 15.0,
                            max_epipolar_px: float = 30.0, fix_left_right: bool = True,
                            left_right_window=None, group=None, swapped=None,
-                           arm_bone_lengths=None) -> PoseTriangulation:
+                           bone_lengths=None) -> PoseTriangulation:
     """One instant seen by two views: undo single-view left/right swaps, then triangulate.
 
     calibration: motion.stereo.StereoCalibration. effectors_px (2, 5, 2), effectors_conf (2, 5),
@@ -525,8 +532,8 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     group: `CameraGroup.from_stereo(calibration)`, built once by a caller that runs every frame
     (default: built here). swapped (2, G): the left/right decision already made (e.g. over a
     whole take, motion.multiview.resolve_left_right_offline): applied as given, nothing decided.
-    arm_bone_lengths (4,): ARM_BONES' lengths (e.g. `arm_lengths_over_take`): the triangulated hands are
-    moved to hold them (`hands_holding_arm_lengths`); None: the plain triangulation.
+    bone_lengths (6,): UPPER_BODY_BONES' lengths (e.g. `bone_lengths_over_take`): the triangulated
+    head and hands are moved to hold them (`effectors_holding_bone_lengths`); None: the plain triangulation.
     """
     from motion.multiview import EFFECTOR_SWAP_GROUPS, CameraGroup, facing_from_views, resolve_left_right
 
@@ -575,10 +582,10 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     valid = (status == OK) & r.valid
     out_conf = np.where(valid, conf.min(axis=0), 0.0).astype(np.float32)
     positions = np.where(valid[:, None], r.points, np.nan)
-    if arm_bone_lengths is not None and valid[1:3].any():
+    if bone_lengths is not None and valid[:3].any():
         lp, lc = limb_points(px, conf, kpx, kconf)
-        positions = hands_holding_arm_lengths(group, lp[:, None], lc[:, None], positions[None], valid[None],
-                                              arm_bone_lengths, max_reprojection_px)[0][0]
+        positions = effectors_holding_bone_lengths(group, lp[:, None], lc[:, None], positions[None], valid[None],
+                                                   bone_lengths, max_reprojection_px)[0][0]
     return PoseTriangulation(positions, valid, out_conf,
                              np.where(both & ~off_line, err, np.nan), status, px, reason,
                              conf.astype(np.float32), kpx, kconf, swapped)

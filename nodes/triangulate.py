@@ -19,8 +19,9 @@ the whole take: every joined frame is held until both streams end, decided at on
 motion.pose.left_right_over_take and then published in order — for recorded video,
 where the frames after a hard stretch help decide it too) and triangulates the five effectors seen in both
 views (motion.pose.triangulate_pose_views: confidence-weighted DLT, epipolar and reprojection
-checks; over the whole take, `hold_arm_lengths`, the hands are moved to hold the take's upper-arm and
-forearm lengths, which decide their depth where two cameras facing each other see it poorly). Its `detections` output is then a PoseDetections: both views' effectors and keypoints
+checks; over the whole take, `hold_bone_lengths`, the head and the hands are moved to hold the take's
+head-to-shoulder, upper-arm and forearm lengths, which decide their depth where two cameras facing each
+other see it poorly). Its `detections` output is then a PoseDetections: both views' effectors and keypoints
 (shoulders and hips too), with the swaps undone, and per effector why it is not triangulated (not
 detected in the left or right view and why, no partner frame, off the epipolar line, reprojection
 error). The join buffers at most `max_pending` frames:
@@ -72,10 +73,11 @@ class Triangulate(Node):
         "left_right_window": Param(int, 30, "pose: frames the left/right decision is made over (a trailing window, "
                                             "motion.multiview.LeftRightWindow; 1: the previous frame only; 0: the "
                                             "whole take, decided at its end: recorded video)"),
-        "hold_arm_lengths": Param(bool, True, "pose, over the whole take (left_right_window 0): the hands "
-                                              "triangulated holding the take's upper-arm and forearm lengths "
-                                              "(motion.pose.hands_holding_arm_lengths), which decide their "
-                                              "depth where the two cameras see it poorly"),
+        "hold_bone_lengths": Param(bool, True, "pose, over the whole take (left_right_window 0): the head and "
+                                               "hands triangulated holding the take's head-to-shoulder, "
+                                               "upper-arm and forearm lengths (motion.pose."
+                                               "effectors_holding_bone_lengths), which decide their depth "
+                                               "where the two cameras see it poorly"),
         "hues": Param(dict, {}, "color: OpenCV hue per effector name, overriding the conventions' colours"),
         "min_fill": Param(float, None, "color: blobs less disc-like than this (a partly hidden marker, whose "
                                        "centre is biased) are not used; unset: the colour detector's own "
@@ -122,7 +124,7 @@ class Triangulate(Node):
             self.previous = np.full((5, 3), np.nan)    # last known effector positions (swap continuity)
             self.lr_window = None                       # the trailing window of the left/right decision
             self.take = None                            # left_right_window 0: every frame, held to the end
-            self.arm_lengths = None                     # whole take: the arms' bone lengths the hands hold
+            self.bone_lengths = None                    # whole take: the bone lengths head and hands hold
             self.group = None                           # the calibration as a CameraGroup (at load)
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
             self.detectors = None
@@ -256,7 +258,7 @@ class Triangulate(Node):
 
     def _publish_take(self) -> None:
         """left_right_window 0: the left/right decision over the whole take, then every frame out in order."""
-        from motion.pose import arm_lengths_over_take, left_right_over_take
+        from motion.pose import UPPER_BODY_BONE_NAMES, bone_lengths_over_take, left_right_over_take
 
         take, self.take = self.take, None
         joined = [got for _, got in take if len(got) == 2]
@@ -269,12 +271,13 @@ class Triangulate(Node):
             swapped = left_right_over_take(self.group, *views, self.p["max_reprojection_px"])
             decided = iter(swapped.transpose(1, 0, 2))                                          # (T, 2, G)
             self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", len(joined))
-            if self.p["hold_arm_lengths"]:
-                self.arm_lengths = arm_lengths_over_take(self.group, *views, swapped, self.p["max_reprojection_px"])
-                self.log.info("arm lengths over the take (upper arm, forearm; left, right): %s m",
-                              " ".join("-" if not np.isfinite(x) else f"{x:.3f}" for x in self.arm_lengths))
-                if not np.isfinite(self.arm_lengths).any():
-                    self.arm_lengths = None
+            if self.p["hold_bone_lengths"]:
+                self.bone_lengths = bone_lengths_over_take(self.group, *views, swapped, self.p["max_reprojection_px"])
+                self.log.info("bone lengths over the take: %s", ", ".join(
+                    f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}"
+                    for n, x in zip(UPPER_BODY_BONE_NAMES, self.bone_lengths)))
+                if not np.isfinite(self.bone_lengths).any():
+                    self.bone_lengths = None
         for idx, got in take:
             self._emit_pose(idx, got, next(decided) if len(got) == 2 else None)
 
@@ -291,7 +294,7 @@ class Triangulate(Node):
             r = triangulate_pose_views(self.calib, views["px"], views["conf"], views["reason"], views["kpx"],
                                        views["kconf"], self.previous, self.p["max_reprojection_px"],
                                        self.p["max_epipolar_px"], self.p["left_right"], self.lr_window,
-                                       group=self.group, swapped=swapped, arm_bone_lengths=self.arm_lengths)
+                                       group=self.group, swapped=swapped, bone_lengths=self.bone_lengths)
             positions, valid, conf, err, status = r.positions, r.valid, r.confidence, r.reprojection_error, r.status
             views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
             self.previous = np.where(np.isfinite(positions), positions, self.previous)

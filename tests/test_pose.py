@@ -246,10 +246,12 @@ def test_demo_every_pair_labels_as_the_four_cameras_do(shared_data):
     assert sum(wrong.values()) <= 20, wrong
 
 
-def test_demo_hands_holding_arm_lengths_where_two_cameras_face_each_other(shared_data):
-    # cam02 + cam04 face each other (157 degrees at the person): the right hand's depth is poorly
-    # seen, and the take's arm lengths hold it (53 / 154 -> 35 / 88 mm median / p95 from the four
-    # cameras, measured); on the tuning pairs, which see depth well, the hands move a few mm either way.
+def test_demo_head_and_hands_holding_bone_lengths_where_two_cameras_face_each_other(shared_data):
+    # cam02 + cam04 and cam01 + cam03 face each other (157 and 161 degrees at the person): depth along
+    # their common line is poorly seen, and the take's head-to-shoulder and arm lengths hold it
+    # (measured, median / p95 mm from the four cameras: cam02 + cam04's right hand 53 / 154 -> 34 / 84,
+    # its head 22 / 77 -> 20 / 55; cam01 + cam03's head 38 / 136 -> 26 / 113); on the tuning pairs,
+    # which see depth well, the head and hands move a few mm either way.
     from tests.demo_data import DEMO_CAMERAS, demo_left_right, demo_points
 
     group, _, ref_lr = demo_left_right(shared_data)
@@ -257,25 +259,28 @@ def test_demo_hands_holding_arm_lengths_where_two_cameras_face_each_other(shared
     px, conf, kpx, kconf = demo_points(shared_data)
     limbs = pose.limb_points(px, conf, kpx, kconf)
 
-    def hands_mm(names):
+    def upper_body_mm(names):
+        """(median, p95) (3,) mm of the head and hands, plain and holding the bones."""
         idx = [DEMO_CAMERAS.index(n) for n in names]
         sub = group.subset(names)
         lr = pose.left_right_of_views(sub, px[idx], conf[idx], kpx[idx], kconf[idx])
         tri = sub.triangulate(lr.points_px, lr.confidence, max_reprojection_px=20.0)
         lp, lc = pose.swap_limb_points(limbs[0][idx], limbs[1][idx], lr.swapped)
-        held, lengths = pose.hands_holding_arm_lengths(sub, lp, lc, tri.points, tri.valid, max_reprojection_px=20.0)
-        assert ((lengths > 0.2) & (lengths < 0.35)).all(), lengths            # a person's upper arms and forearms
+        held, lengths = pose.effectors_holding_bone_lengths(sub, lp, lc, tri.points, tri.valid, max_reprojection_px=20.0)
+        assert ((lengths > 0.15) & (lengths < 0.35)).all(), lengths           # a person's, in metres
         np.testing.assert_array_equal(np.isfinite(held).all(-1), tri.valid)     # nothing gained or lost
-        np.testing.assert_array_equal(held[:, [0, 3, 4]], tri.points[:, [0, 3, 4]])
+        np.testing.assert_array_equal(held[:, 3:], tri.points[:, 3:])           # the feet as triangulated
         out = []
         for pts in (tri.points, held):
-            d = 1000 * np.linalg.norm(pts[:, 1:3] - ref[:, 1:3], axis=-1)
+            d = 1000 * np.linalg.norm(pts[:, :3] - ref[:, :3], axis=-1)
             out.append((np.nanmedian(d, axis=0), np.nanpercentile(d, 95, axis=0)))
         return out
 
-    (med0, p950), (med1, p951) = hands_mm(["cam02", "cam04"])
-    print("cam02 + cam04 hands, plain -> holding the arm lengths (median, p95 mm):", med0, p950, med1, p951)
-    assert med1[1] < 0.8 * med0[1] and p951[1] < 0.8 * p950[1]
+    (med0, p950), (med1, p951) = upper_body_mm(["cam02", "cam04"])
+    print("cam02 + cam04 head and hands, plain -> holding the bones (median, p95 mm):", med0, p950, med1, p951)
+    assert med1[2] < 0.8 * med0[2] and p951[2] < 0.8 * p950[2] and p951[0] < 0.85 * p950[0]
+    (med0, p950), (med1, p951) = upper_body_mm(["cam01", "cam03"])
+    assert med1[0] < 0.8 * med0[0] and p951[0] < 0.9 * p950[0], (med0, p950, med1, p951)
     for names in (["cam01", "cam02"], ["cam03", "cam04"]):
-        (m0, q0), (m1, q1) = hands_mm(names)
+        (m0, q0), (m1, q1) = upper_body_mm(names)
         assert (m1 < m0 + 5).all() and (q1 < q0 + 10).all(), (names, m0, q0, m1, q1)

@@ -140,9 +140,14 @@ def test_live_pose_graph_on_the_demo_played_in_real_time(shared_data, tmp_path):
     assert res.returncode in (0, 1), log[-4000:]     # 1.7 s of take: a live warm-up may refuse it
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     counts = summary["missing_by_effector"]["Head"]
-    assert 20 <= counts["frames"] <= 100
+    # How many frames the detectors keep up with depends on the machine and its load (59 of 100 here
+    # idle, 34 with other work on the 2 cores), so the counts are bounded by what they must add up to,
+    # not by a rate: every frame seen is either triangulated or says why not, and the demo's head,
+    # always in view, is missing only for want of the other camera's frame (or hardly ever).
+    assert 5 <= counts["frames"] <= 100
     assert sum(v for k, v in counts.items() if k != "frames") == counts["frames"]
-    assert counts["ok"] >= 10
+    assert counts["ok"] >= 1
+    assert counts["ok"] + counts.get("no partner frame", 0) >= 0.9 * counts["frames"], counts
     if "no partner frame" in counts:
         assert "keypoints of the" in log and "camera only (no partner frame" in log
 
@@ -183,10 +188,10 @@ def test_a_pair_with_a_back_view_keeps_left_and_right_and_lands_near_the_four_ca
     med = np.nanmedian(d, axis=0)
     print("cam01 + cam03 after the pipeline, median distance to the four cameras (mm):", np.round(1000 * med))
     # measured: head 39, hands 31 / 80, feet 58 / 40 mm with the graph's decision over the whole take
-    # and the hands holding the take's arm lengths (hands 34 / 91 mm without)
+    # and the head and hands holding the take's bone lengths (hands 34 / 91 mm without)
     # (left_right_window 0); over a trailing window of 30 frames the feet were 101 / 362 mm (from the
     # back, the frames before a stretch cannot always tell the feet apart; the frames after it can),
     # frame by frame (left_right_window 1) the hands 1035 / 1058 mm (bench/RESULTS.md "Markerless video").
     assert "left/right decided over the whole take (100 frames seen by both cameras)" in log
-    assert "arm lengths over the take (upper arm, forearm; left, right):" in log
+    assert "bone lengths over the take: head-left shoulder 0." in log
     assert med[0] < 0.1 and med[1] < 0.15 and med[2] < 0.15 and med[3] < 0.12 and med[4] < 0.12, med
