@@ -502,21 +502,19 @@ def refine_with_bone_lengths(group: "CameraGroup", points_px: np.ndarray, confid
     in_bone = np.isin(np.arange(J), np.asarray(bones, int).reshape(-1))
     # Free: in a bone and seen by two views or more; other known points hold the bones they end.
     free = known & in_bone[None] & (obs.sum(axis=0) >= 2)
-    bone_rows = [(t, i) for i, (a, b) in enumerate(bones) if np.isfinite(lengths[i])
-                 for t in np.flatnonzero(known[:, a] & known[:, b] & (free[:, a] | free[:, b]))]
+    a_end, b_end = (np.array([bone[k] for bone in bones], int) for k in (0, 1))
+    # A bone counts in a frame where its length is known, both ends are known and one of them moves.
+    counts = np.isfinite(lengths)[None] & known[:, a_end] & known[:, b_end] & (free[:, a_end] | free[:, b_end])
+    bt, bi = np.nonzero(counts)                                            # (frame, bone) of each bone term
     out = X0.copy()
-    if not bone_rows:
+    if not len(bt):
         return out
-    flat = np.flatnonzero(free.ravel())
+    flat = np.flatnonzero(free.ravel())                                    # the moving points, as t * J + j
     obs &= free[None]
     ov, ot, oj = np.nonzero(obs)
     P, focal = group.projections(), group.focal_lengths()
     w = np.sqrt(conf[ov, ot, oj]) * focal[ov] / reprojection_px
-    bt = np.array([t for t, _ in bone_rows])
-    bi = np.array([i for _, i in bone_rows])
-    ia = bt * J + np.array([bones[i][0] for i in bi])                       # flat (t, j) of the bones' ends
-    ib = bt * J + np.array([bones[i][1] for i in bi])
-    io = ot * J + oj
+    io, ia, ib = ot * J + oj, bt * J + a_end[bi], bt * J + b_end[bi]
 
     def residuals(x):
         X = X0.reshape(-1, 3).copy()
@@ -526,20 +524,17 @@ def refine_with_bone_lengths(group: "CameraGroup", points_px: np.ndarray, confid
         r_bone = (np.linalg.norm(X[ia] - X[ib], axis=-1) - lengths[bi]) / length_sigma
         return np.concatenate([r_obs, r_bone])
 
-    # Each residual depends on one point (an observation) or two (a bone): a sparse Jacobian.
+    # Each residual depends on one point (an observation's x or y) or on a bone's moving ends.
     var = np.full(T * J, -1)
     var[flat] = np.arange(len(flat))
-    k = np.arange(3)
-    obs_rows = np.repeat(np.arange(2 * len(ov)), 3)
-    obs_cols = (np.repeat(3 * var[io], 2)[:, None] + k).ravel()
-    ends = np.stack([var[ia], var[ib]], axis=1)                             # (B, 2), -1: held
-    bone_rows_ = np.repeat(2 * len(ov) + np.arange(len(bt)), 2)
-    bone_var = ends.ravel()
-    keep = bone_var >= 0
-    bone_rows_, bone_var = np.repeat(bone_rows_[keep], 3), (3 * bone_var[keep][:, None] + k).ravel()
-    sparsity = coo_matrix((np.ones(len(obs_rows) + len(bone_rows_)),
-                           (np.concatenate([obs_rows, bone_rows_]), np.concatenate([obs_cols, bone_var]))),
-                          shape=(2 * len(ov) + len(bt), 3 * len(flat)))
+    k, n_obs = np.arange(3), 2 * len(ov)
+    rows, cols = [np.repeat(np.arange(n_obs), 3)], [(3 * np.repeat(var[io], 2)[:, None] + k).ravel()]
+    for end in (ia, ib):
+        moving = var[end] >= 0
+        rows.append(np.repeat(n_obs + np.flatnonzero(moving), 3))
+        cols.append((3 * var[end[moving]][:, None] + k).ravel())
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    sparsity = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_obs + len(bt), 3 * len(flat)))
     fit = least_squares(residuals, X0.reshape(-1, 3)[flat].ravel(), jac_sparsity=sparsity.tocsr(), loss="soft_l1",
                         x_scale="jac", method="trf")
     out.reshape(-1, 3)[flat] = fit.x.reshape(-1, 3)
