@@ -26,8 +26,8 @@ frame).
 Two views of one instant: `triangulate_pose_views` undoes single-view left/right label swaps
 (motion.multiview.resolve_left_right, each limb decided whole over `limb_points`: LIMB_LEFT_RIGHT;
 over a clip `left_right_of_views`) and triangulates the effectors (motion.multiview's
-confidence-weighted DLT, with an epipolar check; given a take's bone lengths the head and hands
-hold them, `effectors_holding_bone_lengths`); `PAIR_STATUS` names why an effector is not
+confidence-weighted DLT, with an epipolar check); over a take the head and hands can hold its bone
+lengths (`take_holding_bone_lengths`); `PAIR_STATUS` names why an effector is not
 triangulated (which view did not see it and why, no partner frame, epipolar, reprojection).
 """
 from __future__ import annotations
@@ -398,7 +398,7 @@ def swap_limb_points(limb_px, limb_conf, swapped) -> tuple[np.ndarray, np.ndarra
 
 # The bones over `limb_points` whose lengths over a take hold the head and the hands where two views
 # see their depth poorly (cameras facing each other: on the demo's cam02 + cam04 the right hand went
-# from 52 / 129 to 32 / 75 mm after the pipeline, on cam01 + cam03 the head from 39 / 132 to 25 / 117
+# from 52 / 129 to 32 / 73 mm after the pipeline, on cam01 + cam03 the head from 39 / 132 to 25 / 117
 # mm): the head (the ears' midpoint) to each shoulder, the upper arms, the
 # forearms. The legs are left out: with them the tuning pairs' feet came out farther (cam01 +
 # cam02's left foot 49 -> 55-62 mm median), the ankle and knee keypoints not holding a constant distance.
@@ -420,7 +420,7 @@ def bone_lengths(limb_xyz: np.ndarray) -> np.ndarray:
 
 
 def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
-                                   max_reprojection_px: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
+                                   max_reprojection_px: float = 15.0, block: int = 200) -> tuple[np.ndarray, np.ndarray]:
     """The triangulated head and hands moved to hold the upper body's bone lengths
     (motion.multiview.refine_with_bone_lengths over UPPER_BODY_BONES).
 
@@ -428,8 +428,12 @@ def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, e
     effector_points (T, 5, 3) and effector_valid (T, 5): their effectors' triangulation. lengths
     (6,): UPPER_BODY_BONES' lengths (default: `bone_lengths` of this clip). The shoulders and elbows
     are triangulated here (a view off by more than max_reprojection_px dropped); an effector not
-    triangulated stays missing, and only the head and the hands move. Returns (effector points
-    (T, 5, 3), lengths (6,)).
+    triangulated stays missing, and only the head and the hands move. Solved `block` frames at a
+    time (they are independent): one small solve per block, not per frame (scipy's solver costs
+    ~14 ms a call, a long take's frames one by one minutes). The problem is not convex (a wrist may
+    settle on either side of its elbow), so a rare frame settles differently with another block
+    size (4 of 1500 coordinates on the demo's cam02 + cam04). Returns (effector points (T, 5, 3),
+    lengths (6,)).
     """
     from motion.multiview import refine_with_bone_lengths
 
@@ -440,20 +444,30 @@ def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, e
     X[:, :5] = np.where(valid[..., None], eff, np.nan)
     if lengths is None:
         lengths = bone_lengths(X)
-    moved = refine_with_bone_lengths(group, limb_px, limb_conf, X, UPPER_BODY_BONES, lengths, used=t.used,
-                                     length_sigma=BONE_LENGTH_SIGMA)
+    moved = np.concatenate([refine_with_bone_lengths(group, limb_px[:, b:b + block], limb_conf[:, b:b + block],
+                                                     X[b:b + block], UPPER_BODY_BONES, lengths,
+                                                     used=t.used[:, b:b + block], length_sigma=BONE_LENGTH_SIGMA)
+                            for b in range(0, len(X), block)]) if len(X) else X
     out = eff.copy()
     out[:, :3] = np.where(valid[:, :3, None], moved[:, :3], eff[:, :3])
     return out, np.asarray(lengths, np.float64)
 
 
-def bone_lengths_over_take(group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
-                           swapped, max_reprojection_px: float = 15.0) -> np.ndarray:
-    """(6,) UPPER_BODY_BONES' lengths over a take seen by the views of `group` (the arrays as for
-    `left_right_over_take`), its left/right decision `swapped` (V, T, 2) applied."""
-    px, conf = usable_views(effectors_px, effectors_conf, effectors_reason)
-    lp, lc = swap_limb_points(*limb_points(px, conf, keypoints_px, keypoints_conf), swapped)
-    return bone_lengths(group.triangulate(lp, lc, max_reprojection_px=max_reprojection_px).points)
+def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
+    """A take's frames (`triangulate_pose_views` results, left and right fixed) with the head and the
+    hands holding the take's UPPER_BODY_BONES lengths, measured over the take itself
+    (`effectors_holding_bone_lengths`): (positions (T, 5, 3), lengths (6,) m, NaN for a bone never seen whole)."""
+    rs = list(triangulations)
+    if not rs:
+        return np.zeros((0, 5, 3)), np.full(len(UPPER_BODY_BONES), np.nan)
+
+    def stacked(field):                  # (V, T, ...)
+        return np.stack([getattr(r, field) for r in rs], axis=1)
+
+    limbs = limb_points(stacked("effectors_px"), stacked("effectors_conf"), stacked("keypoints_px"),
+                        stacked("keypoints_conf"))
+    return effectors_holding_bone_lengths(group, *limbs, np.stack([r.positions for r in rs]),
+                                          np.stack([r.valid for r in rs]), None, max_reprojection_px)
 
 
 def left_right_window(group, window: int, max_reprojection_px: float = 15.0):
@@ -515,8 +529,7 @@ def left_right_over_take(group, effectors_px, effectors_conf, effectors_reason, 
 def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_reason, keypoints_px=None,
                            keypoints_conf=None, previous=None, max_reprojection_px: float = 15.0,
                            max_epipolar_px: float = 30.0, fix_left_right: bool = True,
-                           left_right_window=None, group=None, swapped=None,
-                           bone_lengths=None) -> PoseTriangulation:
+                           left_right_window=None, group=None, swapped=None) -> PoseTriangulation:
     """One instant seen by two views: undo single-view left/right swaps, then triangulate.
 
     calibration: motion.stereo.StereoCalibration. effectors_px (2, 5, 2), effectors_conf (2, 5),
@@ -532,8 +545,6 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     group: `CameraGroup.from_stereo(calibration)`, built once by a caller that runs every frame
     (default: built here). swapped (2, G): the left/right decision already made (e.g. over a
     whole take, motion.multiview.resolve_left_right_offline): applied as given, nothing decided.
-    bone_lengths (6,): UPPER_BODY_BONES' lengths (e.g. `bone_lengths_over_take`): the triangulated
-    head and hands are moved to hold them (`effectors_holding_bone_lengths`); None: the plain triangulation.
     """
     from motion.multiview import EFFECTOR_SWAP_GROUPS, CameraGroup, facing_from_views, resolve_left_right
 
@@ -581,12 +592,7 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     status = pair_status(reason[0], reason[1], off_line, bad_fit)
     valid = (status == OK) & r.valid
     out_conf = np.where(valid, conf.min(axis=0), 0.0).astype(np.float32)
-    positions = np.where(valid[:, None], r.points, np.nan)
-    if bone_lengths is not None and valid[:3].any():
-        lp, lc = limb_points(px, conf, kpx, kconf)
-        positions = effectors_holding_bone_lengths(group, lp[:, None], lc[:, None], positions[None], valid[None],
-                                                   bone_lengths, max_reprojection_px)[0][0]
-    return PoseTriangulation(positions, valid, out_conf,
+    return PoseTriangulation(np.where(valid[:, None], r.points, np.nan), valid, out_conf,
                              np.where(both & ~off_line, err, np.nan), status, px, reason,
                              conf.astype(np.float32), kpx, kconf, swapped)
 

@@ -76,7 +76,7 @@ class Triangulate(Node):
         "hold_bone_lengths": Param(bool, True, "pose, over the whole take (left_right_window 0): the head and "
                                                "hands triangulated holding the take's head-to-shoulder, "
                                                "upper-arm and forearm lengths (motion.pose."
-                                               "effectors_holding_bone_lengths), which decide their depth "
+                                               "take_holding_bone_lengths), which decide their depth "
                                                "where the two cameras see it poorly"),
         "hues": Param(dict, {}, "color: OpenCV hue per effector name, overriding the conventions' colours"),
         "min_fill": Param(float, None, "color: blobs less disc-like than this (a partly hidden marker, whose "
@@ -124,7 +124,6 @@ class Triangulate(Node):
             self.previous = np.full((5, 3), np.nan)    # last known effector positions (swap continuity)
             self.lr_window = None                       # the trailing window of the left/right decision
             self.take = None                            # left_right_window 0: every frame, held to the end
-            self.bone_lengths = None                    # whole take: the bone lengths head and hands hold
             self.group = None                           # the calibration as a CameraGroup (at load)
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
             self.detectors = None
@@ -258,43 +257,57 @@ class Triangulate(Node):
 
     def _publish_take(self) -> None:
         """left_right_window 0: the left/right decision over the whole take, then every frame out in order."""
-        from motion.pose import UPPER_BODY_BONE_NAMES, bone_lengths_over_take, left_right_over_take
+        from motion.pose import UPPER_BODY_BONE_NAMES, take_holding_bone_lengths, left_right_over_take
 
         take, self.take = self.take, None
         joined = [got for _, got in take if len(got) == 2]
-        decided = iter(())
+        results = [None] * len(take)
         if joined:
             def stacked(key):    # (2, T, ...) of the left and the right camera
                 return np.array([[got[side][key] for got in joined] for side in ("left", "right")])
 
-            views = [stacked(k) for k in ("px", "conf", "reason", "kpx", "kconf")]
-            swapped = left_right_over_take(self.group, *views, self.p["max_reprojection_px"])
-            decided = iter(swapped.transpose(1, 0, 2))                                          # (T, 2, G)
+            swapped = left_right_over_take(self.group, *(stacked(k) for k in ("px", "conf", "reason", "kpx", "kconf")),
+                                           self.p["max_reprojection_px"])
             self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", len(joined))
+            decided = iter(swapped.transpose(1, 0, 2))                                          # (T, 2, G)
+            results = [self._triangulate(got, next(decided)) if len(got) == 2 else None for _, got in take]
             if self.p["hold_bone_lengths"]:
-                self.bone_lengths = bone_lengths_over_take(self.group, *views, swapped, self.p["max_reprojection_px"])
+                pairs = [r for r in results if r is not None]
+                held, lengths = take_holding_bone_lengths(self.group, pairs, self.p["max_reprojection_px"])
+                for r, positions in zip(pairs, held):
+                    r.positions = positions
                 self.log.info("bone lengths over the take: %s", ", ".join(
-                    f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}"
-                    for n, x in zip(UPPER_BODY_BONE_NAMES, self.bone_lengths)))
-                if not np.isfinite(self.bone_lengths).any():
-                    self.bone_lengths = None
-        for idx, got in take:
-            self._emit_pose(idx, got, next(decided) if len(got) == 2 else None)
+                    f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(UPPER_BODY_BONE_NAMES, lengths)))
+        for (idx, got), r in zip(take, results):
+            self._emit_pose(idx, got, r)
 
-    def _emit_pose(self, idx: int, got: dict, swapped=None) -> None:
-        from motion.pose import KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, triangulate_pose_views
+    def _views(self, got: dict) -> dict:
+        """Both views' fields (px, conf, reason, kpx, kconf) stacked left, right; a missing view all missing."""
+        from motion.pose import KEYPOINT_NAMES, NO_PERSON
 
         k = len(next(iter(got.values()))["names"]) or len(KEYPOINT_NAMES)
         blank = {"px": np.full((5, 2), np.nan), "conf": np.zeros(5, np.float32), "reason": np.full(5, NO_PERSON, np.uint8),
                  "kpx": np.full((k, 2), np.nan), "kconf": np.zeros(k, np.float32)}
         left, right = got.get("left", blank), got.get("right", blank)
+        return {f: np.stack([left[f], right[f]]) for f in ("px", "conf", "reason", "kpx", "kconf")}
+
+    def _triangulate(self, got: dict, swapped=None):
+        """motion.pose.triangulate_pose_views of a frame both cameras saw (`swapped`: decided over the take)."""
+        from motion.pose import triangulate_pose_views
+
+        views = self._views(got)
+        return triangulate_pose_views(self.calib, views["px"], views["conf"], views["reason"], views["kpx"],
+                                      views["kconf"], self.previous, self.p["max_reprojection_px"],
+                                      self.p["max_epipolar_px"], self.p["left_right"], self.lr_window,
+                                      group=self.group, swapped=swapped)
+
+    def _emit_pose(self, idx: int, got: dict, result=None) -> None:
+        from motion.pose import KEYPOINT_NAMES, NO_PARTNER
+
         stamp = got["left"]["stamp"] if "left" in got else got["right"]["stamp"]
-        views = {f: np.stack([left[f], right[f]]) for f in ("px", "conf", "reason", "kpx", "kconf")}
+        views = self._views(got)
         if len(got) == 2:
-            r = triangulate_pose_views(self.calib, views["px"], views["conf"], views["reason"], views["kpx"],
-                                       views["kconf"], self.previous, self.p["max_reprojection_px"],
-                                       self.p["max_epipolar_px"], self.p["left_right"], self.lr_window,
-                                       group=self.group, swapped=swapped, bone_lengths=self.bone_lengths)
+            r = result if result is not None else self._triangulate(got)
             positions, valid, conf, err, status = r.positions, r.valid, r.confidence, r.reprojection_error, r.status
             views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
             self.previous = np.where(np.isfinite(positions), positions, self.previous)

@@ -284,3 +284,26 @@ def test_demo_head_and_hands_holding_bone_lengths_where_two_cameras_face_each_ot
     for names in (["cam01", "cam02"], ["cam03", "cam04"]):
         (m0, q0), (m1, q1) = upper_body_mm(names)
         assert (m1 < m0 + 5).all() and (q1 < q0 + 10).all(), (names, m0, q0, m1, q1)
+
+
+def test_demo_bone_lengths_solved_in_blocks_as_at_once(shared_data):
+    # Frames are independent: a long take is solved a block at a time (one solve per frame would
+    # cost minutes), and the blocks give what one solve over the clip gives — but for a rare frame:
+    # the problem is not convex (a wrist may settle on either side of its elbow), and the solver's
+    # steps, taken over a block, can settle it in the other basin (4 of 1500 coordinates here).
+    from tests.demo_data import DEMO_CAMERAS, demo_cameras, demo_points
+
+    names = ["cam02", "cam04"]
+    idx = [DEMO_CAMERAS.index(n) for n in names]
+    sub = demo_cameras(shared_data).subset(names)
+    px, conf, kpx, kconf = (a[idx] for a in demo_points(shared_data))
+    lr = pose.left_right_of_views(sub, px, conf, kpx, kconf)
+    tri = sub.triangulate(lr.points_px, lr.confidence, max_reprojection_px=15.0)
+    limbs = pose.swap_limb_points(*pose.limb_points(px, conf, kpx, kconf), lr.swapped)
+    whole, lengths = pose.effectors_holding_bone_lengths(sub, *limbs, tri.points, tri.valid)
+    blocks, same = pose.effectors_holding_bone_lengths(sub, *limbs, tri.points, tri.valid, block=7)
+    np.testing.assert_array_equal(lengths, same)
+    np.testing.assert_array_equal(np.isnan(blocks), np.isnan(whole))
+    close = np.abs(blocks - whole)[np.isfinite(whole)] < 1e-3
+    assert close.mean() > 0.99, close.mean()
+    assert pose.take_holding_bone_lengths(sub, [])[0].shape == (0, 5, 3)
