@@ -64,7 +64,8 @@ from bench.accuracy import launch, launch_graph  # noqa: E402
 from motion.body import EFFECTORS, heading_rotation, rotation_about_y  # noqa: E402
 from motion.calibration_formats import parse_qca  # noqa: E402
 from motion.multiview import MultiViewPoints, median_reprojection_px, refine_principal_points  # noqa: E402
-from motion.pose import effectors_holding_bone_lengths, left_right_of_views, limb_points, swap_limb_points  # noqa: E402
+from motion.pose import (LIMB_SWAP_GROUPS, effectors_holding_bone_lengths, left_right_of_views, limb_points,  # noqa: E402
+                         swap_limb_points)
 from motion.tables import format_positions_csv, parse_positions_csv  # noqa: E402
 
 SECTION = "Markerless video"
@@ -99,11 +100,6 @@ def load_demo(demo: Path, min_visibility: float = 0.5, detector_kw: dict | None 
     return group, notes, tracks, time.perf_counter() - t0
 
 
-# Body keypoints that give the heading (left minus right): shoulders, then hips. A view's hands
-# swap carries its shoulders with it, its feet swap its hips (motion.pose's swap chains).
-TORSO = ("left_shoulder", "right_shoulder", "left_hip", "right_hip")
-
-
 class Stacked(NamedTuple):
     px: np.ndarray       # (V, T, 5, 2) effector pixels, NaN missing
     conf: np.ndarray     # (V, T, 5), 0 where missing
@@ -112,12 +108,6 @@ class Stacked(NamedTuple):
 
     def views(self, idx) -> "Stacked":
         return Stacked(*(a[list(idx)] for a in self))
-
-    def keypoints(self, names) -> tuple[np.ndarray, np.ndarray]:
-        from motion.pose import KEYPOINT_NAMES
-
-        idx = [KEYPOINT_NAMES.index(n) for n in names]
-        return self.kpx[:, :, idx], self.kconf[:, :, idx]
 
 
 def stacked(tracks, names) -> Stacked:
@@ -148,16 +138,13 @@ def triangulate(group, s: Stacked, fix: bool, hold_bones: bool = False) -> Trian
         fit = group.triangulate(lr.points_px, lr.confidence, max_reprojection_px=MAX_REPROJECTION_PX)
         swapped, fixed_px, fixed_conf = lr.swapped, lr.points_px, lr.confidence
         points = fit.points
-        if hold_bones:
-            limbs = swap_limb_points(*limb_points(s.px, s.conf, s.kpx, s.kconf), swapped)
-            points, _ = effectors_holding_bone_lengths(group, *limbs, fit.points, fit.valid, None, MAX_REPROJECTION_PX)
-    torso, tconf = s.keypoints(TORSO)
-    tp, tc = torso.copy(), tconf.copy()
-    for g, (a, b) in enumerate(((0, 1), (2, 3))):
-        m = swapped[:, :, g]
-        tp[m, a], tp[m, b] = torso[m, b], torso[m, a]
-        tc[m, a], tc[m, b] = tconf[m, b], tconf[m, a]
-    t3 = group.triangulate(tp, tc, max_reprojection_px=MAX_REPROJECTION_PX).points
+    limb_px, limb_conf = swap_limb_points(*limb_points(s.px, s.conf, s.kpx, s.kconf), swapped)
+    if fix and hold_bones:
+        points, _ = effectors_holding_bone_lengths(group, limb_px, limb_conf, fit.points, fit.valid, None,
+                                                   MAX_REPROJECTION_PX)
+    # The heading from the shoulders and hips (left minus right), swapped with their limbs.
+    torso = [*LIMB_SWAP_GROUPS[0][1], *LIMB_SWAP_GROUPS[1][1]]      # the shoulders, the hips (left, right)
+    t3 = group.triangulate(limb_px[:, :, torso], limb_conf[:, :, torso], max_reprojection_px=MAX_REPROJECTION_PX).points
     rot = heading_rotation((t3[:, 0] - t3[:, 1]) + (t3[:, 2] - t3[:, 3]))
     return Triangulated(points, fit.valid, swapped.any(axis=2).sum(axis=1), rot, fixed_px, fixed_conf, fit)
 

@@ -367,6 +367,12 @@ def limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf) -> t
             np.concatenate([np.asarray(effectors_conf, np.float64), kconf], axis=-1))
 
 
+def _nose(keypoints_px, keypoints_conf) -> tuple[np.ndarray, np.ndarray]:
+    """The nose's pixels (..., 2) and confidence (..., 0 where not seen) of keypoints (..., K, 2), (..., K)."""
+    nose = np.asarray(keypoints_px, np.float64)[..., _K["nose"], :]
+    return nose, np.where(np.isfinite(nose).all(-1), np.asarray(keypoints_conf, np.float64)[..., _K["nose"]], 0.0)
+
+
 def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypoints_conf, **resolve_kw):
     """The left/right fix of a clip seen by the cameras of `group`, each limb decided whole.
 
@@ -377,10 +383,9 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
     """
     from motion.multiview import LeftRight, resolve_left_right_offline
 
-    nose = np.asarray(keypoints_px, np.float64)[:, :, _K["nose"]]
-    nose_conf = np.where(np.isfinite(nose).all(-1), np.asarray(keypoints_conf, np.float64)[:, :, _K["nose"]], 0.0)
     px, conf = limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf)
-    lr = resolve_left_right_offline(group, px, conf, nose, nose_conf, **{**LIMB_LEFT_RIGHT, **resolve_kw})
+    lr = resolve_left_right_offline(group, px, conf, *_nose(keypoints_px, keypoints_conf),
+                                    **{**LIMB_LEFT_RIGHT, **resolve_kw})
     return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
 
 
@@ -425,10 +430,11 @@ def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, e
     (motion.multiview.refine_with_bone_lengths over UPPER_BODY_BONES).
 
     limb_px (V, T, 13, 2) and limb_conf (V, T, 13): `limb_points` with the left/right fix applied;
-    effector_points (T, 5, 3) and effector_valid (T, 5): their effectors' triangulation. lengths
-    (6,): UPPER_BODY_BONES' lengths (default: `bone_lengths` of this clip). The shoulders and elbows
-    are triangulated here (a view off by more than max_reprojection_px dropped); an effector not
-    triangulated stays missing, and only the head and the hands move. Solved `block` frames at a
+    effector_points (T, 5, 3) and effector_valid (T, 5): their effectors' triangulation (from every
+    view that sees them: a pair's). lengths (6,): UPPER_BODY_BONES' lengths (default: `bone_lengths`
+    of this clip). The other limb keypoints are triangulated here (a view off by more than
+    max_reprojection_px dropped); an effector not triangulated stays missing, and only the head and
+    the hands move. Solved `block` frames at a
     time (they are independent): one small solve per block, not per frame (scipy's solver costs
     ~14 ms a call, a long take's frames one by one minutes). The problem is not convex (a wrist may
     settle on either side of its elbow), so a rare frame settles differently with another block
@@ -437,16 +443,16 @@ def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, e
     """
     from motion.multiview import refine_with_bone_lengths
 
-    t = group.triangulate(limb_px, limb_conf, max_reprojection_px=max_reprojection_px)
     valid = np.asarray(effector_valid, bool)
     eff = np.asarray(effector_points, np.float64)
-    X = t.points.copy()
-    X[:, :5] = np.where(valid[..., None], eff, np.nan)
+    chain = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=max_reprojection_px)
+    X = np.concatenate([np.where(valid[..., None], eff, np.nan), chain.points], axis=1)
+    used = np.concatenate([np.ones(limb_px.shape[:2] + (5,), bool), chain.used], axis=2)
     if lengths is None:
         lengths = bone_lengths(X)
     moved = np.concatenate([refine_with_bone_lengths(group, limb_px[:, b:b + block], limb_conf[:, b:b + block],
                                                      X[b:b + block], UPPER_BODY_BONES, lengths,
-                                                     used=t.used[:, b:b + block], length_sigma=BONE_LENGTH_SIGMA)
+                                                     used=used[:, b:b + block], length_sigma=BONE_LENGTH_SIGMA)
                             for b in range(0, len(X), block)]) if len(X) else X
     out = eff.copy()
     out[:, :3] = np.where(valid[:, :3, None], moved[:, :3], eff[:, :3])
@@ -519,8 +525,8 @@ def left_right_over_take(group, effectors_px, effectors_conf, effectors_reason, 
     """(2, T, G) the left/right swaps of two views over a whole take, for `triangulate_pose_views(swapped=...)`.
 
     effectors_px (2, T, 5, 2), effectors_conf and effectors_reason (2, T, 5), keypoints_px
-    (2, T, K, 2) and keypoints_conf (2, T, K) in KEYPOINT_NAMES order: motion.multiview.
-    resolve_left_right_offline, the facing from the nose, wrong matches judged by max_reprojection_px.
+    (2, T, K, 2) and keypoints_conf (2, T, K) in KEYPOINT_NAMES order: `left_right_of_views` of the
+    usable observations, wrong matches judged by max_reprojection_px.
     """
     px, conf = usable_views(effectors_px, effectors_conf, effectors_reason)
     return left_right_of_views(group, px, conf, keypoints_px, keypoints_conf, track_max_px=max_reprojection_px).swapped
@@ -536,15 +542,15 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     effectors_reason (2, 5) (MISSING_REASONS) of the left and right view; keypoints_px (2, K, 2)
     and keypoints_conf (2, K) in KEYPOINT_NAMES order (the nose gives the facing direction).
     previous (5, 3): the effectors' last known world positions (NaN: unknown), the continuity
-    reference of the swap decision; with `left_right_window` (a motion.multiview.LeftRightWindow)
-    the decision is made over that trailing window of frames instead (`left_right_window`). The fix
+    reference of the swap decision; with `left_right_window` (`left_right_window(...)`, a
+    motion.multiview.LeftRightWindow) the decision is made over that trailing window instead. The fix
     is motion.multiview.resolve_left_right (hands and feet independently, each limb whole: LIMB_LEFT_RIGHT;
     facing from the nose and the head), the triangulation the confidence-weighted DLT
     of motion.multiview; an effector seen in both views but off its epipolar line by more than
     `max_epipolar_px`, or reprojecting worse than `max_reprojection_px`, is not triangulated.
     group: `CameraGroup.from_stereo(calibration)`, built once by a caller that runs every frame
     (default: built here). swapped (2, G): the left/right decision already made (e.g. over a
-    whole take, motion.multiview.resolve_left_right_offline): applied as given, nothing decided.
+    whole take, `left_right_over_take`): applied as given, nothing decided.
     """
     from motion.multiview import EFFECTOR_SWAP_GROUPS, CameraGroup, facing_from_views, resolve_left_right
 
@@ -560,8 +566,7 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     swapped = np.array(swapped, bool).reshape(2, len(EFFECTOR_SWAP_GROUPS)) if decided else \
         np.zeros((2, len(EFFECTOR_SWAP_GROUPS)), bool)
     if not decided and fix_left_right and (conf > 0).any():
-        nose = kpx[:, None, _K["nose"]]
-        nconf = np.where(np.isfinite(nose).all(-1), kconf[:, None, _K["nose"]], 0.0)
+        nose, nconf = _nose(kpx[:, None], kconf[:, None])
         facing = facing_from_views(group, px[:, None, 0], conf[:, None, 0], nose, nconf, max_reprojection_px)
         lpx, lconf = limb_points(px, conf, kpx, kconf)
         if left_right_window is not None:

@@ -36,6 +36,8 @@ whose images do not have the calibrated size is an error naming the pair, counte
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from bus.node import Node, main
@@ -260,22 +262,21 @@ class Triangulate(Node):
         from motion.pose import UPPER_BODY_BONE_NAMES, take_holding_bone_lengths, left_right_over_take
 
         take, self.take = self.take, None
-        joined = [got for _, got in take if len(got) == 2]
+        views = [self._views(got) if len(got) == 2 else None for _, got in take]
         results = [None] * len(take)
+        joined = [v for v in views if v is not None]
         if joined:
-            def stacked(key):    # (2, T, ...) of the left and the right camera
-                return np.array([[got[side][key] for got in joined] for side in ("left", "right")])
-
-            swapped = left_right_over_take(self.group, *(stacked(k) for k in ("px", "conf", "reason", "kpx", "kconf")),
+            stacked = {k: np.stack([v[k] for v in joined], axis=1) for k in joined[0]}      # (2, T, ...)
+            swapped = left_right_over_take(self.group, *(stacked[k] for k in ("px", "conf", "reason", "kpx", "kconf")),
                                            self.p["max_reprojection_px"])
             self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", len(joined))
             decided = iter(swapped.transpose(1, 0, 2))                                          # (T, 2, G)
-            results = [self._triangulate(got, next(decided)) if len(got) == 2 else None for _, got in take]
+            results = [None if v is None else self._triangulate(v, next(decided)) for v in views]
             if self.p["hold_bone_lengths"]:
                 pairs = [r for r in results if r is not None]
                 held, lengths = take_holding_bone_lengths(self.group, pairs, self.p["max_reprojection_px"])
-                for r, positions in zip(pairs, held):
-                    r.positions = positions
+                held = iter(held)
+                results = [None if r is None else replace(r, positions=next(held)) for r in results]
                 self.log.info("bone lengths over the take: %s", ", ".join(
                     f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(UPPER_BODY_BONE_NAMES, lengths)))
         for (idx, got), r in zip(take, results):
@@ -291,11 +292,11 @@ class Triangulate(Node):
         left, right = got.get("left", blank), got.get("right", blank)
         return {f: np.stack([left[f], right[f]]) for f in ("px", "conf", "reason", "kpx", "kconf")}
 
-    def _triangulate(self, got: dict, swapped=None):
-        """motion.pose.triangulate_pose_views of a frame both cameras saw (`swapped`: decided over the take)."""
+    def _triangulate(self, views: dict, swapped=None):
+        """motion.pose.triangulate_pose_views of a frame both cameras saw (`_views`; `swapped`: decided
+        over the take)."""
         from motion.pose import triangulate_pose_views
 
-        views = self._views(got)
         return triangulate_pose_views(self.calib, views["px"], views["conf"], views["reason"], views["kpx"],
                                       views["kconf"], self.previous, self.p["max_reprojection_px"],
                                       self.p["max_epipolar_px"], self.p["left_right"], self.lr_window,
@@ -305,15 +306,15 @@ class Triangulate(Node):
         from motion.pose import KEYPOINT_NAMES, NO_PARTNER
 
         stamp = got["left"]["stamp"] if "left" in got else got["right"]["stamp"]
-        views = self._views(got)
         if len(got) == 2:
-            r = result if result is not None else self._triangulate(got)
+            r = result if result is not None else self._triangulate(self._views(got))
             positions, valid, conf, err, status = r.positions, r.valid, r.confidence, r.reprojection_error, r.status
             views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
             self.previous = np.where(np.isfinite(positions), positions, self.previous)
             for v, side in enumerate(("left", "right")):
                 self.swaps[side] += bool(r.swapped[v].any())
         else:
+            views = self._views(got)
             side = next(iter(got))
             self.no_partner[side] += 1
             if self.no_partner[side] <= 5 or self.no_partner[side] % 100 == 0:

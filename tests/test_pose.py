@@ -246,27 +246,34 @@ def test_demo_every_pair_labels_as_the_four_cameras_do(shared_data):
     assert sum(wrong.values()) <= 20, wrong
 
 
+def _demo_pair_limbs(shared_data, names, max_reprojection_px):
+    """A demo pair with left and right fixed: (its cameras, its effectors' triangulation, its
+    `limb_points` with the swaps applied)."""
+    from tests.demo_data import DEMO_CAMERAS, demo_cameras, demo_points
+
+    idx = [DEMO_CAMERAS.index(n) for n in names]
+    sub = demo_cameras(shared_data).subset(names)
+    px, conf, kpx, kconf = (a[idx] for a in demo_points(shared_data))
+    lr = pose.left_right_of_views(sub, px, conf, kpx, kconf)
+    tri = sub.triangulate(lr.points_px, lr.confidence, max_reprojection_px=max_reprojection_px)
+    return sub, tri, pose.swap_limb_points(*pose.limb_points(px, conf, kpx, kconf), lr.swapped)
+
+
 def test_demo_head_and_hands_holding_bone_lengths_where_two_cameras_face_each_other(shared_data):
     # cam02 + cam04 and cam01 + cam03 face each other (157 and 161 degrees at the person): depth along
     # their common line is poorly seen, and the take's head-to-shoulder and arm lengths hold it
     # (measured, median / p95 mm from the four cameras: cam02 + cam04's right hand 53 / 154 -> 34 / 84,
     # its head 22 / 77 -> 20 / 55; cam01 + cam03's head 38 / 136 -> 26 / 113); on the tuning pairs,
     # which see depth well, the head and hands move a few mm either way.
-    from tests.demo_data import DEMO_CAMERAS, demo_left_right, demo_points
+    from tests.demo_data import demo_left_right
 
     group, _, ref_lr = demo_left_right(shared_data)
     ref = group.triangulate(ref_lr.points_px, ref_lr.confidence, max_reprojection_px=20.0).points
-    px, conf, kpx, kconf = demo_points(shared_data)
-    limbs = pose.limb_points(px, conf, kpx, kconf)
 
     def upper_body_mm(names):
         """(median, p95) (3,) mm of the head and hands, plain and holding the bones."""
-        idx = [DEMO_CAMERAS.index(n) for n in names]
-        sub = group.subset(names)
-        lr = pose.left_right_of_views(sub, px[idx], conf[idx], kpx[idx], kconf[idx])
-        tri = sub.triangulate(lr.points_px, lr.confidence, max_reprojection_px=20.0)
-        lp, lc = pose.swap_limb_points(limbs[0][idx], limbs[1][idx], lr.swapped)
-        held, lengths = pose.effectors_holding_bone_lengths(sub, lp, lc, tri.points, tri.valid, max_reprojection_px=20.0)
+        sub, tri, limbs = _demo_pair_limbs(shared_data, names, 20.0)
+        held, lengths = pose.effectors_holding_bone_lengths(sub, *limbs, tri.points, tri.valid, max_reprojection_px=20.0)
         assert ((lengths > 0.15) & (lengths < 0.35)).all(), lengths           # a person's, in metres
         np.testing.assert_array_equal(np.isfinite(held).all(-1), tri.valid)     # nothing gained or lost
         np.testing.assert_array_equal(held[:, 3:], tri.points[:, 3:])           # the feet as triangulated
@@ -291,15 +298,7 @@ def test_demo_bone_lengths_solved_in_blocks_as_at_once(shared_data):
     # cost minutes), and the blocks give what one solve over the clip gives — but for a rare frame:
     # the problem is not convex (a wrist may settle on either side of its elbow), and the solver's
     # steps, taken over a block, can settle it in the other basin (4 of 1500 coordinates here).
-    from tests.demo_data import DEMO_CAMERAS, demo_cameras, demo_points
-
-    names = ["cam02", "cam04"]
-    idx = [DEMO_CAMERAS.index(n) for n in names]
-    sub = demo_cameras(shared_data).subset(names)
-    px, conf, kpx, kconf = (a[idx] for a in demo_points(shared_data))
-    lr = pose.left_right_of_views(sub, px, conf, kpx, kconf)
-    tri = sub.triangulate(lr.points_px, lr.confidence, max_reprojection_px=15.0)
-    limbs = pose.swap_limb_points(*pose.limb_points(px, conf, kpx, kconf), lr.swapped)
+    sub, tri, limbs = _demo_pair_limbs(shared_data, ["cam02", "cam04"], 15.0)
     whole, lengths = pose.effectors_holding_bone_lengths(sub, *limbs, tri.points, tri.valid)
     blocks, same = pose.effectors_holding_bone_lengths(sub, *limbs, tri.points, tri.valid, block=7)
     np.testing.assert_array_equal(lengths, same)
