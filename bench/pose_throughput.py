@@ -106,14 +106,18 @@ def run_graph(graph: Path, work: Path) -> dict:
 def run_in_process(left: Path, right: Path, calib_path: Path) -> dict:
     from media.recordings import VideoPairReader
     from motion.multiview import CameraGroup
-    from motion.pose import PoseDetector, left_right_window, triangulate_pose_views
+    from motion.pose import BoneLengthHold, PoseDetector, left_right_window, triangulate_pose_views
     from motion.stereo import load_calibration
     from nodes.triangulate import Triangulate
 
     calib = load_calibration(calib_path)
-    # what the triangulate node does: the group built once, the left/right decision over its window
+    # what the triangulate node does: the group built once, the left/right decision over its window,
+    # the head and hands held to each bone's length after its first frames
     group = CameraGroup.from_stereo(calib)
-    window = left_right_window(group, Triangulate.params["left_right_window"].default, TRI["max_reprojection_px"])
+    defaults = {k: p.default for k, p in Triangulate.params.items()}
+    window = left_right_window(group, defaults["left_right_window"], TRI["max_reprojection_px"])
+    hold = BoneLengthHold(group, defaults["bone_warmup"], TRI["max_reprojection_px"]) \
+        if defaults["hold_bone_lengths"] else None
     detectors = [PoseDetector(), PoseDetector()]
     reader = VideoPairReader(str(left), str(right))
     out = []
@@ -131,8 +135,9 @@ def run_in_process(left: Path, right: Path, calib_path: Path) -> dict:
                                        np.stack([rl.keypoints_conf, rr.keypoints_conf]), previous,
                                        TRI["max_reprojection_px"], TRI["max_epipolar_px"],
                                        left_right_window=window, group=group)
-            previous = np.where(np.isfinite(r.positions), r.positions, previous)
-            out.append(r.positions)
+            positions = r.positions if hold is None else hold.hold(r)
+            previous = np.where(np.isfinite(positions), positions, previous)
+            out.append(positions)
         dt = time.perf_counter() - t0
     finally:
         reader.close()

@@ -344,7 +344,51 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
         out["reference_pipeline"]["lab_heading"] = {"all5": float(np.isfinite(lab).all(-1).all(-1).mean()),
                                                     "lost": stage_losses(lab_dir, lab_summary, ref.points, lab)}
     out["refined"] = refined_diagnostic(group, st, ref, work, heading, out["pairs"])
+    out["live"] = live_diagnostic(group, st, ref)
     return out
+
+
+def live_diagnostic(group, st: Stacked, ref: Triangulated) -> dict:
+    """Each pair as the live graph's triangulate node takes it (graphs/live_pose.yaml's thresholds,
+    every frame, lossless): frame by frame, the left/right decision over its trailing window, plain
+    and with the head and hands holding each bone's length after its first `bone_warmup` frames
+    (motion.pose.BoneLengthHold); the hold's time per frame against the rest of the frame's."""
+    from motion.multiview import CameraGroup
+    from motion.pose import LOW_CONFIDENCE, OK, BoneLengthHold, left_right_window, triangulate_pose_views
+    from nodes.triangulate import Triangulate
+
+    defaults = {k: p.default for k, p in Triangulate.params.items()}
+    repro, epi = 15.0, 30.0                                   # graphs/live_pose.yaml
+    rows = []
+    for a, b in itertools.combinations(range(4), 2):
+        names = [CAMERAS[a], CAMERAS[b]]
+        calib = group.stereo(*names)
+        g = CameraGroup.from_stereo(calib)
+        window = left_right_window(g, defaults["left_right_window"], repro)
+        hold = BoneLengthHold(g, defaults["bone_warmup"], repro)
+        v = st.views((a, b))
+        reason = np.where(np.isfinite(v.px).all(-1), OK, LOW_CONFIDENCE).astype(np.uint8)
+        previous, plain, held, t_frame, t_hold, known = np.full((5, 3), np.nan), [], [], 0.0, 0.0, None
+        for t in range(v.px.shape[1]):
+            t0 = time.perf_counter()
+            r = triangulate_pose_views(calib, v.px[:, t], v.conf[:, t], reason[:, t], v.kpx[:, t], v.kconf[:, t],
+                                       previous, repro, epi, left_right_window=window, group=g)
+            t1 = time.perf_counter()
+            h = hold.hold(r)
+            t_frame, t_hold = t_frame + t1 - t0, t_hold + time.perf_counter() - t1
+            previous = np.where(np.isfinite(h), h, previous)
+            plain.append(r.positions)
+            held.append(h)
+            if known is None and np.isfinite(hold.lengths).all():
+                known = t
+        row = {"pair": names, "frames": v.px.shape[1], "all_known_at": known,
+               "frame_ms": 1000 * t_frame / v.px.shape[1], "hold_ms": 1000 * t_hold / v.px.shape[1]}
+        for key, pts in (("plain", np.array(plain)), ("held", np.array(held))):
+            med, p95, n = distances_mm(pts, ref.points)
+            row[key] = {"median": med.tolist(), "p95": p95.tolist(), "n": n.tolist()}
+        rows.append(row)
+    return {"bone_warmup": defaults["bone_warmup"], "left_right_window": defaults["left_right_window"],
+            "pairs": rows}
 
 
 def refined_diagnostic(group, st: Stacked, ref: Triangulated, work: Path, heading: bool, pairs: list) -> dict:
@@ -526,6 +570,22 @@ def format_section(r: dict, meta: dict) -> str:
         lines += ["", head, "", "| target | met | result |", "|---|---|---|"]
         for name, ok, detail in targets(r, key):
             lines.append(f"| {name} | {'yes' if ok else 'no'} | {detail} |")
+    lv = r["live"]
+    lines += ["", "Live, as `graphs/live_pose.yaml`'s triangulate takes a pair (its thresholds, every frame): frame "
+              f"by frame, the left/right decision over a trailing {lv['left_right_window']}-frame window, plain and "
+              "with the head and hands holding each bone's length once it is measured (motion.pose.BoneLengthHold: "
+              f"the median over the bone's first {lv['bone_warmup']} frames seen whole, then fixed; on this "
+              "100-frame clip the frames before are plain). Head and hands, mm, median / p95; the hold's time per "
+              "frame against the rest of the frame's (the left/right window and the triangulation), measured in the "
+              "same run:", "", "| pair | stage | Head | LHand | RHand | every bone held from frame | ms per frame |",
+              "|---|---|---|---|---|---|---|"]
+    for p in lv["pairs"]:
+        for key in ("plain", "held"):
+            s = p[key]
+            cells = [f"{_f(m)} / {_f(q)}" for m, q in zip(s["median"][:3], s["p95"][:3])]
+            extra = (["", f"{p['frame_ms']:.1f}"] if key == "plain"
+                     else ["—" if p["all_known_at"] is None else str(p["all_known_at"]), f"+{p['hold_ms']:.1f}"])
+            lines.append(f"| {' + '.join(p['pair']) if key == 'plain' else ''} | {key} | " + " | ".join(cells + extra) + " |")
     rf = r["refined"]
     h0, h1 = rf["held_out_frames"]
     lines += ["", "What limits a pair — the calibration's agreement with these videos, then the pair's geometry, "

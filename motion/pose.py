@@ -415,13 +415,44 @@ UPPER_BODY_BONE_NAMES = ("head-left shoulder", "head-right shoulder", "left uppe
 BONE_LENGTH_SIGMA = 0.03
 
 
+def _bone_distances(limb_xyz: np.ndarray) -> np.ndarray:
+    """(T, 6) UPPER_BODY_BONES' lengths (m) frame by frame, NaN where an end is not triangulated."""
+    X = np.asarray(limb_xyz, np.float64)
+    return np.stack([np.linalg.norm(X[:, a] - X[:, b], axis=-1) for a, b in UPPER_BODY_BONES], axis=1)
+
+
 def bone_lengths(limb_xyz: np.ndarray) -> np.ndarray:
     """(6,) UPPER_BODY_BONES' lengths (m): the median over the frames where both ends are
     triangulated (NaN for a bone never seen whole). limb_xyz (T, 13, 3): `limb_points` triangulated."""
-    X = np.asarray(limb_xyz, np.float64)
-    d = np.stack([np.linalg.norm(X[:, a] - X[:, b], axis=-1) for a, b in UPPER_BODY_BONES], axis=1)
+    d = _bone_distances(limb_xyz)
     ok = np.isfinite(d)
     return np.array([np.median(d[ok[:, i], i]) if ok[:, i].any() else np.nan for i in range(len(UPPER_BODY_BONES))])
+
+
+def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid, max_reprojection_px):
+    """(limb points (T, 13, 3), used (V, T, 13)): the effectors as triangulated (NaN unless valid) and
+    the rest of `limb_points` triangulated here (a view off by more than max_reprojection_px dropped)."""
+    valid = np.asarray(effector_valid, bool)
+    chain = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=max_reprojection_px)
+    X = np.concatenate([np.where(valid[..., None], np.asarray(effector_points, np.float64), np.nan), chain.points],
+                       axis=1)
+    return X, np.concatenate([np.ones(limb_px.shape[:2] + (5,), bool), chain.used], axis=2)
+
+
+def _holding(group, limb_px, limb_conf, X, used, effector_points, effector_valid, lengths, block) -> np.ndarray:
+    """effector_points (T, 5, 3) with the valid head and hands moved to hold `lengths` (over `X`, `used`:
+    `_limbs_triangulated`), `block` frames a solve."""
+    from motion.multiview import refine_with_bone_lengths
+
+    eff = np.asarray(effector_points, np.float64)
+    moved = np.concatenate([refine_with_bone_lengths(group, limb_px[:, b:b + block], limb_conf[:, b:b + block],
+                                                     X[b:b + block], UPPER_BODY_BONES, lengths,
+                                                     used=used[:, b:b + block], length_sigma=BONE_LENGTH_SIGMA)
+                            for b in range(0, len(X), block)]) if len(X) else X
+    out = eff.copy()
+    valid = np.asarray(effector_valid, bool)
+    out[:, :3] = np.where(valid[:, :3, None], moved[:, :3], eff[:, :3])
+    return out
 
 
 def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
@@ -435,28 +466,51 @@ def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, e
     of this clip). The other limb keypoints are triangulated here (a view off by more than
     max_reprojection_px dropped); an effector not triangulated stays missing, and only the head and
     the hands move. Solved `block` frames at a
-    time (they are independent): one small solve per block, not per frame (scipy's solver costs
-    ~14 ms a call, a long take's frames one by one minutes). The problem is not convex (a wrist may
+    time (they are independent): one sparse solve per block, not one per frame (~5 ms a frame
+    dense, minutes on a long take; live, BoneLengthHold, one frame is all there is). The problem is not convex (a wrist may
     settle on either side of its elbow), so a rare frame settles differently with another block
     size (4 of 1500 coordinates on the demo's cam02 + cam04). Returns (effector points (T, 5, 3),
     lengths (6,)).
     """
-    from motion.multiview import refine_with_bone_lengths
-
-    valid = np.asarray(effector_valid, bool)
-    eff = np.asarray(effector_points, np.float64)
-    chain = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=max_reprojection_px)
-    X = np.concatenate([np.where(valid[..., None], eff, np.nan), chain.points], axis=1)
-    used = np.concatenate([np.ones(limb_px.shape[:2] + (5,), bool), chain.used], axis=2)
+    X, used = _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid, max_reprojection_px)
     if lengths is None:
         lengths = bone_lengths(X)
-    moved = np.concatenate([refine_with_bone_lengths(group, limb_px[:, b:b + block], limb_conf[:, b:b + block],
-                                                     X[b:b + block], UPPER_BODY_BONES, lengths,
-                                                     used=used[:, b:b + block], length_sigma=BONE_LENGTH_SIGMA)
-                            for b in range(0, len(X), block)]) if len(X) else X
-    out = eff.copy()
-    out[:, :3] = np.where(valid[:, :3, None], moved[:, :3], eff[:, :3])
-    return out, np.asarray(lengths, np.float64)
+    return (_holding(group, limb_px, limb_conf, X, used, effector_points, effector_valid, lengths, block),
+            np.asarray(lengths, np.float64))
+
+
+class BoneLengthHold:
+    """The bone-length hold frame by frame (live), with lengths measured from the take's first frames.
+
+    A live graph has no take to measure the lengths over, so each of UPPER_BODY_BONES is measured
+    as its median over the first `warmup` frames in which both its ends are triangulated, then
+    fixed, like the actor's body after the scaler's warm-up (a person who walks in late, or an arm
+    hidden at the start, is measured when seen). `hold` takes one frame's `triangulate_pose_views`
+    result and returns its effector positions (5, 3): as triangulated until a bone's length is
+    known, then with the head and the hands holding the known lengths (one dense solve, ~5 ms).
+    `lengths` (6,) m, NaN while still measured.
+    """
+
+    def __init__(self, group, warmup: int = 30, max_reprojection_px: float = 15.0):
+        if warmup < 1:
+            raise ValueError(f"BoneLengthHold: warmup must be >= 1 frame, got {warmup}")
+        self.group, self.warmup, self.max_reprojection_px = group, int(warmup), float(max_reprojection_px)
+        self.lengths = np.full(len(UPPER_BODY_BONES), np.nan)
+        self._seen: list[list[float]] = [[] for _ in UPPER_BODY_BONES]
+
+    def hold(self, result: "PoseTriangulation") -> np.ndarray:
+        limb_px, limb_conf = limb_points(result.effectors_px[:, None], result.effectors_conf[:, None],
+                                         result.keypoints_px[:, None], result.keypoints_conf[:, None])
+        eff, valid = result.positions[None], result.valid[None]
+        X, used = _limbs_triangulated(self.group, limb_px, limb_conf, eff, valid, self.max_reprojection_px)
+        for i, d in enumerate(_bone_distances(X)[0]):
+            if np.isnan(self.lengths[i]) and np.isfinite(d):
+                self._seen[i].append(float(d))
+                if len(self._seen[i]) == self.warmup:
+                    self.lengths[i] = float(np.median(self._seen[i]))
+        if not np.isfinite(self.lengths).any():
+            return np.asarray(result.positions, np.float64)
+        return _holding(self.group, limb_px, limb_conf, X, used, eff, valid, self.lengths, 1)[0]
 
 
 def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float = 15.0) -> tuple[np.ndarray, np.ndarray]:

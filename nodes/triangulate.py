@@ -19,9 +19,10 @@ the whole take: every joined frame is held until both streams end, decided at on
 motion.pose.left_right_over_take and then published in order — for recorded video,
 where the frames after a hard stretch help decide it too) and triangulates the five effectors seen in both
 views (motion.pose.triangulate_pose_views: confidence-weighted DLT, epipolar and reprojection
-checks; over the whole take, `hold_bone_lengths`, the head and the hands are moved to hold the take's
-head-to-shoulder, upper-arm and forearm lengths, which decide their depth where two cameras facing each
-other see it poorly). Its `detections` output is then a PoseDetections: both views' effectors and keypoints
+checks; then, `hold_bone_lengths`, the head and the hands are moved to hold the head-to-shoulder,
+upper-arm and forearm lengths, which decide their depth where two cameras facing each other see it
+poorly: over the whole take the take's lengths, live each bone's median over the first `bone_warmup`
+frames it is seen whole in, then fixed, each logged when known). Its `detections` output is then a PoseDetections: both views' effectors and keypoints
 (shoulders and hips too), with the swaps undone, and per effector why it is not triangulated (not
 detected in the left or right view and why, no partner frame, off the epipolar line, reprojection
 error). The join buffers at most `max_pending` frames:
@@ -57,6 +58,13 @@ def _detector_param(spec) -> str:
     return value if isinstance(value, str) else "color"
 
 
+def _bone_lengths_text(lengths) -> str:
+    """'head-left shoulder 0.262 m, ...' (- for a bone not measured) for the log."""
+    from motion.pose import UPPER_BODY_BONE_NAMES
+
+    return ", ".join(f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(UPPER_BODY_BONE_NAMES, lengths))
+
+
 class Triangulate(Node):
     """Detects the five markers in a stereo pair (or joins two cameras' body keypoints) and triangulates them."""
 
@@ -75,11 +83,13 @@ class Triangulate(Node):
         "left_right_window": Param(int, 30, "pose: frames the left/right decision is made over (a trailing window, "
                                             "motion.multiview.LeftRightWindow; 1: the previous frame only; 0: the "
                                             "whole take, decided at its end: recorded video)"),
-        "hold_bone_lengths": Param(bool, True, "pose, over the whole take (left_right_window 0): the head and "
-                                               "hands triangulated holding the take's head-to-shoulder, "
-                                               "upper-arm and forearm lengths (motion.pose."
-                                               "take_holding_bone_lengths), which decide their depth "
-                                               "where the two cameras see it poorly"),
+        "hold_bone_lengths": Param(bool, True, "pose: the head and hands triangulated holding the "
+                                               "head-to-shoulder, upper-arm and forearm lengths, which decide "
+                                               "their depth where the two cameras see it poorly; over the "
+                                               "whole take its lengths (left_right_window 0, motion.pose."
+                                               "take_holding_bone_lengths), live each bone's median over its "
+                                               "first bone_warmup frames (motion.pose.BoneLengthHold)"),
+        "bone_warmup": Param(int, 30, "pose, live: frames each bone's length is measured over before it is held"),
         "hues": Param(dict, {}, "color: OpenCV hue per effector name, overriding the conventions' colours"),
         "min_fill": Param(float, None, "color: blobs less disc-like than this (a partly hidden marker, whose "
                                        "centre is biased) are not used; unset: the colour detector's own "
@@ -111,6 +121,8 @@ class Triangulate(Node):
         if self.p["left_right_window"] < 0:
             raise ValueError(f"parameter left_right_window must be >= 0 (0: the whole take), got "
                              f"{self.p['left_right_window']}")
+        if self.p["bone_warmup"] < 1:
+            raise ValueError(f"parameter bone_warmup must be >= 1 frame, got {self.p['bone_warmup']}")
         if self.p["max_pending"] < 1:
             raise ValueError(f"parameter max_pending must be >= 1, got {self.p['max_pending']}")
         self.pose = self.p["detector"] == "pose"
@@ -126,6 +138,7 @@ class Triangulate(Node):
             self.previous = np.full((5, 3), np.nan)    # last known effector positions (swap continuity)
             self.lr_window = None                       # the trailing window of the left/right decision
             self.take = None                            # left_right_window 0: every frame, held to the end
+            self.bone_hold = None                       # live: motion.pose.BoneLengthHold
             self.group = None                           # the calibration as a CameraGroup (at load)
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
             self.detectors = None
@@ -162,7 +175,7 @@ class Triangulate(Node):
             return False
         if self.p["detector"] == "pose":
             from motion.multiview import CameraGroup
-            from motion.pose import left_right_window
+            from motion.pose import BoneLengthHold, left_right_window
 
             # Built once here, not per frame in triangulate_pose_views.
             self.group = CameraGroup.from_stereo(self.calib)
@@ -175,6 +188,9 @@ class Triangulate(Node):
                 # A recorded take: decided once over all of it, the frames after a hard stretch as well
                 # as before it (the feet seen from the back, bench/RESULTS.md "Markerless video").
                 self.take = []
+            if self.take is None and self.p["hold_bone_lengths"]:
+                # Live: no take to measure the lengths over; each bone's from its first frames.
+                self.bone_hold = BoneLengthHold(self.group, self.p["bone_warmup"], self.p["max_reprojection_px"])
         self.log.info("calibration %s: %dx%d px, baseline %.3f m, rms %.3f px", self.p["calibration"],
                       self.calib.image_width, self.calib.image_height, self.calib.baseline, self.calib.rms)
         return True
@@ -259,7 +275,7 @@ class Triangulate(Node):
 
     def _publish_take(self) -> None:
         """left_right_window 0: the left/right decision over the whole take, then every frame out in order."""
-        from motion.pose import UPPER_BODY_BONE_NAMES, take_holding_bone_lengths, left_right_over_take
+        from motion.pose import take_holding_bone_lengths, left_right_over_take
 
         take, self.take = self.take, None
         views = [self._views(got) if len(got) == 2 else None for _, got in take]
@@ -277,8 +293,7 @@ class Triangulate(Node):
                 held, lengths = take_holding_bone_lengths(self.group, pairs, self.p["max_reprojection_px"])
                 held = iter(held)
                 results = [None if r is None else replace(r, positions=next(held)) for r in results]
-                self.log.info("bone lengths over the take: %s", ", ".join(
-                    f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(UPPER_BODY_BONE_NAMES, lengths)))
+                self.log.info("bone lengths over the take: %s", _bone_lengths_text(lengths))
         for (idx, got), r in zip(take, results):
             self._emit_pose(idx, got, r)
 
@@ -302,12 +317,23 @@ class Triangulate(Node):
                                       self.p["max_epipolar_px"], self.p["left_right"], self.lr_window,
                                       group=self.group, swapped=swapped)
 
+    def _hold_bones(self, idx: int, r):
+        """Live: the frame's head and hands holding the bone lengths measured so far (BoneLengthHold)."""
+        known = np.isfinite(self.bone_hold.lengths).sum()
+        r = replace(r, positions=self.bone_hold.hold(r))
+        if np.isfinite(self.bone_hold.lengths).sum() > known:
+            self.log.info("frame %d: bone lengths from their first %d frames: %s", idx, self.p["bone_warmup"],
+                          _bone_lengths_text(self.bone_hold.lengths))
+        return r
+
     def _emit_pose(self, idx: int, got: dict, result=None) -> None:
         from motion.pose import KEYPOINT_NAMES, NO_PARTNER
 
         stamp = got["left"]["stamp"] if "left" in got else got["right"]["stamp"]
         if len(got) == 2:
             r = result if result is not None else self._triangulate(self._views(got))
+            if result is None and self.bone_hold is not None:
+                r = self._hold_bones(idx, r)
             positions, valid, conf, err, status = r.positions, r.valid, r.confidence, r.reprojection_error, r.status
             views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
             self.previous = np.where(np.isfinite(positions), positions, self.previous)

@@ -425,6 +425,18 @@ def _arm_clip(T=40):
     return np.stack([head, shoulder, elbow, wrist], axis=1)
 
 
+def _deep_wrist(seed):
+    """(group, truth (T, 4, 3), pixels (2, T, 4, 2), their triangulation): `_arm_clip` seen by two
+    cameras facing each other, 1 px noise, the wrist 20 px off in view 2, the head of frame 5 unseen there."""
+    g = ring(n=2)
+    X = _arm_clip()
+    T = len(X)
+    px = g.project(X.reshape(-1, 3)).reshape(2, T, 4, 2) + np.random.default_rng(seed).normal(0, 1.0, (2, T, 4, 2))
+    px[1, :, 3, 0] += 20.0
+    px[1, 5, 0] = np.nan                            # a head seen by one view only: not triangulated
+    return g, X, px, g.triangulate(px, max_reprojection_px=50)
+
+
 def test_bone_lengths_pull_back_a_wrist_two_facing_cameras_put_deep():
     # Two cameras facing each other across the person (the demo's cam02 + cam04): a wrist detected
     # 20 px off in one view stays within a few px of both views' rays, but lands centimetres off in
@@ -432,13 +444,7 @@ def test_bone_lengths_pull_back_a_wrist_two_facing_cameras_put_deep():
     # pull it back; nothing else moves.
     from motion.multiview import refine_with_bone_lengths
 
-    g = ring(n=2)
-    X = _arm_clip()
-    T = len(X)
-    px = g.project(X.reshape(-1, 3)).reshape(2, T, 4, 2) + np.random.default_rng(3).normal(0, 1.0, (2, T, 4, 2))
-    px[1, :, 3, 0] += 20.0
-    px[1, 5, 0] = np.nan                            # a head seen by one view only: not triangulated
-    tri = g.triangulate(px, max_reprojection_px=50)
+    g, X, px, tri = _deep_wrist(seed=3)
     assert not tri.valid[5, 0] and np.nanmedian(tri.errors[:, :, 3]) < 12      # the views cannot tell
     bones = ((1, 2), (2, 3))
     held = refine_with_bone_lengths(g, px, None, tri.points, bones, np.array([0.28, 0.25]), used=tri.used)
@@ -456,6 +462,20 @@ def test_bone_lengths_pull_back_a_wrist_two_facing_cameras_put_deep():
     # Bones of unknown length hold nothing.
     np.testing.assert_array_equal(refine_with_bone_lengths(g, px, None, tri.points, bones, [np.nan, np.nan]),
                                   tri.points)
+
+
+def test_bone_lengths_one_frame_solved_dense_as_in_a_clip():
+    # A frame alone (live) is solved with a dense Jacobian, a clip with a sparse one: the same points.
+    from motion.multiview import DENSE_BONE_UNKNOWNS, refine_with_bone_lengths
+
+    g, X, px, tri = _deep_wrist(seed=4)
+    T = len(X)
+    bones, lengths = ((1, 2), (2, 3)), np.array([0.28, 0.25])
+    assert 3 * 3 * T > DENSE_BONE_UNKNOWNS >= 3 * 3                       # the clip sparse, a frame dense
+    clip = refine_with_bone_lengths(g, px, None, tri.points, bones, lengths, used=tri.used)
+    frames = np.concatenate([refine_with_bone_lengths(g, px[:, t:t + 1], None, tri.points[t:t + 1], bones, lengths,
+                                                      used=tri.used[:, t:t + 1]) for t in range(T)])
+    np.testing.assert_allclose(frames, clip, atol=5e-4)                     # within the solver's tolerance (0.1 mm)
 
 
 def test_bone_lengths_bad_shapes_are_named():

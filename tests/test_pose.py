@@ -306,3 +306,69 @@ def test_demo_bone_lengths_solved_in_blocks_as_at_once(shared_data):
     close = np.abs(blocks - whole)[np.isfinite(whole)] < 1e-3
     assert close.mean() > 0.99, close.mean()
     assert pose.take_holding_bone_lengths(sub, [])[0].shape == (0, 5, 3)
+
+
+def facing_cameras_take(T=60):
+    """Two cameras facing each other across a standing person (the demo's cam02 + cam04), the right
+    forearm held out sideways along their common line (where depth is poorly seen and a length sees
+    it), swinging up and down; on every third frame view 2 detects the right wrist 20 px off, which
+    both views still fit within a few px but which lands centimetres deep. Returns (calibration,
+    group, truth (T, K, 3), keypoints px (2, T, K, 2) and conf, effectors px (2, T, 5, 2), conf and
+    reason, the frames off (T,))."""
+    from motion.multiview import CameraGroup
+    from tests.test_multiview import ring
+
+    calib = ring(n=2).stereo("c1", "c2")
+    group = CameraGroup.from_stereo(calib)
+    X = _standing_person(T)
+    a = 0.5 + 0.3 * np.sin(2 * np.pi * 0.8 * np.arange(T) / 30.0)
+    X[:, K["right_elbow"]] = (-0.35, 1.25, 0.0)
+    X[:, K["right_wrist"]] = X[:, K["right_elbow"]] + 0.25 * np.c_[-np.cos(a), -np.sin(a), 0 * a]
+    k = X.shape[1]
+    kpx = group.project(X.reshape(-1, 3)).reshape(2, T, k, 2) + np.random.default_rng(5).normal(0, 0.7, (2, T, k, 2))
+    off = np.arange(T) % 3 == 1
+    kpx[1, off, K["right_wrist"], 0] += 20.0
+    kpx[:, 40 % T, K["left_wrist"]] = np.nan                                # a hand neither view sees
+    kconf = np.where(np.isfinite(kpx).all(-1), 0.9, 0.0)
+    heads = (kpx[:, :, K["left_ear"]] + kpx[:, :, K["right_ear"]]) / 2
+    px = np.stack([heads] + [kpx[:, :, K[n]] for n in ("left_wrist", "right_wrist", "left_ankle", "right_ankle")], axis=2)
+    conf = np.where(np.isfinite(px).all(-1), 0.9, 0.0)
+    reason = np.where(conf > 0, OK, LOW_CONFIDENCE).astype(np.uint8)
+    return calib, group, X, kpx, kconf, px, conf, reason, off
+
+
+def test_live_bone_hold_measures_each_bone_over_its_first_frames_then_pulls_back_a_deep_wrist():
+    # Live (graphs/live_pose.yaml): no take to measure the bones over. Each bone's median over its
+    # first frames is the person's; from then on it pulls the deep wrist back (47 -> 32 mm median
+    # on the frames off).
+    T, warmup = 60, 20
+    calib, group, X, kpx, kconf, px, conf, reason, off = facing_cameras_take(T)
+    hold = pose.BoneLengthHold(group, warmup, max_reprojection_px=15.0)
+    plain, held = [], []
+    for f in range(T):
+        r = pose.triangulate_pose_views(calib, px[:, f], conf[:, f], reason[:, f], kpx[:, f], kconf[:, f],
+                                        None, 15.0, 30.0, False, group=group)
+        plain.append(r.positions)
+        held.append(hold.hold(r))
+        if f < warmup - 1:
+            assert np.isnan(hold.lengths).all()
+    plain, held = np.array(plain), np.array(held)
+    assert abs(hold.lengths[5] - 0.25) < 0.01, hold.lengths                    # the person's forearm
+    assert ((hold.lengths > 0.15) & (hold.lengths < 0.45)).all(), hold.lengths
+    # Before a bone is known, the frame is as triangulated; the feet always are.
+    np.testing.assert_array_equal(held[:warmup - 1], plain[:warmup - 1])
+    np.testing.assert_array_equal(held[:, 3:], plain[:, 3:])
+    np.testing.assert_array_equal(np.isnan(held), np.isnan(plain))          # nothing gained or lost
+    assert np.isnan(held[40, 1]).all()
+
+    def wrist_mm(pts, frames):
+        return 1000 * np.median(np.linalg.norm(pts[frames, 2] - X[frames, K["right_wrist"]], axis=-1))
+
+    late_off = off & (np.arange(T) >= warmup)
+    print("right wrist 20 px off, plain -> held (median mm):", wrist_mm(plain, late_off), wrist_mm(held, late_off))
+    assert wrist_mm(plain, late_off) > 40 and wrist_mm(held, late_off) < 0.75 * wrist_mm(plain, late_off), \
+        (wrist_mm(plain, late_off), wrist_mm(held, late_off))
+    late_on = ~off & (np.arange(T) >= warmup)
+    assert wrist_mm(held, late_on) < wrist_mm(plain, late_on) + 5
+    with pytest.raises(ValueError, match="warmup must be >= 1"):
+        pose.BoneLengthHold(group, 0)

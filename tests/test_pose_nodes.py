@@ -163,3 +163,43 @@ def test_renderer_counts_per_effector_why_frames_are_missing(tmp_path):
     assert set(got) == set(EFFECTORS)
     report = (tmp_path / "report.html").read_text()
     assert "left: low confidence" in report and "no partner frame" in report
+
+
+def test_triangulate_live_holds_bone_lengths_after_each_bones_first_frames(tmp_path):
+    """Live (a trailing left/right window): the node measures each bone over its first
+    `bone_warmup` frames, logs the lengths, then holds them; `hold_bone_lengths=false` triangulates plainly."""
+    from tests.test_pose import K, facing_cameras_take
+
+    T, warmup = 30, 10
+    calib, group, X, kpx, kconf, px, conf, reason, off = facing_cameras_take(T)
+    path = tmp_path / "calib.yaml"
+    calib.save_calibration(path)
+    feed = []
+    for f in range(T):
+        for v, cam in enumerate(("left", "right")):
+            feed.append((f"p{cam[0]}/keypoints", CameraKeypoints(
+                stamp=f / 30, stamps=np.array([f / 30]), frame_index=np.array([f]), camera=cam, source=f"{cam}.mp4",
+                image_width=calib.image_width, image_height=calib.image_height,
+                effectors_px=px[v, f][None], effectors_conf=conf[v, f].astype(np.float32)[None],
+                effectors_reason=reason[v, f][None], keypoint_names=list(KEYPOINT_NAMES),
+                keypoints_px=kpx[v, f][None], keypoints_conf=kconf[v, f].astype(np.float32)[None],
+                keypoints_reason=np.where(kconf[v, f] > 0, OK, LOW_CONFIDENCE).astype(np.uint8)[None])))
+
+    def run(hold: bool):
+        res = run_isolated("triangulate", "tri", {"calibration": str(path), "detector": "pose",
+                                                  "max_reprojection_px": 15.0, "max_epipolar_px": 30.0,
+                                                  "left_right_window": 30, "bone_warmup": warmup,
+                                                  "hold_bone_lengths": hold},
+                           feed, {"left": "pl/keypoints", "right": "pr/keypoints"}, timeout_s=90)
+        assert res.returncode == 0, res.log
+        return res, np.concatenate([m.positions for m in res.outputs["effectors"]])
+
+    held_run, held = run(True)
+    plain_run, plain = run(False)
+    assert f"frame {warmup - 1}: bone lengths from their first {warmup} frames: head-left shoulder 0." in held_run.log
+    assert "right forearm 0.2" in held_run.log and "bone lengths" not in plain_run.log
+    np.testing.assert_array_equal(held[:warmup - 1], plain[:warmup - 1])
+    np.testing.assert_array_equal(np.isnan(held), np.isnan(plain))
+    late = off & (np.arange(T) >= warmup)
+    err = [1000 * np.median(np.linalg.norm(p[late, 2] - X[late, K["right_wrist"]], axis=-1)) for p in (plain, held)]
+    assert err[0] > 40 and err[1] < 0.75 * err[0], err
