@@ -26,8 +26,9 @@ frame).
 Two views of one instant: `triangulate_pose_views` undoes single-view left/right label swaps
 (motion.multiview.resolve_left_right, each limb decided whole over `limb_points`: LIMB_LEFT_RIGHT;
 over a clip `left_right_of_views`) and triangulates the effectors (motion.multiview's
-confidence-weighted DLT, with an epipolar check); over a take the head and hands can hold its bone
-lengths (`take_holding_bone_lengths`); `PAIR_STATUS` names why an effector is not
+confidence-weighted DLT, with an epipolar check); the head and hands can hold the upper body's bone
+lengths, over a take its own (`take_holding_bone_lengths`), live each bone's from its first frames
+(`BoneLengthHold`); `PAIR_STATUS` names why an effector is not
 triangulated (which view did not see it and why, no partner frame, epipolar, reprojection).
 """
 from __future__ import annotations
