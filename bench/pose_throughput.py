@@ -46,7 +46,8 @@ from bench.accuracy import launch_graph  # noqa: E402
 
 SECTION = "Markerless detection throughput"
 DEMO = Path(os.environ.get("MOCAP_SHARED_DATA", ROOT.parent / "shared" / "data")) / "pose2sim_demo"
-TRI = {"max_reprojection_px": 15.0, "max_epipolar_px": 30.0}
+# The live graph's triangulate thresholds (its mode: frame by frame, as here).
+TRI = results.graph_params("live_pose.yaml", "triangulate", ("max_reprojection_px", "max_epipolar_px"))
 TARGET = 15.0
 
 
@@ -104,40 +105,29 @@ def run_graph(graph: Path, work: Path) -> dict:
 
 
 def run_in_process(left: Path, right: Path, calib_path: Path) -> dict:
+    from bus.params import resolve_params
     from media.recordings import VideoPairReader
     from motion.multiview import CameraGroup
-    from motion.pose import BoneLengthHold, PoseDetector, left_right_window, triangulate_pose_views
+    from motion.pose import PoseDetector
     from motion.stereo import load_calibration
-    from nodes.triangulate import Triangulate
+    from nodes.triangulate import Triangulate, live_pose_triangulation
 
     calib = load_calibration(calib_path)
-    # what the triangulate node does: the group built once, the left/right decision over its window,
-    # the head and hands held to each bone's length after its first frames
-    group = CameraGroup.from_stereo(calib)
-    defaults = {k: p.default for k, p in Triangulate.params.items()}
-    window = left_right_window(group, defaults["left_right_window"], TRI["max_reprojection_px"])
-    hold = BoneLengthHold(group, defaults["bone_warmup"], TRI["max_reprojection_px"]) \
-        if defaults["hold_bone_lengths"] else None
+    # what the triangulate node does, with the graph's params
+    live = live_pose_triangulation(calib, CameraGroup.from_stereo(calib),
+                                   resolve_params(Triangulate.params, TRI, "bench triangulate"))
     detectors = [PoseDetector(), PoseDetector()]
     reader = VideoPairReader(str(left), str(right))
     out = []
-    previous = np.full((5, 3), np.nan)
     t0 = None
     try:
         for _, l_img, r_img, _ in reader.pairs():
             if t0 is None:
                 t0 = time.perf_counter()
             rl, rr = detectors[0].detect(l_img), detectors[1].detect(r_img)
-            r = triangulate_pose_views(calib, np.stack([rl.effectors_px, rr.effectors_px]),
-                                       np.stack([rl.effectors_conf, rr.effectors_conf]),
-                                       np.stack([rl.effectors_reason, rr.effectors_reason]),
-                                       np.stack([rl.keypoints_px, rr.keypoints_px]),
-                                       np.stack([rl.keypoints_conf, rr.keypoints_conf]), previous,
-                                       TRI["max_reprojection_px"], TRI["max_epipolar_px"],
-                                       left_right_window=window, group=group)
-            positions = r.positions if hold is None else hold.hold(r)
-            previous = np.where(np.isfinite(positions), positions, previous)
-            out.append(positions)
+            out.append(live.push(*(np.stack([getattr(rl, f), getattr(rr, f)]) for f in
+                                   ("effectors_px", "effectors_conf", "effectors_reason", "keypoints_px",
+                                    "keypoints_conf"))).positions)
         dt = time.perf_counter() - t0
     finally:
         reader.close()

@@ -35,3 +35,12 @@ def cpu_model() -> str:
 def machine(*extras: str) -> str:
     """`nproc N, CPU, Python X` and the benchmark's own versions (extras)."""
     return ", ".join([f"nproc {os.cpu_count()}", cpu_model(), f"Python {platform.python_version()}", *extras])
+
+
+def graph_params(graph: str, node_id: str, keys) -> dict:
+    """`keys` of a node's params as graphs/<graph> sets them (bus.graph.load_graph, unchecked), so a
+    benchmark runs with the graph's own settings rather than a copy of them."""
+    from bus.graph import load_graph
+
+    params = load_graph(Path(__file__).resolve().parents[1] / "graphs" / graph, check=False).nodes[node_id].params
+    return {k: params[k] for k in keys}

@@ -349,42 +349,40 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
 
 
 def live_diagnostic(group, st: Stacked, ref: Triangulated) -> dict:
-    """Each pair as the live graph's triangulate node takes it (graphs/live_pose.yaml's thresholds,
-    every frame, lossless): frame by frame, the left/right decision over its trailing window, plain
-    and with the head and hands holding each bone's length after its first `bone_warmup` frames
-    (motion.pose.BoneLengthHold); the hold's time per frame against the rest of the frame's."""
+    """Each pair as the live graph's triangulate node takes it (graphs/live_pose.yaml's params,
+    every frame, lossless: nodes.triangulate.live_pose_triangulation): frame by frame, the left/right
+    decision over its trailing window, plain and with the head and hands holding each bone's length
+    after its first `bone_warmup` frames (motion.pose.BoneLengthHold); the time per frame of each,
+    frame after frame in the same run."""
+    from bus.params import resolve_params
     from motion.multiview import CameraGroup
-    from motion.pose import LOW_CONFIDENCE, OK, BoneLengthHold, left_right_window, triangulate_pose_views
-    from nodes.triangulate import Triangulate
+    from motion.pose import LOW_CONFIDENCE, OK
+    from nodes.triangulate import Triangulate, live_pose_triangulation
 
-    defaults = {k: p.default for k, p in Triangulate.params.items()}
-    repro, epi = 15.0, 30.0                                   # graphs/live_pose.yaml
+    given = results.graph_params("live_pose.yaml", "triangulate", ("max_reprojection_px", "max_epipolar_px"))
+    defaults = resolve_params(Triangulate.params, given, "bench triangulate")
     rows = []
     for a, b in itertools.combinations(range(4), 2):
         names = [CAMERAS[a], CAMERAS[b]]
         calib = group.stereo(*names)
         g = CameraGroup.from_stereo(calib)
-        window = left_right_window(g, defaults["left_right_window"], repro)
-        hold = BoneLengthHold(g, defaults["bone_warmup"], repro)
+        runs = {"plain": live_pose_triangulation(calib, g, {**defaults, "hold_bone_lengths": False}),
+                "held": live_pose_triangulation(calib, g, defaults)}
         v = st.views((a, b))
         reason = np.where(np.isfinite(v.px).all(-1), OK, LOW_CONFIDENCE).astype(np.uint8)
-        previous, plain, held, t_frame, t_hold, known = np.full((5, 3), np.nan), [], [], 0.0, 0.0, None
+        out, secs, known = {k: [] for k in runs}, dict.fromkeys(runs, 0.0), None
         for t in range(v.px.shape[1]):
-            t0 = time.perf_counter()
-            r = triangulate_pose_views(calib, v.px[:, t], v.conf[:, t], reason[:, t], v.kpx[:, t], v.kconf[:, t],
-                                       previous, repro, epi, left_right_window=window, group=g)
-            t1 = time.perf_counter()
-            h = hold.hold(r)
-            t_frame, t_hold = t_frame + t1 - t0, t_hold + time.perf_counter() - t1
-            previous = np.where(np.isfinite(h), h, previous)
-            plain.append(r.positions)
-            held.append(h)
-            if known is None and np.isfinite(hold.lengths).all():
+            for key, live in runs.items():
+                t0 = time.perf_counter()
+                out[key].append(live.push(v.px[:, t], v.conf[:, t], reason[:, t], v.kpx[:, t], v.kconf[:, t]).positions)
+                secs[key] += time.perf_counter() - t0
+            if known is None and np.isfinite(runs["held"].bones.lengths).all():
                 known = t
-        row = {"pair": names, "frames": v.px.shape[1], "all_known_at": known,
-               "frame_ms": 1000 * t_frame / v.px.shape[1], "hold_ms": 1000 * t_hold / v.px.shape[1]}
-        for key, pts in (("plain", np.array(plain)), ("held", np.array(held))):
-            med, p95, n = distances_mm(pts, ref.points)
+        frames = v.px.shape[1]
+        row = {"pair": names, "frames": frames, "all_known_at": known, "frame_ms": 1000 * secs["plain"] / frames,
+               "hold_ms": 1000 * (secs["held"] - secs["plain"]) / frames}
+        for key, pts in out.items():
+            med, p95, n = distances_mm(np.array(pts), ref.points)
             row[key] = {"median": med.tolist(), "p95": p95.tolist(), "n": n.tolist()}
         rows.append(row)
     return {"bone_warmup": defaults["bone_warmup"], "left_right_window": defaults["left_right_window"],
@@ -575,9 +573,9 @@ def format_section(r: dict, meta: dict) -> str:
               f"by frame, the left/right decision over a trailing {lv['left_right_window']}-frame window, plain and "
               "with the head and hands holding each bone's length once it is measured (motion.pose.BoneLengthHold: "
               f"the median over the bone's first {lv['bone_warmup']} frames seen whole, then fixed; on this "
-              "100-frame clip the frames before are plain). Head and hands, mm, median / p95; the hold's time per "
-              "frame against the rest of the frame's (the left/right window and the triangulation), measured in the "
-              "same run:", "", "| pair | stage | Head | LHand | RHand | every bone held from frame | ms per frame |",
+              "100-frame clip the frames before are plain; nodes.triangulate.live_pose_triangulation, the node's own). "
+              "Head and hands, mm, median / p95; ms per frame of the plain run (the left/right window and the "
+              "triangulation) and what the hold adds, the two runs frame after frame in the same loop:", "", "| pair | stage | Head | LHand | RHand | every bone held from frame | ms per frame |",
               "|---|---|---|---|---|---|---|"]
     for p in lv["pairs"]:
         for key in ("plain", "held"):

@@ -649,6 +649,7 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
         sub_n, sub_c = norm[:, :, joints], conf[:, :, joints]
         sub_n = np.where((sub_c > 0)[..., None], sub_n, np.nan)
         jw = np.ones(len(joints)) if point_weights is None else np.asarray(point_weights, np.float64)[joints]
+        check_tracks = track_max_px is not None and view_continuity_weight > 0    # only the view tracks use it
         Xs, unary = [], []
         best_err = np.full(sub_n.shape[:3], np.inf)          # (V, T, K) px: the best any labelling gives
         for st in states:
@@ -657,7 +658,7 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
             w = (np.isfinite(n_s).all(axis=-1) & (c_s > 0)).reshape(V, -1)
             X = _dlt(n_s.reshape(V, -1, 2), P, np.where(w, np.maximum(c_s.reshape(V, -1), 1e-6), 0.0))
             e, _ = _view_errors(X, n_s.reshape(V, -1, 2), P, focal)
-            if track_max_px is not None:
+            if check_tracks:
                 # per observation as detected (one swap exchanges the pair both ways)
                 e_det = np.stack([_swap(e.reshape(V, T, -1)[v], local, np.full(T, st[v])) for v in range(V)])
                 best_err = np.fmin(best_err, np.where(np.isfinite(e_det), e_det, np.inf))
@@ -674,7 +675,7 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
         step = None
         if view_continuity_weight > 0:
             track_n = sub_n
-            if track_max_px is not None:
+            if check_tracks:
                 # seen in one view only (no labelling triangulates it): kept, nothing says it is wrong
                 fits = (best_err <= track_max_px) | ~np.isfinite(best_err)
                 track_n = np.where(fits[..., None], sub_n, np.nan)

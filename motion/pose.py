@@ -28,12 +28,12 @@ Two views of one instant: `triangulate_pose_views` undoes single-view left/right
 over a clip `left_right_of_views`) and triangulates the effectors (motion.multiview's
 confidence-weighted DLT, with an epipolar check); the head and hands can hold the upper body's bone
 lengths, over a take its own (`take_holding_bone_lengths`), live each bone's from its first frames
-(`BoneLengthHold`); `PAIR_STATUS` names why an effector is not
+(`BoneLengthHold`); `LivePoseTriangulation` carries all of it from frame to frame; `PAIR_STATUS` names why an effector is not
 triangulated (which view did not see it and why, no partner frame, epipolar, reprojection).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Iterable, Sequence
 
 import cv2
@@ -416,6 +416,16 @@ UPPER_BODY_BONE_NAMES = ("head-left shoulder", "head-right shoulder", "left uppe
 BONE_LENGTH_SIGMA = 0.03
 
 
+def _limb_points_of(results) -> tuple[np.ndarray, np.ndarray]:
+    """`limb_points` (V, T, 13, 2) and (V, T, 13) of T `triangulate_pose_views` results (their views'
+    labels after the left/right fix)."""
+    def stacked(field):                  # (V, T, ...)
+        return np.stack([getattr(r, field) for r in results], axis=1)
+
+    return limb_points(stacked("effectors_px"), stacked("effectors_conf"), stacked("keypoints_px"),
+                       stacked("keypoints_conf"))
+
+
 def _bone_distances(limb_xyz: np.ndarray) -> np.ndarray:
     """(T, 6) UPPER_BODY_BONES' lengths (m) frame by frame, NaN where an end is not triangulated."""
     X = np.asarray(limb_xyz, np.float64)
@@ -466,11 +476,11 @@ def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, e
     view that sees them: a pair's). lengths (6,): UPPER_BODY_BONES' lengths (default: `bone_lengths`
     of this clip). The other limb keypoints are triangulated here (a view off by more than
     max_reprojection_px dropped); an effector not triangulated stays missing, and only the head and
-    the hands move. Solved `block` frames at a
-    time (they are independent): one sparse solve per block, not one per frame (~5 ms a frame
-    dense, minutes on a long take; live, BoneLengthHold, one frame is all there is). The problem is not convex (a wrist may
-    settle on either side of its elbow), so a rare frame settles differently with another block
-    size (4 of 1500 coordinates on the demo's cam02 + cam04). Returns (effector points (T, 5, 3),
+    the hands move. Solved `block` frames at a time (they are independent): one sparse solve per
+    block, not one per frame (~5 ms a frame dense, minutes on a long take; live, BoneLengthHold, one
+    frame is all there is). The problem is not convex (a wrist may settle on either side of its
+    elbow), so a rare frame settles differently with another block size (4 of 1500 coordinates on
+    the demo's cam02 + cam04). Returns (effector points (T, 5, 3),
     lengths (6,)).
     """
     X, used = _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid, max_reprojection_px)
@@ -500,8 +510,7 @@ class BoneLengthHold:
         self._seen: list[list[float]] = [[] for _ in UPPER_BODY_BONES]
 
     def hold(self, result: "PoseTriangulation") -> np.ndarray:
-        limb_px, limb_conf = limb_points(result.effectors_px[:, None], result.effectors_conf[:, None],
-                                         result.keypoints_px[:, None], result.keypoints_conf[:, None])
+        limb_px, limb_conf = _limb_points_of([result])
         eff, valid = result.positions[None], result.valid[None]
         X, used = _limbs_triangulated(self.group, limb_px, limb_conf, eff, valid, self.max_reprojection_px)
         for i, d in enumerate(_bone_distances(X)[0]):
@@ -521,13 +530,7 @@ def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float 
     rs = list(triangulations)
     if not rs:
         return np.zeros((0, 5, 3)), np.full(len(UPPER_BODY_BONES), np.nan)
-
-    def stacked(field):                  # (V, T, ...)
-        return np.stack([getattr(r, field) for r in rs], axis=1)
-
-    limbs = limb_points(stacked("effectors_px"), stacked("effectors_conf"), stacked("keypoints_px"),
-                        stacked("keypoints_conf"))
-    return effectors_holding_bone_lengths(group, *limbs, np.stack([r.positions for r in rs]),
+    return effectors_holding_bone_lengths(group, *_limb_points_of(rs), np.stack([r.positions for r in rs]),
                                           np.stack([r.valid for r in rs]), None, max_reprojection_px)
 
 
@@ -656,3 +659,42 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
                              np.where(both & ~off_line, err, np.nan), status, px, reason,
                              conf.astype(np.float32), kpx, kconf, swapped)
 
+
+
+class LivePoseTriangulation:
+    """Two views' frames triangulated one at a time, as they come (live): `triangulate_pose_views`
+    with what it carries from frame to frame — the effectors' last known positions (the swap
+    decision's continuity reference), the left/right decision's trailing window of `window` frames
+    (`left_right_window`; 1 or less: the previous frame only) and the head and hands holding each bone's
+    length after its first `bone_warmup` frames (`BoneLengthHold`, when `hold_bone_lengths`).
+    What the triangulate node runs in its live modes, and the benches run beside it.
+
+    `push` takes one frame's effectors_px (2, 5, 2), effectors_conf and effectors_reason (2, 5),
+    keypoints_px (2, K, 2) and keypoints_conf (2, K) and returns its PoseTriangulation, the
+    positions held. `bones`: the BoneLengthHold (its `lengths`), or None.
+    """
+
+    def __init__(self, calibration, group=None, max_reprojection_px: float = 15.0, max_epipolar_px: float = 30.0,
+                 fix_left_right: bool = True, window: int = 30, hold_bone_lengths: bool = True,
+                 bone_warmup: int = 30):
+        from motion.multiview import CameraGroup
+
+        self.calibration = calibration
+        self.group = CameraGroup.from_stereo(calibration) if group is None else group
+        self.max_reprojection_px, self.max_epipolar_px = float(max_reprojection_px), float(max_epipolar_px)
+        self.fix_left_right = bool(fix_left_right)
+        # Decided over a window, one wrong early decision (a back view's guessed nose) is outvoted
+        # instead of carried on by continuity (bench/RESULTS.md "Markerless video").
+        self.window = left_right_window(self.group, window, max_reprojection_px) \
+            if fix_left_right and window > 1 else None
+        self.bones = BoneLengthHold(self.group, bone_warmup, max_reprojection_px) if hold_bone_lengths else None
+        self.previous = np.full((5, 3), np.nan)
+
+    def push(self, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf) -> PoseTriangulation:
+        r = triangulate_pose_views(self.calibration, effectors_px, effectors_conf, effectors_reason, keypoints_px,
+                                   keypoints_conf, self.previous, self.max_reprojection_px, self.max_epipolar_px,
+                                   self.fix_left_right, self.window, group=self.group)
+        if self.bones is not None:
+            r = replace(r, positions=self.bones.hold(r))
+        self.previous = np.where(np.isfinite(r.positions), r.positions, self.previous)
+        return r

@@ -58,11 +58,25 @@ def _detector_param(spec) -> str:
     return value if isinstance(value, str) else "color"
 
 
+# A frame's two views as the pose functions take them (motion.pose.triangulate_pose_views' order).
+_VIEW_FIELDS = ("px", "conf", "reason", "kpx", "kconf")
+
+
 def _bone_lengths_text(lengths) -> str:
     """'head-left shoulder 0.262 m, ...' (- for a bone not measured) for the log."""
     from motion.pose import UPPER_BODY_BONE_NAMES
 
     return ", ".join(f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(UPPER_BODY_BONE_NAMES, lengths))
+
+
+def live_pose_triangulation(calibration, group, params: dict):
+    """The pose detector's live triangulation (motion.pose.LivePoseTriangulation) as the node's
+    params set it (`params`: the node's, bus.params.resolve_params of Triangulate.params)."""
+    from motion.pose import LivePoseTriangulation
+
+    return LivePoseTriangulation(calibration, group, params["max_reprojection_px"], params["max_epipolar_px"],
+                                 params["left_right"], params["left_right_window"], params["hold_bone_lengths"],
+                                 params["bone_warmup"])
 
 
 class Triangulate(Node):
@@ -135,10 +149,8 @@ class Triangulate(Node):
             self.last_published = -1
             self.no_partner = {"left": 0, "right": 0}   # frames of that camera without the other's
             self.status_count = np.zeros((len(PAIR_STATUS), 5), np.int64)
-            self.previous = np.full((5, 3), np.nan)    # last known effector positions (swap continuity)
-            self.lr_window = None                       # the trailing window of the left/right decision
+            self.live = None                            # motion.pose.LivePoseTriangulation (at load)
             self.take = None                            # left_right_window 0: every frame, held to the end
-            self.bone_hold = None                       # live: motion.pose.BoneLengthHold
             self.group = None                           # the calibration as a CameraGroup (at load)
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
             self.detectors = None
@@ -175,22 +187,16 @@ class Triangulate(Node):
             return False
         if self.p["detector"] == "pose":
             from motion.multiview import CameraGroup
-            from motion.pose import BoneLengthHold, left_right_window
 
             # Built once here, not per frame in triangulate_pose_views.
             self.group = CameraGroup.from_stereo(self.calib)
-            if self.p["left_right"] and self.p["left_right_window"] > 1:
-                # Decided over a window, one wrong early decision (a back view's guessed nose) is outvoted
-                # instead of carried on by continuity (bench/RESULTS.md "Markerless video").
-                self.lr_window = left_right_window(self.group, self.p["left_right_window"],
-                                                   self.p["max_reprojection_px"])
-            elif self.p["left_right"] and self.p["left_right_window"] == 0:
+            if self.p["left_right"] and self.p["left_right_window"] == 0:
                 # A recorded take: decided once over all of it, the frames after a hard stretch as well
                 # as before it (the feet seen from the back, bench/RESULTS.md "Markerless video").
                 self.take = []
-            if self.take is None and self.p["hold_bone_lengths"]:
-                # Live: no take to measure the lengths over; each bone's from its first frames.
-                self.bone_hold = BoneLengthHold(self.group, self.p["bone_warmup"], self.p["max_reprojection_px"])
+            else:
+                # Live: frame by frame; no take to measure the bone lengths over, each bone's from its first frames.
+                self.live = live_pose_triangulation(self.calib, self.group, self.p)
         self.log.info("calibration %s: %dx%d px, baseline %.3f m, rms %.3f px", self.p["calibration"],
                       self.calib.image_width, self.calib.image_height, self.calib.baseline, self.calib.rms)
         return True
@@ -275,7 +281,7 @@ class Triangulate(Node):
 
     def _publish_take(self) -> None:
         """left_right_window 0: the left/right decision over the whole take, then every frame out in order."""
-        from motion.pose import take_holding_bone_lengths, left_right_over_take
+        from motion.pose import left_right_over_take, take_holding_bone_lengths, triangulate_pose_views
 
         take, self.take = self.take, None
         views = [self._views(got) if len(got) == 2 else None for _, got in take]
@@ -283,11 +289,14 @@ class Triangulate(Node):
         joined = [v for v in views if v is not None]
         if joined:
             stacked = {k: np.stack([v[k] for v in joined], axis=1) for k in joined[0]}      # (2, T, ...)
-            swapped = left_right_over_take(self.group, *(stacked[k] for k in ("px", "conf", "reason", "kpx", "kconf")),
+            swapped = left_right_over_take(self.group, *(stacked[k] for k in _VIEW_FIELDS),
                                            self.p["max_reprojection_px"])
             self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", len(joined))
             decided = iter(swapped.transpose(1, 0, 2))                                          # (T, 2, G)
-            results = [None if v is None else self._triangulate(v, next(decided)) for v in views]
+            results = [None if v is None else triangulate_pose_views(
+                self.calib, *(v[k] for k in _VIEW_FIELDS), None,
+                self.p["max_reprojection_px"], self.p["max_epipolar_px"], group=self.group, swapped=next(decided))
+                for v in views]
             if self.p["hold_bone_lengths"]:
                 pairs = [r for r in results if r is not None]
                 held, lengths = take_holding_bone_lengths(self.group, pairs, self.p["max_reprojection_px"])
@@ -305,25 +314,17 @@ class Triangulate(Node):
         blank = {"px": np.full((5, 2), np.nan), "conf": np.zeros(5, np.float32), "reason": np.full(5, NO_PERSON, np.uint8),
                  "kpx": np.full((k, 2), np.nan), "kconf": np.zeros(k, np.float32)}
         left, right = got.get("left", blank), got.get("right", blank)
-        return {f: np.stack([left[f], right[f]]) for f in ("px", "conf", "reason", "kpx", "kconf")}
+        return {f: np.stack([left[f], right[f]]) for f in _VIEW_FIELDS}
 
-    def _triangulate(self, views: dict, swapped=None):
-        """motion.pose.triangulate_pose_views of a frame both cameras saw (`_views`; `swapped`: decided
-        over the take)."""
-        from motion.pose import triangulate_pose_views
-
-        return triangulate_pose_views(self.calib, views["px"], views["conf"], views["reason"], views["kpx"],
-                                      views["kconf"], self.previous, self.p["max_reprojection_px"],
-                                      self.p["max_epipolar_px"], self.p["left_right"], self.lr_window,
-                                      group=self.group, swapped=swapped)
-
-    def _hold_bones(self, idx: int, r):
-        """Live: the frame's head and hands holding the bone lengths measured so far (BoneLengthHold)."""
-        known = np.isfinite(self.bone_hold.lengths).sum()
-        r = replace(r, positions=self.bone_hold.hold(r))
-        if np.isfinite(self.bone_hold.lengths).sum() > known:
+    def _triangulate_live(self, idx: int, got: dict):
+        """Live: the frame through the LivePoseTriangulation; the bone lengths logged as they become known."""
+        bones = self.live.bones
+        known = 0 if bones is None else np.isfinite(bones.lengths).sum()
+        views = self._views(got)
+        r = self.live.push(*(views[k] for k in _VIEW_FIELDS))
+        if bones is not None and np.isfinite(bones.lengths).sum() > known:
             self.log.info("frame %d: bone lengths from their first %d frames: %s", idx, self.p["bone_warmup"],
-                          _bone_lengths_text(self.bone_hold.lengths))
+                          _bone_lengths_text(bones.lengths))
         return r
 
     def _emit_pose(self, idx: int, got: dict, result=None) -> None:
@@ -331,12 +332,9 @@ class Triangulate(Node):
 
         stamp = got["left"]["stamp"] if "left" in got else got["right"]["stamp"]
         if len(got) == 2:
-            r = result if result is not None else self._triangulate(self._views(got))
-            if result is None and self.bone_hold is not None:
-                r = self._hold_bones(idx, r)
+            r = result if result is not None else self._triangulate_live(idx, got)
             positions, valid, conf, err, status = r.positions, r.valid, r.confidence, r.reprojection_error, r.status
             views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
-            self.previous = np.where(np.isfinite(positions), positions, self.previous)
             for v, side in enumerate(("left", "right")):
                 self.swaps[side] += bool(r.swapped[v].any())
         else:

@@ -38,16 +38,20 @@ def test_pose_detector_node_on_a_real_frame_a_blank_one_and_a_miswired_camera(sh
     np.testing.assert_allclose(out[2].effectors_px, real.effectors_px, atol=40)   # the same image again
 
 
-def _keypoints(cam, idx, stamp, px, reason=None, size=(640, 480)):
+def _keypoints(cam, idx, stamp, px, reason=None, size=(640, 480), kpx=None):
+    """One camera's frame: effectors px (5, 2) (reason != 0: missing), keypoints kpx (K, 2) (NaN:
+    missing, low confidence; default all at (50, 50))."""
     k = len(KEYPOINT_NAMES)
     reason = np.zeros(5, np.uint8) if reason is None else np.asarray(reason, np.uint8)
+    kpx = np.full((k, 2), 50.0) if kpx is None else np.asarray(kpx, np.float64)
+    seen = np.isfinite(kpx).all(-1)
     return CameraKeypoints(stamp=stamp, stamps=np.array([stamp]), frame_index=np.array([idx]), camera=cam,
                            source=f"{cam}.mp4", image_width=size[0], image_height=size[1],
                            effectors_px=np.where(reason[:, None] == 0, px, np.nan)[None],
                            effectors_conf=np.where(reason == 0, 0.9, 0.1).astype(np.float32)[None],
                            effectors_reason=reason[None], keypoint_names=list(KEYPOINT_NAMES),
-                           keypoints_px=np.full((1, k, 2), 50.0), keypoints_conf=np.full((1, k), 0.9, np.float32),
-                           keypoints_reason=np.zeros((1, k), np.uint8))
+                           keypoints_px=kpx[None], keypoints_conf=np.where(seen, 0.9, 0.0).astype(np.float32)[None],
+                           keypoints_reason=np.where(seen, OK, LOW_CONFIDENCE).astype(np.uint8)[None])
 
 
 @pytest.fixture(scope="module", params=[30, 0], ids=["trailing window", "whole take"])
@@ -174,16 +178,9 @@ def test_triangulate_live_holds_bone_lengths_after_each_bones_first_frames(tmp_p
     calib, group, X, kpx, kconf, px, conf, reason, off = facing_cameras_take(T)
     path = tmp_path / "calib.yaml"
     calib.save_calibration(path)
-    feed = []
-    for f in range(T):
-        for v, cam in enumerate(("left", "right")):
-            feed.append((f"p{cam[0]}/keypoints", CameraKeypoints(
-                stamp=f / 30, stamps=np.array([f / 30]), frame_index=np.array([f]), camera=cam, source=f"{cam}.mp4",
-                image_width=calib.image_width, image_height=calib.image_height,
-                effectors_px=px[v, f][None], effectors_conf=conf[v, f].astype(np.float32)[None],
-                effectors_reason=reason[v, f][None], keypoint_names=list(KEYPOINT_NAMES),
-                keypoints_px=kpx[v, f][None], keypoints_conf=kconf[v, f].astype(np.float32)[None],
-                keypoints_reason=np.where(kconf[v, f] > 0, OK, LOW_CONFIDENCE).astype(np.uint8)[None])))
+    size = (calib.image_width, calib.image_height)
+    feed = [(f"p{cam[0]}/keypoints", _keypoints(cam, f, f / 30, px[v, f], reason[v, f], size, kpx[v, f]))
+            for f in range(T) for v, cam in enumerate(("left", "right"))]
 
     def run(hold: bool):
         res = run_isolated("triangulate", "tri", {"calibration": str(path), "detector": "pose",

@@ -235,11 +235,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _name_value(text: str, option: str, expected: str) -> tuple[str, str]:
+    """`NAME=VALUE` of a repeatable option (both stripped, neither empty); else a ToolError saying `expected`."""
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip() or not value.strip():
+        raise ToolError(f"{option} {text!r}: expected {expected}")
+    return name.strip(), value.strip()
+
+
 def _parse_size(text: str) -> tuple[str, tuple[int, int]]:
-    name, sep, size = text.partition("=")
+    expected = "NAME=WIDTHxHEIGHT, e.g. cam01=1080x1920"
+    name, size = _name_value(text, "--image-size", expected)
     w, x, h = size.lower().partition("x")
-    if not sep or not x or not w.isdigit() or not h.isdigit() or not name:
-        raise ToolError(f"--image-size {text!r}: expected NAME=WIDTHxHEIGHT, e.g. cam01=1080x1920")
+    if not x or not w.isdigit() or not h.isdigit():
+        raise ToolError(f"--image-size {text!r}: expected {expected}")
     return name, (int(w), int(h))
 
 
@@ -303,13 +312,6 @@ def build_import_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _parse_video(text: str) -> tuple[str, str]:
-    name, sep, path = text.partition("=")
-    if not sep or not name.strip() or not path.strip():
-        raise ToolError(f"--video {text!r}: expected CAMERA=VIDEO, e.g. cam01=cam01.mp4")
-    return name.strip(), path.strip()
-
-
 def run_refine(args) -> int:
     from motion.multiview import load_camera_group, refine_principal_points
     from motion.pose import KEYPOINT_NAMES, detect_video, left_right_of_views, stack_tracks
@@ -317,7 +319,7 @@ def run_refine(args) -> int:
     path = Path(args.file)
     if not path.is_file():
         raise ToolError(f"{path}: file not found")
-    videos = dict(_parse_video(v) for v in args.video)
+    videos = dict(_name_value(v, "--video", "CAMERA=VIDEO, e.g. cam01=cam01.mp4") for v in args.video)
     if len(videos) != len(args.video):
         raise ToolError("--video: a camera is named twice")
     if len(videos) < 3:
