@@ -27,7 +27,7 @@ nodes:
     outputs: {effectors: EffectorFrame}
   - id: scaler
     type: scaler
-    # auto: the actor's body estimated from the capture (motion.actor), used by every later stage
+    # auto: the actor's body estimated from the capture (motion.body.actor), used by every later stage
     # and written as out/actor.yaml; or a character YAML to retarget onto (retarget: limbs)
     params: {character: auto}
     inputs: {effectors: outliers/effectors}

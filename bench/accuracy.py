@@ -1,14 +1,14 @@
 """Benchmark of the motion pipeline's accuracy: the real positions graph on corrupted real mocap.
 
 For each clip in ../shared/data/mocap/:
-- truth: the clean end-effector tracks in the shared frame (motion.bvh.clip_effector_tracks), the
-  body fitted to the clip's own skeleton (motion.bvh.fit_character_to_actor) and the joint angles
-  of those tracks on that body by motion.ik.solve_ik;
+- truth: the clean end-effector tracks in the shared frame (motion.formats.bvh.clip_effector_tracks), the
+  body fitted to the clip's own skeleton (motion.formats.bvh.fit_character_to_actor) and the joint angles
+  of those tracks on that body by motion.body.ik.solve_ik;
 - the body the pipeline works on: as a camera user has it, none given (`character: auto`, every
   shipped graph's default): the scaler estimates the actor's body from the noisy input itself
-  (motion.actor). Every figure is with that estimate; the `@known actor` rows give the scaler the
+  (motion.body.actor). Every figure is with that estimate; the `@known actor` rows give the scaler the
   skeleton-fitted body instead (`scaler.actor`, a diagnosis: what the estimate costs);
-- input: a noisy copy with a fixed seed (motion.noise.corrupt_tracks: 5 mm noise across and
+- input: a noisy copy with a fixed seed (motion.curves.noise.corrupt_tracks: 5 mm noise across and
   15 mm along the depth of a camera in front, 2 % dropouts, 4 % gross outliers in bursts of
   1-4 frames displaced 15-40 cm), written as a positions CSV;
 - runs, each `python launch.py GRAPH` in a subprocess (the real graph, its real processes):
@@ -24,14 +24,14 @@ Metrics, from the files the graph writes: end-effector RMSE (mm) of effectors.cs
 scaled clean tracks; joint-angle RMSE (degrees, differences wrapped to ±180°) against the truth's
 angles, plain, and pose-matched (a limb's (θ1, θ2, θ3) and (θ1+180°, 180°-θ2, -θ3) are the same
 pose: each limb-frame is compared in the representation nearer the truth), and pose-matched
-leaving out the limb-frames beside the truth's own elbow/knee side flips (motion.ik.
+leaving out the limb-frames beside the truth's own elbow/knee side flips (motion.body.ik.
 beside_side_flips: the two frames of each flip, issue #10's definition, the same as the default
 run's summary); outlier recall and false-positive rate (flags.csv against the truth mask); frames
 covered (input frames with all 15 joint values in joints.csv); the estimated body against the
 skeleton-fitted one (per cent, each field); on the clean clips, limb-frames rejected by length or
 joint limits (clamped ones are kept, counted apart).
 
-Split: motion.actor's settings were chosen on TUNED_CLIPS (07_03, 16_36, 13_32); 16_15 and
+Split: motion.body.actor's settings were chosen on TUNED_CLIPS (07_03, 16_36, 13_32); 16_15 and
 xia_neutral_walk_01 were held out (HELD_OUT), and the targets say which clips met them in each.
 
     python bench/accuracy.py              # full run, prints the tables
@@ -66,13 +66,13 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from motion.actor import HELD_OUT_CLIPS, TUNED_CLIPS  # noqa: E402
-from motion.body import EFFECTORS, Character  # noqa: E402
-from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh  # noqa: E402
-from motion.ik import SIDE_FLIP_STEP_DEG, beside_side_flips, pose_angle_difference, side_flips, solve_ik, wrap180  # noqa: E402,E501
-from motion.noise import corrupt_tracks  # noqa: E402
-from motion.scaling import estimate_actor_head_height, head_height_scale  # noqa: E402
-from motion.tables import format_positions_csv, parse_joints_csv, parse_positions_csv  # noqa: E402
+from motion.body.actor import HELD_OUT_CLIPS, TUNED_CLIPS  # noqa: E402
+from motion.body.model import EFFECTORS, Character  # noqa: E402
+from motion.formats.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh  # noqa: E402
+from motion.body.ik import SIDE_FLIP_STEP_DEG, beside_side_flips, pose_angle_difference, side_flips, solve_ik, wrap180  # noqa: E402,E501
+from motion.curves.noise import corrupt_tracks  # noqa: E402
+from motion.body.scaling import estimate_actor_head_height, head_height_scale  # noqa: E402
+from motion.formats.tables import format_positions_csv, parse_joints_csv, parse_positions_csv  # noqa: E402
 from bench import results  # noqa: E402
 
 MOCAP = ROOT.parent / "shared" / "data" / "mocap"
@@ -83,7 +83,7 @@ BASELINES = ("none", "hampel_butterworth", "one_euro", "kalman_rts")
 WALKS = ("07_03", "16_15", "xia_neutral_walk_01")
 PLOT_CLIP = "07_03"
 KNOWN = "@known actor"
-# motion.actor's settings were chosen on these clips; the others are held out (its docstring).
+# motion.body.actor's settings were chosen on these clips; the others are held out (its docstring).
 HELD_OUT = HELD_OUT_CLIPS
 DEFAULT_CHARACTER = ROOT / "characters" / "default.yaml"
 LENGTH_TARGET = 0.05    # each estimated body field within 5 % of the skeleton-fitted body
@@ -456,7 +456,7 @@ def _f(x, digits=1, pct=False):
 
 
 def _by_split(values: dict, fmt) -> str:
-    """'tuned: a, b; held out: c' from {clip: value} (motion.actor's split)."""
+    """'tuned: a, b; held out: c' from {clip: value} (motion.body.actor's split)."""
     parts = []
     for label, names in (("tuned", TUNED_CLIPS), ("held out", HELD_OUT)):
         got = [fmt(c, v) for c, v in values.items() if c in names]
@@ -539,7 +539,7 @@ def format_section(results: list[Result], clean: dict, meta: dict) -> str:
              "method and the metrics are described in bench/accuracy.py's docstring. Inputs: each clip "
              "corrupted once with a fixed seed (1000 + its index). The body: estimated by the scaler from the "
              "noisy input itself (`character: auto`); `@known actor` rows give it the body fitted to the clip's own "
-             f"skeleton. Split: motion.actor's settings were chosen on {', '.join(TUNED_CLIPS)}; "
+             f"skeleton. Split: motion.body.actor's settings were chosen on {', '.join(TUNED_CLIPS)}; "
              f"{', '.join(HELD_OUT)} are held out. The four CMU clips (07_03, 13_32, 16_15, 16_36, cgspeed's "
              "Daz conversions) are one body: every subject was put on one Daz figure, so 16_15 is a held-out "
              "motion, not a held-out body; xia_neutral_walk_01 is the only other skeleton.", "",
@@ -619,7 +619,7 @@ def format_section(results: list[Result], clean: dict, meta: dict) -> str:
 NOTES = """
 Why the numbers are what they are:
 - The body. Every main-table figure is with the body the scaler estimates from the noisy input
-  (motion.actor): head height and limb reach are measured, the base offsets from the head and the
+  (motion.body.actor): head height and limb reach are measured, the base offsets from the head and the
   splits of each limb (upper arm : forearm, thigh : shin) are anthropometric ratios (five tracks
   carry no elbow, knee, shoulder or hip). End-effectors do not depend on the body much (FK(IK(p))
   = p for a reachable p): their error is the spline fit's plus the length check's. Joint angles

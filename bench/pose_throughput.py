@@ -2,7 +2,7 @@
 detector called in one process on both views.
 
 Input: the Pose2Sim demo's cam01 + cam02 (../shared/data/pose2sim_demo, 100 frames of 1080x1920 at
-60 fps each), its QCA calibration fitted to the videos (motion.calibration_formats).
+60 fps each), its QCA calibration fitted to the videos (motion.capture.calibration_formats).
 
 - The graph: stereo_capture (source video, flat out) -> pose_detector x2 (left, right; one process
   each) -> triangulate (detector=pose) -> the recorder, lossless. Rate = triangulated pairs / time
@@ -10,7 +10,7 @@ Input: the Pose2Sim demo's cam01 + cam02 (../shared/data/pose2sim_demo, 100 fram
   so process start-up and model loading are reported apart (launch to exit).
 - In one process: the same video reader (media.recordings.VideoPairReader), two PoseDetectors
   (one per camera: each tracks its person) called one after the other on each pair, and the same
-  left/right fix and triangulation (motion.pose.triangulate_pose_views, the last known positions
+  left/right fix and triangulation (motion.capture.pose.triangulate_pose_views, the last known positions
   carried as triangulate does); timed from the first pair to the last, the detectors built beforehand.
 - The two must give the same effectors (same frames, same detector in the same order per camera).
 
@@ -107,9 +107,9 @@ def run_graph(graph: Path, work: Path) -> dict:
 def run_in_process(left: Path, right: Path, calib_path: Path) -> dict:
     from bus.params import resolve_params
     from media.recordings import VideoPairReader
-    from motion.multiview import CameraGroup
-    from motion.pose import PoseDetector
-    from motion.stereo import load_calibration
+    from motion.capture.multiview import CameraGroup
+    from motion.capture.pose import PoseDetector
+    from motion.capture.stereo import load_calibration
     from nodes.triangulate import Triangulate, live_pose_triangulation
 
     calib = load_calibration(calib_path)
@@ -146,7 +146,7 @@ def section(rounds: list[dict]) -> str:
              f"`python bench/pose_throughput.py --write`, {datetime.date.today().isoformat()}; {machine()} "
              "(a 2-core machine shared with other agents' work while this ran: rates vary from run to run, "
              "the ratio less).", "",
-             "MediaPipe Pose (legacy solutions API, model_complexity=1, video mode, motion.pose) on the Pose2Sim demo's "
+             "MediaPipe Pose (legacy solutions API, model_complexity=1, video mode, motion.capture.pose) on the Pose2Sim demo's "
              "cam01 + cam02 (100 pairs of 1080x1920 at 60 fps), flat out, lossless: the graph (stereo_capture -> "
              "pose_detector x2, one process per camera -> triangulate detector=pose -> recorder) against the same "
              "decoding, the two detectors and the triangulation called in one process, one view after the other. "

@@ -1,13 +1,13 @@
 """Benchmark of the stereo front end: marker detection + triangulation, speed and accuracy.
 
 Speed: 640x480 pairs rendered by the synthetic rig (the generated walk), detected with the colour
-detector and triangulated exactly as the triangulate node does (motion.stereo.triangulate_pair),
+detector and triangulated exactly as the triangulate node does (motion.capture.stereo.triangulate_pair),
 in one process; beside it, in the same run and interleaved pass by pass, the floor of a bare
 cv2.cvtColor(BGR2HSV) + cv2.inRange over both full images. Reported: pairs/s of each and their
 ratio (the median of the per-pass ratios, which a shared machine's load changes less).
 
 Accuracy: the real mocap clips rendered by the synthetic source's own code
-(nodes.stereo_capture.synthetic_motion + motion.synthetic.render_stereo_pair: 640x480, the
+(nodes.stereo_capture.synthetic_motion + motion.capture.synthetic.render_stereo_pair: 640x480, the
 wide-baseline rig at about 5.5 m, markers of `marker_radius_m`), with and without image noise;
 median and 95th percentile 3D error of the valid effectors against the truth, and the fraction
 of effectors valid.
@@ -32,11 +32,11 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from motion.body import Character  # noqa: E402
-from motion.markers import ColorMarkerDetector, DEFAULT_HSV_RANGES  # noqa: E402
-from motion.synthetic import default_rig, render_stereo_pair  # noqa: E402
+from motion.body.model import Character  # noqa: E402
+from motion.capture.markers import ColorMarkerDetector, DEFAULT_HSV_RANGES  # noqa: E402
+from motion.capture.synthetic import default_rig, render_stereo_pair  # noqa: E402
 from nodes.stereo_capture import synthetic_motion  # noqa: E402
-from motion.stereo import triangulate_pair  # noqa: E402
+from motion.capture.stereo import triangulate_pair  # noqa: E402
 from bench import results  # noqa: E402
 
 MAX_REPROJECTION_PX = 3.0     # the triangulate node's defaults

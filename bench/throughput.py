@@ -1,13 +1,13 @@
 """Benchmark of the motion pipeline's throughput: the positions graph against the same functions in one process.
 
 Input: a real clip (CMU 07_03, a walk at 120 fps) played forwards and backwards until it lasts
-`--minutes` (5 by default: 36,000 frames), corrupted by motion.noise (fixed seed) and written as
+`--minutes` (5 by default: 36,000 frames), corrupted by motion.curves.noise (fixed seed) and written as
 a positions CSV; the character fitted to the actor.
 
 - In one process: the offline graph's stages as plain calls of the same functions with the same
-  parameters (motion.outliers.detect_outliers, the scaler's motion.actor.estimate_actor and
-  motion.retarget onto the named character, motion.lengths.clamp_limb_lengths with the noise's
-  tolerance, motion.splines.fit_positions, motion.ik.solve_ik, motion.limits.limit_and_refit,
+  parameters (motion.curves.outliers.detect_outliers, the scaler's motion.body.actor.estimate_actor and
+  motion.body.retarget onto the named character, motion.body.lengths.clamp_limb_lengths with the noise's
+  tolerance, motion.curves.splines.fit_positions, motion.body.ik.solve_ik, motion.body.limits.limit_and_refit,
   FK), timed from arrays in to arrays out (`in_process`, which bench/accuracy.py uses too).
 - The graph (`python launch.py graphs/positions.yaml` in a subprocess), flat out and lossless:
   timed from the source's first message to the sink's last one (both nodes log the wall time),
@@ -53,16 +53,16 @@ for p in (ROOT, ROOT / "bench"):
         sys.path.insert(0, str(p))
 
 from accuracy import MOCAP, load_graph, with_character, write_graph  # noqa: E402
-from motion.body import forward_kinematics  # noqa: E402
-from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh  # noqa: E402
-from motion.ik import solve_ik  # noqa: E402
-from motion.lengths import clamp_limb_lengths, clamp_tolerance  # noqa: E402
-from motion.noise import corrupt_tracks  # noqa: E402
-from motion.outliers import detect_outliers  # noqa: E402
-from motion.scaling import head_height_scale  # noqa: E402
-from motion.splines import fit_positions  # noqa: E402
-from motion.tables import format_positions_csv, parse_joints_csv, parse_positions_csv  # noqa: E402
-from motion.limits import limit_and_refit  # noqa: E402
+from motion.body.model import forward_kinematics  # noqa: E402
+from motion.formats.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh  # noqa: E402
+from motion.body.ik import solve_ik  # noqa: E402
+from motion.body.lengths import clamp_limb_lengths, clamp_tolerance  # noqa: E402
+from motion.curves.noise import corrupt_tracks  # noqa: E402
+from motion.curves.outliers import detect_outliers  # noqa: E402
+from motion.body.scaling import head_height_scale  # noqa: E402
+from motion.curves.splines import fit_positions  # noqa: E402
+from motion.formats.tables import format_positions_csv, parse_joints_csv, parse_positions_csv  # noqa: E402
+from motion.body.limits import limit_and_refit  # noqa: E402
 from bench import results  # noqa: E402
 
 SECTION = "Motion pipeline throughput"
@@ -103,15 +103,15 @@ def in_process(times, positions, valid, character, graph: dict, exact=None, acto
     """The offline graph's stages called in one process; (joints, effectors, seconds per stage).
 
     The same library calls with the same parameters as the nodes (nodes/scaler.py,
-    nodes/length_check.py, ...). character: a motion.body.Character the graph's nodes are set to,
+    nodes/length_check.py, ...). character: a motion.body.model.Character the graph's nodes are set to,
     or None for `character: auto` (the actor's body estimated from the tracks is the character).
     actor: the actor's body when known (the scaler's `actor` file), else estimated from the tracks.
     exact: optional (N, 5, 3) with NaN except for effectors to put in place of the fitted ones
     before the IK (bench/accuracy.py's angle-error budget: "what if this effector were exact").
     Returns (joints, effectors, seconds per stage, the body the IK used).
     """
-    from motion.actor import estimate_actor
-    from motion.retarget import noise_on_character, retarget_pose, retarget_positions
+    from motion.body.actor import estimate_actor
+    from motion.body.retarget import noise_on_character, retarget_pose, retarget_positions
 
     p = {n["id"]: n.get("params", {}) for n in graph["nodes"]}
     out = {}
@@ -261,7 +261,7 @@ def format_section(r: dict) -> str:
     lines = [f"## {SECTION}", "",
              f"`python bench/throughput.py --write` ({r['date']}, {r['machine']}, 2 cores shared with other work). "
              f"Input: {n} frames ({dur / 60:.1f} min at 120 fps: clip {CLIP} forwards and backwards, corrupted "
-             "by motion.noise), the actor's character. Graph times run from the source's first message to the "
+             "by motion.curves.noise), the actor's character. Graph times run from the source's first message to the "
              "sink's last; start-up (processes, imports, reading the CSV) is reported apart; each offline "
              f"measurement ran {r['repeat']} times, interleaved, and the median is shown (all runs in brackets). "
              "BLAS is single-threaded in every process (OPENBLAS_NUM_THREADS=1: 8 node processes share 2 cores). "

@@ -1,19 +1,19 @@
 """Benchmark of markerless capture on real video: each camera pair of the Pose2Sim demo against all four.
 
 The demo (../shared/data/pose2sim_demo: four synchronised 60 fps cameras, 100 frames, a Qualisys
-calibration) is read with motion.calibration_formats.parse_qca and fitted to the videos (cam01/cam02
-are 1080 px wide, calibrated at 1088: the top-left window, motion.multiview.CameraGroup.fit_to_images).
-MediaPipe (motion.pose.detect_video, default PoseDetector) finds the keypoints in every camera.
+calibration) is read with motion.capture.calibration_formats.parse_qca and fitted to the videos (cam01/cam02
+are 1080 px wide, calibrated at 1088: the top-left window, motion.capture.multiview.CameraGroup.fit_to_images).
+MediaPipe (motion.capture.pose.detect_video, default PoseDetector) finds the keypoints in every camera.
 
-- reference: the five effectors triangulated from all four cameras (motion.multiview: confidence-
-  weighted DLT dropping views that disagree) after the left/right fix (motion.pose.left_right_of_views,
+- reference: the five effectors triangulated from all four cameras (motion.capture.multiview: confidence-
+  weighted DLT dropping views that disagree) after the left/right fix (motion.capture.pose.left_right_of_views,
   each limb whole, facing from the four-camera nose and head);
 - each of the six pairs: the same from the pair's two views alone, raw (detector labels) and with
   the left/right fix (facing from the pair's own nose and head) and the head and hands holding the
-  take's bone lengths (motion.pose.effectors_holding_bone_lengths, what the graph's triangulate does);
+  take's bone lengths (motion.capture.pose.effectors_holding_bone_lengths, what the graph's triangulate does);
 - the whole pipeline: the fixed pair's effectors as a positions CSV through graphs/positions.yaml
   (`python launch.py` in a subprocess, its default character handling), turned about +Y so that the
-  person faces +Z as the body model does (motion.body.heading_rotation from the set's own
+  person faces +Z as the body model does (motion.body.model.heading_rotation from the set's own
   triangulated shoulders and hips; the conventions' "heading of real clips") and turned back after;
   the character's effectors (effectors.csv) divided by the run's scale (summary.json) back to the
   actor's size. The same runs in the lab's heading are kept for the coverage comparison;
@@ -22,7 +22,7 @@ MediaPipe (motion.pose.detect_video, default PoseDetector) finds the keypoints i
   heading turn), read from its recorded triangulate/effectors and its effectors.csv. The targets
   are scored on these rows (and, separately, on the library path's);
 - what `tools.calibrate refine` buys, held out: every camera's principal point moved by the
-  constant offset that makes the four views agree (motion.multiview.refine_principal_points),
+  constant offset that makes the four views agree (motion.capture.multiview.refine_principal_points),
   fitted on the first half of the clip and measured on the second half.
 
 Per pair and effector: median and 95th percentile of the 3D distance to the reference (mm, frames
@@ -61,12 +61,12 @@ if str(ROOT) not in sys.path:
 
 from bench import results  # noqa: E402
 from bench.accuracy import launch, launch_graph  # noqa: E402
-from motion.body import EFFECTORS, heading_rotation, rotation_about_y  # noqa: E402
-from motion.calibration_formats import parse_qca  # noqa: E402
-from motion.multiview import MultiViewPoints, median_reprojection_px, refine_principal_points  # noqa: E402
-from motion.pose import (LIMB_SWAP_GROUPS, effectors_holding_bone_lengths, left_right_of_views, limb_points,  # noqa: E402
+from motion.body.model import EFFECTORS, heading_rotation, rotation_about_y  # noqa: E402
+from motion.capture.calibration_formats import parse_qca  # noqa: E402
+from motion.capture.multiview import MultiViewPoints, median_reprojection_px, refine_principal_points  # noqa: E402
+from motion.capture.pose import (LIMB_SWAP_GROUPS, effectors_holding_bone_lengths, left_right_of_views, limb_points,  # noqa: E402
                          swap_limb_points)
-from motion.tables import format_positions_csv, parse_positions_csv  # noqa: E402
+from motion.formats.tables import format_positions_csv, parse_positions_csv  # noqa: E402
 
 SECTION = "Markerless video"
 DEMO = ROOT.parent / "shared" / "data" / "pose2sim_demo"
@@ -90,8 +90,8 @@ def demo_cameras(demo: Path, names=CAMERAS):
 
 def load_demo(demo: Path, min_visibility: float = 0.5, detector_kw: dict | None = None):
     """(camera group fitted to the videos, notes, {camera: PoseTrack}, detection seconds);
-    detector_kw: further motion.pose.PoseDetector options (video, smooth, min_detection_confidence, ...)."""
-    from motion.pose import detect_video
+    detector_kw: further motion.capture.pose.PoseDetector options (video, smooth, min_detection_confidence, ...)."""
+    from motion.capture.pose import detect_video
 
     group, notes = demo_cameras(demo)
     t0 = time.perf_counter()
@@ -103,7 +103,7 @@ def load_demo(demo: Path, min_visibility: float = 0.5, detector_kw: dict | None 
 class Stacked(NamedTuple):
     px: np.ndarray       # (V, T, 5, 2) effector pixels, NaN missing
     conf: np.ndarray     # (V, T, 5), 0 where missing
-    kpx: np.ndarray      # (V, T, K, 2) every keypoint (motion.pose.KEYPOINT_NAMES), NaN missing
+    kpx: np.ndarray      # (V, T, K, 2) every keypoint (motion.capture.pose.KEYPOINT_NAMES), NaN missing
     kconf: np.ndarray    # (V, T, K), 0 where missing
 
     def views(self, idx) -> "Stacked":
@@ -111,7 +111,7 @@ class Stacked(NamedTuple):
 
 
 def stacked(tracks, names) -> Stacked:
-    from motion.pose import KEYPOINT_NAMES, stack_tracks
+    from motion.capture.pose import KEYPOINT_NAMES, stack_tracks
 
     return Stacked(*stack_tracks([tracks[n] for n in names], KEYPOINT_NAMES))
 
@@ -352,11 +352,11 @@ def live_diagnostic(group, st: Stacked, ref: Triangulated) -> dict:
     """Each pair as the live graph's triangulate node takes it (graphs/live_pose.yaml's params,
     every frame, lossless: nodes.triangulate.live_pose_triangulation): frame by frame, the left/right
     decision over its trailing window, plain and with the head and hands holding each bone's length
-    after its first `bone_warmup` frames (motion.pose.BoneLengthHold); the time per frame of each,
+    after its first `bone_warmup` frames (motion.capture.pose.BoneLengthHold); the time per frame of each,
     frame after frame in the same run."""
     from bus.params import resolve_params
-    from motion.multiview import CameraGroup
-    from motion.pose import LOW_CONFIDENCE, OK
+    from motion.capture.multiview import CameraGroup
+    from motion.capture.pose import LOW_CONFIDENCE, OK
     from nodes.triangulate import Triangulate, live_pose_triangulation
 
     given = results.graph_params("live_pose.yaml", "triangulate", ("max_reprojection_px", "max_epipolar_px"))
@@ -391,7 +391,7 @@ def live_diagnostic(group, st: Stacked, ref: Triangulated) -> dict:
 
 def refined_diagnostic(group, st: Stacked, ref: Triangulated, work: Path, heading: bool, pairs: list) -> dict:
     """What `python -m tools.calibrate refine` buys, held out: every camera's principal point moved by
-    the constant image offset that makes the four views agree (motion.multiview.refine_principal_points
+    the constant image offset that makes the four views agree (motion.capture.multiview.refine_principal_points
     on the reference's left/right-fixed keypoints) fitted on the first half of the clip; the pairs and
     the reference with those cameras, measured on the second half only, beside the same frames with
     the calibration as given (`pairs`: the main rows, with their arrays)."""
@@ -488,9 +488,9 @@ def format_section(r: dict, meta: dict) -> str:
     lines = [f"## {SECTION}", "",
              f"Measured on {meta['date']} on {meta['machine']}; "
              f"`python bench/video.py --write`. The Pose2Sim demo's four 60 fps cameras, {r['frames']} frames; "
-             f"MediaPipe Pose (motion.pose, {det}, min_visibility {r['min_visibility']:g}) in every camera "
+             f"MediaPipe Pose (motion.capture.pose, {det}, min_visibility {r['min_visibility']:g}) in every camera "
              f"({r['detect_s']:.0f} s for the {4 * r['frames']} images). The QCA calibration through "
-             "motion.calibration_formats, cam01/cam02 taken as the top-left 1080 px of their 1088 px sensor.", "",
+             "motion.capture.calibration_formats, cam01/cam02 taken as the top-left 1080 px of their 1088 px sensor.", "",
              "Reference: the five effectors triangulated from all four cameras (confidence-weighted DLT, a view "
              f"more than {MAX_REPROJECTION_PX:.0f} px off dropped) after the left/right fix; "
              f"{r['reference_all5']:.0%} of its frames have all five. Its reprojection error per camera, median / p95: "
@@ -502,13 +502,13 @@ def format_section(r: dict, meta: dict) -> str:
              + " (cam02's detector swaps hands and feet in frames 41–75).", "",
              "Each pair (in brackets the angle at the person between its two cameras — near 180° they face each "
              "other and depth along their line is poorly seen — and the heading turn of its own): triangulated from its two views alone, raw "
-             "(the detector's labels) and with the left/right fix (motion.pose.left_right_of_views: "
-             "motion.multiview.resolve_left_right on each limb whole, the facing from the pair's own nose and "
-             "head) and the head and hands holding the take's bone lengths (motion.pose."
+             "(the detector's labels) and with the left/right fix (motion.capture.pose.left_right_of_views: "
+             "motion.capture.multiview.resolve_left_right on each limb whole, the facing from the pair's own nose and "
+             "head) and the head and hands holding the take's bone lengths (motion.capture.pose."
              "effectors_holding_bone_lengths, as triangulate's hold_bone_lengths does; the reference holds "
              "nothing); then the fixed pair through `graphs/positions.yaml` (`launch.py`, "
              "default character handling), turned about +Y so that the person faces +Z as the body model does "
-             "(motion.body.heading_rotation from the pair's own shoulders and hips: "
+             "(motion.body.model.heading_rotation from the pair's own shoulders and hips: "
              + f"{r['reference_heading_deg']:.0f}° on the reference; the lab's person faces +X) and turned back, the "
              "character's effectors divided by the run's scale. 3D distance to the reference, mm, median / p95; "
              "`lost` counts the frames without all five after the pipeline by the first stage that lost one "
@@ -571,7 +571,7 @@ def format_section(r: dict, meta: dict) -> str:
     lv = r["live"]
     lines += ["", "Live, as `graphs/live_pose.yaml`'s triangulate takes a pair (its thresholds, every frame): frame "
               f"by frame, the left/right decision over a trailing {lv['left_right_window']}-frame window, plain and "
-              "with the head and hands holding each bone's length once it is measured (motion.pose.BoneLengthHold: "
+              "with the head and hands holding each bone's length once it is measured (motion.capture.pose.BoneLengthHold: "
               f"the median over the bone's first {lv['bone_warmup']} frames seen whole, then fixed; on this "
               "100-frame clip the frames before are plain; nodes.triangulate.live_pose_triangulation, the node's own). "
               "Head and hands, mm, median / p95; ms per frame of the plain run (the left/right window and the "
@@ -588,7 +588,7 @@ def format_section(r: dict, meta: dict) -> str:
     h0, h1 = rf["held_out_frames"]
     lines += ["", "What limits a pair — the calibration's agreement with these videos, then the pair's geometry, "
               "then the detector. The four views disagree by a constant image offset per camera. "
-              "`python -m tools.calibrate refine` (3+ cameras; motion.multiview.refine_principal_points) moves each "
+              "`python -m tools.calibrate refine` (3+ cameras; motion.capture.multiview.refine_principal_points) moves each "
               f"camera's principal point by the offset that makes the views agree; fitted here on frames "
               f"{rf['fit_frames'][0]}–{rf['fit_frames'][1] - 1} only (offsets "
               + ", ".join(f"{n} ({o[0]:+.0f}, {o[1]:+.0f}) px" for n, o in zip(CAMERAS, rf["offsets"]))
@@ -645,7 +645,7 @@ def main(argv=None) -> int:
     ap.add_argument("--min-visibility", type=float, default=0.5, dest="min_visibility",
                     help="PoseDetector's keypoint visibility threshold (default 0.5, the detector's own)")
     ap.add_argument("--detector", action="append", default=[], metavar="KEY=VALUE",
-                    help="a motion.pose.PoseDetector option, e.g. video=false, smooth=true, "
+                    help="a motion.capture.pose.PoseDetector option, e.g. video=false, smooth=true, "
                          "min_detection_confidence=0.3 (repeatable)")
     ap.add_argument("--no-heading", action="store_false", dest="heading",
                     help="feed the pipeline the lab's heading instead of turning each camera set's person to face +Z")

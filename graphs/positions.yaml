@@ -3,7 +3,7 @@
 # source.block). For the live form of every stage see positions_live.yaml.
 #   python launch.py graphs/positions.yaml --set source.path=FILE --set sink.dir=DIR
 # Every `character` is `auto` (the node default): the scaler estimates the actor's body from the
-# tracks (motion.actor) and the later stages use it from the messages; sink.dir gets actor.yaml.
+# tracks (motion.body.actor) and the later stages use it from the messages; sink.dir gets actor.yaml.
 # Onto a character of your own (retargeted limb by limb; scaler.retarget=head_height: the seed's
 # pure scaling):  --set scaler.character=C.yaml  (the later stages take it from the messages)
 name: positions

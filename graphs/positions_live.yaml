@@ -3,7 +3,7 @@
 # after a warm-up, IK frame by frame). Same files out as positions.yaml; latency about 0.6 s.
 #   python launch.py graphs/positions_live.yaml --set source.path=FILE --set sink.dir=DIR
 # Every `character` is `auto` (the node default): the scaler estimates the actor's body from the
-# tracks (motion.actor) and the later stages use it from the messages; sink.dir gets actor.yaml.
+# tracks (motion.body.actor) and the later stages use it from the messages; sink.dir gets actor.yaml.
 # Onto a character of your own (retargeted limb by limb; scaler.retarget=head_height: the seed's
 # pure scaling):  --set scaler.character=C.yaml  (the later stages take it from the messages)
 name: positions_live

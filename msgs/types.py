@@ -122,7 +122,7 @@ class CameraKeypoints(Message):
     """One camera's 2D body keypoints and its five end-effectors in pixels, a block of N frames.
 
     `effectors_reason` / `keypoints_reason` say why a value is missing (NaN pixels): codes into
-    motion.pose.MISSING_REASONS (0 ok, 1 no person, 2 low confidence, 3 outside image, 4 another
+    motion.capture.pose.MISSING_REASONS (0 ok, 1 no person, 2 low confidence, 3 outside image, 4 another
     person)."""
 
     TYPE = "CameraKeypoints"
@@ -136,8 +136,8 @@ class CameraKeypoints(Message):
         S("image_height", "int", 0, "pixels"),
         A("effectors_px", "float64", ("N", 5, 2), "Head, LeftHand, RightHand, LeftFoot, RightFoot (x, y); NaN missing"),
         A("effectors_conf", "float32", ("N", 5), "detector visibility 0..1"),
-        A("effectors_reason", "uint8", ("N", 5), "why missing: motion.pose.MISSING_REASONS"),
-        S("keypoint_names", "strs", (), "the K keypoints (motion.pose.KEYPOINT_NAMES)"),
+        A("effectors_reason", "uint8", ("N", 5), "why missing: motion.capture.pose.MISSING_REASONS"),
+        S("keypoint_names", "strs", (), "the K keypoints (motion.capture.pose.KEYPOINT_NAMES)"),
         A("keypoints_px", "float64", ("N", "K", 2), "NaN missing"),
         A("keypoints_conf", "float32", ("N", "K")),
         A("keypoints_reason", "uint8", ("N", "K")),
@@ -146,7 +146,7 @@ class CameraKeypoints(Message):
 
 class PoseDetections(Message):
     """Body keypoints in both views of each triangulated pair (what the renderer draws) and, per
-    effector, why it is not triangulated (`status`: codes into motion.pose.PAIR_STATUS), a block of N."""
+    effector, why it is not triangulated (`status`: codes into motion.capture.pose.PAIR_STATUS), a block of N."""
 
     TYPE = "PoseDetections"
     VERSION = 1
@@ -160,7 +160,7 @@ class PoseDetections(Message):
         A("found_left", "bool", ("N", 5)),
         A("found_right", "bool", ("N", 5)),
         A("reprojection_error", "float64", ("N", 5), "pixels; NaN when not triangulated"),
-        A("status", "uint8", ("N", 5), "0 triangulated, else why not: motion.pose.PAIR_STATUS"),
+        A("status", "uint8", ("N", 5), "0 triangulated, else why not: motion.capture.pose.PAIR_STATUS"),
         S("keypoint_names", "strs", ()),
         A("left_keypoints_px", "float64", ("N", "K", 2)),
         A("right_keypoints_px", "float64", ("N", "K", 2)),
@@ -169,5 +169,44 @@ class PoseDetections(Message):
     )
 
 
+class KeypointFrame(Message):
+    """Named body points per frame (world frame, metres), a block of N frames: the five end-effectors
+    first, in the conventions' order, then whichever whole-body points the input carries, in the
+    conventions' order (LeftShoulder, RightShoulder, LeftElbow, RightElbow, LeftHip, RightHip,
+    LeftKnee, RightKnee, Nose, LeftEar, RightEar). A stage works on all K, as it does on the five."""
+
+    TYPE = "KeypointFrame"
+    VERSION = 1
+    FIELDS = (
+        S("names", "strs", (), "the K point names: the five effectors, then the whole-body points carried"),
+        A("stamps", "float64", ("N",), "seconds from the start of the capture"),
+        A("positions", "float64", ("N", "K", 3), "NaN when invalid"),
+        A("valid", "bool", ("N", "K")),
+        A("confidence", "float32", ("N", "K"), "0..1"),
+        A("flags", "uint8", ("N", "K"), "Flag codes: why a value is invalid"),
+        S("scale", "float", float("nan"), "actor-to-character scale applied (NaN: not scaled)"),
+        S("source", "str", ""),
+        S("character", "str", "", BODY_DOC),
+    )
+
+
+class BodyPoseFrame(Message):
+    """The full-body skeleton's pose per frame (`body: full`): the root's (Hips) position and every
+    joint's rotation relative to its parent, from a T-pose rest facing +Z, a block of N frames."""
+
+    TYPE = "BodyPoseFrame"
+    VERSION = 1
+    FIELDS = (
+        S("joints", "strs", (), "the J joint names, parents before children (the BVH's order)"),
+        A("stamps", "float64", ("N",)),
+        A("root_position", "float64", ("N", 3), "Hips, world frame, metres"),
+        A("rotations", "float64", ("N", "J", 3), "local rotation, degrees, as BVH's Zrotation Xrotation Yrotation"),
+        A("valid", "bool", ("N", "J")),
+        A("flags", "uint8", ("N", "J"), "Flag codes: why a joint is held or rejected"),
+        S("body", "str", "", "the skeleton's bone lengths, JSON; '' = not known"),
+    )
+
+
 MESSAGE_TYPES = {t.TYPE: t for t in (StereoFrame, EffectorFrame, JointFrame, StereoDetections, EndOfStream,
-                                     CameraFrame, CameraKeypoints, PoseDetections)}
+                                     CameraFrame, CameraKeypoints, PoseDetections,
+                                     KeypointFrame, BodyPoseFrame)}

@@ -30,7 +30,7 @@ def effector_frame(stamps, positions, valid, confidence=None, flags=None, scale=
 
 def joint_frame(stamps, values, valid, flags=None, scale=float("nan"), names=None, character: str = "") -> JointFrame:
     """A JointFrame from arrays; invalid values become NaN."""
-    from motion.body import JOINT_COLUMNS
+    from motion.body.model import JOINT_COLUMNS
 
     stamps = np.asarray(stamps, dtype=np.float64).reshape(-1)
     valid = np.asarray(valid, dtype=bool) & np.isfinite(values)
@@ -92,7 +92,7 @@ def publish_effector_blocks(node, output: str, block: int, stamps, positions, va
 
 DEFAULT_CHARACTER = str(Path(__file__).resolve().parents[1] / "characters" / "default.yaml")
 # `character: auto` (every node's default): the actor's own body, estimated from the capture by the
-# scaler (motion.actor) and carried to the later stages in each message's `character` field.
+# scaler (motion.body.actor) and carried to the later stages in each message's `character` field.
 AUTO = "auto"
 
 
@@ -118,7 +118,7 @@ def parse_body(text: str, where: str = "message field character") -> dict | None
     Errors name the field."""
     import json
 
-    from motion.body import Character
+    from motion.body.model import Character
 
     if not text:
         return None
@@ -166,10 +166,10 @@ class CharacterSource:
 
 
 def load_character(path: str):
-    """A character YAML (safe_load) -> motion.body.Character; errors name the file."""
+    """A character YAML (safe_load) -> motion.body.model.Character; errors name the file."""
     import yaml
 
-    from motion.body import Character
+    from motion.body.model import Character
 
     if path == AUTO:
         raise ValueError("character: 'auto' is the body the scaler estimates, not a file")

@@ -21,7 +21,7 @@ body, when the scaler estimated or was given one) and summary.json:
   noise_m      the hands' and feet's measured jitter (m, in the character's size), null if unknown
   heading_deg  the turn about +Y the scaler gave the take to face +Z (heading auto), else null
   retarget     how the actor was put on the character: auto (the actor is the character), limbs,
-               pose or head_height (motion.retarget)
+               pose or head_height (motion.body.retarget)
 It buffers everything and writes at end of stream, so the order in which its inputs arrive does
 not matter. A value is written as an empty cell where it is missing.
 """
@@ -92,7 +92,7 @@ class CsvSink(Node):
         """(times, joint values with NaN where invalid, the character's end-effectors by FK), or
         None when no joint frame arrived; computed once, for every file that needs it."""
         if not hasattr(self, "_final"):
-            from motion.body import forward_kinematics
+            from motion.body.model import forward_kinematics
 
             joints = self.bufs.get("joints")
             self._final = None
@@ -127,8 +127,8 @@ class CsvSink(Node):
         }
 
     def write_outputs(self) -> list[str]:
-        from motion.body import EFFECTORS, JOINT_COLUMNS, POSITION_COLUMNS
-        from motion.tables import format_joints_csv, format_positions_csv
+        from motion.body.model import EFFECTORS, JOINT_COLUMNS, POSITION_COLUMNS
+        from motion.formats.tables import format_joints_csv, format_positions_csv
 
         out = Path(self.out_dir())
         out.mkdir(parents=True, exist_ok=True)
@@ -154,11 +154,11 @@ class CsvSink(Node):
         self.written_summary = self.summary()
         body = self.characters.body
         if body is not None and body["actor"] is not None:      # what the summary's "actor" says
-            from motion.actor import character_yaml
+            from motion.body.actor import character_yaml
 
             (out / "actor.yaml").write_text(character_yaml(
                 body["actor"],
-                "The actor's body, as the scaler estimated it from the capture (motion.actor) or was given it.\n"
+                "The actor's body, as the scaler estimated it from the capture (motion.body.actor) or was given it.\n"
                 "A character file: --set scaler.actor=actor.yaml (no warm-up) or --set scaler.character=actor.yaml."))
             written.append("actor.yaml")
         elif (out / "actor.yaml").exists():   # an earlier run's must not pass for this run's

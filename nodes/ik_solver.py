@@ -1,6 +1,6 @@
-"""ik_solver: the seed's closed-form IK per limb (motion.ik), end-effectors -> 15 joint values.
+"""ik_solver: the seed's closed-form IK per limb (motion.body.ik), end-effectors -> 15 joint values.
 
-θ1 is kept continuous along the stream (motion.ik picks each frame's branch nearest the
+θ1 is kept continuous along the stream (motion.body.ik picks each frame's branch nearest the
 previous frame's θ1). Offline (default) the node solves the whole clip in one call at end of
 stream, so its output is bit-identical whatever the block size of its input. Live it solves each
 message as it comes and carries the last θ1 per limb to the next one (the same angles to
@@ -40,7 +40,7 @@ class IkSolver(Node):
         self.scale = float("nan")
 
     def _solve(self, stamps, pos, valid) -> None:
-        from motion.ik import solve_ik
+        from motion.body.ik import solve_ik
 
         sol = solve_ik(pos, valid, self.character.get(self.log), self.theta1, hold_radius=self.p["hold_radius"])
         self.theta1 = np.where(np.isfinite(sol.theta1_last), sol.theta1_last, self.theta1)

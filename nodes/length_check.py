@@ -1,8 +1,8 @@
 """length_check: a hand or foot beyond its limb's reach (seed eq. 1), with a tolerance that knows
-the noise (motion.lengths.clamp_limb_lengths).
+the noise (motion.body.lengths.clamp_limb_lengths).
 
 Beyond the limb's full length by at most tol = `noise_sigmas` x the tracks' measured jitter (the
-scaler measures it with the actor, motion.actor.noise_per_effector, and sends it in the body
+scaler measures it with the actor, motion.body.actor.noise_per_effector, and sends it in the body
 description; never less than `min_tolerance_m`; `unknown_noise_tolerance_m` when no jitter was
 measured, e.g. a named actor file): pulled onto the reach sphere, flag CLAMPED, still valid.
 Farther: flag LENGTH, invalid, as the seed does. `character: auto` checks against the body in
@@ -41,7 +41,7 @@ class LengthCheck(Node):
 
     def tolerance_m(self, msg) -> float:
         """The clamp tolerance for `msg` (after self.character.update(msg), which parsed its body once)."""
-        from motion.lengths import clamp_tolerance
+        from motion.body.lengths import clamp_tolerance
 
         body = self.character.body if msg.character else None
         noise = body["noise_m"] if body is not None else float("nan")
@@ -49,7 +49,7 @@ class LengthCheck(Node):
                                self.p["unknown_noise_tolerance_m"])
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
-        from motion.lengths import clamp_limb_lengths
+        from motion.body.lengths import clamp_limb_lengths
 
         self.character.update(msg)
         pos, valid, flags = sanitize_effectors(msg)

@@ -1,6 +1,6 @@
 """limit_filter: rejects anatomically impossible angles, averages over fixed intervals, re-fits.
 
-The algorithm is motion.limits.limit_and_refit: `apply_joint_limits` (preset `human` by default,
+The algorithm is motion.body.limits.limit_and_refit: `apply_joint_limits` (preset `human` by default,
 or the seed's Table 1 `seed`), then `average_intervals` (angles unwrapped first, wrapped after) and `refit_joint_curves`
 (cubic B-splines through the interval means, bridging rejected stretches up to `max_gap_s`)
 evaluated at the input's times. Outputs `joints` (the final curves) and `checked` (the input
@@ -26,7 +26,7 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
-from motion.limits import limit_and_refit
+from motion.body.limits import limit_and_refit
 from msgs import Flag, JointFrame
 
 from .common import BLOCK_PARAM, ClipBuffer, blocks, joint_frame

@@ -1,9 +1,9 @@
-"""outlier_filter: marks samples far from their effector's trajectory invalid (motion.outliers).
+"""outlier_filter: marks samples far from their effector's trajectory invalid (motion.curves.outliers).
 
 Offline (default) it detects over the whole clip at end of stream, so the result does not depend
 on how the stream was cut into messages. Live it keeps a sliding window of the last `window_s`
 seconds and decides a frame once it is `settle` frames behind the newest one (the samples that
-would expose a burst have arrived by then: motion.outliers.settle_lag_samples); detection runs
+would expose a burst have arrived by then: motion.curves.outliers.settle_lag_samples); detection runs
 every `stride` frames and settles every frame that became due, so each frame leaves between
 `settle` and `settle + stride - 1` frames late, one frame per message.
 No frame is dropped and no value filled: an outlier becomes invalid, NaN, flag OUTLIER.
@@ -41,7 +41,7 @@ class OutlierFilter(Node):
     }
 
     def setup(self) -> None:
-        from motion.outliers import settle_lag_samples
+        from motion.curves.outliers import settle_lag_samples
 
         self.buf = ClipBuffer()
         self.scale, self.source = float("nan"), ""
@@ -55,7 +55,7 @@ class OutlierFilter(Node):
         self.received = 0
 
     def _detect(self, t, pos, valid):
-        from motion.outliers import detect_outliers
+        from motion.curves.outliers import detect_outliers
 
         return detect_outliers(t, pos, valid, **self.kw)
 

@@ -1,4 +1,4 @@
-"""pose_detector: one camera's images -> its 2D body keypoints and five end-effectors (motion.pose).
+"""pose_detector: one camera's images -> its 2D body keypoints and five end-effectors (motion.capture.pose).
 
 One node per camera, so the cameras' detectors run in parallel processes (MediaPipe tracks one
 person per stream, so each camera needs its own detector anyway). Input `image` (CameraFrame:
@@ -23,7 +23,7 @@ from msgs.types import CameraFrame, CameraKeypoints
 
 def keypoints_message(result, stamp: float, frame_index: int, camera: str, source: str, width: int,
                       height: int) -> CameraKeypoints:
-    """A one-frame CameraKeypoints from a motion.pose.PoseResult."""
+    """A one-frame CameraKeypoints from a motion.capture.pose.PoseResult."""
     return CameraKeypoints(stamp=float(stamp), stamps=np.array([stamp], np.float64),
                            frame_index=np.array([frame_index], np.int64), camera=camera, source=source,
                            image_width=int(width), image_height=int(height),
@@ -49,7 +49,7 @@ class PoseDetectorNode(Node):
     }
 
     def setup(self) -> None:
-        from motion.pose import PoseDetector
+        from motion.capture.pose import PoseDetector
 
         if not self.p["camera"]:
             raise ValueError("parameter camera must name the camera (left, right, ...)")
@@ -80,7 +80,7 @@ class PoseDetectorNode(Node):
     def stats(self) -> dict:
         s = super().stats()
         if hasattr(self, "missing"):
-            from motion.body import EFFECTORS
+            from motion.body.model import EFFECTORS
 
             s["detections"] = {"frames": self.frames, "no_person": self.no_person,
                                "missing": {e: int(self.missing[i]) for i, e in enumerate(EFFECTORS)}}
@@ -89,7 +89,7 @@ class PoseDetectorNode(Node):
     def on_end(self) -> None:
         if getattr(self, "detector", None) is None:
             return
-        from motion.body import EFFECTORS
+        from motion.body.model import EFFECTORS
 
         if self.frames:
             self.log.info("camera %s: %d frames, no person in %d; missing per effector: %s", self.p["camera"],

@@ -1,11 +1,11 @@
 """positions_source: publishes a positions CSV (the paper's columns) or a BVH clip as EffectorFrames.
 
-CSV: motion.tables.parse_positions_csv (a missing column, text in a number or a time that does
+CSV: motion.formats.tables.parse_positions_csv (a missing column, text in a number or a time that does
 not increase is an error naming file, line and column; an empty, `nan` or `inf` cell is a missing
-sample, and the inf cells are counted in the log). BVH: motion.bvh (the five end-effectors by FK,
+sample, and the inf cells are counted in the log). BVH: motion.formats.bvh (the five end-effectors by FK,
 in metres, turned to face +Z, the glitched leading frames dropped); its joints are found by name in
-the common rigs' namings (motion.bvh.RIG_NAMINGS), and `joints` names any others role by role
-(`--set source.joints=LeftHand=wrist_L,RightHand=wrist_R`; the roles are motion.bvh.ROLES).
+the common rigs' namings (motion.formats.bvh.RIG_NAMINGS), and `joints` names any others role by role
+(`--set source.joints=LeftHand=wrist_L,RightHand=wrist_R`; the roles are motion.formats.bvh.ROLES).
 
 The file is read in `run()`, not `setup()`: a file that cannot be read then fails the node *after*
 the graph is live, so the runtime still sends end-of-stream downstream and every other node
@@ -42,7 +42,7 @@ def load_positions(path: str, joints: str = ""):
     except (OSError, UnicodeDecodeError) as e:
         raise PositionsFileError(f"{path}: cannot read ({getattr(e, 'strerror', None) or e})") from None
     if p.suffix.lower() == ".bvh":
-        from motion.bvh import clip_effector_tracks, parse_bvh, parse_joint_map
+        from motion.formats.bvh import clip_effector_tracks, parse_bvh, parse_joint_map
 
         mapping = parse_joint_map(joints, f"{p}: parameter joints")
         tracks = clip_effector_tracks(parse_bvh(text, str(p)), str(p), joints=mapping)
@@ -50,7 +50,7 @@ def load_positions(path: str, joints: str = ""):
         return tracks.times, tracks.positions, valid, 0
     if joints:
         raise PositionsFileError(f"{path}: parameter joints names BVH joints, but this is not a .bvh file")
-    from motion.tables import parse_positions_csv
+    from motion.formats.tables import parse_positions_csv
 
     return parse_positions_csv(text, str(p))
 

@@ -1,9 +1,9 @@
-"""renderer: the final animation and what a user looks at (motion.character_bvh, viz.*).
+"""renderer: the final animation and what a user looks at (motion.formats.character_bvh, viz.*).
 
 Takes the final JointFrames (and, when wired, the per-frame flags, the joint values before the
 limit filter, the raw and fitted end-effectors, the stereo pairs with their detections — marker
 centres (`detections`) or body keypoints (`pose`, triangulate's PoseDetections) — and a ground
-truth) and writes to `out_dir`: motion.bvh, joints.csv, effectors.csv, flags.csv, summary.json (as
+truth) and writes to `out_dir`: motion.formats.bvh, joints.csv, effectors.csv, flags.csv, summary.json (as
 csv_sink), video.mp4, effectors.png, joints.png and report.html. Everything is buffered and written
 at end of stream; camera images are kept `image_height` px high and JPEG-compressed (a few tens of
 KB a view), so a long take of a high-resolution capture does not fill the memory.
@@ -47,7 +47,7 @@ def _interp(t_src, v_src, t_dst):
     return out.reshape((len(t_dst),) + v_src.shape[1:])
 
 
-# Short labels drawn beside a keypoint a view did not give, by its reason (motion.pose.PAIR_STATUS
+# Short labels drawn beside a keypoint a view did not give, by its reason (motion.capture.pose.PAIR_STATUS
 # names a view's reason "left: <reason>" or "right: <reason>").
 _VIEW_WHY = {"no person": "no person", "low confidence": "low conf", "outside image": "outside",
              "other person": "other person"}
@@ -55,7 +55,7 @@ _VIEW_WHY = {"no person": "no person", "low confidence": "low conf", "outside im
 
 def _view_why(status, side: str) -> list[str]:
     """The short label of each effector that `side`'s view did not give (PAIR_STATUS codes), else ''."""
-    from motion.pose import PAIR_STATUS
+    from motion.capture.pose import PAIR_STATUS
 
     prefix = f"{side}: "
     return [_VIEW_WHY.get(PAIR_STATUS[int(c)][len(prefix):], "") if PAIR_STATUS[int(c)].startswith(prefix) else ""
@@ -150,7 +150,7 @@ class Renderer(CsvSink):
         """{effector: {"frames", "ok", reason: frames}} over the frames of `flags` (or of `raw` when
         `flags` sent nothing): a MISSING flag takes its reason from the detections of the nearest
         pair (pose status, or the marker found flags); the other flags are the stages' rejections."""
-        from motion.body import EFFECTORS
+        from motion.body.model import EFFECTORS
         from msgs import Flag
 
         flags = self.flags_buffer()
@@ -164,7 +164,7 @@ class Renderer(CsvSink):
         why = np.full(f.shape, "missing", dtype=object)
         pose, det = self.bufs.get("pose"), self.bufs.get("detections")
         if pose is not None and len(pose):
-            from motion.pose import PAIR_STATUS
+            from motion.capture.pose import PAIR_STATUS
 
             st = np.array(_at(pose.get("stamps"), pose.get("status").reshape(-1, 5), t))
             why = np.array(PAIR_STATUS, dtype=object)[st]
@@ -200,9 +200,9 @@ class Renderer(CsvSink):
         """Accuracy against a wired ground truth (summary.json's "accuracy"; issue #10's definition).
 
         effector_rmse_mm over the output's valid samples (effector_coverage: their share of
-        frames x effectors). Joint angles pose-matched (motion.ik.pose_angle_difference: the two
+        frames x effectors). Joint angles pose-matched (motion.body.ik.pose_angle_difference: the two
         representations of a pose are one), leaving out the limb-frames beside the truth's own
-        elbow/knee side flips (motion.ik.beside_side_flips, the frames on either side of each),
+        elbow/knee side flips (motion.body.ik.beside_side_flips, the frames on either side of each),
         which the 15-DOF body cannot follow: joint_rmse_deg (the target), with the flips'
         limb-frames counted and their RMSE reported separately, and joint_rmse_all_deg over every
         frame. knee_frames_straight_where_bent: knee-frames held within 5° of straight where the
@@ -221,7 +221,7 @@ class Renderer(CsvSink):
                 acc["effector_coverage"] = float(ok[np.isfinite(true).all(axis=-1)].mean())
         tj = self.bufs.get("truth_joints")
         if tj is not None and len(tj):
-            from motion.ik import beside_side_flips, pose_angle_difference
+            from motion.body.ik import beside_side_flips, pose_angle_difference
 
             true = _interp(tj.get("stamps"), np.unwrap(tj.get("values"), period=360, axis=0), t)
             d = pose_angle_difference(values, true).reshape(len(t), 4, 3)
@@ -270,7 +270,7 @@ class Renderer(CsvSink):
         return left, right
 
     def write_outputs(self) -> list[str]:
-        from motion.character_bvh import format_character_bvh
+        from motion.formats.character_bvh import format_character_bvh
         from viz.plots import plot_effector_curves, plot_joint_curves
         from viz.report import format_summary_text, write_report
         from viz.video import write_skeleton_video
@@ -294,8 +294,8 @@ class Renderer(CsvSink):
                 filled[:, c] = np.interp(t, t[ok], filled[ok, c])
             elif not ok.any():
                 filled[:, c] = 0.0
-        (out / "motion.bvh").write_text(format_character_bvh(t, filled, self.character))
-        written.append(str(out / "motion.bvh"))
+        (out / "motion.formats.bvh").write_text(format_character_bvh(t, filled, self.character))
+        written.append(str(out / "motion.formats.bvh"))
         summary = dict(self.written_summary)   # as summary.json has it, plus the report's headings
         summary["title"] = f"{self.id}: {len(t)} frames"
         summary["stages"] = {"outliers": summary["rejected"]["outlier"], "limb lengths": summary["rejected"]["length"],
@@ -309,7 +309,7 @@ class Renderer(CsvSink):
                 tr = (truth.get("stamps"), truth.get("positions") * scale) if truth is not None and len(truth) else None
                 raw_pos = raw.get("positions") * scale
                 if summary.get("heading_deg") is not None:    # the scaler turned the take: turn raw the same way
-                    from motion.body import rotation_about_y
+                    from motion.body.model import rotation_about_y
 
                     raw_pos = raw_pos @ rotation_about_y(summary["heading_deg"]).T
                 plot_effector_curves(out / "effectors.png", raw.get("stamps"), raw_pos,

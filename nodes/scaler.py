@@ -1,5 +1,5 @@
-"""scaler: the actor's body from the capture (motion.actor), and the actor scaled or retargeted
-onto the character (motion.scaling, motion.retarget).
+"""scaler: the actor's body from the capture (motion.body.actor), and the actor scaled or retargeted
+onto the character (motion.body.scaling, motion.body.retarget).
 
 `character: auto` (the default): the character IS the actor: its body is estimated from the
 tracks (offline over the whole clip; live from a warm-up window of `warmup_s` seconds, whose
@@ -8,7 +8,7 @@ from an earlier take skips the warm-up) and the positions leave unchanged, scale
 A named character (`character: hero.yaml`): scale = character head_height / actor head height
 (the seed), and with `retarget: limbs` (the default) each hand and foot is put at the same
 fraction of the character's limb as it was of the actor's, in the same direction from its base
-(motion.retarget); `retarget: pose` puts the actor's joint angles on the character instead (the
+(motion.body.retarget); `retarget: pose` puts the actor's joint angles on the character instead (the
 joint limits then judge the same pose; 0.54 % instead of 1.08 % of the clean run 16_36's
 limb-frames rejected on characters/default.yaml, but the IK passes 20-25 % more noise through,
 with heavier tails); `retarget: head_height` is the seed's pure scaling. `actor_head_height` > 0 gives the actor's height instead
@@ -16,7 +16,7 @@ of measuring it (with a named character and no `actor` file, retargeting then fa
 head_height scaling: the actor's limbs are not known).
 
 `heading: auto` turns the take about +Y so that the person faces +Z, as the conventions ask of
-every recording (motion.body.facing_rotation: the average left-right direction of the hands and
+every recording (motion.body.model.facing_rotation: the average left-right direction of the hands and
 feet; offline from the whole clip, live from the warm-up, then fixed), before the body is
 estimated: a camera's world seldom has the person facing its +Z, and the model has no root
 rotation (the joint limits judge a knee or elbow by where the body faces). The angle travels in
@@ -83,8 +83,8 @@ class Scaler(Node):
 
     def _prepare(self) -> None:
         """Fix the scale, the retarget and the body text for the take (the actor is known)."""
-        from motion.retarget import noise_on_character
-        from motion.scaling import head_height_scale
+        from motion.body.retarget import noise_on_character
+        from motion.body.scaling import head_height_scale
 
         if self.named is None:
             self.character, self.scale, self.mode = self.actor, 1.0, ""
@@ -109,8 +109,8 @@ class Scaler(Node):
 
     def _estimate_heading(self, pos, valid) -> None:
         """heading auto: the turn that makes the buffered take face +Z (fixed from then on)."""
-        from motion.actor import ActorError
-        from motion.body import facing_rotation
+        from motion.body.actor import ActorError
+        from motion.body.model import facing_rotation
 
         if self._heading_known():
             return
@@ -125,7 +125,7 @@ class Scaler(Node):
 
     def _estimate(self, t, pos, valid) -> None:
         """The actor's body from the buffered take (`pos` already turned by the heading)."""
-        from motion.actor import estimate_actor
+        from motion.body.actor import estimate_actor
 
         h = self.p["actor_head_height"] if self.p["actor_head_height"] > 0 else None
         est = estimate_actor(t, pos, valid, head_height=h)
@@ -138,7 +138,7 @@ class Scaler(Node):
 
     def _publish(self, t, pos, valid, conf, flags) -> None:
         """Publish the actor's positions (`pos` already turned by the heading) on the character."""
-        from motion.retarget import retarget_pose, retarget_positions
+        from motion.body.retarget import retarget_pose, retarget_positions
 
         if self.named is None:
             out = pos                     # character auto: the actor is the character
@@ -164,7 +164,7 @@ class Scaler(Node):
         self.buf.add(stamps=msg.stamps, positions=pos, valid=valid, flags=flags, confidence=msg.confidence)
         now = float(msg.stamps[-1])
         if self.p["live"] and now - self.warmup_start >= self.p["warmup_s"] and now >= self.next_try:
-            from motion.actor import ActorError
+            from motion.body.actor import ActorError
 
             try:
                 self._flush_buffer()
@@ -185,7 +185,7 @@ class Scaler(Node):
         self.buf = ClipBuffer()
 
     def on_end(self) -> None:
-        from motion.actor import ActorError
+        from motion.body.actor import ActorError
 
         if not len(self.buf):
             return

@@ -1,6 +1,6 @@
 """smoother: a swappable position filter (the benchmark's baselines, or none = pass-through).
 
-It takes the place of outlier_filter + spline_fitter in a positions graph (motion.filters):
+It takes the place of outlier_filter + spline_fitter in a positions graph (motion.curves.filters):
 - none: the samples as they come;
 - hampel_butterworth: Pose2Sim's default, a Hampel filter (window 7, 2 sigma) then a zero-phase
   Butterworth low-pass (4th order, 6 Hz), gaps up to max_gap_s filled first;
@@ -30,7 +30,7 @@ def apply_method(method: str, times, positions, valid, p: dict):
     """(positions, valid) after the named baseline filter over a whole clip."""
     if method == "none":
         return positions, valid
-    from motion import filters
+    from motion.curves import filters
 
     if method == "hampel_butterworth":
         pos, val = filters.hampel_filter(times, positions, valid, window=p["hampel_window"], n_sigma=p["hampel_sigma"])
@@ -72,7 +72,7 @@ class Smoother(Node):
         if self.p["method"] == "one_euro":
             import inspect
 
-            from motion.filters import OneEuroFilter, one_euro_filter
+            from motion.curves.filters import OneEuroFilter, one_euro_filter
 
             # The whole-clip function's parameters, so that live == offline.
             sig = inspect.signature(one_euro_filter).parameters

@@ -1,9 +1,9 @@
-"""spline_fitter: cubic smoothing B-splines through the valid samples, gaps bridged (motion.splines).
+"""spline_fitter: cubic smoothing B-splines through the valid samples, gaps bridged (motion.curves.splines).
 
-Offline (default) it fits the whole clip at end of stream (motion.splines.fit_positions), bridging
+Offline (default) it fits the whole clip at end of stream (motion.curves.splines.fit_positions), bridging
 gaps up to `max_gap_s`, and evaluates the fit at the input's own times (`rate_hz` 0: one output
 frame per input frame, the times the live form uses too) or on a uniform grid at `rate_hz`.
-Live it runs motion.splines.LaggedSplineFitter: each frame leaves `lag_s` seconds late, fitted
+Live it runs motion.curves.splines.LaggedSplineFitter: each frame leaves `lag_s` seconds late, fitted
 from the samples in [t - history_s, t + lag_s], at the input's own times, one frame per message.
 
 Smoothing: `cutoff_hz` > 0 fixes it by a cut-off frequency; 0 (default) chooses: offline, GCV per
@@ -45,7 +45,7 @@ class SplineFitter(Node):
     }
 
     def setup(self) -> None:
-        from motion.splines import LaggedSplineFitter
+        from motion.curves.splines import LaggedSplineFitter
 
         self.buf = ClipBuffer()
         self.scale, self.source = float("nan"), ""
@@ -77,7 +77,7 @@ class SplineFitter(Node):
             return
         if not len(self.buf):
             return
-        from motion.splines import fit_positions, resample_uniform
+        from motion.curves.splines import fit_positions, resample_uniform
 
         t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
         grid = resample_uniform(t, self.p["rate_hz"]) if self.p["rate_hz"] > 0 and len(t) > 1 else t

@@ -1,7 +1,7 @@
 """stereo_capture: stereo pairs from cameras, video files, an image folder, or a synthetic rig.
 
 Sources (`source`):
-- `synthetic`: two virtual cameras (motion.synthetic.default_rig) render a motion — the project's
+- `synthetic`: two virtual cameras (motion.capture.synthetic.default_rig) render a motion — the project's
   own generated walk (`motion` empty) or a BVH clip (`motion` = path, re-centred on the rig's
   walkway and drawn with the actor's own shoulders, hips, elbows and knees) — with the default
   colour markers, image noise and occluders. It writes the matching calibration to
@@ -55,18 +55,18 @@ def synthetic_motion(motion: str, fps: float, duration_s: float, seed: int, char
     """What the synthetic source renders: (stamps (N,), truth effectors (N, 5, 3), body points
     {name: (N, 3)} for the renderer, true joints (N, 15) or None).
 
-    motion empty: motion.synthetic.generated_walk. motion = a BVH path: its effector tracks
-    (motion.bvh.clip_effector_tracks) taken every round(clip fps / fps) frames and shifted
+    motion empty: motion.capture.synthetic.generated_walk. motion = a BVH path: its effector tracks
+    (motion.formats.bvh.clip_effector_tracks) taken every round(clip fps / fps) frames and shifted
     horizontally so the middle of their X and Z extent is the rig's walkway centre (a clip
     walks off from its first frame; un-centred, it would leave the cameras' view).
     """
-    from motion import synthetic
-    from motion.body import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, skeleton_points
+    from motion.capture import synthetic
+    from motion.body.model import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, skeleton_points
 
     if not motion:
         stamps, joints, truth = synthetic.generated_walk(duration_s, fps, seed, character)
         return stamps, truth, skeleton_points(joints, character), joints
-    from motion.bvh import clip_effector_tracks, parse_bvh
+    from motion.formats.bvh import clip_effector_tracks, parse_bvh
 
     try:
         text = Path(motion).read_text()
@@ -152,7 +152,7 @@ class StereoCapture(Node):
         return min(n, self.p["max_frames"]) if self.p["max_frames"] > 0 else n
 
     def _setup_synthetic(self) -> None:
-        from motion import synthetic
+        from motion.capture import synthetic
 
         character = load_character(self.p["character"])
         self.rig = synthetic.default_rig(character=character)
@@ -202,7 +202,7 @@ class StereoCapture(Node):
                                                 source=src))
 
     def _run_synthetic(self) -> None:
-        from motion.synthetic import render_stereo_pair
+        from motion.capture.synthetic import render_stereo_pair
 
         t0: list = []
         n = self._limit(len(self.stamps))

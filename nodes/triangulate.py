@@ -1,24 +1,24 @@
 """triangulate: marker detection in both views and triangulation into world-frame end-effectors.
 
-Detectors (`detector`): `color` (motion.markers.ColorMarkerDetector, HSV ranges per effector,
-searching near the last position first) or `aruco` (motion.markers.ArucoMarkerDetector,
-DICT_4X4_50, ids 0-4). Then motion.stereo.StereoCalibration: undistort, triangulate, reprojection
+Detectors (`detector`): `color` (motion.capture.markers.ColorMarkerDetector, HSV ranges per effector,
+searching near the last position first) or `aruco` (motion.capture.markers.ArucoMarkerDetector,
+DICT_4X4_50, ids 0-4). Then motion.capture.stereo.StereoCalibration: undistort, triangulate, reprojection
 error, the epipolar check and the world transform. An effector not seen in both views, farther
 than `max_epipolar_px` from its epipolar line, or with a reprojection error above
 `max_reprojection_px` is invalid (NaN, flag MISSING), never zero; each reason is counted per
 effector and summed up in the log at the end and in the status reports.
 
 `pose` (markerless): the node takes two CameraKeypoints streams, `left` and `right` (one
-`pose_detector` node per camera, motion.pose), joins them by frame index, undoes a view's
-left/right label swaps (`left_right`: motion.multiview.resolve_left_right, each limb decided whole —
-a hand with its elbow and shoulder, a foot with its knee and hip, motion.pose.LIMB_LEFT_RIGHT —
-per frame over a trailing window of `left_right_window` frames, motion.pose.left_right_window; with 1, frame by
+`pose_detector` node per camera, motion.capture.pose), joins them by frame index, undoes a view's
+left/right label swaps (`left_right`: motion.capture.multiview.resolve_left_right, each limb decided whole —
+a hand with its elbow and shoulder, a foot with its knee and hip, motion.capture.pose.LIMB_LEFT_RIGHT —
+per frame over a trailing window of `left_right_window` frames, motion.capture.pose.left_right_window; with 1, frame by
 frame with the last known positions as the continuity reference, which can carry one wrong early
 decision through a whole take: on the demo's cam01 + cam03 it swapped all 100 frames; with 0, over
 the whole take: every joined frame is held until both streams end, decided at once by
-motion.pose.left_right_over_take and then published in order — for recorded video,
+motion.capture.pose.left_right_over_take and then published in order — for recorded video,
 where the frames after a hard stretch help decide it too) and triangulates the five effectors seen in both
-views (motion.pose.triangulate_pose_views: confidence-weighted DLT, epipolar and reprojection
+views (motion.capture.pose.triangulate_pose_views: confidence-weighted DLT, epipolar and reprojection
 checks; then, `hold_bone_lengths`, the head and the hands are moved to hold the head-to-shoulder,
 upper-arm and forearm lengths, which decide their depth where two cameras facing each other see it
 poorly: over the whole take the take's lengths, live each bone's median over the first `bone_warmup`
@@ -43,7 +43,7 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
-from motion.stereo import INVALID_REASONS, triangulate_pair
+from motion.capture.stereo import INVALID_REASONS, triangulate_pair
 from msgs import EffectorFrame, Flag, StereoDetections, StereoFrame
 from msgs.types import CameraKeypoints, PoseDetections
 
@@ -58,21 +58,21 @@ def _detector_param(spec) -> str:
     return value if isinstance(value, str) else "color"
 
 
-# A frame's two views as the pose functions take them (motion.pose.triangulate_pose_views' order).
+# A frame's two views as the pose functions take them (motion.capture.pose.triangulate_pose_views' order).
 _VIEW_FIELDS = ("px", "conf", "reason", "kpx", "kconf")
 
 
 def _bone_lengths_text(lengths) -> str:
     """'head-left shoulder 0.262 m, ...' (- for a bone not measured) for the log."""
-    from motion.pose import UPPER_BODY_BONE_NAMES
+    from motion.capture.pose import UPPER_BODY_BONE_NAMES
 
     return ", ".join(f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(UPPER_BODY_BONE_NAMES, lengths))
 
 
 def live_pose_triangulation(calibration, group, params: dict):
-    """The pose detector's live triangulation (motion.pose.LivePoseTriangulation) as the node's
+    """The pose detector's live triangulation (motion.capture.pose.LivePoseTriangulation) as the node's
     params set it (`params`: the node's, bus.params.resolve_params of Triangulate.params)."""
-    from motion.pose import LivePoseTriangulation
+    from motion.capture.pose import LivePoseTriangulation
 
     return LivePoseTriangulation(calibration, group, params["max_reprojection_px"], params["max_epipolar_px"],
                                  params["left_right"], params["left_right_window"], params["hold_bone_lengths"],
@@ -95,14 +95,14 @@ class Triangulate(Node):
         "max_pending": Param(int, 60, "pose: frames waiting for the other camera's keypoints at most"),
         "left_right": Param(bool, True, "pose: undo single views' left/right label swaps before triangulating"),
         "left_right_window": Param(int, 30, "pose: frames the left/right decision is made over (a trailing window, "
-                                            "motion.multiview.LeftRightWindow; 1: the previous frame only; 0: the "
+                                            "motion.capture.multiview.LeftRightWindow; 1: the previous frame only; 0: the "
                                             "whole take, decided at its end: recorded video)"),
         "hold_bone_lengths": Param(bool, True, "pose: the head and hands triangulated holding the "
                                                "head-to-shoulder, upper-arm and forearm lengths, which decide "
                                                "their depth where the two cameras see it poorly; over the "
-                                               "whole take its lengths (left_right_window 0, motion.pose."
+                                               "whole take its lengths (left_right_window 0, motion.capture.pose."
                                                "take_holding_bone_lengths), live each bone's median over its "
-                                               "first bone_warmup frames (motion.pose.BoneLengthHold)"),
+                                               "first bone_warmup frames (motion.capture.pose.BoneLengthHold)"),
         "bone_warmup": Param(int, 30, "pose, live: frames each bone's length is measured over before it is held"),
         "hues": Param(dict, {}, "color: OpenCV hue per effector name, overriding the conventions' colours"),
         "min_fill": Param(float, None, "color: blobs less disc-like than this (a partly hidden marker, whose "
@@ -125,7 +125,7 @@ class Triangulate(Node):
         return super().output_types(spec)
 
     def setup(self) -> None:
-        from motion.markers import ArucoMarkerDetector, ColorMarkerDetector, HsvRange
+        from motion.capture.markers import ArucoMarkerDetector, ColorMarkerDetector, HsvRange
 
         for name in ("max_reprojection_px", "max_epipolar_px"):
             if not self.p[name] > 0:
@@ -141,7 +141,7 @@ class Triangulate(Node):
             raise ValueError(f"parameter max_pending must be >= 1, got {self.p['max_pending']}")
         self.pose = self.p["detector"] == "pose"
         if self.pose:
-            from motion.pose import PAIR_STATUS
+            from motion.capture.pose import PAIR_STATUS
 
             self.pending: dict[int, dict] = {}    # frame_index -> {camera: one-frame row}
             self.latest = {"left": -1, "right": -1}
@@ -149,7 +149,7 @@ class Triangulate(Node):
             self.last_published = -1
             self.no_partner = {"left": 0, "right": 0}   # frames of that camera without the other's
             self.status_count = np.zeros((len(PAIR_STATUS), 5), np.int64)
-            self.live = None                            # motion.pose.LivePoseTriangulation (at load)
+            self.live = None                            # motion.capture.pose.LivePoseTriangulation (at load)
             self.take = None                            # left_right_window 0: every frame, held to the end
             self.group = None                           # the calibration as a CameraGroup (at load)
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
@@ -175,7 +175,7 @@ class Triangulate(Node):
         self.invalid_count = np.zeros((len(INVALID_REASONS), 5), np.int64)
 
     def _load_calibration(self) -> bool:
-        from motion.stereo import load_calibration
+        from motion.capture.stereo import load_calibration
 
         try:
             self.calib = load_calibration(self.p["calibration"], self.p["cameras"] or None)
@@ -186,7 +186,7 @@ class Triangulate(Node):
             self.stopping = True
             return False
         if self.p["detector"] == "pose":
-            from motion.multiview import CameraGroup
+            from motion.capture.multiview import CameraGroup
 
             # Built once here, not per frame in triangulate_pose_views.
             self.group = CameraGroup.from_stereo(self.calib)
@@ -281,7 +281,7 @@ class Triangulate(Node):
 
     def _publish_take(self) -> None:
         """left_right_window 0: the left/right decision over the whole take, then every frame out in order."""
-        from motion.pose import left_right_over_take, take_holding_bone_lengths, triangulate_pose_views
+        from motion.capture.pose import left_right_over_take, take_holding_bone_lengths, triangulate_pose_views
 
         take, self.take = self.take, None
         views = [self._views(got) if len(got) == 2 else None for _, got in take]
@@ -308,7 +308,7 @@ class Triangulate(Node):
 
     def _views(self, got: dict) -> dict:
         """Both views' fields (px, conf, reason, kpx, kconf) stacked left, right; a missing view all missing."""
-        from motion.pose import KEYPOINT_NAMES, NO_PERSON
+        from motion.capture.pose import KEYPOINT_NAMES, NO_PERSON
 
         k = len(next(iter(got.values()))["names"]) or len(KEYPOINT_NAMES)
         blank = {"px": np.full((5, 2), np.nan), "conf": np.zeros(5, np.float32), "reason": np.full(5, NO_PERSON, np.uint8),
@@ -328,7 +328,7 @@ class Triangulate(Node):
         return r
 
     def _emit_pose(self, idx: int, got: dict, result=None) -> None:
-        from motion.pose import KEYPOINT_NAMES, NO_PARTNER
+        from motion.capture.pose import KEYPOINT_NAMES, NO_PARTNER
 
         stamp = got["left"]["stamp"] if "left" in got else got["right"]["stamp"]
         if len(got) == 2:
@@ -368,10 +368,10 @@ class Triangulate(Node):
 
     def counts(self) -> dict:
         """Per effector: pairs valid and invalid by reason."""
-        from motion.body import EFFECTORS
+        from motion.body.model import EFFECTORS
 
         if getattr(self, "pose", False):
-            from motion.pose import PAIR_STATUS
+            from motion.capture.pose import PAIR_STATUS
 
             return {e: {"valid": int(self.valid_count[i]),
                         **{why: int(self.status_count[c, i]) for c, why in enumerate(PAIR_STATUS) if c}}

@@ -37,9 +37,9 @@ def mocap_clips(shared_data) -> list[Path]:
 
 @functools.cache
 def clip_tracks(path: Path):
-    """A BVH clip's five effector tracks (motion.bvh.clip_effector_tracks), parsed once per test
+    """A BVH clip's five effector tracks (motion.formats.bvh.clip_effector_tracks), parsed once per test
     session for every module that uses it. Shared: copy before changing its arrays."""
-    from motion.bvh import clip_effector_tracks, parse_bvh
+    from motion.formats.bvh import clip_effector_tracks, parse_bvh
 
     return clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
 
@@ -50,9 +50,9 @@ def noisy_clip(path: Path, seed: int, work: Path) -> dict:
     import numpy as np
     import yaml
 
-    from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
-    from motion.noise import corrupt_tracks
-    from motion.tables import format_positions_csv
+    from motion.formats.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
+    from motion.curves.noise import corrupt_tracks
+    from motion.formats.tables import format_positions_csv
 
     tracks = clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
     character = fit_character_to_actor(tracks)

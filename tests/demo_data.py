@@ -4,14 +4,14 @@
 - `DEMO_CAMERAS`, `demo_video(shared_data, name)`, `demo_calibration_path(shared_data)`.
 - `demo_cameras(shared_data)`: the QCA calibration of all four cameras fitted to the videos
   (cam01/cam02 are 1080 px wide, calibrated at 1088: taken as the top-left 1080 columns of the sensor, principal point unchanged — see
-  motion.multiview.CameraGroup.fit_to_images; reprojection picks it, tests/test_calibration_import.py).
-- `demo_tracks(shared_data)`: MediaPipe keypoints (motion.pose.detect_video, default
+  motion.capture.multiview.CameraGroup.fit_to_images; reprojection picks it, tests/test_calibration_import.py).
+- `demo_tracks(shared_data)`: MediaPipe keypoints (motion.capture.pose.detect_video, default
   PoseDetector) of the 100 frames of every camera, {name: PoseTrack}; about 15 s of CPU once.
 - `demo_points(shared_data)`: the same stacked for multi-view use: effector pixels (4, 100, 5, 2),
   confidences (4, 100, 5) (0 where missing), every keypoint's pixels (4, 100, K, 2) and
-  confidences (4, 100, K) (motion.pose.KEYPOINT_NAMES).
+  confidences (4, 100, K) (motion.capture.pose.KEYPOINT_NAMES).
 - `demo_left_right(shared_data)`: all four cameras' effectors triangulated raw and with the
-  left/right fix over the whole clip (motion.pose.left_right_of_views: each limb whole, the facing
+  left/right fix over the whole clip (motion.capture.pose.left_right_of_views: each limb whole, the facing
   from the nose and the head): (the cameras, raw MultiViewPoints, LeftRight).
 
 Everything is cached with functools, so every test module of a session shares one detection.
@@ -53,7 +53,7 @@ def demo_video_sizes(shared_data: Path) -> dict[str, tuple[int, int]]:
 
 @functools.cache
 def demo_cameras(shared_data: Path, crop: str = DEMO_CROP):
-    from motion.calibration_formats import parse_qca
+    from motion.capture.calibration_formats import parse_qca
 
     path = demo_calibration_path(shared_data)
     group = parse_qca(path.read_text(), str(path), list(DEMO_CAMERAS))
@@ -63,13 +63,13 @@ def demo_cameras(shared_data: Path, crop: str = DEMO_CROP):
 
 @functools.cache
 def demo_tracks(shared_data: Path) -> dict:
-    pose = pytest.importorskip("motion.pose", reason="motion.pose (mediapipe) is not importable")
+    pose = pytest.importorskip("motion.capture.pose", reason="motion.capture.pose (mediapipe) is not importable")
     return {name: pose.detect_video(str(demo_video(shared_data, name))) for name in DEMO_CAMERAS}
 
 
 @functools.cache
 def demo_points(shared_data: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    from motion.pose import KEYPOINT_NAMES, stack_tracks
+    from motion.capture.pose import KEYPOINT_NAMES, stack_tracks
 
     tracks = demo_tracks(shared_data)
     return stack_tracks([tracks[n] for n in DEMO_CAMERAS], KEYPOINT_NAMES)
@@ -77,7 +77,7 @@ def demo_points(shared_data: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
 
 @functools.cache
 def demo_left_right(shared_data: Path):
-    from motion.pose import left_right_of_views
+    from motion.capture.pose import left_right_of_views
 
     group = demo_cameras(shared_data)
     px, conf, kpx, kconf = demo_points(shared_data)

@@ -1,18 +1,18 @@
-"""The actor's body from the five effector tracks alone (motion.actor), on the real clips.
+"""The actor's body from the five effector tracks alone (motion.body.actor), on the real clips.
 
-Settings were chosen on 07_03, 16_36 and 13_32 (motion.actor.TUNED_CLIPS); 16_15 and xia_neutral_walk_01 are held
-out. The reference is the body fitted from the clip's own skeleton (motion.bvh.fit_character_to_actor).
+Settings were chosen on 07_03, 16_36 and 13_32 (motion.body.actor.TUNED_CLIPS); 16_15 and xia_neutral_walk_01 are held
+out. The reference is the body fitted from the clip's own skeleton (motion.formats.bvh.fit_character_to_actor).
 """
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from motion.actor import TUNED_CLIPS, ActorError, character_yaml, estimate_actor, noise_per_effector
-from motion.body import Character
-from motion.bvh import fit_character_to_actor
-from motion.noise import corrupt_tracks
-from motion.outliers import detect_outliers
+from motion.body.actor import TUNED_CLIPS, ActorError, character_yaml, estimate_actor, noise_per_effector
+from motion.body.model import Character
+from motion.formats.bvh import fit_character_to_actor
+from motion.curves.noise import corrupt_tracks
+from motion.curves.outliers import detect_outliers
 from nodes.common import load_character
 from tests.conftest import clip_tracks
 

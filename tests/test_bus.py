@@ -12,7 +12,7 @@ import zmq
 from bus.harness import GraphProcess, feed_edge
 from bus.record import log_summary, read_log
 from bus.transport import LATEST, CurveKeys, Subscription
-from motion.tables import format_positions_csv
+from motion.formats.tables import format_positions_csv
 from msgs import EffectorFrame, JointFrame, decode, encode, topic_frame
 from nodes.common import effector_frame
 

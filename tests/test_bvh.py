@@ -1,4 +1,4 @@
-"""motion.bvh: parsing, FK with per-joint channel orders, the clips' world frame, bad input."""
+"""motion.formats.bvh: parsing, FK with per-joint channel orders, the clips' world frame, bad input."""
 from __future__ import annotations
 
 import re
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from motion.body import limb_bases
-from motion.bvh import (UNITS_M, BvhError, bvh_world_positions, clip_effector_tracks, find_joints,
+from motion.body.model import limb_bases
+from motion.formats.bvh import (UNITS_M, BvhError, bvh_world_positions, clip_effector_tracks, find_joints,
                         fit_character_to_actor, parse_bvh, parse_joint_map)
 
 # The README's table of the real clips: frames, and the skeleton's joint count.

@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
-from motion.markers import CharucoTarget
-from motion.stereo import load_calibration
-from motion.synthetic import StereoRig, render_planar_target
+from motion.capture.markers import CharucoTarget
+from motion.capture.stereo import load_calibration
+from motion.capture.synthetic import StereoRig, render_planar_target
 from tools.calibrate import _glob_regex, main, pair_images
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.calibration_formats import format_pose2sim_toml, parse_pose2sim_toml, parse_qca
-from motion.multiview import load_camera_group, median_reprojection_px
-from motion.stereo import CalibrationError, load_calibration
+from motion.capture.calibration_formats import format_pose2sim_toml, parse_pose2sim_toml, parse_qca
+from motion.capture.multiview import load_camera_group, median_reprojection_px
+from motion.capture.stereo import CalibrationError, load_calibration
 from tests.demo_data import DEMO_CAMERAS, demo_calibration_path, demo_cameras, demo_tracks, demo_video_sizes
 from tools.calibrate import main as calibrate_main
 

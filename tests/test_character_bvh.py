@@ -1,4 +1,4 @@
-"""The character BVH against an independent parser (bvhio): its FK must equal motion.body's FK."""
+"""The character BVH against an independent parser (bvhio): its FK must equal motion.body.model's FK."""
 from __future__ import annotations
 
 import re
@@ -11,8 +11,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from motion.body import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, Character, forward_kinematics, skeleton_points
-from motion.character_bvh import CharacterBvhError, format_character_bvh
+from motion.body.model import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, Character, forward_kinematics, skeleton_points
+from motion.formats.character_bvh import CharacterBvhError, format_character_bvh
 
 TOL_M = 1e-3  # the brief's bar: 1 mm
 ALL_JOINTS = EFFECTORS + LIMB_BASES + LIMB_MIDDLES

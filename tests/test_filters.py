@@ -4,11 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.filters import (
+from motion.curves.filters import (
     FilterError, OneEuroFilter, butterworth_zero_phase, hampel_filter, kalman_rts_smoother, one_euro_filter,
     oracle_filter,
 )
-from motion.noise import corrupt_tracks
+from motion.curves.noise import corrupt_tracks
 from tests.conftest import clip_tracks
 
 RATE = 120.0

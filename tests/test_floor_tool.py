@@ -6,13 +6,13 @@ import sys
 
 import numpy as np
 
-from motion.stereo import load_calibration
+from motion.capture.stereo import load_calibration
 from tests.conftest import ROOT
 
 
 def test_world_from_the_feet_of_a_rendered_walk_matches_the_rig(tmp_path):
-    from motion.synthetic import default_rig, generated_walk, render_stereo_pair
-    from motion.body import Character, skeleton_points
+    from motion.capture.synthetic import default_rig, generated_walk, render_stereo_pair
+    from motion.body.model import Character, skeleton_points
     import cv2
 
     rig = default_rig()

@@ -10,7 +10,7 @@ import pytest
 
 import launch
 from bus.graph import GraphError, load_graph, node_class, node_runtime_spec
-from motion.tables import format_positions_csv
+from motion.formats.tables import format_positions_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,10 +1,10 @@
-"""The conventions' heading rule on the five effectors (motion.body.facing_rotation)."""
+"""The conventions' heading rule on the five effectors (motion.body.model.facing_rotation)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from motion.body import facing_rotation, heading_rotation, rotation_about_y
+from motion.body.model import facing_rotation, heading_rotation, rotation_about_y
 
 
 def _walker(n=120, facing_deg=0.0, seed=0):

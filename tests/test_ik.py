@@ -1,4 +1,4 @@
-"""motion.ik: exact inverse of fk_limb, the elbow/knee decision, θ1 continuity, streaming."""
+"""motion.body.ik: exact inverse of fk_limb, the elbow/knee decision, θ1 continuity, streaming."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,10 +6,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from motion.body import LIMBS, Character, fk_limb, forward_kinematics
-from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
-from motion.ik import BEND_PLANE_CENTRE_DEG, solve_ik, solve_limb_ik, wrap180
-from motion.synthetic import generated_walk
+from motion.body.model import LIMBS, Character, fk_limb, forward_kinematics
+from motion.formats.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
+from motion.body.ik import BEND_PLANE_CENTRE_DEG, solve_ik, solve_limb_ik, wrap180
+from motion.capture.synthetic import generated_walk
 
 finite = dict(allow_nan=False, allow_infinity=False)
 

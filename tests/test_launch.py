@@ -15,7 +15,7 @@ import pytest
 
 from bus.harness import GraphProcess
 from bus.record import log_summary, read_log
-from motion.tables import format_positions_csv
+from motion.formats.tables import format_positions_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.body import Character, forward_kinematics, limb_bases
-from motion.bvh import fit_character_to_actor
-from motion.lengths import LengthCheckError, check_limb_lengths, clamp_limb_lengths, limb_reach_ratio
-from motion.noise import corrupt_tracks
+from motion.body.model import Character, forward_kinematics, limb_bases
+from motion.formats.bvh import fit_character_to_actor
+from motion.body.lengths import LengthCheckError, check_limb_lengths, clamp_limb_lengths, limb_reach_ratio
+from motion.curves.noise import corrupt_tracks
 from tests.conftest import clip_tracks
 
 CHAR = Character()
@@ -170,8 +170,8 @@ def test_clamp_bad_input_is_named():
 def test_real_noisy_clips_are_clamped_not_rejected_within_three_sigma_of_their_jitter(mocap_clips):
     """The actor estimated from the noisy clip itself, the tolerance 3 sigma of its measured jitter:
     noise alone rejects (almost) no hand or foot of a clean pose."""
-    from motion.actor import estimate_actor
-    from motion.outliers import detect_outliers
+    from motion.body.actor import estimate_actor
+    from motion.curves.outliers import detect_outliers
 
     for path in mocap_clips:
         tracks = clip_tracks(path)

@@ -1,15 +1,15 @@
-"""motion.limits: presets on real clips, impossible poses, circular averaging and re-fitting."""
+"""motion.body.limits: presets on real clips, impossible poses, circular averaging and re-fitting."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from motion.body import LIMBS
-from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
-from motion.ik import solve_ik, solve_limb_ik
-from motion.limits import (JointLimits, apply_joint_limits, average_intervals, limb_limit_violations,
+from motion.body.model import LIMBS
+from motion.formats.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
+from motion.body.ik import solve_ik, solve_limb_ik
+from motion.body.limits import (JointLimits, apply_joint_limits, average_intervals, limb_limit_violations,
                            refit_joint_curves, rejected_limb_fraction)
-from motion.synthetic import generated_walk
+from motion.capture.synthetic import generated_walk
 
 
 def _one_limb(limb: str, theta) -> tuple[np.ndarray, np.ndarray]:
@@ -216,7 +216,7 @@ def test_a_gap_between_two_different_poses_is_held_not_swept():
     a spline through the gap would straighten it and swing the thigh through poses neither end
     has; the fit holds the nearer end's pose instead. A gap between two nearby poses is still
     bridged by the spline, and frames outside any gap are untouched."""
-    from motion.limits import hold_across_pose_changes, refit_joint_curves
+    from motion.body.limits import hold_across_pose_changes, refit_joint_curves
 
     t = np.arange(30) / 60.0
     values = np.zeros((30, 15))

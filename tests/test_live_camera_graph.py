@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from motion.tables import parse_joints_csv
+from motion.formats.tables import parse_joints_csv
 from tests.conftest import ROOT
 
 

@@ -1,4 +1,4 @@
-"""motion.markers: colour and ArUco effector markers on synthetic images with known centres, and the
+"""motion.capture.markers: colour and ArUco effector markers on synthetic images with known centres, and the
 calibration boards on the real OpenCV chessboard and ChArUco images."""
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from motion.markers import (DEFAULT_HSV_RANGES, EFFECTOR_HUES, ArucoMarkerDetector, BoardDetection,
+from motion.capture.markers import (DEFAULT_HSV_RANGES, EFFECTOR_HUES, ArucoMarkerDetector, BoardDetection,
                             BoardNotFound, CharucoTarget, ChessboardTarget, ColorMarkerDetector, HsvRange,
                             marker_bgr, match_board_views)
 

@@ -1,4 +1,4 @@
-"""N-camera groups, multi-view triangulation and the left/right fix (motion.multiview).
+"""N-camera groups, multi-view triangulation and the left/right fix (motion.capture.multiview).
 
 Synthetic rigs run anywhere; the demo tests (the Pose2Sim recording's cam02 swaps the person's
 left and right hands and feet in frames 41-75) skip without ../shared/data.
@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.body import heading_rotation
-from motion.multiview import (EFFECTOR_SWAP_GROUPS, Camera, CameraGroup, LeftRightWindow, facing_from_head,
+from motion.body.model import heading_rotation
+from motion.capture.multiview import (EFFECTOR_SWAP_GROUPS, Camera, CameraGroup, LeftRightWindow, facing_from_head,
                               load_camera_group, refine_principal_points, resolve_left_right)
-from motion.stereo import CalibrationError, StereoCalibration, load_calibration
+from motion.capture.stereo import CalibrationError, StereoCalibration, load_calibration
 
 
 def look_at(centre, target=(0.0, 1.0, 0.0)):
@@ -371,7 +371,7 @@ def test_demo_views_agree_after_refining_principal_points(shared_data):
 def test_demo_person_faces_lab_plus_x(shared_data):
     # The demo's person walks facing about +X of the world (their left is -Z): the body model,
     # which faces +Z, needs the clip turned by about -90 degrees (bench/video.py does this).
-    from motion.pose import stack_tracks
+    from motion.capture.pose import stack_tracks
     from tests.demo_data import demo_cameras, demo_tracks, DEMO_CAMERAS
 
     g = demo_cameras(shared_data)
@@ -391,7 +391,7 @@ def test_a_wrong_match_is_no_image_track_for_the_left_right_decision():
     taken as the left hand's last image position, frame 7's right labelling looked like a jump and
     the frames before it came out swapped; left out of the track (it fits no labelling within
     track_max_px), only frame 8 is swapped."""
-    from motion.synthetic import default_rig, generated_walk
+    from motion.capture.synthetic import default_rig, generated_walk
 
     rig = default_rig()
     stamps, _, truth = generated_walk(10 / 30, 30.0, 1)
@@ -442,7 +442,7 @@ def test_bone_lengths_pull_back_a_wrist_two_facing_cameras_put_deep():
     # 20 px off in one view stays within a few px of both views' rays, but lands centimetres off in
     # depth along their common line. The elbow and shoulder (seen right) and the forearm's length
     # pull it back; nothing else moves.
-    from motion.multiview import refine_with_bone_lengths
+    from motion.capture.multiview import refine_with_bone_lengths
 
     g, X, px, tri = _deep_wrist(seed=3)
     assert not tri.valid[5, 0] and np.nanmedian(tri.errors[:, :, 3]) < 12      # the views cannot tell
@@ -466,7 +466,7 @@ def test_bone_lengths_pull_back_a_wrist_two_facing_cameras_put_deep():
 
 def test_bone_lengths_one_frame_solved_dense_as_in_a_clip():
     # A frame alone (live) is solved with a dense Jacobian, a clip with a sparse one: the same points.
-    from motion.multiview import DENSE_BONE_UNKNOWNS, refine_with_bone_lengths
+    from motion.capture.multiview import DENSE_BONE_UNKNOWNS, refine_with_bone_lengths
 
     g, X, px, tri = _deep_wrist(seed=4)
     T = len(X)
@@ -479,7 +479,7 @@ def test_bone_lengths_one_frame_solved_dense_as_in_a_clip():
 
 
 def test_bone_lengths_bad_shapes_are_named():
-    from motion.multiview import refine_with_bone_lengths
+    from motion.capture.multiview import refine_with_bone_lengths
 
     g = ring(n=2)
     with pytest.raises(ValueError, match="refine_with_bone_lengths"):

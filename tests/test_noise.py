@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.noise import NoiseModelError, corrupt_tracks
+from motion.curves.noise import NoiseModelError, corrupt_tracks
 from tests.conftest import clip_tracks
 
 

@@ -1,11 +1,11 @@
-"""Outlier detection: bursts found, clean samples kept, on the real clips corrupted by motion.noise."""
+"""Outlier detection: bursts found, clean samples kept, on the real clips corrupted by motion.curves.noise."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from motion.noise import corrupt_tracks
-from motion.outliers import OutlierError, detect_outliers, running_repeated_median, settle_lag_samples
+from motion.curves.noise import corrupt_tracks
+from motion.curves.outliers import OutlierError, detect_outliers, running_repeated_median, settle_lag_samples
 from tests.conftest import clip_tracks
 
 

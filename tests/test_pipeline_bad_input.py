@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from bus.harness import feed_edge
-from motion.bvh import clip_effector_tracks, parse_bvh
-from motion.body import POSITION_COLUMNS
-from motion.tables import format_positions_csv
+from motion.formats.bvh import clip_effector_tracks, parse_bvh
+from motion.body.model import POSITION_COLUMNS
+from motion.formats.tables import format_positions_csv
 from msgs import Flag
 from msgs.codec import topic_frame
 from nodes.common import effector_frame

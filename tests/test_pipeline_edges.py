@@ -13,15 +13,15 @@ import pytest
 import yaml
 
 from bus.harness import feed_edge
-from motion.body import forward_kinematics
-from motion.bvh import clip_effector_tracks, parse_bvh
-from motion.ik import solve_ik
-from motion.outliers import detect_outliers
-from motion.scaling import estimate_actor_head_height
-from motion.splines import fit_positions
+from motion.body.model import forward_kinematics
+from motion.formats.bvh import clip_effector_tracks, parse_bvh
+from motion.body.ik import solve_ik
+from motion.curves.outliers import detect_outliers
+from motion.body.scaling import estimate_actor_head_height
+from motion.curves.splines import fit_positions
 from msgs import Flag
 from nodes.common import effector_frame, joint_frame, parse_body
-from motion.limits import limit_and_refit
+from motion.body.limits import limit_and_refit
 from tests.conftest import ROOT, noisy_clip
 
 GRAPH = ROOT / "graphs" / "positions.yaml"
@@ -76,7 +76,7 @@ def test_source_to_outlier_filter_finds_the_bursts(clip, source_out, outliers_ou
     t = cat(outliers_out, "stamps")
     np.testing.assert_array_equal(t, clip["tracks"].times)
     flagged = cat(outliers_out, "flags") == Flag.OUTLIER
-    # The node is motion.outliers.detect_outliers over the whole clip, nothing else.
+    # The node is motion.curves.outliers.detect_outliers over the whole clip, nothing else.
     expected = detect_outliers(t, cat(source_out, "positions"), cat(source_out, "valid"))
     np.testing.assert_array_equal(flagged, expected)
     truth, seen = clip["truth"], clip["valid"]
@@ -106,7 +106,7 @@ def test_outlier_filter_to_scaler_scales_by_head_height(clip, outliers_out):
 
 
 def test_scaler_auto_estimates_the_actor_and_leaves_the_positions_alone(clip, outliers_out):
-    from motion.actor import estimate_actor
+    from motion.body.actor import estimate_actor
 
     run = feed_edge(GRAPH, "scaler", {"effectors": outliers_out})
     assert run.returncode == 0, run.log
@@ -124,7 +124,7 @@ def test_scaler_auto_estimates_the_actor_and_leaves_the_positions_alone(clip, ou
 def test_scaler_heading_auto_turns_a_take_that_faces_elsewhere_back_to_face_plus_z(clip, live):
     """A real clip (facing +Z) turned 70 deg about +Y, as a camera's world would have it: heading
     auto turns it back (offline from the clip, live from the warm-up), and says by how much."""
-    from motion.body import rotation_about_y
+    from motion.body.model import rotation_about_y
 
     tracks = clip["tracks"]
     t, pos = tracks.times, tracks.positions
@@ -155,14 +155,14 @@ def test_scaler_to_length_check_rejects_only_what_the_limbs_cannot_reach(clip):
     assert run.returncode == 0, run.log
     assert not (cat(run.outputs["effectors"], "flags") == Flag.LENGTH).any()   # clean motion, the actor's limbs
     # A character with legs 10 % shorter: the feet that reach further are rejected, exactly as
-    # motion.lengths says, and nothing else changes.
+    # motion.body.lengths says, and nothing else changes.
     short = dict(ch.to_dict(), thigh=0.9 * ch.thigh, shin=0.9 * ch.shin)
     path = clip["work"] / "short_legs.yaml"
     path.write_text(yaml.safe_dump(short))
     run = feed_edge(GRAPH, "lengths", {"effectors": msgs}, params={"character": str(path)})
     out = run.outputs["effectors"]
-    from motion.body import Character
-    from motion.lengths import clamp_limb_lengths
+    from motion.body.model import Character
+    from motion.body.lengths import clamp_limb_lengths
     # no jitter measured (no scaler upstream): the node's unknown-noise tolerance, 3 cm
     pulled, clamped, expected = clamp_limb_lengths(tracks.positions, valid, Character(**short), 0.03)
     assert expected[:, 3:].mean() > 0.1 and not expected[:, :3].any() and clamped[:, 3:].any()
@@ -265,7 +265,7 @@ def test_source_reads_a_bvh_clip_in_the_shared_frame(mocap_clips):
     out = run.outputs["effectors"]
     tracks = clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
     t, pos = cat(out, "stamps"), cat(out, "positions")
-    np.testing.assert_array_equal(pos, tracks.positions)     # exactly motion.bvh's tracks
+    np.testing.assert_array_equal(pos, tracks.positions)     # exactly motion.formats.bvh's tracks
     np.testing.assert_array_equal(t, tracks.times)
     # the Daz clips' 4 glitched leading frames are dropped; the times start at 0 at 120 fps
     header = path.read_text().split("MOTION", 1)[1].split()
@@ -299,7 +299,7 @@ def test_limit_filter_to_csv_sink_writes_what_it_receives(clip, tmp_path):
     out = tmp_path / "sink"
     run = feed_edge(GRAPH, "sink", feed, params={"dir": str(out), "character": clip["character_path"]})
     assert run.returncode == 0, run.log
-    from motion.tables import parse_joints_csv, parse_positions_csv
+    from motion.formats.tables import parse_joints_csv, parse_positions_csv
     t, joints = parse_joints_csv((out / "joints.csv").read_text())
     np.testing.assert_array_equal(t, tracks.times)
     np.testing.assert_array_equal(joints, np.where(valid, sol.joints, np.nan))

@@ -1,4 +1,4 @@
-"""motion.pose: MediaPipe Pose -> the conventions' five end-effectors (a real demo frame, an empty
+"""motion.capture.pose: MediaPipe Pose -> the conventions' five end-effectors (a real demo frame, an empty
 image, the keypoint -> effector mapping, the two-people continuity rule)."""
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from motion import pose
-from motion.pose import (KEYPOINT_NAMES, LOW_CONFIDENCE, NO_PERSON, OK, OTHER_PERSON, OUTSIDE_IMAGE,
+from motion.capture import pose
+from motion.capture.pose import (KEYPOINT_NAMES, LOW_CONFIDENCE, NO_PERSON, OK, OTHER_PERSON, OUTSIDE_IMAGE,
                          PersonContinuity, PoseDetector, effectors_from_keypoints)
 
 K = {n: i for i, n in enumerate(KEYPOINT_NAMES)}
@@ -153,7 +153,7 @@ def test_draw_keypoints_bones_effectors_and_missing_reasons():
         draw_keypoints(img, kp[:3], KEYPOINT_NAMES, centres, found)
 
 
-# ---- the left/right decision, each limb whole (motion.pose.left_right_of_views) -----------------
+# ---- the left/right decision, each limb whole (motion.capture.pose.left_right_of_views) -----------------
 
 def test_limb_points_append_the_chains_keypoints_missing_as_zero_confidence():
     kpx = np.arange(2 * len(KEYPOINT_NAMES) * 2, dtype=float).reshape(2, len(KEYPOINT_NAMES), 2)
@@ -190,7 +190,7 @@ def test_crossed_ankles_that_fit_two_views_are_not_taken_when_knees_and_hips_dis
     # right one. Built here exactly: view 2's ankles moved (19 px) onto the crossed epipolar lines,
     # nothing swapped by the detector. The ankles alone take the crossing; with the knees and hips
     # (the same limb, detected right) the labels stay as detected.
-    from motion.multiview import resolve_left_right_offline
+    from motion.capture.multiview import resolve_left_right_offline
     from tests.test_multiview import ring
 
     g = ring().subset(["c1", "c2"])
@@ -315,7 +315,7 @@ def facing_cameras_take(T=60):
     both views still fit within a few px but which lands centimetres deep. Returns (calibration,
     group, truth (T, K, 3), keypoints px (2, T, K, 2) and conf, effectors px (2, T, 5, 2), conf and
     reason, the frames off (T,))."""
-    from motion.multiview import CameraGroup
+    from motion.capture.multiview import CameraGroup
     from tests.test_multiview import ring
 
     calib = ring(n=2).stereo("c1", "c2")

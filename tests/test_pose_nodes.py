@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from bus.harness import run_isolated
-from motion.pose import KEYPOINT_NAMES, LOW_CONFIDENCE, NO_PARTNER, OFF_EPIPOLAR, OK, PAIR_STATUS
-from motion.synthetic import default_rig, generated_walk
+from motion.capture.pose import KEYPOINT_NAMES, LOW_CONFIDENCE, NO_PARTNER, OFF_EPIPOLAR, OK, PAIR_STATUS
+from motion.capture.synthetic import default_rig, generated_walk
 from msgs import Flag
 from msgs.types import CameraFrame, CameraKeypoints
 from tests.test_pose import demo_frame
@@ -130,7 +130,7 @@ def test_triangulate_pose_joins_by_frame_index_and_says_why_missing(rig_run):
 def test_renderer_counts_per_effector_why_frames_are_missing(tmp_path):
     """The renderer alone, fed flags (lengths/effectors), pose detections and joints: the summary
     and the report say per effector how many frames were kept and why the others are missing."""
-    from motion.body import EFFECTORS
+    from motion.body.model import EFFECTORS
     from msgs.types import PoseDetections
     from nodes.common import effector_frame, joint_frame
 

@@ -24,11 +24,11 @@ import yaml
 
 from bench.accuracy import limb_rejected_share
 from bus.harness import feed_edge
-from motion.actor import TUNED_CLIPS
-from motion.body import EFFECTORS, JOINT_COLUMNS, POSITION_COLUMNS, forward_kinematics
-from motion.ik import solve_ik, wrap180
-from motion.splines import fit_positions
-from motion.tables import parse_joints_csv, parse_positions_csv
+from motion.body.actor import TUNED_CLIPS
+from motion.body.model import EFFECTORS, JOINT_COLUMNS, POSITION_COLUMNS, forward_kinematics
+from motion.body.ik import solve_ik, wrap180
+from motion.curves.splines import fit_positions
+from motion.formats.tables import parse_joints_csv, parse_positions_csv
 from nodes.common import effector_frame
 from tests.conftest import ROOT, noisy_clip
 
@@ -203,7 +203,7 @@ def test_accuracy_bench_runs_and_the_pipeline_beats_the_oracle(mocap_clips, tmp_
 
 
 def _clean_csv(tracks, path, shift_y=0.0):
-    from motion.tables import format_positions_csv
+    from motion.formats.tables import format_positions_csv
 
     pos = tracks.positions.copy()
     pos[..., 1] += shift_y
@@ -214,7 +214,7 @@ def _clean_csv(tracks, path, shift_y=0.0):
 @pytest.fixture(scope="module")
 def auto_runs(mocap_clips, tmp_path_factory):
     """Every clean clip through the positions graph with every character `auto` (no skeleton)."""
-    from motion.bvh import clip_effector_tracks, parse_bvh
+    from motion.formats.bvh import clip_effector_tracks, parse_bvh
 
     work = tmp_path_factory.mktemp("auto")
     runs = {}
@@ -311,8 +311,8 @@ def test_live_auto_fixes_the_body_after_the_warm_up_and_an_actor_file_skips_it(a
 
 def test_a_foot_just_beyond_reach_is_clamped_and_one_far_beyond_is_rejected(auto_runs, tmp_path):
     """Through the graph: the estimated body, a foot put 1 cm (clamped) and 20 cm (rejected) out."""
-    from motion.body import Character, limb_bases
-    from motion.tables import format_positions_csv
+    from motion.body.model import Character, limb_bases
+    from motion.formats.tables import format_positions_csv
 
     tracks, auto = auto_runs["16_15"]
     actor = Character.from_mapping(json.loads((auto / "summary.json").read_text())["actor"])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from bus.harness import feed_edge
-from motion.bvh import clip_effector_tracks, find_joints, parse_bvh
+from motion.formats.bvh import clip_effector_tracks, find_joints, parse_bvh
 from tests.conftest import ROOT
 from tests.test_bvh import XIA_RIGS, renamed
 

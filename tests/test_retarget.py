@@ -1,14 +1,14 @@
-"""Retargeting onto a character of other proportions (motion.retarget), and the scaler node's modes."""
+"""Retargeting onto a character of other proportions (motion.body.retarget), and the scaler node's modes."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from bus.harness import feed_edge
-from motion.actor import estimate_actor
-from motion.body import Character, forward_kinematics, limb_bases
-from motion.lengths import limb_reach_ratio
-from motion.retarget import RetargetError, retarget_positions
+from motion.body.actor import estimate_actor
+from motion.body.model import Character, forward_kinematics, limb_bases
+from motion.body.lengths import limb_reach_ratio
+from motion.body.retarget import RetargetError, retarget_positions
 from nodes.common import DEFAULT_CHARACTER, load_character, parse_body
 from tests.conftest import ROOT
 from tests.conftest import clip_tracks
@@ -115,7 +115,7 @@ def test_a_frame_without_its_head_keeps_its_hands_and_feet_by_the_seeds_scaling(
 
 
 def test_pose_mode_puts_the_actors_joint_angles_on_the_character():
-    from motion.ik import pose_angle_difference, solve_ik
+    from motion.body.ik import pose_angle_difference, solve_ik
 
     pos = _poses(n=200, seed=3)
     out, s = retarget_positions(pos, ACTOR, HERO, "pose")

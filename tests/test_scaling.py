@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.noise import corrupt_tracks
-from motion.scaling import ScalingError, estimate_actor_head_height, head_height_scale, scale_positions
+from motion.curves.noise import corrupt_tracks
+from motion.body.scaling import ScalingError, estimate_actor_head_height, head_height_scale, scale_positions
 from tests.conftest import clip_tracks
 
 

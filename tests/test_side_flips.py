@@ -1,12 +1,12 @@
-"""motion.ik.side_flips / beside_side_flips: the truth's own elbow/knee side flips that accuracy
+"""motion.body.ik.side_flips / beside_side_flips: the truth's own elbow/knee side flips that accuracy
 figures leave out (issue #10's definition: the limb-frames on either side of each flip)."""
 from __future__ import annotations
 
 import numpy as np
 
-from motion.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
-from motion.ik import beside_side_flips, pose_angle_difference, side_flips, solve_ik
-from motion.synthetic import generated_walk
+from motion.formats.bvh import clip_effector_tracks, fit_character_to_actor, parse_bvh
+from motion.body.ik import beside_side_flips, pose_angle_difference, side_flips, solve_ik
+from motion.capture.synthetic import generated_walk
 
 
 def test_a_walks_flips_are_side_changes_and_two_frames_each(mocap_clips):

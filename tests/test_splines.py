@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from scipy.interpolate import make_smoothing_spline
 
-from motion.filters import butterworth_zero_phase, hampel_filter
-from motion.noise import corrupt_tracks
-from motion.outliers import detect_outliers
-from motion.splines import (
+from motion.curves.filters import butterworth_zero_phase, hampel_filter
+from motion.curves.noise import corrupt_tracks
+from motion.curves.outliers import detect_outliers
+from motion.curves.splines import (
     LaggedSplineFitter, SplineError, fit_bspline, fit_lagged, fit_positions, gcv_lambda, resample_uniform,
     smoothing_lambda, smoothing_spline,
 )

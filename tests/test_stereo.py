@@ -1,4 +1,4 @@
-"""motion.stereo: calibration on the real OpenCV stereo samples, the calibration file, triangulation
+"""motion.capture.stereo: calibration on the real OpenCV stereo samples, the calibration file, triangulation
 (exact on the synthetic rig, and through detection on renders of the generated walk), the
 epipolar check and the two ways of placing the world (floor board, feet)."""
 from __future__ import annotations
@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.body import Character, skeleton_points
-from motion.markers import ChessboardTarget, ColorMarkerDetector, match_board_views
-from motion.stereo import (CALIBRATION_KEYS, CalibrationError, StereoCalibration, calibrate_stereo,
+from motion.body.model import Character, skeleton_points
+from motion.capture.markers import ChessboardTarget, ColorMarkerDetector, match_board_views
+from motion.capture.stereo import (CALIBRATION_KEYS, CalibrationError, StereoCalibration, calibrate_stereo,
                            load_calibration, save_calibration, world_from_feet, world_from_floor_board)
-from motion.synthetic import (StereoRig, chessboard_texture, default_rig, generated_walk,
+from motion.capture.synthetic import (StereoRig, chessboard_texture, default_rig, generated_walk,
                               render_planar_target, render_stereo_pair)
 
 PAIRS = [1, 2, 3, 4, 5, 6, 7, 8, 9, 11, 12, 13, 14]

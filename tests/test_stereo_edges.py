@@ -8,8 +8,8 @@ import numpy as np
 
 from bench.stereo import accuracy, section, throughput, write_section
 from bus.harness import run_isolated
-from motion.body import Character
-from motion.synthetic import default_rig, render_stereo_pair
+from motion.body.model import Character
+from motion.capture.synthetic import default_rig, render_stereo_pair
 from msgs import Flag, StereoFrame
 from nodes.stereo_capture import synthetic_motion
 

@@ -19,9 +19,9 @@ import zmq
 
 from bus.harness import run_isolated
 from bus.transport import RELIABLE, Subscription
-from motion.body import Character
-from motion.stereo import load_calibration
-from motion.synthetic import default_rig, render_stereo_pair
+from motion.body.model import Character
+from motion.capture.stereo import load_calibration
+from motion.capture.synthetic import default_rig, render_stereo_pair
 from msgs import EndOfStream, Flag, StereoFrame, decode
 from nodes.stereo_capture import list_recording, synthetic_motion
 

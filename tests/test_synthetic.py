@@ -1,13 +1,13 @@
-"""motion.synthetic: the generated walk is exact FK of plausible angles, the rig sees the walkway,
+"""motion.capture.synthetic: the generated walk is exact FK of plausible angles, the rig sees the walkway,
 and the renderer draws what the cameras would see (positions, depth order, noise, occluders)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from motion.body import Character, forward_kinematics, skeleton_points
-from motion.markers import ColorMarkerDetector, marker_bgr, EFFECTOR_HUES
-from motion.synthetic import body_from_effectors, default_rig, generated_walk, render_stereo_pair
+from motion.body.model import Character, forward_kinematics, skeleton_points
+from motion.capture.markers import ColorMarkerDetector, marker_bgr, EFFECTOR_HUES
+from motion.capture.synthetic import body_from_effectors, default_rig, generated_walk, render_stereo_pair
 
 
 def test_generated_walk_is_the_fk_of_its_angles():
@@ -42,7 +42,7 @@ def test_generated_walk_is_a_plausible_walk():
     assert np.all(joints[:, [11, 14]] <= 0) and np.all(joints[:, [5, 8]] > 0)
     # Limb lengths hold: every limb end within reach.
     lengths = ch.limb_lengths().sum(axis=1)
-    from motion.body import limb_bases
+    from motion.body.model import limb_bases
     reach = np.linalg.norm(pos[:, 1:] - limb_bases(head, ch), axis=2)
     assert np.all(reach <= lengths + 1e-9)
 

@@ -13,8 +13,8 @@ import sys
 import cv2
 import numpy as np
 
-from motion.body import EFFECTORS
-from motion.synthetic import default_rig
+from motion.body.model import EFFECTORS
+from motion.capture.synthetic import default_rig
 from msgs import EndOfStream
 from tests.conftest import ROOT
 
@@ -47,7 +47,7 @@ def test_demo_two_cameras_become_a_character(shared_data, tmp_path):
     out = tmp_path / "out"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["frames_in"] == 100 and summary["frames_out"] == 100     # every frame of the demo
-    bvh = (out / "motion.bvh").read_text()
+    bvh = (out / "motion.formats.bvh").read_text()
     assert "HIERARCHY" in bvh and "Frames: 100" in bvh
     assert video_frames(out / "video.mp4") == 100
     cap = cv2.VideoCapture(str(out / "video.mp4"))
@@ -166,8 +166,8 @@ def test_a_pair_with_a_back_view_keeps_left_and_right_and_lands_near_the_four_ca
     left/right decision used to swap the whole take (every hand and foot a metre off); decided over
     the whole take (graphs/video.yaml) the labels are the four cameras', and the character's
     effectors (turned back from the graph's heading) land within loose bounds of the four-camera result."""
-    from motion.body import rotation_about_y
-    from motion.tables import parse_positions_csv
+    from motion.body.model import rotation_about_y
+    from motion.formats.tables import parse_positions_csv
     from tests.demo_data import demo_cameras, demo_video
 
     calib = tmp_path / "calib.yaml"

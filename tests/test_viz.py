@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from motion.body import EFFECTORS, Character, forward_kinematics
+from motion.body.model import EFFECTORS, Character, forward_kinematics
 from viz.plots import PlotInputError, plot_effector_curves, plot_joint_curves
 from viz.report import ReportInputError, format_summary_text, write_report
 from viz.video import (EFFECTOR_COLOURS, VideoInputError, camera_for_view, draw_detections,

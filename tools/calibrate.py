@@ -9,7 +9,7 @@ Left and right images pair by the part of their names the wildcards match (left0
 right01.jpg). The tool finds the board in every pair, calibrates both cameras and the pair, drops
 views whose reprojection RMS is far off and calibrates again, prints the RMS per view and overall,
 names every pair it dropped and why, and places the world from a board lying on the floor when
-one pair of it is given. A thin layer over motion.markers (boards) and motion.stereo.
+one pair of it is given. A thin layer over motion.capture.markers (boards) and motion.capture.stereo.
 
 Calibrations from other tools (Qualisys QTM .qca.txt XML, Pose2Sim / Anipose TOML) and back:
 
@@ -23,17 +23,17 @@ A calibration of three or more cameras, refined from a take of a person filmed b
     python -m tools.calibrate refine calib.yaml --video cam01=cam01.mp4 --video cam02=cam02.mp4 \
         --video cam03=cam03.mp4 [--frames 300] --out refined.yaml
 
-MediaPipe finds the person's keypoints in every video (motion.pose), left and right are fixed over
-the take (motion.pose.left_right_of_views), and each camera's principal point is moved
-by the constant image offset that makes the views agree (motion.multiview.refine_principal_points):
+MediaPipe finds the person's keypoints in every video (motion.capture.pose), left and right are fixed over
+the take (motion.capture.pose.left_right_of_views), and each camera's principal point is moved
+by the constant image offset that makes the views agree (motion.capture.multiview.refine_principal_points):
 what a camera knocked since its calibration, or a sensor window not quite the one assumed, leaves.
 Any pair of the refined cameras is then used as usual (`triangulate.cameras=[cam01, cam02]`).
 
-The world becomes the conventions' (+Y up = the lab's +Z, floor Y = 0; motion.calibration_formats).
+The world becomes the conventions' (+Y up = the lab's +Z, floor Y = 0; motion.capture.calibration_formats).
 Without --cameras every camera of the file is kept (in file order); with two or more the YAML
 holds them all (camera_count, camera_names, K3 …), the first two as the stereo pair. --image-size
 gives the size of a camera's images; one that differs from the calibrated size is an error unless
---crop says which window of the sensor the images are (motion.multiview.CameraGroup.fit_to_images).
+--crop says which window of the sensor the images are (motion.capture.multiview.CameraGroup.fit_to_images).
 """
 from __future__ import annotations
 
@@ -46,8 +46,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from motion.markers import BoardNotFound, ChessboardTarget, CharucoTarget, match_board_views
-from motion.stereo import CalibrationError, calibrate_stereo, world_from_floor_board
+from motion.capture.markers import BoardNotFound, ChessboardTarget, CharucoTarget, match_board_views
+from motion.capture.stereo import CalibrationError, calibrate_stereo, world_from_floor_board
 
 
 class ToolError(Exception):
@@ -203,7 +203,7 @@ def run(args) -> int:
               f"and {height[1]:.3f} m above the floor")
     else:
         print("note: no floor pair given: the world is provisional (left camera assumed level, origin at it); "
-              "place it with --floor-left/--floor-right or from the feet (motion.stereo.world_from_feet)")
+              "place it with --floor-left/--floor-right or from the feet (motion.capture.stereo.world_from_feet)")
     calib.save_calibration(args.out)
     print(f"wrote {args.out}")
     return 0
@@ -253,8 +253,8 @@ def _parse_size(text: str) -> tuple[str, tuple[int, int]]:
 
 
 def run_import(args) -> int:
-    from motion.calibration_formats import format_pose2sim_toml, parse_pose2sim_toml, parse_qca
-    from motion.multiview import load_camera_group
+    from motion.capture.calibration_formats import format_pose2sim_toml, parse_pose2sim_toml, parse_qca
+    from motion.capture.multiview import load_camera_group
 
     if (args.source_format is None) == (args.target_format is None):
         raise ToolError("import: give exactly one of --from (qualisys, pose2sim) or --to (pose2sim)")
@@ -313,8 +313,8 @@ def build_import_parser() -> argparse.ArgumentParser:
 
 
 def run_refine(args) -> int:
-    from motion.multiview import load_camera_group, refine_principal_points
-    from motion.pose import KEYPOINT_NAMES, detect_video, left_right_of_views, stack_tracks
+    from motion.capture.multiview import load_camera_group, refine_principal_points
+    from motion.capture.pose import KEYPOINT_NAMES, detect_video, left_right_of_views, stack_tracks
 
     path = Path(args.file)
     if not path.is_file():

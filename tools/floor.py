@@ -5,7 +5,7 @@
 
 Detects the foot markers in every pair of the stereo recording folder DIR (left/, right/),
 triangulates them in the left camera frame, fits the floor to the planted feet and takes +Z
-along the direction of travel (motion.stereo.world_from_feet), and writes the calibration with
+along the direction of travel (motion.capture.stereo.world_from_feet), and writes the calibration with
 that R_world, t_world. The actor should walk a few steps in a straight line.
 """
 from __future__ import annotations
@@ -16,8 +16,8 @@ import sys
 import cv2
 import numpy as np
 
-from motion.markers import ArucoMarkerDetector, ColorMarkerDetector
-from motion.stereo import CalibrationError, load_calibration, world_from_feet
+from motion.capture.markers import ArucoMarkerDetector, ColorMarkerDetector
+from motion.capture.stereo import CalibrationError, load_calibration, world_from_feet
 from media.recordings import list_recording
 
 FEET = (3, 4)  # LeftFoot, RightFoot in EFFECTORS order

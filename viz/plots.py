@@ -14,7 +14,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from motion.body import EFFECTORS, JOINT_COLUMNS
+from motion.body.model import EFFECTORS, JOINT_COLUMNS
 
 RAW_STYLE = dict(color="0.55", marker=".", markersize=3, linestyle="none", label="raw")
 REJECTED_RAW_STYLE = dict(color="tab:red", marker="x", markersize=5, linestyle="none", zorder=5,

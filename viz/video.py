@@ -21,7 +21,7 @@ from typing import Iterable
 import cv2
 import numpy as np
 
-from motion.body import EFFECTORS, JOINT_COLUMNS, LIMB_BASES, LIMB_MIDDLES, Character, skeleton_points
+from motion.body.model import EFFECTORS, JOINT_COLUMNS, LIMB_BASES, LIMB_MIDDLES, Character, skeleton_points
 
 VIEWS = ("front", "side", "three_quarter")
 # Direction from the look-at point to the camera per view. Front: in front of the character (+Z),
@@ -278,7 +278,7 @@ def draw_detections(image, centres, found, why=None) -> np.ndarray:
     return img
 
 
-# Body-keypoint bones drawn under the effectors (names of motion.pose.KEYPOINT_NAMES), per side.
+# Body-keypoint bones drawn under the effectors (names of motion.capture.pose.KEYPOINT_NAMES), per side.
 KEYPOINT_BONES = (
     ("left_ear", "right_ear", "centre"), ("left_shoulder", "right_shoulder", "centre"),
     ("left_hip", "right_hip", "centre"), ("left_shoulder", "left_hip", "left"), ("right_shoulder", "right_hip", "right"),
@@ -293,7 +293,7 @@ def draw_keypoints(image, keypoints_px, keypoint_names, centres, found, why=None
     """A BGR copy of ``image`` with a person's body keypoints (bones coloured per side, the person's
     own left in SIDE_COLOURS["left"]) and the five effectors over them (`draw_detections`).
 
-    keypoints_px (K, 2) pixels, NaN where missing; keypoint_names (K,) names as motion.pose's.
+    keypoints_px (K, 2) pixels, NaN where missing; keypoint_names (K,) names as motion.capture.pose's.
     """
     img = _as_bgr(image, "image")
     kp = np.asarray(keypoints_px, dtype=np.float64)

@@ -1,6 +1,6 @@
 """Retargeting the actor's end-effectors onto a character of other proportions (issue #10.2).
 
-This module owns the mapping from the actor's body (``motion.actor``) to a chosen character:
+This module owns the mapping from the actor's body (``motion.body.actor``) to a chosen character:
 
 - ``head_height`` (the seed): every position times s = character head height / actor head
   height, about the world origin (floor stays at Y = 0). A character whose limbs are longer or
@@ -24,10 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .body import Character, forward_kinematics, limb_bases
-from .ik import solve_ik
-from .lengths import limb_reach_ratio
-from .scaling import head_height_scale, scale_positions
+from motion.body.model import Character, forward_kinematics, limb_bases
+from motion.body.ik import solve_ik
+from motion.body.lengths import limb_reach_ratio
+from motion.body.scaling import head_height_scale, scale_positions
 
 __all__ = ["RetargetError", "RETARGET_MODES", "retarget_positions", "retarget_pose", "noise_on_character"]
 
@@ -46,7 +46,7 @@ def retarget_positions(positions, actor: Character, character: Character, mode: 
         raise RetargetError(f"positions: expected shape (..., 5, 3) in EFFECTORS order, got {positions.shape}")
     for name, c in (("actor", actor), ("character", character)):
         if not isinstance(c, Character):
-            raise RetargetError(f"{name}: expected a motion.body.Character, got {type(c).__name__}")
+            raise RetargetError(f"{name}: expected a motion.body.model.Character, got {type(c).__name__}")
     if mode not in RETARGET_MODES:
         raise RetargetError(f"mode: expected one of {RETARGET_MODES}, got {mode!r}")
     s = head_height_scale(character.head_height, actor.head_height)
@@ -74,7 +74,7 @@ def retarget_pose(positions, actor: Character, character: Character, theta1_prev
                   ) -> tuple[np.ndarray, float, np.ndarray]:
     """Mode ``pose`` with the IK's θ1 carried along a stream: (positions (N, 5, 3), s, theta1_last (4,)).
 
-    The actor's joint angles (motion.ik.solve_ik on the actor's body, θ1 continuous from
+    The actor's joint angles (motion.body.ik.solve_ik on the actor's body, θ1 continuous from
     ``theta1_prev`` as the IK node keeps it) on the character (FK), the head scaled by s; an
     effector beyond the actor's reach stays beyond the character's by the same fraction."""
     positions = np.asarray(positions, dtype=np.float64)

@@ -1,7 +1,7 @@
 """Calibrations users already have: Qualisys QCA XML and Pose2Sim / Anipose TOML, text in, CameraGroup out.
 
 This module owns the conversion of other tools' camera calibrations into the conventions' world
-(+Y up, floor Y = 0, metres; `motion.multiview.CameraGroup`) and back out to Pose2Sim's TOML.
+(+Y up, floor Y = 0, metres; `motion.capture.multiview.CameraGroup`) and back out to Pose2Sim's TOML.
 The caller reads and writes the files; errors name the source and the camera and field.
 
 The world: both formats describe a lab frame with +Z up (Qualisys' lab; Pose2Sim's world, the one
@@ -35,8 +35,8 @@ import xml.etree.ElementTree as ET
 import cv2
 import numpy as np
 
-from motion.multiview import Camera, CameraGroup
-from motion.stereo import CalibrationError
+from motion.capture.multiview import Camera, CameraGroup
+from motion.capture.stereo import CalibrationError
 
 # Lab (+Z up) -> the conventions' world (+Y up): X stays, Y = lab Z, Z = −lab Y.
 LAB_TO_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])

@@ -6,7 +6,7 @@ intervals, re-fit B-splines" steps, as plain arrays in / arrays out.
 Joint limits are judged on the *pose*, not on one representation of it: a limb's angles
 (θ1, θ2, θ3) and (θ1 + 180°, 180° − θ2, −θ3) are the same limb (``design/CONVENTIONS.md``), so a
 limb passes when either representation lies within the preset's θ1 arc, θ2 arc and flexion
-interval (flexion = θ3 × ``motion.ik.FLEXION_SIGN``: elbows flex with θ3 > 0, knees with θ3 < 0),
+interval (flexion = θ3 × ``motion.body.ik.FLEXION_SIGN``: elbows flex with θ3 > 0, knees with θ3 < 0),
 and its upper segment points outside the preset's forbidden cones. Presets are written for the
 left limbs; the right ones are their mirror images (θ1 → 180° − θ1, X → −X).
 
@@ -18,7 +18,7 @@ flexion only, never hyperextension). θ1 arcs 180° wide plus θ2 within ±90° 
 in front of the shoulder's diagonal and the foot in front of the hip: a walk's back swing fails.
 
 ``"human"`` (the default), what differs from the seed and why:
-- No θ2 arc, and the θ1 arcs are ``motion.ik``'s canonical half-planes (left arm −135°…45°,
+- No θ2 arc, and the θ1 arcs are ``motion.body.ik``'s canonical half-planes (left arm −135°…45°,
   legs −180°…0°): 180° wide, so they reject nothing by themselves - every pose has exactly one
   representation inside - they only fix the representation the flexion is read in. Hands and
   feet go behind the shoulder and hip in every walk; what a shoulder or hip cannot do is
@@ -34,7 +34,7 @@ in front of the shoulder's diagonal and the foot in front of the hip: a walk's b
 - Flexion −10°…165° for elbows and knees: bent the wrong way by more than 10° is rejected (a
   knee bent backwards, an elbow bent forwards); the 10° allow the small hyperextension people
   have and the model's vertical-plane approximation.
-- Measured on the five real clips (walks, run, jump) through ``motion.ik`` on the actor's own
+- Measured on the five real clips (walks, run, jump) through ``motion.body.ik`` on the actor's own
   shoulders, hips and bone lengths: no limb-frame is rejected by "human" (tests/test_limits.py).
 Not checked: a forearm or shin through the torso (needs the character's sizes, not just angles).
 
@@ -50,9 +50,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from motion.body import ANGLE_SLICE, JOINT_COLUMNS, LIMBS
-from motion.ik import BEND_PLANE_CENTRE_DEG, FLEXION_SIGN, LIMB_KINDS, wrap180
-from motion.splines import fit_bspline
+from motion.body.model import ANGLE_SLICE, JOINT_COLUMNS, LIMBS
+from motion.body.ik import BEND_PLANE_CENTRE_DEG, FLEXION_SIGN, LIMB_KINDS, wrap180
+from motion.curves.splines import fit_bspline
 
 _EPS_DEG = 1e-9
 
@@ -260,7 +260,7 @@ def refit_joint_curves(t_samples, values, valid, out_times, smoothing=None, max_
     t_samples (K,), values (K, D), valid (K, D) (e.g. from ``average_intervals``); angle columns
     (D = 15) are unwrapped along time before the fit and wrapped to (−180, 180] on output.
     smoothing: None interpolates the samples (the averaging already smoothed them), "gcv" or a
-    lam >= 0 smooths (``motion.splines.fit_bspline``). max_gap_s: the longest stretch without
+    lam >= 0 smooths (``motion.curves.splines.fit_bspline``). max_gap_s: the longest stretch without
     valid samples a curve may bridge (default 2.5 × the median sample spacing).
     Returns (fitted (M, D), valid_out (M, D)); never extrapolated beyond the valid samples.
     """
@@ -297,7 +297,7 @@ def hold_across_pose_changes(t_samples, values, valid, out_times, fitted, fitted
     where a limb is not valid (rejected by the limits, or missing) between two where it is. When
     one of the limb's angles differs by more than max_change_deg between those two ends, a
     spline through the gap sweeps the limb through poses neither end has (on the Pose2Sim demo, a
-    knee bent 87° whose leg plane turns past frontal: the pose rule of motion.ik flips the knee
+    knee bent 87° whose leg plane turns past frontal: the pose rule of motion.body.ik flips the knee
     to the other side, the limits reject the medial one, and the bridge swung the foot 25-30 cm,
     through the floor). Those output frames take the nearer end's angles instead: the limb
     changes pose once, at the middle of the gap, as the model itself would at the flip.

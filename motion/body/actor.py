@@ -7,7 +7,7 @@ API (stable; the rest of this docstring says how and how well):
         valid (N, 5); head_height overrides the measured one. Raises ActorError (a ValueError)
         naming what is missing and how much is needed when the clip is too short or too sparse.
     ActorEstimate (frozen dataclass):
-        character: motion.body.Character   the actor's body (metres), usable as a character
+        character: motion.body.model.Character   the actor's body (metres), usable as a character
         noise_m:   np.ndarray (5,)         per-effector jitter (m, RMS over the three coordinates)
         measured:  dict[str, str]          per Character field: how it was got ("measured",
                                            "ratio of ...")
@@ -20,7 +20,7 @@ What the tracks can tell, and what they cannot. Five points per frame carry no e
 shoulder or hip, so of the nine fields only some are measured; the others are anthropometric
 ratios of measured ones, and this module says which:
 
-- head_height (measured): :func:`motion.scaling.estimate_actor_head_height`, the top of the head's
+- head_height (measured): :func:`motion.body.scaling.estimate_actor_head_height`, the top of the head's
   bob (the scaler's own estimator, so a character estimated from a clip scales it by exactly 1).
 - stature below the head, ``V`` (measured): head_height minus the planted ankle's height (the 2nd
   percentile of both feet's smoothed Y). Both are heights above the same floor, so a floor put a
@@ -58,8 +58,8 @@ heights). The jitter ``noise_m`` is the robust spread of the samples' second dif
 (:func:`noise_per_effector`).
 
 How well. Settings chosen on 07_03, 16_36 and 13_32 (tuned); 16_15 and xia_neutral_walk_01
-held out. Estimate / ``motion.bvh.fit_character_to_actor`` (the clip's own skeleton) - 1, in per
-cent, clean clip | noisy (motion.noise seed 1000, outliers removed by motion.outliers); measured
+held out. Estimate / ``motion.formats.bvh.fit_character_to_actor`` (the clip's own skeleton) - 1, in per
+cent, clean clip | noisy (motion.curves.noise seed 1000, outliers removed by motion.curves.outliers); measured
 by tests/test_actor.py, which asserts 5 % on every field but the Xia clip's ratio fields:
 
     clip      head    sh.w  sh.drop   hip.w hip.drop  u.arm forearm   thigh    shin    (arm     leg)
@@ -106,8 +106,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
-from .body import EFFECTORS, Character, check_tracks
-from .scaling import SMOOTH_S, ScalingError, estimate_actor_head_height, running_statistic
+from motion.body.model import EFFECTORS, Character
+from motion.curves.tracks import check_tracks
+from motion.body.scaling import SMOOTH_S, ScalingError, estimate_actor_head_height, running_statistic
 
 __all__ = ["ActorError", "ActorEstimate", "estimate_actor", "noise_per_effector", "character_yaml",
            "OFFSET_RATIOS", "SPLIT_RATIOS", "REACH_FRACTION", "ARM_OF_LEG", "TUNED_CLIPS", "HELD_OUT_CLIPS"]

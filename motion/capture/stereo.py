@@ -6,7 +6,7 @@ character faces +Z) — with its file format (OpenCV FileStorage YAML), triangul
 image points, the epipolar check, stereo calibration over detected board corners, and the two ways
 of placing the world: a board lying on the floor, or a floor fitted to the feet of a recording.
 Nothing downstream of `StereoCalibration.triangulate` sees a camera frame. Files with more than
-two cameras are motion.multiview's (`CameraGroup`, `load_camera_group`); `load_calibration(path,
+two cameras are motion.capture.multiview's (`CameraGroup`, `load_camera_group`); `load_calibration(path,
 cameras=(a, b))` picks a pair of them by name.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import NamedTuple, Sequence
 import cv2
 import numpy as np
 
-from motion.body import Character
+from motion.body.model import Character
 
 CALIBRATION_KEYS = ("image_width", "image_height", "K1", "D1", "K2", "D2", "R", "T", "R_world", "t_world", "rms")
 
@@ -37,7 +37,7 @@ def _rotation_error(R: np.ndarray) -> float:
 
 
 def _is_camera_matrix(K: np.ndarray) -> bool:
-    """fx, fy > 0 and K[2,2] = 1 (K finite, 3x3); shared with motion.multiview.Camera."""
+    """fx, fy > 0 and K[2,2] = 1 (K finite, 3x3); shared with motion.capture.multiview.Camera."""
     return K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] == 1.0
 
 
@@ -301,11 +301,11 @@ def _normalise(pts: np.ndarray, K: np.ndarray, D: np.ndarray) -> np.ndarray:
 def load_calibration(path: str | Path, cameras: Sequence[str] | None = None) -> StereoCalibration:
     """Read a calibration YAML; a missing file, unparsable file or missing key is a CalibrationError.
 
-    cameras: two camera names of a file with more (camera_names; motion.multiview.load_camera_group)
+    cameras: two camera names of a file with more (camera_names; motion.capture.multiview.load_camera_group)
     to use as the left and right camera; default cameras 1 and 2.
     """
     if cameras is not None:
-        from motion.multiview import load_camera_group   # the N-camera file; imports this module
+        from motion.capture.multiview import load_camera_group   # the N-camera file; imports this module
 
         if len(cameras) != 2:
             raise CalibrationError(f"{path}: a stereo pair is two cameras, got {list(cameras)}")

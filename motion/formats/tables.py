@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .body import JOINT_COLUMNS, POSITION_COLUMNS
+from motion.body.model import JOINT_COLUMNS, POSITION_COLUMNS
 
 
 class TableError(ValueError):

@@ -17,7 +17,7 @@ from typing import Mapping, Sequence
 import cv2
 import numpy as np
 
-from motion.body import EFFECTORS
+from motion.body.model import EFFECTORS
 
 # OpenCV hues (0-179) of the conventions' marker colours, in EFFECTORS order.
 EFFECTOR_HUES = (0, 60, 120, 30, 150)

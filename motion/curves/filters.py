@@ -14,7 +14,7 @@ Each is a plain function over effector tracks, ``f(times, positions (N, E, 3), v
   outliers, fill, Butterworth.
 
 These filters assume a uniform sample rate (rows stay in place for missing samples); resample
-first (:mod:`motion.splines`) if the input's rate is not uniform.
+first (:mod:`motion.curves.splines`) if the input's rate is not uniform.
 """
 from __future__ import annotations
 
@@ -23,8 +23,8 @@ import warnings
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
-from .body import check_tracks
-from .splines import fit_bspline, valid_segments
+from motion.curves.tracks import check_tracks
+from motion.curves.splines import fit_bspline, valid_segments
 
 __all__ = [
     "FilterError", "hampel_filter", "butterworth_zero_phase", "OneEuroFilter", "one_euro_filter",
@@ -51,7 +51,7 @@ def _sample_rate(times: np.ndarray) -> float:
     worst = int(np.argmax(np.abs(steps - step)))
     if abs(steps[worst] - step) > 0.25 * step:
         raise FilterError(f"times: not uniformly sampled (step {steps[worst]:.6g} s at index {worst + 1} vs median "
-                          f"{step:.6g} s); resample first (motion.splines.resample_uniform)")
+                          f"{step:.6g} s); resample first (motion.curves.splines.resample_uniform)")
     return 1.0 / step
 
 
@@ -179,7 +179,7 @@ def one_euro_filter(times, positions, valid, min_cutoff: float = 6.0, beta: floa
     """The One Euro filter run causally over whole tracks (per coordinate); valid_out == valid.
 
     min_cutoff in Hz, beta in Hz per (m/s), d_cutoff in Hz. Defaults tuned on the mocap clips
-    corrupted by :mod:`motion.noise` (see bench/), not the paper's pointer-device values.
+    corrupted by :mod:`motion.curves.noise` (see bench/), not the paper's pointer-device values.
     """
     times, positions, valid = _check_tracks(times, positions, valid)
     n, e, _ = positions.shape

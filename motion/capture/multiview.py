@@ -12,7 +12,7 @@ the views see their depth poorly (`refine_with_bone_lengths`) and a check of
 a calibration against the body keypoints it triangulates (`refine_principal_points`: the constant
 per-camera image offsets that make three or more views agree). Pure numpy/OpenCV on arrays, except
 `load_camera_group` / `CameraGroup.save`, which read and write the YAML like
-`motion.stereo.load_calibration` does.
+`motion.capture.stereo.load_calibration` does.
 
 Frames: every camera's pose is world -> camera (x_cam = R·X + t, OpenCV camera axes), the world
 being the conventions' (+Y up, floor Y = 0, metres). The two-camera `StereoCalibration` is a view
@@ -28,7 +28,7 @@ from typing import NamedTuple, Sequence
 import cv2
 import numpy as np
 
-from motion.stereo import (CalibrationError, StereoCalibration, _is_camera_matrix, _is_positive_int, _normalise,
+from motion.capture.stereo import (CalibrationError, StereoCalibration, _is_camera_matrix, _is_positive_int, _normalise,
                            _rotation_error, load_calibration)
 
 # What a size mismatch between a calibration and its images may be taken to mean (see
@@ -623,7 +623,7 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
     A swapped view costs 1 mm more, so ties keep the detector's labels. point_weights (J,): each
     point's share of every term (the geometry's sum, the motions' and the anatomy's means; default
     1 — e.g. a limb's other keypoints, grouped with its effector, lighter than the effector:
-    motion.pose.LIMB_LEFT_RIGHT).
+    motion.capture.pose.LIMB_LEFT_RIGHT).
     """
     pts = np.asarray(points_px, np.float64)
     V, T, J = pts.shape[:3]

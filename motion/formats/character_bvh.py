@@ -1,6 +1,6 @@
 """Writing the character's skeleton and motion as BVH (Biovision Hierarchy) text.
 
-This module owns the mapping from the seed's 15 degrees of freedom (``motion.body.JOINT_COLUMNS``)
+This module owns the mapping from the seed's 15 degrees of freedom (``motion.body.model.JOINT_COLUMNS``)
 to a BVH skeleton that Blender, MotionBuilder and bvhio import as is:
 
 * The ROOT is ``Head`` (3 position channels, rotation channels always 0: the model has no root
@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from motion.body import EFFECTORS, JOINT_COLUMNS, LIMB_BASES, LIMB_MIDDLES, LIMBS, Character
+from motion.body.model import EFFECTORS, JOINT_COLUMNS, LIMB_BASES, LIMB_MIDDLES, LIMBS, Character
 
 # Channel orders written (BVH: intrinsic, R = R_first · R_second · R_third).
 LIMB_ROTATION_ORDER = ("Yrotation", "Xrotation", "Zrotation")
@@ -181,7 +181,7 @@ def format_character_bvh(times_or_frame_time, joints, character: Character, unit
     units: "m" (default, Blender-ready) or "cm" — both offsets and root positions are scaled.
     """
     if not isinstance(character, Character):
-        raise CharacterBvhError(f"character must be a motion.body.Character, got {type(character).__name__}")
+        raise CharacterBvhError(f"character must be a motion.body.model.Character, got {type(character).__name__}")
     if units not in UNIT_SCALE:
         raise CharacterBvhError(f"units must be one of {sorted(UNIT_SCALE)}, got {units!r}")
     arr = _check_joints(joints)

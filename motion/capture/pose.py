@@ -24,8 +24,8 @@ one reader of files here, kept so that benchmarks and tools share the loop that 
 frame).
 
 Two views of one instant: `triangulate_pose_views` undoes single-view left/right label swaps
-(motion.multiview.resolve_left_right, each limb decided whole over `limb_points`: LIMB_LEFT_RIGHT;
-over a clip `left_right_of_views`) and triangulates the effectors (motion.multiview's
+(motion.capture.multiview.resolve_left_right, each limb decided whole over `limb_points`: LIMB_LEFT_RIGHT;
+over a clip `left_right_of_views`) and triangulates the effectors (motion.capture.multiview's
 confidence-weighted DLT, with an epipolar check); the head and hands can hold the upper body's bone
 lengths, over a take its own (`take_holding_bone_lengths`), live each bone's from its first frames
 (`BoneLengthHold`); `LivePoseTriangulation` carries all of it from frame to frame; `PAIR_STATUS` names why an effector is not
@@ -246,7 +246,7 @@ class PoseTrack:
 
 
 def stack_tracks(tracks: Sequence[PoseTrack], keypoints: Sequence[str] = ("nose",), frames: int | None = None):
-    """Several cameras' tracks of one take stacked for multi-view use (motion.multiview).
+    """Several cameras' tracks of one take stacked for multi-view use (motion.capture.multiview).
 
     Returns (effector pixels (V, T, 5, 2), NaN where missing; their confidences (V, T, 5), 0 where
     missing; the named keypoints' pixels (V, T, K, 2); their confidences (V, T, K), 0 where
@@ -327,7 +327,7 @@ def pair_status(left_reason: np.ndarray, right_reason: np.ndarray, off_epipolar:
 
 def status_counts(status: np.ndarray) -> dict:
     """{effector: {reason: frames}} over (N, 5) PAIR_STATUS codes (only reasons that occur, and ok)."""
-    from motion.body import EFFECTORS
+    from motion.body.model import EFFECTORS
 
     s = np.asarray(status).reshape(-1, 5)
     return {e: {PAIR_STATUS[c]: int((s[:, i] == c).sum()) for c in range(len(PAIR_STATUS))
@@ -378,11 +378,11 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
     """The left/right fix of a clip seen by the cameras of `group`, each limb decided whole.
 
     effectors_px (V, T, 5, 2) (NaN: not seen), effectors_conf (V, T, 5), keypoints_px (V, T, K, 2)
-    and keypoints_conf (V, T, K) in KEYPOINT_NAMES order. motion.multiview.resolve_left_right_offline
+    and keypoints_conf (V, T, K) in KEYPOINT_NAMES order. motion.capture.multiview.resolve_left_right_offline
     over `limb_points` (the facing from the nose and the head); returns its LeftRight with the
     effectors alone (points_px (V, T, 5, 2), confidence, swapped (V, T, 2), points (T, 5, 3)).
     """
-    from motion.multiview import LeftRight, resolve_left_right_offline
+    from motion.capture.multiview import LeftRight, resolve_left_right_offline
 
     px, conf = limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf)
     lr = resolve_left_right_offline(group, px, conf, *_nose(keypoints_px, keypoints_conf),
@@ -392,7 +392,7 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
 
 def swap_limb_points(limb_px, limb_conf, swapped) -> tuple[np.ndarray, np.ndarray]:
     """`limb_points` (V, T, 13, 2) and (V, T, 13) with each view's swaps (V, T, 2) applied to whole limbs."""
-    from motion.multiview import _swap
+    from motion.capture.multiview import _swap
 
     px, conf = np.array(limb_px, np.float64), np.array(limb_conf, np.float64)
     sw = np.asarray(swapped, bool)
@@ -453,7 +453,7 @@ def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_val
 def _holding(group, limb_px, limb_conf, X, used, effector_points, effector_valid, lengths, block) -> np.ndarray:
     """effector_points (T, 5, 3) with the valid head and hands moved to hold `lengths` (over `X`, `used`:
     `_limbs_triangulated`), `block` frames a solve."""
-    from motion.multiview import refine_with_bone_lengths
+    from motion.capture.multiview import refine_with_bone_lengths
 
     eff = np.asarray(effector_points, np.float64)
     moved = np.concatenate([refine_with_bone_lengths(group, limb_px[:, b:b + block], limb_conf[:, b:b + block],
@@ -469,7 +469,7 @@ def _holding(group, limb_px, limb_conf, X, used, effector_points, effector_valid
 def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
                                    max_reprojection_px: float = 15.0, block: int = 200) -> tuple[np.ndarray, np.ndarray]:
     """The triangulated head and hands moved to hold the upper body's bone lengths
-    (motion.multiview.refine_with_bone_lengths over UPPER_BODY_BONES).
+    (motion.capture.multiview.refine_with_bone_lengths over UPPER_BODY_BONES).
 
     limb_px (V, T, 13, 2) and limb_conf (V, T, 13): `limb_points` with the left/right fix applied;
     effector_points (T, 5, 3) and effector_valid (T, 5): their effectors' triangulation (from every
@@ -535,8 +535,8 @@ def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float 
 
 
 def left_right_window(group, window: int, max_reprojection_px: float = 15.0):
-    """A motion.multiview.LeftRightWindow that decides each limb whole, for `triangulate_pose_views`."""
-    from motion.multiview import LeftRightWindow
+    """A motion.capture.multiview.LeftRightWindow that decides each limb whole, for `triangulate_pose_views`."""
+    from motion.capture.multiview import LeftRightWindow
 
     return LeftRightWindow(group, window, track_max_px=max_reprojection_px, **LIMB_LEFT_RIGHT)
 
@@ -596,21 +596,21 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
                            left_right_window=None, group=None, swapped=None) -> PoseTriangulation:
     """One instant seen by two views: undo single-view left/right swaps, then triangulate.
 
-    calibration: motion.stereo.StereoCalibration. effectors_px (2, 5, 2), effectors_conf (2, 5),
+    calibration: motion.capture.stereo.StereoCalibration. effectors_px (2, 5, 2), effectors_conf (2, 5),
     effectors_reason (2, 5) (MISSING_REASONS) of the left and right view; keypoints_px (2, K, 2)
     and keypoints_conf (2, K) in KEYPOINT_NAMES order (the nose gives the facing direction).
     previous (5, 3): the effectors' last known world positions (NaN: unknown), the continuity
     reference of the swap decision; with `left_right_window` (`left_right_window(...)`, a
-    motion.multiview.LeftRightWindow) the decision is made over that trailing window instead. The fix
-    is motion.multiview.resolve_left_right (hands and feet independently, each limb whole: LIMB_LEFT_RIGHT;
+    motion.capture.multiview.LeftRightWindow) the decision is made over that trailing window instead. The fix
+    is motion.capture.multiview.resolve_left_right (hands and feet independently, each limb whole: LIMB_LEFT_RIGHT;
     facing from the nose and the head), the triangulation the confidence-weighted DLT
-    of motion.multiview; an effector seen in both views but off its epipolar line by more than
+    of motion.capture.multiview; an effector seen in both views but off its epipolar line by more than
     `max_epipolar_px`, or reprojecting worse than `max_reprojection_px`, is not triangulated.
     group: `CameraGroup.from_stereo(calibration)`, built once by a caller that runs every frame
     (default: built here). swapped (2, G): the left/right decision already made (e.g. over a
     whole take, `left_right_over_take`): applied as given, nothing decided.
     """
-    from motion.multiview import EFFECTOR_SWAP_GROUPS, CameraGroup, facing_from_views, resolve_left_right
+    from motion.capture.multiview import EFFECTOR_SWAP_GROUPS, CameraGroup, facing_from_views, resolve_left_right
 
     reason = np.array(effectors_reason, np.uint8).reshape(2, 5)
     px, conf = usable_views(np.reshape(effectors_px, (2, 5, 2)), np.reshape(effectors_conf, (2, 5)), reason)
@@ -677,7 +677,7 @@ class LivePoseTriangulation:
     def __init__(self, calibration, group=None, max_reprojection_px: float = 15.0, max_epipolar_px: float = 30.0,
                  fix_left_right: bool = True, window: int = 30, hold_bone_lengths: bool = True,
                  bone_warmup: int = 30):
-        from motion.multiview import CameraGroup
+        from motion.capture.multiview import CameraGroup
 
         self.calibration = calibration
         self.group = CameraGroup.from_stereo(calibration) if group is None else group

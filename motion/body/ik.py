@@ -1,4 +1,4 @@
-"""Closed-form inverse kinematics of the seed's limbs (the exact inverse of ``motion.body.fk_limb``).
+"""Closed-form inverse kinematics of the seed's limbs (the exact inverse of ``motion.body.model.fk_limb``).
 
 This module owns the mapping from end-effector positions to the 15 joint values of
 ``JOINT_COLUMNS``: per limb θ1 from the azimuth of the target about the base, γ from the law of
@@ -14,7 +14,7 @@ Two decisions the closed form leaves open, made here:
    with θ3 ≥ 0; legs θ1 in −180°…0° (centred on forward, −90°) with θ3 ≤ 0. So an elbow is
    behind the shoulder-wrist line when the hand hangs and below it when the arm is raised to
    the front or side, and a knee is in front of the hip-ankle line whenever the foot is below
-   the hip. (``motion.synthetic.generated_walk`` uses the same representation.)
+   the hip. (``motion.capture.synthetic.generated_walk`` uses the same representation.)
 2. **Which representation** of that pose. (θ1 + 180°, 180° − θ2, −θ3) is the same pose, so θ1 is
    only decided modulo 180°; it is chosen *continuous*: each frame takes the branch nearest the
    previous frame's θ1 (a period-180° unwrap of the azimuth), starting from the canonical branch
@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.body import EFFECTORS, JOINT_COLUMNS, LIMBS, Character, limb_bases
+from motion.body.model import EFFECTORS, JOINT_COLUMNS, LIMBS, Character, limb_bases
 
 LIMB_KINDS = {"LeftArm": "arm", "RightArm": "arm", "LeftLeg": "leg", "RightLeg": "leg"}
 # θ1 at the centre of each limb's canonical half-plane, degrees (see the module docstring).

@@ -8,7 +8,7 @@ blob produces bursts of several consecutive wrong frames, so the reference must 
 1. A running repeated-median line over ``4 * max_burst + 1`` valid samples (two bursts in one
    window are still less than half of it) gives a first reference that bursts cannot drag and
    that follows a moving effector without lag; samples far from it are set aside.
-2. A smoothing cubic spline (cut-off ``reference_cutoff_hz``, :mod:`motion.splines`) is fitted
+2. A smoothing cubic spline (cut-off ``reference_cutoff_hz``, :mod:`motion.curves.splines`) is fitted
    to the samples not set aside and every valid sample is tested against it again, so samples
    the first reference set aside wrongly come back, and bursts it missed show up.
    This repeats until the set of outliers stops changing (at most ``max_iter`` times).
@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .body import check_tracks
-from .splines import MIN_SEGMENT_SAMPLES, smoothing_lambda, smoothing_spline, valid_segments
+from motion.curves.tracks import check_tracks
+from motion.curves.splines import MIN_SEGMENT_SAMPLES, smoothing_lambda, smoothing_spline, valid_segments
 
 __all__ = ["OutlierError", "detect_outliers", "running_repeated_median", "settle_lag_samples"]
 

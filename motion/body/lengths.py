@@ -1,17 +1,17 @@
 """The seed's limb-length check (its eq. 1): a hand or foot out of its limb's reach is invalid.
 
 This module owns the test of each frame against the character's limb lengths. The limb bases
-come from the head by the character's fixed offsets (:func:`motion.body.limb_bases`: shoulders
+come from the head by the character's fixed offsets (:func:`motion.body.model.limb_bases`: shoulders
 and hips, no torso rotation); a hand farther from its shoulder than upper_arm + forearm, or a
 foot farther from its hip than thigh + shin, by more than the factor (1 + tolerance), cannot be
 reached by the character's IK and is marked invalid. The positions must already be scaled to
-the character (:mod:`motion.scaling`). Per frame and stateless, so it runs the same on a clip
+the character (:mod:`motion.body.scaling`). Per frame and stateless, so it runs the same on a clip
 and on a live window.
 
 A length check that knows the noise (:func:`clamp_limb_lengths`, issue #10.3): straight arms and
 legs are the most common poses there are, and measurement noise puts half of them a little
 beyond reach. An effector beyond its limb's reach by at most ``tolerance_m`` (the node derives it
-from the measured jitter of the tracks, ``motion.actor.noise_per_effector``: a few sigma) is
+from the measured jitter of the tracks, ``motion.body.actor.noise_per_effector``: a few sigma) is
 pulled radially onto the reach sphere and flagged clamped (still valid); beyond that it is
 rejected, as the seed does.
 """
@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .body import Character, limb_bases
+from motion.body.model import Character, limb_bases
 
 __all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths", "clamp_limb_lengths"]
 
@@ -60,7 +60,7 @@ def check_limb_lengths(positions, valid, character: Character, tolerance: float 
     """
     positions, valid = _check(positions, valid)
     if not isinstance(character, Character):
-        raise LengthCheckError(f"character: expected a motion.body.Character, got {type(character).__name__}")
+        raise LengthCheckError(f"character: expected a motion.body.model.Character, got {type(character).__name__}")
     if not (np.isfinite(tolerance) and tolerance >= 0):
         raise LengthCheckError(f"tolerance: expected a fraction >= 0, got {tolerance!r}")
     with np.errstate(invalid="ignore"):
@@ -91,7 +91,7 @@ def clamp_limb_lengths(positions, valid, character: Character, tolerance_m=0.0
     """
     positions, valid = _check(positions, valid)
     if not isinstance(character, Character):
-        raise LengthCheckError(f"character: expected a motion.body.Character, got {type(character).__name__}")
+        raise LengthCheckError(f"character: expected a motion.body.model.Character, got {type(character).__name__}")
     tol = np.broadcast_to(np.asarray(tolerance_m, dtype=np.float64), (4,)) if np.ndim(tolerance_m) <= 1 else None
     if tol is None or not (np.all(np.isfinite(tol)) and np.all(tol >= 0)):
         raise LengthCheckError(f"tolerance_m: expected metres >= 0 (a scalar or 4 values), got {tolerance_m!r}")

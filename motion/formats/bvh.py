@@ -40,8 +40,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from motion.body import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, LIMBS, Character, limb_bases
-from motion.scaling import estimate_actor_head_height
+from motion.body.model import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, LIMBS, Character, limb_bases
+from motion.body.scaling import estimate_actor_head_height
 
 _CHANNEL_NAMES = {
     "xposition": "Xposition", "yposition": "Yposition", "zposition": "Zposition",
@@ -49,7 +49,7 @@ _CHANNEL_NAMES = {
 }
 
 # The 13 joints the pipeline reads, by role: the five end-effectors, the limb bases (shoulder and
-# hip joints) and the middles (elbow and knee joints), in the names of motion.body.
+# hip joints) and the middles (elbow and knee joints), in the names of motion.body.model.
 ROLES = EFFECTORS + LIMB_BASES + LIMB_MIDDLES
 # ``joints=`` also accepts the keys of EffectorTracks.joint_names for the bases and middles.
 _ROLE_ALIASES = {**{f"{l}.base": b for l, b in zip(LIMBS, LIMB_BASES)},
@@ -625,7 +625,7 @@ def fit_character_to_actor(tracks: EffectorTracks, reach_quantile: float | None 
     """A character with the actor's dimensions, measured over the clip.
 
     head_height: the actor's head height as the scaler measures it
-    (:func:`motion.scaling.estimate_actor_head_height`, the top of Head Y's bob), so that scaling a
+    (:func:`motion.body.scaling.estimate_actor_head_height`, the top of Head Y's bob), so that scaling a
     clip to the character fitted to its own actor gives a scale of exactly 1 (a median or a
     standing height would differ from the scaler's estimate by a few per cent on a run or a jump,
     enough to put straight limbs out of reach); shoulder/hip half width and drop: median offsets of the

@@ -24,8 +24,8 @@ Estimator (:func:`estimate_actor_head_height`), over the valid Head Y samples in
    flight out (13_32: 1.42 m against 1.39 m standing, on the safe high side; without the
    cap 1.61 m), and a crouch is below the mode.
 
-Measured on the five mocap clips, corrupted by motion.noise (seeds 1000-1003, outliers removed by
-motion.outliers): against the clean clip the estimate moves by at most 0.17 % on the walks and
+Measured on the five mocap clips, corrupted by motion.curves.noise (seeds 1000-1003, outliers removed by
+motion.curves.outliers): against the clean clip the estimate moves by at most 0.17 % on the walks and
 the run, and by at most 0.19 % when any one head sample is dropped; the jump (13_32: 1.42 m) is
 the weak case, 1.5 % and 0.4 %, because its flight begins near the cap. The lengths above are for
 a head at 1.4 m (``REFERENCE_HEAD_M``) and scale with the actor's median head height, so the

@@ -1,9 +1,9 @@
 """The synthetic source: a generated walk, a virtual stereo rig and a renderer of its two images.
 
 With these the whole graph runs without any outside file, and its tests know the exact truth:
-`generated_walk` builds a walk of a `motion.body.Character` from joint angles and runs them
-through `motion.body.forward_kinematics` (the positions ARE the FK of the angles);
-`default_rig` is two pinhole cameras with an exact `motion.stereo.StereoCalibration` (world
+`generated_walk` builds a walk of a `motion.body.model.Character` from joint angles and runs them
+through `motion.body.model.forward_kinematics` (the positions ARE the FK of the angles);
+`default_rig` is two pinhole cameras with an exact `motion.capture.stereo.StereoCalibration` (world
 transform included); `render_stereo_pair` draws a grey body and the five coloured markers as the
 cameras would see them (depth-sized discs, painter's-order occlusion, noise, occluders). Any
 effector track can be rendered, e.g. the real mocap clips for the benchmarks.
@@ -16,9 +16,9 @@ from typing import Mapping
 import cv2
 import numpy as np
 
-from motion.body import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, Character, forward_kinematics, limb_bases
-from motion.markers import EFFECTOR_HUES, marker_bgr
-from motion.stereo import StereoCalibration
+from motion.body.model import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, Character, forward_kinematics, limb_bases
+from motion.capture.markers import EFFECTOR_HUES, marker_bgr
+from motion.capture.stereo import StereoCalibration
 
 # ---- the generated walk ---------------------------------------------------------------------
 
@@ -304,7 +304,7 @@ def render_stereo_pair(rig: StereoRig, body_points_world: Mapping[str, np.ndarra
                        occluders: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """One frame seen by both cameras of `rig` -> (left, right) uint8 BGR images.
 
-    body_points_world: one frame of motion.body.skeleton_points (name -> (3,)), or None to draw
+    body_points_world: one frame of motion.body.model.skeleton_points (name -> (3,)), or None to draw
     the body from the effectors and the character's limb bases. marker_positions (5, 3) in
     EFFECTORS order; a NaN row draws no marker. Markers are discs of the conventions' colours,
     radius marker_radius_m·f/depth, drawn in painter's order with the grey body (a marker is
