@@ -1,8 +1,10 @@
-"""The project's CSV tables as text <-> arrays: positions and joint angles (the paper's columns).
+"""The project's CSV tables as text <-> arrays: positions (the paper's columns, and the whole-body
+points' triples after them) and joint angles.
 
 Parsing is strict and names the place of every problem (`TableError`: source, line, column): a
-missing column, text in a number, a non-monotonic time. A missing value is an empty cell or
-`nan`; `inf` is not a value either, so it too becomes missing and is counted in `nonfinite`.
+missing column, a column read twice, half a point's triple, text in a number, a non-monotonic
+time. A missing value is an empty cell or `nan`; `inf` is not a value either, so it too becomes
+missing and is counted in `nonfinite`.
 """
 from __future__ import annotations
 
@@ -13,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from motion.body.model import JOINT_COLUMNS, POSITION_COLUMNS
+from motion.formats.keypoints import (BODY_POINTS, KEYPOINTS, KeypointTracks, keypoint_columns, keypoint_tracks,
+                                      order_keypoints)
 
 
 class TableError(ValueError):
@@ -30,18 +34,33 @@ class Table:
     nonfinite: int = 0      # cells that held inf/-inf (now NaN)
 
 
+def _header(text: str, source: str) -> list[str]:
+    try:
+        header = next(csv.reader(io.StringIO(text)))
+    except StopIteration:
+        raise TableError("the file is empty (expected a header row)", source, 1) from None
+    return [h.strip() for h in header]
+
+
+def _check_unique(header: list[str], columns, source: str) -> None:
+    """A column the table reads may be named only once (which one would be meant?)."""
+    for c in columns:
+        at = [i + 1 for i, h in enumerate(header) if h == c]
+        if len(at) > 1:
+            raise TableError(f"the header names {c} {len(at)} times (columns {', '.join(map(str, at))})",
+                             source, 1, c)
+
+
 def parse_table(text: str, columns: tuple, source: str = "<csv>") -> Table:
     """Parse a CSV with a header `time, *columns` (extra columns are ignored, order is free)."""
     reader = csv.reader(io.StringIO(text))
-    try:
-        header = next(reader)
-    except StopIteration:
-        raise TableError("the file is empty (expected a header row)", source, 1) from None
-    header = [h.strip() for h in header]
+    header = _header(text, source)
+    next(reader)
     want = ("time",) + tuple(columns)
     missing = [c for c in want if c not in header]
     if missing:
         raise TableError(f"missing column(s) {missing} in the header", source, 1)
+    _check_unique(header, want, source)
     idx = [header.index(c) for c in want]
     times, rows, nonfinite = [], [], 0
     for lineno, row in enumerate(reader, start=2):
@@ -83,6 +102,30 @@ def parse_positions_csv(text: str, source: str = "<csv>") -> tuple[np.ndarray, n
     return t.times, pos, valid, t.nonfinite
 
 
+def parse_keypoints_csv(text: str, source: str = "<csv>") -> KeypointTracks:
+    """A positions CSV with any whole triples of the whole-body points after the paper's fifteen
+    columns (``LeftShoulderX, LeftShoulderY, LeftShoulderZ``, ...): the five end-effectors, then the
+    points carried in the conventions' order. A five-point CSV gives the five (the seed's body).
+    A keypoint column named twice, or a point with one or two of its three columns, is an error
+    naming the file, line 1 and the column."""
+    header = _header(text, source)
+    _check_unique(header, ("time",) + keypoint_columns(KEYPOINTS), source)
+    carried = []
+    for point in BODY_POINTS:
+        cols = keypoint_columns((point,))
+        have = [c for c in cols if c in header]
+        if have and len(have) < 3:
+            lack = [c for c in cols if c not in have]
+            at = ", ".join(str(header.index(c) + 1) for c in have)
+            raise TableError(f"half a point: {', '.join(have)} (column{'s' if len(have) > 1 else ''} {at}) without "
+                             f"{', '.join(lack)}; a point needs all three of X, Y, Z", source, 1, lack[0])
+        if have:
+            carried.append(point)
+    names = order_keypoints(carried)
+    t = parse_table(text, keypoint_columns(names), source)
+    return keypoint_tracks(source, t.times, names, t.values.reshape(len(t.times), len(names), 3), t.nonfinite)
+
+
 def parse_joints_csv(text: str, source: str = "<csv>") -> tuple[np.ndarray, np.ndarray]:
     """-> times (N,), joints (N,15) in JOINT_COLUMNS units, NaN where missing."""
     t = parse_table(text, JOINT_COLUMNS, source)
@@ -101,6 +144,11 @@ def format_table(times: np.ndarray, values: np.ndarray, columns: tuple) -> str:
 
 def format_positions_csv(times, positions) -> str:
     return format_table(times, np.asarray(positions).reshape(len(times), 15), POSITION_COLUMNS)
+
+
+def format_keypoints_csv(times, names, positions) -> str:
+    """A positions CSV of the named points (the five effectors first, then whole-body points)."""
+    return format_table(times, np.asarray(positions).reshape(len(times), 3 * len(names)), keypoint_columns(names))
 
 
 def format_joints_csv(times, joints) -> str:
