@@ -13,7 +13,10 @@ Choices where a BVH file says nothing:
   ``mixamorig:LeftHand``, Unreal/Bandai-Namco ``hand_l``/``Hand_L``, Unity ``LeftUpperArm``, SMPL
   ``L_Wrist``, this project's own ``LeftElbow`` -- whatever the case, the separators and any prefix
   (a namespace or ``Character1_``). Anything else is named role by role (``joints=``,
-  ``parse_joint_map``); an unknown rig is an error listing the joints the file has.
+  ``parse_joint_map``); an unknown rig is an error listing the joints the file has. These 13 are
+  also the whole body's shoulders, elbows, hips and knees (``EffectorTracks.keypoints``); its head
+  points (nose, ears) come only from joints of those names (``HEAD_POINT_JOINTS``): the common
+  rigs have one head joint, and the points it lacks are said, never made up.
 - Units. BVH has no unit field, so the unit is decided from the size of the skeleton: the bone path
   from a foot (ankle) up to the head, summed over the OFFSETs (pose independent), is a person's
   ankle-to-head-base length, about 1.2-1.7 m. Of the candidate units (m, cm, mm, inch and the CMU
@@ -36,12 +39,13 @@ from __future__ import annotations
 
 import difflib
 import re
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from motion.body.model import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, LIMBS, Character, limb_bases
 from motion.body.scaling import estimate_actor_head_height
+from motion.formats.keypoints import HEAD_POINTS, KeypointTracks, keypoint_tracks
 
 _CHANNEL_NAMES = {
     "xposition": "Xposition", "yposition": "Yposition", "zposition": "Zposition",
@@ -51,6 +55,13 @@ _CHANNEL_NAMES = {
 # The 13 joints the pipeline reads, by role: the five end-effectors, the limb bases (shoulder and
 # hip joints) and the middles (elbow and knee joints), in the names of motion.body.model.
 ROLES = EFFECTORS + LIMB_BASES + LIMB_MIDDLES
+# The whole body's head points, where a rig has joints for them (few do: most have only a head
+# joint); found by these names whatever the case, separators and prefix, or named with joints=.
+HEAD_POINT_JOINTS = {
+    "Nose": ("Nose",),
+    **{f"{side}Ear": (f"{side}Ear", f"{s}Ear", f"{s.upper()}_Ear", f"ear_{s}", f"Ear_{s.upper()}")
+       for side, s in (("Left", "l"), ("Right", "r"))},
+}
 # ``joints=`` also accepts the keys of EffectorTracks.joint_names for the bases and middles.
 _ROLE_ALIASES = {**{f"{l}.base": b for l, b in zip(LIMBS, LIMB_BASES)},
                  **{f"{l}.middle": m for l, m in zip(LIMBS, LIMB_MIDDLES)}}
@@ -407,10 +418,26 @@ class EffectorTracks:
     joint_names: dict          # role -> BVH joint name used ("Head", "LeftArm.base", "LeftArm.middle", ...)
     unit_m: float              # metres per file unit
     first_frame: int           # index in the clip of the first kept frame (glitched frames before it)
+    head_points: dict = field(default_factory=dict)  # "Nose"/"LeftEar"/"RightEar" -> (N, 3), where the rig has them
 
     @property
     def n_frames(self) -> int:
         return self.times.shape[0]
+
+    def keypoints(self) -> KeypointTracks:
+        """Every point the clip gives, as the whole body's named points: the five end-effectors, the
+        shoulders, elbows, hips and knees (the limb bases and middles) and the head points the rig has;
+        the notes say which head points it lacks."""
+        points = dict(zip(EFFECTORS, np.moveaxis(self.positions, 1, 0)))
+        points.update(zip(LIMB_BASES, np.moveaxis(self.bases, 1, 0)))
+        points.update(zip(LIMB_MIDDLES, np.moveaxis(self.middles, 1, 0)))
+        points.update(self.head_points)
+        lack = [p for p in HEAD_POINTS if p not in self.head_points]
+        notes = [f"{self.source}: the rig has no joint for {', '.join(lack)} (its head is the one joint "
+                 f"{self.joint_names['Head']!r}); the keypoints carry the other {len(points)} points"] if lack else []
+        names = tuple(points)
+        return keypoint_tracks(self.source, self.times, names, np.stack([points[n] for n in names], axis=1),
+                               notes=notes)
 
 
 _SEPARATORS = ":|_.- "
@@ -451,7 +478,8 @@ def _match(tails: dict, candidates: tuple[str, ...]) -> list[str]:
 
 def parse_joint_map(text: str, where: str = "joints") -> dict:
     """``"LeftHand=wrist_L,RightHand=wrist_R"`` -> {role: joint name}; roles are ``ROLES`` (or the
-    ``LeftArm.base`` style keys of EffectorTracks.joint_names). ``where`` names the field in errors."""
+    ``LeftArm.base`` style keys of EffectorTracks.joint_names) and the head points (``Nose``,
+    ``LeftEar``, ``RightEar``). ``where`` names the field in errors."""
     out: dict[str, str] = {}
     for item in (text or "").split(","):
         item = item.strip()
@@ -461,8 +489,8 @@ def parse_joint_map(text: str, where: str = "joints") -> dict:
         role = _ROLE_ALIASES.get(role, role)
         if not eq or not role or not joint:
             raise BvhError(f"{where}: {item!r} is not ROLE=JOINT (e.g. LeftHand=hand_l)")
-        if role not in ROLES:
-            raise BvhError(f"{where}: {role!r} is not a role; the roles are {', '.join(ROLES)}")
+        if role not in ROLES + HEAD_POINTS:
+            raise BvhError(f"{where}: {role!r} is not a role; the roles are {', '.join(ROLES + HEAD_POINTS)}")
         if role in out:
             raise BvhError(f"{where}: {role} is given twice")
         out[role] = joint
@@ -488,20 +516,11 @@ def find_joints(clip: BvhClip, joints: dict | None = None, source: str | None = 
     found: dict[str, str] = {}
     for role, name in (joints or {}).items():
         role = _ROLE_ALIASES.get(role, role)
+        if role in HEAD_POINTS:
+            continue  # find_head_points
         if role not in ROLES:
             raise BvhError(f"{source}: {where}: {role!r} is not a role; the roles are {', '.join(ROLES)}")
-        if name in clip.joint_names:
-            found[role] = name
-            continue
-        folded = [j for j in clip.joint_names if j.lower() == name.lower()]
-        if len(folded) == 1:
-            found[role] = folded[0]
-            continue
-        lower = {j.lower(): j for j in clip.joint_names}
-        near = [lower[j] for j in difflib.get_close_matches(name.lower(), list(lower), n=3, cutoff=0.5)]
-        hint = f" (did you mean {' or '.join(near)}?)" if near else ""
-        raise BvhError(f"{source}: {where}: {role}={name}: the file has no joint {name!r}{hint}; "
-                       f"its joints: {_joint_list(clip)}")
+        found[role] = _named_joint(clip, role, name, source, where)
     rest = [r for r in ROLES if r not in found]
     if rest:
         tails = {j: _tails(j) for j in clip.joint_names}
@@ -532,6 +551,42 @@ def find_joints(clip: BvhClip, joints: dict | None = None, source: str | None = 
                            f"(e.g. LeftHand=NAME,RightHand=NAME)")
     _check_chains(clip, found, source, where)
     return {r: found[r] for r in ROLES}
+
+
+def _named_joint(clip: BvhClip, role: str, name: str, source: str, where: str) -> str:
+    """The clip's joint ``name`` (a case-insensitive match when it is the only one), else an error."""
+    if name in clip.joint_names:
+        return name
+    folded = [j for j in clip.joint_names if j.lower() == name.lower()]
+    if len(folded) == 1:
+        return folded[0]
+    lower = {j.lower(): j for j in clip.joint_names}
+    near = [lower[j] for j in difflib.get_close_matches(name.lower(), list(lower), n=3, cutoff=0.5)]
+    hint = f" (did you mean {' or '.join(near)}?)" if near else ""
+    raise BvhError(f"{source}: {where}: {role}={name}: the file has no joint {name!r}{hint}; "
+                   f"its joints: {_joint_list(clip)}")
+
+
+def find_head_points(clip: BvhClip, joints: dict | None = None, source: str | None = None,
+                     where: str = "joints") -> dict:
+    """The clip's joints for the head points it has: {point: joint name}, in HEAD_POINTS order.
+
+    ``joints`` may name them (``Nose=nose``); the others are found by the names of
+    ``HEAD_POINT_JOINTS`` (case, separators and prefixes as :func:`find_joints`), and a point
+    with no joint, or more than one, is left out: most rigs have only a head joint.
+    """
+    source = clip.source if source is None else source
+    named = {r: n for r, n in (joints or {}).items() if r in HEAD_POINTS}
+    tails = {j: _tails(j) for j in clip.joint_names}
+    out = {}
+    for point in HEAD_POINTS:
+        if point in named:
+            out[point] = _named_joint(clip, point, named[point], source, where)
+            continue
+        hits = _match(tails, HEAD_POINT_JOINTS[point])
+        if len(hits) == 1:
+            out[point] = hits[0]
+    return out
 
 
 def _chain(clip: BvhClip, j: int) -> list[int]:
@@ -580,18 +635,21 @@ def clip_effector_tracks(clip: BvhClip, source: str | None = None, *, joints: di
     """The clip's five end-effectors, limb bases and middles in metres, in the conventions' frame.
 
     The joints are found by :func:`find_joints` (``joints``: role -> name for any it should not
-    guess). See the module docstring for the unit, heading, floor and glitch rules.
+    guess), and the head points the rig has by :func:`find_head_points` (``head_points``; the whole
+    body's points: :meth:`EffectorTracks.keypoints`). See the module docstring for the unit,
+    heading, floor and glitch rules.
     """
     source = clip.source if source is None else source
     roles = find_joints(clip, joints, source)
     eff = [roles[r] for r in EFFECTORS]
     base = [roles[r] for r in LIMB_BASES]
     mid = [roles[r] for r in LIMB_MIDDLES]
+    head_points = find_head_points(clip, joints, source)
     if unit_m is None:
         unit_m = skeleton_unit(clip, eff[3], eff[0])
     elif not (np.isfinite(unit_m) and unit_m > 0):
         raise ValueError(f"{source}: unit_m must be a positive number of metres, got {unit_m!r}")
-    world = bvh_world_positions(clip, eff + base + mid) * unit_m
+    world = bvh_world_positions(clip, eff + base + mid + list(head_points.values())) * unit_m
     k0 = _first_settled_frame(world[:, :5], clip.frame_time, max_speed, settle_frames)
     if k0 >= clip.n_frames - 1:
         raise BvhError(f"{source}: no stretch of {settle_frames} frames in which every end-effector moves "
@@ -616,9 +674,11 @@ def clip_effector_tracks(clip: BvhClip, source: str | None = None, *, joints: di
     names = {e: n_ for e, n_ in zip(EFFECTORS, eff)}
     names.update({f"{l}.base": n_ for l, n_ in zip(LIMBS, base)})
     names.update({f"{l}.middle": n_ for l, n_ in zip(LIMBS, mid)})
+    names.update(head_points)
     return EffectorTracks(source=source, times=np.arange(n) * clip.frame_time, positions=world[:, :5].copy(),
                           bases=world[:, 5:9].copy(), middles=world[:, 9:13].copy(), fps=clip.fps,
-                          joint_names=names, unit_m=float(unit_m), first_frame=int(k0))
+                          joint_names=names, unit_m=float(unit_m), first_frame=int(k0),
+                          head_points={p: world[:, 13 + k].copy() for k, p in enumerate(head_points)})
 
 
 def fit_character_to_actor(tracks: EffectorTracks, reach_quantile: float | None = 99.5) -> Character:
