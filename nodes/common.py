@@ -7,6 +7,7 @@ import numpy as np
 
 from bus.params import Param
 from msgs import EffectorFrame, Flag, JointFrame
+from msgs.types import KeypointFrame
 
 # The offline block size every filtering node publishes in (results do not depend on it).
 BLOCK_PARAM = Param(int, 240, "offline: frames per published message (live: one)")
@@ -26,6 +27,14 @@ def effector_frame(stamps, positions, valid, confidence=None, flags=None, scale=
     return EffectorFrame(stamp=float(stamps[0]) if n else 0.0, stamps=stamps, positions=positions, valid=valid,
                          confidence=np.asarray(confidence, dtype=np.float32), flags=np.asarray(flags, dtype=np.uint8),
                          scale=float(scale), source=source, character=character)
+
+
+def keypoint_frame(names, stamps, positions, valid, confidence=None, flags=None, scale=float("nan"),
+                   source: str = "", character: str = "") -> KeypointFrame:
+    """A KeypointFrame of the K named points from arrays, as effector_frame (invalid positions NaN)."""
+    e = effector_frame(stamps, positions, valid, confidence, flags, scale, source, character)
+    return KeypointFrame(stamp=e.stamp, names=list(names), stamps=e.stamps, positions=e.positions, valid=e.valid,
+                         confidence=e.confidence, flags=e.flags, scale=e.scale, source=source, character=character)
 
 
 def joint_frame(stamps, values, valid, flags=None, scale=float("nan"), names=None, character: str = "") -> JointFrame:
