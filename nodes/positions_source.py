@@ -15,7 +15,8 @@ names markers: `LeftKnee=r_knee+r_mknee`).
 
 `keypoints` (KeypointFrame): names = the five effectors, then the whole-body points the file
 carries in the conventions' order; published only when there are more than the five (a
-five-point CSV is the seed's body: effectors only). `effectors` is the same in either case.
+five-point CSV is the seed's body: effectors only) and the graph declares the output.
+`effectors` is the same in either case.
 
 The file is read in `run()`, not `setup()`: a file that cannot be read then fails the node *after*
 the graph is live, so the runtime still sends end-of-stream downstream and every other node
@@ -110,6 +111,9 @@ class PositionsSource(Node):
         self.set_total(len(times))
         self.log.info("%s: %d frames, %.2f s", path, len(times), times[-1] - times[0])
         source = Path(path).name
+        # Only where the graph declares the output (bus.run and the harness declare every one): a graph
+        # that does not use the keypoints does not pay for encoding them.
+        keypoints = points.has_body_points and "keypoints" in self.spec.get("outputs", {})
         t0: list = []
         # The wall time of the first message, for benchmarks (bench/throughput.py reads it).
         self.log.info("first message at wall time %.6f", time.time())
@@ -118,7 +122,7 @@ class PositionsSource(Node):
                 return
             self.pace(times[sl][-1] - times[0], self.p["speed"], t0)
             self.publish("effectors", effector_frame(times[sl], positions[sl], valid[sl], source=source))
-            if points.has_body_points:
+            if keypoints:
                 self.publish("keypoints", keypoint_frame(points.names, times[sl], points.positions[sl],
                                                          points.valid[sl], source=source))
 
