@@ -16,7 +16,7 @@ from motion.formats.bvh import BvhError, clip_effector_tracks, find_head_points,
 from motion.formats.keypoints import BODY_POINTS, KEYPOINTS, LIMB_POINTS
 from motion.formats.tables import (TableError, format_keypoints_csv, format_positions_csv, parse_keypoints_csv,
                                    parse_positions_csv)
-from motion.formats.trc import TrcError, parse_trc, trc_keypoints
+from motion.formats.trc import TrcError, format_trc, parse_trc, trc_keypoints
 from tests.test_bvh import renamed
 
 # Each limb point's BVH joint and the joint its bone to the next point ends at, per rig family.
@@ -201,30 +201,29 @@ def halpe_markers(points) -> dict:
     return out
 
 
-def pose2sim_trc(markers: dict, rate: float, units: str = "mm", z_up: bool = True, missing=(), times=None) -> str:
-    """TRC text laid out as Pose2Sim's make_trc writes it (tabs, header, names above their X column,
-    the X1 Y1 Z1 row, a blank line), from +Y-up metres: Z-up turns back Pose2Sim's X->Z, Y->X, Z->Y;
-    ``missing``: (frame, marker) cells left empty; ``times`` (default: frame / rate) the Time column."""
+def pose2sim_trc(markers: dict, times, units: str = "mm", up: str = "Z", missing=()) -> str:
+    """TRC text as Pose2Sim writes it (motion.formats.trc.format_trc, whose layout the next test pins)
+    from +Y-up metres, in a Z-up lab's frame by default; ``missing``: (frame, marker) cells left empty."""
     names = list(markers)
-    pos = np.stack([markers[n] for n in names], axis=1)            # (N, M, 3) +Y up, metres
-    if z_up:
-        pos = pos[..., [2, 0, 1]]
-    pos = pos / {"m": 1.0, "mm": 0.001}[units]
-    n, m = pos.shape[:2]
-    lines = ["PathFileType\t4\t(X/Y/Z)\tDemo_SinglePerson_0-100.trc",
-             "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
-             "\t".join(map(str, [rate, rate, n, m, units, rate, 0, n])),
-             "Frame#\tTime\t" + "\t\t\t".join(names) + "\t\t",
-             "\t\t" + "\t".join(f"X{i + 1}\tY{i + 1}\tZ{i + 1}" for i in range(m)),
-             ""]
-    for k in range(n):
-        cells = [f"{v:.6f}" for v in pos[k].ravel()]
-        for frame, marker in missing:
-            if frame == k:
-                i = 3 * names.index(marker)
-                cells[i:i + 3] = ["", "", ""]
-        lines.append("\t".join([str(k + 1), f"{k / rate if times is None else times[k]:.6f}"] + cells))
-    return "\n".join(lines) + "\n"
+    pos = np.stack([markers[n] for n in names], axis=1).copy()
+    for frame, marker in missing:
+        pos[frame, names.index(marker)] = np.nan
+    return format_trc(times, names, pos, units, up, "Demo_SinglePerson_0-100.trc")
+
+
+def test_format_trc_writes_pose2sims_layout():
+    world = [[[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]], [[6.0, 7.0, 8.0], [np.nan] * 3]]
+    assert format_trc([0.0, 0.5], ["Nose", "LEar"], world, "m", "Y", "x.trc").splitlines() == [
+        "PathFileType\t4\t(X/Y/Z)\tx.trc",
+        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
+        "2.0\t2.0\t2\t2\tm\t2.0\t0\t2",
+        "Frame#\tTime\tNose\t\t\tLEar\t\t",
+        "\t\tX1\tY1\tZ1\tX2\tY2\tZ2",
+        "1\t0.0\t0.0\t1.0\t2.0\t3.0\t4.0\t5.0",
+        "2\t0.5\t6.0\t7.0\t8.0\t\t\t"]
+    # A Z-up lab: Pose2Sim's turn to Y-up is X->Z, Y->X, Z->Y, so the world's (x, y, z) is the lab's (z, x, y).
+    assert format_trc([0.0, 0.5], ["Nose", "LEar"], world, "mm", "Z").splitlines()[5] == \
+        "1\t0.0\t2000.0\t0.0\t1000.0\t5000.0\t3000.0\t4000.0"
 
 
 @pytest.fixture(scope="module")
@@ -235,13 +234,13 @@ def halpe(clips):
 
 def test_a_pose2sim_trc_in_mm_and_z_up_reads_into_the_whole_body(halpe):
     points, markers = halpe
-    text = pose2sim_trc(markers, 120.0, "mm", z_up=True, missing=[(7, "LWrist"), (9, "REar")], times=points.times)
+    text = pose2sim_trc(markers, points.times, missing=[(7, "LWrist"), (9, "REar")])
     table = parse_trc(text, "demo.trc")
-    assert table.units == "mm" and table.rate == 120.0 and table.markers == tuple(HALPE_26)
+    assert table.units == "mm" and table.rate == pytest.approx(1 / 0.008333) and table.markers == tuple(HALPE_26)
     assert table.positions.shape == (points.positions.shape[0], 26, 3)
     got = trc_keypoints(table)
     assert got.names == KEYPOINTS
-    np.testing.assert_allclose(got.times, np.round(points.times, 6))
+    np.testing.assert_array_equal(got.times, points.times)
     want = {n: markers[m] for m, n in HALPE_26.items() if n}
     want["Head"] = points.positions[:, 0]                  # the ears' midpoint is the head joint
     for k, name in enumerate(got.names):
@@ -252,12 +251,16 @@ def test_a_pose2sim_trc_in_mm_and_z_up_reads_into_the_whole_body(halpe):
     assert any("+Z is up" in n for n in got.notes), got.notes
     assert any("Head=LEar+REar" in n and "LeftHand=LWrist" in n for n in got.notes), got.notes
     # The same take written in metres and Y up (Pose2Sim's own output) reads the same; up=Z forced too.
-    metres = trc_keypoints(parse_trc(pose2sim_trc(markers, 120.0, "m", z_up=False), "demo_m.trc"))
+    metres = trc_keypoints(parse_trc(pose2sim_trc(markers, points.times, "m", "Y"), "demo_m.trc"))
     ok = got.valid
     np.testing.assert_allclose(metres.positions[ok], got.positions[ok], atol=2e-6)
     assert any("+Y is up" in n for n in metres.notes)
     forced = trc_keypoints(table, up="Z")
     np.testing.assert_array_equal(forced.positions, got.positions)
+    # OpenSim's own files have a blank line after the X1 Y1 Z1 row.
+    lines = text.splitlines()
+    opensim = trc_keypoints(parse_trc("\n".join(lines[:5] + [""] + lines[5:]) + "\n", "opensim.trc"))
+    np.testing.assert_array_equal(opensim.positions, got.positions)
 
 
 def test_trc_names_of_other_writers_and_joint_centres(halpe):
@@ -268,7 +271,7 @@ def test_trc_names_of_other_writers_and_joint_centres(halpe):
                # a knee joint centre from a lateral and a medial marker (the marker augmenter's names)
                "r_knee_study": markers["RKnee"] + [0.05, 0, 0], "r_mknee_study": markers["RKnee"] - [0.05, 0, 0],
                "LHJC_study": markers["LHip"]}
-    got = trc_keypoints(parse_trc(pose2sim_trc(opensim, 60.0, "m", z_up=False), "opensim.trc"), up="Y")
+    got = trc_keypoints(parse_trc(pose2sim_trc(opensim, points.times, "m", "Y"), "opensim.trc"), up="Y")
     assert got.names == EFFECTORS + ("LeftHip", "RightKnee", "LeftEar", "RightEar")
     np.testing.assert_allclose(got.positions[:, 0], points.positions[:, 0], atol=2e-6)
     np.testing.assert_allclose(got.positions[:, got.names.index("RightKnee")], markers["RKnee"], atol=2e-6)
@@ -279,7 +282,7 @@ def test_trc_names_of_other_writers_and_joint_centres(halpe):
 def test_a_trc_with_unknown_marker_names_lists_the_names_it_has(halpe):
     _, markers = halpe
     anon = {f"M{i:02d}": v for i, v in enumerate(markers.values())}
-    table = parse_trc(pose2sim_trc(anon, 60.0), "anon.trc")
+    table = parse_trc(pose2sim_trc(anon, np.arange(len(anon["M00"])) / 60), "anon.trc")
     with pytest.raises(TrcError) as e:
         trc_keypoints(table)
     msg = str(e.value)
@@ -308,12 +311,12 @@ def _cell(line: str, i: int, value: str) -> str:
      "line 3, NumMarkers: the header says 26, line 4 names 25 markers"),
     (lambda ls: ls[:8] + [_cell(ls[8], 2, "1.5e")] + ls[9:], "anon.trc, line 9, Hip X: '1.5e' is not a number"),
     (lambda ls: ls[:8] + [_cell(ls[8], 1, "")] + ls[9:], "anon.trc, line 9, Time: missing"),
-    (lambda ls: ls[:9] + [ls[7]] + ls[10:], "line 10, Time: 0.008333 does not increase (previous row 0.016667)"),
+    (lambda ls: ls[:9] + [ls[7]] + ls[10:], "line 10, Time: 0.025 does not increase (previous row 0.03333333333333333)"),
     (lambda ls: ["Frame#\tTime"] + ls[1:], "line 1: not a TRC file"),
 ])
 def test_bad_trc_names_the_line_and_the_column(halpe, edit, what):
     _, markers = halpe
-    lines = pose2sim_trc({m: v[:6] for m, v in markers.items()}, 120.0).splitlines()
+    lines = pose2sim_trc({m: v[:6] for m, v in markers.items()}, np.arange(1, 7) / 120).splitlines()
     with pytest.raises(TrcError) as e:
         parse_trc("\n".join(edit(lines)) + "\n", "anon.trc")
     assert what in str(e.value), str(e.value)
@@ -325,4 +328,4 @@ def test_an_undecidable_up_axis_is_an_error_naming_the_setting(halpe):
     tilted = np.array([[c, -c, 0.0], [c, c, 0.0], [0.0, 0.0, 1.0]])       # 45 degrees about Z: up is X+Y
     lying = {m: v @ tilted.T for m, v in markers.items()}
     with pytest.raises(TrcError, match="cannot tell which axis is up .* set up=Y or up=Z"):
-        trc_keypoints(parse_trc(pose2sim_trc(lying, 60.0, z_up=False), "lying.trc"))
+        trc_keypoints(parse_trc(pose2sim_trc(lying, np.arange(len(lying["Hip"])) / 60, up="Y"), "lying.trc"))

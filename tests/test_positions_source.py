@@ -130,7 +130,7 @@ def test_a_pose2sim_trc_publishes_the_whole_body(tmp_path, xia):
     _, _, tracks = xia
     markers = halpe_markers(tracks.keypoints())
     path = tmp_path / "Demo_SinglePerson_0-327.trc"
-    path.write_text(pose2sim_trc(markers, 120.0, "mm", z_up=True, times=tracks.times))
+    path.write_text(pose2sim_trc(markers, tracks.times))
     run = feed_edge(GRAPH, "source", {}, params={"path": str(path), "block": 1})
     assert run.returncode == 0, run.log
     assert len(run.outputs["keypoints"]) == len(run.outputs["effectors"]) == tracks.n_frames
@@ -151,7 +151,7 @@ def test_a_trc_with_unknown_markers_fails_listing_them(tmp_path, xia):
     _, _, tracks = xia
     anon = {f"marker{i}": v[:20] for i, v in enumerate(halpe_markers(tracks.keypoints()).values())}
     path = tmp_path / "anon.trc"
-    path.write_text(pose2sim_trc(anon, 120.0))
+    path.write_text(pose2sim_trc(anon, tracks.times[:20]))
     run = feed_edge(GRAPH, "source", {}, params={"path": str(path)})
     assert run.returncode == 1, run.log
     assert "anon.trc: unknown marker names: no marker for Head, LeftHand" in run.log, run.log

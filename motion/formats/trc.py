@@ -1,4 +1,5 @@
-"""TRC marker files (OpenSim's format, written by Pose2Sim) read into the whole body's named points.
+"""TRC marker files (OpenSim's format, written by Pose2Sim) read into the whole body's named points,
+and written (``format_trc``, Pose2Sim's layout).
 
 Text in, arrays out: the caller reads the file. ``parse_trc`` reads the format: tab-separated,
 
@@ -123,26 +124,37 @@ def parse_trc(text: str, source: str = "<trc>") -> TrcTable:
     if declared.isdigit() and int(declared) != len(markers):
         raise TrcError(f"{source}, line 3, NumMarkers: the header says {declared}, line 4 names {len(markers)} "
                        f"markers")
-    times, rows = [], []
+    # The cells converted all at once (one C loop); a cell that is not a number is then found cell by
+    # cell, only to name it.
+    take = [1] + [c + a for c in columns for a in range(3)]
+    width = max(take) + 1
+    rows, at = [], []
     for lineno, raw in enumerate(lines[5:], start=6):
         if not raw.strip():
             continue
-        cells = raw.split("\t")
-        t = _number(cells[1] if len(cells) > 1 else "", source, lineno, "Time")
-        if not np.isfinite(t):
-            raise TrcError(f"{source}, line {lineno}, Time: missing")
-        if times and t <= times[-1]:
-            raise TrcError(f"{source}, line {lineno}, Time: {t} does not increase (previous row {times[-1]})")
-        row = np.full((len(markers), 3), np.nan)
-        for m, (name, col) in enumerate(zip(markers, columns)):
-            for a in range(3):
-                if col + a < len(cells):
-                    row[m, a] = _number(cells[col + a], source, lineno, f"{name} {'XYZ'[a]}")
-        times.append(t)
-        rows.append(row)
+        cells = [c.strip() or "nan" for c in raw.split("\t")[:width]]
+        rows.append(cells + ["nan"] * (width - len(cells)))
+        at.append(lineno)
     if not rows:
         raise TrcError(f"{source}, line {len(lines)}: no data rows")
-    return TrcTable(source, rate, units, tuple(markers), np.asarray(times), np.stack(rows))
+    cells = np.array(rows)[:, take]
+    try:
+        values = cells.astype(np.float64)
+    except ValueError:
+        what = ["Time"] + [f"{m} {a}" for m in markers for a in "XYZ"]
+        for row, lineno in zip(cells, at):
+            for cell, w in zip(row, what):
+                _number(cell, source, lineno, w)
+        raise
+    values[~np.isfinite(values)] = np.nan
+    times = values[:, 0]
+    if np.isnan(times).any():
+        raise TrcError(f"{source}, line {at[int(np.flatnonzero(np.isnan(times))[0])]}, Time: missing")
+    back = np.flatnonzero(np.diff(times) <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        raise TrcError(f"{source}, line {at[k]}, Time: {times[k]} does not increase (previous row {times[k - 1]})")
+    return TrcTable(source, rate, units, tuple(markers), times, values[:, 1:].reshape(len(at), len(markers), 3))
 
 
 def _candidates(point: str) -> tuple[tuple[str, ...], ...]:
@@ -245,3 +257,30 @@ def trc_keypoints(table: TrcTable, markers: dict | None = None, up: str = "auto"
                  + ", ".join(f"{p}={'+'.join(found[p])}" for p in names))
     return keypoint_tracks(table.source, table.times, names, pos, notes=notes)
 
+
+
+def format_trc(times, names, positions, units: str = "m", up: str = "Y", file_name: str = "points.trc") -> str:
+    """TRC text of named points over time, laid out as Pose2Sim's make_trc writes it (the header's
+    five lines, the names above their X columns, then Frame# from 1, Time, X Y Z per marker).
+
+    ``positions`` (N, M, 3) in the conventions' world frame (metres, +Y up), NaN = missing (empty
+    cells); ``units`` m, cm or mm; ``up`` the file's up axis (``Z``: a Z-up lab's frame, the turn
+    that ``trc_keypoints(up="Z")`` undoes).
+    """
+    times = np.asarray(times, dtype=np.float64)
+    names = list(names)
+    if units not in UNITS_M or up not in UP_AXES[1:]:
+        raise ValueError(f"format_trc: units {units!r} (one of {', '.join(UNITS_M)}), up {up!r} "
+                         f"(one of {', '.join(UP_AXES[1:])})")
+    pos = np.asarray(positions, dtype=np.float64) @ _up_rotation(up) / UNITS_M[units]
+    n, m = pos.shape[:2]
+    rate = (n - 1) / (times[-1] - times[0]) if n > 1 else 0.0
+    lines = [f"PathFileType\t4\t(X/Y/Z)\t{file_name}",
+             "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
+             "\t".join(map(str, [rate, rate, n, m, units, rate, 0, n])),
+             "Frame#\tTime\t" + "\t\t\t".join(names) + "\t\t",
+             "\t\t" + "\t".join(f"X{i + 1}\tY{i + 1}\tZ{i + 1}" for i in range(m))]
+    for k in range(n):
+        cells = ["" if not np.isfinite(v) else repr(float(v)) for v in pos[k].ravel()]
+        lines.append("\t".join([str(k + 1), repr(float(times[k]))] + cells))
+    return "\n".join(lines) + "\n"
