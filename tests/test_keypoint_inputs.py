@@ -277,6 +277,15 @@ def test_trc_names_of_other_writers_and_joint_centres(halpe):
     np.testing.assert_allclose(got.positions[:, got.names.index("RightKnee")], markers["RKnee"], atol=2e-6)
     assert any("no marker for LeftShoulder, RightShoulder, LeftElbow, RightElbow, RightHip, LeftKnee, Nose"
                in n for n in got.notes), got.notes
+    # Pose2Sim's augmented TRC: the detector's keypoints and the augmenter's markers side by side;
+    # the keypoints are the points, the study markers only fill what they lack.
+    augmented = {**markers, "r_knee_study": opensim["r_knee_study"] + [0, 0.01, 0],
+                 "r_mknee_study": opensim["r_mknee_study"], "RHJC_study": markers["RHip"] + 0.02}
+    both = trc_keypoints(parse_trc(pose2sim_trc(augmented, points.times), "augmented.trc"))
+    assert both.names == KEYPOINTS
+    for name in ("RightKnee", "RightHip"):
+        marker = next(m for m, p in HALPE_26.items() if p == name)
+        np.testing.assert_allclose(both.positions[:, both.names.index(name)], markers[marker], atol=1e-9)
 
 
 def test_a_trc_with_unknown_marker_names_lists_the_names_it_has(halpe):

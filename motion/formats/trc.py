@@ -13,15 +13,16 @@ Text in, arrays out: the caller reads the file. ``parse_trc`` reads the format: 
 a missing marker being empty cells (or ``nan``). ``trc_keypoints`` turns it into
 ``motion.formats.keypoints.KeypointTracks``:
 
-- Names. Markers are matched whatever their case and separators, and without a trailing
-  ``_study`` (the marker augmenter's suffix): Pose2Sim's HALPE/COCO/BODY_25/BlazePose names
-  (``LShoulder``, ``RWrist``, ``LAnkle``, ``Nose``, ``LEar``; ``left_shoulder``), OpenSim-style sided
-  names (``L.Shoulder``, ``r_knee``, ``RHJC``) and joint centres as the midpoint of a lateral and a
-  medial marker (``r_knee_study`` + ``r_mknee_study``, ``R.Knee.Lat`` + ``R.Knee.Med``), which win over a
-  single marker. ``markers=`` (``ROLE=MARKER`` or ``ROLE=MARKER+MARKER``) names any point outright.
-  Hands are the wrists, feet the ankles; the Head is the midpoint of the ears (the conventions'
-  markerless head), or a ``Head`` marker where the file has no ears. A file without the five
-  end-effectors is an error listing the markers it has.
+- Names. Markers are matched whatever their case and separators: Pose2Sim's HALPE/COCO/BODY_25/
+  BlazePose names (``LShoulder``, ``RWrist``, ``LAnkle``, ``Nose``, ``LEar``; ``left_shoulder``),
+  OpenSim-style sided names (``L.Shoulder``, ``r_knee``, ``RHJC``) and joint centres as the midpoint
+  of a lateral and a medial marker (``R.Knee.Lat`` + ``R.Knee.Med``; the marker augmenter's
+  ``r_knee_study`` + ``r_mknee_study``), which win over a single marker. The augmenter's ``_study``
+  markers count only for a point no other marker gives (Pose2Sim's augmented TRC keeps the
+  detector's keypoints beside them). ``markers=`` (``ROLE=MARKER`` or ``ROLE=MARKER+MARKER``) names
+  any point outright. Hands are the wrists, feet the ankles; the Head is the midpoint of the ears
+  (the conventions' markerless head), or a ``Head`` marker where the file has no ears. A file
+  without the five end-effectors is an error listing the markers it has.
 - Units. The header's ``Units`` (m, cm or mm) turns the values to metres.
 - Up. The TRC header does not say which axis is up: OpenSim's files and Pose2Sim's are Y-up
   (Pose2Sim turns its Z-up lab frame with X->Z, Y->X, Z->Y before writing), other labs write Z-up.
@@ -74,9 +75,15 @@ class TrcTable:
     positions: np.ndarray      # (N, M, 3) file units, NaN where missing
 
 
-def _key(name: str) -> str:
+_AUGMENTED = "study"   # the suffix of the marker augmenter's markers (Pose2Sim, OpenCap)
+
+
+def _key(name: str) -> tuple[str, bool]:
+    """A marker name compared whatever its case and separators, without the augmenter's suffix, and
+    whether it had that suffix."""
     key = re.sub(r"[\s._:|-]", "", name).lower()
-    return key[: -len("study")] if key.endswith("study") and len(key) > len("study") else key
+    augmented = key.endswith(_AUGMENTED) and len(key) > len(_AUGMENTED)
+    return (key[: -len(_AUGMENTED)] if augmented else key), augmented
 
 
 def _number(cell: str, source: str, line: int, what: str) -> float:
@@ -180,24 +187,30 @@ def _explicit(spec: str, table: TrcTable, point: str, where: str) -> tuple[str, 
 
 
 def find_markers(table: TrcTable, markers: dict | None = None, where: str = "markers") -> dict:
-    """{point: marker names averaged} for each of KEYPOINTS (and ``Head``) the file has markers for."""
-    by_key: dict[str, list[str]] = {}
+    """{point: marker names averaged} for each of KEYPOINTS (and ``Head``) the file has markers for.
+
+    The detector's own keypoints win over the augmenter's ``_study`` markers where a file has both
+    (Pose2Sim's augmented TRC keeps its keypoints beside them): the study markers are tried only for
+    a point no plain marker gives."""
+    tiers: tuple[dict, dict] = ({}, {})     # plain markers, augmented ones: key -> names
     for m in table.markers:
-        by_key.setdefault(_key(m), []).append(m)
+        key, augmented = _key(m)
+        tiers[augmented].setdefault(key, []).append(m)
     found = {}
     for point in ("Head",) + KEYPOINTS[1:]:
         if markers and point in markers:
             found[point] = _explicit(markers[point], table, point, where)
             continue
-        for alt in _candidates(point):
-            hits = [by_key.get(k, []) for k in alt]
-            if all(hits):
-                twice = [h for h in hits if len(h) > 1]
-                if twice:
-                    raise TrcError(f"{table.source}: markers {' and '.join(twice[0])} both read as {point}; "
-                                   f"name it with {where}={point}=MARKER")
-                found[point] = tuple(h[0] for h in hits)
-                break
+        for by_key in tiers:
+            hits = next((h for h in ([by_key.get(k, []) for k in alt] for alt in _candidates(point)) if all(h)), None)
+            if hits is None:
+                continue
+            twice = [h for h in hits if len(h) > 1]
+            if twice:
+                raise TrcError(f"{table.source}: markers {' and '.join(twice[0])} both read as {point}; "
+                               f"name it with {where}={point}=MARKER")
+            found[point] = tuple(h[0] for h in hits)
+            break
     return found
 
 
