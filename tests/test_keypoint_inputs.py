@@ -338,3 +338,14 @@ def test_an_undecidable_up_axis_is_an_error_naming_the_setting(halpe):
     lying = {m: v @ tilted.T for m, v in markers.items()}
     with pytest.raises(TrcError, match="cannot tell which axis is up .* set up=Y or up=Z"):
         trc_keypoints(parse_trc(pose2sim_trc(lying, np.arange(len(lying["Hip"])) / 60, up="Y"), "lying.trc"))
+
+
+def test_wrong_units_or_up_axis_are_errors_not_a_giant(halpe):
+    points, markers = halpe
+    text = pose2sim_trc(markers, points.times, "mm", "Z")
+    in_metres = text.replace("\tmm\t", "\tm\t", 1)
+    with pytest.raises(TrcError, match=r"with Units m and \+Z up the head stands 1.\d\de\+03 m above the ankles, "
+                                       r"not a person.s 0.3-3.0 m"):
+        trc_keypoints(parse_trc(in_metres, "demo.trc"))
+    with pytest.raises(TrcError, match=r"with Units mm and \+Y up the head stands -?0.0\d+ m above the ankles"):
+        trc_keypoints(parse_trc(text, "demo.trc"), up="Y")

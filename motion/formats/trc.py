@@ -23,7 +23,8 @@ a missing marker being empty cells (or ``nan``). ``trc_keypoints`` turns it into
   any point outright. Hands are the wrists, feet the ankles; the Head is the midpoint of the ears
   (the conventions' markerless head), or a ``Head`` marker where the file has no ears. A file
   without the five end-effectors is an error listing the markers it has.
-- Units. The header's ``Units`` (m, cm or mm) turns the values to metres.
+- Units. The header's ``Units`` (m, cm or mm) turns the values to metres; a head standing less
+  than 0.3 m or more than 3 m above the ankles (median) is an error: the Units or the up axis are wrong.
 - Up. The TRC header does not say which axis is up: OpenSim's files and Pose2Sim's are Y-up
   (Pose2Sim turns its Z-up lab frame with X->Z, Y->X, Z->Y before writing), other labs write Z-up.
   ``up="auto"`` takes the axis along which the head stands farthest above the ankles (median over
@@ -43,6 +44,9 @@ from motion.formats.keypoints import KEYPOINTS, KeypointTracks, keypoint_tracks
 
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 UP_AXES = ("auto", "X", "Y", "Z", "-X", "-Y", "-Z")
+# The head's median height above the ankles that a person's take can have (a crouch to a tall
+# adult, generously): outside it the file's Units or its up axis are wrong.
+PERSON_HEAD_ABOVE_ANKLES_M = (0.3, 3.0)
 
 # Per whole-body part, the marker names that give it (normalised: lower case, no separators), a
 # tuple of several being averaged; tried in order, so a lateral+medial pair wins over one marker.
@@ -225,7 +229,7 @@ def _up_rotation(up: str) -> np.ndarray:
 
 
 def _decide_up(head: np.ndarray, feet: np.ndarray, source: str) -> str:
-    rise = np.nanmedian(head - np.nanmean(feet, axis=1), axis=0)   # (3,) file units
+    rise = np.nanmedian(head - np.nanmean(feet, axis=1), axis=0)   # (3,) metres along the file's axes
     if not np.isfinite(rise).all():
         raise TrcError(f"{source}: cannot tell which axis is up (no frame with the head and a foot); set up=Y or up=Z")
     order = np.argsort(-np.abs(rise))
@@ -263,6 +267,12 @@ def trc_keypoints(table: TrcTable, markers: dict | None = None, up: str = "auto"
         notes.append(f"{table.source}: +{up.lstrip('-')} is {'down' if up.startswith('-') else 'up'} "
                      f"(the head stands above the ankles along it); turned to +Y")
     pos = pos @ _up_rotation(up).T
+    rise = np.nanmedian(pos[:, 0, 1] - np.nanmean(pos[:, 3:5, 1], axis=1))
+    if np.isfinite(rise) and not PERSON_HEAD_ABOVE_ANKLES_M[0] <= rise <= PERSON_HEAD_ABOVE_ANKLES_M[1]:
+        raise TrcError(f"{table.source}: with Units {table.units} and +{up.lstrip('-')} "
+                       f"{'down' if up.startswith('-') else 'up'} the head stands {rise:.3g} m above the ankles, "
+                       f"not a person's {PERSON_HEAD_ABOVE_ANKLES_M[0]}-{PERSON_HEAD_ABOVE_ANKLES_M[1]} m: "
+                       f"are the header's Units and the up axis right?")
     lack = [p for p in KEYPOINTS[5:] if p not in found]
     if lack:
         notes.append(f"{table.source}: no marker for {', '.join(lack)}")
