@@ -320,7 +320,8 @@ def _cell(line: str, i: int, value: str) -> str:
      "line 3, NumMarkers: the header says 26, line 4 names 25 markers"),
     (lambda ls: ls[:8] + [_cell(ls[8], 2, "1.5e")] + ls[9:], "anon.trc, line 9, Hip X: '1.5e' is not a number"),
     (lambda ls: ls[:8] + [_cell(ls[8], 1, "")] + ls[9:], "anon.trc, line 9, Time: missing"),
-    (lambda ls: ls[:9] + [ls[7]] + ls[10:], "line 10, Time: 0.025 does not increase (previous row 0.03333333333333333)"),
+    (lambda ls: ls[:9] + [ls[7]] + ls[10:],
+     "line 10, Time: 0.025 does not increase (previous row 0.03333333333333333)"),
     (lambda ls: ["Frame#\tTime"] + ls[1:], "line 1: not a TRC file"),
 ])
 def test_bad_trc_names_the_line_and_the_column(halpe, edit, what):
