@@ -17,7 +17,7 @@ from motion.formats.keypoints import BODY_POINTS, KEYPOINTS, LIMB_POINTS
 from motion.formats.tables import (TableError, format_keypoints_csv, format_positions_csv, parse_keypoints_csv,
                                    parse_positions_csv)
 from motion.formats.trc import TrcError, format_trc, parse_trc, trc_keypoints
-from tests.test_bvh import renamed
+from tests.test_bvh import DAZ_RIGS, XIA_RIGS, renamed
 
 # Each limb point's BVH joint and the joint its bone to the next point ends at, per rig family.
 BONES = {  # (from point, to point): (Daz joint of the "to" end, Xia joint of the "to" end)
@@ -68,6 +68,17 @@ def test_every_clip_gives_all_eight_limb_points(clips):
         assert height["Head"] > height["LeftShoulder"] > height["LeftHip"] > height["LeftKnee"] > height["LeftFoot"]
         assert points.notes and "no joint for Nose, LeftEar, RightEar" in points.notes[0], name
         assert f"its head is the one joint {tracks.joint_names['Head']!r}" in points.notes[0]
+
+
+@pytest.mark.parametrize("clip_name, rigs", [("xia_neutral_walk_01.bvh", XIA_RIGS), ("07_03.bvh", DAZ_RIGS)])
+def test_every_rig_naming_gives_the_same_whole_body(clips, clip_name, rigs):
+    path, clip = clips[clip_name]
+    original = clip_effector_tracks(clip).keypoints()
+    for rig, names in rigs.items():
+        points = clip_effector_tracks(parse_bvh(renamed(path.read_text(), names), f"{rig}.bvh")).keypoints()
+        assert points.names == original.names, rig
+        np.testing.assert_array_equal(points.positions, original.positions, err_msg=rig)
+        assert "no joint for Nose, LeftEar, RightEar" in points.notes[0], rig
 
 
 def test_head_points_come_from_joints_of_those_names_or_joints(clips):
