@@ -7,7 +7,7 @@
 #       --image-size cam01=1080x1920 --image-size cam02=1080x1920 --crop topleft --out calib.yaml
 # A calibration with more cameras: --set triangulate.cameras=[cam01,cam02] picks the pair.
 # One MediaPipe Pose detector per camera, each its own process (both cores busy), joined by frame
-# index in triangulate; then the offline pipeline. Outputs in out/video/: motion.formats.bvh, the CSVs,
+# index in triangulate; then the offline pipeline. Outputs in out/video/: motion.bvh, the CSVs,
 # video.mp4 (the two camera images with the detected keypoints beside the character), the plots
 # and report.html (per effector: frames missing and why).
 name: video

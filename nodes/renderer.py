@@ -3,7 +3,7 @@
 Takes the final JointFrames (and, when wired, the per-frame flags, the joint values before the
 limit filter, the raw and fitted end-effectors, the stereo pairs with their detections — marker
 centres (`detections`) or body keypoints (`pose`, triangulate's PoseDetections) — and a ground
-truth) and writes to `out_dir`: motion.formats.bvh, joints.csv, effectors.csv, flags.csv, summary.json (as
+truth) and writes to `out_dir`: motion.bvh, joints.csv, effectors.csv, flags.csv, summary.json (as
 csv_sink), video.mp4, effectors.png, joints.png and report.html. Everything is buffered and written
 at end of stream; camera images are kept `image_height` px high and JPEG-compressed (a few tens of
 KB a view), so a long take of a high-resolution capture does not fill the memory.
@@ -294,8 +294,8 @@ class Renderer(CsvSink):
                 filled[:, c] = np.interp(t, t[ok], filled[ok, c])
             elif not ok.any():
                 filled[:, c] = 0.0
-        (out / "motion.formats.bvh").write_text(format_character_bvh(t, filled, self.character))
-        written.append(str(out / "motion.formats.bvh"))
+        (out / "motion.bvh").write_text(format_character_bvh(t, filled, self.character))
+        written.append(str(out / "motion.bvh"))
         summary = dict(self.written_summary)   # as summary.json has it, plus the report's headings
         summary["title"] = f"{self.id}: {len(t)} frames"
         summary["stages"] = {"outliers": summary["rejected"]["outlier"], "limb lengths": summary["rejected"]["length"],

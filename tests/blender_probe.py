@@ -1,7 +1,7 @@
 """Run inside Blender: import a BVH with Blender's own importer at its default settings and dump
 the world positions of the Head, hand and foot bones per frame as JSON.
 
-    blender -b --factory-startup --python tests/blender_probe.py -- motion.formats.bvh out.json
+    blender -b --factory-startup --python tests/blender_probe.py -- motion.bvh out.json
 """
 import bpy, sys, json, builtins
 # Debian's Blender 3.4 runs on Python 3.11, where its own BVH importer's open(path, "rU") fails:

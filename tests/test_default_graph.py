@@ -52,7 +52,7 @@ JOINT_TARGET_DEG, EFFECTOR_TARGET_MM = 4.0, 8.0
 
 def test_default_graph_writes_every_output(default_run):
     out, res = default_run
-    for name in ("motion.formats.bvh", "joints.csv", "effectors.csv", "flags.csv", "summary.json", "video.mp4",
+    for name in ("motion.bvh", "joints.csv", "effectors.csv", "flags.csv", "summary.json", "video.mp4",
                  "effectors.png", "joints.png", "report.html", "calib.yaml"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert f"outputs written to: {out}" in res.stdout.strip().splitlines()[-1]
@@ -97,8 +97,8 @@ def test_bvh_joints_sit_where_effectors_csv_says(default_run, tmp_path):
     bvhio = pytest.importorskip("bvhio")
     out, _ = default_run
     t, eff, valid, _ = parse_positions_csv((out / "effectors.csv").read_text(), "effectors.csv")
-    root = bvhio.readAsHierarchy(str(out / "motion.formats.bvh"))
-    frames = bvhio.readAsBvh(str(out / "motion.formats.bvh")).FrameCount
+    root = bvhio.readAsHierarchy(str(out / "motion.bvh"))
+    frames = bvhio.readAsBvh(str(out / "motion.bvh")).FrameCount
     assert frames == len(t)
     joints = {n: root.filter(n, isEqual=True, caseSensitive=True)[0] for n in EFFECTORS}
     worst = 0.0
@@ -128,7 +128,7 @@ def test_blender_imports_the_bvh_with_joints_where_effectors_csv_says(default_ru
     out, _ = default_run
     dump = tmp_path / "blender.json"
     res = subprocess.run([blender, "-b", "--factory-startup", "--python", str(ROOT / "tests" / "blender_probe.py"),
-                          "--", str(out / "motion.formats.bvh"), str(dump)], capture_output=True, text=True, timeout=300)
+                          "--", str(out / "motion.bvh"), str(dump)], capture_output=True, text=True, timeout=300)
     assert dump.exists(), res.stdout[-2000:] + res.stderr[-2000:]
     got = json.loads(dump.read_text())["pos"]
     t, eff, valid, _ = parse_positions_csv((out / "effectors.csv").read_text(), "effectors.csv")
@@ -143,12 +143,12 @@ def test_blender_imports_the_bvh_with_joints_where_effectors_csv_says(default_ru
 
 
 def test_the_projects_own_bvh_reads_back_as_a_source(default_run):
-    """motion.formats.bvh finds this project's own joint names (the anatomical family) in motion.formats.bvh, and
+    """motion.formats.bvh finds this project's own joint names (the anatomical family) in motion.bvh, and
     the tracks it reads are effectors.csv's (up to the source's floor and origin shift)."""
     from motion.formats.bvh import clip_effector_tracks, parse_bvh
 
     out, _ = default_run
-    tracks = clip_effector_tracks(parse_bvh((out / "motion.formats.bvh").read_text(), "motion.formats.bvh"))
+    tracks = clip_effector_tracks(parse_bvh((out / "motion.bvh").read_text(), "motion.bvh"))
     assert tracks.joint_names["LeftArm.base"] == "LeftShoulder" and tracks.joint_names["LeftLeg.middle"] == "LeftKnee"
     _, eff, valid, _ = parse_positions_csv((out / "effectors.csv").read_text(), "effectors.csv")
     rows = valid.all(axis=1)[tracks.first_frame:]

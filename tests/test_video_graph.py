@@ -47,7 +47,7 @@ def test_demo_two_cameras_become_a_character(shared_data, tmp_path):
     out = tmp_path / "out"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["frames_in"] == 100 and summary["frames_out"] == 100     # every frame of the demo
-    bvh = (out / "motion.formats.bvh").read_text()
+    bvh = (out / "motion.bvh").read_text()
     assert "HIERARCHY" in bvh and "Frames: 100" in bvh
     assert video_frames(out / "video.mp4") == 100
     cap = cv2.VideoCapture(str(out / "video.mp4"))
