@@ -67,7 +67,7 @@ def demo_calibration(work: Path) -> Path:
 
     group, _ = demo_cameras(DEMO, ("cam01", "cam02"))
     path = work / "calib.yaml"
-    group.stereo("cam01", "cam02").save_calibration(path)
+    group.stereo("cam01", "cam02").save(path)
     return path
 
 
@@ -107,14 +107,12 @@ def run_graph(graph: Path, work: Path) -> dict:
 def run_in_process(left: Path, right: Path, calib_path: Path) -> dict:
     from bus.params import resolve_params
     from media.recordings import VideoPairReader
-    from motion.capture.multiview import CameraGroup
+    from motion.capture.multiview import load_camera_group
     from motion.capture.pose import PoseDetector
-    from motion.capture.stereo import load_calibration
     from nodes.triangulate import Triangulate, live_pose_triangulation
 
-    calib = load_calibration(calib_path)
     # what the triangulate node does, with the graph's params
-    live = live_pose_triangulation(calib, CameraGroup.from_stereo(calib),
+    live = live_pose_triangulation(load_camera_group(calib_path).stereo(0, 1),
                                    resolve_params(Triangulate.params, TRI, "bench triangulate"))
     detectors = [PoseDetector(), PoseDetector()]
     reader = VideoPairReader(str(left), str(right))

@@ -142,7 +142,7 @@ def machine() -> str:
 
 def section(speed: dict, acc: dict, marker_radius_m: float, fps: float) -> str:
     calib = default_rig().calibration
-    distance = float(np.mean(np.linalg.norm(calib.camera_centres_world()[:, [0, 2]], axis=1)))
+    distance = float(np.mean(np.linalg.norm(calib.centres()[:, [0, 2]], axis=1)))
     min_fill = ColorMarkerDetector().min_fill if MIN_FILL is None else MIN_FILL
     lines = ["## Stereo", "",
              f"`python bench/stereo.py --write`, {datetime.date.today().isoformat()}; {machine()} "
@@ -160,8 +160,8 @@ def section(speed: dict, acc: dict, marker_radius_m: float, fps: float) -> str:
              f"Target >= 200 pairs/s: {'met' if speed['pipeline_pairs_s'] >= 200 else 'NOT met'} "
              f"(median pass {speed['pipeline_pairs_s']:.0f} pairs/s).", "",
              f"Accuracy: the real clips of shared/data/mocap rendered by the synthetic source (640x480, "
-             f"f = {calib.K1[0, 0]:.0f} px, the default rig: cameras {distance:.1f} m from the walkway centre, "
-             f"baseline {calib.baseline:.1f} m; markers of radius {marker_radius_m * 100:.0f} cm; clips taken "
+             f"f = {calib.cameras[0].K[0, 0]:.0f} px, the default rig: cameras {distance:.1f} m from the walkway centre, "
+             f"baseline {calib.baseline():.1f} m; markers of radius {marker_radius_m * 100:.0f} cm; clips taken "
              f"at {fps:.0f} fps and re-centred on the walkway). 3D error of the valid effectors against the "
              "truth; valid = fraction of all effector samples that came out valid (the rest: hidden in a "
              "view, partly hidden (below min_fill), off the epipolar line or a reprojection error above "

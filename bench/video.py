@@ -355,7 +355,6 @@ def live_diagnostic(group, st: Stacked, ref: Triangulated) -> dict:
     after its first `bone_warmup` frames (motion.capture.pose.BoneLengthHold); the time per frame of each,
     frame after frame in the same run."""
     from bus.params import resolve_params
-    from motion.capture.multiview import CameraGroup
     from motion.capture.pose import LOW_CONFIDENCE, OK
     from nodes.triangulate import Triangulate, live_pose_triangulation
 
@@ -364,10 +363,9 @@ def live_diagnostic(group, st: Stacked, ref: Triangulated) -> dict:
     rows = []
     for a, b in itertools.combinations(range(4), 2):
         names = [CAMERAS[a], CAMERAS[b]]
-        calib = group.stereo(*names)
-        g = CameraGroup.from_stereo(calib)
-        runs = {"plain": live_pose_triangulation(calib, g, {**defaults, "hold_bone_lengths": False}),
-                "held": live_pose_triangulation(calib, g, defaults)}
+        pair = group.stereo(*names)
+        runs = {"plain": live_pose_triangulation(pair, {**defaults, "hold_bone_lengths": False}),
+                "held": live_pose_triangulation(pair, defaults)}
         v = st.views((a, b))
         reason = np.where(np.isfinite(v.px).all(-1), OK, LOW_CONFIDENCE).astype(np.uint8)
         out, secs, known = {k: [] for k in runs}, dict.fromkeys(runs, 0.0), None

@@ -162,7 +162,7 @@ class StereoCapture(Node):
         out.parent.mkdir(parents=True, exist_ok=True)
         # Write then rename: a triangulate node reading the file never sees half of it.
         tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-        self.rig.calibration.save_calibration(tmp)
+        self.rig.calibration.save(tmp)
         os.replace(tmp, out)
         self.rng = np.random.default_rng(self.p["seed"])
         if self.p["save_dir"]:

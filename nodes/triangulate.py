@@ -2,8 +2,9 @@
 
 Detectors (`detector`): `color` (motion.capture.markers.ColorMarkerDetector, HSV ranges per effector,
 searching near the last position first) or `aruco` (motion.capture.markers.ArucoMarkerDetector,
-DICT_4X4_50, ids 0-4). Then motion.capture.stereo.StereoCalibration: undistort, triangulate, reprojection
-error, the epipolar check and the world transform. An effector not seen in both views, farther
+DICT_4X4_50, ids 0-4). Then the pair's calibration (motion.capture.multiview.CameraGroup, two cameras):
+undistort, triangulate (motion.capture.stereo.triangulate_pair), reprojection error, the epipolar check,
+in the world. An effector not seen in both views, farther
 than `max_epipolar_px` from its epipolar line, or with a reprojection error above
 `max_reprojection_px` is invalid (NaN, flag MISSING), never zero; each reason is counted per
 effector and summed up in the log at the end and in the status reports.
@@ -69,12 +70,12 @@ def _bone_lengths_text(lengths) -> str:
     return ", ".join(f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(UPPER_BODY_BONE_NAMES, lengths))
 
 
-def live_pose_triangulation(calibration, group, params: dict):
+def live_pose_triangulation(group, params: dict):
     """The pose detector's live triangulation (motion.capture.pose.LivePoseTriangulation) as the node's
     params set it (`params`: the node's, bus.params.resolve_params of Triangulate.params)."""
     from motion.capture.pose import LivePoseTriangulation
 
-    return LivePoseTriangulation(calibration, group, params["max_reprojection_px"], params["max_epipolar_px"],
+    return LivePoseTriangulation(group, params["max_reprojection_px"], params["max_epipolar_px"],
                                  params["left_right"], params["left_right_window"], params["hold_bone_lengths"],
                                  params["bone_warmup"])
 
@@ -151,7 +152,6 @@ class Triangulate(Node):
             self.status_count = np.zeros((len(PAIR_STATUS), 5), np.int64)
             self.live = None                            # motion.capture.pose.LivePoseTriangulation (at load)
             self.take = None                            # left_right_window 0: every frame, held to the end
-            self.group = None                           # the calibration as a CameraGroup (at load)
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
             self.detectors = None
         elif self.p["detector"] == "aruco":
@@ -175,10 +175,13 @@ class Triangulate(Node):
         self.invalid_count = np.zeros((len(INVALID_REASONS), 5), np.int64)
 
     def _load_calibration(self) -> bool:
-        from motion.capture.stereo import load_calibration
+        from motion.capture.multiview import CalibrationError, load_camera_group
 
         try:
-            self.calib = load_calibration(self.p["calibration"], self.p["cameras"] or None)
+            group = load_camera_group(self.p["calibration"])
+            if self.p["cameras"] and len(self.p["cameras"]) != 2:
+                raise CalibrationError(f"{self.p['calibration']}: a stereo pair is two cameras, got {self.p['cameras']}")
+            self.calib = group.stereo(*(self.p["cameras"] or (0, 1)))      # the pair: left, right
         except ValueError as e:   # CalibrationError: names the file and what is wrong
             self.fatal = str(e)
             self.log.error("cannot triangulate: %s", e)
@@ -186,19 +189,15 @@ class Triangulate(Node):
             self.stopping = True
             return False
         if self.p["detector"] == "pose":
-            from motion.capture.multiview import CameraGroup
-
-            # Built once here, not per frame in triangulate_pose_views.
-            self.group = CameraGroup.from_stereo(self.calib)
             if self.p["left_right"] and self.p["left_right_window"] == 0:
                 # A recorded take: decided once over all of it, the frames after a hard stretch as well
                 # as before it (the feet seen from the back, bench/RESULTS.md "Markerless video").
                 self.take = []
             else:
                 # Live: frame by frame; no take to measure the bone lengths over, each bone's from its first frames.
-                self.live = live_pose_triangulation(self.calib, self.group, self.p)
+                self.live = live_pose_triangulation(self.calib, self.p)
         self.log.info("calibration %s: %dx%d px, baseline %.3f m, rms %.3f px", self.p["calibration"],
-                      self.calib.image_width, self.calib.image_height, self.calib.baseline, self.calib.rms)
+                      *self.calib.cameras[0].size, self.calib.baseline(), self.calib.rms)
         return True
 
     def on_message(self, input_name: str, msg) -> None:
@@ -209,10 +208,11 @@ class Triangulate(Node):
             return
         for side, img in (("left", msg.left), ("right", msg.right)):
             h, w = img.shape[:2]
-            if (w, h) != self.calib.image_size:
+            size = self.calib.cameras[0].size
+            if (w, h) != size:
                 raise ValueError(f"pair {msg.frame_index} ({msg.source}, topic {self._subs[input_name].topic} seq "
                                  f"{msg.seq}): the {side} image is {w}x{h} px but {self.p['calibration']} was "
-                                 f"calibrated at {self.calib.image_width}x{self.calib.image_height} px; pair skipped")
+                                 f"calibrated at {size[0]}x{size[1]} px; pair skipped")
         r = triangulate_pair(self.calib, self.detectors, np.asarray(msg.left), np.asarray(msg.right),
                              self.p["max_reprojection_px"], self.p["max_epipolar_px"])
         self.pairs += 1
@@ -231,7 +231,7 @@ class Triangulate(Node):
     # ---- pose: two keypoint streams joined by frame index --------------------------------------
     def _on_keypoints(self, side: str, msg: CameraKeypoints) -> None:
         w, h = msg.image_width, msg.image_height
-        size = self.calib.image_size if side == "left" else self.calib.right_image_size
+        size = self.calib.cameras[0 if side == "left" else 1].size
         if (w, h) != size:
             raise ValueError(f"{side} camera, frame {int(msg.frame_index[0]) if len(msg.frame_index) else '?'} "
                              f"({msg.source or 'unknown source'}): the image is {w}x{h} px but {self.p['calibration']} "
@@ -289,17 +289,17 @@ class Triangulate(Node):
         joined = [v for v in views if v is not None]
         if joined:
             stacked = {k: np.stack([v[k] for v in joined], axis=1) for k in joined[0]}      # (2, T, ...)
-            swapped = left_right_over_take(self.group, *(stacked[k] for k in _VIEW_FIELDS),
+            swapped = left_right_over_take(self.calib, *(stacked[k] for k in _VIEW_FIELDS),
                                            self.p["max_reprojection_px"])
             self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", len(joined))
             decided = iter(swapped.transpose(1, 0, 2))                                          # (T, 2, G)
             results = [None if v is None else triangulate_pose_views(
                 self.calib, *(v[k] for k in _VIEW_FIELDS), None,
-                self.p["max_reprojection_px"], self.p["max_epipolar_px"], group=self.group, swapped=next(decided))
+                self.p["max_reprojection_px"], self.p["max_epipolar_px"], swapped=next(decided))
                 for v in views]
             if self.p["hold_bone_lengths"]:
                 pairs = [r for r in results if r is not None]
-                held, lengths = take_holding_bone_lengths(self.group, pairs, self.p["max_reprojection_px"])
+                held, lengths = take_holding_bone_lengths(self.calib, pairs, self.p["max_reprojection_px"])
                 held = iter(held)
                 results = [None if r is None else replace(r, positions=next(held)) for r in results]
                 self.log.info("bone lengths over the take: %s", _bone_lengths_text(lengths))
@@ -359,7 +359,7 @@ class Triangulate(Node):
         names = next(iter(got.values()))["names"] or list(KEYPOINT_NAMES)
         self.publish("detections", PoseDetections(
             stamp=stamp, stamps=stamps, frame_index=np.array([idx], np.int64),
-            image_width=self.calib.image_width, image_height=self.calib.image_height,
+            image_width=self.calib.cameras[0].width, image_height=self.calib.cameras[0].height,
             left_px=views["px"][0][None], right_px=views["px"][1][None],
             found_left=(views["reason"][0] == 0)[None], found_right=(views["reason"][1] == 0)[None],
             reprojection_error=err[None], status=status[None], keypoint_names=names,

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from motion.capture.markers import CharucoTarget
-from motion.capture.stereo import load_calibration
+from motion.capture.multiview import load_camera_group
 from motion.capture.synthetic import StereoRig, render_planar_target
 from tools.calibrate import _glob_regex, main, pair_images
 
@@ -30,9 +30,9 @@ def test_cli_on_the_opencv_samples(shared_data, tmp_path):
     assert proc.returncode == 0, proc.stderr
     text = proc.stdout
     assert "overall stereo RMS" in text and "left01.jpg + right01.jpg" in text
-    calib = load_calibration(out)
+    calib = load_camera_group(out)
     assert calib.rms <= 0.5
-    assert abs(calib.baseline / 0.025 - 3.35) <= 0.05
+    assert abs(calib.baseline() / 0.025 - 3.35) <= 0.05
     # Every pair is either in the per-view table or named as dropped, with a reason.
     for i in (1, 2, 3, 4, 5, 6, 7, 8, 9, 11, 12, 13, 14):
         assert f"left{i:02d}.jpg + right{i:02d}.jpg" in text
@@ -65,7 +65,7 @@ def charuco_set(tmp_path_factory):
     tex, mpp, origin = _board_texture(target, 0.04)
     rng = np.random.default_rng(11)
     centre_board = np.array([0.1, 0.14, 0.0])               # the board's centre in its own frame
-    to_world, left_centre = rig.calibration.R_world, rig.calibration.t_world
+    to_world, left_centre = rig.calibration.cameras[0].R.T, rig.calibration.cameras[0].centre()
     for k in range(8):
         # Facing the cameras: the OpenCV board frame close to the left camera's, tilted at random.
         Rb = to_world @ cv2.Rodrigues(rng.uniform(-0.45, 0.45, 3) * [1, 1, 0.3])[0]
@@ -101,18 +101,20 @@ def test_cli_charuco_with_floor_recovers_the_rig(charuco_set, tmp_path, capsys):
     assert "dropped 008.png + 008.png: board not found in either image" in text
     assert "009.png: no right image" in text
     assert "8 of 9 pairs used" in text
-    calib = load_calibration(out)
+    calib = load_camera_group(out)
     truth = rig.calibration
     assert calib.rms < 0.5
-    assert calib.baseline == pytest.approx(truth.baseline, rel=0.01)
-    assert np.abs(calib.K1[:2, :] - truth.K1[:2, :]).max() < 6.0
-    angle = np.degrees(np.arccos(np.clip((np.trace(calib.R @ truth.R.T) - 1) / 2, -1, 1)))
+    assert calib.baseline() == pytest.approx(truth.baseline(), rel=0.01)
+    assert np.abs(calib.cameras[0].K[:2, :] - truth.cameras[0].K[:2, :]).max() < 6.0
+    R, R_true = calib.relative_pose()[0], truth.relative_pose()[0]
+    angle = np.degrees(np.arccos(np.clip((np.trace(R @ R_true.T) - 1) / 2, -1, 1)))
     assert angle < 0.5
     # World from the floor board: +Y up, the cameras 0.5 m above the floor, +Z = board +y = world +Z.
-    heights = calib.camera_centres_world()[:, 1]
+    heights = calib.centres()[:, 1]
     assert heights == pytest.approx([0.5, 0.5], abs=0.01)
-    assert calib.R_world[1] @ truth.R_world[1] > np.cos(np.radians(0.5))
-    assert calib.R_world[2] @ truth.R_world[2] > np.cos(np.radians(1.0))
+    left, left_true = calib.cameras[0].R, truth.cameras[0].R               # world -> left camera
+    assert left[:, 1] @ left_true[:, 1] > np.cos(np.radians(0.5))
+    assert left[:, 2] @ left_true[:, 2] > np.cos(np.radians(1.0))
     assert "floor from the board" in text
 
 

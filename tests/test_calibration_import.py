@@ -10,7 +10,7 @@ import pytest
 
 from motion.capture.calibration_formats import format_pose2sim_toml, parse_pose2sim_toml, parse_qca
 from motion.capture.multiview import load_camera_group, median_reprojection_px
-from motion.capture.stereo import CalibrationError, load_calibration
+from motion.capture.multiview import CalibrationError
 from tests.demo_data import DEMO_CAMERAS, demo_calibration_path, demo_cameras, demo_tracks, demo_video_sizes
 from tools.calibrate import main as calibrate_main
 
@@ -97,7 +97,7 @@ def test_qualisys_yaml_pose2sim_yaml_round_trip(shared_data, tmp_path):
             np.testing.assert_allclose(getattr(cb, k), getattr(ca, k), atol=1e-9, err_msg=f"{ca.name} {k}")
     assert [c.size for c in a.cameras] == [(1080, 1920), (1080, 1920), (1088, 1920), (1088, 1920)]
     # The same file is a stereo calibration of cam01 + cam02 for the two-camera nodes.
-    assert load_calibration(y1).image_size == (1080, 1920)
+    assert load_camera_group(y1).stereo(0, 1).cameras[0].size == (1080, 1920)
     # The exported TOML is Pose2Sim's layout, world +Z up: cam01's centre is at lab z ≈ 1.9 m.
     import tomllib
     doc = tomllib.loads(toml.read_text())

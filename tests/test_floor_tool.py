@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 
-from motion.capture.stereo import load_calibration
+from motion.capture.multiview import load_camera_group
 from tests.conftest import ROOT
 
 
@@ -27,19 +27,19 @@ def test_world_from_the_feet_of_a_rendered_walk_matches_the_rig(tmp_path):
         cv2.imwrite(str(tmp_path / "rec" / "right" / f"{i:06d}.png"), right)
     # A calibration whose world is unknown (the provisional camera-level frame).
     provisional = rig.calibration.with_world(np.diag([1.0, -1.0, -1.0]), np.zeros(3))
-    provisional.save_calibration(tmp_path / "calib.yaml")
+    provisional.save(tmp_path / "calib.yaml")
     res = subprocess.run([sys.executable, "-m", "tools.floor", "--calibration", str(tmp_path / "calib.yaml"),
                           "--recording", str(tmp_path / "rec"), "--out", str(tmp_path / "world.yaml")],
                          cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
-    got = load_calibration(tmp_path / "world.yaml")
-    true = rig.calibration
-    up_got, up_true = got.R_world[1], true.R_world[1]          # world +Y in the left camera frame
+    got = load_camera_group(tmp_path / "world.yaml").cameras[0]
+    true = rig.calibration.cameras[0]
+    up_got, up_true = got.R[:, 1], true.R[:, 1]                # world +Y in the left camera frame
     assert np.degrees(np.arccos(np.clip(up_got @ up_true, -1, 1))) < 1.0
-    fwd_got, fwd_true = got.R_world[2], true.R_world[2]        # world +Z: the direction of travel
+    fwd_got, fwd_true = got.R[:, 2], true.R[:, 2]              # world +Z: the direction of travel
     assert np.degrees(np.arccos(np.clip(fwd_got @ fwd_true, -1, 1))) < 3.0
     # The floor is where it was: the left camera's height above it within a centimetre.
-    assert abs(got.t_world[1] - true.t_world[1]) < 0.01
+    assert abs(got.centre()[1] - true.centre()[1]) < 0.01
 
 
 def test_floor_tool_names_a_missing_calibration(tmp_path):

@@ -60,15 +60,8 @@ def _graph():
             for m, p in mods.items()}
 
 
-# The one circle left: the stereo pair's calibration and the N-camera group import each other.
-# Folding the pair into the group (issue #20, one camera model) removes it, and this entry with it.
-KNOWN_CIRCLE = {("motion.capture.stereo", "motion.capture.multiview")}
-
-
 def test_no_import_circle():
     graph = _graph()
-    for a, b in KNOWN_CIRCLE:
-        graph[a].discard(b)
     state, stack = {}, []
 
     def visit(m):

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 
 from motion.body.model import heading_rotation
-from motion.capture.multiview import (EFFECTOR_SWAP_GROUPS, Camera, CameraGroup, LeftRightWindow, facing_from_head,
-                              load_camera_group, refine_principal_points, resolve_left_right)
-from motion.capture.stereo import CalibrationError, StereoCalibration, load_calibration
+from motion.capture.multiview import (EFFECTOR_SWAP_GROUPS, CalibrationError, Camera, CameraGroup, LeftRightWindow,
+                                      facing_from_head, load_camera_group, refine_principal_points, resolve_left_right)
 
 
 def look_at(centre, target=(0.0, 1.0, 0.0)):
@@ -119,33 +118,38 @@ def test_group_file_round_trip_and_two_camera_reader(tmp_path):
         assert a.size == b.size
         for k in ("K", "D", "R", "t"):
             np.testing.assert_allclose(getattr(b, k), getattr(a, k), atol=1e-9)
-    st = load_calibration(path)               # the two-camera reader: cameras 1 and 2
-    assert isinstance(st, StereoCalibration) and st.image_size == (1080, 1920)
-    assert st.right_image_size == (1088, 1920)                  # image_width2 / image_height2
-    st.check_image_size(1088, 1920, "right frames", camera=2)
+    st = back.stereo()                        # the pair: cameras 1 and 2
+    assert len(st) == 2 and st.cameras[0].size == (1080, 1920)
+    assert st.cameras[1].size == (1088, 1920)                   # image_width2 / image_height2
+    st.check_image_size(1088, 1920, "right frames", camera=1)
     with pytest.raises(CalibrationError, match=r"right frames are 1080x1920 px .* at 1088x1920 px \(right camera\)"):
-        st.check_image_size(1080, 1920, "right frames", camera=2)
-    picked = load_calibration(path, cameras=["c3", "c1"])      # a pair by name from the N-camera file
-    assert picked.image_size == (1088, 1920) and picked.right_image_size == (1080, 1920)
+        st.check_image_size(1080, 1920, "right frames", camera=1)
+    picked = load_camera_group(path, cameras=["c3", "c1"])     # a pair by name from the N-camera file
+    assert picked.cameras[0].size == (1088, 1920) and picked.cameras[1].size == (1080, 1920)
     X = np.array([[0.1, 1.1, -0.2], [0.0, 0.3, 0.4]])
     px = g.project(X)
-    np.testing.assert_allclose(st.triangulate(px[0], px[1])[0], X, atol=1e-6)
-    # A pair picked by name, as a StereoCalibration, triangulates the same points.
+    np.testing.assert_allclose(st.triangulate(px[:2]).points, X, atol=1e-6)
+    # A pair picked by name triangulates the same points.
     pair = back.stereo("c4", "c3")
-    np.testing.assert_allclose(pair.triangulate(px[3], px[2])[0], X, atol=1e-6)
-    np.testing.assert_allclose(picked.triangulate(px[2], px[0])[0], X, atol=1e-6)
-    pair.save_calibration(tmp_path / "pair.yaml")                # a StereoCalibration keeps both sizes
-    assert load_calibration(tmp_path / "pair.yaml").right_image_size == (1088, 1920)
+    np.testing.assert_allclose(pair.triangulate(px[[3, 2]]).points, X, atol=1e-6)
+    np.testing.assert_allclose(picked.triangulate(px[[2, 0]]).points, X, atol=1e-6)
+    pair.save(tmp_path / "pair.yaml")                           # a pair keeps both sizes
+    assert load_camera_group(tmp_path / "pair.yaml").cameras[1].size == (1088, 1920)
     sub = back.subset(["c3", "c1"])
     np.testing.assert_allclose(sub.triangulate(px[[2, 0]]).points, X, atol=1e-6)
     with pytest.raises(CalibrationError, match=r"no camera 'c9'; the file has c1, c2, c3, c4"):
         back.subset(["c1", "c9"])
 
 
-def test_from_stereo_matches_the_stereo_calibration():
+def test_a_left_right_pair_is_the_two_camera_file(tmp_path):
+    from dataclasses import replace
+
     g = ring(n=2)
-    st = g.stereo()
-    g2 = CameraGroup.from_stereo(st)
+    pair = CameraGroup(tuple(replace(c, name=n) for c, n in zip(g.cameras, ("left", "right"))), source="pair")
+    pair.save(tmp_path / "pair.yaml")
+    text = (tmp_path / "pair.yaml").read_text()
+    assert "camera_count" not in text and "camera_names" not in text
+    g2 = load_camera_group(tmp_path / "pair.yaml")
     X = np.array([[0.2, 1.4, 0.1]])
     np.testing.assert_allclose(g2.project(X), g.project(X), atol=1e-6)
     assert g2.names == ["left", "right"]
@@ -396,13 +400,13 @@ def test_a_wrong_match_is_no_image_track_for_the_left_right_decision():
     rig = default_rig()
     stamps, _, truth = generated_walk(10 / 30, 30.0, 1)
     n = len(stamps)
-    pl, pr, _ = rig.calibration.project(truth.reshape(-1, 3))
+    pl, pr = rig.calibration.project(truth.reshape(-1, 3))
     px = np.stack([pl.reshape(n, 5, 2), pr.reshape(n, 5, 2)])
     px[1, 8, [1, 2]] = px[1, 8, [2, 1]]
     px[1, 6, 1] += (0, 40)
     px[1, 7, 2] = np.nan
     conf = np.where(np.isfinite(px).all(-1), 0.9, 0.0)
-    g = CameraGroup.from_stereo(rig.calibration)
+    g = rig.calibration
     expect = np.zeros(n, int)
     expect[8] = 1
     fixed = resolve_left_right(g, px, conf, track_max_px=3.0)

@@ -312,14 +312,12 @@ def facing_cameras_take(T=60):
     """Two cameras facing each other across a standing person (the demo's cam02 + cam04), the right
     forearm held out sideways along their common line (where depth is poorly seen and a length sees
     it), swinging up and down; on every third frame view 2 detects the right wrist 20 px off, which
-    both views still fit within a few px but which lands centimetres deep. Returns (calibration,
-    group, truth (T, K, 3), keypoints px (2, T, K, 2) and conf, effectors px (2, T, 5, 2), conf and
+    both views still fit within a few px but which lands centimetres deep. Returns (the pair,
+    truth (T, K, 3), keypoints px (2, T, K, 2) and conf, effectors px (2, T, 5, 2), conf and
     reason, the frames off (T,))."""
-    from motion.capture.multiview import CameraGroup
     from tests.test_multiview import ring
 
-    calib = ring(n=2).stereo("c1", "c2")
-    group = CameraGroup.from_stereo(calib)
+    group = ring(n=2).stereo("c1", "c2")
     X = _standing_person(T)
     a = 0.5 + 0.3 * np.sin(2 * np.pi * 0.8 * np.arange(T) / 30.0)
     X[:, K["right_elbow"]] = (-0.35, 1.25, 0.0)
@@ -334,7 +332,7 @@ def facing_cameras_take(T=60):
     px = np.stack([heads] + [kpx[:, :, K[n]] for n in ("left_wrist", "right_wrist", "left_ankle", "right_ankle")], axis=2)
     conf = np.where(np.isfinite(px).all(-1), 0.9, 0.0)
     reason = np.where(conf > 0, OK, LOW_CONFIDENCE).astype(np.uint8)
-    return calib, group, X, kpx, kconf, px, conf, reason, off
+    return group, X, kpx, kconf, px, conf, reason, off
 
 
 def test_live_bone_hold_measures_each_bone_over_its_first_frames_then_pulls_back_a_deep_wrist():
@@ -342,12 +340,12 @@ def test_live_bone_hold_measures_each_bone_over_its_first_frames_then_pulls_back
     # first frames is the person's; from then on it pulls the deep wrist back (47 -> 32 mm median
     # on the frames off).
     T, warmup = 60, 20
-    calib, group, X, kpx, kconf, px, conf, reason, off = facing_cameras_take(T)
+    group, X, kpx, kconf, px, conf, reason, off = facing_cameras_take(T)
     hold = pose.BoneLengthHold(group, warmup, max_reprojection_px=15.0)
     plain, held = [], []
     for f in range(T):
-        r = pose.triangulate_pose_views(calib, px[:, f], conf[:, f], reason[:, f], kpx[:, f], kconf[:, f],
-                                        None, 15.0, 30.0, False, group=group)
+        r = pose.triangulate_pose_views(group, px[:, f], conf[:, f], reason[:, f], kpx[:, f], kconf[:, f],
+                                        None, 15.0, 30.0, False)
         plain.append(r.positions)
         held.append(hold.hold(r))
         if f < warmup - 1:

@@ -59,10 +59,10 @@ def rig_run(tmp_path_factory, request):
     d = tmp_path_factory.mktemp("pose-tri")
     rig = default_rig()
     calib = d / "calib.yaml"
-    rig.calibration.save_calibration(calib)
+    rig.calibration.save(calib)
     stamps, _, truth = generated_walk(10 / 30, 30.0, 1)
     n = len(stamps)
-    pl, pr, _ = rig.calibration.project(truth.reshape(-1, 3))
+    pl, pr = rig.calibration.project(truth.reshape(-1, 3))
     pl, pr = pl.reshape(n, 5, 2), pr.reshape(n, 5, 2)
     left = [("pl/keypoints", _keypoints("left", i, stamps[i], pl[i])) for i in range(n)]
     right = []
@@ -175,10 +175,10 @@ def test_triangulate_live_holds_bone_lengths_after_each_bones_first_frames(tmp_p
     from tests.test_pose import K, facing_cameras_take
 
     T, warmup = 30, 10
-    calib, group, X, kpx, kconf, px, conf, reason, off = facing_cameras_take(T)
+    group, X, kpx, kconf, px, conf, reason, off = facing_cameras_take(T)
     path = tmp_path / "calib.yaml"
-    calib.save_calibration(path)
-    size = (calib.image_width, calib.image_height)
+    group.save(path)
+    size = group.cameras[0].size
     feed = [(f"p{cam[0]}/keypoints", _keypoints(cam, f, f / 30, px[v, f], reason[v, f], size, kpx[v, f]))
             for f in range(T) for v, cam in enumerate(("left", "right"))]
 

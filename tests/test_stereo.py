@@ -1,6 +1,7 @@
-"""motion.capture.stereo: calibration on the real OpenCV stereo samples, the calibration file, triangulation
-(exact on the synthetic rig, and through detection on renders of the generated walk), the
-epipolar check and the two ways of placing the world (floor board, feet)."""
+"""The stereo pair (motion.capture.stereo, a two-camera motion.capture.multiview.CameraGroup): calibration
+on the real OpenCV stereo samples, the calibration file, triangulation (exact on the synthetic rig,
+and through detection on renders of the generated walk), the epipolar check and the two ways of
+placing the world (floor board, feet)."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,8 +9,8 @@ import pytest
 
 from motion.body.model import Character, skeleton_points
 from motion.capture.markers import ChessboardTarget, ColorMarkerDetector, match_board_views
-from motion.capture.stereo import (CALIBRATION_KEYS, CalibrationError, StereoCalibration, calibrate_stereo,
-                           load_calibration, save_calibration, world_from_feet, world_from_floor_board)
+from motion.capture.multiview import CALIBRATION_KEYS, CalibrationError, load_camera_group
+from motion.capture.stereo import calibrate_stereo, world_from_feet, world_from_floor_board
 from motion.capture.synthetic import (StereoRig, chessboard_texture, default_rig, generated_walk,
                               render_planar_target, render_stereo_pair)
 
@@ -41,9 +42,10 @@ def test_calibration_of_the_opencv_samples(sample_calibration):
     assert rms <= 0.5, f"stereo RMS {rms:.3f} px"
     assert per_view.shape == (len(PAIRS), 2) and np.all(per_view > 0)
     # The README's measurement: baseline about 3.35 squares along -X, fx about 536 px.
-    assert abs(calib.baseline - 3.35) <= 0.05, f"baseline {calib.baseline:.3f} squares"
-    assert calib.T[0] < 0 and abs(calib.T[0]) > 0.99 * calib.baseline
-    assert 520 < calib.K1[0, 0] < 550 and 520 < calib.K2[0, 0] < 550
+    assert abs(calib.baseline() - 3.35) <= 0.05, f"baseline {calib.baseline():.3f} squares"
+    T = calib.relative_pose()[1]
+    assert T[0] < 0 and abs(T[0]) > 0.99 * calib.baseline()
+    assert 520 < calib.cameras[0].K[0, 0] < 550 and 520 < calib.cameras[1].K[0, 0] < 550
     assert calib.rms == pytest.approx(rms)
 
 
@@ -51,7 +53,8 @@ def test_triangulated_board_has_the_board_geometry(sample_views, sample_calibrat
     """The real check of metric triangulation: adjacent corners one square apart, in 3D."""
     calib = sample_calibration[0]
     obj, L, R = sample_views[0]
-    pts, err = calib.triangulate(L, R)
+    fit = calib.triangulate(np.stack([L, R]), max_reprojection_px=np.inf)
+    pts, err = fit.points, fit.mean_error()
     grid = pts.reshape(6, 9, 3)
     steps = np.concatenate([np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel(),
                             np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel()])
@@ -67,25 +70,22 @@ def test_triangulated_board_has_the_board_geometry(sample_views, sample_calibrat
 def test_save_and_load_round_trip(tmp_path, sample_calibration):
     calib = sample_calibration[0]
     path = tmp_path / "calib.yaml"
-    save_calibration(calib, path)
+    calib.save(path)
     text = path.read_text()
     assert text.startswith("%YAML")
     for key in CALIBRATION_KEYS:
         assert f"{key}:" in text
-    back = load_calibration(path)
+    back = load_camera_group(path)
     assert back.source == str(path)
     for key in ("K1", "D1", "K2", "D2", "R", "T", "R_world", "t_world"):
-        np.testing.assert_allclose(getattr(back, key), getattr(calib, key), rtol=0, atol=1e-12)
-    assert back.image_size == (640, 480) and back.rms == pytest.approx(calib.rms)
+        np.testing.assert_allclose(back.file_values()[key], calib.file_values()[key], rtol=0, atol=1e-12)
+    assert back.cameras[0].size == (640, 480) and back.rms == pytest.approx(calib.rms)
 
 
 def _write_partial(path, calib, skip=(), override=None):
     import cv2
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
-    values = {"image_width": calib.image_width, "image_height": calib.image_height, "K1": calib.K1,
-              "D1": calib.D1.reshape(1, -1), "K2": calib.K2, "D2": calib.D2.reshape(1, -1), "R": calib.R,
-              "T": calib.T.reshape(3, 1), "R_world": calib.R_world, "t_world": calib.t_world.reshape(3, 1),
-              "rms": calib.rms}
+    values = calib.file_values()
     values.update(override or {})
     for k, v in values.items():
         if k not in skip:
@@ -96,32 +96,32 @@ def _write_partial(path, calib, skip=(), override=None):
 def test_bad_calibration_files(tmp_path):
     calib = default_rig().calibration
     with pytest.raises(CalibrationError, match="not found") as e:
-        load_calibration(tmp_path / "nope.yaml")
+        load_camera_group(tmp_path / "nope.yaml")
     assert "nope.yaml" in str(e.value)
 
     garbage = tmp_path / "garbage.yaml"
     garbage.write_text("hello: [1, 2\n::: {{{ not yaml\n")
     with pytest.raises(CalibrationError, match="garbage.yaml.*not an OpenCV FileStorage"):
-        load_calibration(garbage)
+        load_camera_group(garbage)
 
     for key in ("R_world", "K2", "rms", "image_width"):
         p = tmp_path / f"no_{key}.yaml"
         _write_partial(p, calib, skip=(key,))
         with pytest.raises(CalibrationError, match=f"no_{key}.yaml: missing key '{key}'"):
-            load_calibration(p)
+            load_camera_group(p)
 
     p = tmp_path / "not_rotation.yaml"
-    _write_partial(p, calib, override={"R": calib.R * 2})
+    _write_partial(p, calib, override={"R": calib.file_values()["R"] * 2})
     with pytest.raises(CalibrationError, match="not_rotation.yaml: key 'R' is not a rotation"):
-        load_calibration(p)
+        load_camera_group(p)
     p = tmp_path / "short_T.yaml"
     _write_partial(p, calib, override={"T": np.array([[1.0], [2.0]])})
     with pytest.raises(CalibrationError, match="short_T.yaml: key 'T' must have 3 values"):
-        load_calibration(p)
+        load_camera_group(p)
     p = tmp_path / "text_K1.yaml"
     _write_partial(p, calib, override={"K1": "camera"})
     with pytest.raises(CalibrationError, match="text_K1.yaml: key 'K1'"):
-        load_calibration(p)
+        load_camera_group(p)
 
 
 def test_image_size_mismatch_is_a_clear_error():
@@ -145,33 +145,36 @@ def test_triangulation_is_exact_on_the_rig_with_distortion():
     c = rig.calibration
     rng = np.random.default_rng(3)
     X = rng.uniform([-1, 0, -2], [1, 1.8, 2], (200, 3))
-    ul, ur, depth = c.project(X)
+    (ul, ur), depth = c.project(X), c.depths(X)
     assert np.all(depth > 1)
-    Y, err = c.triangulate(ul, ur)
+    fit = c.triangulate(np.stack([ul, ur]))
+    Y, err = fit.points, fit.mean_error()
     assert np.abs(Y - X).max() < 1e-6 and np.nanmax(err) < 1e-6
     # A point unseen in one view is NaN, never zero; whole clips keep their shape.
     ul[5] = np.nan
-    Y, err = c.triangulate(ul.reshape(40, 5, 2), ur.reshape(40, 5, 2))
+    fit = c.triangulate(np.stack([ul.reshape(40, 5, 2), ur.reshape(40, 5, 2)]))
+    Y, err = fit.points, fit.mean_error()
     assert Y.shape == (40, 5, 3) and err.shape == (40, 5)
     assert np.all(np.isnan(Y[1, 0])) and np.isnan(err[1, 0])
     assert np.isfinite(Y).sum() == (200 - 1) * 3
     # A wrong blob in one view: off its epipolar line, rejected by the check.
     ur_bad = ur.copy()
     ur_bad[7] += (0.0, 25.0)
-    Y, _ = c.triangulate(ul, ur_bad, max_epipolar_px=3.0)
-    assert np.all(np.isnan(Y[7])) and np.isfinite(Y[8]).all()
-    with pytest.raises(ValueError, match="must both be"):
-        c.triangulate(ul, ur[:3])
+    epi = c.epipolar_distance(ul, ur_bad)
+    assert not epi[7] <= 3.0 and (epi[8:] <= 3.0).all()
+    with pytest.raises(ValueError, match="expected points of shape"):
+        c.triangulate(np.stack([ul, ur])[:, :, None, 0])
 
 
-def test_calibration_validates_its_fields():
+def test_calibration_validates_its_fields(tmp_path):
     c = default_rig().calibration
-    with pytest.raises(CalibrationError, match="'T' is zero"):
-        StereoCalibration(640, 480, c.K1, c.D1, c.K2, c.D2, c.R, np.zeros(3))
-    with pytest.raises(CalibrationError, match="'image_width' must be a positive integer"):
-        StereoCalibration(-1, 480, c.K1, c.D1, c.K2, c.D2, c.R, c.T)
-    with pytest.raises(CalibrationError, match="'D1' must have 4, 5, 8"):
-        StereoCalibration(640, 480, c.K1, np.zeros(3), c.K2, c.D2, c.R, c.T)
+    for name, override, message in (("T", {"T": np.zeros((3, 1))}, "'T' is zero"),
+                                    ("width", {"image_width": -1}, "'image_width' must be a positive integer"),
+                                    ("D1", {"D1": np.zeros((1, 3))}, "'D1' must have 4, 5, 8")):
+        p = tmp_path / f"bad_{name}.yaml"
+        _write_partial(p, c, override=override)
+        with pytest.raises(CalibrationError, match=message):
+            load_camera_group(p)
 
 
 @pytest.fixture(scope="module")
@@ -190,7 +193,7 @@ def walk_renders():
                                              noise_sigma=noise, rng=rng)
             cl, fl, ql = det_l.detect(left)
             cr, fr, qr = det_r.detect(right)
-            X, _ = rig.calibration.triangulate(cl, cr)
+            X = rig.calibration.triangulate(np.stack([cl, cr]), max_reprojection_px=np.inf).points
             assert np.array_equal(np.isfinite(X).all(axis=1), fl & fr)
             pts.append(X)
             conf.append(np.minimum(ql, qr))
@@ -228,12 +231,13 @@ def test_world_from_floor_board_recovers_the_rig_world():
     obj, L, R = match_board_views(board.detect(left), board.detect(right))
     R_world, t_world, residual = world_from_floor_board(rig.calibration, obj, L, R, forward="y_toward_camera")
     truth = rig.calibration
-    angle = np.degrees(np.arccos(np.clip((np.trace(R_world @ truth.R_world.T) - 1) / 2, -1, 1)))
+    truth_R_world, truth_t_world = truth.cameras[0].R.T, truth.cameras[0].centre()   # left camera -> world
+    angle = np.degrees(np.arccos(np.clip((np.trace(R_world @ truth_R_world.T) - 1) / 2, -1, 1)))
     assert angle < 0.3, f"world rotation off by {angle:.2f} deg"
-    assert np.abs(t_world - truth.t_world).max() < 0.01
+    assert np.abs(t_world - truth_t_world).max() < 0.01
     assert residual < 0.003
     placed = truth.with_world(R_world, t_world)
-    assert placed.camera_centres_world()[:, 1] == pytest.approx([2.8, 2.8], abs=0.01)
+    assert placed.centres()[:, 1] == pytest.approx([2.8, 2.8], abs=0.01)
     # The default choice, the board axis nearest the cameras' direction, is a floor axis too.
     R2, _, _ = world_from_floor_board(rig.calibration, obj, L, R)
     assert R2[1] == pytest.approx(R_world[1], abs=1e-9)
@@ -244,14 +248,14 @@ def test_world_from_floor_board_recovers_the_rig_world():
 
 def test_world_from_feet_of_the_generated_walk():
     t, joints, truth = generated_walk(4.0, 60, seed=2)
-    calib = default_rig().calibration
+    left = default_rig().calibration.cameras[0]
     feet_world = truth[:, 3:5, :]
-    feet_cam = (feet_world - calib.t_world) @ calib.R_world     # world -> left camera frame
+    feet_cam = feet_world @ left.R.T + left.t                   # world -> left camera frame
     noisy = feet_cam + np.random.default_rng(0).normal(0, 0.002, feet_cam.shape)
     noisy[::7, 0] = np.nan                                      # dropped detections
     R_world, t_world = world_from_feet(noisy)
-    up_err = np.degrees(np.arccos(np.clip(R_world[1] @ calib.R_world[1], -1, 1)))
-    fwd_err = np.degrees(np.arccos(np.clip(R_world[2] @ calib.R_world[2], -1, 1)))
+    up_err = np.degrees(np.arccos(np.clip(R_world[1] @ left.R[:, 1], -1, 1)))        # R_world = left.R^T
+    fwd_err = np.degrees(np.arccos(np.clip(R_world[2] @ left.R[:, 2], -1, 1)))
     assert up_err < 0.5 and fwd_err < 2.0, (up_err, fwd_err)
     heights = (feet_cam @ R_world.T + t_world)[..., 1]
     assert np.abs(heights - feet_world[..., 1]).max() < 0.02

@@ -63,7 +63,7 @@ def test_triangulate_to_outlier_filter_flags_a_wrong_burst_and_keeps_invalid_nan
         feed.append(("cap/frames", StereoFrame(seq=i, stamp=float(stamps[i]), left=left, right=right,
                                                frame_index=i, source="synthetic")))
     calib = tmp_path / "calib.yaml"
-    rig.calibration.save_calibration(calib)
+    rig.calibration.save(calib)
     tri = run_isolated("triangulate", "tri", {"calibration": str(calib)}, feed, {"frames": "cap/frames"},
                        timeout_s=60)
     assert tri.returncode == 0, tri.log

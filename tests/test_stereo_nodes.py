@@ -20,7 +20,7 @@ import zmq
 from bus.harness import run_isolated
 from bus.transport import RELIABLE, Subscription
 from motion.body.model import Character
-from motion.capture.stereo import load_calibration
+from motion.capture.multiview import load_camera_group
 from motion.capture.synthetic import default_rig, render_stereo_pair
 from msgs import EndOfStream, Flag, StereoFrame, decode
 from nodes.stereo_capture import list_recording, synthetic_motion
@@ -85,9 +85,9 @@ def test_synthetic_source_publishes_pairs_truth_calibration_and_a_recording(synt
     stamps, want, _, want_joints = synthetic_motion("", FPS, N_PAIRS / FPS, 5, Character())
     np.testing.assert_allclose(np.concatenate([m.positions for m in truth]), want)
     np.testing.assert_allclose(np.concatenate([m.values for m in joints]), want_joints)
-    calib, rig = load_calibration(d / "calib" / "calib.yaml"), default_rig().calibration
+    calib, rig = load_camera_group(d / "calib" / "calib.yaml").file_values(), default_rig().calibration.file_values()
     for key in ("K1", "K2", "R", "T", "R_world", "t_world"):
-        np.testing.assert_allclose(getattr(calib, key), getattr(rig, key), atol=1e-9, err_msg=key)
+        np.testing.assert_allclose(calib[key], rig[key], atol=1e-9, err_msg=key)
     assert not [p for p in (d / "calib").iterdir() if p.name != "calib.yaml"], "temporary calibration left over"
     # save_dir: a stereo recording folder that reads back pixel for pixel, with its timestamps.
     left, right, ts = list_recording(str(d / "rec"))
@@ -109,8 +109,8 @@ def test_synthetic_source_renders_a_real_bvh_clip_in_view(mocap_clips, tmp_path)
     np.testing.assert_allclose([m.stamp for m in res.outputs["frames"]], np.arange(3) / 30.0, atol=1e-4)
     # The whole clip, re-centred on the walkway, stays inside both images.
     _, truth, body, _ = synthetic_motion(str(clip), 30.0, 0.0, 0, Character())
-    calib = load_calibration(tmp_path / "calib.yaml")
-    uvl, uvr, depth = calib.project(truth.reshape(-1, 3))
+    calib = load_camera_group(tmp_path / "calib.yaml")
+    (uvl, uvr), depth = calib.project(truth.reshape(-1, 3)), calib.depths(truth.reshape(-1, 3))
     for uv in (uvl, uvr):
         assert (uv >= 0).all() and (uv[:, 0] < 640).all() and (uv[:, 1] < 480).all()
     assert (depth > 3.0).all()
@@ -312,7 +312,7 @@ def test_absent_camera_is_retried_until_the_node_is_stopped(tmp_path):
 @pytest.fixture(scope="module")
 def calibration_file():
     d = Path(tempfile.mkdtemp(prefix="stereo-calib-"))
-    default_rig().calibration.save_calibration(d / "calib.yaml")
+    default_rig().calibration.save(d / "calib.yaml")
     yield d / "calib.yaml"
     import shutil
     shutil.rmtree(d, ignore_errors=True)
@@ -388,10 +388,10 @@ def paste_aruco(image: np.ndarray, centres: np.ndarray, ids, side: int = 36) -> 
 
 
 def test_triangulate_aruco_markers_at_projected_positions(calibration_file):
-    calib = load_calibration(calibration_file)
+    calib = load_camera_group(calibration_file)
     # An actor with arms and legs spread, facing between the two cameras (so the markers stay
     # apart in both views), moving a little per frame.
-    centres = calib.camera_centres_world()
+    centres = calib.centres()
     facing = centres.mean(axis=0) * (1.0, 0.0, 1.0)
     facing /= np.linalg.norm(facing)
     side = np.cross((0.0, 1.0, 0.0), facing)
@@ -402,7 +402,7 @@ def test_triangulate_aruco_markers_at_projected_positions(calibration_file):
     truth, pairs = [], []
     for i in range(4):
         t = base + rng.normal(0, 0.02, base.shape) + 0.1 * i * facing
-        uvl, uvr, _ = calib.project(t)
+        uvl, uvr = calib.project(t)
         for uv in (uvl, uvr):       # the test's own premise: markers inside the image, well apart
             assert ((uv > 40) & (uv < (600, 440))).all()
             gaps = np.abs(uv[:, None] - uv[None]).max(axis=-1) + np.eye(5) * 1e3
@@ -427,9 +427,7 @@ def test_triangulate_aruco_markers_at_projected_positions(calibration_file):
 def _write_calibration(path: Path, skip=()) -> None:
     c = default_rig().calibration
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
-    for key, value in (("image_width", 640), ("image_height", 480), ("K1", c.K1), ("D1", c.D1.reshape(1, -1)),
-                       ("K2", c.K2), ("D2", c.D2.reshape(1, -1)), ("R", c.R), ("T", c.T.reshape(3, 1)),
-                       ("R_world", c.R_world), ("t_world", c.t_world.reshape(3, 1)), ("rms", 0.0)):
+    for key, value in c.file_values().items():
         if key not in skip:
             fs.write(key, value)
     fs.release()

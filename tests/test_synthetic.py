@@ -63,13 +63,13 @@ def test_generated_walk_seeds_and_arguments():
 def test_default_rig_sees_the_whole_walk():
     rig = default_rig()
     c = rig.calibration
-    assert c.image_size == (640, 480)
-    assert c.T[0] < 0                                # right camera on the left camera's right
-    assert 6.5 < c.baseline < 7.5                    # 2 · 5.5 m · sin 40°
-    centres = c.camera_centres_world()
+    assert [cam.size for cam in c.cameras] == [(640, 480)] * 2
+    assert c.relative_pose()[1][0] < 0               # right camera on the left camera's right
+    assert 6.5 < c.baseline() < 7.5                    # 2 · 5.5 m · sin 40°
+    centres = c.centres()
     assert np.all(np.abs(np.linalg.norm(centres[:, [0, 2]], axis=1) - 5.5) < 1e-9)
     _, _, pos = generated_walk(5.0, 30, seed=0)
-    ul, ur, depth = c.project(pos.reshape(-1, 3))
+    (ul, ur), depth = c.project(pos.reshape(-1, 3)), c.depths(pos.reshape(-1, 3))
     for uv in (ul, ur):
         assert np.all((uv > 20) & (uv < np.array([620, 460])))
     assert np.all(depth > 2.5) and np.all(depth < 9)
@@ -94,7 +94,7 @@ def test_render_draws_markers_where_the_cameras_see_them():
     i = 20
     left, right = render_stereo_pair(rig, {k: v[i] for k, v in skel.items()}, pos[i])
     assert left.shape == (480, 640, 3) and left.dtype == np.uint8
-    ul, ur, depth = rig.calibration.project(pos[i])
+    (ul, ur), depth = rig.calibration.project(pos[i]), rig.calibration.depths(pos[i]).T
     seen = 0
     for img, uv, d in ((left, ul, depth[:, 0]), (right, ur, depth[:, 1])):
         for e in range(5):
@@ -117,7 +117,7 @@ def test_render_painter_order_hides_a_marker_behind_the_head():
     rig = default_rig()
     c = rig.calibration
     head = np.array([0.0, 1.5, 0.0])
-    cam = c.camera_centres_world()[0]
+    cam = c.centres()[0]
     behind = head + 0.3 * (head - cam) / np.linalg.norm(head - cam)     # straight behind, seen from the left camera
     markers = np.array([head, behind, [0.3, 1.0, 0.0], [0.1, 0.08, 0.0], [-0.1, 0.08, 0.0]])
     left, right = render_stereo_pair(rig, None, markers)
@@ -153,7 +153,7 @@ def test_renders_of_an_arbitrary_track_are_detectable():
     left, right = render_stereo_pair(rig, None, markers, marker_radius_m=0.06)
     cl, fl, _ = ColorMarkerDetector().detect(left)
     cr, fr, _ = ColorMarkerDetector().detect(right)
-    X, _ = rig.calibration.triangulate(cl, cr)
+    X = rig.calibration.triangulate(np.stack([cl, cr]), max_reprojection_px=np.inf).points
     seen = fl & fr
     assert seen.sum() >= 4
     assert np.abs(X[seen] - markers[seen]).max() < 0.01

@@ -85,7 +85,7 @@ def test_rendered_videos_with_no_person_everything_missing_nothing_zero(tmp_path
     _blank_video(tmp_path / "a.mp4", seed=1)
     _blank_video(tmp_path / "b.mp4", seed=2)
     calib = tmp_path / "calib.yaml"
-    default_rig().calibration.save_calibration(calib)
+    default_rig().calibration.save(calib)
     res, log = run_video_graph(tmp_path / "a.mp4", tmp_path / "b.mp4", calib, tmp_path / "out",
                                "--record", str(tmp_path / "run.mcap"))
     assert res.returncode in (0, 1), log[-4000:]         # ends; a stage may refuse an empty take
@@ -108,7 +108,7 @@ def test_a_file_that_is_not_a_video_is_named_and_the_graph_ends(tmp_path):
     bad.write_text("not a video")
     _blank_video(tmp_path / "b.mp4", n=3)
     calib = tmp_path / "calib.yaml"
-    default_rig().calibration.save_calibration(calib)
+    default_rig().calibration.save(calib)
     res, log = run_video_graph(bad, tmp_path / "b.mp4", calib, tmp_path / "out", timeout=120)
     assert res.returncode == 1, log[-3000:]
     assert f"{bad}: cannot be opened as a video (left camera)" in log
@@ -118,7 +118,7 @@ def test_videos_of_another_size_than_the_calibration_are_named(tmp_path):
     _blank_video(tmp_path / "a.mp4", n=4, size=(320, 240))
     _blank_video(tmp_path / "b.mp4", n=4, size=(320, 240))
     calib = tmp_path / "calib.yaml"
-    default_rig().calibration.save_calibration(calib)            # 640x480
+    default_rig().calibration.save(calib)                        # 640x480
     res, log = run_video_graph(tmp_path / "a.mp4", tmp_path / "b.mp4", calib, tmp_path / "out", timeout=120)
     assert f"left camera, frame 0 ({tmp_path / 'a.mp4'}): the image is 320x240 px but {calib} was calibrated " \
            "at 640x480 px" in log, log[-3000:]
@@ -133,7 +133,7 @@ def test_live_pose_graph_on_the_demo_played_in_real_time(shared_data, tmp_path):
     from tests.demo_data import demo_cameras, demo_video
 
     calib = tmp_path / "calib.yaml"
-    demo_cameras(shared_data).stereo("cam01", "cam02").save_calibration(calib)
+    demo_cameras(shared_data).stereo("cam01", "cam02").save(calib)
     res, log = run_video_graph(demo_video(shared_data, "cam01"), demo_video(shared_data, "cam02"), calib,
                                tmp_path / "out", "--set", "capture.source=video", "--set", "capture.speed=1",
                                "--set", "renderer.video=false", graph="live_pose.yaml")

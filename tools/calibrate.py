@@ -47,7 +47,8 @@ import cv2
 import numpy as np
 
 from motion.capture.markers import BoardNotFound, ChessboardTarget, CharucoTarget, match_board_views
-from motion.capture.stereo import CalibrationError, calibrate_stereo, world_from_floor_board
+from motion.capture.multiview import CalibrationError
+from motion.capture.stereo import calibrate_stereo, world_from_floor_board
 
 
 class ToolError(Exception):
@@ -184,27 +185,29 @@ def run(args) -> int:
         print(f"dropped {name}: {why}")
     print(f"overall stereo RMS {rms:.3f} px")
     square = args.square
-    print(f"baseline {calib.baseline:.4f} m = {calib.baseline / square:.3f} squares; "
-          f"T = {np.array2string(calib.T, precision=4)}; fx left {calib.K1[0, 0]:.1f} px, right {calib.K2[0, 0]:.1f} px")
+    left, right = calib.cameras
+    print(f"baseline {calib.baseline():.4f} m = {calib.baseline() / square:.3f} squares; "
+          f"T = {np.array2string(calib.relative_pose()[1], precision=4)}; fx left {left.K[0, 0]:.1f} px, "
+          f"right {right.K[0, 0]:.1f} px")
 
     if args.floor_left:
         try:
             fa, fb = _read(args.floor_left), _read(args.floor_right)
-            calib.check_image_size(fa.shape[1], fa.shape[0], f"floor image {args.floor_left}")
-            calib.check_image_size(fb.shape[1], fb.shape[0], f"floor image {args.floor_right}")
+            calib.check_image_size(fa.shape[1], fa.shape[0], f"floor image {args.floor_left}", camera=0)
+            calib.check_image_size(fb.shape[1], fb.shape[0], f"floor image {args.floor_right}", camera=1)
             obj, L, R = match_board_views(board.detect(fa), board.detect(fb))
         except BoardNotFound as exc:
             raise ToolError(f"floor pair {args.floor_left} + {args.floor_right}: {exc}") from None
         R_world, t_world, residual = world_from_floor_board(calib, obj, L, R, forward=args.forward,
                                                             board_thickness=args.board_thickness)
         calib = calib.with_world(R_world, t_world)
-        height = calib.camera_centres_world()[:, 1]
+        height = calib.centres()[:, 1]
         print(f"floor from the board: fit residual {residual * 1000:.1f} mm, cameras {height[0]:.3f} m "
               f"and {height[1]:.3f} m above the floor")
     else:
         print("note: no floor pair given: the world is provisional (left camera assumed level, origin at it); "
               "place it with --floor-left/--floor-right or from the feet (motion.capture.stereo.world_from_feet)")
-    calib.save_calibration(args.out)
+    calib.save(args.out)
     print(f"wrote {args.out}")
     return 0
 

@@ -17,14 +17,17 @@ import cv2
 import numpy as np
 
 from motion.capture.markers import ArucoMarkerDetector, ColorMarkerDetector
-from motion.capture.stereo import CalibrationError, load_calibration, world_from_feet
+from motion.capture.multiview import CalibrationError, load_camera_group
+from motion.capture.stereo import world_from_feet
 from media.recordings import list_recording
 
 FEET = (3, 4)  # LeftFoot, RightFoot in EFFECTORS order
 
 
 def feet_in_camera(calib, left_paths, right_paths, detector: str = "color") -> tuple[np.ndarray, int]:
-    """(frames, 2, 3) foot positions in the left camera frame (NaN unseen), and unreadable pairs."""
+    """(frames, 2, 3) foot positions in the left camera frame (NaN unseen), and unreadable pairs;
+    calib: the camera group, its first two cameras the recording's left and right."""
+    in_left = calib.stereo(0, 1).with_world(np.eye(3), np.zeros(3))
     make = ArucoMarkerDetector if detector == "aruco" else ColorMarkerDetector
     dl, dr = make(), make()
     out = np.full((len(left_paths), 2, 3), np.nan)
@@ -39,9 +42,8 @@ def feet_in_camera(calib, left_paths, right_paths, detector: str = "color") -> t
         cl, fl, _ = dl.detect(left)
         cr, fr, _ = dr.detect(right)
         both = fl & fr
-        X, _ = calib.triangulate_camera(np.where(both[:, None], cl, np.nan)[list(FEET)],
-                                        np.where(both[:, None], cr, np.nan)[list(FEET)])
-        out[i] = X
+        seen = np.where(both[:, None, None], np.stack([cl, cr], axis=1), np.nan)[list(FEET)]   # (2 feet, 2 views, 2)
+        out[i] = in_left.triangulate(seen.transpose(1, 0, 2), max_reprojection_px=np.inf).points
     return out, bad
 
 
@@ -55,7 +57,7 @@ def main(argv=None) -> int:
                     help="height of a planted foot marker above the floor, m (default: the default character's)")
     a = ap.parse_args(argv)
     try:
-        calib = load_calibration(a.calibration)
+        calib = load_camera_group(a.calibration)
         left, right, _ = list_recording(a.recording)
         feet, bad = feet_in_camera(calib, left, right, a.detector)
         seen = np.isfinite(feet).all(axis=2).sum(axis=0)
@@ -64,7 +66,7 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     out = a.out or a.calibration
-    calib.with_world(R_world, t_world).save_calibration(out)
+    calib.with_world(R_world, t_world).save(out)
     up = R_world.T @ np.array([0.0, 1.0, 0.0])
     print(f"{len(left)} pairs ({bad} unreadable); feet seen in {seen[0]} (left) and {seen[1]} (right) of them")
     print(f"floor: +Y up is {np.round(up, 4).tolist()} in the left camera frame; left camera "

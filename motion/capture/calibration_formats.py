@@ -35,8 +35,7 @@ import xml.etree.ElementTree as ET
 import cv2
 import numpy as np
 
-from motion.capture.multiview import Camera, CameraGroup
-from motion.capture.stereo import CalibrationError
+from motion.capture.multiview import CalibrationError, Camera, CameraGroup
 
 # Lab (+Z up) -> the conventions' world (+Y up): X stays, Y = lab Z, Z = −lab Y.
 LAB_TO_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])

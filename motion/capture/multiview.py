@@ -1,22 +1,25 @@
-"""N calibrated cameras: the camera group, multi-view triangulation and left/right confusion.
+"""N calibrated cameras — the project's one camera model — and what is done with all their views.
 
 This module owns `Camera` (one camera: intrinsics, distortion, world -> camera pose, image size),
 `CameraGroup` (two or more cameras with names — the model is aniposelib's CameraGroup: one object
-owns a calibration and its triangulation), the group's file form (the conventions' calibration
-YAML with `camera_count`, `camera_names`, `K<i>`, `D<i>`, `R<i>`, `T<i>`), confidence-weighted
-multi-view DLT that drops views whose reprojection disagrees, the undoing of left/right swaps
-that markerless detectors make in single views (`resolve_left_right` on a clip, `LeftRightWindow`
-frame by frame over a trailing window), the person's facing from the nose and the head
-(`facing_from_views`), triangulated points held to known bone lengths where
-the views see their depth poorly (`refine_with_bone_lengths`) and a check of
-a calibration against the body keypoints it triangulates (`refine_principal_points`: the constant
-per-camera image offsets that make three or more views agree). Pure numpy/OpenCV on arrays, except
-`load_camera_group` / `CameraGroup.save`, which read and write the YAML like
-`motion.capture.stereo.load_calibration` does.
+owns a calibration and its triangulation; a stereo pair is the group of two), the calibration
+file and its checks (`load_camera_group`, `CameraGroup.save`: the conventions' OpenCV
+FileStorage YAML — cameras 1 and 2 as K1, D1, K2, D2, R, T, camera 1 placed in the world by
+R_world, t_world, cameras 3..N as `K<i>`, `D<i>`, `R<i>`, `T<i>` with `camera_count`,
+`camera_names`), confidence-weighted multi-view DLT that drops views whose reprojection
+disagrees (`triangulate_views`: the one triangulation, of markers and of keypoints), the
+epipolar distance of two views' matches, the undoing of left/right swaps that markerless
+detectors make in single views (`resolve_left_right` on a clip, `LeftRightWindow` frame by frame
+over a trailing window), the person's facing from the nose and the head (`facing_from_views`),
+triangulated points held to known bone lengths where the views see their depth poorly
+(`refine_with_bone_lengths`) and a check of a calibration against the body keypoints it
+triangulates (`refine_principal_points`: the constant per-camera image offsets that make three or
+more views agree). Pure numpy/OpenCV on arrays, except the file's reader and writer. What is
+done with a pair in particular (calibrating it from board views, placing the world, a pair of
+marker images) is motion.capture.stereo's.
 
 Frames: every camera's pose is world -> camera (x_cam = R·X + t, OpenCV camera axes), the world
-being the conventions' (+Y up, floor Y = 0, metres). The two-camera `StereoCalibration` is a view
-of the first two cameras (`CameraGroup.stereo`, `CameraGroup.from_stereo`).
+being the conventions' (+Y up, floor Y = 0, metres). In a pair, camera 0 is the left camera.
 """
 from __future__ import annotations
 
@@ -28,13 +31,80 @@ from typing import NamedTuple, Sequence
 import cv2
 import numpy as np
 
-from motion.capture.stereo import (CalibrationError, StereoCalibration, _is_camera_matrix, _is_positive_int, _normalise,
-                           _rotation_error, load_calibration)
+# The keys every calibration file has (cameras 1 and 2, the world, the fit's RMS).
+CALIBRATION_KEYS = ("image_width", "image_height", "K1", "D1", "K2", "D2", "R", "T", "R_world", "t_world", "rms")
+
+# A two-camera file without camera_names names its cameras so.
+DEFAULT_PAIR_NAMES = ("left", "right")
 
 # What a size mismatch between a calibration and its images may be taken to mean (see
 # CameraGroup.fit_to_images): the images are a crop of the calibrated sensor anchored at its
 # centre, at its top-left corner, or at its bottom-right corner.
 CROP_MODES = ("error", "centre", "topleft", "bottomright")
+
+
+class CalibrationError(ValueError):
+    """A calibration file or calibration input that cannot be used (names the file/field)."""
+
+
+# ---- the checks of a camera's values, for a Camera and for the file's keys -----------------------
+# `where` names the camera or the file, `label` the value ("K", "key 'K1'").
+
+def _matrix(where: str, label: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    v = np.asarray(value, np.float64)
+    if len(shape) == 1:
+        v = v.reshape(-1)
+    if not np.all(np.isfinite(v)):
+        raise CalibrationError(f"{where}: {label} has non-finite values")
+    if v.shape != shape:
+        raise CalibrationError(f"{where}: {label} must be a 3x3 matrix, got shape {v.shape}" if shape == (3, 3)
+                               else f"{where}: {label} must have {shape[0]} values, got {v.size}")
+    return v
+
+
+def _rotation(where: str, label: str, value) -> np.ndarray:
+    R = _matrix(where, label, value, (3, 3))
+    if np.abs(R @ R.T - np.eye(3)).max() + abs(np.linalg.det(R) - 1.0) > 1e-4:
+        raise CalibrationError(f"{where}: {label} is not a rotation matrix")
+    return R
+
+
+def _camera_matrix(where: str, label: str, value) -> np.ndarray:
+    K = _matrix(where, label, value, (3, 3))
+    if not (K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] == 1.0):
+        raise CalibrationError(f"{where}: {label} is not a camera matrix (fx, fy > 0, K[2,2] = 1)")
+    return K
+
+
+def _distortion(where: str, label: str, value) -> np.ndarray:
+    D = np.asarray(value, np.float64).reshape(-1)
+    if not np.all(np.isfinite(D)):
+        raise CalibrationError(f"{where}: {label} has non-finite values")
+    if D.size not in (0, 4, 5, 8, 12, 14):
+        raise CalibrationError(f"{where}: {label} must have 4, 5, 8, 12 or 14 coefficients (or none), got {D.size}")
+    return D
+
+
+def _image_size(where: str, label: str, value) -> int:
+    """A whole number of pixels > 0 (an int, or a float with no fraction), not a bool."""
+    if isinstance(value, bool) or not float(value).is_integer() or not value > 0:
+        raise CalibrationError(f"{where}: {label} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _normalise(pts: np.ndarray, K: np.ndarray, D: np.ndarray) -> np.ndarray:
+    pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    ok = np.isfinite(pts).all(axis=1)
+    if ok.all():
+        return cv2.undistortPoints(pts.reshape(-1, 1, 2), K, D).reshape(-1, 2)
+    out = np.full(pts.shape, np.nan)
+    if ok.any():
+        out[ok] = cv2.undistortPoints(pts[ok].reshape(-1, 1, 2), K, D).reshape(-1, 2)
+    return out
+
+
+def _cross_matrix(t: np.ndarray) -> np.ndarray:
+    return np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,26 +121,12 @@ class Camera:
 
     def __post_init__(self):
         where = f"camera {self.name!r}"
-        for key, shape in (("K", (3, 3)), ("R", (3, 3)), ("t", (3,))):
-            v = np.asarray(getattr(self, key), np.float64)
-            if key == "t":
-                v = v.reshape(-1)
-            if v.shape != shape or not np.all(np.isfinite(v)):
-                raise CalibrationError(f"{where}: {key} must be finite with shape {shape}, got {v.shape}")
-            object.__setattr__(self, key, v)
-        D = np.asarray(self.D, np.float64).reshape(-1)
-        if D.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(D)):
-            raise CalibrationError(f"{where}: D must have 0, 4, 5, 8, 12 or 14 finite coefficients, got {D.size}")
-        object.__setattr__(self, "D", D)
-        if _rotation_error(self.R) > 1e-4:
-            raise CalibrationError(f"{where}: R is not a rotation matrix")
-        if not _is_camera_matrix(self.K):
-            raise CalibrationError(f"{where}: K is not a camera matrix (fx, fy > 0, K[2,2] = 1)")
-        for key in ("width", "height"):
-            v = getattr(self, key)
-            if not _is_positive_int(v):
-                raise CalibrationError(f"{where}: image {key} must be a positive integer, got {v!r}")
-            object.__setattr__(self, key, int(v))
+        object.__setattr__(self, "K", _camera_matrix(where, "K", self.K))
+        object.__setattr__(self, "D", _distortion(where, "D", self.D))
+        object.__setattr__(self, "R", _rotation(where, "R", self.R))
+        object.__setattr__(self, "t", _matrix(where, "t", self.t, (3,)))
+        object.__setattr__(self, "width", _image_size(where, "image width", self.width))
+        object.__setattr__(self, "height", _image_size(where, "image height", self.height))
 
     @property
     def size(self) -> tuple[int, int]:
@@ -80,6 +136,11 @@ class Camera:
     def P(self) -> np.ndarray:
         """(3, 4) world -> normalised image coordinates ([R | t])."""
         return np.hstack([self.R, self.t[:, None]])
+
+    @property
+    def focal_length(self) -> float:
+        """Mean of fx, fy (px): normalised image distances times this read in pixels."""
+        return 0.5 * (self.K[0, 0] + self.K[1, 1])
 
     def centre(self) -> np.ndarray:
         """The camera centre in the world."""
@@ -128,6 +189,7 @@ class CameraGroup:
             raise CalibrationError(f"{self.source}: camera names repeat: {names}")
         if not (np.isfinite(self.rms) and self.rms >= 0):
             raise CalibrationError(f"{self.source}: rms must be a non-negative number, got {self.rms!r}")
+        object.__setattr__(self, "rms", float(self.rms))
 
     def __len__(self) -> int:
         return len(self.cameras)
@@ -145,6 +207,9 @@ class CameraGroup:
     def camera(self, name: str) -> Camera:
         return self.cameras[self.index(name)]
 
+    def _camera_at(self, which: str | int) -> Camera:
+        return self.cameras[which if isinstance(which, int) else self.index(which)]
+
     def subset(self, names: Sequence[str]) -> "CameraGroup":
         """The cameras named, in that order (a CalibrationError names the file and the names it has)."""
         return replace(self, cameras=tuple(self.camera(n) for n in names))
@@ -154,23 +219,63 @@ class CameraGroup:
         by_name = {c.name: c for c in cameras}
         return replace(self, cameras=tuple(by_name.get(c.name, c) for c in self.cameras))
 
-    # ---- the two-camera view -------------------------------------------------------------
-    @classmethod
-    def from_stereo(cls, calib: StereoCalibration, names: Sequence[str] = ("left", "right")) -> "CameraGroup":
-        R1 = calib.R_world.T
-        t1 = -R1 @ calib.t_world
-        c1 = Camera(names[0], calib.K1, calib.D1, R1, t1, calib.image_width, calib.image_height)
-        c2 = Camera(names[1], calib.K2, calib.D2, calib.R @ R1, calib.R @ t1 + calib.T, *calib.right_image_size)
-        return cls((c1, c2), rms=calib.rms, source=calib.source)
+    # ---- a pair of the cameras -------------------------------------------------------------
+    def stereo(self, first: str | int = 0, second: str | int = 1) -> "CameraGroup":
+        """Two of the cameras (by index or name) as a pair, the first one its left camera."""
+        return replace(self, cameras=(self._camera_at(first), self._camera_at(second)))
 
-    def stereo(self, first: str | int = 0, second: str | int = 1) -> StereoCalibration:
-        """Two of the cameras (by index or name) as a StereoCalibration, the first one as its left camera."""
-        a = self.cameras[first if isinstance(first, int) else self.index(first)]
-        b = self.cameras[second if isinstance(second, int) else self.index(second)]
+    def relative_pose(self, first: str | int = 0, second: str | int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """(R, T) of two cameras: a point x in the first camera's frame is R·x + T in the second's."""
+        a, b = self._camera_at(first), self._camera_at(second)
         R = b.R @ a.R.T
-        return StereoCalibration(image_width=a.width, image_height=a.height, K1=a.K, D1=a.D, K2=b.K, D2=b.D,
-                                 R=R, T=b.t - R @ a.t, R_world=a.R.T, t_world=-a.R.T @ a.t, rms=self.rms,
-                                 source=f"{self.source} [{a.name}, {b.name}]", image_size2=b.size)
+        return R, b.t - R @ a.t
+
+    def baseline(self, first: str | int = 0, second: str | int = 1) -> float:
+        """Distance between two cameras' centres (world units, metres)."""
+        return float(np.linalg.norm(self._camera_at(first).centre() - self._camera_at(second).centre()))
+
+    def centres(self) -> np.ndarray:
+        """(V, 3) world positions of the camera centres."""
+        return np.stack([c.centre() for c in self.cameras])
+
+    def with_world(self, R_world: np.ndarray, t_world: np.ndarray) -> "CameraGroup":
+        """The same cameras in another world, placed by the first camera: a point x in its frame is
+        R_world·x + t_world in the new world (the file's R_world, t_world)."""
+        Rw, tw = np.asarray(R_world, np.float64), np.asarray(t_world, np.float64).reshape(3)
+        first = self.cameras[0]
+        # New world -> old world: X_old = A·X + b (through the first camera's frame).
+        A = first.R.T @ Rw.T
+        b = -first.R.T @ (Rw.T @ tw + first.t)
+        return replace(self, cameras=tuple(replace(c, R=c.R @ A, t=c.R @ b + c.t) for c in self.cameras))
+
+    def check_image_size(self, width: int, height: int, where: str = "images", camera: str | int = 0) -> None:
+        """A clear error when a camera's images (by index or name; in a pair 0 is the left camera, 1
+        the right one) do not have its calibrated size."""
+        i = camera if isinstance(camera, int) else self.index(camera)
+        cam = self.cameras[i]
+        if (int(width), int(height)) != cam.size:
+            which = ("left camera", "right camera")[i] if len(self) == 2 else f"camera {cam.name!r}"
+            raise CalibrationError(
+                f"image size mismatch: {where} are {width}x{height} px but {self.source} was calibrated "
+                f"at {cam.width}x{cam.height} px ({which})")
+
+    def epipolar_distance(self, pts_first: np.ndarray, pts_second: np.ndarray, first: str | int = 0,
+                          second: str | int = 1) -> np.ndarray:
+        """(...) symmetric distance (px, undistorted) of matched pixels (..., 2) of two cameras to each
+        other's epipolar line: a correct match of one point is near 0, a wrong one in a view far off."""
+        a, b = self._camera_at(first), self._camera_at(second)
+        pa, pb = np.asarray(pts_first, np.float64), np.asarray(pts_second, np.float64)
+        R, T = self.relative_pose(first, second)
+        E = _cross_matrix(T) @ R
+        ha = np.concatenate([a.normalise(pa).reshape(-1, 2), np.ones((pa[..., 0].size, 1))], axis=1)
+        hb = np.concatenate([b.normalise(pb).reshape(-1, 2), np.ones((pb[..., 0].size, 1))], axis=1)
+        line_b = ha @ E.T          # epipolar lines in the second (normalised) image
+        line_a = hb @ E            # and in the first one
+        num = np.abs(np.sum(hb * line_b, axis=1))
+        # Scaled by each camera's focal length, the distance reads in pixels.
+        d_b = num / np.hypot(line_b[:, 0], line_b[:, 1]) * b.focal_length
+        d_a = num / np.hypot(line_a[:, 0], line_a[:, 1]) * a.focal_length
+        return (0.5 * (d_a + d_b)).reshape(pa.shape[:-1])
 
     # ---- images ----------------------------------------------------------------------------
     def fit_to_images(self, sizes: dict[str, tuple[int, int]], crop: str = "error",
@@ -213,6 +318,11 @@ class CameraGroup:
         """World points (..., 3) -> pixels (V, ..., 2) in every camera (NaN behind a camera)."""
         return np.stack([c.project(points)[0] for c in self.cameras])
 
+    def depths(self, points: np.ndarray) -> np.ndarray:
+        """World points (..., 3) -> (V, ...) their depth along each camera's optical axis (<= 0: behind it)."""
+        X = np.asarray(points, np.float64)
+        return np.stack([X @ c.R[2] + c.t[2] for c in self.cameras])
+
     def normalise(self, points_px: np.ndarray) -> np.ndarray:
         """Pixels (V, ..., 2) -> undistorted normalised coordinates (V, ..., 2)."""
         pts = np.asarray(points_px, np.float64)
@@ -238,66 +348,83 @@ class CameraGroup:
 
     def focal_lengths(self) -> np.ndarray:
         """(V,) focal length px (mean of fx, fy): normalised distances times this read in pixels."""
-        return np.array([0.5 * (c.K[0, 0] + c.K[1, 1]) for c in self.cameras])
+        return np.array([c.focal_length for c in self.cameras])
 
     # ---- files -----------------------------------------------------------------------------
+    def file_values(self) -> dict:
+        """The calibration file's keys and their values, in the file's order (what `save` writes):
+        cameras 1 and 2 as the pair's keys, 3..N as K<i>, D<i>, R<i>, T<i> (from camera 1's frame).
+
+        A pair named "left", "right" (the file's default names) has no camera_count and
+        camera_names: the two-camera file as it always was.
+        """
+        first, second = self.cameras[:2]
+        R, T = self.relative_pose(0, 1)
+        values = {"image_width": first.width, "image_height": first.height, "K1": first.K, "D1": first.D.reshape(1, -1),
+                  "K2": second.K, "D2": second.D.reshape(1, -1), "R": R, "T": T.reshape(3, 1),
+                  "R_world": first.R.T, "t_world": first.centre().reshape(3, 1), "rms": float(self.rms)}
+        if self.names != list(DEFAULT_PAIR_NAMES):
+            values["camera_count"] = len(self)
+            values["camera_names"] = self.names
+        for i, cam in enumerate(self.cameras[1:], start=2):
+            if i >= 3:
+                R, T = self.relative_pose(0, i - 1)
+                values.update({f"K{i}": cam.K, f"D{i}": cam.D.reshape(1, -1), f"R{i}": R, f"T{i}": T.reshape(3, 1)})
+            if cam.size != first.size:
+                # Camera 2's own size too (an addition to the conventions' i = 3..N).
+                values[f"image_width{i}"], values[f"image_height{i}"] = cam.width, cam.height
+        return values
+
     def save(self, path: str | Path) -> None:
-        """Write the conventions' calibration YAML: camera 1 and 2 as the stereo keys, 3..N as K<i>, ..."""
-        st = self.stereo(0, 1)
+        """Write the conventions' calibration YAML (cv2.FileStorage) of `file_values`."""
         path = str(path)
         fs = cv2.FileStorage(path, cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
         if not fs.isOpened():
             raise CalibrationError(f"{path}: cannot open for writing")
         try:
-            fs.write("image_width", st.image_width)
-            fs.write("image_height", st.image_height)
-            fs.write("K1", st.K1)
-            fs.write("D1", st.D1.reshape(1, -1))
-            fs.write("K2", st.K2)
-            fs.write("D2", st.D2.reshape(1, -1))
-            fs.write("R", st.R)
-            fs.write("T", st.T.reshape(3, 1))
-            fs.write("R_world", st.R_world)
-            fs.write("t_world", st.t_world.reshape(3, 1))
-            fs.write("rms", float(self.rms))
-            fs.write("camera_count", len(self))
-            fs.startWriteStruct("camera_names", cv2.FileNode_SEQ)
-            for n in self.names:
-                fs.write("", n)
-            fs.endWriteStruct()
-            first = self.cameras[0]
-            for i, cam in enumerate(self.cameras[1:], start=2):
-                if i >= 3:
-                    R = cam.R @ first.R.T
-                    fs.write(f"K{i}", cam.K)
-                    fs.write(f"D{i}", cam.D.reshape(1, -1))
-                    fs.write(f"R{i}", R)
-                    fs.write(f"T{i}", (cam.t - R @ first.t).reshape(3, 1))
-                if cam.size != first.size:
-                    # Camera 2's own size too (an addition to the conventions' i = 3..N), which
-                    # load_calibration reads as StereoCalibration.image_size2.
-                    fs.write(f"image_width{i}", cam.width)
-                    fs.write(f"image_height{i}", cam.height)
+            for key, value in self.file_values().items():
+                if isinstance(value, list):
+                    fs.startWriteStruct(key, cv2.FileNode_SEQ)
+                    for item in value:
+                        fs.write("", item)
+                    fs.endWriteStruct()
+                else:
+                    fs.write(key, value)
         finally:
             fs.release()
 
 
-def load_camera_group(path: str | Path) -> CameraGroup:
+def load_camera_group(path: str | Path, cameras: Sequence[str] | None = None) -> CameraGroup:
     """Read the conventions' calibration YAML with any number of cameras (2 when it has no camera_count).
 
     Cameras are named by `camera_names` (default "left", "right" for a two-camera file, "cam<i>"
-    beyond). Errors name the file and the key.
+    beyond); `cameras`: the names of those to keep, in that order (default all). A missing file,
+    an unparsable one, a missing key or a value that cannot be a camera's is a CalibrationError
+    naming the file and the key.
     """
     path = Path(path)
-    st = load_calibration(path)
-    group = CameraGroup.from_stereo(st)
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    if not path.is_file():
+        raise CalibrationError(f"{path}: calibration file not found")
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except Exception as exc:  # cv2 raises SystemError wrapping cv2.error on a parse error
+        cause = exc.__cause__ if exc.__cause__ is not None else exc
+        detail = str(cause).strip().splitlines()[-1] if str(cause).strip() else type(cause).__name__
+        raise CalibrationError(f"{path}: not an OpenCV FileStorage YAML calibration ({detail})") from None
+    if not fs.isOpened():
+        raise CalibrationError(f"{path}: cannot be opened as an OpenCV FileStorage YAML calibration")
+    where = str(path)
+
+    def missing(key):
+        return (f"{path}: missing key {key!r} (expected keys {list(CALIBRATION_KEYS)})" if key in CALIBRATION_KEYS
+                else f"{path}: missing key {key!r} (camera_count says there is such a camera)")
+
     try:
         def number(key, default=None):
             node = fs.getNode(key)
             if node.empty() or node.isNone():
                 if default is None:
-                    raise CalibrationError(f"{path}: missing key {key!r}")
+                    raise CalibrationError(missing(key))
                 return default
             if not (node.isInt() or node.isReal()):
                 raise CalibrationError(f"{path}: key {key!r} must be a number")
@@ -306,11 +433,22 @@ def load_camera_group(path: str | Path) -> CameraGroup:
         def matrix(key):
             node = fs.getNode(key)
             if node.empty() or node.isNone():
-                raise CalibrationError(f"{path}: missing key {key!r} (camera_count says there is such a camera)")
+                raise CalibrationError(missing(key))
             mat = node.mat() if node.isMap() else None
             if mat is None:
                 raise CalibrationError(f"{path}: key {key!r} must be an opencv-matrix")
             return np.asarray(mat, np.float64)
+
+        raw = {key: number(key) if key in ("image_width", "image_height", "rms") else matrix(key)
+               for key in CALIBRATION_KEYS}
+        R = _rotation(where, "key 'R'", raw["R"])
+        T = _matrix(where, "key 'T'", raw["T"], (3,))
+        R_world = _rotation(where, "key 'R_world'", raw["R_world"])
+        t_world = _matrix(where, "key 't_world'", raw["t_world"], (3,))
+        if np.linalg.norm(T) == 0:
+            raise CalibrationError(f"{path}: key 'T' is zero: the two cameras cannot be at the same place")
+        if not (np.isfinite(raw["rms"]) and raw["rms"] >= 0):
+            raise CalibrationError(f"{path}: key 'rms' must be a non-negative number, got {raw['rms']!r}")
 
         count = number("camera_count", 2)
         if not float(count).is_integer() or count < 2:
@@ -318,7 +456,7 @@ def load_camera_group(path: str | Path) -> CameraGroup:
         count = int(count)
         names_node = fs.getNode("camera_names")
         if names_node.empty() or names_node.isNone():
-            names = ["left", "right"] if count == 2 else [f"cam{i}" for i in range(1, count + 1)]
+            names = list(DEFAULT_PAIR_NAMES) if count == 2 else [f"cam{i}" for i in range(1, count + 1)]
         else:
             if not names_node.isSeq():
                 raise CalibrationError(f"{path}: key 'camera_names' must be a list of names")
@@ -326,19 +464,25 @@ def load_camera_group(path: str | Path) -> CameraGroup:
             if len(names) != count or not all(names):
                 raise CalibrationError(f"{path}: key 'camera_names' has {len(names)} names ({names}) "
                                        f"but camera_count is {count}")
-        first, second = group.cameras
-        w0, h0 = first.size
-        cams = [replace(first, name=names[0]), replace(second, name=names[1])]
-        for i in range(3, count + 1):
-            R, T = matrix(f"R{i}"), matrix(f"T{i}").reshape(-1)
-            try:
-                cams.append(Camera(names[i - 1], matrix(f"K{i}"), matrix(f"D{i}"), R @ first.R, R @ first.t + T,
-                                   int(number(f"image_width{i}", w0)), int(number(f"image_height{i}", h0))))
-            except CalibrationError as exc:
-                raise CalibrationError(f"{path}: camera {i} ({names[i - 1]}): {exc}") from None
+
+        # Camera 1's world -> camera pose from its placement; camera i's (R<i>, T<i>) are from camera 1's frame.
+        R1 = R_world.T
+        t1 = -R1 @ t_world
+        size = (_image_size(where, "key 'image_width'", raw["image_width"]),
+                _image_size(where, "key 'image_height'", raw["image_height"]))
+        cams = []
+        for i in range(1, count + 1):
+            K, D = (raw[f"K{i}"], raw[f"D{i}"]) if i <= 2 else (matrix(f"K{i}"), matrix(f"D{i}"))
+            Ri, Ti = (np.eye(3), np.zeros(3)) if i == 1 else (R, T) if i == 2 else \
+                (_rotation(where, f"key 'R{i}'", matrix(f"R{i}")), _matrix(where, f"key 'T{i}'", matrix(f"T{i}"), (3,)))
+            w = size[0] if i == 1 else _image_size(where, f"key 'image_width{i}'", number(f"image_width{i}", size[0]))
+            h = size[1] if i == 1 else _image_size(where, f"key 'image_height{i}'", number(f"image_height{i}", size[1]))
+            cams.append(Camera(names[i - 1], _camera_matrix(where, f"key 'K{i}'", K), _distortion(where, f"key 'D{i}'", D),
+                               Ri @ R1, Ri @ t1 + Ti, w, h))
     finally:
         fs.release()
-    return CameraGroup(tuple(cams), rms=st.rms, source=str(path))
+    group = CameraGroup(tuple(cams), rms=raw["rms"], source=str(path))
+    return group if cameras is None else group.subset(cameras)
 
 
 # ---- multi-view triangulation ------------------------------------------------------------------
@@ -357,6 +501,13 @@ class MultiViewPoints(NamedTuple):
     def dropped_per_view(self) -> np.ndarray:
         """(V,) how many observations of each view were dropped."""
         return self.dropped.reshape(len(self.dropped), -1).sum(axis=1)
+
+    def mean_error(self) -> np.ndarray:
+        """(...) each point's reprojection error px averaged over the views it was fitted to (NaN unless valid)."""
+        fitted = np.isfinite(self.errors) & self.used
+        n = fitted.sum(axis=0)
+        total = np.where(fitted, self.errors, 0.0).sum(axis=0)
+        return np.where(n > 0, total / np.maximum(n, 1), np.nan)
 
 
 def _dlt(norm: np.ndarray, P: np.ndarray, w: np.ndarray) -> np.ndarray:

@@ -590,13 +590,14 @@ def left_right_over_take(group, effectors_px, effectors_conf, effectors_reason, 
     return left_right_of_views(group, px, conf, keypoints_px, keypoints_conf, track_max_px=max_reprojection_px).swapped
 
 
-def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_reason, keypoints_px=None,
+def triangulate_pose_views(group, effectors_px, effectors_conf, effectors_reason, keypoints_px=None,
                            keypoints_conf=None, previous=None, max_reprojection_px: float = 15.0,
                            max_epipolar_px: float = 30.0, fix_left_right: bool = True,
-                           left_right_window=None, group=None, swapped=None) -> PoseTriangulation:
+                           left_right_window=None, swapped=None) -> PoseTriangulation:
     """One instant seen by two views: undo single-view left/right swaps, then triangulate.
 
-    calibration: motion.capture.stereo.StereoCalibration. effectors_px (2, 5, 2), effectors_conf (2, 5),
+    group: the pair (a motion.capture.multiview.CameraGroup of two cameras, the left one first).
+    effectors_px (2, 5, 2), effectors_conf (2, 5),
     effectors_reason (2, 5) (MISSING_REASONS) of the left and right view; keypoints_px (2, K, 2)
     and keypoints_conf (2, K) in KEYPOINT_NAMES order (the nose gives the facing direction).
     previous (5, 3): the effectors' last known world positions (NaN: unknown), the continuity
@@ -606,11 +607,10 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     facing from the nose and the head), the triangulation the confidence-weighted DLT
     of motion.capture.multiview; an effector seen in both views but off its epipolar line by more than
     `max_epipolar_px`, or reprojecting worse than `max_reprojection_px`, is not triangulated.
-    group: `CameraGroup.from_stereo(calibration)`, built once by a caller that runs every frame
-    (default: built here). swapped (2, G): the left/right decision already made (e.g. over a
+    swapped (2, G): the left/right decision already made (e.g. over a
     whole take, `left_right_over_take`): applied as given, nothing decided.
     """
-    from motion.capture.multiview import EFFECTOR_SWAP_GROUPS, CameraGroup, facing_from_views, resolve_left_right
+    from motion.capture.multiview import EFFECTOR_SWAP_GROUPS, facing_from_views, resolve_left_right
 
     reason = np.array(effectors_reason, np.uint8).reshape(2, 5)
     px, conf = usable_views(np.reshape(effectors_px, (2, 5, 2)), np.reshape(effectors_conf, (2, 5)), reason)
@@ -618,8 +618,6 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
     kpx = np.full((2, k, 2), np.nan) if keypoints_px is None else np.array(keypoints_px, np.float64).reshape(2, k, 2)
     kconf = np.zeros((2, k), np.float32) if keypoints_conf is None else \
         np.array(keypoints_conf, np.float32).reshape(2, k)
-    if group is None:
-        group = CameraGroup.from_stereo(calibration)
     decided = swapped is not None
     swapped = np.array(swapped, bool).reshape(2, len(EFFECTOR_SWAP_GROUPS)) if decided else \
         np.zeros((2, len(EFFECTOR_SWAP_GROUPS)), bool)
@@ -645,7 +643,7 @@ def triangulate_pose_views(calibration, effectors_px, effectors_conf, effectors_
                 kpx[v] = _swap_rows(kpx[v], chain, swapped[v, g])
                 kconf[v] = _swap_rows(kconf[v], chain, swapped[v, g])
     both = (reason == OK).all(axis=0)
-    epi = calibration.epipolar_distance(np.where(both[:, None], px[0], np.nan), np.where(both[:, None], px[1], np.nan))
+    epi = group.epipolar_distance(np.where(both[:, None], px[0], np.nan), np.where(both[:, None], px[1], np.nan))
     off_line = both & ~(epi <= max_epipolar_px)
     r = group.triangulate(np.where(off_line[None, :, None], np.nan, px), np.where(off_line[None], 0.0, conf),
                           max_reprojection_px=max_reprojection_px)
@@ -674,13 +672,10 @@ class LivePoseTriangulation:
     positions held. `bones`: the BoneLengthHold (its `lengths`), or None.
     """
 
-    def __init__(self, calibration, group=None, max_reprojection_px: float = 15.0, max_epipolar_px: float = 30.0,
+    def __init__(self, group, max_reprojection_px: float = 15.0, max_epipolar_px: float = 30.0,
                  fix_left_right: bool = True, window: int = 30, hold_bone_lengths: bool = True,
                  bone_warmup: int = 30):
-        from motion.capture.multiview import CameraGroup
-
-        self.calibration = calibration
-        self.group = CameraGroup.from_stereo(calibration) if group is None else group
+        self.group = group
         self.max_reprojection_px, self.max_epipolar_px = float(max_reprojection_px), float(max_epipolar_px)
         self.fix_left_right = bool(fix_left_right)
         # Decided over a window, one wrong early decision (a back view's guessed nose) is outvoted
@@ -691,9 +686,9 @@ class LivePoseTriangulation:
         self.previous = np.full((5, 3), np.nan)
 
     def push(self, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf) -> PoseTriangulation:
-        r = triangulate_pose_views(self.calibration, effectors_px, effectors_conf, effectors_reason, keypoints_px,
+        r = triangulate_pose_views(self.group, effectors_px, effectors_conf, effectors_reason, keypoints_px,
                                    keypoints_conf, self.previous, self.max_reprojection_px, self.max_epipolar_px,
-                                   self.fix_left_right, self.window, group=self.group)
+                                   self.fix_left_right, self.window)
         if self.bones is not None:
             r = replace(r, positions=self.bones.hold(r))
         self.previous = np.where(np.isfinite(r.positions), r.positions, self.previous)

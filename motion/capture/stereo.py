@@ -1,364 +1,41 @@
-"""The stereo pair: its calibration, triangulation into the world frame and the world's placement.
+"""A stereo pair — the two-camera case of motion.capture.multiview.CameraGroup — and what is done with it.
 
-This module owns `StereoCalibration` — the one object that holds both cameras, their relative pose
-and the left-camera -> world transform (``design/CONVENTIONS.md``: +Y up, floor Y = 0, the
-character faces +Z) — with its file format (OpenCV FileStorage YAML), triangulation of matched
-image points, the epipolar check, stereo calibration over detected board corners, and the two ways
-of placing the world: a board lying on the floor, or a floor fitted to the feet of a recording.
-Nothing downstream of `StereoCalibration.triangulate` sees a camera frame. Files with more than
-two cameras are motion.capture.multiview's (`CameraGroup`, `load_camera_group`); `load_calibration(path,
-cameras=(a, b))` picks a pair of them by name.
+This module owns what is particular to a pair of cameras: calibrating one from board views both
+cameras saw (`calibrate_stereo`), the two ways of placing the world (``design/CONVENTIONS.md``:
++Y up, floor Y = 0, the character faces +Z) — a board lying on the floor
+(`world_from_floor_board`) or a floor fitted to the feet of a recording (`world_from_feet`) —,
+and one pair of marker images detected and triangulated (`triangulate_pair`). The camera model,
+the calibration file, its checks and the triangulation are motion.capture.multiview's; a pair's
+camera 0 is its left camera and the placement of the world is given, as in the file, by the left
+camera: a point x in its frame is R_world·x + t_world in the world.
 """
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import NamedTuple, Sequence
 
 import cv2
 import numpy as np
 
 from motion.body.model import Character
-
-CALIBRATION_KEYS = ("image_width", "image_height", "K1", "D1", "K2", "D2", "R", "T", "R_world", "t_world", "rms")
+from motion.capture.multiview import DEFAULT_PAIR_NAMES, CalibrationError, Camera, CameraGroup
 
 # Provisional world when no floor is known: the left camera assumed level, +Y up, and an actor
 # facing the camera faces +Z (camera -Z); the origin stays at the left camera (floor unknown).
 FACING_CAMERA_ROTATION = np.diag([1.0, -1.0, -1.0])
 
 
-class CalibrationError(ValueError):
-    """A calibration file or calibration input that cannot be used (names the file/field)."""
-
-
-def _rotation_error(R: np.ndarray) -> float:
-    return float(np.abs(R @ R.T - np.eye(3)).max() + abs(np.linalg.det(R) - 1.0))
-
-
-def _is_camera_matrix(K: np.ndarray) -> bool:
-    """fx, fy > 0 and K[2,2] = 1 (K finite, 3x3); shared with motion.capture.multiview.Camera."""
-    return K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] == 1.0
-
-
-def _is_positive_int(v) -> bool:
-    """A whole number > 0 (an int, or a float with no fraction), not a bool."""
-    return not isinstance(v, bool) and float(v).is_integer() and v > 0
-
-
-@dataclass(frozen=True, eq=False)
-class StereoCalibration:
-    """Both cameras of the pair (OpenCV conventions) and the left camera -> world transform.
-
-    K1, D1 / K2, D2: intrinsics and distortion of the left / right camera. R, T: a point x in the
-    left camera frame is R·x + T in the right one (metres). R_world, t_world: left camera frame ->
-    world, X = R_world·x + t_world. rms: the calibration's reprojection RMS (px). image_size2: the
-    right camera's (width, height) when it differs from the left one's; None: the same.
-    """
-
-    image_width: int
-    image_height: int
-    K1: np.ndarray
-    D1: np.ndarray
-    K2: np.ndarray
-    D2: np.ndarray
-    R: np.ndarray
-    T: np.ndarray
-    R_world: np.ndarray = field(default_factory=lambda: FACING_CAMERA_ROTATION.copy())
-    t_world: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    rms: float = 0.0
-    source: str = field(default="calibration", compare=False)
-    image_size2: tuple[int, int] | None = None
-
-    def __post_init__(self):
-        src = self.source
-        shapes = {"K1": (3, 3), "K2": (3, 3), "R": (3, 3), "R_world": (3, 3)}
-        for name in ("K1", "D1", "K2", "D2", "R", "T", "R_world", "t_world"):
-            value = np.asarray(getattr(self, name), dtype=np.float64)
-            if name in ("D1", "D2", "T", "t_world"):
-                value = value.reshape(-1)
-            if not np.all(np.isfinite(value)):
-                raise CalibrationError(f"{src}: key {name!r} has non-finite values")
-            if name in shapes and value.shape != shapes[name]:
-                raise CalibrationError(f"{src}: key {name!r} must be a 3x3 matrix, got shape {value.shape}")
-            if name in ("T", "t_world") and value.shape != (3,):
-                raise CalibrationError(f"{src}: key {name!r} must have 3 values, got {value.size}")
-            if name in ("D1", "D2") and value.size not in (0, 4, 5, 8, 12, 14):
-                raise CalibrationError(f"{src}: key {name!r} must have 4, 5, 8, 12 or 14 coefficients, got {value.size}")
-            object.__setattr__(self, name, value)
-        for name in ("R", "R_world"):
-            if _rotation_error(getattr(self, name)) > 1e-4:
-                raise CalibrationError(f"{src}: key {name!r} is not a rotation matrix")
-        for name in ("K1", "K2"):
-            K = getattr(self, name)
-            if not _is_camera_matrix(K):
-                raise CalibrationError(f"{src}: key {name!r} is not a camera matrix (fx, fy > 0, K[2,2] = 1)")
-        for name in ("image_width", "image_height"):
-            v = getattr(self, name)
-            if not _is_positive_int(v):
-                raise CalibrationError(f"{src}: key {name!r} must be a positive integer, got {v!r}")
-            object.__setattr__(self, name, int(v))
-        if not np.isfinite(self.rms) or self.rms < 0:
-            raise CalibrationError(f"{src}: key 'rms' must be a non-negative number, got {self.rms!r}")
-        object.__setattr__(self, "rms", float(self.rms))
-        if self.image_size2 is not None:
-            size2 = tuple(self.image_size2)
-            if len(size2) != 2 or not all(_is_positive_int(v) for v in size2):
-                raise CalibrationError(f"{src}: keys 'image_width2', 'image_height2' must be positive integers, "
-                                       f"got {self.image_size2!r}")
-            size2 = (int(size2[0]), int(size2[1]))
-            object.__setattr__(self, "image_size2", None if size2 == (self.image_width, self.image_height) else size2)
-        if np.linalg.norm(self.T) == 0:
-            raise CalibrationError(f"{src}: key 'T' is zero: the two cameras cannot be at the same place")
-        # Derived, cached for the per-frame path.
-        object.__setattr__(self, "_P_right", np.hstack([self.R, self.T[:, None]]))
-
-    # ---- geometry -------------------------------------------------------------------------
-    @property
-    def image_size(self) -> tuple[int, int]:
-        return self.image_width, self.image_height
-
-    @property
-    def right_image_size(self) -> tuple[int, int]:
-        """(width, height) of the right camera's images."""
-        return self.image_size2 if self.image_size2 is not None else self.image_size
-
-    @property
-    def baseline(self) -> float:
-        """Distance between the camera centres (the units of T, metres)."""
-        return float(np.linalg.norm(self.T))
-
-    def camera_centres_world(self) -> np.ndarray:
-        """(2, 3) world positions of the left and right camera centres."""
-        right_in_left = -self.R.T @ self.T
-        return np.stack([self.t_world, self.R_world @ right_in_left + self.t_world])
-
-    def with_world(self, R_world: np.ndarray, t_world: np.ndarray) -> "StereoCalibration":
-        return dataclasses.replace(self, R_world=np.asarray(R_world, float), t_world=np.asarray(t_world, float))
-
-    def check_image_size(self, width: int, height: int, where: str = "images", camera: int = 1) -> None:
-        """A clear error when images of camera 1 (left) or 2 (right) do not have their calibrated size."""
-        size = self.image_size if camera == 1 else self.right_image_size
-        if (int(width), int(height)) != size:
-            which = "" if self.image_size2 is None else f" ({'left' if camera == 1 else 'right'} camera)"
-            raise CalibrationError(
-                f"image size mismatch: {where} are {width}x{height} px but {self.source} was calibrated "
-                f"at {size[0]}x{size[1]} px{which}")
-
-    def fundamental_matrix(self) -> np.ndarray:
-        """F with x_right^T F x_left = 0 in (distorted-free) pixel coordinates."""
-        t = self.T
-        tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-        F = np.linalg.inv(self.K2).T @ tx @ self.R @ np.linalg.inv(self.K1)
-        return F / np.linalg.norm(F)
-
-    def undistort(self, pts_left: np.ndarray, pts_right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pixel points (N, 2) of each camera -> normalised image coordinates (N, 2), NaN kept."""
-        return _normalise(pts_left, self.K1, self.D1), _normalise(pts_right, self.K2, self.D2)
-
-    def epipolar_distance(self, pts_left: np.ndarray, pts_right: np.ndarray) -> np.ndarray:
-        """(N,) symmetric distance (px, undistorted) of each match to the other's epipolar line.
-
-        A correct match of one marker is near 0; a wrong blob in one view is far off its line.
-        """
-        nl, nr = self.undistort(pts_left, pts_right)
-        return self._epipolar_from_normalised(nl, nr)
-
-    def _epipolar_from_normalised(self, nl: np.ndarray, nr: np.ndarray) -> np.ndarray:
-        t = self.T
-        tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-        E = tx @ self.R
-        hl = np.column_stack([nl, np.ones(len(nl))])
-        hr = np.column_stack([nr, np.ones(len(nr))])
-        line_r = hl @ E.T          # epipolar lines in the right (normalised) image
-        line_l = hr @ E            # and in the left one
-        num = np.abs(np.sum(hr * line_r, axis=1))
-        # Scale by focal length so the distance reads in pixels of each camera.
-        fr = 0.5 * (self.K2[0, 0] + self.K2[1, 1])
-        fl = 0.5 * (self.K1[0, 0] + self.K1[1, 1])
-        d_r = num / np.hypot(line_r[:, 0], line_r[:, 1]) * fr
-        d_l = num / np.hypot(line_l[:, 0], line_l[:, 1]) * fl
-        return 0.5 * (d_l + d_r)
-
-    def triangulate_camera(self, pts_left: np.ndarray, pts_right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Matched pixel points (N, 2) -> points in the left camera frame (N, 3) and reprojection error (N,).
-
-        The error is the mean over both views of the distance (px, undistorted) between the
-        observed point and the projection of the triangulated point. A row with a NaN in either
-        view gives NaN in both outputs.
-        """
-        nl, nr = self.undistort(pts_left, pts_right)
-        return self._triangulate_normalised(nl, nr)
-
-    def _triangulate_normalised(self, nl: np.ndarray, nr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        X = np.full((len(nl), 3), np.nan)
-        err = np.full(len(nl), np.nan)
-        ok = np.isfinite(nl).all(axis=1) & np.isfinite(nr).all(axis=1)
-        if not ok.any():
-            return X, err
-        a, b = nl[ok], nr[ok]
-        P2 = self._P_right
-        # Linear (DLT) triangulation, batched. Left view P1 = [I | 0] gives the rows
-        # (-1, 0, x, 0) and (0, -1, y, 0); the right view x·P2[2] - P2[0], y·P2[2] - P2[1].
-        m = len(a)
-        A = np.zeros((m, 4, 4))
-        A[:, 0, 0] = -1.0
-        A[:, 0, 2] = a[:, 0]
-        A[:, 1, 1] = -1.0
-        A[:, 1, 2] = a[:, 1]
-        A[:, 2] = b[:, 0:1] * P2[2] - P2[0]
-        A[:, 3] = b[:, 1:2] * P2[2] - P2[1]
-        # Inhomogeneous least squares (X, 1): the normal equations of the 4x3 system.
-        M = A[:, :, :3]
-        Mt = M.transpose(0, 2, 1)
-        pts = np.linalg.solve(Mt @ M, -(Mt @ A[:, :, 3:4]))[:, :, 0]
-        pr = pts @ self.R.T + self.T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            el = np.hypot(pts[:, 0] / pts[:, 2] - a[:, 0], pts[:, 1] / pts[:, 2] - a[:, 1]) * self.K1[0, 0]
-            er = np.hypot(pr[:, 0] / pr[:, 2] - b[:, 0], pr[:, 1] / pr[:, 2] - b[:, 1]) * self.K2[0, 0]
-        e = 0.5 * (el + er)
-        # A point behind either camera is no observation of anything real.
-        behind = (pts[:, 2] <= 0) | (pr[:, 2] <= 0)
-        pts[behind] = np.nan
-        e[behind] = np.nan
-        X[ok] = pts
-        err[ok] = e
-        return X, err
-
-    def triangulate(self, pts_left: np.ndarray, pts_right: np.ndarray,
-                    max_epipolar_px: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Matched pixel points (N, 2) in both views -> (world points (N, 3), reprojection error px (N,)).
-
-        Points not seen in a view are NaN there and come out NaN (never zero). With
-        max_epipolar_px, a match farther than that from its epipolar line is also NaN (a wrong
-        blob in one view). Works on a whole clip as well: (T, N, 2) -> (T, N, 3), (T, N).
-        """
-        pl = np.asarray(pts_left, dtype=np.float64)
-        pr = np.asarray(pts_right, dtype=np.float64)
-        if pl.shape != pr.shape or pl.shape[-1] != 2:
-            raise ValueError(f"triangulate: left {pl.shape} and right {pr.shape} must both be (..., 2) and match")
-        lead = pl.shape[:-1]
-        nl, nr = self.undistort(pl.reshape(-1, 2), pr.reshape(-1, 2))
-        Xc, err = self._triangulate_normalised(nl, nr)
-        if max_epipolar_px is not None:
-            far = self._epipolar_from_normalised(nl, nr) > max_epipolar_px
-            Xc[far] = np.nan
-            err[far] = np.nan
-        Xw = Xc @ self.R_world.T + self.t_world
-        return Xw.reshape(*lead, 3), err.reshape(lead)
-
-    def project(self, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """World points (N, 3) -> pixels in the left and right image (N, 2) each (with distortion),
-        and depths (N, 2) along each camera's optical axis (<= 0: behind the camera)."""
-        Xw = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
-        xl = (Xw - self.t_world) @ self.R_world      # = R_world^T (X - t)
-        xr = xl @ self.R.T + self.T
-        out = []
-        for x, K, D in ((xl, self.K1, self.D1), (xr, self.K2, self.D2)):
-            uv = np.full((len(x), 2), np.nan)
-            good = np.all(np.isfinite(x), axis=1) & (x[:, 2] > 1e-9)
-            if good.any():
-                p, _ = cv2.projectPoints(x[good].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, D)
-                uv[good] = p.reshape(-1, 2)
-            out.append(uv)
-        return out[0], out[1], np.column_stack([xl[:, 2], xr[:, 2]])
-
-    # ---- files ----------------------------------------------------------------------------
-    def save_calibration(self, path: str | Path) -> None:
-        """Write the conventions' calibration YAML (cv2.FileStorage)."""
-        path = str(path)
-        fs = cv2.FileStorage(path, cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
-        if not fs.isOpened():
-            raise CalibrationError(f"{path}: cannot open for writing")
-        try:
-            fs.write("image_width", int(self.image_width))
-            fs.write("image_height", int(self.image_height))
-            for name in ("K1", "D1", "K2", "D2", "R"):
-                fs.write(name, np.asarray(getattr(self, name), dtype=np.float64).reshape(
-                    (3, 3) if name in ("K1", "K2", "R") else (1, -1)))
-            fs.write("T", self.T.reshape(3, 1))
-            fs.write("R_world", self.R_world)
-            fs.write("t_world", self.t_world.reshape(3, 1))
-            fs.write("rms", float(self.rms))
-            if self.image_size2 is not None:
-                fs.write("image_width2", int(self.image_size2[0]))
-                fs.write("image_height2", int(self.image_size2[1]))
-        finally:
-            fs.release()
-
-
-def _normalise(pts: np.ndarray, K: np.ndarray, D: np.ndarray) -> np.ndarray:
-    pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
-    ok = np.isfinite(pts).all(axis=1)
-    if ok.all():
-        return cv2.undistortPoints(pts.reshape(-1, 1, 2), K, D).reshape(-1, 2)
-    out = np.full(pts.shape, np.nan)
-    if ok.any():
-        out[ok] = cv2.undistortPoints(pts[ok].reshape(-1, 1, 2), K, D).reshape(-1, 2)
-    return out
-
-
-def load_calibration(path: str | Path, cameras: Sequence[str] | None = None) -> StereoCalibration:
-    """Read a calibration YAML; a missing file, unparsable file or missing key is a CalibrationError.
-
-    cameras: two camera names of a file with more (camera_names; motion.capture.multiview.load_camera_group)
-    to use as the left and right camera; default cameras 1 and 2.
-    """
-    if cameras is not None:
-        from motion.capture.multiview import load_camera_group   # the N-camera file; imports this module
-
-        if len(cameras) != 2:
-            raise CalibrationError(f"{path}: a stereo pair is two cameras, got {list(cameras)}")
-        return load_camera_group(path).stereo(cameras[0], cameras[1])
-    path = Path(path)
-    if not path.is_file():
-        raise CalibrationError(f"{path}: calibration file not found")
-    try:
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except Exception as exc:  # cv2 raises SystemError wrapping cv2.error on a parse error
-        cause = exc.__cause__ if exc.__cause__ is not None else exc
-        detail = str(cause).strip().splitlines()[-1] if str(cause).strip() else type(cause).__name__
-        raise CalibrationError(f"{path}: not an OpenCV FileStorage YAML calibration ({detail})") from None
-    if not fs.isOpened():
-        raise CalibrationError(f"{path}: cannot be opened as an OpenCV FileStorage YAML calibration")
-    try:
-        values = {}
-        for key in CALIBRATION_KEYS:
-            node = fs.getNode(key)
-            if node.empty() or node.isNone():
-                raise CalibrationError(f"{path}: missing key {key!r} (expected keys {list(CALIBRATION_KEYS)})")
-            if key in ("image_width", "image_height", "rms"):
-                if not (node.isInt() or node.isReal()):
-                    raise CalibrationError(f"{path}: key {key!r} must be a number")
-                values[key] = node.real()
-            else:
-                mat = node.mat() if node.isMap() else None
-                if mat is None:
-                    raise CalibrationError(f"{path}: key {key!r} must be an opencv-matrix")
-                values[key] = mat
-        # The right camera's own size (written when it differs; absent in most files).
-        w2, h2 = fs.getNode("image_width2"), fs.getNode("image_height2")
-        if not (w2.empty() or w2.isNone() or h2.empty() or h2.isNone()):
-            if not ((w2.isInt() or w2.isReal()) and (h2.isInt() or h2.isReal())):
-                raise CalibrationError(f"{path}: keys 'image_width2', 'image_height2' must be numbers")
-            values["image_size2"] = (w2.real(), h2.real())
-    finally:
-        fs.release()
-    return StereoCalibration(source=str(path), **values)
-
-
 # ---- calibration from board detections ----------------------------------------------------
 def calibrate_stereo(object_points: Sequence[np.ndarray], img_points_left: Sequence[np.ndarray],
                      img_points_right: Sequence[np.ndarray], image_size: tuple[int, int],
-                     refine_intrinsics: bool = False) -> tuple[StereoCalibration, np.ndarray, float]:
+                     refine_intrinsics: bool = False) -> tuple[CameraGroup, np.ndarray, float]:
     """Calibrate both cameras and the pair from board views seen by both cameras.
 
     object_points[i] (M_i, 3) board points (metres), img_points_left/right[i] (M_i, 2) the same
     points in each image. Each camera is calibrated alone first (cv2.calibrateCamera), then the
     pair with those intrinsics fixed (cv2.stereoCalibrateExtended; OpenCV's advice, which stays
-    stable with few views) or jointly refined with refine_intrinsics. Returns (calibration with
-    the provisional world FACING_CAMERA_ROTATION, per-view RMS (views, 2) px for left/right,
-    overall stereo RMS px).
+    stable with few views) or jointly refined with refine_intrinsics. Returns (the pair, cameras
+    "left" and "right", in the provisional world FACING_CAMERA_ROTATION, per-view RMS (views, 2)
+    px for left/right, overall stereo RMS px).
     """
     n = len(object_points)
     if n != len(img_points_left) or n != len(img_points_right):
@@ -385,8 +62,12 @@ def calibrate_stereo(object_points: Sequence[np.ndarray], img_points_left: Seque
     criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-6)
     rms, K1, D1, K2, D2, Rm, T, _, _, _, _, per_view = cv2.stereoCalibrateExtended(
         obj, L, R, K1, D1, K2, D2, size, None, None, flags=flags, criteria=criteria)
-    calib = StereoCalibration(image_width=size[0], image_height=size[1], K1=K1, D1=D1, K2=K2, D2=D2,
-                              R=Rm, T=T, rms=float(rms), source="calibrate_stereo")
+    if np.linalg.norm(T) == 0:
+        raise CalibrationError("calibrate_stereo: the two cameras came out at the same place (T = 0)")
+    R1 = FACING_CAMERA_ROTATION.T            # the left camera at the world's origin
+    left = Camera(DEFAULT_PAIR_NAMES[0], K1, D1, R1, np.zeros(3), *size)
+    right = Camera(DEFAULT_PAIR_NAMES[1], K2, D2, Rm @ R1, np.asarray(T, np.float64).reshape(3), *size)
+    calib = CameraGroup((left, right), rms=float(rms), source="calibrate_stereo")
     return calib, np.asarray(per_view, dtype=np.float64).reshape(n, 2), float(rms)
 
 
@@ -418,7 +99,7 @@ def _world_from_floor_frame(up_cam: np.ndarray, forward_cam: np.ndarray, origin_
     return R_world, t_world
 
 
-def world_from_floor_board(calibration: StereoCalibration, object_points: np.ndarray,
+def world_from_floor_board(calibration: CameraGroup, object_points: np.ndarray,
                            img_points_left: np.ndarray, img_points_right: np.ndarray,
                            forward: str = "toward_camera", board_thickness: float = 0.0
                            ) -> tuple[np.ndarray, np.ndarray, float]:
@@ -437,8 +118,10 @@ def world_from_floor_board(calibration: StereoCalibration, object_points: np.nda
     a residual of more than a few mm means the calibration and the board's square size disagree.
     """
     obj = np.asarray(object_points, np.float64).reshape(-1, 3)
-    pts_c, _ = calibration.triangulate_camera(np.asarray(img_points_left, np.float64).reshape(-1, 2),
-                                              np.asarray(img_points_right, np.float64).reshape(-1, 2))
+    in_left = calibration.with_world(np.eye(3), np.zeros(3))      # the world = the left camera's frame
+    pts_c = in_left.triangulate(np.stack([np.asarray(img_points_left, np.float64).reshape(-1, 2),
+                                          np.asarray(img_points_right, np.float64).reshape(-1, 2)]),
+                                max_reprojection_px=np.inf).points
     good = np.all(np.isfinite(pts_c), axis=1)
     if good.sum() < 4:
         raise CalibrationError(f"world_from_floor_board: only {int(good.sum())} board corners triangulated (need 4)")
@@ -449,7 +132,7 @@ def world_from_floor_board(calibration: StereoCalibration, object_points: np.nda
         normal = -normal
     origin = centre - board_thickness * normal
     # Horizontal direction from the board to the middle of the two cameras.
-    cams = 0.5 * (np.zeros(3) + (-calibration.R.T @ calibration.T))
+    cams = in_left.centres()[:2].mean(axis=0)
     to_cam = (cams - centre) - np.dot(cams - centre, normal) * normal
     axes = {"+x": R_bc[:, 0], "-x": -R_bc[:, 0], "+y": R_bc[:, 1], "-y": -R_bc[:, 1]}
     if forward in ("toward_camera", "away_from_camera"):
@@ -543,11 +226,6 @@ def world_from_feet(foot_points_camera: np.ndarray, stance_height: float | None 
     return _world_from_floor_frame(normal, forward, origin)
 
 
-def save_calibration(calibration: StereoCalibration, path: str | Path) -> None:
-    """Write `calibration` to `path` as the conventions' YAML (same as calibration.save_calibration)."""
-    calibration.save_calibration(path)
-
-
 # ---- one stereo pair of marker images -------------------------------------------------------
 
 # Why an effector of a pair is invalid, in the order they are checked.
@@ -571,14 +249,17 @@ class PairTriangulation(NamedTuple):
     reason: np.ndarray
 
 
-def triangulate_pair(calibration, detectors, left: np.ndarray, right: np.ndarray,
+def triangulate_pair(calibration: CameraGroup, detectors, left: np.ndarray, right: np.ndarray,
                      max_reprojection_px: float, max_epipolar_px: float) -> PairTriangulation:
-    """Detect the five markers in both images (one detector per camera) and triangulate them."""
+    """Detect the five markers in both images (one detector per camera) and triangulate them with
+    the pair's calibration (the group's triangulation, none of its views dropped; the reprojection
+    error is the mean of both views')."""
     (cl, fl, kl), (cr, fr, kr) = detectors[0].detect(left), detectors[1].detect(right)
     both = fl & fr
     ml = np.where(both[:, None], cl, np.nan)
     mr = np.where(both[:, None], cr, np.nan)
-    pts, err = calibration.triangulate(ml, mr)
+    fit = calibration.triangulate(np.stack([ml, mr]), max_reprojection_px=np.inf)
+    pts, err = fit.points, fit.mean_error()
     epi = calibration.epipolar_distance(ml, mr)
     off_line = both & ~(epi <= max_epipolar_px)
     bad_fit = both & ~off_line & ~(err <= max_reprojection_px)    # NaN error (behind a camera) too

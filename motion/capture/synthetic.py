@@ -3,8 +3,8 @@
 With these the whole graph runs without any outside file, and its tests know the exact truth:
 `generated_walk` builds a walk of a `motion.body.model.Character` from joint angles and runs them
 through `motion.body.model.forward_kinematics` (the positions ARE the FK of the angles);
-`default_rig` is two pinhole cameras with an exact `motion.capture.stereo.StereoCalibration` (world
-transform included); `render_stereo_pair` draws a grey body and the five coloured markers as the
+`default_rig` is two pinhole cameras with an exact calibration (a `motion.capture.multiview.CameraGroup`
+of two, world included); `render_stereo_pair` draws a grey body and the five coloured markers as the
 cameras would see them (depth-sized discs, painter's-order occlusion, noise, occluders). Any
 effector track can be rendered, e.g. the real mocap clips for the benchmarks.
 """
@@ -18,7 +18,7 @@ import numpy as np
 
 from motion.body.model import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, Character, forward_kinematics, limb_bases
 from motion.capture.markers import EFFECTOR_HUES, marker_bgr
-from motion.capture.stereo import StereoCalibration
+from motion.capture.multiview import Camera, CameraGroup
 
 # ---- the generated walk ---------------------------------------------------------------------
 
@@ -155,14 +155,14 @@ def _look_at(centre: np.ndarray, target: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.n
 class StereoRig:
     """Two virtual pinhole cameras and what the renderer needs to draw a body for them."""
 
-    calibration: StereoCalibration
+    calibration: CameraGroup
     character: Character = field(default_factory=Character)
     background_grey: int = 96
     body_grey: int = 165
 
     @property
     def image_size(self) -> tuple[int, int]:
-        return self.calibration.image_size
+        return self.calibration.cameras[0].size
 
     @classmethod
     def looking_at(cls, centre_a, centre_b, target, image_size=(640, 480), focal_px: float = 554.0,
@@ -180,10 +180,8 @@ class StereoRig:
         (Ra, ca), (Rb, cb) = cams
         if (Ra @ (cb - ca))[0] < 0:       # b is on a's image left: swap
             (Ra, ca), (Rb, cb) = (Rb, cb), (Ra, ca)
-        R = Rb @ Ra.T
-        T = Rb @ (ca - cb)
-        calib = StereoCalibration(image_width=w, image_height=h, K1=K, D1=D, K2=K.copy(), D2=D.copy(),
-                                  R=R, T=T, R_world=Ra.T, t_world=ca, rms=0.0, source="synthetic rig")
+        calib = CameraGroup((Camera("left", K, D, Ra, -Ra @ ca, w, h), Camera("right", K.copy(), D.copy(), Rb, -Rb @ cb, w, h)),
+                            rms=0.0, source="synthetic rig")
         return cls(calibration=calib, **kwargs)
 
 
@@ -254,9 +252,9 @@ def _draw_scene(img: np.ndarray, view: int, rig: StereoRig, points: Mapping[str,
     calibration = rig.calibration
     names = [k for k, v in points.items() if np.all(np.isfinite(v))]
     pts = np.array([points[k] for k in names]).reshape(-1, 3)
-    uvl, uvr, depth = calibration.project(np.vstack([pts, markers]))
-    uv, z = (uvl, uvr)[view], depth[:, view]
-    f = (calibration.K1, calibration.K2)[view][0, 0]
+    camera = calibration.cameras[view]
+    uv, z = camera.project(np.vstack([pts, markers]))
+    f = camera.K[0, 0]
     index = {k: i for i, k in enumerate(names)}
     grey = (rig.body_grey,) * 3
     items = []          # (depth, draw)
@@ -387,19 +385,13 @@ def render_planar_target(rig: StereoRig, texture: np.ndarray, metres_per_pixel: 
     tex = texture if texture.ndim == 2 else cv2.cvtColor(texture, cv2.COLOR_BGR2GRAY)
     Rb = np.asarray(board_rotation, float).reshape(3, 3)
     tb = np.asarray(board_translation, float).reshape(3)
-    c = rig.calibration
-    w, h = c.image_size
+    w, h = rig.image_size
     s = int(supersample)
-    right_centre = -c.R.T @ c.T
     out = []
-    for view, (K, D) in enumerate(((c.K1, c.D1), (c.K2, c.D2))):
-        rays = _pixel_rays(K, D, w, h, s)
-        if view == 0:
-            origin_l, rays_l = np.zeros(3), rays
-        else:
-            origin_l, rays_l = right_centre, rays @ c.R       # R^T · ray, row-wise
-        o_w = c.R_world @ origin_l + c.t_world
-        d_w = rays_l @ c.R_world.T
+    for camera in rig.calibration.cameras:
+        rays = _pixel_rays(camera.K, camera.D, w, h, s)
+        o_w = camera.centre()
+        d_w = rays @ camera.R                                 # R^T · ray, row-wise: camera -> world
         o_b = Rb.T @ (o_w - tb)
         d_b = d_w @ Rb
         with np.errstate(divide="ignore", invalid="ignore"):
