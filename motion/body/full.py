@@ -1,0 +1,838 @@
+"""The full-body skeleton (`body: full`): its bones, their lengths over a take, its analytic solver,
+forward kinematics, anatomical joint limits and the limit-and-refit of its joint-angle curves.
+
+This module owns the whole-body skeleton of ``design/CONVENTIONS.md`` ("The whole body"): the
+humanoid joints ``HUMANOID_JOINTS`` (the HumanIK/Mixamo names, parents before children), their
+T-pose rest (facing +Z, +X = the character's left, +Y up, metres; every joint's rest frame is
+the world's axes, so a joint's local rotation is ``R_parent_world^T · R_world``) and the rotations
+as BVH ``Zrotation Xrotation Yrotation`` Euler angles (R = Rz·Rx·Ry, degrees, local to the parent).
+
+Where each joint sits (``full_body_fk``): ``Hips`` at the hips' midpoint; ``Spine`` (lumbar) and
+``Chest`` above it; ``Neck`` at the shoulders' midpoint; ``Head`` at the ears' midpoint (the
+effector ``Head``); the clavicles ``LeftShoulder``/``RightShoulder`` start at the Neck's point and
+end at the shoulder keypoints (``LeftArm``), then ``LeftForeArm`` (elbow), ``LeftHand`` (wrist);
+``LeftUpLeg`` (hip keypoint), ``LeftLeg`` (knee), ``LeftFoot`` (ankle).
+
+The solver (``solve_full_body``), per segment, the lengths held:
+- pelvis: position at the hips' midpoint, left axis along the hips, up along the trunk (hips'
+  midpoint to shoulders' midpoint) made orthogonal to it;
+- spine: the lumbar joint straight above the pelvis; from there a two-link chain (Spine -> Chest
+  -> Neck) reaches the shoulders' midpoint, bending backwards (convex behind) in the plane across
+  the shoulders, so a shorter trunk than the body's bends at the chest, as a spine flexes; the
+  Spine's twist is halfway between the pelvis's and the shoulders', the Chest's the shoulders';
+- neck: towards the Head point (twisted like the head where the ears are seen); head: left axis
+  along the ears, forward towards the nose;
+- each arm and leg: a two-link chain reaching the wrist (ankle) exactly, its bend plane through
+  the elbow (knee) keypoint: the shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion
+  moves the forearm towards +Z in the rest pose, the shin towards -Z). Of the two ways to bend a
+  hinge into that plane (flexion θ, or -θ with the upper segment turned half a turn about its
+  axis) the first frame takes the less twisted, every later one the way whose twist is nearer
+  the previous frame's, unless it is twisted beyond 90° + ``TWIST_HYSTERESIS_DEG``; so a hanging
+  arm's elbow flexes
+  forwards, a knee backwards, and an elbow or knee bent the wrong way shows as negative flexion
+  (rejected by the limits) instead of as a shoulder or hip twisted by half a turn;
+- hands and feet have no orientation in the keypoints: hands keep the forearm's, feet the pelvis's.
+
+A point missing in a frame: the joint it drives keeps its local rotation from the nearest frame
+where it was solved (the rest pose where never), is invalid and flagged ``Flag.MISSING``; its
+children are still solved from their own points where those are seen.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Mapping, NamedTuple
+
+import numpy as np
+
+from motion.body.ik import wrap180
+from motion.body.model import EFFECTORS
+from motion.curves.splines import fit_bspline
+from msgs.types import Flag
+
+BODY_POINTS = ("LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow", "LeftHip", "RightHip",
+               "LeftKnee", "RightKnee", "Nose", "LeftEar", "RightEar")
+KEYPOINTS = EFFECTORS + BODY_POINTS
+
+HUMANOID_JOINTS = ("Hips", "Spine", "Chest", "Neck", "Head", "LeftShoulder", "LeftArm", "LeftForeArm",
+                   "LeftHand", "RightShoulder", "RightArm", "RightForeArm", "RightHand", "LeftUpLeg", "LeftLeg",
+                   "LeftFoot", "RightUpLeg", "RightLeg", "RightFoot")
+_PARENT_NAMES = {"Hips": None, "Spine": "Hips", "Chest": "Spine", "Neck": "Chest", "Head": "Neck",
+                 "LeftShoulder": "Chest", "LeftArm": "LeftShoulder", "LeftForeArm": "LeftArm",
+                 "LeftHand": "LeftForeArm", "RightShoulder": "Chest", "RightArm": "RightShoulder",
+                 "RightForeArm": "RightArm", "RightHand": "RightForeArm", "LeftUpLeg": "Hips",
+                 "LeftLeg": "LeftUpLeg", "LeftFoot": "LeftLeg", "RightUpLeg": "Hips", "RightLeg": "RightUpLeg",
+                 "RightFoot": "RightLeg"}
+HUMANOID_PARENTS = tuple(-1 if _PARENT_NAMES[j] is None else HUMANOID_JOINTS.index(_PARENT_NAMES[j])
+                         for j in HUMANOID_JOINTS)
+J = {name: i for i, name in enumerate(HUMANOID_JOINTS)}
+
+# The keypoint of HUMANOID_JOINTS each keypoint-placed joint sits at (full_body_fk's promise).
+JOINT_KEYPOINTS = {"Head": "Head", "LeftArm": "LeftShoulder", "RightArm": "RightShoulder",
+                   "LeftForeArm": "LeftElbow", "RightForeArm": "RightElbow", "LeftHand": "LeftHand",
+                   "RightHand": "RightHand", "LeftUpLeg": "LeftHip", "RightUpLeg": "RightHip",
+                   "LeftLeg": "LeftKnee", "RightLeg": "RightKnee", "LeftFoot": "LeftFoot",
+                   "RightFoot": "RightFoot"}
+
+# The limbs: (upper joint, hinge joint, end joint, base keypoint, middle keypoint, end keypoint,
+# the upper segment's rest direction r, the rest direction q the distal segment flexes towards).
+_X, _Y, _Z = np.eye(3)
+LIMB_CHAINS = (
+    ("LeftArm", "LeftForeArm", "LeftHand", "LeftShoulder", "LeftElbow", "LeftHand", _X, _Z),
+    ("RightArm", "RightForeArm", "RightHand", "RightShoulder", "RightElbow", "RightHand", -_X, _Z),
+    ("LeftUpLeg", "LeftLeg", "LeftFoot", "LeftHip", "LeftKnee", "LeftFoot", -_Y, -_Z),
+    ("RightUpLeg", "RightLeg", "RightFoot", "RightHip", "RightKnee", "RightFoot", -_Y, -_Z),
+)
+# A hinge's Euler channel (index into Z, X, Y) and sign: the hinge axis is r x q.
+HINGE_CHANNEL = {"LeftForeArm": (2, -1.0), "RightForeArm": (2, 1.0), "LeftLeg": (1, 1.0), "RightLeg": (1, 1.0)}
+# A limb keeps its way of bending while its upper segment's twist stays within 90° + this.
+TWIST_HYSTERESIS_DEG = 30.0
+# Below this bend (degrees, at the middle keypoint) a limb's bend plane is turned towards the
+# zero-twist one in proportion (_solve_limb): the plane of a straight limb is noise.
+SWIVEL_FULL_BEND_DEG = 6.0
+_EPS = 1e-9
+
+
+class FullBodyError(ValueError):
+    """Bad input to the full-body skeleton: names the argument and what is wrong."""
+
+
+# ---- the body --------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FullBody:
+    """Bone lengths of the full-body skeleton, metres (defaults: an adult of about 1.75 m).
+
+    ``measured``: the fields measured from keypoints; the others are assumed (a prior, scaled).
+    ``lumbar``, ``chest``, ``upper_chest`` split the trunk (hips' midpoint to shoulders' midpoint);
+    ``neck``: shoulders' midpoint to the ears' midpoint; ``head``, ``hand``, ``foot``: the End
+    Sites' lengths (never seen by the keypoints). Limbs have a length per side (a person's, and
+    a mocap skeleton's, differ by up to 1.5 cm: the Xia clip's upper arms 0.281 and 0.296 m)."""
+
+    hip_half_width: float = 0.095
+    lumbar: float = 0.10
+    chest: float = 0.18
+    upper_chest: float = 0.22
+    neck: float = 0.20
+    head: float = 0.12
+    shoulder_half_width: float = 0.18
+    left_upper_arm: float = 0.28
+    left_forearm: float = 0.25
+    right_upper_arm: float = 0.28
+    right_forearm: float = 0.25
+    hand: float = 0.08
+    left_thigh: float = 0.42
+    left_shin: float = 0.41
+    right_thigh: float = 0.42
+    right_shin: float = 0.41
+    foot: float = 0.14
+    measured: tuple[str, ...] = ()
+
+    @classmethod
+    def length_fields(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls) if f.name != "measured")
+
+    def __post_init__(self):
+        for name in self.length_fields():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not np.isfinite(v) or v <= 0:
+                raise FullBodyError(f"FullBody.{name} must be a positive number of metres, got {v!r}")
+        unknown = sorted(set(self.measured) - set(self.length_fields()))
+        if unknown:
+            raise FullBodyError(f"FullBody.measured names unknown field(s) {unknown}")
+
+    def to_dict(self) -> dict:
+        d = {k: float(v) for k, v in asdict(self).items() if k != "measured"}
+        d["measured"] = list(self.measured)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping, source: str = "full_body") -> "FullBody":
+        if not isinstance(d, Mapping):
+            raise FullBodyError(f"{source}: expected a mapping of FullBody fields, got {type(d).__name__}")
+        names = cls.length_fields()
+        unknown = sorted(set(d) - set(names) - {"measured"})
+        if unknown:
+            raise FullBodyError(f"{source}: unknown field(s) {unknown}; expected {list(names)} and 'measured'")
+        missing = [n for n in names if n not in d]
+        if missing:
+            raise FullBodyError(f"{source}: missing field(s) {missing}")
+        measured = d.get("measured", ())
+        if isinstance(measured, str) or not all(isinstance(m, str) for m in measured):
+            raise FullBodyError(f"{source}: 'measured' must be a list of field names, got {measured!r}")
+        try:
+            return cls(**{n: d[n] for n in names}, measured=tuple(measured))
+        except FullBodyError as e:
+            raise FullBodyError(f"{source}: {e}") from None
+
+    def rest_offsets(self) -> dict[str, np.ndarray]:
+        """{joint: (3,) offset from its parent in the T-pose} (Hips: zeros, its position is the root's)."""
+        s, hw = self.shoulder_half_width, self.hip_half_width
+        return {
+            "Hips": np.zeros(3), "Spine": self.lumbar * _Y, "Chest": self.chest * _Y,
+            "Neck": self.upper_chest * _Y, "Head": self.neck * _Y,
+            "LeftShoulder": self.upper_chest * _Y, "LeftArm": s * _X, "LeftForeArm": self.left_upper_arm * _X,
+            "LeftHand": self.left_forearm * _X,
+            "RightShoulder": self.upper_chest * _Y, "RightArm": -s * _X, "RightForeArm": -self.right_upper_arm * _X,
+            "RightHand": -self.right_forearm * _X,
+            "LeftUpLeg": hw * _X, "LeftLeg": -self.left_thigh * _Y, "LeftFoot": -self.left_shin * _Y,
+            "RightUpLeg": -hw * _X, "RightLeg": -self.right_thigh * _Y, "RightFoot": -self.right_shin * _Y,
+        }
+
+    def end_sites(self) -> dict[str, np.ndarray]:
+        """{leaf joint: (3,) End Site offset} for the BVH (head top, hand, foot pointing forward)."""
+        return {"Head": self.head * _Y, "LeftHand": self.hand * _X, "RightHand": -self.hand * _X,
+                "LeftFoot": self.foot * _Z, "RightFoot": self.foot * _Z}
+
+
+# Which keypoints measure which field: each bone as (field, [(point a, point b), ...]) per side;
+# "mid:" points are midpoints of a left/right pair.
+_BONES = (
+    ("hip_half_width", (("LeftHip", "RightHip"),), 0.5),
+    ("shoulder_half_width", (("LeftShoulder", "RightShoulder"),), 0.5),
+    ("trunk", (("mid:Hip", "mid:Shoulder"),), 1.0),
+    ("neck", (("mid:Shoulder", "Head"),), 1.0),
+    ("left_upper_arm", (("LeftShoulder", "LeftElbow"),), 1.0),
+    ("right_upper_arm", (("RightShoulder", "RightElbow"),), 1.0),
+    ("left_forearm", (("LeftElbow", "LeftHand"),), 1.0),
+    ("right_forearm", (("RightElbow", "RightHand"),), 1.0),
+    ("left_thigh", (("LeftHip", "LeftKnee"),), 1.0),
+    ("right_thigh", (("RightHip", "RightKnee"),), 1.0),
+    ("left_shin", (("LeftKnee", "LeftFoot"),), 1.0),
+    ("right_shin", (("RightKnee", "RightFoot"),), 1.0),
+)
+TRUNK_FIELDS = ("lumbar", "chest", "upper_chest")
+
+
+def _check_points(points, valid, names, where: str):
+    if isinstance(names, str) or not all(isinstance(n, str) for n in names):
+        raise FullBodyError(f"{where}: names must be a sequence of point names, got {names!r}")
+    names = tuple(names)
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise FullBodyError(f"{where}: names lists {dup} more than once")
+    unknown = [n for n in names if n not in KEYPOINTS]
+    if unknown:
+        raise FullBodyError(f"{where}: names has unknown point(s) {unknown}; known: {list(KEYPOINTS)}")
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 3 or points.shape[1:] != (len(names), 3):
+        raise FullBodyError(f"{where}: points must be (N, {len(names)}, 3) for the {len(names)} names, "
+                            f"got {points.shape}")
+    valid = np.asarray(valid)
+    if valid.shape != points.shape[:2]:
+        raise FullBodyError(f"{where}: valid must be {points.shape[:2]} like points' (N, K), got {valid.shape}")
+    valid = valid.astype(bool) & np.isfinite(points).all(axis=2)
+    n = points.shape[0]
+    pts, ok = {}, {}
+    for k in KEYPOINTS:
+        if k in names:
+            i = names.index(k)
+            pts[k], ok[k] = points[:, i], valid[:, i].copy()
+        else:
+            pts[k], ok[k] = np.full((n, 3), np.nan), np.zeros(n, bool)
+    for side in ("Hip", "Shoulder"):
+        a, b = f"Left{side}", f"Right{side}"
+        pts[f"mid:{side}"] = 0.5 * (pts[a] + pts[b])
+        ok[f"mid:{side}"] = ok[a] & ok[b]
+    return pts, ok, n
+
+
+def estimate_full_body(points, valid, names=KEYPOINTS, prior: FullBody | None = None) -> FullBody:
+    """Bone lengths over a take: the median of each bone's length over the frames that see both
+    its ends (each side its own; half the distance for the half widths; the trunk split into
+    lumbar/chest/upper_chest in the prior's proportions). A bone never seen comes from ``prior``
+    (default ``FullBody()``) scaled by the median ratio of the measured bones to the prior's;
+    a limb bone seen on one side only takes the other side's; ``measured`` lists the measured fields. FullBodyError for bad shapes or nothing measurable."""
+    pts, ok, n = _check_points(points, valid, names, "estimate_full_body")
+    prior = FullBody() if prior is None else prior
+    if not isinstance(prior, FullBody):
+        raise FullBodyError(f"estimate_full_body: prior must be a FullBody, got {type(prior).__name__}")
+    values = {}
+    for name, pairs, factor in _BONES:
+        samples = [factor * np.linalg.norm(pts[b][ok[a] & ok[b]] - pts[a][ok[a] & ok[b]], axis=1)
+                   for a, b in pairs]
+        samples = np.concatenate(samples)
+        samples = samples[samples > _EPS]
+        if samples.size:
+            values[name] = float(np.median(samples))
+    if not values:
+        raise FullBodyError(f"estimate_full_body: no bone is seen whole in any of the {n} frames "
+                            f"(names: {list(names)})")
+    prior_trunk = sum(getattr(prior, f) for f in TRUNK_FIELDS)
+    ratios = [v / (prior_trunk if k == "trunk" else getattr(prior, k)) for k, v in values.items()]
+    scale = float(np.median(ratios))
+    out = {f: getattr(prior, f) * scale for f in FullBody.length_fields()}
+    measured = []
+    for k, v in values.items():
+        if k == "trunk":
+            for f in TRUNK_FIELDS:
+                out[f] = v * getattr(prior, f) / prior_trunk
+            measured += list(TRUNK_FIELDS)
+        else:
+            out[k] = v
+            measured.append(k)
+    # A limb bone seen on one side only: the other side's length (still not measured).
+    for k in [k for k in out if k.startswith(("left_", "right_"))]:
+        other = k.replace("left_", "right_") if k.startswith("left_") else k.replace("right_", "left_")
+        if k not in values and other in values:
+            out[k] = values[other]
+    order = FullBody.length_fields()
+    return FullBody(**out, measured=tuple(sorted(measured, key=order.index)))
+
+
+# ---- rotations -------------------------------------------------------------------------------
+
+def euler_zxy_matrix(angles_deg) -> np.ndarray:
+    """(..., 3) BVH Z, X, Y angles (degrees) -> (..., 3, 3) R = Rz·Rx·Ry."""
+    a = np.radians(np.asarray(angles_deg, dtype=np.float64))
+    ca, sa = np.cos(a[..., 0]), np.sin(a[..., 0])
+    cb, sb = np.cos(a[..., 1]), np.sin(a[..., 1])
+    cc, sc = np.cos(a[..., 2]), np.sin(a[..., 2])
+    r = np.empty(a.shape[:-1] + (3, 3))
+    r[..., 0, 0] = ca * cc - sa * sb * sc
+    r[..., 0, 1] = -sa * cb
+    r[..., 0, 2] = ca * sc + sa * sb * cc
+    r[..., 1, 0] = sa * cc + ca * sb * sc
+    r[..., 1, 1] = ca * cb
+    r[..., 1, 2] = sa * sc - ca * sb * cc
+    r[..., 2, 0] = -cb * sc
+    r[..., 2, 1] = sb
+    r[..., 2, 2] = cb * cc
+    return r
+
+
+def matrix_euler_zxy(r, previous=None) -> np.ndarray:
+    """(N, 3, 3) rotations -> (N, 3) Z, X, Y degrees, continuous along the frames: of the two
+    Euler triples of a rotation, (z, x, y) and (z + 180, 180 - x, y + 180), each frame takes the
+    one nearer the previous frame's (the first frame: ``previous`` if given, else |x| <= 90), so
+    a pose passing beyond x = ±90° does not jump; angles wrapped to (-180, 180]."""
+    r = np.asarray(r, dtype=np.float64)
+    x = np.degrees(np.arcsin(np.clip(r[:, 2, 1], -1.0, 1.0)))
+    z = np.degrees(np.arctan2(-r[:, 0, 1], r[:, 1, 1]))
+    y = np.degrees(np.arctan2(-r[:, 2, 0], r[:, 2, 2]))
+    a = np.stack([z, x, y], axis=1)
+    b = wrap180(np.stack([z + 180.0, 180.0 - x, y + 180.0], axis=1))
+    out = a.copy()
+    prev = None if previous is None else np.asarray(previous, dtype=np.float64)
+    for i in range(len(a)):
+        if not np.isfinite(a[i]).all():
+            continue
+        if prev is not None and (np.abs(wrap180(b[i] - prev)).sum() < np.abs(wrap180(a[i] - prev)).sum()):
+            out[i] = b[i]
+        prev = out[i]
+    return out
+
+
+def _rot_between(u, v):
+    """(N, 3, 3) the smallest rotations taking unit vectors u to v (N, 3) (Rodrigues)."""
+    c = np.einsum("ni,ni->n", u, v)
+    k = np.cross(u, v)
+    kx = np.zeros(u.shape[:1] + (3, 3))
+    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    f = 1.0 / np.maximum(1.0 + c, _EPS)
+    return np.eye(3) + kx + np.einsum("nij,njk->nik", kx, kx) * f[:, None, None]
+
+
+def _unit(v):
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return v / n
+
+
+def _orth(v, axis):
+    """v made orthogonal to the unit ``axis`` (both (N, 3)), normalised."""
+    return _unit(v - np.einsum("ni,ni->n", v, axis)[:, None] * axis)
+
+
+def _frame(cols_world, cols_rest):
+    """Rotation taking the orthonormal rest columns to the world ones: (N,3,3) from (N,3,3)/(3,3)."""
+    return np.einsum("nij,kj->nik", cols_world, cols_rest)
+
+
+def _twist_deg(local, r, q):
+    """Twist (degrees) of rotations ``local`` (N, 3, 3) about the rest axis r: the angle, about
+    local·r, from the swing-only image of q to local·q."""
+    v = local @ r
+    lq = local @ q
+    c = v @ r
+    k = np.cross(np.broadcast_to(r, v.shape), v)
+    sq = c[:, None] * q + np.cross(k, np.broadcast_to(q, v.shape)) + ((k @ q) / np.maximum(1.0 + c, _EPS))[:, None] * k
+    return np.degrees(np.arctan2(np.einsum("ni,ni->n", np.cross(sq, lq), v), np.einsum("ni,ni->n", sq, lq)))
+
+
+def _nearest_fill(values, ok, default):
+    """values (N, ...) with the rows where ~ok replaced by the nearest ok row (``default`` if none)."""
+    out = np.array(values, dtype=np.float64, copy=True)
+    idx = np.flatnonzero(ok)
+    if not idx.size:
+        out[...] = default
+        return out
+    n = len(ok)
+    pos = np.searchsorted(idx, np.arange(n))
+    lo = idx[np.clip(pos - 1, 0, idx.size - 1)]
+    hi = idx[np.clip(pos, 0, idx.size - 1)]
+    near = np.where(np.abs(np.arange(n) - lo) <= np.abs(hi - np.arange(n)), lo, hi)
+    out[~ok] = out[near[~ok]]
+    return out
+
+
+# ---- forward kinematics ----------------------------------------------------------------------
+
+def _world_from_local(root_position, local, body: FullBody):
+    """World rotations (N, J, 3, 3) and positions (N, J, 3) from local rotation matrices."""
+    offsets = body.rest_offsets()
+    n = local.shape[0]
+    rot = np.empty((n, len(HUMANOID_JOINTS), 3, 3))
+    pos = np.empty((n, len(HUMANOID_JOINTS), 3))
+    for j, name in enumerate(HUMANOID_JOINTS):
+        p = HUMANOID_PARENTS[j]
+        if p < 0:
+            rot[:, j] = local[:, j]
+            pos[:, j] = root_position
+        else:
+            rot[:, j] = rot[:, p] @ local[:, j]
+            pos[:, j] = pos[:, p] + rot[:, p] @ offsets[name]
+    return rot, pos
+
+
+def _check_pose(root_position, rotations, where):
+    root_position = np.asarray(root_position, dtype=np.float64)
+    rotations = np.asarray(rotations, dtype=np.float64)
+    if rotations.ndim != 3 or rotations.shape[1:] != (len(HUMANOID_JOINTS), 3):
+        raise FullBodyError(f"{where}: rotations must be (N, {len(HUMANOID_JOINTS)}, 3) degrees, got {rotations.shape}")
+    if root_position.shape != (rotations.shape[0], 3):
+        raise FullBodyError(f"{where}: root_position must be ({rotations.shape[0]}, 3) like rotations' N, "
+                            f"got {root_position.shape}")
+    return root_position, rotations
+
+
+def full_body_fk(root_position, rotations, body: FullBody) -> np.ndarray:
+    """World joint positions (N, J, 3) in HUMANOID_JOINTS order from the root's position (N, 3) and
+    the local rotations (N, J, 3) (BVH Z, X, Y degrees)."""
+    root_position, rotations = _check_pose(root_position, rotations, "full_body_fk")
+    if not isinstance(body, FullBody):
+        raise FullBodyError(f"full_body_fk: body must be a FullBody, got {type(body).__name__}")
+    return _world_from_local(root_position, euler_zxy_matrix(rotations), body)[1]
+
+
+# ---- the solver ------------------------------------------------------------------------------
+
+class FullPose(NamedTuple):
+    """The full-body skeleton's pose over N frames."""
+
+    root_position: np.ndarray   # (N, 3) Hips, world, metres
+    rotations: np.ndarray       # (N, J, 3) local BVH Z, X, Y degrees from the T-pose rest
+    valid: np.ndarray           # (N, J) bool: solved from its points this frame
+    flags: np.ndarray           # (N, J) uint8 msgs.types.Flag codes (MISSING where held)
+
+
+def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG):
+    """Per frame True where the half-turned way (B) is taken: at the first frame the less twisted
+    one; then the one whose twist is nearer the previous frame's (a limb passing through straight
+    flips its bend plane, not its twist), unless that one is twisted beyond 90° + hysteresis
+    (NaN frames keep the way)."""
+    twist_b = wrap180(twist_a + 180.0)
+    out = np.zeros(len(twist_a), bool)
+    current, last = None, None
+    for i, (ta, tb) in enumerate(zip(twist_a, twist_b)):
+        if not np.isfinite(ta):
+            out[i] = bool(current)
+            continue
+        if current is None:
+            current = abs(tb) < abs(ta)
+        else:
+            current = abs(wrap180(tb - last)) < abs(wrap180(ta - last))
+            if abs(tb if current else ta) > 90.0 + hysteresis:
+                current = not current
+        last = tb if current else ta
+        out[i] = current
+    return out
+
+
+def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS) -> FullPose:
+    """The skeleton's pose per frame from keypoints (N, K, 3) world metres with validity (N, K),
+    on ``body`` (lengths held). See the module docstring for each segment's rule."""
+    pts, ok, n = _check_points(points, valid, names, "solve_full_body")
+    if not isinstance(body, FullBody):
+        raise FullBodyError(f"solve_full_body: body must be a FullBody, got {type(body).__name__}")
+    nj = len(HUMANOID_JOINTS)
+    eye = np.broadcast_to(np.eye(3), (n, 3, 3))
+    local = np.empty((n, nj, 3, 3))
+    wrot = np.empty((n, nj, 3, 3))
+    wpos = np.empty((n, nj, 3))
+    jvalid = np.zeros((n, nj), bool)
+    flags = np.zeros((n, nj), np.uint8)
+    offsets = body.rest_offsets()
+
+    def place(name, rot_local, solved, default=None):
+        """Set joint ``name``'s local rotation where solved, held from the nearest solved frame elsewhere."""
+        j = J[name]
+        filled = _nearest_fill(rot_local.reshape(n, 9), solved, np.eye(3).ravel() if default is None else default)
+        local[:, j] = filled.reshape(n, 3, 3)
+        jvalid[:, j] = solved
+        flags[:, j] = np.where(solved, Flag.OK, Flag.MISSING)
+        p = HUMANOID_PARENTS[j]
+        if p < 0:
+            wrot[:, j] = local[:, j]
+        else:
+            wrot[:, j] = wrot[:, p] @ local[:, j]
+            wpos[:, j] = wpos[:, p] + wrot[:, p] @ offsets[name]
+
+    # Pelvis.
+    hips_ok = ok["LeftHip"] & ok["RightHip"]
+    sh_ok = ok["LeftShoulder"] & ok["RightShoulder"]
+    mid_h, mid_s = pts["mid:Hip"], pts["mid:Shoulder"]
+    x_p = _unit(pts["LeftHip"] - pts["RightHip"])
+    trunk_ok = hips_ok & sh_ok
+    up = _nearest_fill(np.where(trunk_ok[:, None], mid_s - mid_h, np.nan), trunk_ok, _Y)
+    y_p = _orth(up, np.where(hips_ok[:, None], x_p, _X))
+    r_hips = np.stack([x_p, y_p, np.cross(x_p, y_p)], axis=2)
+    hips_ok &= np.isfinite(r_hips).all(axis=(1, 2))
+    root = _nearest_fill(np.where(hips_ok[:, None], mid_h, np.nan), hips_ok, 0.0)
+    wpos[:, J["Hips"]] = root
+    place("Hips", np.where(hips_ok[:, None, None], r_hips, eye), hips_ok)
+
+    # Spine -> Chest -> Neck reaching the shoulders' midpoint.
+    rp = wrot[:, J["Hips"]]
+    p1 = root + body.lumbar * rp[:, :, 1]
+    x_t = _unit(pts["LeftShoulder"] - pts["RightShoulder"])
+    d = mid_s - p1
+    dist = np.linalg.norm(d, axis=1)
+    dhat = _unit(d)
+    left = _orth(x_t, dhat)
+    fwd = np.cross(left, dhat)
+    b, c = body.chest, body.upper_chest
+    cos_a = np.clip((b * b + dist ** 2 - c * c) / np.maximum(2.0 * b * dist, _EPS), -1.0, 1.0)
+    alpha = np.arccos(cos_a)
+    y_s = cos_a[:, None] * dhat - np.sin(alpha)[:, None] * fwd           # bends backwards
+    p2 = p1 + b * y_s
+    y_c = _unit(mid_s - p2)
+    x_s = _orth(_unit(rp[:, :, 0] + x_t), y_s)
+    x_c = _orth(x_t, y_c)
+    r_s = np.stack([x_s, y_s, np.cross(x_s, y_s)], axis=2)
+    r_c = np.stack([x_c, y_c, np.cross(x_c, y_c)], axis=2)
+    trunk_ok &= np.isfinite(r_s).all(axis=(1, 2)) & np.isfinite(r_c).all(axis=(1, 2))
+    place("Spine", np.where(trunk_ok[:, None, None], np.einsum("nji,njk->nik", rp, np.nan_to_num(r_s)), eye), trunk_ok)
+    place("Chest", np.where(trunk_ok[:, None, None],
+                            np.einsum("nji,njk->nik", wrot[:, J["Spine"]], np.nan_to_num(r_c)), eye), trunk_ok)
+    rc = wrot[:, J["Chest"]]
+    unreachable_trunk = trunk_ok & (dist > b + c)
+    flags[unreachable_trunk, J["Chest"]] = Flag.UNREACHABLE
+
+    # Head frame (ears and nose) first: the neck takes its twist.
+    head_ok = ok["Head"]
+    ears_ok = ok["LeftEar"] & ok["RightEar"] & ok["Nose"] & head_ok
+    x_h = _unit(pts["LeftEar"] - pts["RightEar"])
+    z_h = _orth(pts["Nose"] - pts["Head"], np.where(ears_ok[:, None], x_h, _X))
+    r_h = np.stack([x_h, np.cross(z_h, x_h), z_h], axis=2)
+    ears_ok &= np.isfinite(r_h).all(axis=(1, 2))
+
+    # Neck towards the Head point, twisted like the head where it is seen (like the chest elsewhere).
+    neck_base = wpos[:, J["Chest"]] + rc @ offsets["Neck"]
+    y_n = _unit(pts["Head"] - neck_base)
+    twist_ref = np.where(ears_ok[:, None], x_h, rc[:, :, 0])
+    x_n = _orth(twist_ref, y_n)
+    r_n = np.stack([x_n, y_n, np.cross(x_n, y_n)], axis=2)
+    neck_ok = head_ok & np.isfinite(r_n).all(axis=(1, 2))
+    place("Neck", np.where(neck_ok[:, None, None], np.einsum("nji,njk->nik", rc, np.nan_to_num(r_n)), eye), neck_ok)
+    place("Head", np.where(ears_ok[:, None, None],
+                           np.einsum("nji,njk->nik", wrot[:, J["Neck"]], np.nan_to_num(r_h)), eye), ears_ok)
+
+    # Clavicles: from the neck's point to the shoulder keypoints.
+    for side, rest in (("Left", _X), ("Right", -_X)):
+        name = f"{side}Shoulder"
+        base = wpos[:, J["Chest"]] + rc @ offsets[name]
+        target = _unit(pts[f"{side}Shoulder"] - base)
+        cl_ok = ok[f"{side}Shoulder"] & np.isfinite(target).all(axis=1)
+        cur = rc @ rest
+        r_w = _rot_between(cur, np.where(cl_ok[:, None], target, cur)) @ rc
+        place(name, np.where(cl_ok[:, None, None], np.einsum("nji,njk->nik", rc, r_w), eye), cl_ok)
+
+    # Limbs.
+    hinge_angles = {}
+    for upper, hinge, end, _, kp_mid, kp_end, r, q in LIMB_CHAINS:
+        hinge_angles[hinge] = _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos,
+                                          jvalid, flags, place)
+        j_end = J[end]
+        if end.endswith("Foot"):
+            # The foot keeps the pelvis's orientation (its End Site points forward of the pelvis).
+            foot = np.einsum("nji,njk->nik", wrot[:, J[hinge]], wrot[:, J["Hips"]])
+        else:
+            foot = np.broadcast_to(np.eye(3), (n, 3, 3))
+        local[:, j_end] = foot
+        wrot[:, j_end] = wrot[:, J[hinge]] @ foot
+        wpos[:, j_end] = wpos[:, J[hinge]] + wrot[:, J[hinge]] @ offsets[end]
+        jvalid[:, j_end] = jvalid[:, J[hinge]]
+        flags[:, j_end] = np.where(jvalid[:, j_end], Flag.OK, Flag.MISSING)
+
+    rotations = np.empty((n, nj, 3))
+    for j, name in enumerate(HUMANOID_JOINTS):
+        if name in HINGE_CHANNEL:
+            continue   # written directly by _solve_limb (flexion beyond 90° stays one channel)
+        rotations[:, j] = matrix_euler_zxy(local[:, j])
+    for name in HINGE_CHANNEL:
+        rotations[:, J[name]] = hinge_angles[name]
+    return FullPose(root_position=root, rotations=rotations, valid=jvalid, flags=flags)
+
+
+def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos, jvalid, flags, place):
+    """One arm or leg (see the module docstring); sets the upper and hinge joints through ``place``
+    and returns the hinge's (N, 3) Euler angles (its flexion in one channel)."""
+    side = "left" if upper.startswith("Left") else "right"
+    l1, l2 = ((getattr(body, f"{side}_upper_arm"), getattr(body, f"{side}_forearm")) if "Arm" in upper
+              else (getattr(body, f"{side}_thigh"), getattr(body, f"{side}_shin")))
+    ju, jh = J[upper], J[hinge]
+    parent = HUMANOID_PARENTS[ju]
+    rp = wrot[:, parent]
+    base = wpos[:, parent] + rp @ body.rest_offsets()[upper]
+    mid, tip = pts[kp_mid], pts[kp_end]
+    mid_ok, tip_ok = ok[kp_mid], ok[kp_end]
+    hinge_axis = np.cross(r, q)
+
+    # Bend direction p (perpendicular to base->tip, towards the middle keypoint), local to the parent
+    # so it can be held where the middle keypoint is missing.
+    d = tip - base
+    dist = np.linalg.norm(d, axis=1)
+    dhat = _unit(d)
+    p_seen = _orth(mid - base, dhat)
+    # The zero-twist bend: the upper segment swung from rest without turning about itself, the
+    # middle joint displaced away from where the distal segment flexes (an elbow behind, a knee in
+    # front). A nearly straight limb's plane through the middle keypoint is the direction of noise:
+    # below SWIVEL_FULL_BEND_DEG of bend it is turned towards the zero-twist plane in proportion.
+    d_loc = np.einsum("nji,nj->ni", rp, np.where(tip_ok[:, None], np.nan_to_num(dhat), r))
+    p0 = _orth(-np.einsum("nij,nj->ni", rp, _rot_between(_unit(np.broadcast_to(r, d_loc.shape)), d_loc) @ q),
+               np.where(tip_ok[:, None], dhat, _X))
+    bend = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", _unit(mid - base), _unit(tip - mid)), -1.0, 1.0)))
+    w = np.clip(bend / SWIVEL_FULL_BEND_DEG, 0.0, 1.0) if SWIVEL_FULL_BEND_DEG > 0 else np.ones(n)
+    dphi = np.arctan2(np.einsum("ni,ni->n", np.cross(p0, p_seen), dhat), np.einsum("ni,ni->n", p0, p_seen))
+    p_blend = np.cos(w * dphi)[:, None] * p0 + np.sin(w * dphi)[:, None] * np.cross(dhat, p0)
+    p_local = np.einsum("nji,nj->ni", rp, p_blend)
+    p_known = tip_ok & mid_ok & np.isfinite(p_local).all(axis=1)
+    # Where the middle keypoint is missing, the plane is held (local to the parent) from the nearest frame.
+    p_local = _nearest_fill(np.where(p_known[:, None], p_local, np.nan), p_known, -q)
+    p = np.where(p_known[:, None], p_blend, _orth(np.einsum("nij,nj->ni", rp, p_local),
+                                                  np.where(tip_ok[:, None], dhat, _X)))
+    p = np.where(tip_ok[:, None] & ~np.isfinite(p).all(axis=1)[:, None], np.nan_to_num(p0), p)
+
+    # Two links reaching the tip (straight towards it when out of reach).
+    reach = np.clip(dist, abs(l1 - l2) + _EPS, l1 + l2)
+    unreachable = tip_ok & ((dist > l1 + l2 + 1e-9) | (dist < abs(l1 - l2) - 1e-9))
+    cos_b = np.clip((l1 * l1 + reach ** 2 - l2 * l2) / (2.0 * l1 * reach), -1.0, 1.0)
+    u_tip = cos_b[:, None] * dhat + np.sqrt(1.0 - cos_b ** 2)[:, None] * p
+    # Without the tip, the upper segment points at the middle keypoint.
+    u_mid = _unit(mid - base)
+    u = np.where(tip_ok[:, None], u_tip, u_mid)
+    upper_ok = (tip_ok | mid_ok) & np.isfinite(u).all(axis=1)
+    elbow = base + l1 * u
+    f = _unit(tip - elbow)
+    q_w = _orth(f, u)
+    cos_t = np.einsum("ni,ni->n", f, u)
+    theta = np.degrees(np.arctan2(np.einsum("ni,ni->n", f, q_w), cos_t))
+    # A straight limb flexes away from the bend plane's middle-joint side; without the tip, the
+    # flexion plane is held from the nearest frame that had one.
+    bent = tip_ok & upper_ok & np.isfinite(q_w).all(axis=1) & (np.linalg.norm(np.cross(f, u), axis=1) > 1e-9)
+    q_w = np.where(bent[:, None], q_w, _orth(-np.nan_to_num(p), np.nan_to_num(u)))
+    plane = tip_ok & upper_ok & np.isfinite(q_w).all(axis=1)
+    qw_local = _nearest_fill(np.where(plane[:, None], np.einsum("nji,nj->ni", rp, q_w), np.nan), plane, q)
+    q_w = np.where(plane[:, None], q_w, _orth(np.einsum("nij,nj->ni", rp, qw_local),
+                                              np.where(upper_ok[:, None], np.nan_to_num(u), r)))
+    theta = np.where(bent, theta, 0.0)
+    theta_ok = tip_ok & upper_ok
+    theta = _nearest_fill(np.where(theta_ok, theta, np.nan), theta_ok, 0.0)
+    rest_cols = np.stack([r, q, hinge_axis], axis=1)
+    world_a = np.stack([u, q_w, np.cross(u, q_w)], axis=2)
+    local_a = np.einsum("nji,njk->nik", rp, _frame(np.nan_to_num(world_a), rest_cols))
+    twist = np.where(upper_ok, _twist_deg(local_a, r, q), np.nan)
+    flip = _choose_branches(twist)
+    half_turn = _rot_about(r, 180.0)
+    local_u = np.where(flip[:, None, None], local_a @ half_turn, local_a)
+    theta = np.where(flip, -theta, theta)
+    place(upper, np.where(upper_ok[:, None, None], local_u, np.eye(3)), upper_ok)
+    flags[upper_ok & ~(mid_ok & tip_ok), ju] = Flag.MISSING
+    jvalid[:, ju] &= mid_ok & tip_ok
+    channel, sign = HINGE_CHANNEL[hinge]
+    angles = np.zeros((n, 3))
+    angles[:, channel] = sign * theta
+    place(hinge, euler_zxy_matrix(angles), np.ones(n, bool))
+    jvalid[:, jh] = theta_ok
+    flags[:, jh] = np.where(theta_ok, np.where(unreachable, Flag.UNREACHABLE, Flag.OK), Flag.MISSING)
+    return angles
+
+
+def _rot_about(axis, deg):
+    axis = np.asarray(axis, dtype=np.float64)
+    a = np.radians(deg)
+    kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
+
+
+# Where the head's points sit in the head's rest frame, for full_body_keypoints (metres).
+EAR_HALF_WIDTH_M = 0.075
+NOSE_FORWARD_M = 0.10
+
+
+def full_body_keypoints(root_position, rotations, body: FullBody) -> np.ndarray:
+    """The KEYPOINTS (N, 16, 3) a pose puts where the solver reads them: the joints' positions
+    (full_body_fk) at their keypoints, the ears ±EAR_HALF_WIDTH_M along the head's left axis and
+    the nose NOSE_FORWARD_M in front of the Head point (synthetic takes, tests)."""
+    root_position, rotations = _check_pose(root_position, rotations, "full_body_keypoints")
+    rot, pos = _world_from_local(root_position, euler_zxy_matrix(rotations), body)
+    out = np.empty((len(root_position), len(KEYPOINTS), 3))
+    for joint, kp in JOINT_KEYPOINTS.items():
+        out[:, KEYPOINTS.index(kp)] = pos[:, J[joint]]
+    head, rh = pos[:, J["Head"]], rot[:, J["Head"]]
+    out[:, KEYPOINTS.index("LeftEar")] = head + EAR_HALF_WIDTH_M * rh[:, :, 0]
+    out[:, KEYPOINTS.index("RightEar")] = head - EAR_HALF_WIDTH_M * rh[:, :, 0]
+    out[:, KEYPOINTS.index("Nose")] = head + NOSE_FORWARD_M * rh[:, :, 2]
+    return out
+
+
+def rotation_difference_deg(rotations, reference) -> np.ndarray:
+    """(..., J) the angle (degrees) of the rotation between two poses' local rotations, joint by
+    joint (representation-free: both Euler triples of one rotation give 0)."""
+    rel = np.swapaxes(euler_zxy_matrix(reference), -1, -2) @ euler_zxy_matrix(rotations)
+    cos = (np.trace(rel, axis1=-2, axis2=-1) - 1.0) / 2.0
+    sin = 0.5 * np.linalg.norm(np.stack([rel[..., 2, 1] - rel[..., 1, 2], rel[..., 0, 2] - rel[..., 2, 0],
+                                         rel[..., 1, 0] - rel[..., 0, 1]], axis=-1), axis=-1)
+    return np.degrees(np.arctan2(sin, cos))   # accurate near 0° too (arccos of the trace is not)
+
+
+# ---- joint limits ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class JointLimit:
+    """Anatomical range of one joint (degrees), written for the left side; ``mirrored()`` gives
+    the right's. A hinge: ``flexion`` (lo, hi) of its one angle (HINGE_CHANNEL). A ball joint:
+    its segment's rest direction ``axis`` in the parent's frame may swing at most ``max_swing``
+    from rest, never into a ``forbidden`` cone ((direction, half-angle), the parent's frame), and
+    twist about itself within ``twist`` (lo, hi). None: no limit."""
+
+    flexion: tuple[float, float] | None = None
+    axis: tuple[float, float, float] | None = None
+    max_swing: float | None = None
+    twist: tuple[float, float] | None = None
+    forbidden: tuple[tuple[tuple[float, float, float], float], ...] = ()
+
+    def mirrored(self) -> "JointLimit":
+        axis = None if self.axis is None else (-self.axis[0], self.axis[1], self.axis[2])
+        cones = tuple(((-v[0], v[1], v[2]), a) for v, a in self.forbidden)
+        twist = None if self.twist is None else (-self.twist[1], -self.twist[0])
+        return replace(self, axis=axis, forbidden=cones, twist=twist)
+
+
+_LEFT_LIMITS = {
+    # The trunk and head: generous swings (a forward jump's trunk), twists a spine allows.
+    "Spine": JointLimit(axis=(0.0, 1.0, 0.0), max_swing=70.0, twist=(-50.0, 50.0)),
+    "Chest": JointLimit(axis=(0.0, 1.0, 0.0), max_swing=75.0, twist=(-50.0, 50.0)),
+    "Neck": JointLimit(axis=(0.0, 1.0, 0.0), max_swing=80.0, twist=(-80.0, 80.0)),
+    "Head": JointLimit(axis=(0.0, 1.0, 0.0), max_swing=80.0, twist=(-90.0, 90.0)),
+    "LeftShoulder": JointLimit(axis=(1.0, 0.0, 0.0), max_swing=45.0, twist=(-30.0, 30.0)),
+    # The upper arm never within 25° of straight medial (through the chest), the human preset's
+    # cone (motion.body.limits); its twist is at most 90° + the hysteresis by the solver's choice.
+    "LeftArm": JointLimit(axis=(1.0, 0.0, 0.0), twist=(-135.0, 135.0), forbidden=(((-1.0, 0.0, 0.0), 25.0),)),
+    "LeftForeArm": JointLimit(flexion=(-10.0, 165.0)),
+    # The thigh not within 35° of up (hip flexion > 145°), 30° of medial, 30° of back (the preset's).
+    "LeftUpLeg": JointLimit(axis=(0.0, -1.0, 0.0), twist=(-135.0, 135.0), forbidden=(
+        ((0.0, 1.0, 0.0), 35.0), ((-1.0, 0.0, 0.0), 30.0), ((0.0, 0.0, -1.0), 30.0))),
+    "LeftLeg": JointLimit(flexion=(-10.0, 165.0)),
+}
+FULL_BODY_LIMITS = {**{k: v for k, v in _LEFT_LIMITS.items()},
+                    **{k.replace("Left", "Right"): v.mirrored() for k, v in _LEFT_LIMITS.items() if "Left" in k}}
+
+
+def _joint_ok(name: str, angles: np.ndarray, limit: JointLimit) -> np.ndarray:
+    ok = np.ones(len(angles), bool)
+    if limit.flexion is not None:
+        channel, sign = HINGE_CHANNEL[name]
+        flex = sign * angles[:, channel]
+        ok &= (flex >= limit.flexion[0] - _EPS) & (flex <= limit.flexion[1] + _EPS)
+    if limit.axis is not None:
+        r = np.asarray(limit.axis, dtype=np.float64)
+        local = euler_zxy_matrix(angles)
+        v = local @ r
+        if limit.max_swing is not None:
+            ok &= v @ r >= np.cos(np.radians(limit.max_swing)) - _EPS
+        for cone, half in limit.forbidden:
+            ok &= v @ np.asarray(cone, dtype=np.float64) <= np.cos(np.radians(half))
+        if limit.twist is not None:
+            q = np.cross(r, _Z) if abs(r[2]) < 0.5 else np.cross(r, _X)
+            tw = _twist_deg(local, r, _unit(q))
+            ok &= (tw >= limit.twist[0] - _EPS) & (tw <= limit.twist[1] + _EPS)
+    return ok
+
+
+def check_full_body_limits(rotations, limits: Mapping[str, JointLimit] | None = None) -> np.ndarray:
+    """(N, J) bool: each joint's local rotation (N, J, 3) within its anatomical range
+    (``FULL_BODY_LIMITS`` by default); joints without limits, and NaN rotations, pass."""
+    rotations = np.asarray(rotations, dtype=np.float64)
+    if rotations.ndim != 3 or rotations.shape[1:] != (len(HUMANOID_JOINTS), 3):
+        raise FullBodyError(f"check_full_body_limits: rotations must be (N, {len(HUMANOID_JOINTS)}, 3), "
+                            f"got {rotations.shape}")
+    limits = FULL_BODY_LIMITS if limits is None else limits
+    unknown = sorted(set(limits) - set(HUMANOID_JOINTS))
+    if unknown:
+        raise FullBodyError(f"check_full_body_limits: limits name unknown joint(s) {unknown}")
+    ok = np.ones(rotations.shape[:2], bool)
+    for name, limit in limits.items():
+        j = J[name]
+        finite = np.isfinite(rotations[:, j]).all(axis=1)
+        ok[finite, j] = _joint_ok(name, rotations[finite, j], limit)
+    return ok
+
+
+def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLimit] | None = None,
+                         max_gap_s: float = 0.25):
+    """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
+
+    Angles outside ``limits`` (check_full_body_limits) are rejected (``Flag.JOINT_LIMIT``); every
+    joint's rejected or missing frames are re-fitted from its kept ones with cubic B-splines
+    (motion.curves.splines.fit_bspline, interpolating, each angle unwrapped along time) where the
+    gap is at most ``max_gap_s``, and valid again there; longer gaps hold the nearest kept frame's
+    angles and stay invalid. Kept frames are unchanged. Flags: JOINT_LIMIT where rejected,
+    MISSING where the input was invalid, else OK."""
+    stamps = np.asarray(stamps, dtype=np.float64)
+    rotations = np.asarray(rotations, dtype=np.float64)
+    n = stamps.shape[0] if stamps.ndim == 1 else -1
+    if stamps.ndim != 1 or rotations.shape != (n, len(HUMANOID_JOINTS), 3):
+        raise FullBodyError(f"limit_and_refit_full: stamps must be (N,) and rotations (N, {len(HUMANOID_JOINTS)}, 3); "
+                            f"got {stamps.shape} and {rotations.shape}")
+    valid = np.asarray(valid)
+    if valid.shape != rotations.shape[:2]:
+        raise FullBodyError(f"limit_and_refit_full: valid must be {rotations.shape[:2]}, got {valid.shape}")
+    valid = valid.astype(bool) & np.isfinite(rotations).all(axis=2)
+    ok = check_full_body_limits(rotations, limits)
+    rejected = valid & ~ok
+    keep = valid & ok
+    out = rotations.copy()
+    out_valid = keep.copy()
+    flags = np.where(rejected, Flag.JOINT_LIMIT, np.where(valid, Flag.OK, Flag.MISSING)).astype(np.uint8)
+    for j in range(len(HUMANOID_JOINTS)):
+        k = keep[:, j]
+        if k.all() or not k.any():
+            continue
+        work = rotations[:, j].copy()
+        work[k] = np.degrees(np.unwrap(np.radians(work[k]), axis=0))
+        work[~k] = np.nan
+        fitted, fit_ok = fit_bspline(stamps, work, k, stamps, smoothing=None, max_gap_s=max_gap_s)
+        held = _nearest_fill(work, k, 0.0)
+        fill = ~k & fit_ok
+        out[fill, j] = wrap180(fitted[fill])
+        out[~k & ~fit_ok, j] = wrap180(held[~k & ~fit_ok])
+        out_valid[fill, j] = True
+    return out, out_valid, flags
+
+
+# The first eight BODY_POINTS are the limbs' bases and middles (motion.body.model's LIMB_BASES and
+# LIMB_MIDDLES, in LIMBS order), the keypoints a mocap clip's rig names.
+LIMB_KEYPOINTS = EFFECTORS + BODY_POINTS[:8]
+
+
+def keypoints_from_limbs(effectors, bases, middles) -> np.ndarray:
+    """(N, 13, 3) points in LIMB_KEYPOINTS order from the five effectors (N, 5, 3) and the limbs'
+    bases and middles (N, 4, 3) in LIMBS order (motion.formats.bvh.EffectorTracks' arrays)."""
+    effectors, bases, middles = (np.asarray(a, dtype=np.float64) for a in (effectors, bases, middles))
+    n = effectors.shape[0]
+    if effectors.shape != (n, 5, 3) or bases.shape != (n, 4, 3) or middles.shape != (n, 4, 3):
+        raise FullBodyError(f"keypoints_from_limbs: effectors (N, 5, 3), bases and middles (N, 4, 3) expected, "
+                            f"got {effectors.shape}, {bases.shape}, {middles.shape}")
+    return np.concatenate([effectors, bases[:, :2], middles[:, :2], bases[:, 2:], middles[:, 2:]], axis=1)

@@ -1,0 +1,256 @@
+"""The full-body skeleton: solver round trip, lengths over a take, missing points, limits, continuity."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from motion.body.full import (BODY_POINTS, FULL_BODY_LIMITS, HUMANOID_JOINTS, HUMANOID_PARENTS, KEYPOINTS,
+                              LIMB_KEYPOINTS, FullBody, FullBodyError, check_full_body_limits,
+                              estimate_full_body, euler_zxy_matrix, full_body_fk, full_body_keypoints, keypoints_from_limbs,
+                              limit_and_refit_full, rotation_difference_deg, solve_full_body)
+from motion.body.model import EFFECTORS
+from msgs.types import Flag
+from tests.conftest import clip_tracks
+
+J = {n: i for i, n in enumerate(HUMANOID_JOINTS)}
+BODY = FullBody(hip_half_width=0.1, lumbar=0.11, chest=0.17, upper_chest=0.23, neck=0.19, shoulder_half_width=0.19,
+                left_upper_arm=0.30, right_upper_arm=0.29, left_forearm=0.26, right_forearm=0.255,
+                left_thigh=0.45, right_thigh=0.44, left_shin=0.43, right_shin=0.435)
+HINGES = ("LeftForeArm", "RightForeArm", "LeftLeg", "RightLeg")
+
+
+def synthetic_take(n=80, fps=30.0):
+    """A walk-like pose sequence with known angles: every joint moving, limbs bent 12-60°."""
+    t = np.arange(n) / fps
+    w = 2 * np.pi * 0.8 * t
+    rot = np.zeros((n, len(HUMANOID_JOINTS), 3))
+
+    def wave(*amp):
+        return np.stack([a + b * np.sin(w + k) for k, (a, b) in enumerate(zip(amp[::2], amp[1::2]))], axis=1)
+
+    root = np.stack([0.05 * np.sin(w), 0.95 + 0.02 * np.cos(2 * w), 1.2 * t], axis=1)
+    rot[:, J["Hips"]] = wave(0, 4, 5, 6, 10, 15)
+    rot[:, J["Spine"]] = wave(0, 3, 12, 5, 0, 6)
+    rot[:, J["Chest"]] = wave(0, 2, 8, 4, 0, 8)
+    rot[:, J["Neck"]] = wave(0, 4, -6, 3, 0, 5)
+    rot[:, J["Head"]] = wave(0, 8, 5, 8, 0, 20)
+    rot[:, J["LeftArm"]] = wave(-75, 8, 0, 20, 5, 10)
+    rot[:, J["RightArm"]] = wave(75, 8, 0, -20, -5, 10)
+    rot[:, J["LeftForeArm"], 2] = -(30 + 18 * np.sin(w))
+    rot[:, J["RightForeArm"], 2] = 30 + 18 * np.cos(w)
+    rot[:, J["LeftUpLeg"]] = wave(3, 4, -10, 25, 5, 5)
+    rot[:, J["RightUpLeg"]] = wave(-3, 4, -10, -25, -5, 5)
+    rot[:, J["LeftLeg"], 1] = 35 + 23 * np.sin(w)
+    rot[:, J["RightLeg"], 1] = 35 + 23 * np.cos(w)
+    return t, root, rot
+
+
+def test_synthetic_body_round_trips_exactly():
+    _, root, rot = synthetic_take()
+    kp = full_body_keypoints(root, rot, BODY)
+    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY)
+    assert pose.valid.all() and (pose.flags == Flag.OK).all()
+    again = full_body_keypoints(pose.root_position, pose.rotations, BODY)
+    assert np.abs(again - kp).max() < 1e-9
+    # The hinges' angles are the input's; the pelvis's left axis is the input's (its up is the trunk's).
+    for h in HINGES:
+        assert np.abs(pose.rotations[:, J[h]] - rot[:, J[h]]).max() < 1e-8, h
+    assert np.allclose(euler_zxy_matrix(pose.rotations[:, J["Hips"]])[:, :, 0],
+                       euler_zxy_matrix(rot[:, J["Hips"]])[:, :, 0], atol=1e-12)
+    # The lengths are held: each joint's distance from its parent is its rest offset's.
+    pos = full_body_fk(pose.root_position, pose.rotations, BODY)
+    offsets = BODY.rest_offsets()
+    for j, name in enumerate(HUMANOID_JOINTS[1:], start=1):
+        d = np.linalg.norm(pos[:, j] - pos[:, HUMANOID_PARENTS[j]], axis=1)
+        assert np.abs(d - np.linalg.norm(offsets[name])).max() < 1e-12, name
+    # Solving the solution's own keypoints gives the same angles.
+    twice = solve_full_body(again, np.ones(kp.shape[:2], bool), BODY)
+    assert np.abs(rotation_difference_deg(twice.rotations, pose.rotations)).max() < 1e-6
+
+
+def test_fk_puts_joints_at_their_keypoints():
+    _, root, rot = synthetic_take(10)
+    pos = full_body_fk(root, rot, BODY)
+    kp = full_body_keypoints(root, rot, BODY)
+    assert np.allclose(pos[:, J["Hips"]], 0.5 * (kp[:, KEYPOINTS.index("LeftHip")] + kp[:, KEYPOINTS.index("RightHip")]))
+    assert np.allclose(pos[:, J["Neck"]], 0.5 * (kp[:, KEYPOINTS.index("LeftShoulder")]
+                                                 + kp[:, KEYPOINTS.index("RightShoulder")]))
+    assert np.allclose(pos[:, J["LeftForeArm"]], kp[:, KEYPOINTS.index("LeftElbow")])
+    assert np.allclose(pos[:, J["RightFoot"]], kp[:, KEYPOINTS.index("RightFoot")])
+    # The rest pose: a T-pose facing +Z, left arm along +X, legs down.
+    rest = full_body_fk(np.zeros((1, 3)), np.zeros((1, len(HUMANOID_JOINTS), 3)), BODY)[0]
+    assert rest[J["LeftHand"], 0] > rest[J["LeftArm"], 0] > 0 > rest[J["RightHand"], 0]
+    assert np.allclose(rest[J["LeftHand"], 1:], rest[J["LeftArm"], 1:])
+    assert rest[J["LeftFoot"], 1] < rest[J["LeftLeg"], 1] < 0 < rest[J["Head"], 1]
+
+
+def test_estimate_measures_the_lengths_of_a_take():
+    _, root, rot = synthetic_take()
+    kp = full_body_keypoints(root, rot, BODY)
+    est = estimate_full_body(kp, np.ones(kp.shape[:2], bool))
+    for f in ("hip_half_width", "shoulder_half_width", "neck", "left_upper_arm", "right_upper_arm", "left_forearm",
+              "right_forearm", "left_thigh", "right_thigh", "left_shin", "right_shin"):
+        assert getattr(est, f) == pytest.approx(getattr(BODY, f), abs=1e-9), f
+        assert f in est.measured
+    trunk = est.lumbar + est.chest + est.upper_chest
+    assert trunk == pytest.approx(BODY.lumbar + BODY.chest + BODY.upper_chest, rel=0.03)   # the spine bends
+    assert "head" not in est.measured and "hand" not in est.measured
+    assert FullBody.from_dict(est.to_dict()) == est
+
+
+def test_a_limb_never_seen_takes_the_prior_scaled_and_says_so():
+    _, root, rot = synthetic_take()
+    kp = full_body_keypoints(root, rot, BODY)
+    keep = [k for k in KEYPOINTS if k not in ("LeftElbow", "LeftHand")]
+    idx = [KEYPOINTS.index(k) for k in keep]
+    prior = FullBody()
+    est = estimate_full_body(kp[:, idx], np.ones((len(kp), len(idx)), bool), names=keep, prior=prior)
+    assert "left_upper_arm" not in est.measured and "left_forearm" not in est.measured
+    # the other side's measured bones stand in for an unseen side
+    assert est.left_upper_arm == pytest.approx(BODY.right_upper_arm)
+    # with both arms unseen the prior is scaled by the measured bones' median ratio
+    keep2 = [k for k in keep if k not in ("RightElbow", "RightHand")]
+    idx2 = [KEYPOINTS.index(k) for k in keep2]
+    est2 = estimate_full_body(kp[:, idx2], np.ones((len(kp), len(idx2)), bool), names=keep2, prior=prior)
+    ratios = [getattr(est2, f) / getattr(prior, f) for f in est2.measured]
+    assert not {"left_upper_arm", "right_upper_arm", "left_forearm", "right_forearm"} & set(est2.measured)
+    assert est2.right_forearm / prior.right_forearm == pytest.approx(np.median(
+        [r for f, r in zip(est2.measured, ratios) if f not in ("lumbar", "chest", "upper_chest")] + [ratios[1]]), rel=0.05)
+    assert est2.head / prior.head == pytest.approx(est2.right_forearm / prior.right_forearm)
+    # ... and the solver still places the unseen arm (from the rest pose), flagged
+    pose = solve_full_body(kp[:, idx2], np.ones((len(kp), len(idx2)), bool), est2, names=keep2)
+    assert (pose.flags[:, J["LeftForeArm"]] == Flag.MISSING).all() and not pose.valid[:, J["LeftForeArm"]].any()
+    assert np.isfinite(pose.rotations).all()
+
+
+def test_missing_points_hold_the_joint_and_flag_it_never_zero():
+    _, root, rot = synthetic_take()
+    kp = full_body_keypoints(root, rot, BODY)
+    valid = np.ones(kp.shape[:2], bool)
+    gone = slice(20, 26)
+    valid[gone, KEYPOINTS.index("LeftHand")] = False        # the wrist: the elbow's flexion is held
+    valid[gone, KEYPOINTS.index("RightKnee")] = False       # the knee: the hip's swivel is held
+    valid[40, KEYPOINTS.index("LeftHip")] = False           # a hip: the pelvis is held
+    valid[50:53, KEYPOINTS.index("LeftEar")] = False        # an ear: the head is held
+    kp = np.where(valid[..., None], kp, np.nan)
+    pose = solve_full_body(kp, valid, BODY)
+    assert np.isfinite(pose.rotations).all() and np.isfinite(pose.root_position).all()
+    for joint, frames in (("LeftForeArm", gone), ("RightUpLeg", gone), ("Hips", [40]), ("Head", slice(50, 53))):
+        assert (pose.flags[frames, J[joint]] == Flag.MISSING).all(), joint
+        assert not pose.valid[frames, J[joint]].any(), joint
+    held = pose.rotations[gone, J["LeftForeArm"]]
+    assert np.allclose(held[:3], pose.rotations[19, J["LeftForeArm"]]) and np.allclose(held[3:], pose.rotations[26, J["LeftForeArm"]])
+    assert np.allclose(pose.root_position[40], pose.root_position[39])
+    # the right leg still reaches its seen ankle; the knee is where the held swivel puts it
+    pos = full_body_fk(pose.root_position, pose.rotations, BODY)
+    assert np.abs(pos[gone, J["RightFoot"]] - kp[gone, KEYPOINTS.index("RightFoot")]).max() < 1e-9
+    # other joints in those frames are solved as usual
+    assert pose.valid[gone, J["RightForeArm"]].all() and pose.valid[40, J["LeftForeArm"]]
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda kp, v: solve_full_body(kp[:, :5], v, BODY), r"points must be \(N, 16, 3\)"),
+    (lambda kp, v: solve_full_body(kp, v[:, :3], BODY), r"valid must be"),
+    (lambda kp, v: solve_full_body(kp, v, BODY, names=KEYPOINTS[:-1] + ("Tail",)), r"names has unknown point"),
+    (lambda kp, v: solve_full_body(kp, v, BODY, names=KEYPOINTS[:-1] + ("Nose",)), r"names lists \['Nose'\]"),
+    (lambda kp, v: solve_full_body(kp, v, {"neck": 0.2}), r"body must be a FullBody"),
+    (lambda kp, v: estimate_full_body(kp[..., :2], v), r"points must be"),
+    (lambda kp, v: estimate_full_body(kp, np.zeros_like(v)), r"no bone is seen"),
+    (lambda kp, v: full_body_fk(np.zeros((4, 3)), np.zeros((4, 18, 3)), BODY), r"rotations must be \(N, 19, 3\)"),
+    (lambda kp, v: full_body_fk(np.zeros((3, 3)), np.zeros((4, 19, 3)), BODY), r"root_position must be \(4, 3\)"),
+    (lambda kp, v: FullBody(neck=-0.1), r"FullBody.neck must be a positive"),
+    (lambda kp, v: FullBody.from_dict({"neck": 0.2}), r"missing field"),
+    (lambda kp, v: FullBody.from_dict({**FullBody().to_dict(), "tail": 1.0}), r"unknown field"),
+    (lambda kp, v: limit_and_refit_full(np.arange(3.0), np.zeros((4, 19, 3)), np.ones((4, 19))), r"stamps must be"),
+])
+def test_bad_input_is_named(call, message):
+    _, root, rot = synthetic_take(4)
+    kp = full_body_keypoints(root, rot, BODY)
+    with pytest.raises(FullBodyError, match=message):
+        call(kp, np.ones(kp.shape[:2], bool))
+
+
+def _backwards(joint, channel, value):
+    _, root, rot = synthetic_take(30)
+    rot[:, J[joint]] = 0.0
+    rot[:, J[joint], channel] = value
+    kp = full_body_keypoints(root, rot, BODY)
+    return solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY)
+
+
+@pytest.mark.parametrize("joint, channel, value", [
+    ("LeftLeg", 1, -30.0), ("RightLeg", 1, -40.0), ("LeftForeArm", 2, 35.0), ("RightForeArm", 2, -35.0)])
+def test_limits_reject_an_elbow_or_knee_bent_backwards(joint, channel, value):
+    pose = _backwards(joint, channel, value)
+    ok = check_full_body_limits(pose.rotations)
+    assert not ok[:, J[joint]].any(), f"{joint} bent {value}° the wrong way passed"
+    others = [j for j in range(len(HUMANOID_JOINTS)) if j != J[joint]]
+    assert ok[:, others].all()
+    # the same limb bent the right way passes
+    assert check_full_body_limits(_backwards(joint, channel, -value).rotations)[:, J[joint]].all()
+
+
+def test_limit_and_refit_bridges_rejected_frames():
+    t, root, rot = synthetic_take(60)
+    kp = full_body_keypoints(root, rot, BODY)
+    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY)
+    bad = pose.rotations.copy()
+    bad[30:33, J["LeftLeg"], 1] = -50.0             # a knee bent backwards for three frames
+    out, valid, flags = limit_and_refit_full(t, bad, pose.valid)
+    assert (flags[30:33, J["LeftLeg"]] == Flag.JOINT_LIMIT).all()
+    assert (flags[:30] == Flag.OK).all() and valid.all()
+    assert np.abs(out[30:33, J["LeftLeg"]] - pose.rotations[30:33, J["LeftLeg"]]).max() < 1.0
+    keep = np.ones(len(t), bool)
+    keep[30:33] = False
+    assert np.array_equal(out[keep], bad[keep])
+    # a gap longer than max_gap_s stays invalid, held, never zero
+    bad[10:30, J["LeftLeg"], 1] = -50.0
+    out, valid, flags = limit_and_refit_full(t, bad, pose.valid, max_gap_s=0.2)
+    assert not valid[10:33, J["LeftLeg"]].any() and (np.abs(out[10:33, J["LeftLeg"], 1]) > 1.0).all()
+
+
+def mocap_keypoints(path):
+    tracks = clip_tracks(path)
+    return tracks, keypoints_from_limbs(tracks.positions, tracks.bases, tracks.middles)
+
+
+def test_real_clips_pass_the_limits_and_the_solver_meets_their_joints(mocap_clips):
+    for path in mocap_clips:
+        tracks, kp = mocap_keypoints(path)
+        valid = np.ones(kp.shape[:2], bool)
+        body = estimate_full_body(kp, valid, names=LIMB_KEYPOINTS)
+        assert "left_thigh" in body.measured and "head" not in body.measured
+        pose = solve_full_body(kp, valid, body, names=LIMB_KEYPOINTS)
+        ok = check_full_body_limits(pose.rotations)
+        assert ok.all(), f"{path.name}: {dict((HUMANOID_JOINTS[j], int((~ok[:, j]).sum())) for j in range(19))}"
+        got = full_body_keypoints(pose.root_position, pose.rotations, body)[:, :len(LIMB_KEYPOINTS)]
+        err = np.linalg.norm(got - kp, axis=2)
+        # the rig's bones are rigid: only the neck (several joints in the rig) and a straight limb's
+        # swivel (turned towards the zero-twist plane) cost anything
+        assert np.median(err) < 5e-4 and err.max() < 0.015, f"{path.name}: {err.max() * 1000:.1f} mm"
+        # the head's orientation is not seen in these clips: held at rest and flagged
+        assert (pose.flags[:, J["Head"]] == Flag.MISSING).all()
+
+
+@pytest.mark.parametrize("clip", ["07_03.bvh", "16_15.bvh", "16_36.bvh", "13_32.bvh"])
+def test_angles_are_continuous_over_a_clip(mocap_clips, clip):
+    """No gimbal trouble and no branch flips in normal poses: at 120 fps no joint's Euler angle
+    steps by more than 10° between frames (wrapping counted as continuous)."""
+    path = next((p for p in mocap_clips if p.name == clip), None)
+    if path is None:
+        pytest.skip(f"{clip} not in the shared mocap clips")
+    _, kp = mocap_keypoints(path)
+    valid = np.ones(kp.shape[:2], bool)
+    pose = solve_full_body(kp, valid, estimate_full_body(kp, valid, names=LIMB_KEYPOINTS), names=LIMB_KEYPOINTS)
+    step = np.abs(np.diff(pose.rotations, axis=0))
+    step = np.minimum(step, 360.0 - step)
+    worst = step.max(axis=(0, 2))
+    assert worst.max() < 10.0, {HUMANOID_JOINTS[j]: round(float(worst[j]), 1) for j in np.flatnonzero(worst >= 10)}
+    assert (np.abs(pose.rotations[:, J["LeftArm"], 1]) < 80).all()   # far from the Z-X-Y lock at X = ±90°
+
+
+def test_names_and_limits_cover_the_skeleton():
+    assert KEYPOINTS == EFFECTORS + BODY_POINTS and len(KEYPOINTS) == 16
+    assert all(HUMANOID_PARENTS[j] < j for j in range(len(HUMANOID_JOINTS)))
+    assert set(FULL_BODY_LIMITS) <= set(HUMANOID_JOINTS)
+    assert FULL_BODY_LIMITS["RightArm"].forbidden[0][0] == (1.0, 0.0, 0.0)
