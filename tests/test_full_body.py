@@ -249,6 +249,13 @@ def test_angles_are_continuous_over_a_clip(mocap_clips, clip):
     assert (np.abs(pose.rotations[:, J["LeftArm"], 1]) < 80).all()   # far from the Z-X-Y lock at X = ±90°
 
 
+def test_flag_codes_are_the_messages():
+    from motion.body import full
+
+    for name in ("OK", "MISSING", "JOINT_LIMIT", "UNREACHABLE"):
+        assert getattr(full.Flag, name) == getattr(Flag, name)
+
+
 def test_names_and_limits_cover_the_skeleton():
     assert KEYPOINTS == EFFECTORS + BODY_POINTS and len(KEYPOINTS) == 16
     assert all(HUMANOID_PARENTS[j] < j for j in range(len(HUMANOID_JOINTS)))

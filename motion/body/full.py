@@ -47,7 +47,6 @@ import numpy as np
 from motion.body.ik import wrap180
 from motion.body.model import EFFECTORS
 from motion.curves.splines import fit_bspline
-from msgs.types import Flag
 
 BODY_POINTS = ("LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow", "LeftHip", "RightHip",
                "LeftKnee", "RightKnee", "Nose", "LeftEar", "RightEar")
@@ -73,9 +72,21 @@ JOINT_KEYPOINTS = {"Head": "Head", "LeftArm": "LeftShoulder", "RightArm": "Right
                    "LeftLeg": "LeftKnee", "RightLeg": "RightKnee", "LeftFoot": "LeftFoot",
                    "RightFoot": "RightFoot"}
 
+_X, _Y, _Z = np.eye(3)
+
+
+class Flag:
+    """The codes of msgs.types.Flag this module sets (motion imports no other package of the
+    project; tests/test_full_body.py checks that they agree)."""
+
+    OK = 0
+    MISSING = 1
+    JOINT_LIMIT = 4
+    UNREACHABLE = 5
+
+
 # The limbs: (upper joint, hinge joint, end joint, base keypoint, middle keypoint, end keypoint,
 # the upper segment's rest direction r, the rest direction q the distal segment flexes towards).
-_X, _Y, _Z = np.eye(3)
 LIMB_CHAINS = (
     ("LeftArm", "LeftForeArm", "LeftHand", "LeftShoulder", "LeftElbow", "LeftHand", _X, _Z),
     ("RightArm", "RightForeArm", "RightHand", "RightShoulder", "RightElbow", "RightHand", -_X, _Z),
