@@ -1,7 +1,8 @@
 """Run inside Blender: import a BVH with Blender's own importer at its default settings and dump
-the world positions of the Head, hand and foot bones per frame as JSON.
+the world positions of the Head, hand and foot bones (or of the bones named, comma-separated)
+per frame as JSON.
 
-    blender -b --factory-startup --python tests/blender_probe.py -- motion.formats.bvh out.json
+    blender -b --factory-startup --python tests/blender_probe.py -- motion.bvh out.json [Hips,Spine,...]
 """
 import bpy, sys, json, builtins
 # Debian's Blender 3.4 runs on Python 3.11, where its own BVH importer's open(path, "rU") fails:
@@ -13,7 +14,7 @@ bvh, out = argv[0], argv[1]
 bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.import_anim.bvh(filepath=bvh)
 arm = [o for o in bpy.context.scene.objects if o.type == "ARMATURE"][0]
-names = ["Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"]
+names = argv[2].split(",") if len(argv) > 2 else ["Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"]
 scene = bpy.context.scene
 res = {"frame_start": scene.frame_start, "frame_end": scene.frame_end, "bones": [b.name for b in arm.pose.bones], "pos": []}
 act = arm.animation_data.action

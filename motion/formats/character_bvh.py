@@ -100,7 +100,7 @@ def _wrap180(deg: np.ndarray) -> np.ndarray:
     return (np.asarray(deg) + 180.0) % 360.0 - 180.0
 
 
-def _continuous(deg: np.ndarray) -> np.ndarray:
+def continuous_degrees(deg: np.ndarray) -> np.ndarray:
     """An angle series (N,) in degrees, first value in [-180, 180), then unwrapped along time."""
     return np.degrees(np.unwrap(np.radians(_wrap180(deg))))
 
@@ -118,17 +118,19 @@ def joint_channels(joints: np.ndarray) -> dict[str, np.ndarray]:
         t1, t2, t3 = (joints[:, 3 + 3 * i + k] for k in range(3))
         alpha = LIMB_REST_ALPHA[limb]
         # shoulder/hip = Ry(θ1)·Rx(0)·Rz(θ2 + alpha); elbow/knee = Rz(θ3) (channels Y X Z).
-        out[LIMB_BASES[i]] = np.column_stack([_continuous(t1), zeros, _continuous(t2 + alpha)])
-        out[LIMB_MIDDLES[i]] = np.column_stack([zeros, zeros, _continuous(t3)])
+        out[LIMB_BASES[i]] = np.column_stack([continuous_degrees(t1), zeros, continuous_degrees(t2 + alpha)])
+        out[LIMB_MIDDLES[i]] = np.column_stack([zeros, zeros, continuous_degrees(t3)])
         if "Leg" in limb:
             # Foot = inverse of the shin's world rotation Ry(θ1)·Rz(θ2+θ3+alpha): channels Z X Y.
-            out[EFFECTORS[i + 1]] = np.column_stack([_continuous(-(t2 + t3 + alpha)), zeros, _continuous(-t1)])
+            out[EFFECTORS[i + 1]] = np.column_stack([continuous_degrees(-(t2 + t3 + alpha)), zeros, continuous_degrees(-t1)])
         else:
             out[EFFECTORS[i + 1]] = np.zeros((n, 3))
     return out
 
 
-def _frame_time(times_or_frame_time, n: int) -> float:
+def frame_time(times_or_frame_time, n: int) -> float:
+    """The frame time (s) of N uniformly spaced stamps, or the frame time given (every BVH writer's
+    check); CharacterBvhError naming the stamp that is not in its slot."""
     arr = np.asarray(times_or_frame_time, dtype=np.float64)
     if arr.ndim == 0:
         dt = float(arr)
@@ -169,7 +171,8 @@ def _check_joints(joints) -> np.ndarray:
     return arr
 
 
-def _fmt(values) -> str:
+def format_numbers(values) -> str:
+    """A BVH line of numbers (six decimals), for every BVH this project writes."""
     return " ".join(f"{v:.6f}" for v in values)
 
 
@@ -185,7 +188,7 @@ def format_character_bvh(times_or_frame_time, joints, character: Character, unit
     if units not in UNIT_SCALE:
         raise CharacterBvhError(f"units must be one of {sorted(UNIT_SCALE)}, got {units!r}")
     arr = _check_joints(joints)
-    dt = _frame_time(times_or_frame_time, arr.shape[0])
+    dt = frame_time(times_or_frame_time, arr.shape[0])
     scale = UNIT_SCALE[units]
 
     root = character_skeleton(character)
@@ -197,7 +200,7 @@ def format_character_bvh(times_or_frame_time, joints, character: Character, unit
         pad = "  " * depth
         lines.append(f"{pad}{'ROOT' if depth == 0 else 'JOINT'} {joint.name}")
         lines.append(f"{pad}{{")
-        lines.append(f"{pad}  OFFSET {_fmt(joint.offset * scale)}")
+        lines.append(f"{pad}  OFFSET {format_numbers(joint.offset * scale)}")
         lines.append(f"{pad}  CHANNELS {len(joint.channels)} {' '.join(joint.channels)}")
         order.append(joint.name)
         for child in joint.children:
@@ -205,7 +208,7 @@ def format_character_bvh(times_or_frame_time, joints, character: Character, unit
         if joint.end_site is not None:
             lines.append(f"{pad}  End Site")
             lines.append(f"{pad}  {{")
-            lines.append(f"{pad}    OFFSET {_fmt(joint.end_site * scale)}")
+            lines.append(f"{pad}    OFFSET {format_numbers(joint.end_site * scale)}")
             lines.append(f"{pad}  }}")
         lines.append(f"{pad}}}")
 
@@ -213,5 +216,5 @@ def format_character_bvh(times_or_frame_time, joints, character: Character, unit
     motion = np.concatenate([channels[name] for name in order], axis=1)
     motion[:, :3] *= scale   # the root's position channels
     lines += ["MOTION", f"Frames: {arr.shape[0]}", f"Frame Time: {dt:.9g}"]
-    lines += [_fmt(row) for row in motion]
+    lines += [format_numbers(row) for row in motion]
     return "\n".join(lines) + "\n"
