@@ -198,11 +198,20 @@ def test_limit_and_refit_bridges_rejected_frames():
     bad[30:33, J["LeftLeg"], 1] = -50.0             # a knee bent backwards for three frames
     out, valid, flags = limit_and_refit_full(t, bad, pose.valid)
     assert (flags[30:33, J["LeftLeg"]] == Flag.JOINT_LIMIT).all()
+    assert (flags[30:33, J["LeftUpLeg"]] == Flag.JOINT_LIMIT).all()    # the limb is rejected whole
     assert (flags[:30] == Flag.OK).all() and valid.all()
     assert np.abs(out[30:33, J["LeftLeg"]] - pose.rotations[30:33, J["LeftLeg"]]).max() < 1.0
+    assert np.abs(rotation_difference_deg(out[30:33, J["LeftUpLeg"]], pose.rotations[30:33, J["LeftUpLeg"]])).max() < 1.0
     keep = np.ones(len(t), bool)
     keep[30:33] = False
     assert np.array_equal(out[keep], bad[keep])
+    # across a gap whose ends are different poses the limb holds the nearer end's, never sweeps
+    turned = pose.rotations.copy()
+    turned[33:, J["LeftUpLeg"], 2] += 120.0
+    turned[30:33, J["LeftLeg"], 1] = -50.0
+    out, _, _ = limit_and_refit_full(t, turned, pose.valid)
+    assert np.allclose(out[30:32, J["LeftUpLeg"]], turned[29, J["LeftUpLeg"]])
+    assert np.allclose(out[32, J["LeftUpLeg"]], turned[33, J["LeftUpLeg"]])
     # a gap longer than max_gap_s stays invalid, held, never zero
     bad[10:30, J["LeftLeg"], 1] = -50.0
     out, valid, flags = limit_and_refit_full(t, bad, pose.valid, max_gap_s=0.2)

@@ -741,11 +741,11 @@ _LEFT_LIMITS = {
     # The upper arm never within 25° of straight medial (through the chest), the human preset's
     # cone (motion.body.limits); its twist is at most 90° + the hysteresis by the solver's choice.
     "LeftArm": JointLimit(axis=(1.0, 0.0, 0.0), twist=(-135.0, 135.0), forbidden=(((-1.0, 0.0, 0.0), 25.0),)),
-    "LeftForeArm": JointLimit(flexion=(-10.0, 165.0)),
+    "LeftForeArm": JointLimit(flexion=(-15.0, 165.0)),
     # The thigh not within 35° of up (hip flexion > 145°), 30° of medial, 30° of back (the preset's).
     "LeftUpLeg": JointLimit(axis=(0.0, -1.0, 0.0), twist=(-135.0, 135.0), forbidden=(
         ((0.0, 1.0, 0.0), 35.0), ((-1.0, 0.0, 0.0), 30.0), ((0.0, 0.0, -1.0), 30.0))),
-    "LeftLeg": JointLimit(flexion=(-10.0, 165.0)),
+    "LeftLeg": JointLimit(flexion=(-15.0, 165.0)),
 }
 FULL_BODY_LIMITS = {**{k: v for k, v in _LEFT_LIMITS.items()},
                     **{k.replace("Left", "Right"): v.mirrored() for k, v in _LEFT_LIMITS.items() if "Left" in k}}
@@ -791,11 +791,16 @@ def check_full_body_limits(rotations, limits: Mapping[str, JointLimit] | None = 
     return ok
 
 
+# Joints rejected together by limit_and_refit_full (one broken, all refitted).
+LIMIT_GROUPS = tuple((upper, hinge) for upper, hinge, *_ in LIMB_CHAINS) + (("Spine", "Chest"),)
+
+
 def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLimit] | None = None,
                          max_gap_s: float = 0.25):
     """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
 
-    Angles outside ``limits`` (check_full_body_limits) are rejected (``Flag.JOINT_LIMIT``); every
+    Angles outside ``limits`` (check_full_body_limits) are rejected (``Flag.JOINT_LIMIT``), a
+    limb's upper joint and hinge together and the Spine and Chest together (LIMIT_GROUPS); every
     joint's rejected or missing frames are re-fitted from its kept ones with cubic B-splines
     (motion.curves.splines.fit_bspline, interpolating, each angle unwrapped along time) where the
     gap is at most ``max_gap_s``, and valid again there; longer gaps hold the nearest kept frame's
@@ -812,6 +817,11 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
         raise FullBodyError(f"limit_and_refit_full: valid must be {rotations.shape[:2]}, got {valid.shape}")
     valid = valid.astype(bool) & np.isfinite(rotations).all(axis=2)
     ok = check_full_body_limits(rotations, limits)
+    # A limb is rejected whole: its upper joint's twist and its hinge's sign are one choice
+    # (solve_full_body), so bridging one of them alone would bend the limb the other way.
+    for group in LIMIT_GROUPS:
+        idx = [J[g] for g in group]
+        ok[:, idx] = ok[:, idx].all(axis=1, keepdims=True)
     rejected = valid & ~ok
     keep = valid & ok
     out = rotations.copy()
@@ -830,7 +840,33 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
         out[fill, j] = wrap180(fitted[fill])
         out[~k & ~fit_ok, j] = wrap180(held[~k & ~fit_ok])
         out_valid[fill, j] = True
+    _hold_across_pose_changes(stamps, rotations, keep, out)
     return out, out_valid, flags
+
+
+# A joint's angles changing by more than this across a bridged gap: its two ends are different
+# poses (a limb's bend plane turned over, a near-straight knee's twist), not one motion.
+POSE_CHANGE_DEG = 90.0
+
+
+def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: float = POSE_CHANGE_DEG):
+    """In place: across a gap whose two ends differ by more than ``max_change_deg`` in any angle of
+    the joint's group (LIMIT_GROUPS, or the joint alone), the group holds the nearer end's angles
+    (motion.body.limits.hold_across_pose_changes' rule: a spline between two poses sweeps the limb
+    through poses neither has)."""
+    grouped = {j for g in LIMIT_GROUPS for j in (J[x] for x in g)}
+    groups = [[J[x] for x in g] for g in LIMIT_GROUPS] + [[j] for j in range(len(HUMANOID_JOINTS)) if j not in grouped]
+    for idx in groups:
+        ok = np.flatnonzero(keep[:, idx].all(axis=1))
+        for k0, k1 in zip(ok[:-1], ok[1:]):
+            if k1 == k0 + 1:
+                continue
+            a, b = rotations[k0, idx], rotations[k1, idx]
+            if np.max(np.abs(wrap180(b - a))) <= max_change_deg:
+                continue
+            mid = 0.5 * (stamps[k0] + stamps[k1])
+            for f in range(k0 + 1, k1):
+                out[f, idx] = a if stamps[f] <= mid else b
 
 
 # The first eight BODY_POINTS are the limbs' bases and middles (motion.body.model's LIMB_BASES and
