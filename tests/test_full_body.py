@@ -45,10 +45,11 @@ def synthetic_take(n=80, fps=30.0):
     return t, root, rot
 
 
-def test_synthetic_body_round_trips_exactly():
+@pytest.mark.parametrize("limbs", ["points", "reach"])
+def test_synthetic_body_round_trips_exactly(limbs):
     _, root, rot = synthetic_take()
     kp = full_body_keypoints(root, rot, BODY)
-    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY)
+    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY, limbs=limbs)
     assert pose.valid.all() and (pose.flags == Flag.OK).all()
     again = full_body_keypoints(pose.root_position, pose.rotations, BODY)
     assert np.abs(again - kp).max() < 1e-9
@@ -64,7 +65,7 @@ def test_synthetic_body_round_trips_exactly():
         d = np.linalg.norm(pos[:, j] - pos[:, HUMANOID_PARENTS[j]], axis=1)
         assert np.abs(d - np.linalg.norm(offsets[name])).max() < 1e-12, name
     # Solving the solution's own keypoints gives the same angles.
-    twice = solve_full_body(again, np.ones(kp.shape[:2], bool), BODY)
+    twice = solve_full_body(again, np.ones(kp.shape[:2], bool), BODY, limbs=limbs)
     assert np.abs(rotation_difference_deg(twice.rotations, pose.rotations)).max() < 1e-6
 
 
@@ -154,6 +155,8 @@ def test_missing_points_hold_the_joint_and_flag_it_never_zero():
     (lambda kp, v: solve_full_body(kp, v, BODY, names=KEYPOINTS[:-1] + ("Tail",)), r"names has unknown point"),
     (lambda kp, v: solve_full_body(kp, v, BODY, names=KEYPOINTS[:-1] + ("Nose",)), r"names lists \['Nose'\]"),
     (lambda kp, v: solve_full_body(kp, v, {"neck": 0.2}), r"body must be a FullBody"),
+    (lambda kp, v: solve_full_body(kp, v, BODY, limbs="ik"), r"limbs must be one of"),
+    (lambda kp, v: solve_full_body(kp, v, BODY, swivel_full_bend_deg=-1), r"swivel_full_bend_deg must be"),
     (lambda kp, v: estimate_full_body(kp[..., :2], v), r"points must be"),
     (lambda kp, v: estimate_full_body(kp, np.zeros_like(v)), r"no bone is seen"),
     (lambda kp, v: full_body_fk(np.zeros((4, 3)), np.zeros((4, 18, 3)), BODY), r"rotations must be \(N, 19, 3\)"),

@@ -22,8 +22,10 @@ The solver (``solve_full_body``), per segment, the lengths held:
   Spine's twist is halfway between the pelvis's and the shoulders', the Chest's the shoulders';
 - neck: towards the Head point (twisted like the head where the ears are seen); head: left axis
   along the ears, forward towards the nose;
-- each arm and leg: a two-link chain reaching the wrist (ankle) exactly, its bend plane through
-  the elbow (knee) keypoint: the shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion
+- each arm and leg: the upper segment towards the elbow (knee) keypoint, the lower one towards the
+  wrist (ankle) (``limbs="points"``; ``"reach"``: a two-link chain reaching the wrist exactly, its
+  bend plane through the elbow keypoint; without the elbow keypoint, the reach with the plane held):
+  the shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion
   moves the forearm towards +Z in the rest pose, the shin towards -Z). Of the two ways to bend a
   hinge into that plane (flexion θ, or -θ with the upper segment turned half a turn about its
   axis) the first frame takes the less twisted, every later one the way whose twist is nearer
@@ -100,6 +102,7 @@ TWIST_HYSTERESIS_DEG = 30.0
 # Below this bend (degrees, at the middle keypoint) a limb's bend plane is turned towards the
 # zero-twist one in proportion (_solve_limb): the plane of a straight limb is noise.
 SWIVEL_FULL_BEND_DEG = 6.0
+LIMB_MODES = ("reach", "points")
 _EPS = 1e-9
 
 
@@ -460,10 +463,22 @@ def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG):
     return out
 
 
-def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS) -> FullPose:
+def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
+                    swivel_full_bend_deg: float = SWIVEL_FULL_BEND_DEG, limbs: str = "points") -> FullPose:
     """The skeleton's pose per frame from keypoints (N, K, 3) world metres with validity (N, K),
-    on ``body`` (lengths held). See the module docstring for each segment's rule."""
+    on ``body`` (lengths held). See the module docstring for each segment's rule;
+    ``swivel_full_bend_deg``: below this bend a limb's plane is turned towards the zero-twist one
+    (0: always the plane through the middle keypoint). ``limbs``: "points" (the default: where the
+    middle keypoint is seen, the upper segment points at it and the lower one at the end keypoint,
+    each missing by its own length's mismatch only) or "reach" (each limb reaches its end keypoint
+    exactly, the middle joint on its circle: near straight, a base-to-end distance a few mm short
+    of the two lengths puts a knee centimetres out of line; bench/whole_body_clips.py measures
+    both, and "points" there: knees 10 -> 7 mm RMSE on 07_03, 19 -> 7 on the Xia clip)."""
     pts, ok, n = _check_points(points, valid, names, "solve_full_body")
+    if limbs not in LIMB_MODES:
+        raise FullBodyError(f"solve_full_body: limbs must be one of {LIMB_MODES}, got {limbs!r}")
+    if not (np.isfinite(swivel_full_bend_deg) and swivel_full_bend_deg >= 0):
+        raise FullBodyError(f"solve_full_body: swivel_full_bend_deg must be >= 0 degrees, got {swivel_full_bend_deg!r}")
     if not isinstance(body, FullBody):
         raise FullBodyError(f"solve_full_body: body must be a FullBody, got {type(body).__name__}")
     nj = len(HUMANOID_JOINTS)
@@ -563,7 +578,7 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS) -> FullPose:
     hinge_angles = {}
     for upper, hinge, end, _, kp_mid, kp_end, r, q in LIMB_CHAINS:
         hinge_angles[hinge] = _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos,
-                                          jvalid, flags, place)
+                                          jvalid, flags, place, swivel_full_bend_deg, limbs)
         j_end = J[end]
         if end.endswith("Foot"):
             # The foot keeps the pelvis's orientation (its End Site points forward of the pelvis).
@@ -586,7 +601,8 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS) -> FullPose:
     return FullPose(root_position=root, rotations=rotations, valid=jvalid, flags=flags)
 
 
-def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos, jvalid, flags, place):
+def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos, jvalid, flags, place,
+                full_bend_deg, limbs):
     """One arm or leg (see the module docstring); sets the upper and hinge joints through ``place``
     and returns the hinge's (N, 3) Euler angles (its flexion in one channel)."""
     side = "left" if upper.startswith("Left") else "right"
@@ -609,12 +625,12 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
     # The zero-twist bend: the upper segment swung from rest without turning about itself, the
     # middle joint displaced away from where the distal segment flexes (an elbow behind, a knee in
     # front). A nearly straight limb's plane through the middle keypoint is the direction of noise:
-    # below SWIVEL_FULL_BEND_DEG of bend it is turned towards the zero-twist plane in proportion.
+    # below full_bend_deg of bend it is turned towards the zero-twist plane in proportion.
     d_loc = np.einsum("nji,nj->ni", rp, np.where(tip_ok[:, None], np.nan_to_num(dhat), r))
     p0 = _orth(-np.einsum("nij,nj->ni", rp, _rot_between(_unit(np.broadcast_to(r, d_loc.shape)), d_loc) @ q),
                np.where(tip_ok[:, None], dhat, _X))
     bend = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", _unit(mid - base), _unit(tip - mid)), -1.0, 1.0)))
-    w = np.clip(bend / SWIVEL_FULL_BEND_DEG, 0.0, 1.0) if SWIVEL_FULL_BEND_DEG > 0 else np.ones(n)
+    w = np.clip(bend / full_bend_deg, 0.0, 1.0) if full_bend_deg > 0 else np.ones(n)
     dphi = np.arctan2(np.einsum("ni,ni->n", np.cross(p0, p_seen), dhat), np.einsum("ni,ni->n", p0, p_seen))
     p_blend = np.cos(w * dphi)[:, None] * p0 + np.sin(w * dphi)[:, None] * np.cross(dhat, p0)
     p_local = np.einsum("nji,nj->ni", rp, p_blend)
@@ -629,6 +645,13 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
     reach = np.clip(dist, abs(l1 - l2) + _EPS, l1 + l2)
     unreachable = tip_ok & ((dist > l1 + l2 + 1e-9) | (dist < abs(l1 - l2) - 1e-9))
     cos_b = np.clip((l1 * l1 + reach ** 2 - l2 * l2) / (2.0 * l1 * reach), -1.0, 1.0)
+    if limbs == "points":
+        # Where the middle keypoint is seen, the upper segment's angle from the base-tip line is the
+        # keypoints' own: a nearly straight limb whose base-tip distance is a few mm short of the
+        # two lengths (noise) would otherwise bend its knee centimetres out of the line.
+        cos_k = np.einsum("ni,ni->n", _unit(mid - base), dhat)
+        cos_b = np.where(p_known & np.isfinite(cos_k), np.clip(cos_k, -1.0, 1.0), cos_b)
+        unreachable &= ~p_known
     u_tip = cos_b[:, None] * dhat + np.sqrt(1.0 - cos_b ** 2)[:, None] * p
     # Without the tip, the upper segment points at the middle keypoint.
     u_mid = _unit(mid - base)
