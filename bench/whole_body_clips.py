@@ -19,7 +19,7 @@ For each clip in ../shared/data/mocap/:
   same body; each bone length against the one measured on the clean
   clip (per cent).
 
-Settings (the smoothing of the positions, solve_full_body's limb mode and swivel bend) are chosen on TUNED (07_03, 16_15); 16_36, 13_32 and the Xia clip are
+Settings (the smoothing of the positions, solve_full_body's limb mode, the angles' smoothing) are chosen on TUNED (07_03, 16_15); 16_36, 13_32 and the Xia clip are
 held out and reported apart.
 
     python bench/whole_body_clips.py            # prints the tables
@@ -47,7 +47,7 @@ if str(ROOT) not in sys.path:
 from bench import results  # noqa: E402
 from motion.body.full import (HUMANOID_JOINTS, LIMB_KEYPOINTS, FullBody, estimate_full_body,  # noqa: E402
                               full_body_fk, keypoints_from_limbs, limit_and_refit_full, rotation_difference_deg,
-                              solve_full_body, LIMB_MODES, SWIVEL_FULL_BEND_DEG)
+                              solve_full_body, LIMB_MODES)
 from motion.curves.noise import corrupt_tracks  # noqa: E402
 from motion.curves.outliers import detect_outliers  # noqa: E402
 from motion.curves.splines import fit_positions  # noqa: E402
@@ -70,11 +70,13 @@ SCORED = {"Hips": ("LeftHip", "RightHip"), "Neck": ("LeftShoulder", "RightShould
 ROTATED = ("Hips", "Spine", "Chest", "Neck", "LeftShoulder", "RightShoulder", "LeftArm", "RightArm",
            "LeftForeArm", "RightForeArm", "LeftUpLeg", "RightUpLeg", "LeftLeg", "RightLeg")
 # Settings tried on the tuning clips: the positions' smoothing x solve_full_body's limb mode x the
-# bend below which a limb's swivel is turned towards the zero-twist plane.
-SMOOTHINGS = {f"{name}, {limbs}, swivel {bend:g}°": (smooth, limbs, bend)
-              for name, smooth in (("gcv", {"smoothing": "gcv"}), ("6 Hz", {"cutoff_hz": 6.0}))
-              for limbs in LIMB_MODES for bend in (0.0, SWIVEL_FULL_BEND_DEG)}
-DEFAULT_SMOOTHING = f"gcv, points, swivel {SWIVEL_FULL_BEND_DEG:g}°"
+# angles' smoothing in limit_and_refit_full (none: kept frames unchanged). solve_full_body's swivel
+# bend (0 or 6°) made no difference on them (every figure the same to 0.1 mm): its default stays.
+POSITION_SMOOTHINGS = {"gcv": {"smoothing": "gcv"}, "6 Hz": {"cutoff_hz": 6.0}}
+ANGLE_SMOOTHINGS = {"none": {}, "gcv": {"smoothing": "gcv"}, "10 Hz": {"cutoff_hz": 10.0}}
+SMOOTHINGS = {f"positions {p}, {limbs}, angles {a}": (POSITION_SMOOTHINGS[p], limbs, ANGLE_SMOOTHINGS[a])
+              for p in POSITION_SMOOTHINGS for limbs in LIMB_MODES for a in ANGLE_SMOOTHINGS}
+DEFAULT_SMOOTHING = "positions gcv, points, angles none"
 
 
 def clip_keypoints(path: Path):
@@ -99,14 +101,14 @@ def corrupt_keypoints(times, clean, seed: int):
 
 def pipeline(times, noisy, valid, setting):
     """The offline stages in one process: (body, pose after the limits, seconds)."""
-    smoothing, limbs, bend = setting
+    smoothing, limbs, angles = setting
     t0 = time.perf_counter()
     valid = valid & ~detect_outliers(times, noisy, valid)
     points = np.where(valid[..., None], noisy, np.nan)
     fitted, ok = fit_positions(times, points, valid, times, **smoothing)
     body = estimate_full_body(fitted, ok, names=LIMB_KEYPOINTS)
-    pose = solve_full_body(fitted, ok, body, names=LIMB_KEYPOINTS, swivel_full_bend_deg=bend, limbs=limbs)
-    rotations, rvalid, flags = limit_and_refit_full(times, pose.rotations, pose.valid)
+    pose = solve_full_body(fitted, ok, body, names=LIMB_KEYPOINTS, limbs=limbs)
+    rotations, rvalid, flags = limit_and_refit_full(times, pose.rotations, pose.valid, **angles)
     return body, pose._replace(rotations=rotations, valid=rvalid, flags=flags), time.perf_counter() - t0
 
 
@@ -114,11 +116,11 @@ def pipeline(times, noisy, valid, setting):
 VALID_FROM = {"Neck": "Chest", "Head": "Neck", "LeftArm": "LeftShoulder", "RightArm": "RightShoulder"}
 
 
-def score(times, clean, body: FullBody, pose, limbs: str, bend: float) -> dict:
+def score(times, clean, body: FullBody, pose, limbs: str) -> dict:
     """Position RMSE (mm) per joint over the frames the pipeline marks valid (as the seed's bench
     scores effectors.csv's finite rows) and over every frame; coverage; rotation medians."""
     truth_pose = solve_full_body(clean, np.ones(clean.shape[:2], bool), body, names=LIMB_KEYPOINTS,
-                                 swivel_full_bend_deg=bend, limbs=limbs)
+                                 limbs=limbs)
     got = full_body_fk(pose.root_position, pose.rotations, body)
     rmse, rmse_all, covered = {}, {}, {}
     for joint, kps in SCORED.items():
@@ -144,7 +146,7 @@ def bench_clip(path: Path, seed: int, smoothings) -> dict:
     out = {"frames": len(times), "fps": 1.0 / float(np.median(np.diff(times))), "runs": {}}
     for name in smoothings:
         body, pose, secs = pipeline(times, noisy, valid, SMOOTHINGS[name])
-        s = score(times, clean, body, pose, *SMOOTHINGS[name][1:])
+        s = score(times, clean, body, pose, SMOOTHINGS[name][1])
         s.update(seconds=secs, body=body_error(body, reference),
                  rejected=int((pose.flags == 4).sum()), held=int((~pose.valid).sum()))
         out["runs"][name] = s
@@ -165,9 +167,9 @@ def format_section(res: dict, chosen: str, meta: dict) -> str:
              "refit, in one process. Position RMSE of each joint against the clip's own joints (every frame); "
              "rotation error: median angle of each joint's rotation against the truth solved on the same "
              "body (the head's own turn is not scored: these rigs have no ears or nose). Settings (the positions' "
-             "smoothing, solve_full_body's limb mode, and the bend below which a limb's swivel is turned towards the zero-twist plane) chosen on "
-             f"{', '.join(TUNED)} (**{chosen}**: the smallest worst-joint RMSE summed over them, ties to the "
-             "library's defaults); {', '.join(HELD_OUT)} held out. Positions are scored on the frames "
+             "smoothing, solve_full_body's limb mode, the angles' smoothing in limit_and_refit_full) chosen on "
+             f"{', '.join(TUNED)} (**{chosen}**: the smallest sum over them of worst joint RMSE / 15 mm + worst "
+             "joint rotation / 5°, ties to the library's defaults); {', '.join(HELD_OUT)} held out. Positions are scored on the frames "
              "the pipeline marks valid (seen, or bridged by the refit), as the seed's bench scores effectors.csv's "
              "finite rows; the row below the table gives every frame, the held ones (a keypoint missing at a "
              "clip's end, beyond any bridge) included.", ""]
@@ -213,6 +215,12 @@ def format_section(res: dict, chosen: str, meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def setting_score(res: dict, setting: str, clips) -> float:
+    """Summed over the clips: worst joint RMSE / its target + worst joint rotation / its target."""
+    return sum(_worst(res[c]["runs"][setting]["rmse_mm"])[1] / RMSE_TARGET_MM
+               + _worst(res[c]["runs"][setting]["rot_deg"])[1] / ROTATION_TARGET_DEG for c in clips)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
@@ -234,9 +242,7 @@ def main(argv=None) -> int:
     tuned = [c for c in TUNED if c in res]
     chosen = DEFAULT_SMOOTHING
     if tuned:
-        # rounded to 0.1 mm, ties going to the library's defaults
-        chosen = min(SMOOTHINGS, key=lambda s: (round(sum(_worst(res[c]["runs"][s]["rmse_mm"])[1] for c in tuned), 1),
-                                                s != DEFAULT_SMOOTHING))
+        chosen = min(SMOOTHINGS, key=lambda s: (round(setting_score(res, s, tuned), 3), s != DEFAULT_SMOOTHING))
     if chosen != DEFAULT_SMOOTHING:
         for stem in names:
             if stem not in TUNED:

@@ -273,3 +273,28 @@ def test_names_and_limits_cover_the_skeleton():
     assert all(HUMANOID_PARENTS[j] < j for j in range(len(HUMANOID_JOINTS)))
     assert set(FULL_BODY_LIMITS) <= set(HUMANOID_JOINTS)
     assert FULL_BODY_LIMITS["RightArm"].forbidden[0][0] == (1.0, 0.0, 0.0)
+
+
+def test_euler_angles_stay_continuous_through_the_z_x_y_lock():
+    from motion.body.full import matrix_euler_zxy
+
+    x = np.linspace(0.0, 170.0, 60)
+    rot = np.stack([20.0 + 0 * x, x, -30.0 + 0 * x], axis=1)       # X sweeps through 90°
+    got = matrix_euler_zxy(euler_zxy_matrix(rot))
+    assert np.allclose(euler_zxy_matrix(got), euler_zxy_matrix(rot), atol=1e-9)
+    step = np.abs(np.diff(got, axis=0))
+    step = np.minimum(step, 360.0 - step)
+    assert step.max() < 10.0
+
+
+def test_limit_and_refit_can_smooth_the_angle_curves():
+    t, root, rot = synthetic_take(90)
+    kp = full_body_keypoints(root, rot, BODY)
+    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY)
+    rng = np.random.default_rng(3)
+    noisy = pose.rotations + np.where(pose.rotations != 0, rng.normal(0, 2.0, pose.rotations.shape), 0.0)
+    out, valid, _ = limit_and_refit_full(t, noisy, pose.valid, cutoff_hz=3.0)
+    assert valid.all()
+    err_in = np.median(rotation_difference_deg(noisy, pose.rotations))
+    err_out = np.median(rotation_difference_deg(out, pose.rotations))
+    assert err_out < 0.6 * err_in

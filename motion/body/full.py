@@ -41,6 +41,7 @@ children are still solved from their own points where those are seen.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Mapping, NamedTuple
 
@@ -325,15 +326,21 @@ def matrix_euler_zxy(r, previous=None) -> np.ndarray:
     y = np.degrees(np.arctan2(-r[:, 2, 0], r[:, 2, 2]))
     a = np.stack([z, x, y], axis=1)
     b = wrap180(np.stack([z + 180.0, 180.0 - x, y + 180.0], axis=1))
-    out = a.copy()
-    prev = None if previous is None else np.asarray(previous, dtype=np.float64)
-    for i in range(len(a)):
-        if not np.isfinite(a[i]).all():
+    if previous is None and not (np.abs(x) >= 80.0).any():
+        return a   # far from x = ±90° the principal triple is continuous: nothing to choose
+
+    def dist(u, v):   # summed wrapped differences, plain floats (the loop runs per frame)
+        return (abs((u[0] - v[0] + 180.0) % 360.0 - 180.0) + abs((u[1] - v[1] + 180.0) % 360.0 - 180.0)
+                + abs((u[2] - v[2] + 180.0) % 360.0 - 180.0))
+
+    use_b = np.zeros(len(a), bool)
+    prev = None if previous is None else [float(v) for v in previous]
+    for i, (ai, bi) in enumerate(zip(a.tolist(), b.tolist())):
+        if not all(math.isfinite(x) for x in ai):
             continue
-        if prev is not None and (np.abs(wrap180(b[i] - prev)).sum() < np.abs(wrap180(a[i] - prev)).sum()):
-            out[i] = b[i]
-        prev = out[i]
-    return out
+        use_b[i] = prev is not None and dist(bi, prev) < dist(ai, prev)
+        prev = bi if use_b[i] else ai
+    return np.where(use_b[:, None], b, a)
 
 
 def _rot_between(u, v):
@@ -445,17 +452,20 @@ def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG):
     one; then the one whose twist is nearer the previous frame's (a limb passing through straight
     flips its bend plane, not its twist), unless that one is twisted beyond 90° + hysteresis
     (NaN frames keep the way)."""
-    twist_b = wrap180(twist_a + 180.0)
+    def wrapped(x):   # plain floats: the loop runs per frame
+        return (x + 180.0) % 360.0 - 180.0
+
     out = np.zeros(len(twist_a), bool)
     current, last = None, None
-    for i, (ta, tb) in enumerate(zip(twist_a, twist_b)):
-        if not np.isfinite(ta):
+    for i, ta in enumerate(np.asarray(twist_a, dtype=np.float64).tolist()):
+        if not math.isfinite(ta):
             out[i] = bool(current)
             continue
+        tb = wrapped(ta + 180.0)
         if current is None:
             current = abs(tb) < abs(ta)
         else:
-            current = abs(wrap180(tb - last)) < abs(wrap180(ta - last))
+            current = abs(wrapped(tb - last)) < abs(wrapped(ta - last))
             if abs(tb if current else ta) > 90.0 + hysteresis:
                 current = not current
         last = tb if current else ta
@@ -819,7 +829,7 @@ LIMIT_GROUPS = tuple((upper, hinge) for upper, hinge, *_ in LIMB_CHAINS) + (("Sp
 
 
 def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLimit] | None = None,
-                         max_gap_s: float = 0.25):
+                         max_gap_s: float = 0.25, smoothing=None, cutoff_hz: float | None = None):
     """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
 
     Angles outside ``limits`` (check_full_body_limits) are rejected (``Flag.JOINT_LIMIT``), a
@@ -827,7 +837,9 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     joint's rejected or missing frames are re-fitted from its kept ones with cubic B-splines
     (motion.curves.splines.fit_bspline, interpolating, each angle unwrapped along time) where the
     gap is at most ``max_gap_s``, and valid again there; longer gaps hold the nearest kept frame's
-    angles and stay invalid. Kept frames are unchanged. Flags: JOINT_LIMIT where rejected,
+    angles and stay invalid. Kept frames are unchanged, unless ``smoothing`` ("gcv" or a lam) or
+    ``cutoff_hz`` smooths every angle curve (fit_bspline's smoothing, as the seed's stage averages
+    its angles over intervals before the re-fit). Flags: JOINT_LIMIT where rejected,
     MISSING where the input was invalid, else OK."""
     stamps = np.asarray(stamps, dtype=np.float64)
     rotations = np.asarray(rotations, dtype=np.float64)
@@ -850,16 +862,20 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     out = rotations.copy()
     out_valid = keep.copy()
     flags = np.where(rejected, Flag.JOINT_LIMIT, np.where(valid, Flag.OK, Flag.MISSING)).astype(np.uint8)
+    smooth = smoothing is not None or cutoff_hz is not None
     for j in range(len(HUMANOID_JOINTS)):
         k = keep[:, j]
-        if k.all() or not k.any():
+        if not k.any() or (k.all() and not smooth):
             continue
         work = rotations[:, j].copy()
         work[k] = np.degrees(np.unwrap(np.radians(work[k]), axis=0))
         work[~k] = np.nan
-        fitted, fit_ok = fit_bspline(stamps, work, k, stamps, smoothing=None, max_gap_s=max_gap_s)
+        fitted, fit_ok = fit_bspline(stamps, work, k, stamps, smoothing="gcv" if cutoff_hz is not None else smoothing,
+                                     cutoff_hz=cutoff_hz, max_gap_s=max_gap_s)
         held = _nearest_fill(work, k, 0.0)
         fill = ~k & fit_ok
+        if smooth:
+            out[k & fit_ok, j] = wrap180(fitted[k & fit_ok])
         out[fill, j] = wrap180(fitted[fill])
         out[~k & ~fit_ok, j] = wrap180(held[~k & ~fit_ok])
         out_valid[fill, j] = True
