@@ -45,7 +45,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
-from motion.body.full import (HUMANOID_JOINTS, LIMB_KEYPOINTS, FullBody, estimate_full_body,  # noqa: E402
+from motion.body.full import (HUMANOID_JOINTS, Flag, LIMB_KEYPOINTS, FullBody, estimate_full_body,  # noqa: E402
                               full_body_fk, keypoints_from_limbs, limit_and_refit_full, rotation_difference_deg,
                               solve_full_body, LIMB_MODES)
 from motion.curves.noise import corrupt_tracks  # noqa: E402
@@ -148,7 +148,8 @@ def bench_clip(path: Path, seed: int, smoothings) -> dict:
         body, pose, secs = pipeline(times, noisy, valid, SMOOTHINGS[name])
         s = score(times, clean, body, pose, SMOOTHINGS[name][1])
         s.update(seconds=secs, body=body_error(body, reference),
-                 rejected=int((pose.flags == 4).sum()), held=int((~pose.valid).sum()))
+                 rejected=int((pose.flags == Flag.JOINT_LIMIT).sum()),
+                 held=int((~np.delete(pose.valid, HUMANOID_JOINTS.index("Head"), axis=1)).sum()))
         out["runs"][name] = s
     return out
 
@@ -195,7 +196,9 @@ def format_section(res: dict, chosen: str, meta: dict) -> str:
     for joint in ROTATED:
         lines.append(f"| {joint} | " + " | ".join(f"{res[c]['runs'][chosen]['rot_deg'][joint]:.1f}" for c in clips) + " |")
     lines += ["", "The body measured from the noisy take against the clean clip's (worst bone, per cent), "
-              "angles rejected by the limits and joint-frames held, seconds for the stages:", "",
+              "joint-frames rejected by the limits (a limb's two joints count twice), joint-frames left invalid "
+              "(held: gaps beyond the bridge; not counting the head's own turn, never seen here), seconds for "
+              "the stages on this machine:", "",
               head, "|---|" + "---|" * len(clips)]
     for label, fmt in (("worst bone", lambda r: "{} {:+.1f} %".format(*(lambda k: (k, 100 * r['body'][k]))(
                             max(r['body'], key=lambda f: abs(r['body'][f]))))),

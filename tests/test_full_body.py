@@ -49,7 +49,10 @@ def synthetic_take(n=80, fps=30.0):
 def test_synthetic_body_round_trips_exactly(limbs):
     _, root, rot = synthetic_take()
     kp = full_body_keypoints(root, rot, BODY)
-    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY, limbs=limbs)
+    # the default shrinks a chest bend of a few degrees (the bend of noise): about a millimetre off
+    soft = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY, limbs=limbs)
+    assert np.abs(full_body_keypoints(soft.root_position, soft.rotations, BODY) - kp).max() < 2e-3
+    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY, limbs=limbs, spine_soft_bend_deg=0.0)
     assert pose.valid.all() and (pose.flags == Flag.OK).all()
     again = full_body_keypoints(pose.root_position, pose.rotations, BODY)
     assert np.abs(again - kp).max() < 1e-9
@@ -65,7 +68,7 @@ def test_synthetic_body_round_trips_exactly(limbs):
         d = np.linalg.norm(pos[:, j] - pos[:, HUMANOID_PARENTS[j]], axis=1)
         assert np.abs(d - np.linalg.norm(offsets[name])).max() < 1e-12, name
     # Solving the solution's own keypoints gives the same angles.
-    twice = solve_full_body(again, np.ones(kp.shape[:2], bool), BODY, limbs=limbs)
+    twice = solve_full_body(again, np.ones(kp.shape[:2], bool), BODY, limbs=limbs, spine_soft_bend_deg=0.0)
     assert np.abs(rotation_difference_deg(twice.rotations, pose.rotations)).max() < 1e-6
 
 

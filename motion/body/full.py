@@ -18,7 +18,8 @@ The solver (``solve_full_body``), per segment, the lengths held:
   midpoint to shoulders' midpoint) made orthogonal to it;
 - spine: the lumbar joint straight above the pelvis; from there a two-link chain (Spine -> Chest
   -> Neck) reaches the shoulders' midpoint, bending backwards (convex behind) in the plane across
-  the shoulders, so a shorter trunk than the body's bends at the chest, as a spine flexes; the
+  the shoulders, so a shorter trunk than the body's bends at the chest, as a spine flexes (a
+  bend of a few degrees, the bend of noise near straight, shrunk: ``SPINE_SOFT_BEND_DEG``); the
   Spine's twist is halfway between the pelvis's and the shoulders', the Chest's the shoulders';
 - neck: towards the Head point (twisted like the head where the ears are seen); head: left axis
   along the ears, forward towards the nose;
@@ -104,6 +105,11 @@ TWIST_HYSTERESIS_DEG = 30.0
 # zero-twist one in proportion (_solve_limb): the plane of a straight limb is noise.
 SWIVEL_FULL_BEND_DEG = 6.0
 LIMB_MODES = ("reach", "points")
+# The chest's bend below about this (degrees) is shrunk (solve_full_body): measured on 07_03 and
+# 16_15 with the bench's noise, the Spine/Chest rotation errors 2.0/2.6° -> 1.2/1.1° (16_15) at no
+# cost in position (< 0.1 mm); larger values shrink real bends too (a 12° bend shown as 10.8°
+# here, as 8.3° with 8°), so no larger.
+SPINE_SOFT_BEND_DEG = 4.0
 _EPS = 1e-9
 
 
@@ -474,7 +480,8 @@ def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG):
 
 
 def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
-                    swivel_full_bend_deg: float = SWIVEL_FULL_BEND_DEG, limbs: str = "points") -> FullPose:
+                    swivel_full_bend_deg: float = SWIVEL_FULL_BEND_DEG, limbs: str = "points",
+                    spine_soft_bend_deg: float = SPINE_SOFT_BEND_DEG) -> FullPose:
     """The skeleton's pose per frame from keypoints (N, K, 3) world metres with validity (N, K),
     on ``body`` (lengths held). See the module docstring for each segment's rule;
     ``swivel_full_bend_deg``: below this bend a limb's plane is turned towards the zero-twist one
@@ -483,10 +490,14 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     each missing by its own length's mismatch only) or "reach" (each limb reaches its end keypoint
     exactly, the middle joint on its circle: near straight, a base-to-end distance a few mm short
     of the two lengths puts a knee centimetres out of line; bench/whole_body_clips.py measures
-    both, and "points" there: knees 10 -> 7 mm RMSE on 07_03, 19 -> 7 on the Xia clip)."""
+    both, and "points" there: knees 10 -> 7 mm RMSE on 07_03, 19 -> 7 on the Xia clip).
+    ``spine_soft_bend_deg``: the chest's bend below about this is shrunk (0: the exact reach;
+    SPINE_SOFT_BEND_DEG)."""
     pts, ok, n = _check_points(points, valid, names, "solve_full_body")
     if limbs not in LIMB_MODES:
         raise FullBodyError(f"solve_full_body: limbs must be one of {LIMB_MODES}, got {limbs!r}")
+    if not (np.isfinite(spine_soft_bend_deg) and spine_soft_bend_deg >= 0):
+        raise FullBodyError(f"solve_full_body: spine_soft_bend_deg must be >= 0 degrees, got {spine_soft_bend_deg!r}")
     if not (np.isfinite(swivel_full_bend_deg) and swivel_full_bend_deg >= 0):
         raise FullBodyError(f"solve_full_body: swivel_full_bend_deg must be >= 0 degrees, got {swivel_full_bend_deg!r}")
     if not isinstance(body, FullBody):
@@ -540,7 +551,13 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     b, c = body.chest, body.upper_chest
     cos_a = np.clip((b * b + dist ** 2 - c * c) / np.maximum(2.0 * b * dist, _EPS), -1.0, 1.0)
     alpha = np.arccos(cos_a)
-    y_s = cos_a[:, None] * dhat - np.sin(alpha)[:, None] * fwd           # bends backwards
+    if spine_soft_bend_deg > 0:
+        # Near straight the exact bend is the bend of noise (it grows with the square root of the
+        # trunk's shortfall): below about spine_soft_bend_deg it is shrunk (a³/(a² + a0²)), the
+        # Neck then missing the shoulders' midpoint by about a millimetre at most.
+        a0 = np.radians(spine_soft_bend_deg)
+        alpha = alpha ** 3 / (alpha ** 2 + a0 ** 2)
+    y_s = np.cos(alpha)[:, None] * dhat - np.sin(alpha)[:, None] * fwd   # bends backwards
     p2 = p1 + b * y_s
     y_c = _unit(mid_s - p2)
     x_s = _orth(_unit(rp[:, :, 0] + x_t), y_s)
