@@ -165,12 +165,13 @@ def format_section(res: dict, chosen: str, meta: dict) -> str:
              f"average {meta['load']}; {meta['wall']:.0f} s). The full-body skeleton (motion.body.full) on the shared "
              "BVH clips' 13 keypoints with the bench's noise model on every one (5/15 mm, 2 % dropouts, 4 % "
              "outliers of 15-40 cm), through outliers -> splines -> body estimate -> solve -> limits and "
-             "refit, in one process. Position RMSE of each joint against the clip's own joints (every frame); "
+             "refit, in one process. Position RMSE of each joint against the clip's own joints; "
              "rotation error: median angle of each joint's rotation against the truth solved on the same "
              "body (the head's own turn is not scored: these rigs have no ears or nose). Settings (the positions' "
              "smoothing, solve_full_body's limb mode, the angles' smoothing in limit_and_refit_full) chosen on "
              f"{', '.join(TUNED)} (**{chosen}**: the smallest sum over them of worst joint RMSE / 15 mm + worst "
-             "joint rotation / 5°, ties to the library's defaults); {', '.join(HELD_OUT)} held out. Positions are scored on the frames "
+             f"joint rotation / 5°, ties to the library's defaults); {', '.join(HELD_OUT)} held out. Positions are "
+             "scored on the frames "
              "the pipeline marks valid (seen, or bridged by the refit), as the seed's bench scores effectors.csv's "
              "finite rows; the row below the table gives every frame, the held ones (a keypoint missing at a "
              "clip's end, beyond any bridge) included.", ""]
@@ -184,15 +185,16 @@ def format_section(res: dict, chosen: str, meta: dict) -> str:
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", f"With {chosen}, each joint's position RMSE (mm) over its valid frames:", ""]
     clips = [c for c in (*TUNED, *HELD_OUT) if c in res]
-    head = "| joint | " + " | ".join(f"{c}{' (held out)' if c in HELD_OUT else ''}" for c in clips) + " |"
-    lines += [head, "|---|" + "---|" * len(clips)]
+    head = "| | " + " | ".join(f"{c}{' (held out)' if c in HELD_OUT else ''}" for c in clips) + " |"
+    lines += [head.replace("| |", "| joint |", 1), "|---|" + "---|" * len(clips)]
     for joint in SCORED:
         lines.append(f"| {joint} | " + " | ".join(f"{res[c]['runs'][chosen]['rmse_mm'][joint]:.1f}" for c in clips) + " |")
     lines.append("| worst joint, every frame (held ones too) | " + " | ".join(
         "{} {:.1f}".format(*_worst(res[c]["runs"][chosen]["rmse_all_mm"])) for c in clips) + " |")
     lines.append("| frames valid (fewest of the joints) | " + " | ".join(
         f"{100 * min(res[c]['runs'][chosen]['covered'].values()):.1f} %" for c in clips) + " |")
-    lines += ["", "Each joint's rotation error (median degrees):", "", head, "|---|" + "---|" * len(clips)]
+    lines += ["", "Each joint's rotation error (median degrees):", "", head.replace("| |", "| joint |", 1),
+              "|---|" + "---|" * len(clips)]
     for joint in ROTATED:
         lines.append(f"| {joint} | " + " | ".join(f"{res[c]['runs'][chosen]['rot_deg'][joint]:.1f}" for c in clips) + " |")
     lines += ["", "The body measured from the noisy take against the clean clip's (worst bone, per cent), "
@@ -213,8 +215,12 @@ def format_section(res: dict, chosen: str, meta: dict) -> str:
             r = res[c]["runs"][chosen]
             wj, wr = _worst(r["rmse_mm"]), _worst(r["rot_deg"])
             ok = wj[1] <= RMSE_TARGET_MM and wr[1] <= ROTATION_TARGET_DEG
+            d = res[c]["runs"].get(DEFAULT_SMOOTHING)
+            default = "" if d is None or chosen == DEFAULT_SMOOTHING else (
+                "; with the library's defaults ({}), which the graph runs: {} {:.1f} mm, {} {:.1f}°".format(
+                    DEFAULT_SMOOTHING, *_worst(d["rmse_mm"]), *_worst(d["rot_deg"])))
             lines.append(f"- {c} ({split}): {'met' if ok else 'NOT met'} (worst {wj[0]} {wj[1]:.1f} mm, "
-                         f"{wr[0]} {wr[1]:.1f}°)")
+                         f"{wr[0]} {wr[1]:.2f}°{default})")
     return "\n".join(lines) + "\n"
 
 

@@ -25,20 +25,30 @@ The solver (``solve_full_body``), per segment, the lengths held:
   along the ears, forward towards the nose;
 - each arm and leg: the upper segment towards the elbow (knee) keypoint, the lower one towards the
   wrist (ankle) (``limbs="points"``; ``"reach"``: a two-link chain reaching the wrist exactly, its
-  bend plane through the elbow keypoint; without the elbow keypoint, the reach with the plane held):
-  the shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion
-  moves the forearm towards +Z in the rest pose, the shin towards -Z). Of the two ways to bend a
-  hinge into that plane (flexion θ, or -θ with the upper segment turned half a turn about its
-  axis) the first frame takes the less twisted, every later one the way whose twist is nearer
-  the previous frame's, unless it is twisted beyond 90° + ``TWIST_HYSTERESIS_DEG``; so a hanging
-  arm's elbow flexes
-  forwards, a knee backwards, and an elbow or knee bent the wrong way shows as negative flexion
-  (rejected by the limits) instead of as a shoulder or hip twisted by half a turn;
+  bend plane through the elbow keypoint; without the elbow keypoint, the reach with the plane
+  held). The shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion moves the forearm
+  towards +Z in the rest pose, the shin towards -Z). Below ``SWIVEL_FULL_BEND_DEG`` of bend the
+  limb's plane is turned towards the zero-twist one (the plane of a straight limb is noise). Of
+  the two ways to bend a hinge into that plane (flexion θ, or -θ with the upper segment turned
+  half a turn about its axis) the first frame takes the less twisted, every later one the way
+  whose twist is nearer the previous frame's, unless it is twisted beyond 90° +
+  ``TWIST_HYSTERESIS_DEG``; so a hanging arm's elbow flexes forwards, a knee backwards, and an
+  elbow or knee bent the wrong way shows as negative flexion (rejected by the limits) instead of
+  as a shoulder or hip twisted by half a turn;
 - hands and feet have no orientation in the keypoints: hands keep the forearm's, feet the pelvis's.
 
 A point missing in a frame: the joint it drives keeps its local rotation from the nearest frame
 where it was solved (the rest pose where never), is invalid and flagged ``Flag.MISSING``; its
 children are still solved from their own points where those are seen.
+
+Limits (``FULL_BODY_LIMITS``, ``check_full_body_limits``) are judged on the rotation, not on its
+Euler triple: hinges by their flexion (-15°…165°: a few degrees of hyperextension, the Xia clip's
+knees reach 11° clean), ball joints by how far their segment swings from rest, the directions it
+may not point in (the seed's ``human`` cones: an upper arm through the chest, a thigh through the
+belly, the other leg or far behind) and its twist. ``limit_and_refit_full`` rejects a limb whole,
+bridges rejected or missing stretches with B-splines (motion.curves.splines) and holds the nearer
+end's pose across a gap whose ends are different poses, as the seed's limit stage does
+(motion.body.limits).
 """
 from __future__ import annotations
 
@@ -797,7 +807,7 @@ _LEFT_LIMITS = {
         ((0.0, 1.0, 0.0), 35.0), ((-1.0, 0.0, 0.0), 30.0), ((0.0, 0.0, -1.0), 30.0))),
     "LeftLeg": JointLimit(flexion=(-15.0, 165.0)),
 }
-FULL_BODY_LIMITS = {**{k: v for k, v in _LEFT_LIMITS.items()},
+FULL_BODY_LIMITS = {**_LEFT_LIMITS,
                     **{k.replace("Left", "Right"): v.mirrored() for k, v in _LEFT_LIMITS.items() if "Left" in k}}
 
 
