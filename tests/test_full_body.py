@@ -301,3 +301,29 @@ def test_limit_and_refit_can_smooth_the_angle_curves():
     err_in = np.median(rotation_difference_deg(noisy, pose.rotations))
     err_out = np.median(rotation_difference_deg(out, pose.rotations))
     assert err_out < 0.6 * err_in
+
+
+def test_frame_by_frame_with_the_previous_pose_matches_the_whole_take(mocap_clips):
+    """A live node solves one frame at a time, passing the last pose on: the limbs keep their way of
+    bending and the Euler triples their branch, as over the whole take; a joint never seen in a
+    window holds the previous window's rotation, not the rest pose."""
+    path = next(p for p in mocap_clips if p.name == "16_15.bvh")
+    _, kp = mocap_keypoints(path)
+    kp = kp[::3][:80]
+    valid = np.ones(kp.shape[:2], bool)
+    body = estimate_full_body(kp, valid, names=LIMB_KEYPOINTS)
+    whole = solve_full_body(kp, valid, body, names=LIMB_KEYPOINTS)
+    prev, rows = None, []
+    for f in range(len(kp)):
+        pose = solve_full_body(kp[f:f + 1], valid[f:f + 1], body, names=LIMB_KEYPOINTS, previous=prev)
+        rows.append(pose.rotations[0])
+        prev = pose
+    live = np.array(rows)
+    assert np.abs(rotation_difference_deg(live, whole.rotations)).max() < 1e-6
+    step = np.abs(np.diff(live, axis=0))
+    assert np.minimum(step, 360.0 - step).max() < 30.0
+    blind = np.zeros_like(valid[:1])
+    held = solve_full_body(kp[:1], blind, body, names=LIMB_KEYPOINTS, previous=prev)
+    assert np.allclose(held.rotations[0], live[-1]) and np.allclose(held.root_position[0], prev.root_position[0])
+    with pytest.raises(FullBodyError, match="previous must be a FullPose"):
+        solve_full_body(kp[:1], valid[:1], body, names=LIMB_KEYPOINTS, previous=prev._replace(rotations=live[:0]))

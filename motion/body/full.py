@@ -463,16 +463,17 @@ class FullPose(NamedTuple):
     flags: np.ndarray           # (N, J) uint8 msgs.types.Flag codes (MISSING where held)
 
 
-def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG):
+def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG, last=None):
     """Per frame True where the half-turned way (B) is taken: at the first frame the less twisted
-    one; then the one whose twist is nearer the previous frame's (a limb passing through straight
-    flips its bend plane, not its twist), unless that one is twisted beyond 90° + hysteresis
-    (NaN frames keep the way)."""
+    one (or, given ``last``, the previous window's twist, as every later frame); then the one whose
+    twist is nearer the previous frame's (a limb passing through straight flips its bend plane, not
+    its twist), unless that one is twisted beyond 90° + hysteresis (NaN frames keep the way)."""
     def wrapped(x):   # plain floats: the loop runs per frame
         return (x + 180.0) % 360.0 - 180.0
 
     out = np.zeros(len(twist_a), bool)
-    current, last = None, None
+    current = None if last is None or not math.isfinite(last) else False
+    last = None if current is None else float(last)
     for i, ta in enumerate(np.asarray(twist_a, dtype=np.float64).tolist()):
         if not math.isfinite(ta):
             out[i] = bool(current)
@@ -491,7 +492,7 @@ def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG):
 
 def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
                     swivel_full_bend_deg: float = SWIVEL_FULL_BEND_DEG, limbs: str = "points",
-                    spine_soft_bend_deg: float = SPINE_SOFT_BEND_DEG) -> FullPose:
+                    spine_soft_bend_deg: float = SPINE_SOFT_BEND_DEG, previous: "FullPose | None" = None) -> FullPose:
     """The skeleton's pose per frame from keypoints (N, K, 3) world metres with validity (N, K),
     on ``body`` (lengths held). See the module docstring for each segment's rule;
     ``swivel_full_bend_deg``: below this bend a limb's plane is turned towards the zero-twist one
@@ -502,7 +503,9 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     of the two lengths puts a knee centimetres out of line; bench/whole_body_clips.py measures
     both, and "points" there: knees 10 -> 7 mm RMSE on 07_03, 19 -> 7 on the Xia clip).
     ``spine_soft_bend_deg``: the chest's bend below about this is shrunk (0: the exact reach;
-    SPINE_SOFT_BEND_DEG)."""
+    SPINE_SOFT_BEND_DEG). ``previous``: the previous window's pose (a live node's state): its last
+    frame carries on, as the frame before this window's first (the limbs' way of bending, the Euler
+    triples' continuity, and what a joint never solved in this window holds)."""
     pts, ok, n = _check_points(points, valid, names, "solve_full_body")
     if limbs not in LIMB_MODES:
         raise FullBodyError(f"solve_full_body: limbs must be one of {LIMB_MODES}, got {limbs!r}")
@@ -513,6 +516,16 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     if not isinstance(body, FullBody):
         raise FullBodyError(f"solve_full_body: body must be a FullBody, got {type(body).__name__}")
     nj = len(HUMANOID_JOINTS)
+    prev_rot = prev_root = None
+    if previous is not None:
+        prev_rot = np.asarray(previous.rotations, dtype=np.float64)
+        prev_root = np.asarray(previous.root_position, dtype=np.float64)
+        if prev_rot.ndim != 3 or prev_rot.shape[1:] != (nj, 3) or not len(prev_rot) or prev_root.shape != (len(prev_rot), 3):
+            raise FullBodyError(f"solve_full_body: previous must be a FullPose of at least one frame, got rotations "
+                                f"{prev_rot.shape} and root_position {prev_root.shape}")
+        prev_rot, prev_root = prev_rot[-1], prev_root[-1]
+        if not (np.isfinite(prev_rot).all() and np.isfinite(prev_root).all()):
+            raise FullBodyError("solve_full_body: previous's last frame is not finite")
     eye = np.broadcast_to(np.eye(3), (n, 3, 3))
     local = np.empty((n, nj, 3, 3))
     wrot = np.empty((n, nj, 3, 3))
@@ -524,7 +537,9 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     def place(name, rot_local, solved, default=None):
         """Set joint ``name``'s local rotation where solved, held from the nearest solved frame elsewhere."""
         j = J[name]
-        filled = _nearest_fill(rot_local.reshape(n, 9), solved, np.eye(3).ravel() if default is None else default)
+        if default is None:
+            default = np.eye(3).ravel() if prev_rot is None else euler_zxy_matrix(prev_rot[j]).ravel()
+        filled = _nearest_fill(rot_local.reshape(n, 9), solved, default)
         local[:, j] = filled.reshape(n, 3, 3)
         jvalid[:, j] = solved
         flags[:, j] = np.where(solved, Flag.OK, Flag.MISSING)
@@ -545,7 +560,7 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     y_p = _orth(up, np.where(hips_ok[:, None], x_p, _X))
     r_hips = np.stack([x_p, y_p, np.cross(x_p, y_p)], axis=2)
     hips_ok &= np.isfinite(r_hips).all(axis=(1, 2))
-    root = _nearest_fill(np.where(hips_ok[:, None], mid_h, np.nan), hips_ok, 0.0)
+    root = _nearest_fill(np.where(hips_ok[:, None], mid_h, np.nan), hips_ok, 0.0 if prev_root is None else prev_root)
     wpos[:, J["Hips"]] = root
     place("Hips", np.where(hips_ok[:, None, None], r_hips, eye), hips_ok)
 
@@ -615,7 +630,7 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     hinge_angles = {}
     for upper, hinge, end, _, kp_mid, kp_end, r, q in LIMB_CHAINS:
         hinge_angles[hinge] = _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos,
-                                          jvalid, flags, place, swivel_full_bend_deg, limbs)
+                                          jvalid, flags, place, swivel_full_bend_deg, limbs, prev_rot)
         j_end = J[end]
         if end.endswith("Foot"):
             # The foot keeps the pelvis's orientation (its End Site points forward of the pelvis).
@@ -632,14 +647,14 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     for j, name in enumerate(HUMANOID_JOINTS):
         if name in HINGE_CHANNEL:
             continue   # written directly by _solve_limb (flexion beyond 90° stays one channel)
-        rotations[:, j] = matrix_euler_zxy(local[:, j])
+        rotations[:, j] = matrix_euler_zxy(local[:, j], None if prev_rot is None else prev_rot[j])
     for name in HINGE_CHANNEL:
         rotations[:, J[name]] = hinge_angles[name]
     return FullPose(root_position=root, rotations=rotations, valid=jvalid, flags=flags)
 
 
 def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos, jvalid, flags, place,
-                full_bend_deg, limbs):
+                full_bend_deg, limbs, prev_rot=None):
     """One arm or leg (see the module docstring); sets the upper and hinge joints through ``place``
     and returns the hinge's (N, 3) Euler angles (its flexion in one channel)."""
     side = "left" if upper.startswith("Left") else "right"
@@ -709,19 +724,21 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
                                               np.where(upper_ok[:, None], np.nan_to_num(u), r)))
     theta = np.where(bent, theta, 0.0)
     theta_ok = tip_ok & upper_ok
-    theta = _nearest_fill(np.where(theta_ok, theta, np.nan), theta_ok, 0.0)
+    channel, sign = HINGE_CHANNEL[hinge]
+    theta = _nearest_fill(np.where(theta_ok, theta, np.nan), theta_ok,
+                          0.0 if prev_rot is None else sign * prev_rot[jh, channel])
     rest_cols = np.stack([r, q, hinge_axis], axis=1)
     world_a = np.stack([u, q_w, np.cross(u, q_w)], axis=2)
     local_a = np.einsum("nji,njk->nik", rp, _frame(np.nan_to_num(world_a), rest_cols))
     twist = np.where(upper_ok, _twist_deg(local_a, r, q), np.nan)
-    flip = _choose_branches(twist)
+    last = None if prev_rot is None else float(_twist_deg(euler_zxy_matrix(prev_rot[ju])[None], r, q)[0])
+    flip = _choose_branches(twist, last=last)
     half_turn = _rot_about(r, 180.0)
     local_u = np.where(flip[:, None, None], local_a @ half_turn, local_a)
     theta = np.where(flip, -theta, theta)
     place(upper, np.where(upper_ok[:, None, None], local_u, np.eye(3)), upper_ok)
     flags[upper_ok & ~(mid_ok & tip_ok), ju] = Flag.MISSING
     jvalid[:, ju] &= mid_ok & tip_ok
-    channel, sign = HINGE_CHANNEL[hinge]
     angles = np.zeros((n, 3))
     angles[:, channel] = sign * theta
     place(hinge, euler_zxy_matrix(angles), np.ones(n, bool))
