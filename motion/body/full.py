@@ -492,7 +492,7 @@ def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG, last=None):
 
 def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
                     swivel_full_bend_deg: float = SWIVEL_FULL_BEND_DEG, limbs: str = "points",
-                    spine_soft_bend_deg: float = SPINE_SOFT_BEND_DEG, previous: "FullPose | None" = None) -> FullPose:
+                    spine_soft_bend_deg: float = SPINE_SOFT_BEND_DEG, previous: FullPose | None = None) -> FullPose:
     """The skeleton's pose per frame from keypoints (N, K, 3) world metres with validity (N, K),
     on ``body`` (lengths held). See the module docstring for each segment's rule;
     ``swivel_full_bend_deg``: below this bend a limb's plane is turned towards the zero-twist one
