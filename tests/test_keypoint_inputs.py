@@ -6,14 +6,14 @@ files are written here from a real clip's points (or by hand for the bad cases).
 """
 from __future__ import annotations
 
-import importlib.util
 
 import numpy as np
 import pytest
 
 from motion.body.model import EFFECTORS
 from motion.formats.bvh import BvhError, clip_effector_tracks, find_head_points, parse_bvh
-from motion.formats.keypoints import BODY_POINTS, KEYPOINTS, LIMB_POINTS
+from motion.body.full import BODY_POINTS, KEYPOINTS
+from motion.formats.keypoints import LIMB_POINTS
 from motion.formats.tables import (TableError, format_keypoints_csv, format_positions_csv, parse_keypoints_csv,
                                    parse_positions_csv)
 from motion.formats.trc import TrcError, format_trc, parse_trc, trc_keypoints
@@ -33,13 +33,10 @@ def clips(mocap_clips):
     return {p.name: (p, parse_bvh(p.read_text(), p.name)) for p in mocap_clips}
 
 
-def test_the_names_are_the_conventions_and_the_librarys():
+def test_the_names_are_the_conventions():
     assert KEYPOINTS[:5] == EFFECTORS and len(BODY_POINTS) == 11 and LIMB_POINTS == BODY_POINTS[:8]
-    if importlib.util.find_spec("motion.body.full") is None:
-        pytest.skip("motion.body.full (the whole-body library) is not in this tree yet")
-    from motion.body import full
-
-    assert full.BODY_POINTS == BODY_POINTS and full.KEYPOINTS == KEYPOINTS
+    assert BODY_POINTS == ("LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow", "LeftHip", "RightHip",
+                           "LeftKnee", "RightKnee", "Nose", "LeftEar", "RightEar")
 
 
 def test_every_clip_gives_all_eight_limb_points(clips):

@@ -17,7 +17,7 @@ import pytest
 from bus.harness import feed_edge
 from motion.body.model import EFFECTORS
 from motion.formats.bvh import clip_effector_tracks, find_joints, parse_bvh
-from motion.formats.keypoints import KEYPOINTS
+from motion.body.full import KEYPOINTS
 from tests.conftest import ROOT
 from tests.test_bvh import XIA_RIGS, renamed
 

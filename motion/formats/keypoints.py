@@ -11,12 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from motion.body.full import BODY_POINTS
 from motion.body.model import EFFECTORS
 
-# The conventions' order (motion.body.full.BODY_POINTS names the same points; tests compare them).
-BODY_POINTS = ("LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow", "LeftHip", "RightHip",
-               "LeftKnee", "RightKnee", "Nose", "LeftEar", "RightEar")
-KEYPOINTS = EFFECTORS + BODY_POINTS
 LIMB_POINTS = BODY_POINTS[:8]        # shoulders, elbows, hips, knees
 HEAD_POINTS = BODY_POINTS[8:]        # what fixes the head's orientation: nose, ears
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from motion.body.model import JOINT_COLUMNS, POSITION_COLUMNS
-from motion.formats.keypoints import (BODY_POINTS, KEYPOINTS, KeypointTracks, keypoint_columns, keypoint_tracks,
-                                      order_keypoints)
+from motion.body.full import BODY_POINTS, KEYPOINTS
+from motion.formats.keypoints import KeypointTracks, keypoint_columns, keypoint_tracks, order_keypoints
 
 
 class TableError(ValueError):

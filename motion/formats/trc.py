@@ -40,7 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from motion.body.model import EFFECTORS
-from motion.formats.keypoints import KEYPOINTS, KeypointTracks, keypoint_tracks
+from motion.body.full import KEYPOINTS
+from motion.formats.keypoints import KeypointTracks, keypoint_tracks
 
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 UP_AXES = ("auto", "X", "Y", "Z", "-X", "-Y", "-Z")
