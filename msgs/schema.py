@@ -24,6 +24,9 @@ class ArrayField:
     dtype: str
     shape: tuple  # ints (fixed) or str (named dimension)
     doc: str = ""
+    # May be left out when building a message: then empty, its named dimensions as in the other
+    # fields (N frames) or 0 (a field added to a type that older producers do not fill).
+    optional: bool = False
 
     def canonical(self) -> list:
         return ["array", self.name, self.dtype, list(self.shape)]
@@ -67,13 +70,25 @@ class Message:
         unknown = set(fields) - names
         if unknown:
             raise MessageError(f"unknown field(s) {sorted(unknown)} for {self.TYPE}")
+        empty = []
         for f in self.FIELDS:
             if f.name in fields:
                 setattr(self, f.name, fields[f.name])
             elif isinstance(f, ScalarField):
                 setattr(self, f.name, list(f.default) if f.kind == "strs" and f.default else f.default)
+            elif f.optional:
+                empty.append(f)
             else:
                 raise MessageError(f"missing array field for {self.TYPE}", field=f.name)
+        if empty:
+            dims = {}
+            for f in self.array_fields():
+                if f.name in fields:
+                    for d, n in zip(f.shape, np.shape(fields[f.name])):
+                        if isinstance(d, str):
+                            dims.setdefault(d, n)
+            for f in empty:
+                setattr(self, f.name, np.zeros([dims.get(d, 0) if isinstance(d, str) else d for d in f.shape], f.dtype))
 
     @classmethod
     def canonical_schema(cls) -> str:

@@ -123,10 +123,15 @@ class CameraKeypoints(Message):
 
     `effectors_reason` / `keypoints_reason` say why a value is missing (NaN pixels): codes into
     motion.capture.pose.MISSING_REASONS (0 ok, 1 no person, 2 low confidence, 3 outside image, 4 another
-    person)."""
+    person, 5 ambiguous).
+
+    v2: `people_*`, every person found in the image (P of them, the most central and largest first;
+    motion.capture.people.PeopleDetector), which `triangulate` matches across the cameras to follow
+    one actor; P = 0 (the fields left out) from a detector that follows one person, whose keypoints
+    are the others' fields. With people, the others' fields are the first person's."""
 
     TYPE = "CameraKeypoints"
-    VERSION = 1
+    VERSION = 2
     FIELDS = (
         A("stamps", "float64", ("N",), "seconds from the start of the capture"),
         A("frame_index", "int64", ("N",), "index of each frame in its recording"),
@@ -141,6 +146,11 @@ class CameraKeypoints(Message):
         A("keypoints_px", "float64", ("N", "K", 2), "NaN missing"),
         A("keypoints_conf", "float32", ("N", "K")),
         A("keypoints_reason", "uint8", ("N", "K")),
+        S("people", "bool", False, "the people_* fields say who is in view (a people detector), even none"),
+        A("people_box", "float64", ("N", "P", 4), "each person's box x0, y0, x1, y1 px", optional=True),
+        A("people_keypoints_px", "float64", ("N", "P", "K", 2), "NaN missing", optional=True),
+        A("people_keypoints_conf", "float32", ("N", "P", "K"), optional=True),
+        A("people_keypoints_reason", "uint8", ("N", "P", "K"), optional=True),
     )
 
 

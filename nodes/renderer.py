@@ -50,7 +50,7 @@ def _interp(t_src, v_src, t_dst):
 # Short labels drawn beside a keypoint a view did not give, by its reason (motion.capture.pose.PAIR_STATUS
 # names a view's reason "left: <reason>" or "right: <reason>").
 _VIEW_WHY = {"no person": "no person", "low confidence": "low conf", "outside image": "outside",
-             "other person": "other person"}
+             "other person": "other person", "ambiguous": "ambiguous"}
 
 
 def _view_why(status, side: str) -> list[str]:

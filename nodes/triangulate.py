@@ -30,6 +30,14 @@ the streams come in frame order, so a frame still waiting when the other camera 
 (or has ended, or the buffer is full) has no partner; it is published all missing (status "no
 partner frame"), counted and reported.
 
+Several people (detectors with `people` > 1, CameraKeypoints' `people_*`): each frame's people are
+matched across the two views and one actor is followed through the take
+(motion.capture.people.ActorFollower): the most central and largest at the first frame seen by
+both cameras, or `person` (an index into the people listed in the log then, or "x,y", a position in
+the left image); a `person` that matches no one stops the node at that frame (exit 2), naming
+whom it found. A frame whose actor is lost or ambiguous is missing in both views (other person,
+ambiguous), counted and logged at the end; a bystander never becomes the actor.
+
 The calibration (`calibration`) is read at the first pair, so a synthetic capture can write it in
 its setup. A calibration that is missing, unreadable or incomplete stops the node with a clear
 error (end of stream downstream, exit status 2: a configuration error is not respawned). A pair
@@ -69,6 +77,16 @@ def _bone_lengths_text(lengths) -> str:
     return ", ".join(f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(UPPER_BODY_BONE_NAMES, lengths))
 
 
+def _view_people(msg: CameraKeypoints, k: int):
+    """Frame k's people of a CameraKeypoints (motion.capture.people.ViewPeople), None when it carries none."""
+    if not msg.people:
+        return None
+    from motion.capture.people import ViewPeople
+
+    return ViewPeople(msg.people_box[k], msg.people_keypoints_px[k], msg.people_keypoints_conf[k],
+                      msg.people_keypoints_reason[k], msg.image_width, msg.image_height)
+
+
 def live_pose_triangulation(calibration, group, params: dict):
     """The pose detector's live triangulation (motion.capture.pose.LivePoseTriangulation) as the node's
     params set it (`params`: the node's, bus.params.resolve_params of Triangulate.params)."""
@@ -104,6 +122,8 @@ class Triangulate(Node):
                                                "take_holding_bone_lengths), live each bone's median over its "
                                                "first bone_warmup frames (motion.capture.pose.BoneLengthHold)"),
         "bone_warmup": Param(int, 30, "pose, live: frames each bone's length is measured over before it is held"),
+        "person": Param(str, "", "pose, several people: the actor, an index into the people listed at the start "
+                                 "(0: the most central and largest) or 'x,y', a left-image position px"),
         "hues": Param(dict, {}, "color: OpenCV hue per effector name, overriding the conventions' colours"),
         "min_fill": Param(float, None, "color: blobs less disc-like than this (a partly hidden marker, whose "
                                        "centre is biased) are not used; unset: the colour detector's own "
@@ -153,6 +173,7 @@ class Triangulate(Node):
             self.take = None                            # left_right_window 0: every frame, held to the end
             self.group = None                           # the calibration as a CameraGroup (at load)
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
+            self.follower = None                        # several people: motion.capture.people.ActorFollower
             self.detectors = None
         elif self.p["detector"] == "aruco":
             self.detectors = [ArucoMarkerDetector(), ArucoMarkerDetector()]
@@ -246,7 +267,7 @@ class Triangulate(Node):
             self.pending.setdefault(idx, {})[side] = {
                 "stamp": float(msg.stamps[k]), "px": msg.effectors_px[k], "conf": msg.effectors_conf[k],
                 "reason": msg.effectors_reason[k], "kpx": msg.keypoints_px[k], "kconf": msg.keypoints_conf[k],
-                "names": list(msg.keypoint_names)}
+                "names": list(msg.keypoint_names), "people": _view_people(msg, k)}
             self.latest[side] = max(self.latest[side], idx)
         self._flush()
 
@@ -272,7 +293,36 @@ class Triangulate(Node):
             del self.pending[idx]
             self._publish_pose(idx, got)
 
+    def _follow_actor(self, idx: int, got: dict) -> dict:
+        """Several people in both views: each view's row replaced by the actor's (or all missing, why)."""
+        from motion.capture.people import ActorFollower, PersonChoiceError, actor_results
+
+        if len(got) < 2 or got["left"]["people"] is None or got["right"]["people"] is None:
+            return got
+        if self.follower is None:
+            self.follower = ActorFollower(self.calib, self.group, self.p["person"], self.p["max_epipolar_px"],
+                                          self.p["max_reprojection_px"])
+        try:
+            choice = self.follower.push(idx, got["left"]["people"], got["right"]["people"])
+        except PersonChoiceError as e:
+            self.fatal = f"parameter {e}"
+            self.log.error("cannot follow the actor: %s", self.fatal)
+            self.report("failed", reason=self.fatal)
+            self.stopping = True
+            return got
+        if self.follower.start_frame == idx and choice.pair is not None:
+            self.log.info("frame %d: people seen by both cameras: %s; following %s", idx, self.follower.listing,
+                          self.p["person"] or "0 (the most central and largest)")
+        views = {}
+        for side, r in zip(("left", "right"), actor_results(got["left"]["people"], got["right"]["people"], choice)):
+            views[side] = {**got[side], "px": r.effectors_px, "conf": r.effectors_conf, "reason": r.effectors_reason,
+                           "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
+        return views
+
     def _publish_pose(self, idx: int, got: dict) -> None:
+        got = self._follow_actor(idx, got)
+        if self.fatal is not None:
+            return
         if self.take is not None:
             self.take.append((idx, got))
             self.last_published = idx
@@ -385,6 +435,8 @@ class Triangulate(Node):
         if hasattr(self, "valid_count"):
             s["effectors"] = self.counts()
         if getattr(self, "pose", False):
+            if getattr(self, "follower", None) is not None:
+                s["actor"] = dict(self.follower.counts)
             s["left_right_swaps"] = dict(self.swaps)
             s["no_partner"] = dict(self.no_partner)
         return s
@@ -392,8 +444,13 @@ class Triangulate(Node):
     def on_end(self) -> None:
         if getattr(self, "pose", False) and self.fatal is None and self.calib is not None:
             self._flush(everything=True)
-            if self.take is not None:
+            if self.take is not None and self.fatal is None:
                 self._publish_take()
+            if self.follower is not None:
+                c = self.follower.counts
+                self.log.info("actor followed in %d frame(s); lost in %d, ambiguous in %d, not chosen yet in %d "
+                              "(both views missing there); %d bystander(s) seen", c["actor"], c["lost"],
+                              c["ambiguous"], c["not chosen yet"], len(self.follower.bystanders))
             if self.p["left_right"] and self.pairs:
                 self.log.info("left/right labels exchanged (hands or feet) in %d frame(s) of the left camera and "
                               "%d of the right", self.swaps["left"], self.swaps["right"])

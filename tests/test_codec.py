@@ -26,7 +26,7 @@ def messages(draw, cls=None):
     (NaN, +-inf, -0.0 included), named dimensions consistent, scalars of their kind."""
     cls = cls or draw(st.sampled_from(sorted(MESSAGE_TYPES.values(), key=lambda c: c.TYPE)))
     dims = {"N": draw(st.integers(0, 5)), "H": draw(st.integers(1, 6)), "W": draw(st.integers(0, 6)),
-            "K": draw(st.integers(0, 4)), "J": draw(st.integers(0, 4))}
+            "K": draw(st.integers(0, 4)), "J": draw(st.integers(0, 4)), "P": draw(st.integers(0, 3))}
     fields = {}
     for f in cls.FIELDS:
         if isinstance(f, ArrayField):

@@ -54,8 +54,11 @@ EFFECTOR_KEYPOINTS = (("left_ear", "right_ear"), ("left_wrist",), ("right_wrist"
                       ("right_ankle",))
 
 # Why an effector (or keypoint) is missing, by code in `effectors_reason` / `keypoints_reason`.
-OK, NO_PERSON, LOW_CONFIDENCE, OUTSIDE_IMAGE, OTHER_PERSON = 0, 1, 2, 3, 4
-MISSING_REASONS = ("ok", "no_person", "low_confidence", "outside_image", "other_person")
+# other_person: the view sees someone, but not the actor (a jump to another person, or, with several
+# people found, the actor lost in that view); ambiguous: more than one person could be the actor
+# (motion.capture.people.ActorFollower).
+OK, NO_PERSON, LOW_CONFIDENCE, OUTSIDE_IMAGE, OTHER_PERSON, AMBIGUOUS = 0, 1, 2, 3, 4, 5
+MISSING_REASONS = ("ok", "no_person", "low_confidence", "outside_image", "other_person", "ambiguous")
 
 
 @dataclass
@@ -70,6 +73,7 @@ class PoseResult:
     keypoints_reason: np.ndarray   # (K,)   uint8
     person: bool                   # a person was detected (even if taken for another one)
     keypoint_names: tuple = KEYPOINT_NAMES
+    box: np.ndarray | None = None  # (4,) x0, y0, x1, y1 px of the detector's whole body (PeopleDetector)
 
     @property
     def found(self) -> np.ndarray:
@@ -95,7 +99,15 @@ def effectors_from_keypoints(px: np.ndarray, conf: np.ndarray, width: int, heigh
     inside = np.isfinite(px).all(axis=1) & (px[:, 0] >= 0) & (px[:, 0] <= width - 1) \
         & (px[:, 1] >= 0) & (px[:, 1] <= height - 1)
     kreason = np.where(conf < min_visibility, LOW_CONFIDENCE, np.where(inside, OK, OUTSIDE_IMAGE)).astype(np.uint8)
-    kpx = np.where((kreason == OK)[:, None], px, np.nan)
+    return result_from_keypoints(px, conf, kreason)
+
+
+def result_from_keypoints(keypoints_px, keypoints_conf, keypoints_reason) -> PoseResult:
+    """The five effectors of keypoints already judged (K, 2) px, (K,) confidences, (K,) MISSING_REASONS:
+    what `effectors_from_keypoints` returns after its threshold (and what a CameraKeypoints' people carry)."""
+    kreason = np.asarray(keypoints_reason, np.uint8).reshape(-1)
+    conf = np.nan_to_num(np.asarray(keypoints_conf, dtype=np.float32).reshape(-1), nan=0.0)
+    kpx = np.where((kreason == OK)[:, None], np.asarray(keypoints_px, np.float64).reshape(-1, 2), np.nan)
     epx = np.full((5, 2), np.nan)
     econf = np.zeros(5, np.float32)
     ereason = np.zeros(5, np.uint8)
@@ -168,7 +180,41 @@ class PersonContinuity:
         self.candidate, self.candidate_frames = None, 0
 
 
-class PoseDetector:
+def mediapipe_pose(what: str = "the pose detector"):
+    """mediapipe's legacy ``solutions.pose`` module; ImportError saying how to get it."""
+    try:
+        from mediapipe.python.solutions import pose as mp_pose
+    except ImportError as e:  # the optional dependency: say how to get it
+        raise ImportError(f"{what} needs mediapipe 0.10.21 (pip install -e '.[pose]'): {e}") from None
+    return mp_pose
+
+
+def bgr_image(image_bgr) -> np.ndarray:
+    """The image as a BGR uint8 (H, W, 3) array; ValueError saying what it is otherwise."""
+    img = np.asarray(image_bgr)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise ValueError(f"expected a BGR uint8 image (H, W, 3), got {img.dtype} {img.shape}")
+    return img
+
+
+class MediaPipeHolder:
+    """Owns a MediaPipe Pose graph (`_pose`): closed by `close` or at the end of a with block."""
+
+    _pose = None
+
+    def close(self) -> None:
+        if self._pose is not None:
+            self._pose.close()
+            self._pose = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class PoseDetector(MediaPipeHolder):
     """MediaPipe Pose (legacy solutions API, model_complexity=1) on BGR images of one camera.
 
     min_visibility: keypoints below it are missing. video: track from frame to frame (one
@@ -183,10 +229,7 @@ class PoseDetector:
                  max_jump: float = 1.5, reacquire_frames: int = 5):
         if not 0.0 <= min_visibility <= 1.0:
             raise ValueError(f"min_visibility must be in 0..1, got {min_visibility}")
-        try:
-            from mediapipe.python.solutions import pose as mp_pose
-        except ImportError as e:  # the optional dependency: say how to get it
-            raise ImportError(f"the pose detector needs mediapipe 0.10.21 (pip install -e '.[pose]'): {e}") from None
+        mp_pose = mediapipe_pose()
         self.min_visibility = float(min_visibility)
         # model_complexity=1 only: its model ships in the wheel; 0 and 2 would download theirs.
         self._pose = mp_pose.Pose(static_image_mode=not video, model_complexity=1, smooth_landmarks=smooth,
@@ -197,9 +240,7 @@ class PoseDetector:
 
     def detect(self, image_bgr: np.ndarray) -> PoseResult:
         """The person's keypoints and five effectors in one BGR uint8 image (H, W, 3)."""
-        img = np.asarray(image_bgr)
-        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-            raise ValueError(f"expected a BGR uint8 image (H, W, 3), got {img.dtype} {img.shape}")
+        img = bgr_image(image_bgr)
         h, w = img.shape[:2]
         self.frames += 1
         out = self._pose.process(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
@@ -215,17 +256,6 @@ class PoseDetector:
             r.person = True
             return r
         return effectors_from_keypoints(raw, vis, w, h, self.min_visibility)
-
-    def close(self) -> None:
-        if self._pose is not None:
-            self._pose.close()
-            self._pose = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 @dataclass
@@ -308,12 +338,12 @@ def detect_video(path: str, detector: PoseDetector | None = None, max_frames: in
     return track
 
 
-# Why an effector of a pair is not triangulated (PoseDetections.status), in the order checked.
-PAIR_STATUS = ("ok",
-               "left: no person", "left: low confidence", "left: outside image", "left: other person",
-               "right: no person", "right: low confidence", "right: outside image", "right: other person",
+# Why an effector of a pair is not triangulated (PoseDetections.status), in the order checked: each
+# view's MISSING_REASONS but ok, the left's then the right's, then the pair's own.
+PAIR_STATUS = ("ok", *(f"{side}: {why.replace('_', ' ')}" for side in ("left", "right") for why in MISSING_REASONS[1:]),
                "no partner frame", "off epipolar line", "reprojection error")
-NO_PARTNER, OFF_EPIPOLAR, REPROJECTION = 9, 10, 11
+_VIEW_CODES = len(MISSING_REASONS) - 1
+NO_PARTNER, OFF_EPIPOLAR, REPROJECTION = 1 + 2 * _VIEW_CODES, 2 + 2 * _VIEW_CODES, 3 + 2 * _VIEW_CODES
 
 
 def pair_status(left_reason: np.ndarray, right_reason: np.ndarray, off_epipolar: np.ndarray,
@@ -322,7 +352,7 @@ def pair_status(left_reason: np.ndarray, right_reason: np.ndarray, off_epipolar:
     the left view's reason first, then the right's, then the epipolar and reprojection tests."""
     lr, rr = np.asarray(left_reason), np.asarray(right_reason)
     return np.select([lr != OK, rr != OK, off_epipolar, bad_reprojection],
-                     [lr.astype(int), 4 + rr.astype(int), OFF_EPIPOLAR, REPROJECTION], OK).astype(np.uint8)
+                     [lr.astype(int), _VIEW_CODES + rr.astype(int), OFF_EPIPOLAR, REPROJECTION], OK).astype(np.uint8)
 
 
 def status_counts(status: np.ndarray) -> dict:

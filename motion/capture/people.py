@@ -1,0 +1,447 @@
+"""People, not a person: every person in each view, matched across two views, one actor followed.
+
+MediaPipe's legacy pose (motion.capture.pose) finds one person per image, the most prominent, and
+in video mode keeps following whichever it found. With bystanders in the room each camera's detector
+may follow someone else. This module owns the three steps that make a take follow one actor:
+
+1. `PeopleDetector`: every person in one camera's images, with nothing but what the mediapipe
+   0.10.21 wheel and OpenCV carry (no model fetched). Looking for people (`search`) proposes
+   regions — the whole image with the people already found greyed out, OpenCV's built-in HOG
+   people detector on the image at `hog_height` px, and overlapping square tiles (a person a
+   quarter of the image's height is too small for the pose model on the whole image but not on a
+   tile) — and runs MediaPipe Pose (static, model_complexity 1) on each region's crop. Between
+   searches (every `search_every` frames, or the frame after a person was lost) each person found
+   is followed by the pose on a crop around their last box, so a frame costs one pose per person.
+2. `view_pairs`: the people of two views matched by epipolar consistency (the median distance of
+   their keypoints seen in both to each other's epipolar line, motion.capture.stereo) and
+   triangulated (motion.capture.multiview.CameraGroup: the torso's centre, with the median
+   reprojection error).
+3. `ActorFollower`: over time, the actor is the pair whose torso centre is where the actor's was
+   (within `gate_m` plus `step_m` a frame since last seen); chosen at the first frame with a pair,
+   the most central and largest by default (`person`: an index into the list of that frame, sorted
+   so, or an image position "x,y" in the left view inside a person's box). A frame with no pair near
+   the actor is `lost`; two pairs near it within `ambiguity_m` of each other, `ambiguous`; a pair
+   that was seen apart from the actor (a bystander, remembered with its position) never becomes the
+   actor, even after the actor was lost.
+
+Arrays of one view's people (what CameraKeypoints' `people_*` fields carry): boxes (P, 4) x0, y0,
+x1, y1 px; keypoints (P, K, 2) px (NaN missing), confidences (P, K), reasons (P, K)
+(motion.capture.pose.MISSING_REASONS), K = motion.capture.pose.KEYPOINT_NAMES.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from motion.capture.pose import (_MP_INDEX, AMBIGUOUS, KEYPOINT_NAMES, NO_PERSON, OTHER_PERSON, MediaPipeHolder,
+                                 PoseResult, bgr_image, effectors_from_keypoints, empty_result, mediapipe_pose,
+                                 result_from_keypoints, torso_centre_and_size)
+
+_K = {n: i for i, n in enumerate(KEYPOINT_NAMES)}
+_TORSO = [_K[n] for n in ("left_shoulder", "right_shoulder", "left_hip", "right_hip")]
+
+
+@dataclass
+class ViewPeople:
+    """One image's people as arrays (see the module docstring); `width`, `height` px of the image."""
+
+    boxes: np.ndarray              # (P, 4)
+    keypoints_px: np.ndarray       # (P, K, 2)
+    keypoints_conf: np.ndarray     # (P, K)
+    keypoints_reason: np.ndarray   # (P, K)
+    width: int = 0
+    height: int = 0
+
+    def __len__(self) -> int:
+        return len(self.boxes)
+
+    def result(self, i: int) -> PoseResult:
+        """Person i as a PoseResult (its five effectors from its keypoints)."""
+        r = result_from_keypoints(self.keypoints_px[i], self.keypoints_conf[i], self.keypoints_reason[i])
+        r.box = np.asarray(self.boxes[i], np.float64)
+        return r
+
+    @classmethod
+    def of(cls, results: Sequence[PoseResult], width: int, height: int) -> "ViewPeople":
+        k = len(KEYPOINT_NAMES)
+        if not results:
+            return cls(np.zeros((0, 4)), np.zeros((0, k, 2)), np.zeros((0, k), np.float32), np.zeros((0, k), np.uint8),
+                       width, height)
+        return cls(np.stack([r.box for r in results]), np.stack([r.keypoints_px for r in results]),
+                   np.stack([r.keypoints_conf for r in results]), np.stack([r.keypoints_reason for r in results]),
+                   width, height)
+
+
+def prominence(boxes, width: int, height: int) -> np.ndarray:
+    """(P,) how central and large each box is in its image: its height over the image's, times one
+    less its centre's distance from the image's centre over half the diagonal (1 is a person filling
+    the image's height at its centre)."""
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    centre = 0.5 * (b[:, :2] + b[:, 2:])
+    off = np.linalg.norm(centre - [0.5 * width, 0.5 * height], axis=1) / (0.5 * np.hypot(width, height))
+    return np.clip((b[:, 3] - b[:, 1]) / height, 0, 1) * np.clip(1 - off, 0, 1)
+
+
+def _same_person(a: PoseResult, b: PoseResult) -> bool:
+    """Two detections of one person: torso centres within half a torso length (else boxes mostly shared)."""
+    ca, sa = torso_centre_and_size(a.keypoints_px)
+    cb, sb = torso_centre_and_size(b.keypoints_px)
+    if np.isfinite(sa) and np.isfinite(sb):
+        return bool(np.linalg.norm(ca - cb) < 0.5 * max(sa, sb))
+    x0, y0 = np.maximum(a.box[:2], b.box[:2])
+    x1, y1 = np.minimum(a.box[2:], b.box[2:])
+    inter = max(0.0, x1 - x0) * max(0.0, y1 - y0)
+    small = min(np.prod(a.box[2:] - a.box[:2]), np.prod(b.box[2:] - b.box[:2]))
+    return bool(small > 0 and inter / small > 0.6)
+
+
+def _inside(box, boxes) -> bool:
+    """The centre of `box` lies inside one of `boxes`."""
+    c = 0.5 * (np.asarray(box[:2]) + np.asarray(box[2:]))
+    return any(b[0] <= c[0] <= b[2] and b[1] <= c[1] <= b[3] for b in boxes)
+
+
+def square_crop(box, width: int, height: int, margin: float = 0.3, min_side: int = 128) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) integer square-ish crop around `box` with `margin` of its larger side each way,
+    inside the image (MediaPipe's pose detector letterboxes its input to a square anyway)."""
+    x0, y0, x1, y1 = np.asarray(box, np.float64)
+    side = max(x1 - x0, y1 - y0, min_side) * (1 + 2 * margin)
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    a0, b0 = int(max(0, cx - side / 2)), int(max(0, cy - side / 2))
+    a1, b1 = int(min(width, cx + side / 2)), int(min(height, cy + side / 2))
+    return a0, b0, a1, b1
+
+
+class PeopleDetector(MediaPipeHolder):
+    """Every person in one camera's BGR images (see the module docstring, step 1).
+
+    max_people: people followed at most; search_every: frames between looks for new people (and
+    the frame after one was lost); min_height_frac: a person's box must be at least this share of
+    the image's height (smaller ones are too few pixels for the pose model); min_torso_visibility:
+    the mean visibility of the shoulders and hips a detection needs (a wall or a table taken for a
+    body seldom has it). `detect(image)` returns the people as PoseResults (with `box`), the most
+    central and largest first.
+    """
+
+    def __init__(self, min_visibility: float = 0.5, max_people: int = 4, search_every: int = 30,
+                 hog_height: int = 480, min_height_frac: float = 0.12, min_torso_visibility: float = 0.6,
+                 min_detection_confidence: float = 0.5):
+        if max_people < 1:
+            raise ValueError(f"max_people must be >= 1, got {max_people}")
+        if search_every < 1:
+            raise ValueError(f"search_every must be >= 1 frame, got {search_every}")
+        mp_pose = mediapipe_pose("the people detector")
+        self.min_visibility, self.max_people, self.search_every = float(min_visibility), int(max_people), int(search_every)
+        self.hog_height, self.min_height_frac = int(hog_height), float(min_height_frac)
+        self.min_torso_visibility = float(min_torso_visibility)
+        # Static mode: each crop is its own image (a crop moves with its person; video mode's
+        # tracking would carry one crop's region of interest into the next crop's coordinates).
+        self._pose = mp_pose.Pose(static_image_mode=True, model_complexity=1, smooth_landmarks=False,
+                                  enable_segmentation=False, min_detection_confidence=min_detection_confidence)
+        self._hog = cv2.HOGDescriptor()
+        self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+        self.people: list[PoseResult] = []
+        self.frames = 0
+        self.poses = 0            # pose model runs (a frame's cost in pose runs)
+        self.searches = 0
+        self._search_next = True
+
+    def _pose_in(self, rgb: np.ndarray, region) -> PoseResult | None:
+        x0, y0, x1, y1 = region
+        if x1 - x0 < 32 or y1 - y0 < 32:
+            return None
+        h, w = rgb.shape[:2]
+        self.poses += 1
+        out = self._pose.process(np.ascontiguousarray(rgb[y0:y1, x0:x1]))
+        if out.pose_landmarks is None:
+            return None
+        lm = out.pose_landmarks.landmark
+        cw, ch = x1 - x0, y1 - y0
+        every = np.array([(p.x * cw + x0, p.y * ch + y0) for p in lm])
+        raw = every[_MP_INDEX]
+        vis = np.array([lm[i].visibility for i in _MP_INDEX], np.float32)
+        if vis[_TORSO].mean() < self.min_torso_visibility:
+            return None
+        box = np.r_[np.clip(every.min(0), 0, [w - 1, h - 1]), np.clip(every.max(0), 0, [w - 1, h - 1])]
+        if box[3] - box[1] < self.min_height_frac * h:
+            return None
+        r = effectors_from_keypoints(raw, vis, w, h, self.min_visibility)
+        r.box = box
+        return r
+
+    def _add(self, found: list, r: PoseResult | None) -> bool:
+        if r is None or len(found) >= self.max_people:
+            return False
+        for i, f in enumerate(found):
+            if _same_person(f, r):
+                if r.keypoints_conf.mean() > f.keypoints_conf.mean():
+                    found[i] = r
+                return False
+        found.append(r)
+        return True
+
+    def _search(self, img: np.ndarray, rgb: np.ndarray, found: list) -> None:
+        h, w = img.shape[:2]
+        self.searches += 1
+        # The whole image with the people found greyed out: the pose model takes the most prominent one left.
+        for _ in range(self.max_people):
+            masked = rgb.copy()
+            for f in found:
+                x0, y0, x1, y1 = square_crop(f.box, w, h, margin=0.05, min_side=0)
+                masked[y0:y1, x0:x1] = 127
+            if not self._add(found, self._pose_in(masked, (0, 0, w, h))):
+                break
+        # HOG's upright people on a small image, then tiles: each region the pose model on its crop.
+        s = min(1.0, self.hog_height / h)
+        rects, _ = self._hog.detectMultiScale(cv2.resize(img, None, fx=s, fy=s) if s < 1 else img,
+                                              winStride=(8, 8), padding=(8, 8), scale=1.05)
+        regions = [square_crop(np.r_[r[:2], r[:2] + r[2:]] / s, w, h) for r in np.reshape(rects, (-1, 4))]
+        side = int(min(w, h) * 2 / 3)
+        regions += [(x, y, x + side, y + side) for y in np.linspace(0, h - side, max(2, round(2 * h / side) - 1)).astype(int)
+                    for x in np.linspace(0, w - side, max(2, round(2 * w / side) - 1)).astype(int)]
+        for reg in regions:
+            if len(found) >= self.max_people:
+                break
+            if not _inside(((reg[0] + reg[2]) / 2, (reg[1] + reg[3]) / 2, (reg[0] + reg[2]) / 2, (reg[1] + reg[3]) / 2),
+                           [f.box for f in found]):
+                self._add(found, self._pose_in(rgb, reg))
+
+    def detect(self, image_bgr: np.ndarray) -> list[PoseResult]:
+        img = bgr_image(image_bgr)
+        h, w = img.shape[:2]
+        rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        found: list[PoseResult] = []
+        for prev in self.people:
+            self._add(found, self._pose_in(rgb, square_crop(prev.box, w, h)))
+        lost = len(found) < len(self.people)
+        if self._search_next or self.frames % self.search_every == 0:
+            self._search(img, rgb, found)
+        self._search_next = lost
+        self.frames += 1
+        order = np.argsort(-prominence(np.array([f.box for f in found]).reshape(-1, 4), w, h), kind="stable")
+        self.people = [found[i] for i in order]
+        return list(self.people)
+
+
+# ---- two views -----------------------------------------------------------------------------------
+
+@dataclass
+class ViewPair:
+    """Person `left` of the left view and `right` of the right view taken for one person."""
+
+    left: int
+    right: int
+    epipolar_px: float        # median distance of their common keypoints to each other's epipolar line
+    centre: np.ndarray        # (3,) world position of the torso's centre (NaN: not triangulated)
+    reprojection_px: float    # median reprojection error of the torso's keypoints
+    prominence: float         # mean of both views' `prominence`
+
+
+def view_pairs(calibration, group, left: ViewPeople, right: ViewPeople, max_epipolar_px: float = 30.0,
+               max_reprojection_px: float = 15.0, min_common: int = 4) -> list[ViewPair]:
+    """Every (left person, right person) whose keypoints seen in both (at least `min_common`) lie
+    within `max_epipolar_px` (median) of each other's epipolar lines and whose torso triangulates
+    within `max_reprojection_px`, best first (smallest epipolar distance). calibration:
+    motion.capture.stereo.StereoCalibration; group: the same as a motion.capture.multiview.CameraGroup."""
+    out = []
+    pl = prominence(left.boxes, left.width or 1, left.height or 1)
+    pr = prominence(right.boxes, right.width or 1, right.height or 1)
+    for i in range(len(left)):
+        for j in range(len(right)):
+            a, b = left.keypoints_px[i], right.keypoints_px[j]
+            common = np.isfinite(a).all(1) & np.isfinite(b).all(1)
+            if common.sum() < min_common:
+                continue
+            epi = float(np.median(calibration.epipolar_distance(a[common], b[common])))
+            if not epi <= max_epipolar_px:
+                continue
+            torso = [k for k in _TORSO if common[k]] or list(np.flatnonzero(common))
+            tri = group.triangulate(np.stack([a[torso], b[torso]]), max_reprojection_px=max_reprojection_px)
+            if not tri.valid.any():
+                continue
+            err = float(np.nanmedian(np.where(tri.valid[None], tri.errors, np.nan)))
+            out.append(ViewPair(i, j, epi, tri.points[tri.valid].mean(axis=0), err, float(0.5 * (pl[i] + pr[j]))))
+    return sorted(out, key=lambda p: p.epipolar_px)
+
+
+def one_to_one(pairs: Sequence[ViewPair]) -> list[ViewPair]:
+    """The pairs each person takes part in once, the most consistent first (greedy over epipolar distance)."""
+    used_l, used_r, out = set(), set(), []
+    for p in sorted(pairs, key=lambda p: p.epipolar_px):
+        if p.left not in used_l and p.right not in used_r:
+            used_l.add(p.left)
+            used_r.add(p.right)
+            out.append(p)
+    return out
+
+
+class PersonChoiceError(ValueError):
+    """`person` matches no one of those found at the start; the message lists who was found."""
+
+
+def parse_person(person) -> int | tuple[float, float]:
+    """The `person` setting: '' (or None) -> 0, 'N' -> index N, 'X,Y' -> a left-view position (px)."""
+    text = "" if person is None else str(person).strip()
+    if not text:
+        return 0
+    parts = [p.strip() for p in text.strip("[]()").split(",")]
+    try:
+        if len(parts) == 1 and float(parts[0]).is_integer() and float(parts[0]) >= 0:
+            return int(float(parts[0]))
+        if len(parts) == 2:
+            return float(parts[0]), float(parts[1])
+    except ValueError:
+        pass
+    raise PersonChoiceError(f"person={person!r}: expected an index (0, 1, ... as listed at the start) or a "
+                            f"left-image position 'x,y' in px")
+
+
+def describe_pairs(pairs: Sequence[ViewPair], left: ViewPeople, right: ViewPeople) -> str:
+    """'0: left box (x0,y0)-(x1,y1) px, right box ..., at (x, y, z) m; 1: ...' for logs and errors."""
+    def box(b):
+        return f"({b[0]:.0f},{b[1]:.0f})-({b[2]:.0f},{b[3]:.0f})"
+
+    return "; ".join(f"{n}: left box {box(left.boxes[p.left])} px, right box {box(right.boxes[p.right])} px, at "
+                     f"({p.centre[0]:.2f}, {p.centre[1]:.2f}, {p.centre[2]:.2f}) m" for n, p in enumerate(pairs)) \
+        or "no one seen by both cameras"
+
+
+# ActorFollower statuses of a frame.
+ACTOR, LOST, AMBIGUOUS_ACTOR, NOT_CHOSEN = "actor", "lost", "ambiguous", "not chosen yet"
+
+
+@dataclass
+class ActorChoice:
+    """A frame's actor: index into each view's people (None: not there), the status, the pair."""
+
+    left: int | None
+    right: int | None
+    status: str
+    pair: ViewPair | None = None
+
+
+@dataclass
+class _Bystander:
+    centre: np.ndarray
+    frame: int
+
+
+class ActorFollower:
+    """Follows one actor through a take (see the module docstring, step 3); pure state, no detector.
+
+    `push(frame, left, right)` takes one frame's ViewPeople of both views and returns its
+    ActorChoice. The actor is chosen at the first frame where someone is seen by both cameras
+    (`listing`: who was found there, in the order `person` indexes); a `person` that matches no one
+    there raises PersonChoiceError naming them. `counts`: frames per status.
+    gate_m / step_m: the actor's torso centre may be this far (m) from where it was last, plus
+    step_m for each frame since (capped at max_gate_m); ambiguity_m: a second pair within the gate
+    nearer than this to the first makes the frame ambiguous; bystander_m: a pair this near a
+    bystander's last position is that bystander.
+    """
+
+    def __init__(self, calibration, group, person="", max_epipolar_px: float = 30.0,
+                 max_reprojection_px: float = 15.0, gate_m: float = 0.35, step_m: float = 0.05,
+                 max_gate_m: float = 1.0, ambiguity_m: float = 0.25, bystander_m: float = 0.4):
+        self.calibration, self.group = calibration, group
+        self.person = parse_person(person)
+        self.max_epipolar_px, self.max_reprojection_px = float(max_epipolar_px), float(max_reprojection_px)
+        self.gate_m, self.step_m, self.max_gate_m = float(gate_m), float(step_m), float(max_gate_m)
+        self.ambiguity_m, self.bystander_m = float(ambiguity_m), float(bystander_m)
+        self.centre: np.ndarray | None = None    # the actor's torso centre when last seen
+        self.last_frame = -1
+        self.bystanders: list[_Bystander] = []
+        self.listing = ""
+        self.start_frame = -1
+        self.counts = {ACTOR: 0, LOST: 0, AMBIGUOUS_ACTOR: 0, NOT_CHOSEN: 0}
+
+    def _choose(self, frame: int, pairs: list[ViewPair], left: ViewPeople, right: ViewPeople) -> ViewPair:
+        listed = sorted(one_to_one(pairs), key=lambda p: -p.prominence)
+        self.listing = describe_pairs(listed, left, right)
+        self.start_frame = frame
+        if isinstance(self.person, int):
+            if self.person < len(listed):
+                return listed[self.person]
+            raise PersonChoiceError(f"person={self.person}: frame {frame}, the first with someone seen by both "
+                                    f"cameras, has {len(listed)} ({self.listing})")
+        x, y = self.person
+        inside = [p for p in listed if left.boxes[p.left][0] <= x <= left.boxes[p.left][2]
+                  and left.boxes[p.left][1] <= y <= left.boxes[p.left][3]]
+        if not inside:
+            raise PersonChoiceError(f"person={x:g},{y:g}: no one's box in the left image holds that position at "
+                                    f"frame {frame}, the first with someone seen by both cameras ({self.listing})")
+        return min(inside, key=lambda p: np.prod(left.boxes[p.left][2:] - left.boxes[p.left][:2]))
+
+    def _bystander_of(self, p: ViewPair, frame: int) -> _Bystander | None:
+        """The bystander `p` is: the nearest within reach of where they were last, when nearer them than
+        where the actor was (so a bystander's memory never swallows the actor)."""
+        d_actor = np.inf if self.centre is None else np.linalg.norm(p.centre - self.centre)
+        best, best_d = None, np.inf
+        for b in self.bystanders:
+            d = np.linalg.norm(p.centre - b.centre)
+            if d < self.bystander_m + self.step_m * (frame - b.frame) and d < d_actor and d < best_d:
+                best, best_d = b, d
+        return best
+
+    def _follow_bystanders(self, frame: int, others: Sequence[ViewPair], add: bool) -> None:
+        """Each bystander moved to where they are now; with `add`, anyone else is a new bystander."""
+        for p in others:
+            b = self._bystander_of(p, frame)
+            if b is not None:
+                b.centre, b.frame = p.centre, frame
+            elif add:
+                self.bystanders.append(_Bystander(p.centre, frame))
+
+    def push(self, frame: int, left: ViewPeople, right: ViewPeople) -> ActorChoice:
+        # One pair per person (the most consistent first): a phantom pair, one view's person matched
+        # with another person in the other view, gives way to their true pairs.
+        pairs = one_to_one([p for p in view_pairs(self.calibration, self.group, left, right, self.max_epipolar_px,
+                                                  self.max_reprojection_px) if np.isfinite(p.centre).all()])
+        if self.centre is None:
+            if not pairs:
+                self.counts[NOT_CHOSEN] += 1
+                return ActorChoice(None, None, NOT_CHOSEN)
+            actor = self._choose(frame, pairs, left, right)
+            self._take(frame, actor, pairs)
+            return ActorChoice(actor.left, actor.right, ACTOR, actor)
+        gate = min(self.max_gate_m, self.gate_m + self.step_m * max(0, frame - self.last_frame - 1))
+        dist = {id(p): float(np.linalg.norm(p.centre - self.centre)) for p in pairs}
+        near = sorted((p for p in pairs if dist[id(p)] <= gate and self._bystander_of(p, frame) is None),
+                      key=lambda p: dist[id(p)])
+        if not near:
+            self.counts[LOST] += 1
+            self._follow_bystanders(frame, pairs, add=False)
+            return ActorChoice(None, None, LOST)
+        best = near[0]
+        rivals = [p for p in near[1:] if np.linalg.norm(p.centre - best.centre) > 0.5 * self.ambiguity_m
+                  and dist[id(p)] - dist[id(best)] < self.ambiguity_m]
+        if rivals:
+            self.counts[AMBIGUOUS_ACTOR] += 1
+            self._follow_bystanders(frame, pairs, add=False)
+            return ActorChoice(None, None, AMBIGUOUS_ACTOR)
+        self._take(frame, best, pairs)
+        return ActorChoice(best.left, best.right, ACTOR, best)
+
+    def _take(self, frame: int, actor: ViewPair, pairs: Sequence[ViewPair]) -> None:
+        self.centre, self.last_frame = actor.centre, frame
+        self.counts[ACTOR] += 1
+        # Everyone else seen with the actor is a bystander, from now on and for good.
+        self._follow_bystanders(frame, [p for p in pairs if p is not actor], add=True)
+
+
+def actor_results(left: ViewPeople, right: ViewPeople, choice: ActorChoice) -> tuple[PoseResult, PoseResult]:
+    """Each view's PoseResult for the triangulation: the actor's, or all missing with why
+    (ambiguous; other_person: people seen but not the actor; no_person)."""
+    out = []
+    for people, i in ((left, choice.left), (right, choice.right)):
+        if i is not None:
+            out.append(people.result(i))
+            continue
+        reason = AMBIGUOUS if choice.status == AMBIGUOUS_ACTOR else (OTHER_PERSON if len(people) else NO_PERSON)
+        r = empty_result(reason)
+        r.person = bool(len(people))
+        out.append(r)
+    return out[0], out[1]
+

@@ -1,0 +1,193 @@
+"""People, not a person (motion.capture.people): everyone in each view, matched across two views, one
+actor followed; the demo's own bystander and takes composited side by side (tests/people_data.py)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from motion.capture.people import (ACTOR, AMBIGUOUS_ACTOR, LOST, NOT_CHOSEN, ActorFollower, PersonChoiceError,
+                                   ViewPeople, actor_results, one_to_one, parse_person, prominence, view_pairs)
+from motion.capture.pose import AMBIGUOUS, KEYPOINT_NAMES, NO_PERSON, OK, OTHER_PERSON, PAIR_STATUS
+
+K = {n: i for i, n in enumerate(KEYPOINT_NAMES)}
+BODY = {"nose": (0, 1.62, 0.1), "left_ear": (0.08, 1.6, 0), "right_ear": (-0.08, 1.6, 0),
+        "left_shoulder": (0.18, 1.4, 0), "right_shoulder": (-0.18, 1.4, 0), "left_elbow": (0.22, 1.1, 0),
+        "right_elbow": (-0.22, 1.1, 0), "left_wrist": (0.25, 0.85, 0.05), "right_wrist": (-0.25, 0.85, -0.05),
+        "left_hip": (0.1, 0.95, 0), "right_hip": (-0.1, 0.95, 0), "left_knee": (0.1, 0.47, 0.05),
+        "right_knee": (-0.1, 0.52, -0.03), "left_ankle": (0.06, 0.08, 0.05), "right_ankle": (-0.06, 0.08, 0.0)}
+BODY_XYZ = np.array([BODY[n] for n in KEYPOINT_NAMES])
+
+
+def _rig():
+    from motion.capture.multiview import CameraGroup
+    from tests.test_multiview import ring
+
+    group = ring(n=4).subset(["c1", "c2"])          # 90 degrees apart, 4 m from the room's centre
+    return group.stereo(0, 1), CameraGroup.from_stereo(group.stereo(0, 1))
+
+
+def _view(group, bodies, view, hidden=()):
+    """ViewPeople of one view: each body (K, 3) projected (boxes their keypoints' extent); the
+    bodies whose index is in `hidden` are not seen."""
+    seen = [b for i, b in enumerate(bodies) if i not in hidden]
+    k = len(KEYPOINT_NAMES)
+    if not seen:
+        return ViewPeople(np.zeros((0, 4)), np.zeros((0, k, 2)), np.zeros((0, k), np.float32),
+                          np.zeros((0, k), np.uint8), 1080, 1920)
+    px = np.stack([group.project(b)[view] for b in seen])
+    boxes = np.c_[px.min(1), px.max(1)]
+    return ViewPeople(boxes, px, np.full(px.shape[:2], 0.9, np.float32), np.zeros(px.shape[:2], np.uint8), 1080, 1920)
+
+
+def _take(T=60):
+    """The actor walking slowly across the room's centre; a bystander 1.6 m away who walks towards
+    where the actor is while one camera loses the actor (frames 20-29); at frames 45-47 a third
+    person steps in 0.22 m beside the actor. Returns (calibration, group, frames of (left, right)
+    ViewPeople, the actor's centres (T, 3))."""
+    calib, group = _rig()
+    frames, centres = [], []
+    for t in range(T):
+        actor = BODY_XYZ + [-0.3 + 0.01 * t, 0, 0]
+        by = BODY_XYZ + [1.6, 0, -1.0]
+        if 20 <= t < 30:                           # walks to beside the actor's last place: 0.6 m away
+            by = BODY_XYZ + [1.6 - 0.08 * (t - 19), 0, -1.0 + 0.05 * (t - 19)]
+        if t >= 30:
+            by = BODY_XYZ + [0.8, 0, -0.5]
+        bodies = [actor, by] + ([actor + [0.2, 0, 0.1]] if 45 <= t < 48 else [])
+        hidden_right = (0,) if 20 <= t < 30 else ()
+        frames.append((_view(group, bodies, 0), _view(group, bodies, 1, hidden_right)))
+        centres.append(actor[[K["left_shoulder"], K["right_shoulder"], K["left_hip"], K["right_hip"]]].mean(0))
+    return calib, group, frames, np.array(centres)
+
+
+def test_prominence_prefers_the_central_and_the_large():
+    boxes = np.array([[440, 560, 640, 1360], [0, 600, 100, 1000], [400, 760, 680, 1160]])   # as tall as the second, central
+    p = prominence(boxes, 1080, 1920)
+    assert p[0] > p[2] > p[1]
+
+
+def test_person_setting_index_position_and_bad_input():
+    assert parse_person("") == 0 and parse_person(None) == 0 and parse_person("2") == 2 and parse_person(1) == 1
+    assert parse_person("540,900") == (540.0, 900.0) and parse_person("[10.5, 20]") == (10.5, 20.0)
+    for bad in ("someone", "-1", "1,2,3", "1.5"):
+        with pytest.raises(PersonChoiceError, match="expected an index"):
+            parse_person(bad)
+
+
+def test_views_matched_by_epipolar_consistency():
+    calib, group, frames, centres = _take()
+    left, right = frames[0]
+    right = ViewPeople(*(a[::-1] for a in (right.boxes, right.keypoints_px, right.keypoints_conf,
+                                           right.keypoints_reason)), 1080, 1920)     # the other order
+    pairs = view_pairs(calib, group, left, right)
+    # Cameras at one height watching upright people: another person's keypoints can lie near the
+    # same epipolar lines (a phantom pair, somewhere else in the room); the true pairs fit best.
+    assert sorted((p.left, p.right) for p in one_to_one(pairs)) == [(0, 1), (1, 0)]
+    assert [(p.left, p.right) for p in pairs][:2] in ([(0, 1), (1, 0)], [(1, 0), (0, 1)])
+    actor = next(p for p in pairs if p.left == 0)
+    assert actor.epipolar_px < 1 and np.linalg.norm(actor.centre - centres[0]) < 0.01
+
+
+def test_actor_followed_bystander_never_taken_lost_and_ambiguous_frames_flagged():
+    calib, group, frames, centres = _take()
+    f = ActorFollower(calib, group)
+    choices = [f.push(t, *lr) for t, lr in enumerate(frames)]
+    status = [c.status for c in choices]
+    assert status[:20] == [ACTOR] * 20 and status[30:45] == [ACTOR] * 15 and status[48:] == [ACTOR] * 12
+    assert status[20:30] == [LOST] * 10          # the bystander 0.6 m from where the actor was: not taken
+    assert status[45:48] == [AMBIGUOUS_ACTOR] * 3
+    assert f.counts == {ACTOR: 47, LOST: 10, AMBIGUOUS_ACTOR: 3, NOT_CHOSEN: 0}
+    for t, c in enumerate(choices):
+        if c.status == ACTOR:
+            assert c.left == 0 and np.linalg.norm(c.pair.centre - centres[t]) < 0.01, t
+    # What the triangulation is given: the actor's keypoints, or every effector missing with why.
+    left, right = actor_results(*frames[25], choices[25])
+    assert (left.effectors_reason == OTHER_PERSON).all() and (right.effectors_reason == OTHER_PERSON).all()
+    left, right = actor_results(*frames[46], choices[46])
+    assert (left.effectors_reason == AMBIGUOUS).all() and np.isnan(left.effectors_px).all()
+    left, right = actor_results(*frames[5], choices[5])
+    assert (left.effectors_reason == OK).all()
+    np.testing.assert_allclose(left.keypoints_px, frames[5][0].keypoints_px[0])
+    empty = ViewPeople(*(a[:0] for a in (left.box[None], frames[5][0].keypoints_px, frames[5][0].keypoints_conf,
+                                         frames[5][0].keypoints_reason)), 1080, 1920)
+    assert (actor_results(empty, empty, choices[25])[0].effectors_reason == NO_PERSON).all()
+    assert "left: ambiguous" in PAIR_STATUS and "right: ambiguous" in PAIR_STATUS
+
+
+def test_person_selects_the_other_one_by_index_or_position_and_a_bad_one_names_who_was_found():
+    calib, group, frames, centres = _take()
+    f = ActorFollower(calib, group, "1")
+    chosen = [f.push(t, *lr) for t, lr in enumerate(frames[:20])]
+    assert all(c.status == ACTOR and c.left == 1 for c in chosen)
+    assert "0: left box" in f.listing and "1: left box" in f.listing
+    bx = frames[0][0].boxes[1]
+    f = ActorFollower(calib, group, f"{(bx[0] + bx[2]) / 2:.0f},{(bx[1] + bx[3]) / 2:.0f}")
+    assert f.push(0, *frames[0]).left == 1
+    with pytest.raises(PersonChoiceError, match=r"person=2: frame 0.* has 2 \(0: left box .*; 1: left box"):
+        ActorFollower(calib, group, "2").push(0, *frames[0])
+    with pytest.raises(PersonChoiceError, match=r"person=5,5: no one's box .* frame 0.*0: left box"):
+        ActorFollower(calib, group, "5,5").push(0, *frames[0])
+    # Frames before anyone is seen by both cameras are not chosen yet: the choice waits for one.
+    f = ActorFollower(calib, group, "1")
+    nobody = _view(group, [], 0)
+    assert f.push(0, nobody, frames[0][1]).status == NOT_CHOSEN
+    assert f.push(1, *frames[1]).left == 1 and f.start_frame == 1
+
+
+# ---- the demo (../shared/data/pose2sim_demo) ------------------------------------------------------
+
+FRAMES = 30
+
+
+def _box_iou(a, b):
+    x0, y0 = np.maximum(a[:2], b[:2])
+    x1, y1 = np.minimum(a[2:], b[2:])
+    inter = max(0, x1 - x0) * max(0, y1 - y0)
+    return inter / (np.prod(a[2:] - a[:2]) + np.prod(b[2:] - b[:2]) - inter)
+
+
+def test_demo_bystander_found_in_both_views_matched_and_never_the_actor(shared_data):
+    # The demo's cam01 and cam02 both see a woman standing at the back of the room.
+    from tests.demo_data import demo_cameras, demo_tracks
+    from tests.people_data import demo_people
+
+    left, right = demo_people(shared_data, "cam01", FRAMES), demo_people(shared_data, "cam02", FRAMES)
+    group = demo_cameras(shared_data).subset(["cam01", "cam02"])
+    calib = group.stereo(0, 1)
+    assert sum(len(p) >= 2 for p in left) >= 0.9 * FRAMES and sum(len(p) >= 2 for p in right) >= 0.9 * FRAMES
+    single = demo_tracks(shared_data)["cam01"]          # MediaPipe's own single person: the actor here
+    f = ActorFollower(calib, group)
+    other = ActorFollower(calib, group, "1")
+    for t in range(FRAMES):
+        c, o = f.push(t, left[t], right[t]), other.push(t, left[t], right[t])
+        assert c.status == ACTOR and o.status == ACTOR, t
+        kp = single.keypoints_px[t]
+        mp_box = np.r_[np.nanmin(kp, 0), np.nanmax(kp, 0)]
+        assert _box_iou(left[t].boxes[c.left], mp_box) > 0.6, t
+        assert np.linalg.norm(o.pair.centre - c.pair.centre) > 2.0, t     # the woman, metres away
+        assert left[t].boxes[o.left][2] < 200 and right[t].boxes[o.right][0] > 700, t
+        assert o.pair.epipolar_px < 10
+    assert len(f.bystanders) == 1
+    with pytest.raises(PersonChoiceError, match=r"person=2: frame 0.* has 2 \(0: left box .*; 1: left box"):
+        ActorFollower(calib, group, "2").push(0, left[0], right[0])
+
+
+def test_demo_composited_side_by_side_the_pasted_person_never_the_actor(shared_data):
+    # cam01's frames with cam03's beside them, cam02's with cam04's: each view gains a person no other
+    # view sees there, larger than the demo's bystander and, on the wide canvas, as central as the actor.
+    from motion.capture.pose import PoseDetector, detect_images
+    from tests.people_data import composited_frames, composited_pair, composited_people
+
+    n = 20
+    left, right = composited_people(shared_data, "cam01", "cam03", n), composited_people(shared_data, "cam02", "cam04", n)
+    width = left[0].width
+    calib, group = composited_pair(shared_data, "cam01", "cam02", width)
+    assert all(any(b[0] >= 1080 for b in p.boxes) for p in left[:n])       # the pasted person is found
+    f = ActorFollower(calib, group)
+    for t in range(n):
+        c = f.push(t, left[t], right[t])
+        assert c.status == ACTOR, t
+        assert left[t].boxes[c.left][2] < 1080 and right[t].boxes[c.right][2] < 1080, t
+    # Whom MediaPipe's single person takes on these canvases (what the pair would have triangulated).
+    single = detect_images(composited_frames(shared_data, "cam01", "cam03", n), PoseDetector(max_jump=0))
+    assert np.isfinite(single.keypoints_px).any()
