@@ -297,7 +297,7 @@ class Triangulate(Node):
         """Several people in both views: each view's row replaced by the actor's (or all missing, why)."""
         from motion.capture.people import ActorFollower, PersonChoiceError, actor_results
 
-        if len(got) < 2 or got["left"]["people"] is None or got["right"]["people"] is None:
+        if self.fatal is not None or len(got) < 2 or got["left"]["people"] is None or got["right"]["people"] is None:
             return got
         if self.follower is None:
             self.follower = ActorFollower(self.calib, self.group, self.p["person"], self.p["max_epipolar_px"],

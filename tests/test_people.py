@@ -2,6 +2,9 @@
 actor followed; the demo's own bystander and takes composited side by side (tests/people_data.py)."""
 from __future__ import annotations
 
+import json
+import re
+
 import numpy as np
 import pytest
 
@@ -191,3 +194,88 @@ def test_demo_composited_side_by_side_the_pasted_person_never_the_actor(shared_d
     # Whom MediaPipe's single person takes on these canvases (what the pair would have triangulated).
     single = detect_images(composited_frames(shared_data, "cam01", "cam03", n), PoseDetector(max_jump=0))
     assert np.isfinite(single.keypoints_px).any()
+
+
+def test_video_graph_follows_the_actor_on_composited_takes_and_a_person_matching_no_one_stops_it(shared_data, tmp_path):
+    # The markerless video graph end to end on cam01|cam03 and cam02|cam04 side by side (70 frames,
+    # 1.2 s: the scaler's body estimate wants a second), both detectors finding people.
+    from media.composite import write_video
+    from tests.people_data import composited_frames, composited_pair
+    from tests.test_video_graph import run_video_graph
+
+    n = 70
+    left, right = tmp_path / "left.mp4", tmp_path / "right.mp4"
+    write_video(left, composited_frames(shared_data, "cam01", "cam03", n), 60.0)
+    write_video(right, composited_frames(shared_data, "cam02", "cam04", n), 60.0)
+    calib = tmp_path / "calib.yaml"
+    composited_pair(shared_data, "cam01", "cam02", 2168)[1].save(calib)
+    people = ("--set", "pose_left.people=3", "--set", "pose_right.people=3")
+    res, log = run_video_graph(left, right, calib, tmp_path / "bad", *people, "--set", "triangulate.person=4",
+                               timeout=600)
+    assert res.returncode != 0, log[-3000:]
+    assert "person=4: frame 0" in log and "0: left box" in log, log[-3000:]
+    assert not (tmp_path / "bad" / "motion.formats.bvh").exists()
+    res, log = run_video_graph(left, right, calib, tmp_path / "out", *people, timeout=900)
+    assert res.returncode == 0, log[-4000:]
+    assert "people seen by both cameras: 0: left box" in log
+    followed = re.search(r"actor followed in (\d+) frame\(s\); lost in (\d+), ambiguous in (\d+)", log)
+    assert followed and int(followed[1]) >= 0.9 * n, log[-3000:]
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["frames_in"] == n
+
+
+def _people_messages(frames):
+    """The synthetic take's ViewPeople as two cameras' CameraKeypoints v2 streams (people_* filled,
+    the other fields the first person's, as nodes.pose_detector sends them)."""
+    from msgs.types import CameraKeypoints
+    from nodes.pose_detector import keypoints_message
+
+    feed = []
+    for t, views in enumerate(frames):
+        for cam, people in zip(("left", "right"), views):
+            first = people.result(0) if len(people) else None
+            if first is None:
+                from motion.capture.pose import empty_result
+
+                first = empty_result()
+            m = keypoints_message(first, t / 30, t, cam, f"{cam}.mp4", 1080, 1920, people)
+            assert isinstance(m, CameraKeypoints) and m.people
+            feed.append((f"p{cam[0]}/keypoints", m))
+    return feed
+
+
+@pytest.mark.parametrize("window", [30, 0], ids=["trailing window", "whole take"])
+def test_triangulate_node_follows_the_actor_flags_lost_and_ambiguous_frames_and_takes_person(tmp_path, window):
+    from bus.harness import run_isolated
+    from motion.capture.stereo import save_calibration
+
+    calib, group, frames, centres = _take()
+    path = tmp_path / "calib.yaml"
+    save_calibration(calib, path)
+    feed = _people_messages(frames)
+    params = {"calibration": str(path), "detector": "pose", "max_epipolar_px": 30.0, "max_reprojection_px": 15.0,
+              "left_right_window": window, "hold_bone_lengths": False}
+    inputs = {"left": "pl/keypoints", "right": "pr/keypoints"}
+    res = run_isolated("triangulate", "tri", params, feed, inputs, timeout_s=120)
+    assert res.returncode == 0, res.log
+    eff = res.outputs["effectors"]
+    det = res.outputs["detections"]
+    head = np.concatenate([m.positions[:, 0] for m in eff])
+    status = np.concatenate([m.status for m in det])
+    actor_head = BODY_XYZ[[K["left_ear"], K["right_ear"]]].mean(0) + np.c_[-0.3 + 0.01 * np.arange(60), 0 * centres[:, :2]]
+    followed = np.r_[0:20, 30:45, 48:60]
+    np.testing.assert_allclose(head[followed], actor_head[followed], atol=0.01)
+    assert np.isnan(head[20:30]).all() and np.isnan(head[45:48]).all()
+    assert (status[20:30] == PAIR_STATUS.index("left: other person")).all()
+    assert (status[45:48] == PAIR_STATUS.index("left: ambiguous")).all()
+    assert "actor followed in 47 frame(s); lost in 10, ambiguous in 3" in res.log
+    assert "frame 0: people seen by both cameras: 0: left box" in res.log
+    assert res.stats["actor"] == {"actor": 47, "lost": 10, "ambiguous": 3, "not chosen yet": 0}
+    # The bystander by index; an index that matches no one stops the node (exit 2) naming who is there.
+    res = run_isolated("triangulate", "tri", {**params, "person": "1"}, feed[:20], inputs, timeout_s=120)
+    assert res.returncode == 0, res.log
+    head = np.concatenate([m.positions[:, 0] for m in res.outputs["effectors"]])
+    np.testing.assert_allclose(head[:10, 0], 1.6, atol=0.01)
+    res = run_isolated("triangulate", "tri", {**params, "person": "3"}, feed[:20], inputs, timeout_s=120)
+    assert res.returncode == 2, res.log
+    assert "parameter person=3: frame 0, the first with someone seen by both cameras, has 2 (0: left box" in res.log

@@ -11,7 +11,10 @@ may follow someone else. This module owns the three steps that make a take follo
    quarter of the image's height is too small for the pose model on the whole image but not on a
    tile) — and runs MediaPipe Pose (static, model_complexity 1) on each region's crop. Between
    searches (every `search_every` frames, or the frame after a person was lost) each person found
-   is followed by the pose on a crop around their last box, so a frame costs one pose per person.
+   is followed by the pose on a crop around their last box. The person MediaPipe's video mode
+   follows on the whole image (motion.capture.pose.PoseDetector, the single-person detector) is
+   one of them as that detector finds them, so a frame costs what the single-person detector
+   costs plus one pose run per other person, and a take with one person gets the same keypoints.
 2. `view_pairs`: the people of two views matched by epipolar consistency (the median distance of
    their keypoints seen in both to each other's epipolar line, motion.capture.stereo) and
    triangulated (motion.capture.multiview.CameraGroup: the torso's centre, with the median
@@ -38,7 +41,7 @@ import numpy as np
 
 from motion.capture.pose import (_MP_INDEX, AMBIGUOUS, KEYPOINT_NAMES, NO_PERSON, OTHER_PERSON, MediaPipeHolder,
                                  PoseResult, bgr_image, effectors_from_keypoints, empty_result, mediapipe_pose,
-                                 result_from_keypoints, torso_centre_and_size)
+                                 landmarks_box, result_from_keypoints, torso_centre_and_size)
 
 _K = {n: i for i, n in enumerate(KEYPOINT_NAMES)}
 _TORSO = [_K[n] for n in ("left_shoulder", "right_shoulder", "left_hip", "right_hip")]
@@ -128,7 +131,7 @@ class PeopleDetector(MediaPipeHolder):
 
     def __init__(self, min_visibility: float = 0.5, max_people: int = 4, search_every: int = 30,
                  hog_height: int = 480, min_height_frac: float = 0.12, min_torso_visibility: float = 0.6,
-                 min_detection_confidence: float = 0.5):
+                 min_detection_confidence: float = 0.5, whole_image: bool = True):
         if max_people < 1:
             raise ValueError(f"max_people must be >= 1, got {max_people}")
         if search_every < 1:
@@ -141,6 +144,14 @@ class PeopleDetector(MediaPipeHolder):
         # tracking would carry one crop's region of interest into the next crop's coordinates).
         self._pose = mp_pose.Pose(static_image_mode=True, model_complexity=1, smooth_landmarks=False,
                                   enable_segmentation=False, min_detection_confidence=min_detection_confidence)
+        # whole_image: the person MediaPipe's video mode follows on the whole image (the
+        # single-person detector, without its jump rule) is one of them, as that detector finds
+        # them; only the others cost a pose run on a crop each.
+        self._whole = None
+        if whole_image:
+            from motion.capture.pose import PoseDetector
+
+            self._whole = PoseDetector(min_visibility, max_jump=0, min_detection_confidence=min_detection_confidence)
         self._hog = cv2.HOGDescriptor()
         self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
         self.people: list[PoseResult] = []
@@ -165,7 +176,7 @@ class PeopleDetector(MediaPipeHolder):
         vis = np.array([lm[i].visibility for i in _MP_INDEX], np.float32)
         if vis[_TORSO].mean() < self.min_torso_visibility:
             return None
-        box = np.r_[np.clip(every.min(0), 0, [w - 1, h - 1]), np.clip(every.max(0), 0, [w - 1, h - 1])]
+        box = landmarks_box(every, w, h)
         if box[3] - box[1] < self.min_height_frac * h:
             return None
         r = effectors_from_keypoints(raw, vis, w, h, self.min_visibility)
@@ -175,11 +186,8 @@ class PeopleDetector(MediaPipeHolder):
     def _add(self, found: list, r: PoseResult | None) -> bool:
         if r is None or len(found) >= self.max_people:
             return False
-        for i, f in enumerate(found):
-            if _same_person(f, r):
-                if r.keypoints_conf.mean() > f.keypoints_conf.mean():
-                    found[i] = r
-                return False
+        if any(_same_person(f, r) for f in found):    # the first found stays: the whole image's, then the followed
+            return False
         found.append(r)
         return True
 
@@ -214,8 +222,13 @@ class PeopleDetector(MediaPipeHolder):
         h, w = img.shape[:2]
         rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
         found: list[PoseResult] = []
+        if self._whole is not None:
+            r = self._whole.detect(img)
+            if r.person and r.box is not None:
+                found.append(r)
         for prev in self.people:
-            self._add(found, self._pose_in(rgb, square_crop(prev.box, w, h)))
+            if not any(_same_person(prev, f) for f in found):
+                self._add(found, self._pose_in(rgb, square_crop(prev.box, w, h)))
         lost = len(found) < len(self.people)
         if self._search_next or self.frames % self.search_every == 0:
             self._search(img, rgb, found)
@@ -224,6 +237,11 @@ class PeopleDetector(MediaPipeHolder):
         order = np.argsort(-prominence(np.array([f.box for f in found]).reshape(-1, 4), w, h), kind="stable")
         self.people = [found[i] for i in order]
         return list(self.people)
+
+    def close(self) -> None:
+        super().close()
+        if self._whole is not None:
+            self._whole.close()
 
 
 # ---- two views -----------------------------------------------------------------------------------

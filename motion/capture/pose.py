@@ -214,6 +214,13 @@ class MediaPipeHolder:
         self.close()
 
 
+def landmarks_box(landmarks_px: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(4,) x0, y0, x1, y1 px: the extent of all a detection's landmarks (L, 2), inside the image."""
+    lo = np.clip(np.min(landmarks_px, axis=0), 0, [width - 1, height - 1])
+    hi = np.clip(np.max(landmarks_px, axis=0), 0, [width - 1, height - 1])
+    return np.r_[lo, hi]
+
+
 class PoseDetector(MediaPipeHolder):
     """MediaPipe Pose (legacy solutions API, model_complexity=1) on BGR images of one camera.
 
@@ -249,13 +256,16 @@ class PoseDetector(MediaPipeHolder):
                 self.continuity.lost()
             return empty_result(NO_PERSON)
         lm = out.pose_landmarks.landmark
-        raw = np.array([(lm[i].x * w, lm[i].y * h) for i in _MP_INDEX], dtype=np.float64)
+        every = np.array([(p.x * w, p.y * h) for p in lm], dtype=np.float64)
+        raw = every[_MP_INDEX]
         vis = np.array([lm[i].visibility for i in _MP_INDEX], dtype=np.float32)
         if self.continuity is not None and not self.continuity.check(raw):
             r = empty_result(OTHER_PERSON)
             r.person = True
             return r
-        return effectors_from_keypoints(raw, vis, w, h, self.min_visibility)
+        r = effectors_from_keypoints(raw, vis, w, h, self.min_visibility)
+        r.box = landmarks_box(every, w, h)
+        return r
 
 
 @dataclass
