@@ -189,11 +189,7 @@ def main(argv=None) -> int:
     rows = [score(demo, t, done[2 * i:2 * i + 2]) for i, t in enumerate(takes)]
     meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "load": load,
             "machine": results.machine("mediapipe 0.10.21")}
-    text = format_section(rows, meta)
-    print(text)
-    if a.write:
-        results.write_section(SECTION, text)
-        print(f"wrote the {SECTION!r} section of {results.RESULTS}")
+    results.print_and_write(SECTION, format_section(rows, meta), a.write)
     return 0
 
 

@@ -44,3 +44,11 @@ def graph_params(graph: str, node_id: str, keys) -> dict:
 
     params = load_graph(Path(__file__).resolve().parents[1] / "graphs" / graph, check=False).nodes[node_id].params
     return {k: params[k] for k in keys}
+
+
+def print_and_write(section: str, text: str, write: bool, path: Path = RESULTS) -> None:
+    """A benchmark's section printed, and with `write` written into RESULTS.md (`write_section`)."""
+    print(text)
+    if write:
+        write_section(section, text, path)
+        print(f"wrote the {section!r} section of {path}")
