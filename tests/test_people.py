@@ -89,6 +89,13 @@ def test_views_matched_by_epipolar_consistency():
     assert [(p.left, p.right) for p in pairs][:2] in ([(0, 1), (1, 0)], [(1, 0), (0, 1)])
     actor = next(p for p in pairs if p.left == 0)
     assert actor.epipolar_px < 1 and np.linalg.norm(actor.centre - centres[0]) < 0.01
+    # A view whose detector exchanged the person's left and right (a back taken for a front) still pairs.
+    from motion.capture.people import _MIRROR
+
+    mirrored = ViewPeople(right.boxes, right.keypoints_px[:, _MIRROR], right.keypoints_conf, right.keypoints_reason,
+                          1080, 1920)
+    again = next(p for p in one_to_one(view_pairs(calib, group, left, mirrored)) if p.left == 0)
+    assert again.right == 1 and again.epipolar_px < 1 and np.linalg.norm(again.centre - centres[0]) < 0.01
 
 
 def test_actor_followed_bystander_never_taken_lost_and_ambiguous_frames_flagged():

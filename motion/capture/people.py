@@ -45,6 +45,8 @@ from motion.capture.pose import (_MP_INDEX, AMBIGUOUS, KEYPOINT_NAMES, NO_PERSON
 
 _K = {n: i for i, n in enumerate(KEYPOINT_NAMES)}
 _TORSO = [_K[n] for n in ("left_shoulder", "right_shoulder", "left_hip", "right_hip")]
+# Each keypoint's mirror image (left_* <-> right_*).
+_MIRROR = [_K[n.replace("left_", "@").replace("right_", "left_").replace("@", "right_")] for n in KEYPOINT_NAMES]
 
 
 @dataclass
@@ -261,7 +263,8 @@ class ViewPair:
 def view_pairs(calibration, group, left: ViewPeople, right: ViewPeople, max_epipolar_px: float = 30.0,
                max_reprojection_px: float = 15.0, min_common: int = 4) -> list[ViewPair]:
     """Every (left person, right person) whose keypoints seen in both (at least `min_common`) lie
-    within `max_epipolar_px` (median) of each other's epipolar lines and whose torso triangulates
+    within `max_epipolar_px` (median) of each other's epipolar lines (the right's labels as they are
+    or mirrored) and whose torso triangulates
     within `max_reprojection_px`, best first (smallest epipolar distance). calibration:
     motion.capture.stereo.StereoCalibration; group: the same as a motion.capture.multiview.CameraGroup."""
     out = []
@@ -269,13 +272,20 @@ def view_pairs(calibration, group, left: ViewPeople, right: ViewPeople, max_epip
     pr = prominence(right.boxes, right.width or 1, right.height or 1)
     for i in range(len(left)):
         for j in range(len(right)):
-            a, b = left.keypoints_px[i], right.keypoints_px[j]
-            common = np.isfinite(a).all(1) & np.isfinite(b).all(1)
-            if common.sum() < min_common:
+            a = left.keypoints_px[i]
+            best = None
+            # A view may have the person's left and right exchanged (a back taken for a front):
+            # matched as labelled and mirrored, the better kept.
+            for b in (right.keypoints_px[j], right.keypoints_px[j][_MIRROR]):
+                common = np.isfinite(a).all(1) & np.isfinite(b).all(1)
+                if common.sum() < min_common:
+                    continue
+                epi = float(np.median(calibration.epipolar_distance(a[common], b[common])))
+                if best is None or epi < best[0]:
+                    best = (epi, b, common)
+            if best is None or not best[0] <= max_epipolar_px:
                 continue
-            epi = float(np.median(calibration.epipolar_distance(a[common], b[common])))
-            if not epi <= max_epipolar_px:
-                continue
+            epi, b, common = best
             torso = [k for k in _TORSO if common[k]] or list(np.flatnonzero(common))
             tri = group.triangulate(np.stack([a[torso], b[torso]]), max_reprojection_px=max_reprojection_px)
             if not tri.valid.any():
