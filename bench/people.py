@@ -18,7 +18,8 @@ actor's boxes in both views), frames lost / ambiguous / not chosen, the bystande
 detector (motion.capture.pose.PoseDetector, the graph's default) takes on the same canvases: frames
 where it follows someone else than the actor in at least one view; and the cost per frame of the
 people detector against the single-person one, both timed on the same frames in the same process
-(interleaved, so they see the same load; the ratio is what counts), with its pose runs a frame.
+(interleaved, so they see the same load; the ratio is what counts), with its pose runs on crops a
+frame (besides the whole image's, which is the single-person detector's own run).
 
     python bench/people.py            # prints the table
     python bench/people.py --write    # ... and writes the "People" section of bench/RESULTS.md
@@ -157,7 +158,7 @@ def format_section(rows, meta) -> str:
              "is not (target 0); single-person wrong: frames where MediaPipe's one person (the graph's "
              "default detector) is not the actor in at least one view.", "",
              "| take | frames | followed | lost | ambiguous | not chosen | bystander as actor | bystanders seen | "
-             "single-person wrong | people / view | ms / frame people | ms / frame single | ratio | pose runs / frame |",
+             "single-person wrong | people / view | ms / frame people | ms / frame single | ratio | crop pose runs / frame |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         c = r["counts"]
