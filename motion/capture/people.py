@@ -10,7 +10,7 @@ may follow someone else. This module owns the three steps that make a take follo
    people detector on the image at `hog_height` px, and overlapping square tiles (a person a
    quarter of the image's height is too small for the pose model on the whole image but not on a
    tile) — and runs MediaPipe Pose (static, model_complexity 1) on each region's crop. Between
-   searches (every `search_every` frames, or the frame after a person was lost) each person found
+   searches (every `search_every` frames, and a few frames after someone was lost) each person found
    is followed by the pose on a crop around their last box. The person MediaPipe's video mode
    follows on the whole image (motion.capture.pose.PoseDetector, the single-person detector) is
    one of them as that detector finds them, so a frame costs what the single-person detector
@@ -110,7 +110,7 @@ def _inside(box, boxes) -> bool:
 
 
 def square_crop(box, width: int, height: int, margin: float = 0.3, min_side: int = 128) -> tuple[int, int, int, int]:
-    """(x0, y0, x1, y1) integer square-ish crop around `box` with `margin` of its larger side each way,
+    """(x0, y0, x1, y1) integer square crop around `box` with `margin` of its larger side each way,
     inside the image (MediaPipe's pose detector letterboxes its input to a square anyway)."""
     x0, y0, x1, y1 = np.asarray(box, np.float64)
     side = max(x1 - x0, y1 - y0, min_side) * (1 + 2 * margin)
@@ -124,7 +124,7 @@ class PeopleDetector(MediaPipeHolder):
     """Every person in one camera's BGR images (see the module docstring, step 1).
 
     max_people: people followed at most; search_every: frames between looks for new people (and
-    the frame after one was lost); min_height_frac: a person's box must be at least this share of
+    search_every / 6 after someone was lost); min_height_frac: a person's box must be at least this share of
     the image's height (smaller ones are too few pixels for the pose model); min_torso_visibility:
     the mean visibility of the shoulders and hips a detection needs (a wall or a table taken for a
     body seldom has it). `detect(image)` returns the people as PoseResults (with `box`), the most
@@ -160,7 +160,7 @@ class PeopleDetector(MediaPipeHolder):
         self.frames = 0
         self.poses = 0            # pose model runs (a frame's cost in pose runs)
         self.searches = 0
-        self._search_next = True
+        self._last_search = -self.search_every        # look at the first frame
 
     def _pose_in(self, rgb: np.ndarray, region) -> PoseResult | None:
         x0, y0, x1, y1 = region
@@ -196,28 +196,32 @@ class PeopleDetector(MediaPipeHolder):
     def _search(self, img: np.ndarray, rgb: np.ndarray, found: list) -> None:
         h, w = img.shape[:2]
         self.searches += 1
-        # The whole image with the people found greyed out: the pose model takes the most prominent one left.
+        def masked():        # the people found greyed out: the pose model takes someone else
+            m = rgb.copy()
+            for f in found:         # the box itself, a little larger: not a square that would hide a neighbour
+                pad = 0.05 * (f.box[2:] - f.box[:2])
+                x0, y0 = np.maximum(0, f.box[:2] - pad).astype(int)
+                x1, y1 = np.minimum([w, h], f.box[2:] + pad).astype(int)
+                m[y0:y1 + 1, x0:x1 + 1] = 127
+            return m
+
+        # The whole image (the most prominent person left), HOG's upright people found on a small
+        # image (each region the pose model on its crop), then tiles.
         for _ in range(self.max_people):
-            masked = rgb.copy()
-            for f in found:
-                x0, y0, x1, y1 = square_crop(f.box, w, h, margin=0.05, min_side=0)
-                masked[y0:y1, x0:x1] = 127
-            if not self._add(found, self._pose_in(masked, (0, 0, w, h))):
+            if not self._add(found, self._pose_in(masked(), (0, 0, w, h))):
                 break
-        # HOG's upright people on a small image, then tiles: each region the pose model on its crop.
         s = min(1.0, self.hog_height / h)
         rects, _ = self._hog.detectMultiScale(cv2.resize(img, None, fx=s, fy=s) if s < 1 else img,
                                               winStride=(8, 8), padding=(8, 8), scale=1.05)
-        regions = [square_crop(np.r_[r[:2], r[:2] + r[2:]] / s, w, h) for r in np.reshape(rects, (-1, 4))]
+        for r in np.reshape(rects, (-1, 4)):
+            box = np.r_[r[:2], r[:2] + r[2:]] / s
+            if len(found) < self.max_people and not _inside(box, [f.box for f in found]):
+                self._add(found, self._pose_in(rgb, square_crop(box, w, h)))
         side = int(min(w, h) * 2 / 3)
-        regions += [(x, y, x + side, y + side) for y in np.linspace(0, h - side, max(2, round(2 * h / side) - 1)).astype(int)
-                    for x in np.linspace(0, w - side, max(2, round(2 * w / side) - 1)).astype(int)]
-        for reg in regions:
-            if len(found) >= self.max_people:
-                break
-            if not _inside(((reg[0] + reg[2]) / 2, (reg[1] + reg[3]) / 2, (reg[0] + reg[2]) / 2, (reg[1] + reg[3]) / 2),
-                           [f.box for f in found]):
-                self._add(found, self._pose_in(rgb, reg))
+        for y in np.linspace(0, h - side, max(2, round(2 * h / side) - 1)).astype(int):
+            for x in np.linspace(0, w - side, max(2, round(2 * w / side) - 1)).astype(int):
+                if len(found) < self.max_people:
+                    self._add(found, self._pose_in(masked(), (x, y, x + side, y + side)))
 
     def detect(self, image_bgr: np.ndarray) -> list[PoseResult]:
         img = bgr_image(image_bgr)
@@ -231,10 +235,12 @@ class PeopleDetector(MediaPipeHolder):
         for prev in self.people:
             if not any(_same_person(prev, f) for f in found):
                 self._add(found, self._pose_in(rgb, square_crop(prev.box, w, h)))
-        lost = len(found) < len(self.people)
-        if self._search_next or self.frames % self.search_every == 0:
+        # Looked for every search_every frames, and soon after someone was lost (not every frame
+        # for a flickering one).
+        since = self.frames - self._last_search
+        if since >= self.search_every or (len(found) < len(self.people) and since >= max(1, self.search_every // 6)):
             self._search(img, rgb, found)
-        self._search_next = lost
+            self._last_search = self.frames
         self.frames += 1
         order = np.argsort(-prominence(np.array([f.box for f in found]).reshape(-1, 4), w, h), kind="stable")
         self.people = [found[i] for i in order]
