@@ -161,7 +161,10 @@ class Triangulate(Node):
             raise ValueError(f"parameter max_pending must be >= 1, got {self.p['max_pending']}")
         self.pose = self.p["detector"] == "pose"
         if self.pose:
+            from motion.capture.people import parse_person
             from motion.capture.pose import PAIR_STATUS
+
+            parse_person(self.p["person"])      # its form checked now; whom it names, at the first frames
 
             self.pending: dict[int, dict] = {}    # frame_index -> {camera: one-frame row}
             self.latest = {"left": -1, "right": -1}

@@ -286,3 +286,5 @@ def test_triangulate_node_follows_the_actor_flags_lost_and_ambiguous_frames_and_
     res = run_isolated("triangulate", "tri", {**params, "person": "3"}, feed[:20], inputs, timeout_s=120)
     assert res.returncode == 2, res.log
     assert "parameter person=3: frame 0, the first with someone seen by both cameras, has 2 (0: left box" in res.log
+    res = run_isolated("triangulate", "tri", {**params, "person": "the tall one"}, feed[:4], inputs, timeout_s=120)
+    assert res.returncode != 0 and "person='the tall one': expected an index" in res.log, res.log
