@@ -156,7 +156,8 @@ def format_section(rows, meta) -> str:
              "demo's cam01+cam02; the composited takes were not used to choose them). Followed: frames "
              "whose followed person is the actor in both views; bystander: frames followed whose person "
              "is not (target 0); single-person wrong: frames where MediaPipe's one person (the graph's "
-             "default detector) is not the actor in at least one view.", "",
+             "default detector) is not the actor in at least one view (0 on the demo take by construction: "
+             "there it is the truth).", "",
              "| take | frames | followed | lost | ambiguous | not chosen | bystander as actor | bystanders seen | "
              "single-person wrong | people / view | ms / frame people | ms / frame single | ratio | crop pose runs / frame |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
