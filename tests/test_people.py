@@ -288,3 +288,24 @@ def test_triangulate_node_follows_the_actor_flags_lost_and_ambiguous_frames_and_
     assert "parameter person=3: frame 0, the first with someone seen by both cameras, has 2 (0: left box" in res.log
     res = run_isolated("triangulate", "tri", {**params, "person": "the tall one"}, feed[:4], inputs, timeout_s=120)
     assert res.returncode != 0 and "person='the tall one': expected an index" in res.log, res.log
+
+
+def test_camera_keypoints_from_a_single_person_detector_carry_no_people_and_round_trip():
+    # Producers that follow one person leave the people fields out (msgs.schema ArrayField.optional):
+    # empty, their dimensions from the other fields; triangulate then takes the message as before.
+    from msgs.codec import decode, encode
+    from msgs.types import CameraKeypoints
+    from nodes.pose_detector import keypoints_message
+    from nodes.triangulate import _view_people
+
+    calib, group, frames, centres = _take(1)
+    r = frames[0][0].result(0)
+    single = keypoints_message(r, 0.0, 0, "left", "left.mp4", 1080, 1920)
+    assert not single.people and single.people_keypoints_px.shape == (1, 0, len(KEYPOINT_NAMES), 2)
+    assert _view_people(single, 0) is None
+    many = decode(encode(keypoints_message(r, 0.0, 0, "left", "left.mp4", 1080, 1920, frames[0][0]), "t"),
+                  CameraKeypoints)
+    people = _view_people(many, 0)
+    assert many.people and len(people) == 2
+    np.testing.assert_array_equal(people.keypoints_px, frames[0][0].keypoints_px)
+    np.testing.assert_array_equal(people.boxes, frames[0][0].boxes)
