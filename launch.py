@@ -4,9 +4,16 @@
     python launch.py [GRAPH] [--set node.param=value]... [--record FILE.mcap] [--only NODE[,NODE]]
                      [--replay FILE.mcap] [--speed X] [--check]
 
-GRAPH defaults to graph.yaml beside this file. Exit status: 0 success, 1 a node failed (or a
-replay differs from its log), 2 the graph or the command line is wrong, 128 + the signal after a
-clean shutdown on Ctrl-C (130) or SIGTERM (143).
+GRAPH defaults to graph.yaml beside this file. Exit status:
+  0    a complete take: every node finished cleanly (a replay: outputs identical to its log)
+  1    a node failed, or nothing came out (e.g. no frame could be triangulated; a replay differs)
+  2    the graph or the command line is wrong, or a node's configuration does not fit its input
+       (a calibration whose image size is not the video's): the graph is stopped at once
+  3    a degraded take: outputs were written, but with faults (a camera that stopped, frames
+       dropped or damaged, a node respawned, a limb never seen), each named in the log's
+       `[supervisor] faults:` and in the report
+  130/143  128 + the signal after a clean shutdown on Ctrl-C or SIGTERM
+"outputs written to" is printed only when an output with frames was written.
 
 `--only` starts part of a graph; the inputs of those nodes whose publishers are not started are
 fed from outside, e.g. by `python -m tools.bag play LOG.mcap` (the running graph is found through

@@ -32,6 +32,7 @@ import sys
 import time
 import traceback
 from dataclasses import dataclass
+from pathlib import Path
 from typing import ClassVar
 
 import zmq
@@ -44,6 +45,8 @@ from .transport import LATEST, RELIABLE, RELIABLE_HWM, CurveKeys, Publisher, Sub
 STATS_PERIOD_S = 0.5
 SUBSCRIBER_WAIT_S = 60.0
 EOS_WAIT_S = 15.0
+# In the run's folder: the faults the nodes report (Node.fault), one JSON object a line.
+FAULTS_FILE = "faults.jsonl"
 _Q = struct.Struct("<q")  # at the end, how long to wait for a (respawning) consumer to subscribe again
 
 
@@ -212,6 +215,36 @@ class Node:
                                zmq.NOBLOCK)
         except zmq.Again:
             pass
+
+    def fault(self, text: str, **data) -> None:
+        """A fault of the take that the run goes on through, degraded (a camera that stopped,
+        frames lost, a limb never seen): logged as a warning, reported to the supervisor (the
+        run's exit status is then 3 unless something failed) and appended to the run's faults
+        file (bus.supervisor.FAULTS_FILE, JSON lines), which a sink reads for its report
+        (`run_faults`). `text` names the file, camera and frames."""
+        self.log.warning("fault: %s", text)
+        self.report("fault", text=text, **data)
+        d = self.spec.get("gone_dir")
+        if d:
+            try:
+                with open(Path(d) / FAULTS_FILE, "a") as f:
+                    f.write(json.dumps({"node": self.id, "text": text, **data}) + "\n")
+            except OSError as e:
+                self.log.warning("cannot append to the run's faults file: %s", e)
+
+    def run_faults(self) -> list[dict]:
+        """The faults the run's nodes have reported so far ({"node", "text", ...}; see `fault`)."""
+        d = self.spec.get("gone_dir")
+        path = Path(d) / FAULTS_FILE if d else None
+        if path is None or not path.exists():
+            return []
+        out = []
+        for line in path.read_text().splitlines():
+            try:
+                out.append(json.loads(line))
+            except ValueError:
+                pass
+        return out
 
     def stats(self) -> dict:
         return {"inputs": {n: s.stats.as_dict() for n, s in self._subs.items()},

@@ -15,8 +15,15 @@ id, and listens on a control socket for the nodes' reports (ready, stats, first 
   process groups at exit, and each node dies with the supervisor (PR_SET_PDEATHSIG) even when
   the supervisor itself is killed.
 - While it runs, the run is announced in `bus.registry` (run dir, endpoints, pids) for tools.
-- Exit status: 0 when every node finished cleanly and never died; 1 otherwise; after a clean
-  shutdown on a signal, 128 + the signal (130 for Ctrl-C, 143 for SIGTERM).
+- A node that ends with status 2 (its configuration or its input cannot work, e.g. a calibration
+  that does not fit the video) stops the graph: the sources are stopped as on Ctrl-C.
+- Faults a node reports (`Node.fault`: a camera that stopped, frames lost, a limb never seen) and
+  nodes that died and were respawned make the take degraded: listed at the end
+  (`[supervisor] faults:`).
+- Exit status (launch.py's docstring): 0 a complete take, every node finished cleanly; 3 a
+  degraded take (every node finished, but with faults or a respawn); 2 a node's configuration
+  error (ended with 2); 1 a node failed otherwise; after a clean shutdown on a signal, 128 + the
+  signal (130 for Ctrl-C, 143 for SIGTERM).
 """
 from __future__ import annotations
 
@@ -37,7 +44,7 @@ import zmq
 
 from . import registry
 from .graph import BUS_NODE_TYPES, Graph, endpoints, keys_dir, node_runtime_spec
-from .node import SeqState
+from .node import FAULTS_FILE, SeqState
 from .run import node_command
 from .transport import LATEST, RELIABLE, CurveKeys
 
@@ -75,6 +82,8 @@ class Supervisor:
         self.progress, self.grace_s, self.max_restarts, self.quiet = progress, grace_s, max_restarts, quiet
         self.children: dict[str, Child] = {}
         self.gaps: list[str] = []
+        self.faults: list[str] = []
+        self.config_error = False
         self.outputs: list[str] = []
         self._stop_requested = 0
         self._stop_signal = 0
@@ -234,6 +243,8 @@ class Supervisor:
         elif ev == "failed" and rep.get("phase") in ("setup", "flush"):
             # its configuration, or its whole input at end of stream: a respawn would fail the same way
             c.setup_failed = True
+        elif ev == "fault":
+            self.faults.append(f"{c.id}: {rep.get('text', '')}")
         elif ev == "outputs":
             self.outputs.extend(rep.get("paths", []))
 
@@ -244,6 +255,7 @@ class Supervisor:
                    + (f" {why}" if why else ""))
             self.gaps.append(msg)
             say(f"[supervisor] gap: {msg}")
+            self._record_fault("supervisor", f"gap: {msg}")
 
     # ---- the run ------------------------------------------------------------------------
     def _on_signal(self, signum, frame) -> None:
@@ -298,7 +310,7 @@ class Supervisor:
                     self._reap(c, now, stopping=phase > 0)
                 if all(c.finished or c.failed for c in self.children.values()):
                     break
-                if self._stop_requested and phase == 0:
+                if (self._stop_requested or self.config_error) and phase == 0:
                     phase, phase_t = 1, now
                     for c in self.children.values():
                         if not c.spec.get("inputs"):
@@ -332,9 +344,13 @@ class Supervisor:
             ctl.close(linger=0)
             shutil.rmtree(self.run_dir, ignore_errors=True)
         self._summary()
-        if any(c.failed or c.died for c in self.children.values()):
+        if self.config_error:
+            return 2
+        if any(c.failed for c in self.children.values()):
             return 1
-        return 128 + int(self._stop_signal) if self._stop_signal else 0
+        if self._stop_signal:
+            return 128 + int(self._stop_signal)
+        return 3 if self.faults or any(c.died for c in self.children.values()) else 0
 
     def _reap(self, c: Child, now: float, stopping: bool) -> None:
         if c.finished or c.failed:
@@ -358,8 +374,10 @@ class Supervisor:
         c.died += 1
         if (stopping or not c.respawn or c.restarts >= self.max_restarts or rc == 2 or c.setup_failed
                 or not c.spec.get("inputs")):
-            say(f"[supervisor] {c.id} ended with {how}" + ("" if stopping else "; not respawned"))
+            say(f"[supervisor] {c.id} ended with {how}" + ("" if stopping else "; not respawned")
+                + ("; stopping the graph (a configuration error)" if rc == 2 and not stopping else ""))
             c.failed = True
+            self.config_error = self.config_error or (rc == 2 and not stopping)
             self._mark_gone(c)
             return
         state = self._read_state(c)  # what the dead process had really handled and sent
@@ -368,8 +386,17 @@ class Supervisor:
         c.restarts += 1
         backoff = min(0.5 * 2 ** (c.restarts - 1), 5.0)
         say(f"[supervisor] {c.id} died ({how}); respawning in {backoff:.1f} s")
+        self._record_fault("supervisor", f"{c.id} died ({how}) and was respawned (restart {c.restarts})")
         c.proc = None
         c.next_start = now + backoff
+
+    def _record_fault(self, node: str, text: str) -> None:
+        """A fault the supervisor saw itself, in the run's faults file for the sinks' reports (Node.run_faults)."""
+        try:
+            with open(Path(self.run_dir) / FAULTS_FILE, "a") as f:
+                f.write(json.dumps({"node": node, "text": text}) + "\n")
+        except OSError:
+            pass
 
     def _mark_gone(self, c: Child) -> None:
         """Tell its publishers not to wait for this node any more (see Node._wait_consumers)."""
@@ -391,3 +418,6 @@ class Supervisor:
                 lines.append(f"  {c.id}: died {c.died} time(s), restarted {c.restarts}")
         lines += [f"  gap: {g}" for g in self.gaps]
         say("[supervisor] drops and gaps:\n" + "\n".join(lines) if lines else "[supervisor] no drops, no gaps")
+        if self.faults:
+            say("[supervisor] faults (a degraded take, exit status 3 unless a node failed):\n"
+                + "\n".join(f"  {f}" for f in self.faults))

@@ -100,13 +100,17 @@ def character_param(doc: str = "character YAML, or auto: the body the scaler est
     return Param(str, AUTO, doc)
 
 
-def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", heading_deg=float("nan")) -> str:
+def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", heading_deg=float("nan"),
+              actor_fields: dict | None = None) -> str:
     """The `character` field of EffectorFrame/JointFrame: the body the values are on (JSON);
-    `heading_deg` (only when the scaler turned the take) the turn about +Y it applied."""
+    `heading_deg` (only when the scaler turned the take) the turn about +Y it applied;
+    `actor_fields` (an estimated actor) each field's "measured" or "assumed"."""
     import json
 
     body = {"character": character.to_dict(), "actor": None if actor is None else actor.to_dict(),
             "noise_m": None if not np.isfinite(noise_m) else float(noise_m), "retarget": retarget}
+    if actor_fields:
+        body["actor_fields"] = dict(actor_fields)
     if np.isfinite(heading_deg):
         body["heading_deg"] = float(heading_deg)
     return json.dumps(body, sort_keys=True)
@@ -128,7 +132,8 @@ def parse_body(text: str, where: str = "message field character") -> dict | None
                 "actor": None if d.get("actor") is None else Character.from_mapping(d["actor"], f"{where}.actor"),
                 "noise_m": float("nan") if d.get("noise_m") is None else float(d["noise_m"]),
                 "retarget": str(d.get("retarget", "")),
-                "heading_deg": float("nan") if d.get("heading_deg") is None else float(d["heading_deg"])}
+                "heading_deg": float("nan") if d.get("heading_deg") is None else float(d["heading_deg"]),
+                "actor_fields": dict(d.get("actor_fields") or {})}
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(f"{where}: not a body description ({e})") from None
     return body

@@ -22,8 +22,16 @@ body, when the scaler estimated or was given one) and summary.json:
   heading_deg  the turn about +Y the scaler gave the take to face +Z (heading auto), else null
   retarget     how the actor was put on the character: auto (the actor is the character), limbs,
                pose or head_height (motion.body.retarget)
+  actor_fields per field of the estimated actor: measured, or assumed (a prior scaled by what was
+               measured: the take had too few frames of that limb); null when not estimated
+  faults       what the run's nodes reported as faults of the take (a camera that stopped, frames
+               a camera gave no person for, a node respawned, a limb never seen), each naming the
+               file, camera and frames; empty for a complete take (bus.node.Node.fault)
 It buffers everything and writes at end of stream, so the order in which its inputs arrive does
-not matter. A value is written as an empty cell where it is missing.
+not matter. A value is written as an empty cell where it is missing. A take that animated no
+frame writes only summary.json (what came in, and why nothing came out), or nothing at all when
+no frame came in; an earlier run's files of those names in `dir` are removed, and the run does
+not say "outputs written".
 """
 from __future__ import annotations
 
@@ -39,6 +47,8 @@ from msgs import EffectorFrame, Flag, JointFrame
 
 from .common import CharacterSource, ClipBuffer, character_param
 
+# What a sink writes with frames (renderer: more), removed when this run animated no frame.
+STALE_OUTPUTS = ("joints.csv", "effectors.csv", "flags.csv", "actor.yaml")
 FLAG_WORDS = np.array([Flag.NAMES.get(i, "ok") for i in range(256)], dtype=object)
 
 
@@ -124,25 +134,32 @@ class CsvSink(Node):
             "noise_m": float(noise) if np.isfinite(noise) else None,
             "retarget": None if body is None else body["retarget"],
             "heading_deg": None if body is None or not np.isfinite(body["heading_deg"]) else body["heading_deg"],
+            "actor_fields": None if body is None or not body["actor_fields"] else body["actor_fields"],
+            "faults": [f["text"] if f.get("node") == "supervisor" else f"{f['node']}: {f['text']}"
+                       for f in self.run_faults()],
         }
 
     def write_outputs(self) -> list[str]:
-        from motion.body.model import EFFECTORS, JOINT_COLUMNS, POSITION_COLUMNS
+        from motion.body.model import EFFECTORS
         from motion.formats.tables import format_joints_csv, format_positions_csv
 
         out = Path(self.out_dir())
+        final = self.final_motion()
+        if final is None:
+            # No frame was animated: no CSV pretends otherwise, and an earlier run's must not pass
+            # for this run's. What came in (frames triangulate saw) is still said in summary.json.
+            self.remove_stale(STALE_OUTPUTS)
+            if not self.frames_seen():
+                return []
+            out.mkdir(parents=True, exist_ok=True)
+            self.written_summary = self.summary()
+            (out / "summary.json").write_text(json.dumps(self.written_summary, indent=2) + "\n")
+            return [str(out / "summary.json")]
         out.mkdir(parents=True, exist_ok=True)
         written = ["joints.csv", "effectors.csv"]
-        # Always written, with a header and no rows when nothing came (a stale file from an
-        # earlier run in the same folder must not pass for this run's output).
-        final = self.final_motion()
-        if final is not None:
-            t, values, effectors = final
-            (out / "joints.csv").write_text(format_joints_csv(t, values))
-            (out / "effectors.csv").write_text(format_positions_csv(t, effectors))
-        else:
-            (out / "joints.csv").write_text(",".join(("time",) + JOINT_COLUMNS) + "\n")
-            (out / "effectors.csv").write_text(",".join(("time",) + POSITION_COLUMNS) + "\n")
+        t, values, effectors = final
+        (out / "joints.csv").write_text(format_joints_csv(t, values))
+        (out / "effectors.csv").write_text(format_positions_csv(t, effectors))
         flags = self.flags_buffer()
         if flags is not None:
             lines = ["time," + ",".join(EFFECTORS)]
@@ -167,12 +184,28 @@ class CsvSink(Node):
         written.append("summary.json")
         return [str(out / w) for w in written]
 
+    def frames_seen(self) -> int:
+        """Frames any input brought (0: the take produced no frame, and nothing is written)."""
+        return max((len(b) for b in self.bufs.values()), default=0)
+
+    def remove_stale(self, names) -> None:
+        """An earlier run's outputs in the folder (`names`) must not pass for this run's."""
+        gone = [n for n in names if (Path(self.out_dir()) / n).is_file()]
+        for n in gone:
+            (Path(self.out_dir()) / n).unlink()
+        if gone:
+            self.log.info("removed an earlier run's %s from %s", ", ".join(gone), self.out_dir())
+
     def on_end(self) -> None:
         if self.last_wall is not None:  # for benchmarks (bench/throughput.py reads it)
             self.log.info("last message at wall time %.6f", self.last_wall)
         paths = self.write_outputs()
-        self.report("outputs", paths=[self.out_dir()])
-        self.log.info("wrote %s", ", ".join(Path(p).name for p in paths))
+        if self.final_motion() is not None:     # "outputs written" only for outputs with frames
+            self.report("outputs", paths=[self.out_dir()])
+        if paths:
+            self.log.info("wrote %s", ", ".join(Path(p).name for p in paths))
+        else:
+            self.log.warning("no frame came in: nothing written to %s", self.out_dir())
 
 
 if __name__ == "__main__":

@@ -22,6 +22,15 @@ estimated: a camera's world seldom has the person facing its +Z, and the model h
 rotation (the joint limits judge a knee or elbow by where the body faces). The angle travels in
 the body text (`heading_deg`). `keep` (the default) leaves the world as it is.
 
+A take too short or too sparse for part of the body (issue #17) still becomes a character: the
+offline estimate (and a live one at the end of the stream) takes a prior scaled by what was
+measured for what the take has too few frames of (motion.body.actor.estimate_actor, partial),
+each field logged and carried (`actor_fields`, summary.json) as measured or assumed, and reports
+a fault (bus.node.Node.fault: exit status 3) naming the limbs; a hand or foot never seen stays
+missing in every frame (the renderer holds its limb at the rest pose). Only a take with fewer
+than motion.body.actor.min_head_frames frames of the head (10 at 30-60 Hz) has no body. A take
+with no frame seeing both hands or both feet keeps the world's heading (a fault too).
+
 Every message leaves with the body it is on in its `character` field (nodes.common.body_json:
 the character, the actor estimate, the tracks' jitter in the character's metres, the retarget
 mode), which the later stages with `character: auto` use.
@@ -33,6 +42,8 @@ import numpy as np
 from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame
+
+from motion.body.model import EFFECTORS
 
 from .common import (AUTO, BLOCK_PARAM, ClipBuffer, body_json, character_param, load_character,
                      publish_effector_blocks, sanitize_effectors)
@@ -80,6 +91,7 @@ class Scaler(Node):
         self.source = ""
         self.estimate_error = None
         self.next_try = -np.inf
+        self.flushing = False     # at the end of the stream: the take is all there is
 
     def _prepare(self) -> None:
         """Fix the scale, the retarget and the body text for the take (the actor is known)."""
@@ -97,7 +109,8 @@ class Scaler(Node):
                 self.log.warning("retarget: the actor's limbs are not known (actor_head_height without an actor "
                                  "file): head_height scaling")
         noise = noise_on_character(self.noise, self.actor, self.named, self.scale, self.mode)
-        self.body = body_json(self.character, self.actor, noise, self.mode or AUTO, self.heading_deg)
+        self.body = body_json(self.character, self.actor, noise, self.mode or AUTO, self.heading_deg,
+                              getattr(self, "actor_fields", None))
         self.ready = True
 
     def _heading_known(self) -> bool:
@@ -117,24 +130,44 @@ class Scaler(Node):
         try:
             self.R = facing_rotation(pos, valid)
         except ValueError as e:
-            raise ActorError(f"heading: {e} (no frame sees both hands or both feet)") from None
+            if self.p["live"] and not self.flushing:
+                raise ActorError(f"heading: {e} (no frame sees both hands or both feet)") from None
+            # the whole take has no pair to face by: the world's heading is kept, and said
+            self.R = np.eye(3)
+            self.fault(f"heading: no frame of the take sees both hands or both feet; the world's heading is "
+                       f"kept (the person may not face +Z) ({e})")
+            return
         self.heading_deg = float(np.degrees(np.arctan2(self.R[0, 2], self.R[0, 0])))
         self.log.info("heading: the take is turned by %.1f deg about +Y to face +Z", self.heading_deg)
         if self.ready:          # a known actor: only the body text changes
             self._prepare()
 
     def _estimate(self, t, pos, valid) -> None:
-        """The actor's body from the buffered take (`pos` already turned by the heading)."""
-        from motion.body.actor import estimate_actor
+        """The actor's body from the buffered take (`pos` already turned by the heading): the live
+        warm-up waits for every limb; the whole take (or the end of a live one) takes what it has,
+        a prior scaled by what was measured for what it has too few frames of (motion.body.actor)."""
+        from motion.body.actor import assumed_fields, estimate_actor
 
         h = self.p["actor_head_height"] if self.p["actor_head_height"] > 0 else None
-        est = estimate_actor(t, pos, valid, head_height=h)
+        est = estimate_actor(t, pos, valid, head_height=h, partial=self.flushing or not self.p["live"])
         self.actor = est.character
+        self.actor_fields = {k: how.split(" ", 1)[0].rstrip(":") for k, how in est.measured.items()}
         self.noise = float(np.nanmax(est.noise_m[1:])) if np.isfinite(est.noise_m[1:]).any() else float("nan")
         self._prepare()
         self.log.info("actor: %s; jitter %.1f mm -> scale %.4f, retarget %s",
-                      ", ".join(f"{k} {v:.3f}" for k, v in self.actor.to_dict().items()), 1000 * self.noise,
-                      self.scale, self.mode or "none (character auto)")
+                      ", ".join(f"{k} {v:.3f} ({self.actor_fields[k]})" for k, v in self.actor.to_dict().items()),
+                      1000 * self.noise, self.scale, self.mode or "none (character auto)")
+        for k in assumed_fields(est.measured):
+            self.log.info("actor %s %s", k, est.measured[k])
+        never = [e for i, e in enumerate(EFFECTORS) if i and not valid[:, i].any()]
+        parts = ([f"the take has too few frames of the {', '.join(est.short)} ({len(t)} frames): "
+                  f"{', '.join(assumed_fields(est.measured))} assumed (a prior scaled by what was measured)"]
+                 if est.short else [])
+        if never:
+            parts.append(f"never seen, held at the rest pose and flagged missing in all {len(t)} frames: "
+                         f"{', '.join(never)}")
+        if parts:
+            self.fault("body: " + "; ".join(parts), effectors=never)
 
     def _publish(self, t, pos, valid, conf, flags) -> None:
         """Publish the actor's positions (`pos` already turned by the heading) on the character."""
@@ -189,6 +222,7 @@ class Scaler(Node):
 
         if not len(self.buf):
             return
+        self.flushing = True
         try:
             self._flush_buffer()
         except ActorError as e:

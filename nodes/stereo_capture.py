@@ -270,8 +270,21 @@ class StereoCapture(Node):
                     self.log.warning("video: %s; the stream ends after %d pairs", self.videos.ended, i)
                 else:
                     self.log.info("video: %d pairs (%s)", i, self.videos.ended)
+                self._camera_stopped(i)
         finally:
             self.videos.close()
+
+    def _camera_stopped(self, pairs: int) -> None:
+        """A fault when the pairs ended before the longer video did (a camera that stopped mid-take,
+        or a damaged video): the frames the other camera went on with have no pair."""
+        videos = self.videos.videos
+        longest = max(videos, key=lambda v: v.frame_count or 0)
+        if self.videos.damaged or (longest.frame_count or 0) > pairs:
+            short = min(videos, key=lambda v: (v.frame_count or 0) if not self.videos.damaged else v.index)
+            self.fault(f"{short.path} ({short.camera} camera) stopped after frame {pairs - 1}: frames {pairs}-"
+                       f"{(longest.frame_count or pairs) - 1} of {longest.path} ({longest.camera} camera) have no pair"
+                       + (f" ({self.videos.ended})" if self.videos.damaged else ""),
+                       camera=short.camera, file=short.path, frames=[pairs, (longest.frame_count or pairs) - 1])
 
     # ---- live cameras --------------------------------------------------------------------
     def _camera_name(self) -> str:

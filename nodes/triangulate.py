@@ -153,6 +153,8 @@ class Triangulate(Node):
             self.take = None                            # left_right_window 0: every frame, held to the end
             self.group = None                           # the calibration as a CameraGroup (at load)
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
+            self.sources: dict[str, str] = {}           # each camera's video (CameraKeypoints.source)
+            self.view_missing: list[tuple] = []         # (frame, left's, right's whole-view reason or "")
             self.detectors = None
         elif self.p["detector"] == "aruco":
             self.detectors = [ArucoMarkerDetector(), ArucoMarkerDetector()]
@@ -197,9 +199,23 @@ class Triangulate(Node):
             else:
                 # Live: frame by frame; no take to measure the bone lengths over, each bone's from its first frames.
                 self.live = live_pose_triangulation(self.calib, self.group, self.p)
-        self.log.info("calibration %s: %dx%d px, baseline %.3f m, rms %.3f px", self.p["calibration"],
-                      self.calib.image_width, self.calib.image_height, self.calib.baseline, self.calib.rms)
+        self.log.info("calibration %s: %dx%d px, baseline %.3f m, rms %s", self.p["calibration"],
+                      self.calib.image_width, self.calib.image_height, self.calib.baseline,
+                      f"{self.calib.rms:.3f} px" if self.calib.rms > 0 else "unknown (not measured: an imported calibration)")
         return True
+
+    def _size_does_not_fit(self, side: str, source: str, got, calibrated) -> None:
+        """The first frame of a camera does not have the calibrated size: no frame can be
+        triangulated, so the node stops at once (exit 2: the supervisor stops the graph), said once."""
+        names = self.p["cameras"] or ["camera 1", "camera 2"]
+        name = names[0 if side == "left" else 1]
+        self.fatal = (f"{source} ({side} camera, calibrated as {name}): the video is {got[0]}x{got[1]} px but "
+                      f"{self.p['calibration']} was calibrated for {name} at {calibrated[0]}x{calibrated[1]} px; "
+                      "no frame can be triangulated (import the calibration with --image-size or --video "
+                      "NAME=FILE, python -m tools.calibrate import)")
+        self.log.error("%s", self.fatal)
+        self.report("failed", reason=self.fatal)
+        self.stopping = True
 
     def on_message(self, input_name: str, msg) -> None:
         if self.fatal is not None or (self.calib is None and not self._load_calibration()):
@@ -209,6 +225,9 @@ class Triangulate(Node):
             return
         for side, img in (("left", msg.left), ("right", msg.right)):
             h, w = img.shape[:2]
+            if (w, h) != self.calib.image_size and not self.pairs:
+                self._size_does_not_fit(side, msg.source, (w, h), self.calib.image_size)
+                return
             if (w, h) != self.calib.image_size:
                 raise ValueError(f"pair {msg.frame_index} ({msg.source}, topic {self._subs[input_name].topic} seq "
                                  f"{msg.seq}): the {side} image is {w}x{h} px but {self.p['calibration']} was "
@@ -232,6 +251,10 @@ class Triangulate(Node):
     def _on_keypoints(self, side: str, msg: CameraKeypoints) -> None:
         w, h = msg.image_width, msg.image_height
         size = self.calib.image_size if side == "left" else self.calib.right_image_size
+        self.sources[side] = msg.source or self.sources.get(side, "")
+        if (w, h) != size and self.latest[side] < 0:
+            self._size_does_not_fit(side, msg.source or "unknown source", (w, h), size)
+            return
         if (w, h) != size:
             raise ValueError(f"{side} camera, frame {int(msg.frame_index[0]) if len(msg.frame_index) else '?'} "
                              f"({msg.source or 'unknown source'}): the image is {w}x{h} px but {self.p['calibration']} "
@@ -349,6 +372,7 @@ class Triangulate(Node):
             status = np.full(5, NO_PARTNER, np.uint8)
         self.pairs += 1
         self.last_published = idx
+        self._note_views(idx, got, views)
         self.valid_count += valid
         for c in range(self.status_count.shape[0]):
             self.status_count[c] += status == c
@@ -365,6 +389,36 @@ class Triangulate(Node):
             reprojection_error=err[None], status=status[None], keypoint_names=names,
             left_keypoints_px=views["kpx"][0][None], right_keypoints_px=views["kpx"][1][None],
             left_keypoints_conf=views["kconf"][0][None], right_keypoints_conf=views["kconf"][1][None]))
+
+    def _note_views(self, idx: int, got: dict, views: dict) -> None:
+        """Each camera's whole-view reason for frame `idx` ("no frame", "no person" or "": it gave
+        a person), for the take's faults (motion.capture.take_faults)."""
+        from motion.capture.pose import NO_PERSON
+
+        why = ["no frame" if side not in got else "no person" if (views["reason"][v] == NO_PERSON).all() else ""
+               for v, side in enumerate(("left", "right"))]
+        self.view_missing.append((idx, *why))
+
+    def _report_faults(self) -> None:
+        """The take's faults (cameras that gave no frame or no person for a while), named with
+        file, camera and frames; and, when no frame could be triangulated, one line why."""
+        from motion.capture.take_faults import commonest_reasons, view_faults
+
+        names = [f"{self.sources.get(side) or 'unknown source'} ({side} camera)" for side in ("left", "right")]
+        if self.view_missing:
+            frames, left, right = zip(*self.view_missing)
+            for text in view_faults(frames, left, right, names):
+                self.fault(text)
+        if self.pairs and not self.valid_count.any():
+            counts = {}
+            for e, c in self.counts().items():
+                for k, v in c.items():
+                    if k != "valid":
+                        counts[k] = counts.get(k, 0) + v
+            self.nothing = (f"no frame could be triangulated: {self.pairs} frame(s) of {names[0]} and {names[1]}, "
+                            f"effectors missing for: {commonest_reasons(counts)}")
+            self.log.error("%s", self.nothing)
+            self.report("failed", reason=self.nothing, phase="flush")     # not respawned: it would see the same
 
     def counts(self) -> dict:
         """Per effector: pairs valid and invalid by reason."""
@@ -400,6 +454,7 @@ class Triangulate(Node):
             if any(self.no_partner.values()):
                 self.log.warning("%d frame(s) of the left camera and %d of the right had no partner frame",
                                  self.no_partner["left"], self.no_partner["right"])
+            self._report_faults()
         if self.fatal is not None or not self.pairs:
             return
         parts = []
@@ -410,7 +465,9 @@ class Triangulate(Node):
 
     def serve(self) -> int:
         rc = super().serve()
-        return 2 if self.fatal is not None and rc == 0 else rc
+        if rc == 0 and self.fatal is not None:
+            return 2
+        return 1 if rc == 0 and getattr(self, "nothing", None) else rc
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.body.actor import TUNED_CLIPS, ActorError, character_yaml, estimate_actor, noise_per_effector
+from motion.body.actor import (TUNED_CLIPS, ActorError, assumed_fields, character_yaml, estimate_actor,
+                               min_head_frames, noise_per_effector)
 from motion.body.model import Character
 from motion.formats.bvh import fit_character_to_actor
 from motion.curves.noise import corrupt_tracks
@@ -111,24 +112,62 @@ def test_the_estimate_is_a_character_file_the_user_can_reuse(mocap_clips, tmp_pa
     np.testing.assert_allclose(list(back.to_dict().values()), list(est.character.to_dict().values()), atol=1e-5)
     d = est.to_dict()
     assert set(d["measured"]) == set(FIELDS) and "ratio" in d["measured"]["shoulder_half_width"]
+    assert d["measured"]["shoulder_half_width"].startswith("measured") and d["short"] == []
     assert d["measured"]["head_height"] == "measured"
 
 
 def test_too_short_or_too_sparse_a_clip_says_what_is_missing_and_how_much_is_needed(mocap_clips):
+    """partial=False (the live warm-up, which can wait for more): what is missing and how much is needed."""
     tracks = clip_tracks(mocap_clips[0])
     t, pos = tracks.times, tracks.positions
     with pytest.raises(ActorError, match=r"head: valid samples span 0\.49 s; the body estimate needs at least 1\.0 s"):
-        estimate_actor(t[:60], pos[:60], np.ones((60, 5), bool))
+        estimate_actor(t[:60], pos[:60], np.ones((60, 5), bool), partial=False)
     valid = np.ones((len(t), 5), bool)
     valid[12:, 2] = False                            # the right hand seen for 12 frames only
     with pytest.raises(ActorError, match=r"RightHand: 12 valid sample\(s\).*needs at least 60 \(0\.50 s at 120 Hz\)"):
-        estimate_actor(t, pos, valid)
+        estimate_actor(t, pos, valid, partial=False)
     with pytest.raises(ActorError, match="positions"):
         estimate_actor(t, pos[:, :4], valid[:, :4])
     lifted = pos.copy()
     lifted[:, 3:, 1] += 2.0                          # feet above the head: not a body standing on a floor
     with pytest.raises(ActorError, match="feet: the planted ankle"):
         estimate_actor(t, lifted, np.ones((len(t), 5), bool))
+    # the whole take (partial, the default) needs only min_head_frames of the head: 17 at 120 Hz
+    assert min_head_frames(120.0) == 17 and min_head_frames(60.0) == min_head_frames(30.0) == 10
+    with pytest.raises(ActorError, match=r"head: 16 frame\(s\) with the head seen; the body estimate needs at least 17"):
+        estimate_actor(t[:16], pos[:16], np.ones((16, 5), bool))
+
+
+def test_a_short_or_sparse_take_measures_what_it_has_and_scales_priors_for_the_rest(mocap_clips):
+    """Issue #17: a short take is a take. Clips of 10-40 frames at 30 Hz (0.33-1.3 s) are measured
+    (measured: within 5.2 % of the whole clip's estimate, head height the farthest); a hand, both
+    hands, the feet never seen get priors scaled by what was measured (within 3 %), marked assumed."""
+    for path in mocap_clips:
+        if path.stem not in ("07_03", "16_15"):      # one tuned, one held out
+            continue
+        tracks = clip_tracks(path)
+        n = tracks.n_frames
+        whole = estimate_actor(tracks.times, tracks.positions, np.ones((n, 5), bool)).character
+        for frames in (10, 24, 40):                 # every 4th frame of 120 Hz: 30 Hz
+            k = slice(0, 4 * frames, 4)
+            est = estimate_actor(tracks.times[k], tracks.positions[k], np.ones((frames, 5), bool))
+            assert est.short == () and not assumed_fields(est.measured), (path.stem, frames, est.measured)
+            for f, v in _errors(est.character, whole).items():
+                assert abs(v) <= 0.06, (path.stem, frames, f, f"{100 * v:+.1f} %")
+        for unseen, short in (([2], ()), ([1, 2], ("arms",)), ([3, 4], ("feet", "legs")),
+                              ([1, 2, 3, 4], ("feet", "legs", "arms"))):
+            valid = np.ones((n, 5), bool)
+            valid[:, unseen] = False
+            est = estimate_actor(tracks.times, tracks.positions, valid)
+            assert est.short == short, (path.stem, unseen, est.short)
+            assumed = set(assumed_fields(est.measured))
+            expect = ({"upper_arm", "forearm"} if "arms" in short else set()) | \
+                ({"thigh", "shin"} if "legs" in short else set()) | \
+                ({"shoulder_half_width", "shoulder_drop", "hip_half_width", "hip_drop"} if "feet" in short else set())
+            assert assumed == expect, (path.stem, unseen, est.measured)
+            assert all(how.startswith(("measured", "assumed")) for how in est.measured.values())
+            for f, v in _errors(est.character, whole).items():
+                assert abs(v) <= 0.03, (path.stem, unseen, f, f"{100 * v:+.1f} %")
 
 
 @pytest.mark.parametrize("field, value, message", [

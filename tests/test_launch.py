@@ -83,7 +83,7 @@ def test_sigkill_of_a_middle_node_is_respawned_and_the_gap_reported(tmp_path):
                      what="a's respawn")
         status = g.wait(120)
         out = g.output()
-    assert status == 1, out  # the run completed, but a node died: not a clean run
+    assert status == 3, out  # the run completed, but a node died: a degraded take (launch.py), not a clean one
     assert "[supervisor] a died (signal SIGKILL); respawning in 0.5 s" in out
     assert "[supervisor] respawning a (restart 1)" in out
     m = re.search(r"\[supervisor\] gap: a missed (\d+) message\(s\) on src/effectors while down \(seq (\d+)\.\.(\d+)\)",

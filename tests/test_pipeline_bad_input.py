@@ -131,15 +131,14 @@ def test_a_bad_file_ends_the_whole_graph_with_a_clear_error(tmp_path):
                           "--set", f"sink.dir={out}"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert res.returncode == 1, res.stderr
     assert f"{path}:5 column LeftHandX: 'x' is not a number" in res.stderr
-    # every other node got the end of the stream and finished; the sink wrote empty files (a header,
-    # no rows), so nothing from an earlier run in the folder passes for this one
+    # every other node got the end of the stream and finished; no frame came, so the sink writes
+    # nothing (issue #17: no file pretends a run happened) and an earlier run's files in the folder
+    # are removed, so that they do not pass for this one; the run does not say "outputs written"
     for node in ("outliers", "scaler", "lengths", "spline", "ik", "limits", "sink"):
         assert f"[{node}] INFO done:" in res.stderr, (node, res.stderr)
-    s = json.loads((out / "summary.json").read_text())
-    assert s["frames_in"] == 0 and s["frames_out"] == 0
-    for name, first in (("joints.csv", "time,HeadX"), ("effectors.csv", "time,HeadX"), ("flags.csv", "time,Head")):
-        lines = (out / name).read_text().splitlines()
-        assert len(lines) == 1 and lines[0].startswith(first), name
+    assert "[sink] WARNING no frame came in: nothing written" in res.stderr
+    assert "outputs written" not in res.stdout
+    assert not any((out / n).exists() for n in ("joints.csv", "effectors.csv", "flags.csv", "summary.json"))
 
 
 def test_non_finite_values_in_messages_become_missing_samples(mocap_clips):
@@ -191,27 +190,40 @@ def _run_graph(csv_path, out, *sets):
     return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
 
 
-def test_a_clip_too_short_or_too_sparse_for_a_body_says_what_is_missing_and_how_much_is_needed(mocap_clips,
-                                                                                              tmp_path):
+def test_a_clip_too_short_or_too_sparse_for_a_body_still_becomes_a_character(mocap_clips, tmp_path):
+    """Issue #17: a short take is a take (half a second of 120 Hz mocap, exit 0); a hand lost after a
+    quarter of a second is measured from the other; a hand never seen is held at the rest pose,
+    missing in every frame, and the take is degraded (exit 3) with the fault named."""
     clip = next(p for p in mocap_clips if p.stem == "07_03")
     tracks = clip_effector_tracks(parse_bvh(clip.read_text(), str(clip)), str(clip))
     short = tmp_path / "short.csv"
     short.write_text(format_positions_csv(tracks.times[:60], tracks.positions[:60]))
     run = _run_graph(short, tmp_path / "short")
     log = run.stdout + run.stderr
-    # the scaler says why and publishes nothing; the clip is lost, so the node and the run fail (exit 1)
-    # while every other node still finishes and writes what it has
-    assert "scaler: 1 message(s) rejected with an error" in log, log
-    assert run.returncode == 1, log
-    assert json.loads((tmp_path / "short" / "summary.json").read_text())["frames_out"] == 0
-    assert "the actor's body cannot be estimated from this clip" in log and "head: valid samples span 0.49 s; the body estimate needs at least 1.0 s" in log, log
+    assert run.returncode == 0, log
+    s = json.loads((tmp_path / "short" / "summary.json").read_text())
+    assert s["frames_out"] == 60 and set(s["actor_fields"].values()) == {"measured"} and s["faults"] == []
+    assert "head_height 1." in log and "(measured)" in log
     sparse = tracks.positions.copy()
     sparse[30:, 1] = np.nan                      # the left hand lost after a quarter of a second
     path = tmp_path / "sparse.csv"
     path.write_text(format_positions_csv(tracks.times, sparse))
     run = _run_graph(path, tmp_path / "sparse")
+    assert run.returncode == 0, run.stdout + run.stderr
+    never = tracks.positions.copy()
+    never[:, 2] = np.nan                         # the right hand never seen
+    path = tmp_path / "never.csv"
+    path.write_text(format_positions_csv(tracks.times, never))
+    run = _run_graph(path, tmp_path / "never")
     log = run.stdout + run.stderr
-    assert "LeftHand: 30 valid sample(s)" in log and "needs at least 60 (0.50 s at 120 Hz)" in log, log
+    assert run.returncode == 3, log
+    n = len(tracks.times)
+    fault = f"body: never seen, held at the rest pose and flagged missing in all {n} frames: RightHand"
+    assert fault in log and "[supervisor] faults" in log
+    s = json.loads((tmp_path / "never" / "summary.json").read_text())
+    assert s["frames_out"] == n and s["faults"] == [f"scaler: {fault}"]
+    flags = (tmp_path / "never" / "flags.csv").read_text().splitlines()[1:]
+    assert len(flags) == n and all(row.split(",")[3] == "missing" for row in flags)
     # a known actor needs no estimate: the same short clip runs
     actor = tmp_path / "actor.yaml"
     actor.write_text((ROOT / "characters" / "default.yaml").read_text())

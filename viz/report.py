@@ -31,7 +31,7 @@ import numbers
 from pathlib import Path, PurePosixPath
 from typing import Any, Mapping
 
-KNOWN_FIELDS = ("title", "frames_in", "frames_out", "scale", "stages", "missing_by_effector", "accuracy")
+KNOWN_FIELDS = ("title", "frames_in", "frames_out", "scale", "stages", "missing_by_effector", "accuracy", "faults")
 ACCURACY_FIELDS = {"effector_rmse_mm": ("End-effector RMSE", "mm", 1), "joint_rmse_deg": ("Joint RMSE", "deg", 2)}
 
 _CSS = """
@@ -140,6 +140,7 @@ def _normalise(summary: Mapping) -> dict:
     out["stages"] = _stages(summary["stages"]) if summary.get("stages") is not None else []
     out["accuracy"] = _accuracy(summary["accuracy"]) if summary.get("accuracy") is not None else []
     out["missing"] = _missing(summary["missing_by_effector"]) if summary.get("missing_by_effector") else None
+    out["faults"] = [str(f) for f in summary.get("faults") or []]     # a degraded take: what, where, which frames
     other: list = []
     for key, value in summary.items():
         if key not in KNOWN_FIELDS:
@@ -179,6 +180,9 @@ def format_summary_text(summary: Mapping) -> str:
                      f"{s['frames_out'] if s['frames_out'] is not None else 'n/a'}")
     if s["scale"] is not None:
         lines.append(f"scale           : {s['scale']:.4f}")
+    if s["faults"]:
+        lines.append("faults (a degraded take):")
+        lines += [f"  {f}" for f in s["faults"]]
     if s["stages"]:
         lines.append("rejected per stage:")
         width = max(len(r["name"]) for r in s["stages"])
@@ -255,6 +259,8 @@ def write_report(path, summary: Mapping, images: list[str] = (), embed_images: b
         overview.append(("Scale (character / actor head height)", f"{s['scale']:.4f}"))
     if overview:
         body += ["<h2>Overview</h2>", _table(overview, numeric_cols=(1,))]
+    if s["faults"]:
+        body += ["<h2>Faults: a degraded take</h2>", "<ul>"] + [f"<li>{html.escape(f)}</li>" for f in s["faults"]] + ["</ul>"]
     if s["stages"]:
         rows = [(r["name"], _rejected_text(r), r["note"]) for r in s["stages"]]
         body += ["<h2>Rejected per stage</h2>", _table(rows, ("stage", "rejected", "note"), numeric_cols=(1,))]

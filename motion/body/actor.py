@@ -4,14 +4,25 @@ API (stable; the rest of this docstring says how and how well):
 
     estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None) -> ActorEstimate
         times (N,), positions (N, 5, 3) world frame in EFFECTORS order (NaN/invalid allowed),
-        valid (N, 5); head_height overrides the measured one. Raises ActorError (a ValueError)
-        naming what is missing and how much is needed when the clip is too short or too sparse.
+        valid (N, 5); head_height overrides the measured one; partial=False (the live warm-up) asks
+        for every limb. Raises ActorError (a ValueError) naming what is missing and how much is
+        needed: fewer than min_head_frames(rate) head frames (10 at 30-60 Hz, 17 at 120 Hz), or
+        with partial=False less than 1 s of head or 0.5 s of any hand or foot.
+    A partial take (issue #17): a limb seen in fewer than `need` frames (0.5 s, at most half the
+    head frames of a short take, at least min_head_frames) is not measured: a foot -> V = 0.948 of
+    the head height (the default character's), no foot -> the leg is the measured arm / ARM_OF_LEG
+    or the hip's height above the ankle (1 - hip_drop ratio of V), no hand -> the arm ARM_OF_LEG of
+    the leg; `measured` says "assumed: ..." for each such field.
     ActorEstimate (frozen dataclass):
         character: motion.body.model.Character   the actor's body (metres), usable as a character
         noise_m:   np.ndarray (5,)         per-effector jitter (m, RMS over the three coordinates)
-        measured:  dict[str, str]          per Character field: how it was got ("measured",
-                                           "ratio of ...")
+        measured:  dict[str, str]          per Character field: how it was got, "measured ..." (in
+                                           this take, or a fixed ratio of what was) or "assumed:
+                                           ..." (a prior scaled by what was measured: the take
+                                           has too few frames of the limb; assumed_fields)
         frames:    int                     frames with a valid head that were used
+        short:     tuple[str]              what the take had too few frames of ("feet", "legs",
+                                           "arms"): their fields are assumed
         to_dict() -> dict                  JSON-able (summary.json's "actor")
     character_yaml(character, comment="") -> str   a character YAML the user can reuse (safe_dump)
     noise_per_effector(times, positions, valid, rate_hz=None) -> np.ndarray (5,)   the jitter alone
@@ -110,7 +121,7 @@ from motion.body.model import EFFECTORS, Character
 from motion.curves.tracks import check_tracks
 from motion.body.scaling import SMOOTH_S, ScalingError, estimate_actor_head_height, running_statistic
 
-__all__ = ["ActorError", "ActorEstimate", "estimate_actor", "noise_per_effector", "character_yaml",
+__all__ = ["ActorError", "ActorEstimate", "estimate_actor", "min_head_frames", "assumed_fields", "noise_per_effector", "character_yaml",
            "OFFSET_RATIOS", "SPLIT_RATIOS", "REACH_FRACTION", "ARM_OF_LEG", "TUNED_CLIPS", "HELD_OUT_CLIPS"]
 
 # The shared clips the settings below were chosen on, and the ones held out to report separately.
@@ -134,6 +145,11 @@ MIN_ARM_OF_LEG = 0.50
 MIN_SECONDS = 1.0
 MIN_SEEN_S = 0.5
 MIN_SAMPLES = 20
+# A partial take (estimate_actor(partial=True)): the head samples below which nothing is measured
+# (min_head_frames), and the prior for V where no foot is seen: the default character's
+# (hip drop + thigh + shin) / head height, 1.47 / 1.55.
+MIN_HEAD_SAMPLES = 10
+V_OF_HEAD = 0.948
 # The running median is trusted where this share of its window is seen (positions; the reach
 # series, which needs the head and the effector both, half).
 FULL_WINDOW = 0.7
@@ -157,11 +173,12 @@ class ActorEstimate:
     noise_m: np.ndarray
     measured: dict = field(default_factory=dict)
     frames: int = 0
+    short: tuple = ()
 
     def to_dict(self) -> dict:
         return {"character": self.character.to_dict(),
                 "noise_m": {e: float(v) for e, v in zip(EFFECTORS, self.noise_m)},
-                "measured": dict(self.measured), "frames": int(self.frames)}
+                "measured": dict(self.measured), "frames": int(self.frames), "short": list(self.short)}
 
 
 def _rate(times: np.ndarray, rate_hz) -> float:
@@ -219,19 +236,43 @@ def _noise(positions, valid) -> np.ndarray:
     return out
 
 
-def estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None) -> ActorEstimate:
-    """The actor's body from the five tracks (see the module docstring for how and how well)."""
+def min_head_frames(rate: float) -> int:
+    """Head frames the estimate needs at `rate` Hz: one window of the running median that takes
+    out outlier bursts (SMOOTH_S: 9 frames at 60 Hz, 17 at 120 Hz; with fewer, a burst is the
+    median) and at least the head-height estimator's 10 samples (its mode and upper quantile of
+    fewer are noise): 10 frames at 30-60 Hz (0.17-0.33 s), 17 at 120 Hz."""
+    return max(MIN_HEAD_SAMPLES, max(3, int(round(SMOOTH_S * rate)) | 1))
+
+
+def assumed_fields(measured: dict) -> list[str]:
+    """The fields of an estimate's `measured` that a prior gave (nothing in the take measured them)."""
+    return [k for k, how in measured.items() if how.startswith("assumed")]
+
+
+def estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None, partial=True) -> ActorEstimate:
+    """The actor's body from the five tracks (see the module docstring for how and how well).
+
+    `partial` (the default): a take too short or too sparse for a field's measurement gets the
+    prior for it, scaled by what was measured (``measured`` says "assumed: ..." for those), so
+    any take with ``min_head_frames`` of the head has a body. `partial=False` (the live warm-up,
+    which can wait for more of the stream): ActorError instead, naming what is missing."""
     times, positions, valid = _check(times, positions, valid)
     rate = _rate(times, rate_hz)
     head_ok = valid[:, 0]
     span = float(times[head_ok][-1] - times[head_ok][0]) if head_ok.sum() > 1 else 0.0
+    n_head = int(head_ok.sum())
     need = max(MIN_SAMPLES, int(round(MIN_SEEN_S * rate)))
-    if span < MIN_SECONDS:
+    if partial:
+        if n_head < min_head_frames(rate):
+            raise ActorError(f"head: {n_head} frame(s) with the head seen; the body estimate needs at least "
+                             f"{min_head_frames(rate)} at {rate:.0f} Hz (one window of its outlier median)")
+        need = max(min_head_frames(rate), min(need, n_head // 2))   # a short take: half its head frames
+    elif span < MIN_SECONDS:
         raise ActorError(f"head: valid samples span {span:.2f} s; the body estimate needs at least "
                          f"{MIN_SECONDS} s of frames with the head seen")
-    for e in range(1, 5):
-        n = int((valid[:, e] & head_ok).sum())
-        if n < need:
+    seen = {e: int((valid[:, e] & head_ok).sum()) for e in range(1, 5)}
+    for e, n in seen.items():
+        if n < need and not partial:
             raise ActorError(f"{EFFECTORS[e]}: {n} valid sample(s) together with the head ({n / rate:.2f} s); the "
                              f"body estimate needs at least {need} ({need / rate:.2f} s at {rate:.0f} Hz) of each "
                              f"hand and foot")
@@ -245,14 +286,22 @@ def estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None) -
             raise ActorError(f"head: {e}") from None
     elif not (np.isfinite(head_height) and head_height > 0):
         raise ActorError(f"head_height: expected a positive height in metres, got {head_height!r}")
-    ankle = float(np.percentile(feet_y[np.isfinite(feet_y)], 2.0))
-    v = head_height - ankle
-    if not v > 0.3:
-        raise ActorError(f"feet: the planted ankle ({ankle:.3f} m) is not below the head ({head_height:.3f} m) "
-                         f"by a body's height; are the feet tracks on the floor (Y up)?")
+    measured = {"head_height": "measured"}
+    short = []     # what the take has too few frames of: their fields assumed
+    if np.isfinite(feet_y).any() and max(seen[3], seen[4]) >= need:
+        ankle = float(np.percentile(feet_y[np.isfinite(feet_y)], 2.0))
+        v = head_height - ankle
+        if not v > 0.3:
+            raise ActorError(f"feet: the planted ankle ({ankle:.3f} m) is not below the head ({head_height:.3f} m) "
+                             f"by a body's height; are the feet tracks on the floor (Y up)?")
+        v_how = "measured (ratio {r} of the head's height above the planted ankle)"
+    else:
+        v = V_OF_HEAD * head_height
+        v_how = (f"assumed: ratio {{r}} of V, V taken as {V_OF_HEAD} of the head height (the feet are seen in "
+                 f"{max(seen[3], seen[4])} frame(s), fewer than {need})")
+        short.append("feet")
     off = {k: r * v for k, r in OFFSET_RATIOS.items()}
-    measured = {k: "ratio of the head's height above the planted ankle" for k in OFFSET_RATIOS}
-    measured["head_height"] = "measured"
+    measured.update({k: v_how.format(r=r) for k, r in OFFSET_RATIOS.items()})
     # Reach: the distance of each raw sample from the nearer of the two bases (its own frame's
     # head), then a running median of that distance series. A median of the distances is a
     # distance the limb did reach nearby in time; a distance from per-coordinate medians is not
@@ -268,35 +317,55 @@ def estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None) -
     rwidth = max(3, int(round(REACH_S * rate)) | 1)
 
     def reach(cols, half_width, drop):
+        """The limb's reach from the sides seen in `need` frames (the longer one: the model has one
+        length for both); NaN when neither is."""
         bases = np.array([[half_width, -drop, 0.0], [-half_width, -drop, 0.0]])
         out = []
-        for c in cols:          # per side, the longer one (the model has one length for both)
+        for c in cols:
+            if seen[c + 1] < need:
+                continue
             d = np.linalg.norm(rel[:, c, None, :] - bases[None], axis=-1).min(axis=1)  # the nearer base; NaN unseen
-            seen = running_statistic(np.isfinite(d).astype(float), rwidth, np.nansum)
+            seen_w = running_statistic(np.isfinite(d).astype(float), rwidth, np.nansum)
             d = running_statistic(d, rwidth, np.nanmedian)
             # at the clip's ends the window is cut in half and a burst there wins: leave them out
             inner = np.zeros(len(d), bool)
             inner[width // 2: len(d) - width // 2] = True
-            d = d[np.isfinite(d) & (seen >= REACH_WINDOW * rwidth) & inner]
+            d = d[np.isfinite(d) & (seen_w >= REACH_WINDOW * rwidth) & inner]
+            if not d.size:
+                continue
             # the noise left after the running median (sigma sqrt(pi / 2w)) pushes an upper
             # percentile up: take DEBIAS_SIGMAS of it off (tuned: noisy = clean on the tuned clips)
             left = np.sqrt(noise[c + 1] ** 2 + noise[0] ** 2) * np.sqrt(np.pi / (2 * rwidth))
             out.append(float(np.percentile(d, REACH_QUANTILE)) - DEBIAS_SIGMAS * (left if np.isfinite(left) else 0.0))
-        return max(out)
+        return max(out) if out else float("nan")
 
     leg = reach([2, 3], off["hip_half_width"], off["hip_drop"]) / REACH_FRACTION["leg"]
     arm = reach([0, 1], off["shoulder_half_width"], off["shoulder_drop"]) / REACH_FRACTION["arm"]
+    leg_how = "measured"
+    if not np.isfinite(leg):
+        short.append("legs")
+        # a standing leg spans the hip to the planted ankle; or the measured arm's share of a leg
+        leg, leg_how = ((arm / ARM_OF_LEG, f"assumed: the measured arm over {ARM_OF_LEG} (no foot seen in {need} "
+                                           "frames)") if np.isfinite(arm) else
+                        ((1 - OFFSET_RATIOS["hip_drop"]) * v, f"assumed: the hip's height above the ankle, "
+                         f"{1 - OFFSET_RATIOS['hip_drop']:.2f} of V (no foot seen in {need} frames)"))
     arm_how = "measured"
-    if arm < MIN_ARM_OF_LEG * leg:
-        arm, arm_how = ARM_OF_LEG * leg, f"ratio {ARM_OF_LEG} of the leg (the arms never stretch in this clip)"
+    if not np.isfinite(arm):
+        short.append("arms")
+        arm, arm_how = ARM_OF_LEG * leg, f"assumed: ratio {ARM_OF_LEG} of the leg (no hand seen in {need} frames)"
+    elif arm < MIN_ARM_OF_LEG * leg:
+        arm, arm_how = ARM_OF_LEG * leg, f"assumed: ratio {ARM_OF_LEG} of the leg (the arms never stretch in this clip)"
     ua = SPLIT_RATIOS["arm"]
     th = SPLIT_RATIOS["leg"]
     character = Character(head_height=float(head_height), upper_arm=ua * arm, forearm=(1 - ua) * arm,
                           thigh=th * leg, shin=(1 - th) * leg, **off)
     measured.update({"upper_arm": f"arm {arm_how}; split {ua} (ratio)", "forearm": f"arm {arm_how}; split {ua} (ratio)",
-                     "thigh": f"leg measured; split {th} (ratio)", "shin": f"leg measured; split {th} (ratio)"})
+                     "thigh": f"leg {leg_how}; split {th} (ratio)", "shin": f"leg {leg_how}; split {th} (ratio)"})
+    # each field's how starts with "measured" or "assumed" (assumed_fields)
+    measured = {k: (how if how.split(" ", 2)[0] in ("measured", "assumed") else
+                    ("assumed" if "assumed" in how else "measured") + f" ({how})") for k, how in measured.items()}
     return ActorEstimate(character=character, noise_m=noise,
-                         measured=measured, frames=int(head_ok.sum()))
+                         measured=measured, frames=n_head, short=tuple(dict.fromkeys(short)))
 
 
 def character_yaml(character: Character, comment: str = "") -> str:
