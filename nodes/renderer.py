@@ -279,6 +279,9 @@ class Renderer(CsvSink):
         out = Path(self.out_dir())
         final = self.final_motion()
         if final is None:
+            self.remove_stale(("motion.formats.bvh", "video.mp4", "effectors.png", "joints.png", "report.html"))
+            if not written:       # no frame came in: nothing to say in a report either
+                return written
             self.log.warning("no joint frames arrived: only the summary and the report are written")
             summary = dict(self.written_summary, title=f"{self.id}: no frames animated")
             write_report(out / "report.html", summary, [])

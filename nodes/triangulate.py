@@ -33,7 +33,13 @@ partner frame"), counted and reported.
 The calibration (`calibration`) is read at the first pair, so a synthetic capture can write it in
 its setup. A calibration that is missing, unreadable or incomplete stops the node with a clear
 error (end of stream downstream, exit status 2: a configuration error is not respawned). A pair
-whose images do not have the calibrated size is an error naming the pair, counted and skipped.
+whose images do not have the calibrated size is an error naming the pair, counted and skipped;
+when it is a camera's first frame, the calibration does not fit the video and no frame could be
+triangulated: one error naming the file, the camera and both sizes, and the node stops with exit
+status 2 (the supervisor then stops the graph). At the end (pose), the take's faults are named
+(Node.fault, motion.capture.take_faults): runs of frames one camera gave no frame or no person
+for while the other saw the person, frames neither saw a person in; a take in which no frame
+could be triangulated is one error line with the commonest reasons, and exit status 1.
 """
 from __future__ import annotations
 
@@ -209,7 +215,7 @@ class Triangulate(Node):
         triangulated, so the node stops at once (exit 2: the supervisor stops the graph), said once."""
         names = self.p["cameras"] or ["camera 1", "camera 2"]
         name = names[0 if side == "left" else 1]
-        self.fatal = (f"{source} ({side} camera, calibrated as {name}): the video is {got[0]}x{got[1]} px but "
+        self.fatal = (f"{source} ({side} camera, calibrated as {name}): the image is {got[0]}x{got[1]} px but "
                       f"{self.p['calibration']} was calibrated for {name} at {calibrated[0]}x{calibrated[1]} px; "
                       "no frame can be triangulated (import the calibration with --image-size or --video "
                       "NAME=FILE, python -m tools.calibrate import)")
@@ -226,7 +232,7 @@ class Triangulate(Node):
         for side, img in (("left", msg.left), ("right", msg.right)):
             h, w = img.shape[:2]
             if (w, h) != self.calib.image_size and not self.pairs:
-                self._size_does_not_fit(side, msg.source, (w, h), self.calib.image_size)
+                self._size_does_not_fit(side, f"{msg.source}, pair {msg.frame_index}", (w, h), self.calib.image_size)
                 return
             if (w, h) != self.calib.image_size:
                 raise ValueError(f"pair {msg.frame_index} ({msg.source}, topic {self._subs[input_name].topic} seq "
@@ -253,7 +259,8 @@ class Triangulate(Node):
         size = self.calib.image_size if side == "left" else self.calib.right_image_size
         self.sources[side] = msg.source or self.sources.get(side, "")
         if (w, h) != size and self.latest[side] < 0:
-            self._size_does_not_fit(side, msg.source or "unknown source", (w, h), size)
+            first = int(msg.frame_index[0]) if len(msg.frame_index) else 0
+            self._size_does_not_fit(side, f"{msg.source or 'unknown source'}, frame {first}", (w, h), size)
             return
         if (w, h) != size:
             raise ValueError(f"{side} camera, frame {int(msg.frame_index[0]) if len(msg.frame_index) else '?'} "

@@ -234,3 +234,35 @@ def test_with_cameras_replaces_by_name():
     moved = g.camera("c").cropped(-5, 0, 640, 480)
     out = g.with_cameras([moved])
     assert out.names == ["a", "b", "c"] and out.camera("c") is moved and out.camera("a") is g.camera("a")
+
+
+def _video(path, size, n=2):
+    import cv2
+
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, size)
+    for _ in range(n):
+        w.write(np.full((size[1], size[0], 3), 90, np.uint8))
+    w.release()
+    return path
+
+
+def test_import_with_the_videos_checks_their_size_when_it_writes(tmp_path, capsys):
+    """Issue #17: --video NAME=FILE takes a camera's image size from its video; a calibration that
+    would not fit it is one line naming the video, the camera and both sizes, and no file."""
+    qca = tmp_path / "c.qca.txt"
+    qca.write_text(small_qca())
+    out = tmp_path / "o.yaml"
+    small, fits = _video(tmp_path / "a.mp4", (600, 480)), _video(tmp_path / "b.mp4", (640, 480))
+    assert calibrate_main(["import", "--from", "qualisys", str(qca), "--video", f"a={small}", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"{qca}: camera 'a' was calibrated at 640x480 px but its images are 600x480 px" in err and not out.exists()
+    assert calibrate_main(["import", "--from", "qualisys", str(qca), "--video", f"a={small}", "--video", f"b={fits}",
+                           "--crop", "topleft", "--out", str(out)]) == 0
+    group = load_camera_group(out)
+    assert (group.camera("a").width, group.camera("b").width) == (600, 640)
+    capsys.readouterr()
+    assert calibrate_main(["import", "--from", "qualisys", str(qca), "--video", f"a={small}",
+                           "--image-size", "a=640x480", "--out", str(out)]) == 2
+    assert f"--video a={small} is 600x480 px but --image-size says 640x480" in capsys.readouterr().err
+    assert calibrate_main(["import", "--from", "qualisys", str(qca), "--video", f"z={small}", "--out", str(out)]) == 2
+    assert "--video names z, not among the cameras a, b" in capsys.readouterr().err

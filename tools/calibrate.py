@@ -14,7 +14,7 @@ one pair of it is given. A thin layer over motion.capture.markers (boards) and m
 Calibrations from other tools (Qualisys QTM .qca.txt XML, Pose2Sim / Anipose TOML) and back:
 
     python -m tools.calibrate import --from qualisys Calib.qca.txt --cameras cam01,cam02 --out calib.yaml \\
-        [--image-size cam01=1080x1920 ...] [--crop topleft|centre|bottomright]
+        [--image-size cam01=1080x1920 ... | --video cam01=cam01.mp4 ...] [--crop topleft|centre|bottomright]
     python -m tools.calibrate import --from pose2sim Calib.toml [--cameras ...] --out calib.yaml
     python -m tools.calibrate import --to pose2sim calib.yaml --out Calib.toml
 
@@ -34,6 +34,9 @@ Without --cameras every camera of the file is kept (in file order); with two or 
 holds them all (camera_count, camera_names, K3 …), the first two as the stereo pair. --image-size
 gives the size of a camera's images; one that differs from the calibrated size is an error unless
 --crop says which window of the sensor the images are (motion.capture.multiview.CameraGroup.fit_to_images).
+--video NAME=FILE takes a camera's image size from its video and checks the file written against
+it (a calibration that does not fit the video would stop the video graph at its first frame).
+An imported calibration has no measured reprojection RMS (its `rms` is 0: unknown).
 """
 from __future__ import annotations
 
@@ -252,6 +255,26 @@ def _parse_size(text: str) -> tuple[str, tuple[int, int]]:
     return name, (int(w), int(h))
 
 
+def _video_sizes(items, names, sizes) -> dict:
+    """--video NAME=FILE: {camera: (file, its frames' (width, height))}; errors name the option."""
+    from media.recordings import video_size
+
+    out = {}
+    for item in items:
+        name, video = _name_value(item, "--video", "CAMERA=VIDEO, e.g. cam01=cam01.mp4")
+        if name not in names:
+            raise ToolError(f"--video names {name}, not among the cameras {', '.join(names)}")
+        try:
+            size = video_size(video)
+        except ValueError as e:
+            raise ToolError(f"--video {name}={video}: {e}") from None
+        if name in sizes and sizes[name] != size:
+            raise ToolError(f"--video {name}={video} is {size[0]}x{size[1]} px but --image-size says "
+                            f"{sizes[name][0]}x{sizes[name][1]}")
+        out[name] = (video, size)
+    return out
+
+
 def run_import(args) -> int:
     from motion.capture.calibration_formats import format_pose2sim_toml, parse_pose2sim_toml, parse_qca
     from motion.capture.multiview import load_camera_group
@@ -282,9 +305,16 @@ def run_import(args) -> int:
     unknown = sorted(set(sizes) - set(group.names))
     if unknown:
         raise ToolError(f"--image-size names {', '.join(unknown)}, not among the cameras {', '.join(group.names)}")
+    videos = _video_sizes(args.video, group.names, sizes)
+    sizes.update({name: size for name, (_, size) in videos.items()})
     group, notes = group.fit_to_images(sizes, crop=args.crop)
     for n in notes:
         print(f"note: {n}")
+    for cam in group.cameras:      # what triangulate will check at the first frame, checked here
+        if cam.name in videos and (cam.width, cam.height) != videos[cam.name][1]:
+            video, (w, h) = videos[cam.name]
+            raise ToolError(f"{video}: the video is {w}x{h} px but camera {cam.name!r} is {cam.width}x{cam.height} px "
+                            f"in {path}; nothing written")
     group.save(args.out)
     for cam in group.cameras:
         c = cam.centre()
@@ -305,6 +335,9 @@ def build_import_parser() -> argparse.ArgumentParser:
     p.add_argument("--cameras", help="comma-separated camera names to keep, in this order (default: all)")
     p.add_argument("--image-size", dest="image_size", action="append", default=[], metavar="NAME=WxH",
                    help="a camera's image size, when its images differ from the calibration (repeatable)")
+    p.add_argument("--video", action="append", default=[], metavar="NAME=FILE",
+                   help="a camera's video: its image size is taken from it and checked against the calibration "
+                        "written (repeatable)")
     p.add_argument("--crop", default="error", choices=("error", "topleft", "centre", "bottomright"),
                    help="what images smaller than calibrated are: the sensor window anchored at its top-left "
                         "(principal point unchanged), centre or bottom-right; default: an error")

@@ -44,8 +44,8 @@ def view_faults(frames, left, right, names=("left camera", "right camera")) -> l
     lost = (left != "") & (right != "")
     out = []
     if lost.any() and not lost.all():
-        out.append(f"no person in either camera in frames {runs_text(frame_runs(frames, lost))} "
-                   "(the person left the view, or both cameras lost them)")
+        out.append(f"no person in either camera, {names[0]} and {names[1]}, in frames "
+                   f"{runs_text(frame_runs(frames, lost))} (the person left the view, or both cameras lost them)")
     for mine, other, name in ((left, right, names[0]), (right, left, names[1])):
         for why in dict.fromkeys(mine[(mine != "") & (other == "")]):
             runs = frame_runs(frames, (mine == why) & (other == ""))

@@ -1,0 +1,112 @@
+"""Faults injected into the Pose2Sim demo (issue #17), each through graphs/video.yaml as a user runs
+it (bench/faults.py makes the damaged copies with OpenCV, media.damage, and runs them): the frames
+that could be had become a BVH, the fault is named in the report (summary.json's faults) and the
+log with its file, camera and frames, and the exit status tells a degraded take (3) from a
+complete one (0); a calibration for other cameras stops the run (exit 2) with nothing written.
+cam01 + cam02; skips without ../shared/data/pose2sim_demo."""
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from bench.faults import KILL_AFTER, fault, named_frames, run_take
+
+
+@pytest.fixture(scope="module")
+def demo(shared_data, tmp_path_factory):
+    from tests.demo_data import demo_cameras, demo_dir
+
+    d = demo_dir(shared_data)
+    work = tmp_path_factory.mktemp("faults")
+    calib = work / "calib.yaml"
+    demo_cameras(shared_data).save(calib)          # all four cameras; each run picks its pair by name
+    return d / "videos", calib, work
+
+
+def _take(demo, name):
+    videos, calib, work = demo
+    run = run_take(fault(name), videos, calib, ("cam01", "cam02"), work)
+    summary = json.loads((run.out / "summary.json").read_text()) if (run.out / "summary.json").exists() else None
+    return run, summary
+
+
+def _bvh_frames(run) -> int:
+    return int(re.search(r"Frames:\s*(\d+)", (run.out / "motion.formats.bvh").read_text()).group(1))
+
+
+def _flags(run) -> list[list[str]]:
+    return [row.split(",")[1:] for row in (run.out / "flags.csv").read_text().splitlines()[1:]]
+
+
+def _named(summary, log, *words, frames=()):
+    """The fault named in summary.json and in the log: a message with every word and the frames."""
+    hits = [t for t in summary["faults"] if all(w in t for w in words) and set(frames) <= named_frames(t)]
+    assert hits, summary["faults"]
+    assert all(h.split(": ", 1)[1] in log for h in hits), log[-3000:]
+    assert "[supervisor] faults (a degraded take" in log
+    return hits
+
+
+@pytest.mark.parametrize("name, frames", [("frames dropped", range(30, 36)), ("corrupt frame", [50])])
+def test_frames_one_camera_lost_are_named_flagged_and_the_take_goes_on(demo, name, frames):
+    run, summary = _take(demo, name)
+    assert run.returncode == 3, run.log[-4000:]
+    assert _bvh_frames(run) == 100 and summary["frames_out"] == 100
+    _named(summary, run.log, str(run.right), "right camera", "no person", frames=frames)
+    flags = _flags(run)
+    assert all(flags[i] == ["missing"] * 5 for i in frames), [flags[i] for i in frames]
+    assert "outputs written to" in run.log
+
+
+def test_a_camera_that_stops_gives_the_frames_before_it(demo):
+    run, summary = _take(demo, "camera stops")
+    assert run.returncode == 3, run.log[-4000:]
+    assert _bvh_frames(run) == 60 and summary["frames_out"] == 60
+    _named(summary, run.log, str(run.right), "right camera", "stopped after frame 59", str(run.left),
+           frames=range(60, 100))
+
+
+def test_a_person_leaving_and_coming_back(demo):
+    run, summary = _take(demo, "person leaves")
+    assert run.returncode == 3, run.log[-4000:]
+    assert _bvh_frames(run) == 100
+    _named(summary, run.log, "no person in either camera", str(run.left), str(run.right), frames=range(40, 60))
+    flags = _flags(run)
+    assert all(flags[i] == ["missing"] * 5 for i in range(40, 60))
+    assert sum(r[0] == "ok" for r in flags[:40] + flags[60:]) >= 70          # the head before and after
+
+
+def test_a_detector_killed_mid_take_is_respawned_and_its_gap_named(demo):
+    run, summary = _take(demo, "detector killed")
+    assert run.returncode == 3, run.log[-4000:]
+    assert "[supervisor] pose_right died (signal SIGKILL); respawning" in run.log
+    assert any("pose_right died (signal SIGKILL) and was respawned" in t for t in summary["faults"]), summary
+    assert _bvh_frames(run) == 100 and summary["frames_out"] == 100
+    # the frames lost while it was down (if any) are named by camera and frame, after the kill
+    gaps = [t for t in summary["faults"] if "right camera): no frame in frames" in t]
+    for t in gaps:
+        assert str(run.right) in t and min(named_frames(t)) >= KILL_AFTER - 10, t
+    lost = sum(len(named_frames(t)) for t in gaps)
+    flags = _flags(run)
+    assert sum(r == ["missing"] * 5 for r in flags) >= lost
+
+
+def test_a_calibration_for_other_cameras_stops_the_run_and_writes_nothing(demo):
+    run, summary = _take(demo, "other calibration")
+    assert run.returncode == 2, run.log[-4000:]
+    line = [ln for ln in run.log.splitlines() if "[triangulate] ERROR" in ln]
+    assert len(line) == 1, run.log[-4000:]
+    assert (f"{run.left}, frame 0 (left camera, calibrated as cam03): the image is 1080x1920 px but" in line[0]
+            and "calibrated for cam03 at 1088x1920 px" in line[0]), line
+    assert "stopping the graph (a configuration error)" in run.log
+    assert summary is None and not (run.out / "motion.formats.bvh").exists() and not (run.out / "joints.csv").exists()
+    assert "outputs written to" not in run.log
+
+
+def test_the_clean_take_is_complete(demo):
+    run, summary = _take(demo, "clean")
+    assert run.returncode == 0, run.log[-4000:]
+    assert summary["faults"] == [] and _bvh_frames(run) == 100
+    assert set(summary["actor_fields"].values()) == {"measured"}
