@@ -160,7 +160,7 @@ class Scaler(Node):
         for k in assumed_fields(est.measured):
             self.log.info("actor %s %s", k, est.measured[k])
         never = [e for i, e in enumerate(EFFECTORS) if i and not valid[:, i].any()]
-        parts = ([f"the take has too few frames of the {', '.join(est.short)} ({len(t)} frames): "
+        parts = ([f"the take has too few usable frames of the {', '.join(est.short)} ({len(t)} frames): "
                   f"{', '.join(assumed_fields(est.measured))} assumed (a prior scaled by what was measured)"]
                  if est.short else [])
         if never:

@@ -336,6 +336,21 @@ class Triangulate(Node):
         for (idx, got), r in zip(take, results):
             self._emit_pose(idx, got, r)
 
+    def _publish_take_or_frames(self) -> None:
+        """The whole-take work (left/right over the take, its bone lengths); when it cannot be done,
+        the frame-by-frame form (the live triangulation) instead, said as a fault of the take."""
+        take = list(self.take)
+        try:
+            self._publish_take()
+        except (ValueError, np.linalg.LinAlgError) as e:
+            if self.pairs:                  # frames already out: not a whole-take step that failed
+                raise
+            self.fault(f"the whole-take left/right decision and bone lengths failed ({type(e).__name__}: {e}); "
+                       f"the {len(take)} frames are triangulated frame by frame instead")
+            self.live = live_pose_triangulation(self.calib, self.group, self.p)
+            for idx, got in take:
+                self._emit_pose(idx, got)
+
     def _views(self, got: dict) -> dict:
         """Both views' fields (px, conf, reason, kpx, kconf) stacked left, right; a missing view all missing."""
         from motion.capture.pose import KEYPOINT_NAMES, NO_PERSON
@@ -454,7 +469,7 @@ class Triangulate(Node):
         if getattr(self, "pose", False) and self.fatal is None and self.calib is not None:
             self._flush(everything=True)
             if self.take is not None:
-                self._publish_take()
+                self._publish_take_or_frames()
             if self.p["left_right"] and self.pairs:
                 self.log.info("left/right labels exchanged (hands or feet) in %d frame(s) of the left camera and "
                               "%d of the right", self.swaps["left"], self.swaps["right"])

@@ -98,8 +98,10 @@ def test_a_calibration_for_other_cameras_stops_the_run_and_writes_nothing(demo):
     assert run.returncode == 2, run.log[-4000:]
     line = [ln for ln in run.log.splitlines() if "[triangulate] ERROR" in ln]
     assert len(line) == 1, run.log[-4000:]
-    assert (f"{run.left}, frame 0 (left camera, calibrated as cam03): the image is 1080x1920 px but" in line[0]
-            and "calibrated for cam03 at 1088x1920 px" in line[0]), line
+    # whichever camera's first frame comes first: cam01's video for cam03, or cam02's for cam04
+    assert any(f"{video}, frame 0 ({side} camera, calibrated as {cam}): the image is 1080x1920 px but" in line[0]
+               and f"calibrated for {cam} at 1088x1920 px" in line[0]
+               for video, side, cam in ((run.left, "left", "cam03"), (run.right, "right", "cam04"))), line
     assert "stopping the graph (a configuration error)" in run.log
     assert summary is None and not (run.out / "motion.formats.bvh").exists() and not (run.out / "joints.csv").exists()
     assert "outputs written to" not in run.log

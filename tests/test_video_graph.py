@@ -88,7 +88,10 @@ def test_rendered_videos_with_no_person_everything_missing_nothing_zero(tmp_path
     default_rig().calibration.save_calibration(calib)
     res, log = run_video_graph(tmp_path / "a.mp4", tmp_path / "b.mp4", calib, tmp_path / "out",
                                "--record", str(tmp_path / "run.mcap"))
-    assert res.returncode in (0, 1), log[-4000:]         # ends; a stage may refuse an empty take
+    # no frame could be triangulated: exit 1 with one line saying why (issue #17), no CSV or BVH
+    assert res.returncode == 1, log[-4000:]
+    assert "no frame could be triangulated: 12 frame(s) of " in log and "left: no person 60" in log, log[-4000:]
+    assert not (tmp_path / "out" / "joints.csv").exists() and "outputs written" not in log
     assert "camera left: 12 frames, no person in 12" in log and "camera right: 12 frames, no person in 12" in log
     # Every frame reaches triangulate and leaves it all missing: NaN and flagged, never zero.
     eff = [m.msg for m in read_log(str(tmp_path / "run.mcap"), {"triangulate/effectors"})
@@ -112,6 +115,9 @@ def test_a_file_that_is_not_a_video_is_named_and_the_graph_ends(tmp_path):
     res, log = run_video_graph(bad, tmp_path / "b.mp4", calib, tmp_path / "out", timeout=120)
     assert res.returncode == 1, log[-3000:]
     assert f"{bad}: cannot be opened as a video (left camera)" in log
+    # no run happened: no CSV, summary or report pretends one did (issue #17)
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+    assert "outputs written" not in log
 
 
 def test_videos_of_another_size_than_the_calibration_are_named(tmp_path):
@@ -120,10 +126,15 @@ def test_videos_of_another_size_than_the_calibration_are_named(tmp_path):
     calib = tmp_path / "calib.yaml"
     default_rig().calibration.save_calibration(calib)            # 640x480
     res, log = run_video_graph(tmp_path / "a.mp4", tmp_path / "b.mp4", calib, tmp_path / "out", timeout=120)
-    assert f"left camera, frame 0 ({tmp_path / 'a.mp4'}): the image is 320x240 px but {calib} was calibrated " \
-           "at 640x480 px" in log, log[-3000:]
-    assert "right camera, frame 0" in log
-    assert res.returncode in (0, 1)      # the run ends (nothing to animate), it does not hang
+    # issue #17: found at the first frame, one message naming the file, the camera and both sizes, the
+    # graph stopped with exit 2, nothing written (it said 'outputs written' with empty CSVs before)
+    errors = [ln for ln in log.splitlines() if "[triangulate] ERROR" in ln]
+    assert len(errors) == 1, log[-3000:]
+    assert any(f"{tmp_path / v}, frame 0 ({side} camera, calibrated as {cam}): the image is 320x240 px but {calib} "
+               f"was calibrated for {cam} at 640x480 px" in errors[0]
+               for v, side, cam in (("a.mp4", "left", "camera 1"), ("b.mp4", "right", "camera 2"))), errors
+    assert res.returncode == 2, log[-3000:]
+    assert "outputs written" not in log and not (tmp_path / "out" / "joints.csv").exists()
 
 
 def test_live_pose_graph_on_the_demo_played_in_real_time(shared_data, tmp_path):
