@@ -267,12 +267,8 @@ def main(argv=None) -> int:
     load = f"{load} at the start, {os.getloadavg()[0]:.1f} at the end (1-minute averages)"
     from bench.video import machine
 
-    text = format_section(r, {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": machine(),
-                              "load": load})
-    print(text)
-    if a.write:
-        results.write_section(SECTION, text)
-        print(f"wrote the {SECTION!r} section of {results.RESULTS}")
+    meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": machine(), "load": load}
+    results.print_and_write(SECTION, format_section(r, meta), a.write)
     return 0
 
 

@@ -427,7 +427,8 @@ class Triangulate(Node):
         from motion.capture.take_faults import commonest_reasons, view_faults
 
         names = [f"{self.sources.get(side) or 'unknown source'} ({side} camera)" for side in ("left", "right")]
-        if self.view_missing:
+        # live (a trailing left/right window), detectors drop the frames they cannot keep up with by design
+        if self.view_missing and self.p["left_right_window"] == 0:
             frames, left, right = zip(*self.view_missing)
             for text in view_faults(frames, left, right, names):
                 self.fault(text)

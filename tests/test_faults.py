@@ -112,3 +112,27 @@ def test_the_clean_take_is_complete(demo):
     assert run.returncode == 0, run.log[-4000:]
     assert summary["faults"] == [] and _bvh_frames(run) == 100
     assert set(summary["actor_fields"].values()) == {"measured"}
+
+
+def test_view_faults_name_each_camera_s_runs_and_the_frames_neither_saw():
+    """motion.capture.take_faults on its own (no demo needed)."""
+    from motion.capture.take_faults import commonest_reasons, frame_runs, view_faults
+
+    frames = list(range(10)) + list(range(12, 20))           # frames 10-11 never reached triangulate
+    left = [""] * 18
+    right = [""] * 18
+    for i in (2, 3, 4):
+        right[i] = "no person"
+    right[7] = "no frame"
+    for i in (14, 15):                                        # frames 16-17
+        left[i] = right[i] = "no person"
+    assert frame_runs(frames, [r != "" for r in right]) == [(2, 4), (7, 7), (16, 17)]
+    got = view_faults(frames, left, right, ("a.mp4 (left camera)", "b.mp4 (right camera)"))
+    assert got == ["no person in either camera, a.mp4 (left camera) and b.mp4 (right camera), in frames 16-17 "
+                   "(2 frames) (the person left the view, or both cameras lost them)",
+                   "b.mp4 (right camera): no person in frames 2-4 (3 frames) while the other camera saw the person",
+                   "b.mp4 (right camera): no frame in frames 7 (1 frame) while the other camera saw the person"]
+    assert view_faults(frames, [""] * 18, [""] * 18) == []
+    assert view_faults([0, 1], ["no person"] * 2, ["no person"] * 2) == []     # nobody ever: not a fault, nothing
+    assert commonest_reasons({"right: no person": 60, "ok": 0, "off epipolar line": 3}) == \
+        "right: no person 60, off epipolar line 3"
