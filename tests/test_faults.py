@@ -85,7 +85,7 @@ def test_a_detector_killed_mid_take_is_respawned_and_its_gap_named(demo):
     assert any("pose_right died (signal SIGKILL) and was respawned" in t for t in summary["faults"]), summary
     assert _bvh_frames(run) == 100 and summary["frames_out"] == 100
     # the frames lost while it was down (if any) are named by camera and frame, after the kill
-    gaps = [t for t in summary["faults"] if "right camera): no frame in frames" in t]
+    gaps = [t for t in summary["faults"] if "right camera): no frame in frame" in t]
     for t in gaps:
         assert str(run.right) in t and min(named_frames(t)) >= KILL_AFTER - 10, t
     lost = sum(len(named_frames(t)) for t in gaps)
@@ -131,7 +131,7 @@ def test_view_faults_name_each_camera_s_runs_and_the_frames_neither_saw():
     assert got == ["no person in either camera, a.mp4 (left camera) and b.mp4 (right camera), in frames 16-17 "
                    "(2 frames) (the person left the view, or both cameras lost them)",
                    "b.mp4 (right camera): no person in frames 2-4 (3 frames) while the other camera saw the person",
-                   "b.mp4 (right camera): no frame in frames 7 (1 frame) while the other camera saw the person"]
+                   "b.mp4 (right camera): no frame in frame 7 (1 frame) while the other camera saw the person"]
     assert view_faults(frames, [""] * 18, [""] * 18) == []
     assert view_faults([0, 1], ["no person"] * 2, ["no person"] * 2) == []     # nobody ever: not a fault, nothing
     assert commonest_reasons({"right: no person": 60, "ok": 0, "off epipolar line": 3}) == \

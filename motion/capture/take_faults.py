@@ -31,9 +31,10 @@ def frame_runs(frames, mask) -> list[tuple[int, int]]:
 
 
 def runs_text(runs) -> str:
-    """'40-49, 60' for the frames of the runs, and how many."""
+    """'frames 40-49, 60 (11 frames)' ('frame 60 (1 frame)') for the frames of the runs."""
     n = sum(b - a + 1 for a, b in runs)
-    return ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in runs) + f" ({n} frame{'s' if n != 1 else ''})"
+    return (f"frame{'s' if n != 1 else ''} " + ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in runs)
+            + f" ({n} frame{'s' if n != 1 else ''})")
 
 
 def view_faults(frames, left, right, names=("left camera", "right camera")) -> list[str]:
@@ -44,12 +45,12 @@ def view_faults(frames, left, right, names=("left camera", "right camera")) -> l
     lost = (left != "") & (right != "")
     out = []
     if lost.any() and not lost.all():
-        out.append(f"no person in either camera, {names[0]} and {names[1]}, in frames "
+        out.append(f"no person in either camera, {names[0]} and {names[1]}, in "
                    f"{runs_text(frame_runs(frames, lost))} (the person left the view, or both cameras lost them)")
     for mine, other, name in ((left, right, names[0]), (right, left, names[1])):
         for why in dict.fromkeys(mine[(mine != "") & (other == "")]):
             runs = frame_runs(frames, (mine == why) & (other == ""))
-            out.append(f"{name}: {why} in frames {runs_text(runs)} while the other camera saw the person")
+            out.append(f"{name}: {why} in {runs_text(runs)} while the other camera saw the person")
     return out
 
 
