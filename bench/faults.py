@@ -17,8 +17,9 @@ frames flagged (any effector not ok in flags.csv), the faults the run named (sum
 whether one of them names the damaged file, its camera and the injected frames, and the
 character's effectors' median distance to the four-camera reference (bench.video: all four
 cameras, left/right fixed over the take) on the frames kept outside the fault's frames, against
-the clean take's on the same frames. Targets: every fault but the calibration yields a BVH (a
-calibration for other cameras can give nothing: it stops the run, exit 2, or exits 1); outside
+the clean take's on the same frames. Each run's log is kept in the work folder (--work).
+Targets: every fault but the calibration yields a BVH (a calibration for other cameras can give
+nothing: it stops the run, exit 2, or exits 1); outside
 the fault no effector farther than in the clean take + 5 mm; the message names file, camera and
 frames. The injected frames were chosen on cam01+cam02; cam02+cam04 is held out.
 
@@ -64,7 +65,7 @@ class Fault(NamedTuple):
     left: dict          # media.damage.write_damaged_copy options for the left video ({}: as it is)
     right: dict
     frames: tuple       # the frames the fault is in (injected), for scoring outside it
-    camera: str         # the camera a message must name ("left", "right" or "" for both)
+    camera: str         # the camera a message must name: "left", "right", "" both, "either" one of them
 
 
 FAULTS = (
@@ -74,7 +75,7 @@ FAULTS = (
     Fault("corrupt frame", {}, {"noise": (50,)}, (50,), "right"),
     Fault("detector killed", {}, {}, (), "right"),
     Fault("person leaves", {"empty": tuple(range(40, 60))}, {"empty": tuple(range(40, 60))}, tuple(range(40, 60)), ""),
-    Fault("other calibration", {}, {}, (), "left"),
+    Fault("other calibration", {}, {}, (), "either"),
 )
 FAULT_NAMES = tuple(f.name for f in FAULTS)
 
@@ -123,6 +124,7 @@ def run_take(f: Fault, videos: Path, calibration: Path, pair, work: Path, video:
     if f.name != "detector killed":
         res = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(ROOT / "graphs" / "video.yaml"), *args],
                              cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
+        (work / f"{tag}.log").write_text(res.stdout + res.stderr)
         return TakeRun(res.returncode, res.stdout + res.stderr, out, left, right)
     with GraphProcess(ROOT / "graphs" / "video.yaml", *args, home=work / f"{tag}_home") as g:
         info = g.wait_announced()
@@ -130,6 +132,7 @@ def run_take(f: Fault, videos: Path, calibration: Path, pair, work: Path, video:
                      what=f"pose_right's {KILL_AFTER}th frame")
         os.kill(info["nodes"]["pose_right"]["pid"], signal.SIGKILL)
         status = g.wait(timeout_s)
+        (work / f"{tag}.log").write_text(g.output())
         return TakeRun(status, g.output(), out, left, right)
 
 
@@ -163,10 +166,12 @@ def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: np.ndarray | Non
         flagged = float(np.mean([any(c != "ok" for c in r) for r in rows])) if rows else None
     faults = list(summary.get("faults") or [])
     files = {"left": str(run.left), "right": str(run.right)}
-    damaged = [files[f.camera]] if f.camera else [str(run.left), str(run.right)]
+    sides = ["left", "right"] if f.camera == "either" else [f.camera]
     lines = faults if faults else [ln for ln in run.log.splitlines() if "ERROR" in ln]
-    # a message naming the file, the camera and the frames (the detector's gap: whatever it names)
-    named = any(all(d in t for d in damaged) and (not f.camera or f"{f.camera} camera" in t)
+    # a message naming the file, the camera and the frames (the detector's gap: whatever it names;
+    # the calibration: either camera's first frame, whichever came first)
+    named = any((all(d in t for d in files.values()) if not f.camera else
+                 any(files[s] in t and f"{s} camera" in t for s in sides))
                 and set(f.frames) <= named_frames(t) for t in lines) if f.name != "clean" else None
     eff = (read_run_effectors(run.out, summary, FRAMES, rotation_about_y(summary.get("heading_deg") or 0.0))
            if summary.get("frames_out") else np.full((FRAMES, 5, 3), np.nan))

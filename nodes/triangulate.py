@@ -64,6 +64,12 @@ def _detector_param(spec) -> str:
     return value if isinstance(value, str) else "color"
 
 
+# A recorded take in which more than this share of the effectors both cameras saw are off the
+# epipolar line does not fit the calibration (the demo's six pairs, frame by frame: 1-13 % with their
+# own calibration; cam02+cam04 with cam01+cam03's 86 %, cam01+cam02 with cam03+cam04's 56 %).
+MAX_OFF_EPIPOLAR_SHARE = 0.5
+MIN_FIT_SAMPLES = 20
+
 # A frame's two views as the pose functions take them (motion.capture.pose.triangulate_pose_views' order).
 _VIEW_FIELDS = ("px", "conf", "reason", "kpx", "kconf")
 
@@ -333,8 +339,30 @@ class Triangulate(Node):
                 held = iter(held)
                 results = [None if r is None else replace(r, positions=next(held)) for r in results]
                 self.log.info("bone lengths over the take: %s", _bone_lengths_text(lengths))
+        if self._calibration_does_not_fit(results):
+            return
         for (idx, got), r in zip(take, results):
             self._emit_pose(idx, got, r)
+
+    def _calibration_does_not_fit(self, results) -> bool:
+        """A recorded take most of whose effectors seen by both cameras are off the epipolar line
+        was not filmed by the calibrated cameras (a calibration of two others of the same image
+        size): nothing is published (no BVH of garbage), one error line, exit status 1."""
+        from motion.capture.pose import OFF_EPIPOLAR, REPROJECTION
+
+        st = np.array([r.status for r in results if r is not None]).reshape(-1)
+        seen = int(np.isin(st, (0, OFF_EPIPOLAR, REPROJECTION)).sum())
+        off = int((st == OFF_EPIPOLAR).sum())
+        if seen < MIN_FIT_SAMPLES or off <= MAX_OFF_EPIPOLAR_SHARE * seen:
+            return False
+        cams = " and ".join(self.p["cameras"]) if self.p["cameras"] else "its cameras 1 and 2"
+        self.nothing = (f"{self.sources.get('left', '?')} (left camera) and {self.sources.get('right', '?')} (right "
+                        f"camera) do not fit {self.p['calibration']} ({cams}): {off} of the {seen} effectors both "
+                        f"cameras saw are off the epipolar line by more than {self.p['max_epipolar_px']:g} px; "
+                        "nothing triangulated (a calibration of other cameras?)")
+        self.log.error("%s", self.nothing)
+        self.report("failed", reason=self.nothing, phase="flush")
+        return True
 
     def _publish_take_or_frames(self) -> None:
         """The whole-take work (left/right over the take, its bone lengths); when it cannot be done,

@@ -107,6 +107,19 @@ def test_a_calibration_for_other_cameras_stops_the_run_and_writes_nothing(demo):
     assert "outputs written to" not in run.log
 
 
+def test_a_calibration_of_other_cameras_of_the_same_size_triangulates_nothing(demo):
+    """cam02 + cam04 filmed, cam01 + cam03 calibrated (the same image sizes): 86 % of the effectors both
+    cameras see are off the epipolar line (1-13 % with the right calibration), so nothing is published,
+    one line says why, exit 1, no file written."""
+    videos, calib, work = demo
+    run = run_take(fault("other calibration"), videos, calib, ("cam02", "cam04"), work)
+    assert run.returncode == 1, run.log[-4000:]
+    line = [ln for ln in run.log.splitlines() if "[triangulate] ERROR" in ln]
+    assert len(line) == 1 and f"{run.left} (left camera) and {run.right} (right camera) do not fit {calib} " \
+        "(cam01 and cam03)" in line[0] and "off the epipolar line" in line[0], line
+    assert not (run.out / "motion.formats.bvh").exists() and "outputs written to" not in run.log
+
+
 def test_the_clean_take_is_complete(demo):
     run, summary = _take(demo, "clean")
     assert run.returncode == 0, run.log[-4000:]
