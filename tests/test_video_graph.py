@@ -148,7 +148,10 @@ def test_live_pose_graph_on_the_demo_played_in_real_time(shared_data, tmp_path):
     res, log = run_video_graph(demo_video(shared_data, "cam01"), demo_video(shared_data, "cam02"), calib,
                                tmp_path / "out", "--set", "capture.source=video", "--set", "capture.speed=1",
                                "--set", "renderer.video=false", graph="live_pose.yaml")
-    assert res.returncode in (0, 1), log[-4000:]     # 1.7 s of take: a live warm-up may refuse it
+    # 1.7 s of take, shorter than the live warm-up: the body is estimated at its end (issue #17), from what
+    # the detectors kept up with, complete (0) or degraded (3: a limb too seldom seen); 1 if not even
+    # min_head_frames of the head came through on a loaded machine
+    assert res.returncode in (0, 1, 3), log[-4000:]
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     counts = summary["missing_by_effector"]["Head"]
     # How many frames the detectors keep up with depends on the machine and its load (59 of 100 here
