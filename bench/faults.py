@@ -109,13 +109,20 @@ def faulty_videos(f: Fault, videos: Path, pair, work: Path) -> tuple[Path, Path]
 
 
 def run_take(f: Fault, videos: Path, calibration: Path, pair, work: Path, video: bool = False,
-             timeout_s: float = 900.0) -> TakeRun:
+             timeout_s: float = 900.0, reuse: bool = False) -> TakeRun:
     """graphs/video.yaml on the pair with the fault (launch.py, as a user runs it); the calibration
-    holds every demo camera, picked by name (the fault "other calibration": other cameras')."""
+    holds every demo camera, picked by name (the fault "other calibration": other cameras').
+    reuse: a run already in `work` (its log and outputs) is read, not run again."""
     from bus.harness import GraphProcess
 
     tag = f"{pair[0]}_{pair[1]}_{f.name.replace(' ', '_')}"
     out = work / tag
+    saved = work / f"{tag}.log"
+    if reuse and saved.exists():
+        left, right = (work / f"{n}_{f.name.replace(' ', '_')}.mp4" if d else videos / f"{n}.mp4"
+                       for n, d in zip(pair, (f.left, f.right)))
+        status = re.search(r"^exit status (\d+)$", saved.read_text(), re.M)
+        return TakeRun(int(status.group(1)), saved.read_text(), out, left, right)
     left, right = faulty_videos(f, videos, pair, work)
     cameras = OTHER_CAMERAS[tuple(pair)] if f.name == "other calibration" else pair
     args = ["--no-progress", "--set", f"capture.left={left}", "--set", f"capture.right={right}",
@@ -124,7 +131,7 @@ def run_take(f: Fault, videos: Path, calibration: Path, pair, work: Path, video:
     if f.name != "detector killed":
         res = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(ROOT / "graphs" / "video.yaml"), *args],
                              cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
-        (work / f"{tag}.log").write_text(res.stdout + res.stderr)
+        saved.write_text(res.stdout + res.stderr + f"\nexit status {res.returncode}\n")
         return TakeRun(res.returncode, res.stdout + res.stderr, out, left, right)
     with GraphProcess(ROOT / "graphs" / "video.yaml", *args, home=work / f"{tag}_home") as g:
         info = g.wait_announced()
@@ -132,7 +139,7 @@ def run_take(f: Fault, videos: Path, calibration: Path, pair, work: Path, video:
                      what=f"pose_right's {KILL_AFTER}th frame")
         os.kill(info["nodes"]["pose_right"]["pid"], signal.SIGKILL)
         status = g.wait(timeout_s)
-        (work / f"{tag}.log").write_text(g.output())
+        saved.write_text(g.output() + f"\nexit status {status}\n")
         return TakeRun(status, g.output(), out, left, right)
 
 
@@ -179,7 +186,7 @@ def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: np.ndarray | Non
     fault_frames = set(f.frames) | (set().union(*(named_frames(t) for t in faults)) if faults else set())
     outside = np.array([i not in fault_frames for i in range(FRAMES)])
     row = {"fault": f.name, "status": run.returncode, "bvh_frames": bvh_frames, "flagged": flagged,
-           "faults": faults, "named": named, "outside_frames": int(outside.sum()),
+           "faults": faults, "said": lines, "named": named, "outside_frames": int(outside.sum()),
            "median_mm": [float(np.nanmedian(d[outside & np.isfinite(d[:, e]), e])) if np.isfinite(d[outside, e]).any()
                          else None for e in range(5)], "distances": d}
     if clean is not None:
@@ -189,7 +196,7 @@ def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: np.ndarray | Non
     return row
 
 
-def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT_NAMES) -> dict:
+def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT_NAMES, reuse: bool = False) -> dict:
     from bench.video import demo_cameras, load_demo, stacked, triangulate
     from bench.video import CAMERAS
 
@@ -201,7 +208,7 @@ def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT
     for pair in pairs:
         rows, clean = [], None
         for name in names:
-            run = run_take(fault(name), demo / "videos", calibration, pair, work)
+            run = run_take(fault(name), demo / "videos", calibration, pair, work, reuse=reuse)
             row = score(fault(name), run, reference, clean)
             if name == "clean":
                 clean = row["distances"]
@@ -215,6 +222,8 @@ def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT
 def targets(row: dict) -> dict:
     """Per row: BVH (every fault but the calibration), outside the fault within the clean take + 5 mm, named."""
     worse = [v for v in row.get("vs_clean_mm") or [] if v is not None]
+    if row["fault"] == "clean":
+        return {"bvh": row["bvh_frames"] > 0, "complete": row["status"] == 0 and not row["faults"]}
     return {"bvh": row["bvh_frames"] > 0 if row["fault"] != "other calibration" else row["bvh_frames"] == 0,
             "outside": (max(worse) <= TARGET_MM) if worse else row["fault"] == "other calibration",
             "named": row["named"] in (None, True)}
@@ -243,12 +252,15 @@ def format_section(r: dict, meta: dict) -> str:
             lines.append(f"| {pair} ({group}) | {row['fault']} | {row['status']} | {row['bvh_frames']} | {flagged} | "
                          f"{'-' if row['named'] is None else 'yes' if row['named'] else 'no'} | {med} | "
                          f"{'-' if not vs else f'{max(vs):+.1f}'} | {'met' if not ok else 'missed: ' + ok} |")
-    lines += ["", "What each run said (summary.json's faults, or its one error line):", ""]
+    lines += ["", "Outside the fault's frames the take moves too: the whole-take left/right decision, bone lengths, "
+              "heading and body are estimated from the frames the fault leaves, so a frame's distance "
+              "changes by a few mm either way even where both cameras saw it.", "",
+              "What each run said (summary.json's faults, or its one error line):", ""]
     for pair, rows in r["pairs"].items():
         for row in rows:
             if row["fault"] == "clean":
                 continue
-            said = row["faults"] or ["(no fault in the summary: see the exit status)"]
+            said = row["faults"] or [ln.split("ERROR ", 1)[-1] for ln in row["said"]] or ["(nothing said)"]
             lines.append(f"- {pair} {row['fault']}: " + " | ".join(said))
     return "\n".join(lines) + "\n"
 
@@ -259,6 +271,9 @@ def main(argv=None) -> int:
     ap.add_argument("--demo", default=str(ROOT.parent / "shared" / "data" / "pose2sim_demo"))
     ap.add_argument("--work", help="keep the runs' files here (default: a temporary folder)")
     ap.add_argument("--faults", default=",".join(FAULT_NAMES), help="comma-separated faults to run (clean first)")
+    ap.add_argument("--reuse", action="store_true", help="with --work: score the runs already there instead of "
+                                                         "running them again (the reference is detected again)")
+    ap.add_argument("--runs-load", default="unknown", help="with --reuse: the load while the runs ran (for the section)")
     a = ap.parse_args(argv)
     demo = Path(a.demo)
     if not (demo / "calibration" / "Calib.qca.txt").is_file():
@@ -268,8 +283,10 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(a.work) if a.work else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        r = bench(demo, work, names=tuple(n.strip() for n in a.faults.split(",") if n.strip()))
+        r = bench(demo, work, names=tuple(n.strip() for n in a.faults.split(",") if n.strip()), reuse=a.reuse)
     load = f"{load} at the start, {os.getloadavg()[0]:.1f} at the end (1-minute averages)"
+    if a.reuse:
+        load = f"{a.runs_load} while the runs ran; scored again from the runs' files at load {load}"
     from bench.video import machine
 
     meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": machine(), "load": load}
