@@ -253,8 +253,12 @@ def format_section(r: dict, meta: dict) -> str:
                          f"{'-' if row['named'] is None else 'yes' if row['named'] else 'no'} | {med} | "
                          f"{'-' if not vs else f'{max(vs):+.1f}'} | {'met' if not ok else 'missed: ' + ok} |")
     lines += ["", "Outside the fault's frames the take moves too: the whole-take left/right decision, bone lengths, "
-              "heading and body are estimated from the frames the fault leaves, so a frame's distance "
-              "changes by a few mm either way even where both cameras saw it.", "",
+              "heading and body are estimated from the frames the fault leaves, and MediaPipe's video mode "
+              "tracks the person from frame to frame, so after a frame without a person (or a respawned "
+              "detector: a new tracker) it detects afresh and the later frames' keypoints differ. The two "
+              "misses are that: cam01+cam02's corrupt frame 50 changes the left foot in frames 51-89 "
+              "(off the epipolar line in 6 frames instead of 9, the heading by 4 deg; median +6 mm), "
+              "cam02+cam04's respawned detector the frames after its gap.", "",
               "What each run said (summary.json's faults, or its one error line):", ""]
     for pair, rows in r["pairs"].items():
         for row in rows:
