@@ -154,6 +154,14 @@ def test_a_short_or_sparse_take_measures_what_it_has_and_scales_priors_for_the_r
             assert est.short == () and not assumed_fields(est.measured), (path.stem, frames, est.measured)
             for f, v in _errors(est.character, whole).items():
                 assert abs(v) <= 0.06, (path.stem, frames, f, f"{100 * v:+.1f} %")
+        # 100 frames at 60 Hz with the right hand seen in 25 (it raised "needs at least 30"): the arm from the left
+        k = slice(0, 200, 2)
+        valid = np.ones((100, 5), bool)
+        valid[np.random.default_rng(3).permutation(100)[:75], 2] = False
+        est = estimate_actor(tracks.times[k], tracks.positions[k], valid)
+        assert est.short == () and not assumed_fields(est.measured), est.measured
+        with pytest.raises(ActorError, match=r"RightHand: 25 valid sample\(s\)"):
+            estimate_actor(tracks.times[k], tracks.positions[k], valid, partial=False)
         for unseen, short in (([2], ()), ([1, 2], ("arms",)), ([3, 4], ("feet", "legs")),
                               ([1, 2, 3, 4], ("feet", "legs", "arms"))):
             valid = np.ones((n, 5), bool)
