@@ -192,7 +192,7 @@ def run_pipeline(points, work: Path, name: str, rotation=None):
     csv_path.write_text(format_positions_csv(times, points @ rot.T))
     out = work / name
     res = launch(ROOT / "graphs" / "positions.yaml", csv_path, out, timeout_s=600)
-    if res.returncode != 0:
+    if res.returncode not in (0, 3):      # 3: a degraded take, outputs written (launch.py)
         raise RuntimeError(f"{name}: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
     summary = json.loads((out / "summary.json").read_text())
     return read_run_effectors(out, summary, len(points), rot, on_frame_times=True), summary, out
@@ -214,7 +214,7 @@ def run_video_graph(demo: Path, calibration: Path, names, work: Path, frames: in
             f"renderer.out_dir={out}", "renderer.video=false", *sets]
     res = launch_graph(ROOT / "graphs" / "video.yaml", sets,
                        ["--record", str(log), "--topics", "triangulate/effectors"], timeout_s=900)
-    if res.returncode != 0:
+    if res.returncode not in (0, 3):      # 3: a degraded take, outputs written (launch.py)
         raise RuntimeError(f"{tag}: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
     tri = np.full((frames, 5, 3), np.nan)
     for m in read_log(str(log), {"triangulate/effectors"}):
