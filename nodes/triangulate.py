@@ -42,7 +42,13 @@ ambiguous), counted and logged at the end; a bystander never becomes the actor.
 The calibration (`calibration`) is read at the first pair, so a synthetic capture can write it in
 its setup. A calibration that is missing, unreadable or incomplete stops the node with a clear
 error (end of stream downstream, exit status 2: a configuration error is not respawned). A pair
-whose images do not have the calibrated size is an error naming the pair, counted and skipped.
+whose images do not have the calibrated size is an error naming the pair, counted and skipped;
+when it is a camera's first frame, the calibration does not fit the video and no frame could be
+triangulated: one error naming the file, the camera and both sizes, and the node stops with exit
+status 2 (the supervisor then stops the graph). At the end (pose), the take's faults are named
+(Node.fault, motion.capture.take_faults): runs of frames one camera gave no frame or no person
+for while the other saw the person, frames neither saw a person in; a take in which no frame
+could be triangulated is one error line with the commonest reasons, and exit status 1.
 """
 from __future__ import annotations
 
@@ -66,6 +72,12 @@ def _detector_param(spec) -> str:
     value = (params or {}).get("detector", "color")
     return value if isinstance(value, str) else "color"
 
+
+# A recorded take in which more than this share of the effectors both cameras saw are off the
+# epipolar line does not fit the calibration (the demo's six pairs, frame by frame: 1-13 % with their
+# own calibration; cam02+cam04 with cam01+cam03's 86 %, cam01+cam02 with cam03+cam04's 56 %).
+MAX_OFF_EPIPOLAR_SHARE = 0.5
+MIN_FIT_SAMPLES = 20
 
 # A frame's two views as the pose functions take them (motion.capture.pose.triangulate_pose_views' order).
 _VIEW_FIELDS = ("px", "conf", "reason", "kpx", "kconf")
@@ -177,6 +189,8 @@ class Triangulate(Node):
             self.take = None                            # left_right_window 0: every frame, held to the end
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
             self.follower = None                        # several people: motion.capture.people.ActorFollower
+            self.sources: dict[str, str] = {}           # each camera's video (CameraKeypoints.source)
+            self.view_missing: list[tuple] = []         # (frame, left's, right's whole-view reason or "")
             self.detectors = None
         elif self.p["detector"] == "aruco":
             self.detectors = [ArucoMarkerDetector(), ArucoMarkerDetector()]
@@ -220,9 +234,23 @@ class Triangulate(Node):
             else:
                 # Live: frame by frame; no take to measure the bone lengths over, each bone's from its first frames.
                 self.live = live_pose_triangulation(self.calib, self.p)
-        self.log.info("calibration %s: %dx%d px, baseline %.3f m, rms %.3f px", self.p["calibration"],
-                      *self.calib.cameras[0].size, self.calib.baseline(), self.calib.rms)
+        self.log.info("calibration %s: %dx%d px, baseline %.3f m, rms %s", self.p["calibration"],
+                      *self.calib.cameras[0].size, self.calib.baseline(),
+                      f"{self.calib.rms:.3f} px" if self.calib.rms > 0 else "unknown (not measured: an imported calibration)")
         return True
+
+    def _size_does_not_fit(self, side: str, source: str, got, calibrated) -> None:
+        """The first frame of a camera does not have the calibrated size: no frame can be
+        triangulated, so the node stops at once (exit 2: the supervisor stops the graph), said once."""
+        names = self.p["cameras"] or ["camera 1", "camera 2"]
+        name = names[0 if side == "left" else 1]
+        self.fatal = (f"{source} ({side} camera, calibrated as {name}): the image is {got[0]}x{got[1]} px but "
+                      f"{self.p['calibration']} was calibrated for {name} at {calibrated[0]}x{calibrated[1]} px; "
+                      "no frame can be triangulated (import the calibration with --image-size or --video "
+                      "NAME=FILE, python -m tools.calibrate import)")
+        self.log.error("%s", self.fatal)
+        self.report("failed", reason=self.fatal)
+        self.stopping = True
 
     def on_message(self, input_name: str, msg) -> None:
         if self.fatal is not None or (self.calib is None and not self._load_calibration()):
@@ -233,6 +261,9 @@ class Triangulate(Node):
         for side, img in (("left", msg.left), ("right", msg.right)):
             h, w = img.shape[:2]
             size = self.calib.cameras[0].size
+            if (w, h) != size and not self.pairs:
+                self._size_does_not_fit(side, f"{msg.source}, pair {msg.frame_index}", (w, h), size)
+                return
             if (w, h) != size:
                 raise ValueError(f"pair {msg.frame_index} ({msg.source}, topic {self._subs[input_name].topic} seq "
                                  f"{msg.seq}): the {side} image is {w}x{h} px but {self.p['calibration']} was "
@@ -256,6 +287,11 @@ class Triangulate(Node):
     def _on_keypoints(self, side: str, msg: CameraKeypoints) -> None:
         w, h = msg.image_width, msg.image_height
         size = self.calib.cameras[0 if side == "left" else 1].size
+        self.sources[side] = msg.source or self.sources.get(side, "")
+        if (w, h) != size and self.latest[side] < 0:
+            first = int(msg.frame_index[0]) if len(msg.frame_index) else 0
+            self._size_does_not_fit(side, f"{msg.source or 'unknown source'}, frame {first}", (w, h), size)
+            return
         if (w, h) != size:
             raise ValueError(f"{side} camera, frame {int(msg.frame_index[0]) if len(msg.frame_index) else '?'} "
                              f"({msg.source or 'unknown source'}): the image is {w}x{h} px but {self.p['calibration']} "
@@ -356,8 +392,45 @@ class Triangulate(Node):
                 held = iter(held)
                 results = [None if r is None else replace(r, positions=next(held)) for r in results]
                 self.log.info("bone lengths over the take: %s", _bone_lengths_text(lengths))
+        if self._calibration_does_not_fit(results):
+            return
         for (idx, got), r in zip(take, results):
             self._emit_pose(idx, got, r)
+
+    def _calibration_does_not_fit(self, results) -> bool:
+        """A recorded take most of whose effectors seen by both cameras are off the epipolar line
+        was not filmed by the calibrated cameras (a calibration of two others of the same image
+        size): nothing is published (no BVH of garbage), one error line, exit status 1."""
+        from motion.capture.pose import OFF_EPIPOLAR, REPROJECTION
+
+        st = np.array([r.status for r in results if r is not None]).reshape(-1)
+        seen = int(np.isin(st, (0, OFF_EPIPOLAR, REPROJECTION)).sum())
+        off = int((st == OFF_EPIPOLAR).sum())
+        if seen < MIN_FIT_SAMPLES or off <= MAX_OFF_EPIPOLAR_SHARE * seen:
+            return False
+        cams = " and ".join(self.p["cameras"]) if self.p["cameras"] else "its cameras 1 and 2"
+        self.nothing = (f"{self.sources.get('left', '?')} (left camera) and {self.sources.get('right', '?')} (right "
+                        f"camera) do not fit {self.p['calibration']} ({cams}): {off} of the {seen} effectors both "
+                        f"cameras saw are off the epipolar line by more than {self.p['max_epipolar_px']:g} px; "
+                        "nothing triangulated (a calibration of other cameras?)")
+        self.log.error("%s", self.nothing)
+        self.report("failed", reason=self.nothing, phase="flush")
+        return True
+
+    def _publish_take_or_frames(self) -> None:
+        """The whole-take work (left/right over the take, its bone lengths); when it cannot be done,
+        the frame-by-frame form (the live triangulation) instead, said as a fault of the take."""
+        take = list(self.take)
+        try:
+            self._publish_take()
+        except (ValueError, np.linalg.LinAlgError) as e:
+            if self.pairs:                  # frames already out: not a whole-take step that failed
+                raise
+            self.fault(f"the whole-take left/right decision and bone lengths failed ({type(e).__name__}: {e}); "
+                       f"the {len(take)} frames are triangulated frame by frame instead")
+            self.live = live_pose_triangulation(self.calib, self.p)
+            for idx, got in take:
+                self._emit_pose(idx, got)
 
     def _views(self, got: dict) -> dict:
         """Both views' fields (px, conf, reason, kpx, kconf) stacked left, right; a missing view all missing."""
@@ -402,6 +475,7 @@ class Triangulate(Node):
             status = np.full(5, NO_PARTNER, np.uint8)
         self.pairs += 1
         self.last_published = idx
+        self._note_views(idx, got, views)
         self.valid_count += valid
         for c in range(self.status_count.shape[0]):
             self.status_count[c] += status == c
@@ -418,6 +492,37 @@ class Triangulate(Node):
             reprojection_error=err[None], status=status[None], keypoint_names=names,
             left_keypoints_px=views["kpx"][0][None], right_keypoints_px=views["kpx"][1][None],
             left_keypoints_conf=views["kconf"][0][None], right_keypoints_conf=views["kconf"][1][None]))
+
+    def _note_views(self, idx: int, got: dict, views: dict) -> None:
+        """Each camera's whole-view reason for frame `idx` ("no frame", "no person" or "": it gave
+        a person), for the take's faults (motion.capture.take_faults)."""
+        from motion.capture.pose import NO_PERSON
+
+        why = ["no frame" if side not in got else "no person" if (views["reason"][v] == NO_PERSON).all() else ""
+               for v, side in enumerate(("left", "right"))]
+        self.view_missing.append((idx, *why))
+
+    def _report_faults(self) -> None:
+        """The take's faults (cameras that gave no frame or no person for a while), named with
+        file, camera and frames; and, when no frame could be triangulated, one line why."""
+        from motion.capture.take_faults import commonest_reasons, view_faults
+
+        names = [f"{self.sources.get(side) or 'unknown source'} ({side} camera)" for side in ("left", "right")]
+        # live (a trailing left/right window), detectors drop the frames they cannot keep up with by design
+        if self.view_missing and self.p["left_right_window"] == 0:
+            frames, left, right = zip(*self.view_missing)
+            for text in view_faults(frames, left, right, names):
+                self.fault(text)
+        if self.pairs and not self.valid_count.any():
+            counts = {}
+            for e, c in self.counts().items():
+                for k, v in c.items():
+                    if k != "valid":
+                        counts[k] = counts.get(k, 0) + v
+            self.nothing = (f"no frame could be triangulated: {self.pairs} frame(s) of {names[0]} and {names[1]}, "
+                            f"effectors missing for: {commonest_reasons(counts)}")
+            self.log.error("%s", self.nothing)
+            self.report("failed", reason=self.nothing, phase="flush")     # not respawned: it would see the same
 
     def counts(self) -> dict:
         """Per effector: pairs valid and invalid by reason."""
@@ -448,7 +553,7 @@ class Triangulate(Node):
         if getattr(self, "pose", False) and self.fatal is None and self.calib is not None:
             self._flush(everything=True)
             if self.take is not None and self.fatal is None:
-                self._publish_take()
+                self._publish_take_or_frames()
             if self.follower is not None:
                 c = self.follower.counts
                 self.log.info("actor followed in %d frame(s); lost in %d, ambiguous in %d, not chosen yet in %d "
@@ -460,6 +565,7 @@ class Triangulate(Node):
             if any(self.no_partner.values()):
                 self.log.warning("%d frame(s) of the left camera and %d of the right had no partner frame",
                                  self.no_partner["left"], self.no_partner["right"])
+            self._report_faults()
         if self.fatal is not None or not self.pairs:
             return
         parts = []
@@ -470,7 +576,9 @@ class Triangulate(Node):
 
     def serve(self) -> int:
         rc = super().serve()
-        return 2 if self.fatal is not None and rc == 0 else rc
+        if rc == 0 and self.fatal is not None:
+            return 2
+        return 1 if rc == 0 and getattr(self, "nothing", None) else rc
 
 
 if __name__ == "__main__":

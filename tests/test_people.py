@@ -219,7 +219,7 @@ def test_video_graph_follows_the_actor_on_composited_takes_and_a_person_matching
                                timeout=600)
     assert res.returncode != 0, log[-3000:]
     assert "person=4: frame 0" in log and "0: left box" in log, log[-3000:]
-    assert not (tmp_path / "bad" / "motion.formats.bvh").exists()
+    assert not (tmp_path / "bad" / "motion.bvh").exists()
     res, log = run_video_graph(left, right, calib, tmp_path / "out", *people, timeout=900)
     assert res.returncode == 0, log[-4000:]
     assert "people seen by both cameras: 0: left box" in log
