@@ -7,6 +7,7 @@ import numpy as np
 
 from bus.params import Param
 from msgs import EffectorFrame, Flag, JointFrame
+from msgs.types import KeypointFrame
 
 # The offline block size every filtering node publishes in (results do not depend on it).
 BLOCK_PARAM = Param(int, 240, "offline: frames per published message (live: one)")
@@ -26,6 +27,14 @@ def effector_frame(stamps, positions, valid, confidence=None, flags=None, scale=
     return EffectorFrame(stamp=float(stamps[0]) if n else 0.0, stamps=stamps, positions=positions, valid=valid,
                          confidence=np.asarray(confidence, dtype=np.float32), flags=np.asarray(flags, dtype=np.uint8),
                          scale=float(scale), source=source, character=character)
+
+
+def keypoint_frame(names, stamps, positions, valid, confidence=None, flags=None, scale=float("nan"),
+                   source: str = "", character: str = "") -> KeypointFrame:
+    """A KeypointFrame of the K named points from arrays, as effector_frame (invalid positions NaN)."""
+    e = effector_frame(stamps, positions, valid, confidence, flags, scale, source, character)
+    return KeypointFrame(stamp=e.stamp, names=list(names), stamps=e.stamps, positions=e.positions, valid=e.valid,
+                         confidence=e.confidence, flags=e.flags, scale=e.scale, source=source, character=character)
 
 
 def joint_frame(stamps, values, valid, flags=None, scale=float("nan"), names=None, character: str = "") -> JointFrame:
@@ -82,12 +91,55 @@ def blocks(n: int, size: int):
 
 
 def publish_effector_blocks(node, output: str, block: int, stamps, positions, valid, confidence=None, flags=None,
-                            scale=float("nan"), source: str = "", character: str = "") -> None:
-    """Publish a whole clip of effectors on `output` as messages of `block` frames (<= 0: one)."""
+                            scale=float("nan"), source: str = "", character: str = "", names=None) -> None:
+    """Publish a whole clip of effectors on `output` as messages of `block` frames (<= 0: one).
+
+    `names` (the K point names of a KeypointFrame input, see point_inputs): the clip is K points;
+    each block goes out whole on `keypoints` and its five end-effectors on `output`."""
     for sl in blocks(len(stamps), block):
-        node.publish(output, effector_frame(stamps[sl], positions[sl], valid[sl],
-                                            None if confidence is None else confidence[sl],
-                                            None if flags is None else flags[sl], scale, source, character))
+        conf, flg = None if confidence is None else confidence[sl], None if flags is None else flags[sl]
+        if names is not None:
+            node.publish("keypoints", keypoint_frame(names, stamps[sl], positions[sl], valid[sl], conf, flg, scale,
+                                                     source, character))
+            conf, flg = None if conf is None else conf[:, :5], None if flg is None else flg[:, :5]
+        node.publish(output, effector_frame(stamps[sl], positions[sl][:, :5], valid[sl][:, :5], conf, flg, scale,
+                                            source, character))
+
+
+def _wired_inputs(spec) -> set:
+    """The input names a node spec connects (a graph's node, a process spec dict, or None: none known)."""
+    if spec is None:
+        return set()
+    inputs = spec.get("inputs") if isinstance(spec, dict) else getattr(spec, "inputs", None)
+    return set(inputs or ())
+
+
+# The filtering stages (outlier_filter, scaler, length_check, spline_fitter) take either the five
+# end-effectors (`effectors`, the seed) or K named body points (`keypoints`, the whole body: the
+# five first); with `keypoints` in, each publishes the K points on `keypoints` and their first
+# five on `effectors` (for the five's consumers: the seed's IK, the renderer's curves and flags).
+POINT_OUTPUTS = {"effectors": EffectorFrame, "keypoints": KeypointFrame}
+
+
+def point_inputs(spec) -> dict:
+    """A filtering stage's input declaration for `spec`: `keypoints` (KeypointFrame) when the graph
+    connects it, else `effectors` (EffectorFrame)."""
+    if "keypoints" in _wired_inputs(spec):
+        return {"keypoints": (KeypointFrame, True)}
+    return {"effectors": (EffectorFrame, True)}
+
+
+def point_names(msg):
+    """The K point names of a KeypointFrame (checked: the five effectors first), None for an EffectorFrame."""
+    if not isinstance(msg, KeypointFrame):
+        return None
+    from motion.body.model import EFFECTORS
+
+    names = list(msg.names)
+    if tuple(names[:5]) != tuple(EFFECTORS) or len(set(names)) != len(names) or len(names) != msg.positions.shape[1]:
+        raise ValueError(f"KeypointFrame names {names}: expected {len(msg.positions[0]) if len(msg.positions) else 'K'} "
+                         f"distinct names, the five effectors {list(EFFECTORS)} first")
+    return names
 
 
 DEFAULT_CHARACTER = str(Path(__file__).resolve().parents[1] / "characters" / "default.yaml")
@@ -100,16 +152,45 @@ def character_param(doc: str = "character YAML, or auto: the body the scaler est
     return Param(str, AUTO, doc)
 
 
-def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", heading_deg=float("nan")) -> str:
+def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", heading_deg=float("nan"),
+              full_body=None) -> str:
     """The `character` field of EffectorFrame/JointFrame: the body the values are on (JSON);
-    `heading_deg` (only when the scaler turned the take) the turn about +Y it applied."""
+    `heading_deg` (only when the scaler turned the take) the turn about +Y it applied; `full_body`
+    (a motion.body.full.FullBody, only with whole-body keypoints) the skeleton's bone lengths on the
+    character, with which fields were measured."""
     import json
 
     body = {"character": character.to_dict(), "actor": None if actor is None else actor.to_dict(),
             "noise_m": None if not np.isfinite(noise_m) else float(noise_m), "retarget": retarget}
     if np.isfinite(heading_deg):
         body["heading_deg"] = float(heading_deg)
+    if full_body is not None:
+        body["full_body"] = full_body.to_dict()
+        body["full_body_measured"] = list(full_body.measured)
     return json.dumps(body, sort_keys=True)
+
+
+def scaled_full_body(body, scale: float):
+    """A motion.body.full.FullBody with every length times `scale` (the actor's put on a character)."""
+    if scale == 1.0:
+        return body
+    from dataclasses import replace
+
+    return replace(body, **{k: float(v) * scale for k, v in body.to_dict().items() if k != "measured"})
+
+
+def full_body_of(body: dict | None, where: str = "message field character"):
+    """The motion.body.full.FullBody of a parsed body (parse_body), or None when it carries none."""
+    if body is None or body.get("full_body") is None:
+        return None
+    from motion.body.full import FullBody
+
+    from dataclasses import replace
+
+    try:
+        return replace(FullBody.from_dict(body["full_body"]), measured=tuple(body.get("full_body_measured") or ()))
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{where}.full_body: not a full body ({e})") from None
 
 
 def parse_body(text: str, where: str = "message field character") -> dict | None:
@@ -128,7 +209,8 @@ def parse_body(text: str, where: str = "message field character") -> dict | None
                 "actor": None if d.get("actor") is None else Character.from_mapping(d["actor"], f"{where}.actor"),
                 "noise_m": float("nan") if d.get("noise_m") is None else float(d["noise_m"]),
                 "retarget": str(d.get("retarget", "")),
-                "heading_deg": float("nan") if d.get("heading_deg") is None else float(d["heading_deg"])}
+                "heading_deg": float("nan") if d.get("heading_deg") is None else float(d["heading_deg"]),
+                "full_body": d.get("full_body"), "full_body_measured": list(d.get("full_body_measured") or [])}
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(f"{where}: not a body description ({e})") from None
     return body
@@ -165,19 +247,44 @@ class CharacterSource:
         return self.character
 
 
-def load_character(path: str):
-    """A character YAML (safe_load) -> motion.body.model.Character; errors name the file."""
+def _character_mapping(path: str):
+    """A character YAML's mapping (safe_load); errors name the file."""
     import yaml
-
-    from motion.body.model import Character
 
     if path == AUTO:
         raise ValueError("character: 'auto' is the body the scaler estimates, not a file")
     try:
         with open(path) as f:
-            data = yaml.safe_load(f)
+            return yaml.safe_load(f)
     except OSError as e:
         raise ValueError(f"{path}: cannot read the character file ({e.strerror})") from None
     except yaml.YAMLError as e:
         raise ValueError(f"{path}: not valid YAML ({e})") from None
+
+
+# A character YAML's section of the full body's bone lengths (actor.yaml writes it when the take
+# had whole-body keypoints); the 15-DOF body's fields are the rest.
+FULL_BODY_KEY = "full_body"
+
+
+def load_character(path: str):
+    """A character YAML -> motion.body.model.Character (its `full_body:` section aside); errors name the file."""
+    from motion.body.model import Character
+
+    data = _character_mapping(path)
+    if isinstance(data, dict):
+        data = {k: v for k, v in data.items() if k != FULL_BODY_KEY}
     return Character.from_mapping(data, path)
+
+
+def load_full_body(path: str):
+    """The `full_body:` section of a character YAML as a motion.body.full.FullBody, None when it has none."""
+    data = _character_mapping(path)
+    if not isinstance(data, dict) or data.get(FULL_BODY_KEY) is None:
+        return None
+    from motion.body.full import FullBody
+
+    try:
+        return FullBody.from_dict(data[FULL_BODY_KEY])
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{path}: {FULL_BODY_KEY}: not the full body's bone lengths ({e})") from None

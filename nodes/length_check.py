@@ -8,6 +8,13 @@ measured, e.g. a named actor file): pulled onto the reach sphere, flag CLAMPED, 
 Farther: flag LENGTH, invalid, as the seed does. `character: auto` checks against the body in
 the messages (the estimated actor, or the scaler's named character). Stateless per frame, so
 live and offline are the same.
+
+With whole-body keypoints in (`keypoints`, nodes.common.point_inputs), the five are checked as
+above and every bone as well (motion.body.lengths.check_bone_lengths: upper arms, forearms,
+thighs, shins, the shoulders' and hips' widths against the full body in the messages, the take's
+own): a bone off its length by more than `bone_tolerance` of it (and by more than the clamp
+tolerance) rejects its far point (flag LENGTH, invalid), both points of a width; counted per bone
+in the log at the end. Published whole on `keypoints`, the five on `effectors`.
 """
 from __future__ import annotations
 
@@ -17,7 +24,8 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame, Flag
 
-from .common import CharacterSource, character_param, effector_frame, sanitize_effectors
+from .common import (POINT_OUTPUTS, CharacterSource, character_param, full_body_of, point_inputs, point_names,
+                     publish_effector_blocks, sanitize_effectors)
 
 
 class LengthCheck(Node):
@@ -25,17 +33,26 @@ class LengthCheck(Node):
 
     type_name = "length_check"
     inputs = {"effectors": EffectorFrame}
-    outputs = {"effectors": EffectorFrame}
+    outputs = POINT_OUTPUTS
     params = {
         "character": character_param(),
         "noise_sigmas": Param(float, 3.0, "clamp (not reject) up to this many sigma of the measured jitter"),
         "min_tolerance_m": Param(float, 0.005, "the smallest clamp tolerance (m)"),
         "unknown_noise_tolerance_m": Param(float, 0.03, "the clamp tolerance when no jitter was measured (m)"),
+        "bone_tolerance": Param(float, 0.25, "keypoints: a bone off its length by more than this fraction of it "
+                                             "rejects its far point"),
     }
+
+    @classmethod
+    def input_types(cls, spec=None) -> dict:
+        return point_inputs(spec)
 
     def setup(self) -> None:
         self.character = CharacterSource(self.p["character"])
-        for k in ("noise_sigmas", "min_tolerance_m", "unknown_noise_tolerance_m"):
+        self.bones_text, self.bones = "", None    # the full body's bone lengths, per body text
+        self.bone_rejections: dict[str, int] = {}
+        self.said_no_bones = False
+        for k in ("noise_sigmas", "min_tolerance_m", "unknown_noise_tolerance_m", "bone_tolerance"):
             if not (np.isfinite(self.p[k]) and self.p[k] >= 0):
                 raise ValueError(f"{k}: expected a number >= 0, got {self.p[k]!r}")
 
@@ -48,16 +65,47 @@ class LengthCheck(Node):
         return clamp_tolerance(noise, self.p["noise_sigmas"], self.p["min_tolerance_m"],
                                self.p["unknown_noise_tolerance_m"])
 
+    def _bone_lengths(self) -> dict | None:
+        """The bone lengths of the full body in the last body text (None: it carries none)."""
+        if self.character.body_text != self.bones_text:
+            from motion.body.lengths import bone_lengths_of_body
+
+            full = full_body_of(self.character.body)
+            self.bones_text, self.bones = self.character.body_text, None if full is None else bone_lengths_of_body(full)
+        return self.bones
+
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
-        from motion.body.lengths import clamp_limb_lengths
+        from motion.body.lengths import check_bone_lengths, clamp_limb_lengths
 
         self.character.update(msg)
+        names = point_names(msg)
         pos, valid, flags = sanitize_effectors(msg)
-        pos, clamped, bad = clamp_limb_lengths(pos, valid, self.character.get(self.log), self.tolerance_m(msg))
-        flags[bad] = Flag.LENGTH
-        flags[clamped] = Flag.CLAMPED
-        self.publish("effectors", effector_frame(msg.stamps, pos, valid & ~bad, msg.confidence, flags, msg.scale,
-                                                 msg.source, msg.character))
+        tol = self.tolerance_m(msg)
+        pos5, clamped, bad = clamp_limb_lengths(pos[:, :5], valid[:, :5], self.character.get(self.log), tol)
+        pos[:, :5] = pos5
+        flags[:, :5][bad] = Flag.LENGTH
+        flags[:, :5][clamped] = Flag.CLAMPED
+        valid[:, :5] &= ~bad
+        if names is not None:
+            bones = self._bone_lengths()
+            if bones is None:
+                if not self.said_no_bones:
+                    self.log.warning("keypoints without a full body in the messages (no scaler upstream?): "
+                                     "the bones are not checked")
+                    self.said_no_bones = True
+            else:
+                off, counts = check_bone_lengths(pos, valid, names, bones, self.p["bone_tolerance"], tol)
+                flags[off] = Flag.LENGTH
+                valid &= ~off
+                for k, v in counts.items():
+                    self.bone_rejections[k] = self.bone_rejections.get(k, 0) + v
+        publish_effector_blocks(self, "effectors", 0, np.asarray(msg.stamps), pos, valid, msg.confidence, flags,
+                                msg.scale, msg.source, msg.character, names)
+
+    def on_end(self) -> None:
+        if self.bone_rejections:
+            self.log.info("bones off their length (far point rejected): %s",
+                          ", ".join(f"{k} {v}" for k, v in self.bone_rejections.items()))
 
 
 if __name__ == "__main__":

@@ -1,5 +1,9 @@
 """outlier_filter: marks samples far from their effector's trajectory invalid (motion.curves.outliers).
 
+Its input is the five end-effectors (`effectors`) or K named body points (`keypoints`, a
+KeypointFrame: every point filtered alike, published whole on `keypoints` and its five first on
+`effectors`; nodes.common.point_inputs).
+
 Offline (default) it detects over the whole clip at end of stream, so the result does not depend
 on how the stream was cut into messages. Live it keeps a sliding window of the last `window_s`
 seconds and decides a frame once it is `settle` frames behind the newest one (the samples that
@@ -20,15 +24,20 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame, Flag
 
-from .common import BLOCK_PARAM, ClipBuffer, effector_frame, publish_effector_blocks, sanitize_effectors
+from .common import (BLOCK_PARAM, POINT_OUTPUTS, ClipBuffer, point_inputs, point_names, publish_effector_blocks,
+                     sanitize_effectors)
 
 
 class OutlierFilter(Node):
-    """Robust per-effector outlier detection, bursts included."""
+    """Robust per-effector outlier detection, bursts included (each of K points alike: `keypoints`)."""
 
     type_name = "outlier_filter"
     inputs = {"effectors": EffectorFrame}
-    outputs = {"effectors": EffectorFrame}
+    outputs = POINT_OUTPUTS
+
+    @classmethod
+    def input_types(cls, spec=None) -> dict:
+        return point_inputs(spec)
     params = {
         "max_burst": Param(int, 4, "longest run of consecutive wrong frames to catch"),
         "n_sigma": Param(float, 5.0, "threshold on residual / robust noise scale"),
@@ -45,6 +54,7 @@ class OutlierFilter(Node):
 
         self.buf = ClipBuffer()
         self.scale, self.source = float("nan"), ""
+        self.names = None     # the K point names of a keypoints input (None: the five effectors)
         self.kw = {k: self.p[k] for k in ("max_burst", "n_sigma", "floor_m", "reference_cutoff_hz")}
         self.settle = settle_lag_samples(self.p["max_burst"])
         self.stride = max(1, self.p["stride"])
@@ -61,7 +71,7 @@ class OutlierFilter(Node):
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, flags = sanitize_effectors(msg)
-        self.scale, self.source = msg.scale, msg.source
+        self.scale, self.source, self.names = msg.scale, msg.source, point_names(msg)
         if not self.p["live"]:
             self.buf.add(stamps=msg.stamps, positions=pos, valid=valid, flags=flags, confidence=msg.confidence)
             return
@@ -90,8 +100,8 @@ class OutlierFilter(Node):
             bad = mask[k]
             f = f.copy()
             f[bad] = Flag.OUTLIER
-            self.publish("effectors", effector_frame(t[k:k + 1], p[None], (v & ~bad)[None], c[None], f[None],
-                                                     self.scale, self.source))
+            publish_effector_blocks(self, "effectors", 1, t[k:k + 1], p[None], (v & ~bad)[None], c[None], f[None],
+                                    self.scale, self.source, names=self.names)
         self.next_out = upto
 
     def on_end(self) -> None:
@@ -106,7 +116,8 @@ class OutlierFilter(Node):
         valid = valid & ~mask
         flags[mask] = Flag.OUTLIER
         self.log.info("%d outlier sample(s) in %d frames", int(mask.sum()), len(t))
-        publish_effector_blocks(self, "effectors", self.p["block"], t, pos, valid, conf, flags, self.scale, self.source)
+        publish_effector_blocks(self, "effectors", self.p["block"], t, pos, valid, conf, flags, self.scale, self.source,
+                                names=self.names)
 
 
 if __name__ == "__main__":

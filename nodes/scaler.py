@@ -34,8 +34,8 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame
 
-from .common import (AUTO, BLOCK_PARAM, ClipBuffer, body_json, character_param, load_character,
-                     publish_effector_blocks, sanitize_effectors)
+from .common import (AUTO, BLOCK_PARAM, POINT_OUTPUTS, ClipBuffer, body_json, character_param, load_character,
+                     load_full_body, point_inputs, scaled_full_body, point_names, publish_effector_blocks, sanitize_effectors)
 
 
 # Live: a warm-up too sparse for the body is tried again after this much more of the stream (each
@@ -48,7 +48,11 @@ class Scaler(Node):
 
     type_name = "scaler"
     inputs = {"effectors": EffectorFrame}
-    outputs = {"effectors": EffectorFrame}
+    outputs = POINT_OUTPUTS
+
+    @classmethod
+    def input_types(cls, spec=None) -> dict:
+        return point_inputs(spec)
     params = {
         "character": character_param("character YAML, or auto: the actor's own body estimated from the tracks"),
         "retarget": Param(str, "limbs", "a named character: per-limb reach (limbs), the actor's joint angles (pose) "
@@ -66,6 +70,10 @@ class Scaler(Node):
         self.named = None if self.p["character"] == AUTO else load_character(self.p["character"])
         self.buf = ClipBuffer()
         self.actor = load_character(self.p["actor"]) if self.p["actor"] else None
+        # keypoints in: the full body's bone lengths (motion.body.full.FullBody), the actor file's
+        # `full_body:` or estimated with the actor's body (over the take, or the warm-up live)
+        self.full_body = load_full_body(self.p["actor"]) if self.p["actor"] else None
+        self.names = None
         if self.actor is not None and self.p["actor_head_height"] > 0:
             from dataclasses import replace
 
@@ -92,12 +100,14 @@ class Scaler(Node):
             self.character = self.named
             actor_h = self.actor.head_height if self.actor is not None else self.p["actor_head_height"]
             self.scale = head_height_scale(self.named.head_height, actor_h)
-            self.mode = self.p["retarget"] if self.actor is not None else "head_height"
+            self.mode = self.p["retarget"] if self.actor is not None and self.names is None else "head_height"
             if self.mode != self.p["retarget"]:
-                self.log.warning("retarget: the actor's limbs are not known (actor_head_height without an actor "
-                                 "file): head_height scaling")
+                self.log.warning("retarget: %s: head_height scaling", "the whole body's points are scaled alike "
+                                 "(no per-limb retarget of the full body)" if self.names is not None else
+                                 "the actor's limbs are not known (actor_head_height without an actor file)")
         noise = noise_on_character(self.noise, self.actor, self.named, self.scale, self.mode)
-        self.body = body_json(self.character, self.actor, noise, self.mode or AUTO, self.heading_deg)
+        full = None if self.full_body is None or self.names is None else scaled_full_body(self.full_body, self.scale)
+        self.body = body_json(self.character, self.actor, noise, self.mode or AUTO, self.heading_deg, full)
         self.ready = True
 
     def _heading_known(self) -> bool:
@@ -124,11 +134,26 @@ class Scaler(Node):
             self._prepare()
 
     def _estimate(self, t, pos, valid) -> None:
-        """The actor's body from the buffered take (`pos` already turned by the heading)."""
-        from motion.body.actor import estimate_actor
+        """The actor's body from the buffered take (`pos` already turned by the heading); with keypoints
+        also the full body's bone lengths (motion.body.full.estimate_full_body)."""
+        from motion.body.actor import ActorError, estimate_actor
 
+        if self.names is not None and self.full_body is None:
+            from motion.body.full import FullBodyError, estimate_full_body
+
+            try:
+                self.full_body = estimate_full_body(pos, valid, self.names)
+            except FullBodyError as e:
+                raise ActorError(f"the full body: {e}") from None
+            assumed = [f for f in self.full_body.to_dict() if f not in self.full_body.measured]
+            self.log.info("full body: %s%s", ", ".join(f"{k} {v:.3f}" for k, v in self.full_body.to_dict().items()),
+                          f"; not seen in the take, from the priors scaled by what was: {', '.join(assumed)}"
+                          if assumed else "")
+        if self.actor is not None:       # known (an actor file): only the full body was missing
+            self._prepare()
+            return
         h = self.p["actor_head_height"] if self.p["actor_head_height"] > 0 else None
-        est = estimate_actor(t, pos, valid, head_height=h)
+        est = estimate_actor(t, pos[:, :5], valid[:, :5], head_height=h)
         self.actor = est.character
         self.noise = float(np.nanmax(est.noise_m[1:])) if np.isfinite(est.noise_m[1:]).any() else float("nan")
         self._prepare()
@@ -142,19 +167,24 @@ class Scaler(Node):
 
         if self.named is None:
             out = pos                     # character auto: the actor is the character
-        elif self.actor is None:
-            out = pos * self.scale        # only the actor's height is known
+        elif self.actor is None or self.mode == "head_height":
+            out = pos * self.scale        # only the actor's height is known, or every point alike
         elif self.mode == "pose":         # the IK's θ1 carried along the stream, as the IK node does
             out, _, self.theta1 = retarget_pose(pos, self.actor, self.named, self.theta1)
         else:
             out, _ = retarget_positions(pos, self.actor, self.named, self.mode)
         publish_effector_blocks(self, "effectors", 1 if self.p["live"] else self.p["block"], t, out, valid, conf,
-                                flags, self.scale, self.source, self.body)
+                                flags, self.scale, self.source, self.body, self.names)
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, flags = sanitize_effectors(msg)
         self.source = msg.source
-        if self.ready and self._heading_known():
+        if self.names is None and point_names(msg) is not None:
+            self.names = point_names(msg)
+            if self.ready and self.full_body is None:
+                self.ready = False        # the actor file has no full_body: measured with the heading/warm-up
+            elif self.ready:
+                self._prepare()           # the body text gains the file's full body        if self.ready and self._heading_known():
             self._publish(msg.stamps, self._turn(pos), valid, msg.confidence, flags)
             return
         if len(msg.stamps) == 0:

@@ -1,7 +1,8 @@
 """spline_fitter: cubic smoothing B-splines through the valid samples, gaps bridged (motion.curves.splines).
 
 Offline (default) it fits the whole clip at end of stream (motion.curves.splines.fit_positions), bridging
-gaps up to `max_gap_s`, and evaluates the fit at the input's own times (`rate_hz` 0: one output
+gaps up to `max_gap_s` (each of K named body points alike with a `keypoints` input:
+nodes.common.point_inputs), and evaluates the fit at the input's own times (`rate_hz` 0: one output
 frame per input frame, the times the live form uses too) or on a uniform grid at `rate_hz`.
 Live it runs motion.curves.splines.LaggedSplineFitter: each frame leaves `lag_s` seconds late, fitted
 from the samples in [t - history_s, t + lag_s], at the input's own times, one frame per message.
@@ -21,7 +22,8 @@ from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame
 
-from .common import BLOCK_PARAM, ClipBuffer, effector_frame, publish_effector_blocks, sanitize_effectors
+from .common import BLOCK_PARAM, POINT_OUTPUTS, ClipBuffer, point_inputs, point_names, publish_effector_blocks, \
+    sanitize_effectors
 
 
 # The live form's smoothing when cutoff_hz is 0 (see the module docstring).
@@ -33,7 +35,11 @@ class SplineFitter(Node):
 
     type_name = "spline_fitter"
     inputs = {"effectors": EffectorFrame}
-    outputs = {"effectors": EffectorFrame}
+    outputs = POINT_OUTPUTS
+
+    @classmethod
+    def input_types(cls, spec=None) -> dict:
+        return point_inputs(spec)
     params = {
         "rate_hz": Param(float, 0.0, "offline output rate; 0 = at the input's own times"),
         "cutoff_hz": Param(float, 0.0, "smoothing cut-off (Hz); 0 = GCV offline, LIVE_CUTOFF_HZ live"),
@@ -49,6 +55,7 @@ class SplineFitter(Node):
 
         self.buf = ClipBuffer()
         self.scale, self.source = float("nan"), ""
+        self.names = None     # the K point names of a keypoints input (None: the five effectors)
         self.character = ""   # the body description, passed on (nodes.common.body_json)
         cutoff = self.p["cutoff_hz"] or (LIVE_CUTOFF_HZ if self.p["live"] else None)
         self.smooth = {"smoothing": "gcv", "cutoff_hz": cutoff}
@@ -57,19 +64,19 @@ class SplineFitter(Node):
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, _ = sanitize_effectors(msg)
-        self.scale, self.source = msg.scale, msg.source
+        self.scale, self.source, self.names = msg.scale, msg.source, point_names(msg)
         self.character = msg.character or self.character
         if self.fitter is None:
             self.buf.add(stamps=msg.stamps, positions=pos, valid=valid)
             return
         for i in range(len(msg.stamps)):
-            self._publish_live(self.fitter.push(msg.stamps[i], pos[i].reshape(15), np.repeat(valid[i], 3)))
+            self._publish_live(self.fitter.push(msg.stamps[i], pos[i].reshape(-1), np.repeat(valid[i], 3)))
 
     def _publish_live(self, outputs) -> None:
         for t, fitted, ok in outputs:
-            ok5 = np.asarray(ok).reshape(5, 3).all(axis=1)
-            self.publish("effectors", effector_frame([t], fitted.reshape(1, 5, 3), ok5[None], scale=self.scale,
-                                                     source=self.source, character=self.character))
+            ok_k = np.asarray(ok).reshape(-1, 3).all(axis=1)
+            publish_effector_blocks(self, "effectors", 1, np.array([t]), fitted.reshape(1, -1, 3), ok_k[None],
+                                    scale=self.scale, source=self.source, character=self.character, names=self.names)
 
     def on_end(self) -> None:
         if self.fitter is not None:
@@ -83,7 +90,7 @@ class SplineFitter(Node):
         grid = resample_uniform(t, self.p["rate_hz"]) if self.p["rate_hz"] > 0 and len(t) > 1 else t
         fitted, ok = fit_positions(t, pos, valid, grid, max_gap_s=self.p["max_gap_s"], **self.smooth)
         publish_effector_blocks(self, "effectors", self.p["block"], grid, fitted, ok, scale=self.scale,
-                                source=self.source, character=self.character)
+                                source=self.source, character=self.character, names=self.names)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,10 @@ poorly: over the whole take the take's lengths, live each bone's median over the
 frames it is seen whole in, then fixed, each logged when known). Its `detections` output is then a PoseDetections: both views' effectors and keypoints
 (shoulders and hips too), with the swaps undone, and per effector why it is not triangulated (not
 detected in the left or right view and why, no partner frame, off the epipolar line, reprojection
-error). The join buffers at most `max_pending` frames:
+error). Its `keypoints` output (a KeypointFrame) carries the five effectors and the whole-body
+points triangulated from the same views (motion.capture.pose.body_points_of: shoulders, elbows,
+hips, knees, nose and ears, in the conventions' order; one not triangulated is missing, NaN, never
+zero), for the full body's stages. The join buffers at most `max_pending` frames:
 the streams come in frame order, so a frame still waiting when the other camera has gone past it
 (or has ended, or the buffer is full) has no partner; it is published all missing (status "no
 partner frame"), counted and reported.
@@ -43,11 +46,12 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
+from motion.body.model import EFFECTORS
 from motion.capture.stereo import INVALID_REASONS, triangulate_pair
 from msgs import EffectorFrame, Flag, StereoDetections, StereoFrame
-from msgs.types import CameraKeypoints, PoseDetections
+from msgs.types import CameraKeypoints, KeypointFrame, PoseDetections
 
-from .common import effector_frame
+from .common import effector_frame, keypoint_frame
 
 
 def _detector_param(spec) -> str:
@@ -121,7 +125,7 @@ class Triangulate(Node):
     @classmethod
     def output_types(cls, spec=None) -> dict:
         if _detector_param(spec) == "pose":
-            return {"effectors": EffectorFrame, "detections": PoseDetections}
+            return {"effectors": EffectorFrame, "keypoints": KeypointFrame, "detections": PoseDetections}
         return super().output_types(spec)
 
     def setup(self) -> None:
@@ -149,6 +153,7 @@ class Triangulate(Node):
             self.last_published = -1
             self.no_partner = {"left": 0, "right": 0}   # frames of that camera without the other's
             self.status_count = np.zeros((len(PAIR_STATUS), 5), np.int64)
+            self.body_valid_count = np.zeros(11, np.int64)  # frames each whole-body point was triangulated
             self.live = None                            # motion.capture.pose.LivePoseTriangulation (at load)
             self.take = None                            # left_right_window 0: every frame, held to the end
             self.group = None                           # the calibration as a CameraGroup (at load)
@@ -303,8 +308,12 @@ class Triangulate(Node):
                 held = iter(held)
                 results = [None if r is None else replace(r, positions=next(held)) for r in results]
                 self.log.info("bone lengths over the take: %s", _bone_lengths_text(lengths))
+        from motion.capture.pose import body_points_of
+
+        body = body_points_of(self.group, [r for r in results if r is not None], self.p["max_reprojection_px"])
+        body = iter(zip(*body))
         for (idx, got), r in zip(take, results):
-            self._emit_pose(idx, got, r)
+            self._emit_pose(idx, got, r, None if r is None else next(body))
 
     def _views(self, got: dict) -> dict:
         """Both views' fields (px, conf, reason, kpx, kconf) stacked left, right; a missing view all missing."""
@@ -327,8 +336,10 @@ class Triangulate(Node):
                           _bone_lengths_text(bones.lengths))
         return r
 
-    def _emit_pose(self, idx: int, got: dict, result=None) -> None:
-        from motion.capture.pose import KEYPOINT_NAMES, NO_PARTNER
+    def _emit_pose(self, idx: int, got: dict, result=None, body=None) -> None:
+        """Publish one frame: its effectors, its keypoints (the effectors, then the whole-body points:
+        `body` (points, valid, confidence) as body_points_of gives them, computed here when None) and its detections."""
+        from motion.capture.pose import BODY_POINT_KEYPOINTS, KEYPOINT_NAMES, NO_PARTNER, body_points_of
 
         stamp = got["left"]["stamp"] if "left" in got else got["right"]["stamp"]
         if len(got) == 2:
@@ -337,6 +348,8 @@ class Triangulate(Node):
             views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
             for v, side in enumerate(("left", "right")):
                 self.swaps[side] += bool(r.swapped[v].any())
+            if body is None:
+                body = tuple(a[0] for a in body_points_of(self.group, [r], self.p["max_reprojection_px"]))
         else:
             views = self._views(got)
             side = next(iter(got))
@@ -347,6 +360,8 @@ class Triangulate(Node):
             positions, valid = np.full((5, 3), np.nan), np.zeros(5, bool)
             conf, err = np.zeros(5, np.float32), np.full(5, np.nan)
             status = np.full(5, NO_PARTNER, np.uint8)
+            nb = len(BODY_POINT_KEYPOINTS)
+            body = (np.full((nb, 3), np.nan), np.zeros(nb, bool), np.zeros(nb, np.float32))
         self.pairs += 1
         self.last_published = idx
         self.valid_count += valid
@@ -355,6 +370,13 @@ class Triangulate(Node):
         stamps = np.array([stamp])
         flags = np.where(valid, Flag.OK, Flag.MISSING).astype(np.uint8)
         self.publish("effectors", effector_frame(stamps, positions[None], valid[None], conf[None], flags[None],
+                                                 source="pose"))
+        self.body_valid_count += body[1]
+        kvalid = np.r_[valid, body[1]]
+        self.publish("keypoints", keypoint_frame(EFFECTORS + tuple(BODY_POINT_KEYPOINTS), stamps,
+                                                 np.vstack([positions, body[0]])[None], kvalid[None],
+                                                 np.r_[conf, body[2]][None],
+                                                 np.where(kvalid, Flag.OK, Flag.MISSING).astype(np.uint8)[None],
                                                  source="pose"))
         names = next(iter(got.values()))["names"] or list(KEYPOINT_NAMES)
         self.publish("detections", PoseDetections(
@@ -368,8 +390,6 @@ class Triangulate(Node):
 
     def counts(self) -> dict:
         """Per effector: pairs valid and invalid by reason."""
-        from motion.body.model import EFFECTORS
-
         if getattr(self, "pose", False):
             from motion.capture.pose import PAIR_STATUS
 
@@ -397,6 +417,11 @@ class Triangulate(Node):
             if self.p["left_right"] and self.pairs:
                 self.log.info("left/right labels exchanged (hands or feet) in %d frame(s) of the left camera and "
                               "%d of the right", self.swaps["left"], self.swaps["right"])
+            if self.pairs:
+                from motion.capture.pose import BODY_POINT_KEYPOINTS
+
+                self.log.info("whole-body points triangulated per frame: %s", ", ".join(
+                    f"{n} {c}/{self.pairs}" for n, c in zip(BODY_POINT_KEYPOINTS, self.body_valid_count)))
             if any(self.no_partner.values()):
                 self.log.warning("%d frame(s) of the left camera and %d of the right had no partner frame",
                                  self.no_partner["left"], self.no_partner["right"])

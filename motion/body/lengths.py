@@ -14,6 +14,13 @@ beyond reach. An effector beyond its limb's reach by at most ``tolerance_m`` (th
 from the measured jitter of the tracks, ``motion.body.actor.noise_per_effector``: a few sigma) is
 pulled radially onto the reach sphere and flagged clamped (still valid); beyond that it is
 rejected, as the seed does.
+
+The whole body (:func:`check_bone_lengths`): where the input carries the shoulders, elbows, hips
+and knees, every bone between two of those points and the hands and feet is judged against the
+full body's length (motion.body.full.FullBody, the take's own): the upper arms, forearms, thighs,
+shins and the shoulders' and hips' widths. A bone longer or shorter than its length by more than
+the tolerance rejects its far end (a wrist for a forearm), or both ends of a width (which of the
+two is wrong is not known).
 """
 from __future__ import annotations
 
@@ -21,7 +28,8 @@ import numpy as np
 
 from motion.body.model import Character, limb_bases
 
-__all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths", "clamp_limb_lengths"]
+__all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths", "clamp_limb_lengths", "KEYPOINT_JOINTS",
+           "BONES", "bone_lengths_of_body", "check_bone_lengths"]
 
 
 class LengthCheckError(ValueError):
@@ -111,3 +119,64 @@ def clamp_limb_lengths(positions, valid, character: Character, tolerance_m=0.0
     clamped, rejected = np.zeros(shape, dtype=bool), np.zeros(shape, dtype=bool)
     clamped[..., 1:], rejected[..., 1:] = clamp, rej
     return out, clamped, rejected
+
+
+# The whole body's points at the humanoid skeleton's joints (motion.body.full.full_body_fk puts each
+# of these joints at its keypoint; design/CONVENTIONS.md "The whole body").
+KEYPOINT_JOINTS = {"LeftShoulder": "LeftArm", "RightShoulder": "RightArm", "LeftElbow": "LeftForeArm",
+                   "RightElbow": "RightForeArm", "LeftHand": "LeftHand", "RightHand": "RightHand",
+                   "LeftHip": "LeftUpLeg", "RightHip": "RightUpLeg", "LeftKnee": "LeftLeg", "RightKnee": "RightLeg",
+                   "LeftFoot": "LeftFoot", "RightFoot": "RightFoot"}
+# (name, near point, far point, both ends judged): the bones check_bone_lengths judges, each after
+# the bones nearer the trunk (a rejected elbow leaves its forearm unjudged).
+BONES = (("shoulder width", "LeftShoulder", "RightShoulder", True), ("hip width", "LeftHip", "RightHip", True),
+         ("left upper arm", "LeftShoulder", "LeftElbow", False), ("right upper arm", "RightShoulder", "RightElbow", False),
+         ("left forearm", "LeftElbow", "LeftHand", False), ("right forearm", "RightElbow", "RightHand", False),
+         ("left thigh", "LeftHip", "LeftKnee", False), ("right thigh", "RightHip", "RightKnee", False),
+         ("left shin", "LeftKnee", "LeftFoot", False), ("right shin", "RightKnee", "RightFoot", False))
+
+
+def bone_lengths_of_body(body) -> dict:
+    """{bone name: length m} of BONES on a motion.body.full.FullBody: the distance between the two
+    joints in its rest pose (full_body_fk, every rotation zero), which every pose keeps."""
+    from motion.body.full import HUMANOID_JOINTS, full_body_fk
+
+    rest = full_body_fk(np.zeros((1, 3)), np.zeros((1, len(HUMANOID_JOINTS), 3)), body)[0]
+    at = {j: rest[i] for i, j in enumerate(HUMANOID_JOINTS)}
+    return {name: float(np.linalg.norm(at[KEYPOINT_JOINTS[a]] - at[KEYPOINT_JOINTS[b]])) for name, a, b, _ in BONES}
+
+
+def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0.25, tolerance_m: float = 0.0
+                       ) -> tuple[np.ndarray, dict]:
+    """(rejected (N, K), {bone name: rejections}) of named points (N, K, 3) against bone `lengths`
+    (m, bone_lengths_of_body's names; a bone whose points or length are not there is not judged).
+
+    A bone judged where both its ends are valid (and not already rejected) is off when its length
+    differs from its own by more than max(tolerance x the length, tolerance_m); then its far point
+    is rejected, or both for a width. Invalid points are never rejected."""
+    X = np.asarray(points, dtype=np.float64)
+    ok = np.asarray(valid, dtype=bool).copy()
+    names = list(names)
+    if X.ndim != 3 or X.shape[1:] != (len(names), 3) or ok.shape != X.shape[:2]:
+        raise LengthCheckError(f"points {X.shape} / valid {ok.shape}: expected (N, {len(names)}, 3) and (N, "
+                               f"{len(names)}) for the {len(names)} names")
+    if not (np.isfinite(tolerance) and tolerance >= 0 and np.isfinite(tolerance_m) and tolerance_m >= 0):
+        raise LengthCheckError(f"tolerance {tolerance!r}, tolerance_m {tolerance_m!r}: expected numbers >= 0")
+    idx = {n: i for i, n in enumerate(names)}
+    rejected = np.zeros(ok.shape, dtype=bool)
+    counts = {}
+    for name, a, b, both in BONES:
+        length = lengths.get(name)
+        if a not in idx or b not in idx or length is None or not np.isfinite(length):
+            continue
+        i, j = idx[a], idx[b]
+        judged = ok[:, i] & ok[:, j]
+        with np.errstate(invalid="ignore"):
+            off = judged & (np.abs(np.linalg.norm(X[:, i] - X[:, j], axis=-1) - length)
+                            > max(tolerance * length, tolerance_m))
+        for k in ((i, j) if both else (j,)):
+            rejected[off, k] = True
+            ok[off, k] = False
+        if off.any():
+            counts[name] = int(off.sum())
+    return rejected, counts

@@ -534,6 +534,38 @@ def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float 
                                           np.stack([r.valid for r in rs]), None, max_reprojection_px)
 
 
+# The whole-body points after the five effectors (design/CONVENTIONS.md "The whole body": the order
+# of motion.body.full.BODY_POINTS) by their MediaPipe keypoints: the shoulders, elbows, hips and
+# knees of `limb_points` (the bone hold's), then the nose and ears that fix the head's orientation.
+BODY_POINT_KEYPOINTS = {"LeftShoulder": "left_shoulder", "RightShoulder": "right_shoulder",
+                        "LeftElbow": "left_elbow", "RightElbow": "right_elbow", "LeftHip": "left_hip",
+                        "RightHip": "right_hip", "LeftKnee": "left_knee", "RightKnee": "right_knee",
+                        "Nose": "nose", "LeftEar": "left_ear", "RightEar": "right_ear"}
+_HEAD_KEYPOINTS = [_K[k] for k in ("nose", "left_ear", "right_ear")]
+
+
+def body_points_of(group, triangulations, max_reprojection_px: float = 15.0
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The whole-body points (BODY_POINT_KEYPOINTS) of T `triangulate_pose_views` results, triangulated
+    from their views' labels after the left/right fix (a view off by more than max_reprojection_px
+    dropped; seen in one view only or off in both: missing, NaN, never zero): (points (T, 11, 3),
+    valid (T, 11), confidence (T, 11): the smaller of the views' that were used, 0 where missing).
+    The shoulders, elbows, hips and knees are `limb_points`' chain, which the bone hold triangulates too."""
+    rs = list(triangulations)
+    if not rs:
+        return np.zeros((0, 11, 3)), np.zeros((0, 11), bool), np.zeros((0, 11), np.float32)
+    limb_px, limb_conf = _limb_points_of(rs)                                      # (V, T, 13, ...)
+    kpx = np.stack([r.keypoints_px for r in rs], axis=1)[:, :, _HEAD_KEYPOINTS]   # (V, T, 3, 2)
+    kconf = np.stack([r.keypoints_conf for r in rs], axis=1)[:, :, _HEAD_KEYPOINTS].astype(np.float64)
+    kconf = np.where(np.isfinite(kpx).all(-1), np.nan_to_num(kconf), 0.0)
+    px = np.concatenate([limb_px[:, :, 5:], kpx], axis=2)
+    conf = np.concatenate([limb_conf[:, :, 5:], kconf], axis=2)
+    r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px)
+    used_conf = np.where(r.used, conf, np.inf).min(axis=0)
+    confidence = np.where(r.valid & np.isfinite(used_conf), used_conf, 0.0).astype(np.float32)
+    return np.where(r.valid[..., None], r.points, np.nan), np.asarray(r.valid, bool), confidence
+
+
 def left_right_window(group, window: int, max_reprojection_px: float = 15.0):
     """A motion.capture.multiview.LeftRightWindow that decides each limb whole, for `triangulate_pose_views`."""
     from motion.capture.multiview import LeftRightWindow
