@@ -32,41 +32,45 @@ nodes:
     type: triangulate
     params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0}
     inputs: {left: pose_left/keypoints, right: pose_right/keypoints}
-    outputs: {effectors: EffectorFrame, detections: PoseDetections}
+    outputs: {effectors: EffectorFrame, keypoints: KeypointFrame, detections: PoseDetections}
+  # The whole body, as graphs/video.yaml: the keypoints through every stage, their five on `effectors`.
   - id: outliers
     type: outlier_filter
     params: {live: true}
-    inputs: {effectors: triangulate/effectors}
-    outputs: {effectors: EffectorFrame}
+    inputs: {keypoints: triangulate/keypoints}
+    outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: scaler
     type: scaler
+    # the warm-up measures the actor and the full body's bone lengths, then fixes them
     params: {live: true, warmup_s: 2.0, heading: auto}
-    inputs: {effectors: outliers/effectors}
-    outputs: {effectors: EffectorFrame}
+    inputs: {keypoints: outliers/keypoints}
+    outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: lengths
     type: length_check
-    inputs: {effectors: scaler/effectors}
-    outputs: {effectors: EffectorFrame}
+    inputs: {keypoints: scaler/keypoints}
+    outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: spline
     type: spline_fitter
     params: {live: true, lag_s: 0.2, cutoff_hz: 6.0}
-    inputs: {effectors: lengths/effectors}
-    outputs: {effectors: EffectorFrame}
+    inputs: {keypoints: lengths/keypoints}
+    outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: ik
     type: ik_solver
-    inputs: {effectors: spline/effectors}
-    outputs: {joints: JointFrame}
+    params: {live: true, body: full}
+    inputs: {keypoints: spline/keypoints}
+    outputs: {body: BodyPoseFrame}
   - id: limits
     type: limit_filter
     params: {live: true}
-    inputs: {joints: ik/joints}
-    outputs: {joints: JointFrame, checked: JointFrame}
+    inputs: {body: ik/body}
+    outputs: {body: BodyPoseFrame, checked_body: BodyPoseFrame}
   - id: renderer
     type: renderer
     params: {out_dir: out/live, image_height: 480}
     inputs:
-      joints: limits/joints
-      checked: limits/checked
+      body: limits/body
+      checked_body: limits/checked_body
+      keypoint_flags: lengths/keypoints
       flags: lengths/effectors
       raw: triangulate/effectors
       fitted: spline/effectors

@@ -7,7 +7,9 @@
 #       --image-size cam01=1080x1920 --image-size cam02=1080x1920 --crop topleft --out calib.yaml
 # A calibration with more cameras: --set triangulate.cameras=[cam01,cam02] picks the pair.
 # One MediaPipe Pose detector per camera, each its own process (both cores busy), joined by frame
-# index in triangulate; then the offline pipeline. Outputs in out/video/: motion.formats.bvh, the CSVs,
+# index in triangulate; then the offline pipeline on the whole body (the full-body skeleton and a
+# humanoid BVH; graphs/video_seed.yaml is the same on the seed's 15-DOF body). Outputs in out/video/:
+# motion.formats.bvh, the CSVs,
 # video.mp4 (the two camera images with the detected keypoints beside the character), the plots
 # and report.html (per effector: frames missing and why).
 name: video
@@ -36,40 +38,45 @@ nodes:
     params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0,
              left_right_window: 0, hold_bone_lengths: true}
     inputs: {left: pose_left/keypoints, right: pose_right/keypoints}
-    outputs: {effectors: EffectorFrame, detections: PoseDetections}
+    outputs: {effectors: EffectorFrame, keypoints: KeypointFrame, detections: PoseDetections}
+  # The whole body (the default): the five effectors and the shoulders, elbows, hips, knees, nose and
+  # ears travel together as keypoints; each stage publishes their five on `effectors` too.
   - id: outliers
     type: outlier_filter
-    inputs: {effectors: triangulate/effectors}
-    outputs: {effectors: EffectorFrame}
+    inputs: {keypoints: triangulate/keypoints}
+    outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: scaler
     type: scaler
     # the cameras' world seldom has the person facing +Z; the body model needs it (conventions)
     params: {heading: auto}
-    inputs: {effectors: outliers/effectors}
-    outputs: {effectors: EffectorFrame}
+    inputs: {keypoints: outliers/keypoints}
+    outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: lengths
     type: length_check
-    inputs: {effectors: scaler/effectors}
-    outputs: {effectors: EffectorFrame}
+    inputs: {keypoints: scaler/keypoints}
+    outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: spline
     type: spline_fitter
     params: {max_gap_s: 0.5}
-    inputs: {effectors: lengths/effectors}
-    outputs: {effectors: EffectorFrame}
+    inputs: {keypoints: lengths/keypoints}
+    outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: ik
     type: ik_solver
-    inputs: {effectors: spline/effectors}
-    outputs: {joints: JointFrame}
+    # body: full (the default with keypoints in): the full-body skeleton (graphs/video_seed.yaml: the seed's)
+    params: {body: full}
+    inputs: {keypoints: spline/keypoints}
+    outputs: {body: BodyPoseFrame}
   - id: limits
     type: limit_filter
-    inputs: {joints: ik/joints}
-    outputs: {joints: JointFrame, checked: JointFrame}
+    inputs: {body: ik/body}
+    outputs: {body: BodyPoseFrame, checked_body: BodyPoseFrame}
   - id: renderer
     type: renderer
     params: {out_dir: out/video, image_height: 480}
     inputs:
-      joints: limits/joints
-      checked: limits/checked
+      body: limits/body
+      checked_body: limits/checked_body
+      keypoint_flags: lengths/keypoints
       flags: lengths/effectors
       raw: triangulate/effectors
       fitted: spline/effectors

@@ -106,7 +106,7 @@ def publish_effector_blocks(node, output: str, block: int, stamps, positions, va
                                             source, character))
 
 
-def _wired_inputs(spec) -> set:
+def wired_inputs(spec) -> set:
     """The input names a node spec connects (a graph's node, a process spec dict, or None: none known)."""
     if spec is None:
         return set()
@@ -124,7 +124,7 @@ POINT_OUTPUTS = {"effectors": EffectorFrame, "keypoints": KeypointFrame}
 def point_inputs(spec) -> dict:
     """A filtering stage's input declaration for `spec`: `keypoints` (KeypointFrame) when the graph
     connects it, else `effectors` (EffectorFrame)."""
-    if "keypoints" in _wired_inputs(spec):
+    if "keypoints" in wired_inputs(spec):
         return {"keypoints": (KeypointFrame, True)}
     return {"effectors": (EffectorFrame, True)}
 
@@ -157,7 +157,7 @@ def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", h
     """The `character` field of EffectorFrame/JointFrame: the body the values are on (JSON);
     `heading_deg` (only when the scaler turned the take) the turn about +Y it applied; `full_body`
     (a motion.body.full.FullBody, only with whole-body keypoints) the skeleton's bone lengths on the
-    character, with which fields were measured."""
+    character, its `measured` fields named)."""
     import json
 
     body = {"character": character.to_dict(), "actor": None if actor is None else actor.to_dict(),
@@ -166,7 +166,6 @@ def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", h
         body["heading_deg"] = float(heading_deg)
     if full_body is not None:
         body["full_body"] = full_body.to_dict()
-        body["full_body_measured"] = list(full_body.measured)
     return json.dumps(body, sort_keys=True)
 
 
@@ -176,7 +175,7 @@ def scaled_full_body(body, scale: float):
         return body
     from dataclasses import replace
 
-    return replace(body, **{k: float(v) * scale for k, v in body.to_dict().items() if k != "measured"})
+    return replace(body, **{k: float(getattr(body, k)) * scale for k in body.length_fields()})
 
 
 def full_body_of(body: dict | None, where: str = "message field character"):
@@ -185,10 +184,8 @@ def full_body_of(body: dict | None, where: str = "message field character"):
         return None
     from motion.body.full import FullBody
 
-    from dataclasses import replace
-
     try:
-        return replace(FullBody.from_dict(body["full_body"]), measured=tuple(body.get("full_body_measured") or ()))
+        return FullBody.from_dict(body["full_body"], f"{where}.full_body")
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(f"{where}.full_body: not a full body ({e})") from None
 
@@ -210,7 +207,7 @@ def parse_body(text: str, where: str = "message field character") -> dict | None
                 "noise_m": float("nan") if d.get("noise_m") is None else float(d["noise_m"]),
                 "retarget": str(d.get("retarget", "")),
                 "heading_deg": float("nan") if d.get("heading_deg") is None else float(d["heading_deg"]),
-                "full_body": d.get("full_body"), "full_body_measured": list(d.get("full_body_measured") or [])}
+                "full_body": d.get("full_body")}
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(f"{where}: not a body description ({e})") from None
     return body
@@ -285,6 +282,6 @@ def load_full_body(path: str):
     from motion.body.full import FullBody
 
     try:
-        return FullBody.from_dict(data[FULL_BODY_KEY])
+        return FullBody.from_dict(data[FULL_BODY_KEY], f"{path}: {FULL_BODY_KEY}")
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(f"{path}: {FULL_BODY_KEY}: not the full body's bone lengths ({e})") from None

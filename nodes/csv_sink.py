@@ -22,6 +22,15 @@ body, when the scaler estimated or was given one) and summary.json:
   heading_deg  the turn about +Y the scaler gave the take to face +Z (heading auto), else null
   retarget     how the actor was put on the character: auto (the actor is the character), limbs,
                pose or head_height (motion.body.retarget)
+The full body (`body` wired: the limit filter's BodyPoseFrames, `joints` then optional): joints.csv
+holds the humanoid skeleton's channels as the BVH has them (time, Hips X/Y/Z position, then each
+joint's Z, X, Y rotation, motion.body.full.HUMANOID_JOINTS), effectors.csv the five end-effectors
+by its forward kinematics (motion.body.full.full_body_fk: Head, the wrists, the ankles; empty
+where a joint of the chain to them is not solved), actor.yaml gains the `full_body:` bone lengths,
+and the summary's "full_body" (the lengths and which were measured), "missing_by_joint" (per joint:
+frames solved, held because a point driving it was missing, rejected by the joint limits, from
+`checked_body`) and "missing_by_keypoint" (per whole-body point, from `keypoint_flags`: kept,
+missing, outlier, length).
 It buffers everything and writes at end of stream, so the order in which its inputs arrive does
 not matter. A value is written as an empty cell where it is missing.
 """
@@ -36,8 +45,17 @@ import numpy as np
 from bus.node import Input, Node, main
 from bus.params import Param
 from msgs import EffectorFrame, Flag, JointFrame
+from msgs.types import BodyPoseFrame, KeypointFrame
 
-from .common import CharacterSource, ClipBuffer, character_param
+from .common import FULL_BODY_KEY, CharacterSource, ClipBuffer, character_param, full_body_of, wired_inputs
+
+def body_pose_columns() -> tuple:
+    """joints.csv's columns for the full body: the BVH's channels (Hips position, then Z X Y rotations)."""
+    from motion.body.full import HUMANOID_JOINTS
+
+    return ("Hips_Xposition", "Hips_Yposition", "Hips_Zposition") + tuple(
+        f"{j}_{a}rotation" for j in HUMANOID_JOINTS for a in "ZXY")
+
 
 FLAG_WORDS = np.array([Flag.NAMES.get(i, "ok") for i in range(256)], dtype=object)
 
@@ -50,12 +68,22 @@ class CsvSink(Node):
         "joints": JointFrame,
         "flags": Input(EffectorFrame, required=False),
         "checked": Input(JointFrame, required=False),
+        "body": Input(BodyPoseFrame, required=False),
+        "checked_body": Input(BodyPoseFrame, required=False),
+        "keypoint_flags": Input(KeypointFrame, required=False),
     }
     outputs = {}
     params = {
         "dir": Param(str, "out", "output folder"),
         "character": character_param("character YAML (for effectors.csv by FK), or auto: the body in the messages"),
     }
+
+    @classmethod
+    def input_types(cls, spec=None) -> dict:
+        types = super().input_types(spec)
+        if "body" in wired_inputs(spec):        # the full body's pose: the seed's joints are not needed
+            types["joints"] = (JointFrame, False)
+        return types
 
     @property
     def character(self):
@@ -72,6 +100,16 @@ class CsvSink(Node):
         self.last_wall = time.time()
         self.characters.update(msg)
         b = self.bufs.setdefault(input_name, ClipBuffer())
+        if isinstance(msg, BodyPoseFrame):
+            b.add(stamps=msg.stamps, root=msg.root_position, rotations=msg.rotations, valid=msg.valid, flags=msg.flags)
+            if msg.body and msg.body != getattr(self, "body_text", ""):
+                import json
+
+                self.body_text = msg.body
+                self.full_body = full_body_of(json.loads(msg.body), f"input {input_name} body")
+            return
+        if isinstance(msg, KeypointFrame):
+            self.keypoint_names = list(msg.names)
         if isinstance(msg, JointFrame):
             b.add(stamps=msg.stamps, values=msg.values, valid=msg.valid, flags=msg.flags)
             if input_name == "joints" and np.isfinite(msg.scale):
@@ -101,6 +139,53 @@ class CsvSink(Node):
                 self._final = t, values, forward_kinematics(values, self.character)
         return self._final
 
+    def final_body(self):
+        """The full body's final pose: (times, root (N, 3), rotations (N, J, 3) degrees, valid (N, J),
+        joint positions by FK (N, J, 3), the FullBody), or None when no BodyPoseFrame with a body arrived."""
+        if not hasattr(self, "_final_body"):
+            from motion.body.full import full_body_fk
+
+            b = self.bufs.get("body")
+            self._final_body = None
+            if b is not None and len(b) and getattr(self, "full_body", None) is not None:
+                t, root, rot, valid = b.get("stamps"), b.get("root"), b.get("rotations"), b.get("valid")
+                self._final_body = t, root, rot, valid, full_body_fk(root, rot, self.full_body), self.full_body
+        return self._final_body
+
+    def full_body_effectors(self) -> np.ndarray | None:
+        """(N, 5, 3) the five end-effectors by the full body's FK, NaN where a joint of the chain to
+        one is not solved (or the root is unknown); None without a full body."""
+        final = self.final_body()
+        if final is None:
+            return None
+        from motion.body.full import HUMANOID_JOINTS, HUMANOID_PARENTS
+        from motion.body.model import EFFECTORS
+
+        _, root, _, valid, pos, _ = final
+        out = np.full((len(pos), 5, 3), np.nan)
+        for i, e in enumerate(EFFECTORS):
+            j, ok = HUMANOID_JOINTS.index(e), np.isfinite(root).all(axis=1)
+            while j >= 0:
+                ok &= valid[:, j]
+                j = HUMANOID_PARENTS[j]
+            out[ok, i] = pos[ok, HUMANOID_JOINTS.index(e)]
+        return out
+
+    def flag_counts(self, name: str, labels, width: int) -> dict:
+        """{label: {"frames", "ok", flag name: frames}} of the flags buffered on input `name` (N, width)."""
+        b = self.bufs.get(name)
+        if b is None or not len(b):
+            return {}
+        f = b.get("flags").reshape(-1, width)
+        out = {}
+        for i, label in enumerate(labels):
+            c = {"frames": int(len(f)), "ok": int((f[:, i] == Flag.OK).sum())}
+            for code, word in Flag.NAMES.items():
+                if code != Flag.OK and (f[:, i] == code).any():
+                    c[word.replace("_", " ")] = int((f[:, i] == code).sum())
+            out[label] = c
+        return out
+
     def summary(self) -> dict:
         flags = self.flags_buffer()
         eflags = flags.get("flags").reshape(-1, 5) if flags is not None else np.zeros((0, 5), np.uint8)
@@ -108,10 +193,17 @@ class CsvSink(Node):
         jflags = checked.get("flags").reshape(-1, 15) if checked is not None else np.zeros((0, 15), np.uint8)
         joints = self.bufs.get("joints")
         limb_rejected = (jflags[:, 3:].reshape(len(jflags), 4, 3) == Flag.JOINT_LIMIT).any(axis=2)
+        full = self.final_body()
+        if full is not None:       # the full body: joint-frames outside its limits, the joints' frames out
+            from motion.body.full import HUMANOID_JOINTS
+
+            cb = self.bufs.get("checked_body")
+            limb_rejected = (cb.get("flags") == Flag.JOINT_LIMIT) if cb is not None and len(cb) else np.zeros(0)
+            joints = self.bufs.get("body")
         body = self.characters.body
         character = self.characters.character
         noise = body["noise_m"] if body is not None else float("nan")
-        return {
+        out = {
             "frames_in": int(len(eflags)) if flags is not None else None,
             "frames_out": int(len(joints)) if joints is not None else 0,
             "scale": None if not np.isfinite(self.scale) else float(self.scale),
@@ -125,6 +217,16 @@ class CsvSink(Node):
             "retarget": None if body is None else body["retarget"],
             "heading_deg": None if body is None or not np.isfinite(body["heading_deg"]) else body["heading_deg"],
         }
+        if full is not None:
+            out["body"] = "full"
+            out["full_body"] = full[5].to_dict()
+            out["missing_by_joint"] = self.flag_counts("checked_body" if "checked_body" in self.bufs else "body",
+                                                       HUMANOID_JOINTS, len(HUMANOID_JOINTS))
+            names = getattr(self, "keypoint_names", None)
+            if names is not None:
+                out["missing_by_keypoint"] = {k: v for k, v in self.flag_counts("keypoint_flags", names,
+                                                                                len(names)).items() if k in names[5:]}
+        return out
 
     def write_outputs(self) -> list[str]:
         from motion.body.model import EFFECTORS, JOINT_COLUMNS, POSITION_COLUMNS
@@ -136,7 +238,15 @@ class CsvSink(Node):
         # Always written, with a header and no rows when nothing came (a stale file from an
         # earlier run in the same folder must not pass for this run's output).
         final = self.final_motion()
-        if final is not None:
+        full = self.final_body()
+        if full is not None:
+            from motion.formats.tables import format_table
+
+            t, root, rot, _, _, _ = full
+            (out / "joints.csv").write_text(format_table(t, np.hstack([root, rot.reshape(len(t), -1)]),
+                                                         body_pose_columns()))
+            (out / "effectors.csv").write_text(format_positions_csv(t, self.full_body_effectors()))
+        elif final is not None:
             t, values, effectors = final
             (out / "joints.csv").write_text(format_joints_csv(t, values))
             (out / "effectors.csv").write_text(format_positions_csv(t, effectors))
@@ -156,10 +266,19 @@ class CsvSink(Node):
         if body is not None and body["actor"] is not None:      # what the summary's "actor" says
             from motion.body.actor import character_yaml
 
-            (out / "actor.yaml").write_text(character_yaml(
+            text = character_yaml(
                 body["actor"],
                 "The actor's body, as the scaler estimated it from the capture (motion.body.actor) or was given it.\n"
-                "A character file: --set scaler.actor=actor.yaml (no warm-up) or --set scaler.character=actor.yaml."))
+                "A character file: --set scaler.actor=actor.yaml (no warm-up) or --set scaler.character=actor.yaml.")
+            if body.get("full_body") is not None:      # the full body's bone lengths (motion.body.full.FullBody)
+                import yaml
+
+                fb = dict(body["full_body"])
+                fb = {**{k: round(float(v), 5) for k, v in fb.items() if k != "measured"},
+                      "measured": list(fb.get("measured", []))}
+                text += "# The full body's bone lengths (m); measured: those seen in the take, the others assumed.\n"
+                text += yaml.safe_dump({FULL_BODY_KEY: fb}, sort_keys=False)
+            (out / "actor.yaml").write_text(text)
             written.append("actor.yaml")
         elif (out / "actor.yaml").exists():   # an earlier run's must not pass for this run's
             (out / "actor.yaml").unlink()

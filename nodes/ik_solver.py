@@ -1,44 +1,87 @@
-"""ik_solver: the seed's closed-form IK per limb (motion.body.ik), end-effectors -> 15 joint values.
+"""ik_solver: end-effectors -> the seed's 15 joint values (motion.body.ik), or whole-body keypoints ->
+the full body's pose (motion.body.full).
 
-θ1 is kept continuous along the stream (motion.body.ik picks each frame's branch nearest the
-previous frame's θ1). Offline (default) the node solves the whole clip in one call at end of
-stream, so its output is bit-identical whatever the block size of its input. Live it solves each
-message as it comes and carries the last θ1 per limb to the next one (the same angles to
-rounding, ~1e-13°). An unreachable target gives the straight limb towards it, flagged
-UNREACHABLE (still valid). `character: auto` (the default) solves for the body in the messages
-(the scaler's estimate of the actor, or its named character) and passes that body on in each
-JointFrame's `character` field.
+`body: seed` (and always with an `effectors` input): the seed's closed-form IK per limb. θ1 is
+kept continuous along the stream (motion.body.ik picks each frame's branch nearest the previous
+frame's θ1). Offline (default) the node solves the whole clip in one call at end of stream, so its
+output is bit-identical whatever the block size of its input. Live it solves each message as it
+comes and carries the last θ1 per limb to the next one (the same angles to rounding, ~1e-13°). An
+unreachable target gives the straight limb towards it, flagged UNREACHABLE (still valid).
+`character: auto` (the default) solves for the body in the messages (the scaler's estimate of the
+actor, or its named character) and passes that body on in each JointFrame's `character` field.
+With a `keypoints` input, `body: seed` solves the five first points the same way.
+
+`body: full` (the default with a `keypoints` input): motion.body.full.solve_full_body, analytic per
+segment with the bone lengths held, publishing BodyPoseFrame on `body`. The bone lengths are the
+full body the scaler measured (in the messages' body text); with none there (no scaler upstream)
+they are estimated here, over the take offline or over the first `warmup_s` live
+(motion.body.full.estimate_full_body). A point missing in a frame holds the joint it drives
+(flagged): offline from the nearest solved frame (the library), live from the last frame solved.
 """
 from __future__ import annotations
+
+import json
 
 import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
 from msgs import EffectorFrame, Flag, JointFrame
+from msgs.types import BodyPoseFrame, KeypointFrame
 
-from .common import BLOCK_PARAM, CharacterSource, ClipBuffer, blocks, character_param, joint_frame, sanitize_effectors
+from .common import (BLOCK_PARAM, CharacterSource, ClipBuffer, blocks, character_param, full_body_of, joint_frame,
+                     point_inputs, point_names, sanitize_effectors)
+
+
+def full_body_text(body) -> str:
+    """BodyPoseFrame's `body` field: a motion.body.full.FullBody as JSON (full_body_of reads it back)."""
+    return json.dumps({"full_body": body.to_dict()}, sort_keys=True)
+
+
+def body_pose_frame(stamps, root_position, rotations, valid, flags, body_text: str) -> BodyPoseFrame:
+    """A BodyPoseFrame of the humanoid joints (motion.body.full.HUMANOID_JOINTS) from arrays."""
+    from motion.body.full import HUMANOID_JOINTS
+
+    stamps = np.asarray(stamps, np.float64).reshape(-1)
+    return BodyPoseFrame(stamp=float(stamps[0]) if len(stamps) else 0.0, joints=list(HUMANOID_JOINTS), stamps=stamps,
+                         root_position=np.asarray(root_position, np.float64),
+                         rotations=np.asarray(rotations, np.float64), valid=np.asarray(valid, bool),
+                         flags=np.asarray(flags, np.uint8), body=body_text)
 
 
 class IkSolver(Node):
-    """Analytic inverse kinematics: shoulder/hip 2 DOF, elbow/knee 1 DOF."""
+    """Analytic inverse kinematics: the seed's 15 DOF, or the full body."""
 
     type_name = "ik_solver"
     inputs = {"effectors": EffectorFrame}
-    outputs = {"joints": JointFrame}
+    outputs = {"joints": JointFrame, "body": BodyPoseFrame}
     params = {
         "character": character_param(),
-        "hold_radius": Param(float, 0.0, "hold θ1 while the target is this close to the base's vertical (m)"),
+        "body": Param(str, "full", "with keypoints in: the full body (full) or the seed's 15 DOF on the five "
+                                   "effectors (seed); effectors in: always seed", ("full", "seed")),
+        "hold_radius": Param(float, 0.0, "seed: hold θ1 while the target is this close to the base's vertical (m)"),
         "live": Param(bool, False, "solve each message as it comes (offline: the whole clip at its end)"),
+        "warmup_s": Param(float, 2.0, "full, live, no full body in the messages: seconds measured before solving"),
         "block": BLOCK_PARAM,
     }
+
+    @classmethod
+    def input_types(cls, spec=None) -> dict:
+        return point_inputs(spec)
 
     def setup(self) -> None:
         self.character = CharacterSource(self.p["character"])   # its body_text is passed on to the joints
         self.theta1 = np.full(4, np.nan)
         self.buf = ClipBuffer()
         self.scale = float("nan")
+        self.names = None          # keypoints in: the K point names
+        self.full = None           # the full body solved on (motion.body.full.FullBody), once known
+        self.last = None           # full, live: the last frame's rotations (J, 3), what a missing joint holds
 
+    def _full_mode(self) -> bool:
+        return self.names is not None and self.p["body"] == "full"
+
+    # ---- seed -------------------------------------------------------------------------------
     def _solve(self, stamps, pos, valid) -> None:
         from motion.body.ik import solve_ik
 
@@ -51,18 +94,68 @@ class IkSolver(Node):
             self.publish("joints", joint_frame(stamps[sl], sol.joints[sl], sol.valid[sl], flags[sl], self.scale,
                                                  character=self.character.body_text))
 
-    def on_message(self, input_name: str, msg: EffectorFrame) -> None:
+    # ---- full -------------------------------------------------------------------------------
+    def _full_body(self, pos, valid):
+        """The full body to solve on: the messages' (the scaler's), else estimated from `pos` (said once)."""
+        if self.full is None:
+            self.full = full_body_of(self.character.body)
+            if self.full is None:
+                from motion.body.full import estimate_full_body
+
+                self.full = estimate_full_body(pos, valid, self.names)
+                self.log.info("no full body in the messages (no scaler upstream?): estimated over %d frames: %s",
+                              len(pos), ", ".join(f"{k} {getattr(self.full, k):.3f}" for k in self.full.length_fields()))
+            self.body_text = full_body_text(self.full)
+        return self.full
+
+    def _solve_full(self, stamps, pos, valid) -> None:
+        from motion.body.full import solve_full_body
+
+        body = self._full_body(pos, valid)
+        sol = solve_full_body(pos, valid, body, self.names)
+        rot, ok, flags = np.array(sol.rotations), np.array(sol.valid, bool), np.array(sol.flags, np.uint8)
+        if self.p["live"]:
+            # Frame by frame the library can only hold from this message's frames (or rest): hold
+            # from the last frame solved instead.
+            for i in range(len(stamps)):
+                held = ~ok[i] & (flags[i] != Flag.OK)
+                if self.last is not None:
+                    rot[i, held] = self.last[held]
+                self.last = rot[i].copy()
+        for sl in blocks(len(stamps), 0 if self.p["live"] else self.p["block"]):
+            self.publish("body", body_pose_frame(stamps[sl], sol.root_position[sl], rot[sl], ok[sl], flags[sl],
+                                                 self.body_text))
+
+    # ---- stream -----------------------------------------------------------------------------
+    def on_message(self, input_name: str, msg) -> None:
         pos, valid, _ = sanitize_effectors(msg)
         self.scale = msg.scale
         self.character.update(msg)
-        if self.p["live"]:
-            self._solve(np.asarray(msg.stamps, dtype=np.float64), pos, valid)
-        else:
-            self.buf.add(stamps=msg.stamps, positions=pos, valid=valid)
+        if self.names is None and isinstance(msg, KeypointFrame):
+            self.names = point_names(msg)
+        stamps = np.asarray(msg.stamps, dtype=np.float64)
+        if not self._full_mode():
+            pos, valid = pos[:, :5], valid[:, :5]
+        if not self.p["live"]:
+            self.buf.add(stamps=stamps, positions=pos, valid=valid)
+        elif not self._full_mode():
+            self._solve(stamps, pos, valid)
+        elif self.full is not None or full_body_of(self.character.body) is not None:
+            self._solve_full(stamps, pos, valid)
+        else:        # no body measured upstream: a warm-up here, then solved and published in order
+            self.buf.add(stamps=stamps, positions=pos, valid=valid)
+            t = self.buf.get("stamps")
+            if len(t) and t[-1] - t[0] >= self.p["warmup_s"]:
+                self._flush()
+
+    def _flush(self) -> None:
+        t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
+        self.buf = ClipBuffer()
+        (self._solve_full if self._full_mode() else self._solve)(t, pos, valid)
 
     def on_end(self) -> None:
-        if not self.p["live"] and len(self.buf):
-            self._solve(self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid"))
+        if len(self.buf):
+            self._flush()
 
 
 if __name__ == "__main__":

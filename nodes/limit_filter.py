@@ -10,6 +10,12 @@ sinks count. Offline it works on the whole clip at end of stream; live it emits 
 on whole multiples of interval_s from t = 0, so windows average the same intervals as the
 offline run).
 
+The full body (`body` in, a BodyPoseFrame from ik_solver's `body: full`): the same with the full
+body's per-joint limits (motion.body.full.limit_and_refit_full: FULL_BODY_LIMITS, rejected angles
+re-fitted with B-splines), on `body` (the final pose) and `checked_body` (the input with the
+rejected joints flagged JOINT_LIMIT and invalid); the root's position passes unchanged. `preset`,
+`interval_s` are the seed's (the full body's limits are its own, no interval averaging).
+
 Why the default interval is 1/120 s, not the paper's coarser averaging: the angles come from
 spline-smoothed positions already, and an interval mean is a box filter (a 50 ms box loses 4 %
 of a 3 Hz swing; with 120 fps mocap it put 13-34 mm of error on *clean* clips, and it averages
@@ -28,8 +34,10 @@ from bus.node import Node, main
 from bus.params import Param
 from motion.body.limits import limit_and_refit
 from msgs import Flag, JointFrame
+from msgs.types import BodyPoseFrame
 
-from .common import BLOCK_PARAM, ClipBuffer, blocks, joint_frame
+from .common import BLOCK_PARAM, ClipBuffer, wired_inputs, blocks, joint_frame
+from .ik_solver import body_pose_frame
 
 
 class LimitFilter(Node):
@@ -37,7 +45,7 @@ class LimitFilter(Node):
 
     type_name = "limit_filter"
     inputs = {"joints": JointFrame}
-    outputs = {"joints": JointFrame, "checked": JointFrame}
+    outputs = {"joints": JointFrame, "checked": JointFrame, "body": BodyPoseFrame, "checked_body": BodyPoseFrame}
     params = {
         "preset": Param(str, "human", "joint-limit preset", ("human", "seed")),
         "interval_s": Param(float, 1.0 / 120.0, "averaging interval (see the module docstring)"),
@@ -48,7 +56,14 @@ class LimitFilter(Node):
         "block": BLOCK_PARAM,
     }
 
+    @classmethod
+    def input_types(cls, spec=None) -> dict:
+        if "body" in wired_inputs(spec):
+            return {"body": (BodyPoseFrame, True)}
+        return super().input_types(spec)
+
     def setup(self) -> None:
+        self.body_text = ""   # the full body's bone lengths, passed on verbatim (BodyPoseFrame.body)
         self.buf = ClipBuffer()
         self.window: deque = deque()
         self.last_out = -np.inf
@@ -56,6 +71,9 @@ class LimitFilter(Node):
         self.character = ""   # the body the angles are on, passed on verbatim (msgs.types.BODY_DOC)
 
     def on_message(self, input_name: str, msg: JointFrame) -> None:
+        if isinstance(msg, BodyPoseFrame):
+            self._on_body(msg)
+            return
         self.scale = msg.scale
         self.character = msg.character or self.character     # the last body seen (scaler: one per take)
         values = np.array(msg.values, dtype=np.float64)
@@ -91,7 +109,55 @@ class LimitFilter(Node):
                                                  character=self.character))
         self.last_out = todo[-1]
 
+    # ---- the full body -----------------------------------------------------------------------
+    def _on_body(self, msg: BodyPoseFrame) -> None:
+        self.body_text = msg.body or self.body_text
+        rot = np.array(msg.rotations, dtype=np.float64)
+        valid = np.asarray(msg.valid, dtype=bool) & np.isfinite(rot).all(axis=-1)
+        arrays = {"stamps": msg.stamps, "root": np.asarray(msg.root_position, np.float64), "rotations": rot,
+                  "valid": valid, "flags": np.array(msg.flags, np.uint8)}
+        if not self.p["live"]:
+            self.buf.add(**arrays)
+            return
+        for i in range(len(msg.stamps)):
+            self.window.append(tuple(a[i] for a in arrays.values()))
+            self._emit_body_due(float(msg.stamps[i]))
+
+    def _publish_body(self, t, root, rot, valid, flags, sl_out) -> None:
+        """limit_and_refit_full over the frames given; the frames `sl_out` (indices) published."""
+        from motion.body.full import limit_and_refit_full
+
+        fitted, fit_ok, fit_flags = limit_and_refit_full(t, rot, valid, max_gap_s=self.p["max_gap_s"])
+        rejected = (np.asarray(fit_flags) == Flag.JOINT_LIMIT) & valid
+        flags = flags.copy()
+        flags[rejected] = Flag.JOINT_LIMIT
+        for sl in sl_out:
+            self.publish("checked_body", body_pose_frame(t[sl], root[sl], rot[sl], valid[sl] & ~rejected[sl],
+                                                         flags[sl], self.body_text))
+            self.publish("body", body_pose_frame(t[sl], root[sl], fitted[sl], fit_ok[sl], fit_flags[sl],
+                                                 self.body_text))
+        return int(rejected.sum())
+
+    def _emit_body_due(self, newest: float, flush: bool = False) -> None:
+        while self.window and self.window[0][0] < newest - self.p["lag_s"] - self.p["history_s"]:
+            self.window.popleft()
+        t = np.array([w[0] for w in self.window])
+        due = [i for i, s in enumerate(t) if s > self.last_out and (flush or s <= newest - self.p["lag_s"])]
+        if not due:
+            return
+        root, rot, valid, flags = (np.stack([w[k] for w in self.window]) for k in range(1, 5))
+        self._publish_body(t, root, rot, valid, flags, [slice(i, i + 1) for i in due])
+        self.last_out = t[due[-1]]
+
     def on_end(self) -> None:
+        if self.p["live"] and self.window and len(self.window[0]) == 5:
+            self._emit_body_due(self.window[-1][0], flush=True)
+            return
+        if not self.p["live"] and "rotations" in self.buf.parts:
+            t, root, rot, valid, flags = (self.buf.get(k) for k in ("stamps", "root", "rotations", "valid", "flags"))
+            n = self._publish_body(t, root, rot, valid, flags, list(blocks(len(t), self.p["block"])))
+            self.log.info("%d joint-frame(s) outside the full body's limits in %d frames", n, len(t))
+            return
         if self.p["live"]:
             if self.window:
                 self._emit_due(self.window[-1][0], flush=True)

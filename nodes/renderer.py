@@ -8,6 +8,12 @@ csv_sink), video.mp4, effectors.png, joints.png and report.html. Everything is b
 at end of stream; camera images are kept `image_height` px high and JPEG-compressed (a few tens of
 KB a view), so a long take of a high-resolution capture does not fill the memory.
 
+The full body (`body` and `checked_body` wired: limit_filter's BodyPoseFrames; csv_sink): the BVH is
+the humanoid skeleton's (motion.formats.humanoid_bvh: Hips, Spine, Chest, Neck, Head, the
+clavicles, arms, legs; T-pose rest), the video draws that skeleton (viz.video.write_body_video)
+beside the camera images, and the report adds each joint's frames solved, held and rejected and
+each whole-body point's (`keypoint_flags`: length_check's keypoints) kept, missing and rejected.
+
 With `pose` (or `detections`) and `flags` wired, the summary and the report count per effector the
 frames kept and why the others are missing: not detected in the left or right camera (no person,
 low confidence, outside the image, another person), seen in both but not triangulated (off the
@@ -38,6 +44,19 @@ def _nearest(times_src, times_dst) -> np.ndarray:
 def _at(times_src, values, times_dst):
     """Nearest-in-time rows of `values` for each of `times_dst` (camera frames for video frames)."""
     return [values[i] for i in _nearest(times_src, times_dst)]
+
+
+def _filled(t, values):
+    """(N, ...) values with NaN gaps interpolated (held beyond the ends) per column, all-NaN columns 0:
+    a BVH needs a value in every channel."""
+    flat = np.array(values, np.float64).reshape(len(t), -1)
+    for c in range(flat.shape[1]):
+        ok = np.isfinite(flat[:, c])
+        if ok.any() and not ok.all():
+            flat[:, c] = np.interp(t, t[ok], flat[ok, c])
+        elif not ok.any():
+            flat[:, c] = 0.0
+    return flat.reshape(np.shape(values))
 
 
 def _interp(t_src, v_src, t_dst):
@@ -138,6 +157,8 @@ class Renderer(CsvSink):
         """csv_sink's summary, plus the accuracy when a ground truth is wired."""
         summary = super().summary()
         final = self.final_motion()
+        if final is None and self.final_body() is not None:     # the full body: its effectors by FK
+            final = (self.final_body()[0], None, self.full_body_effectors())
         acc = self.accuracy(*final) if final is not None else {}
         if acc:
             summary["accuracy"] = acc
@@ -220,7 +241,7 @@ class Renderer(CsvSink):
                 acc["effector_rmse_mm"] = float(1000 * np.sqrt(np.mean(err[ok] ** 2)))
                 acc["effector_coverage"] = float(ok[np.isfinite(true).all(axis=-1)].mean())
         tj = self.bufs.get("truth_joints")
-        if tj is not None and len(tj):
+        if tj is not None and len(tj) and values is not None:     # the seed's 15 angles (not the full body)
             from motion.body.ik import beside_side_flips, pose_angle_difference
 
             true = _interp(tj.get("stamps"), np.unwrap(tj.get("values"), period=360, axis=0), t)
@@ -277,24 +298,22 @@ class Renderer(CsvSink):
 
         written = super().write_outputs()
         out = Path(self.out_dir())
-        final = self.final_motion()
-        if final is None:
+        final, full = self.final_motion(), self.final_body()
+        if final is None and full is None:
             self.log.warning("no joint frames arrived: only the summary and the report are written")
             summary = dict(self.written_summary, title=f"{self.id}: no frames animated")
             write_report(out / "report.html", summary, [])
             for line in format_summary_text(summary).splitlines():
                 self.log.info("%s", line)
             return written + [str(out / "report.html")]
-        t, values, _ = final
-        # The BVH needs a value in every channel: hold the last valid value across gaps.
-        filled = values.copy()
-        for c in range(filled.shape[1]):
-            ok = np.isfinite(filled[:, c])
-            if ok.any() and not ok.all():
-                filled[:, c] = np.interp(t, t[ok], filled[ok, c])
-            elif not ok.any():
-                filled[:, c] = 0.0
-        (out / "motion.formats.bvh").write_text(format_character_bvh(t, filled, self.character))
+        if full is not None:       # the full body: the humanoid BVH (motion.formats.humanoid_bvh)
+            from motion.formats.humanoid_bvh import write_humanoid_bvh
+
+            t, root, rot, _, _, body = full
+            (out / "motion.formats.bvh").write_text(write_humanoid_bvh(t, _filled(t, root), _filled(t, rot), body))
+        else:
+            t, values, _ = final
+            (out / "motion.formats.bvh").write_text(format_character_bvh(t, _filled(t, values), self.character))
         written.append(str(out / "motion.formats.bvh"))
         summary = dict(self.written_summary)   # as summary.json has it, plus the report's headings
         summary["title"] = f"{self.id}: {len(t)} frames"
@@ -317,12 +336,12 @@ class Renderer(CsvSink):
                                      fit.get("stamps"), fit.get("positions"), truth=tr)
                 images.append("effectors.png")
             chk = self.bufs.get("checked")
-            if chk is not None and len(chk):
+            if chk is not None and len(chk) and full is None:
                 from msgs import Flag
 
                 tj = self.bufs.get("truth_joints")
                 plot_joint_curves(out / "joints.png", chk.get("stamps"), chk.get("values"),
-                                  chk.get("flags") == Flag.JOINT_LIMIT, t, values,
+                                  chk.get("flags") == Flag.JOINT_LIMIT, t, final[1],
                                   truth=(tj.get("stamps"), tj.get("values")) if tj is not None and len(tj) else None)
                 images.append("joints.png")
         if self.p["video"]:
@@ -331,8 +350,15 @@ class Renderer(CsvSink):
                 stamps = np.array(sorted(self.pairs))
                 # Decoded and drawn per video frame, lazily: the kept JPEGs stay the only copy.
                 cams = _LazyPairs(self, stamps, list(_nearest(stamps, t)))
-            write_skeleton_video(out / "video.mp4", t, values, self.character, camera_frames=cams,
+            if full is not None:
+                from motion.body.full import HUMANOID_JOINTS, HUMANOID_PARENTS
+                from viz.video import write_body_video
+
+                write_body_video(out / "video.mp4", t, full[4], HUMANOID_JOINTS, HUMANOID_PARENTS, camera_frames=cams,
                                  view=self.p["view"], codec=self.p["codec"])
+            else:
+                write_skeleton_video(out / "video.mp4", t, final[1], self.character, camera_frames=cams,
+                                     view=self.p["view"], codec=self.p["codec"])
             written.append(str(out / "video.mp4"))
         write_report(out / "report.html", summary, images)
         written += [str(out / i) for i in images] + [str(out / "report.html")]

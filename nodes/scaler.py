@@ -145,8 +145,8 @@ class Scaler(Node):
                 self.full_body = estimate_full_body(pos, valid, self.names)
             except FullBodyError as e:
                 raise ActorError(f"the full body: {e}") from None
-            assumed = [f for f in self.full_body.to_dict() if f not in self.full_body.measured]
-            self.log.info("full body: %s%s", ", ".join(f"{k} {v:.3f}" for k, v in self.full_body.to_dict().items()),
+            assumed = [f for f in self.full_body.length_fields() if f not in self.full_body.measured]
+            self.log.info("full body: %s%s", ", ".join(f"{k} {getattr(self.full_body, k):.3f}" for k in self.full_body.length_fields()),
                           f"; not seen in the take, from the priors scaled by what was: {', '.join(assumed)}"
                           if assumed else "")
         if self.actor is not None:       # known (an actor file): only the full body was missing
@@ -184,7 +184,8 @@ class Scaler(Node):
             if self.ready and self.full_body is None:
                 self.ready = False        # the actor file has no full_body: measured with the heading/warm-up
             elif self.ready:
-                self._prepare()           # the body text gains the file's full body        if self.ready and self._heading_known():
+                self._prepare()           # the body text gains the file's full body
+        if self.ready and self._heading_known():
             self._publish(msg.stamps, self._turn(pos), valid, msg.confidence, flags)
             return
         if len(msg.stamps) == 0:

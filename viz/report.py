@@ -31,7 +31,12 @@ import numbers
 from pathlib import Path, PurePosixPath
 from typing import Any, Mapping
 
-KNOWN_FIELDS = ("title", "frames_in", "frames_out", "scale", "stages", "missing_by_effector", "accuracy")
+KNOWN_FIELDS = ("title", "frames_in", "frames_out", "scale", "stages", "missing_by_effector", "accuracy",
+                "missing_by_joint", "missing_by_keypoint")
+# The full body's per-joint and per-point tables (csv_sink's summary), as the effectors' one.
+_PER_NAME_TABLES = (("missing_by_joint", "Frames per joint of the full body: solved, held (a point driving it "
+                                         "missing) and rejected (joint limit)"),
+                    ("missing_by_keypoint", "Frames per whole-body point: kept, missing and rejected (outlier, length)"))
 ACCURACY_FIELDS = {"effector_rmse_mm": ("End-effector RMSE", "mm", 1), "joint_rmse_deg": ("Joint RMSE", "deg", 2)}
 
 _CSS = """
@@ -105,17 +110,17 @@ def _accuracy(accuracy: Any) -> list[dict]:
     return sections
 
 
-def _missing(value: Any) -> tuple[list[str], list[tuple[str, list[int]]]]:
-    """missing_by_effector -> (effector names, [(reason, count per effector)]), reasons in first-seen order."""
+def _missing(value: Any, key: str = "missing_by_effector") -> tuple[list[str], list[tuple[str, list[int]]]]:
+    """missing_by_effector (or `key`) -> (effector names, [(reason, count per effector)]), reasons in first-seen order."""
     if not isinstance(value, Mapping):
-        raise ReportInputError(f"summary['missing_by_effector'] must be a mapping, got {type(value).__name__}")
+        raise ReportInputError(f"summary[{key!r}] must be a mapping, got {type(value).__name__}")
     names = [str(k) for k in value]
     counts: list[dict] = []            # per effector {reason: frames}, each value checked once
     reasons: list[str] = []
     for e, per in value.items():
         if not isinstance(per, Mapping):
-            raise ReportInputError(f"summary['missing_by_effector'][{e!r}] must be a mapping of reason -> frames")
-        counts.append({str(r): _count(n, f"'missing_by_effector'][{e!r}][{r!r}") for r, n in per.items()})
+            raise ReportInputError(f"summary[{key!r}][{e!r}] must be a mapping of reason -> frames")
+        counts.append({str(r): _count(n, f"{key!r}][{e!r}][{r!r}") for r, n in per.items()})
         reasons += [r for r in counts[-1] if r not in reasons]
     return names, [(r, [c.get(r, 0) for c in counts]) for r in reasons]
 
@@ -140,6 +145,7 @@ def _normalise(summary: Mapping) -> dict:
     out["stages"] = _stages(summary["stages"]) if summary.get("stages") is not None else []
     out["accuracy"] = _accuracy(summary["accuracy"]) if summary.get("accuracy") is not None else []
     out["missing"] = _missing(summary["missing_by_effector"]) if summary.get("missing_by_effector") else None
+    out["per_name"] = [(title, _missing(summary[key], key)) for key, title in _PER_NAME_TABLES if summary.get(key)]
     other: list = []
     for key, value in summary.items():
         if key not in KNOWN_FIELDS:
@@ -191,6 +197,12 @@ def format_summary_text(summary: Mapping) -> str:
         lines.append("frames per effector (missing: why):")
         lines.append(f"  {'':<{width}}   " + " ".join(f"{n:>9}" for n in names))
         lines += [f"  {r:<{width}} : " + " ".join(f"{c:>9}" for c in counts) for r, counts in rows]
+    for title, (names, rows) in s["per_name"]:      # one row per joint (point), its counts across
+        width = max(len(n) for n in names)
+        reasons = [r for r, _ in rows]
+        lines.append(title + ":")
+        lines.append(f"  {'':<{width}}   " + " ".join(f"{r:>11}" for r in reasons))
+        lines += [f"  {n:<{width}} : " + " ".join(f"{counts[i]:>11}" for _, counts in rows) for i, n in enumerate(names)]
     for sec in s["accuracy"]:
         unit = f" ({sec['unit']})" if sec["unit"] else ""
         if len(sec["items"]) == 1 and sec["items"][0][0] == "all":
@@ -266,6 +278,11 @@ def write_report(path, summary: Mapping, images: list[str] = (), embed_images: b
                  'outside the image, another person); "off epipolar line" / "reprojection error": seen in both '
                  'but not triangulated; "no partner frame": one camera\'s frame only; outlier, length, '
                  'joint limit: rejected by those stages.</p>']
+    for title, (names, rows) in s["per_name"]:
+        reasons = [r for r, _ in rows]
+        body += [f"<h2>{html.escape(title)}</h2>",
+                 _table([(n, *(counts[i] for _, counts in rows)) for i, n in enumerate(names)], ("", *reasons),
+                        numeric_cols=tuple(range(1, len(reasons) + 1)))]
     if s["accuracy"]:
         body.append("<h2>Accuracy against the ground truth</h2>")
         for sec in s["accuracy"]:

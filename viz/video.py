@@ -162,46 +162,25 @@ def render_skeleton_frame(joints_row, character: Character, view: str = "front",
         head_xz = row[[0, 2]] if root_ok else np.zeros(2)
         camera = camera_for_view(view, [head_xz[0], 0.5 * _figure_height(character), head_xz[1]],
                                  (width, height), _figure_height(character))
+    pts = _points(row, character) if root_ok else None
+    return _render_figure(pts, SEGMENTS, ("Neck", "Pelvis") + LIMB_BASES + LIMB_MIDDLES, (width, height), camera,
+                          row[[0, 2]] if root_ok else None, view, time, title)
+
+
+def _render_figure(pts, segments, joints, size, camera, floor_xz, view, time, title) -> np.ndarray:
+    """The frame around a figure: background, floor (centred at `floor_xz`, else ahead of the
+    camera), the figure (`pts` None: "no pose"), the view and time captions and the side legend."""
+    width, height = size
     img = np.empty((height, width, 3), np.uint8)
     img[:] = BACKGROUND
     centre = camera.position + camera.rotation[2] * 3.0
-    _draw_floor(img, camera, row[[0, 2]] if root_ok else centre[[0, 2]])
+    _draw_floor(img, camera, floor_xz if floor_xz is not None else centre[[0, 2]])
     scale = height / 480.0
     thick = max(2, int(round(4 * scale)))
-
-    if root_ok:
-        pts = _points(row, character)
-        segs = [(a, b, s) for a, b, s in SEGMENTS if np.all(np.isfinite(pts[a])) and np.all(np.isfinite(pts[b]))]
-        if segs:
-            A = np.array([pts[a] for a, _, _ in segs])
-            B = np.array([pts[b] for _, b, _ in segs])
-            # Shadows first (straight down onto the floor), then limbs far to near.
-            floor = np.array([1.0, 0.0, 1.0])
-            sa, sb, _ = _clip_segments(camera, A * floor, B * floor)
-            for p, q in zip(sa, sb):
-                cv2.line(img, _pt(p), _pt(q), SHADOW_COLOUR, thick + 2, cv2.LINE_AA, shift=4)
-            pa, da = camera.project(A)
-            pb, db = camera.project(B)
-            for k in np.argsort(-(da + db)):
-                if da[k] > NEAR_M and db[k] > NEAR_M:
-                    cv2.line(img, _pt(pa[k]), _pt(pb[k]), SIDE_COLOURS[segs[k][2]], thick, cv2.LINE_AA, shift=4)
-        for name in ("Neck", "Pelvis") + LIMB_BASES + LIMB_MIDDLES:
-            p, d = camera.project(pts[name])
-            if d > NEAR_M and np.all(np.isfinite(p)):
-                cv2.circle(img, _pt(p), int(round(thick * 0.9 * 16)), (240, 240, 240), -1, cv2.LINE_AA, shift=4)
-        for name in EFFECTORS:
-            p, d = camera.project(pts[name])
-            if not (d > NEAR_M and np.all(np.isfinite(p))):
-                continue
-            colour = EFFECTOR_COLOURS[name]
-            if name == "Head":
-                r = camera.focal * HEAD_RADIUS_M / d
-                cv2.circle(img, _pt(p), int(round(r * 16)), colour, thick, cv2.LINE_AA, shift=4)
-            else:
-                cv2.circle(img, _pt(p), int(round(thick * 1.6 * 16)), colour, -1, cv2.LINE_AA, shift=4)
+    if pts is not None:
+        _draw_figure(img, camera, pts, segments, joints, thick)
     else:
         _text(img, "no pose", (width // 2 - int(45 * scale), height // 2), 0.8 * scale, (120, 120, 255))
-
     _text(img, title if title is not None else view.replace("_", "-") + " view", (10, int(24 * scale)), 0.6 * scale)
     if time is not None and np.isfinite(time):
         _text(img, f"t = {time:7.3f} s", (10, int(48 * scale)), 0.6 * scale)
@@ -209,6 +188,71 @@ def render_skeleton_frame(joints_row, character: Character, view: str = "front",
     _text(img, "left", (10, y), 0.55 * scale, SIDE_COLOURS["left"])
     _text(img, "right", (10 + int(52 * scale), y), 0.55 * scale, SIDE_COLOURS["right"])
     return img
+
+
+def _draw_figure(img, camera: "Camera", pts: dict, segments, joints, thick: int) -> None:
+    """The figure's segments (from, to, side) over `pts` {name: (3,)} with shadows, far to near, its
+    `joints` as dots and the end-effectors (EFFECTORS among pts) in their marker colours."""
+    segs = [(a, b, s) for a, b, s in segments if np.all(np.isfinite(pts[a])) and np.all(np.isfinite(pts[b]))]
+    if segs:
+        A = np.array([pts[a] for a, _, _ in segs])
+        B = np.array([pts[b] for _, b, _ in segs])
+        # Shadows first (straight down onto the floor), then limbs far to near.
+        floor = np.array([1.0, 0.0, 1.0])
+        sa, sb, _ = _clip_segments(camera, A * floor, B * floor)
+        for p, q in zip(sa, sb):
+            cv2.line(img, _pt(p), _pt(q), SHADOW_COLOUR, thick + 2, cv2.LINE_AA, shift=4)
+        pa, da = camera.project(A)
+        pb, db = camera.project(B)
+        for k in np.argsort(-(da + db)):
+            if da[k] > NEAR_M and db[k] > NEAR_M:
+                cv2.line(img, _pt(pa[k]), _pt(pb[k]), SIDE_COLOURS[segs[k][2]], thick, cv2.LINE_AA, shift=4)
+    for name in joints:
+        p, d = camera.project(pts[name])
+        if d > NEAR_M and np.all(np.isfinite(p)):
+            cv2.circle(img, _pt(p), int(round(thick * 0.9 * 16)), (240, 240, 240), -1, cv2.LINE_AA, shift=4)
+    for name in EFFECTORS:
+        if name not in pts:
+            continue
+        p, d = camera.project(pts[name])
+        if not (d > NEAR_M and np.all(np.isfinite(p))):
+            continue
+        colour = EFFECTOR_COLOURS[name]
+        if name == "Head":
+            r = camera.focal * HEAD_RADIUS_M / d
+            cv2.circle(img, _pt(p), int(round(r * 16)), colour, thick, cv2.LINE_AA, shift=4)
+        else:
+            cv2.circle(img, _pt(p), int(round(thick * 1.6 * 16)), colour, -1, cv2.LINE_AA, shift=4)
+
+
+def _side(name: str) -> str:
+    return "left" if name.startswith("Left") else "right" if name.startswith("Right") else "centre"
+
+
+def body_segments(joint_names, parents) -> tuple:
+    """(from, to, side) of a skeleton given by its joint names and parent indices (-1: the root)."""
+    return tuple((joint_names[p], j, _side(j)) for j, p in zip(joint_names, parents) if p >= 0)
+
+
+def render_body_frame(positions, joint_names, parents, view: str = "front", size=(480, 480),
+                      camera: "Camera | None" = None, time: float | None = None, figure_height: float = 1.8,
+                      title: str | None = None) -> np.ndarray:
+    """One BGR image (H, W, 3) of a skeleton of any joints: positions (J, 3) world (NaN: not drawn) of
+    `joint_names` with `parents` (e.g. motion.body.full's HUMANOID_JOINTS, HUMANOID_PARENTS)."""
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.shape != (len(joint_names), 3) or len(parents) != len(joint_names):
+        raise VideoInputError(f"positions must have shape ({len(joint_names)}, 3) with a parent per joint, got "
+                              f"{pos.shape} and {len(parents)} parents")
+    width, height = int(size[0]), int(size[1])
+    if width < 16 or height < 16:
+        raise VideoInputError(f"size must be at least 16x16 pixels, got {size}")
+    root_ok = bool(np.all(np.isfinite(pos[0])))
+    if camera is None:
+        xz = pos[0, [0, 2]] if root_ok else np.zeros(2)
+        camera = camera_for_view(view, [xz[0], 0.5 * figure_height, xz[1]], (width, height), figure_height)
+    pts = dict(zip(joint_names, pos)) if root_ok else None
+    return _render_figure(pts, body_segments(joint_names, parents), [j for j in joint_names if j not in EFFECTORS],
+                          (width, height), camera, pos[0, [0, 2]] if root_ok else None, view, time, title)
 
 
 def _figure_height(character: Character) -> float:
@@ -383,55 +427,8 @@ def _smooth_follow(xz: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
-def write_skeleton_video(path, times, joints, character: Character,
-                         camera_frames: Iterable | None = None, view: str = "front",
-                         fps: float | None = None, height: int = 480, follow: bool = True,
-                         codec: str = "mp4v") -> VideoInfo:
-    """Write an MP4 of the skeleton (and the two camera views beside it when given).
-
-    times (N,) s; joints (N, 15) in JOINT_COLUMNS units; camera_frames: None or an iterable of N
-    (left, right) images (BGR or grey, e.g. from ``draw_detections``; None for a missing image).
-    fps: defaults to 1 / median time step. height: pixels of every panel. follow: the camera
-    tracks the head's smoothed floor position (else it frames the whole clip from its centre).
-    codec: "mp4v" (cv2) or "h264" (imageio-ffmpeg). Returns what was written.
-    """
-    path = Path(path)
-    if path.suffix.lower() != ".mp4":
-        raise VideoInputError(f"{path}: the skeleton video must be an .mp4 file")
-    if codec not in ("mp4v", "h264"):
-        raise VideoInputError(f"codec must be 'mp4v' or 'h264', got {codec!r}")
-    if view not in VIEWS:
-        raise VideoInputError(f"view must be one of {VIEWS}, got {view!r}")
-    j = np.asarray(joints, dtype=np.float64)
-    if j.ndim != 2 or j.shape[1] != len(JOINT_COLUMNS) or j.shape[0] < 1:
-        raise VideoInputError(f"joints must have shape (N >= 1, {len(JOINT_COLUMNS)}), got {j.shape}")
-    n = j.shape[0]
-    t = np.asarray(times, dtype=np.float64)
-    if t.shape != (n,):
-        raise VideoInputError(f"times must have shape ({n},) like joints, got {t.shape}")
-    if fps is None:
-        steps = np.diff(t)
-        steps = steps[np.isfinite(steps) & (steps > 0)]
-        fps = 1.0 / float(np.median(steps)) if steps.size else 30.0
-    if not np.isfinite(fps) or fps <= 0:
-        raise VideoInputError(f"fps must be a positive number, got {fps!r}")
-    height = int(height) + int(height) % 2
-    if height < 32:
-        raise VideoInputError(f"height must be at least 32 pixels, got {height}")
-
-    figure = _figure_height(character)
-    size = (height, height)
-    if follow:
-        xz = _smooth_follow(j[:, [0, 2]], max(1, int(round(0.5 * fps)) | 1))
-        cameras = [camera_for_view(view, [x, 0.5 * figure, z], size, figure) for x, z in xz]
-    else:
-        ok = np.all(np.isfinite(j[:, :3]), axis=1)
-        lo = np.nanmin(j[ok, :3], axis=0) if ok.any() else np.zeros(3)
-        hi = np.nanmax(j[ok, :3], axis=0) if ok.any() else np.zeros(3)
-        span = max(figure, float(np.hypot(hi[0] - lo[0], hi[2] - lo[2])) + 0.5)
-        target = [0.5 * (lo[0] + hi[0]), 0.5 * figure, 0.5 * (lo[2] + hi[2])]
-        cameras = [camera_for_view(view, target, size, span)] * n
-
+def _write_frames(path: Path, n: int, render, camera_frames, fps: float, height: int, codec: str) -> VideoInfo:
+    """Write n frames: `render(i)` (the figure's panel) beside the camera views of `camera_frames`."""
     frames_iter = iter(camera_frames) if camera_frames is not None else None
     path.parent.mkdir(parents=True, exist_ok=True)
     writer = None
@@ -439,7 +436,7 @@ def write_skeleton_video(path, times, joints, character: Character,
     used = "none"
     try:
         for i in range(n):
-            panels = [render_skeleton_frame(j[i], character, view, size, cameras[i], time=t[i])]
+            panels = [render(i)]
             if frames_iter is not None:
                 try:
                     pair = next(frames_iter)
@@ -468,3 +465,85 @@ def write_skeleton_video(path, times, joints, character: Character,
         if writer is not None:
             writer.release()
     return VideoInfo(path, n, frame_size[1], frame_size[0], float(fps), used)
+
+def _video_settings(path, times, n: int, view: str, fps, height: int, codec: str) -> tuple:
+    """(path, times, fps, height) checked: an .mp4 path, a known codec and view, n times, fps
+    (default 1 / the median time step) > 0, an even height of at least 32 px."""
+    path = Path(path)
+    if path.suffix.lower() != ".mp4":
+        raise VideoInputError(f"{path}: the skeleton video must be an .mp4 file")
+    if codec not in ("mp4v", "h264"):
+        raise VideoInputError(f"codec must be 'mp4v' or 'h264', got {codec!r}")
+    if view not in VIEWS:
+        raise VideoInputError(f"view must be one of {VIEWS}, got {view!r}")
+    t = np.asarray(times, dtype=np.float64)
+    if t.shape != (n,):
+        raise VideoInputError(f"times must have shape ({n},) like the poses, got {t.shape}")
+    if fps is None:
+        steps = np.diff(t)
+        steps = steps[np.isfinite(steps) & (steps > 0)]
+        fps = 1.0 / float(np.median(steps)) if steps.size else 30.0
+    if not np.isfinite(fps) or fps <= 0:
+        raise VideoInputError(f"fps must be a positive number, got {fps!r}")
+    height = int(height) + int(height) % 2
+    if height < 32:
+        raise VideoInputError(f"height must be at least 32 pixels, got {height}")
+    return path, t, float(fps), height
+
+
+def _view_cameras(root, view: str, size, figure: float, fps: float, follow: bool) -> list:
+    """A camera per frame looking at the figure whose root is `root` (N, 3): following its smoothed
+    floor position, or framing the whole clip from its centre."""
+    n = len(root)
+    if follow:
+        xz = _smooth_follow(root[:, [0, 2]], max(1, int(round(0.5 * fps)) | 1))
+        return [camera_for_view(view, [x, 0.5 * figure, z], size, figure) for x, z in xz]
+    ok = np.all(np.isfinite(root), axis=1)
+    lo = np.nanmin(root[ok], axis=0) if ok.any() else np.zeros(3)
+    hi = np.nanmax(root[ok], axis=0) if ok.any() else np.zeros(3)
+    span = max(figure, float(np.hypot(hi[0] - lo[0], hi[2] - lo[2])) + 0.5)
+    target = [0.5 * (lo[0] + hi[0]), 0.5 * figure, 0.5 * (lo[2] + hi[2])]
+    return [camera_for_view(view, target, size, span)] * n
+
+
+def write_skeleton_video(path, times, joints, character: Character,
+                         camera_frames: Iterable | None = None, view: str = "front",
+                         fps: float | None = None, height: int = 480, follow: bool = True,
+                         codec: str = "mp4v") -> VideoInfo:
+    """Write an MP4 of the skeleton (and the two camera views beside it when given).
+
+    times (N,) s; joints (N, 15) in JOINT_COLUMNS units; camera_frames: None or an iterable of N
+    (left, right) images (BGR or grey, e.g. from ``draw_detections``; None for a missing image).
+    fps: defaults to 1 / median time step. height: pixels of every panel. follow: the camera
+    tracks the head's smoothed floor position (else it frames the whole clip from its centre).
+    codec: "mp4v" (cv2) or "h264" (imageio-ffmpeg). Returns what was written.
+    """
+    j = np.asarray(joints, dtype=np.float64)
+    if j.ndim != 2 or j.shape[1] != len(JOINT_COLUMNS) or j.shape[0] < 1:
+        raise VideoInputError(f"joints must have shape (N >= 1, {len(JOINT_COLUMNS)}), got {j.shape}")
+    n = j.shape[0]
+    path, t, fps, height = _video_settings(path, times, n, view, fps, height, codec)
+    size = (height, height)
+    cameras = _view_cameras(j[:, :3], view, size, _figure_height(character), fps, follow)
+    return _write_frames(path, n, lambda i: render_skeleton_frame(j[i], character, view, size, cameras[i], time=t[i]),
+                         camera_frames, fps, height, codec)
+
+
+def write_body_video(path, times, positions, joint_names, parents, camera_frames: Iterable | None = None,
+                     view: str = "front", fps: float | None = None, height: int = 480, follow: bool = True,
+                     codec: str = "mp4v") -> VideoInfo:
+    """write_skeleton_video for a skeleton of any joints (the full body): positions (N, J, 3) world
+    (NaN: not drawn; the first joint is the root the camera follows) of `joint_names` with `parents`."""
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.ndim != 3 or pos.shape[1:] != (len(joint_names), 3) or pos.shape[0] < 1:
+        raise VideoInputError(f"positions must have shape (N >= 1, {len(joint_names)}, 3), got {pos.shape}")
+    n = pos.shape[0]
+    path, t, fps, height = _video_settings(path, times, n, view, fps, height, codec)
+    size = (height, height)
+    ok = np.isfinite(pos).all(axis=-1)
+    figure = float(np.nanmax(pos[..., 1][ok])) + HEAD_RADIUS_M if ok.any() else 1.8
+    cameras = _view_cameras(pos[:, 0], view, size, figure, fps, follow)
+    return _write_frames(path, n, lambda i: render_body_frame(pos[i], joint_names, parents, view, size, cameras[i],
+                                                             t[i], figure), camera_frames, fps, height, codec)
+
+

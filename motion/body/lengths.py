@@ -28,8 +28,7 @@ import numpy as np
 
 from motion.body.model import Character, limb_bases
 
-__all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths", "clamp_limb_lengths", "KEYPOINT_JOINTS",
-           "BONES", "bone_lengths_of_body", "check_bone_lengths"]
+__all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths", "clamp_limb_lengths", "BONES", "bone_lengths_of_body", "check_bone_lengths"]
 
 
 class LengthCheckError(ValueError):
@@ -121,12 +120,6 @@ def clamp_limb_lengths(positions, valid, character: Character, tolerance_m=0.0
     return out, clamped, rejected
 
 
-# The whole body's points at the humanoid skeleton's joints (motion.body.full.full_body_fk puts each
-# of these joints at its keypoint; design/CONVENTIONS.md "The whole body").
-KEYPOINT_JOINTS = {"LeftShoulder": "LeftArm", "RightShoulder": "RightArm", "LeftElbow": "LeftForeArm",
-                   "RightElbow": "RightForeArm", "LeftHand": "LeftHand", "RightHand": "RightHand",
-                   "LeftHip": "LeftUpLeg", "RightHip": "RightUpLeg", "LeftKnee": "LeftLeg", "RightKnee": "RightLeg",
-                   "LeftFoot": "LeftFoot", "RightFoot": "RightFoot"}
 # (name, near point, far point, both ends judged): the bones check_bone_lengths judges, each after
 # the bones nearer the trunk (a rejected elbow leaves its forearm unjudged).
 BONES = (("shoulder width", "LeftShoulder", "RightShoulder", True), ("hip width", "LeftHip", "RightHip", True),
@@ -139,11 +132,11 @@ BONES = (("shoulder width", "LeftShoulder", "RightShoulder", True), ("hip width"
 def bone_lengths_of_body(body) -> dict:
     """{bone name: length m} of BONES on a motion.body.full.FullBody: the distance between the two
     joints in its rest pose (full_body_fk, every rotation zero), which every pose keeps."""
-    from motion.body.full import HUMANOID_JOINTS, full_body_fk
+    from motion.body.full import HUMANOID_JOINTS, JOINT_KEYPOINTS, full_body_fk
 
     rest = full_body_fk(np.zeros((1, 3)), np.zeros((1, len(HUMANOID_JOINTS), 3)), body)[0]
-    at = {j: rest[i] for i, j in enumerate(HUMANOID_JOINTS)}
-    return {name: float(np.linalg.norm(at[KEYPOINT_JOINTS[a]] - at[KEYPOINT_JOINTS[b]])) for name, a, b, _ in BONES}
+    at = {JOINT_KEYPOINTS[j]: rest[i] for i, j in enumerate(HUMANOID_JOINTS) if j in JOINT_KEYPOINTS}
+    return {name: float(np.linalg.norm(at[a] - at[b])) for name, a, b, _ in BONES}
 
 
 def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0.25, tolerance_m: float = 0.0
