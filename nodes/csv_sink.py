@@ -109,7 +109,7 @@ class CsvSink(Node):
                 self.full_body = full_body_of(json.loads(msg.body), f"input {input_name} body")
             return
         if isinstance(msg, KeypointFrame):
-            self.keypoint_names = list(msg.names)
+            self.body_point_names = list(msg.names)
         if isinstance(msg, JointFrame):
             b.add(stamps=msg.stamps, values=msg.values, valid=msg.valid, flags=msg.flags)
             if input_name == "joints" and np.isfinite(msg.scale):
@@ -222,7 +222,7 @@ class CsvSink(Node):
             out["full_body"] = full[5].to_dict()
             out["missing_by_joint"] = self.flag_counts("checked_body" if "checked_body" in self.bufs else "body",
                                                        HUMANOID_JOINTS, len(HUMANOID_JOINTS))
-            names = getattr(self, "keypoint_names", None)
+            names = getattr(self, "body_point_names", None)
             if names is not None:
                 out["missing_by_keypoint"] = {k: v for k, v in self.flag_counts("keypoint_flags", names,
                                                                                 len(names)).items() if k in names[5:]}
