@@ -198,21 +198,21 @@ def run_pipeline(points, work: Path, name: str, rotation=None):
     return read_run_effectors(out, summary, len(points), rot, on_frame_times=True), summary, out
 
 
-def run_video_graph(demo: Path, calibration: Path, names, work: Path, frames: int, sets=()):
-    """graphs/video.yaml on one pair as a user runs it (`launch.py`, a pose_detector process per
+def run_video_graph(demo: Path, calibration: Path, names, work: Path, frames: int, sets=(), graph: str = "video.yaml"):
+    """graphs/video.yaml (or `graph`) on one pair as a user runs it (`launch.py`, a pose_detector process per
     camera, triangulate's left/right fix, the scaler's heading turn), no video written.
     (the triangulate node's effectors (T, 5, 3), the character's effectors turned back to the lab and
     divided by the run's scale (T, 5, 3), the run's summary, the run's folder, the launch); NaN where missing."""
     from bus.record import read_log
     from msgs import EndOfStream
 
-    tag = f"graph_{names[0]}_{names[1]}"
+    tag = f"graph_{names[0]}_{names[1]}" + ("" if graph == "video.yaml" else f"_{Path(graph).stem}")
     out, log = work / tag, work / f"{tag}.mcap"
     sets = [f"capture.left={demo / 'videos' / (names[0] + '.mp4')}",
             f"capture.right={demo / 'videos' / (names[1] + '.mp4')}",
             f"triangulate.calibration={calibration}", f"triangulate.cameras=[{names[0]}, {names[1]}]",
             f"renderer.out_dir={out}", "renderer.video=false", *sets]
-    res = launch_graph(ROOT / "graphs" / "video.yaml", sets,
+    res = launch_graph(ROOT / "graphs" / graph, sets,
                        ["--record", str(log), "--topics", "triangulate/effectors"], timeout_s=900)
     if res.returncode != 0:
         raise RuntimeError(f"{tag}: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
