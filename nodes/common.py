@@ -136,9 +136,10 @@ def point_names(msg):
     from motion.body.model import EFFECTORS
 
     names = list(msg.names)
-    if tuple(names[:5]) != tuple(EFFECTORS) or len(set(names)) != len(names) or len(names) != msg.positions.shape[1]:
-        raise ValueError(f"KeypointFrame names {names}: expected {len(msg.positions[0]) if len(msg.positions) else 'K'} "
-                         f"distinct names, the five effectors {list(EFFECTORS)} first")
+    k = np.shape(msg.positions)[1]
+    if tuple(names[:5]) != tuple(EFFECTORS) or len(set(names)) != len(names) or len(names) != k:
+        raise ValueError(f"KeypointFrame seq {msg.seq}: names {names}: expected {k} distinct names (one per point), "
+                         f"the five effectors {list(EFFECTORS)} first")
     return names
 
 
