@@ -22,6 +22,15 @@ estimated: a camera's world seldom has the person facing its +Z, and the model h
 rotation (the joint limits judge a knee or elbow by where the body faces). The angle travels in
 the body text (`heading_deg`). `keep` (the default) leaves the world as it is.
 
+Whole-body keypoints in (`keypoints`, nodes.common.point_inputs): the heading and the actor come
+from their five effectors as above, every point is turned alike, and the full body's bone lengths
+are measured with the actor (motion.body.full.estimate_full_body: offline over the take, live over
+the warm-up; a bone never seen from the priors scaled by what was, named in the log), or taken
+from the actor file's `full_body:` section; they travel in the body text (`full_body`) for
+length_check, ik_solver and the sinks. With a named character the points are scaled alike
+(head_height: no per-limb retarget of the full body). Published whole on `keypoints`, the five on
+`effectors`.
+
 Every message leaves with the body it is on in its `character` field (nodes.common.body_json:
 the character, the actor estimate, the tracks' jitter in the character's metres, the retarget
 mode), which the later stages with `character: auto` use.

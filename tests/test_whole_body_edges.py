@@ -224,3 +224,20 @@ def test_a_keypoint_missing_in_frames_is_held_and_flagged_never_zero(fitted):
     for r in rot[gap, arm]:
         assert np.allclose(r, before, atol=1e-9) or np.allclose(r, after, atol=1e-9), (r, before, after)
     assert not (rot[gap, arm] == 0).all()
+
+
+def test_scaler_takes_the_full_body_from_an_actor_file(outliers, scaled, tmp_path):
+    """An earlier take's actor.yaml (the actor's fields and its `full_body:` section, as csv_sink
+    writes it) gives the scaler both bodies: nothing is estimated, the messages carry the file's."""
+    import yaml
+
+    from motion.body.actor import character_yaml
+    from nodes.common import full_body_of, parse_body
+
+    body = parse_body(scaled.outputs["keypoints"][0].character)
+    path = tmp_path / "actor.yaml"
+    path.write_text(character_yaml(body["actor"]) + yaml.safe_dump({"full_body": body["full_body"]}))
+    run = edge("scaler", {"keypoints": outliers.outputs["keypoints"]}, actor=str(path))
+    got = parse_body(run.outputs["keypoints"][0].character)
+    assert full_body_of(got) == full_body_of(body)
+    assert "full body: " not in run.log and "actor: " not in run.log       # nothing estimated
