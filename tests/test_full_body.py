@@ -45,10 +45,11 @@ def synthetic_take(n=80, fps=30.0):
     return t, root, rot
 
 
-def test_synthetic_body_round_trips_exactly():
+@pytest.mark.parametrize("limbs", ["points", "reach"])
+def test_synthetic_body_round_trips_exactly(limbs):
     _, root, rot = synthetic_take()
     kp = full_body_keypoints(root, rot, BODY)
-    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY)
+    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY, limbs=limbs)
     assert pose.valid.all() and (pose.flags == Flag.OK).all()
     again = full_body_keypoints(pose.root_position, pose.rotations, BODY)
     assert np.abs(again - kp).max() < 1e-9
@@ -64,7 +65,7 @@ def test_synthetic_body_round_trips_exactly():
         d = np.linalg.norm(pos[:, j] - pos[:, HUMANOID_PARENTS[j]], axis=1)
         assert np.abs(d - np.linalg.norm(offsets[name])).max() < 1e-12, name
     # Solving the solution's own keypoints gives the same angles.
-    twice = solve_full_body(again, np.ones(kp.shape[:2], bool), BODY)
+    twice = solve_full_body(again, np.ones(kp.shape[:2], bool), BODY, limbs=limbs)
     assert np.abs(rotation_difference_deg(twice.rotations, pose.rotations)).max() < 1e-6
 
 
@@ -154,6 +155,8 @@ def test_missing_points_hold_the_joint_and_flag_it_never_zero():
     (lambda kp, v: solve_full_body(kp, v, BODY, names=KEYPOINTS[:-1] + ("Tail",)), r"names has unknown point"),
     (lambda kp, v: solve_full_body(kp, v, BODY, names=KEYPOINTS[:-1] + ("Nose",)), r"names lists \['Nose'\]"),
     (lambda kp, v: solve_full_body(kp, v, {"neck": 0.2}), r"body must be a FullBody"),
+    (lambda kp, v: solve_full_body(kp, v, BODY, limbs="ik"), r"limbs must be one of"),
+    (lambda kp, v: solve_full_body(kp, v, BODY, swivel_full_bend_deg=-1), r"swivel_full_bend_deg must be"),
     (lambda kp, v: estimate_full_body(kp[..., :2], v), r"points must be"),
     (lambda kp, v: estimate_full_body(kp, np.zeros_like(v)), r"no bone is seen"),
     (lambda kp, v: full_body_fk(np.zeros((4, 3)), np.zeros((4, 18, 3)), BODY), r"rotations must be \(N, 19, 3\)"),
@@ -198,11 +201,20 @@ def test_limit_and_refit_bridges_rejected_frames():
     bad[30:33, J["LeftLeg"], 1] = -50.0             # a knee bent backwards for three frames
     out, valid, flags = limit_and_refit_full(t, bad, pose.valid)
     assert (flags[30:33, J["LeftLeg"]] == Flag.JOINT_LIMIT).all()
+    assert (flags[30:33, J["LeftUpLeg"]] == Flag.JOINT_LIMIT).all()    # the limb is rejected whole
     assert (flags[:30] == Flag.OK).all() and valid.all()
     assert np.abs(out[30:33, J["LeftLeg"]] - pose.rotations[30:33, J["LeftLeg"]]).max() < 1.0
+    assert np.abs(rotation_difference_deg(out[30:33, J["LeftUpLeg"]], pose.rotations[30:33, J["LeftUpLeg"]])).max() < 1.0
     keep = np.ones(len(t), bool)
     keep[30:33] = False
     assert np.array_equal(out[keep], bad[keep])
+    # across a gap whose ends are different poses the limb holds the nearer end's, never sweeps
+    turned = pose.rotations.copy()
+    turned[33:, J["LeftUpLeg"], 2] += 120.0
+    turned[30:33, J["LeftLeg"], 1] = -50.0
+    out, _, _ = limit_and_refit_full(t, turned, pose.valid)
+    assert np.allclose(out[30:32, J["LeftUpLeg"]], turned[29, J["LeftUpLeg"]])
+    assert np.allclose(out[32, J["LeftUpLeg"]], turned[33, J["LeftUpLeg"]])
     # a gap longer than max_gap_s stays invalid, held, never zero
     bad[10:30, J["LeftLeg"], 1] = -50.0
     out, valid, flags = limit_and_refit_full(t, bad, pose.valid, max_gap_s=0.2)
@@ -261,3 +273,28 @@ def test_names_and_limits_cover_the_skeleton():
     assert all(HUMANOID_PARENTS[j] < j for j in range(len(HUMANOID_JOINTS)))
     assert set(FULL_BODY_LIMITS) <= set(HUMANOID_JOINTS)
     assert FULL_BODY_LIMITS["RightArm"].forbidden[0][0] == (1.0, 0.0, 0.0)
+
+
+def test_euler_angles_stay_continuous_through_the_z_x_y_lock():
+    from motion.body.full import matrix_euler_zxy
+
+    x = np.linspace(0.0, 170.0, 60)
+    rot = np.stack([20.0 + 0 * x, x, -30.0 + 0 * x], axis=1)       # X sweeps through 90°
+    got = matrix_euler_zxy(euler_zxy_matrix(rot))
+    assert np.allclose(euler_zxy_matrix(got), euler_zxy_matrix(rot), atol=1e-9)
+    step = np.abs(np.diff(got, axis=0))
+    step = np.minimum(step, 360.0 - step)
+    assert step.max() < 10.0
+
+
+def test_limit_and_refit_can_smooth_the_angle_curves():
+    t, root, rot = synthetic_take(90)
+    kp = full_body_keypoints(root, rot, BODY)
+    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY)
+    rng = np.random.default_rng(3)
+    noisy = pose.rotations + np.where(pose.rotations != 0, rng.normal(0, 2.0, pose.rotations.shape), 0.0)
+    out, valid, _ = limit_and_refit_full(t, noisy, pose.valid, cutoff_hz=3.0)
+    assert valid.all()
+    err_in = np.median(rotation_difference_deg(noisy, pose.rotations))
+    err_out = np.median(rotation_difference_deg(out, pose.rotations))
+    assert err_out < 0.6 * err_in

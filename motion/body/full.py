@@ -22,8 +22,10 @@ The solver (``solve_full_body``), per segment, the lengths held:
   Spine's twist is halfway between the pelvis's and the shoulders', the Chest's the shoulders';
 - neck: towards the Head point (twisted like the head where the ears are seen); head: left axis
   along the ears, forward towards the nose;
-- each arm and leg: a two-link chain reaching the wrist (ankle) exactly, its bend plane through
-  the elbow (knee) keypoint: the shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion
+- each arm and leg: the upper segment towards the elbow (knee) keypoint, the lower one towards the
+  wrist (ankle) (``limbs="points"``; ``"reach"``: a two-link chain reaching the wrist exactly, its
+  bend plane through the elbow keypoint; without the elbow keypoint, the reach with the plane held):
+  the shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion
   moves the forearm towards +Z in the rest pose, the shin towards -Z). Of the two ways to bend a
   hinge into that plane (flexion θ, or -θ with the upper segment turned half a turn about its
   axis) the first frame takes the less twisted, every later one the way whose twist is nearer
@@ -39,6 +41,7 @@ children are still solved from their own points where those are seen.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Mapping, NamedTuple
 
@@ -100,6 +103,7 @@ TWIST_HYSTERESIS_DEG = 30.0
 # Below this bend (degrees, at the middle keypoint) a limb's bend plane is turned towards the
 # zero-twist one in proportion (_solve_limb): the plane of a straight limb is noise.
 SWIVEL_FULL_BEND_DEG = 6.0
+LIMB_MODES = ("reach", "points")
 _EPS = 1e-9
 
 
@@ -322,15 +326,21 @@ def matrix_euler_zxy(r, previous=None) -> np.ndarray:
     y = np.degrees(np.arctan2(-r[:, 2, 0], r[:, 2, 2]))
     a = np.stack([z, x, y], axis=1)
     b = wrap180(np.stack([z + 180.0, 180.0 - x, y + 180.0], axis=1))
-    out = a.copy()
-    prev = None if previous is None else np.asarray(previous, dtype=np.float64)
-    for i in range(len(a)):
-        if not np.isfinite(a[i]).all():
+    if previous is None and not (np.abs(x) >= 80.0).any():
+        return a   # far from x = ±90° the principal triple is continuous: nothing to choose
+
+    def dist(u, v):   # summed wrapped differences, plain floats (the loop runs per frame)
+        return (abs((u[0] - v[0] + 180.0) % 360.0 - 180.0) + abs((u[1] - v[1] + 180.0) % 360.0 - 180.0)
+                + abs((u[2] - v[2] + 180.0) % 360.0 - 180.0))
+
+    use_b = np.zeros(len(a), bool)
+    prev = None if previous is None else [float(v) for v in previous]
+    for i, (ai, bi) in enumerate(zip(a.tolist(), b.tolist())):
+        if not all(math.isfinite(x) for x in ai):
             continue
-        if prev is not None and (np.abs(wrap180(b[i] - prev)).sum() < np.abs(wrap180(a[i] - prev)).sum()):
-            out[i] = b[i]
-        prev = out[i]
-    return out
+        use_b[i] = prev is not None and dist(bi, prev) < dist(ai, prev)
+        prev = bi if use_b[i] else ai
+    return np.where(use_b[:, None], b, a)
 
 
 def _rot_between(u, v):
@@ -442,17 +452,20 @@ def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG):
     one; then the one whose twist is nearer the previous frame's (a limb passing through straight
     flips its bend plane, not its twist), unless that one is twisted beyond 90° + hysteresis
     (NaN frames keep the way)."""
-    twist_b = wrap180(twist_a + 180.0)
+    def wrapped(x):   # plain floats: the loop runs per frame
+        return (x + 180.0) % 360.0 - 180.0
+
     out = np.zeros(len(twist_a), bool)
     current, last = None, None
-    for i, (ta, tb) in enumerate(zip(twist_a, twist_b)):
-        if not np.isfinite(ta):
+    for i, ta in enumerate(np.asarray(twist_a, dtype=np.float64).tolist()):
+        if not math.isfinite(ta):
             out[i] = bool(current)
             continue
+        tb = wrapped(ta + 180.0)
         if current is None:
             current = abs(tb) < abs(ta)
         else:
-            current = abs(wrap180(tb - last)) < abs(wrap180(ta - last))
+            current = abs(wrapped(tb - last)) < abs(wrapped(ta - last))
             if abs(tb if current else ta) > 90.0 + hysteresis:
                 current = not current
         last = tb if current else ta
@@ -460,10 +473,22 @@ def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG):
     return out
 
 
-def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS) -> FullPose:
+def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
+                    swivel_full_bend_deg: float = SWIVEL_FULL_BEND_DEG, limbs: str = "points") -> FullPose:
     """The skeleton's pose per frame from keypoints (N, K, 3) world metres with validity (N, K),
-    on ``body`` (lengths held). See the module docstring for each segment's rule."""
+    on ``body`` (lengths held). See the module docstring for each segment's rule;
+    ``swivel_full_bend_deg``: below this bend a limb's plane is turned towards the zero-twist one
+    (0: always the plane through the middle keypoint). ``limbs``: "points" (the default: where the
+    middle keypoint is seen, the upper segment points at it and the lower one at the end keypoint,
+    each missing by its own length's mismatch only) or "reach" (each limb reaches its end keypoint
+    exactly, the middle joint on its circle: near straight, a base-to-end distance a few mm short
+    of the two lengths puts a knee centimetres out of line; bench/whole_body_clips.py measures
+    both, and "points" there: knees 10 -> 7 mm RMSE on 07_03, 19 -> 7 on the Xia clip)."""
     pts, ok, n = _check_points(points, valid, names, "solve_full_body")
+    if limbs not in LIMB_MODES:
+        raise FullBodyError(f"solve_full_body: limbs must be one of {LIMB_MODES}, got {limbs!r}")
+    if not (np.isfinite(swivel_full_bend_deg) and swivel_full_bend_deg >= 0):
+        raise FullBodyError(f"solve_full_body: swivel_full_bend_deg must be >= 0 degrees, got {swivel_full_bend_deg!r}")
     if not isinstance(body, FullBody):
         raise FullBodyError(f"solve_full_body: body must be a FullBody, got {type(body).__name__}")
     nj = len(HUMANOID_JOINTS)
@@ -563,7 +588,7 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS) -> FullPose:
     hinge_angles = {}
     for upper, hinge, end, _, kp_mid, kp_end, r, q in LIMB_CHAINS:
         hinge_angles[hinge] = _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos,
-                                          jvalid, flags, place)
+                                          jvalid, flags, place, swivel_full_bend_deg, limbs)
         j_end = J[end]
         if end.endswith("Foot"):
             # The foot keeps the pelvis's orientation (its End Site points forward of the pelvis).
@@ -586,7 +611,8 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS) -> FullPose:
     return FullPose(root_position=root, rotations=rotations, valid=jvalid, flags=flags)
 
 
-def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos, jvalid, flags, place):
+def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos, jvalid, flags, place,
+                full_bend_deg, limbs):
     """One arm or leg (see the module docstring); sets the upper and hinge joints through ``place``
     and returns the hinge's (N, 3) Euler angles (its flexion in one channel)."""
     side = "left" if upper.startswith("Left") else "right"
@@ -609,12 +635,12 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
     # The zero-twist bend: the upper segment swung from rest without turning about itself, the
     # middle joint displaced away from where the distal segment flexes (an elbow behind, a knee in
     # front). A nearly straight limb's plane through the middle keypoint is the direction of noise:
-    # below SWIVEL_FULL_BEND_DEG of bend it is turned towards the zero-twist plane in proportion.
+    # below full_bend_deg of bend it is turned towards the zero-twist plane in proportion.
     d_loc = np.einsum("nji,nj->ni", rp, np.where(tip_ok[:, None], np.nan_to_num(dhat), r))
     p0 = _orth(-np.einsum("nij,nj->ni", rp, _rot_between(_unit(np.broadcast_to(r, d_loc.shape)), d_loc) @ q),
                np.where(tip_ok[:, None], dhat, _X))
     bend = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", _unit(mid - base), _unit(tip - mid)), -1.0, 1.0)))
-    w = np.clip(bend / SWIVEL_FULL_BEND_DEG, 0.0, 1.0) if SWIVEL_FULL_BEND_DEG > 0 else np.ones(n)
+    w = np.clip(bend / full_bend_deg, 0.0, 1.0) if full_bend_deg > 0 else np.ones(n)
     dphi = np.arctan2(np.einsum("ni,ni->n", np.cross(p0, p_seen), dhat), np.einsum("ni,ni->n", p0, p_seen))
     p_blend = np.cos(w * dphi)[:, None] * p0 + np.sin(w * dphi)[:, None] * np.cross(dhat, p0)
     p_local = np.einsum("nji,nj->ni", rp, p_blend)
@@ -629,6 +655,13 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
     reach = np.clip(dist, abs(l1 - l2) + _EPS, l1 + l2)
     unreachable = tip_ok & ((dist > l1 + l2 + 1e-9) | (dist < abs(l1 - l2) - 1e-9))
     cos_b = np.clip((l1 * l1 + reach ** 2 - l2 * l2) / (2.0 * l1 * reach), -1.0, 1.0)
+    if limbs == "points":
+        # Where the middle keypoint is seen, the upper segment's angle from the base-tip line is the
+        # keypoints' own: a nearly straight limb whose base-tip distance is a few mm short of the
+        # two lengths (noise) would otherwise bend its knee centimetres out of the line.
+        cos_k = np.einsum("ni,ni->n", _unit(mid - base), dhat)
+        cos_b = np.where(p_known & np.isfinite(cos_k), np.clip(cos_k, -1.0, 1.0), cos_b)
+        unreachable &= ~p_known
     u_tip = cos_b[:, None] * dhat + np.sqrt(1.0 - cos_b ** 2)[:, None] * p
     # Without the tip, the upper segment points at the middle keypoint.
     u_mid = _unit(mid - base)
@@ -741,11 +774,11 @@ _LEFT_LIMITS = {
     # The upper arm never within 25° of straight medial (through the chest), the human preset's
     # cone (motion.body.limits); its twist is at most 90° + the hysteresis by the solver's choice.
     "LeftArm": JointLimit(axis=(1.0, 0.0, 0.0), twist=(-135.0, 135.0), forbidden=(((-1.0, 0.0, 0.0), 25.0),)),
-    "LeftForeArm": JointLimit(flexion=(-10.0, 165.0)),
+    "LeftForeArm": JointLimit(flexion=(-15.0, 165.0)),
     # The thigh not within 35° of up (hip flexion > 145°), 30° of medial, 30° of back (the preset's).
     "LeftUpLeg": JointLimit(axis=(0.0, -1.0, 0.0), twist=(-135.0, 135.0), forbidden=(
         ((0.0, 1.0, 0.0), 35.0), ((-1.0, 0.0, 0.0), 30.0), ((0.0, 0.0, -1.0), 30.0))),
-    "LeftLeg": JointLimit(flexion=(-10.0, 165.0)),
+    "LeftLeg": JointLimit(flexion=(-15.0, 165.0)),
 }
 FULL_BODY_LIMITS = {**{k: v for k, v in _LEFT_LIMITS.items()},
                     **{k.replace("Left", "Right"): v.mirrored() for k, v in _LEFT_LIMITS.items() if "Left" in k}}
@@ -791,15 +824,22 @@ def check_full_body_limits(rotations, limits: Mapping[str, JointLimit] | None = 
     return ok
 
 
+# Joints rejected together by limit_and_refit_full (one broken, all refitted).
+LIMIT_GROUPS = tuple((upper, hinge) for upper, hinge, *_ in LIMB_CHAINS) + (("Spine", "Chest"),)
+
+
 def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLimit] | None = None,
-                         max_gap_s: float = 0.25):
+                         max_gap_s: float = 0.25, smoothing=None, cutoff_hz: float | None = None):
     """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
 
-    Angles outside ``limits`` (check_full_body_limits) are rejected (``Flag.JOINT_LIMIT``); every
+    Angles outside ``limits`` (check_full_body_limits) are rejected (``Flag.JOINT_LIMIT``), a
+    limb's upper joint and hinge together and the Spine and Chest together (LIMIT_GROUPS); every
     joint's rejected or missing frames are re-fitted from its kept ones with cubic B-splines
     (motion.curves.splines.fit_bspline, interpolating, each angle unwrapped along time) where the
     gap is at most ``max_gap_s``, and valid again there; longer gaps hold the nearest kept frame's
-    angles and stay invalid. Kept frames are unchanged. Flags: JOINT_LIMIT where rejected,
+    angles and stay invalid. Kept frames are unchanged, unless ``smoothing`` ("gcv" or a lam) or
+    ``cutoff_hz`` smooths every angle curve (fit_bspline's smoothing, as the seed's stage averages
+    its angles over intervals before the re-fit). Flags: JOINT_LIMIT where rejected,
     MISSING where the input was invalid, else OK."""
     stamps = np.asarray(stamps, dtype=np.float64)
     rotations = np.asarray(rotations, dtype=np.float64)
@@ -812,25 +852,60 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
         raise FullBodyError(f"limit_and_refit_full: valid must be {rotations.shape[:2]}, got {valid.shape}")
     valid = valid.astype(bool) & np.isfinite(rotations).all(axis=2)
     ok = check_full_body_limits(rotations, limits)
+    # A limb is rejected whole: its upper joint's twist and its hinge's sign are one choice
+    # (solve_full_body), so bridging one of them alone would bend the limb the other way.
+    for group in LIMIT_GROUPS:
+        idx = [J[g] for g in group]
+        ok[:, idx] = ok[:, idx].all(axis=1, keepdims=True)
     rejected = valid & ~ok
     keep = valid & ok
     out = rotations.copy()
     out_valid = keep.copy()
     flags = np.where(rejected, Flag.JOINT_LIMIT, np.where(valid, Flag.OK, Flag.MISSING)).astype(np.uint8)
+    smooth = smoothing is not None or cutoff_hz is not None
     for j in range(len(HUMANOID_JOINTS)):
         k = keep[:, j]
-        if k.all() or not k.any():
+        if not k.any() or (k.all() and not smooth):
             continue
         work = rotations[:, j].copy()
         work[k] = np.degrees(np.unwrap(np.radians(work[k]), axis=0))
         work[~k] = np.nan
-        fitted, fit_ok = fit_bspline(stamps, work, k, stamps, smoothing=None, max_gap_s=max_gap_s)
+        fitted, fit_ok = fit_bspline(stamps, work, k, stamps, smoothing="gcv" if cutoff_hz is not None else smoothing,
+                                     cutoff_hz=cutoff_hz, max_gap_s=max_gap_s)
         held = _nearest_fill(work, k, 0.0)
         fill = ~k & fit_ok
+        if smooth:
+            out[k & fit_ok, j] = wrap180(fitted[k & fit_ok])
         out[fill, j] = wrap180(fitted[fill])
         out[~k & ~fit_ok, j] = wrap180(held[~k & ~fit_ok])
         out_valid[fill, j] = True
+    _hold_across_pose_changes(stamps, rotations, keep, out)
     return out, out_valid, flags
+
+
+# A joint's angles changing by more than this across a bridged gap: its two ends are different
+# poses (a limb's bend plane turned over, a near-straight knee's twist), not one motion.
+POSE_CHANGE_DEG = 90.0
+
+
+def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: float = POSE_CHANGE_DEG):
+    """In place: across a gap whose two ends differ by more than ``max_change_deg`` in any angle of
+    the joint's group (LIMIT_GROUPS, or the joint alone), the group holds the nearer end's angles
+    (motion.body.limits.hold_across_pose_changes' rule: a spline between two poses sweeps the limb
+    through poses neither has)."""
+    grouped = {j for g in LIMIT_GROUPS for j in (J[x] for x in g)}
+    groups = [[J[x] for x in g] for g in LIMIT_GROUPS] + [[j] for j in range(len(HUMANOID_JOINTS)) if j not in grouped]
+    for idx in groups:
+        ok = np.flatnonzero(keep[:, idx].all(axis=1))
+        for k0, k1 in zip(ok[:-1], ok[1:]):
+            if k1 == k0 + 1:
+                continue
+            a, b = rotations[k0, idx], rotations[k1, idx]
+            if np.max(np.abs(wrap180(b - a))) <= max_change_deg:
+                continue
+            mid = 0.5 * (stamps[k0] + stamps[k1])
+            for f in range(k0 + 1, k1):
+                out[f, idx] = a if stamps[f] <= mid else b
 
 
 # The first eight BODY_POINTS are the limbs' bases and middles (motion.body.model's LIMB_BASES and
