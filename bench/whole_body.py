@@ -198,7 +198,10 @@ def format_section(r: dict, load: str, when: str) -> str:
          "left/right fix). Median / p95 mm over the frames both have. Tuning pairs (settings looked at there): "
          "cam01+cam02, cam03+cam04; the other four are held out. Targets on the pairs without cam03: every "
          "joint <= 40 / 100 mm, trunk <= 10 deg median, each bone within 5 % of the four-camera length, the "
-         "effectors no worse than the seed's, throughput >= 0.8x.", ""]
+         "effectors no worse than the seed's (here: median within 2 mm of the seed run's), throughput >= 0.8x. "
+         "Settings: length_check.bone_tolerance 0.25 (looked at on the tuning pairs: a few of the 1100 "
+         "body points of a take rejected, each a gross one); the solver's and the limits' defaults were "
+         "chosen by motion.body.full on the BVH clips (bench/whole_body_clips.py), not on this demo.", ""]
     head = "| pair | body | " + " | ".join(POINTS) + " | trunk deg |"
     L += [head, "|" + "---|" * (len(POINTS) + 3)]
     for row in r["pairs"]:
@@ -235,9 +238,10 @@ def main(argv=None) -> int:
         print(f"the Pose2Sim demo is not at {DEMO}", file=sys.stderr)
         return 2
     when = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
+    start_load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     with tempfile.TemporaryDirectory(prefix="whole-body-") as d:
         r = bench(DEMO, Path(d))
-    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) + f" at the end ({start_load} at the start)"
     text = format_section(r, load, when)
     print(text)
     if a.json:

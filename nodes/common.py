@@ -13,28 +13,34 @@ from msgs.types import KeypointFrame
 BLOCK_PARAM = Param(int, 240, "offline: frames per published message (live: one)")
 
 
-def effector_frame(stamps, positions, valid, confidence=None, flags=None, scale=float("nan"),
-                   source: str = "", character: str = "") -> EffectorFrame:
-    """An EffectorFrame from arrays; invalid positions become NaN (never zero)."""
+def _point_arrays(stamps, positions, valid, confidence=None, flags=None) -> tuple:
+    """(stamps, positions, valid, confidence, flags) of a block of points; invalid positions NaN (never zero)."""
     stamps = np.asarray(stamps, dtype=np.float64).reshape(-1)
     valid = np.asarray(valid, dtype=bool) & np.isfinite(positions).all(axis=-1)
     positions = np.where(valid[..., None], positions, np.nan)
-    n = len(stamps)
     if confidence is None:
         confidence = valid.astype(np.float32)
     if flags is None:
         flags = np.where(valid, Flag.OK, Flag.MISSING).astype(np.uint8)
-    return EffectorFrame(stamp=float(stamps[0]) if n else 0.0, stamps=stamps, positions=positions, valid=valid,
-                         confidence=np.asarray(confidence, dtype=np.float32), flags=np.asarray(flags, dtype=np.uint8),
-                         scale=float(scale), source=source, character=character)
+    return stamps, positions, valid, np.asarray(confidence, dtype=np.float32), np.asarray(flags, dtype=np.uint8)
+
+
+def effector_frame(stamps, positions, valid, confidence=None, flags=None, scale=float("nan"),
+                   source: str = "", character: str = "") -> EffectorFrame:
+    """An EffectorFrame from arrays; invalid positions become NaN (never zero)."""
+    stamps, positions, valid, confidence, flags = _point_arrays(stamps, positions, valid, confidence, flags)
+    return EffectorFrame(stamp=float(stamps[0]) if len(stamps) else 0.0, stamps=stamps, positions=positions,
+                         valid=valid, confidence=confidence, flags=flags, scale=float(scale), source=source,
+                         character=character)
 
 
 def keypoint_frame(names, stamps, positions, valid, confidence=None, flags=None, scale=float("nan"),
                    source: str = "", character: str = "") -> KeypointFrame:
     """A KeypointFrame of the K named points from arrays, as effector_frame (invalid positions NaN)."""
-    e = effector_frame(stamps, positions, valid, confidence, flags, scale, source, character)
-    return KeypointFrame(stamp=e.stamp, names=list(names), stamps=e.stamps, positions=e.positions, valid=e.valid,
-                         confidence=e.confidence, flags=e.flags, scale=e.scale, source=source, character=character)
+    stamps, positions, valid, confidence, flags = _point_arrays(stamps, positions, valid, confidence, flags)
+    return KeypointFrame(stamp=float(stamps[0]) if len(stamps) else 0.0, names=list(names), stamps=stamps,
+                         positions=positions, valid=valid, confidence=confidence, flags=flags, scale=float(scale),
+                         source=source, character=character)
 
 
 def joint_frame(stamps, values, valid, flags=None, scale=float("nan"), names=None, character: str = "") -> JointFrame:

@@ -197,10 +197,11 @@ def test_ik_solves_the_full_body_and_limits_refit_it(fitted, solved):
 
 
 def test_a_keypoint_missing_in_frames_is_held_and_flagged_never_zero(fitted):
-    """The left elbow lost for 10 frames mid-take: its joints are held from the nearest solved frame,
-    flagged, and no position or angle is zero; the BodyPoseFrame still has every frame."""
-    from motion.body.full import HUMANOID_JOINTS
-    from nodes.common import keypoint_frame
+    """The left elbow lost for 10 frames mid-take: the arm still reaches the wrist with its bend plane
+    held from the frames around (motion.body.full's rule), its joints flagged MISSING and invalid there,
+    no angle zero, every frame published; the elbow it puts there stays near the one that was removed."""
+    from motion.body.full import HUMANOID_JOINTS, full_body_fk
+    from nodes.common import full_body_of, keypoint_frame, parse_body
 
     msgs = fitted.outputs["keypoints"]
     names = list(msgs[0].names)
@@ -208,6 +209,7 @@ def test_a_keypoint_missing_in_frames_is_held_and_flagged_never_zero(fitted):
     t = cat(msgs, "stamps")
     gap = slice(40, 50)
     e = names.index("LeftElbow")
+    removed = pos[gap, e].copy()
     valid[gap, e] = False
     pos[gap, e] = np.nan
     flags[gap, e] = Flag.MISSING
@@ -218,12 +220,10 @@ def test_a_keypoint_missing_in_frames_is_held_and_flagged_never_zero(fitted):
     assert len(rot) == len(t) and np.isfinite(rot).all()
     arm = HUMANOID_JOINTS.index("LeftArm")
     assert not ok[gap, arm].any() and (fl[gap, arm] == Flag.MISSING).all()
-    assert ok[:gap.start, arm].any()
-    # held from the nearest solved frame, before or after the gap
-    before, after = rot[gap.start - 1, arm], rot[gap.stop, arm]
-    for r in rot[gap, arm]:
-        assert np.allclose(r, before, atol=1e-9) or np.allclose(r, after, atol=1e-9), (r, before, after)
-    assert not (rot[gap, arm] == 0).all()
+    assert ok[:gap.start, arm].any() and not (rot[gap, arm] == 0).all(axis=-1).any()
+    X = full_body_fk(cat(out, "root_position"), rot, full_body_of(parse_body(msgs[0].character)))
+    elbow = np.linalg.norm(X[gap, HUMANOID_JOINTS.index("LeftForeArm")] - removed, axis=-1)
+    assert np.nanmax(elbow) < 0.10, elbow
 
 
 def test_scaler_takes_the_full_body_from_an_actor_file(outliers, scaled, tmp_path):

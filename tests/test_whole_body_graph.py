@@ -40,7 +40,10 @@ def test_the_demo_pair_becomes_the_full_body(demo_run):
     # and is still a character file the scaler reads (--set scaler.actor=actor.yaml).
     full = FullBody.from_dict(summary["full_body"])
     assert {"left_upper_arm", "right_thigh", "shoulder_half_width", "lumbar"} <= set(full.measured)
-    assert load_full_body(str(out / "actor.yaml")) == full
+    again = load_full_body(str(out / "actor.yaml"))        # written to 5 decimals
+    assert again.measured == full.measured
+    for k in FullBody.length_fields():
+        assert getattr(again, k) == pytest.approx(getattr(full, k), abs=1e-5)
     assert load_character(str(out / "actor.yaml")).head_height > 1.0
     # Every joint's frames accounted for; the report has the per-joint and per-point tables.
     by_joint = summary["missing_by_joint"]
