@@ -61,6 +61,9 @@ class IkSolver(Node):
                                    "effectors (seed); effectors in: always seed", ("full", "seed")),
         "hold_radius": Param(float, 0.0, "seed: hold θ1 while the target is this close to the base's vertical (m)"),
         "live": Param(bool, False, "solve each message as it comes (offline: the whole clip at its end)"),
+        "limbs": Param(str, "points", "full: each limb's segments point at its middle and end keypoints (points), or "
+                                      "reach the end keypoint exactly (reach): motion.body.full.solve_full_body",
+                       ("points", "reach")),
         "warmup_s": Param(float, 2.0, "full, live, no full body in the messages: seconds measured before solving"),
         "block": BLOCK_PARAM,
     }
@@ -112,7 +115,7 @@ class IkSolver(Node):
         from motion.body.full import solve_full_body
 
         body = self._full_body(pos, valid)
-        sol = solve_full_body(pos, valid, body, self.names)
+        sol = solve_full_body(pos, valid, body, self.names, limbs=self.p["limbs"])
         rot, ok, flags = np.array(sol.rotations), np.array(sol.valid, bool), np.array(sol.flags, np.uint8)
         if self.p["live"]:
             # Frame by frame the library can only hold from this message's frames (or rest): hold
