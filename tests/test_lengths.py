@@ -185,3 +185,44 @@ def test_real_noisy_clips_are_clamped_not_rejected_within_three_sigma_of_their_j
               f" (seed rule at the same lengths {seed_rule.mean():.2%})")
         assert rejected[:, 1:].mean() <= 0.005, path.stem
         assert clamped.any(), path.stem
+
+
+def test_every_bone_of_the_whole_body_is_judged_against_the_full_bodys_lengths():
+    """check_bone_lengths on the full body's own FK (motion.body.full; the clavicles level, which the
+    shoulders' width assumes): nothing off in any pose; a
+    forearm stretched rejects the wrist alone, a shoulder moved sideways both shoulders (a width),
+    a rejected elbow leaves its forearm unjudged, an invalid point is never rejected."""
+    from motion.body.full import HUMANOID_JOINTS, JOINT_KEYPOINTS, KEYPOINTS, FullBody, full_body_fk
+    from motion.body.lengths import BONES, bone_lengths_of_body, check_bone_lengths
+
+    body = FullBody()
+    lengths = bone_lengths_of_body(body)
+    assert lengths["left upper arm"] == pytest.approx(body.left_upper_arm)
+    assert lengths["shoulder width"] == pytest.approx(2 * body.shoulder_half_width)
+    rng = np.random.default_rng(3)
+    rot = rng.uniform(-40, 40, (20, len(HUMANOID_JOINTS), 3))
+    rot[:, [HUMANOID_JOINTS.index("LeftShoulder"), HUMANOID_JOINTS.index("RightShoulder")]] = 0.0   # clavicles level
+    X = full_body_fk(rng.normal(0, 1, (20, 3)), rot, body)
+    at = {k: X[:, HUMANOID_JOINTS.index(j)] for j, k in JOINT_KEYPOINTS.items()}
+    names = [k for k in KEYPOINTS if k in at]
+    pts = np.stack([at[k] for k in names], axis=1)
+    valid = np.ones(pts.shape[:2], bool)
+    off, counts = check_bone_lengths(pts, valid, names, lengths, 0.1)
+    assert not off.any() and counts == {}, counts
+    i = {n: k for k, n in enumerate(names)}
+    bad = pts.copy()
+    bad[0, i["LeftHand"]] += 0.5 * (bad[0, i["LeftHand"]] - bad[0, i["LeftElbow"]])      # forearm x 1.5
+    bad[1, i["RightShoulder"]] += (bad[1, i["RightShoulder"]] - bad[1, i["LeftShoulder"]]) * 0.5
+    bad[2, i["LeftElbow"]] += [0.0, 0.2, 0.0]                                          # upper arm off
+    v = valid.copy()
+    v[3, i["LeftKnee"]] = False
+    bad[3, i["LeftKnee"]] += 5.0                                                         # invalid: not judged
+    off, counts = check_bone_lengths(bad, v, names, lengths, 0.1)
+    assert np.argwhere(off[0]).ravel().tolist() == [i["LeftHand"]]
+    assert set(np.argwhere(off[1]).ravel()) == {i["LeftShoulder"], i["RightShoulder"]}
+    assert np.argwhere(off[2]).ravel().tolist() == [i["LeftElbow"]]                  # not its wrist too
+    assert not off[3].any()
+    assert counts["left forearm"] == 1 and counts["shoulder width"] == 1 and counts["left upper arm"] == 1
+    assert {b[0] for b in BONES} == set(lengths)
+    with pytest.raises(LengthCheckError, match="expected"):
+        check_bone_lengths(pts[:, :3], valid, names, lengths)

@@ -20,7 +20,8 @@ and knees, every bone between two of those points and the hands and feet is judg
 full body's length (motion.body.full.FullBody, the take's own): the upper arms, forearms, thighs,
 shins and the shoulders' and hips' widths. A bone longer or shorter than its length by more than
 the tolerance rejects its far end (a wrist for a forearm), or both ends of a width (which of the
-two is wrong is not known).
+two is wrong is not known). The shoulders' width is the full body's with its clavicles level: a
+shrug shortens it (by 13 % at 30°), within the default tolerance of 25 %.
 """
 from __future__ import annotations
 
