@@ -18,26 +18,37 @@ The solver (``solve_full_body``), per segment, the lengths held:
   midpoint to shoulders' midpoint) made orthogonal to it;
 - spine: the lumbar joint straight above the pelvis; from there a two-link chain (Spine -> Chest
   -> Neck) reaches the shoulders' midpoint, bending backwards (convex behind) in the plane across
-  the shoulders, so a shorter trunk than the body's bends at the chest, as a spine flexes; the
+  the shoulders, so a shorter trunk than the body's bends at the chest, as a spine flexes (a
+  bend of a few degrees, the bend of noise near straight, shrunk: ``SPINE_SOFT_BEND_DEG``); the
   Spine's twist is halfway between the pelvis's and the shoulders', the Chest's the shoulders';
 - neck: towards the Head point (twisted like the head where the ears are seen); head: left axis
   along the ears, forward towards the nose;
 - each arm and leg: the upper segment towards the elbow (knee) keypoint, the lower one towards the
   wrist (ankle) (``limbs="points"``; ``"reach"``: a two-link chain reaching the wrist exactly, its
-  bend plane through the elbow keypoint; without the elbow keypoint, the reach with the plane held):
-  the shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion
-  moves the forearm towards +Z in the rest pose, the shin towards -Z). Of the two ways to bend a
-  hinge into that plane (flexion θ, or -θ with the upper segment turned half a turn about its
-  axis) the first frame takes the less twisted, every later one the way whose twist is nearer
-  the previous frame's, unless it is twisted beyond 90° + ``TWIST_HYSTERESIS_DEG``; so a hanging
-  arm's elbow flexes
-  forwards, a knee backwards, and an elbow or knee bent the wrong way shows as negative flexion
-  (rejected by the limits) instead of as a shoulder or hip twisted by half a turn;
+  bend plane through the elbow keypoint; without the elbow keypoint, the reach with the plane
+  held). The shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion moves the forearm
+  towards +Z in the rest pose, the shin towards -Z). Below ``SWIVEL_FULL_BEND_DEG`` of bend the
+  limb's plane is turned towards the zero-twist one (the plane of a straight limb is noise). Of
+  the two ways to bend a hinge into that plane (flexion θ, or -θ with the upper segment turned
+  half a turn about its axis) the first frame takes the less twisted, every later one the way
+  whose twist is nearer the previous frame's, unless it is twisted beyond 90° +
+  ``TWIST_HYSTERESIS_DEG``; so a hanging arm's elbow flexes forwards, a knee backwards, and an
+  elbow or knee bent the wrong way shows as negative flexion (rejected by the limits) instead of
+  as a shoulder or hip twisted by half a turn;
 - hands and feet have no orientation in the keypoints: hands keep the forearm's, feet the pelvis's.
 
 A point missing in a frame: the joint it drives keeps its local rotation from the nearest frame
 where it was solved (the rest pose where never), is invalid and flagged ``Flag.MISSING``; its
 children are still solved from their own points where those are seen.
+
+Limits (``FULL_BODY_LIMITS``, ``check_full_body_limits``) are judged on the rotation, not on its
+Euler triple: hinges by their flexion (-15°…165°: a few degrees of hyperextension, the Xia clip's
+knees reach 11° clean), ball joints by how far their segment swings from rest, the directions it
+may not point in (the seed's ``human`` cones: an upper arm through the chest, a thigh through the
+belly, the other leg or far behind) and its twist. ``limit_and_refit_full`` rejects a limb whole,
+bridges rejected or missing stretches with B-splines (motion.curves.splines) and holds the nearer
+end's pose across a gap whose ends are different poses, as the seed's limit stage does
+(motion.body.limits).
 """
 from __future__ import annotations
 
@@ -104,6 +115,11 @@ TWIST_HYSTERESIS_DEG = 30.0
 # zero-twist one in proportion (_solve_limb): the plane of a straight limb is noise.
 SWIVEL_FULL_BEND_DEG = 6.0
 LIMB_MODES = ("reach", "points")
+# The chest's bend below about this (degrees) is shrunk (solve_full_body): measured on 07_03 and
+# 16_15 with the bench's noise, the Spine/Chest rotation errors 2.0/2.6° -> 1.2/1.1° (16_15) at no
+# cost in position (< 0.1 mm); larger values shrink real bends too (a 12° bend shown as 10.8°
+# here, as 8.3° with 8°), so no larger.
+SPINE_SOFT_BEND_DEG = 4.0
 _EPS = 1e-9
 
 
@@ -447,16 +463,17 @@ class FullPose(NamedTuple):
     flags: np.ndarray           # (N, J) uint8 msgs.types.Flag codes (MISSING where held)
 
 
-def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG):
+def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG, last=None):
     """Per frame True where the half-turned way (B) is taken: at the first frame the less twisted
-    one; then the one whose twist is nearer the previous frame's (a limb passing through straight
-    flips its bend plane, not its twist), unless that one is twisted beyond 90° + hysteresis
-    (NaN frames keep the way)."""
+    one (or, given ``last``, the previous window's twist, as every later frame); then the one whose
+    twist is nearer the previous frame's (a limb passing through straight flips its bend plane, not
+    its twist), unless that one is twisted beyond 90° + hysteresis (NaN frames keep the way)."""
     def wrapped(x):   # plain floats: the loop runs per frame
         return (x + 180.0) % 360.0 - 180.0
 
     out = np.zeros(len(twist_a), bool)
-    current, last = None, None
+    current = None if last is None or not math.isfinite(last) else False
+    last = None if current is None else float(last)
     for i, ta in enumerate(np.asarray(twist_a, dtype=np.float64).tolist()):
         if not math.isfinite(ta):
             out[i] = bool(current)
@@ -474,7 +491,8 @@ def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG):
 
 
 def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
-                    swivel_full_bend_deg: float = SWIVEL_FULL_BEND_DEG, limbs: str = "points") -> FullPose:
+                    swivel_full_bend_deg: float = SWIVEL_FULL_BEND_DEG, limbs: str = "points",
+                    spine_soft_bend_deg: float = SPINE_SOFT_BEND_DEG, previous: FullPose | None = None) -> FullPose:
     """The skeleton's pose per frame from keypoints (N, K, 3) world metres with validity (N, K),
     on ``body`` (lengths held). See the module docstring for each segment's rule;
     ``swivel_full_bend_deg``: below this bend a limb's plane is turned towards the zero-twist one
@@ -483,15 +501,31 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     each missing by its own length's mismatch only) or "reach" (each limb reaches its end keypoint
     exactly, the middle joint on its circle: near straight, a base-to-end distance a few mm short
     of the two lengths puts a knee centimetres out of line; bench/whole_body_clips.py measures
-    both, and "points" there: knees 10 -> 7 mm RMSE on 07_03, 19 -> 7 on the Xia clip)."""
+    both, and "points" there: knees 10 -> 7 mm RMSE on 07_03, 19 -> 7 on the Xia clip).
+    ``spine_soft_bend_deg``: the chest's bend below about this is shrunk (0: the exact reach;
+    SPINE_SOFT_BEND_DEG). ``previous``: the previous window's pose (a live node's state): its last
+    frame carries on, as the frame before this window's first (the limbs' way of bending, the Euler
+    triples' continuity, and what a joint never solved in this window holds)."""
     pts, ok, n = _check_points(points, valid, names, "solve_full_body")
     if limbs not in LIMB_MODES:
         raise FullBodyError(f"solve_full_body: limbs must be one of {LIMB_MODES}, got {limbs!r}")
+    if not (np.isfinite(spine_soft_bend_deg) and spine_soft_bend_deg >= 0):
+        raise FullBodyError(f"solve_full_body: spine_soft_bend_deg must be >= 0 degrees, got {spine_soft_bend_deg!r}")
     if not (np.isfinite(swivel_full_bend_deg) and swivel_full_bend_deg >= 0):
         raise FullBodyError(f"solve_full_body: swivel_full_bend_deg must be >= 0 degrees, got {swivel_full_bend_deg!r}")
     if not isinstance(body, FullBody):
         raise FullBodyError(f"solve_full_body: body must be a FullBody, got {type(body).__name__}")
     nj = len(HUMANOID_JOINTS)
+    prev_rot = prev_root = None
+    if previous is not None:
+        prev_rot = np.asarray(previous.rotations, dtype=np.float64)
+        prev_root = np.asarray(previous.root_position, dtype=np.float64)
+        if prev_rot.ndim != 3 or prev_rot.shape[1:] != (nj, 3) or not len(prev_rot) or prev_root.shape != (len(prev_rot), 3):
+            raise FullBodyError(f"solve_full_body: previous must be a FullPose of at least one frame, got rotations "
+                                f"{prev_rot.shape} and root_position {prev_root.shape}")
+        prev_rot, prev_root = prev_rot[-1], prev_root[-1]
+        if not (np.isfinite(prev_rot).all() and np.isfinite(prev_root).all()):
+            raise FullBodyError("solve_full_body: previous's last frame is not finite")
     eye = np.broadcast_to(np.eye(3), (n, 3, 3))
     local = np.empty((n, nj, 3, 3))
     wrot = np.empty((n, nj, 3, 3))
@@ -503,7 +537,9 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     def place(name, rot_local, solved, default=None):
         """Set joint ``name``'s local rotation where solved, held from the nearest solved frame elsewhere."""
         j = J[name]
-        filled = _nearest_fill(rot_local.reshape(n, 9), solved, np.eye(3).ravel() if default is None else default)
+        if default is None:
+            default = np.eye(3).ravel() if prev_rot is None else euler_zxy_matrix(prev_rot[j]).ravel()
+        filled = _nearest_fill(rot_local.reshape(n, 9), solved, default)
         local[:, j] = filled.reshape(n, 3, 3)
         jvalid[:, j] = solved
         flags[:, j] = np.where(solved, Flag.OK, Flag.MISSING)
@@ -524,7 +560,7 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     y_p = _orth(up, np.where(hips_ok[:, None], x_p, _X))
     r_hips = np.stack([x_p, y_p, np.cross(x_p, y_p)], axis=2)
     hips_ok &= np.isfinite(r_hips).all(axis=(1, 2))
-    root = _nearest_fill(np.where(hips_ok[:, None], mid_h, np.nan), hips_ok, 0.0)
+    root = _nearest_fill(np.where(hips_ok[:, None], mid_h, np.nan), hips_ok, 0.0 if prev_root is None else prev_root)
     wpos[:, J["Hips"]] = root
     place("Hips", np.where(hips_ok[:, None, None], r_hips, eye), hips_ok)
 
@@ -540,7 +576,13 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     b, c = body.chest, body.upper_chest
     cos_a = np.clip((b * b + dist ** 2 - c * c) / np.maximum(2.0 * b * dist, _EPS), -1.0, 1.0)
     alpha = np.arccos(cos_a)
-    y_s = cos_a[:, None] * dhat - np.sin(alpha)[:, None] * fwd           # bends backwards
+    if spine_soft_bend_deg > 0:
+        # Near straight the exact bend is the bend of noise (it grows with the square root of the
+        # trunk's shortfall): below about spine_soft_bend_deg it is shrunk (a³/(a² + a0²)), the
+        # Neck then missing the shoulders' midpoint by about a millimetre at most.
+        a0 = np.radians(spine_soft_bend_deg)
+        alpha = alpha ** 3 / (alpha ** 2 + a0 ** 2)
+    y_s = np.cos(alpha)[:, None] * dhat - np.sin(alpha)[:, None] * fwd   # bends backwards
     p2 = p1 + b * y_s
     y_c = _unit(mid_s - p2)
     x_s = _orth(_unit(rp[:, :, 0] + x_t), y_s)
@@ -588,7 +630,7 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     hinge_angles = {}
     for upper, hinge, end, _, kp_mid, kp_end, r, q in LIMB_CHAINS:
         hinge_angles[hinge] = _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos,
-                                          jvalid, flags, place, swivel_full_bend_deg, limbs)
+                                          jvalid, flags, place, swivel_full_bend_deg, limbs, prev_rot)
         j_end = J[end]
         if end.endswith("Foot"):
             # The foot keeps the pelvis's orientation (its End Site points forward of the pelvis).
@@ -605,14 +647,14 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     for j, name in enumerate(HUMANOID_JOINTS):
         if name in HINGE_CHANNEL:
             continue   # written directly by _solve_limb (flexion beyond 90° stays one channel)
-        rotations[:, j] = matrix_euler_zxy(local[:, j])
+        rotations[:, j] = matrix_euler_zxy(local[:, j], None if prev_rot is None else prev_rot[j])
     for name in HINGE_CHANNEL:
         rotations[:, J[name]] = hinge_angles[name]
     return FullPose(root_position=root, rotations=rotations, valid=jvalid, flags=flags)
 
 
 def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos, jvalid, flags, place,
-                full_bend_deg, limbs):
+                full_bend_deg, limbs, prev_rot=None):
     """One arm or leg (see the module docstring); sets the upper and hinge joints through ``place``
     and returns the hinge's (N, 3) Euler angles (its flexion in one channel)."""
     side = "left" if upper.startswith("Left") else "right"
@@ -682,19 +724,21 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
                                               np.where(upper_ok[:, None], np.nan_to_num(u), r)))
     theta = np.where(bent, theta, 0.0)
     theta_ok = tip_ok & upper_ok
-    theta = _nearest_fill(np.where(theta_ok, theta, np.nan), theta_ok, 0.0)
+    channel, sign = HINGE_CHANNEL[hinge]
+    theta = _nearest_fill(np.where(theta_ok, theta, np.nan), theta_ok,
+                          0.0 if prev_rot is None else sign * prev_rot[jh, channel])
     rest_cols = np.stack([r, q, hinge_axis], axis=1)
     world_a = np.stack([u, q_w, np.cross(u, q_w)], axis=2)
     local_a = np.einsum("nji,njk->nik", rp, _frame(np.nan_to_num(world_a), rest_cols))
     twist = np.where(upper_ok, _twist_deg(local_a, r, q), np.nan)
-    flip = _choose_branches(twist)
+    last = None if prev_rot is None else float(_twist_deg(euler_zxy_matrix(prev_rot[ju])[None], r, q)[0])
+    flip = _choose_branches(twist, last=last)
     half_turn = _rot_about(r, 180.0)
     local_u = np.where(flip[:, None, None], local_a @ half_turn, local_a)
     theta = np.where(flip, -theta, theta)
     place(upper, np.where(upper_ok[:, None, None], local_u, np.eye(3)), upper_ok)
     flags[upper_ok & ~(mid_ok & tip_ok), ju] = Flag.MISSING
     jvalid[:, ju] &= mid_ok & tip_ok
-    channel, sign = HINGE_CHANNEL[hinge]
     angles = np.zeros((n, 3))
     angles[:, channel] = sign * theta
     place(hinge, euler_zxy_matrix(angles), np.ones(n, bool))
@@ -780,7 +824,7 @@ _LEFT_LIMITS = {
         ((0.0, 1.0, 0.0), 35.0), ((-1.0, 0.0, 0.0), 30.0), ((0.0, 0.0, -1.0), 30.0))),
     "LeftLeg": JointLimit(flexion=(-15.0, 165.0)),
 }
-FULL_BODY_LIMITS = {**{k: v for k, v in _LEFT_LIMITS.items()},
+FULL_BODY_LIMITS = {**_LEFT_LIMITS,
                     **{k.replace("Left", "Right"): v.mirrored() for k, v in _LEFT_LIMITS.items() if "Left" in k}}
 
 
