@@ -13,28 +13,34 @@ from msgs.types import KeypointFrame
 BLOCK_PARAM = Param(int, 240, "offline: frames per published message (live: one)")
 
 
-def effector_frame(stamps, positions, valid, confidence=None, flags=None, scale=float("nan"),
-                   source: str = "", character: str = "") -> EffectorFrame:
-    """An EffectorFrame from arrays; invalid positions become NaN (never zero)."""
+def _point_arrays(stamps, positions, valid, confidence=None, flags=None) -> tuple:
+    """(stamps, positions, valid, confidence, flags) of a block of points; invalid positions NaN (never zero)."""
     stamps = np.asarray(stamps, dtype=np.float64).reshape(-1)
     valid = np.asarray(valid, dtype=bool) & np.isfinite(positions).all(axis=-1)
     positions = np.where(valid[..., None], positions, np.nan)
-    n = len(stamps)
     if confidence is None:
         confidence = valid.astype(np.float32)
     if flags is None:
         flags = np.where(valid, Flag.OK, Flag.MISSING).astype(np.uint8)
-    return EffectorFrame(stamp=float(stamps[0]) if n else 0.0, stamps=stamps, positions=positions, valid=valid,
-                         confidence=np.asarray(confidence, dtype=np.float32), flags=np.asarray(flags, dtype=np.uint8),
-                         scale=float(scale), source=source, character=character)
+    return stamps, positions, valid, np.asarray(confidence, dtype=np.float32), np.asarray(flags, dtype=np.uint8)
+
+
+def effector_frame(stamps, positions, valid, confidence=None, flags=None, scale=float("nan"),
+                   source: str = "", character: str = "") -> EffectorFrame:
+    """An EffectorFrame from arrays; invalid positions become NaN (never zero)."""
+    stamps, positions, valid, confidence, flags = _point_arrays(stamps, positions, valid, confidence, flags)
+    return EffectorFrame(stamp=float(stamps[0]) if len(stamps) else 0.0, stamps=stamps, positions=positions,
+                         valid=valid, confidence=confidence, flags=flags, scale=float(scale), source=source,
+                         character=character)
 
 
 def keypoint_frame(names, stamps, positions, valid, confidence=None, flags=None, scale=float("nan"),
                    source: str = "", character: str = "") -> KeypointFrame:
     """A KeypointFrame of the K named points from arrays, as effector_frame (invalid positions NaN)."""
-    e = effector_frame(stamps, positions, valid, confidence, flags, scale, source, character)
-    return KeypointFrame(stamp=e.stamp, names=list(names), stamps=e.stamps, positions=e.positions, valid=e.valid,
-                         confidence=e.confidence, flags=e.flags, scale=e.scale, source=source, character=character)
+    stamps, positions, valid, confidence, flags = _point_arrays(stamps, positions, valid, confidence, flags)
+    return KeypointFrame(stamp=float(stamps[0]) if len(stamps) else 0.0, names=list(names), stamps=stamps,
+                         positions=positions, valid=valid, confidence=confidence, flags=flags, scale=float(scale),
+                         source=source, character=character)
 
 
 def joint_frame(stamps, values, valid, flags=None, scale=float("nan"), names=None, character: str = "") -> JointFrame:
@@ -91,12 +97,56 @@ def blocks(n: int, size: int):
 
 
 def publish_effector_blocks(node, output: str, block: int, stamps, positions, valid, confidence=None, flags=None,
-                            scale=float("nan"), source: str = "", character: str = "") -> None:
-    """Publish a whole clip of effectors on `output` as messages of `block` frames (<= 0: one)."""
+                            scale=float("nan"), source: str = "", character: str = "", names=None) -> None:
+    """Publish a whole clip of effectors on `output` as messages of `block` frames (<= 0: one).
+
+    `names` (the K point names of a KeypointFrame input, see point_inputs): the clip is K points;
+    each block goes out whole on `keypoints` and its five end-effectors on `output`."""
     for sl in blocks(len(stamps), block):
-        node.publish(output, effector_frame(stamps[sl], positions[sl], valid[sl],
-                                            None if confidence is None else confidence[sl],
-                                            None if flags is None else flags[sl], scale, source, character))
+        conf, flg = None if confidence is None else confidence[sl], None if flags is None else flags[sl]
+        if names is not None:
+            node.publish("keypoints", keypoint_frame(names, stamps[sl], positions[sl], valid[sl], conf, flg, scale,
+                                                     source, character))
+            conf, flg = None if conf is None else conf[:, :5], None if flg is None else flg[:, :5]
+        node.publish(output, effector_frame(stamps[sl], positions[sl][:, :5], valid[sl][:, :5], conf, flg, scale,
+                                            source, character))
+
+
+def wired_inputs(spec) -> set:
+    """The input names a node spec connects (a graph's node, a process spec dict, or None: none known)."""
+    if spec is None:
+        return set()
+    inputs = spec.get("inputs") if isinstance(spec, dict) else getattr(spec, "inputs", None)
+    return set(inputs or ())
+
+
+# The filtering stages (outlier_filter, scaler, length_check, spline_fitter) take either the five
+# end-effectors (`effectors`, the seed) or K named body points (`keypoints`, the whole body: the
+# five first); with `keypoints` in, each publishes the K points on `keypoints` and their first
+# five on `effectors` (for the five's consumers: the seed's IK, the renderer's curves and flags).
+POINT_OUTPUTS = {"effectors": EffectorFrame, "keypoints": KeypointFrame}
+
+
+def point_inputs(spec) -> dict:
+    """A filtering stage's input declaration for `spec`: `keypoints` (KeypointFrame) when the graph
+    connects it, else `effectors` (EffectorFrame)."""
+    if "keypoints" in wired_inputs(spec):
+        return {"keypoints": (KeypointFrame, True)}
+    return {"effectors": (EffectorFrame, True)}
+
+
+def point_names(msg):
+    """The K point names of a KeypointFrame (checked: the five effectors first), None for an EffectorFrame."""
+    if not isinstance(msg, KeypointFrame):
+        return None
+    from motion.body.model import EFFECTORS
+
+    names = list(msg.names)
+    k = np.shape(msg.positions)[1]
+    if tuple(names[:5]) != tuple(EFFECTORS) or len(set(names)) != len(names) or len(names) != k:
+        raise ValueError(f"KeypointFrame seq {msg.seq}: names {names}: expected {k} distinct names (one per point), "
+                         f"the five effectors {list(EFFECTORS)} first")
+    return names
 
 
 DEFAULT_CHARACTER = str(Path(__file__).resolve().parents[1] / "characters" / "default.yaml")
@@ -110,10 +160,12 @@ def character_param(doc: str = "character YAML, or auto: the body the scaler est
 
 
 def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", heading_deg=float("nan"),
-              actor_fields: dict | None = None) -> str:
+              actor_fields: dict | None = None, full_body=None) -> str:
     """The `character` field of EffectorFrame/JointFrame: the body the values are on (JSON);
     `heading_deg` (only when the scaler turned the take) the turn about +Y it applied;
-    `actor_fields` (an estimated actor) each field's "measured" or "assumed"."""
+    `actor_fields` (an estimated actor) each field's "measured" or "assumed"; `full_body`
+    (a motion.body.full.FullBody, only with whole-body keypoints) the skeleton's bone lengths on the
+    character, its `measured` fields named)."""
     import json
 
     body = {"character": character.to_dict(), "actor": None if actor is None else actor.to_dict(),
@@ -122,7 +174,30 @@ def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", h
         body["actor_fields"] = dict(actor_fields)
     if np.isfinite(heading_deg):
         body["heading_deg"] = float(heading_deg)
+    if full_body is not None:
+        body["full_body"] = full_body.to_dict()
     return json.dumps(body, sort_keys=True)
+
+
+def scaled_full_body(body, scale: float):
+    """A motion.body.full.FullBody with every length times `scale` (the actor's put on a character)."""
+    if scale == 1.0:
+        return body
+    from dataclasses import replace
+
+    return replace(body, **{k: float(getattr(body, k)) * scale for k in body.length_fields()})
+
+
+def full_body_of(body: dict | None, where: str = "message field character"):
+    """The motion.body.full.FullBody of a parsed body (parse_body), or None when it carries none."""
+    if body is None or body.get("full_body") is None:
+        return None
+    from motion.body.full import FullBody
+
+    try:
+        return FullBody.from_dict(body["full_body"], f"{where}.full_body")
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{where}.full_body: not a full body ({e})") from None
 
 
 def parse_body(text: str, where: str = "message field character") -> dict | None:
@@ -142,7 +217,8 @@ def parse_body(text: str, where: str = "message field character") -> dict | None
                 "noise_m": float("nan") if d.get("noise_m") is None else float(d["noise_m"]),
                 "retarget": str(d.get("retarget", "")),
                 "heading_deg": float("nan") if d.get("heading_deg") is None else float(d["heading_deg"]),
-                "actor_fields": dict(d.get("actor_fields") or {})}
+                "actor_fields": dict(d.get("actor_fields") or {}),
+                "full_body": d.get("full_body")}
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(f"{where}: not a body description ({e})") from None
     return body
@@ -179,19 +255,44 @@ class CharacterSource:
         return self.character
 
 
-def load_character(path: str):
-    """A character YAML (safe_load) -> motion.body.model.Character; errors name the file."""
+def _character_mapping(path: str):
+    """A character YAML's mapping (safe_load); errors name the file."""
     import yaml
-
-    from motion.body.model import Character
 
     if path == AUTO:
         raise ValueError("character: 'auto' is the body the scaler estimates, not a file")
     try:
         with open(path) as f:
-            data = yaml.safe_load(f)
+            return yaml.safe_load(f)
     except OSError as e:
         raise ValueError(f"{path}: cannot read the character file ({e.strerror})") from None
     except yaml.YAMLError as e:
         raise ValueError(f"{path}: not valid YAML ({e})") from None
+
+
+# A character YAML's section of the full body's bone lengths (actor.yaml writes it when the take
+# had whole-body keypoints); the 15-DOF body's fields are the rest.
+FULL_BODY_KEY = "full_body"
+
+
+def load_character(path: str):
+    """A character YAML -> motion.body.model.Character (its `full_body:` section aside); errors name the file."""
+    from motion.body.model import Character
+
+    data = _character_mapping(path)
+    if isinstance(data, dict):
+        data = {k: v for k, v in data.items() if k != FULL_BODY_KEY}
     return Character.from_mapping(data, path)
+
+
+def load_full_body(path: str):
+    """The `full_body:` section of a character YAML as a motion.body.full.FullBody, None when it has none."""
+    data = _character_mapping(path)
+    if not isinstance(data, dict) or data.get(FULL_BODY_KEY) is None:
+        return None
+    from motion.body.full import FullBody
+
+    try:
+        return FullBody.from_dict(data[FULL_BODY_KEY], f"{path}: {FULL_BODY_KEY}")
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{path}: {FULL_BODY_KEY}: not the full body's bone lengths ({e})") from None
