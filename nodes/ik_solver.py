@@ -16,7 +16,8 @@ segment with the bone lengths held, publishing BodyPoseFrame on `body`. The bone
 full body the scaler measured (in the messages' body text); with none there (no scaler upstream)
 they are estimated here, over the take offline or over the first `warmup_s` live
 (motion.body.full.estimate_full_body). A point missing in a frame holds the joint it drives
-(flagged): offline from the nearest solved frame (the library), live from the last frame solved.
+(flagged): offline from the nearest solved frame, live from the last message's pose
+(motion.body.full.solve_full_body's `previous`).
 """
 from __future__ import annotations
 
@@ -79,7 +80,7 @@ class IkSolver(Node):
         self.scale = float("nan")
         self.names = None          # keypoints in: the K point names
         self.full = None           # the full body solved on (motion.body.full.FullBody), once known
-        self.last = None           # full, live: the last frame's rotations (J, 3), what a missing joint holds
+        self.last = None           # full, live: the last message's FullPose (solve_full_body's previous)
 
     def _full_mode(self) -> bool:
         return self.names is not None and self.p["body"] == "full"
@@ -115,16 +116,13 @@ class IkSolver(Node):
         from motion.body.full import solve_full_body
 
         body = self._full_body(pos, valid)
-        sol = solve_full_body(pos, valid, body, self.names, limbs=self.p["limbs"])
-        rot, ok, flags = np.array(sol.rotations), np.array(sol.valid, bool), np.array(sol.flags, np.uint8)
-        if self.p["live"]:
-            # Frame by frame the library can only hold from this message's frames (or rest): hold
-            # from the last frame solved instead.
-            for i in range(len(stamps)):
-                held = ~ok[i] & (flags[i] != Flag.OK)
-                if self.last is not None:
-                    rot[i, held] = self.last[held]
-                self.last = rot[i].copy()
+        # Live, the previous message's pose carries on (a joint not solved here held from it, the
+        # limbs' way of bending, the Euler branch): frame by frame as the whole take.
+        sol = solve_full_body(pos, valid, body, self.names, limbs=self.p["limbs"],
+                              previous=self.last if self.p["live"] else None)
+        if self.p["live"] and len(stamps):
+            self.last = sol
+        rot, ok, flags = sol.rotations, np.asarray(sol.valid, bool), np.asarray(sol.flags, np.uint8)
         for sl in blocks(len(stamps), 0 if self.p["live"] else self.p["block"]):
             self.publish("body", body_pose_frame(stamps[sl], sol.root_position[sl], rot[sl], ok[sl], flags[sl],
                                                  self.body_text))

@@ -241,3 +241,21 @@ def test_scaler_takes_the_full_body_from_an_actor_file(outliers, scaled, tmp_pat
     got = parse_body(run.outputs["keypoints"][0].character)
     assert full_body_of(got) == full_body_of(body)
     assert "full body: " not in run.log and "actor: " not in run.log       # nothing estimated
+
+
+def test_ik_live_frame_by_frame_is_the_whole_take(fitted, solved):
+    """ik_solver live (one frame a message, the previous pose carried: solve_full_body's previous)
+    gives the offline solve's pose wherever a joint is solved (a held one differs only where the
+    offline solve holds it from a later frame, which live has not seen yet)."""
+    from nodes.common import keypoint_frame
+
+    msgs = fitted.outputs["keypoints"]
+    names = list(msgs[0].names)
+    arrays = [cat(msgs, k) for k in ("stamps", "positions", "valid", "confidence", "flags")]
+    feed = [keypoint_frame(names, *(a[i:i + 1] for a in arrays), msgs[0].scale, msgs[0].source, msgs[0].character)
+            for i in range(len(arrays[0]))]
+    live = edge("ik", {"keypoints": feed}, live=True).outputs["body"]
+    assert len(live) == len(feed)
+    ok = cat(solved.outputs["body"], "valid")
+    np.testing.assert_array_equal(cat(live, "valid"), ok)
+    np.testing.assert_allclose(cat(live, "rotations")[ok], cat(solved.outputs["body"], "rotations")[ok], atol=1e-6)
