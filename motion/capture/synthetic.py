@@ -419,3 +419,30 @@ def render_planar_target(rig: StereoRig, texture: np.ndarray, metres_per_pixel: 
             img = np.clip(img + rng.standard_normal(img.shape, dtype=np.float32) * noise_sigma, 0, 255).astype(np.uint8)
         out.append(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
     return out[0], out[1]
+
+
+def body_keypoints(joints: np.ndarray, character: Character | None = None) -> np.ndarray:
+    """(N, K, 3) world positions of motion.capture.pose.KEYPOINT_NAMES for joints (N, 15) of `character`:
+    what a body-keypoint detector would find on the synthetic walker. The wrists, ankles, shoulders,
+    elbows, hips and knees are the skeleton's (motion.body.model.skeleton_points); the ears are
+    EAR_HALF_WIDTH_M either side of the head along the shoulder line, the nose NOSE_FORWARD_M in
+    front of the head (the facing: the shoulder line turned about +Y)."""
+    from motion.body.model import skeleton_points
+    from motion.capture.pose import KEYPOINT_NAMES
+
+    pts = skeleton_points(joints, character or Character())
+    left = pts["LeftShoulder"] - pts["RightShoulder"]
+    left = left / np.linalg.norm(left, axis=-1, keepdims=True)
+    forward = np.cross(left, [0.0, 1.0, 0.0])
+    forward = forward / np.linalg.norm(forward, axis=-1, keepdims=True)
+    head = pts["Head"]
+    named = {"nose": head + NOSE_FORWARD_M * forward, "left_ear": head + EAR_HALF_WIDTH_M * left,
+             "right_ear": head - EAR_HALF_WIDTH_M * left}
+    for side, s in (("left", "Left"), ("right", "Right")):
+        named.update({f"{side}_shoulder": pts[f"{s}Shoulder"], f"{side}_elbow": pts[f"{s}Elbow"],
+                      f"{side}_wrist": pts[f"{s}Hand"], f"{side}_hip": pts[f"{s}Hip"],
+                      f"{side}_knee": pts[f"{s}Knee"], f"{side}_ankle": pts[f"{s}Foot"]})
+    return np.stack([named[n] for n in KEYPOINT_NAMES], axis=-2)
+
+
+EAR_HALF_WIDTH_M, NOSE_FORWARD_M = 0.075, 0.10

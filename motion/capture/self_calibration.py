@@ -1,0 +1,348 @@
+"""Calibration from the person: two or more cameras' poses and focal lengths from the body keypoints of a take.
+
+No board: the moving person's keypoints are correspondences in every frame. `calibrate_from_person`
+takes the cameras' keypoints over the take (motion.capture.pose.limb_points: the five effectors, the
+shoulders, elbows, hips and knees) and
+
+1. starts each camera from a pinhole of the given focal length (`focal_from_fov`: the field of view
+   across the image's longer side; the principal point at the centre, no distortion);
+2. finds the second camera's pose against the first from the essential matrix (cv2.findEssentialMat
+   with RANSAC over the confident keypoints of the whole take), each further camera's by PnP
+   (cv2.solvePnPRansac) on the points the first two triangulate;
+3. undoes the detector's single-view left/right swaps over the take with that geometry
+   (motion.capture.pose.left_right_of_views);
+4. bundle-adjusts the cameras (rotation, translation, one focal length each) and every frame's 3D
+   keypoints together (scipy.optimize.least_squares, a sparse Jacobian, the soft_l1 loss against
+   the detector's outliers), the person's bones (`PERSON_BONES`) holding one length each over the
+   take — the constraint that ties the frames into one body;
+5. scales it: the first two cameras `baseline_m` apart (a tape) or the person `height_m` tall
+   (their upright head height above the planted ankles, motion.body.scaling.estimate_actor_head_height,
+   is HEAD_ABOVE_ANKLES_OF_STATURE of their stature);
+6. places the world from the planted feet (motion.capture.stereo.world_from_feet, as tools.floor
+   does: +Y up, floor Y = 0, +Z the direction of travel, or toward the cameras when the person
+   does not travel).
+
+A take that cannot calibrate is refused with the reason (`CalibrationError`): no person in a
+camera, too few frames both cameras see, a person who barely moves, too little parallax (cameras
+side by side looking the same way, too close together for the person's distance), or two videos
+whose keypoints fit no one epipolar geometry (different scenes). Pure numpy / OpenCV / SciPy on
+arrays; the camera model is motion.capture.multiview.CameraGroup.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import coo_matrix
+from scipy.spatial.transform import Rotation
+
+from motion.capture.multiview import Camera, CameraGroup, median_reprojection_px
+from motion.capture.stereo import CalibrationError, world_from_feet
+from motion.capture.sync import motion_extent
+
+# Over motion.capture.pose.limb_points (Head, LeftHand, RightHand, LeftFoot, RightFoot, then the
+# left/right shoulders, elbows, hips, knees): head to shoulders, shoulder and hip widths, the torso's
+# sides, upper arms, forearms, thighs, shins.
+PERSON_BONES = ((0, 5), (0, 6), (5, 6), (9, 10), (5, 9), (6, 10), (5, 7), (6, 8), (7, 1), (8, 2),
+                (9, 11), (10, 12), (11, 3), (12, 4))
+# A bone's stretch (relative to its length) that costs what BONE_PX px of reprojection costs.
+BONE_SIGMA, BONE_PX = 0.05, 3.0
+# The ears' midpoint (the Head effector) standing upright, above the ankles, as a fraction of the
+# stature: ear (tragion) height ~0.93, ankle ~0.04 of stature (Drillis and Contini's segment table).
+HEAD_ABOVE_ANKLES_OF_STATURE = 0.89
+FEET = (3, 4)
+HEAD = 0
+MIN_FOV_DEG, MAX_FOV_DEG = 20.0, 150.0
+DEFAULT_FOV_DEG = 65.0   # a typical phone's or webcam's field of view across the long side
+
+
+class PersonCalibration(NamedTuple):
+    group: CameraGroup             # the cameras in the world of the floor (+Y up), metres
+    reprojection_px: np.ndarray    # (V,) median reprojection error per camera after the adjustment
+    points: np.ndarray             # (F, 13, 3) the adjusted keypoints of the frames used, world, NaN unseen
+    frames: np.ndarray             # (F,) the take's frame indices used
+    inlier_share: float            # of the essential matrix's correspondences
+    parallax_deg: float            # median angle between the first two cameras' rays at the person
+    scale_note: str                # how the metric scale was set
+    world_note: str                # how the world was placed
+    bone_lengths_m: np.ndarray     # (len(PERSON_BONES),)
+
+
+def focal_from_fov(fov_deg: float, width: int, height: int) -> float:
+    """Focal length (px) of a pinhole whose field of view across the image's longer side is fov_deg."""
+    if not (np.isfinite(fov_deg) and MIN_FOV_DEG <= fov_deg <= MAX_FOV_DEG):
+        raise CalibrationError(f"field of view {fov_deg!r} deg is outside {MIN_FOV_DEG:g}-{MAX_FOV_DEG:g} deg")
+    return 0.5 * max(width, height) / np.tan(np.radians(fov_deg) / 2.0)
+
+
+def pinhole(focal_px: float, width: int, height: int) -> np.ndarray:
+    """K of a pinhole with the principal point at the image centre."""
+    return np.array([[focal_px, 0.0, (width - 1) / 2.0], [0.0, focal_px, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+
+
+def angle_between_cameras_deg(a: Camera, b: Camera) -> float:
+    """Angle between two cameras' optical axes (degrees)."""
+    za, zb = a.R[2], b.R[2]
+    return float(np.degrees(np.arccos(np.clip(za @ zb, -1.0, 1.0))))
+
+
+def _ray_angles_deg(group: CameraGroup, X: np.ndarray, i: int = 0, j: int = 1) -> np.ndarray:
+    u = X - group.cameras[i].centre()
+    w = X - group.cameras[j].centre()
+    cos = np.sum(u * w, axis=-1) / (np.linalg.norm(u, axis=-1) * np.linalg.norm(w, axis=-1))
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def _group(names, Ks, Rs, ts, sizes, rms=0.0) -> CameraGroup:
+    return CameraGroup(tuple(Camera(n, K, np.zeros(5), R, t, w, h) for n, K, R, t, (w, h) in
+                             zip(names, Ks, Rs, ts, sizes)), rms=rms, source="calibration from the person")
+
+
+# A provisional world with the first camera level at its origin: x right, y up, z backward.
+_LEVEL = np.diag([1.0, -1.0, -1.0])
+
+
+def _initial_pair(px, ok, Ks, names, ransac_px, min_inlier_share):
+    """Camera 2's pose against camera 1 from the essential matrix (RANSAC); (R, t unit, inlier share, n)."""
+    both = ok[0] & ok[1]
+    n = int(both.sum())
+    if n < 30:
+        raise CalibrationError(f"only {n} keypoints seen by both {names[0]} and {names[1]} (need 30)")
+    norm = [cv2.undistortPoints(px[v][both].reshape(-1, 1, 2), Ks[v], None).reshape(-1, 2) for v in (0, 1)]
+    thr = ransac_px / np.sqrt(Ks[0][0, 0] * Ks[1][0, 0])
+    E, mask = cv2.findEssentialMat(norm[0], norm[1], np.eye(3), method=cv2.RANSAC, prob=0.9999, threshold=thr)
+    if E is None or mask is None:
+        raise CalibrationError(f"{names[0]} and {names[1]}: no essential matrix fits the keypoints")
+    E = E[:3]
+    share = float(mask.ravel().astype(bool).mean())
+    if share < min_inlier_share:
+        raise CalibrationError(f"{names[0]} and {names[1]}: only {share:.0%} of the keypoints seen by both fit one "
+                               f"epipolar geometry (need {min_inlier_share:.0%}): the two videos do not show the "
+                               "same person at the same moments (different scenes, or unsynchronised: run tools.sync)")
+    _, R, t, _ = cv2.recoverPose(E, norm[0], norm[1], np.eye(3), mask=mask.copy())
+    return R, t.reshape(3), share, n
+
+
+def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev):
+    """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths, point used (F, P))."""
+    V, F, P = px.shape[:3]
+    views = ok.sum(axis=0)
+    used = views >= 2
+    pidx = -np.ones((F, P), int)
+    pidx[used] = np.arange(int(used.sum()))
+    n_pts = int(used.sum())
+    bones = np.array(PERSON_BONES)
+    # Bone terms: each frame where both ends are points of the adjustment.
+    bf, bb = np.nonzero(used[:, bones[:, 0]] & used[:, bones[:, 1]])
+    obs_v, obs_f, obs_p = np.nonzero(ok & used[None])
+    w_obs = np.sqrt(np.clip(conf[obs_v, obs_f, obs_p], 0.05, 1.0))
+    uv = px[obs_v, obs_f, obs_p]
+    cx = np.array([K[0, 2] for K in Ks])
+    cy = np.array([K[1, 2] for K in Ks])
+
+    # Initial points: DLT of the initial cameras.
+    group = _group([f"c{v}" for v in range(V)], Ks, Rs, ts, sizes)
+    X0 = group.triangulate(np.where(ok[..., None], px, np.nan), conf * ok, max_reprojection_px=1e9).points
+    X0 = X0[used]
+    bad = ~np.isfinite(X0).all(axis=1)
+    X0[bad] = 0.0
+    d0 = np.linalg.norm(X0.reshape(-1, 3)[pidx[bf, bones[bb, 0]]] - X0.reshape(-1, 3)[pidx[bf, bones[bb, 1]]], axis=1)
+    L0 = np.array([np.median(d0[bb == b]) if (bb == b).any() else 1.0 for b in range(len(bones))])
+    L0 = np.where(np.isfinite(L0) & (L0 > 0), L0, 1.0)
+    bone_scale = BONE_PX / (BONE_SIGMA * L0)
+
+    n_cam = V - 1                      # camera 0 fixed (gauge); the baseline's length fixed below
+    nf = V if refine_focal else 0
+    off_f = 6 * n_cam
+    off_x = off_f + nf
+    off_l = off_x + 3 * n_pts
+    x0 = np.concatenate([np.concatenate([np.r_[Rotation.from_matrix(Rs[v]).as_rotvec(), ts[v]] for v in range(1, V)]),
+                         np.log([K[0, 0] for K in Ks]) if refine_focal else np.zeros(0), X0.ravel(), L0])
+    f_init = np.array([K[0, 0] for K in Ks])
+    base_len = float(np.linalg.norm(Rs[1].T @ ts[1] - Rs[0].T @ ts[0]))
+    R0, t0 = Rs[0], ts[0]
+
+    def unpack(x):
+        rot = [R0] + [Rotation.from_rotvec(x[6 * i:6 * i + 3]).as_matrix() for i in range(n_cam)]
+        tr = [t0] + [x[6 * i + 3:6 * i + 6] for i in range(n_cam)]
+        f = np.exp(x[off_f:off_f + V]) if refine_focal else f_init
+        X = x[off_x:off_l].reshape(-1, 3)
+        return rot, tr, f, X, x[off_l:]
+
+    def residuals(x):
+        rot, tr, f, X, L = unpack(x)
+        Rm, tm = np.stack(rot)[obs_v], np.stack(tr)[obs_v]
+        xc = np.einsum("nij,nj->ni", Rm, X[pidx[obs_f, obs_p]]) + tm
+        z = np.where(np.abs(xc[:, 2]) < 1e-6, 1e-6, xc[:, 2])
+        u = f[obs_v] * xc[:, 0] / z + cx[obs_v] - uv[:, 0]
+        v = f[obs_v] * xc[:, 1] / z + cy[obs_v] - uv[:, 1]
+        d = np.linalg.norm(X[pidx[bf, bones[bb, 0]]] - X[pidx[bf, bones[bb, 1]]], axis=1)
+        c1 = -rot[1].T @ tr[1] + rot[0].T @ tr[0]
+        return np.concatenate([u * w_obs, v * w_obs, (d - L[bb]) * bone_scale[bb],
+                               [(np.linalg.norm(c1) - base_len) * 1e3]])
+
+    def sparsity():
+        n_obs, n_b = len(obs_v), len(bf)
+        rows, cols = [], []
+        for k in range(2):
+            r = np.arange(n_obs) + k * n_obs
+            cam = obs_v - 1
+            m = cam >= 0
+            for j in range(6):
+                rows.append(r[m]); cols.append(6 * cam[m] + j)
+            if refine_focal:
+                rows.append(r); cols.append(off_f + obs_v)
+            for j in range(3):
+                rows.append(r); cols.append(off_x + 3 * pidx[obs_f, obs_p] + j)
+        r = 2 * n_obs + np.arange(n_b)
+        for end in (0, 1):
+            for j in range(3):
+                rows.append(r); cols.append(off_x + 3 * pidx[bf, bones[bb, end]] + j)
+        rows.append(r); cols.append(off_l + bb)
+        r_last = 2 * n_obs + n_b
+        rows.append(np.full(6, r_last)); cols.append(np.arange(6))
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(r_last + 1, len(x0))).tocsr()
+
+    sol = least_squares(residuals, x0, jac_sparsity=sparsity(), loss="soft_l1", f_scale=f_scale_px,
+                        x_scale="jac", method="trf", max_nfev=max_nfev)
+    rot, tr, f, X, L = unpack(sol.x)
+    Ks_out = [pinhole(fv, *sizes[v]) for v, fv in enumerate(f)]
+    Xf = np.full((F, P, 3), np.nan)
+    Xf[used] = X
+    return Ks_out, rot, tr, Xf, L
+
+
+def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Sequence[tuple[int, int]],
+                          names: Sequence[str], focal_px: Sequence[float], *, baseline_m: float | None = None,
+                          height_m: float | None = None, refine_focal: bool = True, min_confidence: float = 0.5,
+                          min_frames: int = 30, min_motion: float = 0.1, min_parallax_deg: float = 4.0,
+                          min_inlier_share: float = 0.5, ransac_px: float = 8.0, f_scale_px: float = 5.0,
+                          max_frames: int = 300, max_nfev: int = 200, effectors_px=None, effectors_conf=None,
+                          keypoints_px=None, keypoints_conf=None) -> PersonCalibration:
+    """Calibrate V >= 2 cameras from a take of a person; see the module.
+
+    limb_px (V, T, 13, 2) and limb_conf (V, T, 13): motion.capture.pose.limb_points of the cameras' keypoint
+    tracks, frame t of every camera the same instant (synchronised). sizes [(width, height)] and
+    focal_px (the starting focal length of each camera) per camera. Exactly one of baseline_m (between
+    the first two cameras) and height_m (the person's stature). effectors_px ... keypoints_conf: the
+    tracks' stacked effectors and keypoints (motion.capture.pose.stack_tracks) for the left/right fix
+    (left out: no fix).
+    """
+    px = np.asarray(limb_px, np.float64)
+    conf = np.nan_to_num(np.asarray(limb_conf, np.float64))
+    V, T = px.shape[:2]
+    names = list(names)
+    if (baseline_m is None) == (height_m is None):
+        raise CalibrationError("give exactly one of the baseline (m) and the person's height (m) for the scale")
+    for what, v in (("baseline", baseline_m), ("height", height_m)):
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise CalibrationError(f"the {what} must be a positive number of metres, got {v!r}")
+    if V < 2 or len(names) != V or len(sizes) != V or len(focal_px) != V:
+        raise CalibrationError(f"expected 2 or more cameras with a name, size and focal each, got {V} views, "
+                               f"{len(names)} names, {len(sizes)} sizes, {len(focal_px)} focals")
+    ok = (conf >= min_confidence) & np.isfinite(px).all(-1)
+    for v in range(V):
+        seen = int((ok[v].sum(axis=1) >= 6).sum())
+        if seen == 0:
+            raise CalibrationError(f"{names[v]}: no person found in its {T} frames")
+    for v in range(1, V):
+        both = int(((ok[0].sum(axis=1) >= 6) & (ok[v].sum(axis=1) >= 6)).sum())
+        if both < min_frames:
+            raise CalibrationError(f"only {both} frames in which both {names[0]} and {names[v]} see the person "
+                                   f"(need {min_frames}): the person must be in view of both cameras for longer")
+    for v in range(V):
+        ext = motion_extent(px[v], conf[v], min_confidence)
+        if ext < min_motion:
+            raise CalibrationError(f"{names[v]}: too little motion (the keypoints spread {ext:.2f} torso lengths, "
+                                   f"need {min_motion:g}): the person should walk about and move their arms")
+
+    Ks = [pinhole(f, *sizes[v]) for v, f in enumerate(focal_px)]
+    flat_px = px.reshape(V, -1, 2)
+    flat_ok = ok.reshape(V, -1)
+    R, t, share, _ = _initial_pair(flat_px, flat_ok, Ks, names, ransac_px, min_inlier_share)
+    Rs, ts = [_LEVEL, R @ _LEVEL], [np.zeros(3), t]
+    group = _group(names[:2], Ks[:2], Rs, ts, sizes[:2])
+    X = group.triangulate(np.where(ok[:2, ..., None], px[:2], np.nan), conf[:2] * ok[:2], max_reprojection_px=3 * ransac_px)
+    good = X.valid & ok[0] & ok[1]
+    if good.sum() < 30:
+        raise CalibrationError(f"{names[0]} and {names[1]}: only {int(good.sum())} keypoints triangulate in front of "
+                               "both cameras: the two videos do not show one scene")
+    parallax = float(np.median(_ray_angles_deg(group, X.points[good])))
+    if parallax < min_parallax_deg:
+        raise CalibrationError(f"{names[0]} and {names[1]}: no parallax (their rays meet at the person at "
+                               f"{parallax:.1f} deg median, need {min_parallax_deg:g}): cameras side by side looking "
+                               "the same way must stand farther apart")
+    for v in range(2, V):
+        pts = ok[v] & good
+        if pts.sum() < 30:
+            raise CalibrationError(f"{names[v]}: only {int(pts.sum())} keypoints it sees are triangulated by "
+                                   f"{names[0]} and {names[1]} (need 30)")
+        okp, rvec, tvec, inl = cv2.solvePnPRansac(X.points[pts], px[v][pts], Ks[v], None, reprojectionError=ransac_px,
+                                                  iterationsCount=500)
+        if not okp or inl is None or len(inl) < 0.5 * pts.sum():
+            raise CalibrationError(f"{names[v]}: its keypoints fit no one pose against {names[0]} + {names[1]}")
+        Rs.append(cv2.Rodrigues(rvec)[0])
+        ts.append(tvec.reshape(3))
+
+    # The detector's left/right swaps, undone with this geometry over the whole take.
+    if effectors_px is not None:
+        from motion.capture.pose import left_right_of_views, swap_limb_points
+
+        g = _group(names, Ks, Rs, ts, sizes)
+        lr = left_right_of_views(g, effectors_px, effectors_conf, keypoints_px, keypoints_conf)
+        px, conf = swap_limb_points(px, conf, lr.swapped)
+        ok = (conf >= min_confidence) & np.isfinite(px).all(-1)
+
+    frames = np.nonzero((ok.sum(axis=0) >= 2).sum(axis=1) >= 6)[0]
+    if len(frames) > max_frames:
+        frames = frames[np.linspace(0, len(frames) - 1, max_frames).round().astype(int)]
+    Ks, Rs, ts, Xa, L = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes, refine_focal,
+                                f_scale_px, max_nfev)
+
+    # Metric scale.
+    c0, c1 = -Rs[0].T @ ts[0], -Rs[1].T @ ts[1]
+    base = float(np.linalg.norm(c1 - c0))
+    feet = Xa[:, list(FEET)]
+    if baseline_m is not None:
+        s = baseline_m / base
+        scale_note = f"scale from the baseline {names[0]}-{names[1]} = {baseline_m:g} m"
+    else:
+        from motion.body.scaling import estimate_actor_head_height
+
+        R_w, t_w = world_from_feet(feet, stance_height=0.0, forward_camera=_toward_cameras(Rs, ts, feet))
+        head = Xa[:, HEAD] @ R_w.T + t_w
+        ok_h = np.isfinite(head).all(axis=1)
+        h_unit = estimate_actor_head_height(np.where(ok_h[:, None], head, 0.0), ok_h, min_samples=10)
+        s = HEAD_ABOVE_ANKLES_OF_STATURE * height_m / h_unit
+        scale_note = (f"scale from the person's height {height_m:g} m (head {h_unit * s:.3f} m above the planted "
+                      f"ankles, {HEAD_ABOVE_ANKLES_OF_STATURE:g} of the stature)")
+    ts = [t * s for t in ts]
+    Xa, feet, L = Xa * s, feet * s, L * s
+
+    # The world from the planted feet: +Z the direction of travel, else toward the cameras.
+    try:
+        R_w, t_w = world_from_feet(feet)
+        world_note = "world from the planted feet, +Z the direction of travel"
+    except CalibrationError:
+        R_w, t_w = world_from_feet(feet, forward_camera=_toward_cameras(Rs, ts, feet))
+        world_note = "world from the planted feet, +Z toward the cameras (the person does not travel)"
+    # provisional -> world: X_w = R_w X + t_w, so world -> camera v: R_v R_w^T, t_v - R_v R_w^T t_w.
+    Rs = [R @ R_w.T for R in Rs]
+    ts = [t - R @ t_w for R, t in zip(Rs, ts)]
+    Xw = Xa @ R_w.T + t_w
+    group = _group(names, Ks, Rs, ts, sizes)
+    rep = median_reprojection_px(group, np.where(ok[:, frames, :, None], px[:, frames], np.nan),
+                                 conf[:, frames] * ok[:, frames])
+    errs = np.linalg.norm(group.project(Xw) - px[:, frames], axis=-1)
+    rms = float(np.sqrt(np.nanmean(np.where(ok[:, frames], errs, np.nan) ** 2)))
+    group = _group(names, Ks, Rs, ts, sizes, rms=rms)
+    return PersonCalibration(group, rep, Xw, frames, share, parallax, scale_note, world_note, L)
+
+
+def _toward_cameras(Rs, ts, feet) -> np.ndarray:
+    """The direction from the feet's mean to the cameras' mean (provisional frame)."""
+    centres = np.stack([-R.T @ t for R, t in zip(Rs, ts)])
+    return centres.mean(axis=0) - np.nanmean(feet.reshape(-1, 3), axis=0)
