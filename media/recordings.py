@@ -72,8 +72,9 @@ def list_recording(folder: str) -> tuple[list[Path], list[Path], np.ndarray | No
 class VideoReader:
     """One video file read frame by frame with its time stamps; errors name the file (and camera)."""
 
-    def __init__(self, path: str, camera: str = "", default_fps: float = 30.0):
+    def __init__(self, path: str, camera: str = "", default_fps: float = 30.0, offset_s: float = 0.0):
         self.path, self.camera = str(path), camera
+        self.offset_s = float(offset_s)   # subtracted from every time stamp (a sync file's offset)
         if not path:
             raise ValueError(f"no video file given for the {camera or 'a'} camera (parameter {camera or 'path'})")
         if not Path(path).is_file():
@@ -103,7 +104,7 @@ class VideoReader:
         if not np.isfinite(t) or (self.index > 0 and t <= self._last_t):
             t = self.index / self.fps
         self._last_t = t
-        return t, img
+        return t - self.offset_s, img
 
     def ended_early(self) -> str | None:
         """After read() returned None: a message when the video ended before its header's count."""
@@ -126,18 +127,31 @@ def video_size(path: str) -> tuple[int, int]:
         reader.close()
 
 
+def video_rate(path: str) -> float:
+    """Frames per second of a video file (its header's; 30 when it gives none); ValueError naming the file."""
+    reader = VideoReader(path)
+    try:
+        return reader.fps
+    finally:
+        reader.close()
+
+
 class VideoPairReader:
     """Two videos (left, right) paired by time stamp; `pairs()` yields (stamp, left, right, (il, ir)).
+
+    right_offset_s: the time of an event in the right video minus its time in the left (tools.sync),
+    taken off the right video's stamps so that frames pair by corrected time; the stamps are the
+    left video's clock.
 
     `notes` holds the mismatches found at opening (rates, frame counts, sizes) as sentences for the
     log; `ended` says after the last pair which video ended and where, `damaged` whether it ended
     before its header's frame count (VideoReader.ended_early).
     """
 
-    def __init__(self, left: str, right: str, default_fps: float = 30.0):
+    def __init__(self, left: str, right: str, default_fps: float = 30.0, right_offset_s: float = 0.0):
         self.videos = [VideoReader(left, "left", default_fps)]
         try:
-            self.videos.append(VideoReader(right, "right", default_fps))
+            self.videos.append(VideoReader(right, "right", default_fps, right_offset_s))
         except ValueError:
             self.videos[0].close()
             raise
@@ -162,7 +176,9 @@ class VideoPairReader:
         c, o = self.videos[self.clock], self.videos[1 - self.clock]
         if c.frame_count is None or o.frame_count is None:
             return None
-        return int(min(c.frame_count, int(np.floor((o.frame_count - 1) / o.fps * c.fps + 1e-6)) + 1))
+        t = np.arange(c.frame_count) / c.fps - c.offset_s
+        lo, hi = -o.offset_s - self.tolerance, (o.frame_count - 1) / o.fps - o.offset_s + self.tolerance
+        return int(((t >= lo) & (t <= hi)).sum())
 
     def pairs(self):
         c, o = self.videos[self.clock], self.videos[1 - self.clock]

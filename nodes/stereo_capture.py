@@ -15,7 +15,11 @@ Sources (`source`):
   rates or lengths differ are paired by time stamp (the slower camera is the clock) and the
   mismatch is logged; a video that cannot be opened stops the node at setup with a message naming
   the file, one that ends before its header's frame count ends the stream with a warning naming
-  the file and the frame.
+  the file and the frame. `sync` pairs them by corrected time: a sync JSON (python -m tools.sync;
+  the left and right cameras are those whose videos it names, or `cameras`), or `motion` to
+  estimate the offset from the person's keypoints over the first `sync_warmup_s` of both videos
+  (motion.capture.sync), then fixed; a sync file that does not name the graph's cameras stops the
+  node at setup naming the file and the cameras it has.
 - `camera`: two device indices or paths (`left`, `right`), or one side-by-side device (`right`
   empty) split in half. A camera that cannot be opened or stops delivering is reported (log and
   a `camera` status event) and reopened every `retry_s` seconds while the graph keeps running,
@@ -111,6 +115,11 @@ class StereoCapture(Node):
         "max_frames": Param(int, 0, "stop after this many pairs (0 = all)"),
         "retry_s": Param(float, 1.0, "camera: seconds between attempts to (re)open a camera"),
         "preview_height": Param(int, 0, "also publish both images scaled to this height on `preview` (0: not)"),
+        "sync": Param(str, "", "video: the videos' offsets — a sync JSON (python -m tools.sync), or `motion` to "
+                               "estimate them from the person's keypoints over the first sync_warmup_s; empty: none"),
+        "cameras": Param(list, [], "video with sync: the left and right cameras' names in the sync file (empty: "
+                                   "the cameras whose videos the file names, else its only two)"),
+        "sync_warmup_s": Param(float, 3.0, "video with sync=motion: the seconds of each video the offset is estimated on"),
     }
 
     def setup(self) -> None:
@@ -124,6 +133,8 @@ class StereoCapture(Node):
         if self.p["preview_height"] < 0:
             raise ValueError(f"parameter preview_height must be >= 0, got {self.p['preview_height']}")
         self.sizes_differ = False
+        if self.p["sync"].strip() and src != "video":
+            raise ValueError(f"parameter sync works with source video (two recorded videos), not {src}")
         if src == "synthetic":
             self._setup_synthetic()
         elif src == "images":
@@ -134,7 +145,8 @@ class StereoCapture(Node):
             self.stamps = stamps if stamps is not None else np.arange(n) / self.p["fps"]
             self.set_total(self._limit(n))
         elif src == "video":
-            self.videos = VideoPairReader(self.p["left"], self.p["right"], self.p["fps"])
+            offset = self._video_offset()
+            self.videos = VideoPairReader(self.p["left"], self.p["right"], self.p["fps"], offset)
             for note in self.videos.notes:
                 self.log.warning("video: %s", note)
             l, r = self.videos.videos
@@ -147,6 +159,55 @@ class StereoCapture(Node):
             if not self.p["retry_s"] > 0:
                 raise ValueError(f"parameter retry_s must be > 0, got {self.p['retry_s']}")
             self.caps = None
+
+    def _video_offset(self) -> float:
+        """The right video's offset against the left (s): from the sync file, estimated, or 0."""
+        sync = self.p["sync"].strip()
+        if not sync:
+            return 0.0
+        if sync == "motion":
+            return self._offset_from_motion()
+        from motion.capture.sync import load_sync, relative_offset
+
+        _, offsets = load_sync(sync)
+        cams = self.p["cameras"]
+        if cams and (len(cams) != 2 or not all(isinstance(c, str) and c for c in cams)):
+            raise ValueError(f"parameter cameras must be two camera names, got {cams!r}")
+        if not cams:
+            import json
+
+            named = json.loads(Path(sync).read_text()).get("videos") or {}
+            by_file = {str(Path(v).resolve()): k for k, v in named.items() if isinstance(v, str)}
+            cams = [by_file.get(str(Path(self.p[side]).resolve())) for side in ("left", "right")]
+            if None in cams:
+                if len(offsets) != 2:
+                    raise ValueError(f"{sync}: names the cameras {', '.join(sorted(offsets))}; say which are the "
+                                     "left and right videos with parameter cameras=[LEFT, RIGHT]")
+                ref = next(iter(offsets))
+                cams = [ref, next(n for n in offsets if n != ref)]
+        offset = relative_offset(offsets, cams[0], cams[1], sync)
+        self.log.info("sync: %s says %s (right) is %+.4f s against %s (left)", sync, cams[1], offset, cams[0])
+        return offset
+
+    def _offset_from_motion(self) -> float:
+        """The offset estimated over the first sync_warmup_s of both videos (motion.capture.sync), then fixed."""
+        from media.recordings import video_rate
+        from motion.capture.pose import detect_video
+        from motion.capture.sync import offset_between
+
+        if not self.p["sync_warmup_s"] > 0:
+            raise ValueError(f"parameter sync_warmup_s must be > 0, got {self.p['sync_warmup_s']}")
+        tracks, rates = [], []
+        for side in ("left", "right"):
+            rate = video_rate(self.p[side])
+            tracks.append(detect_video(self.p[side], max_frames=int(np.ceil(self.p["sync_warmup_s"] * rate))))
+            rates.append(rate)
+        a, b = tracks
+        est = offset_between(a.keypoints_px, a.keypoints_conf, rates[0], b.keypoints_px, b.keypoints_conf, rates[1],
+                             (self.p["left"], self.p["right"]), max_offset_s=min(2.0, 0.5 * self.p["sync_warmup_s"]))
+        self.log.info("sync: estimated from the first %.1f s: the right video is %+.4f s against the left "
+                      "(confidence %.2f)", self.p["sync_warmup_s"], est.offset_s, est.confidence)
+        return est.offset_s
 
     def _limit(self, n: int) -> int:
         return min(n, self.p["max_frames"]) if self.p["max_frames"] > 0 else n

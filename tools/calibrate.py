@@ -18,6 +18,11 @@ Calibrations from other tools (Qualisys QTM .qca.txt XML, Pose2Sim / Anipose TOM
     python -m tools.calibrate import --from pose2sim Calib.toml [--cameras ...] --out calib.yaml
     python -m tools.calibrate import --to pose2sim calib.yaml --out Calib.toml
 
+Two or more cameras calibrated from a take of a person, no board (motion.capture.self_calibration):
+
+    python -m tools.calibrate person --video cam01=A.mp4 --video cam02=B.mp4 (--baseline M | --height M) \
+        [--fov DEG | --focal-px F] [--sync sync.json] --out calib.yaml
+
 A calibration of three or more cameras, refined from a take of a person filmed by them all:
 
     python -m tools.calibrate refine calib.yaml --video cam01=cam01.mp4 --video cam02=cam02.mp4 \
@@ -312,16 +317,37 @@ def build_import_parser() -> argparse.ArgumentParser:
     return p
 
 
+def parse_videos(items: list[str]) -> dict[str, str]:
+    """{camera: video path} of repeated `--video CAMERA=FILE` options (a camera named twice is an error)."""
+    videos = dict(_name_value(v, "--video", "CAMERA=VIDEO, e.g. cam01=cam01.mp4") for v in items)
+    if len(videos) != len(items):
+        raise ToolError("--video: a camera is named twice")
+    return videos
+
+
+def detect_tracks(videos: dict[str, str], frames: int = 0, min_visibility: float = 0.5) -> dict:
+    """{camera: motion.capture.pose.PoseTrack} of each video's first `frames` frames (0: all), MediaPipe
+    keypoints below `min_visibility` missing; one line printed per video."""
+    from motion.capture.pose import detect_video
+
+    tracks = {}
+    for name, video in videos.items():
+        if not Path(video).is_file():
+            raise ToolError(f"--video {name}={video}: file not found")
+        tr = detect_video(video, max_frames=frames, min_visibility=min_visibility)
+        tracks[name] = tr
+        print(f"{name}: {video}: {len(tr)} frames, a person in {int(tr.person.sum())}")
+    return tracks
+
+
 def run_refine(args) -> int:
     from motion.capture.multiview import load_camera_group, refine_principal_points
-    from motion.capture.pose import KEYPOINT_NAMES, detect_video, left_right_of_views, stack_tracks
+    from motion.capture.pose import KEYPOINT_NAMES, left_right_of_views, stack_tracks
 
     path = Path(args.file)
     if not path.is_file():
         raise ToolError(f"{path}: file not found")
-    videos = dict(_name_value(v, "--video", "CAMERA=VIDEO, e.g. cam01=cam01.mp4") for v in args.video)
-    if len(videos) != len(args.video):
-        raise ToolError("--video: a camera is named twice")
+    videos = parse_videos(args.video)
     if len(videos) < 3:
         raise ToolError(f"refine: give 3 or more cameras' videos (--video CAMERA=FILE), got {len(videos)}: with two, "
                         "every offset across the epipolar lines is one a shift of the person explains")
@@ -331,18 +357,13 @@ def run_refine(args) -> int:
         raise ToolError(f"--video names {', '.join(unknown)}, not among the cameras of {path} "
                         f"({', '.join(full.names)})")
     group = full.subset(list(videos))
-    tracks = {}
-    for name, video in videos.items():
-        if not Path(video).is_file():
-            raise ToolError(f"--video {name}={video}: file not found")
-        tr = detect_video(video, max_frames=args.frames, min_visibility=args.min_visibility)
+    tracks = detect_tracks(videos, args.frames, args.min_visibility)
+    for name, tr in tracks.items():
         w, h = tr.image_size
         cam = group.camera(name)
         if (w, h) != (cam.width, cam.height):
-            raise ToolError(f"{video}: the images are {w}x{h} px but camera {name!r} of {path} was calibrated at "
-                            f"{cam.width}x{cam.height} px (fit the calibration first: import --image-size/--crop)")
-        tracks[name] = tr
-        print(f"{name}: {video}: {len(tr)} frames, a person in {int(tr.person.sum())}")
+            raise ToolError(f"{videos[name]}: the images are {w}x{h} px but camera {name!r} of {path} was calibrated "
+                            f"at {cam.width}x{cam.height} px (fit the calibration first: import --image-size/--crop)")
     T = min(len(t) for t in tracks.values())
     if len({len(t) for t in tracks.values()}) > 1:
         print(f"note: the videos differ in length; the first {T} frames of each are used")
@@ -378,9 +399,130 @@ def build_refine_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _track_at(track, idx: np.ndarray):
+    """A PoseTrack whose frame i is `track`'s frame idx[i] (-1: no frame there: missing, no person)."""
+    from motion.capture.pose import NO_PERSON, PoseTrack
+
+    have = idx >= 0
+    j = np.where(have, idx, 0)
+
+    def take(a, fill):
+        out = a[j].copy()
+        out[~have] = fill
+        return out
+    return PoseTrack(take(track.effectors_px, np.nan), take(track.effectors_conf, 0), take(track.effectors_reason, NO_PERSON),
+                     take(track.keypoints_px, np.nan), take(track.keypoints_conf, 0), take(track.person, False),
+                     track.image_size)
+
+
+def synchronised_tracks(tracks: dict, rates: dict, sync_path: str | None) -> dict:
+    """Every camera's track at the first camera's frames: frame t of each is the instant of the
+    first's frame t, by a sync file's offsets (tools.sync; none: frame by frame, which needs videos
+    of one rate). A sync file naming a camera that has no video, or lacking one that has, is an error."""
+    from motion.capture.sync import load_sync, matching_frames
+
+    names = list(tracks)
+    if sync_path is None:
+        if len({round(r, 3) for r in rates.values()}) > 1:
+            raise ToolError("the videos' frame rates differ (" + ", ".join(f"{n} {rates[n]:g} fps" for n in names) +
+                            "): give their offsets with --sync sync.json (python -m tools.sync)")
+        offsets = {n: 0.0 for n in names}
+    else:
+        _, offsets = load_sync(sync_path)
+        unknown = sorted(set(offsets) - set(names))
+        if unknown:
+            raise ToolError(f"{sync_path} names {', '.join(unknown)}, not among the cameras of the videos "
+                            f"({', '.join(names)})")
+        missing = [n for n in names if n not in offsets]
+        if missing:
+            raise ToolError(f"{sync_path} has no offset for {', '.join(missing)} (it has {', '.join(sorted(offsets))})")
+    first = names[0]
+    times = np.arange(len(tracks[first])) / rates[first]
+    return {n: _track_at(tr, matching_frames(len(tr), rates[n], times, offsets[n] - offsets[first]))
+            for n, tr in tracks.items()}
+
+
+def run_person(args) -> int:
+    from media.recordings import video_rate
+    from motion.capture.pose import KEYPOINT_NAMES, limb_points, stack_tracks
+    from motion.capture.self_calibration import (DEFAULT_FOV_DEG, MAX_FOV_DEG, MIN_FOV_DEG, angle_between_cameras_deg,
+                                                 calibrate_from_person, focal_from_fov)
+
+    videos = parse_videos(args.video)
+    if len(videos) < 2:
+        raise ToolError(f"person: give 2 or more cameras' videos (--video CAMERA=FILE), got {len(videos)}")
+    if (args.baseline is None) == (args.height is None):
+        raise ToolError("person: give one of --baseline METRES (the distance between the first two cameras) and "
+                        "--height METRES (the person's height)")
+    if args.fov is not None and args.focal_px is not None:
+        raise ToolError("person: give --fov or --focal-px, not both")
+    if args.fov is not None and not (MIN_FOV_DEG <= args.fov <= MAX_FOV_DEG):
+        raise ToolError(f"--fov {args.fov:g}: a camera's field of view is {MIN_FOV_DEG:g}-{MAX_FOV_DEG:g} degrees "
+                        "(across the image's longer side)")
+    if args.focal_px is not None and not (args.focal_px > 0):
+        raise ToolError(f"--focal-px {args.focal_px:g}: must be a positive number of pixels")
+    for name, video in videos.items():
+        if not Path(video).is_file():
+            raise ToolError(f"--video {name}={video}: file not found")
+    if args.sync is not None and not Path(args.sync).is_file():
+        raise ToolError(f"--sync {args.sync}: file not found")
+    names = list(videos)
+    rates = {n: video_rate(v) for n, v in videos.items()}
+    tracks = synchronised_tracks(detect_tracks(videos, args.frames, args.min_visibility), rates, args.sync)
+    px, conf, kpx, kconf = stack_tracks([tracks[n] for n in names], KEYPOINT_NAMES)
+    sizes = [tracks[n].image_size for n in names]
+    if args.focal_px is not None:
+        focal = [args.focal_px] * len(names)
+    else:
+        focal = [focal_from_fov(args.fov if args.fov is not None else DEFAULT_FOV_DEG, *sz) for sz in sizes]
+    lpx, lconf = limb_points(px, conf, kpx, kconf)
+    res = calibrate_from_person(lpx, lconf, sizes, names, focal, baseline_m=args.baseline, height_m=args.height,
+                                refine_focal=args.refine_focal, min_confidence=args.min_visibility,
+                                effectors_px=px, effectors_conf=conf, keypoints_px=kpx, keypoints_conf=kconf)
+    group = res.group
+    for cam, f0, err in zip(group.cameras, focal, res.reprojection_px):
+        c = cam.centre()
+        print(f"{cam.name}: {cam.width}x{cam.height} px, f {cam.K[0, 0]:.1f} px (from {f0:.1f}), median reprojection "
+              f"error {err:.1f} px, at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m")
+    a, b = group.cameras[0], group.cameras[1]
+    print(f"baseline {a.name}-{b.name} {np.linalg.norm(a.centre() - b.centre()):.3f} m, angle between the cameras "
+          f"{angle_between_cameras_deg(a, b):.1f} deg, rays at the person {res.parallax_deg:.1f} deg apart (median)")
+    for cam in group.cameras[2:]:
+        print(f"{cam.name}: {np.linalg.norm(cam.centre() - a.centre()):.3f} m from {a.name}, "
+              f"{angle_between_cameras_deg(a, cam):.1f} deg from its axis")
+    print(f"{len(res.frames)} frames used; {res.inlier_share:.0%} of the keypoints fit the essential matrix; "
+          f"{res.scale_note}; {res.world_note}; RMS reprojection {group.rms:.2f} px")
+    group.save(args.out)
+    print(f"wrote {args.out} ({len(group)} cameras; stereo pair {group.names[0]} + {group.names[1]})")
+    return 0
+
+
+def build_person_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m tools.calibrate person",
+                                description="Calibrate 2 or more cameras from a take of a person filmed by them "
+                                            "all: no board (motion.capture.self_calibration)")
+    p.add_argument("--video", action="append", default=[], metavar="CAMERA=FILE",
+                   help="a camera's video of the take (repeatable; 2 or more; the first two set the baseline)")
+    p.add_argument("--baseline", type=float, help="the distance between the first two cameras, metres (a tape)")
+    p.add_argument("--height", type=float, help="or: the person's height, metres")
+    p.add_argument("--fov", type=float, help="the cameras' field of view across the image's longer side, degrees "
+                                             "(20-150; default 65, a typical phone or webcam)")
+    p.add_argument("--focal-px", type=float, dest="focal_px", help="or: their focal length, px")
+    p.add_argument("--refine-focal", action="store_true", dest="refine_focal",
+                   help="refine the focal lengths with the poses (default: kept as given; on the demo refining "
+                        "drifted them long, bench/RESULTS.md)")
+    p.add_argument("--sync", help="the videos' offsets (python -m tools.sync); default: frame by frame")
+    p.add_argument("--frames", type=int, default=0, help="use the first N frames of each video (default: all)")
+    p.add_argument("--min-visibility", type=float, default=0.5, dest="min_visibility",
+                   help="keypoints below this MediaPipe visibility are not used (default 0.5)")
+    p.add_argument("--out", required=True, help="the calibration YAML to write")
+    return p
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    sub = {"import": (build_import_parser, run_import), "refine": (build_refine_parser, run_refine)}
+    sub = {"import": (build_import_parser, run_import), "refine": (build_refine_parser, run_refine),
+           "person": (build_person_parser, run_person)}
     if argv[:1] and argv[0] in sub:
         build, run_sub = sub[argv[0]]
         args = build().parse_args(argv[1:])

@@ -25,7 +25,8 @@ shoulders, elbows, hips and knees) and
 A take that cannot calibrate is refused with the reason (`CalibrationError`): no person in a
 camera, too few frames both cameras see, a person who barely moves, too little parallax (cameras
 side by side looking the same way, too close together for the person's distance), or two videos
-whose keypoints fit no one epipolar geometry (different scenes). Pure numpy / OpenCV / SciPy on
+whose keypoints fit no one epipolar geometry or no one body of constant bone lengths (different
+scenes, or unsynchronised videos). Pure numpy / OpenCV / SciPy on
 arrays; the camera model is motion.capture.multiview.CameraGroup.
 """
 from __future__ import annotations
@@ -52,7 +53,19 @@ BONE_SIGMA, BONE_PX = 0.05, 3.0
 # The ears' midpoint (the Head effector) standing upright, above the ankles, as a fraction of the
 # stature: ear (tragion) height ~0.93, ankle ~0.04 of stature (Drillis and Contini's segment table).
 HEAD_ABOVE_ANKLES_OF_STATURE = 0.89
+# The focal length is weakly seen by two views of one person (a longer focal and a farther person
+# fit the keypoints almost as well). Refined (refine_focal), it is held near the given one: a
+# FOCAL_PRIOR_SIGMA change of log f costs what FOCAL_PRIOR_PX px of reprojection of one keypoint
+# costs. Even so, on the demo's tuning pair cam03 + cam04 it drifted from 1507 to 2007-2077 px (the
+# truth 1680) and the relative rotation from 1.9 to 8.0 deg off: the detector's keypoints, a few px
+# apart from one view to the next, pull the focal long. So it is not refined by default.
+FOCAL_PRIOR_SIGMA, FOCAL_PRIOR_PX = 0.1, 30.0
+# The bones of a body that fits both views stretch 2-3 % (median) from frame to frame on the demo's
+# tuning pairs, 7 % on the synthetic walk paired with itself played backwards, 44 % on cam01 with
+# cam02 backwards: above this, the videos are taken for different scenes.
+MAX_BONE_STRETCH = 0.05
 FEET = (3, 4)
+ESSENTIAL_METHOD = cv2.USAC_MAGSAC
 HEAD = 0
 MIN_FOV_DEG, MAX_FOV_DEG = 20.0, 150.0
 DEFAULT_FOV_DEG = 65.0   # a typical phone's or webcam's field of view across the long side
@@ -68,6 +81,7 @@ class PersonCalibration(NamedTuple):
     scale_note: str                # how the metric scale was set
     world_note: str                # how the world was placed
     bone_lengths_m: np.ndarray     # (len(PERSON_BONES),)
+    bone_stretch: float            # median |length / the take's length - 1| of the bones over the frames
 
 
 def focal_from_fov(fov_deg: float, width: int, height: int) -> float:
@@ -112,7 +126,12 @@ def _initial_pair(px, ok, Ks, names, ransac_px, min_inlier_share):
         raise CalibrationError(f"only {n} keypoints seen by both {names[0]} and {names[1]} (need 30)")
     norm = [cv2.undistortPoints(px[v][both].reshape(-1, 1, 2), Ks[v], None).reshape(-1, 2) for v in (0, 1)]
     thr = ransac_px / np.sqrt(Ks[0][0, 0] * Ks[1][0, 0])
-    E, mask = cv2.findEssentialMat(norm[0], norm[1], np.eye(3), method=cv2.RANSAC, prob=0.9999, threshold=thr)
+    # MAGSAC++ (OpenCV's USAC): a threshold-free score, where plain RANSAC at a threshold wide enough
+    # for the detector's scatter (ransac_px) takes the first of many near-fits (57 deg off on the
+    # synthetic walk with 2 px noise).
+    cv2.setRNGSeed(0)
+    E, mask = cv2.findEssentialMat(norm[0], norm[1], np.eye(3), method=ESSENTIAL_METHOD, prob=0.9999,
+                                   threshold=thr, maxIters=5000)
     if E is None or mask is None:
         raise CalibrationError(f"{names[0]} and {names[1]}: no essential matrix fits the keypoints")
     E = E[:3]
@@ -180,8 +199,9 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev)
         v = f[obs_v] * xc[:, 1] / z + cy[obs_v] - uv[:, 1]
         d = np.linalg.norm(X[pidx[bf, bones[bb, 0]]] - X[pidx[bf, bones[bb, 1]]], axis=1)
         c1 = -rot[1].T @ tr[1] + rot[0].T @ tr[0]
+        prior = (np.log(f) - np.log(f_init)) * (FOCAL_PRIOR_PX / FOCAL_PRIOR_SIGMA) if refine_focal else np.zeros(0)
         return np.concatenate([u * w_obs, v * w_obs, (d - L[bb]) * bone_scale[bb],
-                               [(np.linalg.norm(c1) - base_len) * 1e3]])
+                               [(np.linalg.norm(c1) - base_len) * 1e3], prior])
 
     def sparsity():
         n_obs, n_b = len(obs_v), len(bf)
@@ -203,8 +223,10 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev)
         rows.append(r); cols.append(off_l + bb)
         r_last = 2 * n_obs + n_b
         rows.append(np.full(6, r_last)); cols.append(np.arange(6))
+        if refine_focal:
+            rows.append(r_last + 1 + np.arange(V)); cols.append(off_f + np.arange(V))
         rows, cols = np.concatenate(rows), np.concatenate(cols)
-        return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(r_last + 1, len(x0))).tocsr()
+        return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(r_last + 1 + nf, len(x0))).tocsr()
 
     sol = least_squares(residuals, x0, jac_sparsity=sparsity(), loss="soft_l1", f_scale=f_scale_px,
                         x_scale="jac", method="trf", max_nfev=max_nfev)
@@ -217,10 +239,10 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev)
 
 def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Sequence[tuple[int, int]],
                           names: Sequence[str], focal_px: Sequence[float], *, baseline_m: float | None = None,
-                          height_m: float | None = None, refine_focal: bool = True, min_confidence: float = 0.5,
+                          height_m: float | None = None, refine_focal: bool = False, min_confidence: float = 0.5,
                           min_frames: int = 30, min_motion: float = 0.1, min_parallax_deg: float = 4.0,
-                          min_inlier_share: float = 0.5, ransac_px: float = 8.0, f_scale_px: float = 5.0,
-                          max_frames: int = 300, max_nfev: int = 200, effectors_px=None, effectors_conf=None,
+                          min_inlier_share: float = 0.3, ransac_px: float = 15.0, f_scale_px: float = 5.0,
+                          max_frames: int = 300, max_nfev: int = 100, max_bone_stretch: float = MAX_BONE_STRETCH, effectors_px=None, effectors_conf=None,
                           keypoints_px=None, keypoints_conf=None) -> PersonCalibration:
     """Calibrate V >= 2 cameras from a take of a person; see the module.
 
@@ -301,6 +323,12 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
         frames = frames[np.linspace(0, len(frames) - 1, max_frames).round().astype(int)]
     Ks, Rs, ts, Xa, L = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes, refine_focal,
                                 f_scale_px, max_nfev)
+    bones = np.array(PERSON_BONES)
+    stretch = float(np.nanmedian(np.abs(np.linalg.norm(Xa[:, bones[:, 0]] - Xa[:, bones[:, 1]], axis=-1) / L - 1)))
+    if not stretch <= max_bone_stretch:
+        raise CalibrationError(f"{', '.join(names)}: no one body fits the views (its bones stretch {stretch:.0%} "
+                               f"median from frame to frame, more than {max_bone_stretch:.0%}): the videos do not show "
+                               "the same person at the same moments (different scenes, or unsynchronised: run tools.sync)")
 
     # Metric scale.
     c0, c1 = -Rs[0].T @ ts[0], -Rs[1].T @ ts[1]
@@ -339,7 +367,7 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     errs = np.linalg.norm(group.project(Xw) - px[:, frames], axis=-1)
     rms = float(np.sqrt(np.nanmean(np.where(ok[:, frames], errs, np.nan) ** 2)))
     group = _group(names, Ks, Rs, ts, sizes, rms=rms)
-    return PersonCalibration(group, rep, Xw, frames, share, parallax, scale_note, world_note, L)
+    return PersonCalibration(group, rep, Xw, frames, share, parallax, scale_note, world_note, L, stretch)
 
 
 def _toward_cameras(Rs, ts, feet) -> np.ndarray:

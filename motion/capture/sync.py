@@ -285,3 +285,11 @@ def relative_offset(offsets: dict[str, float], first: str, second: str, where: s
         raise ValueError(f"{where}: names the cameras {', '.join(sorted(offsets))} but not {', '.join(missing)} "
                          f"(the graph's cameras are {first}, {second})")
     return offsets[second] - offsets[first]
+
+
+def matching_frames(frames_other: int, fps_other: float, times_s: np.ndarray, offset_s: float) -> np.ndarray:
+    """Indices of another camera's frames nearest the reference's `times_s` (s) given that camera's
+    offset (its event time minus the reference's); -1 where it has no frame within half a period."""
+    pos = (np.asarray(times_s, np.float64) + offset_s) * fps_other
+    idx = np.rint(pos).astype(int)
+    return np.where((idx >= 0) & (idx < frames_other) & (np.abs(pos - idx) <= 0.5 + 1e-9), idx, -1)
