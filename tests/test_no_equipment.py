@@ -389,3 +389,18 @@ def test_capture_pairs_frames_by_the_sync_file(tmp_path):
                                                  "sync": str(bad), "cameras": ["cam01", "cam02"]}, [], {}, timeout_s=60)
     assert res.returncode != 0
     assert f"{bad}: names the cameras cam01, cam03 but not cam02" in res.log
+
+
+def test_capture_estimates_the_offset_from_motion(shared_data, tmp_path):
+    """capture.sync=motion on the demo's cam03 and cam04 cut by 12 frames (started 0.2 s late)."""
+    cam03 = demo_video(shared_data, "cam03")
+    late = _trimmed(demo_video(shared_data, "cam04"), 12, tmp_path / "cam04_late.mp4")
+    res = run_isolated("stereo_capture", "cap", {"source": "video", "left": str(cam03), "right": str(late),
+                                                 "sync": "motion", "max_frames": 5}, [], {}, timeout_s=900)
+    assert res.returncode == 0, res.log
+    import re
+
+    m = re.search(r"the right video is ([+-][0-9.]+) s against the left", res.log)
+    assert m, res.log
+    assert abs(float(m.group(1)) + 12 / 60.0) < 3.5 / 60.0
+    assert len(res.outputs["left"]) == 5

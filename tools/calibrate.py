@@ -415,27 +415,36 @@ def _track_at(track, idx: np.ndarray):
                      track.image_size)
 
 
-def synchronised_tracks(tracks: dict, rates: dict, sync_path: str | None) -> dict:
+def sync_offsets(path: str | None, names: list[str]) -> dict[str, float] | None:
+    """{camera: offset s} of a sync file (tools.sync) for these cameras; None without one. A file
+    naming a camera that has no video, or lacking one that has, is an error naming the file."""
+    from motion.capture.sync import load_sync
+
+    if path is None:
+        return None
+    if not Path(path).is_file():
+        raise ToolError(f"--sync {path}: file not found")
+    _, offsets = load_sync(path)
+    unknown = sorted(set(offsets) - set(names))
+    if unknown:
+        raise ToolError(f"{path} names {', '.join(unknown)}, not among the cameras of the videos ({', '.join(names)})")
+    missing = [n for n in names if n not in offsets]
+    if missing:
+        raise ToolError(f"{path} has no offset for {', '.join(missing)} (it has {', '.join(sorted(offsets))})")
+    return offsets
+
+
+def synchronised_tracks(tracks: dict, rates: dict, offsets: dict[str, float] | None) -> dict:
     """Every camera's track at the first camera's frames: frame t of each is the instant of the
-    first's frame t, by a sync file's offsets (tools.sync; none: frame by frame, which needs videos
-    of one rate). A sync file naming a camera that has no video, or lacking one that has, is an error."""
-    from motion.capture.sync import load_sync, matching_frames
+    first's frame t, by the offsets (sync_offsets; None: frame by frame, which needs videos of one rate)."""
+    from motion.capture.sync import matching_frames
 
     names = list(tracks)
-    if sync_path is None:
+    if offsets is None:
         if len({round(r, 3) for r in rates.values()}) > 1:
             raise ToolError("the videos' frame rates differ (" + ", ".join(f"{n} {rates[n]:g} fps" for n in names) +
                             "): give their offsets with --sync sync.json (python -m tools.sync)")
         offsets = {n: 0.0 for n in names}
-    else:
-        _, offsets = load_sync(sync_path)
-        unknown = sorted(set(offsets) - set(names))
-        if unknown:
-            raise ToolError(f"{sync_path} names {', '.join(unknown)}, not among the cameras of the videos "
-                            f"({', '.join(names)})")
-        missing = [n for n in names if n not in offsets]
-        if missing:
-            raise ToolError(f"{sync_path} has no offset for {', '.join(missing)} (it has {', '.join(sorted(offsets))})")
     first = names[0]
     times = np.arange(len(tracks[first])) / rates[first]
     return {n: _track_at(tr, matching_frames(len(tr), rates[n], times, offsets[n] - offsets[first]))
@@ -464,11 +473,10 @@ def run_person(args) -> int:
     for name, video in videos.items():
         if not Path(video).is_file():
             raise ToolError(f"--video {name}={video}: file not found")
-    if args.sync is not None and not Path(args.sync).is_file():
-        raise ToolError(f"--sync {args.sync}: file not found")
     names = list(videos)
+    offsets = sync_offsets(args.sync, names)
     rates = {n: video_rate(v) for n, v in videos.items()}
-    tracks = synchronised_tracks(detect_tracks(videos, args.frames, args.min_visibility), rates, args.sync)
+    tracks = synchronised_tracks(detect_tracks(videos, args.frames, args.min_visibility), rates, offsets)
     px, conf, kpx, kconf = stack_tracks([tracks[n] for n in names], KEYPOINT_NAMES)
     sizes = [tracks[n].image_size for n in names]
     if args.focal_px is not None:

@@ -1,0 +1,315 @@
+"""Benchmark of capture with no other equipment: videos synchronised and cameras calibrated from the person.
+
+On the Pose2Sim demo (../shared/data/pose2sim_demo: four hardware-synchronised 60 fps cameras,
+100 frames, a Qualisys calibration read as `tools.calibrate import --from qualisys ... --crop topleft`
+does: bench.video.demo_cameras), with MediaPipe's keypoints of every camera (bench.video.load_demo):
+
+- sync (motion.capture.sync.offset_between, what tools.sync runs): on every pair, the second
+  camera's keypoint track cut by k frames at its start (k > 0: it started k frames late, the truth
+  is -k/60 s) or the first's (k < 0), k up to 60 frames (1 s) both signs; the offset recovered against
+  the truth, in frames, and the confidence. The cut is of the detected track, not of the video file
+  (tests/test_no_equipment.py cuts a real video and runs tools.sync on it): a detector in video
+  mode starting on a later frame finds nearly the same keypoints. The uncut pair's own estimate is
+  reported too: the cameras' true offset if they are not quite synchronised;
+- calibration from the person (motion.capture.self_calibration.calibrate_from_person, what
+  `tools.calibrate person` runs), every pair, with the lab's baseline (--baseline): the relative
+  rotation against the lab calibration's (degrees), the baseline's direction in the first camera
+  (degrees), the focal lengths (the default 65 deg field of view, not refined: the tool's default);
+  with --height instead (the person's stature as the four lab cameras measure it by the same rule,
+  HEAD_ABOVE_ANKLES_OF_STATURE: what the calibration, not the anthropometry, gets right): the scale;
+- the video graph (graphs/video.yaml, bench.video.run_video_graph) with each pair's calibration
+  from the person and with the lab's, effectors after the pipeline against the four lab cameras'
+  triangulation (bench.video's reference), the person's world put into the lab's by the first
+  camera's pose (no fit to the points).
+
+Settings (RANSAC threshold, the bone-stretch refusal, focal not refined, MIN_CONFIDENCE of
+tools.sync) were chosen on cam01 + cam02 and cam03 + cam04; the other four pairs are held out.
+
+    python bench/no_equipment.py [--write] [--no-graph]
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
+import datetime
+import itertools
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bench import results  # noqa: E402
+from bench.video import (CAMERAS, DEMO, FPS, distances_mm, load_demo, machine, run_video_graph, stacked,  # noqa: E402
+                         triangulate)
+from motion.body.model import EFFECTORS  # noqa: E402
+from motion.body.scaling import estimate_actor_head_height  # noqa: E402
+from motion.capture.pose import KEYPOINT_NAMES, PoseTrack, limb_points, stack_tracks  # noqa: E402
+from motion.capture.self_calibration import (DEFAULT_FOV_DEG, HEAD_ABOVE_ANKLES_OF_STATURE,  # noqa: E402
+                                             calibrate_from_person, focal_from_fov)
+from motion.capture.stereo import CalibrationError  # noqa: E402
+from motion.capture.sync import SyncError, offset_between  # noqa: E402
+
+SECTION = "No equipment"
+TUNING = (("cam01", "cam02"), ("cam03", "cam04"))
+KS = (-60, -36, -12, -3, 0, 3, 12, 36, 60)
+TARGET_SYNC_FRAMES, TARGET_ROT_DEG, TARGET_FOCAL, TARGET_SCALE, TARGET_RATIO = 1.0, 2.0, 0.05, 0.03, 1.3
+_FIELDS = ("effectors_px", "effectors_conf", "effectors_reason", "keypoints_px", "keypoints_conf", "person")
+
+
+def cut(track: PoseTrack, k: int) -> PoseTrack:
+    return PoseTrack(*(getattr(track, f)[k:] for f in _FIELDS), track.image_size)
+
+
+def sync_rows(tracks) -> list[dict]:
+    rows = []
+    for a, b in itertools.combinations(CAMERAS, 2):
+        for k in KS:
+            ta, tb = (tracks[a], cut(tracks[b], k)) if k >= 0 else (cut(tracks[a], -k), tracks[b])
+            t0 = time.perf_counter()
+            try:
+                e = offset_between(ta.keypoints_px, ta.keypoints_conf, FPS, tb.keypoints_px, tb.keypoints_conf, FPS,
+                                   (a, b))
+                frames, conf = e.offset_s * FPS, e.confidence
+            except SyncError as exc:
+                frames, conf = float("nan"), 0.0
+                print(f"sync {a}+{b} k={k}: {exc}", file=sys.stderr)
+            rows.append({"pair": (a, b), "k": k, "frames": frames, "error": frames + k, "confidence": conf,
+                         "s": time.perf_counter() - t0})
+            print(f"sync {a}+{b} k={k:+d}: {frames:+.2f} frames (error {frames + k:+.2f}), confidence {conf:.2f}",
+                  flush=True)
+    return rows
+
+
+def _relative(group):
+    a, b = group.cameras[:2]
+    return b.R @ a.R.T, a.R @ (b.centre() - a.centre())
+
+
+def _angle(u, w) -> float:
+    return float(np.degrees(np.arccos(np.clip(u @ w / np.linalg.norm(u) / np.linalg.norm(w), -1, 1))))
+
+
+def _rotation_deg(Ra, Rb) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))))
+
+
+def stature_from_reference(ref_points) -> float:
+    """The person's stature by HEAD_ABOVE_ANKLES_OF_STATURE from the lab reference (world +Y up)."""
+    head, ok = ref_points[:, 0], np.isfinite(ref_points[:, 0]).all(axis=1)
+    ankles = np.nanpercentile(ref_points[:, [3, 4], 1], 2)
+    return (estimate_actor_head_height(np.where(ok[:, None], head, 0.0), ok) - ankles) / HEAD_ABOVE_ANKLES_OF_STATURE
+
+
+def calibrate_pair(tracks, names, **scale):
+    px, conf, kpx, kconf = stack_tracks([tracks[n] for n in names], KEYPOINT_NAMES)
+    lpx, lconf = limb_points(px, conf, kpx, kconf)
+    sizes = [tracks[n].image_size for n in names]
+    return calibrate_from_person(lpx, lconf, sizes, list(names), [focal_from_fov(DEFAULT_FOV_DEG, *s) for s in sizes],
+                                 effectors_px=px, effectors_conf=conf, keypoints_px=kpx, keypoints_conf=kconf, **scale)
+
+
+def to_lab(points, person_group, lab_group):
+    """Points of the person's world into the lab's through the first camera (its pose in each)."""
+    p, q = person_group.cameras[0], lab_group.cameras[0]
+    return ((points @ p.R.T + p.t) - q.t) @ q.R
+
+
+def demo_tracks(demo: Path, cache: Path | None):
+    """(the lab cameras, {camera: PoseTrack}, detection seconds); `cache` (.npz) keeps the detections
+    for the next run (bench parts run as separate processes share one detection)."""
+    from bench.video import demo_cameras
+
+    if cache is not None and cache.is_file():
+        d = np.load(cache)
+        tracks = {n: PoseTrack(*(d[f"{n}:{f}"] for f in _FIELDS), tuple(int(v) for v in d[f"{n}:size"]))
+                  for n in CAMERAS}
+        return demo_cameras(demo)[0], tracks, float(d["detect_s"])
+    lab, _, tracks, detect_s = load_demo(demo)
+    if cache is not None:
+        np.savez(cache, detect_s=detect_s, **{f"{n}:{f}": getattr(t, f) for n, t in tracks.items() for f in _FIELDS},
+                 **{f"{n}:size": np.array(t.image_size) for n, t in tracks.items()})
+    return lab, tracks, detect_s
+
+
+def bench(demo: Path, work: Path, parts=("sync", "calib", "graph"), graph_pairs=None, cache: Path | None = None) -> dict:
+    lab, tracks, detect_s = demo_tracks(demo, cache)
+    st = stacked(tracks, CAMERAS)
+    ref = triangulate(lab, st, fix=True)
+    stature = stature_from_reference(ref.points)
+    out = {"detect_s": detect_s, "stature": stature, "sync": sync_rows(tracks) if "sync" in parts else [],
+           "calib": []}
+    graph = "graph" in parts
+    lab_file = work / "lab.yaml"
+    lab.save(lab_file)
+    for names in itertools.combinations(CAMERAS, 2) if "calib" in parts else ():
+        pair_lab = lab.subset(names)
+        base = float(np.linalg.norm(pair_lab.cameras[0].centre() - pair_lab.cameras[1].centre()))
+        row = {"pair": names, "baseline": base}
+        t0 = time.perf_counter()
+        try:
+            res = calibrate_pair(tracks, names, baseline_m=base)
+        except CalibrationError as exc:
+            row["refused"] = str(exc)
+            out["calib"].append(row)
+            print(f"calib {names}: refused: {exc}", flush=True)
+            continue
+        row["s"] = time.perf_counter() - t0
+        R_lab, b_lab = _relative(pair_lab)
+        R_est, b_est = _relative(res.group)
+        row.update(rotation_deg=_rotation_deg(R_lab, R_est), baseline_dir_deg=_angle(b_lab, b_est),
+                   focal=(res.group.focal_lengths() / pair_lab.focal_lengths() - 1).tolist(),
+                   reprojection_px=res.reprojection_px.tolist(), stretch=res.bone_stretch,
+                   parallax_deg=res.parallax_deg)
+        try:
+            hres = calibrate_pair(tracks, names, height_m=stature)
+            hb = np.linalg.norm(hres.group.cameras[0].centre() - hres.group.cameras[1].centre())
+            row["height_scale"] = float(hb / base - 1)
+        except CalibrationError as exc:
+            row["height_refused"] = str(exc)
+        print(f"calib {names}: rotation {row['rotation_deg']:.2f} deg, baseline direction "
+              f"{row['baseline_dir_deg']:.2f} deg, focal {np.round(np.array(row['focal']) * 100, 1)} %, "
+              f"height scale {row.get('height_scale', float('nan')) * 100:+.1f} %", flush=True)
+        if graph and (graph_pairs is None or names in graph_pairs):
+            own = work / f"person_{names[0]}_{names[1]}.yaml"
+            res.group.save(own)
+            runs = {}
+            for key, calib in (("person", own), ("lab", lab_file)):
+                d = work / key
+                d.mkdir(exist_ok=True)
+                try:
+                    _, full, summary, _, _ = run_video_graph(demo, calib, names, d, len(ref.points))
+                except (RuntimeError, subprocess.TimeoutExpired) as exc:
+                    print(f"graph {key} {names}: {exc}", file=sys.stderr)
+                    continue
+                if key == "person":
+                    full = to_lab(full, res.group, pair_lab)
+                med, p95, _ = distances_mm(full, ref.points)
+                runs[key] = {"median": med.tolist(), "p95": p95.tolist(),
+                             "all5": float(np.isfinite(full).all(-1).all(-1).mean())}
+            row["graph"] = runs
+            if len(runs) == 2:
+                print(f"graph {names}: person medians {np.round(runs['person']['median'])} mm, lab "
+                      f"{np.round(runs['lab']['median'])} mm", flush=True)
+        out["calib"].append(row)
+    return out
+
+
+def _f(x, d=1):
+    return "—" if x is None or not np.isfinite(x) else f"{x:.{d}f}"
+
+
+def format_section(r: dict, meta: dict) -> str:
+    def held(pair):
+        return "tuning" if tuple(pair) in TUNING else "held out"
+
+    L = [f"## {SECTION}", "",
+         f"`python bench/no_equipment.py` — {meta['date']}, {meta['machine']}, {meta['load']} (other work shares the 2 cores). The Pose2Sim demo "
+         "(four hardware-synchronised 60 fps cameras, 100 frames), MediaPipe keypoints of every camera "
+         "(motion.capture.pose.detect_video, default detector). Settings chosen on cam01 + cam02 and cam03 + cam04 (\"tuning\"); the other "
+         "four pairs are held out.", "",
+         "### Sync from motion (motion.capture.sync, tools.sync)", "",
+         "The second camera's track cut by k frames at its start (k < 0: the first's); the error is the recovered "
+         "offset minus the truth (−k frames), in frames of 1/60 s; the confidence after it. k = 0 is the uncut pair: "
+         "its own estimate is the cameras' offset if they are not quite synchronised.", "",
+         "| pair | set | " + " | ".join(f"k={k:+d}" for k in KS) + " | within ±1 frame |",
+         "|---|---|" + "---|" * len(KS) + "---|"]
+    by_pair = {}
+    for row in r["sync"]:
+        by_pair.setdefault(tuple(row["pair"]), []).append(row)
+    for pair, rows in by_pair.items():
+        cells = [f"{_f(x['error'], 1)} ({x['confidence']:.2f})" for x in rows]
+        ok = sum(abs(x["error"]) <= TARGET_SYNC_FRAMES for x in rows if np.isfinite(x["error"]))
+        L.append(f"| {pair[0]} + {pair[1]} | {held(pair)} | " + " | ".join(cells) + f" | {ok}/{len(rows)} |")
+    errs = np.array([x["error"] for x in r["sync"]])
+    conf = np.array([x["confidence"] for x in r["sync"]])
+    wrong = ~(np.abs(errs) <= 3)
+    L += ["", f"Within ±1 frame: {int((np.abs(errs) <= 1).sum())} of {len(errs)}; within ±3 frames: "
+              f"{int((np.abs(errs) <= 3).sum())}. Confidence of the estimates off by more than 3 frames: median "
+              f"{_f(np.median(conf[wrong]) if wrong.any() else np.nan, 2)}; of the others: "
+              f"{_f(np.median(conf[~wrong]) if (~wrong).any() else np.nan, 2)}. Seconds per estimate (±2 s searched): "
+              f"median {np.median([x['s'] for x in r['sync']]):.1f}.", "",
+          "### Calibration from the person (motion.capture.self_calibration, tools.calibrate person)", "",
+          f"`--baseline` from the lab calibration, the default {DEFAULT_FOV_DEG:g}° field of view (focal not refined); "
+          "against the lab calibration. Height: `--height` "
+          f"{r['stature']:.3f} m (the stature the four lab cameras give by the same rule), the baseline's error.", "",
+          "| pair | set | rotation ° | baseline direction ° | focal % | reprojection px | bones stretch | "
+          "`--height` scale % | graph medians, person (mm) | graph medians, lab (mm) | ratio (max) |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for row in r["calib"]:
+        pair = tuple(row["pair"])
+        if "refused" in row:
+            L.append(f"| {pair[0]} + {pair[1]} | {held(pair)} | refused: {row['refused']} |||||||||")
+            continue
+        g = row.get("graph", {})
+        pm = g.get("person", {}).get("median")
+        lm = g.get("lab", {}).get("median")
+        ratio = (max(p / l for p, l in zip(pm, lm) if np.isfinite(p) and np.isfinite(l) and l > 0)
+                 if pm and lm else float("nan"))
+        L.append(f"| {pair[0]} + {pair[1]} | {held(pair)} | {_f(row['rotation_deg'], 2)} | {_f(row['baseline_dir_deg'], 2)} | "
+                 f"{', '.join(f'{100 * f:+.1f}' for f in row['focal'])} | "
+                 f"{', '.join(_f(e) for e in row['reprojection_px'])} | {100 * row['stretch']:.1f} % | "
+                 f"{_f(100 * row.get('height_scale', np.nan), 1)} | "
+                 f"{' / '.join(_f(m, 0) for m in pm) if pm else '—'} | {' / '.join(_f(m, 0) for m in lm) if lm else '—'} | "
+                 f"{_f(ratio, 2)} |")
+    L += ["", "Graph medians per effector (" + ", ".join(EFFECTORS) + ") after the pipeline against the four lab "
+          "cameras' triangulation; the person's world put into the lab's by the first camera's pose.", ""]
+    return "\n".join(L)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
+    ap.add_argument("--demo", default=str(DEMO))
+    ap.add_argument("--work", help="keep the runs' files here (default: a temporary folder)")
+    ap.add_argument("--parts", default="sync,calib,graph", help="which parts to run (comma-separated)")
+    ap.add_argument("--graph-pairs", dest="graph_pairs", help="the pairs the graph runs on, e.g. cam01+cam02 "
+                                                                "(default: every pair)")
+    ap.add_argument("--tracks", help="an .npz keeping the demo's detections between runs")
+    ap.add_argument("--json", help="write the figures to this JSON file too")
+    ap.add_argument("--report", nargs="+", help="only format (and --write) the section from these JSON files")
+    a = ap.parse_args(argv)
+    demo = Path(a.demo)
+    if not (demo / "calibration" / "Calib.qca.txt").is_file():
+        print(f"bench/no_equipment.py: the Pose2Sim demo is not at {demo}", file=sys.stderr)
+        return 2
+    load0 = os.getloadavg()[0]
+    if a.report:
+        # Parts run as separate processes: merged (each keeps its own load figures).
+        docs = [json.loads(Path(p).read_text()) for p in a.report]
+        r = {"detect_s": docs[0]["detect_s"], "stature": docs[0]["stature"],
+             "sync": [x for d in docs for x in d["sync"]], "calib": [x for d in docs for x in d["calib"]]}
+        meta = {"date": docs[0]["meta"]["date"], "machine": machine(),
+                "load": "; ".join(f"{'+'.join(d['meta']['parts'])}: {d['meta']['load']}" for d in docs)}
+    else:
+        pairs = None if not a.graph_pairs else [tuple(p.split("+")) for p in a.graph_pairs.split(",")]
+        parts = tuple(p.strip() for p in a.parts.split(","))
+        with tempfile.TemporaryDirectory() as tmp:
+            work = Path(a.work) if a.work else Path(tmp)
+            work.mkdir(parents=True, exist_ok=True)
+            r = bench(demo, work, parts, pairs, Path(a.tracks) if a.tracks else None)
+        meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": machine(), "parts": parts,
+                "load": f"load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"}
+        if a.json:
+            Path(a.json).write_text(json.dumps({**r, "meta": meta}, default=float))
+    text = format_section(r, meta)
+    print(text)
+    if a.write:
+        results.write_section(SECTION, text)
+        print(f"wrote the {SECTION!r} section of {results.RESULTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
