@@ -112,11 +112,12 @@ def stature_from_reference(ref_points) -> float:
     return (estimate_actor_head_height(np.where(ok[:, None], head, 0.0), ok) - ankles) / HEAD_ABOVE_ANKLES_OF_STATURE
 
 
-def calibrate_pair(tracks, names, **scale):
+def calibrate_pair(tracks, names, focal=None, **scale):
     px, conf, kpx, kconf = stack_tracks([tracks[n] for n in names], KEYPOINT_NAMES)
     lpx, lconf = limb_points(px, conf, kpx, kconf)
     sizes = [tracks[n].image_size for n in names]
-    return calibrate_from_person(lpx, lconf, sizes, list(names), [focal_from_fov(DEFAULT_FOV_DEG, *s) for s in sizes],
+    focal = [focal_from_fov(DEFAULT_FOV_DEG, *s) for s in sizes] if focal is None else focal
+    return calibrate_from_person(lpx, lconf, sizes, list(names), focal,
                                  effectors_px=px, effectors_conf=conf, keypoints_px=kpx, keypoints_conf=kconf, **scale)
 
 
@@ -143,7 +144,8 @@ def demo_tracks(demo: Path, cache: Path | None):
     return lab, tracks, detect_s
 
 
-def bench(demo: Path, work: Path, parts=("sync", "calib", "graph"), graph_pairs=None, cache: Path | None = None) -> dict:
+def bench(demo: Path, work: Path, parts=("sync", "calib", "graph"), graph_pairs=None, cache: Path | None = None,
+          progress=None, lab_focal: bool = False) -> dict:
     lab, tracks, detect_s = demo_tracks(demo, cache)
     st = stacked(tracks, CAMERAS)
     ref = triangulate(lab, st, fix=True)
@@ -153,13 +155,19 @@ def bench(demo: Path, work: Path, parts=("sync", "calib", "graph"), graph_pairs=
     graph = "graph" in parts
     lab_file = work / "lab.yaml"
     lab.save(lab_file)
-    for names in itertools.combinations(CAMERAS, 2) if "calib" in parts else ():
+    pairs = list(itertools.combinations(CAMERAS, 2))
+    # The tuning pairs first: a run stopped early still has them.
+    pairs = [p for p in pairs if p in TUNING] + [p for p in pairs if p not in TUNING]
+    if graph_pairs is not None and lab_focal:
+        pairs = [p for p in pairs if p in graph_pairs]
+    for names in pairs if "calib" in parts else ():
         pair_lab = lab.subset(names)
         base = float(np.linalg.norm(pair_lab.cameras[0].centre() - pair_lab.cameras[1].centre()))
-        row = {"pair": names, "baseline": base}
+        focal = pair_lab.focal_lengths().tolist() if lab_focal else None
+        row = {"pair": names, "baseline": base, "lab_focal": lab_focal}
         t0 = time.perf_counter()
         try:
-            res = calibrate_pair(tracks, names, baseline_m=base)
+            res = calibrate_pair(tracks, names, focal, baseline_m=base)
         except CalibrationError as exc:
             row["refused"] = str(exc)
             out["calib"].append(row)
@@ -173,7 +181,7 @@ def bench(demo: Path, work: Path, parts=("sync", "calib", "graph"), graph_pairs=
                    reprojection_px=res.reprojection_px.tolist(), stretch=res.bone_stretch,
                    parallax_deg=res.parallax_deg)
         try:
-            hres = calibrate_pair(tracks, names, height_m=stature)
+            hres = calibrate_pair(tracks, names, focal, height_m=stature)
             hb = np.linalg.norm(hres.group.cameras[0].centre() - hres.group.cameras[1].centre())
             row["height_scale"] = float(hb / base - 1)
         except CalibrationError as exc:
@@ -185,7 +193,7 @@ def bench(demo: Path, work: Path, parts=("sync", "calib", "graph"), graph_pairs=
             own = work / f"person_{names[0]}_{names[1]}.yaml"
             res.group.save(own)
             runs = {}
-            for key, calib in (("person", own), ("lab", lab_file)):
+            for key, calib in (("person", own),) + ((("lab", lab_file),) if not lab_focal else ()):
                 d = work / key
                 d.mkdir(exist_ok=True)
                 try:
@@ -199,10 +207,12 @@ def bench(demo: Path, work: Path, parts=("sync", "calib", "graph"), graph_pairs=
                 runs[key] = {"median": med.tolist(), "p95": p95.tolist(),
                              "all5": float(np.isfinite(full).all(-1).all(-1).mean())}
             row["graph"] = runs
-            if len(runs) == 2:
+            if "lab" in runs and "person" in runs:
                 print(f"graph {names}: person medians {np.round(runs['person']['median'])} mm, lab "
                       f"{np.round(runs['lab']['median'])} mm", flush=True)
         out["calib"].append(row)
+        if progress:
+            progress(out)
     return out
 
 
@@ -223,15 +233,18 @@ def format_section(r: dict, meta: dict) -> str:
          "The second camera's track cut by k frames at its start (k < 0: the first's); the error is the recovered "
          "offset minus the truth (−k frames), in frames of 1/60 s; the confidence after it. k = 0 is the uncut pair: "
          "its own estimate is the cameras' offset if they are not quite synchronised.", "",
-         "| pair | set | " + " | ".join(f"k={k:+d}" for k in KS) + " | within ±1 frame |",
-         "|---|---|" + "---|" * len(KS) + "---|"]
+         "| pair | set | " + " | ".join(f"k={k:+d}" for k in KS) + " | within ±1 frame | ±1 frame of the uncut |",
+         "|---|---|" + "---|" * len(KS) + "---|---|"]
     by_pair = {}
     for row in r["sync"]:
         by_pair.setdefault(tuple(row["pair"]), []).append(row)
     for pair, rows in by_pair.items():
         cells = [f"{_f(x['error'], 1)} ({x['confidence']:.2f})" for x in rows]
         ok = sum(abs(x["error"]) <= TARGET_SYNC_FRAMES for x in rows if np.isfinite(x["error"]))
-        L.append(f"| {pair[0]} + {pair[1]} | {held(pair)} | " + " | ".join(cells) + f" | {ok}/{len(rows)} |")
+        e0 = next((x["error"] for x in rows if x["k"] == 0), np.nan)
+        same = sum(abs(x["error"] - e0) <= TARGET_SYNC_FRAMES for x in rows if np.isfinite(x["error"]))
+        L.append(f"| {pair[0]} + {pair[1]} | {held(pair)} | " + " | ".join(cells) + f" | {ok}/{len(rows)} | "
+                 f"{same}/{len(rows)} |")
     errs = np.array([x["error"] for x in r["sync"]])
     conf = np.array([x["confidence"] for x in r["sync"]])
     wrong = ~(np.abs(errs) <= 3)
@@ -247,7 +260,8 @@ def format_section(r: dict, meta: dict) -> str:
           "| pair | set | rotation ° | baseline direction ° | focal % | reprojection px | bones stretch | "
           "`--height` scale % | graph medians, person (mm) | graph medians, lab (mm) | ratio (max) |",
           "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for row in r["calib"]:
+    given = [row for row in r["calib"] if row.get("lab_focal")]
+    for row in (row for row in r["calib"] if not row.get("lab_focal")):
         pair = tuple(row["pair"])
         if "refused" in row:
             L.append(f"| {pair[0]} + {pair[1]} | {held(pair)} | refused: {row['refused']} |||||||||")
@@ -263,8 +277,25 @@ def format_section(r: dict, meta: dict) -> str:
                  f"{_f(100 * row.get('height_scale', np.nan), 1)} | "
                  f"{' / '.join(_f(m, 0) for m in pm) if pm else '—'} | {' / '.join(_f(m, 0) for m in lm) if lm else '—'} | "
                  f"{_f(ratio, 2)} |")
+    done = {tuple(row["pair"]) for row in r["calib"] if not row.get("lab_focal")}
+    for pair in itertools.combinations(CAMERAS, 2):
+        if pair not in done:
+            L.append(f"| {pair[0]} + {pair[1]} | {held(pair)} | not run (the run was stopped for time) |||||||||")
     L += ["", "Graph medians per effector (" + ", ".join(EFFECTORS) + ") after the pipeline against the four lab "
           "cameras' triangulation; the person's world put into the lab's by the first camera's pose.", ""]
+    if given:
+        L += ["What the focal's error costs: the same with the lab's focal lengths given (`--focal-px`):", "",
+              "| pair | rotation ° | baseline direction ° | reprojection px | `--height` scale % | graph medians, person (mm) |",
+              "|---|---|---|---|---|---|"]
+        for row in given:
+            pair, pm = tuple(row["pair"]), row.get("graph", {}).get("person", {}).get("median")
+            if "refused" in row:
+                L.append(f"| {pair[0]} + {pair[1]} | refused: {row['refused']} |||||")
+                continue
+            L.append(f"| {pair[0]} + {pair[1]} | {_f(row['rotation_deg'], 2)} | {_f(row['baseline_dir_deg'], 2)} | "
+                     f"{', '.join(_f(e) for e in row['reprojection_px'])} | {_f(100 * row.get('height_scale', np.nan), 1)} | "
+                     f"{' / '.join(_f(m, 0) for m in pm) if pm else '—'} |")
+        L.append("")
     return "\n".join(L)
 
 
@@ -278,6 +309,9 @@ def main(argv=None) -> int:
                                                                 "(default: every pair)")
     ap.add_argument("--tracks", help="an .npz keeping the demo's detections between runs")
     ap.add_argument("--json", help="write the figures to this JSON file too")
+    ap.add_argument("--lab-focal", action="store_true", dest="lab_focal",
+                    help="calibrate with the lab's focal lengths given (--focal-px), the graph with the person's "
+                         "calibration only: what the focal's error costs")
     ap.add_argument("--report", nargs="+", help="only format (and --write) the section from these JSON files")
     a = ap.parse_args(argv)
     demo = Path(a.demo)
@@ -298,11 +332,14 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             work = Path(a.work) if a.work else Path(tmp)
             work.mkdir(parents=True, exist_ok=True)
-            r = bench(demo, work, parts, pairs, Path(a.tracks) if a.tracks else None)
-        meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": machine(), "parts": parts,
-                "load": f"load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"}
-        if a.json:
-            Path(a.json).write_text(json.dumps({**r, "meta": meta}, default=float))
+            def save(r):
+                meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": machine(),
+                        "parts": parts, "load": f"load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"}
+                if a.json:
+                    Path(a.json).write_text(json.dumps({**r, "meta": meta}, default=float))
+                return meta
+            r = bench(demo, work, parts, pairs, Path(a.tracks) if a.tracks else None, save, a.lab_focal)
+        meta = save(r)
     text = format_section(r, meta)
     print(text)
     if a.write:
