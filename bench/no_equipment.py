@@ -220,6 +220,45 @@ def _f(x, d=1):
     return "—" if x is None or not np.isfinite(x) else f"{x:.{d}f}"
 
 
+# What the tables say, and what was tried by hand on 2026-12-21 (the figures of those trials are
+# the ones said; the tables above are this script's).
+FINDINGS = (
+    "- Sync within ±1 frame on every pair and k: **missed**. Where the pairing is found it is within 1-2 frames "
+    "(sub-frame from the fixed epipolar geometry); cam03 + cam04 reads about −2.6 frames at every k, "
+    "consistent with itself (see the uncut column) — the demo's cam03 is likely 2-3 frames off the others: "
+    "the lab calibration reprojects the other three cameras' triangulation into cam03 best with cam03 3 frames "
+    "later (29 px median against 35 px at 0), into the others best within ±2 frames. The gross misses "
+    "(cam01 + cam02 at k = −60 and +36, most of cam02 + cam03) are short overlaps (40-64 of 100 frames) or "
+    "cameras that face each other seeing the back (cam02 + cam03): another lag's own epipolar fit is as good, "
+    "and their confidence is low (median 0.13 against 0.49; tools.sync refuses below 0.1). The "
+    "cross-correlation of keypoint speeds (Pose2Sim's way) was tried first: on the demo cam02's speeds "
+    "correlated with no other camera's at the true lag (r ≤ 0.3 per keypoint), and it found cam02 "
+    "43 frames off; it was dropped.",
+    "- Calibration from the person: relative rotation ≤ 2°: **missed** by 0.03-0.3° on the tuning pairs (2.03°, "
+    "2.24°); held out, met on cam02 + cam03 (0.86°) and missed by 2.1-3.2° on the other three (4.05-5.20°); "
+    "the baseline's direction within 0.65-2.4°. Focal within 5 %: **missed**, "
+    "10 % (the default 65° against the demo's 59.5°): the focal is not estimated by default. Refined (with a "
+    "prior, `--refine-focal`) it drifted long on the tuning pairs (cam03 + cam04 1507 → 2007-2077 px, the "
+    "truth 1680, the rotation 1.9 → 8.0° off; left free, 2790 px): two views of one person bowing in place "
+    "see the focal and the depth together, and the detector's keypoints, 5-15 px apart between the views "
+    "(the lab calibration itself reprojects them at 8-17 px), pull it long. On the synthetic walk (2 px "
+    "noise) it is refined from 10 % short to within 6 % and the rotation to < 1° (tests).",
+    "- The video graph with the person's calibration: medians within 1.3× of the lab calibration's: "
+    "**missed** by far (the worst effector 4.3-11×; medians 62-219 mm against 15-80 mm). The focal's 10 % is "
+    "much of it where the pose is right: with the lab's focal given, cam03 + cam04's medians come to "
+    "43-63 mm (the lab calibration's 18-27 mm), though only 20 % of its frames keep all five effectors; "
+    "cam01 + cam02 gets worse with the true focal (rotation 4.7°): the relative pose from 100 frames of "
+    "one person bowing in place is not stable to a degree or two, and a degree is 5-7 cm at the person.",
+    "- `--height` scale within 3 %: met on cam01 + cam02 (+1.5 %), **missed** on the other five (−5.1 to "
+    "−9.1 %) and with the lab's focal (+5.2 %, +19.4 %): the upright head height above the ankles of a "
+    "person who bows through most of the take is poorly seen, and the focal error distorts it.",
+    "- Refusals (tests/test_no_equipment.py): no person, a person seen by one camera only, a person standing "
+    "still (sync and calibration), no parallax (cameras 5 cm apart looking the same way), different scenes "
+    "(the demo's cam01 with cam02 played backwards: 39 % of the keypoints fit an essential matrix but the "
+    "bones stretch 44 % from frame to frame, against 2-3 % on the real pairs; refused above 5 %).",
+)
+
+
 def format_section(r: dict, meta: dict) -> str:
     def held(pair):
         return "tuning" if tuple(pair) in TUNING else "held out"
@@ -296,6 +335,7 @@ def format_section(r: dict, meta: dict) -> str:
                      f"{', '.join(_f(e) for e in row['reprojection_px'])} | {_f(100 * row.get('height_scale', np.nan), 1)} | "
                      f"{' / '.join(_f(m, 0) for m in pm) if pm else '—'} |")
         L.append("")
+    L += ["### Targets", "", *FINDINGS, ""]
     return "\n".join(L)
 
 
