@@ -1,0 +1,297 @@
+"""tools.batch: a session of takes on dask.distributed (a LocalCluster, and a scheduler with two
+workers started here on loopback), a broken take among good ones, a rerun that skips, a worker
+killed under a take, and the bad inputs."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("distributed", reason="the batch extra (dask[distributed]) is not installed")
+
+from tools.batch import SessionError, find_takes  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+OUTPUTS = ("joints.csv", "effectors.csv", "flags.csv", "summary.json")
+
+
+def write_walk(path: Path, seed: int, seconds: float = 2.0) -> None:
+    """A take: the project's generated walk as a positions CSV."""
+    from motion.capture.synthetic import generated_walk
+    from motion.formats.tables import format_positions_csv
+
+    t, _, positions = generated_walk(seconds, 60.0, seed=seed)
+    path.write_text(format_positions_csv(t, positions))
+
+
+def make_session(folder: Path, seeds=(1, 2), broken: bool = True) -> Path:
+    folder.mkdir(parents=True)
+    for s in seeds:
+        write_walk(folder / f"walk{s}.csv", s)
+    if broken:
+        (folder / "broken.csv").write_text("time,HeadX,HeadY\n0,1,2\n")   # not the paper's columns
+    (folder / "notes.txt").write_text("not a take\n")
+    return folder
+
+
+def batch(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "tools.batch", *map(str, args), "--no-progress"], cwd=ROOT, env=ENV,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def summary(out: Path) -> dict:
+    with open(out / "summary.csv") as f:
+        return {r["take"]: r for r in csv.DictReader(f)}
+
+
+def outputs(take_dir: Path) -> dict:
+    return {name: (take_dir / name).read_text() for name in OUTPUTS}
+
+
+@pytest.fixture(scope="module")
+def local_run(tmp_path_factory):
+    """A session of two walks and a broken take through the default LocalCluster."""
+    base = tmp_path_factory.mktemp("batch")
+    session, out = make_session(base / "session"), base / "out"
+    r = batch(session, "--out", out)
+    return session, out, r
+
+
+def test_local_cluster_runs_the_session_and_the_broken_take_fails_alone(local_run):
+    session, out, r = local_run
+    assert r.returncode == 1, r.stdout + r.stderr        # one take failed
+    rows = summary(out)
+    assert set(rows) == {"walk1", "walk2", "broken"}      # notes.txt is no take
+    assert "ignored (not takes): notes.txt" in r.stderr
+    for name in ("walk1", "walk2"):
+        row = rows[name]
+        assert row["status"] == "ok" and row["run"] == "ran" and row["exit_code"] == "0", row
+        assert int(row["frames_out"]) == 120 and row["log"] == f"{name}/log.txt"
+        assert all((out / name / f).is_file() for f in OUTPUTS + ("log.txt", "take.json"))
+        assert len((out / name / "joints.csv").read_text().splitlines()) == 121
+    bad = rows["broken"]
+    assert bad["status"] == "failed" and bad["exit_code"] == "1"
+    assert "broken.csv:1: missing column(s)" in bad["error"] and bad["log"] == "broken/log.txt"
+    assert "missing column(s)" in (out / "broken" / "log.txt").read_text()
+    assert "broken failed: exit 1" in r.stderr and str(out / "broken" / "log.txt") in r.stderr
+    html = (out / "index.html").read_text()
+    assert 'href="walk1/log.txt"' in html and "3 take(s), 1 failed" in html
+    assert not (out / ".partial").exists()                 # nothing half-written left
+
+
+def test_rerun_skips_unchanged_takes_and_force_or_a_setting_reruns(local_run):
+    session, out, _ = local_run
+    before = {n: (out / n / "joints.csv").stat().st_mtime_ns for n in ("walk1", "walk2")}
+    r = batch(session, "--out", out)
+    assert r.returncode == 1
+    rows = summary(out)
+    assert rows["walk1"]["run"] == rows["walk2"]["run"] == "skipped" and rows["walk1"]["status"] == "ok"
+    assert rows["broken"]["run"] == "ran"                  # a failed take is tried again
+    assert {n: (out / n / "joints.csv").stat().st_mtime_ns for n in before} == before
+    # a changed input reruns that take alone
+    write_walk(session / "walk2.csv", 7)
+    r = batch(session, "--out", out)
+    rows = summary(out)
+    assert rows["walk1"]["run"] == "skipped" and rows["walk2"]["run"] == "ran" and rows["walk2"]["status"] == "ok"
+    # session.yaml's per-take setting is a changed setting; --force reruns everything
+    (session / "session.yaml").write_text("takes:\n  walk1:\n    set: [spline.max_gap_s=0.3]\n")
+    (session / "broken.csv").unlink()
+    r = batch(session, "--out", out, "--force")
+    assert r.returncode == 0, r.stderr
+    rows = summary(out)
+    assert rows["walk1"]["run"] == rows["walk2"]["run"] == "ran"
+    rec = json.loads((out / "walk1" / "take.json").read_text())
+    assert "spline.max_gap_s=0.3" in rec["command"]
+    r = batch(session, "--out", out)
+    assert summary(out)["walk1"]["run"] == "skipped"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class LoopbackCluster:
+    """`dask scheduler` and `dask worker` processes on loopback (one thread each, no nanny, so
+    killing a worker's process kills the worker)."""
+
+    def __init__(self, tmp: Path, workers: int = 2):
+        self.address = f"tcp://127.0.0.1:{_free_port()}"
+        self.procs, self.workers = [], {}
+        self.logs = tmp
+        self._start("scheduler", ["scheduler", "--host", "127.0.0.1", "--port", self.address.rsplit(":", 1)[1],
+                                  "--no-dashboard"])
+        for i in range(workers):
+            self.workers[f"w{i}"] = self._start(f"w{i}", ["worker", self.address, "--nthreads", "1", "--no-nanny",
+                                                           "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{i}"])
+        self._wait_for_workers(workers)
+
+    def _start(self, name, args):
+        log = open(self.logs / f"{name}.log", "wb")
+        p = subprocess.Popen([sys.executable, "-m", "dask", *args], cwd=ROOT, env=ENV, stdout=log,
+                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+        self.procs.append(p)
+        return p
+
+    def _wait_for_workers(self, n, timeout=60):
+        from distributed import Client
+
+        deadline = time.monotonic() + timeout
+        with Client(self.address, timeout="30s") as c:
+            while len(c.scheduler_info()["workers"]) < n:
+                assert time.monotonic() < deadline, "dask workers did not register: " + self.log_text()
+                time.sleep(0.2)
+
+    def log_text(self):
+        return "\n".join(p.read_text(errors="replace")[-2000:] for p in sorted(self.logs.glob("*.log")))
+
+    def close(self):
+        for p in self.procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=5)
+
+
+@pytest.fixture
+def loopback_cluster(tmp_path):
+    logs = tmp_path / "dask-logs"
+    logs.mkdir()
+    c = LoopbackCluster(logs)
+    try:
+        yield c
+    finally:
+        c.close()
+
+
+def test_scheduler_with_two_workers_gives_the_local_clusters_outputs(local_run, loopback_cluster, tmp_path):
+    _, local_out, _ = local_run
+    session = make_session(tmp_path / "session", seeds=(1,), broken=True)
+    out = tmp_path / "out"
+    r = batch(session, "--out", out, "--scheduler", loopback_cluster.address)
+    assert r.returncode == 1, r.stdout + r.stderr + loopback_cluster.log_text()
+    rows = summary(out)
+    assert rows["walk1"]["status"] == "ok" and rows["broken"]["status"] == "failed"
+    assert outputs(out / "walk1") == outputs(local_out / "walk1")
+
+
+def test_a_killed_worker_take_is_retried_elsewhere_once(local_run, loopback_cluster, tmp_path):
+    _, local_out, _ = local_run
+    session = make_session(tmp_path / "session", seeds=(1, 3, 4), broken=False)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "tools.batch", str(session), "--out", str(out), "--no-progress",
+                             "--scheduler", loopback_cluster.address], cwd=ROOT, env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(list((out / ".partial").glob("walk*"))) < 2:      # both workers under a take
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[0]
+            time.sleep(0.1)
+        time.sleep(1.0)
+        killed = loopback_cluster.workers["w0"]
+        os.killpg(killed.pid, signal.SIGKILL)
+        text, _ = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, text + loopback_cluster.log_text()
+    rows = summary(out)
+    assert sorted(rows) == ["walk1", "walk3", "walk4"] and all(r["status"] == "ok" for r in rows.values())
+    records = [json.loads((out / n / "take.json").read_text()) for n in rows]
+    assert all(rec["worker"] == "w1" for rec in records), records    # the killed worker finished none
+    assert sorted(p.name for p in out.iterdir()) == ["index.html", "summary.csv", "walk1", "walk3", "walk4"]
+    assert outputs(out / "walk1") == outputs(local_out / "walk1")
+    for n in rows:   # exactly one take's files in each folder (no second attempt's, no half outputs)
+        assert sorted(p.name for p in (out / n).iterdir()) == sorted(OUTPUTS + ("actor.yaml", "log.txt", "take.json"))
+
+
+# ---- bad input ---------------------------------------------------------------------------
+def test_a_session_with_nothing_a_take_can_be_made_of(tmp_path):
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / "notes.txt").write_text("x")
+    (tmp_path / "s" / "stills").mkdir()
+    (tmp_path / "s" / "stills" / "a.png").write_bytes(b"")
+    r = batch(tmp_path / "s", "--out", tmp_path / "out")
+    assert r.returncode == 2
+    assert f"{tmp_path / 's'}: nothing a take can be made of" in r.stderr
+    assert f"{tmp_path / 's' / 'stills'}: not a take" in r.stderr and "0 video(s)" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_videos_without_a_calibration(tmp_path):
+    take = tmp_path / "s" / "lab"
+    take.mkdir(parents=True)
+    for name in ("cam01.mp4", "cam02.mp4", "Calib.qca.txt"):
+        (take / name).write_bytes(b"")
+    with pytest.raises(SessionError, match=r"lab: 2 video\(s\) \(cam01.mp4, cam02.mp4\) but no calibration "
+                                           r"\(calib.yaml\); Calib.qca.txt is not in the conventions' format"):
+        find_takes(tmp_path / "s")
+    write_walk(tmp_path / "s" / "walk.csv", 1)        # among good takes it is an invalid take, alone
+    takes, _ = find_takes(tmp_path / "s")
+    assert [(t.name, t.kind) for t in takes] == [("lab", "invalid"), ("walk", "clip")]
+    assert "no calibration" in takes[0].error
+
+
+def test_a_scheduler_that_does_not_answer(tmp_path):
+    session = make_session(tmp_path / "s", seeds=(1,), broken=False)
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    t0 = time.monotonic()
+    r = batch(session, "--out", tmp_path / "out", "--scheduler", address, timeout=60)
+    assert r.returncode == 2
+    assert f"--scheduler {address}: the Dask scheduler does not answer" in r.stderr
+    assert time.monotonic() - t0 < 30      # a few seconds to connect, plus the interpreter's start
+
+
+def test_session_yaml_naming_a_take_that_does_not_exist(tmp_path):
+    session = make_session(tmp_path / "s", seeds=(1,), broken=False)
+    (session / "session.yaml").write_text("takes:\n  walk9: {set: [spline.max_gap_s=0.3]}\n")
+    r = batch(session, "--out", tmp_path / "out")
+    assert r.returncode == 2
+    assert f"{session / 'session.yaml'}: takes: ['walk9'] is not a take of {session} (takes: walk1)" in r.stderr
+    (session / "session.yaml").write_text("takes:\n  walk1: {set: [spline.no_such=1]}\n")
+    takes, _ = find_takes(session)
+    from tools.batch import check_settings
+
+    check_settings(takes)
+    assert takes[0].kind == "invalid" and "no_such" in takes[0].error
+
+
+def test_trc_clips_go_to_the_positions_graph(tmp_path):
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / "markers.trc").write_text("PathFileType\t4\t(X/Y/Z)\tmarkers.trc\n")
+    takes, _ = find_takes(tmp_path / "s")
+    assert takes[0].kind == "clip" and takes[0].graph == "graphs/positions.yaml"
+    assert takes[0].sets == [f"source.path={(tmp_path / 's' / 'markers.trc').resolve()}"]
+
+
+def test_a_video_take_of_a_four_camera_calibration_names_its_pair(tmp_path, shared_data):
+    from tests.demo_data import demo_cameras, demo_video
+
+    take = tmp_path / "s" / "lab"
+    take.mkdir(parents=True)
+    demo_cameras(shared_data).save(take / "calib.yaml")
+    for cam in ("cam03", "cam01"):
+        (take / f"{cam}.mp4").symlink_to(demo_video(shared_data, cam))
+    takes, _ = find_takes(tmp_path / "s")
+    t = takes[0]
+    assert t.kind == "video" and t.graph == "graphs/video.yaml"
+    assert t.sets[0].endswith("cam01.mp4") and t.sets[1].endswith("cam03.mp4")
+    assert t.sets[3] == "triangulate.cameras=[cam01,cam03]"
+    (take / "cam05.mp4").symlink_to(demo_video(shared_data, "cam02"))
+    (tmp_path / "s" / "session.yaml").write_text("takes:\n  lab: {cameras: [cam05, cam03]}\n")
+    with pytest.raises(SessionError, match="cam05 is none"):
+        find_takes(tmp_path / "s")
