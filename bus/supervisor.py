@@ -99,8 +99,13 @@ class Supervisor:
         self.run_dir = tempfile.mkdtemp(prefix="mocap-", dir="/tmp")
         self.control_ep = f"ipc://{self.run_dir}/control"
         self.extra_subs = extra_subs
+        # A tcp graph started in parts (`--only` on two hosts, or two launches on one): a publisher
+        # waits for the graph's consumers wherever they are launched (up to SUBSCRIBER_WAIT_S), so
+        # the first messages are not sent before the other part has subscribed. An ipc run's
+        # endpoints are its own: only the consumers started here can subscribe.
+        awaited = set(graph.nodes) if graph.transport == "tcp" else self.only
         for nid in ids:
-            spec = node_runtime_spec(graph, nid, self.run_dir, self.control_ep, extra_subs, running=self.only)
+            spec = node_runtime_spec(graph, nid, self.run_dir, self.control_ep, extra_subs, running=awaited)
             spec.update((extra_specs or {}).get(nid, {}))
             self.children[nid] = Child(nid, spec, respawn=graph.nodes[nid].respawn)
         if record:

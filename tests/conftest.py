@@ -63,3 +63,24 @@ def noisy_clip(path: Path, seed: int, work: Path) -> dict:
     csv_path.write_text(format_positions_csv(tracks.times, np.where(valid[..., None], noisy, np.nan)))
     return {"bvh": path, "tracks": tracks, "character": character, "character_path": ch_path, "csv": csv_path,
             "noisy": noisy, "valid": valid, "truth": truth, "work": work}
+
+
+def free_base_port(count: int) -> int:
+    """A port with `count` free ports from it on loopback (tcp graphs' base_port, a Dask scheduler)."""
+    import socket
+    import time
+
+    for base in range(31000 + (time.monotonic_ns() // 1000) % 20000 // 10 * 10, 60000 - count, 10):
+        socks = []
+        try:
+            for p in range(base, base + count):
+                s = socket.socket()
+                s.bind(("127.0.0.1", p))
+                socks.append(s)
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free ports on loopback")

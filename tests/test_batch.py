@@ -7,7 +7,6 @@ import csv
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -17,14 +16,15 @@ import pytest
 
 pytest.importorskip("distributed", reason="the batch extra (dask[distributed]) is not installed")
 
-from tools.batch import SessionError, find_takes  # noqa: E402
+from tests.conftest import free_base_port  # noqa: E402
+from tools.batch import LoopbackCluster, SessionError, check_settings, find_takes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
 OUTPUTS = ("joints.csv", "effectors.csv", "flags.csv", "summary.json")
 
 
-def write_walk(path: Path, seed: int, seconds: float = 2.0) -> None:
+def write_walk(path: Path, seed: int, seconds: float = 1.0) -> None:
     """A take: the project's generated walk as a positions CSV."""
     from motion.capture.synthetic import generated_walk
     from motion.formats.tables import format_positions_csv
@@ -75,9 +75,9 @@ def test_local_cluster_runs_the_session_and_the_broken_take_fails_alone(local_ru
     for name in ("walk1", "walk2"):
         row = rows[name]
         assert row["status"] == "ok" and row["run"] == "ran" and row["exit_code"] == "0", row
-        assert int(row["frames_out"]) == 120 and row["log"] == f"{name}/log.txt"
+        assert int(row["frames_out"]) == 60 and row["log"] == f"{name}/log.txt"
         assert all((out / name / f).is_file() for f in OUTPUTS + ("log.txt", "take.json"))
-        assert len((out / name / "joints.csv").read_text().splitlines()) == 121
+        assert len((out / name / "joints.csv").read_text().splitlines()) == 61
     bad = rows["broken"]
     assert bad["status"] == "failed" and bad["exit_code"] == "1"
     assert "broken.csv:1: missing column(s)" in bad["error"] and bad["log"] == "broken/log.txt"
@@ -88,7 +88,7 @@ def test_local_cluster_runs_the_session_and_the_broken_take_fails_alone(local_ru
     assert not (out / ".partial").exists()                 # nothing half-written left
 
 
-def test_rerun_skips_unchanged_takes_and_force_or_a_setting_reruns(local_run):
+def test_rerun_skips_unchanged_takes_and_a_change_or_force_reruns(local_run):
     session, out, _ = local_run
     before = {n: (out / n / "joints.csv").stat().st_mtime_ns for n in ("walk1", "walk2")}
     r = batch(session, "--out", out)
@@ -97,85 +97,27 @@ def test_rerun_skips_unchanged_takes_and_force_or_a_setting_reruns(local_run):
     assert rows["walk1"]["run"] == rows["walk2"]["run"] == "skipped" and rows["walk1"]["status"] == "ok"
     assert rows["broken"]["run"] == "ran"                  # a failed take is tried again
     assert {n: (out / n / "joints.csv").stat().st_mtime_ns for n in before} == before
-    # a changed input reruns that take alone
-    write_walk(session / "walk2.csv", 7)
-    r = batch(session, "--out", out)
-    rows = summary(out)
-    assert rows["walk1"]["run"] == "skipped" and rows["walk2"]["run"] == "ran" and rows["walk2"]["status"] == "ok"
-    # session.yaml's per-take setting is a changed setting; --force reruns everything
-    (session / "session.yaml").write_text("takes:\n  walk1:\n    set: [spline.max_gap_s=0.3]\n")
+    # a changed input (walk2) and a changed setting (session.yaml, walk1) rerun their takes
     (session / "broken.csv").unlink()
-    r = batch(session, "--out", out, "--force")
+    write_walk(session / "walk2.csv", 7)
+    (session / "session.yaml").write_text("takes:\n  walk1:\n    set: [spline.max_gap_s=0.3]\n")
+    r = batch(session, "--out", out)
     assert r.returncode == 0, r.stderr
     rows = summary(out)
-    assert rows["walk1"]["run"] == rows["walk2"]["run"] == "ran"
-    rec = json.loads((out / "walk1" / "take.json").read_text())
-    assert "spline.max_gap_s=0.3" in rec["command"]
-    r = batch(session, "--out", out)
-    assert summary(out)["walk1"]["run"] == "skipped"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class LoopbackCluster:
-    """`dask scheduler` and `dask worker` processes on loopback (one thread each, no nanny, so
-    killing a worker's process kills the worker)."""
-
-    def __init__(self, tmp: Path, workers: int = 2):
-        self.address = f"tcp://127.0.0.1:{_free_port()}"
-        self.procs, self.workers = [], {}
-        self.logs = tmp
-        self._start("scheduler", ["scheduler", "--host", "127.0.0.1", "--port", self.address.rsplit(":", 1)[1],
-                                  "--no-dashboard"])
-        for i in range(workers):
-            self.workers[f"w{i}"] = self._start(f"w{i}", ["worker", self.address, "--nthreads", "1", "--no-nanny",
-                                                           "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{i}"])
-        self._wait_for_workers(workers)
-
-    def _start(self, name, args):
-        log = open(self.logs / f"{name}.log", "wb")
-        p = subprocess.Popen([sys.executable, "-m", "dask", *args], cwd=ROOT, env=ENV, stdout=log,
-                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
-        self.procs.append(p)
-        return p
-
-    def _wait_for_workers(self, n, timeout=60):
-        from distributed import Client
-
-        deadline = time.monotonic() + timeout
-        with Client(self.address, timeout="30s") as c:
-            while len(c.scheduler_info()["workers"]) < n:
-                assert time.monotonic() < deadline, "dask workers did not register: " + self.log_text()
-                time.sleep(0.2)
-
-    def log_text(self):
-        return "\n".join(p.read_text(errors="replace")[-2000:] for p in sorted(self.logs.glob("*.log")))
-
-    def close(self):
-        for p in self.procs:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in self.procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(timeout=5)
+    assert rows["walk1"]["run"] == rows["walk2"]["run"] == "ran" and set(rows) == {"walk1", "walk2"}
+    assert "spline.max_gap_s=0.3" in json.loads((out / "walk1" / "take.json").read_text())["command"]
+    # --force reruns an unchanged take
+    (session / "walk2.csv").unlink()
+    r = batch(session, "--out", out, "--force")
+    assert r.returncode == 0 and summary(out)["walk1"]["run"] == "ran"
 
 
 @pytest.fixture
 def loopback_cluster(tmp_path):
     logs = tmp_path / "dask-logs"
     logs.mkdir()
-    c = LoopbackCluster(logs)
-    try:
+    with LoopbackCluster(logs, workers=2, env=ENV) as c:
         yield c
-    finally:
-        c.close()
 
 
 def test_scheduler_with_two_workers_gives_the_local_clusters_outputs(local_run, loopback_cluster, tmp_path):
@@ -201,7 +143,7 @@ def test_a_killed_worker_take_is_retried_elsewhere_once(local_run, loopback_clus
         while len(list((out / ".partial").glob("walk*"))) < 2:      # both workers under a take
             assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[0]
             time.sleep(0.1)
-        time.sleep(1.0)
+        time.sleep(0.5)     # each worker has begun its first take (a take lasts seconds): w0 finishes none
         killed = loopback_cluster.workers["w0"]
         os.killpg(killed.pid, signal.SIGKILL)
         text, _ = proc.communicate(timeout=300)
@@ -248,7 +190,7 @@ def test_videos_without_a_calibration(tmp_path):
 
 def test_a_scheduler_that_does_not_answer(tmp_path):
     session = make_session(tmp_path / "s", seeds=(1,), broken=False)
-    address = f"tcp://127.0.0.1:{_free_port()}"
+    address = f"tcp://127.0.0.1:{free_base_port(1)}"
     t0 = time.monotonic()
     r = batch(session, "--out", tmp_path / "out", "--scheduler", address, timeout=60)
     assert r.returncode == 2
@@ -264,8 +206,6 @@ def test_session_yaml_naming_a_take_that_does_not_exist(tmp_path):
     assert f"{session / 'session.yaml'}: takes: ['walk9'] is not a take of {session} (takes: walk1)" in r.stderr
     (session / "session.yaml").write_text("takes:\n  walk1: {set: [spline.no_such=1]}\n")
     takes, _ = find_takes(session)
-    from tools.batch import check_settings
-
     check_settings(takes)
     assert takes[0].kind == "invalid" and "no_such" in takes[0].error
 

@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import re
-import socket
-import time
 
 import numpy as np
 import pytest
@@ -15,6 +13,7 @@ from bus.transport import LATEST, CurveKeys, Subscription
 from motion.formats.tables import format_positions_csv
 from msgs import EffectorFrame, JointFrame, decode, encode, topic_frame
 from nodes.common import effector_frame
+from tests.conftest import free_base_port
 
 N_FRAMES = 240
 
@@ -213,26 +212,9 @@ def test_latest_mode_drops_the_oldest_and_counts_every_drop(modes_run):
     assert "fast.in" not in out and "fast2.in" not in out  # reliable consumers: nothing to report
 
 
-def _free_base_port() -> int:
-    for base in range(31000 + (time.monotonic_ns() // 1000) % 20000 // 10 * 10, 60000, 10):
-        socks = []
-        try:
-            for p in range(base, base + 6):
-                s = socket.socket()
-                s.bind(("127.0.0.1", p))
-                socks.append(s)
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free ports")
-
-
 def test_tcp_with_curve_end_to_end_and_no_plaintext_listener(tmp_path, clip):
     t, pos, csv = clip
-    base = _free_base_port()
+    base = free_base_port(6)
     graph = chain_graph(tmp_path, csv, extra=f"transport: tcp\nbase_port: {base}\n", source_params="block: 1, speed: 1.0")
     log = tmp_path / "tcp.mcap"
     ctx = zmq.Context()

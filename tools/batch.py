@@ -450,6 +450,67 @@ def run_session(takes: list[Take], out: Path, client, force: bool = False, progr
     return [records[t.name] for t in takes]
 
 
+class LoopbackCluster:
+    """A `dask scheduler` and `dask worker` processes on loopback (one thread each, no nanny: killing
+    a worker's process kills the worker), logs in `log_dir`: what tests and bench/batch.py send
+    `--scheduler` to. `env`: the processes' environment (PYTHONPATH naming this project)."""
+
+    def __init__(self, log_dir: Path, workers: int = 2, env: dict | None = None, timeout_s: float = 60.0):
+        import socket
+
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        self.address = f"tcp://127.0.0.1:{port}"
+        self.log_dir, self.env, self.procs, self.workers = Path(log_dir), env, [], {}
+        try:
+            self._start("scheduler", ["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"])
+            for i in range(workers):
+                self.workers[f"w{i}"] = self._start(f"w{i}", ["worker", self.address, "--nthreads", "1", "--no-nanny",
+                                                               "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{i}"])
+            self._wait_for_workers(workers, timeout_s)
+        except BaseException:
+            self.close()
+            raise
+
+    def _start(self, name: str, args: list) -> subprocess.Popen:
+        with open(self.log_dir / f"{name}.log", "wb") as log:
+            p = subprocess.Popen([sys.executable, "-m", "dask", *args], cwd=ROOT, env=self.env, stdout=log,
+                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+        self.procs.append(p)
+        return p
+
+    def _wait_for_workers(self, n: int, timeout_s: float) -> None:
+        from distributed import Client
+
+        deadline = time.monotonic() + timeout_s
+        with Client(self.address, timeout=f"{timeout_s}s") as c:
+            while len(c.scheduler_info()["workers"]) < n:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"dask workers did not register with {self.address}: {self.log_text()}")
+                time.sleep(0.2)
+
+    def log_text(self) -> str:
+        return "\n".join(p.read_text(errors="replace")[-2000:] for p in sorted(self.log_dir.glob("*.log")))
+
+    def close(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=5)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tools.batch", description=__doc__.split("\n\n")[0])
     ap.add_argument("session", help="the session folder (its takes: see the module's help)")

@@ -1,0 +1,234 @@
+"""Benchmark of tools.batch: a session's takes one after another against Dask, in one run.
+
+The session (built in a temporary folder): the shared BVH clips (../shared/data/mocap) as clip
+takes and three pairs of the Pose2Sim demo (cam01+cam02, cam03+cam04, cam01+cam04) as video
+takes, each folder holding its two videos and the lab calibration of all four cameras imported
+as the README shows (`python -m tools.calibrate import --from qualisys ... --crop topleft`), so
+the video stems pick the pair. Timed, in this order, on the same session:
+
+- sequential: a loop over `python launch.py GRAPH ...`, each take with the very settings
+  tools.batch gives it (tools.batch.find_takes), into its own folder;
+- `python -m tools.batch SESSION --out OUT --force` on its LocalCluster (the cluster's start
+  counted in the wall time, as a user meets it);
+- the same with `--scheduler` to a `dask scheduler` and two `dask worker` processes started
+  beforehand on loopback (tools.batch.LoopbackCluster, one thread each).
+
+Each batch run's outputs (every file but log.txt, take.json, the video and the images) must be
+byte-identical to the sequential loop's. The engine's own cost per take: tools.batch with one
+LocalCluster worker over tiny takes (0.3 s generated walks), wall time less the cluster's start
+less the takes' own launch times (take.json), per take; and a rerun where every take is
+unchanged (hashing and the summary alone), per take.
+
+    python bench/batch.py            # prints the figures
+    python bench/batch.py --write    # ... and writes the section of bench/RESULTS.md
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import filecmp
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bench import results  # noqa: E402
+from tools.batch import OUTPUT_PARAM, LoopbackCluster, find_takes  # noqa: E402
+
+SECTION = "Batch processing (tools.batch on Dask)"
+SHARED = ROOT.parent / "shared" / "data"
+VIDEO_PAIRS = (("cam01", "cam02"), ("cam03", "cam04"), ("cam01", "cam04"))
+CAMERAS = ("cam01", "cam02", "cam03", "cam04")
+NOT_COMPARED = {"log.txt", "take.json", "video.mp4", "effectors.png", "joints.png", "report.html"}
+ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+
+
+def build_session(folder: Path, clips: int | None = None) -> Path:
+    """The bench's session: BVH clips (symlinks) and video take folders with the imported calibration."""
+    from media.recordings import video_size
+
+    folder.mkdir(parents=True)
+    for clip in sorted((SHARED / "mocap").glob("*.bvh"))[:clips]:
+        (folder / clip.name).symlink_to(clip)
+    demo = SHARED / "pose2sim_demo"
+    calib = folder.parent / "calib.yaml"
+    sizes = [f"--image-size={c}={'x'.join(map(str, video_size(str(demo / 'videos' / f'{c}.mp4'))))}" for c in CAMERAS]
+    subprocess.run([sys.executable, "-m", "tools.calibrate", "import", "--from", "qualisys",
+                    str(demo / "calibration" / "Calib.qca.txt"), "--cameras", ",".join(CAMERAS), *sizes,
+                    "--crop", "topleft", "--out", str(calib)], cwd=ROOT, check=True, capture_output=True)
+    for a, b in VIDEO_PAIRS:
+        take = folder / f"demo_{a}_{b}"
+        take.mkdir()
+        for cam in (a, b):
+            (take / f"{cam}.mp4").symlink_to(demo / "videos" / f"{cam}.mp4")
+        (take / "calib.yaml").write_bytes(calib.read_bytes())
+    return folder
+
+
+def tiny_session(folder: Path, n: int) -> Path:
+    from motion.capture.synthetic import generated_walk
+    from motion.formats.tables import format_positions_csv
+
+    folder.mkdir(parents=True)
+    for i in range(n):
+        t, _, p = generated_walk(0.3, 60.0, seed=i)
+        (folder / f"tiny{i:02d}.csv").write_text(format_positions_csv(t, p))
+    return folder
+
+
+def sequential(session: Path, out: Path) -> tuple[float, dict]:
+    """A loop over launch.py, each take with tools.batch's settings: (wall s, {take: exit status})."""
+    takes, _ = find_takes(session)
+    status = {}
+    t0 = time.perf_counter()
+    for t in takes:
+        argv = [sys.executable, str(ROOT / "launch.py"), str(ROOT / t.graph), "--no-progress"]
+        for s in t.sets + [f"{OUTPUT_PARAM[t.graph]}={out / t.name}"]:
+            argv += ["--set", s]
+        with open(out.parent / f"seq-{t.name}.log", "wb") as log:
+            status[t.name] = subprocess.run(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
+    return time.perf_counter() - t0, status
+
+
+def batch(session: Path, out: Path, *extra) -> tuple[float, int, str]:
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "tools.batch", str(session), "--out", str(out), "--no-progress", *extra],
+                       cwd=ROOT, env=ENV, capture_output=True, text=True)
+    return time.perf_counter() - t0, r.returncode, r.stdout + r.stderr
+
+
+def differing(reference: Path, out: Path) -> list[str]:
+    """Files of the reference's takes that are missing from `out` or differ (byte for byte)."""
+    bad = []
+    for take in sorted(p for p in reference.iterdir() if p.is_dir()):
+        for f in sorted(take.iterdir()):
+            if f.name in NOT_COMPARED:
+                continue
+            g = out / take.name / f.name
+            if not g.exists() or not filecmp.cmp(f, g, shallow=False):
+                bad.append(f"{take.name}/{f.name}")
+    return bad
+
+
+def local_cluster_start() -> float:
+    """Seconds to start and close tools.batch's LocalCluster (one worker a core) in a fresh interpreter."""
+    code = ("import time; t=time.perf_counter(); from tools.batch import connect; c=connect(None, None); "
+            "n=len(c.scheduler_info()['workers']); print(time.perf_counter()-t); c.cluster.close(); c.close()")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=ENV, capture_output=True, text=True, check=True)
+    return float(r.stdout.strip().splitlines()[-1])
+
+
+def engine_cost(work: Path, n: int) -> dict:
+    session = tiny_session(work / "tiny", n)
+    out = work / "tiny-out"
+    start = local_cluster_start()
+    wall, code, text = batch(session, out, "--workers", "1", "--force")
+    takes = [json.loads((out / f"tiny{i:02d}" / "take.json").read_text()) for i in range(n)]
+    launch = sum(t["time_s"] for t in takes)
+    rerun, _, _ = batch(session, out, "--workers", "1")
+    return {"n": n, "wall": wall, "start": start, "launch": launch, "exit": code,
+            "per_take": (wall - start - launch) / n, "rerun": rerun, "rerun_per_take": (rerun - start) / n}
+
+
+def run(work: Path) -> dict:
+    session = build_session(work / "session")
+    n_takes = len(find_takes(session)[0])
+    load0 = os.getloadavg()
+    seq_out = work / "seq"
+    seq_out.mkdir()
+    seq_wall, seq_status = sequential(session, seq_out)
+    print(f"sequential: {seq_wall:.1f} s {seq_status}", flush=True)
+    local_wall, local_code, local_text = batch(session, work / "local", "--force")
+    print(f"LocalCluster: {local_wall:.1f} s exit {local_code}", flush=True)
+    logs = work / "dask-logs"
+    logs.mkdir()
+    with LoopbackCluster(logs, workers=2, env=ENV) as cluster:
+        sched_wall, sched_code, sched_text = batch(session, work / "sched", "--force", "--scheduler", cluster.address)
+    print(f"scheduler + 2 workers: {sched_wall:.1f} s exit {sched_code}", flush=True)
+    engine = engine_cost(work, 8)
+    print(f"engine: {engine}", flush=True)
+    load1 = os.getloadavg()
+    times = {name: json.loads((work / "local" / name / "take.json").read_text())["time_s"]
+             for name in seq_status if (work / "local" / name / "take.json").exists()}
+    return {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": results.machine(
+                f"dask {__import__('distributed').__version__}"),
+            "uptime": subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip(),
+            "load": (load0, load1), "takes": n_takes, "seq": seq_wall, "seq_status": seq_status,
+            "local": local_wall, "local_code": local_code, "sched": sched_wall, "sched_code": sched_code,
+            "local_diff": differing(seq_out, work / "local"), "sched_diff": differing(seq_out, work / "sched"),
+            "engine": engine, "take_times": times, "local_text": local_text[-1500:], "sched_text": sched_text[-1500:]}
+
+
+def format_section(r: dict) -> str:
+    e = r["engine"]
+    speed_local, speed_sched = r["seq"] / r["local"], r["seq"] / r["sched"]
+    sched_vs_local = r["sched"] / r["local"]
+    clips = sum(1 for n in r["seq_status"] if not n.startswith("demo_"))
+
+    def met(ok):
+        return "**met**" if ok else "**missed**"
+
+    same = not r["local_diff"] and not r["sched_diff"]
+    return "\n".join([
+        f"## {SECTION}", "",
+        f"`python bench/batch.py --write` ({r['date']}, {r['machine']}; `uptime` at the end: {r['uptime']}; "
+        f"load average {r['load'][0][0]:.1f} at the start, {r['load'][1][0]:.1f} at the end). The 2 cores were "
+        "shared with other helpers' work during the run, so the figures are ratios measured in this one run. "
+        f"Session: {r['takes']} takes, {clips} BVH clips (../shared/data/mocap, graphs/positions.yaml) and "
+        f"{r['takes'] - clips} Pose2Sim demo pairs ({', '.join('+'.join(p) for p in VIDEO_PAIRS)}; graphs/video.yaml, "
+        "the lab calibration of the four cameras imported with tools.calibrate import). Method: bench/batch.py's docstring.",
+        "",
+        "| run | wall (s) | vs sequential |",
+        "|---|---:|---:|",
+        f"| sequential loop over launch.py | {r['seq']:.1f} | 1 |",
+        f"| tools.batch, LocalCluster (2 workers x 1 thread; its start included) | {r['local']:.1f} | {speed_local:.2f}x |",
+        f"| tools.batch --scheduler, scheduler + 2 workers on loopback (started beforehand) | {r['sched']:.1f} | "
+        f"{speed_sched:.2f}x |",
+        "",
+        "Per take in the LocalCluster run (s, launch.py alone): " + ", ".join(f"{k} {v:.1f}" for k, v in r["take_times"].items())
+        + f". Exit status: sequential {sorted(set(r['seq_status'].values()))}, LocalCluster {r['local_code']}, "
+        f"scheduler {r['sched_code']}.",
+        "",
+        f"- Outputs identical to the sequential loop's (every CSV, summary.json, actor.yaml, BVH; not the video, "
+        f"plots, report and logs): {met(same)}" + ("" if same else f" (differ: {r['local_diff'] + r['sched_diff']})") + ".",
+        f"- ≥ 1.6x the sequential loop on 2 cores: {met(speed_local >= 1.6)} ({speed_local:.2f}x LocalCluster, "
+        f"{speed_sched:.2f}x scheduler).",
+        f"- The scheduler path within 10 % of the LocalCluster's: {met(abs(sched_vs_local - 1) <= 0.10)} "
+        f"({sched_vs_local:.2f} of its wall time; the LocalCluster's includes its own start).",
+        f"- Engine cost per take < 0.5 s: {met(e['per_take'] < 0.5)} ({e['per_take']:.2f} s: {e['n']} tiny takes "
+        f"(0.3 s walks) on one worker, {e['wall']:.1f} s wall less the LocalCluster's start {e['start']:.1f} s less "
+        f"the takes' own launch.py time {e['launch']:.1f} s; a rerun with every take unchanged: "
+        f"{e['rerun']:.1f} s, {e['rerun_per_take']:.2f} s a take beyond the cluster's start).",
+    ])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
+    ap.add_argument("--keep", metavar="DIR", help="work in DIR (kept) instead of a temporary folder")
+    a = ap.parse_args(argv)
+    if not (SHARED / "mocap").is_dir() or not (SHARED / "pose2sim_demo").is_dir():
+        print(f"the shared data is not at {SHARED} (mocap/ and pose2sim_demo/)", file=sys.stderr)
+        return 2
+    if a.keep:
+        work = Path(a.keep)
+        work.mkdir(parents=True, exist_ok=False)
+        r = run(work)
+    else:
+        with tempfile.TemporaryDirectory(prefix="bench-batch-") as tmp:
+            r = run(Path(tmp))
+    text = format_section(r)
+    print(text)
+    if a.write:
+        results.write_section(SECTION, text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
