@@ -15,7 +15,7 @@ the video stems pick the pair. Timed, in this order, on the same session:
 
 Each batch run's outputs (every file but log.txt, take.json, the video and the images) must be
 byte-identical to the sequential loop's. The engine's own cost per take: tools.batch with one
-LocalCluster worker over tiny takes (0.3 s generated walks), wall time less the cluster's start
+LocalCluster worker over tiny takes (1.5 s generated walks, 90 frames), wall time less the cluster's start
 less the takes' own launch times (take.json), per take; and a rerun where every take is
 unchanged (hashing and the summary alone), per take.
 
@@ -77,7 +77,7 @@ def tiny_session(folder: Path, n: int) -> Path:
 
     folder.mkdir(parents=True)
     for i in range(n):
-        t, _, p = generated_walk(0.3, 60.0, seed=i)
+        t, _, p = generated_walk(1.5, 60.0, seed=i)   # the body estimate needs 1 s
         (folder / f"tiny{i:02d}.csv").write_text(format_positions_csv(t, p))
     return folder
 
@@ -202,7 +202,7 @@ def format_section(r: dict) -> str:
         f"- The scheduler path within 10 % of the LocalCluster's: {met(abs(sched_vs_local - 1) <= 0.10)} "
         f"({sched_vs_local:.2f} of its wall time; the LocalCluster's includes its own start).",
         f"- Engine cost per take < 0.5 s: {met(e['per_take'] < 0.5)} ({e['per_take']:.2f} s: {e['n']} tiny takes "
-        f"(0.3 s walks) on one worker, {e['wall']:.1f} s wall less the LocalCluster's start {e['start']:.1f} s less "
+        f"(1.5 s walks) on one worker, {e['wall']:.1f} s wall less the LocalCluster's start {e['start']:.1f} s less "
         f"the takes' own launch.py time {e['launch']:.1f} s; a rerun with every take unchanged: "
         f"{e['rerun']:.1f} s, {e['rerun_per_take']:.2f} s a take beyond the cluster's start).",
     ])

@@ -22,6 +22,7 @@ import numpy as np
 
 from bus.node import Input
 from bus.params import Param
+from motion.curves.tracks import effector_accuracy, values_at
 from msgs import EffectorFrame, JointFrame, PoseDetections, StereoDetections, StereoFrame
 
 from .common import ClipBuffer
@@ -38,13 +39,6 @@ def _nearest(times_src, times_dst) -> np.ndarray:
 def _at(times_src, values, times_dst):
     """Nearest-in-time rows of `values` for each of `times_dst` (camera frames for video frames)."""
     return [values[i] for i in _nearest(times_src, times_dst)]
-
-
-def _interp(t_src, v_src, t_dst):
-    """Linear interpolation of (N, ...) values at t_dst; NaN outside t_src."""
-    flat = v_src.reshape(len(t_src), -1)
-    out = np.stack([np.interp(t_dst, t_src, flat[:, c], left=np.nan, right=np.nan) for c in range(flat.shape[1])], 1)
-    return out.reshape((len(t_dst),) + v_src.shape[1:])
 
 
 # Short labels drawn beside a keypoint a view did not give, by its reason (motion.capture.pose.PAIR_STATUS
@@ -212,18 +206,13 @@ class Renderer(CsvSink):
         truth = self.bufs.get("truth")
         scale = self.scale if np.isfinite(self.scale) else 1.0
         if truth is not None and len(truth):
-            true = _interp(truth.get("stamps"), truth.get("positions"), t)
-            true = true * scale  # the scaler scales about the world origin (floor stays at Y = 0)
-            err = np.linalg.norm(effectors - true, axis=-1)
-            ok = np.isfinite(err)
-            if ok.any():
-                acc["effector_rmse_mm"] = float(1000 * np.sqrt(np.mean(err[ok] ** 2)))
-                acc["effector_coverage"] = float(ok[np.isfinite(true).all(axis=-1)].mean())
+            # the scaler scales about the world origin (floor stays at Y = 0)
+            acc.update(effector_accuracy(t, effectors, truth.get("stamps"), truth.get("positions"), scale))
         tj = self.bufs.get("truth_joints")
         if tj is not None and len(tj):
             from motion.body.ik import beside_side_flips, pose_angle_difference
 
-            true = _interp(tj.get("stamps"), np.unwrap(tj.get("values"), period=360, axis=0), t)
+            true = values_at(tj.get("stamps"), np.unwrap(tj.get("values"), period=360, axis=0), t)
             d = pose_angle_difference(values, true).reshape(len(t), 4, 3)
             flip = beside_side_flips(true)                         # (N, 4) limb-frames beside a flip
             sq = d ** 2

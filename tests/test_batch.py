@@ -24,28 +24,37 @@ ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in os.e
 OUTPUTS = ("joints.csv", "effectors.csv", "flags.csv", "summary.json")
 
 
-def write_walk(path: Path, seed: int, seconds: float = 1.0) -> None:
-    """A take: the project's generated walk as a positions CSV."""
+NOISE_M = 0.005     # per axis, on the take with a truth
+
+
+def write_walk(path: Path, seed: int, seconds: float = 1.5, truth: bool = False) -> None:
+    """A take: the project's generated walk as a positions CSV; with `truth`, the walk with noise
+    and the clean walk beside it as NAME.truth.csv."""
+    import numpy as np
+
     from motion.capture.synthetic import generated_walk
     from motion.formats.tables import format_positions_csv
 
     t, _, positions = generated_walk(seconds, 60.0, seed=seed)
+    if truth:
+        path.with_name(path.stem + ".truth.csv").write_text(format_positions_csv(t, positions))
+        positions = positions + np.random.default_rng(seed).normal(0.0, NOISE_M, positions.shape)
     path.write_text(format_positions_csv(t, positions))
 
 
 def make_session(folder: Path, seeds=(1, 2), broken: bool = True) -> Path:
     folder.mkdir(parents=True)
     for s in seeds:
-        write_walk(folder / f"walk{s}.csv", s)
+        write_walk(folder / f"walk{s}.csv", s, truth=s == 1)
     if broken:
         (folder / "broken.csv").write_text("time,HeadX,HeadY\n0,1,2\n")   # not the paper's columns
     (folder / "notes.txt").write_text("not a take\n")
     return folder
 
 
-def batch(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "tools.batch", *map(str, args), "--no-progress"], cwd=ROOT, env=ENV,
-                          capture_output=True, text=True, timeout=timeout)
+def batch(*args, timeout=300, progress=False):
+    return subprocess.run([sys.executable, "-m", "tools.batch", *map(str, args)] + ([] if progress else ["--no-progress"]),
+                          cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=timeout)
 
 
 def summary(out: Path) -> dict:
@@ -75,16 +84,19 @@ def test_local_cluster_runs_the_session_and_the_broken_take_fails_alone(local_ru
     for name in ("walk1", "walk2"):
         row = rows[name]
         assert row["status"] == "ok" and row["run"] == "ran" and row["exit_code"] == "0", row
-        assert int(row["frames_out"]) == 60 and row["log"] == f"{name}/log.txt"
+        assert int(row["frames_out"]) == 90 and row["log"] == f"{name}/log.txt"
         assert all((out / name / f).is_file() for f in OUTPUTS + ("log.txt", "take.json"))
-        assert len((out / name / "joints.csv").read_text().splitlines()) == 61
+        assert len((out / name / "joints.csv").read_text().splitlines()) == 91
+    # walk1 has a truth: the pipeline takes it closer than its noise (3D RMS 8.7 mm)
+    assert 0 < float(rows["walk1"]["effector_rmse_mm"]) < NOISE_M * 1000 * 3 ** 0.5
+    assert rows["walk2"]["effector_rmse_mm"] == ""
     bad = rows["broken"]
     assert bad["status"] == "failed" and bad["exit_code"] == "1"
     assert "broken.csv:1: missing column(s)" in bad["error"] and bad["log"] == "broken/log.txt"
     assert "missing column(s)" in (out / "broken" / "log.txt").read_text()
     assert "broken failed: exit 1" in r.stderr and str(out / "broken" / "log.txt") in r.stderr
     html = (out / "index.html").read_text()
-    assert 'href="walk1/log.txt"' in html and "3 take(s), 1 failed" in html
+    assert 'href="walk1/log.txt"' in html and "3 take(s), 1 failed" in html and " mm</td>" in html
     assert not (out / ".partial").exists()                 # nothing half-written left
 
 
@@ -124,8 +136,9 @@ def test_scheduler_with_two_workers_gives_the_local_clusters_outputs(local_run, 
     _, local_out, _ = local_run
     session = make_session(tmp_path / "session", seeds=(1,), broken=True)
     out = tmp_path / "out"
-    r = batch(session, "--out", out, "--scheduler", loopback_cluster.address)
+    r = batch(session, "--out", out, "--scheduler", loopback_cluster.address, progress=True)
     assert r.returncode == 1, r.stdout + r.stderr + loopback_cluster.log_text()
+    assert "2/2 takes, 1 failed" in r.stderr and "] 1/2 takes" in r.stderr      # the bar, a line a take
     rows = summary(out)
     assert rows["walk1"]["status"] == "ok" and rows["broken"]["status"] == "failed"
     assert outputs(out / "walk1") == outputs(local_out / "walk1")

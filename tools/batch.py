@@ -5,7 +5,9 @@
 
 A take is, directly inside SESSION_DIR (sorted by name; names starting with `.` or `_` and
 `session.yaml` are left out):
-- a clip file `NAME.bvh`, `NAME.csv` or `NAME.trc`: graphs/positions.yaml (source.path);
+- a clip file `NAME.bvh`, `NAME.csv` or `NAME.trc`: graphs/positions.yaml (source.path); a
+  `NAME.truth.csv` beside it (the paper's position columns, the clip's frame and times) is its
+  ground truth: the summary gives the output effectors' RMSE from it;
 - a folder `NAME/` with two or more videos (.mp4 .avi .mov .mkv .m4v) and one calibration
   `calib*.yaml` (the conventions' format; import a Qualisys/Pose2Sim one with tools.calibrate
   import first): graphs/video.yaml, left and right = the first two videos by name (or the take's
@@ -60,6 +62,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 CLIP_SUFFIXES = (".bvh", ".csv", ".trc")
+TRUTH_SUFFIX = ".truth.csv"     # NAME.truth.csv beside a clip take
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".m4v")
 SESSION_FILE = "session.yaml"
 PARTIAL = ".partial"
@@ -87,6 +90,7 @@ class Take:
     sets: list = field(default_factory=list)       # NODE.PARAM=VALUE, in order (later wins)
     error: str = ""
     hash: str = ""
+    truth: Path | None = None                      # a clip take's NAME.truth.csv
 
 
 # ---- the session -----------------------------------------------------------------------------
@@ -191,8 +195,13 @@ def find_takes(session: Path, extra_sets=(), exclude: Path | None = None) -> tup
     for p in sorted(session.iterdir()):
         if p.name.startswith((".", "_")) or p.name == SESSION_FILE or (exclude is not None and p.resolve() == exclude):
             continue
+        if p.is_file() and p.name.lower().endswith(TRUTH_SUFFIX):
+            continue                     # a clip take's ground truth (below)
         if p.is_file() and p.suffix.lower() in CLIP_SUFFIXES:
-            takes.append(Take(p.stem, "clip", p, [p], CLIP_GRAPH, [f"source.path={p.resolve()}"]))
+            truth = p.with_name(p.stem + TRUTH_SUFFIX)
+            truth = truth if truth.is_file() else None
+            takes.append(Take(p.stem, "clip", p, [p] + ([truth] if truth else []), CLIP_GRAPH,
+                              [f"source.path={p.resolve()}"], truth=truth))
         elif p.is_dir():
             takes.append(_video_take(p, (per_take.get(p.name) or {}).get("cameras")))
         else:
@@ -264,6 +273,23 @@ def _last_error(log: Path) -> str:
     return (errors or lines or [""])[-1][:300]
 
 
+def truth_accuracy(effectors_csv: Path, truth_csv: str, scale: float) -> dict:
+    """The take's output effectors against its NAME.truth.csv (motion.curves.tracks.effector_accuracy);
+    {"truth_error": ...} naming the file when it cannot be read."""
+    import numpy as np
+
+    from motion.curves.tracks import effector_accuracy
+    from motion.formats.tables import parse_positions_csv
+
+    try:
+        t, pos, valid, _ = parse_positions_csv(effectors_csv.read_text(), str(effectors_csv))
+        tt, tpos, tvalid, _ = parse_positions_csv(Path(truth_csv).read_text(), str(truth_csv))
+    except (OSError, ValueError) as e:
+        return {"truth_error": str(e)}
+    return effector_accuracy(t, np.where(valid[..., None], pos, np.nan), tt,
+                             np.where(tvalid[..., None], tpos, np.nan), scale)
+
+
 def run_take(spec: dict) -> dict:
     """Run one take: launch.py into a temporary folder under OUT_DIR/.partial, then rename it to
     OUT_DIR/<take>. Returns the take's record (also written as take.json)."""
@@ -298,11 +324,14 @@ def run_take(spec: dict) -> dict:
             summary = {}
     frames = summary.get("frames_out") or 0
     ok = code == 0 and frames > 0
+    accuracy = dict(summary.get("accuracy") or {})
+    if ok and spec.get("truth"):
+        accuracy.update(truth_accuracy(tmp / "effectors.csv", spec["truth"], summary.get("scale") or 1.0))
     record.update(status="ok" if ok else "failed", exit_code=code, time_s=round(time.time() - t0, 2),
                   frames_in=summary.get("frames_in"), frames_out=frames, missing=summary.get("missing"),
                   clamped=summary.get("clamped"), **{k: (summary.get("rejected") or {}).get(k)
                                                      for k in ("outlier", "length", "joint_limit")},
-                  accuracy=summary.get("accuracy") or {},
+                  accuracy=accuracy,
                   error="" if ok else (f"timed out after {spec.get('timeout')} s" if code is None else
                                        f"exit {code}" + ("" if code else ", no frames written") + ": "
                                        + _last_error(tmp / "log.txt")))
@@ -329,6 +358,8 @@ def _row(rec: dict, out: Path) -> dict:
     row = {k: rec.get(k, "") for k in SUMMARY_COLUMNS}
     row.update(effector_rmse_mm=acc.get("effector_rmse_mm", ""), joint_rmse_deg=acc.get("joint_rmse_deg", ""),
                report=link("report.html"), video=link("video.mp4"), log=link("log.txt"))
+    if acc.get("truth_error"):
+        row["error"] = f"truth: {acc['truth_error']}"
     for k in ("effector_rmse_mm", "joint_rmse_deg"):
         if isinstance(row[k], float):
             row[k] = f"{row[k]:.2f}"
@@ -431,12 +462,16 @@ def run_session(takes: list[Take], out: Path, client, force: bool = False, progr
                 bar.update(records[t.name])
                 continue
         spec = {"take": t.name, "kind": t.kind, "graph": str(ROOT / t.graph), "sets": t.sets, "hash": t.hash,
+                "truth": str(t.truth.resolve()) if t.truth else None,
                 "output_param": OUTPUT_PARAM[t.graph], "out": str((out / t.name).resolve()),
                 "launch": str(ROOT / "launch.py"), "cwd": str(ROOT), "timeout": timeout}
         # retries: the task raised (a file system error); a worker dying under a take is the
         # scheduler's to reschedule (distributed.scheduler.allowed-failures, 3 by default)
+        # the biggest takes first (their inputs' size stands for their work: a video take's frames
+        # against a clip's), so that a long take does not start last and keep one worker busy alone
+        size_kb = sum(Path(p).stat().st_size for p in t.inputs) // 1024
         fut = client.submit(run_take, spec, key=f"take-{t.name}-{t.hash[:12]}-{uuid.uuid4().hex[:6]}",
-                            retries=2, pure=False)
+                            retries=2, pure=False, priority=int(size_kb))
         futures[fut] = t.name
     for fut in as_completed(list(futures)):
         name = futures[fut]

@@ -1,4 +1,5 @@
-"""Effector tracks as every curve stage takes them: times, positions and validity, checked once."""
+"""Effector tracks as every curve stage takes them: times, positions and validity, checked once;
+values at other times; the distance of tracks from a ground truth."""
 from __future__ import annotations
 
 import numpy as np
@@ -21,3 +22,25 @@ def check_tracks(times, positions, valid, error: type[Exception] = ValueError):
     if valid.shape != (n, e):
         raise error(f"valid: expected shape ({n}, {e}) to match positions, got {valid.shape}")
     return times, positions, valid & np.all(np.isfinite(positions), axis=2)
+
+
+def values_at(t_src, v_src, t_dst) -> np.ndarray:
+    """Linear interpolation of (N, ...) values at t_dst; NaN outside t_src."""
+    v_src = np.asarray(v_src, dtype=np.float64)
+    flat = v_src.reshape(len(t_src), -1)
+    out = np.stack([np.interp(t_dst, t_src, flat[:, c], left=np.nan, right=np.nan) for c in range(flat.shape[1])], 1)
+    return out.reshape((len(t_dst),) + v_src.shape[1:])
+
+
+def effector_accuracy(times, positions, truth_times, truth_positions, scale: float = 1.0) -> dict:
+    """Effector positions (N, E, 3; NaN where invalid) against a ground truth at its own times, the
+    truth times `scale` (a pipeline scales about the world origin): effector_rmse_mm over the samples
+    both have, effector_coverage the share of the truth's samples the positions have. {} when none."""
+    true = values_at(np.asarray(truth_times, dtype=np.float64), truth_positions, np.asarray(times, dtype=np.float64))
+    true = true * scale
+    err = np.linalg.norm(np.asarray(positions, dtype=np.float64) - true, axis=-1)
+    ok = np.isfinite(err)
+    if not ok.any():
+        return {}
+    return {"effector_rmse_mm": float(1000 * np.sqrt(np.mean(err[ok] ** 2))),
+            "effector_coverage": float(ok[np.isfinite(true).all(axis=-1)].mean())}
