@@ -14,10 +14,11 @@ the video stems pick the pair. Timed, in this order, on the same session:
   beforehand on loopback (tools.batch.LoopbackCluster, one thread each).
 
 Each batch run's outputs (every file but log.txt, take.json, the video and the images) must be
-byte-identical to the sequential loop's. The engine's own cost per take: tools.batch with one
-LocalCluster worker over tiny takes (1.5 s generated walks, 90 frames), wall time less the cluster's start
-less the takes' own launch times (take.json), per take; and a rerun where every take is
-unchanged (hashing and the summary alone), per take.
+byte-identical to the sequential loop's. The engine's own cost per take: empty takes (the launch
+an empty interpreter) through tools.batch.run_take on a one-worker LocalCluster, one after
+another, less the empty interpreter's own start; and, as a user meets it, tools.batch on one
+worker over tiny takes (1.5 s generated walks, 90 frames) against the takes' own launch time
+(take.json), and a rerun where every take is unchanged (hashing and the summary alone).
 
     python bench/batch.py            # prints the figures
     python bench/batch.py --write    # ... and writes the section of bench/RESULTS.md
@@ -124,7 +125,36 @@ def local_cluster_start() -> float:
     return float(r.stdout.strip().splitlines()[-1])
 
 
+def empty_takes(work: Path, n: int) -> dict:
+    """The engine alone: `n` empty takes (the launch an empty `python -c ""`) through run_take on a
+    one-worker LocalCluster, one after another; seconds a take beyond the empty interpreter's own
+    start (timed alone here, `n` times)."""
+    from tools.batch import connect, run_take
+
+    t0 = time.perf_counter()
+    for _ in range(n):
+        subprocess.run([sys.executable, "-c", ""], check=True)
+    interpreter = (time.perf_counter() - t0) / n
+    client = connect(None, 1)
+    try:
+        specs = [{"take": f"empty{i:02d}", "kind": "clip", "graph": "", "sets": [], "hash": "", "truth": None,
+                  "output_param": "none.dir", "out": str(work / "empty" / f"empty{i:02d}"), "launch": "-c",
+                  "cwd": str(ROOT)} for i in range(n)]
+        client.submit(run_take, dict(specs[0], out=str(work / "empty" / "warm")), pure=False).result()
+        t0 = time.perf_counter()
+        records = client.gather(client.map(run_take, specs, pure=False))
+        wall = time.perf_counter() - t0
+    finally:
+        cluster = client.cluster
+        client.close()
+        cluster.close()
+    assert all(r["exit_code"] == 0 for r in records), records
+    return {"n": n, "wall": wall, "interpreter": interpreter, "per_take": wall / n - interpreter}
+
+
 def engine_cost(work: Path, n: int) -> dict:
+    """tools.batch as a user runs it over `n` tiny takes on one worker: what it adds to the takes'
+    own launch.py time, per take (its start, the cluster's, hashing, the summary), and a rerun."""
     session = tiny_session(work / "tiny", n)
     out = work / "tiny-out"
     start = local_cluster_start()
@@ -133,7 +163,8 @@ def engine_cost(work: Path, n: int) -> dict:
     launch = sum(t["time_s"] for t in takes)
     rerun, _, _ = batch(session, out, "--workers", "1")
     return {"n": n, "wall": wall, "start": start, "launch": launch, "exit": code,
-            "per_take": (wall - start - launch) / n, "rerun": rerun, "rerun_per_take": (rerun - start) / n}
+            "per_take": (wall - launch) / n, "rerun": rerun, "rerun_per_take": rerun / n,
+            "empty": empty_takes(work, 20)}
 
 
 def run(work: Path) -> dict:
@@ -201,10 +232,14 @@ def format_section(r: dict) -> str:
         f"{speed_sched:.2f}x scheduler).",
         f"- The scheduler path within 10 % of the LocalCluster's: {met(abs(sched_vs_local - 1) <= 0.10)} "
         f"({sched_vs_local:.2f} of its wall time; the LocalCluster's includes its own start).",
-        f"- Engine cost per take < 0.5 s: {met(e['per_take'] < 0.5)} ({e['per_take']:.2f} s: {e['n']} tiny takes "
-        f"(1.5 s walks) on one worker, {e['wall']:.1f} s wall less the LocalCluster's start {e['start']:.1f} s less "
-        f"the takes' own launch.py time {e['launch']:.1f} s; a rerun with every take unchanged: "
-        f"{e['rerun']:.1f} s, {e['rerun_per_take']:.2f} s a take beyond the cluster's start).",
+        f"- Engine cost per take < 0.5 s: {met(e['empty']['per_take'] < 0.5)} ({e['empty']['per_take']:.3f} s: "
+        f"{e['empty']['n']} empty takes, the launch an empty `python -c \"\"`, through tools.batch.run_take on a "
+        f"one-worker LocalCluster one after another, {e['empty']['wall']:.1f} s, less the empty interpreter's "
+        f"own {e['empty']['interpreter']:.3f} s a take). As a user runs it, over {e['n']} tiny takes (1.5 s walks) "
+        f"on one worker: {e['wall']:.1f} s wall for {e['launch']:.1f} s of the takes' own launch.py, "
+        f"{e['per_take']:.2f} s a take beyond them, with the fixed costs (the interpreter, imports, the "
+        f"LocalCluster's start, {e['start']:.1f} s alone) shared out; a rerun with every take unchanged (hashes "
+        f"and the summary only): {e['rerun']:.1f} s in all (exit {e['exit']}).",
     ])
 
 
