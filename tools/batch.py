@@ -436,6 +436,13 @@ def connect(scheduler: str | None, workers: int | None, timeout_s: float = 5.0):
     return Client(cluster)
 
 
+def take_cost(take: Take) -> float:
+    """A take's work, roughly, to order them: a video take (two detectors on every frame) before any
+    clip, then by the size of its inputs."""
+    size = sum(Path(p).stat().st_size for p in take.inputs)
+    return (1e12 if take.kind == "video" else 0.0) + size
+
+
 def run_session(takes: list[Take], out: Path, client, force: bool = False, progress: bool = True,
                 timeout: float | None = None) -> list[dict]:
     """Run the session's takes on `client` (skipping the unchanged ones); the records in session order."""
@@ -443,7 +450,7 @@ def run_session(takes: list[Take], out: Path, client, force: bool = False, progr
 
     out.mkdir(parents=True, exist_ok=True)
     shutil.rmtree(out / PARTIAL, ignore_errors=True)       # what an earlier, interrupted run left
-    records, futures = {}, {}
+    records, specs = {}, []
     bar = Progress(len(takes), progress)
     for t in takes:
         if t.kind == "invalid":
@@ -461,18 +468,21 @@ def run_session(takes: list[Take], out: Path, client, force: bool = False, progr
                 records[t.name] = dict(old, run="skipped")
                 bar.update(records[t.name])
                 continue
-        spec = {"take": t.name, "kind": t.kind, "graph": str(ROOT / t.graph), "sets": t.sets, "hash": t.hash,
-                "truth": str(t.truth.resolve()) if t.truth else None,
-                "output_param": OUTPUT_PARAM[t.graph], "out": str((out / t.name).resolve()),
-                "launch": str(ROOT / "launch.py"), "cwd": str(ROOT), "timeout": timeout}
+        specs.append({"take": t.name, "kind": t.kind, "graph": str(ROOT / t.graph), "sets": t.sets, "hash": t.hash,
+                      "truth": str(t.truth.resolve()) if t.truth else None,
+                      "output_param": OUTPUT_PARAM[t.graph], "out": str((out / t.name).resolve()),
+                      "launch": str(ROOT / "launch.py"), "cwd": str(ROOT), "timeout": timeout,
+                      "cost": take_cost(t)})
+    # The costliest takes first (submitted first and at a higher priority), so that a long take
+    # does not start last and keep one worker busy alone at the end.
+    specs.sort(key=lambda sp: -sp["cost"])
+    futures = {}
+    for rank, spec in enumerate(specs):
         # retries: the task raised (a file system error); a worker dying under a take is the
         # scheduler's to reschedule (distributed.scheduler.allowed-failures, 3 by default)
-        # the biggest takes first (their inputs' size stands for their work: a video take's frames
-        # against a clip's), so that a long take does not start last and keep one worker busy alone
-        size_kb = sum(Path(p).stat().st_size for p in t.inputs) // 1024
-        fut = client.submit(run_take, spec, key=f"take-{t.name}-{t.hash[:12]}-{uuid.uuid4().hex[:6]}",
-                            retries=2, pure=False, priority=int(size_kb))
-        futures[fut] = t.name
+        fut = client.submit(run_take, spec, key=f"take-{spec['take']}-{spec['hash'][:12]}-{uuid.uuid4().hex[:6]}",
+                            retries=2, pure=False, priority=len(specs) - rank)
+        futures[fut] = spec["take"]
     for fut in as_completed(list(futures)):
         name = futures[fut]
         try:
