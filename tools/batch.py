@@ -31,7 +31,8 @@ outputs, log.txt (everything the launch printed) and take.json (its record: stat
 the content hash of its inputs and settings). A take whose take.json says ok with the same hash
 is skipped (`--force` reruns it). OUT_DIR/summary.csv and index.html list every take.
 
-By default a LocalCluster of one worker process per core, one thread each: one take at a time
+By default a LocalCluster of one worker per core (in this process: a take is a subprocess of its
+task, so a worker needs no process of its own), one thread each: one take at a time
 per worker, because an offline take's stages run one after another at end of stream (about one
 core busy), and a video take's two detectors already fill two. `--scheduler` sends the takes to
 an existing cluster: its workers need this project installed and see the session and OUT_DIR at
@@ -420,8 +421,8 @@ class Progress:
 
 # ---- the engine ----------------------------------------------------------------------------
 def connect(scheduler: str | None, workers: int | None, timeout_s: float = 5.0):
-    """A dask.distributed Client: to `scheduler`, or to a new LocalCluster of `workers` processes
-    (default: one per core), one thread each. SessionError naming the address when it does not answer."""
+    """A dask.distributed Client: to `scheduler`, or to a new LocalCluster of `workers` workers
+    (default: one per core), one thread each, in this process. SessionError naming the address when it does not answer."""
     import logging
 
     from distributed import Client, LocalCluster
@@ -431,8 +432,10 @@ def connect(scheduler: str | None, workers: int | None, timeout_s: float = 5.0):
             return Client(scheduler, timeout=f"{timeout_s}s")
         except (OSError, TimeoutError, ValueError) as e:
             raise SessionError(f"--scheduler {scheduler}: the Dask scheduler does not answer ({e})") from None
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
+    # The workers live in this process (processes=False): a take is a subprocess of its task, so a
+    # worker needs no process of its own, and spawning them cost 16-38 s under load (bench/batch.py).
+    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=False,
+                           dashboard_address=None, silence_logs=logging.ERROR)
     return Client(cluster)
 
 
