@@ -67,7 +67,7 @@ TARGET_MEDIAN_MM, TARGET_P95_MM, TARGET_TRUNK_DEG, TARGET_BONE, TARGET_SPEED = 4
 # The character joint at each point: the full body's (motion.body.full.JOINT_KEYPOINTS), the seed's
 # BVH (motion.formats.character_bvh) names its joints as the points are named.
 FULL_JOINT = {k: j for j, k in JOINT_KEYPOINTS.items()}
-BVH_FILE = "motion.formats.bvh"
+BVH_FILE = "motion.bvh"
 
 
 def reference_points(group, st, ref) -> np.ndarray:

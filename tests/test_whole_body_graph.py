@@ -34,7 +34,7 @@ def test_the_demo_pair_becomes_the_full_body(demo_run):
     out, log = demo_run
     summary = json.loads((out / "summary.json").read_text())
     assert summary["body"] == "full" and summary["frames_out"] == 100
-    clip = parse_bvh((out / "motion.formats.bvh").read_text(), "motion.formats.bvh")
+    clip = parse_bvh((out / "motion.bvh").read_text(), "motion.bvh")
     assert clip.joint_names == HUMANOID_JOINTS and clip.n_frames == 100
     # The bones are measured (the limbs and the trunk), the end sites assumed; actor.yaml holds them
     # and is still a character file the scaler reads (--set scaler.actor=actor.yaml).
