@@ -319,7 +319,7 @@ class CsvSink(Node):
         if self.last_wall is not None:  # for benchmarks (bench/throughput.py reads it)
             self.log.info("last message at wall time %.6f", self.last_wall)
         paths = self.write_outputs()
-        if self.final_motion() is not None:     # "outputs written" only for outputs with frames
+        if self.final_motion() is not None or self.final_body() is not None:   # "outputs written": frames were
             self.report("outputs", paths=[self.out_dir()])
         if paths:
             self.log.info("wrote %s", ", ".join(Path(p).name for p in paths))
