@@ -377,14 +377,12 @@ def test_body_points_of_triangulates_the_whole_body_exactly_and_never_zero():
     (motion.capture.pose.body_points_of, in the conventions' order); a point one view does not see
     is missing (NaN, invalid, confidence 0), never zero."""
     from motion.body.full import BODY_POINTS
-    from motion.capture.multiview import CameraGroup
     from motion.capture.pose import BODY_POINT_KEYPOINTS, body_points_of, triangulate_pose_views
     from motion.capture.synthetic import default_rig, generated_walk
 
     assert tuple(BODY_POINT_KEYPOINTS) == BODY_POINTS
     rig = default_rig()
-    calib = rig.calibration
-    group = CameraGroup.from_stereo(calib)
+    group = rig.calibration
     _, _, truth = generated_walk(5 / 30, 30.0, 1)
     rng = np.random.default_rng(7)
     n, k = len(truth), len(KEYPOINT_NAMES)
@@ -394,15 +392,15 @@ def test_body_points_of_triangulates_the_whole_body_exactly_and_never_zero():
         kp3 = np.zeros((k, 3))
         for i, name in enumerate(BODY_POINT_KEYPOINTS.values()):
             kp3[KEYPOINT_NAMES.index(name)] = body[t, i]
-        pl, pr, _ = calib.project(np.vstack([truth[t], kp3]))
+        pl, pr = group.project(np.vstack([truth[t], kp3]))
         kpx = np.stack([pl[5:], pr[5:]])
         kconf = np.full((2, k), 0.9, np.float32)
         if t == 2:                                   # the right view lost the left elbow
             kpx[1, KEYPOINT_NAMES.index("left_elbow")] = np.nan
             kconf[1, KEYPOINT_NAMES.index("left_elbow")] = 0.0
-        results.append(triangulate_pose_views(calib, np.stack([pl[:5], pr[:5]]), np.full((2, 5), 0.9),
-                                              np.zeros((2, 5), np.uint8), kpx, kconf, fix_left_right=False,
-                                              group=group))   # random points: no anatomy to decide by
+        results.append(triangulate_pose_views(group, np.stack([pl[:5], pr[:5]]), np.full((2, 5), 0.9),
+                                              np.zeros((2, 5), np.uint8), kpx, kconf,
+                                              fix_left_right=False))   # random points: no anatomy to decide by
     pts, valid, conf = body_points_of(group, results, 3.0)
     e = list(BODY_POINT_KEYPOINTS).index("LeftElbow")
     expect = np.ones((n, 11), bool)

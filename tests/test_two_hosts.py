@@ -35,7 +35,7 @@ def test_a_live_graph_spans_two_launches_over_tcp_with_curve(shared_data, tmp_pa
     from tests.demo_data import demo_cameras, demo_video
 
     calib = tmp_path / "calib.yaml"
-    demo_cameras(shared_data).stereo("cam01", "cam02").save_calibration(calib)
+    demo_cameras(shared_data).stereo("cam01", "cam02").save(calib)
     graph, rest = two_host_graph(tmp_path, free_base_port(40))
     out = tmp_path / "out"
     launch = [sys.executable, str(ROOT / "launch.py"), str(graph), "--no-progress"]
