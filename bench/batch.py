@@ -259,9 +259,7 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory(prefix="bench-batch-") as tmp:
             r = run(Path(tmp))
     text = format_section(r)
-    print(text)
-    if a.write:
-        results.write_section(SECTION, text)
+    results.print_and_write(SECTION, text, a.write)
     return 0
 
 

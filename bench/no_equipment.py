@@ -381,10 +381,7 @@ def main(argv=None) -> int:
             r = bench(demo, work, parts, pairs, Path(a.tracks) if a.tracks else None, save, a.lab_focal)
         meta = save(r)
     text = format_section(r, meta)
-    print(text)
-    if a.write:
-        results.write_section(SECTION, text)
-        print(f"wrote the {SECTION!r} section of {results.RESULTS}")
+    results.print_and_write(SECTION, text, a.write)
     return 0
 
 

@@ -98,9 +98,7 @@ def main() -> int:
     lines += ["", "Median speed against the five-column CSV over the clips: "
               + "; ".join(f"{name} {np.median(r):.2f}" for name, r in by_reader.items()) + "."]
     text = "\n".join(lines) + "\n"
-    print(text)
-    if a.write:
-        results.write_section(SECTION, text)
+    results.print_and_write(SECTION, text, a.write)
     return 0
 
 

@@ -21,14 +21,6 @@ def write_section(section: str, text: str, path: Path = RESULTS) -> None:
     path.write_text(new.rstrip("\n") + "\n")
 
 
-def print_and_write(section: str, text: str, write: bool) -> None:
-    """Print a benchmark's section; with `write`, put it in RESULTS.md (write_section) and say so."""
-    print(text)
-    if write:
-        write_section(section, text)
-        print(f"wrote the {section!r} section of {RESULTS}")
-
-
 def cpu_model() -> str:
     """The CPU's model name (/proc/cpuinfo), for the machine line of each section."""
     try:

@@ -52,7 +52,7 @@ if str(ROOT) not in sys.path:
 from bench import results  # noqa: E402
 from bench.video import (CAMERAS, DEMO, MAX_REPROJECTION_PX, load_demo, run_video_graph, stacked,  # noqa: E402
                          triangulate)
-from motion.body.full import HUMANOID_JOINTS, JOINT_KEYPOINTS, KEYPOINTS, FullBody  # noqa: E402
+from motion.body.full import JOINT_KEYPOINTS, KEYPOINTS, FullBody  # noqa: E402
 from motion.body.lengths import BONES, bone_lengths_of_body  # noqa: E402
 from motion.body.model import EFFECTORS, rotation_about_y  # noqa: E402
 from motion.capture.pose import left_right_of_views, limb_points, swap_limb_points  # noqa: E402
@@ -243,11 +243,9 @@ def main(argv=None) -> int:
         r = bench(DEMO, Path(d))
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) + f" at the end ({start_load} at the start)"
     text = format_section(r, load, when)
-    print(text)
     if a.json:
         Path(a.json).write_text(json.dumps(r, indent=1, default=float))
-    if a.write:
-        results.write_section(SECTION, text)
+    results.print_and_write(SECTION, text, a.write)
     return 0
 
 

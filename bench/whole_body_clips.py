@@ -260,9 +260,7 @@ def main(argv=None) -> int:
             "machine": results.machine(), "wall": time.monotonic() - t0,
             "load": subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip().split("load average:")[-1].strip()}
     text = format_section(res, chosen, meta)
-    print(text)
-    if args.write:
-        results.write_section(SECTION, text)
+    results.print_and_write(SECTION, text, args.write)
     return 0
 
 
