@@ -56,7 +56,7 @@ from motion.body.full import JOINT_KEYPOINTS, KEYPOINTS, FullBody  # noqa: E402
 from motion.body.lengths import BONES, bone_lengths_of_body  # noqa: E402
 from motion.body.model import EFFECTORS, rotation_about_y  # noqa: E402
 from motion.capture.pose import left_right_of_views, limb_points, swap_limb_points  # noqa: E402
-from motion.capture.stereo import _rigid_fit  # noqa: E402
+from motion.capture.stereo import rigid_fit  # noqa: E402
 from motion.formats.bvh import bvh_world_positions, parse_bvh  # noqa: E402
 
 SECTION = "Whole body"
@@ -101,7 +101,7 @@ def without_rigid_motion(points: np.ndarray, reference: np.ndarray) -> np.ndarra
     ok = np.isfinite(a).all(-1) & np.isfinite(b).all(-1)
     if ok.sum() < 3:
         return points
-    R, t, _ = _rigid_fit(a[ok], b[ok])
+    R, t, _ = rigid_fit(a[ok], b[ok])
     return points @ R.T + t
 
 

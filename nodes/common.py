@@ -179,15 +179,6 @@ def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", h
     return json.dumps(body, sort_keys=True)
 
 
-def scaled_full_body(body, scale: float):
-    """A motion.body.full.FullBody with every length times `scale` (the actor's put on a character)."""
-    if scale == 1.0:
-        return body
-    from dataclasses import replace
-
-    return replace(body, **{k: float(getattr(body, k)) * scale for k in body.length_fields()})
-
-
 def full_body_of(body: dict | None, where: str = "message field character"):
     """The motion.body.full.FullBody of a parsed body (parse_body), or None when it carries none."""
     if body is None or body.get("full_body") is None:

@@ -55,7 +55,7 @@ from msgs import EffectorFrame
 from motion.body.model import EFFECTORS
 
 from .common import (AUTO, BLOCK_PARAM, POINT_OUTPUTS, ClipBuffer, body_json, character_param, load_character,
-                     load_full_body, point_inputs, scaled_full_body, point_names, publish_effector_blocks,
+                     load_full_body, point_inputs, point_names, publish_effector_blocks,
                      sanitize_effectors)
 
 
@@ -128,7 +128,7 @@ class Scaler(Node):
                                  "(no per-limb retarget of the full body)" if self.names is not None else
                                  "the actor's limbs are not known (actor_head_height without an actor file)")
         noise = noise_on_character(self.noise, self.actor, self.named, self.scale, self.mode)
-        full = None if self.full_body is None or self.names is None else scaled_full_body(self.full_body, self.scale)
+        full = None if self.full_body is None or self.names is None else self.full_body.scaled(self.scale)
         self.body = body_json(self.character, self.actor, noise, self.mode or AUTO, self.heading_deg,
                               actor_fields=getattr(self, "actor_fields", None), full_body=full)
         self.ready = True

@@ -327,3 +327,9 @@ def test_frame_by_frame_with_the_previous_pose_matches_the_whole_take(mocap_clip
     assert np.allclose(held.rotations[0], live[-1]) and np.allclose(held.root_position[0], prev.root_position[0])
     with pytest.raises(FullBodyError, match="previous must be a FullPose"):
         solve_full_body(kp[:1], valid[:1], body, names=LIMB_KEYPOINTS, previous=prev._replace(rotations=live[:0]))
+
+
+def test_scaled_multiplies_every_length_and_keeps_what_was_measured():
+    half = BODY.scaled(0.5)
+    assert all(getattr(half, k) == pytest.approx(getattr(BODY, k) * 0.5) for k in FullBody.length_fields())
+    assert half.measured == BODY.measured and BODY.scaled(1.0) is BODY

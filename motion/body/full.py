@@ -171,6 +171,12 @@ class FullBody:
         if unknown:
             raise FullBodyError(f"FullBody.measured names unknown field(s) {unknown}")
 
+    def scaled(self, factor: float) -> "FullBody":
+        """Every length times `factor` (the actor's body put on a character by head height)."""
+        if factor == 1.0:
+            return self
+        return replace(self, **{k: float(getattr(self, k)) * factor for k in self.length_fields()})
+
     def to_dict(self) -> dict:
         d = {k: float(v) for k, v in asdict(self).items() if k != "measured"}
         d["measured"] = list(self.measured)

@@ -71,7 +71,7 @@ def calibrate_stereo(object_points: Sequence[np.ndarray], img_points_left: Seque
     return calib, np.asarray(per_view, dtype=np.float64).reshape(n, 2), float(rms)
 
 
-def _rigid_fit(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+def rigid_fit(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Least-squares rotation and translation with dst ≈ R·src + t (Kabsch); returns RMS residual."""
     cs, cd = src.mean(axis=0), dst.mean(axis=0)
     H = (src - cs).T @ (dst - cd)
@@ -125,7 +125,7 @@ def world_from_floor_board(calibration: CameraGroup, object_points: np.ndarray,
     good = np.all(np.isfinite(pts_c), axis=1)
     if good.sum() < 4:
         raise CalibrationError(f"world_from_floor_board: only {int(good.sum())} board corners triangulated (need 4)")
-    R_bc, t_bc, residual = _rigid_fit(obj[good], pts_c[good])   # board -> camera
+    R_bc, t_bc, residual = rigid_fit(obj[good], pts_c[good])   # board -> camera
     normal = R_bc[:, 2]
     centre = R_bc @ obj.mean(axis=0) + t_bc
     if np.dot(-centre, normal) < 0:   # the camera (origin) must be above the floor
