@@ -28,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 
-from bus.graph import GraphError, load_graph  # noqa: E402
+from bus.graph import GraphError, ephemeral_port_range, load_graph, ports_in_ephemeral_range  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -61,6 +61,11 @@ def main(argv=None) -> int:
     if a.check:
         edges = sum(len(n.inputs) for n in g.nodes.values())
         print(f"{a.graph}: OK ({len(g.nodes)} nodes, {edges} edges, transport {g.transport})")
+        risky = ports_in_ephemeral_range(g)
+        if risky:
+            low, high = ephemeral_port_range()
+            print(f"  note: ports {min(risky)}..{max(risky)} lie in this machine's ephemeral range {low}-{high}: "
+                  "an outgoing connection can hold one when its node binds (base_port below it is safer)")
         return 0
     only = [s for s in a.only.split(",") if s] if a.only else None
     for nid in only or []:

@@ -402,6 +402,28 @@ def _cycles(g: Graph) -> list[str]:
     return out
 
 
+def ephemeral_port_range() -> tuple[int, int]:
+    """The ports this machine's kernel hands to outgoing connections (Linux's default elsewhere)."""
+    try:
+        low, high = Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()
+        return int(low), int(high)
+    except (OSError, ValueError):
+        return 32768, 60999
+
+
+def ports_in_ephemeral_range(g: Graph) -> list[int]:
+    """The tcp ports of a graph that an outgoing connection on this machine may hold when a node
+    comes to bind them (the bind then waits, and fails if the port stays taken)."""
+    if g.transport != "tcp":
+        return []
+    low, high = ephemeral_port_range()
+    ports = []
+    for nid in g.nodes:
+        port = int(endpoints(g, nid, "")["bind_reliable"].rsplit(":", 1)[1])
+        ports += [q for q in (port, port + 1) if low <= q <= high]
+    return ports
+
+
 def endpoints(g: Graph, node_id: str, run_dir: str) -> dict:
     """The reliable and latest endpoints of a node's publisher (connect side and bind side)."""
     n = g.nodes[node_id]

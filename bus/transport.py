@@ -132,6 +132,22 @@ def _secure_client(sock: zmq.Socket, keys: CurveKeys | None):
     sock.curve_secretkey = keys.client_secret
 
 
+def bind_with_retry(sock: zmq.Socket, endpoint: str, wait_s: float = 5.0) -> None:
+    """Bind, waiting up to `wait_s` while the address is in use. A tcp port inside the kernel's
+    ephemeral range can be held for a moment by some process's outgoing connection (or a
+    reconnecting client's self-connect); that clears in well under a second, a real conflict does
+    not. The error names the endpoint."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            sock.bind(endpoint)
+            return
+        except zmq.ZMQError as e:
+            if e.errno != zmq.EADDRINUSE or time.monotonic() > deadline:
+                raise zmq.ZMQError(e.errno, f"cannot bind {endpoint}: {e.strerror}") from e
+            time.sleep(0.1)
+
+
 class Publisher:
     """The two XPUB sockets of one node id; `send` goes to each socket with a listener."""
 
@@ -148,7 +164,12 @@ class Publisher:
                 s.sndhwm = LATEST_HWM
             s.linger = 10_000
             _secure_server(ctx, s, keys)
-            s.bind(ep)
+            try:
+                bind_with_retry(s, ep)
+            except zmq.ZMQError:
+                for t in (*self.sockets.values(), s):
+                    t.close(linger=0)
+                raise
             self.sockets[mode] = s
         self.subscribers = {RELIABLE: collections.Counter(), LATEST: collections.Counter()}
         self._last_poll = 0.0

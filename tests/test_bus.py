@@ -265,3 +265,42 @@ def test_a_node_that_fails_setup_ends_its_consumers_streams(tmp_path, clip):
     assert "[supervisor] smooth ended with status 1; not respawned" in out
     assert "respawning smooth" not in out
     assert "[sink] INFO done: in in (smooth/effectors): received 0" in out
+
+
+def test_a_publisher_waits_out_a_port_held_for_a_moment_and_names_one_that_stays_taken():
+    """A tcp port can be held briefly by someone else's outgoing connection when a node binds it
+    (CI once lost a run to that): the bind waits for it; a port that stays taken is named."""
+    import socket
+    import threading
+
+    import zmq
+
+    from bus.transport import bind_with_retry
+
+    port = free_base_port(1)
+    holder = socket.socket()
+    holder.bind(("127.0.0.1", port))
+    holder.listen()
+    threading.Timer(0.5, holder.close).start()
+    ctx = zmq.Context.instance()
+    s = ctx.socket(zmq.XPUB)
+    try:
+        bind_with_retry(s, f"tcp://127.0.0.1:{port}")      # free after 0.5 s: bound
+        t = ctx.socket(zmq.XPUB)
+        with pytest.raises(zmq.ZMQError, match=f"cannot bind tcp://127.0.0.1:{port}"):
+            bind_with_retry(t, f"tcp://127.0.0.1:{port}", wait_s=0.3)   # ours now: stays taken
+        t.close(linger=0)
+    finally:
+        s.close(linger=0)
+
+
+def test_the_graph_check_notes_tcp_ports_in_the_ephemeral_range(tmp_path):
+    from bus.graph import ephemeral_port_range, load_graph, ports_in_ephemeral_range
+
+    low, high = ephemeral_port_range()
+    csv = tmp_path / "in.csv"
+    csv.write_text("")
+    inside = load_graph(str(chain_graph(tmp_path, csv, extra=f"transport: tcp\nbase_port: {low + 100}\n")))
+    assert ports_in_ephemeral_range(inside) and all(low <= p <= high for p in ports_in_ephemeral_range(inside))
+    below = load_graph(str(chain_graph(tmp_path, csv, extra=f"transport: tcp\nbase_port: {low - 1000}\n")))
+    assert ports_in_ephemeral_range(below) == []
