@@ -30,6 +30,7 @@ import datetime
 import filecmp
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -83,10 +84,19 @@ def tiny_session(folder: Path, n: int) -> Path:
     return folder
 
 
-def sequential(session: Path, out: Path) -> tuple[float, dict]:
-    """A loop over launch.py, each take with tools.batch's settings: (wall s, {take: exit status})."""
+def children_cpu_s() -> float:
+    """CPU seconds (user + system) of every finished and reaped descendant so far: a launch's
+    node processes are reaped by its supervisor, so a take's whole graph is counted."""
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def sequential(session: Path, out: Path) -> tuple[float, dict, float]:
+    """A loop over launch.py, each take with tools.batch's settings: (wall s, {take: exit status},
+    CPU s of the takes' processes)."""
     takes, _ = find_takes(session)
     status = {}
+    cpu0 = children_cpu_s()
     t0 = time.perf_counter()
     for t in takes:
         argv = [sys.executable, str(ROOT / "launch.py"), str(ROOT / t.graph), "--no-progress"]
@@ -94,7 +104,7 @@ def sequential(session: Path, out: Path) -> tuple[float, dict]:
             argv += ["--set", s]
         with open(out.parent / f"seq-{t.name}.log", "wb") as log:
             status[t.name] = subprocess.run(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
-    return time.perf_counter() - t0, status
+    return time.perf_counter() - t0, status, children_cpu_s() - cpu0
 
 
 def batch(session: Path, out: Path, *extra) -> tuple[float, int, str]:
@@ -173,8 +183,8 @@ def run(work: Path) -> dict:
     load0 = os.getloadavg()
     seq_out = work / "seq"
     seq_out.mkdir()
-    seq_wall, seq_status = sequential(session, seq_out)
-    print(f"sequential: {seq_wall:.1f} s {seq_status}", flush=True)
+    seq_wall, seq_status, seq_cpu = sequential(session, seq_out)
+    print(f"sequential: {seq_wall:.1f} s, {seq_cpu:.1f} CPU s {seq_status}", flush=True)
     local_wall, local_code, local_text = batch(session, work / "local", "--force")
     print(f"LocalCluster: {local_wall:.1f} s exit {local_code}", flush=True)
     logs = work / "dask-logs"
@@ -190,7 +200,7 @@ def run(work: Path) -> dict:
     return {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": results.machine(
                 f"dask {__import__('distributed').__version__}"),
             "uptime": subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip(),
-            "load": (load0, load1), "takes": n_takes, "seq": seq_wall, "seq_status": seq_status,
+            "load": (load0, load1), "takes": n_takes, "seq": seq_wall, "seq_cpu": seq_cpu, "cores": os.cpu_count(), "seq_status": seq_status,
             "local": local_wall, "local_code": local_code, "sched": sched_wall, "sched_code": sched_code,
             "local_diff": differing(seq_out, work / "local"), "sched_diff": differing(seq_out, work / "sched"),
             "engine": engine, "take_times": times, "local_text": local_text[-1500:], "sched_text": sched_text[-1500:]}
@@ -206,6 +216,8 @@ def format_section(r: dict) -> str:
         return "**met**" if ok else "**missed**"
 
     same = not r["local_diff"] and not r["sched_diff"]
+    # No schedule on `cores` cores finishes the takes' CPU work in less than cpu / cores seconds.
+    ceiling = r["seq"] / (r["seq_cpu"] / r["cores"])
     return "\n".join([
         f"## {SECTION}", "",
         f"`python bench/batch.py --write` ({r['date']}, {r['machine']}; `uptime` at the end: {r['uptime']}; "
@@ -229,7 +241,10 @@ def format_section(r: dict) -> str:
         f"- Outputs identical to the sequential loop's (every CSV, summary.json, actor.yaml, BVH; not the video, "
         f"plots, report and logs): {met(same)}" + ("" if same else f" (differ: {r['local_diff'] + r['sched_diff']})") + ".",
         f"- ≥ 1.6x the sequential loop on 2 cores: {met(speed_local >= 1.6)} ({speed_local:.2f}x LocalCluster, "
-        f"{speed_sched:.2f}x scheduler).",
+        f"{speed_sched:.2f}x scheduler). The sequential loop's processes used {r['seq_cpu']:.1f} CPU s in its "
+        f"{r['seq']:.1f} s wall: on {r['cores']} cores no engine can finish that work in under "
+        f"{r['seq_cpu'] / r['cores']:.1f} s, so {ceiling:.2f}x is the most any can give this session here "
+        "(a video take's two detector processes already keep both cores busy).",
         f"- The scheduler path within 10 % of the LocalCluster's: {met(abs(sched_vs_local - 1) <= 0.10)} "
         f"({sched_vs_local:.2f} of its wall time; the LocalCluster's includes its own start).",
         f"- Engine cost per take < 0.5 s: {met(e['empty']['per_take'] < 0.5)} ({e['empty']['per_take']:.3f} s: "
