@@ -75,7 +75,7 @@ POSITION_SMOOTHINGS = {"gcv": {"smoothing": "gcv"}, "6 Hz": {"cutoff_hz": 6.0}}
 ANGLE_SMOOTHINGS = {"none": {}, "gcv": {"smoothing": "gcv"}, "10 Hz": {"cutoff_hz": 10.0}}
 SMOOTHINGS = {f"positions {p}, {limbs}, angles {a}": (POSITION_SMOOTHINGS[p], limbs, ANGLE_SMOOTHINGS[a])
               for p in POSITION_SMOOTHINGS for limbs in LIMB_MODES for a in ANGLE_SMOOTHINGS}
-DEFAULT_SMOOTHING = "positions gcv, points, angles none"
+DEFAULT_SMOOTHING = "positions gcv, fit, angles none"
 
 
 def clip_keypoints(path: Path):

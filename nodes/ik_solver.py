@@ -62,9 +62,10 @@ class IkSolver(Node):
                                    "effectors (seed); effectors in: always seed", ("full", "seed")),
         "hold_radius": Param(float, 0.0, "seed: hold θ1 while the target is this close to the base's vertical (m)"),
         "live": Param(bool, False, "solve each message as it comes (offline: the whole clip at its end)"),
-        "limbs": Param(str, "points", "full: each limb's segments point at its middle and end keypoints (points), or "
-                                      "reach the end keypoint exactly (reach): motion.body.full.solve_full_body",
-                       ("points", "reach")),
+        "limbs": Param(str, "fit", "full: each limb's middle joint and end nearest its middle and end keypoints, the "
+                                   "lengths held (fit, least squares), its segments pointing at them (points), or "
+                                   "reaching the end keypoint exactly (reach): motion.body.full.solve_full_body",
+                       ("fit", "points", "reach")),
         "warmup_s": Param(float, 2.0, "full, live, no full body in the messages: seconds measured before solving"),
         "block": BLOCK_PARAM,
     }

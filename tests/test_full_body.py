@@ -7,7 +7,7 @@ import pytest
 from motion.body.full import (BODY_POINTS, FULL_BODY_LIMITS, HUMANOID_JOINTS, HUMANOID_PARENTS, KEYPOINTS,
                               LIMB_KEYPOINTS, FullBody, FullBodyError, check_full_body_limits,
                               estimate_full_body, euler_zxy_matrix, full_body_fk, full_body_keypoints, keypoints_from_limbs,
-                              limit_and_refit_full, rotation_difference_deg, solve_full_body)
+                              fit_limb_angle, limit_and_refit_full, rotation_difference_deg, solve_full_body)
 from motion.body.model import EFFECTORS
 from msgs.types import Flag
 from tests.conftest import clip_tracks
@@ -45,7 +45,7 @@ def synthetic_take(n=80, fps=30.0):
     return t, root, rot
 
 
-@pytest.mark.parametrize("limbs", ["points", "reach"])
+@pytest.mark.parametrize("limbs", ["points", "reach", "fit"])
 def test_synthetic_body_round_trips_exactly(limbs):
     _, root, rot = synthetic_take()
     kp = full_body_keypoints(root, rot, BODY)
@@ -71,6 +71,62 @@ def test_synthetic_body_round_trips_exactly(limbs):
     twice = solve_full_body(again, np.ones(kp.shape[:2], bool), BODY, limbs=limbs, spine_soft_bend_deg=0.0)
     assert np.abs(rotation_difference_deg(twice.rotations, pose.rotations)).max() < 1e-6
 
+
+
+LIMB_POINTS = ("LeftElbow", "RightElbow", "LeftKnee", "RightKnee", "LeftHand", "RightHand", "LeftFoot", "RightFoot")
+
+
+@pytest.mark.parametrize("noise_m", [0.005, 0.02])
+def test_fit_limbs_are_nearest_their_keypoints_with_noise(noise_m):
+    """limbs="fit": with noisy keypoints (the lengths no longer fit them), the elbows, knees, hands and
+    feet are together nearer their keypoints (summed squared distance) than either analytic rule
+    puts them, frame by frame and limb by limb never farther."""
+    _, root, rot = synthetic_take()
+    kp = full_body_keypoints(root, rot, BODY)
+    noisy = kp + np.random.default_rng(7).normal(0.0, noise_m, kp.shape)
+    valid = np.ones(kp.shape[:2], bool)
+    idx = [KEYPOINTS.index(k) for k in LIMB_POINTS]
+    sq = {}
+    for limbs in ("points", "reach", "fit"):
+        pose = solve_full_body(noisy, valid, BODY, limbs=limbs)
+        got = full_body_keypoints(pose.root_position, pose.rotations, BODY)
+        sq[limbs] = np.sum((got - noisy)[:, idx] ** 2, axis=2)   # (N, 8)
+    per_limb = {k: v[:, :4] + v[:, 4:] for k, v in sq.items()}  # middle + end, per limb and frame
+    for other in ("points", "reach"):
+        assert sq["fit"].sum() < sq[other].sum(), other
+        assert (per_limb["fit"] <= per_limb[other] + 1e-12).all(), other
+    # and the hands and feet nearer than "points" puts them, the elbows and knees nearer than "reach"
+    assert sq["fit"][:, 4:].sum() < sq["points"][:, 4:].sum() and sq["fit"][:, :4].sum() < sq["reach"][:, :4].sum()
+
+
+def test_fit_limb_angle_is_the_least_squares_angle():
+    """fit_limb_angle against a fine search of the same cost (middle and end, the lengths held)."""
+    rng = np.random.default_rng(3)
+    n, l1, l2 = 400, 0.30, 0.26
+    m_along, m_across, end = rng.uniform(-0.1, 0.35, n), rng.uniform(0.0, 0.3, n), rng.uniform(0.05, 0.6, n)
+    phi = fit_limb_angle(m_along, m_across, end, l1, l2)
+
+    def cost(a):
+        elbow = l1 * np.stack([np.cos(a), np.sin(a)], axis=-1)
+        tip = np.stack([end, np.zeros(n)], axis=-1)[:, None] if np.ndim(a) == 2 else np.stack([end, np.zeros(n)], -1)
+        m = np.stack([m_along, m_across], axis=-1)[:, None] if np.ndim(a) == 2 else np.stack([m_along, m_across], -1)
+        to_tip = np.linalg.norm(tip - elbow, axis=-1)
+        return np.sum((elbow - m) ** 2, axis=-1) + (to_tip - l2) ** 2
+
+    search = cost(np.broadcast_to(np.linspace(0.0, np.pi, 20001), (n, 20001))).min(axis=1)
+    assert (cost(phi) <= search + 1e-9).all()
+    # keypoints that fit the lengths: the exact angle
+    a0 = rng.uniform(0.2, 2.5, n)
+    elbow = l1 * np.stack([np.cos(a0), np.sin(a0)], axis=1)
+    b = rng.uniform(0.0, np.pi, n)
+    tip = elbow + l2 * np.stack([np.cos(b), np.sin(b)], axis=1)
+    ang = np.arctan2(tip[:, 1], tip[:, 0])           # rotate so the tip lies on the along axis
+    c, s = np.cos(-ang), np.sin(-ang)
+    e_rot = np.stack([c * elbow[:, 0] - s * elbow[:, 1], s * elbow[:, 0] + c * elbow[:, 1]], axis=1)
+    e_rot[:, 1] = np.abs(e_rot[:, 1])
+    exact = fit_limb_angle(e_rot[:, 0], e_rot[:, 1], np.linalg.norm(tip, axis=1), l1, l2)
+    assert np.abs(exact - np.arctan2(e_rot[:, 1], e_rot[:, 0])).max() < 1e-9
+    assert np.isnan(fit_limb_angle(np.array([np.nan]), np.array([0.1]), np.array([0.3]), l1, l2)).all()
 
 def test_fk_puts_joints_at_their_keypoints():
     _, root, rot = synthetic_take(10)

@@ -23,10 +23,12 @@ The solver (``solve_full_body``), per segment, the lengths held:
   Spine's twist is halfway between the pelvis's and the shoulders', the Chest's the shoulders';
 - neck: towards the Head point (twisted like the head where the ears are seen); head: left axis
   along the ears, forward towards the nose;
-- each arm and leg: the upper segment towards the elbow (knee) keypoint, the lower one towards the
-  wrist (ankle) (``limbs="points"``; ``"reach"``: a two-link chain reaching the wrist exactly, its
-  bend plane through the elbow keypoint; without the elbow keypoint, the reach with the plane
-  held). The shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion moves the forearm
+- each arm and leg, its bend plane through the elbow (knee) keypoint, its lengths held: the elbow
+  and wrist (knee and ankle) nearest their two keypoints in the least-squares sense (``limbs="fit"``,
+  fit_limb_angle: the elbow on its sphere about the shoulder, the wrist the forearm's length from it
+  towards the wrist keypoint); ``"points"``: the upper segment towards the elbow keypoint, the lower
+  one towards the wrist; ``"reach"``: a two-link chain reaching the wrist exactly; without the
+  elbow keypoint, the reach with the plane held. The shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion moves the forearm
   towards +Z in the rest pose, the shin towards -Z). Below ``SWIVEL_FULL_BEND_DEG`` of bend the
   limb's plane is turned towards the zero-twist one (the plane of a straight limb is noise). Of
   the two ways to bend a hinge into that plane (flexion θ, or -θ with the upper segment turned
@@ -114,7 +116,7 @@ TWIST_HYSTERESIS_DEG = 30.0
 # Below this bend (degrees, at the middle keypoint) a limb's bend plane is turned towards the
 # zero-twist one in proportion (_solve_limb): the plane of a straight limb is noise.
 SWIVEL_FULL_BEND_DEG = 6.0
-LIMB_MODES = ("reach", "points")
+LIMB_MODES = ("reach", "points", "fit")
 # The chest's bend below about this (degrees) is shrunk (solve_full_body): measured on 07_03 and
 # 16_15 with the bench's noise, the Spine/Chest rotation errors 2.0/2.6° -> 1.2/1.1° (16_15) at no
 # cost in position (< 0.1 mm); larger values shrink real bends too (a 12° bend shown as 10.8°
@@ -497,17 +499,19 @@ def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG, last=None):
 
 
 def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
-                    swivel_full_bend_deg: float = SWIVEL_FULL_BEND_DEG, limbs: str = "points",
+                    swivel_full_bend_deg: float = SWIVEL_FULL_BEND_DEG, limbs: str = "fit",
                     spine_soft_bend_deg: float = SPINE_SOFT_BEND_DEG, previous: FullPose | None = None) -> FullPose:
     """The skeleton's pose per frame from keypoints (N, K, 3) world metres with validity (N, K),
     on ``body`` (lengths held). See the module docstring for each segment's rule;
     ``swivel_full_bend_deg``: below this bend a limb's plane is turned towards the zero-twist one
-    (0: always the plane through the middle keypoint). ``limbs``: "points" (the default: where the
-    middle keypoint is seen, the upper segment points at it and the lower one at the end keypoint,
-    each missing by its own length's mismatch only) or "reach" (each limb reaches its end keypoint
-    exactly, the middle joint on its circle: near straight, a base-to-end distance a few mm short
-    of the two lengths puts a knee centimetres out of line; bench/whole_body_clips.py measures
-    both, and "points" there: knees 10 -> 7 mm RMSE on 07_03, 19 -> 7 on the Xia clip).
+    (0: always the plane through the middle keypoint). ``limbs``: "fit" (the default: where the
+    middle keypoint is seen, the middle joint and the end nearest the middle and end keypoints, the
+    summed squared distances least, fit_limb_angle), "points" (the upper segment points at the
+    middle keypoint and the lower one at the end keypoint, each missing by its own length's
+    mismatch only: the end carries the middle's and its own) or "reach" (each limb reaches its end
+    keypoint exactly, the middle joint on its circle: near straight, a base-to-end distance a few mm
+    short of the two lengths puts a knee centimetres out of line). bench/whole_body.py and
+    bench/whole_body_clips.py measure the three (bench/RESULTS.md, "Whole body").
     ``spine_soft_bend_deg``: the chest's bend below about this is shrunk (0: the exact reach;
     SPINE_SOFT_BEND_DEG). ``previous``: the previous window's pose (a live node's state): its last
     frame carries on, as the frame before this window's first (the limbs' way of bending, the Euler
@@ -710,6 +714,16 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
         cos_k = np.einsum("ni,ni->n", _unit(mid - base), dhat)
         cos_b = np.where(p_known & np.isfinite(cos_k), np.clip(cos_k, -1.0, 1.0), cos_b)
         unreachable &= ~p_known
+    elif limbs == "fit":
+        # Where the middle keypoint is seen: the middle joint and the end placed, the lengths held,
+        # nearest both keypoints in the least-squares sense (fit_limb_angle), the middle keypoint
+        # turned into the bend plane p (as "points" takes its angle from the base-tip line).
+        m = mid - base
+        m_e = np.einsum("ni,ni->n", m, dhat)
+        m_p = np.sqrt(np.maximum(np.einsum("ni,ni->n", m, m) - m_e ** 2, 0.0))
+        phi = fit_limb_angle(m_e, m_p, dist, l1, l2)
+        cos_b = np.where(p_known & np.isfinite(phi), np.cos(np.nan_to_num(phi)), cos_b)
+        unreachable &= ~p_known
     u_tip = cos_b[:, None] * dhat + np.sqrt(1.0 - cos_b ** 2)[:, None] * p
     # Without the tip, the upper segment points at the middle keypoint.
     u_mid = _unit(mid - base)
@@ -751,6 +765,56 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
     jvalid[:, jh] = theta_ok
     flags[:, jh] = np.where(theta_ok, np.where(unreachable, Flag.UNREACHABLE, Flag.OK), Flag.MISSING)
     return angles
+
+
+# The end keypoint's weight against the middle one's in limbs="fit" (fit_limb_angle): equal, the
+# plain least squares over the limb's two measured points.
+LIMB_FIT_END_WEIGHT = 1.0
+_FIT_GRID = 33          # fit_limb_angle's starting grid over [0, pi]
+_FIT_NEWTON_STEPS = 4
+
+
+def fit_limb_angle(m_along, m_across, end_dist, l1, l2, end_weight: float = LIMB_FIT_END_WEIGHT) -> np.ndarray:
+    """(N,) the angle phi (radians, [0, pi]) of a two-link limb's upper segment from its base-end line,
+    in the bend plane, that puts the middle joint (base + l1·u) and the end (the middle joint plus l2
+    towards the end keypoint: the nearest point to it at that length) nearest the measured middle and
+    end keypoints in the least-squares sense (weights 1 and ``end_weight``), the lengths held.
+
+    The measured middle keypoint is given by its components along the base-end line ``m_along`` and
+    across it in the bend plane ``m_across`` (>= 0), the end keypoint by its distance ``end_dist``
+    from the base (each (N,), metres). With u = cos(phi)·along + sin(phi)·across the cost is
+    |l1·u - m|² + end_weight·(|e - l1·u| - l2)², smooth in phi: the best of a grid over [0, pi], then
+    a few Newton steps (each kept only where it lowers the cost). Where the keypoints fit the
+    lengths, the cost's zero: the exact angle of the middle keypoint (both points met). NaN where an
+    input is."""
+    m_along, m_across, end_dist = (np.asarray(a, dtype=np.float64) for a in (m_along, m_across, end_dist))
+    w = float(end_weight)
+
+    def cost(phi, ma=m_along, mc=m_across, e=end_dist):   # written out whole: exact near its zero
+        c, s = np.cos(phi), np.sin(phi)
+        reach = np.hypot(e - l1 * c, l1 * s)
+        return (l1 * c - ma) ** 2 + (l1 * s - mc) ** 2 + w * (reach - l2) ** 2
+
+    grid = np.linspace(0.0, np.pi, _FIT_GRID)
+    g = cost(grid, m_along[..., None], m_across[..., None], end_dist[..., None])
+    phi = grid[np.argmin(np.nan_to_num(g, nan=np.inf), axis=-1)]
+    best = cost(phi)
+    step = np.pi / (_FIT_GRID - 1)
+    for _ in range(_FIT_NEWTON_STEPS):
+        c, s = np.cos(phi), np.sin(phi)
+        reach = np.maximum(np.hypot(end_dist - l1 * c, l1 * s), _EPS)
+        d1 = l1 * end_dist * s / reach
+        d2 = (l1 * end_dist * c - d1 ** 2) / reach
+        g1 = -2.0 * l1 * (-m_along * s + m_across * c) + 2.0 * w * (reach - l2) * d1
+        g2 = 2.0 * l1 * (m_along * c + m_across * s) + 2.0 * w * (d1 ** 2 + (reach - l2) * d2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            delta = np.where(g2 > _EPS, -g1 / g2, -np.sign(g1) * step)
+        trial = np.clip(phi + np.clip(np.nan_to_num(delta), -step, step), 0.0, np.pi)
+        tc = cost(trial)
+        better = tc < best
+        phi, best = np.where(better, trial, phi), np.where(better, tc, best)
+    bad = ~(np.isfinite(m_along) & np.isfinite(m_across) & np.isfinite(end_dist))
+    return np.where(bad, np.nan, phi)
 
 
 def _rot_about(axis, deg):
