@@ -18,6 +18,7 @@ on the same stages):
 - each bone (motion.body.lengths.BONES: upper arms, forearms, thighs, shins, the shoulders' and
   hips' widths) of the run's full body (summary.json) against the four-camera median length;
 - throughput: frames / wall seconds of each graph run, full against seed in the same run.
+- the limbs' rules: the full body's run again with ik_solver `limbs` points and reach (fit is the default).
 
 Targets (issue #16) on the pairs without cam03 (cam03 sees the person's back): every joint median
 <= 40 mm and p95 <= 100 mm, trunk <= 10 deg median, each bone within 5 %, the five effectors no
@@ -68,6 +69,8 @@ TARGET_MEDIAN_MM, TARGET_P95_MM, TARGET_TRUNK_DEG, TARGET_BONE, TARGET_SPEED = 4
 # BVH (motion.formats.character_bvh) names its joints as the points are named.
 FULL_JOINT = {k: j for j, k in JOINT_KEYPOINTS.items()}
 BVH_FILE = "motion.bvh"
+# ik_solver's limbs rule in graphs/video.yaml (its default) and the others, each run on every pair too.
+LIMBS_DEFAULT, OTHER_LIMBS = "fit", ("points", "reach")
 
 
 def reference_points(group, st, ref) -> np.ndarray:
@@ -142,6 +145,15 @@ def reference_bones(reference) -> dict:
     return out
 
 
+def _limb_summary(joints: dict, trunk) -> dict:
+    """One run's joints in a few numbers: the thirteen medians summed, the five effectors' medians summed,
+    the largest p95, the trunk's median, each joint's [median, p95]."""
+    return {"sum_median": float(sum(v[0] for v in joints.values())),
+            "effectors_median": float(sum(joints[e][0] for e in EFFECTORS)),
+            "max_p95": float(max(v[1] for v in joints.values())), "trunk_deg": trunk[0],
+            "joints": {k: v[:2] for k, v in joints.items()}}
+
+
 def bench(demo: Path, work: Path) -> dict:
     group, notes, tracks, detect_s = load_demo(demo)
     st = stacked(tracks, CAMERAS)
@@ -167,6 +179,13 @@ def bench(demo: Path, work: Path) -> dict:
                 r["missing_by_joint"] = summary.get("missing_by_joint", {})
             row[body] = r
             print(f"{names[0]}+{names[1]} {body}: {res.wall_s:.1f} s, trunk {r['trunk_deg'][0]:.1f} deg", flush=True)
+        # The limbs' other rules (ik_solver `limbs`), the same graph otherwise.
+        row["limbs"] = {LIMBS_DEFAULT: _limb_summary(row["full"]["joints"], row["full"]["trunk_deg"])}
+        for limbs in OTHER_LIMBS:
+            _, _, summary, run_dir, res = run_video_graph(demo, calibration, list(names), work, frames,
+                                                          sets=[f"ik.limbs={limbs}"])
+            pts = without_rigid_motion(run_joints(run_dir, summary, frames, True), reference)
+            row["limbs"][limbs] = _limb_summary(joint_distances(pts, reference), trunk_angles(pts, reference))
         row["speed_ratio"] = row["full"]["fps"] / row["seed"]["fps"]
         out["pairs"].append(row)
     return out
@@ -200,8 +219,8 @@ def format_section(r: dict, load: str, when: str) -> str:
          "joint <= 40 / 100 mm, trunk <= 10 deg median, each bone within 5 % of the four-camera length, the "
          "effectors no worse than the seed's (here: median within 2 mm of the seed run's), throughput >= 0.8x. "
          "Settings: length_check.bone_tolerance 0.25 (looked at on the tuning pairs: a few of the 1100 "
-         "body points of a take rejected, each a gross one); the solver's and the limits' defaults were "
-         "chosen by motion.body.full on the BVH clips (bench/whole_body_clips.py), not on this demo.", ""]
+         "body points of a take rejected, each a gross one); ik_solver's `limbs` (fit) on the tuning pairs and "
+         "the BVH clips' (bench/whole_body_clips.py); the other solver and limit defaults on the BVH clips.", ""]
     head = "| pair | body | " + " | ".join(POINTS) + " | trunk deg |"
     L += [head, "|" + "---|" * (len(POINTS) + 3)]
     for row in r["pairs"]:
@@ -217,6 +236,15 @@ def format_section(r: dict, load: str, when: str) -> str:
     for row in r["pairs"]:
         b = row["full"].get("bones", {})
         L.append("| " + "+".join(row["pair"]) + " | " + " | ".join(_fmt(100 * b.get(n, np.nan), 1) for n, *_ in BONES) + " |")
+    L += ["", f"The limbs' rules (ik_solver `limbs`; `{LIMBS_DEFAULT}` the default, the tables above; the others by "
+              "`--set ik.limbs=...` on the same graph, the same run): the thirteen joints' medians summed, the five "
+              "effectors' medians summed (mm), the largest p95 (mm), the trunk's median (deg):", "",
+          "| pair | " + " | ".join(m for m in (LIMBS_DEFAULT, *OTHER_LIMBS)) + " |", "|" + "---|" * (2 + len(OTHER_LIMBS))]
+    for row in r["pairs"]:
+        tag = "+".join(row["pair"]) + (" (tuning)" if row["tuning"] else " (held out)")
+        L.append(f"| {tag} | " + " | ".join(
+            f"{x['sum_median']:.0f} / {x['effectors_median']:.0f} / {x['max_p95']:.0f} / {_fmt(x['trunk_deg'], 1)}"
+            for x in (row["limbs"][m] for m in (LIMBS_DEFAULT, *OTHER_LIMBS))) + " |")
     L += ["", "Throughput (frames / wall s of the whole graph run, both bodies in the same run) and the targets "
               "met by the full body (pairs without cam03 are the ones the targets are for):", "",
           "| pair | full fps | seed fps | full / seed | joints | trunk | bones | effectors | speed |",
