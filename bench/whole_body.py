@@ -28,6 +28,7 @@ pairs are held out.
 
     python bench/whole_body.py            # prints the tables
     python bench/whole_body.py --write    # ... and writes the "Whole body" section of bench/RESULTS.md
+    python bench/whole_body.py --write --json run.json; python bench/whole_body.py --from-json run.json --write
 """
 from __future__ import annotations
 
@@ -245,6 +246,13 @@ def format_section(r: dict, load: str, when: str) -> str:
         L.append(f"| {tag} | " + " | ".join(
             f"{x['sum_median']:.0f} / {x['effectors_median']:.0f} / {x['max_p95']:.0f} / {_fmt(x['trunk_deg'], 1)}"
             for x in (row["limbs"][m] for m in (LIMBS_DEFAULT, *OTHER_LIMBS))) + " |")
+    targeted = [row for row in r["pairs"] if "cam03" not in row["pair"]]
+    L += ["", "Each joint under the three rules on the pairs the targets are for (median / p95 mm, the same runs):", "",
+          "| pair | limbs | " + " | ".join(POINTS) + " |", "|" + "---|" * (len(POINTS) + 2)]
+    for row in targeted:
+        for m in (LIMBS_DEFAULT, *OTHER_LIMBS):
+            L.append(f"| {'+'.join(row['pair'])} | {m} | " + " | ".join(
+                f"{_fmt(v[0])} / {_fmt(v[1])}" for v in row["limbs"][m]["joints"].values()) + " |")
     L += ["", "Throughput (frames / wall s of the whole graph run, both bodies in the same run) and the targets "
               "met by the full body (pairs without cam03 are the ones the targets are for):", "",
           "| pair | full fps | seed fps | full / seed | joints | trunk | bones | effectors | speed |",
@@ -261,7 +269,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help=f"write the '{SECTION}' section of bench/RESULTS.md")
     ap.add_argument("--json", help="also write the raw results here")
+    ap.add_argument("--from-json", metavar="JSON", help="format (and with --write write) a run's --json again, not rerun")
     a = ap.parse_args(argv)
+    if a.from_json:
+        r = json.loads(Path(a.from_json).read_text())
+        results.print_and_write(SECTION, format_section(r, r["load"], r["when"]), a.write)
+        return 0
     if not DEMO.is_dir():
         print(f"the Pose2Sim demo is not at {DEMO}", file=sys.stderr)
         return 2
@@ -270,6 +283,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="whole-body-") as d:
         r = bench(DEMO, Path(d))
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) + f" at the end ({start_load} at the start)"
+    r["when"], r["load"] = when, load
     text = format_section(r, load, when)
     if a.json:
         Path(a.json).write_text(json.dumps(r, indent=1, default=float))
