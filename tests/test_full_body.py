@@ -389,3 +389,14 @@ def test_scaled_multiplies_every_length_and_keeps_what_was_measured():
     half = BODY.scaled(0.5)
     assert all(getattr(half, k) == pytest.approx(getattr(BODY, k) * 0.5) for k in FullBody.length_fields())
     assert half.measured == BODY.measured and BODY.scaled(1.0) is BODY
+
+
+def test_ik_solver_offers_every_limb_rule_and_defaults_to_the_librarys():
+    import inspect
+
+    from motion.body.full import LIMB_MODES
+    from nodes.ik_solver import IkSolver
+
+    limbs = IkSolver.params["limbs"]
+    assert set(limbs.choices) == set(LIMB_MODES)
+    assert limbs.default == inspect.signature(solve_full_body).parameters["limbs"].default == "fit"
