@@ -23,7 +23,13 @@ Sources (`source`):
 - `camera`: two device indices or paths (`left`, `right`), or one side-by-side device (`right`
   empty) split in half. A camera that cannot be opened or stops delivering is reported (log and
   a `camera` status event) and reopened every `retry_s` seconds while the graph keeps running,
-  until stopped or `max_frames` pairs have been published.
+  until stopped or `max_frames` pairs have been published. `sync: motion` estimates the cameras'
+  offset (their latencies differ: two phones or network cameras) from the person's keypoints over
+  the first `sync_warmup_s` x `fps` pairs, then holds one camera back by that many frames
+  (media.recordings.ShiftedPairs) for the rest of the take; the warm-up pairs go out re-paired
+  after it. Where it cannot be estimated (no person, one standing still) the take goes on paired
+  as grabbed, and the fault says so. Two cameras of different sizes publish their own frames
+  (`left`, `right`) but no StereoFrame (`frames`, `preview`), as two such videos do.
 Outputs: `frames` (StereoFrame, both images), `left` and `right` (CameraFrame, one camera's image
 each, the same `frame_index`: a per-camera detector subscribes to its own camera only and receives
 half the bytes), `preview` (StereoFrame scaled to `preview_height` px, published only when that is
@@ -43,7 +49,7 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
-from media.recordings import VideoPairReader, list_recording  # noqa: F401 (list_recording: re-exported)
+from media.recordings import ShiftedPairs, VideoPairReader, list_recording  # noqa: F401 (list_recording: re-exported)
 from msgs import CameraFrame, EffectorFrame, JointFrame, StereoFrame
 
 from .common import DEFAULT_CHARACTER, effector_frame, joint_frame, load_character
@@ -116,10 +122,12 @@ class StereoCapture(Node):
         "retry_s": Param(float, 1.0, "camera: seconds between attempts to (re)open a camera"),
         "preview_height": Param(int, 0, "also publish both images scaled to this height on `preview` (0: not)"),
         "sync": Param(str, "", "video: the videos' offsets — a sync JSON (python -m tools.sync), or `motion` to "
-                               "estimate them from the person's keypoints over the first sync_warmup_s; empty: none"),
+                               "estimate them from the person's keypoints over the first sync_warmup_s (camera: "
+                               "`motion` only, over the first sync_warmup_s x fps pairs); empty: none"),
         "cameras": Param(list, [], "video with sync: the left and right cameras' names in the sync file (empty: "
                                    "the cameras whose videos the file names, else its only two)"),
-        "sync_warmup_s": Param(float, 3.0, "video with sync=motion: the seconds of each video the offset is estimated on"),
+        "sync_warmup_s": Param(float, 3.0, "sync=motion: the seconds of each video (camera: x fps pairs) the offset "
+                                           "is estimated on"),
     }
 
     def setup(self) -> None:
@@ -133,8 +141,14 @@ class StereoCapture(Node):
         if self.p["preview_height"] < 0:
             raise ValueError(f"parameter preview_height must be >= 0, got {self.p['preview_height']}")
         self.sizes_differ = False
-        if self.p["sync"].strip() and src != "video":
-            raise ValueError(f"parameter sync works with source video (two recorded videos), not {src}")
+        sync = self.p["sync"].strip()
+        if sync and src not in ("video", "camera"):
+            raise ValueError(f"parameter sync works with source video or camera, not {src}")
+        if sync and src == "camera" and sync != "motion":
+            raise ValueError(f"parameter sync with source camera must be `motion` (estimated in the warm-up); "
+                             f"a sync file ({sync}) is for recorded videos")
+        if sync == "motion" and not self.p["sync_warmup_s"] > 0:
+            raise ValueError(f"parameter sync_warmup_s must be > 0, got {self.p['sync_warmup_s']}")
         if src == "synthetic":
             self._setup_synthetic()
         elif src == "images":
@@ -195,8 +209,6 @@ class StereoCapture(Node):
         from motion.capture.pose import detect_video
         from motion.capture.sync import offset_between
 
-        if not self.p["sync_warmup_s"] > 0:
-            raise ValueError(f"parameter sync_warmup_s must be > 0, got {self.p['sync_warmup_s']}")
         tracks, rates = [], []
         for side in ("left", "right"):
             rate = video_rate(self.p[side])
@@ -393,10 +405,38 @@ class StereoCapture(Node):
         while not self.stopping and time.monotonic() < end:
             time.sleep(min(0.05, max(end - time.monotonic(), 0.0)))
 
+    def _camera_shift(self, warm: list, name: str) -> int:
+        """The frames the right camera's stream is behind the left's (motion.capture.sync over the
+        warm-up pairs); 0, with a fault, where it cannot be estimated."""
+        from motion.capture.pose import detect_images
+        from motion.capture.sync import SyncError, offset_between
+
+        stamps = np.array([w[0] for w in warm])
+        span = float(stamps[-1] - stamps[0])
+        # The rate the pairs really came at (a driver may not give the one asked for): the offset
+        # is in its seconds, and turned back into frames by it.
+        rate = (len(warm) - 1) / span if span > 0 else self.p["fps"]
+        a, b = (detect_images(w[side] for w in warm) for side in (1, 2))
+        try:
+            est = offset_between(a.keypoints_px, a.keypoints_conf, rate, b.keypoints_px, b.keypoints_conf, rate,
+                                 (f"{name} left", f"{name} right"), max_offset_s=min(2.0, 0.5 * len(warm) / rate))
+        except (SyncError, ValueError) as e:
+            self.fault(f"camera {name}: sync from motion over the first {len(warm)} pairs failed ({e}); "
+                       "the pairs go out as grabbed", camera=name)
+            return 0
+        shift = int(round(est.offset_s * rate))
+        self.log.info("sync: estimated over the first %d pairs (%.1f fps): the right camera is %+d frames "
+                      "(%+.4f s) against the left (confidence %.2f); the %s camera held back by %d", len(warm),
+                      rate, shift, est.offset_s, est.confidence, "left" if shift > 0 else "right", abs(shift))
+        return shift
+
     def _run_camera(self) -> None:
         start = time.monotonic()
         i, attempts, disconnects = 0, 0, 0
         name = self._camera_name()
+        # sync=motion: the first pairs are kept until the offset is estimated on them.
+        warm, pairer = [], None if self.p["sync"].strip() == "motion" else ShiftedPairs(0)
+        n_warm = max(2, int(round(self.p["sync_warmup_s"] * self.p["fps"])))
         while not self.stopping and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
             if self.caps is None:
                 self.caps = self._open_cameras()
@@ -422,16 +462,29 @@ class StereoCapture(Node):
                 for c in self.caps:
                     c.release()
                 self.caps = None
+                if pairer is not None:
+                    pairer.reset()
                 self._wait(min(self.p["retry_s"], 0.2))
                 continue
             stamp, left, right = got
-            if left.shape != right.shape:
-                self.errors += 1
-                self.log.error("camera %s: left frame is %dx%d px but right is %dx%d px; pair skipped", name,
-                               left.shape[1], left.shape[0], right.shape[1], right.shape[0])
-                continue
-            self._pair(stamp - start, left, right, i)
-            i += 1
+            if left.shape != right.shape and not self.sizes_differ:
+                # Two different cameras (as two video files may be): each camera's frames go out on
+                # `left` / `right`, which the per-camera detectors take; a StereoFrame holds one size.
+                self.sizes_differ = True
+                self.log.warning("camera %s: the left frames are %dx%d px but the right %dx%d px: only the per-camera "
+                                 "frames (left, right) are published, not frames/preview", name,
+                                 left.shape[1], left.shape[0], right.shape[1], right.shape[0])
+            if pairer is None:
+                warm.append((stamp, left, right))
+                if len(warm) < n_warm:
+                    continue
+                pairer = ShiftedPairs(self._camera_shift(warm, name))
+            for got in warm or [(stamp, left, right)]:
+                paired = pairer.push(*got)
+                if paired is not None and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
+                    self._pair(paired[0] - start, paired[1], paired[2], i)
+                    i += 1
+            warm = []
         if self.caps is not None:
             for c in self.caps:
                 c.release()

@@ -404,3 +404,56 @@ def test_capture_estimates_the_offset_from_motion(shared_data, tmp_path):
     assert m, res.log
     assert abs(float(m.group(1)) + 12 / 60.0) < 3.5 / 60.0
     assert len(res.outputs["left"]) == 5
+
+
+def test_shifted_pairs_hold_back_the_camera_that_is_ahead():
+    from media.recordings import ShiftedPairs
+
+    for shift in (3, -2, 0):
+        pairer, out = ShiftedPairs(shift), []
+        for i in range(10):   # frame i of each stream shows event i on the left, i - shift on the right
+            got = pairer.push(float(i), i, i - shift)
+            if got is not None:
+                out.append(got)
+        assert len(out) == 10 - abs(shift)
+        assert all(left == right for _, left, right in out), (shift, out)
+        assert all(stamp == left for stamp, left, _ in out)        # the left camera's clock
+    pairer = ShiftedPairs(2)
+    pairer.push(0.0, 0, 0)
+    pairer.reset()                                                  # a camera reopened: nothing stale
+    assert pairer.push(1.0, 1, 1) is None
+
+
+def test_live_cameras_synchronised_from_motion_in_the_warm_up(shared_data, tmp_path):
+    """capture.sync=motion with source camera: the demo's cam01 and cam04 (cam04 cut by 12 frames:
+    its stream shows each moment 12 frames sooner) as the two devices (files read as cameras
+    come as fast as they decode: the shift is in frames whatever the rate); after the warm-up of
+    84 pairs (the cut video has 88) the right camera is held back by about 12 frames, and the
+    warm-up pairs go out re-paired too."""
+    cam01 = demo_video(shared_data, "cam01")
+    late = _trimmed(demo_video(shared_data, "cam04"), 12, tmp_path / "cam04_late.mp4")
+    res = run_isolated("stereo_capture", "cap", {"source": "camera", "left": str(cam01), "right": str(late),
+                                                 "fps": 60.0, "sync": "motion", "sync_warmup_s": 1.4,
+                                                 "max_frames": 8}, [], {}, timeout_s=900)
+    assert res.returncode == 0, res.log
+    import re
+
+    m = re.search(r"the right camera is ([+-][0-9]+) frames", res.log)
+    assert m, res.log
+    shift = int(m.group(1))
+    assert abs(shift + 12) <= 2, res.log
+    frames = {}
+    for name, path in (("left", cam01), ("right", late)):
+        cap = cv2.VideoCapture(str(path))
+        frames[name] = [cap.read()[1] for _ in range(30)]
+        cap.release()
+    pairs = list(zip(res.outputs["left"], res.outputs["right"]))
+    assert len(pairs) == 8
+    # the demo's cam01 is 1080 px wide, cam04 1088: two cameras' own frames, no StereoFrame
+    assert not res.outputs.get("frames") and "only the per-camera frames (left, right) are published" in res.log
+    for k, (a, b) in enumerate(pairs):   # left frame -shift + k with right frame k
+        assert np.array_equal(a.image, frames["left"][-shift + k]) and np.array_equal(b.image, frames["right"][k])
+
+    res = run_isolated("stereo_capture", "cap", {"source": "camera", "left": str(cam01), "right": str(late),
+                                                 "sync": str(tmp_path / "sync.json")}, [], {}, timeout_s=60)
+    assert res.returncode != 0 and "a sync file" in res.log and "is for recorded videos" in res.log
