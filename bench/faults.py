@@ -15,13 +15,14 @@ copies in a temporary folder) or done to the running graph:
 Per fault and pair: the exit status, whether a BVH was written (and its frames), the share of
 frames flagged (any effector not ok in flags.csv), the faults the run named (summary.json) and
 whether one of them names the damaged file, its camera and the injected frames, and the
-character's effectors' median distance to the four-camera reference (bench.video: all four
-cameras, left/right fixed over the take) on the frames kept outside the fault's frames, against
-the clean take's on the same frames. Each run's log is kept in the work folder (--work).
-Targets: every fault but the calibration yields a BVH (a calibration for other cameras can give
-nothing: it stops the run, exit 2, or exits 1); outside
-the fault no effector farther than in the clean take + 5 mm; the message names file, camera and
-frames. The injected frames were chosen on cam01+cam02; cam02+cam04 is held out.
+median distance to the four-camera reference (bench.whole_body.reference_points: all four cameras,
+left/right fixed over the take) on the frames kept outside the fault's frames, against the clean
+take's on the same frames, of the character's effectors (effectors.csv) and of its shoulders,
+elbows, hips and knees (motion.bvh by FK, as bench/whole_body.py reads them). Each run's log is
+kept in the work folder (--work). Targets: every fault but the calibration yields a BVH (a
+calibration for other cameras can give nothing: it stops the run, exit 2, or exits 1); outside
+the fault no effector and no joint farther than in the clean take + 5 mm; the message names
+file, camera and frames. The injected frames were chosen on cam01+cam02; cam02+cam04 is held out.
 
     python bench/faults.py            # prints the table
     python bench/faults.py --write    # ... and writes the "Faults" section of bench/RESULTS.md
@@ -154,9 +155,24 @@ def named_frames(text: str) -> set[int]:
     return out
 
 
-def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: np.ndarray | None) -> dict:
-    """One run's row: what came out, what it said, how far from the four cameras outside the fault."""
+def _medians(d: np.ndarray, outside: np.ndarray) -> list:
+    """Per column of d (T, N) mm: the median over the frames `outside` where it exists (None: none)."""
+    return [float(np.nanmedian(d[outside & np.isfinite(d[:, e]), e])) if np.isfinite(d[outside, e]).any()
+            else None for e in range(d.shape[1])]
+
+
+def _vs_clean(d: np.ndarray, clean: np.ndarray, outside: np.ndarray) -> list:
+    """Per column: the median over the frames outside the fault both runs have, minus the clean take's there."""
+    both = outside[:, None] & np.isfinite(d) & np.isfinite(clean)
+    return [float(np.median(d[both[:, e], e]) - np.median(clean[both[:, e], e])) if both[:, e].any() else None
+            for e in range(d.shape[1])]
+
+
+def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: dict | None) -> dict:
+    """One run's row: what came out, what it said, how far from the four cameras outside the fault.
+    reference: (T, 13, 3) bench.whole_body.POINTS from the four cameras; clean: the clean run's row."""
     from bench.video import read_run_effectors
+    from bench.whole_body import run_joints, without_rigid_motion
     from motion.body.model import rotation_about_y
 
     summary_path = run.out / "summary.json"
@@ -182,26 +198,34 @@ def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: np.ndarray | Non
                 and set(f.frames) <= named_frames(t) for t in lines) if f.name != "clean" else None
     eff = (read_run_effectors(run.out, summary, FRAMES, rotation_about_y(summary.get("heading_deg") or 0.0))
            if summary.get("frames_out") else np.full((FRAMES, 5, 3), np.nan))
-    d = np.linalg.norm(eff - reference, axis=-1) * 1000.0          # (T, 5) mm, NaN where either is missing
+    d = np.linalg.norm(eff - reference[:, :5], axis=-1) * 1000.0     # (T, 5) mm, NaN where either is missing
+    # the joints as bench/whole_body.py reads them: the BVH by FK, the one rigid fit on the effectors removed
+    joints = without_rigid_motion(run_joints(run.out, summary, FRAMES, full=True), reference)
+    dj = np.linalg.norm(joints[:, 5:] - reference[:, 5:], axis=-1) * 1000.0      # (T, 8) mm
     fault_frames = set(f.frames) | (set().union(*(named_frames(t) for t in faults)) if faults else set())
     outside = np.array([i not in fault_frames for i in range(FRAMES)])
     row = {"fault": f.name, "status": run.returncode, "bvh_frames": bvh_frames, "flagged": flagged,
            "faults": faults, "said": lines, "named": named, "outside_frames": int(outside.sum()),
-           "median_mm": [float(np.nanmedian(d[outside & np.isfinite(d[:, e]), e])) if np.isfinite(d[outside, e]).any()
-                         else None for e in range(5)], "distances": d}
+           "median_mm": _medians(d, outside), "joints_mm": _medians(dj, outside),
+           "distances": d, "joint_distances": dj}
     if clean is not None:
-        both = outside[:, None] & np.isfinite(d) & np.isfinite(clean)
-        row["vs_clean_mm"] = [float(np.median(d[both[:, e], e]) - np.median(clean[both[:, e], e]))
-                              if both[:, e].any() else None for e in range(5)]
+        row["vs_clean_mm"] = _vs_clean(d, clean["distances"], outside)
+        row["joints_vs_clean_mm"] = _vs_clean(dj, clean["joint_distances"], outside)
     return row
 
 
 def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT_NAMES, reuse: bool = False) -> dict:
-    from bench.video import demo_cameras, load_demo, stacked, triangulate
-    from bench.video import CAMERAS
+    from bench.video import CAMERAS, demo_cameras, load_demo, stacked, triangulate
+    from bench.whole_body import reference_points
 
-    group, _, tracks, _ = load_demo(demo)
-    reference = triangulate(group, stacked(tracks, CAMERAS), fix=True).points       # the four cameras
+    kept = work / "reference_points.npy"
+    if reuse and kept.exists():
+        reference = np.load(kept)
+    else:
+        group, _, tracks, _ = load_demo(demo)
+        st = stacked(tracks, CAMERAS)
+        reference = reference_points(group, st, triangulate(group, st, fix=True))   # the four cameras, (T, 13, 3)
+        np.save(kept, reference)
     calibration = work / "demo_calibration.yaml"
     demo_cameras(demo)[0].save(calibration)
     out = {"pairs": {}}
@@ -211,7 +235,7 @@ def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT
             run = run_take(fault(name), demo / "videos", calibration, pair, work, reuse=reuse)
             row = score(fault(name), run, reference, clean)
             if name == "clean":
-                clean = row["distances"]
+                clean = row
             rows.append(row)
             print(f"{pair[0]}+{pair[1]} {name}: exit {row['status']}, BVH {row['bvh_frames']} frames, "
                   f"named {row['named']}, {row['faults']}", file=sys.stderr)
@@ -219,46 +243,64 @@ def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT
     return out
 
 
+def _worst(values) -> float | None:
+    vs = [v for v in values or [] if v is not None]
+    return max(vs) if vs else None
+
+
 def targets(row: dict) -> dict:
-    """Per row: BVH (every fault but the calibration), outside the fault within the clean take + 5 mm, named."""
-    worse = [v for v in row.get("vs_clean_mm") or [] if v is not None]
+    """Per row: BVH (every fault but the calibration), outside the fault the effectors and the joints
+    each within the clean take + 5 mm, named."""
     if row["fault"] == "clean":
         return {"bvh": row["bvh_frames"] > 0, "complete": row["status"] == 0 and not row["faults"]}
+    worst = [w for w in (_worst(row.get("vs_clean_mm")), _worst(row.get("joints_vs_clean_mm"))) if w is not None]
     return {"bvh": row["bvh_frames"] > 0 if row["fault"] != "other calibration" else row["bvh_frames"] == 0,
-            "outside": (max(worse) <= TARGET_MM) if worse else row["fault"] == "other calibration",
+            "outside": (max(worst) <= TARGET_MM) if worst else row["fault"] == "other calibration",
             "named": row["named"] in (None, True)}
+
+
+# Why the takes that miss do (written after looking at the runs' per-frame distances, --json).
+WHY = ("Outside the fault's frames the take moves too: the whole-take left/right decision, bone lengths, "
+       "heading and body are estimated from the frames the fault leaves, and MediaPipe's video mode tracks "
+       "the person from frame to frame, so after a frame without a person (or a respawned detector: a new "
+       "tracker) it detects afresh and the later frames' keypoints differ.")
 
 
 def format_section(r: dict, meta: dict) -> str:
     lines = [f"## {SECTION}", "",
              f"{meta['date']}, {meta['machine']}, load {meta['load']}. `python bench/faults.py --write`: each "
              "fault of issue #17 injected into the Pose2Sim demo (100 frames, 60 fps) and run through "
-             "graphs/video.yaml as a user runs it (launch.py; media.damage writes the damaged copies). "
-             f"The injected frames were chosen on {'+'.join(TUNED_PAIR)} (tuned); {'+'.join(HELD_OUT_PAIR)} "
-             "is held out. Distances: the character's effectors (turned back to the lab) to the four-camera "
-             "result (bench/video.py's reference), median over the frames kept outside the fault's frames, "
-             "mm; 'vs clean' the same frames' median minus the clean take's (target <= +5 mm). Exit "
+             "graphs/video.yaml (the full body) as a user runs it (launch.py; media.damage writes the damaged "
+             f"copies). The injected frames were chosen on {'+'.join(TUNED_PAIR)} (tuned); {'+'.join(HELD_OUT_PAIR)} "
+             "is held out. Distances to the four-camera result (bench/whole_body.py's reference: bench/video.py's "
+             "effectors and the limb points with the same left/right fix), median over the frames kept outside "
+             "the fault's frames, mm: the effectors from effectors.csv turned back to the lab; the joints "
+             "(shoulders, elbows, hips, knees) from motion.bvh by FK with the one rigid fit on the effectors "
+             "removed (bench.whole_body.run_joints, without_rigid_motion). 'vs clean' the same frames' median "
+             "minus the clean take's, the worst effector and the worst joint (target <= +5 mm each). Exit "
              "status 0 a complete take, 3 a degraded one, 2 a configuration that cannot fit, 1 nothing came out.",
              "", "| pair | fault | exit | BVH frames | frames flagged | named (file, camera, frames) | "
-             "median mm H/LH/RH/LF/RF | vs clean mm (worst) | targets |", "|---|---|---|---|---|---|---|---|---|"]
+             "effectors mm H/LH/RH/LF/RF | joints mm LS/RS/LE/RE/LH/RH/LK/RK | vs clean mm effectors / joints (worst) "
+             "| targets |", "|---|---|---|---|---|---|---|---|---|---|"]
+
+    def cells(values):
+        return "/".join("-" if v is None else f"{v:.0f}" for v in values)
+
     for pair, rows in r["pairs"].items():
         group = "tuned" if pair == "+".join(TUNED_PAIR) else "held out"
         for row in rows:
-            med = "/".join("-" if v is None else f"{v:.0f}" for v in row["median_mm"])
-            vs = [v for v in row.get("vs_clean_mm") or [] if v is not None]
-            t = targets(row)
-            ok = ", ".join(k for k, v in t.items() if not v)
+            we, wj = _worst(row.get("vs_clean_mm")), _worst(row.get("joints_vs_clean_mm"))
+            vs = "-" if we is None and wj is None else " / ".join("-" if w is None else f"{w:+.1f}" for w in (we, wj))
+            ok = ", ".join(k for k, v in targets(row).items() if not v)
             flagged = "-" if row["flagged"] is None else f"{100 * row['flagged']:.0f} %"
             lines.append(f"| {pair} ({group}) | {row['fault']} | {row['status']} | {row['bvh_frames']} | {flagged} | "
-                         f"{'-' if row['named'] is None else 'yes' if row['named'] else 'no'} | {med} | "
-                         f"{'-' if not vs else f'{max(vs):+.1f}'} | {'met' if not ok else 'missed: ' + ok} |")
-    lines += ["", "Outside the fault's frames the take moves too: the whole-take left/right decision, bone lengths, "
-              "heading and body are estimated from the frames the fault leaves, and MediaPipe's video mode "
-              "tracks the person from frame to frame, so after a frame without a person (or a respawned "
-              "detector: a new tracker) it detects afresh and the later frames' keypoints differ. The two "
-              "misses are that: cam01+cam02's corrupt frame 50 changes the left foot in frames 51-89 "
-              "(off the epipolar line in 6 frames instead of 9, the heading by 4 deg; median +6 mm), "
-              "cam02+cam04's respawned detector the frames after its gap.", "",
+                         f"{'-' if row['named'] is None else 'yes' if row['named'] else 'no'} | "
+                         f"{cells(row['median_mm'])} | {cells(row['joints_mm'])} | {vs} | "
+                         f"{'met' if not ok else 'missed: ' + ok} |")
+    met = sum(not any(not v for v in targets(row).values()) for rows in r["pairs"].values() for row in rows
+              if row["fault"] != "clean")
+    total = sum(row["fault"] != "clean" for rows in r["pairs"].values() for row in rows)
+    lines += ["", f"{met} of {total} faulted runs meet every target. " + (meta.get("why") or WHY), "",
               "What each run said (summary.json's faults, or its one error line):", ""]
     for pair, rows in r["pairs"].items():
         for row in rows:
@@ -277,6 +319,7 @@ def main(argv=None) -> int:
     ap.add_argument("--faults", default=",".join(FAULT_NAMES), help="comma-separated faults to run (clean first)")
     ap.add_argument("--reuse", action="store_true", help="with --work: score the runs already there instead of "
                                                          "running them again (the reference is detected again)")
+    ap.add_argument("--json", help="also write the rows (with the per-frame distances) here")
     ap.add_argument("--runs-load", default="unknown", help="with --reuse: the load while the runs ran (for the section)")
     a = ap.parse_args(argv)
     demo = Path(a.demo)
@@ -294,6 +337,8 @@ def main(argv=None) -> int:
     from bench.video import machine
 
     meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": machine(), "load": load}
+    if a.json:
+        Path(a.json).write_text(json.dumps(r, default=lambda x: np.where(np.isfinite(x), x, None).tolist()))
     results.print_and_write(SECTION, format_section(r, meta), a.write)
     return 0
 
