@@ -117,3 +117,31 @@ def test_bad_input_is_named():
         detect_outliers(t, pos, valid, max_burst=0)
     with pytest.raises(OutlierError, match="floor_m"):
         detect_outliers(t, pos, valid, floor_m=-1)
+
+
+def test_samples_at_the_edges_of_a_long_gap_are_judged_by_their_own_side(shared_data):
+    """The Pose2Sim demo's cam02 + cam04 (MediaPipe, the left/right fix), its shoulders, elbows, hips and
+    knees triangulated as triangulate does: with the person out of view in frames 40-59 (the
+    issue #17 fault "person leaves"), the samples beside the gap are outliers only where they are in
+    the whole take. (A line drawn across the gap set aside hip and knee samples of frames 62-65:
+    the spline then bridged 39 -> 66 through them, 0.1 m from where they were.)"""
+    from motion.capture.pose import left_right_of_views, limb_points, swap_limb_points
+    from tests.demo_data import DEMO_FPS, demo_cameras, demo_points
+
+    views = [1, 3]                                           # cam02, cam04
+    group = demo_cameras(shared_data).subset(["cam02", "cam04"])
+    px, conf, kpx, kconf = (a[views] for a in demo_points(shared_data))
+    lr = left_right_of_views(group, px, conf, kpx, kconf)
+    limb_px, limb_conf = swap_limb_points(*limb_points(px, conf, kpx, kconf), lr.swapped)
+    r = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=15.0)
+    pos = np.where(r.valid[..., None], r.points, np.nan)     # (100, 8, 3)
+    t = np.arange(len(pos)) / DEMO_FPS
+    whole = detect_outliers(t, pos, r.valid)
+    gap = np.zeros(len(t), dtype=bool)
+    gap[40:60] = True
+    cut = detect_outliers(t, np.where(gap[:, None, None], np.nan, pos), r.valid & ~gap[:, None])
+    beside = np.r_[32:40, 60:68]
+    assert r.valid[beside].mean() > 0.8                      # the edges are there to be judged
+    extra = cut[beside] & ~whole[beside]
+    assert not extra.any(), [(int(beside[i]), int(k)) for i, k in zip(*np.nonzero(extra))]
+    assert not cut[gap].any()

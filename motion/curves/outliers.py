@@ -8,6 +8,8 @@ blob produces bursts of several consecutive wrong frames, so the reference must 
 1. A running repeated-median line over ``4 * max_burst + 1`` valid samples (two bursts in one
    window are still less than half of it) gives a first reference that bursts cannot drag and
    that follows a moving effector without lag; samples far from it are set aside.
+   The line is drawn within each piece of the track between gaps longer than ``max_gap_s``, so
+   the samples at the edge of a long gap are judged by their own side of it.
 2. A smoothing cubic spline (cut-off ``reference_cutoff_hz``, :mod:`motion.curves.splines`) is fitted
    to the samples not set aside and every valid sample is tested against it again, so samples
    the first reference set aside wrongly come back, and bursts it missed show up.
@@ -133,8 +135,16 @@ def _detect_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cutoff_
         return (scaled > n_sigma) & (metres > floor_m)
 
     # 1. running repeated-median line over the valid samples only (a window wide enough that
-    #    two bursts in it are still fewer than half its samples).
+    #    two bursts in it are still fewer than half its samples), within each piece of the track
+    #    between gaps longer than max_gap_s: a line drawn across such a gap (the person out of
+    #    view, a camera or its detector down) joins motion it knows nothing of, and the samples at
+    #    the gap's edges would be set aside for not lying on it. A piece too short to tell a burst
+    #    in alone keeps the line through its neighbours.
     reference = running_repeated_median(t, x, 2 * max_burst)
+    for seg in valid_segments(t, np.ones(t.size, dtype=bool), max_gap_s):
+        if 0 < seg[0] or seg[-1] < t.size - 1:
+            if seg.size >= 2 * max_burst + 3:
+                reference[seg] = running_repeated_median(t[seg], x[seg], 2 * max_burst)
     outlier = classify(x - reference, np.ones(idx.size, dtype=bool))
 
     # 2. spline reference from the inliers; re-test every sample.
