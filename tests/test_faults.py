@@ -149,3 +149,58 @@ def test_view_faults_name_each_camera_s_runs_and_the_frames_neither_saw():
     assert view_faults([0, 1], ["no person"] * 2, ["no person"] * 2) == []     # nobody ever: not a fault, nothing
     assert commonest_reasons({"right: no person": 60, "ok": 0, "off epipolar line": 3}) == \
         "right: no person 60, off epipolar line 3"
+
+
+def _whole_take_fails():
+    """The triangulate node whose whole-take step (the left/right decision and bone lengths over the
+    take) fails as a singular fit does, before any frame is out (the node process imports it by name:
+    tests.test_faults:TriangulateWholeTakeFails)."""
+    import numpy as np
+
+    from nodes.triangulate import Triangulate
+
+    class TriangulateWholeTakeFails(Triangulate):
+        def _publish_take(self) -> None:
+            self.take = None
+            raise np.linalg.LinAlgError("SVD did not converge")
+
+    return TriangulateWholeTakeFails
+
+
+TriangulateWholeTakeFails = _whole_take_fails()
+
+
+def test_triangulate_falls_back_to_frame_by_frame_when_the_whole_take_fails_and_says_so(shared_data, tmp_path):
+    """Offline stages that cannot do their whole-clip work fall back to their frame-by-frame form and
+    say so (issue #17): cam01 + cam02's MediaPipe keypoints of the demo's 100 frames into triangulate
+    (graphs/video.yaml's parameters) whose whole-take step raises. Every frame comes out, triangulated
+    by the live form about as often as the whole take triangulates them, and the fault names why."""
+    import numpy as np
+
+    from bus.graph import load_graph
+    from bus.harness import feed_edge, run_isolated
+    from tests.demo_data import demo_cameras, demo_tracks
+    from tests.test_whole_body_edges import GRAPH, camera_messages
+
+    tracks = demo_tracks(shared_data)
+    calib = tmp_path / "calib.yaml"
+    demo_cameras(shared_data).save(calib)
+    params = {"calibration": str(calib), "cameras": ["cam01", "cam02"]}
+    messages = {"left": camera_messages(tracks["cam01"], "left"), "right": camera_messages(tracks["cam02"], "right")}
+    whole = feed_edge(GRAPH, "triangulate", messages, params=params, timeout_s=180)
+    assert whole.returncode == 0, whole.log[-3000:]
+    node = load_graph(GRAPH).nodes["triangulate"]
+    topics = {i: s.topic for i, s in node.inputs.items()}
+    feed = [(topics[side], m) for side in ("left", "right") for m in messages[side]]
+    run = run_isolated("tests.test_faults:TriangulateWholeTakeFails", "triangulate", {**node.params, **params},
+                       feed, topics, timeout_s=180)
+    assert run.returncode == 0, run.log[-3000:]
+    assert "fault: the whole-take left/right decision and bone lengths failed (LinAlgError: SVD did not " \
+           "converge); the 100 frames are triangulated frame by frame instead" in run.log, run.log[-3000:]
+    for out in ("effectors", "keypoints"):
+        assert sum(len(m.stamps) for m in run.outputs[out]) == 100
+    stamps = np.concatenate([m.stamps for m in run.outputs["effectors"]])
+    np.testing.assert_allclose(stamps, np.arange(100) / 60.0)
+    valid = np.concatenate([m.valid for m in run.outputs["effectors"]]).sum(axis=0)
+    valid_whole = np.concatenate([m.valid for m in whole.outputs["effectors"]]).sum(axis=0)
+    assert (valid >= 0.8 * valid_whole).all() and valid.sum() > 300, (valid, valid_whole)
