@@ -199,11 +199,13 @@ def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: dict | None) -> 
     eff = (read_run_effectors(run.out, summary, FRAMES, rotation_about_y(summary.get("heading_deg") or 0.0))
            if summary.get("frames_out") else np.full((FRAMES, 5, 3), np.nan))
     d = np.linalg.norm(eff - reference[:, :5], axis=-1) * 1000.0     # (T, 5) mm, NaN where either is missing
-    # the joints as bench/whole_body.py reads them: the BVH by FK, the one rigid fit on the effectors removed
-    joints = without_rigid_motion(run_joints(run.out, summary, FRAMES, full=True), reference)
-    dj = np.linalg.norm(joints[:, 5:] - reference[:, 5:], axis=-1) * 1000.0      # (T, 8) mm
     fault_frames = set(f.frames) | (set().union(*(named_frames(t) for t in faults)) if faults else set())
     outside = np.array([i not in fault_frames for i in range(FRAMES)])
+    # the joints as bench/whole_body.py reads them: the BVH by FK, the one rigid fit on the effectors
+    # removed, fitted on the frames scored (outside the fault: the bridge through it is not what is measured)
+    joints = np.where(outside[:, None, None], run_joints(run.out, summary, FRAMES, full=True), np.nan)
+    joints = without_rigid_motion(joints, reference)
+    dj = np.linalg.norm(joints[:, 5:] - reference[:, 5:], axis=-1) * 1000.0      # (T, 8) mm
     row = {"fault": f.name, "status": run.returncode, "bvh_frames": bvh_frames, "flagged": flagged,
            "faults": faults, "said": lines, "named": named, "outside_frames": int(outside.sum()),
            "median_mm": _medians(d, outside), "joints_mm": _medians(dj, outside),
@@ -276,7 +278,7 @@ def format_section(r: dict, meta: dict) -> str:
              "effectors and the limb points with the same left/right fix), median over the frames kept outside "
              "the fault's frames, mm: the effectors from effectors.csv turned back to the lab; the joints "
              "(shoulders, elbows, hips, knees) from motion.bvh by FK with the one rigid fit on the effectors "
-             "removed (bench.whole_body.run_joints, without_rigid_motion). 'vs clean' the same frames' median "
+             "of the frames scored removed (bench.whole_body.run_joints, without_rigid_motion). 'vs clean' the same frames' median "
              "minus the clean take's, the worst effector and the worst joint (target <= +5 mm each). Exit "
              "status 0 a complete take, 3 a degraded one, 2 a configuration that cannot fit, 1 nothing came out.",
              "", "| pair | fault | exit | BVH frames | frames flagged | named (file, camera, frames) | "
