@@ -36,10 +36,10 @@ partner frame"), counted and reported.
 
 Several people (detectors with `people` > 1, CameraKeypoints' `people_*`): each frame's people are
 matched across the two views and one actor is followed through the take
-(motion.capture.people.ActorFollower): the most central and largest at the first frame seen by
-both cameras, or `person` (an index into the people listed in the log then, or "x,y", a position in
-the left image); a `person` that matches no one stops the node at that frame (exit 2), naming
-whom it found. A frame whose actor is lost or ambiguous is missing in both views (other person,
+(motion.capture.people.ActorFollower.hold): the most central and largest over the first 10 frames
+seen by both cameras (those frames wait for the choice, then go out in order), or `person` (an
+index into the people listed in the log then, or "x,y", a position in the left image at the first
+of them); a `person` that matches no one stops the node there (exit 2), naming whom it found. A frame whose actor is lost or ambiguous is missing in both views (other person,
 ambiguous), counted and logged at the end; a bystander never becomes the actor.
 
 The calibration (`calibration`) is read at the first pair, so a synthetic capture can write it in
@@ -194,6 +194,8 @@ class Triangulate(Node):
             self.take = None                            # left_right_window 0: every frame, held to the end
             self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
             self.follower = None                        # several people: motion.capture.people.ActorFollower
+            self.waiting: list[tuple[int, dict]] = []   # frames waiting for the actor's choice (in order)
+            self.actor_listed = False                   # the people found at the start logged
             self.sources: dict[str, str] = {}           # each camera's video (CameraKeypoints.source)
             self.view_missing: list[tuple] = []         # (frame, left's, right's whole-view reason or "")
             self.detectors = None
@@ -337,34 +339,79 @@ class Triangulate(Node):
             del self.pending[idx]
             self._publish_pose(idx, got)
 
-    def _follow_actor(self, idx: int, got: dict) -> dict:
-        """Several people in both views: each view's row replaced by the actor's (or all missing, why)."""
-        from motion.capture.people import ActorFollower, PersonChoiceError, actor_results
+    def _follow_actor(self, idx: int, got: dict) -> list[tuple[int, dict]]:
+        """Several people in both views: each view's row replaced by the actor's (or all missing, why).
+        The actor is chosen over the first frames (ActorFollower.hold): until then frames wait here,
+        and they come out, in order, once it is chosen ([(frame, views)] of the frames out now)."""
+        from motion.capture.people import ActorFollower, PersonChoiceError
 
-        if self.fatal is not None or len(got) < 2 or got["left"]["people"] is None or got["right"]["people"] is None:
-            return got
-        if self.follower is None:
+        people = self.fatal is None and len(got) == 2 and got["left"]["people"] is not None \
+            and got["right"]["people"] is not None
+        if people and self.follower is None:
             self.follower = ActorFollower(self.calib, self.p["person"], self.p["max_epipolar_px"],
                                           self.p["max_reprojection_px"])
+        if self.follower is None or not (people or self.waiting):
+            return [(idx, got)]
+        self.waiting.append((idx, got))
+        if not people:
+            return []
         try:
-            choice = self.follower.push(idx, got["left"]["people"], got["right"]["people"])
+            decided = dict(self.follower.hold(idx, got["left"]["people"], got["right"]["people"]))
         except PersonChoiceError as e:
-            self.fatal = f"parameter {e}"
-            self.log.error("cannot follow the actor: %s", self.fatal)
-            self.report("failed", reason=self.fatal)
-            self.stopping = True
-            return got
-        if self.follower.start_frame == idx and choice.pair is not None:
-            self.log.info("frame %d: people seen by both cameras: %s; following %s", idx, self.follower.listing,
-                          self.p["person"] or "0 (the most central and largest)")
-        views = {}
-        for side, r in zip(("left", "right"), actor_results(got["left"]["people"], got["right"]["people"], choice)):
-            views[side] = {**got[side], "px": r.effectors_px, "conf": r.effectors_conf, "reason": r.effectors_reason,
-                           "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
-        return views
+            self._person_matches_no_one(e)
+            return []
+        return self._actor_views(decided)
+
+    def _release_actor(self) -> list[tuple[int, dict]]:
+        """At the end of the take: the frames still waiting for the actor's choice, chosen over them."""
+        from motion.capture.people import PersonChoiceError
+
+        if self.follower is None or not self.waiting:
+            return []
+        try:
+            decided = dict(self.follower.release())
+        except PersonChoiceError as e:
+            self._person_matches_no_one(e)
+            return []
+        return self._actor_views(decided, everything=True)
+
+    def _person_matches_no_one(self, e) -> None:
+        self.fatal = f"parameter {e}"
+        self.log.error("cannot follow the actor: %s", self.fatal)
+        self.report("failed", reason=self.fatal)
+        self.stopping = True
+        self.waiting = []
+
+    def _actor_views(self, decided: dict, everything: bool = False) -> list[tuple[int, dict]]:
+        """The waiting frames out, in order, up to the last one `decided` ({frame: ActorChoice}) covers
+        (frames without people among them as they are); each decided frame's views the actor's."""
+        from motion.capture.people import actor_results
+
+        last = max(decided) if decided else -1
+        out = []
+        while self.waiting and (everything or self.waiting[0][0] <= last):
+            idx, got = self.waiting.pop(0)
+            choice = decided.get(idx)
+            if choice is None:
+                out.append((idx, got))
+                continue
+            if choice.pair is not None and not self.actor_listed:
+                self.actor_listed = True
+                self.log.info("frame %d: people seen by both cameras: %s; following %s", idx, self.follower.listing,
+                              self.p["person"] or "0 (the most central and largest over the first frames)")
+            views = {}
+            for side, r in zip(("left", "right"), actor_results(got["left"]["people"], got["right"]["people"],
+                                                                choice)):
+                views[side] = {**got[side], "px": r.effectors_px, "conf": r.effectors_conf,
+                               "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
+            out.append((idx, views))
+        return out
 
     def _publish_pose(self, idx: int, got: dict) -> None:
-        got = self._follow_actor(idx, got)
+        for idx, got in self._follow_actor(idx, got):
+            self._publish_followed(idx, got)
+
+    def _publish_followed(self, idx: int, got: dict) -> None:
         if self.fatal is not None:
             return
         if self.take is not None:
@@ -572,6 +619,8 @@ class Triangulate(Node):
     def on_end(self) -> None:
         if getattr(self, "pose", False) and self.fatal is None and self.calib is not None:
             self._flush(everything=True)
+            for idx, got in self._release_actor():
+                self._publish_followed(idx, got)
             if self.take is not None and self.fatal is None:
                 self._publish_take_or_frames()
             if self.follower is not None:

@@ -143,6 +143,43 @@ def test_person_selects_the_other_one_by_index_or_position_and_a_bad_one_names_w
     assert f.push(1, *frames[1]).left == 1 and f.start_frame == 1
 
 
+def test_actor_chosen_over_the_first_frames_not_one_where_a_bystander_looks_bigger():
+    """A bystander who, at the first frame only, is nearer the cameras' centre line and larger than the
+    actor: `push` alone takes them there; `hold` chooses over the first 10 frames and takes the actor,
+    the frames held until then coming out together, in order."""
+    group, frames, centres = _take(30)
+    closer = BODY_XYZ * [1.3, 1.3, 1.3] + [-0.3, -0.5, 0]          # frame 0: a larger someone at the centre
+    first = [frames[0][0], frames[0][1]]
+    for v in range(2):
+        people = _view(group, [BODY_XYZ + [-0.3, 0, 0], closer], v)
+        first[v] = people
+    frames = [tuple(first)] + frames[1:]
+    assert ActorFollower(group).push(0, *frames[0]).left == 1          # one frame decides: the bystander
+    f = ActorFollower(group, choose_frames=10)
+    out = [f.hold(t, *lr) for t, lr in enumerate(frames)]
+    assert all(o == [] for o in out[:9]) and [t for t, _ in out[9]] == list(range(10))
+    assert all(len(o) == 1 and o[0][0] == t for t, o in enumerate(out[10:], 10))
+    choices = dict(c for o in out for c in o)
+    for t in (0, 5, 15, 25):
+        assert choices[t].status in (ACTOR, LOST) and choices[t].left in (0, None), t
+    assert choices[0].status == ACTOR and np.linalg.norm(choices[0].pair.centre - centres[0]) < 0.01
+    assert f.listing.startswith("0: left box") and "prominence" in f.listing and f.start_frame == 0
+    # the index names the list over the first frames; a bad one names who was found, and over which frames
+    # (over frames 0-9: the actor, the bystander 1.6 m away seen from frame 1 on, the larger one of frame 0)
+    f = ActorFollower(group, "1")
+    got = [c for t in range(10) for _, c in f.hold(t, *frames[t])]
+    assert got[0].status == NOT_CHOSEN and all(c.status == ACTOR and c.left == 1 for c in got[1:])
+    assert "1: left box" in f.listing and "(from frame 1)" in f.listing.split("; ")[1]
+    with pytest.raises(PersonChoiceError, match=r"person=3: frame 0.* has 3 \(0: left box .*; 1: left box.*; "
+                                                 r"2: left box.*\) over frames 0-9"):
+        f = ActorFollower(group, "3")
+        for t in range(10):
+            f.hold(t, *frames[t])
+    # a take shorter than the choice's frames: chosen over what there is, at its end
+    f = ActorFollower(group)
+    assert f.hold(0, *frames[1]) == [] and [(t, c.status) for t, c in f.release()] == [(0, ACTOR)]
+
+
 # ---- the demo (../shared/data/pose2sim_demo) ------------------------------------------------------
 
 FRAMES = 30
@@ -199,6 +236,44 @@ def test_demo_composited_side_by_side_the_pasted_person_never_the_actor(shared_d
     # Whom MediaPipe's single person takes on these canvases (what the pair would have triangulated).
     single = detect_images(composited_frames(shared_data, "cam01", "cam03", n), PoseDetector(max_jump=0))
     assert np.isfinite(single.keypoints_px).any()
+
+
+def test_demo_the_actor_chosen_over_the_first_frames_though_a_view_misses_them_at_the_first(shared_data):
+    # The demo's cam01 + cam02 (the woman at the back of the room in both), and the composited takes
+    # (cam01|cam03, cam02|cam04). At frame 0 the left view's detector misses the actor (their row taken
+    # out): the only pair there is the woman, whom a choice made at one frame takes for the whole take.
+    # Chosen over the first 10 frames (hold) it is the actor, the woman a bystander; on the composited
+    # takes the pasted person is never the actor either.
+    from tests.demo_data import demo_cameras
+    from tests.people_data import composited_pair, composited_people, demo_people
+
+    n = 20
+    left, right = list(demo_people(shared_data, "cam01", FRAMES)), demo_people(shared_data, "cam02", FRAMES)
+    group = demo_cameras(shared_data).subset(["cam01", "cam02"])
+    ref = ActorFollower(group)
+    actor = [ref.push(t, left[t], right[t]) for t in range(n)]
+    assert all(c.status == ACTOR for c in actor)
+    keep = [i for i in range(len(left[0])) if i != actor[0].left]
+    v = left[0]
+    left[0] = ViewPeople(v.boxes[keep], v.keypoints_px[keep], v.keypoints_conf[keep], v.keypoints_reason[keep],
+                         v.width, v.height)
+    one = ActorFollower(group)
+    taken = [one.push(t, left[t], right[t]) for t in range(n)]
+    assert all(c.status == ACTOR and np.linalg.norm(c.pair.centre - a.pair.centre) > 2.0    # the woman throughout
+               for c, a in zip(taken, actor))
+    f = ActorFollower(group)
+    got = dict(c for t in range(n) for c in f.hold(t, left[t], right[t]))
+    assert sorted(got) == list(range(n))
+    assert got[0].status == NOT_CHOSEN                     # the actor is in one view only there
+    for t in range(1, n):
+        assert got[t].status == ACTOR and np.linalg.norm(got[t].pair.centre - actor[t].pair.centre) < 0.01, t
+    assert f.listing.startswith("0: left box") and len(f.bystanders) == 1
+    left, right = composited_people(shared_data, "cam01", "cam03", n), composited_people(shared_data, "cam02",
+                                                                                          "cam04", n)
+    f = ActorFollower(composited_pair(shared_data, "cam01", "cam02", left[0].width))
+    got = dict(c for t in range(n) for c in f.hold(t, left[t], right[t]))
+    assert all(got[t].status == ACTOR and left[t].boxes[got[t].left][2] < 1080 and
+               right[t].boxes[got[t].right][2] < 1080 for t in range(n))
 
 
 def test_video_graph_follows_the_actor_on_composited_takes_and_a_person_matching_no_one_stops_it(shared_data, tmp_path):

@@ -20,9 +20,13 @@ may follow someone else. This module owns the three steps that make a take follo
    triangulated (motion.capture.multiview.CameraGroup: the torso's centre, with the median
    reprojection error).
 3. `ActorFollower`: over time, the actor is the pair whose torso centre is where the actor's was
-   (within `gate_m` plus `step_m` a frame since last seen); chosen at the first frame with a pair,
-   the most central and largest by default (`person`: an index into the list of that frame, sorted
-   so, or an image position "x,y" in the left view inside a person's box). A frame with no pair near
+   (within `gate_m` plus `step_m` a frame since last seen); chosen over the first `choose_frames`
+   frames with a pair (`hold`: the frames wait for the choice), the most central and largest over
+   them by default — each person followed through those frames in both views at once (a pair), their
+   mean prominence, a frame they are not seen in counting 0, so one frame where a bystander happens
+   to look bigger does not decide — (`person`: an index into that list, or an image position "x,y"
+   in the left view inside a person's box at the first of those frames); `push` alone chooses at
+   the first frame. A frame with no pair near
    the actor is `lost`; two pairs near it within `ambiguity_m` of each other, `ambiguous`; a pair
    that was seen apart from the actor (a bystander, remembered with its position) never becomes the
    actor, even after the actor was lost.
@@ -333,14 +337,18 @@ def parse_person(person) -> int | tuple[float, float]:
                             f"left-image position 'x,y' in px")
 
 
-def describe_pairs(pairs: Sequence[ViewPair], left: ViewPeople, right: ViewPeople) -> str:
-    """'0: left box (x0,y0)-(x1,y1) px, right box ..., at (x, y, z) m; 1: ...' for logs and errors."""
+def describe_pair(n: int, p: ViewPair, left: ViewPeople, right: ViewPeople) -> str:
+    """'N: left box (x0,y0)-(x1,y1) px, right box ..., at (x, y, z) m' for logs and errors."""
     def box(b):
         return f"({b[0]:.0f},{b[1]:.0f})-({b[2]:.0f},{b[3]:.0f})"
 
-    return "; ".join(f"{n}: left box {box(left.boxes[p.left])} px, right box {box(right.boxes[p.right])} px, at "
-                     f"({p.centre[0]:.2f}, {p.centre[1]:.2f}, {p.centre[2]:.2f}) m" for n, p in enumerate(pairs)) \
-        or "no one seen by both cameras"
+    return (f"{n}: left box {box(left.boxes[p.left])} px, right box {box(right.boxes[p.right])} px, at "
+            f"({p.centre[0]:.2f}, {p.centre[1]:.2f}, {p.centre[2]:.2f}) m")
+
+
+def describe_pairs(pairs: Sequence[ViewPair], left: ViewPeople, right: ViewPeople) -> str:
+    """'0: left box (x0,y0)-(x1,y1) px, right box ..., at (x, y, z) m; 1: ...' for logs and errors."""
+    return "; ".join(describe_pair(n, p, left, right) for n, p in enumerate(pairs)) or "no one seen by both cameras"
 
 
 # ActorFollower statuses of a frame.
@@ -378,7 +386,13 @@ class ActorFollower:
 
     def __init__(self, group, person="", max_epipolar_px: float = 30.0,
                  max_reprojection_px: float = 15.0, gate_m: float = 0.35, step_m: float = 0.05,
-                 max_gate_m: float = 1.0, ambiguity_m: float = 0.25, bystander_m: float = 0.4):
+                 max_gate_m: float = 1.0, ambiguity_m: float = 0.25, bystander_m: float = 0.4,
+                 choose_frames: int = 10):
+        if int(choose_frames) != choose_frames or choose_frames < 1:
+            raise ValueError(f"choose_frames must be a whole number of frames >= 1, got {choose_frames!r}")
+        self.choose_frames = int(choose_frames)
+        self.held: list[tuple] = []       # (frame, left, right, pairs) waiting for the choice (`hold`)
+        self.chosen: tuple[int, np.ndarray] | None = None           # (frame, torso centre) chosen over them
         self.group = group
         self.person = parse_person(person)
         self.max_epipolar_px, self.max_reprojection_px = float(max_epipolar_px), float(max_reprojection_px)
@@ -391,21 +405,84 @@ class ActorFollower:
         self.start_frame = -1
         self.counts = {ACTOR: 0, LOST: 0, AMBIGUOUS_ACTOR: 0, NOT_CHOSEN: 0}
 
+    def _pairs(self, left: ViewPeople, right: ViewPeople) -> list[ViewPair]:
+        # One pair per person (the most consistent first): a phantom pair, one view's person matched
+        # with another person in the other view, gives way to their true pairs.
+        return one_to_one([p for p in view_pairs(self.group, left, right, self.max_epipolar_px,
+                                                 self.max_reprojection_px) if np.isfinite(p.centre).all()])
+
+    def hold(self, frame: int, left: ViewPeople, right: ViewPeople) -> list[tuple[int, ActorChoice]]:
+        """`push` with the actor chosen over the first `choose_frames` frames with a pair: until
+        then the frames are held (nothing returned); then the actor is chosen over them and every
+        held frame is followed and returned, [(frame, ActorChoice)] in order; after that each frame
+        is returned as it comes. `release` gives what is still held at the end of a take."""
+        if self.centre is not None or self.chosen is not None and not self.held:
+            return [(frame, self.push(frame, left, right))]
+        self.held.append((frame, left, right, self._pairs(left, right)))
+        return self.release() if sum(bool(h[3]) for h in self.held) >= self.choose_frames else []
+
+    def release(self) -> list[tuple[int, ActorChoice]]:
+        """The held frames (`hold`) followed, the actor chosen over them (none with a pair: all not chosen)."""
+        held, self.held = self.held, []
+        if any(h[3] for h in held):
+            self._choose_over(held)
+        return [(f, self.push(f, lv, rv)) for f, lv, rv, _ in held]
+
+    def _choose_over(self, frames) -> None:
+        """The actor over `frames` [(frame, left, right, their pairs)]: each person's pairs followed
+        through them (the nearest within the actor's gate, greedily, the most prominent first),
+        listed by their mean prominence over the frames with a pair; `person` picks from the list."""
+        tracks: list[dict] = []        # {"first": (frame, pair, left, right), "centre", "last", "score"}
+        with_pairs = 0
+        for frame, left, right, pairs in frames:
+            with_pairs += bool(pairs)
+            used: set[int] = set()
+            for p in sorted(pairs, key=lambda p: -p.prominence):
+                gate = {k: min(self.max_gate_m, self.gate_m + self.step_m * (frame - tr["last"] - 1))
+                        for k, tr in enumerate(tracks) if k not in used}
+                near = [(float(np.linalg.norm(p.centre - tracks[k]["centre"])), k) for k in gate
+                        if np.linalg.norm(p.centre - tracks[k]["centre"]) <= gate[k]]
+                if near:
+                    k = min(near)[1]
+                    tracks[k].update(centre=p.centre, last=frame, score=tracks[k]["score"] + p.prominence)
+                else:
+                    k = len(tracks)
+                    tracks.append({"first": (frame, p, left, right), "centre": p.centre, "last": frame,
+                                   "score": p.prominence})
+                used.add(k)
+        tracks.sort(key=lambda tr: -tr["score"])
+        start = min(tr["first"][0] for tr in tracks)
+        self.listing = "; ".join(
+            describe_pair(n, *tr["first"][1:]) + (f" (from frame {tr['first'][0]})" if tr["first"][0] != start else "")
+            + f", prominence {tr['score'] / with_pairs:.2f}" for n, tr in enumerate(tracks))
+        left = next(lv for f, lv, _, _ in frames if f == start)
+        actor = self._pick(start, [tr["first"][1] for tr in tracks], left,
+                           f" over frames {frames[0][0]}-{frames[-1][0]}",
+                           [tr["first"][0] == start for tr in tracks])
+        self.chosen = next((tr["first"][0], tr["first"][1].centre) for tr in tracks if tr["first"][1] is actor)
+
     def _choose(self, frame: int, pairs: list[ViewPair], left: ViewPeople, right: ViewPeople) -> ViewPair:
         listed = sorted(one_to_one(pairs), key=lambda p: -p.prominence)
         self.listing = describe_pairs(listed, left, right)
+        return self._pick(frame, listed, left)
+
+    def _pick(self, frame: int, listed: list[ViewPair], left: ViewPeople, over: str = "",
+              at_frame: Sequence[bool] | None = None) -> ViewPair:
+        """`person`'s pick from `listed` (frame: the first with a pair, `left` its left view; at_frame:
+        which of `listed` are of that frame, the ones a left-image position can name)."""
         self.start_frame = frame
         if isinstance(self.person, int):
             if self.person < len(listed):
                 return listed[self.person]
             raise PersonChoiceError(f"person={self.person}: frame {frame}, the first with someone seen by both "
-                                    f"cameras, has {len(listed)} ({self.listing})")
+                                    f"cameras, has {len(listed)} ({self.listing}){over}")
         x, y = self.person
-        inside = [p for p in listed if left.boxes[p.left][0] <= x <= left.boxes[p.left][2]
+        inside = [p for p, here in zip(listed, at_frame or [True] * len(listed)) if here
+                  and left.boxes[p.left][0] <= x <= left.boxes[p.left][2]
                   and left.boxes[p.left][1] <= y <= left.boxes[p.left][3]]
         if not inside:
             raise PersonChoiceError(f"person={x:g},{y:g}: no one's box in the left image holds that position at "
-                                    f"frame {frame}, the first with someone seen by both cameras ({self.listing})")
+                                    f"frame {frame}, the first with someone seen by both cameras ({self.listing}){over}")
         return min(inside, key=lambda p: np.prod(left.boxes[p.left][2:] - left.boxes[p.left][:2]))
 
     def _bystander_of(self, p: ViewPair, frame: int) -> _Bystander | None:
@@ -429,15 +506,20 @@ class ActorFollower:
                 self.bystanders.append(_Bystander(p.centre, frame))
 
     def push(self, frame: int, left: ViewPeople, right: ViewPeople) -> ActorChoice:
-        # One pair per person (the most consistent first): a phantom pair, one view's person matched
-        # with another person in the other view, gives way to their true pairs.
-        pairs = one_to_one([p for p in view_pairs(self.group, left, right, self.max_epipolar_px,
-                                                  self.max_reprojection_px) if np.isfinite(p.centre).all()])
+        pairs = self._pairs(left, right)
         if self.centre is None:
-            if not pairs:
+            if self.chosen is not None:         # chosen over the first frames (`hold`): from its first frame
+                start, centre = self.chosen
+                actor = min(pairs, key=lambda p: np.linalg.norm(p.centre - centre)) if frame >= start and pairs \
+                    else None
+                if actor is None:
+                    self.counts[NOT_CHOSEN] += 1
+                    return ActorChoice(None, None, NOT_CHOSEN)
+            elif not pairs:
                 self.counts[NOT_CHOSEN] += 1
                 return ActorChoice(None, None, NOT_CHOSEN)
-            actor = self._choose(frame, pairs, left, right)
+            else:
+                actor = self._choose(frame, pairs, left, right)
             self._take(frame, actor, pairs)
             return ActorChoice(actor.left, actor.right, ACTOR, actor)
         gate = min(self.max_gate_m, self.gate_m + self.step_m * max(0, frame - self.last_frame - 1))
