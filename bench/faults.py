@@ -261,11 +261,31 @@ def targets(row: dict) -> dict:
             "named": row["named"] in (None, True)}
 
 
-# Why the takes that miss do (written after looking at the runs' per-frame distances, --json).
-WHY = ("Outside the fault's frames the take moves too: the whole-take left/right decision, bone lengths, "
-       "heading and body are estimated from the frames the fault leaves, and MediaPipe's video mode tracks "
-       "the person from frame to frame, so after a frame without a person (or a respawned detector: a new "
-       "tracker) it detects afresh and the later frames' keypoints differ.")
+# Why the takes that miss do: looked at on the runs' per-frame distances (--json) and on the graph's
+# stages fed the demo's own keypoints with the fault's frames taken out (bus.harness.feed_edge), which
+# tells the detector's part from the pipeline's. Written for the run of 2026-12-21 14:31-14:39.
+WHY = ("Why the misses miss (per-frame distances of the runs, --json, and the graph's stages fed the demo's "
+       "own keypoints with the fault's frames taken out, which tells the detector's part from the pipeline's): "
+       "(1) the detector: MediaPipe's video mode follows the person from the previous frame's landmarks, and "
+       "after frames without a person (black or noisy frames, a respawned detector) it detects afresh and its "
+       "keypoints differ from the clean take's for about 45 frames (cam02 after the black frames 30-35: 3-40 px, "
+       "against 1-2 px before them from the re-encoding alone), so cam01+cam02 'frames dropped' has its left hip "
+       "20-67 mm farther in frames 40-47 and 56-58; fed the same keypoints with frames 30-35 gone, the stages "
+       "move the joints there by under 25 mm. (2) whole-take estimates from the frames the fault leaves: "
+       "cam01+cam02 'camera stops' (60 frames) has its head height 1.509 m against 1.556 and its heading -85 "
+       "deg against -94, the head effector +5.2 mm; the outlier filter's noise scale is one per track over the "
+       "take, so a few samples near its threshold flip far from the fault. The two held-out misses are at "
+       "+5.0 and +5.2 mm. The respawned detector's gap is not the same from run to run (17-34 frames here); "
+       "one longer than the spline's max_gap_s (0.5 s) is not bridged. Fixed for this run: the outlier "
+       "filter's first reference line was drawn across gaps longer than its max_gap_s, so the samples at the "
+       "edge of a long gap were set aside (cam02+cam04 with frames 40-59 gone, the same keypoints: hip and knee "
+       "samples 62-65 rejected, the spline's bridge through them 0.1-0.17 m off; now judged by their own side); "
+       "on these runs that is within the run-to-run spread (the same runs before the fix, measured the same "
+       "way: 8 of 12 met, cam02+cam04 'detector killed' +6.8 mm with a 26-frame gap, cam01+cam02 +2.7). The "
+       "joints' rigid fit is made on the frames scored: made over every frame (the first version of this "
+       "section's code) the spline's bridge through a fault (up to 0.2 m from the reference) dragged it and "
+       "every frame with it (an earlier run with the fix: cam02+cam04 'person leaves' +11.2 mm and 'detector "
+       "killed' +15.9 so, +4.0 and +4.5 with the fit on the frames scored).")
 
 
 def format_section(r: dict, meta: dict) -> str:
