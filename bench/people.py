@@ -126,8 +126,9 @@ def score(demo: Path, take, views) -> dict:
     f = ActorFollower(group)
     T = len(L["people"])
     followed = bystander = single_wrong = 0
-    for t in range(T):
-        c = f.push(t, L["people"][t], R["people"][t])
+    # As nodes/triangulate follows: the actor chosen over the first frames (hold), then frame by frame.
+    choices = [got for t in range(T) for got in f.hold(t, L["people"][t], R["people"][t])] + f.release()
+    for t, c in choices:
         if c.status == ACTOR:
             ok = _is_actor(L["people"][t].boxes[c.left], L["truth"][t], L["own_width"]) and \
                 _is_actor(R["people"][t].boxes[c.right], R["truth"][t], R["own_width"])
