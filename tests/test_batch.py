@@ -17,7 +17,7 @@ import pytest
 pytest.importorskip("distributed", reason="the batch extra (dask[distributed]) is not installed")
 
 from tests.conftest import free_base_port  # noqa: E402
-from tools.batch import LoopbackCluster, SessionError, check_settings, find_takes  # noqa: E402
+from tools.batch import OUTPUT_PARAM, LoopbackCluster, SessionError, check_settings, find_takes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
@@ -248,3 +248,31 @@ def test_a_video_take_of_a_four_camera_calibration_names_its_pair(tmp_path, shar
     (tmp_path / "s" / "session.yaml").write_text("takes:\n  lab: {cameras: [cam05, cam03]}\n")
     with pytest.raises(SessionError, match="cam05 is none"):
         find_takes(tmp_path / "s")
+
+
+def test_a_trc_take_from_a_real_clip_gives_what_launch_py_gives(tmp_path, mocap_clips):
+    """A Pose2Sim-style TRC (HALPE markers, mm, Z up) of a shared mocap clip's points as a take: the
+    batch routes it to graphs/positions.yaml and its outputs are launch.py's on the same file."""
+    from motion.formats.bvh import clip_effector_tracks, parse_bvh
+    from tests.test_keypoint_inputs import halpe_markers, pose2sim_trc
+
+    clip = next(p for p in mocap_clips if p.name == "xia_neutral_walk_01.bvh")
+    points = clip_effector_tracks(parse_bvh(clip.read_text(), clip.name)).keypoints()
+    session = tmp_path / "s"
+    session.mkdir()
+    trc = session / "walk.trc"
+    trc.write_text(pose2sim_trc(halpe_markers(points), points.times))
+    out = tmp_path / "out"
+    r = batch(session, "--out", out, "--workers", "1", timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert summary(out)["walk"]["status"] == "ok"
+    takes, _ = find_takes(session)
+    direct = tmp_path / "direct"
+    argv = [sys.executable, str(ROOT / "launch.py"), str(ROOT / takes[0].graph), "--no-progress"]
+    for s in takes[0].sets + [f"{OUTPUT_PARAM[takes[0].graph]}={direct}"]:
+        argv += ["--set", s]
+    d = subprocess.run(argv, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=600)
+    assert d.returncode == 0, d.stdout[-2000:] + d.stderr[-2000:]
+    assert outputs(out / "walk") == outputs(direct)
+    assert (out / "walk" / "actor.yaml").read_text() == (direct / "actor.yaml").read_text()
+    assert len((out / "walk" / "joints.csv").read_text().splitlines()) > 100
