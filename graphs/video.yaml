@@ -33,7 +33,7 @@ nodes:
     # Body keypoints are a few px off each other in two views of a 1920 px image (the detector's
     # own scatter, not the calibration's): the marker defaults (3 and 4 px) would reject most.
     # A recorded take: the left/right labels decided over all of it (left_right_window 0), and the
-    # head and hands holding its bone lengths (hold_bone_lengths, the node's default: their depth
+    # head, hands, shoulders and elbows holding its bone lengths (hold_bone_lengths, the node's default: their depth
     # where the two cameras face each other).
     params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0,
              left_right_window: 0, hold_bone_lengths: true}

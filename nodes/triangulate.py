@@ -29,7 +29,8 @@ detected in the left or right view and why, no partner frame, off the epipolar l
 error). Its `keypoints` output (a KeypointFrame) carries the five effectors and the whole-body
 points triangulated from the same views (motion.capture.pose.body_points_of: shoulders, elbows,
 hips, knees, nose and ears, in the conventions' order; one not triangulated is missing, NaN, never
-zero), for the full body's stages. The join buffers at most `max_pending` frames:
+zero), for the full body's stages; over a whole take with `hold_bone_lengths` the shoulders and elbows
+are the bone hold's too (their depth held with the hands'). The join buffers at most `max_pending` frames:
 the streams come in frame order, so a frame still waiting when the other camera has gone past it
 (or has ended, or the buffer is full) has no partner; it is published all missing (status "no
 partner frame"), counted and reported.
@@ -132,7 +133,7 @@ class Triangulate(Node):
         "left_right_window": Param(int, 30, "pose: frames the left/right decision is made over (a trailing window, "
                                             "motion.capture.multiview.LeftRightWindow; 1: the previous frame only; 0: the "
                                             "whole take, decided at its end: recorded video)"),
-        "hold_bone_lengths": Param(bool, True, "pose: the head and hands triangulated holding the "
+        "hold_bone_lengths": Param(bool, True, "pose: the head and hands (over a whole take the shoulders and elbows too) triangulated holding the "
                                                "head-to-shoulder, upper-arm and forearm lengths, which decide "
                                                "their depth where the two cameras see it poorly; over the "
                                                "whole take its lengths (left_right_window 0, motion.capture.pose."
@@ -380,6 +381,7 @@ class Triangulate(Node):
         take, self.take = self.take, None
         views = [self._views(got) if len(got) == 2 else None for _, got in take]
         results = [None] * len(take)
+        held_limbs = None                               # the shoulders and elbows holding the bones
         joined = [v for v in views if v is not None]
         if joined:
             stacked = {k: np.stack([v[k] for v in joined], axis=1) for k in joined[0]}      # (2, T, ...)
@@ -393,7 +395,7 @@ class Triangulate(Node):
                 for v in views]
             if self.p["hold_bone_lengths"]:
                 pairs = [r for r in results if r is not None]
-                held, lengths = take_holding_bone_lengths(self.calib, pairs, self.p["max_reprojection_px"])
+                held, lengths, held_limbs = take_holding_bone_lengths(self.calib, pairs, self.p["max_reprojection_px"])
                 held = iter(held)
                 results = [None if r is None else replace(r, positions=next(held)) for r in results]
                 self.log.info("bone lengths over the take: %s", _bone_lengths_text(lengths))
@@ -401,7 +403,8 @@ class Triangulate(Node):
             return
         from motion.capture.pose import body_points_of
 
-        body = body_points_of(self.calib, [r for r in results if r is not None], self.p["max_reprojection_px"])
+        body = body_points_of(self.calib, [r for r in results if r is not None], self.p["max_reprojection_px"],
+                              held=held_limbs)
         body = iter(zip(*body))
         for (idx, got), r in zip(take, results):
             self._emit_pose(idx, got, r, None if r is None else next(body))

@@ -293,6 +293,40 @@ def test_demo_head_and_hands_holding_bone_lengths_where_two_cameras_face_each_ot
         assert (m1 < m0 + 5).all() and (q1 < q0 + 10).all(), (names, m0, q0, m1, q1)
 
 
+def test_demo_shoulders_and_elbows_holding_bone_lengths_where_two_cameras_face_each_other(shared_data):
+    # The bone hold moves the shoulders and elbows with the head and hands (limbs_holding_bone_lengths);
+    # body_points_of publishes them. Where cam02 and cam04 face each other the elbows' and the right
+    # shoulder's depth is held as the hands' is (measured, p95 mm from the four cameras: right shoulder
+    # 122 -> 83, elbows 144 / 166 -> 107 / 154); on the tuning pairs they move a few mm either way.
+    from tests.demo_data import demo_left_right, demo_points
+
+    group, _, ref_lr = demo_left_right(shared_data)
+    ref_px, ref_conf = pose.swap_limb_points(*pose.limb_points(*demo_points(shared_data)), ref_lr.swapped)
+    ref = group.triangulate(ref_px[:, :, 5:9], ref_conf[:, :, 5:9], max_reprojection_px=20.0)
+    ref = np.where(ref.valid[..., None], ref.points, np.nan)
+
+    def arms_mm(names):
+        """(median, p95) (4,) mm of the shoulders and elbows, plain and holding the bones."""
+        sub, tri, (limb_px, limb_conf) = _demo_pair_limbs(shared_data, names, 15.0)
+        moved, lengths = pose.limbs_holding_bone_lengths(sub, limb_px, limb_conf, tri.points, tri.valid)
+        r = sub.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=15.0)
+        plain = np.where(r.valid[..., None], r.points, np.nan)                  # shoulders, elbows, hips, knees
+        np.testing.assert_array_equal(np.isfinite(moved[:, 5:]).all(-1), r.valid)  # nothing gained or lost
+        np.testing.assert_array_equal(moved[:, 9:], plain[:, 4:])                 # hips and knees as triangulated
+        out = []
+        for pts in (plain[:, :4], moved[:, 5:9]):
+            d = 1000 * np.linalg.norm(pts - ref, axis=-1)
+            out.append((np.nanmedian(d, axis=0), np.nanpercentile(d, 95, axis=0)))
+        return out
+
+    (m0, q0), (m1, q1) = arms_mm(["cam02", "cam04"])
+    print("cam02 + cam04 shoulders and elbows, plain -> holding the bones (median, p95 mm):", m0, q0, m1, q1)
+    assert q1[1] < 0.8 * q0[1] and q1[2] < 0.85 * q0[2] and q1[3] < 0.95 * q0[3], (q0, q1)
+    for names in (["cam01", "cam02"], ["cam03", "cam04"]):
+        (m0, q0), (m1, q1) = arms_mm(names)
+        assert (m1 < m0 + 5).all() and (q1 < q0 + 10).all(), (names, m0, q0, m1, q1)
+
+
 def test_demo_bone_lengths_solved_in_blocks_as_at_once(shared_data):
     # Frames are independent: a long take is solved a block at a time (one solve per frame would
     # cost minutes), and the blocks give what one solve over the clip gives — but for a rare frame:
@@ -306,6 +340,7 @@ def test_demo_bone_lengths_solved_in_blocks_as_at_once(shared_data):
     close = np.abs(blocks - whole)[np.isfinite(whole)] < 1e-3
     assert close.mean() > 0.99, close.mean()
     assert pose.take_holding_bone_lengths(sub, [])[0].shape == (0, 5, 3)
+    assert pose.take_holding_bone_lengths(sub, [])[2].shape == (0, 4, 3)
 
 
 def facing_cameras_take(T=60):
@@ -408,3 +443,17 @@ def test_body_points_of_triangulates_the_whole_body_exactly_and_never_zero():
     np.testing.assert_array_equal(valid, expect)
     np.testing.assert_allclose(pts[valid], body[valid], atol=1e-6)
     assert np.isnan(pts[2, e]).all() and conf[2, e] == 0 and (conf[valid] > 0).all()
+    # The bone hold's shoulders and elbows (take_holding_bone_lengths) replace the triangulated ones
+    # where those are triangulated; a held point where the views do not give one stays missing.
+    held = body[:, :4] + 0.01
+    held[3, 0] = np.nan
+    moved, moved_valid, moved_conf = body_points_of(group, results, 3.0, held=held)
+    np.testing.assert_array_equal(moved_valid, valid)
+    np.testing.assert_array_equal(moved_conf, conf)
+    np.testing.assert_allclose(moved[:, 4:], pts[:, 4:])
+    use = valid[:, :4] & np.isfinite(held).all(-1)
+    np.testing.assert_allclose(moved[:, :4][use], held[use])
+    np.testing.assert_allclose(moved[3, 0], pts[3, 0])
+    assert np.isnan(moved[2, e]).all()
+    with pytest.raises(ValueError, match="held must be"):
+        body_points_of(group, results, 3.0, held=held[:, :3])

@@ -490,20 +490,31 @@ def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_val
     return X, np.concatenate([np.ones(limb_px.shape[:2] + (5,), bool), chain.used], axis=2)
 
 
-def _holding(group, limb_px, limb_conf, X, used, effector_points, effector_valid, lengths, block) -> np.ndarray:
-    """effector_points (T, 5, 3) with the valid head and hands moved to hold `lengths` (over `X`, `used`:
-    `_limbs_triangulated`), `block` frames a solve."""
+def _holding(group, limb_px, limb_conf, X, used, lengths, block) -> np.ndarray:
+    """`limb_points` triangulated (`X`, `used`: `_limbs_triangulated`) with the points of UPPER_BODY_BONES
+    moved to hold `lengths` (T, 13, 3), `block` frames a solve."""
     from motion.capture.multiview import refine_with_bone_lengths
 
-    eff = np.asarray(effector_points, np.float64)
-    moved = np.concatenate([refine_with_bone_lengths(group, limb_px[:, b:b + block], limb_conf[:, b:b + block],
-                                                     X[b:b + block], UPPER_BODY_BONES, lengths,
-                                                     used=used[:, b:b + block], length_sigma=BONE_LENGTH_SIGMA)
-                            for b in range(0, len(X), block)]) if len(X) else X
-    out = eff.copy()
+    return np.concatenate([refine_with_bone_lengths(group, limb_px[:, b:b + block], limb_conf[:, b:b + block],
+                                                    X[b:b + block], UPPER_BODY_BONES, lengths,
+                                                    used=used[:, b:b + block], length_sigma=BONE_LENGTH_SIGMA)
+                           for b in range(0, len(X), block)]) if len(X) else X
+
+
+def _held_effectors(moved, effector_points, effector_valid) -> np.ndarray:
+    """effector_points (T, 5, 3) with the valid head and hands taken from `moved` (`_holding`)."""
+    out = np.array(effector_points, np.float64)
     valid = np.asarray(effector_valid, bool)
-    out[:, :3] = np.where(valid[:, :3, None], moved[:, :3], eff[:, :3])
+    out[:, :3] = np.where(valid[:, :3, None], moved[:, :3], out[:, :3])
     return out
+
+
+# The shoulders and elbows: in `limb_points` (5-8) and among BODY_POINT_KEYPOINTS (0-3). The bone hold
+# moves them with the head and hands; where two cameras face each other their depth is held as the
+# hands' is (on the demo's cam02 + cam04 the right shoulder's p95 from the four cameras went 122 -> 83
+# mm, the elbows' 144 / 166 -> 107 / 154; on the tuning pairs cam01 + cam02 and cam03 + cam04 they
+# move a few mm either way, medians within 2 mm).
+HELD_LIMB_POINTS = (5, 6, 7, 8)
 
 
 def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
@@ -523,11 +534,20 @@ def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, e
     the demo's cam02 + cam04). Returns (effector points (T, 5, 3),
     lengths (6,)).
     """
+    held, lengths = limbs_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths,
+                                               max_reprojection_px, block)
+    return _held_effectors(held, effector_points, effector_valid), lengths
+
+
+def limbs_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
+                               max_reprojection_px: float = 15.0, block: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """`effectors_holding_bone_lengths`' solve, all of it: (`limb_points` triangulated (T, 13, 3), the
+    head, hands, shoulders and elbows holding the bones (the effectors NaN unless valid, the feet, hips
+    and knees as triangulated; NaN where not triangulated), lengths (6,))."""
     X, used = _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid, max_reprojection_px)
     if lengths is None:
         lengths = bone_lengths(X)
-    return (_holding(group, limb_px, limb_conf, X, used, effector_points, effector_valid, lengths, block),
-            np.asarray(lengths, np.float64))
+    return _holding(group, limb_px, limb_conf, X, used, lengths, block), np.asarray(lengths, np.float64)
 
 
 class BoneLengthHold:
@@ -560,18 +580,22 @@ class BoneLengthHold:
                     self.lengths[i] = float(np.median(self._seen[i]))
         if not np.isfinite(self.lengths).any():
             return np.asarray(result.positions, np.float64)
-        return _holding(self.group, limb_px, limb_conf, X, used, eff, valid, self.lengths, 1)[0]
+        return _held_effectors(_holding(self.group, limb_px, limb_conf, X, used, self.lengths, 1), eff, valid)[0]
 
 
-def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
-    """A take's frames (`triangulate_pose_views` results, left and right fixed) with the head and the
-    hands holding the take's UPPER_BODY_BONES lengths, measured over the take itself
-    (`effectors_holding_bone_lengths`): (positions (T, 5, 3), lengths (6,) m, NaN for a bone never seen whole)."""
+def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float = 15.0
+                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A take's frames (`triangulate_pose_views` results, left and right fixed) with the head, the hands,
+    the shoulders and the elbows holding the take's UPPER_BODY_BONES lengths, measured over the take
+    itself (`limbs_holding_bone_lengths`): (effector positions (T, 5, 3), lengths (6,) m, NaN for a bone
+    never seen whole, the shoulders and elbows (T, 4, 3): HELD_LIMB_POINTS, NaN where not triangulated;
+    `body_points_of`'s `held`)."""
     rs = list(triangulations)
     if not rs:
-        return np.zeros((0, 5, 3)), np.full(len(UPPER_BODY_BONES), np.nan)
-    return effectors_holding_bone_lengths(group, *_limb_points_of(rs), np.stack([r.positions for r in rs]),
-                                          np.stack([r.valid for r in rs]), None, max_reprojection_px)
+        return np.zeros((0, 5, 3)), np.full(len(UPPER_BODY_BONES), np.nan), np.zeros((0, len(HELD_LIMB_POINTS), 3))
+    eff, valid = np.stack([r.positions for r in rs]), np.stack([r.valid for r in rs])
+    held, lengths = limbs_holding_bone_lengths(group, *_limb_points_of(rs), eff, valid, None, max_reprojection_px)
+    return _held_effectors(held, eff, valid), lengths, held[:, list(HELD_LIMB_POINTS)]
 
 
 # The whole-body points after the five effectors (design/CONVENTIONS.md "The whole body": the order
@@ -584,13 +608,15 @@ BODY_POINT_KEYPOINTS = {"LeftShoulder": "left_shoulder", "RightShoulder": "right
 _HEAD_KEYPOINTS = [_K[k] for k in ("nose", "left_ear", "right_ear")]
 
 
-def body_points_of(group, triangulations, max_reprojection_px: float = 15.0
+def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, held: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The whole-body points (BODY_POINT_KEYPOINTS) of T `triangulate_pose_views` results, triangulated
     from their views' labels after the left/right fix (a view off by more than max_reprojection_px
     dropped; seen in one view only or off in both: missing, NaN, never zero): (points (T, 11, 3),
     valid (T, 11), confidence (T, 11): the smaller of the views' that were used, 0 where missing).
-    The shoulders, elbows, hips and knees are `limb_points`' chain, which the bone hold triangulates too."""
+    The shoulders, elbows, hips and knees are `limb_points`' chain, which the bone hold triangulates too;
+    held (T, 4, 3): the shoulders and elbows holding the bones (`take_holding_bone_lengths`), used where
+    triangulated here (they are the same triangulation, moved)."""
     rs = list(triangulations)
     if not rs:
         return np.zeros((0, 11, 3)), np.zeros((0, 11), bool), np.zeros((0, 11), np.float32)
@@ -603,7 +629,15 @@ def body_points_of(group, triangulations, max_reprojection_px: float = 15.0
     r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px)
     used_conf = np.where(r.used, conf, np.inf).min(axis=0)
     confidence = np.where(r.valid & np.isfinite(used_conf), used_conf, 0.0).astype(np.float32)
-    return np.where(r.valid[..., None], r.points, np.nan), np.asarray(r.valid, bool), confidence
+    points = np.where(r.valid[..., None], r.points, np.nan)
+    if held is not None:
+        held = np.asarray(held, np.float64)
+        if held.shape != (len(rs), len(HELD_LIMB_POINTS), 3):
+            raise ValueError(f"body_points_of: held must be ({len(rs)}, {len(HELD_LIMB_POINTS)}, 3), got {held.shape}")
+        k = len(HELD_LIMB_POINTS)
+        moved = r.valid[:, :k] & np.isfinite(held).all(-1)
+        points[:, :k] = np.where(moved[..., None], held, points[:, :k])
+    return points, np.asarray(r.valid, bool), confidence
 
 
 def left_right_window(group, window: int, max_reprojection_px: float = 15.0):
