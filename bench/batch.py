@@ -221,8 +221,8 @@ def format_section(r: dict) -> str:
     return "\n".join([
         f"## {SECTION}", "",
         f"`python bench/batch.py --write` ({r['date']}, {r['machine']}; `uptime` at the end: {r['uptime']}; "
-        f"load average {r['load'][0][0]:.1f} at the start, {r['load'][1][0]:.1f} at the end). The 2 cores were "
-        "shared with other helpers' work during the run, so the figures are ratios measured in this one run. "
+        f"load average {r['load'][0][0]:.1f} at the start, {r['load'][1][0]:.1f} at the end; anything else "
+        "running shares the 2 cores, so the figures are ratios measured in this one run). "
         f"Session: {r['takes']} takes, {clips} BVH clips (../shared/data/mocap, graphs/positions.yaml) and "
         f"{r['takes'] - clips} Pose2Sim demo pairs ({', '.join('+'.join(p) for p in VIDEO_PAIRS)}; graphs/video.yaml, "
         "the lab calibration of the four cameras imported with tools.calibrate import). Method: bench/batch.py's docstring.",
