@@ -149,7 +149,7 @@ def score(demo: Path, take, views) -> dict:
 def format_section(rows, meta) -> str:
     lines = [f"## {SECTION}", "",
              f"`python bench/people.py --write` on {meta['date']}, {meta['machine']}; load average "
-             f"{meta['load']} at the start (other work shared the machine: the times are ratios within "
+             f"{meta['load']} at the start (anything else running shares the machine: the times are ratios within "
              f"this run, the people and single-person detectors interleaved frame by frame on the same images).",
              "", "Following one actor among people (motion.capture.people: PeopleDetector in each view, "
              "view_pairs + ActorFollower at their defaults, which were set on the synthetic tests and the "
