@@ -41,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
-from tools.batch import OUTPUT_PARAM, LoopbackCluster, find_takes  # noqa: E402
+from tools.batch import OUTPUT_PARAM, LoopbackCluster, find_takes, launch_argv  # noqa: E402
 
 SECTION = "Batch processing (tools.batch on Dask)"
 SHARED = ROOT.parent / "shared" / "data"
@@ -99,9 +99,7 @@ def sequential(session: Path, out: Path) -> tuple[float, dict, float]:
     cpu0 = children_cpu_s()
     t0 = time.perf_counter()
     for t in takes:
-        argv = [sys.executable, str(ROOT / "launch.py"), str(ROOT / t.graph), "--no-progress"]
-        for s in t.sets + [f"{OUTPUT_PARAM[t.graph]}={out / t.name}"]:
-            argv += ["--set", s]
+        argv = launch_argv(ROOT / "launch.py", ROOT / t.graph, t.sets + [f"{OUTPUT_PARAM[t.graph]}={out / t.name}"])
         with open(out.parent / f"seq-{t.name}.log", "wb") as log:
             status[t.name] = subprocess.run(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
     return time.perf_counter() - t0, status, children_cpu_s() - cpu0

@@ -419,8 +419,8 @@ def ports_in_ephemeral_range(g: Graph) -> list[int]:
     low, high = ephemeral_port_range()
     ports = []
     for nid in g.nodes:
-        port = int(endpoints(g, nid, "")["bind_reliable"].rsplit(":", 1)[1])
-        ports += [q for q in (port, port + 1) if low <= q <= high]
+        ep = endpoints(g, nid, "")
+        ports += [q for q in (int(ep[k].rsplit(":", 1)[1]) for k in ("bind_reliable", "bind_latest")) if low <= q <= high]
     return ports
 
 

@@ -47,6 +47,15 @@ SUBSCRIBER_WAIT_S = 60.0
 EOS_WAIT_S = 15.0
 # In the run's folder: the faults the nodes report (Node.fault), one JSON object a line.
 FAULTS_FILE = "faults.jsonl"
+
+
+def append_fault(run_dir: str, node: str, text: str, **data) -> None:
+    """One fault as a JSON line of the run's faults file (what Node.run_faults reads); OSError when
+    it cannot be written."""
+    with open(Path(run_dir) / FAULTS_FILE, "a") as f:
+        f.write(json.dumps({"node": node, "text": text, **data}) + "\n")
+
+
 _Q = struct.Struct("<q")  # at the end, how long to wait for a (respawning) consumer to subscribe again
 
 
@@ -220,15 +229,14 @@ class Node:
         """A fault of the take that the run goes on through, degraded (a camera that stopped,
         frames lost, a limb never seen): logged as a warning, reported to the supervisor (the
         run's exit status is then 3 unless something failed) and appended to the run's faults
-        file (bus.supervisor.FAULTS_FILE, JSON lines), which a sink reads for its report
+        file (FAULTS_FILE, JSON lines: append_fault), which a sink reads for its report
         (`run_faults`). `text` names the file, camera and frames."""
         self.log.warning("fault: %s", text)
         self.report("fault", text=text, **data)
         d = self.spec.get("gone_dir")
         if d:
             try:
-                with open(Path(d) / FAULTS_FILE, "a") as f:
-                    f.write(json.dumps({"node": self.id, "text": text, **data}) + "\n")
+                append_fault(d, self.id, text, **data)
             except OSError as e:
                 self.log.warning("cannot append to the run's faults file: %s", e)
 

@@ -26,8 +26,9 @@ def node_command(spec_path: str) -> tuple[list[str], dict]:
     return [sys.executable, "-m", "bus.run", str(spec_path)], env
 
 
-def _die_with_parent(parent_pid: int | None) -> None:
-    """Linux: SIGTERM this node when the supervisor dies, even by SIGKILL (no orphans left running)."""
+def die_with_parent(parent_pid: int | None) -> None:
+    """Linux: SIGTERM this process when its parent `parent_pid` dies, even by SIGKILL (no orphans
+    left running): a node under its supervisor, a take's launch under its Dask worker."""
     if not parent_pid:
         return
     try:
@@ -46,7 +47,7 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     with open(argv[0]) as f:
         spec = json.load(f)
-    _die_with_parent(spec.get("supervisor_pid"))
+    die_with_parent(spec.get("supervisor_pid"))
     try:
         cls = load_node_class(spec["class"], spec.get("type", "")) if spec.get("class") else node_class(spec["type"])
     except Exception as e:

@@ -44,7 +44,7 @@ import zmq
 
 from . import registry
 from .graph import BUS_NODE_TYPES, Graph, endpoints, keys_dir, node_runtime_spec
-from .node import FAULTS_FILE, SeqState
+from .node import SeqState, append_fault
 from .run import node_command
 from .transport import LATEST, RELIABLE, CurveKeys
 
@@ -398,8 +398,7 @@ class Supervisor:
     def _record_fault(self, node: str, text: str) -> None:
         """A fault the supervisor saw itself, in the run's faults file for the sinks' reports (Node.run_faults)."""
         try:
-            with open(Path(self.run_dir) / FAULTS_FILE, "a") as f:
-                f.write(json.dumps({"node": node, "text": text}) + "\n")
+            append_fault(self.run_dir, node, text)
         except OSError:
             pass
 

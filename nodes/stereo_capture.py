@@ -416,7 +416,8 @@ class StereoCapture(Node):
         # The rate the pairs really came at (a driver may not give the one asked for): the offset
         # is in its seconds, and turned back into frames by it.
         rate = (len(warm) - 1) / span if span > 0 else self.p["fps"]
-        a, b = (detect_images(w[side] for w in warm) for side in (1, 2))
+        a = detect_images(left for _, left, _ in warm)
+        b = detect_images(right for _, _, right in warm)
         try:
             est = offset_between(a.keypoints_px, a.keypoints_conf, rate, b.keypoints_px, b.keypoints_conf, rate,
                                  (f"{name} left", f"{name} right"), max_offset_s=min(2.0, 0.5 * len(warm) / rate))

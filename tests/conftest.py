@@ -65,18 +65,14 @@ def noisy_clip(path: Path, seed: int, work: Path) -> dict:
             "noisy": noisy, "valid": valid, "truth": truth, "work": work}
 
 
-def ephemeral_port_range() -> tuple[int, int]:
-    from bus.graph import ephemeral_port_range as read
-
-    return read()
-
-
 def free_base_port(count: int) -> int:
     """A port with `count` free ports from it on loopback (tcp graphs' base_port, a Dask scheduler),
     below the kernel's ephemeral range: a port inside it can be taken between this check and the
     bind by any outgoing connection on the machine (CI failed once on exactly that)."""
     import socket
     import time
+
+    from bus.graph import ephemeral_port_range
 
     low = ephemeral_port_range()[0]
     top = min(low, 32768) - count

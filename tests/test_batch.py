@@ -17,7 +17,8 @@ import pytest
 pytest.importorskip("distributed", reason="the batch extra (dask[distributed]) is not installed")
 
 from tests.conftest import free_base_port  # noqa: E402
-from tools.batch import OUTPUT_PARAM, LoopbackCluster, SessionError, check_settings, find_takes  # noqa: E402
+from tools.batch import (OUTPUT_PARAM, LoopbackCluster, SessionError, check_settings, find_takes,  # noqa: E402
+                         launch_argv)
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
@@ -268,9 +269,7 @@ def test_a_trc_take_from_a_real_clip_gives_what_launch_py_gives(tmp_path, mocap_
     assert summary(out)["walk"]["status"] == "ok"
     takes, _ = find_takes(session)
     direct = tmp_path / "direct"
-    argv = [sys.executable, str(ROOT / "launch.py"), str(ROOT / takes[0].graph), "--no-progress"]
-    for s in takes[0].sets + [f"{OUTPUT_PARAM[takes[0].graph]}={direct}"]:
-        argv += ["--set", s]
+    argv = launch_argv(ROOT / "launch.py", ROOT / takes[0].graph, takes[0].sets + [f"{OUTPUT_PARAM[takes[0].graph]}={direct}"])
     d = subprocess.run(argv, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=600)
     assert d.returncode == 0, d.stdout[-2000:] + d.stderr[-2000:]
     assert outputs(out / "walk") == outputs(direct)

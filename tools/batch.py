@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import hashlib
 import html
 import json
@@ -61,6 +62,8 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+from bus.run import die_with_parent  # noqa: E402
 
 CLIP_SUFFIXES = (".bvh", ".csv", ".trc")
 TRUTH_SUFFIX = ".truth.csv"     # NAME.truth.csv beside a clip take
@@ -253,15 +256,13 @@ def content_hash(take: Take) -> str:
 
 
 # ---- one take (runs on a Dask worker) --------------------------------------------------------
-def _die_with_parent() -> None:
-    """In the launch subprocess: SIGTERM it when the worker dies (even by SIGKILL), so a take retried
-    elsewhere does not also run on here, orphaned."""
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
+def launch_argv(launch: str, graph: str, sets: list[str]) -> list[str]:
+    """The command that runs one take: `python launch.py GRAPH --no-progress --set ...` (what
+    bench/batch.py's sequential loop runs too, so that both give a take the same settings)."""
+    argv = [sys.executable, str(launch), str(graph), "--no-progress"]
+    for s in sets:
+        argv += ["--set", s]
+    return argv
 
 
 def _last_error(log: Path) -> str:
@@ -298,9 +299,7 @@ def run_take(spec: dict) -> dict:
     final = Path(spec["out"])
     tmp = final.parent / PARTIAL / f"{final.name}-{uuid.uuid4().hex[:10]}"
     tmp.mkdir(parents=True)
-    argv = [sys.executable, spec["launch"], spec["graph"], "--no-progress"]
-    for s in spec["sets"] + [f"{spec['output_param']}={tmp}"]:
-        argv += ["--set", s]
+    argv = launch_argv(spec["launch"], spec["graph"], spec["sets"] + [f"{spec['output_param']}={tmp}"])
     try:
         from distributed import get_worker
 
@@ -309,11 +308,12 @@ def run_take(spec: dict) -> dict:
         worker = None
     record = {"take": spec["take"], "kind": spec["kind"], "hash": spec["hash"], "host": os.uname().nodename,
               "worker": worker,
-              "command": argv[:1] + [str(a) for a in argv[1:]]}
+              "command": argv}
     with open(tmp / "log.txt", "wb") as log:
         try:
             proc = subprocess.run(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                  cwd=spec["cwd"], preexec_fn=_die_with_parent, timeout=spec.get("timeout"))
+                                  cwd=spec["cwd"], preexec_fn=functools.partial(die_with_parent, os.getpid()),
+                                  timeout=spec.get("timeout"))
             code = proc.returncode
         except subprocess.TimeoutExpired:
             code = None
@@ -322,7 +322,7 @@ def run_take(spec: dict) -> dict:
         try:
             summary = json.loads((tmp / "summary.json").read_text())
         except ValueError:
-            summary = {}
+            pass
     frames = summary.get("frames_out") or 0
     ok = code == 0 and frames > 0
     accuracy = dict(summary.get("accuracy") or {})
@@ -504,15 +504,14 @@ class LoopbackCluster:
     `--scheduler` to. `env`: the processes' environment (PYTHONPATH naming this project)."""
 
     def __init__(self, log_dir: Path, workers: int = 2, env: dict | None = None, timeout_s: float = 60.0):
-        import socket
-
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        self.address = f"tcp://127.0.0.1:{port}"
         self.log_dir, self.env, self.procs, self.workers = Path(log_dir), env, [], {}
         try:
-            self._start("scheduler", ["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"])
+            # The scheduler binds a port of its own choosing (a port picked here and passed on
+            # could be taken in between) and writes its address to the scheduler file.
+            info = self.log_dir / "scheduler.json"
+            self._start("scheduler", ["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                      "--scheduler-file", str(info)])
+            self.address = self._scheduler_address(info, timeout_s)
             for i in range(workers):
                 self.workers[f"w{i}"] = self._start(f"w{i}", ["worker", self.address, "--nthreads", "1", "--no-nanny",
                                                                "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{i}"])
@@ -527,6 +526,16 @@ class LoopbackCluster:
                                  stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
         self.procs.append(p)
         return p
+
+    def _scheduler_address(self, info: Path, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                return json.loads(info.read_text())["address"]
+            except (OSError, ValueError, KeyError):   # not written yet, or half written
+                if time.monotonic() > deadline or self.procs[0].poll() is not None:
+                    raise RuntimeError(f"the dask scheduler did not start: {self.log_text()}") from None
+                time.sleep(0.1)
 
     def _wait_for_workers(self, n: int, timeout_s: float) -> None:
         from distributed import Client
@@ -567,7 +576,7 @@ def main(argv=None) -> int:
                     help="a parameter for every take, as for launch.py")
     ap.add_argument("--force", action="store_true", help="rerun takes whose inputs and settings are unchanged")
     ap.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask scheduler (default: a LocalCluster)")
-    ap.add_argument("--workers", type=int, help="LocalCluster worker processes (default: one per core)")
+    ap.add_argument("--workers", type=int, help="LocalCluster workers (threads of this process, each running one take's launch.py; default: one per core)")
     ap.add_argument("--connect-timeout", type=float, default=5.0, help="seconds to reach --scheduler")
     ap.add_argument("--take-timeout", type=float, default=None, help="seconds before a take is stopped and failed")
     ap.add_argument("--no-progress", action="store_true")
