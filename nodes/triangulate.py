@@ -567,9 +567,12 @@ class Triangulate(Node):
 
     def _note_views(self, idx: int, got: dict, views: dict) -> None:
         """Each camera's whole-view reason for frame `idx` ("no frame", "no person" or "": it gave
-        a person), for the take's faults (motion.capture.take_faults)."""
+        a person), for the take's faults (motion.capture.take_faults). Live (a trailing left/right
+        window) not kept: detectors drop the frames they cannot keep up with by design."""
         from motion.capture.pose import NO_PERSON
 
+        if self.p["left_right_window"] != 0:
+            return
         why = ["no frame" if side not in got else "no person" if (views["reason"][v] == NO_PERSON).all() else ""
                for v, side in enumerate(("left", "right"))]
         self.view_missing.append((idx, *why))
@@ -580,8 +583,7 @@ class Triangulate(Node):
         from motion.capture.take_faults import commonest_reasons, view_faults
 
         names = [f"{self.sources.get(side) or 'unknown source'} ({side} camera)" for side in ("left", "right")]
-        # live (a trailing left/right window), detectors drop the frames they cannot keep up with by design
-        if self.view_missing and self.p["left_right_window"] == 0:
+        if self.view_missing:      # offline only (_note_views)
             frames, left, right = zip(*self.view_missing)
             for text in view_faults(frames, left, right, names):
                 self.fault(text)

@@ -17,8 +17,8 @@ may follow someone else. This module owns the three steps that make a take follo
    costs plus one pose run per other person, and a take with one person gets the same keypoints.
 2. `view_pairs`: the people of two views matched by epipolar consistency (the median distance of
    their keypoints seen in both to each other's epipolar line, motion.capture.stereo) and
-   triangulated (motion.capture.multiview.CameraGroup: the torso's centre, with the median
-   reprojection error).
+   triangulated (motion.capture.multiview.CameraGroup: the torso's centre, its keypoints within the
+   reprojection gate).
 3. `ActorFollower`: over time, the actor is the pair whose torso centre is where the actor's was
    (within `gate_m` plus `step_m` a frame since last seen); chosen over the first `choose_frames`
    frames with a pair (`hold`: the frames wait for the choice), the most central and largest over
@@ -43,9 +43,9 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from motion.capture.pose import (_MP_INDEX, AMBIGUOUS, KEYPOINT_NAMES, NO_PERSON, OTHER_PERSON, MediaPipeHolder,
+from motion.capture.pose import (AMBIGUOUS, KEYPOINT_NAMES, NO_PERSON, OTHER_PERSON, MediaPipeHolder,
                                  PoseResult, bgr_image, effectors_from_keypoints, empty_result, mediapipe_pose,
-                                 landmarks_box, result_from_keypoints, torso_centre_and_size)
+                                 landmarks_box, landmarks_px, result_from_keypoints, torso_centre_and_size)
 
 _K = {n: i for i, n in enumerate(KEYPOINT_NAMES)}
 _TORSO = [_K[n] for n in ("left_shoulder", "right_shoulder", "left_hip", "right_hip")]
@@ -166,20 +166,17 @@ class PeopleDetector(MediaPipeHolder):
         self.searches = 0
         self._last_search = -self.search_every        # look at the first frame
 
-    def _pose_in(self, rgb: np.ndarray, region) -> PoseResult | None:
+    def _pose_in(self, img: np.ndarray, region) -> PoseResult | None:
+        """The pose model on the BGR image's crop `region` (only the crop turned to RGB)."""
         x0, y0, x1, y1 = region
         if x1 - x0 < 32 or y1 - y0 < 32:
             return None
-        h, w = rgb.shape[:2]
+        h, w = img.shape[:2]
         self.poses += 1
-        out = self._pose.process(np.ascontiguousarray(rgb[y0:y1, x0:x1]))
+        out = self._pose.process(cv2.cvtColor(img[y0:y1, x0:x1], cv2.COLOR_BGR2RGB))
         if out.pose_landmarks is None:
             return None
-        lm = out.pose_landmarks.landmark
-        cw, ch = x1 - x0, y1 - y0
-        every = np.array([(p.x * cw + x0, p.y * ch + y0) for p in lm])
-        raw = every[_MP_INDEX]
-        vis = np.array([lm[i].visibility for i in _MP_INDEX], np.float32)
+        every, raw, vis = landmarks_px(out.pose_landmarks.landmark, x1 - x0, y1 - y0, x0, y0)
         if vis[_TORSO].mean() < self.min_torso_visibility:
             return None
         box = landmarks_box(every, w, h)
@@ -197,17 +194,21 @@ class PeopleDetector(MediaPipeHolder):
         found.append(r)
         return True
 
-    def _search(self, img: np.ndarray, rgb: np.ndarray, found: list) -> None:
+    def _search(self, img: np.ndarray, found: list) -> None:
         h, w = img.shape[:2]
         self.searches += 1
+        greyed = [-1, img]   # [people greyed out, the image]: made again only when someone was found
+
         def masked():        # the people found greyed out: the pose model takes someone else
-            m = rgb.copy()
-            for f in found:         # the box itself, a little larger: not a square that would hide a neighbour
-                pad = 0.05 * (f.box[2:] - f.box[:2])
-                x0, y0 = np.maximum(0, f.box[:2] - pad).astype(int)
-                x1, y1 = np.minimum([w, h], f.box[2:] + pad).astype(int)
-                m[y0:y1 + 1, x0:x1 + 1] = 127
-            return m
+            if greyed[0] != len(found):
+                m = img.copy()
+                for f in found:     # the box itself, a little larger: not a square that would hide a neighbour
+                    pad = 0.05 * (f.box[2:] - f.box[:2])
+                    x0, y0 = np.maximum(0, f.box[:2] - pad).astype(int)
+                    x1, y1 = np.minimum([w, h], f.box[2:] + pad).astype(int)
+                    m[y0:y1 + 1, x0:x1 + 1] = 127
+                greyed[:] = [len(found), m]
+            return greyed[1]
 
         # The whole image (the most prominent person left), HOG's upright people found on a small
         # image (each region the pose model on its crop), then tiles.
@@ -220,7 +221,7 @@ class PeopleDetector(MediaPipeHolder):
         for r in np.reshape(rects, (-1, 4)):
             box = np.r_[r[:2], r[:2] + r[2:]] / s
             if len(found) < self.max_people and not _inside(box, [f.box for f in found]):
-                self._add(found, self._pose_in(rgb, square_crop(box, w, h)))
+                self._add(found, self._pose_in(img, square_crop(box, w, h)))
         side = int(min(w, h) * 2 / 3)
         for y in np.linspace(0, h - side, max(2, round(2 * h / side) - 1)).astype(int):
             for x in np.linspace(0, w - side, max(2, round(2 * w / side) - 1)).astype(int):
@@ -230,7 +231,6 @@ class PeopleDetector(MediaPipeHolder):
     def detect(self, image_bgr: np.ndarray) -> list[PoseResult]:
         img = bgr_image(image_bgr)
         h, w = img.shape[:2]
-        rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
         found: list[PoseResult] = []
         if self._whole is not None:
             r = self._whole.detect(img)
@@ -238,12 +238,12 @@ class PeopleDetector(MediaPipeHolder):
                 found.append(r)
         for prev in self.people:
             if not any(_same_person(prev, f) for f in found):
-                self._add(found, self._pose_in(rgb, square_crop(prev.box, w, h)))
+                self._add(found, self._pose_in(img, square_crop(prev.box, w, h)))
         # Looked for every search_every frames, and soon after someone was lost (not every frame
         # for a flickering one).
         since = self.frames - self._last_search
         if since >= self.search_every or (len(found) < len(self.people) and since >= max(1, self.search_every // 6)):
-            self._search(img, rgb, found)
+            self._search(img, found)
             self._last_search = self.frames
         self.frames += 1
         order = np.argsort(-prominence(np.array([f.box for f in found]).reshape(-1, 4), w, h), kind="stable")
@@ -266,7 +266,6 @@ class ViewPair:
     right: int
     epipolar_px: float        # median distance of their common keypoints to each other's epipolar line
     centre: np.ndarray        # (3,) world position of the torso's centre (NaN: not triangulated)
-    reprojection_px: float    # median reprojection error of the torso's keypoints
     prominence: float         # mean of both views' `prominence`
 
 
@@ -300,8 +299,7 @@ def view_pairs(group, left: ViewPeople, right: ViewPeople, max_epipolar_px: floa
             tri = group.triangulate(np.stack([a[torso], b[torso]]), max_reprojection_px=max_reprojection_px)
             if not tri.valid.any():
                 continue
-            err = float(np.nanmedian(np.where(tri.valid[None], tri.errors, np.nan)))
-            out.append(ViewPair(i, j, epi, tri.points[tri.valid].mean(axis=0), err, float(0.5 * (pl[i] + pr[j]))))
+            out.append(ViewPair(i, j, epi, tri.points[tri.valid].mean(axis=0), float(0.5 * (pl[i] + pr[j]))))
     return sorted(out, key=lambda p: p.epipolar_px)
 
 
@@ -426,7 +424,7 @@ class ActorFollower:
         held, self.held = self.held, []
         if any(h[3] for h in held):
             self._choose_over(held)
-        return [(f, self.push(f, lv, rv)) for f, lv, rv, _ in held]
+        return [(f, self.push(f, lv, rv, ps)) for f, lv, rv, ps in held]
 
     def _choose_over(self, frames) -> None:
         """The actor over `frames` [(frame, left, right, their pairs)]: each person's pairs followed
@@ -462,7 +460,7 @@ class ActorFollower:
         self.chosen = next((tr["first"][0], tr["first"][1].centre) for tr in tracks if tr["first"][1] is actor)
 
     def _choose(self, frame: int, pairs: list[ViewPair], left: ViewPeople, right: ViewPeople) -> ViewPair:
-        listed = sorted(one_to_one(pairs), key=lambda p: -p.prominence)
+        listed = sorted(pairs, key=lambda p: -p.prominence)    # one to one already (_pairs)
         self.listing = describe_pairs(listed, left, right)
         return self._pick(frame, listed, left)
 
@@ -505,8 +503,10 @@ class ActorFollower:
             elif add:
                 self.bystanders.append(_Bystander(p.centre, frame))
 
-    def push(self, frame: int, left: ViewPeople, right: ViewPeople) -> ActorChoice:
-        pairs = self._pairs(left, right)
+    def push(self, frame: int, left: ViewPeople, right: ViewPeople,
+             pairs: list[ViewPair] | None = None) -> ActorChoice:
+        """The frame's choice; `pairs`: the frame's view pairs when already made (`hold`'s)."""
+        pairs = self._pairs(left, right) if pairs is None else pairs
         if self.centre is None:
             if self.chosen is not None:         # chosen over the first frames (`hold`): from its first frame
                 start, centre = self.chosen

@@ -255,10 +255,7 @@ class PoseDetector(MediaPipeHolder):
             if self.continuity is not None:
                 self.continuity.lost()
             return empty_result(NO_PERSON)
-        lm = out.pose_landmarks.landmark
-        every = np.array([(p.x * w, p.y * h) for p in lm], dtype=np.float64)
-        raw = every[_MP_INDEX]
-        vis = np.array([lm[i].visibility for i in _MP_INDEX], dtype=np.float32)
+        every, raw, vis = landmarks_px(out.pose_landmarks.landmark, w, h)
         if self.continuity is not None and not self.continuity.check(raw):
             r = empty_result(OTHER_PERSON)
             r.person = True
@@ -266,6 +263,14 @@ class PoseDetector(MediaPipeHolder):
         r = effectors_from_keypoints(raw, vis, w, h, self.min_visibility)
         r.box = landmarks_box(every, w, h)
         return r
+
+
+def landmarks_px(lm, width: int, height: int, x0: float = 0.0, y0: float = 0.0):
+    """MediaPipe's normalised landmarks of an image (or of a crop `width` x `height` px at x0, y0 of
+    a larger one) in pixels: every landmark (33, 2), the project's keypoints (K, 2) and their
+    visibilities (K,) (KEYPOINT_NAMES)."""
+    every = np.array([(p.x * width + x0, p.y * height + y0) for p in lm], dtype=np.float64)
+    return every, every[_MP_INDEX], np.array([lm[i].visibility for i in _MP_INDEX], dtype=np.float32)
 
 
 @dataclass
