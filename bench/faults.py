@@ -52,6 +52,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
+from bench.video import DEMO, demo_missing  # noqa: E402
 
 SECTION = "Faults"
 FRAMES = 100
@@ -93,6 +94,11 @@ def fault(name: str) -> Fault:
     return FAULTS[FAULT_NAMES.index(name)]
 
 
+def damaged_copy_path(f: Fault, camera: str, work: Path) -> Path:
+    """Where the camera's copy with the fault's damage is written (faulty_videos) and found (reuse)."""
+    return work / f"{camera}_{f.name.replace(' ', '_')}.mp4"
+
+
 def faulty_videos(f: Fault, videos: Path, pair, work: Path) -> tuple[Path, Path]:
     """The pair's two videos with the fault's damage written into copies in `work` (media.damage)."""
     from media.damage import write_damaged_copy
@@ -103,7 +109,7 @@ def faulty_videos(f: Fault, videos: Path, pair, work: Path) -> tuple[Path, Path]
         if not damage:
             paths.append(src)
             continue
-        dst = work / f"{name}_{f.name.replace(' ', '_')}.mp4"
+        dst = damaged_copy_path(f, name, work)
         write_damaged_copy(src, dst, **damage)
         paths.append(dst)
     return paths[0], paths[1]
@@ -120,7 +126,7 @@ def run_take(f: Fault, videos: Path, calibration: Path, pair, work: Path, video:
     out = work / tag
     saved = work / f"{tag}.log"
     if reuse and saved.exists():
-        left, right = (work / f"{n}_{f.name.replace(' ', '_')}.mp4" if d else videos / f"{n}.mp4"
+        left, right = (damaged_copy_path(f, n, work) if d else videos / f"{n}.mp4"
                        for n, d in zip(pair, (f.left, f.right)))
         status = re.search(r"^exit status (\d+)$", saved.read_text(), re.M)
         return TakeRun(int(status.group(1)), saved.read_text(), out, left, right)
@@ -336,17 +342,16 @@ def format_section(r: dict, meta: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
-    ap.add_argument("--demo", default=str(ROOT.parent / "shared" / "data" / "pose2sim_demo"))
+    ap.add_argument("--demo", default=str(DEMO))
     ap.add_argument("--work", help="keep the runs' files here (default: a temporary folder)")
     ap.add_argument("--faults", default=",".join(FAULT_NAMES), help="comma-separated faults to run (clean first)")
     ap.add_argument("--reuse", action="store_true", help="with --work: score the runs already there instead of "
-                                                         "running them again (the reference is detected again)")
+                                                         "running them again (and the reference kept there, reference_points.npy)")
     ap.add_argument("--json", help="also write the rows (with the per-frame distances) here")
     ap.add_argument("--runs-load", default="unknown", help="with --reuse: the load while the runs ran (for the section)")
     a = ap.parse_args(argv)
     demo = Path(a.demo)
-    if not (demo / "calibration" / "Calib.qca.txt").is_file():
-        print(f"bench/faults.py: the Pose2Sim demo is not at {demo}", file=sys.stderr)
+    if demo_missing(demo, "bench/faults.py"):
         return 2
     load = f"{os.getloadavg()[0]:.1f}"
     with tempfile.TemporaryDirectory() as tmp:

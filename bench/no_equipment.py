@@ -51,8 +51,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
-from bench.video import (CAMERAS, DEMO, FPS, distances_mm, load_demo, machine, run_video_graph, stacked,  # noqa: E402
-                         triangulate)
+from bench.video import (CAMERAS, DEMO, FPS, demo_missing, distances_mm, load_demo, machine, run_video_graph,  # noqa: E402
+                         stacked, triangulate)
 from motion.body.model import EFFECTORS  # noqa: E402
 from motion.body.scaling import estimate_actor_head_height  # noqa: E402
 from motion.capture.pose import KEYPOINT_NAMES, PoseTrack, limb_points, stack_tracks  # noqa: E402
@@ -355,8 +355,7 @@ def main(argv=None) -> int:
     ap.add_argument("--report", nargs="+", help="only format (and --write) the section from these JSON files")
     a = ap.parse_args(argv)
     demo = Path(a.demo)
-    if not (demo / "calibration" / "Calib.qca.txt").is_file():
-        print(f"bench/no_equipment.py: the Pose2Sim demo is not at {demo}", file=sys.stderr)
+    if demo_missing(demo, "bench/no_equipment.py"):
         return 2
     load0 = os.getloadavg()[0]
     if a.report:

@@ -41,9 +41,9 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
+from bench.video import DEMO, demo_cameras, demo_missing  # noqa: E402
 
 SECTION = "People"
-DEMO = ROOT.parent / "shared" / "data" / "pose2sim_demo"
 # (name, left camera, what is pasted beside it, right camera, what is pasted beside it); None: nothing
 TAKES = (("cam01+cam02 (the demo's bystander)", "cam01", None, "cam02", None),
          ("cam01|cam03 + cam02|cam04", "cam01", "cam03", "cam02", "cam04"),
@@ -113,14 +113,10 @@ def _is_actor(box, truth_kpx, own_width) -> bool:
 
 def score(demo: Path, take, views) -> dict:
     from motion.capture.people import ACTOR, ActorFollower
-    from motion.capture.calibration_formats import parse_qca
     from media.composite import widened_camera
-    from media.recordings import video_size
 
     name, lcam, _, rcam, _ = take
-    path = demo / "calibration" / "Calib.qca.txt"
-    sizes = {c: video_size(str(demo / "videos" / f"{c}.mp4")) for c in (lcam, rcam)}
-    group, _ = parse_qca(path.read_text(), str(path), [lcam, rcam]).fit_to_images(sizes, crop="topleft", where="videos")
+    group, _ = demo_cameras(demo, (lcam, rcam))
     L, R = views
     group = group.with_cameras([widened_camera(c, v["width"]) for c, v in zip(group.cameras, views)])
     f = ActorFollower(group)
@@ -180,8 +176,7 @@ def main(argv=None) -> int:
     ap.add_argument("--takes", type=int, default=len(TAKES), help="how many of the takes (default all)")
     a = ap.parse_args(argv)
     demo = Path(a.demo)
-    if not (demo / "calibration" / "Calib.qca.txt").is_file():
-        print(f"bench/people.py: the Pose2Sim demo is not at {demo}", file=sys.stderr)
+    if demo_missing(demo, "bench/people.py"):
         return 2
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     takes = TAKES[:a.takes]

@@ -77,6 +77,14 @@ MAX_REPROJECTION_PX = 20.0
 TARGET_MEDIAN_MM, TARGET_P95_MM, TARGET_ALL5 = 40.0, 120.0, 0.95
 
 
+def demo_missing(demo: Path, script: str) -> bool:
+    """True (saying so on stderr, naming `script`) when the Pose2Sim demo is not at `demo`."""
+    if (demo / "calibration" / "Calib.qca.txt").is_file():
+        return False
+    print(f"{script}: the Pose2Sim demo is not at {demo}", file=sys.stderr)
+    return True
+
+
 def demo_cameras(demo: Path, names=CAMERAS):
     """(the demo's QCA calibration of `names` fitted to their videos, the notes of what was fitted):
     cam01/cam02 are 1080 px wide, calibrated at 1088 — the sensor's top-left window (CROP)."""
@@ -649,8 +657,7 @@ def main(argv=None) -> int:
                     help="feed the pipeline the lab's heading instead of turning each camera set's person to face +Z")
     a = ap.parse_args(argv)
     demo = Path(a.demo)
-    if not (demo / "calibration" / "Calib.qca.txt").is_file():
-        print(f"bench/video.py: the Pose2Sim demo is not at {demo}", file=sys.stderr)
+    if demo_missing(demo, "bench/video.py"):
         return 2
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(a.work) if a.work else Path(tmp)

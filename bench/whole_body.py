@@ -52,8 +52,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
-from bench.video import (CAMERAS, DEMO, MAX_REPROJECTION_PX, load_demo, run_video_graph, stacked,  # noqa: E402
-                         triangulate)
+from bench.video import (CAMERAS, DEMO, MAX_REPROJECTION_PX, demo_missing, load_demo, run_video_graph,  # noqa: E402
+                         stacked, triangulate)
 from motion.body.full import JOINT_KEYPOINTS, KEYPOINTS, FullBody  # noqa: E402
 from motion.body.lengths import BONES, bone_lengths_of_body  # noqa: E402
 from motion.body.model import EFFECTORS, rotation_about_y  # noqa: E402
@@ -275,8 +275,7 @@ def main(argv=None) -> int:
         r = json.loads(Path(a.from_json).read_text())
         results.print_and_write(SECTION, format_section(r, r["load"], r["when"]), a.write)
         return 0
-    if not DEMO.is_dir():
-        print(f"the Pose2Sim demo is not at {DEMO}", file=sys.stderr)
+    if demo_missing(DEMO, "bench/whole_body.py"):
         return 2
     when = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     start_load = ", ".join(f"{x:.2f}" for x in os.getloadavg())

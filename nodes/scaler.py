@@ -104,6 +104,7 @@ class Scaler(Node):
         self.heading_deg = float("nan")
         self.theta1 = None        # retarget pose: the IK's θ1 per limb, carried along the stream
         self.ready = False
+        self.actor_fields = None  # field -> measured / assumed, once the body is estimated
         if self.actor is not None or (self.named is not None and self.p["actor_head_height"] > 0):
             self._prepare()
         self.source = ""
@@ -130,7 +131,7 @@ class Scaler(Node):
         noise = noise_on_character(self.noise, self.actor, self.named, self.scale, self.mode)
         full = None if self.full_body is None or self.names is None else self.full_body.scaled(self.scale)
         self.body = body_json(self.character, self.actor, noise, self.mode or AUTO, self.heading_deg,
-                              actor_fields=getattr(self, "actor_fields", None), full_body=full)
+                              actor_fields=self.actor_fields, full_body=full)
         self.ready = True
 
     def _heading_known(self) -> bool:
@@ -186,7 +187,8 @@ class Scaler(Node):
         h = self.p["actor_head_height"] if self.p["actor_head_height"] > 0 else None
         est = estimate_actor(t, pos[:, :5], valid[:, :5], head_height=h, partial=self.flushing or not self.p["live"])
         self.actor = est.character
-        self.actor_fields = {k: how.split(" ", 1)[0].rstrip(":") for k, how in est.measured.items()}
+        assumed = set(assumed_fields(est.measured))
+        self.actor_fields = {k: "assumed" if k in assumed else "measured" for k in est.measured}
         self.noise = float(np.nanmax(est.noise_m[1:])) if np.isfinite(est.noise_m[1:]).any() else float("nan")
         self._prepare()
         self.log.info("actor: %s; jitter %.1f mm -> scale %.4f, retarget %s",

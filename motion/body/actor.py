@@ -119,7 +119,8 @@ import yaml
 
 from motion.body.model import EFFECTORS, Character
 from motion.curves.tracks import check_tracks
-from motion.body.scaling import SMOOTH_S, ScalingError, estimate_actor_head_height, running_statistic
+from motion.body.scaling import (MIN_HEAD_HEIGHT_SAMPLES, SMOOTH_S, ScalingError, estimate_actor_head_height,
+                                 running_statistic)
 
 __all__ = ["ActorError", "ActorEstimate", "estimate_actor", "min_head_frames", "assumed_fields", "noise_per_effector", "character_yaml",
            "OFFSET_RATIOS", "SPLIT_RATIOS", "REACH_FRACTION", "ARM_OF_LEG", "TUNED_CLIPS", "HELD_OUT_CLIPS"]
@@ -145,10 +146,8 @@ MIN_ARM_OF_LEG = 0.50
 MIN_SECONDS = 1.0
 MIN_SEEN_S = 0.5
 MIN_SAMPLES = 20
-# A partial take (estimate_actor(partial=True)): the head samples below which nothing is measured
-# (min_head_frames), and the prior for V where no foot is seen: the default character's
-# (hip drop + thigh + shin) / head height, 1.47 / 1.55.
-MIN_HEAD_SAMPLES = 10
+# A partial take (estimate_actor(partial=True)), the prior for V where no foot is seen: the default
+# character's (hip drop + thigh + shin) / head height, 1.47 / 1.55.
 V_OF_HEAD = 0.948
 # The running median is trusted where this share of its window is seen (positions; the reach
 # series, which needs the head and the effector both, half).
@@ -241,7 +240,12 @@ def min_head_frames(rate: float) -> int:
     out outlier bursts (SMOOTH_S: 9 frames at 60 Hz, 17 at 120 Hz; with fewer, a burst is the
     median) and at least the head-height estimator's 10 samples (its mode and upper quantile of
     fewer are noise): 10 frames at 30-60 Hz (0.17-0.33 s), 17 at 120 Hz."""
-    return max(MIN_HEAD_SAMPLES, max(3, int(round(SMOOTH_S * rate)) | 1))
+    return max(MIN_HEAD_HEIGHT_SAMPLES, _median_width(rate))
+
+
+def _median_width(rate: float) -> int:
+    """The outlier running median's window at `rate` Hz (SMOOTH_S, odd, at least 3 samples)."""
+    return max(3, int(round(SMOOTH_S * rate)) | 1)
 
 
 def assumed_fields(measured: dict) -> list[str]:
@@ -263,10 +267,11 @@ def estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None, p
     n_head = int(head_ok.sum())
     need = max(MIN_SAMPLES, int(round(MIN_SEEN_S * rate)))
     if partial:
-        if n_head < min_head_frames(rate):
+        n_min = min_head_frames(rate)
+        if n_head < n_min:
             raise ActorError(f"head: {n_head} frame(s) with the head seen; the body estimate needs at least "
-                             f"{min_head_frames(rate)} at {rate:.0f} Hz (one window of its outlier median)")
-        need = max(min_head_frames(rate), min(need, n_head // 2))   # a short take: half its head frames
+                             f"{n_min} at {rate:.0f} Hz (one window of its outlier median)")
+        need = max(n_min, min(need, n_head // 2))   # a short take: half its head frames
     elif span < MIN_SECONDS:
         raise ActorError(f"head: valid samples span {span:.2f} s; the body estimate needs at least "
                          f"{MIN_SECONDS} s of frames with the head seen")
@@ -276,7 +281,7 @@ def estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None, p
             raise ActorError(f"{EFFECTORS[e]}: {n} valid sample(s) together with the head ({n / rate:.2f} s); the "
                              f"body estimate needs at least {need} ({need / rate:.2f} s at {rate:.0f} Hz) of each "
                              f"hand and foot")
-    width = max(3, int(round(SMOOTH_S * rate)) | 1)
+    width = _median_width(rate)
     med, feet_y = _smooth(positions, width)
     noise = _noise(positions, valid)
     if head_height is None:
@@ -359,11 +364,10 @@ def estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None, p
     th = SPLIT_RATIOS["leg"]
     character = Character(head_height=float(head_height), upper_arm=ua * arm, forearm=(1 - ua) * arm,
                           thigh=th * leg, shin=(1 - th) * leg, **off)
-    measured.update({"upper_arm": f"arm {arm_how}; split {ua} (ratio)", "forearm": f"arm {arm_how}; split {ua} (ratio)",
-                     "thigh": f"leg {leg_how}; split {th} (ratio)", "shin": f"leg {leg_how}; split {th} (ratio)"})
     # each field's how starts with "measured" or "assumed" (assumed_fields)
-    measured = {k: (how if how.split(" ", 2)[0] in ("measured", "assumed") else
-                    ("assumed" if "assumed" in how else "measured") + f" ({how})") for k, how in measured.items()}
+    measured.update({"upper_arm": f"{arm_how}; the arm split {ua} (ratio)",
+                     "forearm": f"{arm_how}; the arm split {ua} (ratio)",
+                     "thigh": f"{leg_how}; the leg split {th} (ratio)", "shin": f"{leg_how}; the leg split {th} (ratio)"})
     return ActorEstimate(character=character, noise_m=noise,
                          measured=measured, frames=n_head, short=tuple(dict.fromkeys(short)))
 

@@ -67,7 +67,11 @@ def _running_median(y: np.ndarray, width: int) -> np.ndarray:
     return running_statistic(y, width, np.nanmedian)
 
 
-def estimate_actor_head_height(positions, valid, bandwidth_m: float = 0.04, min_samples: int = 10,
+# Fewer head samples than this and estimate_actor_head_height's mode and upper quantile are noise.
+MIN_HEAD_HEIGHT_SAMPLES = 10
+
+
+def estimate_actor_head_height(positions, valid, bandwidth_m: float = 0.04, min_samples: int = MIN_HEAD_HEIGHT_SAMPLES,
                                upper_quantile: float = 0.98, window_m: float = 0.25, above_m: float = 0.10,
                                smooth_samples: int = 17, rate_hz: float | None = None) -> float:
     """The actor's upright head height (m): the top of Head Y's bob near its mode (see the module).
