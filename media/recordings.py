@@ -145,8 +145,9 @@ class VideoPairReader:
     left video's clock.
 
     `notes` holds the mismatches found at opening (rates, frame counts, sizes) as sentences for the
-    log; `ended` says after the last pair which video ended and where, `damaged` whether it ended
-    before its header's frame count (VideoReader.ended_early).
+    log; `ended` says after the last pair which video ended and where (`ended_video`), `damaged`
+    whether it ended before its header's frame count (VideoReader.ended_early); `unpaired_tail`
+    the other video's frames after the last pair.
     """
 
     def __init__(self, left: str, right: str, default_fps: float = 30.0, right_offset_s: float = 0.0):
@@ -159,6 +160,7 @@ class VideoPairReader:
         l, r = self.videos
         self.notes: list[str] = []
         self.ended: str | None = None
+        self.ended_video: VideoReader | None = None   # the video whose end ended the pairs
         self.damaged = False
         if abs(l.fps - r.fps) > 1e-3 * max(l.fps, r.fps):
             self.notes.append(f"{l.path} runs at {l.fps:.3f} fps but {r.path} at {r.fps:.3f} fps: frames are paired "
@@ -206,9 +208,23 @@ class VideoPairReader:
             yield t, imgs[0], imgs[1], idx
 
     def _end(self, v: VideoReader) -> None:
+        self.ended_video = v
         early = v.ended_early()
         self.damaged = early is not None
         self.ended = early or f"{v.path} ended after {v.index + 1} frames"
+
+    def unpaired_tail(self, last_stamp: float | None) -> tuple[VideoReader, range] | None:
+        """After the pairs ended: the other video (not `ended_video`) and its frames later than the
+        last pair's time `last_stamp` (None: no pair), by its header's count and its own offset and
+        rate; None when it has none (or no count)."""
+        if self.ended_video is None:
+            return None
+        other = self.videos[1 - self.videos.index(self.ended_video)]
+        if other.frame_count is None:
+            return None
+        first = 0 if last_stamp is None else \
+            int(np.floor((last_stamp + self.tolerance + other.offset_s) * other.fps)) + 1
+        return (other, range(max(first, 0), other.frame_count)) if first < other.frame_count else None
 
     def close(self) -> None:
         for v in self.videos:

@@ -329,35 +329,40 @@ class StereoCapture(Node):
     def _run_video(self) -> None:
         t0: list = []
         names = tuple(v.path for v in self.videos.videos)
-        i = 0
+        i, last = 0, None
         try:
             for stamp, left, right, _ in self.videos.pairs():
                 if self.stopping or (self.p["max_frames"] > 0 and i >= self.p["max_frames"]):
                     break
                 self.pace(stamp, self.p["speed"], t0)
                 self._pair(stamp, left, right, i, names)
-                i += 1
+                i, last = i + 1, stamp
             else:
                 if self.videos.damaged:
                     self.errors += 1
                     self.log.warning("video: %s; the stream ends after %d pairs", self.videos.ended, i)
                 else:
                     self.log.info("video: %d pairs (%s)", i, self.videos.ended)
-                self._camera_stopped(i)
+                self._camera_stopped(last)
         finally:
             self.videos.close()
 
-    def _camera_stopped(self, pairs: int) -> None:
-        """A fault when the pairs ended before the longer video did (a camera that stopped mid-take,
-        or a damaged video): the frames the other camera went on with have no pair."""
-        videos = self.videos.videos
-        longest = max(videos, key=lambda v: v.frame_count or 0)
-        if self.videos.damaged or (longest.frame_count or 0) > pairs:
-            short = min(videos, key=lambda v: (v.frame_count or 0) if not self.videos.damaged else v.index)
-            self.fault(f"{short.path} ({short.camera} camera) stopped after frame {pairs - 1}: frames {pairs}-"
-                       f"{(longest.frame_count or pairs) - 1} of {longest.path} ({longest.camera} camera) have no pair"
-                       + (f" ({self.videos.ended})" if self.videos.damaged else ""),
-                       camera=short.camera, file=short.path, frames=[pairs, (longest.frame_count or pairs) - 1])
+    def _camera_stopped(self, last_stamp: float | None) -> None:
+        """A fault when the pairs ended while the other video went on (a camera that stopped
+        mid-take, or a damaged video): its frames after the last pair have none."""
+        r = self.videos
+        tail = r.unpaired_tail(last_stamp)
+        if tail is None and not r.damaged:
+            return
+        short = r.ended_video
+        text = f"{short.path} ({short.camera} camera) stopped after frame {short.index}"
+        if tail is not None:
+            other, frames = tail
+            text += (f": frames {frames[0]}-{frames[-1]} of {other.path} ({other.camera} camera) have no pair")
+            extra = {"frames": [frames[0], frames[-1]]}
+        else:
+            extra = {}
+        self.fault(text + (f" ({r.ended})" if r.damaged else ""), camera=short.camera, file=short.path, **extra)
 
     # ---- live cameras --------------------------------------------------------------------
     def _camera_name(self) -> str:

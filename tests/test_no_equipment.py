@@ -382,6 +382,8 @@ def test_capture_pairs_frames_by_the_sync_file(tmp_path):
     assert len(pairs) == 9
     assert all(_level(a.image) == _level(b.image) for a, b in pairs), [(_level(a.image), _level(b.image)) for a, b in pairs]
     assert "camR (right) is -0.3000 s against camL (left)" in res.log
+    # the right camera started 0.3 s late, so it also runs on 0.3 s after the left's end
+    assert f"{left} (left camera) stopped after frame 11: frames 9-11 of {right} (right camera) have no pair" in res.log
 
     bad = tmp_path / "other.json"
     bad.write_text(json.dumps({"reference": "cam01", "offsets_s": {"cam03": 0.1}}))

@@ -62,6 +62,27 @@ def test_videos_of_two_lengths_end_with_the_shorter(tmp_path):
     assert r.ended == f"{tmp_path / 'b.mp4'} ended after 5 frames"
 
 
+def test_the_unpaired_tail_is_the_other_videos_frames_after_the_last_pair(tmp_path):
+    """Which video ended the pairs and the other's frames left after them, by time (its rate and
+    offset), not by frame counts: the same span at two rates leaves nothing over."""
+    def tail(left, right, offset=0.0):
+        r = VideoPairReader(str(tmp_path / left), str(tmp_path / right), right_offset_s=offset)
+        pairs = list(r.pairs())
+        r.close()
+        got = r.unpaired_tail(pairs[-1][0])
+        return len(pairs), r.ended_video.path, None if got is None else (got[0].path, got[1])
+
+    write_video(tmp_path / "slow.mp4", 8, 10.0)
+    write_video(tmp_path / "fast.mp4", 16, 20.0)
+    assert tail("slow.mp4", "fast.mp4")[2] is None
+    write_video(tmp_path / "a.mp4", 9, 10.0)
+    write_video(tmp_path / "b.mp4", 5, 10.0)
+    assert tail("a.mp4", "b.mp4") == (5, str(tmp_path / "b.mp4"), (str(tmp_path / "a.mp4"), range(5, 9)))
+    write_video(tmp_path / "l.mp4", 12, 10.0)
+    write_video(tmp_path / "r.mp4", 12, 10.0)        # started 0.3 s late: its last 3 frames come after the left's
+    assert tail("l.mp4", "r.mp4", -0.3) == (9, str(tmp_path / "l.mp4"), (str(tmp_path / "r.mp4"), range(9, 12)))
+
+
 def test_a_video_that_ends_before_its_frame_count_is_named_with_the_frame(tmp_path):
     full = write_video(tmp_path / "full.avi", 20, 10.0, fourcc="MJPG")
     data = full.read_bytes()
@@ -93,6 +114,7 @@ def test_capture_node_pairs_two_rates_and_stops_cleanly_at_a_cut_video(tmp_path)
                                                  "right": str(tmp_path / "fast.mp4")}, [], {}, timeout_s=60)
     assert res.returncode == 0, res.log
     assert "paired by time stamp" in res.log
+    assert "fault:" not in res.log          # the same span at two rates: no camera stopped
     left, right = res.outputs["left"], res.outputs["right"]
     assert [m.frame_index for m in left] == [m.frame_index for m in right] == list(range(6))
     assert [level(m.image) for m in right] == [2 * k for k in range(6)]
