@@ -181,25 +181,9 @@ class StereoCapture(Node):
             return 0.0
         if sync == "motion":
             return self._offset_from_motion()
-        from motion.capture.sync import load_sync, relative_offset
+        from motion.capture.sync import pair_offset
 
-        _, offsets = load_sync(sync)
-        cams = self.p["cameras"]
-        if cams and (len(cams) != 2 or not all(isinstance(c, str) and c for c in cams)):
-            raise ValueError(f"parameter cameras must be two camera names, got {cams!r}")
-        if not cams:
-            import json
-
-            named = json.loads(Path(sync).read_text()).get("videos") or {}
-            by_file = {str(Path(v).resolve()): k for k, v in named.items() if isinstance(v, str)}
-            cams = [by_file.get(str(Path(self.p[side]).resolve())) for side in ("left", "right")]
-            if None in cams:
-                if len(offsets) != 2:
-                    raise ValueError(f"{sync}: names the cameras {', '.join(sorted(offsets))}; say which are the "
-                                     "left and right videos with parameter cameras=[LEFT, RIGHT]")
-                ref = next(iter(offsets))
-                cams = [ref, next(n for n in offsets if n != ref)]
-        offset = relative_offset(offsets, cams[0], cams[1], sync)
+        offset, cams = pair_offset(sync, self.p["left"], self.p["right"], self.p["cameras"])
         self.log.info("sync: %s says %s (right) is %+.4f s against %s (left)", sync, cams[1], offset, cams[0])
         return offset
 

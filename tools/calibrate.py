@@ -315,21 +315,22 @@ def run_import(args) -> int:
         raise ToolError(f"--image-size names {', '.join(unknown)}, not among the cameras {', '.join(group.names)}")
     videos = _video_sizes(args.video, group.names, sizes)
     sizes.update({name: size for name, (_, size) in videos.items()})
+    # the videos' sizes among them: what triangulate checks at the first frame, checked (or fitted) here
     group, notes = group.fit_to_images(sizes, crop=args.crop)
     for n in notes:
         print(f"note: {n}")
-    for cam in group.cameras:      # what triangulate will check at the first frame, checked here
-        if cam.name in videos and (cam.width, cam.height) != videos[cam.name][1]:
-            video, (w, h) = videos[cam.name]
-            raise ToolError(f"{video}: the video is {w}x{h} px but camera {cam.name!r} is {cam.width}x{cam.height} px "
-                            f"in {path}; nothing written")
     group.save(args.out)
     for cam in group.cameras:
         c = cam.centre()
         print(f"{cam.name}: {cam.width}x{cam.height} px, f {cam.K[0, 0]:.1f} px, centre ({cam.K[0, 2]:.1f}, "
               f"{cam.K[1, 2]:.1f}) px, at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m")
-    print(f"wrote {args.out} ({len(group)} cameras; stereo pair {group.names[0]} + {group.names[1]})")
+    print_written(args.out, group)
     return 0
+
+
+def print_written(out: str, group) -> None:
+    """The last line of a calibration written: the file, its cameras, the pair a graph takes."""
+    print(f"wrote {out} ({len(group)} cameras; stereo pair {group.names[0]} + {group.names[1]})")
 
 
 def build_import_parser() -> argparse.ArgumentParser:
@@ -529,15 +530,15 @@ def run_person(args) -> int:
         print(f"{cam.name}: {cam.width}x{cam.height} px, f {cam.K[0, 0]:.1f} px (from {f0:.1f}), median reprojection "
               f"error {err:.1f} px, at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m")
     a, b = group.cameras[0], group.cameras[1]
-    print(f"baseline {a.name}-{b.name} {np.linalg.norm(a.centre() - b.centre()):.3f} m, angle between the cameras "
+    print(f"baseline {a.name}-{b.name} {group.baseline():.3f} m, angle between the cameras "
           f"{angle_between_cameras_deg(a, b):.1f} deg, rays at the person {res.parallax_deg:.1f} deg apart (median)")
-    for cam in group.cameras[2:]:
-        print(f"{cam.name}: {np.linalg.norm(cam.centre() - a.centre()):.3f} m from {a.name}, "
+    for i, cam in enumerate(group.cameras[2:], start=2):
+        print(f"{cam.name}: {group.baseline(0, i):.3f} m from {a.name}, "
               f"{angle_between_cameras_deg(a, cam):.1f} deg from its axis")
     print(f"{len(res.frames)} frames used; {res.inlier_share:.0%} of the keypoints fit the essential matrix; "
           f"{res.scale_note}; {res.world_note}; RMS reprojection {group.rms:.2f} px")
     group.save(args.out)
-    print(f"wrote {args.out} ({len(group)} cameras; stereo pair {group.names[0]} + {group.names[1]})")
+    print_written(args.out, group)
     return 0
 
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from motion.capture.markers import ArucoMarkerDetector, ColorMarkerDetector
 from motion.capture.multiview import CalibrationError, load_camera_group
-from motion.capture.stereo import world_from_feet
+from motion.capture.stereo import triangulate_in_left, world_from_feet
 from media.recordings import list_recording
 
 FEET = (3, 4)  # LeftFoot, RightFoot in EFFECTORS order
@@ -27,7 +27,7 @@ FEET = (3, 4)  # LeftFoot, RightFoot in EFFECTORS order
 def feet_in_camera(calib, left_paths, right_paths, detector: str = "color") -> tuple[np.ndarray, int]:
     """(frames, 2, 3) foot positions in the left camera frame (NaN unseen), and unreadable pairs;
     calib: the camera group, its first two cameras the recording's left and right."""
-    in_left = calib.stereo(0, 1).with_world(np.eye(3), np.zeros(3))
+    pair = calib.stereo(0, 1)
     make = ArucoMarkerDetector if detector == "aruco" else ColorMarkerDetector
     dl, dr = make(), make()
     out = np.full((len(left_paths), 2, 3), np.nan)
@@ -41,9 +41,8 @@ def feet_in_camera(calib, left_paths, right_paths, detector: str = "color") -> t
         calib.check_image_size(left.shape[1], left.shape[0], str(lp))
         cl, fl, _ = dl.detect(left)
         cr, fr, _ = dr.detect(right)
-        both = fl & fr
-        seen = np.where(both[:, None, None], np.stack([cl, cr], axis=1), np.nan)[list(FEET)]   # (2 feet, 2 views, 2)
-        out[i] = in_left.triangulate(seen.transpose(1, 0, 2), max_reprojection_px=np.inf).points
+        both = (fl & fr)[list(FEET), None]
+        out[i] = triangulate_in_left(pair, np.where(both, cl[list(FEET)], np.nan), np.where(both, cr[list(FEET)], np.nan))
     return out, bad
 
 

@@ -31,6 +31,7 @@ arrays; the camera model is motion.capture.multiview.CameraGroup.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import NamedTuple, Sequence
 
 import cv2
@@ -40,7 +41,7 @@ from scipy.sparse import coo_matrix
 from scipy.spatial.transform import Rotation
 
 from motion.capture.multiview import Camera, CameraGroup, median_reprojection_px
-from motion.capture.stereo import CalibrationError, world_from_feet
+from motion.capture.stereo import FACING_CAMERA_ROTATION, CalibrationError, world_from_feet
 from motion.capture.sync import motion_extent
 
 # Over motion.capture.pose.limb_points (Head, LeftHand, RightHand, LeftFoot, RightFoot, then the
@@ -114,12 +115,8 @@ def _group(names, Ks, Rs, ts, sizes, rms=0.0) -> CameraGroup:
                              zip(names, Ks, Rs, ts, sizes)), rms=rms, source="calibration from the person")
 
 
-# A provisional world with the first camera level at its origin: x right, y up, z backward.
-_LEVEL = np.diag([1.0, -1.0, -1.0])
-
-
 def _initial_pair(px, ok, Ks, names, ransac_px, min_inlier_share):
-    """Camera 2's pose against camera 1 from the essential matrix (RANSAC); (R, t unit, inlier share, n)."""
+    """Camera 2's pose against camera 1 from the essential matrix (RANSAC); (R, t unit, inlier share)."""
     both = ok[0] & ok[1]
     n = int(both.sum())
     if n < 30:
@@ -141,11 +138,11 @@ def _initial_pair(px, ok, Ks, names, ransac_px, min_inlier_share):
                                f"epipolar geometry (need {min_inlier_share:.0%}): the two videos do not show the "
                                "same person at the same moments (different scenes, or unsynchronised: run tools.sync)")
     _, R, t, _ = cv2.recoverPose(E, norm[0], norm[1], np.eye(3), mask=mask.copy())
-    return R, t.reshape(3), share, n
+    return R, t.reshape(3), share
 
 
 def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev):
-    """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths, point used (F, P))."""
+    """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths)."""
     V, F, P = px.shape[:3]
     views = ok.sum(axis=0)
     used = views >= 2
@@ -284,8 +281,10 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     Ks = [pinhole(f, *sizes[v]) for v, f in enumerate(focal_px)]
     flat_px = px.reshape(V, -1, 2)
     flat_ok = ok.reshape(V, -1)
-    R, t, share, _ = _initial_pair(flat_px, flat_ok, Ks, names, ransac_px, min_inlier_share)
-    Rs, ts = [_LEVEL, R @ _LEVEL], [np.zeros(3), t]
+    R, t, share = _initial_pair(flat_px, flat_ok, Ks, names, ransac_px, min_inlier_share)
+    # A provisional world with the first camera level at its origin (as calibrate_stereo's).
+    level = FACING_CAMERA_ROTATION.T
+    Rs, ts = [level, R @ level], [np.zeros(3), t]
     group = _group(names[:2], Ks[:2], Rs, ts, sizes[:2])
     X = group.triangulate(np.where(ok[:2, ..., None], px[:2], np.nan), conf[:2] * ok[:2], max_reprojection_px=3 * ransac_px)
     good = X.valid & ok[0] & ok[1]
@@ -365,8 +364,7 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     rep = median_reprojection_px(group, np.where(ok[:, frames, :, None], px[:, frames], np.nan),
                                  conf[:, frames] * ok[:, frames])
     errs = np.linalg.norm(group.project(Xw) - px[:, frames], axis=-1)
-    rms = float(np.sqrt(np.nanmean(np.where(ok[:, frames], errs, np.nan) ** 2)))
-    group = _group(names, Ks, Rs, ts, sizes, rms=rms)
+    group = replace(group, rms=float(np.sqrt(np.nanmean(np.where(ok[:, frames], errs, np.nan) ** 2))))
     return PersonCalibration(group, rep, Xw, frames, share, parallax, scale_note, world_note, L, stretch)
 
 

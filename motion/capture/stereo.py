@@ -71,6 +71,15 @@ def calibrate_stereo(object_points: Sequence[np.ndarray], img_points_left: Seque
     return calib, np.asarray(per_view, dtype=np.float64).reshape(n, 2), float(rms)
 
 
+def triangulate_in_left(pair: CameraGroup, points_left, points_right) -> np.ndarray:
+    """(N, 3) points in the left camera's frame from a pair's pixels (N, 2) each (NaN where either
+    is), none dropped for its reprojection error: what places a world (a board, the feet)."""
+    in_left = pair.with_world(np.eye(3), np.zeros(3))
+    return in_left.triangulate(np.stack([np.asarray(points_left, np.float64).reshape(-1, 2),
+                                         np.asarray(points_right, np.float64).reshape(-1, 2)]),
+                               max_reprojection_px=np.inf).points
+
+
 def rigid_fit(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Least-squares rotation and translation with dst ≈ R·src + t (Kabsch); returns RMS residual."""
     cs, cd = src.mean(axis=0), dst.mean(axis=0)
@@ -118,10 +127,7 @@ def world_from_floor_board(calibration: CameraGroup, object_points: np.ndarray,
     a residual of more than a few mm means the calibration and the board's square size disagree.
     """
     obj = np.asarray(object_points, np.float64).reshape(-1, 3)
-    in_left = calibration.with_world(np.eye(3), np.zeros(3))      # the world = the left camera's frame
-    pts_c = in_left.triangulate(np.stack([np.asarray(img_points_left, np.float64).reshape(-1, 2),
-                                          np.asarray(img_points_right, np.float64).reshape(-1, 2)]),
-                                max_reprojection_px=np.inf).points
+    pts_c = triangulate_in_left(calibration, img_points_left, img_points_right)
     good = np.all(np.isfinite(pts_c), axis=1)
     if good.sum() < 4:
         raise CalibrationError(f"world_from_floor_board: only {int(good.sum())} board corners triangulated (need 4)")
@@ -132,7 +138,7 @@ def world_from_floor_board(calibration: CameraGroup, object_points: np.ndarray,
         normal = -normal
     origin = centre - board_thickness * normal
     # Horizontal direction from the board to the middle of the two cameras.
-    cams = in_left.centres()[:2].mean(axis=0)
+    cams = calibration.with_world(np.eye(3), np.zeros(3)).centres()[:2].mean(axis=0)   # in the left's frame
     to_cam = (cams - centre) - np.dot(cams - centre, normal) * normal
     axes = {"+x": R_bc[:, 0], "-x": -R_bc[:, 0], "+y": R_bc[:, 1], "-y": -R_bc[:, 1]}
     if forward in ("toward_camera", "away_from_camera"):

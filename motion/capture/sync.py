@@ -59,8 +59,6 @@ class SyncEstimate(NamedTuple):
     confidence: float        # 0..1
     error_px: float          # median epipolar (Sampson) distance at the best whole-frame lag
     overlap_s: float         # the common stretch at that lag
-    lags_s: np.ndarray       # the whole-frame lags tried
-    error_per_lag_px: np.ndarray  # the median epipolar distance at each, the geometry held fixed (NaN: overlap too short)
 
 
 def torso_length_px(keypoints_px: np.ndarray) -> float:
@@ -134,27 +132,27 @@ def _fit_fundamental(x1: np.ndarray, x2: np.ndarray, max_points: int = 0, iterat
 
 
 def _pairs(a_kp, fps_a, b_kp, fps_b, offset_s):
-    """(a's keypoints, b's at the offset, both seen (T_a, K), frames with 4+ of them)."""
+    """(b's keypoints at a's frames and the offset, both seen (T_a, K), frames with 4+ of them)."""
     b_at = _sample(b_kp, fps_b, np.arange(len(a_kp)) / fps_a + offset_s)
     ok = np.isfinite(a_kp).all(-1) & np.isfinite(b_at).all(-1)
-    return a_kp, b_at, ok, int((ok.sum(axis=1) >= 4).sum())
+    return b_at, ok, int((ok.sum(axis=1) >= 4).sum())
 
 
 def epipolar_cost(a_kp: np.ndarray, fps_a: float, b_kp: np.ndarray, fps_b: float, offset_s: float,
-                  min_frames: int, F: np.ndarray | None = None) -> tuple[float, int, np.ndarray | None]:
+                  min_frames: int, F: np.ndarray | None = None) -> tuple[float, int]:
     """How badly a's keypoints and b's at `offset_s` (b's time = a's + offset) fit one epipolar
     geometry: the median Sampson distance (px) to `F`, or to the fundamental matrix fitted to them
-    when F is None. Returns (cost, frames compared, the F used); cost NaN when fewer than
-    `min_frames` frames show the person in both."""
-    a, b_at, ok, frames = _pairs(a_kp, fps_a, b_kp, fps_b, offset_s)
+    when F is None. Returns (cost, frames compared); cost NaN when fewer than `min_frames`
+    frames show the person in both."""
+    b_at, ok, frames = _pairs(a_kp, fps_a, b_kp, fps_b, offset_s)
     if frames < min_frames or ok.sum() < 15:
-        return float("nan"), frames, None
-    x1, x2 = a[ok], b_at[ok]
+        return float("nan"), frames
+    x1, x2 = a_kp[ok], b_at[ok]
     if F is None:
         F = _fit_fundamental(x1, x2, COARSE_POINTS, 300)
         if F is None:
-            return float("nan"), frames, None
-    return float(np.median(_sampson_px(F, x1, x2))), frames, F
+            return float("nan"), frames
+    return float(np.median(_sampson_px(F, x1, x2))), frames
 
 
 def estimate_offset(a_kp: np.ndarray, fps_a: float, b_kp: np.ndarray, fps_b: float, max_offset_s: float = 2.0,
@@ -179,7 +177,7 @@ def estimate_offset(a_kp: np.ndarray, fps_a: float, b_kp: np.ndarray, fps_b: flo
     def scan(F=None, every=1):
         cost, frames = np.full(len(lags), np.nan), np.zeros(len(lags), int)
         for i in range(0, len(lags), every):
-            cost[i], frames[i], _ = epipolar_cost(a_kp, fps_a, b_kp, fps_b, lags[i], min_frames, F)
+            cost[i], frames[i] = epipolar_cost(a_kp, fps_a, b_kp, fps_b, lags[i], min_frames, F)
         return cost, frames
 
     # 1. Each lag its own epipolar geometry: the one the two views share fits best at the true lag.
@@ -192,8 +190,8 @@ def estimate_offset(a_kp: np.ndarray, fps_a: float, b_kp: np.ndarray, fps_b: flo
     # minimum: a lag's own fit absorbs part of a wrong pairing), twice.
     for _ in range(REFITS):
         best = int(np.nanargmin(cost))
-        a, b_at, ok, _ = _pairs(a_kp, fps_a, b_kp, fps_b, lags[best])
-        F = _fit_fundamental(a[ok], b_at[ok])
+        b_at, ok, _ = _pairs(a_kp, fps_a, b_kp, fps_b, lags[best])
+        F = _fit_fundamental(a_kp[ok], b_at[ok])
         cost, frames = scan(F)
     best = int(np.nanargmin(cost))
     # 3. Sub-frame: the fixed geometry's cost on a fine grid about the best lag, then a parabola.
@@ -215,7 +213,7 @@ def estimate_offset(a_kp: np.ndarray, fps_a: float, b_kp: np.ndarray, fps_b: flo
     elsewhere = np.nanmin(own_fit[~near]) if np.isfinite(own_fit[~near]).any() else np.nan
     confidence = float(np.clip(1.0 - here / elsewhere, 0.0, 1.0)) if np.isfinite(here) and np.isfinite(elsewhere) else 0.0
     return SyncEstimate(offset_s=offset, confidence=confidence, error_px=float(cost[best]),
-                        overlap_s=frames[best] / fps_a, lags_s=lags, error_per_lag_px=cost)
+                        overlap_s=frames[best] / fps_a)
 
 
 def offset_between(a_px, a_conf, fps_a: float, b_px, b_conf, fps_b: float, names=("a", "b"),
@@ -252,6 +250,12 @@ def format_sync(reference: str, offsets_s: dict, confidence: dict, videos: dict 
 
 def load_sync(path: str | Path) -> tuple[str, dict[str, float]]:
     """(reference camera, {camera: offset s} with the reference's 0) from a sync JSON; errors name the file and field."""
+    ref, out, _ = _read_sync(path)
+    return ref, out
+
+
+def _read_sync(path: str | Path) -> tuple[str, dict[str, float], dict]:
+    """load_sync's (reference, offsets) and the whole document."""
     path = Path(path)
     try:
         doc = json.loads(path.read_text())
@@ -274,7 +278,29 @@ def load_sync(path: str | Path) -> tuple[str, dict[str, float]]:
         if k == ref and v != 0:
             raise ValueError(f"{path}: offsets_s.{k}: the reference camera's offset must be 0, got {v!r}")
         out[str(k)] = float(v)
-    return ref, out
+    return ref, out, doc
+
+
+def pair_offset(path: str | Path, left_video: str, right_video: str, cameras=()) -> tuple[float, list[str]]:
+    """(the right video's offset against the left's (relative_offset), [left camera, right camera])
+    from a sync file, read once: the cameras are `cameras` [LEFT, RIGHT] when given, else those
+    whose videos the file names ("videos"), else the file's only two (its reference the left)."""
+    _, offsets, doc = _read_sync(path)
+    if cameras and (len(cameras) != 2 or not all(isinstance(c, str) and c for c in cameras)):
+        raise ValueError(f"parameter cameras must be two camera names, got {cameras!r}")
+    cams = list(cameras)
+    if not cams:
+        named = doc.get("videos") or {}
+        by_file = {str(Path(v).resolve()): k for k, v in named.items() if isinstance(v, str)} \
+            if isinstance(named, dict) else {}
+        cams = [by_file.get(str(Path(v).resolve())) for v in (left_video, right_video)]
+        if None in cams:
+            if len(offsets) != 2:
+                raise ValueError(f"{path}: names the cameras {', '.join(sorted(offsets))}; say which are the "
+                                 "left and right videos with parameter cameras=[LEFT, RIGHT]")
+            ref = next(iter(offsets))
+            cams = [ref, next(n for n in offsets if n != ref)]
+    return relative_offset(offsets, cams[0], cams[1], str(path)), cams
 
 
 def relative_offset(offsets: dict[str, float], first: str, second: str, where: str = "sync") -> float:
