@@ -28,6 +28,7 @@ from motion.capture.self_calibration import (calibrate_from_person, focal_from_f
 from motion.capture.stereo import CalibrationError
 from motion.capture.sync import SyncError, load_sync, matching_frames, offset_between, relative_offset
 from tests.demo_data import demo_cameras, demo_tracks, demo_video
+from tests.test_recordings import level, write_video
 
 ROOT = Path(__file__).resolve().parents[1]
 W, H, F_TRUE = 1080, 1920, 1680.0
@@ -233,15 +234,10 @@ def test_calibration_refuses_what_cannot_calibrate(synthetic_take):
 # ---- the demo ----------------------------------------------------------------------------------
 def _trimmed(src: Path, k: int, out: Path) -> Path:
     """`src` without its first k frames (OpenCV, mp4v)."""
-    cap = cv2.VideoCapture(str(src))
-    fps = cap.get(cv2.CAP_PROP_FPS)
-    frames = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
-    cap.release()
+    from media.composite import read_frames
+    from media.recordings import video_rate
+
+    frames, fps = read_frames(src), video_rate(str(src))
     h, w = frames[0].shape[:2]
     wr = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
     for img in frames[k:]:
@@ -354,24 +350,9 @@ def test_tools_refuse_no_person_and_a_person_standing_still(shared_data, tmp_pat
 
 
 # ---- the capture node ---------------------------------------------------------------------------
-def _bars(path, n, fps, first=0, size=(160, 120)):
-    """Frame k shows the level first + k as the grey of a bar (x 10)."""
-    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
-    for k in range(n):
-        img = np.full((size[1], size[0], 3), 40, np.uint8)
-        img[:, : size[0] // 2] = min(10 * (first + k), 250)
-        w.write(img)
-    w.release()
-    return path
-
-
-def _level(img) -> int:
-    return int(round(float(img[:, : img.shape[1] // 4].mean()) / 10))
-
-
 def test_capture_pairs_frames_by_the_sync_file(tmp_path):
-    left = _bars(tmp_path / "left.mp4", 12, 10.0)
-    right = _bars(tmp_path / "right.mp4", 12, 10.0, first=3)     # started 0.3 s late: x = -0.3
+    left = write_video(tmp_path / "left.mp4", 12, 10.0)
+    right = write_video(tmp_path / "right.mp4", 12, 10.0, first=3)     # started 0.3 s late: x = -0.3
     sync = tmp_path / "sync.json"
     sync.write_text(json.dumps({"reference": "camL", "offsets_s": {"camR": -0.3}, "confidence": {"camR": 0.9},
                                 "videos": {"camL": str(left), "camR": str(right)}}))
@@ -380,7 +361,7 @@ def test_capture_pairs_frames_by_the_sync_file(tmp_path):
     assert res.returncode == 0, res.log
     pairs = list(zip(res.outputs["left"], res.outputs["right"]))
     assert len(pairs) == 9
-    assert all(_level(a.image) == _level(b.image) for a, b in pairs), [(_level(a.image), _level(b.image)) for a, b in pairs]
+    assert all(level(a.image) == level(b.image) for a, b in pairs), [(level(a.image), level(b.image)) for a, b in pairs]
     assert "camR (right) is -0.3000 s against camL (left)" in res.log
     # the right camera started 0.3 s late, so it also runs on 0.3 s after the left's end
     assert f"{left} (left camera) stopped after frame 11: frames 9-11 of {right} (right camera) have no pair" in res.log
@@ -444,11 +425,9 @@ def test_live_cameras_synchronised_from_motion_in_the_warm_up(shared_data, tmp_p
     assert m, res.log
     shift = int(m.group(1))
     assert abs(shift + 12) <= 2, res.log
-    frames = {}
-    for name, path in (("left", cam01), ("right", late)):
-        cap = cv2.VideoCapture(str(path))
-        frames[name] = [cap.read()[1] for _ in range(30)]
-        cap.release()
+    from media.composite import read_frames
+
+    frames = {"left": read_frames(cam01, 30), "right": read_frames(late, 30)}
     pairs = list(zip(res.outputs["left"], res.outputs["right"]))
     assert len(pairs) == 8
     # the demo's cam01 is 1080 px wide, cam04 1088: two cameras' own frames, no StereoFrame

@@ -11,13 +11,13 @@ from bus.harness import run_isolated
 from media.recordings import VideoPairReader, VideoReader
 
 
-def write_video(path, n, fps, size=(160, 120), fourcc="mp4v"):
-    """Frame k shows its own index as the grey level of a bar (k * 10), to tell frames apart."""
+def write_video(path, n, fps, size=(160, 120), fourcc="mp4v", first=0):
+    """Frame k shows the level first + k as the grey of a bar (x 10), to tell frames apart."""
     w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, size)
     assert w.isOpened()
     for k in range(n):
         img = np.full((size[1], size[0], 3), 40, np.uint8)
-        img[:, : size[0] // 2] = min(10 * k, 250)
+        img[:, : size[0] // 2] = min(10 * (first + k), 250)
         w.write(img)
     w.release()
     return path
