@@ -29,8 +29,8 @@ detected in the left or right view and why, no partner frame, off the epipolar l
 error). Its `keypoints` output (a KeypointFrame) carries the five effectors and the whole-body
 points triangulated from the same views (motion.capture.pose.body_points_of: shoulders, elbows,
 hips, knees, nose and ears, in the conventions' order; one not triangulated is missing, NaN, never
-zero), for the full body's stages; over a whole take with `hold_bone_lengths` the shoulders and elbows
-are the bone hold's too (their depth held with the hands'). The join buffers at most `max_pending` frames:
+zero), for the full body's stages; with `hold_bone_lengths` the shoulders and elbows are the bone
+hold's too (their depth held with the hands'; live once the bones are measured). The join buffers at most `max_pending` frames:
 the streams come in frame order, so a frame still waiting when the other camera has gone past it
 (or has ended, or the buffer is full) has no partner; it is published all missing (status "no
 partner frame"), counted and reported.
@@ -133,7 +133,7 @@ class Triangulate(Node):
         "left_right_window": Param(int, 30, "pose: frames the left/right decision is made over (a trailing window, "
                                             "motion.capture.multiview.LeftRightWindow; 1: the previous frame only; 0: the "
                                             "whole take, decided at its end: recorded video)"),
-        "hold_bone_lengths": Param(bool, True, "pose: the head and hands (over a whole take the shoulders and elbows too) triangulated holding the "
+        "hold_bone_lengths": Param(bool, True, "pose: the head, hands, shoulders and elbows triangulated holding the "
                                                "head-to-shoulder, upper-arm and forearm lengths, which decide "
                                                "their depth where the two cameras see it poorly; over the "
                                                "whole take its lengths (left_right_window 0, motion.capture.pose."
@@ -524,8 +524,9 @@ class Triangulate(Node):
             views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
             for v, side in enumerate(("left", "right")):
                 self.swaps[side] += bool(r.swapped[v].any())
-            if body is None:
-                body = tuple(a[0] for a in body_points_of(self.calib, [r], self.p["max_reprojection_px"]))
+            if body is None:                # live: the shoulders and elbows as the bone hold moved them
+                body = tuple(a[0] for a in body_points_of(self.calib, [r], self.p["max_reprojection_px"],
+                                                          held=self.live.held_limbs[None]))
         else:
             views = self._views(got)
             side = next(iter(got))

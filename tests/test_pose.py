@@ -327,6 +327,56 @@ def test_demo_shoulders_and_elbows_holding_bone_lengths_where_two_cameras_face_e
         assert (m1 < m0 + 5).all() and (q1 < q0 + 10).all(), (names, m0, q0, m1, q1)
 
 
+def test_demo_live_shoulders_and_elbows_holding_bone_lengths_once_measured(shared_data):
+    # Live (graphs/live_pose.yaml's triangulate, frame by frame): once each bone's length is measured
+    # over its first frames, the shoulders and elbows are held with the head and hands, as over a take.
+    # Where cam02 and cam04 face each other (measured, frames after the warm-up, p95 mm from the four
+    # cameras: right shoulder 124 -> 85, elbows 169 / 202 -> 120 / 154); on the tuning pairs they move
+    # a few mm either way (the most: cam01 + cam02's right elbow 19 / 35 -> 25 / 46, where the whole
+    # take's lengths give 21 / 44; bench/live_body.py); before the warm-up they are as triangulated.
+    from motion.capture.pose import LOW_CONFIDENCE, OK, LivePoseTriangulation
+    from tests.demo_data import DEMO_CAMERAS, demo_left_right, demo_points
+
+    group, _, ref_lr = demo_left_right(shared_data)
+    ref_px, ref_conf = pose.swap_limb_points(*pose.limb_points(*demo_points(shared_data)), ref_lr.swapped)
+    ref = group.triangulate(ref_px[:, :, 5:9], ref_conf[:, :, 5:9], max_reprojection_px=20.0)
+    ref = np.where(ref.valid[..., None], ref.points, np.nan)
+    warmup = 30
+
+    def arms_mm(names):
+        """(median, p95) (4,) mm of the shoulders and elbows after the warm-up, plain and held live."""
+        idx = [DEMO_CAMERAS.index(n) for n in names]
+        sub = group.subset(names)
+        px, conf, kpx, kconf = (a[idx] for a in demo_points(shared_data))
+        reason = np.where(np.isfinite(px).all(-1), OK, LOW_CONFIDENCE).astype(np.uint8)
+        live = LivePoseTriangulation(sub, bone_warmup=warmup)
+        plain, held = [], []
+        for t in range(px.shape[1]):
+            r = live.push(px[:, t], conf[:, t], reason[:, t], kpx[:, t], kconf[:, t])
+            tri, _, _ = pose.body_points_of(sub, [r])
+            moved, _, _ = pose.body_points_of(sub, [r], held=live.held_limbs[None])
+            plain.append(tri[0, :4])
+            held.append(moved[0, :4])
+            if not np.isfinite(live.bones.lengths).any():
+                np.testing.assert_array_equal(moved, tri)
+        plain, held = np.array(plain), np.array(held)
+        np.testing.assert_array_equal(np.isnan(plain), np.isnan(held))         # nothing gained or lost
+        late = np.arange(len(plain)) >= warmup + 5
+        out = []
+        for pts in (plain, held):
+            d = 1000 * np.linalg.norm(pts[late] - ref[late], axis=-1)
+            out.append((np.nanmedian(d, axis=0), np.nanpercentile(d, 95, axis=0)))
+        return out
+
+    (m0, q0), (m1, q1) = arms_mm(["cam02", "cam04"])
+    print("live cam02 + cam04 shoulders and elbows, plain -> holding the bones (median, p95 mm):", m0, q0, m1, q1)
+    assert q1[1] < 0.8 * q0[1] and q1[2] < 0.85 * q0[2] and q1[3] < 0.9 * q0[3], (q0, q1)
+    for names in (["cam01", "cam02"], ["cam03", "cam04"]):
+        (m0, q0), (m1, q1) = arms_mm(names)
+        print("live", " + ".join(names), "(median, p95 mm):", m0, q0, m1, q1)
+        assert (m1 < m0 + 8).all() and (q1 < q0 + 15).all(), (names, m0, q0, m1, q1)
+
+
 def test_demo_bone_lengths_solved_in_blocks_as_at_once(shared_data):
     # Frames are independent: a long take is solved a block at a time (one solve per frame would
     # cost minutes), and the blocks give what one solve over the clip gives — but for a rare frame:
@@ -377,15 +427,22 @@ def test_live_bone_hold_measures_each_bone_over_its_first_frames_then_pulls_back
     T, warmup = 60, 20
     group, X, kpx, kconf, px, conf, reason, off = facing_cameras_take(T)
     hold = pose.BoneLengthHold(group, warmup, max_reprojection_px=15.0)
-    plain, held = [], []
+    plain, held, limbs = [], [], []
     for f in range(T):
         r = pose.triangulate_pose_views(group, px[:, f], conf[:, f], reason[:, f], kpx[:, f], kconf[:, f],
                                         None, 15.0, 30.0, False)
         plain.append(r.positions)
-        held.append(hold.hold(r))
+        positions, arms = hold.hold(r)
+        held.append(positions)
+        limbs.append(arms)
         if f < warmup - 1:
             assert np.isnan(hold.lengths).all()
-    plain, held = np.array(plain), np.array(held)
+    plain, held, limbs = np.array(plain), np.array(held), np.array(limbs)
+    # The shoulders and elbows: none before the bones are known (the triangulated ones are kept), then
+    # moved by the same solve, close to the person's.
+    assert np.isnan(limbs[:warmup - 1]).all() and np.isfinite(limbs[warmup:]).all()
+    arm_truth = X[warmup:, [K[n] for n in ("left_shoulder", "right_shoulder", "left_elbow", "right_elbow")]]
+    assert np.median(np.linalg.norm(limbs[warmup:] - arm_truth, axis=-1)) < 0.02
     assert abs(hold.lengths[5] - 0.25) < 0.01, hold.lengths                    # the person's forearm
     assert ((hold.lengths > 0.15) & (hold.lengths < 0.45)).all(), hold.lengths
     # Before a bone is known, the frame is as triangulated; the feet always are.

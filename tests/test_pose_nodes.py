@@ -171,7 +171,9 @@ def test_renderer_counts_per_effector_why_frames_are_missing(tmp_path):
 
 def test_triangulate_live_holds_bone_lengths_after_each_bones_first_frames(tmp_path):
     """Live (a trailing left/right window): the node measures each bone over its first
-    `bone_warmup` frames, logs the lengths, then holds them; `hold_bone_lengths=false` triangulates plainly."""
+    `bone_warmup` frames, logs the lengths, then holds them (the head and hands it publishes as
+    effectors, and the shoulders and elbows among its keypoints); `hold_bone_lengths=false`
+    triangulates plainly."""
     from tests.test_pose import K, facing_cameras_take
 
     T, warmup = 30, 10
@@ -193,6 +195,13 @@ def test_triangulate_live_holds_bone_lengths_after_each_bones_first_frames(tmp_p
 
     held_run, held = run(True)
     plain_run, plain = run(False)
+    arms = ("LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow")
+    held_arms, plain_arms = ([np.concatenate([m.positions[:, [m.names.index(n) for n in arms]]
+                                              for m in r.outputs["keypoints"]]) for r in (held_run, plain_run)])
+    arm_truth = X[:, [K[n] for n in ("left_shoulder", "right_shoulder", "left_elbow", "right_elbow")]]
+    np.testing.assert_array_equal(held_arms[:warmup - 1], plain_arms[:warmup - 1])
+    assert np.isfinite(held_arms[warmup:]).all() and (np.abs(held_arms[warmup:] - plain_arms[warmup:]) > 1e-6).any()
+    assert np.median(np.linalg.norm(held_arms[warmup:] - arm_truth[warmup:], axis=-1)) < 0.02
     assert f"frame {warmup - 1}: bone lengths from their first {warmup} frames: head-left shoulder 0." in held_run.log
     assert "right forearm 0.2" in held_run.log and "bone lengths" not in plain_run.log
     np.testing.assert_array_equal(held[:warmup - 1], plain[:warmup - 1])

@@ -562,9 +562,11 @@ class BoneLengthHold:
     as its median over the first `warmup` frames in which both its ends are triangulated, then
     fixed, like the actor's body after the scaler's warm-up (a person who walks in late, or an arm
     hidden at the start, is measured when seen). `hold` takes one frame's `triangulate_pose_views`
-    result and returns its effector positions (5, 3): as triangulated until a bone's length is
-    known, then with the head and the hands holding the known lengths (one dense solve, ~5 ms).
-    `lengths` (6,) m, NaN while still measured.
+    result and returns its effector positions (5, 3) and its shoulders and elbows (4, 3,
+    HELD_LIMB_POINTS): the effectors as triangulated until a bone's length is known, then with the
+    head and the hands holding the known lengths (one dense solve, ~5 ms); the shoulders and elbows
+    moved by the same solve (NaN until a bone is known or where not triangulated: `body_points_of`'s
+    `held` then keeps the triangulated point). `lengths` (6,) m, NaN while still measured.
     """
 
     def __init__(self, group, warmup: int = 30, max_reprojection_px: float = 15.0):
@@ -574,7 +576,7 @@ class BoneLengthHold:
         self.lengths = np.full(len(UPPER_BODY_BONES), np.nan)
         self._seen: list[list[float]] = [[] for _ in UPPER_BODY_BONES]
 
-    def hold(self, result: "PoseTriangulation") -> np.ndarray:
+    def hold(self, result: "PoseTriangulation") -> tuple[np.ndarray, np.ndarray]:
         limb_px, limb_conf = _limb_points_of([result])
         eff, valid = result.positions[None], result.valid[None]
         X, used = _limbs_triangulated(self.group, limb_px, limb_conf, eff, valid, self.max_reprojection_px)
@@ -584,8 +586,9 @@ class BoneLengthHold:
                 if len(self._seen[i]) == self.warmup:
                     self.lengths[i] = float(np.median(self._seen[i]))
         if not np.isfinite(self.lengths).any():
-            return np.asarray(result.positions, np.float64)
-        return _held_effectors(_holding(self.group, limb_px, limb_conf, X, used, self.lengths, 1), eff, valid)[0]
+            return np.asarray(result.positions, np.float64), np.full((len(HELD_LIMB_POINTS), 3), np.nan)
+        moved = _holding(self.group, limb_px, limb_conf, X, used, self.lengths, 1)
+        return _held_effectors(moved, eff, valid)[0], moved[0, list(HELD_LIMB_POINTS)]
 
 
 def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float = 15.0
@@ -780,7 +783,8 @@ class LivePoseTriangulation:
 
     `push` takes one frame's effectors_px (2, 5, 2), effectors_conf and effectors_reason (2, 5),
     keypoints_px (2, K, 2) and keypoints_conf (2, K) and returns its PoseTriangulation, the
-    positions held. `bones`: the BoneLengthHold (its `lengths`), or None.
+    positions held; `held_limbs` (4, 3) is then that frame's shoulders and elbows holding the bones
+    (`body_points_of`'s `held`; NaN where not held). `bones`: the BoneLengthHold (its `lengths`), or None.
     """
 
     def __init__(self, group, max_reprojection_px: float = 15.0, max_epipolar_px: float = 30.0,
@@ -795,12 +799,14 @@ class LivePoseTriangulation:
             if fix_left_right and window > 1 else None
         self.bones = BoneLengthHold(self.group, bone_warmup, max_reprojection_px) if hold_bone_lengths else None
         self.previous = np.full((5, 3), np.nan)
+        self.held_limbs = np.full((len(HELD_LIMB_POINTS), 3), np.nan)
 
     def push(self, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf) -> PoseTriangulation:
         r = triangulate_pose_views(self.group, effectors_px, effectors_conf, effectors_reason, keypoints_px,
                                    keypoints_conf, self.previous, self.max_reprojection_px, self.max_epipolar_px,
                                    self.fix_left_right, self.window)
         if self.bones is not None:
-            r = replace(r, positions=self.bones.hold(r))
+            positions, self.held_limbs = self.bones.hold(r)
+            r = replace(r, positions=positions)
         self.previous = np.where(np.isfinite(r.positions), r.positions, self.previous)
         return r
