@@ -174,11 +174,26 @@ def _vs_clean(d: np.ndarray, clean: np.ndarray, outside: np.ndarray) -> list:
             for e in range(d.shape[1])]
 
 
-def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: dict | None) -> dict:
+def _distances(effectors: np.ndarray, joints: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(effectors (T, 5) mm, joints (T, 8) mm) from `reference` (T, 13, 3): the effectors as they are (in
+    the lab), the joints (the frames scored only, NaN elsewhere) with the one rigid fit on their
+    effectors to the reference removed (bench.whole_body.without_rigid_motion)."""
+    from bench.whole_body import without_rigid_motion
+
+    d = np.linalg.norm(effectors - reference[:, :5], axis=-1) * 1000.0     # NaN where either is missing
+    dj = np.linalg.norm(without_rigid_motion(joints, reference)[:, 5:] - reference[:, 5:], axis=-1) * 1000.0
+    return d, dj
+
+
+def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: dict | None,
+          independent: np.ndarray | None = None) -> dict:
     """One run's row: what came out, what it said, how far from the four cameras outside the fault.
-    reference: (T, 13, 3) bench.whole_body.POINTS from the four cameras; clean: the clean run's row."""
+    reference: (T, 13, 3) bench.whole_body.POINTS from the four cameras; clean: the clean run's row;
+    independent: the same points from the two cameras the pair does not use (their detections are not
+    the pair's, so a fault's changed detections are not scored against the clean take's own), scored
+    beside the reference."""
     from bench.video import read_run_effectors
-    from bench.whole_body import run_joints, without_rigid_motion
+    from bench.whole_body import run_joints
     from motion.body.model import rotation_about_y
 
     summary_path = run.out / "summary.json"
@@ -204,14 +219,12 @@ def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: dict | None) -> 
                 and set(f.frames) <= named_frames(t) for t in lines) if f.name != "clean" else None
     eff = (read_run_effectors(run.out, summary, FRAMES, rotation_about_y(summary.get("heading_deg") or 0.0))
            if summary.get("frames_out") else np.full((FRAMES, 5, 3), np.nan))
-    d = np.linalg.norm(eff - reference[:, :5], axis=-1) * 1000.0     # (T, 5) mm, NaN where either is missing
     fault_frames = set(f.frames) | (set().union(*(named_frames(t) for t in faults)) if faults else set())
     outside = np.array([i not in fault_frames for i in range(FRAMES)])
     # the joints as bench/whole_body.py reads them: the BVH by FK, the one rigid fit on the effectors
     # removed, fitted on the frames scored (outside the fault: the bridge through it is not what is measured)
     joints = np.where(outside[:, None, None], run_joints(run.out, summary, FRAMES, full=True), np.nan)
-    joints = without_rigid_motion(joints, reference)
-    dj = np.linalg.norm(joints[:, 5:] - reference[:, 5:], axis=-1) * 1000.0      # (T, 8) mm
+    d, dj = _distances(eff, joints, reference)
     row = {"fault": f.name, "status": run.returncode, "bvh_frames": bvh_frames, "flagged": flagged,
            "faults": faults, "said": lines, "named": named, "outside_frames": int(outside.sum()),
            "median_mm": _medians(d, outside), "joints_mm": _medians(dj, outside),
@@ -219,6 +232,13 @@ def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: dict | None) -> 
     if clean is not None:
         row["vs_clean_mm"] = _vs_clean(d, clean["distances"], outside)
         row["joints_vs_clean_mm"] = _vs_clean(dj, clean["joint_distances"], outside)
+    if independent is not None:
+        row["independent_distances"], row["independent_joint_distances"] = _distances(eff, joints, independent)
+        if clean is not None:
+            row["independent_vs_clean_mm"] = _vs_clean(row["independent_distances"], clean["independent_distances"],
+                                                       outside)
+            row["independent_joints_vs_clean_mm"] = _vs_clean(row["independent_joint_distances"],
+                                                              clean["independent_joint_distances"], outside)
     return row
 
 
@@ -226,14 +246,22 @@ def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT
     from bench.video import CAMERAS, demo_cameras, load_demo, stacked, triangulate
     from bench.whole_body import reference_points
 
-    kept = work / "reference_points.npy"
-    if reuse and kept.exists():
-        reference = np.load(kept)
+    def others(pair):
+        return tuple(c for c in CAMERAS if c not in pair)
+
+    kept = {"four": work / "reference_points.npy"} | {
+        pair: work / f"reference_points_{'_'.join(others(pair))}.npy" for pair in pairs}
+    if reuse and all(k.exists() for k in kept.values()):
+        refs = {key: np.load(path) for key, path in kept.items()}
     else:
         group, _, tracks, _ = load_demo(demo)
-        st = stacked(tracks, CAMERAS)
-        reference = reference_points(group, st, triangulate(group, st, fix=True))   # the four cameras, (T, 13, 3)
-        np.save(kept, reference)
+        refs = {}
+        for key in kept:                # the four cameras, then each pair's other two, (T, 13, 3)
+            names = CAMERAS if key == "four" else others(key)
+            sub, st = group.subset(list(names)), stacked(tracks, names)
+            refs[key] = reference_points(sub, st, triangulate(sub, st, fix=True))
+            np.save(kept[key], refs[key])
+    reference = refs["four"]
     calibration = work / "demo_calibration.yaml"
     demo_cameras(demo)[0].save(calibration)
     out = {"pairs": {}}
@@ -241,13 +269,14 @@ def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT
         rows, clean = [], None
         for name in names:
             run = run_take(fault(name), demo / "videos", calibration, pair, work, reuse=reuse)
-            row = score(fault(name), run, reference, clean)
+            row = score(fault(name), run, reference, clean, refs[pair])
             if name == "clean":
                 clean = row
             rows.append(row)
             print(f"{pair[0]}+{pair[1]} {name}: exit {row['status']}, BVH {row['bvh_frames']} frames, "
                   f"named {row['named']}, {row['faults']}", file=sys.stderr)
         out["pairs"][f"{pair[0]}+{pair[1]}"] = rows
+        out.setdefault("independent", {})[f"{pair[0]}+{pair[1]}"] = "+".join(others(pair))
     return out
 
 
@@ -267,10 +296,53 @@ def targets(row: dict) -> dict:
             "named": row["named"] in (None, True)}
 
 
+EFFECTOR_NAMES = ("Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot")
+JOINT_NAMES = ("LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow", "LeftHip", "RightHip", "LeftKnee",
+               "RightKnee")
+FARTHER_MM = 20.0           # a frame "farther" in the misses' list: this much farther than the clean take
+
+
+def _frame_ranges(frames) -> str:
+    """'40-47, 56-58' for sorted frame indices."""
+    out, start = [], None
+    for i, f in enumerate(frames):
+        if start is None:
+            start = f
+        if i + 1 == len(frames) or frames[i + 1] != f + 1:
+            out.append(f"{start}" if start == f else f"{start}-{f}")
+            start = None
+    return ", ".join(out)
+
+
+def misses(r: dict) -> list[str]:
+    """Per faulted run that misses the +5 mm target outside the fault: its worst point, by how much,
+    and the frames where that point is more than FARTHER_MM farther than in the clean take."""
+    out = []
+    for pair, rows in r["pairs"].items():
+        clean = next(row for row in rows if row["fault"] == "clean")
+        for row in rows:
+            if row["fault"] == "clean" or targets(row).get("outside", True):
+                continue
+            worst = max((v, names[i], key) for key, names in (("vs_clean_mm", EFFECTOR_NAMES),
+                                                              ("joints_vs_clean_mm", JOINT_NAMES))
+                        for i, v in enumerate(row.get(key) or []) if v is not None)
+            key = "distances" if worst[2] == "vs_clean_mm" else "joint_distances"
+            i = (EFFECTOR_NAMES if key == "distances" else JOINT_NAMES).index(worst[1])
+            d, c = np.asarray(row[key], float)[:, i], np.asarray(clean[key], float)[:, i]
+            far = [t for t in range(len(d)) if np.isfinite(d[t]) and np.isfinite(c[t]) and d[t] - c[t] > FARTHER_MM]
+            ind = (row.get("independent_" + worst[2]) or [None] * (i + 1))[i]
+            out.append(f"{pair} '{row['fault']}': {worst[1]} {worst[0]:+.1f} mm, more than {FARTHER_MM:.0f} mm "
+                       f"farther than the clean take in frames {_frame_ranges(far) or '(none)'}"
+                       + ("" if ind is None else f"; against the other two cameras {ind:+.1f} mm"))
+    return out
+
+
 # Why the takes that miss do: looked at on the runs' per-frame distances (--json) and on the graph's
 # stages fed the demo's own keypoints with the fault's frames taken out (bus.harness.feed_edge), which
-# tells the detector's part from the pipeline's. Written for the run of 2026-12-21 14:31-14:39.
-WHY = ("Why the misses miss (per-frame distances of the runs, --json, and the graph's stages fed the demo's "
+# tells the detector's part from the pipeline's. Written for the run of 2026-12-21 14:31-14:39 (the
+# faults17 branch); its figures are that run's.
+WHY = ("Why the misses miss (looked at on the runs of 2026-12-21 14:31-14:39, the figures in this paragraph "
+       "theirs: per-frame distances of the runs, --json, and the graph's stages fed the demo's "
        "own keypoints with the fault's frames taken out, which tells the detector's part from the pipeline's): "
        "(1) the detector: MediaPipe's video mode follows the person from the previous frame's landmarks, and "
        "after frames without a person (black or noisy frames, a respawned detector) it detects afresh and its "
@@ -280,8 +352,7 @@ WHY = ("Why the misses miss (per-frame distances of the runs, --json, and the gr
        "move the joints there by under 25 mm. (2) whole-take estimates from the frames the fault leaves: "
        "cam01+cam02 'camera stops' (60 frames) has its head height 1.509 m against 1.556 and its heading -85 "
        "deg against -94, the head effector +5.2 mm; the outlier filter's noise scale is one per track over the "
-       "take, so a few samples near its threshold flip far from the fault. The two held-out misses are at "
-       "+5.0 and +5.2 mm. The respawned detector's gap is not the same from run to run (17-34 frames here); "
+       "take, so a few samples near its threshold flip far from the fault. The respawned detector's gap is not the same from run to run (17-34 frames here); "
        "one longer than the spline's max_gap_s (0.5 s) is not bridged. Fixed for this run: the outlier "
        "filter's first reference line was drawn across gaps longer than its max_gap_s, so the samples at the "
        "edge of a long gap were set aside (cam02+cam04 with frames 40-59 gone, the same keypoints: hip and knee "
@@ -309,7 +380,11 @@ def format_section(r: dict, meta: dict) -> str:
              "status 0 a complete take, 3 a degraded one, 2 a configuration that cannot fit, 1 nothing came out.",
              "", "| pair | fault | exit | BVH frames | frames flagged | named (file, camera, frames) | "
              "effectors mm H/LH/RH/LF/RF | joints mm LS/RS/LE/RE/LH/RH/LK/RK | vs clean mm effectors / joints (worst) "
-             "| targets |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| targets | vs clean against the other two cameras (worst) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def worst_pair(row, prefix=""):
+        we, wj = _worst(row.get(f"{prefix}vs_clean_mm")), _worst(row.get(f"{prefix}joints_vs_clean_mm"))
+        return "-" if we is None and wj is None else " / ".join("-" if w is None else f"{w:+.1f}" for w in (we, wj))
 
     def cells(values):
         return "/".join("-" if v is None else f"{v:.0f}" for v in values)
@@ -317,18 +392,27 @@ def format_section(r: dict, meta: dict) -> str:
     for pair, rows in r["pairs"].items():
         group = "tuned" if pair == "+".join(TUNED_PAIR) else "held out"
         for row in rows:
-            we, wj = _worst(row.get("vs_clean_mm")), _worst(row.get("joints_vs_clean_mm"))
-            vs = "-" if we is None and wj is None else " / ".join("-" if w is None else f"{w:+.1f}" for w in (we, wj))
             ok = ", ".join(k for k, v in targets(row).items() if not v)
             flagged = "-" if row["flagged"] is None else f"{100 * row['flagged']:.0f} %"
             lines.append(f"| {pair} ({group}) | {row['fault']} | {row['status']} | {row['bvh_frames']} | {flagged} | "
                          f"{'-' if row['named'] is None else 'yes' if row['named'] else 'no'} | "
-                         f"{cells(row['median_mm'])} | {cells(row['joints_mm'])} | {vs} | "
-                         f"{'met' if not ok else 'missed: ' + ok} |")
+                         f"{cells(row['median_mm'])} | {cells(row['joints_mm'])} | {worst_pair(row)} | "
+                         f"{'met' if not ok else 'missed: ' + ok} | {worst_pair(row, 'independent_')} |")
     met = sum(not any(not v for v in targets(row).values()) for rows in r["pairs"].values() for row in rows
               if row["fault"] != "clean")
     total = sum(row["fault"] != "clean" for rows in r["pairs"].values() for row in rows)
-    lines += ["", f"{met} of {total} faulted runs meet every target. " + (meta.get("why") or WHY), "",
+    missed = misses(r)
+    within = [max(w) <= TARGET_MM for rows in r["pairs"].values() for row in rows if row["fault"] != "clean"
+              for w in [[v for v in (_worst(row.get("independent_vs_clean_mm")),
+                                     _worst(row.get("independent_joints_vs_clean_mm"))) if v is not None]] if w]
+    lines += ["", f"{met} of {total} faulted runs meet every target. Scored instead against the two cameras each "
+              "pair does not use (" + ", ".join(f"{k}: {v}" for k, v in r.get("independent", {}).items())
+              + "; their own detections, which a fault does not change, so a detector that finds the person "
+              f"afresh after the fault is not scored against the clean take's own keypoints), {sum(within)} of "
+              f"{len(within)} runs with frames are within +{TARGET_MM:.0f} mm of the clean take outside the fault."]
+    if missed:
+        lines += ["", "Where this run's misses are:", ""] + [f"- {m}" for m in missed]
+    lines += ["", meta.get("why") or WHY, "",
               "What each run said (summary.json's faults, or its one error line):", ""]
     for pair, rows in r["pairs"].items():
         for row in rows:
