@@ -293,17 +293,28 @@ def test_demo_head_and_hands_holding_bone_lengths_where_two_cameras_face_each_ot
         assert (m1 < m0 + 5).all() and (q1 < q0 + 10).all(), (names, m0, q0, m1, q1)
 
 
-def test_demo_shoulders_and_elbows_holding_bone_lengths_where_two_cameras_face_each_other(shared_data):
-    # The bone hold moves the shoulders and elbows with the head and hands (limbs_holding_bone_lengths);
-    # body_points_of publishes them. Where cam02 and cam04 face each other the elbows' and the right
-    # shoulder's depth is held as the hands' is (measured, p95 mm from the four cameras: right shoulder
-    # 122 -> 83, elbows 144 / 166 -> 107 / 154); on the tuning pairs they move a few mm either way.
+def _demo_arms_reference(shared_data):
+    """(all four demo cameras, their shoulders and elbows (T, 4, 3) triangulated with the left/right fix, NaN where not)."""
     from tests.demo_data import demo_left_right, demo_points
 
     group, _, ref_lr = demo_left_right(shared_data)
     ref_px, ref_conf = pose.swap_limb_points(*pose.limb_points(*demo_points(shared_data)), ref_lr.swapped)
     ref = group.triangulate(ref_px[:, :, 5:9], ref_conf[:, :, 5:9], max_reprojection_px=20.0)
-    ref = np.where(ref.valid[..., None], ref.points, np.nan)
+    return group, np.where(ref.valid[..., None], ref.points, np.nan)
+
+
+def _median_p95_mm(points, reference):
+    """(median, p95) per point (mm) of the distances of points (T, P, 3) from reference, NaN ignored."""
+    d = 1000 * np.linalg.norm(points - reference, axis=-1)
+    return np.nanmedian(d, axis=0), np.nanpercentile(d, 95, axis=0)
+
+
+def test_demo_shoulders_and_elbows_holding_bone_lengths_where_two_cameras_face_each_other(shared_data):
+    # The bone hold moves the shoulders and elbows with the head and hands (limbs_holding_bone_lengths);
+    # body_points_of publishes them. Where cam02 and cam04 face each other the elbows' and the right
+    # shoulder's depth is held as the hands' is (measured, p95 mm from the four cameras: right shoulder
+    # 122 -> 83, elbows 144 / 166 -> 107 / 154); on the tuning pairs they move a few mm either way.
+    group, ref = _demo_arms_reference(shared_data)
 
     def arms_mm(names):
         """(median, p95) (4,) mm of the shoulders and elbows, plain and holding the bones."""
@@ -313,11 +324,7 @@ def test_demo_shoulders_and_elbows_holding_bone_lengths_where_two_cameras_face_e
         plain = np.where(r.valid[..., None], r.points, np.nan)                  # shoulders, elbows, hips, knees
         np.testing.assert_array_equal(np.isfinite(moved[:, 5:]).all(-1), r.valid)  # nothing gained or lost
         np.testing.assert_array_equal(moved[:, 9:], plain[:, 4:])                 # hips and knees as triangulated
-        out = []
-        for pts in (plain[:, :4], moved[:, 5:9]):
-            d = 1000 * np.linalg.norm(pts - ref, axis=-1)
-            out.append((np.nanmedian(d, axis=0), np.nanpercentile(d, 95, axis=0)))
-        return out
+        return [_median_p95_mm(pts, ref) for pts in (plain[:, :4], moved[:, 5:9])]
 
     (m0, q0), (m1, q1) = arms_mm(["cam02", "cam04"])
     print("cam02 + cam04 shoulders and elbows, plain -> holding the bones (median, p95 mm):", m0, q0, m1, q1)
@@ -335,12 +342,9 @@ def test_demo_live_shoulders_and_elbows_holding_bone_lengths_once_measured(share
     # a few mm either way (the most: cam01 + cam02's right elbow 19 / 35 -> 25 / 46, where the whole
     # take's lengths give 21 / 44; bench/live_body.py); before the warm-up they are as triangulated.
     from motion.capture.pose import LOW_CONFIDENCE, OK, LivePoseTriangulation
-    from tests.demo_data import DEMO_CAMERAS, demo_left_right, demo_points
+    from tests.demo_data import DEMO_CAMERAS, demo_points
 
-    group, _, ref_lr = demo_left_right(shared_data)
-    ref_px, ref_conf = pose.swap_limb_points(*pose.limb_points(*demo_points(shared_data)), ref_lr.swapped)
-    ref = group.triangulate(ref_px[:, :, 5:9], ref_conf[:, :, 5:9], max_reprojection_px=20.0)
-    ref = np.where(ref.valid[..., None], ref.points, np.nan)
+    group, ref = _demo_arms_reference(shared_data)
     warmup = 30
 
     def arms_mm(names):
@@ -362,11 +366,7 @@ def test_demo_live_shoulders_and_elbows_holding_bone_lengths_once_measured(share
         plain, held = np.array(plain), np.array(held)
         np.testing.assert_array_equal(np.isnan(plain), np.isnan(held))         # nothing gained or lost
         late = np.arange(len(plain)) >= warmup + 5
-        out = []
-        for pts in (plain, held):
-            d = 1000 * np.linalg.norm(pts[late] - ref[late], axis=-1)
-            out.append((np.nanmedian(d, axis=0), np.nanpercentile(d, 95, axis=0)))
-        return out
+        return [_median_p95_mm(pts[late], ref[late]) for pts in (plain, held)]
 
     (m0, q0), (m1, q1) = arms_mm(["cam02", "cam04"])
     print("live cam02 + cam04 shoulders and elbows, plain -> holding the bones (median, p95 mm):", m0, q0, m1, q1)
