@@ -519,14 +519,15 @@ class Triangulate(Node):
 
         stamp = got["left"]["stamp"] if "left" in got else got["right"]["stamp"]
         if len(got) == 2:
-            r = result if result is not None else self._triangulate_live(idx, got)
+            live = result is None
+            r = self._triangulate_live(idx, got) if live else result
             positions, valid, conf, err, status = r.positions, r.valid, r.confidence, r.reprojection_error, r.status
             views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
             for v, side in enumerate(("left", "right")):
                 self.swaps[side] += bool(r.swapped[v].any())
             if body is None:                # live: the shoulders and elbows as the bone hold moved them
-                body = tuple(a[0] for a in body_points_of(self.calib, [r], self.p["max_reprojection_px"],
-                                                          held=self.live.held_limbs[None]))
+                held = self.live.held_limbs[None] if live else None
+                body = tuple(a[0] for a in body_points_of(self.calib, [r], self.p["max_reprojection_px"], held=held))
         else:
             views = self._views(got)
             side = next(iter(got))
