@@ -8,7 +8,8 @@
 # others have no partner: triangulate pairs by frame index, publishes a frame seen by one camera
 # only as missing and counts it ("no partner frame" in the log and the report). Triangulate decides
 # left and right over its last 30 frames and, once each bone has been seen whole in 30 frames,
-# holds the head and hands to those head-to-shoulder and arm lengths (hold_bone_lengths, bone_warmup).
+# holds the head, hands, shoulders and elbows to those head-to-shoulder and arm lengths
+# (hold_bone_lengths, bone_warmup).
 # Ctrl-C ends the take; the renderer writes out/live/.
 name: live_pose
 nodes:
