@@ -242,6 +242,55 @@ def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: dict | None,
     return row
 
 
+TRACKER_CAMERA, TRACKER_GAP, TRACKER_AFTER = "cam02", tuple(range(30, 36)), 45
+
+
+def tracker_state(demo: Path) -> dict:
+    """What MediaPipe's video mode does after a gap, on one camera of the demo alone (the default
+    detector, motion.capture.pose.PoseDetector): its keypoints in the TRACKER_AFTER frames after black
+    frames TRACKER_GAP against the clean video's, (a) the black frames given to it (it loses the
+    person and detects afresh: the 'frames dropped' fault) and (b) not given to it (its track from
+    the frame before the gap kept), and (c) the clean video twice (is it deterministic?). Per case:
+    the median over those frames of each frame's median keypoint distance (px), and the frames
+    more than 20 px off."""
+    from media.composite import read_frames
+    from motion.capture.pose import PoseDetector
+
+    frames = read_frames(demo / "videos" / f"{TRACKER_CAMERA}.mp4", FRAMES)
+
+    def keypoints(black: set, fed: bool) -> np.ndarray:
+        with PoseDetector() as det:
+            out = []
+            for i, img in enumerate(frames):
+                if i in black and not fed:
+                    out.append(None)
+                    continue
+                out.append(det.detect(np.zeros_like(img) if i in black else img).keypoints_px)
+        k = next(x for x in out if x is not None).shape
+        return np.stack([np.full(k, np.nan) if x is None else x for x in out])
+
+    clean = keypoints(set(), True)
+    after = slice(TRACKER_GAP[-1] + 1, TRACKER_GAP[-1] + 1 + TRACKER_AFTER)
+    out = {"camera": TRACKER_CAMERA, "gap": [TRACKER_GAP[0], TRACKER_GAP[-1]], "after": TRACKER_AFTER}
+    for key, black, fed in (("reset", set(TRACKER_GAP), True), ("kept", set(TRACKER_GAP), False),
+                            ("again", set(), True)):
+        per_frame = np.nanmedian(np.linalg.norm(keypoints(black, fed) - clean, axis=-1), axis=1)[after]
+        out[key] = {"median_px": float(np.nanmedian(per_frame)), "over_20px": int((per_frame > 20).sum())}
+    return out
+
+
+def tracker_text(t: dict) -> str:
+    r, k, a = t["reset"], t["kept"], t["again"]
+    return (f"The detector's own part, measured in this run ({t['camera']} alone, the default detector, the "
+            f"{t['after']} frames after black frames {t['gap'][0]}-{t['gap'][1]}, each frame's median keypoint "
+            f"distance from the clean video's): the black frames given to it (it detects afresh) "
+            f"{r['median_px']:.1f} px median, {r['over_20px']} frames over 20 px; not given to it (its track from "
+            f"the frame before the gap kept) {k['median_px']:.1f} px, {k['over_20px']} over 20 px; the clean video "
+            f"run twice {a['median_px']:.1f} px. MediaPipe's tracking is deterministic but follows its own state: "
+            "the same images after a gap do not bring back the clean take's keypoints, whether or not it lost "
+            "the person, so a few mm outside a fault are the detector's, not a stage's.")
+
+
 def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT_NAMES, reuse: bool = False) -> dict:
     from bench.video import CAMERAS, demo_cameras, load_demo, stacked, triangulate
     from bench.whole_body import reference_points
@@ -277,6 +326,8 @@ def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT
                   f"named {row['named']}, {row['faults']}", file=sys.stderr)
         out["pairs"][f"{pair[0]}+{pair[1]}"] = rows
         out.setdefault("independent", {})[f"{pair[0]}+{pair[1]}"] = "+".join(others(pair))
+    if "frames dropped" in names:
+        out["tracker"] = tracker_state(demo)
     return out
 
 
@@ -412,6 +463,8 @@ def format_section(r: dict, meta: dict) -> str:
               f"{len(within)} runs with frames are within +{TARGET_MM:.0f} mm of the clean take outside the fault."]
     if missed:
         lines += ["", "Where this run's misses are:", ""] + [f"- {m}" for m in missed]
+    if r.get("tracker"):
+        lines += ["", tracker_text(r["tracker"])]
     lines += ["", meta.get("why") or WHY, "",
               "What each run said (summary.json's faults, or its one error line):", ""]
     for pair, rows in r["pairs"].items():
