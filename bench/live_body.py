@@ -122,7 +122,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     demo = Path(a.demo)
     if demo_missing(demo, "bench/live_body.py"):
-        return 0
+        return 2
     meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"),
             "load": ", ".join(f"{x:.1f}" for x in os.getloadavg()), "machine": results.machine("mediapipe 0.10.21")}
     results.print_and_write(SECTION, format_section(bench(demo), meta), a.write)
