@@ -26,8 +26,8 @@ frame).
 Two views of one instant: `triangulate_pose_views` undoes single-view left/right label swaps
 (motion.capture.multiview.resolve_left_right, each limb decided whole over `limb_points`: LIMB_LEFT_RIGHT;
 over a clip `left_right_of_views`) and triangulates the effectors (motion.capture.multiview's
-confidence-weighted DLT, with an epipolar check); the head and hands can hold the upper body's bone
-lengths, over a take its own (`take_holding_bone_lengths`), live each bone's from its first frames
+confidence-weighted DLT, with an epipolar check); the head, hands, shoulders and elbows can hold the upper
+body's bone lengths, over a take its own (`take_holding_bone_lengths`), live each bone's from its first frames
 (`BoneLengthHold`); `LivePoseTriangulation` carries all of it from frame to frame; `PAIR_STATUS` names why an effector is not
 triangulated (which view did not see it and why, no partner frame, epipolar, reprojection).
 """
