@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from bus.harness import GraphProcess
-from bus.record import log_summary, read_log
+from bus.record import McapLog, log_summary, read_log
 from motion.formats.tables import format_positions_csv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -195,6 +195,26 @@ def test_bag_play_feeds_part_of_a_graph(recorded, tmp_path):
     want = {t: [lm.msg for lm in read_log(str(log), {t})] for t in ("a/effectors", "b/effectors")}
     got = {t: [lm.msg for lm in read_log(str(out_log), {t})] for t in want}
     assert got == want
+
+
+def test_bag_play_ends_a_topic_logged_with_no_message_but_its_end(recorded, tmp_path):
+    """A topic that carried nothing in the recorded run (its end of stream only) is played as that end:
+    the graph's input ends as it did then, though the log does not say the topic's type."""
+    from msgs import EndOfStream
+
+    graph, _ = recorded
+    log = tmp_path / "empty.mcap"
+    w = McapLog(str(log))
+    w.write("src/effectors", EndOfStream(seq=0, last_seq=-1))
+    w.close()
+    home = tmp_path / "home"
+    with GraphProcess(graph, "--only", "a,b", "--no-progress", home=home) as g:
+        g.wait_announced()
+        r = run_tool(home, "tools.bag", "play", str(log), "--topics", "src/effectors", "--speed", "0")
+        assert r.returncode == 0, r.stderr
+        assert "src/effectors: 0 message(s) played" in r.stderr
+        g.wait(60)
+        assert "done: in effectors (src/effectors): received 0" in g.output(), g.output()
 
 
 def test_bag_play_refuses_a_topic_whose_publisher_runs(recorded, tmp_path):

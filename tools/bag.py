@@ -77,7 +77,7 @@ def play(path: str, topics: list[str] | None, speed: float, which: str | None, w
         elif run["topics"][t]["published_here"]:
             problems.append(f"{t}: its publisher {run['topics'][t]['node']!r} is running in {run['graph']}; start "
                             f"the graph with --only and without that node to feed it from the log")
-        elif run["topics"][t]["type"] != summary[t]["type"]:
+        elif summary[t]["count"] and run["topics"][t]["type"] != summary[t]["type"]:   # a topic logged empty: its end
             problems.append(f"{t}: the log holds {summary[t]['type']}, the graph expects {run['topics'][t]['type']}")
     if problems:
         for p in problems:
