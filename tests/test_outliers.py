@@ -145,3 +145,32 @@ def test_samples_at_the_edges_of_a_long_gap_are_judged_by_their_own_side(shared_
     extra = cut[beside] & ~whole[beside]
     assert not extra.any(), [(int(beside[i]), int(k)) for i, k in zip(*np.nonzero(extra))]
     assert not cut[gap].any()
+
+
+def test_a_few_samples_between_two_gaps_are_not_judged_by_a_line_across_them(shared_data):
+    """The same take with frames 40-65 gone from one camera (issue #17's "detector killed" on
+    cam02 + cam04: a 26-frame gap): the left hip's samples 66-68 sit between that gap and one of its
+    own (69-74). The line's window, shifted to keep its 17 samples, reached 0.37 s past them and
+    missed the moving hip; set aside, they widened the gap past what the spline bridges, and the leg
+    was held through frames 40-74 (bench/faults.py, the stages alone: +11.7 mm outside the fault).
+    They are outliers only where they are in the whole take."""
+    from motion.capture.pose import left_right_of_views, limb_points, swap_limb_points
+    from tests.demo_data import DEMO_FPS, demo_cameras, demo_points
+
+    views = [1, 3]                                           # cam02, cam04
+    group = demo_cameras(shared_data).subset(["cam02", "cam04"])
+    px, conf, kpx, kconf = (a[views] for a in demo_points(shared_data))
+    lr = left_right_of_views(group, px, conf, kpx, kconf)
+    limb_px, limb_conf = swap_limb_points(*limb_points(px, conf, kpx, kconf), lr.swapped)
+    r = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=15.0)
+    pos = np.where(r.valid[..., None], r.points, np.nan)     # (100, 8, 3)
+    t = np.arange(len(pos)) / DEMO_FPS
+    whole = detect_outliers(t, pos, r.valid)
+    gap = np.zeros(len(t), dtype=bool)
+    gap[40:66] = True
+    valid = r.valid & ~gap[:, None]
+    valid[69:75, 4] = False                                  # the left hip's own short gap, as in that run
+    cut = detect_outliers(t, np.where(valid[..., None], pos, np.nan), valid)
+    after = np.r_[66:80]
+    extra = cut[after] & ~whole[after]
+    assert not extra.any(), [(int(after[i]), int(k)) for i, k in zip(*np.nonzero(extra))]
