@@ -132,9 +132,8 @@ def run_take(f: Fault, videos: Path, calibration: Path, pair, work: Path, video:
         return TakeRun(int(status.group(1)), saved.read_text(), out, left, right)
     left, right = faulty_videos(f, videos, pair, work)
     cameras = OTHER_CAMERAS[tuple(pair)] if f.name == "other calibration" else pair
-    args = ["--no-progress", "--set", f"capture.left={left}", "--set", f"capture.right={right}",
-            "--set", f"triangulate.calibration={calibration}", "--set", f"triangulate.cameras=[{cameras[0]}, {cameras[1]}]",
-            "--set", f"renderer.out_dir={out}", "--set", f"renderer.video={'true' if video else 'false'}"]
+    args = ["--set", f"capture.left={left}", "--set", f"capture.right={right}",
+            *_graph_args(calibration, cameras, out, video)]
     if f.name != "detector killed":
         res = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(ROOT / "graphs" / "video.yaml"), *args],
                              cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
@@ -148,6 +147,124 @@ def run_take(f: Fault, videos: Path, calibration: Path, pair, work: Path, video:
         status = g.wait(timeout_s)
         saved.write_text(g.output() + f"\nexit status {status}\n")
         return TakeRun(status, g.output(), out, left, right)
+
+
+# The stages alone: graphs/video.yaml from triangulate on, fed the clean take's own detections with
+# the fault done to them (a frame the damaged video shows without a person: no person; a frame the
+# stopped camera or the killed detector never delivered: no message), so the detector's state after
+# the fault (tracker_state) is not in what is scored.
+STAGES = ("triangulate", "outliers", "scaler", "lengths", "spline", "ik", "limits", "renderer")
+DETECTIONS = {"left": "pose_left/keypoints", "right": "pose_right/keypoints"}
+PREVIEW = "capture/preview"     # the renderer's camera images: logged and played too (its input must end)
+
+
+def _graph_args(calibration: Path, cameras, out: Path, video: bool = False) -> list[str]:
+    return ["--no-progress", "--set", f"triangulate.calibration={calibration}",
+            "--set", f"triangulate.cameras=[{cameras[0]}, {cameras[1]}]",
+            "--set", f"renderer.out_dir={out}", "--set", f"renderer.video={'true' if video else 'false'}"]
+
+
+def recorded_detections(videos: Path, calibration: Path, pair, work: Path, timeout_s: float = 900.0) -> Path:
+    """The clean take's pose_detector outputs, logged by launch.py --record (kept in `work`)."""
+    log = work / f"{pair[0]}_{pair[1]}_detections.mcap"
+    if not log.exists():
+        args = ["--set", f"capture.left={videos / (pair[0] + '.mp4')}", "--set", f"capture.right={videos / (pair[1] + '.mp4')}",
+                *_graph_args(calibration, pair, work / f"{pair[0]}_{pair[1]}_detections_run"),
+                "--record", str(log), "--topics", ",".join([*DETECTIONS.values(), PREVIEW])]
+        res = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(ROOT / "graphs" / "video.yaml"), *args],
+                             cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
+        if res.returncode != 0:
+            raise RuntimeError(f"the clean take's detections could not be recorded (exit {res.returncode}):\n"
+                               f"{res.stderr[-2000:]}")
+    return log
+
+
+def faulted_detections(f: Fault, log: Path, frames, out: Path) -> Path:
+    """`log` with fault `f` done to the detections of `frames`: the damaged frames without a person
+    (frames dropped, corrupt frame, person leaves), the frames never delivered gone (camera stops,
+    detector killed); the messages' end-of-stream kept."""
+    import copy
+
+    from bus.record import McapLog, read_log
+    from motion.capture.pose import NO_PERSON
+
+    sides = ["left", "right"] if not f.camera else [f.camera]
+    topics = {DETECTIONS[s] for s in sides}
+    gone = f.name in ("camera stops", "detector killed")
+    frames = set(frames)
+    w = McapLog(str(out))
+    try:
+        for lm in read_log(str(log)):
+            m = lm.msg
+            hit = lm.topic in topics and hasattr(m, "frame_index") and frames & set(np.asarray(m.frame_index).tolist())
+            if hit and gone:
+                continue
+            if hit:
+                m = copy.copy(m)
+                for name in ("effectors_px", "keypoints_px"):
+                    setattr(m, name, np.full_like(getattr(m, name), np.nan))
+                for name in ("effectors_conf", "keypoints_conf"):
+                    setattr(m, name, np.zeros_like(getattr(m, name)))
+                for name in ("effectors_reason", "keypoints_reason"):
+                    setattr(m, name, np.full_like(getattr(m, name), NO_PERSON))
+            w.write(lm.topic, m, lm.log_time_ns)
+    finally:
+        w.close()
+    return out
+
+
+def run_stages(name: str, log: Path, calibration: Path, pair, work: Path, timeout_s: float = 900.0,
+               reuse: bool = False) -> TakeRun:
+    """graphs/video.yaml's STAGES fed `log` (launch.py --only, python -m tools.bag play at the logged
+    timing: played flat out, one camera's messages can run ahead of the other's by more than
+    triangulate's join holds, which no real run does); reuse: a run already in `work` is read, not
+    run again."""
+    from bus.harness import GraphProcess
+
+    tag = f"{pair[0]}_{pair[1]}_{name.replace(' ', '_')}_stages"
+    out, home, saved = work / tag, work / f"{tag}_home", work / f"{tag}.log"
+    if reuse and saved.exists():
+        status = re.search(r"^exit status (\d+)$", saved.read_text(), re.M)
+        return TakeRun(int(status.group(1)), saved.read_text(), out, log, log)
+    with GraphProcess(ROOT / "graphs" / "video.yaml", *_graph_args(calibration, pair, out), "--only", ",".join(STAGES),
+                      home=home) as g:
+        g.wait_announced()
+        play = subprocess.run([sys.executable, "-m", "tools.bag", "play", str(log), "--speed", "1"], cwd=ROOT,
+                              capture_output=True, text=True, timeout=timeout_s,
+                              env=dict(os.environ, MOCAP_HOME=str(home)))
+        if play.returncode != 0:
+            raise RuntimeError(f"{tag}: tools.bag play exited {play.returncode}: {play.stderr[-2000:]}")
+        status = g.wait(timeout_s)
+        saved.write_text(g.output() + f"\nexit status {status}\n")
+        return TakeRun(status, g.output(), out, log, log)
+
+
+def stages_alone(demo: Path, calibration: Path, pair, work: Path, rows: list, reference, independent,
+                 reuse: bool = False) -> dict:
+    """{fault: its row, scored as `score` does} of the STAGES on the clean take's detections with each
+    fault of `rows` (the graph's own runs: the detector killed's frames are those its run lost) done
+    to them, beside the same stages on the detections untouched ("clean")."""
+    log = recorded_detections(demo / "videos", calibration, pair, work)
+    replayed = run_stages("clean", log, calibration, pair, work, reuse=reuse)
+    clean = score(fault("clean"), replayed, reference, None, independent)
+    clean_run = work / f"{pair[0]}_{pair[1]}_clean"
+    # the stages on the untouched detections give the graph's own clean take, file for file
+    clean["reproduces"] = all((replayed.out / n).exists() and (clean_run / n).exists()
+                              and (replayed.out / n).read_bytes() == (clean_run / n).read_bytes()
+                              for n in ("motion.bvh", "effectors.csv", "joints.csv", "flags.csv"))
+    out = {"clean": clean}
+    for row in rows:
+        f = fault(row["fault"])
+        if f.name in ("clean", "other calibration"):
+            continue
+        frames = set(f.frames) | (set().union(*(named_frames(t) for t in row["faults"])) if row["faults"] else set())
+        if f.name == "camera stops":
+            frames = set(range(min(f.frames), FRAMES))
+        damaged = faulted_detections(f, log, frames, work / f"{pair[0]}_{pair[1]}_{f.name.replace(' ', '_')}.mcap")
+        out[f.name] = score(f, run_stages(f.name, damaged, calibration, pair, work, reuse=reuse), reference, clean,
+                            independent)
+        print(f"{pair[0]}+{pair[1]} {f.name}, stages alone: exit {out[f.name]['status']}", file=sys.stderr)
+    return out
 
 
 def named_frames(text: str) -> set[int]:
@@ -291,7 +408,8 @@ def tracker_text(t: dict) -> str:
             "the person, so a few mm outside a fault are the detector's, not a stage's.")
 
 
-def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT_NAMES, reuse: bool = False) -> dict:
+def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT_NAMES, reuse: bool = False,
+          stages: bool = True) -> dict:
     from bench.video import CAMERAS, demo_cameras, load_demo, stacked, triangulate
     from bench.whole_body import reference_points
 
@@ -325,6 +443,9 @@ def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT
             print(f"{pair[0]}+{pair[1]} {name}: exit {row['status']}, BVH {row['bvh_frames']} frames, "
                   f"named {row['named']}, {row['faults']}", file=sys.stderr)
         out["pairs"][f"{pair[0]}+{pair[1]}"] = rows
+        if stages:
+            out.setdefault("stages", {})[f"{pair[0]}+{pair[1]}"] = stages_alone(
+                demo, calibration, pair, work, rows, reference, refs[pair], reuse)
         out.setdefault("independent", {})[f"{pair[0]}+{pair[1]}"] = "+".join(others(pair))
     if "frames dropped" in names:
         out["tracker"] = tracker_state(demo)
@@ -463,6 +584,28 @@ def format_section(r: dict, meta: dict) -> str:
               f"{len(within)} runs with frames are within +{TARGET_MM:.0f} mm of the clean take outside the fault."]
     if missed:
         lines += ["", "Where this run's misses are:", ""] + [f"- {m}" for m in missed]
+    if r.get("stages"):
+        lines += ["", "The stages alone (graphs/video.yaml from triangulate on, `launch.py --only` fed by "
+                  "`python -m tools.bag play`): the clean take's own detections, logged, with each fault done to them "
+                  "(the damaged frames without a person; the frames the stopped camera or the killed detector did not "
+                  "deliver gone: the killed detector's frames those its run above lost), against the same stages on the "
+                  "detections untouched. The detector's state after a fault is then not in what is scored: what is "
+                  "left is what the stages do with the frames the fault takes away.", "",
+                  "| pair | fault | exit | BVH frames | vs clean mm effectors / joints (worst) | outside | "
+                  "vs clean against the other two cameras (worst) |", "|---|---|---|---|---|---|---|"]
+        for pair, runs in r["stages"].items():
+            for name, row in runs.items():
+                if name == "clean":
+                    continue
+                ok = targets(row)["outside"]
+                lines.append(f"| {pair} | {name} | {row['status']} | {row['bvh_frames']} | {worst_pair(row)} | "
+                             f"{'met' if ok else 'missed'} | {worst_pair(row, 'independent_')} |")
+        alone = [targets(row)["outside"] for runs in r["stages"].values() for n, row in runs.items() if n != "clean"]
+        same = [p for p, runs in r["stages"].items() if runs["clean"].get("reproduces")]
+        lines += ["", f"The stages alone: {sum(alone)} of {len(alone)} faulted runs within +{TARGET_MM:.0f} mm of "
+                  "their clean take outside the fault. On the untouched detections the stages give the graph's own "
+                  "clean take's motion.bvh, effectors.csv, joints.csv and flags.csv byte for byte on "
+                  f"{', '.join(same) if same else 'no pair'} of {len(r['stages'])} pairs."]
     if r.get("tracker"):
         lines += ["", tracker_text(r["tracker"])]
     lines += ["", meta.get("why") or WHY, "",
@@ -484,6 +627,8 @@ def main(argv=None) -> int:
     ap.add_argument("--faults", default=",".join(FAULT_NAMES), help="comma-separated faults to run (clean first)")
     ap.add_argument("--reuse", action="store_true", help="with --work: score the runs already there instead of "
                                                          "running them again (and the reference kept there, reference_points.npy)")
+    ap.add_argument("--no-stages", action="store_true", help="skip the stages-alone runs (the clean take's "
+                    "detections with each fault done to them)")
     ap.add_argument("--json", help="also write the rows (with the per-frame distances) here")
     ap.add_argument("--runs-load", default="unknown", help="with --reuse: the load while the runs ran (for the section)")
     a = ap.parse_args(argv)
@@ -494,7 +639,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(a.work) if a.work else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        r = bench(demo, work, names=tuple(n.strip() for n in a.faults.split(",") if n.strip()), reuse=a.reuse)
+        r = bench(demo, work, names=tuple(n.strip() for n in a.faults.split(",") if n.strip()), reuse=a.reuse,
+                  stages=not a.no_stages)
     load = f"{load} at the start, {os.getloadavg()[0]:.1f} at the end (1-minute averages)"
     if a.reuse:
         load = f"{a.runs_load} while the runs ran; scored again from the runs' files at load {load}"

@@ -204,3 +204,43 @@ def test_triangulate_falls_back_to_frame_by_frame_when_the_whole_take_fails_and_
     valid = np.concatenate([m.valid for m in run.outputs["effectors"]]).sum(axis=0)
     valid_whole = np.concatenate([m.valid for m in whole.outputs["effectors"]]).sum(axis=0)
     assert (valid >= 0.8 * valid_whole).all() and valid.sum() > 300, (valid, valid_whole)
+
+
+def test_faulted_detections_take_the_faults_frames_from_a_logged_take(tmp_path):
+    """bench/faults.py's stages-alone runs: a logged take's detections with a fault done to them —
+    the damaged frames of the faulted camera without a person, the frames never delivered gone, the
+    other camera and the end of stream untouched."""
+    import numpy as np
+
+    from bench.faults import DETECTIONS, faulted_detections
+    from bus.record import McapLog, read_log
+    from motion.capture.pose import NO_PERSON
+    from msgs import EndOfStream
+    from tests.test_pose_nodes import _keypoints
+
+    log = tmp_path / "clean.mcap"
+    w = McapLog(str(log))
+    for i in range(8):
+        for side in ("left", "right"):
+            w.write(DETECTIONS[side], _keypoints(side, i, i / 30, np.full((5, 2), 10.0 + i)), 1000 + i)
+    for side in ("left", "right"):
+        w.write(DETECTIONS[side], EndOfStream(seq=8, last_seq=7), 2000)
+    w.close()
+
+    def frames_of(path, side):
+        return {int(m.msg.frame_index[0]): m.msg for m in read_log(str(path), {DETECTIONS[side]})
+                if not isinstance(m.msg, EndOfStream)}
+
+    dropped = faulted_detections(fault("frames dropped"), log, {3, 4}, tmp_path / "dropped.mcap")
+    right, left = frames_of(dropped, "right"), frames_of(dropped, "left")
+    assert sorted(right) == list(range(8)) and sorted(left) == list(range(8))
+    for i in (3, 4):
+        assert np.isnan(right[i].effectors_px).all() and (right[i].effectors_reason == NO_PERSON).all()
+        assert (right[i].keypoints_conf == 0).all()
+    assert np.isfinite(right[2].effectors_px).all() and np.isfinite(left[3].effectors_px).all()
+    killed = faulted_detections(fault("detector killed"), log, {5, 6}, tmp_path / "killed.mcap")
+    assert sorted(frames_of(killed, "right")) == [0, 1, 2, 3, 4, 7] and len(frames_of(killed, "left")) == 8
+    ends = [m.topic for m in read_log(str(killed)) if isinstance(m.msg, EndOfStream)]
+    assert sorted(ends) == sorted(DETECTIONS.values())
+    both = faulted_detections(fault("person leaves"), log, {1}, tmp_path / "leaves.mcap")
+    assert all(np.isnan(frames_of(both, s)[1].effectors_px).all() for s in ("left", "right"))
