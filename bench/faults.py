@@ -424,8 +424,8 @@ def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT
         group, _, tracks, _ = load_demo(demo)
         refs = {}
         for key in kept:                # the four cameras, then each pair's other two, (T, 13, 3)
-            names = CAMERAS if key == "four" else others(key)
-            sub, st = group.subset(list(names)), stacked(tracks, names)
+            cams = CAMERAS if key == "four" else others(key)
+            sub, st = group.subset(list(cams)), stacked(tracks, cams)
             refs[key] = reference_points(sub, st, triangulate(sub, st, fix=True))
             np.save(kept[key], refs[key])
     reference = refs["four"]
