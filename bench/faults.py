@@ -590,7 +590,10 @@ def format_section(r: dict, meta: dict) -> str:
                   "(the damaged frames without a person; the frames the stopped camera or the killed detector did not "
                   "deliver gone: the killed detector's frames those its run above lost), against the same stages on the "
                   "detections untouched. The detector's state after a fault is then not in what is scored: what is "
-                  "left is what the stages do with the frames the fault takes away.", "",
+                  "left is what the stages do with the frames the fault takes away: the whole-take estimates (the bone "
+                  "lengths, the head height, the heading) are made from the frames it leaves, which moves every frame "
+                  "a little, and a gap longer than the spline's max_gap_s (0.5 s, 30 frames) is not bridged (the limb "
+                  "is held through it and flagged).", "",
                   "| pair | fault | exit | BVH frames | vs clean mm effectors / joints (worst) | outside | "
                   "vs clean against the other two cameras (worst) |", "|---|---|---|---|---|---|---|"]
         for pair, runs in r["stages"].items():
