@@ -19,8 +19,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import argparse
-import datetime
 import itertools
 import sys
 from pathlib import Path
@@ -29,8 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from bench import results  # noqa: E402
-from bench.video import CAMERAS, DEMO, demo_missing, load_demo, stacked, triangulate  # noqa: E402
+from bench.video import CAMERAS, demo_section_main, load_demo, stacked, triangulate  # noqa: E402
 from bench.whole_body import TARGET_BONE, TUNING, reference_bones, reference_points  # noqa: E402
 
 SECTION = "Whole body, bones and the calibration"
@@ -86,17 +83,7 @@ def format_section(r: dict, meta: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
-    ap.add_argument("--demo", default=str(DEMO))
-    a = ap.parse_args(argv)
-    demo = Path(a.demo)
-    if demo_missing(demo, "bench/bones_refined.py"):
-        return 2
-    meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"),
-            "load": ", ".join(f"{x:.1f}" for x in os.getloadavg()), "machine": results.machine("mediapipe 0.10.21")}
-    results.print_and_write(SECTION, format_section(bench(demo), meta), a.write)
-    return 0
+    return demo_section_main(argv, __doc__, "bench/bones_refined.py", SECTION, bench, format_section)
 
 
 if __name__ == "__main__":

@@ -85,6 +85,23 @@ def demo_missing(demo: Path, script: str) -> bool:
     return True
 
 
+def demo_section_main(argv, doc: str, script: str, section: str, bench, format_section) -> int:
+    """The command line of a demo benchmark that writes one section of bench/RESULTS.md: --write and
+    --demo; `bench(demo)` measures, `format_section(result, meta)` writes (meta: date, load, machine).
+    Exit 2 when the demo is absent (demo_missing says so)."""
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
+    ap.add_argument("--demo", default=str(DEMO))
+    a = ap.parse_args(argv)
+    demo = Path(a.demo)
+    if demo_missing(demo, script):
+        return 2
+    meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"),
+            "load": ", ".join(f"{x:.1f}" for x in os.getloadavg()), "machine": results.machine("mediapipe 0.10.21")}
+    results.print_and_write(section, format_section(bench(demo), meta), a.write)
+    return 0
+
+
 def demo_cameras(demo: Path, names=CAMERAS):
     """(the demo's QCA calibration of `names` fitted to their videos, the notes of what was fitted):
     cam01/cam02 are 1080 px wide, calibrated at 1088 — the sensor's top-left window (CROP)."""

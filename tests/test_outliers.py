@@ -119,12 +119,9 @@ def test_bad_input_is_named():
         detect_outliers(t, pos, valid, floor_m=-1)
 
 
-def test_samples_at_the_edges_of_a_long_gap_are_judged_by_their_own_side(shared_data):
-    """The Pose2Sim demo's cam02 + cam04 (MediaPipe, the left/right fix), its shoulders, elbows, hips and
-    knees triangulated as triangulate does: with the person out of view in frames 40-59 (the
-    issue #17 fault "person leaves"), the samples beside the gap are outliers only where they are in
-    the whole take. (A line drawn across the gap set aside hip and knee samples of frames 62-65:
-    the spline then bridged 39 -> 66 through them, 0.1 m from where they were.)"""
+def _demo_limbs(shared_data):
+    """The Pose2Sim demo's cam02 + cam04 shoulders, elbows, hips and knees triangulated as triangulate
+    does (MediaPipe, the left/right fix): (times (100,), points (100, 8, 3) NaN where not, the triangulation)."""
     from motion.capture.pose import left_right_of_views, limb_points, swap_limb_points
     from tests.demo_data import DEMO_FPS, demo_cameras, demo_points
 
@@ -134,8 +131,17 @@ def test_samples_at_the_edges_of_a_long_gap_are_judged_by_their_own_side(shared_
     lr = left_right_of_views(group, px, conf, kpx, kconf)
     limb_px, limb_conf = swap_limb_points(*limb_points(px, conf, kpx, kconf), lr.swapped)
     r = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=15.0)
-    pos = np.where(r.valid[..., None], r.points, np.nan)     # (100, 8, 3)
-    t = np.arange(len(pos)) / DEMO_FPS
+    pos = np.where(r.valid[..., None], r.points, np.nan)
+    return np.arange(len(pos)) / DEMO_FPS, pos, r
+
+
+def test_samples_at_the_edges_of_a_long_gap_are_judged_by_their_own_side(shared_data):
+    """The Pose2Sim demo's cam02 + cam04 (MediaPipe, the left/right fix), its shoulders, elbows, hips and
+    knees triangulated as triangulate does: with the person out of view in frames 40-59 (the
+    issue #17 fault "person leaves"), the samples beside the gap are outliers only where they are in
+    the whole take. (A line drawn across the gap set aside hip and knee samples of frames 62-65:
+    the spline then bridged 39 -> 66 through them, 0.1 m from where they were.)"""
+    t, pos, r = _demo_limbs(shared_data)
     whole = detect_outliers(t, pos, r.valid)
     gap = np.zeros(len(t), dtype=bool)
     gap[40:60] = True
@@ -154,17 +160,7 @@ def test_a_few_samples_between_two_gaps_are_not_judged_by_a_line_across_them(sha
     missed the moving hip; set aside, they widened the gap past what the spline bridges, and the leg
     was held through frames 40-74 (bench/faults.py, the stages alone: +11.7 mm outside the fault).
     They are outliers only where they are in the whole take."""
-    from motion.capture.pose import left_right_of_views, limb_points, swap_limb_points
-    from tests.demo_data import DEMO_FPS, demo_cameras, demo_points
-
-    views = [1, 3]                                           # cam02, cam04
-    group = demo_cameras(shared_data).subset(["cam02", "cam04"])
-    px, conf, kpx, kconf = (a[views] for a in demo_points(shared_data))
-    lr = left_right_of_views(group, px, conf, kpx, kconf)
-    limb_px, limb_conf = swap_limb_points(*limb_points(px, conf, kpx, kconf), lr.swapped)
-    r = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=15.0)
-    pos = np.where(r.valid[..., None], r.points, np.nan)     # (100, 8, 3)
-    t = np.arange(len(pos)) / DEMO_FPS
+    t, pos, r = _demo_limbs(shared_data)
     whole = detect_outliers(t, pos, r.valid)
     gap = np.zeros(len(t), dtype=bool)
     gap[40:66] = True
