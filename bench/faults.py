@@ -509,6 +509,22 @@ def misses(r: dict) -> list[str]:
     return out
 
 
+# What the stages-alone runs showed and what was tried on it (2026-12-21 18:20-19:15).
+STAGES_TRIED = (
+    "Found with the stages alone and not fixed (looked at 2026-12-21): on cam02+cam04 with the detector "
+    "killed (a 26-frame gap, 40-65), the left hip's and foot's samples 66-68 lie between that gap and a "
+    "short gap of their own (69-74); the outlier filter's first reference line, its window shifted to "
+    "keep 17 samples, reaches 0.37 s past them and misses the moving hip and foot by 6-9 cm, so they are "
+    "set aside, the gap grows past what the spline bridges and the leg is held through 40-74 (+11.7 mm "
+    "outside the fault). Tried: a sample with fewer than half a window of samples within half a window's "
+    "time is not judged by that line. It keeps those three (rerun with it, the graph's runs: 9 of 12, "
+    "cam02+cam04 'detector killed' +4.7 mm) and gains on the pairs with cam03 (bench/whole_body.py: cam01+cam03's head median "
+    "-110 mm, trunk 14.9 -> 9.6 deg), but it keeps two wrong left-foot samples of cam01+cam02 (70-71, "
+    "in a stretch where the detector misses the foot every few frames): that foot's p95 78 -> 170 mm on "
+    "a tuning pair. Not adopted; a rule that tells a gap a fault made from the detector's own misses is "
+    "what is left.")
+
+
 # Why the takes that miss do: looked at on the runs' per-frame distances (--json) and on the graph's
 # stages fed the demo's own keypoints with the fault's frames taken out (bus.harness.feed_edge), which
 # tells the detector's part from the pipeline's. Written for the run of 2026-12-21 14:31-14:39 (the
@@ -605,6 +621,7 @@ def format_section(r: dict, meta: dict) -> str:
                              f"{'met' if ok else 'missed'} | {worst_pair(row, 'independent_')} |")
         alone = [targets(row)["outside"] for runs in r["stages"].values() for n, row in runs.items() if n != "clean"]
         same = [p for p, runs in r["stages"].items() if runs["clean"].get("reproduces")]
+        lines += ["", STAGES_TRIED]
         lines += ["", f"The stages alone: {sum(alone)} of {len(alone)} faulted runs within +{TARGET_MM:.0f} mm of "
                   "their clean take outside the fault. On the untouched detections the stages give the graph's own "
                   "clean take's motion.bvh, effectors.csv, joints.csv and flags.csv byte for byte on "

@@ -151,22 +151,3 @@ def test_samples_at_the_edges_of_a_long_gap_are_judged_by_their_own_side(shared_
     extra = cut[beside] & ~whole[beside]
     assert not extra.any(), [(int(beside[i]), int(k)) for i, k in zip(*np.nonzero(extra))]
     assert not cut[gap].any()
-
-
-def test_a_few_samples_between_two_gaps_are_not_judged_by_a_line_across_them(shared_data):
-    """The same take with frames 40-65 gone from one camera (issue #17's "detector killed" on
-    cam02 + cam04: a 26-frame gap): the left hip's samples 66-68 sit between that gap and one of its
-    own (69-74). The line's window, shifted to keep its 17 samples, reached 0.37 s past them and
-    missed the moving hip; set aside, they widened the gap past what the spline bridges, and the leg
-    was held through frames 40-74 (bench/faults.py, the stages alone: +11.7 mm outside the fault).
-    They are outliers only where they are in the whole take."""
-    t, pos, r = _demo_limbs(shared_data)
-    whole = detect_outliers(t, pos, r.valid)
-    gap = np.zeros(len(t), dtype=bool)
-    gap[40:66] = True
-    valid = r.valid & ~gap[:, None]
-    valid[69:75, 4] = False                                  # the left hip's own short gap, as in that run
-    cut = detect_outliers(t, np.where(valid[..., None], pos, np.nan), valid)
-    after = np.r_[66:80]
-    extra = cut[after] & ~whole[after]
-    assert not extra.any(), [(int(after[i]), int(k)) for i, k in zip(*np.nonzero(extra))]

@@ -145,15 +145,7 @@ def _detect_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cutoff_
         if 0 < seg[0] or seg[-1] < t.size - 1:
             if seg.size >= 2 * max_burst + 3:
                 reference[seg] = running_repeated_median(t[seg], x[seg], 2 * max_burst)
-    # A sample with fewer than half a window of samples within half a window's time of it (a few
-    # samples between gaps) is not judged by the line: the window, shifted to keep its size, reaches
-    # across the gap, and a straight line over that span misses a moving effector by centimetres
-    # (the demo's left foot, three samples after a 26-frame gap: 6-9 cm). It is judged by step 2,
-    # in the spline through it and its side of the gap.
-    step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-    reach = 2 * max_burst * step * (1 + 1e-6)
-    near = np.searchsorted(t, t + reach, side="right") - np.searchsorted(t, t - reach, side="left")
-    outlier = classify(x - reference, np.ones(idx.size, dtype=bool)) & (near >= 2 * max_burst + 1)
+    outlier = classify(x - reference, np.ones(idx.size, dtype=bool))
 
     # 2. spline reference from the inliers; re-test every sample.
     for _ in range(max_iter):
