@@ -24,6 +24,11 @@ calibration for other cameras can give nothing: it stops the run, exit 2, or exi
 the fault no effector and no joint farther than in the clean take + 5 mm; the message names
 file, camera and frames. The injected frames were chosen on cam01+cam02; cam02+cam04 is held out.
 
+Beside them: every run scored against the two cameras the pair does not use (their detections a
+fault does not change); the stages alone (the clean take's detections logged and played into the
+graph from triangulate on, with each fault done to them: what the stages do, the detector's state
+after a fault left out; --no-stages skips them); and the detector's own part (tracker_state).
+
     python bench/faults.py            # prints the table
     python bench/faults.py --write    # ... and writes the "Faults" section of bench/RESULTS.md
 """
