@@ -99,9 +99,36 @@ def fault(name: str) -> Fault:
     return FAULTS[FAULT_NAMES.index(name)]
 
 
+def _slug(name: str) -> str:
+    return name.replace(" ", "_")
+
+
+def _tag(pair, name: str) -> str:
+    """A run's name in the work folder: its pair and its fault ("cam01_cam02_frames_dropped")."""
+    return f"{pair[0]}_{pair[1]}_{_slug(name)}"
+
+
 def damaged_copy_path(f: Fault, camera: str, work: Path) -> Path:
     """Where the camera's copy with the fault's damage is written (faulty_videos) and found (reuse)."""
-    return work / f"{camera}_{f.name.replace(' ', '_')}.mp4"
+    return work / f"{camera}_{_slug(f.name)}.mp4"
+
+
+def _saved(saved: Path, log: str, status: int) -> str:
+    """A run's log kept beside its outputs, its exit status last (what `_reread` finds)."""
+    saved.write_text(log + f"\nexit status {status}\n")
+    return log
+
+
+def _reread(saved: Path, out: Path, left: Path, right: Path) -> TakeRun:
+    """A run kept in the work folder (`_saved`), read again instead of run (--reuse)."""
+    text = saved.read_text()
+    return TakeRun(int(re.search(r"^exit status (\d+)$", text, re.M).group(1)), text, out, left, right)
+
+
+def _launch_video_graph(args: list[str], timeout_s: float) -> subprocess.CompletedProcess:
+    """graphs/video.yaml through launch.py with `args`, as a user runs it."""
+    return subprocess.run([sys.executable, str(ROOT / "launch.py"), str(ROOT / "graphs" / "video.yaml"), *args],
+                          cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
 
 
 def faulty_videos(f: Fault, videos: Path, pair, work: Path) -> tuple[Path, Path]:
@@ -127,31 +154,27 @@ def run_take(f: Fault, videos: Path, calibration: Path, pair, work: Path, video:
     reuse: a run already in `work` (its log and outputs) is read, not run again."""
     from bus.harness import GraphProcess
 
-    tag = f"{pair[0]}_{pair[1]}_{f.name.replace(' ', '_')}"
+    tag = _tag(pair, f.name)
     out = work / tag
     saved = work / f"{tag}.log"
     if reuse and saved.exists():
         left, right = (damaged_copy_path(f, n, work) if d else videos / f"{n}.mp4"
                        for n, d in zip(pair, (f.left, f.right)))
-        status = re.search(r"^exit status (\d+)$", saved.read_text(), re.M)
-        return TakeRun(int(status.group(1)), saved.read_text(), out, left, right)
+        return _reread(saved, out, left, right)
     left, right = faulty_videos(f, videos, pair, work)
     cameras = OTHER_CAMERAS[tuple(pair)] if f.name == "other calibration" else pair
     args = ["--set", f"capture.left={left}", "--set", f"capture.right={right}",
             *_graph_args(calibration, cameras, out, video)]
     if f.name != "detector killed":
-        res = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(ROOT / "graphs" / "video.yaml"), *args],
-                             cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
-        saved.write_text(res.stdout + res.stderr + f"\nexit status {res.returncode}\n")
-        return TakeRun(res.returncode, res.stdout + res.stderr, out, left, right)
+        res = _launch_video_graph(args, timeout_s)
+        return TakeRun(res.returncode, _saved(saved, res.stdout + res.stderr, res.returncode), out, left, right)
     with GraphProcess(ROOT / "graphs" / "video.yaml", *args, home=work / f"{tag}_home") as g:
         info = g.wait_announced()
         g.wait_until(lambda: g.sent("pose_right", "keypoints") >= KILL_AFTER, timeout_s=timeout_s,
                      what=f"pose_right's {KILL_AFTER}th frame")
         os.kill(info["nodes"]["pose_right"]["pid"], signal.SIGKILL)
         status = g.wait(timeout_s)
-        saved.write_text(g.output() + f"\nexit status {status}\n")
-        return TakeRun(status, g.output(), out, left, right)
+        return TakeRun(status, _saved(saved, g.output(), status), out, left, right)
 
 
 # The stages alone: graphs/video.yaml from triangulate on, fed the clean take's own detections with
@@ -171,13 +194,12 @@ def _graph_args(calibration: Path, cameras, out: Path, video: bool = False) -> l
 
 def recorded_detections(videos: Path, calibration: Path, pair, work: Path, timeout_s: float = 900.0) -> Path:
     """The clean take's pose_detector outputs, logged by launch.py --record (kept in `work`)."""
-    log = work / f"{pair[0]}_{pair[1]}_detections.mcap"
+    log = work / f"{_tag(pair, 'detections')}.mcap"
     if not log.exists():
         args = ["--set", f"capture.left={videos / (pair[0] + '.mp4')}", "--set", f"capture.right={videos / (pair[1] + '.mp4')}",
-                *_graph_args(calibration, pair, work / f"{pair[0]}_{pair[1]}_detections_run"),
+                *_graph_args(calibration, pair, work / _tag(pair, "detections run")),
                 "--record", str(log), "--topics", ",".join([*DETECTIONS.values(), PREVIEW])]
-        res = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(ROOT / "graphs" / "video.yaml"), *args],
-                             cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
+        res = _launch_video_graph(args, timeout_s)
         if res.returncode != 0:
             raise RuntimeError(f"the clean take's detections could not be recorded (exit {res.returncode}):\n"
                                f"{res.stderr[-2000:]}")
@@ -226,11 +248,10 @@ def run_stages(name: str, log: Path, calibration: Path, pair, work: Path, timeou
     run again."""
     from bus.harness import GraphProcess
 
-    tag = f"{pair[0]}_{pair[1]}_{name.replace(' ', '_')}_stages"
+    tag = _tag(pair, f"{name} stages")
     out, home, saved = work / tag, work / f"{tag}_home", work / f"{tag}.log"
     if reuse and saved.exists():
-        status = re.search(r"^exit status (\d+)$", saved.read_text(), re.M)
-        return TakeRun(int(status.group(1)), saved.read_text(), out, log, log)
+        return _reread(saved, out, log, log)
     with GraphProcess(ROOT / "graphs" / "video.yaml", *_graph_args(calibration, pair, out), "--only", ",".join(STAGES),
                       home=home) as g:
         g.wait_announced()
@@ -240,8 +261,7 @@ def run_stages(name: str, log: Path, calibration: Path, pair, work: Path, timeou
         if play.returncode != 0:
             raise RuntimeError(f"{tag}: tools.bag play exited {play.returncode}: {play.stderr[-2000:]}")
         status = g.wait(timeout_s)
-        saved.write_text(g.output() + f"\nexit status {status}\n")
-        return TakeRun(status, g.output(), out, log, log)
+        return TakeRun(status, _saved(saved, g.output(), status), out, log, log)
 
 
 def stages_alone(demo: Path, calibration: Path, pair, work: Path, rows: list, reference, independent,
@@ -252,7 +272,7 @@ def stages_alone(demo: Path, calibration: Path, pair, work: Path, rows: list, re
     log = recorded_detections(demo / "videos", calibration, pair, work)
     replayed = run_stages("clean", log, calibration, pair, work, reuse=reuse)
     clean = score(fault("clean"), replayed, reference, None, independent)
-    clean_run = work / f"{pair[0]}_{pair[1]}_clean"
+    clean_run = work / _tag(pair, "clean")
     # the stages on the untouched detections give the graph's own clean take, file for file
     clean["reproduces"] = all((replayed.out / n).exists() and (clean_run / n).exists()
                               and (replayed.out / n).read_bytes() == (clean_run / n).read_bytes()
@@ -262,14 +282,17 @@ def stages_alone(demo: Path, calibration: Path, pair, work: Path, rows: list, re
         f = fault(row["fault"])
         if f.name in ("clean", "other calibration"):
             continue
-        frames = set(f.frames) | (set().union(*(named_frames(t) for t in row["faults"])) if row["faults"] else set())
-        if f.name == "camera stops":
-            frames = set(range(min(f.frames), FRAMES))
-        damaged = faulted_detections(f, log, frames, work / f"{pair[0]}_{pair[1]}_{f.name.replace(' ', '_')}.mcap")
+        damaged = faulted_detections(f, log, fault_frames(f, row["faults"]), work / f"{_tag(pair, f.name)}.mcap")
         out[f.name] = score(f, run_stages(f.name, damaged, calibration, pair, work, reuse=reuse), reference, clean,
                             independent)
         print(f"{pair[0]}+{pair[1]} {f.name}, stages alone: exit {out[f.name]['status']}", file=sys.stderr)
     return out
+
+
+def fault_frames(f: Fault, faults: list[str]) -> set[int]:
+    """The frames a fault touches: those it was injected into and those its run's messages name
+    (the killed detector's gap, which only its run knows)."""
+    return set(f.frames).union(*(named_frames(t) for t in faults))
 
 
 def named_frames(text: str) -> set[int]:
@@ -341,8 +364,8 @@ def score(f: Fault, run: TakeRun, reference: np.ndarray, clean: dict | None,
                 and set(f.frames) <= named_frames(t) for t in lines) if f.name != "clean" else None
     eff = (read_run_effectors(run.out, summary, FRAMES, rotation_about_y(summary.get("heading_deg") or 0.0))
            if summary.get("frames_out") else np.full((FRAMES, 5, 3), np.nan))
-    fault_frames = set(f.frames) | (set().union(*(named_frames(t) for t in faults)) if faults else set())
-    outside = np.array([i not in fault_frames for i in range(FRAMES)])
+    touched = fault_frames(f, faults)
+    outside = np.array([i not in touched for i in range(FRAMES)])
     # the joints as bench/whole_body.py reads them: the BVH by FK, the one rigid fit on the effectors
     # removed, fitted on the frames scored (outside the fault: the bridge through it is not what is measured)
     joints = np.where(outside[:, None, None], run_joints(run.out, summary, FRAMES, full=True), np.nan)
@@ -462,20 +485,23 @@ def _worst(values) -> float | None:
     return max(vs) if vs else None
 
 
+def _worst_vs_clean(row: dict, prefix: str = "") -> float | None:
+    """The worst effector or joint against the clean take outside the fault (prefix "independent_":
+    against the other two cameras); None when the run has none."""
+    return _worst([_worst(row.get(f"{prefix}vs_clean_mm")), _worst(row.get(f"{prefix}joints_vs_clean_mm"))])
+
+
 def targets(row: dict) -> dict:
     """Per row: BVH (every fault but the calibration), outside the fault the effectors and the joints
     each within the clean take + 5 mm, named."""
     if row["fault"] == "clean":
         return {"bvh": row["bvh_frames"] > 0, "complete": row["status"] == 0 and not row["faults"]}
-    worst = [w for w in (_worst(row.get("vs_clean_mm")), _worst(row.get("joints_vs_clean_mm"))) if w is not None]
+    worst = _worst_vs_clean(row)
     return {"bvh": row["bvh_frames"] > 0 if row["fault"] != "other calibration" else row["bvh_frames"] == 0,
-            "outside": (max(worst) <= TARGET_MM) if worst else row["fault"] == "other calibration",
+            "outside": (worst <= TARGET_MM) if worst is not None else row["fault"] == "other calibration",
             "named": row["named"] in (None, True)}
 
 
-EFFECTOR_NAMES = ("Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot")
-JOINT_NAMES = ("LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow", "LeftHip", "RightHip", "LeftKnee",
-               "RightKnee")
 FARTHER_MM = 20.0           # a frame "farther" in the misses' list: this much farther than the clean take
 
 
@@ -494,21 +520,21 @@ def _frame_ranges(frames) -> str:
 def misses(r: dict) -> list[str]:
     """Per faulted run that misses the +5 mm target outside the fault: its worst point, by how much,
     and the frames where that point is more than FARTHER_MM farther than in the clean take."""
+    from bench.whole_body import POINTS          # the five effectors, then the joints scored
+
+    parts = (("vs_clean_mm", "distances", POINTS[:5]), ("joints_vs_clean_mm", "joint_distances", POINTS[5:]))
     out = []
     for pair, rows in r["pairs"].items():
         clean = next(row for row in rows if row["fault"] == "clean")
         for row in rows:
             if row["fault"] == "clean" or targets(row).get("outside", True):
                 continue
-            worst = max((v, names[i], key) for key, names in (("vs_clean_mm", EFFECTOR_NAMES),
-                                                              ("joints_vs_clean_mm", JOINT_NAMES))
-                        for i, v in enumerate(row.get(key) or []) if v is not None)
-            key = "distances" if worst[2] == "vs_clean_mm" else "joint_distances"
-            i = (EFFECTOR_NAMES if key == "distances" else JOINT_NAMES).index(worst[1])
-            d, c = np.asarray(row[key], float)[:, i], np.asarray(clean[key], float)[:, i]
+            v, name, i, vs, dist = max((v, names[i], i, vs, dist) for vs, dist, names in parts
+                                       for i, v in enumerate(row.get(vs) or []) if v is not None)
+            d, c = np.asarray(row[dist], float)[:, i], np.asarray(clean[dist], float)[:, i]
             far = [t for t in range(len(d)) if np.isfinite(d[t]) and np.isfinite(c[t]) and d[t] - c[t] > FARTHER_MM]
-            ind = (row.get("independent_" + worst[2]) or [None] * (i + 1))[i]
-            out.append(f"{pair} '{row['fault']}': {worst[1]} {worst[0]:+.1f} mm, more than {FARTHER_MM:.0f} mm "
+            ind = (row.get("independent_" + vs) or [None] * (i + 1))[i]
+            out.append(f"{pair} '{row['fault']}': {name} {v:+.1f} mm, more than {FARTHER_MM:.0f} mm "
                        f"farther than the clean take in frames {_frame_ranges(far) or '(none)'}"
                        + ("" if ind is None else f"; against the other two cameras {ind:+.1f} mm"))
     return out
@@ -595,9 +621,9 @@ def format_section(r: dict, meta: dict) -> str:
               if row["fault"] != "clean")
     total = sum(row["fault"] != "clean" for rows in r["pairs"].values() for row in rows)
     missed = misses(r)
-    within = [max(w) <= TARGET_MM for rows in r["pairs"].values() for row in rows if row["fault"] != "clean"
-              for w in [[v for v in (_worst(row.get("independent_vs_clean_mm")),
-                                     _worst(row.get("independent_joints_vs_clean_mm"))) if v is not None]] if w]
+    independent = [_worst_vs_clean(row, "independent_") for rows in r["pairs"].values() for row in rows
+                   if row["fault"] != "clean"]
+    within = [w <= TARGET_MM for w in independent if w is not None]
     lines += ["", f"{met} of {total} faulted runs meet every target. Scored instead against the two cameras each "
               "pair does not use (" + ", ".join(f"{k}: {v}" for k, v in r.get("independent", {}).items())
               + "; their own detections, which a fault does not change, so a detector that finds the person "
