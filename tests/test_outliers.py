@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from motion.curves.noise import corrupt_tracks
-from motion.curves.outliers import OutlierError, detect_outliers, running_repeated_median, settle_lag_samples
+from motion.curves.outliers import (OutlierError, detect_outliers, lost_frame_edges, running_repeated_median,
+                                   settle_lag_samples)
 from tests.conftest import clip_tracks
 
 
@@ -119,20 +120,29 @@ def test_bad_input_is_named():
         detect_outliers(t, pos, valid, floor_m=-1)
 
 
-def _demo_limbs(shared_data):
-    """The Pose2Sim demo's cam02 + cam04 shoulders, elbows, hips and knees triangulated as triangulate
-    does (MediaPipe, the left/right fix): (times (100,), points (100, 8, 3) NaN where not, the triangulation)."""
+def _demo_limbs(shared_data, cameras=("cam02", "cam04"), effectors=False):
+    """The Pose2Sim demo's shoulders, elbows, hips and knees (the five effectors first with
+    `effectors`) of a camera pair triangulated as triangulate does (MediaPipe, the left/right fix):
+    (times (100,), points (100, 8 or 13, 3) NaN where not, the triangulation)."""
     from motion.capture.pose import left_right_of_views, limb_points, swap_limb_points
-    from tests.demo_data import DEMO_FPS, demo_cameras, demo_points
+    from tests.demo_data import DEMO_CAMERAS, DEMO_FPS, demo_cameras, demo_points
 
-    views = [1, 3]                                           # cam02, cam04
-    group = demo_cameras(shared_data).subset(["cam02", "cam04"])
+    views = [DEMO_CAMERAS.index(c) for c in cameras]
+    group = demo_cameras(shared_data).subset(list(cameras))
     px, conf, kpx, kconf = (a[views] for a in demo_points(shared_data))
     lr = left_right_of_views(group, px, conf, kpx, kconf)
     limb_px, limb_conf = swap_limb_points(*limb_points(px, conf, kpx, kconf), lr.swapped)
-    r = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=15.0)
+    first = 0 if effectors else 5
+    r = group.triangulate(limb_px[:, :, first:], limb_conf[:, :, first:], max_reprojection_px=15.0)
     pos = np.where(r.valid[..., None], r.points, np.nan)
     return np.arange(len(pos)) / DEMO_FPS, pos, r
+
+
+def _lose_frames(pos, valid, frames):
+    """The take with nothing seen in `frames` (a camera or its detector down): (positions, valid)."""
+    valid = valid.copy()
+    valid[frames] = False
+    return np.where(valid[..., None], pos, np.nan), valid
 
 
 def test_samples_at_the_edges_of_a_long_gap_are_judged_by_their_own_side(shared_data):
@@ -151,3 +161,53 @@ def test_samples_at_the_edges_of_a_long_gap_are_judged_by_their_own_side(shared_
     extra = cut[beside] & ~whole[beside]
     assert not extra.any(), [(int(beside[i]), int(k)) for i, k in zip(*np.nonzero(extra))]
     assert not cut[gap].any()
+
+
+def test_lost_frames_are_stretches_where_no_point_was_seen():
+    t = np.arange(100) / 60.0
+    valid = np.ones((100, 5), dtype=bool)
+    valid[:4] = False                   # a start shorter than max_gap_s (0.25 s = 15 frames): not lost
+    valid[30:60, 2] = False             # one point missed for 30 frames, the others seen: not lost
+    valid[40:66] = False                # 26 frames with nothing seen: lost, between frames 39 and 66
+    valid[80:] = False                  # the last 20 frames (a camera that stops): lost after frame 79
+    assert np.allclose(lost_frame_edges(t, valid, 0.25) * 60.0, [39, 66, 79])
+    assert lost_frame_edges(t, np.zeros_like(valid), 0.25).size == 0
+    assert lost_frame_edges(t, np.ones_like(valid), 0.25).size == 0
+
+
+def test_a_few_samples_beside_lost_frames_are_not_judged_by_a_line_across_them(shared_data):
+    """The demo's cam02 + cam04 with frames 40-65 lost (issue #17's "detector killed": its 26-frame
+    gap): the feet's and the left hip's samples 66-68 sit between the lost frames and their own next
+    miss. The line's window, shifted to keep its 17 samples, reached 0.37 s past them and missed the
+    moving leg; set aside, they widened the gap past what the spline bridges, and the leg was held
+    through frames 40-74 (bench/faults.py, the stages alone: +11.7 mm outside the fault). Beside
+    the lost frames, the spline judges them: kept, as in the whole take. (The price: a sample at
+    the lost frames' edge is judged by its side's trend alone, so this take's right shoulder at
+    frame 66, 3 cm from where four cameras put it, goes where its next samples, 5-7 cm off, lead.)"""
+    t, pos, r = _demo_limbs(shared_data, effectors=True)
+    leg = [3, 4, 9]                                          # LeftFoot, RightFoot, LeftHip
+    whole = detect_outliers(t, pos, r.valid)
+    cut_pos, cut_valid = _lose_frames(pos, r.valid, np.r_[40:66])
+    cut_valid[69:75, 9] = False                              # the left hip's own short gap, as in that run
+    cut = detect_outliers(t, np.where(cut_valid[..., None], cut_pos, np.nan), cut_valid)
+    after = np.r_[66:69]
+    assert cut_valid[np.ix_(after, leg)].all() and not whole[np.ix_(after, leg)].any()
+    assert not cut[np.ix_(after, leg)].any(), np.argwhere(cut[np.ix_(after, leg)]).tolist()
+
+
+def test_a_wrong_sample_beside_lost_frames_is_still_found_and_spotty_stretches_keep_the_line(shared_data):
+    """The demo's cam01 + cam02: MediaPipe misses the left foot every few frames after frame 65, and
+    its samples 70-71 are wrong (17-24 cm from where all four cameras put it; outliers in the whole
+    take). With frames 40-70 lost, sample 71 is the foot's first after them and, beside them, is
+    judged by the spline with itself left out: still an outlier (a spline through it passes through
+    it). In the whole take nothing is lost, so the spotty stretch keeps the line's judgement
+    (exempting every sparse sample kept 70-71 and took the foot's p95 from 78 to 170 mm)."""
+    t, pos, r = _demo_limbs(shared_data, ("cam01", "cam02"), effectors=True)
+    foot = 3                                                 # LeftFoot
+    assert lost_frame_edges(t, r.valid, 0.25).size == 0
+    whole = detect_outliers(t, pos, r.valid)
+    assert whole[70, foot] and whole[71, foot]
+    cut_pos, cut_valid = _lose_frames(pos, r.valid, np.r_[40:71])
+    assert cut_valid[71, foot] and not cut_valid[72:75, foot].any()
+    cut = detect_outliers(t, cut_pos, cut_valid)
+    assert cut[71, foot]

@@ -15,6 +15,15 @@ blob produces bursts of several consecutive wrong frames, so the reference must 
    the first reference set aside wrongly come back, and bursts it missed show up.
    This repeats until the set of outliers stops changing (at most ``max_iter`` times).
 
+Beside a stretch of *lost frames* (longer than ``max_gap_s`` in which no point at all was seen: a
+camera or its detector down, the person out of view), a point often has only a few samples before
+its own next miss. The line's window, shifted to keep its size, then reaches far past them and
+misses a moving effector by centimetres, so the first reference does not judge those samples
+(fewer than half a window within half a window's time, within that reach of the lost stretch);
+the spline judges each of them with itself left out (a spline through a lone sample at a
+track's edge passes through it, right or wrong). A point the detector misses on its own, with the
+other points seen, is not beside lost frames: its spotty stretches keep the first reference.
+
 A sample is an outlier when its residual, scaled per coordinate by a robust noise scale (1.4826
 x MAD of the inliers' residuals), has a length above ``n_sigma`` AND its length in metres is
 above ``floor_m`` (so a very clean track does not make every small wobble an outlier).
@@ -32,7 +41,7 @@ import numpy as np
 from motion.curves.tracks import check_tracks
 from motion.curves.splines import MIN_SEGMENT_SAMPLES, smoothing_lambda, smoothing_spline, valid_segments
 
-__all__ = ["OutlierError", "detect_outliers", "running_repeated_median", "settle_lag_samples"]
+__all__ = ["OutlierError", "detect_outliers", "lost_frame_edges", "running_repeated_median", "settle_lag_samples"]
 
 # Robust scale of a Gaussian from its median absolute deviation.
 _MAD_TO_SIGMA = 1.4826
@@ -116,8 +125,37 @@ def _reference_spline(t, x, keep, cutoff_hz, max_gap_s, fallback):
     return reference
 
 
-def _detect_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cutoff_hz, max_iter, max_gap_s):
-    """Outlier mask (N,) for one effector's (N, 3) track with validity ``ok`` (N,)."""
+def lost_frame_edges(times: np.ndarray, valid: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """Times of the frames beside each stretch of lost frames: the last frame seen before and the
+    first seen after a stretch longer than ``max_gap_s`` in which no point of ``valid`` (N, E) was
+    seen, the take's ends included (a camera that starts late or stops early)."""
+    seen = times[valid.any(axis=1)]
+    if seen.size == 0:
+        return seen
+    bounds = np.r_[times[0], seen, times[-1]]
+    gap = np.flatnonzero(np.diff(bounds) > max_gap_s + 1e-9)
+    # bounds[g] is the frame before the stretch and bounds[g + 1] the one after; the take's first
+    # and last rows are no frame that was seen
+    edges = np.r_[bounds[gap][gap > 0], bounds[gap + 1][gap + 1 < bounds.size - 1]]
+    return np.unique(edges)
+
+
+def _beside_lost_frames(t, edges, max_burst):
+    """Samples (at times ``t``) within the first reference's reach of a stretch of lost frames
+    (``edges``: lost_frame_edges) with fewer than half a window of samples in that reach: the line's
+    window, shifted to keep its size, then reaches far past them."""
+    if edges.size == 0 or t.size < 2:
+        return np.zeros(t.size, dtype=bool)
+    reach = 2 * max_burst * float(np.median(np.diff(t))) * (1 + 1e-6)      # half a window's time
+    near = np.searchsorted(t, t + reach, side="right") - np.searchsorted(t, t - reach, side="left")
+    beside = np.abs(t[:, None] - edges[None, :]).min(axis=1) <= reach
+    return beside & (near < 2 * max_burst + 1)
+
+
+def _detect_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cutoff_hz, max_iter, max_gap_s,
+                lost_edges=np.empty(0)):
+    """Outlier mask (N,) for one effector's (N, 3) track with validity ``ok`` (N,); ``lost_edges``:
+    the times beside stretches of lost frames (lost_frame_edges)."""
     n = track.shape[0]
     mask = np.zeros(n, dtype=bool)
     idx = np.flatnonzero(ok)
@@ -146,11 +184,18 @@ def _detect_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cutoff_
             if seg.size >= 2 * max_burst + 3:
                 reference[seg] = running_repeated_median(t[seg], x[seg], 2 * max_burst)
     outlier = classify(x - reference, np.ones(idx.size, dtype=bool))
+    # the few samples beside lost frames are left to step 2 (module docstring)
+    sparse = _beside_lost_frames(t, lost_edges, max_burst)
+    outlier &= ~sparse
 
     # 2. spline reference from the inliers; re-test every sample.
     for _ in range(max_iter):
         keep = ~outlier
         fitted = _reference_spline(t, x, keep, reference_cutoff_hz, max_gap_s, reference)
+        for i in np.flatnonzero(sparse & keep):         # each judged with itself left out
+            alone = keep.copy()
+            alone[i] = False
+            fitted[i] = _reference_spline(t, x, alone, reference_cutoff_hz, max_gap_s, reference)[i]
         new = classify(x - fitted, keep)
         if np.array_equal(new, outlier):
             break
@@ -181,7 +226,8 @@ def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float 
         raise OutlierError(f"floor_m: expected metres >= 0, got {floor_m!r}")
     ok = valid  # check_tracks has already made non-finite positions invalid
     mask = np.zeros((n, e), dtype=bool)
+    lost = lost_frame_edges(times, ok, float(max_gap_s))
     for k in range(e):
         mask[:, k] = _detect_one(times, positions[:, k], ok[:, k], int(max_burst), float(n_sigma),
-                                 float(floor_m), float(reference_cutoff_hz), int(max_iter), float(max_gap_s))
+                                 float(floor_m), float(reference_cutoff_hz), int(max_iter), float(max_gap_s), lost)
     return mask
