@@ -27,7 +27,9 @@ file, camera and frames. The injected frames were chosen on cam01+cam02; cam02+c
 Beside them: every run scored against the two cameras the pair does not use (their detections a
 fault does not change); the stages alone (the clean take's detections logged and played into the
 graph from triangulate on, with each fault done to them: what the stages do, the detector's state
-after a fault left out; --no-stages skips them); and the detector's own part (tracker_state).
+after a fault left out; --no-stages skips them), and the same with the right camera's detections
+gone for each of DOWN_FRAMES from frame 40 (a killed detector's gap at set lengths: its own is the
+respawn's time, not the same from run to run); and the detector's own part (tracker_state).
 
     python bench/faults.py            # prints the table
     python bench/faults.py --write    # ... and writes the "Faults" section of bench/RESULTS.md
@@ -289,6 +291,28 @@ def stages_alone(demo: Path, calibration: Path, pair, work: Path, rows: list, re
     return out
 
 
+# The killed detector's gap is the respawn's time, which is not the same from run to run (17-45 frames
+# seen); the stages alone are also run with it down for each of these lengths from frame KILL_AFTER.
+DOWN_FRAMES = (20, 26, 31, 36, 45)
+
+
+def detector_down(calibration: Path, pair, work: Path, reference, independent, clean: dict,
+                  reuse: bool = False) -> dict:
+    """{frames: row} of the STAGES on the clean take's logged detections with the right camera's gone
+    for each length of DOWN_FRAMES from frame KILL_AFTER (a killed detector's gap, its length fixed),
+    scored as `score` does against `clean` (the stages on the detections untouched)."""
+    log = work / f"{_tag(pair, 'detections')}.mcap"
+    out = {}
+    for n in DOWN_FRAMES:
+        f = fault("detector killed")._replace(frames=tuple(range(KILL_AFTER, KILL_AFTER + n)))
+        name = f"detector down {n}"
+        damaged = faulted_detections(f, log, f.frames, work / f"{_tag(pair, name)}.mcap")
+        out[n] = score(f, run_stages(name, damaged, calibration, pair, work, reuse=reuse), reference, clean,
+                       independent)
+        print(f"{pair[0]}+{pair[1]} detector down {n} frames, stages alone: exit {out[n]['status']}", file=sys.stderr)
+    return out
+
+
 def fault_frames(f: Fault, faults: list[str]) -> set[int]:
     """The frames a fault touches: those it was injected into and those its run's messages name
     (the killed detector's gap, which only its run knows)."""
@@ -474,6 +498,9 @@ def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT
         if stages:
             out.setdefault("stages", {})[f"{pair[0]}+{pair[1]}"] = stages_alone(
                 demo, calibration, pair, work, rows, reference, refs[pair], reuse)
+        if stages and "detector killed" in names:
+            out.setdefault("down", {})[f"{pair[0]}+{pair[1]}"] = detector_down(
+                calibration, pair, work, reference, refs[pair], out["stages"][f"{pair[0]}+{pair[1]}"]["clean"], reuse)
         out.setdefault("independent", {})[f"{pair[0]}+{pair[1]}"] = "+".join(others(pair))
     if "frames dropped" in names:
         out["tracker"] = tracker_state(demo)
@@ -542,18 +569,22 @@ def misses(r: dict) -> list[str]:
 
 # What the stages-alone runs showed and what was tried on it (2026-12-21 18:20-19:15).
 STAGES_TRIED = (
-    "Found with the stages alone and not fixed (looked at 2026-12-21): on cam02+cam04 with the detector "
-    "killed (a 26-frame gap, 40-65), the left hip's and foot's samples 66-68 lie between that gap and a "
-    "short gap of their own (69-74); the outlier filter's first reference line, its window shifted to "
-    "keep 17 samples, reaches 0.37 s past them and misses the moving hip and foot by 6-9 cm, so they are "
-    "set aside, the gap grows past what the spline bridges and the leg is held through 40-74 (+11.7 mm "
-    "outside the fault). Tried: a sample with fewer than half a window of samples within half a window's "
-    "time is not judged by that line. It keeps those three (rerun with it, the graph's runs: 9 of 12, "
-    "cam02+cam04 'detector killed' +4.7 mm) and gains on the pairs with cam03 (bench/whole_body.py: cam01+cam03's head median "
-    "-110 mm, trunk 14.9 -> 9.6 deg), but it keeps two wrong left-foot samples of cam01+cam02 (70-71, "
-    "in a stretch where the detector misses the foot every few frames): that foot's p95 78 -> 170 mm on "
-    "a tuning pair. Not adopted; a rule that tells a gap a fault made from the detector's own misses is "
-    "what is left.")
+    "Found with the stages alone and fixed (2026-12-21): on cam02+cam04 with the right camera's detections gone "
+    "for 26 frames (40-65, a killed detector's gap), the feet's and the left hip's samples 66-68 lie between "
+    "the lost frames and their own next miss; the outlier filter's first reference line, its window shifted "
+    "to keep 17 samples, reached 0.37 s past them and missed the moving leg by 6-9 cm, so they were set "
+    "aside, the gap grew past what the spline bridges and the leg was held through 40-74 (the stages "
+    "alone, before the fix: +11.7 mm outside the fault). Now a point's few samples beside a stretch of "
+    "lost frames (no point seen for longer than max_gap_s: a camera or its detector down, the person out "
+    "of view) are judged by the spline, each with itself left out (motion/curves/outliers.py); a point "
+    "the detector misses on its own, the other points seen, keeps the line's judgement. (The rule tried "
+    "first exempted every sparse sample and kept two wrong left-foot samples of cam01+cam02, 70-71, in a "
+    "stretch where the detector misses the foot every few frames: that foot's p95 78 -> 170 mm.) On the "
+    "triangulate node's keypoints of all six demo pairs the clean takes' outliers are the same as before "
+    "the fix, so bench/whole_body.py's figures stand; bench/accuracy.py's rows are unchanged. What is left "
+    "beyond 30 frames down is the whole-take estimates: the thigh and shin, the heading and the joint limits' "
+    "work come from the frames the fault leaves (cam02+cam04, 45 frames down: thigh 0.435 m against 0.495, "
+    "heading -84 deg against -98).")
 
 
 # Why the takes that miss do: looked at on the runs' per-frame distances (--json) and on the graph's
@@ -643,20 +674,28 @@ def format_section(r: dict, meta: dict) -> str:
                   "is held through it and flagged).", "",
                   "| pair | fault | exit | BVH frames | vs clean mm effectors / joints (worst) | outside | "
                   "vs clean against the other two cameras (worst) |", "|---|---|---|---|---|---|---|"]
-        for pair, runs in r["stages"].items():
-            for name, row in runs.items():
-                if name == "clean":
-                    continue
-                ok = targets(row)["outside"]
-                lines.append(f"| {pair} | {name} | {row['status']} | {row['bvh_frames']} | {worst_pair(row)} | "
-                             f"{'met' if ok else 'missed'} | {worst_pair(row, 'independent_')} |")
+        def stage_rows(runs_by_pair):
+            return [f"| {pair} | {name} | {row['status']} | {row['bvh_frames']} | {worst_pair(row)} | "
+                    f"{'met' if targets(row)['outside'] else 'missed'} | {worst_pair(row, 'independent_')} |"
+                    for pair, runs in runs_by_pair.items() for name, row in runs.items() if name != "clean"]
+
+        lines += stage_rows(r["stages"])
         alone = [targets(row)["outside"] for runs in r["stages"].values() for n, row in runs.items() if n != "clean"]
+        down = [targets(row)["outside"] for runs in r.get("down", {}).values() for row in runs.values()]
         same = [p for p, runs in r["stages"].items() if runs["clean"].get("reproduces")]
+        if r.get("down"):
+            lines += ["", f"The stages alone with the detector down for a set number of frames from frame {KILL_AFTER} (the "
+                      "right camera's detections gone, as a killed detector's are; its own gap is its respawn's time, "
+                      "which is not the same from run to run):", "",
+                      "| pair | frames down | exit | BVH frames | vs clean mm effectors / joints (worst) | outside | "
+                      "vs clean against the other two cameras (worst) |", "|---|---|---|---|---|---|---|"]
+            lines += stage_rows(r["down"])
         lines += ["", STAGES_TRIED]
         lines += ["", f"The stages alone: {sum(alone)} of {len(alone)} faulted runs within +{TARGET_MM:.0f} mm of "
                   "their clean take outside the fault. On the untouched detections the stages give the graph's own "
                   "clean take's motion.bvh, effectors.csv, joints.csv and flags.csv byte for byte on "
-                  f"{', '.join(same) if same else 'no pair'} of {len(r['stages'])} pairs."]
+                  f"{', '.join(same) if same else 'no pair'} of {len(r['stages'])} pairs."
+                  + (f" With the detector down for a set number of frames: {sum(down)} of {len(down)}." if down else "")]
     if r.get("tracker"):
         lines += ["", tracker_text(r["tracker"])]
     lines += ["", meta.get("why") or WHY, "",

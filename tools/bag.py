@@ -126,8 +126,8 @@ def play(path: str, topics: list[str] | None, speed: float, which: str | None, w
                 first_ns = lm.log_time_ns
             if speed > 0:
                 target = t0 + (lm.log_time_ns - first_ns) / 1e9 / speed
-                while not stop["n"] and time.monotonic() < target:
-                    time.sleep(min(target - time.monotonic(), 0.05))
+                while not stop["n"] and (left := target - time.monotonic()) > 0:
+                    time.sleep(min(left, 0.05))     # one reading of the clock: it moves between two
             pub = pubs[run["topics"][lm.topic]["node"]]
             frames = encode(lm.msg, lm.topic)
             if isinstance(lm.msg, EndOfStream):
