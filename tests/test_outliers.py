@@ -211,3 +211,21 @@ def test_a_wrong_sample_beside_lost_frames_is_still_found_and_spotty_stretches_k
     assert cut_valid[71, foot] and not cut_valid[72:75, foot].any()
     cut = detect_outliers(t, cut_pos, cut_valid)
     assert cut[71, foot]
+
+
+def test_the_reference_at_a_few_samples_is_the_whole_reference_there():
+    """The leave-one-out fits beside lost frames evaluate the reference at one sample: only the
+    segments within max_gap_s of it are fitted (the cost stays linear in a long take with many lost
+    stretches), and the value is the one the whole evaluation gives."""
+    from motion.curves.outliers import _reference_spline
+
+    t, pos = _swing(n=900)
+    x = pos[:, 0]
+    keep = np.ones(t.size, dtype=bool)
+    keep[200:260] = False                   # a gap longer than max_gap_s: two segments
+    keep[400:404] = False                   # a short one, bridged
+    keep[::7] = False
+    fallback = np.zeros_like(x)
+    whole = _reference_spline(t, x, keep, 10.0, 0.25, fallback)
+    at = np.array([0, 199, 230, 261, 402, 899])
+    assert np.allclose(_reference_spline(t, x, keep, 10.0, 0.25, fallback, at=at), whole[at], rtol=0, atol=1e-12)

@@ -102,25 +102,28 @@ def _robust_sigma(residuals: np.ndarray, minimum: float) -> np.ndarray:
     return np.maximum(sigma, minimum)
 
 
-def _reference_spline(t, x, keep, cutoff_hz, max_gap_s, fallback):
-    """Smoothing-spline reference through the kept samples, evaluated at every sample time.
+def _reference_spline(t, x, keep, cutoff_hz, max_gap_s, fallback, at=None):
+    """Smoothing-spline reference through the kept samples, evaluated at every sample time (or
+    only at the samples ``at``, an index array: the segments farther than max_gap_s from all of
+    them are not fitted; the values there are the same as the whole evaluation's).
 
     Unlike the output fit, the reference is extrapolated from the nearest segment over the
     samples set aside at a segment's ends (the first frames of a clip are tested too); samples
     more than max_gap_s from any segment keep the ``fallback`` reference.
     """
-    reference = fallback.copy()
-    distance = np.full(t.size, np.inf)
+    at = np.arange(t.size) if at is None else np.asarray(at)
+    ta = t[at]
+    reference = fallback[at].copy()
+    distance = np.full(ta.size, np.inf)
     for seg in valid_segments(t, keep, max_gap_s):
         if seg.size < MIN_SEGMENT_SAMPLES:
             continue
         ts = t[seg]
-        lam = smoothing_lambda(cutoff_hz, float(np.median(np.diff(ts))))
-        spline = smoothing_spline(ts, x[seg], lam)
-        d = np.maximum(ts[0] - t, 0.0) + np.maximum(t - ts[-1], 0.0)
+        d = np.maximum(ts[0] - ta, 0.0) + np.maximum(ta - ts[-1], 0.0)
         use = (d < distance) & (d <= max_gap_s)
         if use.any():
-            reference[use] = spline(t[use])
+            lam = smoothing_lambda(cutoff_hz, float(np.median(np.diff(ts))))
+            reference[use] = smoothing_spline(ts, x[seg], lam)(ta[use])
             distance[use] = d[use]
     return reference
 
@@ -195,7 +198,7 @@ def _detect_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cutoff_
         for i in np.flatnonzero(sparse & keep):         # each judged with itself left out
             alone = keep.copy()
             alone[i] = False
-            fitted[i] = _reference_spline(t, x, alone, reference_cutoff_hz, max_gap_s, reference)[i]
+            fitted[i] = _reference_spline(t, x, alone, reference_cutoff_hz, max_gap_s, reference, at=[i])[0]
         new = classify(x - fitted, keep)
         if np.array_equal(new, outlier):
             break
