@@ -282,13 +282,19 @@ def stages_alone(demo: Path, calibration: Path, pair, work: Path, rows: list, re
     out = {"clean": clean}
     for row in rows:
         f = fault(row["fault"])
-        if f.name in ("clean", "other calibration"):
-            continue
-        damaged = faulted_detections(f, log, fault_frames(f, row["faults"]), work / f"{_tag(pair, f.name)}.mcap")
-        out[f.name] = score(f, run_stages(f.name, damaged, calibration, pair, work, reuse=reuse), reference, clean,
-                            independent)
-        print(f"{pair[0]}+{pair[1]} {f.name}, stages alone: exit {out[f.name]['status']}", file=sys.stderr)
+        if f.name not in ("clean", "other calibration"):
+            out[f.name] = _stages_with_fault(f, fault_frames(f, row["faults"]), f.name, log, calibration, pair, work,
+                                             reference, clean, independent, reuse)
     return out
+
+
+def _stages_with_fault(f: Fault, frames, name: str, log: Path, calibration: Path, pair, work: Path, reference,
+                       clean: dict, independent, reuse: bool) -> dict:
+    """The STAGES fed `log` with fault `f` done to `frames` (faulted_detections), scored against `clean`."""
+    damaged = faulted_detections(f, log, frames, work / f"{_tag(pair, name)}.mcap")
+    row = score(f, run_stages(name, damaged, calibration, pair, work, reuse=reuse), reference, clean, independent)
+    print(f"{pair[0]}+{pair[1]} {name}, stages alone: exit {row['status']}", file=sys.stderr)
+    return row
 
 
 # The killed detector's gap is the respawn's time, which is not the same from run to run (17-45 frames
@@ -296,20 +302,17 @@ def stages_alone(demo: Path, calibration: Path, pair, work: Path, rows: list, re
 DOWN_FRAMES = (20, 26, 31, 36, 45)
 
 
-def detector_down(calibration: Path, pair, work: Path, reference, independent, clean: dict,
+def detector_down(demo: Path, calibration: Path, pair, work: Path, reference, independent, clean: dict,
                   reuse: bool = False) -> dict:
     """{frames: row} of the STAGES on the clean take's logged detections with the right camera's gone
     for each length of DOWN_FRAMES from frame KILL_AFTER (a killed detector's gap, its length fixed),
     scored as `score` does against `clean` (the stages on the detections untouched)."""
-    log = work / f"{_tag(pair, 'detections')}.mcap"
+    log = recorded_detections(demo / "videos", calibration, pair, work)
     out = {}
     for n in DOWN_FRAMES:
         f = fault("detector killed")._replace(frames=tuple(range(KILL_AFTER, KILL_AFTER + n)))
-        name = f"detector down {n}"
-        damaged = faulted_detections(f, log, f.frames, work / f"{_tag(pair, name)}.mcap")
-        out[n] = score(f, run_stages(name, damaged, calibration, pair, work, reuse=reuse), reference, clean,
-                       independent)
-        print(f"{pair[0]}+{pair[1]} detector down {n} frames, stages alone: exit {out[n]['status']}", file=sys.stderr)
+        out[n] = _stages_with_fault(f, f.frames, f"detector down {n}", log, calibration, pair, work, reference, clean,
+                                    independent, reuse)
     return out
 
 
@@ -500,7 +503,7 @@ def bench(demo: Path, work: Path, pairs=(TUNED_PAIR, HELD_OUT_PAIR), names=FAULT
                 demo, calibration, pair, work, rows, reference, refs[pair], reuse)
         if stages and "detector killed" in names:
             out.setdefault("down", {})[f"{pair[0]}+{pair[1]}"] = detector_down(
-                calibration, pair, work, reference, refs[pair], out["stages"][f"{pair[0]}+{pair[1]}"]["clean"], reuse)
+                demo, calibration, pair, work, reference, refs[pair], out["stages"][f"{pair[0]}+{pair[1]}"]["clean"], reuse)
         out.setdefault("independent", {})[f"{pair[0]}+{pair[1]}"] = "+".join(others(pair))
     if "frames dropped" in names:
         out["tracker"] = tracker_state(demo)
@@ -567,7 +570,7 @@ def misses(r: dict) -> list[str]:
     return out
 
 
-# What the stages-alone runs showed and what was tried on it (2026-12-21 18:20-19:15).
+# What the stages-alone runs found, what was tried and what fixed it (2026-12-21).
 STAGES_TRIED = (
     "Found with the stages alone and fixed (2026-12-21): on cam02+cam04 with the right camera's detections gone "
     "for 26 frames (40-65, a killed detector's gap), the feet's and the left hip's samples 66-68 lie between "

@@ -132,15 +132,16 @@ def lost_frame_edges(times: np.ndarray, valid: np.ndarray, max_gap_s: float) -> 
     """Times of the frames beside each stretch of lost frames: the last frame seen before and the
     first seen after a stretch longer than ``max_gap_s`` in which no point of ``valid`` (N, E) was
     seen, the take's ends included (a camera that starts late or stops early)."""
-    seen = times[valid.any(axis=1)]
-    if seen.size == 0:
-        return seen
-    bounds = np.r_[times[0], seen, times[-1]]
-    gap = np.flatnonzero(np.diff(bounds) > max_gap_s + 1e-9)
-    # bounds[g] is the frame before the stretch and bounds[g + 1] the one after; the take's first
-    # and last rows are no frame that was seen
-    edges = np.r_[bounds[gap][gap > 0], bounds[gap + 1][gap + 1 < bounds.size - 1]]
-    return np.unique(edges)
+    seen = valid.any(axis=1)
+    if not seen.any():
+        return np.empty(0)
+    # the pieces of the take between such stretches (the splines' own gap rule); its first and last
+    # rows join in, so that a lost start or end is a gap too, but are no frame that was seen
+    bounded = seen.copy()
+    bounded[[0, -1]] = True
+    pieces = valid_segments(times, bounded, max_gap_s)
+    beside = [p[-1] for p in pieces[:-1]] + [p[0] for p in pieces[1:]]
+    return np.unique(times[[i for i in beside if seen[i]]])
 
 
 def _beside_lost_frames(t, edges, max_burst):
