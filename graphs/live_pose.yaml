@@ -10,6 +10,8 @@
 # left and right over its last 30 frames and, once each bone has been seen whole in 30 frames,
 # holds the head, hands, shoulders and elbows to those head-to-shoulder and arm lengths
 # (hold_bone_lengths, bone_warmup).
+# `vmc` sends every pose to an animation app (VSeeFace, Warudo, VNyan, Blender's VMC4B, EVMC4U) as the
+# VMC protocol on 127.0.0.1:39539 (--set vmc.host=IP --set vmc.port=N); no app listening costs nothing.
 # Ctrl-C ends the take; the renderer writes out/live/.
 name: live_pose
 nodes:
@@ -65,6 +67,12 @@ nodes:
     params: {live: true}
     inputs: {body: ik/body}
     outputs: {body: BodyPoseFrame, checked_body: BodyPoseFrame}
+  - id: vmc
+    type: vmc_sender
+    params: {host: 127.0.0.1, port: 39539}
+    # the newest poses: a sender that falls behind drops old ones instead of holding the graph back
+    inputs:
+      body: {source: limits/body, mode: latest, queue: 4}
   - id: renderer
     type: renderer
     params: {out_dir: out/live, image_height: 480}

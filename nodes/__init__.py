@@ -24,6 +24,7 @@ NODE_TYPES = {
     "smoother": "nodes.smoother:Smoother",
     "recorder": "bus.record:Recorder",
     "pose_detector": "nodes.pose_detector:PoseDetectorNode",
+    "vmc_sender": "nodes.vmc_sender:VmcSender",
 }
 
 
