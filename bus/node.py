@@ -47,6 +47,9 @@ SUBSCRIBER_WAIT_S = 60.0
 EOS_WAIT_S = 15.0
 # In the run's folder: the faults the nodes report (Node.fault), one JSON object a line.
 FAULTS_FILE = "faults.jsonl"
+# In the run's folder: the capture's clock (Node.share_clock, Node.capture_clock), JSON.
+CLOCK_FILE = "clock.json"
+CLOCK_RECHECK_S = 0.5
 
 
 def append_fault(run_dir: str, node: str, text: str, **data) -> None:
@@ -253,6 +256,49 @@ class Node:
             except ValueError:
                 pass
         return out
+
+    def share_clock(self, origin: float | None, speed: float, frame_period_s: float | None,
+                    first_stamp: float = 0.0) -> None:
+        """A live source: where its stream's time 0 is on this machine's monotonic clock
+        (time.monotonic, one clock for every process of the machine) and the speed its stamps run
+        at, written to the run's folder (CLOCK_FILE) so that a later node can tell when a frame of a
+        given stamp was grabbed (`capture_clock`; glass-to-pose latency). `frame_period_s`: the
+        stream's frame period in its own seconds (None: not known); `first_stamp`: its first frame's
+        stamp. A stream played flat out
+        (speed 0, origin None) has no clock and writes none."""
+        d = self.spec.get("gone_dir")
+        if not d or origin is None or speed <= 0:
+            return
+        path = Path(d) / CLOCK_FILE
+        try:
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps({"node": self.id, "origin": float(origin), "speed": float(speed),
+                                       "frame_period_s": None if frame_period_s is None else float(frame_period_s),
+                                       "first_stamp": float(first_stamp)}))
+            os.replace(tmp, path)   # a reader sees the whole file or none
+        except OSError as e:
+            self.log.warning("cannot write the run's clock file: %s", e)
+
+    def capture_clock(self) -> dict | None:
+        """The run's capture clock ({"origin", "speed", "frame_period_s", "first_stamp"}, see `share_clock`), None
+        while there is none: an offline run, a capture on another machine, or not started yet
+        (looked for again at most every CLOCK_RECHECK_S)."""
+        clock = getattr(self, "_clock", None)
+        if clock is not None:
+            return clock
+        now = time.monotonic()
+        d = self.spec.get("gone_dir")
+        if not d or now - getattr(self, "_clock_checked", -1e9) < CLOCK_RECHECK_S:
+            return None
+        self._clock_checked = now
+        try:
+            c = json.loads((Path(d) / CLOCK_FILE).read_text())
+            if isinstance(c, dict) and all(isinstance(c.get(k), (int, float)) for k in ("origin", "speed")) \
+                    and c["speed"] > 0:
+                self._clock = c
+        except (OSError, ValueError):
+            pass
+        return getattr(self, "_clock", None)
 
     def stats(self) -> dict:
         return {"inputs": {n: s.stats.as_dict() for n, s in self._subs.items()},

@@ -287,3 +287,83 @@ def load_full_body(path: str):
         return FullBody.from_dict(data[FULL_BODY_KEY], f"{path}: {FULL_BODY_KEY}")
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(f"{path}: {FULL_BODY_KEY}: not the full body's bone lengths ({e})") from None
+
+
+class LiveMeter:
+    """A live run's glass-to-pose latency, pose rate and lost frames, where its poses arrive
+    (vmc_sender as it sends them, the sinks as they take them).
+
+    A pose keeps its camera frames' stamp through every stage, and the capture says where its stamps'
+    time 0 is on the machine's monotonic clock (Node.share_clock): a pose's latency is the time now
+    less its frames' grab time. The figures are of the steady stream: the poses of frames grabbed
+    after the first pose came out (before it, the live warm-ups hold frames back: the scaler's body
+    estimate, the filters' windows; `first_pose_s` says how long the first pose took after the
+    capture's first frame). `dropped`: the camera frames from the capture's first to the last pose
+    that became no pose (a frame neither detector took: `mode: latest` drops the frames a detector
+    cannot keep up with, from the start, while it loads), from the capture's frame period. Without
+    a capture clock (offline, a capture on another machine) nothing is measured. Once a second a
+    line in the node's log; `summary()` for summary.json's `live`."""
+
+    LOG_PERIOD_S = 1.0
+
+    def __init__(self, node, what: str = "poses"):
+        self.node, self.what = node, what
+        self.poses = 0
+        self.latency_s: list[float] = []    # the steady poses'
+        self.first_wall = self.steady_wall = self.last_wall = None
+        self.last_stamp = None
+        self._window: list[float] = []
+        self._window_start = None
+
+    def observe(self, stamps) -> None:
+        """Poses of these stamps (the stream's seconds) arrive now."""
+        import time
+
+        clock = self.node.capture_clock()
+        if clock is None or not len(stamps):
+            return
+        now = time.monotonic()
+        stamps = np.asarray(stamps, np.float64)
+        grabbed = clock["origin"] + stamps / clock["speed"]
+        if self.first_wall is None:
+            self.first_wall = self._window_start = now
+        steady = grabbed >= self.first_wall
+        if steady.any() and self.steady_wall is None:
+            self.steady_wall = now
+        lat = (now - grabbed[steady]).tolist()
+        self.poses += len(stamps)
+        self.latency_s.extend(lat)
+        self._window.extend(lat)
+        self.last_wall = now
+        self.last_stamp = max(self.last_stamp if self.last_stamp is not None else -np.inf, float(stamps.max()))
+        if now - self._window_start >= self.LOG_PERIOD_S:
+            span = now - self._window_start
+            w = np.array(self._window) * 1000
+            lat_text = (f"glass-to-pose p50 {np.percentile(w, 50):.0f} ms, p95 {np.percentile(w, 95):.0f} ms"
+                        if len(w) else "warming up")
+            self.node.log.info("live: %.1f %s/s, %s (last %.1f s); %s frame(s) without a pose so far",
+                               len(w) / span, self.what, lat_text, span, self._dropped())
+            self._window, self._window_start = [], now
+
+    def _dropped(self):
+        clock = self.node.capture_clock()
+        period = None if clock is None else clock.get("frame_period_s")
+        first = None if clock is None else clock.get("first_stamp")
+        if not period or first is None or self.last_stamp is None:
+            return None
+        return max(int(round((self.last_stamp - first) / period)) + 1 - self.poses, 0)
+
+    def summary(self) -> dict | None:
+        """{rate_hz, latency_ms_p50, latency_ms_p95, dropped, poses, first_pose_s}; None when nothing
+        was measured (no capture clock)."""
+        if self.first_wall is None:
+            return None
+        clock = self.node.capture_clock()
+        first_frame = clock["origin"] + clock.get("first_stamp", 0.0) / clock["speed"]
+        lat = np.array(self.latency_s) * 1000
+        span = None if self.steady_wall is None else self.last_wall - self.steady_wall
+        return {"rate_hz": round((len(lat) - 1) / span, 2) if span else None,
+                "latency_ms_p50": round(float(np.percentile(lat, 50)), 1) if len(lat) else None,
+                "latency_ms_p95": round(float(np.percentile(lat, 95)), 1) if len(lat) else None,
+                "dropped": self._dropped(), "poses": self.poses, "steady_poses": int(len(lat)),
+                "first_pose_s": round(self.first_wall - first_frame, 3)}

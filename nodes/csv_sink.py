@@ -27,6 +27,10 @@ body, when the scaler estimated or was given one) and summary.json:
   faults       what the run's nodes reported as faults of the take (a camera that stopped, frames
                a camera gave no person for, a node respawned, a limb never seen), each naming the
                file, camera and frames; empty for a complete take (bus.node.Node.fault)
+  live         a live run (a capture's clock, Node.share_clock): the full body's poses as they
+               arrived here (nodes.common.LiveMeter): rate_hz, latency_ms_p50, latency_ms_p95
+               (glass-to-pose) of the steady stream, dropped (camera frames that became no pose),
+               poses, steady_poses, first_pose_s (the first frame to the first pose); null offline
 The full body (`body` wired: the limit filter's BodyPoseFrames, `joints` then optional): joints.csv
 holds the humanoid skeleton's channels as the BVH has them (time, Hips X/Y/Z position, then each
 joint's Z, X, Y rotation, motion.body.full.HUMANOID_JOINTS), effectors.csv the five end-effectors
@@ -55,7 +59,7 @@ from bus.params import Param
 from msgs import EffectorFrame, Flag, JointFrame
 from msgs.types import BodyPoseFrame, KeypointFrame
 
-from .common import FULL_BODY_KEY, CharacterSource, ClipBuffer, character_param, full_body_of, wired_inputs
+from .common import FULL_BODY_KEY, CharacterSource, ClipBuffer, LiveMeter, character_param, full_body_of, wired_inputs
 
 def body_pose_columns() -> tuple:
     """joints.csv's columns for the full body: the BVH's channels (Hips position, then Z X Y rotations)."""
@@ -105,12 +109,15 @@ class CsvSink(Node):
         self.bufs: dict[str, ClipBuffer] = {}
         self.scale = float("nan")
         self.last_wall = None
+        self.live = LiveMeter(self)   # a live run's latency, rate and lost frames (summary.json's live)
 
     def on_message(self, input_name: str, msg) -> None:
         self.last_wall = time.time()
         self.characters.update(msg)
         b = self.bufs.setdefault(input_name, ClipBuffer())
         if isinstance(msg, BodyPoseFrame):
+            if input_name == "body":
+                self.live.observe(msg.stamps)
             b.add(stamps=msg.stamps, root=msg.root_position, rotations=msg.rotations, valid=msg.valid, flags=msg.flags)
             if msg.body and msg.body != getattr(self, "body_text", ""):
                 import json
@@ -229,6 +236,7 @@ class CsvSink(Node):
             "actor_fields": None if body is None or not body["actor_fields"] else body["actor_fields"],
             "faults": [f["text"] if f.get("node") == "supervisor" else f"{f['node']}: {f['text']}"
                        for f in self.run_faults()],
+            "live": self.live.summary(),
         }
         if full is not None:
             out["body"] = "full"

@@ -319,6 +319,8 @@ class StereoCapture(Node):
                 if self.stopping or (self.p["max_frames"] > 0 and i >= self.p["max_frames"]):
                     break
                 self.pace(stamp, self.p["speed"], t0)
+                if i == 0:   # played in real time: the stamps' clock, for the latency downstream
+                    self.share_clock(t0[0] if t0 else None, self.p["speed"], 1.0 / self.videos.videos[0].fps, stamp)
                 self._pair(stamp, left, right, i, names)
                 i, last = i + 1, stamp
             else:
@@ -472,6 +474,8 @@ class StereoCapture(Node):
             for got in warm or [(stamp, left, right)]:
                 paired = pairer.push(*got)
                 if paired is not None and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
+                    if i == 0:   # a stamp is its grab time less `start`: the clock for the latency downstream
+                        self.share_clock(start, 1.0, 1.0 / self.p["fps"], paired[0] - start)
                     self._pair(paired[0] - start, paired[1], paired[2], i)
                     i += 1
             warm = []

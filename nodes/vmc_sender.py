@@ -29,7 +29,7 @@ from motion.body.full import HUMANOID_JOINTS, FullBody
 from motion.formats.vmc import DEFAULT_PORT, frame_messages, vmc_pose
 from msgs.types import BodyPoseFrame
 
-from .common import full_body_of
+from .common import LiveMeter, full_body_of
 
 _TAGS = {str: "s", float: "f", int: "i"}
 
@@ -69,6 +69,7 @@ class VmcSender(Node):
         self.body_text, self.body = None, None
         self.sent = self.skipped = self.send_errors = 0
         self.t0: list = []
+        self.live = LiveMeter(self, "poses sent")   # glass-to-pose, in a live run (a capture's clock)
 
     def _body(self, msg: BodyPoseFrame, topic: str) -> FullBody:
         if msg.body != self.body_text:
@@ -99,6 +100,7 @@ class VmcSender(Node):
             try:
                 self.client.send(osc_bundle(frame_messages(pose, i, float(t))))
                 self.sent += 1
+                self.live.observe([t])
             except OSError as e:   # the network's, not the pose's: counted, never fatal
                 self.send_errors += 1
                 if self.send_errors <= 5 or self.send_errors % 1000 == 0:
@@ -108,6 +110,9 @@ class VmcSender(Node):
     def on_end(self) -> None:
         self.log.info("vmc: %d frame(s) sent to %s:%d, %d skipped, %d send error(s)", self.sent, self.p["host"],
                       self.p["port"], self.skipped, self.send_errors)
+        live = self.live.summary()
+        if live is not None:
+            self.log.info("live: %s", json.dumps(live))
 
 
 if __name__ == "__main__":

@@ -277,3 +277,107 @@ def test_bad_parameters_fail_setup_with_the_parameter_named():
     assert run.returncode == 1 and "parameter port must be 1..65535, got 70000" in run.log, run.log[-2000:]
     run = feed_edge(ROOT / "graphs" / "live_pose.yaml", "vmc", {"body": []}, params={"host": "no-such-host.invalid"})
     assert run.returncode == 1 and "parameter host 'no-such-host.invalid'" in run.log, run.log[-2000:]
+
+
+# ---- latency: the capture's clock and the meter ------------------------------------------------
+
+class _Node:
+    """What LiveMeter asks of its node: the capture clock and a log."""
+
+    def __init__(self, clock):
+        import logging
+
+        self.clock, self.log = clock, logging.getLogger("live-test")
+
+    def capture_clock(self):
+        return self.clock
+
+
+def test_the_live_meter_measures_the_steady_stream_from_the_captures_clock(monkeypatch, caplog):
+    import logging
+
+    from nodes.common import LiveMeter
+
+    now = [0.0]
+    monkeypatch.setattr(time, "monotonic", lambda: now[0])
+    node = _Node({"origin": 100.0, "speed": 1.0, "frame_period_s": 1 / 30, "first_stamp": 0.0})
+    meter = LiveMeter(node)
+    # a warm-up held frames 0-14 back: they come out together at 100.6 s (not the steady stream)
+    now[0] = 100.6
+    meter.observe(np.arange(15) / 30)
+    # then frame k (k >= 15) 80 ms after its grab, every third frame from 30 on lost
+    kept = [k for k in range(15, 90) if k < 30 or k % 3]
+    with caplog.at_level(logging.INFO, logger="live-test"):
+        for k in kept:
+            now[0] = 100.0 + k / 30 + 0.080 + (0.040 if k % 10 == 0 else 0.0)
+            meter.observe([k / 30])
+    s = meter.summary()
+    assert s["poses"] == 15 + len(kept) and s["dropped"] == 90 - s["poses"] == 20
+    assert s["steady_poses"] == len([k for k in kept if 100.0 + k / 30 >= 100.6])
+    assert s["latency_ms_p50"] == pytest.approx(80.0, abs=1e-6)
+    assert s["latency_ms_p95"] == pytest.approx(120.0, abs=1e-6)
+    assert s["first_pose_s"] == pytest.approx(0.6)
+    steady = [k for k in kept if 100.0 + k / 30 >= 100.6]
+    span = (steady[-1] - steady[0]) / 30 + (0.04 if steady[-1] % 10 == 0 else 0) - (0.04 if steady[0] % 10 == 0 else 0)
+    assert s["rate_hz"] == pytest.approx((len(steady) - 1) / span, abs=0.01)
+    assert "live: " in caplog.text and "glass-to-pose p50 80 ms" in caplog.text
+    # no capture clock (offline, another machine): nothing measured
+    offline = LiveMeter(_Node(None))
+    offline.observe([0.0, 0.1])
+    assert offline.summary() is None
+
+
+def test_a_node_shares_and_reads_the_capture_clock(tmp_path):
+    from bus.node import CLOCK_FILE, Node
+
+    spec = {"id": "capture", "gone_dir": str(tmp_path)}
+    src, reader = Node(spec), Node({"id": "vmc", "gone_dir": str(tmp_path)})
+    assert reader.capture_clock() is None
+    src.share_clock(None, 1.0, 1 / 30)      # played flat out: no clock
+    src.share_clock(12.5, 0.0, 1 / 30)
+    assert not (tmp_path / CLOCK_FILE).exists()
+    src.share_clock(12.5, 2.0, 1 / 30, first_stamp=0.25)
+    reader._clock_checked = -1e9            # looked for again at most every CLOCK_RECHECK_S
+    assert reader.capture_clock() == {"node": "capture", "origin": 12.5, "speed": 2.0,
+                                      "frame_period_s": pytest.approx(1 / 30), "first_stamp": 0.25}
+
+
+def test_the_live_graph_sends_the_render_walk_played_as_cameras_and_measures_its_latency(shared_data, tmp_path):
+    """graphs/live_pose.yaml with the render walk's cam1 and cam2 (640x480, 30 fps) played as
+    cameras (capture.speed=1; csv_sink in the renderer's place): every pose vmc sends arrives whole
+    and is the sink's pose of that frame; the run measures itself (summary.json's live, vmc's log)."""
+    import yaml
+
+    walk = shared_data / "render" / "walk"
+    g = yaml.safe_load((ROOT / "graphs" / "live_pose.yaml").read_text())
+    g["nodes"] = [n for n in g["nodes"] if n["id"] != "renderer"] + [{
+        "id": "sink", "type": "csv_sink", "params": {"dir": str(tmp_path / "out")},
+        "inputs": {"body": "limits/body", "checked_body": "limits/checked_body",
+                   "keypoint_flags": "lengths/keypoints", "flags": "lengths/effectors"}}]
+    graph = tmp_path / "live_vmc.yaml"
+    graph.write_text(yaml.safe_dump(g, sort_keys=False))
+    with Receiver() as rx:
+        res = subprocess.run(
+            [sys.executable, "launch.py", str(graph), "--no-progress", "--set", "capture.source=video",
+             "--set", "capture.speed=1", "--set", f"capture.left={walk / 'videos' / 'cam1.mp4'}",
+             "--set", f"capture.right={walk / 'videos' / 'cam2.mp4'}",
+             "--set", f"triangulate.calibration={walk / 'calib.yaml'}", "--set", "triangulate.cameras=[cam1, cam2]",
+             "--set", f"vmc.port={rx.port}", "--set", "scaler.warmup_s=1.0"],
+            cwd=ROOT, capture_output=True, text=True, timeout=600, env={**os.environ, "MOCAP_HOME": str(tmp_path)})
+        log = res.stdout + res.stderr
+        # 0, or 3: a degraded take (a limb too seldom seen while the detectors keep up with what they can)
+        assert res.returncode in (0, 3), log[-4000:]
+        sent = int(log.split("[vmc] INFO vmc: ")[1].split(" frame(s) sent")[0])
+        frames = rx.wait_for(sent)
+    assert sent > 0 and len(frames) == sent and not rx.bad, (sent, len(frames), rx.bad[:3])
+    times, root, rotations, body = read_pose(tmp_path / "out")
+    # vmc takes the newest poses (latest): each one it sent is the sink's pose of that frame
+    rows = [int(np.argmin(np.abs(times - f.time_s))) for f in frames]
+    assert_same_pose(frames, times[rows], root[rows], rotations[rows], body)
+    live = json.loads((tmp_path / "out" / "summary.json").read_text())["live"]
+    assert live["poses"] == len(times) and live["dropped"] >= 0 and live["first_pose_s"] > 0, live
+    # 120 frames played: up to the last pose, each became a pose or is counted as dropped
+    assert live["poses"] + live["dropped"] <= 120, live
+    if live["steady_poses"]:
+        assert 0 < live["latency_ms_p50"] <= live["latency_ms_p95"], live
+    assert '[vmc] INFO live: {"rate_hz"' in log
