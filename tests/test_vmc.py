@@ -1,6 +1,6 @@
 """The VMC protocol out (motion.formats.vmc, nodes/vmc_sender.py), received by a real OSC server.
 
-A python-osc ThreadingOSCUDPServer on 127.0.0.1 (an ephemeral port) receives what the node sends
+A python-osc ThreadingOSCUDPServer on 127.0.0.1 (an ephemeral port: tools.vmc_listen.VmcReceiver) receives what the node sends
 and rebuilds the pose as an app would: world joint positions by FK from the received local
 rotations and positions, the local rotations back in our frame. They must be the graph's own pose
 (csv_sink's joints.csv of the same run, its bone lengths from summary.json) within 1 mm and 0.5°.
@@ -13,7 +13,6 @@ import json
 import os
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -22,59 +21,9 @@ import pytest
 from motion.body.full import HUMANOID_JOINTS, FullBody, full_body_fk, rotation_difference_deg
 from motion.formats import vmc
 from tests.conftest import ROOT
+from tools.vmc_listen import VmcReceiver as Receiver
 
 CLIP = "xia_neutral_walk_01.bvh"
-
-
-class Receiver:
-    """A VMC receiver on a python-osc ThreadingOSCUDPServer: one VmcFrame per bundle.
-
-    The server handles each datagram in a thread of its own and calls the handler per message in
-    the bundle's order: the messages of one thread up to /VMC/Ext/T are one bundle's (a frame sent
-    as separate datagrams would arrive in several threads and never make a whole frame)."""
-
-    def __init__(self):
-        from pythonosc.dispatcher import Dispatcher
-        from pythonosc.osc_server import ThreadingOSCUDPServer
-
-        self.frames: list[vmc.VmcFrame] = []
-        self.bad: list[str] = []
-        self.addresses: list[list[str]] = []
-        self._open: dict[int, list] = {}
-        self._lock = threading.Lock()
-        d = Dispatcher()
-        d.set_default_handler(self._on_message)
-        self.server = ThreadingOSCUDPServer(("127.0.0.1", 0), d)
-        self.port = self.server.server_address[1]
-        self._thread = threading.Thread(target=self.server.serve_forever, daemon=True)
-
-    def _on_message(self, address, *args):
-        with self._lock:
-            msgs = self._open.setdefault(threading.get_ident(), [])
-            msgs.append((address, args))
-            if address != vmc.TIME_ADDRESS:
-                return
-            del self._open[threading.get_ident()]
-            self.addresses.append([a for a, _ in msgs])
-            try:
-                self.frames.append(vmc.read_frame(msgs))
-            except vmc.VmcError as e:
-                self.bad.append(str(e))
-
-    def wait_for(self, n: int, timeout_s: float = 10.0) -> list[vmc.VmcFrame]:
-        deadline = time.monotonic() + timeout_s
-        while len(self.frames) < n and time.monotonic() < deadline:
-            time.sleep(0.05)
-        with self._lock:
-            return sorted(self.frames, key=lambda f: f.time_s)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self.server.shutdown()
-        self.server.server_close()
 
 
 def read_pose(out_dir):
@@ -344,37 +293,25 @@ def test_a_node_shares_and_reads_the_capture_clock(tmp_path):
 
 def test_the_live_graph_sends_the_render_walk_played_as_cameras_and_measures_its_latency(shared_data, tmp_path):
     """graphs/live_pose.yaml with the render walk's cam1 and cam2 (640x480, 30 fps) played as
-    cameras (capture.speed=1; csv_sink in the renderer's place): every pose vmc sends arrives whole
+    cameras (capture.speed=1; csv_sink in the renderer's place; the detectors take every frame, so
+    that what comes through is not the loaded machine's speed): every pose vmc sends arrives whole
     and is the sink's pose of that frame; the run measures itself (summary.json's live, vmc's log)."""
-    import yaml
+    from bench.live import run_live
 
     walk = shared_data / "render" / "walk"
-    g = yaml.safe_load((ROOT / "graphs" / "live_pose.yaml").read_text())
-    g["nodes"] = [n for n in g["nodes"] if n["id"] != "renderer"] + [{
-        "id": "sink", "type": "csv_sink", "params": {"dir": str(tmp_path / "out")},
-        "inputs": {"body": "limits/body", "checked_body": "limits/checked_body",
-                   "keypoint_flags": "lengths/keypoints", "flags": "lengths/effectors"}}]
-    graph = tmp_path / "live_vmc.yaml"
-    graph.write_text(yaml.safe_dump(g, sort_keys=False))
     with Receiver() as rx:
-        res = subprocess.run(
-            [sys.executable, "launch.py", str(graph), "--no-progress", "--set", "capture.source=video",
-             "--set", "capture.speed=1", "--set", f"capture.left={walk / 'videos' / 'cam1.mp4'}",
-             "--set", f"capture.right={walk / 'videos' / 'cam2.mp4'}",
-             "--set", f"triangulate.calibration={walk / 'calib.yaml'}", "--set", "triangulate.cameras=[cam1, cam2]",
-             "--set", f"vmc.port={rx.port}", "--set", "scaler.warmup_s=1.0"],
-            cwd=ROOT, capture_output=True, text=True, timeout=600, env={**os.environ, "MOCAP_HOME": str(tmp_path)})
-        log = res.stdout + res.stderr
-        # 0, or 3: a degraded take (a limb too seldom seen while the detectors keep up with what they can)
-        assert res.returncode in (0, 3), log[-4000:]
+        code, log, out = run_live(tmp_path, walk / "videos" / "cam1.mp4", walk / "videos" / "cam2.mp4",
+                                  walk / "calib.yaml", ("cam1", "cam2"), rx.port, detectors_reliable=True)
+        # 0, or 3: a degraded take (a limb too seldom seen)
+        assert code in (0, 3), log[-4000:]
         sent = int(log.split("[vmc] INFO vmc: ")[1].split(" frame(s) sent")[0])
         frames = rx.wait_for(sent)
     assert sent > 0 and len(frames) == sent and not rx.bad, (sent, len(frames), rx.bad[:3])
-    times, root, rotations, body = read_pose(tmp_path / "out")
+    times, root, rotations, body = read_pose(out)
     # vmc takes the newest poses (latest): each one it sent is the sink's pose of that frame
     rows = [int(np.argmin(np.abs(times - f.time_s))) for f in frames]
     assert_same_pose(frames, times[rows], root[rows], rotations[rows], body)
-    live = json.loads((tmp_path / "out" / "summary.json").read_text())["live"]
+    live = json.loads((out / "summary.json").read_text())["live"]
     assert live["poses"] == len(times) and live["dropped"] >= 0 and live["first_pose_s"] > 0, live
     # 120 frames played: up to the last pose, each became a pose or is counted as dropped
     assert live["poses"] + live["dropped"] <= 120, live
