@@ -8,8 +8,10 @@ stream (nodes.common.LiveMeter: the poses of frames grabbed after the first pose
 vmc_sender sends (its log) and where the sink takes them (summary.json's live), the camera frames
 that became no pose, each detector's frames taken of those played, and the wait for the first pose
 (the live warm-ups). The takes: the render walk and dance (cam1 + cam2, 640x480 and 540x960 at
-30 fps) and the Pose2Sim demo (cam01 + cam02, 1080x1920 at 60 fps), at their own size. csv_sink
-takes the renderer's place (the graph's other nodes and settings are its own).
+30 fps) and the Pose2Sim demo (cam01 + cam02, 1080x1920 at 60 fps), at their own size, as the graph
+ships; the render takes again with a short warm-up (the heading from the first 0.5 s, the body given:
+the scaler's estimate from the render's true keypoints), whose steady stream starts early in the take.
+csv_sink takes the renderer's place (the graph's other nodes and settings are its own).
 
     python bench/live.py            # prints the section
     python bench/live.py --write    # ... and writes the "Live into an app (VMC)" section of bench/RESULTS.md
@@ -36,6 +38,7 @@ if str(ROOT) not in sys.path:
 from bench import results  # noqa: E402
 
 SECTION = "Live into an app (VMC)"
+SHORT_WARMUP_S = 0.5        # the second run of a render take: its heading from the first 0.5 s, its body given
 SHARED = ROOT.parent / "shared" / "data"
 _DETECTOR = re.compile(r"\[(pose_left|pose_right)\] INFO done: in image \(\S+\): received (\d+)")
 _VMC_LIVE = re.compile(r"\[vmc\] INFO live: (\{.*\})")
@@ -75,22 +78,39 @@ def run_live(work: Path, left: Path, right: Path, calibration: Path, cameras, po
     return res.returncode, res.stdout + res.stderr, out
 
 
+def truth_actor(truth_csv: Path, work: Path) -> Path:
+    """actor.yaml (with the full body's bone lengths) of a render's true keypoints: graphs/play_vmc.yaml
+    on its truth.csv (the scaler's estimate, offline; its vmc sends flat out to the discard port 9, never
+    to an app's)."""
+    out = work / "truth_body"
+    res = subprocess.run([sys.executable, "launch.py", "graphs/play_vmc.yaml", "--no-progress",
+                          "--set", f"source.path={truth_csv}", "--set", f"sink.dir={out}", "--set", "vmc.speed=0",
+                          "--set", "vmc.port=9"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=600, env={**os.environ, "MOCAP_HOME": str(work)})
+    if res.returncode != 0:
+        raise SystemExit(f"bench/live.py: the body of {truth_csv} could not be estimated:\n{res.stdout[-2000:]}{res.stderr[-2000:]}")
+    return out / "actor.yaml"
+
+
 def takes(shared: Path, work: Path) -> list[dict]:
     from bench.video import demo_cameras
 
     out = []
     for clip, size in (("walk", "640x480"), ("dance", "540x960")):
         d = shared / "render" / clip
-        out.append({"take": f"render {clip}", "pair": "cam1 + cam2", "size": f"{size} @ 30 fps", "frames": 120,
-                    "left": d / "videos" / "cam1.mp4", "right": d / "videos" / "cam2.mp4",
-                    "calibration": d / "calib.yaml", "cameras": ("cam1", "cam2")})
+        take = {"take": f"render {clip}", "pair": "cam1 + cam2", "size": f"{size} @ 30 fps", "frames": 120,
+                "left": d / "videos" / "cam1.mp4", "right": d / "videos" / "cam2.mp4",
+                "calibration": d / "calib.yaml", "cameras": ("cam1", "cam2"), "warm-up": "the graph's", "sets": ()}
+        actor = truth_actor(d / "truth.csv", work / clip)
+        out += [take, {**take, "warm-up": "0.5 s, body given", "sets": (
+            "--set", f"scaler.actor={actor}", "--set", f"scaler.warmup_s={SHORT_WARMUP_S}")}]
     demo = shared / "pose2sim_demo"
     group, _ = demo_cameras(demo, ("cam01", "cam02"))
     calib = work / "demo_calib.yaml"
     group.save(calib)
     out.append({"take": "Pose2Sim demo", "pair": "cam01 + cam02", "size": "1080x1920 @ 60 fps", "frames": 100,
                 "left": demo / "videos" / "cam01.mp4", "right": demo / "videos" / "cam02.mp4",
-                "calibration": calib, "cameras": ("cam01", "cam02")})
+                "calibration": calib, "cameras": ("cam01", "cam02"), "warm-up": "the graph's", "sets": ()})
     return out
 
 
@@ -102,17 +122,18 @@ def bench(shared: Path, work: Path) -> list[dict]:
         run_dir = work / f"run{i}"
         run_dir.mkdir()
         with VmcReceiver() as rx:
-            code, log, out = run_live(run_dir, t["left"], t["right"], t["calibration"], t["cameras"], rx.port)
+            code, log, out = run_live(run_dir, t["left"], t["right"], t["calibration"], t["cameras"], rx.port,
+                                      t["sets"])
             m = _VMC_SENT.search(log)
             sent = int(m.group(1)) if m else 0
             frames = rx.wait_for(sent)
         summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
         m = _VMC_LIVE.search(log)
-        rows.append({**{k: t[k] for k in ("take", "pair", "size", "frames")}, "exit": code, "sent": sent,
+        rows.append({**{k: t[k] for k in ("take", "pair", "size", "frames", "warm-up")}, "exit": code, "sent": sent,
                      "received": len(frames), "whole": sum(rx.whole(f) for f in frames), "bad": len(rx.bad),
                      "vmc": json.loads(m.group(1)) if m else None, "sink": summary.get("live"),
                      "detectors": {k: int(v) for k, v in _DETECTOR.findall(log)}})
-        print(f"{t['take']}: exit {code}, {sent} sent, {len(frames)} received; vmc {rows[-1]['vmc']}; "
+        print(f"{t['take']} (warm-up {t['warm-up']}): exit {code}, {sent} sent, {len(frames)} received; vmc {rows[-1]['vmc']}; "
               f"sink {rows[-1]['sink']}", flush=True)
     return rows
 
@@ -128,26 +149,39 @@ def format_section(rows, meta) -> str:
              "the start (five agents share the 2 cores: the times are this run's, not the machine's best). "
              "graphs/live_pose.yaml, each take's two videos played as cameras at their own rate "
              "(capture.source=video, capture.speed=1), csv_sink in the renderer's place, vmc_sender sending to a "
-             "VMC receiver in the benchmark's process (tools.vmc_listen.VmcReceiver). Latency: glass-to-pose "
+             "VMC receiver in the benchmark's process (tools.vmc_listen.VmcReceiver). Each render take also runs with a "
+             f"short warm-up: scaler.warmup_s={SHORT_WARMUP_S} (the heading) and the body given (scaler.actor: the "
+             "scaler's estimate from the render's true keypoints, so no live body estimate holds frames back). "
+             "Latency: glass-to-pose "
              "of the steady stream (the poses of frames grabbed after the first pose came out), at vmc as it "
              "sends / at the sink as it takes them (nodes.common.LiveMeter); nothing was tuned.", "",
-             "| take | size | exit | poses sent / received whole | rate (poses/s) | p50 ms vmc / sink | "
+             "| take | size | warm-up | exit | poses sent / received whole | rate (poses/s) | p50 ms vmc / sink | "
              "p95 ms vmc / sink | first pose after | frames without a pose | frames taken by the detectors (L, R) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         v, s, det = r["vmc"] or {}, r["sink"] or {}, r["detectors"]
         rate = "-" if v.get("rate_hz") is None else f"{v['rate_hz']:.1f}"
         first = "-" if s.get("first_pose_s") is None else f"{s['first_pose_s']:.1f} s"
         dropped = "-" if s.get("dropped") is None else s["dropped"]
         lines.append(
-            f"| {r['take']} ({r['pair']}) | {r['size']} | {r['exit']} | {r['sent']} / {r['whole']} | {rate} | "
+            f"| {r['take']} ({r['pair']}) | {r['size']} | {r['warm-up']} | {r['exit']} | {r['sent']} / {r['whole']} | {rate} | "
             f"{_ms(v, 'latency_ms_p50')} / {_ms(s, 'latency_ms_p50')} | {_ms(v, 'latency_ms_p95')} / "
             f"{_ms(s, 'latency_ms_p95')} | {first} | {dropped} of {r['frames']} | "
             f"{det.get('pose_left', '-')}, {det.get('pose_right', '-')} of {r['frames']} |")
-    lines += ["", "Every pose vmc sent arrived whole at the receiver (the root, the 19 bones, OK, T in one bundle) "
-              "where the two counts agree. The first pose waits for the live warm-ups (the scaler's body estimate "
-              "holds the frames back until each hand and foot has been seen often enough): on these 4-second takes "
-              "that is most of the take, so the steady stream is short and its figures few."]
+    whole = all(r["whole"] == r["received"] == r["sent"] and not r["bad"] for r in rows)
+    steady = [r for r in rows if (r["sink"] or {}).get("steady_poses")]
+    taken = [n / r["frames"] for r in rows for n in r["detectors"].values()]
+    firsts = [r["sink"]["first_pose_s"] for r in rows if (r["sink"] or {}).get("first_pose_s") is not None]
+    lines += ["", ("Every pose vmc sent arrived whole at the receiver (the root, the 19 bones, OK and T in one bundle)."
+                   if whole else "Not every pose vmc sent arrived whole at the receiver: see the counts."),
+              f"The detectors took {min(taken):.0%}-{max(taken):.0%} of the frames played (`mode: latest`)." if taken
+              else "",
+              ("No run had a steady stream: no pose was of a frame grabbed after the first pose came out (that took "
+               f"{min(firsts):.1f}-{max(firsts):.1f} s from the first frame: the warm-ups, and the detectors' first "
+               "frames on a loaded machine, held the stream back past the takes' 1.7-4 s), so no latency or rate is "
+               "measured here: a longer take, or a quieter machine, is needed for the issue's targets."
+               if not steady and firsts else "No run gave a pose." if not steady else
+               f"{len(steady)} of {len(rows)} runs had a steady stream; the first pose waits for the live warm-ups.")]
     return "\n".join(lines) + "\n"
 
 

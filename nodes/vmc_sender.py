@@ -67,17 +67,16 @@ class VmcSender(Node):
         except OSError as e:   # a host name that does not resolve
             raise OSError(f"parameter host {self.p['host']!r}: {e}") from None
         self.body_text, self.body = None, None
-        self.sent = self.skipped = self.send_errors = 0
+        self.sent = self.skipped = self.send_errors = self._skips_logged = 0
         self.t0: list = []
         self.live = LiveMeter(self, "poses sent")   # glass-to-pose, in a live run (a capture's clock)
 
     def _body(self, msg: BodyPoseFrame, topic: str) -> FullBody:
-        if msg.body != self.body_text:
-            self.body_text = msg.body
+        if msg.body != self.body_text or self.body is None:
             full = full_body_of(json.loads(msg.body), f"{topic} seq {msg.seq} body") if msg.body else None
             if full is None:
                 self.log.warning("%s seq %d: no bone lengths in the pose; sending the default body's", topic, msg.seq)
-            self.body = full or FullBody()
+            self.body, self.body_text = full or FullBody(), msg.body   # only once it could be read
         return self.body
 
     def on_message(self, input_name: str, msg: BodyPoseFrame) -> None:
@@ -89,8 +88,10 @@ class VmcSender(Node):
         ok = np.isfinite(root).all(axis=1)
         if not ok.all():
             self.skipped += int((~ok).sum())
-            self.log.warning("%s seq %d: %d frame(s) without a root position skipped (first at %.3f s)", topic,
-                             msg.seq, int((~ok).sum()), float(msg.stamps[np.flatnonzero(~ok)[0]]))
+            self._skips_logged += 1
+            if self._skips_logged <= 20 or self._skips_logged % 1000 == 0:   # a lost root can last a while live
+                self.log.warning("%s seq %d: %d frame(s) without a root position skipped (first at %.3f s)", topic,
+                                 msg.seq, int((~ok).sum()), float(msg.stamps[np.flatnonzero(~ok)[0]]))
         stamps = np.asarray(msg.stamps, np.float64)[ok]
         pose = vmc_pose(root[ok], np.asarray(msg.rotations, np.float64)[ok], self._body(msg, topic))
         for i, t in enumerate(stamps):

@@ -175,6 +175,7 @@ def test_the_live_node_sends_each_pose_and_survives_bad_input(played):
             for i in range(n)]
     wrong_joints = body_pose_frame(times[30:31], root[30:31], rot[30:31], valid, flags, full_body_text(body))
     wrong_joints.joints = list(HUMANOID_JOINTS[::-1])
+    bad_body = body_pose_frame(times[30:31], root[30:31], rot[30:31], valid, flags, "{not json")
     half = root[30:32].copy()
     half[0] = np.nan      # frame 30 without its root: skipped; frame 31 of the same message goes out
     two = body_pose_frame(times[30:32], half, rot[30:32], np.ones((2, 19), bool), np.zeros((2, 19), np.uint8),
@@ -182,14 +183,15 @@ def test_the_live_node_sends_each_pose_and_survives_bad_input(played):
     garbage = [topic_frame("limits/body"), b"not a message", b"\x00\x01"]
     with Receiver() as rx:
         run = feed_edge(ROOT / "graphs" / "live_pose.yaml", "vmc",
-                        [("body", m) for m in good[:30]] + [("body", wrong_joints), ("body", two)]
+                        [("body", m) for m in good[:30]] + [("body", wrong_joints), ("body", bad_body), ("body", two)]
                         + [("body", m) for m in good[32:]],
                         params={"port": rx.port}, raw_feed=[("body", garbage)], timeout_s=120)
         assert run.returncode == 0, run.log[-3000:]
         frames = rx.wait_for(n - 1)
     st = run.input_stats("body")
-    assert st["malformed"] == 1 and st["received"] == n - 2 + 2, st
-    assert run.stats["errors"] == 1, run.stats
+    assert st["malformed"] == 1 and st["received"] == n - 2 + 3, st
+    assert run.stats["errors"] == 2, run.stats
+    assert "topic limits/body seq 31: JSONDecodeError" in run.log, run.log[-3000:]
     assert "joints ['RightFoot'" in run.log and "are not the humanoid skeleton's" in run.log
     assert f"1 frame(s) without a root position skipped (first at {times[30]:.3f} s)" in run.log
     assert "malformed message #1 on input body" in run.log
