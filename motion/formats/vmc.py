@@ -25,9 +25,8 @@ This module owns the mapping (no sockets: nodes/vmc_sender.py sends what it buil
   character over the floor, one that also applies the hips' position gets its height. Every other
   bone's local position is its rest offset from its parent (FullBody.rest_offsets), mirrored;
 - a frame's messages (``frame_messages``): Root/Pos, Bone/Pos per bone, /VMC/Ext/OK (V2.5: loaded 1,
-  calibrated 3, normal mode 0) and /VMC/Ext/T (the pose's time), the order the protocol's senders
-  use; one OSC bundle per frame is the sender's choice (the spec allows bundles and recommends them
-  against packet load);
+  calibrated 3, normal mode 0) and /VMC/Ext/T (the pose's time); one OSC bundle per frame is the
+  sender's choice (the spec: packets may be bundled; Virtual Motion Capture bundles against load);
 - the way back (``read_frame``, ``pose_from_vmc``, ``vmc_world_positions``): what a receiver
   rebuilds, for tests and tools. Reading checks each message's arguments (count, types) and names
   the address and bone of anything wrong.
