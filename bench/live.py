@@ -10,7 +10,9 @@ that became no pose, each detector's frames taken of those played, and the wait 
 (the live warm-ups). The takes: the render walk and dance (cam1 + cam2, 640x480 and 540x960 at
 30 fps) and the Pose2Sim demo (cam01 + cam02, 1080x1920 at 60 fps), at their own size, as the graph
 ships; the render takes again with a short warm-up (the heading from the first 0.5 s, the body given:
-the scaler's estimate from the render's true keypoints), whose steady stream starts early in the take.
+the scaler's estimate from the render's true keypoints), and the dance so again at a quarter speed (a
+16 s take: long enough for a steady stream on a loaded machine; every lag in the stream's time is then
+four times as long in wall time).
 csv_sink takes the renderer's place (the graph's other nodes and settings are its own).
 
     python bench/live.py            # prints the section
@@ -32,13 +34,14 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
+if sys.path[0] != str(ROOT):   # first: bench/bus.py must not stand for the package bus
     sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
 
 SECTION = "Live into an app (VMC)"
 SHORT_WARMUP_S = 0.5        # the second run of a render take: its heading from the first 0.5 s, its body given
+SLOW = 0.25                 # the dance again at this speed (a 7.5 fps camera): a 16 s take
 SHARED = ROOT.parent / "shared" / "data"
 _DETECTOR = re.compile(r"\[(pose_left|pose_right)\] INFO done: in image \(\S+\): received (\d+)")
 _VMC_LIVE = re.compile(r"\[vmc\] INFO live: (\{.*\})")
@@ -102,8 +105,11 @@ def takes(shared: Path, work: Path) -> list[dict]:
                 "left": d / "videos" / "cam1.mp4", "right": d / "videos" / "cam2.mp4",
                 "calibration": d / "calib.yaml", "cameras": ("cam1", "cam2"), "warm-up": "the graph's", "sets": ()}
         actor = truth_actor(d / "truth.csv", work / clip)
-        out += [take, {**take, "warm-up": "0.5 s, body given", "sets": (
-            "--set", f"scaler.actor={actor}", "--set", f"scaler.warmup_s={SHORT_WARMUP_S}")}]
+        short = ("--set", f"scaler.actor={actor}", "--set", f"scaler.warmup_s={SHORT_WARMUP_S}")
+        out += [take, {**take, "warm-up": "0.5 s, body given", "sets": short}]
+        if clip == "dance":   # slowed down: the take lasts long enough for a steady stream on a loaded machine
+            out.append({**take, "size": f"{size}, played at {SLOW:g}x",
+                        "warm-up": "0.5 s, body given", "sets": short + ("--set", f"capture.speed={SLOW:g}")})
     demo = shared / "pose2sim_demo"
     group, _ = demo_cameras(demo, ("cam01", "cam02"))
     calib = work / "demo_calib.yaml"
@@ -143,6 +149,27 @@ def _ms(live: dict, key: str) -> str:
     return "-" if v is None else f"{v:.0f}"
 
 
+def designed_lag_s(fps: float = 30.0) -> tuple[float, float]:
+    """(shortest, longest) lag of a frame that graphs/live_pose.yaml's stages hold by design, in the
+    stream's seconds at `fps`: outlier_filter's settle to settle + stride - 1 frames, spline_fitter's
+    and limit_filter's lag_s (their node defaults where the graph sets none)."""
+    from bus.graph import load_graph
+    from motion.curves.outliers import settle_lag_samples
+    from nodes.limit_filter import LimitFilter
+    from nodes.outlier_filter import OutlierFilter
+    from nodes.spline_fitter import SplineFitter
+
+    nodes = load_graph(ROOT / "graphs" / "live_pose.yaml", check=False).nodes
+
+    def param(node, cls, key):
+        return nodes[node].params.get(key, cls.params[key].default)
+
+    settle = settle_lag_samples(param("outliers", OutlierFilter, "max_burst"))
+    stride = param("outliers", OutlierFilter, "stride")
+    fixed = param("spline", SplineFitter, "lag_s") + param("limits", LimitFilter, "lag_s")
+    return fixed + settle / fps, fixed + (settle + stride - 1) / fps
+
+
 def format_section(rows, meta) -> str:
     lines = [f"## {SECTION}", "",
              f"`python bench/live.py --write` on {meta['date']}, {meta['machine']}; load average {meta['load']} at "
@@ -151,7 +178,8 @@ def format_section(rows, meta) -> str:
              "(capture.source=video, capture.speed=1), csv_sink in the renderer's place, vmc_sender sending to a "
              "VMC receiver in the benchmark's process (tools.vmc_listen.VmcReceiver). Each render take also runs with a "
              f"short warm-up: scaler.warmup_s={SHORT_WARMUP_S} (the heading) and the body given (scaler.actor: the "
-             "scaler's estimate from the render's true keypoints, so no live body estimate holds frames back). "
+             "scaler's estimate from the render's true keypoints, so no live body estimate holds frames back), the dance "
+             f"so also played at {SLOW:g}x (capture.speed: the same stamps, {1 / SLOW:g} times as far apart in wall time). "
              "Latency: glass-to-pose "
              "of the steady stream (the poses of frames grabbed after the first pose came out), at vmc as it "
              "sends / at the sink as it takes them (nodes.common.LiveMeter); nothing was tuned.", "",
@@ -178,10 +206,15 @@ def format_section(rows, meta) -> str:
               else "",
               ("No run had a steady stream: no pose was of a frame grabbed after the first pose came out (that took "
                f"{min(firsts):.1f}-{max(firsts):.1f} s from the first frame: the warm-ups, and the detectors' first "
-               "frames on a loaded machine, held the stream back past the takes' 1.7-4 s), so no latency or rate is "
+               "frames on a loaded machine, held the stream back past the takes' end), so no latency or rate is "
                "measured here: a longer take, or a quieter machine, is needed for the issue's targets."
                if not steady and firsts else "No run gave a pose." if not steady else
-               f"{len(steady)} of {len(rows)} runs had a steady stream; the first pose waits for the live warm-ups.")]
+               f"{len(steady)} of {len(rows)} runs had a steady stream; the first pose waits for the live warm-ups "
+               "(and, on a loaded machine, the detectors' first frames)."),
+              "The stages hold each frame by design {:.2f}-{:.2f} s of the stream's time (outlier_filter's settle "
+              "and stride, spline_fitter's and limit_filter's lag_s; bench.live.designed_lag_s), a take played at "
+              "0.25x four times that in wall time: the steady latency is that lag and, beyond it, the loaded "
+              "machine's queueing.".format(*designed_lag_s())]
     return "\n".join(lines) + "\n"
 
 
@@ -189,7 +222,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
     ap.add_argument("--shared", default=str(SHARED), help="the shared data folder (render/, pose2sim_demo/)")
+    ap.add_argument("--rows", help="keep the runs' figures in this JSON file (with --format-only: read them)")
+    ap.add_argument("--format-only", action="store_true", help="format the --rows file's figures, run nothing")
     a = ap.parse_args(argv)
+    if a.format_only:
+        saved = json.loads(Path(a.rows).read_text())
+        results.print_and_write(SECTION, format_section(saved["rows"], saved["meta"]), a.write)
+        return 0
     shared = Path(a.shared)
     if not (shared / "render").is_dir() or not (shared / "pose2sim_demo").is_dir():
         print(f"bench/live.py: the takes are not at {shared} (render/, pose2sim_demo/)", file=sys.stderr)
@@ -199,6 +238,8 @@ def main(argv=None) -> int:
             "load": ", ".join(f"{x:.1f}" for x in os.getloadavg())}
     with tempfile.TemporaryDirectory() as tmp:
         rows = bench(shared, Path(tmp))
+    if a.rows:
+        Path(a.rows).write_text(json.dumps({"rows": rows, "meta": meta}, indent=1, default=str))
     results.print_and_write(SECTION, format_section(rows, meta), a.write)
     return 0
 
