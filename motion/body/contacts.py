@@ -1,0 +1,363 @@
+"""Foot contacts and the floor under them: when each foot is planted, and the plane the planted soles
+stand on (issue #27).
+
+Pure functions over a take's positions (world frame, metres, +Y up; NaN where unseen):
+
+- ``foot_contacts``: per foot (left, right) and frame, planted or not. A foot's points are its ankle
+  (the conventions' LeftFoot/RightFoot) and, where the input has them, its heel and toe (the
+  conventions' LeftHeel/LeftToe..., MediaPipe 29-32). A point is *down* where it is low (its height
+  above the plane its own planted samples lie on) and slow (its speed over ``speed_window_s``).
+  Two thresholds each (hysteresis): a stretch of frames in which some point of the foot is down by
+  the loose thresholds is a contact when at least one of its frames is down by the strict ones;
+  gaps shorter than ``min_gap_s`` are closed and contacts shorter than ``min_contact_s`` dropped.
+  The planted level of each kind of point (ankles, heels, toes) is a plane fitted to its slow
+  samples, then to its contact samples (a take on a tilted or raised floor is judged the same).
+- ``find_floor``: the plane of the planted soles over the take: heel and toe samples in contact
+  lowered by ``SOLE_POINT_HEIGHT_M`` where the take has them, else the planted ankles lowered by the
+  ankle's height above the sole. Returns its offset (height at the world origin) and tilt, and
+  ``FloorPlane.level`` moves a take so that the floor is Y = 0.
+- ``sole_contacts``: the plain rule the benchmark's truth uses (a sole point within a height of the
+  floor and slower than a speed, no hysteresis), and ``contact_scores`` (precision, recall, F1).
+
+Settings were chosen on the walk render's truth and are reported on the dance render and the BVH
+clips (bench/contacts.py, bench/RESULTS.md "Foot contacts and the floor").
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ContactError", "ContactSettings", "FloorPlane", "Contacts", "FEET", "FOOT_POINTS", "point_speed",
+           "foot_contacts", "find_floor", "fit_plane", "sole_contacts", "contact_scores", "contact_stretches",
+           "SOLE_POINT_HEIGHT_M", "ANKLE_SETTINGS", "SOLE_SETTINGS", "TUNED_CLIPS", "HELD_OUT_CLIPS"]
+
+FEET = ("Left", "Right")
+# The conventions' names of each foot's points: ankle, heel, toe.
+FOOT_POINTS = {"Left": ("LeftFoot", "LeftHeel", "LeftToe"), "Right": ("RightFoot", "RightHeel", "RightToe")}
+TUNED_CLIPS = ("render/walk",)
+HELD_OUT_CLIPS = ("render/dance", "mocap/07_03", "mocap/16_15", "mocap/16_36", "mocap/13_32",
+                  "mocap/xia_neutral_walk_01")
+# A planted heel or toe point stands this high above the floor: the walk render's sole vertices in
+# its contacts, median 22 mm (heel 22, toe 22; the held-out dance's 37 and 30: a person's shoes
+# differ, and so does a detector's heel and foot-index point on the shoe's edge).
+SOLE_POINT_HEIGHT_M = 0.022
+# The ankle's height above the sole standing, where no heel or toe is given and the caller does not
+# know it: the default character's (head_height - hip_drop - thigh - shin). A person's varies
+# (the render's is 0.11-0.13 m with shoes): without sole points the floor is this uncertain.
+DEFAULT_ANKLE_HEIGHT_M = 0.08
+# A plane needs its points spread over an area: below this ratio of the second to the first
+# spread (the feet of a take in place lie along a line) only the height is fitted, level.
+_MIN_SPREAD_RATIO = 0.15
+_MIN_SPREAD_M = 0.05
+
+
+class ContactError(ValueError):
+    """Positions the contacts or the floor cannot be found from; the message names the argument."""
+
+
+@dataclass(frozen=True)
+class ContactSettings:
+    """The detector's thresholds; the defaults are ANKLE_SETTINGS'."""
+
+    speed_on_m_s: float = 0.45      # strict: slower than this ...
+    height_on_m: float = 0.02       # ... and this low above the point's planted level
+    speed_off_m_s: float = 0.9      # loose: a contact goes on while some point is slower and lower than these
+    height_off_m: float = 0.04
+    min_contact_s: float = 0.10
+    min_gap_s: float = 0.0
+    speed_window_s: float = 0.067   # the speed is taken over this span (two frames at 30 Hz)
+
+    def check(self) -> "ContactSettings":
+        for k, v in vars(self).items():
+            if not (np.isfinite(v) and v >= 0):
+                raise ContactError(f"settings: {k} must be a non-negative number, got {v!r}")
+        if self.speed_off_m_s < self.speed_on_m_s or self.height_off_m < self.height_on_m:
+            raise ContactError("settings: the loose thresholds (speed_off_m_s, height_off_m) must not be below the "
+                               f"strict ones, got {self}")
+        return self
+
+
+# Chosen on the walk render's truth (bench/contacts.py --tune: the best mean F1 over its clean and
+# noisy takes), one set for ankles only (what the pipeline carries) and one with heels and toes.
+ANKLE_SETTINGS = ContactSettings()
+SOLE_SETTINGS = ContactSettings(speed_on_m_s=0.45, height_on_m=0.02, speed_off_m_s=0.5, height_off_m=0.04,
+                                min_contact_s=0.10, min_gap_s=0.10, speed_window_s=0.133)
+
+
+@dataclass(frozen=True)
+class FloorPlane:
+    """A plane n·p = d with n the unit normal pointing up (n_y > 0)."""
+
+    normal: np.ndarray
+    d: float
+    source: str = ""          # what it was fitted to: "soles", "ankles" or "" (given)
+    points: int = 0           # samples it was fitted to
+    residual_m: float = float("nan")   # robust spread of those samples about it (1.4826 MAD)
+    tilt_fitted: bool = True  # False: the samples lay along a line, only the height was fitted
+
+    @classmethod
+    def level(cls, height_m: float = 0.0) -> "FloorPlane":
+        return cls(np.array([0.0, 1.0, 0.0]), float(height_m))
+
+    @property
+    def offset_m(self) -> float:
+        """The plane's height at the world origin (x = z = 0), along +Y."""
+        return float(self.d / self.normal[1])
+
+    @property
+    def tilt_deg(self) -> float:
+        """The angle between the plane's normal and +Y."""
+        return float(np.degrees(np.arccos(np.clip(self.normal[1], -1.0, 1.0))))
+
+    @property
+    def tilt_toward_deg(self) -> float:
+        """The direction the plane rises toward, degrees from +Z toward +X (0 when level)."""
+        up = -self.normal[[0, 2]]
+        return float(np.degrees(np.arctan2(up[0], up[1]))) if np.hypot(*up) > 1e-12 else 0.0
+
+    def height(self, points) -> np.ndarray:
+        """Signed distance of points (..., 3) above the plane."""
+        return np.asarray(points, np.float64) @ self.normal - self.d
+
+    def height_at(self, xz) -> np.ndarray:
+        """The plane's Y at horizontal positions (..., 2)."""
+        xz = np.asarray(xz, np.float64)
+        n = self.normal
+        return (self.d - n[0] * xz[..., 0] - n[2] * xz[..., 1]) / n[1]
+
+    def rotation(self) -> np.ndarray:
+        """(3, 3) the smallest rotation taking the normal to +Y (about the horizontal axis n x Y)."""
+        n, y = self.normal, np.array([0.0, 1.0, 0.0])
+        axis = np.cross(n, y)
+        s, c = np.linalg.norm(axis), float(n @ y)
+        if s < 1e-12:
+            return np.eye(3)
+        k = axis / s
+        K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        return np.eye(3) + s * K + (1 - c) * K @ K
+
+    def leveled(self, points) -> np.ndarray:
+        """Points (..., 3) moved so that this plane is Y = 0 (turned about the plane's point under the
+        origin by the smallest rotation, then lowered): heights above the plane become their Y."""
+        o = np.array([0.0, self.offset_m, 0.0])
+        return (np.asarray(points, np.float64) - o) @ self.rotation().T
+
+    def to_dict(self) -> dict:
+        return {"offset_m": self.offset_m, "tilt_deg": self.tilt_deg, "tilt_toward_deg": self.tilt_toward_deg,
+                "normal": [float(v) for v in self.normal], "source": self.source, "points": int(self.points),
+                "residual_m": None if not np.isfinite(self.residual_m) else float(self.residual_m),
+                "tilt_fitted": bool(self.tilt_fitted)}
+
+
+@dataclass(frozen=True)
+class Contacts:
+    planted: np.ndarray       # (N, 2) bool: left, right foot planted
+    known: np.ndarray         # (N, 2) bool: the foot had a point seen (planted False where not known)
+
+    def stretches(self, foot: int) -> list[tuple[int, int]]:
+        return contact_stretches(self.planted[:, foot])
+
+
+def _check_times(times, n: int) -> np.ndarray:
+    t = np.asarray(times, np.float64)
+    if t.shape != (n,):
+        raise ContactError(f"times: expected shape ({n},) to match the positions, got {t.shape}")
+    if n > 1 and not np.all(np.diff(t) > 0):
+        raise ContactError(f"times: must increase strictly; index {int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1} does not")
+    return t
+
+
+def _check_points(name: str, p, n: int | None) -> np.ndarray:
+    p = np.asarray(p, np.float64)
+    if p.ndim != 3 or p.shape[1:] != (2, 3) or (n is not None and len(p) != n):
+        raise ContactError(f"{name}: expected shape (N, 2, 3) (left, right foot){'' if n is None else f', N = {n}'}, "
+                           f"got {p.shape}")
+    return np.where(np.isfinite(p).all(axis=-1, keepdims=True), p, np.nan)
+
+
+def point_speed(times, track, window_s: float = ContactSettings.speed_window_s) -> np.ndarray:
+    """(N, ...) speed (m/s) of tracks (N, ..., 3): the distance between the samples half a window before
+    and after each frame (at least one frame; shortened at the take's ends) over their time apart;
+    NaN where either is unseen."""
+    t = np.asarray(times, np.float64)
+    p = np.asarray(track, np.float64)
+    n = len(t)
+    if n < 2:
+        return np.full(p.shape[:-1], np.nan)
+    k = max(1, int(round(0.5 * window_s / float(np.median(np.diff(t))))))
+    i = np.arange(n)
+    lo, hi = np.clip(i - k, 0, n - 1), np.clip(i + k, 0, n - 1)
+    dt = (t[hi] - t[lo]).reshape((n,) + (1,) * (p.ndim - 2))
+    return np.linalg.norm(p[hi] - p[lo], axis=-1) / dt
+
+
+def fit_plane(points, max_iter: int = 3) -> FloorPlane:
+    """A plane through points (M, 3) (total least squares, samples farther than 3 robust sigmas (at
+    least 5 mm) dropped and refitted); level (only the height fitted, a median) where the points lie
+    along a line or a spot. ContactError with fewer than 3 points."""
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    p = p[np.isfinite(p).all(axis=1)]
+    if len(p) < 3:
+        raise ContactError(f"the floor: {len(p)} planted sample(s); a plane needs at least 3")
+    keep = np.ones(len(p), bool)
+    for _ in range(max_iter):
+        q = p[keep]
+        c = q.mean(axis=0)
+        _, s, vt = np.linalg.svd(q - c, full_matrices=False)
+        # the spread across the floor, not along its normal: the two largest of the horizontal SVD
+        horizontal = np.linalg.svd((q - c)[:, [0, 2]], compute_uv=False) / np.sqrt(len(q))
+        tilted = horizontal[1] >= max(_MIN_SPREAD_RATIO * horizontal[0], _MIN_SPREAD_M)
+        n = vt[2] if tilted else np.array([0.0, 1.0, 0.0])
+        n = n if n[1] > 0 else -n
+        d = float(c @ n) if tilted else float(np.median(q[:, 1]))
+        r = p @ n - d
+        sigma = 1.4826 * np.median(np.abs(r[keep] - np.median(r[keep])))
+        new = np.abs(r - np.median(r[keep])) <= max(3.0 * sigma, 0.005)
+        if new.sum() < 3 or (new == keep).all():
+            break
+        keep = new
+    return FloorPlane(n, d, points=int(keep.sum()), residual_m=float(sigma), tilt_fitted=bool(tilted))
+
+
+def contact_stretches(mask) -> list[tuple[int, int]]:
+    """[start, stop) of the runs of True in a (N,) mask."""
+    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
+def _hysteresis(strict: np.ndarray, loose: np.ndarray, times: np.ndarray, s: ContactSettings) -> np.ndarray:
+    """The runs of `loose` that hold a `strict` frame, gaps < min_gap_s closed, runs < min_contact_s dropped."""
+    out = np.zeros(len(loose), bool)
+    for a, b in contact_stretches(loose | strict):
+        if strict[a:b].any():
+            out[a:b] = True
+    dt = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+    runs = contact_stretches(out)
+    for (a0, b0), (a1, _) in zip(runs, runs[1:]):     # close short gaps (the time the gap's frames span)
+        if (a1 - b0) * dt < s.min_gap_s:
+            out[b0:a1] = True
+    for a, b in contact_stretches(out):
+        if (b - a) * dt < s.min_contact_s:
+            out[a:b] = False
+    return out
+
+
+def _points(feet, heels, toes, n):
+    """[(kind, (N, 2, 3))] for the point kinds given: ankle always, heel and toe where given."""
+    kinds = [("ankle", _check_points("feet", feet, n))]
+    for name, p in (("heel", heels), ("toe", toes)):
+        if p is not None:
+            kinds.append((name, _check_points(f"{name}s", p, n)))
+    return kinds
+
+
+def _levels(kinds, down) -> dict:
+    """Per point kind, the plane its samples (N, 2, 3) lie on where `down` (N, 2) (else its slowest)."""
+    out = {}
+    for kind, p in kinds:
+        q = p[down]
+        q = q[np.isfinite(q).all(axis=1)]
+        if len(q) < 3:
+            raise ContactError(f"the feet: {len(q)} planted {kind} sample(s) in the take; the planted level needs 3")
+        out[kind] = fit_plane(q)
+    return out
+
+
+def _contacts_on(times, kinds, levels, speeds, s: ContactSettings) -> Contacts:
+    strict = np.zeros(speeds[0].shape, bool)
+    loose = np.zeros_like(strict)
+    known = np.zeros_like(strict)
+    # The sole points are what touches the floor: the ankle speaks for a foot only in the frames
+    # where none of its sole points is seen (a swivel on the ball of the foot keeps the ankle slow).
+    sole_seen = np.zeros_like(strict)
+    for (kind, p), v in zip(kinds, speeds):
+        if kind != "ankle":
+            sole_seen |= np.isfinite(p).all(axis=-1) & np.isfinite(v)
+    for (kind, p), v in zip(kinds, speeds):
+        h = levels[kind].height(p)
+        ok = np.isfinite(h) & np.isfinite(v) & (~sole_seen if kind == "ankle" else True)
+        known |= ok
+        strict |= ok & (h < s.height_on_m) & (v < s.speed_on_m_s)
+        loose |= ok & (h < s.height_off_m) & (v < s.speed_off_m_s)
+    planted = np.stack([_hysteresis(strict[:, f], loose[:, f], times, s) for f in range(2)], axis=1)
+    return Contacts(planted & known, known)
+
+
+def _detect(times, feet, heels, toes, settings):
+    feet = np.asarray(feet, np.float64)
+    n = len(feet)
+    t = _check_times(times, n)
+    if settings is None:
+        settings = ANKLE_SETTINGS if heels is None and toes is None else SOLE_SETTINGS
+    s = settings.check()
+    kinds = _points(feet, heels, toes, n)
+    speeds = [point_speed(t, p, s.speed_window_s) for _, p in kinds]
+    # First the slow samples give each kind's planted level; then the contacts found on it give it again.
+    slow = np.zeros((n, 2), bool)
+    for v in speeds:
+        slow |= np.nan_to_num(v, nan=np.inf) < s.speed_on_m_s
+    levels = _levels(kinds, slow)
+    contacts = _contacts_on(t, kinds, levels, speeds, s)
+    if contacts.planted.sum() >= 3:
+        levels = _levels(kinds, contacts.planted)
+        contacts = _contacts_on(t, kinds, levels, speeds, s)
+    return t, kinds, speeds, levels, contacts, s
+
+
+def foot_contacts(times, feet, heels=None, toes=None, settings: ContactSettings | None = None) -> Contacts:
+    """Per frame and foot (left, right), planted or not (see the module docstring).
+
+    feet, heels, toes: (N, 2, 3) the ankles, heels and toes of the left and right foot (heels and
+    toes optional), world frame, metres, NaN where unseen. ``settings`` default: ANKLE_SETTINGS for
+    ankles only, SOLE_SETTINGS with heels or toes. A take with fewer than 3 slow samples of
+    a kind of point is an error (ContactError)."""
+    return _detect(times, feet, heels, toes, settings)[4]
+
+
+def find_floor(times, feet, heels=None, toes=None, ankle_height_m: float | None = None,
+               settings: ContactSettings | None = None) -> tuple[FloorPlane, Contacts]:
+    """The plane of the planted soles over the take, and the contacts it was found from.
+
+    With heels and toes: the plane of their samples in contact that are themselves down (low and
+    slow by the loose thresholds), lowered by SOLE_POINT_HEIGHT_M. Without: the plane of the
+    planted ankles lowered by ``ankle_height_m`` (default DEFAULT_ANKLE_HEIGHT_M: a prior, the
+    floor is then as uncertain as a person's ankle height). A take whose planted samples lie along
+    a line (a person in place) gives a level plane (tilt_fitted False)."""
+    t, kinds, speeds, levels, contacts, s = _detect(times, feet, heels, toes, settings)
+    soles = [(p, v, levels[k]) for (k, p), v in zip(kinds, speeds) if k != "ankle"]
+    if soles:
+        pts = np.concatenate([p[contacts.planted & (lv.height(p) < s.height_off_m) & (v < s.speed_off_m_s)]
+                              for p, v, lv in soles])
+        lift, source = SOLE_POINT_HEIGHT_M, "soles"
+    else:
+        pts = kinds[0][1][contacts.planted]
+        lift = DEFAULT_ANKLE_HEIGHT_M if ankle_height_m is None else float(ankle_height_m)
+        if not (np.isfinite(lift) and lift >= 0):
+            raise ContactError(f"ankle_height_m: expected a non-negative height in metres, got {ankle_height_m!r}")
+        source = "ankles"
+    plane = fit_plane(pts)
+    return FloorPlane(plane.normal, plane.d - lift, source, plane.points, plane.residual_m, plane.tilt_fitted), contacts
+
+
+def sole_contacts(times, points, height_m: float = 0.05, speed_m_s: float = 0.5,
+                  floor: FloorPlane | None = None, speed_window_s: float = ContactSettings.speed_window_s) -> np.ndarray:
+    """(N, F) the plain contact rule: a foot is planted where one of its points (N, F, P, 3) is less
+    than `height_m` above the floor (default Y = 0) and slower than `speed_m_s`. The benchmark's
+    truth (the render's heel and toe vertices; the BVH clips' clean ankles above their planted level)."""
+    p = np.asarray(points, np.float64)
+    floor = floor or FloorPlane.level()
+    v = point_speed(times, p, speed_window_s)
+    return ((floor.height(p) < height_m) & (v < speed_m_s)).any(axis=-1)
+
+
+def contact_scores(found, truth, where=None) -> dict:
+    """Per-frame precision, recall and F1 of found contacts (N, F) against the truth's, over `where`
+    (N, F) (default every frame); F1 is 1 when neither has a contact."""
+    f, tr = np.asarray(found, bool), np.asarray(truth, bool)
+    w = np.ones_like(f) if where is None else np.asarray(where, bool)
+    tp, fp, fn = int((f & tr & w).sum()), int((f & ~tr & w).sum()), int((~f & tr & w).sum())
+    p = tp / (tp + fp) if tp + fp else 1.0
+    r = tp / (tp + fn) if tp + fn else 1.0
+    return {"precision": p, "recall": r, "f1": 2 * p * r / (p + r) if p + r else 0.0, "frames": int(w.sum())}
