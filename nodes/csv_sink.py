@@ -3,7 +3,12 @@
 In `dir`: joints.csv (final joint angles, JOINT_COLUMNS), effectors.csv (the character's
 end-effectors by FK of those angles, same times, POSITION_COLUMNS), flags.csv (one row per input
 frame: time, then ok / missing / outlier / length / clamped per effector), actor.yaml (the actor's
-body, when the scaler estimated or was given one) and summary.json:
+body, when the scaler estimated or was given one), contacts.csv (one row per output frame, effectors.csv's
+times: time, LeftFoot, RightFoot, 1 where that foot is planted, 0 where it is not, empty where the foot
+is not known; found from effectors.csv's ankles by motion.body.contacts.foot_contacts), markers.trc
+(the take's points as a TRC marker file for OpenSim and Pose2Sim: `keypoint_flags`' points, else
+`flags`' five, in the conventions' names, millimetres, Y up, empty where a point is missing or
+rejected; motion.formats.trc.format_trc) and summary.json:
   frames_in    rows of flags.csv (input frames), null when `flags` is not connected
   frames_out   rows of joints.csv
   scale        the actor-to-character scale the frames carried
@@ -24,6 +29,8 @@ body, when the scaler estimated or was given one) and summary.json:
                pose or head_height (motion.body.retarget)
   actor_fields per field of the estimated actor: measured, or assumed (a prior scaled by what was
                measured: the take had too few frames of that limb); null when not estimated
+  contacts     per foot: frames planted, planted stretches, frames known (contacts.csv), or
+               {"error": why} when the take has no slow ankle to find them from
   faults       what the run's nodes reported as faults of the take (a camera that stopped, frames
                a camera gave no person for, a node respawned, a limb never seen), each naming the
                file, camera and frames; empty for a complete take (bus.node.Node.fault)
@@ -66,7 +73,7 @@ def body_pose_columns() -> tuple:
 
 
 # What a sink writes with frames (renderer: more), removed when this run animated no frame.
-STALE_OUTPUTS = ("joints.csv", "effectors.csv", "flags.csv", "actor.yaml")
+STALE_OUTPUTS = ("joints.csv", "effectors.csv", "flags.csv", "contacts.csv", "markers.trc", "actor.yaml")
 FLAG_WORDS = np.array([Flag.NAMES.get(i, "ok") for i in range(256)], dtype=object)
 
 
@@ -181,6 +188,59 @@ class CsvSink(Node):
             out[ok, i] = pos[ok, HUMANOID_JOINTS.index(e)]
         return out
 
+    def output_effectors(self):
+        """(times, (N, 5, 3)) the end-effectors effectors.csv holds, or None when no frame was animated."""
+        final, full = self.final_motion(), self.final_body()
+        if full is not None:
+            return full[0], self.full_body_effectors()
+        return (final[0], final[2]) if final is not None else None
+
+    def contacts(self):
+        """(times, Contacts or None, summary entry) of effectors.csv's feet (motion.body.contacts), computed
+        once; None when no frame was animated."""
+        if not hasattr(self, "_contacts"):
+            from motion.body.contacts import FEET, ContactError, foot_contacts
+
+            self._contacts = None
+            eff = self.output_effectors()
+            if eff is not None:
+                t, pos = eff
+                try:
+                    c = foot_contacts(t, pos[:, 3:5])
+                    entry = {f"{side}Foot": {"planted_frames": int(c.planted[:, k].sum()),
+                                             "stretches": len(c.stretches(k)), "known_frames": int(c.known[:, k].sum())}
+                             for k, side in enumerate(FEET)}
+                except ContactError as e:
+                    c, entry = None, {"error": str(e)}
+                    self.log.warning("contacts: %s; contacts.csv has no contact", e)
+                self._contacts = t, c, entry
+        return self._contacts
+
+    def contacts_text(self) -> str:
+        """contacts.csv: time, LeftFoot, RightFoot (1 planted, 0 not, empty unknown)."""
+        t, c, _ = self.contacts()
+        lines = ["time,LeftFoot,RightFoot"]
+        for k in range(len(t)):
+            cells = ["" if c is None or not c.known[k, f] else str(int(c.planted[k, f])) for f in range(2)]
+            lines.append(repr(float(t[k])) + "," + ",".join(cells))
+        return "\n".join(lines) + "\n"
+
+    def markers_text(self) -> str | None:
+        """markers.trc: the take's points (`keypoint_flags`, else `flags`) in the conventions' names,
+        millimetres, Y up, empty cells where a point is not valid; None when neither input sent a frame."""
+        from motion.body.model import EFFECTORS
+        from motion.formats.trc import format_trc
+
+        b = self.bufs.get("keypoint_flags")
+        names = getattr(self, "body_point_names", None)
+        if b is None or not len(b) or names is None:
+            b, names = self.bufs.get("flags"), list(EFFECTORS)
+        if b is None or not len(b):
+            return None
+        t, pos, valid = b.get("stamps"), b.get("positions"), b.get("valid")
+        pos = np.where(valid[..., None], pos.reshape(len(t), len(names), 3), np.nan)
+        return format_trc(t, names, pos, units="mm", up="Y", file_name="markers.trc")
+
     def flag_counts(self, name: str, labels, width: int) -> dict:
         """{label: {"frames", "ok", flag name: frames}} of the flags buffered on input `name` (N, width)."""
         b = self.bufs.get(name)
@@ -230,6 +290,9 @@ class CsvSink(Node):
             "faults": [f["text"] if f.get("node") == "supervisor" else f"{f['node']}: {f['text']}"
                        for f in self.run_faults()],
         }
+        contacts = self.contacts()
+        if contacts is not None:
+            out["contacts"] = contacts[2]
         if full is not None:
             out["body"] = "full"
             out["full_body"] = full[5].to_dict()
@@ -278,6 +341,14 @@ class CsvSink(Node):
                 lines += [repr(float(t)) + "," + ",".join(row) for t, row in zip(flags.get("stamps"), words)]
             (out / "flags.csv").write_text("\n".join(lines) + "\n")
             written.append("flags.csv")
+        (out / "contacts.csv").write_text(self.contacts_text())
+        written.append("contacts.csv")
+        markers = self.markers_text()
+        if markers is not None:
+            (out / "markers.trc").write_text(markers)
+            written.append("markers.trc")
+        elif (out / "markers.trc").exists():   # an earlier run's must not pass for this run's
+            (out / "markers.trc").unlink()
         self.written_summary = self.summary()
         body = self.characters.body
         if body is not None and body["actor"] is not None:      # what the summary's "actor" says

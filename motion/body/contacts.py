@@ -46,9 +46,9 @@ SOLE_POINT_HEIGHT_M = 0.022
 # know it: the default character's (head_height - hip_drop - thigh - shin). A person's varies
 # (the render's is 0.11-0.13 m with shoes): without sole points the floor is this uncertain.
 DEFAULT_ANKLE_HEIGHT_M = 0.08
-# A plane needs its points spread over an area: below this ratio of the second to the first
-# spread (the feet of a take in place lie along a line) only the height is fitted, level.
-_MIN_SPREAD_RATIO = 0.15
+# A plane needs its points spread over an area: where their spread across their main direction
+# (standard deviation) is below this (the ankles of a take in place lie in two spots, on a line) only
+# the height is fitted, level. A straight walk's feet 0.2 m apart spread 0.1 m.
 _MIN_SPREAD_M = 0.05
 
 
@@ -207,7 +207,7 @@ def fit_plane(points, max_iter: int = 3) -> FloorPlane:
         _, s, vt = np.linalg.svd(q - c, full_matrices=False)
         # the spread across the floor, not along its normal: the two largest of the horizontal SVD
         horizontal = np.linalg.svd((q - c)[:, [0, 2]], compute_uv=False) / np.sqrt(len(q))
-        tilted = horizontal[1] >= max(_MIN_SPREAD_RATIO * horizontal[0], _MIN_SPREAD_M)
+        tilted = horizontal[1] >= _MIN_SPREAD_M
         n = vt[2] if tilted else np.array([0.0, 1.0, 0.0])
         n = n if n[1] > 0 else -n
         d = float(c @ n) if tilted else float(np.median(q[:, 1]))

@@ -17,7 +17,8 @@ a missing marker being empty cells (or ``nan``). ``trc_keypoints`` turns it into
   BlazePose names (``LShoulder``, ``RWrist``, ``LAnkle``, ``Nose``, ``LEar``; ``left_shoulder``),
   OpenSim-style sided names (``L.Shoulder``, ``r_knee``, ``RHJC``) and joint centres as the midpoint
   of a lateral and a medial marker (``R.Knee.Lat`` + ``R.Knee.Med``; the marker augmenter's
-  ``r_knee_study`` + ``r_mknee_study``), which win over a single marker. The augmenter's ``_study``
+  ``r_knee_study`` + ``r_mknee_study``), which win over a single marker; last, the conventions' own
+  ``LeftHand``/``LeftFoot`` (the wrist and the ankle: the project's markers.trc). The augmenter's ``_study``
   markers count only for a point no other marker gives (Pose2Sim's augmented TRC keeps the
   detector's keypoints beside them). ``markers=`` (``ROLE=MARKER`` or ``ROLE=MARKER+MARKER``) names
   any point outright. Hands are the wrists, feet the ankles; the Head is the midpoint of the ears
@@ -54,10 +55,10 @@ PERSON_HEAD_ABOVE_ANKLES_M = (0.3, 3.0)
 _SIDED_PARTS = {
     "Shoulder": (("shoulder",), ("acromion",), ("acromium",)),
     "Elbow": (("lelbow", "melbow"), ("elbowlat", "elbowmed"), ("elbow",)),
-    "Hand": (("lwrist", "mwrist"), ("wristlat", "wristmed"), ("wrist",)),
+    "Hand": (("lwrist", "mwrist"), ("wristlat", "wristmed"), ("wrist",), ("hand",)),
     "Hip": (("hjc",), ("hipjc",), ("hip",)),
     "Knee": (("knee", "mknee"), ("kneelat", "kneemed"), ("knee",)),
-    "Foot": (("ankle", "mankle"), ("anklelat", "anklemed"), ("ankle",)),
+    "Foot": (("ankle", "mankle"), ("anklelat", "anklemed"), ("ankle",), ("foot",)),
     "Ear": (("ear",),),
 }
 _SIDES = {"Left": ("l", "left"), "Right": ("r", "right")}
@@ -285,7 +286,10 @@ def trc_keypoints(table: TrcTable, markers: dict | None = None, up: str = "auto"
 
 def format_trc(times, names, positions, units: str = "m", up: str = "Y", file_name: str = "points.trc") -> str:
     """TRC text of named points over time, laid out as Pose2Sim's make_trc writes it (the header's
-    five lines, the names above their X columns, then Frame# from 1, Time, X Y Z per marker).
+    five lines, the names above their X columns, then Frame# from 1, Time, X Y Z per marker): what
+    OpenSim's TRC reader and Pose2Sim's utilities (pandas, tab-separated, the names from line 4's
+    every third cell, the data from line 5 on) parse. The sinks write the take's markers.trc with it
+    (millimetres, Y up).
 
     ``positions`` (N, M, 3) in the conventions' world frame (metres, +Y up), NaN = missing (empty
     cells); ``units`` m, cm or mm; ``up`` the file's up axis (``Z``: a Z-up lab's frame, the turn

@@ -1,0 +1,156 @@
+"""Foot contacts and the floor (motion.body.contacts, issue #27): on made-up steps whose contacts and
+floor are known, on the renders' truth (walk: the tuning clip; dance: held out) with the floor raised
+and tilted, and through the positions graph (contacts.csv, markers.trc and summary.json agree)."""
+from __future__ import annotations
+
+import csv
+import io
+import json
+
+import numpy as np
+import pytest
+
+from motion.body.contacts import (ContactError, FloorPlane, contact_scores, contact_stretches, find_floor, fit_plane,
+                                  foot_contacts, sole_contacts)
+from motion.curves.tracks import values_at
+from motion.formats.trc import parse_trc, trc_keypoints
+
+
+def _rotation(axis, deg):
+    k = np.asarray(axis, float) / np.linalg.norm(axis)
+    th = np.radians(deg)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+
+
+def _steps(n=240, rate=60.0, ankle=0.1):
+    """A walk of steps along +Z, feet 0.2 m apart: each foot planted 0.6 s, then 0.4 s in the air
+    (a 0.25 m high arc, forward 0.8 m), the feet in turn; (times, feet (N, 2, 3), planted (N, 2))."""
+    t = np.arange(n) / rate
+    feet = np.zeros((n, 2, 3))
+    planted = np.zeros((n, 2), bool)
+    for f in range(2):
+        phase = (t + 0.5 * f) % 1.0
+        step = np.floor(t + 0.5 * f)
+        swing = phase >= 0.6
+        s = np.clip((phase - 0.6) / 0.4, 0, 1)
+        feet[:, f, 0] = 0.1 if f == 0 else -0.1
+        feet[:, f, 1] = ankle + np.where(swing, 0.25 * np.sin(np.pi * s), 0.0)
+        feet[:, f, 2] = 0.8 * (step + np.where(swing, s, 0.0))
+        planted[:, f] = ~swing
+    return t, feet, planted
+
+
+def test_made_up_steps_give_their_contacts_and_their_tilted_floor():
+    t, feet, planted = _steps()
+    R = _rotation([1.0, 0.0, 0.5], 4.0)
+    moved = feet @ R.T + np.array([0.0, 0.07, 0.0])
+    c = foot_contacts(t, moved)
+    assert contact_scores(c.planted, planted)["f1"] > 0.97
+    # one stretch a step (the right foot's 0.1 s of stance at the take's start is shorter than a contact)
+    assert [len(c.stretches(f)) for f in range(2)] == [4, 4]
+    floor, _ = find_floor(t, moved, ankle_height_m=0.1)
+    assert floor.tilt_deg == pytest.approx(4.0, abs=0.1)
+    assert floor.offset_m == pytest.approx(0.07, abs=0.003)
+    assert floor.source == "ankles" and floor.tilt_fitted
+    # leveled, the planted ankles stand their height above Y = 0
+    level = floor.leveled(moved)
+    assert np.abs(level[planted][:, 1] - 0.1).max() < 0.003
+
+
+def test_unseen_frames_are_not_planted_and_not_known():
+    t, feet, planted = _steps()
+    feet[50:70, 0] = np.nan
+    c = foot_contacts(t, feet)
+    assert not c.planted[52:68, 0].any() and not c.known[52:68, 0].any()
+    assert c.known[:, 1].all()
+
+
+def test_a_take_in_place_gives_a_level_floor_and_bad_input_is_named():
+    t = np.arange(100) / 30.0
+    feet = np.zeros((100, 2, 3))
+    feet[:, 0, 0], feet[:, 1, 0] = 0.1, -0.1
+    feet[..., 1] = 0.09 + 0.001 * np.sin(t)[:, None]
+    floor, c = find_floor(t, feet, ankle_height_m=0.09)
+    assert c.planted.all()
+    assert not floor.tilt_fitted and floor.tilt_deg == 0.0 and abs(floor.offset_m) < 0.002
+    with pytest.raises(ContactError, match="feet: expected shape"):
+        foot_contacts(t, feet[:, :1])
+    with pytest.raises(ContactError, match="times"):
+        foot_contacts(t[::-1], feet)
+    running = feet.copy()
+    running[..., 2] = 3.0 * t[:, None]                    # never slower than 3 m/s
+    with pytest.raises(ContactError, match="planted ankle sample"):
+        foot_contacts(t, running)
+    with pytest.raises(ContactError, match="at least 3"):
+        fit_plane(np.zeros((2, 3)))
+
+
+def _render(shared_data, clip):
+    a = np.genfromtxt(shared_data / "render" / clip / "truth_joints.csv", delimiter=",", names=True)
+    pts = {k: np.stack([np.stack([a[f"{s}{name}{c}"] for c in "XYZ"], axis=1) for s in ("Left", "Right")], 1)
+           for k, name in (("ankle", "Ankle"), ("heel", "Heel"), ("toe", "Toe"))}
+    truth = sole_contacts(a["time"], np.stack([pts["heel"], pts["toe"]], axis=2))
+    return a["time"], pts, truth
+
+
+@pytest.mark.parametrize("clip, sole_f1, ankle_f1", [("walk", 0.95, 0.88), ("dance", 0.95, 0.85)])
+def test_render_truth_contacts(shared_data, clip, sole_f1, ankle_f1):
+    """walk tuned the settings, dance is held out; the truth: a heel or toe vertex within 5 cm of the
+    floor and slower than 0.5 m/s. Ankles alone (what the pipeline carries) miss the toe-off."""
+    t, pts, truth = _render(shared_data, clip)
+    with_soles = foot_contacts(t, pts["ankle"], pts["heel"], pts["toe"])
+    assert contact_scores(with_soles.planted, truth)["f1"] >= sole_f1
+    assert contact_scores(foot_contacts(t, pts["ankle"]).planted, truth)["f1"] >= ankle_f1
+
+
+@pytest.mark.parametrize("clip, within_mm", [("walk", 10.0), ("dance", 20.0)])
+def test_render_floor_raised_and_tilted(shared_data, clip, within_mm):
+    """The floor raised 5 cm and tilted 3°: found from the planted soles within 10 mm on the walk (the
+    sole points' height above the floor was measured there), 14 mm on the held-out dance."""
+    t, pts, truth = _render(shared_data, clip)
+    R = _rotation([np.cos(0.5), 0.0, np.sin(0.5)], 3.0)
+    moved = {k: p @ R.T + np.array([0.0, 0.05, 0.0]) for k, p in pts.items()}
+    true = FloorPlane(R @ np.array([0.0, 1.0, 0.0]), float((R @ np.array([0.0, 1.0, 0.0]))[1] * 0.05))
+    floor, _ = find_floor(t, moved["ankle"], moved["heel"], moved["toe"])
+    xz = moved["ankle"][truth][:, [0, 2]]
+    assert np.abs(floor.height_at(xz) - true.height_at(xz)).max() < within_mm / 1000
+    assert floor.tilt_deg == pytest.approx(3.0, abs=1.0)
+    # leveled, the truth's soles are back on Y = 0 (as in the untouched take)
+    level = floor.leveled(moved["heel"])
+    assert np.abs(level[truth][:, 1] - pts["heel"][truth][:, 1]).max() < within_mm / 1000 + 0.005
+
+
+@pytest.fixture(scope="module")
+def positions_run(mocap_clips, tmp_path_factory):
+    from tests.test_positions_graph import launch
+
+    path = next(p for p in mocap_clips if p.stem == "16_15")
+    return launch("positions.yaml", path, tmp_path_factory.mktemp("contacts") / "out", None)
+
+
+def test_the_sink_writes_contacts_and_markers_that_agree_with_its_other_files(positions_run):
+    out = positions_run
+    eff = list(csv.reader(io.StringIO((out / "effectors.csv").read_text())))
+    rows = list(csv.reader(io.StringIO((out / "contacts.csv").read_text())))
+    assert rows[0] == ["time", "LeftFoot", "RightFoot"]
+    assert [r[0] for r in rows[1:]] == [r[0] for r in eff[1:]]          # effectors.csv's frames
+    planted = np.array([[c == "1" for c in r[1:]] for r in rows[1:]])
+    summary = json.loads((out / "summary.json").read_text())
+    for k, foot in enumerate(("LeftFoot", "RightFoot")):
+        assert summary["contacts"][foot]["planted_frames"] == planted[:, k].sum()
+        assert summary["contacts"][foot]["stretches"] == len(contact_stretches(planted[:, k]))
+    # a walk: each foot planted about half the time, in one stretch a step
+    assert 0.3 < planted.mean() < 0.7 and summary["contacts"]["LeftFoot"]["stretches"] >= 3
+    # markers.trc: flags.csv's frames, the conventions' names, millimetres, read back by the project's reader
+    flags = list(csv.reader(io.StringIO((out / "flags.csv").read_text())))
+    table = parse_trc((out / "markers.trc").read_text(), "markers.trc")
+    assert table.units == "mm" and table.markers == ("Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot")
+    assert np.allclose(table.times, [float(r[0]) for r in flags[1:]])
+    tracks = trc_keypoints(table)
+    effectors = np.array([[float(v) if v else np.nan for v in r[1:]] for r in eff[1:]]).reshape(-1, 5, 3)
+    effectors = values_at(np.array([float(r[0]) for r in eff[1:]]), effectors, table.times)
+    # the markers are the flags' samples, before the spline: within a few cm of the final effectors
+    ok = np.isfinite(tracks.positions[:, :5]).all(axis=-1)
+    assert ok.mean() > 0.9
+    assert np.nanmedian(np.linalg.norm(tracks.positions[:, :5] - effectors, axis=-1)) < 0.03
