@@ -164,7 +164,7 @@ def floor_rows(clip: str):
 
             found, _ = find_floor(times, *use(moved))
             err = floor_error_mm(found, true, moved["ankle"], truth)
-            rows.append((clip, "+".join(kinds), label, err, found.offset_m, found.tilt_deg, found.tilt_fitted))
+            rows.append((clip, "+".join(kinds), label, err, found.offset_m, found.tilt_deg, found.tilt_fit))
     return rows
 
 
@@ -211,12 +211,30 @@ def section() -> str:
               "Error: the largest distance between the found plane and the true one over the planted feet's places "
               f"(the true floor: offset {RAISE_M:.3f} m, tilt {TILT_DEG:.2f}°). The fit turns and moves with the take, "
               "so the untouched take's error is the same.", "",
-              "| clip | points | input | error mm | offset m | tilt ° | tilt fitted |",
+              "| clip | points | input | error mm | offset m | tilt ° | tilt fit |",
               "|---|---|---|---|---|---|---|"]
     for clip, kinds, label, err, off, tilt, fitted in floor_rows("walk") + floor_rows("dance"):
         tag = " (tuning)" if f"render/{clip}" in TUNED_CLIPS else ""
         lines.append(f"| render/{clip}{tag} | {kinds} | {label} | **{err:.1f}** | {off:.3f} | "
-                     f"{tilt:.2f} | {'yes' if fitted else 'no (level)'} |")
+                     f"{tilt:.2f} | {fitted} |")
+    lines += ["", "What this says:",
+              "- Ankles alone (all the pipeline's takes carry; contacts.csv is found from them) fall short of the "
+              "0.95 target on the walk (0.86-0.90): from heel-off to toe-off the toe is still planted while the "
+              "ankle rises and moves at 1-2 m/s, and no speed or height rule on the ankle sees that. With the heel "
+              "and toe points (MediaPipe 29-32) the walk reaches 0.92-0.96 and the held-out dance 0.96-0.98: the "
+              "dancer's left foot swivels on the floor at up to 0.8 m/s at the heel (not planted by the truth) while "
+              "its ankle stays under 0.45 m/s, which the ankle alone takes for planted (precision 0.78).",
+              "- The BVH clips' truth is the clean ankle's own rule, so those rows measure the noise's effect (none "
+              "to speak of: noisy = clean within 0.02) and the rule's misfit: 07_03's and the jog 16_36's stance "
+              "ankles roll faster than 0.5 m/s (the jog's truth is planted in 8 % of its frames), the jump 13_32 "
+              "and 16_15 reach 0.95-0.98.",
+              f"- The floor from the planted soles is within {FLOOR_TARGET_MM:.0f} mm on the walk (1-3 mm; the sole "
+              "points' planted height, 22 mm, was measured there) and 13-14 mm on the held-out dance (its heel and "
+              "toe vertices stand 30-37 mm up: the dancer is on her toes), tilt within 0.05° (walk) and 0.8° "
+              "(dance). From the ankles alone it is off by the person's ankle height against the prior's 0.08 m: "
+              "44 mm (walk: the render's ankle joint is 0.12 m above the sole) and 64 mm (dance). The scaler's "
+              "`floor: feet` therefore stays an option (the default keeps the calibration's floor) until the "
+              "heels and toes are triangulated with the other keypoints."]
     return "\n".join(lines) + "\n"
 
 

@@ -25,6 +25,10 @@ rejected; motion.formats.trc.format_trc) and summary.json:
                scaler.actor=actor.yaml` skips the live warm-up, `…character=actor.yaml` reuses it)
   noise_m      the hands' and feet's measured jitter (m, in the character's size), null if unknown
   heading_deg  the turn about +Y the scaler gave the take to face +Z (heading auto), else null
+  floor        where the take's floor came from: {"from": "calibration"} (kept), or {"from": "feet",
+               "offset_m", "tilt_deg", "tilt_toward_deg", "ankle_height_m", "tilt_fitted"}: the plane
+               under the planted feet the scaler moved to Y = 0 (its height at the origin and its
+               tilt, before); null when no scaler said
   retarget     how the actor was put on the character: auto (the actor is the character), limbs,
                pose or head_height (motion.body.retarget)
   actor_fields per field of the estimated actor: measured, or assumed (a prior scaled by what was
@@ -286,6 +290,7 @@ class CsvSink(Node):
             "noise_m": float(noise) if np.isfinite(noise) else None,
             "retarget": None if body is None else body["retarget"],
             "heading_deg": None if body is None or not np.isfinite(body["heading_deg"]) else body["heading_deg"],
+            "floor": None if body is None else body.get("floor"),
             "actor_fields": None if body is None or not body["actor_fields"] else body["actor_fields"],
             "faults": [f["text"] if f.get("node") == "supervisor" else f"{f['node']}: {f['text']}"
                        for f in self.run_faults()],

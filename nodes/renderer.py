@@ -318,11 +318,17 @@ class Renderer(CsvSink):
                 scale = self.scale if np.isfinite(self.scale) else 1.0
                 truth = self.bufs.get("truth")
                 tr = (truth.get("stamps"), truth.get("positions") * scale) if truth is not None and len(truth) else None
-                raw_pos = raw.get("positions") * scale
+                raw_pos = raw.get("positions")
                 if summary.get("heading_deg") is not None:    # the scaler turned the take: turn raw the same way
                     from motion.body.model import rotation_about_y
 
                     raw_pos = raw_pos @ rotation_about_y(summary["heading_deg"]).T
+                floor = summary.get("floor") or {}
+                if floor.get("from") == "feet":                # and put it on the floor the scaler found
+                    from motion.body.contacts import FloorPlane
+
+                    raw_pos = FloorPlane.from_summary(floor).leveled(raw_pos)
+                raw_pos = raw_pos * scale
                 plot_effector_curves(out / "effectors.png", raw.get("stamps"), raw_pos,
                                      raw.get("valid"), flt.get("stamps"), flt.get("positions"), flt.get("valid"),
                                      fit.get("stamps"), fit.get("positions"), truth=tr)

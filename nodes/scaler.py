@@ -22,6 +22,16 @@ estimated: a camera's world seldom has the person facing its +Z, and the model h
 rotation (the joint limits judge a knee or elbow by where the body faces). The angle travels in
 the body text (`heading_deg`). `keep` (the default) leaves the world as it is.
 
+`floor: feet` puts the floor under the planted feet (motion.body.contacts.find_floor: the plane of
+the planted ankles, lowered by the ankle's height above the sole: the actor file's, else the
+default character's 0.08 m) and moves the take so that it is Y = 0 (offline from the whole take,
+live from the warm-up, then held), after the heading; where the calibration's floor is not the one
+the person stands on (a platform, a tilted board). `calibration` (the default) keeps the world's
+floor: the take's only foot points are the ankles, and a person's ankle stands 0.07-0.13 m above
+the sole, so the planted ankles alone place a floor within a few cm (bench/RESULTS.md "Foot
+contacts and the floor"), worse than a board's. The body text carries `floor` (from, offset_m,
+tilt_deg: the plane removed), which summary.json says.
+
 A take too short or too sparse for part of the body (issue #17) still becomes a character: the
 offline estimate (and a live one at the end of the stream) takes a prior scaled by what was
 measured for what the take has too few frames of (motion.body.actor.estimate_actor, partial),
@@ -84,6 +94,8 @@ class Scaler(Node):
         "actor_head_height": Param(float, 0.0, "if > 0, use this actor head height (m) instead of estimating"),
         "heading": Param(str, "keep", "keep the world's heading, or auto: turn the take about +Y so the person "
                                       "faces +Z", ("keep", "auto")),
+        "floor": Param(str, "calibration", "keep the calibration's floor, or feet: put the floor under the planted "
+                                           "feet (offset and tilt removed)", ("calibration", "feet")),
         "block": BLOCK_PARAM,
     }
 
@@ -102,6 +114,8 @@ class Scaler(Node):
         self.noise = float("nan")
         self.R = None             # heading auto: the turn about +Y, once known
         self.heading_deg = float("nan")
+        self.floor = None         # floor feet: the plane moved to Y = 0, once known (motion.body.contacts.FloorPlane)
+        self.floor_text = {"from": "calibration"}
         self.theta1 = None        # retarget pose: the IK's θ1 per limb, carried along the stream
         self.ready = False
         self.actor_fields = None  # field -> measured / assumed, once the body is estimated
@@ -131,15 +145,47 @@ class Scaler(Node):
         noise = noise_on_character(self.noise, self.actor, self.named, self.scale, self.mode)
         full = None if self.full_body is None or self.names is None else self.full_body.scaled(self.scale)
         self.body = body_json(self.character, self.actor, noise, self.mode or AUTO, self.heading_deg,
-                              actor_fields=self.actor_fields, full_body=full)
+                              actor_fields=self.actor_fields, full_body=full, floor=self.floor_text)
         self.ready = True
 
     def _heading_known(self) -> bool:
         return self.p["heading"] == "keep" or self.R is not None
 
+    def _world_known(self) -> bool:
+        """The take's world is fixed: its heading and (floor feet) its floor."""
+        return self._heading_known() and (self.p["floor"] != "feet" or self.floor is not None)
+
     def _turn(self, pos):
-        """The positions turned to face +Z (heading auto, once known), else as they are."""
-        return pos if self.R is None else pos @ self.R.T
+        """The positions turned to face +Z (heading auto, once known) and put on the floor found under
+        the feet (floor feet, once known), else as they are."""
+        pos = pos if self.R is None else pos @ self.R.T
+        return pos if self.floor is None else self.floor.leveled(pos)
+
+    def _estimate_floor(self, t, pos, valid) -> None:
+        """floor feet: the plane of the planted ankles of the buffered take (`pos` turned by the
+        heading), lowered by the ankle's height; held from then on. A take with no planted foot keeps
+        the calibration's floor (a fault)."""
+        from motion.body.contacts import DEFAULT_ANKLE_HEIGHT_M, ContactError, FloorPlane, find_floor
+
+        if self.p["floor"] != "feet" or self.floor is not None:
+            return
+        a = self.actor
+        ankle = (a.head_height - a.hip_drop - a.thigh - a.shin) if a is not None else DEFAULT_ANKLE_HEIGHT_M
+        feet = np.where(valid[:, 3:5, None], pos[:, 3:5], np.nan)
+        try:
+            self.floor, _ = find_floor(t, feet, ankle_height_m=max(ankle, 0.0))
+        except ContactError as e:
+            self.floor = FloorPlane.level()
+            self.floor_text = {"from": "calibration", "offset_m": 0.0, "tilt_deg": 0.0}
+            self.fault(f"floor: no floor under the feet ({e}); the calibration's floor is kept")
+            return
+        self.floor_text = {"from": "feet", **{k: v for k, v in self.floor.to_dict().items() if k != "source"},
+                           "ankle_height_m": float(ankle)}
+        self.log.info("floor: under the planted ankles (%d samples, ankle %.3f m above the sole): offset %.3f m, tilt "
+                      "%.2f deg%s; the take is moved so that it is Y = 0", self.floor.points, ankle, self.floor.offset_m,
+                      self.floor.tilt_deg, "" if self.floor.tilt_fit == "plane" else f" (fitted: {self.floor.tilt_fit})")
+        if self.ready:          # a known actor: only the body text changes
+            self._prepare()
 
     def _estimate_heading(self, pos, valid) -> None:
         """heading auto: the turn that makes the buffered take face +Z (fixed from then on)."""
@@ -230,7 +276,7 @@ class Scaler(Node):
                 self.ready = False        # the actor file has no full_body: measured with the heading/warm-up
             elif self.ready:
                 self._prepare()           # the body text gains the file's full body
-        if self.ready and self._heading_known():
+        if self.ready and self._world_known():
             self._publish(msg.stamps, self._turn(pos), valid, msg.confidence, flags)
             return
         if len(msg.stamps) == 0:
@@ -254,6 +300,7 @@ class Scaler(Node):
     def _flush_buffer(self) -> None:
         t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
         self._estimate_heading(pos, valid)
+        self._estimate_floor(t, pos if self.R is None else pos @ self.R.T, valid)
         pos = self._turn(pos)          # turned once, for the estimate and the output both
         if not self.ready:
             self._estimate(t, pos, valid)

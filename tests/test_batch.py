@@ -22,7 +22,7 @@ from tools.batch import (OUTPUT_PARAM, LoopbackCluster, SessionError, check_sett
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
-OUTPUTS = ("joints.csv", "effectors.csv", "flags.csv", "summary.json")
+OUTPUTS = ("joints.csv", "effectors.csv", "flags.csv", "contacts.csv", "markers.trc", "summary.json")
 
 
 NOISE_M = 0.005     # per axis, on the take with a truth

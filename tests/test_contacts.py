@@ -52,7 +52,7 @@ def test_made_up_steps_give_their_contacts_and_their_tilted_floor():
     floor, _ = find_floor(t, moved, ankle_height_m=0.1)
     assert floor.tilt_deg == pytest.approx(4.0, abs=0.1)
     assert floor.offset_m == pytest.approx(0.07, abs=0.003)
-    assert floor.source == "ankles" and floor.tilt_fitted
+    assert floor.source == "ankles" and floor.tilt_fit == "plane"
     # leveled, the planted ankles stand their height above Y = 0
     level = floor.leveled(moved)
     assert np.abs(level[planted][:, 1] - 0.1).max() < 0.003
@@ -73,7 +73,10 @@ def test_a_take_in_place_gives_a_level_floor_and_bad_input_is_named():
     feet[..., 1] = 0.09 + 0.001 * np.sin(t)[:, None]
     floor, c = find_floor(t, feet, ankle_height_m=0.09)
     assert c.planted.all()
-    assert not floor.tilt_fitted and floor.tilt_deg == 0.0 and abs(floor.offset_m) < 0.002
+    # two spots: the tilt along the line between the feet only
+    assert floor.tilt_fit == "line" and floor.tilt_deg < 0.05 and abs(floor.offset_m) < 0.002
+    spot = fit_plane(np.array([[0.0, 0.1, 0.0], [0.01, 0.11, 0.0], [0.0, 0.1, 0.02], [0.02, 0.1, 0.01]]))
+    assert spot.tilt_fit == "level" and spot.tilt_deg == 0.0 and spot.offset_m == pytest.approx(0.1)
     with pytest.raises(ContactError, match="feet: expected shape"):
         foot_contacts(t, feet[:, :1])
     with pytest.raises(ContactError, match="times"):
@@ -154,3 +157,48 @@ def test_the_sink_writes_contacts_and_markers_that_agree_with_its_other_files(po
     ok = np.isfinite(tracks.positions[:, :5]).all(axis=-1)
     assert ok.mean() > 0.9
     assert np.nanmedian(np.linalg.norm(tracks.positions[:, :5] - effectors, axis=-1)) < 0.03
+
+
+def test_the_scaler_puts_the_floor_under_the_planted_feet(mocap_clips, tmp_path):
+    """16_15 with its floor raised 10 cm and tilted 2°: `--set scaler.floor=feet` finds that plane
+    (said in summary.json) and the planted ankles stand their height above Y = 0 again; the default
+    keeps the calibration's floor."""
+    from motion.formats.bvh import clip_effector_tracks, parse_bvh
+    from motion.formats.tables import format_positions_csv
+    from tests.test_positions_graph import launch
+
+    path = next(p for p in mocap_clips if p.stem == "16_15")
+    tracks = clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
+    R = _rotation([1.0, 0.0, 0.3], 2.0)
+    moved = tracks.positions @ R.T + np.array([0.0, 0.10, 0.0])
+    csv_path = tmp_path / "raised.csv"
+    csv_path.write_text(format_positions_csv(tracks.times, moved))
+    base, _ = find_floor(tracks.times, tracks.positions[:, 3:5])      # the untouched clip's (its own floor)
+    runs = {"feet": launch("positions.yaml", csv_path, tmp_path / "feet", None, "scaler.floor=feet"),
+            "calibration": launch("positions.yaml", csv_path, tmp_path / "calibration", None)}
+    heights = {}
+    for name, out in runs.items():
+        summary = json.loads((out / "summary.json").read_text())
+        eff = np.array([[float(v) if v else np.nan for v in r[1:]]
+                        for r in list(csv.reader(io.StringIO((out / "effectors.csv").read_text())))[1:]]).reshape(-1, 5, 3)
+        rows = list(csv.reader(io.StringIO((out / "contacts.csv").read_text())))[1:]
+        planted = np.array([[c == "1" for c in r[1:]] for r in rows])
+        heights[name] = eff[:, 3:5][planted][:, 1]
+        if name == "feet":
+            floor = summary["floor"]
+            assert floor["from"] == "feet" and floor["tilt_fit"] in ("plane", "line")
+            # the untouched clip's plane, raised and tilted: the fit turns and moves with the take
+            assert floor["offset_m"] == pytest.approx(base.offset_m + 0.10, abs=0.005)
+            assert abs(base.offset_m) < 0.02        # the clip's planted ankle against the default 0.08 m
+            assert floor["tilt_deg"] == pytest.approx(2.0, abs=0.3)
+        else:
+            assert summary["floor"] == {"from": "calibration"}
+    assert np.median(heights["feet"]) == pytest.approx(0.08, abs=0.015)
+
+    def spread(h):
+        return np.percentile(h, 95) - np.percentile(h, 5)
+
+    # on the tilted floor the planted ankles climb along the walk; on the found one they stay as level
+    # as in the untouched clip (a planted ankle itself rises 3 cm from heel strike to toe-off)
+    clean = tracks.positions[:, 3:5][foot_contacts(tracks.times, tracks.positions[:, 3:5]).planted][:, 1]
+    assert spread(heights["calibration"]) > 0.08 and spread(heights["feet"]) < spread(clean) + 0.005

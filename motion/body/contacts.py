@@ -46,9 +46,9 @@ SOLE_POINT_HEIGHT_M = 0.022
 # know it: the default character's (head_height - hip_drop - thigh - shin). A person's varies
 # (the render's is 0.11-0.13 m with shoes): without sole points the floor is this uncertain.
 DEFAULT_ANKLE_HEIGHT_M = 0.08
-# A plane needs its points spread over an area: where their spread across their main direction
-# (standard deviation) is below this (the ankles of a take in place lie in two spots, on a line) only
-# the height is fitted, level. A straight walk's feet 0.2 m apart spread 0.1 m.
+# A plane needs its points spread over an area: where their spread (standard deviation) across their
+# main horizontal direction is below this (a straight walk's ankles, 0.1-0.2 m apart) only the tilt
+# along it is fitted, and where it is below this along it too (a person in place) none.
 _MIN_SPREAD_M = 0.05
 
 
@@ -94,11 +94,17 @@ class FloorPlane:
     source: str = ""          # what it was fitted to: "soles", "ankles" or "" (given)
     points: int = 0           # samples it was fitted to
     residual_m: float = float("nan")   # robust spread of those samples about it (1.4826 MAD)
-    tilt_fitted: bool = True  # False: the samples lay along a line, only the height was fitted
+    tilt_fit: str = "plane"   # what the samples gave: "plane", "line" (the tilt along it only), "level"
 
     @classmethod
     def level(cls, height_m: float = 0.0) -> "FloorPlane":
         return cls(np.array([0.0, 1.0, 0.0]), float(height_m))
+
+    @classmethod
+    def from_summary(cls, d: dict) -> "FloorPlane":
+        """The plane of a to_dict() (summary.json's floor: its normal and offset_m)."""
+        n = np.asarray(d["normal"], np.float64)
+        return cls(n, float(d["offset_m"]) * float(n[1]))
 
     @property
     def offset_m(self) -> float:
@@ -147,7 +153,7 @@ class FloorPlane:
         return {"offset_m": self.offset_m, "tilt_deg": self.tilt_deg, "tilt_toward_deg": self.tilt_toward_deg,
                 "normal": [float(v) for v in self.normal], "source": self.source, "points": int(self.points),
                 "residual_m": None if not np.isfinite(self.residual_m) else float(self.residual_m),
-                "tilt_fitted": bool(self.tilt_fitted)}
+                "tilt_fit": self.tilt_fit}
 
 
 @dataclass(frozen=True)
@@ -192,10 +198,30 @@ def point_speed(times, track, window_s: float = ContactSettings.speed_window_s) 
     return np.linalg.norm(p[hi] - p[lo], axis=-1) / dt
 
 
+def _normal(q: np.ndarray) -> tuple[np.ndarray, str]:
+    """The up normal of points (M, 3) and how much of the tilt they give: "plane" (spread over an
+    area), "line" (along one horizontal direction only, a straight walk: the tilt along it, none
+    across) or "level" (a spot: none)."""
+    c = q.mean(axis=0)
+    _, hs, hvt = np.linalg.svd((q - c)[:, [0, 2]], full_matrices=False)
+    spread = hs / np.sqrt(len(q))
+    if spread[1] >= _MIN_SPREAD_M:
+        n = np.linalg.svd(q - c, full_matrices=False)[2][2]
+        return (n if n[1] > 0 else -n), "plane"
+    if spread[0] >= _MIN_SPREAD_M:
+        e = np.array([hvt[0, 0], 0.0, hvt[0, 1]])
+        u = (q - c) @ e
+        slope = float(u @ (q[:, 1] - c[1]) / (u @ u))      # Y rises this much per metre along e
+        n = np.array([0.0, 1.0, 0.0]) - slope * e
+        return n / np.linalg.norm(n), "line"
+    return np.array([0.0, 1.0, 0.0]), "level"
+
+
 def fit_plane(points, max_iter: int = 3) -> FloorPlane:
     """A plane through points (M, 3) (total least squares, samples farther than 3 robust sigmas (at
-    least 5 mm) dropped and refitted); level (only the height fitted, a median) where the points lie
-    along a line or a spot. ContactError with fewer than 3 points."""
+    least 5 mm) dropped and refitted). Points along one horizontal line (a straight walk, the feet
+    0.1 m apart) give the tilt along it only; a spot (in place), a level plane (``tilt_fit``).
+    ContactError with fewer than 3 points."""
     p = np.asarray(points, np.float64).reshape(-1, 3)
     p = p[np.isfinite(p).all(axis=1)]
     if len(p) < 3:
@@ -203,21 +229,15 @@ def fit_plane(points, max_iter: int = 3) -> FloorPlane:
     keep = np.ones(len(p), bool)
     for _ in range(max_iter):
         q = p[keep]
-        c = q.mean(axis=0)
-        _, s, vt = np.linalg.svd(q - c, full_matrices=False)
-        # the spread across the floor, not along its normal: the two largest of the horizontal SVD
-        horizontal = np.linalg.svd((q - c)[:, [0, 2]], compute_uv=False) / np.sqrt(len(q))
-        tilted = horizontal[1] >= _MIN_SPREAD_M
-        n = vt[2] if tilted else np.array([0.0, 1.0, 0.0])
-        n = n if n[1] > 0 else -n
-        d = float(c @ n) if tilted else float(np.median(q[:, 1]))
+        n, how = _normal(q)
+        d = float(np.median(q @ n))
         r = p @ n - d
         sigma = 1.4826 * np.median(np.abs(r[keep] - np.median(r[keep])))
         new = np.abs(r - np.median(r[keep])) <= max(3.0 * sigma, 0.005)
         if new.sum() < 3 or (new == keep).all():
             break
         keep = new
-    return FloorPlane(n, d, points=int(keep.sum()), residual_m=float(sigma), tilt_fitted=bool(tilted))
+    return FloorPlane(n, d, points=int(keep.sum()), residual_m=float(sigma), tilt_fit=how)
 
 
 def contact_stretches(mask) -> list[tuple[int, int]]:
@@ -324,7 +344,7 @@ def find_floor(times, feet, heels=None, toes=None, ankle_height_m: float | None 
     slow by the loose thresholds), lowered by SOLE_POINT_HEIGHT_M. Without: the plane of the
     planted ankles lowered by ``ankle_height_m`` (default DEFAULT_ANKLE_HEIGHT_M: a prior, the
     floor is then as uncertain as a person's ankle height). A take whose planted samples lie along
-    a line (a person in place) gives a level plane (tilt_fitted False)."""
+    one horizontal line give its tilt along that line only, a spot (in place) a level plane (tilt_fit)."""
     t, kinds, speeds, levels, contacts, s = _detect(times, feet, heels, toes, settings)
     soles = [(p, v, levels[k]) for (k, p), v in zip(kinds, speeds) if k != "ankle"]
     if soles:
@@ -338,7 +358,7 @@ def find_floor(times, feet, heels=None, toes=None, ankle_height_m: float | None 
             raise ContactError(f"ankle_height_m: expected a non-negative height in metres, got {ankle_height_m!r}")
         source = "ankles"
     plane = fit_plane(pts)
-    return FloorPlane(plane.normal, plane.d - lift, source, plane.points, plane.residual_m, plane.tilt_fitted), contacts
+    return FloorPlane(plane.normal, plane.d - lift, source, plane.points, plane.residual_m, plane.tilt_fit), contacts
 
 
 def sole_contacts(times, points, height_m: float = 0.05, speed_m_s: float = 0.5,
