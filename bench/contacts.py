@@ -37,7 +37,6 @@ import argparse
 import datetime
 import itertools
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +47,7 @@ if str(ROOT) not in sys.path:
 
 from bench import results  # noqa: E402
 from bench.whole_body_clips import corrupt_keypoints  # noqa: E402
-from motion.body.contacts import (ContactSettings, FloorPlane, contact_scores, find_floor, foot_contacts,  # noqa: E402
+from motion.body.contacts import (ANKLE_SETTINGS, SOLE_SETTINGS, ContactSettings, FloorPlane, contact_scores, find_floor, foot_contacts,  # noqa: E402
                                   sole_contacts, HELD_OUT_CLIPS, TUNED_CLIPS)
 from motion.curves.outliers import detect_outliers  # noqa: E402
 from motion.curves.splines import fit_positions  # noqa: E402
@@ -187,14 +186,17 @@ def contact_rows():
 
 
 def section() -> str:
-    s = ContactSettings()
+    def said(s):
+        return (f"strict {s.speed_on_m_s} m/s and {s.height_on_m * 1000:.0f} mm, loose {s.speed_off_m_s} m/s and "
+                f"{s.height_off_m * 1000:.0f} mm, shortest contact {s.min_contact_s} s, gaps under {s.min_gap_s} s "
+                f"closed, speed over {s.speed_window_s} s")
+
     lines = [f"## {SECTION}", "",
              f"`python bench/contacts.py --write` ({datetime.date.today().isoformat()}; {results.machine()}). "
              "motion.body.contacts: foot contacts (issue #27) and the floor under the planted feet.",
-             f"Settings (ContactSettings) chosen on {', '.join(TUNED_CLIPS)} only (`--tune`: the grid of strict/loose "
-             f"speed and height, shortest contact and gap; mean F1 over its clean and noisy inputs): strict "
-             f"{s.speed_on_m_s} m/s and {s.height_on_m * 1000:.0f} mm, loose {s.speed_off_m_s} m/s and "
-             f"{s.height_off_m * 1000:.0f} mm, shortest contact {s.min_contact_s} s, gaps under {s.min_gap_s} s closed. "
+             f"Settings chosen on {', '.join(TUNED_CLIPS)} only (`--tune`: a grid of strict/loose speed and height, "
+             "shortest contact and gap, speed window; the best mean F1 over its clean and noisy inputs), one set per "
+             f"input: ANKLE_SETTINGS {said(ANKLE_SETTINGS)}; SOLE_SETTINGS (with heels and toes) {said(SOLE_SETTINGS)}. "
              f"Held out: {', '.join(HELD_OUT_CLIPS)}.",
              f"Truth: the renders' heel or toe sole vertex within {TRUTH_HEIGHT_M * 100:.0f} cm of the floor and slower "
              f"than {TRUTH_SPEED_M_S} m/s; the BVH clips' clean ankle within {TRUTH_HEIGHT_M * 100:.0f} cm of its planted "
@@ -221,13 +223,13 @@ def section() -> str:
               "- Ankles alone (all the pipeline's takes carry; contacts.csv is found from them) fall short of the "
               "0.95 target on the walk (0.86-0.90): from heel-off to toe-off the toe is still planted while the "
               "ankle rises and moves at 1-2 m/s, and no speed or height rule on the ankle sees that. With the heel "
-              "and toe points (MediaPipe 29-32) the walk reaches 0.92-0.96 and the held-out dance 0.96-0.98: the "
+              "and toe points (MediaPipe 29-32) the walk reaches 0.87-0.96 (0.955 clean) and the held-out dance 0.96-0.98: the "
               "dancer's left foot swivels on the floor at up to 0.8 m/s at the heel (not planted by the truth) while "
               "its ankle stays under 0.45 m/s, which the ankle alone takes for planted (precision 0.78).",
               "- The BVH clips' truth is the clean ankle's own rule, so those rows measure the noise's effect (none "
-              "to speak of: noisy = clean within 0.02) and the rule's misfit: 07_03's and the jog 16_36's stance "
-              "ankles roll faster than 0.5 m/s (the jog's truth is planted in 8 % of its frames), the jump 13_32 "
-              "and 16_15 reach 0.95-0.98.",
+              "to speak of: noisy = clean within 0.03) and the rule's misfit: 07_03's and the jog 16_36's stance "
+              "ankles roll faster than 0.5 m/s (the jog's truth is planted in 8 % of its frames); the Xia walk "
+              "0.94-0.95, 16_15 and the jump 13_32 0.95-0.98.",
               f"- The floor from the planted soles is within {FLOOR_TARGET_MM:.0f} mm on the walk (1-3 mm; the sole "
               "points' planted height, 22 mm, was measured there) and 13-14 mm on the held-out dance (its heel and "
               "toe vertices stand 30-37 mm up: the dancer is on her toes), tilt within 0.05° (walk) and 0.8° "
