@@ -225,8 +225,8 @@ def test_format_trc_writes_pose2sims_layout():
         "PathFileType\t4\t(X/Y/Z)\tx.trc",
         "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
         "2.0\t2.0\t2\t2\tm\t2.0\t0\t2",
-        "Frame#\tTime\tNose\t\t\tLEar\t\t",
-        "\t\tX1\tY1\tZ1\tX2\tY2\tZ2",
+        "Frame#\tTime\tNose\t\t\tLEar\t\t\t",
+        "\t\tX1\tY1\tZ1\tX2\tY2\tZ2\t",
         "1\t0.0\t0.0\t1.0\t2.0\t3.0\t4.0\t5.0",
         "2\t0.5\t6.0\t7.0\t8.0\t\t\t"]
     # A Z-up lab: Pose2Sim's turn to Y-up is X->Z, Y->X, Z->Y, so the world's (x, y, z) is the lab's (z, x, y).

@@ -51,11 +51,16 @@ def test_markers_trc_parses_by_pose2sims_rules():
     assert int(meta["NumMarkers"]) == len(KEYPOINTS) and meta["Units"] == "mm"
     markers = [m.strip() for m in header[3].split("\t")[2::3] if m.strip()]       # read_trc's rule
     assert markers == list(KEYPOINTS)
+    # trc_plot's and trc_mot_filter's: line 4 as a table header (empty cells named "Unnamed: i"),
+    # every third column from the third, the last one dropped
+    cells = [c or f"Unnamed: {i}" for i, c in enumerate(header[3].split("\t"))]
+    assert cells[2::3][:-1] == list(KEYPOINTS)
     columns = header[4].split("\t")                                                # the table's header row
     named = [c for c in columns[2:] if c]
     assert len(named) == 3 * len(markers) and named[:3] == ["X1", "Y1", "Z1"]
     rows = [r.split("\t") for r in lines[5:] if r.strip()]
-    assert len(rows) == len(t) and all(len(r) == len(columns) for r in rows)
+    # the data rows fill the named columns (the header's one trailing empty column is dropped as unnamed)
+    assert len(rows) == len(t) and all(len(r) == 2 + len(named) for r in rows)
     assert [int(r[0]) for r in rows] == list(range(1, len(t) + 1))
     assert np.allclose([float(r[1]) for r in rows], t)
     # millimetres, Y up: the head's Y column is its height

@@ -306,8 +306,10 @@ def format_trc(times, names, positions, units: str = "m", up: str = "Y", file_na
     lines = [f"PathFileType\t4\t(X/Y/Z)\t{file_name}",
              "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
              "\t".join(map(str, [rate, rate, n, m, units, rate, 0, n])),
-             "Frame#\tTime\t" + "\t\t\t".join(names) + "\t\t",
-             "\t\t" + "\t".join(f"X{i + 1}\tY{i + 1}\tZ{i + 1}" for i in range(m))]
+             # the trailing tabs as make_trc writes them: Pose2Sim's utilities (trc_plot, trc_mot_filter)
+             # take line 4's every third cell from the third and drop the last, an empty one
+             "Frame#\tTime\t" + "\t\t\t".join(names) + "\t\t\t",
+             "\t\t" + "\t".join(f"X{i + 1}\tY{i + 1}\tZ{i + 1}" for i in range(m)) + "\t"]
     for k in range(n):
         cells = ["" if not np.isfinite(v) else repr(float(v)) for v in pos[k].ravel()]
         lines.append("\t".join([str(k + 1), repr(float(times[k]))] + cells))
