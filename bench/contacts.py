@@ -167,6 +167,45 @@ def floor_rows(clip: str):
     return rows
 
 
+# MediaPipe's ankle, heel and foot-index landmarks (27-32: left, right alternate).
+MP_FOOT = (27, 28, 29, 30, 31, 32)
+VIEW_SETS = {"cam1-cam4": ("cam1", "cam2", "cam3", "cam4"), "cam1+cam2": ("cam1", "cam2")}
+
+
+def mediapipe_points(clip: str, views) -> dict:
+    """MediaPipe's foot landmarks of the render (its mediapipe/camK.npy) triangulated with the true
+    cameras (motion.capture.multiview, views off by more than 15 px dropped; no left/right swap
+    undone), then the outlier and spline stages: {"ankle", "heel", "toe"}: (N, 2, 3)."""
+    from motion.capture.multiview import load_camera_group
+
+    root = DATA / "render" / clip
+    group = load_camera_group(root / "calib.yaml").subset(list(views))
+    lm = np.stack([np.load(root / "mediapipe" / f"{v}.npy") for v in views])[:, :, list(MP_FOOT)]
+    tri = group.triangulate(lm[..., :2], lm[..., 3], max_reprojection_px=15.0)
+    times = np.genfromtxt(root / "truth_joints.csv", delimiter=",", names=True)["time"]
+    pts = np.where(tri.valid[..., None], tri.points, np.nan)
+    valid = tri.valid & ~detect_outliers(times, pts, tri.valid)
+    fitted, ok = fit_positions(times, np.where(valid[..., None], pts, np.nan), valid, times)
+    fitted[~ok] = np.nan
+    return {"ankle": fitted[:, 0:2], "heel": fitted[:, 2:4], "toe": fitted[:, 4:6]}
+
+
+def mediapipe_rows():
+    rows = []
+    for clip in ("walk", "dance"):
+        times, pts = render_points(clip)
+        truth = render_truth(times, pts)
+        for label, views in VIEW_SETS.items():
+            p = mediapipe_points(clip, views)
+            for kinds in (("ankle",), ("ankle", "heel", "toe")):
+                sc = contact_scores(detect(times, p, kinds, None).planted, truth)
+                floor, _ = find_floor(times, p["ankle"], p["heel"] if "heel" in kinds else None,
+                                      p["toe"] if "toe" in kinds else None)
+                err = floor_error_mm(floor, FloorPlane.level(), pts["ankle"], truth)
+                rows.append((f"render/{clip}", label, "+".join(kinds), sc, err, floor.tilt_deg))
+    return rows
+
+
 def contact_rows():
     rows = []
     for clip in ("walk", "dance"):
@@ -208,6 +247,16 @@ def section() -> str:
         tag = " (tuning)" if clip in TUNED_CLIPS else ""
         lines.append(f"| {clip}{tag} | {kinds} | {label} | {sc['precision']:.3f} | {sc['recall']:.3f} | "
                      f"**{sc['f1']:.3f}** | {100 * share:.0f} % |")
+    lines += ["", "### A real detector: MediaPipe's landmarks of the renders", "",
+              "MediaPipe's ankle, heel and foot-index landmarks (mediapipe/camK.npy) triangulated with the true "
+              "cameras (views off by more than 15 px dropped, no left/right swap undone), then the outlier and "
+              "spline stages; contacts F1 against the same truth, the floor's error against the true floor "
+              "(Y = 0) over the planted feet's places.", "",
+              "| clip | views | points | precision | recall | F1 | floor error mm | tilt ° |", "|---|---|---|---|---|---|---|---|"]
+    for clip, views, kinds, sc, err, tilt in mediapipe_rows():
+        tag = " (tuning)" if clip in TUNED_CLIPS else ""
+        lines.append(f"| {clip}{tag} | {views} | {kinds} | {sc['precision']:.3f} | {sc['recall']:.3f} | "
+                     f"**{sc['f1']:.3f}** | {err:.0f} | {tilt:.2f} |")
     lines += ["", f"### The floor: the take raised {RAISE_M * 1000:.0f} mm and tilted {TILT_DEG}° (target within "
               f"{FLOOR_TARGET_MM:.0f} mm)", "",
               "Error: the largest distance between the found plane and the true one over the planted feet's places "
@@ -236,7 +285,12 @@ def section() -> str:
               "(dance). From the ankles alone it is off by the person's ankle height against the prior's 0.08 m: "
               "44 mm (walk: the render's ankle joint is 0.12 m above the sole) and 64 mm (dance). The scaler's "
               "`floor: feet` therefore stays an option (the default keeps the calibration's floor) until the "
-              "heels and toes are triangulated with the other keypoints."]
+              "heels and toes are triangulated with the other keypoints.",
+              "- A real detector: on MediaPipe's landmarks of the renders contacts reach 0.86-0.89 F1 from four "
+              "views and 0.76-0.83 from the pair cam1+cam2 (the pipeline's case), its heel and foot-index adding "
+              "little (they are 25-36 mm from the sole vertices the settings and SOLE_POINT_HEIGHT_M were chosen "
+              "on); the floor from its soles is 25-53 mm off (ankles: 42-95 mm), and the dancer in place gives "
+              "tilts of 2.5-12° from its scatter. The 0.95 target is met only with exact sole points."]
     return "\n".join(lines) + "\n"
 
 
