@@ -312,7 +312,10 @@ def test_limit_filter_to_csv_sink_writes_what_it_receives(clip, tmp_path):
     assert lines[8].split(",")[1] == "missing" and lines[9].split(",")[1:] == ["ok"] * 5
     import json
     s = json.loads((out / "summary.json").read_text())
+    contacts = s.pop("contacts")       # each foot's planted frames, as contacts.csv has them (issue #27)
+    planted = [[c == "1" for c in r.split(",")[1:]] for r in (out / "contacts.csv").read_text().splitlines()[1:]]
+    assert [contacts[f]["planted_frames"] for f in ("LeftFoot", "RightFoot")] == np.sum(planted, axis=0).tolist()
     assert s == {"frames_in": n, "frames_out": n, "scale": 0.97, "missing": 1,
                  "rejected": {"outlier": 1, "length": 1, "joint_limit": 1}, "clamped": 0, "character": ch.to_dict(),
-                 "actor": None, "noise_m": None, "retarget": None, "heading_deg": None, "actor_fields": None,
-                 "faults": []}
+                 "actor": None, "noise_m": None, "retarget": None, "heading_deg": None, "floor": None,
+                 "actor_fields": None, "faults": []}
