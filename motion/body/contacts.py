@@ -5,7 +5,8 @@ Pure functions over a take's positions (world frame, metres, +Y up; NaN where un
 
 - ``foot_contacts``: per foot (left, right) and frame, planted or not. A foot's points are its ankle
   (the conventions' LeftFoot/RightFoot) and, where the input has them, its heel and toe (the
-  conventions' LeftHeel/LeftToe..., MediaPipe 29-32). A point is *down* where it is low (its height
+  conventions' LeftHeel/LeftToe..., MediaPipe 29-32; where they are seen the ankle is not used: they
+  are what touches the floor). A point is *down* where it is low (its height
   above the plane its own planted samples lie on) and slow (its speed over ``speed_window_s``).
   Two thresholds each (hysteresis): a stretch of frames in which some point of the foot is down by
   the loose thresholds is a contact when at least one of its frames is down by the strict ones;
@@ -15,11 +16,12 @@ Pure functions over a take's positions (world frame, metres, +Y up; NaN where un
 - ``find_floor``: the plane of the planted soles over the take: heel and toe samples in contact
   lowered by ``SOLE_POINT_HEIGHT_M`` where the take has them, else the planted ankles lowered by the
   ankle's height above the sole. Returns its offset (height at the world origin) and tilt, and
-  ``FloorPlane.level`` moves a take so that the floor is Y = 0.
+  ``FloorPlane.leveled`` moves a take so that the floor is Y = 0.
 - ``sole_contacts``: the plain rule the benchmark's truth uses (a sole point within a height of the
   floor and slower than a speed, no hysteresis), and ``contact_scores`` (precision, recall, F1).
 
-Settings were chosen on the walk render's truth and are reported on the dance render and the BVH
+Settings (ANKLE_SETTINGS for ankles only, SOLE_SETTINGS with heels or toes) were chosen on the walk
+render's truth and are reported on the dance render, MediaPipe's landmarks of both and the BVH
 clips (bench/contacts.py, bench/RESULTS.md "Foot contacts and the floor").
 """
 from __future__ import annotations
@@ -30,7 +32,7 @@ import numpy as np
 
 __all__ = ["ContactError", "ContactSettings", "FloorPlane", "Contacts", "FEET", "FOOT_POINTS", "point_speed",
            "foot_contacts", "find_floor", "fit_plane", "sole_contacts", "contact_scores", "contact_stretches",
-           "SOLE_POINT_HEIGHT_M", "ANKLE_SETTINGS", "SOLE_SETTINGS", "TUNED_CLIPS", "HELD_OUT_CLIPS"]
+           "SOLE_POINT_HEIGHT_M", "DEFAULT_ANKLE_HEIGHT_M", "ANKLE_SETTINGS", "SOLE_SETTINGS", "TUNED_CLIPS", "HELD_OUT_CLIPS"]
 
 FEET = ("Left", "Right")
 # The conventions' names of each foot's points: ankle, heel, toe.
