@@ -161,8 +161,8 @@ def test_the_sink_writes_contacts_and_markers_that_agree_with_its_other_files(po
 
 def test_the_scaler_puts_the_floor_under_the_planted_feet(mocap_clips, tmp_path):
     """16_15 with its floor raised 10 cm and tilted 2°: `--set scaler.floor=feet` finds that plane
-    (said in summary.json) and the planted ankles stand their height above Y = 0 again; the default
-    keeps the calibration's floor."""
+    (said in summary.json; live from the warm-up) and the planted ankles stand their height above
+    Y = 0 again; the default keeps the calibration's floor."""
     from motion.formats.bvh import clip_effector_tracks, parse_bvh
     from motion.formats.tables import format_positions_csv
     from tests.test_positions_graph import launch
@@ -176,6 +176,9 @@ def test_the_scaler_puts_the_floor_under_the_planted_feet(mocap_clips, tmp_path)
     base, _ = find_floor(tracks.times, tracks.positions[:, 3:5])      # the untouched clip's (its own floor)
     runs = {"feet": launch("positions.yaml", csv_path, tmp_path / "feet", None, "scaler.floor=feet"),
             "calibration": launch("positions.yaml", csv_path, tmp_path / "calibration", None)}
+    # live: the floor from the warm-up's 2 s, then held
+    live = json.loads((launch("positions_live.yaml", csv_path, tmp_path / "live", None, "scaler.floor=feet")
+                       / "summary.json").read_text())["floor"]
     heights = {}
     for name, out in runs.items():
         summary = json.loads((out / "summary.json").read_text())
@@ -191,6 +194,8 @@ def test_the_scaler_puts_the_floor_under_the_planted_feet(mocap_clips, tmp_path)
             assert floor["offset_m"] == pytest.approx(base.offset_m + 0.10, abs=0.005)
             assert abs(base.offset_m) < 0.02        # the clip's planted ankle against the default 0.08 m
             assert floor["tilt_deg"] == pytest.approx(2.0, abs=0.3)
+            assert live["from"] == "feet" and live["offset_m"] == pytest.approx(floor["offset_m"], abs=0.015)
+            assert live["tilt_deg"] == pytest.approx(2.0, abs=0.6)
         else:
             assert summary["floor"] == {"from": "calibration"}
     assert np.median(heights["feet"]) == pytest.approx(0.08, abs=0.015)
