@@ -4,8 +4,10 @@
         [--out sync.json] [--max-offset 2] [--frames N]
 
 MediaPipe finds the person's keypoints in every video (tools.calibrate.detect_tracks, the path
-`tools.calibrate refine` uses), and motion.capture.sync.offset_between finds the offset at which
-the two views' keypoints fit one epipolar geometry. It prints each offset (seconds and the
+`tools.calibrate refine` uses), and motion.capture.sync.offsets_of_take finds the offsets at which
+every two views' keypoints fit one epipolar geometry, all pairs solved together to a fraction of
+a frame (videos of different frame rates too). A motion that repeats (a walk: a stride later fits
+about as well) is said, with the other offsets, and the one pairing the most frames taken. It prints each offset (seconds and the
 reference's frames) and its confidence, and writes
 
     {"reference": "cam01", "offsets_s": {"cam02": x}, "confidence": {"cam02": c}, "videos": {...}}
@@ -51,7 +53,7 @@ MIN_CONFIDENCE = 0.1
 
 def run(args) -> int:
     from media.recordings import video_rate
-    from motion.capture.sync import SyncError, format_sync, offset_between
+    from motion.capture.sync import SyncError, format_sync, offsets_of_take, usable_keypoints
 
     videos = parse_videos(args.video)
     if len(videos) < 2:
@@ -65,24 +67,38 @@ def run(args) -> int:
     tracks = detect_tracks(videos, args.frames, args.min_visibility)
     names = list(videos)
     ref = names[0]
-    offsets, confidence = {}, {}
+    try:
+        kps = [usable_keypoints(tracks[n].keypoints_px, tracks[n].keypoints_conf, f"{n} ({videos[n]})",
+                                args.min_visibility) for n in names]
+        take = offsets_of_take(kps, [rates[n] for n in names], names, max_offset_s=args.max_offset)
+    except SyncError as exc:
+        raise ToolError(str(exc)) from None
     for name in names[1:]:
-        a, b = tracks[ref], tracks[name]
-        try:
-            est = offset_between(a.keypoints_px, a.keypoints_conf, rates[ref], b.keypoints_px, b.keypoints_conf,
-                                 rates[name], (f"{ref} ({videos[ref]})", f"{name} ({videos[name]})"),
-                                 max_offset_s=args.max_offset, min_confidence=args.min_visibility)
-        except SyncError as exc:
-            raise ToolError(str(exc)) from None
-        print(f"{name}: offset {est.offset_s:+.4f} s ({est.offset_s * rates[ref]:+.2f} frames of {ref}), "
-              f"confidence {est.confidence:.2f}, epipolar error {est.error_px:.1f} px over {est.overlap_s:.2f} s")
-        if est.confidence < args.min_confidence:
+        off = take.offsets_s[name]
+        est = take.pairs.get((ref, name))
+        fit = (f", epipolar error {est.error_px:.1f} px over {est.overlap_s:.2f} s with {ref}" if est is not None
+               else f" (through the other cameras: {ref} and {name} never see the person together)")
+        print(f"{name}: offset {off:+.4f} s ({off * rates[ref]:+.2f} frames of {ref}), "
+              f"confidence {take.confidence[name]:.2f}{fit}")
+        if name in take.ambiguous:
+            alts = ", ".join(f"{a:+.3f} s ({px:.1f} px over {ov:.2f} s)" for a, px, ov in
+                             zip(est.alternatives_s, est.alternatives_px, est.alternatives_overlap_s))
+            print(f"{name}: the motion repeats: {alts} fit nearly as well; taken the one that pairs "
+                  f"the most frames (the cameras started and stopped closest together). If they were started "
+                  f"further apart than that, the right offset may be one of the others")
+        if take.confidence[name] < args.min_confidence:
             raise ToolError(f"{videos[name]}: no offset within ±{args.max_offset:g} s fits {videos[ref]} clearly better "
-                            f"than the others (confidence {est.confidence:.2f} < {args.min_confidence:g}): the videos "
-                            "may show different scenes or moments, or the person barely moves")
-        offsets[name], confidence[name] = est.offset_s, est.confidence
+                            f"than the others (confidence {take.confidence[name]:.2f} < {args.min_confidence:g}): the "
+                            "videos may show different scenes or moments, or the person barely moves")
+    if len(names) > 2:
+        worst = max(take.residual_frames.items(), key=lambda kv: abs(kv[1]), default=None)
+        if worst is not None:
+            print(f"pairs: {len(take.residual_frames)} solved together; the largest disagreement with the joint "
+                  f"offsets {worst[1]:+.2f} frames ({worst[0][0]} + {worst[0][1]})")
+    for (a, b), why in take.dropped.items():
+        print(f"pair {a} + {b} not used: {why}")
     if args.out:
-        Path(args.out).write_text(format_sync(ref, offsets, confidence, videos))
+        Path(args.out).write_text(format_sync(ref, {n: take.offsets_s[n] for n in names[1:]}, take.confidence, videos))
         print(f"wrote {args.out}")
     return 0
 

@@ -46,6 +46,22 @@ RANSAC_PX = 8.0
 # The first scan fits each lag its own geometry, on every COARSE_STEP-th lag and at most
 # COARSE_POINTS correspondences (RANSAC is the cost); the later scans hold one geometry fixed.
 COARSE_STEP, COARSE_POINTS = 2, 600
+# A pair whose keypoints fit worse than this times their own best at the offset the other pairs
+# imply is left out of the joint solution (its own offset disagrees: a wrong candidate, a mistake).
+JOINT_MISFIT = 2.0
+# Rounds of the sub-frame refinement (refine_subframe; it settles in 2-3 on the renders).
+SUBFRAME_ITERATIONS = 6
+# A local minimum of the own-geometry cost is a candidate offset when its depth below the curve's
+# median is at least CANDIDATE_DEPTH of the deepest one's and its cost at most CANDIDATE_RATIO
+# times the least. A person walking a circle a stride later is the same picture seen by a camera
+# turned about the circle's centre: the stride's offsets fit one (other) epipolar geometry as well
+# as the true one (the walk render: the true offsets' errors 1.5-2.0 px, a stride away 1.1-2.1 px,
+# up to 1.63 times better), and so fit any number of cameras. Nothing in the keypoints tells them
+# apart; of the candidates the one pairing more than OVERLAP_MARGIN times the best fit's frames is
+# taken (the cameras started and stopped closer together) and the others are reported. Chosen on
+# the walk render; on the dance the nearest other minima are 1.5-1.9 times the true one's, with
+# 40 % fewer frames; on the demo's noisy 100 frames of bowing, 2.4 times.
+CANDIDATE_DEPTH, CANDIDATE_RATIO, OVERLAP_MARGIN = 0.5, 1.8, 1.1
 # The confidence compares the fit within this of the offset with the best one beyond it.
 CONFIDENCE_WINDOW_S = 0.15
 
@@ -59,6 +75,12 @@ class SyncEstimate(NamedTuple):
     confidence: float        # 0..1
     error_px: float          # median epipolar (Sampson) distance at the best whole-frame lag
     overlap_s: float         # the common stretch at that lag
+    # Other offsets that fit nearly as well (a periodic motion: a step or stride later), with their
+    # epipolar errors (px) and common stretches (s); empty when the offset stands alone.
+    alternatives_s: tuple = ()
+    alternatives_px: tuple = ()
+    alternatives_overlap_s: tuple = ()
+    variance_s2: float = float("inf")   # the sub-frame offset's variance (refine_subframe): a weight
 
 
 def torso_length_px(keypoints_px: np.ndarray) -> float:
@@ -155,6 +177,96 @@ def epipolar_cost(a_kp: np.ndarray, fps_a: float, b_kp: np.ndarray, fps_b: float
     return float(np.median(_sampson_px(F, x1, x2))), frames
 
 
+def _extrapolated_pairs(a_kp, fps_a, b_kp, fps_b, offset_s):
+    """a's keypoints with b's at a's frame times + offset: b's nearest frame moved along its
+    keypoints' velocity (central difference, px/s) by the time left to the target. No two frames
+    are averaged, so the keypoints' noise does not depend on the offset's fraction of a frame (a
+    linear interpolation halves its variance at half a frame, and the cost's minimum is drawn
+    there). Returns (x_a (N, 2), x_b (N, 2), b's velocity (N, 2) px/s)."""
+    target = np.arange(len(a_kp)) / fps_a + offset_s
+    j = np.rint(target * fps_b).astype(int)
+    inside = (j >= 1) & (j <= len(b_kp) - 2)
+    jc = np.clip(j, 1, max(len(b_kp) - 2, 1))
+    v = (b_kp[np.minimum(jc + 1, len(b_kp) - 1)] - b_kp[jc - 1]) * (fps_b / 2.0)
+    xb = b_kp[jc] + (target - jc / fps_b)[:, None, None] * v
+    ok = inside[:, None] & np.isfinite(a_kp).all(-1) & np.isfinite(xb).all(-1)
+    return a_kp[ok], xb[ok], v[ok]
+
+
+def _offset_step(F, x1, x2, v2) -> tuple[float, float]:
+    """The change of b's time that best zeroes the Sampson-scaled epipolar residuals of x1 <-> x2
+    under F, b's points moving at v2 (linearised), and its information (sum of squared slopes over
+    the residuals' variance); the pairs off the geometry by more than RANSAC_PX are left out."""
+    h1, h2 = np.c_[x1, np.ones(len(x1))], np.c_[x2, np.ones(len(x2))]
+    Fx1, Ftx2 = h1 @ F.T, h2 @ F
+    den = np.sqrt(np.maximum(Fx1[:, 0] ** 2 + Fx1[:, 1] ** 2 + Ftx2[:, 0] ** 2 + Ftx2[:, 1] ** 2, 1e-12))
+    r, g = np.sum(h2 * Fx1, axis=1) / den, np.sum(v2 * Fx1[:, :2], axis=1) / den
+    keep = np.abs(r) <= RANSAC_PX
+    slope = float(np.sum(g[keep] ** 2))
+    if not slope > 0:
+        return 0.0, 0.0
+    step = -float(np.sum(r[keep] * g[keep])) / slope
+    var_r = float(np.mean((r[keep] + step * g[keep]) ** 2))
+    return step, slope / max(var_r, 1e-9)
+
+
+def refine_subframe(a_kp, fps_a, b_kp, fps_b, offset_s: float, F: np.ndarray,
+                    iterations: int = SUBFRAME_ITERATIONS) -> tuple[float, float]:
+    """The offset to a fraction of a frame: from `offset_s` (within about a frame) and the geometry
+    F fitted there, each camera's keypoints moved to the other's frame times along their velocity
+    (_extrapolated_pairs), the offset moved by the least-squares step that zeroes the epipolar
+    residuals (_offset_step) and F refitted to the moved pairs, `iterations` times. Both ways
+    (b moved to a's frames, a to b's) and their steps averaged by their information, so the
+    camera with the higher rate, whose moves are the shorter, counts most. Returns (offset s, its
+    variance s^2 from the residuals' scatter: a weight, not an error bar; inf when no step could
+    be taken)."""
+    Ft, variance = F.T, float("inf")
+    for _ in range(iterations):
+        steps = []
+        for (p, fp, q, fq, G, sign) in ((a_kp, fps_a, b_kp, fps_b, F, 1.0), (b_kp, fps_b, a_kp, fps_a, Ft, -1.0)):
+            x1, x2, v2 = _extrapolated_pairs(p, fp, q, fq, sign * offset_s)
+            if len(x1) < 15:
+                continue
+            d, info = _offset_step(G, x1, x2, v2)
+            steps.append((sign * d, info))
+        if not steps or sum(i for _, i in steps) <= 0:
+            break
+        offset_s += sum(d * i for d, i in steps) / sum(i for _, i in steps)
+        variance = 1.0 / sum(i for _, i in steps)
+        x1, x2, _ = _extrapolated_pairs(a_kp, fps_a, b_kp, fps_b, offset_s)
+        keep = _sampson_px(F, x1, x2) <= RANSAC_PX
+        if keep.sum() >= 15:
+            F2, _ = cv2.findFundamentalMat(x1[keep], x2[keep], cv2.FM_8POINT)
+            if F2 is not None and F2.shape == (3, 3):
+                F, Ft = F2, F2.T
+    return float(offset_s), variance
+
+
+def _local_minima(cost: np.ndarray) -> np.ndarray:
+    """Indices of the finite local minima of a cost curve (NaN neighbours count as higher)."""
+    c = np.where(np.isfinite(cost), cost, np.inf)
+    left, right = np.r_[np.inf, c[:-1]], np.r_[c[1:], np.inf]
+    return np.nonzero(np.isfinite(c) & (c <= left) & (c <= right))[0]
+
+
+def _candidates(lags, own_fit, frames):
+    """The lags that fit their own geometry nearly as well as the best one (CANDIDATE_DEPTH,
+    CANDIDATE_RATIO), one per stretch of CONFIDENCE_WINDOW_S (the best fit of it); the chosen one
+    first: the best fit, unless another pairs more than OVERLAP_MARGIN times its frames (then the
+    one pairing the most frames), the others after it by fit."""
+    finite = own_fit[np.isfinite(own_fit)]
+    typical, best = float(np.median(finite)), float(finite.min())
+    deep = [int(i) for i in _local_minima(own_fit)
+            if typical - own_fit[i] >= CANDIDATE_DEPTH * (typical - best) and own_fit[i] <= CANDIDATE_RATIO * best]
+    kept = []
+    for i in sorted(deep, key=lambda i: own_fit[i]):
+        if all(abs(lags[i] - lags[k]) > CONFIDENCE_WINDOW_S for k in kept):
+            kept.append(i)
+    most = max(kept, key=lambda i: (frames[i], -own_fit[i]))
+    chosen = kept[0] if frames[kept[0]] * OVERLAP_MARGIN >= frames[most] else most
+    return [chosen] + [i for i in kept if i != chosen]
+
+
 def estimate_offset(a_kp: np.ndarray, fps_a: float, b_kp: np.ndarray, fps_b: float, max_offset_s: float = 2.0,
                     min_overlap_s: float = 0.5, names=("a", "b")) -> SyncEstimate:
     """The offset of b against a from two views' keypoints (T, K, 2), NaN where missing; see the module."""
@@ -174,69 +286,168 @@ def estimate_offset(a_kp: np.ndarray, fps_a: float, b_kp: np.ndarray, fps_b: flo
     n = int(np.floor(max_offset_s / step + 1e-9))
     lags = np.arange(-n, n + 1) * step
 
-    def scan(F=None, every=1):
+    def scan(F=None, where=slice(None)):
         cost, frames = np.full(len(lags), np.nan), np.zeros(len(lags), int)
-        for i in range(0, len(lags), every):
+        for i in np.arange(len(lags))[where]:
             cost[i], frames[i] = epipolar_cost(a_kp, fps_a, b_kp, fps_b, lags[i], min_frames, F)
         return cost, frames
 
-    # 1. Each lag its own epipolar geometry: the one the two views share fits best at the true lag.
-    cost, frames = scan(every=COARSE_STEP)
-    own_fit = cost.copy()
-    if not np.isfinite(cost).any():
+    # 1. Each lag its own epipolar geometry: the one the two views share fits best at the true lag,
+    # and so may others (a periodic motion: see CANDIDATE_DEPTH).
+    own_fit, frames = scan()
+    if not np.isfinite(own_fit).any():
         raise SyncError(f"{names[0]} and {names[1]} share no stretch of {min_overlap_s:g} s with the person seen in "
                         f"both within ±{max_offset_s:g} s")
-    # 2. The cameras do not move: the best lag's geometry held fixed, every lag again (a sharper
-    # minimum: a lag's own fit absorbs part of a wrong pairing), twice.
+    cands = _candidates(lags, own_fit, frames)
+    chosen = cands[0]
+    # 2. The cameras do not move: the chosen lag's geometry held fixed, the lags about it again (a
+    # sharper minimum: a lag's own fit absorbs part of a wrong pairing), twice.
+    near_chosen = np.abs(lags - lags[chosen]) <= CONFIDENCE_WINDOW_S
+    best = chosen
     for _ in range(REFITS):
-        best = int(np.nanargmin(cost))
         b_at, ok, _ = _pairs(a_kp, fps_a, b_kp, fps_b, lags[best])
         F = _fit_fundamental(a_kp[ok], b_at[ok])
-        cost, frames = scan(F)
-    best = int(np.nanargmin(cost))
-    # 3. Sub-frame: the fixed geometry's cost on a fine grid about the best lag, then a parabola.
-    fine = lags[best] + np.linspace(-1.0, 1.0, 21) * step
-    fc = np.array([epipolar_cost(a_kp, fps_a, b_kp, fps_b, x, min_frames, F)[0] for x in fine])
-    offset = float(lags[best])
-    if np.isfinite(fc).sum() >= 3:
-        j = int(np.nanargmin(fc))
-        offset = float(fine[j])
-        if 0 < j < len(fine) - 1 and np.isfinite(fc[j - 1:j + 2]).all():
-            c0, c1, c2 = fc[j - 1:j + 2]
-            den = c0 - 2 * c1 + c2
-            if den > 0:
-                offset += float(np.clip(0.5 * (c0 - c2) / den, -0.5, 0.5)) * (fine[1] - fine[0])
+        cost, _ = scan(F, near_chosen)
+        best = int(np.nanargmin(cost))
+    # 3. Sub-frame: the offset and the geometry refined together from every frame's epipolar
+    # residuals and the keypoints' speeds (_refine_subframe).
+    offset, variance = refine_subframe(a_kp, fps_a, b_kp, fps_b, float(lags[best]), F)
     # Confidence: how much better the lags about the offset fit their own geometry than any lag
-    # farther away does (a second good fit elsewhere: the estimate may be that one's).
+    # farther away from it and from the other candidates does (a second good fit elsewhere, not
+    # explained as the motion repeating: the estimate may be that one's).
+    others = [float(lags[i]) for i in cands[1:]]
     near = np.abs(lags - offset) <= CONFIDENCE_WINDOW_S
+    away = ~near
+    for x in others:
+        away &= np.abs(lags - x) > CONFIDENCE_WINDOW_S
     here = np.nanmin(own_fit[near]) if np.isfinite(own_fit[near]).any() else np.nan
-    elsewhere = np.nanmin(own_fit[~near]) if np.isfinite(own_fit[~near]).any() else np.nan
+    elsewhere = np.nanmin(own_fit[away]) if np.isfinite(own_fit[away]).any() else np.nan
     confidence = float(np.clip(1.0 - here / elsewhere, 0.0, 1.0)) if np.isfinite(here) and np.isfinite(elsewhere) else 0.0
-    return SyncEstimate(offset_s=offset, confidence=confidence, error_px=float(cost[best]),
-                        overlap_s=frames[best] / fps_a)
+    return SyncEstimate(offset_s=offset, confidence=confidence, error_px=float(own_fit[chosen]),
+                        overlap_s=frames[chosen] / fps_a, alternatives_s=tuple(others),
+                        alternatives_px=tuple(float(own_fit[i]) for i in cands[1:]),
+                        alternatives_overlap_s=tuple(frames[i] / fps_a for i in cands[1:]), variance_s2=variance)
+
+
+def usable_keypoints(px, conf, name: str, min_confidence: float = 0.5, min_motion: float = 0.05) -> np.ndarray:
+    """A camera's keypoints (T, K, 2), NaN below `min_confidence`; SyncError for a camera with no
+    person and a person who stands still (motion_extent below `min_motion` torso lengths)."""
+    px, conf = np.asarray(px, np.float64), np.nan_to_num(np.asarray(conf, np.float64))
+    if px.ndim != 3 or px.shape[-1] != 2 or conf.shape != px.shape[:2]:
+        raise ValueError(f"{name}: expected keypoints (T, K, 2) and confidences (T, K), got {px.shape}, {conf.shape}")
+    kp = np.where((conf >= min_confidence)[..., None], px, np.nan)
+    if not np.isfinite(torso_length_px(kp)):
+        raise SyncError(f"{name}: no person found (shoulders and hips never detected together in its "
+                        f"{len(kp)} frames)")
+    ext = motion_extent(px, conf, min_confidence)
+    if ext < min_motion:
+        raise SyncError(f"{name}: the person barely moves (keypoints spread {ext:.3f} torso lengths, "
+                        f"< {min_motion:g}): no motion to synchronise on")
+    return kp
 
 
 def offset_between(a_px, a_conf, fps_a: float, b_px, b_conf, fps_b: float, names=("a", "b"),
                    max_offset_s: float = 2.0, min_overlap_s: float = 0.5, min_confidence: float = 0.5,
                    min_motion: float = 0.05) -> SyncEstimate:
     """`estimate_offset` from two cameras' keypoints (T, K, 2) and confidences (T, K), refusing a
-    camera with no person and a person who stands still in either view (motion_extent below
-    `min_motion` torso lengths)."""
-    kps = []
-    for px, conf, name in ((a_px, a_conf, names[0]), (b_px, b_conf, names[1])):
-        px, conf = np.asarray(px, np.float64), np.nan_to_num(np.asarray(conf, np.float64))
-        if px.ndim != 3 or px.shape[-1] != 2 or conf.shape != px.shape[:2]:
-            raise ValueError(f"{name}: expected keypoints (T, K, 2) and confidences (T, K), got {px.shape}, {conf.shape}")
-        kp = np.where((conf >= min_confidence)[..., None], px, np.nan)
-        if not np.isfinite(torso_length_px(kp)):
-            raise SyncError(f"{name}: no person found (shoulders and hips never detected together in its "
-                            f"{len(kp)} frames)")
-        ext = motion_extent(px, conf, min_confidence)
-        if ext < min_motion:
-            raise SyncError(f"{name}: the person barely moves (keypoints spread {ext:.3f} torso lengths, "
-                            f"< {min_motion:g}): no motion to synchronise on")
-        kps.append(kp)
+    camera with no person and a person who stands still in either view (usable_keypoints)."""
+    kps = [usable_keypoints(px, conf, name, min_confidence, min_motion)
+           for px, conf, name in ((a_px, a_conf, names[0]), (b_px, b_conf, names[1]))]
     return estimate_offset(kps[0], fps_a, kps[1], fps_b, max_offset_s, min_overlap_s, names)
+
+
+class TakeSync(NamedTuple):
+    """Every camera's offset against the first (event time in it minus in the first, s)."""
+    offsets_s: dict           # {camera: s}, the reference's 0
+    confidence: dict          # {camera: 0..1}: its pair with the reference's, else the weakest on its path
+    pairs: dict               # {(a, b): SyncEstimate} of every pair that could be estimated
+    residual_frames: dict     # {(a, b): the pair's refined offset minus the joint one's, in a's frames}
+    ambiguous: dict           # {camera: other offsets (s) that fit about as well (periodic motion)}
+    dropped: dict             # {(a, b): why the pair is not in the joint solution}
+
+
+def offsets_of_take(kps, rates, names, max_offset_s: float = 2.0, min_overlap_s: float = 0.5) -> TakeSync:
+    """The offsets of any number of cameras from their usable keypoints (usable_keypoints) and rates.
+
+    Every pair of cameras is estimated (estimate_offset; a pair that shares too little is left
+    out). The cameras are joined to the first along the most confident pairs (a camera that never
+    sees the person at the same time as the reference is reached through the others), then every
+    pair's offset is refined again from the offset so implied (refine_subframe: a periodic motion's
+    other candidates are thereby ruled out consistently over all pairs) and the offsets solved
+    together by weighted least squares over all pairs (each weighted by the inverse of its
+    variance). A pair whose own fit at the joint offset is far off its best (more than
+    JOINT_MISFIT times its error) is dropped and named."""
+    n = len(names)
+    if n < 2:
+        raise ValueError(f"give 2 or more cameras, got {n}")
+    pairs, failed = {}, {}
+    for i in range(n):
+        for j in range(i + 1, n):
+            try:
+                pairs[(i, j)] = estimate_offset(kps[i], rates[i], kps[j], rates[j], max_offset_s, min_overlap_s,
+                                                (names[i], names[j]))
+            except SyncError as e:
+                failed[(i, j)] = str(e)
+    # The most confident pairs join the cameras to the reference (Prim's tree from camera 0).
+    offset, conf, joined = {0: 0.0}, {0: 1.0}, {0}
+    while len(joined) < n:
+        edges = [(est.confidence, i, j) for (i, j), est in pairs.items() if (i in joined) != (j in joined)]
+        if not edges:
+            lost = [names[k] for k in range(n) if k not in joined]
+            why = "; ".join(failed.get((0, k), failed.get((k, 0), "")) for k in range(n) if k not in joined)
+            raise SyncError(f"{', '.join(lost)}: no stretch shared with {names[0]} or a camera synchronised to it "
+                            f"({why})" if why else f"{', '.join(lost)}: shares no stretch with the other cameras")
+        c, i, j = max(edges)
+        est = pairs[(i, j)]
+        if i in joined:
+            offset[j], conf[j] = offset[i] + est.offset_s, min(conf[i], c)
+            joined.add(j)
+        else:
+            offset[i], conf[i] = offset[j] - est.offset_s, min(conf[j], c)
+            joined.add(i)
+    # Every pair refined from the implied offset, then all solved together.
+    rows, dropped = [], {}
+    for (i, j), est in pairs.items():
+        implied = offset[j] - offset[i]
+        b_at, ok, _ = _pairs(kps[i], rates[i], kps[j], rates[j], implied)
+        F = _fit_fundamental(kps[i][ok], b_at[ok])
+        if F is None:
+            dropped[(names[i], names[j])] = "no epipolar geometry at the joint offset"
+            continue
+        fit = float(np.median(_sampson_px(F, kps[i][ok], b_at[ok])))
+        if fit > JOINT_MISFIT * est.error_px:
+            dropped[(names[i], names[j])] = (f"its keypoints fit {fit:.1f} px at the joint offset, against "
+                                             f"{est.error_px:.1f} px at its own")
+            continue
+        d, var = refine_subframe(kps[i], rates[i], kps[j], rates[j], implied, F)
+        if np.isfinite(var):
+            rows.append((i, j, d, var))
+    solved = dict(offset)
+    if rows and n > 2:
+        A = np.zeros((len(rows), n - 1))
+        y, w = np.zeros(len(rows)), np.zeros(len(rows))
+        for r, (i, j, d, var) in enumerate(rows):
+            if j > 0:
+                A[r, j - 1] += 1.0
+            if i > 0:
+                A[r, i - 1] -= 1.0
+            y[r], w[r] = d, 1.0 / var
+        sw = np.sqrt(w)[:, None]
+        if np.linalg.matrix_rank(A * sw) == n - 1:
+            x = np.linalg.lstsq(A * sw, y * sw[:, 0], rcond=None)[0]
+            solved = {0: 0.0, **{k + 1: float(x[k]) for k in range(n - 1)}}
+    elif rows:
+        solved = {0: 0.0, 1: rows[0][2]}
+    residual = {(names[i], names[j]): (d - (solved[j] - solved[i])) * rates[i] for i, j, d, _ in rows}
+    ambiguous = {}
+    for k in range(1, n):
+        est = pairs.get((0, k))
+        if est is not None and est.alternatives_s:
+            ambiguous[names[k]] = tuple(est.alternatives_s)
+    return TakeSync({names[k]: solved[k] for k in range(n)}, {names[k]: conf[k] for k in range(1, n)},
+                    {(names[i], names[j]): e for (i, j), e in pairs.items()}, residual, ambiguous,
+                    {**dropped, **{(names[i], names[j]): why for (i, j), why in failed.items()}})
+
 
 # ---- the sync file ------------------------------------------------------------------------------
 def format_sync(reference: str, offsets_s: dict, confidence: dict, videos: dict | None = None) -> str:
