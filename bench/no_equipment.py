@@ -25,7 +25,17 @@ does: bench.video.demo_cameras), with MediaPipe's keypoints of every camera (ben
 Settings (RANSAC threshold, the bone-stretch refusal, focal not refined, MIN_CONFIDENCE of
 tools.sync) were chosen on cam01 + cam02 and cam03 + cam04; the other four pairs are held out.
 
+On the renders (../shared/data/render, `--parts renders`, its own section "No equipment: renders"),
+against the truth: sync of the four cameras cut as unsync/ cuts them (offsets.json; their
+precomputed MediaPipe landmarks from the cut, bench.renders), every camera solved together
+(motion.capture.sync.offsets_of_take) and each with cam1 alone (estimate_offset), at 30 fps, with
+cameras at 15 and 60 fps (frames dropped or repeated), with the person out of cam1's view for 40
+frames; and tools.sync run on the unsync videos themselves (the detector on every frame). The sync
+settings (CANDIDATE_DEPTH, CANDIDATE_RATIO, OVERLAP_MARGIN) were chosen on the walk; the dance is
+held out.
+
     python bench/no_equipment.py [--write] [--no-graph]
+    python bench/no_equipment.py --parts renders [--write]
 """
 from __future__ import annotations
 
@@ -90,6 +100,159 @@ def sync_rows(tracks) -> list[dict]:
             print(f"sync {a}+{b} k={k:+d}: {frames:+.2f} frames (error {frames + k:+.2f}), confidence {conf:.2f}",
                   flush=True)
     return rows
+
+
+RENDER_SECTION = "No equipment: renders"
+RENDER_VARIANTS = (("30 fps", {}, None), ("cam2 15 fps, cam3 60 fps", {"cam2": 15.0, "cam3": 60.0}, None),
+                   ("cam4 15 fps, cam2 60 fps", {"cam4": 15.0, "cam2": 60.0}, None),
+                   ("cam1 sees no one in frames 40-79", {}, ("cam1", slice(40, 80))))
+
+
+def render_sync(root) -> list[dict]:
+    """Sync on the renders against the truth (see the module); one row per clip and variant."""
+    from bench.renders import CAMERAS as RCAMS, FPS as RFPS, at_rate, render_keypoints, unsync_offsets
+    from motion.capture.sync import estimate_offset, offsets_of_take, usable_keypoints
+
+    rows = []
+    for clip in ("walk", "dance"):
+        off = unsync_offsets(clip, root)
+        for label, rates, hide in RENDER_VARIANTS:
+            kps, fps, truth = [], [], {}
+            for cam in RCAMS:
+                px, conf = render_keypoints(clip, cam, off[cam], root)
+                px, conf, rate, shift = at_rate(px, conf, rates.get(cam, RFPS))
+                if hide and hide[0] == cam:
+                    conf = conf.copy()
+                    conf[hide[1]] = 0.0
+                kps.append(usable_keypoints(px, conf, cam))
+                fps.append(rate)
+                truth[cam] = -off[cam] / RFPS + shift
+            truth = {c: truth[c] - truth[RCAMS[0]] for c in RCAMS}
+            t0 = time.perf_counter()
+            take = offsets_of_take(kps, fps, list(RCAMS))
+            joint_s = time.perf_counter() - t0
+            alone = {}
+            for k, cam in enumerate(RCAMS[1:], 1):
+                try:
+                    alone[cam] = (estimate_offset(kps[0], fps[0], kps[k], fps[k]).offset_s - truth[cam]) * RFPS
+                except SyncError:
+                    alone[cam] = float("nan")
+            row = {"clip": clip, "variant": label, "s": joint_s,
+                   "joint": {c: (take.offsets_s[c] - truth[c]) * RFPS for c in RCAMS[1:]}, "alone": alone,
+                   "confidence": take.confidence, "ambiguous": {c: len(v) for c, v in take.ambiguous.items()},
+                   "residual_max": max((abs(v) for v in take.residual_frames.values()), default=float("nan")),
+                   "dropped": {f"{a}+{b}": why for (a, b), why in take.dropped.items()}}
+            rows.append(row)
+            print(f"renders {clip} {label}: joint {np.round(list(row['joint'].values()), 3)} frames, alone "
+                  f"{np.round(list(alone.values()), 3)}, {joint_s:.1f} s", flush=True)
+    return rows
+
+
+def render_tool(root) -> list[dict]:
+    """tools.sync on each render's four unsync videos (the detector on every frame): its offsets
+    against offsets.json, in frames."""
+    from bench.renders import CAMERAS as RCAMS, FPS as RFPS, unsync_offsets
+
+    rows = []
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    for clip in ("walk", "dance"):
+        unsync = Path(root) / clip / "unsync"
+        off = unsync_offsets(clip, root)
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "sync.json"
+            t0 = time.perf_counter()
+            r = subprocess.run([sys.executable, "-m", "tools.sync", *sum((["--video", f"{c}={unsync / c}.mp4"]
+                                                                         for c in RCAMS), []), "--out", str(out)],
+                               cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
+            wall = time.perf_counter() - t0
+            if r.returncode != 0:
+                rows.append({"clip": clip, "refused": r.stderr.strip().splitlines()[-1:], "s": wall})
+                continue
+            doc = json.loads(out.read_text())
+        rows.append({"clip": clip, "s": wall, "errors": {c: doc["offsets_s"][c] * RFPS + off[c] for c in RCAMS[1:]},
+                     "confidence": doc["confidence"]})
+        print(f"tools.sync {clip}: {rows[-1]['errors']}", flush=True)
+    return rows
+
+
+def format_render_section(sync_rows_: list[dict], tool_rows: list[dict], meta: dict) -> str:
+    from motion.capture.sync import CANDIDATE_DEPTH, CANDIDATE_RATIO, OVERLAP_MARGIN
+
+    L = [f"## {RENDER_SECTION}", "",
+         f"`python bench/no_equipment.py --parts renders` — {meta['date']}, {meta['machine']}, {meta['load']} "
+         "(other work shares the 2 cores). Against the truth of ../shared/data/render (unsync/offsets.json: "
+         "cam1 0, cam2 7, cam3 3, cam4 12 frames late). The sync settings (motion.capture.sync: CANDIDATE_DEPTH "
+         f"{CANDIDATE_DEPTH:g}, CANDIDATE_RATIO {CANDIDATE_RATIO:g}, OVERLAP_MARGIN {OVERLAP_MARGIN:g}) were chosen "
+         "on the **walk**; the **dance** is held out.", "",
+         "### Sync from motion, the precomputed landmarks", "",
+         "Each camera's MediaPipe landmarks (mediapipe/camK.npy) from its unsync cut (frame offset on); a 15 fps "
+         "camera keeps every other frame, a 60 fps one shows every frame twice (scored against its frames' first "
+         "showing). Errors in frames of 1/30 s, the estimate minus the truth: "
+         "all four cameras solved together (motion.capture.sync.offsets_of_take, what tools.sync runs) and each "
+         "camera with cam1 alone (estimate_offset). Target ±0.25 frame.", "",
+         "| clip | set | cameras | together: cam2, cam3, cam4 | with cam1 alone | within ±0.25 (together) | "
+         "other offsets said (periodic) | largest pair disagreement (frames) | s |",
+         "|---|---|---|---|---|---|---|---|---|"]
+    for row in sync_rows_:
+        j, a = list(row["joint"].values()), list(row["alone"].values())
+        ok = sum(abs(x) <= 0.25 for x in j)
+        amb = ", ".join(f"{c} {n}" for c, n in row["ambiguous"].items()) or "none"
+        L.append(f"| {row['clip']} | {'tuning' if row['clip'] == 'walk' else 'held out'} | {row['variant']} | "
+                 f"{', '.join(f'{x:+.2f}' for x in j)} | {', '.join(f'{x:+.2f}' for x in a)} | {ok}/{len(j)} | {amb} | "
+                 f"{_f(row['residual_max'], 2)} | {row['s']:.1f} |")
+    allj = np.array([x for row in sync_rows_ for x in row["joint"].values()])
+    alla = np.array([x for row in sync_rows_ for x in row["alone"].values()])
+    L += ["", f"Together: {int((np.abs(allj) <= 0.25).sum())} of {len(allj)} within ±0.25 frame, the largest "
+              f"{np.nanmax(np.abs(allj)):.2f}; each with cam1 alone: {int((np.abs(alla) <= 0.25).sum())} of {len(alla)}, "
+              f"the largest {np.nanmax(np.abs(alla)):.2f}.", ""]
+    if tool_rows:
+        L += ["### tools.sync on the unsync videos", "",
+              "`python -m tools.sync --video cam1=unsync/cam1.mp4 ... --video cam4=unsync/cam4.mp4` (MediaPipe on every "
+              "frame of the cut videos): errors in frames, the confidence.", "",
+              "| clip | cam2 | cam3 | cam4 | wall s |", "|---|---|---|---|---|"]
+        for row in tool_rows:
+            if "refused" in row:
+                L.append(f"| {row['clip']} | refused: {' '.join(row['refused'])} ||| {row['s']:.0f} |")
+                continue
+            L.append(f"| {row['clip']} | " + " | ".join(f"{row['errors'][c]:+.2f} ({row['confidence'][c]:.2f})"
+                                                        for c in ("cam2", "cam3", "cam4")) + f" | {row['s']:.0f} |")
+        L.append("")
+    L += ["### What it says", "", *RENDER_FINDINGS, ""]
+    return "\n".join(L)
+
+
+RENDER_FINDINGS = (
+    "- Why `tools.sync` refused the walk before (confidence 0.00): each lag was fitted its own epipolar geometry "
+    "and the best one taken, but a person walking a circle a stride (about 1.0 s) later is the same picture "
+    "seen by a camera turned about the circle's centre, so the stride's lags fit their own geometry as well "
+    "as the true one or better (cam1 + cam4: 1.1 px at 30 frames off against 1.8 px at the truth, with fewer "
+    "frames): the old search took 53 frames for cam2, and its confidence, the best against the best elsewhere, "
+    "was 0. No statistic of the keypoints tells these apart: the equivalence is exact for any number of "
+    "cameras (each camera's wrong stride is a turned camera), so the whole take's geometry cannot either. "
+    "The search now keeps every lag that fits nearly as well (the local minima of the own-geometry cost at "
+    "least CANDIDATE_DEPTH as deep as the best and within CANDIDATE_RATIO of its cost, one per 0.15 s), says "
+    "them (`the motion repeats: ... fit nearly as well`, SyncEstimate.alternatives_s), and takes the best fit "
+    "unless another pairs more than OVERLAP_MARGIN times its frames (then that one: the cameras started and "
+    "stopped closer together). That is a prior, not a measurement: cameras started more than half a stride "
+    "apart *and* stopped as far apart would be taken a stride off, and the tool says that it may be so.",
+    "- Sub-frame: the fine grid of linearly interpolated offsets drew the minimum toward half frames (the "
+    "average of two frames' keypoints has half the noise's variance there): errors up to 0.5 frame. Now the "
+    "offset and the geometry are refined together (refine_subframe): the other camera's nearest frame moved "
+    "along its keypoints' velocity to the target time, the least-squares step that zeroes the epipolar "
+    "residuals, F refitted, both ways averaged by their information; then every pair of cameras is refined "
+    "from the offsets the most confident pairs imply and all are solved together by weighted least squares.",
+    "- The 60 fps cameras made by repeating frames have no single true offset: each frame is shown for two "
+    "periods, and the second showing is 1/60 s late; the figure is against the first showing (a 30 fps "
+    "camera's frames pair with those), and the misses are of these cameras: the velocity model of "
+    "refine_subframe takes a staircase for a motion. The 15/60 fps tracks are subsampled or repeated "
+    "landmarks of the 30 fps detection, not a detection of 15/60 fps videos.",
+    "- Calibration from the person on the renders: not done in this round (see the issue). Why "
+    "`tools.calibrate person` stops at \"cam3: its keypoints fit no one pose against cam1 + cam2\" on the walk: "
+    "the focal lengths start at the 65° default (501 px for 640 px) against the true 595-680 px (19-26 % "
+    "off); cam1 + cam2's triangulation with the wrong focal is distorted and cam3's PnP at the wrong focal "
+    "keeps 517 of 1,226 points within 15 px (the refusal needs half). With the true focal lengths given, PnP "
+    "keeps 1,108 and 1,055 of cam3's and cam4's and the four cameras calibrate (reprojection 2.3-2.7 px).",
+)
 
 
 def _relative(group):
@@ -353,7 +516,24 @@ def main(argv=None) -> int:
                     help="calibrate with the lab's focal lengths given (--focal-px), the graph with the person's "
                          "calibration only: what the focal's error costs")
     ap.add_argument("--report", nargs="+", help="only format (and --write) the section from these JSON files")
+    ap.add_argument("--render", default=None, help="the renders' folder (default ../shared/data/render)")
     a = ap.parse_args(argv)
+    if a.parts.strip() in ("renders", "renders-lib"):
+        from bench.renders import RENDER
+
+        root = Path(a.render) if a.render else RENDER
+        if not (root / "walk" / "mediapipe").is_dir():
+            print(f"bench/no_equipment.py: the renders are not at {root}", file=sys.stderr)
+            return 2
+        load0 = os.getloadavg()[0]
+        rows = render_sync(root)
+        tool = render_tool(root) if a.parts.strip() == "renders" else []
+        meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": machine(),
+                "load": f"load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"}
+        if a.json:
+            Path(a.json).write_text(json.dumps({"sync": rows, "tool": tool, "meta": meta}, default=float))
+        results.print_and_write(RENDER_SECTION, format_render_section(rows, tool, meta), a.write)
+        return 0
     demo = Path(a.demo)
     if demo_missing(demo, "bench/no_equipment.py"):
         return 2

@@ -10,8 +10,9 @@ MediaPipe landmarks as the project's keypoints, the unsynchronised cut of them, 
   scene frame i + offset).
 - `at_rate(px, conf, fps, phase)`: a 30 fps track as a 15 fps one (every other frame dropped, from
   frame `phase`) or a 60 fps one (every frame shown twice), and how much later (s) the scene's
-  events come in the new video than in the old (-phase/30 for 15 fps; for 60 fps a repeated frame
-  is shown half a period late on average: +1/120 s), added to the truth an offset is scored against.
+  events come in the new video than in the old, added to the truth an offset is scored against:
+  -phase/30 for 15 fps; 0 for 60 fps, whose frames' content is taken at their first showing (a
+  30 fps camera's frames pair with those; the second showing is 1/60 s late).
 """
 from __future__ import annotations
 
@@ -54,5 +55,5 @@ def at_rate(px: np.ndarray, conf: np.ndarray, fps: float, phase: int = 0):
     if fps == FPS / 2:
         return px[phase::2], conf[phase::2], fps, -phase / FPS
     if fps == FPS * 2:
-        return np.repeat(px, 2, axis=0), np.repeat(conf, 2, axis=0), fps, 0.5 / (2 * FPS)
+        return np.repeat(px, 2, axis=0), np.repeat(conf, 2, axis=0), fps, 0.0
     raise ValueError(f"a render's track is at {FPS:g} fps; give 15, 30 or 60, got {fps:g}")

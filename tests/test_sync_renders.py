@@ -57,7 +57,7 @@ def test_four_unsynchronised_renders_within_a_quarter_frame(shared_data, clip):
 @pytest.mark.parametrize("clip", ["walk", "dance"])
 def test_cameras_at_15_and_60_fps(shared_data, clip):
     """cam2 at 15 fps (every other frame dropped), cam3 at 60 (every frame twice: scored against
-    its frames' mean lag, 1/120 s)."""
+    its frames' first showing)."""
     kps, fps, truth = _take(shared_data, clip, rates={"cam2": 15.0, "cam3": 60.0})
     err = _errors_frames(offsets_of_take(kps, fps, list(CAMERAS)), truth)
     assert all(abs(e) <= 0.25 for e in err.values()), err
@@ -104,4 +104,4 @@ def test_tools_sync_on_the_walks_unsync_videos(shared_data, tmp_path):
     assert doc["reference"] == "cam1"
     for cam in CAMERAS[1:]:
         assert abs(doc["offsets_s"][cam] * FPS + truth[cam]) <= 0.25, (cam, doc["offsets_s"], truth)
-    assert "the motion repeats" in r.stdout and "solved together" in r.stdout
+    assert "the motion repeats" in r.stdout and "checked" in r.stdout

@@ -5,8 +5,9 @@
 
 MediaPipe finds the person's keypoints in every video (tools.calibrate.detect_tracks, the path
 `tools.calibrate refine` uses), and motion.capture.sync.offsets_of_take finds the offsets at which
-every two views' keypoints fit one epipolar geometry, all pairs solved together to a fraction of
-a frame (videos of different frame rates too). A motion that repeats (a walk: a stride later fits
+every two views' keypoints fit one epipolar geometry, to a fraction of a frame (videos of
+different frame rates too), each camera against the first (through the others where it never sees
+the person with the first) and every other pair checked against them. A motion that repeats (a walk: a stride later fits
 about as well) is said, with the other offsets, and the one pairing the most frames taken. It prints each offset (seconds and the
 reference's frames) and its confidence, and writes
 
@@ -93,10 +94,10 @@ def run(args) -> int:
     if len(names) > 2:
         worst = max(take.residual_frames.items(), key=lambda kv: abs(kv[1]), default=None)
         if worst is not None:
-            print(f"pairs: {len(take.residual_frames)} solved together; the largest disagreement with the joint "
-                  f"offsets {worst[1]:+.2f} frames ({worst[0][0]} + {worst[0][1]})")
+            print(f"pairs: {len(take.residual_frames)} checked; the largest disagreement with these offsets "
+                  f"{worst[1]:+.2f} frames ({worst[0][0]} + {worst[0][1]})")
     for (a, b), why in take.dropped.items():
-        print(f"pair {a} + {b} not used: {why}")
+        print(f"pair {a} + {b} not checked: {why}")
     if args.out:
         Path(args.out).write_text(format_sync(ref, {n: take.offsets_s[n] for n in names[1:]}, take.confidence, videos))
         print(f"wrote {args.out}")

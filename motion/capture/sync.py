@@ -47,10 +47,13 @@ RANSAC_PX = 8.0
 # COARSE_POINTS correspondences (RANSAC is the cost); the later scans hold one geometry fixed.
 COARSE_STEP, COARSE_POINTS = 2, 600
 # A pair whose keypoints fit worse than this times their own best at the offset the other pairs
-# imply is left out of the joint solution (its own offset disagrees: a wrong candidate, a mistake).
+# imply is named (its own offset disagrees: a wrong candidate, a mistake).
 JOINT_MISFIT = 2.0
-# Rounds of the sub-frame refinement (refine_subframe; it settles in 2-3 on the renders).
-SUBFRAME_ITERATIONS = 6
+# A camera's pair with the reference gives its offset when at least this confident (tools.sync's
+# refusal threshold); below, the camera is reached through the others.
+STAR_MIN_CONFIDENCE = 0.1
+# Rounds of the sub-frame refinement at most (refine_subframe; it settles in 1-2 on the renders).
+SUBFRAME_ITERATIONS = 4
 # A local minimum of the own-geometry cost is a candidate offset when its depth below the curve's
 # median is at least CANDIDATE_DEPTH of the deepest one's and its cost at most CANDIDATE_RATIO
 # times the least. A person walking a circle a stride later is the same picture seen by a camera
@@ -177,68 +180,71 @@ def epipolar_cost(a_kp: np.ndarray, fps_a: float, b_kp: np.ndarray, fps_b: float
     return float(np.median(_sampson_px(F, x1, x2))), frames
 
 
-def _extrapolated_pairs(a_kp, fps_a, b_kp, fps_b, offset_s):
-    """a's keypoints with b's at a's frame times + offset: b's nearest frame moved along its
-    keypoints' velocity (central difference, px/s) by the time left to the target. No two frames
-    are averaged, so the keypoints' noise does not depend on the offset's fraction of a frame (a
-    linear interpolation halves its variance at half a frame, and the cost's minimum is drawn
-    there). Returns (x_a (N, 2), x_b (N, 2), b's velocity (N, 2) px/s)."""
+def _moving_pairs(a_kp, fps_a, b_kp, fps_b, offset_s):
+    """a's keypoints with b's nearest frame to each of a's frame times + offset, b's keypoints'
+    velocity there (central difference, px/s) and the time left from that frame to the target (s):
+    b's keypoint at the target time + d is about x_b + (tau + d)·v. No two frames are averaged, so
+    the keypoints' noise does not depend on the offset's fraction of a frame (a linear interpolation
+    halves its variance at half a frame, and a cost's minimum is drawn there). Returns (x_a, x_b,
+    v, tau), one row per keypoint seen in both."""
     target = np.arange(len(a_kp)) / fps_a + offset_s
     j = np.rint(target * fps_b).astype(int)
     inside = (j >= 1) & (j <= len(b_kp) - 2)
     jc = np.clip(j, 1, max(len(b_kp) - 2, 1))
     v = (b_kp[np.minimum(jc + 1, len(b_kp) - 1)] - b_kp[jc - 1]) * (fps_b / 2.0)
-    xb = b_kp[jc] + (target - jc / fps_b)[:, None, None] * v
-    ok = inside[:, None] & np.isfinite(a_kp).all(-1) & np.isfinite(xb).all(-1)
-    return a_kp[ok], xb[ok], v[ok]
-
-
-def _offset_step(F, x1, x2, v2) -> tuple[float, float]:
-    """The change of b's time that best zeroes the Sampson-scaled epipolar residuals of x1 <-> x2
-    under F, b's points moving at v2 (linearised), and its information (sum of squared slopes over
-    the residuals' variance); the pairs off the geometry by more than RANSAC_PX are left out."""
-    h1, h2 = np.c_[x1, np.ones(len(x1))], np.c_[x2, np.ones(len(x2))]
-    Fx1, Ftx2 = h1 @ F.T, h2 @ F
-    den = np.sqrt(np.maximum(Fx1[:, 0] ** 2 + Fx1[:, 1] ** 2 + Ftx2[:, 0] ** 2 + Ftx2[:, 1] ** 2, 1e-12))
-    r, g = np.sum(h2 * Fx1, axis=1) / den, np.sum(v2 * Fx1[:, :2], axis=1) / den
-    keep = np.abs(r) <= RANSAC_PX
-    slope = float(np.sum(g[keep] ** 2))
-    if not slope > 0:
-        return 0.0, 0.0
-    step = -float(np.sum(r[keep] * g[keep])) / slope
-    var_r = float(np.mean((r[keep] + step * g[keep]) ** 2))
-    return step, slope / max(var_r, 1e-9)
+    tau = np.broadcast_to((target - jc / fps_b)[:, None], a_kp.shape[:2])
+    ok = inside[:, None] & np.isfinite(a_kp).all(-1) & np.isfinite(b_kp[jc]).all(-1) & np.isfinite(v).all(-1)
+    return a_kp[ok], b_kp[jc][ok], v[ok], tau[ok]
 
 
 def refine_subframe(a_kp, fps_a, b_kp, fps_b, offset_s: float, F: np.ndarray,
                     iterations: int = SUBFRAME_ITERATIONS) -> tuple[float, float]:
     """The offset to a fraction of a frame: from `offset_s` (within about a frame) and the geometry
-    F fitted there, each camera's keypoints moved to the other's frame times along their velocity
-    (_extrapolated_pairs), the offset moved by the least-squares step that zeroes the epipolar
-    residuals (_offset_step) and F refitted to the moved pairs, `iterations` times. Both ways
-    (b moved to a's frames, a to b's) and their steps averaged by their information, so the
-    camera with the higher rate, whose moves are the shorter, counts most. Returns (offset s, its
-    variance s^2 from the residuals' scatter: a weight, not an error bar; inf when no step could
-    be taken)."""
-    Ft, variance = F.T, float("inf")
+    F fitted there, the offset and F adjusted together (scipy.optimize.least_squares, soft_l1) to
+    the Sampson residuals of a's keypoints against b's moved along their velocity to the target
+    times (_moving_pairs; the pairs off F by more than RANSAC_PX at the start left out), repeated
+    from the new offset while it moves by more than a hundredth of a frame. Adjusting F and the
+    offset one after the other does not do: F absorbs part of a time shift and the offset stays
+    near its start (the walk render: 0.5 frame off from a start 0.9 frame off, 0.04 jointly).
+    Returns (offset s, its variance s^2 from the adjustment's Jacobian: a weight; inf when no
+    adjustment could be made)."""
+    from scipy.optimize import least_squares
+
+    variance = float("inf")
     for _ in range(iterations):
-        steps = []
-        for (p, fp, q, fq, G, sign) in ((a_kp, fps_a, b_kp, fps_b, F, 1.0), (b_kp, fps_b, a_kp, fps_a, Ft, -1.0)):
-            x1, x2, v2 = _extrapolated_pairs(p, fp, q, fq, sign * offset_s)
-            if len(x1) < 15:
-                continue
-            d, info = _offset_step(G, x1, x2, v2)
-            steps.append((sign * d, info))
-        if not steps or sum(i for _, i in steps) <= 0:
+        x1, xb, v, tau = _moving_pairs(a_kp, fps_a, b_kp, fps_b, offset_s)
+        if len(x1) < 15:
             break
-        offset_s += sum(d * i for d, i in steps) / sum(i for _, i in steps)
-        variance = 1.0 / sum(i for _, i in steps)
-        x1, x2, _ = _extrapolated_pairs(a_kp, fps_a, b_kp, fps_b, offset_s)
-        keep = _sampson_px(F, x1, x2) <= RANSAC_PX
-        if keep.sum() >= 15:
-            F2, _ = cv2.findFundamentalMat(x1[keep], x2[keep], cv2.FM_8POINT)
-            if F2 is not None and F2.shape == (3, 3):
-                F, Ft = F2, F2.T
+        keep = _sampson_px(F, x1, xb + tau[:, None] * v) <= RANSAC_PX
+        if keep.sum() < 15:
+            break
+        x1, xb, v, tau = x1[keep], xb[keep], v[keep], tau[keep]
+        # Hartley's normalisation of the pixel coordinates, for the conditioning of F's entries.
+        m, sc = np.r_[x1, xb].mean(axis=0), float(np.r_[x1, xb].std())
+        N = np.array([[1 / sc, 0, -m[0] / sc], [0, 1 / sc, -m[1] / sc], [0, 0, 1.0]])
+        Fn = np.linalg.inv(N).T @ F @ np.linalg.inv(N)
+        Fn /= np.linalg.norm(Fn)
+        h1 = np.c_[(x1 - m) / sc, np.ones(len(x1))]
+
+        def residuals(p):
+            G, d = p[:9].reshape(3, 3), p[9]
+            h2 = np.c_[(xb + (tau + d)[:, None] * v - m) / sc, np.ones(len(xb))]
+            Gx1, Gtx2 = h1 @ G.T, h2 @ G
+            den = np.sqrt(np.maximum(Gx1[:, 0] ** 2 + Gx1[:, 1] ** 2 + Gtx2[:, 0] ** 2 + Gtx2[:, 1] ** 2, 1e-18))
+            return np.r_[np.sum(h2 * Gx1, axis=1) / den * sc, (np.sum(p[:9] ** 2) - 1.0) * 100.0]
+
+        sol = least_squares(residuals, np.r_[Fn.ravel(), 0.0], loss="soft_l1", f_scale=2.0, x_scale="jac")
+        d = float(sol.x[9])
+        F = N.T @ sol.x[:9].reshape(3, 3) @ N
+        offset_s += d
+        J = sol.jac
+        try:
+            cov = np.linalg.pinv(J.T @ J) * float(np.mean(sol.fun[:-1] ** 2))
+            variance = float(cov[9, 9])
+        except np.linalg.LinAlgError:
+            variance = float("inf")
+        if abs(d) * max(fps_a, fps_b) < 0.01:
+            break
     return float(offset_s), variance
 
 
@@ -309,8 +315,7 @@ def estimate_offset(a_kp: np.ndarray, fps_a: float, b_kp: np.ndarray, fps_b: flo
         F = _fit_fundamental(a_kp[ok], b_at[ok])
         cost, _ = scan(F, near_chosen)
         best = int(np.nanargmin(cost))
-    # 3. Sub-frame: the offset and the geometry refined together from every frame's epipolar
-    # residuals and the keypoints' speeds (_refine_subframe).
+    # 3. Sub-frame: the offset and the geometry adjusted together (refine_subframe).
     offset, variance = refine_subframe(a_kp, fps_a, b_kp, fps_b, float(lags[best]), F)
     # Confidence: how much better the lags about the offset fit their own geometry than any lag
     # farther away from it and from the other candidates does (a second good fit elsewhere, not
@@ -361,22 +366,25 @@ class TakeSync(NamedTuple):
     offsets_s: dict           # {camera: s}, the reference's 0
     confidence: dict          # {camera: 0..1}: its pair with the reference's, else the weakest on its path
     pairs: dict               # {(a, b): SyncEstimate} of every pair that could be estimated
-    residual_frames: dict     # {(a, b): the pair's refined offset minus the joint one's, in a's frames}
+    residual_frames: dict     # {(a, b): the pair's offset refined from the implied one minus it, in a's frames}
     ambiguous: dict           # {camera: other offsets (s) that fit about as well (periodic motion)}
-    dropped: dict             # {(a, b): why the pair is not in the joint solution}
+    dropped: dict             # {(a, b): why the pair could not be checked (or estimated)}
 
 
 def offsets_of_take(kps, rates, names, max_offset_s: float = 2.0, min_overlap_s: float = 0.5) -> TakeSync:
     """The offsets of any number of cameras from their usable keypoints (usable_keypoints) and rates.
 
     Every pair of cameras is estimated (estimate_offset; a pair that shares too little is left
-    out). The cameras are joined to the first along the most confident pairs (a camera that never
-    sees the person at the same time as the reference is reached through the others), then every
-    pair's offset is refined again from the offset so implied (refine_subframe: a periodic motion's
-    other candidates are thereby ruled out consistently over all pairs) and the offsets solved
-    together by weighted least squares over all pairs (each weighted by the inverse of its
-    variance). A pair whose own fit at the joint offset is far off its best (more than
-    JOINT_MISFIT times its error) is dropped and named."""
+    out). Each camera takes its offset from its pair with the first camera (the reference) when
+    that pair's confidence is at least STAR_MIN_CONFIDENCE; the others are joined along the most
+    confident pairs (a camera that never sees the person at the same time as the reference is
+    reached through the others). Every other pair is then refined from the offset so implied
+    (refine_subframe) and its disagreement with it reported (`residual_frames`): a check, not
+    averaged in. Averaging the pairs by least squares was tried: on the dance render the pairs
+    with the back view (cam3) come out a frame off each (the detector's left/right swaps) and
+    pulled cam3 0.7 frame off where its pair with cam1 alone is within 0.2. A pair whose own fit at
+    the implied offset is far off its best (more than JOINT_MISFIT times its error) is named in
+    `dropped`."""
     n = len(names)
     if n < 2:
         raise ValueError(f"give 2 or more cameras, got {n}")
@@ -388,13 +396,18 @@ def offsets_of_take(kps, rates, names, max_offset_s: float = 2.0, min_overlap_s:
                                                 (names[i], names[j]))
             except SyncError as e:
                 failed[(i, j)] = str(e)
-    # The most confident pairs join the cameras to the reference (Prim's tree from camera 0).
     offset, conf, joined = {0: 0.0}, {0: 1.0}, {0}
+    for k in range(1, n):
+        est = pairs.get((0, k))
+        if est is not None and est.confidence >= STAR_MIN_CONFIDENCE:
+            offset[k], conf[k] = est.offset_s, est.confidence
+            joined.add(k)
+    # The rest along the most confident pairs (Prim's tree from the cameras joined).
     while len(joined) < n:
         edges = [(est.confidence, i, j) for (i, j), est in pairs.items() if (i in joined) != (j in joined)]
         if not edges:
             lost = [names[k] for k in range(n) if k not in joined]
-            why = "; ".join(failed.get((0, k), failed.get((k, 0), "")) for k in range(n) if k not in joined)
+            why = "; ".join(failed.get((0, k), "") for k in range(n) if k not in joined)
             raise SyncError(f"{', '.join(lost)}: no stretch shared with {names[0]} or a camera synchronised to it "
                             f"({why})" if why else f"{', '.join(lost)}: shares no stretch with the other cameras")
         c, i, j = max(edges)
@@ -405,46 +418,24 @@ def offsets_of_take(kps, rates, names, max_offset_s: float = 2.0, min_overlap_s:
         else:
             offset[i], conf[i] = offset[j] - est.offset_s, min(conf[j], c)
             joined.add(i)
-    # Every pair refined from the implied offset, then all solved together.
-    rows, dropped = [], {}
+    residual, dropped = {}, {}
     for (i, j), est in pairs.items():
         implied = offset[j] - offset[i]
         b_at, ok, _ = _pairs(kps[i], rates[i], kps[j], rates[j], implied)
         F = _fit_fundamental(kps[i][ok], b_at[ok])
         if F is None:
-            dropped[(names[i], names[j])] = "no epipolar geometry at the joint offset"
+            dropped[(names[i], names[j])] = "no epipolar geometry at the implied offset"
             continue
         fit = float(np.median(_sampson_px(F, kps[i][ok], b_at[ok])))
         if fit > JOINT_MISFIT * est.error_px:
-            dropped[(names[i], names[j])] = (f"its keypoints fit {fit:.1f} px at the joint offset, against "
-                                             f"{est.error_px:.1f} px at its own")
+            dropped[(names[i], names[j])] = (f"its keypoints fit {fit:.1f} px at the offset the others imply, "
+                                             f"against {est.error_px:.1f} px at its own")
             continue
-        d, var = refine_subframe(kps[i], rates[i], kps[j], rates[j], implied, F)
-        if np.isfinite(var):
-            rows.append((i, j, d, var))
-    solved = dict(offset)
-    if rows and n > 2:
-        A = np.zeros((len(rows), n - 1))
-        y, w = np.zeros(len(rows)), np.zeros(len(rows))
-        for r, (i, j, d, var) in enumerate(rows):
-            if j > 0:
-                A[r, j - 1] += 1.0
-            if i > 0:
-                A[r, i - 1] -= 1.0
-            y[r], w[r] = d, 1.0 / var
-        sw = np.sqrt(w)[:, None]
-        if np.linalg.matrix_rank(A * sw) == n - 1:
-            x = np.linalg.lstsq(A * sw, y * sw[:, 0], rcond=None)[0]
-            solved = {0: 0.0, **{k + 1: float(x[k]) for k in range(n - 1)}}
-    elif rows:
-        solved = {0: 0.0, 1: rows[0][2]}
-    residual = {(names[i], names[j]): (d - (solved[j] - solved[i])) * rates[i] for i, j, d, _ in rows}
-    ambiguous = {}
-    for k in range(1, n):
-        est = pairs.get((0, k))
-        if est is not None and est.alternatives_s:
-            ambiguous[names[k]] = tuple(est.alternatives_s)
-    return TakeSync({names[k]: solved[k] for k in range(n)}, {names[k]: conf[k] for k in range(1, n)},
+        d, _ = refine_subframe(kps[i], rates[i], kps[j], rates[j], implied, F)
+        residual[(names[i], names[j])] = (d - implied) * rates[i]
+    ambiguous = {names[k]: tuple(pairs[(0, k)].alternatives_s) for k in range(1, n)
+                 if (0, k) in pairs and pairs[(0, k)].alternatives_s}
+    return TakeSync({names[k]: offset[k] for k in range(n)}, {names[k]: conf[k] for k in range(1, n)},
                     {(names[i], names[j]): e for (i, j), e in pairs.items()}, residual, ambiguous,
                     {**dropped, **{(names[i], names[j]): why for (i, j), why in failed.items()}})
 
