@@ -23,6 +23,9 @@ Two or more cameras calibrated from a take of a person, no board (motion.capture
     python -m tools.calibrate person --video cam01=A.mp4 --video cam02=B.mp4 (--baseline M | --height M) \
         [--fov DEG | --focal-px F] [--sync sync.json] --out calib.yaml
 
+(without --fov and --focal-px the focal lengths are estimated when the person's distance from the
+cameras varies enough over the take, motion.capture.self_calibration.FOCAL_DEPTH_RATIO)
+
 A calibration of three or more cameras, refined from a take of a person filmed by them all:
 
     python -m tools.calibrate refine calib.yaml --video cam01=cam01.mp4 --video cam02=cam02.mp4 \
@@ -491,8 +494,8 @@ def synchronised_tracks(tracks: dict, rates: dict, offsets: dict[str, float] | N
 def run_person(args) -> int:
     from media.recordings import video_rate
     from motion.capture.pose import KEYPOINT_NAMES, limb_points, stack_tracks
-    from motion.capture.self_calibration import (DEFAULT_FOV_DEG, MAX_FOV_DEG, MIN_FOV_DEG, angle_between_cameras_deg,
-                                                 calibrate_from_person, focal_from_fov)
+    from motion.capture.self_calibration import (DEFAULT_FOV_DEG, FOCAL_SEARCH_FOV_DEG, MAX_FOV_DEG, MIN_FOV_DEG,
+                                                 angle_between_cameras_deg, calibrate_from_person, focal_from_fov)
 
     videos = parse_videos(args.video)
     if len(videos) < 2:
@@ -521,9 +524,13 @@ def run_person(args) -> int:
     else:
         focal = [focal_from_fov(args.fov if args.fov is not None else DEFAULT_FOV_DEG, *sz) for sz in sizes]
     lpx, lconf = limb_points(px, conf, kpx, kconf)
+    # Neither --fov nor --focal-px: the focal lengths estimated where the take determines them
+    # (motion.capture.self_calibration's focal_search), the default field of view otherwise.
+    search = FOCAL_SEARCH_FOV_DEG if args.fov is None and args.focal_px is None else None
     res = calibrate_from_person(lpx, lconf, sizes, names, focal, baseline_m=args.baseline, height_m=args.height,
                                 refine_focal=args.refine_focal, min_confidence=args.min_visibility,
-                                effectors_px=px, effectors_conf=conf, keypoints_px=kpx, keypoints_conf=kconf)
+                                effectors_px=px, effectors_conf=conf, keypoints_px=kpx, keypoints_conf=kconf,
+                                focal_search=search)
     group = res.group
     for cam, f0, err in zip(group.cameras, focal, res.reprojection_px):
         c = cam.centre()
@@ -536,7 +543,8 @@ def run_person(args) -> int:
         print(f"{cam.name}: {group.baseline(0, i):.3f} m from {a.name}, "
               f"{angle_between_cameras_deg(a, cam):.1f} deg from its axis")
     print(f"{len(res.frames)} frames used; {res.inlier_share:.0%} of the keypoints fit the essential matrix; "
-          f"{res.scale_note}; {res.world_note}; RMS reprojection {group.rms:.2f} px")
+          f"{res.focal_note}; {res.scale_note}; {res.world_note}; RMS reprojection {group.rms:.2f} px; the bones "
+          f"stretch {res.bone_stretch:.1%} (median) from frame to frame")
     group.save(args.out)
     print_written(args.out, group)
     return 0
@@ -551,7 +559,8 @@ def build_person_parser() -> argparse.ArgumentParser:
     p.add_argument("--baseline", type=float, help="the distance between the first two cameras, metres (a tape)")
     p.add_argument("--height", type=float, help="or: the person's height, metres")
     p.add_argument("--fov", type=float, help="the cameras' field of view across the image's longer side, degrees "
-                                             "(20-150; default 65, a typical phone or webcam)")
+                                             "(20-150; default: estimated from the take where the person walks "
+                                             "toward and away from the cameras, else 65, a typical phone or webcam)")
     p.add_argument("--focal-px", type=float, dest="focal_px", help="or: their focal length, px")
     p.add_argument("--refine-focal", action="store_true", dest="refine_focal",
                    help="refine the focal lengths with the poses (default: kept as given; on the demo refining "

@@ -61,6 +61,16 @@ HEAD_ABOVE_ANKLES_OF_STATURE = 0.89
 # truth 1680) and the relative rotation from 1.9 to 8.0 deg off: the detector's keypoints, a few px
 # apart from one view to the next, pull the focal long. So it is not refined by default.
 FOCAL_PRIOR_SIGMA, FOCAL_PRIOR_PX = 0.1, 30.0
+# The focal lengths searched (focal_search, tools.calibrate person without --fov or --focal-px): the
+# fields of view tried, the frames and evaluations of each one's short adjustment, and the prior
+# about the start of the adjustments (wide: the start is a guess).
+FOCAL_SEARCH_FOV_DEG = (20, 25, 30, 40, 50, 60, 70, 80, 90)
+FOCAL_SEARCH_FRAMES, FOCAL_SEARCH_NFEV, FOCAL_SEARCH_SIGMA = 60, 30, 0.5
+# The focal is estimated only when the person's distance from the first camera varies at least this
+# many times over the take (10th to 90th percentile): the walk render 1.5-fold, where it comes
+# within 2-7 %; a person in place (the demo's bowing, the dance) about 1.1-fold, where it ran 56 %
+# long (the demo's cam03 + cam04, the rotation 19 deg off) or out of any field of view (the dance).
+FOCAL_DEPTH_RATIO = 1.3
 # The bones of a body that fits both views stretch 2-3 % (median) from frame to frame on the demo's
 # tuning pairs, 7 % on the synthetic walk paired with itself played backwards, 44 % on cam01 with
 # cam02 backwards: above this, the videos are taken for different scenes.
@@ -83,6 +93,7 @@ class PersonCalibration(NamedTuple):
     world_note: str                # how the world was placed
     bone_lengths_m: np.ndarray     # (len(PERSON_BONES),)
     bone_stretch: float            # median |length / the take's length - 1| of the bones over the frames
+    focal_note: str = ""           # how the focal lengths were set
 
 
 def focal_from_fov(fov_deg: float, width: int, height: int) -> float:
@@ -141,8 +152,8 @@ def _initial_pair(px, ok, Ks, names, ransac_px, min_inlier_share):
     return R, t.reshape(3), share
 
 
-def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev):
-    """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths)."""
+def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev, focal_sigma=FOCAL_PRIOR_SIGMA):
+    """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths, the final cost)."""
     V, F, P = px.shape[:3]
     views = ok.sum(axis=0)
     used = views >= 2
@@ -196,7 +207,7 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev)
         v = f[obs_v] * xc[:, 1] / z + cy[obs_v] - uv[:, 1]
         d = np.linalg.norm(X[pidx[bf, bones[bb, 0]]] - X[pidx[bf, bones[bb, 1]]], axis=1)
         c1 = -rot[1].T @ tr[1] + rot[0].T @ tr[0]
-        prior = (np.log(f) - np.log(f_init)) * (FOCAL_PRIOR_PX / FOCAL_PRIOR_SIGMA) if refine_focal else np.zeros(0)
+        prior = (np.log(f) - np.log(f_init)) * (FOCAL_PRIOR_PX / focal_sigma) if refine_focal else np.zeros(0)
         return np.concatenate([u * w_obs, v * w_obs, (d - L[bb]) * bone_scale[bb],
                                [(np.linalg.norm(c1) - base_len) * 1e3], prior])
 
@@ -231,7 +242,126 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev)
     Ks_out = [pinhole(fv, *sizes[v]) for v, fv in enumerate(f)]
     Xf = np.full((F, P, 3), np.nan)
     Xf[used] = X
-    return Ks_out, rot, tr, Xf, L
+    return Ks_out, rot, tr, Xf, L, float(sol.cost)
+
+
+# limb_points' left/right pairs (hands, feet, shoulders, elbows, hips, knees); the head is index 0.
+LEFT_RIGHT_PAIRS = ((1, 2), (3, 4), (5, 6), (7, 8), (9, 10), (11, 12))
+
+
+def _midpoints(points: np.ndarray) -> np.ndarray:
+    """(..., 13, D) limb points -> (..., 7, D): the head and the midpoint of each left/right pair."""
+    pairs = np.array(LEFT_RIGHT_PAIRS)
+    return np.concatenate([points[..., :1, :], 0.5 * (points[..., pairs[:, 0], :] + points[..., pairs[:, 1], :])],
+                          axis=-2)
+
+
+def _initial_cameras(px, conf, ok, Ks, names, sizes, ransac_px, min_inlier_share, min_parallax_deg):
+    """The cameras' first poses at the focal lengths of Ks: the second against the first from the
+    essential matrix, each further one by PnP on the points the first two triangulate; (Rs, ts,
+    the essential matrix's inlier share, the first two's parallax deg). Refusals: CalibrationError."""
+    V = px.shape[0]
+    flat_px = px.reshape(V, -1, 2)
+    flat_ok = ok.reshape(V, -1)
+    R, t, share = _initial_pair(flat_px, flat_ok, Ks, names, ransac_px, min_inlier_share)
+    # A provisional world with the first camera level at its origin (as calibrate_stereo's).
+    level = FACING_CAMERA_ROTATION.T
+    Rs, ts = [level, R @ level], [np.zeros(3), t]
+    group = _group(names[:2], Ks[:2], Rs, ts, sizes[:2])
+    X = group.triangulate(np.where(ok[:2, ..., None], px[:2], np.nan), conf[:2] * ok[:2], max_reprojection_px=3 * ransac_px)
+    good = X.valid & ok[0] & ok[1]
+    if good.sum() < 30:
+        raise CalibrationError(f"{names[0]} and {names[1]}: only {int(good.sum())} keypoints triangulate in front of "
+                               "both cameras: the two videos do not show one scene")
+    parallax = float(np.median(_ray_angles_deg(group, X.points[good])))
+    if parallax < min_parallax_deg:
+        raise CalibrationError(f"{names[0]} and {names[1]}: no parallax (their rays meet at the person at "
+                               f"{parallax:.1f} deg median, need {min_parallax_deg:g}): cameras side by side looking "
+                               "the same way must stand farther apart")
+    # Further cameras by PnP on the midpoints of the left/right pairs (and the head): a detector's
+    # single-view left/right swaps, fixed only later with the cameras known, do not move them (the
+    # dance render's back view cam3 swaps in 11-32 % of the frames: 42 % of its keypoints fit a pose
+    # at its true focal length, 79 % of the midpoints).
+    mid_X = _midpoints(np.where(good[..., None], X.points, np.nan))
+    for v in range(2, V):
+        mid_px = _midpoints(np.where(ok[v][..., None], px[v], np.nan))
+        pts = np.isfinite(mid_X).all(-1) & np.isfinite(mid_px).all(-1)
+        if pts.sum() < 30:
+            raise CalibrationError(f"{names[v]}: only {int(pts.sum())} keypoints it sees are triangulated by "
+                                   f"{names[0]} and {names[1]} (need 30)")
+        okp, rvec, tvec, inl = cv2.solvePnPRansac(mid_X[pts], mid_px[pts], Ks[v], None, reprojectionError=ransac_px,
+                                                  iterationsCount=500)
+        if not okp or inl is None or len(inl) < 0.5 * pts.sum():
+            raise CalibrationError(f"{names[v]}: its keypoints fit no one pose against {names[0]} + {names[1]}")
+        Rs.append(cv2.Rodrigues(rvec)[0])
+        ts.append(tvec.reshape(3))
+
+    return Rs, ts, share, parallax
+
+
+def _check_focal_determined(Ks, sizes, names) -> None:
+    """A focal length adjusted out of MIN_FOV_DEG-MAX_FOV_DEG is one the take does not determine
+    (a person in place far away: a longer focal and a farther person fit alike): refused."""
+    for K, (w, h), name in zip(Ks, sizes, names):
+        fov = float(np.degrees(2 * np.arctan(0.5 * max(w, h) / K[0, 0])))
+        if not MIN_FOV_DEG <= fov <= MAX_FOV_DEG:
+            raise CalibrationError(f"{name}: the take does not determine its focal length (the adjustment ran to "
+                                   f"{K[0, 0]:.0f} px, a field of view of {fov:.1f} deg): the person should walk "
+                                   "toward and away from the cameras and across, or give the field of view "
+                                   "(--fov) or the focal length (--focal-px)")
+
+
+def _searched_focal(px, conf, ok, sizes, names, fovs, ransac_px, min_inlier_share, min_parallax_deg, f_scale_px,
+                    prior_focal):
+    """Every camera's starting focal length when none is known: for each field of view of `fovs`
+    (the same for every camera, across its image's longer side) the first poses (_initial_cameras)
+    and a short bundle adjustment with the focal lengths free about it (FOCAL_SEARCH_SIGMA); the
+    focal lengths it ends at from the field of view whose adjustment ends at the least cost (the
+    keypoints' reprojection and the bones' constancy). A field of view whose first poses are
+    refused is passed over; all refused: the last refusal. Returns (the focal lengths, how many
+    times the person's farthest distance from the first camera is their nearest (10th to 90th
+    percentile of the frames' median depth, the first two cameras at `prior_focal`)); the focal
+    lengths None when that is below FOCAL_DEPTH_RATIO: the take does not determine them."""
+    Ks = [pinhole(f, *sz) for f, sz in zip(prior_focal, sizes)]
+    R, t, _ = _initial_pair(px.reshape(px.shape[0], -1, 2), ok.reshape(ok.shape[0], -1), Ks, names, ransac_px,
+                            min_inlier_share)
+    level = FACING_CAMERA_ROTATION.T
+    depth_ratio = _depth_ratio(px, conf, ok, Ks, [level, R @ level], [np.zeros(3), t], sizes)
+    if depth_ratio < FOCAL_DEPTH_RATIO:
+        return None, depth_ratio
+    best, last = None, None
+    frames = np.nonzero((ok.sum(axis=0) >= 2).sum(axis=1) >= 6)[0]
+    frames = frames[np.linspace(0, len(frames) - 1, min(len(frames), FOCAL_SEARCH_FRAMES)).round().astype(int)]
+    for fov in fovs:
+        Ks = [pinhole(focal_from_fov(fov, *sz), *sz) for sz in sizes]
+        try:
+            Rs, ts, _, _ = _initial_cameras(px, conf, ok, Ks, names, sizes, ransac_px, min_inlier_share,
+                                            min_parallax_deg)
+        except CalibrationError as e:
+            last = e
+            continue
+        Ks2, *_, cost = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes, True, f_scale_px,
+                                FOCAL_SEARCH_NFEV, FOCAL_SEARCH_SIGMA)
+        if best is None or cost < best[0]:
+            best = (cost, [K[0, 0] for K in Ks2])
+    if best is None:
+        raise last
+    return best[1], depth_ratio
+
+
+def _depth_ratio(px, conf, ok, Ks, Rs, ts, sizes) -> float:
+    """The person's 90th- over 10th-percentile distance from the first camera (the frames' median
+    keypoint depth, the first two cameras' triangulation)."""
+    group = _group(["a", "b"], Ks[:2], Rs[:2], ts[:2], sizes[:2])
+    X = group.triangulate(np.where(ok[:2, ..., None], px[:2], np.nan), conf[:2] * ok[:2], max_reprojection_px=1e9)
+    z = (X.points @ Rs[0].T + ts[0])[..., 2]
+    z = np.where(X.valid & ok[0] & ok[1] & (z > 0), z, np.nan)
+    per_frame = np.nanmedian(np.where(np.isfinite(z).sum(axis=1, keepdims=True) >= 3, z, np.nan), axis=1)
+    per_frame = per_frame[np.isfinite(per_frame)]
+    if len(per_frame) < 10:
+        return 1.0
+    lo, hi = np.percentile(per_frame, [10, 90])
+    return float(hi / lo) if lo > 0 else 1.0
 
 
 def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Sequence[tuple[int, int]],
@@ -240,7 +370,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
                           min_frames: int = 30, min_motion: float = 0.1, min_parallax_deg: float = 4.0,
                           min_inlier_share: float = 0.3, ransac_px: float = 15.0, f_scale_px: float = 5.0,
                           max_frames: int = 300, max_nfev: int = 100, max_bone_stretch: float = MAX_BONE_STRETCH, effectors_px=None, effectors_conf=None,
-                          keypoints_px=None, keypoints_conf=None) -> PersonCalibration:
+                          keypoints_px=None, keypoints_conf=None, focal_search: Sequence[float] | None = None
+                          ) -> PersonCalibration:
     """Calibrate V >= 2 cameras from a take of a person; see the module.
 
     limb_px (V, T, 13, 2) and limb_conf (V, T, 13): motion.capture.pose.limb_points of the cameras' keypoint
@@ -248,7 +379,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     focal_px (the starting focal length of each camera) per camera. Exactly one of baseline_m (between
     the first two cameras) and height_m (the person's stature). effectors_px ... keypoints_conf: the
     tracks' stacked effectors and keypoints (motion.capture.pose.stack_tracks) for the left/right fix
-    (left out: no fix).
+    (left out: no fix). focal_search: fields of view (deg) to start from when the focal lengths are
+    not known (_searched_focal; focal_px is then not used) and the focal lengths refined.
     """
     px = np.asarray(limb_px, np.float64)
     conf = np.nan_to_num(np.asarray(limb_conf, np.float64))
@@ -278,35 +410,21 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
             raise CalibrationError(f"{names[v]}: too little motion (the keypoints spread {ext:.2f} torso lengths, "
                                    f"need {min_motion:g}): the person should walk about and move their arms")
 
+    focal_sigma, focal_note = FOCAL_PRIOR_SIGMA, "focal lengths as given" + (", refined" if refine_focal else "")
+    if focal_search:
+        searched, depth_ratio = _searched_focal(px, conf, ok, sizes, names, focal_search, ransac_px, min_inlier_share,
+                                                min_parallax_deg, f_scale_px, focal_px)
+        if searched is not None:
+            focal_px, focal_sigma, refine_focal = searched, FOCAL_SEARCH_SIGMA, True
+            focal_note = (f"focal lengths estimated (the person's distance from {names[0]} varies "
+                          f"{depth_ratio:.2f}-fold)")
+        else:
+            focal_note = (f"focal lengths NOT estimated: the person's distance from {names[0]} varies only "
+                          f"{depth_ratio:.2f}-fold (need {FOCAL_DEPTH_RATIO:g}; a longer focal and a farther person "
+                          "fit alike): the given ones kept" + (", refined" if refine_focal else ""))
     Ks = [pinhole(f, *sizes[v]) for v, f in enumerate(focal_px)]
-    flat_px = px.reshape(V, -1, 2)
-    flat_ok = ok.reshape(V, -1)
-    R, t, share = _initial_pair(flat_px, flat_ok, Ks, names, ransac_px, min_inlier_share)
-    # A provisional world with the first camera level at its origin (as calibrate_stereo's).
-    level = FACING_CAMERA_ROTATION.T
-    Rs, ts = [level, R @ level], [np.zeros(3), t]
-    group = _group(names[:2], Ks[:2], Rs, ts, sizes[:2])
-    X = group.triangulate(np.where(ok[:2, ..., None], px[:2], np.nan), conf[:2] * ok[:2], max_reprojection_px=3 * ransac_px)
-    good = X.valid & ok[0] & ok[1]
-    if good.sum() < 30:
-        raise CalibrationError(f"{names[0]} and {names[1]}: only {int(good.sum())} keypoints triangulate in front of "
-                               "both cameras: the two videos do not show one scene")
-    parallax = float(np.median(_ray_angles_deg(group, X.points[good])))
-    if parallax < min_parallax_deg:
-        raise CalibrationError(f"{names[0]} and {names[1]}: no parallax (their rays meet at the person at "
-                               f"{parallax:.1f} deg median, need {min_parallax_deg:g}): cameras side by side looking "
-                               "the same way must stand farther apart")
-    for v in range(2, V):
-        pts = ok[v] & good
-        if pts.sum() < 30:
-            raise CalibrationError(f"{names[v]}: only {int(pts.sum())} keypoints it sees are triangulated by "
-                                   f"{names[0]} and {names[1]} (need 30)")
-        okp, rvec, tvec, inl = cv2.solvePnPRansac(X.points[pts], px[v][pts], Ks[v], None, reprojectionError=ransac_px,
-                                                  iterationsCount=500)
-        if not okp or inl is None or len(inl) < 0.5 * pts.sum():
-            raise CalibrationError(f"{names[v]}: its keypoints fit no one pose against {names[0]} + {names[1]}")
-        Rs.append(cv2.Rodrigues(rvec)[0])
-        ts.append(tvec.reshape(3))
+    Rs, ts, share, parallax = _initial_cameras(px, conf, ok, Ks, names, sizes, ransac_px, min_inlier_share,
+                                               min_parallax_deg)
 
     # The detector's left/right swaps, undone with this geometry over the whole take.
     if effectors_px is not None:
@@ -320,8 +438,10 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     frames = np.nonzero((ok.sum(axis=0) >= 2).sum(axis=1) >= 6)[0]
     if len(frames) > max_frames:
         frames = frames[np.linspace(0, len(frames) - 1, max_frames).round().astype(int)]
-    Ks, Rs, ts, Xa, L = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes, refine_focal,
-                                f_scale_px, max_nfev)
+    Ks, Rs, ts, Xa, L, _ = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes, refine_focal,
+                                   f_scale_px, max_nfev, focal_sigma)
+    if refine_focal:
+        _check_focal_determined(Ks, sizes, names)
     bones = np.array(PERSON_BONES)
     stretch = float(np.nanmedian(np.abs(np.linalg.norm(Xa[:, bones[:, 0]] - Xa[:, bones[:, 1]], axis=-1) / L - 1)))
     if not stretch <= max_bone_stretch:
@@ -365,7 +485,7 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
                                  conf[:, frames] * ok[:, frames])
     errs = np.linalg.norm(group.project(Xw) - px[:, frames], axis=-1)
     group = replace(group, rms=float(np.sqrt(np.nanmean(np.where(ok[:, frames], errs, np.nan) ** 2))))
-    return PersonCalibration(group, rep, Xw, frames, share, parallax, scale_note, world_note, L, stretch)
+    return PersonCalibration(group, rep, Xw, frames, share, parallax, scale_note, world_note, L, stretch, focal_note)
 
 
 def _toward_cameras(Rs, ts, feet) -> np.ndarray:
