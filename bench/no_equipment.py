@@ -175,7 +175,70 @@ def render_tool(root) -> list[dict]:
     return rows
 
 
-def format_render_section(sync_rows_: list[dict], tool_rows: list[dict], meta: dict) -> str:
+def render_take(clip: str, root, cameras):
+    """(limb px, limb conf, sizes, stack_tracks' keywords) of a render's synchronous landmarks."""
+    from bench.renders import render_keypoints
+    from motion.capture.pose import effectors_from_keypoints
+    from motion.capture.multiview import load_camera_group
+
+    truth = load_camera_group(Path(root) / clip / "calib.yaml")
+    tracks = []
+    for cam in cameras:
+        w, h = truth.camera(cam).size
+        px, conf = render_keypoints(clip, cam, 0, root)
+        rows = [effectors_from_keypoints(p, c, w, h, 0.5) for p, c in zip(px, conf)]
+        tracks.append(PoseTrack(*(np.stack([getattr(r, f) for r in rows]) for f in _FIELDS[:5]),
+                                np.array([r.person for r in rows]), (w, h)))
+    px, conf, kpx, kconf = stack_tracks(tracks, KEYPOINT_NAMES)
+    lpx, lconf = limb_points(px, conf, kpx, kconf)
+    return truth.subset(list(cameras)), lpx, lconf, [t.image_size for t in tracks], \
+        dict(effectors_px=px, effectors_conf=conf, keypoints_px=kpx, keypoints_conf=kconf)
+
+
+def calib_against_truth(truth, group) -> dict:
+    """Every camera against the first, the estimate against the truth: relative rotation (deg),
+    the baseline's direction in the first camera (deg), the baseline's length (relative error),
+    the focal lengths (relative errors)."""
+    rot, bdir, scale = [], [], []
+    a, A = truth.cameras[0], group.cameras[0]
+    for b, B in zip(truth.cameras[1:], group.cameras[1:]):
+        rot.append(_rotation_deg(b.R @ a.R.T, B.R @ A.R.T))
+        bdir.append(_angle(a.R @ (b.centre() - a.centre()), A.R @ (B.centre() - A.centre())))
+        scale.append(float(np.linalg.norm(B.centre() - A.centre()) / np.linalg.norm(b.centre() - a.centre()) - 1))
+    return {"rotation_deg": rot, "baseline_dir_deg": bdir, "scale": scale,
+            "focal": (group.focal_lengths() / truth.focal_lengths() - 1).tolist()}
+
+
+def render_calib(root) -> list[dict]:
+    """Calibration from the person on each render (the synchronous landmarks), all four cameras
+    together and every pair, focal lengths searched (the tool's default), scale from the true
+    baseline of the first two and from --height 1.70; against calib.yaml."""
+    from bench.renders import CAMERAS as RCAMS
+    from motion.capture.self_calibration import FOCAL_SEARCH_FOV_DEG
+
+    rows = []
+    for clip in ("walk", "dance"):
+        for names in [RCAMS] + list(itertools.combinations(RCAMS, 2)):
+            truth, lpx, lconf, sizes, kw = render_take(clip, root, names)
+            prior = [focal_from_fov(DEFAULT_FOV_DEG, *sz) for sz in sizes]
+            row = {"clip": clip, "cameras": list(names)}
+            for key, scale in (("baseline", {"baseline_m": truth.baseline(0, 1)}), ("height", {"height_m": 1.70})):
+                t0 = time.perf_counter()
+                try:
+                    res = calibrate_from_person(lpx, lconf, sizes, list(names), prior, focal_search=FOCAL_SEARCH_FOV_DEG,
+                                                **scale, **kw)
+                except CalibrationError as exc:
+                    row[key] = {"refused": str(exc)}
+                    continue
+                row[key] = {**calib_against_truth(truth, res.group), "reprojection_px": res.reprojection_px.tolist(),
+                            "stretch": res.bone_stretch, "focal_note": res.focal_note,
+                            "s": time.perf_counter() - t0}
+            print(f"calib {clip} {'+'.join(names)}: {row['baseline']}", flush=True)
+            rows.append(row)
+    return rows
+
+
+def format_render_section(sync_rows_: list[dict], tool_rows: list[dict], meta: dict, calib_rows=()) -> str:
     from motion.capture.sync import CANDIDATE_DEPTH, CANDIDATE_RATIO, OVERLAP_MARGIN
 
     L = [f"## {RENDER_SECTION}", "",
@@ -217,6 +280,27 @@ def format_render_section(sync_rows_: list[dict], tool_rows: list[dict], meta: d
             L.append(f"| {row['clip']} | " + " | ".join(f"{row['errors'][c]:+.2f} ({row['confidence'][c]:.2f})"
                                                         for c in ("cam2", "cam3", "cam4")) + f" | {row['s']:.0f} |")
         L.append("")
+    if calib_rows:
+        L += ["### Calibration from the person (motion.capture.self_calibration, tools.calibrate person)", "",
+              "The synchronous landmarks (mediapipe/camK.npy), the focal lengths searched (no --fov, no --focal-px: "
+              "the tool's default), against calib.yaml: every camera against the first. `--baseline`: the true "
+              "distance of the first two cameras; `--height 1.70`: the person's stated height, the first two "
+              "cameras' distance's error. Targets: rotation ≤ 0.5°, focal within 2 %, baseline direction ≤ 1°, "
+              "scale within 2 %.", "",
+              "| clip | cameras | rotation ° | baseline direction ° | focal % | reprojection px | bones stretch | "
+              "`--height` scale % | s |", "|---|---|---|---|---|---|---|---|---|"]
+        for row in calib_rows:
+            b, h = row["baseline"], row["height"]
+            cams = " + ".join(row["cameras"])
+            if "refused" in b:
+                L.append(f"| {row['clip']} | {cams} | refused: {b['refused']} |||||||")
+                continue
+            hs = "refused" if "refused" in h else f"{100 * h['scale'][0]:+.1f}"
+            L.append(f"| {row['clip']} | {cams} | {', '.join(_f(x, 2) for x in b['rotation_deg'])} | "
+                     f"{', '.join(_f(x, 2) for x in b['baseline_dir_deg'])} | "
+                     f"{', '.join(f'{100 * x:+.1f}' for x in b['focal'])} | "
+                     f"{', '.join(_f(x) for x in b['reprojection_px'])} | {100 * b['stretch']:.1f} % | {hs} | {b['s']:.0f} |")
+        L.append("")
     L += ["### What it says", "", *RENDER_FINDINGS, ""]
     return "\n".join(L)
 
@@ -246,12 +330,30 @@ RENDER_FINDINGS = (
     "camera's frames pair with those), and the misses are of these cameras: the velocity model of "
     "refine_subframe takes a staircase for a motion. The 15/60 fps tracks are subsampled or repeated "
     "landmarks of the 30 fps detection, not a detection of 15/60 fps videos.",
-    "- Calibration from the person on the renders: not done in this round (see the issue). Why "
-    "`tools.calibrate person` stops at \"cam3: its keypoints fit no one pose against cam1 + cam2\" on the walk: "
-    "the focal lengths start at the 65° default (501 px for 640 px) against the true 595-680 px (19-26 % "
-    "off); cam1 + cam2's triangulation with the wrong focal is distorted and cam3's PnP at the wrong focal "
-    "keeps 517 of 1,226 points within 15 px (the refusal needs half). With the true focal lengths given, PnP "
-    "keeps 1,108 and 1,055 of cam3's and cam4's and the four cameras calibrate (reprojection 2.3-2.7 px).",
+    "- Why `tools.calibrate person` stopped at \"cam3: its keypoints fit no one pose against cam1 + cam2\" on "
+    "the walk: the focal lengths started at the 65° default (502 px for 640 px) against the true 595-680 px "
+    "(19-26 % off); cam3's PnP at that focal kept 517 of 1,226 points within 15 px (the refusal needs half); at "
+    "the true focal 1,108. Now, without `--fov`/`--focal-px`, the focal lengths are searched: for each field of "
+    "view of FOCAL_SEARCH_FOV_DEG the first poses and a short bundle adjustment with the focal lengths free "
+    "(a wide prior), the least cost's focal lengths the start of the full adjustment (focal refined). Further "
+    "cameras' PnP takes the midpoints of the left/right pairs (the dance's back view cam3 swaps left and right "
+    "in 11-32 % of the frames: 42 % of its keypoints fitted a pose at its true focal).",
+    "- The walk, all four together (tuning): relative rotation 0.53-0.95° (target ≤ 0.5°: **missed**), focal "
+    "+5.2, +2.3, −2.1, −0.7 % (within 2 %: **missed** on cam1 and cam2), baseline direction 0.29-1.55° (≤ 1°: "
+    "**missed** on cam2 and cam4), `--baseline` scale within 0.9 % (met), `--height 1.70` +16-17 % (**missed**: "
+    "the height rule takes the ears' midpoint above the planted ankles as 0.89 of the stature; this character's "
+    "is 1.316 m, 0.774 of its 1.70 m, whose top is the hair buns'). Converged (300 evaluations give the same); "
+    "what is left is the detector's own offsets between views (hips 10 px below the joints, etc.). Pairs alone "
+    "are worse (rotation 1.1-4.7°, focal up to 32 % off on cam2 + cam4, which face each other across the "
+    "ring): two views of a walk see the focal and the depth together; four views of it pin it.",
+    "- The dance (held out), a person in place 3.4-3.8 m away through a long lens: the focal is not determined "
+    "(the adjustment runs to 35,000 px) and the calibration is refused with what to give (`--fov`/`--focal-px`); "
+    "a pair whose person's distance from the first camera varies less than FOCAL_DEPTH_RATIO (1.3) keeps the "
+    "given focal and says so (chosen on the walk, 1.6-1.9, and the demo's bowing, 1.15, where the search ran "
+    "56 % long and the rotation 19° off); pairs with the back view are refused for bones stretching 6-10 %.",
+    "- Not done: the floor from the planted feet inside the adjustment (the world is placed after it), the "
+    "whole-body pipeline with the person's calibration against the truth's (the 1.2× target), the demo's four "
+    "cameras calibrated together.",
 )
 
 
@@ -527,12 +629,13 @@ def main(argv=None) -> int:
             return 2
         load0 = os.getloadavg()[0]
         rows = render_sync(root)
+        calib = render_calib(root)
         tool = render_tool(root) if a.parts.strip() == "renders" else []
         meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": machine(),
                 "load": f"load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"}
         if a.json:
-            Path(a.json).write_text(json.dumps({"sync": rows, "tool": tool, "meta": meta}, default=float))
-        results.print_and_write(RENDER_SECTION, format_render_section(rows, tool, meta), a.write)
+            Path(a.json).write_text(json.dumps({"sync": rows, "tool": tool, "calib": calib, "meta": meta}, default=float))
+        results.print_and_write(RENDER_SECTION, format_render_section(rows, tool, meta, calib), a.write)
         return 0
     demo = Path(a.demo)
     if demo_missing(demo, "bench/no_equipment.py"):

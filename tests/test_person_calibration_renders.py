@@ -1,0 +1,72 @@
+"""Calibration from the person against the rendered truth (../shared/data/render; skipped without
+it): the walk's four cameras together from their precomputed MediaPipe landmarks with the focal
+lengths estimated (they were the 65-degree default, 19-26 % off, and cam3's PnP refused), the
+dancer in place refused for a focal length the take does not determine, and `tools.calibrate
+person` on the walk's four videos. The figures against the targets: bench/RESULTS.md "No
+equipment: renders"; the bounds here are the figures' with a margin."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench.no_equipment import calib_against_truth, render_take
+from bench.renders import CAMERAS
+from motion.capture.multiview import load_camera_group
+from motion.capture.self_calibration import DEFAULT_FOV_DEG, FOCAL_SEARCH_FOV_DEG, calibrate_from_person, focal_from_fov
+from motion.capture.stereo import CalibrationError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _render(shared_data, clip):
+    root = shared_data / "render"
+    if not (root / clip / "mediapipe").is_dir():
+        pytest.skip(f"the {clip} render is not at {root / clip}")
+    return root
+
+
+def _calibrate(root, clip, names=CAMERAS, **scale):
+    truth, lpx, lconf, sizes, kw = render_take(clip, root, names)
+    prior = [focal_from_fov(DEFAULT_FOV_DEG, *sz) for sz in sizes]
+    res = calibrate_from_person(lpx, lconf, sizes, list(names), prior, focal_search=FOCAL_SEARCH_FOV_DEG,
+                                **(scale or {"baseline_m": truth.baseline(0, 1)}), **kw)
+    return truth, res
+
+
+def test_the_walks_four_cameras_with_their_focal_lengths_estimated(shared_data):
+    truth, res = _calibrate(_render(shared_data, "walk"), "walk")
+    s = calib_against_truth(truth, res.group)
+    assert max(s["rotation_deg"]) < 1.2, s
+    assert max(s["baseline_dir_deg"]) < 2.0, s
+    assert max(abs(f) for f in s["focal"]) < 0.08, s            # from 19-26 % off (the default)
+    assert max(abs(x) for x in s["scale"]) < 0.02, s
+    assert "focal lengths estimated" in res.focal_note
+    assert np.all(res.reprojection_px < 3.0) and res.bone_stretch < 0.03
+
+
+def test_a_person_in_place_does_not_determine_the_focal(shared_data):
+    """The dance (in place, a long lens): refused, saying why and what to give."""
+    with pytest.raises(CalibrationError, match="does not determine its focal length.*--fov.*--focal-px"):
+        _calibrate(_render(shared_data, "dance"), "dance")
+
+
+def test_tools_calibrate_person_on_the_walks_four_videos(shared_data, tmp_path):
+    root = _render(shared_data, "walk")
+    videos = root / "walk" / "videos"
+    out = tmp_path / "calib.yaml"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-m", "tools.calibrate", "person",
+                        *sum((["--video", f"{c}={videos / c}.mp4"] for c in CAMERAS), []), "--height", "1.7",
+                        "--out", str(out)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    assert "focal lengths estimated" in r.stdout and "the bones stretch" in r.stdout
+    group = load_camera_group(out)
+    truth = load_camera_group(root / "walk" / "calib.yaml")
+    assert group.names == list(CAMERAS)
+    s = calib_against_truth(truth, group)
+    assert max(s["rotation_deg"]) < 1.2 and max(abs(f) for f in s["focal"]) < 0.08, s
