@@ -251,9 +251,11 @@ def format_render_section(sync_rows_: list[dict], tool_rows: list[dict], meta: d
          "Each camera's MediaPipe landmarks (mediapipe/camK.npy) from its unsync cut (frame offset on); a 15 fps "
          "camera keeps every other frame, a 60 fps one shows every frame twice (scored against its frames' first "
          "showing). Errors in frames of 1/30 s, the estimate minus the truth: "
-         "all four cameras solved together (motion.capture.sync.offsets_of_take, what tools.sync runs) and each "
-         "camera with cam1 alone (estimate_offset). Target ±0.25 frame.", "",
-         "| clip | set | cameras | together: cam2, cam3, cam4 | with cam1 alone | within ±0.25 (together) | "
+         "the four cameras' offsets as tools.sync takes them (motion.capture.sync.offsets_of_take: each camera "
+         "from its pair with cam1 when that is confident, else through the others; here always the pair) and "
+         "each camera with cam1 alone (estimate_offset); the other pairs refined from the offsets so implied, "
+         "their largest disagreement with them (a check). Target ±0.25 frame.", "",
+         "| clip | set | cameras | offsets_of_take: cam2, cam3, cam4 | with cam1 alone | within ±0.25 | "
          "other offsets said (periodic) | largest pair disagreement (frames) | s |",
          "|---|---|---|---|---|---|---|---|---|"]
     for row in sync_rows_:
@@ -265,9 +267,10 @@ def format_render_section(sync_rows_: list[dict], tool_rows: list[dict], meta: d
                  f"{_f(row['residual_max'], 2)} | {row['s']:.1f} |")
     allj = np.array([x for row in sync_rows_ for x in row["joint"].values()])
     alla = np.array([x for row in sync_rows_ for x in row["alone"].values()])
-    L += ["", f"Together: {int((np.abs(allj) <= 0.25).sum())} of {len(allj)} within ±0.25 frame, the largest "
+    L += ["", f"offsets_of_take: {int((np.abs(allj) <= 0.25).sum())} of {len(allj)} within ±0.25 frame, the largest "
               f"{np.nanmax(np.abs(allj)):.2f}; each with cam1 alone: {int((np.abs(alla) <= 0.25).sum())} of {len(alla)}, "
-              f"the largest {np.nanmax(np.abs(alla)):.2f}.", ""]
+              f"the largest {np.nanmax(np.abs(alla)):.2f}. The pairs' disagreements of 0.6-1.3 frames are pairs with a "
+              "60 fps camera of repeated frames.", ""]
     if tool_rows:
         L += ["### tools.sync on the unsync videos", "",
               "`python -m tools.sync --video cam1=unsync/cam1.mp4 ... --video cam4=unsync/cam4.mp4` (MediaPipe on every "
@@ -306,6 +309,9 @@ def format_render_section(sync_rows_: list[dict], tool_rows: list[dict], meta: d
 
 
 RENDER_FINDINGS = (
+    "- Sync within ±0.25 frame for every camera: met on 23 of the 24 cameras of the table (the miss, 0.29 frame, "
+    "is a 60 fps camera of repeated frames) and by tools.sync on both renders' unsync videos (within 0.05 frame); "
+    "the walk's stride said as fitting nearly as well for every camera, and decided by the frames paired.",
     "- Why `tools.sync` refused the walk before (confidence 0.00): each lag was fitted its own epipolar geometry "
     "and the best one taken, but a person walking a circle a stride (about 1.0 s) later is the same picture "
     "seen by a camera turned about the circle's centre, so the stride's lags fit their own geometry as well "
@@ -320,11 +326,14 @@ RENDER_FINDINGS = (
     "stopped closer together). That is a prior, not a measurement: cameras started more than half a stride "
     "apart *and* stopped as far apart would be taken a stride off, and the tool says that it may be so.",
     "- Sub-frame: the fine grid of linearly interpolated offsets drew the minimum toward half frames (the "
-    "average of two frames' keypoints has half the noise's variance there): errors up to 0.5 frame. Now the "
-    "offset and the geometry are refined together (refine_subframe): the other camera's nearest frame moved "
-    "along its keypoints' velocity to the target time, the least-squares step that zeroes the epipolar "
-    "residuals, F refitted, both ways averaged by their information; then every pair of cameras is refined "
-    "from the offsets the most confident pairs imply and all are solved together by weighted least squares.",
+    "average of two frames' keypoints has half the noise's variance there): errors up to 0.5 frame. Moving the "
+    "other camera's nearest frame along its keypoints' velocity to the target time, stepping the offset by least "
+    "squares and refitting F after each step was tried next: F absorbs part of a time shift and the offset stays near its start "
+    "(0.5 frame off from a start 0.9 off). Now the offset and F are adjusted together (least_squares on the "
+    "Sampson residuals of keypoints moved along their velocity to the target times, no two frames averaged): "
+    "0.04 from the same start on the walk. Averaging all pairs by least squares was tried and dropped: the "
+    "dance's pairs with the back view (cam3) come out a frame off each (the detector's left/right swaps) and "
+    "pulled cam3 0.7 frame off where its pair with cam1 is within 0.2; the other pairs are a check.",
     "- The 60 fps cameras made by repeating frames have no single true offset: each frame is shown for two "
     "periods, and the second showing is 1/60 s late; the figure is against the first showing (a 30 fps "
     "camera's frames pair with those), and the misses are of these cameras: the velocity model of "
@@ -623,6 +632,11 @@ def main(argv=None) -> int:
     if a.parts.strip() in ("renders", "renders-lib"):
         from bench.renders import RENDER
 
+        if a.report:        # the section again from a run's --json
+            d = json.loads(Path(a.report[0]).read_text())
+            results.print_and_write(RENDER_SECTION, format_render_section(d["sync"], d["tool"], d["meta"], d["calib"]),
+                                    a.write)
+            return 0
         root = Path(a.render) if a.render else RENDER
         if not (root / "walk" / "mediapipe").is_dir():
             print(f"bench/no_equipment.py: the renders are not at {root}", file=sys.stderr)

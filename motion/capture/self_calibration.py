@@ -5,10 +5,16 @@ takes the cameras' keypoints over the take (motion.capture.pose.limb_points: the
 shoulders, elbows, hips and knees) and
 
 1. starts each camera from a pinhole of the given focal length (`focal_from_fov`: the field of view
-   across the image's longer side; the principal point at the centre, no distortion);
+   across the image's longer side; the principal point at the centre, no distortion), or, with
+   `focal_search` (no focal known), of the one a search over fields of view finds (each a short
+   adjustment with the focal lengths free, the least cost's; `_searched_focal`), refined after;
+   only where the person's distance from the first camera varies FOCAL_DEPTH_RATIO-fold (else the
+   given ones are kept and `focal_note` says so), and a focal adjusted out of any field of view is
+   refused: the take does not determine it;
 2. finds the second camera's pose against the first from the essential matrix (cv2.findEssentialMat
    with RANSAC over the confident keypoints of the whole take), each further camera's by PnP
-   (cv2.solvePnPRansac) on the points the first two triangulate;
+   (cv2.solvePnPRansac) on the midpoints of the left/right pairs the first two triangulate (a
+   detector's left/right swaps do not move them);
 3. undoes the detector's single-view left/right swaps over the take with that geometry
    (motion.capture.pose.left_right_of_views);
 4. bundle-adjusts the cameras (rotation, translation, one focal length each) and every frame's 3D

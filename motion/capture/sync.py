@@ -5,19 +5,23 @@ the cameras' fixed relative pose is what tells the right pairing of frames: pair
 offset, every keypoint of every frame (the whole body, not one joint) lies on the epipolar line of
 its partner in the other view; paired at a wrong one, the person has moved in between and they do
 not. `estimate_offset` therefore (1) fits each whole-frame lag within `max_offset_s` its own
-fundamental matrix (RANSAC, then eight-point on the inliers) and takes the lag that fits best,
-(2) holds that lag's geometry fixed and scores every lag again by the median Sampson distance (a
-sharper minimum: a lag's own fit absorbs part of a wrong pairing), refitting twice, and (3) refines
-the offset to sub-frame on a fine grid of offsets (the other video's keypoints interpolated
-between its frames, which also pairs videos of different rates) with a parabola through the least
-cost. The cross-correlation of keypoint speeds was tried first and dropped: on the demo the
-cameras' speed tracks differ by viewpoint and jitter (cam02 correlated with no other camera at
-the true lag), while the epipolar fit does not depend on the viewpoint.
+fundamental matrix (RANSAC, then eight-point on the inliers), (2) keeps the lags that fit nearly
+as well as the best (_candidates: a periodic motion fits a stride later as well, and nothing in
+the keypoints tells them apart, see CANDIDATE_DEPTH) and takes the best fit unless another pairs
+clearly more frames, reporting the others (`alternatives_s`), (3) holds that lag's geometry fixed
+and scores the lags about it again by the median Sampson distance (a sharper minimum), refitting
+twice, and (4) adjusts the offset to a fraction of a frame together with the geometry
+(refine_subframe: keypoints moved along their velocity, no interpolation between frames, which
+also pairs videos of different rates). `offsets_of_take` does it for any number of cameras: each
+against the first, through the others where a camera never sees the person with the first, every
+other pair a check. The cross-correlation of keypoint speeds was tried first and dropped: on the
+demo the cameras' speed tracks differ by viewpoint and jitter (cam02 correlated with no other
+camera at the true lag), while the epipolar fit does not depend on the viewpoint.
 
 The offset's sign: `offset_s` = the time of an event in camera b's video minus the time of the same
 event in camera a's (b started 0.2 s late: -0.2). `confidence` (0..1) is 1 minus the ratio of the
-best own-geometry fit near the offset to the best one farther than CONFIDENCE_WINDOW_S from it: a
-low one says that another offset fits nearly as well and the estimate may be wrong (different
+best own-geometry fit near the offset to the best one farther than CONFIDENCE_WINDOW_S from it and
+from the other candidates: a low one says that another offset fits nearly as well and the estimate may be wrong (different
 scenes, too short an overlap, a person who moves little, cameras facing each other).
 
 Refusals (`SyncError`, naming the camera): no person in enough frames, a person standing still
