@@ -324,7 +324,10 @@ RENDER_FINDINGS = (
     "them (`the motion repeats: ... fit nearly as well`, SyncEstimate.alternatives_s), and takes the best fit "
     "unless another pairs more than OVERLAP_MARGIN times its frames (then that one: the cameras started and "
     "stopped closer together). That is a prior, not a measurement: cameras started more than half a stride "
-    "apart *and* stopped as far apart would be taken a stride off, and the tool says that it may be so.",
+    "apart *and* stopped as far apart would be taken a stride off, and the tool says that it may be so. "
+    "Measured (tests/test_sync_renders.py): the walk with cam3 also stopping 30 frames early takes cam3 "
+    "−29.99 frames off (the truth among the offsets said); 10 frames early, +0.07; the dance either way, "
+    "within 0.05.",
     "- Sub-frame: the fine grid of linearly interpolated offsets drew the minimum toward half frames (the "
     "average of two frames' keypoints has half the noise's variance there): errors up to 0.5 frame. Moving the "
     "other camera's nearest frame along its keypoints' velocity to the target time, stepping the offset by least "

@@ -105,3 +105,19 @@ def test_tools_sync_on_the_walks_unsync_videos(shared_data, tmp_path):
     for cam in CAMERAS[1:]:
         assert abs(doc["offsets_s"][cam] * FPS + truth[cam]) <= 0.25, (cam, doc["offsets_s"], truth)
     assert "the motion repeats" in r.stdout and "checked" in r.stdout
+
+
+def test_a_stride_that_the_frames_cannot_decide_is_said(shared_data):
+    """cam3 also stops 30 frames (a stride) early: the true offset and the stride's pair as many
+    frames, and the stride's fits its own geometry better, so the stride's is taken; the truth is
+    among the offsets said to fit nearly as well (what tools.sync prints), a stride (~1 s) away."""
+    kps, fps, truth = _take(shared_data, "walk")
+    kps[2] = kps[2][:-30]
+    sync = offsets_of_take(kps, fps, list(CAMERAS))
+    got = sync.offsets_s["cam3"]
+    if abs(got - truth["cam3"]) * FPS > 0.25:
+        assert 0.8 < abs(got - truth["cam3"]) < 1.2, got
+        alts = np.array(sync.ambiguous["cam3"])
+        assert np.min(np.abs(alts - truth["cam3"])) * FPS <= 1.0, (alts, truth["cam3"])
+    for cam in ("cam2", "cam4"):
+        assert abs(sync.offsets_s[cam] - truth[cam]) * FPS <= 0.25
