@@ -47,9 +47,10 @@ REFITS = 2
 # The keypoints' own scatter between two views of a 1920 px image is 5-15 px (the detector's, not the
 # geometry's): the RANSAC threshold of an epipolar fit to them.
 RANSAC_PX = 8.0
-# The first scan fits each lag its own geometry, on every COARSE_STEP-th lag and at most
-# COARSE_POINTS correspondences (RANSAC is the cost); the later scans hold one geometry fixed.
-COARSE_STEP, COARSE_POINTS = 2, 600
+# The first scan fits every lag its own geometry on at most COARSE_POINTS correspondences (RANSAC
+# is the cost; every lag, not every other: the walk's minima are 3-4 frames wide); the later scans
+# hold one geometry fixed.
+COARSE_POINTS = 600
 # A pair whose keypoints fit worse than this times their own best at the offset the other pairs
 # imply is named (its own offset disagrees: a wrong candidate, a mistake).
 JOINT_MISFIT = 2.0
@@ -87,7 +88,7 @@ class SyncEstimate(NamedTuple):
     alternatives_s: tuple = ()
     alternatives_px: tuple = ()
     alternatives_overlap_s: tuple = ()
-    variance_s2: float = float("inf")   # the sub-frame offset's variance (refine_subframe): a weight
+    variance_s2: float = float("inf")   # the sub-frame offset's variance (refine_subframe's Jacobian), s^2
 
 
 def torso_length_px(keypoints_px: np.ndarray) -> float:
