@@ -357,7 +357,7 @@ RENDER_FINDINGS = (
     "is 1.316 m, 0.774 of its 1.70 m, whose top is the hair buns'). Converged (300 evaluations give the same); "
     "what is left: the principal points, taken at the image centre, are 2-4 px off it in calib.yaml (on "
     "purpose), which a rotation of about px / f absorbs (with the keypoints moved by the true offsets, cam2's "
-    "rotation 0.73 → 0.50°, the others within 0.12°), and the detector's own offsets between views. Pairs alone "
+    "rotation 0.73 → 0.50°, the others moved 0.12° or less), and the detector's own offsets between views. Pairs alone "
     "are worse (rotation 1.1-4.7°, focal up to 32 % off on cam2 + cam4, which face each other across the "
     "ring): two views of a walk see the focal and the depth together; four views of it pin it.",
     "- The dance (held out), a person in place 3.4-3.8 m away through a long lens: the focal is not determined "
