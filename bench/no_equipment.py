@@ -25,7 +25,17 @@ does: bench.video.demo_cameras), with MediaPipe's keypoints of every camera (ben
 Settings (RANSAC threshold, the bone-stretch refusal, focal not refined, MIN_CONFIDENCE of
 tools.sync) were chosen on cam01 + cam02 and cam03 + cam04; the other four pairs are held out.
 
+On the renders (../shared/data/render, `--parts renders`, its own section "No equipment: renders"),
+against the truth: sync of the four cameras cut as unsync/ cuts them (offsets.json; their
+precomputed MediaPipe landmarks from the cut, bench.renders), every camera solved together
+(motion.capture.sync.offsets_of_take) and each with cam1 alone (estimate_offset), at 30 fps, with
+cameras at 15 and 60 fps (frames dropped or repeated), with the person out of cam1's view for 40
+frames; and tools.sync run on the unsync videos themselves (the detector on every frame). The sync
+settings (CANDIDATE_DEPTH, CANDIDATE_RATIO, OVERLAP_MARGIN) were chosen on the walk; the dance is
+held out.
+
     python bench/no_equipment.py [--write] [--no-graph]
+    python bench/no_equipment.py --parts renders [--write]
 """
 from __future__ import annotations
 
@@ -90,6 +100,275 @@ def sync_rows(tracks) -> list[dict]:
             print(f"sync {a}+{b} k={k:+d}: {frames:+.2f} frames (error {frames + k:+.2f}), confidence {conf:.2f}",
                   flush=True)
     return rows
+
+
+RENDER_SECTION = "No equipment: renders"
+RENDER_VARIANTS = (("30 fps", {}, None), ("cam2 15 fps, cam3 60 fps", {"cam2": 15.0, "cam3": 60.0}, None),
+                   ("cam4 15 fps, cam2 60 fps", {"cam4": 15.0, "cam2": 60.0}, None),
+                   ("cam1 sees no one in frames 40-79", {}, ("cam1", slice(40, 80))))
+
+
+def render_sync(root) -> list[dict]:
+    """Sync on the renders against the truth (see the module); one row per clip and variant."""
+    from bench.renders import CAMERAS as RCAMS, FPS as RFPS, at_rate, render_keypoints, unsync_offsets
+    from motion.capture.sync import estimate_offset, offsets_of_take, usable_keypoints
+
+    rows = []
+    for clip in ("walk", "dance"):
+        off = unsync_offsets(clip, root)
+        for label, rates, hide in RENDER_VARIANTS:
+            kps, fps, truth = [], [], {}
+            for cam in RCAMS:
+                px, conf = render_keypoints(clip, cam, off[cam], root)
+                px, conf, rate, shift = at_rate(px, conf, rates.get(cam, RFPS))
+                if hide and hide[0] == cam:
+                    conf = conf.copy()
+                    conf[hide[1]] = 0.0
+                kps.append(usable_keypoints(px, conf, cam))
+                fps.append(rate)
+                truth[cam] = -off[cam] / RFPS + shift
+            truth = {c: truth[c] - truth[RCAMS[0]] for c in RCAMS}
+            t0 = time.perf_counter()
+            take = offsets_of_take(kps, fps, list(RCAMS))
+            joint_s = time.perf_counter() - t0
+            alone = {}
+            for k, cam in enumerate(RCAMS[1:], 1):
+                try:
+                    alone[cam] = (estimate_offset(kps[0], fps[0], kps[k], fps[k]).offset_s - truth[cam]) * RFPS
+                except SyncError:
+                    alone[cam] = float("nan")
+            row = {"clip": clip, "variant": label, "s": joint_s,
+                   "joint": {c: (take.offsets_s[c] - truth[c]) * RFPS for c in RCAMS[1:]}, "alone": alone,
+                   "confidence": take.confidence, "ambiguous": {c: len(v) for c, v in take.ambiguous.items()},
+                   "residual_max": max((abs(v) for v in take.residual_frames.values()), default=float("nan")),
+                   "dropped": {f"{a}+{b}": why for (a, b), why in take.dropped.items()}}
+            rows.append(row)
+            print(f"renders {clip} {label}: joint {np.round(list(row['joint'].values()), 3)} frames, alone "
+                  f"{np.round(list(alone.values()), 3)}, {joint_s:.1f} s", flush=True)
+    return rows
+
+
+def render_tool(root) -> list[dict]:
+    """tools.sync on each render's four unsync videos (the detector on every frame): its offsets
+    against offsets.json, in frames."""
+    from bench.renders import CAMERAS as RCAMS, FPS as RFPS, unsync_offsets
+
+    rows = []
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    for clip in ("walk", "dance"):
+        unsync = Path(root) / clip / "unsync"
+        off = unsync_offsets(clip, root)
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "sync.json"
+            t0 = time.perf_counter()
+            r = subprocess.run([sys.executable, "-m", "tools.sync", *sum((["--video", f"{c}={unsync / c}.mp4"]
+                                                                         for c in RCAMS), []), "--out", str(out)],
+                               cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
+            wall = time.perf_counter() - t0
+            if r.returncode != 0:
+                rows.append({"clip": clip, "refused": r.stderr.strip().splitlines()[-1:], "s": wall})
+                continue
+            doc = json.loads(out.read_text())
+        rows.append({"clip": clip, "s": wall, "errors": {c: doc["offsets_s"][c] * RFPS + off[c] for c in RCAMS[1:]},
+                     "confidence": doc["confidence"]})
+        print(f"tools.sync {clip}: {rows[-1]['errors']}", flush=True)
+    return rows
+
+
+def render_take(clip: str, root, cameras):
+    """(limb px, limb conf, sizes, stack_tracks' keywords) of a render's synchronous landmarks."""
+    from bench.renders import render_keypoints
+    from motion.capture.pose import effectors_from_keypoints
+    from motion.capture.multiview import load_camera_group
+
+    truth = load_camera_group(Path(root) / clip / "calib.yaml")
+    tracks = []
+    for cam in cameras:
+        w, h = truth.camera(cam).size
+        px, conf = render_keypoints(clip, cam, 0, root)
+        rows = [effectors_from_keypoints(p, c, w, h, 0.5) for p, c in zip(px, conf)]
+        tracks.append(PoseTrack(*(np.stack([getattr(r, f) for r in rows]) for f in _FIELDS[:5]),
+                                np.array([r.person for r in rows]), (w, h)))
+    px, conf, kpx, kconf = stack_tracks(tracks, KEYPOINT_NAMES)
+    lpx, lconf = limb_points(px, conf, kpx, kconf)
+    return truth.subset(list(cameras)), lpx, lconf, [t.image_size for t in tracks], \
+        dict(effectors_px=px, effectors_conf=conf, keypoints_px=kpx, keypoints_conf=kconf)
+
+
+def calib_against_truth(truth, group) -> dict:
+    """Every camera against the first, the estimate against the truth: relative rotation (deg),
+    the baseline's direction in the first camera (deg), the baseline's length (relative error),
+    the focal lengths (relative errors)."""
+    rot, bdir, scale = [], [], []
+    a, A = truth.cameras[0], group.cameras[0]
+    for b, B in zip(truth.cameras[1:], group.cameras[1:]):
+        rot.append(_rotation_deg(b.R @ a.R.T, B.R @ A.R.T))
+        bdir.append(_angle(a.R @ (b.centre() - a.centre()), A.R @ (B.centre() - A.centre())))
+        scale.append(float(np.linalg.norm(B.centre() - A.centre()) / np.linalg.norm(b.centre() - a.centre()) - 1))
+    return {"rotation_deg": rot, "baseline_dir_deg": bdir, "scale": scale,
+            "focal": (group.focal_lengths() / truth.focal_lengths() - 1).tolist()}
+
+
+def render_calib(root) -> list[dict]:
+    """Calibration from the person on each render (the synchronous landmarks), all four cameras
+    together and every pair, focal lengths searched (the tool's default), scale from the true
+    baseline of the first two and from --height 1.70; against calib.yaml."""
+    from bench.renders import CAMERAS as RCAMS
+    from motion.capture.self_calibration import FOCAL_SEARCH_FOV_DEG
+
+    rows = []
+    for clip in ("walk", "dance"):
+        for names in [RCAMS] + list(itertools.combinations(RCAMS, 2)):
+            truth, lpx, lconf, sizes, kw = render_take(clip, root, names)
+            prior = [focal_from_fov(DEFAULT_FOV_DEG, *sz) for sz in sizes]
+            row = {"clip": clip, "cameras": list(names)}
+            for key, scale in (("baseline", {"baseline_m": truth.baseline(0, 1)}), ("height", {"height_m": 1.70})):
+                t0 = time.perf_counter()
+                try:
+                    res = calibrate_from_person(lpx, lconf, sizes, list(names), prior, focal_search=FOCAL_SEARCH_FOV_DEG,
+                                                **scale, **kw)
+                except CalibrationError as exc:
+                    row[key] = {"refused": str(exc)}
+                    continue
+                row[key] = {**calib_against_truth(truth, res.group), "reprojection_px": res.reprojection_px.tolist(),
+                            "stretch": res.bone_stretch, "focal_note": res.focal_note,
+                            "s": time.perf_counter() - t0}
+            print(f"calib {clip} {'+'.join(names)}: {row['baseline']}", flush=True)
+            rows.append(row)
+    return rows
+
+
+def format_render_section(sync_rows_: list[dict], tool_rows: list[dict], meta: dict, calib_rows=()) -> str:
+    from motion.capture.sync import CANDIDATE_DEPTH, CANDIDATE_RATIO, OVERLAP_MARGIN
+
+    L = [f"## {RENDER_SECTION}", "",
+         f"`python bench/no_equipment.py --parts renders` — {meta['date']}, {meta['machine']}, {meta['load']} "
+         "(other work shares the 2 cores). Against the truth of ../shared/data/render (unsync/offsets.json: "
+         "cam1 0, cam2 7, cam3 3, cam4 12 frames late). The sync settings (motion.capture.sync: CANDIDATE_DEPTH "
+         f"{CANDIDATE_DEPTH:g}, CANDIDATE_RATIO {CANDIDATE_RATIO:g}, OVERLAP_MARGIN {OVERLAP_MARGIN:g}) were chosen "
+         "on the **walk**; the **dance** is held out.", "",
+         "### Sync from motion, the precomputed landmarks", "",
+         "Each camera's MediaPipe landmarks (mediapipe/camK.npy) from its unsync cut (frame offset on); a 15 fps "
+         "camera keeps every other frame, a 60 fps one shows every frame twice (scored against its frames' first "
+         "showing). Errors in frames of 1/30 s, the estimate minus the truth: "
+         "the four cameras' offsets as tools.sync takes them (motion.capture.sync.offsets_of_take: each camera "
+         "from its pair with cam1 when that is confident, else through the others; here always the pair) and "
+         "each camera with cam1 alone (estimate_offset); the other pairs refined from the offsets so implied, "
+         "their largest disagreement with them (a check). Target ±0.25 frame.", "",
+         "| clip | set | cameras | offsets_of_take: cam2, cam3, cam4 | with cam1 alone | within ±0.25 | "
+         "other offsets said (periodic) | largest pair disagreement (frames) | s |",
+         "|---|---|---|---|---|---|---|---|---|"]
+    for row in sync_rows_:
+        j, a = list(row["joint"].values()), list(row["alone"].values())
+        ok = sum(abs(x) <= 0.25 for x in j)
+        amb = ", ".join(f"{c} {n}" for c, n in row["ambiguous"].items()) or "none"
+        L.append(f"| {row['clip']} | {'tuning' if row['clip'] == 'walk' else 'held out'} | {row['variant']} | "
+                 f"{', '.join(f'{x:+.2f}' for x in j)} | {', '.join(f'{x:+.2f}' for x in a)} | {ok}/{len(j)} | {amb} | "
+                 f"{_f(row['residual_max'], 2)} | {row['s']:.1f} |")
+    allj = np.array([x for row in sync_rows_ for x in row["joint"].values()])
+    alla = np.array([x for row in sync_rows_ for x in row["alone"].values()])
+    L += ["", f"offsets_of_take: {int((np.abs(allj) <= 0.25).sum())} of {len(allj)} within ±0.25 frame, the largest "
+              f"{np.nanmax(np.abs(allj)):.2f}; each with cam1 alone: {int((np.abs(alla) <= 0.25).sum())} of {len(alla)}, "
+              f"the largest {np.nanmax(np.abs(alla)):.2f}. The pairs' disagreements of 0.6-1.3 frames are pairs with a "
+              "60 fps camera of repeated frames.", ""]
+    if tool_rows:
+        L += ["### tools.sync on the unsync videos", "",
+              "`python -m tools.sync --video cam1=unsync/cam1.mp4 ... --video cam4=unsync/cam4.mp4` (MediaPipe on every "
+              "frame of the cut videos): errors in frames, the confidence.", "",
+              "| clip | cam2 | cam3 | cam4 | wall s |", "|---|---|---|---|---|"]
+        for row in tool_rows:
+            if "refused" in row:
+                L.append(f"| {row['clip']} | refused: {' '.join(row['refused'])} ||| {row['s']:.0f} |")
+                continue
+            L.append(f"| {row['clip']} | " + " | ".join(f"{row['errors'][c]:+.2f} ({row['confidence'][c]:.2f})"
+                                                        for c in ("cam2", "cam3", "cam4")) + f" | {row['s']:.0f} |")
+        L.append("")
+    if calib_rows:
+        L += ["### Calibration from the person (motion.capture.self_calibration, tools.calibrate person)", "",
+              "The synchronous landmarks (mediapipe/camK.npy), the focal lengths searched (no --fov, no --focal-px: "
+              "the tool's default), against calib.yaml: every camera against the first. `--baseline`: the true "
+              "distance of the first two cameras; `--height 1.70`: the person's stated height, the first two "
+              "cameras' distance's error. Targets: rotation ≤ 0.5°, focal within 2 %, baseline direction ≤ 1°, "
+              "scale within 2 %.", "",
+              "| clip | cameras | rotation ° | baseline direction ° | focal % | reprojection px | bones stretch | "
+              "`--height` scale % | s |", "|---|---|---|---|---|---|---|---|---|"]
+        for row in calib_rows:
+            b, h = row["baseline"], row["height"]
+            cams = " + ".join(row["cameras"])
+            if "refused" in b:
+                L.append(f"| {row['clip']} | {cams} | refused: {b['refused']} |||||||")
+                continue
+            hs = "refused" if "refused" in h else f"{100 * h['scale'][0]:+.1f}"
+            L.append(f"| {row['clip']} | {cams} | {', '.join(_f(x, 2) for x in b['rotation_deg'])} | "
+                     f"{', '.join(_f(x, 2) for x in b['baseline_dir_deg'])} | "
+                     f"{', '.join(f'{100 * x:+.1f}' for x in b['focal'])} | "
+                     f"{', '.join(_f(x) for x in b['reprojection_px'])} | {100 * b['stretch']:.1f} % | {hs} | {b['s']:.0f} |")
+        L.append("")
+    L += ["### What it says", "", *RENDER_FINDINGS, ""]
+    return "\n".join(L)
+
+
+RENDER_FINDINGS = (
+    "- Sync within ±0.25 frame for every camera: met on 23 of the 24 cameras of the table (the miss, 0.29 frame, "
+    "is a 60 fps camera of repeated frames) and by tools.sync on both renders' unsync videos (within 0.05 frame); "
+    "the walk's stride said as fitting nearly as well for every camera, and decided by the frames paired.",
+    "- Why `tools.sync` refused the walk before (confidence 0.00): each lag was fitted its own epipolar geometry "
+    "and the best one taken, but a person walking a circle a stride (about 1.0 s) later is the same picture "
+    "seen by a camera turned about the circle's centre, so the stride's lags fit their own geometry as well "
+    "as the true one or better (cam1 + cam4: 1.1 px at 30 frames off against 1.8 px at the truth, with fewer "
+    "frames): the old search took 53 frames for cam2, and its confidence, the best against the best elsewhere, "
+    "was 0. No statistic of the keypoints tells these apart: the equivalence is exact for any number of "
+    "cameras (each camera's wrong stride is a turned camera), so the whole take's geometry cannot either. "
+    "The search now keeps every lag that fits nearly as well (the local minima of the own-geometry cost at "
+    "least CANDIDATE_DEPTH as deep as the best and within CANDIDATE_RATIO of its cost, one per 0.15 s), says "
+    "them (`the motion repeats: ... fit nearly as well`, SyncEstimate.alternatives_s), and takes the best fit "
+    "unless another pairs more than OVERLAP_MARGIN times its frames (then that one: the cameras started and "
+    "stopped closer together). That is a prior, not a measurement: cameras started more than half a stride "
+    "apart *and* stopped as far apart would be taken a stride off, and the tool says that it may be so. "
+    "Measured (tests/test_sync_renders.py): the walk with cam3 also stopping 30 frames early takes cam3 "
+    "−29.99 frames off (the truth among the offsets said); 10 frames early, +0.07; the dance either way, "
+    "within 0.05.",
+    "- Sub-frame: the fine grid of linearly interpolated offsets drew the minimum toward half frames (the "
+    "average of two frames' keypoints has half the noise's variance there): errors up to 0.5 frame. Moving the "
+    "other camera's nearest frame along its keypoints' velocity to the target time, stepping the offset by least "
+    "squares and refitting F after each step was tried next: F absorbs part of a time shift and the offset stays near its start "
+    "(0.5 frame off from a start 0.9 off). Now the offset and F are adjusted together (least_squares on the "
+    "Sampson residuals of keypoints moved along their velocity to the target times, no two frames averaged): "
+    "0.04 from the same start on the walk. Averaging all pairs by least squares was tried and dropped: the "
+    "dance's pairs with the back view (cam3) come out a frame off each (the detector's left/right swaps) and "
+    "pulled cam3 0.7 frame off where its pair with cam1 is within 0.2; the other pairs are a check.",
+    "- The 60 fps cameras made by repeating frames have no single true offset: each frame is shown for two "
+    "periods, and the second showing is 1/60 s late; the figure is against the first showing (a 30 fps "
+    "camera's frames pair with those), and the misses are of these cameras: the velocity model of "
+    "refine_subframe takes a staircase for a motion. The 15/60 fps tracks are subsampled or repeated "
+    "landmarks of the 30 fps detection, not a detection of 15/60 fps videos.",
+    "- Why `tools.calibrate person` stopped at \"cam3: its keypoints fit no one pose against cam1 + cam2\" on "
+    "the walk: the focal lengths started at the 65° default (502 px for 640 px) against the true 595-680 px "
+    "(19-26 % off); cam3's PnP at that focal kept 517 of 1,226 points within 15 px (the refusal needs half); at "
+    "the true focal 1,108. Now, without `--fov`/`--focal-px`, the focal lengths are searched: for each field of "
+    "view of FOCAL_SEARCH_FOV_DEG the first poses and a short bundle adjustment with the focal lengths free "
+    "(a wide prior), the least cost's focal lengths the start of the full adjustment (focal refined). Further "
+    "cameras' PnP takes the midpoints of the left/right pairs (the dance's back view cam3 swaps left and right "
+    "in 11-32 % of the frames: 42 % of its keypoints fitted a pose at its true focal).",
+    "- The walk, all four together (tuning): relative rotation 0.53-0.95° (target ≤ 0.5°: **missed**), focal "
+    "+5.2, +2.3, −2.1, −0.7 % (within 2 %: **missed** on cam1 and cam2), baseline direction 0.29-1.55° (≤ 1°: "
+    "**missed** on cam2 and cam4), `--baseline` scale within 0.9 % (met), `--height 1.70` +16-17 % (**missed**: "
+    "the height rule takes the ears' midpoint above the planted ankles as 0.89 of the stature; this character's "
+    "is 1.316 m, 0.774 of its 1.70 m, whose top is the hair buns'). Converged (300 evaluations give the same); "
+    "what is left: the principal points, taken at the image centre, are 2-4 px off it in calib.yaml (on "
+    "purpose), which a rotation of about px / f absorbs (with the keypoints moved by the true offsets, cam2's "
+    "rotation 0.73 → 0.50°, the others moved 0.12° or less), and the detector's own offsets between views. Pairs alone "
+    "are worse (rotation 1.1-4.7°, focal up to 32 % off on cam2 + cam4, which face each other across the "
+    "ring): two views of a walk see the focal and the depth together; four views of it pin it.",
+    "- The dance (held out), a person in place 3.4-3.8 m away through a long lens: the focal is not determined "
+    "(the adjustment runs to 35,000 px) and the calibration is refused with what to give (`--fov`/`--focal-px`); "
+    "a pair whose person's distance from the first camera varies less than FOCAL_DEPTH_RATIO (1.3) keeps the "
+    "given focal and says so (chosen on the walk, 1.6-1.9, and the demo's bowing, 1.15, where the search ran "
+    "56 % long and the rotation 19° off); pairs with the back view are refused for bones stretching 6-10 %.",
+    "- Not done: the floor from the planted feet inside the adjustment (the world is placed after it), the "
+    "whole-body pipeline with the person's calibration against the truth's (the 1.2× target), the demo's four "
+    "cameras calibrated together.",
+)
 
 
 def _relative(group):
@@ -353,7 +632,30 @@ def main(argv=None) -> int:
                     help="calibrate with the lab's focal lengths given (--focal-px), the graph with the person's "
                          "calibration only: what the focal's error costs")
     ap.add_argument("--report", nargs="+", help="only format (and --write) the section from these JSON files")
+    ap.add_argument("--render", default=None, help="the renders' folder (default ../shared/data/render)")
     a = ap.parse_args(argv)
+    if a.parts.strip() in ("renders", "renders-lib"):
+        from bench.renders import RENDER
+
+        if a.report:        # the section again from a run's --json
+            d = json.loads(Path(a.report[0]).read_text())
+            results.print_and_write(RENDER_SECTION, format_render_section(d["sync"], d["tool"], d["meta"], d["calib"]),
+                                    a.write)
+            return 0
+        root = Path(a.render) if a.render else RENDER
+        if not (root / "walk" / "mediapipe").is_dir():
+            print(f"bench/no_equipment.py: the renders are not at {root}", file=sys.stderr)
+            return 2
+        load0 = os.getloadavg()[0]
+        rows = render_sync(root)
+        calib = render_calib(root)
+        tool = render_tool(root) if a.parts.strip() == "renders" else []
+        meta = {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": machine(),
+                "load": f"load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"}
+        if a.json:
+            Path(a.json).write_text(json.dumps({"sync": rows, "tool": tool, "calib": calib, "meta": meta}, default=float))
+        results.print_and_write(RENDER_SECTION, format_render_section(rows, tool, meta, calib), a.write)
+        return 0
     demo = Path(a.demo)
     if demo_missing(demo, "bench/no_equipment.py"):
         return 2
