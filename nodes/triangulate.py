@@ -56,8 +56,6 @@ could be triangulated is one error line with the commonest reasons, and exit sta
 """
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from bus.node import Node, main
@@ -76,16 +74,6 @@ def _detector_param(spec) -> str:
         (spec or {}).get("params", {})
     value = (params or {}).get("detector", "color")
     return value if isinstance(value, str) else "color"
-
-
-# A recorded take in which more than this share of the effectors both cameras saw are off the
-# epipolar line does not fit the calibration (the demo's six pairs, frame by frame: 1-13 % with their
-# own calibration; cam02+cam04 with cam01+cam03's 86 %, cam01+cam02 with cam03+cam04's 56 %).
-MAX_OFF_EPIPOLAR_SHARE = 0.5
-MIN_FIT_SAMPLES = 20
-
-# A frame's two views as the pose functions take them (motion.capture.pose.triangulate_pose_views' order).
-_VIEW_FIELDS = ("px", "conf", "reason", "kpx", "kconf")
 
 
 def _bone_lengths_text(lengths) -> str:
@@ -184,21 +172,16 @@ class Triangulate(Node):
 
             parse_person(self.p["person"])      # its form checked now; whom it names, at the first frames
 
-            self.pending: dict[int, dict] = {}    # frame_index -> {camera: one-frame row}
-            self.latest = {"left": -1, "right": -1}
-            self.ended: set[str] = set()
-            self.last_published = -1
-            self.no_partner = {"left": 0, "right": 0}   # frames of that camera without the other's
-            self.status_count = np.zeros((len(PAIR_STATUS), 5), np.int64)
-            self.body_valid_count = np.zeros(11, np.int64)  # frames each whole-body point was triangulated
+            from motion.capture.take import FrameJoin, TakeTally
+
+            self.cameras = ("left", "right")
+            self.join = FrameJoin(self.cameras, self.p["max_pending"])
+            self.tally = TakeTally(self.cameras, whole_views=self.p["left_right_window"] == 0)
             self.live = None                            # motion.capture.pose.LivePoseTriangulation (at load)
             self.take = None                            # left_right_window 0: every frame, held to the end
-            self.swaps = {"left": 0, "right": 0}        # frames whose hands or feet labels were exchanged
-            self.follower = None                        # several people: motion.capture.people.ActorFollower
-            self.waiting: list[tuple[int, dict]] = []   # frames waiting for the actor's choice (in order)
+            self.actors = None                          # several people: motion.capture.take.ActorQueue (at load)
             self.actor_listed = False                   # the people found at the start logged
             self.sources: dict[str, str] = {}           # each camera's video (CameraKeypoints.source)
-            self.view_missing: list[tuple] = []         # (frame, left's, right's whole-view reason or "")
             self.detectors = None
         elif self.p["detector"] == "aruco":
             self.detectors = [ArucoMarkerDetector(), ArucoMarkerDetector()]
@@ -235,6 +218,10 @@ class Triangulate(Node):
             self.stopping = True
             return False
         if self.p["detector"] == "pose":
+            from motion.capture.take import ActorQueue
+
+            self.actors = ActorQueue(self.calib, self.p["person"], self.p["max_epipolar_px"],
+                                     self.p["max_reprojection_px"])
             if self.p["left_right"] and self.p["left_right_window"] == 0:
                 # A recorded take: decided once over all of it, the frames after a hard stretch as well
                 # as before it (the feet seen from the back, bench/RESULTS.md "Markerless video").
@@ -291,12 +278,12 @@ class Triangulate(Node):
                                                     found_right=r.found_right[None],
                                                     reprojection_error=r.reprojection_error[None]))
 
-    # ---- pose: two keypoint streams joined by frame index --------------------------------------
+    # ---- pose: the cameras' keypoint streams joined by frame index (motion.capture.take) ---------
     def _on_keypoints(self, side: str, msg: CameraKeypoints) -> None:
         w, h = msg.image_width, msg.image_height
-        size = self.calib.cameras[0 if side == "left" else 1].size
+        size = self.calib.cameras[self.cameras.index(side)].size
         self.sources[side] = msg.source or self.sources.get(side, "")
-        if (w, h) != size and self.latest[side] < 0:
+        if (w, h) != size and self.join.latest[side] < 0:
             first = int(msg.frame_index[0]) if len(msg.frame_index) else 0
             self._size_does_not_fit(side, f"{msg.source or 'unknown source'}, frame {first}", (w, h), size)
             return
@@ -306,167 +293,77 @@ class Triangulate(Node):
                              f"was calibrated at {size[0]}x{size[1]} px; skipped")
         for k in range(len(msg.stamps)):
             idx = int(msg.frame_index[k])
-            if idx <= self.last_published:
+            row = {"stamp": float(msg.stamps[k]), "px": msg.effectors_px[k], "conf": msg.effectors_conf[k],
+                   "reason": msg.effectors_reason[k], "kpx": msg.keypoints_px[k], "kconf": msg.keypoints_conf[k],
+                   "names": list(msg.keypoint_names), "people": _view_people(msg, k)}
+            if not self.join.add(side, idx, row):
                 self.log.warning("%s camera: frame %d came after frame %d was published; dropped", side, idx,
-                                 self.last_published)
+                                 self.join.last_published)
                 self.errors += 1
-                continue
-            self.pending.setdefault(idx, {})[side] = {
-                "stamp": float(msg.stamps[k]), "px": msg.effectors_px[k], "conf": msg.effectors_conf[k],
-                "reason": msg.effectors_reason[k], "kpx": msg.keypoints_px[k], "kconf": msg.keypoints_conf[k],
-                "names": list(msg.keypoint_names), "people": _view_people(msg, k)}
-            self.latest[side] = max(self.latest[side], idx)
         self._flush()
 
     def on_input_end(self, input_name: str) -> None:
         if getattr(self, "pose", False):
-            self.ended.add(input_name)
+            self.join.end(input_name)
             if self.calib is not None:
                 self._flush()
 
     def _flush(self, everything: bool = False) -> None:
         """Publish, in frame order, every pending frame that is complete or can no longer be."""
-        while self.pending:
-            idx = min(self.pending)
-            got = self.pending[idx]
-            if len(got) < 2:
-                other = "right" if "left" in got else "left"
-                hopeless = (everything or other in self.ended or self.latest[other] > idx
-                            or len(self.pending) > self.p["max_pending"])
-                if not hopeless:
-                    # The other camera has not reached this frame yet. Every later frame waits
-                    # too: pairs go out in frame order (stamps only increase downstream).
-                    return
-            del self.pending[idx]
-            self._publish_pose(idx, got)
-
-    def _follow_actor(self, idx: int, got: dict) -> list[tuple[int, dict]]:
-        """Several people in both views: each view's row replaced by the actor's (or all missing, why).
-        The actor is chosen over the first frames (ActorFollower.hold): until then frames wait here,
-        and they come out, in order, once it is chosen ([(frame, views)] of the frames out now)."""
-        from motion.capture.people import ActorFollower, PersonChoiceError
-
-        people = self.fatal is None and len(got) == 2 and got["left"]["people"] is not None \
-            and got["right"]["people"] is not None
-        if people and self.follower is None:
-            self.follower = ActorFollower(self.calib, self.p["person"], self.p["max_epipolar_px"],
-                                          self.p["max_reprojection_px"])
-        if self.follower is None or not (people or self.waiting):
-            return [(idx, got)]
-        self.waiting.append((idx, got))
-        if not people:
-            return []
-        try:
-            decided = dict(self.follower.hold(idx, got["left"]["people"], got["right"]["people"]))
-        except PersonChoiceError as e:
-            self._person_matches_no_one(e)
-            return []
-        return self._actor_views(decided)
-
-    def _release_actor(self) -> list[tuple[int, dict]]:
-        """At the end of the take: the frames still waiting for the actor's choice, chosen over them."""
         from motion.capture.people import PersonChoiceError
 
-        if self.follower is None or not self.waiting:
-            return []
-        try:
-            decided = dict(self.follower.release())
-        except PersonChoiceError as e:
-            self._person_matches_no_one(e)
-            return []
-        return self._actor_views(decided, everything=True)
+        for idx, got in self.join.ready(everything):
+            if self.fatal is not None:
+                return
+            try:
+                followed = self.actors.push(idx, got)
+            except PersonChoiceError as e:
+                self._person_matches_no_one(e)
+                return
+            for idx, got in followed:
+                self._publish_followed(idx, got)
 
     def _person_matches_no_one(self, e) -> None:
         self.fatal = f"parameter {e}"
         self.log.error("cannot follow the actor: %s", self.fatal)
         self.report("failed", reason=self.fatal)
         self.stopping = True
-        self.waiting = []
-
-    def _actor_views(self, decided: dict, everything: bool = False) -> list[tuple[int, dict]]:
-        """The waiting frames out, in order, up to the last one `decided` ({frame: ActorChoice}) covers
-        (frames without people among them as they are); each decided frame's views the actor's."""
-        from motion.capture.people import actor_results
-
-        last = max(decided) if decided else -1
-        out = []
-        while self.waiting and (everything or self.waiting[0][0] <= last):
-            idx, got = self.waiting.pop(0)
-            choice = decided.get(idx)
-            if choice is None:
-                out.append((idx, got))
-                continue
-            if choice.pair is not None and not self.actor_listed:
-                self.actor_listed = True
-                self.log.info("frame %d: people seen by both cameras: %s; following %s", idx, self.follower.listing,
-                              self.p["person"] or "0 (the most central and largest over the first frames)")
-            views = {}
-            for side, r in zip(("left", "right"), actor_results(got["left"]["people"], got["right"]["people"],
-                                                                choice)):
-                views[side] = {**got[side], "px": r.effectors_px, "conf": r.effectors_conf,
-                               "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
-            out.append((idx, views))
-        return out
-
-    def _publish_pose(self, idx: int, got: dict) -> None:
-        for idx, got in self._follow_actor(idx, got):
-            self._publish_followed(idx, got)
 
     def _publish_followed(self, idx: int, got: dict) -> None:
         if self.fatal is not None:
             return
+        if self.actors.listed is not None and not self.actor_listed:
+            self.actor_listed = True
+            self.log.info("%s; following %s", self.actors.listed,
+                          self.p["person"] or "0 (the most central and largest over the first frames)")
         if self.take is not None:
             self.take.append((idx, got))
-            self.last_published = idx
+            self.join.last_published = idx
             return
         self._emit_pose(idx, got)
 
     def _publish_take(self) -> None:
         """left_right_window 0: the left/right decision over the whole take, then every frame out in order."""
-        from motion.capture.pose import left_right_over_take, take_holding_bone_lengths, triangulate_pose_views
+        from motion.capture.take import off_epipolar_share, triangulate_take
 
         take, self.take = self.take, None
-        views = [self._views(got) if len(got) == 2 else None for _, got in take]
-        results = [None] * len(take)
-        held_limbs = None                               # the shoulders and elbows holding the bones
-        joined = [v for v in views if v is not None]
-        if joined:
-            stacked = {k: np.stack([v[k] for v in joined], axis=1) for k in joined[0]}      # (2, T, ...)
-            swapped = left_right_over_take(self.calib, *(stacked[k] for k in _VIEW_FIELDS),
-                                           self.p["max_reprojection_px"])
-            self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", len(joined))
-            decided = iter(swapped.transpose(1, 0, 2))                                          # (T, 2, G)
-            results = [None if v is None else triangulate_pose_views(
-                self.calib, *(v[k] for k in _VIEW_FIELDS), None,
-                self.p["max_reprojection_px"], self.p["max_epipolar_px"], swapped=next(decided))
-                for v in views]
-            if self.p["hold_bone_lengths"]:
-                pairs = [r for r in results if r is not None]
-                held, lengths, held_limbs = take_holding_bone_lengths(self.calib, pairs, self.p["max_reprojection_px"])
-                held = iter(held)
-                results = [None if r is None else replace(r, positions=next(held)) for r in results]
-                self.log.info("bone lengths over the take: %s", _bone_lengths_text(lengths))
-        if self._calibration_does_not_fit(results):
+        t = triangulate_take(self.calib, take, self.cameras, self.p["max_reprojection_px"],
+                             self.p["max_epipolar_px"], self.p["hold_bone_lengths"])
+        if t.joined:
+            self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", t.joined)
+        if t.lengths is not None:
+            self.log.info("bone lengths over the take: %s", _bone_lengths_text(t.lengths))
+        misfit = off_epipolar_share(t.results)
+        if misfit is not None:
+            self._calibration_does_not_fit(*misfit)
             return
-        from motion.capture.pose import body_points_of
+        for (idx, got), r, body in zip(take, t.results, t.body):
+            self._emit_pose(idx, got, r, body)
 
-        body = body_points_of(self.calib, [r for r in results if r is not None], self.p["max_reprojection_px"],
-                              held=held_limbs)
-        body = iter(zip(*body))
-        for (idx, got), r in zip(take, results):
-            self._emit_pose(idx, got, r, None if r is None else next(body))
-
-    def _calibration_does_not_fit(self, results) -> bool:
+    def _calibration_does_not_fit(self, off: int, seen: int) -> None:
         """A recorded take most of whose effectors seen by both cameras are off the epipolar line
-        was not filmed by the calibrated cameras (a calibration of two others of the same image
-        size): nothing is published (no BVH of garbage), one error line, exit status 1."""
-        from motion.capture.pose import OFF_EPIPOLAR, REPROJECTION
-
-        st = np.array([r.status for r in results if r is not None]).reshape(-1)
-        seen = int(np.isin(st, (0, OFF_EPIPOLAR, REPROJECTION)).sum())
-        off = int((st == OFF_EPIPOLAR).sum())
-        if seen < MIN_FIT_SAMPLES or off <= MAX_OFF_EPIPOLAR_SHARE * seen:
-            return False
+        was not filmed by the calibrated cameras: nothing is published (no BVH of garbage), one
+        error line, exit status 1."""
         cams = " and ".join(self.p["cameras"]) if self.p["cameras"] else "its cameras 1 and 2"
         self.nothing = (f"{self.sources.get('left', '?')} (left camera) and {self.sources.get('right', '?')} (right "
                         f"camera) do not fit {self.p['calibration']} ({cams}): {off} of the {seen} effectors both "
@@ -474,7 +371,6 @@ class Triangulate(Node):
                         "nothing triangulated (a calibration of other cameras?)")
         self.log.error("%s", self.nothing)
         self.report("failed", reason=self.nothing, phase="flush")
-        return True
 
     def _publish_take_or_frames(self) -> None:
         """The whole-take work (left/right over the take, its bone lengths); when it cannot be done,
@@ -483,7 +379,7 @@ class Triangulate(Node):
         try:
             self._publish_take()
         except (ValueError, np.linalg.LinAlgError) as e:
-            if self.pairs:                  # frames already out: not a whole-take step that failed
+            if self.tally.frames:           # frames already out: not a whole-take step that failed
                 raise
             self.fault(f"the whole-take left/right decision and bone lengths failed ({type(e).__name__}: {e}); "
                        f"the {len(take)} frames are triangulated frame by frame instead")
@@ -491,105 +387,62 @@ class Triangulate(Node):
             for idx, got in take:
                 self._emit_pose(idx, got)
 
-    def _views(self, got: dict) -> dict:
-        """Both views' fields (px, conf, reason, kpx, kconf) stacked left, right; a missing view all missing."""
-        from motion.capture.pose import KEYPOINT_NAMES, NO_PERSON
+    def _emit_pose(self, idx: int, got: dict, result=None, body=None) -> None:
+        """Publish one frame: its effectors, its keypoints (the effectors, then the whole-body points)
+        and its detections (motion.capture.take.pose_frame: from the whole take's `result` and `body`,
+        else live)."""
+        from motion.capture.pose import BODY_POINT_KEYPOINTS, KEYPOINT_NAMES
+        from motion.capture.take import pose_frame
 
-        k = len(next(iter(got.values()))["names"]) or len(KEYPOINT_NAMES)
-        blank = {"px": np.full((5, 2), np.nan), "conf": np.zeros(5, np.float32), "reason": np.full(5, NO_PERSON, np.uint8),
-                 "kpx": np.full((k, 2), np.nan), "kconf": np.zeros(k, np.float32)}
-        left, right = got.get("left", blank), got.get("right", blank)
-        return {f: np.stack([left[f], right[f]]) for f in _VIEW_FIELDS}
-
-    def _triangulate_live(self, idx: int, got: dict):
-        """Live: the frame through the LivePoseTriangulation; the bone lengths logged as they become known."""
-        bones = self.live.bones
+        stamp = got[next(c for c in self.cameras if c in got)]["stamp"]
+        bones = self.live.bones if result is None and self.live is not None else None
         known = 0 if bones is None else np.isfinite(bones.lengths).sum()
-        views = self._views(got)
-        r = self.live.push(*(views[k] for k in _VIEW_FIELDS))
+        f = pose_frame(self.calib, got, self.cameras, self.p["max_reprojection_px"], result, body, self.live)
         if bones is not None and np.isfinite(bones.lengths).sum() > known:
             self.log.info("frame %d: bone lengths from their first %d frames: %s", idx, self.p["bone_warmup"],
                           _bone_lengths_text(bones.lengths))
-        return r
-
-    def _emit_pose(self, idx: int, got: dict, result=None, body=None) -> None:
-        """Publish one frame: its effectors, its keypoints (the effectors, then the whole-body points:
-        `body` (points, valid, confidence) as body_points_of gives them, computed here when None) and its detections."""
-        from motion.capture.pose import BODY_POINT_KEYPOINTS, KEYPOINT_NAMES, NO_PARTNER, body_points_of
-
-        stamp = got["left"]["stamp"] if "left" in got else got["right"]["stamp"]
-        if len(got) == 2:
-            live = result is None
-            r = self._triangulate_live(idx, got) if live else result
-            positions, valid, conf, err, status = r.positions, r.valid, r.confidence, r.reprojection_error, r.status
-            views = {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
-            for v, side in enumerate(("left", "right")):
-                self.swaps[side] += bool(r.swapped[v].any())
-            if body is None:                # live: the shoulders and elbows as the bone hold moved them
-                held = self.live.held_limbs[None] if live else None
-                body = tuple(a[0] for a in body_points_of(self.calib, [r], self.p["max_reprojection_px"], held=held))
-        else:
-            views = self._views(got)
+        if f.swapped is None:
             side = next(iter(got))
-            self.no_partner[side] += 1
-            if self.no_partner[side] <= 5 or self.no_partner[side] % 100 == 0:
+            n = self.tally.no_partner[side] + 1
+            if n <= 5 or n % 100 == 0:
                 self.log.warning("frame %d: keypoints of the %s camera only (no partner frame from the other, "
-                                 "%d so far); published as missing", idx, side, self.no_partner[side])
-            positions, valid = np.full((5, 3), np.nan), np.zeros(5, bool)
-            conf, err = np.zeros(5, np.float32), np.full(5, np.nan)
-            status = np.full(5, NO_PARTNER, np.uint8)
-            nb = len(BODY_POINT_KEYPOINTS)
-            body = (np.full((nb, 3), np.nan), np.zeros(nb, bool), np.zeros(nb, np.float32))
+                                 "%d so far); published as missing", idx, side, n)
+        self.tally.add(idx, got, f)
         self.pairs += 1
-        self.last_published = idx
-        self._note_views(idx, got, views)
-        self.valid_count += valid
-        for c in range(self.status_count.shape[0]):
-            self.status_count[c] += status == c
+        self.join.last_published = idx
         stamps = np.array([stamp])
-        flags = np.where(valid, Flag.OK, Flag.MISSING).astype(np.uint8)
-        self.publish("effectors", effector_frame(stamps, positions[None], valid[None], conf[None], flags[None],
-                                                 source="pose"))
-        self.body_valid_count += body[1]
-        kvalid = np.r_[valid, body[1]]
+        flags = np.where(f.valid, Flag.OK, Flag.MISSING).astype(np.uint8)
+        self.publish("effectors", effector_frame(stamps, f.positions[None], f.valid[None], f.confidence[None],
+                                                 flags[None], source="pose"))
+        points, bvalid, bconf = f.body
+        kvalid = np.r_[f.valid, bvalid]
         self.publish("keypoints", keypoint_frame(EFFECTORS + tuple(BODY_POINT_KEYPOINTS), stamps,
-                                                 np.vstack([positions, body[0]])[None], kvalid[None],
-                                                 np.r_[conf, body[2]][None],
+                                                 np.vstack([f.positions, points])[None], kvalid[None],
+                                                 np.r_[f.confidence, bconf][None],
                                                  np.where(kvalid, Flag.OK, Flag.MISSING).astype(np.uint8)[None],
                                                  source="pose"))
         names = next(iter(got.values()))["names"] or list(KEYPOINT_NAMES)
+        v = f.views
         self.publish("detections", PoseDetections(
             stamp=stamp, stamps=stamps, frame_index=np.array([idx], np.int64),
             image_width=self.calib.cameras[0].width, image_height=self.calib.cameras[0].height,
-            left_px=views["px"][0][None], right_px=views["px"][1][None],
-            found_left=(views["reason"][0] == 0)[None], found_right=(views["reason"][1] == 0)[None],
-            reprojection_error=err[None], status=status[None], keypoint_names=names,
-            left_keypoints_px=views["kpx"][0][None], right_keypoints_px=views["kpx"][1][None],
-            left_keypoints_conf=views["kconf"][0][None], right_keypoints_conf=views["kconf"][1][None]))
-
-    def _note_views(self, idx: int, got: dict, views: dict) -> None:
-        """Each camera's whole-view reason for frame `idx` ("no frame", "no person" or "": it gave
-        a person), for the take's faults (motion.capture.take_faults). Live (a trailing left/right
-        window) not kept: detectors drop the frames they cannot keep up with by design."""
-        from motion.capture.pose import NO_PERSON
-
-        if self.p["left_right_window"] != 0:
-            return
-        why = ["no frame" if side not in got else "no person" if (views["reason"][v] == NO_PERSON).all() else ""
-               for v, side in enumerate(("left", "right"))]
-        self.view_missing.append((idx, *why))
+            left_px=v["px"][0][None], right_px=v["px"][1][None],
+            found_left=(v["reason"][0] == 0)[None], found_right=(v["reason"][1] == 0)[None],
+            reprojection_error=f.error[None], status=f.status[None], keypoint_names=names,
+            left_keypoints_px=v["kpx"][0][None], right_keypoints_px=v["kpx"][1][None],
+            left_keypoints_conf=v["kconf"][0][None], right_keypoints_conf=v["kconf"][1][None]))
 
     def _report_faults(self) -> None:
         """The take's faults (cameras that gave no frame or no person for a while), named with
         file, camera and frames; and, when no frame could be triangulated, one line why."""
         from motion.capture.take_faults import commonest_reasons, view_faults
 
-        names = [f"{self.sources.get(side) or 'unknown source'} ({side} camera)" for side in ("left", "right")]
-        if self.view_missing:      # offline only (_note_views)
-            frames, left, right = zip(*self.view_missing)
-            for text in view_faults(frames, left, right, names):
+        names = [f"{self.sources.get(side) or 'unknown source'} ({side} camera)" for side in self.cameras]
+        if self.tally.view_missing:      # offline only (TakeTally.whole_views)
+            frames, *views = zip(*self.tally.view_missing)
+            for text in view_faults(frames, *views, names):
                 self.fault(text)
-        if self.pairs and not self.valid_count.any():
+        if self.pairs and not self.tally.valid.any():
             counts = {}
             for e, c in self.counts().items():
                 for k, v in c.items():
@@ -605,8 +458,8 @@ class Triangulate(Node):
         if getattr(self, "pose", False):
             from motion.capture.pose import PAIR_STATUS
 
-            return {e: {"valid": int(self.valid_count[i]),
-                        **{why: int(self.status_count[c, i]) for c, why in enumerate(PAIR_STATUS) if c}}
+            return {e: {"valid": int(self.tally.valid[i]),
+                        **{why: int(self.tally.status[c, i]) for c, why in enumerate(PAIR_STATUS) if c}}
                     for i, e in enumerate(EFFECTORS)}
         return {e: {"valid": int(self.valid_count[i]),
                     **{why: int(self.invalid_count[k, i]) for k, why in enumerate(INVALID_REASONS)}}
@@ -617,35 +470,42 @@ class Triangulate(Node):
         if hasattr(self, "valid_count"):
             s["effectors"] = self.counts()
         if getattr(self, "pose", False):
-            if getattr(self, "follower", None) is not None:
-                s["actor"] = dict(self.follower.counts)
-            s["left_right_swaps"] = dict(self.swaps)
-            s["no_partner"] = dict(self.no_partner)
+            if getattr(self, "actors", None) is not None and self.actors.follower is not None:
+                s["actor"] = dict(self.actors.follower.counts)
+            s["left_right_swaps"] = dict(self.tally.swaps)
+            s["no_partner"] = dict(self.tally.no_partner)
         return s
 
     def on_end(self) -> None:
         if getattr(self, "pose", False) and self.fatal is None and self.calib is not None:
+            from motion.capture.people import PersonChoiceError
+            from motion.capture.pose import BODY_POINT_KEYPOINTS
+
             self._flush(everything=True)
-            for idx, got in self._release_actor():
+            try:
+                released = self.actors.release() if self.fatal is None else []
+            except PersonChoiceError as e:
+                self._person_matches_no_one(e)
+                released = []
+            for idx, got in released:
                 self._publish_followed(idx, got)
             if self.take is not None and self.fatal is None:
                 self._publish_take_or_frames()
-            if self.follower is not None:
-                c = self.follower.counts
+            follower, t = self.actors.follower, self.tally
+            if follower is not None:
+                c = follower.counts
                 self.log.info("actor followed in %d frame(s); lost in %d, ambiguous in %d, not chosen yet in %d "
                               "(both views missing there); %d bystander(s) seen", c["actor"], c["lost"],
-                              c["ambiguous"], c["not chosen yet"], len(self.follower.bystanders))
+                              c["ambiguous"], c["not chosen yet"], len(follower.bystanders))
             if self.p["left_right"] and self.pairs:
-                self.log.info("left/right labels exchanged (hands or feet) in %d frame(s) of the left camera and "
-                              "%d of the right", self.swaps["left"], self.swaps["right"])
+                self.log.info("left/right labels exchanged (hands or feet) in frames: %s",
+                              ", ".join(f"{c} camera {n}" for c, n in t.swaps.items()))
             if self.pairs:
-                from motion.capture.pose import BODY_POINT_KEYPOINTS
-
                 self.log.info("whole-body points triangulated per frame: %s", ", ".join(
-                    f"{n} {c}/{self.pairs}" for n, c in zip(BODY_POINT_KEYPOINTS, self.body_valid_count)))
-            if any(self.no_partner.values()):
-                self.log.warning("%d frame(s) of the left camera and %d of the right had no partner frame",
-                                 self.no_partner["left"], self.no_partner["right"])
+                    f"{n} {c}/{self.pairs}" for n, c in zip(BODY_POINT_KEYPOINTS, t.body_valid)))
+            if any(t.no_partner.values()):
+                self.log.warning("frames with no partner frame: %s",
+                                 ", ".join(f"{c} camera {n}" for c, n in t.no_partner.items()))
             self._report_faults()
         if self.fatal is not None or not self.pairs:
             return

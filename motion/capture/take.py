@@ -1,0 +1,287 @@
+"""A take of pose keypoints from several cameras, as the triangulate node (detector `pose`) runs it.
+
+What is here is the node's logic over arrays, so that the node only decodes, calls and publishes:
+
+- `FrameJoin`: the cameras' one-frame rows joined by frame index. The streams come in frame order,
+  so a frame still waiting when a camera it lacks has gone past it (or has ended, or more than
+  `max_pending` frames wait) can no longer be completed: it goes out with the views it has.
+- `ActorQueue`: several people in both views (detectors with `people` > 1): each frame's people
+  matched across the two views and one actor followed (motion.capture.people.ActorFollower.hold);
+  the frames before the actor is chosen wait here and come out in order once it is.
+- `triangulate_take`: a recorded take decided whole (left_right_window 0): the left/right labels
+  over all of it (motion.capture.pose.left_right_over_take), each frame triangulated with them, the
+  head, hands, shoulders and elbows holding the take's bone lengths
+  (motion.capture.pose.take_holding_bone_lengths) and the whole-body points (body_points_of).
+  `off_epipolar_share` tells a take filmed by other cameras than the calibrated ones.
+- `pose_frame`: one frame's effectors, body points, status and views (a `PoseFrame`), from the whole
+  take's result, from the live triangulation (motion.capture.pose.LivePoseTriangulation), or all
+  missing (status "no partner frame") when one camera alone gave it.
+- `TakeTally`: what the take's frames were (valid effectors and body points per frame, reasons,
+  left/right swaps, frames without a partner, each camera's whole-view misses for the take's faults,
+  motion.capture.take_faults).
+
+A frame's views (`got`): {camera: row}, a row a dict of "stamp", "px" (5, 2), "conf" (5,),
+"reason" (5,) (motion.capture.pose.MISSING_REASONS), "kpx" (K, 2), "kconf" (K,), "names" (the
+keypoint names), "people" (motion.capture.people.ViewPeople or None).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .pose import (BODY_POINT_KEYPOINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, PAIR_STATUS,
+                   REPROJECTION, body_points_of, left_right_over_take, take_holding_bone_lengths,
+                   triangulate_pose_views)
+
+# A frame's views as the pose functions take them (motion.capture.pose.triangulate_pose_views' order).
+VIEW_FIELDS = ("px", "conf", "reason", "kpx", "kconf")
+
+# A recorded take in which more than this share of the effectors both cameras saw are off the
+# epipolar line does not fit the calibration (the demo's six pairs, frame by frame: 1-13 % with their
+# own calibration; cam02+cam04 with cam01+cam03's 86 %, cam01+cam02 with cam03+cam04's 56 %).
+MAX_OFF_EPIPOLAR_SHARE = 0.5
+MIN_FIT_SAMPLES = 20
+
+
+def stack_views(got: dict, cameras) -> dict:
+    """The views' fields (px, conf, reason, kpx, kconf) stacked in `cameras`' order; a camera
+    missing from `got` all missing (no person)."""
+    k = len(next(iter(got.values()))["names"]) or len(KEYPOINT_NAMES)
+    blank = {"px": np.full((5, 2), np.nan), "conf": np.zeros(5, np.float32), "reason": np.full(5, NO_PERSON, np.uint8),
+             "kpx": np.full((k, 2), np.nan), "kconf": np.zeros(k, np.float32)}
+    rows = [got.get(c, blank) for c in cameras]
+    return {f: np.stack([r[f] for r in rows]) for f in VIEW_FIELDS}
+
+
+class FrameJoin:
+    """The cameras' rows joined by frame index, out in frame order (see the module docstring).
+
+    `add(camera, index, row)` keeps a row (False: its frame was already published, so it is late);
+    `end(camera)` marks a stream ended; `ready(everything)` pops the frames that are complete or can
+    no longer be ([(index, {camera: row})]). `last_published` is the caller's: the last frame it put out.
+    """
+
+    def __init__(self, cameras, max_pending: int):
+        self.cameras = tuple(cameras)
+        self.max_pending = int(max_pending)
+        self.pending: dict[int, dict] = {}
+        self.latest = {c: -1 for c in self.cameras}
+        self.ended: set[str] = set()
+        self.last_published = -1
+
+    def add(self, camera: str, index: int, row: dict) -> bool:
+        if index <= self.last_published:
+            return False
+        self.pending.setdefault(index, {})[camera] = row
+        self.latest[camera] = max(self.latest[camera], index)
+        return True
+
+    def end(self, camera: str) -> None:
+        self.ended.add(camera)
+
+    def ready(self, everything: bool = False) -> list[tuple[int, dict]]:
+        out = []
+        while self.pending:
+            idx = min(self.pending)
+            got = self.pending[idx]
+            lacking = [c for c in self.cameras if c not in got]
+            hopeless = (everything or len(self.pending) > self.max_pending
+                        or all(c in self.ended or self.latest[c] > idx for c in lacking))
+            if not hopeless:
+                # A camera has not reached this frame yet. Every later frame waits too: frames go
+                # out in frame order (stamps only increase downstream).
+                break
+            del self.pending[idx]
+            out.append((idx, got))
+        return out
+
+
+class ActorQueue:
+    """Several people in both views: each view's row replaced by the followed actor's (or all
+    missing, and why), the frames before the actor is chosen held (see the module docstring).
+    `push(index, got)` and, at the end of the take, `release()` give the frames out now, in order;
+    both raise motion.capture.people.PersonChoiceError when `person` matches no one."""
+
+    def __init__(self, group, person: str, max_epipolar_px: float, max_reprojection_px: float):
+        self.group, self.person = group, person
+        self.max_epipolar_px, self.max_reprojection_px = max_epipolar_px, max_reprojection_px
+        self.follower = None                        # motion.capture.people.ActorFollower, at the first people
+        self.waiting: list[tuple[int, dict]] = []   # frames waiting for the actor's choice (in order)
+        self.listed: str | None = None              # set once: the people found at the start, for the log
+
+    def push(self, idx: int, got: dict) -> list[tuple[int, dict]]:
+        from motion.capture.people import ActorFollower, PersonChoiceError
+
+        people = len(got) == 2 and got["left"]["people"] is not None and got["right"]["people"] is not None
+        if people and self.follower is None:
+            self.follower = ActorFollower(self.group, self.person, self.max_epipolar_px, self.max_reprojection_px)
+        if self.follower is None or not (people or self.waiting):
+            return [(idx, got)]
+        self.waiting.append((idx, got))
+        if not people:
+            return []
+        try:
+            decided = dict(self.follower.hold(idx, got["left"]["people"], got["right"]["people"]))
+        except PersonChoiceError:
+            self.waiting = []
+            raise
+        return self._actor_views(decided)
+
+    def release(self) -> list[tuple[int, dict]]:
+        from motion.capture.people import PersonChoiceError
+
+        if self.follower is None or not self.waiting:
+            return []
+        try:
+            decided = dict(self.follower.release())
+        except PersonChoiceError:
+            self.waiting = []
+            raise
+        return self._actor_views(decided, everything=True)
+
+    def _actor_views(self, decided: dict, everything: bool = False) -> list[tuple[int, dict]]:
+        """The waiting frames out, in order, up to the last one `decided` ({frame: ActorChoice}) covers
+        (frames without people among them as they are); each decided frame's views the actor's."""
+        from motion.capture.people import actor_results
+
+        last = max(decided) if decided else -1
+        out = []
+        while self.waiting and (everything or self.waiting[0][0] <= last):
+            idx, got = self.waiting.pop(0)
+            choice = decided.get(idx)
+            if choice is None:
+                out.append((idx, got))
+                continue
+            if choice.pair is not None and self.listed is None:
+                self.listed = f"frame {idx}: people seen by both cameras: {self.follower.listing}"
+            views = {}
+            for side, r in zip(("left", "right"), actor_results(got["left"]["people"], got["right"]["people"],
+                                                                choice)):
+                views[side] = {**got[side], "px": r.effectors_px, "conf": r.effectors_conf,
+                               "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
+            out.append((idx, views))
+        return out
+
+
+@dataclass
+class TakeTriangulation:
+    """`triangulate_take`'s result: per frame of the take its PoseTriangulation (None: one camera
+    alone) and whole-body points (points (11, 3), valid (11,), confidence (11,); None alike); the
+    frames seen by the cameras together; the bone lengths held (6,) m, or None when not held."""
+
+    results: list
+    body: list
+    joined: int
+    lengths: np.ndarray | None
+
+
+def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipolar_px: float,
+                     hold_bone_lengths: bool) -> TakeTriangulation:
+    """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order."""
+    views = [stack_views(got, cameras) if len(got) == len(cameras) else None for _, got in take]
+    results = [None] * len(take)
+    held_limbs = None                               # the shoulders and elbows holding the bones
+    lengths = None
+    joined = [v for v in views if v is not None]
+    if joined:
+        stacked = {k: np.stack([v[k] for v in joined], axis=1) for k in joined[0]}      # (V, T, ...)
+        swapped = left_right_over_take(group, *(stacked[k] for k in VIEW_FIELDS), max_reprojection_px)
+        decided = iter(swapped.transpose(1, 0, 2))                                          # (T, V, G)
+        results = [None if v is None else triangulate_pose_views(
+            group, *(v[k] for k in VIEW_FIELDS), None, max_reprojection_px, max_epipolar_px, swapped=next(decided))
+            for v in views]
+        if hold_bone_lengths:
+            tri = [r for r in results if r is not None]
+            held, lengths, held_limbs = take_holding_bone_lengths(group, tri, max_reprojection_px)
+            held = iter(held)
+            results = [None if r is None else replace(r, positions=next(held)) for r in results]
+    seen = [r for r in results if r is not None]
+    body = iter(zip(*body_points_of(group, seen, max_reprojection_px, held=held_limbs))) if seen else iter(())
+    return TakeTriangulation(results, [None if r is None else next(body) for r in results], len(joined), lengths)
+
+
+def off_epipolar_share(results) -> tuple[int, int] | None:
+    """(off the epipolar line, seen by the cameras together) over a take's effectors when most of
+    them are off it (the take was not filmed by the calibrated cameras: a calibration of two others
+    of the same image size); None when the take fits (or has too few samples to tell)."""
+    st = np.array([r.status for r in results if r is not None]).reshape(-1)
+    seen = int(np.isin(st, (0, OFF_EPIPOLAR, REPROJECTION)).sum())
+    off = int((st == OFF_EPIPOLAR).sum())
+    if seen < MIN_FIT_SAMPLES or off <= MAX_OFF_EPIPOLAR_SHARE * seen:
+        return None
+    return off, seen
+
+
+@dataclass
+class PoseFrame:
+    """One frame as the node publishes it: effectors (positions (5, 3) NaN unless valid, valid,
+    confidence, reprojection error px, status PAIR_STATUS), the views' labels after the left/right
+    fix (views: px (V, 5, 2), reason (V, 5), kpx (V, K, 2), kconf (V, K)), the whole-body points
+    (points (11, 3), valid (11,), confidence (11,)) and each view's swaps (V, 2), None without a partner."""
+
+    positions: np.ndarray
+    valid: np.ndarray
+    confidence: np.ndarray
+    error: np.ndarray
+    status: np.ndarray
+    views: dict
+    body: tuple
+    swapped: np.ndarray | None
+
+
+def pose_frame(group, got: dict, cameras, max_reprojection_px: float, result=None, body=None,
+               live=None) -> PoseFrame:
+    """A frame's PoseFrame: `result` (and `body`) from the whole take, or else pushed through `live`
+    (a LivePoseTriangulation, its bone hold's shoulders and elbows used); one camera alone: all missing."""
+    if len(got) == len(cameras):
+        if result is None:
+            views = stack_views(got, cameras)
+            result = live.push(*(views[k] for k in VIEW_FIELDS))
+        r = result
+        if body is None:                # live: the shoulders and elbows as the bone hold moved them
+            held = live.held_limbs[None] if live is not None else None
+            body = tuple(a[0] for a in body_points_of(group, [r], max_reprojection_px, held=held))
+        return PoseFrame(r.positions, r.valid, r.confidence, r.reprojection_error, r.status,
+                         {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px,
+                          "kconf": r.keypoints_conf}, body, r.swapped)
+    nb = len(BODY_POINT_KEYPOINTS)
+    return PoseFrame(np.full((5, 3), np.nan), np.zeros(5, bool), np.zeros(5, np.float32), np.full(5, np.nan),
+                     np.full(5, NO_PARTNER, np.uint8), stack_views(got, cameras),
+                     (np.full((nb, 3), np.nan), np.zeros(nb, bool), np.zeros(nb, np.float32)), None)
+
+
+class TakeTally:
+    """What a take's frames were, frame by frame (`add`): effectors valid (`valid`) and per
+    PAIR_STATUS reason (`status`), whole-body points valid (`body_valid`), frames whose hands or feet
+    labels a view exchanged (`swaps`), frames of a camera with no partner (`no_partner`) and, when
+    `whole_views`, each camera's whole-view reason per frame (`view_missing`: "no frame", "no person"
+    or "" when it gave a person) for the take's faults."""
+
+    def __init__(self, cameras, whole_views: bool):
+        self.cameras = tuple(cameras)
+        self.frames = 0
+        self.valid = np.zeros(5, np.int64)
+        self.status = np.zeros((len(PAIR_STATUS), 5), np.int64)
+        self.body_valid = np.zeros(len(BODY_POINT_KEYPOINTS), np.int64)
+        self.swaps = {c: 0 for c in self.cameras}
+        self.no_partner = {c: 0 for c in self.cameras}
+        self.whole_views = whole_views
+        self.view_missing: list[tuple] = []      # (frame, each camera's whole-view reason or "")
+
+    def add(self, idx: int, got: dict, f: PoseFrame) -> None:
+        self.frames += 1
+        if f.swapped is not None:
+            for v, c in enumerate(self.cameras):
+                self.swaps[c] += bool(f.swapped[v].any())
+        else:
+            self.no_partner[next(iter(got))] += 1
+        if self.whole_views:
+            # Live (a trailing left/right window) not kept: detectors drop the frames they cannot keep up with by design.
+            self.view_missing.append((idx, *("no frame" if c not in got else "no person"
+                                             if (f.views["reason"][v] == NO_PERSON).all() else ""
+                                             for v, c in enumerate(self.cameras))))
+        self.valid += f.valid
+        for c in range(self.status.shape[0]):
+            self.status[c] += f.status == c
+        self.body_valid += f.body[1]
