@@ -22,7 +22,7 @@ import functools
 import importlib
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
@@ -35,7 +35,8 @@ from .params import ParamError
 from .transport import LATEST, RELIABLE
 
 ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
-TOP_KEYS = {"name", "description", "transport", "bind", "keys", "base_port", "nodes"}
+TOP_KEYS = {"name", "description", "transport", "bind", "keys", "base_port", "nodes", "each"}
+PLACEHOLDER_RE = re.compile(r"\{([A-Za-z_]\w*)\}")
 NODE_KEYS = {"id", "type", "params", "inputs", "outputs", "host", "port", "respawn", "description"}
 INPUT_KEYS = {"source", "mode", "queue"}
 
@@ -139,6 +140,8 @@ class Graph:
     keys: str | None = None
     base_port: int = 27500
     types: Mapping | None = None   # node type registry handed in by the caller; None: the registered ones
+    each: dict = field(default_factory=dict)   # placeholder -> the node whose stream_names it stands for
+    each_line: int = 0
 
     def consumers(self, node_id: str, output: str) -> list[tuple[str, InputSpec]]:
         return [(n.id, i) for n in self.nodes.values() for i in n.inputs.values()
@@ -212,6 +215,13 @@ def parse_graph(text: str, path: str = "<graph>") -> tuple[Graph, list[str]]:
     g = Graph(path=path, name=str(data.get("name", Path(path).stem)), nodes={}, transport=transport,
               bind=str(data.get("bind", "127.0.0.1")), keys=data.get("keys"),
               base_port=int(data.get("base_port", 27500)) if isinstance(data.get("base_port", 0), int) else 27500)
+    each = data.get("each") or {}
+    if not isinstance(each, dict) or not all(isinstance(k, str) and ID_RE.match(k) and isinstance(v, str)
+                                             for k, v in each.items()):
+        problems.append(f"{path}:{top_line('each')}: each must map a placeholder name to a node id "
+                        f"(camera: capture), got {each!r}")
+        each = {}
+    g.each, g.each_line = dict(each), top_line("each")
     nodes = data.get("nodes")
     if not isinstance(nodes, list) or not nodes:
         raise GraphError(problems + [f"{path}:{top_line('nodes')}: 'nodes' must be a non-empty list"])
@@ -226,7 +236,7 @@ def parse_graph(text: str, path: str = "<graph>") -> tuple[Graph, list[str]]:
         for k in sorted(set(nd) - NODE_KEYS):
             problems.append(f"{path}:{at(k)}: node {nd.get('id', idx)!r}: unknown key {k!r} (known: {sorted(NODE_KEYS)})")
         nid = nd.get("id")
-        if not isinstance(nid, str) or not ID_RE.match(nid):
+        if not isinstance(nid, str) or not ID_RE.match(PLACEHOLDER_RE.sub("x", nid)):
             problems.append(f"{path}:{at('id')}: node {idx}: 'id' must be a name like capture_1, got {nid!r}")
             continue
         if nid in g.nodes:
@@ -255,7 +265,8 @@ def parse_graph(text: str, path: str = "<graph>") -> tuple[Graph, list[str]]:
                 for k in sorted(set(src) - INPUT_KEYS):
                     problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: unknown key {k!r}")
                 mode, queue, src = src.get("mode", RELIABLE), src.get("queue", 2), src.get("source")
-            if not isinstance(src, str) or src.count("/") != 1 or not all(src.split("/")):
+            if not isinstance(src, str) or src.count("/") != 1 or not all(src.split("/")) \
+                    or not ID_RE.match(PLACEHOLDER_RE.sub("x", src.split("/")[0])):
                 problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: source must be 'node/output', got {src!r}")
                 continue
             if mode not in (RELIABLE, LATEST):
@@ -290,12 +301,103 @@ def load_graph(path: str | Path, overrides: list[str] = (), check: bool = True,
         raise GraphError([f"{p}: cannot read the graph file ({e.strerror})"]) from None
     g, problems = parse_graph(text, str(p))
     g.types = types
-    problems += apply_overrides(g, overrides)
+    # `--set` of a node written in the file first (a source's streams decide the expansion), then
+    # of the nodes the expansion made (pose_cam3.min_visibility=...)
+    early = [ov for ov in overrides if ov.partition(".")[0] in g.nodes]
+    problems += apply_overrides(g, early)
+    problems += expand_each(g)
+    problems += apply_overrides(g, [ov for ov in overrides if ov not in early])
     if check:
         problems += check_graph(g)
     if problems:
         raise GraphError(problems)
     return g
+
+
+def _substituted(value, name: str, stream: str):
+    """`value` with {name} replaced by `stream` in every string (lists and mappings walked)."""
+    if isinstance(value, str):
+        return value.replace("{" + name + "}", stream)
+    if isinstance(value, list):
+        return [_substituted(v, name, stream) for v in value]
+    if isinstance(value, dict):
+        return {_substituted(k, name, stream): _substituted(v, name, stream) for k, v in value.items()}
+    return value
+
+
+def _expanded_names(mapping: dict, name: str, streams, rename) -> dict:
+    """A node's inputs or outputs with each entry whose name holds {name} copied per stream."""
+    out = {}
+    for k, v in mapping.items():
+        if "{" + name + "}" in k:
+            for s in streams:
+                out[_substituted(k, name, s)] = rename(v, s)
+        else:
+            out[k] = v
+    return out
+
+
+def expand_each(g: Graph) -> list[str]:
+    """The graph's `each:` placeholders expanded (after the `--set` of the nodes in the file).
+
+    `each: {camera: capture}`: {camera} stands for each of node capture's streams, as its type says
+    for its parameters (the class method `stream_names(spec)`: e.g. stereo_capture's cameras, one
+    per video). A node whose id holds {camera} is one node per stream ({camera} replaced in its
+    id, parameters, inputs and outputs); an input or output of any node whose name holds {camera}
+    is one per stream (its source's {camera} replaced alike). So one graph file serves 2..N
+    cameras, and `--check` checks the expanded graph."""
+    problems: list[str] = []
+    for name, source in g.each.items():
+        src = g.nodes.get(source)
+        if src is None:
+            problems.append(f"{g.path}:{g.each_line}: each: {name}: no node {source!r} (nodes: {list(g.nodes)})")
+            continue
+        try:
+            cls = node_class(src.type, g.types)
+        except Exception as e:
+            problems.append(f"{g.path}:{g.each_line}: each: {name}: node {source!r}: {e}")
+            continue
+        namer = getattr(cls, "stream_names", None)
+        if namer is None:
+            problems.append(f"{g.path}:{g.each_line}: each: {name}: node {source!r} ({src.type}) names no streams")
+            continue
+        try:
+            streams = list(namer(src))
+        except ValueError as e:
+            problems.append(f"{g.path}:{src.line}: node {source!r}: {e}")
+            continue
+        bad = [s for s in streams if not ID_RE.match(s)]
+        if bad:
+            problems.append(f"{g.path}:{src.line}: node {source!r}: stream names must be names like cam1, got {bad}")
+            continue
+        nodes: dict = {}
+        token = "{" + name + "}"
+        for nid, n in g.nodes.items():
+            copies = [(s, _substituted(nid, name, s)) for s in streams] if token in nid else [(None, nid)]
+            for stream, cid in copies:
+                if cid in nodes:
+                    problems.append(f"{g.path}:{n.line}: each: node id {cid!r} made twice")
+                    continue
+                c = n if stream is None else replace(
+                    n, id=cid, params=_substituted(n.params, name, stream),
+                    inputs={_substituted(k, name, stream): replace(i, name=_substituted(i.name, name, stream),
+                                                                   source_node=_substituted(i.source_node, name, stream),
+                                                                   source_output=_substituted(i.source_output, name, stream))
+                            for k, i in n.inputs.items()},
+                    outputs={_substituted(k, name, stream): v for k, v in n.outputs.items()})
+                c.inputs = _expanded_names(c.inputs, name, streams, lambda i, s: replace(
+                    i, name=_substituted(i.name, name, s), source_node=_substituted(i.source_node, name, s),
+                    source_output=_substituted(i.source_output, name, s)))
+                c.outputs = _expanded_names(c.outputs, name, streams, lambda v, s: v)
+                nodes[cid] = c
+        g.nodes = nodes
+    for n in g.nodes.values():
+        left = {m for text in (n.id, *n.inputs, *(i.topic for i in n.inputs.values()), *n.outputs)
+                for m in PLACEHOLDER_RE.findall(text)}
+        if left:
+            problems.append(f"{g.path}:{n.line}: node {n.id!r}: placeholder(s) {sorted(left)} not in the graph's "
+                            f"each: {sorted(g.each)}")
+    return problems
 
 
 def apply_overrides(g: Graph, overrides) -> list[str]:

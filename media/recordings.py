@@ -231,6 +231,61 @@ class VideoPairReader:
             v.close()
 
 
+class VideoSetReader:
+    """N synchronous videos, one camera each, read frame by frame in step (frame i of every video is
+    one instant: cameras started together, or a take's cut); `frames()` yields (stamp, {camera:
+    image}) with the first camera's time stamps while two or more cameras still give frames.
+
+    Videos whose rates differ are an error naming them (pair two by time with VideoPairReader).
+    A video that ends before the others leaves the take to the cameras left: `stopped` lists
+    (camera, its reader, the index of its last frame, why) in the order they stopped."""
+
+    def __init__(self, paths, cameras, default_fps: float = 30.0):
+        if len(paths) != len(cameras) or len(paths) < 2:
+            raise ValueError(f"videos: {len(paths)} file(s) for {len(cameras)} camera(s); two or more, one per camera")
+        self.videos: list[VideoReader] = []
+        try:
+            for path, cam in zip(paths, cameras):
+                self.videos.append(VideoReader(path, cam, default_fps))
+        except ValueError:
+            self.close()
+            raise
+        rates = {v.path: v.fps for v in self.videos}
+        if max(rates.values()) - min(rates.values()) > 1e-3 * max(rates.values()):
+            self.close()
+            raise ValueError("videos: the cameras' rates differ (" + ", ".join(f"{p} {r:.3f} fps" for p, r in rates.items())
+                             + "); the videos are read frame for frame, so they must share one")
+        self.stopped: list[tuple[str, VideoReader, int, str]] = []
+
+    def expected_frames(self) -> int | None:
+        """Frames while two or more videos go on, by their headers (None: a header gives no count)."""
+        counts = [v.frame_count for v in self.videos]
+        return None if None in counts else sorted(counts)[-2]
+
+    def frames(self):
+        live = list(self.videos)
+        while len(live) >= 2:
+            got, stamp, ended = {}, None, []
+            for v in list(live):
+                r = v.read()
+                if r is None:
+                    live.remove(v)
+                    ended.append(v)
+                    continue
+                got[v.camera] = r[1]
+                stamp = r[0] if stamp is None else stamp
+            for v in ended:     # the take's end when every camera ended together, undamaged
+                if got or v.ended_early() is not None:
+                    self.stopped.append((v.camera, v, v.index, v.ended_early() or f"{v.path} ended after "
+                                                                                 f"{v.index + 1} frames"))
+            if len(got) >= 2:
+                yield stamp, got
+
+    def close(self) -> None:
+        for v in self.videos:
+            v.close()
+
+
 class ShiftedPairs:
     """Live pairs (grabbed together) re-paired so that the right camera's frame i + shift goes with the
     left camera's frame i: shift = round(offset · rate), the offset as tools.sync gives it (the time of

@@ -49,7 +49,7 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
-from media.recordings import ShiftedPairs, VideoPairReader, list_recording  # noqa: F401 (list_recording: re-exported)
+from media.recordings import ShiftedPairs, VideoPairReader, VideoSetReader, list_recording  # noqa: F401 (list_recording: re-exported)
 from msgs import CameraFrame, EffectorFrame, JointFrame, StereoFrame
 
 from .common import DEFAULT_CHARACTER, effector_frame, joint_frame, load_character
@@ -107,6 +107,9 @@ class StereoCapture(Node):
         "path": Param(str, "", "images: the recording folder"),
         "left": Param(str, "", "video: left file; camera: left device index or path (empty: 0)"),
         "right": Param(str, "", "video: right file; camera: right device index or path (empty: side-by-side)"),
+        "videos": Param(list, [], "video: two or more files, one camera each, read frame for frame (instead of "
+                                  "left/right); each camera's frames go out on an output named after it: "
+                                  "`cameras`, else the files' stems (cam1.mp4 -> cam1)"),
         "fps": Param(float, 30.0, "synthetic frame rate; images without timestamps.csv; camera request"),
         "speed": Param(float, 0.0, "file/synthetic sources: 1 = recorded timing, 0 = as fast as possible"),
         "motion": Param(str, "", "synthetic: a BVH clip to render; empty = the generated walk"),
@@ -125,10 +128,39 @@ class StereoCapture(Node):
                                "estimate them from the person's keypoints over the first sync_warmup_s (camera: "
                                "`motion` only, over the first sync_warmup_s x fps pairs); empty: none"),
         "cameras": Param(list, [], "video with sync: the left and right cameras' names in the sync file (empty: "
-                                   "the cameras whose videos the file names, else its only two)"),
+                                   "the cameras whose videos the file names, else its only two); with `videos`: "
+                                   "each video's camera name (its output's)"),
         "sync_warmup_s": Param(float, 3.0, "sync=motion: the seconds of each video (camera: x fps pairs) the offset "
                                            "is estimated on"),
     }
+
+    @classmethod
+    def stream_names(cls, spec) -> list[str]:
+        """The cameras this capture publishes one CameraFrame output each for (the graph's `each:`):
+        `videos`' cameras (`cameras`, else the files' stems), else left and right."""
+        params = spec.params if not isinstance(spec, dict) else spec.get("params", {})
+        videos = params.get("videos") or []
+        if not videos:
+            return ["left", "right"]
+        if not isinstance(videos, list) or len(videos) < 2 or not all(isinstance(v, str) and v for v in videos):
+            raise ValueError(f"parameter videos must list two or more video files, got {videos!r}")
+        names = params.get("cameras") or [Path(v).stem for v in videos]
+        if not isinstance(names, list) or len(names) != len(videos):
+            raise ValueError(f"parameter cameras must name each of the {len(videos)} videos, got {names!r}")
+        names = [str(n) for n in names]
+        if len(set(names)) != len(names):
+            raise ValueError(f"the videos' cameras repeat: {names} (name them: capture.cameras=[...])")
+        if "frames" in names or "preview" in names or "truth" in names:
+            raise ValueError(f"camera names {names} clash with the capture's own outputs")
+        return names
+
+    @classmethod
+    def output_types(cls, spec=None) -> dict:
+        out = dict(cls.outputs)
+        if spec is not None and (spec.params if not isinstance(spec, dict) else spec.get("params", {})).get("videos"):
+            del out["left"], out["right"]
+            out.update({c: CameraFrame for c in cls.stream_names(spec)})
+        return out
 
     def setup(self) -> None:
         src = self.p["source"]
@@ -158,6 +190,16 @@ class StereoCapture(Node):
             n = len(self.left_paths)
             self.stamps = stamps if stamps is not None else np.arange(n) / self.p["fps"]
             self.set_total(self._limit(n))
+        elif src == "video" and self.p["videos"]:
+            if sync:
+                raise ValueError("parameter sync works with two videos (left, right), not yet with `videos`")
+            self.cameras = self.stream_names({"params": self.p})
+            self.videos = VideoSetReader(self.p["videos"], self.cameras, self.p["fps"])
+            self.sizes_differ = len({(v.width, v.height) for v in self.videos.videos[:2]}) > 1
+            self.log.info("videos: %s", "; ".join(f"{v.camera} {v.path} ({v.width}x{v.height}, {v.fps:.3f} fps, "
+                                                   f"{v.frame_count} frames)" for v in self.videos.videos))
+            n = self.videos.expected_frames()
+            self.set_total(self._limit(n) if n else None)
         elif src == "video":
             offset = self._video_offset()
             self.videos = VideoPairReader(self.p["left"], self.p["right"], self.p["fps"], offset)
@@ -240,7 +282,42 @@ class StereoCapture(Node):
 
     def run(self) -> None:
         {"synthetic": self._run_synthetic, "images": self._run_images,
-         "video": self._run_video, "camera": self._run_camera}[self.p["source"]]()
+         "video": self._run_videos if self.p["videos"] else self._run_video,
+         "camera": self._run_camera}[self.p["source"]]()
+
+    def _run_videos(self) -> None:
+        """`videos`: each camera's frame on its own output; `frames` and `preview` the first two cameras'
+        (the renderer's pair). A video that ends before the others is a fault naming it; the take goes
+        on with the cameras left while two do."""
+        t0: list = []
+        first, second = self.cameras[:2]
+        i, said = 0, 0
+        try:
+            for stamp, images in self.videos.frames():
+                if self.stopping or (self.p["max_frames"] > 0 and i >= self.p["max_frames"]):
+                    break
+                said = self._videos_stopped(said, i)
+                self.pace(stamp, self.p["speed"], t0)
+                index = self.videos.videos[0].index if first in images else i
+                for cam, v in zip(self.cameras, self.videos.videos):
+                    if cam in images:
+                        self.publish(cam, CameraFrame(stamp=float(stamp), image=images[cam], frame_index=v.index,
+                                                      camera=cam, source=v.path))
+                if first in images and second in images and not self.sizes_differ:
+                    self._stereo(stamp, images[first], images[second], index, "video")
+                i += 1
+            self._videos_stopped(said, i)
+            self.log.info("videos: %d frames", i)
+        finally:
+            self.videos.close()
+
+    def _videos_stopped(self, said: int, frames: int) -> int:
+        for cam, v, last, why in self.videos.stopped[said:]:
+            left = [c for c in self.cameras if c not in {s[0] for s in self.videos.stopped}]
+            self.errors += v.ended_early() is not None
+            self.fault(f"{v.path} ({cam} camera) stopped after frame {last}; the take goes on with "
+                       f"{', '.join(left) or 'no camera'} ({why})", camera=cam, file=v.path, frames=[last + 1])
+        return len(self.videos.stopped)
 
     def _pair(self, stamp: float, left, right, index: int, names=("left", "right")) -> None:
         src = self.p["source"]
@@ -249,6 +326,10 @@ class StereoCapture(Node):
                                           source=name if name != cam else src))
         if self.sizes_differ:
             return   # a StereoFrame holds two images of one size; the per-camera frames went out
+        self._stereo(stamp, left, right, index, src)
+
+    def _stereo(self, stamp: float, left, right, index: int, src: str) -> None:
+        """`frames` (both images) and, preview_height > 0, `preview` (both scaled)."""
         self.publish("frames", StereoFrame(stamp=float(stamp), left=left, right=right, frame_index=index, source=src))
         h = self.p["preview_height"]
         if h > 0:

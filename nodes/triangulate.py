@@ -76,6 +76,15 @@ def _detector_param(spec) -> str:
     return value if isinstance(value, str) else "color"
 
 
+def _view_inputs(spec) -> list[str]:
+    """The camera inputs of a pose triangulate node: left and right, or the cameras its graph connects
+    (three or more, or two named after the calibration's cameras: the graph's `each: {camera: capture}`)."""
+    inputs = getattr(spec, "inputs", None) if spec is not None and not isinstance(spec, dict) else \
+        (spec or {}).get("inputs", {})
+    names = list(inputs or {})
+    return names if len(names) >= 2 and set(names) != {"left", "right"} else ["left", "right"]
+
+
 def _bone_lengths_text(lengths) -> str:
     """'head-left shoulder 0.262 m, ...' (- for a bone not measured) for the log."""
     from motion.capture.pose import UPPER_BODY_BONE_NAMES
@@ -112,8 +121,9 @@ class Triangulate(Node):
     outputs = {"effectors": EffectorFrame, "detections": StereoDetections}
     params = {
         "calibration": Param(str, "out/calib.yaml", "stereo calibration YAML (conventions' format)"),
-        "cameras": Param(list, [], "two camera names of a calibration with more cameras, as left and right "
-                                   "(empty: cameras 1 and 2)"),
+        "cameras": Param(list, [], "the calibration's camera names of the inputs, in their order: two as left and "
+                                   "right (empty: cameras 1 and 2); pose with three or more inputs (empty: the "
+                                   "inputs' own names, e.g. cam1 .. cam4)"),
         "detector": Param(str, "color", "marker detector; pose: body keypoints from two pose_detector nodes",
                           ("color", "aruco", "pose")),
         "max_pending": Param(int, 60, "pose: frames waiting for the other camera's keypoints at most"),
@@ -141,7 +151,7 @@ class Triangulate(Node):
     @classmethod
     def input_types(cls, spec=None) -> dict:
         if _detector_param(spec) == "pose":
-            return {"left": (CameraKeypoints, True), "right": (CameraKeypoints, True)}
+            return {name: (CameraKeypoints, True) for name in _view_inputs(spec)}
         return super().input_types(spec)
 
     @classmethod
@@ -156,8 +166,11 @@ class Triangulate(Node):
         for name in ("max_reprojection_px", "max_epipolar_px"):
             if not self.p[name] > 0:
                 raise ValueError(f"parameter {name} must be > 0, got {self.p[name]}")
-        if self.p["cameras"] and (len(self.p["cameras"]) != 2 or not all(isinstance(c, str) for c in self.p["cameras"])):
-            raise ValueError(f"parameter cameras must be two camera names, got {self.p['cameras']!r}")
+        views = _view_inputs(self.spec) if self.p["detector"] == "pose" else ["left", "right"]
+        if self.p["cameras"] and (len(self.p["cameras"]) != len(views)
+                                  or not all(isinstance(c, str) for c in self.p["cameras"])):
+            raise ValueError(f"parameter cameras must be {len(views)} camera names (one per input: {views}), got "
+                             f"{self.p['cameras']!r}")
         if self.p["left_right_window"] < 0:
             raise ValueError(f"parameter left_right_window must be >= 0 (0: the whole take), got "
                              f"{self.p['left_right_window']}")
@@ -174,7 +187,7 @@ class Triangulate(Node):
 
             from motion.capture.take import FrameJoin, TakeTally
 
-            self.cameras = ("left", "right")
+            self.cameras = tuple(views)
             self.join = FrameJoin(self.cameras, self.p["max_pending"])
             self.tally = TakeTally(self.cameras, whole_views=self.p["left_right_window"] == 0)
             self.live = None                            # motion.capture.pose.LivePoseTriangulation (at load)
@@ -208,9 +221,13 @@ class Triangulate(Node):
 
         try:
             group = load_camera_group(self.p["calibration"])
-            if self.p["cameras"] and len(self.p["cameras"]) != 2:
-                raise CalibrationError(f"{self.p['calibration']}: a stereo pair is two cameras, got {self.p['cameras']}")
-            self.calib = group.stereo(*(self.p["cameras"] or (0, 1)))      # the pair: left, right
+            if not self.pose or self.cameras == ("left", "right"):
+                self.calib = group.stereo(*(self.p["cameras"] or (0, 1)))      # the pair: left, right
+            else:                                                               # the cameras of the inputs
+                self.calib = group.subset(self.p["cameras"] or self.cameras)
+                if len(self.cameras) > 2 and not (self.p["left_right"] and self.p["left_right_window"] == 0):
+                    raise CalibrationError("three or more cameras are triangulated over the whole take (left_right "
+                                           "true, left_right_window 0: a recorded take); live, two cameras")
         except ValueError as e:   # CalibrationError: names the file and what is wrong
             self.fatal = str(e)
             self.log.error("cannot triangulate: %s", e)
@@ -221,7 +238,7 @@ class Triangulate(Node):
             from motion.capture.take import ActorQueue
 
             self.actors = ActorQueue(self.calib, self.p["person"], self.p["max_epipolar_px"],
-                                     self.p["max_reprojection_px"])
+                                     self.p["max_reprojection_px"], self.cameras)
             if self.p["left_right"] and self.p["left_right_window"] == 0:
                 # A recorded take: decided once over all of it, the frames after a hard stretch as well
                 # as before it (the feet seen from the back, bench/RESULTS.md "Markerless video").
@@ -237,8 +254,9 @@ class Triangulate(Node):
     def _size_does_not_fit(self, side: str, source: str, got, calibrated) -> None:
         """The first frame of a camera does not have the calibrated size: no frame can be
         triangulated, so the node stops at once (exit 2: the supervisor stops the graph), said once."""
-        names = self.p["cameras"] or ["camera 1", "camera 2"]
-        name = names[0 if side == "left" else 1]
+        many = getattr(self, "pose", False) and self.cameras != ("left", "right")
+        names = self.p["cameras"] or (list(self.cameras) if many else ["camera 1", "camera 2"])
+        name = names[self.cameras.index(side) if many else 0 if side == "left" else 1]
         self.fatal = (f"{source} ({side} camera, calibrated as {name}): the image is {got[0]}x{got[1]} px but "
                       f"{self.p['calibration']} was calibrated for {name} at {calibrated[0]}x{calibrated[1]} px; "
                       "no frame can be triangulated (import the calibration with --image-size or --video "
@@ -435,12 +453,12 @@ class Triangulate(Node):
     def _report_faults(self) -> None:
         """The take's faults (cameras that gave no frame or no person for a while), named with
         file, camera and frames; and, when no frame could be triangulated, one line why."""
-        from motion.capture.take_faults import commonest_reasons, view_faults
+        from motion.capture.take_faults import commonest_reasons, view_faults, views_faults
 
         names = [f"{self.sources.get(side) or 'unknown source'} ({side} camera)" for side in self.cameras]
         if self.tally.view_missing:      # offline only (TakeTally.whole_views)
             frames, *views = zip(*self.tally.view_missing)
-            for text in view_faults(frames, *views, names):
+            for text in (view_faults(frames, *views, names) if len(views) == 2 else views_faults(frames, views, names)):
                 self.fault(text)
         if self.pairs and not self.tally.valid.any():
             counts = {}
@@ -448,7 +466,7 @@ class Triangulate(Node):
                 for k, v in c.items():
                     if k != "valid":
                         counts[k] = counts.get(k, 0) + v
-            self.nothing = (f"no frame could be triangulated: {self.pairs} frame(s) of {names[0]} and {names[1]}, "
+            self.nothing = (f"no frame could be triangulated: {self.pairs} frame(s) of {' and '.join(names)}, "
                             f"effectors missing for: {commonest_reasons(counts)}")
             self.log.error("%s", self.nothing)
             self.report("failed", reason=self.nothing, phase="flush")     # not respawned: it would see the same

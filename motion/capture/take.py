@@ -30,9 +30,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .pose import (BODY_POINT_KEYPOINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, PAIR_STATUS,
-                   REPROJECTION, body_points_of, left_right_over_take, take_holding_bone_lengths,
-                   triangulate_pose_views)
+from .pose import (_K, _SWAP_CHAINS, BODY_POINT_KEYPOINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
+                   PAIR_STATUS, REPROJECTION, PoseTriangulation, _swap_rows, body_points_of, left_right_over_take,
+                   pair_status, take_holding_bone_lengths, triangulate_pose_views, usable_views)
 
 # A frame's views as the pose functions take them (motion.capture.pose.triangulate_pose_views' order).
 VIEW_FIELDS = ("px", "conf", "reason", "kpx", "kconf")
@@ -103,8 +103,9 @@ class ActorQueue:
     `push(index, got)` and, at the end of the take, `release()` give the frames out now, in order;
     both raise motion.capture.people.PersonChoiceError when `person` matches no one."""
 
-    def __init__(self, group, person: str, max_epipolar_px: float, max_reprojection_px: float):
-        self.group, self.person = group, person
+    def __init__(self, group, person: str, max_epipolar_px: float, max_reprojection_px: float,
+                 cameras=("left", "right")):
+        self.group, self.person, self.cameras = group, person, tuple(cameras)
         self.max_epipolar_px, self.max_reprojection_px = max_epipolar_px, max_reprojection_px
         self.follower = None                        # motion.capture.people.ActorFollower, at the first people
         self.waiting: list[tuple[int, dict]] = []   # frames waiting for the actor's choice (in order)
@@ -113,7 +114,8 @@ class ActorQueue:
     def push(self, idx: int, got: dict) -> list[tuple[int, dict]]:
         from motion.capture.people import ActorFollower, PersonChoiceError
 
-        people = len(got) == 2 and got["left"]["people"] is not None and got["right"]["people"] is not None
+        # a pair's people (three or more cameras: the detectors' first person each, not yet matched across them)
+        people = len(self.cameras) == 2 and len(got) == 2 and all(got[c]["people"] is not None for c in self.cameras)
         if people and self.follower is None:
             self.follower = ActorFollower(self.group, self.person, self.max_epipolar_px, self.max_reprojection_px)
         if self.follower is None or not (people or self.waiting):
@@ -122,7 +124,7 @@ class ActorQueue:
         if not people:
             return []
         try:
-            decided = dict(self.follower.hold(idx, got["left"]["people"], got["right"]["people"]))
+            decided = dict(self.follower.hold(idx, *(got[c]["people"] for c in self.cameras)))
         except PersonChoiceError:
             self.waiting = []
             raise
@@ -156,12 +158,64 @@ class ActorQueue:
             if choice.pair is not None and self.listed is None:
                 self.listed = f"frame {idx}: people seen by both cameras: {self.follower.listing}"
             views = {}
-            for side, r in zip(("left", "right"), actor_results(got["left"]["people"], got["right"]["people"],
-                                                                choice)):
+            for side, r in zip(self.cameras, actor_results(*(got[c]["people"] for c in self.cameras), choice)):
                 views[side] = {**got[side], "px": r.effectors_px, "conf": r.effectors_conf,
                                "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
             out.append((idx, views))
         return out
+
+
+@dataclass
+class ViewsTriangulation(PoseTriangulation):
+    """A PoseTriangulation of three or more views, with each view's effectors set aside (V, 5): seen,
+    but their reprojection disagreed with the other views' by more than max_reprojection_px."""
+
+    set_aside: np.ndarray | None = None
+
+
+def triangulate_views(group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
+                      swapped, max_reprojection_px: float = 15.0, max_epipolar_px: float = 30.0) -> PoseTriangulation:
+    """One instant seen by the V views of `group` (their left/right `swapped` (V, G) decided, e.g. over
+    the take): two views, motion.capture.pose.triangulate_pose_views (its epipolar check); three or
+    more, every view that saw an effector in one DLT weighted by the detector's score
+    (motion.capture.multiview.triangulate_views), a view whose reprojection disagrees with the others'
+    set aside per effector and frame (`set_aside`). Not triangulated: seen in fewer than two views
+    (status: the first two views' reasons, as the pair's PAIR_STATUS says them) or no fit within
+    max_reprojection_px (status reprojection error). Fields as PoseTriangulation's, V views."""
+    V = len(group)
+    if V == 2:
+        return triangulate_pose_views(group, effectors_px, effectors_conf, effectors_reason, keypoints_px,
+                                      keypoints_conf, None, max_reprojection_px, max_epipolar_px, swapped=swapped)
+    reason = np.array(effectors_reason, np.uint8).reshape(V, 5)
+    px, conf = usable_views(np.reshape(effectors_px, (V, 5, 2)), np.reshape(effectors_conf, (V, 5)), reason)
+    k = len(KEYPOINT_NAMES)
+    kpx = np.array(keypoints_px, np.float64).reshape(V, k, 2)
+    kconf = np.array(keypoints_conf, np.float32).reshape(V, k)
+    swapped = np.array(swapped, bool).reshape(V, -1)
+    from motion.capture.multiview import EFFECTOR_SWAP_GROUPS
+
+    for v in range(V):
+        for g, pairs in enumerate(EFFECTOR_SWAP_GROUPS):
+            if swapped[v, g]:
+                px[v], conf[v], reason[v] = (_swap_rows(a[v], pairs, True) for a in (px, conf, reason))
+                chain = [(_K[a], _K[b]) for a, b in _SWAP_CHAINS[g]]
+                kpx[v], kconf[v] = _swap_rows(kpx[v], chain, True), _swap_rows(kconf[v], chain, True)
+    r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px)
+    err = np.nanmax(np.where(np.isfinite(r.errors), r.errors, -np.inf), axis=0)
+    err = np.where(np.isfinite(err), err, np.nan)
+    seen = (reason == OK).sum(axis=0) >= 2
+    status = np.where(seen, np.where(r.valid, OK, REPROJECTION), pair_status(reason[0], reason[1], False, False))
+    status = status.astype(np.uint8)
+    valid = r.valid & (status == OK)
+    out_conf = np.where(valid, np.where(r.used, conf, np.inf).min(axis=0), 0.0).astype(np.float32)
+    return ViewsTriangulation(np.where(valid[:, None], r.points, np.nan), valid, out_conf, np.where(seen, err, np.nan),
+                              status, px, reason, conf.astype(np.float32), kpx, kconf, swapped,
+                              set_aside=np.asarray(r.dropped, bool))
+
+
+def _joined(got: dict, cameras) -> bool:
+    """A frame the cameras saw together: both of a pair, two or more of three or more."""
+    return len(got) == len(cameras) if len(cameras) == 2 else len(got) >= 2
 
 
 @dataclass
@@ -179,7 +233,7 @@ class TakeTriangulation:
 def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipolar_px: float,
                      hold_bone_lengths: bool) -> TakeTriangulation:
     """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order."""
-    views = [stack_views(got, cameras) if len(got) == len(cameras) else None for _, got in take]
+    views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
     held_limbs = None                               # the shoulders and elbows holding the bones
     lengths = None
@@ -188,8 +242,8 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
         stacked = {k: np.stack([v[k] for v in joined], axis=1) for k in joined[0]}      # (V, T, ...)
         swapped = left_right_over_take(group, *(stacked[k] for k in VIEW_FIELDS), max_reprojection_px)
         decided = iter(swapped.transpose(1, 0, 2))                                          # (T, V, G)
-        results = [None if v is None else triangulate_pose_views(
-            group, *(v[k] for k in VIEW_FIELDS), None, max_reprojection_px, max_epipolar_px, swapped=next(decided))
+        results = [None if v is None else triangulate_views(
+            group, *(v[k] for k in VIEW_FIELDS), next(decided), max_reprojection_px, max_epipolar_px)
             for v in views]
         if hold_bone_lengths:
             tri = [r for r in results if r is not None]
@@ -228,13 +282,14 @@ class PoseFrame:
     views: dict
     body: tuple
     swapped: np.ndarray | None
+    set_aside: np.ndarray | None = None
 
 
 def pose_frame(group, got: dict, cameras, max_reprojection_px: float, result=None, body=None,
                live=None) -> PoseFrame:
     """A frame's PoseFrame: `result` (and `body`) from the whole take, or else pushed through `live`
     (a LivePoseTriangulation, its bone hold's shoulders and elbows used); one camera alone: all missing."""
-    if len(got) == len(cameras):
+    if _joined(got, cameras):
         if result is None:
             views = stack_views(got, cameras)
             result = live.push(*(views[k] for k in VIEW_FIELDS))
@@ -244,7 +299,7 @@ def pose_frame(group, got: dict, cameras, max_reprojection_px: float, result=Non
             body = tuple(a[0] for a in body_points_of(group, [r], max_reprojection_px, held=held))
         return PoseFrame(r.positions, r.valid, r.confidence, r.reprojection_error, r.status,
                          {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px,
-                          "kconf": r.keypoints_conf}, body, r.swapped)
+                          "kconf": r.keypoints_conf}, body, r.swapped, getattr(r, "set_aside", None))
     nb = len(BODY_POINT_KEYPOINTS)
     return PoseFrame(np.full((5, 3), np.nan), np.zeros(5, bool), np.zeros(5, np.float32), np.full(5, np.nan),
                      np.full(5, NO_PARTNER, np.uint8), stack_views(got, cameras),
@@ -268,6 +323,7 @@ class TakeTally:
         self.no_partner = {c: 0 for c in self.cameras}
         self.whole_views = whole_views
         self.view_missing: list[tuple] = []      # (frame, each camera's whole-view reason or "")
+        self.set_aside = np.zeros((len(self.cameras), 5), np.int64)   # three or more views: effectors set aside
 
     def add(self, idx: int, got: dict, f: PoseFrame) -> None:
         self.frames += 1
@@ -285,3 +341,5 @@ class TakeTally:
         for c in range(self.status.shape[0]):
             self.status[c] += f.status == c
         self.body_valid += f.body[1]
+        if f.set_aside is not None:
+            self.set_aside += f.set_aside

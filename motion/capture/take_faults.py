@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["frame_runs", "view_faults", "commonest_reasons", "runs_text"]
+__all__ = ["frame_runs", "view_faults", "views_faults", "commonest_reasons", "runs_text"]
 
 
 def frame_runs(frames, mask) -> list[tuple[int, int]]:
@@ -51,6 +51,26 @@ def view_faults(frames, left, right, names=("left camera", "right camera")) -> l
         for why in dict.fromkeys(mine[(mine != "") & (other == "")]):
             runs = frame_runs(frames, (mine == why) & (other == ""))
             out.append(f"{name}: {why} in {runs_text(runs)} while the other camera saw the person")
+    return out
+
+
+def views_faults(frames, views, names) -> list[str]:
+    """`view_faults` of three or more cameras: views (V, N) each camera's whole-view reason per
+    frame ("" when it gave a person), names (V,). A camera that gave no frame or no person while
+    another camera saw the person (its video ended, its detector down: the take goes on with the
+    cameras left), and frames no camera gave a person in."""
+    views = np.asarray(views, dtype=object).reshape(len(names), -1)
+    lost = (views != "").all(axis=0)
+    out = []
+    if lost.any() and not lost.all():
+        out.append(f"no person in any camera, {', '.join(names)}, in {runs_text(frame_runs(frames, lost))} "
+                   "(the person left the view, or every camera lost them)")
+    for v, name in enumerate(names):
+        mine = views[v]
+        others_saw = (np.delete(views, v, axis=0) == "").any(axis=0)
+        for why in dict.fromkeys(mine[(mine != "") & others_saw]):
+            runs = frame_runs(frames, (mine == why) & others_saw)
+            out.append(f"{name}: {why} in {runs_text(runs)} while other cameras saw the person")
     return out
 
 
