@@ -158,8 +158,12 @@ class StereoCapture(Node):
     def output_types(cls, spec=None) -> dict:
         out = dict(cls.outputs)
         if spec is not None and (spec.params if not isinstance(spec, dict) else spec.get("params", {})).get("videos"):
+            try:
+                names = cls.stream_names(spec)
+            except ValueError:      # named by the graph's expansion (bus.graph.expand_each)
+                return out
             del out["left"], out["right"]
-            out.update({c: CameraFrame for c in cls.stream_names(spec)})
+            out.update({c: CameraFrame for c in names})
         return out
 
     def setup(self) -> None:

@@ -1,0 +1,138 @@
+"""Benchmark: graphs/video.yaml with 2, 3 and 4 cameras of a render, against the render's truth (issue #26).
+
+For each render of ../shared/data/render/ (walk, dance) and each set of its cameras (every pair,
+every three, all four), the video graph is run as a user runs it (launch.py, `capture.videos=[...]`,
+one pose_detector process per camera), its triangulate node's keypoints recorded (--record
+triangulate/keypoints) and compared with truth.csv frame for frame: per point, the error (mm)
+after the point's own constant offset over the take (its median error vector: the detector's
+keypoint is not the rig's joint centre), median and p95, and the frames triangulated. These are
+the triangulation's figures (before the outlier filter, the splines and the IK); nothing here was
+tuned: the triangulate settings are the graph's own (chosen on the Pose2Sim demo).
+
+    python bench/cameras.py [--clips walk,dance] [--sets 2,3,4]      # prints the table
+    python bench/cameras.py --write                                   # ... and writes its section of RESULTS.md
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+RENDERS = ROOT.parent / "shared" / "data" / "render"
+POINTS = ("Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot", "LeftShoulder", "RightShoulder", "LeftElbow",
+          "RightElbow", "LeftHip", "RightHip", "LeftKnee", "RightKnee", "Nose", "LeftEar", "RightEar")
+TOPIC = "triangulate/keypoints"
+
+
+def run_take(clip: Path, cameras, work: Path, timeout_s: float = 900.0) -> tuple[int, Path, str]:
+    """graphs/video.yaml on the clip's videos of `cameras` (launch.py); (exit status, the MCAP log, its output)."""
+    tag = "_".join(cameras)
+    log = work / f"{clip.name}_{tag}.mcap"
+    videos = ",".join(str(clip / "videos" / f"{c}.mp4") for c in cameras)
+    res = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(ROOT / "graphs" / "video.yaml"),
+                          "--no-progress", "--quiet", "--set", f"capture.videos=[{videos}]",
+                          "--set", f"triangulate.calibration={clip / 'calib.yaml'}",
+                          "--set", f"renderer.out_dir={work / (clip.name + '_' + tag)}",
+                          "--set", "renderer.video=false", "--record", str(log), "--topics", TOPIC],
+                         cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
+    return res.returncode, log, res.stdout + res.stderr
+
+
+def logged_keypoints(log: Path) -> dict:
+    """{frame: (16, 3) positions in POINTS order} of the logged triangulate keypoints (NaN: missing)."""
+    from bus.record import read_log
+
+    out, n = {}, 0
+    for lm in read_log(str(log)):
+        if lm.topic != TOPIC or not hasattr(lm.msg, "positions"):
+            continue
+        m = lm.msg
+        order = [list(m.names).index(p) for p in POINTS]
+        for k in range(len(m.stamps)):
+            out[n] = np.where(m.valid[k][order][:, None], m.positions[k][order], np.nan)
+            n += 1
+    return out
+
+
+def truth(clip: Path) -> np.ndarray:
+    """(T, 16, 3) the clip's truth.csv in POINTS order."""
+    import csv
+
+    with open(clip / "truth.csv") as f:
+        rows = list(csv.DictReader(f))
+    return np.array([[[float(r[f"{p}{a}"]) for a in "XYZ"] for p in POINTS] for r in rows])
+
+
+def errors_mm(positions: dict, true: np.ndarray) -> np.ndarray:
+    """(T, 16) each point's error (mm) after its own median offset over the take; NaN where missing."""
+    est = np.full_like(true, np.nan)
+    for i, x in positions.items():
+        if i < len(true):
+            est[i] = x
+    d = est - true
+    offset = np.nanmedian(d, axis=0)
+    return 1000.0 * np.linalg.norm(d - offset, axis=-1)
+
+
+def score(e: np.ndarray) -> dict:
+    """{point: (median, p95, frames seen)} and 'pooled'."""
+    out = {p: (float(np.nanmedian(e[:, j])), float(np.nanpercentile(e[:, j], 95)), int(np.isfinite(e[:, j]).sum()))
+           if np.isfinite(e[:, j]).any() else (np.nan, np.nan, 0) for j, p in enumerate(POINTS)}
+    flat = e[np.isfinite(e)]
+    out["pooled"] = (float(np.median(flat)), float(np.percentile(flat, 95)), int(flat.size))
+    return out
+
+
+def camera_sets(names, sizes) -> list[tuple[str, ...]]:
+    return [c for n in sizes for c in itertools.combinations(names, n)]
+
+
+def bench(clips, sizes, work: Path) -> dict:
+    rows = {}
+    for name in clips:
+        clip = RENDERS / name
+        true = truth(clip)
+        for cams in camera_sets(("cam1", "cam2", "cam3", "cam4"), sizes):
+            status, log, text = run_take(clip, cams, work)
+            if status not in (0, 3):
+                raise RuntimeError(f"{name} {cams}: exit {status}\n{text[-2000:]}")
+            rows[(name, cams)] = score(errors_mm(logged_keypoints(log), true))
+            s = rows[(name, cams)]["pooled"]
+            print(f"{name} {'+'.join(cams)}: exit {status}, pooled median {s[0]:.1f} mm, p95 {s[1]:.1f} mm",
+                  file=sys.stderr)
+    return rows
+
+
+def table(rows: dict) -> str:
+    head = "| clip | cameras | " + " | ".join(POINTS) + " | pooled |"
+    lines = [head, "|" + "---|" * (len(POINTS) + 3)]
+    for (clip, cams), s in rows.items():
+        lines.append(f"| {clip} | {'+'.join(cams)} | " + " | ".join(
+            f"{s[p][0]:.0f} / {s[p][1]:.0f}" if s[p][2] else "-" for p in (*POINTS, "pooled")) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--clips", default="walk,dance")
+    ap.add_argument("--sets", default="2,3,4")
+    ap.add_argument("--work", default="")
+    a = ap.parse_args(argv)
+    work = Path(a.work) if a.work else Path(tempfile.mkdtemp(prefix="bench_cameras_"))
+    work.mkdir(parents=True, exist_ok=True)
+    rows = bench([c for c in a.clips.split(",") if c], [int(n) for n in a.sets.split(",")], work)
+    print("median / p95 mm after each point's own offset, triangulate's keypoints (before the filters)")
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,194 @@
+"""N cameras through graphs/video.yaml (issue #26): the graph loader's `each:` expansion (one
+pose_detector per camera), the take's pure parts (motion.capture.take: the frame join, the whole-take
+triangulation over every view, the faults of three or more cameras), and on the renders of
+../shared/data/render (skips without them): the two-camera graph's files unchanged by the
+refactor and by `capture.videos`, four cameras nearer the truth than a pair, a camera whose video
+ends early degrading the take to the cameras left."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bus.graph import GraphError, load_graph
+from tests.conftest import ROOT
+
+GRAPH = ROOT / "graphs" / "video.yaml"
+OUTPUTS = ("motion.bvh", "effectors.csv", "joints.csv", "flags.csv")
+
+
+# ---- the graph ---------------------------------------------------------------------------------
+def test_two_cameras_expand_to_the_pair_the_graph_always_had():
+    g = load_graph(GRAPH)
+    assert [n for n in g.nodes if n.startswith("pose_")] == ["pose_left", "pose_right"]
+    assert {k: i.topic for k, i in g.nodes["triangulate"].inputs.items()} == \
+        {"left": "pose_left/keypoints", "right": "pose_right/keypoints"}
+    assert g.nodes["pose_left"].params["camera"] == "left"
+    assert g.nodes["pose_right"].inputs["image"].topic == "capture/right"
+    assert set(g.nodes["capture"].outputs) == {"left", "right", "preview"}
+    assert list(g.nodes)[:4] == ["capture", "pose_left", "pose_right", "triangulate"]
+
+
+def test_videos_expand_to_one_detector_per_camera_named_by_stem_or_cameras():
+    videos = "[/v/cam1.mp4, /v/cam2.mp4, /v/cam3.mp4, /v/cam4.mp4]"
+    g = load_graph(GRAPH, [f"capture.videos={videos}", "pose_cam3.min_visibility=0.6"])
+    assert [n for n in g.nodes if n.startswith("pose_")] == [f"pose_cam{i}" for i in range(1, 5)]
+    assert list(g.nodes["triangulate"].inputs) == ["cam1", "cam2", "cam3", "cam4"]
+    assert g.nodes["pose_cam3"].params == {"camera": "cam3", "min_visibility": 0.6}
+    assert set(g.nodes["capture"].outputs) == {"cam1", "cam2", "cam3", "cam4", "preview"}
+    g = load_graph(GRAPH, ["capture.videos=[/v/a.mp4, /v/b.mp4, /v/c.mp4]", "capture.cameras=[cam2, cam3, cam1]"])
+    assert list(g.nodes["triangulate"].inputs) == ["cam2", "cam3", "cam1"]
+    assert g.nodes["pose_cam1"].inputs["image"].topic == "capture/cam1"
+
+
+def test_check_names_a_bad_expansion():
+    with pytest.raises(GraphError, match="repeat"):
+        load_graph(GRAPH, ["capture.videos=[/a/cam1.mp4, /b/cam1.mp4]"])
+    with pytest.raises(GraphError, match="must name each of the 3 videos"):
+        load_graph(GRAPH, ["capture.videos=[/a/x.mp4, /b/y.mp4, /c/z.mp4]", "capture.cameras=[cam1, cam2]"])
+    res = subprocess.run([sys.executable, "launch.py", str(GRAPH), "--check",
+                          "--set", "capture.videos=[/v/cam1.mp4, /v/cam2.mp4, /v/cam3.mp4]"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert "12 nodes" in res.stdout
+
+
+def test_a_placeholder_without_each_is_named(tmp_path):
+    text = GRAPH.read_text().replace("each: {camera: capture}", "")
+    p = tmp_path / "g.yaml"
+    p.write_text(text)
+    with pytest.raises(GraphError, match=r"placeholder\(s\) \['camera'\]"):
+        load_graph(p)
+
+
+# ---- the take, pure ------------------------------------------------------------------------------
+def _row(stamp=0.0):
+    from motion.capture.pose import KEYPOINT_NAMES
+
+    k = len(KEYPOINT_NAMES)
+    return {"stamp": stamp, "px": np.zeros((5, 2)), "conf": np.ones(5, np.float32), "reason": np.zeros(5, np.uint8),
+            "kpx": np.zeros((k, 2)), "kconf": np.ones(k, np.float32), "names": list(KEYPOINT_NAMES), "people": None}
+
+
+def test_frame_join_goes_on_with_the_cameras_left_when_one_ends():
+    from motion.capture.take import FrameJoin
+
+    j = FrameJoin(("a", "b", "c"), max_pending=60)
+    for i in range(3):
+        for c in "abc":
+            j.add(c, i, _row())
+    assert [i for i, _ in j.ready()] == [0, 1, 2]
+    j.add("a", 3, _row())
+    j.add("b", 3, _row())
+    assert j.ready() == []                     # c may still come
+    j.end("c")
+    out = j.ready()
+    assert [(i, sorted(g)) for i, g in out] == [(3, ["a", "b"])]
+    j.last_published = 3
+    assert not j.add("c", 3, _row())           # late
+
+
+def test_views_faults_name_the_camera_that_stopped():
+    from motion.capture.take_faults import views_faults
+
+    frames = list(range(10))
+    views = [[""] * 10, [""] * 10, [""] * 6 + ["no frame"] * 4]
+    assert views_faults(frames, views, ["a.mp4 (cam1)", "b.mp4 (cam2)", "c.mp4 (cam3)"]) == \
+        ["c.mp4 (cam3): no frame in frames 6-9 (4 frames) while other cameras saw the person"]
+
+
+def _render_take(clip, cameras):
+    """The render's precomputed MediaPipe landmarks as the triangulate node's take [(frame, {camera: row})]."""
+    from motion.capture.pose import _MP_INDEX, effectors_from_keypoints
+
+    take = {}
+    for c in cameras:
+        lm = np.load(clip / "mediapipe" / f"{c}.npy")
+        from motion.capture.multiview import load_camera_group
+
+        cam = load_camera_group(clip / "calib.yaml").camera(c)
+        for i in range(len(lm)):
+            r = effectors_from_keypoints(lm[i, _MP_INDEX, :2], lm[i, _MP_INDEX, 3], cam.width, cam.height, 0.5)
+            take.setdefault(i, {})[c] = {"stamp": i / 30, "px": r.effectors_px, "conf": r.effectors_conf,
+                                         "reason": r.effectors_reason, "kpx": r.keypoints_px,
+                                         "kconf": r.keypoints_conf, "names": list(r.keypoint_names), "people": None}
+    return sorted(take.items())
+
+
+def _take_error_mm(clip, cameras):
+    from bench.cameras import POINTS, truth
+    from motion.capture.multiview import load_camera_group
+    from motion.capture.take import triangulate_take
+
+    group = load_camera_group(clip / "calib.yaml").subset(cameras)
+    t = triangulate_take(group, _render_take(clip, cameras), cameras, 15.0, 30.0, True)
+    est = np.array([np.vstack([r.positions, b[0]]) for r, b in zip(t.results, t.body)])
+    d = est - truth(clip)[:len(est)]
+    e = 1000 * np.linalg.norm(d - np.nanmedian(d, axis=0), axis=-1)
+    assert len(POINTS) == e.shape[1]
+    return e, t
+
+
+def test_every_view_of_the_walk_beats_its_best_pair(shared_data):
+    clip = shared_data / "render" / "walk"
+    four, t = _take_error_mm(clip, ("cam1", "cam2", "cam3", "cam4"))
+    assert sum(r.set_aside.sum() for r in t.results) > 0      # views that disagreed were set aside
+    pairs = [_take_error_mm(clip, p)[0] for p in (("cam1", "cam2"), ("cam1", "cam4"), ("cam3", "cam4"))]
+    p95 = lambda e: np.nanpercentile(e, 95)                     # noqa: E731
+    assert p95(four) < min(p95(e) for e in pairs)
+    assert np.isfinite(four).mean() > max(np.isfinite(e).mean() for e in pairs)
+
+
+# ---- the graph on the renders --------------------------------------------------------------------
+def _launch(args, timeout=600):
+    res = subprocess.run([sys.executable, "launch.py", str(GRAPH), "--no-progress", "--quiet", *args],
+                         cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    return res.returncode, res.stdout + res.stderr
+
+
+def test_two_cameras_give_the_same_files_by_left_right_by_videos_and_from_their_detections(shared_data, tmp_path):
+    """The same two videos through capture.left/right and through capture.videos, and the stages alone
+    fed the first run's logged detections (launch --only, tools.bag play): the same four files, byte for byte."""
+    from bench.faults import STAGES, run_stages
+
+    clip = shared_data / "render" / "walk"
+    cam1, cam2, calib = clip / "videos" / "cam1.mp4", clip / "videos" / "cam2.mp4", clip / "calib.yaml"
+    common = ["--set", f"triangulate.calibration={calib}", "--set", "renderer.video=false"]
+    log = tmp_path / "det.mcap"
+    rc, text = _launch(["--set", f"capture.left={cam1}", "--set", f"capture.right={cam2}",
+                        "--set", "triangulate.cameras=[cam1, cam2]", "--set", f"renderer.out_dir={tmp_path / 'pair'}",
+                        *common, "--record", str(log), "--topics",
+                        "pose_left/keypoints,pose_right/keypoints,capture/preview"])
+    assert rc == 0, text
+    rc, text = _launch(["--set", f"capture.videos=[{cam1}, {cam2}]", "--set", f"renderer.out_dir={tmp_path / 'videos'}",
+                        *common])
+    assert rc == 0, text
+    assert "triangulate" in STAGES
+    stages = run_stages("clean", log, calib, ("cam1", "cam2"), tmp_path / "stages")
+    assert stages.returncode == 0, stages.log[-3000:]
+    for name in OUTPUTS:
+        first = (tmp_path / "pair" / name).read_bytes()
+        assert first == (tmp_path / "videos" / name).read_bytes(), name
+        assert first == (stages.out / name).read_bytes(), name
+
+
+def test_a_video_that_ends_early_leaves_the_take_to_the_cameras_left(shared_data, tmp_path):
+    from media.damage import write_damaged_copy
+
+    clip = shared_data / "render" / "walk"
+    short = tmp_path / "cam3.mp4"
+    write_damaged_copy(clip / "videos" / "cam3.mp4", short, stop_after=60)
+    videos = [clip / "videos" / "cam1.mp4", clip / "videos" / "cam2.mp4", short, clip / "videos" / "cam4.mp4"]
+    out = tmp_path / "out"
+    rc, text = _launch(["--set", f"capture.videos=[{', '.join(map(str, videos))}]",
+                        "--set", f"triangulate.calibration={clip / 'calib.yaml'}", "--set", f"renderer.out_dir={out}",
+                        "--set", "renderer.video=false"])
+    assert rc == 3, text                                        # degraded, outputs written
+    assert f"{short} (cam3 camera) stopped after frame 59; the take goes on with cam1, cam2, cam4" in text
+    assert "cam3 camera): no frame in frames 60-119 (60 frames) while other cameras saw the person" in text
+    rows = (out / "effectors.csv").read_text().splitlines()[1:]
+    assert len(rows) == 120
+    late = [r.split(",") for r in rows[60:]]
+    assert sum(all(x != "" for x in r[1:]) for r in late) > 40   # the three cameras left still triangulate
