@@ -4,13 +4,14 @@ For each render of ../shared/data/render/ (walk, dance) and each set of its came
 every three, all four), the video graph is run as a user runs it (launch.py, `capture.videos=[...]`,
 one pose_detector process per camera), its triangulate node's keypoints recorded (--record
 triangulate/keypoints) and compared with truth.csv frame for frame: per point, the error (mm)
-after the point's own constant offset over the take (its median error vector: the detector's
-keypoint is not the rig's joint centre), median and p95, and the frames triangulated. These are
+after the point's own constant offset in the body's frame over the take (its median error vector
+there: the detector's keypoint is not the rig's joint centre; and raw), median and p95, pooled over
+the twelve joints (shoulders, elbows, wrists, hips, knees, ankles). These are
 the triangulation's figures (before the outlier filter, the splines and the IK); nothing here was
 tuned: the triangulate settings are the graph's own (chosen on the Pose2Sim demo).
 
-    python bench/cameras.py [--clips walk,dance] [--sets 2,3,4]      # prints the table
-    python bench/cameras.py --write                                   # ... and writes its section of RESULTS.md
+    python bench/cameras.py [--clips walk,dance] [--sets 2,3,4] [--work DIR]   # prints the tables
+    python bench/cameras.py --work DIR --reuse        # the takes logged in DIR scored again
 """
 from __future__ import annotations
 
@@ -71,22 +72,40 @@ def truth(clip: Path) -> np.ndarray:
     return np.array([[[float(r[f"{p}{a}"]) for a in "XYZ"] for p in POINTS] for r in rows])
 
 
-def errors_mm(positions: dict, true: np.ndarray) -> np.ndarray:
-    """(T, 16) each point's error (mm) after its own median offset over the take; NaN where missing."""
+def body_frames(true: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) the body's own frame per frame from the truth (rows: across the hips left to right,
+    horizontal; up +Y; forward), in which a detector's landmark sits at a constant offset from the joint."""
+    across = true[:, POINTS.index("RightHip")] - true[:, POINTS.index("LeftHip")]
+    across[:, 1] = 0.0
+    across /= np.linalg.norm(across, axis=-1, keepdims=True)
+    up = np.broadcast_to([0.0, 1.0, 0.0], across.shape)
+    return np.stack([across, up, np.cross(across, up)], axis=1)
+
+
+def errors_mm(positions: dict, true: np.ndarray, offset: bool = True) -> np.ndarray:
+    """(T, 16) each point's error (mm), after its own constant offset in the body's frame fitted over
+    the take (its median; `offset` False: raw); NaN where missing."""
     est = np.full_like(true, np.nan)
     for i, x in positions.items():
         if i < len(true):
             est[i] = x
-    d = est - true
-    offset = np.nanmedian(d, axis=0)
-    return 1000.0 * np.linalg.norm(d - offset, axis=-1)
+    d = np.einsum("tij,tkj->tki", body_frames(true), est - true)          # in the body's frame
+    if offset:
+        d = d - np.nanmedian(d, axis=0)
+    return 1000.0 * np.linalg.norm(d, axis=-1)
+
+
+# the twelve joints the issue's figures pool (wrists = hands, ankles = feet)
+JOINTS = ("LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow", "LeftHand", "RightHand", "LeftHip", "RightHip",
+          "LeftKnee", "RightKnee", "LeftFoot", "RightFoot")
 
 
 def score(e: np.ndarray) -> dict:
-    """{point: (median, p95, frames seen)} and 'pooled'."""
+    """{point: (median, p95, frames seen)} and 'pooled' (over JOINTS)."""
     out = {p: (float(np.nanmedian(e[:, j])), float(np.nanpercentile(e[:, j], 95)), int(np.isfinite(e[:, j]).sum()))
            if np.isfinite(e[:, j]).any() else (np.nan, np.nan, 0) for j, p in enumerate(POINTS)}
-    flat = e[np.isfinite(e)]
+    j = e[:, [POINTS.index(p) for p in JOINTS]]
+    flat = j[np.isfinite(j)]
     out["pooled"] = (float(np.median(flat)), float(np.percentile(flat, 95)), int(flat.size))
     return out
 
@@ -95,26 +114,32 @@ def camera_sets(names, sizes) -> list[tuple[str, ...]]:
     return [c for n in sizes for c in itertools.combinations(names, n)]
 
 
-def bench(clips, sizes, work: Path) -> dict:
+def bench(clips, sizes, work: Path, reuse: bool = False) -> dict:
+    """{(clip, cameras): {"offset": score, "raw": score}}; reuse: a take's log already in `work` is scored again."""
     rows = {}
     for name in clips:
         clip = RENDERS / name
         true = truth(clip)
         for cams in camera_sets(("cam1", "cam2", "cam3", "cam4"), sizes):
-            status, log, text = run_take(clip, cams, work)
-            if status not in (0, 3):
-                raise RuntimeError(f"{name} {cams}: exit {status}\n{text[-2000:]}")
-            rows[(name, cams)] = score(errors_mm(logged_keypoints(log), true))
-            s = rows[(name, cams)]["pooled"]
+            log = work / f"{clip.name}_{'_'.join(cams)}.mcap"
+            status = "kept"
+            if not (reuse and log.exists()):
+                status, log, text = run_take(clip, cams, work)
+                if status not in (0, 3):
+                    raise RuntimeError(f"{name} {cams}: exit {status}\n{text[-2000:]}")
+            kp = logged_keypoints(log)
+            rows[(name, cams)] = {"offset": score(errors_mm(kp, true)), "raw": score(errors_mm(kp, true, False))}
+            s = rows[(name, cams)]["offset"]["pooled"]
             print(f"{name} {'+'.join(cams)}: exit {status}, pooled median {s[0]:.1f} mm, p95 {s[1]:.1f} mm",
                   file=sys.stderr)
     return rows
 
 
-def table(rows: dict) -> str:
-    head = "| clip | cameras | " + " | ".join(POINTS) + " | pooled |"
+def table(rows: dict, kind: str = "offset") -> str:
+    head = "| clip | cameras | " + " | ".join(POINTS) + " | pooled (12 joints) |"
     lines = [head, "|" + "---|" * (len(POINTS) + 3)]
-    for (clip, cams), s in rows.items():
+    for (clip, cams), both in rows.items():
+        s = both[kind]
         lines.append(f"| {clip} | {'+'.join(cams)} | " + " | ".join(
             f"{s[p][0]:.0f} / {s[p][1]:.0f}" if s[p][2] else "-" for p in (*POINTS, "pooled")) + " |")
     return "\n".join(lines)
@@ -125,12 +150,16 @@ def main(argv=None) -> int:
     ap.add_argument("--clips", default="walk,dance")
     ap.add_argument("--sets", default="2,3,4")
     ap.add_argument("--work", default="")
+    ap.add_argument("--reuse", action="store_true", help="score the takes already logged in --work again")
     a = ap.parse_args(argv)
     work = Path(a.work) if a.work else Path(tempfile.mkdtemp(prefix="bench_cameras_"))
     work.mkdir(parents=True, exist_ok=True)
-    rows = bench([c for c in a.clips.split(",") if c], [int(n) for n in a.sets.split(",")], work)
-    print("median / p95 mm after each point's own offset, triangulate's keypoints (before the filters)")
+    rows = bench([c for c in a.clips.split(",") if c], [int(n) for n in a.sets.split(",")], work, a.reuse)
+    print("median / p95 mm after each point's own offset in the body's frame, triangulate's keypoints "
+          "(before the filters)")
     print(table(rows))
+    print("\nraw (no offset)")
+    print(table(rows, "raw"))
     return 0
 
 

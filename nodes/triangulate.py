@@ -492,6 +492,9 @@ class Triangulate(Node):
                 s["actor"] = dict(self.actors.follower.counts)
             s["left_right_swaps"] = dict(self.tally.swaps)
             s["no_partner"] = dict(self.tally.no_partner)
+            if len(self.cameras) > 2:
+                s["set_aside"] = {c: {e: int(n) for e, n in zip(EFFECTORS, row)}
+                                  for c, row in zip(self.cameras, self.tally.set_aside)}
         return s
 
     def on_end(self) -> None:
@@ -521,6 +524,11 @@ class Triangulate(Node):
             if self.pairs:
                 self.log.info("whole-body points triangulated per frame: %s", ", ".join(
                     f"{n} {c}/{self.pairs}" for n, c in zip(BODY_POINT_KEYPOINTS, t.body_valid)))
+            if t.set_aside.any():
+                self.log.info("effectors set aside (their view disagreed with the others' by more than %g px): %s",
+                              self.p["max_reprojection_px"], "; ".join(
+                                  f"{c} " + ", ".join(f"{e} {n}" for e, n in zip(EFFECTORS, row) if n)
+                                  for c, row in zip(self.cameras, t.set_aside) if row.any()))
             if any(t.no_partner.values()):
                 self.log.warning("frames with no partner frame: %s",
                                  ", ".join(f"{c} camera {n}" for c, n in t.no_partner.items()))
