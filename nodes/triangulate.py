@@ -1,58 +1,38 @@
-"""triangulate: marker detection in both views and triangulation into world-frame end-effectors.
+"""triangulate: the cameras' detections triangulated into world-frame end-effectors and body points.
 
-Detectors (`detector`): `color` (motion.capture.markers.ColorMarkerDetector, HSV ranges per effector,
-searching near the last position first) or `aruco` (motion.capture.markers.ArucoMarkerDetector,
-DICT_4X4_50, ids 0-4). Then the pair's calibration (motion.capture.multiview.CameraGroup, two cameras):
-undistort, triangulate (motion.capture.stereo.triangulate_pair), reprojection error, the epipolar check,
-in the world. An effector not seen in both views, farther
-than `max_epipolar_px` from its epipolar line, or with a reprojection error above
-`max_reprojection_px` is invalid (NaN, flag MISSING), never zero; each reason is counted per
-effector and summed up in the log at the end and in the status reports.
+Markers (`detector` color or aruco: motion.capture.markers, one StereoFrame input `frames`): the
+pair's calibration undistorts, triangulates (motion.capture.stereo.triangulate_pair), checks the
+reprojection error and the epipolar line; an effector not seen in both views, off its epipolar line
+by more than `max_epipolar_px` or reprojecting worse than `max_reprojection_px` is invalid (NaN, flag
+MISSING), never zero; each reason is counted per effector, logged at the end and in the status.
 
-`pose` (markerless): the node takes two CameraKeypoints streams, `left` and `right` (one
-`pose_detector` node per camera, motion.capture.pose), joins them by frame index, undoes a view's
-left/right label swaps (`left_right`: motion.capture.multiview.resolve_left_right, each limb decided whole —
-a hand with its elbow and shoulder, a foot with its knee and hip, motion.capture.pose.LIMB_LEFT_RIGHT —
-per frame over a trailing window of `left_right_window` frames, motion.capture.pose.left_right_window; with 1, frame by
-frame with the last known positions as the continuity reference, which can carry one wrong early
-decision through a whole take: on the demo's cam01 + cam03 it swapped all 100 frames; with 0, over
-the whole take: every joined frame is held until both streams end, decided at once by
-motion.capture.pose.left_right_over_take and then published in order — for recorded video,
-where the frames after a hard stretch help decide it too) and triangulates the five effectors seen in both
-views (motion.capture.pose.triangulate_pose_views: confidence-weighted DLT, epipolar and reprojection
-checks; then, `hold_bone_lengths`, the head and the hands are moved to hold the head-to-shoulder,
-upper-arm and forearm lengths, which decide their depth where two cameras facing each other see it
-poorly: over the whole take the take's lengths, live each bone's median over the first `bone_warmup`
-frames it is seen whole in, then fixed, each logged when known). Its `detections` output is then a PoseDetections: both views' effectors and keypoints
-(shoulders and hips too), with the swaps undone, and per effector why it is not triangulated (not
-detected in the left or right view and why, no partner frame, off the epipolar line, reprojection
-error). Its `keypoints` output (a KeypointFrame) carries the five effectors and the whole-body
-points triangulated from the same views (motion.capture.pose.body_points_of: shoulders, elbows,
-hips, knees, nose and ears, in the conventions' order; one not triangulated is missing, NaN, never
-zero), for the full body's stages; with `hold_bone_lengths` the shoulders and elbows are the bone
-hold's too (their depth held with the hands'; live once the bones are measured). The join buffers at most `max_pending` frames:
-the streams come in frame order, so a frame still waiting when the other camera has gone past it
-(or has ended, or the buffer is full) has no partner; it is published all missing (status "no
-partner frame"), counted and reported.
+`pose` (markerless): one CameraKeypoints input per camera (one pose_detector node each): `left` and
+`right`, or the cameras of graphs/video.yaml's `each:` (cam1 .. camN, the calibration's cameras by
+those names or `cameras`). The take's logic is motion.capture.take's (its docstring says how): the
+streams joined by frame index (at most `max_pending` frames wait; a frame one camera alone gave is
+published all missing, "no partner frame"); several people (detectors with `people` > 1, two
+cameras) matched across the views and one actor followed (`person`: an index into the people
+logged, or "x,y" in the left image; one matching no one stops the node, exit 2); left/right label
+swaps undone (`left_right`) over a trailing window of `left_right_window` frames
+(motion.capture.pose.LivePoseTriangulation, live) or, with 0, over the whole take at its end
+(motion.capture.take.triangulate_take, recorded video), then the effectors triangulated over every
+view that saw them (three or more: a view that disagrees set aside per effector and frame, counted
+per camera), the head, hands, shoulders and elbows holding the bone lengths (`hold_bone_lengths`:
+the take's, live each bone's median over its first `bone_warmup` frames) and the whole-body points
+(shoulders, elbows, hips, knees, nose, ears) triangulated from the same views. Outputs: `effectors`,
+`keypoints` (the five and the body points), `detections` (PoseDetections: the first two views'
+labels after the fix and, per effector, why it is not triangulated: PAIR_STATUS). Three or more
+cameras: recorded takes (left_right_window 0); live, two.
 
-Several people (detectors with `people` > 1, CameraKeypoints' `people_*`): each frame's people are
-matched across the two views and one actor is followed through the take
-(motion.capture.people.ActorFollower.hold): the most central and largest over the first 10 frames
-seen by both cameras (those frames wait for the choice, then go out in order), or `person` (an
-index into the people listed in the log then, or "x,y", a position in the left image at the first
-of them); a `person` that matches no one stops the node there (exit 2), naming whom it found. A frame whose actor is lost or ambiguous is missing in both views (other person,
-ambiguous), counted and logged at the end; a bystander never becomes the actor.
-
-The calibration (`calibration`) is read at the first pair, so a synthetic capture can write it in
-its setup. A calibration that is missing, unreadable or incomplete stops the node with a clear
-error (end of stream downstream, exit status 2: a configuration error is not respawned). A pair
-whose images do not have the calibrated size is an error naming the pair, counted and skipped;
-when it is a camera's first frame, the calibration does not fit the video and no frame could be
-triangulated: one error naming the file, the camera and both sizes, and the node stops with exit
-status 2 (the supervisor then stops the graph). At the end (pose), the take's faults are named
-(Node.fault, motion.capture.take_faults): runs of frames one camera gave no frame or no person
-for while the other saw the person, frames neither saw a person in; a take in which no frame
-could be triangulated is one error line with the commonest reasons, and exit status 1.
+The calibration is read at the first message (a synthetic capture writes it in its setup). One that
+is missing, unreadable or incomplete, or whose image size is not a camera's first frame's, stops the
+node with one error naming the file and camera (exit 2: not respawned); a later frame of another
+size is an error naming it, counted and skipped. A recorded take most of whose effectors are off
+the epipolar line was filmed by other cameras than the calibrated ones: nothing is published, one
+error, exit 1. At the end (pose) the take's faults are named (Node.fault, motion.capture.take_faults):
+runs of frames a camera gave no frame or no person for while another saw the person, frames no
+camera saw a person in; a take in which no frame could be triangulated is one error line with the
+commonest reasons, exit status 1.
 """
 from __future__ import annotations
 
@@ -83,13 +63,6 @@ def _view_inputs(spec) -> list[str]:
         (spec or {}).get("inputs", {})
     names = list(inputs or {})
     return names if len(names) >= 2 and set(names) != {"left", "right"} else ["left", "right"]
-
-
-def _bone_lengths_text(lengths) -> str:
-    """'head-left shoulder 0.262 m, ...' (- for a bone not measured) for the log."""
-    from motion.capture.pose import UPPER_BODY_BONE_NAMES
-
-    return ", ".join(f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(UPPER_BODY_BONE_NAMES, lengths))
 
 
 def _view_people(msg: CameraKeypoints, k: int):
@@ -362,7 +335,7 @@ class Triangulate(Node):
 
     def _publish_take(self) -> None:
         """left_right_window 0: the left/right decision over the whole take, then every frame out in order."""
-        from motion.capture.take import off_epipolar_share, triangulate_take
+        from motion.capture.take import bone_lengths_text, off_epipolar_share, triangulate_take
 
         take, self.take = self.take, None
         t = triangulate_take(self.calib, take, self.cameras, self.p["max_reprojection_px"],
@@ -370,7 +343,7 @@ class Triangulate(Node):
         if t.joined:
             self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", t.joined)
         if t.lengths is not None:
-            self.log.info("bone lengths over the take: %s", _bone_lengths_text(t.lengths))
+            self.log.info("bone lengths over the take: %s", bone_lengths_text(t.lengths))
         misfit = off_epipolar_share(t.results)
         if misfit is not None:
             self._calibration_does_not_fit(*misfit)
@@ -410,7 +383,7 @@ class Triangulate(Node):
         and its detections (motion.capture.take.pose_frame: from the whole take's `result` and `body`,
         else live)."""
         from motion.capture.pose import BODY_POINT_KEYPOINTS, KEYPOINT_NAMES
-        from motion.capture.take import pose_frame
+        from motion.capture.take import bone_lengths_text, pose_frame
 
         stamp = got[next(c for c in self.cameras if c in got)]["stamp"]
         bones = self.live.bones if result is None and self.live is not None else None
@@ -418,7 +391,7 @@ class Triangulate(Node):
         f = pose_frame(self.calib, got, self.cameras, self.p["max_reprojection_px"], result, body, self.live)
         if bones is not None and np.isfinite(bones.lengths).sum() > known:
             self.log.info("frame %d: bone lengths from their first %d frames: %s", idx, self.p["bone_warmup"],
-                          _bone_lengths_text(bones.lengths))
+                          bone_lengths_text(bones.lengths))
         if f.swapped is None:
             side = next(iter(got))
             n = self.tally.no_partner[side] + 1
@@ -500,7 +473,6 @@ class Triangulate(Node):
     def on_end(self) -> None:
         if getattr(self, "pose", False) and self.fatal is None and self.calib is not None:
             from motion.capture.people import PersonChoiceError
-            from motion.capture.pose import BODY_POINT_KEYPOINTS
 
             self._flush(everything=True)
             try:
@@ -512,26 +484,9 @@ class Triangulate(Node):
                 self._publish_followed(idx, got)
             if self.take is not None and self.fatal is None:
                 self._publish_take_or_frames()
-            follower, t = self.actors.follower, self.tally
-            if follower is not None:
-                c = follower.counts
-                self.log.info("actor followed in %d frame(s); lost in %d, ambiguous in %d, not chosen yet in %d "
-                              "(both views missing there); %d bystander(s) seen", c["actor"], c["lost"],
-                              c["ambiguous"], c["not chosen yet"], len(follower.bystanders))
-            if self.p["left_right"] and self.pairs:
-                self.log.info("left/right labels exchanged (hands or feet) in frames: %s",
-                              ", ".join(f"{c} camera {n}" for c, n in t.swaps.items()))
-            if self.pairs:
-                self.log.info("whole-body points triangulated per frame: %s", ", ".join(
-                    f"{n} {c}/{self.pairs}" for n, c in zip(BODY_POINT_KEYPOINTS, t.body_valid)))
-            if t.set_aside.any():
-                self.log.info("effectors set aside (their view disagreed with the others' by more than %g px): %s",
-                              self.p["max_reprojection_px"], "; ".join(
-                                  f"{c} " + ", ".join(f"{e} {n}" for e, n in zip(EFFECTORS, row) if n)
-                                  for c, row in zip(self.cameras, t.set_aside) if row.any()))
-            if any(t.no_partner.values()):
-                self.log.warning("frames with no partner frame: %s",
-                                 ", ".join(f"{c} camera {n}" for c, n in t.no_partner.items()))
+            for level, line in self.tally.summary(self.actors.follower, self.p["left_right"],
+                                                  self.p["max_reprojection_px"]):
+                getattr(self.log, level)("%s", line)
             self._report_faults()
         if self.fatal is not None or not self.pairs:
             return

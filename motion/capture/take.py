@@ -343,3 +343,37 @@ class TakeTally:
         self.body_valid += f.body[1]
         if f.set_aside is not None:
             self.set_aside += f.set_aside
+
+    def summary(self, follower, left_right: bool, max_reprojection_px: float) -> list[tuple[str, str]]:
+        """The take's end in (log level, line) pairs: the actor followed (`follower`, an ActorFollower or
+        None), the label swaps, the body points per frame, the effectors set aside, frames without a partner."""
+        from motion.body.model import EFFECTORS
+
+        out = []
+        if follower is not None:
+            c = follower.counts
+            out.append(("info", f"actor followed in {c['actor']} frame(s); lost in {c['lost']}, ambiguous in "
+                                f"{c['ambiguous']}, not chosen yet in {c['not chosen yet']} (both views missing "
+                                f"there); {len(follower.bystanders)} bystander(s) seen"))
+        if left_right and self.frames:
+            out.append(("info", "left/right labels exchanged (hands or feet) in frames: " +
+                        ", ".join(f"{c} camera {n}" for c, n in self.swaps.items())))
+        if self.frames:
+            out.append(("info", "whole-body points triangulated per frame: " + ", ".join(
+                f"{n} {c}/{self.frames}" for n, c in zip(BODY_POINT_KEYPOINTS, self.body_valid))))
+        if self.set_aside.any():
+            out.append(("info", f"effectors set aside (their view disagreed with the others' by more than "
+                                f"{max_reprojection_px:g} px): " + "; ".join(
+                                    f"{c} " + ", ".join(f"{e} {n}" for e, n in zip(EFFECTORS, row) if n)
+                                    for c, row in zip(self.cameras, self.set_aside) if row.any())))
+        if any(self.no_partner.values()):
+            out.append(("warning", "frames with no partner frame: " +
+                        ", ".join(f"{c} camera {n}" for c, n in self.no_partner.items())))
+        return out
+
+
+def bone_lengths_text(lengths) -> str:
+    """'head-left shoulder 0.262 m, ...' (- for a bone not measured) for the log."""
+    from .pose import UPPER_BODY_BONE_NAMES
+
+    return ", ".join(f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(UPPER_BODY_BONE_NAMES, lengths))
