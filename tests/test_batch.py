@@ -275,3 +275,30 @@ def test_a_trc_take_from_a_real_clip_gives_what_launch_py_gives(tmp_path, mocap_
     assert outputs(out / "walk") == outputs(direct)
     assert (out / "walk" / "actor.yaml").read_text() == (direct / "actor.yaml").read_text()
     assert len((out / "walk" / "joints.csv").read_text().splitlines()) > 100
+
+
+def test_a_take_of_three_or_more_videos_uses_them_all(tmp_path, shared_data):
+    """A take folder of the render's four videos: capture.videos of all of them (issue #26); session.yaml
+    may pick three, or two (the pair, as before); a video named after no camera of the calibration is named."""
+    clip = shared_data / "render" / "walk"
+    take = tmp_path / "s" / "walk"
+    take.mkdir(parents=True)
+    (take / "calib.yaml").symlink_to(clip / "calib.yaml")
+    for cam in ("cam3", "cam1", "cam4", "cam2"):
+        (take / f"{cam}.mp4").symlink_to(clip / "videos" / f"{cam}.mp4")
+    t = find_takes(tmp_path / "s")[0][0]
+    assert t.kind == "video" and t.graph == "graphs/video.yaml"
+    assert t.sets[0] == "capture.videos=[" + ",".join(str((take / f"cam{i}.mp4").resolve()) for i in range(1, 5)) + "]"
+    assert len(t.inputs) == 5
+    check_settings([t])
+    assert t.kind == "video", t.error
+    (tmp_path / "s" / "session.yaml").write_text("takes:\n  walk: {cameras: [cam4, cam2, cam1]}\n")
+    t = find_takes(tmp_path / "s")[0][0]
+    assert t.sets[0].startswith("capture.videos=[") and t.sets[0].count(".mp4") == 3 and "cam4.mp4," in t.sets[0]
+    (tmp_path / "s" / "session.yaml").write_text("takes:\n  walk: {cameras: [cam4, cam2]}\n")
+    t = find_takes(tmp_path / "s")[0][0]
+    assert t.sets[0].endswith("cam4.mp4") and t.sets[1].endswith("cam2.mp4") and t.sets[3] == "triangulate.cameras=[cam4,cam2]"
+    (tmp_path / "s" / "session.yaml").unlink()
+    (take / "side.mp4").symlink_to(clip / "videos" / "cam1.mp4")
+    with pytest.raises(SessionError, match="side is none"):
+        find_takes(tmp_path / "s")

@@ -10,16 +10,17 @@ A take is, directly inside SESSION_DIR (sorted by name; names starting with `.` 
   ground truth: the summary gives the output effectors' RMSE from it;
 - a folder `NAME/` with two or more videos (.mp4 .avi .mov .mkv .m4v) and one calibration
   `calib*.yaml` (the conventions' format; import a Qualisys/Pose2Sim one with tools.calibrate
-  import first): graphs/video.yaml, left and right = the first two videos by name (or the take's
-  `cameras:` in session.yaml, by file stem); with a calibration of more than two cameras the
-  video stems name its cameras (triangulate.cameras).
+  import first): graphs/video.yaml on every video of the folder (or the take's `cameras:` in
+  session.yaml, by file stem): two as left and right (with a calibration of more than two
+  cameras the stems name its pair, triangulate.cameras), three or more as capture.videos, the
+  stems naming the calibration's cameras.
 Any other folder is an invalid take (named, with what it lacks: it fails alone); other files are
 ignored and listed. `session.yaml` (optional, yaml.safe_load):
 
     set: [spline.cutoff_hz=4]                 # every take (a list of NODE.PARAM=VALUE or a mapping)
     takes:
       walk01: {set: [scaler.actor_head_height=1.62]}
-      lab:    {cameras: [cam01, cam03]}
+      lab:    {cameras: [cam01, cam03]}       # these videos only (two or more)
 
 Settings in force, later winning: the graph's, session.yaml's `set`, the command line's `--set`,
 the take's own `set`.
@@ -135,8 +136,9 @@ def read_session_file(path: Path) -> tuple[list[str], dict]:
         if not isinstance(spec, dict) or set(spec) - {"set", "cameras"}:
             raise SessionError(f"{where}: must be a mapping with `set` and/or `cameras`, got {spec!r}")
         cams = spec.get("cameras")
-        if cams is not None and not (isinstance(cams, list) and len(cams) == 2 and all(isinstance(c, str) for c in cams)):
-            raise SessionError(f"{where}.cameras: must be two video names (file stems), got {cams!r}")
+        if cams is not None and not (isinstance(cams, list) and len(cams) >= 2 and len(set(cams)) == len(cams)
+                                     and all(isinstance(c, str) for c in cams)):
+            raise SessionError(f"{where}.cameras: must be two or more video names (file stems), got {cams!r}")
         per_take[str(name)] = {"set": _set_list(spec.get("set"), f"{where}.set"), "cameras": cams}
     return _set_list(data.get("set"), f"{path}: set"), per_take
 
@@ -166,9 +168,9 @@ def _video_take(folder: Path, cameras) -> Take:
         if missing:
             take.error = f"{folder}: session.yaml cameras {missing} are not videos here (videos: {sorted(stems)})"
             return take
-        left, right = stems[cameras[0]], stems[cameras[1]]
+        chosen = [stems[c] for c in cameras]
     else:
-        left, right = videos[0], videos[1]
+        chosen = videos
     from motion.capture.multiview import load_camera_group
 
     try:
@@ -176,6 +178,18 @@ def _video_take(folder: Path, cameras) -> Take:
     except (OSError, ValueError) as e:   # CalibrationError is a ValueError
         take.error = f"{calibs[0]}: cannot read the calibration ({e})"
         return take
+    if len(chosen) > 2:
+        # every camera: the videos named after the calibration's cameras (graphs/video.yaml's each:)
+        missing = [v.stem for v in chosen if v.stem not in names]
+        if missing:
+            take.error = (f"{folder}: {calibs[0].name} has {len(names)} cameras ({', '.join(names)}); name the "
+                          f"{len(chosen)} videos after them ({', '.join(missing)} is none), or pick two in "
+                          "session.yaml (cameras:)")
+            return take
+        sets = [f"capture.videos=[{','.join(str(v.resolve()) for v in chosen)}]",
+                f"triangulate.calibration={calibs[0].resolve()}"]
+        return Take(name, "video", folder, [*chosen, calibs[0]], VIDEO_GRAPH, sets)
+    left, right = chosen
     sets = [f"capture.left={left.resolve()}", f"capture.right={right.resolve()}",
             f"triangulate.calibration={calibs[0].resolve()}"]
     if len(names) > 2:
@@ -440,8 +454,8 @@ def connect(scheduler: str | None, workers: int | None, timeout_s: float = 5.0):
 
 
 def take_cost(take: Take) -> float:
-    """A take's work, roughly, to order them: a video take (two detectors on every frame) before any
-    clip, then by the size of its inputs."""
+    """A take's work, roughly, to order them: a video take (a detector on every frame of each video)
+    before any clip, then by the size of its inputs (more cameras, longer videos first)."""
     size = sum(Path(p).stat().st_size for p in take.inputs)
     return (1e12 if take.kind == "video" else 0.0) + size
 
