@@ -192,3 +192,29 @@ def test_a_video_that_ends_early_leaves_the_take_to_the_cameras_left(shared_data
     assert len(rows) == 120
     late = [r.split(",") for r in rows[60:]]
     assert sum(all(x != "" for x in r[1:]) for r in late) > 40   # the three cameras left still triangulate
+
+
+def test_a_detector_that_dies_leaves_its_frames_to_the_cameras_left(shared_data, tmp_path):
+    import os
+    import signal
+
+    from bus.harness import GraphProcess
+
+    clip = shared_data / "render" / "walk"
+    videos = ", ".join(str(clip / "videos" / f"cam{i}.mp4") for i in range(1, 5))
+    out = tmp_path / "out"
+    with GraphProcess(GRAPH, "--no-progress", "--set", f"capture.videos=[{videos}]",
+                      "--set", f"triangulate.calibration={clip / 'calib.yaml'}", "--set", f"renderer.out_dir={out}",
+                      "--set", "renderer.video=false", home=tmp_path / "home") as g:
+        info = g.wait_announced()
+        g.wait_until(lambda: g.sent("pose_cam3", "keypoints") >= 40, timeout_s=300)
+        os.kill(info["nodes"]["pose_cam3"]["pid"], signal.SIGKILL)
+        status = g.wait(600)
+        text = g.output()
+    assert status == 3, text[-3000:]
+    assert "pose_cam3 died" in text
+    fault = [line for line in text.splitlines() if "fault:" in line and "(cam3 camera): no frame in frames" in line]
+    assert fault, text[-3000:]
+    rows = (out / "effectors.csv").read_text().splitlines()[1:]
+    assert len(rows) == 120
+    assert sum(all(x != "" for x in r.split(",")[1:]) for r in rows[40:70]) > 20   # three cameras there
