@@ -240,7 +240,7 @@ class VideoSetReader:
     A video that ends before the others leaves the take to the cameras left: `stopped` lists
     (camera, its reader, the index of its last frame, why) in the order they stopped."""
 
-    def __init__(self, paths, cameras, default_fps: float = 30.0):
+    def __init__(self, paths, cameras, default_fps: float = 30.0, offsets_s: dict | None = None):
         if len(paths) != len(cameras) or len(paths) < 2:
             raise ValueError(f"videos: {len(paths)} file(s) for {len(cameras)} camera(s); two or more, one per camera")
         self.videos: list[VideoReader] = []
@@ -256,11 +256,25 @@ class VideoSetReader:
             raise ValueError("videos: the cameras' rates differ (" + ", ".join(f"{p} {r:.3f} fps" for p, r in rates.items())
                              + "); the videos are read frame for frame, so they must share one")
         self.stopped: list[tuple[str, VideoReader, int, str]] = []
+        # offsets_s {camera: event time in its video minus in the reference's} (a sync file's): each
+        # video's first frames before the latest-starting camera's first are skipped, so that the
+        # videos are read in step from one instant on
+        fps = self.videos[0].fps
+        offs = {c: float((offsets_s or {}).get(c, 0.0)) for c in cameras}
+        low = min(offs.values())
+        self.skipped = {c: int(round((o - low) * fps)) for c, o in offs.items()}
+        for v in self.videos:
+            for _ in range(self.skipped[v.camera]):
+                if v.read() is None:
+                    break
+        first = min(self.skipped.values())
+        for v in self.videos:       # every video's stamps on the clock of the one that started last
+            v.offset_s = (self.skipped[v.camera] - first) / fps
 
     def expected_frames(self) -> int | None:
         """Frames while two or more videos go on, by their headers (None: a header gives no count)."""
         counts = [v.frame_count for v in self.videos]
-        return None if None in counts else sorted(counts)[-2]
+        return None if None in counts else sorted(n - self.skipped[v.camera] for n, v in zip(counts, self.videos))[-2]
 
     def frames(self):
         live = list(self.videos)

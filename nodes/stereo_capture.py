@@ -124,8 +124,9 @@ class StereoCapture(Node):
         "max_frames": Param(int, 0, "stop after this many pairs (0 = all)"),
         "retry_s": Param(float, 1.0, "camera: seconds between attempts to (re)open a camera"),
         "preview_height": Param(int, 0, "also publish both images scaled to this height on `preview` (0: not)"),
-        "sync": Param(str, "", "video: the videos' offsets — a sync JSON (python -m tools.sync), or `motion` to "
-                               "estimate them from the person's keypoints over the first sync_warmup_s (camera: "
+        "sync": Param(str, "", "video: the videos' offsets — a sync JSON (python -m tools.sync; with `videos` "
+                               "naming every camera), or `motion` to estimate them from the person's keypoints "
+                               "over the first sync_warmup_s (with `videos`: each against the first's; camera: "
                                "`motion` only, over the first sync_warmup_s x fps pairs); empty: none"),
         "cameras": Param(list, [], "video with sync: the left and right cameras' names in the sync file (empty: "
                                    "the cameras whose videos the file names, else its only two); with `videos`: "
@@ -195,10 +196,12 @@ class StereoCapture(Node):
             self.stamps = stamps if stamps is not None else np.arange(n) / self.p["fps"]
             self.set_total(self._limit(n))
         elif src == "video" and self.p["videos"]:
-            if sync:
-                raise ValueError("parameter sync works with two videos (left, right), not yet with `videos`")
             self.cameras = self.stream_names({"params": self.p})
-            self.videos = VideoSetReader(self.p["videos"], self.cameras, self.p["fps"])
+            offsets = self._videos_offsets(sync) if sync else None
+            self.videos = VideoSetReader(self.p["videos"], self.cameras, self.p["fps"], offsets)
+            if offsets:
+                self.log.info("sync: %s; frames skipped at the start: %s", sync, ", ".join(
+                    f"{c} {n}" for c, n in self.videos.skipped.items()))
             self.sizes_differ = len({(v.width, v.height) for v in self.videos.videos[:2]}) > 1
             self.log.info("videos: %s", "; ".join(f"{v.camera} {v.path} ({v.width}x{v.height}, {v.fps:.3f} fps, "
                                                    f"{v.frame_count} frames)" for v in self.videos.videos))
@@ -219,6 +222,33 @@ class StereoCapture(Node):
             if not self.p["retry_s"] > 0:
                 raise ValueError(f"parameter retry_s must be > 0, got {self.p['retry_s']}")
             self.caps = None
+
+    def _videos_offsets(self, sync: str) -> dict:
+        """`videos`: each camera's offset (s, event time in its video minus in the first's) from a sync
+        file naming the cameras (tools.sync), or estimated from the person's motion over the first
+        sync_warmup_s of every video against the first camera's (motion.capture.sync), then fixed."""
+        if sync != "motion":
+            from motion.capture.sync import load_sync, relative_offset
+
+            _, offsets = load_sync(sync)
+            return {c: relative_offset(offsets, self.cameras[0], c, sync) for c in self.cameras}
+        from media.recordings import video_rate
+        from motion.capture.pose import detect_video
+        from motion.capture.sync import offset_between
+
+        tracks = {}
+        for c, path in zip(self.cameras, self.p["videos"]):
+            rate = video_rate(path)
+            tracks[c] = (detect_video(path, max_frames=int(np.ceil(self.p["sync_warmup_s"] * rate))), rate)
+        (a, ra), out = tracks[self.cameras[0]], {self.cameras[0]: 0.0}
+        for c in self.cameras[1:]:
+            b, rb = tracks[c]
+            est = offset_between(a.keypoints_px, a.keypoints_conf, ra, b.keypoints_px, b.keypoints_conf, rb,
+                                 (self.cameras[0], c), max_offset_s=min(2.0, 0.5 * self.p["sync_warmup_s"]))
+            out[c] = est.offset_s
+            self.log.info("sync: estimated from the first %.1f s: %s is %+.4f s against %s (confidence %.2f)",
+                          self.p["sync_warmup_s"], c, est.offset_s, self.cameras[0], est.confidence)
+        return out
 
     def _video_offset(self) -> float:
         """The right video's offset against the left (s): from the sync file, estimated, or 0."""
@@ -302,13 +332,12 @@ class StereoCapture(Node):
                     break
                 said = self._videos_stopped(said, i)
                 self.pace(stamp, self.p["speed"], t0)
-                index = self.videos.videos[0].index if first in images else i
                 for cam, v in zip(self.cameras, self.videos.videos):
-                    if cam in images:
-                        self.publish(cam, CameraFrame(stamp=float(stamp), image=images[cam], frame_index=v.index,
+                    if cam in images:      # one frame index for the instant: the cameras' are joined by it
+                        self.publish(cam, CameraFrame(stamp=float(stamp), image=images[cam], frame_index=i,
                                                       camera=cam, source=v.path))
                 if first in images and second in images and not self.sizes_differ:
-                    self._stereo(stamp, images[first], images[second], index, "video")
+                    self._stereo(stamp, images[first], images[second], i, "video")
                 i += 1
             self._videos_stopped(said, i)
             self.log.info("videos: %d frames", i)
@@ -316,11 +345,15 @@ class StereoCapture(Node):
             self.videos.close()
 
     def _videos_stopped(self, said: int, frames: int) -> int:
+        """The faults of the videos that stopped since the `said` first (VideoSetReader.stopped)."""
         for cam, v, last, why in self.videos.stopped[said:]:
             left = [c for c in self.cameras if c not in {s[0] for s in self.videos.stopped}]
             self.errors += v.ended_early() is not None
-            self.fault(f"{v.path} ({cam} camera) stopped after frame {last}; the take goes on with "
-                       f"{', '.join(left) or 'no camera'} ({why})", camera=cam, file=v.path, frames=[last + 1])
+            frame = last - self.videos.skipped[cam]          # the take's frame (the videos read in step)
+            self.fault(f"{v.path} ({cam} camera) stopped after frame {frame}"
+                       + (f" (its own frame {last})" if last != frame else "")
+                       + f"; the take goes on with {', '.join(left) or 'no camera'} ({why})",
+                       camera=cam, file=v.path, frames=[frame + 1])
         return len(self.videos.stopped)
 
     def _pair(self, stamp: float, left, right, index: int, names=("left", "right")) -> None:

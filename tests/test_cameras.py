@@ -218,3 +218,29 @@ def test_a_detector_that_dies_leaves_its_frames_to_the_cameras_left(shared_data,
     rows = (out / "effectors.csv").read_text().splitlines()[1:]
     assert len(rows) == 120
     assert sum(all(x != "" for x in r.split(",")[1:]) for r in rows[40:70]) > 20   # three cameras there
+
+
+def test_a_sync_file_of_four_cameras_reads_the_videos_in_step(shared_data, tmp_path):
+    """The render's unsync/ videos (cameras started 0-12 frames late) with a sync file of their offsets:
+    read from the last camera's start on, the take's frame i is the scene's frame i + 12, and the four
+    cameras triangulate it as the synchronous videos do (pooled p95 under 80 mm against the truth)."""
+    import json
+
+    from bench.cameras import errors_mm, logged_keypoints, score, truth
+
+    clip = shared_data / "render" / "walk"
+    late = json.loads((clip / "unsync" / "offsets.json").read_text())     # camera frame i = scene frame i + late
+    sync = tmp_path / "sync.json"
+    sync.write_text(json.dumps({"reference": "cam1", "offsets_s": {c: -n / 30 for c, n in late.items()}}))
+    log = tmp_path / "kp.mcap"
+    videos = ", ".join(str(clip / "unsync" / f"cam{i}.mp4") for i in range(1, 5))
+    rc, text = _launch(["--set", f"capture.videos=[{videos}]", "--set", f"capture.sync={sync}",
+                        "--set", f"triangulate.calibration={clip / 'calib.yaml'}",
+                        "--set", f"renderer.out_dir={tmp_path / 'out'}", "--set", "renderer.video=false",
+                        "--record", str(log), "--topics", "triangulate/keypoints"])
+    assert rc in (0, 3), text
+    kp = logged_keypoints(log)
+    assert len(kp) == 120 - max(late.values())
+    first = max(late.values())
+    pooled = score(errors_mm({i + first: x for i, x in kp.items()}, truth(clip)))["pooled"]
+    assert pooled[1] < 80.0, pooled
