@@ -7,26 +7,25 @@
 # wide, calibrated at 1088: the sensor's top-left window):
 #   python -m tools.calibrate import --from qualisys Calib.qca.txt --cameras cam01,cam02 \
 #       --image-size cam01=1080x1920 --image-size cam02=1080x1920 --crop topleft --out calib.yaml
-# A calibration with more cameras: --set triangulate.cameras=[cam01,cam02] picks the pair.
+# A calibration with more cameras: --set triangulate.cameras=[cam01,cam02] picks the pair, or
+# --set capture.videos=[cam01.mp4,cam02.mp4,cam03.mp4] uses every camera (graphs/video.yaml).
 # One MediaPipe Pose detector per camera, each its own process (both cores busy), joined by frame
 # index in triangulate; then the offline pipeline. Outputs in out/video/: motion.bvh, the CSVs,
 # video.mp4 (the two camera images with the detected keypoints beside the character), the plots
 # and report.html (per effector: frames missing and why).
 name: video_seed
+# {camera}: each camera of the capture (left and right, or one per file of capture.videos), as in
+# graphs/video.yaml
+each: {camera: capture}
 nodes:
   - id: capture
     type: stereo_capture
     params: {source: video, left: left.mp4, right: right.mp4, preview_height: 480}
-    outputs: {left: CameraFrame, right: CameraFrame, preview: StereoFrame}
-  - id: pose_left
+    outputs: {"{camera}": CameraFrame, preview: StereoFrame}
+  - id: pose_{camera}
     type: pose_detector
-    params: {camera: left}
-    inputs: {image: capture/left}
-    outputs: {keypoints: CameraKeypoints}
-  - id: pose_right
-    type: pose_detector
-    params: {camera: right}
-    inputs: {image: capture/right}
+    params: {camera: "{camera}"}
+    inputs: {image: "capture/{camera}"}
     outputs: {keypoints: CameraKeypoints}
   - id: triangulate
     type: triangulate
@@ -37,7 +36,7 @@ nodes:
     # where the two cameras face each other).
     params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0,
              left_right_window: 0, hold_bone_lengths: true}
-    inputs: {left: pose_left/keypoints, right: pose_right/keypoints}
+    inputs: {"{camera}": "pose_{camera}/keypoints"}
     outputs: {effectors: EffectorFrame, detections: PoseDetections}
   - id: outliers
     type: outlier_filter
