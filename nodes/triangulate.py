@@ -282,6 +282,10 @@ class Triangulate(Node):
             raise ValueError(f"{side} camera, frame {int(msg.frame_index[0]) if len(msg.frame_index) else '?'} "
                              f"({msg.source or 'unknown source'}): the image is {w}x{h} px but {self.p['calibration']} "
                              f"was calibrated at {size[0]}x{size[1]} px; skipped")
+        if msg.people and len(self.cameras) > 2 and not self.actor_listed:
+            self.actor_listed = True
+            self.log.warning("several people per camera: with %d cameras each detector's first person is used "
+                             "(an actor is followed across two cameras)", len(self.cameras))
         for k in range(len(msg.stamps)):
             idx = int(msg.frame_index[k])
             row = {"stamp": float(msg.stamps[k]), "px": msg.effectors_px[k], "conf": msg.effectors_conf[k],
