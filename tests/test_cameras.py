@@ -244,3 +244,30 @@ def test_a_sync_file_of_four_cameras_reads_the_videos_in_step(shared_data, tmp_p
     first = max(late.values())
     pooled = score(errors_mm({i + first: x for i, x in kp.items()}, truth(clip)))["pooled"]
     assert pooled[1] < 80.0, pooled
+
+
+def test_a_view_that_disagrees_is_set_aside_for_that_effector_alone(shared_data):
+    """Three views of the walk's true effectors (projected by its calibration), the third's left hand
+    40 px off: triangulated from the other two (set aside there, flagged in set_aside), the rest from all three."""
+    from bench.cameras import truth
+    from motion.capture.multiview import load_camera_group
+    from motion.capture.pose import KEYPOINT_NAMES
+    from motion.capture.take import triangulate_views
+
+    clip = shared_data / "render" / "walk"
+    group = load_camera_group(clip / "calib.yaml").subset(["cam1", "cam2", "cam3"])
+    true = truth(clip)[30, :5]
+    px = group.project(true)                                  # (3, 5, 2)
+    px[2, 1] += (40.0, 0.0)
+    k = len(KEYPOINT_NAMES)
+    r = triangulate_views(group, px, np.ones((3, 5)), np.zeros((3, 5), np.uint8), np.full((3, k, 2), np.nan),
+                          np.zeros((3, k)), np.zeros((3, 2), bool), 15.0, 30.0)
+    assert r.valid.all()
+    assert np.abs(r.positions - true).max() < 1e-6
+    assert r.set_aside.tolist() == [[False] * 5, [False] * 5, [False, True, False, False, False]]
+    # a hand seen by one view alone: not triangulated, why said as the pair's status
+    reason = np.zeros((3, 5), np.uint8)
+    reason[1:, 2] = 2
+    r = triangulate_views(group, px, np.ones((3, 5)), reason, np.full((3, k, 2), np.nan), np.zeros((3, k)),
+                          np.zeros((3, 2), bool), 15.0, 30.0)
+    assert not r.valid[2] and r.status[2] != 0 and np.isnan(r.positions[2]).all()
