@@ -7,6 +7,7 @@ names the files and cameras and reports them (bus.node.Node.fault).
     view_faults(frames, left, right, names) -> [str] one sentence per run: left / right (N,) hold
                                                      a camera's whole-view reason per frame ("" when
                                                      it gave a person), names = (left's, right's)
+    views_faults(frames, views, names) -> [str]      the same for three or more cameras (views (V, N))
     commonest_reasons(counts, n) -> str              "right: no person 60, ..." of a {reason: count}
 """
 from __future__ import annotations
