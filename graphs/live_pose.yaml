@@ -11,28 +11,25 @@
 # holds the head, hands, shoulders and elbows to those head-to-shoulder and arm lengths
 # (hold_bone_lengths, bone_warmup).
 # Ctrl-C ends the take; the renderer writes out/live/.
+# Three or more cameras: --set capture.devices=[0,1,2] (named cam1 .. camN, or capture.cameras=[...]
+# after the calibration's cameras); one detector each ({camera} below, expanded by the graph loader).
 name: live_pose
+each: {camera: capture}
 nodes:
   - id: capture
     type: stereo_capture
     params: {source: camera, left: "0", right: "1", fps: 30, preview_height: 480}
-    outputs: {left: CameraFrame, right: CameraFrame, preview: StereoFrame}
-  - id: pose_left
+    outputs: {"{camera}": CameraFrame, preview: StereoFrame}
+  - id: pose_{camera}
     type: pose_detector
-    params: {camera: left}
+    params: {camera: "{camera}"}
     inputs:
-      image: {source: capture/left, mode: latest, queue: 1}
-    outputs: {keypoints: CameraKeypoints}
-  - id: pose_right
-    type: pose_detector
-    params: {camera: right}
-    inputs:
-      image: {source: capture/right, mode: latest, queue: 1}
+      image: {source: "capture/{camera}", mode: latest, queue: 1}
     outputs: {keypoints: CameraKeypoints}
   - id: triangulate
     type: triangulate
     params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0}
-    inputs: {left: pose_left/keypoints, right: pose_right/keypoints}
+    inputs: {"{camera}": "pose_{camera}/keypoints"}
     outputs: {effectors: EffectorFrame, keypoints: KeypointFrame, detections: PoseDetections}
   # The whole body, as graphs/video.yaml: the keypoints through every stage, their five on `effectors`.
   - id: outliers

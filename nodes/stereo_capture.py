@@ -107,6 +107,9 @@ class StereoCapture(Node):
         "path": Param(str, "", "images: the recording folder"),
         "left": Param(str, "", "video: left file; camera: left device index or path (empty: 0)"),
         "right": Param(str, "", "video: right file; camera: right device index or path (empty: side-by-side)"),
+        "devices": Param(list, [], "camera: two or more device indices or paths, one camera each (instead of "
+                                   "left/right); each camera's frames go out on an output named after it: "
+                                   "`cameras`, else cam1 .. camN"),
         "videos": Param(list, [], "video: two or more files, one camera each, read frame for frame (instead of "
                                   "left/right); each camera's frames go out on an output named after it: "
                                   "`cameras`, else the files' stems (cam1.mp4 -> cam1)"),
@@ -140,8 +143,16 @@ class StereoCapture(Node):
         """The cameras this capture publishes one CameraFrame output each for (the graph's `each:`):
         `videos`' cameras (`cameras`, else the files' stems), else left and right."""
         params = spec.params if not isinstance(spec, dict) else spec.get("params", {})
+        devices = params.get("devices") or []
+        if devices and params.get("source") == "camera":
+            if not isinstance(devices, list) or len(devices) < 2:
+                raise ValueError(f"parameter devices must list two or more cameras, got {devices!r}")
+            names = params.get("cameras") or [f"cam{i}" for i in range(1, len(devices) + 1)]
+            if not isinstance(names, list) or len(names) != len(devices) or len(set(map(str, names))) != len(names):
+                raise ValueError(f"parameter cameras must name each of the {len(devices)} devices once, got {names!r}")
+            return [str(n) for n in names]
         videos = params.get("videos") or []
-        if not videos:
+        if not videos or params.get("source", "synthetic") != "video":
             return ["left", "right"]
         if not isinstance(videos, list) or len(videos) < 2 or not all(isinstance(v, str) and v for v in videos):
             raise ValueError(f"parameter videos must list two or more video files, got {videos!r}")
@@ -158,7 +169,9 @@ class StereoCapture(Node):
     @classmethod
     def output_types(cls, spec=None) -> dict:
         out = dict(cls.outputs)
-        if spec is not None and (spec.params if not isinstance(spec, dict) else spec.get("params", {})).get("videos"):
+        params = {} if spec is None else spec.params if not isinstance(spec, dict) else spec.get("params", {})
+        if (params.get("videos") and params.get("source") == "video") or \
+                (params.get("devices") and params.get("source") == "camera"):
             try:
                 names = cls.stream_names(spec)
             except ValueError:      # named by the graph's expansion (bus.graph.expand_each)
@@ -222,6 +235,10 @@ class StereoCapture(Node):
             if not self.p["retry_s"] > 0:
                 raise ValueError(f"parameter retry_s must be > 0, got {self.p['retry_s']}")
             self.caps = None
+            if self.p["devices"]:
+                if sync:
+                    raise ValueError("parameter sync works with two cameras (left, right), not yet with `devices`")
+                self.cameras = self.stream_names({"params": self.p})
 
     def _videos_offsets(self, sync: str) -> dict:
         """`videos`: each camera's offset (s, event time in its video minus in the first's) from a sync
@@ -317,7 +334,7 @@ class StereoCapture(Node):
     def run(self) -> None:
         {"synthetic": self._run_synthetic, "images": self._run_images,
          "video": self._run_videos if self.p["videos"] else self._run_video,
-         "camera": self._run_camera}[self.p["source"]]()
+         "camera": self._run_devices if self.p["devices"] else self._run_camera}[self.p["source"]]()
 
     def _run_videos(self) -> None:
         """`videos`: each camera's frame on its own output; `frames` and `preview` the first two cameras'
@@ -471,11 +488,12 @@ class StereoCapture(Node):
         return f"{self.p['left'] or '0'}+{self.p['right']}" if self.p["right"] else \
             f"{self.p['left'] or '0'} (side-by-side)"
 
-    def _open_cameras(self):
+    def _open_cameras(self, names=None):
+        """The cameras opened (`names`: devices, default left and right), or None when one cannot be."""
         def device(s: str):
-            s = s.strip()
+            s = str(s).strip()
             return int(s) if s.lstrip("-").isdigit() else s
-        names = [self.p["left"] or "0"] + ([self.p["right"]] if self.p["right"] else [])
+        names = names or [self.p["left"] or "0"] + ([self.p["right"]] if self.p["right"] else [])
         caps = []
         for name in names:
             cap = cv2.VideoCapture(device(name))
@@ -537,6 +555,55 @@ class StereoCapture(Node):
                       "(%+.4f s) against the left (confidence %.2f); the %s camera held back by %d", len(warm),
                       rate, shift, est.offset_s, est.confidence, "left" if shift > 0 else "right", abs(shift))
         return shift
+
+    def _run_devices(self) -> None:
+        """`devices`: every camera grabbed, then decoded, each frame on its camera's output with one
+        frame index; `frames`/`preview` the first two cameras'. A camera that cannot be opened or stops
+        delivering is reported and the cameras reopened every retry_s, as for two."""
+        start = time.monotonic()
+        i, attempts, disconnects = 0, 0, 0
+        name = "+".join(map(str, self.p["devices"]))
+        first, second = self.cameras[:2]
+        while not self.stopping and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
+            if self.caps is None:
+                self.caps = self._open_cameras(self.p["devices"])
+                if self.caps is None:
+                    attempts += 1
+                    self.errors += 1
+                    if attempts <= 3 or attempts % 10 == 0:
+                        self.log.warning("cameras %s not available (attempt %d); retrying every %g s", name, attempts,
+                                         self.p["retry_s"])
+                    self.report("camera", state="unavailable", camera=name, attempts=attempts)
+                    self._wait(self.p["retry_s"])
+                    continue
+                self.log.info("cameras %s open%s", name, f" after {attempts} failed attempt(s)" if attempts else "")
+                self.report("camera", state="open", camera=name, attempts=attempts)
+                attempts = 0
+            grabbed = [c.grab() for c in self.caps]
+            stamp = time.monotonic() - start
+            got = [c.retrieve() if g else (False, None) for c, g in zip(self.caps, grabbed)]
+            bad = [cam for cam, (ok, img) in zip(self.cameras, got) if not ok or img is None]
+            if bad:
+                disconnects += 1
+                self.errors += 1
+                self.log.warning("camera(s) %s stopped delivering after %d frames (disconnect %d); reopening",
+                                 ", ".join(bad), i, disconnects)
+                self.report("camera", state="disconnected", camera=name, pairs=i, disconnects=disconnects)
+                for c in self.caps:
+                    c.release()
+                self.caps = None
+                self._wait(min(self.p["retry_s"], 0.2))
+                continue
+            images = {cam: np.ascontiguousarray(img) for cam, (_, img) in zip(self.cameras, got)}
+            for cam, dev in zip(self.cameras, self.p["devices"]):
+                self.publish(cam, CameraFrame(stamp=stamp, image=images[cam], frame_index=i, camera=cam,
+                                              source=str(dev)))
+            if images[first].shape == images[second].shape:
+                self._stereo(stamp, images[first], images[second], i, "camera")
+            i += 1
+        if self.caps is not None:
+            for c in self.caps:
+                c.release()
 
     def _run_camera(self) -> None:
         start = time.monotonic()

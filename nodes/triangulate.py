@@ -21,8 +21,7 @@ per camera), the head, hands, shoulders and elbows holding the bone lengths (`ho
 the take's, live each bone's median over its first `bone_warmup` frames) and the whole-body points
 (shoulders, elbows, hips, knees, nose, ears) triangulated from the same views. Outputs: `effectors`,
 `keypoints` (the five and the body points), `detections` (PoseDetections: the first two views'
-labels after the fix and, per effector, why it is not triangulated: PAIR_STATUS). Three or more
-cameras: recorded takes (left_right_window 0); live, two.
+labels after the fix and, per effector, why it is not triangulated: PAIR_STATUS).
 
 The calibration is read at the first message (a synthetic capture writes it in its setup). One that
 is missing, unreadable or incomplete, or whose image size is not a camera's first frame's, stops the
@@ -76,11 +75,14 @@ def _view_people(msg: CameraKeypoints, k: int):
 
 
 def live_pose_triangulation(group, params: dict):
-    """The pose detector's live triangulation (motion.capture.pose.LivePoseTriangulation) as the node's
-    params set it (`params`: the node's, bus.params.resolve_params of Triangulate.params)."""
+    """The pose detector's live triangulation as the node's params set it (`params`: the node's,
+    bus.params.resolve_params of Triangulate.params): motion.capture.pose.LivePoseTriangulation for a
+    pair, motion.capture.take.LiveViewsTriangulation for three or more cameras."""
     from motion.capture.pose import LivePoseTriangulation
+    from motion.capture.take import LiveViewsTriangulation
 
-    return LivePoseTriangulation(group, params["max_reprojection_px"], params["max_epipolar_px"],
+    live = LivePoseTriangulation if len(group) == 2 else LiveViewsTriangulation
+    return live(group, params["max_reprojection_px"], params["max_epipolar_px"],
                                  params["left_right"], params["left_right_window"], params["hold_bone_lengths"],
                                  params["bone_warmup"])
 
@@ -198,9 +200,6 @@ class Triangulate(Node):
                 self.calib = group.stereo(*(self.p["cameras"] or (0, 1)))      # the pair: left, right
             else:                                                               # the cameras of the inputs
                 self.calib = group.subset(self.p["cameras"] or self.cameras)
-                if len(self.cameras) > 2 and not (self.p["left_right"] and self.p["left_right_window"] == 0):
-                    raise CalibrationError("three or more cameras are triangulated over the whole take (left_right "
-                                           "true, left_right_window 0: a recorded take); live, two cameras")
         except ValueError as e:   # CalibrationError: names the file and what is wrong
             self.fatal = str(e)
             self.log.error("cannot triangulate: %s", e)

@@ -271,3 +271,40 @@ def test_a_view_that_disagrees_is_set_aside_for_that_effector_alone(shared_data)
     r = triangulate_views(group, px, np.ones((3, 5)), reason, np.full((3, k, 2), np.nan), np.zeros((3, k)),
                           np.zeros((3, 2), bool), 15.0, 30.0)
     assert not r.valid[2] and r.status[2] != 0 and np.isnan(r.positions[2]).all()
+
+
+def test_live_triangulation_of_four_cameras(shared_data, tmp_path):
+    """triangulate's live form (a trailing left/right window, the bones held after their first frames:
+    motion.capture.take.LiveViewsTriangulation) over the walk's four cameras."""
+    from bench.cameras import errors_mm, logged_keypoints, score, truth
+
+    clip = shared_data / "render" / "walk"
+    log = tmp_path / "kp.mcap"
+    videos = ", ".join(str(clip / "videos" / f"cam{i}.mp4") for i in range(1, 5))
+    rc, text = _launch(["--set", f"capture.videos=[{videos}]", "--set", "triangulate.left_right_window=30",
+                        "--set", f"triangulate.calibration={clip / 'calib.yaml'}",
+                        "--set", f"renderer.out_dir={tmp_path / 'out'}", "--set", "renderer.video=false",
+                        "--record", str(log), "--topics", "triangulate/keypoints"])
+    assert rc in (0, 3), text
+    pooled = score(errors_mm(logged_keypoints(log), truth(clip)))["pooled"]
+    assert pooled[0] < 30.0 and pooled[1] < 80.0 and pooled[2] > 0.8 * 120 * 12, pooled
+
+
+def test_live_capture_of_three_devices_publishes_each_camera(shared_data, tmp_path):
+    """graphs/live_pose.yaml with capture.devices (three video files stand in for the devices: OpenCV
+    opens either): one detector per camera, each camera's frames on its own output, one index each."""
+    clip = shared_data / "render" / "walk"
+    devices = ", ".join(str(clip / "videos" / f"cam{i}.mp4") for i in range(1, 4))
+    g = load_graph(ROOT / "graphs" / "live_pose.yaml", [f"capture.devices=[{devices}]"])
+    assert [n for n in g.nodes if n.startswith("pose_")] == ["pose_cam1", "pose_cam2", "pose_cam3"]
+    assert g.nodes["pose_cam2"].inputs["image"].mode == "latest"
+    res = subprocess.run([sys.executable, "launch.py", str(ROOT / "graphs" / "live_pose.yaml"), "--no-progress",
+                          "--set", f"capture.devices=[{devices}]", "--set", "capture.max_frames=30",
+                          "--set", f"triangulate.calibration={clip / 'calib.yaml'}",
+                          "--set", f"renderer.out_dir={tmp_path / 'out'}", "--set", "renderer.video=false"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    text = res.stdout + res.stderr
+    done = next(line for line in text.splitlines() if line.startswith("[capture] INFO done:"))
+    for cam in ("cam1", "cam2", "cam3"):
+        assert f"out capture/{cam}: sent 30" in done, done
+    assert "[triangulate] INFO done:" in text and "in cam3 (pose_cam3/keypoints): received" in text

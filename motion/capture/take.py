@@ -382,3 +382,57 @@ def bone_lengths_text(lengths) -> str:
     from .pose import UPPER_BODY_BONE_NAMES
 
     return ", ".join(f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(UPPER_BODY_BONE_NAMES, lengths))
+
+
+class LiveViewsTriangulation:
+    """Three or more views' frames triangulated one at a time, as they come (live): what
+    motion.capture.pose.LivePoseTriangulation does for a pair, over every view — the left/right
+    decision over a trailing window of `window` frames (each limb whole, facing from the nose and the
+    head; 1 or less: the previous frame's positions as the reference), `triangulate_views`, and the
+    head, hands, shoulders and elbows holding each bone's length after its first `bone_warmup`
+    frames (BoneLengthHold). `push` and `held_limbs`, `bones` as LivePoseTriangulation's."""
+
+    def __init__(self, group, max_reprojection_px: float = 15.0, max_epipolar_px: float = 30.0,
+                 fix_left_right: bool = True, window: int = 30, hold_bone_lengths: bool = True,
+                 bone_warmup: int = 30):
+        from .pose import HELD_LIMB_POINTS, BoneLengthHold, left_right_window
+
+        self.group = group
+        self.max_reprojection_px, self.max_epipolar_px = float(max_reprojection_px), float(max_epipolar_px)
+        self.fix_left_right = bool(fix_left_right)
+        self.window = left_right_window(group, window, max_reprojection_px) if fix_left_right and window > 1 else None
+        self.bones = BoneLengthHold(group, bone_warmup, max_reprojection_px) if hold_bone_lengths else None
+        self.previous = np.full((5, 3), np.nan)
+        self.held_limbs = np.full((len(HELD_LIMB_POINTS), 3), np.nan)
+
+    def _swapped(self, px, conf, kpx, kconf) -> np.ndarray:
+        """(V, G) this frame's left/right decision per view."""
+        from motion.capture.multiview import EFFECTOR_SWAP_GROUPS, facing_from_views, resolve_left_right
+
+        from .pose import _LIMB_KEYPOINTS, LIMB_LEFT_RIGHT, _nose, limb_points
+
+        V = len(self.group)
+        if not self.fix_left_right or not (conf > 0).any():
+            return np.zeros((V, len(EFFECTOR_SWAP_GROUPS)), bool)
+        nose, nconf = _nose(kpx[:, None], kconf[:, None])
+        facing = facing_from_views(self.group, px[:, None, 0], conf[:, None, 0], nose, nconf, self.max_reprojection_px)
+        lpx, lconf = limb_points(px, conf, kpx, kconf)
+        if self.window is not None:
+            return self.window.push(lpx, lconf, facing[0]).swapped[:, 0]
+        prev = np.vstack([self.previous, np.full((len(_LIMB_KEYPOINTS), 3), np.nan)])
+        return resolve_left_right(self.group, lpx[:, None], lconf[:, None], facing=facing, previous=prev,
+                                  track_max_px=self.max_reprojection_px, **LIMB_LEFT_RIGHT).swapped[:, 0]
+
+    def push(self, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf) -> PoseTriangulation:
+        V = len(self.group)
+        px, conf = usable_views(np.reshape(effectors_px, (V, 5, 2)), np.reshape(effectors_conf, (V, 5)),
+                                np.reshape(effectors_reason, (V, 5)))
+        kpx = np.asarray(keypoints_px, np.float64).reshape(V, -1, 2)
+        kconf = np.asarray(keypoints_conf, np.float32).reshape(V, -1)
+        r = triangulate_views(self.group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
+                              self._swapped(px, conf, kpx, kconf), self.max_reprojection_px, self.max_epipolar_px)
+        if self.bones is not None:
+            positions, self.held_limbs = self.bones.hold(r)
+            r = replace(r, positions=positions)
+        self.previous = np.where(np.isfinite(r.positions), r.positions, self.previous)
+        return r
