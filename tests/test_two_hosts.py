@@ -13,6 +13,8 @@ import yaml
 from tests.conftest import ROOT, free_base_port
 
 CAMERA_HOST = ("capture", "pose_left", "pose_right")
+# the graph file's nodes of the camera host: the capture and its detectors (one per camera, `each:`)
+CAMERA_HOST_NODES = ("capture", "pose_{camera}")
 
 
 def two_host_graph(tmp_path, base_port: int):
@@ -21,14 +23,14 @@ def two_host_graph(tmp_path, base_port: int):
     g = yaml.safe_load((ROOT / "graphs" / "live_pose.yaml").read_text())
     g.update(transport="tcp", keys="keys", base_port=base_port)
     for n in g["nodes"]:
-        if n["id"] in CAMERA_HOST:
+        if n["id"] in CAMERA_HOST_NODES:
             n["host"] = "127.0.0.1"         # the camera host's address (its publishers bind there)
         for name, spec in (n.get("inputs") or {}).items():
             if isinstance(spec, dict):
                 n["inputs"][name] = spec["source"]
     path = tmp_path / "two_hosts.yaml"
     path.write_text(yaml.safe_dump(g, sort_keys=False))
-    return path, [n["id"] for n in g["nodes"] if n["id"] not in CAMERA_HOST]
+    return path, [n["id"] for n in g["nodes"] if n["id"] not in CAMERA_HOST_NODES]
 
 
 def test_a_live_graph_spans_two_launches_over_tcp_with_curve(shared_data, tmp_path):
