@@ -156,16 +156,14 @@ class Triangulate(Node):
         self.pose = self.p["detector"] == "pose"
         if self.pose:
             from motion.capture.people import parse_person
-            from motion.capture.pose import PAIR_STATUS
+            from motion.capture.take import FrameJoin, TakeTally
 
             parse_person(self.p["person"])      # its form checked now; whom it names, at the first frames
-
-            from motion.capture.take import FrameJoin, TakeTally
 
             self.cameras = tuple(views)
             self.join = FrameJoin(self.cameras, self.p["max_pending"])
             self.tally = TakeTally(self.cameras, whole_views=self.p["left_right_window"] == 0)
-            self.live = None                            # motion.capture.pose.LivePoseTriangulation (at load)
+            self.live = None                            # live_pose_triangulation (at load)
             self.take = None                            # left_right_window 0: every frame, held to the end
             self.actors = None                          # several people: motion.capture.take.ActorQueue (at load)
             self.actor_listed = False                   # the people found at the start logged
@@ -218,8 +216,8 @@ class Triangulate(Node):
             else:
                 # Live: frame by frame; no take to measure the bone lengths over, each bone's from its first frames.
                 self.live = live_pose_triangulation(self.calib, self.p)
-        self.log.info("calibration %s: %dx%d px, baseline %.3f m, rms %s", self.p["calibration"],
-                      *self.calib.cameras[0].size, self.calib.baseline(),
+        self.log.info("calibration %s (%s): %dx%d px, baseline %.3f m, rms %s", self.p["calibration"],
+                      ", ".join(self.calib.names), *self.calib.cameras[0].size, self.calib.baseline(),
                       f"{self.calib.rms:.3f} px" if self.calib.rms > 0 else "unknown (not measured: an imported calibration)")
         return True
 
