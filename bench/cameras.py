@@ -145,12 +145,52 @@ def table(rows: dict, kind: str = "offset") -> str:
     return "\n".join(lines)
 
 
+def bench_demo(sizes, work: Path, reuse: bool = False) -> dict:
+    """The Pose2Sim demo (no truth): each set of its cameras against all four (the same graph), per
+    point median / p95 mm and pooled over the twelve joints: a consistency figure, not accuracy."""
+    from tests.conftest import SHARED_DATA
+    from tests.demo_data import demo_cameras, demo_video
+
+    calib = work / "demo_calib.yaml"
+    demo_cameras(SHARED_DATA).save(calib)
+    clip = type("Demo", (), {"name": "demo"})
+    logs = {}
+    for cams in [c for n in sorted(set(sizes) | {4}) for c in itertools.combinations(("cam01", "cam02", "cam03",
+                                                                                       "cam04"), n)]:
+        log = work / f"demo_{'_'.join(cams)}.mcap"
+        if not (reuse and log.exists()):
+            videos = ",".join(str(demo_video(SHARED_DATA, c)) for c in cams)
+            res = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(ROOT / "graphs" / "video.yaml"),
+                                  "--no-progress", "--quiet", "--set", f"capture.videos=[{videos}]",
+                                  "--set", f"triangulate.calibration={calib}",
+                                  "--set", f"renderer.out_dir={work / ('demo_' + '_'.join(cams))}",
+                                  "--set", "renderer.video=false", "--record", str(log), "--topics", TOPIC],
+                                 cwd=ROOT, capture_output=True, text=True, timeout=1800)
+            if res.returncode not in (0, 3):
+                raise RuntimeError(f"demo {cams}: exit {res.returncode}\n{(res.stdout + res.stderr)[-2000:]}")
+        logs[cams] = logged_keypoints(log)
+        print(f"demo {'+'.join(cams)}: {len(logs[cams])} frames", file=sys.stderr)
+    ref_kp = logs[("cam01", "cam02", "cam03", "cam04")]
+    ref = np.array([ref_kp[i] for i in sorted(ref_kp)])
+    rows = {}
+    for cams, kp in logs.items():
+        if len(cams) in sizes and len(cams) < 4:
+            est = np.full_like(ref, np.nan)
+            for i, x in kp.items():
+                if i < len(ref):
+                    est[i] = x
+            e = 1000.0 * np.linalg.norm(est - ref, axis=-1)
+            rows[(clip.name, cams)] = {"offset": score(e), "raw": score(e)}
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--clips", default="walk,dance")
     ap.add_argument("--sets", default="2,3,4")
     ap.add_argument("--work", default="")
     ap.add_argument("--reuse", action="store_true", help="score the takes already logged in --work again")
+    ap.add_argument("--demo", action="store_true", help="also the Pose2Sim demo's sets against its four cameras")
     a = ap.parse_args(argv)
     work = Path(a.work) if a.work else Path(tempfile.mkdtemp(prefix="bench_cameras_"))
     work.mkdir(parents=True, exist_ok=True)
@@ -160,6 +200,11 @@ def main(argv=None) -> int:
     print(table(rows))
     print("\nraw (no offset)")
     print(table(rows, "raw"))
+    if a.demo:
+        demo = bench_demo([int(n) for n in a.sets.split(",")], work, a.reuse)
+        print("\nthe Pose2Sim demo: each set against its own four cameras' triangulation (mm, no offset; "
+              "a consistency figure)")
+        print(table(demo, "raw"))
     return 0
 
 
