@@ -153,7 +153,6 @@ def bench_demo(sizes, work: Path, reuse: bool = False) -> dict:
 
     calib = work / "demo_calib.yaml"
     demo_cameras(SHARED_DATA).save(calib)
-    clip = type("Demo", (), {"name": "demo"})
     logs = {}
     for cams in [c for n in sorted(set(sizes) | {4}) for c in itertools.combinations(("cam01", "cam02", "cam03",
                                                                                        "cam04"), n)]:
@@ -180,7 +179,7 @@ def bench_demo(sizes, work: Path, reuse: bool = False) -> dict:
                 if i < len(ref):
                     est[i] = x
             e = 1000.0 * np.linalg.norm(est - ref, axis=-1)
-            rows[(clip.name, cams)] = {"offset": score(e), "raw": score(e)}
+            rows[("demo", cams)] = {"offset": score(e), "raw": score(e)}
     return rows
 
 
