@@ -49,7 +49,7 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
-from media.recordings import ShiftedPairs, VideoPairReader, list_recording  # noqa: F401 (list_recording: re-exported)
+from media.recordings import ShiftedPairs, VideoPairReader, VideoSetReader, list_recording  # noqa: F401 (list_recording: re-exported)
 from msgs import CameraFrame, EffectorFrame, JointFrame, StereoFrame
 
 from .common import DEFAULT_CHARACTER, effector_frame, joint_frame, load_character
@@ -107,6 +107,12 @@ class StereoCapture(Node):
         "path": Param(str, "", "images: the recording folder"),
         "left": Param(str, "", "video: left file; camera: left device index or path (empty: 0)"),
         "right": Param(str, "", "video: right file; camera: right device index or path (empty: side-by-side)"),
+        "devices": Param(list, [], "camera: two or more device indices or paths, one camera each (instead of "
+                                   "left/right); each camera's frames go out on an output named after it: "
+                                   "`cameras`, else cam1 .. camN"),
+        "videos": Param(list, [], "video: two or more files, one camera each, read frame for frame (instead of "
+                                  "left/right); each camera's frames go out on an output named after it: "
+                                  "`cameras`, else the files' stems (cam1.mp4 -> cam1)"),
         "fps": Param(float, 30.0, "synthetic frame rate; images without timestamps.csv; camera request"),
         "speed": Param(float, 0.0, "file/synthetic sources: 1 = recorded timing, 0 = as fast as possible"),
         "motion": Param(str, "", "synthetic: a BVH clip to render; empty = the generated walk"),
@@ -121,14 +127,58 @@ class StereoCapture(Node):
         "max_frames": Param(int, 0, "stop after this many pairs (0 = all)"),
         "retry_s": Param(float, 1.0, "camera: seconds between attempts to (re)open a camera"),
         "preview_height": Param(int, 0, "also publish both images scaled to this height on `preview` (0: not)"),
-        "sync": Param(str, "", "video: the videos' offsets — a sync JSON (python -m tools.sync), or `motion` to "
-                               "estimate them from the person's keypoints over the first sync_warmup_s (camera: "
+        "sync": Param(str, "", "video: the videos' offsets — a sync JSON (python -m tools.sync; with `videos` "
+                               "naming every camera), or `motion` to estimate them from the person's keypoints "
+                               "over the first sync_warmup_s (with `videos`: each against the first's; camera: "
                                "`motion` only, over the first sync_warmup_s x fps pairs); empty: none"),
         "cameras": Param(list, [], "video with sync: the left and right cameras' names in the sync file (empty: "
-                                   "the cameras whose videos the file names, else its only two)"),
+                                   "the cameras whose videos the file names, else its only two); with `videos`: "
+                                   "each video's camera name (its output's)"),
         "sync_warmup_s": Param(float, 3.0, "sync=motion: the seconds of each video (camera: x fps pairs) the offset "
                                            "is estimated on"),
     }
+
+    @classmethod
+    def stream_names(cls, spec) -> list[str]:
+        """The cameras this capture publishes one CameraFrame output each for (the graph's `each:`):
+        `videos`' cameras (`cameras`, else the files' stems), else left and right."""
+        params = spec.params if not isinstance(spec, dict) else spec.get("params", {})
+        devices = params.get("devices") or []
+        if devices and params.get("source") == "camera":
+            if not isinstance(devices, list) or len(devices) < 2:
+                raise ValueError(f"parameter devices must list two or more cameras, got {devices!r}")
+            names = params.get("cameras") or [f"cam{i}" for i in range(1, len(devices) + 1)]
+            if not isinstance(names, list) or len(names) != len(devices) or len(set(map(str, names))) != len(names):
+                raise ValueError(f"parameter cameras must name each of the {len(devices)} devices once, got {names!r}")
+            return [str(n) for n in names]
+        videos = params.get("videos") or []
+        if not videos or params.get("source", "synthetic") != "video":
+            return ["left", "right"]
+        if not isinstance(videos, list) or len(videos) < 2 or not all(isinstance(v, str) and v for v in videos):
+            raise ValueError(f"parameter videos must list two or more video files, got {videos!r}")
+        names = params.get("cameras") or [Path(v).stem for v in videos]
+        if not isinstance(names, list) or len(names) != len(videos):
+            raise ValueError(f"parameter cameras must name each of the {len(videos)} videos, got {names!r}")
+        names = [str(n) for n in names]
+        if len(set(names)) != len(names):
+            raise ValueError(f"the videos' cameras repeat: {names} (name them: capture.cameras=[...])")
+        if "frames" in names or "preview" in names or "truth" in names:
+            raise ValueError(f"camera names {names} clash with the capture's own outputs")
+        return names
+
+    @classmethod
+    def output_types(cls, spec=None) -> dict:
+        out = dict(cls.outputs)
+        params = {} if spec is None else spec.params if not isinstance(spec, dict) else spec.get("params", {})
+        if (params.get("videos") and params.get("source") == "video") or \
+                (params.get("devices") and params.get("source") == "camera"):
+            try:
+                names = cls.stream_names(spec)
+            except ValueError:      # named by the graph's expansion (bus.graph.expand_each)
+                return out
+            del out["left"], out["right"]
+            out.update({c: CameraFrame for c in names})
+        return out
 
     def setup(self) -> None:
         src = self.p["source"]
@@ -158,6 +208,18 @@ class StereoCapture(Node):
             n = len(self.left_paths)
             self.stamps = stamps if stamps is not None else np.arange(n) / self.p["fps"]
             self.set_total(self._limit(n))
+        elif src == "video" and self.p["videos"]:
+            self.cameras = self.stream_names({"params": self.p})
+            offsets = self._videos_offsets(sync) if sync else None
+            self.videos = VideoSetReader(self.p["videos"], self.cameras, self.p["fps"], offsets)
+            if offsets:
+                self.log.info("sync: %s; frames skipped at the start: %s", sync, ", ".join(
+                    f"{c} {n}" for c, n in self.videos.skipped.items()))
+            self.sizes_differ = len({(v.width, v.height) for v in self.videos.videos[:2]}) > 1
+            self.log.info("videos: %s", "; ".join(f"{v.camera} {v.path} ({v.width}x{v.height}, {v.fps:.3f} fps, "
+                                                   f"{v.frame_count} frames)" for v in self.videos.videos))
+            n = self.videos.expected_frames()
+            self.set_total(self._limit(n) if n else None)
         elif src == "video":
             offset = self._video_offset()
             self.videos = VideoPairReader(self.p["left"], self.p["right"], self.p["fps"], offset)
@@ -173,6 +235,37 @@ class StereoCapture(Node):
             if not self.p["retry_s"] > 0:
                 raise ValueError(f"parameter retry_s must be > 0, got {self.p['retry_s']}")
             self.caps = None
+            if self.p["devices"]:
+                if sync:
+                    raise ValueError("parameter sync works with two cameras (left, right), not yet with `devices`")
+                self.cameras = self.stream_names({"params": self.p})
+
+    def _videos_offsets(self, sync: str) -> dict:
+        """`videos`: each camera's offset (s, event time in its video minus in the first's) from a sync
+        file naming the cameras (tools.sync), or estimated from the person's motion over the first
+        sync_warmup_s of every video against the first camera's (motion.capture.sync), then fixed."""
+        if sync != "motion":
+            from motion.capture.sync import load_sync, relative_offset
+
+            _, offsets = load_sync(sync)
+            return {c: relative_offset(offsets, self.cameras[0], c, sync) for c in self.cameras}
+        from media.recordings import video_rate
+        from motion.capture.pose import detect_video
+        from motion.capture.sync import offset_between
+
+        tracks = {}
+        for c, path in zip(self.cameras, self.p["videos"]):
+            rate = video_rate(path)
+            tracks[c] = (detect_video(path, max_frames=int(np.ceil(self.p["sync_warmup_s"] * rate))), rate)
+        (a, ra), out = tracks[self.cameras[0]], {self.cameras[0]: 0.0}
+        for c in self.cameras[1:]:
+            b, rb = tracks[c]
+            est = offset_between(a.keypoints_px, a.keypoints_conf, ra, b.keypoints_px, b.keypoints_conf, rb,
+                                 (self.cameras[0], c), max_offset_s=min(2.0, 0.5 * self.p["sync_warmup_s"]))
+            out[c] = est.offset_s
+            self.log.info("sync: estimated from the first %.1f s: %s is %+.4f s against %s (confidence %.2f)",
+                          self.p["sync_warmup_s"], c, est.offset_s, self.cameras[0], est.confidence)
+        return out
 
     def _video_offset(self) -> float:
         """The right video's offset against the left (s): from the sync file, estimated, or 0."""
@@ -240,7 +333,45 @@ class StereoCapture(Node):
 
     def run(self) -> None:
         {"synthetic": self._run_synthetic, "images": self._run_images,
-         "video": self._run_video, "camera": self._run_camera}[self.p["source"]]()
+         "video": self._run_videos if self.p["videos"] else self._run_video,
+         "camera": self._run_devices if self.p["devices"] else self._run_camera}[self.p["source"]]()
+
+    def _run_videos(self) -> None:
+        """`videos`: each camera's frame on its own output; `frames` and `preview` the first two cameras'
+        (the renderer's pair). A video that ends before the others is a fault naming it; the take goes
+        on with the cameras left while two do."""
+        t0: list = []
+        first, second = self.cameras[:2]
+        i, said = 0, 0
+        try:
+            for stamp, images in self.videos.frames():
+                if self.stopping or (self.p["max_frames"] > 0 and i >= self.p["max_frames"]):
+                    break
+                said = self._videos_stopped(said, i)
+                self.pace(stamp, self.p["speed"], t0)
+                for cam, v in zip(self.cameras, self.videos.videos):
+                    if cam in images:      # one frame index for the instant: the cameras' are joined by it
+                        self.publish(cam, CameraFrame(stamp=float(stamp), image=images[cam], frame_index=i,
+                                                      camera=cam, source=v.path))
+                if first in images and second in images and not self.sizes_differ:
+                    self._stereo(stamp, images[first], images[second], i, "video")
+                i += 1
+            self._videos_stopped(said, i)
+            self.log.info("videos: %d frames", i)
+        finally:
+            self.videos.close()
+
+    def _videos_stopped(self, said: int, frames: int) -> int:
+        """The faults of the videos that stopped since the `said` first (VideoSetReader.stopped)."""
+        for cam, v, last, why in self.videos.stopped[said:]:
+            left = [c for c in self.cameras if c not in {s[0] for s in self.videos.stopped}]
+            self.errors += v.ended_early() is not None
+            frame = last - self.videos.skipped[cam]          # the take's frame (the videos read in step)
+            self.fault(f"{v.path} ({cam} camera) stopped after frame {frame}"
+                       + (f" (its own frame {last})" if last != frame else "")
+                       + f"; the take goes on with {', '.join(left) or 'no camera'} ({why})",
+                       camera=cam, file=v.path, frames=[frame + 1])
+        return len(self.videos.stopped)
 
     def _pair(self, stamp: float, left, right, index: int, names=("left", "right")) -> None:
         src = self.p["source"]
@@ -249,6 +380,10 @@ class StereoCapture(Node):
                                           source=name if name != cam else src))
         if self.sizes_differ:
             return   # a StereoFrame holds two images of one size; the per-camera frames went out
+        self._stereo(stamp, left, right, index, src)
+
+    def _stereo(self, stamp: float, left, right, index: int, src: str) -> None:
+        """`frames` (both images) and, preview_height > 0, `preview` (both scaled)."""
         self.publish("frames", StereoFrame(stamp=float(stamp), left=left, right=right, frame_index=index, source=src))
         h = self.p["preview_height"]
         if h > 0:
@@ -355,11 +490,12 @@ class StereoCapture(Node):
         return f"{self.p['left'] or '0'}+{self.p['right']}" if self.p["right"] else \
             f"{self.p['left'] or '0'} (side-by-side)"
 
-    def _open_cameras(self):
+    def _open_cameras(self, names=None):
+        """The cameras opened (`names`: devices, default left and right), or None when one cannot be."""
         def device(s: str):
-            s = s.strip()
+            s = str(s).strip()
             return int(s) if s.lstrip("-").isdigit() else s
-        names = [self.p["left"] or "0"] + ([self.p["right"]] if self.p["right"] else [])
+        names = names or [self.p["left"] or "0"] + ([self.p["right"]] if self.p["right"] else [])
         caps = []
         for name in names:
             cap = cv2.VideoCapture(device(name))
@@ -421,6 +557,55 @@ class StereoCapture(Node):
                       "(%+.4f s) against the left (confidence %.2f); the %s camera held back by %d", len(warm),
                       rate, shift, est.offset_s, est.confidence, "left" if shift > 0 else "right", abs(shift))
         return shift
+
+    def _run_devices(self) -> None:
+        """`devices`: every camera grabbed, then decoded, each frame on its camera's output with one
+        frame index; `frames`/`preview` the first two cameras'. A camera that cannot be opened or stops
+        delivering is reported and the cameras reopened every retry_s, as for two."""
+        start = time.monotonic()
+        i, attempts, disconnects = 0, 0, 0
+        name = "+".join(map(str, self.p["devices"]))
+        first, second = self.cameras[:2]
+        while not self.stopping and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
+            if self.caps is None:
+                self.caps = self._open_cameras(self.p["devices"])
+                if self.caps is None:
+                    attempts += 1
+                    self.errors += 1
+                    if attempts <= 3 or attempts % 10 == 0:
+                        self.log.warning("cameras %s not available (attempt %d); retrying every %g s", name, attempts,
+                                         self.p["retry_s"])
+                    self.report("camera", state="unavailable", camera=name, attempts=attempts)
+                    self._wait(self.p["retry_s"])
+                    continue
+                self.log.info("cameras %s open%s", name, f" after {attempts} failed attempt(s)" if attempts else "")
+                self.report("camera", state="open", camera=name, attempts=attempts)
+                attempts = 0
+            grabbed = [c.grab() for c in self.caps]
+            stamp = time.monotonic() - start
+            got = [c.retrieve() if g else (False, None) for c, g in zip(self.caps, grabbed)]
+            bad = [cam for cam, (ok, img) in zip(self.cameras, got) if not ok or img is None]
+            if bad:
+                disconnects += 1
+                self.errors += 1
+                self.log.warning("camera(s) %s stopped delivering after %d frames (disconnect %d); reopening",
+                                 ", ".join(bad), i, disconnects)
+                self.report("camera", state="disconnected", camera=name, pairs=i, disconnects=disconnects)
+                for c in self.caps:
+                    c.release()
+                self.caps = None
+                self._wait(min(self.p["retry_s"], 0.2))
+                continue
+            images = {cam: np.ascontiguousarray(img) for cam, (_, img) in zip(self.cameras, got)}
+            for cam, dev in zip(self.cameras, self.p["devices"]):
+                self.publish(cam, CameraFrame(stamp=stamp, image=images[cam], frame_index=i, camera=cam,
+                                              source=str(dev)))
+            if images[first].shape == images[second].shape:
+                self._stereo(stamp, images[first], images[second], i, "camera")
+            i += 1
+        if self.caps is not None:
+            for c in self.caps:
+                c.release()
 
     def _run_camera(self) -> None:
         start = time.monotonic()
