@@ -50,7 +50,10 @@ class PoseDetectorNode(Node):
     outputs = {"keypoints": CameraKeypoints}
     params = {
         "camera": Param(str, "left", "the camera this node watches (left, right or a calibration's camera name)"),
-        "min_visibility": Param(float, 0.5, "keypoints below this MediaPipe visibility are missing"),
+        # 0: no keypoint is dropped for its score. A partly hidden wrist scores about 0.6 or less while
+        # it lies within a few px; the score weights the keypoint and its geometry judges it
+        # (bench/RESULTS.md "Against the truth").
+        "min_visibility": Param(float, 0.0, "keypoints below this MediaPipe visibility are missing (0: none)"),
         "max_jump": Param(float, 1.5, "a detection whose torso centre jumps farther than this many torso lengths "
                                       "is another person (0: off)"),
         "reacquire_frames": Param(int, 5, "frames a jumped-to person must persist to be accepted"),

@@ -400,3 +400,35 @@ def test_ik_solver_offers_every_limb_rule_and_defaults_to_the_librarys():
     limbs = IkSolver.params["limbs"]
     assert set(limbs.choices) == set(LIMB_MODES)
     assert limbs.default == inspect.signature(solve_full_body).parameters["limbs"].default == "fit"
+
+
+def test_a_rejected_trunk_does_not_swing_the_limbs_the_ik_placed():
+    """The Spine twisted past its range for four frames is re-fitted; the arms and the head under it
+    keep their world rotations (their local rotations recomputed), so each hand stays where the IK
+    put it up to the shoulders' move, not swung with the trunk."""
+    t, root, rot = synthetic_take(60)
+    kp = full_body_keypoints(root, rot, BODY)
+    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY)
+    bad = pose.rotations.copy()
+    bad[30:34, J["Spine"], 2] += 70.0                # twisted 70° more: beyond the Spine's 50°
+    before = full_body_fk(root, bad, BODY)
+    out, valid, flags = limit_and_refit_full(t, bad, pose.valid)
+    assert (flags[30:34, J["Spine"]] == Flag.JOINT_LIMIT).all() and valid.all()
+    after = full_body_fk(root, out, BODY)
+
+    def world(r):
+        loc = euler_zxy_matrix(r)
+        w = np.empty_like(loc)
+        for j, p in enumerate(HUMANOID_PARENTS):
+            w[:, j] = loc[:, j] if p < 0 else w[:, p] @ loc[:, j]
+        return w
+    wb, wa = world(bad), world(out)
+    for name in ("LeftArm", "RightForeArm", "Head", "LeftHand"):
+        assert np.allclose(wa[30:34, J[name]], wb[30:34, J[name]], atol=1e-9), name
+    # a hand moves with its shoulder only, far less than the 70° swing would carry it
+    hand, shoulder = J["LeftHand"], J["LeftArm"]
+    moved = np.linalg.norm(after[30:34, hand] - before[30:34, hand], axis=-1)
+    assert np.allclose(moved, np.linalg.norm(after[30:34, shoulder] - before[30:34, shoulder], axis=-1), atol=1e-9)
+    kept = np.ones(len(t), bool)
+    kept[30:34] = False
+    assert np.array_equal(out[kept], bad[kept])     # frames with nothing rejected are as solved

@@ -274,7 +274,8 @@ def test_demo_head_and_hands_holding_bone_lengths_where_two_cameras_face_each_ot
         """(median, p95) (3,) mm of the head and hands, plain and holding the bones."""
         sub, tri, limbs = _demo_pair_limbs(shared_data, names, 20.0)
         held, lengths = pose.effectors_holding_bone_lengths(sub, *limbs, tri.points, tri.valid, max_reprojection_px=20.0)
-        assert ((lengths > 0.15) & (lengths < 0.35)).all(), lengths           # a person's, in metres
+        upper, legs = lengths[:len(pose.UPPER_BODY_BONES)], lengths[len(pose.UPPER_BODY_BONES):]
+        assert ((upper > 0.15) & (upper < 0.35)).all() and ((legs > 0.3) & (legs < 0.5)).all(), lengths  # a person's, in metres
         np.testing.assert_array_equal(np.isfinite(held).all(-1), tri.valid)     # nothing gained or lost
         np.testing.assert_array_equal(held[:, 3:], tri.points[:, 3:])           # the feet as triangulated
         out = []
@@ -322,9 +323,8 @@ def test_demo_shoulders_and_elbows_holding_bone_lengths_where_two_cameras_face_e
         moved, lengths = pose.limbs_holding_bone_lengths(sub, limb_px, limb_conf, tri.points, tri.valid)
         r = sub.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=15.0)
         plain = np.where(r.valid[..., None], r.points, np.nan)                  # shoulders, elbows, hips, knees
-        np.testing.assert_array_equal(np.isfinite(moved[:, 5:]).all(-1), r.valid)  # nothing gained or lost
-        np.testing.assert_array_equal(moved[:, 9:], plain[:, 4:])                 # hips and knees as triangulated
-        return [_median_p95_mm(pts, ref) for pts in (plain[:, :4], moved[:, 5:9])]
+        assert np.isfinite(moved[:, 5:]).all(-1)[r.valid].all()               # nothing lost (the hold may recover)
+        return [_median_p95_mm(pts, ref) for pts in (plain[:, :4], np.where(r.valid[:, :4, None], moved[:, 5:9], np.nan))]
 
     (m0, q0), (m1, q1) = arms_mm(["cam02", "cam04"])
     print("cam02 + cam04 shoulders and elbows, plain -> holding the bones (median, p95 mm):", m0, q0, m1, q1)
@@ -364,7 +364,8 @@ def test_demo_live_shoulders_and_elbows_holding_bone_lengths_once_measured(share
             if not np.isfinite(live.bones.lengths).any():
                 np.testing.assert_array_equal(moved, tri)
         plain, held = np.array(plain), np.array(held)
-        np.testing.assert_array_equal(np.isnan(plain), np.isnan(held))         # nothing gained or lost
+        assert not np.isnan(held)[~np.isnan(plain)].any()                     # nothing lost (the hold may recover)
+        held = np.where(np.isnan(plain), np.nan, held)                         # scored where both are
         late = np.arange(len(plain)) >= warmup + 5
         return [_median_p95_mm(pts[late], ref[late]) for pts in (plain, held)]
 
@@ -390,7 +391,7 @@ def test_demo_bone_lengths_solved_in_blocks_as_at_once(shared_data):
     close = np.abs(blocks - whole)[np.isfinite(whole)] < 1e-3
     assert close.mean() > 0.99, close.mean()
     assert pose.take_holding_bone_lengths(sub, [])[0].shape == (0, 5, 3)
-    assert pose.take_holding_bone_lengths(sub, [])[2].shape == (0, 4, 3)
+    assert pose.take_holding_bone_lengths(sub, [])[2].shape == (0, 8, 3)
 
 
 def facing_cameras_take(T=60):
@@ -441,10 +442,12 @@ def test_live_bone_hold_measures_each_bone_over_its_first_frames_then_pulls_back
     # The shoulders and elbows: none before the bones are known (the triangulated ones are kept), then
     # moved by the same solve, close to the person's.
     assert np.isnan(limbs[:warmup - 1]).all() and np.isfinite(limbs[warmup:]).all()
-    arm_truth = X[warmup:, [K[n] for n in ("left_shoulder", "right_shoulder", "left_elbow", "right_elbow")]]
+    names = ("left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_hip", "right_hip", "left_knee",
+             "right_knee")                                                   # HELD_LIMB_POINTS
+    arm_truth = X[warmup:, [K[n] for n in names]]
     assert np.median(np.linalg.norm(limbs[warmup:] - arm_truth, axis=-1)) < 0.02
     assert abs(hold.lengths[5] - 0.25) < 0.01, hold.lengths                    # the person's forearm
-    assert ((hold.lengths > 0.15) & (hold.lengths < 0.45)).all(), hold.lengths
+    assert ((hold.lengths > 0.15) & (hold.lengths < 0.55)).all(), hold.lengths
     # Before a bone is known, the frame is as triangulated; the feet always are.
     np.testing.assert_array_equal(held[:warmup - 1], plain[:warmup - 1])
     np.testing.assert_array_equal(held[:, 3:], plain[:, 3:])
@@ -500,17 +503,22 @@ def test_body_points_of_triangulates_the_whole_body_exactly_and_never_zero():
     np.testing.assert_array_equal(valid, expect)
     np.testing.assert_allclose(pts[valid], body[valid], atol=1e-6)
     assert np.isnan(pts[2, e]).all() and conf[2, e] == 0 and (conf[valid] > 0).all()
-    # The bone hold's shoulders and elbows (take_holding_bone_lengths) replace the triangulated ones
-    # where those are triangulated; a held point where the views do not give one stays missing.
-    held = body[:, :4] + 0.01
+    # The bone hold's shoulders, elbows, hips and knees (take_holding_bone_lengths) replace the
+    # triangulated ones; where the hold has none (NaN) the triangulated point stays, and a point the
+    # hold recovered where the gate gave none is taken, valid, with its views' confidence.
+    held = body[:, :8] + 0.01
     held[3, 0] = np.nan
+    held[2, e] = np.nan
     moved, moved_valid, moved_conf = body_points_of(group, results, 3.0, held=held)
     np.testing.assert_array_equal(moved_valid, valid)
     np.testing.assert_array_equal(moved_conf, conf)
-    np.testing.assert_allclose(moved[:, 4:], pts[:, 4:])
-    use = valid[:, :4] & np.isfinite(held).all(-1)
-    np.testing.assert_allclose(moved[:, :4][use], held[use])
+    np.testing.assert_allclose(moved[:, 8:], pts[:, 8:])
+    use = valid[:, :8] & np.isfinite(held).all(-1)
+    np.testing.assert_allclose(moved[:, :8][use], held[use])
     np.testing.assert_allclose(moved[3, 0], pts[3, 0])
     assert np.isnan(moved[2, e]).all()
+    held[2, e] = body[2, e]
+    moved, moved_valid, moved_conf = body_points_of(group, results, 3.0, held=held)
+    assert moved_valid[2, e] and np.allclose(moved[2, e], body[2, e]) and 0 < moved_conf[2, e] <= 1
     with pytest.raises(ValueError, match="held must be"):
         body_points_of(group, results, 3.0, held=held[:, :3])

@@ -994,7 +994,44 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
         out[~k & ~fit_ok, j] = wrap180(held[~k & ~fit_ok])
         out_valid[fill, j] = True
     _hold_across_pose_changes(stamps, rotations, keep, out)
+    _keep_world_rotations(rotations, out, rejected, keep)
     return out, out_valid, flags
+
+
+def _keep_world_rotations(before, out, rejected, keep) -> None:
+    """In place: a kept joint under a rejected one keeps its world rotation, its local rotation
+    recomputed under the re-fitted parent. The IK put each limb at its keypoints in the world; a
+    trunk re-fitted over a few frames (a Spine twisted past its range by a hip landmark off for a
+    moment) would otherwise swing both arms with it: on the rendered walk's cam3 + cam4 a hand the
+    IK held within 3 cm went 0.5 m off (bench/RESULTS.md "Against the truth")."""
+    moved = np.zeros(out.shape[:2], bool)          # frames a joint's world rotation differs from the IK's
+    if not rejected.any():
+        return
+    L0, L1 = euler_zxy_matrix(np.nan_to_num(before)), euler_zxy_matrix(np.nan_to_num(out))
+    W0, W1 = np.empty_like(L0), np.empty_like(L1)
+    for j in range(len(HUMANOID_JOINTS)):
+        p = HUMANOID_PARENTS[j]
+        if p < 0:
+            W0[:, j], W1[:, j] = L0[:, j], L1[:, j]
+            moved[:, j] = rejected[:, j]
+            continue
+        W0[:, j] = W0[:, p] @ L0[:, j]
+        fix = moved[:, p] & keep[:, j]
+        if fix.any():
+            local = np.swapaxes(W1[fix, p], -1, -2) @ W0[fix, j]
+            out[fix, j] = _euler_nearest(local, before[fix, j])
+            L1[fix, j] = local
+        W1[:, j] = W1[:, p] @ L1[:, j]
+        moved[:, j] = (moved[:, p] & ~fix) | rejected[:, j]
+
+
+def _euler_nearest(r, near) -> np.ndarray:
+    """(N, 3, 3) rotations -> Z, X, Y degrees: of each rotation's two Euler triples the one nearer `near` (N, 3)."""
+    a = matrix_euler_zxy(r)
+    b = wrap180(np.stack([a[:, 0] + 180.0, 180.0 - a[:, 1], a[:, 2] + 180.0], axis=1))
+    da = np.abs(wrap180(a - near)).sum(axis=1)
+    db = np.abs(wrap180(b - near)).sum(axis=1)
+    return np.where((db < da)[:, None], b, a)
 
 
 # A joint's angles changing by more than this across a bridged gap: its two ends are different

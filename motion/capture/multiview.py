@@ -738,7 +738,7 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
                        reprojection_weight: float = 0.5, anatomy_weight: float = 0.02,
                        up: Sequence[float] = (0.0, 1.0, 0.0), view_continuity_weight: float = 1.0,
                        previous_px: np.ndarray | None = None, track_max_px: float | None = 20.0,
-                       point_weights: np.ndarray | None = None) -> LeftRight:
+                       point_weights: np.ndarray | None = None, swap_cost: float = 1e-3) -> LeftRight:
     """Undo left/right swaps of single views, and decide which of the two tracks is the person's left.
 
     points_px (V, T, J, 2) pixels (NaN: not seen), confidence (V, T, J); swap_groups: per group,
@@ -771,7 +771,8 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
     - anatomy: anatomy_weight times how far (m, up to 0.3) the left points lie on the person's
       right, along up × facing (`facing` (T, 3): the person's horizontal facing direction, e.g.
       `facing_from_head`), which over many frames decides which track is the person's left.
-    A swapped view costs 1 mm more, so ties keep the detector's labels. point_weights (J,): each
+    A swapped view costs `swap_cost` (m, per frame and view; default 1 mm) more, so ties keep the
+    detector's labels; a larger one asks a swap to earn its place by that much in every frame. point_weights (J,): each
     point's share of every term (the geometry's sum, the motions' and the anatomy's means; default
     1 — e.g. a limb's other keypoints, grouped with its effector, lighter than the effector:
     motion.capture.pose.LIMB_LEFT_RIGHT).
@@ -815,7 +816,7 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
                 best_err = np.fmin(best_err, np.where(np.isfinite(e_det), e_det, np.inf))
             e = np.where(w, np.minimum(np.nan_to_num(e, nan=cap_px), cap_px) / cap_px, 0.0) ** 2
             X = X.reshape(T, len(joints), 3)
-            u = reprojection_weight * (e.reshape(V, T, -1) * jw).sum(axis=(0, 2)) + 1e-3 * st.sum()
+            u = reprojection_weight * (e.reshape(V, T, -1) * jw).sum(axis=(0, 2)) + swap_cost * st.sum()
             if left_dir is not None:
                 with np.errstate(invalid="ignore"):
                     side = np.einsum("tkc,tc->tk", X[:, 0::2] - X[:, 1::2], left_dir)

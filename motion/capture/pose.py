@@ -396,8 +396,15 @@ _LIMB_KEYPOINTS = [k for chain in _SWAP_CHAINS for pair in chain[:-1] for k in p
 # resolve_left_right's swap groups over `limb_points`: the hands with the shoulders and elbows, the
 # feet with the hips and knees.
 LIMB_SWAP_GROUPS = (((1, 2), (5, 6), (7, 8)), ((3, 4), (9, 10), (11, 12)))
+# A view's limb is taken as swapped only where that earns 5 cm a frame: MediaPipe's labels are right
+# far more often than not, and a side view's hidden arm lies on its other arm in the image, where
+# crossed and uncrossed labels fit almost alike. Against the rendered truth's swaps (every pair of
+# the walk, where it was chosen: 115 -> 38 wrong limb-frames; the dance, held out: 171 -> 93;
+# bench/RESULTS.md "Against the truth").
+LIMB_SWAP_COST_M = 0.05
 LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
-                   "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)]}
+                   "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)],
+                   "swap_cost": LIMB_SWAP_COST_M}
 
 
 def limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf) -> tuple[np.ndarray, np.ndarray]:
@@ -451,11 +458,21 @@ def swap_limb_points(limb_px, limb_conf, swapped) -> tuple[np.ndarray, np.ndarra
 # see their depth poorly (cameras facing each other: on the demo's cam02 + cam04 the right hand went
 # from 52 / 129 to 32 / 73 mm after the pipeline, on cam01 + cam03 the head from 39 / 132 to 25 / 117
 # mm): the head (the ears' midpoint) to each shoulder, the upper arms, the
-# forearms. The legs are left out: with them the tuning pairs' feet came out farther (cam01 +
-# cam02's left foot 49 -> 55-62 mm median), the ankle and knee keypoints not holding a constant distance.
+# forearms.
 UPPER_BODY_BONES = ((0, 5), (0, 6), (5, 7), (6, 8), (7, 1), (8, 2))
 UPPER_BODY_BONE_NAMES = ("head-left shoulder", "head-right shoulder", "left upper arm", "right upper arm",
                          "left forearm", "right forearm")
+# The thighs and shins hold the knees, the hips and ankles their anchors: moving the feet too took
+# the demo's tuning pairs' feet farther (cam01 + cam02's left foot 49 -> 55-62 mm median) and the
+# rendered walk's (24 -> 28 mm), while the knees the legs' bones hold came nearer the truth (the
+# walk's, where this was chosen: 46 -> 40 mm median on cam1 + cam2; bench/RESULTS.md "Against the truth").
+LEG_BONES = ((9, 11), (10, 12), (11, 3), (12, 4))
+LEG_BONE_NAMES = ("left thigh", "right thigh", "left shin", "right shin")
+HELD_BONES = UPPER_BODY_BONES + LEG_BONES
+HELD_BONE_NAMES = UPPER_BODY_BONE_NAMES + LEG_BONE_NAMES
+# The points whose views the hold does not use, anchors of the legs' bones as triangulated: the feet
+# (limb_points 3, 4) and the hips (9, 10), the skeleton's root, which the knees are not to pull about.
+_ANCHORS = (3, 4, 9, 10)
 # How far (m) a bone may stretch before it costs what 10 px of reprojection costs; chosen on the
 # tuning pairs cam01 + cam02 and cam03 + cam04 (0.01-0.1 m alike there within a few mm).
 BONE_LENGTH_SIGMA = 0.03
@@ -472,38 +489,65 @@ def _limb_points_of(results) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _bone_distances(limb_xyz: np.ndarray) -> np.ndarray:
-    """(T, 6) UPPER_BODY_BONES' lengths (m) frame by frame, NaN where an end is not triangulated."""
+    """(T, B) HELD_BONES' lengths (m) frame by frame, NaN where an end is not triangulated."""
     X = np.asarray(limb_xyz, np.float64)
-    return np.stack([np.linalg.norm(X[:, a] - X[:, b], axis=-1) for a, b in UPPER_BODY_BONES], axis=1)
+    return np.stack([np.linalg.norm(X[:, a] - X[:, b], axis=-1) for a, b in HELD_BONES], axis=1)
 
 
 def bone_lengths(limb_xyz: np.ndarray) -> np.ndarray:
-    """(6,) UPPER_BODY_BONES' lengths (m): the median over the frames where both ends are
+    """(B,) HELD_BONES' lengths (m): the median over the frames where both ends are
     triangulated (NaN for a bone never seen whole). limb_xyz (T, 13, 3): `limb_points` triangulated."""
     d = _bone_distances(limb_xyz)
     ok = np.isfinite(d)
-    return np.array([np.median(d[ok[:, i], i]) if ok[:, i].any() else np.nan for i in range(len(UPPER_BODY_BONES))])
+    return np.array([np.median(d[ok[:, i], i]) if ok[:, i].any() else np.nan for i in range(len(HELD_BONES))])
 
 
 def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid, max_reprojection_px):
-    """(limb points (T, 13, 3), used (V, T, 13)): the effectors as triangulated (NaN unless valid) and
-    the rest of `limb_points` triangulated here (a view off by more than max_reprojection_px dropped)."""
+    """(limb points (T, 13, 3), used (V, T, 13), recovered (T, 13)): the effectors as triangulated
+    (NaN unless valid) and the rest of `limb_points` triangulated here (a view off by more than
+    max_reprojection_px dropped). A shoulder, elbow, hip or knee seen by two views or more that the
+    gate leaves untriangulated is `recovered`: its plain DLT from every view that sees it, for the
+    bone hold to place (`_holding`) and judge (`_judged`) — a partly hidden limb's landmark off by a
+    few tens of px in one view still has its other view and its bones."""
     valid = np.asarray(effector_valid, bool)
     chain = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=max_reprojection_px)
-    X = np.concatenate([np.where(valid[..., None], np.asarray(effector_points, np.float64), np.nan), chain.points],
-                       axis=1)
-    return X, np.concatenate([np.ones(limb_px.shape[:2] + (5,), bool), chain.used], axis=2)
+    seen = (np.isfinite(limb_px[:, :, 5:]).all(-1) & (limb_conf[:, :, 5:] > 0))
+    recovered = (seen.sum(axis=0) >= 2) & ~chain.valid
+    points, used = chain.points, chain.used
+    if recovered.any():
+        plain = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=np.inf)
+        recovered &= plain.valid
+        points = np.where(recovered[..., None], plain.points, points)
+        used = used | (recovered[None] & seen)
+    X = np.concatenate([np.where(valid[..., None], np.asarray(effector_points, np.float64), np.nan), points], axis=1)
+    none = np.zeros(valid.shape, bool)
+    return (X, np.concatenate([np.ones(limb_px.shape[:2] + (5,), bool), used], axis=2),
+            np.concatenate([none, recovered], axis=1))
 
 
 def _holding(group, limb_px, limb_conf, X, used, lengths, block) -> np.ndarray:
-    """`limb_points` triangulated (`X`, `used`: `_limbs_triangulated`) with the points of UPPER_BODY_BONES
-    moved to hold `lengths` (T, 13, 3), `block` frames a solve."""
+    """`limb_points` triangulated (`X`, `used`: `_limbs_triangulated`) with the points of HELD_BONES
+    moved to hold `lengths` (T, 13, 3), `block` frames a solve; the feet and hips (_ANCHORS) stay as triangulated."""
     from motion.capture.multiview import refine_with_bone_lengths
 
+    used = np.array(used, bool)
+    used[:, :, list(_ANCHORS)] = False
     return np.concatenate([refine_with_bone_lengths(group, limb_px[:, b:b + block], limb_conf[:, b:b + block],
-                                                    X[b:b + block], UPPER_BODY_BONES, lengths,
+                                                    X[b:b + block], HELD_BONES, lengths,
                                                     used=used[:, b:b + block], length_sigma=BONE_LENGTH_SIGMA)
                            for b in range(0, len(X), block)]) if len(X) else X
+
+
+def _judged(group, limb_px, limb_conf, held, recovered, max_reprojection_px) -> np.ndarray:
+    """`held` (T, 13, 3) with each recovered point kept only where its most confident view reprojects
+    it within max_reprojection_px after the hold (NaN elsewhere): the hold moves it along the rays its
+    bones allow, and a point that fits no view it is seen in is not where that view says."""
+    if not recovered.any():
+        return held
+    err = np.linalg.norm(group.project(held) - limb_px, axis=-1)                    # (V, T, 13)
+    conf = np.where(np.isfinite(err), limb_conf, -1.0)
+    best = np.take_along_axis(err, conf.argmax(axis=0)[None], axis=0)[0]
+    return np.where((recovered & ~(best <= max_reprojection_px))[..., None], np.nan, held)
 
 
 def _held_effectors(moved, effector_points, effector_valid) -> np.ndarray:
@@ -514,22 +558,22 @@ def _held_effectors(moved, effector_points, effector_valid) -> np.ndarray:
     return out
 
 
-# The shoulders and elbows: in `limb_points` (5-8) and among BODY_POINT_KEYPOINTS (0-3). The bone hold
-# moves them with the head and hands; where two cameras face each other their depth is held as the
-# hands' is (on the demo's cam02 + cam04 the right shoulder's p95 from the four cameras went 122 -> 83
-# mm, the elbows' 144 / 166 -> 107 / 154; on the tuning pairs cam01 + cam02 and cam03 + cam04 they
-# move a few mm either way, medians within 2 mm).
-HELD_LIMB_POINTS = (5, 6, 7, 8)
+# The shoulders, elbows, hips and knees: in `limb_points` (5-12) and among BODY_POINT_KEYPOINTS (0-7).
+# The bone hold moves them with the head and hands; where two cameras face each other their depth is
+# held as the hands' is (on the demo's cam02 + cam04 the right shoulder's p95 from the four cameras
+# went 122 -> 83 mm, the elbows' 144 / 166 -> 107 / 154; on the tuning pairs cam01 + cam02 and cam03 +
+# cam04 they move a few mm either way, medians within 2 mm).
+HELD_LIMB_POINTS = (5, 6, 7, 8, 9, 10, 11, 12)
 
 
 def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
                                    max_reprojection_px: float = 15.0, block: int = 200) -> tuple[np.ndarray, np.ndarray]:
     """The triangulated head and hands moved to hold the upper body's bone lengths
-    (motion.capture.multiview.refine_with_bone_lengths over UPPER_BODY_BONES).
+    (motion.capture.multiview.refine_with_bone_lengths over HELD_BONES).
 
     limb_px (V, T, 13, 2) and limb_conf (V, T, 13): `limb_points` with the left/right fix applied;
     effector_points (T, 5, 3) and effector_valid (T, 5): their effectors' triangulation (from every
-    view that sees them: a pair's). lengths (6,): UPPER_BODY_BONES' lengths (default: `bone_lengths`
+    view that sees them: a pair's). lengths (B,): HELD_BONES' lengths (default: `bone_lengths`
     of this clip). The other limb keypoints are triangulated here (a view off by more than
     max_reprojection_px dropped); an effector not triangulated stays missing, and only the head and
     the hands move. Solved `block` frames at a time (they are independent): one sparse solve per
@@ -547,60 +591,65 @@ def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, e
 def limbs_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
                                max_reprojection_px: float = 15.0, block: int = 200) -> tuple[np.ndarray, np.ndarray]:
     """`effectors_holding_bone_lengths`' solve, all of it: (`limb_points` triangulated (T, 13, 3), the
-    head, hands, shoulders and elbows holding the bones (the effectors NaN unless valid, the feet, hips
-    and knees as triangulated; NaN where not triangulated), lengths (6,))."""
-    X, used = _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid, max_reprojection_px)
+    head, hands, shoulders, elbows, hips and knees holding the bones, the recovered ones judged
+    (`_limbs_triangulated`, `_judged`; the effectors NaN unless valid, the feet as triangulated; NaN
+    where not triangulated), lengths (B,): HELD_BONES', measured on the gate's points alone)."""
+    X, used, recovered = _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid,
+                                             max_reprojection_px)
     if lengths is None:
-        lengths = bone_lengths(X)
-    return _holding(group, limb_px, limb_conf, X, used, lengths, block), np.asarray(lengths, np.float64)
+        lengths = bone_lengths(np.where(recovered[..., None], np.nan, X))
+    held = _holding(group, limb_px, limb_conf, X, used, lengths, block)
+    return (_judged(group, limb_px, limb_conf, held, recovered, max_reprojection_px),
+            np.asarray(lengths, np.float64))
 
 
 class BoneLengthHold:
     """The bone-length hold frame by frame (live), with lengths measured from the take's first frames.
 
-    A live graph has no take to measure the lengths over, so each of UPPER_BODY_BONES is measured
+    A live graph has no take to measure the lengths over, so each of HELD_BONES is measured
     as its median over the first `warmup` frames in which both its ends are triangulated, then
     fixed, like the actor's body after the scaler's warm-up (a person who walks in late, or an arm
     hidden at the start, is measured when seen). `hold` takes one frame's `triangulate_pose_views`
-    result and returns its effector positions (5, 3) and its shoulders and elbows (4, 3,
+    result and returns its effector positions (5, 3) and its shoulders, elbows, hips and knees (8, 3,
     HELD_LIMB_POINTS): the effectors as triangulated until a bone's length is known, then with the
-    head and the hands holding the known lengths (one dense solve, ~5 ms); the shoulders and elbows
-    moved by the same solve (NaN until a bone is known or where not triangulated: `body_points_of`'s
-    `held` then keeps the triangulated point). `lengths` (6,) m, NaN while still measured.
+    head and the hands holding the known lengths (one dense solve, ~5 ms); the limbs' points moved by
+    the same solve, the recovered ones judged (NaN until a bone is known or where not triangulated:
+    `body_points_of`'s `held` then keeps the triangulated point). `lengths` (B,) m, NaN while still measured.
     """
 
     def __init__(self, group, warmup: int = 30, max_reprojection_px: float = 15.0):
         if warmup < 1:
             raise ValueError(f"BoneLengthHold: warmup must be >= 1 frame, got {warmup}")
         self.group, self.warmup, self.max_reprojection_px = group, int(warmup), float(max_reprojection_px)
-        self.lengths = np.full(len(UPPER_BODY_BONES), np.nan)
-        self._seen: list[list[float]] = [[] for _ in UPPER_BODY_BONES]
+        self.lengths = np.full(len(HELD_BONES), np.nan)
+        self._seen: list[list[float]] = [[] for _ in HELD_BONES]
 
     def hold(self, result: "PoseTriangulation") -> tuple[np.ndarray, np.ndarray]:
         limb_px, limb_conf = _limb_points_of([result])
         eff, valid = result.positions[None], result.valid[None]
-        X, used = _limbs_triangulated(self.group, limb_px, limb_conf, eff, valid, self.max_reprojection_px)
-        for i, d in enumerate(_bone_distances(X)[0]):
+        X, used, recovered = _limbs_triangulated(self.group, limb_px, limb_conf, eff, valid, self.max_reprojection_px)
+        for i, d in enumerate(_bone_distances(np.where(recovered[..., None], np.nan, X))[0]):
             if np.isnan(self.lengths[i]) and np.isfinite(d):
                 self._seen[i].append(float(d))
                 if len(self._seen[i]) == self.warmup:
                     self.lengths[i] = float(np.median(self._seen[i]))
         if not np.isfinite(self.lengths).any():
             return np.asarray(result.positions, np.float64), np.full((len(HELD_LIMB_POINTS), 3), np.nan)
-        moved = _holding(self.group, limb_px, limb_conf, X, used, self.lengths, 1)
+        moved = _judged(self.group, limb_px, limb_conf, _holding(self.group, limb_px, limb_conf, X, used, self.lengths, 1),
+                        recovered, self.max_reprojection_px)
         return _held_effectors(moved, eff, valid)[0], moved[0, list(HELD_LIMB_POINTS)]
 
 
 def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float = 15.0
                               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A take's frames (`triangulate_pose_views` results, left and right fixed) with the head, the hands,
-    the shoulders and the elbows holding the take's UPPER_BODY_BONES lengths, measured over the take
-    itself (`limbs_holding_bone_lengths`): (effector positions (T, 5, 3), lengths (6,) m, NaN for a bone
-    never seen whole, the shoulders and elbows (T, 4, 3): HELD_LIMB_POINTS, NaN where not triangulated;
-    `body_points_of`'s `held`)."""
+    the shoulders, elbows, hips and knees holding the take's HELD_BONES lengths, measured over the take
+    itself (`limbs_holding_bone_lengths`): (effector positions (T, 5, 3), lengths (B,) m, NaN for a bone
+    never seen whole, the shoulders, elbows, hips and knees (T, 8, 3): HELD_LIMB_POINTS, NaN where not
+    triangulated; `body_points_of`'s `held`)."""
     rs = list(triangulations)
     if not rs:
-        return np.zeros((0, 5, 3)), np.full(len(UPPER_BODY_BONES), np.nan), np.zeros((0, len(HELD_LIMB_POINTS), 3))
+        return np.zeros((0, 5, 3)), np.full(len(HELD_BONES), np.nan), np.zeros((0, len(HELD_LIMB_POINTS), 3))
     eff, valid = np.stack([r.positions for r in rs]), np.stack([r.valid for r in rs])
     held, lengths = limbs_holding_bone_lengths(group, *_limb_points_of(rs), eff, valid, None, max_reprojection_px)
     return _held_effectors(held, eff, valid), lengths, held[:, list(HELD_LIMB_POINTS)]
@@ -623,8 +672,9 @@ def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, hel
     dropped; seen in one view only or off in both: missing, NaN, never zero): (points (T, 11, 3),
     valid (T, 11), confidence (T, 11): the smaller of the views' that were used, 0 where missing).
     The shoulders, elbows, hips and knees are `limb_points`' chain, which the bone hold triangulates too;
-    held (T, 4, 3): the shoulders and elbows holding the bones (`take_holding_bone_lengths`), used where
-    triangulated here (they are the same triangulation, moved)."""
+    held (T, 8, 3): them holding the bones (`take_holding_bone_lengths`), used wherever given (the same
+    triangulation, moved, and the points the hold recovered from the gate and judged; their
+    confidence the smaller of their views')."""
     rs = list(triangulations)
     if not rs:
         return np.zeros((0, 11, 3)), np.zeros((0, 11), bool), np.zeros((0, 11), np.float32)
@@ -643,8 +693,14 @@ def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, hel
         if held.shape != (len(rs), len(HELD_LIMB_POINTS), 3):
             raise ValueError(f"body_points_of: held must be ({len(rs)}, {len(HELD_LIMB_POINTS)}, 3), got {held.shape}")
         k = len(HELD_LIMB_POINTS)
-        moved = r.valid[:, :k] & np.isfinite(held).all(-1)
+        moved = np.isfinite(held).all(-1)
         points[:, :k] = np.where(moved[..., None], held, points[:, :k])
+        recovered = moved & ~r.valid[:, :k]
+        seen_conf = np.where(np.isfinite(px[:, :, :k]).all(-1) & (conf[:, :, :k] > 0), conf[:, :, :k], np.inf).min(axis=0)
+        confidence[:, :k] = np.where(recovered, np.where(np.isfinite(seen_conf), seen_conf, 0.0), confidence[:, :k])
+        valid = np.asarray(r.valid, bool).copy()
+        valid[:, :k] |= moved
+        return points, valid, confidence
     return points, np.asarray(r.valid, bool), confidence
 
 
