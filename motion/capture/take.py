@@ -227,7 +227,7 @@ def _joined(got: dict, cameras) -> bool:
 class TakeTriangulation:
     """`triangulate_take`'s result: per frame of the take its PoseTriangulation (None: one camera
     alone) and whole-body points (points (11, 3), valid (11,), confidence (11,); None alike); the
-    frames seen by the cameras together; the bone lengths held (6,) m, or None when not held."""
+    frames seen by the cameras together; the bone lengths held (B,: HELD_BONES) m, or None when not held."""
 
     results: list
     body: list
@@ -379,9 +379,9 @@ class TakeTally:
 
 def bone_lengths_text(lengths) -> str:
     """'head-left shoulder 0.262 m, ...' (- for a bone not measured) for the log."""
-    from .pose import UPPER_BODY_BONE_NAMES
+    from .pose import HELD_BONE_NAMES
 
-    return ", ".join(f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(UPPER_BODY_BONE_NAMES, lengths))
+    return ", ".join(f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(HELD_BONE_NAMES, lengths))
 
 
 class LiveViewsTriangulation:
