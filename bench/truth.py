@@ -155,6 +155,20 @@ def point_scores(points: np.ndarray, truth: np.ndarray, frames: np.ndarray) -> d
     return out
 
 
+# The twelve joints the peer's figures pool (issue #25: Pose2Sim's triangulation and filter on the same
+# keypoints): every point but the head.
+PEER_JOINTS = POINTS[1:]
+
+
+def pooled_scores(points: np.ndarray, truth: np.ndarray, frames: np.ndarray) -> dict:
+    """{median, p95, median_offset, p95_offset}: mm over every frame of PEER_JOINTS pooled together."""
+    k = [POINTS.index(p) for p in PEER_JOINTS if POINTS.index(p) < points.shape[1]]
+    raw = distances_mm(points[:, k], truth[:, k])
+    fixed = distances_mm(per_point_offsets(points, truth, frames), truth)[:, k]
+    return {"median": _stat(raw, 50), "p95": _stat(raw, 95), "median_offset": _stat(fixed, 50),
+            "p95_offset": _stat(fixed, 95)}
+
+
 def _stat(d: np.ndarray, q: float):
     d = d[np.isfinite(d)]
     return float(np.percentile(d, q)) if len(d) else None
@@ -404,13 +418,16 @@ def score_run(clip_dir: Path, pair, graph: str, out: Path, log: Path, status: in
         budget[name] = point_scores(pts[:, :n], truth[:, :n], frames_xyz)
     character = run_joints(out, summary, frames, full)[:, :n]
     budget["bvh"] = point_scores(character, truth[:, :n], frames_xyz)
+    pooled = {"plain DLT": pooled_scores(dlt_points, truth, frames_xyz),
+              "bvh": pooled_scores(character, truth[:, :n], frames_xyz)} if full else {}
     # coverage: frames each point is given from seen keypoints (the last keypoint stage's flags say ok)
     ok = given_ok.get("lengths", np.zeros((frames, n), bool))
     coverage = {POINTS[k]: float(ok[:, k].mean()) for k in range(n)}
     both_views = {POINTS[k]: float(np.isfinite(px[:, :, k, 0]).all(0).mean()) for k in range(n)}
     return {"clip": clip_dir.name, "pair": list(pair), "graph": graph, "frames": frames,
             "frames_out": summary.get("frames_out"), "status": status, "seconds": seconds,
-            "detector": detector, "budget": budget, "coverage": coverage, "detector_both_views": both_views,
+            "detector": detector, "budget": budget, "pooled": pooled, "coverage": coverage,
+            "detector_both_views": both_views,
             "angles": angle_rmse(character, truth[:, :n]) if full else {},
             "angles_dlt": angle_rmse(dlt_points, truth) if full else {},
             "bones": bone_errors(summary, truth) if full else {}}
@@ -442,6 +459,28 @@ def bench(render: Path, work: Path, clips=CLIPS, pairs=None, graphs=tuple(GRAPHS
                 rows.append(row)
                 print(f"{clip} {name} {graph}: {_brief(row)}", file=sys.stderr, flush=True)
     return {"rows": rows, "pairs": pair_info}
+
+
+def rescore(render: Path, work: Path, earlier: dict | None = None) -> dict:
+    """The runs kept in `work` (run_pair's, by tag) scored again; `earlier`'s meta and timings kept."""
+    rows, pair_info = [], {}
+    old = {(x["clip"], tuple(x["pair"]), x["graph"]): x for x in (earlier or {}).get("rows", [])}
+    for clip in CLIPS:
+        clip_dir = render / clip
+        info = camera_pairs(load_camera_group(clip_dir / "calib.yaml"))
+        pair_info[clip] = info
+        for p in info:
+            for graph in GRAPHS:
+                tag = f"{clip}_{p['pair'][0]}_{p['pair'][1]}_{graph}"
+                if not (work / tag / "summary.json").exists():
+                    continue
+                was = old.get((clip, tuple(p["pair"]), graph), {})
+                row = score_run(clip_dir, p["pair"], graph, work / tag, work / f"{tag}.mcap", was.get("status", 0),
+                                was.get("seconds", float("nan")))
+                row.update(apart_deg=p["apart_deg"], scored=p["scored"])
+                rows.append(row)
+    return {"rows": rows, "pairs": pair_info, "meta": (earlier or {}).get("meta") or
+            {"when": "rescored", "machine": results.machine(), "seconds": float("nan")}}
 
 
 def _brief(row: dict) -> str:
@@ -548,6 +587,20 @@ def format_section(r: dict, meta: dict) -> str:
         met = [f"{x['clip']} {'+'.join(x['pair'])}" for x in scored if targets(x)[name]]
         miss = [f"{x['clip']} {'+'.join(x['pair'])}" for x in scored if not targets(x)[name]]
         L.append(f"| {what} | {len(met)} of {len(scored)} | {', '.join(miss) or '–'} |")
+    # 5. the peer's pooling
+    L += ["", "### Pooled like the peer: the twelve joints (all but the head), every frame together, mm", "",
+          "| clip | pair | character median / p95 | after the offsets | plain DLT median / p95 | after the offsets |",
+          "|---|---|---|---|---|---|"]
+    for x in full:
+        pc, pd = x.get("pooled", {}).get("bvh"), x.get("pooled", {}).get("plain DLT")
+        if not pc:
+            continue
+        L.append(f"| {x['clip']} | {'+'.join(x['pair'])}{'' if x['scored'] else ' *facing*'} | "
+                 f"{_f(pc['median'])} / {_f(pc['p95'])} | {_f(pc['median_offset'])} / {_f(pc['p95_offset'])} | "
+                 f"{_f(pd['median'])} / {_f(pd['p95'])} | {_f(pd['median_offset'])} / {_f(pd['p95_offset'])} |")
+    L += ["", "The peer (issue #25, measured on the walk with the same MediaPipe keypoints and the true cameras): "
+          "Pose2Sim 0.10's triangulation and filter over the four pairs 74-104 degrees apart, 31 mm median and "
+          "350 mm p95 pooled over the twelve joints (29 / 131 mm on the 90 % of frames it accepts)."]
     return "\n".join(L) + "\n"
 
 
@@ -563,11 +616,17 @@ def main(argv=None) -> int:
                     help="a --work folder of an earlier run: feed its logged detections to the stages alone")
     ap.add_argument("--work", type=Path, default=None, help="keep the runs here (default: a temporary folder)")
     ap.add_argument("--json", type=Path, default=None, help="write the scores here")
+    ap.add_argument("--rescore", type=Path, default=None,
+                    help="score again the runs a --work folder kept (the graphs not run again)")
     ap.add_argument("--from-json", type=Path, default=None, help="format these scores instead of running")
     ap.add_argument("--write", action="store_true", help=f"write the {SECTION!r} section of bench/RESULTS.md")
     args = ap.parse_args(argv)
     if args.from_json:
         r = json.loads(args.from_json.read_text())
+    elif args.rescore:
+        r = rescore(args.render, args.rescore, json.loads(args.json.read_text()) if args.json and args.json.exists() else None)
+        if args.json:
+            args.json.write_text(json.dumps(r, indent=1))
     else:
         if not (args.render / "walk" / "truth.csv").exists():
             print(f"bench/truth.py: the rendered clips are not at {args.render} (../shared/data/render)", file=sys.stderr)
