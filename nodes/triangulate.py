@@ -17,7 +17,7 @@ swaps undone (`left_right`) over a trailing window of `left_right_window` frames
 (motion.capture.pose.LivePoseTriangulation, live) or, with 0, over the whole take at its end
 (motion.capture.take.triangulate_take, recorded video), then the effectors triangulated over every
 view that saw them (three or more: a view that disagrees set aside per effector and frame, counted
-per camera), the head, hands, shoulders and elbows holding the bone lengths (`hold_bone_lengths`:
+per camera), the head, hands, shoulders, elbows and knees holding the bone lengths (`hold_bone_lengths`:
 the take's, live each bone's median over its first `bone_warmup` frames) and the whole-body points
 (shoulders, elbows, hips, knees, nose, ears) triangulated from the same views. Outputs: `effectors`,
 `keypoints` (the five and the body points), `detections` (PoseDetections: the first two views'
@@ -106,8 +106,8 @@ class Triangulate(Node):
         "left_right_window": Param(int, 30, "pose: frames the left/right decision is made over (a trailing window, "
                                             "motion.capture.multiview.LeftRightWindow; 1: the previous frame only; 0: the "
                                             "whole take, decided at its end: recorded video)"),
-        "hold_bone_lengths": Param(bool, True, "pose: the head, hands, shoulders and elbows triangulated holding the "
-                                               "head-to-shoulder, upper-arm and forearm lengths, which decide "
+        "hold_bone_lengths": Param(bool, True, "pose: the head, hands, shoulders, elbows and knees triangulated holding the "
+                                               "head-to-shoulder, upper-arm, forearm, thigh and shin lengths, which decide "
                                                "their depth where the two cameras see it poorly; over the "
                                                "whole take its lengths (left_right_window 0, motion.capture.pose."
                                                "take_holding_bone_lengths), live each bone's median over its "

@@ -26,8 +26,8 @@ frame).
 Two views of one instant: `triangulate_pose_views` undoes single-view left/right label swaps
 (motion.capture.multiview.resolve_left_right, each limb decided whole over `limb_points`: LIMB_LEFT_RIGHT;
 over a clip `left_right_of_views`) and triangulates the effectors (motion.capture.multiview's
-confidence-weighted DLT, with an epipolar check); the head, hands, shoulders and elbows can hold the upper
-body's bone lengths, over a take its own (`take_holding_bone_lengths`), live each bone's from its first frames
+confidence-weighted DLT, with an epipolar check); the head, hands, shoulders, elbows and knees can hold the
+body's bone lengths (a limb's point the reprojection gate drops placed by them and judged), over a take its own (`take_holding_bone_lengths`), live each bone's from its first frames
 (`BoneLengthHold`); `LivePoseTriangulation` carries all of it from frame to frame; `PAIR_STATUS` names why an effector is not
 triangulated (which view did not see it and why, no partner frame, epipolar, reprojection).
 """
@@ -839,7 +839,7 @@ class LivePoseTriangulation:
 
     `push` takes one frame's effectors_px (2, 5, 2), effectors_conf and effectors_reason (2, 5),
     keypoints_px (2, K, 2) and keypoints_conf (2, K) and returns its PoseTriangulation, the
-    positions held; `held_limbs` (4, 3) is then that frame's shoulders and elbows holding the bones
+    positions held; `held_limbs` (8, 3) is then that frame's shoulders, elbows, hips and knees holding the bones
     (`body_points_of`'s `held`; NaN where not held). `bones`: the BoneLengthHold (its `lengths`), or None.
     """
 

@@ -10,7 +10,7 @@ What is here is the node's logic over arrays, so that the node only decodes, cal
   the frames before the actor is chosen wait here and come out in order once it is.
 - `triangulate_take`: a recorded take decided whole (left_right_window 0): the left/right labels
   over all of it (motion.capture.pose.left_right_over_take), each frame triangulated with them, the
-  head, hands, shoulders and elbows holding the take's bone lengths
+  head, hands, shoulders, elbows and knees holding the take's bone lengths
   (motion.capture.pose.take_holding_bone_lengths) and the whole-body points (body_points_of).
   `off_epipolar_share` tells a take filmed by other cameras than the calibrated ones.
 - `triangulate_views`: one instant over every view: two, the pair's triangulation as before
@@ -240,7 +240,7 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
     """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order."""
     views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
-    held_limbs = None                               # the shoulders and elbows holding the bones
+    held_limbs = None                               # the shoulders, elbows, hips and knees holding the bones
     lengths = None
     joined = [v for v in views if v is not None]
     if joined:
@@ -389,7 +389,7 @@ class LiveViewsTriangulation:
     motion.capture.pose.LivePoseTriangulation does for a pair, over every view — the left/right
     decision over a trailing window of `window` frames (each limb whole, facing from the nose and the
     head; 1 or less: the previous frame's positions as the reference), `triangulate_views`, and the
-    head, hands, shoulders and elbows holding each bone's length after its first `bone_warmup`
+    head, hands, shoulders, elbows and knees holding each bone's length after its first `bone_warmup`
     frames (BoneLengthHold). `push` and `held_limbs`, `bones` as LivePoseTriangulation's."""
 
     def __init__(self, group, max_reprojection_px: float = 15.0, max_epipolar_px: float = 30.0,
