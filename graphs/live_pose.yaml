@@ -54,7 +54,8 @@ nodes:
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: spline
     type: spline_fitter
-    params: {live: true, lag_s: 0.2, cutoff_hz: 6.0}
+    # the One Euro filter: no output delay, ~1-2 frames of phase lag (bench/RESULTS.md "Live filter")
+    params: {live: true, live_filter: one_euro, min_cutoff: 1.5, beta: 1.0, d_cutoff: 1.0}
     inputs: {keypoints: lengths/keypoints}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: ik

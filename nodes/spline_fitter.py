@@ -45,12 +45,17 @@ class SplineFitter(Node):
         "cutoff_hz": Param(float, 0.0, "smoothing cut-off (Hz); 0 = GCV offline, LIVE_CUTOFF_HZ live"),
         "max_gap_s": Param(float, 0.25, "longest gap to fill; longer gaps stay invalid"),
         "live": Param(bool, False, "fixed-lag fitting frame by frame"),
-        "lag_s": Param(float, 0.25, "live: output delay"),
+        "live_filter": Param(str, "spline", "live: the lagged spline or the One Euro filter", ("spline", "one_euro")),
+        "lag_s": Param(float, 0.25, "live spline: output delay"),
+        "min_cutoff": Param(float, 1.5, "live one_euro: cut-off at rest (Hz)"),
+        "beta": Param(float, 1.0, "live one_euro: cut-off rise per m/s"),
+        "d_cutoff": Param(float, 1.0, "live one_euro: the speed estimate's cut-off (Hz)"),
         "history_s": Param(float, 0.5, "live: samples kept before the output time"),
         "block": BLOCK_PARAM,
     }
 
     def setup(self) -> None:
+        from motion.curves.filters import OneEuroFilter
         from motion.curves.splines import LaggedSplineFitter
 
         self.buf = ClipBuffer()
@@ -61,6 +66,8 @@ class SplineFitter(Node):
         self.smooth = {"smoothing": "gcv", "cutoff_hz": cutoff}
         self.fitter = LaggedSplineFitter(self.p["lag_s"], self.p["history_s"], max_gap_s=self.p["max_gap_s"],
                                          **self.smooth) if self.p["live"] else None
+        if self.p["live"] and self.p["live_filter"] == "one_euro":
+            self.fitter = _OneEuroStage(OneEuroFilter(self.p["min_cutoff"], self.p["beta"], self.p["d_cutoff"]))
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, _ = sanitize_effectors(msg)
@@ -91,6 +98,21 @@ class SplineFitter(Node):
         fitted, ok = fit_positions(t, pos, valid, grid, max_gap_s=self.p["max_gap_s"], **self.smooth)
         publish_effector_blocks(self, "effectors", self.p["block"], grid, fitted, ok, scale=self.scale,
                                 source=self.source, character=self.character, names=self.names)
+
+
+class _OneEuroStage:
+    """The One Euro filter behind the lagged spline's push/flush: each sample out as it comes."""
+
+    def __init__(self, flt) -> None:
+        self.flt = flt
+
+    def push(self, t, values, valid):
+        # a stamp that does not follow the last raises FilterError: the node logs, counts, goes on
+        out = self.flt.step(float(t), values, valid)
+        return [(float(t), np.nan_to_num(out), np.isfinite(out))]
+
+    def flush(self):
+        return []
 
 
 if __name__ == "__main__":
