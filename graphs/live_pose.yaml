@@ -39,7 +39,9 @@ nodes:
   # The whole body, as graphs/video.yaml: the keypoints through every stage, their five on `effectors`.
   - id: outliers
     type: outlier_filter
-    params: {live: true}
+    # each frame decided 3-4 frames late (settle max_burst + 1, a detection every 2nd frame); the
+    # node's defaults (4, 12) held it 5-16 (bench/RESULTS.md "Live outlier stage")
+    params: {live: true, max_burst: 2, stride: 2}
     inputs: {keypoints: triangulate/keypoints}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: scaler
