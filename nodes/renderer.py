@@ -279,6 +279,24 @@ class Renderer(CsvSink):
             right = draw_detections(right, det["right"][k] * factor, det["fr"][k])
         return left, right
 
+    def _bvh_frames(self, t, arrays, angles=()):
+        """The frames on the uniform grid a BVH needs (motion.formats.character_bvh.uniform_frames):
+        live stamps with drops resampled to the capture's frame period (else the median step), said
+        in the log; joints.csv and the others keep the frames as they came."""
+        from motion.formats.character_bvh import uniform_frames
+
+        clock = self.capture_clock()
+        nominal = clock.get("frame_period_s") if clock else None
+        grid, out, resampled = uniform_frames(t, arrays, nominal, angles)
+        if resampled:
+            steps = np.diff(t)
+            self.log.warning("motion.bvh: the %d frames' stamps are not evenly spaced (steps %.3f-%.3f s: frames "
+                             "dropped live); resampled to %d frames at %.2f fps (%s), the gaps interpolated; "
+                             "joints.csv and the other files keep the frames as they came", len(t), steps.min(),
+                             steps.max(), len(grid), 1.0 / (grid[1] - grid[0]) if len(grid) > 1 else float("nan"),
+                             "the capture's rate" if nominal else "the median step")
+        return grid, out
+
     def write_outputs(self) -> list[str]:
         from motion.formats.character_bvh import format_character_bvh
         from viz.plots import plot_effector_curves, plot_joint_curves
@@ -302,10 +320,13 @@ class Renderer(CsvSink):
             from motion.formats.humanoid_bvh import write_humanoid_bvh
 
             t, root, rot, _, _, body = full
-            (out / "motion.bvh").write_text(write_humanoid_bvh(t, _filled(t, root), _filled(t, rot), body))
+            grid, (root_u, rot_u) = self._bvh_frames(t, [_filled(t, root), _filled(t, rot)], angles=(1,))
+            (out / "motion.bvh").write_text(write_humanoid_bvh(grid, root_u, rot_u, body))
         else:
             t, values, _ = final
-            (out / "motion.bvh").write_text(format_character_bvh(t, _filled(t, values), self.character))
+            filled = _filled(t, values)   # JOINT_COLUMNS: HeadX, HeadY, HeadZ (m), then angles (degrees)
+            grid, (pos_u, ang_u) = self._bvh_frames(t, [filled[:, :3], filled[:, 3:]], angles=(1,))
+            (out / "motion.bvh").write_text(format_character_bvh(grid, np.hstack([pos_u, ang_u]), self.character))
         written.append(str(out / "motion.bvh"))
         summary = dict(self.written_summary)   # as summary.json has it, plus the report's headings
         summary["title"] = f"{self.id}: {len(t)} frames"

@@ -158,6 +158,40 @@ def frame_time(times_or_frame_time, n: int) -> float:
     return float(dt)
 
 
+def uniform_frames(times, arrays, nominal_frame_time=None, angles=()):
+    """Frames at uneven stamps (a live take: frames dropped, grabs late) put on the uniform grid a
+    BVH needs: (grid (M,), [each array (M, ...)], resampled).
+
+    Stamps that already pass :func:`frame_time` come back as they are (resampled False). Otherwise
+    the grid runs from times[0] in steps of ``nominal_frame_time`` (the take's own rate, e.g. the
+    capture's frame period), or the median step where none is given, and each array (N, ...) is
+    interpolated linearly per column; the arrays named by index in ``angles`` are degrees, unwrapped
+    along time first so a turn through +-180 is not interpolated the long way round. The arrays
+    must be finite (fill gaps first)."""
+    t = np.asarray(times, dtype=np.float64)
+    arrays = [np.asarray(a, dtype=np.float64) for a in arrays]
+    try:
+        frame_time(t, t.size)
+        return t, arrays, False
+    except CharacterBvhError:
+        if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+            raise
+    dt = float(nominal_frame_time) if nominal_frame_time else float(np.median(np.diff(t)))
+    if not (np.isfinite(dt) and dt > 0):
+        raise CharacterBvhError(f"nominal frame time must be a positive number of seconds, got {nominal_frame_time!r}")
+    grid = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt + MAX_TIME_JITTER)) + 1)
+    out = []
+    for k, a in enumerate(arrays):
+        if a.shape[:1] != t.shape:
+            raise CharacterBvhError(f"array {k}: expected {t.size} frames like times, got shape {a.shape}")
+        flat = a.reshape(t.size, -1)
+        if k in angles:
+            flat = np.unwrap(flat, period=360.0, axis=0)
+        res = np.stack([np.interp(grid, t, flat[:, c]) for c in range(flat.shape[1])], axis=1)
+        out.append(res.reshape((grid.size,) + a.shape[1:]))
+    return grid, out, True
+
+
 def _check_joints(joints) -> np.ndarray:
     arr = np.asarray(joints, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != len(JOINT_COLUMNS) or arr.shape[0] < 1:
