@@ -12,6 +12,7 @@
 # (hold_bone_lengths, bone_warmup).
 # `vmc` sends every pose to an animation app (VSeeFace, Warudo, VNyan, Blender's VMC4B, EVMC4U) as the
 # VMC protocol on 127.0.0.1:39539 (--set vmc.host=IP --set vmc.port=N); no app listening costs nothing.
+# `view` serves the character beside the camera images on http://127.0.0.1:8090/ as the take runs.
 # Ctrl-C ends the take; the renderer writes out/live/.
 name: live_pose
 nodes:
@@ -76,6 +77,14 @@ nodes:
     # the newest poses: a sender that falls behind drops old ones instead of holding the graph back
     inputs:
       body: {source: limits/body, mode: latest, queue: 4}
+  # the character beside the camera images as the take runs: open http://127.0.0.1:8090/ (the log
+  # says the URL; --set view.port=N, a port taken: any free one)
+  - id: view
+    type: live_view
+    params: {port: 8090}
+    inputs:
+      body: {source: limits/body, mode: latest, queue: 2}
+      frames: {source: capture/preview, mode: latest, queue: 4}
   - id: renderer
     type: renderer
     params: {out_dir: out/live, image_height: 480}

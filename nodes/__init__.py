@@ -25,6 +25,7 @@ NODE_TYPES = {
     "recorder": "bus.record:Recorder",
     "pose_detector": "nodes.pose_detector:PoseDetectorNode",
     "vmc_sender": "nodes.vmc_sender:VmcSender",
+    "live_view": "nodes.live_view:LiveView",
 }
 
 
