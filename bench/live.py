@@ -177,7 +177,7 @@ def format_section(rows, meta) -> str:
              f"`python bench/live.py --write` on {meta['date']}, {meta['machine']}; load average {meta['load']} at "
              "the start (five agents share the 2 cores: the times are this run's, not the machine's best). "
              "graphs/live_pose.yaml, each take's two videos played as cameras at their own rate "
-             "(capture.source=video, capture.speed=1), csv_sink in the renderer's place, vmc_sender sending to a "
+             "(capture.source=video, capture.speed=1), csv_sink in the renderer's place (the live view `view` kept, drawing at most 15 poses/s), vmc_sender sending to a "
              "VMC receiver in the benchmark's process (tools.vmc_listen.VmcReceiver). Each render take also runs with a "
              f"short warm-up: scaler.warmup_s={SHORT_WARMUP_S} (the heading) and the body given (scaler.actor: the "
              "scaler's estimate from the render's true keypoints, so no live body estimate holds frames back), the dance "

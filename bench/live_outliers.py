@@ -102,7 +102,7 @@ def choose(walk: dict) -> tuple:
 def section() -> str:
     by = {c: rows(c) for c in ("walk", "dance")}
     chosen = choose(by["walk"])
-    lines = [f"Run {datetime.date.today().isoformat()}, {results.machine()}; `python bench/live_outliers.py --write`.",
+    lines = [f"## {SECTION}", "", f"Run {datetime.date.today().isoformat()}, {results.machine()}; `python bench/live_outliers.py --write`.",
              "", " ".join(__doc__.split("\n\n")[1].split("    python")[0].split()), "",
              f"Chosen on the walk: max_burst {chosen[0]}, stride {chosen[1]} (graphs/live_pose.yaml); the dance held out.",
              "", "| max_burst, stride | lag ms | detections a frame | walk: gross kept | good removed | marked "

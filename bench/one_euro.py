@@ -128,7 +128,7 @@ def section() -> str:
         if r[1]["jitter"] < best_j:
             pareto.append(r[0])
             best_j = r[1]["jitter"]
-    lines = [f"Run {datetime.date.today().isoformat()}, {results.machine()}; `python bench/one_euro.py --write`.",
+    lines = [f"## {SECTION}", "", f"Run {datetime.date.today().isoformat()}, {results.machine()}; `python bench/one_euro.py --write`.",
              "", "MediaPipe's landmarks of the renders (cam1+cam2, the live graph's pair) triangulated with the true "
              "cameras, outliers removed, 13 points (nose, shoulders, elbows, wrists, hips, knees, ankles) against the truth. "
              "lag: the truth's shift that best matches the output (each point's constant offset removed) plus "

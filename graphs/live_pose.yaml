@@ -68,7 +68,8 @@ nodes:
     outputs: {body: BodyPoseFrame}
   - id: limits
     type: limit_filter
-    params: {live: true}
+    # a rejected angle re-fitted from 2 frames after it (the default 0.2 s; bench/RESULTS.md "Live limit stage")
+    params: {live: true, lag_s: 0.067}
     inputs: {body: ik/body}
     outputs: {body: BodyPoseFrame, checked_body: BodyPoseFrame}
   - id: vmc
