@@ -153,6 +153,9 @@ def section() -> str:
         lines.append(f"| One Euro {chosen[0]} Hz, beta {chosen[1]}, d {chosen[2]} **(chosen)** | "
                      f"{cells(by['walk'][chosen])} | {cells(by['dance'][chosen])} |")
     lines += ["", f"The rows: the walk's Pareto front (no other setting has both less lag and less jitter). "
+              "The lag measure's own error shows in the unfiltered row (0 and 13 ms for no lag at all). "
+              "The chosen filter is as smooth as the live spline with a fifth (walk) to a third (dance) of its lag; "
+              "the error against the truth is mostly the landmarks' own (the unfiltered row's), which no filter removes. "
               f"The truth's own RMS acceleration: walk {ref['walk']['truth_accel']:.1f}, "
               f"dance {ref['dance']['truth_accel']:.1f} m/s^2."]
     return "\n".join(lines)
