@@ -152,7 +152,8 @@ def _ms(live: dict, key: str) -> str:
 def designed_lag_s(fps: float = 30.0) -> tuple[float, float]:
     """(shortest, longest) lag of a frame that graphs/live_pose.yaml's stages hold by design, in the
     stream's seconds at `fps`: outlier_filter's settle to settle + stride - 1 frames, spline_fitter's
-    and limit_filter's lag_s (their node defaults where the graph sets none)."""
+    and limit_filter's lag_s (their node defaults where the graph sets none; the spline's none with
+    live_filter one_euro, which sends each frame as it comes)."""
     from bus.graph import load_graph
     from motion.curves.outliers import settle_lag_samples
     from nodes.limit_filter import LimitFilter
@@ -166,7 +167,8 @@ def designed_lag_s(fps: float = 30.0) -> tuple[float, float]:
 
     settle = settle_lag_samples(param("outliers", OutlierFilter, "max_burst"))
     stride = param("outliers", OutlierFilter, "stride")
-    fixed = param("spline", SplineFitter, "lag_s") + param("limits", LimitFilter, "lag_s")
+    spline = 0.0 if param("spline", SplineFitter, "live_filter") == "one_euro" else param("spline", SplineFitter, "lag_s")
+    fixed = spline + param("limits", LimitFilter, "lag_s")
     return fixed + settle / fps, fixed + (settle + stride - 1) / fps
 
 
@@ -175,7 +177,7 @@ def format_section(rows, meta) -> str:
              f"`python bench/live.py --write` on {meta['date']}, {meta['machine']}; load average {meta['load']} at "
              "the start (five agents share the 2 cores: the times are this run's, not the machine's best). "
              "graphs/live_pose.yaml, each take's two videos played as cameras at their own rate "
-             "(capture.source=video, capture.speed=1), csv_sink in the renderer's place, vmc_sender sending to a "
+             "(capture.source=video, capture.speed=1), csv_sink in the renderer's place (the live view `view` kept, drawing at most 15 poses/s), vmc_sender sending to a "
              "VMC receiver in the benchmark's process (tools.vmc_listen.VmcReceiver). Each render take also runs with a "
              f"short warm-up: scaler.warmup_s={SHORT_WARMUP_S} (the heading) and the body given (scaler.actor: the "
              "scaler's estimate from the render's true keypoints, so no live body estimate holds frames back), the dance "

@@ -12,6 +12,7 @@
 # (hold_bone_lengths, bone_warmup).
 # `vmc` sends every pose to an animation app (VSeeFace, Warudo, VNyan, Blender's VMC4B, EVMC4U) as the
 # VMC protocol on 127.0.0.1:39539 (--set vmc.host=IP --set vmc.port=N); no app listening costs nothing.
+# `view` serves the character beside the camera images on http://127.0.0.1:8090/ as the take runs.
 # Ctrl-C ends the take; the renderer writes out/live/.
 # Three or more cameras: --set capture.devices=[0,1,2] (named cam1 .. camN, or capture.cameras=[...]
 # after the calibration's cameras); one detector each ({camera} below, expanded by the graph loader).
@@ -36,7 +37,9 @@ nodes:
   # The whole body, as graphs/video.yaml: the keypoints through every stage, their five on `effectors`.
   - id: outliers
     type: outlier_filter
-    params: {live: true}
+    # each frame decided 3-4 frames late (settle max_burst + 1, a detection every 2nd frame); the
+    # node's defaults (4, 12) held it 5-16 (bench/RESULTS.md "Live outlier stage")
+    params: {live: true, max_burst: 2, stride: 2}
     inputs: {keypoints: triangulate/keypoints}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: scaler
@@ -51,7 +54,8 @@ nodes:
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: spline
     type: spline_fitter
-    params: {live: true, lag_s: 0.2, cutoff_hz: 6.0}
+    # the One Euro filter: no output delay, ~1-2 frames of phase lag (bench/RESULTS.md "Live filter")
+    params: {live: true, live_filter: one_euro, min_cutoff: 1.5, beta: 1.0, d_cutoff: 1.0}
     inputs: {keypoints: lengths/keypoints}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: ik
@@ -61,7 +65,8 @@ nodes:
     outputs: {body: BodyPoseFrame}
   - id: limits
     type: limit_filter
-    params: {live: true}
+    # a rejected angle re-fitted from 2 frames after it (the default 0.2 s; bench/RESULTS.md "Live limit stage")
+    params: {live: true, lag_s: 0.067}
     inputs: {body: ik/body}
     outputs: {body: BodyPoseFrame, checked_body: BodyPoseFrame}
   - id: vmc
@@ -70,6 +75,14 @@ nodes:
     # the newest poses: a sender that falls behind drops old ones instead of holding the graph back
     inputs:
       body: {source: limits/body, mode: latest, queue: 4}
+  # the character beside the camera images as the take runs: open http://127.0.0.1:8090/ (the log
+  # says the URL; --set view.port=N, a port taken: any free one)
+  - id: view
+    type: live_view
+    params: {port: 8090}
+    inputs:
+      body: {source: limits/body, mode: latest, queue: 2}
+      frames: {source: capture/preview, mode: latest, queue: 4}
   - id: renderer
     type: renderer
     params: {out_dir: out/live, image_height: 480}
