@@ -46,11 +46,13 @@ The full body (`body` wired: the limit filter's BodyPoseFrames, `joints` then op
 holds the humanoid skeleton's channels as the BVH has them (time, Hips X/Y/Z position, then each
 joint's Z, X, Y rotation, motion.body.full.HUMANOID_JOINTS), effectors.csv the five end-effectors
 by its forward kinematics (motion.body.full.full_body_fk: Head, the wrists, the ankles; empty
-where a joint of the chain to them is not solved), actor.yaml gains the `full_body:` bone lengths,
-and the summary's "full_body" (the lengths and which were measured), "missing_by_joint" (per joint:
-frames solved, held because a point driving it was missing, rejected by the joint limits, from
-`checked_body`) and "missing_by_keypoint" (per whole-body point, from `keypoint_flags`: kept,
-missing, outlier, length).
+where a joint of the chain above them is neither solved nor filled: the BVH holds a pose there),
+actor.yaml gains the `full_body:` bone lengths, and the summary's "full_body" (the lengths and which
+were measured), "missing_by_joint" (per joint: its frames by what the BVH does there, JOINT_WORDS:
+solved, solved stretched straight, filled by the spline, held, at rest) and "missing_by_keypoint"
+(per whole-body point, from `keypoint_flags`: ok, missing, outlier, length, flags.csv's words).
+flags.csv's word is the animation's too: where the input kept a point and effectors.csv has none
+at that frame, "joint_limit" or "held" (effector_words), and the summary counts those words.
 It buffers everything and writes at end of stream, so the order in which its inputs arrive does
 not matter. A value is written as an empty cell where it is missing. A take that animated no
 frame writes only summary.json (what came in, and why nothing came out), or nothing at all when
@@ -82,6 +84,9 @@ def body_pose_columns() -> tuple:
 
 # What a sink writes with frames (renderer: more), removed when this run animated no frame.
 STALE_OUTPUTS = ("joints.csv", "effectors.csv", "flags.csv", "contacts.csv", "markers.trc", "actor.yaml")
+# What the BVH does with a joint in a frame (summary.json's missing_by_joint, the report, its timeline).
+JOINT_WORDS = ("solved", "solved, stretched straight (its points beyond reach)", "filled by the spline",
+               "held (the nearest solved pose)", "at rest (never solved)")
 FLAG_WORDS = np.array([Flag.NAMES.get(i, "ok") for i in range(256)], dtype=object)
 
 
@@ -192,7 +197,9 @@ class CsvSink(Node):
         _, root, _, valid, pos, _ = final
         out = np.full((len(pos), 5, 3), np.nan)
         for i, e in enumerate(EFFECTORS):
-            j, ok = HUMANOID_JOINTS.index(e), np.isfinite(root).all(axis=1)
+            # A joint's place is set by its parents' rotations, not its own: the Head point stands
+            # where the neck puts it also where the head's turn (ears and nose) is not seen.
+            j, ok = HUMANOID_PARENTS[HUMANOID_JOINTS.index(e)], np.isfinite(root).all(axis=1)
             while j >= 0:
                 ok &= valid[:, j]
                 j = HUMANOID_PARENTS[j]
@@ -205,6 +212,52 @@ class CsvSink(Node):
         if full is not None:
             return full[0], self.full_body_effectors()
         return (final[0], final[2]) if final is not None else None
+
+    def effector_words(self):
+        """(stamps, (N, 5) words) of flags.csv: per input frame the flags' word (ok, missing, outlier,
+        length, clamped), except where the input kept a point (ok, clamped) and the animation did not:
+        "joint_limit" where the limits rejected a joint of its limb (its neck for the head; effectors.csv has the spline's
+        value there, or none), "held" where effectors.csv has none for another reason (a joint of its
+        chain not solved: another point driving it missing; the BVH holds a pose there). One word per
+        frame and point for every file and the summary; None when `flags` is not wired."""
+        from motion.body.model import EFFECTORS
+
+        flags = self.flags_buffer()
+        if flags is None:
+            return None
+        if not len(flags):
+            return np.zeros(0), np.zeros((0, 5), object)
+        t, f = flags.get("stamps"), flags.get("flags").reshape(-1, 5)
+        words = FLAG_WORDS[f].astype(object)
+        eff = self.output_effectors()
+        if eff is None or not len(eff[0]):
+            return t, words
+        te, pos = eff
+        k = np.clip(np.searchsorted(te, t), 0, len(te) - 1)
+        k = np.where((k > 0) & (np.abs(te[k - 1] - t) < np.abs(te[k] - t)), k - 1, k)
+        same = np.abs(te[k] - t) < 1e-6                      # an output frame at this input frame
+        lost = same[:, None] & ~np.isfinite(pos[k]).all(axis=2) & np.isin(f, (Flag.OK, Flag.CLAMPED))
+        limit = np.zeros_like(lost)
+        full, cb, chk = self.final_body(), self.bufs.get("checked_body"), self.bufs.get("checked")
+        if full is not None and cb is not None and len(cb):
+            from motion.body.full import HUMANOID_JOINTS, HUMANOID_PARENTS
+
+            jl = cb.get("flags").reshape(len(cb), -1) == Flag.JOINT_LIMIT
+            kc = np.clip(np.searchsorted(cb.get("stamps"), te[k]), 0, len(cb) - 1)
+            trunk = {HUMANOID_JOINTS.index(n) for n in ("Hips", "Spine", "Chest")}
+            for i, e in enumerate(EFFECTORS):     # its own limb's joints (the neck's): the trunk's are the trunk's
+                j = HUMANOID_PARENTS[HUMANOID_JOINTS.index(e)]
+                while j >= 0 and j not in trunk:
+                    limit[:, i] |= jl[kc, j]
+                    j = HUMANOID_PARENTS[j]
+        elif full is None and chk is not None and len(chk):   # the seed's body: a hand's or foot's limb
+            jl = (chk.get("flags").reshape(-1, 15)[:, 3:].reshape(-1, 4, 3) == Flag.JOINT_LIMIT).any(axis=2)
+            kc = np.clip(np.searchsorted(chk.get("stamps"), te[k]), 0, len(chk) - 1)
+            limit[:, 1:] = jl[kc]
+        kept = np.isin(f, (Flag.OK, Flag.CLAMPED))
+        words[kept & same[:, None] & limit] = Flag.NAMES[Flag.JOINT_LIMIT]   # a value there is the spline's
+        words[lost & ~limit] = "held"
+        return t, words
 
     def contacts(self):
         """(times, Contacts or None, summary entry) of effectors.csv's feet (motion.body.contacts), computed
@@ -263,8 +316,30 @@ class CsvSink(Node):
             c = {"frames": int(len(f)), "ok": int((f[:, i] == Flag.OK).sum())}
             for code, word in Flag.NAMES.items():
                 if code != Flag.OK and (f[:, i] == code).any():
-                    c[word.replace("_", " ")] = int((f[:, i] == code).sum())
+                    c[word] = int((f[:, i] == code).sum())     # flags.csv's words
             out[label] = c
+        return out
+
+    def joint_behaviour(self) -> dict:
+        """summary.json's missing_by_joint: per joint of the full body, its frames by what the BVH does
+        there (JOINT_WORDS, summing to the frames): solved from its points (stretched straight where
+        they are beyond its reach), filled by the spline (not solved or outside the limits, bridged),
+        held (the nearest solved pose), at rest (never solved in the take)."""
+        from motion.body.full import HUMANOID_JOINTS
+
+        t, _, _, valid, _, _ = self.final_body()
+        cb = self.bufs.get("checked_body")
+        if cb is not None and len(cb) == len(t):
+            solved, f = cb.get("valid").reshape(len(t), -1), cb.get("flags").reshape(len(t), -1)
+        else:                                   # no checked_body: the final pose is all it says
+            solved, f = valid, np.where(valid, Flag.OK, Flag.MISSING)
+        solved = solved.astype(bool)
+        out = {}
+        for j, name in enumerate(HUMANOID_JOINTS):
+            s, v = solved[:, j], valid[:, j]
+            classes = (s & (f[:, j] != Flag.UNREACHABLE), s & (f[:, j] == Flag.UNREACHABLE), ~s & v,
+                       ~v & s.any(), ~v & ~s.any())
+            out[name] = {"frames": int(len(t)), **{w: int(c.sum()) for w, c in zip(JOINT_WORDS, classes) if c.any()}}
         return out
 
     def summary(self) -> dict:
@@ -309,8 +384,7 @@ class CsvSink(Node):
         if full is not None:
             out["body"] = "full"
             out["full_body"] = full[5].to_dict()
-            out["missing_by_joint"] = self.flag_counts("checked_body" if "checked_body" in self.bufs else "body",
-                                                       HUMANOID_JOINTS, len(HUMANOID_JOINTS))
+            out["missing_by_joint"] = self.joint_behaviour()
             names = getattr(self, "body_point_names", None)
             if names is not None:
                 out["missing_by_keypoint"] = {k: v for k, v in self.flag_counts("keypoint_flags", names,
@@ -346,12 +420,10 @@ class CsvSink(Node):
         else:
             (out / "joints.csv").write_text(format_joints_csv(t, values))
             (out / "effectors.csv").write_text(format_positions_csv(t, effectors))
-        flags = self.flags_buffer()
-        if flags is not None:
+        words = self.effector_words()
+        if words is not None:
             lines = ["time," + ",".join(EFFECTORS)]
-            if len(flags):
-                words = FLAG_WORDS[flags.get("flags")]
-                lines += [repr(float(t)) + "," + ",".join(row) for t, row in zip(flags.get("stamps"), words)]
+            lines += [repr(float(t)) + "," + ",".join(row) for t, row in zip(*words)]
             (out / "flags.csv").write_text("\n".join(lines) + "\n")
             written.append("flags.csv")
         (out / "contacts.csv").write_text(self.contacts_text())

@@ -17,7 +17,7 @@ each whole-body point's (`keypoint_flags`: length_check's keypoints) kept, missi
 With `pose` (or `detections`) and `flags` wired, the summary and the report count per effector the
 frames kept and why the others are missing: not detected in the left or right camera (no person,
 low confidence, outside the image, another person), seen in both but not triangulated (off the
-epipolar line, reprojection error), no partner frame, or rejected (outlier, length, joint limit).
+epipolar line, reprojection error), no partner frame, or rejected (outlier, length, joint_limit), or held (flags.csv's words).
 """
 from __future__ import annotations
 
@@ -162,21 +162,23 @@ class Renderer(CsvSink):
         return summary
 
     def missing_by_effector(self) -> dict:
-        """{effector: {"frames", "ok", reason: frames}} over the frames of `flags` (or of `raw` when
-        `flags` sent nothing): a MISSING flag takes its reason from the detections of the nearest
-        pair (pose status, or the marker found flags); the other flags are the stages' rejections."""
+        """{effector: {"frames", "ok", word: frames}} over the frames of `flags` (or of `raw` when
+        `flags` sent nothing), in flags.csv's words (csv_sink.effector_words), a "missing" split by
+        its reason from the detections of the nearest pair (pose status, or the marker found flags)."""
         from motion.body.model import EFFECTORS
-        from msgs import Flag
 
-        flags = self.flags_buffer()
-        if flags is None or not len(flags):
+        words = self.effector_words()
+        if words is None or not len(words[0]):
             # A later stage sent nothing (it failed, or had nothing to work on): what triangulate
             # measured still says why each frame is missing.
-            flags = self.bufs.get("raw")
-            if flags is None or not len(flags):
+            raw = self.bufs.get("raw")
+            if raw is None or not len(raw):
                 return {}
-        t, f = flags.get("stamps"), flags.get("flags").reshape(-1, 5)
-        why = np.full(f.shape, "missing", dtype=object)
+            from .csv_sink import FLAG_WORDS
+
+            words = raw.get("stamps"), FLAG_WORDS[raw.get("flags").reshape(-1, 5)].astype(object)
+        t, w = words
+        why = np.full(w.shape, "missing", dtype=object)
         pose, det = self.bufs.get("pose"), self.bufs.get("detections")
         if pose is not None and len(pose):
             from motion.capture.pose import PAIR_STATUS
@@ -188,26 +190,13 @@ class Renderer(CsvSink):
             fl = np.array(_at(det.get("stamps"), det.get("fl").reshape(-1, 5), t))
             fr = np.array(_at(det.get("stamps"), det.get("fr").reshape(-1, 5), t))
             why = np.where(~fl, "left: not found", np.where(~fr, "right: not found", "not triangulated")).astype(object)
+        w = np.where(w == "missing", why, w)
         out = {}
-        chk = self.bufs.get("checked")
-        limb_rejected = None
-        if chk is not None and len(chk):
-            jf = chk.get("flags").reshape(-1, 15)[:, 3:].reshape(-1, 4, 3)
-            limb_rejected = np.array(_at(chk.get("stamps"), (jf == Flag.JOINT_LIMIT).any(axis=2), t))
         for i, e in enumerate(EFFECTORS):
-            c = {"frames": int(len(t)), "ok": int((f[:, i] == Flag.OK).sum())}
-            miss = f[:, i] == Flag.MISSING
-            for r in dict.fromkeys(why[miss, i]):
-                c[str(r)] = int((why[miss, i] == r).sum())
-            for code, name in Flag.NAMES.items():
-                if code not in (Flag.OK, Flag.MISSING) and (f[:, i] == code).any():
-                    c[name] = int((f[:, i] == code).sum())
-            if limb_rejected is not None and i > 0:
-                ok = f[:, i] == Flag.OK
-                n = int((limb_rejected[:, i - 1] & ok).sum())
-                if n:
-                    c["ok"] -= n
-                    c["joint limit"] = n
+            c = {"frames": int(len(t)), "ok": int((w[:, i] == "ok").sum())}
+            for r in dict.fromkeys(w[:, i]):
+                if r != "ok":
+                    c[str(r)] = int((w[:, i] == r).sum())
             out[e] = c
         return out
 

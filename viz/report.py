@@ -34,8 +34,10 @@ from typing import Any, Mapping
 KNOWN_FIELDS = ("title", "frames_in", "frames_out", "scale", "stages", "missing_by_effector", "accuracy",
                 "missing_by_joint", "missing_by_keypoint", "faults")
 # The full body's per-joint and per-point tables (csv_sink's summary), as the effectors' one.
-_PER_NAME_TABLES = (("missing_by_joint", "Frames per joint of the full body: solved, held (a point driving it "
-                                         "missing) and rejected (joint limit)"),
+_PER_NAME_TABLES = (("missing_by_joint", "Frames per joint of the full body, by what the BVH does there: solved "
+                                         "from its points, filled by the spline (a point missing or an angle "
+                                         "outside the joint limits, bridged), held (the nearest solved pose), "
+                                         "at rest (never solved)"),
                     ("missing_by_keypoint", "Frames per whole-body point: kept, missing and rejected (outlier, length)"))
 ACCURACY_FIELDS = {"effector_rmse_mm": ("End-effector RMSE", "mm", 1), "joint_rmse_deg": ("Joint RMSE", "deg", 2)}
 
@@ -283,7 +285,8 @@ def write_report(path, summary: Mapping, images: list[str] = (), embed_images: b
                  '<p class="note">"left: …" / "right: …": not detected in that camera (no person, low confidence, '
                  'outside the image, another person); "off epipolar line" / "reprojection error": seen in both '
                  'but not triangulated; "no partner frame": one camera\'s frame only; outlier, length, '
-                 'joint limit: rejected by those stages.</p>']
+                 'joint_limit: rejected by those stages (flags.csv\'s words); held: kept, but a joint above it '
+                 'was not solved (the BVH holds a pose there, effectors.csv is empty).</p>']
     for title, (names, rows) in s["per_name"]:
         reasons = [r for r, _ in rows]
         body += [f"<h2>{html.escape(title)}</h2>",
