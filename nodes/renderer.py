@@ -243,6 +243,42 @@ class Renderer(CsvSink):
             acc["knee_frames_straight_where_bent"] = int((bent & (knee < 5.0)).sum())
         return acc
 
+    def report_take(self):
+        """The take for report.html's 3D view (viz.take_view.take_data): the skeleton the BVH shows
+        (the full body's FK, or the seed's skeleton from the filled angles), contacts.csv's feet and
+        per output frame flags.csv's words of the five and the whole-body points' words; None
+        without frames."""
+        from motion.body.model import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, skeleton_points
+        from viz.take_view import take_data
+
+        full, final = self.final_body(), self.final_motion()
+        if full is not None:
+            from motion.body.full import HUMANOID_JOINTS, HUMANOID_PARENTS
+
+            t, pos, names, parents = full[0], full[4], HUMANOID_JOINTS, HUMANOID_PARENTS
+        elif final is not None:
+            t = final[0]
+            pts = skeleton_points(_filled(t, final[1]), self.character)
+            names = ("Head", *LIMB_BASES, *LIMB_MIDDLES, *EFFECTORS[1:])
+            parents = (-1, 0, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8)
+            pos = np.stack([pts[n] for n in names], axis=1)
+        else:
+            return None
+        _, c, _ = self.contacts()
+        contacts = None if c is None else np.where(c.known, c.planted.astype(float), np.nan)
+        words = {}
+        ew = self.effector_words()
+        if ew is not None and len(ew[0]):
+            k = _nearest(ew[0], t)
+            words.update({e: ew[1][k, i] for i, e in enumerate(EFFECTORS)})
+        kb, kn = self.bufs.get("keypoint_flags"), getattr(self, "body_point_names", None)
+        if kb is not None and len(kb) and kn is not None:
+            from .csv_sink import FLAG_WORDS
+
+            f = kb.get("flags").reshape(len(kb), -1)[_nearest(kb.get("stamps"), t)]
+            words.update({p: FLAG_WORDS[f[:, i]] for i, p in enumerate(kn) if p not in words})
+        return take_data(t, pos, names, parents, contacts, words)
+
     def drawn_pair(self, stamp: float) -> tuple:
         """The kept images of the pair at `stamp` with their detections (pose keypoints or markers) drawn."""
         from viz.video import draw_detections, draw_keypoints
@@ -347,7 +383,7 @@ class Renderer(CsvSink):
                 write_skeleton_video(out / "video.mp4", t, final[1], self.character, camera_frames=cams,
                                      view=self.p["view"], codec=self.p["codec"])
             written.append(str(out / "video.mp4"))
-        write_report(out / "report.html", summary, images)
+        write_report(out / "report.html", summary, images, take=self.report_take())
         written += [str(out / i) for i in images] + [str(out / "report.html")]
         for line in format_summary_text(summary).splitlines():
             self.log.info("%s", line)

@@ -19,8 +19,9 @@ The summary is a plain dict (every field optional; unknown fields are listed und
       },
     }
 
-The page has inline CSS and no scripts; the PNGs are linked by their paths relative to the page
-(or embedded as data URIs with ``embed_images=True``, for a single file to mail around).
+The page has inline CSS; the PNGs are linked by their paths relative to the page (or embedded as
+data URIs with ``embed_images=True``, for a single file to mail around). Given the take (``take``:
+viz.take_view), the page opens with it in 3D, played by the page's own script (nothing fetched).
 """
 from __future__ import annotations
 
@@ -254,8 +255,10 @@ def _image_src(page_dir: Path, rel: str, embed: bool) -> str:
     return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
 
 
-def write_report(path, summary: Mapping, images: list[str] = (), embed_images: bool = False) -> Path:
-    """Write the HTML report to ``path``; ``images`` are PNG paths relative to the page's folder."""
+def write_report(path, summary: Mapping, images: list[str] = (), embed_images: bool = False,
+                 take: Mapping | None = None) -> Path:
+    """Write the HTML report to ``path``; ``images`` are PNG paths relative to the page's folder;
+    ``take`` (viz.take_view.take_data's dict): the take itself, played in 3D at the top of the page."""
     path = Path(path)
     if path.suffix.lower() not in (".html", ".htm"):
         raise ReportInputError(f"{path}: the report must be an .html file")
@@ -264,6 +267,10 @@ def write_report(path, summary: Mapping, images: list[str] = (), embed_images: b
     srcs = [(rel, _image_src(page_dir, rel, embed_images)) for rel in images]
 
     body = [f"<h1>{html.escape(s['title'])}</h1>"]
+    if take is not None:
+        from .take_view import take_section
+
+        body.append(take_section(take))
     overview = []
     if s["frames_in"] is not None:
         overview.append(("Frames in", s["frames_in"]))
