@@ -75,7 +75,8 @@ def test_a_person_leaving_and_coming_back(demo):
     _named(summary, run.log, "no person in either camera", str(run.left), str(run.right), frames=range(40, 60))
     flags = _flags(run)
     assert all(flags[i] == ["missing"] * 5 for i in range(40, 60))
-    assert sum(r[0] == "ok" for r in flags[:40] + flags[60:]) >= 70          # the head before and after
+    # the head before and after (held: seen, the trunk beside the gap not solved: effectors.csv empty)
+    assert sum(r[0] in ("ok", "held") for r in flags[:40] + flags[60:]) >= 70
 
 
 def test_a_detector_killed_mid_take_is_respawned_and_its_gap_named(demo):

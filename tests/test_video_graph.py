@@ -161,7 +161,8 @@ def test_live_pose_graph_on_the_demo_played_in_real_time(shared_data, tmp_path):
     assert 5 <= counts["frames"] <= 100
     assert sum(v for k, v in counts.items() if k != "frames") == counts["frames"]
     assert counts["ok"] >= 1
-    assert counts["ok"] + counts.get("no partner frame", 0) >= 0.9 * counts["frames"], counts
+    # held: seen, the animation held a joint above it there (the trunk not solved: flags.csv's word)
+    assert counts["ok"] + counts.get("held", 0) + counts.get("no partner frame", 0) >= 0.9 * counts["frames"], counts
     if "no partner frame" in counts:
         assert "keypoints of the" in log and "camera only (no partner frame" in log
 
