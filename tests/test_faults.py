@@ -6,6 +6,8 @@ complete one (0); a calibration for other cameras stops the run (exit 2) with no
 cam01 + cam02; skips without ../shared/data/pose2sim_demo."""
 from __future__ import annotations
 
+from collections import Counter
+
 import json
 import re
 
@@ -75,8 +77,10 @@ def test_a_person_leaving_and_coming_back(demo):
     _named(summary, run.log, "no person in either camera", str(run.left), str(run.right), frames=range(40, 60))
     flags = _flags(run)
     assert all(flags[i] == ["missing"] * 5 for i in range(40, 60))
-    # the head before and after (held: seen, the trunk beside the gap not solved: effectors.csv empty)
-    assert sum(r[0] in ("ok", "held") for r in flags[:40] + flags[60:]) >= 70
+    # the head seen before and after (flags.csv's words for a point seen: ok; held, the trunk beside the
+    # gap not solved; joint_limit, the neck outside its limits: 11 frames here)
+    head = Counter(r[0] for r in flags[:40] + flags[60:])
+    assert head["ok"] + head["held"] + head["joint_limit"] >= 70, head
 
 
 def test_a_detector_killed_mid_take_is_respawned_and_its_gap_named(demo):
