@@ -85,8 +85,8 @@ def body_pose_columns() -> tuple:
 # What a sink writes with frames (renderer: more), removed when this run animated no frame.
 STALE_OUTPUTS = ("joints.csv", "effectors.csv", "flags.csv", "contacts.csv", "markers.trc", "actor.yaml")
 # What the BVH does with a joint in a frame (summary.json's missing_by_joint, the report, its timeline).
-JOINT_WORDS = ("solved", "solved, stretched straight (its points beyond reach)", "filled by the spline",
-               "held (the nearest solved pose)", "at rest (never solved)")
+JOINT_WORDS = ("solved", "solved straight (points out of reach)", "filled by the spline",
+               "held (nearest solved pose)", "at rest (never solved)")
 FLAG_WORDS = np.array([Flag.NAMES.get(i, "ok") for i in range(256)], dtype=object)
 
 

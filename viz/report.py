@@ -208,8 +208,10 @@ def format_summary_text(summary: Mapping) -> str:
         width = max(len(n) for n in names)
         reasons = [r for r, _ in rows]
         lines.append(title + ":")
-        lines.append(f"  {'':<{width}}   " + " ".join(f"{r:>11}" for r in reasons))
-        lines += [f"  {n:<{width}} : " + " ".join(f"{counts[i]:>11}" for _, counts in rows) for i, n in enumerate(names)]
+        cols = [max(11, len(r)) for r in reasons]          # a long word widens its column
+        lines.append(f"  {'':<{width}}   " + " ".join(f"{r:>{w}}" for r, w in zip(reasons, cols)))
+        lines += [f"  {n:<{width}} : " + " ".join(f"{counts[i]:>{w}}" for (_, counts), w in zip(rows, cols))
+                  for i, n in enumerate(names)]
     for sec in s["accuracy"]:
         unit = f" ({sec['unit']})" if sec["unit"] else ""
         if len(sec["items"]) == 1 and sec["items"][0][0] == "all":
