@@ -121,3 +121,21 @@ def test_every_output_of_the_walk_agrees_frame_by_frame(walk_run):
     # ok, in every file). Measured: ok 98 of 120, joint_limit 22 (the neck's twist from the ears).
     head = Counter(got["words"][:, 0])
     assert head["ok"] + head["joint_limit"] == len(got["t"]) and head["ok"] >= 0.75 * len(got["t"]), head
+
+
+def test_every_output_of_the_demo_agrees_and_keeps_its_head(shared_data, tmp_path):
+    """The issue's take: the demo's cam01 + cam02. Its head is seen in both views in every frame; its
+    turn (ears and nose) is not in 40-74, which once emptied effectors.csv's Head there."""
+    pytest.importorskip("motion.capture.pose", reason="motion.capture.pose (mediapipe) is not importable")
+    from tests.demo_data import demo_cameras, demo_video
+
+    calib = tmp_path / "calib.yaml"
+    demo_cameras(shared_data).save(calib)
+    out = tmp_path / "out"
+    res, log = run_video_graph(demo_video(shared_data, "cam01"), demo_video(shared_data, "cam02"), calib, out,
+                               "--set", "triangulate.cameras=[cam01, cam02]")
+    assert res.returncode == 0, log[-4000:]
+    got = check_outputs_agree(out)
+    assert (got["words"][:, 0] == "ok").all(), Counter(got["words"][:, 0])    # so in effectors.csv too
+    head = json.loads((out / "summary.json").read_text())["missing_by_joint"]["Head"]
+    assert head["solved"] + head.get("held (nearest solved pose)", 0) == 100, head     # the BVH holds its turn
