@@ -370,3 +370,12 @@ class LiveMeter:
                 "latency_ms_p95": round(float(np.percentile(lat, 95)), 1) if len(lat) else None,
                 "dropped": self._dropped(), "poses": self.poses, "steady_poses": int(len(lat)),
                 "first_pose_s": round(self.first_wall - first_frame, 3)}
+
+
+def nearest_index(times_src, times_dst) -> np.ndarray:
+    """For each of `times_dst`, the index of the nearest of the sorted `times_src` (the sinks match
+    frames of different inputs by stamp)."""
+    times_src, times_dst = np.asarray(times_src), np.asarray(times_dst)
+    idx = np.clip(np.searchsorted(times_src, times_dst), 0, len(times_src) - 1)
+    prev = np.clip(idx - 1, 0, len(times_src) - 1)
+    return np.where(np.abs(times_src[prev] - times_dst) < np.abs(times_src[idx] - times_dst), prev, idx)

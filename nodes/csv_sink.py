@@ -72,7 +72,8 @@ from bus.params import Param
 from msgs import EffectorFrame, Flag, JointFrame
 from msgs.types import BodyPoseFrame, KeypointFrame
 
-from .common import FULL_BODY_KEY, CharacterSource, ClipBuffer, LiveMeter, character_param, full_body_of, wired_inputs
+from .common import (FULL_BODY_KEY, CharacterSource, ClipBuffer, LiveMeter, character_param, full_body_of,
+                     nearest_index, wired_inputs)
 
 def body_pose_columns() -> tuple:
     """joints.csv's columns for the full body: the BVH's channels (Hips position, then Z X Y rotations)."""
@@ -233,8 +234,7 @@ class CsvSink(Node):
         if eff is None or not len(eff[0]):
             return t, words
         te, pos = eff
-        k = np.clip(np.searchsorted(te, t), 0, len(te) - 1)
-        k = np.where((k > 0) & (np.abs(te[k - 1] - t) < np.abs(te[k] - t)), k - 1, k)
+        k = nearest_index(te, t)
         same = np.abs(te[k] - t) < 1e-6                      # an output frame at this input frame
         lost = same[:, None] & ~np.isfinite(pos[k]).all(axis=2) & np.isin(f, (Flag.OK, Flag.CLAMPED))
         limit = np.zeros_like(lost)
@@ -243,7 +243,7 @@ class CsvSink(Node):
             from motion.body.full import HUMANOID_JOINTS, HUMANOID_PARENTS
 
             jl = cb.get("flags").reshape(len(cb), -1) == Flag.JOINT_LIMIT
-            kc = np.clip(np.searchsorted(cb.get("stamps"), te[k]), 0, len(cb) - 1)
+            kc = nearest_index(cb.get("stamps"), te[k])
             trunk = {HUMANOID_JOINTS.index(n) for n in ("Hips", "Spine", "Chest")}
             for i, e in enumerate(EFFECTORS):     # its own limb's joints (the neck's): the trunk's are the trunk's
                 j = HUMANOID_PARENTS[HUMANOID_JOINTS.index(e)]
@@ -252,7 +252,7 @@ class CsvSink(Node):
                     j = HUMANOID_PARENTS[j]
         elif full is None and chk is not None and len(chk):   # the seed's body: a hand's or foot's limb
             jl = (chk.get("flags").reshape(-1, 15)[:, 3:].reshape(-1, 4, 3) == Flag.JOINT_LIMIT).any(axis=2)
-            kc = np.clip(np.searchsorted(chk.get("stamps"), te[k]), 0, len(chk) - 1)
+            kc = nearest_index(chk.get("stamps"), te[k])
             limit[:, 1:] = jl[kc]
         kept = np.isin(f, (Flag.OK, Flag.CLAMPED))
         words[kept & same[:, None] & limit] = Flag.NAMES[Flag.JOINT_LIMIT]   # a value there is the spline's

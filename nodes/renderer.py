@@ -31,20 +31,13 @@ from bus.params import Param
 from motion.curves.tracks import effector_accuracy, values_at
 from msgs import EffectorFrame, JointFrame, PoseDetections, StereoDetections, StereoFrame
 
-from .common import ClipBuffer
+from .common import ClipBuffer, nearest_index
 from .csv_sink import CsvSink
-
-
-def _nearest(times_src, times_dst) -> np.ndarray:
-    """For each of `times_dst`, the index of the nearest of the sorted `times_src`."""
-    idx = np.clip(np.searchsorted(times_src, times_dst), 0, len(times_src) - 1)
-    prev = np.clip(idx - 1, 0, len(times_src) - 1)
-    return np.where(np.abs(times_src[prev] - times_dst) < np.abs(times_src[idx] - times_dst), prev, idx)
 
 
 def _at(times_src, values, times_dst):
     """Nearest-in-time rows of `values` for each of `times_dst` (camera frames for video frames)."""
-    return [values[i] for i in _nearest(times_src, times_dst)]
+    return [values[i] for i in nearest_index(times_src, times_dst)]
 
 
 def _filled(t, values):
@@ -269,13 +262,13 @@ class Renderer(CsvSink):
         words = {}
         ew = self.effector_words()
         if ew is not None and len(ew[0]):
-            k = _nearest(ew[0], t)
+            k = nearest_index(ew[0], t)
             words.update({e: ew[1][k, i] for i, e in enumerate(EFFECTORS)})
         kb, kn = self.bufs.get("keypoint_flags"), getattr(self, "body_point_names", None)
         if kb is not None and len(kb) and kn is not None:
             from .csv_sink import FLAG_WORDS
 
-            f = kb.get("flags").reshape(len(kb), -1)[_nearest(kb.get("stamps"), t)]
+            f = kb.get("flags").reshape(len(kb), -1)[nearest_index(kb.get("stamps"), t)]
             words.update({p: FLAG_WORDS[f[:, i]] for i, p in enumerate(kn) if p not in words})
         return take_data(t, pos, names, parents, contacts, words)
 
@@ -372,7 +365,7 @@ class Renderer(CsvSink):
             if self.pairs:
                 stamps = np.array(sorted(self.pairs))
                 # Decoded and drawn per video frame, lazily: the kept JPEGs stay the only copy.
-                cams = _LazyPairs(self, stamps, list(_nearest(stamps, t)))
+                cams = _LazyPairs(self, stamps, list(nearest_index(stamps, t)))
             if full is not None:
                 from motion.body.full import HUMANOID_JOINTS, HUMANOID_PARENTS
                 from viz.video import write_body_video
