@@ -252,8 +252,10 @@ class Renderer(CsvSink):
         elif final is not None:
             t = final[0]
             pts = skeleton_points(_filled(t, final[1]), self.character)
-            names = ("Head", *LIMB_BASES, *LIMB_MIDDLES, *EFFECTORS[1:])
-            parents = (-1, 0, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8)
+            pts["Pelvis"] = 0.5 * (pts["LeftHip"] + pts["RightHip"])       # as the video draws the seed's body
+            pts["Neck"] = 0.5 * (pts["LeftShoulder"] + pts["RightShoulder"])
+            names = ("Pelvis", "Neck", "Head", *LIMB_BASES, *LIMB_MIDDLES, *EFFECTORS[1:])
+            parents = (-1, 0, 1, 1, 1, 0, 0, 3, 4, 5, 6, 7, 8, 9, 10)
             pos = np.stack([pts[n] for n in names], axis=1)
         else:
             return None
