@@ -53,19 +53,13 @@ def _filled(t, values):
     return flat.reshape(np.shape(values))
 
 
-# Short labels drawn beside a keypoint a view did not give, by its reason (motion.capture.pose.PAIR_STATUS
-# names a view's reason "left: <reason>" or "right: <reason>").
-_VIEW_WHY = {"no person": "no person", "low confidence": "low conf", "outside image": "outside",
-             "other person": "other person", "ambiguous": "ambiguous"}
-
-
 def _view_why(status, side: str) -> list[str]:
-    """The short label of each effector that `side`'s view did not give (PAIR_STATUS codes), else ''."""
+    """The reason drawn beside each effector that `side`'s view did not give (PAIR_STATUS codes), else '':
+    summary.json's words without the side (motion.capture.pose.PAIR_STATUS: "left: <reason>")."""
     from motion.capture.pose import PAIR_STATUS
 
     prefix = f"{side}: "
-    return [_VIEW_WHY.get(PAIR_STATUS[int(c)][len(prefix):], "") if PAIR_STATUS[int(c)].startswith(prefix) else ""
-            for c in status]
+    return [PAIR_STATUS[int(c)][len(prefix):] if PAIR_STATUS[int(c)].startswith(prefix) else "" for c in status]
 
 
 class _LazyPairs:

@@ -18,9 +18,10 @@ import pytest
 
 from tests.test_output_agreement import walk_run  # noqa: F401  (the fixture: one run of the walk)
 from viz.take_view import TakeDataError, take_data
+from viz.video import SIDE_COLOURS
 
 BACKGROUND = (40, 34, 30)                                  # the view's #1e2228, BGR
-BONES = {"left": (255, 140, 60), "right": (60, 90, 255)}   # #3c8cff, #ff5a3c, BGR
+BONES = {s: SIDE_COLOURS[s] for s in ("left", "right")}   # the video's colours, BGR as cv2 reads the PNG
 
 
 def test_take_data_packs_the_take_and_names_what_is_wrong():

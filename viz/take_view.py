@@ -61,7 +61,10 @@ def take_data(times, positions, joint_names, parents, contacts=None, point_words
         rows.append({"name": str(name), "codes": [words.index(x) for x in w]})
     dt = np.diff(t)
     fps = float(1.0 / np.median(dt)) if n > 1 and np.median(dt) > 0 else 30.0
-    return {"fps": fps, "t": [round(float(x), 4) for x in t], "names": [str(j) for j in joint_names],
+    from .video import SIDE_COLOURS                 # the video's colours for the sides
+
+    sides = {k: "#%02x%02x%02x" % (r, g, b) for k, (b, g, r) in SIDE_COLOURS.items()}
+    return {"fps": fps, "sides": sides, "t": [round(float(x), 4) for x in t], "names": [str(j) for j in joint_names],
             "parents": [int(p) for p in parents],
             "pos": [[None if np.isnan(v) else int(v) for v in row] for row in mm.reshape(n, -1)],
             "words": words, "colours": [WORD_COLOURS.get(w, "#000000") for w in words], "rows": rows}
@@ -77,7 +80,7 @@ _SCRIPT = r"""
   const vc = view.getContext('2d'), tc = tl.getContext('2d');
   slider.max = String(n - 1);
   let frame = 0, yaw = 0.6, pitch = 0.25, zoom = 1.0, playing = false, last = null, clock = 0;
-  const side = (name) => name.startsWith('Left') ? '#3c8cff' : (name.startsWith('Right') ? '#ff5a3c' : '#f0f0f0');
+  const side = (name) => take.sides[name.startsWith('Left') ? 'left' : (name.startsWith('Right') ? 'right' : 'centre')];
   const dotOf = {};                       // joint index -> timeline row (the point's word on its dot)
   take.rows.forEach((r, k) => { const j = take.names.indexOf(r.name); if (j >= 0) dotOf[j] = k; });
   function point(f, j) {
@@ -133,6 +136,8 @@ _SCRIPT = r"""
     });
     vc.fillStyle = '#e8e8e8'; vc.font = '14px sans-serif';
     vc.fillText('frame ' + frame + ' of ' + n + ', ' + take.t[frame].toFixed(3) + ' s', 10, 20);
+    vc.fillStyle = take.sides.left; vc.fillText('left', 10, view.height - 10);
+    vc.fillStyle = take.sides.right; vc.fillText('right', 44, view.height - 10);
   }
   const LEFT = 150, ROW = 14;
   function drawTimeline() {
