@@ -2,7 +2,7 @@
 
 In `dir`: joints.csv (final joint angles, JOINT_COLUMNS), effectors.csv (the character's
 end-effectors by FK of those angles, same times, POSITION_COLUMNS), flags.csv (one row per input
-frame: time, then ok / missing / outlier / length / clamped per effector), actor.yaml (the actor's
+frame: time, then ok / missing / outlier / length / clamped / joint_limit / held per effector), actor.yaml (the actor's
 body, when the scaler estimated or was given one), contacts.csv (one row per output frame, effectors.csv's
 times: time, LeftFoot, RightFoot, 1 where that foot is planted, 0 where it is not, empty where the foot
 is not known; found from effectors.csv's ankles by motion.body.contacts.foot_contacts), markers.trc

@@ -4,7 +4,8 @@ Takes the final JointFrames (and, when wired, the per-frame flags, the joint val
 limit filter, the raw and fitted end-effectors, the stereo pairs with their detections — marker
 centres (`detections`) or body keypoints (`pose`, triangulate's PoseDetections) — and a ground
 truth) and writes to `out_dir`: motion.bvh, joints.csv, effectors.csv, flags.csv, summary.json (as
-csv_sink), video.mp4, effectors.png, joints.png and report.html. Everything is buffered and written
+csv_sink), video.mp4, effectors.png, joints.png and report.html (with the take in 3D: report_take,
+viz.take_view). Everything is buffered and written
 at end of stream; camera images are kept `image_height` px high and JPEG-compressed (a few tens of
 KB a view), so a long take of a high-resolution capture does not fill the memory.
 
