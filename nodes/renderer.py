@@ -4,7 +4,8 @@ Takes the final JointFrames (and, when wired, the per-frame flags, the joint val
 limit filter, the raw and fitted end-effectors, the stereo pairs with their detections — marker
 centres (`detections`) or body keypoints (`pose`, triangulate's PoseDetections) — and a ground
 truth) and writes to `out_dir`: motion.bvh, joints.csv, effectors.csv, flags.csv, summary.json (as
-csv_sink), video.mp4, effectors.png, joints.png and report.html. Everything is buffered and written
+csv_sink), video.mp4, effectors.png, joints.png and report.html (with the take in 3D: report_take,
+viz.take_view). Everything is buffered and written
 at end of stream; camera images are kept `image_height` px high and JPEG-compressed (a few tens of
 KB a view), so a long take of a high-resolution capture does not fill the memory.
 
@@ -17,7 +18,7 @@ each whole-body point's (`keypoint_flags`: length_check's keypoints) kept, missi
 With `pose` (or `detections`) and `flags` wired, the summary and the report count per effector the
 frames kept and why the others are missing: not detected in the left or right camera (no person,
 low confidence, outside the image, another person), seen in both but not triangulated (off the
-epipolar line, reprojection error), no partner frame, or rejected (outlier, length, joint limit).
+epipolar line, reprojection error), no partner frame, or rejected (outlier, length, joint_limit), or held (flags.csv's words).
 """
 from __future__ import annotations
 
@@ -31,20 +32,13 @@ from bus.params import Param
 from motion.curves.tracks import effector_accuracy, values_at
 from msgs import EffectorFrame, JointFrame, PoseDetections, StereoDetections, StereoFrame
 
-from .common import ClipBuffer
+from .common import ClipBuffer, nearest_index
 from .csv_sink import CsvSink
-
-
-def _nearest(times_src, times_dst) -> np.ndarray:
-    """For each of `times_dst`, the index of the nearest of the sorted `times_src`."""
-    idx = np.clip(np.searchsorted(times_src, times_dst), 0, len(times_src) - 1)
-    prev = np.clip(idx - 1, 0, len(times_src) - 1)
-    return np.where(np.abs(times_src[prev] - times_dst) < np.abs(times_src[idx] - times_dst), prev, idx)
 
 
 def _at(times_src, values, times_dst):
     """Nearest-in-time rows of `values` for each of `times_dst` (camera frames for video frames)."""
-    return [values[i] for i in _nearest(times_src, times_dst)]
+    return [values[i] for i in nearest_index(times_src, times_dst)]
 
 
 def _filled(t, values):
@@ -60,19 +54,13 @@ def _filled(t, values):
     return flat.reshape(np.shape(values))
 
 
-# Short labels drawn beside a keypoint a view did not give, by its reason (motion.capture.pose.PAIR_STATUS
-# names a view's reason "left: <reason>" or "right: <reason>").
-_VIEW_WHY = {"no person": "no person", "low confidence": "low conf", "outside image": "outside",
-             "other person": "other person", "ambiguous": "ambiguous"}
-
-
 def _view_why(status, side: str) -> list[str]:
-    """The short label of each effector that `side`'s view did not give (PAIR_STATUS codes), else ''."""
+    """The reason drawn beside each effector that `side`'s view did not give (PAIR_STATUS codes), else '':
+    summary.json's words without the side (motion.capture.pose.PAIR_STATUS: "left: <reason>")."""
     from motion.capture.pose import PAIR_STATUS
 
     prefix = f"{side}: "
-    return [_VIEW_WHY.get(PAIR_STATUS[int(c)][len(prefix):], "") if PAIR_STATUS[int(c)].startswith(prefix) else ""
-            for c in status]
+    return [PAIR_STATUS[int(c)][len(prefix):] if PAIR_STATUS[int(c)].startswith(prefix) else "" for c in status]
 
 
 class _LazyPairs:
@@ -162,21 +150,23 @@ class Renderer(CsvSink):
         return summary
 
     def missing_by_effector(self) -> dict:
-        """{effector: {"frames", "ok", reason: frames}} over the frames of `flags` (or of `raw` when
-        `flags` sent nothing): a MISSING flag takes its reason from the detections of the nearest
-        pair (pose status, or the marker found flags); the other flags are the stages' rejections."""
+        """{effector: {"frames", "ok", word: frames}} over the frames of `flags` (or of `raw` when
+        `flags` sent nothing), in flags.csv's words (csv_sink.effector_words), a "missing" split by
+        its reason from the detections of the nearest pair (pose status, or the marker found flags)."""
         from motion.body.model import EFFECTORS
-        from msgs import Flag
 
-        flags = self.flags_buffer()
-        if flags is None or not len(flags):
+        words = self.effector_words()
+        if words is None or not len(words[0]):
             # A later stage sent nothing (it failed, or had nothing to work on): what triangulate
             # measured still says why each frame is missing.
-            flags = self.bufs.get("raw")
-            if flags is None or not len(flags):
+            raw = self.bufs.get("raw")
+            if raw is None or not len(raw):
                 return {}
-        t, f = flags.get("stamps"), flags.get("flags").reshape(-1, 5)
-        why = np.full(f.shape, "missing", dtype=object)
+            from .csv_sink import FLAG_WORDS
+
+            words = raw.get("stamps"), FLAG_WORDS[raw.get("flags").reshape(-1, 5)].astype(object)
+        t, w = words
+        why = np.full(w.shape, "missing", dtype=object)
         pose, det = self.bufs.get("pose"), self.bufs.get("detections")
         if pose is not None and len(pose):
             from motion.capture.pose import PAIR_STATUS
@@ -188,26 +178,13 @@ class Renderer(CsvSink):
             fl = np.array(_at(det.get("stamps"), det.get("fl").reshape(-1, 5), t))
             fr = np.array(_at(det.get("stamps"), det.get("fr").reshape(-1, 5), t))
             why = np.where(~fl, "left: not found", np.where(~fr, "right: not found", "not triangulated")).astype(object)
+        w = np.where(w == "missing", why, w)
         out = {}
-        chk = self.bufs.get("checked")
-        limb_rejected = None
-        if chk is not None and len(chk):
-            jf = chk.get("flags").reshape(-1, 15)[:, 3:].reshape(-1, 4, 3)
-            limb_rejected = np.array(_at(chk.get("stamps"), (jf == Flag.JOINT_LIMIT).any(axis=2), t))
         for i, e in enumerate(EFFECTORS):
-            c = {"frames": int(len(t)), "ok": int((f[:, i] == Flag.OK).sum())}
-            miss = f[:, i] == Flag.MISSING
-            for r in dict.fromkeys(why[miss, i]):
-                c[str(r)] = int((why[miss, i] == r).sum())
-            for code, name in Flag.NAMES.items():
-                if code not in (Flag.OK, Flag.MISSING) and (f[:, i] == code).any():
-                    c[name] = int((f[:, i] == code).sum())
-            if limb_rejected is not None and i > 0:
-                ok = f[:, i] == Flag.OK
-                n = int((limb_rejected[:, i - 1] & ok).sum())
-                if n:
-                    c["ok"] -= n
-                    c["joint limit"] = n
+            c = {"frames": int(len(t)), "ok": int((w[:, i] == "ok").sum())}
+            for r in dict.fromkeys(w[:, i]):
+                if r != "ok":
+                    c[str(r)] = int((w[:, i] == r).sum())
             out[e] = c
         return out
 
@@ -253,6 +230,44 @@ class Renderer(CsvSink):
             bent = np.abs(true[:, [11, 14]]) >= 15.0
             acc["knee_frames_straight_where_bent"] = int((bent & (knee < 5.0)).sum())
         return acc
+
+    def report_take(self):
+        """The take for report.html's 3D view (viz.take_view.take_data): the skeleton the BVH shows
+        (the full body's FK, or the seed's skeleton from the filled angles), contacts.csv's feet and
+        per output frame flags.csv's words of the five and the whole-body points' words; None
+        without frames."""
+        from motion.body.model import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, skeleton_points
+        from viz.take_view import take_data
+
+        full, final = self.final_body(), self.final_motion()
+        if full is not None:
+            from motion.body.full import HUMANOID_JOINTS, HUMANOID_PARENTS
+
+            t, pos, names, parents = full[0], full[4], HUMANOID_JOINTS, HUMANOID_PARENTS
+        elif final is not None:
+            t = final[0]
+            pts = skeleton_points(_filled(t, final[1]), self.character)
+            pts["Pelvis"] = 0.5 * (pts["LeftHip"] + pts["RightHip"])       # as the video draws the seed's body
+            pts["Neck"] = 0.5 * (pts["LeftShoulder"] + pts["RightShoulder"])
+            names = ("Pelvis", "Neck", "Head", *LIMB_BASES, *LIMB_MIDDLES, *EFFECTORS[1:])
+            parents = (-1, 0, 1, 1, 1, 0, 0, 3, 4, 5, 6, 7, 8, 9, 10)
+            pos = np.stack([pts[n] for n in names], axis=1)
+        else:
+            return None
+        _, c, _ = self.contacts()
+        contacts = None if c is None else np.where(c.known, c.planted.astype(float), np.nan)
+        words = {}
+        ew = self.effector_words()
+        if ew is not None and len(ew[0]):
+            k = nearest_index(ew[0], t)
+            words.update({e: ew[1][k, i] for i, e in enumerate(EFFECTORS)})
+        kb, kn = self.bufs.get("keypoint_flags"), getattr(self, "body_point_names", None)
+        if kb is not None and len(kb) and kn is not None:
+            from .csv_sink import FLAG_WORDS
+
+            f = kb.get("flags").reshape(len(kb), -1)[nearest_index(kb.get("stamps"), t)]
+            words.update({p: FLAG_WORDS[f[:, i]] for i, p in enumerate(kn) if p not in words})
+        return take_data(t, pos, names, parents, contacts, words)
 
     def drawn_pair(self, stamp: float) -> tuple:
         """The kept images of the pair at `stamp` with their detections (pose keypoints or markers) drawn."""
@@ -368,7 +383,7 @@ class Renderer(CsvSink):
             if self.pairs:
                 stamps = np.array(sorted(self.pairs))
                 # Decoded and drawn per video frame, lazily: the kept JPEGs stay the only copy.
-                cams = _LazyPairs(self, stamps, list(_nearest(stamps, t)))
+                cams = _LazyPairs(self, stamps, list(nearest_index(stamps, t)))
             if full is not None:
                 from motion.body.full import HUMANOID_JOINTS, HUMANOID_PARENTS
                 from viz.video import write_body_video
@@ -379,7 +394,7 @@ class Renderer(CsvSink):
                 write_skeleton_video(out / "video.mp4", t, final[1], self.character, camera_frames=cams,
                                      view=self.p["view"], codec=self.p["codec"])
             written.append(str(out / "video.mp4"))
-        write_report(out / "report.html", summary, images)
+        write_report(out / "report.html", summary, images, take=self.report_take())
         written += [str(out / i) for i in images] + [str(out / "report.html")]
         for line in format_summary_text(summary).splitlines():
             self.log.info("%s", line)

@@ -19,8 +19,9 @@ The summary is a plain dict (every field optional; unknown fields are listed und
       },
     }
 
-The page has inline CSS and no scripts; the PNGs are linked by their paths relative to the page
-(or embedded as data URIs with ``embed_images=True``, for a single file to mail around).
+The page has inline CSS; the PNGs are linked by their paths relative to the page (or embedded as
+data URIs with ``embed_images=True``, for a single file to mail around). Given the take (``take``:
+viz.take_view), the page opens with it in 3D, played by the page's own script (nothing fetched).
 """
 from __future__ import annotations
 
@@ -34,8 +35,10 @@ from typing import Any, Mapping
 KNOWN_FIELDS = ("title", "frames_in", "frames_out", "scale", "stages", "missing_by_effector", "accuracy",
                 "missing_by_joint", "missing_by_keypoint", "faults")
 # The full body's per-joint and per-point tables (csv_sink's summary), as the effectors' one.
-_PER_NAME_TABLES = (("missing_by_joint", "Frames per joint of the full body: solved, held (a point driving it "
-                                         "missing) and rejected (joint limit)"),
+_PER_NAME_TABLES = (("missing_by_joint", "Frames per joint of the full body, by what the BVH does there: solved "
+                                         "from its points, filled by the spline (a point missing or an angle "
+                                         "outside the joint limits, bridged), held (the nearest solved pose), "
+                                         "at rest (never solved)"),
                     ("missing_by_keypoint", "Frames per whole-body point: kept, missing and rejected (outlier, length)"))
 ACCURACY_FIELDS = {"effector_rmse_mm": ("End-effector RMSE", "mm", 1), "joint_rmse_deg": ("Joint RMSE", "deg", 2)}
 
@@ -205,8 +208,10 @@ def format_summary_text(summary: Mapping) -> str:
         width = max(len(n) for n in names)
         reasons = [r for r, _ in rows]
         lines.append(title + ":")
-        lines.append(f"  {'':<{width}}   " + " ".join(f"{r:>11}" for r in reasons))
-        lines += [f"  {n:<{width}} : " + " ".join(f"{counts[i]:>11}" for _, counts in rows) for i, n in enumerate(names)]
+        cols = [max(11, len(r)) for r in reasons]          # a long word widens its column
+        lines.append(f"  {'':<{width}}   " + " ".join(f"{r:>{w}}" for r, w in zip(reasons, cols)))
+        lines += [f"  {n:<{width}} : " + " ".join(f"{counts[i]:>{w}}" for (_, counts), w in zip(rows, cols))
+                  for i, n in enumerate(names)]
     for sec in s["accuracy"]:
         unit = f" ({sec['unit']})" if sec["unit"] else ""
         if len(sec["items"]) == 1 and sec["items"][0][0] == "all":
@@ -252,8 +257,10 @@ def _image_src(page_dir: Path, rel: str, embed: bool) -> str:
     return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
 
 
-def write_report(path, summary: Mapping, images: list[str] = (), embed_images: bool = False) -> Path:
-    """Write the HTML report to ``path``; ``images`` are PNG paths relative to the page's folder."""
+def write_report(path, summary: Mapping, images: list[str] = (), embed_images: bool = False,
+                 take: Mapping | None = None) -> Path:
+    """Write the HTML report to ``path``; ``images`` are PNG paths relative to the page's folder;
+    ``take`` (viz.take_view.take_data's dict): the take itself, played in 3D at the top of the page."""
     path = Path(path)
     if path.suffix.lower() not in (".html", ".htm"):
         raise ReportInputError(f"{path}: the report must be an .html file")
@@ -262,6 +269,10 @@ def write_report(path, summary: Mapping, images: list[str] = (), embed_images: b
     srcs = [(rel, _image_src(page_dir, rel, embed_images)) for rel in images]
 
     body = [f"<h1>{html.escape(s['title'])}</h1>"]
+    if take is not None:
+        from .take_view import take_section
+
+        body.append(take_section(take))
     overview = []
     if s["frames_in"] is not None:
         overview.append(("Frames in", s["frames_in"]))
@@ -283,7 +294,8 @@ def write_report(path, summary: Mapping, images: list[str] = (), embed_images: b
                  '<p class="note">"left: …" / "right: …": not detected in that camera (no person, low confidence, '
                  'outside the image, another person); "off epipolar line" / "reprojection error": seen in both '
                  'but not triangulated; "no partner frame": one camera\'s frame only; outlier, length, '
-                 'joint limit: rejected by those stages.</p>']
+                 'joint_limit: rejected by those stages (flags.csv\'s words); held: kept, but a joint above it '
+                 'was not solved (the BVH holds a pose there, effectors.csv is empty).</p>']
     for title, (names, rows) in s["per_name"]:
         reasons = [r for r, _ in rows]
         body += [f"<h2>{html.escape(title)}</h2>",
