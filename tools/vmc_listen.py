@@ -24,6 +24,25 @@ if str(ROOT) not in sys.path:
 from motion.formats import vmc  # noqa: E402
 
 
+# Datagrams a take played flat out sends faster than a receiver starved of the CPU reads them (a
+# loaded machine lost 46 of 327 bundles with the default 208 KiB): 8 MiB holds a few thousand bundles.
+RECEIVE_BUFFER_BYTES = 8 << 20
+
+
+def _room_for_bursts(sock) -> None:
+    """Enlarge a UDP socket's receive buffer (root may pass the system's cap: SO_RCVBUFFORCE)."""
+    import socket
+
+    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if option is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, option, RECEIVE_BUFFER_BYTES)
+            return
+        except OSError:
+            continue
+
+
 class VmcReceiver:
     """A VMC receiver on a python-osc ThreadingOSCUDPServer (port 0: an ephemeral one): one
     VmcFrame per bundle in `frames`, the error of each bundle that could not be read in `bad`,
@@ -45,6 +64,7 @@ class VmcReceiver:
         d = Dispatcher()
         d.set_default_handler(self._on_message)
         self.server = ThreadingOSCUDPServer((host, port), d)
+        _room_for_bursts(self.server.socket)
         self.port = self.server.server_address[1]
         self._thread = threading.Thread(target=self.server.serve_forever, daemon=True)
 
