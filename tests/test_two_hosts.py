@@ -79,7 +79,8 @@ def test_the_camera_hosts_publishers_await_the_other_launchs_subscribers(tmp_pat
     sup = Supervisor(load_graph(str(graph)), only=list(CAMERA_HOST), progress=False)
     shutil.rmtree(sup.run_dir)
     assert sup.children["pose_left"].spec["outputs"]["keypoints"]["expect"] == {"reliable": 1, "latest": 0}
-    assert sup.children["capture"].spec["outputs"]["preview"]["expect"] == {"reliable": 1, "latest": 0}
+    # the renderer and the live view (two_host_graph makes every input reliable)
+    assert sup.children["capture"].spec["outputs"]["preview"]["expect"] == {"reliable": 2, "latest": 0}
     ipc = load_graph(str(ROOT / "graphs" / "live_pose.yaml"))
     sup = Supervisor(ipc, only=list(CAMERA_HOST), progress=False)
     shutil.rmtree(sup.run_dir)
