@@ -65,21 +65,9 @@ def logged_keypoints(log: Path) -> dict:
 
 def truth(clip: Path) -> np.ndarray:
     """(T, 16, 3) the clip's truth.csv in POINTS order."""
-    import csv
+    from bench.truth import load_truth
 
-    with open(clip / "truth.csv") as f:
-        rows = list(csv.DictReader(f))
-    return np.array([[[float(r[f"{p}{a}"]) for a in "XYZ"] for p in POINTS] for r in rows])
-
-
-def body_frames(true: np.ndarray) -> np.ndarray:
-    """(T, 3, 3) the body's own frame per frame from the truth (rows: across the hips left to right,
-    horizontal; up +Y; forward), in which a detector's landmark sits at a constant offset from the joint."""
-    across = true[:, POINTS.index("RightHip")] - true[:, POINTS.index("LeftHip")]
-    across[:, 1] = 0.0
-    across /= np.linalg.norm(across, axis=-1, keepdims=True)
-    up = np.broadcast_to([0.0, 1.0, 0.0], across.shape)
-    return np.stack([across, up, np.cross(across, up)], axis=1)
+    return load_truth(clip, POINTS)
 
 
 def errors_mm(positions: dict, true: np.ndarray, offset: bool = True) -> np.ndarray:
@@ -89,7 +77,9 @@ def errors_mm(positions: dict, true: np.ndarray, offset: bool = True) -> np.ndar
     for i, x in positions.items():
         if i < len(true):
             est[i] = x
-    d = np.einsum("tij,tkj->tki", body_frames(true), est - true)          # in the body's frame
+    from bench.truth import body_frames
+
+    d = np.einsum("tji,tkj->tki", body_frames(true), est - true)          # in the body's frame
     if offset:
         d = d - np.nanmedian(d, axis=0)
     return 1000.0 * np.linalg.norm(d, axis=-1)

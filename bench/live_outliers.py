@@ -21,7 +21,6 @@ import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import argparse
 import datetime
 import sys
 from pathlib import Path
@@ -33,7 +32,7 @@ if sys.path[0] != str(ROOT):
     sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
-from bench.one_euro import DATA, POINTS, VIEWS  # noqa: E402
+from bench.one_euro import DATA, POINTS, VIEWS, renders_section_main  # noqa: E402
 
 GRAPH = ROOT / "graphs" / "live_pose.yaml"
 SETTINGS = ((4, 12), (4, 4), (4, 2), (3, 2), (2, 2), (2, 1), (1, 2), (1, 1))
@@ -117,14 +116,7 @@ def section() -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--write", action="store_true", help="write the section into bench/RESULTS.md")
-    args = ap.parse_args(argv)
-    if not (DATA / "render" / "walk").is_dir():
-        print(f"no renders at {DATA / 'render'}", file=sys.stderr)
-        return 2
-    results.print_and_write(SECTION, section(), args.write)
-    return 0
+    return renders_section_main(argv, __doc__, SECTION, section)
 
 
 if __name__ == "__main__":

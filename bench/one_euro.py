@@ -161,15 +161,21 @@ def section() -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def renders_section_main(argv, doc: str, section_name: str, section) -> int:
+    """The command line of a render benchmark that writes one section of bench/RESULTS.md (--write);
+    `section()` measures and formats it. Exit 2 when the renders are absent."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--write", action="store_true", help="write the section into bench/RESULTS.md")
     args = ap.parse_args(argv)
     if not (DATA / "render" / "walk").is_dir():
         print(f"no renders at {DATA / 'render'}", file=sys.stderr)
         return 2
-    results.print_and_write(SECTION, section(), args.write)
+    results.print_and_write(section_name, section(), args.write)
     return 0
+
+
+def main(argv=None) -> int:
+    return renders_section_main(argv, __doc__, SECTION, section)
 
 
 if __name__ == "__main__":

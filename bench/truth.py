@@ -59,6 +59,7 @@ if str(ROOT) not in sys.path:
 
 from bench import results  # noqa: E402
 from bench.accuracy import launch_graph  # noqa: E402
+from bench.renders import CAMERAS, CLIPS, FPS, RENDER  # noqa: E402
 from bench.whole_body import FULL_JOINT, POINTS, run_joints  # noqa: E402
 from motion.body.full import HUMANOID_JOINTS, JOINT_KEYPOINTS, FullBody, full_body_fk  # noqa: E402
 from motion.body.lengths import BONES, bone_lengths_of_body  # noqa: E402
@@ -68,13 +69,9 @@ from motion.capture.pose import limb_points  # noqa: E402
 from msgs import Flag  # noqa: E402
 
 SECTION = "Against the truth"
-RENDER = ROOT.parent / "shared" / "data" / "render"
-CLIPS = ("walk", "dance")
 TUNING_CLIP = "walk"
-CAMERAS = ("cam1", "cam2", "cam3", "cam4")
-FPS = 30.0
 GRAPHS = {"video": "video.yaml", "seed": "video_seed.yaml"}
-# The pairs the targets hold on: rays to the person this far apart (degrees); the others face each other.
+# The pairs the targets hold on: this far apart around the ring (degrees); the others face each other.
 APART_RANGE = (60.0, 150.0)
 # Stages, in the order a frame goes through them, and the topic each is read from.
 FULL_STAGES = (("triangulate", "triangulate/keypoints"), ("outliers", "outliers/keypoints"),
@@ -93,17 +90,18 @@ _I = {n: k for k, n in enumerate(POINTS)}
 
 
 # ---- the truth ----------------------------------------------------------------------------------
-def load_truth(clip_dir: Path) -> np.ndarray:
-    """(T, 13, 3) the truth's POINTS (truth.csv: Head = the ears' midpoint, hands = wrists, feet = ankles)."""
+def load_truth(clip_dir: Path, points=POINTS) -> np.ndarray:
+    """(T, P, 3) the truth's `points` (truth.csv: Head = the ears' midpoint, hands = wrists, feet = ankles)."""
     with open(clip_dir / "truth.csv") as f:
         header = f.readline().strip().split(",")
     data = np.loadtxt(clip_dir / "truth.csv", delimiter=",", skiprows=1, ndmin=2)
     col = {n: i for i, n in enumerate(header)}
-    return np.stack([data[:, [col[p + a] for a in "XYZ"]] for p in POINTS], axis=1)
+    return np.stack([data[:, [col[p + a] for a in "XYZ"]] for p in points], axis=1)
 
 
 def body_frames(truth: np.ndarray) -> np.ndarray:
-    """(T, 3, 3) the body's own frame per frame (columns: left, up, forward) from the truth's hips."""
+    """(T, 3, 3) the body's own frame per frame (columns: left, up, forward) from the truth's hips
+    (points in POINTS order, any more after them)."""
     x = truth[:, _I["LeftHip"]] - truth[:, _I["RightHip"]]
     x[:, 1] = 0.0
     x /= np.linalg.norm(x, axis=-1, keepdims=True)

@@ -111,8 +111,9 @@ def test_left_right_fix_keeps_the_detectors_labels_it_should(shared_data):
     """On MediaPipe's landmarks of the walk (where LIMB_SWAP_COST_M was chosen), the left/right fix
     of every pair against the truth's own swaps (which labelling of each view's limb lies nearer the
     projected truth): with the old 1 mm a swap, 115 limb-frames were decided wrong."""
+    from bench.renders import render_keypoints
     from motion.capture.multiview import load_camera_group
-    from motion.capture.pose import _MP_INDEX, KEYPOINT_NAMES, LIMB_SWAP_GROUPS, left_right_of_views, limb_points
+    from motion.capture.pose import KEYPOINT_NAMES, LIMB_SWAP_GROUPS, left_right_of_views, limb_points
 
     clip = shared_data / "render" / "walk"
     truth = T.load_truth(clip)
@@ -120,8 +121,7 @@ def test_left_right_fix_keeps_the_detectors_labels_it_should(shared_data):
     k = {n: i for i, n in enumerate(KEYPOINT_NAMES)}
     views = []
     for cam in T.CAMERAS:
-        lm = np.load(clip / "mediapipe" / f"{cam}.npy").astype(float)
-        kp, kc = lm[:, _MP_INDEX, :2], lm[:, _MP_INDEX, 3]
+        kp, kc = render_keypoints("walk", cam, root=shared_data / "render")
         eff = np.stack([(kp[:, k["left_ear"]] + kp[:, k["right_ear"]]) / 2] +
                        [kp[:, k[n]] for n in ("left_wrist", "right_wrist", "left_ankle", "right_ankle")], axis=1)
         ec = np.stack([np.minimum(kc[:, k["left_ear"]], kc[:, k["right_ear"]])] +

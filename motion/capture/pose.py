@@ -858,9 +858,13 @@ class LivePoseTriangulation:
         self.held_limbs = np.full((len(HELD_LIMB_POINTS), 3), np.nan)
 
     def push(self, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf) -> PoseTriangulation:
-        r = triangulate_pose_views(self.group, effectors_px, effectors_conf, effectors_reason, keypoints_px,
-                                   keypoints_conf, self.previous, self.max_reprojection_px, self.max_epipolar_px,
-                                   self.fix_left_right, self.window)
+        return self._carried(triangulate_pose_views(self.group, effectors_px, effectors_conf, effectors_reason,
+                                                    keypoints_px, keypoints_conf, self.previous,
+                                                    self.max_reprojection_px, self.max_epipolar_px,
+                                                    self.fix_left_right, self.window))
+
+    def _carried(self, r: PoseTriangulation) -> PoseTriangulation:
+        """One frame's triangulation with the bones held, and what the next frame takes from it."""
         if self.bones is not None:
             positions, self.held_limbs = self.bones.hold(r)
             r = replace(r, positions=positions)

@@ -36,7 +36,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .pose import (_K, _SWAP_CHAINS, BODY_POINT_KEYPOINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
-                   PAIR_STATUS, REPROJECTION, PoseTriangulation, _swap_rows, body_points_of, left_right_over_take,
+                   PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, _swap_rows, body_points_of, left_right_over_take,
                    pair_status, take_holding_bone_lengths, triangulate_pose_views, usable_views)
 
 # A frame's views as the pose functions take them (motion.capture.pose.triangulate_pose_views' order).
@@ -384,26 +384,13 @@ def bone_lengths_text(lengths) -> str:
     return ", ".join(f"{n} {'-' if not np.isfinite(x) else f'{x:.3f} m'}" for n, x in zip(HELD_BONE_NAMES, lengths))
 
 
-class LiveViewsTriangulation:
+class LiveViewsTriangulation(LivePoseTriangulation):
     """Three or more views' frames triangulated one at a time, as they come (live): what
     motion.capture.pose.LivePoseTriangulation does for a pair, over every view — the left/right
     decision over a trailing window of `window` frames (each limb whole, facing from the nose and the
     head; 1 or less: the previous frame's positions as the reference), `triangulate_views`, and the
     head, hands, shoulders, elbows and knees holding each bone's length after its first `bone_warmup`
     frames (BoneLengthHold). `push` and `held_limbs`, `bones` as LivePoseTriangulation's."""
-
-    def __init__(self, group, max_reprojection_px: float = 15.0, max_epipolar_px: float = 30.0,
-                 fix_left_right: bool = True, window: int = 30, hold_bone_lengths: bool = True,
-                 bone_warmup: int = 30):
-        from .pose import HELD_LIMB_POINTS, BoneLengthHold, left_right_window
-
-        self.group = group
-        self.max_reprojection_px, self.max_epipolar_px = float(max_reprojection_px), float(max_epipolar_px)
-        self.fix_left_right = bool(fix_left_right)
-        self.window = left_right_window(group, window, max_reprojection_px) if fix_left_right and window > 1 else None
-        self.bones = BoneLengthHold(group, bone_warmup, max_reprojection_px) if hold_bone_lengths else None
-        self.previous = np.full((5, 3), np.nan)
-        self.held_limbs = np.full((len(HELD_LIMB_POINTS), 3), np.nan)
 
     def _swapped(self, px, conf, kpx, kconf) -> np.ndarray:
         """(V, G) this frame's left/right decision per view."""
@@ -429,10 +416,6 @@ class LiveViewsTriangulation:
                                 np.reshape(effectors_reason, (V, 5)))
         kpx = np.asarray(keypoints_px, np.float64).reshape(V, -1, 2)
         kconf = np.asarray(keypoints_conf, np.float32).reshape(V, -1)
-        r = triangulate_views(self.group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
-                              self._swapped(px, conf, kpx, kconf), self.max_reprojection_px, self.max_epipolar_px)
-        if self.bones is not None:
-            positions, self.held_limbs = self.bones.hold(r)
-            r = replace(r, positions=positions)
-        self.previous = np.where(np.isfinite(r.positions), r.positions, self.previous)
-        return r
+        return self._carried(triangulate_views(self.group, effectors_px, effectors_conf, effectors_reason, keypoints_px,
+                                               keypoints_conf, self._swapped(px, conf, kpx, kconf),
+                                               self.max_reprojection_px, self.max_epipolar_px))
