@@ -9,8 +9,9 @@ Farther: flag LENGTH, invalid, as the seed does. `character: auto` checks agains
 the messages (the estimated actor, or the scaler's named character). Stateless per frame, so
 live and offline are the same.
 
-With whole-body keypoints in (`keypoints`, nodes.common.point_inputs), the five are checked as
-above and every bone as well (motion.body.lengths.check_bone_lengths: upper arms, forearms,
+With whole-body keypoints in (`keypoints`, nodes.common.point_inputs), a hand or foot whose limb
+base (shoulder, hip) is measured is judged from it (motion.body.lengths.clamp_limb_reach), the
+others as above; and every bone as well (motion.body.lengths.check_bone_lengths: upper arms, forearms,
 thighs, shins, the shoulders' and hips' widths against the full body in the messages, the take's
 own): a bone off its length by more than `bone_tolerance` of it (and by more than the clamp
 tolerance) rejects its far point (flag LENGTH, invalid), both points of a width; counted per bone
@@ -75,30 +76,38 @@ class LengthCheck(Node):
         return self.bones
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
-        from motion.body.lengths import check_bone_lengths, clamp_limb_lengths
+        from motion.body.lengths import check_bone_lengths, clamp_limb_lengths, clamp_limb_reach
 
         self.character.update(msg)
         names = point_names(msg)
         pos, valid, flags = sanitize_effectors(msg)
         tol = self.tolerance_m(msg)
-        pos5, clamped, bad = clamp_limb_lengths(pos[:, :5], valid[:, :5], self.character.get(self.log), tol)
+        bones = None
+        if names is not None:
+            bones = self._bone_lengths()
+            if bones is None and not self.said_no_bones:
+                self.log.warning("keypoints without a full body in the messages (no scaler upstream?): "
+                                 "the bones are not checked")
+                self.said_no_bones = True
+        # A limb whose base keypoint is measured is judged from it (and its bones), not by the seed's
+        # head model, which knows no turn or lean of the trunk.
+        by_seed = valid[:, :5].copy()
+        if bones is not None:
+            pos, near, far, judged = clamp_limb_reach(pos, valid, names, bones, tol, self.p["bone_tolerance"])
+            flags[far], flags[near] = Flag.LENGTH, Flag.CLAMPED
+            valid &= ~far
+            by_seed[:, 1:] &= ~judged
+        pos5, clamped, bad = clamp_limb_lengths(pos[:, :5], by_seed, self.character.get(self.log), tol)
         pos[:, :5] = pos5
         flags[:, :5][bad] = Flag.LENGTH
         flags[:, :5][clamped] = Flag.CLAMPED
         valid[:, :5] &= ~bad
-        if names is not None:
-            bones = self._bone_lengths()
-            if bones is None:
-                if not self.said_no_bones:
-                    self.log.warning("keypoints without a full body in the messages (no scaler upstream?): "
-                                     "the bones are not checked")
-                    self.said_no_bones = True
-            else:
-                off, counts = check_bone_lengths(pos, valid, names, bones, self.p["bone_tolerance"], tol)
-                flags[off] = Flag.LENGTH
-                valid &= ~off
-                for k, v in counts.items():
-                    self.bone_rejections[k] = self.bone_rejections.get(k, 0) + v
+        if bones is not None:
+            off, counts = check_bone_lengths(pos, valid, names, bones, self.p["bone_tolerance"], tol)
+            flags[off] = Flag.LENGTH
+            valid &= ~off
+            for k, v in counts.items():
+                self.bone_rejections[k] = self.bone_rejections.get(k, 0) + v
         publish_effector_blocks(self, "effectors", 0, np.asarray(msg.stamps), pos, valid, msg.confidence, flags,
                                 msg.scale, msg.source, msg.character, names)
 

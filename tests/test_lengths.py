@@ -226,3 +226,56 @@ def test_every_bone_of_the_whole_body_is_judged_against_the_full_bodys_lengths()
     assert {b[0] for b in BONES} == set(lengths)
     with pytest.raises(LengthCheckError, match="expected"):
         check_bone_lengths(pts[:, :3], valid, names, lengths)
+
+
+def test_a_whole_bodys_hands_and_feet_are_judged_from_their_measured_limb_bases(shared_data):
+    """clamp_limb_reach on the rendered walk's exact joints (a person walking a circle, issue #25):
+    no true hand or foot is rejected, where the seed's head model (its shoulders and hips at fixed
+    offsets from the head, facing one way) rejects true ones as the person turns; a foot moved
+    beyond its leg's reach is rejected when its knee is not measured, and left to the bones when it is."""
+    from bench.truth import POINTS, load_truth, truth_bones
+    from motion.body.lengths import LIMB_CHAINS, clamp_limb_reach
+    from motion.body.model import Character
+
+    clip = shared_data / "render" / "walk"
+    if not (clip / "truth.csv").is_file():
+        pytest.skip(f"no rendered walk at {clip}")
+    X = load_truth(clip)
+    lengths = truth_bones(X)
+    valid = np.ones(X.shape[:2], bool)
+    out, clamped, rejected, judged = clamp_limb_reach(X, valid, POINTS, lengths, tolerance_m=0.01)
+    assert judged.all() and not rejected.any() and not clamped.any()        # the knees and elbows are there
+    no_middles = valid.copy()
+    no_middles[:, [POINTS.index(c[2]) for c in LIMB_CHAINS]] = False
+    out, clamped, rejected, judged = clamp_limb_reach(X, no_middles, POINTS, lengths, tolerance_m=0.01)
+    assert judged.all() and not rejected.any()
+    # the seed's head model, its limbs as long as the truth's, the bases' offsets from the head
+    # measured on the first frame: as the person turns its bases leave the real ones
+    head = X[:, POINTS.index("Head")]
+    off = {c[1]: X[0, POINTS.index(c[1])] - head[0] for c in LIMB_CHAINS}
+    ch = Character(head_height=float(head[0, 1]), shoulder_half_width=float(abs(off["LeftShoulder"][0])),
+                   shoulder_drop=float(-off["LeftShoulder"][1]), hip_half_width=float(abs(off["LeftHip"][0])),
+                   hip_drop=float(-off["LeftHip"][1]), upper_arm=lengths["left upper arm"],
+                   forearm=lengths["left forearm"], thigh=lengths["left thigh"], shin=lengths["left shin"])
+    five = X[:, [POINTS.index(n) for n in ("Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot")]]
+    _, _, seed_rejected = clamp_limb_lengths(five, np.ones(five.shape[:2], bool), ch, 0.01)
+    assert seed_rejected[:, 1:].mean() > 0.02, seed_rejected[:, 1:].mean()
+    # a foot 30 % of its leg beyond reach: rejected without its knee, left to the bones with it
+    foot, hip = POINTS.index("LeftFoot"), POINTS.index("LeftHip")
+    far = X.copy()
+    far[10, foot] = X[10, hip] + (X[10, foot] - X[10, hip]) / np.linalg.norm(X[10, foot] - X[10, hip]) * 1.3 * (
+        lengths["left thigh"] + lengths["left shin"])
+    _, _, rejected, _ = clamp_limb_reach(far, no_middles, POINTS, lengths, tolerance_m=0.01)
+    assert np.argwhere(rejected).tolist() == [[10, foot]]
+    _, _, rejected, _ = clamp_limb_reach(far, valid, POINTS, lengths, tolerance_m=0.01)
+    assert not rejected.any()
+    # just beyond reach, within the noise: pulled onto the sphere along its direction
+    near = X.copy()
+    leg = lengths["left thigh"] + lengths["left shin"]
+    d = (X[20, foot] - X[20, hip]) / np.linalg.norm(X[20, foot] - X[20, hip])
+    near[20, foot] = X[20, hip] + d * (leg + 0.005)
+    out, clamped, rejected, _ = clamp_limb_reach(near, no_middles, POINTS, lengths, tolerance_m=0.01)
+    assert clamped[20, foot] and not rejected.any()
+    assert np.linalg.norm(out[20, foot] - X[20, hip]) == pytest.approx(leg)
+    with pytest.raises(LengthCheckError, match="expected"):
+        clamp_limb_reach(X[:, :3], valid, POINTS, lengths)

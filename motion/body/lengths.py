@@ -22,6 +22,14 @@ shins and the shoulders' and hips' widths. A bone longer or shorter than its len
 the tolerance rejects its far end (a wrist for a forearm), or both ends of a width (which of the
 two is wrong is not known). The shoulders' width is the full body's with its clavicles level: a
 shrug shortens it (by 13 % at 30°), within the default tolerance of 25 %.
+
+The reach of a whole body's hands and feet (:func:`clamp_limb_reach`): where the limb's base (the
+shoulder or hip keypoint) is measured, the seed's head model is not used for that limb. It places
+the bases at fixed offsets from the head in the world frame, so a person who turns or leans has them
+a hip's width away from the real ones, and on the rendered walk (a circle) it rejected 114 hands and
+feet whose median error against the truth was 22-30 mm (issue #25). With its middle joint (elbow,
+knee) measured too, the limb is judged by its bones alone; with only its base, by the reach from
+that base against the full body's two bones, with the bones' own relative tolerance.
 """
 from __future__ import annotations
 
@@ -29,7 +37,8 @@ import numpy as np
 
 from motion.body.model import Character, limb_bases
 
-__all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths", "clamp_limb_lengths", "BONES", "bone_lengths_of_body", "check_bone_lengths"]
+__all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths", "clamp_limb_lengths", "BONES",
+           "bone_lengths_of_body", "check_bone_lengths", "LIMB_CHAINS", "clamp_limb_reach"]
 
 
 class LengthCheckError(ValueError):
@@ -174,3 +183,53 @@ def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0
         if off.any():
             counts[name] = int(off.sum())
     return rejected, counts
+
+
+# (end-effector, base point, middle point, the base's bone, the far bone) of each limb, in LIMBS order.
+LIMB_CHAINS = (("LeftHand", "LeftShoulder", "LeftElbow", "left upper arm", "left forearm"),
+               ("RightHand", "RightShoulder", "RightElbow", "right upper arm", "right forearm"),
+               ("LeftFoot", "LeftHip", "LeftKnee", "left thigh", "left shin"),
+               ("RightFoot", "RightHip", "RightKnee", "right thigh", "right shin"))
+
+
+def clamp_limb_reach(points, valid, names, lengths: dict, tolerance_m: float = 0.0, tolerance: float = 0.25
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(points, clamped (N, K), rejected (N, K), judged (N, 4)): the hands' and feet's reach from
+    their measured limb bases.
+
+    points (N, K, 3) named by `names`, valid (N, K), lengths: bone_lengths_of_body's. For each limb
+    (LIMB_CHAINS) in a frame where its effector and base are valid, `judged` is set (the caller's
+    head-model check is not needed there). Where its middle joint is valid as well, the bones judge
+    the limb (check_bone_lengths) and nothing is done here. Otherwise the effector's distance from
+    the base against the two bones' sum L: beyond by at most `tolerance_m` (the noise), pulled onto
+    the sphere (clamped); beyond L x (1 + tolerance) and by more than `tolerance_m`, rejected (its
+    position left as it was); in between, kept as measured (the bones' own estimate is that
+    uncertain). A limb whose points or lengths are not there is not judged.
+    """
+    X = np.asarray(points, dtype=np.float64).copy()
+    ok = np.asarray(valid, dtype=bool)
+    names = list(names)
+    if X.ndim != 3 or X.shape[1:] != (len(names), 3) or ok.shape != X.shape[:2]:
+        raise LengthCheckError(f"points {X.shape} / valid {ok.shape}: expected (N, {len(names)}, 3) and (N, "
+                               f"{len(names)}) for the {len(names)} names")
+    if not (np.isfinite(tolerance) and tolerance >= 0 and np.isfinite(tolerance_m) and tolerance_m >= 0):
+        raise LengthCheckError(f"tolerance {tolerance!r}, tolerance_m {tolerance_m!r}: expected numbers >= 0")
+    idx = {n: i for i, n in enumerate(names)}
+    clamped, rejected = np.zeros(ok.shape, dtype=bool), np.zeros(ok.shape, dtype=bool)
+    judged = np.zeros((len(X), len(LIMB_CHAINS)), dtype=bool)
+    for k, (end, base, middle, near_bone, far_bone) in enumerate(LIMB_CHAINS):
+        full = lengths.get(near_bone, np.nan) + lengths.get(far_bone, np.nan)
+        if end not in idx or base not in idx or not np.isfinite(full):
+            continue
+        e, b = idx[end], idx[base]
+        judged[:, k] = ok[:, e] & ok[:, b]
+        alone = judged[:, k] & ~(ok[:, idx[middle]] if middle in idx else False)
+        v = X[:, e] - X[:, b]
+        reach = np.linalg.norm(v, axis=-1)
+        with np.errstate(invalid="ignore"):
+            over = np.where(alone, reach - full, -np.inf)
+        rej = (over > tolerance * full) & (over > tolerance_m)
+        pull = (over > 0) & (over <= tolerance_m)
+        X[pull, e] = X[pull, b] + v[pull] * (full / reach[pull])[:, None]
+        clamped[:, e], rejected[:, e] = pull, rej
+    return X, clamped, rejected, judged
