@@ -20,7 +20,8 @@ class Flag:
     LENGTH = 3       # length_check: farther than the limb can reach
     JOINT_LIMIT = 4  # limit_filter
     UNREACHABLE = 5  # ik_solver: straight limb towards an unreachable target
-    CLAMPED = 6      # length_check: beyond reach by less than the noise, pulled onto the reach sphere (valid)
+    CLAMPED = 6      # length_check: beyond reach by less than the noise, pulled onto the reach sphere (valid);
+                     # limit_filter: a hinge a little past its range set at its end (valid)
     NAMES = {0: "ok", 1: "missing", 2: "outlier", 3: "length", 4: "joint_limit", 5: "unreachable", 6: "clamped"}
 
 

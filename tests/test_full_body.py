@@ -323,7 +323,7 @@ def test_angles_are_continuous_over_a_clip(mocap_clips, clip):
 def test_flag_codes_are_the_messages():
     from motion.body import full
 
-    for name in ("OK", "MISSING", "JOINT_LIMIT", "UNREACHABLE"):
+    for name in ("OK", "MISSING", "JOINT_LIMIT", "UNREACHABLE", "CLAMPED"):
         assert getattr(full.Flag, name) == getattr(Flag, name)
 
 
@@ -432,3 +432,66 @@ def test_a_rejected_trunk_does_not_swing_the_limbs_the_ik_placed():
     kept = np.ones(len(t), bool)
     kept[30:34] = False
     assert np.array_equal(out[kept], bad[kept])     # frames with nothing rejected are as solved
+
+
+def test_a_limb_bridged_near_the_z_x_y_lock_follows_its_rotation_not_its_euler_angles():
+    """A gap in an arm's rotations where it turns past X = 86° (its Euler Z and Y swing by a hundred
+    degrees in four frames while the arm turns 3° a frame): the re-fit follows the rotation within a
+    degree, where a spline or a hold of the Euler angles puts it 7-100° off (on the rendered walk a
+    hand 0.5 m from the IK's; bench/RESULTS.md "Against the truth: what changed")."""
+    from scipy.spatial.transform import Rotation
+
+    from motion.body.full import matrix_euler_zxy
+
+    n = 30
+    t = np.arange(n) / 30.0
+    start = euler_zxy_matrix(np.array([10.0, 86.0, -20.0]))
+    turn = np.radians(np.arange(n) * 3.0 - 45.0)
+    arm = matrix_euler_zxy(np.stack([Rotation.from_rotvec([0.0, a, 0.0]).as_matrix() @ start for a in turn]))
+    rot = np.zeros((n, len(HUMANOID_JOINTS), 3))
+    rot[:, J["LeftArm"]] = arm
+    valid = np.ones((n, len(HUMANOID_JOINTS)), bool)
+    valid[14:18, J["LeftArm"]] = False
+    assert np.abs(wrap(arm[18, 0] - arm[13, 0])) > 90.0          # the ends' Euler Z a hundred degrees apart
+    out, out_valid, _ = limit_and_refit_full(t, rot, valid, limits={})
+    assert out_valid[14:18, J["LeftArm"]].all()
+    assert rotation_difference_deg(out[14:18, J["LeftArm"]], arm[14:18]).max() < 1.0
+
+
+def wrap(deg):
+    return (np.asarray(deg) + 180.0) % 360.0 - 180.0
+
+
+def test_a_hinge_a_little_past_its_range_is_set_at_its_end_and_the_limb_keeps_its_reach():
+    """An elbow and a knee bent backwards 10° past their range by the IK (a near-straight limb's bend
+    plane is noise): set at the range's end, flag CLAMPED, valid, the upper joint turned so the hand
+    and the foot stay within 2 cm (the span's change) and 1.5° of where the IK put them (a re-fit from the neighbours
+    moved the rendered walk's hands 10-50 cm); far past the range (35°) the limb is rejected."""
+    from motion.body.full import HINGE_CHANNEL, clamp_hinges
+
+    t, root, rot = synthetic_take(60)
+    kp = full_body_keypoints(root, rot, BODY)
+    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY)
+    ik = pose.rotations.copy()
+    for hinge, upper in (("LeftForeArm", "LeftArm"), ("LeftLeg", "LeftUpLeg")):
+        channel, sign = HINGE_CHANNEL[hinge]
+        ik[30:33, J[hinge], channel] = sign * -25.0           # the range starts at -15
+    assert not check_full_body_limits(ik)[30:33, [J["LeftForeArm"], J["LeftLeg"]]].any()
+    out, valid, flags = limit_and_refit_full(t, ik, pose.valid)
+    assert valid.all()
+    for hinge, upper, end in (("LeftForeArm", "LeftArm", "LeftHand"), ("LeftLeg", "LeftUpLeg", "LeftFoot")):
+        channel, sign = HINGE_CHANNEL[hinge]
+        assert np.allclose(sign * out[30:33, J[hinge], channel], -15.0)
+        assert (flags[30:33, [J[hinge], J[upper]]] == Flag.CLAMPED).all()
+        X0, X1 = full_body_fk(root, ik, BODY)[30:33], full_body_fk(root, out, BODY)[30:33]
+        assert np.linalg.norm(X1[:, J[end]] - X0[:, J[end]], axis=-1).max() < 0.02, hinge     # the span's change
+        d0, d1 = X0[:, J[end]] - X0[:, J[upper]], X1[:, J[end]] - X1[:, J[upper]]
+        cos = np.einsum("ij,ij->i", d0, d1) / np.linalg.norm(d0, axis=1) / np.linalg.norm(d1, axis=1)
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 1.5, hinge                   # its direction
+    assert check_full_body_limits(out).all()
+    # the hand's own orientation kept in the world (its local rotation under the turned forearm)
+    assert (flags[:30] == Flag.OK).all() and (flags[33:] == Flag.OK).all()
+    far = pose.rotations.copy()
+    far[30:33, J["LeftLeg"], 1] = -50.0
+    _, clamped = clamp_hinges(far, pose.valid)
+    assert not clamped.any()

@@ -99,6 +99,7 @@ class Flag:
     MISSING = 1
     JOINT_LIMIT = 4
     UNREACHABLE = 5
+    CLAMPED = 6      # limit_filter: a hinge a little past its range set at its end (clamp_hinges; valid)
 
 
 # The limbs: (upper joint, hinge joint, end joint, base keypoint, middle keypoint, end keypoint,
@@ -946,13 +947,14 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
                          max_gap_s: float = 0.25, smoothing=None, cutoff_hz: float | None = None):
     """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
 
-    Angles outside ``limits`` (check_full_body_limits) are rejected (``Flag.JOINT_LIMIT``), a
+    A hinge bent past its range is first set at its end, the limb's end kept in its direction
+    (clamp_hinges; flag CLAMPED, valid). Angles still outside ``limits`` (check_full_body_limits) are rejected (``Flag.JOINT_LIMIT``), a
     limb's upper joint and hinge together and the Spine and Chest together (LIMIT_GROUPS); every
     joint's rejected or missing frames are re-fitted from its kept ones with cubic B-splines
-    (motion.curves.splines.fit_bspline, interpolating, each angle unwrapped along time) where the
-    gap is at most ``max_gap_s``, and valid again there; longer gaps hold the nearest kept frame's
+    (motion.curves.splines.fit_bspline, interpolating; the rotations as unit quaternions,
+    _refit_rotations) where the gap is at most ``max_gap_s``, and valid again there; longer gaps hold the nearest kept frame's
     angles and stay invalid. Kept frames are unchanged, unless ``smoothing`` ("gcv" or a lam) or
-    ``cutoff_hz`` smooths every angle curve (fit_bspline's smoothing, as the seed's stage averages
+    ``cutoff_hz`` smooths every rotation's curve (fit_bspline's smoothing, as the seed's stage averages
     its angles over intervals before the re-fit). Flags: JOINT_LIMIT where rejected,
     MISSING where the input was invalid, else OK."""
     stamps = np.asarray(stamps, dtype=np.float64)
@@ -965,7 +967,10 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     if valid.shape != rotations.shape[:2]:
         raise FullBodyError(f"limit_and_refit_full: valid must be {rotations.shape[:2]}, got {valid.shape}")
     valid = valid.astype(bool) & np.isfinite(rotations).all(axis=2)
+    ik_rotations = rotations
+    rotations, clamped = clamp_hinges(rotations, valid, limits)
     ok = check_full_body_limits(rotations, limits)
+    clamped &= ok
     # A limb is rejected whole: its upper joint's twist and its hinge's sign are one choice
     # (solve_full_body), so bridging one of them alone would bend the limb the other way.
     for group in LIMIT_GROUPS:
@@ -976,26 +981,98 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     out = rotations.copy()
     out_valid = keep.copy()
     flags = np.where(rejected, Flag.JOINT_LIMIT, np.where(valid, Flag.OK, Flag.MISSING)).astype(np.uint8)
+    flags[clamped & keep] = Flag.CLAMPED
     smooth = smoothing is not None or cutoff_hz is not None
     for j in range(len(HUMANOID_JOINTS)):
         k = keep[:, j]
         if not k.any() or (k.all() and not smooth):
             continue
-        work = rotations[:, j].copy()
-        work[k] = np.degrees(np.unwrap(np.radians(work[k]), axis=0))
-        work[~k] = np.nan
-        fitted, fit_ok = fit_bspline(stamps, work, k, stamps, smoothing="gcv" if cutoff_hz is not None else smoothing,
-                                     cutoff_hz=cutoff_hz, max_gap_s=max_gap_s)
-        held = _nearest_fill(work, k, 0.0)
+        fitted, fit_ok = _refit_rotations(stamps, rotations[:, j], k, smoothing="gcv" if cutoff_hz is not None
+                                          else smoothing, cutoff_hz=cutoff_hz, max_gap_s=max_gap_s)
+        held = _nearest_fill(np.where(k[:, None], rotations[:, j], np.nan), k, 0.0)
         fill = ~k & fit_ok
         if smooth:
-            out[k & fit_ok, j] = wrap180(fitted[k & fit_ok])
-        out[fill, j] = wrap180(fitted[fill])
+            out[k & fit_ok, j] = fitted[k & fit_ok]
+        out[fill, j] = fitted[fill]
         out[~k & ~fit_ok, j] = wrap180(held[~k & ~fit_ok])
         out_valid[fill, j] = True
     _hold_across_pose_changes(stamps, rotations, keep, out)
-    _keep_world_rotations(rotations, out, rejected, keep)
+    changed = rejected | (clamped & keep)
+    _keep_world_rotations(ik_rotations, out, changed, keep & ~changed)
     return out, out_valid, flags
+
+
+# A hinge past its range by at most this (degrees) is set at the range's end (clamp_hinges); farther
+# it is not a near-straight limb's noisy bend plane but a wrong pose, rejected and re-fitted. The
+# rendered walk's IK bends its near-straight elbows 3-16° past their range.
+HINGE_CLAMP_MAX_DEG = 30.0
+
+
+def clamp_hinges(rotations, valid, limits: Mapping[str, JointLimit] | None = None,
+                 max_deg: float = HINGE_CLAMP_MAX_DEG) -> tuple[np.ndarray, np.ndarray]:
+    """(rotations (N, J, 3), clamped (N, J)): each limb whose hinge (elbow, knee) is bent past its
+    flexion range (``limits``, FULL_BODY_LIMITS by default) by at most ``max_deg`` set at the range's end, its upper joint
+    turned about the hinge's axis by half the change, so the limb's end keeps its direction from the
+    upper joint (exact for segments of one length; a few mm off for an arm's or a leg's).
+
+    A near-straight limb's bend plane is noise (three keypoints nearly in a line), so an IK fit to
+    them bends it backwards about as often as forwards; rejecting those frames and re-fitting the
+    limb from its neighbours put the rendered walk's hands 10-50 cm from the IK's few cm (issue #25),
+    where the clamp moves the hand by millimetres. The limit check then judges the result: a limb
+    whose upper joint is out of its own range is still rejected."""
+    limits = FULL_BODY_LIMITS if limits is None else limits
+    rotations = np.asarray(rotations, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    out = rotations.copy()
+    clamped = np.zeros(valid.shape, bool)
+    for upper, hinge, *_ in LIMB_CHAINS:
+        limit = limits.get(hinge)
+        if limit is None or limit.flexion is None:
+            continue
+        channel, sign = HINGE_CHANNEL[hinge]
+        u, h = J[upper], J[hinge]
+        flex = sign * rotations[:, h, channel]
+        with np.errstate(invalid="ignore"):
+            target = np.clip(flex, *limit.flexion)
+            idx = valid[:, u] & valid[:, h] & np.isfinite(flex) & (target != flex) & (np.abs(target - flex) <= max_deg)
+        if not idx.any():
+            continue
+        half = np.zeros((int(idx.sum()), 3))
+        half[:, channel] = 0.5 * sign * (flex[idx] - target[idx])       # the hinge's raw angle removed, halved
+        out[idx, h, channel] = sign * target[idx]
+        out[idx, u] = _euler_nearest(euler_zxy_matrix(rotations[idx, u]) @ euler_zxy_matrix(half), rotations[idx, u])
+        clamped[idx, u] = clamped[idx, h] = True
+    return out, clamped
+
+
+def _refit_rotations(stamps, angles, keep, **fit) -> tuple[np.ndarray, np.ndarray]:
+    """(Z, X, Y degrees (N, 3), fitted (N,)): a joint's rotations (N, 3) re-fitted from its `keep`
+    frames (motion.curves.splines.fit_bspline's `fit` options) as unit quaternions, not as Euler
+    angles. Near X = ±90° (an arm raised sideways) a rotation's Euler triples swing by a hundred
+    degrees between nearly equal rotations, and a spline through them sweeps the limb through poses
+    neither end has: on the rendered walk a forearm rejected for three frames put its hand 0.5 m
+    from the IK's 3-8 cm (bench/RESULTS.md). Each frame takes the Euler triple nearer the nearest
+    kept frame's."""
+    from scipy.spatial.transform import Rotation
+
+    n = len(angles)
+    q = np.full((n, 4), np.nan)
+    if keep.any():
+        kq = Rotation.from_matrix(euler_zxy_matrix(angles[keep])).as_quat()
+        # q and -q are one rotation: the kept frames on one hemisphere along time, so the spline
+        # between two of them stays near both (between q and -q it would pass through zero)
+        turn = np.sign(np.einsum("ij,ij->i", kq[1:], kq[:-1]))
+        kq *= np.r_[1.0, np.cumprod(np.where(turn == 0, 1.0, turn))][:, None]
+        q[keep] = kq
+    fitted, ok = fit_bspline(stamps, q, keep, stamps, **fit)
+    norm = np.linalg.norm(fitted, axis=1)
+    ok = ok & np.isfinite(norm) & (norm > 1e-6)
+    out = np.full((n, 3), np.nan)
+    if ok.any():
+        near = _nearest_fill(np.where(keep[:, None], angles, np.nan), keep, 0.0)
+        r = Rotation.from_quat(fitted[ok] / norm[ok, None]).as_matrix()
+        out[ok] = _euler_nearest(r, near[ok])
+    return out, ok
 
 
 def _keep_world_rotations(before, out, rejected, keep) -> None:
@@ -1040,7 +1117,7 @@ POSE_CHANGE_DEG = 90.0
 
 
 def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: float = POSE_CHANGE_DEG):
-    """In place: across a gap whose two ends differ by more than ``max_change_deg`` in any angle of
+    """In place: across a gap whose two ends' rotations differ by more than ``max_change_deg`` at any joint of
     the joint's group (LIMIT_GROUPS, or the joint alone), the group holds the nearer end's angles
     (motion.body.limits.hold_across_pose_changes' rule: a spline between two poses sweeps the limb
     through poses neither has)."""
@@ -1052,7 +1129,9 @@ def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: floa
             if k1 == k0 + 1:
                 continue
             a, b = rotations[k0, idx], rotations[k1, idx]
-            if np.max(np.abs(wrap180(b - a))) <= max_change_deg:
+            # the rotation between the ends, not their Euler angles' difference: near X = ±90° one
+            # rotation's Euler triples differ by 180° and near ones by a hundred degrees
+            if rotation_difference_deg(b, a).max() <= max_change_deg:
                 continue
             mid = 0.5 * (stamps[k0] + stamps[k1])
             for f in range(k0 + 1, k1):
