@@ -18,6 +18,13 @@ they are estimated here, over the take offline or over the first `warmup_s` live
 (motion.body.full.estimate_full_body). A point missing in a frame holds the joint it drives
 (flagged): offline from the nearest solved frame, live from the last message's pose
 (motion.body.full.solve_full_body's `previous`).
+
+`plant: true` (the default; offline): each foot's contacts are found from the take's ankles (heels
+and toes where the keypoints carry them) as contacts.csv's are (motion.body.contacts.foot_contacts),
+and a planted foot's ankle is held at one place on the floor, never below the foot's planted height,
+eased in and out over `plant_blend_s` (motion.body.planting.plant_feet); the leg is solved to it (the
+full body: its fit weighs the held ankle, solve_full_body's plant_weights; the seed's IK reaches it).
+Live the contacts would need the frames after them: not planted (said once).
 """
 from __future__ import annotations
 
@@ -66,6 +73,9 @@ class IkSolver(Node):
                                    "lengths held (fit, least squares), its segments pointing at them (points), or "
                                    "reaching the end keypoint exactly (reach): motion.body.full.solve_full_body",
                        ("fit", "points", "reach")),
+        "plant": Param(bool, True, "offline: hold a planted foot in place on the floor during its contacts "
+                                   "(motion.body.planting.plant_feet)"),
+        "plant_blend_s": Param(float, 0.1, "plant: seconds the hold eases in and out over, centred on each contact's ends"),
         "warmup_s": Param(float, 2.0, "full, live, no full body in the messages: seconds measured before solving"),
         "block": BLOCK_PARAM,
     }
@@ -86,10 +96,43 @@ class IkSolver(Node):
     def _full_mode(self) -> bool:
         return self.names is not None and self.p["body"] == "full"
 
+    def _planted(self, stamps, pos, valid):
+        """(positions, plant weights (N, 2) or None): the ankles held where their foot is planted
+        (`plant`, offline; the module docstring), the take unchanged otherwise or where the contacts
+        cannot be found (said)."""
+        if not self.p["plant"] or self.p["live"] or len(stamps) < 2:
+            if self.p["plant"] and self.p["live"] and not getattr(self, "_said_live", False):
+                self._said_live = True
+                self.log.info("plant: live, the feet are not planted (a contact's hold needs the frames after it)")
+            return pos, None
+        from motion.body.contacts import ContactError, foot_contacts
+        from motion.body.planting import plant_feet
+
+        names = list(self.names or ())[:pos.shape[1]] or ["Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"]
+        pts = np.where(valid[..., None], pos, np.nan)
+
+        def side_pair(a, b):
+            return pts[:, [names.index(a), names.index(b)]] if a in names and b in names else None
+
+        feet = side_pair("LeftFoot", "RightFoot")
+        try:
+            contacts = foot_contacts(stamps, feet, side_pair("LeftHeel", "RightHeel"), side_pair("LeftToe", "RightToe"))
+            held = plant_feet(stamps, feet, contacts.planted, self.p["plant_blend_s"])
+        except ContactError as e:
+            self.log.warning("plant: %s; the feet are not planted", e)
+            return pos, None
+        out = pos.copy()
+        k = [names.index("LeftFoot"), names.index("RightFoot")]
+        out[:, k] = np.where(valid[:, k, None], held.feet, pos[:, k])
+        self.log.info("plant: %d and %d contact(s) of the left and right foot held (%d and %d frames)",
+                      len(held.anchors[0]), len(held.anchors[1]), *contacts.planted.sum(axis=0).tolist())
+        return out, held.weight
+
     # ---- seed -------------------------------------------------------------------------------
     def _solve(self, stamps, pos, valid) -> None:
         from motion.body.ik import solve_ik
 
+        pos, _ = self._planted(stamps, pos, valid)
         sol = solve_ik(pos, valid, self.character.get(self.log), self.theta1, hold_radius=self.p["hold_radius"])
         self.theta1 = np.where(np.isfinite(sol.theta1_last), sol.theta1_last, self.theta1)
         flags = np.where(sol.valid, Flag.OK, Flag.MISSING).astype(np.uint8)
@@ -117,10 +160,11 @@ class IkSolver(Node):
         from motion.body.full import solve_full_body
 
         body = self._full_body(pos, valid)
+        pos, weights = self._planted(stamps, pos, valid)
         # Live, the previous message's pose carries on (a joint not solved here held from it, the
         # limbs' way of bending, the Euler branch): frame by frame as the whole take.
         sol = solve_full_body(pos, valid, body, self.names, limbs=self.p["limbs"],
-                              previous=self.last if self.p["live"] else None)
+                              previous=self.last if self.p["live"] else None, plant_weights=weights)
         if self.p["live"] and len(stamps):
             self.last = sol
         rot, ok, flags = sol.rotations, np.asarray(sol.valid, bool), np.asarray(sol.flags, np.uint8)

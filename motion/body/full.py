@@ -500,7 +500,8 @@ def _choose_branches(twist_a, hysteresis=TWIST_HYSTERESIS_DEG, last=None):
 
 def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
                     swivel_full_bend_deg: float = SWIVEL_FULL_BEND_DEG, limbs: str = "fit",
-                    spine_soft_bend_deg: float = SPINE_SOFT_BEND_DEG, previous: FullPose | None = None) -> FullPose:
+                    spine_soft_bend_deg: float = SPINE_SOFT_BEND_DEG, previous: FullPose | None = None,
+                    plant_weights=None) -> FullPose:
     """The skeleton's pose per frame from keypoints (N, K, 3) world metres with validity (N, K),
     on ``body`` (lengths held). See the module docstring for each segment's rule;
     ``swivel_full_bend_deg``: below this bend a limb's plane is turned towards the zero-twist one
@@ -515,8 +516,17 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     ``spine_soft_bend_deg``: the chest's bend below about this is shrunk (0: the exact reach;
     SPINE_SOFT_BEND_DEG). ``previous``: the previous window's pose (a live node's state): its last
     frame carries on, as the frame before this window's first (the limbs' way of bending, the Euler
-    triples' continuity, and what a joint never solved in this window holds)."""
+    triples' continuity, and what a joint never solved in this window holds). ``plant_weights``: (N, 2)
+    in [0, 1], how firmly each frame's left and right ankle keypoint is a planted foot's target
+    (motion.body.planting.plant_feet's weight): with "fit" the leg's end is weighed
+    1 + weight * PLANT_END_WEIGHT against its knee, so a held ankle is met (the other modes reach
+    the end, or point at it, as they do)."""
     pts, ok, n = _check_points(points, valid, names, "solve_full_body")
+    if plant_weights is not None:
+        plant_weights = np.asarray(plant_weights, dtype=np.float64)
+        if plant_weights.shape != (n, 2) or not (np.isfinite(plant_weights).all() and (plant_weights >= 0).all()):
+            raise FullBodyError(f"solve_full_body: plant_weights must be ({n}, 2) non-negative numbers, "
+                                f"got shape {plant_weights.shape}")
     if limbs not in LIMB_MODES:
         raise FullBodyError(f"solve_full_body: limbs must be one of {LIMB_MODES}, got {limbs!r}")
     if not (np.isfinite(spine_soft_bend_deg) and spine_soft_bend_deg >= 0):
@@ -639,8 +649,11 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     # Limbs.
     hinge_angles = {}
     for upper, hinge, end, _, kp_mid, kp_end, r, q in LIMB_CHAINS:
+        end_weight = LIMB_FIT_END_WEIGHT
+        if plant_weights is not None and end.endswith("Foot"):
+            end_weight = LIMB_FIT_END_WEIGHT + PLANT_END_WEIGHT * plant_weights[:, 0 if end.startswith("Left") else 1]
         hinge_angles[hinge] = _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos,
-                                          jvalid, flags, place, swivel_full_bend_deg, limbs, prev_rot)
+                                          jvalid, flags, place, swivel_full_bend_deg, limbs, prev_rot, end_weight)
         j_end = J[end]
         if end.endswith("Foot"):
             # The foot keeps the pelvis's orientation (its End Site points forward of the pelvis).
@@ -664,7 +677,7 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
 
 
 def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos, jvalid, flags, place,
-                full_bend_deg, limbs, prev_rot=None):
+                full_bend_deg, limbs, prev_rot=None, end_weight=None):
     """One arm or leg (see the module docstring); sets the upper and hinge joints through ``place``
     and returns the hinge's (N, 3) Euler angles (its flexion in one channel)."""
     side = "left" if upper.startswith("Left") else "right"
@@ -721,7 +734,7 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
         m = mid - base
         m_e = np.einsum("ni,ni->n", m, dhat)
         m_p = np.sqrt(np.maximum(np.einsum("ni,ni->n", m, m) - m_e ** 2, 0.0))
-        phi = fit_limb_angle(m_e, m_p, dist, l1, l2)
+        phi = fit_limb_angle(m_e, m_p, dist, l1, l2, LIMB_FIT_END_WEIGHT if end_weight is None else end_weight)
         cos_b = np.where(p_known & np.isfinite(phi), np.cos(np.nan_to_num(phi)), cos_b)
         unreachable &= ~p_known
     u_tip = cos_b[:, None] * dhat + np.sqrt(1.0 - cos_b ** 2)[:, None] * p
@@ -770,6 +783,11 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
 # The end keypoint's weight against the middle one's in limbs="fit" (fit_limb_angle): equal, the
 # plain least squares over the limb's two measured points.
 LIMB_FIT_END_WEIGHT = 1.0
+# A planted foot's ankle weighs this much more (times the plant weight, solve_full_body's plant_weights):
+# chosen on the walk render (bench/planting.py): 30 holds the ankle as well as 1e4 does (its travel in
+# a contact 9.4 against 9.0 mm) while the knee stays nearer its keypoint (median error +1.0 mm against
+# planting off, +2.0 with 1e4).
+PLANT_END_WEIGHT = 30.0
 _FIT_GRID = 33          # fit_limb_angle's starting grid over [0, pi]
 _FIT_NEWTON_STEPS = 4
 
@@ -786,17 +804,17 @@ def fit_limb_angle(m_along, m_across, end_dist, l1, l2, end_weight: float = LIMB
     |l1·u - m|² + end_weight·(|e - l1·u| - l2)², smooth in phi: the best of a grid over [0, pi], then
     a few Newton steps (each kept only where it lowers the cost). Where the keypoints fit the
     lengths, the cost's zero: the exact angle of the middle keypoint (both points met). NaN where an
-    input is."""
+    input is. ``end_weight``: a number, or one per frame (N,)."""
     m_along, m_across, end_dist = (np.asarray(a, dtype=np.float64) for a in (m_along, m_across, end_dist))
-    w = float(end_weight)
+    w = np.broadcast_to(np.asarray(end_weight, dtype=np.float64), m_along.shape)
 
-    def cost(phi, ma=m_along, mc=m_across, e=end_dist):   # written out whole: exact near its zero
+    def cost(phi, ma=m_along, mc=m_across, e=end_dist, w=w):   # written out whole: exact near its zero
         c, s = np.cos(phi), np.sin(phi)
         reach = np.hypot(e - l1 * c, l1 * s)
         return (l1 * c - ma) ** 2 + (l1 * s - mc) ** 2 + w * (reach - l2) ** 2
 
     grid = np.linspace(0.0, np.pi, _FIT_GRID)
-    g = cost(grid, m_along[..., None], m_across[..., None], end_dist[..., None])
+    g = cost(grid, m_along[..., None], m_across[..., None], end_dist[..., None], w[..., None])
     phi = grid[np.argmin(np.nan_to_num(g, nan=np.inf), axis=-1)]
     best = cost(phi)
     step = np.pi / (_FIT_GRID - 1)

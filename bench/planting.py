@@ -1,0 +1,338 @@
+"""Benchmark of planted feet (ik_solver `plant`, motion.body.planting, issue #27) against the truth.
+
+The renders (../shared/data/render walk and dance, four cameras, exact joints): graphs/video.yaml as
+a user runs it (bench.truth.run_pair: `launch.py`, a pose_detector process per camera, the true
+calibration) on each pair of cameras 60-150 degrees apart, with planting on (the default) and off
+(`--set ik.plant=false`, the same pair's logged detections fed to the stages: bench.truth.run_stages),
+the character's joints read back from motion.bvh (bench.whole_body.run_joints) and scored:
+
+- the truth's contacts: a foot is planted where its heel or toe sole vertex is within 5 cm of the
+  floor and slower than 0.5 m/s (bench.contacts.render_truth: the rule fixed before any tuning);
+- travel: per truth contact, the extent of the output ankle's positions over the contact (the
+  largest distance between two of them), less the truth ankle's own (the walk's stance ankle rolls
+  over the foot); the median over the contacts (target <= 10 mm), and the p90;
+- sink: per truth contact, how far the output ankle goes below the truth's at the same frame
+  (after the per-point offset below: a detector's ankle is not the rig's), the deepest frame; the
+  median over the contacts (target <= 10 mm), and the p90;
+- jitter: RMS of each joint's acceleration (second differences) over the take, against the truth
+  joint's (target <= 1.2x): the 13 points' median ratio and the feet's;
+- lag: per joint, the shift (frames, sub-frame by a parabola through the peak) of the largest
+  cross-correlation of the output's velocity with the truth's (target <= 1 frame): the largest over
+  the 13 points, and the feet's;
+- accuracy: bench.truth's scoring of the character (per point median and p95 after one constant
+  offset per point in the body's frame), on against off.
+
+The settings (ik_solver `plant_blend_s`, motion.body.planting.HOLD_SPEED_M_S, motion.body.full.
+PLANT_END_WEIGHT) were chosen on the walk with `--tune` (each run's logged spline keypoints solved
+again in Python by the nodes' own functions, each setting of VARIANTS); the dance is held out.
+
+    python bench/planting.py                      # runs the graphs; prints the tables
+    python bench/planting.py --write              # ... and writes "Planted feet" in bench/RESULTS.md
+    python bench/planting.py --work DIR --tune    # the settings' grid on the walk's runs kept in DIR
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
+import datetime
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bench import results  # noqa: E402
+from bench.contacts import render_points, render_truth  # noqa: E402
+from bench.renders import CLIPS, FPS, RENDER  # noqa: E402
+from bench.truth import (POINTS, body_frames, camera_pairs, detections_of, load_truth, per_point_offsets,  # noqa: E402
+                         run_pair, run_stages)
+from bench.whole_body import run_joints  # noqa: E402
+from motion.body.contacts import contact_stretches  # noqa: E402
+from motion.capture.multiview import load_camera_group  # noqa: E402
+
+SECTION = "Planted feet"
+TUNING_CLIP = "walk"
+FEET = (POINTS.index("LeftFoot"), POINTS.index("RightFoot"))
+TARGET_TRAVEL_MM, TARGET_SINK_MM, TARGET_JITTER, TARGET_LAG = 10.0, 10.0, 1.2, 1.0
+# The tuning grid: (plant_blend_s, hold speed m/s (None: the whole contact), the held ankle's weight).
+VARIANTS = ((0.0, None, 1e4), (0.1, None, 1e4), (0.2, None, 1e4), (0.1, 0.45, 1e4), (0.1, 0.3, 1e4), (0.1, 0.2, 1e4),
+            (0.1, 0.3, 10.0), (0.1, 0.3, 30.0), (0.1, 0.3, 100.0), (0.2, 0.3, 30.0), (0.1, 0.2, 30.0))
+MAX_LAG_FRAMES = 6
+
+
+# ---- the measures ---------------------------------------------------------------------------------
+def _extent(p: np.ndarray) -> float:
+    """The largest distance between two of the positions (M, 3), NaN rows left out."""
+    p = p[np.isfinite(p).all(axis=1)]
+    if len(p) < 2:
+        return float("nan")
+    return float(np.max(np.linalg.norm(p[:, None] - p[None], axis=-1)))
+
+
+def foot_measures(points: np.ndarray, truth: np.ndarray, planted: np.ndarray) -> dict:
+    """Per truth contact of each foot: travel beyond the truth's and sink (mm) of the output's ankles.
+    points, truth: (T, 13, 3) POINTS; planted: (T, 2) the truth's contacts."""
+    fixed = per_point_offsets(points, truth, body_frames(truth))
+    travel, sink = [], []
+    for f, k in enumerate(FEET):
+        for a, b in contact_stretches(planted[:, f]):
+            if b - a < 2:
+                continue
+            out, ref = points[a:b, k], truth[a:b, k]
+            travel.append(1000 * (_extent(out) - _extent(ref)))
+            below = ref[:, 1] - fixed[a:b, k, 1]
+            sink.append(1000 * max(0.0, float(np.nanmax(below))) if np.isfinite(below).any() else np.nan)
+    travel, sink = np.array(travel), np.array(sink)
+
+    def stat(x, q):
+        x = x[np.isfinite(x)]
+        return float(np.percentile(x, q)) if len(x) else None
+    return {"contacts": int(len(travel)), "travel_median": stat(travel, 50), "travel_p90": stat(travel, 90),
+            "sink_median": stat(sink, 50), "sink_p90": stat(sink, 90)}
+
+
+def jitter(points: np.ndarray) -> np.ndarray:
+    """(P,) RMS of each point's acceleration (m/s²) over the frames where three in a row are given."""
+    acc = (points[2:] - 2 * points[1:-1] + points[:-2]) * FPS * FPS
+    a = np.linalg.norm(acc, axis=-1)
+    return np.sqrt(np.nanmean(a * a, axis=0))
+
+
+def lag_frames(out: np.ndarray, truth: np.ndarray, max_lag: int = MAX_LAG_FRAMES) -> float:
+    """The shift (frames; > 0: the output late) of the largest cross-correlation of the velocities
+    (T, 3) of one point, sub-frame by a parabola through the peak; NaN without enough frames."""
+    vo, vt = np.diff(out, axis=0), np.diff(truth, axis=0)
+    vo = vo - np.nanmean(vo, axis=0)
+    vt = vt - np.nanmean(vt, axis=0)
+    lags = np.arange(-max_lag, max_lag + 1)
+    c = []
+    for s in lags:
+        a, b = (vo[s:], vt[:len(vt) - s]) if s >= 0 else (vo[:s], vt[-s:])
+        ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
+        c.append(float(np.sum(a[ok] * b[ok]) / max(ok.sum(), 1)) if ok.sum() > 10 else np.nan)
+    c = np.array(c)
+    if not np.isfinite(c).any():
+        return float("nan")
+    i = int(np.nanargmax(c))
+    if 0 < i < len(c) - 1 and np.isfinite(c[i - 1]) and np.isfinite(c[i + 1]):
+        den = c[i - 1] - 2 * c[i] + c[i + 1]
+        return float(lags[i] + (0.5 * (c[i - 1] - c[i + 1]) / den if den < 0 else 0.0))
+    return float(lags[i])
+
+
+def motion_measures(points: np.ndarray, truth: np.ndarray) -> dict:
+    ratio = jitter(points) / jitter(truth)
+    lags = np.array([lag_frames(points[:, k], truth[:, k]) for k in range(len(POINTS))])
+    return {"jitter_ratio_median": float(np.nanmedian(ratio)), "jitter_ratio_feet": float(np.nanmax(ratio[list(FEET)])),
+            "jitter_ratio_max": float(np.nanmax(ratio)), "lag_max": float(np.nanmax(np.abs(lags))),
+            "lag_feet": float(np.nanmax(np.abs(lags[list(FEET)])))}
+
+
+def accuracy(points: np.ndarray, truth: np.ndarray) -> dict:
+    """{point: (median, p95) mm after the per-point offset} (bench.truth's scoring)."""
+    d = np.linalg.norm(per_point_offsets(points, truth, body_frames(truth)) - truth, axis=-1) * 1000
+    return {p: (float(np.nanmedian(d[:, k])), float(np.nanpercentile(d[:, k], 95))) for k, p in enumerate(POINTS)}
+
+
+def score(points: np.ndarray, clip: str) -> dict:
+    truth = load_truth(RENDER / clip)
+    times, pts = render_points(clip)
+    planted = render_truth(times, pts)
+    return {**foot_measures(points, truth, planted), **motion_measures(points, truth), "accuracy": accuracy(points, truth)}
+
+
+# ---- the runs -------------------------------------------------------------------------------------
+def scored_pairs(clip: str) -> list[tuple[str, str]]:
+    return [tuple(p["pair"]) for p in camera_pairs(load_camera_group(RENDER / clip / "calib.yaml")) if p["scored"]]
+
+
+def run_both(clip: str, pair, work: Path) -> dict:
+    """The video graph on one pair with planting on (run whole) and off (its detections fed to the stages)."""
+    clip_dir = RENDER / clip
+    tag = f"{clip}_{pair[0]}_{pair[1]}_video"
+    on = run_pair(clip_dir, pair, "video", work, ["ik.plant=true"])
+    det = detections_of(work / f"{tag}.mcap", work / f"{tag}_detections.mcap")
+    off = run_stages(clip_dir, pair, "video", det, work, ["ik.plant=false"], name="off")
+    out = {}
+    for label, folder in (("on", work / tag), ("off", work / f"{tag}_off")):
+        summary = json.loads((folder / "summary.json").read_text())
+        pts = run_joints(folder, summary, 120, True)
+        out[label] = score(pts, clip)
+    out["seconds"] = on["seconds"]
+    return out
+
+
+# ---- tuning: the logged keypoints solved again ------------------------------------------------------
+def replay(log: Path, clip: str, variant=None) -> np.ndarray:
+    """(T, 13, 3) the character's points from a run's logged spline keypoints solved again as the ik
+    and limits nodes do (variant (blend_s, hold speed, ankle weight); None: no planting), turned back
+    to the truth's world."""
+    import motion.body.full as full
+    from bench.truth import _blocks
+    from motion.body.contacts import foot_contacts
+    from motion.body.full import (HUMANOID_JOINTS, JOINT_KEYPOINTS, FullBody, full_body_fk, limit_and_refit_full,
+                                  solve_full_body)
+    from motion.body.model import rotation_about_y
+    from motion.body.planting import plant_feet
+
+    b = _blocks(log, ["spline/keypoints", "ik/body"])
+    msgs = b["spline/keypoints"]
+    names = list(msgs[0].names)
+    t = np.concatenate([m.stamps for m in msgs])
+    pos = np.concatenate([m.positions for m in msgs]).astype(float)
+    valid = np.concatenate([m.valid for m in msgs]).astype(bool) & np.isfinite(pos).all(-1)
+    pos[~valid] = np.nan
+    body = FullBody.from_dict(json.loads(b["ik/body"][0].body)["full_body"])
+    weights = None
+    if variant is not None:
+        blend_s, hold_speed, weight = variant
+        k = [names.index("LeftFoot"), names.index("RightFoot")]
+        c = foot_contacts(t, pos[:, k])
+        held = plant_feet(t, pos[:, k], c.planted, blend_s, hold_speed_m_s=hold_speed)
+        pos[:, k] = np.where(valid[:, k, None], held.feet, pos[:, k])
+        weights = held.weight
+    default_weight = full.PLANT_END_WEIGHT
+    try:    # the ankle's weight is the module's setting: the variant's for this solve only
+        full.PLANT_END_WEIGHT = default_weight if variant is None else variant[2]
+        sol = solve_full_body(pos, valid, body, names, plant_weights=weights)
+    finally:
+        full.PLANT_END_WEIGHT = default_weight
+    rot, ok, _ = limit_and_refit_full(t, sol.rotations, sol.valid, max_gap_s=0.25)
+    X = full_body_fk(sol.root_position, rot, body)
+    summary = json.loads((log.with_suffix("") / "summary.json").read_text())
+    out = np.full((120, len(POINTS), 3), np.nan)
+    rows = np.rint(t * FPS).astype(int)
+    for j, joint in enumerate(HUMANOID_JOINTS):
+        if joint in JOINT_KEYPOINTS:
+            out[rows, POINTS.index(JOINT_KEYPOINTS[joint])] = X[:, j]
+    return (out / (summary.get("scale") or 1.0)) @ rotation_about_y(summary.get("heading_deg") or 0.0)
+
+
+def tune(work: Path, clip: str = TUNING_CLIP) -> list:
+    rows = []
+    for pair in scored_pairs(clip):
+        log = work / f"{clip}_{pair[0]}_{pair[1]}_video.mcap"
+        for variant in (None,) + VARIANTS:
+            s = score(replay(log, clip, variant), clip)
+            rows.append((pair, variant, s))
+            print(f"{clip} {'+'.join(pair)} {variant}: travel {s['travel_median']:.1f} sink {s['sink_median']:.1f} "
+                  f"jitter {s['jitter_ratio_median']:.2f}/{s['jitter_ratio_feet']:.2f} lag {s['lag_max']:.2f} "
+                  f"feet acc {s['accuracy']['LeftFoot'][0]:.1f}/{s['accuracy']['RightFoot'][0]:.1f}", flush=True)
+    return rows
+
+
+# ---- the section ----------------------------------------------------------------------------------
+def _f(x, d=1) -> str:
+    return "–" if x is None or not np.isfinite(x) else f"{x:.{d}f}"
+
+
+def format_section(r: dict) -> str:
+    meta = r["meta"]
+    L = [f"## {SECTION}", "",
+         f"`python bench/planting.py --write`, {meta['when']}; {meta['machine']}; {meta['seconds']:.0f} s. "
+         "graphs/video.yaml on the renders (../shared/data/render, the true calibration, each pair of cameras "
+         "60-150 degrees apart), ik_solver `plant` on (the default) and off (the same detections fed to the stages), "
+         "the character's joints from motion.bvh against the truth (the measures: bench/planting.py's docstring). "
+         f"`plant_blend_s` ({meta['blend_s']} s), the hold speed (motion.body.planting.HOLD_SPEED_M_S, "
+         f"{meta['hold_speed']} m/s) and the held ankle's weight in the leg's fit (motion.body.full.PLANT_END_WEIGHT, "
+         f"{meta['end_weight']:g}) were chosen on the **{TUNING_CLIP}** (`--tune`); the **dance** is "
+         "held out.", "",
+         "### Feet during the truth's contacts, and the motion", "",
+         "| clip | pair | plant | contacts | travel beyond the truth's, mm: median / p90 | sink mm: median / p90 | "
+         "jitter / truth's: median, feet | lag frames: largest, feet |",
+         "|---|---|---|---:|---|---|---|---|"]
+    for row in r["rows"]:
+        for label in ("off", "on"):
+            s = row[label]
+            L.append(f"| {row['clip']}{' (tuning)' if row['clip'] == TUNING_CLIP else ''} | {row['pair']} | {label} | "
+                     f"{s['contacts']} | {_f(s['travel_median'])} / {_f(s['travel_p90'])} | "
+                     f"{_f(s['sink_median'])} / {_f(s['sink_p90'])} | {_f(s['jitter_ratio_median'], 2)}, "
+                     f"{_f(s['jitter_ratio_feet'], 2)} | {_f(s['lag_max'], 2)}, {_f(s['lag_feet'], 2)} |")
+    L += ["", "### Accuracy: the character's joints, mm, median / p95 after the per-point offset, off → on", "",
+          "| clip | pair | " + " | ".join(POINTS) + " |", "|---|---|" + "---|" * len(POINTS)]
+    for row in r["rows"]:
+        a, b = row["off"]["accuracy"], row["on"]["accuracy"]
+        L.append(f"| {row['clip']} | {row['pair']} | " + " | ".join(
+            f"{a[p][0]:.0f}/{a[p][1]:.0f} → {b[p][0]:.0f}/{b[p][1]:.0f}" for p in POINTS) + " |")
+    if r.get("tune"):
+        L += ["", f"### Choosing the settings on the {TUNING_CLIP} (the logged keypoints solved again; means over its pairs)", "",
+              "| plant_blend_s, hold speed m/s, ankle weight | travel median mm | sink median mm | jitter median, feet "
+              "| lag largest | feet median mm | knees median mm |",
+              "|---|---|---|---|---|---|---|"]
+        for v, s in r["tune"]:
+            label = "off" if v is None else f"{v[0]}, {'whole contact' if v[1] is None else v[1]}, {v[2]:g}"
+            L.append(f"| {label} | {_f(s['travel_median'])} | {_f(s['sink_median'])} | "
+                     f"{_f(s['jitter_ratio_median'], 2)}, {_f(s['jitter_ratio_feet'], 2)} | {_f(s['lag_max'], 2)} | "
+                     f"{_f(s['feet'])} | {_f(s['knees'])} |")
+    L += ["", "What this says:", *r.get("notes", [])]
+    return "\n".join(L) + "\n"
+
+
+def _mean_rows(rows) -> list:
+    """[(blend, {measure: mean over the pairs})] of tune's rows."""
+    out = []
+    for variant in (None,) + VARIANTS:
+        ss = [s for _, v, s in rows if v == variant]
+        m = {k: float(np.nanmean([s[k] for s in ss])) for k in ("travel_median", "sink_median", "jitter_ratio_median",
+                                                                  "jitter_ratio_feet", "lag_max")}
+        for key, pts in (("feet", ("LeftFoot", "RightFoot")), ("knees", ("LeftKnee", "RightKnee"))):
+            m[key] = float(np.mean([np.mean([s["accuracy"][p][0] for p in pts]) for s in ss]))
+        out.append((variant, m))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", type=Path, default=None, help="keep the runs here (default: a temporary folder)")
+    ap.add_argument("--clips", default=",".join(CLIPS))
+    ap.add_argument("--tune", action="store_true", help="the settings' grid on the walk's runs in --work")
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--from-json", type=Path, default=None)
+    ap.add_argument("--write", action="store_true")
+    a = ap.parse_args(argv)
+    if a.tune:
+        rows = tune(a.work)
+        for variant, m in _mean_rows(rows):
+            print(variant, {k: round(v, 2) for k, v in m.items()})
+        return 0
+    if a.from_json:
+        r = json.loads(a.from_json.read_text())
+    else:
+        from motion.body.full import PLANT_END_WEIGHT
+        from motion.body.planting import HOLD_SPEED_M_S
+        from nodes.ik_solver import IkSolver
+
+        t0 = datetime.datetime.now()
+        rows = []
+        with tempfile.TemporaryDirectory() as tmp:
+            work = a.work or Path(tmp)
+            work.mkdir(parents=True, exist_ok=True)
+            for clip in [c for c in a.clips.split(",") if c]:
+                for pair in scored_pairs(clip):
+                    both = run_both(clip, pair, work)
+                    rows.append({"clip": clip, "pair": "+".join(pair), **both})
+                    print(f"{clip} {'+'.join(pair)}: travel {both['off']['travel_median']:.1f} -> "
+                          f"{both['on']['travel_median']:.1f} mm", file=sys.stderr, flush=True)
+            tuned = _mean_rows(tune(work)) if TUNING_CLIP in a.clips else []
+        r = {"rows": rows, "tune": tuned, "meta": {
+            "when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
+            "seconds": (datetime.datetime.now() - t0).total_seconds(),
+            "blend_s": IkSolver.params["plant_blend_s"].default, "hold_speed": HOLD_SPEED_M_S,
+            "end_weight": PLANT_END_WEIGHT}}
+        if a.json:
+            a.json.write_text(json.dumps(r, indent=1))
+    results.print_and_write(SECTION, format_section(r), a.write)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

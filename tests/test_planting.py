@@ -1,0 +1,183 @@
+"""Planted feet (motion.body.planting, ik_solver `plant`, issue #27): on made-up steps with noise whose
+contacts are known, on the walk render's MediaPipe landmarks (its truth's contacts: the planted foot
+slides without planting and holds with it), and through graphs/video.yaml's ik node."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from motion.body.contacts import ContactError, contact_stretches, foot_contacts
+from motion.body.planting import plant_feet
+
+
+def _steps(n=240, rate=60.0, ankle=0.1):
+    """Steps along +Z, feet 0.2 m apart: each foot planted 0.6 s, 0.4 s in the air (a 0.25 m arc,
+    0.8 m forward), the feet in turn: (times, feet (N, 2, 3), planted (N, 2))."""
+    t = np.arange(n) / rate
+    feet = np.zeros((n, 2, 3))
+    planted = np.zeros((n, 2), bool)
+    for f in range(2):
+        phase = (t + 0.5 * f) % 1.0
+        step = np.floor(t + 0.5 * f)
+        swing = phase >= 0.6
+        s = np.clip((phase - 0.6) / 0.4, 0, 1)
+        feet[:, f, 0] = 0.1 if f == 0 else -0.1
+        feet[:, f, 1] = ankle + np.where(swing, 0.25 * np.sin(np.pi * s), 0.0)
+        feet[:, f, 2] = 0.8 * (step + np.where(swing, s, 0.0))
+        planted[:, f] = ~swing
+    return t, feet, planted
+
+
+def _extent(p):
+    return float(np.max(np.linalg.norm(p[:, None] - p[None], axis=-1)))
+
+
+def test_noisy_planted_feet_hold_their_place_above_the_floor_and_ease_in_and_out():
+    t, clean, planted = _steps()
+    rng = np.random.default_rng(7)
+    noisy = clean + rng.normal(0.0, 0.006, clean.shape)
+    c = foot_contacts(t, noisy)
+    held = plant_feet(t, noisy, c.planted, blend_s=0.1)
+    slid, kept = [], []
+    for f in range(2):
+        for a, b in contact_stretches(held.weight[:, f] >= 1.0):
+            slid.append(_extent(noisy[a:b, f]))
+            kept.append(_extent(held.feet[a:b, f]))
+    assert len(kept) >= 6
+    assert np.median(slid) > 0.015          # the noise slides the foot by centimetres ...
+    assert max(kept) < 1e-9                 # ... held, it does not move at all
+    # the anchors are where the feet stand: within 5 mm of the clean ankle, never below the planted level
+    for f in range(2):
+        for a, b, anchor in held.anchors[f]:
+            assert np.linalg.norm(anchor - np.median(clean[a:b, f], axis=0)) < 0.005
+    lvl = held.level.height_at(held.feet[..., [0, 2]])
+    assert (held.feet[..., 1] >= lvl - 1e-12).all()
+    assert (noisy[..., 1] < lvl - 0.005).any()      # the noise did go below it
+    # eased: the weight changes by less than 0.5 a frame (3 frames of ramp at 60 Hz over 0.1 s ... 6)
+    assert np.abs(np.diff(held.weight, axis=0)).max() < 0.5
+    assert ((held.weight > 0) & (held.weight < 1)).any()
+    # blend 0: a step from free to held
+    assert np.abs(np.diff(plant_feet(t, noisy, c.planted, blend_s=0.0).weight, axis=0)).max() == 1.0
+    # frames off every contact's ramp are untouched but for the floor
+    free = held.weight == 0
+    np.testing.assert_allclose(held.feet[free][:, [0, 2]], noisy[free][:, [0, 2]])
+
+
+def test_an_unseen_ankle_stays_unseen_and_bad_arguments_are_named():
+    t, clean, planted = _steps(120)
+    feet = clean.copy()
+    feet[30:40, 0] = np.nan
+    held = plant_feet(t, feet, planted)
+    assert np.isnan(held.feet[30:40, 0]).all() and (held.weight[30:40, 0] == 0).all()
+    with pytest.raises(ContactError, match="feet"):
+        plant_feet(t, feet[:, :1], planted)
+    with pytest.raises(ContactError, match="planted"):
+        plant_feet(t, feet, planted[:-1])
+    with pytest.raises(ContactError, match="blend_s"):
+        plant_feet(t, feet, planted, blend_s=-1.0)
+
+
+# ---- the walk render: MediaPipe's landmarks of cam1 + cam2, the true cameras ------------------------
+_MP = {"Head": (7, 8), "LeftHand": (15,), "RightHand": (16,), "LeftFoot": (27,), "RightFoot": (28,),
+       "LeftShoulder": (11,), "RightShoulder": (12,), "LeftElbow": (13,), "RightElbow": (14,), "LeftHip": (23,),
+       "RightHip": (24,), "LeftKnee": (25,), "RightKnee": (26,), "Nose": (0,), "LeftEar": (7,), "RightEar": (8,)}
+
+
+def _render_keypoints(render, clip="walk"):
+    """(times, keypoints (N, 16, 3), valid) of a render as the offline chain gives the IK: MediaPipe
+    triangulated, outliers dropped, the B-spline fit; and the truth's ankles (N, 2, 3) and contacts."""
+    from motion.capture.multiview import load_camera_group
+    from motion.curves.outliers import detect_outliers
+    from motion.curves.splines import fit_positions
+    from motion.body.contacts import sole_contacts
+    from motion.body.full import KEYPOINTS
+
+    root = render / clip
+    group = load_camera_group(root / "calib.yaml").subset(["cam1", "cam2"])
+    idx = sorted({i for v in _MP.values() for i in v})
+    lm = np.stack([np.load(root / "mediapipe" / f"{v}.npy") for v in ("cam1", "cam2")])[:, :, idx]
+    tri = group.triangulate(lm[..., :2], lm[..., 3], max_reprojection_px=15.0)
+    col = {i: k for k, i in enumerate(idx)}
+    pts = np.stack([np.mean([tri.points[:, col[i]] for i in _MP[n]], axis=0) for n in KEYPOINTS], axis=1)
+    ok = np.stack([np.all([tri.valid[:, col[i]] for i in _MP[n]], axis=0) for n in KEYPOINTS], axis=1)
+    a = np.genfromtxt(root / "truth_joints.csv", delimiter=",", names=True)
+    t = a["time"]
+    pts = np.where(ok[..., None], pts, np.nan)
+    ok = ok & ~detect_outliers(t, pts, ok)
+    fitted, fit_ok = fit_positions(t, np.where(ok[..., None], pts, np.nan), ok, t)
+    fitted[~fit_ok] = np.nan
+
+    def pair(name):
+        return np.stack([np.stack([a[f"{s}{name}{c}"] for c in "XYZ"], axis=1) for s in ("Left", "Right")], axis=1)
+    truth_planted = sole_contacts(t, np.stack([pair("Heel"), pair("Toe")], axis=2), 0.05, 0.5)
+    return t, fitted, fit_ok, pair("Ankle"), truth_planted
+
+
+# (clip, without planting at least, with planting at most): the median over the truth's contacts of the
+# solved ankle's travel beyond the truth ankle's own, metres. The walk's stance ankle rolls at about
+# 0.3 m/s (its contacts are held in their slowest frames only, motion.body.planting.HOLD_SPEED_M_S);
+# the dancer's planted feet stand still.
+SLIDES = (("walk", 0.025, 0.020), ("dance", 0.005, 0.0))
+
+
+@pytest.mark.parametrize("clip,off_at_least,on_at_most", SLIDES)
+def test_on_the_renders_a_planted_foot_holds_where_without_planting_it_slides(shared_data, clip, off_at_least,
+                                                                               on_at_most):
+    from motion.body.full import J, estimate_full_body, full_body_fk, solve_full_body
+
+    t, pts, ok, truth_ankles, truth_planted = _render_keypoints(shared_data / "render", clip)
+    body = estimate_full_body(pts, ok)
+    k = [3, 4]                                   # LeftFoot, RightFoot in KEYPOINTS
+    c = foot_contacts(t, np.where(ok[:, k, None], pts[:, k], np.nan))
+    held = plant_feet(t, pts[:, k], c.planted)
+    planted_pts = pts.copy()
+    planted_pts[:, k] = np.where(ok[:, k, None], held.feet, pts[:, k])
+    ankles = {}
+    for label, p, w in (("off", pts, None), ("on", planted_pts, held.weight)):
+        sol = solve_full_body(p, ok, body, plant_weights=w)
+        X = full_body_fk(sol.root_position, sol.rotations, body)
+        ankles[label] = X[:, [J["LeftFoot"], J["RightFoot"]]]
+    beyond = {"off": [], "on": []}
+    for f in range(2):
+        for a, b in contact_stretches(truth_planted[:, f]):
+            if b - a < 4:
+                continue
+            for label in beyond:
+                beyond[label].append(_extent(ankles[label][a:b, f]) - _extent(truth_ankles[a:b, f]))
+    off, on = np.median(beyond["off"]), np.median(beyond["on"])
+    assert len(beyond["on"]) >= 6
+    assert off > off_at_least, off       # the detector's noise slides the stance foot beyond the truth's own
+    assert on < on_at_most, on           # held, it travels less
+    assert on < off - 0.015
+    # the held frames: the solved ankle is on the held target (the leg's fit weighs it), within 5 mm
+    w1 = (held.weight >= 1.0) & ok[:, k]
+    assert w1.sum() >= 10
+    err = np.linalg.norm(ankles["on"] - held.feet, axis=-1)[w1]
+    assert np.median(err) < 0.005, np.median(err)
+
+
+def test_the_ik_node_plants_the_feet_unless_told_not_to(shared_data):
+    from bus.harness import feed_edge
+    from motion.body.full import J, KEYPOINTS, FullBody, full_body_fk
+    from nodes.common import keypoint_frame
+    import json
+    from pathlib import Path
+
+    t, pts, ok, _, _ = _render_keypoints(shared_data / "render")
+    graph = Path(__file__).resolve().parents[1] / "graphs" / "video.yaml"
+    msgs = [keypoint_frame(KEYPOINTS, t[i:i + 40], pts[i:i + 40], ok[i:i + 40]) for i in range(0, len(t), 40)]
+    feet = {}
+    for plant in (True, False):
+        run = feed_edge(graph, "ik", {"keypoints": msgs}, params={"plant": plant})
+        assert run.returncode == 0, run.log[-2000:]
+        out = run.outputs["body"]
+        body = FullBody.from_dict(json.loads(out[0].body)["full_body"])
+        X = full_body_fk(np.concatenate([m.root_position for m in out]), np.concatenate([m.rotations for m in out]), body)
+        feet[plant] = X[:, [J["LeftFoot"], J["RightFoot"]]]
+        assert ("plant:" in run.log) == plant
+    c = foot_contacts(t, np.where(ok[:, [3, 4], None], pts[:, [3, 4]], np.nan))
+    held = plant_feet(t, pts[:, [3, 4]], c.planted)
+    steps = {p: np.linalg.norm(np.diff(feet[p], axis=0), axis=-1)[(held.weight[1:] >= 1) & (held.weight[:-1] >= 1)]
+             for p in feet}
+    assert np.median(steps[False]) > 0.002          # frame to frame, the unplanted stance ankle wanders
+    assert np.median(steps[True]) < 0.5 * np.median(steps[False])
