@@ -63,9 +63,12 @@ SECTION = "Planted feet"
 TUNING_CLIP = "walk"
 FEET = (POINTS.index("LeftFoot"), POINTS.index("RightFoot"))
 TARGET_TRAVEL_MM, TARGET_SINK_MM, TARGET_JITTER, TARGET_LAG = 10.0, 10.0, 1.2, 1.0
-# The tuning grid: (plant_blend_s, hold speed m/s (None: the whole contact), the held ankle's weight).
-VARIANTS = ((0.0, None, 1e4), (0.1, None, 1e4), (0.2, None, 1e4), (0.1, 0.45, 1e4), (0.1, 0.3, 1e4), (0.1, 0.2, 1e4),
-            (0.1, 0.3, 10.0), (0.1, 0.3, 30.0), (0.1, 0.3, 100.0), (0.2, 0.3, 30.0), (0.1, 0.2, 30.0))
+# The tuning grid: (plant_blend_s, hold speed m/s (None: the whole contact), the held ankle's weight,
+# drift m (None: one place a contact)).
+VARIANTS = ((0.0, None, 1e4, None), (0.1, None, 1e4, None), (0.2, None, 1e4, None), (0.1, 0.45, 1e4, None),
+            (0.1, 0.3, 1e4, None), (0.1, 0.2, 1e4, None), (0.1, 0.3, 10.0, None), (0.1, 0.3, 30.0, None),
+            (0.1, 0.3, 100.0, None), (0.2, 0.3, 30.0, None), (0.1, 0.2, 30.0, None), (0.1, 0.3, 30.0, 0.02),
+            (0.1, 0.3, 30.0, 0.03), (0.1, 0.3, 30.0, 0.05))
 MAX_LAG_FRAMES = 6
 
 
@@ -100,9 +103,9 @@ def foot_measures(points: np.ndarray, truth: np.ndarray, planted: np.ndarray) ->
             "sink_median": stat(sink, 50), "sink_p90": stat(sink, 90)}
 
 
-def jitter(points: np.ndarray) -> np.ndarray:
+def jitter(points: np.ndarray, fps: float = FPS) -> np.ndarray:
     """(P,) RMS of each point's acceleration (m/s²) over the frames where three in a row are given."""
-    acc = (points[2:] - 2 * points[1:-1] + points[:-2]) * FPS * FPS
+    acc = (points[2:] - 2 * points[1:-1] + points[:-2]) * fps * fps
     a = np.linalg.norm(acc, axis=-1)
     return np.sqrt(np.nanmean(a * a, axis=0))
 
@@ -130,7 +133,7 @@ def lag_frames(out: np.ndarray, truth: np.ndarray, max_lag: int = MAX_LAG_FRAMES
 
 
 def motion_measures(points: np.ndarray, truth: np.ndarray) -> dict:
-    ratio = jitter(points) / jitter(truth)
+    ratio = jitter(points) / jitter(truth)     # a ratio: the same at any frame rate
     lags = np.array([lag_frames(points[:, k], truth[:, k]) for k in range(len(POINTS))])
     return {"jitter_ratio_median": float(np.nanmedian(ratio)), "jitter_ratio_feet": float(np.nanmax(ratio[list(FEET)])),
             "jitter_ratio_max": float(np.nanmax(ratio)), "lag_max": float(np.nanmax(np.abs(lags))),
@@ -147,7 +150,58 @@ def score(points: np.ndarray, clip: str) -> dict:
     truth = load_truth(RENDER / clip)
     times, pts = render_points(clip)
     planted = render_truth(times, pts)
+    return score_against(points, truth, planted)
+
+
+def score_against(points: np.ndarray, truth: np.ndarray, planted: np.ndarray) -> dict:
     return {**foot_measures(points, truth, planted), **motion_measures(points, truth), "accuracy": accuracy(points, truth)}
+
+
+# ---- the BVH clips with the bench's noise ------------------------------------------------------------
+BVH_CLIPS = ("07_03", "16_15", "16_36", "13_32", "xia_neutral_walk_01")
+BVH_SEEDS = (1, 2, 3)
+
+
+def bvh_rows(clips=BVH_CLIPS, seeds=BVH_SEEDS) -> list:
+    """Per clip and seed, planting off and on: the clip's 13 keypoints with the noise model, the offline
+    stages in one process (bench.whole_body_clips.pipeline's: outliers, the GCV spline, the body
+    measured, the full-body solve, the limits), scored against the clean keypoints; truth contacts:
+    the clean ankle's rule (bench.contacts.bvh_truth)."""
+    from bench.contacts import bvh_truth
+    from bench.whole_body_clips import MOCAP, clip_keypoints, corrupt_keypoints
+    from motion.body.full import (HUMANOID_JOINTS, JOINT_KEYPOINTS, LIMB_KEYPOINTS, estimate_full_body, full_body_fk,
+                                  limit_and_refit_full, solve_full_body)
+    from motion.body.planting import planted_points
+    from motion.curves.outliers import detect_outliers
+    from motion.curves.splines import fit_positions
+
+    rows = []
+    for name in clips:
+        times, clean = clip_keypoints(MOCAP / f"{name}.bvh")
+        planted = bvh_truth(times, {"ankle": clean[:, list(FEET)]})
+        fps = 1.0 / float(np.median(np.diff(times)))
+        for seed in seeds:
+            noisy, valid = corrupt_keypoints(times, clean, seed)
+            valid = valid & ~detect_outliers(times, noisy, valid)
+            fitted, ok = fit_positions(times, np.where(valid[..., None], noisy, np.nan), valid, times)
+            body = estimate_full_body(fitted, ok, names=LIMB_KEYPOINTS)
+            row = {"clip": name, "seed": seed, "fps": fps}
+            for label in ("off", "on"):
+                pos, weights = fitted, None
+                if label == "on":
+                    pos, weights, _, _ = planted_points(times, fitted, ok, LIMB_KEYPOINTS)
+                pose = solve_full_body(pos, ok, body, names=LIMB_KEYPOINTS, plant_weights=weights)
+                rot, _, _ = limit_and_refit_full(times, pose.rotations, pose.valid)
+                X = full_body_fk(pose.root_position, rot, body)
+                pts = np.full(clean.shape, np.nan)
+                for j, joint in enumerate(HUMANOID_JOINTS):
+                    if joint in JOINT_KEYPOINTS:
+                        pts[:, LIMB_KEYPOINTS.index(JOINT_KEYPOINTS[joint])] = X[:, j]
+                row[label] = score_against(pts, clean, planted)
+            rows.append(row)
+            print(f"{name} seed {seed}: travel {row['off']['travel_median']:.1f} -> {row['on']['travel_median']:.1f} mm",
+                  file=sys.stderr, flush=True)
+    return rows
 
 
 # ---- the runs -------------------------------------------------------------------------------------
@@ -174,7 +228,7 @@ def run_both(clip: str, pair, work: Path) -> dict:
 # ---- tuning: the logged keypoints solved again ------------------------------------------------------
 def replay(log: Path, clip: str, variant=None) -> np.ndarray:
     """(T, 13, 3) the character's points from a run's logged spline keypoints solved again as the ik
-    and limits nodes do (variant (blend_s, hold speed, ankle weight); None: no planting), turned back
+    and limits nodes do (variant (blend_s, hold speed, ankle weight, drift); None: no planting), turned back
     to the truth's world."""
     import motion.body.full as full
     from bench.truth import _blocks
@@ -194,10 +248,11 @@ def replay(log: Path, clip: str, variant=None) -> np.ndarray:
     body = FullBody.from_dict(json.loads(b["ik/body"][0].body)["full_body"])
     weights = None
     if variant is not None:
-        blend_s, hold_speed, weight = variant
+        blend_s, hold_speed, weight = variant[:3]
+        drift = variant[3]
         k = [names.index("LeftFoot"), names.index("RightFoot")]
         c = foot_contacts(t, pos[:, k])
-        held = plant_feet(t, pos[:, k], c.planted, blend_s, hold_speed_m_s=hold_speed)
+        held = plant_feet(t, pos[:, k], c.planted, blend_s, hold_speed_m_s=hold_speed, drift_m=drift)
         pos[:, k] = np.where(valid[:, k, None], held.feet, pos[:, k])
         weights = held.weight
     default_weight = full.PLANT_END_WEIGHT
@@ -245,7 +300,7 @@ def format_section(r: dict) -> str:
          f"`plant_blend_s` ({meta['blend_s']} s), the hold speed (motion.body.planting.HOLD_SPEED_M_S, "
          f"{meta['hold_speed']} m/s) and the held ankle's weight in the leg's fit (motion.body.full.PLANT_END_WEIGHT, "
          f"{meta['end_weight']:g}) were chosen on the **{TUNING_CLIP}** (`--tune`); the **dance** is "
-         "held out.", "",
+         f"held out, but for the drift (motion.body.planting.DRIFT_M, {meta.get('drift')} m): see below.", "",
          "### Feet during the truth's contacts, and the motion", "",
          "| clip | pair | plant | contacts | travel beyond the truth's, mm: median / p90 | sink mm: median / p90 | "
          "jitter / truth's: median, feet | lag frames: largest, feet |",
@@ -263,13 +318,36 @@ def format_section(r: dict) -> str:
         a, b = row["off"]["accuracy"], row["on"]["accuracy"]
         L.append(f"| {row['clip']} | {row['pair']} | " + " | ".join(
             f"{a[p][0]:.0f}/{a[p][1]:.0f} → {b[p][0]:.0f}/{b[p][1]:.0f}" for p in POINTS) + " |")
+    if r.get("bvh"):
+        L += ["", "### The BVH clips with the bench's noise (the offline stages in one process; seeds averaged), "
+              "off → on", "",
+              "Truth contacts: the clean ankle within 5 cm of its planted level and slower than 0.5 m/s "
+              "(bench.contacts.bvh_truth); the truth's points are the clean keypoints (no detector offset).", "",
+              "| clip | contacts | travel beyond the truth's, mm (median) | sink mm (median) | jitter / truth's, median "
+              "| lag frames, largest | feet median mm | knees median mm |", "|---|---:|---|---|---|---|---|---|"]
+        for clip in dict.fromkeys(x["clip"] for x in r["bvh"]):
+            xs = [x for x in r["bvh"] if x["clip"] == clip]
+
+            def m(label, key, xs=xs):
+                return float(np.nanmean([x[label][key] if x[label][key] is not None else np.nan for x in xs]))
+
+            def acc(label, pts, xs=xs):
+                return float(np.mean([np.mean([x[label]["accuracy"][p][0] for p in pts]) for x in xs]))
+            L.append(f"| {clip} ({xs[0]['fps']:.0f} fps) | {xs[0]['on']['contacts']} | "
+                     f"{_f(m('off', 'travel_median'))} → {_f(m('on', 'travel_median'))} | "
+                     f"{_f(m('off', 'sink_median'))} → {_f(m('on', 'sink_median'))} | "
+                     f"{_f(m('off', 'jitter_ratio_median'), 2)} → {_f(m('on', 'jitter_ratio_median'), 2)} | "
+                     f"{_f(m('off', 'lag_max'), 2)} → {_f(m('on', 'lag_max'), 2)} | "
+                     f"{_f(acc('off', ('LeftFoot', 'RightFoot')))} → {_f(acc('on', ('LeftFoot', 'RightFoot')))} | "
+                     f"{_f(acc('off', ('LeftKnee', 'RightKnee')))} → {_f(acc('on', ('LeftKnee', 'RightKnee')))} |")
     if r.get("tune"):
         L += ["", f"### Choosing the settings on the {TUNING_CLIP} (the logged keypoints solved again; means over its pairs)", "",
-              "| plant_blend_s, hold speed m/s, ankle weight | travel median mm | sink median mm | jitter median, feet "
+              "| plant_blend_s, hold speed m/s, ankle weight, drift m | travel median mm | sink median mm | jitter median, feet "
               "| lag largest | feet median mm | knees median mm |",
               "|---|---|---|---|---|---|---|"]
         for v, s in r["tune"]:
-            label = "off" if v is None else f"{v[0]}, {'whole contact' if v[1] is None else v[1]}, {v[2]:g}"
+            label = ("off" if v is None else f"{v[0]}, {'whole contact' if v[1] is None else v[1]}, {v[2]:g}, "
+                     f"{'one place' if v[3] is None else v[3]}")
             L.append(f"| {label} | {_f(s['travel_median'])} | {_f(s['sink_median'])} | "
                      f"{_f(s['jitter_ratio_median'], 2)}, {_f(s['jitter_ratio_feet'], 2)} | {_f(s['lag_max'], 2)} | "
                      f"{_f(s['feet'])} | {_f(s['knees'])} |")
@@ -298,7 +376,16 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--from-json", type=Path, default=None)
     ap.add_argument("--write", action="store_true")
+    ap.add_argument("--no-bvh", action="store_true", help="leave the BVH clips out")
+    ap.add_argument("--bvh-only", type=Path, default=None,
+                    help="add the BVH clips' rows to this --json's scores (the renders not run again)")
     a = ap.parse_args(argv)
+    if a.bvh_only:
+        r = json.loads(a.bvh_only.read_text())
+        r["bvh"] = bvh_rows()
+        a.bvh_only.write_text(json.dumps(r, indent=1))
+        results.print_and_write(SECTION, format_section(r), a.write)
+        return 0
     if a.tune:
         rows = tune(a.work)
         for variant, m in _mean_rows(rows):
@@ -308,7 +395,7 @@ def main(argv=None) -> int:
         r = json.loads(a.from_json.read_text())
     else:
         from motion.body.full import PLANT_END_WEIGHT
-        from motion.body.planting import HOLD_SPEED_M_S
+        from motion.body.planting import DRIFT_M, HOLD_SPEED_M_S
         from nodes.ik_solver import IkSolver
 
         t0 = datetime.datetime.now()
@@ -323,11 +410,11 @@ def main(argv=None) -> int:
                     print(f"{clip} {'+'.join(pair)}: travel {both['off']['travel_median']:.1f} -> "
                           f"{both['on']['travel_median']:.1f} mm", file=sys.stderr, flush=True)
             tuned = _mean_rows(tune(work)) if TUNING_CLIP in a.clips else []
-        r = {"rows": rows, "tune": tuned, "meta": {
+        r = {"rows": rows, "tune": tuned, "bvh": [] if a.no_bvh else bvh_rows(), "meta": {
             "when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
             "seconds": (datetime.datetime.now() - t0).total_seconds(),
             "blend_s": IkSolver.params["plant_blend_s"].default, "hold_speed": HOLD_SPEED_M_S,
-            "end_weight": PLANT_END_WEIGHT}}
+            "end_weight": PLANT_END_WEIGHT, "drift": DRIFT_M}}
         if a.json:
             a.json.write_text(json.dumps(r, indent=1))
     results.print_and_write(SECTION, format_section(r), a.write)

@@ -34,6 +34,7 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
+from motion.body.model import EFFECTORS
 from msgs import EffectorFrame, Flag, JointFrame
 from msgs.types import BodyPoseFrame, KeypointFrame
 
@@ -105,28 +106,18 @@ class IkSolver(Node):
                 self._said_live = True
                 self.log.info("plant: live, the feet are not planted (a contact's hold needs the frames after it)")
             return pos, None
-        from motion.body.contacts import ContactError, foot_contacts
-        from motion.body.planting import plant_feet
+        from motion.body.contacts import ContactError
+        from motion.body.planting import planted_points
 
-        names = list(self.names or ())[:pos.shape[1]] or ["Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"]
-        pts = np.where(valid[..., None], pos, np.nan)
-
-        def side_pair(a, b):
-            return pts[:, [names.index(a), names.index(b)]] if a in names and b in names else None
-
-        feet = side_pair("LeftFoot", "RightFoot")
+        names = list(self.names or ())[:pos.shape[1]] or list(EFFECTORS)
         try:
-            contacts = foot_contacts(stamps, feet, side_pair("LeftHeel", "RightHeel"), side_pair("LeftToe", "RightToe"))
-            held = plant_feet(stamps, feet, contacts.planted, self.p["plant_blend_s"])
+            out, weights, contacts, held = planted_points(stamps, pos, valid, names, self.p["plant_blend_s"])
         except ContactError as e:
             self.log.warning("plant: %s; the feet are not planted", e)
             return pos, None
-        out = pos.copy()
-        k = [names.index("LeftFoot"), names.index("RightFoot")]
-        out[:, k] = np.where(valid[:, k, None], held.feet, pos[:, k])
         self.log.info("plant: %d and %d contact(s) of the left and right foot held (%d and %d frames)",
                       len(held.anchors[0]), len(held.anchors[1]), *contacts.planted.sum(axis=0).tolist())
-        return out, held.weight
+        return out, weights
 
     # ---- seed -------------------------------------------------------------------------------
     def _solve(self, stamps, pos, valid) -> None:

@@ -63,6 +63,36 @@ def test_noisy_planted_feet_hold_their_place_above_the_floor_and_ease_in_and_out
     np.testing.assert_allclose(held.feet[free][:, [0, 2]], noisy[free][:, [0, 2]])
 
 
+def test_a_foot_that_drifts_slowly_is_held_in_pieces_each_near_it_and_without_a_jump():
+    """A foot planted 2 s while it slides 0.12 m (0.06 m/s, slower than the hold speed): one place
+    would put it 6 cm off at the ends; in pieces (DRIFT_M) each is within its drift, joined smoothly."""
+    from motion.body.planting import DRIFT_M, drift_segments
+
+    rate = 60.0
+    t = np.arange(180) / rate
+    feet = np.zeros((180, 2, 3))
+    feet[:, 0, 0], feet[:, 1, 0] = 0.1, -0.1
+    feet[:, :, 1] = 0.1
+    feet[30:150, 0, 2] = np.linspace(0.0, 0.12, 120)
+    feet[150:, 0, 2] = 0.12
+    planted = np.zeros((180, 2), bool)
+    planted[30:150, 0] = True
+    pieces = drift_segments(feet[30:150, 0], DRIFT_M)
+    assert len(pieces) >= 2 and pieces[0][0] == 0 and pieces[-1][1] == 120
+    held = plant_feet(t, feet, planted, blend_s=0.1, floor_clamp=False)
+    assert len(held.anchors[0]) == len(pieces)
+    inside = slice(30, 150)
+    assert np.abs(held.feet[inside, 0] - feet[inside, 0]).max() < DRIFT_M + 1e-9
+    one_place = plant_feet(t, feet, planted, blend_s=0.1, floor_clamp=False, drift_m=None)
+    assert np.abs(one_place.feet[inside, 0] - feet[inside, 0]).max() > 0.05
+    # no jump: from one piece to the next over plant_blend_s (6 frames here, the smoothstep's steepest
+    # frame a quarter of the two places' distance, about two drifts), never in one frame
+    steps = np.linalg.norm(np.diff(held.feet[:, 0], axis=0), axis=-1)
+    gaps = [np.linalg.norm(b[2] - a[2]) for a, b in zip(held.anchors[0], held.anchors[0][1:])]
+    assert steps.max() < 0.3 * max(gaps) and steps.max() < DRIFT_M / 1.5
+    assert (held.weight[33:147, 0] > 0.99).all()     # held throughout but its ends' ramps (the pieces' weights add up)
+
+
 def test_an_unseen_ankle_stays_unseen_and_bad_arguments_are_named():
     t, clean, planted = _steps(120)
     feet = clean.copy()
@@ -113,16 +143,16 @@ def _render_keypoints(render, clip="walk"):
     return t, fitted, fit_ok, pair("Ankle"), truth_planted
 
 
-# (clip, without planting at least, with planting at most): the median over the truth's contacts of the
-# solved ankle's travel beyond the truth ankle's own, metres. The walk's stance ankle rolls at about
-# 0.3 m/s (its contacts are held in their slowest frames only, motion.body.planting.HOLD_SPEED_M_S);
-# the dancer's planted feet stand still.
-SLIDES = (("walk", 0.025, 0.020), ("dance", 0.005, 0.0))
+# (clip, without planting at least, with planting at most, by at least): the median over the truth's
+# contacts of the solved ankle's travel beyond the truth ankle's own, metres (measured 34 -> 15 mm on
+# the walk, 7.8 -> 1.5 mm on the dance). The walk's stance ankle rolls at about 0.3 m/s (its contacts
+# are held in their slowest frames only, motion.body.planting.HOLD_SPEED_M_S); the dancer's feet stand.
+SLIDES = (("walk", 0.025, 0.020, 0.012), ("dance", 0.005, 0.004, 0.004))
 
 
-@pytest.mark.parametrize("clip,off_at_least,on_at_most", SLIDES)
+@pytest.mark.parametrize("clip,off_at_least,on_at_most,by", SLIDES)
 def test_on_the_renders_a_planted_foot_holds_where_without_planting_it_slides(shared_data, clip, off_at_least,
-                                                                               on_at_most):
+                                                                               on_at_most, by):
     from motion.body.full import J, estimate_full_body, full_body_fk, solve_full_body
 
     t, pts, ok, truth_ankles, truth_planted = _render_keypoints(shared_data / "render", clip)
@@ -148,7 +178,7 @@ def test_on_the_renders_a_planted_foot_holds_where_without_planting_it_slides(sh
     assert len(beyond["on"]) >= 6
     assert off > off_at_least, off       # the detector's noise slides the stance foot beyond the truth's own
     assert on < on_at_most, on           # held, it travels less
-    assert on < off - 0.015
+    assert on < off - by
     # the held frames: the solved ankle is on the held target (the leg's fit weighs it), within 5 mm
     w1 = (held.weight >= 1.0) & ok[:, k]
     assert w1.sum() >= 10

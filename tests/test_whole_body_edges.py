@@ -180,8 +180,12 @@ def test_ik_solves_the_full_body_and_limits_refit_it(fitted, solved):
     src, out = fitted.outputs["keypoints"], solved.outputs["body"]
     assert not solved.outputs["joints"]
     assert list(out[0].joints) == list(HUMANOID_JOINTS)
+    from motion.body.planting import planted_points
+
     full = full_body_of(parse_body(src[0].character))
-    sol = solve_full_body(cat(src, "positions"), cat(src, "valid"), full, list(src[0].names))
+    # the feet planted (ik_solver's default, offline): the held ankles weighed in the legs' fit
+    held, weights, _, _ = planted_points(cat(src, "stamps"), cat(src, "positions"), cat(src, "valid"), src[0].names)
+    sol = solve_full_body(held, cat(src, "valid"), full, list(src[0].names), plant_weights=weights)
     np.testing.assert_allclose(cat(out, "rotations"), sol.rotations, atol=1e-9)
     np.testing.assert_allclose(cat(out, "root_position"), sol.root_position, atol=1e-12)
     # FK of the solution puts the hands where the fitted keypoints are (the lengths held).
@@ -256,6 +260,7 @@ def test_ik_live_frame_by_frame_is_the_whole_take(fitted, solved):
             for i in range(len(arrays[0]))]
     live = edge("ik", {"keypoints": feed}, live=True).outputs["body"]
     assert len(live) == len(feed)
-    ok = cat(solved.outputs["body"], "valid")
+    offline = edge("ik", {"keypoints": msgs}, plant=False)     # live plants no feet (a hold needs the frames after it)
+    ok = cat(offline.outputs["body"], "valid")
     np.testing.assert_array_equal(cat(live, "valid"), ok)
-    np.testing.assert_allclose(cat(live, "rotations")[ok], cat(solved.outputs["body"], "rotations")[ok], atol=1e-6)
+    np.testing.assert_allclose(cat(live, "rotations")[ok], cat(offline.outputs["body"], "rotations")[ok], atol=1e-6)

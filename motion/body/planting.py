@@ -6,7 +6,9 @@ height, and blended in and out so the leg does not snap.
 
 - each contact is held from its first to its last frame slower than ``hold_speed_m_s``
   (``held_stretches``: the landing and the lift-off stay free);
-- each held contact (a stretch of planted frames of one foot) gets one anchor: the median of its ankle
+- each held contact is cut into pieces where its ankle drifts farther than ``drift_m`` from the
+  piece's mean (``drift_segments``: a foot swivelling or sliding slowly is not at one place);
+- each held piece (a stretch of planted frames of one foot) gets one anchor: the median of its ankle
   samples across the floor (X, Z), and the ankles' planted height there (the plane the take's
   planted ankle samples lie on, motion.body.contacts.fit_plane), or the contact's own median height
   where that is higher (a foot planted on something above the floor);
@@ -29,9 +31,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.body.contacts import ContactError, FloorPlane, contact_stretches, fit_plane, point_speed
+from motion.body.contacts import Contacts, ContactError, FloorPlane, contact_stretches, fit_plane, foot_contacts, point_speed
 
-__all__ = ["PlantedFeet", "plant_feet", "held_stretches", "BLEND_S", "HOLD_SPEED_M_S"]
+__all__ = ["PlantedFeet", "plant_feet", "planted_points", "held_stretches", "drift_segments", "BLEND_S",
+           "HOLD_SPEED_M_S", "HOLD_WINDOW_S", "DRIFT_M"]
 
 # The ease in and out of a contact, seconds (centred on its ends): chosen on the walk render
 # (bench/planting.py): 0.1 s (3 frames at 30 fps) keeps the leg from snapping at no cost in accuracy.
@@ -44,6 +47,11 @@ BLEND_S = 0.1
 HOLD_SPEED_M_S = 0.3
 # ... the ankle's speed taken over this span (s): over two frames a detector's noise alone is 0.2-0.5 m/s.
 HOLD_WINDOW_S = 0.2
+# A held contact is cut into pieces, each held at its own place, where its ankle samples drift
+# farther than this from their mean (drift_segments): a foot that slides or swivels slowly (slower
+# than the hold speed) over seconds is not one place. 0.03 m: about twice the scatter of a pair's
+# triangulated ankle after the spline; the walk's figures do not depend on it (bench/planting.py).
+DRIFT_M = 0.03
 
 
 @dataclass(frozen=True)
@@ -77,8 +85,44 @@ def held_stretches(times, feet, planted, hold_speed_m_s: float = HOLD_SPEED_M_S,
     return out
 
 
+def drift_segments(track, drift_m: float | None = DRIFT_M) -> list[tuple[int, int]]:
+    """[start, stop) pieces of a held stretch's ankle samples (L, 3) (NaN rows allowed), each as long
+    as its samples stay within ``drift_m`` of their mean (greedy, from the first frame); None: one piece."""
+    p = np.asarray(track, np.float64)
+    L = len(p)
+    if drift_m is None or L < 2:
+        return [(0, L)]
+    fin = np.isfinite(p).all(axis=1)
+    q = np.where(fin[:, None], p, 0.0)
+    cuts, s0 = [], 0
+    for i in range(1, L):
+        k = fin[s0:i + 1]
+        if k.sum() < 2:
+            continue
+        mean = q[s0:i + 1][k].mean(axis=0)
+        if np.max(np.linalg.norm(q[s0:i + 1][k] - mean, axis=1)) > drift_m:
+            cuts.append((s0, i))
+            s0 = i
+    cuts.append((s0, L))
+    return cuts
+
+
+def _ramps(t, s0, s1, up_at, down_at, blend_s) -> np.ndarray:
+    """(N,) a held piece's weight: 1 over [s0, s1), eased from 0 to 1 over blend_s centred on up_at and
+    from 1 to 0 centred on down_at (None: no ramp, the take's end)."""
+    n = len(t)
+    if blend_s <= 0:
+        w = np.zeros(n)
+        w[s0:s1] = 1.0
+        return w
+    half = 0.5 * blend_s
+    up = np.ones(n) if up_at is None else _ease((t - (up_at - half)) / blend_s)
+    down = np.ones(n) if down_at is None else _ease(((down_at + half) - t) / blend_s)
+    return np.minimum(up, down)
+
+
 def plant_feet(times, feet, planted, blend_s: float = BLEND_S, floor_clamp: bool = True,
-               hold_speed_m_s: float | None = HOLD_SPEED_M_S) -> PlantedFeet:
+               hold_speed_m_s: float | None = HOLD_SPEED_M_S, drift_m: float | None = DRIFT_M) -> PlantedFeet:
     """The ankle targets (see the module docstring) of ankles ``feet`` (N, 2, 3) (left, right;
     world metres, +Y up; NaN where unseen) over ``times`` (N,) with contacts ``planted`` (N, 2) bool
     (motion.body.contacts.Contacts.planted). A frame with no ankle stays NaN (nothing is invented).
@@ -102,33 +146,62 @@ def plant_feet(times, feet, planted, blend_s: float = BLEND_S, floor_clamp: bool
     out = p.copy()
     weight = np.zeros((n, 2))
     anchors = [[], []]
-    half = 0.5 * blend_s
     for f in range(2):
-        best_w = np.zeros(n)
-        best_dist = np.full(n, np.inf)
-        target = np.full((n, 3), np.nan)
+        total = np.zeros(n)
+        acc = np.zeros((n, 3))
         for a, b in contact_stretches(m[:, f]):
-            s = p[a:b, f]
-            anchor = np.median(s, axis=0)
-            if level is not None:
-                anchor[1] = max(float(anchor[1]), float(level.height_at(anchor[[0, 2]])))
-            anchors[f].append((a, b, anchor))
-            # The ramps run over blend_s centred on the contact's first and last frames (none at the
-            # take's ends: a contact there was already on, or still is).
-            t0, t1 = t[a], t[b - 1]
-            w = ((t >= t0) & (t <= t1)).astype(float)
-            if half > 0:
-                up = np.ones(n) if a == 0 else _ease((t - (t0 - half)) / blend_s)
-                down = np.ones(n) if b == n else _ease(((t1 + half) - t) / blend_s)
-                w = np.minimum(up, down)
-            dist = np.where(t < t0, t0 - t, np.where(t > t1, t - t1, 0.0))
-            take = (w > 0) & (dist < best_dist)
-            best_w[take], best_dist[take], target[take] = w[take], dist[take], anchor
-        use = (best_w > 0) & seen[:, f]
-        out[use, f] = (1.0 - best_w[use, None]) * p[use, f] + best_w[use, None] * target[use]
-        weight[use, f] = best_w[use]
+            cuts = drift_segments(p[a:b, f], drift_m)
+            for i, (c0, c1) in enumerate(cuts):
+                s0, s1 = a + c0, a + c1
+                anchor = np.nanmedian(p[s0:s1, f], axis=0)
+                if level is not None:
+                    anchor[1] = max(float(anchor[1]), float(level.height_at(anchor[[0, 2]])))
+                anchors[f].append((s0, s1, anchor))
+                # The ramps run over blend_s centred on the contact's first and last frames (none at
+                # the take's ends: a contact there was already on, or still is); between two pieces
+                # of one contact, centred between them, so the two anchors' weights add up to 1.
+                up_at = None if s0 == 0 else (t[s0] if i == 0 else 0.5 * (t[s0 - 1] + t[s0]))
+                down_at = None if s1 == n else (t[s1 - 1] if i == len(cuts) - 1 else 0.5 * (t[s1 - 1] + t[s1]))
+                w = _ramps(t, s0, s1, up_at, down_at, blend_s)
+                total += w
+                acc += w[:, None] * anchor
+        use = (total > 0) & seen[:, f]
+        w = np.minimum(total[use], 1.0)
+        target = acc[use] / total[use, None]
+        out[use, f] = (1.0 - w[:, None]) * p[use, f] + w[:, None] * target
+        weight[use, f] = w
     if floor_clamp and level is not None:
         fin = np.isfinite(out).all(axis=-1)
         low = level.height_at(out[..., [0, 2]])
         out[..., 1] = np.where(fin, np.maximum(out[..., 1], np.nan_to_num(low, nan=-np.inf)), out[..., 1])
     return PlantedFeet(out, weight, anchors, level)
+
+
+def planted_points(times, positions, valid, names, blend_s: float = BLEND_S):
+    """A take's points (N, K, 3) named ``names`` (the conventions' names; LeftFoot and RightFoot
+    needed, LeftHeel/RightHeel and LeftToe/RightToe used where given) with validity (N, K): the
+    contacts found as contacts.csv's are (motion.body.contacts.foot_contacts on the ankles, the sole
+    points where given) and the ankles held by ``plant_feet``. Returns (points (N, K, 3), the plant
+    weights (N, 2), Contacts, PlantedFeet); invalid points are left as they are. ContactError where
+    the contacts cannot be found (too few planted samples) or the feet are not among the names."""
+    names = list(names)
+    pos = np.asarray(positions, np.float64)
+    ok = np.asarray(valid, bool)
+    if pos.ndim != 3 or pos.shape[1:] != (len(names), 3) or ok.shape != pos.shape[:2]:
+        raise ContactError(f"positions: expected (N, {len(names)}, 3) with valid (N, {len(names)}), "
+                           f"got {pos.shape} and {ok.shape}")
+    pts = np.where(ok[..., None], pos, np.nan)
+
+    def pair(a, b):
+        return [names.index(a), names.index(b)] if a in names and b in names else None
+
+    k = pair("LeftFoot", "RightFoot")
+    if k is None:
+        raise ContactError(f"names: LeftFoot and RightFoot needed to plant the feet, got {names}")
+    heels, toes = pair("LeftHeel", "RightHeel"), pair("LeftToe", "RightToe")
+    contacts: Contacts = foot_contacts(times, pts[:, k], None if heels is None else pts[:, heels],
+                                       None if toes is None else pts[:, toes])
+    held = plant_feet(times, pts[:, k], contacts.planted, blend_s)
+    out = pos.copy()
+    out[:, k] = np.where(ok[:, k, None], held.feet, pos[:, k])
+    return out, held.weight, contacts, held
