@@ -19,12 +19,12 @@ they are estimated here, over the take offline or over the first `warmup_s` live
 (flagged): offline from the nearest solved frame, live from the last message's pose
 (motion.body.full.solve_full_body's `previous`).
 
-`plant: true` (the default; offline): each foot's contacts are found from the take's ankles (heels
-and toes where the keypoints carry them) as contacts.csv's are (motion.body.contacts.foot_contacts),
-and a planted foot's ankle is held at one place on the floor, never below the foot's planted height,
-eased in and out over `plant_blend_s` (motion.body.planting.plant_feet); the leg is solved to it (the
-full body: its fit weighs the held ankle, solve_full_body's plant_weights; the seed's IK reaches it).
-Live the contacts would need the frames after them: not planted (said once).
+`plant: true` (the default; `body: full`, offline): each foot's contacts are found from the take's
+ankles (heels and toes where the keypoints carry them) as contacts.csv's are
+(motion.body.contacts.foot_contacts), and a planted foot's ankle is held in place on the floor, never
+below the foot's planted height, eased in and out over `plant_blend_s` (motion.body.planting.
+planted_points); the leg's fit weighs the held ankle (solve_full_body's plant_weights). Live the
+contacts would need the frames after them: not planted (said once). The seed's 15 DOF are not planted.
 """
 from __future__ import annotations
 
@@ -34,7 +34,6 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
-from motion.body.model import EFFECTORS
 from msgs import EffectorFrame, Flag, JointFrame
 from msgs.types import BodyPoseFrame, KeypointFrame
 
@@ -74,8 +73,8 @@ class IkSolver(Node):
                                    "lengths held (fit, least squares), its segments pointing at them (points), or "
                                    "reaching the end keypoint exactly (reach): motion.body.full.solve_full_body",
                        ("fit", "points", "reach")),
-        "plant": Param(bool, True, "offline: hold a planted foot in place on the floor during its contacts "
-                                   "(motion.body.planting.plant_feet)"),
+        "plant": Param(bool, True, "full, offline: hold a planted foot in place on the floor during its contacts "
+                                   "(motion.body.planting.planted_points)"),
         "plant_blend_s": Param(float, 0.1, "plant: seconds the hold eases in and out over, centred on each contact's ends"),
         "warmup_s": Param(float, 2.0, "full, live, no full body in the messages: seconds measured before solving"),
         "block": BLOCK_PARAM,
@@ -109,7 +108,7 @@ class IkSolver(Node):
         from motion.body.contacts import ContactError
         from motion.body.planting import planted_points
 
-        names = list(self.names or ())[:pos.shape[1]] or list(EFFECTORS)
+        names = list(self.names)
         try:
             out, weights, contacts, held = planted_points(stamps, pos, valid, names, self.p["plant_blend_s"])
         except ContactError as e:
@@ -123,7 +122,6 @@ class IkSolver(Node):
     def _solve(self, stamps, pos, valid) -> None:
         from motion.body.ik import solve_ik
 
-        pos, _ = self._planted(stamps, pos, valid)
         sol = solve_ik(pos, valid, self.character.get(self.log), self.theta1, hold_radius=self.p["hold_radius"])
         self.theta1 = np.where(np.isfinite(sol.theta1_last), sol.theta1_last, self.theta1)
         flags = np.where(sol.valid, Flag.OK, Flag.MISSING).astype(np.uint8)

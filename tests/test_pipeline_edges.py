@@ -185,7 +185,7 @@ def test_spline_fitter_to_ik_solver(clip, outliers_out):
     err = np.linalg.norm(fitted - clip["tracks"].positions, axis=-1)[ok]
     assert np.sqrt(np.mean(err ** 2)) < 0.015
 
-    run = feed_edge(GRAPH, "ik", {"effectors": spline_out}, params={"character": clip["character_path"], "plant": False})
+    run = feed_edge(GRAPH, "ik", {"effectors": spline_out}, params={"character": clip["character_path"]})
     assert run.returncode == 0, run.log
     joints = run.outputs["joints"]
     sol = solve_ik(cat(spline_out, "positions"), cat(spline_out, "valid"), clip["character"])
@@ -206,17 +206,6 @@ def test_spline_fitter_to_ik_solver(clip, outliers_out):
     live = run.outputs["joints"]
     assert len(live) == len(single)
     np.testing.assert_allclose(cat(live, "values"), sol.joints, atol=1e-9, equal_nan=True)
-
-    # planted (the default, offline): the seed's IK on the held feet (motion.body.planting.planted_points)
-    from motion.body.model import EFFECTORS
-    from motion.body.planting import planted_points
-
-    run = feed_edge(GRAPH, "ik", {"effectors": spline_out}, params={"character": clip["character_path"]})
-    assert run.returncode == 0, run.log
-    # (the jog's stance ankles roll faster than the hold speed: no frame is held, the floor lifts the low ones)
-    held, _, _, _ = planted_points(t_in, cat(spline_out, "positions"), cat(spline_out, "valid"), EFFECTORS)
-    planted = solve_ik(held, cat(spline_out, "valid"), clip["character"])
-    np.testing.assert_array_equal(cat(run.outputs["joints"], "values"), planted.joints)
 
 
 def test_ik_solver_to_limit_filter(clip):
