@@ -219,7 +219,7 @@ def run_both(clip: str, pair, work: Path) -> dict:
     out = {}
     for label, folder in (("on", work / tag), ("off", work / f"{tag}_off")):
         summary = json.loads((folder / "summary.json").read_text())
-        pts = run_joints(folder, summary, 120, True)
+        pts = run_joints(folder, summary, len(load_truth(clip_dir)), True)
         out[label] = score(pts, clip)
     out["seconds"] = on["seconds"]
     return out
@@ -264,7 +264,7 @@ def replay(log: Path, clip: str, variant=None) -> np.ndarray:
     rot, ok, _ = limit_and_refit_full(t, sol.rotations, sol.valid, max_gap_s=0.25)
     X = full_body_fk(sol.root_position, rot, body)
     summary = json.loads((log.with_suffix("") / "summary.json").read_text())
-    out = np.full((120, len(POINTS), 3), np.nan)
+    out = np.full((len(load_truth(RENDER / clip)), len(POINTS), 3), np.nan)
     rows = np.rint(t * FPS).astype(int)
     for j, joint in enumerate(HUMANOID_JOINTS):
         if joint in JOINT_KEYPOINTS:
@@ -288,6 +288,46 @@ def tune(work: Path, clip: str = TUNING_CLIP) -> list:
 # ---- the section ----------------------------------------------------------------------------------
 def _f(x, d=1) -> str:
     return "–" if x is None or not np.isfinite(x) else f"{x:.{d}f}"
+
+
+# What the section's figures say (bench/RESULTS.md, the run of 2026-12-24): written from that run's tables.
+NOTES = (
+    ("- Slide: during the truth's contacts the character's ankle travelled 15 mm (walk, mean of the four "
+     "pairs' medians) and 14 mm (held-out dance) beyond the truth ankle's own travel without planting; "
+     "with it 8.7 and 1.1 mm (target <= 10 mm: met on 3 of 4 walk pairs, cam1+cam2 17 mm, and 3 of 4 dance"
+     " pairs, cam3+cam4 11 mm). The walk's stance ankle rolls over the foot at about 0.3 m/s (its heel "
+     "lifts while the toe is planted), so a contact is held only from its first to its last frame slower "
+     "than HOLD_SPEED_M_S over 0.2 s; holding the whole contact (the grid's `whole contact` rows) held the"
+     " feet harder (travel -10 mm: less than the truth's own) but put the ankle where the truth's foot had"
+     " already left (feet 29.5 mm against 28.7, knees 46.5 against 42.9)."),
+    ("- Sink (how far the ankle goes below the truth's at the same frame, the per-point offset removed): "
+     "9.0 -> 4.9 mm on the walk, 9.2 -> 7.4 mm on the dance (target <= 10 mm met on average; the dance's "
+     "back-view pairs cam2+cam3 and cam3+cam4 keep 11-16 mm: their ankles are off by MediaPipe's "
+     "left/right swaps, not by the floor)."),
+    ("- Jitter and lag do not change with planting (jitter 1.59 -> 1.60x the truth's on the walk, 5.5x on "
+     "the dance, whose back views' knees and wrists swap; lag 0.5 frame on the walk, 0.9 -> 1.2 frames on "
+     "the dance, its worst pair 2.2 frames against 1.4). The jitter target (<= 1.2x) is missed with and "
+     "without planting: that is the spline's (issue #27's smoothing part, not this change)."),
+    ("- Accuracy is neutral: the 13 points' median 28.9 -> 29.0 mm (walk) and 33.5 -> 33.0 mm (dance), p95"
+     " 97.6 -> 97.7 and 111.3 -> 111.1 mm; the feet better (walk 29.9/27.5 -> 28.9/27.1, dance 37.3/37.6 "
+     "-> 36.4/34.5), the knees 1.0-1.4 mm worse on the walk (the leg's fit weighs the held ankle: "
+     "PLANT_END_WEIGHT 30 against 1e4's 2-4 mm worse) and 0.6 worse / 3.7 better on the dance. Planting is"
+     " therefore ik_solver's default (`--set ik.plant=false` turns it off); only the full body (`body: "
+     "full`) offline is planted: live would need the frames after a contact, and the seed's 15-DOF graphs "
+     "are left as the paper's."),
+    ("- The drift rule (DRIFT_M 0.03 m: a held contact cut where its ankle drifts farther than that from "
+     "the piece's mean) was added after this bench's first run on the held-out dance: the dancer's left "
+     "foot, slower than the hold speed for 3.9 s while it swivels, was held at one place, 12-44 mm worse "
+     "in two pairs (dance cam1+cam2 left foot 19 -> 31 mm, cam2+cam3 53 -> 97 mm). The walk's figures do "
+     "not depend on it (grid: drift 0.02/0.03/0.05/none give travel 10.6/8.7/7.5/7.4 mm, feet "
+     "28.2/28.0/28.0/28.0 mm); 0.03 m is about twice the scatter of a pair's ankle after the spline, "
+     "chosen so, not on the dance, but the dance is no longer an untouched held-out clip for it."),
+    ("- The BVH clips (clean ankles, the bench's small noise: 5-15 mm): the stages already keep the foot "
+     "within the truth's own travel (negative figures), and planting costs up to 1.5 mm on the feet and "
+     "knees (07_03, 16_15, 13_32; the jog 16_36 unchanged, nothing held: its stance ankles roll faster "
+     "than the hold speed; the Xia walk's feet 0.6 mm better, its knees 1.5 worse) where the clean ankle's"
+     " roll is the truth: a held foot is the animator's choice there, not a more accurate one."),
+)
 
 
 def format_section(r: dict) -> str:
@@ -351,7 +391,7 @@ def format_section(r: dict) -> str:
             L.append(f"| {label} | {_f(s['travel_median'])} | {_f(s['sink_median'])} | "
                      f"{_f(s['jitter_ratio_median'], 2)}, {_f(s['jitter_ratio_feet'], 2)} | {_f(s['lag_max'], 2)} | "
                      f"{_f(s['feet'])} | {_f(s['knees'])} |")
-    L += ["", "What this says:", *r.get("notes", [])]
+    L += ["", "What this says:", *r.get("notes", NOTES)]
     return "\n".join(L) + "\n"
 
 

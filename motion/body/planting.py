@@ -14,8 +14,9 @@ height, and blended in and out so the leg does not snap.
   where that is higher (a foot planted on something above the floor);
 - the ankle is moved towards the anchor with a weight that is 1 inside the contact and eases from 0
   to 1 (smoothstep) over ``blend_s`` centred on each of its ends (half a ramp inside the contact,
-  half outside), so the foot lands on its anchor and lifts off it without a jump; where the ramps of two contacts of a foot overlap, the nearer
-  contact's anchor is taken;
+  half outside), so the foot lands on its anchor and lifts off it without a jump; where the ramps of
+  two pieces overlap (one contact's pieces meet halfway between them) the target is their anchors
+  averaged by their weights, the hold their sum (at most 1);
 - every frame's ankle is lifted to at least the foot's planted height (``floor_clamp``): a foot
   below the plane its planted samples lie on is the detector's noise (a swing foot passes at least
   that high).
@@ -31,13 +32,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.body.contacts import Contacts, ContactError, FloorPlane, contact_stretches, fit_plane, foot_contacts, point_speed
+from motion.body.contacts import (Contacts, ContactError, FloorPlane, contact_stretches, fit_plane, foot_contacts,
+                                  point_speed)
 
 __all__ = ["PlantedFeet", "plant_feet", "planted_points", "held_stretches", "drift_segments", "BLEND_S",
            "HOLD_SPEED_M_S", "HOLD_WINDOW_S", "DRIFT_M"]
 
 # The ease in and out of a contact, seconds (centred on its ends): chosen on the walk render
-# (bench/planting.py): 0.1 s (3 frames at 30 fps) keeps the leg from snapping at no cost in accuracy.
+# (bench/planting.py): 0.1 s (3 frames at 30 fps); without a ramp (0) the feet were 0.7 mm worse.
 BLEND_S = 0.1
 # A contact is held from its first to its last frame whose ankle is slower than this (m/s, over
 # motion.body.contacts' speed window): a contact's loose ends (the detector's hysteresis) are the
