@@ -114,7 +114,7 @@ class IkSolver(Node):
         except ContactError as e:
             self.log.warning("plant: %s; the feet are not planted", e)
             return pos, None
-        self.log.info("plant: %d and %d contact(s) of the left and right foot held (%d and %d frames)",
+        self.log.info("plant: the left and right foot held at %d and %d place(s) (contacts in %d and %d frames)",
                       len(held.anchors[0]), len(held.anchors[1]), *contacts.planted.sum(axis=0).tolist())
         return out, weights
 

@@ -784,9 +784,9 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
 # plain least squares over the limb's two measured points.
 LIMB_FIT_END_WEIGHT = 1.0
 # A planted foot's ankle weighs this much more (times the plant weight, solve_full_body's plant_weights):
-# chosen on the walk render (bench/planting.py): 30 holds the ankle as well as 1e4 does (its travel in
-# a contact 9.4 against 9.0 mm) while the knee stays nearer its keypoint (median error +1.0 mm against
-# planting off, +2.0 with 1e4).
+# chosen on the walk render (bench/planting.py): 30 holds the ankle about as well as 1e4 does (its travel
+# in a contact beyond the truth's 7.4 against 6.9 mm) while the knee stays nearer its keypoint (median
+# error +1.1 mm against planting off, +2.5 with 1e4).
 PLANT_END_WEIGHT = 30.0
 _FIT_GRID = 33          # fit_limb_angle's starting grid over [0, pi]
 _FIT_NEWTON_STEPS = 4

@@ -42,10 +42,10 @@ __all__ = ["PlantedFeet", "plant_feet", "planted_points", "held_stretches", "dri
 # (bench/planting.py): 0.1 s (3 frames at 30 fps); without a ramp (0) the feet were 0.7 mm worse.
 BLEND_S = 0.1
 # A contact is held from its first to its last frame whose ankle is slower than this (m/s, over
-# motion.body.contacts' speed window): a contact's loose ends (the detector's hysteresis) are the
-# foot landing and lifting, and holding those put the walk's ankles 15-35 mm off where the truth's
-# foot had already left (bench/planting.py, the walk: 0.3 m/s kept the feet's accuracy, 0.45 lost
-# 0.5 mm of it, and the foot's travel in a contact beyond the truth's was 9 mm, 3.5 with 0.45, 12 with 0.2).
+# HOLD_WINDOW_S): a contact's loose ends (the detector's hysteresis) are the foot landing and lifting,
+# and holding those put the walk's ankles 12-37 mm further off in the frames the truth's foot had left (bench/planting.py, the walk: with 0.3 m/s the feet 27.8 mm median against 28.7
+# unplanted and 29.5 holding whole contacts; 0.45 m/s 28.7, 0.2 m/s 28.5 and a travel beyond the truth's
+# of 10.6 mm against 6.9).
 HOLD_SPEED_M_S = 0.3
 # ... the ankle's speed taken over this span (s): over two frames a detector's noise alone is 0.2-0.5 m/s.
 HOLD_WINDOW_S = 0.2
