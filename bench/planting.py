@@ -22,6 +22,9 @@ the character's joints read back from motion.bvh (bench.whole_body.run_joints) a
 - accuracy: bench.truth's scoring of the character (per point median and p95 after one constant
   offset per point in the body's frame), on against off.
 
+Also the BVH clips (../shared/data/mocap) with the bench's noise model, the offline stages in one
+process with planting off and on (bvh_rows), scored the same way against the clean keypoints.
+
 The settings (ik_solver `plant_blend_s`, motion.body.planting.HOLD_SPEED_M_S, motion.body.full.
 PLANT_END_WEIGHT) were chosen on the walk with `--tune` (each run's logged spline keypoints solved
 again in Python by the nodes' own functions, each setting of VARIANTS); the dance is held out.
@@ -29,6 +32,7 @@ again in Python by the nodes' own functions, each setting of VARIANTS); the danc
     python bench/planting.py                      # runs the graphs; prints the tables
     python bench/planting.py --write              # ... and writes "Planted feet" in bench/RESULTS.md
     python bench/planting.py --work DIR --tune    # the settings' grid on the walk's runs kept in DIR
+    python bench/planting.py --from-json run.json --write   # the section from a --json run's scores
 """
 from __future__ import annotations
 
