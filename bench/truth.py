@@ -294,8 +294,9 @@ def body_points(msgs, frames: int) -> np.ndarray:
 
 
 def detector_views(msgs_by_side, frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """((2, T, 13, 2) px, (2, T, 13) confidence) of the left and right CameraKeypoints topics (NaN missing)."""
-    px, conf = np.full((2, frames, 13, 2), np.nan), np.zeros((2, frames, 13))
+    """((V, T, 13, 2) px, (V, T, 13) confidence) of the cameras' CameraKeypoints topics (NaN missing)."""
+    V = len(msgs_by_side)
+    px, conf = np.full((V, frames, 13, 2), np.nan), np.zeros((V, frames, 13))
     for v, msgs in enumerate(msgs_by_side):
         for m in msgs:
             rows, inside = _rows(m.stamps, frames)
@@ -309,30 +310,40 @@ def detector_views(msgs_by_side, frames: int) -> tuple[np.ndarray, np.ndarray]:
 DETECTION_TOPICS = ("pose_left/keypoints", "pose_right/keypoints")
 
 
-def _graph_sets(clip_dir: Path, pair, out: Path, sets=()) -> list[str]:
-    return [f"capture.left={clip_dir / 'videos' / (pair[0] + '.mp4')}",
-            f"capture.right={clip_dir / 'videos' / (pair[1] + '.mp4')}",
-            f"triangulate.calibration={clip_dir / 'calib.yaml'}", f"triangulate.cameras=[{pair[0]}, {pair[1]}]",
+def detection_topics(cameras) -> tuple[str, ...]:
+    """The detectors' topics of a run on `cameras`: a pair as capture.left/right, more as capture.videos
+    (one detector per camera, named after its video)."""
+    return DETECTION_TOPICS if len(cameras) == 2 else tuple(f"pose_{c}/keypoints" for c in cameras)
+
+
+def _graph_sets(clip_dir: Path, pair, out: Path, sets=(), calibration: Path | None = None) -> list[str]:
+    calib = calibration or clip_dir / "calib.yaml"
+    if len(pair) == 2:
+        capture = [f"capture.left={clip_dir / 'videos' / (pair[0] + '.mp4')}",
+                   f"capture.right={clip_dir / 'videos' / (pair[1] + '.mp4')}"]
+    else:
+        capture = [f"capture.videos=[{', '.join(str(clip_dir / 'videos' / (c + '.mp4')) for c in pair)}]"]
+    return [*capture, f"triangulate.calibration={calib}", f"triangulate.cameras=[{', '.join(pair)}]",
             f"renderer.out_dir={out}", "renderer.video=false", *sets]
 
 
-def _stage_topics(graph: str) -> list[str]:
-    return [*DETECTION_TOPICS, "triangulate/detections"] + [t for _, t in (FULL_STAGES if graph == "video" else SEED_STAGES)]
+def _stage_topics(graph: str, cameras=("left", "right")) -> list[str]:
+    return [*detection_topics(cameras), "triangulate/detections"] + [t for _, t in (FULL_STAGES if graph == "video" else SEED_STAGES)]
 
 
 def run_pair(clip_dir: Path, pair, graph: str, work: Path, sets=(), timeout_s: float = 900.0) -> dict:
-    """One graph on one pair of one clip as a user runs it, every stage scored against the truth."""
-    tag = f"{clip_dir.name}_{pair[0]}_{pair[1]}_{graph}"
+    """One graph on one pair (or more cameras) of one clip as a user runs it, every stage scored against the truth."""
+    tag = f"{clip_dir.name}_{'_'.join(pair)}_{graph}"
     out, log = work / tag, work / f"{tag}.mcap"
     res = launch_graph(ROOT / "graphs" / GRAPHS[graph], _graph_sets(clip_dir, pair, out, sets),
-                       ["--record", str(log), "--topics", ",".join(_stage_topics(graph))], timeout_s=timeout_s)
+                       ["--record", str(log), "--topics", ",".join(_stage_topics(graph, pair))], timeout_s=timeout_s)
     if res.returncode not in (0, 3):
         raise RuntimeError(f"{tag}: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
     return score_run(clip_dir, pair, graph, out, log, res.returncode, res.wall_s)
 
 
-def detections_of(run_log: Path, out: Path) -> Path:
-    """The detectors' messages of a run's log (DETECTION_TOPICS, their ends), and the end of the
+def detections_of(run_log: Path, out: Path, topics=DETECTION_TOPICS) -> Path:
+    """The detectors' messages of a run's log (`topics`, their ends), and the end of the
     capture's preview (the renderer waits for it), for `run_stages`."""
     from bus.record import McapLog, read_log
     from msgs import EndOfStream
@@ -340,7 +351,7 @@ def detections_of(run_log: Path, out: Path) -> Path:
     w = McapLog(str(out))
     last_ns = 0
     try:
-        for lm in read_log(str(run_log), set(DETECTION_TOPICS)):
+        for lm in read_log(str(run_log), set(topics)):
             w.write(lm.topic, lm.msg, lm.log_time_ns)
             last_ns = max(last_ns, lm.log_time_ns)
         w.write("capture/preview", EndOfStream(last_seq=-1, reason="done"), last_ns + 1)
@@ -350,20 +361,21 @@ def detections_of(run_log: Path, out: Path) -> Path:
 
 
 def run_stages(clip_dir: Path, pair, graph: str, detections: Path, work: Path, sets=(), timeout_s: float = 600.0,
-               name: str = "stages") -> dict:
+               name: str = "stages", calibration: Path | None = None, world=None) -> dict:
     """The graph's stages from triangulate on fed a run's logged detections (`detections_of`; launch.py
     --only, python -m tools.bag play at the logged timing), scored as `run_pair`: settings explored
-    without running the detector again (untouched, the same files as the whole graph's run)."""
+    without running the detector again (untouched, the same files as the whole graph's run).
+    `calibration`: another calibration than the clip's true one; `world`: score_run's."""
     import os
     import subprocess
 
     from bus.harness import GraphProcess
 
-    tag = f"{clip_dir.name}_{pair[0]}_{pair[1]}_{graph}_{name}"
+    tag = f"{clip_dir.name}_{'_'.join(pair)}_{graph}_{name}"
     out, log, home = work / tag, work / f"{tag}.mcap", work / f"{tag}_home"
     only = ["triangulate", "outliers", "scaler", "lengths", "spline", "ik", "limits", "renderer"]
-    topics = [t for t in _stage_topics(graph) if t not in DETECTION_TOPICS]
-    args = [a for s in _graph_sets(clip_dir, pair, out, sets) for a in ("--set", s)]
+    topics = [t for t in _stage_topics(graph, pair) if t not in detection_topics(pair)]
+    args = [a for s in _graph_sets(clip_dir, pair, out, sets, calibration) for a in ("--set", s)]
     with GraphProcess(ROOT / "graphs" / GRAPHS[graph], *args, "--only", ",".join(only), "--record", str(log),
                       "--topics", ",".join(topics), home=home) as g:
         g.wait_announced()
@@ -375,19 +387,22 @@ def run_stages(clip_dir: Path, pair, graph: str, detections: Path, work: Path, s
         status = g.wait(timeout_s)
         if status not in (0, 3):
             raise RuntimeError(f"{tag}: launch.py exited {status}:\n{g.output()[-3000:]}")
-    return score_run(clip_dir, pair, graph, out, log, status, float("nan"), detections)
+    return score_run(clip_dir, pair, graph, out, log, status, float("nan"), detections, world)
 
 
 def score_run(clip_dir: Path, pair, graph: str, out: Path, log: Path, status: int, seconds: float,
-              detections: Path | None = None) -> dict:
-    """A run's files and logged topics scored against the truth (the module's docstring)."""
+              detections: Path | None = None, world=None) -> dict:
+    """A run's files and logged topics scored against the truth (the module's docstring). `world`:
+    for a run whose calibration has a world of its own (calibrated from the person), a function
+    `world(stage_points: {stage: (T, n, 3)}) -> (T, n, 3) -> (T, n, 3)` that is given every stage's
+    points in the run's world and returns the map into the truth's (bench/person_calibration.py)."""
     truth = load_truth(clip_dir)
     frames = len(truth)
     full = graph == "video"
     stages = FULL_STAGES if full else SEED_STAGES
     summary = json.loads((out / "summary.json").read_text())
     blocks = _blocks(log, [t for _, t in stages])
-    blocks.update(_blocks(detections or log, DETECTION_TOPICS))
+    blocks.update(_blocks(detections or log, detection_topics(pair)))
     group = load_camera_group(clip_dir / "calib.yaml", list(pair))
     frames_xyz = body_frames(truth)
     turn_back = rotation_about_y(summary.get("heading_deg") or 0.0)
@@ -395,16 +410,16 @@ def score_run(clip_dir: Path, pair, graph: str, out: Path, log: Path, status: in
     n = 13 if full else 5
 
     # The detector: each view's keypoints against the projected truth; the plain DLT of both.
-    px, conf = detector_views([blocks[t] for t in DETECTION_TOPICS], frames)
+    px, conf = detector_views([blocks[t] for t in detection_topics(pair)], frames)
     truth_px = group.project(truth)
     err_px = np.linalg.norm(px - truth_px, axis=-1)
     detector = {pair[v]: {"median_px": _stat(err_px[v], 50), "p95_px": _stat(err_px[v], 95),
-                          "seen": float(np.isfinite(err_px[v]).mean())} for v in range(2)}
+                          "seen": float(np.isfinite(err_px[v]).mean())} for v in range(len(pair))}
     dlt = group.triangulate(px, None, max_reprojection_px=np.inf)
     dlt_points = np.where(dlt.valid[..., None], dlt.points, np.nan)
 
     budget = {"plain DLT": point_scores(dlt_points[:, :n], truth[:, :n], frames_xyz)}
-    given_ok = {}
+    given_ok, stage_pts = {}, {}
     for name, topic in stages:
         if topic.endswith("/body"):
             pts = body_points(blocks[topic], frames)
@@ -413,8 +428,12 @@ def score_run(clip_dir: Path, pair, graph: str, out: Path, log: Path, status: in
             given_ok[name] = ok
         if name in TURNED:
             pts = (pts / scale) @ turn_back
-        budget[name] = point_scores(pts[:, :n], truth[:, :n], frames_xyz)
+        stage_pts[name] = pts[:, :n]
     character = run_joints(out, summary, frames, full)[:, :n]
+    to_truth = world(stage_pts) if world is not None else (lambda p: p)
+    for name, pts in stage_pts.items():
+        budget[name] = point_scores(to_truth(pts), truth[:, :n], frames_xyz)
+    character = to_truth(character)
     budget["bvh"] = point_scores(character, truth[:, :n], frames_xyz)
     pooled = {"plain DLT": pooled_scores(dlt_points, truth, frames_xyz),
               "bvh": pooled_scores(character, truth[:, :n], frames_xyz)} if full else {}

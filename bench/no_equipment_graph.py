@@ -1,0 +1,259 @@
+"""Benchmark: the whole-body video graph with the cameras calibrated from the person, against the truth (issue #29).
+
+For each render of ../shared/data/render (walk: tuning; dance: held out):
+
+1. the four cameras calibrated together from the person: `python -m tools.calibrate person` on the
+   four synchronous videos with `--height 1.70` (the person's stated height) and nothing else, as a
+   user runs it (MediaPipe on every frame, the focal lengths searched). The dance's long lenses and a
+   person in place do not determine the focal lengths and the tool refuses it (it says why); there the
+   library (motion.capture.self_calibration.calibrate_from_person, the tool's call) is given the true
+   focal lengths, as `--focal-px` would give them if it took one per camera;
+2. graphs/video.yaml on every pair and all four cameras, first as a user runs it with the true
+   calibration (bench.truth.run_pair: the detectors live, every stage logged), then its stages alone
+   fed the logged detections (bench.truth.run_stages: the detector not run again) once with the true
+   calibration and once with the person's, both scored by bench.truth.score_run (the character's
+   joints after each point's constant offset in the body's frame, the twelve joints pooled);
+3. the person's calibration has a world of its own (its floor from the planted feet, +Z the
+   direction of travel, the origin under the first planted feet, the scale from --height): it is put
+   into the truth's by a transform fitted over the take, from the run's triangulate keypoints to the
+   truth's points (every frame, the 13 points, least squares; points more than 3x the median
+   residual left out and the fit redone), applied to every stage's points and the character alike:
+   a *similarity* (rotation, translation, scale: the figures are of the calibration's shape, its
+   rotations and focal lengths) and a *rigid* one (the scale kept as --height made it: what a user
+   who measures in metres gets). The fit is on the triangulation, not the output, so the stages after it
+   are scored as they are; the same fit on the true calibration's run is reported as a check of what
+   the fit alone gains.
+
+    python bench/no_equipment_graph.py --work DIR [--clips walk,dance] [--write]
+    python bench/no_equipment_graph.py --work DIR --reuse --write    # the runs kept in DIR scored again
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
+import datetime
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bench import results  # noqa: E402
+from bench.renders import CAMERAS, RENDER  # noqa: E402
+from bench.truth import (POINTS, detection_topics, detections_of, load_truth, run_pair, run_stages,  # noqa: E402
+                         score_run)
+from motion.capture.stereo import rigid_fit  # noqa: E402
+
+SECTION = "No equipment: the whole body with the person's calibration"
+TUNING_CLIP = "walk"
+HEIGHT_M = 1.70                 # the person's stated height (render/README.md)
+TARGET_RATIO = 1.2              # issue #29: within 1.2x of the true calibration's figures
+SETS = [("cam1", "cam2"), ("cam1", "cam3"), ("cam1", "cam4"), ("cam2", "cam3"), ("cam2", "cam4"), ("cam3", "cam4"),
+        CAMERAS]
+TRIM = 3.0                      # the fit's second pass leaves out points this many times the median residual off
+
+
+# ---- the world of the person's calibration into the truth's ---------------------------------------
+def fit_to_truth(points: np.ndarray, truth: np.ndarray, scale: bool = True):
+    """(R, t, s) with truth ≈ s R points + t over every finite point of (T, P, 3) arrays (least squares,
+    then again without the points more than TRIM times the median residual off)."""
+    a, b = points.reshape(-1, 3), truth[:, :points.shape[1]].reshape(-1, 3)
+    ok = np.isfinite(a).all(1) & np.isfinite(b).all(1)
+    if ok.sum() < 10:
+        raise ValueError(f"only {int(ok.sum())} points to fit the world by (need 10)")
+    keep = ok
+    for _ in range(2):
+        R, _, _ = rigid_fit(a[keep], b[keep])
+        ca, cb = a[keep].mean(0), b[keep].mean(0)
+        s = float(np.sum((b[keep] - cb) * ((a[keep] - ca) @ R.T)) / np.sum((a[keep] - ca) ** 2)) if scale else 1.0
+        t = cb - s * R @ ca
+        res = np.linalg.norm(b - (s * a @ R.T + t), axis=1)
+        keep = ok & (res <= TRIM * np.median(res[ok]))
+    return R, t, s
+
+
+def world_fitted(truth: np.ndarray, scale: bool, fits: list):
+    """score_run's `world`: the map fitted on the run's triangulate keypoints (fit_to_truth), kept in `fits`."""
+    def world(stage_points: dict):
+        R, t, s = fit_to_truth(stage_points["triangulate"], truth, scale)
+        fits.append({"scale": s, "rotation_deg": float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))})
+        return lambda p: s * p @ R.T + t
+    return world
+
+
+# ---- the calibrations ---------------------------------------------------------------------------
+def calibrate_clip(clip_dir: Path, work: Path, reuse: bool) -> dict:
+    """{"yaml": the person's calibration, "how": ..., "tool": the tool's last lines or its refusal}."""
+    out = work / f"{clip_dir.name}_person.yaml"
+    cmd = [sys.executable, "-m", "tools.calibrate", "person",
+           *[a for c in CAMERAS for a in ("--video", f"{c}={clip_dir / 'videos' / (c + '.mp4')}")],
+           "--height", f"{HEIGHT_M:g}", "--out", str(out)]
+    log = work / f"{clip_dir.name}_person.txt"
+    if not (reuse and log.exists()):
+        t0 = time.perf_counter()
+        res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        lines = [x for x in (res.stdout + res.stderr).splitlines() if x and not x.startswith(("W0000", "I0000", "INFO"))]
+        log.write_text(json.dumps({"status": res.returncode, "lines": lines[-8:], "s": time.perf_counter() - t0}))
+    tool = json.loads(log.read_text())
+    if tool["status"] == 0:
+        return {"yaml": out, "how": f"tools.calibrate person --height {HEIGHT_M:g} (focal lengths searched)",
+                "tool": tool}
+    # Refused (the dance): the library given the true focal lengths, what --focal-px would give per camera.
+    given = work / f"{clip_dir.name}_person_true_focal.yaml"
+    if not (reuse and given.exists()):
+        from bench.no_equipment import render_take
+        from motion.capture.self_calibration import calibrate_from_person
+
+        truth, lpx, lconf, sizes, kw = render_take(clip_dir.name, clip_dir.parent, CAMERAS)
+        res = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), list(truth.focal_lengths()), height_m=HEIGHT_M,
+                                    **kw)
+        res.group.save(given)
+    return {"yaml": given, "how": "refused by the tool; calibrate_from_person with the true focal lengths given, "
+                                  f"--height {HEIGHT_M:g} (the precomputed landmarks)", "tool": tool}
+
+
+def calibration_figures(clip_dir: Path, yaml: Path) -> dict:
+    from bench.no_equipment import calib_against_truth
+    from motion.capture.multiview import load_camera_group
+
+    return calib_against_truth(load_camera_group(clip_dir / "calib.yaml"), load_camera_group(yaml))
+
+
+# ---- the runs -----------------------------------------------------------------------------------
+def _summary(row: dict) -> dict:
+    """The figures the table compares: the twelve joints pooled (after the offsets), the 13 points' medians."""
+    b = row["budget"]["bvh"]
+    med = [b[p]["median_offset"] for p in POINTS]
+    p95 = [b[p]["p95_offset"] for p in POINTS]
+    pooled = row["pooled"]["bvh"]
+    return {"pooled_median": pooled["median_offset"], "pooled_p95": pooled["p95_offset"],
+            "pooled_raw_median": pooled["median"], "pooled_raw_p95": pooled["p95"],
+            "medians": med, "p95s": p95, "mean_median": float(np.mean([m for m in med if m is not None])),
+            "frames_out": row["frames_out"], "bones": row["bones"]}
+
+
+def bench(clips, work: Path, reuse: bool = False, sets=SETS) -> dict:
+    rows, calibs = [], {}
+    for clip in clips:
+        clip_dir = RENDER / clip
+        cal = calibrate_clip(clip_dir, work, reuse)
+        calibs[clip] = {"how": cal["how"], "tool": cal["tool"], **calibration_figures(clip_dir, cal["yaml"])}
+        print(f"{clip}: {cal['how']}: {calibs[clip]}", file=sys.stderr, flush=True)
+        truth = load_truth(clip_dir)
+        for cams in sets:
+            tag = f"{clip}_{'_'.join(cams)}_video"
+            if not (reuse and (work / f"{tag}.mcap").exists()):
+                run_pair(clip_dir, cams, "video", work)
+            det = work / f"{tag}_detections.mcap"
+            if not (reuse and det.exists()):
+                detections_of(work / f"{tag}.mcap", det, detection_topics(cams))
+            row = {"clip": clip, "cameras": list(cams)}
+            for name, calibration, variants in (("true", None, (("true", None), ("true similarity", True))),
+                                                ("person", cal["yaml"], (("person similarity", True),
+                                                                         ("person rigid", False)))):
+                out, log = work / f"{tag}_{name}", work / f"{tag}_{name}.mcap"
+                if not (reuse and (out / "summary.json").exists()):
+                    run_stages(clip_dir, cams, "video", det, work, name=name, calibration=calibration)
+                for key, scale in variants:
+                    fits = []
+                    r = score_run(clip_dir, cams, "video", out, log, 0, float("nan"), det,
+                                  None if scale is None else world_fitted(truth, scale, fits))
+                    row[key] = {**_summary(r), "fit": fits[0] if fits else None}
+            rows.append(row)
+            t, p = row["true"], row["person similarity"]
+            print(f"{clip} {'+'.join(cams)}: true {t['pooled_median']:.0f} / {t['pooled_p95']:.0f}, person "
+                  f"{p['pooled_median']:.0f} / {p['pooled_p95']:.0f} mm (scale {p['fit']['scale']:.3f}), rigid "
+                  f"{row['person rigid']['pooled_median']:.0f} / {row['person rigid']['pooled_p95']:.0f}",
+                  file=sys.stderr, flush=True)
+    return {"rows": rows, "calibrations": calibs}
+
+
+# ---- the section --------------------------------------------------------------------------------
+def _f(x, d=0):
+    return "–" if x is None or not np.isfinite(x) else f"{x:.{d}f}"
+
+
+def ratios(row: dict, key: str = "person similarity") -> dict:
+    """The person's figures over the true calibration's: pooled median, pooled p95, the worst joint's median."""
+    t, p = row["true"], row[key]
+    worst = max(pm / tm for pm, tm in zip(p["medians"], t["medians"]) if pm is not None and tm)
+    return {"median": p["pooled_median"] / t["pooled_median"], "p95": p["pooled_p95"] / t["pooled_p95"],
+            "worst joint median": worst}
+
+
+def format_section(r: dict, meta: dict) -> str:
+    L = [f"## {SECTION}", "",
+         f"`python bench/no_equipment_graph.py --work DIR --write` — {meta['when']}, {meta['machine']}, {meta['load']}; "
+         f"{meta['seconds']:.0f} s. The method: the bench's docstring. The **{TUNING_CLIP}** is where the person's "
+         "calibration's settings were chosen (bench/RESULTS.md \"No equipment: renders\"); the **dance** is held out. "
+         "Nothing in the graph was changed.", "", "### The calibrations (every camera against cam1, against calib.yaml)",
+         "", "| clip | how | rotation ° | baseline direction ° | cam1-camK distance % | focal % |", "|---|---|---|---|---|---|"]
+    for clip, c in r["calibrations"].items():
+        refusal = "" if c["tool"]["status"] == 0 else f" (the tool: {c['tool']['lines'][-1]})"
+        L.append(f"| {clip} | {c['how']}{refusal} | {', '.join(_f(x, 2) for x in c['rotation_deg'])} | "
+                 f"{', '.join(_f(x, 2) for x in c['baseline_dir_deg'])} | "
+                 f"{', '.join(f'{100 * x:+.1f}' for x in c['scale'])} | {', '.join(f'{100 * x:+.1f}' for x in c['focal'])} |")
+    L += ["", "### The character's twelve joints pooled, mm: median / p95 after the per-joint offsets", "",
+          "*true*: the true calibration (the stages fed the logged detections, no fit); *true, fitted*: the same run "
+          "put into the truth by the similarity fitted as the person's is (what the fit alone gains); *person*: the "
+          "person's calibration, by the similarity (its scale in brackets: the --height scale's error) and by a "
+          "rigid fit (the scale kept). Ratio: the person's (similarity) over the true calibration's, pooled median, "
+          "pooled p95 and the worst of the 13 joints' medians; target ≤ 1.2.", "",
+          "| clip | cameras | true | true, fitted | person, similarity (scale) | person, rigid | ratio median / p95 / "
+          "worst joint | within 1.2x |", "|---|---|---|---|---|---|---|---|"]
+    for x in r["rows"]:
+        t, tf, ps, pr = x["true"], x["true similarity"], x["person similarity"], x["person rigid"]
+        q = ratios(x)
+        L.append(f"| {x['clip']} | {'+'.join(x['cameras'])} | {_f(t['pooled_median'])} / {_f(t['pooled_p95'])} | "
+                 f"{_f(tf['pooled_median'])} / {_f(tf['pooled_p95'])} | {_f(ps['pooled_median'])} / "
+                 f"{_f(ps['pooled_p95'])} ({ps['fit']['scale']:.3f}) | {_f(pr['pooled_median'])} / {_f(pr['pooled_p95'])} | "
+                 f"{q['median']:.2f} / {q['p95']:.2f} / {q['worst joint median']:.2f} | "
+                 f"{'yes' if max(q.values()) <= TARGET_RATIO else 'no'} |")
+    L += ["", "### Per joint, median mm after the offset: true / person (similarity)", "",
+          "| clip | cameras | " + " | ".join(POINTS) + " |", "|---|---|" + "---|" * len(POINTS)]
+    for x in r["rows"]:
+        L.append(f"| {x['clip']} | {'+'.join(x['cameras'])} | " + " | ".join(
+            f"{_f(a)} / {_f(b)}" for a, b in zip(x["true"]["medians"], x["person similarity"]["medians"])) + " |")
+    return "\n".join(L) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clips", default="walk,dance")
+    ap.add_argument("--work", type=Path, default=None, help="keep the runs here (default: a temporary folder)")
+    ap.add_argument("--reuse", action="store_true", help="the runs and calibrations kept in --work scored again")
+    ap.add_argument("--sets", default="", help="e.g. cam1+cam2,cam1+cam2+cam3+cam4 (default: every pair and all four)")
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--write", action="store_true", help=f"write the {SECTION!r} section of bench/RESULTS.md")
+    a = ap.parse_args(argv)
+    if not (RENDER / "walk" / "truth.csv").exists():
+        print(f"bench/no_equipment_graph.py: the renders are not at {RENDER}", file=sys.stderr)
+        return 2
+    t0, load0 = datetime.datetime.now(), os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        work = a.work or Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        sets = [tuple(x.split("+")) for x in a.sets.split(",") if x] or SETS
+        r = bench([c for c in a.clips.split(",") if c], work, a.reuse, sets)
+    meta = {"when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
+            "load": f"load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end",
+            "seconds": (datetime.datetime.now() - t0).total_seconds()}
+    if a.json:
+        a.json.write_text(json.dumps({**r, "meta": meta}, default=str))
+    results.print_and_write(SECTION, format_section(r, meta), a.write)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
