@@ -236,7 +236,17 @@ def main(argv=None) -> int:
     ap.add_argument("--sets", default="", help="e.g. cam1+cam2,cam1+cam2+cam3+cam4 (default: every pair and all four)")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--write", action="store_true", help=f"write the {SECTION!r} section of bench/RESULTS.md")
+    ap.add_argument("--report", nargs="+", type=Path, help="only format (and --write) the section from these --json "
+                                                           "files (clips run as separate processes), merged")
     a = ap.parse_args(argv)
+    if a.report:
+        docs = [json.loads(f.read_text()) for f in a.report]
+        r = {"rows": [x for d in docs for x in d["rows"]],
+             "calibrations": {k: v for d in docs for k, v in d["calibrations"].items()}}
+        meta = {**docs[0]["meta"], "load": "; ".join(d["meta"]["load"] for d in docs),
+                "seconds": sum(d["meta"]["seconds"] for d in docs)}
+        results.print_and_write(SECTION, format_section(r, meta), a.write)
+        return 0
     if not (RENDER / "walk" / "truth.csv").exists():
         print(f"bench/no_equipment_graph.py: the renders are not at {RENDER}", file=sys.stderr)
         return 2

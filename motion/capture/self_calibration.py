@@ -67,10 +67,6 @@ HEAD_ABOVE_ANKLES_OF_STATURE = 0.89
 # truth 1680) and the relative rotation from 1.9 to 8.0 deg off: the detector's keypoints, a few px
 # apart from one view to the next, pull the focal long. So it is not refined by default.
 FOCAL_PRIOR_SIGMA, FOCAL_PRIOR_PX = 0.1, 30.0
-# The principal points, refined (refine_principal): a PRINCIPAL_PRIOR_PX move off the image's centre
-# costs what FOCAL_PRIOR_PX px of reprojection of one keypoint costs.
-PRINCIPAL_PRIOR_PX = 10.0
-REFINE_PRINCIPAL = False
 # The focal lengths searched (focal_search, tools.calibrate person without --fov or --focal-px): the
 # fields of view tried, the frames and evaluations of each one's short adjustment, and the prior
 # about the start of the adjustments (wide: the start is a guess).
@@ -162,10 +158,8 @@ def _initial_pair(px, ok, Ks, names, ransac_px, min_inlier_share):
     return R, t.reshape(3), share
 
 
-def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev, focal_sigma=FOCAL_PRIOR_SIGMA,
-            refine_principal=False):
-    """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths, the final cost). refine_principal:
-    the principal points too, held near the image centre (PRINCIPAL_PRIOR_PX)."""
+def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev, focal_sigma=FOCAL_PRIOR_SIGMA):
+    """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths, the final cost)."""
     V, F, P = px.shape[:3]
     views = ok.sum(axis=0)
     used = views >= 2
@@ -194,14 +188,11 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
 
     n_cam = V - 1                      # camera 0 fixed (gauge); the baseline's length fixed below
     nf = V if refine_focal else 0
-    nc = 2 * V if refine_principal else 0
     off_f = 6 * n_cam
-    off_c = off_f + nf
-    off_x = off_c + nc
+    off_x = off_f + nf
     off_l = off_x + 3 * n_pts
     x0 = np.concatenate([np.concatenate([np.r_[Rotation.from_matrix(Rs[v]).as_rotvec(), ts[v]] for v in range(1, V)]),
-                         np.log([K[0, 0] for K in Ks]) if refine_focal else np.zeros(0),
-                         np.zeros(nc), X0.ravel(), L0])
+                         np.log([K[0, 0] for K in Ks]) if refine_focal else np.zeros(0), X0.ravel(), L0])
     f_init = np.array([K[0, 0] for K in Ks])
     base_len = float(np.linalg.norm(Rs[1].T @ ts[1] - Rs[0].T @ ts[0]))
     R0, t0 = Rs[0], ts[0]
@@ -210,23 +201,21 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
         rot = [R0] + [Rotation.from_rotvec(x[6 * i:6 * i + 3]).as_matrix() for i in range(n_cam)]
         tr = [t0] + [x[6 * i + 3:6 * i + 6] for i in range(n_cam)]
         f = np.exp(x[off_f:off_f + V]) if refine_focal else f_init
-        c = x[off_c:off_x].reshape(V, 2) if refine_principal else np.zeros((V, 2))
         X = x[off_x:off_l].reshape(-1, 3)
-        return rot, tr, f, c, X, x[off_l:]
+        return rot, tr, f, X, x[off_l:]
 
     def residuals(x):
-        rot, tr, f, c, X, L = unpack(x)
+        rot, tr, f, X, L = unpack(x)
         Rm, tm = np.stack(rot)[obs_v], np.stack(tr)[obs_v]
         xc = np.einsum("nij,nj->ni", Rm, X[pidx[obs_f, obs_p]]) + tm
         z = np.where(np.abs(xc[:, 2]) < 1e-6, 1e-6, xc[:, 2])
-        u = f[obs_v] * xc[:, 0] / z + cx[obs_v] + c[obs_v, 0] - uv[:, 0]
-        v = f[obs_v] * xc[:, 1] / z + cy[obs_v] + c[obs_v, 1] - uv[:, 1]
+        u = f[obs_v] * xc[:, 0] / z + cx[obs_v] - uv[:, 0]
+        v = f[obs_v] * xc[:, 1] / z + cy[obs_v] - uv[:, 1]
         d = np.linalg.norm(X[pidx[bf, bones[bb, 0]]] - X[pidx[bf, bones[bb, 1]]], axis=1)
         c1 = -rot[1].T @ tr[1] + rot[0].T @ tr[0]
         prior = (np.log(f) - np.log(f_init)) * (FOCAL_PRIOR_PX / focal_sigma) if refine_focal else np.zeros(0)
-        pp = c.ravel() * (FOCAL_PRIOR_PX / PRINCIPAL_PRIOR_PX) if refine_principal else np.zeros(0)
         return np.concatenate([u * w_obs, v * w_obs, (d - L[bb]) * bone_scale[bb],
-                               [(np.linalg.norm(c1) - base_len) * 1e3], prior, pp])
+                               [(np.linalg.norm(c1) - base_len) * 1e3], prior])
 
     def sparsity():
         n_obs, n_b = len(obs_v), len(bf)
@@ -239,8 +228,6 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
                 rows.append(r[m]); cols.append(6 * cam[m] + j)
             if refine_focal:
                 rows.append(r); cols.append(off_f + obs_v)
-            if refine_principal:
-                rows.append(r); cols.append(off_c + 2 * obs_v + k)
             for j in range(3):
                 rows.append(r); cols.append(off_x + 3 * pidx[obs_f, obs_p] + j)
         r = 2 * n_obs + np.arange(n_b)
@@ -252,17 +239,13 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
         rows.append(np.full(6, r_last)); cols.append(np.arange(6))
         if refine_focal:
             rows.append(r_last + 1 + np.arange(V)); cols.append(off_f + np.arange(V))
-        if refine_principal:
-            rows.append(r_last + 1 + nf + np.arange(nc)); cols.append(off_c + np.arange(nc))
         rows, cols = np.concatenate(rows), np.concatenate(cols)
-        return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(r_last + 1 + nf + nc, len(x0))).tocsr()
+        return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(r_last + 1 + nf, len(x0))).tocsr()
 
     sol = least_squares(residuals, x0, jac_sparsity=sparsity(), loss="soft_l1", f_scale=f_scale_px,
                         x_scale="jac", method="trf", max_nfev=max_nfev)
-    rot, tr, f, c, X, L = unpack(sol.x)
+    rot, tr, f, X, L = unpack(sol.x)
     Ks_out = [pinhole(fv, *sizes[v]) for v, fv in enumerate(f)]
-    for K, cv in zip(Ks_out, c):
-        K[:2, 2] += cv
     Xf = np.full((F, P, 3), np.nan)
     Xf[used] = X
     return Ks_out, rot, tr, Xf, L, float(sol.cost)
@@ -393,8 +376,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
                           min_frames: int = 30, min_motion: float = 0.1, min_parallax_deg: float = 4.0,
                           min_inlier_share: float = 0.3, ransac_px: float = 15.0, f_scale_px: float = 5.0,
                           max_frames: int = 300, max_nfev: int = 100, max_bone_stretch: float = MAX_BONE_STRETCH, effectors_px=None, effectors_conf=None,
-                          keypoints_px=None, keypoints_conf=None, focal_search: Sequence[float] | None = None,
-                          refine_principal: bool | None = None) -> PersonCalibration:
+                          keypoints_px=None, keypoints_conf=None, focal_search: Sequence[float] | None = None
+                          ) -> PersonCalibration:
     """Calibrate V >= 2 cameras from a take of a person; see the module.
 
     limb_px (V, T, 13, 2) and limb_conf (V, T, 13): motion.capture.pose.limb_points of the cameras' keypoint
@@ -461,10 +444,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     frames = np.nonzero((ok.sum(axis=0) >= 2).sum(axis=1) >= 6)[0]
     if len(frames) > max_frames:
         frames = frames[np.linspace(0, len(frames) - 1, max_frames).round().astype(int)]
-    if refine_principal is None:
-        refine_principal = REFINE_PRINCIPAL
     Ks, Rs, ts, Xa, L, _ = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes, refine_focal,
-                                   f_scale_px, max_nfev, focal_sigma, refine_principal and refine_focal)
+                                   f_scale_px, max_nfev, focal_sigma)
     if refine_focal:
         _check_focal_determined(Ks, sizes, names)
     bones = np.array(PERSON_BONES)
