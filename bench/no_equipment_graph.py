@@ -14,7 +14,7 @@ For each render of ../shared/data/render (walk: tuning; dance: held out):
    calibration and once with the person's, both scored by bench.truth.score_run (the character's
    joints after each point's constant offset in the body's frame, the twelve joints pooled);
 3. the person's calibration has a world of its own (its floor from the planted feet, +Z the
-   direction of travel, the origin under the first planted feet, the scale from --height): it is put
+   direction of travel, the origin under the planted feet's mean, the scale from --height): it is put
    into the truth's by a transform fitted over the take, from the run's triangulate keypoints to the
    truth's points (every frame, the 13 points, least squares; points more than 3x the median
    residual left out and the fit redone), applied to every stage's points and the character alike:
@@ -130,6 +130,30 @@ def calibration_figures(clip_dir: Path, yaml: Path) -> dict:
     return calib_against_truth(load_camera_group(clip_dir / "calib.yaml"), load_camera_group(yaml))
 
 
+def height_ratios(clip_dir: Path) -> dict:
+    """What --height's rule (motion.capture.self_calibration.HEAD_ABOVE_ANKLES_OF_STATURE: the ears'
+    upright height above the planted ankles, motion.body.scaling.estimate_actor_head_height) measures
+    on the render, as a fraction of the person's stated 1.70 m: of the truth's ears (truth.csv's Head,
+    the ears' midpoint) and of MediaPipe's triangulated by the true cameras (the four views); the
+    ankles at their 2nd percentile height. And the ears above the floor (the truth's)."""
+    from bench.no_equipment import render_take
+    from motion.body.scaling import estimate_actor_head_height
+
+    def upright(points):
+        ok = np.isfinite(points[:, 0]).all(axis=1)
+        head = estimate_actor_head_height(np.where(ok[:, None], points[:, 0], 0.0), ok, min_samples=10)
+        return head, float(np.nanpercentile(points[:, [3, 4], 1], 2))
+
+    truth = load_truth(clip_dir)
+    group, lpx, lconf, _, _ = render_take(clip_dir.name, clip_dir.parent, CAMERAS)
+    seen = lconf >= 0.5
+    mp = group.triangulate(np.where(seen[..., None], lpx, np.nan), lconf * seen, max_reprojection_px=15.0).points
+    (th, ta), (mh, ma) = upright(truth), upright(mp)
+    return {"truth_ears_above_floor": th / HEIGHT_M, "truth_ears_above_ankles": (th - ta) / HEIGHT_M,
+            "truth_ankles_above_floor": ta / HEIGHT_M, "mediapipe_ears_above_ankles": (mh - ma) / HEIGHT_M,
+            "truth_ears_m": th, "truth_ankles_m": ta}
+
+
 # ---- the runs -----------------------------------------------------------------------------------
 def _summary(row: dict) -> dict:
     """The figures the table compares: the twelve joints pooled (after the offsets), the 13 points' medians."""
@@ -149,6 +173,7 @@ def bench(clips, work: Path, reuse: bool = False, sets=SETS) -> dict:
         clip_dir = RENDER / clip
         cal = calibrate_clip(clip_dir, work, reuse)
         calibs[clip] = {"how": cal["how"], "tool": cal["tool"], **calibration_figures(clip_dir, cal["yaml"])}
+        calibs[clip]["height"] = height_ratios(clip_dir)
         print(f"{clip}: {cal['how']}: {calibs[clip]}", file=sys.stderr, flush=True)
         truth = load_truth(clip_dir)
         for cams in sets:
@@ -192,6 +217,56 @@ def ratios(row: dict, key: str = "person similarity") -> dict:
             "worst joint median": worst}
 
 
+FINDINGS = (
+    "- **The world.** The person's calibration places its world on the floor of the planted feet, +Z the "
+    "direction of travel and the origin under the planted feet's mean, in the metres --height gives: its gauge "
+    "(heading, origin) is not the truth's, so it is put into the truth's by a similarity fitted over the take on the "
+    "triangulate keypoints (every frame, the 13 points; bench docstring). The per-joint offset of the scoring is in "
+    "the body's frame and does not align worlds; body-frame quantities alone (angles, bones) would leave the world's "
+    "tilt and the floor out of the score, which the stages after triangulate use (the scaler's heading, the floor). "
+    "The similarity takes the scale out (the figures are of the calibration's rotations and focal lengths); the rigid "
+    "fit keeps it (what --height's error costs). The same fit moves the true calibration's runs by 0-2 mm "
+    "(pooled median) and -2..+7 mm (p95).",
+    "- **The walk** (where the calibration's settings were chosen; the graph untouched), the four videos through "
+    "`tools.calibrate person --height 1.7`: the twelve joints pooled within 0.88-1.10x of the true calibration's "
+    "(median) and 0.86-1.11x (p95) on every pair and all four: **met** on the pooled figures; the worst joint's "
+    "median within 1.2x on cam1+cam2, cam2+cam4, cam3+cam4 (1.11-1.16) and **missed** on cam1+cam3, cam2+cam3 (1.21), "
+    "all four (1.28: the right elbow 15 -> 19 mm) and cam1+cam4 (1.31: the left foot 35 -> 46 mm: the limit filter "
+    "rejects the left leg in 10 % of the frames with the person's calibration, in none with the true one, and the "
+    "BVH bridges them; at the limits stage the foot is 32 mm against 35). The facing pair cam2+cam4 is better with "
+    "the person's calibration (62 / 245 against 71 / 284 mm). With the scale kept (rigid): 43-86 mm pooled medians, "
+    "1.2-2.5x: the scale from --height is what is left (below).",
+    "- **The dance** (held out) is refused by the tool (the person in place through long lenses does not "
+    "determine the focal lengths; the refusal says to give --fov or --focal-px); given the true focal lengths "
+    "(calibrate_from_person, the precomputed landmarks) its rotations are 1.4-5.4 deg off and the similarity's "
+    "scale differs from pair to pair (0.70-0.82): see the table.",
+    "- **Scale from --height** (target within 2 %: **missed**, +14.6 % in the walk's fits, +16.5-17.4 % between the "
+    "cameras). The rule takes the ears' upright height above the planted ankles as 0.89 of the stature: the tragion "
+    "at 0.93 and the ankle at 0.04 of stature in adults (Drillis and Contini's segment table). On the renders the "
+    "truth gives 0.781 (walk) and 0.754 (dance, never upright) of the stated 1.70 m, MediaPipe's ears and ankles "
+    "(the true cameras) 0.798 and 0.760, because the 1.70 m is to the top of the hair buns (render/README.md) and "
+    "the character's ankle joints stand 0.113-0.118 m above the floor (0.066-0.069 of 1.70; a person's 0.04 "
+    "barefoot): by the tragion's 0.93 the ears' 1.441 m put the skull's top near 1.55 m. 0.89 / 0.798 is +11.5 % "
+    "from the keypoints alone; the person's calibration adds its own 4-5 % (the walk's upright ears 1.293 m above "
+    "the ankles in its world brought to the truth's scale, 1.357 m with the true cameras). The rule is not changed: "
+    "a constant that meets 2 % here would be this character's (0.78-0.80), which its own dance misses by 3.5 %; "
+    "the ankle-to-ear span with the sole offset needs the heels, which the calibration's keypoints do not carry yet.",
+    "- **Rotation <= 0.5 deg, focal within 2 %** (walk, the precomputed landmarks: 0.73, 0.54, 0.97 deg; focal "
+    "+5.2, +2.2, -2.2, -0.7 %; **missed**). Where it comes from: the adjustment started at the true cameras with "
+    "MediaPipe's keypoints runs to the same place (0.73, 0.54, 0.97 deg; +4.9, +2.2, -2.0, -0.6 %), and with the "
+    "truth's own 13 points projected (1 px noise) it stays within 0.03 deg and 0.3 %: the error is the detector's "
+    "landmarks (placed differently on the body from view to view), not the adjustment's weights, bones or priors. "
+    "Tried on the walk (ad-hoc runs of the adjustment with its settings changed, not kept in the project), none kept: the bones' sigma 0.02 or 0.15 (0.05): every figure within 0.02 deg and 0.4 "
+    "points; the focal search's prior 2.0 (0.5): the same; the principal points refined about the centre (prior "
+    "10 or 3 px): 0.71, 0.48, 0.98 deg; each keypoint weighted by its median reprojection error over the take: "
+    "0.70, 0.54, 0.97; the hips and knees left out: 0.73, 0.56, 1.10 deg, focal +4.1, +0.7, -1.9, -0.9 %; the head "
+    "left out: 0.66, 0.59, 1.00. The true principal points given (2-4 px off the centre in calib.yaml): 0.48, 0.53, "
+    "0.83 deg. The floor from the planted feet as a term: not built.",
+    "- Not done: the demo's four cameras calibrated together from the person through the graph (target 2x / 1.5x "
+    "of the lab calibration's medians).",
+)
+
+
 def format_section(r: dict, meta: dict) -> str:
     L = [f"## {SECTION}", "",
          f"`python bench/no_equipment_graph.py --work DIR --write` — {meta['when']}, {meta['machine']}, {meta['load']}; "
@@ -204,6 +279,17 @@ def format_section(r: dict, meta: dict) -> str:
         L.append(f"| {clip} | {c['how']}{refusal} | {', '.join(_f(x, 2) for x in c['rotation_deg'])} | "
                  f"{', '.join(_f(x, 2) for x in c['baseline_dir_deg'])} | "
                  f"{', '.join(f'{100 * x:+.1f}' for x in c['scale'])} | {', '.join(f'{100 * x:+.1f}' for x in c['focal'])} |")
+    L += ["", "### What --height's rule measures (fractions of the stated 1.70 m)", "",
+          "| clip | the truth's ears above the floor | the truth's ankles above the floor | the truth's ears above "
+          "the ankles | MediaPipe's ears above the ankles (true cameras) | the rule (anthropometry) |",
+          "|---|---|---|---|---|---|"]
+    for clip, c in r["calibrations"].items():
+        h = c.get("height")
+        if h:
+            L.append(f"| {clip} | {h['truth_ears_above_floor']:.3f} ({h['truth_ears_m']:.3f} m) | "
+                     f"{h['truth_ankles_above_floor']:.3f} ({h['truth_ankles_m']:.3f} m) | "
+                     f"{h['truth_ears_above_ankles']:.3f} | {h['mediapipe_ears_above_ankles']:.3f} | "
+                     "0.93 - 0.04 = 0.89 |")
     L += ["", "### The character's twelve joints pooled, mm: median / p95 after the per-joint offsets", "",
           "*true*: the true calibration (the stages fed the logged detections, no fit); *true, fitted*: the same run "
           "put into the truth by the similarity fitted as the person's is (what the fit alone gains); *person*: the "
@@ -225,6 +311,7 @@ def format_section(r: dict, meta: dict) -> str:
     for x in r["rows"]:
         L.append(f"| {x['clip']} | {'+'.join(x['cameras'])} | " + " | ".join(
             f"{_f(a)} / {_f(b)}" for a, b in zip(x["true"]["medians"], x["person similarity"]["medians"])) + " |")
+    L += ["", "### What it says", "", *FINDINGS]
     return "\n".join(L) + "\n"
 
 
@@ -243,6 +330,8 @@ def main(argv=None) -> int:
         docs = [json.loads(f.read_text()) for f in a.report]
         r = {"rows": [x for d in docs for x in d["rows"]],
              "calibrations": {k: v for d in docs for k, v in d["calibrations"].items()}}
+        for clip, c in r["calibrations"].items():
+            c.setdefault("height", height_ratios(RENDER / clip))
         meta = {**docs[0]["meta"], "load": "; ".join(d["meta"]["load"] for d in docs),
                 "seconds": sum(d["meta"]["seconds"] for d in docs)}
         results.print_and_write(SECTION, format_section(r, meta), a.write)

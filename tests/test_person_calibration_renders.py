@@ -70,3 +70,31 @@ def test_tools_calibrate_person_on_the_walks_four_videos(shared_data, tmp_path):
     assert group.names == list(CAMERAS)
     s = calib_against_truth(truth, group)
     assert max(s["rotation_deg"]) < 1.2 and max(abs(f) for f in s["focal"]) < 0.08, s
+
+
+def test_the_adjustment_is_unbiased_and_the_walks_error_is_the_detectors(shared_data):
+    """Started at the true cameras: with the truth's own points projected (1 px noise) the adjustment
+    stays within 0.1 deg and 1 %; with MediaPipe's keypoints it runs 0.4-1 deg off, to where it runs from
+    the search (bench/RESULTS.md "No equipment: the whole body with the person's calibration")."""
+    from bench.truth import load_truth
+    from motion.capture.pose import left_right_of_views, swap_limb_points
+    from motion.capture.self_calibration import FOCAL_SEARCH_SIGMA, _adjust, _group, pinhole
+
+    root = _render(shared_data, "walk")
+    truth, lpx, lconf, sizes, kw = render_take("walk", root, CAMERAS)
+    Ks = [pinhole(c.K[0, 0], *sz) for c, sz in zip(truth.cameras, sizes)]
+    Rs, ts = [c.R for c in truth.cameras], [c.t for c in truth.cameras]
+
+    def adjusted(px, conf, ok, K0):
+        K2, R2, t2, *_ = _adjust(px, conf, ok, K0, Rs, ts, sizes, True, 5.0, 100, FOCAL_SEARCH_SIGMA)
+        return calib_against_truth(truth, _group(list(CAMERAS), K2, R2, t2, sizes))
+
+    points = load_truth(root / "walk")
+    tp = truth.project(points) + np.random.default_rng(0).normal(0.0, 1.0, (4,) + points.shape[:2] + (2,))
+    ones = np.ones(tp.shape[:3])
+    exact = adjusted(tp, ones, ones.astype(bool), [c.K for c in truth.cameras])
+    assert max(exact["rotation_deg"]) < 0.1 and max(abs(f) for f in exact["focal"]) < 0.01, exact
+    lr = left_right_of_views(truth, kw["effectors_px"], kw["effectors_conf"], kw["keypoints_px"], kw["keypoints_conf"])
+    px, conf = swap_limb_points(lpx, np.nan_to_num(lconf), lr.swapped)
+    detector = adjusted(px, conf, (conf >= 0.5) & np.isfinite(px).all(-1), Ks)
+    assert 0.4 < max(detector["rotation_deg"]) < 1.2, detector
