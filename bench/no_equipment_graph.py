@@ -87,9 +87,16 @@ def world_fitted(truth: np.ndarray, scale: bool, fits: list):
     """score_run's `world`: the map fitted on the run's triangulate keypoints (fit_to_truth), kept in `fits`."""
     def world(stage_points: dict):
         R, t, s = fit_to_truth(stage_points["triangulate"], truth, scale)
-        fits.append({"scale": s, "rotation_deg": float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))})
-        return lambda p: s * p @ R.T + t
+        fits.append({"scale": s, "rotation_deg": float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))),
+                     "R": R.tolist(), "t": t.tolist()})
+        return world_given(fits[-1])(stage_points)
     return world
+
+
+def world_given(fit: dict):
+    """score_run's `world`: a map fitted before (world_fitted's `fits`), e.g. the four cameras' run's for a pair's."""
+    R, t, s = np.asarray(fit["R"]), np.asarray(fit["t"]), fit["scale"]
+    return lambda stage_points: (lambda p: s * p @ R.T + t)
 
 
 # ---- the calibrations ---------------------------------------------------------------------------
@@ -176,7 +183,8 @@ def bench(clips, work: Path, reuse: bool = False, sets=SETS) -> dict:
         calibs[clip]["height"] = height_ratios(clip_dir)
         print(f"{clip}: {cal['how']}: {calibs[clip]}", file=sys.stderr, flush=True)
         truth = load_truth(clip_dir)
-        for cams in sets:
+        four = None                     # the four cameras' run's similarity: one world for the calibration
+        for cams in sorted(sets, key=lambda c: -len(c)):
             tag = f"{clip}_{'_'.join(cams)}_video"
             if not (reuse and (work / f"{tag}.mcap").exists()):
                 run_pair(clip_dir, cams, "video", work)
@@ -195,12 +203,19 @@ def bench(clips, work: Path, reuse: bool = False, sets=SETS) -> dict:
                     r = score_run(clip_dir, cams, "video", out, log, 0, float("nan"), det,
                                   None if scale is None else world_fitted(truth, scale, fits))
                     row[key] = {**_summary(r), "fit": fits[0] if fits else None}
+                if name == "person":
+                    four = four or (row["person similarity"]["fit"] if len(cams) == len(CAMERAS) else None)
+                    if four is not None:
+                        r = score_run(clip_dir, cams, "video", out, log, 0, float("nan"), det, world_given(four))
+                        row["person four's world"] = {**_summary(r), "fit": four}
             rows.append(row)
             t, p = row["true"], row["person similarity"]
             print(f"{clip} {'+'.join(cams)}: true {t['pooled_median']:.0f} / {t['pooled_p95']:.0f}, person "
                   f"{p['pooled_median']:.0f} / {p['pooled_p95']:.0f} mm (scale {p['fit']['scale']:.3f}), rigid "
                   f"{row['person rigid']['pooled_median']:.0f} / {row['person rigid']['pooled_p95']:.0f}",
                   file=sys.stderr, flush=True)
+    rows.sort(key=lambda x: (list(clips).index(x["clip"]), SETS.index(tuple(x["cameras"]))
+                             if tuple(x["cameras"]) in SETS else len(SETS)))
     return {"rows": rows, "calibrations": calibs}
 
 
@@ -209,8 +224,10 @@ def _f(x, d=0):
     return "–" if x is None or not np.isfinite(x) else f"{x:.{d}f}"
 
 
-def ratios(row: dict, key: str = "person similarity") -> dict:
+def ratios(row: dict, key: str = "person similarity") -> dict | None:
     """The person's figures over the true calibration's: pooled median, pooled p95, the worst joint's median."""
+    if key not in row:
+        return None
     t, p = row["true"], row[key]
     worst = max(pm / tm for pm, tm in zip(p["medians"], t["medians"]) if pm is not None and tm)
     return {"median": p["pooled_median"] / t["pooled_median"], "p95": p["pooled_p95"] / t["pooled_p95"],
@@ -267,6 +284,14 @@ FINDINGS = (
 )
 
 
+def _four(x: dict) -> str:
+    q, f = ratios(x, "person four's world"), x.get("person four's world")
+    if q is None:
+        return "– | – | –"
+    return (f"{_f(f['pooled_median'])} / {_f(f['pooled_p95'])} | {q['median']:.2f} / {q['p95']:.2f} / "
+            f"{q['worst joint median']:.2f} | {'yes' if max(q.values()) <= TARGET_RATIO else 'no'}")
+
+
 def format_section(r: dict, meta: dict) -> str:
     L = [f"## {SECTION}", "",
          f"`python bench/no_equipment_graph.py --work DIR --write` — {meta['when']}, {meta['machine']}, {meta['load']}; "
@@ -297,7 +322,8 @@ def format_section(r: dict, meta: dict) -> str:
           "rigid fit (the scale kept). Ratio: the person's (similarity) over the true calibration's, pooled median, "
           "pooled p95 and the worst of the 13 joints' medians; target ≤ 1.2.", "",
           "| clip | cameras | true | true, fitted | person, similarity (scale) | person, rigid | ratio median / p95 / "
-          "worst joint | within 1.2x |", "|---|---|---|---|---|---|---|---|"]
+          "worst joint | within 1.2x | person, the four's world | its ratio | within 1.2x |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for x in r["rows"]:
         t, tf, ps, pr = x["true"], x["true similarity"], x["person similarity"], x["person rigid"]
         q = ratios(x)
@@ -305,7 +331,7 @@ def format_section(r: dict, meta: dict) -> str:
                  f"{_f(tf['pooled_median'])} / {_f(tf['pooled_p95'])} | {_f(ps['pooled_median'])} / "
                  f"{_f(ps['pooled_p95'])} ({ps['fit']['scale']:.3f}) | {_f(pr['pooled_median'])} / {_f(pr['pooled_p95'])} | "
                  f"{q['median']:.2f} / {q['p95']:.2f} / {q['worst joint median']:.2f} | "
-                 f"{'yes' if max(q.values()) <= TARGET_RATIO else 'no'} |")
+                 f"{'yes' if max(q.values()) <= TARGET_RATIO else 'no'} | " + _four(x) + " |")
     L += ["", "### Per joint, median mm after the offset: true / person (similarity)", "",
           "| clip | cameras | " + " | ".join(POINTS) + " |", "|---|---|" + "---|" * len(POINTS)]
     for x in r["rows"]:
