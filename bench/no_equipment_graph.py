@@ -243,12 +243,15 @@ FINDINGS = (
     "tilt and the floor out of the score, which the stages after triangulate use (the scaler's heading, the floor). "
     "The similarity takes the scale out (the figures are of the calibration's rotations and focal lengths); the rigid "
     "fit keeps it (what --height's error costs). The same fit moves the true calibration's runs by 0-2 mm "
-    "(pooled median) and -2..+7 mm (p95).",
+    "(pooled median) and -2..+7 mm (p95) on the walk, up to -6 / -55 mm on the dance's facing pairs. A fit per run "
+    "(7 numbers over the take) can absorb part of a pair's own distortion, so the calibration is also scored in one "
+    "world: the four cameras' run's similarity applied to every pair (*the four's world*); the target is judged on it.",
     "- **The walk** (where the calibration's settings were chosen; the graph untouched), the four videos through "
-    "`tools.calibrate person --height 1.7`: the twelve joints pooled within 0.88-1.10x of the true calibration's "
-    "(median) and 0.86-1.11x (p95) on every pair and all four: **met** on the pooled figures; the worst joint's "
-    "median within 1.2x on cam1+cam2, cam2+cam4, cam3+cam4 (1.11-1.16) and **missed** on cam1+cam3, cam2+cam3 (1.21), "
-    "all four (1.28: the right elbow 15 -> 19 mm) and cam1+cam4 (1.31: the left foot 35 -> 46 mm: the limit filter "
+    "`tools.calibrate person --height 1.7`, in the four's world: the twelve joints pooled within 0.88-1.10x of the "
+    "true calibration's (median) and 0.87-1.11x (p95) on every pair and all four: **met** on the pooled figures; the "
+    "worst joint's median within 1.2x on cam1+cam2, cam2+cam4, cam3+cam4 (1.11-1.15) and **missed** on cam1+cam3, "
+    "cam2+cam3 (1.21), all four (1.28: the right elbow 15 -> 19 mm) and cam1+cam4 (1.32: the left foot 35 -> 46 mm "
+    "with each run's own fit: the limit filter "
     "rejects the left leg in 10 % of the frames with the person's calibration, in none with the true one, and the "
     "BVH bridges them; at the limits stage the foot is 32 mm against 35). The facing pair cam2+cam4 is better with "
     "the person's calibration (62 / 245 against 71 / 284 mm). With the scale kept (rigid): 43-86 mm pooled medians, "
@@ -256,7 +259,12 @@ FINDINGS = (
     "- **The dance** (held out) is refused by the tool (the person in place through long lenses does not "
     "determine the focal lengths; the refusal says to give --fov or --focal-px); given the true focal lengths "
     "(calibrate_from_person, the precomputed landmarks) its rotations are 1.4-5.4 deg off and the similarity's "
-    "scale differs from pair to pair (0.70-0.82): see the table.",
+    "scale differs from pair to pair (0.70-0.82). In the four's world the twelve joints pooled are within "
+    "0.74-1.02x (median) and 0.66-1.16x (p95) on the four pairs 75-105 deg apart and all four, 1.28 / 1.37 and "
+    "0.87 / 0.70 on the facing pairs cam1+cam3 and cam2+cam4; every figure within 1.2x (the worst joint too) on "
+    "cam1+cam2, cam1+cam4, cam2+cam3 and all four (1.01 / 1.02 / 1.09); missed on cam3+cam4 (the right foot 29 -> "
+    "42 mm, 1.40), cam1+cam3 (1.65) and cam2+cam4 (1.30). Four cameras hold a calibration 1.4-5.4 deg off to the "
+    "true one's figures; pairs of it do not always.",
     "- **Scale from --height** (target within 2 %: **missed**, +14.6 % in the walk's fits, +16.5-17.4 % between the "
     "cameras). The rule takes the ears' upright height above the planted ankles as 0.89 of the stature: the tragion "
     "at 0.93 and the ankle at 0.04 of stature in adults (Drillis and Contini's segment table). On the renders the "
@@ -319,8 +327,9 @@ def format_section(r: dict, meta: dict) -> str:
           "*true*: the true calibration (the stages fed the logged detections, no fit); *true, fitted*: the same run "
           "put into the truth by the similarity fitted as the person's is (what the fit alone gains); *person*: the "
           "person's calibration, by the similarity (its scale in brackets: the --height scale's error) and by a "
-          "rigid fit (the scale kept). Ratio: the person's (similarity) over the true calibration's, pooled median, "
-          "pooled p95 and the worst of the 13 joints' medians; target ≤ 1.2.", "",
+          "rigid fit (the scale kept); *the four's world*: the four cameras' run's similarity applied to this run. "
+          "Ratio: the person's over the true calibration's, pooled median, pooled p95 and the worst of the 13 joints' "
+          "medians (the first by each run's own similarity, the last by the four's world); target ≤ 1.2.", "",
           "| clip | cameras | true | true, fitted | person, similarity (scale) | person, rigid | ratio median / p95 / "
           "worst joint | within 1.2x | person, the four's world | its ratio | within 1.2x |",
           "|---|---|---|---|---|---|---|---|---|---|---|"]
