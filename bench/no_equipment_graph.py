@@ -26,6 +26,8 @@ For each render of ../shared/data/render (walk: tuning; dance: held out):
 
     python bench/no_equipment_graph.py --work DIR [--clips walk,dance] [--write]
     python bench/no_equipment_graph.py --work DIR --reuse --write    # the runs kept in DIR scored again
+    python bench/no_equipment_graph.py --work DIR --clips walk --json walk.json   # a clip alone (also --sets)
+    python bench/no_equipment_graph.py --report walk.json dance.json --write      # clips run apart, one section
 """
 from __future__ import annotations
 
@@ -258,12 +260,12 @@ FINDINGS = (
     "1.2-2.5x: the scale from --height is what is left (below).",
     "- **The dance** (held out) is refused by the tool (the person in place through long lenses does not "
     "determine the focal lengths; the refusal says to give --fov or --focal-px); given the true focal lengths "
-    "(calibrate_from_person, the precomputed landmarks) its rotations are 1.4-5.4 deg off and the similarity's "
+    "(calibrate_from_person, the precomputed landmarks) its rotations are 1.3-5.4 deg off and the similarity's "
     "scale differs from pair to pair (0.70-0.82). In the four's world the twelve joints pooled are within "
     "0.74-1.02x (median) and 0.66-1.16x (p95) on the four pairs 75-105 deg apart and all four, 1.28 / 1.37 and "
     "0.87 / 0.70 on the facing pairs cam1+cam3 and cam2+cam4; every figure within 1.2x (the worst joint too) on "
     "cam1+cam2, cam1+cam4, cam2+cam3 and all four (1.01 / 1.02 / 1.09); missed on cam3+cam4 (the right foot 29 -> "
-    "42 mm, 1.40), cam1+cam3 (1.65) and cam2+cam4 (1.30). Four cameras hold a calibration 1.4-5.4 deg off to the "
+    "42 mm, 1.40), cam1+cam3 (1.65) and cam2+cam4 (1.30). Four cameras hold a calibration 1.3-5.4 deg off to the "
     "true one's figures; pairs of it do not always.",
     "- **Scale from --height** (target within 2 %: **missed**, +14.6 % in the walk's fits, +16.5-17.4 % between the "
     "cameras). The rule takes the ears' upright height above the planted ankles as 0.89 of the stature: the tragion "
