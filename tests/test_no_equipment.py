@@ -283,6 +283,23 @@ def test_demo_calibration_within_loose_bounds(shared_data):
     assert np.degrees(np.arccos(b_lab @ b_est / np.linalg.norm(b_lab) / np.linalg.norm(b_est))) < 4.0
 
 
+def test_demo_four_cameras_calibrate_together(shared_data):
+    """All four demo cameras at once: cam03 fits no pose against cam01 + cam02 (the seed pair), so
+    another pair seeds them (cam01 + cam04); every camera's rotation against cam01 within 2 deg of the
+    lab calibration's (1.1, 0.5, 1.1 deg at the default field of view; pairs alone 0.9-5.2)."""
+    names = ["cam01", "cam02", "cam03", "cam04"]
+    tracks = demo_tracks(shared_data)
+    lab = demo_cameras(shared_data).subset(names)
+    lpx, lconf, kw = _stacked([tracks[n] for n in names])
+    sizes = [tracks[n].image_size for n in names]
+    res = calibrate_from_person(lpx, lconf, sizes, names, [focal_from_fov(65.0, *s) for s in sizes],
+                                baseline_m=float(lab.baseline(0, 1)), **kw)
+    assert res.group.names == names
+    a, A = lab.cameras[0], res.group.cameras[0]
+    for b, B in zip(lab.cameras[1:], res.group.cameras[1:]):
+        assert _rotation_deg(b.R @ a.R.T, B.R @ A.R.T) < 2.0, b.name
+
+
 def test_sync_and_calibrate_as_processes_on_real_files(shared_data, tmp_path):
     cam03, cam04 = demo_video(shared_data, "cam03"), demo_video(shared_data, "cam04")
     late = _trimmed(cam04, 12, tmp_path / "cam04_late.mp4")             # cam04 started 0.2 s late

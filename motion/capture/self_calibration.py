@@ -37,6 +37,7 @@ arrays; the camera model is motion.capture.multiview.CameraGroup.
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import replace
 from typing import NamedTuple, Sequence
 
@@ -293,16 +294,44 @@ def _initial_cameras(px, conf, ok, Ks, names, sizes, ransac_px, min_inlier_share
         mid_px = _midpoints(np.where(ok[v][..., None], px[v], np.nan))
         pts = np.isfinite(mid_X).all(-1) & np.isfinite(mid_px).all(-1)
         if pts.sum() < 30:
-            raise CalibrationError(f"{names[v]}: only {int(pts.sum())} keypoints it sees are triangulated by "
+            raise _FurtherCameraRefused(f"{names[v]}: only {int(pts.sum())} keypoints it sees are triangulated by "
                                    f"{names[0]} and {names[1]} (need 30)")
         okp, rvec, tvec, inl = cv2.solvePnPRansac(mid_X[pts], mid_px[pts], Ks[v], None, reprojectionError=ransac_px,
                                                   iterationsCount=500)
         if not okp or inl is None or len(inl) < 0.5 * pts.sum():
-            raise CalibrationError(f"{names[v]}: its keypoints fit no one pose against {names[0]} + {names[1]}")
+            raise _FurtherCameraRefused(f"{names[v]}: its keypoints fit no one pose against {names[0]} + {names[1]}")
         Rs.append(cv2.Rodrigues(rvec)[0])
         ts.append(tvec.reshape(3))
 
     return Rs, ts, share, parallax
+
+
+class _FurtherCameraRefused(CalibrationError):
+    """A further camera's PnP against the first two failed (another pair may seed them all)."""
+
+
+def _initial_cameras_any_seed(px, conf, ok, Ks, names, sizes, ransac_px, min_inlier_share, min_parallax_deg):
+    """_initial_cameras, and where a further camera fits no pose against the first two (three or more
+    cameras), the same seeded by each other pair in turn, the cameras' order kept in what it returns:
+    on the Pose2Sim demo cam03 fits no pose against cam01 + cam02, nor cam04, but all four do seeded by
+    cam01 + cam04. The first two cameras' refusals (parallax, no one scene) stand as they are."""
+    try:
+        return _initial_cameras(px, conf, ok, Ks, names, sizes, ransac_px, min_inlier_share, min_parallax_deg)
+    except _FurtherCameraRefused as first:
+        V = px.shape[0]
+        for a, b in itertools.combinations(range(V), 2):
+            if (a, b) == (0, 1):
+                continue
+            order = [a, b] + [v for v in range(V) if v not in (a, b)]
+            try:
+                Rs, ts, share, parallax = _initial_cameras(px[order], conf[order], ok[order], [Ks[v] for v in order],
+                                                           [names[v] for v in order], [sizes[v] for v in order],
+                                                           ransac_px, min_inlier_share, min_parallax_deg)
+            except CalibrationError:
+                continue
+            back = np.argsort(order)
+            return [Rs[k] for k in back], [ts[k] for k in back], share, parallax
+        raise first
 
 
 def _check_focal_determined(Ks, sizes, names) -> None:
@@ -429,7 +458,7 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
                           f"{depth_ratio:.2f}-fold (need {FOCAL_DEPTH_RATIO:g}; a longer focal and a farther person "
                           "fit alike): the given ones kept" + (", refined" if refine_focal else ""))
     Ks = [pinhole(f, *sizes[v]) for v, f in enumerate(focal_px)]
-    Rs, ts, share, parallax = _initial_cameras(px, conf, ok, Ks, names, sizes, ransac_px, min_inlier_share,
+    Rs, ts, share, parallax = _initial_cameras_any_seed(px, conf, ok, Ks, names, sizes, ransac_px, min_inlier_share,
                                                min_parallax_deg)
 
     # The detector's left/right swaps, undone with this geometry over the whole take.
