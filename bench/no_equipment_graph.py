@@ -289,8 +289,14 @@ FINDINGS = (
     "0.70, 0.54, 0.97; the hips and knees left out: 0.73, 0.56, 1.10 deg, focal +4.1, +0.7, -1.9, -0.9 %; the head "
     "left out: 0.66, 0.59, 1.00. The true principal points given (2-4 px off the centre in calib.yaml): 0.48, 0.53, "
     "0.83 deg. The floor from the planted feet as a term: not built.",
-    "- Not done: the demo's four cameras calibrated together from the person through the graph (target 2x / 1.5x "
-    "of the lab calibration's medians).",
+    "- **The demo's four cameras together** (`python bench/no_equipment_graph.py --demo`, 2026-12-24 09:51, the "
+    "same machine): refused before (cam03 fits no pose against cam01 + cam02, with the lab's focal lengths too); "
+    "now a further camera that fits no pose against the first two is seeded by another pair in turn "
+    "(motion.capture.self_calibration._initial_cameras_any_seed; here cam01 + cam04): every camera against cam01 "
+    "1.08, 0.51, 1.14 deg off the lab calibration at the default 65 deg field of view (the focal 10 % short; pairs "
+    "calibrated alone 0.9-5.2 deg), 1.95, 1.85, 2.10 deg with the lab's focal lengths given; baseline directions "
+    "0.3-1.4 deg. Not done: the demo's pairs and four through the graph with it (target 2x / 1.5x of the lab "
+    "calibration's medians).",
 )
 
 
@@ -352,6 +358,20 @@ def format_section(r: dict, meta: dict) -> str:
     return "\n".join(L) + "\n"
 
 
+def demo_four() -> dict:
+    """The Pose2Sim demo's four cameras calibrated together from the person (bench.no_equipment's
+    calibrate_pair with all four: the default 65 deg field of view, the lab's cam01-cam02 baseline),
+    every camera against cam01 against the lab calibration; and with the lab's focal lengths given."""
+    from bench.no_equipment import CAMERAS as DEMO_CAMERAS, DEMO, calib_against_truth, calibrate_pair, demo_tracks
+
+    lab, tracks, _ = demo_tracks(Path(DEMO), None)
+    out = {}
+    for label, focal in (("65 deg default", None), ("the lab's focal lengths given", lab.focal_lengths().tolist())):
+        res = calibrate_pair(tracks, DEMO_CAMERAS, focal, baseline_m=float(lab.baseline(0, 1)))
+        out[label] = {**calib_against_truth(lab, res.group), "reprojection_px": res.reprojection_px.tolist()}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", default="walk,dance")
@@ -362,7 +382,15 @@ def main(argv=None) -> int:
     ap.add_argument("--write", action="store_true", help=f"write the {SECTION!r} section of bench/RESULTS.md")
     ap.add_argument("--report", nargs="+", type=Path, help="only format (and --write) the section from these --json "
                                                            "files (clips run as separate processes), merged")
+    ap.add_argument("--demo", action="store_true", help="only the demo's four cameras calibrated together (no graph)")
     a = ap.parse_args(argv)
+    if a.demo:
+        for label, c in demo_four().items():
+            print(f"demo, four cameras together, {label}: rotation {', '.join(f'{x:.2f}' for x in c['rotation_deg'])} "
+                  f"deg, baseline direction {', '.join(f'{x:.2f}' for x in c['baseline_dir_deg'])} deg, focal "
+                  f"{', '.join(f'{100 * x:+.1f}' for x in c['focal'])} %, reprojection "
+                  f"{', '.join(f'{x:.1f}' for x in c['reprojection_px'])} px")
+        return 0
     if a.report:
         docs = [json.loads(f.read_text()) for f in a.report]
         r = {"rows": [x for d in docs for x in d["rows"]],

@@ -14,7 +14,8 @@ shoulders, elbows, hips and knees) and
 2. finds the second camera's pose against the first from the essential matrix (cv2.findEssentialMat
    with RANSAC over the confident keypoints of the whole take), each further camera's by PnP
    (cv2.solvePnPRansac) on the midpoints of the left/right pairs the first two triangulate (a
-   detector's left/right swaps do not move them);
+   detector's left/right swaps do not move them); where a further camera fits no pose against the
+   first two, each other pair seeds them in turn (_initial_cameras_any_seed);
 3. undoes the detector's single-view left/right swaps over the take with that geometry
    (motion.capture.pose.left_right_of_views);
 4. bundle-adjusts the cameras (rotation, translation, one focal length each) and every frame's 3D
