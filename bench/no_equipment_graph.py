@@ -1,0 +1,423 @@
+"""Benchmark: the whole-body video graph with the cameras calibrated from the person, against the truth (issue #29).
+
+For each render of ../shared/data/render (walk: tuning; dance: held out):
+
+1. the four cameras calibrated together from the person: `python -m tools.calibrate person` on the
+   four synchronous videos with `--height 1.70` (the person's stated height) and nothing else, as a
+   user runs it (MediaPipe on every frame, the focal lengths searched). The dance's long lenses and a
+   person in place do not determine the focal lengths and the tool refuses it (it says why); there the
+   library (motion.capture.self_calibration.calibrate_from_person, the tool's call) is given the true
+   focal lengths, as `--focal-px` would give them if it took one per camera;
+2. graphs/video.yaml on every pair and all four cameras, first as a user runs it with the true
+   calibration (bench.truth.run_pair: the detectors live, every stage logged), then its stages alone
+   fed the logged detections (bench.truth.run_stages: the detector not run again) once with the true
+   calibration and once with the person's, both scored by bench.truth.score_run (the character's
+   joints after each point's constant offset in the body's frame, the twelve joints pooled);
+3. the person's calibration has a world of its own (its floor from the planted feet, +Z the
+   direction of travel, the origin under the planted feet's mean, the scale from --height): it is put
+   into the truth's by a transform fitted over the take, from the run's triangulate keypoints to the
+   truth's points (every frame, the 13 points, least squares; points more than 3x the median
+   residual left out and the fit redone), applied to every stage's points and the character alike:
+   a *similarity* (rotation, translation, scale: the figures are of the calibration's shape, its
+   rotations and focal lengths) and a *rigid* one (the scale kept as --height made it: what a user
+   who measures in metres gets). The fit is on the triangulation, not the output, so the stages after it
+   are scored as they are; the same fit on the true calibration's run is reported as a check of what
+   the fit alone gains.
+
+    python bench/no_equipment_graph.py --work DIR [--clips walk,dance] [--write]
+    python bench/no_equipment_graph.py --work DIR --reuse --write    # the runs kept in DIR scored again
+    python bench/no_equipment_graph.py --work DIR --clips walk --json walk.json   # a clip alone (also --sets)
+    python bench/no_equipment_graph.py --report walk.json dance.json --write      # clips run apart, one section
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
+import datetime
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bench import results  # noqa: E402
+from bench.renders import CAMERAS, RENDER  # noqa: E402
+from bench.truth import (POINTS, detection_topics, detections_of, load_truth, run_pair, run_stages,  # noqa: E402
+                         score_run)
+from motion.capture.stereo import rigid_fit  # noqa: E402
+
+SECTION = "No equipment: the whole body with the person's calibration"
+TUNING_CLIP = "walk"
+HEIGHT_M = 1.70                 # the person's stated height (render/README.md)
+TARGET_RATIO = 1.2              # issue #29: within 1.2x of the true calibration's figures
+SETS = [("cam1", "cam2"), ("cam1", "cam3"), ("cam1", "cam4"), ("cam2", "cam3"), ("cam2", "cam4"), ("cam3", "cam4"),
+        CAMERAS]
+TRIM = 3.0                      # the fit's second pass leaves out points this many times the median residual off
+
+
+# ---- the world of the person's calibration into the truth's ---------------------------------------
+def fit_to_truth(points: np.ndarray, truth: np.ndarray, scale: bool = True):
+    """(R, t, s) with truth ≈ s R points + t over every finite point of (T, P, 3) arrays (least squares,
+    then again without the points more than TRIM times the median residual off)."""
+    a, b = points.reshape(-1, 3), truth[:, :points.shape[1]].reshape(-1, 3)
+    ok = np.isfinite(a).all(1) & np.isfinite(b).all(1)
+    if ok.sum() < 10:
+        raise ValueError(f"only {int(ok.sum())} points to fit the world by (need 10)")
+    keep = ok
+    for _ in range(2):
+        R, _, _ = rigid_fit(a[keep], b[keep])
+        ca, cb = a[keep].mean(0), b[keep].mean(0)
+        s = float(np.sum((b[keep] - cb) * ((a[keep] - ca) @ R.T)) / np.sum((a[keep] - ca) ** 2)) if scale else 1.0
+        t = cb - s * R @ ca
+        res = np.linalg.norm(b - (s * a @ R.T + t), axis=1)
+        keep = ok & (res <= TRIM * np.median(res[ok]))
+    return R, t, s
+
+
+def world_fitted(truth: np.ndarray, scale: bool, fits: list):
+    """score_run's `world`: the map fitted on the run's triangulate keypoints (fit_to_truth), kept in `fits`."""
+    def world(stage_points: dict):
+        R, t, s = fit_to_truth(stage_points["triangulate"], truth, scale)
+        fits.append({"scale": s, "rotation_deg": float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))),
+                     "R": R.tolist(), "t": t.tolist()})
+        return world_given(fits[-1])(stage_points)
+    return world
+
+
+def world_given(fit: dict):
+    """score_run's `world`: a map fitted before (world_fitted's `fits`), e.g. the four cameras' run's for a pair's."""
+    R, t, s = np.asarray(fit["R"]), np.asarray(fit["t"]), fit["scale"]
+    return lambda stage_points: (lambda p: s * p @ R.T + t)
+
+
+# ---- the calibrations ---------------------------------------------------------------------------
+def calibrate_clip(clip_dir: Path, work: Path, reuse: bool) -> dict:
+    """{"yaml": the person's calibration, "how": ..., "tool": the tool's last lines or its refusal}."""
+    out = work / f"{clip_dir.name}_person.yaml"
+    cmd = [sys.executable, "-m", "tools.calibrate", "person",
+           *[a for c in CAMERAS for a in ("--video", f"{c}={clip_dir / 'videos' / (c + '.mp4')}")],
+           "--height", f"{HEIGHT_M:g}", "--out", str(out)]
+    log = work / f"{clip_dir.name}_person.txt"
+    if not (reuse and log.exists()):
+        t0 = time.perf_counter()
+        res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        lines = [x for x in (res.stdout + res.stderr).splitlines() if x and not x.startswith(("W0000", "I0000", "INFO"))]
+        log.write_text(json.dumps({"status": res.returncode, "lines": lines[-8:], "s": time.perf_counter() - t0}))
+    tool = json.loads(log.read_text())
+    if tool["status"] == 0:
+        return {"yaml": out, "how": f"tools.calibrate person --height {HEIGHT_M:g} (focal lengths searched)",
+                "tool": tool}
+    # Refused (the dance): the library given the true focal lengths, what --focal-px would give per camera.
+    given = work / f"{clip_dir.name}_person_true_focal.yaml"
+    if not (reuse and given.exists()):
+        from bench.no_equipment import render_take
+        from motion.capture.self_calibration import calibrate_from_person
+
+        truth, lpx, lconf, sizes, kw = render_take(clip_dir.name, clip_dir.parent, CAMERAS)
+        res = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), list(truth.focal_lengths()), height_m=HEIGHT_M,
+                                    **kw)
+        res.group.save(given)
+    return {"yaml": given, "how": "refused by the tool; calibrate_from_person with the true focal lengths given, "
+                                  f"--height {HEIGHT_M:g} (the precomputed landmarks)", "tool": tool}
+
+
+def calibration_figures(clip_dir: Path, yaml: Path) -> dict:
+    from bench.no_equipment import calib_against_truth
+    from motion.capture.multiview import load_camera_group
+
+    return calib_against_truth(load_camera_group(clip_dir / "calib.yaml"), load_camera_group(yaml))
+
+
+def height_ratios(clip_dir: Path) -> dict:
+    """What --height's rule (motion.capture.self_calibration.HEAD_ABOVE_ANKLES_OF_STATURE: the ears'
+    upright height above the planted ankles, motion.body.scaling.estimate_actor_head_height) measures
+    on the render, as a fraction of the person's stated 1.70 m: of the truth's ears (truth.csv's Head,
+    the ears' midpoint) and of MediaPipe's triangulated by the true cameras (the four views); the
+    ankles at their 2nd percentile height. And the ears above the floor (the truth's)."""
+    from bench.no_equipment import render_take
+    from motion.body.scaling import estimate_actor_head_height
+
+    def upright(points):
+        ok = np.isfinite(points[:, 0]).all(axis=1)
+        head = estimate_actor_head_height(np.where(ok[:, None], points[:, 0], 0.0), ok, min_samples=10)
+        return head, float(np.nanpercentile(points[:, [3, 4], 1], 2))
+
+    truth = load_truth(clip_dir)
+    group, lpx, lconf, _, _ = render_take(clip_dir.name, clip_dir.parent, CAMERAS)
+    seen = lconf >= 0.5
+    mp = group.triangulate(np.where(seen[..., None], lpx, np.nan), lconf * seen, max_reprojection_px=15.0).points
+    (th, ta), (mh, ma) = upright(truth), upright(mp)
+    return {"truth_ears_above_floor": th / HEIGHT_M, "truth_ears_above_ankles": (th - ta) / HEIGHT_M,
+            "truth_ankles_above_floor": ta / HEIGHT_M, "mediapipe_ears_above_ankles": (mh - ma) / HEIGHT_M,
+            "truth_ears_m": th, "truth_ankles_m": ta}
+
+
+# ---- the runs -----------------------------------------------------------------------------------
+def _summary(row: dict) -> dict:
+    """The figures the table compares: the twelve joints pooled (after the offsets), the 13 points' medians."""
+    b = row["budget"]["bvh"]
+    med = [b[p]["median_offset"] for p in POINTS]
+    p95 = [b[p]["p95_offset"] for p in POINTS]
+    pooled = row["pooled"]["bvh"]
+    return {"pooled_median": pooled["median_offset"], "pooled_p95": pooled["p95_offset"],
+            "pooled_raw_median": pooled["median"], "pooled_raw_p95": pooled["p95"],
+            "medians": med, "p95s": p95, "mean_median": float(np.mean([m for m in med if m is not None])),
+            "frames_out": row["frames_out"], "bones": row["bones"]}
+
+
+def bench(clips, work: Path, reuse: bool = False, sets=SETS) -> dict:
+    rows, calibs = [], {}
+    for clip in clips:
+        clip_dir = RENDER / clip
+        cal = calibrate_clip(clip_dir, work, reuse)
+        calibs[clip] = {"how": cal["how"], "tool": cal["tool"], **calibration_figures(clip_dir, cal["yaml"])}
+        calibs[clip]["height"] = height_ratios(clip_dir)
+        print(f"{clip}: {cal['how']}: {calibs[clip]}", file=sys.stderr, flush=True)
+        truth = load_truth(clip_dir)
+        four = None                     # the four cameras' run's similarity: one world for the calibration
+        for cams in sorted(sets, key=lambda c: -len(c)):
+            tag = f"{clip}_{'_'.join(cams)}_video"
+            if not (reuse and (work / f"{tag}.mcap").exists()):
+                run_pair(clip_dir, cams, "video", work)
+            det = work / f"{tag}_detections.mcap"
+            if not (reuse and det.exists()):
+                detections_of(work / f"{tag}.mcap", det, detection_topics(cams))
+            row = {"clip": clip, "cameras": list(cams)}
+            for name, calibration, variants in (("true", None, (("true", None), ("true similarity", True))),
+                                                ("person", cal["yaml"], (("person similarity", True),
+                                                                         ("person rigid", False)))):
+                out, log = work / f"{tag}_{name}", work / f"{tag}_{name}.mcap"
+                if not (reuse and (out / "summary.json").exists()):
+                    run_stages(clip_dir, cams, "video", det, work, name=name, calibration=calibration)
+                for key, scale in variants:
+                    fits = []
+                    r = score_run(clip_dir, cams, "video", out, log, 0, float("nan"), det,
+                                  None if scale is None else world_fitted(truth, scale, fits))
+                    row[key] = {**_summary(r), "fit": fits[0] if fits else None}
+                if name == "person":
+                    four = four or (row["person similarity"]["fit"] if len(cams) == len(CAMERAS) else None)
+                    if four is not None:
+                        r = score_run(clip_dir, cams, "video", out, log, 0, float("nan"), det, world_given(four))
+                        row["person four's world"] = {**_summary(r), "fit": four}
+            rows.append(row)
+            t, p = row["true"], row["person similarity"]
+            print(f"{clip} {'+'.join(cams)}: true {t['pooled_median']:.0f} / {t['pooled_p95']:.0f}, person "
+                  f"{p['pooled_median']:.0f} / {p['pooled_p95']:.0f} mm (scale {p['fit']['scale']:.3f}), rigid "
+                  f"{row['person rigid']['pooled_median']:.0f} / {row['person rigid']['pooled_p95']:.0f}",
+                  file=sys.stderr, flush=True)
+    rows.sort(key=lambda x: (list(clips).index(x["clip"]), SETS.index(tuple(x["cameras"]))
+                             if tuple(x["cameras"]) in SETS else len(SETS)))
+    return {"rows": rows, "calibrations": calibs}
+
+
+# ---- the section --------------------------------------------------------------------------------
+def _f(x, d=0):
+    return "–" if x is None or not np.isfinite(x) else f"{x:.{d}f}"
+
+
+def ratios(row: dict, key: str = "person similarity") -> dict | None:
+    """The person's figures over the true calibration's: pooled median, pooled p95, the worst joint's median."""
+    if key not in row:
+        return None
+    t, p = row["true"], row[key]
+    worst = max(pm / tm for pm, tm in zip(p["medians"], t["medians"]) if pm is not None and tm)
+    return {"median": p["pooled_median"] / t["pooled_median"], "p95": p["pooled_p95"] / t["pooled_p95"],
+            "worst joint median": worst}
+
+
+FINDINGS = (
+    "- **The world.** The person's calibration places its world on the floor of the planted feet, +Z the "
+    "direction of travel and the origin under the planted feet's mean, in the metres --height gives: its gauge "
+    "(heading, origin) is not the truth's, so it is put into the truth's by a similarity fitted over the take on the "
+    "triangulate keypoints (every frame, the 13 points; bench docstring). The per-joint offset of the scoring is in "
+    "the body's frame and does not align worlds; body-frame quantities alone (angles, bones) would leave the world's "
+    "tilt and the floor out of the score, which the stages after triangulate use (the scaler's heading, the floor). "
+    "The similarity takes the scale out (the figures are of the calibration's rotations and focal lengths); the rigid "
+    "fit keeps it (what --height's error costs). The same fit moves the true calibration's runs by 0-2 mm "
+    "(pooled median) and -2..+7 mm (p95) on the walk, up to -6 / -55 mm on the dance's facing pairs. A fit per run "
+    "(7 numbers over the take) can absorb part of a pair's own distortion, so the calibration is also scored in one "
+    "world: the four cameras' run's similarity applied to every pair (*the four's world*); the target is judged on it.",
+    "- **The walk** (where the calibration's settings were chosen; the graph untouched), the four videos through "
+    "`tools.calibrate person --height 1.7`, in the four's world: the twelve joints pooled within 0.88-1.10x of the "
+    "true calibration's (median) and 0.87-1.11x (p95) on every pair and all four: **met** on the pooled figures; the "
+    "worst joint's median within 1.2x on cam1+cam2, cam2+cam4, cam3+cam4 (1.11-1.15) and **missed** on cam1+cam3, "
+    "cam2+cam3 (1.21), all four (1.28: the right elbow 15 -> 19 mm) and cam1+cam4 (1.32: the left foot 35 -> 46 mm "
+    "with each run's own fit: the limit filter "
+    "rejects the left leg in 10 % of the frames with the person's calibration, in none with the true one, and the "
+    "BVH bridges them; at the limits stage the foot is 32 mm against 35). The facing pair cam2+cam4 is better with "
+    "the person's calibration (62 / 245 against 71 / 284 mm). With the scale kept (rigid): 43-86 mm pooled medians, "
+    "1.2-2.5x: the scale from --height is what is left (below).",
+    "- **The dance** (held out) is refused by the tool (the person in place through long lenses does not "
+    "determine the focal lengths; the refusal says to give --fov or --focal-px); given the true focal lengths "
+    "(calibrate_from_person, the precomputed landmarks) its rotations are 1.3-5.4 deg off and the similarity's "
+    "scale differs from pair to pair (0.70-0.82). In the four's world the twelve joints pooled are within "
+    "0.74-1.02x (median) and 0.66-1.16x (p95) on the four pairs 75-105 deg apart and all four, 1.28 / 1.37 and "
+    "0.87 / 0.70 on the facing pairs cam1+cam3 and cam2+cam4; every figure within 1.2x (the worst joint too) on "
+    "cam1+cam2, cam1+cam4, cam2+cam3 and all four (1.01 / 1.02 / 1.09); missed on cam3+cam4 (the right foot 29 -> "
+    "42 mm, 1.40), cam1+cam3 (1.65) and cam2+cam4 (1.30). Four cameras hold a calibration 1.3-5.4 deg off to the "
+    "true one's figures; pairs of it do not always.",
+    "- **Scale from --height** (target within 2 %: **missed**, +14.6 % in the walk's fits, +16.5-17.4 % between the "
+    "cameras). The rule takes the ears' upright height above the planted ankles as 0.89 of the stature: the tragion "
+    "at 0.93 and the ankle at 0.04 of stature in adults (Drillis and Contini's segment table). On the renders the "
+    "truth gives 0.781 (walk) and 0.754 (dance, never upright) of the stated 1.70 m, MediaPipe's ears and ankles "
+    "(the true cameras) 0.798 and 0.760, because the 1.70 m is to the top of the hair buns (render/README.md) and "
+    "the character's ankle joints stand 0.113-0.118 m above the floor (0.066-0.069 of 1.70; a person's 0.04 "
+    "barefoot): by the tragion's 0.93 the ears' 1.441 m put the skull's top near 1.55 m. 0.89 / 0.798 is +11.5 % "
+    "from the keypoints alone; the person's calibration adds its own 4-5 % (the walk's upright ears 1.293 m above "
+    "the ankles in its world brought to the truth's scale, 1.357 m with the true cameras). The rule is not changed: "
+    "a constant that meets 2 % here would be this character's (0.78-0.80), which its own dance misses by 3.5 %; "
+    "the ankle-to-ear span with the sole offset needs the heels, which the calibration's keypoints do not carry yet.",
+    "- **Rotation <= 0.5 deg, focal within 2 %** (walk, the precomputed landmarks: 0.73, 0.54, 0.97 deg; focal "
+    "+5.2, +2.2, -2.2, -0.7 %; **missed**). Where it comes from: the adjustment started at the true cameras with "
+    "MediaPipe's keypoints runs to the same place (0.73, 0.54, 0.97 deg; +4.9, +2.2, -2.0, -0.6 %), and with the "
+    "truth's own 13 points projected (1 px noise) it stays within 0.03 deg and 0.3 %: the error is the detector's "
+    "landmarks (placed differently on the body from view to view), not the adjustment's weights, bones or priors. "
+    "Tried on the walk (ad-hoc runs of the adjustment with its settings changed, not kept in the project), none kept: the bones' sigma 0.02 or 0.15 (0.05): every figure within 0.02 deg and 0.4 "
+    "points; the focal search's prior 2.0 (0.5): the same; the principal points refined about the centre (prior "
+    "10 or 3 px): 0.71, 0.48, 0.98 deg; each keypoint weighted by its median reprojection error over the take: "
+    "0.70, 0.54, 0.97; the hips and knees left out: 0.73, 0.56, 1.10 deg, focal +4.1, +0.7, -1.9, -0.9 %; the head "
+    "left out: 0.66, 0.59, 1.00. The true principal points given (2-4 px off the centre in calib.yaml): 0.48, 0.53, "
+    "0.83 deg. The floor from the planted feet as a term: not built.",
+    "- **The demo's four cameras together** (`python bench/no_equipment_graph.py --demo`, 2026-12-24 09:51, the "
+    "same machine): refused before (cam03 fits no pose against cam01 + cam02, with the lab's focal lengths too); "
+    "now a further camera that fits no pose against the first two is seeded by another pair in turn "
+    "(motion.capture.self_calibration._initial_cameras_any_seed; here cam01 + cam04): every camera against cam01 "
+    "1.08, 0.51, 1.14 deg off the lab calibration at the default 65 deg field of view (the focal 10 % short; pairs "
+    "calibrated alone 0.9-5.2 deg), 1.95, 1.85, 2.10 deg with the lab's focal lengths given; baseline directions "
+    "0.3-1.4 deg. Not done: the demo's pairs and four through the graph with it (target 2x / 1.5x of the lab "
+    "calibration's medians).",
+)
+
+
+def _four(x: dict) -> str:
+    q, f = ratios(x, "person four's world"), x.get("person four's world")
+    if q is None:
+        return "– | – | –"
+    return (f"{_f(f['pooled_median'])} / {_f(f['pooled_p95'])} | {q['median']:.2f} / {q['p95']:.2f} / "
+            f"{q['worst joint median']:.2f} | {'yes' if max(q.values()) <= TARGET_RATIO else 'no'}")
+
+
+def format_section(r: dict, meta: dict) -> str:
+    L = [f"## {SECTION}", "",
+         f"`python bench/no_equipment_graph.py --work DIR --write` — {meta['when']}, {meta['machine']}, {meta['load']}; "
+         f"{meta['seconds']:.0f} s. The method: the bench's docstring. The **{TUNING_CLIP}** is where the person's "
+         "calibration's settings were chosen (bench/RESULTS.md \"No equipment: renders\"); the **dance** is held out. "
+         "Nothing in the graph was changed.", "", "### The calibrations (every camera against cam1, against calib.yaml)",
+         "", "| clip | how | rotation ° | baseline direction ° | cam1-camK distance % | focal % |", "|---|---|---|---|---|---|"]
+    for clip, c in r["calibrations"].items():
+        refusal = "" if c["tool"]["status"] == 0 else f" (the tool: {c['tool']['lines'][-1]})"
+        L.append(f"| {clip} | {c['how']}{refusal} | {', '.join(_f(x, 2) for x in c['rotation_deg'])} | "
+                 f"{', '.join(_f(x, 2) for x in c['baseline_dir_deg'])} | "
+                 f"{', '.join(f'{100 * x:+.1f}' for x in c['scale'])} | {', '.join(f'{100 * x:+.1f}' for x in c['focal'])} |")
+    L += ["", "### What --height's rule measures (fractions of the stated 1.70 m)", "",
+          "| clip | the truth's ears above the floor | the truth's ankles above the floor | the truth's ears above "
+          "the ankles | MediaPipe's ears above the ankles (true cameras) | the rule (anthropometry) |",
+          "|---|---|---|---|---|---|"]
+    for clip, c in r["calibrations"].items():
+        h = c.get("height")
+        if h:
+            L.append(f"| {clip} | {h['truth_ears_above_floor']:.3f} ({h['truth_ears_m']:.3f} m) | "
+                     f"{h['truth_ankles_above_floor']:.3f} ({h['truth_ankles_m']:.3f} m) | "
+                     f"{h['truth_ears_above_ankles']:.3f} | {h['mediapipe_ears_above_ankles']:.3f} | "
+                     "0.93 - 0.04 = 0.89 |")
+    L += ["", "### The character's twelve joints pooled, mm: median / p95 after the per-joint offsets", "",
+          "*true*: the true calibration (the stages fed the logged detections, no fit); *true, fitted*: the same run "
+          "put into the truth by the similarity fitted as the person's is (what the fit alone gains); *person*: the "
+          "person's calibration, by the similarity (its scale in brackets: the --height scale's error) and by a "
+          "rigid fit (the scale kept); *the four's world*: the four cameras' run's similarity applied to this run. "
+          "Ratio: the person's over the true calibration's, pooled median, pooled p95 and the worst of the 13 joints' "
+          "medians (the first by each run's own similarity, the last by the four's world); target ≤ 1.2.", "",
+          "| clip | cameras | true | true, fitted | person, similarity (scale) | person, rigid | ratio median / p95 / "
+          "worst joint | within 1.2x | person, the four's world | its ratio | within 1.2x |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for x in r["rows"]:
+        t, tf, ps, pr = x["true"], x["true similarity"], x["person similarity"], x["person rigid"]
+        q = ratios(x)
+        L.append(f"| {x['clip']} | {'+'.join(x['cameras'])} | {_f(t['pooled_median'])} / {_f(t['pooled_p95'])} | "
+                 f"{_f(tf['pooled_median'])} / {_f(tf['pooled_p95'])} | {_f(ps['pooled_median'])} / "
+                 f"{_f(ps['pooled_p95'])} ({ps['fit']['scale']:.3f}) | {_f(pr['pooled_median'])} / {_f(pr['pooled_p95'])} | "
+                 f"{q['median']:.2f} / {q['p95']:.2f} / {q['worst joint median']:.2f} | "
+                 f"{'yes' if max(q.values()) <= TARGET_RATIO else 'no'} | " + _four(x) + " |")
+    L += ["", "### Per joint, median mm after the offset: true / person (similarity)", "",
+          "| clip | cameras | " + " | ".join(POINTS) + " |", "|---|---|" + "---|" * len(POINTS)]
+    for x in r["rows"]:
+        L.append(f"| {x['clip']} | {'+'.join(x['cameras'])} | " + " | ".join(
+            f"{_f(a)} / {_f(b)}" for a, b in zip(x["true"]["medians"], x["person similarity"]["medians"])) + " |")
+    L += ["", "### What it says", "", *FINDINGS]
+    return "\n".join(L) + "\n"
+
+
+def demo_four() -> dict:
+    """The Pose2Sim demo's four cameras calibrated together from the person (bench.no_equipment's
+    calibrate_pair with all four: the default 65 deg field of view, the lab's cam01-cam02 baseline),
+    every camera against cam01 against the lab calibration; and with the lab's focal lengths given."""
+    from bench.no_equipment import CAMERAS as DEMO_CAMERAS, DEMO, calib_against_truth, calibrate_pair, demo_tracks
+
+    lab, tracks, _ = demo_tracks(Path(DEMO), None)
+    out = {}
+    for label, focal in (("65 deg default", None), ("the lab's focal lengths given", lab.focal_lengths().tolist())):
+        res = calibrate_pair(tracks, DEMO_CAMERAS, focal, baseline_m=float(lab.baseline(0, 1)))
+        out[label] = {**calib_against_truth(lab, res.group), "reprojection_px": res.reprojection_px.tolist()}
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clips", default="walk,dance")
+    ap.add_argument("--work", type=Path, default=None, help="keep the runs here (default: a temporary folder)")
+    ap.add_argument("--reuse", action="store_true", help="the runs and calibrations kept in --work scored again")
+    ap.add_argument("--sets", default="", help="e.g. cam1+cam2,cam1+cam2+cam3+cam4 (default: every pair and all four)")
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--write", action="store_true", help=f"write the {SECTION!r} section of bench/RESULTS.md")
+    ap.add_argument("--report", nargs="+", type=Path, help="only format (and --write) the section from these --json "
+                                                           "files (clips run as separate processes), merged")
+    ap.add_argument("--demo", action="store_true", help="only the demo's four cameras calibrated together (no graph)")
+    a = ap.parse_args(argv)
+    if a.demo:
+        for label, c in demo_four().items():
+            print(f"demo, four cameras together, {label}: rotation {', '.join(f'{x:.2f}' for x in c['rotation_deg'])} "
+                  f"deg, baseline direction {', '.join(f'{x:.2f}' for x in c['baseline_dir_deg'])} deg, focal "
+                  f"{', '.join(f'{100 * x:+.1f}' for x in c['focal'])} %, reprojection "
+                  f"{', '.join(f'{x:.1f}' for x in c['reprojection_px'])} px")
+        return 0
+    if a.report:
+        docs = [json.loads(f.read_text()) for f in a.report]
+        r = {"rows": [x for d in docs for x in d["rows"]],
+             "calibrations": {k: v for d in docs for k, v in d["calibrations"].items()}}
+        for clip, c in r["calibrations"].items():
+            c.setdefault("height", height_ratios(RENDER / clip))
+        meta = {**docs[0]["meta"], "load": "; ".join(d["meta"]["load"] for d in docs),
+                "seconds": sum(d["meta"]["seconds"] for d in docs)}
+        results.print_and_write(SECTION, format_section(r, meta), a.write)
+        return 0
+    if not (RENDER / "walk" / "truth.csv").exists():
+        print(f"bench/no_equipment_graph.py: the renders are not at {RENDER}", file=sys.stderr)
+        return 2
+    t0, load0 = datetime.datetime.now(), os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        work = a.work or Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        sets = [tuple(x.split("+")) for x in a.sets.split(",") if x] or SETS
+        r = bench([c for c in a.clips.split(",") if c], work, a.reuse, sets)
+    meta = {"when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
+            "load": f"load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end",
+            "seconds": (datetime.datetime.now() - t0).total_seconds()}
+    if a.json:
+        a.json.write_text(json.dumps({**r, "meta": meta}, default=str))
+    results.print_and_write(SECTION, format_section(r, meta), a.write)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
