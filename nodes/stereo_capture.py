@@ -15,7 +15,9 @@ Sources (`source`):
   rates or lengths differ are paired by time stamp (the slower camera is the clock) and the
   mismatch is logged; a video that cannot be opened stops the node at setup with a message naming
   the file, one that ends before its header's frame count ends the stream with a warning naming
-  the file and the frame. `sync` pairs them by corrected time: a sync JSON (python -m tools.sync;
+  the file and the frame. `loop` plays the pair again from its start when it ends (a soak on a
+  short take), the stamps and frame indices going on from the last pair's, until stopped or
+  `max_frames` pairs have been published. `sync` pairs them by corrected time: a sync JSON (python -m tools.sync;
   the left and right cameras are those whose videos it names, or `cameras`), or `motion` to
   estimate the offset from the person's keypoints over the first `sync_warmup_s` of both videos
   (motion.capture.sync), then fixed; a sync file that does not name the graph's cameras stops the
@@ -125,6 +127,8 @@ class StereoCapture(Node):
         "calibration_out": Param(str, "out/calib.yaml", "synthetic: where the rig's calibration is written"),
         "save_dir": Param(str, "", "synthetic: also write the pairs as a stereo recording folder"),
         "max_frames": Param(int, 0, "stop after this many pairs (0 = all)"),
+        "loop": Param(bool, False, "video (left, right): play the pair again from its start when it ends, the stamps "
+                                   "going on (a soak on a short take); until stopped or max_frames"),
         "retry_s": Param(float, 1.0, "camera: seconds between attempts to (re)open a camera"),
         "preview_height": Param(int, 0, "also publish both images scaled to this height on `preview` (0: not)"),
         "sync": Param(str, "", "video: the videos' offsets — a sync JSON (python -m tools.sync; with `videos` "
@@ -191,6 +195,9 @@ class StereoCapture(Node):
         if self.p["preview_height"] < 0:
             raise ValueError(f"parameter preview_height must be >= 0, got {self.p['preview_height']}")
         self.sizes_differ = False
+        if self.p["loop"] and (src != "video" or self.p["videos"]):
+            raise ValueError(f"parameter loop works with source video and two files (left, right), not "
+                             f"{'videos' if src == 'video' else src}")
         sync = self.p["sync"].strip()
         if sync and src not in ("video", "camera"):
             raise ValueError(f"parameter sync works with source video or camera, not {src}")
@@ -231,6 +238,8 @@ class StereoCapture(Node):
                           l.height, l.fps, l.frame_count, r.path, r.width, r.height, r.fps, r.frame_count)
             n = self.videos.expected_pairs()
             self.set_total(self._limit(n) if n else None)
+            if self.p["loop"]:
+                self.set_total(self.p["max_frames"] or None)
         else:
             if not self.p["retry_s"] > 0:
                 raise ValueError(f"parameter retry_s must be > 0, got {self.p['retry_s']}")
@@ -449,22 +458,33 @@ class StereoCapture(Node):
         t0: list = []
         names = tuple(v.path for v in self.videos.videos)
         i, last = 0, None
+        shift = 0.0     # loop: the stamps of this pass go on from the last pass's
         try:
-            for stamp, left, right, _ in self.videos.pairs():
-                if self.stopping or (self.p["max_frames"] > 0 and i >= self.p["max_frames"]):
-                    break
-                self.pace(stamp, self.p["speed"], t0)
-                if i == 0:   # played in real time: the stamps' clock, for the latency downstream
-                    self.share_clock(t0[0] if t0 else None, self.p["speed"], 1.0 / self.videos.videos[0].fps, stamp)
-                self._pair(stamp, left, right, i, names)
-                i, last = i + 1, stamp
-            else:
+            while True:
+                first = None
+                for stamp, left, right, _ in self.videos.pairs():
+                    if first is None and last is not None:
+                        shift = last + 1.0 / self.videos.videos[self.videos.clock].fps - stamp
+                    first = stamp
+                    stamp += shift
+                    if self.stopping or (self.p["max_frames"] > 0 and i >= self.p["max_frames"]):
+                        return
+                    self.pace(stamp, self.p["speed"], t0)
+                    if i == 0:   # played in real time: the stamps' clock, for the latency downstream
+                        self.share_clock(t0[0] if t0 else None, self.p["speed"], 1.0 / self.videos.videos[0].fps, stamp)
+                    self._pair(stamp, left, right, i, names)
+                    i, last = i + 1, stamp
                 if self.videos.damaged:
                     self.errors += 1
                     self.log.warning("video: %s; the stream ends after %d pairs", self.videos.ended, i)
                 else:
                     self.log.info("video: %d pairs (%s)", i, self.videos.ended)
-                self._camera_stopped(last)
+                self._camera_stopped(None if last is None else last - shift)   # in the video's own time
+                if not self.p["loop"] or first is None or self.stopping:
+                    return
+                self.videos.close()     # the pair again from its start, as it was opened at setup
+                self.videos = VideoPairReader(self.p["left"], self.p["right"], self.p["fps"],
+                                              self.videos.videos[1].offset_s)
         finally:
             self.videos.close()
 

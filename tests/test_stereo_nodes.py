@@ -232,6 +232,25 @@ def test_video_source_names_a_missing_file(tmp_path):
     assert res.returncode == 1 and f"{tmp_path / 'nope.mp4'}: right video file not found" in res.log
 
 
+def test_video_source_loops_with_the_stamps_going_on(tmp_path):
+    # loop: the pair again from its start, the stamps and indices going on (a soak on a short take),
+    # until max_frames; each pass the same images as the first
+    lw = _write_video(tmp_path / "left.mp4", 5)
+    _write_video(tmp_path / "right.mp4", 5, shift=12)
+    res = run_isolated("stereo_capture", "cap", {"source": "video", "left": str(tmp_path / "left.mp4"),
+                                                 "right": str(tmp_path / "right.mp4"), "loop": True,
+                                                 "max_frames": 13}, [], {}, timeout_s=60)
+    assert res.returncode == 0, res.log
+    frames = res.outputs["frames"]
+    assert [m.frame_index for m in frames] == list(range(13))
+    np.testing.assert_allclose([m.stamp for m in frames], np.arange(13) / 10.0, atol=1e-6)
+    for i, m in enumerate(frames):
+        assert np.abs(m.left.astype(int) - lw[i % 5]).mean() < 6
+    # only the pair of videos loops; elsewhere the parameter is an error naming the source
+    res = run_isolated("stereo_capture", "cap", {"source": "synthetic", "loop": True}, [], {}, timeout_s=60)
+    assert res.returncode != 0 and "parameter loop works with source video" in res.log
+
+
 def test_camera_that_disconnects_is_reopened_and_the_stream_goes_on(tmp_path):
     # A device that delivers 5 frames and then nothing, as an unplugged camera: a video file opened
     # through the camera path; side-by-side (right empty), so each frame splits into two halves.
