@@ -28,16 +28,23 @@ import datetime
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 if sys.path[0] != str(ROOT):   # first: bench/bus.py must not stand for the package bus
     sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
+from motion.formats import vmc  # noqa: E402
+from tools.vmc_listen import VmcReceiver  # noqa: E402
 
 SECTION = "Live into an app (VMC)"
 SHORT_WARMUP_S = 0.5        # the second run of a render take: its heading from the first 0.5 s, its body given
@@ -68,17 +75,39 @@ def live_graph(work: Path, out_dir: Path, detectors_reliable: bool = False) -> P
 
 
 def run_live(work: Path, left: Path, right: Path, calibration: Path, cameras, port: int, sets=(),
-             detectors_reliable: bool = False):
+             detectors_reliable: bool = False, kept: dict | None = None):
     """Run the live graph (live_graph) on two videos played as cameras, its vmc node sending to
-    `port`; returns (exit status, log, the sink's folder)."""
+    `port`; returns (exit status, log, the sink's folder). `kept`: filled with the run's capture
+    clock ("clock": Node.share_clock's, read from the run's folder while it runs)."""
     out = work / "out"
     cmd = [sys.executable, "launch.py", str(live_graph(work, out, detectors_reliable)), "--no-progress", "--set", "capture.source=video",
            "--set", "capture.speed=1", "--set", f"capture.left={left}", "--set", f"capture.right={right}",
            "--set", f"triangulate.calibration={calibration}", "--set", f"triangulate.cameras=[{', '.join(cameras)}]",
            "--set", f"vmc.port={port}", *sets]
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900,
-                         env={**os.environ, "MOCAP_HOME": str(work)})
-    return res.returncode, res.stdout + res.stderr, out
+    log_path = work / "launch.log"
+    with open(log_path, "w") as log_file:
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=log_file, stderr=subprocess.STDOUT, text=True,
+                                env={**os.environ, "MOCAP_HOME": str(work)})
+        deadline = time.monotonic() + 900
+        while proc.poll() is None:
+            if kept is not None and "clock" not in kept:
+                kept.update(_run_clock(proc.pid))
+            if time.monotonic() > deadline:
+                proc.kill()
+            time.sleep(0.2)
+    return proc.returncode, log_path.read_text(), out
+
+
+def _run_clock(launch_pid: int) -> dict:
+    """{"clock": the running launch's capture clock (its run folder's clock.json)}, {} while it has none."""
+    import psutil
+
+    try:
+        run_dir = _graph_processes(launch_pid).get("run_dir")
+        path = Path(run_dir) / "clock.json" if run_dir else None
+        return {"clock": json.loads(path.read_text())} if path and path.exists() else {}
+    except (psutil.Error, OSError, ValueError):
+        return {}
 
 
 def truth_actor(truth_csv: Path, work: Path) -> Path:
@@ -120,16 +149,91 @@ def takes(shared: Path, work: Path) -> list[dict]:
     return out
 
 
-def bench(shared: Path, work: Path) -> list[dict]:
-    from tools.vmc_listen import VmcReceiver
+LOOP_S = 30.0        # the looped takes' length (stream seconds): a steady stream after the warm-ups
+SMALL_WIDTH = 640    # the demo's copy downscaled to this width
 
+
+def downscaled_video(src: Path, dst: Path, width: int) -> tuple[int, int]:
+    """`src` written again to `dst` (MP4) scaled to `width` px wide, its aspect kept (cv2 INTER_AREA):
+    what a camera set to that size gives. Returns (width, height)."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(src))
+    fps, w, h = cap.get(cv2.CAP_PROP_FPS), cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT)
+    size = (width, int(round(h * width / w)))
+    out = cv2.VideoWriter(str(dst), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+    try:
+        while True:
+            ok, img = cap.read()
+            if not ok:
+                break
+            out.write(cv2.resize(img, size, interpolation=cv2.INTER_AREA))
+    finally:
+        cap.release()
+        out.release()
+    return size
+
+
+def scaled_group(group, sizes: dict):
+    """The camera group for its images scaled to `sizes` {camera: (width, height)}: K's focal lengths
+    and principal point scaled (pixel centres at integers, as OpenCV's: c' = (c + 0.5) s - 0.5)."""
+    from dataclasses import replace
+
+    cams = []
+    for cam in group.cameras:
+        w, h = sizes.get(cam.name, cam.size)
+        sx, sy = w / cam.width, h / cam.height
+        K = cam.K.copy()
+        K[0, 0], K[0, 1], K[0, 2] = K[0, 0] * sx, K[0, 1] * sx, (K[0, 2] + 0.5) * sx - 0.5
+        K[1, 1], K[1, 2] = K[1, 1] * sy, (K[1, 2] + 0.5) * sy - 0.5
+        cams.append(replace(cam, K=K, width=w, height=h))
+    return replace(group, cameras=tuple(cams))
+
+
+def looped_takes(shared: Path, work: Path, seconds: float = LOOP_S) -> list[dict]:
+    """The takes looped (capture.loop) for `seconds` of stream, long enough for a steady stream: the
+    render walk (two 640x480 videos at 30 fps, the issue's targets'), the Pose2Sim demo at its own
+    1080x1920 (60 fps) and the demo's videos downscaled to SMALL_WIDTH wide (the capture has no size
+    parameter: copies written by downscaled_video, the calibration scaled with them, scaled_group)."""
+    from bench.video import demo_cameras
+    from media.recordings import video_size
+
+    d = shared / "render" / "walk"
+    loop = ("--set", "capture.loop=true")
+    out = [{"take": "render walk", "pair": "cam1 + cam2", "size": "640x480 @ 30 fps", "frames": int(seconds * 30),
+            "left": d / "videos" / "cam1.mp4", "right": d / "videos" / "cam2.mp4", "calibration": d / "calib.yaml",
+            "cameras": ("cam1", "cam2"), "warm-up": "the graph's", "sets": loop + ("--set", f"capture.max_frames={int(seconds * 30)}")}]
+    demo = shared / "pose2sim_demo"
+    names = ("cam01", "cam02")
+    group, _ = demo_cameras(demo, names)
+    calib = work / "demo_calib.yaml"
+    group.save(calib)
+    n = int(seconds * 60)
+    take = {"take": "Pose2Sim demo", "pair": "cam01 + cam02", "frames": n, "cameras": names, "warm-up": "the graph's",
+            "sets": loop + ("--set", f"capture.max_frames={n}")}
+    out.append({**take, "size": "1080x1920 @ 60 fps", "left": demo / "videos" / "cam01.mp4",
+                "right": demo / "videos" / "cam02.mp4", "calibration": calib})
+    small = work / "demo_small"
+    small.mkdir(parents=True, exist_ok=True)
+    sizes = {c: downscaled_video(demo / "videos" / f"{c}.mp4", small / f"{c}.mp4", SMALL_WIDTH) for c in names}
+    assert all(video_size(str(small / f"{c}.mp4")) == sizes[c] for c in names)
+    small_calib = work / "demo_calib_small.yaml"
+    scaled_group(group, sizes).save(small_calib)
+    w, h = sizes[names[0]]
+    out.append({**take, "size": f"{w}x{h} @ 60 fps (downscaled copies)", "left": small / "cam01.mp4",
+                "right": small / "cam02.mp4", "calibration": small_calib})
+    return out
+
+
+def bench(take_list: list[dict], work: Path) -> list[dict]:
     rows = []
-    for i, t in enumerate(takes(shared, work)):
+    for i, t in enumerate(take_list):
         run_dir = work / f"run{i}"
-        run_dir.mkdir()
+        run_dir.mkdir(parents=True)
+        kept: dict = {}
         with VmcReceiver() as rx:
             code, log, out = run_live(run_dir, t["left"], t["right"], t["calibration"], t["cameras"], rx.port,
-                                      t["sets"])
+                                      t["sets"], kept=kept)
             m = _VMC_SENT.search(log)
             sent = int(m.group(1)) if m else 0
             frames = rx.wait_for(sent)
@@ -138,7 +242,7 @@ def bench(shared: Path, work: Path) -> list[dict]:
         rows.append({**{k: t[k] for k in ("take", "pair", "size", "frames", "warm-up")}, "exit": code, "sent": sent,
                      "received": len(frames), "whole": sum(rx.whole(f) for f in frames), "bad": len(rx.bad),
                      "vmc": json.loads(m.group(1)) if m else None, "sink": summary.get("live"),
-                     "detectors": {k: int(v) for k, v in _DETECTOR.findall(log)}})
+                     "detectors": {k: int(v) for k, v in _DETECTOR.findall(log)}, "clock": kept.get("clock")})
         print(f"{t['take']} (warm-up {t['warm-up']}): exit {code}, {sent} sent, {len(frames)} received; vmc {rows[-1]['vmc']}; "
               f"sink {rows[-1]['sink']}", flush=True)
     return rows
@@ -172,6 +276,342 @@ def designed_lag_s(fps: float = 30.0) -> tuple[float, float]:
     return fixed + settle / fps, fixed + (settle + stride - 1) / fps
 
 
+# ---- the soak: one take looped, its rate, latency and memory over time ---------------------------
+SOAK_SECTION = "Live soak"
+SOAK_MINUTES = 10.0
+_RESPAWN = re.compile(r"\[supervisor\] respawning (\S+)")
+_NODE_SPEC = re.compile(r"(/tmp/mocap-[^/\s]+)/([^/\s]+)\.json$")
+
+
+class TimedReceiver(VmcReceiver):
+    """tools.vmc_listen.VmcReceiver that also keeps (arrival time.monotonic(), the pose's stamp) of each
+    bundle as its /VMC/Ext/T arrives: the glass-to-app latency, with the capture's clock."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.arrivals: list[tuple[float, float]] = []
+
+    def _on_message(self, address, *args):
+        if address == vmc.TIME_ADDRESS and args:
+            self.arrivals.append((time.monotonic(), float(args[0])))
+        super()._on_message(address, *args)
+
+
+def _graph_processes(launch_pid: int) -> dict:
+    """{node id: psutil.Process} of a launch's node processes (python -m bus.run <run dir>/<id>.json),
+    and 'supervisor' (launch.py itself); the run's folder under 'run_dir'."""
+    import psutil
+
+    sup = psutil.Process(launch_pid)
+    out = {"supervisor": sup}
+    for c in sup.children(recursive=True):
+        try:
+            m = _NODE_SPEC.search(" ".join(c.cmdline()))
+        except psutil.Error:
+            continue
+        if m:
+            out[m.group(2)] = c
+            out["run_dir"] = m.group(1)
+    return out
+
+
+def soak(work: Path, left: Path, right: Path, calibration: Path, cameras, seconds: float, bin_s: float = 60.0,
+         sample_s: float = 5.0, sets=()) -> dict:
+    """The live graph (live_graph) on two videos played as cameras and looped (capture.loop) for
+    `seconds` after its first pose reached the VMC receiver, then ended as Ctrl-C ends it. Per bin of
+    `bin_s` from the first pose: the poses the receiver got (rate), their glass-to-app latency (the
+    arrival less the grab time of the pose's frames: the capture's clock, Node.share_clock), and each
+    process's RSS at the bin's end (psutil, sampled every `sample_s`); the nodes respawned (the
+    supervisor's log, and a node process whose pid changed)."""
+    import psutil
+
+    out = work / "out"
+    rx = TimedReceiver()
+    cmd = [sys.executable, "launch.py", str(live_graph(work, out)), "--no-progress", "--set", "capture.source=video",
+           "--set", "capture.speed=1", "--set", "capture.loop=true", "--set", f"capture.left={left}",
+           "--set", f"capture.right={right}", "--set", f"triangulate.calibration={calibration}",
+           "--set", f"triangulate.cameras=[{', '.join(cameras)}]", "--set", f"vmc.port={rx.port}", *sets]
+    lines: list[tuple[float, str]] = []
+    samples: list[tuple[float, dict]] = []      # (time, {process: RSS bytes})
+    pids: dict[str, set] = {}
+    loads: list[tuple[float, float]] = []       # (time, the 1-minute load average): the other agents' load
+    with rx:
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                env={**os.environ, "MOCAP_HOME": str(work), "PYTHONUNBUFFERED": "1"})
+
+        def pump():
+            for line in proc.stdout:
+                lines.append((time.monotonic(), line.rstrip("\n")))
+        reader = threading.Thread(target=pump, daemon=True)
+        reader.start()
+        start = time.monotonic()
+        first = end = None
+        run_dir = clock = None
+        while proc.poll() is None:
+            now = time.monotonic()
+            if first is None and rx.arrivals:
+                first = rx.arrivals[0][0]
+                end = first + seconds
+            if end is not None and now >= end:
+                break
+            if first is None and now - start > 300:
+                break       # no pose in 5 minutes: ended below, reported as such
+            try:
+                procs = _graph_processes(proc.pid)
+            except psutil.Error:
+                break
+            run_dir = procs.pop("run_dir", run_dir)
+            if clock is None and run_dir and (Path(run_dir) / "clock.json").exists():
+                try:    # read while the run's folder is there (the supervisor removes it at the end)
+                    clock = json.loads((Path(run_dir) / "clock.json").read_text())
+                except (OSError, ValueError):
+                    pass
+            rss = {}
+            for name, pr in procs.items():
+                try:
+                    rss[name] = pr.memory_info().rss
+                    pids.setdefault(name, set()).add(pr.pid)
+                except psutil.Error:
+                    pass
+            samples.append((now, rss))
+            loads.append((now, os.getloadavg()[0]))
+            time.sleep(sample_s)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)     # as Ctrl-C ends a take
+        try:
+            code = proc.wait(timeout=300)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            code = proc.wait()
+        reader.join(timeout=10)
+        time.sleep(0.5)
+        arrivals = np.array(rx.arrivals, np.float64).reshape(-1, 2)
+        whole = sum(rx.whole(f) for f in list(rx.frames))
+        bad = len(rx.bad)
+    log = "\n".join(t for _, t in lines)
+    restarts = sorted({m.group(1) for m in _RESPAWN.finditer(log)} | {n for n, s in pids.items() if len(s) > 1})
+    summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
+    r = {"exit": code, "seconds": seconds, "bin_s": bin_s, "restarts": restarts,
+            "first_pose_s": None if first is None else first - start, "received": int(len(arrivals)),
+            "whole": whole, "bad": bad, "vmc": (json.loads(m.group(1)) if (m := _VMC_LIVE.search(log)) else None),
+            "sink": summary.get("live"), "frames_out": summary.get("frames_out"),
+            "detectors": {k: int(v) for k, v in _DETECTOR.findall(log)}, "log_tail": log[-3000:],
+            "clock": clock, "start": start, "first": first, "arrivals": arrivals.tolist(),
+            "samples": [[t, {k: v / 2 ** 20 for k, v in rss.items()}] for t, rss in samples],
+            "log": [[t - start, line] for t, line in lines], "loads": loads}
+    r["bins"] = soak_bins(r)
+    return r
+
+
+_VMC_SECOND = re.compile(r"\[vmc\] INFO live: [\d.]+ poses sent/s, glass-to-pose p50 (\d+) ms")
+
+
+def clock_from_log(r: dict) -> tuple[float, float, int] | None:
+    """(origin, spread s, windows) of a soak's capture clock recovered from vmc's once-a-second lines
+    where the clock file was not kept (soak's first version read it after the run, when the run's
+    folder was gone): in each 1 s window (the line's arrival at the benchmark, less 1 s) the median of
+    (arrival - stamp / speed) over the bundles the receiver got is the origin plus the window's p50
+    latency vmc logged (the receiver is on the same machine: its arrival is vmc's send within ~1 ms).
+    The median over the windows; spread: their interquartile range."""
+    arr = np.asarray(r["arrivals"], np.float64).reshape(-1, 2)
+    est = []
+    for t, line in r["log"]:
+        m = _VMC_SECOND.search(line)
+        if not m:
+            continue
+        hi = r["start"] + t
+        inside = (arr[:, 0] >= hi - 1.0) & (arr[:, 0] < hi)
+        if inside.sum() >= 5:
+            est.append(float(np.median(arr[inside, 0] - arr[inside, 1])) - int(m.group(1)) / 1000.0)
+    if not est:
+        return None
+    q1, q3 = np.percentile(est, [25, 75])
+    return float(np.median(est)), float(q3 - q1), len(est)
+
+
+def soak_bins(r: dict) -> list[dict]:
+    """Per bin of r["bin_s"] from the first pose: poses received (rate), glass-to-app latency p50/p95
+    of the steady stream (frames grabbed after the first pose came out, as nodes.common.LiveMeter),
+    each process's RSS (MB) at the bin's end. The clock: the run's (kept while it ran), else
+    clock_from_log's origin at speed 1."""
+    arrivals = np.asarray(r["arrivals"], np.float64).reshape(-1, 2)
+    first = r["first"]
+    if first is None or not len(arrivals):
+        return []
+    if r.get("clock"):
+        origin, speed = r["clock"]["origin"], r["clock"]["speed"]
+    else:
+        got = clock_from_log(r)
+        if got is None:
+            return []
+        origin, speed = got[0], 1.0
+        r["clock_recovered"] = {"origin": got[0], "spread_ms": got[1] * 1000, "windows": got[2]}
+    grabbed = origin + arrivals[:, 1] / speed
+    latency = (arrivals[:, 0] - grabbed) * 1000.0
+    bins = []
+    for b in range(int(round(r["seconds"] / r["bin_s"]))):
+        lo, hi = first + b * r["bin_s"], first + (b + 1) * r["bin_s"]
+        inside = (arrivals[:, 0] >= lo) & (arrivals[:, 0] < hi)
+        lat = latency[inside & (grabbed >= first)]
+        rss = [v for t, v in r["samples"] if t < hi]
+        load = [v for t, v in r.get("loads", []) if lo <= t < hi]
+        bins.append({"minute": b + 1, "poses": int(inside.sum()), "rate_hz": float(inside.sum()) / r["bin_s"],
+                     "load": float(np.mean(load)) if load else None,
+                     "p50_ms": float(np.percentile(lat, 50)) if len(lat) else None,
+                     "p95_ms": float(np.percentile(lat, 95)) if len(lat) else None,
+                     "rss_mb": dict(rss[-1]) if rss else {}})
+    return bins
+
+
+def soak_verdict(r: dict) -> dict:
+    """The issue's soak targets against the first bin: every bin's rate and p50/p95 latency within 10 %,
+    the memory growth (last bin's RSS less the first's, MB) of every process and all of them
+    together <= 50 MB, no node restarted."""
+    bins = [b for b in r["bins"] if b["poses"]]
+    if len(bins) < 2:
+        return {"met": False, "why": "fewer than two bins with poses"}
+    b0, last = bins[0], bins[-1]
+
+    def within(key):
+        ref = b0[key]
+        vals = [b[key] for b in bins[1:] if b[key] is not None]
+        return ref is not None and all(abs(v - ref) <= 0.1 * ref for v in vals), \
+            max((abs(v - ref) / ref for v in vals), default=0.0) if ref else None
+
+    growth = {k: last["rss_mb"].get(k, np.nan) - v for k, v in b0["rss_mb"].items()}
+    total = float(np.nansum(list(growth.values())))
+    out = {"rate": within("rate_hz"), "p50": within("p50_ms"), "p95": within("p95_ms"),
+           "growth_mb": growth, "growth_total_mb": total, "restarts": r["restarts"]}
+    out["met"] = (out["rate"][0] and out["p50"][0] and out["p95"][0] and total <= 50.0 and not r["restarts"])
+    return out
+
+
+def format_soak(r: dict, meta: dict) -> str:
+    v = soak_verdict(r)
+    procs = sorted({k for b in r["bins"] for k in b["rss_mb"]})
+    lines = [f"### The soak: {meta['take']} looped for {r['seconds'] / 60:g} minutes", "",
+             f"`{meta['command']}` on {meta['date']}, {meta['machine']}; load average {meta['load']} at the start, "
+             f"{meta.get('load_end', '-')} at the end. graphs/live_pose.yaml (csv_sink in the renderer's place), "
+             "capture.source=video, capture.speed=1, capture.loop=true (the take played again from its start as it "
+             "ends, the stamps going on), vmc sending to a receiver in the benchmark's process. Bins of "
+             f"{r['bin_s']:g} s from the first pose the receiver got ({r['first_pose_s']:.1f} s after the start): "
+             "the poses received, glass-to-app latency (the arrival less the pose's frames' grab time, the "
+             "capture's clock), each process's RSS at the bin's end (psutil, every 5 s).", "",
+             "| minute | poses/s | p50 ms | p95 ms | RSS all processes MB | load average (1 min) |",
+             "|---:|---:|---:|---:|---:|---:|"]
+    for b in r["bins"]:
+        lines.append(f"| {b['minute']} | {b['rate_hz']:.1f} | {_num(b['p50_ms'])} | {_num(b['p95_ms'])} | "
+                     f"{sum(b['rss_mb'].values()):.0f} | {_num(b.get('load'), 1)} |")
+    if r["bins"]:
+        b0, bl = r["bins"][0], r["bins"][-1]
+        lines += ["", "| process | RSS minute 1 MB | RSS last minute MB | growth MB |", "|---|---:|---:|---:|"]
+        for k in procs:
+            a, z = b0["rss_mb"].get(k), bl["rss_mb"].get(k)
+            lines.append(f"| {k} | {_num(a)} | {_num(z)} | {_num(None if a is None or z is None else z - a, 1)} |")
+    det = r["detectors"]
+    lines += ["", f"Exit {r['exit']}; {r['received']} poses received ({r['whole']} whole, {r['bad']} bad); the "
+              f"detectors took {det.get('pose_left', '-')} and {det.get('pose_right', '-')} frames; nodes restarted: "
+              f"{', '.join(r['restarts']) or 'none'}."]
+    if "rate" in v:
+        lines.append("Against the first minute: rate within {:.0%}, p50 within {:.0%}, p95 within {:.0%} (target 10 %); "
+                     "memory growth {:+.0f} MB all processes together (target <= 50 MB): {}.".format(
+                         v["rate"][1] or 0, v["p50"][1] or 0, v["p95"][1] or 0, v["growth_total_mb"],
+                         "met" if v["met"] else "not met"))
+    return "\n".join(lines) + "\n"
+
+
+def _num(x, digits=0) -> str:
+    return "-" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+# ---- where the time goes --------------------------------------------------------------------------
+STAGE_TOPICS = ("pose_left/keypoints", "pose_right/keypoints", "triangulate/keypoints", "outliers/keypoints",
+                "scaler/keypoints", "lengths/keypoints", "spline/keypoints", "ik/body", "limits/body")
+
+
+def stage_latency(log: Path, clock: dict, wall_minus_mono: float) -> dict:
+    """{topic: (median ms, p95 ms, messages)}: each stage's output, from its frames' grab time to the
+    run's recorder receiving it (`launch.py --record`: its log time, wall clock, turned to the capture's
+    monotonic clock by `wall_minus_mono`), over the frames grabbed after the first limits/body pose came
+    out (the steady stream, as nodes.common.LiveMeter)."""
+    from bus.record import read_log
+    from msgs import EndOfStream
+
+    got: dict = {t: [] for t in STAGE_TOPICS}
+    for m in read_log(str(log), set(STAGE_TOPICS)):
+        if isinstance(m.msg, EndOfStream) or not len(getattr(m.msg, "stamps", ())):
+            continue
+        arrived = m.log_time_ns / 1e9 - wall_minus_mono
+        for st in np.asarray(m.msg.stamps, np.float64):
+            got[m.topic].append((arrived, clock["origin"] + st / clock["speed"]))
+    first_pose = min((a for a, _ in got["limits/body"]), default=None)
+    out = {}
+    for t, v in got.items():
+        lat = np.array([(a - g) * 1000.0 for a, g in v if first_pose is not None and g >= first_pose])
+        out[t] = (float(np.median(lat)) if len(lat) else None, float(np.percentile(lat, 95)) if len(lat) else None,
+                  int(len(lat)))
+    return out
+
+
+def detector_ms(video: Path, frames: int = 60) -> dict:
+    """MediaPipe Pose (motion.capture.pose.PoseDetector, as pose_detector runs it) on the first `frames`
+    of `video`, decoded beforehand: per frame, the median wall and CPU (every thread's) milliseconds,
+    after the first 5 (the model's warm-up)."""
+    import cv2
+
+    from motion.capture.pose import PoseDetector
+
+    cap = cv2.VideoCapture(str(video))
+    imgs = []
+    while len(imgs) < frames:
+        ok, img = cap.read()
+        if not ok:
+            break
+        imgs.append(img)
+    cap.release()
+    det = PoseDetector()
+    wall, cpu = [], []
+    for img in imgs:
+        w0, c0 = time.perf_counter(), time.process_time()
+        det.detect(img)
+        wall.append(time.perf_counter() - w0)
+        cpu.append(time.process_time() - c0)
+    h, w = imgs[0].shape[:2]
+    return {"video": str(video), "size": f"{w}x{h}", "frames": len(imgs),
+            "wall_ms": float(np.median(wall[5:]) * 1000), "cpu_ms": float(np.median(cpu[5:]) * 1000)}
+
+
+def stage_run(take: dict, work: Path, sets=()) -> dict:
+    """One looped take (looped_takes) with the stages' outputs recorded: stage_latency, and the
+    receiver's and sink's figures as `bench`."""
+    work.mkdir(parents=True)
+    log = work / "stages.mcap"
+    row = bench([{**take, "sets": take["sets"] + tuple(sets) + ("--record", str(log), "--topics", ",".join(STAGE_TOPICS))}],
+                work)[0]
+    clock = row.get("clock")
+    row["stages"] = stage_latency(log, clock, time.time() - time.monotonic()) if clock and log.exists() else {}
+    return row
+
+
+def take_table(rows) -> list[str]:
+    """The runs' table: poses sent and received, rate, latency at vmc and the sink, the first pose,
+    the frames without a pose, the frames the detectors took."""
+    lines = ["| take | size | warm-up | exit | poses sent / received whole | rate (poses/s) | p50 ms vmc / sink | "
+             "p95 ms vmc / sink | first pose after | frames without a pose | frames taken by the detectors (L, R) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        v, s, det = r["vmc"] or {}, r["sink"] or {}, r["detectors"]
+        rate = "-" if v.get("rate_hz") is None else f"{v['rate_hz']:.1f}"
+        first = "-" if s.get("first_pose_s") is None else f"{s['first_pose_s']:.1f} s"
+        dropped = "-" if s.get("dropped") is None else s["dropped"]
+        lines.append(
+            f"| {r['take']} ({r['pair']}) | {r['size']} | {r['warm-up']} | {r['exit']} | {r['sent']} / {r['whole']} | {rate} | "
+            f"{_ms(v, 'latency_ms_p50')} / {_ms(s, 'latency_ms_p50')} | {_ms(v, 'latency_ms_p95')} / "
+            f"{_ms(s, 'latency_ms_p95')} | {first} | {dropped} of {r['frames']} | "
+            f"{det.get('pose_left', '-')}, {det.get('pose_right', '-')} of {r['frames']} |")
+    return lines
+
+
 def format_section(rows, meta) -> str:
     lines = [f"## {SECTION}", "",
              f"`python bench/live.py --write` on {meta['date']}, {meta['machine']}; load average {meta['load']} at "
@@ -185,19 +625,7 @@ def format_section(rows, meta) -> str:
              "Latency: glass-to-pose "
              "of the steady stream (the poses of frames grabbed after the first pose came out), at vmc as it "
              "sends / at the sink as it takes them (nodes.common.LiveMeter); nothing was tuned.", "",
-             "| take | size | warm-up | exit | poses sent / received whole | rate (poses/s) | p50 ms vmc / sink | "
-             "p95 ms vmc / sink | first pose after | frames without a pose | frames taken by the detectors (L, R) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        v, s, det = r["vmc"] or {}, r["sink"] or {}, r["detectors"]
-        rate = "-" if v.get("rate_hz") is None else f"{v['rate_hz']:.1f}"
-        first = "-" if s.get("first_pose_s") is None else f"{s['first_pose_s']:.1f} s"
-        dropped = "-" if s.get("dropped") is None else s["dropped"]
-        lines.append(
-            f"| {r['take']} ({r['pair']}) | {r['size']} | {r['warm-up']} | {r['exit']} | {r['sent']} / {r['whole']} | {rate} | "
-            f"{_ms(v, 'latency_ms_p50')} / {_ms(s, 'latency_ms_p50')} | {_ms(v, 'latency_ms_p95')} / "
-            f"{_ms(s, 'latency_ms_p95')} | {first} | {dropped} of {r['frames']} | "
-            f"{det.get('pose_left', '-')}, {det.get('pose_right', '-')} of {r['frames']} |")
+             *take_table(rows)]
     whole = all(r["whole"] == r["received"] == r["sent"] and not r["bad"] for r in rows)
     steady = [r for r in rows if (r["sink"] or {}).get("steady_poses")]
     taken = [n / r["frames"] for r in rows for n in r["detectors"].values()]
@@ -220,13 +648,123 @@ def format_section(rows, meta) -> str:
     return "\n".join(lines) + "\n"
 
 
+REPORT_SECTION = "Live: against the truth, looped, 1080x1920, the soak"
+# The stages' shortest holds (where the time goes: their lag by design against the graph's):
+# outlier_filter judging every frame with the shortest burst, limit_filter not re-fitting
+# (a rejected angle left invalid; bench/RESULTS.md "Live outlier stage", "Live limit stage").
+SHORTEST_HOLDS = ("--set", "outliers.max_burst=1", "--set", "outliers.stride=1", "--set", "limits.lag_s=0")
+
+
+def format_looped(r: dict) -> str:
+    m = r["meta"]
+    lines = ["### Looped takes: the walk at 640x480, the demo at 1080x1920 and 640 wide", "",
+             f"`{m['command']}` on {m['date']}, {m['machine']}; load average {m['load']} at the start, "
+             f"{m.get('load_end', '-')} at the end. graphs/live_pose.yaml (csv_sink in the renderer's place), each take "
+             f"played as cameras at speed 1 and looped (capture.loop=true, capture.max_frames: {LOOP_S:g} s of stream) "
+             "so that a steady stream follows the warm-ups; columns as in \"Live into an app (VMC)\". The capture has "
+             f"no size parameter: the demo's {SMALL_WIDTH}-wide takes are copies of its videos downscaled beforehand "
+             "(cv2 INTER_AREA, bench.live.downscaled_video), the calibration scaled with them (bench.live.scaled_group): "
+             f"what two cameras set to that size give.", "", *take_table(r["rows"]), ""]
+    det = r["detector"]
+    lines.append("MediaPipe Pose's time per frame (motion.capture.pose.PoseDetector in one process, the frames decoded "
+                 "beforehand, median after 5 frames, this run's load): " + "; ".join(
+                     f"{d['size']} {d['wall_ms']:.0f} ms wall, {d['cpu_ms']:.0f} ms CPU" for d in det)
+                 + ". Two cameras at 30 fps need 2 x 30 x the CPU time a second of the detectors alone, on 2 shared cores.")
+    st = r["stages"]
+    if st.get("graph", {}).get("stages"):
+        lo, hi = designed_lag_s()
+        lines += ["", "Where the time goes: the walk looped again with each stage's output recorded (launch.py --record: "
+                  "the time the recorder got it, less the frames' grab time; the steady stream), with the graph's "
+                  f"holds (by design {lo * 1000:.0f}-{hi * 1000:.0f} ms: bench.live.designed_lag_s) and with the "
+                  "stages' shortest (outliers.max_burst=1, outliers.stride=1, limits.lag_s=0: by design 67 ms, the "
+                  "outlier filter's settle; a rejected angle left invalid).", "",
+                  "| stage output | graph's holds: p50 / p95 ms | shortest holds: p50 / p95 ms |", "|---|---:|---:|"]
+        g, sh = st["graph"]["stages"], st.get("shortest", {}).get("stages", {})
+        for t in STAGE_TOPICS:
+            a, b = g.get(t, (None, None, 0)), sh.get(t, (None, None, 0))
+            lines.append(f"| {t} | {_num(a[0])} / {_num(a[1])} | {_num(b[0])} / {_num(b[1])} |")
+        lines.append("")
+        for k in ("graph", "shortest"):
+            v = st.get(k, {}).get("vmc") or {}
+            lines.append(f"At vmc ({'the graph' if k == 'graph' else 'shortest holds'}): {_num(v.get('rate_hz'), 1)} poses/s, "
+                         f"p50 {_num(v.get('latency_ms_p50'))} ms, p95 {_num(v.get('latency_ms_p95'))} ms.")
+    return "\n".join(lines) + "\n"
+
+
+def format_report(soak_r: dict, truth_r: dict, looped_r: dict) -> str:
+    from bench.live_truth import format_tables
+
+    return "\n".join([f"## {REPORT_SECTION}", "",
+                      "Issue #28's targets measured (the live pose against the truth, the 10-minute soak, the "
+                      "1080x1920 figures, where the latency goes); each part's command, date and load beside it. "
+                      "Five agents share the 2 cores: the times are these runs', not the machine's best.", "",
+                      format_tables(truth_r["rows"], truth_r["meta"]), format_looped(looped_r),
+                      format_soak(soak_r["soak"], soak_r["meta"])])
+
+
+def soak_take(shared: Path) -> dict:
+    """The soak's take: the render walk's cam1 + cam2 (two 640x480 videos at 30 fps, the issue's targets')."""
+    d = shared / "render" / "walk"
+    return {"take": "render walk (cam1 + cam2, 640x480 @ 30 fps, 4 s)", "left": d / "videos" / "cam1.mp4",
+            "right": d / "videos" / "cam2.mp4", "calibration": d / "calib.yaml", "cameras": ("cam1", "cam2")}
+
+
+def _meta(command: str) -> dict:
+    return {"date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            "machine": results.machine("mediapipe 0.10.21"), "command": command,
+            "load": ", ".join(f"{x:.1f}" for x in os.getloadavg())}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
     ap.add_argument("--shared", default=str(SHARED), help="the shared data folder (render/, pose2sim_demo/)")
     ap.add_argument("--rows", help="keep the runs' figures in this JSON file (with --format-only: read them)")
     ap.add_argument("--format-only", action="store_true", help="format the --rows file's figures, run nothing")
+    ap.add_argument("--soak", action="store_true", help="the soak: the walk looped for --minutes (its figures in "
+                                                        "--rows, default soak.json)")
+    ap.add_argument("--minutes", type=float, default=SOAK_MINUTES, help="the soak's length after the first pose")
+    ap.add_argument("--looped", action="store_true", help="the looped takes (the walk, the demo at 1080x1920 and "
+                                                          "640 wide), where the time goes, the detector's time; "
+                                                          "figures in --rows, default looped.json")
+    ap.add_argument("--section", nargs=3, metavar=("SOAK", "TRUTH", "LOOPED"),
+                    help="format the saved figures (--soak's, bench/live_truth.py's, --looped's) as the section "
+                         f"{REPORT_SECTION!r}; with --write into bench/RESULTS.md")
     a = ap.parse_args(argv)
+    if a.section:
+        soak_r, truth_r, looped_r = (json.loads(Path(f).read_text()) for f in a.section)
+        soak_r["soak"]["bins"] = soak_bins(soak_r["soak"])
+        results.print_and_write(REPORT_SECTION, format_report(soak_r, truth_r, looped_r), a.write)
+        return 0
+    if a.soak:
+        rows = Path(a.rows or "soak.json")
+        if not a.format_only:
+            t = soak_take(Path(a.shared))
+            meta = {**_meta(f"python bench/live.py --soak --minutes {a.minutes:g}"), "take": t["take"]}
+            with tempfile.TemporaryDirectory() as tmp:
+                r = soak(Path(tmp), t["left"], t["right"], t["calibration"], t["cameras"], a.minutes * 60.0)
+            meta["load_end"] = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+            rows.write_text(json.dumps({"soak": r, "meta": meta}, indent=1, default=str))
+        saved = json.loads(rows.read_text())
+        saved["soak"]["bins"] = soak_bins(saved["soak"])
+        print(format_soak(saved["soak"], saved["meta"]))
+        return 0
+    if a.looped:
+        rows = Path(a.rows or "looped.json")
+        meta = _meta("python bench/live.py --looped")
+        with tempfile.TemporaryDirectory() as tmp:
+            work = Path(tmp)
+            take_list = looped_takes(Path(a.shared), work)
+            det = [detector_ms(take_list[0]["left"]), detector_ms(take_list[1]["left"]), detector_ms(take_list[2]["left"])]
+            print(f"detector: {det}", flush=True)
+            looped = bench(take_list, work / "takes")
+            stages = {"graph": stage_run(take_list[0], work / "stages_graph"),
+                      "shortest": stage_run(take_list[0], work / "stages_shortest", SHORTEST_HOLDS)}
+        meta["load_end"] = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+        rows.write_text(json.dumps({"rows": looped, "detector": det, "stages": stages, "meta": meta}, indent=1,
+                                   default=str))
+        print(format_looped(json.loads(rows.read_text())))
+        return 0
     if a.format_only:
         saved = json.loads(Path(a.rows).read_text())
         results.print_and_write(SECTION, format_section(saved["rows"], saved["meta"]), a.write)
@@ -235,11 +773,9 @@ def main(argv=None) -> int:
     if not (shared / "render").is_dir() or not (shared / "pose2sim_demo").is_dir():
         print(f"bench/live.py: the takes are not at {shared} (render/, pose2sim_demo/)", file=sys.stderr)
         return 2
-    meta = {"date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            "machine": results.machine("mediapipe 0.10.21"),
-            "load": ", ".join(f"{x:.1f}" for x in os.getloadavg())}
+    meta = _meta("python bench/live.py --write")
     with tempfile.TemporaryDirectory() as tmp:
-        rows = bench(shared, Path(tmp))
+        rows = bench(takes(shared, Path(tmp)), Path(tmp))
     if a.rows:
         Path(a.rows).write_text(json.dumps({"rows": rows, "meta": meta}, indent=1, default=str))
     results.print_and_write(SECTION, format_section(rows, meta), a.write)

@@ -1,0 +1,214 @@
+"""The live pose against the truth (issue #28): graphs/live_pose.yaml with the renders' two videos
+played as cameras, its poses (limits/body: what vmc_sender sends) scored against the renders' exact
+joints with bench/truth.py's scoring, beside the offline graph's (graphs/video.yaml, bench.truth.run_pair)
+on the same pair.
+
+The live graph as it ships (csv_sink in the renderer's place: bench.live.live_graph), the true
+calibration (../shared/data/render/<clip>/calib.yaml), cam1 + cam2 (the live graph's pair, 75 degrees
+apart), each clip:
+- at capture.speed=1, looped 3 times (capture.loop: 12 s, so that the detectors' start and the live
+  warm-ups fall in the first pass, as in a camera's first seconds): the detectors drop the frames
+  they cannot take in real time (`mode: latest`) on this loaded 2-core machine; the share of the
+  3 x 120 frames with a pose is reported and those frames are scored against the truth repeated
+  (each pass at its own frames): what a live user gets here. The loop's seam (the take's last frame
+  followed by its first) is scored with the rest: the live filters meet a jump no camera gives;
+- at capture.speed=SLOW (the same stamps, 1/SLOW times as far apart in wall time): the detectors
+  take nearly every frame, so what is measured is the live stages (the live outlier filter,
+  the scaler's 2 s warm-up, the One Euro filter, the live limit stage), not the CPU.
+Scores (bench.truth.point_scores): per joint, the median and p95 distance (mm) after one constant
+offset per joint in the body's frame, over the frames the run gives the joint; the offline run's
+over all its frames and over the live run's frames only (the same frames). Ratio: live / offline
+(the issue's target: within 1.5x). Nothing is tuned here; the live graph's settings were chosen on
+the walk (bench/RESULTS.md "Live filter", "Live outlier stage", "Live limit stage"), the dance is held out.
+
+    python bench/live_truth.py --json live_truth.json     # runs, prints the tables
+    python bench/live_truth.py --from-json live_truth.json
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if sys.path[0] != str(ROOT):   # first: bench/bus.py must not stand for the package bus
+    sys.path.insert(0, str(ROOT))
+
+from bench import results, truth  # noqa: E402
+from bench.live import run_live  # noqa: E402
+from bench.renders import RENDER  # noqa: E402
+from motion.body.model import rotation_about_y  # noqa: E402
+
+PAIR = ("cam1", "cam2")
+SLOW = 0.2          # the stages, not the CPU: a 6 fps camera
+# (speed, passes): in real time the take looped 3 times (12 s: the detectors and the live warm-ups
+# start in the first pass on a loaded machine, as a camera's first seconds); slowed down, once
+RUNS = ((1.0, 3), (SLOW, 1))
+TARGET_RATIO = 1.5
+LIVE_TOPIC = "limits/body"
+
+
+def live_points(log: Path, summary: dict, frames: int, passes: int = 1) -> np.ndarray:
+    """(passes * frames, 13, 3) the run's joints (limits/body by forward kinematics: bench.truth.body_points),
+    turned back to the cameras' world by the run's heading and scale, as bench.truth.score_run turns
+    its later stages; NaN where the run has no pose. A take looped `passes` times (capture.loop: the
+    stamps go on, a pass every frames / FPS s): each pass's poses at its own frames, one after the other."""
+    from types import SimpleNamespace
+
+    msgs = truth._blocks(log, [LIVE_TOPIC])[LIVE_TOPIC]
+    period = frames / truth.FPS
+    out = []
+    for k in range(passes):
+        shifted = [SimpleNamespace(body=m.body, root_position=m.root_position, rotations=m.rotations,
+                                   valid=m.valid, stamps=np.asarray(m.stamps, np.float64) - k * period) for m in msgs]
+        out.append(truth.body_points(shifted, frames))
+    pts = np.concatenate(out)
+    return (pts / (summary.get("scale") or 1.0)) @ rotation_about_y(summary.get("heading_deg") or 0.0)
+
+
+def run_live_scored(clip_dir: Path, work: Path, speed: float, passes: int) -> dict:
+    """One live run of the clip's PAIR at `speed`, looped `passes` times (capture.loop), its poses
+    scored against the truth (the truth repeated with the passes)."""
+    work.mkdir(parents=True)
+    log = work / "live.mcap"
+    gt = truth.load_truth(clip_dir)
+    loop = ("--set", "capture.loop=true", "--set", f"capture.max_frames={passes * len(gt)}") if passes > 1 else ()
+    code, text, out = run_live(work, clip_dir / "videos" / f"{PAIR[0]}.mp4", clip_dir / "videos" / f"{PAIR[1]}.mp4",
+                               clip_dir / "calib.yaml", PAIR, 9,   # vmc to the discard port: nobody listens
+                               ("--set", f"capture.speed={speed:g}", *loop, "--record", str(log), "--topics", LIVE_TOPIC))
+    tiled = np.concatenate([gt] * passes)
+    if code not in (0, 3) or not (out / "summary.json").exists() or not log.exists():
+        # a run that failed is reported with its first error, not scored (nothing to score)
+        errors = [line for line in text.splitlines() if " ERROR " in line or "Error" in line]
+        return {"speed": speed, "passes": passes, "exit": code, "points": np.full(tiled.shape, np.nan), "posed": 0.0,
+                "posed_last_pass": 0.0, "scores": None, "live": None, "error": errors[0] if errors else text[-300:]}
+    summary = json.loads((out / "summary.json").read_text())
+    pts = live_points(log, summary, len(gt), passes)
+    posed = np.isfinite(pts).all(-1).any(-1)
+    last = posed[-len(gt):]
+    return {"speed": speed, "passes": passes, "exit": code, "points": pts, "posed": float(posed.mean()),
+            "posed_last_pass": float(last.mean()),
+            "scores": truth.point_scores(pts, tiled, truth.body_frames(tiled)), "live": summary.get("live")}
+
+
+def offline_scored(clip_dir: Path, work: Path, masks: dict) -> dict:
+    """graphs/video.yaml on PAIR as bench/truth.py runs it (bench.truth.run_pair): its limits stage and
+    BVH scored over every frame, and its limits stage over each live run's frames (`masks`: {speed:
+    (passes * T,) frames with a live pose; the offline take repeated with the passes})."""
+    work.mkdir(parents=True, exist_ok=True)
+    row = truth.run_pair(clip_dir, PAIR, "video", work)
+    gt = truth.load_truth(clip_dir)
+    tag = f"{clip_dir.name}_{PAIR[0]}_{PAIR[1]}_video"
+    summary = json.loads((work / tag / "summary.json").read_text())
+    pts = live_points(work / f"{tag}.mcap", summary, len(gt))     # the same topic and turn, offline
+    same = {}
+    for speed, mask in masks.items():
+        passes = len(mask) // len(gt)
+        tiled, p = np.concatenate([gt] * passes), np.concatenate([pts] * passes)
+        p = np.where(np.asarray(mask)[:, None, None], p, np.nan)
+        same[str(speed)] = truth.point_scores(p, tiled, truth.body_frames(tiled))
+    return {"limits": row["budget"]["limits"], "bvh": row["budget"]["bvh"], "same_frames": same,
+            "posed": float(np.isfinite(pts).all(-1).any(-1).mean()), "status": row["status"]}
+
+
+def bench(render: Path, work: Path, clips=("walk", "dance")) -> list[dict]:
+    rows = []
+    for clip in clips:
+        clip_dir = render / clip
+        lives = {}
+        for speed, passes in RUNS:
+            lives[speed] = run_live_scored(clip_dir, work / f"{clip}_live_{speed:g}", speed, passes)
+            print(f"{clip} live {speed:g}x: {lives[speed]['posed']:.0%} of frames posed", file=sys.stderr, flush=True)
+        masks = {s: np.isfinite(v["points"]).all(-1).any(-1) for s, v in lives.items()}
+        off = offline_scored(clip_dir, work / f"{clip}_offline", masks)
+        rows.append({"clip": clip, "pair": list(PAIR), "offline": off,
+                     "live": [{k: v for k, v in lv.items() if k != "points"} for lv in lives.values()]})
+    return rows
+
+
+def ratios(live: dict, offline: dict) -> dict:
+    """{joint: (median ratio, p95 ratio)} live / offline after the per-joint offset (None where either is missing)."""
+    out = {}
+    for j, v in live.items():
+        o = offline.get(j) or {}
+        out[j] = tuple(None if v[k] is None or not o.get(k) else v[k] / o[k] for k in ("median_offset", "p95_offset"))
+    return out
+
+
+def _f(x, digits=0) -> str:
+    return "-" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def format_tables(rows: list[dict], meta: dict) -> str:
+    joints = truth.POINTS
+    lines = ["### The live pose against the truth", "",
+             f"`{meta['command']}` on {meta['date']}, {meta['machine']}; load average {meta['load']} at the start. "
+             "graphs/live_pose.yaml as it ships (csv_sink in the renderer's place), the renders' cam1 + cam2 played as "
+             "cameras, the true calibration; its poses (limits/body, what vmc sends) scored with bench/truth.py's "
+             "scoring (per joint, after one constant offset per joint in the body's frame; the module's docstring: "
+             "bench/live_truth.py) beside graphs/video.yaml's limits stage on the same pair (bench.truth.run_pair). "
+             "*1x*: capture.speed=1 and the take looped 3 times (capture.loop: 12 s, the detectors' start and the live "
+             "warm-ups in the first pass; each pass scored at its own frames, the loop's seam with them), the detectors "
+             "dropping what they cannot take in real time on this loaded machine (the CPU is measured); "
+             f"*{SLOW:g}x*: capture.speed={SLOW:g}, nearly every frame taken (the live stages are "
+             "measured). Settings chosen on the walk (earlier sections); the dance held out; nothing tuned here.", "",
+             "| clip | run | frames with a pose | " + " | ".join(joints) + " | joints within 1.5x (median, p95) |",
+             "|---|---|---:|" + "---:|" * len(joints) + "---|"]
+    for r in rows:
+        off = r["offline"]
+        lines.append(f"| {r['clip']} | offline (graphs/video.yaml) | {off['posed']:.0%} | " + " | ".join(
+            f"{_f(off['limits'][j]['median_offset'])} / {_f(off['limits'][j]['p95_offset'])}" for j in joints) + " | |")
+        for lv in r["live"]:
+            looped = lv.get("passes", 1) > 1
+            run = f"live {lv['speed']:g}x" + (f", looped {lv['passes']}x" if looped else "")
+            if lv["scores"] is None:
+                lines.append(f"| {r['clip']} | {run} | exit {lv['exit']}: {lv['error'].strip()} |" + " |" * (len(joints) + 1))
+                continue
+            rat = ratios(lv["scores"], off["limits"])
+            same = ratios(lv["scores"], off["same_frames"][str(lv["speed"])])
+            n_med = sum(1 for a, _ in rat.values() if a is not None and a <= TARGET_RATIO)
+            n_p95 = sum(1 for _, b in rat.values() if b is not None and b <= TARGET_RATIO)
+            s_med = sum(1 for a, _ in same.values() if a is not None and a <= TARGET_RATIO)
+            s_p95 = sum(1 for _, b in same.values() if b is not None and b <= TARGET_RATIO)
+            worst = max((a for a, _ in rat.values() if a is not None), default=None)
+            worst95 = max((b for _, b in rat.values() if b is not None), default=None)
+            posed = f"{lv['posed']:.0%}" + (f" (last pass {lv['posed_last_pass']:.0%})" if looped else "")
+            lines.append(
+                f"| {r['clip']} | {run} | {posed} | " + " | ".join(
+                    f"{_f(lv['scores'][j]['median_offset'])} / {_f(lv['scores'][j]['p95_offset'])}" for j in joints)
+                + f" | {n_med}, {n_p95} of {len(joints)} (worst {_f(worst, 2)}x, {_f(worst95, 2)}x); on the live "
+                  f"run's frames {s_med}, {s_p95} |")
+    lines += ["", "Cells: median / p95 mm after the per-joint offset. The ratios are live / offline over the offline "
+              "run's frames; \"on the live run's frames\": the offline run scored on the frames the live run gave "
+              "only."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", help="keep the figures in this JSON file")
+    ap.add_argument("--from-json", help="format this file's figures, run nothing")
+    ap.add_argument("--clips", default="walk,dance")
+    a = ap.parse_args(argv)
+    if a.from_json:
+        saved = json.loads(Path(a.from_json).read_text())
+    else:
+        meta = {"date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+                "machine": results.machine("mediapipe 0.10.21"), "command": "python bench/live_truth.py",
+                "load": ", ".join(f"{x:.1f}" for x in os.getloadavg())}
+        with tempfile.TemporaryDirectory() as tmp:
+            saved = {"rows": bench(RENDER, Path(tmp), tuple(a.clips.split(","))), "meta": meta}
+        if a.json:
+            Path(a.json).write_text(json.dumps(saved, indent=1, default=str))
+    print(format_tables(saved["rows"], saved["meta"]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
