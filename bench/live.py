@@ -149,7 +149,7 @@ def takes(shared: Path, work: Path) -> list[dict]:
     return out
 
 
-LOOP_S = 30.0        # the looped takes' length (stream seconds): a steady stream after the warm-ups
+LOOP_S = 60.0        # the looped takes' length (stream seconds): a steady stream after the warm-ups
 SMALL_WIDTH = 640    # the demo's copy downscaled to this width
 
 
@@ -463,11 +463,11 @@ def soak_bins(r: dict) -> list[dict]:
     return bins
 
 
-def soak_verdict(r: dict) -> dict:
-    """The issue's soak targets against the first bin: every bin's rate and p50/p95 latency within 10 %,
-    the memory growth (last bin's RSS less the first's, MB) of every process and all of them
-    together <= 50 MB, no node restarted."""
-    bins = [b for b in r["bins"] if b["poses"]]
+def soak_verdict(r: dict, ref: int = 0) -> dict:
+    """The issue's soak targets against bin `ref` (the first: the issue's): every later bin's rate and
+    p50/p95 latency within 10 %, the memory growth (last bin's RSS less the first's, MB) of every
+    process and all of them together <= 50 MB, no node restarted."""
+    bins = [b for b in r["bins"] if b["poses"]][ref:]
     if len(bins) < 2:
         return {"met": False, "why": "fewer than two bins with poses"}
     b0, last = bins[0], bins[-1]
@@ -512,11 +512,33 @@ def format_soak(r: dict, meta: dict) -> str:
     lines += ["", f"Exit {r['exit']}; {r['received']} poses received ({r['whole']} whole, {r['bad']} bad); the "
               f"detectors took {det.get('pose_left', '-')} and {det.get('pose_right', '-')} frames; nodes restarted: "
               f"{', '.join(r['restarts']) or 'none'}."]
+    killed = [n for n in re.findall(r"\[supervisor\] (\S+) ended with signal SIGKILL", r["log_tail"])]
+    if killed:
+        lines.append(f"At the end (SIGINT, as Ctrl-C) {', '.join(killed)} had not finished within the supervisor's grace "
+                     "(bus.supervisor grace_s, 5 s) and was killed: " + (
+                         "the take's files were not written (no summary.json)." if not r.get("frames_out") else
+                         "its files are as it left them."))
+    if r.get("clock_recovered"):
+        c = r["clock_recovered"]
+        lines.append(f"The capture's clock (for the latency) was recovered from vmc's once-a-second latency lines "
+                     f"(bench.live.clock_from_log: {c['windows']} windows, their interquartile range {c['spread_ms']:.0f} ms): "
+                     "this run's benchmark read the clock file after the run, when it was gone (fixed since).")
     if "rate" in v:
-        lines.append("Against the first minute: rate within {:.0%}, p50 within {:.0%}, p95 within {:.0%} (target 10 %); "
-                     "memory growth {:+.0f} MB all processes together (target <= 50 MB): {}.".format(
-                         v["rate"][1] or 0, v["p50"][1] or 0, v["p95"][1] or 0, v["growth_total_mb"],
-                         "met" if v["met"] else "not met"))
+        def ok(flag):
+            return "met" if flag else "not met"
+        others = [g for k, g in v["growth_mb"].items() if k != "sink" and np.isfinite(g)]
+        lines.append(
+            "Targets against the first minute: rate within {:.0%} (10 %: {}), p50 within {:.0%} and p95 within {:.0%} "
+            "(10 %: {}); memory growth {:+.0f} MB all processes together (<= 50 MB: {}; the sink {:+.0f} MB, the take it "
+            "keeps to write at the end, every other process {:+.1f} to {:+.1f} MB); nodes restarted during the soak: "
+            "{} ({}).".format(
+                v["rate"][1] or 0, ok(v["rate"][0]), v["p50"][1] or 0, v["p95"][1] or 0, ok(v["p50"][0] and v["p95"][0]),
+                v["growth_total_mb"], ok(v["growth_total_mb"] <= 50.0), v["growth_mb"].get("sink", float("nan")),
+                min(others, default=0.0), max(others, default=0.0), len(r["restarts"]), ok(not r["restarts"])))
+        v2 = soak_verdict(r, ref=1)
+        if "rate" in v2:
+            lines.append("Against minute 2 instead (the first holds the start's backlog): rate within {:.0%}, p50 within "
+                         "{:.0%}, p95 within {:.0%}.".format(v2["rate"][1] or 0, v2["p50"][1] or 0, v2["p95"][1] or 0))
     return "\n".join(lines) + "\n"
 
 
@@ -691,13 +713,57 @@ def format_looped(r: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def targets_summary(soak_r: dict, truth_r: dict, looped_r: dict) -> list[str]:
+    """The issue's targets, one line each, from the three parts' figures."""
+    from bench.live_truth import TARGET_RATIO, ratios
+
+    lines = []
+    walk = next((r for r in looped_r["rows"] if r["take"] == "render walk"), None)
+    v = (walk or {}).get("vmc") or {}
+    lo, hi = designed_lag_s()
+    det = looped_r["detector"][0]
+    lines.append(f"- >= 25 poses/s, p50 <= 80 ms, p95 <= 120 ms (the walk's two 640x480 videos looped, at vmc): "
+                 f"{_num(v.get('rate_hz'), 1)} poses/s, p50 {_num(v.get('latency_ms_p50'))} ms, p95 "
+                 f"{_num(v.get('latency_ms_p95'))} ms: not met. The stages hold a frame {lo * 1000:.0f}-{hi * 1000:.0f} ms "
+                 "by design (bench.live.designed_lag_s: outlier_filter's settle and stride, limit_filter's lag_s), more "
+                 f"than the p50 target before any queueing; MediaPipe takes {det['cpu_ms']:.0f} ms of CPU a 640x480 frame "
+                 f"({det['wall_ms']:.0f} ms of wall time in this run's load), two cameras at 30 fps "
+                 f"{2 * 30 * det['cpu_ms'] / 1000:.2f} of a core: the rest of the latency is the shared machine's queueing.")
+    for r in truth_r["rows"]:
+        for lv in r["live"]:
+            if lv["scores"] is None:
+                lines.append(f"- live within {TARGET_RATIO:g}x of offline, {r['clip']} at {lv['speed']:g}x: the run "
+                             f"failed (exit {lv['exit']})")
+                continue
+            rat = ratios(lv["scores"], r["offline"]["limits"])
+            med = sum(1 for a, _ in rat.values() if a is not None and a <= TARGET_RATIO)
+            p95 = sum(1 for _, b in rat.values() if b is not None and b <= TARGET_RATIO)
+            lines.append(f"- live within {TARGET_RATIO:g}x of offline against the truth, {r['clip']} "
+                         f"{'(held out) ' if r['clip'] != 'walk' else ''}at {lv['speed']:g}x: {med} of {len(rat)} joints' "
+                         f"medians, {p95} of {len(rat)} p95s, over the {lv['posed']:.0%} of frames with a pose")
+    sv = soak_verdict(soak_r["soak"])
+    if "rate" in sv:
+        lines.append(f"- soak ({soak_r['soak']['seconds'] / 60:g} min): rate and latency within 10 % of the first "
+                     f"minute's: not met ({sv['rate'][1]:.0%}, {sv['p50'][1]:.0%}, {sv['p95'][1]:.0%}; the load rose "
+                     f"from {soak_r['meta']['load'].split(',')[0]} to {soak_r['meta'].get('load_end', '-').split(',')[0]}); "
+                     f"memory growth {sv['growth_total_mb']:+.0f} MB: {'met' if sv['growth_total_mb'] <= 50 else 'not met'}; "
+                     f"no node restarted: {'met' if not sv['restarts'] else 'not met'}")
+    big = [r for r in looped_r["rows"] if r["take"] == "Pose2Sim demo"]
+    lines.append("- 1080x1920: " + "; ".join(
+        f"{r['size']}: {_num((r['vmc'] or {}).get('rate_hz'), 1)} poses/s, p50 {_num((r['vmc'] or {}).get('latency_ms_p50'))} ms, "
+        f"p95 {_num((r['vmc'] or {}).get('latency_ms_p95'))} ms, {r['sent']} poses of {r['frames']} frames" for r in big)
+        + " (the tables below)")
+    return lines
+
+
 def format_report(soak_r: dict, truth_r: dict, looped_r: dict) -> str:
     from bench.live_truth import format_tables
 
     return "\n".join([f"## {REPORT_SECTION}", "",
                       "Issue #28's targets measured (the live pose against the truth, the 10-minute soak, the "
                       "1080x1920 figures, where the latency goes); each part's command, date and load beside it. "
-                      "Five agents share the 2 cores: the times are these runs', not the machine's best.", "",
+                      "Five agents share the 2 cores (the load averages beside each part): the times are these "
+                      "runs', not the machine's best.", "", *targets_summary(soak_r, truth_r, looped_r), "",
                       format_tables(truth_r["rows"], truth_r["meta"]), format_looped(looped_r),
                       format_soak(soak_r["soak"], soak_r["meta"])])
 

@@ -6,14 +6,14 @@ on the same pair.
 The live graph as it ships (csv_sink in the renderer's place: bench.live.live_graph), the true
 calibration (../shared/data/render/<clip>/calib.yaml), cam1 + cam2 (the live graph's pair, 75 degrees
 apart), each clip:
-- at capture.speed=1, looped 3 times (capture.loop: 12 s, so that the detectors' start and the live
-  warm-ups fall in the first pass, as in a camera's first seconds): the detectors drop the frames
+- at capture.speed=1, looped 10 times (capture.loop: 40 s, so that the detectors' start and the live
+  warm-ups fall in the first passes, as in a camera's first seconds): the detectors drop the frames
   they cannot take in real time (`mode: latest`) on this loaded 2-core machine; the share of the
-  3 x 120 frames with a pose is reported and those frames are scored against the truth repeated
+  10 x 120 frames with a pose is reported and those frames are scored against the truth repeated
   (each pass at its own frames): what a live user gets here. The loop's seam (the take's last frame
   followed by its first) is scored with the rest: the live filters meet a jump no camera gives;
-- at capture.speed=SLOW (the same stamps, 1/SLOW times as far apart in wall time): the detectors
-  take nearly every frame, so what is measured is the live stages (the live outlier filter,
+- at capture.speed=SLOW (the same stamps, 1/SLOW times as far apart in wall time), looped twice:
+  the detectors take nearly every frame once started, so what is measured is the live stages (the live outlier filter,
   the scaler's 2 s warm-up, the One Euro filter, the live limit stage), not the CPU.
 Scores (bench.truth.point_scores): per joint, the median and p95 distance (mm) after one constant
 offset per joint in the body's frame, over the frames the run gives the joint; the offline run's
@@ -47,9 +47,10 @@ from motion.body.model import rotation_about_y  # noqa: E402
 
 PAIR = ("cam1", "cam2")
 SLOW = 0.2          # the stages, not the CPU: a 6 fps camera
-# (speed, passes): in real time the take looped 3 times (12 s: the detectors and the live warm-ups
-# start in the first pass on a loaded machine, as a camera's first seconds); slowed down, once
-RUNS = ((1.0, 3), (SLOW, 1))
+# (speed, passes): the 4 s take looped (capture.loop), long enough that the detectors' start and the
+# live warm-ups (10-40 s on this loaded machine, frames dropped meanwhile, as in a camera's first
+# seconds) leave passes to score: 10 in real time (40 s), twice slowed down (40 s of wall time)
+RUNS = ((1.0, 10), (SLOW, 2))
 TARGET_RATIO = 1.5
 LIVE_TOPIC = "limits/body"
 
@@ -153,10 +154,10 @@ def format_tables(rows: list[dict], meta: dict) -> str:
              "cameras, the true calibration; its poses (limits/body, what vmc sends) scored with bench/truth.py's "
              "scoring (per joint, after one constant offset per joint in the body's frame; the module's docstring: "
              "bench/live_truth.py) beside graphs/video.yaml's limits stage on the same pair (bench.truth.run_pair). "
-             "*1x*: capture.speed=1 and the take looped 3 times (capture.loop: 12 s, the detectors' start and the live "
+             "*1x*: capture.speed=1 and the take looped 10 times (capture.loop: 40 s, the detectors' start and the live "
              "warm-ups in the first pass; each pass scored at its own frames, the loop's seam with them), the detectors "
              "dropping what they cannot take in real time on this loaded machine (the CPU is measured); "
-             f"*{SLOW:g}x*: capture.speed={SLOW:g}, nearly every frame taken (the live stages are "
+             f"*{SLOW:g}x*: capture.speed={SLOW:g}, looped twice, nearly every frame taken once the detectors run (the live stages are "
              "measured). Settings chosen on the walk (earlier sections); the dance held out; nothing tuned here.", "",
              "| clip | run | frames with a pose | " + " | ".join(joints) + " | joints within 1.5x (median, p95) |",
              "|---|---|---:|" + "---:|" * len(joints) + "---|"]

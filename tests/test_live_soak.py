@@ -37,3 +37,31 @@ def test_the_downscaled_calibration_projects_as_the_scaled_images(shared_data):
     # a pixel centre at integers (OpenCV's): u' = (u + 0.5) s - 0.5
     np.testing.assert_allclose(small.project(points), (group.project(points) + 0.5) * s - 0.5, atol=1e-6)
     assert [c.size for c in small.cameras] == [(w // 2, h // 2)] * 2
+
+
+def test_the_soak_bins_and_the_clock_recovered_from_vmc_s_lines():
+    from bench.live import clock_from_log, soak_bins, soak_verdict
+
+    # 30 poses/s for 3 minutes, the latency 200 ms in the first minute and 300 ms after; vmc's
+    # once-a-second lines say the window's p50, as nodes.common.LiveMeter logs them
+    origin, start = 1000.0, 995.0
+    stamps = np.arange(0, 180, 1 / 30)
+    latency = np.where(stamps < 60, 0.2, 0.3)
+    arrivals = np.stack([origin + stamps + latency, stamps], axis=1)
+    log = [[t + 0.05 - start, f"[vmc] INFO live: 30.0 poses sent/s, glass-to-pose p50 {1000 * (0.2 if t < origin + 60.2 else 0.3):.0f} ms, "
+                               "p95 1 ms (last 1.0 s); 0 frame(s) without a pose so far"]
+           for t in np.arange(origin + 1.3, origin + 180, 1.0)]
+    r = {"arrivals": arrivals.tolist(), "log": log, "start": start, "first": float(arrivals[0, 0]), "seconds": 180.0,
+         "bin_s": 60.0, "clock": None, "restarts": [],
+         "samples": [[float(arrivals[0, 0]) + t, {"vmc": 80.0 + t / 60, "sink": 80.0 + t / 6}] for t in range(0, 181, 5)]}
+    got = clock_from_log(r)
+    assert got is not None and abs(got[0] - origin) < 0.005 and got[2] > 100
+    bins = r["bins"] = soak_bins(r)
+    # 1800 a minute (the latency's step moves 3 poses' arrivals into the next minute, the last out of the end)
+    assert 5394 <= sum(b["poses"] for b in bins) <= 5400 and all(abs(b["poses"] - 1800) <= 3 for b in bins)
+    np.testing.assert_allclose([b["p50_ms"] for b in bins], [200, 300, 300], atol=6)
+    v = soak_verdict(r)
+    assert not v["p50"][0] and v["rate"][0] and not v["restarts"]
+    assert abs(v["growth_mb"]["sink"] - 20.0) < 1.5 and abs(v["growth_mb"]["vmc"] - 2.0) < 0.2
+    r["clock"] = {"origin": origin, "speed": 1.0}
+    np.testing.assert_allclose([b["p50_ms"] for b in soak_bins(r)], [200, 300, 300], atol=1e-6)
