@@ -18,8 +18,20 @@ csv_sink takes the renderer's place (the graph's other nodes and settings are it
     python bench/live.py            # prints the section
     python bench/live.py --write    # ... and writes the "Live into an app (VMC)" section of bench/RESULTS.md
 
+The looped takes (`--looped`, capture.loop: LOOP_S of stream, long enough for a steady stream after the
+warm-ups): the walk at 640x480, the demo at its own 1080x1920 and at 640 wide (copies downscaled
+beforehand, the calibration scaled: the capture has no size parameter), where the time goes (each
+stage's output recorded, with the graph's holds and the shortest) and MediaPipe's time per frame.
+The soak (`--soak`): the walk looped for --minutes (10), per minute the poses the receiver got, their
+glass-to-app latency and each process's RSS; no node may restart. The section "Live: against the
+truth, looped, 1080x1920, the soak" joins them with bench/live_truth.py's figures:
+
+    python bench/live.py --soak --rows soak.json      # the soak (both cores for 10 minutes)
+    python bench/live.py --looped --rows looped.json
+    python bench/live_truth.py --json truth.json
+    python bench/live.py --section soak.json truth.json looped.json --write
+
 Times depend on the machine and its load (2 shared cores): the load average is written beside them.
-Not here yet (the issue's bench/live.py): the 10-minute soak and 640x480 copies of the larger takes.
 """
 from __future__ import annotations
 
@@ -687,6 +699,12 @@ def format_looped(r: dict) -> str:
              f"no size parameter: the demo's {SMALL_WIDTH}-wide takes are copies of its videos downscaled beforehand "
              "(cv2 INTER_AREA, bench.live.downscaled_video), the calibration scaled with them (bench.live.scaled_group): "
              f"what two cameras set to that size give.", "", *take_table(r["rows"]), ""]
+    behind = [f"{x['take']} {x['size']}" for x in r["rows"] if ((x["vmc"] or {}).get("latency_ms_p50") or 0) > 10000]
+    if behind:
+        lines += [f"Latencies of minutes ({', '.join(behind)}): the capture itself fell behind the stream's clock (it "
+                  "decodes both videos and publishes every pair, sleeping only when ahead: Node.pace), so a frame's "
+                  "\"grab time\" by that clock came long before it was read; a camera would drop those frames instead. "
+                  "The rate is what came through.", ""]
     det = r["detector"]
     lines.append("MediaPipe Pose's time per frame (motion.capture.pose.PoseDetector in one process, the frames decoded "
                  "beforehand, median after 5 frames, this run's load): " + "; ".join(

@@ -51,6 +51,7 @@ SLOW = 0.2          # the stages, not the CPU: a 6 fps camera
 # live warm-ups (10-40 s on this loaded machine, frames dropped meanwhile, as in a camera's first
 # seconds) leave passes to score: 10 in real time (40 s), twice slowed down (40 s of wall time)
 RUNS = ((1.0, 10), (SLOW, 2))
+SEAM_FRAMES = 15    # scored again without each pass's first 0.5 s: the filters' transient after the loop's seam
 TARGET_RATIO = 1.5
 LIVE_TOPIC = "limits/body"
 
@@ -93,9 +94,13 @@ def run_live_scored(clip_dir: Path, work: Path, speed: float, passes: int) -> di
     pts = live_points(log, summary, len(gt), passes)
     posed = np.isfinite(pts).all(-1).any(-1)
     last = posed[-len(gt):]
+    # away from the loop's seam: each pass's first SEAM_FRAMES left out (the jump from the take's end to its start)
+    seam = (np.arange(len(tiled)) % len(gt)) < SEAM_FRAMES
+    off_seam = np.where(seam[:, None, None], np.nan, pts)
     return {"speed": speed, "passes": passes, "exit": code, "points": pts, "posed": float(posed.mean()),
             "posed_last_pass": float(last.mean()),
-            "scores": truth.point_scores(pts, tiled, truth.body_frames(tiled)), "live": summary.get("live")}
+            "scores": truth.point_scores(pts, tiled, truth.body_frames(tiled)),
+            "scores_off_seam": truth.point_scores(off_seam, tiled, truth.body_frames(tiled)), "live": summary.get("live")}
 
 
 def offline_scored(clip_dir: Path, work: Path, masks: dict) -> dict:
@@ -185,6 +190,14 @@ def format_tables(rows: list[dict], meta: dict) -> str:
                     f"{_f(lv['scores'][j]['median_offset'])} / {_f(lv['scores'][j]['p95_offset'])}" for j in joints)
                 + f" | {n_med}, {n_p95} of {len(joints)} (worst {_f(worst, 2)}x, {_f(worst95, 2)}x); on the live "
                   f"run's frames {s_med}, {s_p95} |")
+            if lv.get("scores_off_seam"):
+                rs = ratios(lv["scores_off_seam"], off["limits"])
+                lines.append(
+                    f"| {r['clip']} | {run}, each pass's first {SEAM_FRAMES} frames left out | | " + " | ".join(
+                        f"{_f(lv['scores_off_seam'][j]['median_offset'])} / {_f(lv['scores_off_seam'][j]['p95_offset'])}"
+                        for j in joints)
+                    + f" | {sum(1 for a, _ in rs.values() if a is not None and a <= TARGET_RATIO)}, "
+                      f"{sum(1 for _, b in rs.values() if b is not None and b <= TARGET_RATIO)} of {len(joints)} |")
     lines += ["", "Cells: median / p95 mm after the per-joint offset. The ratios are live / offline over the offline "
               "run's frames; \"on the live run's frames\": the offline run scored on the frames the live run gave "
               "only."]
