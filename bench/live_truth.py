@@ -56,22 +56,47 @@ TARGET_RATIO = 1.5
 LIVE_TOPIC = "limits/body"
 
 
-def live_points(log: Path, summary: dict, frames: int, passes: int = 1) -> np.ndarray:
-    """(passes * frames, 13, 3) the run's joints (limits/body by forward kinematics: bench.truth.body_points),
-    turned back to the cameras' world by the run's heading and scale, as bench.truth.score_run turns
-    its later stages; NaN where the run has no pose. A take looped `passes` times (capture.loop: the
-    stamps go on, a pass every frames / FPS s): each pass's poses at its own frames, one after the other."""
-    from types import SimpleNamespace
+class _Shifted:
+    """A logged message with its stamps moved back by `dt` (a looped take's pass at its own frames)."""
 
-    msgs = truth._blocks(log, [LIVE_TOPIC])[LIVE_TOPIC]
+    def __init__(self, msg, dt: float):
+        self._msg, self.stamps = msg, np.asarray(msg.stamps, np.float64) - dt
+
+    def __getattr__(self, name):
+        return getattr(self._msg, name)
+
+
+def stage_points(msgs, name: str, topic: str, summary: dict, frames: int, passes: int = 1) -> np.ndarray:
+    """(passes * frames, P, 3) one stage's points as bench.truth.score_run reads them (a body topic by
+    forward kinematics: bench.truth.body_points; a keypoint topic: bench.truth.stage_points; the later
+    stages, bench.truth.TURNED, turned back by the run's heading and scale); NaN where the run has none.
+    A take looped `passes` times (capture.loop: the stamps go on, a pass every frames / FPS s): each
+    pass's points at its own frames, one after the other."""
     period = frames / truth.FPS
     out = []
     for k in range(passes):
-        shifted = [SimpleNamespace(body=m.body, root_position=m.root_position, rotations=m.rotations,
-                                   valid=m.valid, stamps=np.asarray(m.stamps, np.float64) - k * period) for m in msgs]
-        out.append(truth.body_points(shifted, frames))
+        shifted = [_Shifted(m, k * period) for m in msgs]
+        out.append(truth.body_points(shifted, frames) if topic.endswith("/body")
+                   else truth.stage_points(shifted, frames, len(truth.POINTS))[0])
     pts = np.concatenate(out)
-    return (pts / (summary.get("scale") or 1.0)) @ rotation_about_y(summary.get("heading_deg") or 0.0)
+    if name in truth.TURNED:
+        pts = (pts / (summary.get("scale") or 1.0)) @ rotation_about_y(summary.get("heading_deg") or 0.0)
+    return pts
+
+
+def live_points(log: Path, summary: dict, frames: int, passes: int = 1) -> np.ndarray:
+    """(passes * frames, 13, 3) the run's joints of LIVE_TOPIC (limits/body: what vmc sends), `stage_points`."""
+    return stage_points(truth._blocks(log, [LIVE_TOPIC])[LIVE_TOPIC], "limits", LIVE_TOPIC, summary, frames, passes)
+
+
+def stage_budget(log: Path, summary: dict, truth_xyz: np.ndarray, passes: int) -> dict:
+    """{stage: point_scores} of every stage's output (bench.truth.FULL_STAGES), as bench.truth.score_run's budget."""
+    topics = [t for _, t in truth.FULL_STAGES]
+    blocks = truth._blocks(log, topics)
+    tiled = np.concatenate([truth_xyz] * passes)
+    return {name: truth.point_scores(stage_points(blocks[topic], name, topic, summary, len(truth_xyz), passes),
+                                     tiled, truth.body_frames(tiled))
+            for name, topic in truth.FULL_STAGES}
 
 
 def run_live_scored(clip_dir: Path, work: Path, speed: float, passes: int) -> dict:
@@ -83,7 +108,8 @@ def run_live_scored(clip_dir: Path, work: Path, speed: float, passes: int) -> di
     loop = ("--set", "capture.loop=true", "--set", f"capture.max_frames={passes * len(gt)}") if passes > 1 else ()
     code, text, out = run_live(work, clip_dir / "videos" / f"{PAIR[0]}.mp4", clip_dir / "videos" / f"{PAIR[1]}.mp4",
                                clip_dir / "calib.yaml", PAIR, 9,   # vmc to the discard port: nobody listens
-                               ("--set", f"capture.speed={speed:g}", *loop, "--record", str(log), "--topics", LIVE_TOPIC))
+                               ("--set", f"capture.speed={speed:g}", *loop, "--record", str(log), "--topics",
+                                ",".join(t for _, t in truth.FULL_STAGES)))
     tiled = np.concatenate([gt] * passes)
     if code not in (0, 3) or not (out / "summary.json").exists() or not log.exists():
         # a run that failed is reported with its first error, not scored (nothing to score)
@@ -100,7 +126,9 @@ def run_live_scored(clip_dir: Path, work: Path, speed: float, passes: int) -> di
     return {"speed": speed, "passes": passes, "exit": code, "points": pts, "posed": float(posed.mean()),
             "posed_last_pass": float(last.mean()),
             "scores": truth.point_scores(pts, tiled, truth.body_frames(tiled)),
-            "scores_off_seam": truth.point_scores(off_seam, tiled, truth.body_frames(tiled)), "live": summary.get("live")}
+            "scores_off_seam": truth.point_scores(off_seam, tiled, truth.body_frames(tiled)),
+            "budget": stage_budget(log, summary, gt, passes), "live": summary.get("live"),
+            "scale": summary.get("scale"), "heading_deg": summary.get("heading_deg")}
 
 
 def offline_scored(clip_dir: Path, work: Path, masks: dict) -> dict:
@@ -120,6 +148,7 @@ def offline_scored(clip_dir: Path, work: Path, masks: dict) -> dict:
         p = np.where(np.asarray(mask)[:, None, None], p, np.nan)
         same[str(speed)] = truth.point_scores(p, tiled, truth.body_frames(tiled))
     return {"limits": row["budget"]["limits"], "bvh": row["budget"]["bvh"], "same_frames": same,
+            "budget": row["budget"], "scale": summary.get("scale"), "heading_deg": summary.get("heading_deg"),
             "posed": float(np.isfinite(pts).all(-1).any(-1).mean()), "status": row["status"]}
 
 
@@ -201,7 +230,27 @@ def format_tables(rows: list[dict], meta: dict) -> str:
     lines += ["", "Cells: median / p95 mm after the per-joint offset. The ratios are live / offline over the offline "
               "run's frames; \"on the live run's frames\": the offline run scored on the frames the live run gave "
               "only."]
+    stages = [n for n, _ in truth.FULL_STAGES]
+    if all("budget" in lv for r in rows for lv in r["live"] if lv["scores"] is not None) and \
+            all("budget" in r["offline"] for r in rows):
+        lines += ["", "Stage by stage (the same scoring of each stage's output, bench.truth.FULL_STAGES; the later "
+                  "stages turned back by each run's own heading and scale): the mean of the 13 joints' medians / the "
+                  "largest p95, mm after the per-joint offset; and each run's scale and heading.", "",
+                  "| clip | run | " + " | ".join(stages) + " | scale | heading |", "|---|---|" + "---:|" * (len(stages) + 2)]
+        for r in rows:
+            runs = [("offline", r["offline"])] + [(f"live {lv['speed']:g}x", lv) for lv in r["live"] if lv["scores"]]
+            for label, x in runs:
+                lines.append(f"| {r['clip']} | {label} | " + " | ".join(_pooled(x["budget"].get(n)) for n in stages)
+                             + f" | {_f(x.get('scale'), 3)} | {_f(x.get('heading_deg'), 1)} |")
     return "\n".join(lines) + "\n"
+
+
+def _pooled(scores: dict | None) -> str:
+    if not scores:
+        return "-"
+    med = [v["median_offset"] for v in scores.values() if v["median_offset"] is not None]
+    p95 = [v["p95_offset"] for v in scores.values() if v["p95_offset"] is not None]
+    return f"{np.mean(med):.0f} / {max(p95):.0f}" if med else "-"
 
 
 def main(argv=None) -> int:
