@@ -723,6 +723,16 @@ def format_looped(r: dict) -> str:
         for t in STAGE_TOPICS:
             a, b = g.get(t, (None, None, 0)), sh.get(t, (None, None, 0))
             lines.append(f"| {t} | {_num(a[0])} / {_num(a[1])} | {_num(b[0])} / {_num(b[1])} |")
+        for label, stg in (("graph's holds", g), ("shortest holds", sh)):
+            steps = [(STAGE_TOPICS[i - 1].split("/")[0], t.split("/")[0], stg[t][0] - stg[STAGE_TOPICS[i - 1]][0])
+                     for i, t in enumerate(STAGE_TOPICS) if i >= 2 and stg.get(t) and stg.get(STAGE_TOPICS[i - 1])
+                     and stg[t][0] is not None and stg[STAGE_TOPICS[i - 1]][0] is not None]
+            if steps:
+                a, b, d = max(steps, key=lambda x: x[2])
+                first = stg.get("pose_left/keypoints", (None,))[0]
+                lines.append(f"With the {label}: the detectors' keypoints come out {_num(first)} ms (p50) after the grab "
+                             f"(the capture's and the detector's queue and time, MediaPipe's CPU time above); the largest "
+                             f"step is {a} to {b}, +{d:.0f} ms (its queue: a stage that cannot keep up on the shared cores).")
         lines.append("")
         for k in ("graph", "shortest"):
             v = st.get(k, {}).get("vmc") or {}

@@ -242,7 +242,27 @@ def format_tables(rows: list[dict], meta: dict) -> str:
             for label, x in runs:
                 lines.append(f"| {r['clip']} | {label} | " + " | ".join(_pooled(x["budget"].get(n)) for n in stages)
                              + f" | {_f(x.get('scale'), 3)} | {_f(x.get('heading_deg'), 1)} |")
+        for r in rows:
+            for lv in r["live"]:
+                if not lv["scores"]:
+                    continue
+                gap = [(n, _mean_median(lv["budget"].get(n)) - _mean_median(r["offline"]["budget"].get(n))) for n in stages]
+                rise = [(stages[i], gap[i][1] - gap[i - 1][1]) for i in range(1, len(gap))]
+                n, d = max(rise, key=lambda x: x[1])
+                lines.append(f"- {r['clip']} live {lv['speed']:g}x: the mean median {gap[0][1]:+.0f} mm against offline at "
+                             f"triangulate, {gap[-1][1]:+.0f} mm at limits; the largest rise at {n} ({d:+.0f} mm)")
+        lines += ["", "The live spline stage is the One Euro filter, causal: the live pose trails the truth by its lag "
+                  "(36 ms on the walk and 61 ms on the dance in \"Live filter (One Euro)\", whose error was taken against "
+                  "the truth shifted by that lag); the offline spline is a whole-take fit with no lag. A trailing hand "
+                  "or foot is off by its speed times the lag, which the per-joint offset does not take out (the limbs "
+                  "swing back and forth): the likely cause of the rise, not separated here (the live truth scored "
+                  "against the shifted truth would)."]
     return "\n".join(lines) + "\n"
+
+
+def _mean_median(scores: dict | None) -> float:
+    med = [v["median_offset"] for v in (scores or {}).values() if v["median_offset"] is not None]
+    return float(np.mean(med)) if med else float("nan")
 
 
 def _pooled(scores: dict | None) -> str:
