@@ -99,6 +99,24 @@ def stage_budget(log: Path, summary: dict, truth_xyz: np.ndarray, passes: int) -
             for name, topic in truth.FULL_STAGES}
 
 
+LAGS = (0, 1, 2, 3, 4)   # frames: the run scored against the truth this many frames earlier
+
+
+def lagged_scores(pts: np.ndarray, gt: np.ndarray) -> dict:
+    """{lag: mean of the 13 joints' medians after the per-joint offset (mm)} of `pts` (passes x T frames)
+    against the truth `lag` frames earlier (each pass's first `lag` frames left out): where a causal
+    filter's output trails the truth, the error is least at its lag."""
+    tiled = np.concatenate([gt] * (len(pts) // len(gt)))
+    idx = np.arange(len(tiled))
+    out = {}
+    for lag in LAGS:
+        keep = (idx % len(gt)) >= lag
+        p = np.where(keep[:, None, None], pts, np.nan)
+        g = tiled[np.where(keep, idx - lag, idx)]
+        out[str(lag)] = _mean_median(truth.point_scores(p, g, truth.body_frames(g)))
+    return out
+
+
 def run_live_scored(clip_dir: Path, work: Path, speed: float, passes: int) -> dict:
     """One live run of the clip's PAIR at `speed`, looped `passes` times (capture.loop), its poses
     scored against the truth (the truth repeated with the passes)."""
@@ -127,7 +145,8 @@ def run_live_scored(clip_dir: Path, work: Path, speed: float, passes: int) -> di
             "posed_last_pass": float(last.mean()),
             "scores": truth.point_scores(pts, tiled, truth.body_frames(tiled)),
             "scores_off_seam": truth.point_scores(off_seam, tiled, truth.body_frames(tiled)),
-            "budget": stage_budget(log, summary, gt, passes), "live": summary.get("live"),
+            "budget": stage_budget(log, summary, gt, passes), "by_lag": lagged_scores(pts, gt),
+            "live": summary.get("live"),
             "scale": summary.get("scale"), "heading_deg": summary.get("heading_deg")}
 
 
@@ -148,6 +167,7 @@ def offline_scored(clip_dir: Path, work: Path, masks: dict) -> dict:
         p = np.where(np.asarray(mask)[:, None, None], p, np.nan)
         same[str(speed)] = truth.point_scores(p, tiled, truth.body_frames(tiled))
     return {"limits": row["budget"]["limits"], "bvh": row["budget"]["bvh"], "same_frames": same,
+            "by_lag": lagged_scores(pts, gt),
             "budget": row["budget"], "scale": summary.get("scale"), "heading_deg": summary.get("heading_deg"),
             "posed": float(np.isfinite(pts).all(-1).any(-1).mean()), "status": row["status"]}
 
@@ -251,6 +271,16 @@ def format_tables(rows: list[dict], meta: dict) -> str:
                 n, d = max(rise, key=lambda x: x[1])
                 lines.append(f"- {r['clip']} live {lv['speed']:g}x: the mean median {gap[0][1]:+.0f} mm against offline at "
                              f"triangulate, {gap[-1][1]:+.0f} mm at limits; the largest rise at {n} ({d:+.0f} mm)")
+        if all("by_lag" in x for r in rows for x in [r["offline"]] + [lv for lv in r["live"] if lv["scores"]]):
+            lines += ["", "Against the truth k frames earlier (limits/body, the mean of the 13 joints' medians after "
+                      "the per-joint offset, mm; each pass's first k frames left out): the least where the output "
+                      "trails the truth by k frames.", "",
+                      "| clip | run | " + " | ".join(f"k={k} ({k * 1000 / truth.FPS:.0f} ms)" for k in LAGS) + " |",
+                      "|---|---|" + "---:|" * len(LAGS)]
+            for r in rows:
+                for label, x in [("offline", r["offline"])] + [(f"live {lv['speed']:g}x", lv) for lv in r["live"]
+                                                               if lv["scores"]]:
+                    lines.append(f"| {r['clip']} | {label} | " + " | ".join(_f(x["by_lag"][str(k)]) for k in LAGS) + " |")
         lines += ["", "The live spline stage is the One Euro filter, causal: the live pose trails the truth by its lag "
                   "(36 ms on the walk and 61 ms on the dance in \"Live filter (One Euro)\", whose error was taken against "
                   "the truth shifted by that lag); the offline spline is a whole-take fit with no lag. A trailing hand "
