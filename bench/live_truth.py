@@ -281,12 +281,19 @@ def format_tables(rows: list[dict], meta: dict) -> str:
                 for label, x in [("offline", r["offline"])] + [(f"live {lv['speed']:g}x", lv) for lv in r["live"]
                                                                if lv["scores"]]:
                     lines.append(f"| {r['clip']} | {label} | " + " | ".join(_f(x["by_lag"][str(k)]) for k in LAGS) + " |")
-        lines += ["", "The live spline stage is the One Euro filter, causal: the live pose trails the truth by its lag "
-                  "(36 ms on the walk and 61 ms on the dance in \"Live filter (One Euro)\", whose error was taken against "
-                  "the truth shifted by that lag); the offline spline is a whole-take fit with no lag. A trailing hand "
-                  "or foot is off by its speed times the lag, which the per-joint offset does not take out (the limbs "
-                  "swing back and forth): the likely cause of the rise, not separated here (the live truth scored "
-                  "against the shifted truth would)."]
+        lines += ["", "The live spline stage is the One Euro filter, causal: its output trails the truth by its lag "
+                  "(36 ms on the walk and 61 ms on the dance in \"Live filter (One Euro)\", whose error was taken "
+                  "against the truth shifted by that lag); the offline spline is a whole-take fit with no lag. A trailing "
+                  "hand or foot is off by its speed times the lag, which the per-joint offset does not take out (the "
+                  "limbs swing back and forth). Where the least error is at k > 0, that part of the gap to offline is "
+                  "the lag; the rest is the other live stages (the stage table):"]
+        for r in rows:
+            for lv in r["live"]:
+                if lv["scores"] and "by_lag" in lv:
+                    best = min(lv["by_lag"], key=lv["by_lag"].get)
+                    lines.append(f"- {r['clip']} live {lv['speed']:g}x: {_f(lv['by_lag']['0'])} mm at the same instant, "
+                                 f"{_f(lv['by_lag'][best])} mm against the truth {best} frame(s) earlier (offline: "
+                                 f"{_f(r['offline']['by_lag']['0'])} mm at the same instant)")
     return "\n".join(lines) + "\n"
 
 
