@@ -723,6 +723,7 @@ def format_looped(r: dict) -> str:
         for t in STAGE_TOPICS:
             a, b = g.get(t, (None, None, 0)), sh.get(t, (None, None, 0))
             lines.append(f"| {t} | {_num(a[0])} / {_num(a[1])} | {_num(b[0])} / {_num(b[1])} |")
+        lines.append("")
         for label, stg in (("graph's holds", g), ("shortest holds", sh)):
             steps = [(STAGE_TOPICS[i - 1].split("/")[0], t.split("/")[0], stg[t][0] - stg[STAGE_TOPICS[i - 1]][0])
                      for i, t in enumerate(STAGE_TOPICS) if i >= 2 and stg.get(t) and stg.get(STAGE_TOPICS[i - 1])

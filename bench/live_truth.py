@@ -262,6 +262,7 @@ def format_tables(rows: list[dict], meta: dict) -> str:
             for label, x in runs:
                 lines.append(f"| {r['clip']} | {label} | " + " | ".join(_pooled(x["budget"].get(n)) for n in stages)
                              + f" | {_f(x.get('scale'), 3)} | {_f(x.get('heading_deg'), 1)} |")
+        lines.append("")
         for r in rows:
             for lv in r["live"]:
                 if not lv["scores"]:
