@@ -44,6 +44,7 @@ from bench import results  # noqa: E402
 from tools.batch import OUTPUT_PARAM, LoopbackCluster, find_takes, launch_argv  # noqa: E402
 
 SECTION = "Batch processing (tools.batch on Dask)"
+ORDER_SECTION = "Batch: longest first against the CPU ceiling (issue #26)"
 SHARED = ROOT.parent / "shared" / "data"
 VIDEO_PAIRS = (("cam01", "cam02"), ("cam03", "cam04"), ("cam01", "cam04"))
 CAMERAS = ("cam01", "cam02", "cam03", "cam04")
@@ -71,6 +72,105 @@ def build_session(folder: Path, clips: int | None = None) -> Path:
             (take / f"{cam}.mp4").symlink_to(demo / "videos" / f"{cam}.mp4")
         (take / "calib.yaml").write_bytes(calib.read_bytes())
     return folder
+
+
+RENDER_TAKES = (("render_walk4", "walk", ("cam1", "cam2", "cam3", "cam4")), ("render_dance3", "dance", ("cam1", "cam2", "cam3")))
+# The video takes of different lengths (the order's session): a short cut of one demo pair.
+SHORT_TAKE, SHORT_FRAMES = "demo_cam01_cam04", 40
+
+
+def mixed_session(folder: Path) -> Path:
+    """The bench's session and, for takes of different lengths, the renders' four walk cameras and
+    three dance cameras (120 frames of 640x480 and 540x960) and the demo pair cam01+cam04 cut to
+    its first SHORT_FRAMES frames (session.yaml capture.max_frames)."""
+    build_session(folder)
+    render = SHARED / "render"
+    for name, clip, cams in RENDER_TAKES:
+        take = folder / name
+        take.mkdir()
+        for cam in cams:
+            (take / f"{cam}.mp4").symlink_to(render / clip / "videos" / f"{cam}.mp4")
+        (take / "calib.yaml").symlink_to(render / clip / "calib.yaml")
+    (folder / "session.yaml").write_text(f"takes:\n  {SHORT_TAKE}: {{set: [capture.max_frames={SHORT_FRAMES}]}}\n")
+    return folder
+
+
+def size_cost(take) -> float:
+    """tools.batch's order before issue #26's change (main at fb3a3ea): a video take before any
+    clip, then by the bytes of its inputs (the demo's cam03/cam04 files are 4x cam01's for the same frames)."""
+    size = sum(Path(p).stat().st_size for p in take.inputs)
+    return (1e12 if take.kind == "video" else 0.0) + size
+
+
+def batch_ordered(session: Path, out: Path, cost: str, *extra) -> tuple[float, int, str]:
+    """tools.batch with its take order from `cost` ("work": its own, take_cost; "size": size_cost)."""
+    code = ("import sys; import tools.batch as b; from bench.batch import size_cost; "
+            f"b.take_cost = size_cost if {cost!r} == 'size' else b.take_cost; sys.exit(b.main(sys.argv[1:]))")
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-c", code, str(session), "--out", str(out), "--no-progress", "--force", *extra],
+                       cwd=ROOT, env=ENV, capture_output=True, text=True)
+    return time.perf_counter() - t0, r.returncode, r.stdout + r.stderr
+
+
+ORDER_RUNS = (("before: bytes order (main), 1 take a worker", "size", ()),
+              ("longest first (tools.batch.take_cost), 1 take a worker", "work", ()),
+              ("longest first, 2 takes a worker", "work", ("--takes-per-worker", "2")))
+
+
+def run_orders(work: Path) -> dict:
+    """The sequential loop, then tools.batch on its LocalCluster in ORDER_RUNS' ways, on one mixed session."""
+    from tools.batch import take_cost
+
+    session = mixed_session(work / "session")
+    takes = find_takes(session)[0]
+    load0 = os.getloadavg()
+    seq_out = work / "seq"
+    seq_out.mkdir()
+    seq_wall, seq_status, seq_cpu = sequential(session, seq_out)
+    print(f"sequential: {seq_wall:.1f} s, {seq_cpu:.1f} CPU s {seq_status}", flush=True)
+    runs = []
+    for i, (label, cost, extra) in enumerate(ORDER_RUNS):
+        out = work / f"batch{i}"
+        wall, code, text = batch_ordered(session, out, cost, *extra)
+        times = {t.name: json.loads((out / t.name / "take.json").read_text())["time_s"]
+                 for t in takes if (out / t.name / "take.json").exists()}
+        runs.append({"label": label, "wall": wall, "code": code, "diff": differing(seq_out, out), "times": times,
+                     "text": text[-1500:]})
+        print(f"{label}: {wall:.1f} s exit {code}", flush=True)
+    return {"date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"), "machine": results.machine(
+                f"dask {__import__('distributed').__version__}"),
+            "load": (load0, os.getloadavg()), "takes": [t.name for t in takes], "seq": seq_wall, "seq_cpu": seq_cpu,
+            "cores": os.cpu_count(), "seq_status": seq_status, "runs": runs,
+            "order_work": [t.name for t in sorted(takes, key=lambda t: -take_cost(t))],
+            "order_size": [t.name for t in sorted(takes, key=lambda t: -size_cost(t))],
+            "cost": {t.name: take_cost(t) for t in takes}}
+
+
+def format_orders(r: dict) -> str:
+    ceiling = r["seq"] / (r["seq_cpu"] / r["cores"])
+    lines = [f"## {ORDER_SECTION}", "",
+             f"`python bench/batch.py --orders --write` ({r['date']}, {r['machine']}; load average "
+             f"{r['load'][0][0]:.1f} at the start, {r['load'][1][0]:.1f} at the end: other work shares the 2 cores, "
+             "so the figures are ratios in this one run). Session: " + ", ".join(r["takes"]) + " (BVH clips of "
+             f"../shared/data/mocap; the Pose2Sim demo pairs, {SHORT_TAKE} cut to its first {SHORT_FRAMES} frames; the "
+             "renders' walk with its 4 cameras and dance with cameras 1-3). Target (issue #26): speed-up >= 0.9 x "
+             "(sequential wall / (sequential CPU s / cores)).", "",
+             f"Sequential loop over launch.py: {r['seq']:.1f} s wall, {r['seq_cpu']:.1f} CPU s of its processes on "
+             f"{r['cores']} cores: the ceiling {ceiling:.2f}x, the target {0.9 * ceiling:.2f}x. "
+             f"Exit status {sorted(set(r['seq_status'].values()))}.", "",
+             "| tools.batch, LocalCluster (2 workers; its start included) | wall (s) | speed-up | share of the ceiling | target | outputs as the loop's |",
+             "|---|---:|---:|---:|---|---|"]
+    for run in r["runs"]:
+        speed = r["seq"] / run["wall"]
+        lines.append(f"| {run['label']} (exit {run['code']}) | {run['wall']:.1f} | {speed:.2f}x | {speed / ceiling:.2f} | "
+                     f"{'**met**' if speed >= 0.9 * ceiling else '**missed**'} | "
+                     f"{'identical' if not run['diff'] else 'differ: ' + ', '.join(run['diff'])} |")
+    lines += ["", "Order, first started first: bytes (before) " + ", ".join(r["order_size"]) + "; the work estimate "
+              "(after) " + ", ".join(f"{n} {r['cost'][n]:.0f}" for n in r["order_work"]) + " (tools.batch.take_cost, s).",
+              "", "Each take's launch.py time (s) in each run: " + "; ".join(
+                  f"{run['label'].split(',')[0].split(':')[0]}: " + ", ".join(f"{k} {v:.1f}" for k, v in run["times"].items())
+                  for run in r["runs"]) + "."]
+    return "\n".join(lines)
 
 
 def tiny_session(folder: Path, n: int) -> Path:
@@ -259,20 +359,24 @@ def format_section(r: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
+    ap.add_argument("--orders", action="store_true", help="the take orders on a mixed session instead (its own section)")
     ap.add_argument("--keep", metavar="DIR", help="work in DIR (kept) instead of a temporary folder")
     a = ap.parse_args(argv)
     if not (SHARED / "mocap").is_dir() or not (SHARED / "pose2sim_demo").is_dir():
         print(f"the shared data is not at {SHARED} (mocap/ and pose2sim_demo/)", file=sys.stderr)
         return 2
+    how = run_orders if a.orders else run
     if a.keep:
         work = Path(a.keep)
         work.mkdir(parents=True, exist_ok=False)
-        r = run(work)
+        r = how(work)
     else:
         with tempfile.TemporaryDirectory(prefix="bench-batch-") as tmp:
-            r = run(Path(tmp))
-    text = format_section(r)
-    results.print_and_write(SECTION, text, a.write)
+            r = how(Path(tmp))
+    if a.orders:
+        results.print_and_write(ORDER_SECTION, format_orders(r), a.write)
+    else:
+        results.print_and_write(SECTION, format_section(r), a.write)
     return 0
 
 

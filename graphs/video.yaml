@@ -13,7 +13,7 @@
 # index in triangulate; then the offline pipeline on the whole body (the full-body skeleton and a
 # humanoid BVH; graphs/video_seed.yaml is the same on the seed's 15-DOF body). Outputs in out/video/:
 # motion.bvh, the CSVs,
-# video.mp4 (the two camera images with the detected keypoints beside the character), the plots
+# video.mp4 (every camera's image with its detected keypoints beside the character), the plots
 # and report.html (per effector: frames missing and why).
 name: video
 # {camera}: each camera of the capture (left and right, or one per file of capture.videos): one
@@ -24,7 +24,8 @@ nodes:
   - id: capture
     type: stereo_capture
     params: {source: video, left: left.mp4, right: right.mp4, preview_height: 480}
-    outputs: {"{camera}": CameraFrame, preview: StereoFrame}
+    # preview_{camera}: each camera's image 480 px high, the renderer's tiles
+    outputs: {"{camera}": CameraFrame, "preview_{camera}": CameraFrame, preview: StereoFrame}
   - id: pose_{camera}
     type: pose_detector
     params: {camera: "{camera}"}
@@ -40,7 +41,8 @@ nodes:
     params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0,
              left_right_window: 0, hold_bone_lengths: true}
     inputs: {"{camera}": "pose_{camera}/keypoints"}
-    outputs: {effectors: EffectorFrame, keypoints: KeypointFrame, detections: PoseDetections}
+    outputs: {effectors: EffectorFrame, keypoints: KeypointFrame, detections: PoseDetections,
+              views: ViewDetections}
   # The whole body (the default): the five effectors and the shoulders, elbows, hips, knees, nose and
   # ears travel together as keypoints; each stage publishes their five on `effectors` too.
   - id: outliers
@@ -82,5 +84,7 @@ nodes:
       flags: lengths/effectors
       raw: triangulate/effectors
       fitted: spline/effectors
-      frames: capture/preview
       pose: triangulate/detections
+      # every camera's image and its detections: the video's tiles, the report's per-camera figures
+      "view_{camera}": "capture/preview_{camera}"
+      views: triangulate/views

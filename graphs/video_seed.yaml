@@ -11,7 +11,7 @@
 # --set capture.videos=[cam01.mp4,cam02.mp4,cam03.mp4] uses every camera (graphs/video.yaml).
 # One MediaPipe Pose detector per camera, each its own process (both cores busy), joined by frame
 # index in triangulate; then the offline pipeline. Outputs in out/video/: motion.bvh, the CSVs,
-# video.mp4 (the two camera images with the detected keypoints beside the character), the plots
+# video.mp4 (every camera's image with its detected keypoints beside the character), the plots
 # and report.html (per effector: frames missing and why).
 name: video_seed
 # {camera}: each camera of the capture (left and right, or one per file of capture.videos), as in
@@ -21,7 +21,8 @@ nodes:
   - id: capture
     type: stereo_capture
     params: {source: video, left: left.mp4, right: right.mp4, preview_height: 480}
-    outputs: {"{camera}": CameraFrame, preview: StereoFrame}
+    # preview_{camera}: each camera's image 480 px high, the renderer's tiles
+    outputs: {"{camera}": CameraFrame, "preview_{camera}": CameraFrame, preview: StereoFrame}
   - id: pose_{camera}
     type: pose_detector
     params: {camera: "{camera}"}
@@ -37,7 +38,7 @@ nodes:
     params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0,
              left_right_window: 0, hold_bone_lengths: true}
     inputs: {"{camera}": "pose_{camera}/keypoints"}
-    outputs: {effectors: EffectorFrame, detections: PoseDetections}
+    outputs: {effectors: EffectorFrame, detections: PoseDetections, views: ViewDetections}
   - id: outliers
     type: outlier_filter
     inputs: {effectors: triangulate/effectors}
@@ -74,5 +75,7 @@ nodes:
       flags: lengths/effectors
       raw: triangulate/effectors
       fitted: spline/effectors
-      frames: capture/preview
       pose: triangulate/detections
+      # every camera's image and its detections: the video's tiles, the report's per-camera figures
+      "view_{camera}": "capture/preview_{camera}"
+      views: triangulate/views

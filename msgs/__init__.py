@@ -2,11 +2,11 @@
 from .codec import decode, encode, from_json, json_schema, pack_frames, to_json, topic_frame, unpack_frames
 from .schema import ArrayField, Message, MessageError, ScalarField
 from .types import (MESSAGE_TYPES, BodyPoseFrame, CameraFrame, CameraKeypoints, EffectorFrame, EndOfStream, Flag, JointFrame,
-                    KeypointFrame, PoseDetections, StereoDetections, StereoFrame)
+                    KeypointFrame, PoseDetections, StereoDetections, StereoFrame, ViewDetections)
 
 __all__ = [
     "decode", "encode", "from_json", "json_schema", "pack_frames", "to_json", "topic_frame", "unpack_frames",
     "ArrayField", "Message", "MessageError", "ScalarField",
     "MESSAGE_TYPES", "BodyPoseFrame", "CameraFrame", "CameraKeypoints", "EffectorFrame", "EndOfStream", "Flag", "JointFrame",
-    "KeypointFrame", "PoseDetections", "StereoDetections", "StereoFrame",
+    "KeypointFrame", "PoseDetections", "StereoDetections", "StereoFrame", "ViewDetections",
 ]

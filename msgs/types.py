@@ -217,6 +217,30 @@ class BodyPoseFrame(Message):
     )
 
 
+class ViewDetections(Message):
+    """Every camera's view of each triangulated frame (PoseDetections holds the first two): per view
+    the effectors and keypoints (labels after the left/right fix), why an effector is missing there,
+    the triangulated effector's reprojection error in it and whether it was set aside, a block of N
+    frames of V views."""
+
+    TYPE = "ViewDetections"
+    VERSION = 1
+    FIELDS = (
+        A("stamps", "float64", ("N",)),
+        A("frame_index", "int64", ("N",)),
+        S("cameras", "strs", (), "the V cameras, in the triangulation's order"),
+        A("image_size", "int64", ("V", 2), "each view's width and height, px (the pixels' images)"),
+        A("effectors_px", "float64", ("N", "V", 5, 2), "NaN missing"),
+        A("reason", "uint8", ("N", "V", 5), "0 seen, else why missing: motion.capture.pose.MISSING_REASONS"),
+        A("reprojection_error", "float64", ("N", "V", 5), "px, the triangulated effector against this view's; "
+                                                          "NaN when not triangulated or the view not used"),
+        A("set_aside", "bool", ("N", "V", 5), "seen but set aside: its reprojection disagreed with the others'"),
+        A("status", "uint8", ("N", 5), "0 triangulated, else why not: motion.capture.pose.PAIR_STATUS"),
+        S("keypoint_names", "strs", ()),
+        A("keypoints_px", "float64", ("N", "V", "K", 2)),
+    )
+
+
 MESSAGE_TYPES = {t.TYPE: t for t in (StereoFrame, EffectorFrame, JointFrame, StereoDetections, EndOfStream,
                                      CameraFrame, CameraKeypoints, PoseDetections,
-                                     KeypointFrame, BodyPoseFrame)}
+                                     KeypointFrame, BodyPoseFrame, ViewDetections)}

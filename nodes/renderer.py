@@ -30,9 +30,9 @@ import numpy as np
 from bus.node import Input
 from bus.params import Param
 from motion.curves.tracks import effector_accuracy, values_at
-from msgs import EffectorFrame, JointFrame, PoseDetections, StereoDetections, StereoFrame
+from msgs import CameraFrame, EffectorFrame, JointFrame, PoseDetections, StereoDetections, StereoFrame, ViewDetections
 
-from .common import ClipBuffer, nearest_index
+from .common import ClipBuffer, nearest_index, wired_inputs
 from .csv_sink import CsvSink
 
 
@@ -63,15 +63,30 @@ def _view_why(status, side: str) -> list[str]:
     return [PAIR_STATUS[int(c)][len(prefix):] if PAIR_STATUS[int(c)].startswith(prefix) else "" for c in status]
 
 
-class _LazyPairs:
-    """The camera images of each video frame, decoded and drawn when the video writer asks."""
+# The renderer's per-camera image inputs: view_<camera>.
+VIEW_PREFIX = "view_"
 
-    def __init__(self, node, stamps, picks):
+
+def _reason_words(reason, aside) -> list[str]:
+    """Per effector the word drawn beside it in one view: why the view did not give it
+    (motion.capture.pose.MISSING_REASONS), "set aside" (seen, but it disagreed with the other views), else ''."""
+    from motion.capture.pose import MISSING_REASONS
+
+    return ["set aside" if a else "" if int(r) == 0 else MISSING_REASONS[int(r)].replace("_", " ")
+            for r, a in zip(reason, aside)]
+
+
+class _LazyPairs:
+    """The camera images of each video frame, decoded and drawn when the video writer asks
+    (`draw`: the node's drawn_pair, or drawn_views for every camera)."""
+
+    def __init__(self, node, stamps, picks, draw=None):
         self.node, self.stamps, self.picks = node, stamps, picks
+        self.draw = draw or node.drawn_pair
 
     def __iter__(self):
         for k in self.picks:
-            yield self.node.drawn_pair(self.stamps[k])
+            yield self.draw(self.stamps[k])
 
 
 class Renderer(CsvSink):
@@ -85,6 +100,7 @@ class Renderer(CsvSink):
         "frames": Input(StereoFrame, required=False),
         "detections": Input(StereoDetections, required=False),
         "pose": Input(PoseDetections, required=False),
+        "views": Input(ViewDetections, required=False),
         "truth": Input(EffectorFrame, required=False),
         "truth_joints": Input(JointFrame, required=False),
     }
@@ -99,6 +115,14 @@ class Renderer(CsvSink):
         "image_height": Param(int, 240, "camera images are kept this many px high for the video (at most their own)"),
     }
 
+    @classmethod
+    def input_types(cls, spec=None) -> dict:
+        """The class's inputs and one `view_<camera>` (CameraFrame: the capture's preview_<camera>) per
+        camera the graph wires (graphs/video.yaml's each:), its image a tile of the video."""
+        types = super().input_types(spec)
+        types.update({name: (CameraFrame, False) for name in wired_inputs(spec) if name.startswith(VIEW_PREFIX)})
+        return types
+
     def out_dir(self) -> str:
         return self.p["out_dir"]
 
@@ -107,6 +131,10 @@ class Renderer(CsvSink):
         if self.p["image_height"] < 16:
             raise ValueError(f"parameter image_height must be >= 16 px, got {self.p['image_height']}")
         self.pairs: dict[float, tuple] = {}   # stamp -> (left JPEG, right JPEG, px scale of the kept images)
+        # view_<camera> inputs: stamp -> {camera: (JPEG, px scale, kept height)}, the cameras in the graph's order
+        self.tiles: dict[float, dict] = {}
+        inputs = self.spec.get("inputs") or {}
+        self.tile_cameras = [n[len(VIEW_PREFIX):] for n in inputs if n.startswith(VIEW_PREFIX)]
 
     def _keep(self, img: np.ndarray) -> tuple[bytes, float]:
         h = self.p["image_height"]
@@ -118,7 +146,16 @@ class Renderer(CsvSink):
         return buf.tobytes(), img.shape[0]
 
     def on_message(self, input_name: str, msg) -> None:
-        if isinstance(msg, StereoFrame):
+        if isinstance(msg, CameraFrame):
+            jpeg, h = self._keep(np.asarray(msg.image))
+            self.tiles.setdefault(msg.stamp, {})[input_name[len(VIEW_PREFIX):]] = (jpeg, h / np.asarray(msg.image).shape[0], h)
+        elif isinstance(msg, ViewDetections):
+            b = self.bufs.setdefault(input_name, ClipBuffer())
+            b.add(stamps=msg.stamps, px=msg.effectors_px, reason=msg.reason, error=msg.reprojection_error,
+                  aside=msg.set_aside, kpx=msg.keypoints_px, frame=msg.frame_index)
+            self.view_cameras, self.view_sizes = list(msg.cameras), np.asarray(msg.image_size)
+            self.keypoint_names = list(msg.keypoint_names)
+        elif isinstance(msg, StereoFrame):
             (left, h), (right, _) = self._keep(np.asarray(msg.left)), self._keep(np.asarray(msg.right))
             # The scale from the message's pixels to the kept image's (a preview may itself be scaled:
             # detections then say the size their pixels refer to).
@@ -294,6 +331,56 @@ class Renderer(CsvSink):
             right = draw_detections(right, det["right"][k] * factor, det["fr"][k])
         return left, right
 
+    def drawn_views(self, stamp: float) -> dict:
+        """{camera: its kept image at `stamp` with its keypoints and effectors drawn (views: ViewDetections),
+        or None where the camera gave no frame}, every camera of the view_ inputs in the graph's order."""
+        from viz.video import draw_keypoints
+
+        got = self.tiles.get(stamp, {})
+        v = self._drawn_from_views()
+        k = int(np.argmin(np.abs(v["stamps"] - stamp))) if v is not None else None
+        out = {}
+        for cam in self.tile_cameras:
+            if cam not in got:
+                out[cam] = None
+                continue
+            jpeg, factor, h = got[cam]
+            img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+            if v is not None and cam in self.view_cameras:
+                j = self.view_cameras.index(cam)
+                size_h = float(self.view_sizes[j][1])
+                scale = h / size_h if size_h > 0 else factor
+                img = draw_keypoints(img, v["kpx"][k][j] * scale, self.keypoint_names, v["px"][k][j] * scale,
+                                     v["reason"][k][j] == 0, _reason_words(v["reason"][k][j], v["aside"][k][j]))
+            out[cam] = img
+        return out
+
+    def _drawn_from_views(self):
+        """The `views` buffer's arrays, concatenated once (None: nothing came)."""
+        if not hasattr(self, "_views_arrays"):
+            b = self.bufs.get("views")
+            self._views_arrays = {k: b.get(k) for k in b.parts} if b is not None and len(b) else None
+        return self._views_arrays
+
+    def camera_figures(self) -> list[dict]:
+        """Per camera of `views` (report.html): frames it gave a person in, each effector's frames
+        seen and set aside, its median and 95th-percentile reprojection error px (None without `views`)."""
+        from motion.body.model import EFFECTORS
+        from motion.capture.pose import NO_PERSON
+
+        v = self._drawn_from_views()
+        if v is None:
+            return []
+        rows = []
+        for j, cam in enumerate(self.view_cameras):
+            reason, err = v["reason"][:, j], v["error"][:, j]
+            e = err[np.isfinite(err)]
+            rows.append({"camera": cam, "frames": int(len(reason)), "person": int((reason != NO_PERSON).any(axis=1).sum()),
+                         "seen": {n: int((reason[:, i] == 0).sum()) for i, n in enumerate(EFFECTORS)},
+                         "set_aside": {n: int(v["aside"][:, j, i].sum()) for i, n in enumerate(EFFECTORS)},
+                         "reprojection_px": [float(np.median(e)), float(np.percentile(e, 95))] if e.size else None})
+        return rows
+
     def _bvh_frames(self, t, arrays, angles=()):
         """The frames on the uniform grid a BVH needs (motion.formats.character_bvh.uniform_frames):
         live stamps with drops resampled to the capture's frame period (else the median step), said
@@ -378,8 +465,18 @@ class Renderer(CsvSink):
                                   chk.get("flags") == Flag.JOINT_LIMIT, t, final[1],
                                   truth=(tj.get("stamps"), tj.get("values")) if tj is not None and len(tj) else None)
                 images.append("joints.png")
+        cameras = self.camera_figures()
+        if cameras:
+            summary["cameras"] = cameras
         if self.p["video"]:
             cams = None
+            if self.tiles and not self.pairs and self.tile_cameras == ["left", "right"] and "pose" in self.bufs:
+                # a pair: drawn as it always was (the pair's detections, each effector's pair status)
+                self.pairs = {st: (v["left"][0], v["right"][0], v["left"][1], v["left"][2])
+                              for st, v in self.tiles.items() if "left" in v and "right" in v}
+            elif self.tiles:
+                stamps = np.array(sorted(self.tiles))
+                cams = _LazyPairs(self, stamps, list(nearest_index(stamps, t)), self.drawn_views)
             if self.pairs:
                 stamps = np.array(sorted(self.pairs))
                 # Decoded and drawn per video frame, lazily: the kept JPEGs stay the only copy.

@@ -33,7 +33,8 @@ Sources (`source`):
 Outputs: `frames` (StereoFrame, both images), `left` and `right` (CameraFrame, one camera's image
 each, the same `frame_index`: a per-camera detector subscribes to its own camera only and receives
 half the bytes), `preview` (StereoFrame scaled to `preview_height` px, published only when that is
-> 0: what the renderer keeps of a high-resolution capture) and the synthetic truths.
+> 0: what the renderer keeps of a high-resolution capture), `preview_<camera>` (each camera's image
+so scaled: the renderer's tiles of every camera) and the synthetic truths.
 File and synthetic sources are lossless and honour `speed`; live cameras are read as fast as they
 deliver with a one-frame driver buffer, and stamped on arrival: a live graph connects the
 consumers of `frames` with `mode: latest` so that old pairs are dropped, never queued.
@@ -101,6 +102,7 @@ class StereoCapture(Node):
     type_name = "stereo_capture"
     reliable_hwm = IMAGE_PIPE_MESSAGES
     outputs = {"frames": StereoFrame, "left": CameraFrame, "right": CameraFrame, "preview": StereoFrame,
+               "preview_left": CameraFrame, "preview_right": CameraFrame,
                "truth": EffectorFrame, "truth_joints": JointFrame}
     params = {
         "source": Param(str, "synthetic", "where the pairs come from", ("synthetic", "images", "video", "camera")),
@@ -129,7 +131,7 @@ class StereoCapture(Node):
         "preview_height": Param(int, 0, "also publish both images scaled to this height on `preview` (0: not)"),
         "sync": Param(str, "", "video: the videos' offsets — a sync JSON (python -m tools.sync; with `videos` "
                                "naming every camera), or `motion` to estimate them from the person's keypoints "
-                               "over the first sync_warmup_s (with `videos`: each against the first's; camera: "
+                               "over the first sync_warmup_s (with `videos`: every pair of cameras, as tools.sync; camera: "
                                "`motion` only, over the first sync_warmup_s x fps pairs); empty: none"),
         "cameras": Param(list, [], "video with sync: the left and right cameras' names in the sync file (empty: "
                                    "the cameras whose videos the file names, else its only two); with `videos`: "
@@ -176,8 +178,9 @@ class StereoCapture(Node):
                 names = cls.stream_names(spec)
             except ValueError:      # named by the graph's expansion (bus.graph.expand_each)
                 return out
-            del out["left"], out["right"]
+            del out["left"], out["right"], out["preview_left"], out["preview_right"]
             out.update({c: CameraFrame for c in names})
+            out.update({f"preview_{c}": CameraFrame for c in names})
         return out
 
     def setup(self) -> None:
@@ -243,7 +246,8 @@ class StereoCapture(Node):
     def _videos_offsets(self, sync: str) -> dict:
         """`videos`: each camera's offset (s, event time in its video minus in the first's) from a sync
         file naming the cameras (tools.sync), or estimated from the person's motion over the first
-        sync_warmup_s of every video against the first camera's (motion.capture.sync), then fixed."""
+        sync_warmup_s of every video, every pair of cameras (motion.capture.sync.offsets_of_tracks, as
+        tools.sync does), then fixed."""
         if sync != "motion":
             from motion.capture.sync import load_sync, relative_offset
 
@@ -251,21 +255,30 @@ class StereoCapture(Node):
             return {c: relative_offset(offsets, self.cameras[0], c, sync) for c in self.cameras}
         from media.recordings import video_rate
         from motion.capture.pose import detect_video
-        from motion.capture.sync import offset_between
+        from motion.capture.sync import STAR_MIN_CONFIDENCE, offsets_of_tracks
 
-        tracks = {}
-        for c, path in zip(self.cameras, self.p["videos"]):
-            rate = video_rate(path)
-            tracks[c] = (detect_video(path, max_frames=int(np.ceil(self.p["sync_warmup_s"] * rate))), rate)
-        (a, ra), out = tracks[self.cameras[0]], {self.cameras[0]: 0.0}
+        tracks, rates = [], []
+        for path in self.p["videos"]:
+            rates.append(video_rate(path))
+            t = detect_video(path, max_frames=int(np.ceil(self.p["sync_warmup_s"] * rates[-1])))
+            tracks.append((t.keypoints_px, t.keypoints_conf))
+        # Every pair of cameras (motion.capture.sync.offsets_of_take): each camera from its pair with
+        # the first, or through the others where that pair is not confident, every other pair a check.
+        take = offsets_of_tracks(tracks, rates, self.cameras, max_offset_s=min(2.0, 0.5 * self.p["sync_warmup_s"]),
+                                 labels=[f"{c} ({v})" for c, v in zip(self.cameras, self.p["videos"])])
+        ref = self.cameras[0]
         for c in self.cameras[1:]:
-            b, rb = tracks[c]
-            est = offset_between(a.keypoints_px, a.keypoints_conf, ra, b.keypoints_px, b.keypoints_conf, rb,
-                                 (self.cameras[0], c), max_offset_s=min(2.0, 0.5 * self.p["sync_warmup_s"]))
-            out[c] = est.offset_s
-            self.log.info("sync: estimated from the first %.1f s: %s is %+.4f s against %s (confidence %.2f)",
-                          self.p["sync_warmup_s"], c, est.offset_s, self.cameras[0], est.confidence)
-        return out
+            via = "" if (ref, c) in take.pairs and take.pairs[(ref, c)].confidence >= STAR_MIN_CONFIDENCE else \
+                ", through the others"
+            self.log.info("sync: estimated from the first %.1f s: %s is %+.4f s against %s (confidence %.2f%s)",
+                          self.p["sync_warmup_s"], c, take.offsets_s[c], ref, take.confidence[c], via)
+        if take.residual_frames:
+            (a, b), worst = max(take.residual_frames.items(), key=lambda kv: abs(kv[1]))
+            self.log.info("sync: %d pairs of cameras checked; the largest disagreement %+.2f frames (%s + %s)",
+                          len(take.residual_frames), worst, a, b)
+        for (a, b), why in take.dropped.items():
+            self.log.warning("sync: the pair %s + %s not checked: %s", a, b, why)
+        return dict(take.offsets_s)
 
     def _video_offset(self) -> float:
         """The right video's offset against the left (s): from the sync file, estimated, or 0."""
@@ -353,6 +366,7 @@ class StereoCapture(Node):
                     if cam in images:      # one frame index for the instant: the cameras' are joined by it
                         self.publish(cam, CameraFrame(stamp=float(stamp), image=images[cam], frame_index=i,
                                                       camera=cam, source=v.path))
+                self._previews(stamp, images, i)
                 if first in images and second in images and not self.sizes_differ:
                     self._stereo(stamp, images[first], images[second], i, "video")
                 i += 1
@@ -378,18 +392,29 @@ class StereoCapture(Node):
         for cam, img, name in (("left", left, names[0]), ("right", right, names[1])):
             self.publish(cam, CameraFrame(stamp=float(stamp), image=img, frame_index=index, camera=cam,
                                           source=name if name != cam else src))
+        self._previews(stamp, {"left": left, "right": right}, index)
         if self.sizes_differ:
             return   # a StereoFrame holds two images of one size; the per-camera frames went out
         self._stereo(stamp, left, right, index, src)
 
+    def _preview(self, img):
+        """An image scaled to preview_height px (at most its own)."""
+        h = self.p["preview_height"]
+        return img if img.shape[0] <= h else \
+            cv2.resize(img, (max(1, round(img.shape[1] * h / img.shape[0])), h), interpolation=cv2.INTER_AREA)
+
+    def _previews(self, stamp: float, images: dict, index: int) -> None:
+        """preview_height > 0: each camera's image scaled on `preview_<camera>` (the renderer's tiles, any number of cameras)."""
+        if self.p["preview_height"] > 0:
+            for cam, img in images.items():
+                self.publish(f"preview_{cam}", CameraFrame(stamp=float(stamp), image=self._preview(img), frame_index=index,
+                                                          camera=cam, source=self.p["source"]))
+
     def _stereo(self, stamp: float, left, right, index: int, src: str) -> None:
         """`frames` (both images) and, preview_height > 0, `preview` (both scaled)."""
         self.publish("frames", StereoFrame(stamp=float(stamp), left=left, right=right, frame_index=index, source=src))
-        h = self.p["preview_height"]
-        if h > 0:
-            small = [img if img.shape[0] <= h else
-                     cv2.resize(img, (max(1, round(img.shape[1] * h / img.shape[0])), h), interpolation=cv2.INTER_AREA)
-                     for img in (left, right)]
+        if self.p["preview_height"] > 0:
+            small = [self._preview(img) for img in (left, right)]
             self.publish("preview", StereoFrame(stamp=float(stamp), left=small[0], right=small[1], frame_index=index,
                                                 source=src))
 
@@ -600,6 +625,7 @@ class StereoCapture(Node):
             for cam, dev in zip(self.cameras, self.p["devices"]):
                 self.publish(cam, CameraFrame(stamp=stamp, image=images[cam], frame_index=i, camera=cam,
                                               source=str(dev)))
+            self._previews(stamp, images, i)
             if images[first].shape == images[second].shape:
                 self._stereo(stamp, images[first], images[second], i, "camera")
             i += 1

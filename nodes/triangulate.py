@@ -21,7 +21,8 @@ per camera), the head, hands, shoulders, elbows and knees holding the bone lengt
 the take's, live each bone's median over its first `bone_warmup` frames) and the whole-body points
 (shoulders, elbows, hips, knees, nose, ears) triangulated from the same views. Outputs: `effectors`,
 `keypoints` (the five and the body points), `detections` (PoseDetections: the first two views'
-labels after the fix and, per effector, why it is not triangulated: PAIR_STATUS).
+labels after the fix and, per effector, why it is not triangulated: PAIR_STATUS), `views`
+(ViewDetections: every view's, with each view's reprojection error and set-asides).
 
 The calibration is read at the first message (a synthetic capture writes it in its setup). One that
 is missing, unreadable or incomplete, or whose image size is not a camera's first frame's, stops the
@@ -42,7 +43,7 @@ from bus.params import Param
 from motion.body.model import EFFECTORS
 from motion.capture.stereo import INVALID_REASONS, triangulate_pair
 from msgs import EffectorFrame, Flag, StereoDetections, StereoFrame
-from msgs.types import CameraKeypoints, KeypointFrame, PoseDetections
+from msgs.types import CameraKeypoints, KeypointFrame, PoseDetections, ViewDetections
 
 from .common import effector_frame, keypoint_frame
 
@@ -132,7 +133,8 @@ class Triangulate(Node):
     @classmethod
     def output_types(cls, spec=None) -> dict:
         if _detector_param(spec) == "pose":
-            return {"effectors": EffectorFrame, "keypoints": KeypointFrame, "detections": PoseDetections}
+            return {"effectors": EffectorFrame, "keypoints": KeypointFrame, "detections": PoseDetections,
+                    "views": ViewDetections}
         return super().output_types(spec)
 
     def setup(self) -> None:
@@ -423,6 +425,20 @@ class Triangulate(Node):
             reprojection_error=f.error[None], status=f.status[None], keypoint_names=names,
             left_keypoints_px=v["kpx"][0][None], right_keypoints_px=v["kpx"][1][None],
             left_keypoints_conf=v["kconf"][0][None], right_keypoints_conf=v["kconf"][1][None]))
+        self._publish_views(stamp, idx, f, names)
+
+    def _publish_views(self, stamp: float, idx: int, f, names) -> None:
+        """`views` (ViewDetections): every camera's labels, reasons, set-asides and reprojection errors."""
+        from motion.capture.multiview import view_reprojection_px
+
+        v = f.views
+        aside = np.zeros((len(self.cameras), 5), bool) if f.set_aside is None else np.asarray(f.set_aside, bool)
+        error = view_reprojection_px(self.calib, f.positions, v["px"], f.valid[None] & (v["reason"] == 0) & ~aside)
+        self.publish("views", ViewDetections(
+            stamp=stamp, stamps=np.array([stamp]), frame_index=np.array([idx], np.int64), cameras=list(self.cameras),
+            image_size=np.array([c.size for c in self.calib.cameras], np.int64), effectors_px=v["px"][None],
+            reason=np.asarray(v["reason"], np.uint8)[None], reprojection_error=error[None], set_aside=aside[None],
+            status=f.status[None], keypoint_names=names, keypoints_px=v["kpx"][None]))
 
     def _report_faults(self) -> None:
         """The take's faults (cameras that gave no frame or no person for a while), named with

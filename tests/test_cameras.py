@@ -246,6 +246,84 @@ def test_a_sync_file_of_four_cameras_reads_the_videos_in_step(shared_data, tmp_p
     assert pooled[1] < 80.0, pooled
 
 
+def test_sync_motion_over_three_unsynchronised_cameras(shared_data, tmp_path):
+    """capture.sync=motion with three of the walk's unsync/ videos (cam1, cam2, cam3 started 0, 7 and 3
+    frames late): every pair of cameras estimated over the whole videos (sync_warmup_s 4: over the
+    first 3 s the walk's stride fits cam2 a second later as well, bench/RESULTS.md "Every camera"),
+    the videos read in step from the latest start on (cam1 skips 7 frames, cam3 4), and the take
+    triangulates the scene's frames i + 7 (pooled p95 under 80 mm against the truth)."""
+    import json
+
+    from bench.cameras import errors_mm, logged_keypoints, score, truth
+
+    clip = shared_data / "render" / "walk"
+    late = json.loads((clip / "unsync" / "offsets.json").read_text())     # camera frame i = scene frame i + late
+    cams = ("cam1", "cam2", "cam3")
+    log = tmp_path / "kp.mcap"
+    videos = ", ".join(str(clip / "unsync" / f"{c}.mp4") for c in cams)
+    res = subprocess.run([sys.executable, "launch.py", str(GRAPH), "--no-progress", "--set", f"capture.videos=[{videos}]",
+                          "--set", "capture.sync=motion", "--set", "capture.sync_warmup_s=4",
+                          "--set", f"triangulate.calibration={clip / 'calib.yaml'}",
+                          "--set", f"renderer.out_dir={tmp_path / 'out'}", "--set", "renderer.video=false",
+                          "--record", str(log), "--topics", "triangulate/keypoints"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=900)
+    text = res.stdout + res.stderr
+    assert res.returncode in (0, 3), text[-3000:]
+    first = max(late[c] for c in cams)
+    skipped = ", ".join(f"{c} {first - late[c]}" for c in cams)
+    assert f"frames skipped at the start: {skipped}" in text, [ln for ln in text.splitlines() if "sync" in ln]
+    assert "sync: 3 pairs of cameras checked" in text or "not checked" in text, text[-3000:]
+    kp = logged_keypoints(log)
+    assert len(kp) == 120 - first
+    pooled = score(errors_mm({i + first: x for i, x in kp.items()}, truth(clip)))["pooled"]
+    assert pooled[1] < 80.0, pooled
+
+
+def test_three_cameras_each_a_tile_of_the_video_and_a_row_of_the_report(shared_data, tmp_path):
+    """The walk's cameras 1-3 through graphs/video.yaml with the video: beside the 480 px figure, the
+    three cameras' images tiled in two rows of 240 px (320 px wide each, the fourth tile blank), each
+    tile its own camera's image (nearer its camera's frame than the other cameras'); report.html
+    names each camera with its frames seen and reprojection error."""
+    import cv2
+
+    clip = shared_data / "render" / "walk"
+    out = tmp_path / "out"
+    cams = ("cam1", "cam2", "cam3")
+    videos = ", ".join(str(clip / "videos" / f"{c}.mp4") for c in cams)
+    rc, text = _launch(["--set", f"capture.videos=[{videos}]", "--set", f"triangulate.calibration={clip / 'calib.yaml'}",
+                        "--set", f"renderer.out_dir={out}"])
+    assert rc in (0, 3), text[-3000:]
+    times = [float(r.split(",")[0]) for r in (out / "joints.csv").read_text().splitlines()[1:]]
+    cap = cv2.VideoCapture(str(out / "video.mp4"))
+    assert (cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT)) == (480 + 2 * 320, 480)
+    k = len(times) // 2
+    cap.set(cv2.CAP_PROP_POS_FRAMES, k)
+    ok, frame = cap.read()
+    cap.release()
+    assert ok
+    sources = []
+    for c in cams:
+        src = cv2.VideoCapture(str(clip / "videos" / f"{c}.mp4"))
+        src.set(cv2.CAP_PROP_POS_FRAMES, round(times[k] * 30))
+        ok, img = src.read()
+        src.release()
+        sources.append(cv2.resize(img, (320, 240), interpolation=cv2.INTER_AREA).astype(float))
+    tiles = [frame[r:r + 240, x:x + 320].astype(float) for r, x in ((0, 480), (0, 800), (240, 480), (240, 800))]
+    for i, tile in enumerate(tiles[:3]):
+        inner = (slice(30, None), slice(4, None))      # below the camera's name, right of the seam
+        diff = [np.abs(tile[inner] - s[inner]).mean() for s in sources]
+        assert int(np.argmin(diff)) == i and diff[i] < 12.0, (i, diff)
+    assert tiles[3].std() < 3.0                         # the blank fourth tile
+    report = (out / "report.html").read_text()
+    assert "Cameras: what each saw" in report
+    for c in cams:
+        row = report.split(f"<td>{c}</td>", 1)[1].split("</tr>", 1)[0]
+        cells = [x.split("</td>")[0] for x in row.split('<td class="num">')[1:]]
+        assert int(cells[0]) == len(times) and int(cells[1]) > 0.9 * len(times), (c, cells)
+        median, p95 = map(float, cells[-1].split(" / "))
+        assert 0 < median < 15.0 and median <= p95, (c, cells)
+
+
 def test_a_view_that_disagrees_is_set_aside_for_that_effector_alone(shared_data):
     """Three views of the walk's true effectors (projected by its calibration), the third's left hand
     40 px off: triangulated from the other two (set aside there, flagged in set_aside), the rest from all three."""

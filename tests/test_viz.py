@@ -184,6 +184,28 @@ def test_skeleton_video_beside_real_camera_views(tmp_path, stereo_pair):
         write_skeleton_video(tmp_path / "short.mp4", t, j, CHARACTER, camera_frames=pairs[:3], height=120)
 
 
+def test_three_or_more_cameras_are_tiled_and_two_named_ones_are_the_pair(tmp_path, stereo_pair):
+    """{camera: image} of three cameras: two rows of half-height tiles beside the figure (a blank one
+    completes the grid); of two cameras left and right: the very video the (left, right) pairs give."""
+    left, right = stereo_pair
+    t, j = walk(6)
+    views = [{"cam1": left, "cam2": right, "cam3": None}] * 6         # cam3 gave no image
+    info = write_skeleton_video(tmp_path / "three.mp4", t, j, CHARACTER, camera_frames=views, height=240)
+    tile_w = int(round(left.shape[1] * 120 / left.shape[0]))
+    tile_w += tile_w % 2
+    assert (info.width, info.height) == (240 + 2 * tile_w, 240)
+    frames, _ = read_video(info.path)
+    expected = cv2.resize(right, (tile_w, 120), interpolation=cv2.INTER_AREA).astype(int)
+    cam2 = frames[0][:120, 240 + tile_w:, 1].astype(int)
+    assert np.abs(cam2[30:, 2:] - expected[30:, 2:]).mean() < 12
+    assert frames[0][120:, 240 + tile_w:].std() < 3.0                 # the blank fourth tile
+    assert frames[0][195:, 240 + 4:240 + tile_w].std() < 3.0          # cam3's placeholder, below its text
+    pair = write_skeleton_video(tmp_path / "pair.mp4", t, j, CHARACTER, camera_frames=[(left, right)] * 6, height=240)
+    named = write_skeleton_video(tmp_path / "named.mp4", t, j, CHARACTER,
+                                 camera_frames=[{"left": left, "right": right}] * 6, height=240)
+    assert pair.path.read_bytes() == named.path.read_bytes()
+
+
 def test_h264_video_and_bad_arguments(tmp_path):
     t, j = walk(12)
     info = write_skeleton_video(tmp_path / "web.mp4", t, j, CHARACTER, height=120, codec="h264", fps=25)
@@ -268,6 +290,19 @@ def test_report_html_holds_the_numbers_and_links_the_plots(tmp_path):
         write_report(tmp_path / "r.html", SUMMARY, ["plots/missing.png"])
     with pytest.raises(ReportInputError, match="relative"):
         write_report(tmp_path / "r.html", SUMMARY, [str(png)])
+
+
+def test_report_names_every_camera_with_its_figures(tmp_path):
+    cameras = [{"camera": f"cam{i}", "frames": 120, "person": 118 - i, "seen": {"Head": 110 + i, "LeftHand": 100},
+                "set_aside": {"Head": i, "LeftHand": 0}, "reprojection_px": [2.0 + i, 9.5]} for i in (1, 2, 3)]
+    text = write_report(tmp_path / "r.html", dict(SUMMARY, cameras=cameras)).read_text()
+    assert "Cameras: what each saw" in text
+    for i in (1, 2, 3):
+        assert f"<td>cam{i}</td>" in text and f"{117 - i + 1}" in text and f"{110 + i} ({i})" in text
+        assert f"{2.0 + i:.1f} / 9.5" in text
+    assert "cam3 : 120 frames, 115 with the person, 5.0 / 9.5 px" in format_summary_text(dict(SUMMARY, cameras=cameras))
+    with pytest.raises(ReportInputError, match="cameras"):
+        write_report(tmp_path / "bad.html", dict(SUMMARY, cameras=[{"frames": 3}]))
 
 
 def test_summary_text_and_bad_fields():

@@ -434,9 +434,9 @@ class Progress:
 
 
 # ---- the engine ----------------------------------------------------------------------------
-def connect(scheduler: str | None, workers: int | None, timeout_s: float = 5.0):
+def connect(scheduler: str | None, workers: int | None, timeout_s: float = 5.0, takes_per_worker: int = 1):
     """A dask.distributed Client: to `scheduler`, or to a new LocalCluster of `workers` workers
-    (default: one per core), one thread each, in this process. SessionError naming the address when it does not answer."""
+    (default: one per core), `takes_per_worker` threads each, in this process. SessionError naming the address when it does not answer."""
     import logging
 
     from distributed import Client, LocalCluster
@@ -448,16 +448,57 @@ def connect(scheduler: str | None, workers: int | None, timeout_s: float = 5.0):
             raise SessionError(f"--scheduler {scheduler}: the Dask scheduler does not answer ({e})") from None
     # The workers live in this process (processes=False): a take is a subprocess of its task, so a
     # worker needs no process of its own, and spawning them cost 16-38 s under load (bench/batch.py).
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=False,
+    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=takes_per_worker, processes=False,
                            dashboard_address=None, silence_logs=logging.ERROR)
     return Client(cluster)
 
 
+# A take's work, seconds, roughly (only its order matters: the longest first): the launch's start,
+# each camera's frames (decoded, a detector on each: MediaPipe resizes to its own input, so a
+# megapixel more costs its decoding and resizing only), the offline stages' frames; a clip's
+# stages per line of its file (a BVH's frames, a CSV's rows). Fitted by eye to bench/batch.py's
+# take times (bench/RESULTS.md "Batch processing"): a 100-frame 1080x1920 pair ~25 s, a clip 4-10 s.
+START_S, CAMERA_FRAME_S, MEGAPIXEL_FRAME_S, STAGES_FRAME_S, CLIP_LINE_S = 4.0, 0.04, 0.03, 0.05, 0.01
+
+
+def _max_frames(sets) -> int:
+    """capture.max_frames among a take's settings (the last wins; 0: all)."""
+    n = 0
+    for s in sets:
+        key, _, value = s.partition("=")
+        if key.strip() == "capture.max_frames":
+            try:
+                n = int(value)
+            except ValueError:
+                pass
+    return n
+
+
 def take_cost(take: Take) -> float:
-    """A take's work, roughly, to order them: a video take (a detector on every frame of each video)
-    before any clip, then by the size of its inputs (more cameras, longer videos first)."""
-    size = sum(Path(p).stat().st_size for p in take.inputs)
-    return (1e12 if take.kind == "video" else 0.0) + size
+    """A take's work, roughly (START_S ...), to start the longest first: a video take's from its
+    videos' headers (frames, size; capture.max_frames), a clip's from its lines."""
+    from media.recordings import VideoReader
+
+    if take.kind != "video":
+        try:
+            with open(take.path, "rb") as f:
+                return START_S + CLIP_LINE_S * sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b""))
+        except OSError:
+            return START_S
+    limit, cost, longest = _max_frames(take.sets), START_S, 0
+    for path in take.inputs:
+        if Path(path).suffix.lower() not in VIDEO_SUFFIXES:
+            continue
+        try:
+            v = VideoReader(str(path))
+        except ValueError:
+            continue            # the take will say so when it runs
+        frames = v.frame_count or int(30 * 60)
+        frames = min(frames, limit) if limit > 0 else frames
+        cost += frames * (CAMERA_FRAME_S + MEGAPIXEL_FRAME_S * v.width * v.height / 1e6)
+        longest = max(longest, frames)
+        v.close()
+    return cost + STAGES_FRAME_S * longest
 
 
 def run_session(takes: list[Take], out: Path, client, force: bool = False, progress: bool = True,
@@ -591,6 +632,8 @@ def main(argv=None) -> int:
     ap.add_argument("--force", action="store_true", help="rerun takes whose inputs and settings are unchanged")
     ap.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask scheduler (default: a LocalCluster)")
     ap.add_argument("--workers", type=int, help="LocalCluster workers (threads of this process, each running one take's launch.py; default: one per core)")
+    ap.add_argument("--takes-per-worker", type=int, default=1, dest="takes_per_worker",
+                    help="LocalCluster: takes each worker runs at once (default 1; bench/RESULTS.md \"Batch processing\")")
     ap.add_argument("--connect-timeout", type=float, default=5.0, help="seconds to reach --scheduler")
     ap.add_argument("--take-timeout", type=float, default=None, help="seconds before a take is stopped and failed")
     ap.add_argument("--no-progress", action="store_true")
@@ -607,8 +650,11 @@ def main(argv=None) -> int:
     for t in takes:
         if t.kind == "invalid":
             print(f"[batch] invalid take {t.name}: {t.error}", file=sys.stderr)
+    if a.takes_per_worker < 1:
+        print(f"--takes-per-worker must be >= 1, got {a.takes_per_worker}", file=sys.stderr)
+        return 2
     try:
-        client = connect(a.scheduler, a.workers, a.connect_timeout)
+        client = connect(a.scheduler, a.workers, a.connect_timeout, a.takes_per_worker)
     except SessionError as e:
         print(e, file=sys.stderr)
         return 2

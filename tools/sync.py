@@ -54,7 +54,7 @@ MIN_CONFIDENCE = 0.1
 
 def run(args) -> int:
     from media.recordings import video_rate
-    from motion.capture.sync import SyncError, format_sync, offsets_of_take, usable_keypoints
+    from motion.capture.sync import SyncError, format_sync, offsets_of_tracks
 
     videos = parse_videos(args.video)
     if len(videos) < 2:
@@ -69,9 +69,9 @@ def run(args) -> int:
     names = list(videos)
     ref = names[0]
     try:
-        kps = [usable_keypoints(tracks[n].keypoints_px, tracks[n].keypoints_conf, f"{n} ({videos[n]})",
-                                args.min_visibility) for n in names]
-        take = offsets_of_take(kps, [rates[n] for n in names], names, max_offset_s=args.max_offset)
+        take = offsets_of_tracks([(tracks[n].keypoints_px, tracks[n].keypoints_conf) for n in names],
+                                 [rates[n] for n in names], names, args.min_visibility, args.max_offset,
+                                 labels=[f"{n} ({videos[n]})" for n in names])
     except SyncError as exc:
         raise ToolError(str(exc)) from None
     for name in names[1:]:

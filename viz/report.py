@@ -13,6 +13,10 @@ The summary is a plain dict (every field optional; unknown fields are listed und
       "missing_by_effector": {                      # per effector: frames by why it is not in the motion
           "Head": {"frames": 100, "ok": 90, "left: low confidence": 6, "outlier": 4}, ...
       },
+      "cameras": [                                  # per camera (renderer: triangulate's views)
+          {"camera": "cam1", "frames": 120, "person": 120, "seen": {"Head": 118, ...},
+           "set_aside": {"Head": 2, ...}, "reprojection_px": [3.1, 9.8]}, ...   # median, p95
+      ],
       "accuracy": {                                 # when a ground truth is known
           "effector_rmse_mm": 11.2,                 # a number, or per effector / joint:
           "joint_rmse_deg": {"L_Elbow_Angle": 3.1, ...},
@@ -33,7 +37,7 @@ from pathlib import Path, PurePosixPath
 from typing import Any, Mapping
 
 KNOWN_FIELDS = ("title", "frames_in", "frames_out", "scale", "stages", "missing_by_effector", "accuracy",
-                "missing_by_joint", "missing_by_keypoint", "faults")
+                "missing_by_joint", "missing_by_keypoint", "faults", "cameras")
 # The full body's per-joint and per-point tables (csv_sink's summary), as the effectors' one.
 _PER_NAME_TABLES = (("missing_by_joint", "Frames per joint of the full body, by what the BVH does there: solved "
                                          "from its points, filled by the spline (a point missing or an angle "
@@ -128,6 +132,22 @@ def _missing(value: Any, key: str = "missing_by_effector") -> tuple[list[str], l
     return names, [(r, [c.get(r, 0) for c in counts]) for r in reasons]
 
 
+def _cameras(value: Any) -> list[tuple]:
+    """The per-camera rows: (camera, frames, frames with the person, each effector's frames seen
+    (set aside), reprojection median / p95 px); the effectors' names as the first row's."""
+    if not isinstance(value, list) or not all(isinstance(r, Mapping) and "camera" in r for r in value):
+        raise ReportInputError(f"'cameras' must be a list of per-camera mappings with 'camera', got {value!r}")
+    rows = []
+    for r in value:
+        seen, aside = dict(r.get("seen") or {}), dict(r.get("set_aside") or {})
+        per = [f"{_count(n, 'cameras seen ' + e)}" + (f" ({aside[e]})" if aside.get(e) else "") for e, n in seen.items()]
+        rep = r.get("reprojection_px")
+        rows.append((str(r["camera"]), _count(r.get("frames", 0), "cameras frames"),
+                     _count(r.get("person", 0), "cameras person"), list(seen), per,
+                     "-" if not rep else f"{_number(rep[0], 'reprojection'):.1f} / {_number(rep[1], 'reprojection'):.1f}"))
+    return rows
+
+
 def _flatten(prefix: str, value: Any, out: list) -> None:
     if isinstance(value, Mapping):
         for k, v in value.items():
@@ -150,6 +170,7 @@ def _normalise(summary: Mapping) -> dict:
     out["missing"] = _missing(summary["missing_by_effector"]) if summary.get("missing_by_effector") else None
     out["faults"] = [str(f) for f in summary.get("faults") or []]     # a degraded take: what, where, which frames
     out["per_name"] = [(title, _missing(summary[key], key)) for key, title in _PER_NAME_TABLES if summary.get(key)]
+    out["cameras"] = _cameras(summary.get("cameras") or [])
     other: list = []
     for key, value in summary.items():
         if key not in KNOWN_FIELDS:
@@ -212,6 +233,10 @@ def format_summary_text(summary: Mapping) -> str:
         lines.append(f"  {'':<{width}}   " + " ".join(f"{r:>{w}}" for r, w in zip(reasons, cols)))
         lines += [f"  {n:<{width}} : " + " ".join(f"{counts[i]:>{w}}" for (_, counts), w in zip(rows, cols))
                   for i, n in enumerate(names)]
+    if s["cameras"]:
+        lines.append("cameras (frames, with the person, reprojection px median / p95):")
+        width = max(len(r[0]) for r in s["cameras"])
+        lines += [f"  {r[0]:<{width}} : {r[1]} frames, {r[2]} with the person, {r[5]} px" for r in s["cameras"]]
     for sec in s["accuracy"]:
         unit = f" ({sec['unit']})" if sec["unit"] else ""
         if len(sec["items"]) == 1 and sec["items"][0][0] == "all":
@@ -296,6 +321,15 @@ def write_report(path, summary: Mapping, images: list[str] = (), embed_images: b
                  'but not triangulated; "no partner frame": one camera\'s frame only; outlier, length, '
                  'joint_limit: rejected by those stages (flags.csv\'s words); held: kept, but a joint above it '
                  'was not solved (the BVH holds a pose there, effectors.csv is empty).</p>']
+    if s["cameras"]:
+        effectors = s["cameras"][0][3]
+        body += ["<h2>Cameras: what each saw</h2>",
+                 _table([(r[0], r[1], r[2], *r[4], r[5]) for r in s["cameras"]],
+                        ("camera", "frames", "with the person", *(f"{e} seen" for e in effectors),
+                         "reprojection px (median / p95)"), numeric_cols=tuple(range(1, len(effectors) + 4))),
+                 '<p class="note">Per camera: the frames it gave, those it found the person in, each effector\'s '
+                 'frames seen (in brackets: set aside, its view disagreeing with the others\'), and the '
+                 'triangulated effectors\' reprojection error in its image over the views used.</p>']
     for title, (names, rows) in s["per_name"]:
         reasons = [r for r, _ in rows]
         body += [f"<h2>{html.escape(title)}</h2>",

@@ -427,33 +427,58 @@ def _smooth_follow(xz: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
+def _camera_panel(im, name: str, height: int, width: int, where: str) -> np.ndarray:
+    """One camera's panel: its image fitted to height x width (a placeholder when None), a seam at
+    its left edge and its name."""
+    panel = _blank(height, width, f"no {name} image") if im is None else _fit_height(_as_bgr(im, where), height, width)
+    panel[:, :2] = BACKGROUND   # a seam between panels
+    _text(panel, f"{name} camera", (10, int(24 * height / 480)), 0.6 * height / 480, outline=True)
+    return panel
+
+
+def _tiled(panels: list, rows: int) -> np.ndarray:
+    """Equal panels in `rows` rows, filled row by row (a blank panel completes the last)."""
+    cols = -(-len(panels) // rows)
+    blank = np.full_like(panels[0], BACKGROUND)
+    grid = panels + [blank] * (rows * cols - len(panels))
+    return np.vstack([np.hstack(grid[r * cols:(r + 1) * cols]) for r in range(rows)])
+
+
 def _write_frames(path: Path, n: int, render, camera_frames, fps: float, height: int, codec: str) -> VideoInfo:
-    """Write n frames: `render(i)` (the figure's panel) beside the camera views of `camera_frames`."""
+    """Write n frames: `render(i)` (the figure's panel) beside the camera views of `camera_frames`:
+    each a (left, right) pair, or {camera: image} of any number of cameras (two side by side as a
+    pair, three or more tiled in two rows of half the height), None for a missing image."""
     frames_iter = iter(camera_frames) if camera_frames is not None else None
     path.parent.mkdir(parents=True, exist_ok=True)
     writer = None
-    panel_widths: tuple[int, int] | None = None
+    panel_size: tuple[int, int] | None = None      # (height, width) of a camera's panel
+    names: list | None = None
     used = "none"
     try:
         for i in range(n):
             panels = [render(i)]
             if frames_iter is not None:
                 try:
-                    pair = next(frames_iter)
+                    views = next(frames_iter)
                 except StopIteration:
                     raise VideoInputError(f"camera_frames ended after {i} pairs; joints has {n} frames") from None
-                left, right = (None, None) if pair is None else pair
-                if panel_widths is None:
-                    ref = next((im for im in (left, right) if im is not None), None)
-                    w = (int(round(np.asarray(ref).shape[1] * height / np.asarray(ref).shape[0]))
-                         if ref is not None else height * 4 // 3)
-                    panel_widths = (w + w % 2, w + w % 2)
-                for side, im, w in (("left", left, panel_widths[0]), ("right", right, panel_widths[1])):
-                    panel = (_blank(height, w, f"no {side} image") if im is None
-                             else _fit_height(_as_bgr(im, f"camera_frames[{i}] {side}"), height, w))
-                    panel[:, :2] = BACKGROUND   # a seam between panels
-                    _text(panel, f"{side} camera", (10, int(24 * height / 480)), 0.6 * height / 480, outline=True)
-                    panels.append(panel)
+                if not isinstance(views, dict):
+                    left, right = (None, None) if views is None else views
+                    views = {"left": left, "right": right}
+                if names is None:
+                    names = list(views)
+                    tile_h = height if len(names) <= 2 else (height // 2) - (height // 2) % 2
+                    ref = next((im for im in views.values() if im is not None), None)
+                    w = (int(round(np.asarray(ref).shape[1] * tile_h / np.asarray(ref).shape[0]))
+                         if ref is not None else tile_h * 4 // 3)
+                    panel_size = (tile_h, w + w % 2)
+                cams = [_camera_panel(views.get(c), c, *panel_size, f"camera_frames[{i}] {c}") for c in names]
+                if len(cams) <= 2:
+                    panels += cams
+                else:
+                    grid = _tiled(cams, 2)
+                    pad = height - grid.shape[0]          # an odd half height: the grid a row short
+                    panels.append(np.vstack([grid, np.full((pad, grid.shape[1], 3), BACKGROUND, np.uint8)]) if pad else grid)
             frame = np.hstack(panels)
             if writer is None:
                 writer, used = _open_writer(path, float(fps), (frame.shape[1], frame.shape[0]), codec)
@@ -465,6 +490,7 @@ def _write_frames(path: Path, n: int, render, camera_frames, fps: float, height:
         if writer is not None:
             writer.release()
     return VideoInfo(path, n, frame_size[1], frame_size[0], float(fps), used)
+
 
 def _video_settings(path, times, n: int, view: str, fps, height: int, codec: str) -> tuple:
     """(path, times, fps, height) checked: an .mp4 path, a known codec and view, n times, fps
@@ -513,7 +539,8 @@ def write_skeleton_video(path, times, joints, character: Character,
     """Write an MP4 of the skeleton (and the two camera views beside it when given).
 
     times (N,) s; joints (N, 15) in JOINT_COLUMNS units; camera_frames: None or an iterable of N
-    (left, right) images (BGR or grey, e.g. from ``draw_detections``; None for a missing image).
+    (left, right) images or {camera: image} of any number of cameras (BGR or grey, e.g. from
+    ``draw_detections``; None for a missing image; three or more tiled, _write_frames).
     fps: defaults to 1 / median time step. height: pixels of every panel. follow: the camera
     tracks the head's smoothed floor position (else it frames the whole clip from its centre).
     codec: "mp4v" (cv2) or "h264" (imageio-ffmpeg). Returns what was written.

@@ -1100,3 +1100,10 @@ def refine_principal_points(group: CameraGroup, points_px: np.ndarray, confidenc
         off = off - (J @ d)
     refined = shifted(off)
     return PrincipalPointRefinement(refined, off, before, median_reprojection_px(refined, pts, confidence))
+
+
+def view_reprojection_px(group: CameraGroup, points: np.ndarray, points_px: np.ndarray, used: np.ndarray) -> np.ndarray:
+    """Each view's reprojection error (V, P) px of world points (P, 3) against its pixels (V, P, 2),
+    NaN where `used` (V, P) is False or the point is not known (what the report gives per camera)."""
+    err = np.linalg.norm(group.project(points) - np.asarray(points_px, np.float64), axis=-1)
+    return np.where(np.asarray(used, bool) & np.isfinite(err), err, np.nan)

@@ -445,6 +445,16 @@ def offsets_of_take(kps, rates, names, max_offset_s: float = 2.0, min_overlap_s:
                     {**dropped, **{(names[i], names[j]): why for (i, j), why in failed.items()}})
 
 
+def offsets_of_tracks(tracks, rates, names, min_confidence: float = 0.5, max_offset_s: float = 2.0,
+                      min_overlap_s: float = 0.5, labels=None) -> TakeSync:
+    """offsets_of_take from each camera's detector output: `tracks` [(keypoints px (T, K, 2),
+    confidences (T, K))], one per camera of `names` (the first the reference), its usable keypoints
+    only (usable_keypoints: a camera with no person or a person standing still is a SyncError naming
+    it, or its `labels` entry: camera and file)."""
+    kps = [usable_keypoints(px, conf, label, min_confidence) for (px, conf), label in zip(tracks, labels or names)]
+    return offsets_of_take(kps, rates, names, max_offset_s, min_overlap_s)
+
+
 # ---- the sync file ------------------------------------------------------------------------------
 def format_sync(reference: str, offsets_s: dict, confidence: dict, videos: dict | None = None) -> str:
     """The sync JSON: {"reference", "offsets_s": {camera: s}, "confidence": {camera: 0..1}[, "videos"]}."""
