@@ -185,7 +185,8 @@ def run_take(f: Fault, videos: Path, calibration: Path, pair, work: Path, video:
 # the fault (tracker_state) is not in what is scored.
 STAGES = ("triangulate", "outliers", "scaler", "lengths", "spline", "ik", "limits", "renderer")
 DETECTIONS = {"left": "pose_left/keypoints", "right": "pose_right/keypoints"}
-PREVIEW = "capture/preview"     # the renderer's camera images: logged and played too (its input must end)
+# the renderer's camera images (graphs/video.yaml's view_left, view_right): logged and played too (its inputs must end)
+PREVIEWS = ("capture/preview_left", "capture/preview_right")
 
 
 def _graph_args(calibration: Path, cameras, out: Path, video: bool = False) -> list[str]:
@@ -200,7 +201,7 @@ def recorded_detections(videos: Path, calibration: Path, pair, work: Path, timeo
     if not log.exists():
         args = ["--set", f"capture.left={videos / (pair[0] + '.mp4')}", "--set", f"capture.right={videos / (pair[1] + '.mp4')}",
                 *_graph_args(calibration, pair, work / _tag(pair, "detections run")),
-                "--record", str(log), "--topics", ",".join([*DETECTIONS.values(), PREVIEW])]
+                "--record", str(log), "--topics", ",".join([*DETECTIONS.values(), *PREVIEWS])]
         res = _launch_video_graph(args, timeout_s)
         if res.returncode != 0:
             raise RuntimeError(f"the clean take's detections could not be recorded (exit {res.returncode}):\n"

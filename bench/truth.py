@@ -333,7 +333,8 @@ def run_pair(clip_dir: Path, pair, graph: str, work: Path, sets=(), timeout_s: f
 
 def detections_of(run_log: Path, out: Path) -> Path:
     """The detectors' messages of a run's log (DETECTION_TOPICS, their ends), and the end of the
-    capture's preview (the renderer waits for it), for `run_stages`."""
+    capture's previews (the renderer's camera images: it waits for them), for `run_stages`."""
+    from bench.faults import PREVIEWS
     from bus.record import McapLog, read_log
     from msgs import EndOfStream
 
@@ -343,7 +344,8 @@ def detections_of(run_log: Path, out: Path) -> Path:
         for lm in read_log(str(run_log), set(DETECTION_TOPICS)):
             w.write(lm.topic, lm.msg, lm.log_time_ns)
             last_ns = max(last_ns, lm.log_time_ns)
-        w.write("capture/preview", EndOfStream(last_seq=-1, reason="done"), last_ns + 1)
+        for topic in PREVIEWS:
+            w.write(topic, EndOfStream(last_seq=-1, reason="done"), last_ns + 1)
     finally:
         w.close()
     return out

@@ -160,7 +160,7 @@ def test_two_cameras_give_the_same_files_by_left_right_by_videos_and_from_their_
     rc, text = _launch(["--set", f"capture.left={cam1}", "--set", f"capture.right={cam2}",
                         "--set", "triangulate.cameras=[cam1, cam2]", "--set", f"renderer.out_dir={tmp_path / 'pair'}",
                         *common, "--record", str(log), "--topics",
-                        "pose_left/keypoints,pose_right/keypoints,capture/preview"])
+                        "pose_left/keypoints,pose_right/keypoints,capture/preview_left,capture/preview_right"])
     assert rc == 0, text
     rc, text = _launch(["--set", f"capture.videos=[{cam1}, {cam2}]", "--set", f"renderer.out_dir={tmp_path / 'videos'}",
                         *common])

@@ -26,7 +26,8 @@ def messages(draw, cls=None):
     (NaN, +-inf, -0.0 included), named dimensions consistent, scalars of their kind."""
     cls = cls or draw(st.sampled_from(sorted(MESSAGE_TYPES.values(), key=lambda c: c.TYPE)))
     dims = {"N": draw(st.integers(0, 5)), "H": draw(st.integers(1, 6)), "W": draw(st.integers(0, 6)),
-            "K": draw(st.integers(0, 4)), "J": draw(st.integers(0, 4)), "P": draw(st.integers(0, 3))}
+            "K": draw(st.integers(0, 4)), "J": draw(st.integers(0, 4)), "P": draw(st.integers(0, 3)),
+            "V": draw(st.integers(0, 4))}
     fields = {}
     for f in cls.FIELDS:
         if isinstance(f, ArrayField):
@@ -100,7 +101,7 @@ def test_json_form_matches_its_registered_schema(m):
 
 def test_every_type_is_covered_and_fingerprints_differ():
     fps = {cls.fingerprint() for cls in MESSAGE_TYPES.values()}
-    assert len(fps) == len(MESSAGE_TYPES) == 10
+    assert len(fps) == len(MESSAGE_TYPES) == 11
 
 
 def _effectors(n=1, scale=float("nan"), source="s"):
