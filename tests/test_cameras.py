@@ -324,6 +324,46 @@ def test_three_cameras_each_a_tile_of_the_video_and_a_row_of_the_report(shared_d
         assert 0 < median < 15.0 and median <= p95, (c, cells)
 
 
+def test_three_cameras_logged_and_replayed_give_the_same_files(shared_data, tmp_path):
+    """The MCAP log of a three-camera run (each camera's detections and preview on its own topic) fed
+    to the stages alone (launch --only, tools.bag play): the graph's own four files, byte for byte, and
+    the video with every camera's tile."""
+    import os
+
+    import cv2
+
+    from bench.faults import STAGES
+    from bus.harness import GraphProcess
+    from bus.record import read_log
+
+    clip = shared_data / "render" / "walk"
+    cams = ("cam1", "cam2", "cam3")
+    videos = ", ".join(str(clip / "videos" / f"{c}.mp4") for c in cams)
+    common = ["--set", f"capture.videos=[{videos}]", "--set", f"triangulate.calibration={clip / 'calib.yaml'}"]
+    log = tmp_path / "det.mcap"
+    topics = [f"pose_{c}/keypoints" for c in cams] + [f"capture/preview_{c}" for c in cams]
+    rc, text = _launch([*common, "--set", f"renderer.out_dir={tmp_path / 'run'}", "--set", "renderer.video=false",
+                        "--record", str(log), "--topics", ",".join(topics)])
+    assert rc == 0, text[-3000:]
+    logged = {}
+    for m in read_log(str(log), set(topics)):
+        logged[m.topic] = logged.get(m.topic, 0) + 1
+    assert sorted(logged) == sorted(topics) and all(n >= 120 for n in logged.values()), logged
+    out, home = tmp_path / "stages", tmp_path / "home"
+    with GraphProcess(GRAPH, "--no-progress", *common, "--set", f"renderer.out_dir={out}", "--only", ",".join(STAGES),
+                      home=home) as g:
+        g.wait_announced()
+        play = subprocess.run([sys.executable, "-m", "tools.bag", "play", str(log), "--speed", "1"], cwd=ROOT,
+                              capture_output=True, text=True, timeout=600, env=dict(os.environ, MOCAP_HOME=str(home)))
+        assert play.returncode == 0, play.stderr[-2000:]
+        assert g.wait(600) == 0, g.output()[-3000:]
+    for name in OUTPUTS:
+        assert (tmp_path / "run" / name).read_bytes() == (out / name).read_bytes(), name
+    cap = cv2.VideoCapture(str(out / "video.mp4"))
+    assert (cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT)) == (480 + 2 * 320, 480)
+    cap.release()
+
+
 def test_a_view_that_disagrees_is_set_aside_for_that_effector_alone(shared_data):
     """Three views of the walk's true effectors (projected by its calibration), the third's left hand
     40 px off: triangulated from the other two (set aside there, flagged in set_aside), the rest from all three."""
