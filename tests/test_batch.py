@@ -302,3 +302,27 @@ def test_a_take_of_three_or_more_videos_uses_them_all(tmp_path, shared_data):
     (take / "side.mp4").symlink_to(clip / "videos" / "cam1.mp4")
     with pytest.raises(SessionError, match="side is none"):
         find_takes(tmp_path / "s")
+
+
+def test_takes_start_longest_first_by_their_work(tmp_path, shared_data):
+    """take_cost (the order the takes are submitted in): four cameras of 120 frames before two cameras
+    cut to 40 frames (capture.max_frames), the videos before any clip, a longer clip before a shorter;
+    --takes-per-worker below 1 is a bad command line."""
+    from tools.batch import take_cost
+
+    clip = shared_data / "render" / "walk"
+    session = tmp_path / "s"
+    for name, cams in (("four", ("cam1", "cam2", "cam3", "cam4")), ("pair", ("cam1", "cam2"))):
+        take = session / name
+        take.mkdir(parents=True)
+        (take / "calib.yaml").symlink_to(clip / "calib.yaml")
+        for cam in cams:
+            (take / f"{cam}.mp4").symlink_to(clip / "videos" / f"{cam}.mp4")
+    write_walk(session / "long.csv", 1, seconds=3.0)
+    write_walk(session / "short.csv", 2, seconds=1.5)
+    (session / "session.yaml").write_text("takes:\n  pair: {set: [capture.max_frames=40]}\n")
+    takes = find_takes(session)[0]
+    order = [t.name for t in sorted(takes, key=lambda t: -take_cost(t))]
+    assert order == ["four", "pair", "long", "short"], order
+    r = batch(str(session), "--out", str(tmp_path / "out"), "--takes-per-worker", "0")
+    assert r.returncode == 2 and "--takes-per-worker must be >= 1" in r.stderr

@@ -1,7 +1,7 @@
 """Batch a capture session: every take of a folder through its graph, on Dask.
 
     python -m tools.batch SESSION_DIR --out OUT_DIR [--set NODE.PARAM=VALUE]... [--force]
-                          [--scheduler tcp://HOST:8786 | --workers N] [--no-progress]
+                          [--scheduler tcp://HOST:8786 | --workers N [--takes-per-worker K]] [--no-progress]
 
 A take is, directly inside SESSION_DIR (sorted by name; names starting with `.` or `_` and
 `session.yaml` are left out):
@@ -35,7 +35,10 @@ is skipped (`--force` reruns it). OUT_DIR/summary.csv and index.html list every 
 By default a LocalCluster of one worker per core (in this process: a take is a subprocess of its
 task, so a worker needs no process of its own), one thread each: one take at a time
 per worker, because an offline take's stages run one after another at end of stream (about one
-core busy), and a video take's two detectors already fill two. `--scheduler` sends the takes to
+core busy), and a video take's two detectors already fill two (`--takes-per-worker` runs more at
+once: bench/RESULTS.md "Batch: longest first"). The takes start longest first, by their estimated
+work (take_cost: the videos' frames, cameras and sizes, a clip's length), so that a long take does
+not start last and run alone at the end. `--scheduler` sends the takes to
 an existing cluster: its workers need this project installed and see the session and OUT_DIR at
 the same paths. Exit status: 0 every take ok, 1 a take failed (or was invalid), 2 a bad command
 line, session or scheduler.
