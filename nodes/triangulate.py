@@ -10,8 +10,8 @@ MISSING), never zero; each reason is counted per effector, logged at the end and
 `right`, or the cameras of graphs/video.yaml's `each:` (cam1 .. camN, the calibration's cameras by
 those names or `cameras`). The take's logic is motion.capture.take's (its docstring says how): the
 streams joined by frame index (at most `max_pending` frames wait; a frame one camera alone gave is
-published all missing, "no partner frame"); several people (detectors with `people` > 1, two
-cameras) matched across the views and one actor followed (`person`: an index into the people
+published all missing, "no partner frame"); several people (detectors with `people` > 1)
+matched across the first two views and one actor followed (found in the other views where it stands) (`person`: an index into the people
 logged, or "x,y" in the left image; one matching no one stops the node, exit 2); left/right label
 swaps undone (`left_right`) over a trailing window of `left_right_window` frames
 (motion.capture.pose.LivePoseTriangulation, live) or, with 0, over the whole take at its end
@@ -281,10 +281,6 @@ class Triangulate(Node):
             raise ValueError(f"{side} camera, frame {int(msg.frame_index[0]) if len(msg.frame_index) else '?'} "
                              f"({msg.source or 'unknown source'}): the image is {w}x{h} px but {self.p['calibration']} "
                              f"was calibrated at {size[0]}x{size[1]} px; skipped")
-        if msg.people and len(self.cameras) > 2 and not self.actor_listed:
-            self.actor_listed = True
-            self.log.warning("several people per camera: with %d cameras each detector's first person is used "
-                             "(an actor is followed across two cameras)", len(self.cameras))
         for k in range(len(msg.stamps)):
             idx = int(msg.frame_index[k])
             row = {"stamp": float(msg.stamps[k]), "px": msg.effectors_px[k], "conf": msg.effectors_conf[k],

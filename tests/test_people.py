@@ -276,6 +276,47 @@ def test_demo_the_actor_chosen_over_the_first_frames_though_a_view_misses_them_a
                right[t].boxes[got[t].right][2] < 1080 for t in range(n))
 
 
+def test_three_cameras_the_actor_found_in_the_third_where_it_stands(shared_data):
+    # The demo's cam01 + cam02 (the woman at the back in both) and cam03 with cam04's frames pasted to
+    # its right (a second, larger person there): motion.capture.take.ActorQueue follows the actor over
+    # the first two cameras and takes in cam03 the person where the actor's torso projects
+    # (motion.capture.people.actor_in_view), the original one at the left of the canvas, never the
+    # pasted one (the more prominent: a detector's first person).
+    from media.composite import widened_camera
+    from motion.capture.take import ActorQueue
+    from tests.demo_data import demo_cameras
+    from tests.people_data import composited_people, demo_people
+
+    n = 20
+    views = {"cam01": demo_people(shared_data, "cam01", FRAMES), "cam02": demo_people(shared_data, "cam02", FRAMES),
+             "cam03": composited_people(shared_data, "cam03", "cam04", n)}
+    width = views["cam03"][0].width
+    pasted = [t for t in range(n) for i in range(len(views["cam03"][t])) if views["cam03"][t].boxes[i][0] > 1080]
+    assert len(pasted) > 0.8 * n                      # the larger stranger is there to be taken
+    group = demo_cameras(shared_data).subset(["cam01", "cam02", "cam03"])
+    group = group.with_cameras([widened_camera(group.cameras[2], width)])
+    q = ActorQueue(group, "", 30.0, 15.0, ("cam01", "cam02", "cam03"))
+    k = len(KEYPOINT_NAMES)
+    out = []
+    for t in range(n):
+        got = {c: {"stamp": t / 60, "px": np.full((5, 2), np.nan), "conf": np.zeros(5, np.float32),
+                   "reason": np.full(5, NO_PERSON, np.uint8), "kpx": np.full((k, 2), np.nan),
+                   "kconf": np.zeros(k, np.float32), "names": list(KEYPOINT_NAMES), "people": v[t]}
+               for c, v in views.items()}
+        out += q.push(t, got)
+    out += q.release()
+    assert [i for i, _ in out] == list(range(n))
+    found = 0
+    for t, v in out:
+        kp = v["cam03"]["kpx"]
+        seen = np.isfinite(kp).all(axis=1)
+        if seen.sum() >= 4:
+            found += 1
+            assert np.nanmax(kp[seen, 0]) < 1080, t          # the person on the left, not the pasted one
+        assert (v["cam01"]["reason"] == OK).any(), t
+    assert found >= 0.8 * n, found
+
+
 def test_video_graph_follows_the_actor_on_composited_takes_and_a_person_matching_no_one_stops_it(shared_data, tmp_path):
     # The markerless video graph end to end on cam01|cam03 and cam02|cam04 side by side (70 frames,
     # 1.2 s: the scaler's body estimate wants a second), both detectors finding people.

@@ -1,5 +1,8 @@
 """People, not a person: every person in each view, matched across two views, one actor followed.
 
+With three or more cameras the actor is followed across the first two and found in each other view
+as the person standing where the actor's torso projects (`actor_in_view`).
+
 MediaPipe's legacy pose (motion.capture.pose) finds one person per image, the most prominent, and
 in video mode keeps following whichever it found. With bystanders in the room each camera's detector
 may follow someone else. This module owns the three steps that make a take follow one actor:
@@ -561,3 +564,38 @@ def actor_results(left: ViewPeople, right: ViewPeople, choice: ActorChoice) -> t
         out.append(r)
     return out[0], out[1]
 
+
+# A third (fourth ...) camera's person is the actor when its torso centre lies within this many of
+# its own torso lengths of the actor's torso centre (triangulated from the first two cameras)
+# projected into that camera: a person beside the actor stands a torso length or more away.
+VIEW_GATE_TORSOS = 0.5
+
+
+def actor_in_view(camera, people: ViewPeople, centre: np.ndarray, gate_torsos: float = VIEW_GATE_TORSOS) -> int | None:
+    """The person of one more camera's view (`camera`: its motion.capture.multiview.Camera) who is the
+    actor whose torso centre is `centre` (3,) world (the first two cameras' ActorChoice.pair.centre):
+    the person whose torso centre is nearest its projection, within gate_torsos of their torso
+    length; None when no one is (or the centre is not known)."""
+    if centre is None or not np.isfinite(centre).all() or not len(people):
+        return None
+    uv, depth = camera.project(np.asarray(centre, np.float64))
+    if not np.isfinite(uv).all() or depth <= 0:
+        return None
+    best, best_d = None, np.inf
+    for i in range(len(people)):
+        c, size = torso_centre_and_size(np.asarray(people.keypoints_px[i], np.float64))
+        d = float(np.linalg.norm(c - uv)) if np.isfinite(size) else np.inf
+        if d <= gate_torsos * size and d < best_d:
+            best, best_d = i, d
+    return best
+
+
+def actor_result_in_view(camera, people: ViewPeople, choice: ActorChoice) -> PoseResult:
+    """One more camera's PoseResult for the triangulation (actor_results' for a third view): the
+    person actor_in_view finds, or all missing with why (ambiguous, other_person, no_person)."""
+    i = actor_in_view(camera, people, None if choice.pair is None else choice.pair.centre)
+    if i is not None and choice.status != AMBIGUOUS_ACTOR:
+        return people.result(i)
+    r = empty_result(AMBIGUOUS if choice.status == AMBIGUOUS_ACTOR else (OTHER_PERSON if len(people) else NO_PERSON))
+    r.person = bool(len(people))
+    return r

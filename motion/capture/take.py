@@ -103,7 +103,8 @@ class FrameJoin:
 
 
 class ActorQueue:
-    """Several people in both views: each view's row replaced by the followed actor's (or all
+    """Several people in every view (the actor followed across the first two cameras, found in the
+    others by where it stands): each view's row replaced by the followed actor's (or all
     missing, and why), the frames before the actor is chosen held (see the module docstring).
     `push(index, got)` and, at the end of the take, `release()` give the frames out now, in order;
     both raise motion.capture.people.PersonChoiceError when `person` matches no one."""
@@ -119,17 +120,19 @@ class ActorQueue:
     def push(self, idx: int, got: dict) -> list[tuple[int, dict]]:
         from motion.capture.people import ActorFollower, PersonChoiceError
 
-        # a pair's people (three or more cameras: the detectors' first person each, not yet matched across them)
-        people = len(self.cameras) == 2 and len(got) == 2 and all(got[c]["people"] is not None for c in self.cameras)
+        # every camera's people: the actor followed across the first two (three or more: found in the
+        # others where its torso projects, motion.capture.people.actor_in_view)
+        people = len(got) == len(self.cameras) and all(got[c]["people"] is not None for c in self.cameras)
         if people and self.follower is None:
-            self.follower = ActorFollower(self.group, self.person, self.max_epipolar_px, self.max_reprojection_px)
+            self.follower = ActorFollower(self.group.stereo(0, 1), self.person, self.max_epipolar_px,
+                                          self.max_reprojection_px)
         if self.follower is None or not (people or self.waiting):
             return [(idx, got)]
         self.waiting.append((idx, got))
         if not people:
             return []
         try:
-            decided = dict(self.follower.hold(idx, *(got[c]["people"] for c in self.cameras)))
+            decided = dict(self.follower.hold(idx, *(got[c]["people"] for c in self.cameras[:2])))
         except PersonChoiceError:
             self.waiting = []
             raise
@@ -150,7 +153,7 @@ class ActorQueue:
     def _actor_views(self, decided: dict, everything: bool = False) -> list[tuple[int, dict]]:
         """The waiting frames out, in order, up to the last one `decided` ({frame: ActorChoice}) covers
         (frames without people among them as they are); each decided frame's views the actor's."""
-        from motion.capture.people import actor_results
+        from motion.capture.people import actor_result_in_view, actor_results
 
         last = max(decided) if decided else -1
         out = []
@@ -163,7 +166,10 @@ class ActorQueue:
             if choice.pair is not None and self.listed is None:
                 self.listed = f"frame {idx}: people seen by both cameras: {self.follower.listing}"
             views = {}
-            for side, r in zip(self.cameras, actor_results(*(got[c]["people"] for c in self.cameras), choice)):
+            results = list(actor_results(*(got[c]["people"] for c in self.cameras[:2]), choice))
+            results += [actor_result_in_view(self.group.cameras[k], got[c]["people"], choice)
+                        for k, c in enumerate(self.cameras) if k >= 2]
+            for side, r in zip(self.cameras, results):
                 views[side] = {**got[side], "px": r.effectors_px, "conf": r.effectors_conf,
                                "reason": r.effectors_reason, "kpx": r.keypoints_px, "kconf": r.keypoints_conf}
             out.append((idx, views))
