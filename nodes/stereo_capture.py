@@ -272,6 +272,11 @@ class StereoCapture(Node):
                 ", through the others"
             self.log.info("sync: estimated from the first %.1f s: %s is %+.4f s against %s (confidence %.2f%s)",
                           self.p["sync_warmup_s"], c, take.offsets_s[c], ref, take.confidence[c], via)
+        for c, alts in take.ambiguous.items():
+            self.log.warning("sync: the motion repeats: %s against %s fits about as well at %s s; taken the offset "
+                             "that pairs the most frames (a longer sync_warmup_s, or tools.sync over the whole take, "
+                             "decides better: bench/RESULTS.md \"Sync from motion over N cameras\")", c, ref,
+                             ", ".join(f"{a:+.3f}" for a in alts))
         if take.residual_frames:
             (a, b), worst = max(take.residual_frames.items(), key=lambda kv: abs(kv[1]))
             self.log.info("sync: %d pairs of cameras checked; the largest disagreement %+.2f frames (%s + %s)",
