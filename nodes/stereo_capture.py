@@ -128,7 +128,8 @@ class StereoCapture(Node):
         "save_dir": Param(str, "", "synthetic: also write the pairs as a stereo recording folder"),
         "max_frames": Param(int, 0, "stop after this many pairs (0 = all)"),
         "retry_s": Param(float, 1.0, "camera: seconds between attempts to (re)open a camera"),
-        "preview_height": Param(int, 0, "also publish both images scaled to this height on `preview` (0: not)"),
+        "preview_height": Param(int, 0, "also publish the images scaled to this height on `preview` (both) and "
+                                        "`preview_<camera>` (each camera) (0: not)"),
         "sync": Param(str, "", "video: the videos' offsets — a sync JSON (python -m tools.sync; with `videos` "
                                "naming every camera), or `motion` to estimate them from the person's keypoints "
                                "over the first sync_warmup_s (with `videos`: every pair of cameras, as tools.sync; camera: "
