@@ -27,7 +27,7 @@ def test_two_cameras_expand_to_the_pair_the_graph_always_had():
         {"left": "pose_left/keypoints", "right": "pose_right/keypoints"}
     assert g.nodes["pose_left"].params["camera"] == "left"
     assert g.nodes["pose_right"].inputs["image"].topic == "capture/right"
-    assert set(g.nodes["capture"].outputs) == {"left", "right", "preview"}
+    assert set(g.nodes["capture"].outputs) == {"left", "right", "preview_left", "preview_right", "preview"}
     assert list(g.nodes)[:4] == ["capture", "pose_left", "pose_right", "triangulate"]
 
 
@@ -37,7 +37,9 @@ def test_videos_expand_to_one_detector_per_camera_named_by_stem_or_cameras():
     assert [n for n in g.nodes if n.startswith("pose_")] == [f"pose_cam{i}" for i in range(1, 5)]
     assert list(g.nodes["triangulate"].inputs) == ["cam1", "cam2", "cam3", "cam4"]
     assert g.nodes["pose_cam3"].params == {"camera": "cam3", "min_visibility": 0.6}
-    assert set(g.nodes["capture"].outputs) == {"cam1", "cam2", "cam3", "cam4", "preview"}
+    assert set(g.nodes["capture"].outputs) == {"cam1", "cam2", "cam3", "cam4", "preview"} | \
+        {f"preview_cam{i}" for i in range(1, 5)}
+    assert [n for n in g.nodes["renderer"].inputs if n.startswith("view_")] == [f"view_cam{i}" for i in range(1, 5)]
     g = load_graph(GRAPH, ["capture.videos=[/v/a.mp4, /v/b.mp4, /v/c.mp4]", "capture.cameras=[cam2, cam3, cam1]"])
     assert list(g.nodes["triangulate"].inputs) == ["cam2", "cam3", "cam1"]
     assert g.nodes["pose_cam1"].inputs["image"].topic == "capture/cam1"

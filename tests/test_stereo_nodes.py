@@ -77,7 +77,7 @@ def test_synthetic_source_publishes_pairs_truth_calibration_and_a_recording(synt
     d, res = synthetic_run
     frames, truth, joints = res.outputs["frames"], res.outputs["truth"], res.outputs["truth_joints"]
     assert len(frames) == len(truth) == len(joints) == N_PAIRS
-    assert set(res.eos) == {"frames", "left", "right", "preview", "truth", "truth_joints"}
+    assert set(res.eos) == {"frames", "left", "right", "preview", "preview_left", "preview_right", "truth", "truth_joints"}
     assert [m.frame_index for m in frames] == list(range(N_PAIRS))
     np.testing.assert_allclose([m.stamp for m in frames], np.arange(N_PAIRS) / FPS)
     assert all(m.left.shape == (480, 640, 3) and m.right.shape == (480, 640, 3) for m in frames)
