@@ -15,6 +15,12 @@ clavicles, arms, legs; T-pose rest), the video draws that skeleton (viz.video.wr
 beside the camera images, and the report adds each joint's frames solved, held and rejected and
 each whole-body point's (`keypoint_flags`: length_check's keypoints) kept, missing and rejected.
 
+Every camera (graphs/video.yaml's `each:`): one `view_<camera>` input each (CameraFrame, the
+capture's `preview_<camera>`) and `views` (triangulate's ViewDetections): the video tiles every
+camera's image with its detections (two side by side as a pair, drawn as the pair's detections say;
+three or more in two rows) and report.html gives per camera the frames it saw the person in, each
+effector's frames seen and set aside, and its reprojection error (not summary.json).
+
 With `pose` (or `detections`) and `flags` wired, the summary and the report count per effector the
 frames kept and why the others are missing: not detected in the left or right camera (no person,
 low confidence, outside the image, another person), seen in both but not triangulated (off the
