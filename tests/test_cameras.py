@@ -27,7 +27,7 @@ def test_two_cameras_expand_to_the_pair_the_graph_always_had():
         {"left": "pose_left/keypoints", "right": "pose_right/keypoints"}
     assert g.nodes["pose_left"].params["camera"] == "left"
     assert g.nodes["pose_right"].inputs["image"].topic == "capture/right"
-    assert set(g.nodes["capture"].outputs) == {"left", "right", "preview"}
+    assert set(g.nodes["capture"].outputs) == {"left", "right", "preview_left", "preview_right", "preview"}
     assert list(g.nodes)[:4] == ["capture", "pose_left", "pose_right", "triangulate"]
 
 
@@ -37,7 +37,9 @@ def test_videos_expand_to_one_detector_per_camera_named_by_stem_or_cameras():
     assert [n for n in g.nodes if n.startswith("pose_")] == [f"pose_cam{i}" for i in range(1, 5)]
     assert list(g.nodes["triangulate"].inputs) == ["cam1", "cam2", "cam3", "cam4"]
     assert g.nodes["pose_cam3"].params == {"camera": "cam3", "min_visibility": 0.6}
-    assert set(g.nodes["capture"].outputs) == {"cam1", "cam2", "cam3", "cam4", "preview"}
+    assert set(g.nodes["capture"].outputs) == {"cam1", "cam2", "cam3", "cam4", "preview"} | \
+        {f"preview_cam{i}" for i in range(1, 5)}
+    assert [n for n in g.nodes["renderer"].inputs if n.startswith("view_")] == [f"view_cam{i}" for i in range(1, 5)]
     g = load_graph(GRAPH, ["capture.videos=[/v/a.mp4, /v/b.mp4, /v/c.mp4]", "capture.cameras=[cam2, cam3, cam1]"])
     assert list(g.nodes["triangulate"].inputs) == ["cam2", "cam3", "cam1"]
     assert g.nodes["pose_cam1"].inputs["image"].topic == "capture/cam1"
@@ -160,7 +162,7 @@ def test_two_cameras_give_the_same_files_by_left_right_by_videos_and_from_their_
     rc, text = _launch(["--set", f"capture.left={cam1}", "--set", f"capture.right={cam2}",
                         "--set", "triangulate.cameras=[cam1, cam2]", "--set", f"renderer.out_dir={tmp_path / 'pair'}",
                         *common, "--record", str(log), "--topics",
-                        "pose_left/keypoints,pose_right/keypoints,capture/preview"])
+                        "pose_left/keypoints,pose_right/keypoints,capture/preview_left,capture/preview_right"])
     assert rc == 0, text
     rc, text = _launch(["--set", f"capture.videos=[{cam1}, {cam2}]", "--set", f"renderer.out_dir={tmp_path / 'videos'}",
                         *common])
@@ -244,6 +246,124 @@ def test_a_sync_file_of_four_cameras_reads_the_videos_in_step(shared_data, tmp_p
     first = max(late.values())
     pooled = score(errors_mm({i + first: x for i, x in kp.items()}, truth(clip)))["pooled"]
     assert pooled[1] < 80.0, pooled
+
+
+def test_sync_motion_over_three_unsynchronised_cameras(shared_data, tmp_path):
+    """capture.sync=motion with three of the walk's unsync/ videos (cam1, cam2, cam3 started 0, 7 and 3
+    frames late): every pair of cameras estimated over the whole videos (sync_warmup_s 4: over the
+    first 3 s the walk's stride fits cam2 a second later as well, bench/RESULTS.md "Every camera"),
+    the videos read in step from the latest start on (cam1 skips 7 frames, cam3 4), and the take
+    triangulates the scene's frames i + 7 (pooled p95 under 80 mm against the truth)."""
+    import json
+
+    from bench.cameras import errors_mm, logged_keypoints, score, truth
+
+    clip = shared_data / "render" / "walk"
+    late = json.loads((clip / "unsync" / "offsets.json").read_text())     # camera frame i = scene frame i + late
+    cams = ("cam1", "cam2", "cam3")
+    log = tmp_path / "kp.mcap"
+    videos = ", ".join(str(clip / "unsync" / f"{c}.mp4") for c in cams)
+    res = subprocess.run([sys.executable, "launch.py", str(GRAPH), "--no-progress", "--set", f"capture.videos=[{videos}]",
+                          "--set", "capture.sync=motion", "--set", "capture.sync_warmup_s=4",
+                          "--set", f"triangulate.calibration={clip / 'calib.yaml'}",
+                          "--set", f"renderer.out_dir={tmp_path / 'out'}", "--set", "renderer.video=false",
+                          "--record", str(log), "--topics", "triangulate/keypoints"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=900)
+    text = res.stdout + res.stderr
+    assert res.returncode in (0, 3), text[-3000:]
+    first = max(late[c] for c in cams)
+    skipped = ", ".join(f"{c} {first - late[c]}" for c in cams)
+    assert f"frames skipped at the start: {skipped}" in text, [ln for ln in text.splitlines() if "sync" in ln]
+    assert "sync: 3 pairs of cameras checked" in text or "not checked" in text, text[-3000:]
+    kp = logged_keypoints(log)
+    assert len(kp) == 120 - first
+    pooled = score(errors_mm({i + first: x for i, x in kp.items()}, truth(clip)))["pooled"]
+    assert pooled[1] < 80.0, pooled
+
+
+def test_three_cameras_each_a_tile_of_the_video_and_a_row_of_the_report(shared_data, tmp_path):
+    """The walk's cameras 1-3 through graphs/video.yaml with the video: beside the 480 px figure, the
+    three cameras' images tiled in two rows of 240 px (320 px wide each, the fourth tile blank), each
+    tile its own camera's image (nearer its camera's frame than the other cameras'); report.html
+    names each camera with its frames seen and reprojection error."""
+    import cv2
+
+    clip = shared_data / "render" / "walk"
+    out = tmp_path / "out"
+    cams = ("cam1", "cam2", "cam3")
+    videos = ", ".join(str(clip / "videos" / f"{c}.mp4") for c in cams)
+    rc, text = _launch(["--set", f"capture.videos=[{videos}]", "--set", f"triangulate.calibration={clip / 'calib.yaml'}",
+                        "--set", f"renderer.out_dir={out}"])
+    assert rc in (0, 3), text[-3000:]
+    times = [float(r.split(",")[0]) for r in (out / "joints.csv").read_text().splitlines()[1:]]
+    cap = cv2.VideoCapture(str(out / "video.mp4"))
+    assert (cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT)) == (480 + 2 * 320, 480)
+    k = len(times) // 2
+    cap.set(cv2.CAP_PROP_POS_FRAMES, k)
+    ok, frame = cap.read()
+    cap.release()
+    assert ok
+    sources = []
+    for c in cams:
+        src = cv2.VideoCapture(str(clip / "videos" / f"{c}.mp4"))
+        src.set(cv2.CAP_PROP_POS_FRAMES, round(times[k] * 30))
+        ok, img = src.read()
+        src.release()
+        sources.append(cv2.resize(img, (320, 240), interpolation=cv2.INTER_AREA).astype(float))
+    tiles = [frame[r:r + 240, x:x + 320].astype(float) for r, x in ((0, 480), (0, 800), (240, 480), (240, 800))]
+    for i, tile in enumerate(tiles[:3]):
+        inner = (slice(30, None), slice(4, None))      # below the camera's name, right of the seam
+        diff = [np.abs(tile[inner] - s[inner]).mean() for s in sources]
+        assert int(np.argmin(diff)) == i and diff[i] < 12.0, (i, diff)
+    assert tiles[3].std() < 3.0                         # the blank fourth tile
+    report = (out / "report.html").read_text()
+    assert "Cameras: what each saw" in report
+    for c in cams:
+        row = report.split(f"<td>{c}</td>", 1)[1].split("</tr>", 1)[0]
+        cells = [x.split("</td>")[0] for x in row.split('<td class="num">')[1:]]
+        assert int(cells[0]) == len(times) and int(cells[1]) > 0.9 * len(times), (c, cells)
+        median, p95 = map(float, cells[-1].split(" / "))
+        assert 0 < median < 15.0 and median <= p95, (c, cells)
+
+
+def test_three_cameras_logged_and_replayed_give_the_same_files(shared_data, tmp_path):
+    """The MCAP log of a three-camera run (each camera's detections and preview on its own topic) fed
+    to the stages alone (launch --only, tools.bag play): the graph's own four files, byte for byte, and
+    the video with every camera's tile."""
+    import os
+
+    import cv2
+
+    from bench.faults import STAGES
+    from bus.harness import GraphProcess
+    from bus.record import read_log
+
+    clip = shared_data / "render" / "walk"
+    cams = ("cam1", "cam2", "cam3")
+    videos = ", ".join(str(clip / "videos" / f"{c}.mp4") for c in cams)
+    common = ["--set", f"capture.videos=[{videos}]", "--set", f"triangulate.calibration={clip / 'calib.yaml'}"]
+    log = tmp_path / "det.mcap"
+    topics = [f"pose_{c}/keypoints" for c in cams] + [f"capture/preview_{c}" for c in cams]
+    rc, text = _launch([*common, "--set", f"renderer.out_dir={tmp_path / 'run'}", "--set", "renderer.video=false",
+                        "--record", str(log), "--topics", ",".join(topics)])
+    assert rc == 0, text[-3000:]
+    logged = {}
+    for m in read_log(str(log), set(topics)):
+        logged[m.topic] = logged.get(m.topic, 0) + 1
+    assert sorted(logged) == sorted(topics) and all(n >= 120 for n in logged.values()), logged
+    out, home = tmp_path / "stages", tmp_path / "home"
+    with GraphProcess(GRAPH, "--no-progress", *common, "--set", f"renderer.out_dir={out}", "--only", ",".join(STAGES),
+                      home=home) as g:
+        g.wait_announced()
+        play = subprocess.run([sys.executable, "-m", "tools.bag", "play", str(log), "--speed", "1"], cwd=ROOT,
+                              capture_output=True, text=True, timeout=600, env=dict(os.environ, MOCAP_HOME=str(home)))
+        assert play.returncode == 0, play.stderr[-2000:]
+        assert g.wait(600) == 0, g.output()[-3000:]
+    for name in OUTPUTS:
+        assert (tmp_path / "run" / name).read_bytes() == (out / name).read_bytes(), name
+    cap = cv2.VideoCapture(str(out / "video.mp4"))
+    assert (cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT)) == (480 + 2 * 320, 480)
+    cap.release()
 
 
 def test_a_view_that_disagrees_is_set_aside_for_that_effector_alone(shared_data):
