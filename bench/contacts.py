@@ -131,17 +131,23 @@ def tune(kinds) -> ContactSettings:
     return best[1]
 
 
-def raised_and_tilted(pts: dict) -> tuple[dict, FloorPlane]:
-    """The points in a world whose floor is raised by RAISE_M and tilted by TILT_DEG, and that floor."""
+def raise_and_tilt() -> tuple[np.ndarray, np.ndarray, FloorPlane]:
+    """(R, lift, floor): a world whose floor is raised by RAISE_M and tilted by TILT_DEG (a point p
+    of the true world is R·p + lift there), and that floor in it."""
     a = np.radians(TILT_AXIS_DEG)
     axis = np.array([np.cos(a), 0.0, np.sin(a)])
     th = np.radians(TILT_DEG)
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     R = np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
     lift = np.array([0.0, RAISE_M, 0.0])
-    moved = {k: p @ R.T + lift for k, p in pts.items()}
     n = R @ np.array([0.0, 1.0, 0.0])
-    return moved, FloorPlane(n, float(n @ lift))
+    return R, lift, FloorPlane(n, float(n @ lift))
+
+
+def raised_and_tilted(pts: dict) -> tuple[dict, FloorPlane]:
+    """The points in a world whose floor is raised by RAISE_M and tilted by TILT_DEG, and that floor."""
+    R, lift, floor = raise_and_tilt()
+    return {k: p @ R.T + lift for k, p in pts.items()}, floor
 
 
 def floor_error_mm(found: FloorPlane, true: FloorPlane, feet: np.ndarray, planted: np.ndarray) -> float:

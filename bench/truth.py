@@ -354,6 +354,13 @@ def run_stages(clip_dir: Path, pair, graph: str, detections: Path, work: Path, s
     """The graph's stages from triangulate on fed a run's logged detections (`detections_of`; launch.py
     --only, python -m tools.bag play at the logged timing), scored as `run_pair`: settings explored
     without running the detector again (untouched, the same files as the whole graph's run)."""
+    out, log, status = replay_stages(clip_dir, pair, graph, detections, work, sets, timeout_s, name)
+    return score_run(clip_dir, pair, graph, out, log, status, float("nan"), detections)
+
+
+def replay_stages(clip_dir: Path, pair, graph: str, detections: Path, work: Path, sets=(), timeout_s: float = 600.0,
+                  name: str = "stages") -> tuple[Path, Path, int]:
+    """`run_stages`' run alone: (the output folder, the stages' log, launch.py's exit status)."""
     import os
     import subprocess
 
@@ -375,7 +382,7 @@ def run_stages(clip_dir: Path, pair, graph: str, detections: Path, work: Path, s
         status = g.wait(timeout_s)
         if status not in (0, 3):
             raise RuntimeError(f"{tag}: launch.py exited {status}:\n{g.output()[-3000:]}")
-    return score_run(clip_dir, pair, graph, out, log, status, float("nan"), detections)
+    return out, log, status
 
 
 def score_run(clip_dir: Path, pair, graph: str, out: Path, log: Path, status: int, seconds: float,

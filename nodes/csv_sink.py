@@ -5,7 +5,8 @@ end-effectors by FK of those angles, same times, POSITION_COLUMNS), flags.csv (o
 frame: time, then ok / missing / outlier / length / clamped / joint_limit / held per effector), actor.yaml (the actor's
 body, when the scaler estimated or was given one), contacts.csv (one row per output frame, effectors.csv's
 times: time, LeftFoot, RightFoot, 1 where that foot is planted, 0 where it is not, empty where the foot
-is not known; found from effectors.csv's ankles by motion.body.contacts.foot_contacts), markers.trc
+is not known; found from effectors.csv's ankles and, where `keypoint_flags` carries them, the heels and
+toes of that frame by motion.body.contacts.foot_contacts), markers.trc
 (the take's points as a TRC marker file for OpenSim and Pose2Sim: `keypoint_flags`' points, else
 `flags`' five, in the conventions' names, millimetres, Y up, empty where a point is missing or
 rejected; motion.formats.trc.format_trc) and summary.json:
@@ -26,9 +27,10 @@ rejected; motion.formats.trc.format_trc) and summary.json:
   noise_m      the hands' and feet's measured jitter (m, in the character's size), null if unknown
   heading_deg  the turn about +Y the scaler gave the take to face +Z (heading auto), else null
   floor        where the take's floor came from: {"from": "calibration"} (kept), or {"from": "feet",
-               "offset_m", "tilt_deg", "tilt_toward_deg", "ankle_height_m", "tilt_fitted"}: the plane
-               under the planted feet the scaler moved to Y = 0 (its height at the origin and its
-               tilt, before); null when no scaler said
+               "offset_m", "tilt_deg", "tilt_toward_deg", "sole_points", "ankle_height_m", "tilt_fitted"}:
+               the plane under the planted feet (their heels and toes where the take has them:
+               sole_points true, else the ankles lowered by ankle_height_m) the scaler moved to Y = 0
+               (its height at the origin and its tilt, before); null when no scaler said
   retarget     how the actor was put on the character: auto (the actor is the character), limbs,
                pose or head_height (motion.body.retarget)
   actor_fields per field of the estimated actor: measured, or assumed (a prior scaled by what was
@@ -270,7 +272,7 @@ class CsvSink(Node):
             if eff is not None:
                 t, pos = eff
                 try:
-                    c = foot_contacts(t, pos[:, 3:5])
+                    c = foot_contacts(t, pos[:, 3:5], *self.sole_points(t))
                     entry = {f"{side}Foot": {"planted_frames": int(c.planted[:, k].sum()),
                                              "stretches": len(c.stretches(k)), "known_frames": int(c.known[:, k].sum())}
                              for k, side in enumerate(FEET)}
@@ -279,6 +281,21 @@ class CsvSink(Node):
                     self.log.warning("contacts: %s; contacts.csv has no contact", e)
                 self._contacts = t, c, entry
         return self._contacts
+
+    def sole_points(self, times) -> tuple:
+        """(heels, toes) (N, 2, 3) of `keypoint_flags` at the output frames `times` (NaN where that
+        frame has none), each None where the take carries none (motion.body.contacts.foot_points)."""
+        from motion.body.contacts import foot_points
+
+        b, names = self.bufs.get("keypoint_flags"), getattr(self, "body_point_names", None)
+        if b is None or not len(b) or names is None or not len(times):
+            return None, None
+        tk = b.get("stamps")
+        _, heels, toes = foot_points(names, b.get("positions").reshape(len(tk), len(names), 3),
+                                     b.get("valid").reshape(len(tk), len(names)))
+        k = nearest_index(tk, times)
+        same = np.abs(tk[k] - times) < 1e-6
+        return tuple(None if p is None else np.where(same[:, None, None], p[k], np.nan) for p in (heels, toes))
 
     def contacts_text(self) -> str:
         """contacts.csv: time, LeftFoot, RightFoot (1 planted, 0 not, empty unknown)."""

@@ -162,28 +162,34 @@ class Scaler(Node):
         return pos if self.floor is None else self.floor.leveled(pos)
 
     def _estimate_floor(self, t, pos, valid) -> None:
-        """floor feet: the plane of the planted ankles of the buffered take (`pos` turned by the
-        heading), lowered by the ankle's height; held from then on. A take with no planted foot keeps
+        """floor feet: the plane of the planted heels and toes of the buffered take where it has them
+        (`pos` turned by the heading; motion.body.contacts.find_floor), else of its planted ankles
+        lowered by the ankle's height; held from then on. A take with no planted foot keeps
         the calibration's floor (a fault)."""
-        from motion.body.contacts import DEFAULT_ANKLE_HEIGHT_M, ContactError, FloorPlane, find_floor
+        from motion.body.contacts import (DEFAULT_ANKLE_HEIGHT_M, SOLE_POINT_HEIGHT_M, ContactError, FloorPlane,
+                                          find_floor, foot_points)
+        from motion.body.model import EFFECTORS
 
         if self.p["floor"] != "feet" or self.floor is not None:
             return
         a = self.actor
         ankle = (a.head_height - a.hip_drop - a.thigh - a.shin) if a is not None else DEFAULT_ANKLE_HEIGHT_M
-        feet = np.where(valid[:, 3:5, None], pos[:, 3:5], np.nan)
         try:
-            self.floor, _ = find_floor(t, feet, ankle_height_m=max(ankle, 0.0))
+            feet, heels, toes = foot_points(self.names or EFFECTORS, pos, valid)
+            self.floor, _ = find_floor(t, feet, heels, toes, ankle_height_m=max(ankle, 0.0))
         except ContactError as e:
             self.floor = FloorPlane.level()
             self.floor_text = {"from": "calibration", "offset_m": 0.0, "tilt_deg": 0.0}
             self.fault(f"floor: no floor under the feet ({e}); the calibration's floor is kept")
             return
+        soles = self.floor.source == "soles"
         self.floor_text = {"from": "feet", **{k: v for k, v in self.floor.to_dict().items() if k != "source"},
-                           "ankle_height_m": float(ankle)}
-        self.log.info("floor: under the planted ankles (%d samples, ankle %.3f m above the sole): offset %.3f m, tilt "
-                      "%.2f deg%s; the take is moved so that it is Y = 0", self.floor.points, ankle, self.floor.offset_m,
-                      self.floor.tilt_deg, "" if self.floor.tilt_fit == "plane" else f" (fitted: {self.floor.tilt_fit})")
+                           "sole_points": soles, "ankle_height_m": None if soles else float(ankle)}
+        self.log.info("floor: under the planted %s (%d samples, %s): offset %.3f m, tilt %.2f deg%s; the take is moved "
+                      "so that it is Y = 0", "heels and toes" if soles else "ankles", self.floor.points,
+                      f"{SOLE_POINT_HEIGHT_M:.3f} m above the sole" if soles else f"ankle {ankle:.3f} m above the sole",
+                      self.floor.offset_m, self.floor.tilt_deg,
+                      "" if self.floor.tilt_fit == "plane" else f" (fitted: {self.floor.tilt_fit})")
         if self.ready:          # a known actor: only the body text changes
             self._prepare()
 

@@ -19,7 +19,7 @@ swaps undone (`left_right`) over a trailing window of `left_right_window` frames
 view that saw them (three or more: a view that disagrees set aside per effector and frame, counted
 per camera), the head, hands, shoulders, elbows and knees holding the bone lengths (`hold_bone_lengths`:
 the take's, live each bone's median over its first `bone_warmup` frames) and the whole-body points
-(shoulders, elbows, hips, knees, nose, ears) triangulated from the same views. Outputs: `effectors`,
+(shoulders, elbows, hips, knees, nose, ears, heels, toes) triangulated from the same views. Outputs: `effectors`,
 `keypoints` (the five and the body points), `detections` (PoseDetections: the first two views'
 labels after the fix and, per effector, why it is not triangulated: PAIR_STATUS).
 
@@ -413,7 +413,7 @@ class Triangulate(Node):
                                                  np.r_[f.confidence, bconf][None],
                                                  np.where(kvalid, Flag.OK, Flag.MISSING).astype(np.uint8)[None],
                                                  source="pose"))
-        names = next(iter(got.values()))["names"] or list(KEYPOINT_NAMES)
+        names = list(KEYPOINT_NAMES)        # the views' keypoints in this order (take.stack_views)
         v = f.views
         self.publish("detections", PoseDetections(
             stamp=stamp, stamps=stamps, frame_index=np.array([idx], np.int64),

@@ -13,7 +13,7 @@ import pytest
 from motion.body.model import EFFECTORS
 from motion.formats.bvh import BvhError, clip_effector_tracks, find_head_points, parse_bvh
 from motion.body.full import BODY_POINTS, KEYPOINTS
-from motion.formats.keypoints import LIMB_POINTS
+from motion.formats.keypoints import ALL_KEYPOINTS, LIMB_POINTS, WHOLE_BODY_POINTS
 from motion.formats.tables import (TableError, format_keypoints_csv, format_positions_csv, parse_keypoints_csv,
                                    parse_positions_csv)
 from motion.formats.trc import TrcError, format_trc, parse_trc, trc_keypoints
@@ -37,6 +37,7 @@ def test_the_names_are_the_conventions():
     assert KEYPOINTS[:5] == EFFECTORS and len(BODY_POINTS) == 11 and LIMB_POINTS == BODY_POINTS[:8]
     assert BODY_POINTS == ("LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow", "LeftHip", "RightHip",
                            "LeftKnee", "RightKnee", "Nose", "LeftEar", "RightEar")
+    assert WHOLE_BODY_POINTS == BODY_POINTS + ("LeftHeel", "RightHeel", "LeftToe", "RightToe")
 
 
 def test_every_clip_gives_all_eight_limb_points(clips):
@@ -176,9 +177,9 @@ def test_text_in_a_body_cell_names_its_line_and_column(clips):
 # ---- TRC, as Pose2Sim writes it ---------------------------------------------------------------------
 
 # Pose2Sim's HALPE_26 markers, in its order, and the whole-body point each is (None: not one).
-HALPE_26 = {"Hip": None, "RHip": "RightHip", "RKnee": "RightKnee", "RAnkle": "RightFoot", "RBigToe": None,
-            "RSmallToe": None, "RHeel": None, "LHip": "LeftHip", "LKnee": "LeftKnee", "LAnkle": "LeftFoot",
-            "LBigToe": None, "LSmallToe": None, "LHeel": None, "Neck": None, "Head": None, "Nose": "Nose",
+HALPE_26 = {"Hip": None, "RHip": "RightHip", "RKnee": "RightKnee", "RAnkle": "RightFoot", "RBigToe": "RightToe",
+            "RSmallToe": None, "RHeel": "RightHeel", "LHip": "LeftHip", "LKnee": "LeftKnee", "LAnkle": "LeftFoot",
+            "LBigToe": "LeftToe", "LSmallToe": None, "LHeel": "LeftHeel", "Neck": None, "Head": None, "Nose": "Nose",
             "RShoulder": "RightShoulder", "RElbow": "RightElbow", "RWrist": "RightHand",
             "LShoulder": "LeftShoulder", "LElbow": "LeftElbow", "LWrist": "LeftHand", "LEye": None,
             "REye": None, "LEar": "LeftEar", "REar": "RightEar"}
@@ -197,7 +198,7 @@ def halpe_markers(points) -> dict:
     at["Nose"] = at["Head"] + 0.10 * front + 0.02 * up
     out = {}
     for marker, point in HALPE_26.items():
-        if point is not None:
+        if point is not None and point in at:
             out[marker] = at[point]
             continue
         foot = at["LeftFoot" if marker[0] == "L" else "RightFoot"]
@@ -247,7 +248,7 @@ def test_a_pose2sim_trc_in_mm_and_z_up_reads_into_the_whole_body(halpe):
     assert table.units == "mm" and table.rate == pytest.approx(1 / 0.008333) and table.markers == tuple(HALPE_26)
     assert table.positions.shape == (points.positions.shape[0], 26, 3)
     got = trc_keypoints(table)
-    assert got.names == KEYPOINTS
+    assert got.names == ALL_KEYPOINTS
     np.testing.assert_array_equal(got.times, points.times)
     want = {n: markers[m] for m, n in HALPE_26.items() if n}
     want["Head"] = points.positions[:, 0]                  # the ears' midpoint is the head joint
@@ -290,7 +291,7 @@ def test_trc_names_of_other_writers_and_joint_centres(halpe):
     augmented = {**markers, "r_knee_study": opensim["r_knee_study"] + [0, 0.01, 0],
                  "r_mknee_study": opensim["r_mknee_study"], "RHJC_study": markers["RHip"] + 0.02}
     both = trc_keypoints(parse_trc(pose2sim_trc(augmented, points.times), "augmented.trc"))
-    assert both.names == KEYPOINTS
+    assert both.names == ALL_KEYPOINTS
     for name in ("RightKnee", "RightHip"):
         marker = next(m for m, p in HALPE_26.items() if p == name)
         np.testing.assert_allclose(both.positions[:, both.names.index(name)], markers[marker], atol=1e-9)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ContactError", "ContactSettings", "FloorPlane", "Contacts", "FEET", "FOOT_POINTS", "point_speed",
+__all__ = ["ContactError", "ContactSettings", "FloorPlane", "Contacts", "FEET", "FOOT_POINTS", "foot_points", "point_speed",
            "foot_contacts", "find_floor", "fit_plane", "sole_contacts", "contact_scores", "contact_stretches",
            "SOLE_POINT_HEIGHT_M", "DEFAULT_ANKLE_HEIGHT_M", "ANKLE_SETTINGS", "SOLE_SETTINGS", "TUNED_CLIPS", "HELD_OUT_CLIPS"]
 
@@ -326,6 +326,30 @@ def _detect(times, feet, heels, toes, settings):
         levels = _levels(kinds, contacts.planted)
         contacts = _contacts_on(t, kinds, levels, speeds, s)
     return t, kinds, speeds, levels, contacts, s
+
+
+def foot_points(names, positions, valid=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """(feet, heels, toes) (N, 2, 3) of a take's named points (N, K, 3) (the conventions' names,
+    FOOT_POINTS), NaN where not `valid` (N, K); heels or toes None where `names` has neither foot's
+    (a five-point take: the ankles alone) or seen in fewer than 3 samples, for foot_contacts and find_floor."""
+    names = list(names)
+    pos = np.asarray(positions, np.float64)
+    if pos.ndim != 3 or pos.shape[1:] != (len(names), 3):
+        raise ContactError(f"positions: expected (N, {len(names)}, 3) for the {len(names)} names, got {pos.shape}")
+    if valid is not None:
+        pos = np.where(np.asarray(valid, bool)[..., None], pos, np.nan)
+    out = []
+    for k in range(3):
+        cols = [FOOT_POINTS[f][k] for f in FEET]
+        if k and not any(c in names for c in cols):
+            out.append(None)
+            continue
+        if k == 0 and not all(c in names for c in cols):
+            raise ContactError(f"positions: the names {names} lack the ankles {cols}")
+        p = np.stack([pos[:, names.index(c)] if c in names else np.full((len(pos), 3), np.nan) for c in cols], axis=1)
+        # heels or toes hardly ever seen (fewer than 3 samples) are none: the ankles speak for the feet
+        out.append(p if k == 0 or np.isfinite(p).all(-1).sum() >= 3 else None)
+    return out[0], out[1], out[2]
 
 
 def foot_contacts(times, feet, heels=None, toes=None, settings: ContactSettings | None = None) -> Contacts:

@@ -67,6 +67,9 @@ from motion.curves.splines import fit_bspline
 BODY_POINTS = ("LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow", "LeftHip", "RightHip",
                "LeftKnee", "RightKnee", "Nose", "LeftEar", "RightEar")
 KEYPOINTS = EFFECTORS + BODY_POINTS
+# The conventions' points after BODY_POINTS: the heels and toes, carried with the others (the feet's
+# contacts and floor, motion.body.contacts), not solved for here.
+SOLE_POINTS = ("LeftHeel", "RightHeel", "LeftToe", "RightToe")
 
 HUMANOID_JOINTS = ("Hips", "Spine", "Chest", "Neck", "Head", "LeftShoulder", "LeftArm", "LeftForeArm",
                    "LeftHand", "RightShoulder", "RightArm", "RightForeArm", "RightHand", "LeftUpLeg", "LeftLeg",
@@ -249,7 +252,7 @@ def _check_points(points, valid, names, where: str):
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise FullBodyError(f"{where}: names lists {dup} more than once")
-    unknown = [n for n in names if n not in KEYPOINTS]
+    unknown = [n for n in names if n not in KEYPOINTS + SOLE_POINTS]
     if unknown:
         raise FullBodyError(f"{where}: names has unknown point(s) {unknown}; known: {list(KEYPOINTS)}")
     points = np.asarray(points, dtype=np.float64)

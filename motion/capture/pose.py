@@ -45,6 +45,7 @@ KEYPOINTS = {
     "left_shoulder": 11, "right_shoulder": 12, "left_elbow": 13, "right_elbow": 14,
     "left_wrist": 15, "right_wrist": 16, "left_hip": 23, "right_hip": 24,
     "left_knee": 25, "right_knee": 26, "left_ankle": 27, "right_ankle": 28,
+    "left_heel": 29, "right_heel": 30, "left_foot_index": 31, "right_foot_index": 32,
 }
 KEYPOINT_NAMES = tuple(KEYPOINTS)
 _MP_INDEX = np.array(list(KEYPOINTS.values()))
@@ -381,8 +382,10 @@ def status_counts(status: np.ndarray) -> dict:
 
 # Keypoint chains a left/right swap of the hands or the feet carries with it (for drawing and for
 # later stages: a detector that mirrors the labels mirrors the whole limb).
+# The feet's chain ends in the heels and toes (the foot's own keypoints go where its ankle goes).
 _SWAP_CHAINS = ((("left_shoulder", "right_shoulder"), ("left_elbow", "right_elbow"), ("left_wrist", "right_wrist")),
-                (("left_hip", "right_hip"), ("left_knee", "right_knee"), ("left_ankle", "right_ankle")))
+                (("left_hip", "right_hip"), ("left_knee", "right_knee"), ("left_ankle", "right_ankle"),
+                 ("left_heel", "right_heel"), ("left_foot_index", "right_foot_index")))
 
 # The left/right decision sees each limb whole: the effector pair and the rest of its chain. In two
 # views a crossed pair of ankles can happen to fit the epipolar geometry better than the right one
@@ -392,7 +395,7 @@ _SWAP_CHAINS = ((("left_shoulder", "right_shoulder"), ("left_elbow", "right_elbo
 # alone (its knees and hips right) the ankles still decide. Chosen on the tuning pairs cam01 + cam02
 # and cam03 + cam04 (0.1-0.5 alike there); bench/RESULTS.md "Markerless video".
 LIMB_KEYPOINT_WEIGHT = 0.3
-_LIMB_KEYPOINTS = [k for chain in _SWAP_CHAINS for pair in chain[:-1] for k in pair]   # shoulders, elbows, hips, knees
+_LIMB_KEYPOINTS = [k for chain in _SWAP_CHAINS for pair in chain[:2] for k in pair]   # shoulders, elbows, hips, knees
 # resolve_left_right's swap groups over `limb_points`: the hands with the shoulders and elbows, the
 # feet with the hips and knees.
 LIMB_SWAP_GROUPS = (((1, 2), (5, 6), (7, 8)), ((3, 4), (9, 10), (11, 12)))
@@ -657,30 +660,35 @@ def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float 
 
 # The whole-body points after the five effectors (design/CONVENTIONS.md "The whole body": the order
 # of motion.body.full.BODY_POINTS) by their MediaPipe keypoints: the shoulders, elbows, hips and
-# knees of `limb_points` (the bone hold's), then the nose and ears that fix the head's orientation.
+# knees of `limb_points` (the bone hold's), then the nose and ears that fix the head's orientation,
+# then the heels and toes (MediaPipe's heel and foot index) the feet stand on.
 BODY_POINT_KEYPOINTS = {"LeftShoulder": "left_shoulder", "RightShoulder": "right_shoulder",
                         "LeftElbow": "left_elbow", "RightElbow": "right_elbow", "LeftHip": "left_hip",
                         "RightHip": "right_hip", "LeftKnee": "left_knee", "RightKnee": "right_knee",
-                        "Nose": "nose", "LeftEar": "left_ear", "RightEar": "right_ear"}
-_HEAD_KEYPOINTS = [_K[k] for k in ("nose", "left_ear", "right_ear")]
+                        "Nose": "nose", "LeftEar": "left_ear", "RightEar": "right_ear",
+                        "LeftHeel": "left_heel", "RightHeel": "right_heel", "LeftToe": "left_foot_index",
+                        "RightToe": "right_foot_index"}
+# The body points after the limbs' (shoulders .. knees): triangulated from the views' keypoints as they are.
+_OTHER_BODY_KEYPOINTS = [_K[k] for k in list(BODY_POINT_KEYPOINTS.values())[len(HELD_LIMB_POINTS):]]
 
 
 def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, held: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The whole-body points (BODY_POINT_KEYPOINTS) of T `triangulate_pose_views` results, triangulated
     from their views' labels after the left/right fix (a view off by more than max_reprojection_px
-    dropped; seen in one view only or off in both: missing, NaN, never zero): (points (T, 11, 3),
-    valid (T, 11), confidence (T, 11): the smaller of the views' that were used, 0 where missing).
+    dropped; seen in one view only or off in both: missing, NaN, never zero): (points (T, B, 3),
+    valid (T, B), confidence (T, B): the smaller of the views' that were used, 0 where missing), B = 15.
     The shoulders, elbows, hips and knees are `limb_points`' chain, which the bone hold triangulates too;
     held (T, 8, 3): them holding the bones (`take_holding_bone_lengths`), used wherever given (the same
     triangulation, moved, and the points the hold recovered from the gate and judged; their
     confidence the smaller of their views')."""
     rs = list(triangulations)
+    nb = len(BODY_POINT_KEYPOINTS)
     if not rs:
-        return np.zeros((0, 11, 3)), np.zeros((0, 11), bool), np.zeros((0, 11), np.float32)
+        return np.zeros((0, nb, 3)), np.zeros((0, nb), bool), np.zeros((0, nb), np.float32)
     limb_px, limb_conf = _limb_points_of(rs)                                      # (V, T, 13, ...)
-    kpx = np.stack([r.keypoints_px for r in rs], axis=1)[:, :, _HEAD_KEYPOINTS]   # (V, T, 3, 2)
-    kconf = np.stack([r.keypoints_conf for r in rs], axis=1)[:, :, _HEAD_KEYPOINTS].astype(np.float64)
+    kpx = np.stack([r.keypoints_px for r in rs], axis=1)[:, :, _OTHER_BODY_KEYPOINTS]   # (V, T, 7, 2)
+    kconf = np.stack([r.keypoints_conf for r in rs], axis=1)[:, :, _OTHER_BODY_KEYPOINTS].astype(np.float64)
     kconf = np.where(np.isfinite(kpx).all(-1), np.nan_to_num(kconf), 0.0)
     px = np.concatenate([limb_px[:, :, 5:], kpx], axis=2)
     conf = np.concatenate([limb_conf[:, :, 5:], kconf], axis=2)

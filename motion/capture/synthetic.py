@@ -433,8 +433,11 @@ def body_keypoints(joints: np.ndarray, character: Character | None = None) -> np
     for side, s in (("left", "Left"), ("right", "Right")):
         named.update({f"{side}_shoulder": pts[f"{s}Shoulder"], f"{side}_elbow": pts[f"{s}Elbow"],
                       f"{side}_wrist": pts[f"{s}Hand"], f"{side}_hip": pts[f"{s}Hip"],
-                      f"{side}_knee": pts[f"{s}Knee"], f"{side}_ankle": pts[f"{s}Foot"]})
+                      f"{side}_knee": pts[f"{s}Knee"], f"{side}_ankle": pts[f"{s}Foot"],
+                      f"{side}_heel": pts[f"{s}Foot"] + HEEL_BELOW_ANKLE_M * [0.0, -1.0, 0.0] - 0.05 * forward,
+                      f"{side}_foot_index": pts[f"{s}Foot"] + HEEL_BELOW_ANKLE_M * [0.0, -1.0, 0.0] + 0.15 * forward})
     return np.stack([named[n] for n in KEYPOINT_NAMES], axis=-2)
 
 
 EAR_HALF_WIDTH_M, NOSE_FORWARD_M = 0.075, 0.10
+HEEL_BELOW_ANKLE_M = 0.06      # the heel and toe points below the ankle (the toe 0.15 m ahead, the heel 0.05 m behind)

@@ -49,13 +49,27 @@ MAX_OFF_EPIPOLAR_SHARE = 0.5
 MIN_FIT_SAMPLES = 20
 
 
+def _in_keypoint_order(row: dict) -> dict:
+    """A view's row with its keypoints (named by its "names") in KEYPOINT_NAMES order, those it lacks
+    missing (a detector or a recording from before the heels and toes were kept)."""
+    names = list(row["names"] or KEYPOINT_NAMES)
+    if names == list(KEYPOINT_NAMES):
+        return row
+    kpx, kconf = np.full((len(KEYPOINT_NAMES), 2), np.nan), np.zeros(len(KEYPOINT_NAMES), np.float32)
+    at = [(i, _K[n]) for i, n in enumerate(names) if n in _K]
+    if at:
+        src, dst = map(list, zip(*at))
+        kpx[dst], kconf[dst] = np.asarray(row["kpx"], np.float64)[src], np.asarray(row["kconf"], np.float32)[src]
+    return {**row, "kpx": kpx, "kconf": kconf, "names": list(KEYPOINT_NAMES)}
+
+
 def stack_views(got: dict, cameras) -> dict:
-    """The views' fields (px, conf, reason, kpx, kconf) stacked in `cameras`' order; a camera
-    missing from `got` all missing (no person)."""
-    k = len(next(iter(got.values()))["names"]) or len(KEYPOINT_NAMES)
+    """The views' fields (px, conf, reason, kpx, kconf) stacked in `cameras`' order, the keypoints in
+    KEYPOINT_NAMES order; a camera missing from `got` all missing (no person)."""
+    k = len(KEYPOINT_NAMES)
     blank = {"px": np.full((5, 2), np.nan), "conf": np.zeros(5, np.float32), "reason": np.full(5, NO_PERSON, np.uint8),
-             "kpx": np.full((k, 2), np.nan), "kconf": np.zeros(k, np.float32)}
-    rows = [got.get(c, blank) for c in cameras]
+             "kpx": np.full((k, 2), np.nan), "kconf": np.zeros(k, np.float32), "names": list(KEYPOINT_NAMES)}
+    rows = [_in_keypoint_order(got[c]) if c in got else blank for c in cameras]
     return {f: np.stack([r[f] for r in rows]) for f in VIEW_FIELDS}
 
 
@@ -226,7 +240,7 @@ def _joined(got: dict, cameras) -> bool:
 @dataclass
 class TakeTriangulation:
     """`triangulate_take`'s result: per frame of the take its PoseTriangulation (None: one camera
-    alone) and whole-body points (points (11, 3), valid (11,), confidence (11,); None alike); the
+    alone) and whole-body points (points (15, 3), valid (15,), confidence (15,); None alike); the
     frames seen by the cameras together; the bone lengths held (B,: HELD_BONES) m, or None when not held."""
 
     results: list
@@ -277,7 +291,8 @@ class PoseFrame:
     """One frame as the node publishes it: effectors (positions (5, 3) NaN unless valid, valid,
     confidence, reprojection error px, status PAIR_STATUS), the views' labels after the left/right
     fix (views: px (V, 5, 2), reason (V, 5), kpx (V, K, 2), kconf (V, K)), the whole-body points
-    (points (11, 3), valid (11,), confidence (11,)) and each view's swaps (V, 2), None without a partner."""
+    (points (15, 3), valid (15,), confidence (15,): BODY_POINT_KEYPOINTS) and each view's swaps (V, 2), None
+    without a partner."""
 
     positions: np.ndarray
     valid: np.ndarray

@@ -11,17 +11,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.body.full import BODY_POINTS
+from motion.body.full import BODY_POINTS, SOLE_POINTS
 from motion.body.model import EFFECTORS
 
 LIMB_POINTS = BODY_POINTS[:8]        # shoulders, elbows, hips, knees
 HEAD_POINTS = BODY_POINTS[8:]        # what fixes the head's orientation: nose, ears
+# Every whole-body point a file may carry, in the conventions' order: the solver's, then the heels and toes.
+WHOLE_BODY_POINTS = BODY_POINTS + SOLE_POINTS
+ALL_KEYPOINTS = EFFECTORS + WHOLE_BODY_POINTS
 
 
 def order_keypoints(names) -> tuple[str, ...]:
-    """The five end-effectors, then those of ``names`` that are whole-body points, in KEYPOINTS order."""
+    """The five end-effectors, then those of ``names`` that are whole-body points, in ALL_KEYPOINTS order."""
     have = set(names)
-    return EFFECTORS + tuple(p for p in BODY_POINTS if p in have)
+    return EFFECTORS + tuple(p for p in WHOLE_BODY_POINTS if p in have)
 
 
 def keypoint_columns(names) -> tuple[str, ...]:

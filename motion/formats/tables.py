@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from motion.body.model import JOINT_COLUMNS, POSITION_COLUMNS
-from motion.body.full import BODY_POINTS, KEYPOINTS
-from motion.formats.keypoints import KeypointTracks, keypoint_columns, keypoint_tracks, order_keypoints
+from motion.formats.keypoints import (ALL_KEYPOINTS, WHOLE_BODY_POINTS, KeypointTracks, keypoint_columns, keypoint_tracks,
+                                      order_keypoints)
 
 
 class TableError(ValueError):
@@ -109,9 +109,9 @@ def parse_keypoints_csv(text: str, source: str = "<csv>") -> KeypointTracks:
     A keypoint column named twice, or a point with one or two of its three columns, is an error
     naming the file, line 1 and the column."""
     header = _header(text, source)
-    _check_unique(header, ("time",) + keypoint_columns(KEYPOINTS), source)
+    _check_unique(header, ("time",) + keypoint_columns(ALL_KEYPOINTS), source)
     carried = []
-    for point in BODY_POINTS:
+    for point in WHOLE_BODY_POINTS:
         cols = keypoint_columns((point,))
         have = [c for c in cols if c in header]
         if have and len(have) < 3:

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motion.body.model import EFFECTORS
-from motion.body.full import KEYPOINTS
+from motion.formats.keypoints import ALL_KEYPOINTS as KEYPOINTS
 from motion.formats.keypoints import KeypointTracks, keypoint_tracks
 
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -60,6 +60,8 @@ _SIDED_PARTS = {
     "Knee": (("knee", "mknee"), ("kneelat", "kneemed"), ("knee",)),
     "Foot": (("ankle", "mankle"), ("anklelat", "anklemed"), ("ankle",), ("foot",)),
     "Ear": (("ear",),),
+    "Heel": (("heel",), ("cal",)),
+    "Toe": (("bigtoe",), ("footindex",), ("toe",)),
 }
 _SIDES = {"Left": ("l", "left"), "Right": ("r", "right")}
 _UNSIDED = {"Nose": (("nose",),), "Head": (("head",),)}

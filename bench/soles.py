@@ -1,0 +1,217 @@
+"""Benchmark of the heels and toes through the video graph (issue #27): contacts and the floor from the
+soles MediaPipe sees (29-32) against the ankles alone, on the renders, against their truth.
+
+For each clip (../shared/data/render: walk, dance) and pair of cameras, graphs/video.yaml as a user runs
+it with the render's true calibration (bench/truth.py's command line), once whole (MediaPipe in the
+graph, `floor: calibration`), then its stages alone fed that run's logged detections (bench.truth.
+replay_stages) with `scaler.floor=feet`, on the true calibration and on one whose world is raised by
+50 mm and tilted by 3 degrees (the calibration's floor not the person's: bench.contacts.raise_and_tilt).
+
+- contacts: contacts.csv (heels and toes where the take has them) and, on the same run's effectors.csv,
+  the ankles alone (motion.body.contacts.foot_contacts, ANKLE_SETTINGS) against the truth's
+  (bench.contacts.render_truth: a sole vertex within 5 cm of the floor and slower than 0.5 m/s);
+  per-frame precision, recall, F1;
+- the floor: summary.json's floor (the scaler's, from the soles) and, on the scaler's input of the same
+  run (outliers/keypoints, logged), find_floor from the ankles alone (the scaler's way before the soles:
+  the planted ankles lowered by 0.08 m); the error is the largest height difference between the found
+  plane and the true one over the truth's planted ankles' places (bench.contacts.floor_error_mm);
+  `floor: calibration` on the raised and tilted world keeps the calibration's, off by the raise and tilt.
+
+The contact settings and SOLE_POINT_HEIGHT_M were chosen on render/walk (bench/contacts.py); render/dance
+is held out.
+
+    python bench/soles.py                      # prints the section
+    python bench/soles.py --write              # ... and writes it in bench/RESULTS.md
+    python bench/soles.py --work DIR --reuse   # keep the runs in DIR; reuse the whole runs' detections there
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
+import datetime
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bench import results  # noqa: E402
+from bench.accuracy import launch_graph  # noqa: E402
+from bench.contacts import floor_error_mm, raise_and_tilt, render_points, render_truth  # noqa: E402
+from bench.renders import FPS, RENDER  # noqa: E402
+from bench.truth import DETECTION_TOPICS, GRAPHS, _blocks, _graph_sets, detections_of, replay_stages  # noqa: E402
+from motion.body.contacts import FloorPlane, contact_scores, find_floor, foot_contacts, foot_points  # noqa: E402
+from motion.body.model import rotation_about_y  # noqa: E402
+from motion.capture.multiview import load_camera_group  # noqa: E402
+from motion.formats.tables import parse_positions_csv  # noqa: E402
+
+SECTION = "Heels and toes through the video graph"
+CLIPS = ("walk", "dance")
+PAIRS = (("cam1", "cam2"),)
+TUNING_CLIP = "walk"
+
+
+def tilted_calibration(clip_dir: Path, out: Path) -> Path:
+    """The render's calibration in the raised and tilted world (bench.contacts.raise_and_tilt)."""
+    R, lift, _ = raise_and_tilt()
+    group = load_camera_group(clip_dir / "calib.yaml")
+    first = group.cameras[0]
+    group.with_world(R @ first.R.T, R @ first.centre() + lift).save(out)
+    return out
+
+
+def run_contacts(out: Path, frames: int) -> np.ndarray:
+    """(T, 2) contacts.csv's planted frames (False where not written or unknown)."""
+    found = np.zeros((frames, 2), bool)
+    for line in (out / "contacts.csv").read_text().splitlines()[1:]:
+        t, left, right = line.split(",")
+        k = int(round(float(t) * FPS))
+        if 0 <= k < frames:
+            found[k] = [left == "1", right == "1"]
+    return found
+
+
+def ankle_contacts(out: Path, frames: int) -> np.ndarray:
+    """(T, 2) the ankles-only contacts of the run's effectors.csv (what contacts.csv was before the soles)."""
+    t, pos, _, _ = parse_positions_csv((out / "effectors.csv").read_text(), str(out / "effectors.csv"))
+    c = foot_contacts(t, pos[:, 3:5])
+    found = np.zeros((frames, 2), bool)
+    k = np.rint(t * FPS).astype(int)
+    inside = (k >= 0) & (k < frames)
+    found[k[inside]] = c.planted[inside]
+    return found
+
+
+def scaler_input(log: Path):
+    """(times, names, positions (T, K, 3) NaN where invalid) of the run's outliers/keypoints."""
+    msgs = _blocks(log, ["outliers/keypoints"])["outliers/keypoints"]
+    names = list(msgs[0].names)
+    t = np.concatenate([np.asarray(m.stamps) for m in msgs])
+    pos = np.concatenate([np.where(np.asarray(m.valid)[..., None], np.asarray(m.positions), np.nan) for m in msgs])
+    return t, names, pos
+
+
+def floor_scores(out: Path, log: Path, true_floor: FloorPlane, feet_world: np.ndarray, planted: np.ndarray) -> dict:
+    """The run's floor (summary.json, the scaler's turned world) and find_floor's from the soles and from the
+    ankles alone on its logged input (the world's), each's error mm against `true_floor` over the truth's
+    planted feet (`feet_world` (T, 2, 3) in the run's world)."""
+    summary = json.loads((out / "summary.json").read_text())
+    turn = rotation_about_y(summary.get("heading_deg") or 0.0)        # world -> the scaler's turned world
+    true_turned = FloorPlane(turn @ true_floor.normal, true_floor.d)
+    feet_turned = feet_world @ turn.T
+    found = summary.get("floor") or {}
+    row = {"from": found.get("from"), "sole_points": found.get("sole_points")}
+    row["graph_mm"] = floor_error_mm(FloorPlane.from_summary(found), true_turned, feet_turned, planted) \
+        if found.get("from") == "feet" else floor_error_mm(FloorPlane.level(), true_turned, feet_turned, planted)
+    row["graph_tilt_deg"] = found.get("tilt_deg", 0.0)
+    t, names, pos = scaler_input(log)
+    feet, heels, toes = foot_points(names, pos)
+    soles, _ = find_floor(t, feet, heels, toes)
+    ankles, _ = find_floor(t, feet)
+    k = np.rint(t * FPS).astype(int)
+    row["soles_mm"] = floor_error_mm(soles, true_floor, feet_world[k], planted[k])
+    row["ankles_mm"] = floor_error_mm(ankles, true_floor, feet_world[k], planted[k])
+    row["ankles_tilt_deg"] = ankles.tilt_deg
+    row["calibration_mm"] = floor_error_mm(FloorPlane.level(), true_floor, feet_world, planted)
+    row["sole_samples"] = int(np.isfinite(heels).all(-1).sum() + np.isfinite(toes).all(-1).sum()) \
+        if heels is not None and toes is not None else 0
+    return row
+
+
+def bench_pair(clip: str, pair, work: Path, reuse: bool) -> dict:
+    clip_dir = RENDER / clip
+    times, pts = render_points(clip)
+    truth = render_truth(times, pts)
+    frames = len(times)
+    tag = f"{clip}_{pair[0]}_{pair[1]}_video"
+    out, log = work / tag, work / f"{tag}.mcap"
+    if not (reuse and log.is_file() and (out / "contacts.csv").is_file()):
+        res = launch_graph(ROOT / "graphs" / GRAPHS["video"], _graph_sets(clip_dir, pair, out),
+                           ["--record", str(log), "--topics", ",".join(DETECTION_TOPICS)], timeout_s=1800)
+        if res.returncode not in (0, 3):
+            raise RuntimeError(f"{tag}: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
+    det = detections_of(log, work / f"{tag}_detections.mcap")
+    row = {"clip": clip, "pair": "+".join(pair)}
+    row["contacts_soles"] = contact_scores(run_contacts(out, frames), truth)
+    row["contacts_ankles"] = contact_scores(ankle_contacts(out, frames), truth)
+    feet_out, feet_log, _ = replay_stages(clip_dir, pair, "video", det, work, ["scaler.floor=feet"], name="feet")
+    row["contacts_soles_feet"] = contact_scores(run_contacts(feet_out, frames), truth)
+    row["floor_true"] = floor_scores(feet_out, feet_log, FloorPlane.level(), pts["ankle"], truth)
+    R, lift, tilted_floor = raise_and_tilt()
+    calib = tilted_calibration(clip_dir, work / f"{clip}_tilted_calib.yaml")
+    t_out, t_log, _ = replay_stages(clip_dir, pair, "video", det, work,
+                                    [f"triangulate.calibration={calib}", "scaler.floor=feet"], name="tilted_feet")
+    row["floor_tilted"] = floor_scores(t_out, t_log, tilted_floor, pts["ankle"] @ R.T + lift, truth)
+    row["contacts_soles_tilted"] = contact_scores(run_contacts(t_out, frames), truth)
+    return row
+
+
+def format_section(rows: list[dict], meta: dict) -> str:
+    def c(s):
+        return f"{s['precision']:.3f} | {s['recall']:.3f} | **{s['f1']:.3f}**"
+
+    lines = [f"## {SECTION}", "",
+             f"`python bench/soles.py --write` ({meta['date']}; {meta['machine']}). graphs/video.yaml on the renders' "
+             "pairs with their true calibration, MediaPipe's heels and foot indices (29-32) triangulated with the other "
+             "keypoints (the same gate, left/right fix and flags) and carried to contacts.csv and the scaler's "
+             "`floor: feet`. Contact settings and SOLE_POINT_HEIGHT_M chosen on render/walk (\"Foot contacts and the "
+             "floor\"); render/dance held out. The ankles-only figures are the same run's: contacts from its "
+             "effectors.csv's ankles (ANKLE_SETTINGS), the floor from its scaler input's ankles (lowered by 0.08 m), "
+             "as the graph did before the soles.", "",
+             "### Contacts: per-frame F1 against the truth (target >= 0.95)", "",
+             "| clip | pair | points | run | precision | recall | F1 |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        tag = " (tuning)" if r["clip"] == TUNING_CLIP else " (held out)"
+        lines += [f"| render/{r['clip']}{tag} | {r['pair']} | ankles | floor: calibration | {c(r['contacts_ankles'])} |",
+                  f"| render/{r['clip']}{tag} | {r['pair']} | soles | floor: calibration | {c(r['contacts_soles'])} |",
+                  f"| render/{r['clip']}{tag} | {r['pair']} | soles | floor: feet | {c(r['contacts_soles_feet'])} |",
+                  f"| render/{r['clip']}{tag} | {r['pair']} | soles | floor: feet, raised + tilted world | "
+                  f"{c(r['contacts_soles_tilted'])} |"]
+    lines += ["", "### The floor: error mm over the planted feet (target within 10 mm)", "",
+              "| clip | pair | world | floor: calibration | floor: feet (graph, soles) | tilt ° | soles (same input) | "
+              "ankles alone (same input) | ankles' tilt ° | sole samples |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        tag = " (tuning)" if r["clip"] == TUNING_CLIP else " (held out)"
+        for world, key in (("true", "floor_true"), ("raised 50 mm, tilted 3°", "floor_tilted")):
+            f = r[key]
+            lines.append(f"| render/{r['clip']}{tag} | {r['pair']} | {world} | {f['calibration_mm']:.0f} | "
+                         f"**{f['graph_mm']:.0f}**{'' if f['sole_points'] else ' (ankles)'} | {f['graph_tilt_deg']:.2f} | "
+                         f"{f['soles_mm']:.0f} | {f['ankles_mm']:.0f} | {f['ankles_tilt_deg']:.2f} | {f['sole_samples']} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--clips", default=",".join(CLIPS))
+    ap.add_argument("--pairs", default=",".join("+".join(p) for p in PAIRS))
+    ap.add_argument("--work", type=Path, default=None)
+    ap.add_argument("--reuse", action="store_true", help="reuse the whole runs already in --work")
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--from-json", type=Path, default=None)
+    ap.add_argument("--write", action="store_true")
+    a = ap.parse_args(argv)
+    if a.from_json:
+        data = json.loads(a.from_json.read_text())
+    else:
+        work = a.work or Path(tempfile.mkdtemp(prefix="soles_"))
+        work.mkdir(parents=True, exist_ok=True)
+        rows = [bench_pair(clip, tuple(p.split("+")), work, a.reuse)
+                for clip in a.clips.split(",") for p in a.pairs.split(",")]
+        data = {"rows": rows, "meta": {"date": datetime.date.today().isoformat(), "machine": results.machine()}}
+        if a.json:
+            a.json.write_text(json.dumps(data, indent=1))
+    results.print_and_write(SECTION, format_section(data["rows"], data["meta"]), a.write)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
