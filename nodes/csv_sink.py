@@ -272,7 +272,10 @@ class CsvSink(Node):
             if eff is not None:
                 t, pos = eff
                 try:
-                    c = foot_contacts(t, pos[:, 3:5], *self.sole_points(t))
+                    # a foot effectors.csv does not have is not known, whatever its sole points
+                    seen = np.isfinite(pos[:, 3:5]).all(axis=-1)[..., None]
+                    soles = [None if p is None else np.where(seen, p, np.nan) for p in self.sole_points(t)]
+                    c = foot_contacts(t, pos[:, 3:5], *soles)
                     entry = {f"{side}Foot": {"planted_frames": int(c.planted[:, k].sum()),
                                              "stretches": len(c.stretches(k)), "known_frames": int(c.known[:, k].sum())}
                              for k, side in enumerate(FEET)}

@@ -78,6 +78,11 @@ def check_outputs_agree(out) -> dict:
     measured = np.isin(words, MEASURED)
     bad = np.argwhere(measured != marker)
     assert not len(bad), [(int(k), EFFECTORS[i], words[k, i], bool(marker[k, i])) for k, i in bad[:10]]
+    # The heels and toes (MediaPipe 29-32) are markers too, in the conventions' names.
+    from motion.body.full import SOLE_POINTS
+
+    assert set(SOLE_POINTS) <= set(trc.markers), trc.markers
+    assert np.isfinite(trc.positions[:, [trc.markers.index(p) for p in SOLE_POINTS]]).all(axis=2).any(axis=0).all()
     # contacts.csv knows a foot only where effectors.csv has it.
     known = np.array([[c != "" for c in r[1:]] for r in contacts])
     assert not (known & ~eff_ok[:, 3:5]).any()

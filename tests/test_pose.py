@@ -473,17 +473,17 @@ def test_body_points_of_triangulates_the_whole_body_exactly_and_never_zero():
     """Projections of known body points into the synthetic rig's two views come back exactly
     (motion.capture.pose.body_points_of, in the conventions' order); a point one view does not see
     is missing (NaN, invalid, confidence 0), never zero."""
-    from motion.body.full import BODY_POINTS
     from motion.capture.pose import BODY_POINT_KEYPOINTS, body_points_of, triangulate_pose_views
     from motion.capture.synthetic import default_rig, generated_walk
+    from motion.formats.keypoints import WHOLE_BODY_POINTS
 
-    assert tuple(BODY_POINT_KEYPOINTS) == BODY_POINTS
+    assert tuple(BODY_POINT_KEYPOINTS) == WHOLE_BODY_POINTS
     rig = default_rig()
     group = rig.calibration
     _, _, truth = generated_walk(5 / 30, 30.0, 1)
     rng = np.random.default_rng(7)
     n, k = len(truth), len(KEYPOINT_NAMES)
-    body = truth[:, :1] + rng.uniform(-0.3, 0.3, (n, 11, 3)) - [0, 0.6, 0]        # below and around the head
+    body = truth[:, :1] + rng.uniform(-0.3, 0.3, (n, 15, 3)) - [0, 0.6, 0]        # below and around the head
     results = []
     for t in range(n):
         kp3 = np.zeros((k, 3))
@@ -500,7 +500,7 @@ def test_body_points_of_triangulates_the_whole_body_exactly_and_never_zero():
                                               fix_left_right=False))   # random points: no anatomy to decide by
     pts, valid, conf = body_points_of(group, results, 3.0)
     e = list(BODY_POINT_KEYPOINTS).index("LeftElbow")
-    expect = np.ones((n, 11), bool)
+    expect = np.ones((n, 15), bool)
     expect[2, e] = False
     np.testing.assert_array_equal(valid, expect)
     np.testing.assert_allclose(pts[valid], body[valid], atol=1e-6)

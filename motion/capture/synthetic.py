@@ -418,7 +418,8 @@ def body_keypoints(joints: np.ndarray, character: Character | None = None) -> np
     what a body-keypoint detector would find on the synthetic walker. The wrists, ankles, shoulders,
     elbows, hips and knees are the skeleton's (motion.body.model.skeleton_points); the ears are
     EAR_HALF_WIDTH_M either side of the head along the shoulder line, the nose NOSE_FORWARD_M in
-    front of the head (the facing: the shoulder line turned about +Y)."""
+    front of the head (the facing: the shoulder line turned about +Y), the heels and toes
+    HEEL_BELOW_ANKLE_M below the ankles, 0.05 m behind and 0.15 m ahead."""
     from motion.body.model import skeleton_points
     from motion.capture.pose import KEYPOINT_NAMES
 
@@ -434,8 +435,8 @@ def body_keypoints(joints: np.ndarray, character: Character | None = None) -> np
         named.update({f"{side}_shoulder": pts[f"{s}Shoulder"], f"{side}_elbow": pts[f"{s}Elbow"],
                       f"{side}_wrist": pts[f"{s}Hand"], f"{side}_hip": pts[f"{s}Hip"],
                       f"{side}_knee": pts[f"{s}Knee"], f"{side}_ankle": pts[f"{s}Foot"],
-                      f"{side}_heel": pts[f"{s}Foot"] + HEEL_BELOW_ANKLE_M * [0.0, -1.0, 0.0] - 0.05 * forward,
-                      f"{side}_foot_index": pts[f"{s}Foot"] + HEEL_BELOW_ANKLE_M * [0.0, -1.0, 0.0] + 0.15 * forward})
+                      f"{side}_heel": pts[f"{s}Foot"] - [0.0, HEEL_BELOW_ANKLE_M, 0.0] - 0.05 * forward,
+                      f"{side}_foot_index": pts[f"{s}Foot"] - [0.0, HEEL_BELOW_ANKLE_M, 0.0] + 0.15 * forward})
     return np.stack([named[n] for n in KEYPOINT_NAMES], axis=-2)
 
 
