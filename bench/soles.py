@@ -23,6 +23,7 @@ is held out.
     python bench/soles.py                      # prints the section
     python bench/soles.py --write              # ... and writes it in bench/RESULTS.md
     python bench/soles.py --work DIR --reuse   # keep the runs in DIR; reuse the whole runs' detections there
+    python bench/soles.py --pairs cam3+cam4 --json b.json; python bench/soles.py --from-json a.json,b.json --write
 """
 from __future__ import annotations
 
@@ -186,7 +187,33 @@ def format_section(rows: list[dict], meta: dict) -> str:
             lines.append(f"| render/{r['clip']}{tag} | {r['pair']} | {world} | {f['calibration_mm']:.0f} | "
                          f"**{f['graph_mm']:.0f}**{'' if f['sole_points'] else ' (ankles)'} | {f['graph_tilt_deg']:.2f} | "
                          f"{f['soles_mm']:.0f} | {f['ankles_mm']:.0f} | {f['ankles_tilt_deg']:.2f} | {f['sole_samples']} |")
+    lines += ["", "What this says:", *SAYS]
     return "\n".join(lines) + "\n"
+
+
+# Read from the tables above (the run of the date in the section), kept with them.
+SAYS = [
+    "- The soles go through: MediaPipe's heels and foot indices are triangulated in 85-90 % of the frames of each "
+    "pair (the same gate and flags as the other whole-body points), leave in `triangulate/keypoints`, are logged, "
+    "written to markers.trc (`LeftHeel`, `LeftToe`, ...) and read back from a positions CSV (`LeftHeelX`, ...) "
+    "and a TRC (Pose2Sim's `LHeel`, `LBigToe` too).",
+    "- Contacts: on the tuning walk the soles lift contacts.csv's F1 over the ankles alone (cam1+cam2 0.806 -> "
+    "0.847: the toe planted from heel-off to toe-off); on the held-out dance they change it by little either "
+    "way. The 0.95 target is not met from a pair of MediaPipe views: its heel and foot index stand 3-76 mm above "
+    "the floor when planted (walk heel 59, toe 36; dance heel 76, toe 3 mm, median), against the rig's sole "
+    "vertices' 22 mm the settings were chosen on (exact sole points: 0.955 / 0.978, \"Foot contacts and the "
+    "floor\").",
+    "- The floor: from the soles it is nearer than from the ankles alone on every run (walk 26 mm against 42; "
+    "dance 59 against 91), and it follows a raised, tilted calibration (walk: 26 mm where the calibration's own "
+    "floor is 123 mm off). It is not within 10 mm: the walk's plane is right in tilt (0.07°) and off in height "
+    "(the detector's planted sole points stand higher than the sole vertices), the dancer in place gives a tilt of "
+    "7-9° from the heel-high, toe-low scatter of the landmarks. Where the calibration's floor is the person's "
+    "(a board on the floor, the renders' exact cameras) it is exact, and on the held-out dance the soles' floor is "
+    "no better than a calibration raised 50 mm and tilted 3° (59 mm against 57).",
+    "- So `floor: feet` stays an option, not the default: the figures do not show it beating a calibration's "
+    "floor, only a wrong one on a walk. It is the choice where the calibration's floor is known not to be the "
+    "person's (a platform, self-calibration from the people), now from the soles where the take has them.",
+]
 
 
 def main(argv=None) -> int:
@@ -196,11 +223,12 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--reuse", action="store_true", help="reuse the whole runs already in --work")
     ap.add_argument("--json", type=Path, default=None)
-    ap.add_argument("--from-json", type=Path, default=None)
+    ap.add_argument("--from-json", default=None, help="format these scores (comma-separated files) instead of running")
     ap.add_argument("--write", action="store_true")
     a = ap.parse_args(argv)
     if a.from_json:
-        data = json.loads(a.from_json.read_text())
+        parts = [json.loads(Path(f).read_text()) for f in str(a.from_json).split(",")]
+        data = {"rows": [r for d in parts for r in d["rows"]], "meta": parts[0]["meta"]}
     else:
         work = a.work or Path(tempfile.mkdtemp(prefix="soles_"))
         work.mkdir(parents=True, exist_ok=True)

@@ -23,14 +23,15 @@ rotation (the joint limits judge a knee or elbow by where the body faces). The a
 the body text (`heading_deg`). `keep` (the default) leaves the world as it is.
 
 `floor: feet` puts the floor under the planted feet (motion.body.contacts.find_floor: the plane of
-the planted ankles, lowered by the ankle's height above the sole: the actor file's, else the
-default character's 0.08 m) and moves the take so that it is Y = 0 (offline from the whole take,
-live from the warm-up, then held), after the heading; where the calibration's floor is not the one
-the person stands on (a platform, a tilted board). `calibration` (the default) keeps the world's
-floor: the take's only foot points are the ankles, and a person's ankle stands 0.07-0.13 m above
-the sole, so the planted ankles alone place a floor within a few cm (bench/RESULTS.md "Foot
-contacts and the floor"), worse than a board's. The body text carries `floor` (from, offset_m,
-tilt_deg: the plane removed), which summary.json says.
+the planted heels and toes where the keypoints carry them (MediaPipe 29-32), else of the planted
+ankles lowered by the ankle's height above the sole: the actor file's, else the default
+character's 0.08 m) and moves the take so that it is Y = 0 (offline from the whole take, live from
+the warm-up, then held), after the heading; where the calibration's floor is not the one the
+person stands on (a platform, a tilted board). `calibration` (the default) keeps the world's
+floor: a detector's heels and toes place a floor within 26-59 mm on the renders from a pair, its
+ankles 42-91 mm (bench/RESULTS.md "Heels and toes through the video graph"), worse than a
+board's. The body text carries `floor` (from, offset_m, tilt_deg: the plane removed,
+sole_points), which summary.json says.
 
 A take too short or too sparse for part of the body (issue #17) still becomes a character: the
 offline estimate (and a live one at the end of the stream) takes a prior scaled by what was
