@@ -290,8 +290,8 @@ def section() -> str:
               "toe vertices stand 30-37 mm up: the dancer is on her toes), tilt within 0.05° (walk) and 0.8° "
               "(dance). From the ankles alone it is off by the person's ankle height against the prior's 0.08 m: "
               "44 mm (walk: the render's ankle joint is 0.12 m above the sole) and 64 mm (dance). The scaler's "
-              "`floor: feet` therefore stays an option (the default keeps the calibration's floor) until the "
-              "heels and toes are triangulated with the other keypoints.",
+              "`floor: feet` therefore stays an option (the default keeps the calibration's floor); the heels and "
+              "toes are now triangulated with the other keypoints (\"Heels and toes through the video graph\").",
               "- A real detector: on MediaPipe's landmarks of the renders contacts reach 0.86-0.89 F1 from four "
               "views and 0.76-0.83 from the pair cam1+cam2 (the pipeline's case), its heel and foot-index adding "
               "little (they are 25-36 mm from the sole vertices the settings and SOLE_POINT_HEIGHT_M were chosen "

@@ -57,7 +57,7 @@ from motion.formats.tables import parse_positions_csv  # noqa: E402
 
 SECTION = "Heels and toes through the video graph"
 CLIPS = ("walk", "dance")
-PAIRS = (("cam1", "cam2"),)
+PAIRS = (("cam1", "cam2"), ("cam3", "cam4"))
 TUNING_CLIP = "walk"
 
 
@@ -161,8 +161,9 @@ def format_section(rows: list[dict], meta: dict) -> str:
         return f"{s['precision']:.3f} | {s['recall']:.3f} | **{s['f1']:.3f}**"
 
     lines = [f"## {SECTION}", "",
-             f"`python bench/soles.py --write` ({meta['date']}; {meta['machine']}). graphs/video.yaml on the renders' "
-             "pairs with their true calibration, MediaPipe's heels and foot indices (29-32) triangulated with the other "
+             f"`python bench/soles.py --write` ({meta['date']}; {meta['machine']}; the pairs run one after the other, "
+             "`--pairs cam1+cam2` then `--pairs cam3+cam4`, merged with `--from-json`). graphs/video.yaml on the "
+             "renders' pairs with their true calibration, MediaPipe's heels and foot indices (29-32) triangulated with the other "
              "keypoints (the same gate, left/right fix and flags) and carried to contacts.csv and the scaler's "
              "`floor: feet`. Contact settings and SOLE_POINT_HEIGHT_M chosen on render/walk (\"Foot contacts and the "
              "floor\"); render/dance held out. The ankles-only figures are the same run's: contacts from its "
@@ -193,26 +194,28 @@ def format_section(rows: list[dict], meta: dict) -> str:
 
 # Read from the tables above (the run of the date in the section), kept with them.
 SAYS = [
-    "- The soles go through: MediaPipe's heels and foot indices are triangulated in 85-90 % of the frames of each "
-    "pair (the same gate and flags as the other whole-body points), leave in `triangulate/keypoints`, are logged, "
-    "written to markers.trc (`LeftHeel`, `LeftToe`, ...) and read back from a positions CSV (`LeftHeelX`, ...) "
-    "and a TRC (Pose2Sim's `LHeel`, `LBigToe` too).",
-    "- Contacts: on the tuning walk the soles lift contacts.csv's F1 over the ankles alone (cam1+cam2 0.806 -> "
-    "0.847: the toe planted from heel-off to toe-off); on the held-out dance they change it by little either "
-    "way. The 0.95 target is not met from a pair of MediaPipe views: its heel and foot index stand 3-76 mm above "
-    "the floor when planted (walk heel 59, toe 36; dance heel 76, toe 3 mm, median), against the rig's sole "
-    "vertices' 22 mm the settings were chosen on (exact sole points: 0.955 / 0.978, \"Foot contacts and the "
-    "floor\").",
-    "- The floor: from the soles it is nearer than from the ankles alone on every run (walk 26 mm against 42; "
-    "dance 59 against 91), and it follows a raised, tilted calibration (walk: 26 mm where the calibration's own "
-    "floor is 123 mm off). It is not within 10 mm: the walk's plane is right in tilt (0.07°) and off in height "
-    "(the detector's planted sole points stand higher than the sole vertices), the dancer in place gives a tilt of "
-    "7-9° from the heel-high, toe-low scatter of the landmarks. Where the calibration's floor is the person's "
-    "(a board on the floor, the renders' exact cameras) it is exact, and on the held-out dance the soles' floor is "
-    "no better than a calibration raised 50 mm and tilted 3° (59 mm against 57).",
+    "- The soles go through: MediaPipe's heels and foot indices are triangulated with the other whole-body "
+    "points (the same gate, left/right fix and flags), 80-89 % of their samples kept after the outlier stage "
+    "(\"sole samples\", of 480), leave in `triangulate/keypoints`, are logged, written to markers.trc "
+    "(`LeftHeel`, `LeftToe`, ...) and read back from a positions CSV (`LeftHeelX`, ...) and a TRC (Pose2Sim's "
+    "`LHeel`, `LBigToe` too).",
+    "- Contacts: the soles lift contacts.csv's F1 over the ankles alone on the tuning walk (cam1+cam2 0.806 -> "
+    "0.847, cam3+cam4 0.686 -> 0.785: the toe planted from heel-off to toe-off) and on the held-out dance from "
+    "behind (cam3+cam4 0.828 -> 0.867); the dance's cam1+cam2 is unchanged (0.869 -> 0.864). The 0.95 target is "
+    "not met from a pair of MediaPipe views: its heel and foot index stand 3-78 mm above the floor when planted "
+    "(their planted levels: walk heel 55-59, toe 33-37; dance heel 75-78, toe 3-36 mm), against the sole vertices' 22 mm "
+    "the settings were chosen on (exact sole points: 0.955 / 0.978, \"Foot contacts and the floor\").",
+    "- The floor: from the soles it is nearer than from the ankles alone on the walk (26-27 mm against 38-42) "
+    "and on the dance's cam1+cam2 (59 against 91), alike on its cam3+cam4 (46 against 43), and it follows a "
+    "raised, tilted calibration (walk: 26-27 mm where the calibration's own floor is 123 mm off). It is not "
+    "within 10 mm: the walk's plane is right in tilt (0.1-0.3°) and off in height (the detector's planted sole "
+    "points stand higher than the sole vertices), and the dancer in place gives tilts of 6-9° from the "
+    "landmarks' scatter (fitting the heels and toes each at its own height, tried on these logs, does not "
+    "remove it: 7.1° and 2.6°). On the held-out dance the soles' floor (46-59 mm) is no better than a "
+    "calibration raised 50 mm and tilted 3° (57 mm); where the calibration's floor is the person's it is exact.",
     "- So `floor: feet` stays an option, not the default: the figures do not show it beating a calibration's "
-    "floor, only a wrong one on a walk. It is the choice where the calibration's floor is known not to be the "
-    "person's (a platform, self-calibration from the people), now from the soles where the take has them.",
+    "floor, only a wrong one under a walk. It is the choice where the calibration's floor is known not to be "
+    "the person's (a platform, a self-calibration), now from the soles where the take has them.",
 ]
 
 
