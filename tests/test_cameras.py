@@ -124,7 +124,7 @@ def _take_error_mm(clip, cameras):
 
     group = load_camera_group(clip / "calib.yaml").subset(cameras)
     t = triangulate_take(group, _render_take(clip, cameras), cameras, 15.0, 30.0, True)
-    est = np.array([np.vstack([r.positions, b[0]]) for r, b in zip(t.results, t.body)])
+    est = np.array([np.vstack([r.positions, b[0][:len(POINTS) - 5]]) for r, b in zip(t.results, t.body)])  # truth.csv's
     d = est - truth(clip)[:len(est)]
     e = 1000 * np.linalg.norm(d - np.nanmedian(d, axis=0), axis=-1)
     assert len(POINTS) == e.shape[1]
