@@ -17,7 +17,7 @@ import pytest
 from bus.harness import feed_edge
 from motion.body.model import EFFECTORS
 from motion.formats.bvh import clip_effector_tracks, find_joints, parse_bvh
-from motion.body.full import KEYPOINTS
+from motion.formats.keypoints import ALL_KEYPOINTS
 from tests.conftest import ROOT
 from tests.test_bvh import XIA_RIGS, renamed
 
@@ -135,7 +135,7 @@ def test_a_pose2sim_trc_publishes_the_whole_body(tmp_path, xia):
     assert run.returncode == 0, run.log
     assert len(run.outputs["keypoints"]) == len(run.outputs["effectors"]) == tracks.n_frames
     names, got, valid = _keypoints(run)
-    assert names == KEYPOINTS and valid.all()
+    assert names == ALL_KEYPOINTS and valid.all()          # the soles too (LHeel, LBigToe, ...)
     for k, name in enumerate(names[1:], start=1):
         marker = next(m for m, p in HALPE_26.items() if p == name)
         np.testing.assert_allclose(got[:, k], markers[marker], atol=2e-9, err_msg=name)
