@@ -183,7 +183,8 @@ class KeypointFrame(Message):
     """Named body points per frame (world frame, metres), a block of N frames: the five end-effectors
     first, in the conventions' order, then whichever whole-body points the input carries, in the
     conventions' order (LeftShoulder, RightShoulder, LeftElbow, RightElbow, LeftHip, RightHip,
-    LeftKnee, RightKnee, Nose, LeftEar, RightEar). A stage works on all K, as it does on the five."""
+    LeftKnee, RightKnee, Nose, LeftEar, RightEar, LeftHeel, RightHeel, LeftToe, RightToe). A stage works
+    on all K, as it does on the five."""
 
     TYPE = "KeypointFrame"
     VERSION = 1
