@@ -17,7 +17,9 @@ BODY = {"nose": (0, 1.62, 0.1), "left_ear": (0.08, 1.6, 0), "right_ear": (-0.08,
         "left_shoulder": (0.18, 1.4, 0), "right_shoulder": (-0.18, 1.4, 0), "left_elbow": (0.22, 1.1, 0),
         "right_elbow": (-0.22, 1.1, 0), "left_wrist": (0.25, 0.85, 0.05), "right_wrist": (-0.25, 0.85, -0.05),
         "left_hip": (0.1, 0.95, 0), "right_hip": (-0.1, 0.95, 0), "left_knee": (0.1, 0.47, 0.05),
-        "right_knee": (-0.1, 0.52, -0.03), "left_ankle": (0.06, 0.08, 0.05), "right_ankle": (-0.06, 0.08, 0.0)}
+        "right_knee": (-0.1, 0.52, -0.03), "left_ankle": (0.06, 0.08, 0.05), "right_ankle": (-0.06, 0.08, 0.0),
+        "left_heel": (0.06, 0.03, -0.01), "right_heel": (-0.06, 0.03, -0.06), "left_foot_index": (0.07, 0.02, 0.2),
+        "right_foot_index": (-0.07, 0.02, 0.15)}
 BODY_XYZ = np.array([BODY[n] for n in KEYPOINT_NAMES])
 
 
