@@ -193,3 +193,40 @@ def test_find_floor_from_soles_seen_in_part_of_the_take_and_the_ankles_elsewhere
     floor, _ = find_floor(t, ankles, h, s)
     assert floor.source == "soles" and abs(floor.offset_m) < 0.01
     assert isinstance(floor, FloorPlane)
+
+
+def test_the_sinks_contacts_take_the_soles_of_the_same_frame_and_only_for_a_foot_it_has(shared_data):
+    """csv_sink's contacts.csv from the walk render's truth: effectors.csv's ankles with the keypoints'
+    heels and toes matched by stamp (a frame the keypoints do not have: no soles there), a foot
+    effectors.csv lacks unknown, and the F1 of the soles' contacts (0.955 from the sole vertices)."""
+    from bench.contacts import render_truth
+    from motion.body.contacts import contact_scores
+    from nodes.common import ClipBuffer
+    from nodes.csv_sink import CsvSink
+
+    a, ankles, heels, toes = _render_soles(shared_data, "walk")
+    t = a["time"]
+    names = ["Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot", *SOLES]
+    pos = np.zeros((len(t), 9, 3))
+    pos[:, 3:5], pos[:, 5:7], pos[:, 7:9] = ankles, heels, toes
+    keep = np.ones(len(t), bool)
+    keep[30:40] = False                                   # the keypoints lack these frames
+    sink = CsvSink.__new__(CsvSink)
+    sink.bufs = {"keypoint_flags": ClipBuffer()}
+    sink.bufs["keypoint_flags"].add(stamps=t[keep], positions=pos[keep], valid=np.ones((keep.sum(), 9), bool))
+    sink.body_point_names = names
+    h, s = sink.sole_points(t)
+    assert np.isnan(h[30:40]).all() and np.isnan(s[30:40]).all()
+    np.testing.assert_allclose(h[keep], heels[keep])
+    np.testing.assert_allclose(s[keep], toes[keep])
+    feet = ankles.copy()
+    feet[50:60, 0] = np.nan                               # effectors.csv has no left foot there
+    out = np.full((len(t), 5, 3), np.nan)
+    out[:, 3:5] = feet
+    sink.output_effectors = lambda: (t, out)
+    _, c, entry = sink.contacts()
+    assert not c.known[50:60, 0].any() and c.known[50:60, 1].all()
+    truth = render_truth(t, {"heel": heels, "toe": toes})
+    assert contact_scores(c.planted, truth)["f1"] > 0.9
+    # the frames beside the gap have no speed either (it is taken over 0.133 s: two frames each side)
+    assert len(t) - 14 <= entry["LeftFoot"]["known_frames"] <= len(t) - 10, entry
