@@ -92,7 +92,7 @@ def solved(fitted):
 
 
 def test_triangulate_publishes_the_whole_body_beside_the_effectors(triangulated):
-    from motion.body.full import KEYPOINTS
+    from motion.formats.keypoints import ALL_KEYPOINTS as KEYPOINTS     # the heels and toes too
 
     kp, eff = triangulated.outputs["keypoints"], triangulated.outputs["effectors"]
     assert len(kp) == len(eff) == 100
