@@ -17,6 +17,8 @@ Pure functions over a take's positions (world frame, metres, +Y up; NaN where un
   lowered by ``SOLE_POINT_HEIGHT_M`` where the take has them, else the planted ankles lowered by the
   ankle's height above the sole. Returns its offset (height at the world origin) and tilt, and
   ``FloorPlane.leveled`` moves a take so that the floor is Y = 0.
+- ``foot_points``: a take's ankles, heels and toes (N, 2, 3) by the conventions' names (the video graph's
+  keypoints carry MediaPipe's heels and foot indices; a five-point take the ankles alone).
 - ``sole_contacts``: the plain rule the benchmark's truth uses (a sole point within a height of the
   floor and slower than a speed, no hysteresis), and ``contact_scores`` (precision, recall, F1).
 
