@@ -131,17 +131,23 @@ def tune(kinds) -> ContactSettings:
     return best[1]
 
 
-def raised_and_tilted(pts: dict) -> tuple[dict, FloorPlane]:
-    """The points in a world whose floor is raised by RAISE_M and tilted by TILT_DEG, and that floor."""
+def raise_and_tilt() -> tuple[np.ndarray, np.ndarray, FloorPlane]:
+    """(R, lift, floor): a world whose floor is raised by RAISE_M and tilted by TILT_DEG (a point p
+    of the true world is R·p + lift there), and that floor in it."""
     a = np.radians(TILT_AXIS_DEG)
     axis = np.array([np.cos(a), 0.0, np.sin(a)])
     th = np.radians(TILT_DEG)
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     R = np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
     lift = np.array([0.0, RAISE_M, 0.0])
-    moved = {k: p @ R.T + lift for k, p in pts.items()}
     n = R @ np.array([0.0, 1.0, 0.0])
-    return moved, FloorPlane(n, float(n @ lift))
+    return R, lift, FloorPlane(n, float(n @ lift))
+
+
+def raised_and_tilted(pts: dict) -> tuple[dict, FloorPlane]:
+    """The points in a world whose floor is raised by RAISE_M and tilted by TILT_DEG, and that floor."""
+    R, lift, floor = raise_and_tilt()
+    return {k: p @ R.T + lift for k, p in pts.items()}, floor
 
 
 def floor_error_mm(found: FloorPlane, true: FloorPlane, feet: np.ndarray, planted: np.ndarray) -> float:
@@ -284,8 +290,8 @@ def section() -> str:
               "toe vertices stand 30-37 mm up: the dancer is on her toes), tilt within 0.05° (walk) and 0.8° "
               "(dance). From the ankles alone it is off by the person's ankle height against the prior's 0.08 m: "
               "44 mm (walk: the render's ankle joint is 0.12 m above the sole) and 64 mm (dance). The scaler's "
-              "`floor: feet` therefore stays an option (the default keeps the calibration's floor) until the "
-              "heels and toes are triangulated with the other keypoints.",
+              "`floor: feet` therefore stays an option (the default keeps the calibration's floor); the heels and "
+              "toes are now triangulated with the other keypoints (\"Heels and toes through the video graph\").",
               "- A real detector: on MediaPipe's landmarks of the renders contacts reach 0.86-0.89 F1 from four "
               "views and 0.76-0.83 from the pair cam1+cam2 (the pipeline's case), its heel and foot-index adding "
               "little (they are 25-36 mm from the sole vertices the settings and SOLE_POINT_HEIGHT_M were chosen "

@@ -368,6 +368,13 @@ def run_stages(clip_dir: Path, pair, graph: str, detections: Path, work: Path, s
     --only, python -m tools.bag play at the logged timing), scored as `run_pair`: settings explored
     without running the detector again (untouched, the same files as the whole graph's run).
     `calibration`: another calibration than the clip's true one; `world`: score_run's."""
+    out, log, status = replay_stages(clip_dir, pair, graph, detections, work, sets, timeout_s, name, calibration)
+    return score_run(clip_dir, pair, graph, out, log, status, float("nan"), detections, world)
+
+
+def replay_stages(clip_dir: Path, pair, graph: str, detections: Path, work: Path, sets=(), timeout_s: float = 600.0,
+                  name: str = "stages", calibration: Path | None = None) -> tuple[Path, Path, int]:
+    """`run_stages`' run alone: (the output folder, the stages' log, launch.py's exit status)."""
     import os
     import subprocess
 
@@ -389,7 +396,7 @@ def run_stages(clip_dir: Path, pair, graph: str, detections: Path, work: Path, s
         status = g.wait(timeout_s)
         if status not in (0, 3):
             raise RuntimeError(f"{tag}: launch.py exited {status}:\n{g.output()[-3000:]}")
-    return score_run(clip_dir, pair, graph, out, log, status, float("nan"), detections, world)
+    return out, log, status
 
 
 def score_run(clip_dir: Path, pair, graph: str, out: Path, log: Path, status: int, seconds: float,
@@ -397,7 +404,7 @@ def score_run(clip_dir: Path, pair, graph: str, out: Path, log: Path, status: in
     """A run's files and logged topics scored against the truth (the module's docstring). `world`:
     for a run whose calibration has a world of its own (calibrated from the person), a function
     `world(stage_points: {stage: (T, n, 3)}) -> (T, n, 3) -> (T, n, 3)` that is given every stage's
-    points in the run's world and returns the map into the truth's (bench/person_calibration.py)."""
+    points in the run's world and returns the map into the truth's (bench/no_equipment_graph.py)."""
     truth = load_truth(clip_dir)
     frames = len(truth)
     full = graph == "video"
