@@ -50,6 +50,8 @@ class LimitFilter(Node):
         "preset": Param(str, "human", "joint-limit preset", ("human", "seed")),
         "interval_s": Param(float, 1.0 / 120.0, "averaging interval (see the module docstring)"),
         "max_gap_s": Param(float, 0.25, "longest run of rejected or missing angles the re-fit bridges"),
+        "hinge_clamp_deg": Param(float, 30.0, "full body: an elbow or knee at most this far past its range is set "
+                                              "at its end, the limb's reach kept (0: rejected and re-fitted)"),
         "live": Param(bool, False, "emit frame by frame with a fixed lag"),
         "lag_s": Param(float, 0.2, "live: output delay"),
         "history_s": Param(float, 0.5, "live: frames kept before the output time"),
@@ -63,6 +65,8 @@ class LimitFilter(Node):
         return super().input_types(spec)
 
     def setup(self) -> None:
+        if not (np.isfinite(self.p["hinge_clamp_deg"]) and self.p["hinge_clamp_deg"] >= 0):
+            raise ValueError(f"hinge_clamp_deg: expected degrees >= 0, got {self.p['hinge_clamp_deg']!r}")
         self.body_text = ""   # the full body's bone lengths, passed on verbatim (BodyPoseFrame.body)
         self.buf = ClipBuffer()
         self.window: deque = deque()
@@ -127,7 +131,8 @@ class LimitFilter(Node):
         """limit_and_refit_full over the frames given; the frames `sl_out` (indices) published."""
         from motion.body.full import limit_and_refit_full
 
-        fitted, fit_ok, fit_flags = limit_and_refit_full(t, rot, valid, max_gap_s=self.p["max_gap_s"])
+        fitted, fit_ok, fit_flags = limit_and_refit_full(t, rot, valid, max_gap_s=self.p["max_gap_s"],
+                                                             hinge_clamp_deg=self.p["hinge_clamp_deg"])
         rejected = (np.asarray(fit_flags) == Flag.JOINT_LIMIT) & valid
         flags = flags.copy()
         flags[rejected] = Flag.JOINT_LIMIT

@@ -495,3 +495,6 @@ def test_a_hinge_a_little_past_its_range_is_set_at_its_end_and_the_limb_keeps_it
     far[30:33, J["LeftLeg"], 1] = -50.0
     _, clamped = clamp_hinges(far, pose.valid)
     assert not clamped.any()
+    # hinge_clamp_deg 0 (limit_filter's `hinge_clamp_deg`): rejected and re-fitted, as the seed does
+    _, _, flags = limit_and_refit_full(t, ik, pose.valid, hinge_clamp_deg=0.0)
+    assert (flags[30:33, [J["LeftForeArm"], J["LeftArm"], J["LeftLeg"], J["LeftUpLeg"]]] == Flag.JOINT_LIMIT).all()

@@ -965,11 +965,13 @@ LIMIT_GROUPS = tuple((upper, hinge) for upper, hinge, *_ in LIMB_CHAINS) + (("Sp
 
 
 def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLimit] | None = None,
-                         max_gap_s: float = 0.25, smoothing=None, cutoff_hz: float | None = None):
+                         max_gap_s: float = 0.25, smoothing=None, cutoff_hz: float | None = None,
+                         hinge_clamp_deg: float | None = None):
     """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
 
     A hinge bent past its range is first set at its end, the limb's end kept in its direction
-    (clamp_hinges; flag CLAMPED, valid). Angles still outside ``limits`` (check_full_body_limits) are rejected (``Flag.JOINT_LIMIT``), a
+    (clamp_hinges, up to ``hinge_clamp_deg`` past it, default HINGE_CLAMP_MAX_DEG, 0: none; flag
+    CLAMPED, valid). Angles still outside ``limits`` (check_full_body_limits) are rejected (``Flag.JOINT_LIMIT``), a
     limb's upper joint and hinge together and the Spine and Chest together (LIMIT_GROUPS); every
     joint's rejected or missing frames are re-fitted from its kept ones with cubic B-splines
     (motion.curves.splines.fit_bspline, interpolating; the rotations as unit quaternions,
@@ -989,7 +991,8 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
         raise FullBodyError(f"limit_and_refit_full: valid must be {rotations.shape[:2]}, got {valid.shape}")
     valid = valid.astype(bool) & np.isfinite(rotations).all(axis=2)
     ik_rotations = rotations
-    rotations, clamped = clamp_hinges(rotations, valid, limits)
+    rotations, clamped = clamp_hinges(rotations, valid, limits,
+                                      HINGE_CLAMP_MAX_DEG if hinge_clamp_deg is None else hinge_clamp_deg)
     ok = check_full_body_limits(rotations, limits)
     clamped &= ok
     # A limb is rejected whole: its upper joint's twist and its hinge's sign are one choice
