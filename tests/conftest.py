@@ -90,3 +90,23 @@ def free_base_port(count: int) -> int:
             for s in socks:
                 s.close()
     raise RuntimeError("no free ports on loopback")
+
+
+def stepping_feet(n=240, rate=60.0, ankle=0.1):
+    """Made-up steps for the contact and planting tests. A walk of steps along +Z, feet 0.2 m apart: each foot planted 0.6 s, then 0.4 s in the air
+    (a 0.25 m high arc, forward 0.8 m), the feet in turn; (times, feet (N, 2, 3), planted (N, 2))."""
+    import numpy as np
+
+    t = np.arange(n) / rate
+    feet = np.zeros((n, 2, 3))
+    planted = np.zeros((n, 2), bool)
+    for f in range(2):
+        phase = (t + 0.5 * f) % 1.0
+        step = np.floor(t + 0.5 * f)
+        swing = phase >= 0.6
+        s = np.clip((phase - 0.6) / 0.4, 0, 1)
+        feet[:, f, 0] = 0.1 if f == 0 else -0.1
+        feet[:, f, 1] = ankle + np.where(swing, 0.25 * np.sin(np.pi * s), 0.0)
+        feet[:, f, 2] = 0.8 * (step + np.where(swing, s, 0.0))
+        planted[:, f] = ~swing
+    return t, feet, planted

@@ -10,6 +10,7 @@ import json
 import numpy as np
 import pytest
 
+from tests.conftest import stepping_feet
 from motion.body.contacts import (ContactError, FloorPlane, contact_scores, contact_stretches, find_floor, fit_plane,
                                   foot_contacts, sole_contacts)
 from motion.curves.tracks import values_at
@@ -23,26 +24,8 @@ def _rotation(axis, deg):
     return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
 
 
-def _steps(n=240, rate=60.0, ankle=0.1):
-    """A walk of steps along +Z, feet 0.2 m apart: each foot planted 0.6 s, then 0.4 s in the air
-    (a 0.25 m high arc, forward 0.8 m), the feet in turn; (times, feet (N, 2, 3), planted (N, 2))."""
-    t = np.arange(n) / rate
-    feet = np.zeros((n, 2, 3))
-    planted = np.zeros((n, 2), bool)
-    for f in range(2):
-        phase = (t + 0.5 * f) % 1.0
-        step = np.floor(t + 0.5 * f)
-        swing = phase >= 0.6
-        s = np.clip((phase - 0.6) / 0.4, 0, 1)
-        feet[:, f, 0] = 0.1 if f == 0 else -0.1
-        feet[:, f, 1] = ankle + np.where(swing, 0.25 * np.sin(np.pi * s), 0.0)
-        feet[:, f, 2] = 0.8 * (step + np.where(swing, s, 0.0))
-        planted[:, f] = ~swing
-    return t, feet, planted
-
-
 def test_made_up_steps_give_their_contacts_and_their_tilted_floor():
-    t, feet, planted = _steps()
+    t, feet, planted = stepping_feet()
     R = _rotation([1.0, 0.0, 0.5], 4.0)
     moved = feet @ R.T + np.array([0.0, 0.07, 0.0])
     c = foot_contacts(t, moved)
@@ -59,7 +42,7 @@ def test_made_up_steps_give_their_contacts_and_their_tilted_floor():
 
 
 def test_unseen_frames_are_not_planted_and_not_known():
-    t, feet, planted = _steps()
+    t, feet, planted = stepping_feet()
     feet[50:70, 0] = np.nan
     c = foot_contacts(t, feet)
     assert not c.planted[52:68, 0].any() and not c.known[52:68, 0].any()

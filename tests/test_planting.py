@@ -6,26 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.conftest import stepping_feet
 from motion.body.contacts import ContactError, contact_stretches, foot_contacts
 from motion.body.planting import plant_feet
-
-
-def _steps(n=240, rate=60.0, ankle=0.1):
-    """Steps along +Z, feet 0.2 m apart: each foot planted 0.6 s, 0.4 s in the air (a 0.25 m arc,
-    0.8 m forward), the feet in turn: (times, feet (N, 2, 3), planted (N, 2))."""
-    t = np.arange(n) / rate
-    feet = np.zeros((n, 2, 3))
-    planted = np.zeros((n, 2), bool)
-    for f in range(2):
-        phase = (t + 0.5 * f) % 1.0
-        step = np.floor(t + 0.5 * f)
-        swing = phase >= 0.6
-        s = np.clip((phase - 0.6) / 0.4, 0, 1)
-        feet[:, f, 0] = 0.1 if f == 0 else -0.1
-        feet[:, f, 1] = ankle + np.where(swing, 0.25 * np.sin(np.pi * s), 0.0)
-        feet[:, f, 2] = 0.8 * (step + np.where(swing, s, 0.0))
-        planted[:, f] = ~swing
-    return t, feet, planted
 
 
 def _extent(p):
@@ -33,7 +16,7 @@ def _extent(p):
 
 
 def test_noisy_planted_feet_hold_their_place_above_the_floor_and_ease_in_and_out():
-    t, clean, planted = _steps()
+    t, clean, planted = stepping_feet()
     rng = np.random.default_rng(7)
     noisy = clean + rng.normal(0.0, 0.006, clean.shape)
     c = foot_contacts(t, noisy)
@@ -94,7 +77,7 @@ def test_a_foot_that_drifts_slowly_is_held_in_pieces_each_near_it_and_without_a_
 
 
 def test_an_unseen_ankle_stays_unseen_and_bad_arguments_are_named():
-    t, clean, planted = _steps(120)
+    t, clean, planted = stepping_feet(120)
     feet = clean.copy()
     feet[30:40, 0] = np.nan
     held = plant_feet(t, feet, planted)

@@ -149,6 +149,15 @@ def bone_lengths_of_body(body) -> dict:
     return {name: float(np.linalg.norm(at[a] - at[b])) for name, a, b, _ in BONES}
 
 
+def _check_named(X: np.ndarray, ok: np.ndarray, names: list, tolerance: float, tolerance_m: float) -> None:
+    """Named points (N, K, 3) and valid (N, K) for K names, and two tolerances >= 0, or a named error."""
+    if X.ndim != 3 or X.shape[1:] != (len(names), 3) or ok.shape != X.shape[:2]:
+        raise LengthCheckError(f"points {X.shape} / valid {ok.shape}: expected (N, {len(names)}, 3) and (N, "
+                               f"{len(names)}) for the {len(names)} names")
+    if not (np.isfinite(tolerance) and tolerance >= 0 and np.isfinite(tolerance_m) and tolerance_m >= 0):
+        raise LengthCheckError(f"tolerance {tolerance!r}, tolerance_m {tolerance_m!r}: expected numbers >= 0")
+
+
 def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0.25, tolerance_m: float = 0.0
                        ) -> tuple[np.ndarray, dict]:
     """(rejected (N, K), {bone name: rejections}) of named points (N, K, 3) against bone `lengths`
@@ -160,11 +169,7 @@ def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0
     X = np.asarray(points, dtype=np.float64)
     ok = np.asarray(valid, dtype=bool).copy()
     names = list(names)
-    if X.ndim != 3 or X.shape[1:] != (len(names), 3) or ok.shape != X.shape[:2]:
-        raise LengthCheckError(f"points {X.shape} / valid {ok.shape}: expected (N, {len(names)}, 3) and (N, "
-                               f"{len(names)}) for the {len(names)} names")
-    if not (np.isfinite(tolerance) and tolerance >= 0 and np.isfinite(tolerance_m) and tolerance_m >= 0):
-        raise LengthCheckError(f"tolerance {tolerance!r}, tolerance_m {tolerance_m!r}: expected numbers >= 0")
+    _check_named(X, ok, names, tolerance, tolerance_m)
     idx = {n: i for i, n in enumerate(names)}
     rejected = np.zeros(ok.shape, dtype=bool)
     counts = {}
@@ -209,11 +214,7 @@ def clamp_limb_reach(points, valid, names, lengths: dict, tolerance_m: float = 0
     X = np.asarray(points, dtype=np.float64).copy()
     ok = np.asarray(valid, dtype=bool)
     names = list(names)
-    if X.ndim != 3 or X.shape[1:] != (len(names), 3) or ok.shape != X.shape[:2]:
-        raise LengthCheckError(f"points {X.shape} / valid {ok.shape}: expected (N, {len(names)}, 3) and (N, "
-                               f"{len(names)}) for the {len(names)} names")
-    if not (np.isfinite(tolerance) and tolerance >= 0 and np.isfinite(tolerance_m) and tolerance_m >= 0):
-        raise LengthCheckError(f"tolerance {tolerance!r}, tolerance_m {tolerance_m!r}: expected numbers >= 0")
+    _check_named(X, ok, names, tolerance, tolerance_m)
     idx = {n: i for i, n in enumerate(names)}
     clamped, rejected = np.zeros(ok.shape, dtype=bool), np.zeros(ok.shape, dtype=bool)
     judged = np.zeros((len(X), len(LIMB_CHAINS)), dtype=bool)
