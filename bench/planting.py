@@ -2,8 +2,8 @@
 
 The renders (../shared/data/render walk and dance, four cameras, exact joints): graphs/video.yaml as
 a user runs it (bench.truth.run_pair: `launch.py`, a pose_detector process per camera, the true
-calibration) on each pair of cameras 60-150 degrees apart, with planting on (the default) and off
-(`--set ik.plant=false`, the same pair's logged detections fed to the stages: bench.truth.run_stages),
+calibration) on each pair of cameras 60-150 degrees apart, with planting on (`--set ik.plant=true`) and off
+(the default, the same pair's logged detections fed to the stages: bench.truth.run_stages),
 the character's joints read back from motion.bvh (bench.whole_body.run_joints) and scored:
 
 - the truth's contacts: a foot is planted where its heel or toe sole vertex is within 5 cm of the
@@ -315,8 +315,9 @@ NOTES = (
     ("- Accuracy is neutral: the 13 points' median 28.9 -> 29.0 mm (walk) and 33.5 -> 33.0 mm (dance), p95"
      " 97.6 -> 97.7 and 111.3 -> 111.1 mm; the feet better (walk 29.9/27.5 -> 28.9/27.1, dance 37.3/37.6 "
      "-> 36.4/34.5), the knees 1.0-1.4 mm worse on the walk (the leg's fit weighs the held ankle: "
-     "PLANT_END_WEIGHT 30 against 1e4's 2-4 mm worse) and 0.6 worse / 3.7 better on the dance. Planting is"
-     " therefore ik_solver's default (`--set ik.plant=false` turns it off); only the full body (`body: "
+     "PLANT_END_WEIGHT 30 against 1e4's 2-4 mm worse) and 0.6 worse / 3.7 better on the dance. On the"
+     " Pose2Sim demo (feet planted all the take) the knees are 2-14 mm worse, so planting is off by default"
+     " (`--set ik.plant=true` turns it on; RESULTS 'Planted feet', the demo); only the full body (`body: "
      "full`) offline is planted: live would need the frames after a contact, and the seed's 15-DOF graphs "
      "are left as the paper's."),
     ("- The drift rule (DRIFT_M 0.03 m: a held contact cut where its ankle drifts farther than that from "

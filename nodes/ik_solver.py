@@ -73,8 +73,11 @@ class IkSolver(Node):
                                    "lengths held (fit, least squares), its segments pointing at them (points), or "
                                    "reaching the end keypoint exactly (reach): motion.body.full.solve_full_body",
                        ("fit", "points", "reach")),
-        "plant": Param(bool, True, "full, offline: hold a planted foot in place on the floor during its contacts "
-                                   "(motion.body.planting.planted_points)"),
+        # Off by default: on the Pose2Sim demo (a person bowing in place, the feet planted all the take)
+        # the held ankles pulled the knees 2-14 mm (median) from the four cameras' (bench/RESULTS.md
+        # "Planted feet"), against issue #27's "no worse than without contacts".
+        "plant": Param(bool, False, "full, offline: hold a planted foot in place on the floor during its contacts "
+                                    "(motion.body.planting.planted_points)"),
         "plant_blend_s": Param(float, 0.1, "plant: seconds the hold eases in and out over, centred on each contact's ends"),
         "warmup_s": Param(float, 2.0, "full, live, no full body in the messages: seconds measured before solving"),
         "block": BLOCK_PARAM,

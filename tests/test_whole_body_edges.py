@@ -180,12 +180,9 @@ def test_ik_solves_the_full_body_and_limits_refit_it(fitted, solved):
     src, out = fitted.outputs["keypoints"], solved.outputs["body"]
     assert not solved.outputs["joints"]
     assert list(out[0].joints) == list(HUMANOID_JOINTS)
-    from motion.body.planting import planted_points
-
     full = full_body_of(parse_body(src[0].character))
-    # the feet planted (ik_solver's default, offline): the held ankles weighed in the legs' fit
-    held, weights, _, _ = planted_points(cat(src, "stamps"), cat(src, "positions"), cat(src, "valid"), src[0].names)
-    sol = solve_full_body(held, cat(src, "valid"), full, list(src[0].names), plant_weights=weights)
+    # ik_solver's default: the feet not planted (tests/test_planting.py runs the node with plant on)
+    sol = solve_full_body(cat(src, "positions"), cat(src, "valid"), full, list(src[0].names))
     np.testing.assert_allclose(cat(out, "rotations"), sol.rotations, atol=1e-9)
     np.testing.assert_allclose(cat(out, "root_position"), sol.root_position, atol=1e-12)
     # FK of the solution puts the hands where the fitted keypoints are (the lengths held).
