@@ -41,7 +41,8 @@ if sys.path[0] != str(ROOT):   # first: bench/bus.py must not stand for the pack
     sys.path.insert(0, str(ROOT))
 
 from bench import results, truth  # noqa: E402
-from bench.live import run_live  # noqa: E402
+from bench.live import (REPORT_SECTION, _num, designed_lag_s, format_looped, format_soak, run_live,  # noqa: E402
+                        soak_bins, soak_verdict)
 from bench.renders import RENDER  # noqa: E402
 from motion.body.model import rotation_about_y  # noqa: E402
 
@@ -311,12 +312,72 @@ def _pooled(scores: dict | None) -> str:
     return f"{np.mean(med):.0f} / {max(p95):.0f}" if med else "-"
 
 
+def targets_summary(soak_r: dict, truth_r: dict, looped_r: dict) -> list[str]:
+    """The issue's targets, one line each, from the three parts' figures."""
+    lines = []
+    walk = next((r for r in looped_r["rows"] if r["take"] == "render walk"), None)
+    v = (walk or {}).get("vmc") or {}
+    lo, hi = designed_lag_s()
+    det = looped_r["detector"][0]
+    lines.append(f"- >= 25 poses/s, p50 <= 80 ms, p95 <= 120 ms (the walk's two 640x480 videos looped, at vmc): "
+                 f"{_num(v.get('rate_hz'), 1)} poses/s, p50 {_num(v.get('latency_ms_p50'))} ms, p95 "
+                 f"{_num(v.get('latency_ms_p95'))} ms: not met. The stages hold a frame {lo * 1000:.0f}-{hi * 1000:.0f} ms "
+                 "by design (bench.live.designed_lag_s: outlier_filter's settle and stride, limit_filter's lag_s), more "
+                 f"than the p50 target before any queueing; MediaPipe takes {det['cpu_ms']:.0f} ms of CPU a 640x480 frame "
+                 f"({det['wall_ms']:.0f} ms of wall time in this run's load), two cameras at 30 fps "
+                 f"{2 * 30 * det['cpu_ms'] / 1000:.2f} of a core: the rest of the latency is the shared machine's queueing.")
+    for r in truth_r["rows"]:
+        for lv in r["live"]:
+            if lv["scores"] is None:
+                lines.append(f"- live within {TARGET_RATIO:g}x of offline, {r['clip']} at {lv['speed']:g}x: the run "
+                             f"failed (exit {lv['exit']})")
+                continue
+            rat = ratios(lv["scores"], r["offline"]["limits"])
+            med = sum(1 for a, _ in rat.values() if a is not None and a <= TARGET_RATIO)
+            p95 = sum(1 for _, b in rat.values() if b is not None and b <= TARGET_RATIO)
+            lines.append(f"- live within {TARGET_RATIO:g}x of offline against the truth, {r['clip']} "
+                         f"{'(held out) ' if r['clip'] != 'walk' else ''}at {lv['speed']:g}x: {med} of {len(rat)} joints' "
+                         f"medians, {p95} of {len(rat)} p95s, over the {lv['posed']:.0%} of frames with a pose")
+    sv = soak_verdict(soak_r["soak"])
+    if "rate" in sv:
+        lines.append(f"- soak ({soak_r['soak']['seconds'] / 60:g} min): rate and latency within 10 % of the first "
+                     f"minute's: not met ({sv['rate'][1]:.0%}, {sv['p50'][1]:.0%}, {sv['p95'][1]:.0%}; the load rose "
+                     f"from {soak_r['meta']['load'].split(',')[0]} to {soak_r['meta'].get('load_end', '-').split(',')[0]}); "
+                     f"memory growth {sv['growth_total_mb']:+.0f} MB: {'met' if sv['growth_total_mb'] <= 50 else 'not met'}; "
+                     f"no node restarted: {'met' if not sv['restarts'] else 'not met'}")
+    big = [r for r in looped_r["rows"] if r["take"] == "Pose2Sim demo"]
+    lines.append("- 1080x1920: " + "; ".join(
+        f"{r['size']}: {_num((r['vmc'] or {}).get('rate_hz'), 1)} poses/s, p50 {_num((r['vmc'] or {}).get('latency_ms_p50'))} ms, "
+        f"p95 {_num((r['vmc'] or {}).get('latency_ms_p95'))} ms, {r['sent']} poses of {r['frames']} frames" for r in big)
+        + " (the tables below)")
+    return lines
+
+
+def format_report(soak_r: dict, truth_r: dict, looped_r: dict) -> str:
+    return "\n".join([f"## {REPORT_SECTION}", "",
+                      "Issue #28's targets measured (the live pose against the truth, the 10-minute soak, the "
+                      "1080x1920 figures, where the latency goes); each part's command, date and load beside it. "
+                      "Five agents share the 2 cores (the load averages beside each part): the times are these "
+                      "runs', not the machine's best.", "", *targets_summary(soak_r, truth_r, looped_r), "",
+                      format_tables(truth_r["rows"], truth_r["meta"]), format_looped(looped_r),
+                      format_soak(soak_r["soak"], soak_r["meta"])])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", help="keep the figures in this JSON file")
     ap.add_argument("--from-json", help="format this file's figures, run nothing")
     ap.add_argument("--clips", default="walk,dance")
+    ap.add_argument("--section", nargs=3, metavar=("SOAK", "TRUTH", "LOOPED"),
+                    help="format the saved figures (bench/live.py --soak's, this bench's --json, bench/live.py "
+                         f"--looped's) as the section {REPORT_SECTION!r}; with --write into bench/RESULTS.md")
+    ap.add_argument("--write", action="store_true", help="with --section: write it into bench/RESULTS.md")
     a = ap.parse_args(argv)
+    if a.section:
+        soak_r, truth_r, looped_r = (json.loads(Path(f).read_text()) for f in a.section)
+        soak_r["soak"]["bins"] = soak_bins(soak_r["soak"])
+        results.print_and_write(REPORT_SECTION, format_report(soak_r, truth_r, looped_r), a.write)
+        return 0
     if a.from_json:
         saved = json.loads(Path(a.from_json).read_text())
     else:

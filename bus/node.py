@@ -460,6 +460,7 @@ class Node:
         """Flush, then end-of-stream on every output; returns why the flush failed (None: it did not)."""
         failed = None
         if flush:
+            self.report("flushing")     # the supervisor waits for a flush in progress (a take's end)
             try:
                 self.on_end()
             except Exception as e:

@@ -10,8 +10,11 @@ id, and listens on a control socket for the nodes' reports (ready, stats, first 
   process is told so and that input ends at once (the lost tail is reported as a gap too).
 - The run ends when every node has finished: sources send end-of-stream, every node flushes and
   passes it on, sinks finish last.
-- Ctrl-C / SIGTERM: stop the sources, give the others `grace_s` to flush and finish, then
-  SIGTERM every group, then SIGKILL. No process is left behind: nodes are killed with their
+- Ctrl-C / SIGTERM: stop the sources and let the take's end flow down the graph: every node
+  flushes and finishes in turn, as when a video ends. While a node is flushing (it said so: a long
+  live take's stages and sink may need a minute) the run waits for it, saying so; `grace_s` after
+  the last flush ended with nodes still running (or on a second Ctrl-C), SIGTERM every group,
+  then SIGKILL. No process is left behind: nodes are killed with their
   process groups at exit, and each node dies with the supervisor (PR_SET_PDEATHSIG) even when
   the supervisor itself is killed.
 - While it runs, the run is announced in `bus.registry` (run dir, endpoints, pids) for tools.
@@ -68,6 +71,7 @@ class Child:
     failed: bool = False
     setup_failed: bool = False
     died: int = 0
+    flushing: bool = False      # said "flushing" and not finished yet
     stats: dict = field(default_factory=dict)
     last_input_seq: dict = field(default_factory=dict)
     seq_start: dict = field(default_factory=dict)
@@ -139,6 +143,7 @@ class Supervisor:
 
     # ---- processes ----------------------------------------------------------------------
     def _start(self, c: Child) -> None:
+        c.flushing = False
         spec = dict(c.spec)
         if c.restarts:
             spec["seq_start"] = dict(c.seq_start)
@@ -241,8 +246,11 @@ class Supervisor:
         if c is None:
             return
         ev = rep.get("event")
+        if ev == "flushing":
+            c.flushing = True
         if ev in ("stats", "done"):
             c.stats = rep
+            c.flushing = c.flushing and ev != "done"
         elif ev == "first" and c.restarts and isinstance(rep.get("seq"), int):
             self._gap(c, rep.get("input"), rep.get("topic"), c.last_input_seq.get(rep.get("input"), -1), rep["seq"])
         elif ev == "failed" and rep.get("phase") in ("setup", "flush"):
@@ -303,6 +311,7 @@ class Supervisor:
                 say(f"[supervisor] inputs from outside this run: {', '.join(self.external)} "
                     f"(feed them, e.g. python -m tools.bag play LOG.mcap --run {os.getpid()})")
             phase, phase_t = 0, 0.0
+            said_busy: list = []
             last_progress = 0.0
             while True:
                 while ctl.poll(50):
@@ -320,6 +329,14 @@ class Supervisor:
                     for c in self.children.values():
                         if not c.spec.get("inputs"):
                             self._signal_group(c, signal.SIGTERM)
+                if phase == 1 and self._stop_requested < 2:
+                    busy = [c.id for c in self.children.values() if c.flushing and not (c.finished or c.failed)]
+                    if busy:
+                        phase_t = now       # the take's end is flowing down: the grace counts from its last flush
+                        if busy != said_busy:
+                            say(f"[supervisor] waiting for {', '.join(busy)} to flush the take "
+                                "(Ctrl-C again to stop now, losing it)")
+                            said_busy = busy
                 if phase == 1 and (now - phase_t > self.grace_s or self._stop_requested > 1):
                     phase, phase_t = 2, now
                     for c in self.children.values():

@@ -132,6 +132,44 @@ def test_sigint_leaves_no_process_and_a_readable_recording(tmp_path):
     assert not (tmp_path / "home" / "runs" / f"{g.proc.pid}.json").exists()  # no stale announcement
 
 
+def test_ctrl_c_waits_for_a_long_flush_and_loses_nothing(tmp_path):
+    """Ctrl-C in a take whose stage takes 9 s over its flush (a long live take's spline or sink):
+    the supervisor waits for it, says so, and every message the source sent reaches the end (the
+    old fixed 5 s grace, then SIGTERM and SIGKILL 3 s later, lost the whole take of a 10-minute soak)."""
+    csv = clip_csv(tmp_path / "clip.csv", 600)
+    graph = tmp_path / "slow.yaml"
+    graph.write_text(f"""\
+nodes:
+  - id: src
+    type: positions_source
+    params: {{path: {csv}, block: 1, speed: 1.0}}
+    outputs: {{effectors: EffectorFrame}}
+  - id: slow
+    type: tests.slow_flush_node:SlowFlush
+    params: {{flush_s: 9.0}}
+    inputs: {{effectors: src/effectors}}
+    outputs: {{effectors: EffectorFrame}}
+  - id: b
+    type: smoother
+    inputs: {{effectors: slow/effectors}}
+    outputs: {{effectors: EffectorFrame}}
+""")
+    log = tmp_path / "run.mcap"
+    with GraphProcess(graph, "--record", str(log), "--no-progress", home=tmp_path / "home") as g:
+        g.wait_announced()
+        g.wait_until(lambda: g.sent("src", "effectors") >= 10, what="src's 10th message")
+        g.proc.send_signal(signal.SIGINT)
+        status = g.wait(90)
+        out = g.output()
+    assert status == 130, out
+    assert "[supervisor] waiting for slow to flush the take" in out
+    assert "SIGKILL" not in out
+    msgs = list(read_log(str(log)))
+    counts = {t: sum(1 for lm in msgs if lm.topic == t and lm.msg.TYPE != "EndOfStream") for t in
+              ("src/effectors", "slow/effectors", "b/effectors")}
+    assert 10 <= counts["src/effectors"] == counts["slow/effectors"] == counts["b/effectors"] < 600, counts
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     """A whole run of src -> a (butterworth) -> b, recorded."""

@@ -1,0 +1,28 @@
+"""A node type for tests/test_launch.py: passes its effectors on and, at the end of its stream,
+takes `flush_s` seconds over its flush (as a long take's stages and sink do) before publishing
+how many it saw."""
+from __future__ import annotations
+
+import time
+
+from bus.node import Node
+from bus.params import Param
+from msgs import EffectorFrame
+
+
+class SlowFlush(Node):
+    type_name = "slow_flush"
+    inputs = {"effectors": EffectorFrame}
+    outputs = {"effectors": EffectorFrame}
+    params = {"flush_s": Param(float, 9.0, "seconds the flush takes")}
+
+    def setup(self) -> None:
+        self.held = []
+
+    def on_message(self, input_name: str, msg: EffectorFrame) -> None:
+        self.held.append(msg)
+
+    def on_end(self) -> None:
+        time.sleep(self.p["flush_s"])
+        for m in self.held:
+            self.publish("effectors", m)
