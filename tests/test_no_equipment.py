@@ -366,6 +366,28 @@ def test_tools_refuse_no_person_and_a_person_standing_still(shared_data, tmp_pat
     assert not calib.exists()
 
 
+def test_focal_lengths_are_given_for_every_camera_or_one_each():
+    """tools.calibrate person --focal-px: one number for every camera, or CAMERA=PX once per camera
+    (cameras of other lenses: the dance's, which the take cannot determine); what is wrong is named."""
+    from tools.calibrate import ToolError, parse_focal_px
+
+    names = ["cam1", "cam2", "cam3"]
+    assert parse_focal_px([], names) is None
+    assert parse_focal_px(["1450"], names) == [1450.0] * 3
+    assert parse_focal_px(["cam2=900", "cam1=1450", "cam3=1000.5"], names) == [1450.0, 900.0, 1000.5]
+    for items, said in ((["cam1=1450", "cam2=900"], "no focal length for cam3"),
+                        (["cam1=1", "cam2=2", "cam3=3", "cam4=4"], "cam4: no such --video camera"),
+                        (["cam1=1", "cam1=2", "cam2=2", "cam3=3"], "named twice"),
+                        (["cam1=wide", "cam2=2", "cam3=3"], "cam1=wide: expected"),
+                        (["-5"], "-5: must be a positive number"),
+                        (["cam1=1", "cam2=0", "cam3=3"], r"0 \(cam2\): must be a positive number")):
+        with pytest.raises(ToolError, match=said):
+            parse_focal_px(items, names)
+    r = _run(["tools.calibrate", "person", "--video", "a=a.mp4", "--video", "b=b.mp4", "--height", "1.7",
+              "--focal-px", "a=900", "--out", "x.yaml"], timeout=60)
+    assert r.returncode == 2 and "no focal length for b" in r.stderr, r.stderr
+
+
 # ---- the capture node ---------------------------------------------------------------------------
 def test_capture_pairs_frames_by_the_sync_file(tmp_path):
     left = write_video(tmp_path / "left.mp4", 12, 10.0)

@@ -21,7 +21,7 @@ Calibrations from other tools (Qualisys QTM .qca.txt XML, Pose2Sim / Anipose TOM
 Two or more cameras calibrated from a take of a person, no board (motion.capture.self_calibration):
 
     python -m tools.calibrate person --video cam01=A.mp4 --video cam02=B.mp4 (--baseline M | --height M) \
-        [--fov DEG | --focal-px F] [--sync sync.json] --out calib.yaml
+        [--fov DEG | --focal-px F | --focal-px CAM=F ...] [--sync sync.json] --out calib.yaml
 
 (without --fov and --focal-px the focal lengths are estimated when the person's distance from the
 cameras varies enough over the take, motion.capture.self_calibration.FOCAL_DEPTH_RATIO)
@@ -365,6 +365,37 @@ def parse_videos(items: list[str]) -> dict[str, str]:
     return videos
 
 
+def parse_focal_px(items: list[str], names: list[str]) -> list[float] | None:
+    """Each camera's focal length (px, in `names` order) of `--focal-px`: one number for every camera,
+    or `CAMERA=PX` once per camera (cameras of other lenses); None when none is given."""
+    if not items:
+        return None
+    expected = "PX (every camera) or CAMERA=PX once per camera, e.g. cam01=1450"
+    if len(items) == 1 and "=" not in items[0]:
+        given = dict.fromkeys(names, items[0])
+    else:
+        given = dict(_name_value(v, "--focal-px", expected) for v in items)
+        if len(given) != len(items):
+            raise ToolError("--focal-px: a camera is named twice")
+        unknown, missing = sorted(set(given) - set(names)), [n for n in names if n not in given]
+        if unknown or missing:
+            raise ToolError("--focal-px: " + "; ".join(
+                ([f"{', '.join(unknown)}: no such --video camera"] if unknown else []) +
+                ([f"no focal length for {', '.join(missing)} (give every camera's, or one number for all)"]
+                 if missing else [])))
+    out = []
+    for name in names:
+        try:
+            f = float(given[name])
+        except ValueError:
+            raise ToolError(f"--focal-px {name}={given[name]}: expected {expected}") from None
+        if not (np.isfinite(f) and f > 0):
+            raise ToolError(f"--focal-px {given[name]}" + (f" ({name})" if len(set(given.values())) > 1 else "")
+                            + ": must be a positive number of pixels")
+        out.append(f)
+    return out
+
+
 def detect_tracks(videos: dict[str, str], frames: int = 0, min_visibility: float = 0.5) -> dict:
     """{camera: motion.capture.pose.PoseTrack} of each video's first `frames` frames (0: all), MediaPipe
     keypoints below `min_visibility` missing; one line printed per video."""
@@ -503,30 +534,29 @@ def run_person(args) -> int:
     if (args.baseline is None) == (args.height is None):
         raise ToolError("person: give one of --baseline METRES (the distance between the first two cameras) and "
                         "--height METRES (the person's height)")
-    if args.fov is not None and args.focal_px is not None:
+    if args.fov is not None and args.focal_px:
         raise ToolError("person: give --fov or --focal-px, not both")
     if args.fov is not None and not (MIN_FOV_DEG <= args.fov <= MAX_FOV_DEG):
         raise ToolError(f"--fov {args.fov:g}: a camera's field of view is {MIN_FOV_DEG:g}-{MAX_FOV_DEG:g} degrees "
                         "(across the image's longer side)")
-    if args.focal_px is not None and not (args.focal_px > 0):
-        raise ToolError(f"--focal-px {args.focal_px:g}: must be a positive number of pixels")
+    names = list(videos)
+    focal_px = parse_focal_px(args.focal_px, names)
     for name, video in videos.items():
         if not Path(video).is_file():
             raise ToolError(f"--video {name}={video}: file not found")
-    names = list(videos)
     offsets = sync_offsets(args.sync, names)
     rates = {n: video_rate(v) for n, v in videos.items()}
     tracks = synchronised_tracks(detect_tracks(videos, args.frames, args.min_visibility), rates, offsets)
     px, conf, kpx, kconf = stack_tracks([tracks[n] for n in names], KEYPOINT_NAMES)
     sizes = [tracks[n].image_size for n in names]
-    if args.focal_px is not None:
-        focal = [args.focal_px] * len(names)
+    if focal_px is not None:
+        focal = focal_px
     else:
         focal = [focal_from_fov(args.fov if args.fov is not None else DEFAULT_FOV_DEG, *sz) for sz in sizes]
     lpx, lconf = limb_points(px, conf, kpx, kconf)
     # Neither --fov nor --focal-px: the focal lengths estimated where the take determines them
     # (motion.capture.self_calibration's focal_search), the default field of view otherwise.
-    search = FOCAL_SEARCH_FOV_DEG if args.fov is None and args.focal_px is None else None
+    search = FOCAL_SEARCH_FOV_DEG if args.fov is None and focal_px is None else None
     res = calibrate_from_person(lpx, lconf, sizes, names, focal, baseline_m=args.baseline, height_m=args.height,
                                 refine_focal=args.refine_focal, min_confidence=args.min_visibility,
                                 effectors_px=px, effectors_conf=conf, keypoints_px=kpx, keypoints_conf=kconf,
@@ -561,7 +591,8 @@ def build_person_parser() -> argparse.ArgumentParser:
     p.add_argument("--fov", type=float, help="the cameras' field of view across the image's longer side, degrees "
                                              "(20-150; default: estimated from the take where the person walks "
                                              "toward and away from the cameras, else 65, a typical phone or webcam)")
-    p.add_argument("--focal-px", type=float, dest="focal_px", help="or: their focal length, px")
+    p.add_argument("--focal-px", action="append", default=[], dest="focal_px", metavar="PX | CAMERA=PX",
+                   help="or: their focal length, px; per camera, repeated: --focal-px cam01=1450 --focal-px cam02=900")
     p.add_argument("--refine-focal", action="store_true", dest="refine_focal",
                    help="refine the focal lengths with the poses (default: kept as given; on the demo refining "
                         "drifted them long, bench/RESULTS.md)")
