@@ -19,7 +19,7 @@ they are estimated here, over the take offline or over the first `warmup_s` live
 (flagged): offline from the nearest solved frame, live from the last message's pose
 (motion.body.full.solve_full_body's `previous`).
 
-`plant: true` (the default; `body: full`, offline): each foot's contacts are found from the take's
+`plant: true` (off by default; `body: full`, offline): each foot's contacts are found from the take's
 ankles (heels and toes where the keypoints carry them) as contacts.csv's are
 (motion.body.contacts.foot_contacts), and a planted foot's ankle is held in place on the floor, never
 below the foot's planted height, eased in and out over `plant_blend_s` (motion.body.planting.
@@ -94,6 +94,7 @@ class IkSolver(Node):
         self.scale = float("nan")
         self.names = None          # keypoints in: the K point names
         self.full = None           # the full body solved on (motion.body.full.FullBody), once known
+        self._said_live = False    # plant, live: said once that nothing is planted
         self.last = None           # full, live: the last message's FullPose (solve_full_body's previous)
 
     def _full_mode(self) -> bool:
@@ -104,7 +105,7 @@ class IkSolver(Node):
         (`plant`, offline; the module docstring), the take unchanged otherwise or where the contacts
         cannot be found (said)."""
         if not self.p["plant"] or self.p["live"] or len(stamps) < 2:
-            if self.p["plant"] and self.p["live"] and not getattr(self, "_said_live", False):
+            if self.p["plant"] and self.p["live"] and not self._said_live:
                 self._said_live = True
                 self.log.info("plant: live, the feet are not planted (a contact's hold needs the frames after it)")
             return pos, None

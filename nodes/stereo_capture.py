@@ -609,6 +609,23 @@ class StereoCapture(Node):
                       rate, shift, est.offset_s, est.confidence, "left" if shift > 0 else "right", abs(shift))
         return shift
 
+    def _reopen(self, opener, what: str, name: str, attempts: int) -> int:
+        """self.caps = opener() (None: not available, said and waited `retry_s`, every few attempts);
+        returns the failed attempts in a row (0: open)."""
+        self.caps = opener()
+        if self.caps is None:
+            attempts += 1
+            self.errors += 1
+            if attempts <= 3 or attempts % 10 == 0:
+                self.log.warning("%s %s not available (attempt %d); retrying every %g s", what, name, attempts,
+                                 self.p["retry_s"])
+            self.report("camera", state="unavailable", camera=name, attempts=attempts)
+            self._wait(self.p["retry_s"])
+            return attempts
+        self.log.info("%s %s open%s", what, name, f" after {attempts} failed attempt(s)" if attempts else "")
+        self.report("camera", state="open", camera=name, attempts=attempts)
+        return 0
+
     def _run_devices(self) -> None:
         """`devices`: every camera grabbed, then decoded, each frame on its camera's output with one
         frame index; `frames`/`preview` the first two cameras'. A camera that cannot be opened or stops
@@ -619,19 +636,9 @@ class StereoCapture(Node):
         first, second = self.cameras[:2]
         while not self.stopping and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
             if self.caps is None:
-                self.caps = self._open_cameras(self.p["devices"])
+                attempts = self._reopen(lambda: self._open_cameras(self.p["devices"]), "cameras", name, attempts)
                 if self.caps is None:
-                    attempts += 1
-                    self.errors += 1
-                    if attempts <= 3 or attempts % 10 == 0:
-                        self.log.warning("cameras %s not available (attempt %d); retrying every %g s", name, attempts,
-                                         self.p["retry_s"])
-                    self.report("camera", state="unavailable", camera=name, attempts=attempts)
-                    self._wait(self.p["retry_s"])
                     continue
-                self.log.info("cameras %s open%s", name, f" after {attempts} failed attempt(s)" if attempts else "")
-                self.report("camera", state="open", camera=name, attempts=attempts)
-                attempts = 0
             grabbed = [c.grab() for c in self.caps]
             stamp = time.monotonic() - start
             got = [c.retrieve() if g else (False, None) for c, g in zip(self.caps, grabbed)]
@@ -668,19 +675,9 @@ class StereoCapture(Node):
         n_warm = max(2, int(round(self.p["sync_warmup_s"] * self.p["fps"])))
         while not self.stopping and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
             if self.caps is None:
-                self.caps = self._open_cameras()
+                attempts = self._reopen(self._open_cameras, "camera", name, attempts)
                 if self.caps is None:
-                    attempts += 1
-                    self.errors += 1
-                    if attempts <= 3 or attempts % 10 == 0:
-                        self.log.warning("camera %s not available (attempt %d); retrying every %g s",
-                                         name, attempts, self.p["retry_s"])
-                    self.report("camera", state="unavailable", camera=name, attempts=attempts)
-                    self._wait(self.p["retry_s"])
                     continue
-                self.log.info("camera %s open%s", name, f" after {attempts} failed attempt(s)" if attempts else "")
-                self.report("camera", state="open", camera=name, attempts=attempts)
-                attempts = 0
             got = self._read_cameras(self.caps)
             if got is None:
                 disconnects += 1

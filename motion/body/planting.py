@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motion.body.contacts import (Contacts, ContactError, FloorPlane, contact_stretches, fit_plane, foot_contacts,
-                                  point_speed)
+                                  foot_points, point_speed)
 
 __all__ = ["PlantedFeet", "plant_feet", "planted_points", "held_stretches", "drift_segments", "BLEND_S",
            "HOLD_SPEED_M_S", "HOLD_WINDOW_S", "DRIFT_M"]
@@ -192,18 +192,13 @@ def planted_points(times, positions, valid, names, blend_s: float = BLEND_S):
     if pos.ndim != 3 or pos.shape[1:] != (len(names), 3) or ok.shape != pos.shape[:2]:
         raise ContactError(f"positions: expected (N, {len(names)}, 3) with valid (N, {len(names)}), "
                            f"got {pos.shape} and {ok.shape}")
-    pts = np.where(ok[..., None], pos, np.nan)
-
-    def pair(a, b):
-        return [names.index(a), names.index(b)] if a in names and b in names else None
-
-    k = pair("LeftFoot", "RightFoot")
-    if k is None:
+    if "LeftFoot" not in names or "RightFoot" not in names:
         raise ContactError(f"names: LeftFoot and RightFoot needed to plant the feet, got {names}")
-    heels, toes = pair("LeftHeel", "RightHeel"), pair("LeftToe", "RightToe")
-    contacts: Contacts = foot_contacts(times, pts[:, k], None if heels is None else pts[:, heels],
-                                       None if toes is None else pts[:, toes])
-    held = plant_feet(times, pts[:, k], contacts.planted, blend_s)
+    # the points contacts.csv's contacts are found from (nodes.csv_sink: motion.body.contacts.foot_points)
+    feet, heels, toes = foot_points(names, pos, ok)
+    contacts: Contacts = foot_contacts(times, feet, heels, toes)
+    held = plant_feet(times, feet, contacts.planted, blend_s)
+    k = [names.index("LeftFoot"), names.index("RightFoot")]
     out = pos.copy()
     out[:, k] = np.where(ok[:, k, None], held.feet, pos[:, k])
     return out, held.weight, contacts, held
