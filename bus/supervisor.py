@@ -12,9 +12,10 @@ id, and listens on a control socket for the nodes' reports (ready, stats, first 
   passes it on, sinks finish last.
 - Ctrl-C / SIGTERM: stop the sources and let the take's end flow down the graph: every node
   flushes and finishes in turn, as when a video ends. While a node is flushing (it said so: a long
-  live take's stages and sink may need a minute) the run waits for it, saying so; `grace_s` after
-  the last flush ended with nodes still running (or on a second Ctrl-C), SIGTERM every group,
-  then SIGKILL. No process is left behind: nodes are killed with their
+  live take's stages and sink may need a minute), or still handles messages (a backlog on a
+  loaded machine), the run waits for it; `grace_s` after the last flush or message with nodes
+  still running (or on a second Ctrl-C), SIGTERM every group, then SIGKILL. A node that has
+  finished is never waited for again (its publishers are told it is gone). No process is left behind: nodes are killed with their
   process groups at exit, and each node dies with the supervisor (PR_SET_PDEATHSIG) even when
   the supervisor itself is killed.
 - While it runs, the run is announced in `bus.registry` (run dir, endpoints, pids) for tools.
@@ -72,6 +73,8 @@ class Child:
     setup_failed: bool = False
     died: int = 0
     flushing: bool = False      # said "flushing" and not finished yet
+    handled: int = -1           # messages received and sent, as last reported
+    progress_t: float = 0.0     # when that count last grew (the take's end still draining through it)
     stats: dict = field(default_factory=dict)
     last_input_seq: dict = field(default_factory=dict)
     seq_start: dict = field(default_factory=dict)
@@ -250,6 +253,10 @@ class Supervisor:
             c.flushing = True
         if ev in ("stats", "done"):
             c.stats = rep
+            handled = (sum(int(st.get("received", 0)) for st in rep.get("inputs", {}).values())
+                       + sum(int(st.get("sent", 0)) for st in rep.get("outputs", {}).values()))
+            if handled != c.handled:
+                c.handled, c.progress_t = handled, time.monotonic()
             c.flushing = c.flushing and ev != "done"
         elif ev == "first" and c.restarts and isinstance(rep.get("seq"), int):
             self._gap(c, rep.get("input"), rep.get("topic"), c.last_input_seq.get(rep.get("input"), -1), rep["seq"])
@@ -330,7 +337,11 @@ class Supervisor:
                         if not c.spec.get("inputs"):
                             self._signal_group(c, signal.SIGTERM)
                 if phase == 1 and self._stop_requested < 2:
-                    busy = [c.id for c in self.children.values() if c.flushing and not (c.finished or c.failed)]
+                    running = [c for c in self.children.values() if not (c.finished or c.failed)]
+                    # a node still working through its backlog (reliable inputs under load) is the
+                    # take's end on its way down too: the grace counts from its last message
+                    phase_t = max([phase_t] + [c.progress_t for c in running])
+                    busy = [c.id for c in running if c.flushing]
                     if busy:
                         phase_t = now       # the take's end is flowing down: the grace counts from its last flush
                         if busy != said_busy:
@@ -391,6 +402,7 @@ class Supervisor:
             return
         if rc == 0:
             c.finished = True
+            self._mark_gone(c)  # it will not subscribe again: its publishers need not wait for it
             return
         how = f"signal {signal.Signals(-rc).name}" if rc < 0 else f"status {rc}"
         c.died += 1

@@ -1,6 +1,7 @@
 """A node type for tests/test_launch.py: passes its effectors on and, at the end of its stream,
 takes `flush_s` seconds over its flush (as a long take's stages and sink do) before publishing
-how many it saw."""
+how many it saw; `message_s` seconds over each message (a stage that falls behind on a loaded
+machine and works through a backlog after the sources stop)."""
 from __future__ import annotations
 
 import time
@@ -14,12 +15,14 @@ class SlowFlush(Node):
     type_name = "slow_flush"
     inputs = {"effectors": EffectorFrame}
     outputs = {"effectors": EffectorFrame}
-    params = {"flush_s": Param(float, 9.0, "seconds the flush takes")}
+    params = {"flush_s": Param(float, 9.0, "seconds the flush takes"),
+              "message_s": Param(float, 0.0, "seconds each message takes")}
 
     def setup(self) -> None:
         self.held = []
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
+        time.sleep(self.p["message_s"])
         self.held.append(msg)
 
     def on_end(self) -> None:

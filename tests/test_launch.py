@@ -170,6 +170,44 @@ nodes:
     assert 10 <= counts["src/effectors"] == counts["slow/effectors"] == counts["b/effectors"] < 600, counts
 
 
+def test_ctrl_c_waits_while_a_stage_works_through_its_backlog(tmp_path):
+    """Ctrl-C while a stage is 10+ s behind its source (reliable input on a loaded machine): no
+    node says "flushing" while it works through the backlog, but the supervisor waits as long as
+    messages still move, and nothing is lost (a fixed grace from the stop SIGTERMed the stages
+    mid-backlog, and a publisher then waited for consumers that had already finished: SIGKILL)."""
+    csv = clip_csv(tmp_path / "clip.csv", 2000)
+    graph = tmp_path / "backlog.yaml"
+    graph.write_text(f"""\
+nodes:
+  - id: src
+    type: positions_source
+    params: {{path: {csv}, block: 1, speed: 4.0}}
+    outputs: {{effectors: EffectorFrame}}
+  - id: slow
+    type: tests.slow_flush_node:SlowFlush
+    params: {{flush_s: 0.0, message_s: 0.1}}
+    inputs: {{effectors: src/effectors}}
+    outputs: {{effectors: EffectorFrame}}
+  - id: b
+    type: smoother
+    inputs: {{effectors: slow/effectors}}
+    outputs: {{effectors: EffectorFrame}}
+""")
+    log = tmp_path / "run.mcap"
+    with GraphProcess(graph, "--record", str(log), "--no-progress", home=tmp_path / "home") as g:
+        g.wait_announced()
+        g.wait_until(lambda: g.sent("src", "effectors") >= 200, what="src's 200th message")
+        g.proc.send_signal(signal.SIGINT)
+        status = g.wait(120)
+        out = g.output()
+    assert status == 130, out
+    assert "SIGKILL" not in out and "[slow] INFO done" in out and "[b] INFO done" in out, out
+    msgs = list(read_log(str(log)))
+    counts = {t: sum(1 for lm in msgs if lm.topic == t and lm.msg.TYPE != "EndOfStream") for t in
+              ("src/effectors", "slow/effectors", "b/effectors")}
+    assert 200 <= counts["src/effectors"] == counts["slow/effectors"] == counts["b/effectors"] < 2000, counts
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     """A whole run of src -> a (butterworth) -> b, recorded."""
