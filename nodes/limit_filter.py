@@ -131,8 +131,11 @@ class LimitFilter(Node):
         """limit_and_refit_full over the frames given; the frames `sl_out` (indices) published."""
         from motion.body.full import limit_and_refit_full
 
+        needed = np.zeros(len(t), bool)
+        for sl in sl_out:
+            needed[sl] = True
         fitted, fit_ok, fit_flags = limit_and_refit_full(t, rot, valid, max_gap_s=self.p["max_gap_s"],
-                                                             hinge_clamp_deg=self.p["hinge_clamp_deg"])
+                                                             hinge_clamp_deg=self.p["hinge_clamp_deg"], needed=needed)
         rejected = (np.asarray(fit_flags) == Flag.JOINT_LIMIT) & valid
         flags = flags.copy()
         flags[rejected] = Flag.JOINT_LIMIT

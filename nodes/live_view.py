@@ -174,12 +174,14 @@ class LiveView(Node):
         if not self.pairs:
             return None, None
         k = int(np.argmin([abs(p[0] - stamp) for p in self.pairs]))
-        return self.pairs[k][1], self.pairs[k][2]
+        h = self.p["height"]
+        return _to_height(self.pairs[k][1], h), _to_height(self.pairs[k][2], h)
 
     def on_message(self, input_name: str, msg) -> None:
         if isinstance(msg, StereoFrame):
-            h = self.p["height"]
-            self.pairs.append((float(msg.stamp), _to_height(np.asarray(msg.left), h), _to_height(np.asarray(msg.right), h)))
+            # scaled when drawn: most camera pictures are never drawn (max_fps), and scaling each
+            # one as it came took half this node's CPU in the live graph
+            self.pairs.append((float(msg.stamp), np.asarray(msg.left), np.asarray(msg.right)))
             return
         from motion.body.full import HUMANOID_JOINTS, HUMANOID_PARENTS, full_body_fk
         from viz.video import render_body_frame

@@ -64,10 +64,10 @@ class OutlierFilter(Node):
         self.next_out = 0     # stream index of the next frame to publish
         self.received = 0
 
-    def _detect(self, t, pos, valid):
+    def _detect(self, t, pos, valid, judged=None):
         from motion.curves.outliers import detect_outliers
 
-        return detect_outliers(t, pos, valid, **self.kw)
+        return detect_outliers(t, pos, valid, judged=judged, **self.kw)
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, flags = sanitize_effectors(msg)
@@ -94,7 +94,11 @@ class OutlierFilter(Node):
         t = np.array([w[0] for w in self.window])
         pos = np.stack([w[1] for w in self.window])
         valid = np.stack([w[2] for w in self.window])
-        mask = self._detect(t, pos, valid)
+        judged = np.zeros(len(t), bool)
+        judged[self.next_out - self.first:upto - self.first] = True
+        # only the points seen in the frames decided are judged (live: most frames have no partner
+        # frame, and judging every point of every window was a fifth of the live graph's CPU)
+        mask = self._detect(t, pos, valid, judged) if valid[judged].any() else np.zeros(valid.shape, bool)
         for k in range(self.next_out - self.first, upto - self.first):
             _, p, v, f, c = self.window[k]
             bad = mask[k]

@@ -280,6 +280,30 @@ def test_limit_and_refit_bridges_rejected_frames():
     assert not valid[10:33, J["LeftLeg"]].any() and (np.abs(out[10:33, J["LeftLeg"], 1]) > 1.0).all()
 
 
+def test_limit_and_refit_over_the_needed_frames_only_gives_them_unchanged():
+    """Live, only a window's newest frame is published: fitting only the joints that need it there
+    gives that frame exactly as the whole fit does, wherever it falls (a joint missing, rejected,
+    under a rejected parent, or kept)."""
+    t, root, rot = synthetic_take(60)
+    kp = full_body_keypoints(root, rot, BODY)
+    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY)
+    bad = pose.rotations.copy()
+    bad[30:33, J["LeftLeg"], 1] = -50.0             # a knee bent backwards for three frames
+    bad[20:24, J["Spine"], 2] = 170.0               # the trunk twisted past its range
+    valid = pose.valid.copy()
+    valid[40:43, J["RightForeArm"]] = False          # a forearm not seen
+    full = limit_and_refit_full(t, bad, valid)
+    refitted = 0
+    for i in range(len(t)):
+        needed = np.zeros(len(t), bool)
+        needed[i] = True
+        part = limit_and_refit_full(t, bad, valid, needed=needed)
+        for a, b in zip(full, part):
+            np.testing.assert_array_equal(a[i], b[i])
+        refitted += not np.array_equal(full[0], part[0], equal_nan=True)
+    assert refitted > 50    # the other frames were left unfitted: the saving is real
+
+
 def mocap_keypoints(path):
     tracks = clip_tracks(path)
     return tracks, keypoints_from_limbs(tracks.positions, tracks.bases, tracks.middles)

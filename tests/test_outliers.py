@@ -37,6 +37,23 @@ def test_bursts_anywhere_are_found_and_clean_samples_kept():
     assert (mask & ~truth).sum() <= 2
 
 
+def test_judging_the_decided_frames_only_gives_their_mask_unchanged():
+    """Live, each window decides its newest frames: judging only the points seen there gives
+    those frames' mask exactly as judging every point does."""
+    t, pos = _swing(seed=3)
+    valid = np.random.default_rng(3).random((t.size, 5)) > 0.2
+    for e, (a, b) in [(0, (40, 43)), (2, (41, 42)), (4, (90, 94))]:
+        pos[a:b, e] += 0.2
+    valid[38:46, 1] = False      # a point not seen in the frames decided: not judged
+    whole = detect_outliers(t, pos, valid, max_burst=2)
+    assert whole[40:44].sum() >= 2          # bursts inside the frames decided
+    judged = np.zeros(t.size, bool)
+    judged[40:44] = True
+    part = detect_outliers(t, pos, valid, max_burst=2, judged=judged)
+    np.testing.assert_array_equal(part[judged], whole[judged])
+    assert not part[:, 1].any()              # not seen in the frames decided: not judged at all
+
+
 def test_clean_track_has_no_outliers_and_inputs_are_not_modified():
     t, pos = _swing(seed=1)
     valid = np.ones((t.size, 5), dtype=bool)

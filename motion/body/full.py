@@ -966,7 +966,7 @@ LIMIT_GROUPS = tuple((upper, hinge) for upper, hinge, *_ in LIMB_CHAINS) + (("Sp
 
 def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLimit] | None = None,
                          max_gap_s: float = 0.25, smoothing=None, cutoff_hz: float | None = None,
-                         hinge_clamp_deg: float | None = None):
+                         hinge_clamp_deg: float | None = None, needed=None):
     """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
 
     A hinge bent past its range is first set at its end, the limb's end kept in its direction
@@ -979,7 +979,9 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     angles and stay invalid. Kept frames are unchanged, unless ``smoothing`` ("gcv" or a lam) or
     ``cutoff_hz`` smooths every rotation's curve (fit_bspline's smoothing, as the seed's stage averages
     its angles over intervals before the re-fit). Flags: JOINT_LIMIT where rejected,
-    MISSING where the input was invalid, else OK."""
+    MISSING where the input was invalid, else OK. ``needed`` (N,) bool: the frames whose output is
+    used (a live window's newest); a joint kept in all of them is not re-fitted (without smoothing
+    those frames are the same; the others may then be left unfilled)."""
     stamps = np.asarray(stamps, dtype=np.float64)
     rotations = np.asarray(rotations, dtype=np.float64)
     n = stamps.shape[0] if stamps.ndim == 1 else -1
@@ -1007,9 +1009,12 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     flags = np.where(rejected, Flag.JOINT_LIMIT, np.where(valid, Flag.OK, Flag.MISSING)).astype(np.uint8)
     flags[clamped & keep] = Flag.CLAMPED
     smooth = smoothing is not None or cutoff_hz is not None
+    needed = np.ones(n, bool) if needed is None else np.asarray(needed, bool)
     for j in range(len(HUMANOID_JOINTS)):
         k = keep[:, j]
-        if not k.any() or (k.all() and not smooth):
+        # kept frames are unchanged without smoothing: a joint kept wherever the output is used
+        # needs no fit (live, the window's newest frame: most joints most of the time)
+        if not k.any() or (k[needed].all() and not smooth):
             continue
         fitted, fit_ok = _refit_rotations(stamps, rotations[:, j], k, smoothing="gcv" if cutoff_hz is not None
                                           else smoothing, cutoff_hz=cutoff_hz, max_gap_s=max_gap_s)

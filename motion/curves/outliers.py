@@ -210,7 +210,7 @@ def _detect_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cutoff_
 
 def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float = 5.0,
                     floor_m: float = 0.05, reference_cutoff_hz: float = 10.0, max_iter: int = 5,
-                    max_gap_s: float = 0.25) -> np.ndarray:
+                    max_gap_s: float = 0.25, judged=None) -> np.ndarray:
     """Mask (N, 5) of gross outliers among the valid samples of effector tracks.
 
     times (N,) s strictly increasing; positions (N, E, 3) m (NaN where missing); valid (N, E).
@@ -218,6 +218,8 @@ def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float 
     n_sigma: threshold on the residual scaled by the robust noise scale; floor_m: minimum
     residual in metres for an outlier. reference_cutoff_hz: smoothing of the reference spline.
     max_gap_s: gaps the reference spline may bridge. Invalid samples are never marked.
+    judged (N,) bool: the frames whose mask is used (a live window's frames being decided); a
+    point with no valid sample there is not judged (its mask there is all False anyway).
     """
     times, positions, valid = check_tracks(times, positions, valid, OutlierError)
     n, e, _ = positions.shape
@@ -231,7 +233,8 @@ def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float 
     ok = valid  # check_tracks has already made non-finite positions invalid
     mask = np.zeros((n, e), dtype=bool)
     lost = lost_frame_edges(times, ok, float(max_gap_s))
-    for k in range(e):
+    points = range(e) if judged is None else np.flatnonzero(ok[np.asarray(judged, bool)].any(axis=0))
+    for k in points:
         mask[:, k] = _detect_one(times, positions[:, k], ok[:, k], int(max_burst), float(n_sigma),
                                  float(floor_m), float(reference_cutoff_hz), int(max_iter), float(max_gap_s), lost)
     return mask
