@@ -73,6 +73,12 @@ from .common import (AUTO, BLOCK_PARAM, POINT_OUTPUTS, ClipBuffer, body_json, ch
 # Live: a warm-up too sparse for the body is tried again after this much more of the stream (each
 # try reads the whole buffer).
 RETRY_S = 0.5
+# Live: when the warm-up ends mid-stream, its frames grabbed longer ago than this are not streamed
+# on. Released at once, the 2-4 s of warm-up were a backlog the later stages, no faster than the
+# cameras, never caught up on: every pose after it came that late (4.9 s at the first pose of the
+# walk played as cameras, bench/RESULTS.md "Live: the warm-up's backlog"). This much is kept for
+# the later stages' windows (outlier_filter's, the live spline's history).
+WARMUP_STREAM_S = 0.5
 
 
 class Scaler(Node):
@@ -311,8 +317,27 @@ class Scaler(Node):
         pos = self._turn(pos)          # turned once, for the estimate and the output both
         if not self.ready:
             self._estimate(t, pos, valid)
-        self._publish(t, pos, valid, self.buf.get("confidence"), self.buf.get("flags"))
+        keep = self._streamed(t)
+        self._publish(t[keep], pos[keep], valid[keep], self.buf.get("confidence")[keep], self.buf.get("flags")[keep])
         self.buf = ClipBuffer()
+
+    def _streamed(self, t: np.ndarray) -> np.ndarray:
+        """The held frames published on: all of them offline, at the end of a live take and without a
+        capture clock (a replay, frames fed flat out); live, those grabbed within WARMUP_STREAM_S."""
+        import time
+
+        keep = np.ones(len(t), bool)
+        clock = self.capture_clock() if self.p["live"] and not self.flushing else None
+        if clock is None or not len(t):
+            return keep
+        grabbed = clock["origin"] + t / clock["speed"]
+        keep = grabbed >= time.monotonic() - WARMUP_STREAM_S
+        keep[-1] = True
+        if not keep.all():
+            self.log.info("live: the warm-up's first %d frame(s) (%.2f-%.2f s of the take) not streamed on, %.1f s old "
+                          "when the body was measured: the poses and the take's outputs start at %.2f s",
+                          int((~keep).sum()), t[0], t[~keep][-1], time.monotonic() - grabbed[0], t[keep][0])
+        return keep
 
     def on_end(self) -> None:
         from motion.body.actor import ActorError

@@ -147,6 +147,38 @@ def test_scaler_heading_auto_turns_a_take_that_faces_elsewhere_back_to_face_plus
     assert np.isnan(parse_body(run.outputs["effectors"][0].character)["heading_deg"])
 
 
+def test_the_live_scaler_streams_on_only_the_fresh_end_of_its_warm_up(caplog):
+    """Live with a capture clock, the warm-up's frames grabbed longer ago than WARMUP_STREAM_S are
+    not published on when the body is measured mid-stream (a backlog the later stages never caught
+    up on), and the log says which; at the take's end, or with no clock (a replay fed flat out), or
+    offline, every held frame is."""
+    import logging
+    import time
+
+    from nodes.scaler import WARMUP_STREAM_S, Scaler
+
+    t = np.arange(90) / 30.0                   # 3 s of warm-up at 30 fps
+    node = Scaler({"id": "scaler", "type": "scaler", "params": {"live": True}})
+    node.flushing = False
+    node._clock = {"origin": time.monotonic() - 3.0, "speed": 1.0}   # frame t grabbed at origin + t
+    with caplog.at_level(logging.INFO):
+        keep = node._streamed(t)
+    assert keep[-1] and keep.sum() == pytest.approx(WARMUP_STREAM_S * 30, abs=2)
+    assert not keep[: -int(WARMUP_STREAM_S * 30) - 2].any()
+    assert "not streamed on" in caplog.text
+    node._clock = {"origin": time.monotonic() - 6.0, "speed": 0.5}   # played at half speed: 6 s of wall time
+    assert node._streamed(t).sum() == pytest.approx(WARMUP_STREAM_S * 30 * 0.5, abs=2)
+    node.flushing = True                       # the take's end: nothing is live any more
+    assert node._streamed(t).all()
+    node.flushing, node._clock = False, None
+    node._clock_checked = time.monotonic()     # no clock (not looked for again in this test)
+    assert node._streamed(t).all()
+    offline = Scaler({"id": "scaler", "type": "scaler", "params": {"live": False}})
+    offline.flushing = False
+    offline._clock = {"origin": time.monotonic() - 3.0, "speed": 1.0}
+    assert offline._streamed(t).all()
+
+
 def test_scaler_to_length_check_rejects_only_what_the_limbs_cannot_reach(clip):
     tracks, ch = clip["tracks"], clip["character"]
     valid = np.ones(tracks.positions.shape[:2], bool)
