@@ -69,13 +69,14 @@ _VMC_SENT = re.compile(r"\[vmc\] INFO vmc: (\d+) frame\(s\) sent")
 
 def live_graph(work: Path, out_dir: Path, detectors_reliable: bool = False) -> Path:
     """graphs/live_pose.yaml with csv_sink writing `out_dir` in the renderer's place (its video and
-    BVH are not what is measured), written to `work`. `detectors_reliable`: the detectors take every
-    frame (tests: what comes through then does not depend on the machine's speed)."""
+    BVH are not what is measured), written to `work`. `detectors_reliable`: the detectors and the
+    stages take every frame, none skipped as stale (tests: what comes through then does not depend
+    on the machine's speed; the vmc sender and the view keep their newest poses)."""
     import yaml
 
     g = yaml.safe_load((ROOT / "graphs" / "live_pose.yaml").read_text())
     for n in g["nodes"]:
-        if detectors_reliable and n["type"] == "pose_detector":
+        if detectors_reliable and n["type"] not in ("vmc_sender", "live_view") and n.get("inputs"):
             n["inputs"] = {k: v["source"] if isinstance(v, dict) else v for k, v in n["inputs"].items()}
     g["nodes"] = [n for n in g["nodes"] if n["id"] != "renderer"] + [{
         "id": "sink", "type": "csv_sink", "params": {"dir": str(out_dir)},

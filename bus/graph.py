@@ -3,7 +3,9 @@
 A graph is a list of nodes; each has an `id`, a `type` (a registered node type name, see below),
 `params`,
 `inputs` written dora's way (`name: node/output`, or `name: {source: node/output, mode:
-reliable|latest, queue: N}`) and `outputs` naming each output's message type. The topic of an
+reliable|latest, queue: N, max_age_s: S}`; max_age_s: a live stage skips a message whose frames
+were grabbed more than S seconds ago while the capture runs, see bus.node) and `outputs` naming
+each output's message type. The topic of an
 output is `<node id>/<output name>`. `check_graph` finds unknown node types and parameters,
 dangling inputs, type mismatches across an edge and cycles, without starting anything, and names
 the file and line of each problem.
@@ -38,7 +40,7 @@ ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 TOP_KEYS = {"name", "description", "transport", "bind", "keys", "base_port", "nodes", "each"}
 PLACEHOLDER_RE = re.compile(r"\{([A-Za-z_]\w*)\}")
 NODE_KEYS = {"id", "type", "params", "inputs", "outputs", "host", "port", "respawn", "description"}
-INPUT_KEYS = {"source", "mode", "queue"}
+INPUT_KEYS = {"source", "mode", "queue", "max_age_s"}
 
 
 # Node types the runtime itself provides (beside the registered ones).
@@ -109,6 +111,7 @@ class InputSpec:
     mode: str = RELIABLE
     queue: int = 2
     line: int = 0
+    max_age_s: float | None = None
 
     @property
     def topic(self) -> str:
@@ -260,11 +263,12 @@ def parse_graph(text: str, path: str = "<graph>") -> tuple[Graph, list[str]]:
             ins = {}
         for name, src in ins.items():
             iline = il.get(name, ({}, line))[1] if isinstance(il, dict) else line
-            mode, queue = RELIABLE, 2
+            mode, queue, max_age = RELIABLE, 2, None
             if isinstance(src, dict):
                 for k in sorted(set(src) - INPUT_KEYS):
                     problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: unknown key {k!r}")
-                mode, queue, src = src.get("mode", RELIABLE), src.get("queue", 2), src.get("source")
+                mode, queue, max_age = src.get("mode", RELIABLE), src.get("queue", 2), src.get("max_age_s")
+                src = src.get("source")
             if not isinstance(src, str) or src.count("/") != 1 or not all(src.split("/")) \
                     or not ID_RE.match(PLACEHOLDER_RE.sub("x", src.split("/")[0])):
                 problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: source must be 'node/output', got {src!r}")
@@ -274,8 +278,14 @@ def parse_graph(text: str, path: str = "<graph>") -> tuple[Graph, list[str]]:
             if isinstance(queue, bool) or not isinstance(queue, int) or queue < 1:
                 problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: queue must be a positive integer")
                 queue = 2
+            if max_age is not None and (isinstance(max_age, bool) or not isinstance(max_age, (int, float))
+                                        or not max_age > 0):
+                problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: max_age_s must be a positive "
+                                f"number of seconds, got {max_age!r}")
+                max_age = None
             sn, so = src.split("/")
-            spec.inputs[name] = InputSpec(name, sn, so, mode, queue, iline)
+            spec.inputs[name] = InputSpec(name, sn, so, mode, queue, iline,
+                                          None if max_age is None else float(max_age))
         outs = nd.get("outputs") or {}
         if not isinstance(outs, dict):
             problems.append(f"{path}:{at('outputs')}: node {nid!r}: outputs must be a mapping name: MessageType")
@@ -563,6 +573,8 @@ def node_runtime_spec(g: Graph, node_id: str, run_dir: str, control: str | None,
     for iname, spec in n.inputs.items():
         ep = endpoints(g, spec.source_node, run_dir)
         inputs[iname] = {"topic": spec.topic, "endpoint": ep[spec.mode], "mode": spec.mode, "queue": spec.queue}
+        if spec.max_age_s is not None:
+            inputs[iname]["max_age_s"] = spec.max_age_s
     return {"id": node_id, "type": n.type, "class": node_target(n.type, g.types), "params": n.params,
             "inputs": inputs, "outputs": outputs,
             "endpoints": endpoints(g, node_id, run_dir), "control": control, "keys": keys_dir(g)}

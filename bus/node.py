@@ -162,6 +162,7 @@ class Node:
                                         self.reliable_hwm)
             self._publisher.stop_requested = lambda: self.stopping
         self._subs: dict[str, Subscription] = {}
+        self._max_age = {n: float(i["max_age_s"]) for n, i in spec.get("inputs", {}).items() if i.get("max_age_s")}
         resume = spec.get("resume", {})
         for name, ispec in spec.get("inputs", {}).items():
             sub = self._subs[name] = Subscription(self.ctx, name, ispec["topic"], ispec["endpoint"],
@@ -271,13 +272,59 @@ class Node:
             return
         path = Path(d) / CLOCK_FILE
         try:
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(json.dumps({"node": self.id, "origin": float(origin), "speed": float(speed),
-                                       "frame_period_s": None if frame_period_s is None else float(frame_period_s),
-                                       "first_stamp": float(first_stamp)}))
-            os.replace(tmp, path)   # a reader sees the whole file or none
+            self._shared_clock = {"node": self.id, "origin": float(origin), "speed": float(speed),
+                                  "frame_period_s": None if frame_period_s is None else float(frame_period_s),
+                                  "first_stamp": float(first_stamp)}
+            self._write_clock(path, self._shared_clock)
         except OSError as e:
             self.log.warning("cannot write the run's clock file: %s", e)
+
+    @staticmethod
+    def _write_clock(path: Path, clock: dict) -> None:
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(clock))
+        os.replace(tmp, path)   # a reader sees the whole file or none
+
+    def _end_clock(self) -> None:
+        """A source that shared the capture clock has finished: its file says so (`capture_ended`)."""
+        clock = getattr(self, "_shared_clock", None)
+        if clock is None or clock.get("ended"):
+            return
+        clock["ended"] = True
+        try:
+            self._write_clock(Path(self.spec["gone_dir"]) / CLOCK_FILE, clock)
+        except OSError as e:
+            self.log.warning("cannot write the run's clock file: %s", e)
+
+    def _stale(self, msg, max_age_s: float) -> bool:
+        """Live: the message's newest frame was grabbed more than `max_age_s` ago while the capture
+        still runs (an input's `max_age_s`). A live stage behind its cameras on a loaded machine
+        then skips such a frame where a newer one already waits (never the newest: a slow machine
+        still gets its poses), as the detectors do, instead of queueing them: with every stage
+        taking every frame the glass-to-pose delay grew without end. Once the capture has ended (the take's
+        end flowing down) nothing is stale, and without a capture clock (offline, a replay) never."""
+        clock = self.capture_clock()
+        if clock is None or self.capture_ended():
+            return False
+        stamps = getattr(msg, "stamps", None)
+        stamp = float(stamps[-1]) if stamps is not None and len(stamps) else float(msg.stamp)   # the newest
+        return time.monotonic() - (clock["origin"] + stamp / clock["speed"]) > max_age_s
+
+    def capture_ended(self) -> bool:
+        """The live source that shares the capture clock has finished (its clock file says so;
+        looked at again at most every CLOCK_RECHECK_S)."""
+        if getattr(self, "_clock_ended", False):
+            return True
+        now = time.monotonic()
+        d = self.spec.get("gone_dir")
+        if not d or now - getattr(self, "_ended_checked", -1e9) < CLOCK_RECHECK_S:
+            return False
+        self._ended_checked = now
+        try:
+            self._clock_ended = bool(json.loads((Path(d) / CLOCK_FILE).read_text()).get("ended"))
+        except (OSError, ValueError, AttributeError):
+            pass
+        return getattr(self, "_clock_ended", False)
 
     def capture_clock(self) -> dict | None:
         """The run's capture clock ({"origin", "speed", "frame_period_s", "first_stamp"}, see `share_clock`), None
@@ -364,7 +411,8 @@ class Node:
         if short and not self.stopping:
             self.log.warning("going live without every subscriber: missing %s", short)
 
-    def _handle(self, name: str, sub: Subscription, frames) -> None:
+    def _handle(self, name: str, sub: Subscription, frames, newer: bool = False) -> None:
+        """One message of input `name`; `newer`: another one of it is already waiting."""
         if sub.stats.eos:  # still in flight after end-of-stream (a repeated one on latest): ignore
             return
         itype = self._in_types[name][0]
@@ -394,6 +442,12 @@ class Node:
             if self._state is not None:
                 self._state.set("in", name, msg.last_seq)
             self.on_input_end(name)
+            return
+        if newer and name in self._max_age and self._stale(msg, self._max_age[name]):
+            sub.stats.received -= 1
+            sub.stats.stale += 1
+            if self._state is not None:
+                self._state.set("in", name, msg.seq)
             return
         sub.stats.frames += msg.frames()
         try:
@@ -436,8 +490,9 @@ class Node:
             events = poller.poll(100)
             for sock, _ in events:
                 name, sub = by_socket[sock]
-                for frames in sub.recv_ready():
-                    self._handle(name, sub, frames)
+                batch = sub.recv_ready()
+                for k, frames in enumerate(batch):
+                    self._handle(name, sub, frames, newer=k + 1 < len(batch))
             self._maybe_report()
 
     def _await_consumers(self) -> None:
@@ -459,6 +514,7 @@ class Node:
     def _finish(self, reason: str, flush: bool = True) -> str | None:
         """Flush, then end-of-stream on every output; returns why the flush failed (None: it did not)."""
         failed = None
+        self._end_clock()
         if flush:
             self.report("flushing")     # the supervisor waits for a flush in progress (a take's end)
             try:
@@ -488,7 +544,7 @@ class Node:
         parts = []
         for n, s in self._subs.items():
             st = s.stats
-            extra = "".join(f", {k} {getattr(st, k)}" for k in ("missing", "dropped", "malformed", "restarts")
+            extra = "".join(f", {k} {getattr(st, k)}" for k in ("missing", "dropped", "stale", "malformed", "restarts")
                             if getattr(st, k))
             parts.append(f"in {n} ({st.topic}): received {st.received}{extra}")
         for o in self._out_types:

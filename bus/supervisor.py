@@ -442,7 +442,7 @@ class Supervisor:
         lines = []
         for c in self.children.values():
             for name, st in c.stats.get("inputs", {}).items():
-                issues = [f"{k} {st[k]}" for k in ("missing", "dropped", "malformed", "restarts") if st.get(k)]
+                issues = [f"{k} {st[k]}" for k in ("missing", "dropped", "stale", "malformed", "restarts") if st.get(k)]
                 if issues:
                     lines.append(f"  {c.id}.{name} ({st['topic']}): received {st['received']}, " + ", ".join(issues))
             if c.stats.get("errors"):

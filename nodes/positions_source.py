@@ -121,6 +121,8 @@ class PositionsSource(Node):
             if self.stopping:
                 return
             self.pace(times[sl][-1] - times[0], self.p["speed"], t0)
+            if t0 and sl.start == 0:   # played in time: a live source, its clock shared (glass time of a stamp)
+                self.share_clock(t0[0] - times[0] / self.p["speed"], self.p["speed"], None, float(times[0]))
             self.publish("effectors", effector_frame(times[sl], positions[sl], valid[sl], source=source))
             if keypoints:
                 self.publish("keypoints", keypoint_frame(points.names, times[sl], points.positions[sl],

@@ -208,6 +208,41 @@ nodes:
     assert 200 <= counts["src/effectors"] == counts["slow/effectors"] == counts["b/effectors"] < 2000, counts
 
 
+def test_a_live_stage_behind_its_source_skips_stale_frames_and_loses_no_tail(tmp_path):
+    """A source played in time (it shares the capture clock) at 60 messages/s, a stage that takes
+    50 ms a message, its input `max_age_s: 0.5`: while the source runs, the stage skips messages
+    grabbed more than 0.5 s ago where a newer one waits (counted as stale, not lost), so it keeps
+    up; once the source has ended nothing is stale, and the queue's tail is all handled."""
+    csv = clip_csv(tmp_path / "clip.csv", 360)
+    graph = tmp_path / "stale.yaml"
+    graph.write_text(f"""\
+nodes:
+  - id: src
+    type: positions_source
+    params: {{path: {csv}, block: 1, speed: 1.0}}
+    outputs: {{effectors: EffectorFrame}}
+  - id: slow
+    type: tests.slow_flush_node:SlowFlush
+    params: {{flush_s: 0.0, message_s: 0.05}}
+    inputs: {{effectors: {{source: src/effectors, max_age_s: 0.5}}}}
+    outputs: {{effectors: EffectorFrame}}
+""")
+    r = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(graph), "--no-progress"], capture_output=True,
+                       text=True, timeout=120, env=dict(os.environ, MOCAP_HOME=str(tmp_path / "home")))
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    line = next(x for x in out.splitlines() if "[slow] INFO done" in x)
+    received = int(line.split("received ")[1].split(",")[0].split(";")[0])
+    stale = int(line.split("stale ")[1].split(";")[0].split(",")[0])
+    sent = int(line.split("out slow/effectors: sent ")[1].split(";")[0])
+    # every message the source sent was handled or skipped as stale; none went missing
+    assert received + stale == 360 and sent == received and "missing" not in line, line
+    # at 50 ms a message the stage can take at most 20 of the 60 a second: without skipping it would
+    # end 6 s behind; it skipped most, but handled every tail message after the source ended
+    assert stale > 100 and received > 60, line
+    assert "stale" in out.split("[supervisor] drops and gaps:")[1], out
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     """A whole run of src -> a (butterworth) -> b, recorded."""
