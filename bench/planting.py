@@ -62,6 +62,7 @@ from bench.truth import (POINTS, body_frames, camera_pairs, detections_of, load_
 from bench.whole_body import run_joints  # noqa: E402
 from motion.body.contacts import contact_stretches  # noqa: E402
 from motion.capture.multiview import load_camera_group  # noqa: E402
+from motion.curves.tracks import acceleration_rms, lag_frames  # noqa: E402
 
 SECTION = "Planted feet"
 TUNING_CLIP = "walk"
@@ -73,7 +74,6 @@ VARIANTS = ((0.0, None, 1e4, None), (0.1, None, 1e4, None), (0.2, None, 1e4, Non
             (0.1, 0.3, 1e4, None), (0.1, 0.2, 1e4, None), (0.1, 0.3, 10.0, None), (0.1, 0.3, 30.0, None),
             (0.1, 0.3, 100.0, None), (0.2, 0.3, 30.0, None), (0.1, 0.2, 30.0, None), (0.1, 0.3, 30.0, 0.02),
             (0.1, 0.3, 30.0, 0.03), (0.1, 0.3, 30.0, 0.05))
-MAX_LAG_FRAMES = 6
 
 
 # ---- the measures ---------------------------------------------------------------------------------
@@ -108,32 +108,8 @@ def foot_measures(points: np.ndarray, truth: np.ndarray, planted: np.ndarray) ->
 
 
 def jitter(points: np.ndarray, fps: float = FPS) -> np.ndarray:
-    """(P,) RMS of each point's acceleration (m/s²) over the frames where three in a row are given."""
-    acc = (points[2:] - 2 * points[1:-1] + points[:-2]) * fps * fps
-    a = np.linalg.norm(acc, axis=-1)
-    return np.sqrt(np.nanmean(a * a, axis=0))
-
-
-def lag_frames(out: np.ndarray, truth: np.ndarray, max_lag: int = MAX_LAG_FRAMES) -> float:
-    """The shift (frames; > 0: the output late) of the largest cross-correlation of the velocities
-    (T, 3) of one point, sub-frame by a parabola through the peak; NaN without enough frames."""
-    vo, vt = np.diff(out, axis=0), np.diff(truth, axis=0)
-    vo = vo - np.nanmean(vo, axis=0)
-    vt = vt - np.nanmean(vt, axis=0)
-    lags = np.arange(-max_lag, max_lag + 1)
-    c = []
-    for s in lags:
-        a, b = (vo[s:], vt[:len(vt) - s]) if s >= 0 else (vo[:s], vt[-s:])
-        ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
-        c.append(float(np.sum(a[ok] * b[ok]) / max(ok.sum(), 1)) if ok.sum() > 10 else np.nan)
-    c = np.array(c)
-    if not np.isfinite(c).any():
-        return float("nan")
-    i = int(np.nanargmax(c))
-    if 0 < i < len(c) - 1 and np.isfinite(c[i - 1]) and np.isfinite(c[i + 1]):
-        den = c[i - 1] - 2 * c[i] + c[i + 1]
-        return float(lags[i] + (0.5 * (c[i - 1] - c[i + 1]) / den if den < 0 else 0.0))
-    return float(lags[i])
+    """(P,) RMS of each point's acceleration (m/s²) (motion.curves.tracks.acceleration_rms)."""
+    return acceleration_rms(points, fps)
 
 
 def motion_measures(points: np.ndarray, truth: np.ndarray) -> dict:

@@ -61,7 +61,10 @@ nodes:
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: spline
     type: spline_fitter
-    params: {max_gap_s: 0.5}
+    # A 4.5 Hz cut-off, not GCV: a detector's error is correlated from frame to frame, which GCV
+    # takes for motion (its choice: 7.4 Hz, median; the character's jitter 1.5x the truth's on the walk);
+    # chosen on the rendered walk, the dance held out (bench/RESULTS.md "Smooth without lag").
+    params: {max_gap_s: 0.5, cutoff_hz: 4.5}
     inputs: {keypoints: lengths/keypoints}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: ik

@@ -966,7 +966,7 @@ LIMIT_GROUPS = tuple((upper, hinge) for upper, hinge, *_ in LIMB_CHAINS) + (("Sp
 
 def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLimit] | None = None,
                          max_gap_s: float = 0.25, smoothing=None, cutoff_hz: float | None = None,
-                         hinge_clamp_deg: float | None = None):
+                         hinge_clamp_deg: float | None = None, hold_world: bool = True):
     """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
 
     A hinge bent past its range is first set at its end, the limb's end kept in its direction
@@ -976,7 +976,8 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     joint's rejected or missing frames are re-fitted from its kept ones with cubic B-splines
     (motion.curves.splines.fit_bspline, interpolating; the rotations as unit quaternions,
     _refit_rotations) where the gap is at most ``max_gap_s``, and valid again there; longer gaps hold the nearest kept frame's
-    angles and stay invalid. Kept frames are unchanged, unless ``smoothing`` ("gcv" or a lam) or
+    angles and stay invalid (``hold_world``: a held limb keeps the world rotation of the frame it holds,
+    _hold_world_rotations, not its local angles under a parent that goes on moving). Kept frames are unchanged, unless ``smoothing`` ("gcv" or a lam) or
     ``cutoff_hz`` smooths every rotation's curve (fit_bspline's smoothing, as the seed's stage averages
     its angles over intervals before the re-fit). Flags: JOINT_LIMIT where rejected,
     MISSING where the input was invalid, else OK."""
@@ -1007,6 +1008,7 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     flags = np.where(rejected, Flag.JOINT_LIMIT, np.where(valid, Flag.OK, Flag.MISSING)).astype(np.uint8)
     flags[clamped & keep] = Flag.CLAMPED
     smooth = smoothing is not None or cutoff_hz is not None
+    holding = np.zeros(keep.shape, bool)       # frames that hold a kept frame's angles
     for j in range(len(HUMANOID_JOINTS)):
         k = keep[:, j]
         if not k.any() or (k.all() and not smooth):
@@ -1019,8 +1021,11 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
             out[k & fit_ok, j] = fitted[k & fit_ok]
         out[fill, j] = fitted[fill]
         out[~k & ~fit_ok, j] = wrap180(held[~k & ~fit_ok])
+        holding[~k & ~fit_ok, j] = True
         out_valid[fill, j] = True
-    _hold_across_pose_changes(stamps, rotations, keep, out)
+    holding |= _hold_across_pose_changes(stamps, rotations, keep, out)
+    if hold_world:
+        _hold_world_rotations(stamps, out, holding)
     changed = rejected | (clamped & keep)
     _keep_world_rotations(ik_rotations, out, changed, keep & ~changed)
     return out, out_valid, flags
@@ -1126,6 +1131,41 @@ def _keep_world_rotations(before, out, rejected, keep) -> None:
         moved[:, j] = (moved[:, p] & ~fix) | rejected[:, j]
 
 
+def _hold_world_rotations(stamps, out, holding) -> None:
+    """In place: the top joint of a held chain (held, its parent not) holds the world rotation of the
+    frame it holds (the gap's nearer end, as the hold chose), its local rotation recomputed under its
+    parent's rotation of the frame: a limb held in its local angles swings with its parent. On the
+    dance's back views the pelvis turned 130° for half a second (the detector's hips swapped), the
+    legs were rejected and held, and the held legs swung the feet 0.4 m in a frame."""
+    n = len(stamps)
+    L = euler_zxy_matrix(np.nan_to_num(out))
+    W = np.empty_like(L)
+    for j in range(len(HUMANOID_JOINTS)):
+        p = HUMANOID_PARENTS[j]
+        if p < 0:
+            W[:, j] = L[:, j]
+            continue
+        W[:, j] = W[:, p] @ L[:, j]
+        top = holding[:, j] & ~holding[:, p]
+        if not top.any():
+            continue
+        h = np.r_[False, top, False].astype(np.int8)
+        for s, e in zip(np.flatnonzero(np.diff(h) == 1), np.flatnonzero(np.diff(h) == -1)):
+            if s == 0 and e >= n:
+                continue
+            mid = 0.5 * (stamps[max(s - 1, 0)] + stamps[min(e, n - 1)])
+            f = np.arange(s, e)
+            src = np.where((s > 0) & ((stamps[f] <= mid) | (e >= n)), s - 1, e)
+            if e >= n:
+                src[:] = s - 1
+            elif s == 0:
+                src[:] = e
+            local = np.swapaxes(W[f, p], -1, -2) @ W[src, j]
+            out[f, j] = _euler_nearest(local, out[f, j])
+            L[f, j] = local
+            W[f, j] = W[f, p] @ local
+
+
 def _euler_nearest(r, near) -> np.ndarray:
     """(N, 3, 3) rotations -> Z, X, Y degrees: of each rotation's two Euler triples the one nearer `near` (N, 3)."""
     a = matrix_euler_zxy(r)
@@ -1140,13 +1180,14 @@ def _euler_nearest(r, near) -> np.ndarray:
 POSE_CHANGE_DEG = 90.0
 
 
-def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: float = POSE_CHANGE_DEG):
-    """In place: across a gap whose two ends' rotations differ by more than ``max_change_deg`` at any joint of
+def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: float = POSE_CHANGE_DEG) -> np.ndarray:
+    """(N, J) the frames held; in place: across a gap whose two ends' rotations differ by more than ``max_change_deg`` at any joint of
     the joint's group (LIMIT_GROUPS, or the joint alone), the group holds the nearer end's angles
     (motion.body.limits.hold_across_pose_changes' rule: a spline between two poses sweeps the limb
     through poses neither has)."""
     grouped = {j for g in LIMIT_GROUPS for j in (J[x] for x in g)}
     groups = [[J[x] for x in g] for g in LIMIT_GROUPS] + [[j] for j in range(len(HUMANOID_JOINTS)) if j not in grouped]
+    held = np.zeros(keep.shape, bool)
     for idx in groups:
         ok = np.flatnonzero(keep[:, idx].all(axis=1))
         for k0, k1 in zip(ok[:-1], ok[1:]):
@@ -1160,6 +1201,8 @@ def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: floa
             mid = 0.5 * (stamps[k0] + stamps[k1])
             for f in range(k0 + 1, k1):
                 out[f, idx] = a if stamps[f] <= mid else b
+            held[k0 + 1:k1, idx] = True
+    return held
 
 
 # The first eight BODY_POINTS are the limbs' bases and middles (motion.body.model's LIMB_BASES and

@@ -1,5 +1,6 @@
 """Effector tracks as every curve stage takes them: times, positions and validity, checked once;
-values at other times; the distance of tracks from a ground truth."""
+values at other times; the distance of tracks from a ground truth, their jitter (RMS acceleration)
+and their lag behind it (the measures of issue #27's "smooth without lag")."""
 from __future__ import annotations
 
 import numpy as np
@@ -44,3 +45,40 @@ def effector_accuracy(times, positions, truth_times, truth_positions, scale: flo
         return {}
     return {"effector_rmse_mm": float(1000 * np.sqrt(np.mean(err[ok] ** 2))),
             "effector_coverage": float(ok[np.isfinite(true).all(axis=-1)].mean())}
+
+
+# The largest lag (frames, either way) lag_frames looks for.
+MAX_LAG_FRAMES = 6
+
+
+def acceleration_rms(points, fps: float) -> np.ndarray:
+    """(...,) RMS of each point's acceleration (m/s² for metres) over time (axis 0 of (T, ..., 3)),
+    from second differences, over the frames where three in a row are given (NaN rows left out).
+    The output's against the truth's is the jitter ratio (a ratio: the same at any frame rate)."""
+    p = np.asarray(points, dtype=np.float64)
+    acc = (p[2:] - 2 * p[1:-1] + p[:-2]) * fps * fps
+    a = np.linalg.norm(acc, axis=-1)
+    return np.sqrt(np.nanmean(a * a, axis=0))
+
+
+def lag_frames(out, truth, max_lag: int = MAX_LAG_FRAMES) -> float:
+    """The shift (frames; > 0: `out` late) of the largest cross-correlation of the velocities of one
+    point's tracks (T, 3), each less its mean, sub-frame by a parabola through the peak; NaN without
+    enough frames (more than 10 at every shift) where both are given."""
+    vo, vt = np.diff(np.asarray(out, dtype=np.float64), axis=0), np.diff(np.asarray(truth, dtype=np.float64), axis=0)
+    vo = vo - np.nanmean(vo, axis=0)
+    vt = vt - np.nanmean(vt, axis=0)
+    lags = np.arange(-max_lag, max_lag + 1)
+    c = []
+    for s in lags:
+        a, b = (vo[s:], vt[:len(vt) - s]) if s >= 0 else (vo[:s], vt[-s:])
+        ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
+        c.append(float(np.sum(a[ok] * b[ok]) / max(ok.sum(), 1)) if ok.sum() > 10 else np.nan)
+    c = np.array(c)
+    if not np.isfinite(c).any():
+        return float("nan")
+    i = int(np.nanargmax(c))
+    if 0 < i < len(c) - 1 and np.isfinite(c[i - 1]) and np.isfinite(c[i + 1]):
+        den = c[i - 1] - 2 * c[i] + c[i + 1]
+        return float(lags[i] + (0.5 * (c[i - 1] - c[i + 1]) / den if den < 0 else 0.0))
+    return float(lags[i])
