@@ -498,3 +498,41 @@ def test_a_hinge_a_little_past_its_range_is_set_at_its_end_and_the_limb_keeps_it
     # hinge_clamp_deg 0 (limit_filter's `hinge_clamp_deg`): rejected and re-fitted, as the seed does
     _, _, flags = limit_and_refit_full(t, ik, pose.valid, hinge_clamp_deg=0.0)
     assert (flags[30:33, [J["LeftForeArm"], J["LeftArm"], J["LeftLeg"], J["LeftUpLeg"]]] == Flag.JOINT_LIMIT).all()
+
+
+def test_a_held_limb_keeps_its_world_rotation_under_a_turned_pelvis(shared_data):
+    """The rendered walk's truth solved, then its pelvis turned 130° for 16 frames (the dance's back
+    views: the detector's hips swapped) with the left knee bent backwards there (rejected; 0.53 s,
+    longer than the re-fit bridges: held). The held thigh keeps the world rotation of the frame it
+    holds (hold_world, the default), so the ankle moves with the hip joint only; held in its local
+    angles it swings round with the pelvis (the dance's feet: 0.4 m in a frame)."""
+    data = np.genfromtxt(shared_data / "render" / "walk" / "truth.csv", delimiter=",", names=True)
+    t = data["time"]
+    kp = np.stack([np.stack([data[f"{n}{c}"] for c in "XYZ"], axis=1) for n in LIMB_KEYPOINTS], axis=1)
+    ok = np.ones(kp.shape[:2], bool)
+    body = estimate_full_body(kp, ok, names=LIMB_KEYPOINTS)
+    pose = solve_full_body(kp, ok, body, names=LIMB_KEYPOINTS)
+    bad = pose.rotations.copy()
+    gap = slice(40, 56)
+    bad[gap, J["Hips"], 2] += 130.0
+    bent = np.sign(np.median(bad[:, J["LeftLeg"], 1]))
+    bad[gap, J["LeftLeg"], 1] = -70.0 * bent          # the knee bent 70° backwards: past its range
+    out, valid, flags = limit_and_refit_full(t, bad, pose.valid)
+    assert (flags[gap, J["LeftLeg"]] == Flag.JOINT_LIMIT).all() and not valid[gap, J["LeftLeg"]].any()
+    local, _, _ = limit_and_refit_full(t, bad, pose.valid, hold_world=False)
+
+    def world(r):
+        loc = euler_zxy_matrix(r)
+        w = np.empty_like(loc)
+        for j, p in enumerate(HUMANOID_PARENTS):
+            w[:, j] = loc[:, j] if p < 0 else w[:, p] @ loc[:, j]
+        return w
+    w = world(out)
+    thigh = J["LeftUpLeg"]
+    assert np.allclose(w[40:48, thigh], w[39, thigh], atol=1e-9)   # the nearer end's, in the world
+    assert np.allclose(w[48:56, thigh], w[56, thigh], atol=1e-9)
+    ankle, hip = J["LeftFoot"], J["LeftUpLeg"]
+    X, Y = full_body_fk(pose.root_position, out, body), full_body_fk(pose.root_position, local, body)
+    jump = lambda P, j: np.linalg.norm(P[[40, 56], j] - P[[39, 55], j], axis=-1)   # noqa: E731
+    assert np.all(jump(X, ankle) <= jump(X, hip) + 0.03)            # the leg's own step: the walk's 1-2 cm a frame
+    assert np.all(jump(Y, ankle) > 2 * jump(X, ankle))
