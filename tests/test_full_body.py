@@ -252,6 +252,15 @@ def test_limits_reject_an_elbow_or_knee_bent_backwards(joint, channel, value):
     assert check_full_body_limits(_backwards(joint, channel, -value).rotations)[:, J[joint]].all()
 
 
+def _world_rotations(rotations) -> np.ndarray:
+    """(N, J, 3, 3) each joint's world rotation of local Z, X, Y rotations (N, J, 3)."""
+    loc = euler_zxy_matrix(rotations)
+    w = np.empty_like(loc)
+    for j, p in enumerate(HUMANOID_PARENTS):
+        w[:, j] = loc[:, j] if p < 0 else w[:, p] @ loc[:, j]
+    return w
+
+
 def test_limit_and_refit_bridges_rejected_frames():
     t, root, rot = synthetic_take(60)
     kp = full_body_keypoints(root, rot, BODY)
@@ -272,6 +281,10 @@ def test_limit_and_refit_bridges_rejected_frames():
     turned[33:, J["LeftUpLeg"], 2] += 120.0
     turned[30:33, J["LeftLeg"], 1] = -50.0
     out, _, _ = limit_and_refit_full(t, turned, pose.valid)
+    w, w0 = _world_rotations(out), _world_rotations(turned)    # held in the world (hold_world)
+    assert np.allclose(w[30:32, J["LeftUpLeg"]], w0[29, J["LeftUpLeg"]])
+    assert np.allclose(w[32, J["LeftUpLeg"]], w0[33, J["LeftUpLeg"]])
+    out, _, _ = limit_and_refit_full(t, turned, pose.valid, hold_world=False)
     assert np.allclose(out[30:32, J["LeftUpLeg"]], turned[29, J["LeftUpLeg"]])
     assert np.allclose(out[32, J["LeftUpLeg"]], turned[33, J["LeftUpLeg"]])
     # a gap longer than max_gap_s stays invalid, held, never zero
@@ -520,14 +533,7 @@ def test_a_held_limb_keeps_its_world_rotation_under_a_turned_pelvis(shared_data)
     out, valid, flags = limit_and_refit_full(t, bad, pose.valid)
     assert (flags[gap, J["LeftLeg"]] == Flag.JOINT_LIMIT).all() and not valid[gap, J["LeftLeg"]].any()
     local, _, _ = limit_and_refit_full(t, bad, pose.valid, hold_world=False)
-
-    def world(r):
-        loc = euler_zxy_matrix(r)
-        w = np.empty_like(loc)
-        for j, p in enumerate(HUMANOID_PARENTS):
-            w[:, j] = loc[:, j] if p < 0 else w[:, p] @ loc[:, j]
-        return w
-    w = world(out)
+    w = _world_rotations(out)
     thigh = J["LeftUpLeg"]
     assert np.allclose(w[40:48, thigh], w[39, thigh], atol=1e-9)   # the nearer end's, in the world
     assert np.allclose(w[48:56, thigh], w[56, thigh], atol=1e-9)
