@@ -213,7 +213,7 @@ def format_section(r: dict) -> str:
 NOTES = (
     ("The runs: A and B are `python bench/truth.py --clips walk,dance --pairs cam1+cam2,cam1+cam4,cam2+cam3,cam3+cam4 "
      "--graphs video --detections RUNS --work A` from main (b24653b) and from this change, back to back (2026-12-24 "
-     "11:57 and 12:00), RUNS the logged detections of main's bench/truth.py run of 10:13 (MediaPipe not run again); "
+     "11:58-12:00 and 12:00-12:03), RUNS the logged detections of main's bench/truth.py run of 10:13 (MediaPipe not run again); "
      "DIR = A (the stages' logged topics and the grid's input, the same upstream of the spline on both)."),
     "",
     "What this says:",
