@@ -8,7 +8,9 @@ Live it runs motion.curves.splines.LaggedSplineFitter: each frame leaves `lag_s`
 from the samples in [t - history_s, t + lag_s], at the input's own times, one frame per message.
 
 Smoothing: `cutoff_hz` > 0 fixes it by a cut-off frequency; 0 (default) chooses: offline, GCV per
-effector and segment (the most accurate on the benchmark, bench/RESULTS.md); live, 6 Hz. GCV in
+effector and segment (the most accurate on the mocap clips' white noise, bench/RESULTS.md); live, 6 Hz.
+graphs/video.yaml sets 4.5 Hz: a video detector's error is correlated from frame to frame and GCV
+keeps it as motion (bench/RESULTS.md "Smooth without lag"). GCV in
 every live window is unstable (lam jumps from window to window: on a noisy walk the output moved
 up to 0.39 m from the offline fit, and did not converge as the lag grew), while a fixed lam makes
 the live output converge to the offline fit of the same lam (0.3 mm at lag 0.2 s, 2 um at 0.4 s;
