@@ -254,7 +254,7 @@ NOTES = (
      "graphs/video_seed.yaml (the seed's body) and the live graphs (6 Hz) keep their smoothing."),
     ("- The Pose2Sim demo (held out; against its four cameras' triangulation, a consistency check, not the truth; "
      "an ad-hoc run of bench/whole_body.py's functions, graphs/video.yaml from this change and then from main, "
-     "2026-12-24 12:20-12:24): the 13 points' mean median / p95 mm, main -> this change: cam01+cam02 "
+     "2026-12-24 12:11-12:16): the 13 points' mean median / p95 mm, main -> this change: cam01+cam02 "
      "26.4 / 61.9 -> 26.2 / 57.8, cam01+cam04 19.1 / 52.4 -> 19.2 / 52.0, cam02+cam04 27.3 / 72.6 -> 27.7 / 70.4 "
      "(its worst single change: cam02+cam04's right knee p95 116 -> 124 mm)."),
 )
