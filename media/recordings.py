@@ -1,5 +1,6 @@
 """Readers of recordings: a stereo recording folder (`list_recording`) and two (or more) video files
-paired by time stamp (`VideoPairReader`); live pairs re-paired by a fixed frame shift (`ShiftedPairs`).
+paired by time stamp (`VideoPairReader`) or read in step (`VideoSetReader`). Live pairs re-paired by
+a fixed frame shift are motion.capture.streams.ShiftedPairs'.
 
 This module owns the recording formats of ``design/CONVENTIONS.md`` ("Files on disk": a folder with
 `left/`, `right/` and an optional `timestamps.csv`, or two video files) and their errors: every
@@ -16,7 +17,6 @@ its header's frame count is reported with its file and frame (`VideoPairReader.e
 """
 from __future__ import annotations
 
-import collections
 import csv
 from pathlib import Path
 
@@ -298,29 +298,3 @@ class VideoSetReader:
     def close(self) -> None:
         for v in self.videos:
             v.close()
-
-
-class ShiftedPairs:
-    """Live pairs (grabbed together) re-paired so that the right camera's frame i + shift goes with the
-    left camera's frame i: shift = round(offset · rate), the offset as tools.sync gives it (the time of
-    an event in the right stream minus its time in the left). shift > 0 holds back the left frames,
-    < 0 the right ones; `push` returns the re-paired (left stamp, left, right), or None while the
-    first |shift| frames are held. `reset` after a camera is reopened (the held frames are stale)."""
-
-    def __init__(self, shift: int):
-        self.shift = int(shift)
-        self._held: collections.deque = collections.deque()
-
-    def push(self, stamp: float, left, right):
-        if self.shift == 0:
-            return stamp, left, right
-        self._held.append((stamp, left) if self.shift > 0 else right)
-        if len(self._held) <= abs(self.shift):
-            return None
-        if self.shift > 0:
-            s, l = self._held.popleft()
-            return s, l, right
-        return stamp, left, self._held.popleft()
-
-    def reset(self) -> None:
-        self._held.clear()

@@ -28,7 +28,7 @@ Sources (`source`):
   until stopped or `max_frames` pairs have been published. `sync: motion` estimates the cameras'
   offset (their latencies differ: two phones or network cameras) from the person's keypoints over
   the first `sync_warmup_s` x `fps` pairs, then holds one camera back by that many frames
-  (media.recordings.ShiftedPairs) for the rest of the take; the warm-up pairs go out re-paired
+  (motion.capture.streams.ShiftedPairs) for the rest of the take; the warm-up pairs go out re-paired
   after it. Where it cannot be estimated (no person, one standing still) the take goes on paired
   as grabbed, and the fault says so. Two cameras of different sizes publish their own frames
   (`left`, `right`) but no StereoFrame (`frames`, `preview`), as two such videos do.
@@ -52,7 +52,9 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
-from media.recordings import ShiftedPairs, VideoPairReader, VideoSetReader, list_recording  # noqa: F401 (list_recording: re-exported)
+from media.recordings import VideoPairReader, VideoSetReader, list_recording  # noqa: F401 (list_recording: re-exported)
+from motion.capture import streams
+from motion.capture.sync import SyncError
 from msgs import CameraFrame, EffectorFrame, JointFrame, StereoFrame
 
 from .common import DEFAULT_CHARACTER, effector_frame, joint_frame, load_character
@@ -66,19 +68,13 @@ IMAGE_PIPE_MESSAGES = 4
 
 def synthetic_motion(motion: str, fps: float, duration_s: float, seed: int, character):
     """What the synthetic source renders: (stamps (N,), truth effectors (N, 5, 3), body points
-    {name: (N, 3)} for the renderer, true joints (N, 15) or None).
-
-    motion empty: motion.capture.synthetic.generated_walk. motion = a BVH path: its effector tracks
-    (motion.formats.bvh.clip_effector_tracks) taken every round(clip fps / fps) frames and shifted
-    horizontally so the middle of their X and Z extent is the rig's walkway centre (a clip
-    walks off from its first frame; un-centred, it would leave the cameras' view).
-    """
+    {name: (N, 3)} for the renderer, true joints (N, 15) or None): motion empty, the generated walk
+    (motion.capture.synthetic.walk_motion); a BVH path, its effector tracks
+    (motion.formats.bvh.clip_effector_tracks) on the rig's walkway (motion.capture.synthetic.clip_on_walkway)."""
     from motion.capture import synthetic
-    from motion.body.model import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, skeleton_points
 
     if not motion:
-        stamps, joints, truth = synthetic.generated_walk(duration_s, fps, seed, character)
-        return stamps, truth, skeleton_points(joints, character), joints
+        return synthetic.walk_motion(duration_s, fps, seed, character)
     from motion.formats.bvh import clip_effector_tracks, parse_bvh
 
     try:
@@ -87,15 +83,8 @@ def synthetic_motion(motion: str, fps: float, duration_s: float, seed: int, char
         raise ValueError(f"{motion}: cannot read the motion ({e.strerror})") from None
     except UnicodeDecodeError:
         raise ValueError(f"{motion}: not a text (BVH) file") from None
-    tracks = clip_effector_tracks(parse_bvh(text, motion), motion)
-    keep = np.arange(0, tracks.n_frames, max(1, int(round(tracks.fps / fps))))
-    every = np.concatenate([tracks.positions, tracks.bases, tracks.middles], axis=1)[keep]
-    lo, hi = np.nanmin(every.reshape(-1, 3), axis=0), np.nanmax(every.reshape(-1, 3), axis=0)
-    shift = np.array([0.5 * (lo[0] + hi[0]), 0.0, 0.5 * (lo[2] + hi[2])])
-    every = every - shift
-    truth = every[:, :5]
-    body = {name: every[:, i] for i, name in enumerate(EFFECTORS + LIMB_BASES + LIMB_MIDDLES)}
-    return tracks.times[keep], truth, body, None
+    t = clip_effector_tracks(parse_bvh(text, motion), motion)
+    return synthetic.clip_on_walkway(t.times, t.positions, t.bases, t.middles, t.fps, fps)
 
 
 class StereoCapture(Node):
@@ -149,29 +138,7 @@ class StereoCapture(Node):
     def stream_names(cls, spec) -> list[str]:
         """The cameras this capture publishes one CameraFrame output each for (the graph's `each:`):
         `videos`' cameras (`cameras`, else the files' stems), else left and right."""
-        params = spec.params if not isinstance(spec, dict) else spec.get("params", {})
-        devices = params.get("devices") or []
-        if devices and params.get("source") == "camera":
-            if not isinstance(devices, list) or len(devices) < 2:
-                raise ValueError(f"parameter devices must list two or more cameras, got {devices!r}")
-            names = params.get("cameras") or [f"cam{i}" for i in range(1, len(devices) + 1)]
-            if not isinstance(names, list) or len(names) != len(devices) or len(set(map(str, names))) != len(names):
-                raise ValueError(f"parameter cameras must name each of the {len(devices)} devices once, got {names!r}")
-            return [str(n) for n in names]
-        videos = params.get("videos") or []
-        if not videos or params.get("source", "synthetic") != "video":
-            return ["left", "right"]
-        if not isinstance(videos, list) or len(videos) < 2 or not all(isinstance(v, str) and v for v in videos):
-            raise ValueError(f"parameter videos must list two or more video files, got {videos!r}")
-        names = params.get("cameras") or [Path(v).stem for v in videos]
-        if not isinstance(names, list) or len(names) != len(videos):
-            raise ValueError(f"parameter cameras must name each of the {len(videos)} videos, got {names!r}")
-        names = [str(n) for n in names]
-        if len(set(names)) != len(names):
-            raise ValueError(f"the videos' cameras repeat: {names} (name them: capture.cameras=[...])")
-        if "frames" in names or "preview" in names or "truth" in names:
-            raise ValueError(f"camera names {names} clash with the capture's own outputs")
-        return names
+        return streams.stream_names(spec.params if not isinstance(spec, dict) else spec.get("params", {}))
 
     @classmethod
     def output_types(cls, spec=None) -> dict:
@@ -189,32 +156,11 @@ class StereoCapture(Node):
         return out
 
     def setup(self) -> None:
-        src = self.p["source"]
-        if self.p["max_frames"] < 0:
-            raise ValueError(f"parameter max_frames must be >= 0, got {self.p['max_frames']}")
-        if self.p["speed"] < 0 or not np.isfinite(self.p["speed"]):
-            raise ValueError(f"parameter speed must be >= 0, got {self.p['speed']}")
-        if not self.p["fps"] > 0:
-            raise ValueError(f"parameter fps must be > 0, got {self.p['fps']}")
-        if self.p["preview_height"] < 0:
-            raise ValueError(f"parameter preview_height must be >= 0, got {self.p['preview_height']}")
+        src, sync = self.p["source"], streams.check_params(self.p)
         self.sizes_differ = False
-        if self.p["loop"] and (src != "video" or self.p["videos"]):
-            raise ValueError(f"parameter loop works with source video and two files (left, right), not "
-                             f"{'videos' if src == 'video' else src}")
-        sync = self.p["sync"].strip()
-        if sync and src not in ("video", "camera"):
-            raise ValueError(f"parameter sync works with source video or camera, not {src}")
-        if sync and src == "camera" and sync != "motion":
-            raise ValueError(f"parameter sync with source camera must be `motion` (estimated in the warm-up); "
-                             f"a sync file ({sync}) is for recorded videos")
-        if sync == "motion" and not self.p["sync_warmup_s"] > 0:
-            raise ValueError(f"parameter sync_warmup_s must be > 0, got {self.p['sync_warmup_s']}")
         if src == "synthetic":
             self._setup_synthetic()
         elif src == "images":
-            if not self.p["path"]:
-                raise ValueError("source images needs parameter path (a folder with left/ and right/)")
             self.left_paths, self.right_paths, stamps = list_recording(self.p["path"])
             n = len(self.left_paths)
             self.stamps = stamps if stamps is not None else np.arange(n) / self.p["fps"]
@@ -245,86 +191,46 @@ class StereoCapture(Node):
             if self.p["loop"]:
                 self.set_total(self.p["max_frames"] or None)
         else:
-            if not self.p["retry_s"] > 0:
-                raise ValueError(f"parameter retry_s must be > 0, got {self.p['retry_s']}")
             self.caps = None
             if self.p["devices"]:
-                if sync:
-                    raise ValueError("parameter sync works with two cameras (left, right), not yet with `devices`")
                 self.cameras = self.stream_names({"params": self.p})
 
     def _videos_offsets(self, sync: str) -> dict:
         """`videos`: each camera's offset (s, event time in its video minus in the first's) from a sync
         file naming the cameras (tools.sync), or estimated from the person's motion over the first
-        sync_warmup_s of every video, every pair of cameras (motion.capture.sync.offsets_of_tracks, as
-        tools.sync does), then fixed."""
+        sync_warmup_s of every video, every pair of cameras (motion.capture.streams), then fixed."""
         if sync != "motion":
-            from motion.capture.sync import load_sync, relative_offset
+            from motion.capture.sync import offsets_from_file
 
-            _, offsets = load_sync(sync)
-            return {c: relative_offset(offsets, self.cameras[0], c, sync) for c in self.cameras}
-        from media.recordings import video_rate
-        from motion.capture.pose import detect_video
-        from motion.capture.sync import STAR_MIN_CONFIDENCE, offsets_of_tracks
-
-        tracks, rates = [], []
-        for path in self.p["videos"]:
-            rates.append(video_rate(path))
-            t = detect_video(path, max_frames=int(np.ceil(self.p["sync_warmup_s"] * rates[-1])))
-            tracks.append((t.keypoints_px, t.keypoints_conf))
-        # Every pair of cameras (motion.capture.sync.offsets_of_take): each camera from its pair with
-        # the first, or through the others where that pair is not confident, every other pair a check.
-        take = offsets_of_tracks(tracks, rates, self.cameras, max_offset_s=min(2.0, 0.5 * self.p["sync_warmup_s"]),
-                                 labels=[f"{c} ({v})" for c, v in zip(self.cameras, self.p["videos"])])
-        ref = self.cameras[0]
-        for c in self.cameras[1:]:
-            via = "" if (ref, c) in take.pairs and take.pairs[(ref, c)].confidence >= STAR_MIN_CONFIDENCE else \
-                ", through the others"
-            self.log.info("sync: estimated from the first %.1f s: %s is %+.4f s against %s (confidence %.2f%s)",
-                          self.p["sync_warmup_s"], c, take.offsets_s[c], ref, take.confidence[c], via)
-        for c, alts in take.ambiguous.items():
-            self.log.warning("sync: the motion repeats: %s against %s fits about as well at %s s; taken the offset "
-                             "that pairs the most frames (a longer sync_warmup_s, or tools.sync over the whole take, "
-                             "decides better: bench/RESULTS.md \"Sync from motion over N cameras\")", c, ref,
-                             ", ".join(f"{a:+.3f}" for a in alts))
-        if take.residual_frames:
-            (a, b), worst = max(take.residual_frames.items(), key=lambda kv: abs(kv[1]))
-            self.log.info("sync: %d pairs of cameras checked; the largest disagreement %+.2f frames (%s + %s)",
-                          len(take.residual_frames), worst, a, b)
-        for (a, b), why in take.dropped.items():
-            self.log.warning("sync: the pair %s + %s not checked: %s", a, b, why)
+            return offsets_from_file(sync, self.cameras)
+        take, notes = streams.videos_offsets_from_motion(*self._warmup_tracks(self.p["videos"]), self.cameras,
+                                                         self.p["videos"], self.p["sync_warmup_s"])
+        for level, text in notes:
+            getattr(self.log, level)("%s", text)
         return dict(take.offsets_s)
+
+    def _warmup_tracks(self, paths) -> tuple[list, list]:
+        """(each video's detections over its first sync_warmup_s, the videos' rates)."""
+        from media.recordings import video_rate
+
+        rates = [video_rate(path) for path in paths]
+        return streams.warmup_tracks(paths, rates, self.p["sync_warmup_s"]), rates
 
     def _video_offset(self) -> float:
         """The right video's offset against the left (s): from the sync file, estimated, or 0."""
         sync = self.p["sync"].strip()
         if not sync:
             return 0.0
-        if sync == "motion":
-            return self._offset_from_motion()
+        if sync == "motion":    # over the first sync_warmup_s of both videos, then fixed
+            videos = (self.p["left"], self.p["right"])
+            est, text = streams.pair_offset_from_motion(*self._warmup_tracks(videos), videos, self.p["sync_warmup_s"])
+            self.log.info("%s", text)
+            return est.offset_s
         from motion.capture.sync import pair_offset
 
         offset, cams = pair_offset(sync, self.p["left"], self.p["right"], self.p["cameras"])
         self.log.info("sync: %s says %s (right) is %+.4f s against %s (left)", sync, cams[1], offset, cams[0])
         return offset
-
-    def _offset_from_motion(self) -> float:
-        """The offset estimated over the first sync_warmup_s of both videos (motion.capture.sync), then fixed."""
-        from media.recordings import video_rate
-        from motion.capture.pose import detect_video
-        from motion.capture.sync import offset_between
-
-        tracks, rates = [], []
-        for side in ("left", "right"):
-            rate = video_rate(self.p[side])
-            tracks.append(detect_video(self.p[side], max_frames=int(np.ceil(self.p["sync_warmup_s"] * rate))))
-            rates.append(rate)
-        a, b = tracks
-        est = offset_between(a.keypoints_px, a.keypoints_conf, rates[0], b.keypoints_px, b.keypoints_conf, rates[1],
-                             (self.p["left"], self.p["right"]), max_offset_s=min(2.0, 0.5 * self.p["sync_warmup_s"]))
-        self.log.info("sync: estimated from the first %.1f s: the right video is %+.4f s against the left "
-                      "(confidence %.2f)", self.p["sync_warmup_s"], est.offset_s, est.confidence)
-        return est.offset_s
 
     def _limit(self, n: int) -> int:
         return min(n, self.p["max_frames"]) if self.p["max_frames"] > 0 else n
@@ -375,7 +281,7 @@ class StereoCapture(Node):
             for stamp, images in self.videos.frames():
                 if self.stopping or (self.p["max_frames"] > 0 and i >= self.p["max_frames"]):
                     break
-                said = self._videos_stopped(said, i)
+                said = self._videos_stopped(said)
                 self.pace(stamp, self.p["speed"], t0)
                 for cam, v in zip(self.cameras, self.videos.videos):
                     if cam in images:      # one frame index for the instant: the cameras' are joined by it
@@ -385,22 +291,18 @@ class StereoCapture(Node):
                 if first in images and second in images and not self.sizes_differ:
                     self._stereo(stamp, images[first], images[second], i, "video")
                 i += 1
-            self._videos_stopped(said, i)
+            self._videos_stopped(said)
             self.log.info("videos: %d frames", i)
         finally:
             self.videos.close()
 
-    def _videos_stopped(self, said: int, frames: int) -> int:
+    def _videos_stopped(self, said: int) -> int:
         """The faults of the videos that stopped since the `said` first (VideoSetReader.stopped)."""
-        for cam, v, last, why in self.videos.stopped[said:]:
-            left = [c for c in self.cameras if c not in {s[0] for s in self.videos.stopped}]
-            self.errors += v.ended_early() is not None
-            frame = last - self.videos.skipped[cam]          # the take's frame (the videos read in step)
-            self.fault(f"{v.path} ({cam} camera) stopped after frame {frame}"
-                       + (f" (its own frame {last})" if last != frame else "")
-                       + f"; the take goes on with {', '.join(left) or 'no camera'} ({why})",
-                       camera=cam, file=v.path, frames=[frame + 1])
-        return len(self.videos.stopped)
+        stopped = [(cam, v.path, last, why, v.ended_early() is not None) for cam, v, last, why in self.videos.stopped]
+        for f in streams.video_stop_faults(stopped, self.cameras, self.videos.skipped)[said:]:
+            self.errors += f.error
+            self.fault(f.text, **f.fields)
+        return len(stopped)
 
     def _pair(self, stamp: float, left, right, index: int, names=("left", "right")) -> None:
         src = self.p["source"]
@@ -488,30 +390,28 @@ class StereoCapture(Node):
     def _run_video(self) -> None:
         t0: list = []
         names = tuple(v.path for v in self.videos.videos)
-        i, last = 0, None
-        shift = 0.0     # loop: the stamps of this pass go on from the last pass's
+        i = 0
+        clock = streams.LoopStamps(1.0 / self.videos.videos[self.videos.clock].fps)   # loop: the stamps go on
         try:
             while True:
-                first = None
-                for stamp, left, right, _ in self.videos.pairs():
-                    if first is None and last is not None:
-                        shift = last + 1.0 / self.videos.videos[self.videos.clock].fps - stamp
-                    first = stamp
-                    stamp += shift
+                clock.begin()
+                for own, left, right, _ in self.videos.pairs():
+                    stamp = clock.stamp(own)
                     if self.stopping or (self.p["max_frames"] > 0 and i >= self.p["max_frames"]):
                         return
                     self.pace(stamp, self.p["speed"], t0)
                     if i == 0:   # played in real time: the stamps' clock, for the latency downstream
                         self.share_clock(t0[0] if t0 else None, self.p["speed"], 1.0 / self.videos.videos[0].fps, stamp)
                     self._pair(stamp, left, right, i, names)
-                    i, last = i + 1, stamp
+                    i += 1
+                    clock.sent(stamp)
                 if self.videos.damaged:
                     self.errors += 1
                     self.log.warning("video: %s; the stream ends after %d pairs", self.videos.ended, i)
                 else:
                     self.log.info("video: %d pairs (%s)", i, self.videos.ended)
-                self._camera_stopped(None if last is None else last - shift)   # in the video's own time
-                if not self.p["loop"] or first is None or self.stopping:
+                self._camera_stopped(clock.own_last)   # in the video's own time
+                if not self.p["loop"] or not clock.started or self.stopping:
                     return
                 self.videos.close()     # the pair again from its start, as it was opened at setup
                 self.videos = VideoPairReader(self.p["left"], self.p["right"], self.p["fps"],
@@ -524,17 +424,12 @@ class StereoCapture(Node):
         mid-take, or a damaged video): its frames after the last pair have none."""
         r = self.videos
         tail = r.unpaired_tail(last_stamp)
-        if tail is None and not r.damaged:
-            return
         short = r.ended_video
-        text = f"{short.path} ({short.camera} camera) stopped after frame {short.index}"
-        if tail is not None:
-            other, frames = tail
-            text += (f": frames {frames[0]}-{frames[-1]} of {other.path} ({other.camera} camera) have no pair")
-            extra = {"frames": [frames[0], frames[-1]]}
-        else:
-            extra = {}
-        self.fault(text + (f" ({r.ended})" if r.damaged else ""), camera=short.camera, file=short.path, **extra)
+        f = streams.unpaired_tail_fault(
+            None if short is None else (short.path, short.camera, short.index),
+            None if tail is None else (tail[0].path, tail[0].camera, tail[1]), r.ended, r.damaged)
+        if f is not None:
+            self.fault(f.text, **f.fields)
 
     # ---- live cameras --------------------------------------------------------------------
     def _camera_name(self) -> str:
@@ -560,23 +455,19 @@ class StereoCapture(Node):
             caps.append(cap)
         return caps
 
-    def _read_cameras(self, caps):
-        """(stamp, left, right) or None when a camera delivered nothing."""
-        # Grab on every camera first, then decode: the two exposures stay as close as possible.
-        grabbed = [c.grab() for c in caps]
+    def _read_cameras(self, names):
+        """(grab time, {camera of `names`: image}), or (None, the cameras that delivered nothing)."""
+        # Grab on every camera first, then decode: the exposures stay as close as possible.
+        grabbed = [c.grab() for c in self.caps]
         stamp = time.monotonic()
-        if not all(grabbed):
-            return None
-        frames = [c.retrieve() for c in caps]
-        if not all(ok and img is not None for ok, img in frames):
-            return None
-        if len(frames) == 1:
-            img = frames[0][1]
-            w = img.shape[1] // 2
-            left, right = img[:, :w], img[:, w:2 * w]
-        else:
-            left, right = frames[0][1], frames[1][1]
-        return stamp, np.ascontiguousarray(left), np.ascontiguousarray(right)
+        got = [c.retrieve() if g else (False, None) for c, g in zip(self.caps, grabbed)]
+        bad = [cam for cam, (ok, img) in zip(names, got) if not ok or img is None]
+        return (None, bad) if bad else (stamp, {cam: np.ascontiguousarray(img) for cam, (_, img) in zip(names, got)})
+
+    def _release(self) -> None:
+        for c in self.caps or []:
+            c.release()
+        self.caps = None
 
     def _wait(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -584,30 +475,17 @@ class StereoCapture(Node):
             time.sleep(min(0.05, max(end - time.monotonic(), 0.0)))
 
     def _camera_shift(self, warm: list, name: str) -> int:
-        """The frames the right camera's stream is behind the left's (motion.capture.sync over the
+        """The frames the right camera's stream is behind the left's (motion.capture.streams over the
         warm-up pairs); 0, with a fault, where it cannot be estimated."""
-        from motion.capture.pose import detect_images
-        from motion.capture.sync import SyncError, offset_between
-
-        stamps = np.array([w[0] for w in warm])
-        span = float(stamps[-1] - stamps[0])
-        # The rate the pairs really came at (a driver may not give the one asked for): the offset
-        # is in its seconds, and turned back into frames by it.
-        rate = (len(warm) - 1) / span if span > 0 else self.p["fps"]
-        a = detect_images(left for _, left, _ in warm)
-        b = detect_images(right for _, _, right in warm)
+        keypoints = streams.warm_keypoints(warm)
         try:
-            est = offset_between(a.keypoints_px, a.keypoints_conf, rate, b.keypoints_px, b.keypoints_conf, rate,
-                                 (f"{name} left", f"{name} right"), max_offset_s=min(2.0, 0.5 * len(warm) / rate))
+            shift = streams.frame_shift([w[0] for w in warm], *keypoints, self.p["fps"], name)
         except (SyncError, ValueError) as e:
             self.fault(f"camera {name}: sync from motion over the first {len(warm)} pairs failed ({e}); "
                        "the pairs go out as grabbed", camera=name)
             return 0
-        shift = int(round(est.offset_s * rate))
-        self.log.info("sync: estimated over the first %d pairs (%.1f fps): the right camera is %+d frames "
-                      "(%+.4f s) against the left (confidence %.2f); the %s camera held back by %d", len(warm),
-                      rate, shift, est.offset_s, est.confidence, "left" if shift > 0 else "right", abs(shift))
-        return shift
+        self.log.info("%s", shift.note)
+        return shift.frames
 
     def _reopen(self, opener, what: str, name: str, attempts: int) -> int:
         """self.caps = opener() (None: not available, said and waited `retry_s`, every few attempts);
@@ -616,7 +494,7 @@ class StereoCapture(Node):
         if self.caps is None:
             attempts += 1
             self.errors += 1
-            if attempts <= 3 or attempts % 10 == 0:
+            if streams.said_attempt(attempts):
                 self.log.warning("%s %s not available (attempt %d); retrying every %g s", what, name, attempts,
                                  self.p["retry_s"])
             self.report("camera", state="unavailable", camera=name, attempts=attempts)
@@ -626,73 +504,70 @@ class StereoCapture(Node):
         self.report("camera", state="open", camera=name, attempts=attempts)
         return 0
 
+    def _run_live(self, what: str, name: str, opener, read, emit, unit: str, on_drop=None) -> None:
+        """The live cameras until stopped or max_frames: opened (again) by `opener` (_reopen), read by
+        `read()` -> (grab time, images) or (None, who delivered nothing), the images handed to
+        `emit(stamp, images, index)` -> the next index, a stamp its grab time less the start. A camera
+        that stops delivering is said and reported, and the cameras reopened (`on_drop` first)."""
+        self.start = time.monotonic()
+        i, attempts, disconnects = 0, 0, 0
+        while not self.stopping and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
+            if self.caps is None:
+                attempts = self._reopen(opener, what, name, attempts)
+                if self.caps is None:
+                    continue
+            stamp, got = read()
+            if stamp is None:
+                disconnects += 1
+                self.errors += 1
+                self.log.warning("%s stopped delivering after %d %s (disconnect %d); reopening", got, i, unit,
+                                 disconnects)
+                self.report("camera", state="disconnected", camera=name, pairs=i, disconnects=disconnects)
+                self._release()
+                if on_drop is not None:
+                    on_drop()
+                self._wait(min(self.p["retry_s"], 0.2))
+                continue
+            i = emit(stamp - self.start, got, i)
+        self._release()
+
     def _run_devices(self) -> None:
         """`devices`: every camera grabbed, then decoded, each frame on its camera's output with one
         frame index; `frames`/`preview` the first two cameras'. A camera that cannot be opened or stops
         delivering is reported and the cameras reopened every retry_s, as for two."""
-        start = time.monotonic()
-        i, attempts, disconnects = 0, 0, 0
-        name = "+".join(map(str, self.p["devices"]))
         first, second = self.cameras[:2]
-        while not self.stopping and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
-            if self.caps is None:
-                attempts = self._reopen(lambda: self._open_cameras(self.p["devices"]), "cameras", name, attempts)
-                if self.caps is None:
-                    continue
-            grabbed = [c.grab() for c in self.caps]
-            stamp = time.monotonic() - start
-            got = [c.retrieve() if g else (False, None) for c, g in zip(self.caps, grabbed)]
-            bad = [cam for cam, (ok, img) in zip(self.cameras, got) if not ok or img is None]
-            if bad:
-                disconnects += 1
-                self.errors += 1
-                self.log.warning("camera(s) %s stopped delivering after %d frames (disconnect %d); reopening",
-                                 ", ".join(bad), i, disconnects)
-                self.report("camera", state="disconnected", camera=name, pairs=i, disconnects=disconnects)
-                for c in self.caps:
-                    c.release()
-                self.caps = None
-                self._wait(min(self.p["retry_s"], 0.2))
-                continue
-            images = {cam: np.ascontiguousarray(img) for cam, (_, img) in zip(self.cameras, got)}
+
+        def read():
+            stamp, got = self._read_cameras(self.cameras)
+            return (stamp, got) if stamp is not None else (None, f"camera(s) {', '.join(got)}")
+
+        def emit(stamp, images, i):
             for cam, dev in zip(self.cameras, self.p["devices"]):
                 self.publish(cam, CameraFrame(stamp=stamp, image=images[cam], frame_index=i, camera=cam,
                                               source=str(dev)))
             self._previews(stamp, images, i)
             if images[first].shape == images[second].shape:
                 self._stereo(stamp, images[first], images[second], i, "camera")
-            i += 1
-        if self.caps is not None:
-            for c in self.caps:
-                c.release()
+            return i + 1
+
+        self._run_live("cameras", "+".join(map(str, self.p["devices"])),
+                       lambda: self._open_cameras(self.p["devices"]), read, emit, "frames")
 
     def _run_camera(self) -> None:
-        start = time.monotonic()
-        i, attempts, disconnects = 0, 0, 0
         name = self._camera_name()
         # sync=motion: the first pairs are kept until the offset is estimated on them.
-        warm, pairer = [], None if self.p["sync"].strip() == "motion" else ShiftedPairs(0)
-        n_warm = max(2, int(round(self.p["sync_warmup_s"] * self.p["fps"])))
-        while not self.stopping and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
-            if self.caps is None:
-                attempts = self._reopen(self._open_cameras, "camera", name, attempts)
-                if self.caps is None:
-                    continue
-            got = self._read_cameras(self.caps)
-            if got is None:
-                disconnects += 1
-                self.errors += 1
-                self.log.warning("camera %s stopped delivering after %d pairs (disconnect %d); reopening",
-                                 name, i, disconnects)
-                self.report("camera", state="disconnected", camera=name, pairs=i, disconnects=disconnects)
-                for c in self.caps:
-                    c.release()
-                self.caps = None
-                if pairer is not None:
-                    pairer.reset()
-                self._wait(min(self.p["retry_s"], 0.2))
-                continue
-            stamp, left, right = got
+        pairer = streams.WarmedPairs(streams.warmup_pairs(self.p["sync_warmup_s"], self.p["fps"])
+                                     if self.p["sync"].strip() == "motion" else None,
+                                     lambda warm: self._camera_shift(warm, name))
+
+        def read():
+            stamp, got = self._read_cameras(range(len(self.caps)))
+            if stamp is None:
+                return None, f"camera {name}"
+            return stamp, streams.split_side_by_side(got[0]) if len(got) == 1 else (got[0], got[1])
+
+        def emit(stamp, images, i):
+            left, right = (np.ascontiguousarray(img) for img in images)
             if left.shape != right.shape and not self.sizes_differ:
                 # Two different cameras (as two video files may be): each camera's frames go out on
                 # `left` / `right`, which the per-camera detectors take; a StereoFrame holds one size.
@@ -700,23 +575,15 @@ class StereoCapture(Node):
                 self.log.warning("camera %s: the left frames are %dx%d px but the right %dx%d px: only the per-camera "
                                  "frames (left, right) are published, not frames/preview", name,
                                  left.shape[1], left.shape[0], right.shape[1], right.shape[0])
-            if pairer is None:
-                warm.append((stamp, left, right))
-                if len(warm) < n_warm:
-                    continue
-                pairer = ShiftedPairs(self._camera_shift(warm, name))
-            for got in warm or [(stamp, left, right)]:
-                paired = pairer.push(*got)
-                if paired is not None and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
-                    if i == 0:   # a stamp is its grab time less `start`: the clock for the latency downstream
-                        self.share_clock(start, 1.0, 1.0 / self.p["fps"], paired[0] - start)
-                    self._pair(paired[0] - start, paired[1], paired[2], i)
+            for paired in pairer.push(stamp, left, right):
+                if self.p["max_frames"] <= 0 or i < self.p["max_frames"]:
+                    if i == 0:   # a stamp is its grab time less the start: the clock for the latency downstream
+                        self.share_clock(self.start, 1.0, 1.0 / self.p["fps"], paired[0])
+                    self._pair(*paired, i)
                     i += 1
-            warm = []
-        if self.caps is not None:
-            for c in self.caps:
-                c.release()
+            return i
 
+        self._run_live("camera", name, self._open_cameras, read, emit, "pairs", pairer.reset)
 
 if __name__ == "__main__":
     raise SystemExit(main(StereoCapture))

@@ -429,7 +429,7 @@ def test_capture_estimates_the_offset_from_motion(shared_data, tmp_path):
 
 
 def test_shifted_pairs_hold_back_the_camera_that_is_ahead():
-    from media.recordings import ShiftedPairs
+    from motion.capture.streams import ShiftedPairs
 
     for shift in (3, -2, 0):
         pairer, out = ShiftedPairs(shift), []

@@ -530,6 +530,13 @@ def relative_offset(offsets: dict[str, float], first: str, second: str, where: s
     return offsets[second] - offsets[first]
 
 
+
+def offsets_from_file(path: str | Path, cameras) -> dict[str, float]:
+    """Each of `cameras`' offset against the first (relative_offset) from a sync file (load_sync);
+    a camera the file does not name is an error saying which cameras it has."""
+    _, offsets = load_sync(path)
+    return {c: relative_offset(offsets, cameras[0], c, str(path)) for c in cameras}
+
 def matching_frames(frames_other: int, fps_other: float, times_s: np.ndarray, offset_s: float) -> np.ndarray:
     """Indices of another camera's frames nearest the reference's `times_s` (s) given that camera's
     offset (its event time minus the reference's); -1 where it has no frame within half a period."""

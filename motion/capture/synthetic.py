@@ -6,7 +6,9 @@ through `motion.body.model.forward_kinematics` (the positions ARE the FK of the 
 `default_rig` is two pinhole cameras with an exact calibration (a `motion.capture.multiview.CameraGroup`
 of two, world included); `render_stereo_pair` draws a grey body and the five coloured markers as the
 cameras would see them (depth-sized discs, painter's-order occlusion, noise, occluders). Any
-effector track can be rendered, e.g. the real mocap clips for the benchmarks.
+effector track can be rendered, e.g. the real mocap clips for the benchmarks. What the stereo_capture
+node's synthetic source renders: `walk_motion` (the generated walk) or `clip_on_walkway` (a BVH clip's
+tracks, centred on the rig's walkway).
 """
 from __future__ import annotations
 
@@ -16,7 +18,8 @@ from typing import Mapping
 import cv2
 import numpy as np
 
-from motion.body.model import EFFECTORS, LIMB_BASES, LIMB_MIDDLES, Character, forward_kinematics, limb_bases
+from motion.body.model import (EFFECTORS, LIMB_BASES, LIMB_MIDDLES, Character, forward_kinematics, limb_bases,
+                               skeleton_points)
 from motion.capture.markers import EFFECTOR_HUES, marker_bgr
 from motion.capture.multiview import Camera, CameraGroup
 
@@ -137,6 +140,29 @@ def generated_walk(duration_s: float, fps: float, seed: int = 0, character: Char
     positions = forward_kinematics(joints, ch)
     return t, joints, positions
 
+
+
+def walk_motion(duration_s: float, fps: float, seed: int, character: Character):
+    """The synthetic source's generated walk (generated_walk): (stamps (N,), truth effectors (N, 5, 3),
+    body points {name: (N, 3)} for the renderer (motion.body.model.skeleton_points), joints (N, 15))."""
+    stamps, joints, truth = generated_walk(duration_s, fps, seed, character)
+    return stamps, truth, skeleton_points(joints, character), joints
+
+
+def clip_on_walkway(times: np.ndarray, positions: np.ndarray, bases: np.ndarray, middles: np.ndarray,
+                    clip_fps: float, fps: float):
+    """A clip's tracks (motion.formats.bvh.EffectorTracks' times (N,), effectors (N, 5, 3), limb
+    bases and middles (N, 4, 3)) as the synthetic source renders them: every round(clip_fps / fps)-th
+    frame, shifted horizontally so the middle of their X and Z extent is the rig's walkway centre
+    (a clip walks off from its first frame; un-centred, it would leave the cameras' view).
+    Returns (stamps, truth effectors (M, 5, 3), body points {name: (M, 3)}, None: no true joints)."""
+    keep = np.arange(0, len(times), max(1, int(round(clip_fps / fps))))
+    every = np.concatenate([positions, bases, middles], axis=1)[keep]
+    lo, hi = np.nanmin(every.reshape(-1, 3), axis=0), np.nanmax(every.reshape(-1, 3), axis=0)
+    shift = np.array([0.5 * (lo[0] + hi[0]), 0.0, 0.5 * (lo[2] + hi[2])])
+    every = every - shift
+    body = {name: every[:, i] for i, name in enumerate(EFFECTORS + LIMB_BASES + LIMB_MIDDLES)}
+    return np.asarray(times)[keep], every[:, :5], body, None
 
 # ---- the virtual rig --------------------------------------------------------------------------
 

@@ -1,0 +1,329 @@
+"""What a capture decides about its cameras' streams, over names, offsets, stamps and keypoint arrays.
+
+The stereo_capture node opens the devices and videos (media.recordings) and publishes; what it
+decides on the way is here, with no bus or message in sight:
+
+- `stream_names`: the cameras a capture's parameters name (one output each): `videos`' (`cameras`,
+  else the files' stems), `devices`' (`cameras`, else cam1 .. camN), else left and right;
+  `check_params`: the parameters that do not go together.
+- The videos' sync offsets from motion: `warmup_tracks` (the detector over each video's first
+  seconds), `videos_offsets_from_motion` (every pair of cameras, motion.capture.sync.offsets_of_tracks,
+  with the sentences the log says about it) and `pair_offset_from_motion` (two videos, left/right).
+- Which frames went out and when a video stopped: `video_stop_faults` (N videos read in step: each
+  camera that stopped, in the take's frames), `unpaired_tail_fault` (two videos paired by time: the
+  other video's frames after the last pair), `LoopStamps` (a take played again, its stamps going on).
+- Live cameras: `ShiftedPairs` (pairs grabbed together re-paired by a fixed frame shift),
+  `frame_shift` (that shift from the warm-up pairs' grab times and keypoints, `warm_keypoints`),
+  `WarmedPairs` (the warm-up pairs held until the shift is known, then the stream re-paired),
+  `split_side_by_side` (one device's frame as two cameras') and `said_attempt` (which failed
+  reopenings the log tells).
+
+Offsets follow motion.capture.sync: event time in a camera's video minus in the reference's.
+"""
+from __future__ import annotations
+
+import collections
+from pathlib import Path
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from .sync import STAR_MIN_CONFIDENCE, SyncEstimate, TakeSync, offset_between, offsets_of_tracks
+
+# Output names of the capture itself, which a camera may not take.
+OWN_OUTPUTS = ("frames", "preview", "truth")
+
+
+# ---- the cameras' names -------------------------------------------------------------------------
+def stream_names(params: dict) -> list[str]:
+    """The cameras a capture with these parameters publishes one frame output each for: `devices`
+    (source camera: `cameras`, else cam1 .. camN), `videos` (source video: `cameras`, else the
+    files' stems, cam1.mp4 -> cam1), else left and right. ValueError naming the parameter."""
+    devices = params.get("devices") or []
+    if devices and params.get("source") == "camera":
+        if not isinstance(devices, list) or len(devices) < 2:
+            raise ValueError(f"parameter devices must list two or more cameras, got {devices!r}")
+        names = params.get("cameras") or [f"cam{i}" for i in range(1, len(devices) + 1)]
+        if not isinstance(names, list) or len(names) != len(devices) or len(set(map(str, names))) != len(names):
+            raise ValueError(f"parameter cameras must name each of the {len(devices)} devices once, got {names!r}")
+        return [str(n) for n in names]
+    videos = params.get("videos") or []
+    if not videos or params.get("source", "synthetic") != "video":
+        return ["left", "right"]
+    if not isinstance(videos, list) or len(videos) < 2 or not all(isinstance(v, str) and v for v in videos):
+        raise ValueError(f"parameter videos must list two or more video files, got {videos!r}")
+    names = params.get("cameras") or [Path(v).stem for v in videos]
+    if not isinstance(names, list) or len(names) != len(videos):
+        raise ValueError(f"parameter cameras must name each of the {len(videos)} videos, got {names!r}")
+    names = [str(n) for n in names]
+    if len(set(names)) != len(names):
+        raise ValueError(f"the videos' cameras repeat: {names} (name them: capture.cameras=[...])")
+    if any(n in names for n in OWN_OUTPUTS):
+        raise ValueError(f"camera names {names} clash with the capture's own outputs")
+    return names
+
+
+
+def check_params(p: dict) -> str:
+    """A capture's parameters (stereo_capture's) checked together: ValueError naming the parameter
+    that is out of range or does not go with the source. Returns the `sync` parameter stripped."""
+    src = p["source"]
+    if p["max_frames"] < 0:
+        raise ValueError(f"parameter max_frames must be >= 0, got {p['max_frames']}")
+    if p["speed"] < 0 or not np.isfinite(p["speed"]):
+        raise ValueError(f"parameter speed must be >= 0, got {p['speed']}")
+    if not p["fps"] > 0:
+        raise ValueError(f"parameter fps must be > 0, got {p['fps']}")
+    if p["preview_height"] < 0:
+        raise ValueError(f"parameter preview_height must be >= 0, got {p['preview_height']}")
+    if p["loop"] and (src != "video" or p["videos"]):
+        raise ValueError(f"parameter loop works with source video and two files (left, right), not "
+                         f"{'videos' if src == 'video' else src}")
+    sync = p["sync"].strip()
+    if sync and src not in ("video", "camera"):
+        raise ValueError(f"parameter sync works with source video or camera, not {src}")
+    if sync and src == "camera" and sync != "motion":
+        raise ValueError(f"parameter sync with source camera must be `motion` (estimated in the warm-up); "
+                         f"a sync file ({sync}) is for recorded videos")
+    if sync == "motion" and not p["sync_warmup_s"] > 0:
+        raise ValueError(f"parameter sync_warmup_s must be > 0, got {p['sync_warmup_s']}")
+    if src == "images" and not p["path"]:
+        raise ValueError("source images needs parameter path (a folder with left/ and right/)")
+    if src == "camera" and not p["retry_s"] > 0:
+        raise ValueError(f"parameter retry_s must be > 0, got {p['retry_s']}")
+    if src == "camera" and p["devices"] and sync:
+        raise ValueError("parameter sync works with two cameras (left, right), not yet with `devices`")
+    return sync
+
+# ---- the videos' offsets from motion ------------------------------------------------------------
+def warmup_tracks(paths, rates, warmup_s: float) -> list:
+    """Each video's detections (motion.capture.pose.PoseTrack) over its first `warmup_s` seconds
+    at its rate (`rates`, one per path)."""
+    from .pose import detect_video
+
+    return [detect_video(path, max_frames=int(np.ceil(warmup_s * rate))) for path, rate in zip(paths, rates)]
+
+
+def videos_offsets_from_motion(tracks, rates, cameras, videos, warmup_s: float) -> tuple[TakeSync, list]:
+    """Every camera's offset against the first from the keypoints of the first `warmup_s` of their
+    videos (`tracks`: warmup_tracks), every pair of cameras (offsets_of_tracks, as tools.sync: each
+    camera from its pair with the first, or through the others where that pair is not confident,
+    every other pair a check; the offsets searched within half the warm-up, 2 s at most).
+
+    Returns (the TakeSync, [(log level "info" | "warning", sentence)]: each camera's offset, the
+    offsets the motion's repeats leave open, the pairs' largest disagreement, the pairs not checked).
+    SyncError (naming the camera and its video) when a camera cannot be synchronised."""
+    take = offsets_of_tracks([(t.keypoints_px, t.keypoints_conf) for t in tracks], rates, cameras,
+                             max_offset_s=min(2.0, 0.5 * warmup_s),
+                             labels=[f"{c} ({v})" for c, v in zip(cameras, videos)])
+    ref, notes = cameras[0], []
+    for c in cameras[1:]:
+        via = "" if (ref, c) in take.pairs and take.pairs[(ref, c)].confidence >= STAR_MIN_CONFIDENCE else \
+            ", through the others"
+        notes.append(("info", "sync: estimated from the first %.1f s: %s is %+.4f s against %s (confidence %.2f%s)"
+                      % (warmup_s, c, take.offsets_s[c], ref, take.confidence[c], via)))
+    for c, alts in take.ambiguous.items():
+        notes.append(("warning", "sync: the motion repeats: %s against %s fits about as well at %s s; taken the "
+                      "offset that pairs the most frames (a longer sync_warmup_s, or tools.sync over the whole take, "
+                      "decides better: bench/RESULTS.md \"Sync from motion over N cameras\")"
+                      % (c, ref, ", ".join(f"{a:+.3f}" for a in alts))))
+    if take.residual_frames:
+        (a, b), worst = max(take.residual_frames.items(), key=lambda kv: abs(kv[1]))
+        notes.append(("info", "sync: %d pairs of cameras checked; the largest disagreement %+.2f frames (%s + %s)"
+                      % (len(take.residual_frames), worst, a, b)))
+    for (a, b), why in take.dropped.items():
+        notes.append(("warning", "sync: the pair %s + %s not checked: %s" % (a, b, why)))
+    return take, notes
+
+
+def pair_offset_from_motion(tracks, rates, videos, warmup_s: float) -> tuple[SyncEstimate, str]:
+    """Two videos (left, right): the right's offset against the left estimated from the keypoints
+    of their first `warmup_s` (`tracks`: warmup_tracks; offset_between within half the warm-up,
+    2 s at most), and the log's sentence about it. SyncError naming the video when it cannot be."""
+    a, b = tracks
+    est = offset_between(a.keypoints_px, a.keypoints_conf, rates[0], b.keypoints_px, b.keypoints_conf, rates[1],
+                         tuple(videos), max_offset_s=min(2.0, 0.5 * warmup_s))
+    return est, ("sync: estimated from the first %.1f s: the right video is %+.4f s against the left "
+                 "(confidence %.2f)" % (warmup_s, est.offset_s, est.confidence))
+
+
+# ---- which frames went out, and when a video stopped ---------------------------------------------
+class StopFault(NamedTuple):
+    """A fault of the take: its sentence, the fields it is reported with, whether it counts as an error."""
+    text: str
+    fields: dict
+    error: bool = False
+
+
+def video_stop_faults(stopped, cameras, skipped: dict) -> list[StopFault]:
+    """N videos read in step (media.recordings.VideoSetReader): a fault for each camera of `stopped`
+    [(camera, file, index of its last frame, why, damaged: it ended before its header's count)],
+    naming the take's last frame (its own less the frames `skipped` at its start for the sync) and
+    the cameras the take goes on with (those of `cameras` not stopped, counting every stop given)."""
+    gone = {s[0] for s in stopped}
+    left = [c for c in cameras if c not in gone]
+    out = []
+    for cam, path, last, why, damaged in stopped:
+        frame = last - skipped[cam]          # the take's frame (the videos read in step)
+        out.append(StopFault(f"{path} ({cam} camera) stopped after frame {frame}"
+                             + (f" (its own frame {last})" if last != frame else "")
+                             + f"; the take goes on with {', '.join(left) or 'no camera'} ({why})",
+                             {"camera": cam, "file": path, "frames": [frame + 1]}, bool(damaged)))
+    return out
+
+
+def unpaired_tail_fault(short, tail, ended: str | None, damaged: bool) -> StopFault | None:
+    """Two videos paired by time (media.recordings.VideoPairReader): the fault when the pairs ended
+    while the other video went on, or the video that ended them was damaged; None when neither.
+    `short` (file, camera, index of its last frame): the video whose end ended the pairs; `tail`
+    (the other's file, camera, its frames after the last pair) or None; `ended`: why they ended."""
+    if tail is None and not damaged:
+        return None
+    path, camera, index = short
+    text = f"{path} ({camera} camera) stopped after frame {index}"
+    fields = {}
+    if tail is not None:
+        other_path, other_camera, frames = tail
+        text += f": frames {frames[0]}-{frames[-1]} of {other_path} ({other_camera} camera) have no pair"
+        fields = {"frames": [frames[0], frames[-1]]}
+    return StopFault(text + (f" ({ended})" if damaged else ""), {"camera": camera, "file": path, **fields})
+
+
+class LoopStamps:
+    """A take played again from its start (a soak on a short take): each pass's stamps go on from
+    the last pass's, one frame period (`period_s`) after its last published stamp.
+
+    `begin()` at each pass's start; `stamp(own)` the published stamp of a frame of the video's own
+    time `own`; `sent(stamp)` once it went out; `own_last` the last sent stamp in the video's own
+    time (None: none yet)."""
+
+    def __init__(self, period_s: float):
+        self.period_s = float(period_s)
+        self.shift = 0.0
+        self.last: float | None = None
+        self.started = False
+
+    def begin(self) -> None:
+        self.started = False
+
+    def stamp(self, own: float) -> float:
+        if not self.started and self.last is not None:
+            self.shift = self.last + self.period_s - own
+        self.started = True
+        return own + self.shift
+
+    def sent(self, stamp: float) -> None:
+        self.last = stamp
+
+    @property
+    def own_last(self) -> float | None:
+        return None if self.last is None else self.last - self.shift
+
+
+# ---- live cameras -------------------------------------------------------------------------------
+def split_side_by_side(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One device's side-by-side frame as the left and right cameras' (its halves; an odd column dropped)."""
+    w = img.shape[1] // 2
+    return img[:, :w], img[:, w:2 * w]
+
+
+def said_attempt(attempts: int) -> bool:
+    """Whether the log tells of the `attempts`-th failed (re)opening in a row: the first three,
+    then every tenth (a camera left unplugged does not flood the log)."""
+    return attempts <= 3 or attempts % 10 == 0
+
+
+class FrameShift(NamedTuple):
+    """The frames the right camera's stream is behind the left's, from the warm-up pairs."""
+    frames: int              # round(offset x rate): ShiftedPairs' shift
+    rate: float              # the rate the pairs came at (fps)
+    estimate: SyncEstimate   # motion.capture.sync's, in seconds
+    note: str                # the log's sentence
+
+
+def warmup_pairs(warmup_s: float, fps: float) -> int:
+    """How many live pairs the frame shift is estimated on: warmup_s at the requested rate, two at least."""
+    return max(2, int(round(warmup_s * fps)))
+
+
+def frame_shift(stamps, left_px, left_conf, right_px, right_conf, fps: float, name: str) -> FrameShift:
+    """The right stream's shift in frames against the left (motion.capture.sync.offset_between over
+    the warm-up pairs' keypoints (T, K, 2) and confidences (T, K), at the rate the pairs' grab
+    `stamps` (T,) came at, `fps` (the one asked for) when they span no time: a driver may not give
+    the one asked for, and the offset is in its seconds and turned back into frames by it).
+    SyncError / ValueError when it cannot be estimated (no person, one standing still)."""
+    stamps = np.asarray(stamps, np.float64)
+    n = len(stamps)
+    span = float(stamps[-1] - stamps[0])
+    rate = (n - 1) / span if span > 0 else float(fps)
+    est = offset_between(left_px, left_conf, rate, right_px, right_conf, rate, (f"{name} left", f"{name} right"),
+                         max_offset_s=min(2.0, 0.5 * n / rate))
+    shift = int(round(est.offset_s * rate))
+    note = ("sync: estimated over the first %d pairs (%.1f fps): the right camera is %+d frames (%+.4f s) against "
+            "the left (confidence %.2f); the %s camera held back by %d"
+            % (n, rate, shift, est.offset_s, est.confidence, "left" if shift > 0 else "right", abs(shift)))
+    return FrameShift(shift, rate, est, note)
+
+
+def warm_keypoints(warm) -> tuple:
+    """The detector (motion.capture.pose.detect_images) over warm-up pairs [(stamp, left image,
+    right image)], each camera's images: (left keypoints px, confidences, right's px, confidences),
+    frame_shift's arrays."""
+    from .pose import detect_images
+
+    a = detect_images(left for _, left, _ in warm)
+    b = detect_images(right for _, _, right in warm)
+    return a.keypoints_px, a.keypoints_conf, b.keypoints_px, b.keypoints_conf
+
+
+class ShiftedPairs:
+    """Live pairs (grabbed together) re-paired so that the right camera's frame i + shift goes with the
+    left camera's frame i: shift = round(offset · rate), the offset as tools.sync gives it (the time of
+    an event in the right stream minus its time in the left). shift > 0 holds back the left frames,
+    < 0 the right ones; `push` returns the re-paired (left stamp, left, right), or None while the
+    first |shift| frames are held. `reset` after a camera is reopened (the held frames are stale)."""
+
+    def __init__(self, shift: int):
+        self.shift = int(shift)
+        self._held: collections.deque = collections.deque()
+
+    def push(self, stamp: float, left, right):
+        if self.shift == 0:
+            return stamp, left, right
+        self._held.append((stamp, left) if self.shift > 0 else right)
+        if len(self._held) <= abs(self.shift):
+            return None
+        if self.shift > 0:
+            s, l = self._held.popleft()
+            return s, l, right
+        return stamp, left, self._held.popleft()
+
+    def reset(self) -> None:
+        self._held.clear()
+
+
+class WarmedPairs:
+    """Live pairs re-paired by a frame shift: `shift_of(warm)` (sync=motion) estimates it once on the
+    first `warmup` pairs [(stamp, left, right)], which are held until then and go out re-paired
+    after it; `warmup` None: paired as grabbed (shift 0). `push(stamp, left, right)` returns the
+    pairs to go out now (ShiftedPairs: none while the first |shift| are held); `reset()` after a
+    camera was reopened drops the held frames (the warm-up pairs are kept: they are the estimate's)."""
+
+    def __init__(self, warmup: int | None, shift_of: Callable[[list], int] | None = None):
+        self.warmup, self.shift_of = warmup, shift_of
+        self.pairer = ShiftedPairs(0) if warmup is None else None
+        self.warm: list = []
+
+    def push(self, stamp: float, left, right) -> list:
+        if self.pairer is None:
+            self.warm.append((stamp, left, right))
+            if len(self.warm) < self.warmup:
+                return []
+            self.pairer = ShiftedPairs(self.shift_of(self.warm))
+        got = [self.pairer.push(*pair) for pair in (self.warm or [(stamp, left, right)])]
+        self.warm = []
+        return [g for g in got if g is not None]
+
+    def reset(self) -> None:
+        if self.pairer is not None:
+            self.pairer.reset()

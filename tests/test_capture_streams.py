@@ -1,0 +1,258 @@
+"""motion.capture.streams, what a capture decides about its cameras' streams: the cameras' names and
+the parameters that do not go together; N videos read in step by their sync offsets (written
+videos whose frames say which instant they show), one that stops early and the faults' frames;
+two videos' unpaired tail; a looped take's stamps; the live cameras' frame shift on the walk
+render's MediaPipe landmarks (../shared/data/render) at made-up grab times, and the warm-up pairs
+held until it is known; the videos' offsets from motion with the sentences the log says; the
+synthetic source's motion (a BVH clip on the walkway)."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from media.recordings import VideoPairReader, VideoSetReader
+from motion.capture import streams
+from motion.capture.sync import SyncError
+from tests.test_recordings import level, write_video
+
+PARAMS = {"source": "video", "max_frames": 0, "speed": 0.0, "fps": 30.0, "preview_height": 0, "loop": False,
+          "videos": [], "sync": "", "sync_warmup_s": 3.0, "path": "", "retry_s": 1.0, "devices": []}
+
+
+# ---- names and parameters ----------------------------------------------------------------------
+def test_stream_names_of_videos_devices_and_a_pair():
+    assert streams.stream_names({"source": "video", "videos": ["/a/cam1.mp4", "/b/side.mp4"]}) == ["cam1", "side"]
+    named = {"source": "video", "videos": ["/a/x.mp4", "/b/y.mp4"], "cameras": ["p", "q"]}
+    assert streams.stream_names(named) == ["p", "q"]
+    assert streams.stream_names({"source": "camera", "devices": [0, 2, "/dev/video4"]}) == ["cam1", "cam2", "cam3"]
+    assert streams.stream_names({"source": "camera", "left": "0"}) == ["left", "right"]
+    assert streams.stream_names({"source": "images", "videos": ["/a/x.mp4", "/b/y.mp4"]}) == ["left", "right"]
+    with pytest.raises(ValueError, match="cameras repeat"):
+        streams.stream_names({"source": "video", "videos": ["/a/cam1.mp4", "/b/cam1.mp4"]})
+    with pytest.raises(ValueError, match="clash with the capture's own outputs"):
+        streams.stream_names({"source": "video", "videos": ["/a/frames.mp4", "/b/cam1.mp4"]})
+    with pytest.raises(ValueError, match="must name each of the 3 videos"):
+        streams.stream_names({"source": "video", "videos": ["a.mp4", "b.mp4", "c.mp4"], "cameras": ["p", "q"]})
+    with pytest.raises(ValueError, match="devices must list two or more"):
+        streams.stream_names({"source": "camera", "devices": [0]})
+
+
+@pytest.mark.parametrize("change, says", [
+    ({"max_frames": -1}, "max_frames must be >= 0"),
+    ({"speed": float("nan")}, "speed must be >= 0"),
+    ({"loop": True, "videos": ["a.mp4", "b.mp4"]}, "loop works with source video and two files"),
+    ({"source": "images", "sync": "motion"}, "sync works with source video or camera, not images"),
+    ({"source": "camera", "sync": "sync.json"}, "must be `motion`"),
+    ({"sync": " motion ", "sync_warmup_s": 0.0}, "sync_warmup_s must be > 0"),
+    ({"source": "images"}, "needs parameter path"),
+    ({"source": "camera", "retry_s": 0.0}, "retry_s must be > 0"),
+    ({"source": "camera", "devices": [0, 1], "sync": "motion"}, "not yet with `devices`"),
+])
+def test_parameters_that_do_not_go_together_are_named(change, says):
+    with pytest.raises(ValueError, match=says):
+        streams.check_params({**PARAMS, **change})
+
+
+def test_parameters_that_go_together_give_the_sync_stripped():
+    assert streams.check_params({**PARAMS, "sync": "  motion "}) == "motion"
+    assert streams.check_params({**PARAMS, "source": "camera", "devices": [0, 1]}) == ""
+
+
+# ---- N videos in step by their offsets; a video that stops -------------------------------------
+def test_videos_read_in_step_by_their_offsets_and_one_that_stops_early(tmp_path):
+    """Three cameras started 0, 4 and 2 frames after the first instant: video k's frame j shows
+    instant j + start[k] (its bar's level). cam2 stops first, while the other two go on; then cam3,
+    which ends the take (one camera left)."""
+    start, length = {"cam1": 0, "cam2": 4, "cam3": 2}, {"cam1": 20, "cam2": 9, "cam3": 14}
+    paths = [str(write_video(tmp_path / f"{c}.mp4", length[c], 30.0, first=start[c])) for c in start]
+    offsets = {c: -s / 30.0 for c, s in start.items()}     # event time in its video minus in cam1's
+    r = VideoSetReader(paths, list(start), 30.0, offsets)
+    try:
+        assert r.skipped == {"cam1": 4, "cam2": 0, "cam3": 2}  # read from the instant the last one started
+        got = list(r.frames())
+        said_during = list(r.stopped)
+    finally:
+        r.close()
+    for _, images in got:   # every frame read together shows one instant
+        assert len({level(img) for img in images.values()}) == 1, {c: level(img) for c, img in images.items()}
+    assert [level(images["cam1"]) for _, images in got] == list(range(4, 16))
+    assert [sorted(images) for _, images in got[:9]] == [["cam1", "cam2", "cam3"]] * 9
+    assert [sorted(images) for _, images in got[9:]] == [["cam1", "cam3"]] * 3
+    assert [s[0] for s in said_during] == ["cam2", "cam3"]
+    stopped = [(cam, v.path, last, why, v.ended_early() is not None) for cam, v, last, why in said_during]
+    faults = streams.video_stop_faults(stopped, list(start), r.skipped)
+    assert [f.fields for f in faults] == [{"camera": "cam2", "file": paths[1], "frames": [9]},
+                                          {"camera": "cam3", "file": paths[2], "frames": [12]}]
+    assert faults[0].text == (f"{paths[1]} (cam2 camera) stopped after frame 8; the take goes on with cam1 "
+                              f"({paths[1]} ended after 9 frames)")
+    assert "stopped after frame 11 (its own frame 13); the take goes on with cam1" in faults[1].text
+    assert not any(f.error for f in faults)          # they ended where their headers say
+    damaged = streams.video_stop_faults([("cam2", "b.mp4", 5, "frame 6 cannot be read", True)], ["cam1", "cam2"],
+                                        {"cam2": 1})
+    assert damaged[0].error and damaged[0].fields["frames"] == [5]
+    assert "the take goes on with cam1 (frame 6 cannot be read)" in damaged[0].text
+
+
+def test_the_unpaired_tail_of_two_videos_is_a_fault_naming_both(tmp_path):
+    write_video(tmp_path / "l.mp4", 10, 30.0)
+    write_video(tmp_path / "r.mp4", 16, 30.0)
+    r = VideoPairReader(str(tmp_path / "l.mp4"), str(tmp_path / "r.mp4"))
+    try:
+        pairs = list(r.pairs())
+        tail = r.unpaired_tail(pairs[-1][0])
+    finally:
+        r.close()
+    f = streams.unpaired_tail_fault((r.ended_video.path, r.ended_video.camera, r.ended_video.index),
+                                    (tail[0].path, tail[0].camera, tail[1]), r.ended, r.damaged)
+    assert f.text == (f"{tmp_path / 'l.mp4'} (left camera) stopped after frame 9: frames 10-15 of "
+                      f"{tmp_path / 'r.mp4'} (right camera) have no pair")
+    assert f.fields == {"camera": "left", "file": str(tmp_path / "l.mp4"), "frames": [10, 15]}
+    assert streams.unpaired_tail_fault(("l.mp4", "left", 9), None, "l.mp4 ended after 10 frames", False) is None
+    damaged = streams.unpaired_tail_fault(("l.mp4", "left", 4), None, "l.mp4: frame 5 cannot be read", True)
+    assert damaged.text == "l.mp4 (left camera) stopped after frame 4 (l.mp4: frame 5 cannot be read)"
+
+
+def test_a_looped_take_goes_on_one_frame_after_the_last_pass():
+    clock = streams.LoopStamps(0.1)
+    out = []
+    for _ in range(3):
+        clock.begin()
+        for own in (0.5, 0.6, 0.7):     # the video's own stamps (it starts at 0.5 s)
+            stamp = clock.stamp(own)
+            out.append(stamp)
+            clock.sent(stamp)
+        assert clock.own_last == pytest.approx(0.7)
+    assert np.allclose(out, 0.5 + 0.1 * np.arange(9))
+    first = streams.LoopStamps(0.1)
+    assert first.own_last is None and not first.started
+
+
+# ---- live cameras --------------------------------------------------------------------------------
+def _render(shared_data, camera, clip="walk"):
+    from bench.renders import render_keypoints
+
+    if not (shared_data / "render" / clip / "mediapipe").is_dir():
+        pytest.skip(f"the {clip} render is not at {shared_data / 'render' / clip}")
+    return render_keypoints(clip, camera, 0, shared_data / "render")
+
+
+def _grab_times(n, fps, seed=0):
+    """Grab times of a driver that delivers `fps` with a few ms of jitter, on a monotonic clock."""
+    rng = np.random.default_rng(seed)
+    return 81234.5 + np.cumsum(np.full(n, 1.0 / fps) + rng.uniform(-0.004, 0.004, n))
+
+
+@pytest.mark.parametrize("shift", [3, -4])
+def test_the_frame_shift_of_two_live_cameras_from_the_render(shared_data, shift):
+    """The walk's cam1 on the left and cam2 on the right, the right stream `shift` frames behind
+    (the instant of the left's frame i in the right's frame i + shift), grabbed at 25 fps while 30
+    were asked: the shift is found in frames, at the rate the pairs came at."""
+    a_px, a_conf = _render(shared_data, "cam1")
+    b_px, b_conf = _render(shared_data, "cam2")
+    t, s0 = 90, 10
+    left = slice(s0, s0 + t)
+    right = slice(s0 - shift, s0 - shift + t)
+    stamps = _grab_times(t, 25.0)
+    got = streams.frame_shift(stamps, a_px[left], a_conf[left], b_px[right], b_conf[right], 30.0, "0+1")
+    assert got.frames == shift, got
+    assert got.rate == pytest.approx(25.0, rel=0.01)
+    assert got.estimate.offset_s * got.rate == pytest.approx(shift, abs=0.25)
+    held = "left" if shift > 0 else "right"
+    assert got.note.startswith(f"sync: estimated over the first {t} pairs ({got.rate:.1f} fps): the right camera "
+                               f"is {shift:+d} frames")
+    assert got.note.endswith(f"the {held} camera held back by {abs(shift)}")
+
+
+def test_a_person_standing_still_gives_no_frame_shift(shared_data):
+    a_px, a_conf = _render(shared_data, "cam1")
+    b_px, b_conf = _render(shared_data, "cam2")
+    still_a, still_b = np.repeat(a_px[:1], 60, axis=0), np.repeat(b_px[:1], 60, axis=0)
+    with pytest.raises(SyncError):
+        streams.frame_shift(_grab_times(60, 30.0), still_a, a_conf[:60], still_b, b_conf[:60], 30.0, "0+1")
+    # Grab times that span nothing: the rate asked for is the one the offset is turned into frames by.
+    sl = slice(0, 60)
+    got = streams.frame_shift(np.zeros(60), a_px[sl], a_conf[sl], b_px[sl], b_conf[sl], 30.0, "0+1")
+    assert got.rate == 30.0 and got.frames == 0
+
+
+def test_warm_up_pairs_are_held_until_the_shift_is_known_then_re_paired():
+    asked = []
+
+    def shift_of(warm):
+        asked.append([w[0] for w in warm])
+        return 2
+
+    pairs = streams.WarmedPairs(4, shift_of)
+    out = []
+    for i in range(8):    # the left's frame i shows instant i, the right's instant i - 2
+        got = pairs.push(float(i), i, i - 2)
+        out.append(got)
+        if i == 2:
+            pairs.reset()         # a camera reopened in the warm-up: the warm-up pairs stay
+    assert asked == [[0.0, 1.0, 2.0, 3.0]]
+    assert [len(g) for g in out] == [0, 0, 0, 2, 1, 1, 1, 1]
+    flat = [p for g in out for p in g]
+    assert all(left == right for _, left, right in flat) and [s for s, _, _ in flat] == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    pairs.reset()                 # after the warm-up: the held frames are stale
+    assert pairs.push(8.0, 8, 6) == []
+    as_grabbed = streams.WarmedPairs(None)
+    assert as_grabbed.push(1.0, "l", "r") == [(1.0, "l", "r")]
+
+
+def test_side_by_side_halves_and_which_attempts_are_said():
+    img = np.arange(2 * 7 * 3).reshape(2, 7, 3)
+    left, right = streams.split_side_by_side(img)
+    assert left.shape == right.shape == (2, 3, 3)
+    assert (left == img[:, :3]).all() and (right == img[:, 3:6]).all()
+    assert [a for a in range(1, 32) if streams.said_attempt(a)] == [1, 2, 3, 10, 20, 30]
+    assert streams.warmup_pairs(3.0, 30.0) == 90 and streams.warmup_pairs(0.01, 30.0) == 2
+
+
+# ---- the videos' offsets from motion -------------------------------------------------------------
+def test_the_offsets_of_four_unsynchronised_videos_and_what_the_log_says(shared_data):
+    """The dance's unsync cut (cam2, cam3, cam4 started 7, 3 and 12 frames after cam1) from its
+    precomputed landmarks over a 3 s warm-up: each camera's offset within a quarter frame, one
+    sentence for each, and the pairs' check. (The walk's circle repeats within 3 s: a stride off
+    fits as well, bench/RESULTS.md "Sync from motion over N cameras".)"""
+    from bench.renders import render_keypoints, unsync_offsets
+
+    _render(shared_data, "cam1", "dance")
+    root = shared_data / "render"
+    off = unsync_offsets("dance", root)
+    cams = ["cam1", "cam2", "cam3", "cam4"]
+    tracks = []
+    for c in cams:
+        px, conf = render_keypoints("dance", c, off[c], root)
+        tracks.append(SimpleNamespace(keypoints_px=px[:90], keypoints_conf=conf[:90]))
+    take, notes = streams.videos_offsets_from_motion(tracks, [30.0] * 4, cams, [f"{c}.mp4" for c in cams], 3.0)
+    for c in cams:
+        assert take.offsets_s[c] * 30.0 == pytest.approx(-off[c], abs=0.25), (c, take.offsets_s)
+    info = [t for level, t in notes if level == "info"]
+    for c in cams[1:]:
+        assert any(t.startswith(f"sync: estimated from the first 3.0 s: {c} is {take.offsets_s[c]:+.4f} s against cam1")
+                   for t in info), info
+    assert take.residual_frames and any(
+        t.startswith(f"sync: {len(take.residual_frames)} pairs of cameras checked; the largest disagreement")
+        for t in info), info
+    assert {level for level, _ in notes} <= {"info", "warning"}
+
+
+# ---- the synthetic source's motion ---------------------------------------------------------------
+def test_a_clip_on_the_walkway_is_centred_and_taken_at_the_rate(mocap_clips):
+    from motion.body.model import EFFECTORS, LIMB_BASES, LIMB_MIDDLES
+    from motion.capture.synthetic import clip_on_walkway
+    from tests.conftest import clip_tracks
+
+    t = clip_tracks(mocap_clips[0])
+    stamps, truth, body, joints = clip_on_walkway(t.times, t.positions, t.bases, t.middles, t.fps, 30.0)
+    step = max(1, int(round(t.fps / 30.0)))
+    assert joints is None and len(stamps) == len(truth) == -(-t.n_frames // step)
+    assert np.allclose(stamps, t.times[::step])
+    every = np.concatenate([truth, *(body[n][:, None] for n in LIMB_BASES + LIMB_MIDDLES)], axis=1)
+    lo, hi = np.nanmin(every.reshape(-1, 3), axis=0), np.nanmax(every.reshape(-1, 3), axis=0)
+    assert abs(lo[0] + hi[0]) < 1e-9 and abs(lo[2] + hi[2]) < 1e-9     # the extent's middle on the centre
+    assert np.allclose(truth[:, :, 1], t.positions[::step, :, 1])       # heights kept
+    assert np.allclose(np.diff(truth[:, 0], axis=0), np.diff(t.positions[::step, 0], axis=0))   # moved as one
+    assert set(body) == set(EFFECTORS + LIMB_BASES + LIMB_MIDDLES)
