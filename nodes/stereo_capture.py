@@ -276,6 +276,7 @@ class StereoCapture(Node):
         on with the cameras left while two do."""
         t0: list = []
         first, second = self.cameras[:2]
+        sources = {cam: v.path for cam, v in zip(self.cameras, self.videos.videos)}
         i, said = 0, 0
         try:
             for stamp, images in self.videos.frames():
@@ -283,13 +284,9 @@ class StereoCapture(Node):
                     break
                 said = self._videos_stopped(said)
                 self.pace(stamp, self.p["speed"], t0)
-                for cam, v in zip(self.cameras, self.videos.videos):
-                    if cam in images:      # one frame index for the instant: the cameras' are joined by it
-                        self.publish(cam, CameraFrame(stamp=float(stamp), image=images[cam], frame_index=i,
-                                                      camera=cam, source=v.path))
-                self._previews(stamp, images, i)
-                if first in images and second in images and not self.sizes_differ:
-                    self._stereo(stamp, images[first], images[second], i, "video")
+                # one frame index for the instant: the cameras' are joined by it
+                self._publish(stamp, images, i, sources, "video",
+                              first in images and second in images and not self.sizes_differ)
                 i += 1
             self._videos_stopped(said)
             self.log.info("videos: %d frames", i)
@@ -305,35 +302,32 @@ class StereoCapture(Node):
         return len(stopped)
 
     def _pair(self, stamp: float, left, right, index: int, names=("left", "right")) -> None:
+        """A pair on `left`, `right` and (a StereoFrame holds two images of one size) `frames`."""
         src = self.p["source"]
-        for cam, img, name in (("left", left, names[0]), ("right", right, names[1])):
-            self.publish(cam, CameraFrame(stamp=float(stamp), image=img, frame_index=index, camera=cam,
-                                          source=name if name != cam else src))
-        self._previews(stamp, {"left": left, "right": right}, index)
-        if self.sizes_differ:
-            return   # a StereoFrame holds two images of one size; the per-camera frames went out
-        self._stereo(stamp, left, right, index, src)
+        self._publish(stamp, {"left": left, "right": right}, index,
+                      {cam: name if name != cam else src for cam, name in zip(("left", "right"), names)},
+                      src, not self.sizes_differ)
 
-    def _preview(self, img):
-        """An image scaled to preview_height px (at most its own)."""
-        h = self.p["preview_height"]
-        return img if img.shape[0] <= h else \
-            cv2.resize(img, (max(1, round(img.shape[1] * h / img.shape[0])), h), interpolation=cv2.INTER_AREA)
-
-    def _previews(self, stamp: float, images: dict, index: int) -> None:
-        """preview_height > 0: each camera's image scaled on `preview_<camera>` (the renderer's tiles, any number of cameras)."""
-        if self.p["preview_height"] > 0:
-            for cam, img in images.items():
-                self.publish(f"preview_{cam}", CameraFrame(stamp=float(stamp), image=self._preview(img), frame_index=index,
-                                                          camera=cam, source=self.p["source"]))
-
-    def _stereo(self, stamp: float, left, right, index: int, src: str) -> None:
-        """`frames` (both images) and, preview_height > 0, `preview` (both scaled)."""
-        self.publish("frames", StereoFrame(stamp=float(stamp), left=left, right=right, frame_index=index, source=src))
-        if self.p["preview_height"] > 0:
-            small = [self._preview(img) for img in (left, right)]
-            self.publish("preview", StereoFrame(stamp=float(stamp), left=small[0], right=small[1], frame_index=index,
-                                                source=src))
+    def _publish(self, stamp: float, images: dict, index: int, sources: dict, src: str, stereo: bool) -> None:
+        """Each camera's image on its output (`sources`: where it came from), `stereo`: the first two on
+        `frames`; preview_height > 0: each scaled on `preview_<camera>` (the renderer's tiles, any
+        number of cameras) and, `stereo`, the two on `preview`."""
+        stamp, h = float(stamp), self.p["preview_height"]
+        for cam, img in images.items():
+            self.publish(cam, CameraFrame(stamp=stamp, image=img, frame_index=index, camera=cam, source=sources[cam]))
+        # Scaled to h px (at most their own height).
+        small = {cam: img if img.shape[0] <= h else cv2.resize(img, (max(1, round(img.shape[1] * h / img.shape[0])), h),
+                                                               interpolation=cv2.INTER_AREA)
+                 for cam, img in images.items()} if h > 0 else {}
+        for cam, img in small.items():
+            self.publish(f"preview_{cam}", CameraFrame(stamp=stamp, image=img, frame_index=index, camera=cam,
+                                                      source=self.p["source"]))
+        if stereo:
+            (a, left), (b, right) = list(images.items())[:2]
+            self.publish("frames", StereoFrame(stamp=stamp, left=left, right=right, frame_index=index, source=src))
+            if h > 0:
+                self.publish("preview", StereoFrame(stamp=stamp, left=small[a], right=small[b], frame_index=index,
+                                                    source=src))
 
     def _run_synthetic(self) -> None:
         from motion.capture.synthetic import render_stereo_pair
@@ -536,18 +530,14 @@ class StereoCapture(Node):
         frame index; `frames`/`preview` the first two cameras'. A camera that cannot be opened or stops
         delivering is reported and the cameras reopened every retry_s, as for two."""
         first, second = self.cameras[:2]
+        sources = {cam: str(dev) for cam, dev in zip(self.cameras, self.p["devices"])}
 
         def read():
             stamp, got = self._read_cameras(self.cameras)
             return (stamp, got) if stamp is not None else (None, f"camera(s) {', '.join(got)}")
 
         def emit(stamp, images, i):
-            for cam, dev in zip(self.cameras, self.p["devices"]):
-                self.publish(cam, CameraFrame(stamp=stamp, image=images[cam], frame_index=i, camera=cam,
-                                              source=str(dev)))
-            self._previews(stamp, images, i)
-            if images[first].shape == images[second].shape:
-                self._stereo(stamp, images[first], images[second], i, "camera")
+            self._publish(stamp, images, i, sources, "camera", images[first].shape == images[second].shape)
             return i + 1
 
         self._run_live("cameras", "+".join(map(str, self.p["devices"])),
