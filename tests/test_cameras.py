@@ -90,6 +90,11 @@ def test_frame_join_goes_on_with_the_cameras_left_when_one_ends():
     assert [(i, sorted(g)) for i, g in out] == [(3, ["a", "b"])]
     j.last_published = 3
     assert not j.add("c", 3, _row())           # late
+    # a frame's rows come out in the cameras' order whichever camera's came first (the take's
+    # numbers must not depend on which detector answered first)
+    for c in "cab":
+        j.add(c, 4, _row())
+    assert [list(g) for _, g in j.ready()] == [["a", "b", "c"]]
 
 
 def test_views_faults_name_the_camera_that_stopped():

@@ -112,7 +112,9 @@ class FrameJoin:
                 # out in frame order (stamps only increase downstream).
                 break
             del self.pending[idx]
-            out.append((idx, got))
+            # in the cameras' order, not the rows' arrival order: a take's numbers must not depend on
+            # which detector answered first (a 3-camera run and its replay differed by 4e-15 rad)
+            out.append((idx, {c: got[c] for c in self.cameras if c in got}))
         return out
 
 
