@@ -317,7 +317,9 @@ def _graph_processes(launch_pid: int) -> dict:
 
     sup = psutil.Process(launch_pid)
     out = {"supervisor": sup}
-    for c in sup.children(recursive=True):
+    # the supervisor's own children only: a process a node forks carries the node's command line,
+    # and was taken for the node restarted (a new pid)
+    for c in sup.children(recursive=False):
         try:
             m = _NODE_SPEC.search(" ".join(c.cmdline()))
         except psutil.Error:

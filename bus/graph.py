@@ -3,8 +3,8 @@
 A graph is a list of nodes; each has an `id`, a `type` (a registered node type name, see below),
 `params`,
 `inputs` written dora's way (`name: node/output`, or `name: {source: node/output, mode:
-reliable|latest, queue: N, max_age_s: S}`; max_age_s: a live stage skips a message whose frames
-were grabbed more than S seconds ago while the capture runs, see bus.node) and `outputs` naming
+reliable|latest, queue: N, max_lag_s: S}`; max_lag_s: while the capture runs, a live stage skips a
+message more than S seconds behind the newest one waiting, see bus.node) and `outputs` naming
 each output's message type. The topic of an
 output is `<node id>/<output name>`. `check_graph` finds unknown node types and parameters,
 dangling inputs, type mismatches across an edge and cycles, without starting anything, and names
@@ -40,7 +40,7 @@ ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 TOP_KEYS = {"name", "description", "transport", "bind", "keys", "base_port", "nodes", "each"}
 PLACEHOLDER_RE = re.compile(r"\{([A-Za-z_]\w*)\}")
 NODE_KEYS = {"id", "type", "params", "inputs", "outputs", "host", "port", "respawn", "description"}
-INPUT_KEYS = {"source", "mode", "queue", "max_age_s"}
+INPUT_KEYS = {"source", "mode", "queue", "max_lag_s"}
 
 
 # Node types the runtime itself provides (beside the registered ones).
@@ -111,7 +111,7 @@ class InputSpec:
     mode: str = RELIABLE
     queue: int = 2
     line: int = 0
-    max_age_s: float | None = None
+    max_lag_s: float | None = None
 
     @property
     def topic(self) -> str:
@@ -263,11 +263,11 @@ def parse_graph(text: str, path: str = "<graph>") -> tuple[Graph, list[str]]:
             ins = {}
         for name, src in ins.items():
             iline = il.get(name, ({}, line))[1] if isinstance(il, dict) else line
-            mode, queue, max_age = RELIABLE, 2, None
+            mode, queue, max_lag = RELIABLE, 2, None
             if isinstance(src, dict):
                 for k in sorted(set(src) - INPUT_KEYS):
                     problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: unknown key {k!r}")
-                mode, queue, max_age = src.get("mode", RELIABLE), src.get("queue", 2), src.get("max_age_s")
+                mode, queue, max_lag = src.get("mode", RELIABLE), src.get("queue", 2), src.get("max_lag_s")
                 src = src.get("source")
             if not isinstance(src, str) or src.count("/") != 1 or not all(src.split("/")) \
                     or not ID_RE.match(PLACEHOLDER_RE.sub("x", src.split("/")[0])):
@@ -278,14 +278,14 @@ def parse_graph(text: str, path: str = "<graph>") -> tuple[Graph, list[str]]:
             if isinstance(queue, bool) or not isinstance(queue, int) or queue < 1:
                 problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: queue must be a positive integer")
                 queue = 2
-            if max_age is not None and (isinstance(max_age, bool) or not isinstance(max_age, (int, float))
-                                        or not max_age > 0):
-                problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: max_age_s must be a positive "
-                                f"number of seconds, got {max_age!r}")
-                max_age = None
+            if max_lag is not None and (isinstance(max_lag, bool) or not isinstance(max_lag, (int, float))
+                                        or not max_lag > 0):
+                problems.append(f"{path}:{iline}: node {nid!r} input {name!r}: max_lag_s must be a positive "
+                                f"number of seconds, got {max_lag!r}")
+                max_lag = None
             sn, so = src.split("/")
             spec.inputs[name] = InputSpec(name, sn, so, mode, queue, iline,
-                                          None if max_age is None else float(max_age))
+                                          None if max_lag is None else float(max_lag))
         outs = nd.get("outputs") or {}
         if not isinstance(outs, dict):
             problems.append(f"{path}:{at('outputs')}: node {nid!r}: outputs must be a mapping name: MessageType")
@@ -573,8 +573,8 @@ def node_runtime_spec(g: Graph, node_id: str, run_dir: str, control: str | None,
     for iname, spec in n.inputs.items():
         ep = endpoints(g, spec.source_node, run_dir)
         inputs[iname] = {"topic": spec.topic, "endpoint": ep[spec.mode], "mode": spec.mode, "queue": spec.queue}
-        if spec.max_age_s is not None:
-            inputs[iname]["max_age_s"] = spec.max_age_s
+        if spec.max_lag_s is not None:
+            inputs[iname]["max_lag_s"] = spec.max_lag_s
     return {"id": node_id, "type": n.type, "class": node_target(n.type, g.types), "params": n.params,
             "inputs": inputs, "outputs": outputs,
             "endpoints": endpoints(g, node_id, run_dir), "control": control, "keys": keys_dir(g)}

@@ -37,7 +37,7 @@ from typing import ClassVar
 
 import zmq
 
-from msgs import EndOfStream, Message, MessageError, decode, encode
+from msgs import EndOfStream, Message, MessageError, decode, encode, peek_stamp
 
 from .params import ParamError, parse_value, resolve_params
 from .transport import LATEST, RELIABLE, RELIABLE_HWM, CurveKeys, Publisher, Subscription
@@ -162,7 +162,7 @@ class Node:
                                         self.reliable_hwm)
             self._publisher.stop_requested = lambda: self.stopping
         self._subs: dict[str, Subscription] = {}
-        self._max_age = {n: float(i["max_age_s"]) for n, i in spec.get("inputs", {}).items() if i.get("max_age_s")}
+        self._max_lag = {n: float(i["max_lag_s"]) for n, i in spec.get("inputs", {}).items() if i.get("max_lag_s")}
         resume = spec.get("resume", {})
         for name, ispec in spec.get("inputs", {}).items():
             sub = self._subs[name] = Subscription(self.ctx, name, ispec["topic"], ispec["endpoint"],
@@ -296,19 +296,18 @@ class Node:
         except OSError as e:
             self.log.warning("cannot write the run's clock file: %s", e)
 
-    def _stale(self, msg, max_age_s: float) -> bool:
-        """Live: the message's newest frame was grabbed more than `max_age_s` ago while the capture
-        still runs (an input's `max_age_s`). A live stage behind its cameras on a loaded machine
-        then skips such a frame where a newer one already waits (never the newest: a slow machine
-        still gets its poses), as the detectors do, instead of queueing them: with every stage
-        taking every frame the glass-to-pose delay grew without end. Once the capture has ended (the take's
-        end flowing down) nothing is stale, and without a capture clock (offline, a replay) never."""
+    def _behind(self, msg, newest: float, max_lag_s: float) -> bool:
+        """Live: the message is more than `max_lag_s` (wall seconds) of the stream behind the newest one
+        of its input already waiting (an input's `max_lag_s`), while the capture still runs. A live
+        stage behind its cameras on a loaded machine then skips such frames, as the detectors do,
+        instead of queueing them (with every stage taking every frame the glass-to-pose delay grew
+        without end); the newest is never skipped, so a slow machine still gets its poses. Once the
+        capture has ended (the take's end flowing down) nothing is skipped, and without a capture
+        clock (offline, a replay fed flat out) never."""
         clock = self.capture_clock()
         if clock is None or self.capture_ended():
             return False
-        stamps = getattr(msg, "stamps", None)
-        stamp = float(stamps[-1]) if stamps is not None and len(stamps) else float(msg.stamp)   # the newest
-        return time.monotonic() - (clock["origin"] + stamp / clock["speed"]) > max_age_s
+        return (newest - float(msg.stamp)) / clock["speed"] > max_lag_s
 
     def capture_ended(self) -> bool:
         """The live source that shares the capture clock has finished (its clock file says so;
@@ -411,8 +410,8 @@ class Node:
         if short and not self.stopping:
             self.log.warning("going live without every subscriber: missing %s", short)
 
-    def _handle(self, name: str, sub: Subscription, frames, newer: bool = False) -> None:
-        """One message of input `name`; `newer`: another one of it is already waiting."""
+    def _handle(self, name: str, sub: Subscription, frames, newest: float | None = None) -> None:
+        """One message of input `name`; `newest`: the stamp of a newer one of it already waiting."""
         if sub.stats.eos:  # still in flight after end-of-stream (a repeated one on latest): ignore
             return
         itype = self._in_types[name][0]
@@ -443,7 +442,7 @@ class Node:
                 self._state.set("in", name, msg.last_seq)
             self.on_input_end(name)
             return
-        if newer and name in self._max_age and self._stale(msg, self._max_age[name]):
+        if newest is not None and self._behind(msg, newest, self._max_lag[name]):
             sub.stats.received -= 1
             sub.stats.stale += 1
             if self._state is not None:
@@ -491,8 +490,9 @@ class Node:
             for sock, _ in events:
                 name, sub = by_socket[sock]
                 batch = sub.recv_ready()
+                newest = peek_stamp(batch[-1]) if len(batch) > 1 and name in self._max_lag else None
                 for k, frames in enumerate(batch):
-                    self._handle(name, sub, frames, newer=k + 1 < len(batch))
+                    self._handle(name, sub, frames, None if k + 1 == len(batch) else newest)
             self._maybe_report()
 
     def _await_consumers(self) -> None:

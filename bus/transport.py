@@ -291,7 +291,7 @@ class InputStats:
     gaps: int = 0          # seq jumps seen
     missing: int = 0       # messages lost inside those jumps
     dropped: int = 0       # discarded here by a 'latest' queue
-    stale: int = 0         # skipped: grabbed longer ago than the input's max_age_s (bus.node)
+    stale: int = 0         # skipped: more than the input's max_lag_s behind a newer one (bus.node)
     malformed: int = 0
     restarts: int = 0      # publisher restarted (seq went back)
     eos: bool = False

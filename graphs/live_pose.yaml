@@ -32,10 +32,10 @@ nodes:
   - id: triangulate
     type: triangulate
     params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0}
-    # every stage skips a frame grabbed more than 1 s ago where a newer one waits (max_age_s, while
+    # every stage skips a frame more than 0.25 s behind a newer one already waiting (max_lag_s, while
     # the cameras run): a stage behind its cameras on a loaded machine catches up instead of
     # queueing (with every frame taken the delay grew without end: bench/RESULTS.md "Live: a bounded delay")
-    inputs: {"{camera}": {source: "pose_{camera}/keypoints", max_age_s: 1.0}}
+    inputs: {"{camera}": {source: "pose_{camera}/keypoints", max_lag_s: 0.25}}
     outputs: {effectors: EffectorFrame, keypoints: KeypointFrame, detections: PoseDetections}
   # The whole body, as graphs/video.yaml: the keypoints through every stage, their five on `effectors`.
   - id: outliers
@@ -43,34 +43,34 @@ nodes:
     # each frame decided 3-4 frames late (settle max_burst + 1, a detection every 2nd frame); the
     # node's defaults (4, 12) held it 5-16 (bench/RESULTS.md "Live outlier stage")
     params: {live: true, max_burst: 2, stride: 2}
-    inputs: {keypoints: {source: triangulate/keypoints, max_age_s: 1.0}}
+    inputs: {keypoints: {source: triangulate/keypoints, max_lag_s: 0.25}}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: scaler
     type: scaler
     # the warm-up measures the actor and the full body's bone lengths, then fixes them
     params: {live: true, warmup_s: 2.0, heading: auto}
-    inputs: {keypoints: {source: outliers/keypoints, max_age_s: 1.0}}
+    inputs: {keypoints: {source: outliers/keypoints, max_lag_s: 0.25}}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: lengths
     type: length_check
-    inputs: {keypoints: {source: scaler/keypoints, max_age_s: 1.0}}
+    inputs: {keypoints: {source: scaler/keypoints, max_lag_s: 0.25}}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: spline
     type: spline_fitter
     # the One Euro filter: no output delay, ~1-2 frames of phase lag (bench/RESULTS.md "Live filter")
     params: {live: true, live_filter: one_euro, min_cutoff: 1.5, beta: 1.0, d_cutoff: 1.0}
-    inputs: {keypoints: {source: lengths/keypoints, max_age_s: 1.0}}
+    inputs: {keypoints: {source: lengths/keypoints, max_lag_s: 0.25}}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: ik
     type: ik_solver
     params: {live: true, body: full}
-    inputs: {keypoints: {source: spline/keypoints, max_age_s: 1.0}}
+    inputs: {keypoints: {source: spline/keypoints, max_lag_s: 0.25}}
     outputs: {body: BodyPoseFrame}
   - id: limits
     type: limit_filter
     # a rejected angle re-fitted from 2 frames after it (the default 0.2 s; bench/RESULTS.md "Live limit stage")
     params: {live: true, lag_s: 0.067}
-    inputs: {body: {source: ik/body, max_age_s: 1.0}}
+    inputs: {body: {source: ik/body, max_lag_s: 0.25}}
     outputs: {body: BodyPoseFrame, checked_body: BodyPoseFrame}
   - id: vmc
     type: vmc_sender

@@ -284,6 +284,18 @@ def _header_body(plan: _Plan, body: bytes, topic, seq):
     return values, tuple(shapes), tuple(sizes), tuple(offsets), pos, record
 
 
+def peek_stamp(frames: Sequence) -> float | None:
+    """A message's stamp from its header's binary prefix, without decoding it (None: not a message
+    of this codec): how far behind the newest waiting message a node is (bus.node, max_lag_s)."""
+    if len(frames) < 2:
+        return None
+    hb = memoryview(frames[1])
+    if len(hb) < _PREFIX_LEN:
+        return None
+    magic, _, stamp = _PREFIX.unpack_from(hb)
+    return float(stamp) if magic in (MAGIC, MAGIC_PACKED) else None
+
+
 def decode(frames: Sequence, expected: type[Message] | None = None, topic: str | None = None) -> Message:
     """Multipart frames -> Message; raises MessageError naming topic, seq and field."""
     n = len(frames)

@@ -210,9 +210,9 @@ nodes:
 
 def test_a_live_stage_behind_its_source_skips_stale_frames_and_loses_no_tail(tmp_path):
     """A source played in time (it shares the capture clock) at 60 messages/s, a stage that takes
-    50 ms a message, its input `max_age_s: 0.5`: while the source runs, the stage skips messages
-    grabbed more than 0.5 s ago where a newer one waits (counted as stale, not lost), so it keeps
-    up; once the source has ended nothing is stale, and the queue's tail is all handled."""
+    50 ms a message, its input `max_lag_s: 0.5`: while the source runs, the stage skips a message
+    more than 0.5 s behind the newest one waiting (counted as stale, not lost), so it keeps up;
+    once the source has ended nothing is stale, and the queue's tail is all handled."""
     csv = clip_csv(tmp_path / "clip.csv", 360)
     graph = tmp_path / "stale.yaml"
     graph.write_text(f"""\
@@ -224,7 +224,7 @@ nodes:
   - id: slow
     type: tests.slow_flush_node:SlowFlush
     params: {{flush_s: 0.0, message_s: 0.05}}
-    inputs: {{effectors: {{source: src/effectors, max_age_s: 0.5}}}}
+    inputs: {{effectors: {{source: src/effectors, max_lag_s: 0.5}}}}
     outputs: {{effectors: EffectorFrame}}
 """)
     r = subprocess.run([sys.executable, str(ROOT / "launch.py"), str(graph), "--no-progress"], capture_output=True,
@@ -239,7 +239,7 @@ nodes:
     assert received + stale == 360 and sent == received and "missing" not in line, line
     # at 50 ms a message the stage can take at most 20 of the 60 a second: without skipping it would
     # end 6 s behind; it skipped most, but handled every tail message after the source ended
-    assert stale > 100 and received > 60, line
+    assert stale > 50 and received > 60, line
     assert "stale" in out.split("[supervisor] drops and gaps:")[1], out
 
 

@@ -163,11 +163,14 @@ def test_length_check_judges_every_bone(scaled, checked):
 
 
 def test_spline_fitter_fits_every_point(checked, fitted):
+    from bus.graph import load_graph
     from motion.curves.splines import fit_positions
 
     src, out = checked.outputs["keypoints"], fitted.outputs["keypoints"]
     t = cat(src, "stamps")
-    expect, ok = fit_positions(t, cat(src, "positions"), cat(src, "valid"), t, max_gap_s=0.5, smoothing="gcv")
+    cutoff = load_graph(GRAPH).nodes["spline"].params.get("cutoff_hz") or None   # the graph's (0: GCV)
+    expect, ok = fit_positions(t, cat(src, "positions"), cat(src, "valid"), t, max_gap_s=0.5, smoothing="gcv",
+                               cutoff_hz=cutoff)
     np.testing.assert_array_equal(cat(out, "valid"), ok)
     np.testing.assert_allclose(cat(out, "positions")[ok], expect[ok], atol=1e-9)
     np.testing.assert_array_equal(cat(fitted.outputs["effectors"], "positions"), cat(out, "positions")[:, :5])
