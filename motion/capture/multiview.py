@@ -671,31 +671,50 @@ def refine_with_bone_lengths(group: "CameraGroup", points_px: np.ndarray, confid
     w = np.sqrt(conf[ov, ot, oj]) * focal[ov] / reprojection_px
     io, ia, ib = ot * J + oj, bt * J + a_end[bi], bt * J + b_end[bi]
 
+    R_obs, t_obs, seen_obs = P[ov, :, :3], P[ov, :, 3], norm[ov, ot, oj]
+
     def residuals(x):
         X = X0.reshape(-1, 3).copy()
         X[flat] = x.reshape(-1, 3)
-        xc = np.einsum("nij,nj->ni", P[ov, :, :3], X[io]) + P[ov, :, 3]
-        r_obs = ((xc[:, :2] / xc[:, 2:3] - norm[ov, ot, oj]) * w[:, None]).ravel()
+        xc = np.einsum("nij,nj->ni", R_obs, X[io]) + t_obs
+        r_obs = ((xc[:, :2] / xc[:, 2:3] - seen_obs) * w[:, None]).ravel()
         r_bone = (np.linalg.norm(X[ia] - X[ib], axis=-1) - lengths[bi]) / length_sigma
         return np.concatenate([r_obs, r_bone])
 
-    def sparsity():
-        # Each residual depends on one point (an observation's x or y) or on a bone's moving ends.
-        var = np.full(T * J, -1)
-        var[flat] = np.arange(len(flat))
-        k, n_obs = np.arange(3), 2 * len(ov)
-        rows, cols = [np.repeat(np.arange(n_obs), 3)], [(3 * np.repeat(var[io], 2)[:, None] + k).ravel()]
-        for end in (ia, ib):
-            moving = var[end] >= 0
-            rows.append(np.repeat(n_obs + np.flatnonzero(moving), 3))
-            cols.append((3 * var[end[moving]][:, None] + k).ravel())
-        rows, cols = np.concatenate(rows), np.concatenate(cols)
-        return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_obs + len(bt), 3 * len(flat))).tocsr()
+    # The Jacobian, analytic: an observation's row is its projection's derivative at its own point,
+    # a bone's the unit vector between its ends at each moving end. rows/cols: its one pattern
+    # (dense for a few frames, sparse for many); jacobian() fills the values in that order.
+    var = np.full(T * J, -1)
+    var[flat] = np.arange(len(flat))
+    k, n_obs = np.arange(3), 2 * len(ov)
+    moving_a, moving_b = var[ia] >= 0, var[ib] >= 0
+    rows = np.concatenate([np.repeat(np.arange(n_obs), 3), np.repeat(n_obs + np.flatnonzero(moving_a), 3),
+                           np.repeat(n_obs + np.flatnonzero(moving_b), 3)])
+    cols = np.concatenate([(3 * np.repeat(var[io], 2)[:, None] + k).ravel(), (3 * var[ia[moving_a]][:, None] + k).ravel(),
+                           (3 * var[ib[moving_b]][:, None] + k).ravel()])
+    shape = (n_obs + len(bt), 3 * len(flat))
+
+    def jacobian(x):
+        X = X0.reshape(-1, 3).copy()
+        X[flat] = x.reshape(-1, 3)
+        xc = np.einsum("nij,nj->ni", R_obs, X[io]) + t_obs
+        uv = xc[:, :2] / xc[:, 2:3]
+        # d(x/z)/dX = (R_x - (x/z) R_z) / z, likewise y; times the observation's weight.
+        d_obs = (R_obs[:, :2] - uv[:, :, None] * R_obs[:, 2:3]) * (w / xc[:, 2])[:, None, None]
+        diff = X[ia] - X[ib]
+        dist = np.linalg.norm(diff, axis=-1, keepdims=True)
+        unit = np.divide(diff, dist, out=np.zeros_like(diff), where=dist > 0) / length_sigma
+        data = np.concatenate([d_obs.ravel(), unit[moving_a].ravel(), -unit[moving_b].ravel()])
+        if dense:
+            jac = np.zeros(shape)
+            jac[rows, cols] = data
+            return jac
+        return coo_matrix((data, (rows, cols)), shape=shape).tocsr()
 
     # A few frames (live: one frame, ~21 unknowns) are solved dense: 3x faster than through the
     # sparse solver (4-8 against 12-25 ms a frame on the demo's pairs), the same points.
     dense = 3 * len(flat) <= DENSE_BONE_UNKNOWNS
-    fit = least_squares(residuals, X0.reshape(-1, 3)[flat].ravel(), jac_sparsity=None if dense else sparsity(),
+    fit = least_squares(residuals, X0.reshape(-1, 3)[flat].ravel(), jac=jacobian,
                         loss="soft_l1", x_scale="jac", method="trf")
     out.reshape(-1, 3)[flat] = fit.x.reshape(-1, 3)
     return out
