@@ -374,7 +374,7 @@ def matrix_euler_zxy(r, previous=None) -> np.ndarray:
 def _rot_between(u, v):
     """(N, 3, 3) the smallest rotations taking unit vectors u to v (N, 3) (Rodrigues)."""
     c = np.einsum("ni,ni->n", u, v)
-    k = np.cross(u, v)
+    k = _cross(u, v)
     kx = np.zeros(u.shape[:1] + (3, 3))
     kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
     kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
@@ -383,9 +383,28 @@ def _rot_between(u, v):
 
 
 def _unit(v):
+    """v / |v| over the last axis; NaN where |v| is 0 or NaN (without an errstate: it runs per frame)."""
+    v = np.asarray(v, dtype=np.float64)
     n = np.linalg.norm(v, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return v / n
+    return np.divide(v, n, out=np.full(v.shape, np.nan), where=n > 0)
+
+
+def _cross(a, b):
+    """np.cross of (..., 3) vectors written out by component: the same products and differences
+    (bitwise the same result), without np.cross's axis handling, which dominates on one frame."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
+def _finite(x):
+    """np.nan_to_num(x), skipped where x is already finite (most frames): callers only read it."""
+    return x if np.isfinite(x).all() else np.nan_to_num(x)
 
 
 def _orth(v, axis):
@@ -404,14 +423,16 @@ def _twist_deg(local, r, q):
     v = local @ r
     lq = local @ q
     c = v @ r
-    k = np.cross(np.broadcast_to(r, v.shape), v)
-    sq = c[:, None] * q + np.cross(k, np.broadcast_to(q, v.shape)) + ((k @ q) / np.maximum(1.0 + c, _EPS))[:, None] * k
-    return np.degrees(np.arctan2(np.einsum("ni,ni->n", np.cross(sq, lq), v), np.einsum("ni,ni->n", sq, lq)))
+    k = _cross(np.broadcast_to(r, v.shape), v)
+    sq = c[:, None] * q + _cross(k, np.broadcast_to(q, v.shape)) + ((k @ q) / np.maximum(1.0 + c, _EPS))[:, None] * k
+    return np.degrees(np.arctan2(np.einsum("ni,ni->n", _cross(sq, lq), v), np.einsum("ni,ni->n", sq, lq)))
 
 
 def _nearest_fill(values, ok, default):
     """values (N, ...) with the rows where ~ok replaced by the nearest ok row (``default`` if none)."""
     out = np.array(values, dtype=np.float64, copy=True)
+    if ok.all():            # every live frame that solved: nothing to fill
+        return out
     idx = np.flatnonzero(ok)
     if not idx.size:
         out[...] = default
@@ -582,7 +603,7 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     trunk_ok = hips_ok & sh_ok
     up = _nearest_fill(np.where(trunk_ok[:, None], mid_s - mid_h, np.nan), trunk_ok, _Y)
     y_p = _orth(up, np.where(hips_ok[:, None], x_p, _X))
-    r_hips = np.stack([x_p, y_p, np.cross(x_p, y_p)], axis=2)
+    r_hips = np.stack([x_p, y_p, _cross(x_p, y_p)], axis=2)
     hips_ok &= np.isfinite(r_hips).all(axis=(1, 2))
     root = _nearest_fill(np.where(hips_ok[:, None], mid_h, np.nan), hips_ok, 0.0 if prev_root is None else prev_root)
     wpos[:, J["Hips"]] = root
@@ -596,7 +617,7 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     dist = np.linalg.norm(d, axis=1)
     dhat = _unit(d)
     left = _orth(x_t, dhat)
-    fwd = np.cross(left, dhat)
+    fwd = _cross(left, dhat)
     b, c = body.chest, body.upper_chest
     cos_a = np.clip((b * b + dist ** 2 - c * c) / np.maximum(2.0 * b * dist, _EPS), -1.0, 1.0)
     alpha = np.arccos(cos_a)
@@ -611,12 +632,12 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     y_c = _unit(mid_s - p2)
     x_s = _orth(_unit(rp[:, :, 0] + x_t), y_s)
     x_c = _orth(x_t, y_c)
-    r_s = np.stack([x_s, y_s, np.cross(x_s, y_s)], axis=2)
-    r_c = np.stack([x_c, y_c, np.cross(x_c, y_c)], axis=2)
+    r_s = np.stack([x_s, y_s, _cross(x_s, y_s)], axis=2)
+    r_c = np.stack([x_c, y_c, _cross(x_c, y_c)], axis=2)
     trunk_ok &= np.isfinite(r_s).all(axis=(1, 2)) & np.isfinite(r_c).all(axis=(1, 2))
-    place("Spine", np.where(trunk_ok[:, None, None], np.einsum("nji,njk->nik", rp, np.nan_to_num(r_s)), eye), trunk_ok)
+    place("Spine", np.where(trunk_ok[:, None, None], np.einsum("nji,njk->nik", rp, _finite(r_s)), eye), trunk_ok)
     place("Chest", np.where(trunk_ok[:, None, None],
-                            np.einsum("nji,njk->nik", wrot[:, J["Spine"]], np.nan_to_num(r_c)), eye), trunk_ok)
+                            np.einsum("nji,njk->nik", wrot[:, J["Spine"]], _finite(r_c)), eye), trunk_ok)
     rc = wrot[:, J["Chest"]]
     unreachable_trunk = trunk_ok & (dist > b + c)
     flags[unreachable_trunk, J["Chest"]] = Flag.UNREACHABLE
@@ -626,7 +647,7 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     ears_ok = ok["LeftEar"] & ok["RightEar"] & ok["Nose"] & head_ok
     x_h = _unit(pts["LeftEar"] - pts["RightEar"])
     z_h = _orth(pts["Nose"] - pts["Head"], np.where(ears_ok[:, None], x_h, _X))
-    r_h = np.stack([x_h, np.cross(z_h, x_h), z_h], axis=2)
+    r_h = np.stack([x_h, _cross(z_h, x_h), z_h], axis=2)
     ears_ok &= np.isfinite(r_h).all(axis=(1, 2))
 
     # Neck towards the Head point, twisted like the head where it is seen (like the chest elsewhere).
@@ -634,11 +655,11 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     y_n = _unit(pts["Head"] - neck_base)
     twist_ref = np.where(ears_ok[:, None], x_h, rc[:, :, 0])
     x_n = _orth(twist_ref, y_n)
-    r_n = np.stack([x_n, y_n, np.cross(x_n, y_n)], axis=2)
+    r_n = np.stack([x_n, y_n, _cross(x_n, y_n)], axis=2)
     neck_ok = head_ok & np.isfinite(r_n).all(axis=(1, 2))
-    place("Neck", np.where(neck_ok[:, None, None], np.einsum("nji,njk->nik", rc, np.nan_to_num(r_n)), eye), neck_ok)
+    place("Neck", np.where(neck_ok[:, None, None], np.einsum("nji,njk->nik", rc, _finite(r_n)), eye), neck_ok)
     place("Head", np.where(ears_ok[:, None, None],
-                           np.einsum("nji,njk->nik", wrot[:, J["Neck"]], np.nan_to_num(r_h)), eye), ears_ok)
+                           np.einsum("nji,njk->nik", wrot[:, J["Neck"]], _finite(r_h)), eye), ears_ok)
 
     # Clavicles: from the neck's point to the shoulder keypoints.
     for side, rest in (("Left", _X), ("Right", -_X)):
@@ -693,7 +714,7 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
     base = wpos[:, parent] + rp @ body.rest_offsets()[upper]
     mid, tip = pts[kp_mid], pts[kp_end]
     mid_ok, tip_ok = ok[kp_mid], ok[kp_end]
-    hinge_axis = np.cross(r, q)
+    hinge_axis = _cross(r, q)
 
     # Bend direction p (perpendicular to base->tip, towards the middle keypoint), local to the parent
     # so it can be held where the middle keypoint is missing.
@@ -705,20 +726,20 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
     # middle joint displaced away from where the distal segment flexes (an elbow behind, a knee in
     # front). A nearly straight limb's plane through the middle keypoint is the direction of noise:
     # below full_bend_deg of bend it is turned towards the zero-twist plane in proportion.
-    d_loc = np.einsum("nji,nj->ni", rp, np.where(tip_ok[:, None], np.nan_to_num(dhat), r))
+    d_loc = np.einsum("nji,nj->ni", rp, np.where(tip_ok[:, None], _finite(dhat), r))
     p0 = _orth(-np.einsum("nij,nj->ni", rp, _rot_between(_unit(np.broadcast_to(r, d_loc.shape)), d_loc) @ q),
                np.where(tip_ok[:, None], dhat, _X))
     bend = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", _unit(mid - base), _unit(tip - mid)), -1.0, 1.0)))
     w = np.clip(bend / full_bend_deg, 0.0, 1.0) if full_bend_deg > 0 else np.ones(n)
-    dphi = np.arctan2(np.einsum("ni,ni->n", np.cross(p0, p_seen), dhat), np.einsum("ni,ni->n", p0, p_seen))
-    p_blend = np.cos(w * dphi)[:, None] * p0 + np.sin(w * dphi)[:, None] * np.cross(dhat, p0)
+    dphi = np.arctan2(np.einsum("ni,ni->n", _cross(p0, p_seen), dhat), np.einsum("ni,ni->n", p0, p_seen))
+    p_blend = np.cos(w * dphi)[:, None] * p0 + np.sin(w * dphi)[:, None] * _cross(dhat, p0)
     p_local = np.einsum("nji,nj->ni", rp, p_blend)
     p_known = tip_ok & mid_ok & np.isfinite(p_local).all(axis=1)
     # Where the middle keypoint is missing, the plane is held (local to the parent) from the nearest frame.
     p_local = _nearest_fill(np.where(p_known[:, None], p_local, np.nan), p_known, -q)
     p = np.where(p_known[:, None], p_blend, _orth(np.einsum("nij,nj->ni", rp, p_local),
                                                   np.where(tip_ok[:, None], dhat, _X)))
-    p = np.where(tip_ok[:, None] & ~np.isfinite(p).all(axis=1)[:, None], np.nan_to_num(p0), p)
+    p = np.where(tip_ok[:, None] & ~np.isfinite(p).all(axis=1)[:, None], _finite(p0), p)
 
     # Two links reaching the tip (straight towards it when out of reach).
     reach = np.clip(dist, abs(l1 - l2) + _EPS, l1 + l2)
@@ -739,7 +760,7 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
         m_e = np.einsum("ni,ni->n", m, dhat)
         m_p = np.sqrt(np.maximum(np.einsum("ni,ni->n", m, m) - m_e ** 2, 0.0))
         phi = fit_limb_angle(m_e, m_p, dist, l1, l2, LIMB_FIT_END_WEIGHT if end_weight is None else end_weight)
-        cos_b = np.where(p_known & np.isfinite(phi), np.cos(np.nan_to_num(phi)), cos_b)
+        cos_b = np.where(p_known & np.isfinite(phi), np.cos(_finite(phi)), cos_b)
         unreachable &= ~p_known
     u_tip = cos_b[:, None] * dhat + np.sqrt(1.0 - cos_b ** 2)[:, None] * p
     # Without the tip, the upper segment points at the middle keypoint.
@@ -753,20 +774,20 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
     theta = np.degrees(np.arctan2(np.einsum("ni,ni->n", f, q_w), cos_t))
     # A straight limb flexes away from the bend plane's middle-joint side; without the tip, the
     # flexion plane is held from the nearest frame that had one.
-    bent = tip_ok & upper_ok & np.isfinite(q_w).all(axis=1) & (np.linalg.norm(np.cross(f, u), axis=1) > 1e-9)
-    q_w = np.where(bent[:, None], q_w, _orth(-np.nan_to_num(p), np.nan_to_num(u)))
+    bent = tip_ok & upper_ok & np.isfinite(q_w).all(axis=1) & (np.linalg.norm(_cross(f, u), axis=1) > 1e-9)
+    q_w = np.where(bent[:, None], q_w, _orth(-_finite(p), _finite(u)))
     plane = tip_ok & upper_ok & np.isfinite(q_w).all(axis=1)
     qw_local = _nearest_fill(np.where(plane[:, None], np.einsum("nji,nj->ni", rp, q_w), np.nan), plane, q)
     q_w = np.where(plane[:, None], q_w, _orth(np.einsum("nij,nj->ni", rp, qw_local),
-                                              np.where(upper_ok[:, None], np.nan_to_num(u), r)))
+                                              np.where(upper_ok[:, None], _finite(u), r)))
     theta = np.where(bent, theta, 0.0)
     theta_ok = tip_ok & upper_ok
     channel, sign = HINGE_CHANNEL[hinge]
     theta = _nearest_fill(np.where(theta_ok, theta, np.nan), theta_ok,
                           0.0 if prev_rot is None else sign * prev_rot[jh, channel])
     rest_cols = np.stack([r, q, hinge_axis], axis=1)
-    world_a = np.stack([u, q_w, np.cross(u, q_w)], axis=2)
-    local_a = np.einsum("nji,njk->nik", rp, _frame(np.nan_to_num(world_a), rest_cols))
+    world_a = np.stack([u, q_w, _cross(u, q_w)], axis=2)
+    local_a = np.einsum("nji,njk->nik", rp, _frame(_finite(world_a), rest_cols))
     twist = np.where(upper_ok, _twist_deg(local_a, r, q), np.nan)
     last = None if prev_rot is None else float(_twist_deg(euler_zxy_matrix(prev_rot[ju])[None], r, q)[0])
     flip = _choose_branches(twist, last=last)
@@ -819,7 +840,7 @@ def fit_limb_angle(m_along, m_across, end_dist, l1, l2, end_weight: float = LIMB
 
     grid = np.linspace(0.0, np.pi, _FIT_GRID)
     g = cost(grid, m_along[..., None], m_across[..., None], end_dist[..., None], w[..., None])
-    phi = grid[np.argmin(np.nan_to_num(g, nan=np.inf), axis=-1)]
+    phi = grid[np.argmin(g if np.isfinite(g).all() else np.nan_to_num(g, nan=np.inf), axis=-1)]
     best = cost(phi)
     step = np.pi / (_FIT_GRID - 1)
     for _ in range(_FIT_NEWTON_STEPS):
@@ -831,7 +852,7 @@ def fit_limb_angle(m_along, m_across, end_dist, l1, l2, end_weight: float = LIMB
         g2 = 2.0 * l1 * (m_along * c + m_across * s) + 2.0 * w * (d1 ** 2 + (reach - l2) * d2)
         with np.errstate(invalid="ignore", divide="ignore"):
             delta = np.where(g2 > _EPS, -g1 / g2, -np.sign(g1) * step)
-        trial = np.clip(phi + np.clip(np.nan_to_num(delta), -step, step), 0.0, np.pi)
+        trial = np.clip(phi + np.clip(_finite(delta), -step, step), 0.0, np.pi)
         tc = cost(trial)
         better = tc < best
         phi, best = np.where(better, trial, phi), np.where(better, tc, best)
@@ -935,7 +956,7 @@ def _joint_ok(name: str, angles: np.ndarray, limit: JointLimit) -> np.ndarray:
         for cone, half in limit.forbidden:
             ok &= v @ np.asarray(cone, dtype=np.float64) <= np.cos(np.radians(half))
         if limit.twist is not None:
-            q = np.cross(r, _Z) if abs(r[2]) < 0.5 else np.cross(r, _X)
+            q = _cross(r, _Z) if abs(r[2]) < 0.5 else _cross(r, _X)
             tw = _twist_deg(local, r, _unit(q))
             ok &= (tw >= limit.twist[0] - _EPS) & (tw <= limit.twist[1] + _EPS)
     return ok
@@ -1118,7 +1139,7 @@ def _keep_world_rotations(before, out, rejected, keep) -> None:
     moved = np.zeros(out.shape[:2], bool)          # frames a joint's world rotation differs from the IK's
     if not rejected.any():
         return
-    L0, L1 = euler_zxy_matrix(np.nan_to_num(before)), euler_zxy_matrix(np.nan_to_num(out))
+    L0, L1 = euler_zxy_matrix(_finite(before)), euler_zxy_matrix(_finite(out))
     W0, W1 = np.empty_like(L0), np.empty_like(L1)
     for j in range(len(HUMANOID_JOINTS)):
         p = HUMANOID_PARENTS[j]
@@ -1143,7 +1164,7 @@ def _hold_world_rotations(stamps, out, holding) -> None:
     dance's back views the pelvis turned 130° for half a second (the detector's hips swapped), the
     legs were rejected and held, and the held legs swung the feet 0.4 m in a frame."""
     n = len(stamps)
-    L = euler_zxy_matrix(np.nan_to_num(out))
+    L = euler_zxy_matrix(_finite(out))
     W = np.empty_like(L)
     for j in range(len(HUMANOID_JOINTS)):
         p = HUMANOID_PARENTS[j]

@@ -745,6 +745,14 @@ class LeftRight(NamedTuple):
 
 def _swap(arr: np.ndarray, pairs, mask: np.ndarray) -> np.ndarray:
     """arr (T, J, ...) with each pair's two joints exchanged where mask (T,) is set."""
+    mask = np.asarray(mask, bool)
+    if not mask.any():
+        return arr.copy()
+    if mask.all():          # every frame (one state of resolve_left_right): one reindexing
+        order = np.arange(arr.shape[1])
+        for a, b in pairs:
+            order[a], order[b] = b, a
+        return arr[:, order]
     out = arr.copy()
     for a, b in pairs:
         out[mask, a], out[mask, b] = arr[mask, b], arr[mask, a]
@@ -870,9 +878,11 @@ VIEW_TRACK_MAX_GAP = 5
 
 def _weighted_mean(d: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     """Mean of d over its last axis, weighted (K,) and leaving NaN out; 0 where all are NaN."""
-    w = np.where(np.isfinite(d), 1.0 if weights is None else np.asarray(weights, np.float64), 0.0)
+    ok = np.isfinite(d)
+    w = np.where(ok, 1.0 if weights is None else np.asarray(weights, np.float64), 0.0)
     total = w.sum(-1)
-    return np.where(total > 0, (w * np.nan_to_num(d)).sum(-1) / np.where(total > 0, total, 1.0), 0.0)
+    # d where finite, else 0 (np.nan_to_num's values wherever the weight is not 0, without its cost)
+    return np.where(total > 0, (w * np.where(ok, d, 0.0)).sum(-1) / np.where(total > 0, total, 1.0), 0.0)
 
 
 def _view_steps(norm: np.ndarray, local, X: np.ndarray, P: np.ndarray,
@@ -937,27 +947,27 @@ def _viterbi(X: np.ndarray, unary: np.ndarray, previous: np.ndarray | None, stat
         unary = unary.copy()
         unary[:, 0] += trans[0, 0]          # frame 0 from the previous frame's (resolved) labels
 
-    def moved(ref, cur):
-        return _weighted_mean(np.linalg.norm(cur[None] - ref, axis=-1), weights)      # (S_prev,)
+    def moved(refs, cur):
+        """(S_prev, S) mean distance of each state's points cur (S, K, 3) from each reference (S_prev, K, 3)."""
+        return _weighted_mean(np.linalg.norm(cur[None] - refs[:, None], axis=-1), weights)
 
     cost = unary[:, 0].copy()
     if previous is not None:
-        cost += np.array([moved(previous[None], X[s, 0])[0] for s in range(S)])
-        refs = np.stack([np.where(np.isfinite(X[s, 0]), X[s, 0], previous) for s in range(S)])
+        cost += moved(previous[None], X[:, 0])[0]
+        refs = np.where(np.isfinite(X[:, 0]), X[:, 0], previous[None])
     else:
         refs = X[:, 0].copy()
     back = np.zeros((T, S), int)
+    every = np.arange(S)
+    # All states at once: cand[p, s] is state s now after state p before.
     for t in range(1, T):
-        new_cost, new_refs = np.empty(S), np.empty_like(refs)
-        for s in range(S):
-            cand = cost + moved(refs, X[s, t])
-            if trans is not None:
-                cand = cand + trans[t, :, s]
-            p = int(np.argmin(cand))
-            back[t, s] = p
-            new_cost[s] = cand[p] + unary[s, t]
-            new_refs[s] = np.where(np.isfinite(X[s, t]), X[s, t], refs[p])
-        cost, refs = new_cost, new_refs
+        cand = cost[:, None] + moved(refs, X[:, t])
+        if trans is not None:
+            cand = cand + trans[t]
+        p = np.argmin(cand, axis=0)
+        back[t] = p
+        cost = cand[p, every] + unary[:, t]
+        refs = np.where(np.isfinite(X[:, t]), X[:, t], refs[p])
     path = np.zeros(T, int)
     s = int(np.argmin(cost))
     for t in range(T - 1, -1, -1):
