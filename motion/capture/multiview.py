@@ -23,6 +23,7 @@ being the conventions' (+Y up, floor Y = 0, metres). In a pair, camera 0 is the 
 """
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field, replace
 from itertools import product
 from pathlib import Path
@@ -804,6 +805,17 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
     1 — e.g. a limb's other keypoints, grouped with its effector, lighter than the effector:
     motion.capture.pose.LIMB_LEFT_RIGHT).
     """
+    return _resolve_left_right(group, points_px, confidence, swap_groups, facing, previous, cap_px,
+                               reprojection_weight, anatomy_weight, up, view_continuity_weight, previous_px,
+                               track_max_px, point_weights, swap_cost)[0]
+
+
+def _resolve_left_right(group, points_px, confidence, swap_groups, facing, previous, cap_px, reprojection_weight,
+                        anatomy_weight, up, view_continuity_weight, previous_px, track_max_px, point_weights,
+                        swap_cost, known=None):
+    """resolve_left_right, and its per-frame terms (per swap group, `_state_terms` over the T frames):
+    known, the terms of the leading frames (a previous call's over the same frames, the same
+    options) is taken as it is, the rest computed (LeftRightWindow: each frame's once)."""
     pts = np.asarray(points_px, np.float64)
     V, T, J = pts.shape[:3]
     if pts.shape != (V, T, J, 2) or V != len(group):
@@ -822,6 +834,7 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
     prev_norm = None
     if previous_px is not None:
         prev_norm = group.normalise(np.asarray(previous_px, np.float64).reshape(V, 1, J, 2))[:, 0]
+    terms = []
     for g, pairs in enumerate(swap_groups):
         joints = [j for p in pairs for j in p]
         local = [(2 * k, 2 * k + 1) for k in range(len(pairs))]
@@ -829,28 +842,15 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
         sub_n = np.where((sub_c > 0)[..., None], sub_n, np.nan)
         jw = np.ones(len(joints)) if point_weights is None else np.asarray(point_weights, np.float64)[joints]
         check_tracks = track_max_px is not None and view_continuity_weight > 0    # only the view tracks use it
-        Xs, unary = [], []
-        best_err = np.full(sub_n.shape[:3], np.inf)          # (V, T, K) px: the best any labelling gives
-        for st in states:
-            n_s = np.stack([_swap(sub_n[v], local, np.full(T, st[v])) for v in range(V)])
-            c_s = np.stack([_swap(sub_c[v], local, np.full(T, st[v])) for v in range(V)])
-            w = (np.isfinite(n_s).all(axis=-1) & (c_s > 0)).reshape(V, -1)
-            X = _dlt(n_s.reshape(V, -1, 2), P, np.where(w, np.maximum(c_s.reshape(V, -1), 1e-6), 0.0))
-            e, _ = _view_errors(X, n_s.reshape(V, -1, 2), P, focal)
-            if check_tracks:
-                # per observation as detected (one swap exchanges the pair both ways)
-                e_det = np.stack([_swap(e.reshape(V, T, -1)[v], local, np.full(T, st[v])) for v in range(V)])
-                best_err = np.fmin(best_err, np.where(np.isfinite(e_det), e_det, np.inf))
-            e = np.where(w, np.minimum(np.nan_to_num(e, nan=cap_px), cap_px) / cap_px, 0.0) ** 2
-            X = X.reshape(T, len(joints), 3)
-            u = reprojection_weight * (e.reshape(V, T, -1) * jw).sum(axis=(0, 2)) + swap_cost * st.sum()
-            if left_dir is not None:
-                with np.errstate(invalid="ignore"):
-                    side = np.einsum("tkc,tc->tk", X[:, 0::2] - X[:, 1::2], left_dir)
-                side = _weighted_mean(side, jw[0::2])
-                u = u + anatomy_weight * np.maximum(-np.clip(side, -0.3, 0.3), 0.0)
-            Xs.append(X)
-            unary.append(u)
+        # Each frame's state terms are its own: the frames `known` already holds are not computed again.
+        done = 0 if known is None else known[g][1].shape[1]
+        new = _state_terms(sub_n[:, done:], sub_c[:, done:], P, focal, states, local, jw,
+                           None if left_dir is None else left_dir[done:], check_tracks, cap_px,
+                           reprojection_weight, swap_cost, anatomy_weight)
+        if done:
+            new = tuple(np.concatenate([old, fresh], axis=1) for old, fresh in zip(known[g], new))
+        terms.append(new)
+        Xs, unary, best_err = new
         step = None
         if view_continuity_weight > 0:
             track_n = sub_n
@@ -859,17 +859,49 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
                 fits = (best_err <= track_max_px) | ~np.isfinite(best_err)
                 track_n = np.where(fits[..., None], sub_n, np.nan)
             step = view_continuity_weight * _view_steps(
-                track_n, local, np.stack(Xs), P, None if prev_norm is None else prev_norm[:, joints],
+                track_n, local, Xs, P, None if prev_norm is None else prev_norm[:, joints],
                 None if previous is None else np.asarray(previous, np.float64)[joints], jw)
-        choice = _viterbi(np.stack(Xs), np.stack(unary), None if previous is None else
+        choice = _viterbi(Xs, unary, None if previous is None else
                           np.asarray(previous, np.float64)[joints], states, step, jw)
         total = states[choice].T                                             # (V, T)
         swapped[:, :, g] = total
         for v in range(V):
             out_pts[v] = _swap(out_pts[v], pairs, total[v])
             out_conf[v] = _swap(out_conf[v], pairs, total[v])
-        world[:, joints] = np.stack(Xs)[choice, np.arange(T)]
-    return LeftRight(out_pts, out_conf, swapped, world)
+        world[:, joints] = Xs[choice, np.arange(T)]
+    return LeftRight(out_pts, out_conf, swapped, world), terms
+
+
+def _state_terms(sub_n, sub_c, P, focal, states, local, jw, left_dir, check_tracks, cap_px,
+                 reprojection_weight, swap_cost, anatomy_weight):
+    """resolve_left_right's per-frame terms of one swap group over T frames: every state's points
+    Xs (S, T, K, 3), its unary cost (S, T) (geometry, anatomy, swap cost) and the best reprojection
+    error px any labelling gives each observation (V, T, K). Frame by frame independent."""
+    V, T = sub_n.shape[:2]
+    K = sub_n.shape[2]
+    Xs, unary = [], []
+    best_err = np.full(sub_n.shape[:3], np.inf)          # (V, T, K) px: the best any labelling gives
+    for st in states:
+        n_s = np.stack([_swap(sub_n[v], local, np.full(T, st[v])) for v in range(V)])
+        c_s = np.stack([_swap(sub_c[v], local, np.full(T, st[v])) for v in range(V)])
+        w = (np.isfinite(n_s).all(axis=-1) & (c_s > 0)).reshape(V, -1)
+        X = _dlt(n_s.reshape(V, -1, 2), P, np.where(w, np.maximum(c_s.reshape(V, -1), 1e-6), 0.0))
+        e, _ = _view_errors(X, n_s.reshape(V, -1, 2), P, focal)
+        if check_tracks:
+            # per observation as detected (one swap exchanges the pair both ways)
+            e_det = np.stack([_swap(e.reshape(V, T, -1)[v], local, np.full(T, st[v])) for v in range(V)])
+            best_err = np.fmin(best_err, np.where(np.isfinite(e_det), e_det, np.inf))
+        e = np.where(w, np.minimum(np.nan_to_num(e, nan=cap_px), cap_px) / cap_px, 0.0) ** 2
+        X = X.reshape(T, K, 3)
+        u = reprojection_weight * (e.reshape(V, T, -1) * jw).sum(axis=(0, 2)) + swap_cost * st.sum()
+        if left_dir is not None:
+            with np.errstate(invalid="ignore"):
+                side = np.einsum("tkc,tc->tk", X[:, 0::2] - X[:, 1::2], left_dir)
+            side = _weighted_mean(side, jw[0::2])
+            u = u + anatomy_weight * np.maximum(-np.clip(side, -0.3, 0.3), 0.0)
+        Xs.append(X)
+        unary.append(u)
+    return np.stack(Xs), np.stack(unary), best_err
 
 
 # Frames a view's last position of a point is kept for the view-track term of resolve_left_right.
@@ -992,6 +1024,7 @@ class LeftRightWindow:
             raise ValueError(f"LeftRightWindow: window must be >= 1 frame, got {window}")
         self.group, self.window, self.resolve_kw = group, int(window), resolve_kw
         self._px, self._conf, self._facing = [], [], []
+        self._terms = None        # _resolve_left_right's per-frame terms of the frames before this push
 
     def push(self, points_px: np.ndarray, confidence: np.ndarray | None = None,
              facing: np.ndarray | None = None) -> LeftRight:
@@ -1003,14 +1036,25 @@ class LeftRightWindow:
         self._px.append(px)
         self._conf.append(conf)
         self._facing.append(np.full(3, np.nan) if facing is None else np.asarray(facing, np.float64).reshape(3))
+        dropped = 0
         if len(self._px) > self.window:
             del self._px[0], self._conf[0], self._facing[0]
-        lr = resolve_left_right(self.group, np.stack(self._px, axis=1), np.stack(self._conf, axis=1),
-                                facing=np.stack(self._facing), **self.resolve_kw)
+            dropped = 1
+        # resolve_left_right over the window, each frame's state terms computed once (when pushed):
+        # the older frames' are the previous push's.
+        call = inspect.signature(resolve_left_right).bind(self.group, np.stack(self._px, axis=1),
+                                                          np.stack(self._conf, axis=1),
+                                                          facing=np.stack(self._facing), **self.resolve_kw)
+        call.apply_defaults()
+        known = None
+        if self._terms is not None:
+            known = [tuple(a[:, dropped:] for a in group_terms) for group_terms in self._terms]
+        lr, self._terms = _resolve_left_right(**call.arguments, known=known)
         return LeftRight(lr.points_px[:, -1:], lr.confidence[:, -1:], lr.swapped[:, -1:], lr.points[-1:])
 
     def reset(self) -> None:
         self._px, self._conf, self._facing = [], [], []
+        self._terms = None
 
 
 def facing_from_head(nose: np.ndarray, head_centre: np.ndarray, up: Sequence[float] = (0.0, 1.0, 0.0)) -> np.ndarray:
