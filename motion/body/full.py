@@ -582,7 +582,7 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     def place(name, rot_local, solved, default=None):
         """Set joint ``name``'s local rotation where solved, held from the nearest solved frame elsewhere."""
         j = J[name]
-        if default is None:
+        if default is None and not solved.all():     # only a frame not solved holds the default
             default = np.eye(3).ravel() if prev_rot is None else euler_zxy_matrix(prev_rot[j]).ravel()
         filled = _nearest_fill(rot_local.reshape(n, 9), solved, default)
         local[:, j] = filled.reshape(n, 3, 3)
