@@ -23,6 +23,7 @@ being the conventions' (+Y up, floor Y = 0, metres). In a pair, camera 0 is the 
 """
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field, replace
 from itertools import product
 from pathlib import Path
@@ -671,31 +672,50 @@ def refine_with_bone_lengths(group: "CameraGroup", points_px: np.ndarray, confid
     w = np.sqrt(conf[ov, ot, oj]) * focal[ov] / reprojection_px
     io, ia, ib = ot * J + oj, bt * J + a_end[bi], bt * J + b_end[bi]
 
+    R_obs, t_obs, seen_obs = P[ov, :, :3], P[ov, :, 3], norm[ov, ot, oj]
+
     def residuals(x):
         X = X0.reshape(-1, 3).copy()
         X[flat] = x.reshape(-1, 3)
-        xc = np.einsum("nij,nj->ni", P[ov, :, :3], X[io]) + P[ov, :, 3]
-        r_obs = ((xc[:, :2] / xc[:, 2:3] - norm[ov, ot, oj]) * w[:, None]).ravel()
+        xc = np.einsum("nij,nj->ni", R_obs, X[io]) + t_obs
+        r_obs = ((xc[:, :2] / xc[:, 2:3] - seen_obs) * w[:, None]).ravel()
         r_bone = (np.linalg.norm(X[ia] - X[ib], axis=-1) - lengths[bi]) / length_sigma
         return np.concatenate([r_obs, r_bone])
 
-    def sparsity():
-        # Each residual depends on one point (an observation's x or y) or on a bone's moving ends.
-        var = np.full(T * J, -1)
-        var[flat] = np.arange(len(flat))
-        k, n_obs = np.arange(3), 2 * len(ov)
-        rows, cols = [np.repeat(np.arange(n_obs), 3)], [(3 * np.repeat(var[io], 2)[:, None] + k).ravel()]
-        for end in (ia, ib):
-            moving = var[end] >= 0
-            rows.append(np.repeat(n_obs + np.flatnonzero(moving), 3))
-            cols.append((3 * var[end[moving]][:, None] + k).ravel())
-        rows, cols = np.concatenate(rows), np.concatenate(cols)
-        return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_obs + len(bt), 3 * len(flat))).tocsr()
+    # The Jacobian, analytic: an observation's row is its projection's derivative at its own point,
+    # a bone's the unit vector between its ends at each moving end. rows/cols: its one pattern
+    # (dense for a few frames, sparse for many); jacobian() fills the values in that order.
+    var = np.full(T * J, -1)
+    var[flat] = np.arange(len(flat))
+    k, n_obs = np.arange(3), 2 * len(ov)
+    moving_a, moving_b = var[ia] >= 0, var[ib] >= 0
+    rows = np.concatenate([np.repeat(np.arange(n_obs), 3), np.repeat(n_obs + np.flatnonzero(moving_a), 3),
+                           np.repeat(n_obs + np.flatnonzero(moving_b), 3)])
+    cols = np.concatenate([(3 * np.repeat(var[io], 2)[:, None] + k).ravel(), (3 * var[ia[moving_a]][:, None] + k).ravel(),
+                           (3 * var[ib[moving_b]][:, None] + k).ravel()])
+    shape = (n_obs + len(bt), 3 * len(flat))
+
+    def jacobian(x):
+        X = X0.reshape(-1, 3).copy()
+        X[flat] = x.reshape(-1, 3)
+        xc = np.einsum("nij,nj->ni", R_obs, X[io]) + t_obs
+        uv = xc[:, :2] / xc[:, 2:3]
+        # d(x/z)/dX = (R_x - (x/z) R_z) / z, likewise y; times the observation's weight.
+        d_obs = (R_obs[:, :2] - uv[:, :, None] * R_obs[:, 2:3]) * (w / xc[:, 2])[:, None, None]
+        diff = X[ia] - X[ib]
+        dist = np.linalg.norm(diff, axis=-1, keepdims=True)
+        unit = np.divide(diff, dist, out=np.zeros_like(diff), where=dist > 0) / length_sigma
+        data = np.concatenate([d_obs.ravel(), unit[moving_a].ravel(), -unit[moving_b].ravel()])
+        if dense:
+            jac = np.zeros(shape)
+            jac[rows, cols] = data
+            return jac
+        return coo_matrix((data, (rows, cols)), shape=shape).tocsr()
 
     # A few frames (live: one frame, ~21 unknowns) are solved dense: 3x faster than through the
     # sparse solver (4-8 against 12-25 ms a frame on the demo's pairs), the same points.
     dense = 3 * len(flat) <= DENSE_BONE_UNKNOWNS
-    fit = least_squares(residuals, X0.reshape(-1, 3)[flat].ravel(), jac_sparsity=None if dense else sparsity(),
+    fit = least_squares(residuals, X0.reshape(-1, 3)[flat].ravel(), jac=jacobian,
                         loss="soft_l1", x_scale="jac", method="trf")
     out.reshape(-1, 3)[flat] = fit.x.reshape(-1, 3)
     return out
@@ -726,6 +746,14 @@ class LeftRight(NamedTuple):
 
 def _swap(arr: np.ndarray, pairs, mask: np.ndarray) -> np.ndarray:
     """arr (T, J, ...) with each pair's two joints exchanged where mask (T,) is set."""
+    mask = np.asarray(mask, bool)
+    if not mask.any():
+        return arr.copy()
+    if mask.all():          # every frame (one state of resolve_left_right): one reindexing
+        order = np.arange(arr.shape[1])
+        for a, b in pairs:
+            order[a], order[b] = b, a
+        return arr[:, order]
     out = arr.copy()
     for a, b in pairs:
         out[mask, a], out[mask, b] = arr[mask, b], arr[mask, a]
@@ -777,6 +805,17 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
     1 — e.g. a limb's other keypoints, grouped with its effector, lighter than the effector:
     motion.capture.pose.LIMB_LEFT_RIGHT).
     """
+    return _resolve_left_right(group, points_px, confidence, swap_groups, facing, previous, cap_px,
+                               reprojection_weight, anatomy_weight, up, view_continuity_weight, previous_px,
+                               track_max_px, point_weights, swap_cost)[0]
+
+
+def _resolve_left_right(group, points_px, confidence, swap_groups, facing, previous, cap_px, reprojection_weight,
+                        anatomy_weight, up, view_continuity_weight, previous_px, track_max_px, point_weights,
+                        swap_cost, known=None):
+    """resolve_left_right, and its per-frame terms (per swap group, `_state_terms` over the T frames):
+    known, the terms of the leading frames (a previous call's over the same frames, the same
+    options) is taken as it is, the rest computed (LeftRightWindow: each frame's once)."""
     pts = np.asarray(points_px, np.float64)
     V, T, J = pts.shape[:3]
     if pts.shape != (V, T, J, 2) or V != len(group):
@@ -795,6 +834,7 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
     prev_norm = None
     if previous_px is not None:
         prev_norm = group.normalise(np.asarray(previous_px, np.float64).reshape(V, 1, J, 2))[:, 0]
+    terms = []
     for g, pairs in enumerate(swap_groups):
         joints = [j for p in pairs for j in p]
         local = [(2 * k, 2 * k + 1) for k in range(len(pairs))]
@@ -802,28 +842,15 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
         sub_n = np.where((sub_c > 0)[..., None], sub_n, np.nan)
         jw = np.ones(len(joints)) if point_weights is None else np.asarray(point_weights, np.float64)[joints]
         check_tracks = track_max_px is not None and view_continuity_weight > 0    # only the view tracks use it
-        Xs, unary = [], []
-        best_err = np.full(sub_n.shape[:3], np.inf)          # (V, T, K) px: the best any labelling gives
-        for st in states:
-            n_s = np.stack([_swap(sub_n[v], local, np.full(T, st[v])) for v in range(V)])
-            c_s = np.stack([_swap(sub_c[v], local, np.full(T, st[v])) for v in range(V)])
-            w = (np.isfinite(n_s).all(axis=-1) & (c_s > 0)).reshape(V, -1)
-            X = _dlt(n_s.reshape(V, -1, 2), P, np.where(w, np.maximum(c_s.reshape(V, -1), 1e-6), 0.0))
-            e, _ = _view_errors(X, n_s.reshape(V, -1, 2), P, focal)
-            if check_tracks:
-                # per observation as detected (one swap exchanges the pair both ways)
-                e_det = np.stack([_swap(e.reshape(V, T, -1)[v], local, np.full(T, st[v])) for v in range(V)])
-                best_err = np.fmin(best_err, np.where(np.isfinite(e_det), e_det, np.inf))
-            e = np.where(w, np.minimum(np.nan_to_num(e, nan=cap_px), cap_px) / cap_px, 0.0) ** 2
-            X = X.reshape(T, len(joints), 3)
-            u = reprojection_weight * (e.reshape(V, T, -1) * jw).sum(axis=(0, 2)) + swap_cost * st.sum()
-            if left_dir is not None:
-                with np.errstate(invalid="ignore"):
-                    side = np.einsum("tkc,tc->tk", X[:, 0::2] - X[:, 1::2], left_dir)
-                side = _weighted_mean(side, jw[0::2])
-                u = u + anatomy_weight * np.maximum(-np.clip(side, -0.3, 0.3), 0.0)
-            Xs.append(X)
-            unary.append(u)
+        # Each frame's state terms are its own: the frames `known` already holds are not computed again.
+        done = 0 if known is None else known[g][1].shape[1]
+        new = _state_terms(sub_n[:, done:], sub_c[:, done:], P, focal, states, local, jw,
+                           None if left_dir is None else left_dir[done:], check_tracks, cap_px,
+                           reprojection_weight, swap_cost, anatomy_weight)
+        if done:
+            new = tuple(np.concatenate([old, fresh], axis=1) for old, fresh in zip(known[g], new))
+        terms.append(new)
+        Xs, unary, best_err = new
         step = None
         if view_continuity_weight > 0:
             track_n = sub_n
@@ -832,17 +859,49 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
                 fits = (best_err <= track_max_px) | ~np.isfinite(best_err)
                 track_n = np.where(fits[..., None], sub_n, np.nan)
             step = view_continuity_weight * _view_steps(
-                track_n, local, np.stack(Xs), P, None if prev_norm is None else prev_norm[:, joints],
+                track_n, local, Xs, P, None if prev_norm is None else prev_norm[:, joints],
                 None if previous is None else np.asarray(previous, np.float64)[joints], jw)
-        choice = _viterbi(np.stack(Xs), np.stack(unary), None if previous is None else
+        choice = _viterbi(Xs, unary, None if previous is None else
                           np.asarray(previous, np.float64)[joints], states, step, jw)
         total = states[choice].T                                             # (V, T)
         swapped[:, :, g] = total
         for v in range(V):
             out_pts[v] = _swap(out_pts[v], pairs, total[v])
             out_conf[v] = _swap(out_conf[v], pairs, total[v])
-        world[:, joints] = np.stack(Xs)[choice, np.arange(T)]
-    return LeftRight(out_pts, out_conf, swapped, world)
+        world[:, joints] = Xs[choice, np.arange(T)]
+    return LeftRight(out_pts, out_conf, swapped, world), terms
+
+
+def _state_terms(sub_n, sub_c, P, focal, states, local, jw, left_dir, check_tracks, cap_px,
+                 reprojection_weight, swap_cost, anatomy_weight):
+    """resolve_left_right's per-frame terms of one swap group over T frames: every state's points
+    Xs (S, T, K, 3), its unary cost (S, T) (geometry, anatomy, swap cost) and the best reprojection
+    error px any labelling gives each observation (V, T, K). Frame by frame independent."""
+    V, T = sub_n.shape[:2]
+    K = sub_n.shape[2]
+    Xs, unary = [], []
+    best_err = np.full(sub_n.shape[:3], np.inf)          # (V, T, K) px: the best any labelling gives
+    for st in states:
+        n_s = np.stack([_swap(sub_n[v], local, np.full(T, st[v])) for v in range(V)])
+        c_s = np.stack([_swap(sub_c[v], local, np.full(T, st[v])) for v in range(V)])
+        w = (np.isfinite(n_s).all(axis=-1) & (c_s > 0)).reshape(V, -1)
+        X = _dlt(n_s.reshape(V, -1, 2), P, np.where(w, np.maximum(c_s.reshape(V, -1), 1e-6), 0.0))
+        e, _ = _view_errors(X, n_s.reshape(V, -1, 2), P, focal)
+        if check_tracks:
+            # per observation as detected (one swap exchanges the pair both ways)
+            e_det = np.stack([_swap(e.reshape(V, T, -1)[v], local, np.full(T, st[v])) for v in range(V)])
+            best_err = np.fmin(best_err, np.where(np.isfinite(e_det), e_det, np.inf))
+        e = np.where(w, np.minimum(np.nan_to_num(e, nan=cap_px), cap_px) / cap_px, 0.0) ** 2
+        X = X.reshape(T, K, 3)
+        u = reprojection_weight * (e.reshape(V, T, -1) * jw).sum(axis=(0, 2)) + swap_cost * st.sum()
+        if left_dir is not None:
+            with np.errstate(invalid="ignore"):
+                side = np.einsum("tkc,tc->tk", X[:, 0::2] - X[:, 1::2], left_dir)
+            side = _weighted_mean(side, jw[0::2])
+            u = u + anatomy_weight * np.maximum(-np.clip(side, -0.3, 0.3), 0.0)
+        Xs.append(X)
+        unary.append(u)
+    return np.stack(Xs), np.stack(unary), best_err
 
 
 # Frames a view's last position of a point is kept for the view-track term of resolve_left_right.
@@ -851,9 +910,11 @@ VIEW_TRACK_MAX_GAP = 5
 
 def _weighted_mean(d: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     """Mean of d over its last axis, weighted (K,) and leaving NaN out; 0 where all are NaN."""
-    w = np.where(np.isfinite(d), 1.0 if weights is None else np.asarray(weights, np.float64), 0.0)
+    ok = np.isfinite(d)
+    w = np.where(ok, 1.0 if weights is None else np.asarray(weights, np.float64), 0.0)
     total = w.sum(-1)
-    return np.where(total > 0, (w * np.nan_to_num(d)).sum(-1) / np.where(total > 0, total, 1.0), 0.0)
+    # d where finite, else 0 (np.nan_to_num's values wherever the weight is not 0, without its cost)
+    return np.where(total > 0, (w * np.where(ok, d, 0.0)).sum(-1) / np.where(total > 0, total, 1.0), 0.0)
 
 
 def _view_steps(norm: np.ndarray, local, X: np.ndarray, P: np.ndarray,
@@ -918,27 +979,27 @@ def _viterbi(X: np.ndarray, unary: np.ndarray, previous: np.ndarray | None, stat
         unary = unary.copy()
         unary[:, 0] += trans[0, 0]          # frame 0 from the previous frame's (resolved) labels
 
-    def moved(ref, cur):
-        return _weighted_mean(np.linalg.norm(cur[None] - ref, axis=-1), weights)      # (S_prev,)
+    def moved(refs, cur):
+        """(S_prev, S) mean distance of each state's points cur (S, K, 3) from each reference (S_prev, K, 3)."""
+        return _weighted_mean(np.linalg.norm(cur[None] - refs[:, None], axis=-1), weights)
 
     cost = unary[:, 0].copy()
     if previous is not None:
-        cost += np.array([moved(previous[None], X[s, 0])[0] for s in range(S)])
-        refs = np.stack([np.where(np.isfinite(X[s, 0]), X[s, 0], previous) for s in range(S)])
+        cost += moved(previous[None], X[:, 0])[0]
+        refs = np.where(np.isfinite(X[:, 0]), X[:, 0], previous[None])
     else:
         refs = X[:, 0].copy()
     back = np.zeros((T, S), int)
+    every = np.arange(S)
+    # All states at once: cand[p, s] is state s now after state p before.
     for t in range(1, T):
-        new_cost, new_refs = np.empty(S), np.empty_like(refs)
-        for s in range(S):
-            cand = cost + moved(refs, X[s, t])
-            if trans is not None:
-                cand = cand + trans[t, :, s]
-            p = int(np.argmin(cand))
-            back[t, s] = p
-            new_cost[s] = cand[p] + unary[s, t]
-            new_refs[s] = np.where(np.isfinite(X[s, t]), X[s, t], refs[p])
-        cost, refs = new_cost, new_refs
+        cand = cost[:, None] + moved(refs, X[:, t])
+        if trans is not None:
+            cand = cand + trans[t]
+        p = np.argmin(cand, axis=0)
+        back[t] = p
+        cost = cand[p, every] + unary[:, t]
+        refs = np.where(np.isfinite(X[:, t]), X[:, t], refs[p])
     path = np.zeros(T, int)
     s = int(np.argmin(cost))
     for t in range(T - 1, -1, -1):
@@ -963,6 +1024,7 @@ class LeftRightWindow:
             raise ValueError(f"LeftRightWindow: window must be >= 1 frame, got {window}")
         self.group, self.window, self.resolve_kw = group, int(window), resolve_kw
         self._px, self._conf, self._facing = [], [], []
+        self._terms = None        # _resolve_left_right's per-frame terms of the frames before this push
 
     def push(self, points_px: np.ndarray, confidence: np.ndarray | None = None,
              facing: np.ndarray | None = None) -> LeftRight:
@@ -974,14 +1036,25 @@ class LeftRightWindow:
         self._px.append(px)
         self._conf.append(conf)
         self._facing.append(np.full(3, np.nan) if facing is None else np.asarray(facing, np.float64).reshape(3))
+        dropped = 0
         if len(self._px) > self.window:
             del self._px[0], self._conf[0], self._facing[0]
-        lr = resolve_left_right(self.group, np.stack(self._px, axis=1), np.stack(self._conf, axis=1),
-                                facing=np.stack(self._facing), **self.resolve_kw)
+            dropped = 1
+        # resolve_left_right over the window, each frame's state terms computed once (when pushed):
+        # the older frames' are the previous push's.
+        call = inspect.signature(resolve_left_right).bind(self.group, np.stack(self._px, axis=1),
+                                                          np.stack(self._conf, axis=1),
+                                                          facing=np.stack(self._facing), **self.resolve_kw)
+        call.apply_defaults()
+        known = None
+        if self._terms is not None:
+            known = [tuple(a[:, dropped:] for a in group_terms) for group_terms in self._terms]
+        lr, self._terms = _resolve_left_right(**call.arguments, known=known)
         return LeftRight(lr.points_px[:, -1:], lr.confidence[:, -1:], lr.swapped[:, -1:], lr.points[-1:])
 
     def reset(self) -> None:
         self._px, self._conf, self._facing = [], [], []
+        self._terms = None
 
 
 def facing_from_head(nose: np.ndarray, head_centre: np.ndarray, up: Sequence[float] = (0.0, 1.0, 0.0)) -> np.ndarray:
