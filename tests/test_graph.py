@@ -141,13 +141,13 @@ nodes:
     type: smoother
   - id: c
     type: smoother
-    inputs: {effectors: {source: a/effectors, max_age_s: -1}}
+    inputs: {effectors: {source: a/effectors, max_lag_s: -1}}
 nodez: []
 """)
     status, out = check(path, capsys)
     assert status == 2
     assert f"{path}:14: unknown top-level key 'nodez'" in out
-    assert f"{path}:13: node 'c' input 'effectors': max_age_s must be a positive number of seconds, got -1" in out
+    assert f"{path}:13: node 'c' input 'effectors': max_lag_s must be a positive number of seconds, got -1" in out
     assert f"{path}:5: node 'a': unknown key 'colour'" in out
     assert f"{path}:6: duplicate node id 'a' (first at line 2)" in out
     assert f"{path}:9: node 2: 'id' must be a name" in out
