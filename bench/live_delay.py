@@ -89,8 +89,8 @@ def run(tree: Path, work: Path, shared: Path, seconds: float, settle_s: float = 
     for line in text.split("[supervisor] drops and gaps:")[-1].splitlines():
         g = _SKIPS.match(line)
         if g:
-            skips[g.group(1)] = {"received": int(g.group(2)), **{k: int(v) for v, k in
-                                                                 re.findall(r"(\d+) (stale|dropped|missing)", g.group(3))}}
+            skips[g.group(1)] = {"received": int(g.group(2)), **{k: int(v) for k, v in
+                                                                 re.findall(r"(stale|dropped|missing) (\d+)", g.group(3))}}
     return {"tree": str(tree), "exit": code, "load": load, "live": json.loads(m.group(1)) if m else None,
             "cpu": cpu, "cores": round(sum(cpu.values()), 2), "skips": skips}
 
