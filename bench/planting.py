@@ -211,21 +211,13 @@ def replay(log: Path, clip: str, variant=None) -> np.ndarray:
     and limits nodes do (variant (blend_s, hold speed, ankle weight, drift); None: no planting), turned back
     to the truth's world."""
     import motion.body.full as full
-    from bench.truth import _blocks
+    from bench.truth import logged_keypoints
     from motion.body.contacts import foot_contacts
-    from motion.body.full import (HUMANOID_JOINTS, JOINT_KEYPOINTS, FullBody, full_body_fk, limit_and_refit_full,
-                                  solve_full_body)
+    from motion.body.full import HUMANOID_JOINTS, JOINT_KEYPOINTS, full_body_fk, limit_and_refit_full, solve_full_body
     from motion.body.model import rotation_about_y
     from motion.body.planting import plant_feet
 
-    b = _blocks(log, ["spline/keypoints", "ik/body"])
-    msgs = b["spline/keypoints"]
-    names = list(msgs[0].names)
-    t = np.concatenate([m.stamps for m in msgs])
-    pos = np.concatenate([m.positions for m in msgs]).astype(float)
-    valid = np.concatenate([m.valid for m in msgs]).astype(bool) & np.isfinite(pos).all(-1)
-    pos[~valid] = np.nan
-    body = FullBody.from_dict(json.loads(b["ik/body"][0].body)["full_body"])
+    names, t, pos, valid, body = logged_keypoints(log, "spline/keypoints")
     weights = None
     if variant is not None:
         blend_s, hold_speed, weight = variant[:3]

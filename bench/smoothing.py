@@ -41,9 +41,9 @@ if str(ROOT) not in sys.path:
 from bench import results  # noqa: E402
 from bench.planting import accuracy, jitter, lag_frames  # noqa: E402
 from bench.renders import FPS, RENDER  # noqa: E402
-from bench.truth import FULL_STAGES, TURNED, _blocks, body_points, load_truth, stage_points  # noqa: E402
+from bench.truth import FULL_STAGES, TURNED, _blocks, body_points, load_truth, logged_keypoints, stage_points  # noqa: E402
 from bench.whole_body import POINTS, run_joints  # noqa: E402
-from motion.body.full import HUMANOID_JOINTS, JOINT_KEYPOINTS, FullBody, full_body_fk, limit_and_refit_full, \
+from motion.body.full import HUMANOID_JOINTS, JOINT_KEYPOINTS, full_body_fk, limit_and_refit_full, \
     solve_full_body  # noqa: E402
 from motion.body.model import rotation_about_y  # noqa: E402
 from motion.curves.splines import fit_positions  # noqa: E402
@@ -100,14 +100,7 @@ def stage_rows(work: Path, clip: str) -> dict:
 def replay(log: Path, clip: str, cutoff_hz: float | None, hold_world: bool = True) -> np.ndarray:
     """(T, 13, 3) the character's points from a run's logged lengths/keypoints: the spline at
     `cutoff_hz` (None: GCV), the full-body solve on the run's body, the limit stage; turned back."""
-    b = _blocks(log, ["lengths/keypoints", "ik/body"])
-    msgs = b["lengths/keypoints"]
-    names = list(msgs[0].names)
-    t = np.concatenate([m.stamps for m in msgs])
-    pos = np.concatenate([m.positions for m in msgs]).astype(float)
-    valid = np.concatenate([m.valid for m in msgs]).astype(bool) & np.isfinite(pos).all(-1)
-    pos[~valid] = np.nan
-    body = FullBody.from_dict(json.loads(b["ik/body"][0].body)["full_body"])
+    names, t, pos, valid, body = logged_keypoints(log, "lengths/keypoints")
     kw = {} if cutoff_hz is None else {"cutoff_hz": cutoff_hz}
     fitted, ok = fit_positions(t, pos, valid, t, max_gap_s=MAX_GAP_S, **kw)
     sol = solve_full_body(fitted, ok, body, names)

@@ -254,6 +254,21 @@ def _blocks(log: Path, topics) -> dict:
     return out
 
 
+def logged_keypoints(log: Path, topic: str):
+    """(names, stamps (T,), positions (T, K, 3) NaN where not valid, valid (T, K), the run's FullBody)
+    of a logged run's keypoints topic (e.g. lengths/keypoints, spline/keypoints) and its ik/body's body:
+    what a bench feeds the later stages again."""
+    from motion.body.full import FullBody
+
+    b = _blocks(log, [topic, "ik/body"])
+    msgs = b[topic]
+    t = np.concatenate([m.stamps for m in msgs])
+    pos = np.concatenate([m.positions for m in msgs]).astype(float)
+    valid = np.concatenate([m.valid for m in msgs]).astype(bool) & np.isfinite(pos).all(-1)
+    pos[~valid] = np.nan
+    return list(msgs[0].names), t, pos, valid, FullBody.from_dict(json.loads(b["ik/body"][0].body)["full_body"])
+
+
 def _rows(stamps, frames: int) -> tuple[np.ndarray, np.ndarray]:
     rows = np.rint(np.asarray(stamps) * FPS).astype(int)
     return rows, (rows >= 0) & (rows < frames)

@@ -132,21 +132,20 @@ def test_sigint_leaves_no_process_and_a_readable_recording(tmp_path):
     assert not (tmp_path / "home" / "runs" / f"{g.proc.pid}.json").exists()  # no stale announcement
 
 
-def test_ctrl_c_waits_for_a_long_flush_and_loses_nothing(tmp_path):
-    """Ctrl-C in a take whose stage takes 9 s over its flush (a long live take's spline or sink):
-    the supervisor waits for it, says so, and every message the source sent reaches the end (the
-    old fixed 5 s grace, then SIGTERM and SIGKILL 3 s later, lost the whole take of a 10-minute soak)."""
-    csv = clip_csv(tmp_path / "clip.csv", 600)
+def slow_chain(tmp_path: Path, n: int, speed: float, slow_params: str) -> Path:
+    """src (a positions clip of n frames at 60 Hz played at `speed`) -> slow (tests.slow_flush_node,
+    `slow_params` its YAML flow mapping's body) -> b (smoother)."""
+    csv = clip_csv(tmp_path / "clip.csv", n)
     graph = tmp_path / "slow.yaml"
     graph.write_text(f"""\
 nodes:
   - id: src
     type: positions_source
-    params: {{path: {csv}, block: 1, speed: 1.0}}
+    params: {{path: {csv}, block: 1, speed: {speed}}}
     outputs: {{effectors: EffectorFrame}}
   - id: slow
     type: tests.slow_flush_node:SlowFlush
-    params: {{flush_s: 9.0}}
+    params: {{{slow_params}}}
     inputs: {{effectors: src/effectors}}
     outputs: {{effectors: EffectorFrame}}
   - id: b
@@ -154,6 +153,21 @@ nodes:
     inputs: {{effectors: slow/effectors}}
     outputs: {{effectors: EffectorFrame}}
 """)
+    return graph
+
+
+def logged_counts(log: Path) -> dict:
+    """Data messages per topic of the chain's log (end-of-stream markers left out)."""
+    msgs = list(read_log(str(log)))
+    return {t: sum(1 for lm in msgs if lm.topic == t and lm.msg.TYPE != "EndOfStream") for t in
+            ("src/effectors", "slow/effectors", "b/effectors")}
+
+
+def test_ctrl_c_waits_for_a_long_flush_and_loses_nothing(tmp_path):
+    """Ctrl-C in a take whose stage takes 9 s over its flush (a long live take's spline or sink):
+    the supervisor waits for it, says so, and every message the source sent reaches the end (the
+    old fixed 5 s grace, then SIGTERM and SIGKILL 3 s later, lost the whole take of a 10-minute soak)."""
+    graph = slow_chain(tmp_path, 600, 1.0, "flush_s: 9.0")
     log = tmp_path / "run.mcap"
     with GraphProcess(graph, "--record", str(log), "--no-progress", home=tmp_path / "home") as g:
         g.wait_announced()
@@ -164,9 +178,7 @@ nodes:
     assert status == 130, out
     assert "[supervisor] waiting for slow to flush the take" in out
     assert "SIGKILL" not in out
-    msgs = list(read_log(str(log)))
-    counts = {t: sum(1 for lm in msgs if lm.topic == t and lm.msg.TYPE != "EndOfStream") for t in
-              ("src/effectors", "slow/effectors", "b/effectors")}
+    counts = logged_counts(log)
     assert 10 <= counts["src/effectors"] == counts["slow/effectors"] == counts["b/effectors"] < 600, counts
 
 
@@ -175,24 +187,7 @@ def test_ctrl_c_waits_while_a_stage_works_through_its_backlog(tmp_path):
     node says "flushing" while it works through the backlog, but the supervisor waits as long as
     messages still move, and nothing is lost (a fixed grace from the stop SIGTERMed the stages
     mid-backlog, and a publisher then waited for consumers that had already finished: SIGKILL)."""
-    csv = clip_csv(tmp_path / "clip.csv", 2000)
-    graph = tmp_path / "backlog.yaml"
-    graph.write_text(f"""\
-nodes:
-  - id: src
-    type: positions_source
-    params: {{path: {csv}, block: 1, speed: 4.0}}
-    outputs: {{effectors: EffectorFrame}}
-  - id: slow
-    type: tests.slow_flush_node:SlowFlush
-    params: {{flush_s: 0.0, message_s: 0.1}}
-    inputs: {{effectors: src/effectors}}
-    outputs: {{effectors: EffectorFrame}}
-  - id: b
-    type: smoother
-    inputs: {{effectors: slow/effectors}}
-    outputs: {{effectors: EffectorFrame}}
-""")
+    graph = slow_chain(tmp_path, 2000, 4.0, "flush_s: 0.0, message_s: 0.1")
     log = tmp_path / "run.mcap"
     with GraphProcess(graph, "--record", str(log), "--no-progress", home=tmp_path / "home") as g:
         g.wait_announced()
@@ -202,9 +197,7 @@ nodes:
         out = g.output()
     assert status == 130, out
     assert "SIGKILL" not in out and "[slow] INFO done" in out and "[b] INFO done" in out, out
-    msgs = list(read_log(str(log)))
-    counts = {t: sum(1 for lm in msgs if lm.topic == t and lm.msg.TYPE != "EndOfStream") for t in
-              ("src/effectors", "slow/effectors", "b/effectors")}
+    counts = logged_counts(log)
     assert 200 <= counts["src/effectors"] == counts["slow/effectors"] == counts["b/effectors"] < 2000, counts
 
 
