@@ -770,7 +770,8 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
       look like a jump;
     - anatomy: anatomy_weight times how far (m, up to 0.3) the left points lie on the person's
       right, along up × facing (`facing` (T, 3): the person's horizontal facing direction, e.g.
-      `facing_from_head`), which over many frames decides which track is the person's left.
+      `facing_from_head`), which over many frames decides which track is the person's left
+      (anatomy_weight (T,): each frame its own, e.g. as good as the facing: resolve_left_right_offline).
     A swapped view costs `swap_cost` (m, per frame and view; default 1 mm) more, so ties keep the
     detector's labels; a larger one asks a swap to earn its place by that much in every frame. point_weights (J,): each
     point's share of every term (the geometry's sum, the motions' and the anatomy's means; default
@@ -821,7 +822,7 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
                 with np.errstate(invalid="ignore"):
                     side = np.einsum("tkc,tc->tk", X[:, 0::2] - X[:, 1::2], left_dir)
                 side = _weighted_mean(side, jw[0::2])
-                u = u + anatomy_weight * np.maximum(-np.clip(side, -0.3, 0.3), 0.0)
+                u = u + np.asarray(anatomy_weight, np.float64) * np.maximum(-np.clip(side, -0.3, 0.3), 0.0)
             Xs.append(X)
             unary.append(u)
         step = None
@@ -1015,18 +1016,45 @@ def facing_from_views(group: CameraGroup, head_px: np.ndarray, head_confidence: 
     return facing_from_head(nose3, head3)
 
 
+def rays_apart_sine(group: CameraGroup, point: np.ndarray, seen_px: np.ndarray) -> np.ndarray:
+    """(T,) the sine of the widest angle between two views' rays to a point (T, 3) that both see
+    (seen_px (V, T, 2), NaN: not seen); 0 where fewer than two views see it or it is unknown. How
+    well a pair fixes the point's depth: views facing each other (170-180 degrees apart) see the
+    person along one line, and the depth along it — a nose in front of or behind the head — is noise."""
+    X = np.asarray(point, np.float64)
+    seen = np.isfinite(np.asarray(seen_px, np.float64)).all(-1) & np.isfinite(X).all(-1)[None]   # (V, T)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rays = group.centres()[:, None, :] - X[None]
+        rays = rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+    best = np.zeros(X.shape[0])
+    V = len(group)
+    for a in range(V):
+        for b in range(a + 1, V):
+            s = np.linalg.norm(np.cross(rays[a], rays[b]), axis=-1)
+            best = np.where(seen[a] & seen[b] & np.isfinite(s), np.maximum(best, s), best)
+    return best
+
+
 def resolve_left_right_offline(group: CameraGroup, points_px: np.ndarray, confidence: np.ndarray | None,
                                nose_px: np.ndarray, nose_confidence: np.ndarray | None = None,
-                               **resolve_kw) -> LeftRight:
+                               anatomy_per_sine: float | None = None, **resolve_kw) -> LeftRight:
     """`resolve_left_right` over a whole clip, the person's facing from the nose and the head.
 
     points_px (V, T, 5, 2) effectors in the conventions' order (Head first), confidence (V, T, 5),
     nose_px (V, T, 2) (NaN: not seen) and nose_confidence (V, T) (default: 1 where seen). The nose
     and the ears' midpoint do not move when a detector swaps left and right, so their facing
-    (`facing_from_head`) decides which track is the person's left.
+    (`facing_from_head`) decides which track is the person's left. anatomy_per_sine: the anatomy
+    term's weight per frame is this times `rays_apart_sine` at the head (the facing is as good as
+    the views' depth of the nose against the head: nothing from views facing each other); None:
+    resolve_left_right's `anatomy_weight` in every frame.
     """
-    facing = facing_from_views(group, np.asarray(points_px, np.float64)[:, :, 0],
-                               None if confidence is None else np.asarray(confidence)[:, :, 0], nose_px, nose_confidence)
+    head_px = np.asarray(points_px, np.float64)[:, :, 0]
+    head_conf = None if confidence is None else np.asarray(confidence)[:, :, 0]
+    facing = facing_from_views(group, head_px, head_conf, nose_px, nose_confidence)
+    if anatomy_per_sine is not None:
+        head = group.triangulate(head_px[:, :, None], None if head_conf is None else head_conf[:, :, None],
+                                 max_reprojection_px=20.0).points[:, 0]
+        resolve_kw["anatomy_weight"] = anatomy_per_sine * rays_apart_sine(group, head, head_px)
     return resolve_left_right(group, points_px, confidence, facing=facing, **resolve_kw)
 
 
