@@ -1,6 +1,6 @@
 """The rendered people's back views (../shared/data/render): the offline left/right decision of the
 legs against the truth, where a back view crosses them (motion.capture.multiview.resolve_left_right_offline,
-motion.capture.pose.left_right_of_views)."""
+motion.capture.pose.left_right_of_views; bench/back_views.py measures every pair)."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,57 +9,56 @@ import pytest
 from bench import truth as T
 
 
-def _views(render, clip, cameras):
-    """Each camera's precomputed MediaPipe landmarks as the triangulate node's views: the effectors
-    (the ears' midpoint, wrists, ankles) and the keypoints, visibility as confidence."""
-    from bench.renders import render_keypoints
-    from motion.capture.pose import KEYPOINT_NAMES
+def _dance_pair(shared_data, pair):
+    """The dance seen by `pair`: its cameras, truth (T, 13, 3), the views' precomputed landmarks
+    (effectors and keypoints) and their limb_points (pixels, confidences)."""
+    from bench.back_views import render_views
+    from motion.capture.multiview import load_camera_group
+    from motion.capture.pose import limb_points
 
-    k = {n: i for i, n in enumerate(KEYPOINT_NAMES)}
-    out = []
-    for cam in cameras:
-        kp, kc = render_keypoints(clip, cam, root=render)
-        eff = np.stack([(kp[:, k["left_ear"]] + kp[:, k["right_ear"]]) / 2] +
-                       [kp[:, k[n]] for n in ("left_wrist", "right_wrist", "left_ankle", "right_ankle")], axis=1)
-        ec = np.stack([np.minimum(kc[:, k["left_ear"]], kc[:, k["right_ear"]])] +
-                      [kc[:, k[n]] for n in ("left_wrist", "right_wrist", "left_ankle", "right_ankle")], axis=1)
-        out.append((eff, ec, kp, kc))
-    return [np.stack([v[f] for v in out]) for f in range(4)]
-
-
-def _legs_crossed(group, limb_px, limb_conf, truth):
-    """(T,) the triangulated hips, knees and ankles lie nearer the truth's other side's than their own."""
-    from motion.capture.pose import LIMB_SWAP_GROUPS
-
-    X = group.triangulate(limb_px, limb_conf, max_reprojection_px=np.inf).points
-    legs = LIMB_SWAP_GROUPS[1]
-    own = np.mean([np.linalg.norm(X[:, a] - truth[:, a], axis=-1) + np.linalg.norm(X[:, b] - truth[:, b], axis=-1)
-                   for a, b in legs], axis=0)
-    other = np.mean([np.linalg.norm(X[:, a] - truth[:, b], axis=-1) + np.linalg.norm(X[:, b] - truth[:, a], axis=-1)
-                     for a, b in legs], axis=0)
-    return other < own
+    render = shared_data / "render"
+    if not (render / "dance" / "truth.csv").exists():
+        pytest.skip(f"the rendered dance is not at {render / 'dance'}")
+    views = render_views("dance", pair, render)
+    return (load_camera_group(render / "dance" / "calib.yaml", pair), T.load_truth(render / "dance")[:, :13],
+            views, *limb_points(*views))
 
 
 def test_a_back_views_crossed_legs_are_undone(shared_data):
     """Dance, cam2 + cam3 (cam3 sees the dancer from behind): in frames 20-24 MediaPipe crosses cam3's
     hips, knees and ankles, while cam2 sees the legs one behind the other; the geometry fits the
     crossed legs, and with the anatomy weighed as before (0.02, every frame alike) the legs reached
-    the spline crossed in frames 20-28. Now every frame's legs of 15-40 lie on their own side."""
-    from motion.capture.multiview import load_camera_group
-    from motion.capture.pose import left_right_of_views, limb_points, swap_limb_points
+    the spline crossed in frames 20-28. Weighed by how well the views fix the facing (the candidate,
+    bench/back_views.py; not the default: it moves the damage to the arms, bench/RESULTS.md "Back
+    views' left and right"), every frame's legs of 15-40 lie on their own side."""
+    from bench.back_views import CANDIDATE_PER_SINE, crossed_limbs
+    from motion.capture.pose import left_right_of_views, swap_limb_points
 
-    render = shared_data / "render"
-    if not (render / "dance" / "truth.csv").exists():
-        pytest.skip(f"the rendered dance is not at {render / 'dance'}")
-    pair = ["cam2", "cam3"]
-    group = load_camera_group(render / "dance" / "calib.yaml", pair)
-    truth = T.load_truth(render / "dance")[:, :13]
-    E, C, K, KC = _views(render, "dance", pair)
-    px, conf = limb_points(E, C, K, KC)
-    before = left_right_of_views(group, E, C, K, KC, track_max_px=15.0, anatomy_per_sine=None)
-    after = left_right_of_views(group, E, C, K, KC, track_max_px=15.0)
-    crossed_before = _legs_crossed(group, *swap_limb_points(px, conf, before.swapped), truth)
-    crossed = _legs_crossed(group, *swap_limb_points(px, conf, after.swapped), truth)
+    group, truth, (E, C, K, KC), px, conf = _dance_pair(shared_data, ["cam2", "cam3"])
+    before = left_right_of_views(group, E, C, K, KC, track_max_px=15.0)
+    after = left_right_of_views(group, E, C, K, KC, track_max_px=15.0, anatomy_per_sine=CANDIDATE_PER_SINE)
+    crossed_before = crossed_limbs(group, *swap_limb_points(px, conf, before.swapped), truth)[:, 1]
+    crossed = crossed_limbs(group, *swap_limb_points(px, conf, after.swapped), truth)[:, 1]
     assert crossed_before[15:40].sum() >= 5, np.where(crossed_before)[0]      # the defect is in this data
     assert not crossed[15:40].any(), np.where(crossed)[0]
     assert crossed.sum() <= crossed_before.sum() - 5, np.where(crossed)[0]
+
+
+def test_views_facing_each_other_give_the_anatomy_nothing(shared_data):
+    """Dance, cam1 + cam3 (180 degrees apart: the nose's depth against the head is along their common
+    line, the facing read from it wrong in half the frames): the anatomy weighed per unit sine leaves
+    their decision as it was; weighed 0.2 in every frame it crossed the arms in 30-40 frames."""
+    from bench.back_views import CANDIDATE_PER_SINE, crossed_limbs
+    from motion.capture.multiview import rays_apart_sine
+    from motion.capture.pose import left_right_of_views, swap_limb_points
+
+    group, truth, (E, C, K, KC), px, conf = _dance_pair(shared_data, ["cam1", "cam3"])
+    head = group.triangulate(E[:, :, :1], C[:, :, :1], max_reprojection_px=20.0).points[:, 0]
+    assert np.nanmedian(rays_apart_sine(group, head, E[:, :, 0])) < 0.15
+    wrong = {}
+    for name, kw in {"before": {}, "now": {"anatomy_per_sine": CANDIDATE_PER_SINE},
+                     "flat": {"anatomy_weight": CANDIDATE_PER_SINE}}.items():
+        lr = left_right_of_views(group, E, C, K, KC, track_max_px=15.0, **kw)
+        wrong[name] = crossed_limbs(group, *swap_limb_points(px, conf, lr.swapped), truth).sum(axis=0)
+    assert (wrong["now"] <= wrong["before"] + 1).all(), wrong
+    assert wrong["flat"][0] >= wrong["before"][0] + 10, wrong          # what the scaling prevents

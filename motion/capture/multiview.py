@@ -10,7 +10,8 @@ R_world, t_world, cameras 3..N as `K<i>`, `D<i>`, `R<i>`, `T<i>` with `camera_co
 disagrees (`triangulate_views`: the one triangulation, of markers and of keypoints), the
 epipolar distance of two views' matches, the undoing of left/right swaps that markerless
 detectors make in single views (`resolve_left_right` on a clip, `LeftRightWindow` frame by frame
-over a trailing window), the person's facing from the nose and the head (`facing_from_views`),
+over a trailing window), the person's facing from the nose and the head (`facing_from_views`;
+how far apart the views' rays to it are, `rays_apart_sine`, says how well a pair fixes it),
 triangulated points held to known bone lengths where the views see their depth poorly
 (`refine_with_bone_lengths`) and a check of a calibration against the body keypoints it
 triangulates (`refine_principal_points`: the constant per-camera image offsets that make three or
