@@ -5,15 +5,15 @@ precomputed landmarks (mediapipe/camK.npy, as tests/test_truth.py feeds them):
 motion.capture.pose.left_right_of_views over the whole clip, then each frame's limbs triangulated
 with the labels it chose (a plain DLT, no gate) and judged against the truth: a limb-frame is
 wrong where its points (shoulder, elbow, wrist; hip, knee, ankle) lie nearer the truth's other
-side's than their own (mean over the three). The candidate: the anatomy term weighed per frame by
-CANDIDATE_PER_SINE times the sine between the views' rays to the head
+side's than their own (mean over the three). The anatomy term is weighed per frame by
+motion.capture.pose.LIMB_ANATOMY_PER_SINE times the sine between the views' rays to the head
 (motion.capture.multiview.resolve_left_right_offline's `anatomy_per_sine`), chosen on the **dance**,
 where the defect was (cam2 + cam3: cam3 sees the dancer from behind); the walk is held out.
-Before (the default, main's): the anatomy weighed 0.02 in every frame (`anatomy_per_sine=None`).
+Before (main): the anatomy weighed 0.02 in every frame (`anatomy_per_sine=None`).
 
 Then, given two bench/truth.py `--json` files of the same logged detections replayed through main's
-stages and the candidate's (`--before`, `--after`: commit 4582a1b, where left_right_of_views passed
-it), each joint's median / p95 mm after the per-joint offset, per pair, before -> after.
+stages and this branch's (`--before`, `--after`), each joint's median / p95 mm after the per-joint
+offset, per pair, before -> after.
 
     python bench/back_views.py                                  # the grid; prints the tables
     python bench/back_views.py --before A.json --after B.json --write   # ... and the section in RESULTS
@@ -42,15 +42,12 @@ from bench.renders import CAMERAS, RENDER, render_keypoints  # noqa: E402
 from bench.truth import APART_RANGE, azimuth_apart_deg, load_truth  # noqa: E402
 from bench.whole_body import POINTS  # noqa: E402
 from motion.capture.multiview import load_camera_group  # noqa: E402
-from motion.capture.pose import (KEYPOINT_NAMES, LIMB_SWAP_GROUPS, left_right_of_views, limb_points,  # noqa: E402
-                                 swap_limb_points)
+from motion.capture.pose import (KEYPOINT_NAMES, LIMB_ANATOMY_PER_SINE, LIMB_SWAP_GROUPS, left_right_of_views,  # noqa: E402
+                                 limb_points, swap_limb_points)
 
 SECTION = "Back views' left and right"
 TUNING_CLIP, HELD_OUT = "dance", "walk"
 WEIGHTS = (None, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)          # None: before (0.02 in every frame)
-# The middle (in ratio) of the dance's weights that put its cam2 + cam3 legs right and keep the facing
-# pair cam1 + cam3 as it was (0.05-0.5). Not adopted: see RESULTS "Back views' left and right".
-CANDIDATE_PER_SINE = 0.2
 LIMBS = ("arms", "legs")
 
 
@@ -112,7 +109,7 @@ def _scored(apart: float) -> bool:
 def format_grid(g: dict) -> list[str]:
     L = ["### Limb-frames decided wrong (arms / legs, 120 frames), by the anatomy term's weight per unit sine", "",
          "| clip | pair | apart | " + " | ".join("before (0.02)" if w is None else
-                                                   (f"**{w}**" if w == CANDIDATE_PER_SINE else str(w)) for w in WEIGHTS) + " |",
+                                                   (f"**{w}**" if w == LIMB_ANATOMY_PER_SINE else str(w)) for w in WEIGHTS) + " |",
          "|---|---|---:|" + "---:|" * len(WEIGHTS)]
     for clip, pairs in g["grid"].items():
         role = "tuning" if clip == TUNING_CLIP else "held out"
@@ -134,7 +131,7 @@ def _rows(path: Path) -> dict:
 
 def format_before_after(before: Path, after: Path) -> list[str]:
     A, B = _rows(before), _rows(after)
-    L = ["### Before (main) and after (the candidate on, 4582a1b): the same logged detections replayed through the stages "
+    L = ["### Before (main) and after (this change): the same logged detections replayed through the stages "
          "(bench/truth.py --detections), motion.bvh, each joint's median / p95 mm after the per-joint offset", "",
          "| clip | pair | " + " | ".join(POINTS) + " |", "|---|---|" + "---|" * len(POINTS)]
     worst = []

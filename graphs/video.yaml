@@ -57,6 +57,9 @@ nodes:
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: lengths
     type: length_check
+    # facing_widths: hips crossed against the facing from the nose and ears are rejected (a back view
+    # crossing the hips alone; the rendered dance's cam2+cam3, bench/RESULTS.md "Back views' left and right")
+    params: {facing_widths: true}
     inputs: {keypoints: scaler/keypoints}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: spline

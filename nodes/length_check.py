@@ -15,7 +15,9 @@ others as above; and every bone as well (motion.body.lengths.check_bone_lengths:
 thighs, shins, the shoulders' and hips' widths against the full body in the messages, the take's
 own): a bone off its length by more than `bone_tolerance` of it (and by more than the clamp
 tolerance) rejects its far point (flag LENGTH, invalid), both points of a width; counted per bone
-in the log at the end. Published whole on `keypoints`, the five on `effectors`.
+in the log at the end. With `facing_widths`, the hips whose left one lies on the person's right of
+the facing from the nose and ears are rejected too (motion.body.lengths.widths_against_facing;
+flag LENGTH, both). Published whole on `keypoints`, the five on `effectors`.
 """
 from __future__ import annotations
 
@@ -42,6 +44,9 @@ class LengthCheck(Node):
         "unknown_noise_tolerance_m": Param(float, 0.03, "the clamp tolerance when no jitter was measured (m)"),
         "bone_tolerance": Param(float, 0.25, "keypoints: a bone off its length by more than this fraction of it "
                                              "rejects its far point"),
+        "facing_widths": Param(bool, False, "keypoints: reject the hips where the left one lies on the person's "
+                                            "right of the facing from the nose and ears "
+                                            "(motion.body.lengths.widths_against_facing)"),
     }
 
     @classmethod
@@ -76,7 +81,7 @@ class LengthCheck(Node):
         return self.bones
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
-        from motion.body.lengths import check_bone_lengths, clamp_limb_lengths, clamp_limb_reach
+        from motion.body.lengths import check_bone_lengths, clamp_limb_lengths, clamp_limb_reach, widths_against_facing
 
         self.character.update(msg)
         names = point_names(msg)
@@ -108,6 +113,13 @@ class LengthCheck(Node):
             valid &= ~off
             for k, v in counts.items():
                 self.bone_rejections[k] = self.bone_rejections.get(k, 0) + v
+        if names is not None and self.p["facing_widths"]:
+            crossed = widths_against_facing(pos, valid, names)
+            flags[crossed] = Flag.LENGTH
+            valid &= ~crossed
+            if crossed.any():
+                key = "hips against the facing"
+                self.bone_rejections[key] = self.bone_rejections.get(key, 0) + int(crossed.any(axis=1).sum())
         publish_effector_blocks(self, "effectors", 0, np.asarray(msg.stamps), pos, valid, msg.confidence, flags,
                                 msg.scale, msg.source, msg.character, names)
 

@@ -28,15 +28,14 @@ def test_a_back_views_crossed_legs_are_undone(shared_data):
     """Dance, cam2 + cam3 (cam3 sees the dancer from behind): in frames 20-24 MediaPipe crosses cam3's
     hips, knees and ankles, while cam2 sees the legs one behind the other; the geometry fits the
     crossed legs, and with the anatomy weighed as before (0.02, every frame alike) the legs reached
-    the spline crossed in frames 20-28. Weighed by how well the views fix the facing (the candidate,
-    bench/back_views.py; not the default: it moves the damage to the arms, bench/RESULTS.md "Back
-    views' left and right"), every frame's legs of 15-40 lie on their own side."""
-    from bench.back_views import CANDIDATE_PER_SINE, crossed_limbs
+    the spline crossed in frames 20-28. Weighed by how well the views fix the facing
+    (LIMB_ANATOMY_PER_SINE), every frame's legs of 15-40 lie on their own side."""
+    from bench.back_views import crossed_limbs
     from motion.capture.pose import left_right_of_views, swap_limb_points
 
     group, truth, (E, C, K, KC), px, conf = _dance_pair(shared_data, ["cam2", "cam3"])
-    before = left_right_of_views(group, E, C, K, KC, track_max_px=15.0)
-    after = left_right_of_views(group, E, C, K, KC, track_max_px=15.0, anatomy_per_sine=CANDIDATE_PER_SINE)
+    before = left_right_of_views(group, E, C, K, KC, track_max_px=15.0, anatomy_per_sine=None)
+    after = left_right_of_views(group, E, C, K, KC, track_max_px=15.0)
     crossed_before = crossed_limbs(group, *swap_limb_points(px, conf, before.swapped), truth)[:, 1]
     crossed = crossed_limbs(group, *swap_limb_points(px, conf, after.swapped), truth)[:, 1]
     assert crossed_before[15:40].sum() >= 5, np.where(crossed_before)[0]      # the defect is in this data
@@ -48,7 +47,7 @@ def test_views_facing_each_other_give_the_anatomy_nothing(shared_data):
     """Dance, cam1 + cam3 (180 degrees apart: the nose's depth against the head is along their common
     line, the facing read from it wrong in half the frames): the anatomy weighed per unit sine leaves
     their decision as it was; weighed 0.2 in every frame it crossed the arms in 30-40 frames."""
-    from bench.back_views import CANDIDATE_PER_SINE, crossed_limbs
+    from bench.back_views import crossed_limbs
     from motion.capture.multiview import rays_apart_sine
     from motion.capture.pose import left_right_of_views, swap_limb_points
 
@@ -56,9 +55,48 @@ def test_views_facing_each_other_give_the_anatomy_nothing(shared_data):
     head = group.triangulate(E[:, :, :1], C[:, :, :1], max_reprojection_px=20.0).points[:, 0]
     assert np.nanmedian(rays_apart_sine(group, head, E[:, :, 0])) < 0.15
     wrong = {}
-    for name, kw in {"before": {}, "now": {"anatomy_per_sine": CANDIDATE_PER_SINE},
-                     "flat": {"anatomy_weight": CANDIDATE_PER_SINE}}.items():
+    for name, kw in {"before": {"anatomy_per_sine": None}, "now": {},
+                     "flat": {"anatomy_per_sine": None, "anatomy_weight": 0.2}}.items():
         lr = left_right_of_views(group, E, C, K, KC, track_max_px=15.0, **kw)
         wrong[name] = crossed_limbs(group, *swap_limb_points(px, conf, lr.swapped), truth).sum(axis=0)
     assert (wrong["now"] <= wrong["before"] + 1).all(), wrong
     assert wrong["flat"][0] >= wrong["before"][0] + 10, wrong          # what the scaling prevents
+
+
+def test_hips_crossed_against_the_facing_are_rejected(shared_data):
+    """Dance, cam2 + cam3, labels fixed: in frames 27-31 cam3's knees and ankles collapse onto one leg
+    while its hips are crossed, and the leg decided whole keeps them crossed (28-29 on the graph's
+    run). motion.body.lengths.widths_against_facing (the nose against the ears' midpoint, triangulated)
+    rejects the crossed hips (8 of the dance pair's 9 rejections, 19 the other), and on the walk's
+    pairs at most one right pair of hips each."""
+    from bench.back_views import render_views
+    from motion.body.lengths import widths_against_facing
+    from motion.capture.multiview import load_camera_group
+    from motion.capture.pose import KEYPOINT_NAMES, left_right_of_views, limb_points, swap_limb_points
+
+    k = {n: i for i, n in enumerate(KEYPOINT_NAMES)}
+    names = ["LeftHip", "RightHip", "Nose", "LeftEar", "RightEar"]
+    for clip, pairs in (("dance", [["cam2", "cam3"]]), ("walk", [["cam1", "cam2"], ["cam1", "cam4"],
+                                                                  ["cam2", "cam3"], ["cam3", "cam4"]])):
+        render = shared_data / "render"
+        if not (render / clip / "truth.csv").exists():
+            pytest.skip(f"the rendered {clip} is not at {render / clip}")
+        truth = T.load_truth(render / clip)
+        for pair in pairs:
+            group = load_camera_group(render / clip / "calib.yaml", pair)
+            E, C, K, KC = render_views(clip, pair, render)
+            lr = left_right_of_views(group, E, C, K, KC, track_max_px=15.0)
+            px, conf = swap_limb_points(*limb_points(E, C, K, KC), lr.swapped)
+            head_px = K[:, :, [k["nose"], k["left_ear"], k["right_ear"]]]
+            X = np.concatenate([group.triangulate(px[:, :, 9:11], conf[:, :, 9:11]).points,
+                                group.triangulate(head_px, KC[:, :, [k["nose"], k["left_ear"], k["right_ear"]]]).points], axis=1)
+            ok = np.isfinite(X).all(-1)
+            rejected = widths_against_facing(X, ok, names).any(axis=1)
+            L, R = T.POINTS.index("LeftHip"), T.POINTS.index("RightHip")
+            own = np.linalg.norm(X[:, 0] - truth[:, L], axis=-1) + np.linalg.norm(X[:, 1] - truth[:, R], axis=-1)
+            other = np.linalg.norm(X[:, 0] - truth[:, R], axis=-1) + np.linalg.norm(X[:, 1] - truth[:, L], axis=-1)
+            crossed = other < own
+            # the facing is an estimate: at most one right pair of hips rejected per pair of cameras
+            assert (rejected & ~crossed).sum() <= 1, (clip, pair, np.where(rejected & ~crossed)[0])
+            if clip == "dance":     # 26-31 and 43-44 crossed, as the truth says
+                assert (rejected & crossed).sum() >= 6, (np.where(rejected)[0], np.where(crossed)[0])

@@ -35,7 +35,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from motion.body.model import Character, limb_bases
+from motion.body.model import Character, facing_from_head, limb_bases
+
+_UP = np.array([0.0, 1.0, 0.0])
 
 __all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths", "clamp_limb_lengths", "BONES",
            "bone_lengths_of_body", "check_bone_lengths", "LIMB_CHAINS", "clamp_limb_reach"]
@@ -188,6 +190,39 @@ def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0
         if off.any():
             counts[name] = int(off.sum())
     return rejected, counts
+
+
+# The widths whose left point must lie on the person's left of the facing (widths_against_facing).
+FACING_WIDTHS = (("LeftHip", "RightHip"),)
+
+
+def widths_against_facing(points, valid, names, widths=FACING_WIDTHS) -> np.ndarray:
+    """(N, K) the points of a width (default the hips) rejected where its left point lies on the
+    person's right: the width's horizontal direction more than 90 degrees from the left of the
+    facing (motion.body.model.facing_from_head: the nose against the ears' midpoint, which do not
+    move when a detector swaps left and right). A frame with its nose or either ear invalid is not judged.
+
+    Where one view crosses a leg's hips but not its knees and ankles (the rendered dance's back
+    view cam3, frames 27-31, its knees and ankles collapsed onto one leg), a limb's left/right
+    decided whole keeps the hips crossed; the IK then turns the pelvis half round to follow."""
+    X = np.asarray(points, dtype=np.float64)
+    ok = np.asarray(valid, dtype=bool)
+    names = list(names)
+    idx = {n: i for i, n in enumerate(names)}
+    rejected = np.zeros(ok.shape, dtype=bool)
+    if not all(k in idx for k in ("Nose", "LeftEar", "RightEar")):
+        return rejected
+    seen = ok[:, idx["Nose"]] & ok[:, idx["LeftEar"]] & ok[:, idx["RightEar"]]
+    facing = facing_from_head(X[:, idx["Nose"]], (X[:, idx["LeftEar"]] + X[:, idx["RightEar"]]) / 2)
+    left = np.cross(_UP, facing)
+    for a, b in widths:
+        if a not in idx or b not in idx:
+            continue
+        i, j = idx[a], idx[b]
+        with np.errstate(invalid="ignore"):
+            crossed = seen & ok[:, i] & ok[:, j] & (np.einsum("nc,nc->n", X[:, i] - X[:, j], left) < 0)
+        rejected[crossed, i] = rejected[crossed, j] = True
+    return rejected
 
 
 # (end-effector, base point, middle point, the base's bone, the far bone) of each limb, in LIMBS order.

@@ -151,6 +151,19 @@ def heading_rotation(left: np.ndarray) -> np.ndarray:
     return rotation_about_y(np.degrees(np.arctan2(m[1], m[0])))
 
 
+def facing_from_head(nose: np.ndarray, head_centre: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """(..., 3) horizontal unit facing direction from the nose and the ears' midpoint (..., 3) (NaN where unknown).
+
+    Neither moves when a detector swaps left and right, so the facing they give can decide which
+    track is the person's left."""
+    up = np.asarray(up, np.float64)
+    d = np.asarray(nose, np.float64) - np.asarray(head_centre, np.float64)
+    d = d - (d @ up)[..., None] * up
+    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 1e-6, d / n, np.nan)
+
+
 def rotation_about_y(deg: float) -> np.ndarray:
     """(3, 3) the turn about +Y that heading_rotation gives (its angle: atan2(R[0, 2], R[0, 0]))."""
     phi = np.radians(float(deg))

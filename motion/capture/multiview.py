@@ -32,6 +32,8 @@ from typing import NamedTuple, Sequence
 import cv2
 import numpy as np
 
+from motion.body.model import facing_from_head  # noqa: F401  (the facing, here since the left/right fix uses it)
+
 # The keys every calibration file has (cameras 1 and 2, the world, the fit's RMS).
 CALIBRATION_KEYS = ("image_width", "image_height", "K1", "D1", "K2", "D2", "R", "T", "R_world", "t_world", "rms")
 
@@ -984,20 +986,6 @@ class LeftRightWindow:
 
     def reset(self) -> None:
         self._px, self._conf, self._facing = [], [], []
-
-
-def facing_from_head(nose: np.ndarray, head_centre: np.ndarray, up: Sequence[float] = (0.0, 1.0, 0.0)) -> np.ndarray:
-    """(T, 3) horizontal unit facing direction from the nose and the ears' midpoint (T, 3) (NaN where unknown).
-
-    Neither moves when a detector swaps left and right, so the facing they give can decide which
-    track is the person's left.
-    """
-    up = np.asarray(up, np.float64)
-    d = np.asarray(nose, np.float64) - np.asarray(head_centre, np.float64)
-    d = d - (d @ up)[..., None] * up
-    n = np.linalg.norm(d, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 1e-6, d / n, np.nan)
 
 
 def facing_from_views(group: CameraGroup, head_px: np.ndarray, head_confidence: np.ndarray | None,

@@ -405,6 +405,15 @@ LIMB_SWAP_GROUPS = (((1, 2), (5, 6), (7, 8)), ((3, 4), (9, 10), (11, 12)))
 # the walk, where it was chosen: 115 -> 38 wrong limb-frames; the dance, held out: 171 -> 93;
 # bench/RESULTS.md "Against the truth").
 LIMB_SWAP_COST_M = 0.05
+# Over a whole take, the anatomy term (the left leg on the person's left of the facing from the nose
+# and the ears) weighs this much per unit of the sine between the views' rays to the head
+# (motion.capture.multiview.resolve_left_right_offline: views facing each other cannot tell a nose in
+# front of the head from one behind it). Where a back view crosses a leg and the other view sees
+# the legs one behind the other, the geometry fits the crossed legs as well as the right ones: on the
+# rendered dance's cam2 + cam3 (frames 20-24) the flat 0.02 kept them crossed and the IK turned the
+# pelvis to follow. Chosen on the dance (its legs right from 0.05 up; the facing pair cam1 + cam3
+# goes wrong from 0.7), the walk held out: bench/RESULTS.md "Back views' left and right".
+LIMB_ANATOMY_PER_SINE = 0.2
 LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
                    "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)],
                    "swap_cost": LIMB_SWAP_COST_M}
@@ -434,14 +443,14 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
 
     effectors_px (V, T, 5, 2) (NaN: not seen), effectors_conf (V, T, 5), keypoints_px (V, T, K, 2)
     and keypoints_conf (V, T, K) in KEYPOINT_NAMES order. motion.capture.multiview.resolve_left_right_offline
-    over `limb_points` (the facing from the nose and the head); returns its LeftRight with the
+    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE); returns its LeftRight with the
     effectors alone (points_px (V, T, 5, 2), confidence, swapped (V, T, 2), points (T, 5, 3)).
     """
     from motion.capture.multiview import LeftRight, resolve_left_right_offline
 
     px, conf = limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf)
     lr = resolve_left_right_offline(group, px, conf, *_nose(keypoints_px, keypoints_conf),
-                                    **{**LIMB_LEFT_RIGHT, **resolve_kw})
+                                    **{**LIMB_LEFT_RIGHT, "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, **resolve_kw})
     return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
 
 
