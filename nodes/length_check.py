@@ -57,6 +57,7 @@ class LengthCheck(Node):
         self.character = CharacterSource(self.p["character"])
         self.bones_text, self.bones = "", None    # the full body's bone lengths, per body text
         self.bone_rejections: dict[str, int] = {}
+        self.facing_rejections = 0                # frames whose hips lay crossed against the facing
         self.said_no_bones = False
         for k in ("noise_sigmas", "min_tolerance_m", "unknown_noise_tolerance_m", "bone_tolerance"):
             if not (np.isfinite(self.p[k]) and self.p[k] >= 0):
@@ -117,9 +118,7 @@ class LengthCheck(Node):
             crossed = widths_against_facing(pos, valid, names)
             flags[crossed] = Flag.LENGTH
             valid &= ~crossed
-            if crossed.any():
-                key = "hips against the facing"
-                self.bone_rejections[key] = self.bone_rejections.get(key, 0) + int(crossed.any(axis=1).sum())
+            self.facing_rejections += int(crossed.any(axis=1).sum())
         publish_effector_blocks(self, "effectors", 0, np.asarray(msg.stamps), pos, valid, msg.confidence, flags,
                                 msg.scale, msg.source, msg.character, names)
 
@@ -127,6 +126,8 @@ class LengthCheck(Node):
         if self.bone_rejections:
             self.log.info("bones off their length (far point rejected): %s",
                           ", ".join(f"{k} {v}" for k, v in self.bone_rejections.items()))
+        if self.facing_rejections:
+            self.log.info("hips crossed against the facing (both rejected): %d frames", self.facing_rejections)
 
 
 if __name__ == "__main__":
