@@ -10,7 +10,8 @@ R_world, t_world, cameras 3..N as `K<i>`, `D<i>`, `R<i>`, `T<i>` with `camera_co
 disagrees (`triangulate_views`: the one triangulation, of markers and of keypoints), the
 epipolar distance of two views' matches, the undoing of left/right swaps that markerless
 detectors make in single views (`resolve_left_right` on a clip, `LeftRightWindow` frame by frame
-over a trailing window), the person's facing from the nose and the head (`facing_from_views`),
+over a trailing window), the person's facing from the nose and the head (`facing_from_views`;
+how far apart the views' rays to it are, `rays_apart_sine`, says how well a pair fixes it),
 triangulated points held to known bone lengths where the views see their depth poorly
 (`refine_with_bone_lengths`) and a check of a calibration against the body keypoints it
 triangulates (`refine_principal_points`: the constant per-camera image offsets that make three or
@@ -31,6 +32,8 @@ from typing import NamedTuple, Sequence
 
 import cv2
 import numpy as np
+
+from motion.body.model import facing_from_head  # noqa: F401  (the facing, here since the left/right fix uses it)
 
 # The keys every calibration file has (cameras 1 and 2, the world, the fit's RMS).
 CALIBRATION_KEYS = ("image_width", "image_height", "K1", "D1", "K2", "D2", "R", "T", "R_world", "t_world", "rms")
@@ -798,7 +801,8 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
       look like a jump;
     - anatomy: anatomy_weight times how far (m, up to 0.3) the left points lie on the person's
       right, along up × facing (`facing` (T, 3): the person's horizontal facing direction, e.g.
-      `facing_from_head`), which over many frames decides which track is the person's left.
+      `facing_from_head`), which over many frames decides which track is the person's left
+      (anatomy_weight (T,): each frame its own, e.g. as good as the facing: resolve_left_right_offline).
     A swapped view costs `swap_cost` (m, per frame and view; default 1 mm) more, so ties keep the
     detector's labels; a larger one asks a swap to earn its place by that much in every frame. point_weights (J,): each
     point's share of every term (the geometry's sum, the motions' and the anatomy's means; default
@@ -844,9 +848,10 @@ def _resolve_left_right(group, points_px, confidence, swap_groups, facing, previ
         check_tracks = track_max_px is not None and view_continuity_weight > 0    # only the view tracks use it
         # Each frame's state terms are its own: the frames `known` already holds are not computed again.
         done = 0 if known is None else known[g][1].shape[1]
+        aw = np.asarray(anatomy_weight, np.float64)           # one weight, or each frame's (T,)
         new = _state_terms(sub_n[:, done:], sub_c[:, done:], P, focal, states, local, jw,
                            None if left_dir is None else left_dir[done:], check_tracks, cap_px,
-                           reprojection_weight, swap_cost, anatomy_weight)
+                           reprojection_weight, swap_cost, aw[done:] if aw.ndim else aw)
         if done:
             new = tuple(np.concatenate([old, fresh], axis=1) for old, fresh in zip(known[g], new))
         terms.append(new)
@@ -898,7 +903,7 @@ def _state_terms(sub_n, sub_c, P, focal, states, local, jw, left_dir, check_trac
             with np.errstate(invalid="ignore"):
                 side = np.einsum("tkc,tc->tk", X[:, 0::2] - X[:, 1::2], left_dir)
             side = _weighted_mean(side, jw[0::2])
-            u = u + anatomy_weight * np.maximum(-np.clip(side, -0.3, 0.3), 0.0)
+            u = u + np.asarray(anatomy_weight, np.float64) * np.maximum(-np.clip(side, -0.3, 0.3), 0.0)
         Xs.append(X)
         unary.append(u)
     return np.stack(Xs), np.stack(unary), best_err
@@ -1057,20 +1062,6 @@ class LeftRightWindow:
         self._terms = None
 
 
-def facing_from_head(nose: np.ndarray, head_centre: np.ndarray, up: Sequence[float] = (0.0, 1.0, 0.0)) -> np.ndarray:
-    """(T, 3) horizontal unit facing direction from the nose and the ears' midpoint (T, 3) (NaN where unknown).
-
-    Neither moves when a detector swaps left and right, so the facing they give can decide which
-    track is the person's left.
-    """
-    up = np.asarray(up, np.float64)
-    d = np.asarray(nose, np.float64) - np.asarray(head_centre, np.float64)
-    d = d - (d @ up)[..., None] * up
-    n = np.linalg.norm(d, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 1e-6, d / n, np.nan)
-
-
 def facing_from_views(group: CameraGroup, head_px: np.ndarray, head_confidence: np.ndarray | None,
                       nose_px: np.ndarray, nose_confidence: np.ndarray | None = None,
                       max_reprojection_px: float = 20.0) -> np.ndarray:
@@ -1088,18 +1079,45 @@ def facing_from_views(group: CameraGroup, head_px: np.ndarray, head_confidence: 
     return facing_from_head(nose3, head3)
 
 
+def rays_apart_sine(group: CameraGroup, point: np.ndarray, seen_px: np.ndarray) -> np.ndarray:
+    """(T,) the sine of the widest angle between two views' rays to a point (T, 3) that both see
+    (seen_px (V, T, 2), NaN: not seen); 0 where fewer than two views see it or it is unknown. How
+    well a pair fixes the point's depth: views facing each other (170-180 degrees apart) see the
+    person along one line, and the depth along it — a nose in front of or behind the head — is noise."""
+    X = np.asarray(point, np.float64)
+    seen = np.isfinite(np.asarray(seen_px, np.float64)).all(-1) & np.isfinite(X).all(-1)[None]   # (V, T)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rays = group.centres()[:, None, :] - X[None]
+        rays = rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+    best = np.zeros(X.shape[0])
+    V = len(group)
+    for a in range(V):
+        for b in range(a + 1, V):
+            s = np.linalg.norm(np.cross(rays[a], rays[b]), axis=-1)
+            best = np.where(seen[a] & seen[b] & np.isfinite(s), np.maximum(best, s), best)
+    return best
+
+
 def resolve_left_right_offline(group: CameraGroup, points_px: np.ndarray, confidence: np.ndarray | None,
                                nose_px: np.ndarray, nose_confidence: np.ndarray | None = None,
-                               **resolve_kw) -> LeftRight:
+                               anatomy_per_sine: float | None = None, **resolve_kw) -> LeftRight:
     """`resolve_left_right` over a whole clip, the person's facing from the nose and the head.
 
     points_px (V, T, 5, 2) effectors in the conventions' order (Head first), confidence (V, T, 5),
     nose_px (V, T, 2) (NaN: not seen) and nose_confidence (V, T) (default: 1 where seen). The nose
     and the ears' midpoint do not move when a detector swaps left and right, so their facing
-    (`facing_from_head`) decides which track is the person's left.
+    (`facing_from_head`) decides which track is the person's left. anatomy_per_sine: the anatomy
+    term's weight per frame is this times `rays_apart_sine` at the head (the facing is as good as
+    the views' depth of the nose against the head: nothing from views facing each other); None:
+    resolve_left_right's `anatomy_weight` in every frame.
     """
-    facing = facing_from_views(group, np.asarray(points_px, np.float64)[:, :, 0],
-                               None if confidence is None else np.asarray(confidence)[:, :, 0], nose_px, nose_confidence)
+    head_px = np.asarray(points_px, np.float64)[:, :, 0]
+    head_conf = None if confidence is None else np.asarray(confidence)[:, :, 0]
+    facing = facing_from_views(group, head_px, head_conf, nose_px, nose_confidence)
+    if anatomy_per_sine is not None:
+        head = group.triangulate(head_px[:, :, None], None if head_conf is None else head_conf[:, :, None],
+                                 max_reprojection_px=20.0).points[:, 0]
+        resolve_kw["anatomy_weight"] = anatomy_per_sine * rays_apart_sine(group, head, head_px)
     return resolve_left_right(group, points_px, confidence, facing=facing, **resolve_kw)
 
 
