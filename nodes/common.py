@@ -69,7 +69,13 @@ def sanitize_effectors(msg: EffectorFrame) -> tuple[np.ndarray, np.ndarray, np.n
 
 
 class ClipBuffer:
-    """Collects the blocks of a stream (offline nodes work on the whole clip at end of stream)."""
+    """Collects the blocks of a stream (offline nodes work on the whole clip at end of stream).
+
+    Every COMPACT_PARTS blocks of a field are joined into one array: a live take is one frame a
+    message, and each kept block was a small array (and a view holding its whole received message):
+    a 10-minute live take grew the sink by 68 MB."""
+
+    COMPACT_PARTS = 256
 
     def __init__(self):
         self.parts: dict[str, list] = {}
@@ -78,7 +84,10 @@ class ClipBuffer:
     def add(self, **arrays) -> None:
         for i, (k, v) in enumerate(arrays.items()):
             v = np.asarray(v)
-            self.parts.setdefault(k, []).append(v)
+            part = self.parts.setdefault(k, [])
+            part.append(v)
+            if len(part) > self.COMPACT_PARTS:
+                self.parts[k] = [np.concatenate(part)]
             if i == 0:
                 self.frames += len(v)
 

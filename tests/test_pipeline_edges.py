@@ -351,3 +351,21 @@ def test_limit_filter_to_csv_sink_writes_what_it_receives(clip, tmp_path):
                  "rejected": {"outlier": 1, "length": 1, "joint_limit": 1}, "clamped": 0, "character": ch.to_dict(),
                  "actor": None, "noise_m": None, "retarget": None, "heading_deg": None, "floor": None,
                  "actor_fields": None, "faults": [], "live": None}
+
+
+def test_a_clip_buffer_joins_its_blocks_and_keeps_them_whole():
+    """A live take comes one frame a message: the buffer joins every COMPACT_PARTS blocks into one
+    array (no small array, nor the received message it views, kept per frame), the clip unchanged."""
+    from nodes.common import ClipBuffer
+
+    rng = np.random.default_rng(5)
+    blocks = [rng.normal(size=(1, 19, 3)) for _ in range(1000)]
+    received = [np.frombuffer(b.tobytes(), dtype=np.float64).reshape(b.shape) for b in blocks]   # views, as decoded
+    buf = ClipBuffer()
+    for k, r in enumerate(received):
+        buf.add(stamps=np.array([k / 30.0]), rotations=r)
+    assert len(buf) == 1000
+    assert all(len(p) <= ClipBuffer.COMPACT_PARTS + 1 for p in buf.parts.values())
+    np.testing.assert_array_equal(buf.get("rotations"), np.concatenate(blocks))
+    np.testing.assert_array_equal(buf.get("stamps"), np.arange(1000) / 30.0)
+    assert buf.parts["rotations"][0].base is None or buf.parts["rotations"][0].flags.owndata
