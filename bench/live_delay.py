@@ -6,7 +6,7 @@ each process's CPU (cores, over the --seconds after the first pose settled) and 
 messages skipped as stale (an input's max_lag_s) or dropped (latest).
 
 `--base TREE` runs another checkout of the project (its own launch.py and graphs/live_pose.yaml,
-with csv_sink in the renderer's place, as bench.live.live_graph does) alternately with this one,
+with csv_sink in the renderer's place: bench.live.live_graph) alternately with this one,
 --rounds times: the machine is shared and its load moves, so the two are compared run by run.
 
     python bench/live_delay.py --base /work/wt-livebase --rounds 2 --json delay.json
@@ -27,24 +27,10 @@ ROOT = Path(__file__).resolve().parents[1]
 if sys.path[0] != str(ROOT):   # first: bench/bus.py must not stand for the package bus
     sys.path.insert(0, str(ROOT))
 
-from bench.live import SHARED, TimedReceiver, _graph_processes, soak_take  # noqa: E402
+from bench.live import SHARED, TimedReceiver, _graph_processes, live_graph, soak_take  # noqa: E402
 
 _VMC_LIVE = re.compile(r"\[vmc\] INFO live: (\{.*\})")
 _SKIPS = re.compile(r"^  (\S+) \(\S+\): received (\d+)(.*)$")
-
-
-def tree_graph(tree: Path, work: Path) -> Path:
-    """`tree`'s graphs/live_pose.yaml with csv_sink (writing work/out) in the renderer's place."""
-    import yaml
-
-    g = yaml.safe_load((tree / "graphs" / "live_pose.yaml").read_text())
-    g["nodes"] = [n for n in g["nodes"] if n["id"] != "renderer"] + [{
-        "id": "sink", "type": "csv_sink", "params": {"dir": str(work / "out")},
-        "inputs": {"body": "limits/body", "checked_body": "limits/checked_body",
-                   "keypoint_flags": "lengths/keypoints", "flags": "lengths/effectors"}}]
-    path = work / "live_delay.yaml"
-    path.write_text(yaml.safe_dump(g, sort_keys=False))
-    return path
 
 
 def run(tree: Path, work: Path, shared: Path, seconds: float, settle_s: float = 5.0) -> dict:
@@ -53,7 +39,7 @@ def run(tree: Path, work: Path, shared: Path, seconds: float, settle_s: float = 
     work.mkdir(parents=True, exist_ok=True)
     t = soak_take(shared)
     rx = TimedReceiver()
-    cmd = [sys.executable, "launch.py", str(tree_graph(tree, work)), "--no-progress", "--set", "capture.source=video",
+    cmd = [sys.executable, "launch.py", str(live_graph(work, work / "out", tree=tree)), "--no-progress", "--set", "capture.source=video",
            "--set", "capture.speed=1", "--set", "capture.loop=true", "--set", f"capture.left={t['left']}",
            "--set", f"capture.right={t['right']}", "--set", f"triangulate.calibration={t['calibration']}",
            "--set", f"triangulate.cameras=[{', '.join(t['cameras'])}]", "--set", f"vmc.port={rx.port}"]

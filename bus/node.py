@@ -40,7 +40,7 @@ import zmq
 from msgs import EndOfStream, Message, MessageError, decode, encode, peek_stamp
 
 from .params import ParamError, parse_value, resolve_params
-from .transport import LATEST, RELIABLE, RELIABLE_HWM, CurveKeys, Publisher, Subscription
+from .transport import LATEST, RELIABLE, RELIABLE_HWM, CurveKeys, InputStats, Publisher, Subscription
 
 STATS_PERIOD_S = 0.5
 SUBSCRIBER_WAIT_S = 60.0
@@ -309,41 +309,36 @@ class Node:
             return False
         return (newest - float(msg.stamp)) / clock["speed"] > max_lag_s
 
-    def capture_ended(self) -> bool:
-        """The live source that shares the capture clock has finished (its clock file says so;
-        looked at again at most every CLOCK_RECHECK_S)."""
-        if getattr(self, "_clock_ended", False):
-            return True
+    def _read_clock_file(self, checked: str) -> dict | None:
+        """The run's clock file (CLOCK_FILE) as a mapping, read at most every CLOCK_RECHECK_S per
+        caller (`checked`: the attribute holding when that caller last looked); None when there is
+        none, it is not time to look again, or it cannot be read."""
         now = time.monotonic()
         d = self.spec.get("gone_dir")
-        if not d or now - getattr(self, "_ended_checked", -1e9) < CLOCK_RECHECK_S:
-            return False
-        self._ended_checked = now
+        if not d or now - getattr(self, checked, -1e9) < CLOCK_RECHECK_S:
+            return None
+        setattr(self, checked, now)
         try:
-            self._clock_ended = bool(json.loads((Path(d) / CLOCK_FILE).read_text()).get("ended"))
-        except (OSError, ValueError, AttributeError):
-            pass
-        return getattr(self, "_clock_ended", False)
+            c = json.loads((Path(d) / CLOCK_FILE).read_text())
+        except (OSError, ValueError):
+            return None
+        return c if isinstance(c, dict) else None
+
+    def capture_ended(self) -> bool:
+        """The live source that shares the capture clock has finished (its clock file says so)."""
+        if not getattr(self, "_clock_ended", False):
+            c = self._read_clock_file("_ended_checked")
+            self._clock_ended = bool(c and c.get("ended"))
+        return self._clock_ended
 
     def capture_clock(self) -> dict | None:
         """The run's capture clock ({"origin", "speed", "frame_period_s", "first_stamp"}, see `share_clock`), None
         while there is none: an offline run, a capture on another machine, or not started yet
         (looked for again at most every CLOCK_RECHECK_S)."""
-        clock = getattr(self, "_clock", None)
-        if clock is not None:
-            return clock
-        now = time.monotonic()
-        d = self.spec.get("gone_dir")
-        if not d or now - getattr(self, "_clock_checked", -1e9) < CLOCK_RECHECK_S:
-            return None
-        self._clock_checked = now
-        try:
-            c = json.loads((Path(d) / CLOCK_FILE).read_text())
-            if isinstance(c, dict) and all(isinstance(c.get(k), (int, float)) for k in ("origin", "speed")) \
-                    and c["speed"] > 0:
+        if getattr(self, "_clock", None) is None:
+            c = self._read_clock_file("_clock_checked")
+            if c and all(isinstance(c.get(k), (int, float)) for k in ("origin", "speed")) and c["speed"] > 0:
                 self._clock = c
-        except (OSError, ValueError):
-            pass
         return getattr(self, "_clock", None)
 
     def stats(self) -> dict:
@@ -544,8 +539,7 @@ class Node:
         parts = []
         for n, s in self._subs.items():
             st = s.stats
-            extra = "".join(f", {k} {getattr(st, k)}" for k in ("missing", "dropped", "stale", "malformed", "restarts")
-                            if getattr(st, k))
+            extra = "".join(f", {k} {getattr(st, k)}" for k in InputStats.ISSUES if getattr(st, k))
             parts.append(f"in {n} ({st.topic}): received {st.received}{extra}")
         for o in self._out_types:
             parts.append(f"out {self._topics[o]}: sent {self._seq[o]}")

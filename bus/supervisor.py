@@ -50,7 +50,7 @@ from . import registry
 from .graph import BUS_NODE_TYPES, Graph, endpoints, keys_dir, node_runtime_spec
 from .node import SeqState, append_fault
 from .run import node_command
-from .transport import LATEST, RELIABLE, CurveKeys
+from .transport import LATEST, RELIABLE, CurveKeys, InputStats
 
 _print_lock = threading.Lock()
 
@@ -442,7 +442,7 @@ class Supervisor:
         lines = []
         for c in self.children.values():
             for name, st in c.stats.get("inputs", {}).items():
-                issues = [f"{k} {st[k]}" for k in ("missing", "dropped", "stale", "malformed", "restarts") if st.get(k)]
+                issues = [f"{k} {st[k]}" for k in InputStats.ISSUES if st.get(k)]
                 if issues:
                     lines.append(f"  {c.id}.{name} ({st['topic']}): received {st['received']}, " + ", ".join(issues))
             if c.stats.get("errors"):

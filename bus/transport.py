@@ -23,6 +23,7 @@ import collections
 import os
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import zmq
 
@@ -295,6 +296,8 @@ class InputStats:
     malformed: int = 0
     restarts: int = 0      # publisher restarted (seq went back)
     eos: bool = False
+    # the counters a summary names when they are not zero (the node's line, the supervisor's)
+    ISSUES: ClassVar[tuple] = ("missing", "dropped", "stale", "malformed", "restarts")
 
     def observe(self, seq: int, discarded: int = 0) -> int:
         """Record a seq; returns how many messages were lost in transport before it (0 = in order).
