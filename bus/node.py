@@ -171,6 +171,7 @@ class Node:
             if isinstance(last, int) and last >= 0:  # a respawn: go on from where the last one stopped
                 sub.stats.first_seq = sub.stats.last_seq = last
         self._state = None
+        self._handling = None  # (input, seq) of the message on_message is handling
         if spec.get("state"):
             self._state = SeqState(spec["state"], self._subs, self._out_types)
             for o in self._out_types:
@@ -197,11 +198,16 @@ class Node:
         seq = msg.seq = self._seq[output]
         topic = self._topics[output]
         frames = encode(msg, topic)
-        if self._publisher is not None:
-            self._publisher.send(topic, frames)
         self._seq[output] = seq + 1
         if self._state is not None:
+            # Written before the send, with the input message being handled: a SIGKILL between
+            # the two then loses this seq (a gap downstream) rather than sending it twice, and the
+            # input message counts as handled, not also as missed while the node was down.
             self._state.set("out", output, self._seq[output])
+            if self._handling is not None:
+                self._state.set("in", *self._handling)
+        if self._publisher is not None:
+            self._publisher.send(topic, frames)
         self._frames_out[output] += msg.frames()
         self._maybe_report()
 
@@ -444,6 +450,7 @@ class Node:
                 self._state.set("in", name, msg.seq)
             return
         sub.stats.frames += msg.frames()
+        self._handling = (name, msg.seq)
         try:
             self.on_message(name, msg)
         except Exception as e:  # a bad message or a bug: log, count, go on
@@ -453,6 +460,7 @@ class Node:
                 detail = "" if isinstance(e, ValueError) else "\n" + traceback.format_exc()
                 self.log.error("input %s topic %s seq %d: %s: %s%s", name, sub.topic, msg.seq,
                                type(e).__name__, e, detail)
+        self._handling = None
         if self._state is not None:
             self._state.set("in", name, msg.seq)
         self._maybe_report()

@@ -1,7 +1,8 @@
 """A node type for tests/test_launch.py: passes its effectors on and, at the end of its stream,
 takes `flush_s` seconds over its flush (as a long take's stages and sink do) before publishing
 how many it saw; `message_s` seconds over each message (a stage that falls behind on a loaded
-machine and works through a backlog after the sources stop)."""
+machine and works through a backlog after the sources stop); `pass_s` seconds after passing each
+message straight on (a node killed after it sent its output, before it finished the input)."""
 from __future__ import annotations
 
 import time
@@ -16,12 +17,17 @@ class SlowFlush(Node):
     inputs = {"effectors": EffectorFrame}
     outputs = {"effectors": EffectorFrame}
     params = {"flush_s": Param(float, 9.0, "seconds the flush takes"),
-              "message_s": Param(float, 0.0, "seconds each message takes")}
+              "message_s": Param(float, 0.0, "seconds each message takes"),
+              "pass_s": Param(float, -1.0, "if >= 0: pass each message on at once, then take this long")}
 
     def setup(self) -> None:
         self.held = []
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
+        if self.p["pass_s"] >= 0:
+            self.publish("effectors", msg)
+            time.sleep(self.p["pass_s"])
+            return
         time.sleep(self.p["message_s"])
         self.held.append(msg)
 

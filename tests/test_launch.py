@@ -163,6 +163,28 @@ def logged_counts(log: Path) -> dict:
             ("src/effectors", "slow/effectors", "b/effectors")}
 
 
+def test_a_node_killed_after_it_sent_its_output_has_not_missed_that_input(tmp_path):
+    """SIGKILL while a stage is still busy with a message it has already passed on: the message
+    counts as handled, not also among those it missed while down (CI saw a published + missed of
+    301 for a stream of 300 when the kill fell between the send and the input's seq update)."""
+    n = 120
+    graph = slow_chain(tmp_path, n, 1.0, "flush_s: 0.0, pass_s: 0.3")
+    log = tmp_path / "run.mcap"
+    with GraphProcess(graph, "--record", str(log), "--no-progress", home=tmp_path / "home") as g:
+        info = g.wait_announced()
+        g.wait_until(lambda: g.sent("slow", "effectors") >= 3, what="slow's 3rd message")
+        os.kill(info["nodes"]["slow"]["pid"], signal.SIGKILL)  # almost surely within its 0.3 s after a send
+        status = g.wait(120)
+        out = g.output()
+    assert status == 3, out
+    m = re.search(r"\[supervisor\] gap: slow missed (\d+) message\(s\) on src/effectors", out)
+    assert m, out
+    s = log_summary(str(log))["topics"]
+    assert s["src/effectors"]["count"] == n
+    published = s["slow/effectors"]["count"] + s["slow/effectors"]["missing"]
+    assert published + int(m.group(1)) == n, (published, m.group(1))
+
+
 def test_ctrl_c_waits_for_a_long_flush_and_loses_nothing(tmp_path):
     """Ctrl-C in a take whose stage takes 9 s over its flush (a long live take's spline or sink):
     the supervisor waits for it, says so, and every message the source sent reaches the end (the
