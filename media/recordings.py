@@ -1,6 +1,7 @@
-"""Readers of recordings: a stereo recording folder (`list_recording`) and two (or more) video files
-paired by time stamp (`VideoPairReader`) or read in step (`VideoSetReader`). Live pairs re-paired by
-a fixed frame shift are motion.capture.streams.ShiftedPairs'.
+"""Readers of recordings: a stereo recording folder (`list_recording`, read pair by pair by
+`StereoRecording`, written by `StereoRecordingWriter`) and two (or more) video files paired by time
+stamp (`VideoPairReader`) or read in step (`VideoSetReader`). Live cameras are media.cameras'; live
+pairs re-paired by a fixed frame shift are motion.capture.streams.ShiftedPairs'.
 
 This module owns the recording formats of ``design/CONVENTIONS.md`` ("Files on disk": a folder with
 `left/`, `right/` and an optional `timestamps.csv`, or two video files) and their errors: every
@@ -70,6 +71,63 @@ def list_recording(folder: str) -> tuple[list[Path], list[Path], np.ndarray | No
     return left, right, stamps
 
 
+class StereoRecording:
+    """A stereo recording folder (list_recording) read pair by pair: `left`, `right` (the image
+    paths), `stamps` (its timestamps.csv's, else frame / `default_fps`). `pair(i)` gives the two
+    images; a pair that cannot be used is a ValueError saying which file and why, and that the pair
+    is skipped (the recording's stream goes on past it)."""
+
+    def __init__(self, folder: str, default_fps: float = 30.0):
+        self.left, self.right, stamps = list_recording(folder)
+        self.stamps = stamps if stamps is not None else np.arange(len(self.left)) / default_fps
+
+    def __len__(self) -> int:
+        return len(self.left)
+
+    def pair(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Pair `i`'s (left, right) BGR images. ValueError naming the unreadable image (not an image
+        file, or damaged) or both files when their sizes differ."""
+        imgs = []
+        for p in (self.left[i], self.right[i]):
+            img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+            if img is None:
+                raise ValueError(f"{p}: unreadable image (not an image file or damaged); pair {i} skipped")
+            imgs.append(img)
+        left, right = imgs
+        if left.shape != right.shape:
+            raise ValueError(f"pair {i}: {self.left[i]} is {left.shape[1]}x{left.shape[0]} px but {self.right[i]} "
+                             f"is {right.shape[1]}x{right.shape[0]} px; skipped")
+        return left, right
+
+
+class StereoRecordingWriter:
+    """A stereo recording folder written pair by pair (left/000000.png ..., right/..., timestamps.csv),
+    which list_recording reads back. Opening it replaces an earlier recording's numbered images
+    (`replaced`: how many), which would otherwise pair with this one's; other files are left alone."""
+
+    def __init__(self, folder: str):
+        self.root = Path(folder)
+        self.replaced = 0
+        for side in ("left", "right"):
+            d = self.root / side
+            d.mkdir(parents=True, exist_ok=True)
+            for old in d.glob("[0-9][0-9][0-9][0-9][0-9][0-9].png"):
+                old.unlink()
+                self.replaced += 1
+
+    def write_timestamps(self, stamps) -> None:
+        """timestamps.csv: `frame,time`, one row per stamp (frame 0 first), the times exact (repr)."""
+        (self.root / "timestamps.csv").write_text("frame,time\n" + "".join(
+            f"{i},{float(t)!r}\n" for i, t in enumerate(stamps)))
+
+    def write(self, i: int, left: np.ndarray, right: np.ndarray) -> None:
+        """Pair `i`'s images as left/{i:06d}.png and right/{i:06d}.png; OSError naming the file."""
+        for side, img in (("left", left), ("right", right)):
+            path = self.root / side / f"{i:06d}.png"
+            if not cv2.imwrite(str(path), img):
+                raise OSError(f"{path}: cannot write the image")
+
+
 class VideoReader:
     """One video file read frame by frame with its time stamps; errors name the file (and camera)."""
 
@@ -106,6 +164,10 @@ class VideoReader:
             t = self.index / self.fps
         self._last_t = t
         return t - self.offset_s, img
+
+    def describe(self) -> str:
+        """The video as the log says it: its file, size, rate and header's frame count."""
+        return f"{self.path} ({self.width}x{self.height}, {self.fps:.3f} fps, {self.frame_count} frames)"
 
     def ended_early(self) -> str | None:
         """After read() returned None: a message when the video ended before its header's count."""
@@ -151,6 +213,7 @@ class VideoPairReader:
     """
 
     def __init__(self, left: str, right: str, default_fps: float = 30.0, right_offset_s: float = 0.0):
+        self._opened = (left, right, default_fps, right_offset_s)
         self.videos = [VideoReader(left, "left", default_fps)]
         try:
             self.videos.append(VideoReader(right, "right", default_fps, right_offset_s))
@@ -226,6 +289,19 @@ class VideoPairReader:
             int(np.floor((last_stamp + self.tolerance + other.offset_s) * other.fps)) + 1
         return (other, range(max(first, 0), other.frame_count)) if first < other.frame_count else None
 
+    def ended_and_unpaired(self, last_stamp: float | None) -> tuple:
+        """After the pairs ended: ((file, camera, index of its last frame) of the video whose end
+        ended them, or None; (the other's file, camera, its frames after `last_stamp`: unpaired_tail),
+        or None) -- what motion.capture.streams.unpaired_tail_fault takes."""
+        short, tail = self.ended_video, self.unpaired_tail(last_stamp)
+        return (None if short is None else (short.path, short.camera, short.index),
+                None if tail is None else (tail[0].path, tail[0].camera, tail[1]))
+
+    def again(self) -> VideoPairReader:
+        """A new reader of the same two videos from their start, as this one was opened (a take played
+        again); close this one first."""
+        return VideoPairReader(*self._opened)
+
     def close(self) -> None:
         for v in self.videos:
             v.close()
@@ -275,6 +351,11 @@ class VideoSetReader:
         """Frames while two or more videos go on, by their headers (None: a header gives no count)."""
         counts = [v.frame_count for v in self.videos]
         return None if None in counts else sorted(n - self.skipped[v.camera] for n, v in zip(counts, self.videos))[-2]
+
+    def stops(self) -> list[tuple[str, str, int, str, bool]]:
+        """`stopped` as (camera, file, index of its last frame, why, damaged: it ended before its
+        header's count), what motion.capture.streams.video_stop_faults takes."""
+        return [(cam, v.path, last, why, v.ended_early() is not None) for cam, v, last, why in self.stopped]
 
     def frames(self):
         live = list(self.videos)

@@ -9,8 +9,8 @@ Sources (`source`):
   `truth` and the true joint values (generated walk only) on `truth_joints`; `save_dir` also
   writes the pairs as a stereo recording folder (left/, right/, timestamps.csv).
 - `images`: a stereo recording folder (`path` with left/ and right/, sorted names pair them,
-  optional timestamps.csv `frame,time`). An unreadable image or a pair of two sizes is logged
-  with its file name, counted and skipped; the stream goes on.
+  optional timestamps.csv `frame,time`; media.recordings.StereoRecording). An unreadable image or
+  a pair of two sizes is logged with its file name, counted and skipped; the stream goes on.
 - `video`: two video files (`left`, `right`), read by media.recordings.VideoPairReader: videos whose
   rates or lengths differ are paired by time stamp (the slower camera is the clock) and the
   mismatch is logged; a video that cannot be opened stops the node at setup with a message naming
@@ -23,8 +23,8 @@ Sources (`source`):
   (motion.capture.sync), then fixed; a sync file that does not name the graph's cameras stops the
   node at setup naming the file and the cameras it has.
 - `camera`: two device indices or paths (`left`, `right`), or one side-by-side device (`right`
-  empty) split in half. A camera that cannot be opened or stops delivering is reported (log and
-  a `camera` status event) and reopened every `retry_s` seconds while the graph keeps running,
+  empty) split in half (media.cameras.live_frames). A camera that cannot be opened or stops
+  delivering is reported (log and a `camera` status event) and reopened every `retry_s` seconds,
   until stopped or `max_frames` pairs have been published. `sync: motion` estimates the cameras'
   offset (their latencies differ: two phones or network cameras) from the person's keypoints over
   the first `sync_warmup_s` x `fps` pairs, then holds one camera back by that many frames
@@ -52,7 +52,9 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
-from media.recordings import VideoPairReader, VideoSetReader, list_recording  # noqa: F401 (list_recording: re-exported)
+from media.cameras import live_frames, pair_devices
+from media.recordings import (StereoRecording, StereoRecordingWriter, VideoPairReader, VideoSetReader,
+                              list_recording, video_rate)  # noqa: F401 (list_recording: re-exported)
 from motion.capture import streams
 from motion.capture.sync import SyncError
 from msgs import CameraFrame, EffectorFrame, JointFrame, StereoFrame
@@ -161,76 +163,41 @@ class StereoCapture(Node):
         if src == "synthetic":
             self._setup_synthetic()
         elif src == "images":
-            self.left_paths, self.right_paths, stamps = list_recording(self.p["path"])
-            n = len(self.left_paths)
-            self.stamps = stamps if stamps is not None else np.arange(n) / self.p["fps"]
-            self.set_total(self._limit(n))
+            self.recording = StereoRecording(self.p["path"], self.p["fps"])
+            self.set_total(self._limit(len(self.recording)))
         elif src == "video" and self.p["videos"]:
             self.cameras = self.stream_names({"params": self.p})
-            offsets = self._videos_offsets(sync) if sync else None
+            offsets = self._say(streams.videos_sync_offsets(sync, self.cameras, self.p["videos"],
+                                                            self.p["sync_warmup_s"], video_rate)) if sync else None
             self.videos = VideoSetReader(self.p["videos"], self.cameras, self.p["fps"], offsets)
             if offsets:
                 self.log.info("sync: %s; frames skipped at the start: %s", sync, ", ".join(
                     f"{c} {n}" for c, n in self.videos.skipped.items()))
             self.sizes_differ = len({(v.width, v.height) for v in self.videos.videos[:2]}) > 1
-            self.log.info("videos: %s", "; ".join(f"{v.camera} {v.path} ({v.width}x{v.height}, {v.fps:.3f} fps, "
-                                                   f"{v.frame_count} frames)" for v in self.videos.videos))
+            self.log.info("videos: %s", "; ".join(f"{v.camera} {v.describe()}" for v in self.videos.videos))
             n = self.videos.expected_frames()
             self.set_total(self._limit(n) if n else None)
         elif src == "video":
-            offset = self._video_offset()
+            offset = self._say(streams.pair_sync_offset(sync, self.p["left"], self.p["right"], self.p["cameras"],
+                                                        self.p["sync_warmup_s"], video_rate))
             self.videos = VideoPairReader(self.p["left"], self.p["right"], self.p["fps"], offset)
             for note in self.videos.notes:
                 self.log.warning("video: %s", note)
             l, r = self.videos.videos
             self.sizes_differ = (l.width, l.height) != (r.width, r.height)
-            self.log.info("video: %s (%dx%d, %.3f fps, %s frames) + %s (%dx%d, %.3f fps, %s frames)", l.path, l.width,
-                          l.height, l.fps, l.frame_count, r.path, r.width, r.height, r.fps, r.frame_count)
+            self.log.info("video: %s + %s", l.describe(), r.describe())
             n = self.videos.expected_pairs()
             self.set_total(self._limit(n) if n else None)
             if self.p["loop"]:
                 self.set_total(self.p["max_frames"] or None)
-        else:
-            self.caps = None
-            if self.p["devices"]:
-                self.cameras = self.stream_names({"params": self.p})
+        elif self.p["devices"]:
+            self.cameras = self.stream_names({"params": self.p})
 
-    def _videos_offsets(self, sync: str) -> dict:
-        """`videos`: each camera's offset (s, event time in its video minus in the first's) from a sync
-        file naming the cameras (tools.sync), or estimated from the person's motion over the first
-        sync_warmup_s of every video, every pair of cameras (motion.capture.streams), then fixed."""
-        if sync != "motion":
-            from motion.capture.sync import offsets_from_file
-
-            return offsets_from_file(sync, self.cameras)
-        take, notes = streams.videos_offsets_from_motion(*self._warmup_tracks(self.p["videos"]), self.cameras,
-                                                         self.p["videos"], self.p["sync_warmup_s"])
-        for level, text in notes:
+    def _say(self, found: tuple):
+        """The sync offset(s) of (offsets, [(log level, sentence)]), the sentences logged."""
+        for level, text in found[1]:
             getattr(self.log, level)("%s", text)
-        return dict(take.offsets_s)
-
-    def _warmup_tracks(self, paths) -> tuple[list, list]:
-        """(each video's detections over its first sync_warmup_s, the videos' rates)."""
-        from media.recordings import video_rate
-
-        rates = [video_rate(path) for path in paths]
-        return streams.warmup_tracks(paths, rates, self.p["sync_warmup_s"]), rates
-
-    def _video_offset(self) -> float:
-        """The right video's offset against the left (s): from the sync file, estimated, or 0."""
-        sync = self.p["sync"].strip()
-        if not sync:
-            return 0.0
-        if sync == "motion":    # over the first sync_warmup_s of both videos, then fixed
-            videos = (self.p["left"], self.p["right"])
-            est, text = streams.pair_offset_from_motion(*self._warmup_tracks(videos), videos, self.p["sync_warmup_s"])
-            self.log.info("%s", text)
-            return est.offset_s
-        from motion.capture.sync import pair_offset
-
-        offset, cams = pair_offset(sync, self.p["left"], self.p["right"], self.p["cameras"])
-        self.log.info("sync: %s says %s (right) is %+.4f s against %s (left)", sync, cams[1], offset, cams[0])
-        return offset
+        return found[0]
 
     def _limit(self, n: int) -> int:
         return min(n, self.p["max_frames"]) if self.p["max_frames"] > 0 else n
@@ -249,18 +216,10 @@ class StereoCapture(Node):
         self.rig.calibration.save(tmp)
         os.replace(tmp, out)
         self.rng = np.random.default_rng(self.p["seed"])
-        if self.p["save_dir"]:
-            stale = 0
-            for side in ("left", "right"):
-                d = Path(self.p["save_dir"]) / side
-                d.mkdir(parents=True, exist_ok=True)
-                # An earlier recording's frames would pair with this one's: replace them (only the
-                # files this source names, 000000.png ...).
-                for old in d.glob("[0-9][0-9][0-9][0-9][0-9][0-9].png"):
-                    old.unlink()
-                    stale += 1
-            if stale:
-                self.log.info("save_dir %s: replaced an earlier recording (%d images)", self.p["save_dir"], stale)
+        self.save = StereoRecordingWriter(self.p["save_dir"]) if self.p["save_dir"] else None
+        if self.save and self.save.replaced:
+            self.log.info("save_dir %s: replaced an earlier recording (%d images)", self.p["save_dir"],
+                          self.save.replaced)
         self.set_total(self._limit(len(self.stamps)))
         self.log.info("synthetic: %d pairs at %.0f fps of %s, calibration in %s", self._limit(len(self.stamps)),
                       self.p["fps"], self.p["motion"] or "the generated walk", out)
@@ -294,8 +253,8 @@ class StereoCapture(Node):
             self.videos.close()
 
     def _videos_stopped(self, said: int) -> int:
-        """The faults of the videos that stopped since the `said` first (VideoSetReader.stopped)."""
-        stopped = [(cam, v.path, last, why, v.ended_early() is not None) for cam, v, last, why in self.videos.stopped]
+        """The faults of the videos that stopped since the `said` first (VideoSetReader.stops)."""
+        stopped = self.videos.stops()
         for f in streams.video_stop_faults(stopped, self.cameras, self.videos.skipped)[said:]:
             self.errors += f.error
             self.fault(f.text, **f.fields)
@@ -334,10 +293,8 @@ class StereoCapture(Node):
 
         t0: list = []
         n = self._limit(len(self.stamps))
-        save = Path(self.p["save_dir"]) if self.p["save_dir"] else None
-        if save:
-            (save / "timestamps.csv").write_text("frame,time\n" + "".join(
-                f"{i},{float(self.stamps[i])!r}\n" for i in range(n)))
+        if self.save:
+            self.save.write_timestamps(self.stamps[:n])
         for i in range(n):
             if self.stopping:
                 return
@@ -345,11 +302,8 @@ class StereoCapture(Node):
             body = {k: v[i] for k, v in self.bodies.items()}
             left, right = render_stereo_pair(self.rig, body, self.truth[i], self.p["marker_radius_m"],
                                              self.p["noise_sigma"], self.rng, self.p["occluders"])
-            if save:
-                for side, img in (("left", left), ("right", right)):
-                    path = save / side / f"{i:06d}.png"
-                    if not cv2.imwrite(str(path), img):
-                        raise OSError(f"{path}: cannot write the image")
+            if self.save:
+                self.save.write(i, left, right)
             self._pair(self.stamps[i], left, right, i)
             self.publish("truth", effector_frame(self.stamps[i:i + 1], self.truth[i:i + 1], np.ones((1, 5), bool),
                                                  source="synthetic truth"))
@@ -359,27 +313,18 @@ class StereoCapture(Node):
 
     def _run_images(self) -> None:
         t0: list = []
-        for i in range(self._limit(len(self.left_paths))):
+        stamps = self.recording.stamps
+        for i in range(self._limit(len(self.recording))):
             if self.stopping:
                 return
-            self.pace(self.stamps[i] - self.stamps[0], self.p["speed"], t0)
-            imgs = []
-            for p in (self.left_paths[i], self.right_paths[i]):
-                img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-                if img is None:
-                    self.errors += 1
-                    self.log.error("%s: unreadable image (not an image file or damaged); pair %d skipped", p, i)
-                    break
-                imgs.append(img)
-            if len(imgs) != 2:
-                continue
-            if imgs[0].shape != imgs[1].shape:
+            self.pace(stamps[i] - stamps[0], self.p["speed"], t0)
+            try:
+                left, right = self.recording.pair(i)
+            except ValueError as e:     # the file and why; the stream goes on
                 self.errors += 1
-                self.log.error("pair %d: %s is %dx%d px but %s is %dx%d px; skipped", i, self.left_paths[i],
-                               imgs[0].shape[1], imgs[0].shape[0], self.right_paths[i],
-                               imgs[1].shape[1], imgs[1].shape[0])
+                self.log.error("%s", e)
                 continue
-            self._pair(self.stamps[i], imgs[0], imgs[1], i)
+            self._pair(stamps[i], left, right, i)
 
     def _run_video(self) -> None:
         t0: list = []
@@ -408,8 +353,7 @@ class StereoCapture(Node):
                 if not self.p["loop"] or not clock.started or self.stopping:
                     return
                 self.videos.close()     # the pair again from its start, as it was opened at setup
-                self.videos = VideoPairReader(self.p["left"], self.p["right"], self.p["fps"],
-                                              self.videos.videos[1].offset_s)
+                self.videos = self.videos.again()
         finally:
             self.videos.close()
 
@@ -417,57 +361,11 @@ class StereoCapture(Node):
         """A fault when the pairs ended while the other video went on (a camera that stopped
         mid-take, or a damaged video): its frames after the last pair have none."""
         r = self.videos
-        tail = r.unpaired_tail(last_stamp)
-        short = r.ended_video
-        f = streams.unpaired_tail_fault(
-            None if short is None else (short.path, short.camera, short.index),
-            None if tail is None else (tail[0].path, tail[0].camera, tail[1]), r.ended, r.damaged)
+        f = streams.unpaired_tail_fault(*r.ended_and_unpaired(last_stamp), r.ended, r.damaged)
         if f is not None:
             self.fault(f.text, **f.fields)
 
     # ---- live cameras --------------------------------------------------------------------
-    def _camera_name(self) -> str:
-        return f"{self.p['left'] or '0'}+{self.p['right']}" if self.p["right"] else \
-            f"{self.p['left'] or '0'} (side-by-side)"
-
-    def _open_cameras(self, names=None):
-        """The cameras opened (`names`: devices, default left and right), or None when one cannot be."""
-        def device(s: str):
-            s = str(s).strip()
-            return int(s) if s.lstrip("-").isdigit() else s
-        names = names or [self.p["left"] or "0"] + ([self.p["right"]] if self.p["right"] else [])
-        caps = []
-        for name in names:
-            cap = cv2.VideoCapture(device(name))
-            if not cap.isOpened():
-                for c in caps + [cap]:
-                    c.release()
-                return None
-            # The newest frame, not a queue of old ones; ask for the rate (a driver may refuse both).
-            cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
-            cap.set(cv2.CAP_PROP_FPS, self.p["fps"])
-            caps.append(cap)
-        return caps
-
-    def _read_cameras(self, names):
-        """(grab time, {camera of `names`: image}), or (None, the cameras that delivered nothing)."""
-        # Grab on every camera first, then decode: the exposures stay as close as possible.
-        grabbed = [c.grab() for c in self.caps]
-        stamp = time.monotonic()
-        got = [c.retrieve() if g else (False, None) for c, g in zip(self.caps, grabbed)]
-        bad = [cam for cam, (ok, img) in zip(names, got) if not ok or img is None]
-        return (None, bad) if bad else (stamp, {cam: np.ascontiguousarray(img) for cam, (_, img) in zip(names, got)})
-
-    def _release(self) -> None:
-        for c in self.caps or []:
-            c.release()
-        self.caps = None
-
-    def _wait(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while not self.stopping and time.monotonic() < end:
-            time.sleep(min(0.05, max(end - time.monotonic(), 0.0)))
-
     def _camera_shift(self, warm: list, name: str) -> int:
         """The frames the right camera's stream is behind the left's (motion.capture.streams over the
         warm-up pairs); 0, with a fault, where it cannot be estimated."""
@@ -481,83 +379,66 @@ class StereoCapture(Node):
         self.log.info("%s", shift.note)
         return shift.frames
 
-    def _reopen(self, opener, what: str, name: str, attempts: int) -> int:
-        """self.caps = opener() (None: not available, said and waited `retry_s`, every few attempts);
-        returns the failed attempts in a row (0: open)."""
-        self.caps = opener()
-        if self.caps is None:
-            attempts += 1
-            self.errors += 1
-            if streams.said_attempt(attempts):
-                self.log.warning("%s %s not available (attempt %d); retrying every %g s", what, name, attempts,
-                                 self.p["retry_s"])
-            self.report("camera", state="unavailable", camera=name, attempts=attempts)
-            self._wait(self.p["retry_s"])
-            return attempts
-        self.log.info("%s %s open%s", what, name, f" after {attempts} failed attempt(s)" if attempts else "")
-        self.report("camera", state="open", camera=name, attempts=attempts)
-        return 0
-
-    def _run_live(self, what: str, name: str, opener, read, emit, unit: str, on_drop=None) -> None:
-        """The live cameras until stopped or max_frames: opened (again) by `opener` (_reopen), read by
-        `read()` -> (grab time, images) or (None, who delivered nothing), the images handed to
-        `emit(stamp, images, index)` -> the next index, a stamp its grab time less the start. A camera
-        that stops delivering is said and reported, and the cameras reopened (`on_drop` first)."""
+    def _run_live(self, devices, name: str, who, emit, unit: str, on_drop=None) -> None:
+        """The live cameras `devices` (media.cameras.live_frames) until stopped or max_frames: each grab's
+        images handed to `emit(stamp, images, index)` -> the next index, a stamp its grab time less the
+        start. A camera that cannot be opened or stops delivering (`who(lost)` names it) is said,
+        counted and reported, and the cameras reopened every retry_s (`on_drop` first)."""
         self.start = time.monotonic()
-        i, attempts, disconnects = 0, 0, 0
-        while not self.stopping and (self.p["max_frames"] <= 0 or i < self.p["max_frames"]):
-            if self.caps is None:
-                attempts = self._reopen(opener, what, name, attempts)
-                if self.caps is None:
-                    continue
-            stamp, got = read()
-            if stamp is None:
-                disconnects += 1
-                self.errors += 1
-                self.log.warning("%s stopped delivering after %d %s (disconnect %d); reopening", got, i, unit,
-                                 disconnects)
-                self.report("camera", state="disconnected", camera=name, pairs=i, disconnects=disconnects)
-                self._release()
-                if on_drop is not None:
-                    on_drop()
-                self._wait(min(self.p["retry_s"], 0.2))
-                continue
-            i = emit(stamp - self.start, got, i)
-        self._release()
+        what = "cameras" if self.p["devices"] else "camera"
+        i, disconnects = 0, 0
+        events = live_frames(devices, self.p["fps"], self.p["retry_s"], lambda: self.stopping, self.start)
+        try:
+            for ev in events:
+                if ev.kind == "frames":
+                    i = emit(ev.stamp, ev.images, i)
+                    if 0 < self.p["max_frames"] <= i:
+                        break
+                elif ev.kind == "unavailable":
+                    self.errors += 1
+                    if streams.said_attempt(ev.attempts):
+                        self.log.warning("%s %s not available (attempt %d); retrying every %g s", what, name,
+                                         ev.attempts, self.p["retry_s"])
+                    self.report("camera", state="unavailable", camera=name, attempts=ev.attempts)
+                elif ev.kind == "open":
+                    self.log.info("%s %s open%s", what, name,
+                                  f" after {ev.attempts} failed attempt(s)" if ev.attempts else "")
+                    self.report("camera", state="open", camera=name, attempts=ev.attempts)
+                else:
+                    disconnects += 1
+                    self.errors += 1
+                    self.log.warning("%s stopped delivering after %d %s (disconnect %d); reopening", who(ev.lost),
+                                     i, unit, disconnects)
+                    self.report("camera", state="disconnected", camera=name, pairs=i, disconnects=disconnects)
+                    if on_drop is not None:
+                        on_drop()
+        finally:
+            events.close()
 
     def _run_devices(self) -> None:
         """`devices`: every camera grabbed, then decoded, each frame on its camera's output with one
         frame index; `frames`/`preview` the first two cameras'. A camera that cannot be opened or stops
         delivering is reported and the cameras reopened every retry_s, as for two."""
-        first, second = self.cameras[:2]
         sources = {cam: str(dev) for cam, dev in zip(self.cameras, self.p["devices"])}
 
-        def read():
-            stamp, got = self._read_cameras(self.cameras)
-            return (stamp, got) if stamp is not None else (None, f"camera(s) {', '.join(got)}")
-
         def emit(stamp, images, i):
-            self._publish(stamp, images, i, sources, "camera", images[first].shape == images[second].shape)
+            self._publish(stamp, dict(zip(self.cameras, images)), i, sources, "camera",
+                          images[0].shape == images[1].shape)
             return i + 1
 
-        self._run_live("cameras", "+".join(map(str, self.p["devices"])),
-                       lambda: self._open_cameras(self.p["devices"]), read, emit, "frames")
+        self._run_live(self.p["devices"], "+".join(map(str, self.p["devices"])),
+                       lambda lost: f"camera(s) {', '.join(self.cameras[k] for k in lost)}", emit, "frames")
 
     def _run_camera(self) -> None:
-        name = self._camera_name()
+        devices, name = pair_devices(self.p["left"], self.p["right"])
         # sync=motion: the first pairs are kept until the offset is estimated on them.
         pairer = streams.WarmedPairs(streams.warmup_pairs(self.p["sync_warmup_s"], self.p["fps"])
                                      if self.p["sync"].strip() == "motion" else None,
                                      lambda warm: self._camera_shift(warm, name))
 
-        def read():
-            stamp, got = self._read_cameras(range(len(self.caps)))
-            if stamp is None:
-                return None, f"camera {name}"
-            return stamp, streams.split_side_by_side(got[0]) if len(got) == 1 else (got[0], got[1])
-
         def emit(stamp, images, i):
-            left, right = (np.ascontiguousarray(img) for img in images)
+            left, right = (np.ascontiguousarray(img) for img in
+                           (streams.split_side_by_side(images[0]) if len(images) == 1 else images))
             if left.shape != right.shape and not self.sizes_differ:
                 # Two different cameras (as two video files may be): each camera's frames go out on
                 # `left` / `right`, which the per-camera detectors take; a StereoFrame holds one size.
@@ -573,7 +454,7 @@ class StereoCapture(Node):
                     i += 1
             return i
 
-        self._run_live("camera", name, self._open_cameras, read, emit, "pairs", pairer.reset)
+        self._run_live(devices, name, lambda lost: f"camera {name}", emit, "pairs", pairer.reset)
 
 if __name__ == "__main__":
     raise SystemExit(main(StereoCapture))

@@ -81,8 +81,7 @@ def test_videos_read_in_step_by_their_offsets_and_one_that_stops_early(tmp_path)
     assert [sorted(images) for _, images in got[:9]] == [["cam1", "cam2", "cam3"]] * 9
     assert [sorted(images) for _, images in got[9:]] == [["cam1", "cam3"]] * 3
     assert [s[0] for s in said_during] == ["cam2", "cam3"]
-    stopped = [(cam, v.path, last, why, v.ended_early() is not None) for cam, v, last, why in said_during]
-    faults = streams.video_stop_faults(stopped, list(start), r.skipped)
+    faults = streams.video_stop_faults(r.stops(), list(start), r.skipped)
     assert [f.fields for f in faults] == [{"camera": "cam2", "file": paths[1], "frames": [9]},
                                           {"camera": "cam3", "file": paths[2], "frames": [12]}]
     assert faults[0].text == (f"{paths[1]} (cam2 camera) stopped after frame 8; the take goes on with cam1 "
@@ -101,11 +100,9 @@ def test_the_unpaired_tail_of_two_videos_is_a_fault_naming_both(tmp_path):
     r = VideoPairReader(str(tmp_path / "l.mp4"), str(tmp_path / "r.mp4"))
     try:
         pairs = list(r.pairs())
-        tail = r.unpaired_tail(pairs[-1][0])
     finally:
         r.close()
-    f = streams.unpaired_tail_fault((r.ended_video.path, r.ended_video.camera, r.ended_video.index),
-                                    (tail[0].path, tail[0].camera, tail[1]), r.ended, r.damaged)
+    f = streams.unpaired_tail_fault(*r.ended_and_unpaired(pairs[-1][0]), r.ended, r.damaged)
     assert f.text == (f"{tmp_path / 'l.mp4'} (left camera) stopped after frame 9: frames 10-15 of "
                       f"{tmp_path / 'r.mp4'} (right camera) have no pair")
     assert f.fields == {"camera": "left", "file": str(tmp_path / "l.mp4"), "frames": [10, 15]}

@@ -1,14 +1,15 @@
 """What a capture decides about its cameras' streams, over names, offsets, stamps and keypoint arrays.
 
-The stereo_capture node opens the devices and videos (media.recordings) and publishes; what it
+The stereo_capture node opens the devices and videos (media.cameras, media.recordings) and publishes; what it
 decides on the way is here, with no bus or message in sight:
 
 - `stream_names`: the cameras a capture's parameters name (one output each): `videos`' (`cameras`,
   else the files' stems), `devices`' (`cameras`, else cam1 .. camN), else left and right;
   `check_params`: the parameters that do not go together.
-- The videos' sync offsets from motion: `warmup_tracks` (the detector over each video's first
-  seconds), `videos_offsets_from_motion` (every pair of cameras, motion.capture.sync.offsets_of_tracks,
-  with the sentences the log says about it) and `pair_offset_from_motion` (two videos, left/right).
+- The videos' sync offsets, from a sync file or from motion, with the sentences the log says about
+  them: `videos_sync_offsets` (N videos) and `pair_sync_offset` (two, left/right); from motion by
+  `warmup_tracks` (the detector over each video's first seconds), `videos_offsets_from_motion`
+  (every pair of cameras, motion.capture.sync.offsets_of_tracks) and `pair_offset_from_motion`.
 - Which frames went out and when a video stopped: `video_stop_faults` (N videos read in step: each
   camera that stopped, in the take's frames), `unpaired_tail_fault` (two videos paired by time: the
   other video's frames after the last pair), `LoopStamps` (a take played again, its stamps going on).
@@ -28,7 +29,8 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from .sync import STAR_MIN_CONFIDENCE, SyncEstimate, TakeSync, offset_between, offsets_of_tracks
+from .sync import (STAR_MIN_CONFIDENCE, SyncEstimate, TakeSync, offset_between, offsets_from_file,
+                   offsets_of_tracks, pair_offset)
 
 # Output names of the capture itself, which a camera may not take.
 OWN_OUTPUTS = ("frames", "preview", "truth")
@@ -145,6 +147,37 @@ def pair_offset_from_motion(tracks, rates, videos, warmup_s: float) -> tuple[Syn
                          tuple(videos), max_offset_s=min(2.0, 0.5 * warmup_s))
     return est, ("sync: estimated from the first %.1f s: the right video is %+.4f s against the left "
                  "(confidence %.2f)" % (warmup_s, est.offset_s, est.confidence))
+
+
+def videos_sync_offsets(sync: str, cameras, videos, warmup_s: float, rate_of: Callable[[str], float]) -> tuple:
+    """N videos (`videos`, one per camera of `cameras`): each camera's offset (s, event time in its
+    video minus in the first's) from the sync file `sync` naming the cameras (tools.sync), or
+    `sync` "motion": estimated over the first `warmup_s` of every video, every pair of cameras
+    (videos_offsets_from_motion at the videos' rates, `rate_of(path)`). Returns ({camera: offset},
+    [(log level, sentence)]); ValueError / SyncError naming the file or the camera."""
+    if sync != "motion":
+        return offsets_from_file(sync, cameras), []
+    rates = [rate_of(v) for v in videos]
+    take, notes = videos_offsets_from_motion(warmup_tracks(videos, rates, warmup_s), rates, cameras, videos, warmup_s)
+    return dict(take.offsets_s), notes
+
+
+def pair_sync_offset(sync: str, left: str, right: str, cameras, warmup_s: float,
+                     rate_of: Callable[[str], float]) -> tuple[float, list]:
+    """Two videos: the right's offset against the left (s) from the sync file `sync` (its cameras those
+    whose videos it names, or `cameras`), estimated from motion over the first `warmup_s` (`sync`
+    "motion": pair_offset_from_motion at the videos' rates, `rate_of(path)`), or 0 (`sync` empty).
+    Returns (offset, [(log level, sentence)])."""
+    if not sync:
+        return 0.0, []
+    if sync == "motion":
+        videos = (left, right)
+        rates = [rate_of(v) for v in videos]
+        est, text = pair_offset_from_motion(warmup_tracks(videos, rates, warmup_s), rates, videos, warmup_s)
+        return est.offset_s, [("info", text)]
+    offset, cams = pair_offset(sync, left, right, cameras)
+    return offset, [("info", "sync: %s says %s (right) is %+.4f s against %s (left)"
+                     % (sync, cams[1], offset, cams[0]))]
 
 
 # ---- which frames went out, and when a video stopped ---------------------------------------------
