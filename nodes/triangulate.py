@@ -42,6 +42,7 @@ from bus.node import Node, main
 from bus.params import Param
 from motion.body.model import EFFECTORS
 from motion.capture.stereo import INVALID_REASONS, triangulate_pair
+from motion.capture.take import live_pose_triangulation  # noqa: F401 (re-exported: bench)
 from msgs import EffectorFrame, Flag, StereoDetections, StereoFrame
 from msgs.types import CameraKeypoints, KeypointFrame, PoseDetections, ViewDetections
 
@@ -73,19 +74,6 @@ def _view_people(msg: CameraKeypoints, k: int):
 
     return ViewPeople(msg.people_box[k], msg.people_keypoints_px[k], msg.people_keypoints_conf[k],
                       msg.people_keypoints_reason[k], msg.image_width, msg.image_height)
-
-
-def live_pose_triangulation(group, params: dict):
-    """The pose detector's live triangulation as the node's params set it (`params`: the node's,
-    bus.params.resolve_params of Triangulate.params): motion.capture.pose.LivePoseTriangulation for a
-    pair, motion.capture.take.LiveViewsTriangulation for three or more cameras."""
-    from motion.capture.pose import LivePoseTriangulation
-    from motion.capture.take import LiveViewsTriangulation
-
-    live = LivePoseTriangulation if len(group) == 2 else LiveViewsTriangulation
-    return live(group, params["max_reprojection_px"], params["max_epipolar_px"],
-                                 params["left_right"], params["left_right_window"], params["hold_bone_lengths"],
-                                 params["bone_warmup"])
 
 
 class Triangulate(Node):
@@ -139,22 +127,10 @@ class Triangulate(Node):
 
     def setup(self) -> None:
         from motion.capture.markers import ArucoMarkerDetector, ColorMarkerDetector, HsvRange
+        from motion.capture.take import check_params
 
-        for name in ("max_reprojection_px", "max_epipolar_px"):
-            if not self.p[name] > 0:
-                raise ValueError(f"parameter {name} must be > 0, got {self.p[name]}")
         views = _view_inputs(self.spec) if self.p["detector"] == "pose" else ["left", "right"]
-        if self.p["cameras"] and (len(self.p["cameras"]) != len(views)
-                                  or not all(isinstance(c, str) for c in self.p["cameras"])):
-            raise ValueError(f"parameter cameras must be {len(views)} camera names (one per input: {views}), got "
-                             f"{self.p['cameras']!r}")
-        if self.p["left_right_window"] < 0:
-            raise ValueError(f"parameter left_right_window must be >= 0 (0: the whole take), got "
-                             f"{self.p['left_right_window']}")
-        if self.p["bone_warmup"] < 1:
-            raise ValueError(f"parameter bone_warmup must be >= 1 frame, got {self.p['bone_warmup']}")
-        if self.p["max_pending"] < 1:
-            raise ValueError(f"parameter max_pending must be >= 1, got {self.p['max_pending']}")
+        check_params(self.p, views)
         self.pose = self.p["detector"] == "pose"
         if self.pose:
             from motion.capture.people import parse_person
@@ -301,17 +277,15 @@ class Triangulate(Node):
     def _flush(self, everything: bool = False) -> None:
         """Publish, in frame order, every pending frame that is complete or can no longer be."""
         from motion.capture.people import PersonChoiceError
+        from motion.capture.take import followed_frames
 
-        for idx, got in self.join.ready(everything):
-            if self.fatal is not None:
-                return
-            try:
-                followed = self.actors.push(idx, got)
-            except PersonChoiceError as e:
-                self._person_matches_no_one(e)
-                return
-            for idx, got in followed:
+        if self.fatal is not None:      # nothing more goes out (the frames left pending stay so)
+            return
+        try:
+            for idx, got in followed_frames(self.join, self.actors, everything):
                 self._publish_followed(idx, got)
+        except PersonChoiceError as e:
+            self._person_matches_no_one(e)
 
     def _person_matches_no_one(self, e) -> None:
         self.fatal = f"parameter {e}"
@@ -332,47 +306,32 @@ class Triangulate(Node):
             return
         self._emit_pose(idx, got)
 
-    def _publish_take(self) -> None:
-        """left_right_window 0: the left/right decision over the whole take, then every frame out in order."""
-        from motion.capture.take import bone_lengths_text, off_epipolar_share, triangulate_take
+    def _publish_take_or_frames(self) -> None:
+        """left_right_window 0: the left/right decision over the whole take (motion.capture.take), then
+        every frame out in order; when it cannot be done, frame by frame (live) instead, said as a fault
+        of the take. A take that does not fit the calibration: nothing published, one error line, exit 1."""
+        from motion.capture.take import frame_by_frame_text, off_epipolar_share, off_epipolar_text, triangulate_take
 
         take, self.take = self.take, None
-        t = triangulate_take(self.calib, take, self.cameras, self.p["max_reprojection_px"],
-                             self.p["max_epipolar_px"], self.p["hold_bone_lengths"])
-        if t.joined:
-            self.log.info("left/right decided over the whole take (%d frames seen by both cameras)", t.joined)
-        if t.lengths is not None:
-            self.log.info("bone lengths over the take: %s", bone_lengths_text(t.lengths))
-        misfit = off_epipolar_share(t.results)
-        if misfit is not None:
-            self._calibration_does_not_fit(*misfit)
-            return
-        for (idx, got), r, body in zip(take, t.results, t.body):
-            self._emit_pose(idx, got, r, body)
-
-    def _calibration_does_not_fit(self, off: int, seen: int) -> None:
-        """A recorded take most of whose effectors seen by both cameras are off the epipolar line
-        was not filmed by the calibrated cameras: nothing is published (no BVH of garbage), one
-        error line, exit status 1."""
-        cams = " and ".join(self.p["cameras"]) if self.p["cameras"] else "its cameras 1 and 2"
-        self.nothing = (f"{self.sources.get('left', '?')} (left camera) and {self.sources.get('right', '?')} (right "
-                        f"camera) do not fit {self.p['calibration']} ({cams}): {off} of the {seen} effectors both "
-                        f"cameras saw are off the epipolar line by more than {self.p['max_epipolar_px']:g} px; "
-                        "nothing triangulated (a calibration of other cameras?)")
-        self.log.error("%s", self.nothing)
-        self.report("failed", reason=self.nothing, phase="flush")
-
-    def _publish_take_or_frames(self) -> None:
-        """The whole-take work (left/right over the take, its bone lengths); when it cannot be done,
-        the frame-by-frame form (the live triangulation) instead, said as a fault of the take."""
-        take = list(self.take)
         try:
-            self._publish_take()
+            t = triangulate_take(self.calib, take, self.cameras, self.p["max_reprojection_px"],
+                                 self.p["max_epipolar_px"], self.p["hold_bone_lengths"])
+            for line in t.notes():
+                self.log.info("%s", line)
+            misfit = off_epipolar_share(t.results)
+            if misfit is not None:
+                self.nothing = off_epipolar_text(self.sources.get("left", "?"), self.sources.get("right", "?"),
+                                                 self.p["calibration"], self.p["cameras"], *misfit,
+                                                 self.p["max_epipolar_px"])
+                self.log.error("%s", self.nothing)
+                self.report("failed", reason=self.nothing, phase="flush")
+                return
+            for (idx, got), r, body in zip(take, t.results, t.body):
+                self._emit_pose(idx, got, r, body)
         except (ValueError, np.linalg.LinAlgError) as e:
             if self.tally.frames:           # frames already out: not a whole-take step that failed
                 raise
-            self.fault(f"the whole-take left/right decision and bone lengths failed ({type(e).__name__}: {e}); "
-                       f"the {len(take)} frames are triangulated frame by frame instead")
+            self.fault(frame_by_frame_text(e, len(take)))
             self.live = live_pose_triangulation(self.calib, self.p)
             for idx, got in take:
                 self._emit_pose(idx, got)
@@ -404,11 +363,9 @@ class Triangulate(Node):
         flags = np.where(f.valid, Flag.OK, Flag.MISSING).astype(np.uint8)
         self.publish("effectors", effector_frame(stamps, f.positions[None], f.valid[None], f.confidence[None],
                                                  flags[None], source="pose"))
-        points, bvalid, bconf = f.body
-        kvalid = np.r_[f.valid, bvalid]
-        self.publish("keypoints", keypoint_frame(EFFECTORS + tuple(BODY_POINT_KEYPOINTS), stamps,
-                                                 np.vstack([f.positions, points])[None], kvalid[None],
-                                                 np.r_[f.confidence, bconf][None],
+        points, kvalid, kconf = f.points()
+        self.publish("keypoints", keypoint_frame(EFFECTORS + tuple(BODY_POINT_KEYPOINTS), stamps, points[None],
+                                                 kvalid[None], kconf[None],
                                                  np.where(kvalid, Flag.OK, Flag.MISSING).astype(np.uint8)[None],
                                                  source="pose"))
         names = list(KEYPOINT_NAMES)        # the views' keypoints in this order (take.stack_views)
@@ -425,11 +382,8 @@ class Triangulate(Node):
 
     def _publish_views(self, stamp: float, idx: int, f, names) -> None:
         """`views` (ViewDetections): every camera's labels, reasons, set-asides and reprojection errors."""
-        from motion.capture.multiview import view_reprojection_px
-
         v = f.views
-        aside = np.zeros((len(self.cameras), 5), bool) if f.set_aside is None else np.asarray(f.set_aside, bool)
-        error = view_reprojection_px(self.calib, f.positions, v["px"], f.valid[None] & (v["reason"] == 0) & ~aside)
+        aside, error = f.view_errors(self.calib)
         self.publish("views", ViewDetections(
             stamp=stamp, stamps=np.array([stamp]), frame_index=np.array([idx], np.int64), cameras=list(self.cameras),
             image_size=np.array([c.size for c in self.calib.cameras], np.int64), effectors_px=v["px"][None],
@@ -439,32 +393,19 @@ class Triangulate(Node):
     def _report_faults(self) -> None:
         """The take's faults (cameras that gave no frame or no person for a while), named with
         file, camera and frames; and, when no frame could be triangulated, one line why."""
-        from motion.capture.take_faults import commonest_reasons, view_faults, views_faults
-
         names = [f"{self.sources.get(side) or 'unknown source'} ({side} camera)" for side in self.cameras]
-        if self.tally.view_missing:      # offline only (TakeTally.whole_views)
-            frames, *views = zip(*self.tally.view_missing)
-            for text in (view_faults(frames, *views, names) if len(views) == 2 else views_faults(frames, views, names)):
-                self.fault(text)
-        if self.pairs and not self.tally.valid.any():
-            counts = {}
-            for e, c in self.counts().items():
-                for k, v in c.items():
-                    if k != "valid":
-                        counts[k] = counts.get(k, 0) + v
-            self.nothing = (f"no frame could be triangulated: {self.pairs} frame(s) of {' and '.join(names)}, "
-                            f"effectors missing for: {commonest_reasons(counts)}")
+        for text in self.tally.faults(names):
+            self.fault(text)
+        nothing = self.tally.nothing_triangulated(names)
+        if nothing is not None:
+            self.nothing = nothing
             self.log.error("%s", self.nothing)
             self.report("failed", reason=self.nothing, phase="flush")     # not respawned: it would see the same
 
     def counts(self) -> dict:
         """Per effector: pairs valid and invalid by reason."""
         if getattr(self, "pose", False):
-            from motion.capture.pose import PAIR_STATUS
-
-            return {e: {"valid": int(self.tally.valid[i]),
-                        **{why: int(self.tally.status[c, i]) for c, why in enumerate(PAIR_STATUS) if c}}
-                    for i, e in enumerate(EFFECTORS)}
+            return self.tally.counts()
         return {e: {"valid": int(self.valid_count[i]),
                     **{why: int(self.invalid_count[k, i]) for k, why in enumerate(INVALID_REASONS)}}
                 for i, e in enumerate(EFFECTORS)}
@@ -474,13 +415,7 @@ class Triangulate(Node):
         if hasattr(self, "valid_count"):
             s["effectors"] = self.counts()
         if getattr(self, "pose", False):
-            if getattr(self, "actors", None) is not None and self.actors.follower is not None:
-                s["actor"] = dict(self.actors.follower.counts)
-            s["left_right_swaps"] = dict(self.tally.swaps)
-            s["no_partner"] = dict(self.tally.no_partner)
-            if len(self.cameras) > 2:
-                s["set_aside"] = {c: {e: int(n) for e, n in zip(EFFECTORS, row)}
-                                  for c, row in zip(self.cameras, self.tally.set_aside)}
+            s.update(self.tally.stats(None if getattr(self, "actors", None) is None else self.actors.follower))
         return s
 
     def on_end(self) -> None:

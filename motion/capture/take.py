@@ -7,7 +7,8 @@ What is here is the node's logic over arrays, so that the node only decodes, cal
   `max_pending` frames wait) can no longer be completed: it goes out with the views it has.
 - `ActorQueue`: several people in both views (detectors with `people` > 1): each frame's people
   matched across the two views and one actor followed (motion.capture.people.ActorFollower.hold);
-  the frames before the actor is chosen wait here and come out in order once it is.
+  the frames before the actor is chosen wait here and come out in order once it is
+  (`followed_frames`: the joined frames through it).
 - `triangulate_take`: a recorded take decided whole (left_right_window 0): the left/right labels
   over all of it (motion.capture.pose.left_right_over_take), each frame triangulated with them, the
   head, hands, shoulders, elbows and knees holding the take's bone lengths
@@ -22,8 +23,12 @@ What is here is the node's logic over arrays, so that the node only decodes, cal
   take's result, from the live triangulation (motion.capture.pose.LivePoseTriangulation), or all
   missing (status "no partner frame") when one camera alone gave it.
 - `TakeTally`: what the take's frames were (valid effectors and body points per frame, reasons,
-  left/right swaps, frames without a partner, each camera's whole-view misses for the take's faults,
-  motion.capture.take_faults).
+  left/right swaps, frames without a partner, each camera's whole-view misses), and what the node
+  says of them: its counts and stats, the end's summary, the take's faults (motion.capture.take_faults)
+  and why nothing could be triangulated.
+- `check_params` (the triangulate node's parameters that do not go together), `live_pose_triangulation`
+  (the live triangulation its parameters set), the whole take's sentences (`TakeTriangulation.notes`,
+  `off_epipolar_text`, `frame_by_frame_text`: the fallback when the whole take cannot be decided).
 
 A frame's views (`got`): {camera: row}, a row a dict of "stamp", "px" (5, 2), "conf" (5,),
 "reason" (5,) (motion.capture.pose.MISSING_REASONS), "kpx" (K, 2), "kconf" (K,), "names" (the
@@ -47,6 +52,32 @@ VIEW_FIELDS = ("px", "conf", "reason", "kpx", "kconf")
 # own calibration; cam02+cam04 with cam01+cam03's 86 %, cam01+cam02 with cam03+cam04's 56 %).
 MAX_OFF_EPIPOLAR_SHARE = 0.5
 MIN_FIT_SAMPLES = 20
+
+
+def check_params(p: dict, views) -> None:
+    """The triangulate node's parameters (`p`) checked together for its camera inputs `views`:
+    ValueError naming the parameter that is out of range."""
+    for name in ("max_reprojection_px", "max_epipolar_px"):
+        if not p[name] > 0:
+            raise ValueError(f"parameter {name} must be > 0, got {p[name]}")
+    if p["cameras"] and (len(p["cameras"]) != len(views) or not all(isinstance(c, str) for c in p["cameras"])):
+        raise ValueError(f"parameter cameras must be {len(views)} camera names (one per input: {list(views)}), got "
+                         f"{p['cameras']!r}")
+    if p["left_right_window"] < 0:
+        raise ValueError(f"parameter left_right_window must be >= 0 (0: the whole take), got {p['left_right_window']}")
+    if p["bone_warmup"] < 1:
+        raise ValueError(f"parameter bone_warmup must be >= 1 frame, got {p['bone_warmup']}")
+    if p["max_pending"] < 1:
+        raise ValueError(f"parameter max_pending must be >= 1, got {p['max_pending']}")
+
+
+def live_pose_triangulation(group, params: dict):
+    """The live triangulation as the triangulate node's params set it (`params`: the node's,
+    bus.params.resolve_params of its Param table): motion.capture.pose.LivePoseTriangulation for a
+    pair, LiveViewsTriangulation for three or more cameras."""
+    live = LivePoseTriangulation if len(group) == 2 else LiveViewsTriangulation
+    return live(group, params["max_reprojection_px"], params["max_epipolar_px"], params["left_right"],
+                params["left_right_window"], params["hold_bone_lengths"], params["bone_warmup"])
 
 
 def _in_keypoint_order(row: dict) -> dict:
@@ -192,6 +223,14 @@ class ActorQueue:
         return out
 
 
+def followed_frames(join: FrameJoin, actors: ActorQueue, everything: bool = False):
+    """The frames out now, in order: those `join` has ready (FrameJoin.ready(everything)), each
+    through `actors` (ActorQueue.push: the actor's views, or held until it is chosen). Raises
+    motion.capture.people.PersonChoiceError as ActorQueue does (the frames after it are dropped)."""
+    for idx, got in join.ready(everything):
+        yield from actors.push(idx, got)
+
+
 @dataclass
 class ViewsTriangulation(PoseTriangulation):
     """A PoseTriangulation of three or more views, with each view's effectors set aside (V, 5): seen,
@@ -256,6 +295,15 @@ class TakeTriangulation:
     joined: int
     lengths: np.ndarray | None
 
+    def notes(self) -> list[str]:
+        """What the log says of the whole-take decision (info lines)."""
+        out = []
+        if self.joined:
+            out.append(f"left/right decided over the whole take ({self.joined} frames seen by both cameras)")
+        if self.lengths is not None:
+            out.append(f"bone lengths over the take: {bone_lengths_text(self.lengths)}")
+        return out
+
 
 def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipolar_px: float,
                      hold_bone_lengths: bool) -> TakeTriangulation:
@@ -280,6 +328,24 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
     seen = [r for r in results if r is not None]
     body = iter(zip(*body_points_of(group, seen, max_reprojection_px, held=held_limbs))) if seen else iter(())
     return TakeTriangulation(results, [None if r is None else next(body) for r in results], len(joined), lengths)
+
+
+def off_epipolar_text(left: str, right: str, calibration: str, cameras, off: int, seen: int,
+                      max_epipolar_px: float) -> str:
+    """Why a recorded take (`left`, `right`: the cameras' videos) is not triangulated when most of its
+    effectors are off the epipolar line (off_epipolar_share's (`off`, `seen`)): it does not fit
+    `calibration` (its `cameras`, empty: cameras 1 and 2)."""
+    cams = " and ".join(cameras) if cameras else "its cameras 1 and 2"
+    return (f"{left} (left camera) and {right} (right camera) do not fit {calibration} ({cams}): {off} of the "
+            f"{seen} effectors both cameras saw are off the epipolar line by more than {max_epipolar_px:g} px; "
+            "nothing triangulated (a calibration of other cameras?)")
+
+
+def frame_by_frame_text(error: BaseException, frames: int) -> str:
+    """The take's fault when its whole-take work (left/right over the take, its bone lengths) failed
+    with `error`, and its `frames` are triangulated frame by frame instead."""
+    return (f"the whole-take left/right decision and bone lengths failed ({type(error).__name__}: {error}); "
+            f"the {frames} frames are triangulated frame by frame instead")
 
 
 def off_epipolar_share(results) -> tuple[int, int] | None:
@@ -311,6 +377,21 @@ class PoseFrame:
     body: tuple
     swapped: np.ndarray | None
     set_aside: np.ndarray | None = None
+
+    def points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The effectors then the whole-body points (5 + 15: EFFECTORS, BODY_POINT_KEYPOINTS): positions
+        (20, 3), valid (20,), confidence (20,)."""
+        points, valid, conf = self.body
+        return np.vstack([self.positions, points]), np.r_[self.valid, valid], np.r_[self.confidence, conf]
+
+    def view_errors(self, group) -> tuple[np.ndarray, np.ndarray]:
+        """(each view's effectors set aside (V, 5) bool, each view's reprojection error px (V, 5) of the
+        effectors it gave that were triangulated and not set aside: multiview.view_reprojection_px)."""
+        from .multiview import view_reprojection_px
+
+        v = self.views
+        aside = np.zeros((len(group), 5), bool) if self.set_aside is None else np.asarray(self.set_aside, bool)
+        return aside, view_reprojection_px(group, self.positions, v["px"], self.valid[None] & (v["reason"] == 0) & ~aside)
 
 
 def pose_frame(group, got: dict, cameras, max_reprojection_px: float, result=None, body=None,
@@ -371,6 +452,53 @@ class TakeTally:
         self.body_valid += f.body[1]
         if f.set_aside is not None:
             self.set_aside += f.set_aside
+
+    def counts(self) -> dict:
+        """Per effector: frames valid and not triangulated by reason ({effector: {"valid": n, reason: n}},
+        PAIR_STATUS's reasons)."""
+        from motion.body.model import EFFECTORS
+
+        return {e: {"valid": int(self.valid[i]), **{why: int(self.status[c, i]) for c, why in enumerate(PAIR_STATUS) if c}}
+                for i, e in enumerate(EFFECTORS)}
+
+    def stats(self, follower) -> dict:
+        """The take's figures for the node's status: the actor followed (`follower`: its counts, when
+        one is), each camera's frames with labels exchanged and without a partner, and with three or
+        more cameras each camera's effectors set aside."""
+        from motion.body.model import EFFECTORS
+
+        s = {} if follower is None else {"actor": dict(follower.counts)}
+        s["left_right_swaps"] = dict(self.swaps)
+        s["no_partner"] = dict(self.no_partner)
+        if len(self.cameras) > 2:
+            s["set_aside"] = {c: {e: int(n) for e, n in zip(EFFECTORS, row)}
+                              for c, row in zip(self.cameras, self.set_aside)}
+        return s
+
+    def faults(self, names) -> list[str]:
+        """The take's faults (runs of frames a camera gave no frame or no person for, frames no camera
+        saw a person in: motion.capture.take_faults), `names` each camera's as the faults say it."""
+        from .take_faults import view_faults, views_faults
+
+        if not self.view_missing:      # offline only (whole_views)
+            return []
+        frames, *views = zip(*self.view_missing)
+        return view_faults(frames, *views, names) if len(views) == 2 else views_faults(frames, views, names)
+
+    def nothing_triangulated(self, names) -> str | None:
+        """When the take had frames but no effector could be triangulated in any: one line why (the
+        frames, the cameras `names`, the commonest reasons); None otherwise."""
+        from .take_faults import commonest_reasons
+
+        if not self.frames or self.valid.any():
+            return None
+        counts: dict = {}
+        for c in self.counts().values():
+            for k, v in c.items():
+                if k != "valid":
+                    counts[k] = counts.get(k, 0) + v
+        return (f"no frame could be triangulated: {self.frames} frame(s) of {' and '.join(names)}, "
+                f"effectors missing for: {commonest_reasons(counts)}")
 
     def summary(self, follower, left_right: bool, max_reprojection_px: float) -> list[tuple[str, str]]:
         """The take's end in (log level, line) pairs: the actor followed (`follower`, an ActorFollower or

@@ -1,0 +1,129 @@
+"""motion.capture.take, what the triangulate node (detector pose) decides over arrays: its parameters
+checked together, the live triangulation they set, the joined frames through the actor queue, a
+frame's points and each view's errors, the take's tally (counts, stats, faults, why nothing was
+triangulated) and the sentences of the whole take; on the walk render's precomputed MediaPipe
+landmarks (../shared/data/render/walk, skips without it)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from motion.body.model import EFFECTORS
+from motion.capture import take
+from tests.test_cameras import _render_take
+
+PARAMS = {"max_reprojection_px": 15.0, "max_epipolar_px": 30.0, "cameras": [], "left_right_window": 0,
+          "bone_warmup": 30, "max_pending": 60, "left_right": True, "hold_bone_lengths": True}
+CAMERAS = ("cam1", "cam2", "cam3")
+
+
+@pytest.fixture
+def walk(shared_data):
+    clip = shared_data / "render" / "walk"
+    if not all((clip / "mediapipe" / f"{c}.npy").is_file() for c in CAMERAS):
+        pytest.skip(f"the walk render's MediaPipe landmarks not found in {clip / 'mediapipe'}")
+    from motion.capture.multiview import load_camera_group
+
+    return load_camera_group(clip / "calib.yaml").subset(list(CAMERAS)), _render_take(clip, CAMERAS)[:60]
+
+
+@pytest.mark.parametrize("change, says", [
+    ({"max_reprojection_px": 0.0}, "max_reprojection_px must be > 0"),
+    ({"max_epipolar_px": -1.0}, "max_epipolar_px must be > 0"),
+    ({"cameras": ["cam1", "cam2"]}, r"cameras must be 3 camera names \(one per input: \['a', 'b', 'c'\]\)"),
+    ({"cameras": ["cam1", "cam2", 3]}, "cameras must be 3 camera names"),
+    ({"left_right_window": -1}, "left_right_window must be >= 0"),
+    ({"bone_warmup": 0}, "bone_warmup must be >= 1 frame"),
+    ({"max_pending": 0}, "max_pending must be >= 1"),
+])
+def test_parameters_out_of_range_are_named(change, says):
+    with pytest.raises(ValueError, match=says):
+        take.check_params({**PARAMS, **change}, ["a", "b", "c"])
+    take.check_params({**PARAMS, "cameras": ["x", "y", "z"]}, ["a", "b", "c"])
+
+
+def test_the_live_triangulation_is_the_pairs_or_every_views(walk):
+    from motion.capture.pose import LivePoseTriangulation
+
+    group, _ = walk
+    three = take.live_pose_triangulation(group, {**PARAMS, "left_right_window": 30})
+    two = take.live_pose_triangulation(group.subset(["cam1", "cam2"]), {**PARAMS, "left_right_window": 30})
+    assert type(three) is take.LiveViewsTriangulation and type(two) is LivePoseTriangulation
+
+
+def test_joined_frames_go_through_the_actor_queue_in_order(walk):
+    group, frames = walk
+    join = take.FrameJoin(CAMERAS, 60)
+    for idx, got in frames[:5]:
+        for c in ("cam2", "cam3", "cam1") if idx % 2 else CAMERAS:
+            join.add(c, idx, got[c])
+    join.add("cam1", 5, frames[5][1]["cam1"])          # cam2 and cam3 may still give frame 5
+    actors = take.ActorQueue(group, "", 30.0, 15.0, CAMERAS)
+    out = list(take.followed_frames(join, actors))
+    assert [i for i, _ in out] == [0, 1, 2, 3, 4] and all(list(g) == list(CAMERAS) for _, g in out)
+    assert [i for i, _ in take.followed_frames(join, actors, everything=True)] == [5]
+
+
+def test_a_take_tallied_frame_by_frame(walk):
+    """The whole take's frames as the node publishes them, cam3 giving no frame in 20-29: each frame's
+    points and view errors, the tally's counts and stats, the fault naming cam3's frames."""
+    from motion.capture.multiview import view_reprojection_px
+    from motion.capture.pose import BODY_POINT_KEYPOINTS
+
+    group, frames = walk
+    frames = [(i, {c: r for c, r in got.items() if c != "cam3" or not 20 <= i <= 29}) for i, got in frames]
+    t = take.triangulate_take(group, frames, CAMERAS, 15.0, 30.0, True)
+    notes = t.notes()
+    assert notes[0] == "left/right decided over the whole take (60 frames seen by both cameras)"
+    assert notes[1].startswith("bone lengths over the take: ") and notes[1].count(" m") == len(t.lengths)
+    tally = take.TakeTally(CAMERAS, whole_views=True)
+    for (idx, got), r, body in zip(frames, t.results, t.body):
+        f = take.pose_frame(group, got, CAMERAS, 15.0, r, body)
+        points, valid, conf = f.points()
+        assert points.shape == (5 + len(BODY_POINT_KEYPOINTS), 3) and valid.shape == conf.shape == (len(points),)
+        np.testing.assert_array_equal(points[:5], f.positions)
+        np.testing.assert_array_equal(points[5:], body[0])
+        np.testing.assert_array_equal(valid, np.r_[f.valid, body[1]])
+        aside, error = f.view_errors(group)
+        assert aside.shape == (3, 5) and aside.dtype == bool
+        used = f.valid[None] & (f.views["reason"] == 0) & ~aside
+        np.testing.assert_array_equal(error, view_reprojection_px(group, f.positions, f.views["px"], used))
+        assert np.isfinite(error[used]).all()
+        tally.add(idx, got, f)
+    counts = tally.counts()
+    assert list(counts) == list(EFFECTORS)
+    assert [c["valid"] for c in counts.values()] == tally.valid.tolist()
+    assert all(sum(c.values()) == 60 for c in counts.values())          # every frame valid or a reason
+    assert tally.valid.min() >= 40           # most frames valid (47 of 60 for the left hand, the worst)
+    stats = tally.stats(None)
+    assert list(stats) == ["left_right_swaps", "no_partner", "set_aside"] and set(stats["set_aside"]) == set(CAMERAS)
+    names = [f"{c}.mp4 ({c} camera)" for c in CAMERAS]
+    assert tally.faults(names) == ["cam3.mp4 (cam3 camera): no frame in frames 20-29 (10 frames) while other "
+                                   "cameras saw the person"]
+    assert tally.nothing_triangulated(names) is None
+
+
+def test_a_take_nothing_could_be_triangulated_in_says_why(walk):
+    group, frames = walk
+    pair = ("cam1", "cam2")
+    tally = take.TakeTally(pair, whole_views=False)
+    for idx, got in frames[:3]:             # the left camera alone: no partner frame
+        one = {"cam1": got["cam1"]}
+        tally.add(idx, one, take.pose_frame(group.subset(list(pair)), one, pair, 15.0))
+    assert tally.faults(["a", "b"]) == []   # live: no whole-view record
+    text = tally.nothing_triangulated(["a.mp4 (cam1 camera)", "b.mp4 (cam2 camera)"])
+    assert text.startswith("no frame could be triangulated: 3 frame(s) of a.mp4 (cam1 camera) and b.mp4 (cam2 "
+                           "camera), effectors missing for: ")
+    assert "no partner frame 15" in text
+    assert take.TakeTally(pair, whole_views=False).nothing_triangulated(["a", "b"]) is None     # no frames
+
+
+def test_the_whole_takes_sentences():
+    assert take.frame_by_frame_text(ValueError("too few frames"), 12) == (
+        "the whole-take left/right decision and bone lengths failed (ValueError: too few frames); the 12 frames "
+        "are triangulated frame by frame instead")
+    assert take.off_epipolar_text("l.mp4", "r.mp4", "calib.yaml", [], 30, 40, 4.0) == (
+        "l.mp4 (left camera) and r.mp4 (right camera) do not fit calib.yaml (its cameras 1 and 2): 30 of the 40 "
+        "effectors both cameras saw are off the epipolar line by more than 4 px; nothing triangulated "
+        "(a calibration of other cameras?)")
+    assert "(cam01 and cam03)" in take.off_epipolar_text("l", "r", "c.yaml", ["cam01", "cam03"], 30, 40, 4.5)
