@@ -167,8 +167,8 @@ class StereoCapture(Node):
             self.set_total(self._limit(len(self.recording)))
         elif src == "video" and self.p["videos"]:
             self.cameras = self.stream_names({"params": self.p})
-            offsets = self._say(streams.videos_sync_offsets(sync, self.cameras, self.p["videos"],
-                                                            self.p["sync_warmup_s"], video_rate)) if sync else None
+            offsets = self._logged(streams.videos_sync_offsets(sync, self.cameras, self.p["videos"],
+                                                               self.p["sync_warmup_s"], video_rate)) if sync else None
             self.videos = VideoSetReader(self.p["videos"], self.cameras, self.p["fps"], offsets)
             if offsets:
                 self.log.info("sync: %s; frames skipped at the start: %s", sync, ", ".join(
@@ -178,8 +178,8 @@ class StereoCapture(Node):
             n = self.videos.expected_frames()
             self.set_total(self._limit(n) if n else None)
         elif src == "video":
-            offset = self._say(streams.pair_sync_offset(sync, self.p["left"], self.p["right"], self.p["cameras"],
-                                                        self.p["sync_warmup_s"], video_rate))
+            offset = self._logged(streams.pair_sync_offset(sync, self.p["left"], self.p["right"], self.p["cameras"],
+                                                           self.p["sync_warmup_s"], video_rate))
             self.videos = VideoPairReader(self.p["left"], self.p["right"], self.p["fps"], offset)
             for note in self.videos.notes:
                 self.log.warning("video: %s", note)
@@ -193,8 +193,8 @@ class StereoCapture(Node):
         elif self.p["devices"]:
             self.cameras = self.stream_names({"params": self.p})
 
-    def _say(self, found: tuple):
-        """The sync offset(s) of (offsets, [(log level, sentence)]), the sentences logged."""
+    def _logged(self, found: tuple):
+        """The offset(s) of a sync found as (offsets, [(log level, sentence)]), its sentences logged."""
         for level, text in found[1]:
             getattr(self.log, level)("%s", text)
         return found[0]

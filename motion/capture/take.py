@@ -391,7 +391,8 @@ class PoseFrame:
 
         v = self.views
         aside = np.zeros((len(group), 5), bool) if self.set_aside is None else np.asarray(self.set_aside, bool)
-        return aside, view_reprojection_px(group, self.positions, v["px"], self.valid[None] & (v["reason"] == 0) & ~aside)
+        used = self.valid[None] & (v["reason"] == 0) & ~aside
+        return aside, view_reprojection_px(group, self.positions, v["px"], used)
 
 
 def pose_frame(group, got: dict, cameras, max_reprojection_px: float, result=None, body=None,
@@ -458,7 +459,8 @@ class TakeTally:
         PAIR_STATUS's reasons)."""
         from motion.body.model import EFFECTORS
 
-        return {e: {"valid": int(self.valid[i]), **{why: int(self.status[c, i]) for c, why in enumerate(PAIR_STATUS) if c}}
+        return {e: {"valid": int(self.valid[i]),
+                    **{why: int(self.status[c, i]) for c, why in enumerate(PAIR_STATUS) if c}}
                 for i, e in enumerate(EFFECTORS)}
 
     def stats(self, follower) -> dict:
