@@ -306,28 +306,36 @@ class Triangulate(Node):
             return
         self._emit_pose(idx, got)
 
-    def _publish_take_or_frames(self) -> None:
+    def _publish_take(self) -> None:
         """left_right_window 0: the left/right decision over the whole take (motion.capture.take), then
-        every frame out in order; when it cannot be done, frame by frame (live) instead, said as a fault
-        of the take. A take that does not fit the calibration: nothing published, one error line, exit 1."""
-        from motion.capture.take import frame_by_frame_text, off_epipolar_share, off_epipolar_text, triangulate_take
+        every frame out in order. A take that does not fit the calibration: nothing published, one
+        error line, exit 1."""
+        from motion.capture.take import off_epipolar_share, off_epipolar_text, triangulate_take
 
         take, self.take = self.take, None
+        t = triangulate_take(self.calib, take, self.cameras, self.p["max_reprojection_px"],
+                             self.p["max_epipolar_px"], self.p["hold_bone_lengths"])
+        for line in t.notes():
+            self.log.info("%s", line)
+        misfit = off_epipolar_share(t.results)
+        if misfit is not None:
+            self.nothing = off_epipolar_text(self.sources.get("left", "?"), self.sources.get("right", "?"),
+                                             self.p["calibration"], self.p["cameras"], *misfit,
+                                             self.p["max_epipolar_px"])
+            self.log.error("%s", self.nothing)
+            self.report("failed", reason=self.nothing, phase="flush")
+            return
+        for (idx, got), r, body in zip(take, t.results, t.body):
+            self._emit_pose(idx, got, r, body)
+
+    def _publish_take_or_frames(self) -> None:
+        """The whole take (_publish_take); when it cannot be done, frame by frame (the live form)
+        instead, said as a fault of the take (motion.capture.take.frame_by_frame_text)."""
+        from motion.capture.take import frame_by_frame_text
+
+        take = list(self.take)
         try:
-            t = triangulate_take(self.calib, take, self.cameras, self.p["max_reprojection_px"],
-                                 self.p["max_epipolar_px"], self.p["hold_bone_lengths"])
-            for line in t.notes():
-                self.log.info("%s", line)
-            misfit = off_epipolar_share(t.results)
-            if misfit is not None:
-                self.nothing = off_epipolar_text(self.sources.get("left", "?"), self.sources.get("right", "?"),
-                                                 self.p["calibration"], self.p["cameras"], *misfit,
-                                                 self.p["max_epipolar_px"])
-                self.log.error("%s", self.nothing)
-                self.report("failed", reason=self.nothing, phase="flush")
-                return
-            for (idx, got), r, body in zip(take, t.results, t.body):
-                self._emit_pose(idx, got, r, body)
+            self._publish_take()
         except (ValueError, np.linalg.LinAlgError) as e:
             if self.tally.frames:           # frames already out: not a whole-take step that failed
                 raise
