@@ -102,9 +102,15 @@ def inputs(times, pts):
     return [("clean", pts)] + [(f"noisy seed {s}", noisy(times, pts, s)) for s in SEEDS]
 
 
+# This section's rule: each kind of point judged above its own planted level, the floor the plane of
+# the samples lowered by SOLE_POINT_HEIGHT_M (soles=None); the sole models (MediaPipe's landmarks'
+# heights, footprints, the tilt prior) are bench/soles.py's.
+RULE = {"soles": None}
+
+
 def detect(times, pts, kinds, settings):
     return foot_contacts(times, pts["ankle"], pts.get("heel") if "heel" in kinds else None,
-                         pts.get("toe") if "toe" in kinds else None, settings)
+                         pts.get("toe") if "toe" in kinds else None, settings, **RULE)
 
 
 def f1_of(times, pts, truth, kinds, settings) -> float:
@@ -167,7 +173,7 @@ def floor_rows(clip: str):
             def use(q):
                 return q["ankle"], q["heel"] if "heel" in kinds else None, q["toe"] if "toe" in kinds else None
 
-            found, _ = find_floor(times, *use(moved))
+            found, _ = find_floor(times, *use(moved), **RULE)
             err = floor_error_mm(found, true, moved["ankle"], truth)
             rows.append((clip, "+".join(kinds), label, err, found.offset_m, found.tilt_deg, found.tilt_fit))
     return rows
@@ -206,7 +212,7 @@ def mediapipe_rows():
             for kinds in (("ankle",), ("ankle", "heel", "toe")):
                 sc = contact_scores(detect(times, p, kinds, None).planted, truth)
                 floor, _ = find_floor(times, p["ankle"], p["heel"] if "heel" in kinds else None,
-                                      p["toe"] if "toe" in kinds else None)
+                                      p["toe"] if "toe" in kinds else None, **RULE)
                 err = floor_error_mm(floor, FloorPlane.level(), pts["ankle"], truth)
                 rows.append((f"render/{clip}", label, "+".join(kinds), sc, err, floor.tilt_deg))
     return rows

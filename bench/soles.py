@@ -23,6 +23,7 @@ is held out.
     python bench/soles.py                      # prints the section
     python bench/soles.py --write              # ... and writes it in bench/RESULTS.md
     python bench/soles.py --work DIR --reuse   # keep the runs in DIR; reuse the whole runs' detections there
+    python bench/soles.py --detections /tmp/tb/final2   # earlier runs' logged detections (bench/truth.py --work)
     python bench/soles.py --pairs cam3+cam4 --json b.json; python bench/soles.py --from-json a.json,b.json --write
 """
 from __future__ import annotations
@@ -128,19 +129,29 @@ def floor_scores(out: Path, log: Path, true_floor: FloorPlane, feet_world: np.nd
     return row
 
 
-def bench_pair(clip: str, pair, work: Path, reuse: bool) -> dict:
+def bench_pair(clip: str, pair, work: Path, reuse: bool, detections: Path | None = None) -> dict:
+    """One clip and pair's rows. `detections`: a folder of earlier whole runs' logs (bench/truth.py --work,
+    `{clip}_{cam}_{cam}_video.mcap`): their logged detections are fed to the stages alone, the
+    `floor: calibration` run too, MediaPipe not run again (its detections are the same; minutes saved)."""
     clip_dir = RENDER / clip
     times, pts = render_points(clip)
     truth = render_truth(times, pts)
     frames = len(times)
     tag = f"{clip}_{pair[0]}_{pair[1]}_video"
-    out, log = work / tag, work / f"{tag}.mcap"
-    if not (reuse and log.is_file() and (out / "contacts.csv").is_file()):
-        res = launch_graph(ROOT / "graphs" / GRAPHS["video"], _graph_sets(clip_dir, pair, out),
-                           ["--record", str(log), "--topics", ",".join(DETECTION_TOPICS)], timeout_s=1800)
-        if res.returncode not in (0, 3):
-            raise RuntimeError(f"{tag}: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
-    det = detections_of(log, work / f"{tag}_detections.mcap")
+    if detections is not None:
+        logged = detections / f"{tag}.mcap"
+        if not logged.is_file():
+            raise FileNotFoundError(f"--detections: no run of {clip} {'+'.join(pair)} at {logged}")
+        det = detections_of(logged, work / f"{tag}_detections.mcap")
+        out, _, _ = replay_stages(clip_dir, pair, "video", det, work, [], name="calibration")
+    else:
+        out, log = work / tag, work / f"{tag}.mcap"
+        if not (reuse and log.is_file() and (out / "contacts.csv").is_file()):
+            res = launch_graph(ROOT / "graphs" / GRAPHS["video"], _graph_sets(clip_dir, pair, out),
+                               ["--record", str(log), "--topics", ",".join(DETECTION_TOPICS)], timeout_s=1800)
+            if res.returncode not in (0, 3):
+                raise RuntimeError(f"{tag}: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
+        det = detections_of(log, work / f"{tag}_detections.mcap")
     row = {"clip": clip, "pair": "+".join(pair)}
     row["contacts_soles"] = contact_scores(run_contacts(out, frames), truth)
     row["contacts_ankles"] = contact_scores(ankle_contacts(out, frames), truth)
@@ -192,6 +203,134 @@ def format_section(rows: list[dict], meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+MODELS_SECTION = "The floor and contacts from the detector's soles (issue #27)"
+
+
+def sink_inputs(out: Path, log: Path):
+    """contacts.csv's inputs of a run: (times, ankles, heels, toes) as nodes.csv_sink gives them to
+    foot_contacts (effectors.csv's ankles; the heels and toes of `keypoint_flags`, lengths/keypoints,
+    at the same stamps, and only for a foot effectors.csv has)."""
+    t, pos, _, _ = parse_positions_csv((out / "effectors.csv").read_text(), str(out / "effectors.csv"))
+    msgs = _blocks(log, ["lengths/keypoints"])["lengths/keypoints"]
+    names = list(msgs[0].names)
+    tk = np.concatenate([np.asarray(m.stamps) for m in msgs])
+    kp = np.concatenate([np.where(np.asarray(m.valid)[..., None], np.asarray(m.positions), np.nan) for m in msgs])
+    _, heels, toes = foot_points(names, kp)
+    k = np.abs(tk[:, None] - t[None]).argmin(axis=0)
+    keep = (np.abs(tk[k] - t) < 1e-6)[:, None, None] & np.isfinite(pos[:, 3:5]).all(axis=-1)[..., None]
+    return t, pos[:, 3:5], np.where(keep, heels[k], np.nan), np.where(keep, toes[k], np.nan)
+
+
+def tune(work: Path, clip: str = TUNING_CLIP) -> dict:
+    """MEDIAPIPE_SOLES from the `floor: calibration` runs of `clip` in `work` (bench_pair's, true world):
+    each kind's planted height (the median height above the true floor, Y = 0, of the samples the
+    floor is fitted to, iterated from the model's until it holds), then the contact thresholds (a grid;
+    the best mean F1 of contacts.csv's inputs over the pairs)."""
+    import itertools
+    from dataclasses import replace
+
+    from motion.body import contacts as C
+
+    times, pts = render_points(clip)
+    truth = render_truth(times, pts)
+    runs = []
+    for pair in PAIRS:
+        tag = f"{clip}_{pair[0]}_{pair[1]}_video_calibration"
+        t, names, pos = scaler_input(work / f"{tag}.mcap")
+        st, a, h, s = sink_inputs(work / tag, work / f"{tag}.mcap")
+        runs.append(((t, *foot_points(names, pos)), (st, a, h, s, truth[np.rint(st * FPS).astype(int)])))
+    model = C.MEDIAPIPE_SOLES
+    for _ in range(5):
+        got = {"heel": [], "toe": [], "ankle": []}
+        for (t, a, h, s), _ in runs:
+            _, kinds, speeds, levels, contacts, _, floor = C._detect(t, a, h, s, model.floor_settings, model)
+            for (kind, p), v in zip(kinds, speeds):
+                fs = model.floor_settings
+                ok = contacts.planted & np.isfinite(p).all(axis=-1)
+                if kind != "ankle":
+                    ok &= (levels[kind].height(p) < fs.height_off_m) & (v < fs.speed_off_m_s)
+                got[kind].append(p[ok][:, 1])
+        heights = {k: round(float(np.median(np.concatenate(v))), 3) for k, v in got.items()}
+        new = replace(model, heel_m=heights["heel"], toe_m=heights["toe"], ankle_m=heights["ankle"])
+        if new == model:
+            break
+        model = new
+    print("planted heights (m):", heights, flush=True)
+    grid = itertools.product((0.3, 0.45, 0.6, 0.8), (0.6, 0.9, 1.2, 1.5), (0.02, 0.03, 0.04, 0.05), (0.04, 0.06, 0.08, 0.1),
+                             (0.1, 0.2), (0.0, 0.1, 0.17), (0.067, 0.133))
+    best = None
+    for von, voff, hon, hoff, mc, mg, w in grid:
+        if voff < von or hoff < hon:
+            continue
+        cs = C.ContactSettings(von, hon, voff, hoff, mc, mg, w)
+        f1 = []
+        for _, (t, a, h, s, tr) in runs:
+            try:
+                f1.append(C.contact_scores(C.foot_contacts(t, a, h, s, cs, model).planted, tr)["f1"])
+            except C.ContactError:
+                f1.append(0.0)
+        if best is None or np.mean(f1) > best[0]:
+            best = (float(np.mean(f1)), cs)
+            print(f"{best[0]:.4f} {np.round(f1, 3)} {cs}", flush=True)
+    return {"heights": heights, "settings": vars(best[1]), "f1": best[0]}
+
+
+def _models_row(r: dict, work: Path | None, run: str) -> dict:
+    """summary.json's floor of a run kept in `work` (tilt_fit, footprints), where it is."""
+    if work is None:
+        return {}
+    f = work / f"{r['clip']}_{r['pair'].replace('+', '_')}_video_{run}" / "summary.json"
+    return (json.loads(f.read_text()).get("floor") or {}) if f.is_file() else {}
+
+
+def format_models_section(before: dict, after: dict, meta: dict, work: Path | None) -> str:
+    """The section of the sole models: `before` (main's rule) -> `after` (the models), the same detections."""
+    key = lambda r: (r["clip"], r["pair"])  # noqa: E731
+    old = {key(r): r for r in before["rows"]}
+    lines = [f"## {MODELS_SECTION}", "",
+             f"`python bench/soles.py --detections DIR --json after.json` on main (before) and on this change (after), "
+             f"then `--from-json after.json --before before.json --write` ({meta['date']}; {meta['machine']}). "
+             "The same logged MediaPipe detections (the soles bench's earlier whole runs: 19 keypoints with the heels "
+             "and foot indices) fed to the stages alone for every run (`--detections`: MediaPipe not run again), "
+             "graphs/video.yaml on the renders' pairs with their true calibration; `floor: feet` on it and on the "
+             "calibration raised 50 mm and tilted 3°. What was tuned where: the MediaPipe model's planted heights "
+             "(heel, toe, ankle) and its contact thresholds on render/walk's two pairs (`bench/soles.py --tune "
+             "DIR`: the heights the floor's samples stand above the true floor, then a grid for the best mean F1); "
+             "the footprints' sigma floor (5 mm) on the walk too; the tilt prior (2°) set, not tuned; "
+             "render/dance held out.", "",
+             "### Contacts: per-frame F1 against the truth, before -> after (target >= 0.95)", "",
+             "| clip | pair | run | before P / R / F1 | after P / R / F1 |", "|---|---|---|---|---|"]
+
+    def c(x):
+        return f"{x['precision']:.3f} / {x['recall']:.3f} / **{x['f1']:.3f}**"
+
+    for r in after["rows"]:
+        b = old.get(key(r))
+        tag = " (tuning)" if r["clip"] == TUNING_CLIP else " (held out)"
+        for label, k in (("floor: calibration", "contacts_soles"), ("floor: feet", "contacts_soles_feet"),
+                         ("floor: feet, raised + tilted", "contacts_soles_tilted")):
+            lines.append(f"| render/{r['clip']}{tag} | {r['pair']} | {label} | {c(b[k]) if b else '-'} | {c(r[k])} |")
+    lines += ["", "### The floor from the feet (`floor: feet`): error mm over the planted feet, before -> after "
+              "(target within 10 mm)", "",
+              "| clip | pair | world | floor: calibration | before mm (tilt °) | after mm (tilt °) | after: tilt fit, "
+              "footprints, tilt sigma ° |", "|---|---|---|---|---|---|---|"]
+    for r in after["rows"]:
+        b = old.get(key(r))
+        tag = " (tuning)" if r["clip"] == TUNING_CLIP else " (held out)"
+        for world, k, run in (("true", "floor_true", "feet"), ("raised 50 mm, tilted 3°", "floor_tilted", "tilted_feet")):
+            f, fb = r[k], (b or {}).get(k)
+            s = _models_row(r, work, run)
+            fit = f"{s.get('tilt_fit')}, {s.get('footprints')}, {s.get('tilt_sigma_deg') or float('nan'):.2f}" if s else "-"
+            lines.append(f"| render/{r['clip']}{tag} | {r['pair']} | {world} | {f['calibration_mm']:.0f} | "
+                         f"{fb['graph_mm']:.0f} ({fb['graph_tilt_deg']:.2f}) | **{f['graph_mm']:.0f}** "
+                         f"({f['graph_tilt_deg']:.2f}) | {fit} |" if fb else "")
+    lines += ["", "What this says:", *MODELS_SAYS]
+    return "\n".join(lines) + "\n"
+
+
+MODELS_SAYS: list[str] = []
+
+
 # Read from the tables above (the run of the date in the section), kept with them.
 SAYS = [
     "- The soles go through: MediaPipe's heels and foot indices are triangulated with the other whole-body "
@@ -225,17 +364,32 @@ def main(argv=None) -> int:
     ap.add_argument("--pairs", default=",".join("+".join(p) for p in PAIRS))
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--reuse", action="store_true", help="reuse the whole runs already in --work")
+    ap.add_argument("--detections", type=Path, default=None,
+                    help="a folder of earlier whole runs (bench/truth.py --work): their logged detections fed to the "
+                         "stages alone, MediaPipe not run")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--from-json", default=None, help="format these scores (comma-separated files) instead of running")
     ap.add_argument("--write", action="store_true")
+    ap.add_argument("--before", type=Path, default=None,
+                    help=f"with --from-json: write {MODELS_SECTION!r}, these scores (main's) before the given ones")
+    ap.add_argument("--tune", type=Path, default=None,
+                    help="a --work folder of --detections runs: fit MediaPipe's sole model on the walk's, print it")
     a = ap.parse_args(argv)
+    if a.tune:
+        print(json.dumps(tune(a.tune), indent=1))
+        return 0
+    if a.from_json and a.before:
+        after = json.loads(Path(a.from_json).read_text())
+        before = json.loads(a.before.read_text())
+        results.print_and_write(MODELS_SECTION, format_models_section(before, after, after["meta"], a.work), a.write)
+        return 0
     if a.from_json:
         parts = [json.loads(Path(f).read_text()) for f in str(a.from_json).split(",")]
         data = {"rows": [r for d in parts for r in d["rows"]], "meta": parts[0]["meta"]}
     else:
         work = a.work or Path(tempfile.mkdtemp(prefix="soles_"))
         work.mkdir(parents=True, exist_ok=True)
-        rows = [bench_pair(clip, tuple(p.split("+")), work, a.reuse)
+        rows = [bench_pair(clip, tuple(p.split("+")), work, a.reuse, a.detections)
                 for clip in a.clips.split(",") for p in a.pairs.split(",")]
         data = {"rows": rows, "meta": {"date": datetime.date.today().isoformat(), "machine": results.machine()}}
         if a.json:

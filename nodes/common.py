@@ -11,6 +11,11 @@ from msgs.types import KeypointFrame
 
 # The offline block size every filtering node publishes in (results do not depend on it).
 BLOCK_PARAM = Param(int, 240, "offline: frames per published message (live: one)")
+# Where a take's heels and toes come from: their planted height and contact thresholds
+# (motion.body.contacts.SOLE_MODELS), for the floor under the feet and the contacts.
+SOLES_PARAM = Param(str, "mediapipe", "the take's heels and toes: mediapipe (the pose detector's heel and foot-index "
+                    "landmarks) or vertices (points on the sole, 22 mm up: a render's, markers on the sole)",
+                    ("mediapipe", "vertices"))
 
 
 def _point_arrays(stamps, positions, valid, confidence=None, flags=None) -> tuple:

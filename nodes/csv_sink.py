@@ -27,10 +27,14 @@ rejected; motion.formats.trc.format_trc) and summary.json:
   noise_m      the hands' and feet's measured jitter (m, in the character's size), null if unknown
   heading_deg  the turn about +Y the scaler gave the take to face +Z (heading auto), else null
   floor        where the take's floor came from: {"from": "calibration"} (kept), or {"from": "feet",
-               "offset_m", "tilt_deg", "tilt_toward_deg", "sole_points", "ankle_height_m", "tilt_fitted"}:
-               the plane under the planted feet (their heels and toes where the take has them:
-               sole_points true, else the ankles lowered by ankle_height_m) the scaler moved to Y = 0
-               (its height at the origin and its tilt, before); null when no scaler said
+               "offset_m", "tilt_deg", "tilt_toward_deg", "sole_points", "soles", "ankle_height_m",
+               "tilt_fit", "tilt_sigma_deg", "footprints"}: the plane under the planted feet (their
+               heels and toes where the take has them: sole_points true, soles the model of where
+               they stand (mediapipe, vertices); else the ankles lowered by ankle_height_m) the
+               scaler moved to Y = 0 (its height at the origin and its tilt, before); tilt_fit
+               "plane" (the footprints give the tilt), "line" (along one direction only), "prior"
+               (none: the feet stand too close together, the calibration's up is kept within
+               tilt_sigma_deg); null when no scaler said
   retarget     how the actor was put on the character: auto (the actor is the character), limbs,
                pose or head_height (motion.body.retarget)
   actor_fields per field of the estimated actor: measured, or assumed (a prior scaled by what was
@@ -74,7 +78,7 @@ from bus.params import Param
 from msgs import EffectorFrame, Flag, JointFrame
 from msgs.types import BodyPoseFrame, KeypointFrame
 
-from .common import (FULL_BODY_KEY, CharacterSource, ClipBuffer, LiveMeter, character_param, full_body_of,
+from .common import (FULL_BODY_KEY, SOLES_PARAM, CharacterSource, ClipBuffer, LiveMeter, character_param, full_body_of,
                      nearest_index, wired_inputs)
 
 def body_pose_columns() -> tuple:
@@ -109,6 +113,7 @@ class CsvSink(Node):
     params = {
         "dir": Param(str, "out", "output folder"),
         "character": character_param("character YAML (for effectors.csv by FK), or auto: the body in the messages"),
+        "soles": SOLES_PARAM,
     }
 
     @classmethod
@@ -265,7 +270,7 @@ class CsvSink(Node):
         """(times, Contacts or None, summary entry) of effectors.csv's feet (motion.body.contacts), computed
         once; None when no frame was animated."""
         if not hasattr(self, "_contacts"):
-            from motion.body.contacts import FEET, ContactError, foot_contacts
+            from motion.body.contacts import FEET, SOLE_MODELS, ContactError, foot_contacts
 
             self._contacts = None
             eff = self.output_effectors()
@@ -275,7 +280,7 @@ class CsvSink(Node):
                     # a foot effectors.csv does not have is not known, whatever its sole points
                     seen = np.isfinite(pos[:, 3:5]).all(axis=-1)[..., None]
                     soles = [None if p is None else np.where(seen, p, np.nan) for p in self.sole_points(t)]
-                    c = foot_contacts(t, pos[:, 3:5], *soles)
+                    c = foot_contacts(t, pos[:, 3:5], *soles, soles=SOLE_MODELS[self.p["soles"]])
                     entry = {f"{side}Foot": {"planted_frames": int(c.planted[:, k].sum()),
                                              "stretches": len(c.stretches(k)), "known_frames": int(c.known[:, k].sum())}
                              for k, side in enumerate(FEET)}

@@ -113,6 +113,7 @@ class Renderer(CsvSink):
     params = {
         "out_dir": Param(str, "out", "output folder"),
         "character": CsvSink.params["character"],
+        "soles": CsvSink.params["soles"],
         "video": Param(bool, True, "write video.mp4"),
         "view": Param(str, "three_quarter", "video: the skeleton's view", ("front", "side", "three_quarter")),
         "plots": Param(bool, True, "write effectors.png and joints.png"),

@@ -22,16 +22,18 @@ estimated: a camera's world seldom has the person facing its +Z, and the model h
 rotation (the joint limits judge a knee or elbow by where the body faces). The angle travels in
 the body text (`heading_deg`). `keep` (the default) leaves the world as it is.
 
-`floor: feet` puts the floor under the planted feet (motion.body.contacts.find_floor: the plane of
-the planted heels and toes where the keypoints carry them (MediaPipe 29-32), else of the planted
-ankles lowered by the ankle's height above the sole: the actor file's, else the default
-character's 0.08 m) and moves the take so that it is Y = 0 (offline from the whole take, live from
-the warm-up, then held), after the heading; where the calibration's floor is not the one the
-person stands on (a platform, a tilted board). `calibration` (the default) keeps the world's
-floor: a detector's heels and toes place a floor within 26-59 mm on the renders from a pair, its
-ankles 42-91 mm (bench/RESULTS.md "Heels and toes through the video graph"), worse than a
-board's. The body text carries `floor` (from, offset_m, tilt_deg: the plane removed,
-sole_points), which summary.json says.
+`floor: feet` puts the floor under the planted feet (motion.body.contacts.find_floor: where the
+keypoints carry heels and toes (MediaPipe 29-32), the plane of the take's footprints, each kind of
+point lowered by its planted height (`soles`: mediapipe, the default, fitted on the walk render;
+vertices: points on the sole), its tilt held near the calibration's up where the footprints do not
+determine it (a person in place); else of the planted ankles lowered by the ankle's height above
+the sole: the actor file's, else the default character's 0.08 m) and moves the take so that it is
+Y = 0 (offline from the whole take, live from the warm-up, then held), after the heading; where the
+calibration's floor is not the one the person stands on (a platform, a tilted board).
+`calibration` (the default) keeps the world's floor (bench/RESULTS.md "The floor and contacts from
+the detector's soles (issue #27)": the figures of both). The body text carries `floor` (from,
+offset_m, tilt_deg: the plane removed, sole_points, soles, tilt_fit, tilt_sigma_deg, footprints),
+which summary.json says.
 
 A take too short or too sparse for part of the body (issue #17) still becomes a character: the
 offline estimate (and a live one at the end of the stream) takes a prior scaled by what was
@@ -65,7 +67,7 @@ from msgs import EffectorFrame
 
 from motion.body.model import EFFECTORS
 
-from .common import (AUTO, BLOCK_PARAM, POINT_OUTPUTS, ClipBuffer, body_json, character_param, load_character,
+from .common import (AUTO, BLOCK_PARAM, POINT_OUTPUTS, SOLES_PARAM, ClipBuffer, body_json, character_param, load_character,
                      load_full_body, point_inputs, point_names, publish_effector_blocks,
                      sanitize_effectors)
 
@@ -103,6 +105,7 @@ class Scaler(Node):
                                       "faces +Z", ("keep", "auto")),
         "floor": Param(str, "calibration", "keep the calibration's floor, or feet: put the floor under the planted "
                                            "feet (offset and tilt removed)", ("calibration", "feet")),
+        "soles": SOLES_PARAM,
         "block": BLOCK_PARAM,
     }
 
@@ -173,8 +176,7 @@ class Scaler(Node):
         (`pos` turned by the heading; motion.body.contacts.find_floor), else of its planted ankles
         lowered by the ankle's height; held from then on. A take with no planted foot keeps
         the calibration's floor (a fault)."""
-        from motion.body.contacts import (DEFAULT_ANKLE_HEIGHT_M, SOLE_POINT_HEIGHT_M, ContactError, FloorPlane,
-                                          find_floor, foot_points)
+        from motion.body.contacts import DEFAULT_ANKLE_HEIGHT_M, SOLE_MODELS, ContactError, FloorPlane, find_floor, foot_points
         from motion.body.model import EFFECTORS
 
         if self.p["floor"] != "feet" or self.floor is not None:
@@ -183,7 +185,8 @@ class Scaler(Node):
         ankle = (a.head_height - a.hip_drop - a.thigh - a.shin) if a is not None else DEFAULT_ANKLE_HEIGHT_M
         try:
             feet, heels, toes = foot_points(self.names or EFFECTORS, pos, valid)
-            self.floor, _ = find_floor(t, feet, heels, toes, ankle_height_m=max(ankle, 0.0))
+            model = SOLE_MODELS[self.p["soles"]]
+            self.floor, _ = find_floor(t, feet, heels, toes, ankle_height_m=max(ankle, 0.0), soles=model)
         except ContactError as e:
             self.floor = FloorPlane.level()
             self.floor_text = {"from": "calibration", "offset_m": 0.0, "tilt_deg": 0.0}
@@ -191,12 +194,16 @@ class Scaler(Node):
             return
         soles = self.floor.source == "soles"
         self.floor_text = {"from": "feet", **{k: v for k, v in self.floor.to_dict().items() if k != "source"},
-                           "sole_points": soles, "ankle_height_m": None if soles else float(ankle)}
+                           "sole_points": soles, "soles": model.name if soles else None,
+                           "ankle_height_m": None if soles else float(ankle)}
         self.log.info("floor: under the planted %s (%d samples, %s): offset %.3f m, tilt %.2f deg%s; the take is moved "
                       "so that it is Y = 0", "heels and toes" if soles else "ankles", self.floor.points,
-                      f"{SOLE_POINT_HEIGHT_M:.3f} m above the sole" if soles else f"ankle {ankle:.3f} m above the sole",
+                      f"{model.name}'s heel {model.heel_m:.3f} m, toe {model.toe_m:.3f} m above the sole" if soles
+                      else f"ankle {ankle:.3f} m above the sole",
                       self.floor.offset_m, self.floor.tilt_deg,
-                      "" if self.floor.tilt_fit == "plane" else f" (fitted: {self.floor.tilt_fit})")
+                      "" if self.floor.tilt_fit == "plane" else
+                      f" (fitted: {self.floor.tilt_fit}; a tilt the planted feet do not determine is held near the "
+                      "calibration's up)")
         if self.ready:          # a known actor: only the body text changes
             self._prepare()
 

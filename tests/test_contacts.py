@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import stepping_feet
-from motion.body.contacts import (ContactError, FloorPlane, contact_scores, contact_stretches, find_floor, fit_plane,
+from motion.body.contacts import (SOLE_VERTICES, ContactError, FloorPlane, contact_scores, contact_stretches, find_floor, fit_plane,
                                   foot_contacts, sole_contacts)
 from motion.curves.tracks import values_at
 from motion.formats.trc import parse_trc, trc_keypoints
@@ -85,7 +85,7 @@ def test_render_truth_contacts(shared_data, clip, sole_f1, ankle_f1):
     """walk tuned the settings, dance is held out; the truth: a heel or toe vertex within 5 cm of the
     floor and slower than 0.5 m/s. Ankles alone (what the pipeline carries) miss the toe-off."""
     t, pts, truth = _render(shared_data, clip)
-    with_soles = foot_contacts(t, pts["ankle"], pts["heel"], pts["toe"])
+    with_soles = foot_contacts(t, pts["ankle"], pts["heel"], pts["toe"], soles=SOLE_VERTICES)
     assert contact_scores(with_soles.planted, truth)["f1"] >= sole_f1
     assert contact_scores(foot_contacts(t, pts["ankle"]).planted, truth)["f1"] >= ankle_f1
 
@@ -98,7 +98,7 @@ def test_render_floor_raised_and_tilted(shared_data, clip, within_mm):
     R = _rotation([np.cos(0.5), 0.0, np.sin(0.5)], 3.0)
     moved = {k: p @ R.T + np.array([0.0, 0.05, 0.0]) for k, p in pts.items()}
     true = FloorPlane(R @ np.array([0.0, 1.0, 0.0]), float((R @ np.array([0.0, 1.0, 0.0]))[1] * 0.05))
-    floor, _ = find_floor(t, moved["ankle"], moved["heel"], moved["toe"])
+    floor, _ = find_floor(t, moved["ankle"], moved["heel"], moved["toe"], soles=SOLE_VERTICES)
     xz = moved["ankle"][truth][:, [0, 2]]
     assert np.abs(floor.height_at(xz) - true.height_at(xz)).max() < within_mm / 1000
     assert floor.tilt_deg == pytest.approx(3.0, abs=1.0)

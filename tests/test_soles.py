@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from motion.body.contacts import ContactError, FloorPlane, find_floor, foot_contacts, foot_points
+from motion.body.contacts import SOLE_VERTICES, ContactError, FloorPlane, find_floor, foot_contacts, foot_points
 from motion.capture.pose import BODY_POINT_KEYPOINTS, KEYPOINT_NAMES, KEYPOINTS
 
 SOLES = ("LeftHeel", "RightHeel", "LeftToe", "RightToe")
@@ -150,7 +150,7 @@ def _scaler_floor(shared_data, names, lift):
                     for n in names], axis=1) + np.array([0.0, lift, 0.0])
     valid = np.ones(pos.shape[:2], bool)
     msg = keypoint_frame(names, a["time"], pos, valid, source="walk truth")
-    run = run_isolated("scaler", "scaler", {"floor": "feet", "heading": "auto"}, [("outliers/keypoints", msg)],
+    run = run_isolated("scaler", "scaler", {"floor": "feet", "heading": "auto", "soles": "vertices"}, [("outliers/keypoints", msg)],
                        {"keypoints": "outliers/keypoints"}, timeout_s=180)
     assert run.returncode == 0, run.log
     out = run.outputs["keypoints"]
@@ -166,6 +166,8 @@ def test_the_scaler_puts_the_floor_under_the_planted_soles(shared_data):
     soles, out = _scaler_floor(shared_data, KEYPOINTS + SOLES, 0.05)
     assert soles["from"] == "feet" and soles["sole_points"] is True and soles["ankle_height_m"] is None
     assert abs(soles["offset_m"] - 0.05) < 0.01, soles
+    # the model it took the soles for, and how the tilt was found (summary.json says these)
+    assert soles["soles"] == "vertices" and soles["footprints"] >= 5 and soles["tilt_fit"] == "plane", soles
     # the soles leave the scaler on the floor: the planted heels and toes about SOLE_POINT_HEIGHT_M above Y = 0
     heels = np.concatenate([np.asarray(m.positions)[:, -4:-2, 1] for m in out])
     assert abs(np.percentile(heels, 5)) < 0.02
@@ -184,13 +186,13 @@ def test_find_floor_from_soles_seen_in_part_of_the_take_and_the_ankles_elsewhere
     truth = render_truth(t, {"heel": heels, "toe": toes})
     h, s = heels.copy(), toes.copy()
     h[60:], s[60:] = np.nan, np.nan
-    c = foot_contacts(t, ankles, h, s)
+    c = foot_contacts(t, ankles, h, s, soles=SOLE_VERTICES)
     assert c.known.all()
-    full = contact_scores(foot_contacts(t, ankles, heels, toes).planted, truth)["f1"]
+    full = contact_scores(foot_contacts(t, ankles, heels, toes, soles=SOLE_VERTICES).planted, truth)["f1"]
     part = contact_scores(c.planted, truth)["f1"]
     alone = contact_scores(foot_contacts(t, ankles).planted, truth)["f1"]
     assert full >= part >= alone - 0.02, (full, part, alone)
-    floor, _ = find_floor(t, ankles, h, s)
+    floor, _ = find_floor(t, ankles, h, s, soles=SOLE_VERTICES)
     assert floor.source == "soles" and abs(floor.offset_m) < 0.01
     assert isinstance(floor, FloorPlane)
 
@@ -215,6 +217,7 @@ def test_the_sinks_contacts_take_the_soles_of_the_same_frame_and_only_for_a_foot
     sink.bufs = {"keypoint_flags": ClipBuffer()}
     sink.bufs["keypoint_flags"].add(stamps=t[keep], positions=pos[keep], valid=np.ones((keep.sum(), 9), bool))
     sink.body_point_names = names
+    sink.p = {"soles": "vertices"}                        # the render's sole vertices, not MediaPipe's landmarks
     h, s = sink.sole_points(t)
     assert np.isnan(h[30:40]).all() and np.isnan(s[30:40]).all()
     np.testing.assert_allclose(h[keep], heels[keep])

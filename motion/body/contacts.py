@@ -13,18 +13,28 @@ Pure functions over a take's positions (world frame, metres, +Y up; NaN where un
   gaps shorter than ``min_gap_s`` are closed and contacts shorter than ``min_contact_s`` dropped.
   The planted level of each kind of point (ankles, heels, toes) is a plane fitted to its slow
   samples, then to its contact samples (a take on a tilted or raised floor is judged the same).
-- ``find_floor``: the plane of the planted soles over the take: heel and toe samples in contact
-  lowered by ``SOLE_POINT_HEIGHT_M`` where the take has them, else the planted ankles lowered by the
-  ankle's height above the sole. Returns its offset (height at the world origin) and tilt, and
-  ``FloorPlane.leveled`` moves a take so that the floor is Y = 0.
+- ``find_floor``: the plane of the planted soles over the take. With heels and toes and a sole model
+  (``SoleModel``: where a source's planted heel, toe and ankle stand above the floor, and the
+  thresholds its tracks are judged by; MEDIAPIPE_SOLES, the default, or SOLE_VERTICES): each kind's
+  steady planted samples lowered by its kind's height, one footprint per planted stretch of a foot
+  (their median), and the plane through the footprints with a tilt prior toward the calibration's
+  up (``fit_footprints``: a tilt the footprints do not determine, a person in place, is refused and
+  said in ``tilt_fit``). The contacts are then judged above that floor (each kind's planted level
+  the floor raised by its median height above it over the take). Without heels and toes: the
+  planted ankles lowered by the ankle's height above the sole. Returns its offset (height at the
+  world origin) and tilt, and ``FloorPlane.leveled`` moves a take so that the floor is Y = 0.
+  ``soles=None``: the rule before the models (each kind above its own planted plane, the floor the
+  plane of the samples lowered by ``SOLE_POINT_HEIGHT_M``).
 - ``foot_points``: a take's ankles, heels and toes (N, 2, 3) by the conventions' names (the video graph's
   keypoints carry MediaPipe's heels and foot indices; a five-point take the ankles alone).
 - ``sole_contacts``: the plain rule the benchmark's truth uses (a sole point within a height of the
   floor and slower than a speed, no hysteresis), and ``contact_scores`` (precision, recall, F1).
 
-Settings (ANKLE_SETTINGS for ankles only, SOLE_SETTINGS with heels or toes) were chosen on the walk
+Settings (ANKLE_SETTINGS for ankles only, SOLE_SETTINGS with the sole vertices) were chosen on the walk
 render's truth and are reported on the dance render, MediaPipe's landmarks of both and the BVH
-clips (bench/contacts.py, bench/RESULTS.md "Foot contacts and the floor").
+clips (bench/contacts.py, bench/RESULTS.md "Foot contacts and the floor"); MEDIAPIPE_SOLES' heights
+and thresholds on the walk render's video-graph runs, the dance held out (bench/soles.py --tune,
+bench/RESULTS.md "The floor and contacts from the detector's soles (issue #27)").
 """
 from __future__ import annotations
 
@@ -34,7 +44,9 @@ import numpy as np
 
 __all__ = ["ContactError", "ContactSettings", "FloorPlane", "Contacts", "FEET", "FOOT_POINTS", "foot_points", "point_speed",
            "foot_contacts", "find_floor", "fit_plane", "sole_contacts", "contact_scores", "contact_stretches",
-           "SOLE_POINT_HEIGHT_M", "DEFAULT_ANKLE_HEIGHT_M", "ANKLE_SETTINGS", "SOLE_SETTINGS", "TUNED_CLIPS", "HELD_OUT_CLIPS"]
+           "SOLE_POINT_HEIGHT_M", "DEFAULT_ANKLE_HEIGHT_M", "ANKLE_SETTINGS", "SOLE_SETTINGS", "TUNED_CLIPS", "HELD_OUT_CLIPS",
+           "SoleModel", "SOLE_VERTICES", "MEDIAPIPE_SOLES", "MEDIAPIPE_SETTINGS", "SOLE_MODELS", "TILT_PRIOR_DEG",
+           "fit_footprints", "footprints"]
 
 FEET = ("Left", "Right")
 # The conventions' names of each foot's points: ankle, heel, toe.
@@ -90,6 +102,48 @@ SOLE_SETTINGS = ContactSettings(speed_on_m_s=0.45, height_on_m=0.02, speed_off_m
 
 
 @dataclass(frozen=True)
+class SoleModel:
+    """Where a source's heel, toe and ankle points stand above the floor on a planted foot (metres;
+    median), and the contact thresholds its tracks are judged by. A property of the points' source:
+    the renders' sole vertices lie 22 mm up; MediaPipe's heel and foot-index landmarks sit on the
+    shoe's edge and higher, its scatter wider (bench/RESULTS.md "The floor and contacts from the
+    detector's soles (issue #27)")."""
+
+    name: str
+    heel_m: float
+    toe_m: float
+    ankle_m: float
+    settings: ContactSettings            # the contacts'
+    floor_settings: ContactSettings = SOLE_SETTINGS   # the floor's samples: the steady ones
+
+    def height(self, kind: str) -> float:
+        return {"heel": self.heel_m, "toe": self.toe_m, "ankle": self.ankle_m}[kind]
+
+
+# The renders' exact sole vertices (bench/contacts.py: their contacts' median, walk).
+SOLE_VERTICES = SoleModel("vertices", SOLE_POINT_HEIGHT_M, SOLE_POINT_HEIGHT_M, 0.12, SOLE_SETTINGS)
+# MediaPipe's landmarks 27-32 triangulated from a pair (the video graph): fitted on render/walk's
+# cam1+cam2 and cam3+cam4 runs (bench/soles.py --tune: the heights the floor's samples stand above
+# the true floor, the thresholds the best mean F1); render/dance held out.
+# Its tracks scatter by about 1 cm a frame (the vertices' by none): a planted landmark's speed
+# over 0.133 s reads up to 0.8 m/s.
+MEDIAPIPE_SETTINGS = ContactSettings(speed_on_m_s=0.8, height_on_m=0.02, speed_off_m_s=0.9, height_off_m=0.04,
+                                     min_contact_s=0.10, min_gap_s=0.10, speed_window_s=0.133)
+MEDIAPIPE_SOLES = SoleModel("mediapipe", 0.056, 0.033, 0.118, MEDIAPIPE_SETTINGS)
+SOLE_MODELS = {m.name: m for m in (MEDIAPIPE_SOLES, SOLE_VERTICES)}
+# The calibration's up is taken to be within about this of the person's floor's (a prior, one
+# standard deviation): a tilt is the feet's only where their planted places determine it better
+# than this, so a person in place (footprints a few cm apart, each point scattering by 1-3 cm)
+# does not tilt the world by the scatter.
+TILT_PRIOR_DEG = 2.0
+# A footprint's height is the median of its planted samples; footprints scatter at least this much
+# (a few steps' median residual is no measure of it).
+_MIN_FOOTPRINT_SIGMA_M = 0.005
+# A tilt needs at least this many footprints: a plane's 3 parameters and 2 more to measure their scatter by.
+_MIN_TILT_FOOTPRINTS = 5
+
+
+@dataclass(frozen=True)
 class FloorPlane:
     """A plane n·p = d with n the unit normal pointing up (n_y > 0)."""
 
@@ -98,7 +152,10 @@ class FloorPlane:
     source: str = ""          # what it was fitted to: "soles", "ankles" or "" (given)
     points: int = 0           # samples it was fitted to
     residual_m: float = float("nan")   # robust spread of those samples about it (1.4826 MAD)
-    tilt_fit: str = "plane"   # what the samples gave: "plane", "line" (the tilt along it only), "level"
+    tilt_fit: str = "plane"   # what the samples gave: "plane", "line" (the tilt along it only), "level";
+    #                           from footprints (fit_footprints) "prior" where they determine no tilt
+    footprints: int = 0       # fit_footprints: the planted places it was fitted to
+    tilt_sigma_deg: float = float("nan")   # fit_footprints: the tilt's uncertainty (one standard deviation)
 
     @classmethod
     def level(cls, height_m: float = 0.0) -> "FloorPlane":
@@ -157,7 +214,8 @@ class FloorPlane:
         return {"offset_m": self.offset_m, "tilt_deg": self.tilt_deg, "tilt_toward_deg": self.tilt_toward_deg,
                 "normal": [float(v) for v in self.normal], "source": self.source, "points": int(self.points),
                 "residual_m": None if not np.isfinite(self.residual_m) else float(self.residual_m),
-                "tilt_fit": self.tilt_fit}
+                "tilt_fit": self.tilt_fit, "footprints": int(self.footprints),
+                "tilt_sigma_deg": None if not np.isfinite(self.tilt_sigma_deg) else float(self.tilt_sigma_deg)}
 
 
 @dataclass(frozen=True)
@@ -244,6 +302,53 @@ def fit_plane(points, max_iter: int = 3) -> FloorPlane:
     return FloorPlane(n, d, points=int(keep.sum()), residual_m=float(sigma), tilt_fit=how)
 
 
+def fit_footprints(prints, tilt_prior_deg: float = TILT_PRIOR_DEG, max_iter: int = 3) -> FloorPlane:
+    """The floor through footprints (M, 3) (one point per planted stretch of a foot: where its sole
+    stood), its tilt held toward level (the calibration's up) by a prior of ``tilt_prior_deg`` (one
+    standard deviation): least squares of Y on X, Z with the slopes' prior (ridge), footprints farther
+    than 3 robust sigmas dropped and refitted. The tilt is the feet's where their places spread wide
+    enough to determine it better than the prior (a walk), else it stays near level (a person in
+    place: a few footprints a few cm apart, whose scatter would give any tilt). ``tilt_fit``: "plane"
+    (both directions the feet's), "line" (one), "prior" (neither); ``tilt_sigma_deg`` its uncertainty.
+    ContactError without a footprint."""
+    q = np.asarray(prints, np.float64).reshape(-1, 3)
+    q = q[np.isfinite(q).all(axis=1)]
+    if not len(q):
+        raise ContactError("the floor: no planted footprint in the take")
+    if not (np.isfinite(tilt_prior_deg) and tilt_prior_deg > 0):
+        raise ContactError(f"tilt_prior_deg: expected a positive angle in degrees, got {tilt_prior_deg!r}")
+    prior = np.tan(np.radians(tilt_prior_deg))
+    keep = np.ones(len(q), bool)
+    sigma = _MIN_FOOTPRINT_SIGMA_M      # first the prior at its weakest: a tilt would inflate a level fit's spread
+    for _ in range(max_iter):
+        c = q[keep].mean(axis=0)
+        X = q[keep][:, [0, 2]] - c[[0, 2]]
+        info = X.T @ X
+        A = info + (sigma / prior) ** 2 * np.eye(2)
+        slope = np.linalg.solve(A, X.T @ (q[keep][:, 1] - c[1]))
+        r = q[:, 1] - c[1] - (q[:, [0, 2]] - c[[0, 2]]) @ slope
+        sigma = max(1.4826 * float(np.median(np.abs(r[keep] - np.median(r[keep])))), _MIN_FOOTPRINT_SIGMA_M)
+        new = np.abs(r - np.median(r[keep])) <= 3.0 * sigma
+        if not new.any() or (new == keep).all():
+            break
+        keep = new
+    c = q[keep].mean(axis=0)
+    lam = (sigma / prior) ** 2
+    # A direction the footprints' spread determines less well than the prior gets no tilt (refused,
+    # not shrunk: a person in place has few footprints and a tilt from them is their scatter).
+    w, e = np.linalg.eigh(info)
+    # and fewer than _MIN_TILT_FOOTPRINTS leave no freedom to measure their scatter by (3 fit a plane exactly)
+    determined = (w > lam) & (int(keep.sum()) >= _MIN_TILT_FOOTPRINTS)
+    slope = e[:, determined] @ (e[:, determined].T @ slope)
+    n = np.array([-slope[0], 1.0, -slope[1]])
+    n /= np.linalg.norm(n)
+    cov = sigma ** 2 * np.linalg.inv(info + lam * np.eye(2))
+    determined = int(determined.sum())
+    return FloorPlane(n, float(n @ c), points=int(keep.sum()), residual_m=float(sigma),
+                      tilt_fit=("prior", "line", "plane")[determined], footprints=int(keep.sum()),
+                      tilt_sigma_deg=float(np.degrees(np.arctan(np.sqrt(np.linalg.eigvalsh(cov).max())))))
+
+
 def contact_stretches(mask) -> list[tuple[int, int]]:
     """[start, stop) of the runs of True in a (N,) mask."""
     m = np.concatenate([[False], np.asarray(mask, bool), [False]])
@@ -309,17 +414,68 @@ def _contacts_on(times, kinds, levels, speeds, s: ContactSettings) -> Contacts:
     return Contacts(planted & known, known)
 
 
-def _detect(times, feet, heels, toes, settings):
-    feet = np.asarray(feet, np.float64)
-    n = len(feet)
-    t = _check_times(times, n)
-    if settings is None:
-        settings = ANKLE_SETTINGS if heels is None and toes is None else SOLE_SETTINGS
-    s = settings.check()
-    kinds = _points(feet, heels, toes, n)
+def _sole_samples(kinds, speeds, levels, contacts, s: ContactSettings, soles: SoleModel):
+    """[(mask (N, 2), the points lowered to the floor (N, 2, 3))] of each sole kind: its samples in
+    contact that are themselves down (low and slow by the loose thresholds), each lowered by its
+    kind's height above the floor (``soles``)."""
+    out = []
+    for (kind, p), v in zip(kinds, speeds):
+        if kind == "ankle":
+            continue
+        ok = contacts.planted & (levels[kind].height(p) < s.height_off_m) & (v < s.speed_off_m_s)
+        out.append((ok & np.isfinite(p).all(axis=-1), p - np.array([0.0, soles.height(kind), 0.0])))
+    return out
+
+
+def footprints(planted, samples, merge_frames: int = 1, min_samples: int = 1) -> np.ndarray:
+    """(M, 3) one point per planted stretch of each foot (`planted` (N, 2); stretches fewer than
+    `merge_frames` apart are one: a foot unseen for a frame has not moved): the mean over the sole
+    kinds of the median of that kind's samples in it (`samples`: [(mask (N, 2), points (N, 2, 3))]);
+    a stretch with fewer than `min_samples` samples gives none (a glimpse is no footprint)."""
+    prints = []
+    planted = np.asarray(planted, bool)
+    for foot in range(2):
+        runs = contact_stretches(planted[:, foot])
+        merged = []
+        for a, b in runs:
+            if merged and a - merged[-1][1] < merge_frames:
+                merged[-1] = (merged[-1][0], b)
+            else:
+                merged.append((a, b))
+        for a, b in merged:
+            got = [ok[a:b, foot] for ok, _ in samples]
+            if sum(int(g.sum()) for g in got) < min_samples:
+                continue
+            meds = [np.median(p[a:b, foot][g], axis=0) for g, (_, p) in zip(got, samples) if g.any()]
+            prints.append(np.mean(meds, axis=0))
+    return np.array(prints).reshape(-1, 3)
+
+
+def _levels_on(floor: FloorPlane, kinds, planted, soles: SoleModel) -> dict:
+    """Per point kind, its planted level: the floor raised by the kind's median height above it over
+    the take's contacts (the take's own: a person's shoes and stance differ from the model's), or
+    by the model's height where the kind has fewer than 3 planted samples."""
+    out = {}
+    for kind, p in kinds:
+        h = floor.height(p[planted])
+        h = h[np.isfinite(h)]
+        lift = float(np.median(h)) if len(h) >= 3 else soles.height(kind)
+        out[kind] = FloorPlane(floor.normal, floor.d + lift)
+    return out
+
+
+def _sole_floor(kinds, speeds, levels, contacts, s, soles, tilt_prior_deg) -> FloorPlane:
+    samples = _sole_samples(kinds, speeds, levels, contacts, s, soles)
+    plane = fit_footprints(footprints(contacts.planted, samples), tilt_prior_deg)
+    return FloorPlane(plane.normal, plane.d, "soles", int(sum(ok.sum() for ok, _ in samples)), plane.residual_m,
+                      plane.tilt_fit, plane.footprints, plane.tilt_sigma_deg)
+
+
+def _self_levels(t, kinds, s: ContactSettings):
+    """(speeds, levels, contacts) with each kind judged above its own planted level: first the slow
+    samples give each kind's planted level, then the contacts found on it give it again."""
     speeds = [point_speed(t, p, s.speed_window_s) for _, p in kinds]
-    # First the slow samples give each kind's planted level; then the contacts found on it give it again.
-    slow = np.zeros((n, 2), bool)
+    slow = np.zeros((len(t), 2), bool)
     for v in speeds:
         slow |= np.nan_to_num(v, nan=np.inf) < s.speed_on_m_s
     levels = _levels(kinds, slow)
@@ -327,7 +483,39 @@ def _detect(times, feet, heels, toes, settings):
     if contacts.planted.sum() >= 3:
         levels = _levels(kinds, contacts.planted)
         contacts = _contacts_on(t, kinds, levels, speeds, s)
-    return t, kinds, speeds, levels, contacts, s
+    return speeds, levels, contacts
+
+
+def _detect(times, feet, heels, toes, settings, soles: SoleModel | None = None, tilt_prior_deg: float = TILT_PRIOR_DEG):
+    feet = np.asarray(feet, np.float64)
+    n = len(feet)
+    t = _check_times(times, n)
+    has_soles = heels is not None or toes is not None
+    if soles is not None and not isinstance(soles, SoleModel):
+        raise ContactError(f"soles: expected a SoleModel ({', '.join(SOLE_MODELS)}), got {soles!r}")
+    if settings is None:
+        settings = ANKLE_SETTINGS if not has_soles else (soles or SOLE_VERTICES).settings
+    s = settings.check()
+    kinds = _points(feet, heels, toes, n)
+    if not (has_soles and soles is not None):
+        speeds, levels, contacts = _self_levels(t, kinds, s)
+        return t, kinds, speeds, levels, contacts, s, None
+    # The detector's soles: the floor from their footprints (the steadiest samples: the model's floor
+    # settings), then each point judged by its height above that floor less its kind's planted
+    # height (one plane for every kind: a kind's own plane tilts with its scatter).
+    fs = soles.floor_settings
+    speeds, levels, contacts = _self_levels(t, kinds, fs)
+    floor = None
+    for _ in range(2):
+        if not contacts.planted.any():
+            break
+        floor = _sole_floor(kinds, speeds, levels, contacts, fs, soles, tilt_prior_deg)
+        levels = _levels_on(floor, kinds, contacts.planted, soles)
+        contacts = _contacts_on(t, kinds, levels, speeds, fs)
+    if s != fs:
+        speeds = [point_speed(t, p, s.speed_window_s) for _, p in kinds]
+    contacts = _contacts_on(t, kinds, levels, speeds, s)
+    return t, kinds, speeds, levels, contacts, s, floor
 
 
 def foot_points(names, positions, valid=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
@@ -354,26 +542,36 @@ def foot_points(names, positions, valid=None) -> tuple[np.ndarray, np.ndarray | 
     return out[0], out[1], out[2]
 
 
-def foot_contacts(times, feet, heels=None, toes=None, settings: ContactSettings | None = None) -> Contacts:
+def foot_contacts(times, feet, heels=None, toes=None, settings: ContactSettings | None = None,
+                  soles: SoleModel | None = MEDIAPIPE_SOLES, tilt_prior_deg: float = TILT_PRIOR_DEG) -> Contacts:
     """Per frame and foot (left, right), planted or not (see the module docstring).
 
     feet, heels, toes: (N, 2, 3) the ankles, heels and toes of the left and right foot (heels and
-    toes optional), world frame, metres, NaN where unseen. ``settings`` default: ANKLE_SETTINGS for
-    ankles only, SOLE_SETTINGS with heels or toes. A take with fewer than 3 slow samples of
-    a kind of point is an error (ContactError)."""
-    return _detect(times, feet, heels, toes, settings)[4]
+    toes optional), world frame, metres, NaN where unseen. ``soles``: where the heels and toes come
+    from (MEDIAPIPE_SOLES, the pipeline's detector; SOLE_VERTICES; None: each kind judged above its
+    own planted level, no floor); ``settings`` default: ANKLE_SETTINGS for ankles only, the sole
+    model's with heels or toes. A take with fewer than 3 slow samples of a kind of point is an error
+    (ContactError)."""
+    return _detect(times, feet, heels, toes, settings, soles, tilt_prior_deg)[4]
 
 
 def find_floor(times, feet, heels=None, toes=None, ankle_height_m: float | None = None,
-               settings: ContactSettings | None = None) -> tuple[FloorPlane, Contacts]:
+               settings: ContactSettings | None = None, soles: SoleModel | None = MEDIAPIPE_SOLES,
+               tilt_prior_deg: float = TILT_PRIOR_DEG) -> tuple[FloorPlane, Contacts]:
     """The plane of the planted soles over the take, and the contacts it was found from.
 
     With heels and toes: the plane of their samples in contact that are themselves down (low and
     slow by the loose thresholds), lowered by SOLE_POINT_HEIGHT_M. Without: the plane of the
     planted ankles lowered by ``ankle_height_m`` (default DEFAULT_ANKLE_HEIGHT_M: a prior, the
     floor is then as uncertain as a person's ankle height). A take whose planted samples lie along
-    one horizontal line give its tilt along that line only, a spot (in place) a level plane (tilt_fit)."""
-    t, kinds, speeds, levels, contacts, s = _detect(times, feet, heels, toes, settings)
+    one horizontal line give its tilt along that line only, a spot (in place) a level plane (tilt_fit).
+    With a sole model (``soles``, default MEDIAPIPE_SOLES) the heels and toes are lowered each by its
+    kind's planted height and the plane is fitted to the take's footprints with a tilt prior
+    (fit_footprints: "prior" where the feet do not determine a tilt); ``soles=None``: the plane of
+    the samples themselves lowered by SOLE_POINT_HEIGHT_M (the vertices' rule before the models)."""
+    t, kinds, speeds, levels, contacts, s, floor = _detect(times, feet, heels, toes, settings, soles, tilt_prior_deg)
+    if floor is not None:
+        return floor, contacts
     soles = [(p, v, levels[k]) for (k, p), v in zip(kinds, speeds) if k != "ankle"]
     if soles:
         pts = np.concatenate([p[contacts.planted & (lv.height(p) < s.height_off_m) & (v < s.speed_off_m_s)]
