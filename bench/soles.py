@@ -288,7 +288,8 @@ def format_models_section(before: dict, after: dict, meta: dict, work: Path | No
     key = lambda r: (r["clip"], r["pair"])  # noqa: E731
     old = {key(r): r for r in before["rows"]}
     lines = [f"## {MODELS_SECTION}", "",
-             f"`python bench/soles.py --detections DIR --json after.json` on main (before) and on this change (after), "
+             f"`python bench/soles.py --detections DIR --json after.json` on main's stages (before: b828e1f's motion/ and nodes/) "
+             "and on the sole models (after), "
              f"then `--from-json after.json --before before.json --write` ({meta['date']}; {meta['machine']}). "
              "The same logged MediaPipe detections (the soles bench's earlier whole runs: 19 keypoints with the heels "
              "and foot indices) fed to the stages alone for every run (`--detections`: MediaPipe not run again), "
@@ -328,7 +329,33 @@ def format_models_section(before: dict, after: dict, meta: dict, work: Path | No
     return "\n".join(lines) + "\n"
 
 
-MODELS_SAYS: list[str] = []
+# Read from the tables above (the run of the date in the section), kept with them.
+MODELS_SAYS = [
+    "- The floor from the feet: on the tuning walk 26-27 mm -> 8-11 mm, in the true world and in the raised, tilted "
+    "one (tilt 2.6-3.1° of 3; where the calibration's own floor is 123 mm off); on the held-out dance 46-59 mm -> "
+    "6-20 mm: its tilts of 6-9° from the landmarks' scatter are gone. Three things: MediaPipe's planted heel, toe and "
+    "ankle stand 56, 33 and 118 mm above the floor (fitted on the walk; the dance's own, measured only to say it: 71, "
+    "37, 125), not the vertices' 22; the plane goes through one footprint per planted stretch of a foot (the "
+    "heel's and toe's medians averaged: a foot's heel-to-toe slope and a stance's hundred correlated samples are "
+    "not a tilt); and a tilt is the footprints' only where they determine it better than a 2° prior toward the "
+    "calibration's up, with at least 5 footprints: the dance's cam1+cam2 has 4, so its tilt is refused "
+    "(`tilt_fit: prior` in summary.json) and the 3° of the tilted world is not found (20 mm: the one row above 10 "
+    "mm besides the walk's cam3+cam4 tilted, 11). The 5-footprint rule and the refusal (rather than shrinking) were "
+    "added after seeing that row; neither changes a walk figure.",
+    "- Contacts (contacts.csv): the walk's thresholds for MediaPipe's tracks (its planted landmark's speed over "
+    "0.133 s reads up to 0.8 m/s: strict 0.8 m/s and 20 mm, loose 0.9 m/s and 40 mm above its level on the floor) "
+    "lift the tuning walk from 0.751-0.851 to 0.883-0.894 F1 (recall 0.81 -> 0.99 and 0.64 -> 0.93); the held-out "
+    "dance goes the other way, 0.864-0.883 -> 0.838-0.859 (precision 0.77): the dancer's feet lift for 4-5 frames at "
+    "a time, a few cm, which her landmarks' tracks do not show, and the looser speed keeps those frames planted. The "
+    "0.95 target is not met from a pair of MediaPipe views; a rule on each landmark's own track falls short of it "
+    "on both clips (the thresholds raised by each track's own measured noise instead, tried: walk 0.877, dance "
+    "0.844-0.859).",
+    "- The default graph (`floor: calibration`, no planting) is unchanged but for contacts.csv: on the four "
+    "`floor: calibration` runs its joints.csv, effectors.csv, flags.csv and motion.bvh are byte for byte the "
+    "ones before, so the joints' accuracy is as \"Against the truth\" says. `floor: feet` stays an option: now "
+    "within 10 mm on 6 of the 8 rows, it is the choice where the calibration's floor is not the person's "
+    "(`scaler.soles: vertices` for heels and toes that are points on the sole, as the renders' truth).",
+]
 
 
 # Read from the tables above (the run of the date in the section), kept with them.
