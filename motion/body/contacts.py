@@ -306,10 +306,11 @@ def fit_footprints(prints, tilt_prior_deg: float = TILT_PRIOR_DEG, max_iter: int
     """The floor through footprints (M, 3) (one point per planted stretch of a foot: where its sole
     stood), its tilt held toward level (the calibration's up) by a prior of ``tilt_prior_deg`` (one
     standard deviation): least squares of Y on X, Z with the slopes' prior (ridge), footprints farther
-    than 3 robust sigmas dropped and refitted. The tilt is the feet's where their places spread wide
-    enough to determine it better than the prior (a walk), else it stays near level (a person in
-    place: a few footprints a few cm apart, whose scatter would give any tilt). ``tilt_fit``: "plane"
-    (both directions the feet's), "line" (one), "prior" (neither); ``tilt_sigma_deg`` its uncertainty.
+    than 3 robust sigmas dropped and refitted. The tilt is the feet's along a direction where their
+    places spread wide enough to determine it better than the prior (a walk) and there are at least
+    5 of them; along any other it is refused, level (a person in place: a few footprints a few cm
+    apart, whose scatter would give any tilt). ``tilt_fit``: "plane" (both directions the feet's),
+    "line" (one), "prior" (neither); ``tilt_sigma_deg`` its uncertainty (the prior's and the feet's).
     ContactError without a footprint."""
     q = np.asarray(prints, np.float64).reshape(-1, 3)
     q = q[np.isfinite(q).all(axis=1)]
@@ -427,27 +428,17 @@ def _sole_samples(kinds, speeds, levels, contacts, s: ContactSettings, soles: So
     return out
 
 
-def footprints(planted, samples, merge_frames: int = 1, min_samples: int = 1) -> np.ndarray:
-    """(M, 3) one point per planted stretch of each foot (`planted` (N, 2); stretches fewer than
-    `merge_frames` apart are one: a foot unseen for a frame has not moved): the mean over the sole
-    kinds of the median of that kind's samples in it (`samples`: [(mask (N, 2), points (N, 2, 3))]);
-    a stretch with fewer than `min_samples` samples gives none (a glimpse is no footprint)."""
+def footprints(planted, samples) -> np.ndarray:
+    """(M, 3) one point per planted stretch of each foot (`planted` (N, 2)): the mean over the sole
+    kinds of the median of that kind's samples in it (`samples`: [(mask (N, 2), points (N, 2, 3))]).
+    One per stretch, not one per sample: a stance's samples are one place seen many times."""
     prints = []
     planted = np.asarray(planted, bool)
     for foot in range(2):
-        runs = contact_stretches(planted[:, foot])
-        merged = []
-        for a, b in runs:
-            if merged and a - merged[-1][1] < merge_frames:
-                merged[-1] = (merged[-1][0], b)
-            else:
-                merged.append((a, b))
-        for a, b in merged:
-            got = [ok[a:b, foot] for ok, _ in samples]
-            if sum(int(g.sum()) for g in got) < min_samples:
-                continue
-            meds = [np.median(p[a:b, foot][g], axis=0) for g, (_, p) in zip(got, samples) if g.any()]
-            prints.append(np.mean(meds, axis=0))
+        for a, b in contact_stretches(planted[:, foot]):
+            meds = [np.median(p[a:b, foot][ok[a:b, foot]], axis=0) for ok, p in samples if ok[a:b, foot].any()]
+            if meds:
+                prints.append(np.mean(meds, axis=0))
     return np.array(prints).reshape(-1, 3)
 
 
@@ -567,7 +558,8 @@ def find_floor(times, feet, heels=None, toes=None, ankle_height_m: float | None 
     one horizontal line give its tilt along that line only, a spot (in place) a level plane (tilt_fit).
     With a sole model (``soles``, default MEDIAPIPE_SOLES) the heels and toes are lowered each by its
     kind's planted height and the plane is fitted to the take's footprints with a tilt prior
-    (fit_footprints: "prior" where the feet do not determine a tilt); ``soles=None``: the plane of
+    (fit_footprints: "prior" where the feet do not determine a tilt), its samples chosen by the
+    model's floor_settings (the steady ones; ``settings`` are the contacts'); ``soles=None``: the plane of
     the samples themselves lowered by SOLE_POINT_HEIGHT_M (the vertices' rule before the models)."""
     t, kinds, speeds, levels, contacts, s, floor = _detect(times, feet, heels, toes, settings, soles, tilt_prior_deg)
     if floor is not None:
