@@ -349,7 +349,9 @@ MODELS_SAYS = [
     "a time, a few cm, which her landmarks' tracks do not show, and the looser speed keeps those frames planted. The "
     "0.95 target is not met from a pair of MediaPipe views; a rule on each landmark's own track falls short of it "
     "on both clips (the thresholds raised by each track's own measured noise instead, tried: walk 0.877, dance "
-    "0.844-0.859).",
+    "0.844-0.859; the heel and toe tracks smoothed first, Savitzky-Golay over 5-9 frames: walk 0.887-0.892, dance "
+    "0.836-0.856). What is left on the walk is timing: the found stances run 1-2 frames past the truth's toe-off "
+    "and close the truth's own 1-2 frame gaps at heel strike (its heel vertex faster than 0.5 m/s on impact).",
     "- The default graph (`floor: calibration`, no planting) is unchanged but for contacts.csv: on the four "
     "`floor: calibration` runs its joints.csv, effectors.csv, flags.csv and motion.bvh are byte for byte the "
     "ones before, so the joints' accuracy is as \"Against the truth\" says. `floor: feet` stays an option: now "
