@@ -354,7 +354,9 @@ MODELS_SAYS = [
     "and close the truth's own 1-2 frame gaps at heel strike (its heel vertex faster than 0.5 m/s on impact).",
     "- The default graph (`floor: calibration`, no planting) is unchanged but for contacts.csv: on the four "
     "`floor: calibration` runs its joints.csv, effectors.csv, flags.csv and motion.bvh are byte for byte the "
-    "ones before, so the joints' accuracy is as \"Against the truth\" says. `floor: feet` stays an option: now "
+    "ones before, and `bench/truth.py --detections /tmp/tb/final2 --graphs video` (every pair of both clips, "
+    "2026-12-24) gives the same median / worst / p95 mm, coverage and angle errors on b828e1f and on this change "
+    "in all 12 pairs: the joints' accuracy is unchanged. `floor: feet` stays an option: now "
     "within 10 mm on 6 of the 8 rows, it is the choice where the calibration's floor is not the person's "
     "(`scaler.soles: vertices` for heels and toes that are points on the sole, as the renders' truth).",
 ]
