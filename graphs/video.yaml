@@ -58,7 +58,10 @@ nodes:
   - id: lengths
     type: length_check
     # facing_widths: hips crossed against the facing from the nose and ears are rejected (a back view
-    # crossing the hips alone; the rendered dance's cam2+cam3, bench/RESULTS.md "Back views' left and right")
+    # crossing the hips alone; the rendered dance's cam2+cam3, bench/RESULTS.md "Back views' left and right"),
+    # and a hip width off its length is judged by the same facing (kept within facing_width_deg, 45, of the
+    # person's left: the hips' width is shorter than two landmarks' scatter; bench/RESULTS.md "Coverage:
+    # what the stages threw away (issue #25)")
     params: {facing_widths: true}
     inputs: {keypoints: scaler/keypoints}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}

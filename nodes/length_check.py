@@ -17,7 +17,10 @@ own): a bone off its length by more than `bone_tolerance` of it (and by more tha
 tolerance) rejects its far point (flag LENGTH, invalid), both points of a width; counted per bone
 in the log at the end. With `facing_widths`, the hips whose left one lies on the person's right of
 the facing from the nose and ears are rejected too (motion.body.lengths.widths_against_facing;
-flag LENGTH, both). Published whole on `keypoints`, the five on `effectors`.
+flag LENGTH, both), and a hip width off its length is judged by the same facing instead
+(kept while the hips' line lies within `facing_width_deg` of the person's left, both rejected
+beyond it; the hips' width is shorter than two landmarks' scatter: motion.body.lengths' docstring).
+Published whole on `keypoints`, the five on `effectors`.
 """
 from __future__ import annotations
 
@@ -25,6 +28,7 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
+from motion.body.lengths import HIP_FACING_DEG
 from msgs import EffectorFrame, Flag
 
 from .common import (POINT_OUTPUTS, CharacterSource, character_param, full_body_of, point_inputs, point_names,
@@ -47,6 +51,9 @@ class LengthCheck(Node):
         "facing_widths": Param(bool, False, "keypoints: reject the hips where the left one lies on the person's "
                                             "right of the facing from the nose and ears "
                                             "(motion.body.lengths.widths_against_facing)"),
+        "facing_width_deg": Param(float, HIP_FACING_DEG, "keypoints, with facing_widths: a hip width off its "
+                                                         "length is kept while the hips' line lies within this "
+                                                         "of the person's left (degrees)"),
     }
 
     @classmethod
@@ -59,7 +66,7 @@ class LengthCheck(Node):
         self.bone_rejections: dict[str, int] = {}
         self.facing_rejections = 0                # frames whose hips lay crossed against the facing
         self.said_no_bones = False
-        for k in ("noise_sigmas", "min_tolerance_m", "unknown_noise_tolerance_m", "bone_tolerance"):
+        for k in ("noise_sigmas", "min_tolerance_m", "unknown_noise_tolerance_m", "bone_tolerance", "facing_width_deg"):
             if not (np.isfinite(self.p[k]) and self.p[k] >= 0):
                 raise ValueError(f"{k}: expected a number >= 0, got {self.p[k]!r}")
 
@@ -109,7 +116,8 @@ class LengthCheck(Node):
         flags[:, :5][clamped] = Flag.CLAMPED
         valid[:, :5] &= ~bad
         if bones is not None:
-            off, counts = check_bone_lengths(pos, valid, names, bones, self.p["bone_tolerance"], tol)
+            off, counts = check_bone_lengths(pos, valid, names, bones, self.p["bone_tolerance"], tol,
+                                             self.p["facing_width_deg"] if self.p["facing_widths"] else None)
             flags[off] = Flag.LENGTH
             valid &= ~off
             for k, v in counts.items():

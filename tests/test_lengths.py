@@ -279,3 +279,53 @@ def test_a_whole_bodys_hands_and_feet_are_judged_from_their_measured_limb_bases(
     assert np.linalg.norm(out[20, foot] - X[20, hip]) == pytest.approx(leg)
     with pytest.raises(LengthCheckError, match="expected"):
         clamp_limb_reach(X[:, :3], valid, POINTS, lengths)
+
+
+def _rendered_hips(shared_data, clip, pair):
+    """The rendered `clip` seen by `pair`: the plain DLT of MediaPipe's precomputed hips, nose and ears
+    (names, points (T, 5, 3), valid (T, 5)), the hips' width over the take (m) and each hip's distance
+    to the truth after its constant offset in the body's frame (T, 2) mm (bench/truth.py's scoring)."""
+    from bench import truth as T
+    from bench.renders import render_keypoints
+    from motion.capture.multiview import load_camera_group
+    from motion.capture.pose import KEYPOINT_NAMES
+
+    render = shared_data / "render"
+    if not (render / clip / "truth.csv").exists():
+        pytest.skip(f"the rendered {clip} is not at {render / clip}")
+    kp = [render_keypoints(clip, cam, root=render)[0] for cam in pair]
+    names = ["LeftHip", "RightHip", "Nose", "LeftEar", "RightEar"]
+    k = [KEYPOINT_NAMES.index(n) for n in ("left_hip", "right_hip", "nose", "left_ear", "right_ear")]
+    group = load_camera_group(render / clip / "calib.yaml", list(pair))
+    r = group.triangulate(np.stack([p[:, k] for p in kp]), None, max_reprojection_px=np.inf)
+    X = np.where(r.valid[..., None], r.points, np.nan)
+    truth = T.load_truth(render / clip)
+    hips = np.full(truth.shape, np.nan)
+    hips[:, [T.POINTS.index("LeftHip"), T.POINTS.index("RightHip")]] = X[:, :2]
+    err = T.distances_mm(T.per_point_offsets(hips, truth, T.body_frames(truth)), truth)
+    width = float(np.nanmedian(np.linalg.norm(X[:, 0] - X[:, 1], axis=-1)))
+    return names, X, r.valid, width, err[:, [T.POINTS.index("LeftHip"), T.POINTS.index("RightHip")]]
+
+
+@pytest.mark.filterwarnings("ignore:Mean of empty slice")      # the truth's other points have no DLT here
+@pytest.mark.parametrize("clip", ["walk", "dance"])
+def test_hips_off_their_width_but_on_the_facing_are_kept(shared_data, clip):
+    """The rendered walk (where HIP_FACING_DEG was chosen) and dance (held out), cam3 + cam4 (85° apart):
+    the hips' width is 10-14 cm, 25 % of it less than two landmarks' scatter, and the width check
+    rejected both hips in frames where both were within 50 mm of the truth (walk 16, dance 45 of the
+    plain DLT's 120 frames). Judged by the facing, at most 40 % of those are rejected (4 and 16), and
+    every frame whose hips' line lies more than 90° from the facing (crossed) still is."""
+    from motion.body.lengths import HIP_FACING_DEG, check_bone_lengths, widths_from_facing_deg
+
+    names, X, valid, width, err = _rendered_hips(shared_data, clip, ["cam3", "cam4"])
+    lengths = {"hip width": width}
+    before, _ = check_bone_lengths(X, valid, names, lengths)
+    after, _ = check_bone_lengths(X, valid, names, lengths, facing_deg=HIP_FACING_DEG)
+    right = (err <= 50.0).all(axis=1)
+    crossed = widths_from_facing_deg(X, valid, names, "LeftHip", "RightHip") > 90.0
+    assert (before[:, 0] & right).sum() >= 8
+    assert (after[:, 0] & right).sum() <= 0.4 * (before[:, 0] & right).sum()
+    assert np.array_equal(after[:, 0], after[:, 1])                       # a width rejects both ends
+    assert not (after & ~before).any()                                    # the facing only keeps
+    off = before[:, 0]
+    assert (after[:, 0] | ~(off & crossed)).all()

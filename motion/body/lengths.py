@@ -23,6 +23,17 @@ the tolerance rejects its far end (a wrist for a forearm), or both ends of a wid
 two is wrong is not known). The shoulders' width is the full body's with its clavicles level: a
 shrug shortens it (by 13 % at 30°), within the default tolerance of 25 %.
 
+The hips' width judged by the facing (`check_bone_lengths(facing_deg=...)`, issue #25): the hips are
+10-14 cm apart, so 25 % of it is 3 cm, less than two landmarks' own scatter (each 2-3 cm against
+the truth); on the rendered walk and dance (graphs/video.yaml, the eight pairs 75-105° apart) both
+hips were within 60 mm of the truth in 97 of the 110 frames whose hip width was off by 25-50 %,
+and rejecting both ends threw them away. Where the nose and
+ears are seen, a hip width off its length is kept while its line lies within `facing_deg` of the
+person's left from the head (`widths_from_facing_deg`), and both hips are rejected only beyond it:
+a wrong pair of hips is one whose line has turned (the landmarks merged in a side view, one
+crossed in a back view), and the line is what turns the pelvis. The shoulders stay judged by
+their length: their wrong widths (the walk's) lie as near the facing as the right ones.
+
 The reach of a whole body's hands and feet (:func:`clamp_limb_reach`): where the limb's base (the
 shoulder or hip keypoint) is measured, the seed's head model is not used for that limb. It places
 the bases at fixed offsets from the head in the world frame, so a person who turns or leans has them
@@ -40,7 +51,8 @@ from motion.body.model import Character, facing_from_head, limb_bases
 _UP = np.array([0.0, 1.0, 0.0])
 
 __all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths", "clamp_limb_lengths", "BONES",
-           "bone_lengths_of_body", "check_bone_lengths", "LIMB_CHAINS", "clamp_limb_reach"]
+           "bone_lengths_of_body", "check_bone_lengths", "LIMB_CHAINS", "clamp_limb_reach", "HIP_FACING_DEG",
+           "widths_from_facing_deg"]
 
 
 class LengthCheckError(ValueError):
@@ -160,14 +172,17 @@ def _check_named(X: np.ndarray, ok: np.ndarray, names: list, tolerance: float, t
         raise LengthCheckError(f"tolerance {tolerance!r}, tolerance_m {tolerance_m!r}: expected numbers >= 0")
 
 
-def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0.25, tolerance_m: float = 0.0
-                       ) -> tuple[np.ndarray, dict]:
+def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0.25, tolerance_m: float = 0.0,
+                       facing_deg: float | None = None) -> tuple[np.ndarray, dict]:
     """(rejected (N, K), {bone name: rejections}) of named points (N, K, 3) against bone `lengths`
     (m, bone_lengths_of_body's names; a bone whose points or length are not there is not judged).
 
     A bone judged where both its ends are valid (and not already rejected) is off when its length
     differs from its own by more than max(tolerance x the length, tolerance_m); then its far point
-    is rejected, or both for a width. Invalid points are never rejected."""
+    is rejected, or both for a width. With `facing_deg` (degrees), a width of FACING_WIDTHS (the
+    hips) off its length is kept where its line lies within facing_deg of the person's left from
+    the nose and ears (`widths_from_facing_deg`; the module's docstring says why), judged by its
+    length alone where they are not seen. Invalid points are never rejected."""
     X = np.asarray(points, dtype=np.float64)
     ok = np.asarray(valid, dtype=bool).copy()
     names = list(names)
@@ -184,6 +199,9 @@ def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0
         with np.errstate(invalid="ignore"):
             off = judged & (np.abs(np.linalg.norm(X[:, i] - X[:, j], axis=-1) - length)
                             > max(tolerance * length, tolerance_m))
+        if both and facing_deg is not None and (a, b) in FACING_WIDTHS:
+            with np.errstate(invalid="ignore"):
+                off &= ~(widths_from_facing_deg(X, ok, names, a, b) <= facing_deg)
         for k in ((i, j) if both else (j,)):
             rejected[off, k] = True
             ok[off, k] = False
@@ -192,8 +210,42 @@ def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0
     return rejected, counts
 
 
-# The widths whose left point must lie on the person's left of the facing (widths_against_facing).
+# The widths whose left point must lie on the person's left of the facing (widths_against_facing),
+# and whose line is judged against it rather than their length (check_bone_lengths' facing_deg).
 FACING_WIDTHS = (("LeftHip", "RightHip"),)
+# How far (degrees) a hip width off its length may turn from the person's left of the facing and be
+# kept. Chosen on the rendered walk (the dance held out): over its and the dance's pairs the hips the
+# width check rejected lay 18-26° (median) from it where both were within 2x their joint's median
+# error of the truth, 101-133° where one was farther (bench/RESULTS.md "Coverage: what the stages
+# threw away (issue #25)"); 45 and 60 kept the same on the walk.
+HIP_FACING_DEG = 45.0
+
+
+def _facing_left(X: np.ndarray, ok: np.ndarray, idx: dict) -> tuple[np.ndarray, np.ndarray]:
+    """((N,) the nose and both ears valid, (N, 3) the person's left of the facing from them:
+    motion.body.model.facing_from_head, the nose against the ears' midpoint)."""
+    seen = ok[:, idx["Nose"]] & ok[:, idx["LeftEar"]] & ok[:, idx["RightEar"]]
+    facing = facing_from_head(X[:, idx["Nose"]], (X[:, idx["LeftEar"]] + X[:, idx["RightEar"]]) / 2)
+    return seen, np.cross(_UP, facing)
+
+
+def widths_from_facing_deg(points, valid, names, left: str, right: str) -> np.ndarray:
+    """(N,) degrees 0-180: the horizontal direction from the `right` point to the `left` one against
+    the person's left of the facing from the nose and ears, NaN where any of the five is invalid
+    (or not in `names`)."""
+    X = np.asarray(points, dtype=np.float64)
+    ok = np.asarray(valid, dtype=bool)
+    idx = {n: i for i, n in enumerate(names)}
+    out = np.full(len(X), np.nan)
+    if not all(k in idx for k in ("Nose", "LeftEar", "RightEar", left, right)):
+        return out
+    seen, side = _facing_left(X, ok, idx)
+    seen &= ok[:, idx[left]] & ok[:, idx[right]]
+    d = X[:, idx[left]] - X[:, idx[right]]
+    with np.errstate(invalid="ignore"):
+        turn = np.degrees(np.arctan2(d[:, 2], d[:, 0]) - np.arctan2(side[:, 2], side[:, 0]))
+    out[seen] = np.abs((turn + 180.0) % 360.0 - 180.0)[seen]
+    return out
 
 
 def widths_against_facing(points, valid, names, widths=FACING_WIDTHS) -> np.ndarray:
@@ -212,9 +264,7 @@ def widths_against_facing(points, valid, names, widths=FACING_WIDTHS) -> np.ndar
     rejected = np.zeros(ok.shape, dtype=bool)
     if not all(k in idx for k in ("Nose", "LeftEar", "RightEar")):
         return rejected
-    seen = ok[:, idx["Nose"]] & ok[:, idx["LeftEar"]] & ok[:, idx["RightEar"]]
-    facing = facing_from_head(X[:, idx["Nose"]], (X[:, idx["LeftEar"]] + X[:, idx["RightEar"]]) / 2)
-    left = np.cross(_UP, facing)
+    seen, left = _facing_left(X, ok, idx)
     for a, b in widths:
         if a not in idx or b not in idx:
             continue
