@@ -147,14 +147,15 @@ def test_scaler_turns_every_point_and_measures_the_full_body(outliers, scaled):
 
 
 def test_length_check_judges_every_bone(scaled, checked):
-    from motion.body.lengths import bone_lengths_of_body, check_bone_lengths
+    from motion.body.lengths import HIP_FACING_DEG, bone_lengths_of_body, check_bone_lengths
     from nodes.common import full_body_of, parse_body
 
     src, out = scaled.outputs["keypoints"], checked.outputs["keypoints"]
     bones = bone_lengths_of_body(full_body_of(parse_body(src[0].character)))
     pos, valid = cat(src, "positions"), cat(src, "valid")
     flags = cat(out, "flags")
-    off, _ = check_bone_lengths(pos, valid, list(src[0].names), bones, 0.25, 0.0)
+    # graphs/video.yaml's length_check: facing_widths, so the hips' width judged by the facing
+    off, _ = check_bone_lengths(pos, valid, list(src[0].names), bones, 0.25, 0.0, HIP_FACING_DEG)
     # Every bone-rejected point is flagged LENGTH (the noise floor may spare a borderline one).
     assert (flags[:, 5:][off[:, 5:]] == Flag.LENGTH).all() or not off[:, 5:].any()
     assert not cat(out, "valid")[flags == Flag.LENGTH].any()
