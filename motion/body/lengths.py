@@ -217,7 +217,7 @@ FACING_WIDTHS = (("LeftHip", "RightHip"),)
 # kept. Chosen on the rendered walk (the dance held out): over its and the dance's pairs the hips the
 # width check rejected lay 18-26° (median) from it where both were within 2x their joint's median
 # error of the truth, 101-133° where one was farther (bench/RESULTS.md "Coverage: what the stages
-# threw away (issue #25)"); 60 kept more of the walk's hips (91-98 % of its frames against 88-96 %)
+# threw away (issue #25)"); 60 kept more of the walk's hips (90-98 % of its frames against 88-96 %)
 # but turned its trunk twist 10.7 -> 12.7° RMSE on cam2 + cam3.
 HIP_FACING_DEG = 45.0
 
