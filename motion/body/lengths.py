@@ -27,9 +27,8 @@ The hips' width judged by the facing (`check_bone_lengths(facing_deg=...)`, issu
 10-14 cm apart, so 25 % of it is 3 cm, less than two landmarks' own scatter (each 2-3 cm against
 the truth); on the rendered walk and dance (graphs/video.yaml, the eight pairs 75-105° apart) both
 hips were within 60 mm of the truth in 97 of the 110 frames whose hip width was off by 25-50 %,
-and rejecting both ends threw them away. Where the nose and
-ears are seen, a hip width off its length is kept while its line lies within `facing_deg` of the
-person's left from the head (`widths_from_facing_deg`), and both hips are rejected only beyond it:
+and rejecting both ends threw them away. Where the nose and ears are seen, a hip width off its
+length is kept while its line lies within `facing_deg` of the person's left from the head (`widths_from_facing_deg`), and both hips are rejected only beyond it:
 a wrong pair of hips is one whose line has turned (the landmarks merged in a side view, one
 crossed in a back view), and the line is what turns the pelvis. The shoulders stay judged by
 their length: their wrong widths (the walk's) lie as near the facing as the right ones.
