@@ -24,7 +24,9 @@ Two or more cameras calibrated from a take of a person, no board (motion.capture
         [--fov DEG | --focal-px F | --focal-px CAM=F ...] [--sync sync.json] --out calib.yaml
 
 (without --fov and --focal-px the focal lengths are estimated when the person's distance from the
-cameras varies enough over the take, motion.capture.self_calibration.FOCAL_DEPTH_RATIO)
+cameras varies enough over the take, motion.capture.self_calibration.FOCAL_DEPTH_RATIO; --height is
+the person's height to the top of the head, measured in the take from MediaPipe's person mask where
+they stand or walk upright, motion.capture.self_calibration.stature_from_silhouette)
 
 A calibration of three or more cameras, refined from a take of a person filmed by them all:
 
@@ -396,16 +398,18 @@ def parse_focal_px(items: list[str], names: list[str]) -> list[float] | None:
     return out
 
 
-def detect_tracks(videos: dict[str, str], frames: int = 0, min_visibility: float = 0.5) -> dict:
+def detect_tracks(videos: dict[str, str], frames: int = 0, min_visibility: float = 0.5,
+                  segmentation: bool = False) -> dict:
     """{camera: motion.capture.pose.PoseTrack} of each video's first `frames` frames (0: all), MediaPipe
-    keypoints below `min_visibility` missing; one line printed per video."""
+    keypoints below `min_visibility` missing (segmentation: the silhouette's top above the head too,
+    PoseTrack.head_top_px); one line printed per video."""
     from motion.capture.pose import detect_video
 
     tracks = {}
     for name, video in videos.items():
         if not Path(video).is_file():
             raise ToolError(f"--video {name}={video}: file not found")
-        tr = detect_video(video, max_frames=frames, min_visibility=min_visibility)
+        tr = detect_video(video, max_frames=frames, min_visibility=min_visibility, segmentation=segmentation)
         tracks[name] = tr
         print(f"{name}: {video}: {len(tr)} frames, a person in {int(tr.person.sum())}")
     return tracks
@@ -483,7 +487,7 @@ def _track_at(track, idx: np.ndarray):
         return out
     return PoseTrack(take(track.effectors_px, np.nan), take(track.effectors_conf, 0), take(track.effectors_reason, NO_PERSON),
                      take(track.keypoints_px, np.nan), take(track.keypoints_conf, 0), take(track.person, False),
-                     track.image_size)
+                     track.image_size, head_top_px=None if track.head_top_px is None else take(track.head_top_px, np.nan))
 
 
 def sync_offsets(path: str | None, names: list[str]) -> dict[str, float] | None:
@@ -546,7 +550,9 @@ def run_person(args) -> int:
             raise ToolError(f"--video {name}={video}: file not found")
     offsets = sync_offsets(args.sync, names)
     rates = {n: video_rate(v) for n, v in videos.items()}
-    tracks = synchronised_tracks(detect_tracks(videos, args.frames, args.min_visibility), rates, offsets)
+    # The silhouette's top (MediaPipe's person mask) for the scale from --height: the top of the head.
+    tracks = synchronised_tracks(detect_tracks(videos, args.frames, args.min_visibility,
+                                               segmentation=args.height is not None), rates, offsets)
     px, conf, kpx, kconf = stack_tracks([tracks[n] for n in names], KEYPOINT_NAMES)
     sizes = [tracks[n].image_size for n in names]
     if focal_px is not None:
@@ -560,7 +566,8 @@ def run_person(args) -> int:
     res = calibrate_from_person(lpx, lconf, sizes, names, focal, baseline_m=args.baseline, height_m=args.height,
                                 refine_focal=args.refine_focal, min_confidence=args.min_visibility,
                                 effectors_px=px, effectors_conf=conf, keypoints_px=kpx, keypoints_conf=kconf,
-                                focal_search=search)
+                                focal_search=search, rate_hz=rates[names[0]],
+                                head_top_px=None if args.height is None else np.stack([tracks[n].head_top_px for n in names]))
     group = res.group
     for cam, f0, err in zip(group.cameras, focal, res.reprojection_px):
         c = cam.centre()

@@ -19,6 +19,10 @@ are missing (reason `other_person`) — until the same new position has been see
 `reacquire_frames` frames in a row (then it is the subject who really moved, or the subject is
 gone and the new person is all there is).
 
+The top of the head (`head_top_px`, with `PoseDetector(segmentation=True)`): the topmost point of
+MediaPipe's person segmentation mask above the head's landmarks, what a stature is measured from
+(motion.capture.self_calibration.stature_from_silhouette).
+
 `detect_images` runs a detector over a sequence of images; `detect_video` over a video file (the
 one reader of files here, kept so that benchmarks and tools share the loop that nodes run frame by
 frame).
@@ -75,6 +79,7 @@ class PoseResult:
     person: bool                   # a person was detected (even if taken for another one)
     keypoint_names: tuple = KEYPOINT_NAMES
     box: np.ndarray | None = None  # (4,) x0, y0, x1, y1 px of the detector's whole body (PeopleDetector)
+    head_top_px: np.ndarray | None = None  # (2,) the silhouette's top above the head (segmentation), NaN none
 
     @property
     def found(self) -> np.ndarray:
@@ -215,6 +220,44 @@ class MediaPipeHolder:
         self.close()
 
 
+# MediaPipe's head landmarks (nose, eyes, ears, mouth): the columns the silhouette's top is looked for in.
+HEAD_LANDMARKS = tuple(range(11))
+# The segmentation mask's level taken for the person's outline. The mask runs soft at thin hair:
+# at 0.5 the top of the walk render's hair buns read 0.8-6.6 px below the outline the rendered
+# background gives (the view from behind the worst), at 0.1 -0.6 to +1.8 px (bench/height.py, the walk).
+SILHOUETTE_LEVEL = 0.1
+
+
+def head_top_px(mask: np.ndarray, landmarks_px: np.ndarray, level: float = SILHOUETTE_LEVEL) -> np.ndarray:
+    """(2,) x, y px of the top of the person's silhouette above the head: the highest row where the
+    segmentation `mask` (H, W, 0..1) reaches `level` in the columns of the head's landmarks (MediaPipe's
+    33, (33, 2) px; HEAD_LANDMARKS) widened by the head's width on each side, to a fraction of a pixel
+    (the crossing of `level` between that row and the one above), x the mean of the columns that reach
+    it there. NaN when the head's landmarks are not all finite or the mask does not reach there."""
+    m = np.asarray(mask, np.float32)
+    head = np.asarray(landmarks_px, np.float64)[list(HEAD_LANDMARKS), :2]
+    none = np.full(2, np.nan)
+    if m.ndim != 2 or not np.isfinite(head).all():
+        return none
+    x0, x1 = head[:, 0].min(), head[:, 0].max()
+    wide = max(x1 - x0, 5.0)
+    c0, c1 = int(max(0, np.floor(x0 - wide))), int(min(m.shape[1] - 1, np.ceil(x1 + wide)))
+    if c1 < c0:
+        return none
+    band = m[:, c0:c1 + 1] >= level
+    hit = band.any(axis=0)
+    if not hit.any():
+        return none
+    rows = np.where(hit, band.argmax(axis=0), m.shape[0])
+    y = int(rows.min())
+    cols = np.nonzero(rows == y)[0] + c0
+    if y == 0:
+        return np.array([cols.mean(), 0.0])
+    above, at = m[y - 1, cols], m[y, cols]
+    frac = np.where(at > above, (level - above) / np.maximum(at - above, 1e-6), 1.0)
+    return np.array([cols.mean(), float(np.min(y - 1 + frac))])
+
+
 def landmarks_box(landmarks_px: np.ndarray, width: int, height: int) -> np.ndarray:
     """(4,) x0, y0, x1, y1 px: the extent of all a detection's landmarks (L, 2), inside the image."""
     lo = np.clip(np.min(landmarks_px, axis=0), 0, [width - 1, height - 1])
@@ -229,19 +272,21 @@ class PoseDetector(MediaPipeHolder):
     detector per camera); False treats every image on its own. smooth: MediaPipe's own temporal
     smoothing — off by default, because its lag depends on each view's image motion, so the two
     views of one instant would be smoothed differently (the pipeline filters in 3D instead).
-    max_jump / reacquire_frames: see `PersonContinuity` (max_jump <= 0 turns it off).
+    max_jump / reacquire_frames: see `PersonContinuity` (max_jump <= 0 turns it off). segmentation:
+    MediaPipe's person mask too, each result's `head_top_px` from it (`head_top_px`).
     """
 
     def __init__(self, min_visibility: float = 0.5, video: bool = True, smooth: bool = False,
                  min_detection_confidence: float = 0.5, min_tracking_confidence: float = 0.5,
-                 max_jump: float = 1.5, reacquire_frames: int = 5):
+                 max_jump: float = 1.5, reacquire_frames: int = 5, segmentation: bool = False):
         if not 0.0 <= min_visibility <= 1.0:
             raise ValueError(f"min_visibility must be in 0..1, got {min_visibility}")
         mp_pose = mediapipe_pose()
         self.min_visibility = float(min_visibility)
+        self.segmentation = bool(segmentation)
         # model_complexity=1 only: its model ships in the wheel; 0 and 2 would download theirs.
         self._pose = mp_pose.Pose(static_image_mode=not video, model_complexity=1, smooth_landmarks=smooth,
-                                  enable_segmentation=False, min_detection_confidence=min_detection_confidence,
+                                  enable_segmentation=self.segmentation, min_detection_confidence=min_detection_confidence,
                                   min_tracking_confidence=min_tracking_confidence)
         self.continuity = PersonContinuity(max_jump, reacquire_frames) if max_jump > 0 else None
         self.frames = 0
@@ -263,6 +308,8 @@ class PoseDetector(MediaPipeHolder):
             return r
         r = effectors_from_keypoints(raw, vis, w, h, self.min_visibility)
         r.box = landmarks_box(every, w, h)
+        if self.segmentation and out.segmentation_mask is not None:
+            r.head_top_px = head_top_px(out.segmentation_mask, every)
         return r
 
 
@@ -286,6 +333,7 @@ class PoseTrack:
     person: np.ndarray            # (N,)
     image_size: tuple = (0, 0)    # (width, height)
     keypoint_names: tuple = KEYPOINT_NAMES
+    head_top_px: np.ndarray | None = None  # (N, 2) PoseResult.head_top_px (NaN none); None: no segmentation
 
     def __len__(self) -> int:
         return len(self.person)
@@ -326,9 +374,13 @@ def detect_images(images: Iterable[np.ndarray], detector: PoseDetector | None = 
     if not rows:
         return PoseTrack(np.empty((0, 5, 2)), np.empty((0, 5), np.float32), np.empty((0, 5), np.uint8),
                          np.empty((0, k, 2)), np.empty((0, k), np.float32), np.empty(0, bool), size)
+    tops = None
+    if getattr(det, "segmentation", False):
+        tops = np.stack([np.full(2, np.nan) if r.head_top_px is None else r.head_top_px for r in rows])
     return PoseTrack(np.stack([r.effectors_px for r in rows]), np.stack([r.effectors_conf for r in rows]),
                      np.stack([r.effectors_reason for r in rows]), np.stack([r.keypoints_px for r in rows]),
-                     np.stack([r.keypoints_conf for r in rows]), np.array([r.person for r in rows]), size)
+                     np.stack([r.keypoints_conf for r in rows]), np.array([r.person for r in rows]), size,
+                     head_top_px=tops)
 
 
 def detect_video(path: str, detector: PoseDetector | None = None, max_frames: int = 0,

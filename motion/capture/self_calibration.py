@@ -22,9 +22,12 @@ shoulders, elbows, hips and knees) and
    keypoints together (scipy.optimize.least_squares, a sparse Jacobian, the soft_l1 loss against
    the detector's outliers), the person's bones (`PERSON_BONES`) holding one length each over the
    take — the constraint that ties the frames into one body;
-5. scales it: the first two cameras `baseline_m` apart (a tape) or the person `height_m` tall
-   (their upright head height above the planted ankles, motion.body.scaling.estimate_actor_head_height,
-   is HEAD_ABOVE_ANKLES_OF_STATURE of their stature);
+5. scales it: the first two cameras `baseline_m` apart (a tape) or the person `height_m` tall: with
+   the silhouette's top above the head in the views (`head_top_px`, motion.capture.pose.head_top_px)
+   the top of the head above the floor of the planted soles (`stature_from_silhouette`); without it
+   (the ear rule) their upright ears' height above the planted ankles
+   (motion.body.scaling.estimate_actor_head_height) taken as HEAD_ABOVE_ANKLES_OF_STATURE of their
+   stature; `scale_note` says which;
 6. places the world from the planted feet (motion.capture.stereo.world_from_feet, as tools.floor
    does: +Y up, floor Y = 0, +Z the direction of travel, or toward the cameras when the person
    does not travel).
@@ -84,6 +87,14 @@ FOCAL_DEPTH_RATIO = 1.3
 # cam02 backwards: above this, the videos are taken for different scenes.
 MAX_BONE_STRETCH = 0.05
 FEET = (3, 4)
+# MediaPipe's heels and foot indices (motion.capture.pose.KEYPOINT_NAMES): the soles.
+SOLE_KEYPOINTS = ("left_heel", "right_heel", "left_foot_index", "right_foot_index")
+# How far the lowest planted sole keypoint (the foot index: the toes' tip, halfway up the shoe)
+# stands above the floor: 35 mm on the walk render with the true cameras (both feet; the dance,
+# held out, 32 and 41 mm; the heels 50-53 mm, 60-85 mm). bench/height.py.
+SOLE_KEYPOINT_ABOVE_FLOOR_M = 0.035
+# Fewer frames with the silhouette's top than this and the stature falls back to the ear rule.
+MIN_STATURE_FRAMES = 10
 ESSENTIAL_METHOD = cv2.USAC_MAGSAC
 HEAD = 0
 MIN_FOV_DEG, MAX_FOV_DEG = 20.0, 150.0
@@ -406,8 +417,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
                           min_frames: int = 30, min_motion: float = 0.1, min_parallax_deg: float = 4.0,
                           min_inlier_share: float = 0.3, ransac_px: float = 15.0, f_scale_px: float = 5.0,
                           max_frames: int = 300, max_nfev: int = 100, max_bone_stretch: float = MAX_BONE_STRETCH, effectors_px=None, effectors_conf=None,
-                          keypoints_px=None, keypoints_conf=None, focal_search: Sequence[float] | None = None
-                          ) -> PersonCalibration:
+                          keypoints_px=None, keypoints_conf=None, focal_search: Sequence[float] | None = None,
+                          head_top_px=None, rate_hz: float | None = None) -> PersonCalibration:
     """Calibrate V >= 2 cameras from a take of a person; see the module.
 
     limb_px (V, T, 13, 2) and limb_conf (V, T, 13): motion.capture.pose.limb_points of the cameras' keypoint
@@ -417,6 +428,9 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     tracks' stacked effectors and keypoints (motion.capture.pose.stack_tracks) for the left/right fix
     (left out: no fix). focal_search: fields of view (deg) to start from when the focal lengths are
     not known (_searched_focal; focal_px is then not used) and the focal lengths refined.
+    head_top_px (V, T, 2): each view's silhouette top (motion.capture.pose.head_top_px, NaN none) for
+    the scale from height_m (stature_from_silhouette; needs keypoints_px's soles), rate_hz the take's
+    frame rate; without them, or too few tops, the ear rule.
     """
     px = np.asarray(limb_px, np.float64)
     conf = np.nan_to_num(np.asarray(limb_conf, np.float64))
@@ -497,11 +511,32 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
 
         R_w, t_w = world_from_feet(feet, stance_height=0.0, forward_camera=_toward_cameras(Rs, ts, feet))
         head = Xa[:, HEAD] @ R_w.T + t_w
-        ok_h = np.isfinite(head).all(axis=1)
-        h_unit = estimate_actor_head_height(np.where(ok_h[:, None], head, 0.0), ok_h, min_samples=10)
-        s = HEAD_ABOVE_ANKLES_OF_STATURE * height_m / h_unit
-        scale_note = (f"scale from the person's height {height_m:g} m (head {h_unit * s:.3f} m above the planted "
-                      f"ankles, {HEAD_ABOVE_ANKLES_OF_STATURE:g} of the stature)")
+        stature, why = None, "no silhouette"
+        if head_top_px is not None and keypoints_px is not None:
+            from motion.capture.pose import KEYPOINT_NAMES
+
+            upright = _group(names, Ks, [R @ R_w.T for R in Rs], [t - R @ R_w.T @ t_w for R, t in zip(Rs, ts)], sizes)
+            sole = [KEYPOINT_NAMES.index(k) for k in SOLE_KEYPOINTS]
+            kconf = np.nan_to_num(np.asarray(keypoints_conf, np.float64)[:, frames][..., sole])
+            # The take's rate over the frames used (every frame, or max_frames of them spread over it).
+            rate = None if rate_hz is None else rate_hz * (len(frames) - 1) / max(frames[-1] - frames[0], 1)
+            stature = stature_from_silhouette(upright, np.asarray(head_top_px, np.float64)[:, frames], head,
+                                              np.asarray(keypoints_px, np.float64)[:, frames][..., sole, :],
+                                              np.where(kconf >= min_confidence, kconf, 0.0), rate)
+            why = "too few frames with the silhouette's top or planted soles"
+        if stature is not None:
+            s = (height_m - SOLE_KEYPOINT_ABOVE_FLOOR_M) / (stature.top - stature.floor)
+            ears = np.nanmedian(head[:, 1]) * s + SOLE_KEYPOINT_ABOVE_FLOOR_M - stature.floor * s
+            scale_note = (f"scale from the person's height {height_m:g} m as the top of the head (the silhouette in "
+                          f"{stature.views} views, {stature.frames} frames) above the floor under the planted soles "
+                          f"(their lowest keypoint + {SOLE_KEYPOINT_ABOVE_FLOOR_M * 1000:.0f} mm); the ears' median "
+                          f"height {ears / height_m:.2f} of it")
+        else:
+            ok_h = np.isfinite(head).all(axis=1)
+            h_unit = estimate_actor_head_height(np.where(ok_h[:, None], head, 0.0), ok_h, min_samples=10)
+            s = HEAD_ABOVE_ANKLES_OF_STATURE * height_m / h_unit
+            scale_note = (f"scale from the person's height {height_m:g} m by the ear rule ({why}): head "
+                          f"{h_unit * s:.3f} m above the planted ankles, {HEAD_ABOVE_ANKLES_OF_STATURE:g} of the stature")
     ts = [t * s for t in ts]
     Xa, feet, L = Xa * s, feet * s, L * s
 
@@ -522,6 +557,84 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     errs = np.linalg.norm(group.project(Xw) - px[:, frames], axis=-1)
     group = replace(group, rms=float(np.sqrt(np.nanmean(np.where(ok[:, frames], errs, np.nan) ** 2))))
     return PersonCalibration(group, rep, Xw, frames, share, parallax, scale_note, world_note, L, stretch, focal_note)
+
+
+class Stature(NamedTuple):
+    top: float          # the upright top of the head's height (the group's units and frame, +Y up)
+    floor: float        # the planted soles' lowest keypoint's height (same), SOLE_KEYPOINT_ABOVE_FLOOR_M above the floor
+    frames: int         # frames with a top in at least one view and a head
+    views: int          # views with a top in at least MIN_STATURE_FRAMES of them
+
+
+def head_top_heights(group: CameraGroup, head_top_px: np.ndarray, head: np.ndarray) -> np.ndarray:
+    """(V, T) height (Y, the group's frame, +Y up) of each view's silhouette top brought to the
+    head's vertical: the ray through the top pixel (head_top_px (V, T, 2), NaN none) where it passes
+    closest to the vertical line through the triangulated head (head (T, 3)). A camera looking down
+    by a reads a round head r across r (1 / cos a - 1) high (under 2 mm at 12 degrees, r 0.1 m); a
+    top off the head's vertical by d, d tan a high or low by the side it is on, which views around
+    the person cancel. NaN where the top, the head or the ray (horizontal) is missing."""
+    tops = np.asarray(head_top_px, np.float64)
+    head = np.asarray(head, np.float64)
+    out = np.full(tops.shape[:2], np.nan)
+    for v, cam in enumerate(group.cameras):
+        n = cam.normalise(tops[v])
+        d = np.c_[n, np.ones(len(n))] @ cam.R          # rays in the group's frame (R^T x, row-wise)
+        c = cam.centre()
+        hv = head - c
+        dh = d[:, [0, 2]]
+        lam = np.sum(hv[:, [0, 2]] * dh, axis=1) / np.maximum(np.sum(dh ** 2, axis=1), 1e-12)
+        y = c[1] + lam * d[:, 1]
+        ok = np.isfinite(tops[v]).all(axis=1) & np.isfinite(head).all(axis=1) & (lam > 0)
+        out[v] = np.where(ok, y, np.nan)
+    return out
+
+
+def _planted_height(track: np.ndarray, stance_fraction: float = 0.4) -> float:
+    """The median height (Y) of a (T, 3) point over its slowest stance_fraction of frames (planted)."""
+    speed = np.full(len(track), np.nan)
+    d = np.linalg.norm(np.diff(track, axis=0), axis=1)
+    speed[1:] = d
+    speed[:-1] = np.fmin(speed[:-1], d)
+    ok = np.isfinite(speed) & np.isfinite(track).all(axis=1)
+    if ok.sum() < 3:
+        return np.nan
+    return float(np.median(track[ok & (speed <= np.quantile(speed[ok], stance_fraction)), 1]))
+
+
+def stature_from_silhouette(group: CameraGroup, head_top_px: np.ndarray, head: np.ndarray, sole_px: np.ndarray,
+                            sole_conf: np.ndarray, rate_hz: float | None = None,
+                            max_reprojection_px: float = 15.0) -> Stature | None:
+    """The person's upright top of the head and the floor under their planted soles, in the group's
+    frame (+Y up; any scale): the stature is SOLE_KEYPOINT_ABOVE_FLOOR_M (metres) plus their difference.
+
+    head_top_px (V, T, 2): each view's silhouette top (motion.capture.pose.head_top_px; NaN none);
+    head (T, 3) the head (the ears' midpoint) triangulated; sole_px (V, T, 4, 2), sole_conf (V, T, 4)
+    the SOLE_KEYPOINTS. The top: each frame's median over the views of head_top_heights, its upright
+    height over the take as the head's (motion.body.scaling.estimate_actor_head_height at rate_hz:
+    the top of the bob near its mode, where a walker's head is at mid-stance); the floor: the lowest
+    of the four sole keypoints' planted heights (each triangulated, its slowest 40 % of frames). None
+    when fewer than MIN_STATURE_FRAMES frames have a top or no sole keypoint is planted."""
+    from motion.body.scaling import ScalingError, estimate_actor_head_height
+
+    heights = head_top_heights(group, head_top_px, head)
+    seen = np.isfinite(heights)
+    per_frame = np.full(heights.shape[1], np.nan)
+    any_view = seen.any(axis=0)
+    per_frame[any_view] = np.nanmedian(heights[:, any_view], axis=0)
+    if any_view.sum() < MIN_STATURE_FRAMES:
+        return None
+    sole_conf = np.asarray(sole_conf, np.float64)
+    soles = group.triangulate(np.asarray(sole_px, np.float64), np.where(np.isfinite(sole_conf), sole_conf, 0.0),
+                              max_reprojection_px=max_reprojection_px).points
+    floor = np.nanmin([_planted_height(soles[:, k]) for k in range(soles.shape[1])] + [np.inf])
+    if not np.isfinite(floor):
+        return None
+    try:
+        top = estimate_actor_head_height(np.c_[np.zeros(len(per_frame)), per_frame, np.zeros(len(per_frame))],
+                                         any_view, min_samples=MIN_STATURE_FRAMES, rate_hz=rate_hz)
+    except ScalingError:
+        return None
+    return Stature(top, float(floor), int(any_view.sum()), int((seen.sum(axis=1) >= MIN_STATURE_FRAMES).sum()))
 
 
 def _toward_cameras(Rs, ts, feet) -> np.ndarray:
