@@ -23,7 +23,8 @@ SILHOUETTE_LEVEL and SOLE_KEYPOINT_ABOVE_FLOOR_M chosen on it; dance: held out),
 3. `python -m tools.calibrate person` on the walk's four videos as a user runs it
    (bench.no_equipment_graph.calibrate_clip), its scale note and its baselines against the truth's.
 
-    python bench/height.py --work DIR [--reuse] [--write]
+    python bench/height.py --work DIR [--reuse] [--json r.json] [--write]
+    python bench/height.py --work DIR --report r.json --write     # the section from a run's figures
 """
 from __future__ import annotations
 
@@ -223,17 +224,39 @@ def format_section(r: dict, meta: dict) -> str:
     w = r["walk"]
     o = w["true_outline"]
     lines += ["", f"The walk's mask against its rendered outline: the mask's top {', '.join(f'{x:+.1f}' for x in w['mask_below_outline_px'])} px "
-              f"below the outline's (median, cam1-cam4; at the mask's level 0.5: +0.8, +1.2, +6.6, +2.3 px, the view from "
-              f"behind losing the buns). From the outline the upright top is {o['top_m']:.3f} m "
+              f"below the outline's (+: below; median, cam1-cam4; at the mask's level 0.5: +0.8, +1.2, +6.6, +2.3 px, the view from "
+              f"behind losing the buns; measured when the level was chosen). From the outline the upright top is {o['top_m']:.3f} m "
               f"({_pc(o['top_m'] / HEIGHT_M - 1)}): what is left is the walker's posture (a head at mid-stance "
               "below the standing height) and the geometry, not the mask.", "",
-              "### The person's calibration, --height 1.70 (the scale's error: baselines cam1-camK against the truth's)", "",
-              "| clip | focal lengths | before: the ear rule | after: the silhouette | the scale note (after) |", "|---|---|---|---|---|"]
-    for clip in ("walk", "dance"):
-        e, s = r[clip]["person_ears"], r[clip]["person_silhouette"]
-        how = "searched (the tool's default)" if clip == TUNING_CLIP else "the true ones given (the tool refuses to estimate them)"
-        lines.append(f"| {clip} | {how} | {' / '.join(_pc(x) for x in e['scale'])} | {' / '.join(_pc(x) for x in s['scale'])} "
-                     f"| {s['note']} |")
+              "### The person's calibration, --height 1.70: the scale's error", "",
+              "*baselines*: cam1 to cam2, cam3, cam4 against the truth's; *person*: how much bigger the person is in "
+              "its world than in the truth (the similarity fitted from its adjusted keypoints to the truth's points, "
+              "against the same fit of the keypoints the true cameras triangulate: the detector's offsets cancel).", "",
+              "| clip | focal lengths | before (the ear rule): baselines | person | after (the silhouette): baselines | person | focal lengths' error | scale note (after) |",
+              "|---|---|---|---|---|---|---|---|"]
+    runs = [("walk", "person_silhouette", "person_ears", "searched (the tool's default)"),
+            ("walk", "person_silhouette_true_focal", None, "the true ones given (the focal's part)"),
+            ("dance", "person_silhouette", "person_ears", "the true ones given (the tool refuses to estimate them)")]
+    for clip, after, before, how in runs:
+        a = r[clip][after]
+        b = r[clip][before] if before else None
+        lines.append(f"| {clip} | {how} | {' / '.join(_pc(x) for x in b['scale']) if b else '-'} | "
+                     f"{_pc(b['person']) if b else '-'} | {' / '.join(_pc(x) for x in a['scale'])} | {_pc(a['person'])} | "
+                     f"{' / '.join(_pc(x) for x in a['focal'])} | {a['note']} |")
+    wa, wt, da = r["walk"]["person_silhouette"], r["walk"]["person_silhouette_true_focal"], r["dance"]["person_silhouette"]
+    dt = r["dance"]["true"]
+    lines += ["", f"Reading. The walk (tuning): the person comes out {_pc(wa['person'])} of their size (target 2 %: met), "
+              f"from {_pc(r['walk']['person_ears']['person'])} by the ear rule; the baselines' "
+              f"{' / '.join(_pc(x) for x in wa['scale'])} are the focal lengths' error (cam1's {_pc(wa['focal'][0])}: a "
+              f"longer lens puts the same person farther from it), not the stature's: with the true focal lengths given "
+              f"they are {' / '.join(_pc(x) for x in wt['scale'])}. The dance (held out) misses: {_pc(da['person'])} "
+              f"(baselines {' / '.join(_pc(x) for x in da['scale'])}; the ear rule {_pc(r['dance']['person_ears']['person'])}), "
+              f"because the dancer never stands upright (arms up, knees bent, bowing): even with the true cameras the "
+              f"upright top of her head over the take is {dt['top_m']:.3f} m, {_pc(dt['stature_m'] / HEIGHT_M - 1)} "
+              "as a stature. The silhouette measures the height the person stands at in the take, so --height needs a "
+              "take where they stand or walk upright for a moment (the README says so); the sole keypoint's offset "
+              f"({r['walk']['true']['sole_keypoint_m'] * 1000:.0f} mm on the walk, {dt['sole_keypoint_m'] * 1000:.0f} mm "
+              "on the dance) holds."]
     t = r["tool"]
     lines += ["", f"`python -m tools.calibrate person` on the walk's four videos, `--height 1.70`, nothing else "
               f"({t['s']:.0f} s): the scale {' / '.join(_pc(x) for x in t['scale'])} (cam1-cam2, cam3, cam4; before: "
@@ -247,12 +270,16 @@ def main(argv=None) -> int:
     ap.add_argument("--write", action="store_true")
     ap.add_argument("--reuse", action="store_true", help="the tool's run kept in --work (the detections always are)")
     ap.add_argument("--json", type=Path, help="write the figures here too")
+    ap.add_argument("--report", type=Path, help="no runs: the section from figures --json wrote")
     args = ap.parse_args(argv)
     if not RENDER.is_dir():
         print(f"{RENDER} not found", file=sys.stderr)
         return 2
     args.work.mkdir(parents=True, exist_ok=True)
-    r = bench(args.work, args.reuse)
+    if args.report:
+        r = json.loads(args.report.read_text())
+    else:
+        r = bench(args.work, args.reuse)
     if args.json:
         args.json.write_text(json.dumps(r, indent=1))
     text = format_section(r, {"date": datetime.date.today().isoformat(), "machine": results.machine()})

@@ -70,6 +70,9 @@ def test_tools_calibrate_person_on_the_walks_four_videos(shared_data, tmp_path):
     assert group.names == list(CAMERAS)
     s = calib_against_truth(truth, group)
     assert max(s["rotation_deg"]) < 1.2 and max(abs(f) for f in s["focal"]) < 0.08, s
+    # --height as the top of the head (the person's mask): +2.4-3.2 % (the ear rule +16.5-17.4 %).
+    assert "as the top of the head (the silhouette in 4 views" in r.stdout, r.stdout
+    assert max(abs(x) for x in s["scale"]) < 0.05, s
 
 
 def test_the_adjustment_is_unbiased_and_the_walks_error_is_the_detectors(shared_data):
