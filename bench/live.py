@@ -270,8 +270,8 @@ def _ms(live: dict, key: str) -> str:
 def designed_lag_s(fps: float = 30.0) -> tuple[float, float]:
     """(shortest, longest) lag of a frame that graphs/live_pose.yaml's stages hold by design, in the
     stream's seconds at `fps`: outlier_filter's settle to settle + stride - 1 frames, spline_fitter's
-    and limit_filter's lag_s (their node defaults where the graph sets none; the spline's none with
-    live_filter one_euro, which sends each frame as it comes)."""
+    lag (lag_frames at `fps`, else lag_s) and limit_filter's lag_s (their node defaults where the graph
+    sets none; the spline's none with live_filter one_euro, which sends each frame as it comes)."""
     from bus.graph import load_graph
     from motion.curves.outliers import settle_lag_samples
     from nodes.limit_filter import LimitFilter
@@ -285,7 +285,8 @@ def designed_lag_s(fps: float = 30.0) -> tuple[float, float]:
 
     settle = settle_lag_samples(param("outliers", OutlierFilter, "max_burst"))
     stride = param("outliers", OutlierFilter, "stride")
-    spline = 0.0 if param("spline", SplineFitter, "live_filter") == "one_euro" else param("spline", SplineFitter, "lag_s")
+    spline = (0.0 if param("spline", SplineFitter, "live_filter") == "one_euro" else
+              param("spline", SplineFitter, "lag_frames") / fps or param("spline", SplineFitter, "lag_s"))
     fixed = spline + param("limits", LimitFilter, "lag_s")
     return fixed + settle / fps, fixed + (settle + stride - 1) / fps
 

@@ -14,7 +14,7 @@ apart), each clip:
   followed by its first) is scored with the rest: the live filters meet a jump no camera gives;
 - at capture.speed=SLOW (the same stamps, 1/SLOW times as far apart in wall time), looped twice:
   the detectors take nearly every frame once started, so what is measured is the live stages (the live outlier filter,
-  the scaler's 2 s warm-up, the One Euro filter, the live limit stage), not the CPU.
+  the scaler's 2 s warm-up, the live spline, the live IK and limit stage), not the CPU.
 Scores (bench.truth.point_scores): per joint, the median and p95 distance (mm) after one constant
 offset per joint in the body's frame, over the frames the run gives the joint; the offline run's
 over all its frames and over the live run's frames only (the same frames). Ratio: live / offline
@@ -283,10 +283,10 @@ def format_tables(rows: list[dict], meta: dict) -> str:
                 for label, x in [("offline", r["offline"])] + [(f"live {lv['speed']:g}x", lv) for lv in r["live"]
                                                                if lv["scores"]]:
                     lines.append(f"| {r['clip']} | {label} | " + " | ".join(_f(x["by_lag"][str(k)]) for k in LAGS) + " |")
-        lines += ["", "The live spline stage is the One Euro filter, causal: its output trails the truth by its lag "
-                  "(36 ms on the walk and 61 ms on the dance in \"Live filter (One Euro)\", whose error was taken "
-                  "against the truth shifted by that lag); the offline spline is a whole-take fit with no lag. A trailing "
-                  "hand or foot is off by its speed times the lag, which the per-joint offset does not take out (the "
+        lines += ["", "A causal live filter's output trails the truth by its lag (the One Euro filter, the live "
+                  "spline stage until issue #28's mend: 36 ms on the walk and 61 ms on the dance in \"Live filter (One "
+                  "Euro)\", whose error was taken against the truth shifted by that lag; the spline one frame late since: "
+                  "none at its stamp); the offline spline is a whole-take fit with no lag. A trailing hand or foot is off by its speed times the lag, which the per-joint offset does not take out (the "
                   "limbs swing back and forth). Where the least error is at k > 0, that part of the gap to offline is "
                   "the lag; the rest is the other live stages (the stage table):"]
         for r in rows:

@@ -57,8 +57,11 @@ nodes:
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: spline
     type: spline_fitter
-    # the One Euro filter: no output delay, ~1-2 frames of phase lag (bench/RESULTS.md "Live filter")
-    params: {live: true, live_filter: one_euro, min_cutoff: 1.5, beta: 1.0, d_cutoff: 1.0}
+    # the spline one frame late (lag_frames 1) at graphs/video.yaml's 4.5 Hz: the One Euro filter
+    # (no output delay) trailed the truth by about a frame all the same, 46 mm against the truth on the
+    # walk where this is 27 (offline: 27), with less jitter (bench/RESULTS.md "Live: the live stages
+    # against offline (issue #28)"; chosen on the walk, the dance held out)
+    params: {live: true, live_filter: spline, lag_frames: 1, cutoff_hz: 4.5}
     inputs: {keypoints: {source: lengths/keypoints, max_lag_s: 0.25}}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: ik

@@ -17,7 +17,9 @@ full body the scaler measured (in the messages' body text); with none there (no 
 they are estimated here, over the take offline or over the first `warmup_s` live
 (motion.body.full.estimate_full_body). A point missing in a frame holds the joint it drives
 (flagged): offline from the nearest solved frame, live from the last message's pose
-(motion.body.full.solve_full_body's `previous`).
+(motion.body.full.solve_full_body's `previous`) while it is fresh: a frame whose hips are not seen
+holds the pelvis `max_hold_s` from the last frame that saw them, then has no pose (every joint
+invalid: its root would be where the person was; motion.body.full.solve_live).
 
 `plant: true` (off by default; `body: full`, offline): each foot's contacts are found from the take's
 ankles (heels and toes where the keypoints carry them) as contacts.csv's are
@@ -34,6 +36,7 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
+from motion.body.full import LIVE_HOLD_S
 from msgs import EffectorFrame, Flag, JointFrame
 from msgs.types import BodyPoseFrame, KeypointFrame
 
@@ -80,6 +83,9 @@ class IkSolver(Node):
                                     "(motion.body.planting.planted_points)"),
         "plant_blend_s": Param(float, 0.1, "plant: seconds the hold eases in and out over, centred on each contact's ends"),
         "warmup_s": Param(float, 2.0, "full, live, no full body in the messages: seconds measured before solving"),
+        "max_hold_s": Param(float, LIVE_HOLD_S, "full, live: a frame whose hips are not seen holds the pelvis this "
+                                                "long from the last that saw them, then has no pose "
+                                                "(motion.body.full.solve_live)"),
         "block": BLOCK_PARAM,
     }
 
@@ -96,6 +102,7 @@ class IkSolver(Node):
         self.full = None           # the full body solved on (motion.body.full.FullBody), once known
         self._said_live = False    # plant, live: said once that nothing is planted
         self.last = None           # full, live: the last message's FullPose (solve_full_body's previous)
+        self.root_seen = None      # full, live: the stamp its pelvis was last seen at (solve_live)
 
     def _full_mode(self) -> bool:
         return self.names is not None and self.p["body"] == "full"
@@ -150,16 +157,20 @@ class IkSolver(Node):
         return self.full
 
     def _solve_full(self, stamps, pos, valid) -> None:
-        from motion.body.full import solve_full_body
+        from motion.body.full import solve_full_body, solve_live
 
         body = self._full_body(pos, valid)
         pos, weights = self._planted(stamps, pos, valid)
         # Live, the previous message's pose carries on (a joint not solved here held from it, the
         # limbs' way of bending, the Euler branch): frame by frame as the whole take.
-        sol = solve_full_body(pos, valid, body, self.names, limbs=self.p["limbs"],
-                              previous=self.last if self.p["live"] else None, plant_weights=weights)
-        if self.p["live"] and len(stamps):
-            self.last = sol
+        if self.p["live"]:
+            # the previous message's pose carried on while its pelvis is fresh (motion.body.full.solve_live)
+            sol, self.root_seen = solve_live(pos, valid, stamps, body, self.names, self.last, self.root_seen,
+                                             self.p["max_hold_s"], limbs=self.p["limbs"], plant_weights=weights)
+            if len(stamps):
+                self.last = sol
+        else:
+            sol = solve_full_body(pos, valid, body, self.names, limbs=self.p["limbs"], plant_weights=weights)
         rot, ok, flags = sol.rotations, np.asarray(sol.valid, bool), np.asarray(sol.flags, np.uint8)
         for sl in blocks(len(stamps), 0 if self.p["live"] else self.p["block"]):
             self.publish("body", body_pose_frame(stamps[sl], sol.root_position[sl], rot[sl], ok[sl], flags[sl],

@@ -13,7 +13,8 @@ offline run).
 The full body (`body` in, a BodyPoseFrame from ik_solver's `body: full`): the same with the full
 body's per-joint limits (motion.body.full.limit_and_refit_full: FULL_BODY_LIMITS, rejected angles
 re-fitted with B-splines), on `body` (the final pose) and `checked_body` (the input with the
-rejected joints flagged JOINT_LIMIT and invalid); the root's position passes unchanged. `preset`,
+rejected joints flagged JOINT_LIMIT and invalid); the root's position passes unchanged, so live a
+frame that comes with no valid joint (ik_solver's: no pelvis to place it by) leaves with none. `preset`,
 `interval_s` are the seed's (the full body's limits are its own, no interval averaging).
 
 Why the default interval is 1/120 s, not the paper's coarser averaging: the angles come from
@@ -136,6 +137,11 @@ class LimitFilter(Node):
             needed[sl] = True
         fitted, fit_ok, fit_flags = limit_and_refit_full(t, rot, valid, max_gap_s=self.p["max_gap_s"],
                                                              hinge_clamp_deg=self.p["hinge_clamp_deg"], needed=needed)
+        if self.p["live"]:
+            # a frame the IK gave no pose (motion.body.full.solve_live: its pelvis not seen, nor held)
+            # leaves with none: the re-fit bridges its angles, but its root is where the person was
+            posed = valid.any(axis=1)
+            fit_ok, fit_flags = fit_ok & posed[:, None], np.where(posed[:, None], fit_flags, Flag.MISSING)
         rejected = (np.asarray(fit_flags) == Flag.JOINT_LIMIT) & valid
         flags = flags.copy()
         flags[rejected] = Flag.JOINT_LIMIT

@@ -7,7 +7,8 @@ import pytest
 from motion.body.full import (BODY_POINTS, FULL_BODY_LIMITS, HUMANOID_JOINTS, HUMANOID_PARENTS, KEYPOINTS,
                               LIMB_KEYPOINTS, FullBody, FullBodyError, check_full_body_limits,
                               estimate_full_body, euler_zxy_matrix, full_body_fk, full_body_keypoints, keypoints_from_limbs,
-                              fit_limb_angle, limit_and_refit_full, rotation_difference_deg, solve_full_body)
+                              fit_limb_angle, limit_and_refit_full, rotation_difference_deg, solve_full_body,
+                              solve_live)
 from motion.body.model import EFFECTORS
 from msgs.types import Flag
 from tests.conftest import clip_tracks
@@ -422,6 +423,49 @@ def test_frame_by_frame_with_the_previous_pose_matches_the_whole_take(mocap_clip
         solve_full_body(kp[:1], valid[:1], body, names=LIMB_KEYPOINTS, previous=prev._replace(rotations=live[:0]))
 
 
+def test_live_a_frame_without_its_hips_holds_the_pelvis_only_while_fresh():
+    """Live, a frame whose hips are not seen holds the pelvis from the last frame that saw them only
+    within max_hold_s; past it the frame has no pose. solve_full_body's plain `previous` held it from
+    the last message however old: on a loaded machine (frames dropped, the last message a second
+    back) the walker's knees and feet were placed where she had been, a metre behind (the live walk
+    at 1x: 193 mm against the truth against 48 before the IK)."""
+    t, root, rot = synthetic_take()
+    kp = full_body_keypoints(root, rot, BODY)
+    names = list(KEYPOINTS[:kp.shape[1]])
+    valid = np.ones(kp.shape[:2], bool)
+    no_hips = valid.copy()
+    no_hips[:, [names.index("LeftHip"), names.index("RightHip")]] = False
+    knees = [J["LeftLeg"], J["RightLeg"]]
+
+    def knees_off(pose, f):   # the knees' distance from the take's own (m)
+        return np.linalg.norm(full_body_fk(pose.root_position, pose.rotations, BODY)[0, knees]
+                              - full_body_fk(root[f:f + 1], rot[f:f + 1], BODY)[0, knees], axis=-1).max()
+
+    # the last pose one frame back: held, the knees near (the walker moved 4 cm)
+    live = solve_live(kp[9:10], valid[9:10], t[9:10], BODY, names)
+    assert live.root_seen == t[9] and live.pose.valid[0].all()
+    held = solve_live(kp[10:11], no_hips[10:11], t[10:11], BODY, names, live.pose, live.root_seen)
+    assert held.pose.valid[0, knees].all() and knees_off(held.pose, 10) < 0.06
+    assert held.root_seen == t[9]                        # the pelvis still last seen at frame 9
+    # the last pose 1.5 s back (45 frames dropped): no pose, not one placed 1.8 m behind
+    stale = solve_live(kp[55:56], no_hips[55:56], t[55:56], BODY, names, live.pose, live.root_seen)
+    assert not stale.pose.valid.any() and (stale.pose.flags == Flag.MISSING).all()
+    old = solve_full_body(kp[55:56], no_hips[55:56], BODY, names, previous=live.pose)
+    assert old.valid[0, knees].all()
+    assert knees_off(old, 55) > 1.0                     # the defect: valid knees a metre and more off
+    # a stale previous is not carried into a frame that sees its hips: solved as a first frame
+    fresh = solve_live(kp[55:56], valid[55:56], t[55:56], BODY, names, live.pose, live.root_seen)
+    first = solve_full_body(kp[55:56], valid[55:56], BODY, names)
+    assert np.allclose(fresh.pose.rotations, first.rotations) and fresh.root_seen == t[55]
+    # a window of frames: the hold counts from the last frame that saw the hips, inside the window too
+    w = no_hips[20:30].copy()
+    w[0] = True
+    win = solve_live(kp[20:30], w, t[20:30], BODY, names)
+    assert win.pose.valid[:4, J["LeftLeg"]].all() and not win.pose.valid[4:].any()   # 0.1 s = 3 frames
+    with pytest.raises(FullBodyError, match="max_hold_s"):
+        solve_live(kp[:1], valid[:1], t[:1], BODY, names, max_hold_s=-1.0)
+
+
 def test_scaled_multiplies_every_length_and_keeps_what_was_measured():
     half = BODY.scaled(0.5)
     assert all(getattr(half, k) == pytest.approx(getattr(BODY, k) * 0.5) for k in FullBody.length_fields())
@@ -566,3 +610,30 @@ def test_a_held_limb_keeps_its_world_rotation_under_a_turned_pelvis(shared_data)
     jump = lambda P, j: np.linalg.norm(P[[40, 56], j] - P[[39, 55], j], axis=-1)   # noqa: E731
     assert np.all(jump(X, ankle) <= jump(X, hip) + 0.03)            # the leg's own step: the walk's 1-2 cm a frame
     assert np.all(jump(Y, ankle) > 2 * jump(X, ankle))
+
+
+def test_the_live_ik_node_gives_no_pose_for_a_frame_whose_pelvis_is_a_second_old():
+    """graphs/live_pose.yaml's ik node: after frames dropped (a loaded machine), a frame without its
+    hips has no pose (every joint invalid), not the last message's pelvis with the limbs hung on it;
+    one frame after the hips were seen, it holds them."""
+    from pathlib import Path
+
+    from bus.harness import feed_edge
+    from nodes.common import keypoint_frame
+
+    t, root, rot = synthetic_take(n=150)
+    kp = full_body_keypoints(root, rot, BODY)
+    names = list(KEYPOINTS[:kp.shape[1]])
+    valid = np.ones(kp.shape[:2], bool)
+    valid[[70, 115, 116], names.index("LeftHip")] = False
+    frames = list(range(70)) + [70, 115, 116, 117]          # 70: one frame on; 115: 45 frames dropped
+    msgs = [keypoint_frame(names, t[i:i + 1], kp[i:i + 1], valid[i:i + 1]) for i in frames]
+    run = feed_edge(Path(__file__).resolve().parents[1] / "graphs" / "live_pose.yaml", "ik", {"keypoints": msgs})
+    assert run.returncode == 0, run.log[-2000:]
+    out = {float(m.stamps[k]): (m.valid[k], m.flags[k]) for m in run.outputs["body"] for k in range(len(m.stamps))}
+    assert len(out) == len(frames)
+    knees = [J["LeftLeg"], J["RightLeg"]]
+    assert out[t[70]][0][knees].all() and not out[t[70]][0][J["Hips"]]      # held one frame
+    for i in (115, 116):                                                    # 1.5 s stale: no pose
+        assert not out[t[i]][0].any() and (out[t[i]][1] == Flag.MISSING).all()
+    assert out[t[117]][0].all()

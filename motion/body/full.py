@@ -701,6 +701,54 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     return FullPose(root_position=root, rotations=rotations, valid=jvalid, flags=flags)
 
 
+# Live (solve_live): how long the pelvis of a frame that does not see its hips is held from the last
+# frame that did. The pelvis carries every joint's world place, and a person walks 1.6 m/s: held from
+# the last message a loaded machine passed on (often seconds before), it put the walk's live pose
+# 0.2-1 m from the truth (the mean of the joints' medians 193 mm against 48 before the IK, 10% of the
+# frames posed more). Chosen on the walk's logged live runs (bench/RESULTS.md "Live: the live stages
+# against offline (issue #28)"): 0.1 s keeps 93% of the frames the unbounded hold posed at 0.2x for
+# +1 mm against holding none; the dance held out.
+LIVE_HOLD_S = 0.1
+_STAMP_EPS_S = 1e-6    # stamps' rounding: 3 frames at 30 fps are 0.1 s
+
+
+class LiveSolve(NamedTuple):
+    """solve_live's result: the pose and the stamp of the last frame whose pelvis was seen."""
+
+    pose: FullPose
+    root_seen: float | None
+
+
+def solve_live(points, valid, stamps, body: FullBody, names=KEYPOINTS, previous: FullPose | None = None,
+               root_seen: float | None = None, max_hold_s: float = LIVE_HOLD_S, **kw) -> LiveSolve:
+    """One live window (a live node's next frames, `stamps` (N,) s) solved as solve_full_body solves
+    it, with the previous window's pose carried on only while it is fresh: ``previous`` is passed on
+    where the pelvis was last seen (``root_seen``, the stamp solve_live returned) at most
+    ``max_hold_s`` before the window's first frame, and a frame whose hips are not seen holds the
+    pelvis only that long. Past it the frame has no pose (every joint invalid, Flag.MISSING): its
+    root would be where the person was, not where they are, and every joint is placed from it
+    (offline the whole take's spline bridges such frames from both sides; live nothing comes after).
+    ``kw``: solve_full_body's."""
+    stamps = np.asarray(stamps, dtype=np.float64).reshape(-1)
+    if not (np.isfinite(max_hold_s) and max_hold_s >= 0):
+        raise FullBodyError(f"solve_live: max_hold_s must be seconds >= 0, got {max_hold_s!r}")
+    if len(stamps) != len(np.asarray(points)):
+        raise FullBodyError(f"solve_live: {len(stamps)} stamps for {len(np.asarray(points))} frames of points")
+    fresh = previous is not None and root_seen is not None and len(stamps) and stamps[0] - root_seen <= max_hold_s + _STAMP_EPS_S
+    pose = solve_full_body(points, valid, body, names, previous=previous if fresh else None, **kw)
+    seen = pose.valid[:, J["Hips"]]
+    last = np.maximum.accumulate(np.where(seen, stamps, -np.inf)) if len(stamps) else stamps
+    if fresh:
+        last = np.maximum(last, root_seen)
+    unrooted = ~seen & ~(stamps - last <= max_hold_s + _STAMP_EPS_S)
+    if unrooted.any():
+        valid_out, flags = pose.valid.copy(), pose.flags.copy()
+        valid_out[unrooted], flags[unrooted] = False, Flag.MISSING
+        pose = pose._replace(valid=valid_out, flags=flags)
+    seen_last = float(last[-1]) if len(last) and np.isfinite(last[-1]) else (root_seen if fresh else None)
+    return LiveSolve(pose, seen_last)
+
+
 def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos, jvalid, flags, place,
                 full_bend_deg, limbs, prev_rot=None, end_weight=None):
     """One arm or leg (see the module docstring); sets the upper and hinge joints through ``place``

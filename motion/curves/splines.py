@@ -28,6 +28,9 @@ same kind of fit computed only from the samples in [t - history_s, t + lag_s], s
 cut ``history_s`` before t, (3) with GCV, lam chosen per window from fewer samples (a fixed
 ``cutoff_hz`` keeps lam constant, which makes the live output steadier). As lag_s and history_s
 grow the live output converges to the offline one (tests/test_splines.py measures this).
+``lag_frames`` > 0 counts the lag in samples instead: the output for t once that many samples after
+it have come, fitted with them (a camera's stamps jitter around its frame period; a lag in seconds
+of one period then waits for one frame or two, a lag of one frame waits for one).
 """
 from __future__ import annotations
 
@@ -367,6 +370,8 @@ class LaggedSplineFitter:
     only (see the module docstring for how this differs from the offline fit). ``flush`` emits
     the outputs still pending at the end of a stream, from the samples there are.
     Each output is (t, fitted (D,), valid (D,) or bool) with valid shaped as pushed.
+    ``lag_frames`` > 0: due once that many samples after t have come instead (lag_s unused),
+    fitted from t - history_s to the newest.
 
     With GCV smoothing, lam (one per column) is re-chosen from the current window every
     ``gcv_interval_s`` seconds of output and held in between (0: at every output), so that the
@@ -374,9 +379,12 @@ class LaggedSplineFitter:
     """
 
     def __init__(self, lag_s: float, history_s: float = 1.0, smoothing="gcv", cutoff_hz=None,
-                 max_gap_s: float = 0.25, gcv_interval_s: float = 0.5):
+                 max_gap_s: float = 0.25, gcv_interval_s: float = 0.5, lag_frames: int = 0):
         if not (np.isfinite(lag_s) and lag_s >= 0):
             raise SplineError(f"lag_s: expected seconds >= 0, got {lag_s!r}")
+        if int(lag_frames) != lag_frames or lag_frames < 0:
+            raise SplineError(f"lag_frames: expected a whole number of samples >= 0, got {lag_frames!r}")
+        self.lag_frames = int(lag_frames)
         if not (np.isfinite(history_s) and history_s > 0):
             raise SplineError(f"history_s: expected seconds > 0, got {history_s!r}")
         _resolve_lambda(smoothing, cutoff_hz)  # fail early on bad smoothing parameters
@@ -412,7 +420,9 @@ class LaggedSplineFitter:
         self._valid.append(valid)
         self._pending.append(float(time))
         out = []
-        while self._pending and self._pending[0] + self.lag_s <= time + _TIME_TOL:
+        # every sample pushed after the first pending one is pending too (outputs leave in order)
+        while self._pending and (len(self._pending) > self.lag_frames if self.lag_frames
+                                 else self._pending[0] + self.lag_s <= time + _TIME_TOL):
             out.append(self._emit(self._pending.popleft()))
         self._forget(time)
         return out
@@ -432,7 +442,9 @@ class LaggedSplineFitter:
 
     def _emit(self, t: float):
         times = np.fromiter(self._times, dtype=np.float64)
-        keep = (times >= t - self.history_s - _TIME_TOL) & (times <= t + self.lag_s + _TIME_TOL)
+        keep = times >= t - self.history_s - _TIME_TOL
+        if not self.lag_frames:    # lag_frames: every sample up to the newest
+            keep &= times <= t + self.lag_s + _TIME_TOL
         values = np.stack(list(self._values))[keep]
         valid = np.stack(list(self._valid))[keep]
         smoothing = self.smoothing
@@ -471,7 +483,7 @@ class LaggedSplineFitter:
 
 
 def fit_lagged(times, values, valid, lag_s, history_s=1.0, smoothing="gcv", cutoff_hz=None, max_gap_s=0.25,
-               gcv_interval_s=0.5):
+               gcv_interval_s=0.5, lag_frames=0):
     """What the live stage outputs over a whole recording: (fitted (N, D), valid_out like valid).
 
     Feeds the samples one by one to a :class:`LaggedSplineFitter` and collects its outputs at the
@@ -484,7 +496,7 @@ def fit_lagged(times, values, valid, lag_s, history_s=1.0, smoothing="gcv", cuto
     valid = np.asarray(valid, dtype=bool)
     if valid.shape not in ((times.size,), values.shape):
         raise SplineError(f"valid: expected shape ({times.size},) or {values.shape}, got {valid.shape}")
-    fitter = LaggedSplineFitter(lag_s, history_s, smoothing, cutoff_hz, max_gap_s, gcv_interval_s)
+    fitter = LaggedSplineFitter(lag_s, history_s, smoothing, cutoff_hz, max_gap_s, gcv_interval_s, lag_frames)
     outputs = []
     for i in range(times.size):
         outputs.extend(fitter.push(times[i], values[i], valid[i]))
