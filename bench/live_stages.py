@@ -7,7 +7,8 @@ frame by frame as the node does, and scored as bench/live_truth.py scores (bench
 the mean of the 13 joints' medians after the per-joint offset, the run's heading turned back; each
 pass of the looped take at its own frames):
 - the live spline on lengths/keypoints: the One Euro filter (motion.curves.filters.OneEuroFilter) over
-  its grid, and the lagged spline (motion.curves.splines.LaggedSplineFitter, lag_frames x cut-off),
+  its grid, and the lagged spline (motion.curves.splines.LaggedSplineFitter, lag_frames x cut-off; the
+  graph's with pass_short too),
   each by its error against the truth at the same instant and one frame earlier, and its jitter (RMS
   acceleration of the output minus the truth, m/s^2, consecutive frames);
 - the live IK on spline/keypoints (motion.body.full.solve_live), by how long a frame without its
@@ -40,7 +41,7 @@ from motion.curves.filters import OneEuroFilter  # noqa: E402
 from motion.curves.splines import LaggedSplineFitter  # noqa: E402
 
 ONE_EURO = [(mc, beta, 1.0) for mc in (1.0, 1.5, 2.0, 3.0, 4.0, 6.0) for beta in (0.5, 1.0, 2.0, 4.0, 8.0)]
-SPLINE = [(lag, hz) for lag in (0, 1, 2, 3) for hz in (3.0, 4.5, 6.0)]
+SPLINE = [(lag, hz, False) for lag in (0, 1, 2, 3) for hz in (3.0, 4.5, 6.0)] + [(1, 4.5, True)]
 HOLDS = (None, 0.0, 1 / 30, 2 / 30, 0.1, 0.2)
 
 
@@ -121,9 +122,9 @@ def stage_grids(log: Path, summary: dict, gt: np.ndarray, passes: int) -> dict:
         p = place(filtered(OneEuroFilter(mc, beta, dc), t, pos, valid))
         spline[f"one_euro {mc:g} Hz, beta {beta:g}"] = {"now": mean_median(p, gt), "earlier": mean_median(p, gt, 1),
                                                         "jitter": jitter(p, gt), "posed": posed(p)}
-    for lag, hz in SPLINE:
-        p = place(filtered(LaggedSplineFitter(0.0, 0.5, cutoff_hz=hz, lag_frames=lag), t, pos, valid))
-        spline[f"spline lag_frames {lag}, {hz:g} Hz"] = {"now": mean_median(p, gt), "earlier": mean_median(p, gt, 1),
+    for lag, hz, short in SPLINE:
+        p = place(filtered(LaggedSplineFitter(0.0, 0.5, cutoff_hz=hz, lag_frames=lag, pass_short=short), t, pos, valid))
+        spline[f"spline lag_frames {lag}, {hz:g} Hz" + (", pass_short" if short else "")] = {"now": mean_median(p, gt), "earlier": mean_median(p, gt, 1),
                                                          "jitter": jitter(p, gt), "posed": posed(p)}
     names, t, pos, valid, body = truth.logged_keypoints(log, "spline/keypoints")
     place = lambda p: run_points(t, p, names, len(gt), passes, heading)   # noqa: E731

@@ -6,7 +6,8 @@ nodes.common.point_inputs), and evaluates the fit at the input's own times (`rat
 frame per input frame, the times the live form uses too) or on a uniform grid at `rate_hz`.
 Live it runs motion.curves.splines.LaggedSplineFitter: each frame leaves `lag_s` seconds late, fitted
 from the samples in [t - history_s, t + lag_s], at the input's own times, one frame per message
-(`lag_frames` > 0: once that many later frames came, fitted with them).
+(`lag_frames` > 0: once that many later frames came, fitted with them; `pass_short`: a frame with too
+few around it for a fit leaves as it came).
 
 Smoothing: `cutoff_hz` > 0 fixes it by a cut-off frequency; 0 (default) chooses: offline, GCV per
 effector and segment (the most accurate on the mocap clips' white noise, bench/RESULTS.md); live, 6 Hz.
@@ -52,6 +53,8 @@ class SplineFitter(Node):
         "lag_s": Param(float, 0.25, "live spline: output delay"),
         "lag_frames": Param(int, 0, "live spline: > 0, the output delay in frames instead of lag_s (each frame "
                                     "out once this many later frames came, fitted with them)"),
+        "pass_short": Param(bool, False, "live spline: a frame too few frames around it for a fit (frames dropped) "
+                                         "leaves as it came instead of invalid"),
         "min_cutoff": Param(float, 1.5, "live one_euro: cut-off at rest (Hz)"),
         "beta": Param(float, 1.0, "live one_euro: cut-off rise per m/s"),
         "d_cutoff": Param(float, 1.0, "live one_euro: the speed estimate's cut-off (Hz)"),
@@ -70,7 +73,8 @@ class SplineFitter(Node):
         cutoff = self.p["cutoff_hz"] or (LIVE_CUTOFF_HZ if self.p["live"] else None)
         self.smooth = {"smoothing": "gcv", "cutoff_hz": cutoff}
         self.fitter = LaggedSplineFitter(self.p["lag_s"], self.p["history_s"], max_gap_s=self.p["max_gap_s"],
-                                         lag_frames=self.p["lag_frames"], **self.smooth) if self.p["live"] else None
+                                         lag_frames=self.p["lag_frames"], pass_short=self.p["pass_short"],
+                                         **self.smooth) if self.p["live"] else None
         if self.p["live"] and self.p["live_filter"] == "one_euro":
             self.fitter = _OneEuroStage(OneEuroFilter(self.p["min_cutoff"], self.p["beta"], self.p["d_cutoff"]))
 

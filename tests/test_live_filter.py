@@ -29,7 +29,7 @@ def live_spline(times, pts, valid):
     """The graph's live spline over a take (motion.curves.splines.fit_lagged), NaN where it gives none."""
     n, p, _ = pts.shape
     out, ok = fit_lagged(times, pts.reshape(n, 3 * p), np.repeat(valid, 3, axis=1), 0.0, history_s=0.5,
-                         cutoff_hz=SPLINE["cutoff_hz"], lag_frames=SPLINE["lag_frames"])
+                         cutoff_hz=SPLINE["cutoff_hz"], lag_frames=SPLINE["lag_frames"], pass_short=SPLINE["pass_short"])
     return np.where(ok, out, np.nan).reshape(n, p, 3)
 
 
@@ -91,10 +91,13 @@ def test_the_live_spline_node_sends_each_frame_once_the_next_came_as_the_fit_ove
     want = live_spline(t, pts, valid)
     got_pos = np.concatenate([m.positions for m in got])
     got_ok = np.concatenate([m.valid for m in got])
-    np.testing.assert_array_equal(got_ok, np.isfinite(want).all(-1))   # a fit needs 5 frames: not the first 4
+    np.testing.assert_array_equal(got_ok, np.isfinite(want).all(-1))
     # the loss bridged once the frame after it came (never extrapolated): frame 42, not 40 and 41
-    assert [tuple(x) for x in np.argwhere(~got_ok[4:]) + (4, 0)] == [(40, 1), (41, 1)]
+    assert [tuple(x) for x in np.argwhere(~got_ok)] == [(40, 1), (41, 1)]
     np.testing.assert_allclose(got_pos[got_ok], want[got_ok], atol=1e-9)
+    # a fit needs 5 frames (frame 3's comes with frame 4): the first 3 leave as they came (pass_short)
+    np.testing.assert_allclose(got_pos[:3], pts[:3], atol=1e-6)
+    assert np.abs(got_pos[3] - pts[3]).max() > 1e-4
     # each frame fitted with the next one: not the fit that ends at its own frame
     alone = fit_lagged(t, pts.reshape(len(t), -1), np.repeat(valid, 3, axis=1), 0.0, history_s=0.5,
                        cutoff_hz=SPLINE["cutoff_hz"])[0].reshape(pts.shape)

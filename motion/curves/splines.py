@@ -371,7 +371,9 @@ class LaggedSplineFitter:
     the outputs still pending at the end of a stream, from the samples there are.
     Each output is (t, fitted (D,), valid (D,) or bool) with valid shaped as pushed.
     ``lag_frames`` > 0: due once that many samples after t have come instead (lag_s unused),
-    fitted from t - history_s to the newest.
+    fitted from t - history_s to the newest. ``pass_short``: a valid sample the fit gives no value
+    for (its stretch in the window shorter than MIN_SEGMENT_SAMPLES: a stream that drops frames)
+    leaves as it came, not invalid.
 
     With GCV smoothing, lam (one per column) is re-chosen from the current window every
     ``gcv_interval_s`` seconds of output and held in between (0: at every output), so that the
@@ -379,12 +381,14 @@ class LaggedSplineFitter:
     """
 
     def __init__(self, lag_s: float, history_s: float = 1.0, smoothing="gcv", cutoff_hz=None,
-                 max_gap_s: float = 0.25, gcv_interval_s: float = 0.5, lag_frames: int = 0):
+                 max_gap_s: float = 0.25, gcv_interval_s: float = 0.5, lag_frames: int = 0,
+                 pass_short: bool = False):
         if not (np.isfinite(lag_s) and lag_s >= 0):
             raise SplineError(f"lag_s: expected seconds >= 0, got {lag_s!r}")
         if int(lag_frames) != lag_frames or lag_frames < 0:
             raise SplineError(f"lag_frames: expected a whole number of samples >= 0, got {lag_frames!r}")
         self.lag_frames = int(lag_frames)
+        self.pass_short = bool(pass_short)
         if not (np.isfinite(history_s) and history_s > 0):
             raise SplineError(f"history_s: expected seconds > 0, got {history_s!r}")
         _resolve_lambda(smoothing, cutoff_hz)  # fail early on bad smoothing parameters
@@ -457,7 +461,12 @@ class LaggedSplineFitter:
                 smoothing = self._lam
         fitted, ok = fit_bspline(times[keep], values, valid, np.array([t]), smoothing=smoothing,
                                  cutoff_hz=self.cutoff_hz, max_gap_s=self.max_gap_s)
-        return t, fitted[0], (bool(ok[0]) if self._shared else ok[0])
+        fitted, ok = fitted[0], ok[0]
+        if self.pass_short:
+            at = int(np.flatnonzero(np.abs(times[keep] - t) <= _TIME_TOL)[0])
+            own = np.broadcast_to(valid[at], ok.shape) & np.isfinite(values[at])
+            fitted, ok = np.where(ok, fitted, np.where(own, values[at], fitted)), ok | own
+        return t, fitted, (bool(np.all(ok)) if self._shared else ok)
 
 
     def _window_gcv(self, times, values, valid):
@@ -483,7 +492,7 @@ class LaggedSplineFitter:
 
 
 def fit_lagged(times, values, valid, lag_s, history_s=1.0, smoothing="gcv", cutoff_hz=None, max_gap_s=0.25,
-               gcv_interval_s=0.5, lag_frames=0):
+               gcv_interval_s=0.5, lag_frames=0, pass_short=False):
     """What the live stage outputs over a whole recording: (fitted (N, D), valid_out like valid).
 
     Feeds the samples one by one to a :class:`LaggedSplineFitter` and collects its outputs at the
@@ -496,7 +505,8 @@ def fit_lagged(times, values, valid, lag_s, history_s=1.0, smoothing="gcv", cuto
     valid = np.asarray(valid, dtype=bool)
     if valid.shape not in ((times.size,), values.shape):
         raise SplineError(f"valid: expected shape ({times.size},) or {values.shape}, got {valid.shape}")
-    fitter = LaggedSplineFitter(lag_s, history_s, smoothing, cutoff_hz, max_gap_s, gcv_interval_s, lag_frames)
+    fitter = LaggedSplineFitter(lag_s, history_s, smoothing, cutoff_hz, max_gap_s, gcv_interval_s, lag_frames,
+                                pass_short)
     outputs = []
     for i in range(times.size):
         outputs.extend(fitter.push(times[i], values[i], valid[i]))
