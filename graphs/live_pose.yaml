@@ -59,7 +59,7 @@ nodes:
     type: spline_fitter
     # the spline one frame late (lag_frames 1) at graphs/video.yaml's 4.5 Hz: the One Euro filter
     # (no output delay) trailed the truth by about a frame all the same, 44 mm against the truth on the
-    # walk where this is 26 (offline: 27), as smooth; a frame with too few frames around it for a fit
+    # walk where this is 27 (offline: 27), about as smooth; a frame with too few frames around it for a fit
     # (frames dropped) as it came (pass_short) (bench/RESULTS.md "Live: the live stages against
     # offline (issue #28)"; chosen on the walk, the dance held out)
     params: {live: true, live_filter: spline, lag_frames: 1, cutoff_hz: 4.5, pass_short: true}

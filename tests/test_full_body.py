@@ -428,7 +428,7 @@ def test_live_a_frame_without_its_hips_holds_the_pelvis_only_while_fresh():
     within max_hold_s; past it the frame has no pose. solve_full_body's plain `previous` held it from
     the last message however old: on a loaded machine (frames dropped, the last message a second
     back) the walker's knees and feet were placed where she had been, a metre behind (the live walk
-    at 1x: 193 mm against the truth against 48 before the IK)."""
+    at 1x: 201 mm against the truth against 48 before the IK)."""
     t, root, rot = synthetic_take()
     kp = full_body_keypoints(root, rot, BODY)
     names = list(KEYPOINTS[:kp.shape[1]])

@@ -58,8 +58,8 @@ def test_the_one_euro_setting_on_a_synthetic_swing_lags_under_two_frames_and_rem
 def test_the_live_spline_on_the_renders_is_nearer_the_truth_at_the_same_instant_than_the_one_euro(shared_data, clip):
     """Chosen on the walk, the dance held out. The One Euro filter sent each frame at once but trailed
     the truth by 36 ms (walk) and 61 ms (dance) all the same: against the truth at the same instant
-    83 and 64 mm where the live spline, one frame late, is 55 and 39 (the landmarks' own: 56 and 39),
-    as smooth (walk 17.6 against 16.4 m/s^2, dance 7.7 against 9.0)."""
+    83 and 64 mm where the live spline, one frame late, is 55 and 38 (the landmarks' own: 56 and 39),
+    about as smooth (walk 18.4 against 16.4 m/s^2, dance 8.0 against 9.0)."""
     times, pts, valid, truth = clip_inputs(clip)
     out = live_spline(times, pts, valid)
     euro, _ = one_euro_filter(times, pts, valid, **ONE_EURO)

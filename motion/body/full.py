@@ -703,11 +703,11 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
 
 # Live (solve_live): how long the pelvis of a frame that does not see its hips is held from the last
 # frame that did. The pelvis carries every joint's world place, and a person walks 1.6 m/s: held from
-# the last message a loaded machine passed on (often seconds before), it put the walk's live pose
-# 0.2-1 m from the truth (the mean of the joints' medians 193 mm against 48 before the IK, 10% of the
-# frames posed more). Chosen on the walk's logged live runs (bench/RESULTS.md "Live: the live stages
-# against offline (issue #28)"): 0.1 s keeps 93% of the frames the unbounded hold posed at 0.2x for
-# +1 mm against holding none; the dance held out.
+# the last message a loaded machine passed on (often a second before), it put the walk's live pose
+# 0.6-1 m off in such frames (the mean of the joints' medians 201 mm against 48 before the IK at 1x).
+# Chosen on the walk's logged live runs (bench/RESULTS.md "Live: the live stages against offline
+# (issue #28)"): 0.1 s keeps 92% of the frames the unbounded hold posed at 0.2x for +0.5 mm against
+# holding none; the dance held out.
 LIVE_HOLD_S = 0.1
 _STAMP_EPS_S = 1e-6    # stamps' rounding: 3 frames at 30 fps are 0.1 s
 
