@@ -66,24 +66,25 @@ def fixed_views(msgs, frames: int) -> np.ndarray:
     return px
 
 
-def point_flags(msgs, frames: int) -> np.ndarray:
-    """(T, 13) the flags of a KeypointFrame topic at the points (255 where a frame is not there)."""
-    out = np.full((frames, len(T.POINTS)), 255, np.uint8)
+def point_field(msgs, frames: int, field: str, fill, dtype) -> np.ndarray:
+    """(T, 13) one per-point field of a KeypointFrame topic (`flags`, `valid`) at the points, `fill`
+    where a frame is not there."""
+    out = np.full((frames, len(T.POINTS)), fill, dtype)
     for m in msgs:
         rows, inside = T._rows(m.stamps, frames)
         cols = [list(m.names).index(p) for p in T.POINTS]
-        out[rows[inside]] = np.asarray(m.flags)[inside][:, cols]
+        out[rows[inside]] = np.asarray(getattr(m, field))[inside][:, cols]
     return out
+
+
+def point_flags(msgs, frames: int) -> np.ndarray:
+    """(T, 13) the flags at the points (255 where a frame is not there)."""
+    return point_field(msgs, frames, "flags", 255, np.uint8)
 
 
 def valid_points(msgs, frames: int) -> np.ndarray:
-    """(T, 13) a KeypointFrame topic's valid at the points."""
-    out = np.zeros((frames, len(T.POINTS)), bool)
-    for m in msgs:
-        rows, inside = T._rows(m.stamps, frames)
-        cols = [list(m.names).index(p) for p in T.POINTS]
-        out[rows[inside]] = np.asarray(m.valid)[inside][:, cols]
-    return out
+    """(T, 13) valid at the points."""
+    return point_field(msgs, frames, "valid", False, bool)
 
 
 def joint_flags(msgs, frames: int) -> np.ndarray:
