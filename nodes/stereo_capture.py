@@ -1,8 +1,8 @@
 """stereo_capture: stereo pairs from cameras, video files, an image folder, or a synthetic rig.
 
 Sources (`source`):
-- `synthetic`: two virtual cameras (motion.capture.synthetic.default_rig) render a motion — the project's
-  own generated walk (`motion` empty) or a BVH clip (`motion` = path, re-centred on the rig's
+- `synthetic`: two virtual cameras (motion.capture.synthetic.default_rig, drawn by SyntheticTake) render
+  a motion — the project's own generated walk (`motion` empty) or a BVH clip (`motion` = path, re-centred on the rig's
   walkway and drawn with the actor's own shoulders, hips, elbows and knees) — with the default
   colour markers, image noise and occluders. It writes the matching calibration to
   `calibration_out` (atomically) before the first pair, publishes the true end-effectors on
@@ -206,22 +206,23 @@ class StereoCapture(Node):
         from motion.capture import synthetic
 
         character = load_character(self.p["character"])
-        self.rig = synthetic.default_rig(character=character)
-        self.stamps, self.truth, self.bodies, self.truth_joints = synthetic_motion(
-            self.p["motion"], self.p["fps"], self.p["duration_s"], self.p["seed"], character)
+        self.take = synthetic.SyntheticTake(
+            synthetic.default_rig(character=character),
+            *synthetic_motion(self.p["motion"], self.p["fps"], self.p["duration_s"], self.p["seed"], character),
+            marker_radius_m=self.p["marker_radius_m"], noise_sigma=self.p["noise_sigma"],
+            occluders=self.p["occluders"], seed=self.p["seed"])
         out = Path(self.p["calibration_out"])
         out.parent.mkdir(parents=True, exist_ok=True)
         # Write then rename: a triangulate node reading the file never sees half of it.
         tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-        self.rig.calibration.save(tmp)
+        self.take.rig.calibration.save(tmp)
         os.replace(tmp, out)
-        self.rng = np.random.default_rng(self.p["seed"])
         self.save = StereoRecordingWriter(self.p["save_dir"]) if self.p["save_dir"] else None
         if self.save and self.save.replaced:
             self.log.info("save_dir %s: replaced an earlier recording (%d images)", self.p["save_dir"],
                           self.save.replaced)
-        self.set_total(self._limit(len(self.stamps)))
-        self.log.info("synthetic: %d pairs at %.0f fps of %s, calibration in %s", self._limit(len(self.stamps)),
+        self.set_total(self._limit(len(self.take)))
+        self.log.info("synthetic: %d pairs at %.0f fps of %s, calibration in %s", self._limit(len(self.take)),
                       self.p["fps"], self.p["motion"] or "the generated walk", out)
 
     def run(self) -> None:
@@ -289,26 +290,22 @@ class StereoCapture(Node):
                                                     source=src))
 
     def _run_synthetic(self) -> None:
-        from motion.capture.synthetic import render_stereo_pair
-
         t0: list = []
-        n = self._limit(len(self.stamps))
+        take, n = self.take, self._limit(len(self.take))
         if self.save:
-            self.save.write_timestamps(self.stamps[:n])
+            self.save.write_timestamps(take.stamps[:n])
         for i in range(n):
             if self.stopping:
                 return
-            self.pace(self.stamps[i] - self.stamps[0], self.p["speed"], t0)
-            body = {k: v[i] for k, v in self.bodies.items()}
-            left, right = render_stereo_pair(self.rig, body, self.truth[i], self.p["marker_radius_m"],
-                                             self.p["noise_sigma"], self.rng, self.p["occluders"])
+            self.pace(take.stamps[i] - take.stamps[0], self.p["speed"], t0)
+            left, right = take.pair(i)
             if self.save:
                 self.save.write(i, left, right)
-            self._pair(self.stamps[i], left, right, i)
-            self.publish("truth", effector_frame(self.stamps[i:i + 1], self.truth[i:i + 1], np.ones((1, 5), bool),
+            self._pair(take.stamps[i], left, right, i)
+            self.publish("truth", effector_frame(take.stamps[i:i + 1], take.truth[i:i + 1], np.ones((1, 5), bool),
                                                  source="synthetic truth"))
-            if self.truth_joints is not None:
-                self.publish("truth_joints", joint_frame(self.stamps[i:i + 1], self.truth_joints[i:i + 1],
+            if take.truth_joints is not None:
+                self.publish("truth_joints", joint_frame(take.stamps[i:i + 1], take.truth_joints[i:i + 1],
                                                          np.ones((1, 15), bool)))
 
     def _run_images(self) -> None:

@@ -7,7 +7,8 @@ import pytest
 
 from motion.body.model import Character, forward_kinematics, skeleton_points
 from motion.capture.markers import ColorMarkerDetector, marker_bgr, EFFECTOR_HUES
-from motion.capture.synthetic import body_from_effectors, default_rig, generated_walk, render_stereo_pair
+from motion.capture.synthetic import (SyntheticTake, body_from_effectors, default_rig, generated_walk,
+                                      render_stereo_pair, walk_motion)
 
 
 def test_generated_walk_is_the_fk_of_its_angles():
@@ -158,3 +159,31 @@ def test_renders_of_an_arbitrary_track_are_detectable():
     assert seen.sum() >= 4
     assert np.abs(X[seen] - markers[seen]).max() < 0.01
     assert marker_bgr(0) == (0, 0, 255) and marker_bgr(120) == (255, 0, 0)
+
+
+def test_synthetic_take_draws_each_frame_as_the_renderer_would():
+    """SyntheticTake (the stereo_capture node's synthetic source): pair i is frame i's body and markers
+    drawn by render_stereo_pair, one generator seeded `seed` over the pairs in order; the markers
+    detected in pair i triangulate to frame i's truth."""
+    ch = Character()
+    rig = default_rig(character=ch)
+    stamps, truth, bodies, joints = walk_motion(1.0, 30, 3, ch)
+    take = SyntheticTake(rig, stamps, truth, bodies, joints, marker_radius_m=0.05, noise_sigma=2.0,
+                         occluders=1, seed=7)
+    assert len(take) == len(stamps) == 30 and take.truth_joints is joints
+    rng = np.random.default_rng(7)
+    again = SyntheticTake(rig, stamps, truth, bodies, joints, marker_radius_m=0.05, noise_sigma=2.0,
+                          occluders=1, seed=7)
+    for i in (0, 1, 2):
+        left, right = take.pair(i)
+        want = render_stereo_pair(rig, {k: v[i] for k, v in bodies.items()}, truth[i], 0.05, 2.0, rng, 1)
+        np.testing.assert_array_equal(left, want[0])
+        np.testing.assert_array_equal(right, want[1])
+        np.testing.assert_array_equal(again.pair(i)[0], left)
+    cl, fl, _ = ColorMarkerDetector().detect(left)
+    cr, fr, _ = ColorMarkerDetector().detect(right)
+    X = rig.calibration.triangulate(np.stack([cl, cr]), max_reprojection_px=np.inf).points
+    seen = fl & fr
+    assert seen.sum() >= 3
+    assert np.abs(X[seen] - truth[2][seen]).max() < 0.02
+    assert take.body(2)["Head"].shape == (3,)

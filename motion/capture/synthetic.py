@@ -8,7 +8,7 @@ of two, world included); `render_stereo_pair` draws a grey body and the five col
 cameras would see them (depth-sized discs, painter's-order occlusion, noise, occluders). Any
 effector track can be rendered, e.g. the real mocap clips for the benchmarks. What the stereo_capture
 node's synthetic source renders: `walk_motion` (the generated walk) or `clip_on_walkway` (a BVH clip's
-tracks, centred on the rig's walkway).
+tracks, centred on the rig's walkway), drawn pair by pair by `SyntheticTake`.
 """
 from __future__ import annotations
 
@@ -358,6 +358,43 @@ def render_stereo_pair(rig: StereoRig, body_points_world: Mapping[str, np.ndarra
             img = np.clip(img.astype(np.float32) + noise, 0, 255).astype(np.uint8)
         out.append(img)
     return out[0], out[1]
+
+
+@dataclass
+class SyntheticTake:
+    """A motion in front of a rig, drawn pair by pair: what the stereo_capture node's synthetic source
+    publishes (the node decodes its parameters, writes the calibration and publishes; this draws).
+
+    stamps (N,), truth effectors (N, 5, 3), body points {name: (N, 3)} and true joints (N, 15) or None
+    are what walk_motion or clip_on_walkway return. `pair(i)` is frame i seen by both cameras
+    (render_stereo_pair) with the take's marker radius, image noise and occluders. One generator,
+    seeded `seed`, drives the noise and occluders of every pair: pairs drawn in order 0..N-1 are the
+    same on every run (drawn out of order, each is still a valid pair, with other noise)."""
+    rig: StereoRig
+    stamps: np.ndarray
+    truth: np.ndarray
+    bodies: Mapping[str, np.ndarray]
+    truth_joints: np.ndarray | None = None
+    marker_radius_m: float = 0.04
+    noise_sigma: float = 0.0
+    occluders: int = 0
+    seed: int = 0
+    rng: np.random.Generator = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.rng = np.random.default_rng(self.seed)
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+    def body(self, i: int) -> dict[str, np.ndarray]:
+        """Frame i's body points {name: (3,)}, as render_stereo_pair takes them."""
+        return {k: v[i] for k, v in self.bodies.items()}
+
+    def pair(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Frame i as the (left, right) BGR images of the rig's two cameras."""
+        return render_stereo_pair(self.rig, self.body(i), self.truth[i], self.marker_radius_m,
+                                  self.noise_sigma, self.rng, self.occluders)
 
 
 # ---- planar targets (calibration boards) -------------------------------------------------------
