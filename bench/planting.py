@@ -189,15 +189,23 @@ def scored_pairs(clip: str) -> list[tuple[str, str]]:
     return [tuple(p["pair"]) for p in camera_pairs(load_camera_group(RENDER / clip / "calib.yaml")) if p["scored"]]
 
 
-def run_both(clip: str, pair, work: Path) -> dict:
-    """The video graph on one pair with planting on (run whole) and off (its detections fed to the stages)."""
+def run_both(clip: str, pair, work: Path, detections: Path | None = None) -> dict:
+    """The video graph on one pair with planting on (run whole) and off (its detections fed to the stages).
+    `detections`: a folder of earlier whole runs (`{clip}_{cam}_{cam}_video.mcap`): their logged
+    detections fed to the stages alone, on and off (MediaPipe not run again)."""
     clip_dir = RENDER / clip
     tag = f"{clip}_{pair[0]}_{pair[1]}_video"
-    on = run_pair(clip_dir, pair, "video", work, ["ik.plant=true"])
-    det = detections_of(work / f"{tag}.mcap", work / f"{tag}_detections.mcap")
+    if detections is None:
+        on = run_pair(clip_dir, pair, "video", work, ["ik.plant=true"])
+        det = detections_of(work / f"{tag}.mcap", work / f"{tag}_detections.mcap")
+        on_folder = work / tag
+    else:
+        det = detections_of(detections / f"{tag}.mcap", work / f"{tag}_detections.mcap")
+        on = run_stages(clip_dir, pair, "video", det, work, ["ik.plant=true"], name="on")
+        on_folder = work / f"{tag}_on"
     off = run_stages(clip_dir, pair, "video", det, work, ["ik.plant=false"], name="off")
     out = {}
-    for label, folder in (("on", work / tag), ("off", work / f"{tag}_off")):
+    for label, folder in (("on", on_folder), ("off", work / f"{tag}_off")):
         summary = json.loads((folder / "summary.json").read_text())
         pts = run_joints(folder, summary, len(load_truth(clip_dir)), True)
         out[label] = score(pts, clip)
@@ -212,7 +220,7 @@ def replay(log: Path, clip: str, variant=None) -> np.ndarray:
     to the truth's world."""
     import motion.body.full as full
     from bench.truth import logged_keypoints
-    from motion.body.contacts import foot_contacts
+    from motion.body.contacts import foot_contacts, foot_points
     from motion.body.full import HUMANOID_JOINTS, JOINT_KEYPOINTS, full_body_fk, limit_and_refit_full, solve_full_body
     from motion.body.model import rotation_about_y
     from motion.body.planting import plant_feet
@@ -223,8 +231,9 @@ def replay(log: Path, clip: str, variant=None) -> np.ndarray:
         blend_s, hold_speed, weight = variant[:3]
         drift = variant[3]
         k = [names.index("LeftFoot"), names.index("RightFoot")]
-        c = foot_contacts(t, pos[:, k])
-        held = plant_feet(t, pos[:, k], c.planted, blend_s, hold_speed_m_s=hold_speed, drift_m=drift)
+        feet, heels, toes = foot_points(names, pos, valid)    # as planted_points: the soles where given
+        c = foot_contacts(t, feet, heels, toes)
+        held = plant_feet(t, feet, c.planted, blend_s, hold_speed_m_s=hold_speed, drift_m=drift)
         pos[:, k] = np.where(valid[:, k, None], held.feet, pos[:, k])
         weights = held.weight
     default_weight = full.PLANT_END_WEIGHT
@@ -248,6 +257,10 @@ def tune(work: Path, clip: str = TUNING_CLIP) -> list:
     rows = []
     for pair in scored_pairs(clip):
         log = work / f"{clip}_{pair[0]}_{pair[1]}_video.mcap"
+        if not log.exists():    # --detections: the stages' run with planting on
+            log = log.with_name(f"{log.stem}_on.mcap")
+        if not log.exists():
+            continue
         for variant in (None,) + VARIANTS:
             s = score(replay(log, clip, variant), clip)
             rows.append((pair, variant, s))
@@ -389,6 +402,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--from-json", type=Path, default=None)
     ap.add_argument("--write", action="store_true")
+    ap.add_argument("--detections", type=Path, default=None,
+                    help="a folder of earlier whole runs (`{clip}_{cam}_{cam}_video.mcap`): their logged detections "
+                         "fed to the stages, planting on and off (MediaPipe not run); pairs without a run left out")
     ap.add_argument("--no-bvh", action="store_true", help="leave the BVH clips out")
     ap.add_argument("--bvh-only", type=Path, default=None,
                     help="add the BVH clips' rows to this --json's scores (the renders not run again)")
@@ -418,7 +434,10 @@ def main(argv=None) -> int:
             work.mkdir(parents=True, exist_ok=True)
             for clip in [c for c in a.clips.split(",") if c]:
                 for pair in scored_pairs(clip):
-                    both = run_both(clip, pair, work)
+                    if a.detections and not (a.detections / f"{clip}_{pair[0]}_{pair[1]}_video.mcap").exists():
+                        print(f"{clip} {'+'.join(pair)}: no run in {a.detections}, left out", file=sys.stderr)
+                        continue
+                    both = run_both(clip, pair, work, a.detections)
                     rows.append({"clip": clip, "pair": "+".join(pair), **both})
                     print(f"{clip} {'+'.join(pair)}: travel {both['off']['travel_median']:.1f} -> "
                           f"{both['on']['travel_median']:.1f} mm", file=sys.stderr, flush=True)

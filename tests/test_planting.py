@@ -126,22 +126,42 @@ def _render_keypoints(render, clip="walk"):
     return t, fitted, fit_ok, pair("Ankle"), truth_planted
 
 
+def _render_soles(render, t, clip="walk"):
+    """(heels, toes) (N, 2, 3) of a render as the video graph carries them to the IK: MediaPipe's
+    heels and foot indices (29-32) triangulated and B-spline fitted, NaN where unseen."""
+    from motion.capture.multiview import load_camera_group
+    from motion.curves.splines import fit_positions
+
+    root = render / clip
+    group = load_camera_group(root / "calib.yaml").subset(["cam1", "cam2"])
+    lm = np.stack([np.load(root / "mediapipe" / f"{v}.npy") for v in ("cam1", "cam2")])[:, :, [29, 30, 31, 32]]
+    tri = group.triangulate(lm[..., :2], lm[..., 3], max_reprojection_px=15.0)
+    fitted, ok = fit_positions(t, np.where(tri.valid[..., None], tri.points, np.nan), tri.valid, t)
+    fitted[~ok] = np.nan
+    return fitted[:, :2], fitted[:, 2:]
+
+
 # (clip, without planting at least, with planting at most, by at least): the median over the truth's
 # contacts of the solved ankle's travel beyond the truth ankle's own, metres (measured 34 -> 15 mm on
-# the walk, 7.8 -> 1.5 mm on the dance). The walk's stance ankle rolls at about 0.3 m/s (its contacts
-# are held in their slowest frames only, motion.body.planting.HOLD_SPEED_M_S); the dancer's feet stand.
+# the walk, 7.8 -> 1.5 mm on the dance; with the contacts from the soles, as the video graph finds them
+# since issue #27's sole models, 34 -> 15 and 7.8 -> 1.2 mm). The walk's stance ankle rolls at about
+# 0.3 m/s (its contacts are held in their slowest frames only, motion.body.planting.HOLD_SPEED_M_S);
+# the dancer's feet stand.
 SLIDES = (("walk", 0.025, 0.020, 0.012), ("dance", 0.005, 0.004, 0.004))
 
 
+@pytest.mark.parametrize("soles", (False, True), ids=("ankles", "soles"))
 @pytest.mark.parametrize("clip,off_at_least,on_at_most,by", SLIDES)
 def test_on_the_renders_a_planted_foot_holds_where_without_planting_it_slides(shared_data, clip, off_at_least,
-                                                                               on_at_most, by):
+                                                                               on_at_most, by, soles):
     from motion.body.full import J, estimate_full_body, full_body_fk, solve_full_body
 
     t, pts, ok, truth_ankles, truth_planted = _render_keypoints(shared_data / "render", clip)
     body = estimate_full_body(pts, ok)
     k = [3, 4]                                   # LeftFoot, RightFoot in KEYPOINTS
-    c = foot_contacts(t, np.where(ok[:, k, None], pts[:, k], np.nan))
+    # soles: the contacts as the video graph finds them (MediaPipe's heels and toes, MEDIAPIPE_SOLES)
+    heels, toes = _render_soles(shared_data / "render", t, clip) if soles else (None, None)
+    c = foot_contacts(t, np.where(ok[:, k, None], pts[:, k], np.nan), heels, toes)
     held = plant_feet(t, pts[:, k], c.planted)
     planted_pts = pts.copy()
     planted_pts[:, k] = np.where(ok[:, k, None], held.feet, pts[:, k])
