@@ -214,7 +214,7 @@ def run_both(clip: str, pair, work: Path, detections: Path | None = None) -> dic
 
 
 # ---- tuning: the logged keypoints solved again ------------------------------------------------------
-def replay(log: Path, clip: str, variant=None) -> np.ndarray:
+def replay(log: Path, clip: str, variant=None, soles: bool = True) -> np.ndarray:
     """(T, 13, 3) the character's points from a run's logged spline keypoints solved again as the ik
     and limits nodes do (variant (blend_s, hold speed, ankle weight, drift); None: no planting), turned back
     to the truth's world."""
@@ -232,7 +232,7 @@ def replay(log: Path, clip: str, variant=None) -> np.ndarray:
         drift = variant[3]
         k = [names.index("LeftFoot"), names.index("RightFoot")]
         feet, heels, toes = foot_points(names, pos, valid)    # as planted_points: the soles where given
-        c = foot_contacts(t, feet, heels, toes)
+        c = foot_contacts(t, feet, heels, toes) if soles else foot_contacts(t, feet)    # not: the ankles alone
         held = plant_feet(t, feet, c.planted, blend_s, hold_speed_m_s=hold_speed, drift_m=drift)
         pos[:, k] = np.where(valid[:, k, None], held.feet, pos[:, k])
         weights = held.weight
@@ -268,6 +268,25 @@ def tune(work: Path, clip: str = TUNING_CLIP) -> list:
                   f"jitter {s['jitter_ratio_median']:.2f}/{s['jitter_ratio_feet']:.2f} lag {s['lag_max']:.2f} "
                   f"feet acc {s['accuracy']['LeftFoot'][0]:.1f}/{s['accuracy']['RightFoot'][0]:.1f}", flush=True)
     return rows
+
+
+def contacts_rows(work: Path, rows) -> list:
+    """Per run (--detections: the stages' run with planting on) its logged keypoints solved again at the
+    settings with the contacts from the ankles alone (the rule before the sole models) and from the soles
+    (the graph's): the same detections and spline, the contacts alone changed."""
+    from motion.body.full import PLANT_END_WEIGHT
+    from motion.body.planting import DRIFT_M, HOLD_SPEED_M_S
+    from nodes.ik_solver import IkSolver
+
+    variant = (IkSolver.params["plant_blend_s"].default, HOLD_SPEED_M_S, PLANT_END_WEIGHT, DRIFT_M)
+    out = []
+    for row in rows:
+        log = work / f"{row['clip']}_{row['pair'].replace('+', '_')}_video.mcap"
+        log = log if log.exists() else log.with_name(f"{log.stem}_on.mcap")
+        out.append({"clip": row["clip"], "pair": row["pair"], **{
+            label: score(replay(log, row["clip"], variant, soles=label == "soles"), row["clip"])
+            for label in ("ankles", "soles")}})
+    return out
 
 
 # ---- the section ----------------------------------------------------------------------------------
@@ -316,12 +335,20 @@ NOTES = (
 )
 
 
-def format_section(r: dict) -> str:
+def _arrow(before: str | None, after: str) -> str:
+    return after if before is None or before == after else f"{before} → {after}"
+
+
+def format_section(r: dict, before: dict | None = None) -> str:
+    """The section of a run's scores `r`; `before`: an earlier run's, its figures shown `before → after`."""
     meta = r["meta"]
+    old = {(x["clip"], x["pair"]): x for x in (before or {}).get("rows", [])}
     L = [f"## {SECTION}", "",
-         f"`python bench/planting.py --write`, {meta['when']}; {meta['machine']}; {meta['seconds']:.0f} s. "
+         f"`{meta.get('command', 'python bench/planting.py --write')}`, {meta['when']}; {meta['machine']}; "
+         f"{meta['seconds']:.0f} s. " + (f"{meta['inputs']} " if meta.get("inputs") else "") +
+         (f"Before → after: the run of {before['meta']['when']} (its own detections) → this one. " if before else "") +
          "graphs/video.yaml on the renders (../shared/data/render, the true calibration, each pair of cameras "
-         "60-150 degrees apart), ik_solver `plant` on (the default) and off (the same detections fed to the stages), "
+         "60-150 degrees apart), ik_solver `plant` on (`--set ik.plant=true`) and off (the default; the same detections fed to the stages), "
          "the character's joints from motion.bvh against the truth (the measures: bench/planting.py's docstring). "
          f"`plant_blend_s` ({meta['blend_s']} s), the hold speed (motion.body.planting.HOLD_SPEED_M_S, "
          f"{meta['hold_speed']} m/s) and the held ankle's weight in the leg's fit (motion.body.full.PLANT_END_WEIGHT, "
@@ -331,19 +358,43 @@ def format_section(r: dict) -> str:
          "| clip | pair | plant | contacts | travel beyond the truth's, mm: median / p90 | sink mm: median / p90 | "
          "jitter / truth's: median, feet | lag frames: largest, feet |",
          "|---|---|---|---:|---|---|---|---|"]
+    def cells(s):
+        return (str(s["contacts"]), f"{_f(s['travel_median'])} / {_f(s['travel_p90'])}",
+                f"{_f(s['sink_median'])} / {_f(s['sink_p90'])}",
+                f"{_f(s['jitter_ratio_median'], 2)}, {_f(s['jitter_ratio_feet'], 2)}",
+                f"{_f(s['lag_max'], 2)}, {_f(s['lag_feet'], 2)}")
+
     for row in r["rows"]:
+        was = old.get((row["clip"], row["pair"]))
         for label in ("off", "on"):
-            s = row[label]
+            now = cells(row[label])
+            then = cells(was[label]) if was else (None,) * len(now)
             L.append(f"| {row['clip']}{' (tuning)' if row['clip'] == TUNING_CLIP else ''} | {row['pair']} | {label} | "
-                     f"{s['contacts']} | {_f(s['travel_median'])} / {_f(s['travel_p90'])} | "
-                     f"{_f(s['sink_median'])} / {_f(s['sink_p90'])} | {_f(s['jitter_ratio_median'], 2)}, "
-                     f"{_f(s['jitter_ratio_feet'], 2)} | {_f(s['lag_max'], 2)}, {_f(s['lag_feet'], 2)} |")
+                     + " | ".join(_arrow(b, a) for b, a in zip(then, now)) + " |")
     L += ["", "### Accuracy: the character's joints, mm, median / p95 after the per-point offset, off → on", "",
           "| clip | pair | " + " | ".join(POINTS) + " |", "|---|---|" + "---|" * len(POINTS)]
     for row in r["rows"]:
-        a, b = row["off"]["accuracy"], row["on"]["accuracy"]
-        L.append(f"| {row['clip']} | {row['pair']} | " + " | ".join(
-            f"{a[p][0]:.0f}/{a[p][1]:.0f} → {b[p][0]:.0f}/{b[p][1]:.0f}" for p in POINTS) + " |")
+        was = old.get((row["clip"], row["pair"]))
+        for run, x in ((("before", was), ("after", row)) if was else (("", row),)):
+            a, b = x["off"]["accuracy"], x["on"]["accuracy"]
+            L.append(f"| {row['clip']} | {row['pair']}{' ' + run if run else ''} | " + " | ".join(
+                f"{a[p][0]:.0f}/{a[p][1]:.0f} → {b[p][0]:.0f}/{b[p][1]:.0f}" for p in POINTS) + " |")
+    if r.get("contacts"):
+        L += ["", "### The contacts alone: ankles (the rule before the sole models) → soles (the graph's), planting on", "",
+              "Each run's logged spline keypoints solved again by the nodes' functions (`replay`) at the settings, the "
+              "contacts found from the ankles alone or from the soles: the same detections, the contacts alone changed.", "",
+              "| clip | pair | travel median / p90 mm | sink median / p90 mm | feet median mm | "
+              "knees median mm | 13 points median mm |", "|---|---|---|---|---|---|---|"]
+        for x in r["contacts"]:
+            def g(label, x=x):
+                s = x[label]
+                acc = s["accuracy"]
+                return (f"{_f(s['travel_median'])} / {_f(s['travel_p90'])}", f"{_f(s['sink_median'])} / {_f(s['sink_p90'])}",
+                        _f(np.mean([acc[p][0] for p in ("LeftFoot", "RightFoot")])),
+                        _f(np.mean([acc[p][0] for p in ("LeftKnee", "RightKnee")])),
+                        _f(np.median([acc[p][0] for p in POINTS])))
+            L.append(f"| {x['clip']} | {x['pair']} | " + " | ".join(
+                f"{b} → {a}" for b, a in zip(g("ankles"), g("soles"))) + " |")
     if r.get("bvh"):
         L += ["", "### The BVH clips with the bench's noise (the offline stages in one process; seeds averaged), "
               "off → on", "",
@@ -398,14 +449,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=None, help="keep the runs here (default: a temporary folder)")
     ap.add_argument("--clips", default=",".join(CLIPS))
+    ap.add_argument("--pairs", default="", help="only these pairs (cam1+cam4,cam2+cam3; default: every scored pair)")
     ap.add_argument("--tune", action="store_true", help="the settings' grid on the walk's runs in --work")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--from-json", type=Path, default=None)
     ap.add_argument("--write", action="store_true")
+    ap.add_argument("--before", type=Path, default=None, help="an earlier run's --json: its figures shown before → after")
+    ap.add_argument("--contacts", action="store_true",
+                    help="with --from-json and --work: add the contacts' rows (ankles alone against the soles) to the json")
     ap.add_argument("--detections", type=Path, default=None,
                     help="a folder of earlier whole runs (`{clip}_{cam}_{cam}_video.mcap`): their logged detections "
                          "fed to the stages, planting on and off (MediaPipe not run); pairs without a run left out")
     ap.add_argument("--no-bvh", action="store_true", help="leave the BVH clips out")
+    ap.add_argument("--no-tune", action="store_true", help="leave the settings' grid out")
     ap.add_argument("--bvh-only", type=Path, default=None,
                     help="add the BVH clips' rows to this --json's scores (the renders not run again)")
     a = ap.parse_args(argv)
@@ -422,6 +478,9 @@ def main(argv=None) -> int:
         return 0
     if a.from_json:
         r = json.loads(a.from_json.read_text())
+        if a.contacts:
+            r["contacts"] = contacts_rows(a.work, r["rows"])
+            a.from_json.write_text(json.dumps(r, indent=1))
     else:
         from motion.body.full import PLANT_END_WEIGHT
         from motion.body.planting import DRIFT_M, HOLD_SPEED_M_S
@@ -434,6 +493,8 @@ def main(argv=None) -> int:
             work.mkdir(parents=True, exist_ok=True)
             for clip in [c for c in a.clips.split(",") if c]:
                 for pair in scored_pairs(clip):
+                    if a.pairs and "+".join(pair) not in a.pairs.split(","):
+                        continue
                     if a.detections and not (a.detections / f"{clip}_{pair[0]}_{pair[1]}_video.mcap").exists():
                         print(f"{clip} {'+'.join(pair)}: no run in {a.detections}, left out", file=sys.stderr)
                         continue
@@ -441,7 +502,7 @@ def main(argv=None) -> int:
                     rows.append({"clip": clip, "pair": "+".join(pair), **both})
                     print(f"{clip} {'+'.join(pair)}: travel {both['off']['travel_median']:.1f} -> "
                           f"{both['on']['travel_median']:.1f} mm", file=sys.stderr, flush=True)
-            tuned = _mean_rows(tune(work)) if TUNING_CLIP in a.clips else []
+            tuned = _mean_rows(tune(work)) if TUNING_CLIP in a.clips and not a.no_tune else []
         r = {"rows": rows, "tune": tuned, "bvh": [] if a.no_bvh else bvh_rows(), "meta": {
             "when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
             "seconds": (datetime.datetime.now() - t0).total_seconds(),
@@ -449,7 +510,8 @@ def main(argv=None) -> int:
             "end_weight": PLANT_END_WEIGHT, "drift": DRIFT_M}}
         if a.json:
             a.json.write_text(json.dumps(r, indent=1))
-    results.print_and_write(SECTION, format_section(r), a.write)
+    before = json.loads(a.before.read_text()) if a.before else None
+    results.print_and_write(SECTION, format_section(r, before), a.write)
     return 0
 
 
