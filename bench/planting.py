@@ -294,44 +294,19 @@ def _f(x, d=1) -> str:
     return "–" if x is None or not np.isfinite(x) else f"{x:.{d}f}"
 
 
-# What the section's figures say (bench/RESULTS.md, the run of 2026-12-24): written from that run's tables.
+# What the section's figures say (bench/RESULTS.md, the run of 2026-12-24 16:01 against 09:24's): written
+# from that run's tables.
 NOTES = (
-    ("- Slide: during the truth's contacts the character's ankle travelled 15 mm (walk, mean of the four "
-     "pairs' medians) and 14 mm (held-out dance) beyond the truth ankle's own travel without planting; "
-     "with it 8.7 and 1.1 mm (target <= 10 mm: met on 3 of 4 walk pairs, cam1+cam2 17 mm, and 3 of 4 dance"
-     " pairs, cam3+cam4 11 mm). The walk's stance ankle rolls over the foot at about 0.3 m/s (its heel "
-     "lifts while the toe is planted), so a contact is held only from its first to its last frame slower "
-     "than HOLD_SPEED_M_S over 0.2 s; holding the whole contact (the grid's `whole contact` rows) held the"
-     " feet harder (travel -10 mm: less than the truth's own) but put the ankle where the truth's foot had"
-     " already left (feet 29.5 mm against 28.7, knees 46.5 against 42.9)."),
-    ("- Sink (how far the ankle goes below the truth's at the same frame, the per-point offset removed): "
-     "9.0 -> 4.9 mm on the walk, 9.2 -> 7.4 mm on the dance (target <= 10 mm met on average; the dance's "
-     "back-view pairs cam2+cam3 and cam3+cam4 keep 11-16 mm: their ankles are off by MediaPipe's "
-     "left/right swaps, not by the floor)."),
-    ("- Jitter and lag do not change with planting (jitter 1.59 -> 1.60x the truth's on the walk, 5.5x on "
-     "the dance, whose back views' knees and wrists swap; lag 0.5 frame on the walk, 0.9 -> 1.2 frames on "
-     "the dance, its worst pair 2.2 frames against 1.4). The jitter target (<= 1.2x) is missed with and "
-     "without planting: that is the spline's (issue #27's smoothing part, not this change)."),
-    ("- Accuracy is neutral: the 13 points' median 28.9 -> 29.0 mm (walk) and 33.5 -> 33.0 mm (dance), p95"
-     " 97.6 -> 97.7 and 111.3 -> 111.1 mm; the feet better (walk 29.9/27.5 -> 28.9/27.1, dance 37.3/37.6 "
-     "-> 36.4/34.5), the knees 1.0-1.4 mm worse on the walk (the leg's fit weighs the held ankle: "
-     "PLANT_END_WEIGHT 30 against 1e4's 2-4 mm worse) and 0.6 worse / 3.7 better on the dance. On the"
-     " Pose2Sim demo (feet planted all the take) the knees are 2-14 mm worse, so planting is off by default"
-     " (`--set ik.plant=true` turns it on; RESULTS 'Planted feet', the demo); only the full body (`body: "
-     "full`) offline is planted: live would need the frames after a contact, and the seed's 15-DOF graphs "
-     "are left as the paper's."),
-    ("- The drift rule (DRIFT_M 0.03 m: a held contact cut where its ankle drifts farther than that from "
-     "the piece's mean) was added after this bench's first run on the held-out dance: the dancer's left "
-     "foot, slower than the hold speed for 3.9 s while it swivels, was held at one place, 12-44 mm worse "
-     "in two pairs (dance cam1+cam2 left foot 19 -> 31 mm, cam2+cam3 53 -> 97 mm). The walk's figures do "
-     "not depend on it (grid: drift 0.02/0.03/0.05/none give travel 10.6/8.7/7.5/7.4 mm, feet "
-     "28.2/28.0/28.0/28.0 mm); 0.03 m is about twice the scatter of a pair's ankle after the spline, "
-     "chosen so, not on the dance, but the dance is no longer an untouched held-out clip for it."),
-    ("- The BVH clips (clean ankles, the bench's small noise: 5-15 mm): the stages already keep the foot "
-     "within the truth's own travel (negative figures), and planting costs up to 1.5 mm on the feet and "
-     "knees (07_03, 16_15, 13_32; the jog 16_36 unchanged, nothing held: its stance ankles roll faster "
-     "than the hold speed; the Xia walk's feet 0.6 mm better, its knees 1.5 worse) where the clean ankle's"
-     " roll is the truth: a held foot is the animator's choice there, not a more accurate one."),
+    "- What changed: the 09:24 run's detections had MediaPipe's 15 keypoints (no heels or toes), so its contacts were the ankles' alone; this run's have 19 and the stages as on main now, which find the contacts from the soles (MEDIAPIPE_SOLES, issue #27's sole models). The before → after cells therefore hold main's other changes since 09:24 too (the off rows moved: walk travel 15.2 → 9.3 mm, jitter 1.59 → 0.89x); the table 'The contacts alone' is the same detections with the ankles' contacts against the soles'.",
+    "- Slide (target <= 10 mm beyond the truth's own travel): planting on, the walk's four pairs' medians average 5.8 mm (off 9.3; before 8.7), the held-out dance's -2.2 mm (off 7.7; before 1.1). Met on 3 of 4 walk pairs (cam1+cam2 11.5 mm, before 17.4) and now on all 4 dance pairs (cam3+cam4 -1.3 mm, before 11.4).",
+    "- Sink (target <= 10 mm): walk 1.5 mm (off 4.6; before 4.9), dance 2.9 mm (off 8.5; before 7.4): met on all 8 pairs (before the dance's back views cam2+cam3 and cam3+cam4 kept 11-16 mm).",
+    "- The contacts alone (same detections, same spline): the soles' contacts change every median by 0.7 mm or less but one: the held-out dance cam2+cam3, sink median 1.0 → 3.6 mm (p90 8.3 → 15.1), travel p90 24.6 → 31.4 mm, its feet 24.8 → 25.5 mm; still within the targets. The walk's knees 0.3 and 0.7 mm worse in cam1+cam2 and cam2+cam3. The tuning walk shows no loss from the new contacts, so no setting was changed: the grid again on the walk's two pairs with logs (cam1+cam2, cam3+cam4) keeps the chosen 0.1 s, 0.3 m/s, 30, 0.03 m (travel 7.2 mm, knees 41.7 against 40.0 off; the hold speed 0.45 m/s travels -1.1 mm but the knees 44.6).",
+    "- Accuracy against the truth (13 points' median, mean of the pairs, off → on): walk 26.1 → 26.1 mm, dance 28.2 → 27.6 mm; p95 68.4 → 68.4 and 68.4 → 65.1 mm; the feet 27.8 → 27.8 and 28.4 → 26.4 mm. The walk's knees are 1.4 mm worse on average (40.7 → 42.1; cam1+cam2 and cam2+cam3 2.6-2.8 mm; before 1.2 mm worse), the dance's 1.8 mm better: 'no worse than without contacts' is met but for the walk's knees, as before (the leg's fit weighs the held ankle, PLANT_END_WEIGHT).",
+    "- Jitter and lag: without planting the walk's jitter is now 0.89x the truth's and the dance's 1.20x (target <= 1.2x: met, main's smoothing since 09:24). Planting keeps the walk's but raises the dance's: 13 points 1.20 → 1.30x, the feet 1.33 → 2.17x (means of the pairs), the same with the ankles' contacts (feet 1.84-2.30x), so it is the holding's (the held place, its 0.1 s blends and the drift's pieces against a dancer's feet), not the soles'; the swaps' jitter (5.5x) hid it before. Not fixed here: the tuning walk does not show it, and a blend chosen on the held-out dance would not be held out. Lag: largest 0.76 frame on the walk either way; the dance 1.09 → 1.39 frames (cam1+cam4, over the 1-frame target off and on).",
+    "- The drift rule (DRIFT_M 0.03 m: a held contact cut where its ankle drifts farther than that from the piece's mean) was added after this bench's first run on the held-out dance (the dancer's left foot, slower than the hold speed for 3.9 s while it swivels, held at one place, 12-44 mm worse in two pairs); 0.03 m is about twice the scatter of a pair's ankle after the spline, chosen so, not on the dance, but the dance is no longer an untouched held-out clip for it.",
+    "- The BVH clips (clean ankles, the bench's small noise: 5-15 mm; the 09:24 run's table): the stages already keep the foot within the truth's own travel (negative figures), and planting costs up to 1.5 mm on the feet and knees (07_03, 16_15, 13_32; the jog 16_36 unchanged: its stance ankles roll faster than the hold speed; the Xia walk's feet 0.6 mm better, its knees 1.5 worse) where the clean ankle's roll is the truth: a held foot is the animator's choice there, not a more accurate one.",
+    '',
+    "**The demo, later the same day** (2026-12-24 10:00-10:10, an ad-hoc run of bench/whole_body.py's functions on main at 74df332: graphs/video.yaml on two held-out pairs of the Pose2Sim demo, each joint against the four cameras' triangulation, median / p95 mm): the knees with planting on → off, cam02+cam03 left 35 / 67 → 38 / 57, right 48 / 152 → 34 / 153; cam01+cam04 left 31 / 65 → 29 / 55, right 27 / 111 → 22 / 111; the feet within 1 mm either way. The person bows in place with both feet planted the whole take, and the held ankles, weighed 30 times the knee in the legs' fit, pull the knees; issue #27 asks for accuracy no worse than without contacts, so `ik.plant` is off by default (was on) until the leg's fit can hold an ankle without moving its knee.",
 )
 
 
