@@ -33,6 +33,9 @@ again in Python by the nodes' own functions, each setting of VARIANTS); the danc
     python bench/planting.py --write              # ... and writes "Planted feet" in bench/RESULTS.md
     python bench/planting.py --work DIR --tune    # the settings' grid on the walk's runs kept in DIR
     python bench/planting.py --from-json run.json --write   # the section from a --json run's scores
+    python bench/planting.py --detections DIR --json run.json   # earlier whole runs' logged detections (MediaPipe not run)
+    python bench/planting.py --from-json run.json --work DIR --contacts   # + the ankles' contacts against the soles'
+    python bench/planting.py --from-json run.json --before old.json --write   # the figures before → after
 """
 from __future__ import annotations
 
