@@ -33,6 +33,9 @@ again in Python by the nodes' own functions, each setting of VARIANTS); the danc
     python bench/planting.py --write              # ... and writes "Planted feet" in bench/RESULTS.md
     python bench/planting.py --work DIR --tune    # the settings' grid on the walk's runs kept in DIR
     python bench/planting.py --from-json run.json --write   # the section from a --json run's scores
+    python bench/planting.py --detections DIR --json run.json   # earlier whole runs' logged detections (MediaPipe not run)
+    python bench/planting.py --from-json run.json --work DIR --contacts   # + the ankles' contacts against the soles'
+    python bench/planting.py --from-json run.json --before old.json --write   # the figures before → after
 """
 from __future__ import annotations
 
@@ -189,15 +192,23 @@ def scored_pairs(clip: str) -> list[tuple[str, str]]:
     return [tuple(p["pair"]) for p in camera_pairs(load_camera_group(RENDER / clip / "calib.yaml")) if p["scored"]]
 
 
-def run_both(clip: str, pair, work: Path) -> dict:
-    """The video graph on one pair with planting on (run whole) and off (its detections fed to the stages)."""
+def run_both(clip: str, pair, work: Path, detections: Path | None = None) -> dict:
+    """The video graph on one pair with planting on (run whole) and off (its detections fed to the stages).
+    `detections`: a folder of earlier whole runs (`{clip}_{cam}_{cam}_video.mcap`): their logged
+    detections fed to the stages alone, on and off (MediaPipe not run again)."""
     clip_dir = RENDER / clip
     tag = f"{clip}_{pair[0]}_{pair[1]}_video"
-    on = run_pair(clip_dir, pair, "video", work, ["ik.plant=true"])
-    det = detections_of(work / f"{tag}.mcap", work / f"{tag}_detections.mcap")
+    if detections is None:
+        on = run_pair(clip_dir, pair, "video", work, ["ik.plant=true"])
+        det = detections_of(work / f"{tag}.mcap", work / f"{tag}_detections.mcap")
+        on_folder = work / tag
+    else:
+        det = detections_of(detections / f"{tag}.mcap", work / f"{tag}_detections.mcap")
+        on = run_stages(clip_dir, pair, "video", det, work, ["ik.plant=true"], name="on")
+        on_folder = work / f"{tag}_on"
     off = run_stages(clip_dir, pair, "video", det, work, ["ik.plant=false"], name="off")
     out = {}
-    for label, folder in (("on", work / tag), ("off", work / f"{tag}_off")):
+    for label, folder in (("on", on_folder), ("off", work / f"{tag}_off")):
         summary = json.loads((folder / "summary.json").read_text())
         pts = run_joints(folder, summary, len(load_truth(clip_dir)), True)
         out[label] = score(pts, clip)
@@ -206,13 +217,13 @@ def run_both(clip: str, pair, work: Path) -> dict:
 
 
 # ---- tuning: the logged keypoints solved again ------------------------------------------------------
-def replay(log: Path, clip: str, variant=None) -> np.ndarray:
+def replay(log: Path, clip: str, variant=None, soles: bool = True) -> np.ndarray:
     """(T, 13, 3) the character's points from a run's logged spline keypoints solved again as the ik
     and limits nodes do (variant (blend_s, hold speed, ankle weight, drift); None: no planting), turned back
     to the truth's world."""
     import motion.body.full as full
     from bench.truth import logged_keypoints
-    from motion.body.contacts import foot_contacts
+    from motion.body.contacts import foot_contacts, foot_points
     from motion.body.full import HUMANOID_JOINTS, JOINT_KEYPOINTS, full_body_fk, limit_and_refit_full, solve_full_body
     from motion.body.model import rotation_about_y
     from motion.body.planting import plant_feet
@@ -223,8 +234,9 @@ def replay(log: Path, clip: str, variant=None) -> np.ndarray:
         blend_s, hold_speed, weight = variant[:3]
         drift = variant[3]
         k = [names.index("LeftFoot"), names.index("RightFoot")]
-        c = foot_contacts(t, pos[:, k])
-        held = plant_feet(t, pos[:, k], c.planted, blend_s, hold_speed_m_s=hold_speed, drift_m=drift)
+        feet, heels, toes = foot_points(names, pos, valid)    # as planted_points: the soles where given
+        c = foot_contacts(t, feet, heels, toes) if soles else foot_contacts(t, feet)    # not: the ankles alone
+        held = plant_feet(t, feet, c.planted, blend_s, hold_speed_m_s=hold_speed, drift_m=drift)
         pos[:, k] = np.where(valid[:, k, None], held.feet, pos[:, k])
         weights = held.weight
     default_weight = full.PLANT_END_WEIGHT
@@ -248,6 +260,10 @@ def tune(work: Path, clip: str = TUNING_CLIP) -> list:
     rows = []
     for pair in scored_pairs(clip):
         log = work / f"{clip}_{pair[0]}_{pair[1]}_video.mcap"
+        if not log.exists():    # --detections: the stages' run with planting on
+            log = log.with_name(f"{log.stem}_on.mcap")
+        if not log.exists():
+            continue
         for variant in (None,) + VARIANTS:
             s = score(replay(log, clip, variant), clip)
             rows.append((pair, variant, s))
@@ -257,58 +273,60 @@ def tune(work: Path, clip: str = TUNING_CLIP) -> list:
     return rows
 
 
+def contacts_rows(work: Path, rows) -> list:
+    """Per run (--detections: the stages' run with planting on) its logged keypoints solved again at the
+    settings with the contacts from the ankles alone (the rule before the sole models) and from the soles
+    (the graph's): the same detections and spline, the contacts alone changed."""
+    from motion.body.full import PLANT_END_WEIGHT
+    from motion.body.planting import DRIFT_M, HOLD_SPEED_M_S
+    from nodes.ik_solver import IkSolver
+
+    variant = (IkSolver.params["plant_blend_s"].default, HOLD_SPEED_M_S, PLANT_END_WEIGHT, DRIFT_M)
+    out = []
+    for row in rows:
+        log = work / f"{row['clip']}_{row['pair'].replace('+', '_')}_video.mcap"
+        log = log if log.exists() else log.with_name(f"{log.stem}_on.mcap")
+        out.append({"clip": row["clip"], "pair": row["pair"], **{
+            label: score(replay(log, row["clip"], variant, soles=label == "soles"), row["clip"])
+            for label in ("ankles", "soles")}})
+    return out
+
+
 # ---- the section ----------------------------------------------------------------------------------
 def _f(x, d=1) -> str:
     return "–" if x is None or not np.isfinite(x) else f"{x:.{d}f}"
 
 
-# What the section's figures say (bench/RESULTS.md, the run of 2026-12-24): written from that run's tables.
+# What the section's figures say (bench/RESULTS.md, the run of 2026-12-24 16:01 against 09:24's): written
+# from that run's tables.
 NOTES = (
-    ("- Slide: during the truth's contacts the character's ankle travelled 15 mm (walk, mean of the four "
-     "pairs' medians) and 14 mm (held-out dance) beyond the truth ankle's own travel without planting; "
-     "with it 8.7 and 1.1 mm (target <= 10 mm: met on 3 of 4 walk pairs, cam1+cam2 17 mm, and 3 of 4 dance"
-     " pairs, cam3+cam4 11 mm). The walk's stance ankle rolls over the foot at about 0.3 m/s (its heel "
-     "lifts while the toe is planted), so a contact is held only from its first to its last frame slower "
-     "than HOLD_SPEED_M_S over 0.2 s; holding the whole contact (the grid's `whole contact` rows) held the"
-     " feet harder (travel -10 mm: less than the truth's own) but put the ankle where the truth's foot had"
-     " already left (feet 29.5 mm against 28.7, knees 46.5 against 42.9)."),
-    ("- Sink (how far the ankle goes below the truth's at the same frame, the per-point offset removed): "
-     "9.0 -> 4.9 mm on the walk, 9.2 -> 7.4 mm on the dance (target <= 10 mm met on average; the dance's "
-     "back-view pairs cam2+cam3 and cam3+cam4 keep 11-16 mm: their ankles are off by MediaPipe's "
-     "left/right swaps, not by the floor)."),
-    ("- Jitter and lag do not change with planting (jitter 1.59 -> 1.60x the truth's on the walk, 5.5x on "
-     "the dance, whose back views' knees and wrists swap; lag 0.5 frame on the walk, 0.9 -> 1.2 frames on "
-     "the dance, its worst pair 2.2 frames against 1.4). The jitter target (<= 1.2x) is missed with and "
-     "without planting: that is the spline's (issue #27's smoothing part, not this change)."),
-    ("- Accuracy is neutral: the 13 points' median 28.9 -> 29.0 mm (walk) and 33.5 -> 33.0 mm (dance), p95"
-     " 97.6 -> 97.7 and 111.3 -> 111.1 mm; the feet better (walk 29.9/27.5 -> 28.9/27.1, dance 37.3/37.6 "
-     "-> 36.4/34.5), the knees 1.0-1.4 mm worse on the walk (the leg's fit weighs the held ankle: "
-     "PLANT_END_WEIGHT 30 against 1e4's 2-4 mm worse) and 0.6 worse / 3.7 better on the dance. On the"
-     " Pose2Sim demo (feet planted all the take) the knees are 2-14 mm worse, so planting is off by default"
-     " (`--set ik.plant=true` turns it on; RESULTS 'Planted feet', the demo); only the full body (`body: "
-     "full`) offline is planted: live would need the frames after a contact, and the seed's 15-DOF graphs "
-     "are left as the paper's."),
-    ("- The drift rule (DRIFT_M 0.03 m: a held contact cut where its ankle drifts farther than that from "
-     "the piece's mean) was added after this bench's first run on the held-out dance: the dancer's left "
-     "foot, slower than the hold speed for 3.9 s while it swivels, was held at one place, 12-44 mm worse "
-     "in two pairs (dance cam1+cam2 left foot 19 -> 31 mm, cam2+cam3 53 -> 97 mm). The walk's figures do "
-     "not depend on it (grid: drift 0.02/0.03/0.05/none give travel 10.6/8.7/7.5/7.4 mm, feet "
-     "28.2/28.0/28.0/28.0 mm); 0.03 m is about twice the scatter of a pair's ankle after the spline, "
-     "chosen so, not on the dance, but the dance is no longer an untouched held-out clip for it."),
-    ("- The BVH clips (clean ankles, the bench's small noise: 5-15 mm): the stages already keep the foot "
-     "within the truth's own travel (negative figures), and planting costs up to 1.5 mm on the feet and "
-     "knees (07_03, 16_15, 13_32; the jog 16_36 unchanged, nothing held: its stance ankles roll faster "
-     "than the hold speed; the Xia walk's feet 0.6 mm better, its knees 1.5 worse) where the clean ankle's"
-     " roll is the truth: a held foot is the animator's choice there, not a more accurate one."),
+    "- What changed: the 09:24 run's detections had MediaPipe's 15 keypoints (no heels or toes), so its contacts were the ankles' alone; this run's have 19 and the stages as on main now, which find the contacts from the soles (MEDIAPIPE_SOLES, issue #27's sole models). The before → after cells therefore hold main's other changes since 09:24 too (the off rows moved: walk travel 15.2 → 9.3 mm, jitter 1.59 → 0.89x); the table 'The contacts alone' is the same detections with the ankles' contacts against the soles'.",
+    "- Slide (target <= 10 mm beyond the truth's own travel): planting on, the walk's four pairs' medians average 5.8 mm (off 9.3; before 8.7), the held-out dance's -2.2 mm (off 7.7; before 1.1). Met on 3 of 4 walk pairs (cam1+cam2 11.5 mm, before 17.4) and now on all 4 dance pairs (cam3+cam4 -1.3 mm, before 11.4).",
+    "- Sink (target <= 10 mm): walk 1.5 mm (off 4.6; before 4.9), dance 2.9 mm (off 8.5; before 7.4): met on all 8 pairs (before the dance's back views cam2+cam3 and cam3+cam4 kept 11-16 mm).",
+    "- The contacts alone (same detections, same spline): the soles' contacts change every median by 0.7 mm or less but one: the held-out dance cam2+cam3, sink median 1.0 → 3.6 mm (p90 8.3 → 15.1), travel p90 24.6 → 31.4 mm, its feet 24.8 → 25.5 mm; still within the targets. The walk's knees 0.3 and 0.7 mm worse in cam1+cam2 and cam2+cam3. The tuning walk shows no loss from the new contacts, so no setting was changed: the grid again on the walk's two pairs with logs (cam1+cam2, cam3+cam4) keeps the chosen 0.1 s, 0.3 m/s, 30, 0.03 m (travel 7.2 mm, knees 41.7 against 40.0 off; the hold speed 0.45 m/s travels -1.1 mm but the knees 44.6).",
+    "- Accuracy against the truth (13 points' median, mean of the pairs, off → on): walk 26.1 → 26.1 mm, dance 28.2 → 27.6 mm; p95 68.4 → 68.4 and 68.4 → 65.1 mm; the feet 27.8 → 27.8 and 28.4 → 26.4 mm. The walk's knees are 1.4 mm worse on average (40.7 → 42.1; cam1+cam2 and cam2+cam3 2.6-2.8 mm; before 1.2 mm worse), the dance's 1.8 mm better: 'no worse than without contacts' is met but for the walk's knees, as before (the leg's fit weighs the held ankle, PLANT_END_WEIGHT).",
+    "- Jitter and lag: without planting the walk's jitter is now 0.89x the truth's and the dance's 1.20x (target <= 1.2x: met, main's smoothing since 09:24). Planting keeps the walk's but raises the dance's: 13 points 1.20 → 1.30x, the feet 1.33 → 2.17x (means of the pairs), the same with the ankles' contacts (feet 1.84-2.30x), so it is the holding's (the held place, its 0.1 s blends and the drift's pieces against a dancer's feet), not the soles'; the swaps' jitter (5.5x) hid it before. Not fixed here: the tuning walk does not show it, and a blend chosen on the held-out dance would not be held out. Lag: largest 0.76 frame on the walk either way; the dance 1.09 → 1.39 frames (cam1+cam4, over the 1-frame target off and on).",
+    "- The drift rule (DRIFT_M 0.03 m: a held contact cut where its ankle drifts farther than that from the piece's mean) was added after this bench's first run on the held-out dance (the dancer's left foot, slower than the hold speed for 3.9 s while it swivels, held at one place, 12-44 mm worse in two pairs); 0.03 m is about twice the scatter of a pair's ankle after the spline, chosen so, not on the dance, but the dance is no longer an untouched held-out clip for it.",
+    "- The BVH clips (clean ankles, the bench's small noise: 5-15 mm; the 09:24 run's table): the stages already keep the foot within the truth's own travel (negative figures), and planting costs up to 1.5 mm on the feet and knees (07_03, 16_15, 13_32; the jog 16_36 unchanged: its stance ankles roll faster than the hold speed; the Xia walk's feet 0.6 mm better, its knees 1.5 worse) where the clean ankle's roll is the truth: a held foot is the animator's choice there, not a more accurate one.",
+    '',
+    "**The demo, later the same day** (2026-12-24 10:00-10:10, an ad-hoc run of bench/whole_body.py's functions on main at 74df332: graphs/video.yaml on two held-out pairs of the Pose2Sim demo, each joint against the four cameras' triangulation, median / p95 mm): the knees with planting on → off, cam02+cam03 left 35 / 67 → 38 / 57, right 48 / 152 → 34 / 153; cam01+cam04 left 31 / 65 → 29 / 55, right 27 / 111 → 22 / 111; the feet within 1 mm either way. The person bows in place with both feet planted the whole take, and the held ankles, weighed 30 times the knee in the legs' fit, pull the knees; issue #27 asks for accuracy no worse than without contacts, so `ik.plant` is off by default (was on) until the leg's fit can hold an ankle without moving its knee.",
 )
 
 
-def format_section(r: dict) -> str:
+def _arrow(before: str | None, after: str) -> str:
+    return after if before is None or before == after else f"{before} → {after}"
+
+
+def format_section(r: dict, before: dict | None = None) -> str:
+    """The section of a run's scores `r`; `before`: an earlier run's, its figures shown `before → after`."""
     meta = r["meta"]
+    old = {(x["clip"], x["pair"]): x for x in (before or {}).get("rows", [])}
     L = [f"## {SECTION}", "",
-         f"`python bench/planting.py --write`, {meta['when']}; {meta['machine']}; {meta['seconds']:.0f} s. "
+         f"`{meta.get('command', 'python bench/planting.py --write')}`, {meta['when']}; {meta['machine']}; "
+         f"{meta['seconds']:.0f} s. " + (f"{meta['inputs']} " if meta.get("inputs") else "") +
+         (f"Before → after: the run of {before['meta']['when']} (its own detections) → this one. " if before else "") +
          "graphs/video.yaml on the renders (../shared/data/render, the true calibration, each pair of cameras "
-         "60-150 degrees apart), ik_solver `plant` on (the default) and off (the same detections fed to the stages), "
+         "60-150 degrees apart), ik_solver `plant` on (`--set ik.plant=true`) and off (the default; the same detections fed to the stages), "
          "the character's joints from motion.bvh against the truth (the measures: bench/planting.py's docstring). "
          f"`plant_blend_s` ({meta['blend_s']} s), the hold speed (motion.body.planting.HOLD_SPEED_M_S, "
          f"{meta['hold_speed']} m/s) and the held ankle's weight in the leg's fit (motion.body.full.PLANT_END_WEIGHT, "
@@ -318,19 +336,43 @@ def format_section(r: dict) -> str:
          "| clip | pair | plant | contacts | travel beyond the truth's, mm: median / p90 | sink mm: median / p90 | "
          "jitter / truth's: median, feet | lag frames: largest, feet |",
          "|---|---|---|---:|---|---|---|---|"]
+    def cells(s):
+        return (str(s["contacts"]), f"{_f(s['travel_median'])} / {_f(s['travel_p90'])}",
+                f"{_f(s['sink_median'])} / {_f(s['sink_p90'])}",
+                f"{_f(s['jitter_ratio_median'], 2)}, {_f(s['jitter_ratio_feet'], 2)}",
+                f"{_f(s['lag_max'], 2)}, {_f(s['lag_feet'], 2)}")
+
     for row in r["rows"]:
+        was = old.get((row["clip"], row["pair"]))
         for label in ("off", "on"):
-            s = row[label]
+            now = cells(row[label])
+            then = cells(was[label]) if was else (None,) * len(now)
             L.append(f"| {row['clip']}{' (tuning)' if row['clip'] == TUNING_CLIP else ''} | {row['pair']} | {label} | "
-                     f"{s['contacts']} | {_f(s['travel_median'])} / {_f(s['travel_p90'])} | "
-                     f"{_f(s['sink_median'])} / {_f(s['sink_p90'])} | {_f(s['jitter_ratio_median'], 2)}, "
-                     f"{_f(s['jitter_ratio_feet'], 2)} | {_f(s['lag_max'], 2)}, {_f(s['lag_feet'], 2)} |")
+                     + " | ".join(_arrow(b, a) for b, a in zip(then, now)) + " |")
     L += ["", "### Accuracy: the character's joints, mm, median / p95 after the per-point offset, off → on", "",
           "| clip | pair | " + " | ".join(POINTS) + " |", "|---|---|" + "---|" * len(POINTS)]
     for row in r["rows"]:
-        a, b = row["off"]["accuracy"], row["on"]["accuracy"]
-        L.append(f"| {row['clip']} | {row['pair']} | " + " | ".join(
-            f"{a[p][0]:.0f}/{a[p][1]:.0f} → {b[p][0]:.0f}/{b[p][1]:.0f}" for p in POINTS) + " |")
+        was = old.get((row["clip"], row["pair"]))
+        for run, x in ((("before", was), ("after", row)) if was else (("", row),)):
+            a, b = x["off"]["accuracy"], x["on"]["accuracy"]
+            L.append(f"| {row['clip']} | {row['pair']}{' ' + run if run else ''} | " + " | ".join(
+                f"{a[p][0]:.0f}/{a[p][1]:.0f} → {b[p][0]:.0f}/{b[p][1]:.0f}" for p in POINTS) + " |")
+    if r.get("contacts"):
+        L += ["", "### The contacts alone: ankles (the rule before the sole models) → soles (the graph's), planting on", "",
+              "Each run's logged spline keypoints solved again by the nodes' functions (`replay`) at the settings, the "
+              "contacts found from the ankles alone or from the soles: the same detections, the contacts alone changed.", "",
+              "| clip | pair | travel median / p90 mm | sink median / p90 mm | feet median mm | "
+              "knees median mm | 13 points median mm |", "|---|---|---|---|---|---|---|"]
+        for x in r["contacts"]:
+            def g(label, x=x):
+                s = x[label]
+                acc = s["accuracy"]
+                return (f"{_f(s['travel_median'])} / {_f(s['travel_p90'])}", f"{_f(s['sink_median'])} / {_f(s['sink_p90'])}",
+                        _f(np.mean([acc[p][0] for p in ("LeftFoot", "RightFoot")])),
+                        _f(np.mean([acc[p][0] for p in ("LeftKnee", "RightKnee")])),
+                        _f(np.median([acc[p][0] for p in POINTS])))
+            L.append(f"| {x['clip']} | {x['pair']} | " + " | ".join(
+                f"{b} → {a}" for b, a in zip(g("ankles"), g("soles"))) + " |")
     if r.get("bvh"):
         L += ["", "### The BVH clips with the bench's noise (the offline stages in one process; seeds averaged), "
               "off → on", "",
@@ -385,11 +427,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=None, help="keep the runs here (default: a temporary folder)")
     ap.add_argument("--clips", default=",".join(CLIPS))
+    ap.add_argument("--pairs", default="", help="only these pairs (cam1+cam4,cam2+cam3; default: every scored pair)")
     ap.add_argument("--tune", action="store_true", help="the settings' grid on the walk's runs in --work")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--from-json", type=Path, default=None)
     ap.add_argument("--write", action="store_true")
+    ap.add_argument("--before", type=Path, default=None, help="an earlier run's --json: its figures shown before → after")
+    ap.add_argument("--contacts", action="store_true",
+                    help="with --from-json and --work: add the contacts' rows (ankles alone against the soles) to the json")
+    ap.add_argument("--detections", type=Path, default=None,
+                    help="a folder of earlier whole runs (`{clip}_{cam}_{cam}_video.mcap`): their logged detections "
+                         "fed to the stages, planting on and off (MediaPipe not run); pairs without a run left out")
     ap.add_argument("--no-bvh", action="store_true", help="leave the BVH clips out")
+    ap.add_argument("--no-tune", action="store_true", help="leave the settings' grid out")
     ap.add_argument("--bvh-only", type=Path, default=None,
                     help="add the BVH clips' rows to this --json's scores (the renders not run again)")
     a = ap.parse_args(argv)
@@ -406,6 +456,9 @@ def main(argv=None) -> int:
         return 0
     if a.from_json:
         r = json.loads(a.from_json.read_text())
+        if a.contacts:
+            r["contacts"] = contacts_rows(a.work, r["rows"])
+            a.from_json.write_text(json.dumps(r, indent=1))
     else:
         from motion.body.full import PLANT_END_WEIGHT
         from motion.body.planting import DRIFT_M, HOLD_SPEED_M_S
@@ -418,11 +471,16 @@ def main(argv=None) -> int:
             work.mkdir(parents=True, exist_ok=True)
             for clip in [c for c in a.clips.split(",") if c]:
                 for pair in scored_pairs(clip):
-                    both = run_both(clip, pair, work)
+                    if a.pairs and "+".join(pair) not in a.pairs.split(","):
+                        continue
+                    if a.detections and not (a.detections / f"{clip}_{pair[0]}_{pair[1]}_video.mcap").exists():
+                        print(f"{clip} {'+'.join(pair)}: no run in {a.detections}, left out", file=sys.stderr)
+                        continue
+                    both = run_both(clip, pair, work, a.detections)
                     rows.append({"clip": clip, "pair": "+".join(pair), **both})
                     print(f"{clip} {'+'.join(pair)}: travel {both['off']['travel_median']:.1f} -> "
                           f"{both['on']['travel_median']:.1f} mm", file=sys.stderr, flush=True)
-            tuned = _mean_rows(tune(work)) if TUNING_CLIP in a.clips else []
+            tuned = _mean_rows(tune(work)) if TUNING_CLIP in a.clips and not a.no_tune else []
         r = {"rows": rows, "tune": tuned, "bvh": [] if a.no_bvh else bvh_rows(), "meta": {
             "when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
             "seconds": (datetime.datetime.now() - t0).total_seconds(),
@@ -430,7 +488,8 @@ def main(argv=None) -> int:
             "end_weight": PLANT_END_WEIGHT, "drift": DRIFT_M}}
         if a.json:
             a.json.write_text(json.dumps(r, indent=1))
-    results.print_and_write(SECTION, format_section(r), a.write)
+    before = json.loads(a.before.read_text()) if a.before else None
+    results.print_and_write(SECTION, format_section(r, before), a.write)
     return 0
 
 
