@@ -13,10 +13,14 @@ pass of the looped take at its own frames):
   acceleration of the output minus the truth, m/s^2, consecutive frames);
 - the live IK on spline/keypoints (motion.body.full.solve_live), by how long a frame without its
   hips holds the pelvis (max_hold_s; "unbounded": the previous message's, however old, as before
-  issue #28's mend), against the share of frames with a pose.
+  issue #28's mend), against the share of frames with a pose;
+- the live length stage on scaler/keypoints (`--lengths`): graphs/live_pose.yaml's length_check node run
+  again over the logged messages one at a time (bus.harness.feed_edge, the node's own process), with
+  and without facing_widths, then the graph's spline and IK (solve_live at max_hold_s 0.1) as above:
+  the frames with a pose and the joints' error against the truth (mean of medians, largest p95).
 Chosen on the walk (the tuning clip): run with --clip dance for the held-out figures.
 
-    python bench/live_stages.py --work /tmp/live_stages [--clip walk] [--runs 0.2:2,1:10] [--reuse]
+    python bench/live_stages.py --work /tmp/live_stages [--clip walk] [--runs 0.2:2,1:10] [--reuse] [--lengths]
 """
 from __future__ import annotations
 
@@ -135,7 +139,51 @@ def stage_grids(log: Path, summary: dict, gt: np.ndarray, passes: int) -> dict:
     return {"spline": spline, "ik": ik}
 
 
-def bench(clip: str, work: Path, runs, reuse: bool) -> list[dict]:
+LIVE_GRAPH = ROOT / "graphs" / "live_pose.yaml"
+LENGTHS = {"facing_widths off": {"facing_widths": False}, "facing_widths on": {"facing_widths": True}}
+
+
+def scores(pts: np.ndarray, gt: np.ndarray) -> dict:
+    """{now: mean of the joints' medians, p95: the largest joint p95 (mm, after the per-joint offset), posed}."""
+    g = np.concatenate([gt] * (len(pts) // len(gt)))
+    s = truth.point_scores(pts, g, truth.body_frames(g))
+    return {"now": float(np.mean([v["median_offset"] for v in s.values() if v["median_offset"] is not None])),
+            "p95": float(max(v["p95_offset"] for v in s.values() if v["p95_offset"] is not None)),
+            "posed": posed(pts)}
+
+
+def length_grid(log: Path, summary: dict, gt: np.ndarray, passes: int) -> dict:
+    """The live length stage replayed on the run's scaler/keypoints (each LENGTHS setting), then the
+    graph's live spline and IK: {setting: {lengths: scores, ik: scores}}."""
+    from bus.graph import load_graph
+    from bus.harness import feed_edge
+    from motion.body.full import FullBody
+
+    heading = summary.get("heading_deg") or 0.0
+    msgs = truth._blocks(log, ["scaler/keypoints", "ik/body"])
+    body = FullBody.from_dict(json.loads(msgs["ik/body"][0].body)["full_body"])
+    spline = load_graph(LIVE_GRAPH).nodes["spline"].params
+    out = {}
+    for label, params in LENGTHS.items():
+        run = feed_edge(LIVE_GRAPH, "lengths", {"keypoints": msgs["scaler/keypoints"]}, params=params, timeout_s=600)
+        if run.returncode != 0:
+            raise RuntimeError(f"length_check replay ({label}) failed: {run.log[-2000:]}")
+        kp = run.outputs["keypoints"]
+        names = list(kp[0].names)
+        t = np.concatenate([m.stamps for m in kp])
+        pos = np.concatenate([m.positions for m in kp]).astype(float)
+        valid = np.concatenate([m.valid for m in kp]).astype(bool) & np.isfinite(pos).all(-1)
+        pos[~valid] = np.nan
+        place = lambda p: run_points(t, p, names, len(gt), passes, heading)   # noqa: E731
+        fit = filtered(LaggedSplineFitter(0.0, 0.5, cutoff_hz=spline["cutoff_hz"], lag_frames=spline["lag_frames"],
+                                          pass_short=spline["pass_short"]), t, pos, valid)
+        fit_ok = np.isfinite(fit).all(-1)
+        out[label] = {"lengths": scores(place(pos), gt),
+                      "ik": scores(place(ik_hold(t, np.where(fit_ok[..., None], fit, np.nan), fit_ok, body, names, 0.1)), gt)}
+    return out
+
+
+def bench(clip: str, work: Path, runs, reuse: bool, lengths: bool = False) -> list[dict]:
     from bench.live_truth import run_live_scored
 
     gt = truth.load_truth(RENDER / clip)
@@ -145,13 +193,26 @@ def bench(clip: str, work: Path, runs, reuse: bool) -> list[dict]:
         if not (reuse and (d / "live.mcap").exists()):
             run_live_scored(RENDER / clip, d, speed, passes)
         summary = json.loads((d / "out" / "summary.json").read_text())
-        rows.append({"clip": clip, "speed": speed, "passes": passes, **stage_grids(d / "live.mcap", summary, gt, passes)})
+        grids = ({"lengths": length_grid(d / "live.mcap", summary, gt, passes)} if lengths
+                 else stage_grids(d / "live.mcap", summary, gt, passes))
+        rows.append({"clip": clip, "speed": speed, "passes": passes, **grids})
     return rows
 
 
 def format_rows(rows: list[dict], meta: dict) -> str:
     out = [f"`{meta['command']}` on {meta['date']}, {meta['machine']}; load average {meta['load']}.", ""]
     for r in rows:
+        if "lengths" in r:
+            out += [f"**{r['clip']}, live {r['speed']:g}x (looped {r['passes']}x): the live length stage replayed on "
+                    "scaler/keypoints, then the graph's spline and IK** (mean of the joints' medians / the largest "
+                    "p95, mm; share of frames given):", "",
+                    "| length_check | lengths | posed | IK | posed |", "|---|---:|---:|---:|---:|"]
+            for k, v in r["lengths"].items():
+                a, b = v["lengths"], v["ik"]
+                out.append(f"| {k} | {a['now']:.1f} / {a['p95']:.0f} | {a['posed']:.1%} | {b['now']:.1f} / {b['p95']:.0f} "
+                           f"| {b['posed']:.1%} |")
+            out.append("")
+            continue
         out += [f"**{r['clip']}, live {r['speed']:g}x (looped {r['passes']}x): the live spline over lengths/keypoints** "
                 "(mean of the joints' medians, mm, at the same instant / against the truth a frame earlier; jitter "
                 "m/s^2; share of frames given):", "", "| filter | same instant | a frame earlier | jitter | given |",
@@ -173,12 +234,14 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", default="0.2:2,1:10", help="speed:passes,... (bench/live_truth.py's)")
     ap.add_argument("--reuse", action="store_true", help="replay the runs already in --work")
     ap.add_argument("--json", help="keep the figures in this JSON file")
+    ap.add_argument("--lengths", action="store_true", help="replay the length stage with and without facing_widths "
+                                                           "instead of the spline and IK grids")
     a = ap.parse_args(argv)
     runs = [(float(s), int(p)) for s, p in (x.split(":") for x in a.runs.split(","))]
     meta = {"date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "machine": results.machine("mediapipe 0.10.21"), "command": "python bench/live_stages.py " + " ".join(argv or sys.argv[1:]),
             "load": ", ".join(f"{x:.1f}" for x in os.getloadavg())}
-    rows = bench(a.clip, Path(a.work), runs, a.reuse)
+    rows = bench(a.clip, Path(a.work), runs, a.reuse, a.lengths)
     if a.json:
         Path(a.json).write_text(json.dumps({"rows": rows, "meta": meta}, indent=1))
     print(format_rows(rows, meta))

@@ -53,6 +53,12 @@ nodes:
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: lengths
     type: length_check
+    # as graphs/video.yaml: a hip width off its length judged by the facing from the nose and ears (kept
+    # within 45 degrees of the person's left), crossed hips rejected; per frame, so live as offline. Without
+    # it a fifth of the walk's frames lost their hips and, past the IK's 0.1 s hold, their pose (replayed:
+    # 67 -> 74 % of the frames with a pose, error unchanged; bench/RESULTS.md "Live: the live stages against
+    # offline (issue #28)")
+    params: {facing_widths: true}
     inputs: {keypoints: {source: scaler/keypoints, max_lag_s: 0.25}}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: spline

@@ -265,3 +265,38 @@ def test_ik_live_frame_by_frame_is_the_whole_take(fitted, solved):
     ok = cat(offline.outputs["body"], "valid")
     np.testing.assert_array_equal(cat(live, "valid"), ok)
     np.testing.assert_allclose(cat(live, "rotations")[ok], cat(offline.outputs["body"], "rotations")[ok], atol=1e-6)
+
+
+def test_live_length_stage_one_frame_a_message_keeps_hips_on_the_facing(scaled):
+    """graphs/live_pose.yaml's length stage fed the scaled demo one frame per message (as live): each
+    frame judged as the whole take is with facing_widths (check_bone_lengths by the facing, crossed hips
+    rejected), so hips off their width but on the facing keep their pose."""
+    from bus.harness import feed_edge
+    from motion.body.lengths import (HIP_FACING_DEG, bone_lengths_of_body, check_bone_lengths, clamp_tolerance,
+                                       widths_against_facing)
+    from msgs import KeypointFrame
+    from nodes.common import full_body_of, parse_body
+    from tests.conftest import ROOT as _ROOT
+
+    src = scaled.outputs["keypoints"]
+    names = list(src[0].names)
+    frames = [KeypointFrame(stamp=float(m.stamps[i]), names=names, stamps=m.stamps[i:i + 1],
+                            positions=m.positions[i:i + 1], valid=m.valid[i:i + 1], confidence=m.confidence[i:i + 1],
+                            flags=m.flags[i:i + 1], scale=m.scale, source=m.source, character=m.character)
+              for m in src for i in range(len(m.stamps))]
+    run = feed_edge(_ROOT / "graphs" / "live_pose.yaml", "lengths", {"keypoints": frames}, timeout_s=180)
+    assert run.returncode == 0, run.log[-4000:]
+    out = run.outputs["keypoints"]
+    assert len(out) == len(frames) and all(len(m.stamps) == 1 for m in out)
+    body = parse_body(src[0].character)
+    bones, tol = bone_lengths_of_body(full_body_of(body)), clamp_tolerance(body["noise_m"], 3.0, 0.005, 0.03)
+    pos, valid = cat(src, "positions"), cat(src, "valid")
+    hips = [names.index("LeftHip"), names.index("RightHip")]
+    by_length, _ = check_bone_lengths(pos, valid, names, bones, 0.25, tol)
+    by_facing, _ = check_bone_lengths(pos, valid, names, bones, 0.25, tol, HIP_FACING_DEG)
+    kept = by_length[:, hips].any(1) & ~by_facing[:, hips].any(1) & ~widths_against_facing(pos, valid, names)[:, hips].any(1)
+    assert kept.any(), "the demo has no hips off their width but on the facing to judge"   # 2 frames
+    got = cat(out, "valid")
+    assert got[kept][:, hips].all()
+    np.testing.assert_array_equal(got[:, hips], valid[:, hips] & ~by_facing[:, hips]
+                                  & ~widths_against_facing(pos, valid & ~by_facing, names)[:, hips])
