@@ -7,7 +7,7 @@ cv2.cvtColor(BGR2HSV) + cv2.inRange over both full images. Reported: pairs/s of 
 ratio (the median of the per-pass ratios, which a shared machine's load changes less).
 
 Accuracy: the real mocap clips rendered by the synthetic source's own code
-(nodes.stereo_capture.synthetic_motion + motion.capture.synthetic.render_stereo_pair: 640x480, the
+(nodes.stereo_capture.synthetic_motion drawn by motion.capture.synthetic.SyntheticTake: 640x480, the
 wide-baseline rig at about 5.5 m, markers of `marker_radius_m`), with and without image noise;
 median and 95th percentile 3D error of the valid effectors against the truth, and the fraction
 of effectors valid.
@@ -34,7 +34,7 @@ if str(ROOT) not in sys.path:
 
 from motion.body.model import Character  # noqa: E402
 from motion.capture.markers import ColorMarkerDetector, DEFAULT_HSV_RANGES  # noqa: E402
-from motion.capture.synthetic import default_rig, render_stereo_pair  # noqa: E402
+from motion.capture.synthetic import SyntheticTake, default_rig  # noqa: E402
 from nodes.stereo_capture import synthetic_motion  # noqa: E402
 from motion.capture.stereo import triangulate_pair  # noqa: E402
 from bench import results  # noqa: E402
@@ -51,13 +51,10 @@ def render_sequence(motion: str = "", n: int | None = None, fps: float = 30.0, d
                     occluders: int = 0):
     """(rig, stamps, truth (N, 5, 3), pairs [(left, right)]) as the synthetic source renders them."""
     character = Character()
-    rig = default_rig(character=character)
-    stamps, truth, body, _ = synthetic_motion(motion, fps, duration_s, seed, character)
-    n = len(stamps) if n is None else min(n, len(stamps))
-    rng = np.random.default_rng(seed)
-    pairs = [render_stereo_pair(rig, {k: v[i] for k, v in body.items()}, truth[i], marker_radius_m,
-                                noise_sigma, rng, occluders) for i in range(n)]
-    return rig, stamps[:n], truth[:n], pairs
+    take = SyntheticTake(default_rig(character=character), *synthetic_motion(motion, fps, duration_s, seed, character),
+                         marker_radius_m=marker_radius_m, noise_sigma=noise_sigma, occluders=occluders, seed=seed)
+    n = len(take) if n is None else min(n, len(take))
+    return take.rig, take.stamps[:n], take.truth[:n], [take.pair(i) for i in range(n)]
 
 
 def run_pipeline(calibration, pairs, min_fill: float | None = MIN_FILL) -> tuple[np.ndarray, np.ndarray]:

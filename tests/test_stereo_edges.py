@@ -54,6 +54,7 @@ def test_triangulate_to_outlier_filter_flags_a_wrong_burst_and_keeps_invalid_nan
     burst, hidden = (30, 31), (40, 41, 42)
     feed = []
     for i in range(n):
+        # Not a SyntheticTake: the markers drawn are moved and hidden away from the truth a take draws.
         markers = truth[i].copy()
         if i in burst:
             markers[2] += (0.0, 0.30, 0.0)      # RightHand's marker seen 30 cm off (both views agree)

@@ -21,7 +21,7 @@ from bus.harness import run_isolated
 from bus.transport import RELIABLE, Subscription
 from motion.body.model import Character
 from motion.capture.multiview import load_camera_group
-from motion.capture.synthetic import default_rig, render_stereo_pair
+from motion.capture.synthetic import SyntheticTake, default_rig, render_stereo_pair
 from msgs import EndOfStream, Flag, StereoFrame, decode
 from nodes.stereo_capture import list_recording, synthetic_motion
 
@@ -45,18 +45,20 @@ def rendered_walk(n: int, noise_sigma: float = 2.0, seed: int = 3, markers=None)
     """n pairs of the generated walk as the synthetic source renders them: (rig, stamps, truth, pairs).
     markers(i, truth_i) -> (left markers, right markers) lets a test move or hide markers per view."""
     character = Character()
-    rig = default_rig(character=character)
-    stamps, truth, body, _ = synthetic_motion("", 30.0, n / 30.0, seed, character)
-    rng = np.random.default_rng(seed)
-    pairs = []
-    for i in range(n):
-        b = {k: v[i] for k, v in body.items()}
-        ml, mr = markers(i, truth[i]) if markers else (truth[i], None)
-        left, right = render_stereo_pair(rig, b, ml, 0.04, noise_sigma, rng)
-        if mr is not None:
-            _, right = render_stereo_pair(rig, b, mr, 0.04, noise_sigma, rng)
-        pairs.append((left, right))
-    return rig, stamps[:n], truth[:n], pairs
+    take = SyntheticTake(default_rig(character=character), *synthetic_motion("", 30.0, n / 30.0, seed, character),
+                         noise_sigma=noise_sigma, seed=seed)
+    if markers is None:
+        pairs = [take.pair(i) for i in range(n)]
+    else:
+        pairs = []
+        for i in range(n):
+            # Per-view markers, which a take does not draw: each view rendered with its own (same rng).
+            ml, mr = markers(i, take.truth[i])
+            left, right = render_stereo_pair(take.rig, take.body(i), ml, take.marker_radius_m, noise_sigma, take.rng)
+            if mr is not None:
+                _, right = render_stereo_pair(take.rig, take.body(i), mr, take.marker_radius_m, noise_sigma, take.rng)
+            pairs.append((left, right))
+    return take.rig, take.stamps[:n], take.truth[:n], pairs
 
 
 # ---- stereo_capture: synthetic ----------------------------------------------------------------
