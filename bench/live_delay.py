@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if sys.path[0] != str(ROOT):   # first: bench/bus.py must not stand for the package bus
+if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench.live import SHARED, TimedReceiver, _graph_processes, live_graph, soak_take  # noqa: E402

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-if sys.path[0] != str(ROOT):   # first: bench/bus.py must not stand for the package bus
+if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench import results, truth  # noqa: E402

@@ -1,8 +1,8 @@
 """Benchmark of the message bus against raw pyzmq, in the same run.
 
-    python bench/bus.py             # measure and print
-    python bench/bus.py --write     # ... and write the "Bus" section of bench/RESULTS.md
-    python bench/bus.py --quick     # fewer samples (a smoke run)
+    python bench/bus_hops.py             # measure and print
+    python bench/bus_hops.py --write     # ... and write the "Bus" section of bench/RESULTS.md
+    python bench/bus_hops.py --quick     # fewer samples (a smoke run)
 
 Topology of every measurement: this process publishes, N relay processes pass each message on,
 this process receives. *raw*: the relays are bare pyzmq loops (SUB -> XPUB with XPUB_NODROP,
@@ -35,10 +35,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-# This file is bench/bus.py: its own directory must not come first on sys.path, or `import bus`
-# would find this script instead of the bus package.
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
-sys.path.insert(0, str(ROOT))
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 import zmq  # noqa: E402
@@ -330,7 +328,7 @@ def run(quick: bool) -> dict:
 def report(res: dict) -> str:
     today = datetime.date.today().isoformat()
     lines = [f"## {SECTION}", "",
-             f"`python bench/bus.py --write`, {today}; {machine()}. A 2-core machine shared with other work: "
+             f"`python bench/bus_hops.py --write`, {today}; {machine()}. A 2-core machine shared with other work: "
              "absolute numbers move from run to run (so does the ratio, by some 0.1-0.3x); each row is the median of "
              f"{res['rounds']} rounds in which the three kinds take turns.", "",
              "This process publishes, relay processes pass every message on, this process receives, over ipc, through "
@@ -385,7 +383,7 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--raw-relay":
         return raw_relay(*argv[1:5])
-    ap = argparse.ArgumentParser(prog="python bench/bus.py", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python bench/bus_hops.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", action="store_true", help="write the Bus section of bench/RESULTS.md")
     ap.add_argument("--quick", action="store_true", help="fewer samples")
     ap.add_argument("--note", help="a paragraph to add to the section (e.g. other runs of the day)")
