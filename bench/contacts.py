@@ -106,6 +106,11 @@ def inputs(times, pts):
 # the samples lowered by SOLE_POINT_HEIGHT_M (soles=None); the sole models (MediaPipe's landmarks'
 # heights, footprints, the tilt prior) are bench/soles.py's.
 RULE = {"soles": None}
+WHICH_RULE = ("**Which rule:** this section measures the rule before the sole models (`soles=None`: heels and toes "
+              "judged as the renders' exact sole vertices, 22 mm up; ankles-only rows are the same under both rules) "
+              "on points fed to motion.body.contacts, not the graph. What the default graph (`soles: mediapipe`) "
+              "writes to contacts.csv and summary.json's floor is measured in [The floor and contacts from the "
+              "detector's soles](#the-floor-and-contacts-from-the-detectors-soles-issue-27).")
 
 
 def detect(times, pts, kinds, settings):
@@ -243,6 +248,7 @@ def section() -> str:
                 f"closed, speed over {s.speed_window_s} s")
 
     lines = [f"## {SECTION}", "",
+             WHICH_RULE, "",
              f"`python bench/contacts.py --write` ({datetime.date.today().isoformat()}; {results.machine()}). "
              "motion.body.contacts: foot contacts (issue #27) and the floor under the planted feet.",
              f"Settings chosen on {', '.join(TUNED_CLIPS)} only (`--tune`: a grid of strict/loose speed and height, "

@@ -362,7 +362,9 @@ MODELS_SAYS = [
 ]
 
 
-# Read from the tables above (the run of the date in the section), kept with them.
+# Read from the tables above (the run of the date in the section), kept with them. That run was before
+# the sole models (RESULTS.md's section says so at its top); a run now measures the default,
+# `soles: mediapipe` (as MODELS_SECTION's after): rewrite these and that note with its tables.
 SAYS = [
     "- The soles go through: MediaPipe's heels and foot indices are triangulated with the other whole-body "
     "points (the same gate, left/right fix and flags), 80-89 % of their samples kept after the outlier stage "
