@@ -39,7 +39,7 @@ nodes:
     # head, hands, shoulders and elbows holding its bone lengths (hold_bone_lengths, the node's default: their depth
     # where the two cameras face each other).
     params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0,
-             left_right_window: 0, hold_bone_lengths: true, epipolar_scatter_k: 4.0}
+             left_right_window: 0, hold_bone_lengths: true}
     inputs: {"{camera}": "pose_{camera}/keypoints"}
     outputs: {effectors: EffectorFrame, keypoints: KeypointFrame, detections: PoseDetections,
               views: ViewDetections}

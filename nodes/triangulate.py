@@ -110,10 +110,6 @@ class Triangulate(Node):
                                        "bar (bench/RESULTS.md measures the trade-off)"),
         "max_reprojection_px": Param(float, 3.0, "larger reprojection errors make the effector invalid"),
         "max_epipolar_px": Param(float, 4.0, "farther from the epipolar line makes the effector invalid"),
-        "epipolar_scatter_k": Param(float, 0.0, "pose, a recorded take of two cameras: each point's gates "
-                                                "widened to this times its own median epipolar distance over "
-                                                "the take where that is larger (motion.capture.pose.scatter_gates); "
-                                                "0: the fixed gates"),
     }
 
     @classmethod
@@ -318,7 +314,7 @@ class Triangulate(Node):
 
         take, self.take = self.take, None
         t = triangulate_take(self.calib, take, self.cameras, self.p["max_reprojection_px"],
-                             self.p["max_epipolar_px"], self.p["hold_bone_lengths"], self.p["epipolar_scatter_k"])
+                             self.p["max_epipolar_px"], self.p["hold_bone_lengths"])
         for line in t.notes():
             self.log.info("%s", line)
         misfit = off_epipolar_share(t.results)

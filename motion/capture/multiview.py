@@ -550,7 +550,7 @@ def triangulate_views(normalised: np.ndarray, projections: np.ndarray, focal: np
     (V, 3, 4) world -> normalised; focal (V,) px; confidence (V, ...) (default 1; a view is used
     where its confidence is > min_confidence). Every seen view is triangulated together, rows
     weighted by confidence; while the worst view's reprojection error exceeds max_reprojection_px
-    (a number, or one per point: the points' shape (...)) and more than min_views remain, the view whose removal leaves the smallest worst error is
+    and more than min_views remain, the view whose removal leaves the smallest worst error is
     dropped. A point still off by more than that, seen by fewer than min_views, or behind a used
     camera is invalid (NaN), never zero.
     """
@@ -574,8 +574,6 @@ def triangulate_views(normalised: np.ndarray, projections: np.ndarray, focal: np
             raise ValueError(f"triangulate_views: confidence {conf.shape} must be {(V, *lead)}")
         conf = np.nan_to_num(conf.reshape(V, N), nan=0.0)
     seen = np.isfinite(n2).all(axis=-1) & (conf > min_confidence)
-    # One gate for all, or one per point (broadcast over the points' shape: a take's own scatter).
-    max_reprojection_px = np.broadcast_to(np.asarray(max_reprojection_px, np.float64), lead).reshape(-1)
     w = np.where(seen, np.maximum(conf, 1e-6), 0.0)
     X = _dlt(n2, P, w)
     err, depth = _view_errors(X, n2, P, focal)

@@ -733,24 +733,7 @@ BODY_POINT_KEYPOINTS = {"LeftShoulder": "left_shoulder", "RightShoulder": "right
 _OTHER_BODY_KEYPOINTS = [_K[k] for k in list(BODY_POINT_KEYPOINTS.values())[len(HELD_LIMB_POINTS):]]
 
 
-def scatter_gates(group, px: np.ndarray, fixed_px: float, scatter_k: float) -> np.ndarray:
-    """(P,) each point's epipolar gate over a take of two views, px (2, T, P, 2) (NaN: not seen):
-    max(fixed_px, scatter_k x the median of its epipolar distance over the frames both views give it).
-    A take whose detector scatters more (the dance: 6-10 px median against the walk's 3) gets a
-    wider gate, while a keypoint far off its own take's scatter (a wrist a view puts on the other
-    arm) is still set aside; scatter_k 0 or a point seen in no frame: fixed_px."""
-    px = np.asarray(px, np.float64)
-    if scatter_k <= 0 or px.shape[1] == 0:
-        return np.full(px.shape[2], float(fixed_px))
-    epi = group.epipolar_distance(px[0], px[1]).reshape(px.shape[1], px.shape[2])
-    seen = np.isfinite(epi)
-    n = seen.sum(axis=0)
-    med = np.array([np.median(epi[seen[:, p], p]) if n[p] else 0.0 for p in range(px.shape[2])])
-    return np.maximum(float(fixed_px), scatter_k * med)
-
-
-def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, held: np.ndarray | None = None,
-                   max_epipolar_px: float = 30.0, scatter_k: float = 0.0
+def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, held: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The whole-body points (BODY_POINT_KEYPOINTS) of T `triangulate_pose_views` results, triangulated
     from their views' labels after the left/right fix (a view off by more than max_reprojection_px
@@ -759,9 +742,7 @@ def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, hel
     The shoulders, elbows, hips and knees are `limb_points`' chain, which the bone hold triangulates too;
     held (T, 8, 3): them holding the bones (`take_holding_bone_lengths`), used wherever given (the same
     triangulation, moved, and the points the hold recovered from the gate and judged; their
-    confidence the smaller of their views'). scatter_k > 0 (two views): each point's reprojection gate
-    widened as its epipolar gate is by its own scatter over these frames (`scatter_gates`:
-    max_reprojection_px x its gate / max_epipolar_px)."""
+    confidence the smaller of their views')."""
     rs = list(triangulations)
     nb = len(BODY_POINT_KEYPOINTS)
     if not rs:
@@ -772,11 +753,7 @@ def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, hel
     kconf = np.where(np.isfinite(kpx).all(-1), np.nan_to_num(kconf), 0.0)
     px = np.concatenate([limb_px[:, :, 5:], kpx], axis=2)
     conf = np.concatenate([limb_conf[:, :, 5:], kconf], axis=2)
-    gate = max_reprojection_px
-    if scatter_k > 0 and len(group) == 2:
-        seen = np.where(((conf > 0) & np.isfinite(px).all(-1)).all(axis=0)[None, ..., None], px, np.nan)
-        gate = max_reprojection_px * scatter_gates(group, seen, max_epipolar_px, scatter_k) / max_epipolar_px
-    r = group.triangulate(px, conf, max_reprojection_px=np.broadcast_to(gate, px.shape[1:3]))
+    r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px)
     used_conf = np.where(r.used, conf, np.inf).min(axis=0)
     confidence = np.where(r.valid & np.isfinite(used_conf), used_conf, 0.0).astype(np.float32)
     points = np.where(r.valid[..., None], r.points, np.nan)

@@ -40,7 +40,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .pose import (_K, _SWAP_CHAINS, scatter_gates, BODY_POINT_KEYPOINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
+from .pose import (_K, _SWAP_CHAINS, BODY_POINT_KEYPOINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
                    PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, _swap_rows, body_points_of, left_right_over_take,
                    pair_status, take_holding_bone_lengths, triangulate_pose_views, usable_views)
 
@@ -306,10 +306,8 @@ class TakeTriangulation:
 
 
 def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipolar_px: float,
-                     hold_bone_lengths: bool, scatter_k: float = 0.0) -> TakeTriangulation:
-    """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order.
-    scatter_k > 0 (two cameras): each effector's and body point's gates widened by its own epipolar
-    scatter over the take (motion.capture.pose.scatter_gates; the reprojection gate in proportion)."""
+                     hold_bone_lengths: bool) -> TakeTriangulation:
+    """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order."""
     views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
     held_limbs = None                               # the shoulders, elbows, hips and knees holding the bones
@@ -322,23 +320,13 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
         results = [None if v is None else triangulate_views(
             group, *(v[k] for k in VIEW_FIELDS), next(decided), max_reprojection_px, max_epipolar_px)
             for v in views]
-        if scatter_k > 0 and len(group) == 2:
-            tri = [r for r in results if r is not None]
-            both = np.stack([(r.effectors_reason == OK).all(axis=0) for r in tri])                     # (T, 5)
-            px = np.where(both[None, ..., None], np.stack([r.effectors_px for r in tri], axis=1), np.nan)
-            epi_gate = scatter_gates(group, px, max_epipolar_px, scatter_k)
-            rep_gate = max_reprojection_px * epi_gate / max_epipolar_px
-            decided = iter(swapped.transpose(1, 0, 2))
-            results = [None if v is None else triangulate_views(
-                group, *(v[k] for k in VIEW_FIELDS), next(decided), rep_gate, epi_gate) for v in views]
         if hold_bone_lengths:
             tri = [r for r in results if r is not None]
             held, lengths, held_limbs = take_holding_bone_lengths(group, tri, max_reprojection_px)
             held = iter(held)
             results = [None if r is None else replace(r, positions=next(held)) for r in results]
     seen = [r for r in results if r is not None]
-    body = iter(zip(*body_points_of(group, seen, max_reprojection_px, held=held_limbs, max_epipolar_px=max_epipolar_px,
-                                    scatter_k=scatter_k))) if seen else iter(())
+    body = iter(zip(*body_points_of(group, seen, max_reprojection_px, held=held_limbs))) if seen else iter(())
     return TakeTriangulation(results, [None if r is None else next(body) for r in results], len(joined), lengths)
 
 
