@@ -38,7 +38,7 @@ bench/RESULTS.md "The floor and contacts from the detector's soles (issue #27)")
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -458,8 +458,7 @@ def _levels_on(floor: FloorPlane, kinds, planted, soles: SoleModel) -> dict:
 def _sole_floor(kinds, speeds, levels, contacts, s, soles, tilt_prior_deg) -> FloorPlane:
     samples = _sole_samples(kinds, speeds, levels, contacts, s, soles)
     plane = fit_footprints(footprints(contacts.planted, samples), tilt_prior_deg)
-    return FloorPlane(plane.normal, plane.d, "soles", int(sum(ok.sum() for ok, _ in samples)), plane.residual_m,
-                      plane.tilt_fit, plane.footprints, plane.tilt_sigma_deg)
+    return replace(plane, source="soles", points=int(sum(ok.sum() for ok, _ in samples)))
 
 
 def _self_levels(t, kinds, s: ContactSettings):
