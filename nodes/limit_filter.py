@@ -135,13 +135,10 @@ class LimitFilter(Node):
         needed = np.zeros(len(t), bool)
         for sl in sl_out:
             needed[sl] = True
+        # live, a frame the IK gave no pose (motion.body.full.solve_live) leaves with none
         fitted, fit_ok, fit_flags = limit_and_refit_full(t, rot, valid, max_gap_s=self.p["max_gap_s"],
-                                                             hinge_clamp_deg=self.p["hinge_clamp_deg"], needed=needed)
-        if self.p["live"]:
-            # a frame the IK gave no pose (motion.body.full.solve_live: its pelvis not seen, nor held)
-            # leaves with none: the re-fit bridges its angles, but its root is where the person was
-            posed = valid.any(axis=1)
-            fit_ok, fit_flags = fit_ok & posed[:, None], np.where(posed[:, None], fit_flags, Flag.MISSING)
+                                                         hinge_clamp_deg=self.p["hinge_clamp_deg"], needed=needed,
+                                                         refit_unposed=not self.p["live"])
         rejected = (np.asarray(fit_flags) == Flag.JOINT_LIMIT) & valid
         flags = flags.copy()
         flags[rejected] = Flag.JOINT_LIMIT

@@ -637,3 +637,17 @@ def test_the_live_ik_node_gives_no_pose_for_a_frame_whose_pelvis_is_a_second_old
     for i in (115, 116):                                                    # 1.5 s stale: no pose
         assert not out[t[i]][0].any() and (out[t[i]][1] == Flag.MISSING).all()
     assert out[t[117]][0].all()
+
+
+def test_limit_and_refit_full_leaves_an_unposed_frame_unposed_when_asked():
+    """refit_unposed=False (the live limit stage): a frame with no valid joint is not bridged."""
+    from motion.body.full import limit_and_refit_full
+    n = 9
+    t = np.arange(n) / 30.0
+    rot = np.zeros((n, len(HUMANOID_JOINTS), 3))
+    valid = np.ones((n, len(HUMANOID_JOINTS)), bool)
+    valid[4] = False
+    _, ok_bridged, _ = limit_and_refit_full(t, rot, valid)
+    _, ok, flags = limit_and_refit_full(t, rot, valid, refit_unposed=False)
+    assert ok_bridged[4].all() and not ok[4].any() and (flags[4] == 1).all()
+    assert ok[[3, 5]].all()

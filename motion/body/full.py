@@ -1035,7 +1035,8 @@ LIMIT_GROUPS = tuple((upper, hinge) for upper, hinge, *_ in LIMB_CHAINS) + (("Sp
 
 def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLimit] | None = None,
                          max_gap_s: float = 0.25, smoothing=None, cutoff_hz: float | None = None,
-                         hinge_clamp_deg: float | None = None, needed=None, hold_world: bool = True):
+                         hinge_clamp_deg: float | None = None, needed=None, hold_world: bool = True,
+                         refit_unposed: bool = True):
     """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
 
     A hinge bent past its range is first set at its end, the limb's end kept in its direction
@@ -1051,7 +1052,9 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     its angles over intervals before the re-fit). Flags: JOINT_LIMIT where rejected,
     MISSING where the input was invalid, else OK. ``needed`` (N,) bool: the frames whose output is
     used (a live window's newest); a joint kept in all of them is not re-fitted (without smoothing
-    those frames are the same; the others may then be left unfilled)."""
+    those frames are the same; the others may then be left unfilled). ``refit_unposed`` False: a frame
+    with no valid joint (live, solve_live's: no pelvis to place it by) leaves with none, MISSING: the
+    re-fit would bridge its angles, but its root is where the person was."""
     stamps = np.asarray(stamps, dtype=np.float64)
     rotations = np.asarray(rotations, dtype=np.float64)
     n = stamps.shape[0] if stamps.ndim == 1 else -1
@@ -1102,6 +1105,9 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
         _hold_world_rotations(stamps, out, holding)
     changed = rejected | (clamped & keep)
     _keep_world_rotations(ik_rotations, out, changed, keep & ~changed)
+    if not refit_unposed:
+        posed = valid.any(axis=1)
+        out_valid, flags = out_valid & posed[:, None], np.where(posed[:, None], flags, Flag.MISSING)
     return out, out_valid, flags
 
 
