@@ -41,7 +41,7 @@ import numpy as np
 from bus.node import Node, main
 from bus.params import Param
 from motion.body.model import EFFECTORS
-from motion.capture.stereo import INVALID_REASONS, triangulate_pair
+from motion.capture.stereo import PairTally, triangulate_pair, valid_per_effector_text
 from motion.capture.take import live_pose_triangulation  # noqa: F401 (re-exported: bench)
 from msgs import EffectorFrame, Flag, StereoDetections, StereoFrame
 from msgs.types import CameraKeypoints, KeypointFrame, PoseDetections, ViewDetections
@@ -126,92 +126,67 @@ class Triangulate(Node):
         return super().output_types(spec)
 
     def setup(self) -> None:
-        from motion.capture.markers import ArucoMarkerDetector, ColorMarkerDetector, HsvRange
+        from motion.capture.markers import marker_detectors
         from motion.capture.take import check_params
 
-        views = _view_inputs(self.spec) if self.p["detector"] == "pose" else ["left", "right"]
-        check_params(self.p, views)
         self.pose = self.p["detector"] == "pose"
+        self.cameras = tuple(_view_inputs(self.spec) if self.pose else ["left", "right"])
+        check_params(self.p, self.cameras)
         if self.pose:
             from motion.capture.people import parse_person
-            from motion.capture.take import FrameJoin, TakeTally
+            from motion.capture.take_stream import PoseTakeStream
 
             parse_person(self.p["person"])      # its form checked now; whom it names, at the first frames
-
-            self.cameras = tuple(views)
-            self.join = FrameJoin(self.cameras, self.p["max_pending"])
-            self.tally = TakeTally(self.cameras, whole_views=self.p["left_right_window"] == 0)
-            self.live = None                            # live_pose_triangulation (at load)
-            self.take = None                            # left_right_window 0: every frame, held to the end
-            self.actors = None                          # several people: motion.capture.take.ActorQueue (at load)
-            self.actor_listed = False                   # the people found at the start logged
-            self.sources: dict[str, str] = {}           # each camera's video (CameraKeypoints.source)
-            self.detectors = None
-        elif self.p["detector"] == "aruco":
-            self.detectors = [ArucoMarkerDetector(), ArucoMarkerDetector()]
+            self.take = PoseTakeStream(self.cameras, self.p)
         else:
-            ranges = {}
-            for name, h in self.p["hues"].items():
-                if isinstance(h, bool) or not isinstance(h, (int, float)) or not float(h).is_integer():
-                    raise ValueError(f"parameter hues: {name}: expected an OpenCV hue 0..179, got {h!r}")
-                ranges[name] = HsvRange(int(h))
-            kw = {}
-            if self.p["min_fill"] is not None:
-                if not 0.0 <= self.p["min_fill"] <= 1.0:
-                    raise ValueError(f"parameter min_fill must be in 0..1, got {self.p['min_fill']}")
-                kw["min_fill"] = self.p["min_fill"]
-            self.detectors = [ColorMarkerDetector(ranges, **kw) for _ in range(2)]
+            self.detectors = marker_detectors(self.p["detector"], self.p["hues"], self.p["min_fill"])
+            self.tally = PairTally()
         self.calib = None
         self.fatal = None
         self.pairs = 0
-        self.valid_count = np.zeros(5, np.int64)
-        self.invalid_count = np.zeros((len(INVALID_REASONS), 5), np.int64)
 
     def _load_calibration(self) -> bool:
-        from motion.capture.multiview import CalibrationError, load_camera_group
+        from motion.capture.multiview import calibration_text, inputs_group, load_camera_group
 
         try:
-            group = load_camera_group(self.p["calibration"])
-            if not self.pose or self.cameras == ("left", "right"):
-                self.calib = group.stereo(*(self.p["cameras"] or (0, 1)))      # the pair: left, right
-            else:                                                               # the cameras of the inputs
-                self.calib = group.subset(self.p["cameras"] or self.cameras)
+            self.calib = inputs_group(load_camera_group(self.p["calibration"]), self.cameras, self.p["cameras"])
         except ValueError as e:   # CalibrationError: names the file and what is wrong
-            self.fatal = str(e)
-            self.log.error("cannot triangulate: %s", e)
-            self.report("failed", reason=self.fatal)
-            self.stopping = True
+            self._stop("cannot triangulate: %s", str(e))
             return False
-        if self.p["detector"] == "pose":
-            from motion.capture.take import ActorQueue
-
-            self.actors = ActorQueue(self.calib, self.p["person"], self.p["max_epipolar_px"],
-                                     self.p["max_reprojection_px"], self.cameras)
-            if self.p["left_right"] and self.p["left_right_window"] == 0:
-                # A recorded take: decided once over all of it, the frames after a hard stretch as well
-                # as before it (the feet seen from the back, bench/RESULTS.md "Markerless video").
-                self.take = []
-            else:
-                # Live: frame by frame; no take to measure the bone lengths over, each bone's from its first frames.
-                self.live = live_pose_triangulation(self.calib, self.p)
-        self.log.info("calibration %s (%s): %dx%d px, baseline %.3f m, rms %s", self.p["calibration"],
-                      ", ".join(self.calib.names), *self.calib.cameras[0].size, self.calib.baseline(),
-                      f"{self.calib.rms:.3f} px" if self.calib.rms > 0 else "unknown (not measured: an imported calibration)")
+        if self.pose:
+            self.take.start(self.calib)
+        self.log.info("%s", calibration_text(self.p["calibration"], self.calib))
         return True
 
-    def _size_does_not_fit(self, side: str, source: str, got, calibrated) -> None:
-        """The first frame of a camera does not have the calibrated size: no frame can be
-        triangulated, so the node stops at once (exit 2: the supervisor stops the graph), said once."""
-        many = getattr(self, "pose", False) and self.cameras != ("left", "right")
-        names = self.p["cameras"] or (list(self.cameras) if many else ["camera 1", "camera 2"])
-        name = names[self.cameras.index(side) if many else 0 if side == "left" else 1]
-        self.fatal = (f"{source} ({side} camera, calibrated as {name}): the image is {got[0]}x{got[1]} px but "
-                      f"{self.p['calibration']} was calibrated for {name} at {calibrated[0]}x{calibrated[1]} px; "
-                      "no frame can be triangulated (import the calibration with --image-size or --video "
-                      "NAME=FILE, python -m tools.calibrate import)")
-        self.log.error("%s", self.fatal)
-        self.report("failed", reason=self.fatal)
+    def _stop(self, say: str, fatal: str) -> None:
+        """The node cannot go on (exit 2: not respawned): said once, reported, stopped."""
+        self.fatal = fatal
+        self.log.error(say, fatal)
+        self.report("failed", reason=fatal)
         self.stopping = True
+
+    def _failed(self, text: str) -> None:
+        """Nothing (more) to triangulate: one error line, exit status 1 (not respawned: it would see the same)."""
+        self.nothing = text
+        self.log.error("%s", text)
+        self.report("failed", reason=text, phase="flush")
+
+    def _size_fits(self, side: str, got, first: bool, source: str, what: str, skipped: str) -> bool:
+        """A camera's image size against its calibrated one: a first frame that does not fit stops
+        the node (no frame can be triangulated); a later one is an error naming `what`, `skipped`."""
+        from motion.capture.multiview import image_size_text
+
+        # markers: a StereoFrame's two images have one size, the pair's first camera's
+        size = self.calib.cameras[self.cameras.index(side) if self.pose else 0].size
+        if got == size:
+            return True
+        if first:
+            many = self.pose and self.cameras != ("left", "right")
+            name = (self.p["cameras"] or (list(self.cameras) if many else ["camera 1", "camera 2"]))[self.cameras.index(side)]
+            self._stop("%s", image_size_text(source, side, name, got, size, self.p["calibration"]))
+            return False
+        raise ValueError(f"{what} is {got[0]}x{got[1]} px but {self.p['calibration']} was calibrated at "
+                         f"{size[0]}x{size[1]} px; {skipped}")
 
     def on_message(self, input_name: str, msg) -> None:
         if self.fatal is not None or (self.calib is None and not self._load_calibration()):
@@ -221,20 +196,14 @@ class Triangulate(Node):
             return
         for side, img in (("left", msg.left), ("right", msg.right)):
             h, w = img.shape[:2]
-            size = self.calib.cameras[0].size
-            if (w, h) != size and not self.pairs:
-                self._size_does_not_fit(side, f"{msg.source}, pair {msg.frame_index}", (w, h), size)
+            if not self._size_fits(side, (w, h), not self.pairs, f"{msg.source}, pair {msg.frame_index}",
+                                   f"pair {msg.frame_index} ({msg.source}, topic {self._subs[input_name].topic} seq "
+                                   f"{msg.seq}): the {side} image", "pair skipped"):
                 return
-            if (w, h) != size:
-                raise ValueError(f"pair {msg.frame_index} ({msg.source}, topic {self._subs[input_name].topic} seq "
-                                 f"{msg.seq}): the {side} image is {w}x{h} px but {self.p['calibration']} was "
-                                 f"calibrated at {size[0]}x{size[1]} px; pair skipped")
         r = triangulate_pair(self.calib, self.detectors, np.asarray(msg.left), np.asarray(msg.right),
                              self.p["max_reprojection_px"], self.p["max_epipolar_px"])
         self.pairs += 1
-        self.valid_count += r.valid
-        for k in range(len(INVALID_REASONS)):
-            self.invalid_count[k] += r.reason == k
+        self.tally.add(r)
         stamps = np.array([msg.stamp])
         flags = np.where(r.valid, Flag.OK, Flag.MISSING).astype(np.uint8)
         self.publish("effectors", effector_frame(stamps, r.positions[None], r.valid[None], r.confidence[None],
@@ -244,130 +213,57 @@ class Triangulate(Node):
                                                     found_right=r.found_right[None],
                                                     reprojection_error=r.reprojection_error[None]))
 
-    # ---- pose: the cameras' keypoint streams joined by frame index (motion.capture.take) ---------
+    # ---- pose: the cameras' keypoint streams (motion.capture.take_stream) ----------------------
     def _on_keypoints(self, side: str, msg: CameraKeypoints) -> None:
-        w, h = msg.image_width, msg.image_height
-        size = self.calib.cameras[self.cameras.index(side)].size
-        self.sources[side] = msg.source or self.sources.get(side, "")
-        if (w, h) != size and self.join.latest[side] < 0:
-            first = int(msg.frame_index[0]) if len(msg.frame_index) else 0
-            self._size_does_not_fit(side, f"{msg.source or 'unknown source'}, frame {first}", (w, h), size)
+        take = self.take
+        take.sources[side] = msg.source or take.sources.get(side, "")
+        first = int(msg.frame_index[0]) if len(msg.frame_index) else None
+        source = msg.source or "unknown source"
+        if not self._size_fits(side, (msg.image_width, msg.image_height), take.join.latest[side] < 0,
+                               f"{source}, frame {first or 0}",
+                               f"{side} camera, frame {'?' if first is None else first} ({source}): the image",
+                               "skipped"):
             return
-        if (w, h) != size:
-            raise ValueError(f"{side} camera, frame {int(msg.frame_index[0]) if len(msg.frame_index) else '?'} "
-                             f"({msg.source or 'unknown source'}): the image is {w}x{h} px but {self.p['calibration']} "
-                             f"was calibrated at {size[0]}x{size[1]} px; skipped")
         for k in range(len(msg.stamps)):
             idx = int(msg.frame_index[k])
             row = {"stamp": float(msg.stamps[k]), "px": msg.effectors_px[k], "conf": msg.effectors_conf[k],
                    "reason": msg.effectors_reason[k], "kpx": msg.keypoints_px[k], "kconf": msg.keypoints_conf[k],
                    "names": list(msg.keypoint_names), "people": _view_people(msg, k)}
-            if not self.join.add(side, idx, row):
+            if not take.join.add(side, idx, row):
                 self.log.warning("%s camera: frame %d came after frame %d was published; dropped", side, idx,
-                                 self.join.last_published)
+                                 take.join.last_published)
                 self.errors += 1
-        self._flush()
+        self._act(take.flush())
 
     def on_input_end(self, input_name: str) -> None:
         if getattr(self, "pose", False):
-            self.join.end(input_name)
-            if self.calib is not None:
-                self._flush()
+            self.take.join.end(input_name)
+            if self.calib is not None and self.fatal is None:
+                self._act(self.take.flush())
 
-    def _flush(self, everything: bool = False) -> None:
-        """Publish, in frame order, every pending frame that is complete or can no longer be."""
-        from motion.capture.people import PersonChoiceError
-        from motion.capture.take import followed_frames
+    def _act(self, events) -> None:
+        """The take's events (motion.capture.take_stream.TakeEvent) in order: frames published, lines logged,
+        faults, a take that failed, a person that matches no one."""
+        for ev in events:
+            if ev.kind == "frame":
+                self._publish_pose(ev.idx, ev.stamp, ev.frame)
+            elif ev.kind == "log":
+                getattr(self.log, ev.level)("%s", ev.text)
+            elif ev.kind == "fault":
+                self.fault(ev.text)
+            elif ev.kind == "failed":
+                self._failed(ev.text)
+            else:
+                self._stop("cannot follow the actor: %s", ev.text)
 
-        if self.fatal is not None:      # nothing more goes out (the frames left pending stay so)
-            return
-        try:
-            for idx, got in followed_frames(self.join, self.actors, everything):
-                self._publish_followed(idx, got)
-        except PersonChoiceError as e:
-            self._person_matches_no_one(e)
-
-    def _person_matches_no_one(self, e) -> None:
-        self.fatal = f"parameter {e}"
-        self.log.error("cannot follow the actor: %s", self.fatal)
-        self.report("failed", reason=self.fatal)
-        self.stopping = True
-
-    def _publish_followed(self, idx: int, got: dict) -> None:
-        if self.fatal is not None:
-            return
-        if self.actors.listed is not None and not self.actor_listed:
-            self.actor_listed = True
-            self.log.info("%s; following %s", self.actors.listed,
-                          self.p["person"] or "0 (the most central and largest over the first frames)")
-        if self.take is not None:
-            self.take.append((idx, got))
-            self.join.last_published = idx
-            return
-        self._emit_pose(idx, got)
-
-    def _publish_take(self) -> None:
-        """left_right_window 0: the left/right decision over the whole take (motion.capture.take), then
-        every frame out in order. A take that does not fit the calibration: nothing published, one
-        error line, exit 1."""
-        from motion.capture.take import off_epipolar_share, off_epipolar_text, triangulate_take
-
-        take, self.take = self.take, None
-        t = triangulate_take(self.calib, take, self.cameras, self.p["max_reprojection_px"],
-                             self.p["max_epipolar_px"], self.p["hold_bone_lengths"])
-        for line in t.notes():
-            self.log.info("%s", line)
-        misfit = off_epipolar_share(t.results)
-        if misfit is not None:
-            self.nothing = off_epipolar_text(self.sources.get("left", "?"), self.sources.get("right", "?"),
-                                             self.p["calibration"], self.p["cameras"], *misfit,
-                                             self.p["max_epipolar_px"])
-            self.log.error("%s", self.nothing)
-            self.report("failed", reason=self.nothing, phase="flush")
-            return
-        for (idx, got), r, body in zip(take, t.results, t.body):
-            self._emit_pose(idx, got, r, body)
-
-    def _publish_take_or_frames(self) -> None:
-        """The whole take (_publish_take); when it cannot be done, frame by frame (the live form)
-        instead, said as a fault of the take (motion.capture.take.frame_by_frame_text)."""
-        from motion.capture.take import frame_by_frame_text
-
-        take = list(self.take)
-        try:
-            self._publish_take()
-        except (ValueError, np.linalg.LinAlgError) as e:
-            if self.tally.frames:           # frames already out: not a whole-take step that failed
-                raise
-            self.fault(frame_by_frame_text(e, len(take)))
-            self.live = live_pose_triangulation(self.calib, self.p)
-            for idx, got in take:
-                self._emit_pose(idx, got)
-
-    def _emit_pose(self, idx: int, got: dict, result=None, body=None) -> None:
-        """Publish one frame: its effectors, its keypoints (the effectors, then the whole-body points)
-        and its detections (motion.capture.take.pose_frame: from the whole take's `result` and `body`,
-        else live)."""
+    def _publish_pose(self, idx: int, stamp: float, f) -> None:
+        """One frame out: its effectors, its keypoints (the effectors, then the whole-body points),
+        its detections (the first two views) and `views` (every camera's labels, reasons, set-asides
+        and reprojection errors)."""
         from motion.capture.pose import BODY_POINT_KEYPOINTS, KEYPOINT_NAMES
-        from motion.capture.take import bone_lengths_text, pose_frame
 
-        stamp = got[next(c for c in self.cameras if c in got)]["stamp"]
-        bones = self.live.bones if result is None and self.live is not None else None
-        known = 0 if bones is None else np.isfinite(bones.lengths).sum()
-        f = pose_frame(self.calib, got, self.cameras, self.p["max_reprojection_px"], result, body, self.live)
-        if bones is not None and np.isfinite(bones.lengths).sum() > known:
-            self.log.info("frame %d: bone lengths from their first %d frames: %s", idx, self.p["bone_warmup"],
-                          bone_lengths_text(bones.lengths))
-        if f.swapped is None:
-            side = next(iter(got))
-            n = self.tally.no_partner[side] + 1
-            if n <= 5 or n % 100 == 0:
-                self.log.warning("frame %d: keypoints of the %s camera only (no partner frame from the other, "
-                                 "%d so far); published as missing", idx, side, n)
-        self.tally.add(idx, got, f)
         self.pairs += 1
-        self.join.last_published = idx
-        stamps = np.array([stamp])
+        stamps, frame_index = np.array([stamp]), np.array([idx], np.int64)
         flags = np.where(f.valid, Flag.OK, Flag.MISSING).astype(np.uint8)
         self.publish("effectors", effector_frame(stamps, f.positions[None], f.valid[None], f.confidence[None],
                                                  flags[None], source="pose"))
@@ -379,78 +275,38 @@ class Triangulate(Node):
         names = list(KEYPOINT_NAMES)        # the views' keypoints in this order (take.stack_views)
         v = f.views
         self.publish("detections", PoseDetections(
-            stamp=stamp, stamps=stamps, frame_index=np.array([idx], np.int64),
+            stamp=stamp, stamps=stamps, frame_index=frame_index,
             image_width=self.calib.cameras[0].width, image_height=self.calib.cameras[0].height,
             left_px=v["px"][0][None], right_px=v["px"][1][None],
             found_left=(v["reason"][0] == 0)[None], found_right=(v["reason"][1] == 0)[None],
             reprojection_error=f.error[None], status=f.status[None], keypoint_names=names,
             left_keypoints_px=v["kpx"][0][None], right_keypoints_px=v["kpx"][1][None],
             left_keypoints_conf=v["kconf"][0][None], right_keypoints_conf=v["kconf"][1][None]))
-        self._publish_views(stamp, idx, f, names)
-
-    def _publish_views(self, stamp: float, idx: int, f, names) -> None:
-        """`views` (ViewDetections): every camera's labels, reasons, set-asides and reprojection errors."""
-        v = f.views
         aside, error = f.view_errors(self.calib)
         self.publish("views", ViewDetections(
-            stamp=stamp, stamps=np.array([stamp]), frame_index=np.array([idx], np.int64), cameras=list(self.cameras),
+            stamp=stamp, stamps=stamps, frame_index=frame_index, cameras=list(self.cameras),
             image_size=np.array([c.size for c in self.calib.cameras], np.int64), effectors_px=v["px"][None],
             reason=np.asarray(v["reason"], np.uint8)[None], reprojection_error=error[None], set_aside=aside[None],
             status=f.status[None], keypoint_names=names, keypoints_px=v["kpx"][None]))
 
-    def _report_faults(self) -> None:
-        """The take's faults (cameras that gave no frame or no person for a while), named with
-        file, camera and frames; and, when no frame could be triangulated, one line why."""
-        names = [f"{self.sources.get(side) or 'unknown source'} ({side} camera)" for side in self.cameras]
-        for text in self.tally.faults(names):
-            self.fault(text)
-        nothing = self.tally.nothing_triangulated(names)
-        if nothing is not None:
-            self.nothing = nothing
-            self.log.error("%s", self.nothing)
-            self.report("failed", reason=self.nothing, phase="flush")     # not respawned: it would see the same
-
     def counts(self) -> dict:
-        """Per effector: pairs valid and invalid by reason."""
-        if getattr(self, "pose", False):
-            return self.tally.counts()
-        return {e: {"valid": int(self.valid_count[i]),
-                    **{why: int(self.invalid_count[k, i]) for k, why in enumerate(INVALID_REASONS)}}
-                for i, e in enumerate(EFFECTORS)}
+        """Per effector: pairs (pose: frames) valid and invalid by reason."""
+        return self.take.tally.counts() if getattr(self, "pose", False) else self.tally.counts()
 
     def stats(self) -> dict:
         s = super().stats()
-        if hasattr(self, "valid_count"):
+        if hasattr(self, "tally") or hasattr(self, "take"):
             s["effectors"] = self.counts()
-        if getattr(self, "pose", False):
-            s.update(self.tally.stats(None if getattr(self, "actors", None) is None else self.actors.follower))
+        if getattr(self, "pose", False) and hasattr(self, "take"):
+            s.update(self.take.stats())
         return s
 
     def on_end(self) -> None:
         if getattr(self, "pose", False) and self.fatal is None and self.calib is not None:
-            from motion.capture.people import PersonChoiceError
-
-            self._flush(everything=True)
-            try:
-                released = self.actors.release() if self.fatal is None else []
-            except PersonChoiceError as e:
-                self._person_matches_no_one(e)
-                released = []
-            for idx, got in released:
-                self._publish_followed(idx, got)
-            if self.take is not None and self.fatal is None:
-                self._publish_take_or_frames()
-            for level, line in self.tally.summary(self.actors.follower, self.p["left_right"],
-                                                  self.p["max_reprojection_px"]):
-                getattr(self.log, level)("%s", line)
-            self._report_faults()
+            self._act(self.take.end())
         if self.fatal is not None or not self.pairs:
             return
-        parts = []
-        for e, c in self.counts().items():
-            why = ", ".join(f"{k} {v}" for k, v in c.items() if k != "valid" and v)
-            parts.append(f"{e} {c['valid']}/{self.pairs}" + (f" ({why})" if why else ""))
-        self.log.info("%d pairs; valid per effector: %s", self.pairs, "; ".join(parts))
+        self.log.info("%d pairs; valid per effector: %s", self.pairs, valid_per_effector_text(self.counts(), self.pairs))
 
     def serve(self) -> int:
         rc = super().serve()

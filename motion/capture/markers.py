@@ -7,7 +7,8 @@ blue, LeftFoot yellow, RightFoot magenta) and tracks them: it looks near each ma
 position first and searches the whole image only for markers it has lost, which is what makes it
 fast. `ArucoMarkerDetector` finds DICT_4X4_50 markers 0-4. `ChessboardTarget` and
 `CharucoTarget` find calibration boards; `match_board_views` pairs a board seen by both cameras.
-One detector instance belongs to one camera (it keeps that camera's track).
+One detector instance belongs to one camera (it keeps that camera's track): `marker_detectors`
+makes one per camera as the triangulate node's parameters name them.
 """
 from __future__ import annotations
 
@@ -424,3 +425,23 @@ def match_board_views(left: BoardDetection | None, right: BoardDetection | None,
     if len(common) < min_points:
         raise BoardNotFound(f"only {len(common)} board corners seen in both images (need {min_points})")
     return left.object_points[il], left.image_points[il], r_pts[ir]
+
+
+def marker_detectors(kind: str, hues: Mapping | None = None, min_fill: float | None = None, views: int = 2) -> list:
+    """One marker detector per camera (`views`) as the triangulate node's parameters name it: `kind`
+    aruco (ArucoMarkerDetector) or color (ColorMarkerDetector, `hues` an OpenCV hue 0..179 per effector
+    name overriding the conventions' colours, `min_fill` its bar, None: the detector's own).
+    ValueError naming the parameter that is wrong."""
+    if kind == "aruco":
+        return [ArucoMarkerDetector() for _ in range(views)]
+    ranges = {}
+    for name, h in (hues or {}).items():
+        if isinstance(h, bool) or not isinstance(h, (int, float)) or not float(h).is_integer():
+            raise ValueError(f"parameter hues: {name}: expected an OpenCV hue 0..179, got {h!r}")
+        ranges[name] = HsvRange(int(h))
+    kw = {}
+    if min_fill is not None:
+        if not 0.0 <= min_fill <= 1.0:
+            raise ValueError(f"parameter min_fill must be in 0..1, got {min_fill}")
+        kw["min_fill"] = min_fill
+    return [ColorMarkerDetector(ranges, **kw) for _ in range(views)]

@@ -3,7 +3,8 @@
 This module owns `Camera` (one camera: intrinsics, distortion, world -> camera pose, image size),
 `CameraGroup` (two or more cameras with names — the model is aniposelib's CameraGroup: one object
 owns a calibration and its triangulation; a stereo pair is the group of two), the calibration
-file and its checks (`load_camera_group`, `CameraGroup.save`: the conventions' OpenCV
+file and its checks (`load_camera_group`, `CameraGroup.save`; a node's inputs' cameras `inputs_group`
+and what its log says of them, `calibration_text`, `image_size_text`: the conventions' OpenCV
 FileStorage YAML — cameras 1 and 2 as K1, D1, K2, D2, R, T, camera 1 placed in the world by
 R_world, t_world, cameras 3..N as `K<i>`, `D<i>`, `R<i>`, `T<i>` with `camera_count`,
 `camera_names`), confidence-weighted multi-view DLT that drops views whose reprojection
@@ -487,6 +488,31 @@ def load_camera_group(path: str | Path, cameras: Sequence[str] | None = None) ->
         fs.release()
     group = CameraGroup(tuple(cams), rms=raw["rms"], source=str(path))
     return group if cameras is None else group.subset(cameras)
+
+
+def inputs_group(group: CameraGroup, inputs: Sequence[str], names: Sequence[str | int] = ()) -> CameraGroup:
+    """The cameras of a node's camera `inputs` in their order: `inputs` left and right, the pair of
+    the cameras `names` (two names or indices; empty: the first two); else the cameras `names`
+    (empty: the inputs' own names)."""
+    if tuple(inputs) == ("left", "right"):
+        return group.stereo(*(names or (0, 1)))
+    return group.subset(names or inputs)
+
+
+def image_size_text(source: str, side: str, name: str, got, calibrated, calibration: str) -> str:
+    """The error of a camera's first frame (`source`, input `side`, calibrated as camera `name`) whose
+    size `got` (width, height) px is not the calibrated one's in the file `calibration`: what to do."""
+    return (f"{source} ({side} camera, calibrated as {name}): the image is {got[0]}x{got[1]} px but "
+            f"{calibration} was calibrated for {name} at {calibrated[0]}x{calibrated[1]} px; "
+            "no frame can be triangulated (import the calibration with --image-size or --video "
+            "NAME=FILE, python -m tools.calibrate import)")
+
+
+def calibration_text(path: str, group: CameraGroup) -> str:
+    """The log's line of a calibration read: its cameras, first camera's size, baseline, RMS."""
+    return (f"calibration {path} ({', '.join(group.names)}): {group.cameras[0].width}x{group.cameras[0].height} "
+            f"px, baseline {group.baseline():.3f} m, rms "
+            f"{f'{group.rms:.3f} px' if group.rms > 0 else 'unknown (not measured: an imported calibration)'}")
 
 
 # ---- multi-view triangulation ------------------------------------------------------------------

@@ -4,7 +4,8 @@ This module owns what is particular to a pair of cameras: calibrating one from b
 cameras saw (`calibrate_stereo`), the two ways of placing the world (``design/CONVENTIONS.md``:
 +Y up, floor Y = 0, the character faces +Z) — a board lying on the floor
 (`world_from_floor_board`) or a floor fitted to the feet of a recording (`world_from_feet`) —,
-and one pair of marker images detected and triangulated (`triangulate_pair`). The camera model,
+and one pair of marker images detected and triangulated (`triangulate_pair`; a stream of them told by
+`PairTally` and `valid_per_effector_text`). The camera model,
 the calibration file, its checks and the triangulation are motion.capture.multiview's; a pair's
 camera 0 is its left camera and the placement of the world is given, as in the file, by the left
 camera: a point x in its frame is R_world·x + t_world in the world.
@@ -16,7 +17,7 @@ from typing import NamedTuple, Sequence
 import cv2
 import numpy as np
 
-from motion.body.model import Character
+from motion.body.model import EFFECTORS, Character
 from motion.capture.multiview import DEFAULT_PAIR_NAMES, CalibrationError, Camera, CameraGroup
 
 # Provisional world when no floor is known: the left camera assumed level, +Y up, and an actor
@@ -274,3 +275,34 @@ def triangulate_pair(calibration: CameraGroup, detectors, left: np.ndarray, righ
     pts = np.where(valid[:, None], pts, np.nan)
     conf = np.where(valid, np.minimum(kl, kr), 0.0).astype(np.float32)
     return PairTriangulation(pts, valid, conf, cl, cr, fl, fr, np.where(both, err, np.nan), epi, reason)
+
+
+class PairTally:
+    """What a stream of marker pairs was (`add` each PairTriangulation): pairs, effectors valid and
+    invalid per INVALID_REASONS reason."""
+
+    def __init__(self):
+        self.pairs = 0
+        self.valid = np.zeros(5, np.int64)
+        self.invalid = np.zeros((len(INVALID_REASONS), 5), np.int64)
+
+    def add(self, r: PairTriangulation) -> None:
+        self.pairs += 1
+        self.valid += r.valid
+        for k in range(len(INVALID_REASONS)):
+            self.invalid[k] += r.reason == k
+
+    def counts(self) -> dict:
+        """Per effector: pairs valid and invalid by reason ({effector: {"valid": n, reason: n}})."""
+        return {e: {"valid": int(self.valid[i]), **{why: int(self.invalid[k, i]) for k, why in enumerate(INVALID_REASONS)}}
+                for i, e in enumerate(EFFECTORS)}
+
+
+def valid_per_effector_text(counts: dict, frames: int) -> str:
+    """'Head 118/120 (off_epipolar 2); ...': per effector its frames valid of `frames` and, where
+    any, the reasons it was not (`counts` as PairTally.counts or motion.capture.take.TakeTally.counts)."""
+    parts = []
+    for e, c in counts.items():
+        why = ", ".join(f"{k} {v}" for k, v in c.items() if k != "valid" and v)
+        parts.append(f"{e} {c['valid']}/{frames}" + (f" ({why})" if why else ""))
+    return "; ".join(parts)
