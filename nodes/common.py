@@ -126,12 +126,18 @@ def publish_effector_blocks(node, output: str, block: int, stamps, positions, va
                                             source, character))
 
 
+def spec_field(spec, name: str) -> dict:
+    """A node spec's `params` or `inputs` (`name`; the spec a graph's node, a process spec dict, or
+    None: none known), {} when it has none."""
+    if spec is None:
+        return {}
+    value = spec.get(name) if isinstance(spec, dict) else getattr(spec, name, None)
+    return value or {}
+
+
 def wired_inputs(spec) -> set:
     """The input names a node spec connects (a graph's node, a process spec dict, or None: none known)."""
-    if spec is None:
-        return set()
-    inputs = spec.get("inputs") if isinstance(spec, dict) else getattr(spec, "inputs", None)
-    return set(inputs or ())
+    return set(spec_field(spec, "inputs"))
 
 
 # The filtering stages (outlier_filter, scaler, length_check, spline_fitter) take either the five

@@ -1,53 +1,38 @@
 """stereo_capture: stereo pairs from cameras, video files, an image folder, or a synthetic rig.
 
-Sources (`source`):
-- `synthetic`: two virtual cameras (motion.capture.synthetic.default_rig, drawn by SyntheticTake) render
-  a motion — the project's own generated walk (`motion` empty) or a BVH clip (`motion` = path, re-centred on the rig's
-  walkway and drawn with the actor's own shoulders, hips, elbows and knees) — with the default
-  colour markers, image noise and occluders. It writes the matching calibration to
-  `calibration_out` (atomically) before the first pair, publishes the true end-effectors on
-  `truth` and the true joint values (generated walk only) on `truth_joints`; `save_dir` also
-  writes the pairs as a stereo recording folder (left/, right/, timestamps.csv).
-- `images`: a stereo recording folder (`path` with left/ and right/, sorted names pair them,
-  optional timestamps.csv `frame,time`; media.recordings.StereoRecording). An unreadable image or
-  a pair of two sizes is logged with its file name, counted and skipped; the stream goes on.
-- `video`: two video files (`left`, `right`), read by media.recordings.VideoPairReader: videos whose
-  rates or lengths differ are paired by time stamp (the slower camera is the clock) and the
-  mismatch is logged; a video that cannot be opened stops the node at setup with a message naming
-  the file, one that ends before its header's frame count ends the stream with a warning naming
-  the file and the frame. `loop` plays the pair again from its start when it ends (a soak on a
-  short take), the stamps and frame indices going on from the last pair's, until stopped or
-  `max_frames` pairs have been published. `sync` pairs them by corrected time: a sync JSON (python -m tools.sync;
-  the left and right cameras are those whose videos it names, or `cameras`), or `motion` to
-  estimate the offset from the person's keypoints over the first `sync_warmup_s` of both videos
-  (motion.capture.sync), then fixed; a sync file that does not name the graph's cameras stops the
-  node at setup naming the file and the cameras it has.
-- `camera`: two device indices or paths (`left`, `right`), or one side-by-side device (`right`
-  empty) split in half (media.cameras.live_frames). A camera that cannot be opened or stops
-  delivering is reported (log and a `camera` status event) and reopened every `retry_s` seconds,
-  until stopped or `max_frames` pairs have been published. `sync: motion` estimates the cameras'
-  offset (their latencies differ: two phones or network cameras) from the person's keypoints over
-  the first `sync_warmup_s` x `fps` pairs, then holds one camera back by that many frames
-  (motion.capture.streams.ShiftedPairs) for the rest of the take; the warm-up pairs go out re-paired
-  after it. Where it cannot be estimated (no person, one standing still) the take goes on paired
-  as grabbed, and the fault says so. Two cameras of different sizes publish their own frames
-  (`left`, `right`) but no StereoFrame (`frames`, `preview`), as two such videos do.
-Outputs: `frames` (StereoFrame, both images), `left` and `right` (CameraFrame, one camera's image
-each, the same `frame_index`: a per-camera detector subscribes to its own camera only and receives
-half the bytes), `preview` (StereoFrame scaled to `preview_height` px, published only when that is
-> 0: what the renderer keeps of a high-resolution capture), `preview_<camera>` (each camera's image
-so scaled: the renderer's tiles of every camera) and the synthetic truths.
-File and synthetic sources are lossless and honour `speed`; live cameras are read as fast as they
-deliver with a one-frame driver buffer, and stamped on arrival: a live graph connects the
-consumers of `frames` with `mode: latest` so that old pairs are dropped, never queued.
+Sources (`source`; what they decide over names, offsets and stamps is motion.capture.streams'):
+- `synthetic`: two virtual cameras (motion.capture.synthetic.default_rig, drawn by SyntheticTake)
+  render the project's own generated walk (`motion` empty) or a BVH clip (re-centred on the rig's
+  walkway, drawn with the actor's own shoulders, hips, elbows and knees) with the default colour
+  markers, image noise and occluders. The matching calibration is written to `calibration_out`
+  (atomically) before the first pair; the true end-effectors go out on `truth`, the true joint
+  values (generated walk only) on `truth_joints`; `save_dir` also writes a stereo recording folder.
+- `images`: a stereo recording folder (`path`; media.recordings.StereoRecording). An unreadable
+  image or a pair of two sizes is logged with its file name, counted and skipped.
+- `video`: two files (`left`, `right`; media.recordings.VideoPairReader: paired by time stamp, the
+  mismatches logged; `loop`; `sync` a sync JSON or `motion`) or two or more (`videos`, read in step:
+  VideoSetReader; a video that ends first is a fault naming it). A video that cannot be opened, or a
+  sync file that does not name the graph's cameras, stops the node at setup naming the file; one
+  that ends before its header's frame count ends the stream with a warning naming file and frame.
+- `camera`: two device indices or paths (`left`, `right`), one side-by-side device (`right` empty)
+  or `devices` (media.cameras.live_frames). A camera that cannot be opened or stops delivering is
+  reported (log and a `camera` status event) and reopened every `retry_s` seconds. `sync: motion`
+  estimates the two cameras' offset over the first `sync_warmup_s` x `fps` pairs, then holds one
+  camera back by that many frames (motion.capture.streams.WarmedPairs); where it cannot (no
+  person, one standing still) the pairs go out as grabbed, and the fault says so.
+Outputs: `frames` (StereoFrame, both images: not published when the two cameras' sizes differ),
+`left` and `right` (CameraFrame, one camera's image each, the same `frame_index`: a per-camera
+detector receives half the bytes; with `videos` or `devices` one output per camera, named after
+it), `preview` and `preview_<camera>` (scaled to `preview_height` px when > 0: the renderer's
+pair and tiles) and the synthetic truths. File and synthetic sources are lossless and honour
+`speed`; live cameras are read as fast as they deliver and stamped on arrival: a live graph
+connects the consumers of `frames` with `mode: latest`, so that old pairs are dropped, never queued.
 """
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from bus.node import Node, main
@@ -55,11 +40,11 @@ from bus.params import Param
 from media.cameras import live_frames, pair_devices
 from media.recordings import (StereoRecording, StereoRecordingWriter, VideoPairReader, VideoSetReader,
                               list_recording, video_rate)  # noqa: F401 (list_recording: re-exported)
+from media.scaling import at_most_height
 from motion.capture import streams
-from motion.capture.sync import SyncError
 from msgs import CameraFrame, EffectorFrame, JointFrame, StereoFrame
 
-from .common import DEFAULT_CHARACTER, effector_frame, joint_frame, load_character
+from .common import DEFAULT_CHARACTER, effector_frame, joint_frame, load_character, spec_field
 
 # Messages a reliable consumer's pipe holds before the capture waits for it. Images are megabytes
 # (a 1080x1920 pair is 12 MB): a consumer slower than the capture (a pose detector) must hold the
@@ -140,18 +125,13 @@ class StereoCapture(Node):
     def stream_names(cls, spec) -> list[str]:
         """The cameras this capture publishes one CameraFrame output each for (the graph's `each:`):
         `videos`' cameras (`cameras`, else the files' stems), else left and right."""
-        return streams.stream_names(spec.params if not isinstance(spec, dict) else spec.get("params", {}))
+        return streams.stream_names(spec_field(spec, "params"))
 
     @classmethod
     def output_types(cls, spec=None) -> dict:
         out = dict(cls.outputs)
-        params = {} if spec is None else spec.params if not isinstance(spec, dict) else spec.get("params", {})
-        if (params.get("videos") and params.get("source") == "video") or \
-                (params.get("devices") and params.get("source") == "camera"):
-            try:
-                names = cls.stream_names(spec)
-            except ValueError:      # named by the graph's expansion (bus.graph.expand_each)
-                return out
+        names = streams.camera_streams(spec_field(spec, "params"))
+        if names is not None:       # each camera's own outputs instead of left and right
             del out["left"], out["right"], out["preview_left"], out["preview_right"]
             out.update({c: CameraFrame for c in names})
             out.update({f"preview_{c}": CameraFrame for c in names})
@@ -211,12 +191,7 @@ class StereoCapture(Node):
             *synthetic_motion(self.p["motion"], self.p["fps"], self.p["duration_s"], self.p["seed"], character),
             marker_radius_m=self.p["marker_radius_m"], noise_sigma=self.p["noise_sigma"],
             occluders=self.p["occluders"], seed=self.p["seed"])
-        out = Path(self.p["calibration_out"])
-        out.parent.mkdir(parents=True, exist_ok=True)
-        # Write then rename: a triangulate node reading the file never sees half of it.
-        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-        self.take.rig.calibration.save(tmp)
-        os.replace(tmp, out)
+        out = self.take.rig.calibration.save_whole(self.p["calibration_out"])   # a triangulate node sees all or none
         self.save = StereoRecordingWriter(self.p["save_dir"]) if self.p["save_dir"] else None
         if self.save and self.save.replaced:
             self.log.info("save_dir %s: replaced an earlier recording (%d images)", self.p["save_dir"],
@@ -233,33 +208,28 @@ class StereoCapture(Node):
     def _run_videos(self) -> None:
         """`videos`: each camera's frame on its own output; `frames` and `preview` the first two cameras'
         (the renderer's pair). A video that ends before the others is a fault naming it; the take goes
-        on with the cameras left while two do."""
+        on with the cameras left while two do (motion.capture.streams.played_frames)."""
         t0: list = []
         first, second = self.cameras[:2]
         sources = {cam: v.path for cam, v in zip(self.cameras, self.videos.videos)}
-        i, said = 0, 0
         try:
-            for stamp, images in self.videos.frames():
-                if self.stopping or (self.p["max_frames"] > 0 and i >= self.p["max_frames"]):
-                    break
-                said = self._videos_stopped(said)
-                self.pace(stamp, self.p["speed"], t0)
-                # one frame index for the instant: the cameras' are joined by it
-                self._publish(stamp, images, i, sources, "video",
-                              first in images and second in images and not self.sizes_differ)
-                i += 1
-            self._videos_stopped(said)
-            self.log.info("videos: %d frames", i)
+            for ev in streams.played_frames(self.videos, self.cameras, self.p["max_frames"], lambda: self.stopping):
+                if ev.kind == "frame":
+                    self.pace(ev.stamp, self.p["speed"], t0)
+                    self._publish(ev.stamp, ev.images, ev.index, sources, "video",
+                                  first in ev.images and second in ev.images and not self.sizes_differ)
+                else:
+                    self._said(ev)
         finally:
             self.videos.close()
 
-    def _videos_stopped(self, said: int) -> int:
-        """The faults of the videos that stopped since the `said` first (VideoSetReader.stops)."""
-        stopped = self.videos.stops()
-        for f in streams.video_stop_faults(stopped, self.cameras, self.videos.skipped)[said:]:
-            self.errors += f.error
-            self.fault(f.text, **f.fields)
-        return len(stopped)
+    def _said(self, ev) -> None:
+        """A play's line for the log or fault (motion.capture.streams.Played), counted when an error."""
+        self.errors += ev.error
+        if ev.kind == "fault":
+            self.fault(ev.text, **ev.fields)
+        else:
+            getattr(self.log, ev.level)("%s", ev.text)
 
     def _pair(self, stamp: float, left, right, index: int, names=("left", "right")) -> None:
         """A pair on `left`, `right` and (a StereoFrame holds two images of one size) `frames`."""
@@ -275,10 +245,7 @@ class StereoCapture(Node):
         stamp, h = float(stamp), self.p["preview_height"]
         for cam, img in images.items():
             self.publish(cam, CameraFrame(stamp=stamp, image=img, frame_index=index, camera=cam, source=sources[cam]))
-        # Scaled to h px (at most their own height).
-        small = {cam: img if img.shape[0] <= h else cv2.resize(img, (max(1, round(img.shape[1] * h / img.shape[0])), h),
-                                                               interpolation=cv2.INTER_AREA)
-                 for cam, img in images.items()} if h > 0 else {}
+        small = {cam: at_most_height(img, h) for cam, img in images.items()} if h > 0 else {}
         for cam, img in small.items():
             self.publish(f"preview_{cam}", CameraFrame(stamp=stamp, image=img, frame_index=index, camera=cam,
                                                       source=self.p["source"]))
@@ -324,57 +291,33 @@ class StereoCapture(Node):
             self._pair(stamps[i], left, right, i)
 
     def _run_video(self) -> None:
+        """Two videos paired by time (motion.capture.streams.played_pairs: `loop`, the end said)."""
         t0: list = []
         names = tuple(v.path for v in self.videos.videos)
-        i = 0
-        clock = streams.LoopStamps(1.0 / self.videos.videos[self.videos.clock].fps)   # loop: the stamps go on
+        played = streams.played_pairs(self.videos, self.p["loop"], self.p["max_frames"], lambda: self.stopping)
         try:
-            while True:
-                clock.begin()
-                for own, left, right, _ in self.videos.pairs():
-                    stamp = clock.stamp(own)
-                    if self.stopping or (self.p["max_frames"] > 0 and i >= self.p["max_frames"]):
-                        return
-                    self.pace(stamp, self.p["speed"], t0)
-                    if i == 0:   # played in real time: the stamps' clock, for the latency downstream
-                        self.share_clock(t0[0] if t0 else None, self.p["speed"], 1.0 / self.videos.videos[0].fps, stamp)
-                    self._pair(stamp, left, right, i, names)
-                    i += 1
-                    clock.sent(stamp)
-                if self.videos.damaged:
-                    self.errors += 1
-                    self.log.warning("video: %s; the stream ends after %d pairs", self.videos.ended, i)
-                else:
-                    self.log.info("video: %d pairs (%s)", i, self.videos.ended)
-                self._camera_stopped(clock.own_last)   # in the video's own time
-                if not self.p["loop"] or not clock.started or self.stopping:
-                    return
-                self.videos.close()     # the pair again from its start, as it was opened at setup
-                self.videos = self.videos.again()
+            for ev in played:
+                if ev.kind != "frame":
+                    self._said(ev)
+                    continue
+                self.pace(ev.stamp, self.p["speed"], t0)
+                if ev.index == 0:   # played in real time: the stamps' clock, for the latency downstream
+                    self.share_clock(t0[0] if t0 else None, self.p["speed"], 1.0 / self.videos.videos[0].fps, ev.stamp)
+                self._pair(ev.stamp, *ev.images, ev.index, names)
         finally:
+            played.close()
             self.videos.close()
-
-    def _camera_stopped(self, last_stamp: float | None) -> None:
-        """A fault when the pairs ended while the other video went on (a camera that stopped
-        mid-take, or a damaged video): its frames after the last pair have none."""
-        r = self.videos
-        f = streams.unpaired_tail_fault(*r.ended_and_unpaired(last_stamp), r.ended, r.damaged)
-        if f is not None:
-            self.fault(f.text, **f.fields)
 
     # ---- live cameras --------------------------------------------------------------------
     def _camera_shift(self, warm: list, name: str) -> int:
         """The frames the right camera's stream is behind the left's (motion.capture.streams over the
         warm-up pairs); 0, with a fault, where it cannot be estimated."""
-        keypoints = streams.warm_keypoints(warm)
-        try:
-            shift = streams.frame_shift([w[0] for w in warm], *keypoints, self.p["fps"], name)
-        except (SyncError, ValueError) as e:
-            self.fault(f"camera {name}: sync from motion over the first {len(warm)} pairs failed ({e}); "
-                       "the pairs go out as grabbed", camera=name)
-            return 0
-        self.log.info("%s", shift.note)
-        return shift.frames
+        frames, note, fault = streams.camera_shift(warm, self.p["fps"], name)
+        if fault is not None:
+            self.fault(fault, camera=name)
+        else:
+            self.log.info("%s", note)
+        return frames
 
     def _run_live(self, devices, name: str, who, emit, unit: str, on_drop=None) -> None:
         """The live cameras `devices` (media.cameras.live_frames) until stopped or max_frames: each grab's
@@ -382,8 +325,8 @@ class StereoCapture(Node):
         start. A camera that cannot be opened or stops delivering (`who(lost)` names it) is said,
         counted and reported, and the cameras reopened every retry_s (`on_drop` first)."""
         self.start = time.monotonic()
-        what = "cameras" if self.p["devices"] else "camera"
-        i, disconnects = 0, 0
+        says = streams.LiveCameraLog("cameras" if self.p["devices"] else "camera", name, self.p["retry_s"], who, unit)
+        i = 0
         events = live_frames(devices, self.p["fps"], self.p["retry_s"], lambda: self.stopping, self.start)
         try:
             for ev in events:
@@ -391,24 +334,14 @@ class StereoCapture(Node):
                     i = emit(ev.stamp, ev.images, i)
                     if 0 < self.p["max_frames"] <= i:
                         break
-                elif ev.kind == "unavailable":
-                    self.errors += 1
-                    if streams.said_attempt(ev.attempts):
-                        self.log.warning("%s %s not available (attempt %d); retrying every %g s", what, name,
-                                         ev.attempts, self.p["retry_s"])
-                    self.report("camera", state="unavailable", camera=name, attempts=ev.attempts)
-                elif ev.kind == "open":
-                    self.log.info("%s %s open%s", what, name,
-                                  f" after {ev.attempts} failed attempt(s)" if ev.attempts else "")
-                    self.report("camera", state="open", camera=name, attempts=ev.attempts)
-                else:
-                    disconnects += 1
-                    self.errors += 1
-                    self.log.warning("%s stopped delivering after %d %s (disconnect %d); reopening", who(ev.lost),
-                                     i, unit, disconnects)
-                    self.report("camera", state="disconnected", camera=name, pairs=i, disconnects=disconnects)
-                    if on_drop is not None:
-                        on_drop()
+                    continue
+                said = says.of(ev.kind, ev.attempts, ev.lost, i)
+                self.errors += said.error
+                if said.level is not None:
+                    getattr(self.log, said.level)("%s", said.text)
+                self.report("camera", **said.report)
+                if ev.kind == "lost" and on_drop is not None:
+                    on_drop()
         finally:
             events.close()
 
@@ -440,9 +373,7 @@ class StereoCapture(Node):
                 # Two different cameras (as two video files may be): each camera's frames go out on
                 # `left` / `right`, which the per-camera detectors take; a StereoFrame holds one size.
                 self.sizes_differ = True
-                self.log.warning("camera %s: the left frames are %dx%d px but the right %dx%d px: only the per-camera "
-                                 "frames (left, right) are published, not frames/preview", name,
-                                 left.shape[1], left.shape[0], right.shape[1], right.shape[0])
+                self.log.warning("%s", streams.sizes_differ_text(name, left.shape, right.shape))
             for paired in pairer.push(stamp, left, right):
                 if self.p["max_frames"] <= 0 or i < self.p["max_frames"]:
                     if i == 0:   # a stamp is its grab time less the start: the clock for the latency downstream

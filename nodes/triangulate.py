@@ -8,21 +8,16 @@ MISSING), never zero; each reason is counted per effector, logged at the end and
 
 `pose` (markerless): one CameraKeypoints input per camera (one pose_detector node each): `left` and
 `right`, or the cameras of graphs/video.yaml's `each:` (cam1 .. camN, the calibration's cameras by
-those names or `cameras`). The take's logic is motion.capture.take's (its docstring says how): the
-streams joined by frame index (at most `max_pending` frames wait; a frame one camera alone gave is
-published all missing, "no partner frame"); several people (detectors with `people` > 1)
-matched across the first two views and one actor followed (found in the other views where it stands) (`person`: an index into the people
-logged, or "x,y" in the left image; one matching no one stops the node, exit 2); left/right label
-swaps undone (`left_right`) over a trailing window of `left_right_window` frames
-(motion.capture.pose.LivePoseTriangulation, live) or, with 0, over the whole take at its end
-(motion.capture.take.triangulate_take, recorded video), then the effectors triangulated over every
-view that saw them (three or more: a view that disagrees set aside per effector and frame, counted
-per camera), the head, hands, shoulders, elbows and knees holding the bone lengths (`hold_bone_lengths`:
-the take's, live each bone's median over its first `bone_warmup` frames) and the whole-body points
-(shoulders, elbows, hips, knees, nose, ears, heels, toes) triangulated from the same views. Outputs: `effectors`,
-`keypoints` (the five and the body points), `detections` (PoseDetections: the first two views'
-labels after the fix and, per effector, why it is not triangulated: PAIR_STATUS), `views`
-(ViewDetections: every view's, with each view's reprojection error and set-asides).
+those names or `cameras`). The take is motion.capture.take_stream.PoseTakeStream's (motion.capture.take's
+docstring says how): the streams joined by frame index (`max_pending`; a frame one camera alone gave
+is published all missing, "no partner frame"), one actor followed among several people (`person`;
+one matching no one stops the node, exit 2), left/right label swaps undone (`left_right`) over a
+trailing window (`left_right_window`, live) or, with 0, over the whole take at its end (recorded
+video), the effectors triangulated over every view that saw them (three or more: a view that
+disagrees set aside), holding the bone lengths (`hold_bone_lengths`, `bone_warmup`), and the
+whole-body points. Outputs: `effectors`, `keypoints` (the five and the body points), `detections`
+(PoseDetections: the first two views' labels after the fix and, per effector, why it is not
+triangulated: PAIR_STATUS), `views` (ViewDetections: every view's, with its reprojection errors and set-asides).
 
 The calibration is read at the first message (a synthetic capture writes it in its setup). One that
 is missing, unreadable or incomplete, or whose image size is not a camera's first frame's, stops the
@@ -46,23 +41,19 @@ from motion.capture.take import live_pose_triangulation  # noqa: F401 (re-export
 from msgs import EffectorFrame, Flag, StereoDetections, StereoFrame
 from msgs.types import CameraKeypoints, KeypointFrame, PoseDetections, ViewDetections
 
-from .common import effector_frame, keypoint_frame
+from .common import effector_frame, keypoint_frame, spec_field
 
 
 def _detector_param(spec) -> str:
     """The `detector` parameter of a node spec (a graph's node or a process spec dict)."""
-    params = getattr(spec, "params", None) if spec is not None and not isinstance(spec, dict) else \
-        (spec or {}).get("params", {})
-    value = (params or {}).get("detector", "color")
+    value = spec_field(spec, "params").get("detector", "color")
     return value if isinstance(value, str) else "color"
 
 
 def _view_inputs(spec) -> list[str]:
     """The camera inputs of a pose triangulate node: left and right, or the cameras its graph connects
     (three or more, or two named after the calibration's cameras: the graph's `each: {camera: capture}`)."""
-    inputs = getattr(spec, "inputs", None) if spec is not None and not isinstance(spec, dict) else \
-        (spec or {}).get("inputs", {})
-    names = list(inputs or {})
+    names = list(spec_field(spec, "inputs"))
     return names if len(names) >= 2 and set(names) != {"left", "right"} else ["left", "right"]
 
 

@@ -26,6 +26,7 @@ being the conventions' (+Y up, floor Y = 0, metres). In a pair, camera 0 is the 
 from __future__ import annotations
 
 import inspect
+import os
 from dataclasses import dataclass, field, replace
 from itertools import product
 from pathlib import Path
@@ -379,6 +380,16 @@ class CameraGroup:
                 # Camera 2's own size too (an addition to the conventions' i = 3..N).
                 values[f"image_width{i}"], values[f"image_height{i}"] = cam.width, cam.height
         return values
+
+    def save_whole(self, path: str | Path) -> Path:
+        """`save` to a file beside `path` (its folder made), then renamed onto it: a reader sees the
+        whole file or none (a triangulate node reading it while a capture writes it). Returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        self.save(tmp)
+        os.replace(tmp, path)
+        return path
 
     def save(self, path: str | Path) -> None:
         """Write the conventions' calibration YAML (cv2.FileStorage) of `file_values`."""

@@ -4,20 +4,24 @@ The stereo_capture node opens the devices and videos (media.cameras, media.recor
 decides on the way is here, with no bus or message in sight:
 
 - `stream_names`: the cameras a capture's parameters name (one output each): `videos`' (`cameras`,
-  else the files' stems), `devices`' (`cameras`, else cam1 .. camN), else left and right;
-  `check_params`: the parameters that do not go together.
+  else the files' stems), `devices`' (`cameras`, else cam1 .. camN), else left and right
+  (`camera_streams`: those named outputs, None for left and right); `check_params`: the
+  parameters that do not go together.
 - The videos' sync offsets, from a sync file or from motion, with the sentences the log says about
   them: `videos_sync_offsets` (N videos) and `pair_sync_offset` (two, left/right); from motion by
   `warmup_tracks` (the detector over each video's first seconds), `videos_offsets_from_motion`
   (every pair of cameras, motion.capture.sync.offsets_of_tracks) and `pair_offset_from_motion`.
 - Which frames went out and when a video stopped: `video_stop_faults` (N videos read in step: each
   camera that stopped, in the take's frames), `unpaired_tail_fault` (two videos paired by time: the
-  other video's frames after the last pair), `LoopStamps` (a take played again, its stamps going on).
+  other video's frames after the last pair), `LoopStamps` (a take played again, its stamps going on);
+  `played_pairs` and `played_frames`: a recorded take played through those, as `Played` events.
 - Live cameras: `ShiftedPairs` (pairs grabbed together re-paired by a fixed frame shift),
-  `frame_shift` (that shift from the warm-up pairs' grab times and keypoints, `warm_keypoints`),
+  `frame_shift` (that shift from the warm-up pairs' grab times and keypoints, `warm_keypoints`;
+  `camera_shift`: it, or the fault where it cannot be estimated), `sizes_differ_text`,
   `WarmedPairs` (the warm-up pairs held until the shift is known, then the stream re-paired),
-  `split_side_by_side` (one device's frame as two cameras') and `said_attempt` (which failed
-  reopenings the log tells).
+  `split_side_by_side` (one device's frame as two cameras'), `said_attempt` (which failed
+  reopenings the log tells) and `LiveCameraLog` (what is said, counted and reported of the cameras'
+  openings and losses).
 
 Offsets follow motion.capture.sync: event time in a camera's video minus in the reference's.
 """
@@ -29,7 +33,7 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from .sync import (STAR_MIN_CONFIDENCE, SyncEstimate, TakeSync, offset_between, offsets_from_file,
+from .sync import (STAR_MIN_CONFIDENCE, SyncError, SyncEstimate, TakeSync, offset_between, offsets_from_file,
                    offsets_of_tracks, pair_offset)
 
 # Output names of the capture itself, which a camera may not take.
@@ -63,6 +67,19 @@ def stream_names(params: dict) -> list[str]:
     if any(n in names for n in OWN_OUTPUTS):
         raise ValueError(f"camera names {names} clash with the capture's own outputs")
     return names
+
+
+def camera_streams(params: dict) -> list[str] | None:
+    """The cameras a capture publishes on outputs named after them (`videos` of source video,
+    `devices` of source camera: stream_names), None when its outputs are left and right or its
+    cameras are not known yet (the graph's expansion names them: bus.graph.expand_each)."""
+    if not ((params.get("videos") and params.get("source") == "video") or
+            (params.get("devices") and params.get("source") == "camera")):
+        return None
+    try:
+        return stream_names(params)
+    except ValueError:
+        return None
 
 
 
@@ -253,6 +270,80 @@ class LoopStamps:
         return None if self.last is None else self.last - self.shift
 
 
+class Played(NamedTuple):
+    """What a recorded take's play (`played_pairs`, `played_frames`) gives, in order: "frame" (its
+    `stamp`, `images` (left, right) or {camera: image}, `index`), "log" (`text` at `level`) or
+    "fault" (`text`, the `fields` it is reported with); `error`: it counts as one."""
+    kind: str
+    stamp: float = 0.0
+    images: tuple | dict = ()
+    index: int = 0
+    text: str = ""
+    level: str = "info"
+    fields: dict = {}
+    error: bool = False
+
+
+def _fault(f: StopFault) -> Played:
+    return Played("fault", text=f.text, fields=f.fields, error=f.error)
+
+
+def played_pairs(reader, loop: bool, max_pairs: int, stopping: Callable[[], bool]):
+    """Two videos paired by time (`reader`: a media.recordings.VideoPairReader, closed by the caller;
+    the readers of its passes again, `loop`, by this) until `stopping()` or `max_pairs` (0: all): each
+    pair, then at each pass's end how it ended (a damaged video: a warning and an error) and the
+    other video's frames left without a pair (unpaired_tail_fault); `loop`: the pair again from its
+    start, the stamps going on (LoopStamps)."""
+    clock = LoopStamps(1.0 / reader.videos[reader.clock].fps)
+    i, first = 0, reader
+    try:
+        while True:
+            clock.begin()
+            for own, left, right, _ in reader.pairs():
+                stamp = clock.stamp(own)
+                if stopping() or (max_pairs > 0 and i >= max_pairs):
+                    return
+                yield Played("frame", stamp, (left, right), i)
+                i += 1
+                clock.sent(stamp)
+            if reader.damaged:
+                yield Played("log", text=f"video: {reader.ended}; the stream ends after {i} pairs", level="warning",
+                             error=True)
+            else:
+                yield Played("log", text=f"video: {i} pairs ({reader.ended})")
+            f = unpaired_tail_fault(*reader.ended_and_unpaired(clock.own_last), reader.ended, reader.damaged)
+            if f is not None:       # in the video's own time
+                yield _fault(f)
+            if not loop or not clock.started or stopping():
+                return
+            reader.close()      # the pair again from its start, as it was opened
+            reader = reader.again()
+    finally:
+        if reader is not first:
+            reader.close()
+
+
+def played_frames(reader, cameras, max_frames: int, stopping: Callable[[], bool]):
+    """N videos read in step (`reader`: a media.recordings.VideoSetReader of `cameras`, closed by the
+    caller) until `stopping()` or `max_frames` (0: all): each instant's frames, each video that
+    stopped as a fault once (video_stop_faults) and at the end the frames read."""
+    i, said = 0, 0
+
+    def stops():
+        stopped = reader.stops()
+        return [_fault(f) for f in video_stop_faults(stopped, cameras, reader.skipped)[said:]], len(stopped)
+
+    for stamp, images in reader.frames():
+        if stopping() or (max_frames > 0 and i >= max_frames):
+            break
+        faults, said = stops()
+        yield from faults
+        yield Played("frame", stamp, images, i)     # one frame index for the instant: the cameras' are joined by it
+        i += 1
+    yield from stops()[0]
+    yield Played("log", text=f"videos: {i} frames")
+
+
 # ---- live cameras -------------------------------------------------------------------------------
 def split_side_by_side(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """One device's side-by-side frame as the left and right cameras' (its halves; an odd column dropped)."""
@@ -264,6 +355,43 @@ def said_attempt(attempts: int) -> bool:
     """Whether the log tells of the `attempts`-th failed (re)opening in a row: the first three,
     then every tenth (a camera left unplugged does not flood the log)."""
     return attempts <= 3 or attempts % 10 == 0
+
+
+class CameraSaying(NamedTuple):
+    """What is said of one live-camera event: counted as an `error`, a log line (`level` None: none)
+    and the `camera` status event's fields (`report`)."""
+    error: bool
+    level: str | None
+    text: str
+    report: dict
+
+
+class LiveCameraLog:
+    """What a live capture says of its cameras' events (media.cameras.CameraEvent's kinds
+    "unavailable", "open", "lost"): `what` "camera" or "cameras", `name` the devices as the log names
+    them, `retry_s` the reopening period, `who(lost)` the cameras lost (their indices) as the log
+    names them, `unit` what was sent ("pairs", "frames"). Counts the disconnects."""
+
+    def __init__(self, what: str, name: str, retry_s: float, who: Callable[[tuple], str], unit: str):
+        self.what, self.name, self.retry_s, self.who, self.unit = what, name, retry_s, who, unit
+        self.disconnects = 0
+
+    def of(self, kind: str, attempts: int, lost: tuple, sent: int) -> CameraSaying:
+        """The saying of an event of `kind` (`attempts` failed openings, `lost` the cameras lost), `sent`
+        the pairs or frames sent so far."""
+        if kind == "unavailable":
+            return CameraSaying(True, "warning" if said_attempt(attempts) else None,
+                                f"{self.what} {self.name} not available (attempt {attempts}); retrying every "
+                                f"{self.retry_s:g} s", {"state": "unavailable", "camera": self.name, "attempts": attempts})
+        if kind == "open":
+            return CameraSaying(False, "info", f"{self.what} {self.name} open"
+                                + (f" after {attempts} failed attempt(s)" if attempts else ""),
+                                {"state": "open", "camera": self.name, "attempts": attempts})
+        self.disconnects += 1
+        return CameraSaying(True, "warning", f"{self.who(lost)} stopped delivering after {sent} {self.unit} "
+                                             f"(disconnect {self.disconnects}); reopening",
+                            {"state": "disconnected", "camera": self.name, "pairs": sent,
+                             "disconnects": self.disconnects})
 
 
 class FrameShift(NamedTuple):
@@ -296,6 +424,26 @@ def frame_shift(stamps, left_px, left_conf, right_px, right_conf, fps: float, na
             "the left (confidence %.2f); the %s camera held back by %d"
             % (n, rate, shift, est.offset_s, est.confidence, "left" if shift > 0 else "right", abs(shift)))
     return FrameShift(shift, rate, est, note)
+
+
+def camera_shift(warm, fps: float, name: str) -> tuple[int, str | None, str | None]:
+    """The frames the right camera's stream is behind the left's over the live warm-up pairs `warm`
+    [(stamp, left, right)] of the camera pair `name` (frame_shift on warm_keypoints): (frames, the
+    log's note, None), or (0, None, the fault's sentence) where it cannot be estimated."""
+    keypoints = warm_keypoints(warm)
+    try:
+        shift = frame_shift([w[0] for w in warm], *keypoints, fps, name)
+    except (SyncError, ValueError) as e:
+        return 0, None, (f"camera {name}: sync from motion over the first {len(warm)} pairs failed ({e}); "
+                         "the pairs go out as grabbed")
+    return shift.frames, shift.note, None
+
+
+def sizes_differ_text(name: str, left_shape, right_shape) -> str:
+    """The warning of a live pair `name` whose cameras give frames of two sizes (image shapes)."""
+    return (f"camera {name}: the left frames are {left_shape[1]}x{left_shape[0]} px but the right "
+            f"{right_shape[1]}x{right_shape[0]} px: only the per-camera frames (left, right) are published, "
+            "not frames/preview")
 
 
 def warm_keypoints(warm) -> tuple:
