@@ -297,6 +297,16 @@ class VideoPairReader:
         return (None if short is None else (short.path, short.camera, short.index),
                 None if tail is None else (tail[0].path, tail[0].camera, tail[1]))
 
+    def describe(self) -> str:
+        """'left.mp4 (...) + right.mp4 (...)': the two videos as the log says them (VideoReader.describe)."""
+        return " + ".join(v.describe() for v in self.videos)
+
+    @property
+    def sizes_differ(self) -> bool:
+        """Whether the two videos' images differ in size (they cannot go out as one stereo frame)."""
+        l, r = self.videos
+        return (l.width, l.height) != (r.width, r.height)
+
     def again(self) -> VideoPairReader:
         """A new reader of the same two videos from their start, as this one was opened (a take played
         again); close this one first."""
@@ -346,6 +356,15 @@ class VideoSetReader:
         first = min(self.skipped.values())
         for v in self.videos:       # every video's stamps on the clock of the one that started last
             v.offset_s = (self.skipped[v.camera] - first) / fps
+
+    def describe(self) -> str:
+        """'cam1 a.mp4 (...); cam2 ...': each camera's video as the log says it (VideoReader.describe)."""
+        return "; ".join(f"{v.camera} {v.describe()}" for v in self.videos)
+
+    @property
+    def sizes_differ(self) -> bool:
+        """Whether the first two cameras' images (a stereo frame's) differ in size."""
+        return len({(v.width, v.height) for v in self.videos[:2]}) > 1
 
     def expected_frames(self) -> int | None:
         """Frames while two or more videos go on, by their headers (None: a header gives no count)."""

@@ -153,8 +153,8 @@ class StereoCapture(Node):
             if offsets:
                 self.log.info("sync: %s; frames skipped at the start: %s", sync, ", ".join(
                     f"{c} {n}" for c, n in self.videos.skipped.items()))
-            self.sizes_differ = len({(v.width, v.height) for v in self.videos.videos[:2]}) > 1
-            self.log.info("videos: %s", "; ".join(f"{v.camera} {v.describe()}" for v in self.videos.videos))
+            self.sizes_differ = self.videos.sizes_differ
+            self.log.info("videos: %s", self.videos.describe())
             n = self.videos.expected_frames()
             self.set_total(self._limit(n) if n else None)
         elif src == "video":
@@ -163,9 +163,8 @@ class StereoCapture(Node):
             self.videos = VideoPairReader(self.p["left"], self.p["right"], self.p["fps"], offset)
             for note in self.videos.notes:
                 self.log.warning("video: %s", note)
-            l, r = self.videos.videos
-            self.sizes_differ = (l.width, l.height) != (r.width, r.height)
-            self.log.info("video: %s + %s", l.describe(), r.describe())
+            self.sizes_differ = self.videos.sizes_differ
+            self.log.info("video: %s", self.videos.describe())
             n = self.videos.expected_pairs()
             self.set_total(self._limit(n) if n else None)
             if self.p["loop"]:

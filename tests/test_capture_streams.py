@@ -253,3 +253,93 @@ def test_a_clip_on_the_walkway_is_centred_and_taken_at_the_rate(mocap_clips):
     assert np.allclose(truth[:, :, 1], t.positions[::step, :, 1])       # heights kept
     assert np.allclose(np.diff(truth[:, 0], axis=0), np.diff(t.positions[::step, 0], axis=0))   # moved as one
     assert set(body) == set(EFFECTORS + LIMB_BASES + LIMB_MIDDLES)
+
+
+# ---- a recorded take played (the capture's events, in order) -----------------------------------
+def test_two_videos_played_once_then_looped_their_end_said_each_pass(tmp_path):
+    """10 left frames, 16 right: one pass is 10 pairs, then how it ended and the right frames
+    without a pair; looped, the stamps go on and max_pairs ends it mid-pass, said no more."""
+    write_video(tmp_path / "l.mp4", 10, 30.0)
+    write_video(tmp_path / "r.mp4", 16, 30.0)
+    r = VideoPairReader(str(tmp_path / "l.mp4"), str(tmp_path / "r.mp4"))
+    try:
+        once = list(streams.played_pairs(r, False, 0, lambda: False))
+    finally:
+        r.close()
+    assert [e.kind for e in once] == ["frame"] * 10 + ["log", "fault"]
+    assert [e.index for e in once[:10]] == list(range(10))
+    assert [level(e.images[0]) for e in once[:10]] == [level(e.images[1]) for e in once[:10]] == list(range(10))
+    assert once[10].text == f"video: 10 pairs ({tmp_path / 'l.mp4'} ended after 10 frames)" and not once[10].error
+    assert once[11].text.endswith("frames 10-15 of " + str(tmp_path / "r.mp4") + " (right camera) have no pair")
+    assert once[11].fields["frames"] == [10, 15]
+    r = VideoPairReader(str(tmp_path / "l.mp4"), str(tmp_path / "r.mp4"))
+    try:
+        looped = list(streams.played_pairs(r, True, 25, lambda: False))
+    finally:
+        r.close()
+    frames = [e for e in looped if e.kind == "frame"]
+    assert [e.index for e in frames] == list(range(25))
+    np.testing.assert_allclose([e.stamp for e in frames], np.arange(25) / 30.0, atol=1e-6)
+    assert [e.kind for e in looped].count("log") == 2          # two whole passes said; the third stopped
+    stopped = VideoPairReader(str(tmp_path / "l.mp4"), str(tmp_path / "r.mp4"))
+    try:
+        assert list(streams.played_pairs(stopped, True, 0, lambda: True)) == []
+    finally:
+        stopped.close()
+
+
+def test_videos_played_in_step_say_each_stop_once_before_the_frames_after_it(tmp_path):
+    start, length = {"cam1": 0, "cam2": 0, "cam3": 0}, {"cam1": 12, "cam2": 5, "cam3": 8}
+    paths = [str(write_video(tmp_path / f"{c}.mp4", length[c], 30.0)) for c in start]
+    r = VideoSetReader(paths, list(start), 30.0)
+    try:
+        played = list(streams.played_frames(r, list(start), 0, lambda: False))
+    finally:
+        r.close()
+    kinds = [e.kind for e in played]
+    assert kinds == ["frame"] * 5 + ["fault"] + ["frame"] * 3 + ["fault", "log"]   # cam3's end ends the take
+    assert played[5].text.startswith(f"{paths[1]} (cam2 camera) stopped after frame 4; the take goes on with cam1, cam3")
+    assert sorted(played[6].images) == ["cam1", "cam3"] and played[6].index == 5
+    assert played[-2].text.startswith(f"{paths[2]} (cam3 camera) stopped after frame 7; the take goes on with cam1")
+    assert played[-1].text == "videos: 8 frames"
+    r = VideoSetReader(paths, list(start), 30.0)
+    try:
+        short = list(streams.played_frames(r, list(start), 3, lambda: False))
+    finally:
+        r.close()
+    assert [e.kind for e in short] == ["frame"] * 3 + ["log"] and short[-1].text == "videos: 3 frames"
+
+
+def test_what_a_live_capture_says_of_its_cameras():
+    says = streams.LiveCameraLog("camera", "0+1", 1.5, lambda lost: f"camera(s) {lost}", "pairs")
+    first = says.of("unavailable", 1, (), 0)
+    assert first == (True, "warning", "camera 0+1 not available (attempt 1); retrying every 1.5 s",
+                     {"state": "unavailable", "camera": "0+1", "attempts": 1})
+    assert says.of("unavailable", 4, (), 0).level is None            # the fourth attempt is not told
+    assert says.of("open", 4, (), 0) == (False, "info", "camera 0+1 open after 4 failed attempt(s)",
+                                         {"state": "open", "camera": "0+1", "attempts": 4})
+    assert says.of("open", 0, (), 0).text == "camera 0+1 open"
+    lost = [says.of("lost", 0, (1,), n) for n in (30, 45)]
+    assert [x.text for x in lost] == ["camera(s) (1,) stopped delivering after 30 pairs (disconnect 1); reopening",
+                                      "camera(s) (1,) stopped delivering after 45 pairs (disconnect 2); reopening"]
+    assert lost[1].error and lost[1].report == {"state": "disconnected", "camera": "0+1", "pairs": 45,
+                                                "disconnects": 2}
+
+
+def test_the_outputs_named_after_cameras_and_a_live_pair_of_two_sizes():
+    assert streams.camera_streams({"source": "video", "videos": ["a/cam1.mp4", "b/cam2.mp4"]}) == ["cam1", "cam2"]
+    assert streams.camera_streams({"source": "camera", "devices": [0, 2]}) == ["cam1", "cam2"]
+    assert streams.camera_streams({"source": "video", "left": "l.mp4", "right": "r.mp4"}) is None
+    assert streams.camera_streams({"source": "video", "videos": ["{camera}.mp4"], "cameras": "x"}) is None
+    assert streams.sizes_differ_text("0+1", (480, 640, 3), (720, 1280, 3)) == (
+        "camera 0+1: the left frames are 640x480 px but the right 1280x720 px: only the per-camera frames "
+        "(left, right) are published, not frames/preview")
+
+
+def test_a_live_shift_that_cannot_be_estimated_is_a_fault_and_no_shift():
+    """No person in the warm-up pairs (grey images): shift 0, no note, the fault's sentence."""
+    grey = np.full((120, 160, 3), 90, np.uint8)
+    frames, note, fault = streams.camera_shift([(i / 30, grey, grey) for i in range(6)], 30.0, "0+1")
+    assert (frames, note) == (0, None)
+    assert fault.startswith("camera 0+1: sync from motion over the first 6 pairs failed (")
+    assert fault.endswith("); the pairs go out as grabbed")

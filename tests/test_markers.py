@@ -191,3 +191,19 @@ def test_board_matching_names_the_problem():
         ChessboardTarget(9, 6, 0.0)
     with pytest.raises(ValueError, match="0 < marker < square"):
         CharucoTarget(5, 7, 0.04, 0.05)
+
+
+def test_the_marker_detectors_a_node_asks_for_one_per_camera():
+    from motion.capture.markers import marker_detectors
+
+    aruco = marker_detectors("aruco")
+    assert len(aruco) == 2 and all(isinstance(d, ArucoMarkerDetector) for d in aruco) and aruco[0] is not aruco[1]
+    color = marker_detectors("color", {"Head": 10.0}, 0.5, views=3)
+    assert len(color) == 3 and all(isinstance(d, ColorMarkerDetector) for d in color)
+    assert color[0].min_fill == 0.5 and marker_detectors("color")[0].min_fill == ColorMarkerDetector().min_fill
+    with pytest.raises(ValueError, match=r"parameter hues: Head: expected an OpenCV hue 0..179, got 10.5"):
+        marker_detectors("color", {"Head": 10.5})
+    with pytest.raises(ValueError, match="parameter hues: Head: expected an OpenCV hue 0..179, got True"):
+        marker_detectors("color", {"Head": True})
+    with pytest.raises(ValueError, match="parameter min_fill must be in 0..1, got 1.5"):
+        marker_detectors("color", {}, 1.5)

@@ -490,3 +490,30 @@ def test_bone_lengths_bad_shapes_are_named():
         refine_with_bone_lengths(g, np.zeros((2, 3, 4, 2)), None, np.zeros((3, 5, 3)), ((0, 1),), [0.3])
     with pytest.raises(ValueError, match="2 bones but 1 lengths"):
         refine_with_bone_lengths(g, np.zeros((2, 3, 4, 2)), None, np.zeros((3, 4, 3)), ((0, 1), (1, 2)), [0.3])
+
+
+def test_a_nodes_inputs_cameras_and_what_its_log_says_of_them(tmp_path):
+    """inputs_group: left/right inputs the pair (the first two, or the two named), other inputs the
+    cameras named after them (or `names`), in their order; save_whole writes the file whole (its
+    folder made, no temporary left); the calibration's and a misfit image size's sentences."""
+    from motion.capture.multiview import calibration_text, image_size_text, inputs_group
+
+    g = ring(n=4)
+    path = g.save_whole(tmp_path / "new" / "calib.yaml")
+    assert path == tmp_path / "new" / "calib.yaml" and [p.name for p in path.parent.iterdir()] == ["calib.yaml"]
+    back = load_camera_group(path)
+    assert inputs_group(back, ("left", "right")).names == ["c1", "c2"]
+    assert inputs_group(back, ("left", "right"), ["c4", "c2"]).names == ["c4", "c2"]
+    assert inputs_group(back, ("c3", "c1", "c2")).names == ["c3", "c1", "c2"]
+    assert inputs_group(back, ("a", "b", "c"), ["c2", "c3", "c4"]).names == ["c2", "c3", "c4"]
+    with pytest.raises(CalibrationError, match="no camera 'a'"):
+        inputs_group(back, ("a", "b", "c"))
+    pair = inputs_group(back, ("left", "right"))
+    assert calibration_text("calib.yaml", pair) == (
+        f"calibration calib.yaml (c1, c2): 1080x1920 px, baseline {pair.baseline():.3f} m, rms 0.300 px")
+    assert calibration_text("x.yaml", CameraGroup(pair.cameras, rms=0.0)).endswith(
+        "rms unknown (not measured: an imported calibration)")
+    assert image_size_text("a.mp4, frame 0", "left", "c1", (640, 480), (1080, 1920), "calib.yaml") == (
+        "a.mp4, frame 0 (left camera, calibrated as c1): the image is 640x480 px but calib.yaml was calibrated "
+        "for c1 at 1080x1920 px; no frame can be triangulated (import the calibration with --image-size or "
+        "--video NAME=FILE, python -m tools.calibrate import)")

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.body.model import Character, skeleton_points
+from motion.body.model import EFFECTORS, Character, skeleton_points
 from motion.capture.markers import ChessboardTarget, ColorMarkerDetector, match_board_views
 from motion.capture.multiview import CALIBRATION_KEYS, CalibrationError, load_camera_group
 from motion.capture.stereo import calibrate_stereo, world_from_feet, world_from_floor_board
@@ -269,3 +269,23 @@ def test_world_from_feet_of_the_generated_walk():
         world_from_feet(feet_cam[:2])
     with pytest.raises(ValueError, match="expected \\(frames, feet, 3\\)"):
         world_from_feet(np.zeros((10, 2, 2)))
+
+
+def test_a_stream_of_pairs_tallied_and_said_per_effector():
+    from motion.capture.stereo import INVALID_REASONS, PairTally, PairTriangulation, valid_per_effector_text
+
+    def pair(reason):
+        reason = np.array(reason)
+        n = np.full(5, np.nan)
+        return PairTriangulation(np.zeros((5, 3)), reason < 0, np.ones(5), n, n, reason != 0, reason != 1, n, n, reason)
+
+    tally = PairTally()
+    tally.add(pair([-1, -1, 2, 0, -1]))
+    tally.add(pair([-1, 3, 2, 1, -1]))
+    counts = tally.counts()
+    assert tally.pairs == 2 and list(counts) == list(EFFECTORS)
+    assert counts["Head"] == {"valid": 2, **{why: 0 for why in INVALID_REASONS}}
+    assert counts["RightHand"]["off_epipolar"] == 2 and counts["LeftFoot"]["not_in_left"] == 1
+    assert valid_per_effector_text(counts, tally.pairs) == (
+        "Head 2/2; LeftHand 1/2 (reprojection 1); RightHand 0/2 (off_epipolar 2); LeftFoot 0/2 (not_in_left 1, "
+        "not_in_right 1); RightFoot 2/2")
