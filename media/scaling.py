@@ -1,4 +1,4 @@
-"""Camera images scaled for what shows them: a capture's previews, a renderer's kept frames.
+"""Camera images scaled for what shows them: a capture's previews (stereo_capture), a renderer's kept frames.
 
 One rule, so that every preview and tile of one camera has the same size: scaled (cv2 INTER_AREA,
 the aspect kept, the width rounded) to a height, never enlarged, never narrower than `min_width`.

@@ -199,20 +199,10 @@ class CsvSink(Node):
         final = self.final_body()
         if final is None:
             return None
-        from motion.body.full import HUMANOID_JOINTS, HUMANOID_PARENTS
-        from motion.body.model import EFFECTORS
+        from motion.body.full import effectors_where_solved
 
         _, root, _, valid, pos, _ = final
-        out = np.full((len(pos), 5, 3), np.nan)
-        for i, e in enumerate(EFFECTORS):
-            # A joint's place is set by its parents' rotations, not its own: the Head point stands
-            # where the neck puts it also where the head's turn (ears and nose) is not seen.
-            j, ok = HUMANOID_PARENTS[HUMANOID_JOINTS.index(e)], np.isfinite(root).all(axis=1)
-            while j >= 0:
-                ok &= valid[:, j]
-                j = HUMANOID_PARENTS[j]
-            out[ok, i] = pos[ok, HUMANOID_JOINTS.index(e)]
-        return out
+        return effectors_where_solved(root, valid, pos)
 
     def output_effectors(self):
         """(times, (N, 5, 3)) the end-effectors effectors.csv holds, or None when no frame was animated."""
@@ -307,12 +297,10 @@ class CsvSink(Node):
 
     def contacts_text(self) -> str:
         """contacts.csv: time, LeftFoot, RightFoot (1 planted, 0 not, empty unknown)."""
+        from motion.formats.tables import format_contacts_csv
+
         t, c, _ = self.contacts()
-        lines = ["time,LeftFoot,RightFoot"]
-        for k in range(len(t)):
-            cells = ["" if c is None or not c.known[k, f] else str(int(c.planted[k, f])) for f in range(2)]
-            lines.append(repr(float(t[k])) + "," + ",".join(cells))
-        return "\n".join(lines) + "\n"
+        return format_contacts_csv(t, None if c is None else c.planted, None if c is None else c.known)
 
     def markers_text(self) -> str | None:
         """markers.trc: the take's points (`keypoint_flags`, else `flags`) in the conventions' names,

@@ -35,6 +35,7 @@ import numpy as np
 
 from bus.node import Input
 from bus.params import Param
+from media.scaling import at_most_height
 from motion.curves.tracks import effector_accuracy, values_at
 from msgs import CameraFrame, EffectorFrame, JointFrame, PoseDetections, StereoDetections, StereoFrame, ViewDetections
 
@@ -145,8 +146,7 @@ class Renderer(CsvSink):
 
     def _keep(self, img: np.ndarray) -> tuple[bytes, float]:
         h = self.p["image_height"]
-        if img.shape[0] > h:
-            img = cv2.resize(img, (max(2, round(img.shape[1] * h / img.shape[0])), h), interpolation=cv2.INTER_AREA)
+        img = at_most_height(img, h, min_width=2)
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 92])
         if not ok:
             raise ValueError(f"cannot JPEG-encode a {img.shape} camera image")

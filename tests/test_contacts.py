@@ -190,3 +190,13 @@ def test_the_scaler_puts_the_floor_under_the_planted_feet(mocap_clips, tmp_path)
     # as in the untouched clip (a planted ankle itself rises 3 cm from heel strike to toe-off)
     clean = tracks.positions[:, 3:5][foot_contacts(tracks.times, tracks.positions[:, 3:5]).planted][:, 1]
     assert spread(heights["calibration"]) > 0.08 and spread(heights["feet"]) < spread(clean) + 0.005
+
+
+def test_contacts_csv_writes_planted_not_and_unknown():
+    from motion.formats.tables import format_contacts_csv
+
+    planted = np.array([[True, False], [False, False], [True, True]])
+    known = np.array([[True, True], [False, True], [True, False]])
+    assert format_contacts_csv(np.array([0.0, 1 / 30, 0.1]), planted, known) == (
+        f"time,LeftFoot,RightFoot\n0.0,1,0\n{1 / 30!r},,0\n0.1,1,\n")
+    assert format_contacts_csv([0.5], None, None) == "time,LeftFoot,RightFoot\n0.5,,\n"

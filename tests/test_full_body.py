@@ -651,3 +651,25 @@ def test_limit_and_refit_full_leaves_an_unposed_frame_unposed_when_asked():
     _, ok, flags = limit_and_refit_full(t, rot, valid, refit_unposed=False)
     assert ok_bridged[4].all() and not ok[4].any() and (flags[4] == 1).all()
     assert ok[[3, 5]].all()
+
+
+def test_the_effectors_of_a_pose_are_where_every_joint_above_them_is_solved():
+    """effectors_where_solved: the FK's Head, hands and feet, NaN where a joint of the chain above one
+    is not solved or the root is unknown; the Head placed by the neck also where the head is not solved."""
+    from motion.body.full import effectors_where_solved
+
+    rng = np.random.default_rng(0)
+    n, J = 4, len(HUMANOID_JOINTS)
+    root = rng.normal(size=(n, 3))
+    root[3] = np.nan
+    rot = rng.uniform(-20, 20, (n, J, 3))
+    pos = full_body_fk(np.nan_to_num(root), rot, BODY)
+    valid = np.ones((n, J), bool)
+    valid[1, HUMANOID_JOINTS.index("LeftForeArm")] = False         # above the left hand
+    valid[2, HUMANOID_JOINTS.index("Head")] = False                # the head's own turn: the Head point stays
+    got = effectors_where_solved(root, valid, pos)
+    idx = [HUMANOID_JOINTS.index(e) for e in EFFECTORS]
+    np.testing.assert_array_equal(got[0], pos[0, idx])
+    assert np.isnan(got[1, 1]).all() and np.isfinite(np.delete(got[1], 1, axis=0)).all()
+    np.testing.assert_array_equal(got[2], pos[2, idx])
+    assert np.isnan(got[3]).all()

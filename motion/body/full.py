@@ -485,6 +485,24 @@ def full_body_fk(root_position, rotations, body: FullBody) -> np.ndarray:
     return _world_from_local(root_position, euler_zxy_matrix(rotations), body)[1]
 
 
+def effectors_where_solved(root_position, valid, positions) -> np.ndarray:
+    """The five end-effectors (N, 5, 3) (EFFECTORS) of the joint positions `positions` (N, J, 3) by
+    full_body_fk, NaN where a joint above one is not solved (`valid` (N, J)) or the root is unknown.
+    A joint's place is set by its parents' rotations, not its own: the Head point stands where the
+    neck puts it also where the head's turn (ears and nose) is not seen."""
+    from .model import EFFECTORS
+
+    root_position, valid, positions = np.asarray(root_position), np.asarray(valid, bool), np.asarray(positions)
+    out = np.full((len(positions), 5, 3), np.nan)
+    for i, e in enumerate(EFFECTORS):
+        j, ok = HUMANOID_PARENTS[HUMANOID_JOINTS.index(e)], np.isfinite(root_position).all(axis=1)
+        while j >= 0:
+            ok &= valid[:, j]
+            j = HUMANOID_PARENTS[j]
+        out[ok, i] = positions[ok, HUMANOID_JOINTS.index(e)]
+    return out
+
+
 # ---- the solver ------------------------------------------------------------------------------
 
 class FullPose(NamedTuple):

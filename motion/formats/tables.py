@@ -1,5 +1,5 @@
 """The project's CSV tables as text <-> arrays: positions (the paper's columns, and the whole-body
-points' triples after them) and joint angles.
+points' triples after them), joint angles, and the feet's contacts (written only).
 
 Parsing is strict and names the place of every problem (`TableError`: source, line, column): a
 missing column, a column read twice, half a point's triple, text in a number, a non-monotonic
@@ -153,3 +153,13 @@ def format_keypoints_csv(times, names, positions) -> str:
 
 def format_joints_csv(times, joints) -> str:
     return format_table(times, joints, JOINT_COLUMNS)
+
+
+def format_contacts_csv(times, planted, known) -> str:
+    """contacts.csv: time, LeftFoot, RightFoot, 1 where the foot is planted (`planted` (N, 2)), 0 where
+    it is not, an empty cell where it is not known (`known` (N, 2); None: no foot known)."""
+    lines = ["time,LeftFoot,RightFoot"]
+    for k in range(len(times)):
+        cells = ["" if known is None or not known[k, f] else str(int(planted[k, f])) for f in range(2)]
+        lines.append(repr(float(times[k])) + "," + ",".join(cells))
+    return "\n".join(lines) + "\n"
