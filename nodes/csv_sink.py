@@ -75,6 +75,7 @@ import numpy as np
 
 from bus.node import Input, Node, main
 from bus.params import Param
+from motion.body.full import JOINT_WORDS  # noqa: F401 (what the BVH does with a joint: re-exported, tests)
 from msgs import EffectorFrame, Flag, JointFrame
 from msgs.types import BodyPoseFrame, KeypointFrame
 
@@ -91,9 +92,6 @@ def body_pose_columns() -> tuple:
 
 # What a sink writes with frames (renderer: more), removed when this run animated no frame.
 STALE_OUTPUTS = ("joints.csv", "effectors.csv", "flags.csv", "contacts.csv", "markers.trc", "actor.yaml")
-# What the BVH does with a joint in a frame (summary.json's missing_by_joint, the report, its timeline).
-JOINT_WORDS = ("solved", "solved straight (points out of reach)", "filled by the spline",
-               "held (nearest solved pose)", "at rest (never solved)")
 FLAG_WORDS = np.array([Flag.NAMES.get(i, "ok") for i in range(256)], dtype=object)
 
 
@@ -335,25 +333,14 @@ class CsvSink(Node):
 
     def joint_behaviour(self) -> dict:
         """summary.json's missing_by_joint: per joint of the full body, its frames by what the BVH does
-        there (JOINT_WORDS, summing to the frames): solved from its points (stretched straight where
-        they are beyond its reach), filled by the spline (not solved or outside the limits, bridged),
-        held (the nearest solved pose), at rest (never solved in the take)."""
-        from motion.body.full import HUMANOID_JOINTS
+        there (motion.body.full.joint_behaviour, JOINT_WORDS), from `checked_body` when it has every frame."""
+        from motion.body.full import joint_behaviour
 
         t, _, _, valid, _, _ = self.final_body()
         cb = self.bufs.get("checked_body")
         if cb is not None and len(cb) == len(t):
-            solved, f = cb.get("valid").reshape(len(t), -1), cb.get("flags").reshape(len(t), -1)
-        else:                                   # no checked_body: the final pose is all it says
-            solved, f = valid, np.where(valid, Flag.OK, Flag.MISSING)
-        solved = solved.astype(bool)
-        out = {}
-        for j, name in enumerate(HUMANOID_JOINTS):
-            s, v = solved[:, j], valid[:, j]
-            classes = (s & (f[:, j] != Flag.UNREACHABLE), s & (f[:, j] == Flag.UNREACHABLE), ~s & v,
-                       ~v & s.any(), ~v & ~s.any())
-            out[name] = {"frames": int(len(t)), **{w: int(c.sum()) for w, c in zip(JOINT_WORDS, classes) if c.any()}}
-        return out
+            return joint_behaviour(valid, cb.get("valid").reshape(len(t), -1), cb.get("flags").reshape(len(t), -1))
+        return joint_behaviour(valid, valid)        # no checked_body: the final pose is all it says
 
     def summary(self) -> dict:
         flags = self.flags_buffer()

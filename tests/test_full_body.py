@@ -673,3 +673,24 @@ def test_the_effectors_of_a_pose_are_where_every_joint_above_them_is_solved():
     assert np.isnan(got[1, 1]).all() and np.isfinite(np.delete(got[1], 1, axis=0)).all()
     np.testing.assert_array_equal(got[2], pos[2, idx])
     assert np.isnan(got[3]).all()
+
+
+def test_what_the_bvh_does_with_each_joint_sums_to_the_frames():
+    """joint_behaviour: solved (straight where UNREACHABLE), filled by the spline (a value, not solved),
+    held (no value, solved elsewhere in the take), at rest (never solved)."""
+    from motion.body.full import JOINT_WORDS, joint_behaviour
+
+    n, J = 5, len(HUMANOID_JOINTS)
+    solved, valid = np.ones((n, J), bool), np.ones((n, J), bool)
+    flags = np.zeros((n, J), np.uint8)
+    arm, head, leg = (HUMANOID_JOINTS.index(j) for j in ("LeftForeArm", "Head", "LeftLeg"))
+    flags[0, arm] = Flag.UNREACHABLE
+    solved[1, arm] = False                          # bridged by the spline: a value
+    solved[2, arm], valid[2, arm] = False, False    # held
+    solved[:, head], valid[:, head] = False, False  # never solved: at rest
+    got = joint_behaviour(valid, solved, flags)
+    assert list(got) == list(HUMANOID_JOINTS)
+    assert got["LeftForeArm"] == {"frames": 5, JOINT_WORDS[0]: 2, JOINT_WORDS[1]: 1, JOINT_WORDS[2]: 1, JOINT_WORDS[3]: 1}
+    assert got["Head"] == {"frames": 5, JOINT_WORDS[4]: 5}
+    assert got[HUMANOID_JOINTS[leg]] == {"frames": 5, JOINT_WORDS[0]: 5}
+    assert joint_behaviour(valid, valid)["LeftForeArm"] == {"frames": 5, JOINT_WORDS[0]: 4, JOINT_WORDS[3]: 1}

@@ -503,6 +503,29 @@ def effectors_where_solved(root_position, valid, positions) -> np.ndarray:
     return out
 
 
+# What the BVH does with a joint in a frame (`joint_behaviour`; summary.json's missing_by_joint, the report).
+JOINT_WORDS = ("solved", "solved straight (points out of reach)", "filled by the spline",
+               "held (nearest solved pose)", "at rest (never solved)")
+
+
+def joint_behaviour(valid, solved, flags=None) -> dict:
+    """Per joint of HUMANOID_JOINTS, its frames by what the final pose (`valid` (N, J): a rotation
+    there) does there, in JOINT_WORDS (summing to the frames): solved from its points (`solved`
+    (N, J); stretched straight where they are beyond its reach: `flags` UNREACHABLE), filled by the
+    spline (not solved or outside the limits, bridged), held (the nearest solved pose), at rest (never
+    solved in the take). `flags` None: the final pose is all that is known (OK where valid, else MISSING)."""
+    valid = np.asarray(valid)
+    f = np.where(valid, Flag.OK, Flag.MISSING) if flags is None else np.asarray(flags)
+    solved = np.asarray(solved).astype(bool)
+    out = {}
+    for j, name in enumerate(HUMANOID_JOINTS):
+        s, v = solved[:, j], valid[:, j]
+        classes = (s & (f[:, j] != Flag.UNREACHABLE), s & (f[:, j] == Flag.UNREACHABLE), ~s & v,
+                   ~v & s.any(), ~v & ~s.any())
+        out[name] = {"frames": int(len(valid)), **{w: int(c.sum()) for w, c in zip(JOINT_WORDS, classes) if c.any()}}
+    return out
+
+
 # ---- the solver ------------------------------------------------------------------------------
 
 class FullPose(NamedTuple):
