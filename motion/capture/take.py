@@ -1,6 +1,7 @@
 """A take of pose keypoints from several cameras, as the triangulate node (detector `pose`) runs it.
 
-What is here is the node's logic over arrays, so that the node only decodes, calls and publishes:
+What is here is the node's logic over arrays, so that the node only decodes, calls and publishes
+(motion.capture.take_stream.PoseTakeStream strings it together, message by message, as the node runs it):
 
 - `FrameJoin`: the cameras' one-frame rows joined by frame index. The streams come in frame order,
   so a frame still waiting when a camera it lacks has gone past it (or has ended, or more than
