@@ -162,12 +162,19 @@ def _whole_take_fails():
     tests.test_faults:TriangulateWholeTakeFails)."""
     import numpy as np
 
+    from motion.capture.take_stream import PoseTakeStream
     from nodes.triangulate import Triangulate
 
-    class TriangulateWholeTakeFails(Triangulate):
-        def _publish_take(self) -> None:
+    class WholeTakeFails(PoseTakeStream):
+        def _whole_take(self):
             self.take = None
             raise np.linalg.LinAlgError("SVD did not converge")
+            yield       # a generator, as the step it stands for
+
+    class TriangulateWholeTakeFails(Triangulate):
+        def setup(self) -> None:
+            super().setup()
+            self.take = WholeTakeFails(self.cameras, self.p)
 
     return TriangulateWholeTakeFails
 
