@@ -174,13 +174,15 @@ def character_param(doc: str = "character YAML, or auto: the body the scaler est
 
 
 def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", heading_deg=float("nan"),
-              actor_fields: dict | None = None, full_body=None, floor: dict | None = None) -> str:
+              actor_fields: dict | None = None, full_body=None, floor: dict | None = None,
+              joint_centres: str | None = None) -> str:
     """The `character` field of EffectorFrame/JointFrame: the body the values are on (JSON);
     `heading_deg` (only when the scaler turned the take) the turn about +Y it applied; `floor` (the
     scaler's) where the take's floor came from and the plane it moved to Y = 0 (offset_m, tilt_deg);
     `actor_fields` (an estimated actor) each field's "measured" or "assumed"; `full_body`
     (a motion.body.full.FullBody, only with whole-body keypoints) the skeleton's bone lengths on the
-    character, its `measured` fields named)."""
+    character, its `measured` fields named); `joint_centres` (the scaler's, whole-body keypoints) the
+    model that moved the hips and knees to the joint centres (motion.body.joint_centres)."""
     import json
 
     body = {"character": character.to_dict(), "actor": None if actor is None else actor.to_dict(),
@@ -193,6 +195,8 @@ def body_json(character, actor=None, noise_m=float("nan"), retarget: str = "", h
         body["full_body"] = full_body.to_dict()
     if floor is not None:
         body["floor"] = dict(floor)
+    if joint_centres is not None:
+        body["joint_centres"] = joint_centres
     return json.dumps(body, sort_keys=True)
 
 
@@ -226,7 +230,7 @@ def parse_body(text: str, where: str = "message field character") -> dict | None
                 "retarget": str(d.get("retarget", "")),
                 "heading_deg": float("nan") if d.get("heading_deg") is None else float(d["heading_deg"]),
                 "actor_fields": dict(d.get("actor_fields") or {}),
-                "full_body": d.get("full_body"), "floor": d.get("floor")}
+                "full_body": d.get("full_body"), "floor": d.get("floor"), "joint_centres": d.get("joint_centres")}
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(f"{where}: not a body description ({e})") from None
     return body

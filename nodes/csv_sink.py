@@ -398,6 +398,7 @@ class CsvSink(Node):
             "retarget": None if body is None else body["retarget"],
             "heading_deg": None if body is None or not np.isfinite(body["heading_deg"]) else body["heading_deg"],
             "floor": None if body is None else body.get("floor"),
+            "joint_centres": None if body is None else body.get("joint_centres"),
             "actor_fields": None if body is None or not body["actor_fields"] else body["actor_fields"],
             "faults": [f["text"] if f.get("node") == "supervisor" else f"{f['node']}: {f['text']}"
                        for f in self.run_faults()],

@@ -44,6 +44,15 @@ missing in every frame (the renderer holds its limb at the rest pose). Only a ta
 than motion.body.actor.min_head_frames frames of the head (10 at 30-60 Hz) has no body. A take
 with no frame seeing both hands or both feet keeps the world's heading (a fault too).
 
+`joint_centres: auto` (the default) moves the hip and knee keypoints from the pose detector's
+landmarks to the joints' centres of rotation before anything is measured on them
+(motion.body.joint_centres: MediaPipe's hips lie ~7 cm below and 3 cm in front of the hip joints, its
+knees ~7 cm down the shin; each frame's offsets in the pelvis's and the shin's own frames, in thigh
+lengths, fitted on the walk render): the model `mediapipe` for points whose source is the pose
+detector's (triangulate's `pose`), none (`exact`) for any other source (a positions file, markers);
+`mediapipe` or `exact` forces one. The model's name travels in the body text (`joint_centres`).
+bench/RESULTS.md "Joint centres from MediaPipe's landmarks (issue #25)" has the figures.
+
 Whole-body keypoints in (`keypoints`, nodes.common.point_inputs): the heading and the actor come
 from their five effectors as above, every point is turned alike, and the full body's bone lengths
 are measured with the actor (motion.body.full.estimate_full_body: offline over the take, live over
@@ -106,6 +115,9 @@ class Scaler(Node):
         "floor": Param(str, "calibration", "keep the calibration's floor, or feet: put the floor under the planted "
                                            "feet (offset and tilt removed)", ("calibration", "feet")),
         "soles": SOLES_PARAM,
+        "joint_centres": Param(str, "auto", "hips and knees moved from the detector's landmarks to the joint centres: "
+                               "auto (mediapipe for the pose detector's points, else exact), mediapipe, exact (as they are)",
+                               ("auto", "mediapipe", "exact")),
         "block": BLOCK_PARAM,
     }
 
@@ -135,6 +147,8 @@ class Scaler(Node):
         self.estimate_error = None
         self.next_try = -np.inf
         self.flushing = False     # at the end of the stream: the take is all there is
+        self.centres = None       # keypoints in: the joint-centre model of their source, once seen
+        self.centres_moved = np.zeros(2, int)   # hip/knee points moved, of those given
 
     def _prepare(self) -> None:
         """Fix the scale, the retarget and the body text for the take (the actor is known)."""
@@ -155,7 +169,8 @@ class Scaler(Node):
         noise = noise_on_character(self.noise, self.actor, self.named, self.scale, self.mode)
         full = None if self.full_body is None or self.names is None else self.full_body.scaled(self.scale)
         self.body = body_json(self.character, self.actor, noise, self.mode or AUTO, self.heading_deg,
-                              actor_fields=self.actor_fields, full_body=full, floor=self.floor_text)
+                              actor_fields=self.actor_fields, full_body=full, floor=self.floor_text,
+                              joint_centres=None if self.centres is None else self.centres.name)
         self.ready = True
 
     def _heading_known(self) -> bool:
@@ -287,6 +302,24 @@ class Scaler(Node):
         publish_effector_blocks(self, "effectors", 1 if self.p["live"] else self.p["block"], t, out, valid, conf,
                                 flags, self.scale, self.source, self.body, self.names)
 
+    def _joint_centres(self, pos, valid):
+        """Keypoints in: the hips and knees moved to the joint centres of the points' source's model."""
+        from motion.body.joint_centres import NEEDED, joint_centres, model_for_source
+
+        if self.names is None or not set(NEEDED) <= set(self.names):
+            return pos
+        if self.centres is None:
+            self.centres = model_for_source(self.p["joint_centres"], self.source)
+            self.log.info("joint centres: %s (points from %r)%s", self.centres.name, self.source,
+                          "" if self.centres.identity else
+                          f": hips moved by {self.centres.hip} (outward, up, forward), knees by {self.centres.knee} "
+                          "(along the shin, forward, outward) thigh lengths from the landmarks")
+            if self.ready:
+                self._prepare()
+        pos, moved = joint_centres(pos, valid, self.names, self.centres)
+        self.centres_moved += [int(moved.sum()), int(valid[:, [self.names.index(n) for n in NEEDED[:4]]].sum())]
+        return pos
+
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, flags = sanitize_effectors(msg)
         self.source = msg.source
@@ -296,6 +329,7 @@ class Scaler(Node):
                 self.ready = False        # the actor file has no full_body: measured with the heading/warm-up
             elif self.ready:
                 self._prepare()           # the body text gains the file's full body
+        pos = self._joint_centres(pos, valid)
         if self.ready and self._world_known():
             self._publish(msg.stamps, self._turn(pos), valid, msg.confidence, flags)
             return
@@ -349,6 +383,10 @@ class Scaler(Node):
     def on_end(self) -> None:
         from motion.body.actor import ActorError
 
+        if self.centres is not None and not self.centres.identity:
+            moved, given = self.centres_moved
+            self.log.info("joint centres: %d of the %d hip and knee points given moved (the rest lacked a hip, "
+                          "knee or ankle the model reads, and are as the detector gave them)", moved, given)
         if not len(self.buf):
             return
         self.flushing = True

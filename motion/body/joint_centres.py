@@ -1,0 +1,187 @@
+"""Joint centres from a detector's landmarks: where a source's hip and knee points lie relative to
+the joints' centres of rotation, and the points moved there (issue #25).
+
+A pose detector's hip and knee landmarks are not a rig's joint centres: triangulated from the
+rendered walk's four cameras, MediaPipe's hips lie about 7 cm below and 3 cm in front of the rig's
+hip joints and its knees about 7 cm down the shin from the rig's knees. The knee's offset turns with
+the shin, so no constant offset in the body's frame removes it: the thigh comes out 2-3 % short,
+the shin 14 % short and the knee 6-12 degrees less bent than it is. This module owns
+
+- ``JointCentreModel``: a source's offsets, each in the frame of the segment it rides on and in
+  thigh lengths (the landmarks' own hip-to-knee distance in that frame), so that they carry to a
+  person of another size:
+  - the hip joint from the hip landmark in the pelvis's frame: (outward, up, forward), outward the
+    hips' line made horizontal (to the person's left for the left hip, right for the right), up +Y;
+  - the knee joint from the knee landmark in the shin's frame: (along the shin, towards the ankle;
+    the knee's forward, square to the shin in the plane of the shin and the hips' line's normal;
+    outward, the hips' line square to the shin);
+- the named models (``JOINT_CENTRE_MODELS``): ``mediapipe`` (fitted, below) and ``exact`` (points
+  that are joint centres already: a render's rig joints, a BVH's, markers' midpoints);
+- ``joint_centres``: the model applied to a take's points (pure: arrays in, arrays out), and
+  ``fit_joint_centres``: the model's offsets fitted from a take's landmarks and its true joints.
+
+The offsets are the mean over the frames (both sides pooled, mirrored) of the true joint in the
+landmarks' frames; frames where a landmark is farther than ``FIT_MAX_ERROR_M`` from its joint (a
+left/right swap) are left out. Offsets that change with the knee's bend (terms in the flexion in
+either frame) were tried on the walk and gained under 0.1 degrees of knee flexion there: not kept.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SIDES = ("Left", "Right")
+# The points the model reads (per side: hip, knee, ankle; both hips give the hips' line).
+NEEDED = ("LeftHip", "RightHip", "LeftKnee", "RightKnee", "LeftFoot", "RightFoot")
+# Fit: a landmark this far from its true joint is a swap or a miss, not the source's bias.
+FIT_MAX_ERROR_M = 0.15
+_UP = np.array([0.0, 1.0, 0.0])
+
+
+class JointCentreError(ValueError):
+    """Points that cannot carry the model (names missing, shapes that disagree), said plainly."""
+
+
+@dataclass(frozen=True)
+class JointCentreModel:
+    """Where a source's hip and knee joint centres lie from its landmarks, in thigh lengths (module docstring)."""
+
+    name: str
+    hip: tuple[float, float, float]     # pelvis frame: outward, up, forward
+    knee: tuple[float, float, float]    # shin frame: along the shin, forward, outward
+    fitted: str = ""                    # on what, how
+
+    @property
+    def identity(self) -> bool:
+        return not (np.any(self.hip) or np.any(self.knee))
+
+
+# MediaPipe Pose (legacy, model complexity 1) landmarks 23-26, triangulated by a plain DLT from all
+# four cameras of ../shared/data/render/walk with the true calibration, against truth_joints.csv's
+# LeftHip ... RightKnee (bench/joint_centres.py --fit prints these; tests/test_joint_centres.py refits
+# them). render/dance held out (bench/RESULTS.md "Joint centres from MediaPipe's landmarks").
+MEDIAPIPE_CENTRES = JointCentreModel(
+    "mediapipe", hip=(0.018, 0.186, -0.084), knee=(-0.196, -0.006, 0.065),
+    fitted="render/walk, all four cameras' DLT of MediaPipe's landmarks against the rig's joints, 120 frames")
+EXACT_CENTRES = JointCentreModel("exact", hip=(0.0, 0.0, 0.0), knee=(0.0, 0.0, 0.0),
+                                 fitted="none: the points are joint centres already")
+JOINT_CENTRE_MODELS = {m.name: m for m in (MEDIAPIPE_CENTRES, EXACT_CENTRES)}
+# The source a pose_detector's triangulated keypoints carry (nodes/triangulate.py): MediaPipe's landmarks.
+DETECTOR_SOURCE = "pose"
+
+
+def model_for_source(setting: str, source: str) -> JointCentreModel:
+    """The model a setting names (`auto`: mediapipe for the pose detector's points, exact for any other source)."""
+    if setting == "auto":
+        return MEDIAPIPE_CENTRES if source == DETECTOR_SOURCE else EXACT_CENTRES
+    try:
+        return JOINT_CENTRE_MODELS[setting]
+    except KeyError:
+        raise JointCentreError(f"joint centres: {setting!r} is not a model ({', '.join(JOINT_CENTRE_MODELS)}, auto)") from None
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return v / n
+
+
+def hips_line(left_hip: np.ndarray, right_hip: np.ndarray) -> np.ndarray:
+    """(T, 3) unit vectors from the right hip to the left (NaN where either is missing or they coincide)."""
+    return _unit(np.asarray(left_hip, float) - np.asarray(right_hip, float))
+
+
+def pelvis_frames(left_hip: np.ndarray, right_hip: np.ndarray, side: str) -> np.ndarray:
+    """(T, 3, 3) columns outward (the hips' line made horizontal, towards `side`), up (+Y), forward."""
+    left = hips_line(left_hip, right_hip) * np.array([1.0, 0.0, 1.0])
+    left = _unit(left)
+    up = np.broadcast_to(_UP, left.shape)
+    out = left if side == "Left" else -left
+    return np.stack([out, up, np.cross(left, up)], axis=-1)
+
+
+def shin_frames(left_hip: np.ndarray, right_hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray,
+                side: str) -> np.ndarray:
+    """(T, 3, 3) columns along the shin (knee to ankle), the knee's forward, outward (module docstring)."""
+    v = _unit(np.asarray(ankle, float) - np.asarray(knee, float))
+    left = hips_line(left_hip, right_hip)
+    m = _unit(left - np.einsum("ti,ti->t", left, v)[:, None] * v)
+    f = np.cross(v, m)
+    return np.stack([v, f, m if side == "Left" else -m], axis=-1)
+
+
+def _legs(points: np.ndarray, names) -> dict:
+    names = list(names)
+    missing = [n for n in NEEDED if n not in names]
+    if missing:
+        raise JointCentreError(f"joint centres: the points have no {', '.join(missing)} (names: {names})")
+    return {n: np.asarray(points[:, names.index(n)], float) for n in NEEDED}
+
+
+def _frames(g: dict, side: str):
+    """(pelvis frames, shin frames, thigh lengths) of one side from the landmarks `g` (NaN where a point is missing)."""
+    hip, knee, ankle = g[side + "Hip"], g[side + "Knee"], g[side + "Foot"]
+    thigh = np.linalg.norm(knee - hip, axis=-1)
+    return (pelvis_frames(g["LeftHip"], g["RightHip"], side),
+            shin_frames(g["LeftHip"], g["RightHip"], knee, ankle, side), thigh)
+
+
+def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCentreModel) -> tuple[np.ndarray, np.ndarray]:
+    """(points with the hips and knees moved to the model's joint centres, moved (T, 4) bool: LeftHip,
+    RightHip, LeftKnee, RightKnee).
+
+    points (T, K, 3) named `names` (must include NEEDED), valid (T, K). A hip moves where both hips
+    and its knee are valid; a knee where both hips, its hip and its ankle are. Every frame is its own
+    (the same live as offline); the other points, and an invalid point, are as they came."""
+    points = np.asarray(points, float)
+    valid = np.asarray(valid, bool)
+    if points.ndim != 3 or points.shape[-1] != 3 or valid.shape != points.shape[:2]:
+        raise JointCentreError(f"joint centres: points {points.shape} and valid {valid.shape}: expected (T, K, 3) and (T, K)")
+    out = points.copy()
+    moved = np.zeros((len(points), 4), bool)
+    if model.identity or not len(points):
+        return out, moved
+    names = list(names)
+    g = _legs(np.where(valid[..., None], points, np.nan), names)
+    ok = {n: np.isfinite(g[n]).all(-1) for n in NEEDED}
+    for s, side in enumerate(SIDES):
+        pelvis, shin, thigh = _frames(g, side)
+        hip_ok = ok["LeftHip"] & ok["RightHip"] & ok[side + "Knee"] & (thigh > 0)
+        knee_ok = hip_ok & ok[side + "Foot"] & np.isfinite(shin).all((1, 2))
+        hip_ok &= np.isfinite(pelvis).all((1, 2))
+        h, k = names.index(side + "Hip"), names.index(side + "Knee")
+        d_hip = np.einsum("tij,j->ti", pelvis, np.asarray(model.hip, float)) * thigh[:, None]
+        d_knee = np.einsum("tij,j->ti", shin, np.asarray(model.knee, float)) * thigh[:, None]
+        out[hip_ok, h] = points[hip_ok, h] + d_hip[hip_ok]
+        out[knee_ok, k] = points[knee_ok, k] + d_knee[knee_ok]
+        moved[:, s], moved[:, 2 + s] = hip_ok, knee_ok
+    return out, moved
+
+
+def local_offsets(points: np.ndarray, truth: np.ndarray, names) -> dict:
+    """{"hip": (N, 3), "knee": (N, 3)}: the true joints in the landmarks' frames, thigh lengths, both
+    sides stacked, only the frames fit to fit on (every point finite, each landmark within FIT_MAX_ERROR_M)."""
+    g, t = _legs(np.asarray(points, float), names), _legs(np.asarray(truth, float), names)
+    out = {"hip": [], "knee": []}
+    for side in SIDES:
+        pelvis, shin, thigh = _frames(g, side)
+        for joint, frames in (("hip", pelvis), ("knee", shin)):
+            n = side + joint.capitalize()
+            d = t[n] - g[n]
+            local = np.einsum("tji,tj->ti", frames, d) / thigh[:, None]
+            keep = np.isfinite(local).all(-1) & (np.linalg.norm(d, axis=-1) < FIT_MAX_ERROR_M)
+            out[joint].append(local[keep])
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def fit_joint_centres(points: np.ndarray, truth: np.ndarray, names, name: str, fitted: str = "") -> JointCentreModel:
+    """The model of a source from a take's landmarks `points` (T, K, 3) and the true joints `truth`
+    (T, K, 3, the same names): each offset the mean of the true joint in its frame (module docstring),
+    rounded to 3 decimals (a tenth of a percent of the thigh, ~0.4 mm)."""
+    loc = local_offsets(points, truth, names)
+    for k, v in loc.items():
+        if len(v) < 10:
+            raise JointCentreError(f"joint centres: {len(v)} frames to fit the {k} on (at least 10)")
+    hip, knee = (tuple(float(x) for x in np.round(loc[k].mean(0), 3)) for k in ("hip", "knee"))
+    return JointCentreModel(name, hip, knee, fitted)

@@ -1,0 +1,176 @@
+"""motion.body.joint_centres: the model of where the joint centres lie from a detector's landmarks,
+its fit on the rendered walk, and the scaler that applies it (issue #25)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from motion.body.joint_centres import (EXACT_CENTRES, MEDIAPIPE_CENTRES, JointCentreError, JointCentreModel,
+                                       fit_joint_centres, joint_centres, model_for_source, pelvis_frames, shin_frames)
+from tests.conftest import ROOT
+
+NAMES = ("Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot", "LeftShoulder", "RightShoulder", "LeftElbow",
+         "RightElbow", "LeftHip", "RightHip", "LeftKnee", "RightKnee")
+I = {n: k for k, n in enumerate(NAMES)}
+
+
+def standing(T=4, knee_bend_deg=0.0, facing_deg=0.0):
+    """A person standing at the origin facing +Z turned by facing_deg about +Y; the left knee bent
+    (shin swung back) by knee_bend_deg."""
+    p = np.zeros((T, len(NAMES), 3))
+    p[:, I["Head"]] = [0, 1.6, 0]
+    for side, x in (("Left", 0.1), ("Right", -0.1)):
+        p[:, I[side + "Hip"]] = [x, 0.9, 0]
+        p[:, I[side + "Knee"]] = [x, 0.5, 0]
+        p[:, I[side + "Foot"]] = [x, 0.1, 0]
+        p[:, I[side + "Shoulder"]] = [x * 1.8, 1.4, 0]
+        p[:, I[side + "Elbow"]] = [x * 2, 1.1, 0]
+        p[:, I[side + "Hand"]] = [x * 2, 0.85, 0]
+    b = np.radians(knee_bend_deg)
+    p[:, I["LeftFoot"]] = p[:, I["LeftKnee"]] + 0.4 * np.array([0, -np.cos(b), -np.sin(b)])
+    c, s = np.cos(np.radians(facing_deg)), np.sin(np.radians(facing_deg))
+    R = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return p @ R.T, R
+
+
+def test_frames_are_right_handed_and_point_where_the_docstring_says():
+    p, _ = standing(knee_bend_deg=30)
+    for side, out in (("Left", 1.0), ("Right", -1.0)):
+        F = pelvis_frames(p[:, I["LeftHip"]], p[:, I["RightHip"]], side)
+        np.testing.assert_allclose(F[0].T @ F[0], np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(F[0][:, 0], [out, 0, 0], atol=1e-12)      # outward
+        np.testing.assert_allclose(F[0][:, 2], [0, 0, 1], atol=1e-12)        # forward: +Z, the way she faces
+        S = shin_frames(p[:, I["LeftHip"]], p[:, I["RightHip"]], p[:, I[side + "Knee"]], p[:, I[side + "Foot"]], side)
+        np.testing.assert_allclose(S[0].T @ S[0], np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(S[0][:, 2], [out, 0, 0], atol=1e-12)
+    # the bent left shin: along it down and back, its forward square to it and ahead of the knee
+    b = np.radians(30)
+    np.testing.assert_allclose(S[0][:, 0], [0, -1, 0], atol=1e-12)           # right shin straight
+    L = shin_frames(p[:, I["LeftHip"]], p[:, I["RightHip"]], p[:, I["LeftKnee"]], p[:, I["LeftFoot"]], "Left")[0]
+    np.testing.assert_allclose(L[:, 0], [0, -np.cos(b), -np.sin(b)], atol=1e-12)
+    np.testing.assert_allclose(L[:, 1], [0, -np.sin(b), np.cos(b)], atol=1e-12)
+
+
+@pytest.mark.parametrize("facing_deg", [0.0, 75.0, -160.0])
+def test_the_model_moves_hips_in_the_pelvis_and_knees_along_the_shin_whatever_the_heading(facing_deg):
+    model = JointCentreModel("test", hip=(0.01, 0.2, -0.1), knee=(-0.2, 0.05, 0.03))
+    p, R = standing(knee_bend_deg=40, facing_deg=facing_deg)
+    valid = np.ones(p.shape[:2], bool)
+    out, moved = joint_centres(p, valid, NAMES, model)
+    assert moved.all()
+    thigh = 0.4
+    # in the person's own frame (R back): the left hip outward (+X), up, back; the right hip outward (-X)
+    local = (out - p) @ R
+    np.testing.assert_allclose(local[0, I["LeftHip"]], [0.01 * thigh, 0.2 * thigh, -0.1 * thigh], atol=1e-12)
+    np.testing.assert_allclose(local[0, I["RightHip"]], [-0.01 * thigh, 0.2 * thigh, -0.1 * thigh], atol=1e-12)
+    # the right knee's shin is straight down: up the shin 0.2 thighs, forward 0.05, outward 0.03
+    np.testing.assert_allclose(local[0, I["RightKnee"]], [-0.03 * thigh, 0.2 * thigh, 0.05 * thigh], atol=1e-12)
+    # the bent left knee: up its shin (forward and up), its forward turned with it
+    b = np.radians(40)
+    along, fwd = np.array([0, -np.cos(b), -np.sin(b)]), np.array([0, -np.sin(b), np.cos(b)])
+    np.testing.assert_allclose(local[0, I["LeftKnee"]], thigh * (-0.2 * along + 0.05 * fwd + [0.03, 0, 0]), atol=1e-12)
+    # nothing else moves
+    others = [k for n, k in I.items() if n not in ("LeftHip", "RightHip", "LeftKnee", "RightKnee")]
+    np.testing.assert_array_equal(out[:, others], p[:, others])
+
+
+def test_a_point_the_model_cannot_read_is_left_as_it_came_and_said():
+    p, _ = standing(T=3)
+    valid = np.ones(p.shape[:2], bool)
+    valid[0, I["LeftFoot"]] = False          # no left ankle: the left knee's shin is unknown
+    valid[1, I["RightHip"]] = False          # no hips' line: neither hip nor knee of either side
+    p[1, I["RightHip"]] = np.nan
+    out, moved = joint_centres(p, valid, NAMES, MEDIAPIPE_CENTRES)
+    assert moved[0].tolist() == [True, True, False, True]
+    assert not moved[1].any() and moved[2].all()
+    np.testing.assert_array_equal(out[0, I["LeftKnee"]], p[0, I["LeftKnee"]])
+    np.testing.assert_array_equal(out[1, [I["LeftHip"], I["LeftKnee"], I["RightKnee"]]],
+                                  p[1, [I["LeftHip"], I["LeftKnee"], I["RightKnee"]]])
+    assert np.isnan(out[1, I["RightHip"]]).all()
+
+
+def test_exact_points_and_other_sources_are_left_alone():
+    p, _ = standing()
+    out, moved = joint_centres(p, np.ones(p.shape[:2], bool), NAMES, EXACT_CENTRES)
+    np.testing.assert_array_equal(out, p)
+    assert not moved.any()
+    assert model_for_source("auto", "pose") is MEDIAPIPE_CENTRES
+    assert model_for_source("auto", "walk.csv") is EXACT_CENTRES
+    assert model_for_source("exact", "pose") is EXACT_CENTRES
+    with pytest.raises(JointCentreError, match="'openpose' is not a model"):
+        model_for_source("openpose", "pose")
+    with pytest.raises(JointCentreError, match="no LeftFoot"):
+        joint_centres(p[:, 4:], np.ones((4, 9), bool), NAMES[4:], MEDIAPIPE_CENTRES)
+
+
+def test_fit_recovers_a_known_model_and_mirrors_the_sides():
+    """Landmarks made from the truth by a known model's inverse (the offsets laid off in the
+    landmarks' own frames), the fit gives the model back."""
+    true_model = JointCentreModel("t", hip=(0.02, 0.19, -0.08), knee=(-0.2, -0.01, 0.06))
+    rng = np.random.default_rng(3)
+    frames = []
+    for bend in np.linspace(0, 70, 15):
+        truth, _ = standing(T=1, knee_bend_deg=bend, facing_deg=rng.uniform(-180, 180))
+        lm = truth.copy()
+        for _ in range(30):          # fixed point: landmarks whose model puts the joints on the truth
+            out, _ = joint_centres(lm, np.ones(lm.shape[:2], bool), NAMES, true_model)
+            lm = lm - (out - truth)
+        frames.append((lm, truth))
+    lm, truth = (np.concatenate(x) for x in zip(*frames))
+    fit = fit_joint_centres(lm, truth, NAMES, "t")
+    np.testing.assert_allclose(fit.hip, true_model.hip, atol=1e-3)
+    np.testing.assert_allclose(fit.knee, true_model.knee, atol=1e-3)
+
+
+def test_the_mediapipe_table_is_its_fit_on_the_walk_and_helps_the_held_out_dance(shared_data):
+    """Fitted again on the walk's four-camera DLT of MediaPipe's landmarks, the table's coefficients
+    come back; on the dance (held out) the model brings the knee's flexion and the shin's length
+    closer to the truth (loose bounds: 14.0 -> 7.5 degrees, shin 0.421 -> 0.490 m of 0.472 when fitted)."""
+    from bench.joint_centres import bench, fit_walk
+
+    render = shared_data / "render"
+    if not (render / "walk" / "truth_joints.csv").exists():
+        pytest.skip(f"the rendered clips are not at {render}")
+    m = fit_walk(render)
+    assert m.hip == MEDIAPIPE_CENTRES.hip and m.knee == MEDIAPIPE_CENTRES.knee
+    rows = {(r["clip"], r["cameras"]): r for r in bench(render)}
+    for clip in ("walk", "dance"):
+        r = rows[(clip, "cam1+cam2+cam3+cam4")]
+        assert r["model"]["knee"] < r["raw"]["knee"] - 2.0
+        assert abs(r["model"]["shin"] - r["truth"]["shin"]) < abs(r["raw"]["shin"] - r["truth"]["shin"]) / 2
+        assert r["model"]["Hip median"] < r["raw"]["Hip median"] - 15
+    assert rows[("dance", "cam1+cam2+cam3+cam4")]["model"]["knee"] < 10.0
+
+
+def test_the_scaler_moves_the_detectors_hips_and_knees_and_leaves_a_files_alone(shared_data):
+    """graphs/video.yaml's scaler on the walk's DLT points: from the pose detector (source `pose`)
+    the hips and knees leave moved by the mediapipe model and the body text names it; from another
+    source (a positions file) or with joint_centres exact, as they came."""
+    from bench.joint_centres import dlt_points
+    from bus.harness import feed_edge
+    from nodes.common import keypoint_frame, parse_body
+
+    clip = shared_data / "render" / "walk"
+    if not (clip / "mediapipe").is_dir():
+        pytest.skip(f"the walk render is not at {clip}")
+    pts = dlt_points(clip, ("cam1", "cam2", "cam3", "cam4"))[:60]
+    valid = np.isfinite(pts).all(-1)
+    t = np.arange(len(pts)) / 30.0
+
+    def run(source, params):
+        msgs = [keypoint_frame(NAMES, t[i:i + 20], pts[i:i + 20], valid[i:i + 20], np.ones(valid[i:i + 20].shape),
+                               source=source) for i in range(0, len(t), 20)]
+        r = feed_edge(ROOT / "graphs" / "video.yaml", "scaler", {"keypoints": msgs}, params={"heading": "keep", **params})
+        assert r.returncode == 0, r.log
+        out = r.outputs["keypoints"]
+        return np.concatenate([m.positions for m in out]), parse_body(out[0].character), r.log
+
+    want, moved = joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)
+    got, body, log = run("pose", {})
+    assert moved.mean() > 0.95
+    np.testing.assert_allclose(got, want, atol=1e-9)
+    assert body["joint_centres"] == "mediapipe" and "joint centres: mediapipe" in log
+    for source, params in (("walk.csv", {}), ("pose", {"joint_centres": "exact"})):
+        got, body, _ = run(source, params)
+        np.testing.assert_allclose(got, pts, atol=1e-12)
+        assert body["joint_centres"] == "exact"
