@@ -8,7 +8,8 @@ on the same stages):
 
 - the reference: the five effectors (bench.video.triangulate: all four cameras, the left/right fix)
   and the shoulders, elbows, hips and knees triangulated from all four cameras with the same fix
-  (motion.capture.pose.swap_limb_points over limb_points);
+  (motion.capture.pose.swap_limb_points over limb_points), the hips and knees moved to the joint
+  centres by the model the graph's scaler applies (motion.body.joint_centres, mediapipe);
 - each joint of the character read back from the run's motion.bvh by forward kinematics
   (motion.formats.bvh.bvh_world_positions), turned back to the lab by the scaler's heading and
   divided by the run's scale, then the rigid motion between the run's frame and the reference's
@@ -55,6 +56,7 @@ from bench import results  # noqa: E402
 from bench.video import (CAMERAS, DEMO, MAX_REPROJECTION_PX, demo_missing, load_demo, run_video_graph,  # noqa: E402
                          stacked, triangulate)
 from motion.body.full import JOINT_KEYPOINTS, KEYPOINTS, FullBody  # noqa: E402
+from motion.body.joint_centres import MEDIAPIPE_CENTRES, joint_centres  # noqa: E402
 from motion.body.lengths import BONES, bone_lengths_of_body  # noqa: E402
 from motion.body.model import EFFECTORS, rotation_about_y  # noqa: E402
 from motion.capture.pose import left_right_of_views, limb_points, swap_limb_points  # noqa: E402
@@ -74,13 +76,17 @@ BVH_FILE = "motion.bvh"
 LIMBS_DEFAULT, OTHER_LIMBS = "fit", ("points", "reach")
 
 
-def reference_points(group, st, ref) -> np.ndarray:
+def reference_points(group, st, ref, centres=MEDIAPIPE_CENTRES) -> np.ndarray:
     """(T, 13, 3) POINTS from all four cameras: the reference's effectors (bench.video.triangulate), the
-    shoulders, elbows, hips and knees triangulated from the views with the same left/right fix."""
+    shoulders, elbows, hips and knees triangulated from the views with the same left/right fix; the
+    hips and knees then moved to the joint centres by `centres` (motion.body.joint_centres: the model
+    the video graph's scaler applies to the pose detector's points, so that like is compared with like;
+    EXACT_CENTRES: MediaPipe's landmarks as they are)."""
     lr = left_right_of_views(group, st.px, st.conf, st.kpx, st.kconf)
     limb_px, limb_conf = swap_limb_points(*limb_points(st.px, st.conf, st.kpx, st.kconf), lr.swapped)
     chain = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=MAX_REPROJECTION_PX)
-    return np.concatenate([ref.points, np.where(chain.valid[..., None], chain.points, np.nan)], axis=1)
+    pts = np.concatenate([ref.points, np.where(chain.valid[..., None], chain.points, np.nan)], axis=1)
+    return joint_centres(pts, np.isfinite(pts).all(-1), POINTS, centres)[0]
 
 
 def run_joints(out: Path, summary: dict, frames: int, full: bool) -> np.ndarray:
