@@ -11,6 +11,9 @@ constant offset per point in the body's frame, the thigh's and shin's median len
 
     python bench/joint_centres.py            # the table (walk: fitted on; dance: held out)
     python bench/joint_centres.py --fit      # the model fitted again on the walk
+    python bench/joint_centres.py --demo [--work DIR]   # the Pose2Sim demo's cam01+cam02 through
+        graphs/video.yaml with joint_centres exact and auto, against the four cameras (bench/whole_body.py's
+        reference and scoring) with their hips and knees as landmarks and as the model's joint centres
 """
 from __future__ import annotations
 
@@ -99,14 +102,59 @@ def table(rows: list[dict]) -> str:
     return "\n".join(L) + "\n"
 
 
+def demo(work: Path, shared: Path = RENDER.parent) -> list[str]:
+    """The demo pair with joint_centres exact and auto against the four cameras (no truth: consistency)."""
+    import json
+
+    from bench.video import stacked, triangulate
+    from bench.whole_body import joint_distances, reference_points, run_joints, trunk_angles, without_rigid_motion
+    from bench.accuracy import launch_graph
+    from tests.demo_data import DEMO_CAMERAS, demo_cameras, demo_tracks, demo_video
+
+    work.mkdir(parents=True, exist_ok=True)
+    calib = work / "calib.yaml"
+    group = demo_cameras(shared)
+    group.save(calib)
+    st = stacked(demo_tracks(shared), DEMO_CAMERAS)
+    ref = triangulate(group, st, fix=True)
+    refs = {m.name: reference_points(group, st, ref, m) for m in (EXACT_CENTRES, MEDIAPIPE_CENTRES)}
+    lines = []
+    for setting in ("exact", "auto"):
+        out = work / setting
+        res = launch_graph(ROOT / "graphs" / "video.yaml",
+                           [f"capture.left={demo_video(shared, 'cam01')}", f"capture.right={demo_video(shared, 'cam02')}",
+                            f"triangulate.calibration={calib}", "triangulate.cameras=[cam01, cam02]",
+                            f"renderer.out_dir={out}", "renderer.video=false", f"scaler.joint_centres={setting}"],
+                           timeout_s=900)
+        if res.returncode not in (0, 3):
+            raise RuntimeError(f"the demo with joint_centres {setting}: launch.py exited {res.returncode}: "
+                               f"{res.stderr[-2000:]}")
+        summary = json.loads((out / "summary.json").read_text())
+        for name, r in refs.items():
+            pts = without_rigid_motion(run_joints(out, summary, len(r), True), r)
+            d = joint_distances(pts, r)
+            lines.append(f"joint_centres {setting} against the four cameras' {name} points, median / p95 mm: "
+                         + ", ".join(f"{k} {v[0]:.0f} / {v[1]:.0f}" for k, v in d.items())
+                         + f"; trunk axis {trunk_angles(pts, r)[0]:.1f} deg")
+    return lines
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--render", type=Path, default=RENDER)
     ap.add_argument("--fit", action="store_true", help="fit the model again on the walk and print it")
+    ap.add_argument("--demo", action="store_true", help="the Pose2Sim demo's pair, exact and auto (MediaPipe live)")
+    ap.add_argument("--work", type=Path, default=None, help="--demo: keep the runs here")
     args = ap.parse_args(argv)
     if not (args.render / FIT_CLIP / "truth_joints.csv").exists():
         print(f"bench/joint_centres.py: the rendered clips are not at {args.render}", file=sys.stderr)
         return 2
+    if args.demo:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            print("\n".join(demo(args.work or Path(tmp))))
+        return 0
     if args.fit:
         m = fit_walk(args.render)
         print(f"hip={m.hip}, knee={m.knee}; the table: hip={MEDIAPIPE_CENTRES.hip}, knee={MEDIAPIPE_CENTRES.knee}")
