@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-__all__ = ["ContactError", "ContactSettings", "FloorPlane", "Contacts", "FEET", "FOOT_POINTS", "foot_points", "point_speed",
+__all__ = ["ContactError", "ContactSettings", "FloorPlane", "Contacts", "FEET", "FOOT_POINTS", "foot_points", "point_speed", "fitted_speed",
            "foot_contacts", "find_floor", "fit_plane", "sole_contacts", "contact_scores", "contact_stretches",
            "SOLE_POINT_HEIGHT_M", "DEFAULT_ANKLE_HEIGHT_M", "ANKLE_SETTINGS", "SOLE_SETTINGS", "TUNED_CLIPS", "HELD_OUT_CLIPS",
            "SoleModel", "SOLE_VERTICES", "MEDIAPIPE_SOLES", "MEDIAPIPE_SETTINGS", "SOLE_MODELS", "TILT_PRIOR_DEG",
@@ -83,9 +83,17 @@ class ContactSettings:
     min_contact_s: float = 0.10
     min_gap_s: float = 0.0
     speed_window_s: float = 0.067   # the speed is taken over this span (two frames at 30 Hz)
+    # How: False, the chord between the span's two end samples (point_speed); True, the slope of a
+    # least-squares line through every sample seen in it (fitted_speed: a noisy track's speed with
+    # less of its scatter, and where one end is unseen)
+    speed_fit: bool = False
 
     def check(self) -> "ContactSettings":
         for k, v in vars(self).items():
+            if k == "speed_fit":
+                if not isinstance(v, (bool, np.bool_)):
+                    raise ContactError(f"settings: speed_fit must be True or False, got {v!r}")
+                continue
             if not (np.isfinite(v) and v >= 0):
                 raise ContactError(f"settings: {k} must be a non-negative number, got {v!r}")
         if self.speed_off_m_s < self.speed_on_m_s or self.height_off_m < self.height_on_m:
@@ -125,8 +133,10 @@ SOLE_VERTICES = SoleModel("vertices", SOLE_POINT_HEIGHT_M, SOLE_POINT_HEIGHT_M, 
 # MediaPipe's landmarks 27-32 triangulated from a pair (the video graph): fitted on render/walk's
 # cam1+cam2 and cam3+cam4 runs (bench/soles.py --tune: the heights the floor's samples stand above
 # the true floor, the thresholds the best mean F1); render/dance held out.
-# Its tracks scatter by about 1 cm a frame (the vertices' by none): a planted landmark's speed
-# over 0.133 s reads up to 0.8 m/s.
+# Its tracks scatter by 1-2 cm a frame (the vertices' by none): a planted landmark's speed
+# over 0.133 s reads up to 0.8 m/s. (The slope through every sample of a longer span, speed_fit,
+# scatters less and takes the truth's 0.5 m/s, but measured on more inputs it is no better:
+# bench/contact_errors.py, bench/RESULTS.md "Contacts: where the errors are (issue #27)".)
 MEDIAPIPE_SETTINGS = ContactSettings(speed_on_m_s=0.8, height_on_m=0.02, speed_off_m_s=0.9, height_off_m=0.04,
                                      min_contact_s=0.10, min_gap_s=0.10, speed_window_s=0.133)
 MEDIAPIPE_SOLES = SoleModel("mediapipe", 0.056, 0.033, 0.118, MEDIAPIPE_SETTINGS)
@@ -258,6 +268,47 @@ def point_speed(times, track, window_s: float = ContactSettings.speed_window_s) 
     lo, hi = np.clip(i - k, 0, n - 1), np.clip(i + k, 0, n - 1)
     dt = (t[hi] - t[lo]).reshape((n,) + (1,) * (p.ndim - 2))
     return np.linalg.norm(p[hi] - p[lo], axis=-1) / dt
+
+
+def fitted_speed(times, track, window_s: float = ContactSettings.speed_window_s) -> np.ndarray:
+    """(N, ...) speed (m/s) of tracks (N, ..., 3): the slope of the least-squares line through every
+    sample seen within half a window of each frame (the same span as point_speed's, shortened at the
+    take's ends); NaN where the frame itself is unseen or fewer than 3 samples are."""
+    t = np.asarray(times, np.float64)
+    p = np.asarray(track, np.float64)
+    n = len(t)
+    if n < 3:
+        return np.full(p.shape[:-1], np.nan)
+    k = max(1, int(round(0.5 * window_s / float(np.median(np.diff(t))))))
+    seen = np.isfinite(p).all(axis=-1)
+    q = np.where(seen[..., None], p, 0.0)
+    shape = (n,) + (1,) * (p.ndim - 2)
+    s0 = np.zeros(p.shape[:-1])
+    sx, sxx = np.zeros_like(s0), np.zeros_like(s0)
+    sy, sxy = np.zeros(p.shape), np.zeros(p.shape)
+    i = np.arange(n)
+    for j in range(-k, k + 1):          # the window's offsets, each over every frame at once
+        m = i + j
+        inside = (m >= 0) & (m < n)
+        mc = np.clip(m, 0, n - 1)
+        w = seen[mc] & inside.reshape(shape)
+        x = np.where(inside, t[mc] - t, 0.0).reshape(shape)
+        s0 += w
+        sx += w * x
+        sxx += w * x * x
+        sy += w[..., None] * q[mc]
+        sxy += (w * x)[..., None] * q[mc]
+    den = s0 * sxx - sx * sx
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope = (s0[..., None] * sxy - sx[..., None] * sy) / den[..., None]
+    v = np.linalg.norm(slope, axis=-1)
+    return np.where(seen & (s0 >= 3) & (den > 0), v, np.nan)
+
+
+def _speeds(t, kinds, s: ContactSettings) -> list:
+    """Each kind's speeds by the settings' span and way (speed_fit)."""
+    speed = fitted_speed if s.speed_fit else point_speed
+    return [speed(t, p, s.speed_window_s) for _, p in kinds]
 
 
 def _normal(q: np.ndarray) -> tuple[np.ndarray, str]:
@@ -464,7 +515,7 @@ def _sole_floor(kinds, speeds, levels, contacts, s, soles, tilt_prior_deg) -> Fl
 def _self_levels(t, kinds, s: ContactSettings):
     """(speeds, levels, contacts) with each kind judged above its own planted level: first the slow
     samples give each kind's planted level, then the contacts found on it give it again."""
-    speeds = [point_speed(t, p, s.speed_window_s) for _, p in kinds]
+    speeds = _speeds(t, kinds, s)
     slow = np.zeros((len(t), 2), bool)
     for v in speeds:
         slow |= np.nan_to_num(v, nan=np.inf) < s.speed_on_m_s
@@ -503,7 +554,7 @@ def _detect(times, feet, heels, toes, settings, soles: SoleModel | None = None, 
         levels = _levels_on(floor, kinds, contacts.planted, soles)
         contacts = _contacts_on(t, kinds, levels, speeds, fs)
     if s != fs:
-        speeds = [point_speed(t, p, s.speed_window_s) for _, p in kinds]
+        speeds = _speeds(t, kinds, s)
     contacts = _contacts_on(t, kinds, levels, speeds, s)
     return t, kinds, speeds, levels, contacts, s, floor
 
