@@ -292,6 +292,88 @@ def contacts_rows(work: Path, rows) -> list:
     return out
 
 
+# ---- the blend (issue #27: the dance's feet jitter with planting) -----------------------------------
+BLENDS_SECTION = "Planted feet: the blend in and out (issue #27)"
+BLENDS = (0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)
+
+
+def _logs(work: Path, clip: str) -> list[tuple[str, Path]]:
+    """[(pair, the log of a run of the stages)] in `work`: this bench's (`_on`), bench/contact_errors.py's
+    (`_calibration`, planting off: the spline's keypoints are the same) or a whole run's."""
+    out = []
+    for pair in (("cam1", "cam2"), ("cam3", "cam4"), *scored_pairs(clip)):
+        tag = f"{clip}_{pair[0]}_{pair[1]}_video"
+        for name in (f"{tag}_on.mcap", f"{tag}_calibration.mcap", f"{tag}.mcap"):
+            if (work / name).is_file() and "+".join(pair) not in [p for p, _ in out]:
+                out.append(("+".join(pair), work / name))
+                break
+    return out
+
+
+def blend_rows(work: Path, clips=CLIPS) -> list:
+    """Per clip and pair with a log in `work`, the logged keypoints solved again (`replay`) unplanted and
+    with each blend of BLENDS (the hold speed, the ankle's weight and the drift the modules')."""
+    from motion.body.full import PLANT_END_WEIGHT
+    from motion.body.planting import DRIFT_M, HOLD_SPEED_M_S
+
+    rows = []
+    for clip in clips:
+        for pair, log in _logs(work, clip):
+            row = {"clip": clip, "pair": pair, "log": log.name, "off": score(replay(log, clip), clip), "blends": {}}
+            for b in BLENDS:
+                row["blends"][str(b)] = score(replay(log, clip, (b, HOLD_SPEED_M_S, PLANT_END_WEIGHT, DRIFT_M)), clip)
+            rows.append(row)
+            print(f"{clip} {pair}: " + ", ".join(f"{b} s feet jitter {row['blends'][str(b)]['jitter_ratio_feet']:.2f}"
+                                                 for b in BLENDS), file=sys.stderr, flush=True)
+    return rows
+
+
+def choose_blend(rows, clip: str = TUNING_CLIP) -> float:
+    """The shortest blend whose travel and sink medians meet their targets on every pair of `clip`
+    (the longest if none does): a longer blend costs the knees (the leg's fit holds the ankle longer)."""
+    mine = [r for r in rows if r["clip"] == clip]
+    for b in BLENDS:
+        if all(r["blends"][str(b)]["travel_median"] <= TARGET_TRAVEL_MM and r["blends"][str(b)]["sink_median"] <= TARGET_SINK_MM
+               for r in mine):
+            return b
+    return BLENDS[-1]
+
+
+def format_blends(data: dict) -> str:
+    rows, meta = data["rows"], data["meta"]
+    chosen = choose_blend(rows)
+    lines = [f"## {BLENDS_SECTION}", "",
+             f"`{meta['command']}` ({meta['when']}; {meta['machine']}; load {meta['load']}; {meta['seconds']:.0f} s). "
+             "Each log's spline keypoints (graphs/video.yaml's stages fed the soles bench's logged MediaPipe detections, "
+             "/work/notes/det/soles_det: bench/contact_errors.py's replays) solved again as the ik and limits nodes do "
+             "(`replay`), unplanted and with `plant_blend_s` at each of "
+             f"{', '.join(map(str, BLENDS))} s (the hold speed, the held ankle's weight and the drift as the modules "
+             f"have them), scored against the truth as the section 'Planted feet' (travel beyond the truth's own, "
+             f"sink, jitter against the truth's). Chosen on the **walk**: the shortest blend meeting the travel and "
+             f"sink targets (<= 10 mm) on both its pairs: **{chosen} s**; the **dance** held out.", "",
+             "| clip | pair | blend s | travel median mm | sink median mm | jitter / truth's: 13 points, feet | lag frames, "
+             "largest | feet median mm (L / R) | knees median mm (L / R) |", "|---|---|---|---|---|---|---|---|---|"]
+
+    def cells(s):
+        acc = s["accuracy"]
+        return (f"{_f(s['travel_median'])} | {_f(s['sink_median'])} | {_f(s['jitter_ratio_median'], 2)}, "
+                f"**{_f(s['jitter_ratio_feet'], 2)}** | {_f(s['lag_max'], 2)} | {_f(acc['LeftFoot'][0])} / "
+                f"{_f(acc['RightFoot'][0])} | {_f(acc['LeftKnee'][0])} / {_f(acc['RightKnee'][0])}")
+
+    for r in rows:
+        tag = " (tuning)" if r["clip"] == TUNING_CLIP else " (held out)"
+        lines.append(f"| {r['clip']}{tag} | {r['pair']} | off | {cells(r['off'])} |")
+        for b in BLENDS:
+            mark = f"**{b}**" if b == chosen else str(b)
+            lines.append(f"| {r['clip']}{tag} | {r['pair']} | {mark} | {cells(r['blends'][str(b)])} |")
+    lines += ["", "What this says:", *BLENDS_SAYS]
+    return "\n".join(lines) + "\n"
+
+
+# Read from the table above (the run of the date in the section), kept with it.
+BLENDS_SAYS: list[str] = []
+
+
 # ---- the section ----------------------------------------------------------------------------------
 def _f(x, d=1) -> str:
     return "–" if x is None or not np.isfinite(x) else f"{x:.{d}f}"
@@ -440,9 +522,26 @@ def main(argv=None) -> int:
                          "fed to the stages, planting on and off (MediaPipe not run); pairs without a run left out")
     ap.add_argument("--no-bvh", action="store_true", help="leave the BVH clips out")
     ap.add_argument("--no-tune", action="store_true", help="leave the settings' grid out")
+    ap.add_argument("--blends", action="store_true",
+                    help=f"the blend's grid on the logs in --work (walk: chosen; dance: held out); writes {BLENDS_SECTION!r}")
     ap.add_argument("--bvh-only", type=Path, default=None,
                     help="add the BVH clips' rows to this --json's scores (the renders not run again)")
     a = ap.parse_args(argv)
+    if a.blends:
+        if a.from_json:
+            data = json.loads(a.from_json.read_text())
+        else:
+            t0 = datetime.datetime.now()
+            rows = blend_rows(a.work, [c for c in a.clips.split(",") if c])
+            data = {"rows": rows, "meta": {
+                "when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
+                "load": " ".join(f"{x:.1f}" for x in os.getloadavg()),
+                "seconds": (datetime.datetime.now() - t0).total_seconds(),
+                "command": "python bench/planting.py " + " ".join(argv if argv is not None else sys.argv[1:])}}
+            if a.json:
+                a.json.write_text(json.dumps(data, indent=1))
+        results.print_and_write(BLENDS_SECTION, format_blends(data), a.write)
+        return 0
     if a.bvh_only:
         r = json.loads(a.bvh_only.read_text())
         r["bvh"] = bvh_rows()

@@ -37,6 +37,7 @@ import numpy as np
 from bus.node import Node, main
 from bus.params import Param
 from motion.body.full import LIVE_HOLD_S
+from motion.body.planting import BLEND_S
 from msgs import EffectorFrame, Flag, JointFrame
 from msgs.types import BodyPoseFrame, KeypointFrame
 
@@ -81,7 +82,7 @@ class IkSolver(Node):
         # "Planted feet"), against issue #27's "no worse than without contacts".
         "plant": Param(bool, False, "full, offline: hold a planted foot in place on the floor during its contacts "
                                     "(motion.body.planting.planted_points)"),
-        "plant_blend_s": Param(float, 0.1, "plant: seconds the hold eases in and out over, centred on each contact's ends"),
+        "plant_blend_s": Param(float, BLEND_S, "plant: seconds the hold eases in and out over, centred on each contact's ends"),
         "warmup_s": Param(float, 2.0, "full, live, no full body in the messages: seconds measured before solving"),
         "max_hold_s": Param(float, LIVE_HOLD_S, "full, live: a frame whose hips are not seen holds the pelvis this "
                                                 "long from the last that saw them, then has no pose "

@@ -214,3 +214,23 @@ def test_the_ik_node_plants_the_feet_unless_told_not_to(shared_data):
              for p in feet}
     assert np.median(steps[False]) > 0.002          # frame to frame, the unplanted stance ankle wanders
     assert np.median(steps[True]) < 0.5 * np.median(steps[False])
+
+
+def test_the_default_blend_eases_a_held_place_in_and_out_without_a_jolt():
+    """A held foot's target jumps to its anchor and back over the blend: over 0.1 s (3 frames at 30 fps)
+    that is a jolt where the foot creeps while planted (the dance's feet jittered 2-2.4x the truth's);
+    the default (BLEND_S, chosen on the walk render) spreads it over 7-8 frames."""
+    from motion.body.planting import BLEND_S
+
+    t = np.arange(180) / 30.0
+    feet = np.zeros((180, 2, 3))
+    feet[..., 0] = 0.08 * t[:, None]           # a dancer's feet creeping 8 cm/s along the floor, never lifted
+    feet[:, 1, 2] = 0.3
+    planted = (np.arange(180) % 30 < 20)[:, None] & np.ones(2, bool)    # 20 frames planted, 10 not, in turn
+
+    def jolt(blend_s):
+        held = plant_feet(t, feet, planted, blend_s=blend_s, floor_clamp=False, hold_speed_m_s=None, drift_m=None)
+        return float(np.sqrt(np.mean(np.sum(np.diff(held.feet, 2, axis=0) ** 2, axis=-1))))
+
+    assert BLEND_S >= 0.2
+    assert jolt(BLEND_S) < 0.4 * jolt(0.1), (jolt(BLEND_S), jolt(0.1))

@@ -39,8 +39,11 @@ __all__ = ["PlantedFeet", "plant_feet", "planted_points", "held_stretches", "dri
            "HOLD_SPEED_M_S", "HOLD_WINDOW_S", "DRIFT_M"]
 
 # The ease in and out of a contact, seconds (centred on its ends): chosen on the walk render
-# (bench/planting.py): 0.1 s (3 frames at 30 fps); without a ramp (0) the feet were 0.7 mm worse.
-BLEND_S = 0.1
+# (bench/planting.py --blends): the shortest blend meeting the travel and sink targets on both its
+# pairs, 0.25 s (7-8 frames at 30 fps; 0.1 s left cam1+cam2's travel at 11.4 mm). The held-out dance's
+# feet jitter 2.0-2.4x the truth's with 0.1 s, a held place eased in over 3 frames, and 1.0x with
+# this (bench/RESULTS.md "Planted feet: the blend in and out (issue #27)").
+BLEND_S = 0.25
 # A contact is held from its first to its last frame whose ankle is slower than this (m/s, over
 # HOLD_WINDOW_S): a contact's loose ends (the detector's hysteresis) are the foot landing and lifting,
 # and holding those put the walk's ankles 12-37 mm further off in the frames the truth's foot had left (bench/planting.py, the walk: with 0.3 m/s the feet 27.8 mm median against 28.7
