@@ -263,7 +263,7 @@ def format_section(data: dict) -> str:
         ce = data["ceilings"]
         for s, cl in itertools.product(SOURCES, CLIPS):
             a, b = ce[f"{s}|{cl}|chord"], ce[f"{s}|{cl}|fitted"]
-            fmt = lambda x: (f"**{x['f1']:.3f}** ({x['settings']['speed_on_m_s']}/{x['settings']['speed_off_m_s']} m/s, "  # noqa: E731
+            fmt = lambda x: (f"**{x['f1']:.3f}** ({x['settings']['speed_on_m_s']:.2g}/{x['settings']['speed_off_m_s']:.2g} m/s, "  # noqa: E731
                              f"{x['settings']['speed_window_s']} s, {x['settings']['height_on_m'] * 1000:.0f}/"
                              f"{x['settings']['height_off_m'] * 1000:.0f} mm)")
             lines.append(f"| {s} | render/{cl} | {fmt(a)} | {fmt(b)} |")
@@ -276,7 +276,39 @@ def format_section(data: dict) -> str:
 
 
 # Read from the tables above (the run of the date in the section), kept with them.
-SAYS: list[str] = []
+SAYS = [
+    "- Where the errors are (the current rule, graph): on the tuning walk 25 and 26 wrong frames of 240 "
+    "(cam1+cam2, cam3+cam4), all at a stance's ends: the left foot's contact runs 1-3 frames past the truth's "
+    "toe-off (9 and 6 frames; MediaPipe's foot index sits on the ball of the foot, which stays down while the "
+    "truth's toe vertex, low, rolls faster than 0.5 m/s), the truth's own 1-2 frame gaps inside a stance are "
+    "bridged (10 and 8 frames: its heel or toe vertex moves faster than 0.5 m/s for a frame or two just after "
+    "landing, the foot on the floor), landings a frame early or late (5 and 8), a lift-off a frame early (1 and 2), "
+    "and in cam3+cam4 the truth's one-frame contact before such a gap (2). No whole stance is missed, no false "
+    "stance. On the held-out dance 58 and 64 wrong frames, 50 and 40 of them one kind: the truth's 5-frame gaps "
+    "while the dancer's foot swivels or slides on the floor (heel and toe vertices 28-59 mm up, moving 0.5-0.8 m/s) "
+    "are not found: the foot stays planted through them. The direct triangulation (no graph) has the same kinds "
+    "(34-42 and 49-76 frames), and more stances missed or split (its unsplined ankles).",
+    "- The +-1 frame tolerance: the graph's walk reaches 0.980 and 0.968 (the target's 0.95): what is left on the "
+    "walk is timing. With every other frame right, a rule that closes the truth's 1-2 frame gaps (every hysteresis "
+    "does, and a detector's landmarks do not show a vertex's jump on impact) reaches at most 0.955 strict on the walk "
+    "(the ceiling column): the strict 0.95 on the walk asks for every stance's both ends exact to the frame. The "
+    "dance, +-1 frame, stays at 0.896-0.919: its errors are whole phases, not boundaries.",
+    "- No thresholds on these tracks reach the target: the grid's best chosen on each clip by itself (the ceiling "
+    "table, a bound not a setting) is 0.893-0.895 on the walk and 0.880-0.889 on the dance (graph), and the best "
+    "settings differ (walk 0.8/0.9 m/s, dance 0.3/0.5 m/s): at the detector's points a walking stance (the ankle "
+    "rolling over the foot, 2 cm of landmark scatter a frame) reads faster than the dancer's swivel (the points 45 mm "
+    "in from the sole's ends, 1 cm scatter). Among the dance's found-planted frames the swivels are told apart by "
+    "the heel's fitted speed (AUC 0.91-0.95, an ad-hoc check on these inputs) but at 0.3-0.4 m/s, where half the "
+    "walk's true stance frames lie.",
+    "- Tried, not adopted: the fitted speed (the slope through every seen sample of 0.267 s, fitted_speed, with "
+    "the truth's 0.5 m/s; `--tune` on the graph's walk) moves the graph's figures by -0.006 to +0.020 (dance "
+    "0.856 -> 0.872, 0.838 -> 0.858) but loses 0.026 and 0.087 on the direct walk; and, in ad-hoc scripts on these "
+    "inputs (not in this bench): a veto on the foot's turn rate (heel-to-toe direction, above 0.5 m/s over half a "
+    "foot: 3.6 rad/s), on the heel's rise above the toe or the ankle's above its level at a stance's tail, on the "
+    "ankle's speed, and thresholds scaled by the take's own planted speed or by each track's scatter: none moved "
+    "the walk's mean F1 by more than +0.01 without losing the dance, or the reverse. MEDIAPIPE_SETTINGS stays.",
+]
+
 
 
 def main(argv=None) -> int:

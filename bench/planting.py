@@ -36,6 +36,7 @@ again in Python by the nodes' own functions, each setting of VARIANTS); the danc
     python bench/planting.py --detections DIR --json run.json   # earlier whole runs' logged detections (MediaPipe not run)
     python bench/planting.py --from-json run.json --work DIR --contacts   # + the ankles' contacts against the soles'
     python bench/planting.py --from-json run.json --before old.json --write   # the figures before → after
+    python bench/planting.py --blends --work DIR --write   # the blend's grid on the logs in DIR (bench/contact_errors.py's)
 """
 from __future__ import annotations
 
@@ -371,7 +372,22 @@ def format_blends(data: dict) -> str:
 
 
 # Read from the table above (the run of the date in the section), kept with it.
-BLENDS_SAYS: list[str] = []
+BLENDS_SAYS = [
+    "- The held-out dance's feet jittered 2.03 and 2.36x the truth's with planting at 0.1 s (target <= 1.2x; "
+    "unplanted 1.27-1.36x): a held place eased in and out over 3 frames where the dancer's foot creeps while planted "
+    "is a jolt at each end. With 0.25 s (the walk's choice) 0.99 and 0.96x, below even the unplanted feet's; the 13 "
+    "points' median 1.09 and 1.22x (was 1.11, 1.34); its travel -2.5 and 2.0 mm, sink 1.7 and 6.7 mm (targets met, "
+    "as before), the feet's median error 0.1-1.7 mm lower.",
+    "- The walk (tuning): the blend does not change its jitter (0.87-0.98x either way); its cam1+cam2's travel "
+    "beyond the truth's own was 11.5 mm at 0.1 s (the one walk pair over the target): 9.7 mm at 0.25 s (0.2 s 11.3, "
+    "0.3 s 8.3), sink 0.0 and 1.5 mm. The cost: the knees, with planting already 2-3 mm worse than unplanted on the "
+    "walk, 0.1-1.0 mm more (left 44.2 -> 44.9 and 44.8 -> 45.8 mm); the longer the blend the more (0.5 s: 46.2, "
+    "47.5), so the shortest that meets the targets.",
+    "- Planting stays off by default (ik_solver `plant`, the section 'Planted feet'): the default graph's joints do "
+    "not depend on the blend, nor on this change's contacts code (MEDIAPIPE_SETTINGS unchanged), so bench/truth.py "
+    "was not run again.",
+]
+
 
 
 # ---- the section ----------------------------------------------------------------------------------
