@@ -232,5 +232,7 @@ def test_the_default_blend_eases_a_held_place_in_and_out_without_a_jolt():
         held = plant_feet(t, feet, planted, blend_s=blend_s, floor_clamp=False, hold_speed_m_s=None, drift_m=None)
         return float(np.sqrt(np.mean(np.sum(np.diff(held.feet, 2, axis=0) ** 2, axis=-1))))
 
-    assert BLEND_S >= 0.2
+    from nodes.ik_solver import IkSolver
+
+    assert BLEND_S >= 0.2 and IkSolver.params["plant_blend_s"].default == BLEND_S    # the node's default is it
     assert jolt(BLEND_S) < 0.4 * jolt(0.1), (jolt(BLEND_S), jolt(0.1))

@@ -27,6 +27,9 @@ Pure functions over a take's positions (world frame, metres, +Y up; NaN where un
   plane of the samples lowered by ``SOLE_POINT_HEIGHT_M``).
 - ``foot_points``: a take's ankles, heels and toes (N, 2, 3) by the conventions' names (the video graph's
   keypoints carry MediaPipe's heels and foot indices; a five-point take the ankles alone).
+- ``point_speed`` and ``fitted_speed``: a track's speed over a span, the chord between its ends or the slope
+  of a line through every sample seen in it (``ContactSettings.speed_fit``; not the default: measured in
+  bench/contact_errors.py).
 - ``sole_contacts``: the plain rule the benchmark's truth uses (a sole point within a height of the
   floor and slower than a speed, no hysteresis), and ``contact_scores`` (precision, recall, F1).
 
