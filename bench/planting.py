@@ -314,13 +314,16 @@ def _logs(work: Path, clip: str) -> list[tuple[str, Path]]:
 def blend_rows(work: Path, clips=CLIPS) -> list:
     """Per clip and pair with a log in `work`, the logged keypoints solved again (`replay`) unplanted and
     with each blend of BLENDS (the hold speed, the ankle's weight and the drift the modules')."""
+    from bench.truth import logged_keypoints
     from motion.body.full import PLANT_END_WEIGHT
     from motion.body.planting import DRIFT_M, HOLD_SPEED_M_S
 
     rows = []
     for clip in clips:
         for pair, log in _logs(work, clip):
-            row = {"clip": clip, "pair": pair, "log": log.name, "off": score(replay(log, clip), clip), "blends": {}}
+            soles = "LeftHeel" in logged_keypoints(log, "spline/keypoints")[0]    # else the contacts are the ankles'
+            row = {"clip": clip, "pair": pair, "log": log.name, "soles": soles, "off": score(replay(log, clip), clip),
+                   "blends": {}}
             for b in BLENDS:
                 row["blends"][str(b)] = score(replay(log, clip, (b, HOLD_SPEED_M_S, PLANT_END_WEIGHT, DRIFT_M)), clip)
             rows.append(row)
@@ -330,9 +333,9 @@ def blend_rows(work: Path, clips=CLIPS) -> list:
 
 
 def choose_blend(rows, clip: str = TUNING_CLIP) -> float:
-    """The shortest blend whose travel and sink medians meet their targets on every pair of `clip`
-    (the longest if none does): a longer blend costs the knees (the leg's fit holds the ankle longer)."""
-    mine = [r for r in rows if r["clip"] == clip]
+    """The shortest blend whose travel and sink medians meet their targets on every pair of `clip` whose
+    contacts are the soles' (the graph's input now; the longest if none does): a longer blend costs the knees (the leg's fit holds the ankle longer)."""
+    mine = [r for r in rows if r["clip"] == clip and r.get("soles", True)]
     for b in BLENDS:
         if all(r["blends"][str(b)]["travel_median"] <= TARGET_TRAVEL_MM and r["blends"][str(b)]["sink_median"] <= TARGET_SINK_MM
                for r in mine):
@@ -345,13 +348,14 @@ def format_blends(data: dict) -> str:
     chosen = choose_blend(rows)
     lines = [f"## {BLENDS_SECTION}", "",
              f"`{meta['command']}` ({meta['when']}; {meta['machine']}; load {meta['load']}; {meta['seconds']:.0f} s). "
-             "Each log's spline keypoints (graphs/video.yaml's stages fed the soles bench's logged MediaPipe detections, "
-             "/work/notes/det/soles_det: bench/contact_errors.py's replays) solved again as the ik and limits nodes do "
+             "Each log's spline keypoints (graphs/video.yaml's stages, `floor: calibration`, fed logged MediaPipe "
+             "detections: cam1+cam2 and cam3+cam4 the soles bench's, /work/notes/det/soles_det, bench/contact_errors.py's "
+             "replays; cam1+cam4 and cam2+cam3 the truth bench's, /work/notes/det/final2, replayed the same way) solved again as the ik and limits nodes do "
              "(`replay`), unplanted and with `plant_blend_s` at each of "
              f"{', '.join(map(str, BLENDS))} s (the hold speed, the held ankle's weight and the drift as the modules "
              f"have them), scored against the truth as the section 'Planted feet' (travel beyond the truth's own, "
              f"sink, jitter against the truth's). Chosen on the **walk**: the shortest blend meeting the travel and "
-             f"sink targets (<= 10 mm) on both its pairs: **{chosen} s**; the **dance** held out.", "",
+             f"sink targets (<= 10 mm) on its pairs with the soles' contacts (all four here): **{chosen} s**; the **dance** held out.", "",
              "| clip | pair | blend s | travel median mm | sink median mm | jitter / truth's: 13 points, feet | lag frames, "
              "largest | feet median mm (L / R) | knees median mm (L / R) |", "|---|---|---|---|---|---|---|---|---|"]
 
@@ -363,26 +367,28 @@ def format_blends(data: dict) -> str:
 
     for r in rows:
         tag = " (tuning)" if r["clip"] == TUNING_CLIP else " (held out)"
-        lines.append(f"| {r['clip']}{tag} | {r['pair']} | off | {cells(r['off'])} |")
+        pair = f"{r['pair']}{'' if r.get('soles', True) else ' (ankles)'}"
+        lines.append(f"| {r['clip']}{tag} | {pair} | off | {cells(r['off'])} |")
         for b in BLENDS:
             mark = f"**{b}**" if b == chosen else str(b)
-            lines.append(f"| {r['clip']}{tag} | {r['pair']} | {mark} | {cells(r['blends'][str(b)])} |")
+            lines.append(f"| {r['clip']}{tag} | {pair} | {mark} | {cells(r['blends'][str(b)])} |")
     lines += ["", "What this says:", *BLENDS_SAYS]
     return "\n".join(lines) + "\n"
 
 
 # Read from the table above (the run of the date in the section), kept with it.
 BLENDS_SAYS = [
-    "- The held-out dance's feet jittered 2.03 and 2.36x the truth's with planting at 0.1 s (target <= 1.2x; "
-    "unplanted 1.27-1.36x): a held place eased in and out over 3 frames where the dancer's foot creeps while planted "
-    "is a jolt at each end. With 0.25 s (the walk's choice) 0.99 and 0.96x, below even the unplanted feet's; the 13 "
-    "points' median 1.09 and 1.22x (was 1.11, 1.34); its travel -2.5 and 2.0 mm, sink 1.7 and 6.7 mm (targets met, "
-    "as before), the feet's median error 0.1-1.7 mm lower.",
-    "- The walk (tuning): the blend does not change its jitter (0.87-0.98x either way); its cam1+cam2's travel "
-    "beyond the truth's own was 11.5 mm at 0.1 s (the one walk pair over the target): 9.7 mm at 0.25 s (0.2 s 11.3, "
-    "0.3 s 8.3), sink 0.0 and 1.5 mm. The cost: the knees, with planting already 2-3 mm worse than unplanted on the "
-    "walk, 0.1-1.0 mm more (left 44.2 -> 44.9 and 44.8 -> 45.8 mm); the longer the blend the more (0.5 s: 46.2, "
-    "47.5), so the shortest that meets the targets.",
+    "- The held-out dance's feet jittered 1.84-2.36x the truth's with planting at 0.1 s (target <= 1.2x; "
+    "unplanted 1.26-1.43x): a held place eased in and out over 3 frames, where the dancer's foot creeps while "
+    "planted, is a jolt at each end. With 0.25 s (the walk's choice) 0.99, 0.96, 0.92 and 1.28x (cam1+cam2, "
+    "cam3+cam4, cam1+cam4, cam2+cam3): three of four within the target, all below the unplanted feet's; the 13 "
+    "points' median unchanged or lower; its travel -3.3 to 2.0 mm and sink 0.4-6.7 mm (the targets met, as at 0.1 s).",
+    "- The walk (tuning): the blend does not change its jitter (0.87-1.12x either way); cam1+cam2's travel beyond "
+    "the truth's own was 11.5 mm at 0.1 s (the one walk pair over the 10 mm target): 9.7 mm at 0.25 s (0.2 s: 11.3, "
+    "0.3 s: 8.3); the other pairs' 6.1 mm or less, sink 1.5 mm or less. The cost is the knees', with planting "
+    "already 0-3 mm worse than unplanted on the walk: 0.0-1.9 mm more at 0.25 s (cam2+cam3's right knee 40.8 -> 42.7 "
+    "mm, the most), more the longer the blend (0.5 s: up to 47.5 mm on cam3+cam4's left), so the shortest blend that "
+    "meets the targets.",
     "- Planting stays off by default (ik_solver `plant`, the section 'Planted feet'): the default graph's joints do "
     "not depend on the blend, nor on this change's contacts code (MEDIAPIPE_SETTINGS unchanged), so bench/truth.py "
     "was not run again.",

@@ -40,8 +40,8 @@ __all__ = ["PlantedFeet", "plant_feet", "planted_points", "held_stretches", "dri
 
 # The ease in and out of a contact, seconds (centred on its ends): chosen on the walk render
 # (bench/planting.py --blends): the shortest blend meeting the travel and sink targets on both its
-# pairs, 0.25 s (7-8 frames at 30 fps; 0.1 s left cam1+cam2's travel at 11.4 mm). The held-out dance's
-# feet jitter 2.0-2.4x the truth's with 0.1 s, a held place eased in over 3 frames, and 1.0x with
+# pairs, 0.25 s (7-8 frames at 30 fps; 0.1 s left cam1+cam2's travel at 11.5 mm). The held-out dance's
+# feet jitter 1.8-2.4x the truth's with 0.1 s, a held place eased in over 3 frames, and 0.9-1.3x with
 # this (bench/RESULTS.md "Planted feet: the blend in and out (issue #27)").
 BLEND_S = 0.25
 # A contact is held from its first to its last frame whose ankle is slower than this (m/s, over
