@@ -236,3 +236,17 @@ def test_the_default_blend_eases_a_held_place_in_and_out_without_a_jolt():
 
     assert BLEND_S >= 0.2 and IkSolver.params["plant_blend_s"].default == BLEND_S    # the node's default is it
     assert jolt(BLEND_S) < 0.4 * jolt(0.1), (jolt(BLEND_S), jolt(0.1))
+
+
+def test_the_benchs_blend_is_the_shortest_meeting_the_walks_targets():
+    from bench.planting import BLENDS, choose_blend
+
+    def row(clip, travel, soles=True):
+        return {"clip": clip, "soles": soles,
+                "blends": {str(b): {"travel_median": t, "sink_median": 1.0} for b, t in zip(BLENDS, travel)}}
+
+    walk = [row("walk", [12, 11, 10.5, 9.7, 8, 5, 2]), row("walk", [3, 3, 3, 3, 2, 1, 0])]
+    assert choose_blend(walk) == 0.25
+    # the held-out clip and a log without the soles' contacts do not choose
+    assert choose_blend(walk + [row("dance", [20] * 7), row("walk", [30] * 7, soles=False)]) == 0.25
+    assert choose_blend([row("walk", [30] * 7)]) == BLENDS[-1]
