@@ -61,8 +61,10 @@ nodes:
     # crossing the hips alone; the rendered dance's cam2+cam3, bench/RESULTS.md "Back views' left and right"),
     # and a hip width off its length is judged by the same facing (kept within facing_width_deg, 45, of the
     # person's left: the hips' width is shorter than two landmarks' scatter; bench/RESULTS.md "Coverage:
-    # what the stages threw away (issue #25)")
-    params: {facing_widths: true}
+    # what the stages threw away (issue #25)"); a width (shoulders, hips) is off only beyond 6 cm as well
+    # (width_tolerance_m: two landmarks' scatter; chosen on the dance, the walk held out: bench/RESULTS.md
+    # "Coverage: the widths judged by two landmarks' scatter (issue #25)")
+    params: {facing_widths: true, width_tolerance_m: 0.06}
     inputs: {keypoints: scaler/keypoints}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: spline

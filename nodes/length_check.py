@@ -20,6 +20,8 @@ the facing from the nose and ears are rejected too (motion.body.lengths.widths_a
 flag LENGTH, both), and a hip width off its length is judged by the same facing instead
 (kept while the hips' line lies within `facing_width_deg` of the person's left, both rejected
 beyond it; the hips' width is shorter than two landmarks' scatter: motion.body.lengths' docstring).
+`width_tolerance_m`: a width (shoulders, hips) is off its length only by more than this as well
+(motion.body.lengths.WIDTH_TOLERANCE_M; graphs/video.yaml sets it).
 Published whole on `keypoints`, the five on `effectors`.
 """
 from __future__ import annotations
@@ -54,6 +56,9 @@ class LengthCheck(Node):
         "facing_width_deg": Param(float, HIP_FACING_DEG, "keypoints, with facing_widths: a hip width off its "
                                                          "length is kept while the hips' line lies within this "
                                                          "of the person's left (degrees)"),
+        "width_tolerance_m": Param(float, 0.0, "keypoints: a width (shoulders, hips) is off its length only by "
+                                               "more than this as well (m; 0: the fraction alone; motion.body.lengths."
+                                               "WIDTH_TOLERANCE_M)"),
     }
 
     @classmethod
@@ -66,7 +71,8 @@ class LengthCheck(Node):
         self.bone_rejections: dict[str, int] = {}
         self.facing_rejections = 0                # frames whose hips lay crossed against the facing
         self.said_no_bones = False
-        for k in ("noise_sigmas", "min_tolerance_m", "unknown_noise_tolerance_m", "bone_tolerance", "facing_width_deg"):
+        for k in ("noise_sigmas", "min_tolerance_m", "unknown_noise_tolerance_m", "bone_tolerance", "facing_width_deg",
+                  "width_tolerance_m"):
             if not (np.isfinite(self.p[k]) and self.p[k] >= 0):
                 raise ValueError(f"{k}: expected a number >= 0, got {self.p[k]!r}")
 
@@ -117,7 +123,8 @@ class LengthCheck(Node):
         valid[:, :5] &= ~bad
         if bones is not None:
             off, counts = check_bone_lengths(pos, valid, names, bones, self.p["bone_tolerance"], tol,
-                                             self.p["facing_width_deg"] if self.p["facing_widths"] else None)
+                                             self.p["facing_width_deg"] if self.p["facing_widths"] else None,
+                                             self.p["width_tolerance_m"])
             flags[off] = Flag.LENGTH
             valid &= ~off
             for k, v in counts.items():

@@ -329,3 +329,75 @@ def test_hips_off_their_width_but_on_the_facing_are_kept(shared_data, clip):
     assert not (after & ~before).any()                                    # the facing only keeps
     off = before[:, 0]
     assert (after[:, 0] | ~(off & crossed)).all()
+
+
+def test_a_width_is_off_only_beyond_two_landmarks_scatter():
+    """check_bone_lengths(width_tolerance_m=...): a width (shoulders, hips) off its length by less than
+    the tolerance is kept whatever its fraction, one off by more is rejected at both ends as before;
+    the bones that are not widths keep their relative tolerance alone."""
+    from motion.body.lengths import WIDTH_TOLERANCE_M, check_bone_lengths
+
+    names = ["LeftShoulder", "RightShoulder", "LeftElbow"]
+    lengths = {"shoulder width": 0.15, "left upper arm": 0.25}
+    X = np.zeros((3, 3, 3))
+    X[:, 1, 0] = -np.array([0.15 + 0.05, 0.15 + 0.09, 0.15])      # width 5 cm (33 %) and 9 cm off, then right
+    X[:, 2] = [0.0, -0.25, 0.0]
+    X[2, 2] = [0.0, -0.32, 0.0]                                     # upper arm 7 cm (28 %) off
+    valid = np.ones((3, 3), bool)
+    before, _ = check_bone_lengths(X, valid, names, lengths)
+    after, counts = check_bone_lengths(X, valid, names, lengths, width_tolerance_m=WIDTH_TOLERANCE_M)
+    assert before[0, :2].all() and before[1, :2].all() and before[2, 2]
+    assert not after[0].any()                                       # within two landmarks' scatter
+    assert after[1, :2].all() and not after[1, 2]                   # beyond it: both ends, as before
+    assert after[2, 2] and not after[2, :2].any()                   # not a width: its fraction alone
+    assert counts == {"shoulder width": 1, "left upper arm": 1}
+    with pytest.raises(LengthCheckError, match="width_tolerance_m"):
+        check_bone_lengths(X, valid, names, lengths, width_tolerance_m=-0.01)
+
+
+def _rendered_shoulders(shared_data, pair):
+    """The rendered dance seen by `pair`: the plain DLT of MediaPipe's precomputed shoulders (points
+    (T, 2, 3), valid (T, 2)), their width over the take (m) and each one's distance to the truth
+    after its constant offset in the body's frame (T, 2) mm (bench/truth.py's scoring)."""
+    from bench import truth as T
+    from bench.renders import render_keypoints
+    from motion.capture.multiview import load_camera_group
+    from motion.capture.pose import KEYPOINT_NAMES
+
+    render = shared_data / "render"
+    if not (render / "dance" / "truth.csv").exists():
+        pytest.skip(f"the rendered dance is not at {render / 'dance'}")
+    k = [KEYPOINT_NAMES.index(n) for n in ("left_shoulder", "right_shoulder")]
+    kp = [render_keypoints("dance", cam, root=render)[0][:, k] for cam in pair]
+    r = load_camera_group(render / "dance" / "calib.yaml", list(pair)).triangulate(np.stack(kp), None,
+                                                                                   max_reprojection_px=np.inf)
+    X = np.where(r.valid[..., None], r.points, np.nan)
+    truth = T.load_truth(render / "dance")
+    at = [T.POINTS.index("LeftShoulder"), T.POINTS.index("RightShoulder")]
+    pts = np.full(truth.shape, np.nan)
+    pts[:, at] = X
+    err = T.distances_mm(T.per_point_offsets(pts, truth, T.body_frames(truth)), truth)[:, at]
+    return X, r.valid, float(np.nanmedian(np.linalg.norm(X[:, 0] - X[:, 1], axis=-1))), err
+
+
+@pytest.mark.filterwarnings("ignore:Mean of empty slice")      # the truth's other points have no DLT here
+def test_shoulders_within_two_landmarks_scatter_of_their_width_are_kept(shared_data):
+    """The rendered dance's back views (issue #25): its shoulders' width over the take is MediaPipe's,
+    short of the truth's, and 25 % of it rejected both shoulders where both lay within 50 mm of the
+    truth (cam3 + cam4: 7 frames of the plain DLT's 120); within WIDTH_TOLERANCE_M at most 2 are. The
+    shoulders a view threw far off (cam2 + cam3: one more than 150 mm from the truth, 7 frames) are
+    still rejected."""
+    from motion.body.lengths import WIDTH_TOLERANCE_M, check_bone_lengths
+
+    names = ["LeftShoulder", "RightShoulder"]
+    X, valid, width, err = _rendered_shoulders(shared_data, ["cam3", "cam4"])
+    right = (err <= 50.0).all(axis=1)
+    before, _ = check_bone_lengths(X, valid, names, {"shoulder width": width})
+    after, _ = check_bone_lengths(X, valid, names, {"shoulder width": width}, width_tolerance_m=WIDTH_TOLERANCE_M)
+    assert (before[:, 0] & right).sum() >= 5
+    assert (after[:, 0] & right).sum() <= 2
+    assert not (after & ~before).any()                                    # the tolerance only keeps
+    X, valid, width, err = _rendered_shoulders(shared_data, ["cam2", "cam3"])
+    gross = (err > 150.0).any(axis=1)
+    after, _ = check_bone_lengths(X, valid, names, {"shoulder width": width}, width_tolerance_m=WIDTH_TOLERANCE_M)
+    assert gross.sum() >= 5 and after[gross, 0].all()

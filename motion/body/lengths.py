@@ -21,7 +21,9 @@ full body's length (motion.body.full.FullBody, the take's own): the upper arms, 
 shins and the shoulders' and hips' widths. A bone longer or shorter than its length by more than
 the tolerance rejects its far end (a wrist for a forearm), or both ends of a width (which of the
 two is wrong is not known). The shoulders' width is the full body's with its clavicles level: a
-shrug shortens it (by 13 % at 30°), within the default tolerance of 25 %.
+shrug shortens it (by 13 % at 30°), within the default tolerance of 25 %. A width is short (the
+shoulders' 15-20 cm between MediaPipe's landmarks, the hips' 10-14), so it may also be off by up to
+`width_tolerance_m` (WIDTH_TOLERANCE_M: two landmarks' scatter) before its ends are rejected.
 
 The hips' width judged by the facing (`check_bone_lengths(facing_deg=...)`, issue #25): the hips are
 10-14 cm apart, so 25 % of it is 3 cm, less than two landmarks' own scatter (each 2-3 cm against
@@ -51,7 +53,7 @@ _UP = np.array([0.0, 1.0, 0.0])
 
 __all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths", "clamp_limb_lengths", "BONES",
            "bone_lengths_of_body", "check_bone_lengths", "LIMB_CHAINS", "clamp_limb_reach", "HIP_FACING_DEG",
-           "widths_from_facing_deg"]
+           "widths_from_facing_deg", "WIDTH_TOLERANCE_M"]
 
 
 class LengthCheckError(ValueError):
@@ -172,7 +174,7 @@ def _check_named(X: np.ndarray, ok: np.ndarray, names: list, tolerance: float, t
 
 
 def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0.25, tolerance_m: float = 0.0,
-                       facing_deg: float | None = None) -> tuple[np.ndarray, dict]:
+                       facing_deg: float | None = None, width_tolerance_m: float = 0.0) -> tuple[np.ndarray, dict]:
     """(rejected (N, K), {bone name: rejections}) of named points (N, K, 3) against bone `lengths`
     (m, bone_lengths_of_body's names; a bone whose points or length are not there is not judged).
 
@@ -181,11 +183,15 @@ def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0
     is rejected, or both for a width. With `facing_deg` (degrees), a width of FACING_WIDTHS (the
     hips) off its length is kept where its line lies within facing_deg of the person's left from
     the nose and ears (`widths_from_facing_deg`; the module's docstring says why), judged by its
-    length alone where they are not seen. Invalid points are never rejected."""
+    length alone where they are not seen. A width (the shoulders', the hips') is off only beyond
+    `width_tolerance_m` (m) as well: a short bone whose two ends each carry a landmark's own scatter
+    (WIDTH_TOLERANCE_M says why). Invalid points are never rejected."""
     X = np.asarray(points, dtype=np.float64)
     ok = np.asarray(valid, dtype=bool).copy()
     names = list(names)
     _check_named(X, ok, names, tolerance, tolerance_m)
+    if not (np.isfinite(width_tolerance_m) and width_tolerance_m >= 0):
+        raise LengthCheckError(f"width_tolerance_m {width_tolerance_m!r}: expected metres >= 0")
     idx = {n: i for i, n in enumerate(names)}
     rejected = np.zeros(ok.shape, dtype=bool)
     counts = {}
@@ -195,9 +201,9 @@ def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0
             continue
         i, j = idx[a], idx[b]
         judged = ok[:, i] & ok[:, j]
+        allowed = max(tolerance * length, tolerance_m, width_tolerance_m if both else 0.0)
         with np.errstate(invalid="ignore"):
-            off = judged & (np.abs(np.linalg.norm(X[:, i] - X[:, j], axis=-1) - length)
-                            > max(tolerance * length, tolerance_m))
+            off = judged & (np.abs(np.linalg.norm(X[:, i] - X[:, j], axis=-1) - length) > allowed)
         if both and facing_deg is not None and (a, b) in FACING_WIDTHS:
             with np.errstate(invalid="ignore"):
                 off &= ~(widths_from_facing_deg(X, ok, names, a, b) <= facing_deg)
@@ -273,6 +279,18 @@ def widths_against_facing(points, valid, names, widths=FACING_WIDTHS) -> np.ndar
             crossed = seen & ok[:, i] & ok[:, j] & (np.einsum("nc,nc->n", X[:, i] - X[:, j], left) < 0)
         rejected[crossed, i] = rejected[crossed, j] = True
     return rejected
+
+
+# How far (m) a width (the shoulders', the hips') may be off its length before its ends are judged
+# wrong, whatever its fraction (graphs/video.yaml sets it; the node's default is 0, the relative
+# tolerance alone): the sum of two landmarks' own scatter, each 2-3 cm against the truth, so a width
+# 6 cm off can still have both ends right. The take's width is itself a median of MediaPipe's (the
+# rendered dance's back views: 0.149 m against the truth's 0.196), so 25 % of it rejected the
+# shoulders where they lay right at the truth's width. Chosen on the rendered **dance** (where the
+# widths were lost; the walk held out, whose pairs 75-105° apart lose few): on its cam3 + cam4 and
+# cam2 + cam3 the shoulders' coverage 58-68 -> 77-83 %, their p95 within 7 mm (bench/RESULTS.md
+# "Coverage: the widths judged by two landmarks' scatter (issue #25)").
+WIDTH_TOLERANCE_M = 0.06
 
 
 # (end-effector, base point, middle point, the base's bone, the far bone) of each limb, in LIMBS order.
