@@ -651,3 +651,58 @@ def test_limit_and_refit_full_leaves_an_unposed_frame_unposed_when_asked():
     _, ok, flags = limit_and_refit_full(t, rot, valid, refit_unposed=False)
     assert ok_bridged[4].all() and not ok[4].any() and (flags[4] == 1).all()
     assert ok[[3, 5]].all()
+
+
+def test_a_neck_twisted_past_its_range_is_set_at_its_end_and_the_head_stays():
+    """clamp_twists: a neck twisted past its range (here 100-180°) with its swing in range is set at
+    the range's end, its swing kept: the head (on the neck's twist axis) does not move; a neck whose
+    swing is out of range is left to the check; a limb's upper joint is never clamped."""
+    from motion.body.full import clamp_twists
+
+    n = 5
+    rot = np.zeros((n, len(HUMANOID_JOINTS), 3))
+    rot[:, J["Neck"]] = [[0.0, 10.0, 100.0 + 20.0 * i] for i in range(n)]     # Z, X, Y: a nod, then the twist
+    rot[4, J["Neck"], 1] = 95.0                                                # swung past its 80°
+    rot[:, J["LeftArm"], 2] = 170.0                                            # a limb's twist: not clamped
+    valid = np.ones(rot.shape[:2], bool)
+    out, clamped = clamp_twists(rot, valid)
+    assert clamped[:4, J["Neck"]].all() and not clamped[4].any() and not clamped[:, J["LeftArm"]].any()
+    assert check_full_body_limits(out)[:4, J["Neck"]].all()
+    body = FullBody()
+    head = HUMANOID_JOINTS.index("Head")
+    before, after = full_body_fk(np.zeros((n, 3)), rot, body), full_body_fk(np.zeros((n, 3)), out, body)
+    assert np.allclose(after[:, head], before[:, head], atol=1e-9)
+    assert np.array_equal(out[4], rot[4])
+
+
+def test_a_back_views_nose_behind_the_head_leaves_the_head_where_its_ears_are(shared_data):
+    """The rendered walk's truth with its face read the other way round for 20 frames (0.67 s, longer
+    than the re-fit bridges): the nose behind the head and the ears swapped, as the rendered dance's
+    back views guess them; the facing turns the neck by half a turn. Rejected (clamp_twist=False,
+    before), the neck held the nearer end's rotation and carried the head (the ears' midpoint) off its
+    keypoint (up to 2 cm); set at its range's end, the head stays within 1 mm of where the solver put
+    it, and the neck is valid (flag CLAMPED)."""
+    clip = shared_data / "render" / "walk"
+    if not (clip / "truth.csv").is_file():
+        pytest.skip(f"no rendered walk at {clip}")
+    data = np.genfromtxt(clip / "truth.csv", delimiter=",", names=True)
+    t = data["time"]
+    kp = np.stack([np.stack([data[f"{n}{c}"] for c in "XYZ"], axis=1) for n in KEYPOINTS], axis=1)
+    nose, head = KEYPOINTS.index("Nose"), KEYPOINTS.index("Head")
+    left, right = KEYPOINTS.index("LeftEar"), KEYPOINTS.index("RightEar")
+    gap = slice(40, 60)
+    kp[gap, nose] = 2 * kp[gap, head] - kp[gap, nose]                  # mirrored through the ears' midpoint
+    kp[gap, left], kp[gap, right] = kp[gap, right].copy(), kp[gap, left].copy()
+    ok = np.ones(kp.shape[:2], bool)
+    body = estimate_full_body(kp, ok)
+    pose = solve_full_body(kp, ok, body)
+    h = HUMANOID_JOINTS.index("Head")
+    solved = full_body_fk(pose.root_position, pose.rotations, body)[:, h]
+    out, valid, flags = limit_and_refit_full(t, pose.rotations, pose.valid)
+    old, _, old_flags = limit_and_refit_full(t, pose.rotations, pose.valid, clamp_twist=False)
+    moved = lambda r: np.linalg.norm(full_body_fk(pose.root_position, r, body)[:, h] - solved, axis=-1)  # noqa: E731
+    neck = J["Neck"]
+    assert (old_flags[gap, neck] == Flag.JOINT_LIMIT).sum() >= 15           # the defect is in this data
+    assert moved(old)[gap].max() > 0.01 and np.median(moved(old)[gap]) > 0.005
+    assert moved(out)[gap].max() < 1e-3
+    assert (flags[gap, neck] == Flag.CLAMPED).sum() >= 15 and valid[gap, neck].all()

@@ -1036,12 +1036,14 @@ LIMIT_GROUPS = tuple((upper, hinge) for upper, hinge, *_ in LIMB_CHAINS) + (("Sp
 def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLimit] | None = None,
                          max_gap_s: float = 0.25, smoothing=None, cutoff_hz: float | None = None,
                          hinge_clamp_deg: float | None = None, needed=None, hold_world: bool = True,
-                         refit_unposed: bool = True):
+                         refit_unposed: bool = True, clamp_twist: bool = True):
     """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
 
     A hinge bent past its range is first set at its end, the limb's end kept in its direction
     (clamp_hinges, up to ``hinge_clamp_deg`` past it, default HINGE_CLAMP_MAX_DEG, 0: none; flag
-    CLAMPED, valid). Angles still outside ``limits`` (check_full_body_limits) are rejected (``Flag.JOINT_LIMIT``), a
+    CLAMPED, valid); a neck, head or clavicle twisted past its range with its swing in range is set at
+    the range's end (``clamp_twist``, clamp_twists: no point below it moves; flag CLAMPED, valid).
+    Angles still outside ``limits`` (check_full_body_limits) are rejected (``Flag.JOINT_LIMIT``), a
     limb's upper joint and hinge together and the Spine and Chest together (LIMIT_GROUPS); every
     joint's rejected or missing frames are re-fitted from its kept ones with cubic B-splines
     (motion.curves.splines.fit_bspline, interpolating; the rotations as unit quaternions,
@@ -1068,6 +1070,9 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     ik_rotations = rotations
     rotations, clamped = clamp_hinges(rotations, valid, limits,
                                       HINGE_CLAMP_MAX_DEG if hinge_clamp_deg is None else hinge_clamp_deg)
+    if clamp_twist:
+        rotations, twisted = clamp_twists(rotations, valid, limits)
+        clamped |= twisted
     ok = check_full_body_limits(rotations, limits)
     clamped &= ok
     # A limb is rejected whole: its upper joint's twist and its hinge's sign are one choice
@@ -1151,6 +1156,54 @@ def clamp_hinges(rotations, valid, limits: Mapping[str, JointLimit] | None = Non
         out[idx, h, channel] = sign * target[idx]
         out[idx, u] = _euler_nearest(euler_zxy_matrix(rotations[idx, u]) @ euler_zxy_matrix(half), rotations[idx, u])
         clamped[idx, u] = clamped[idx, h] = True
+    return out, clamped
+
+
+# The ball joints whose children lie along their twist axis (the neck's head, the head's top, a
+# clavicle's upper arm): a twist about it moves no point below them, so a twist past the range says
+# nothing of where those points are. The rendered dance's back views guess a nose behind the head,
+# whose facing twists the neck by half a turn (47 of cam3 + cam4's 120 frames, their swing 0-46°):
+# rejected and re-fitted, the neck carried the head (the ears' midpoint, right in 38 of 40 of those
+# frames) 10-20 mm farther from the truth (median), 75 -> 113 mm (p95; bench/RESULTS.md "Limits: a
+# twist past its range keeps the points (issue #25)"). Not the limbs' upper joints, whose twist is
+# one choice with their hinge's sign (LIMIT_GROUPS), nor the spine, whose twist moves the shoulders.
+TWIST_CLAMP_JOINTS = ("Neck", "Head", "LeftShoulder", "RightShoulder")
+
+
+def clamp_twists(rotations, valid, limits: Mapping[str, JointLimit] | None = None,
+                 joints=TWIST_CLAMP_JOINTS) -> tuple[np.ndarray, np.ndarray]:
+    """(rotations (N, J, 3), clamped (N, J)): each of ``joints`` twisted past its range (``limits``,
+    FULL_BODY_LIMITS by default) while its swing is within its own (max_swing, the forbidden cones)
+    set at the range's end, its swing kept: the segment points where the keypoints put it, and no
+    point below it moves (TWIST_CLAMP_JOINTS says why). A swing out of range is left to the check."""
+    limits = FULL_BODY_LIMITS if limits is None else limits
+    rotations = np.asarray(rotations, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    out = rotations.copy()
+    clamped = np.zeros(valid.shape, bool)
+    for name in joints:
+        limit = limits.get(name)
+        if limit is None or limit.twist is None or limit.axis is None:
+            continue
+        j = J[name]
+        idx = valid[:, j] & np.isfinite(rotations[:, j]).all(axis=1)
+        if not idx.any():
+            continue
+        swing_only = replace(limit, twist=None)
+        idx &= _joint_ok(name, np.where(idx[:, None], rotations[:, j], 0.0), swing_only)
+        r = np.asarray(limit.axis, dtype=np.float64)
+        q = _cross(r, _Z) if abs(r[2]) < 0.5 else _cross(r, _X)
+        local = euler_zxy_matrix(np.where(idx[:, None], rotations[:, j], 0.0))
+        tw = _twist_deg(local, r, _unit(q))
+        target = np.clip(tw, *limit.twist)
+        idx &= np.abs(target - tw) > _EPS
+        if not idx.any():
+            continue
+        from scipy.spatial.transform import Rotation
+
+        turn = Rotation.from_rotvec(np.radians(target[idx] - tw[idx])[:, None] * r).as_matrix()
+        out[idx, j] = _euler_nearest(local[idx] @ turn, rotations[idx, j])
+        clamped[idx, j] = True
     return out, clamped
 
 
