@@ -63,7 +63,7 @@ nodes:
     # person's left: the hips' width is shorter than two landmarks' scatter; bench/RESULTS.md "Coverage:
     # what the stages threw away (issue #25)"); a width (shoulders, hips) is off only beyond 6 cm as well
     # (width_tolerance_m: two landmarks' scatter; chosen on the dance, the walk held out: bench/RESULTS.md
-    # "Coverage: the widths judged by two landmarks' scatter (issue #25)")
+    # "Against the truth: widths by two landmarks' scatter, twists set at their range's end (issue #25)")
     params: {facing_widths: true, width_tolerance_m: 0.06}
     inputs: {keypoints: scaler/keypoints}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}

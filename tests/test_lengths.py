@@ -351,6 +351,14 @@ def test_a_width_is_off_only_beyond_two_landmarks_scatter():
     assert after[1, :2].all() and not after[1, 2]                   # beyond it: both ends, as before
     assert after[2, 2] and not after[2, :2].any()                   # not a width: its fraction alone
     assert counts == {"shoulder width": 1, "left upper arm": 1}
+    # the hips judged by the facing keep that rule alone: a width 5 cm off, its line turned 90°, rejected
+    hips = ["LeftHip", "RightHip", "Nose", "LeftEar", "RightEar"]
+    H = np.array([[[0.0, 1.0, 0.0], [0.0, 1.0, 0.17], [0.0, 1.7, 0.1], [0.08, 1.6, 0.0], [-0.08, 1.6, 0.0]]])
+    ok = np.ones((1, 5), bool)
+    for facing, out in ((None, False), (45.0, True)):
+        off, _ = check_bone_lengths(H, ok, hips, {"hip width": 0.12}, facing_deg=facing,
+                                    width_tolerance_m=WIDTH_TOLERANCE_M)
+        assert off[0, :2].all() == out and off[0, :2].any() == out
     with pytest.raises(LengthCheckError, match="width_tolerance_m"):
         check_bone_lengths(X, valid, names, lengths, width_tolerance_m=-0.01)
 

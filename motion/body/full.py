@@ -1161,12 +1161,14 @@ def clamp_hinges(rotations, valid, limits: Mapping[str, JointLimit] | None = Non
 
 # The ball joints whose children lie along their twist axis (the neck's head, the head's top, a
 # clavicle's upper arm): a twist about it moves no point below them, so a twist past the range says
-# nothing of where those points are. The rendered dance's back views guess a nose behind the head,
-# whose facing twists the neck by half a turn (47 of cam3 + cam4's 120 frames, their swing 0-46°):
-# rejected and re-fitted, the neck carried the head (the ears' midpoint, right in 38 of 40 of those
-# frames) 10-20 mm farther from the truth (median), 75 -> 113 mm (p95; bench/RESULTS.md "Limits: a
-# twist past its range keeps the points (issue #25)"). Not the limbs' upper joints, whose twist is
-# one choice with their hinge's sign (LIMIT_GROUPS), nor the spine, whose twist moves the shoulders.
+# nothing of where those points are. The rendered dance's back views read the face the other way
+# round (the nose behind the head), whose facing twists the neck by half a turn (47 of cam3 + cam4's
+# 120 frames, their swing 0-46°): rejected and re-fitted, the neck carried the head (the ears'
+# midpoint, right in 38 of the 40 frames held) to 33 / 63 mm from the truth (median / p95 after its
+# offset) from the IK's 24 / 43; set at the range's end, 23 / 42 (bench/RESULTS.md "Against the
+# truth: widths by two landmarks' scatter, twists set at their range's end (issue #25)"). Not the
+# limbs' upper joints, whose twist is one choice with their hinge's sign (LIMIT_GROUPS), nor the
+# spine, whose twist moves the shoulders.
 TWIST_CLAMP_JOINTS = ("Neck", "Head", "LeftShoulder", "RightShoulder")
 
 

@@ -23,7 +23,8 @@ the tolerance rejects its far end (a wrist for a forearm), or both ends of a wid
 two is wrong is not known). The shoulders' width is the full body's with its clavicles level: a
 shrug shortens it (by 13 % at 30°), within the default tolerance of 25 %. A width is short (the
 shoulders' 15-20 cm between MediaPipe's landmarks, the hips' 10-14), so it may also be off by up to
-`width_tolerance_m` (WIDTH_TOLERANCE_M: two landmarks' scatter) before its ends are rejected.
+`width_tolerance_m` (WIDTH_TOLERANCE_M: two landmarks' scatter) before its ends are rejected; the
+hips judged by the facing (below) keep that rule alone.
 
 The hips' width judged by the facing (`check_bone_lengths(facing_deg=...)`, issue #25): the hips are
 10-14 cm apart, so 25 % of it is 3 cm, less than two landmarks' own scatter (each 2-3 cm against
@@ -183,9 +184,9 @@ def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0
     is rejected, or both for a width. With `facing_deg` (degrees), a width of FACING_WIDTHS (the
     hips) off its length is kept where its line lies within facing_deg of the person's left from
     the nose and ears (`widths_from_facing_deg`; the module's docstring says why), judged by its
-    length alone where they are not seen. A width (the shoulders', the hips') is off only beyond
-    `width_tolerance_m` (m) as well: a short bone whose two ends each carry a landmark's own scatter
-    (WIDTH_TOLERANCE_M says why). Invalid points are never rejected."""
+    length alone where they are not seen. A width (the shoulders', the hips' where not judged by the
+    facing) is off only beyond `width_tolerance_m` (m) as well: a short bone whose two ends each carry
+    a landmark's own scatter (WIDTH_TOLERANCE_M says why). Invalid points are never rejected."""
     X = np.asarray(points, dtype=np.float64)
     ok = np.asarray(valid, dtype=bool).copy()
     names = list(names)
@@ -201,10 +202,12 @@ def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0
             continue
         i, j = idx[a], idx[b]
         judged = ok[:, i] & ok[:, j]
-        allowed = max(tolerance * length, tolerance_m, width_tolerance_m if both else 0.0)
+        by_facing = both and facing_deg is not None and (a, b) in FACING_WIDTHS
+        # a width judged by the facing keeps that rule alone: a turned hips' line is what is wrong there
+        allowed = max(tolerance * length, tolerance_m, width_tolerance_m if both and not by_facing else 0.0)
         with np.errstate(invalid="ignore"):
             off = judged & (np.abs(np.linalg.norm(X[:, i] - X[:, j], axis=-1) - length) > allowed)
-        if both and facing_deg is not None and (a, b) in FACING_WIDTHS:
+        if by_facing:
             with np.errstate(invalid="ignore"):
                 off &= ~(widths_from_facing_deg(X, ok, names, a, b) <= facing_deg)
         for k in ((i, j) if both else (j,)):
@@ -289,7 +292,7 @@ def widths_against_facing(points, valid, names, widths=FACING_WIDTHS) -> np.ndar
 # shoulders where they lay right at the truth's width. Chosen on the rendered **dance** (where the
 # widths were lost; the walk held out, whose pairs 75-105° apart lose few): on its cam3 + cam4 and
 # cam2 + cam3 the shoulders' coverage 58-68 -> 77-83 %, their p95 within 7 mm (bench/RESULTS.md
-# "Coverage: the widths judged by two landmarks' scatter (issue #25)").
+# "Against the truth: widths by two landmarks' scatter, twists set at their range's end (issue #25)").
 WIDTH_TOLERANCE_M = 0.06
 
 
