@@ -145,8 +145,9 @@ def person_scale(clip: str, tracks: dict, silhouette: bool, root: Path = RENDER,
         focal, search = [focal_from_fov(DEFAULT_FOV_DEG, *sz) for sz in sizes], FOCAL_SEARCH_FOV_DEG
     else:
         focal, search = list(truth.focal_lengths()), None
+    # require_upright=False: the dance is refused --height (never upright); measured here all the same.
     res = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), focal, height_m=HEIGHT_M, focal_search=search,
-                                head_top_px=tops if silhouette else None, rate_hz=FPS, **kw)
+                                head_top_px=tops if silhouette else None, rate_hz=FPS, require_upright=False, **kw)
     fig = calib_against_truth(truth, res.group)
     return {"scale": fig["scale"], "person": person_scale_error(clip, truth, lpx, lconf, res, root),
             "note": res.scale_note, "focal": fig["focal"], "focal_note": res.focal_note}

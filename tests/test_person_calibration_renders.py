@@ -101,3 +101,37 @@ def test_the_adjustment_is_unbiased_and_the_walks_error_is_the_detectors(shared_
     px, conf = swap_limb_points(lpx, np.nan_to_num(lconf), lr.swapped)
     detector = adjusted(px, conf, (conf >= 0.5) & np.isfinite(px).all(-1), Ks)
     assert 0.4 < max(detector["rotation_deg"]) < 1.2, detector
+
+
+def test_posture_finds_the_walks_upright_moments_and_none_in_the_dance(shared_data):
+    """The truth's joints: the walker's knees both near straight every half stride with the trunk
+    upright (the worse knee 9 deg at the straightest); the dancer's never (36 deg)."""
+    from bench.truth import load_truth
+    from motion.capture.self_calibration import MIN_UPRIGHT_FRAMES, posture
+
+    root = _render(shared_data, "walk")
+    _render(shared_data, "dance")
+    walk = posture(load_truth(root / "walk")[:, :13])
+    dance = posture(load_truth(root / "dance")[:, :13])
+    assert walk.upright.sum() >= 10 * MIN_UPRIGHT_FRAMES and np.nanmin(walk.knee_bend_deg) < 15
+    assert not dance.upright.any() and np.nanmin(dance.knee_bend_deg) > 30
+
+
+def test_height_refused_where_the_person_is_never_upright(shared_data):
+    """--height on the dance (never upright: even the true cameras measure her 7.3 % short) is refused,
+    saying why and what to give instead; the same take with --baseline calibrates, and the walk with
+    --height does (the true focal lengths given, the precomputed landmarks)."""
+    root = _render(shared_data, "dance")
+    _render(shared_data, "walk")
+    truth, lpx, lconf, sizes, kw = render_take("dance", root, CAMERAS)
+    focal = list(truth.focal_lengths())
+    with pytest.raises(CalibrationError, match=r"--height 1\.7: the person is never upright in the take \(0 of "
+                                               r".*knees bend 3\d deg.*Give --baseline.*standing or walking upright"):
+        calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), focal, height_m=1.7, **kw)
+    res = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), focal, baseline_m=truth.baseline(0, 1), **kw)
+    assert res.bone_stretch < 0.05 and "baseline" in res.scale_note
+    measured = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), focal, height_m=1.7, require_upright=False, **kw)
+    assert "height" in measured.scale_note           # the benches can still measure what it would give
+    truth, lpx, lconf, sizes, kw = render_take("walk", root, CAMERAS)
+    walk = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), list(truth.focal_lengths()), height_m=1.7, **kw)
+    assert max(abs(x) for x in calib_against_truth(truth, walk.group)["scale"]) < 0.2     # the ear rule: +15-20 %

@@ -27,7 +27,9 @@ shoulders, elbows, hips and knees) and
    the top of the head above the floor of the planted soles (`stature_from_silhouette`); without it
    (the ear rule) their upright ears' height above the planted ankles
    (motion.body.scaling.estimate_actor_head_height) taken as HEAD_ABOVE_ANKLES_OF_STATURE of their
-   stature; `scale_note` says which;
+   stature; `scale_note` says which. Either measures the height the person stands at in the take, so
+   `height_m` needs a moment of them upright (`posture`: both knees near straight, the trunk near
+   vertical) and a take without one is refused;
 6. places the world from the planted feet (motion.capture.stereo.world_from_feet, as tools.floor
    does: +Y up, floor Y = 0, +Z the direction of travel, or toward the cameras when the person
    does not travel).
@@ -36,7 +38,7 @@ A take that cannot calibrate is refused with the reason (`CalibrationError`): no
 camera, too few frames both cameras see, a person who barely moves, too little parallax (cameras
 side by side looking the same way, too close together for the person's distance), or two videos
 whose keypoints fit no one epipolar geometry or no one body of constant bone lengths (different
-scenes, or unsynchronised videos). Pure numpy / OpenCV / SciPy on
+scenes, or unsynchronised videos), a stated height with the person never upright. Pure numpy / OpenCV / SciPy on
 arrays; the camera model is motion.capture.multiview.CameraGroup.
 """
 from __future__ import annotations
@@ -95,6 +97,20 @@ SOLE_KEYPOINTS = ("left_heel", "right_heel", "left_foot_index", "right_foot_inde
 SOLE_KEYPOINT_ABOVE_FLOOR_M = 0.035
 # Fewer frames with the silhouette's top than this and the stature falls back to the ear rule.
 MIN_STATURE_FRAMES = 10
+# The scale from the stated height needs the person upright in the take: a frame where both knees
+# bend less than UPRIGHT_KNEE_DEG from straight (the hip-knee-ankle angle) and the trunk (the hips'
+# midpoint to the shoulders') leans less than UPRIGHT_TRUNK_DEG from the vertical, in at least
+# MIN_UPRIGHT_FRAMES of the frames used. Chosen on the walks: the walk render (the person's
+# calibration: the worse knee 6 deg at its straightest, 54 of 120 frames upright in runs every half
+# stride) and the tests' synthetic walker (both knees always 21 deg or more; 19 of 180 frames); the
+# dance render, held out (arms up, knees bent: its stature -7.3 % even with the true cameras), is at
+# its straightest 31 deg (the true cameras' triangulation 37), no frame; so is the Pose2Sim demo (a
+# step, then bowing: the four lab cameras' knees 22 deg at the straightest, the trunk 27 deg from the
+# vertical at the median; its scale from --height was 5-9 % off). A knee bent 25 deg shortens a leg
+# of equal thigh and shin by 2.4 %. bench/RESULTS.md "No equipment: an upright moment for --height".
+UPRIGHT_KNEE_DEG, UPRIGHT_TRUNK_DEG, MIN_UPRIGHT_FRAMES = 25.0, 15.0, 3
+# Over limb points: (hip, knee, ankle) of each leg, the shoulders, the hips.
+_LEGS, _SHOULDERS, _HIPS = ((9, 11, 3), (10, 12, 4)), (5, 6), (9, 10)
 ESSENTIAL_METHOD = cv2.USAC_MAGSAC
 HEAD = 0
 MIN_FOV_DEG, MAX_FOV_DEG = 20.0, 150.0
@@ -418,7 +434,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
                           min_inlier_share: float = 0.3, ransac_px: float = 15.0, f_scale_px: float = 5.0,
                           max_frames: int = 300, max_nfev: int = 100, max_bone_stretch: float = MAX_BONE_STRETCH, effectors_px=None, effectors_conf=None,
                           keypoints_px=None, keypoints_conf=None, focal_search: Sequence[float] | None = None,
-                          head_top_px=None, rate_hz: float | None = None) -> PersonCalibration:
+                          head_top_px=None, rate_hz: float | None = None,
+                          require_upright: bool = True) -> PersonCalibration:
     """Calibrate V >= 2 cameras from a take of a person; see the module.
 
     limb_px (V, T, 13, 2) and limb_conf (V, T, 13): motion.capture.pose.limb_points of the cameras' keypoint
@@ -430,7 +447,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     not known (_searched_focal; focal_px is then not used) and the focal lengths refined.
     head_top_px (V, T, 2): each view's silhouette top (motion.capture.pose.head_top_px, NaN none) for
     the scale from height_m (stature_from_silhouette; needs keypoints_px's soles), rate_hz the take's
-    frame rate; without them, or too few tops, the ear rule.
+    frame rate; without them, or too few tops, the ear rule. With height_m the take must show the person
+    upright for a moment (posture; refused otherwise); require_upright=False measures it anyway (benches).
     """
     px = np.asarray(limb_px, np.float64)
     conf = np.nan_to_num(np.asarray(limb_conf, np.float64))
@@ -510,6 +528,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
         from motion.body.scaling import estimate_actor_head_height
 
         R_w, t_w = world_from_feet(feet, stance_height=0.0, forward_camera=_toward_cameras(Rs, ts, feet))
+        if require_upright:
+            _check_upright(Xa @ R_w.T, (0.0, 1.0, 0.0), height_m)
         head = Xa[:, HEAD] @ R_w.T + t_w
         stature, why = None, "no silhouette"
         if head_top_px is not None and keypoints_px is not None:
@@ -557,6 +577,51 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     errs = np.linalg.norm(group.project(Xw) - px[:, frames], axis=-1)
     group = replace(group, rms=float(np.sqrt(np.nanmean(np.where(ok[:, frames], errs, np.nan) ** 2))))
     return PersonCalibration(group, rep, Xw, frames, share, parallax, scale_note, world_note, L, stretch, focal_note)
+
+
+class Posture(NamedTuple):
+    knee_bend_deg: np.ndarray   # (T,) the more bent knee's angle from straight (NaN: a leg unseen)
+    trunk_lean_deg: np.ndarray  # (T,) the trunk's angle from the vertical (NaN: unseen)
+    upright: np.ndarray         # (T,) bool: both knees within UPRIGHT_KNEE_DEG, the trunk within UPRIGHT_TRUNK_DEG
+
+
+def posture(points: np.ndarray, up=(0.0, 1.0, 0.0)) -> Posture:
+    """How upright the person stands in each frame of limb points (T, 13, 3) (motion.capture.pose.limb_points'
+    order; any scale), `up` the vertical in their frame: the knees' bend, the trunk's lean, and which frames
+    are upright (see UPRIGHT_KNEE_DEG). Geometry alone: a frame with a leg or the trunk unseen is not upright."""
+    P = np.asarray(points, np.float64)
+    up = np.asarray(up, np.float64) / np.linalg.norm(up)
+
+    def angle(a, b):
+        cos = np.sum(a * b, axis=-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
+        return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bends = [180.0 - angle(P[:, h] - P[:, k], P[:, a] - P[:, k]) for h, k, a in _LEGS]
+        knee = np.maximum(*bends)               # NaN where either leg is unseen
+        trunk = P[:, list(_SHOULDERS)].mean(axis=1) - P[:, list(_HIPS)].mean(axis=1)
+        lean = angle(trunk, up[None])
+        upright = (knee <= UPRIGHT_KNEE_DEG) & (lean <= UPRIGHT_TRUNK_DEG)
+    return Posture(knee, lean, upright)
+
+
+def _check_upright(points: np.ndarray, up, height_m: float) -> None:
+    """CalibrationError unless the person stands upright in MIN_UPRIGHT_FRAMES frames (posture): the
+    stature measured is the height they stand at in the take, so a take with no upright moment scales
+    them small (the dance render: -7.3 % with the true cameras)."""
+    p = posture(points, up)
+    n = int(p.upright.sum())
+    if n >= MIN_UPRIGHT_FRAMES:
+        return
+    straightest = np.nanmin(p.knee_bend_deg) if np.isfinite(p.knee_bend_deg).any() else np.nan
+    leg = (f"at the straightest the knees bend {straightest:.0f} deg" if np.isfinite(straightest)
+           else "the legs are not seen")
+    raise CalibrationError(
+        f"--height {height_m:g}: the person is never upright in the take ({n} of {len(p.upright)} frames with both "
+        f"knees within {UPRIGHT_KNEE_DEG:g} deg of straight and the trunk within {UPRIGHT_TRUNK_DEG:g} deg of the "
+        f"vertical, need {MIN_UPRIGHT_FRAMES}; {leg}): the height they stand at here is not their height, and the "
+        "scale from it would be several % small. Give --baseline (the distance between the first two cameras, "
+        "a tape) instead, or film a moment of the person standing or walking upright in the take")
 
 
 class Stature(NamedTuple):
