@@ -7,7 +7,9 @@ For each render of ../shared/data/render (walk: tuning; dance: held out):
    user runs it (MediaPipe on every frame, the focal lengths searched). The dance's long lenses and a
    person in place do not determine the focal lengths and the tool refuses it (it says why); there the
    library (motion.capture.self_calibration.calibrate_from_person, the tool's call) is given the true
-   focal lengths, as `--focal-px` would give them if it took one per camera;
+   focal lengths, as `--focal-px CAM=PX` gives them; --height is refused there too (the dancer is never
+   upright: self_calibration.posture), so the scale comes from --baseline (the true cam1-cam2 distance),
+   as the refusal asks;
 2. graphs/video.yaml on every pair and all four cameras, first as a user runs it with the true
    calibration (bench.truth.run_pair: the detectors live, every stage logged), then its stages alone
    fed the logged detections (bench.truth.run_stages: the detector not run again) once with the true
@@ -57,7 +59,9 @@ from bench.truth import (POINTS, detection_topics, detections_of, load_truth, ru
                          score_run)
 from motion.capture.stereo import rigid_fit  # noqa: E402
 
-SECTION = "No equipment: the whole body with the person's calibration"
+# Re-run with the stature from the top of the head (the first run, with the ear rule, keeps its section:
+# "No equipment: the whole body with the person's calibration").
+SECTION = "No equipment: the whole body with the person's calibration, the top of the head (issue #29)"
 TUNING_CLIP = "walk"
 HEIGHT_M = 1.70                 # the person's stated height (render/README.md)
 TARGET_RATIO = 1.2              # issue #29: within 1.2x of the true calibration's figures
@@ -118,18 +122,29 @@ def calibrate_clip(clip_dir: Path, work: Path, reuse: bool) -> dict:
     if tool["status"] == 0:
         return {"yaml": out, "how": f"tools.calibrate person --height {HEIGHT_M:g} (focal lengths searched)",
                 "tool": tool}
-    # Refused (the dance): the library given the true focal lengths, what --focal-px would give per camera.
+    # Refused (the dance: the focal lengths): the library given the true focal lengths, what --focal-px would
+    # give per camera; --height is refused there too (never upright: self_calibration.posture), so the
+    # scale from --baseline, the true cam1-cam2 distance (what the refusal asks for).
     given = work / f"{clip_dir.name}_person_true_focal.yaml"
-    if not (reuse and given.exists()):
+    note = work / f"{clip_dir.name}_person_true_focal.txt"
+    if not (reuse and given.exists() and note.exists()):
         from bench.no_equipment import render_take
         from motion.capture.self_calibration import calibrate_from_person
+        from motion.capture.stereo import CalibrationError
 
         truth, lpx, lconf, sizes, kw = render_take(clip_dir.name, clip_dir.parent, CAMERAS)
-        res = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), list(truth.focal_lengths()), height_m=HEIGHT_M,
-                                    **kw)
+        focal = list(truth.focal_lengths())
+        try:
+            res = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), focal, height_m=HEIGHT_M, **kw)
+            how = f"--height {HEIGHT_M:g}"
+        except CalibrationError as exc:
+            res = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), focal, baseline_m=truth.baseline(0, 1), **kw)
+            how = (f"--height {HEIGHT_M:g} refused too ({exc}); --baseline {truth.baseline(0, 1):.3f} (the true "
+                   "cam1-cam2 distance)")
         res.group.save(given)
+        note.write_text(how)
     return {"yaml": given, "how": "refused by the tool; calibrate_from_person with the true focal lengths given, "
-                                  f"--height {HEIGHT_M:g} (the precomputed landmarks)", "tool": tool}
+                                  f"{note.read_text()} (the precomputed landmarks)", "tool": tool}
 
 
 def calibration_figures(clip_dir: Path, yaml: Path) -> dict:
@@ -182,7 +197,6 @@ def bench(clips, work: Path, reuse: bool = False, sets=SETS) -> dict:
         clip_dir = RENDER / clip
         cal = calibrate_clip(clip_dir, work, reuse)
         calibs[clip] = {"how": cal["how"], "tool": cal["tool"], **calibration_figures(clip_dir, cal["yaml"])}
-        calibs[clip]["height"] = height_ratios(clip_dir)
         print(f"{clip}: {cal['how']}: {calibs[clip]}", file=sys.stderr, flush=True)
         truth = load_truth(clip_dir)
         four = None                     # the four cameras' run's similarity: one world for the calibration
@@ -236,68 +250,9 @@ def ratios(row: dict, key: str = "person similarity") -> dict | None:
             "worst joint median": worst}
 
 
-FINDINGS = (
-    "- **The world.** The person's calibration places its world on the floor of the planted feet, +Z the "
-    "direction of travel and the origin under the planted feet's mean, in the metres --height gives: its gauge "
-    "(heading, origin) is not the truth's, so it is put into the truth's by a similarity fitted over the take on the "
-    "triangulate keypoints (every frame, the 13 points; bench docstring). The per-joint offset of the scoring is in "
-    "the body's frame and does not align worlds; body-frame quantities alone (angles, bones) would leave the world's "
-    "tilt and the floor out of the score, which the stages after triangulate use (the scaler's heading, the floor). "
-    "The similarity takes the scale out (the figures are of the calibration's rotations and focal lengths); the rigid "
-    "fit keeps it (what --height's error costs). The same fit moves the true calibration's runs by 0-2 mm "
-    "(pooled median) and -2..+7 mm (p95) on the walk, up to -6 / -55 mm on the dance's facing pairs. A fit per run "
-    "(7 numbers over the take) can absorb part of a pair's own distortion, so the calibration is also scored in one "
-    "world: the four cameras' run's similarity applied to every pair (*the four's world*); the target is judged on it.",
-    "- **The walk** (where the calibration's settings were chosen; the graph untouched), the four videos through "
-    "`tools.calibrate person --height 1.7`, in the four's world: the twelve joints pooled within 0.88-1.10x of the "
-    "true calibration's (median) and 0.87-1.11x (p95) on every pair and all four: **met** on the pooled figures; the "
-    "worst joint's median within 1.2x on cam1+cam2, cam2+cam4, cam3+cam4 (1.11-1.15) and **missed** on cam1+cam3, "
-    "cam2+cam3 (1.21), all four (1.28: the right elbow 15 -> 19 mm) and cam1+cam4 (1.32: the left foot 35 -> 46 mm "
-    "with each run's own fit: the limit filter "
-    "rejects the left leg in 10 % of the frames with the person's calibration, in none with the true one, and the "
-    "BVH bridges them; at the limits stage the foot is 32 mm against 35). The facing pair cam2+cam4 is better with "
-    "the person's calibration (62 / 245 against 71 / 284 mm). With the scale kept (rigid): 43-86 mm pooled medians, "
-    "1.2-2.5x: the scale from --height is what is left (below).",
-    "- **The dance** (held out) is refused by the tool (the person in place through long lenses does not "
-    "determine the focal lengths; the refusal says to give --fov or --focal-px); given the true focal lengths "
-    "(calibrate_from_person, the precomputed landmarks) its rotations are 1.3-5.4 deg off and the similarity's "
-    "scale differs from pair to pair (0.70-0.82). In the four's world the twelve joints pooled are within "
-    "0.74-1.02x (median) and 0.66-1.16x (p95) on the four pairs 75-105 deg apart and all four, 1.28 / 1.37 and "
-    "0.87 / 0.70 on the facing pairs cam1+cam3 and cam2+cam4; every figure within 1.2x (the worst joint too) on "
-    "cam1+cam2, cam1+cam4, cam2+cam3 and all four (1.01 / 1.02 / 1.09); missed on cam3+cam4 (the right foot 29 -> "
-    "42 mm, 1.40), cam1+cam3 (1.65) and cam2+cam4 (1.30). Four cameras hold a calibration 1.3-5.4 deg off to the "
-    "true one's figures; pairs of it do not always.",
-    "- **Scale from --height** (target within 2 %: **missed**, +14.6 % in the walk's fits, +16.5-17.4 % between the "
-    "cameras). The rule takes the ears' upright height above the planted ankles as 0.89 of the stature: the tragion "
-    "at 0.93 and the ankle at 0.04 of stature in adults (Drillis and Contini's segment table). On the renders the "
-    "truth gives 0.781 (walk) and 0.754 (dance, never upright) of the stated 1.70 m, MediaPipe's ears and ankles "
-    "(the true cameras) 0.798 and 0.760, because the 1.70 m is to the top of the hair buns (render/README.md) and "
-    "the character's ankle joints stand 0.113-0.118 m above the floor (0.066-0.069 of 1.70; a person's 0.04 "
-    "barefoot): by the tragion's 0.93 the ears' 1.441 m put the skull's top near 1.55 m. 0.89 / 0.798 is +11.5 % "
-    "from the keypoints alone; the person's calibration adds its own 4-5 % (the walk's upright ears 1.293 m above "
-    "the ankles in its world brought to the truth's scale, 1.357 m with the true cameras). The rule is not changed: "
-    "a constant that meets 2 % here would be this character's (0.78-0.80), which its own dance misses by 3.5 %; "
-    "the ankle-to-ear span with the sole offset needs the heels, which the calibration's keypoints do not carry yet.",
-    "- **Rotation <= 0.5 deg, focal within 2 %** (walk, the precomputed landmarks: 0.73, 0.54, 0.97 deg; focal "
-    "+5.2, +2.2, -2.2, -0.7 %; **missed**). Where it comes from: the adjustment started at the true cameras with "
-    "MediaPipe's keypoints runs to the same place (0.73, 0.54, 0.97 deg; +4.9, +2.2, -2.0, -0.6 %), and with the "
-    "truth's own 13 points projected (1 px noise) it stays within 0.03 deg and 0.3 %: the error is the detector's "
-    "landmarks (placed differently on the body from view to view), not the adjustment's weights, bones or priors. "
-    "Tried on the walk (ad-hoc runs of the adjustment with its settings changed, not kept in the project), none kept: the bones' sigma 0.02 or 0.15 (0.05): every figure within 0.02 deg and 0.4 "
-    "points; the focal search's prior 2.0 (0.5): the same; the principal points refined about the centre (prior "
-    "10 or 3 px): 0.71, 0.48, 0.98 deg; each keypoint weighted by its median reprojection error over the take: "
-    "0.70, 0.54, 0.97; the hips and knees left out: 0.73, 0.56, 1.10 deg, focal +4.1, +0.7, -1.9, -0.9 %; the head "
-    "left out: 0.66, 0.59, 1.00. The true principal points given (2-4 px off the centre in calib.yaml): 0.48, 0.53, "
-    "0.83 deg. The floor from the planted feet as a term: not built.",
-    "- **The demo's four cameras together** (`python bench/no_equipment_graph.py --demo`, 2026-12-24 09:51, the "
-    "same machine): refused before (cam03 fits no pose against cam01 + cam02, with the lab's focal lengths too); "
-    "now a further camera that fits no pose against the first two is seeded by another pair in turn "
-    "(motion.capture.self_calibration._initial_cameras_any_seed; here cam01 + cam04): every camera against cam01 "
-    "1.08, 0.51, 1.14 deg off the lab calibration at the default 65 deg field of view (the focal 10 % short; pairs "
-    "calibrated alone 0.9-5.2 deg), 1.95, 1.85, 2.10 deg with the lab's focal lengths given; baseline directions "
-    "0.3-1.4 deg. Not done: the demo's pairs and four through the graph with it (target 2x / 1.5x of the lab "
-    "calibration's medians).",
-)
+# What the figures say: written from the run (bench/RESULTS.md; the first run's, with the ear rule, stay in
+# its own section).
+FINDINGS = ()
 
 
 def _four(x: dict) -> str:
@@ -320,17 +275,6 @@ def format_section(r: dict, meta: dict) -> str:
         L.append(f"| {clip} | {c['how']}{refusal} | {', '.join(_f(x, 2) for x in c['rotation_deg'])} | "
                  f"{', '.join(_f(x, 2) for x in c['baseline_dir_deg'])} | "
                  f"{', '.join(f'{100 * x:+.1f}' for x in c['scale'])} | {', '.join(f'{100 * x:+.1f}' for x in c['focal'])} |")
-    L += ["", "### What --height's rule measures (fractions of the stated 1.70 m)", "",
-          "| clip | the truth's ears above the floor | the truth's ankles above the floor | the truth's ears above "
-          "the ankles | MediaPipe's ears above the ankles (true cameras) | the rule (anthropometry) |",
-          "|---|---|---|---|---|---|"]
-    for clip, c in r["calibrations"].items():
-        h = c.get("height")
-        if h:
-            L.append(f"| {clip} | {h['truth_ears_above_floor']:.3f} ({h['truth_ears_m']:.3f} m) | "
-                     f"{h['truth_ankles_above_floor']:.3f} ({h['truth_ankles_m']:.3f} m) | "
-                     f"{h['truth_ears_above_ankles']:.3f} | {h['mediapipe_ears_above_ankles']:.3f} | "
-                     "0.93 - 0.04 = 0.89 |")
     L += ["", "### The character's twelve joints pooled, mm: median / p95 after the per-joint offsets", "",
           "*true*: the true calibration (the stages fed the logged detections, no fit); *true, fitted*: the same run "
           "put into the truth by the similarity fitted as the person's is (what the fit alone gains); *person*: the "
@@ -354,7 +298,8 @@ def format_section(r: dict, meta: dict) -> str:
     for x in r["rows"]:
         L.append(f"| {x['clip']} | {'+'.join(x['cameras'])} | " + " | ".join(
             f"{_f(a)} / {_f(b)}" for a, b in zip(x["true"]["medians"], x["person similarity"]["medians"])) + " |")
-    L += ["", "### What it says", "", *FINDINGS]
+    if FINDINGS:
+        L += ["", "### What it says", "", *FINDINGS]
     return "\n".join(L) + "\n"
 
 
@@ -395,8 +340,6 @@ def main(argv=None) -> int:
         docs = [json.loads(f.read_text()) for f in a.report]
         r = {"rows": [x for d in docs for x in d["rows"]],
              "calibrations": {k: v for d in docs for k, v in d["calibrations"].items()}}
-        for clip, c in r["calibrations"].items():
-            c.setdefault("height", height_ratios(RENDER / clip))
         meta = {**docs[0]["meta"], "load": "; ".join(d["meta"]["load"] for d in docs),
                 "seconds": sum(d["meta"]["seconds"] for d in docs)}
         results.print_and_write(SECTION, format_section(r, meta), a.write)
