@@ -55,8 +55,8 @@ if str(ROOT) not in sys.path:
 
 from bench import results  # noqa: E402
 from bench.renders import CAMERAS, RENDER  # noqa: E402
-from bench.truth import (POINTS, detection_topics, detections_of, load_truth, run_pair, run_stages,  # noqa: E402
-                         score_run)
+from bench.truth import (POINTS, detection_topics, detections_of, load_truth, preview_topics, run_pair,  # noqa: E402
+                         run_stages, score_run)
 from motion.capture.stereo import rigid_fit  # noqa: E402
 
 # Re-run with the stature from the top of the head (the first run, with the ear rule, keeps its section:
@@ -206,7 +206,7 @@ def bench(clips, work: Path, reuse: bool = False, sets=SETS) -> dict:
                 run_pair(clip_dir, cams, "video", work)
             det = work / f"{tag}_detections.mcap"
             if not (reuse and det.exists()):
-                detections_of(work / f"{tag}.mcap", det, detection_topics(cams))
+                detections_of(work / f"{tag}.mcap", det, detection_topics(cams), preview_topics(cams))
             row = {"clip": clip, "cameras": list(cams)}
             for name, calibration, variants in (("true", None, (("true", None), ("true similarity", True))),
                                                 ("person", cal["yaml"], (("person similarity", True),

@@ -357,10 +357,17 @@ def run_pair(clip_dir: Path, pair, graph: str, work: Path, sets=(), timeout_s: f
     return score_run(clip_dir, pair, graph, out, log, res.returncode, res.wall_s)
 
 
-def detections_of(run_log: Path, out: Path, topics=DETECTION_TOPICS) -> Path:
-    """The detectors' messages of a run's log (`topics`, their ends), and the end of the
-    capture's previews (the renderer's camera images: it waits for them), for `run_stages`."""
+def preview_topics(cameras) -> tuple[str, ...]:
+    """The capture's previews of a run on `cameras` (the renderer's camera images): a pair's
+    capture/preview_left and _right, more cameras' capture/preview_{camera}."""
     from bench.faults import PREVIEWS
+
+    return PREVIEWS if len(cameras) == 2 else tuple(f"capture/preview_{c}" for c in cameras)
+
+
+def detections_of(run_log: Path, out: Path, topics=DETECTION_TOPICS, previews=None) -> Path:
+    """The detectors' messages of a run's log (`topics`, their ends), and the end of the
+    capture's previews (`previews`, default a pair's: the renderer waits for them), for `run_stages`."""
     from bus.record import McapLog, read_log
     from msgs import EndOfStream
 
@@ -370,7 +377,7 @@ def detections_of(run_log: Path, out: Path, topics=DETECTION_TOPICS) -> Path:
         for lm in read_log(str(run_log), set(topics)):
             w.write(lm.topic, lm.msg, lm.log_time_ns)
             last_ns = max(last_ns, lm.log_time_ns)
-        for topic in PREVIEWS:
+        for topic in previews or preview_topics(("left", "right")):
             w.write(topic, EndOfStream(last_seq=-1, reason="done"), last_ns + 1)
     finally:
         w.close()

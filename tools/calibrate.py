@@ -26,7 +26,8 @@ Two or more cameras calibrated from a take of a person, no board (motion.capture
 (without --fov and --focal-px the focal lengths are estimated when the person's distance from the
 cameras varies enough over the take, motion.capture.self_calibration.FOCAL_DEPTH_RATIO; --height is
 the person's height to the top of the head, measured in the take from MediaPipe's person mask where
-they stand or walk upright, motion.capture.self_calibration.stature_from_silhouette)
+they stand or walk upright, motion.capture.self_calibration.stature_from_silhouette; a take where they
+never do, knees bent or bowing throughout, is refused: give --baseline, self_calibration.posture)
 
 A calibration of three or more cameras, refined from a take of a person filmed by them all:
 
