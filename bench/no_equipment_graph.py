@@ -317,6 +317,80 @@ def demo_four() -> dict:
     return out
 
 
+DEMO_SECTION = "No equipment: the demo's four cameras from the person through the graph (issue #29)"
+DEMO_TARGET_PAIR, DEMO_TARGET_FOUR = 2.0, 1.5      # issue #29: of the lab calibration's medians
+
+
+def demo_graph(work: Path, cache: Path | None = None) -> dict:
+    """The Pose2Sim demo's four cameras calibrated together from the person (calibrate_pair with all
+    four: the 65 deg default field of view, which the take does not refine, and the lab's cam01-cam02
+    baseline: --height is refused there, the person never upright), then graphs/video.yaml on every pair
+    and all four with that calibration and with the lab's (bench.video.run_video_graph, the detectors
+    live), each character's effectors against the four lab cameras' triangulation (the reference of
+    bench/no_equipment.py); the person's world put into the lab's by cam01's pose in each."""
+    import itertools
+
+    from bench.no_equipment import CAMERAS as DEMO_CAMERAS, DEMO, calib_against_truth, calibrate_pair, demo_tracks, to_lab
+    from bench.video import distances_mm, run_video_graph, stacked, triangulate
+
+    lab, tracks, _ = demo_tracks(Path(DEMO), cache)
+    ref = triangulate(lab, stacked(tracks, DEMO_CAMERAS), fix=True).points
+    res = calibrate_pair(tracks, DEMO_CAMERAS, None, baseline_m=float(lab.baseline(0, 1)))
+    person, lab_file = work / "demo_person.yaml", work / "demo_lab.yaml"
+    res.group.save(person)
+    lab.save(lab_file)
+    out = {"calibration": {**calib_against_truth(lab, res.group), "reprojection_px": res.reprojection_px.tolist(),
+                           "focal_note": res.focal_note, "scale_note": res.scale_note}, "rows": []}
+    print(f"demo: {out['calibration']}", file=sys.stderr, flush=True)
+    for names in [*itertools.combinations(DEMO_CAMERAS, 2), tuple(DEMO_CAMERAS)]:
+        row = {"cameras": list(names)}
+        for key, calib in (("lab", lab_file), ("person", person)):
+            d = work / key
+            d.mkdir(exist_ok=True)
+            try:
+                _, full, summary, _, _ = run_video_graph(Path(DEMO), calib, names, d, len(ref))
+            except (RuntimeError, subprocess.TimeoutExpired) as exc:
+                row[key] = {"failed": str(exc)[-500:]}
+                continue
+            if key == "person":
+                full = to_lab(full, res.group, lab)
+            med, p95, _ = distances_mm(full, ref)
+            row[key] = {"median": med.tolist(), "p95": p95.tolist(),
+                        "all5": float(np.isfinite(full).all(-1).all(-1).mean())}
+        out["rows"].append(row)
+        print(f"demo {'+'.join(names)}: {row}", file=sys.stderr, flush=True)
+    return out
+
+
+def format_demo_section(r: dict, meta: dict) -> str:
+    c = r["calibration"]
+    L = [f"## {DEMO_SECTION}", "",
+         f"`python bench/no_equipment_graph.py --demo-graph --work DIR --write` — {meta['when']}, {meta['machine']}, "
+         f"{meta['load']}; {meta['seconds']:.0f} s. The method: bench.no_equipment_graph.demo_graph's docstring. The "
+         "four cameras calibrated together from the person at the 65 deg default field of view with the lab's "
+         f"cam01-cam02 baseline ({c['focal_note']}): every camera against cam01, rotation "
+         f"{', '.join(f'{x:.2f}' for x in c['rotation_deg'])} deg, baseline direction "
+         f"{', '.join(f'{x:.2f}' for x in c['baseline_dir_deg'])} deg, distance "
+         f"{', '.join(f'{100 * x:+.1f}' for x in c['scale'])} %, focal {', '.join(f'{100 * x:+.1f}' for x in c['focal'])} %, "
+         f"reprojection {', '.join(f'{x:.1f}' for x in c['reprojection_px'])} px. Nothing was tuned on the demo.", "",
+         "Medians per effector (Head, LeftHand, RightHand, LeftFoot, RightFoot), mm, of the graph's character against "
+         "the four lab cameras' triangulation; ratio: the person's over the lab's, the worst effector and the five's "
+         f"mean median; targets {DEMO_TARGET_PAIR:g}x per pair, {DEMO_TARGET_FOUR:g}x all four.", "",
+         "| cameras | lab calibration | person's (four together) | ratio worst / mean | frames with all five, lab / person | within target |",
+         "|---|---|---|---|---|---|"]
+    for x in r["rows"]:
+        a, b = x.get("lab", {}), x.get("person", {})
+        if "median" not in a or "median" not in b:
+            L.append(f"| {'+'.join(x['cameras'])} | {a.get('failed', '')} | {b.get('failed', '')} | – | – | – |")
+            continue
+        ma, mb = np.array(a["median"]), np.array(b["median"])
+        worst, mean = float(np.nanmax(mb / ma)), float(np.nanmean(mb) / np.nanmean(ma))
+        target = DEMO_TARGET_FOUR if len(x["cameras"]) > 2 else DEMO_TARGET_PAIR
+        L.append(f"| {'+'.join(x['cameras'])} | {' / '.join(_f(v) for v in ma)} | {' / '.join(_f(v) for v in mb)} | "
+                 f"{worst:.2f} / {mean:.2f} | {a['all5']:.2f} / {b['all5']:.2f} | {'yes' if worst <= target else 'no'} |")
+    return "\n".join(L) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", default="walk,dance")
@@ -328,7 +402,24 @@ def main(argv=None) -> int:
     ap.add_argument("--report", nargs="+", type=Path, help="only format (and --write) the section from these --json "
                                                            "files (clips run as separate processes), merged")
     ap.add_argument("--demo", action="store_true", help="only the demo's four cameras calibrated together (no graph)")
+    ap.add_argument("--demo-graph", action="store_true", dest="demo_graph",
+                    help="the demo's four cameras calibrated together, every pair and all four through the graph")
+    ap.add_argument("--demo-cache", type=Path, dest="demo_cache", help="the demo's detections kept here")
     a = ap.parse_args(argv)
+    if a.demo_graph:
+        t0, load0 = datetime.datetime.now(), os.getloadavg()[0]
+        if a.report:
+            d = json.loads(a.report[0].read_text())
+        else:
+            a.work.mkdir(parents=True, exist_ok=True)
+            d = demo_graph(a.work, a.demo_cache)
+            d["meta"] = {"when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
+                         "load": f"load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end",
+                         "seconds": (datetime.datetime.now() - t0).total_seconds()}
+            if a.json:
+                a.json.write_text(json.dumps(d, default=str))
+        results.print_and_write(DEMO_SECTION, format_demo_section(d, d["meta"]), a.write)
+        return 0
     if a.demo:
         for label, c in demo_four().items():
             print(f"demo, four cameras together, {label}: rotation {', '.join(f'{x:.2f}' for x in c['rotation_deg'])} "

@@ -224,18 +224,20 @@ def run_pipeline(points, work: Path, name: str, rotation=None):
 
 
 def run_video_graph(demo: Path, calibration: Path, names, work: Path, frames: int, sets=(), graph: str = "video.yaml"):
-    """graphs/video.yaml (or `graph`) on one pair as a user runs it (`launch.py`, a pose_detector process per
+    """graphs/video.yaml (or `graph`) on one pair (or more cameras) as a user runs it (`launch.py`, a pose_detector process per
     camera, triangulate's left/right fix, the scaler's heading turn), no video written.
     (the triangulate node's effectors (T, 5, 3), the character's effectors turned back to the lab and
     divided by the run's scale (T, 5, 3), the run's summary, the run's folder, the launch); NaN where missing."""
     from bus.record import read_log
     from msgs import EndOfStream
 
-    tag = f"graph_{names[0]}_{names[1]}" + ("" if graph == "video.yaml" else f"_{Path(graph).stem}")
+    tag = f"graph_{'_'.join(names)}" + ("" if graph == "video.yaml" else f"_{Path(graph).stem}")
     out, log = work / tag, work / f"{tag}.mcap"
-    sets = [f"capture.left={demo / 'videos' / (names[0] + '.mp4')}",
-            f"capture.right={demo / 'videos' / (names[1] + '.mp4')}",
-            f"triangulate.calibration={calibration}", f"triangulate.cameras=[{names[0]}, {names[1]}]",
+    videos = [demo / "videos" / f"{n}.mp4" for n in names]
+    # A pair as capture.left/right; more cameras as capture.videos (one detector each).
+    capture = ([f"capture.left={videos[0]}", f"capture.right={videos[1]}"] if len(names) == 2 else
+               [f"capture.videos=[{', '.join(str(v) for v in videos)}]"])
+    sets = [*capture, f"triangulate.calibration={calibration}", f"triangulate.cameras=[{', '.join(names)}]",
             f"renderer.out_dir={out}", "renderer.video=false", *sets]
     res = launch_graph(ROOT / "graphs" / graph, sets,
                        ["--record", str(log), "--topics", "triangulate/effectors"], timeout_s=900)
