@@ -319,9 +319,10 @@ def demo_four() -> dict:
 
 DEMO_SECTION = "No equipment: the demo's four cameras from the person through the graph (issue #29)"
 DEMO_TARGET_PAIR, DEMO_TARGET_FOUR = 2.0, 1.5      # issue #29: of the lab calibration's medians
+DEMO_FINDINGS = ()
 
 
-def demo_graph(work: Path, cache: Path | None = None) -> dict:
+def demo_graph(work: Path, cache: Path | None = None, reuse: bool = False) -> dict:
     """The Pose2Sim demo's four cameras calibrated together from the person (calibrate_pair with all
     four: the 65 deg default field of view, which the take does not refine, and the lab's cam01-cam02
     baseline: --height is refused there, the person never upright), then graphs/video.yaml on every pair
@@ -342,23 +343,34 @@ def demo_graph(work: Path, cache: Path | None = None) -> dict:
     out = {"calibration": {**calib_against_truth(lab, res.group), "reprojection_px": res.reprojection_px.tolist(),
                            "focal_note": res.focal_note, "scale_note": res.scale_note}, "rows": []}
     print(f"demo: {out['calibration']}", file=sys.stderr, flush=True)
-    for names in [*itertools.combinations(DEMO_CAMERAS, 2), tuple(DEMO_CAMERAS)]:
+    four = None          # the four cameras' run's similarity into the lab's world, applied to every set
+    for names in [tuple(DEMO_CAMERAS), *itertools.combinations(DEMO_CAMERAS, 2)]:
         row = {"cameras": list(names)}
         for key, calib in (("lab", lab_file), ("person", person)):
             d = work / key
             d.mkdir(exist_ok=True)
             try:
-                _, full, summary, _, _ = run_video_graph(Path(DEMO), calib, names, d, len(ref))
+                tri, full, summary, _, _ = run_video_graph(Path(DEMO), calib, names, d, len(ref), reuse=reuse)
             except (RuntimeError, subprocess.TimeoutExpired) as exc:
                 row[key] = {"failed": str(exc)[-500:]}
                 continue
+            variants = {key: full}
             if key == "person":
-                full = to_lab(full, res.group, lab)
-            med, p95, _ = distances_mm(full, ref)
-            row[key] = {"median": med.tolist(), "p95": p95.tolist(),
-                        "all5": float(np.isfinite(full).all(-1).all(-1).mean())}
+                tri, full = to_lab(tri, res.group, lab), to_lab(full, res.group, lab)
+                variants = {"person": full}
+                # The similarity fitted on the run's triangulation (the renders' method: the gauge and the scale out).
+                R, t, sc = fit_to_truth(tri, ref)
+                variants["person similarity"] = sc * full @ R.T + t
+                row["fit"] = {"scale": sc, "rotation_deg": float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))}
+                four = four or ((R, t, sc) if len(names) == len(DEMO_CAMERAS) else None)
+                if four is not None:
+                    variants["person four's world"] = four[2] * full @ four[0].T + four[1]
+            for k, pts in variants.items():
+                med, p95, _ = distances_mm(pts, ref)
+                row[k] = {"median": med.tolist(), "p95": p95.tolist(), "all5": float(np.isfinite(pts).all(-1).all(-1).mean())}
         out["rows"].append(row)
-        print(f"demo {'+'.join(names)}: {row}", file=sys.stderr, flush=True)
+        print(f"demo {'+'.join(names)}: " + ", ".join(f"{k} {np.round(v['median'])}" for k, v in row.items()
+                                                     if isinstance(v, dict) and "median" in v), file=sys.stderr, flush=True)
     return out
 
 
@@ -376,18 +388,31 @@ def format_demo_section(r: dict, meta: dict) -> str:
          "Medians per effector (Head, LeftHand, RightHand, LeftFoot, RightFoot), mm, of the graph's character against "
          "the four lab cameras' triangulation; ratio: the person's over the lab's, the worst effector and the five's "
          f"mean median; targets {DEMO_TARGET_PAIR:g}x per pair, {DEMO_TARGET_FOUR:g}x all four.", "",
-         "| cameras | lab calibration | person's (four together) | ratio worst / mean | frames with all five, lab / person | within target |",
-         "|---|---|---|---|---|---|"]
+         "*person*: its world put into the lab's by cam01's pose; *similarity*: by the similarity fitted from the run's "
+         "triangulation to the reference (the renders' method: the gauge and the scale out; its scale in brackets); "
+         "*the four's world*: the four cameras' run's similarity applied to this run.", "",
+         "| cameras | lab calibration | person, by cam01 | person, similarity (scale) | person, the four's world | "
+         "ratio worst / mean: by cam01, similarity, the four's | within target (the four's world) |",
+         "|---|---|---|---|---|---|---|"]
     for x in r["rows"]:
-        a, b = x.get("lab", {}), x.get("person", {})
-        if "median" not in a or "median" not in b:
-            L.append(f"| {'+'.join(x['cameras'])} | {a.get('failed', '')} | {b.get('failed', '')} | – | – | – |")
+        a = x.get("lab", {})
+        if "median" not in a or "median" not in x.get("person", {}):
+            L.append(f"| {'+'.join(x['cameras'])} | {a.get('failed', '')} | {x.get('person', {}).get('failed', '')} "
+                     "| – | – | – | – |")
             continue
-        ma, mb = np.array(a["median"]), np.array(b["median"])
-        worst, mean = float(np.nanmax(mb / ma)), float(np.nanmean(mb) / np.nanmean(ma))
+        ma = np.array(a["median"])
+        cells, qs = [], []
+        for k in ("person", "person similarity", "person four's world"):
+            mb = np.array(x[k]["median"]) if k in x else None
+            cells.append("–" if mb is None else " / ".join(_f(v) for v in mb) +
+                         (f" ({x['fit']['scale']:.3f})" if k == "person similarity" else ""))
+            qs.append(None if mb is None else (float(np.nanmax(mb / ma)), float(np.nanmean(mb) / np.nanmean(ma))))
         target = DEMO_TARGET_FOUR if len(x["cameras"]) > 2 else DEMO_TARGET_PAIR
-        L.append(f"| {'+'.join(x['cameras'])} | {' / '.join(_f(v) for v in ma)} | {' / '.join(_f(v) for v in mb)} | "
-                 f"{worst:.2f} / {mean:.2f} | {a['all5']:.2f} / {b['all5']:.2f} | {'yes' if worst <= target else 'no'} |")
+        L.append(f"| {'+'.join(x['cameras'])} | {' / '.join(_f(v) for v in ma)} | {' | '.join(cells)} | "
+                 + ", ".join("–" if q is None else f"{q[0]:.2f} / {q[1]:.2f}" for q in qs)
+                 + f" | {'–' if qs[2] is None else ('yes' if qs[2][0] <= target else 'no')} |")
+    if DEMO_FINDINGS:
+        L += ["", *DEMO_FINDINGS]
     return "\n".join(L) + "\n"
 
 
@@ -412,7 +437,7 @@ def main(argv=None) -> int:
             d = json.loads(a.report[0].read_text())
         else:
             a.work.mkdir(parents=True, exist_ok=True)
-            d = demo_graph(a.work, a.demo_cache)
+            d = demo_graph(a.work, a.demo_cache, a.reuse)
             d["meta"] = {"when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
                          "load": f"load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end",
                          "seconds": (datetime.datetime.now() - t0).total_seconds()}

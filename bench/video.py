@@ -223,16 +223,23 @@ def run_pipeline(points, work: Path, name: str, rotation=None):
     return read_run_effectors(out, summary, len(points), rot, on_frame_times=True), summary, out
 
 
-def run_video_graph(demo: Path, calibration: Path, names, work: Path, frames: int, sets=(), graph: str = "video.yaml"):
+def _video_graph_files(names, work: Path, graph: str = "video.yaml") -> tuple[Path, Path]:
+    """(the run's folder, its log) of run_video_graph on these cameras."""
+    tag = f"graph_{'_'.join(names)}" + ("" if graph == "video.yaml" else f"_{Path(graph).stem}")
+    return work / tag, work / f"{tag}.mcap"
+
+
+def run_video_graph(demo: Path, calibration: Path, names, work: Path, frames: int, sets=(), graph: str = "video.yaml",
+                    reuse: bool = False):
     """graphs/video.yaml (or `graph`) on one pair (or more cameras) as a user runs it (`launch.py`, a pose_detector process per
     camera, triangulate's left/right fix, the scaler's heading turn), no video written.
     (the triangulate node's effectors (T, 5, 3), the character's effectors turned back to the lab and
-    divided by the run's scale (T, 5, 3), the run's summary, the run's folder, the launch); NaN where missing."""
-    from bus.record import read_log
-    from msgs import EndOfStream
-
-    tag = f"graph_{'_'.join(names)}" + ("" if graph == "video.yaml" else f"_{Path(graph).stem}")
-    out, log = work / tag, work / f"{tag}.mcap"
+    divided by the run's scale (T, 5, 3), the run's summary, the run's folder, the launch); NaN where missing.
+    reuse: a run kept in `work` read again (the launch None)."""
+    out, log = _video_graph_files(names, work, graph)
+    if reuse and (out / "summary.json").exists() and log.exists():
+        return (*read_video_graph(out, log, frames), out, None)
+    tag = out.name
     videos = [demo / "videos" / f"{n}.mp4" for n in names]
     # A pair as capture.left/right; more cameras as capture.videos (one detector each).
     capture = ([f"capture.left={videos[0]}", f"capture.right={videos[1]}"] if len(names) == 2 else
@@ -243,6 +250,14 @@ def run_video_graph(demo: Path, calibration: Path, names, work: Path, frames: in
                        ["--record", str(log), "--topics", "triangulate/effectors"], timeout_s=900)
     if res.returncode not in (0, 3):      # 3: a degraded take, outputs written (launch.py)
         raise RuntimeError(f"{tag}: launch.py exited {res.returncode}:\n{res.stderr[-3000:]}")
+    return (*read_video_graph(out, log, frames), out, res)
+
+
+def read_video_graph(out: Path, log: Path, frames: int):
+    """(triangulate's effectors, the character's effectors, the summary) of a run_video_graph run's files."""
+    from bus.record import read_log
+    from msgs import EndOfStream
+
     tri = np.full((frames, 5, 3), np.nan)
     for m in read_log(str(log), {"triangulate/effectors"}):
         if isinstance(m.msg, EndOfStream):
@@ -252,7 +267,7 @@ def run_video_graph(demo: Path, calibration: Path, names, work: Path, frames: in
         tri[rows[ok]] = np.where(m.msg.valid[ok][..., None], m.msg.positions[ok], np.nan)
     summary = json.loads((out / "summary.json").read_text())
     full = read_run_effectors(out, summary, frames, rotation_about_y(summary.get("heading_deg", 0.0)))
-    return tri, full, summary, out, res
+    return tri, full, summary
 
 
 def stage_losses(run_dir: Path, summary: dict, points: np.ndarray, output: np.ndarray) -> dict:

@@ -477,3 +477,29 @@ def test_live_cameras_synchronised_from_motion_in_the_warm_up(shared_data, tmp_p
     res = run_isolated("stereo_capture", "cap", {"source": "camera", "left": str(cam01), "right": str(late),
                                                  "sync": str(tmp_path / "sync.json")}, [], {}, timeout_s=60)
     assert res.returncode != 0 and "a sync file" in res.log and "is for recorded videos" in res.log
+
+
+def test_posture_tells_an_upright_person_from_a_crouching_or_bowing_one():
+    """motion.capture.self_calibration.posture on hand-made bodies: standing (upright), knees bent 40
+    deg (not), bowing 45 deg (not), a leg unseen (not: the geometry cannot say)."""
+    from motion.capture.self_calibration import UPRIGHT_KNEE_DEG, posture
+
+    def body(knee_forward=0.0, bow_deg=0.0):
+        P = np.zeros((13, 3))
+        for side, x in ((0, 0.1), (1, -0.1)):             # left +X, right -X
+            P[9 + side] = [x, 0.9, 0.0]                      # hips
+            P[11 + side] = [x, 0.5, knee_forward]            # knees
+            P[3 + side] = [x, 0.1, 0.0]                      # ankles
+            b = np.radians(bow_deg)
+            P[5 + side] = [x + 0.05 * np.sign(x), 0.9 + 0.5 * np.cos(b), 0.5 * np.sin(b)]   # shoulders
+        P[0] = P[5:7].mean(axis=0) + [0.0, 0.2, 0.0]
+        return P
+
+    bent = 40.0
+    knee = 0.4 * np.tan(np.radians(bent / 2))                # a knee this far forward bends it `bent` deg
+    frames = np.stack([body(), body(knee_forward=knee), body(bow_deg=45.0), body()])
+    frames[3, 11] = np.nan
+    p = posture(frames)
+    assert p.upright.tolist() == [True, False, False, False]
+    assert p.knee_bend_deg[0] == pytest.approx(0.0, abs=1e-6) and p.knee_bend_deg[1] == pytest.approx(bent, abs=0.1)
+    assert p.knee_bend_deg[1] > UPRIGHT_KNEE_DEG and p.trunk_lean_deg[2] == pytest.approx(45.0, abs=0.1)
