@@ -319,7 +319,20 @@ def demo_four() -> dict:
 
 DEMO_SECTION = "No equipment: the demo's four cameras from the person through the graph (issue #29)"
 DEMO_TARGET_PAIR, DEMO_TARGET_FOUR = 2.0, 1.5      # issue #29: of the lab calibration's medians
-DEMO_FINDINGS = ()
+DEMO_FINDINGS = (
+    "- **Through cam01's pose** (the person's world taken as metres): 4.3-12.9x the lab's worst effector, "
+    "63-128 mm medians: the focal lengths are the 65 deg default, 10 % short (the take, a step and bowing on the "
+    "spot, does not determine them: focal_note), so the person comes out 11 % large (the similarity's scale "
+    "0.896-0.903 on every set, with the lab's baseline given); the same as the pairs calibrated alone "
+    "(section \"No equipment\": 4-11x). --height is refused on this take (never upright, section \"No equipment: an "
+    "upright moment for --height\"), so the scale here is the lab's baseline.",
+    "- **By the similarity** (the gauge and the scale out, as on the renders; against the lab's runs with the same "
+    "fit): every pair within 1.27-1.60x (worst effector; the five's mean 0.92-1.21x); in the four's world "
+    "1.33-1.71x (mean 1.02-1.38x): the pairs' target, 2x, **met** on all six. All four: 1.63x the worst effector "
+    "(the right hand 12 -> 19 mm, the feet 17-18 -> 21-25 mm), 1.34x the mean: the 1.5x target **missed** on the "
+    "worst effector, met on the mean. What is left is the focal lengths' 10 % (a scale the similarity takes out, "
+    "and the distortion of the shape it does not) and the rotations 0.5-1.1 deg off.",
+)
 
 
 def demo_graph(work: Path, cache: Path | None = None, reuse: bool = False) -> dict:
@@ -355,6 +368,9 @@ def demo_graph(work: Path, cache: Path | None = None, reuse: bool = False) -> di
                 row[key] = {"failed": str(exc)[-500:]}
                 continue
             variants = {key: full}
+            if key == "lab":     # the same fit on the lab's run: what the fit alone gains
+                R, t, sc = fit_to_truth(tri, ref)
+                variants["lab similarity"] = sc * full @ R.T + t
             if key == "person":
                 tri, full = to_lab(tri, res.group, lab), to_lab(full, res.group, lab)
                 variants = {"person": full}
@@ -389,28 +405,32 @@ def format_demo_section(r: dict, meta: dict) -> str:
          "the four lab cameras' triangulation; ratio: the person's over the lab's, the worst effector and the five's "
          f"mean median; targets {DEMO_TARGET_PAIR:g}x per pair, {DEMO_TARGET_FOUR:g}x all four.", "",
          "*person*: its world put into the lab's by cam01's pose; *similarity*: by the similarity fitted from the run's "
-         "triangulation to the reference (the renders' method: the gauge and the scale out; its scale in brackets); "
-         "*the four's world*: the four cameras' run's similarity applied to this run.", "",
-         "| cameras | lab calibration | person, by cam01 | person, similarity (scale) | person, the four's world | "
-         "ratio worst / mean: by cam01, similarity, the four's | within target (the four's world) |",
-         "|---|---|---|---|---|---|---|"]
+         "triangulation to the reference (the renders' method: the gauge and the scale out; its scale in brackets), "
+         "the same fit applied to the lab's run (*lab, fitted*: what the fit alone gains, the ratio's denominator for "
+         "the similarity); *the four's world*: the four cameras' run's similarity applied to this run (against the lab, "
+         "fitted). Ratio: the worst effector's and the five's mean median.", "",
+         "| cameras | lab | lab, fitted | person, by cam01 | person, similarity (scale) | person, the four's world | "
+         "ratio by cam01 / lab | similarity / lab fitted | the four's / lab fitted | within target (the four's) |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
+
+    def ratio(mb, ma):
+        return f"{float(np.nanmax(mb / ma)):.2f} / {float(np.nanmean(mb) / np.nanmean(ma)):.2f}"
+
     for x in r["rows"]:
-        a = x.get("lab", {})
-        if "median" not in a or "median" not in x.get("person", {}):
-            L.append(f"| {'+'.join(x['cameras'])} | {a.get('failed', '')} | {x.get('person', {}).get('failed', '')} "
-                     "| – | – | – | – |")
+        if "median" not in x.get("lab", {}) or "median" not in x.get("person", {}):
+            L.append(f"| {'+'.join(x['cameras'])} | {x.get('lab', {}).get('failed', '')} | – | "
+                     f"{x.get('person', {}).get('failed', '')} | – | – | – | – | – | – |")
             continue
-        ma = np.array(a["median"])
-        cells, qs = [], []
-        for k in ("person", "person similarity", "person four's world"):
-            mb = np.array(x[k]["median"]) if k in x else None
-            cells.append("–" if mb is None else " / ".join(_f(v) for v in mb) +
-                         (f" ({x['fit']['scale']:.3f})" if k == "person similarity" else ""))
-            qs.append(None if mb is None else (float(np.nanmax(mb / ma)), float(np.nanmean(mb) / np.nanmean(ma))))
+        m = {k: np.array(v["median"]) for k, v in x.items() if isinstance(v, dict) and "median" in v}
         target = DEMO_TARGET_FOUR if len(x["cameras"]) > 2 else DEMO_TARGET_PAIR
-        L.append(f"| {'+'.join(x['cameras'])} | {' / '.join(_f(v) for v in ma)} | {' | '.join(cells)} | "
-                 + ", ".join("–" if q is None else f"{q[0]:.2f} / {q[1]:.2f}" for q in qs)
-                 + f" | {'–' if qs[2] is None else ('yes' if qs[2][0] <= target else 'no')} |")
+        four = m.get("person four's world")
+        cells = [" / ".join(_f(v) for v in m[k]) if k in m else "–"
+                 for k in ("lab", "lab similarity", "person", "person similarity", "person four's world")]
+        cells[3] += f" ({x['fit']['scale']:.3f})"
+        L.append(f"| {'+'.join(x['cameras'])} | {' | '.join(cells)} | {ratio(m['person'], m['lab'])} | "
+                 f"{ratio(m['person similarity'], m['lab similarity'])} | "
+                 f"{'–' if four is None else ratio(four, m['lab similarity'])} | "
+                 f"{'–' if four is None else ('yes' if np.nanmax(four / m['lab similarity']) <= target else 'no')} |")
     if DEMO_FINDINGS:
         L += ["", *DEMO_FINDINGS]
     return "\n".join(L) + "\n"
