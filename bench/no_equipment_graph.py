@@ -265,7 +265,8 @@ def _four(x: dict) -> str:
 
 def format_section(r: dict, meta: dict) -> str:
     L = [f"## {SECTION}", "",
-         f"`python bench/no_equipment_graph.py --work DIR --write` — {meta['when']}, {meta['machine']}, {meta['load']}; "
+         f"{meta.get('commands', '`python bench/no_equipment_graph.py --work DIR --write`')} — {meta['when']}, "
+         f"{meta['machine']}, {meta['load']}; "
          f"{meta['seconds']:.0f} s. The method: the bench's docstring. The **{TUNING_CLIP}** is where the person's "
          "calibration's settings were chosen (bench/RESULTS.md \"No equipment: renders\"); the **dance** is held out. "
          "Nothing in the graph was changed.", "", "### The calibrations (every camera against cam1, against calib.yaml)",
@@ -477,7 +478,9 @@ def main(argv=None) -> int:
         r = {"rows": [x for d in docs for x in d["rows"]],
              "calibrations": {k: v for d in docs for k, v in d["calibrations"].items()}}
         meta = {**docs[0]["meta"], "load": "; ".join(d["meta"]["load"] for d in docs),
-                "seconds": sum(d["meta"]["seconds"] for d in docs)}
+                "seconds": sum(d["meta"]["seconds"] for d in docs),
+                "commands": "`python bench/no_equipment_graph.py --work DIR --clips walk --json walk.json`, the same "
+                            "for the dance (run apart), `--report walk.json dance.json --write`"}
         results.print_and_write(SECTION, format_section(r, meta), a.write)
         return 0
     if not (RENDER / "walk" / "truth.csv").exists():
