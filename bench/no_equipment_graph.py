@@ -252,7 +252,35 @@ def ratios(row: dict, key: str = "person similarity") -> dict | None:
 
 # What the figures say: written from the run (bench/RESULTS.md; the first run's, with the ear rule, stay in
 # its own section).
-FINDINGS = ()
+FINDINGS = (
+    "- **What changed since the first run** (section \"No equipment: the whole body with the person's "
+    "calibration\"): the stature from the top of the head (the person's mask) for --height, not the ear rule; "
+    "--height refused where the person is never upright (the dance); the graph's stages as they are today (the "
+    "soles' floor, the back views' left and right, the hips against the facing). Every video run afresh (the "
+    "detectors live); both clips' four-camera runs and calibrations were kept from a first launch of this code "
+    "whose four-camera replays stopped on a bench bug (the capture's previews of four cameras: "
+    "bench.truth.preview_topics), everything else run after the fix.",
+    "- **The walk** (tuning), `tools.calibrate person --height 1.7` as a user runs it, in the four's world: the "
+    "twelve joints pooled 0.97-1.12x of the true calibration's (median) and 0.88-1.13x (p95) on every pair and all "
+    "four: **met**; the worst joint's median within 1.2x on five of the six pairs (1.08-1.18) and **missed** on "
+    "cam2+cam4 (1.23: the left elbow 56 -> 67 mm) and all four (1.30: the right hand and elbow 15 -> 19 mm, the left "
+    "foot 18 -> 23; before 1.28). The scale is what changed: the similarity's scale 0.991-0.995 (the person 0.5-0.9 % "
+    "large), and with the scale kept (rigid) the pooled medians are the similarity's, 1.0x of the true "
+    "calibration's (19-54 mm; with the ear rule 43-86 mm, 1.2-2.5x). The cameras' distances +2.4-3.2 % are the focal "
+    "lengths' (cam1 +5.5 %), not the stature's.",
+    "- **The dance** (held out): the tool refuses its focal lengths and --height (never upright) as it should; given "
+    "the true focal lengths and --baseline, as the refusals ask (rotations 1.26, 5.35, 3.01 deg off, as before), in "
+    "the four's world: pooled 0.86-1.19x (median) and 0.75-1.28x (p95); every figure within 1.2x on cam1+cam2 "
+    "(1.13), cam2+cam3 (1.06) and all four (1.02 / 1.06 / 1.15); **missed** on cam1+cam4 (the right hand 22 -> 28 mm, "
+    "1.27), cam3+cam4 (the left hand 39 -> 67 mm, 1.69), and the facing pairs cam2+cam4 (1.25, though its pooled "
+    "figures are better than the true calibration's: 0.86 / 0.75) and cam1+cam3 (1.67, its similarity's scale "
+    "0.847: cam3's 5.35 deg).",
+    "- **Target** (within 1.2x of the true calibration's figures, every pair and all four): the pooled medians and "
+    "p95s met on every set of the walk and on all but two pairs of the dance (cam1+cam3's p95 1.28, cam3+cam4's "
+    "1.24); the worst of the thirteen joints' medians missed on the walk's cam2+cam4 and all four and on four of "
+    "the dance's six pairs. What is left is the calibration's rotations (0.4-0.8 deg on the walk, the detector's landmarks: "
+    "section \"No equipment: the whole body with the person's calibration\"; 1.3-5.4 deg on the dance), not the scale.",
+)
 
 
 def _four(x: dict) -> str:
