@@ -7,7 +7,9 @@ For each render of ../shared/data/render (walk: tuning; dance: held out):
    user runs it (MediaPipe on every frame, the focal lengths searched). The dance's long lenses and a
    person in place do not determine the focal lengths and the tool refuses it (it says why); there the
    library (motion.capture.self_calibration.calibrate_from_person, the tool's call) is given the true
-   focal lengths, as `--focal-px` would give them if it took one per camera;
+   focal lengths, as `--focal-px CAM=PX` gives them; --height is refused there too (the dancer is never
+   upright: self_calibration.posture), so the scale comes from --baseline (the true cam1-cam2 distance),
+   as the refusal asks;
 2. graphs/video.yaml on every pair and all four cameras, first as a user runs it with the true
    calibration (bench.truth.run_pair: the detectors live, every stage logged), then its stages alone
    fed the logged detections (bench.truth.run_stages: the detector not run again) once with the true
@@ -53,11 +55,13 @@ if str(ROOT) not in sys.path:
 
 from bench import results  # noqa: E402
 from bench.renders import CAMERAS, RENDER  # noqa: E402
-from bench.truth import (POINTS, detection_topics, detections_of, load_truth, run_pair, run_stages,  # noqa: E402
-                         score_run)
+from bench.truth import (POINTS, detection_topics, detections_of, load_truth, preview_topics, run_pair,  # noqa: E402
+                         run_stages, score_run)
 from motion.capture.stereo import rigid_fit  # noqa: E402
 
-SECTION = "No equipment: the whole body with the person's calibration"
+# Re-run with the stature from the top of the head (the first run, with the ear rule, keeps its section:
+# "No equipment: the whole body with the person's calibration").
+SECTION = "No equipment: the whole body with the person's calibration, the top of the head (issue #29)"
 TUNING_CLIP = "walk"
 HEIGHT_M = 1.70                 # the person's stated height (render/README.md)
 TARGET_RATIO = 1.2              # issue #29: within 1.2x of the true calibration's figures
@@ -118,18 +122,29 @@ def calibrate_clip(clip_dir: Path, work: Path, reuse: bool) -> dict:
     if tool["status"] == 0:
         return {"yaml": out, "how": f"tools.calibrate person --height {HEIGHT_M:g} (focal lengths searched)",
                 "tool": tool}
-    # Refused (the dance): the library given the true focal lengths, what --focal-px would give per camera.
+    # Refused (the dance: the focal lengths): the library given the true focal lengths, what --focal-px would
+    # give per camera; --height is refused there too (never upright: self_calibration.posture), so the
+    # scale from --baseline, the true cam1-cam2 distance (what the refusal asks for).
     given = work / f"{clip_dir.name}_person_true_focal.yaml"
-    if not (reuse and given.exists()):
+    note = work / f"{clip_dir.name}_person_true_focal.txt"
+    if not (reuse and given.exists() and note.exists()):
         from bench.no_equipment import render_take
         from motion.capture.self_calibration import calibrate_from_person
+        from motion.capture.stereo import CalibrationError
 
         truth, lpx, lconf, sizes, kw = render_take(clip_dir.name, clip_dir.parent, CAMERAS)
-        res = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), list(truth.focal_lengths()), height_m=HEIGHT_M,
-                                    **kw)
+        focal = list(truth.focal_lengths())
+        try:
+            res = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), focal, height_m=HEIGHT_M, **kw)
+            how = f"--height {HEIGHT_M:g}"
+        except CalibrationError as exc:
+            res = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), focal, baseline_m=truth.baseline(0, 1), **kw)
+            how = (f"--height {HEIGHT_M:g} refused too ({exc}); --baseline {truth.baseline(0, 1):.3f} (the true "
+                   "cam1-cam2 distance)")
         res.group.save(given)
+        note.write_text(how)
     return {"yaml": given, "how": "refused by the tool; calibrate_from_person with the true focal lengths given, "
-                                  f"--height {HEIGHT_M:g} (the precomputed landmarks)", "tool": tool}
+                                  f"{note.read_text()} (the precomputed landmarks)", "tool": tool}
 
 
 def calibration_figures(clip_dir: Path, yaml: Path) -> dict:
@@ -182,7 +197,6 @@ def bench(clips, work: Path, reuse: bool = False, sets=SETS) -> dict:
         clip_dir = RENDER / clip
         cal = calibrate_clip(clip_dir, work, reuse)
         calibs[clip] = {"how": cal["how"], "tool": cal["tool"], **calibration_figures(clip_dir, cal["yaml"])}
-        calibs[clip]["height"] = height_ratios(clip_dir)
         print(f"{clip}: {cal['how']}: {calibs[clip]}", file=sys.stderr, flush=True)
         truth = load_truth(clip_dir)
         four = None                     # the four cameras' run's similarity: one world for the calibration
@@ -192,7 +206,7 @@ def bench(clips, work: Path, reuse: bool = False, sets=SETS) -> dict:
                 run_pair(clip_dir, cams, "video", work)
             det = work / f"{tag}_detections.mcap"
             if not (reuse and det.exists()):
-                detections_of(work / f"{tag}.mcap", det, detection_topics(cams))
+                detections_of(work / f"{tag}.mcap", det, detection_topics(cams), preview_topics(cams))
             row = {"clip": clip, "cameras": list(cams)}
             for name, calibration, variants in (("true", None, (("true", None), ("true similarity", True))),
                                                 ("person", cal["yaml"], (("person similarity", True),
@@ -236,67 +250,36 @@ def ratios(row: dict, key: str = "person similarity") -> dict | None:
             "worst joint median": worst}
 
 
+# What the figures say: written from the run (bench/RESULTS.md; the first run's, with the ear rule, stay in
+# its own section).
 FINDINGS = (
-    "- **The world.** The person's calibration places its world on the floor of the planted feet, +Z the "
-    "direction of travel and the origin under the planted feet's mean, in the metres --height gives: its gauge "
-    "(heading, origin) is not the truth's, so it is put into the truth's by a similarity fitted over the take on the "
-    "triangulate keypoints (every frame, the 13 points; bench docstring). The per-joint offset of the scoring is in "
-    "the body's frame and does not align worlds; body-frame quantities alone (angles, bones) would leave the world's "
-    "tilt and the floor out of the score, which the stages after triangulate use (the scaler's heading, the floor). "
-    "The similarity takes the scale out (the figures are of the calibration's rotations and focal lengths); the rigid "
-    "fit keeps it (what --height's error costs). The same fit moves the true calibration's runs by 0-2 mm "
-    "(pooled median) and -2..+7 mm (p95) on the walk, up to -6 / -55 mm on the dance's facing pairs. A fit per run "
-    "(7 numbers over the take) can absorb part of a pair's own distortion, so the calibration is also scored in one "
-    "world: the four cameras' run's similarity applied to every pair (*the four's world*); the target is judged on it.",
-    "- **The walk** (where the calibration's settings were chosen; the graph untouched), the four videos through "
-    "`tools.calibrate person --height 1.7`, in the four's world: the twelve joints pooled within 0.88-1.10x of the "
-    "true calibration's (median) and 0.87-1.11x (p95) on every pair and all four: **met** on the pooled figures; the "
-    "worst joint's median within 1.2x on cam1+cam2, cam2+cam4, cam3+cam4 (1.11-1.15) and **missed** on cam1+cam3, "
-    "cam2+cam3 (1.21), all four (1.28: the right elbow 15 -> 19 mm) and cam1+cam4 (1.32: the left foot 35 -> 46 mm "
-    "with each run's own fit: the limit filter "
-    "rejects the left leg in 10 % of the frames with the person's calibration, in none with the true one, and the "
-    "BVH bridges them; at the limits stage the foot is 32 mm against 35). The facing pair cam2+cam4 is better with "
-    "the person's calibration (62 / 245 against 71 / 284 mm). With the scale kept (rigid): 43-86 mm pooled medians, "
-    "1.2-2.5x: the scale from --height is what is left (below).",
-    "- **The dance** (held out) is refused by the tool (the person in place through long lenses does not "
-    "determine the focal lengths; the refusal says to give --fov or --focal-px); given the true focal lengths "
-    "(calibrate_from_person, the precomputed landmarks) its rotations are 1.3-5.4 deg off and the similarity's "
-    "scale differs from pair to pair (0.70-0.82). In the four's world the twelve joints pooled are within "
-    "0.74-1.02x (median) and 0.66-1.16x (p95) on the four pairs 75-105 deg apart and all four, 1.28 / 1.37 and "
-    "0.87 / 0.70 on the facing pairs cam1+cam3 and cam2+cam4; every figure within 1.2x (the worst joint too) on "
-    "cam1+cam2, cam1+cam4, cam2+cam3 and all four (1.01 / 1.02 / 1.09); missed on cam3+cam4 (the right foot 29 -> "
-    "42 mm, 1.40), cam1+cam3 (1.65) and cam2+cam4 (1.30). Four cameras hold a calibration 1.3-5.4 deg off to the "
-    "true one's figures; pairs of it do not always.",
-    "- **Scale from --height** (target within 2 %: **missed**, +14.6 % in the walk's fits, +16.5-17.4 % between the "
-    "cameras). The rule takes the ears' upright height above the planted ankles as 0.89 of the stature: the tragion "
-    "at 0.93 and the ankle at 0.04 of stature in adults (Drillis and Contini's segment table). On the renders the "
-    "truth gives 0.781 (walk) and 0.754 (dance, never upright) of the stated 1.70 m, MediaPipe's ears and ankles "
-    "(the true cameras) 0.798 and 0.760, because the 1.70 m is to the top of the hair buns (render/README.md) and "
-    "the character's ankle joints stand 0.113-0.118 m above the floor (0.066-0.069 of 1.70; a person's 0.04 "
-    "barefoot): by the tragion's 0.93 the ears' 1.441 m put the skull's top near 1.55 m. 0.89 / 0.798 is +11.5 % "
-    "from the keypoints alone; the person's calibration adds its own 4-5 % (the walk's upright ears 1.293 m above "
-    "the ankles in its world brought to the truth's scale, 1.357 m with the true cameras). The rule is not changed: "
-    "a constant that meets 2 % here would be this character's (0.78-0.80), which its own dance misses by 3.5 %; "
-    "the ankle-to-ear span with the sole offset needs the heels, which the calibration's keypoints do not carry yet.",
-    "- **Rotation <= 0.5 deg, focal within 2 %** (walk, the precomputed landmarks: 0.73, 0.54, 0.97 deg; focal "
-    "+5.2, +2.2, -2.2, -0.7 %; **missed**). Where it comes from: the adjustment started at the true cameras with "
-    "MediaPipe's keypoints runs to the same place (0.73, 0.54, 0.97 deg; +4.9, +2.2, -2.0, -0.6 %), and with the "
-    "truth's own 13 points projected (1 px noise) it stays within 0.03 deg and 0.3 %: the error is the detector's "
-    "landmarks (placed differently on the body from view to view), not the adjustment's weights, bones or priors. "
-    "Tried on the walk (ad-hoc runs of the adjustment with its settings changed, not kept in the project), none kept: the bones' sigma 0.02 or 0.15 (0.05): every figure within 0.02 deg and 0.4 "
-    "points; the focal search's prior 2.0 (0.5): the same; the principal points refined about the centre (prior "
-    "10 or 3 px): 0.71, 0.48, 0.98 deg; each keypoint weighted by its median reprojection error over the take: "
-    "0.70, 0.54, 0.97; the hips and knees left out: 0.73, 0.56, 1.10 deg, focal +4.1, +0.7, -1.9, -0.9 %; the head "
-    "left out: 0.66, 0.59, 1.00. The true principal points given (2-4 px off the centre in calib.yaml): 0.48, 0.53, "
-    "0.83 deg. The floor from the planted feet as a term: not built.",
-    "- **The demo's four cameras together** (`python bench/no_equipment_graph.py --demo`, 2026-12-24 09:51, the "
-    "same machine): refused before (cam03 fits no pose against cam01 + cam02, with the lab's focal lengths too); "
-    "now a further camera that fits no pose against the first two is seeded by another pair in turn "
-    "(motion.capture.self_calibration._initial_cameras_any_seed; here cam01 + cam04): every camera against cam01 "
-    "1.08, 0.51, 1.14 deg off the lab calibration at the default 65 deg field of view (the focal 10 % short; pairs "
-    "calibrated alone 0.9-5.2 deg), 1.95, 1.85, 2.10 deg with the lab's focal lengths given; baseline directions "
-    "0.3-1.4 deg. Not done: the demo's pairs and four through the graph with it (target 2x / 1.5x of the lab "
-    "calibration's medians).",
+    "- **What changed since the first run** (section \"No equipment: the whole body with the person's "
+    "calibration\"): the stature from the top of the head (the person's mask) for --height, not the ear rule; "
+    "--height refused where the person is never upright (the dance); the graph's stages as they are today (the "
+    "soles' floor, the back views' left and right, the hips against the facing). Every video run afresh (the "
+    "detectors live); both clips' four-camera runs and calibrations were kept from a first launch of this code "
+    "whose four-camera replays stopped on a bench bug (the capture's previews of four cameras: "
+    "bench.truth.preview_topics), everything else run after the fix.",
+    "- **The walk** (tuning), `tools.calibrate person --height 1.7` as a user runs it, in the four's world: the "
+    "twelve joints pooled 0.97-1.12x of the true calibration's (median) and 0.88-1.13x (p95) on every pair and all "
+    "four: **met**; the worst joint's median within 1.2x on five of the six pairs (1.08-1.18) and **missed** on "
+    "cam2+cam4 (1.23: the left elbow 56 -> 67 mm) and all four (1.30: the right hand and elbow 15 -> 19 mm, the left "
+    "foot 18 -> 23; before 1.28). The scale is what changed: the similarity's scale 0.991-0.995 (the person 0.5-0.9 % "
+    "large), and with the scale kept (rigid) the pooled medians are the similarity's, 1.0x of the true "
+    "calibration's (19-54 mm; with the ear rule 43-86 mm, 1.2-2.5x). The cameras' distances +2.4-3.2 % are the focal "
+    "lengths' (cam1 +5.5 %), not the stature's.",
+    "- **The dance** (held out): the tool refuses its focal lengths and --height (never upright) as it should; given "
+    "the true focal lengths and --baseline, as the refusals ask (rotations 1.26, 5.35, 3.01 deg off, as before), in "
+    "the four's world: pooled 0.86-1.19x (median) and 0.75-1.28x (p95); every figure within 1.2x on cam1+cam2 "
+    "(1.13), cam2+cam3 (1.06) and all four (1.02 / 1.06 / 1.15); **missed** on cam1+cam4 (the right hand 22 -> 28 mm, "
+    "1.27), cam3+cam4 (the left hand 39 -> 67 mm, 1.69), and the facing pairs cam2+cam4 (1.25, though its pooled "
+    "figures are better than the true calibration's: 0.86 / 0.75) and cam1+cam3 (1.67, its similarity's scale "
+    "0.847: cam3's 5.35 deg).",
+    "- **Target** (within 1.2x of the true calibration's figures, every pair and all four): the pooled medians and "
+    "p95s met on every set of the walk and on all but two pairs of the dance (cam1+cam3's p95 1.28, cam3+cam4's "
+    "1.24); the worst of the thirteen joints' medians missed on the walk's cam2+cam4 and all four and on four of "
+    "the dance's six pairs. What is left is the calibration's rotations (0.4-0.8 deg on the walk, the detector's landmarks: "
+    "section \"No equipment: the whole body with the person's calibration\"; 1.3-5.4 deg on the dance), not the scale.",
 )
 
 
@@ -310,7 +293,8 @@ def _four(x: dict) -> str:
 
 def format_section(r: dict, meta: dict) -> str:
     L = [f"## {SECTION}", "",
-         f"`python bench/no_equipment_graph.py --work DIR --write` — {meta['when']}, {meta['machine']}, {meta['load']}; "
+         f"{meta.get('commands', '`python bench/no_equipment_graph.py --work DIR --write`')} — {meta['when']}, "
+         f"{meta['machine']}, {meta['load']}; "
          f"{meta['seconds']:.0f} s. The method: the bench's docstring. The **{TUNING_CLIP}** is where the person's "
          "calibration's settings were chosen (bench/RESULTS.md \"No equipment: renders\"); the **dance** is held out. "
          "Nothing in the graph was changed.", "", "### The calibrations (every camera against cam1, against calib.yaml)",
@@ -320,17 +304,6 @@ def format_section(r: dict, meta: dict) -> str:
         L.append(f"| {clip} | {c['how']}{refusal} | {', '.join(_f(x, 2) for x in c['rotation_deg'])} | "
                  f"{', '.join(_f(x, 2) for x in c['baseline_dir_deg'])} | "
                  f"{', '.join(f'{100 * x:+.1f}' for x in c['scale'])} | {', '.join(f'{100 * x:+.1f}' for x in c['focal'])} |")
-    L += ["", "### What --height's rule measures (fractions of the stated 1.70 m)", "",
-          "| clip | the truth's ears above the floor | the truth's ankles above the floor | the truth's ears above "
-          "the ankles | MediaPipe's ears above the ankles (true cameras) | the rule (anthropometry) |",
-          "|---|---|---|---|---|---|"]
-    for clip, c in r["calibrations"].items():
-        h = c.get("height")
-        if h:
-            L.append(f"| {clip} | {h['truth_ears_above_floor']:.3f} ({h['truth_ears_m']:.3f} m) | "
-                     f"{h['truth_ankles_above_floor']:.3f} ({h['truth_ankles_m']:.3f} m) | "
-                     f"{h['truth_ears_above_ankles']:.3f} | {h['mediapipe_ears_above_ankles']:.3f} | "
-                     "0.93 - 0.04 = 0.89 |")
     L += ["", "### The character's twelve joints pooled, mm: median / p95 after the per-joint offsets", "",
           "*true*: the true calibration (the stages fed the logged detections, no fit); *true, fitted*: the same run "
           "put into the truth by the similarity fitted as the person's is (what the fit alone gains); *person*: the "
@@ -354,7 +327,8 @@ def format_section(r: dict, meta: dict) -> str:
     for x in r["rows"]:
         L.append(f"| {x['clip']} | {'+'.join(x['cameras'])} | " + " | ".join(
             f"{_f(a)} / {_f(b)}" for a, b in zip(x["true"]["medians"], x["person similarity"]["medians"])) + " |")
-    L += ["", "### What it says", "", *FINDINGS]
+    if FINDINGS:
+        L += ["", "### What it says", "", *FINDINGS]
     return "\n".join(L) + "\n"
 
 
@@ -372,6 +346,125 @@ def demo_four() -> dict:
     return out
 
 
+DEMO_SECTION = "No equipment: the demo's four cameras from the person through the graph (issue #29)"
+DEMO_TARGET_PAIR, DEMO_TARGET_FOUR = 2.0, 1.5      # issue #29: of the lab calibration's medians
+DEMO_FINDINGS = (
+    "- **Through cam01's pose** (the person's world taken as metres): 4.3-12.9x the lab's worst effector, "
+    "63-128 mm medians: the focal lengths are the 65 deg default, 10 % short (the take, a step and bowing on the "
+    "spot, does not determine them: focal_note), so the person comes out 11 % large (the similarity's scale "
+    "0.896-0.903 on every set, with the lab's baseline given); the same as the pairs calibrated alone "
+    "(section \"No equipment\": 4-11x). --height is refused on this take (never upright, section \"No equipment: an "
+    "upright moment for --height\"), so the scale here is the lab's baseline.",
+    "- **By the similarity** (the gauge and the scale out, as on the renders; against the lab's runs with the same "
+    "fit): every pair within 1.27-1.60x (worst effector; the five's mean 0.92-1.21x); in the four's world "
+    "1.33-1.71x (mean 1.02-1.38x): the pairs' target, 2x, **met** on all six. All four: 1.63x the worst effector "
+    "(the right hand 12 -> 19 mm, the feet 17-18 -> 21-25 mm), 1.34x the mean: the 1.5x target **missed** on the "
+    "worst effector, met on the mean. What is left is the focal lengths' 10 % (a scale the similarity takes out, "
+    "and the distortion of the shape it does not) and the rotations 0.5-1.1 deg off.",
+)
+
+
+def demo_graph(work: Path, cache: Path | None = None, reuse: bool = False) -> dict:
+    """The Pose2Sim demo's four cameras calibrated together from the person (calibrate_pair with all
+    four: the 65 deg default field of view, which the take does not refine, and the lab's cam01-cam02
+    baseline: --height is refused there, the person never upright), then graphs/video.yaml on every pair
+    and all four with that calibration and with the lab's (bench.video.run_video_graph, the detectors
+    live), each character's effectors against the four lab cameras' triangulation (the reference of
+    bench/no_equipment.py); the person's world put into the lab's by cam01's pose in each."""
+    import itertools
+
+    from bench.no_equipment import CAMERAS as DEMO_CAMERAS, DEMO, calib_against_truth, calibrate_pair, demo_tracks, to_lab
+    from bench.video import distances_mm, run_video_graph, stacked, triangulate
+
+    lab, tracks, _ = demo_tracks(Path(DEMO), cache)
+    ref = triangulate(lab, stacked(tracks, DEMO_CAMERAS), fix=True).points
+    res = calibrate_pair(tracks, DEMO_CAMERAS, None, baseline_m=float(lab.baseline(0, 1)))
+    person, lab_file = work / "demo_person.yaml", work / "demo_lab.yaml"
+    res.group.save(person)
+    lab.save(lab_file)
+    out = {"calibration": {**calib_against_truth(lab, res.group), "reprojection_px": res.reprojection_px.tolist(),
+                           "focal_note": res.focal_note, "scale_note": res.scale_note}, "rows": []}
+    print(f"demo: {out['calibration']}", file=sys.stderr, flush=True)
+    four = None          # the four cameras' run's similarity into the lab's world, applied to every set
+    for names in [tuple(DEMO_CAMERAS), *itertools.combinations(DEMO_CAMERAS, 2)]:
+        row = {"cameras": list(names)}
+        for key, calib in (("lab", lab_file), ("person", person)):
+            d = work / key
+            d.mkdir(exist_ok=True)
+            try:
+                tri, full, summary, _, _ = run_video_graph(Path(DEMO), calib, names, d, len(ref), reuse=reuse)
+            except (RuntimeError, subprocess.TimeoutExpired) as exc:
+                row[key] = {"failed": str(exc)[-500:]}
+                continue
+            variants = {key: full}
+            if key == "lab":     # the same fit on the lab's run: what the fit alone gains
+                R, t, sc = fit_to_truth(tri, ref)
+                variants["lab similarity"] = sc * full @ R.T + t
+            if key == "person":
+                tri, full = to_lab(tri, res.group, lab), to_lab(full, res.group, lab)
+                variants = {"person": full}
+                # The similarity fitted on the run's triangulation (the renders' method: the gauge and the scale out).
+                R, t, sc = fit_to_truth(tri, ref)
+                variants["person similarity"] = sc * full @ R.T + t
+                row["fit"] = {"scale": sc, "rotation_deg": float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))}
+                four = four or ((R, t, sc) if len(names) == len(DEMO_CAMERAS) else None)
+                if four is not None:
+                    variants["person four's world"] = four[2] * full @ four[0].T + four[1]
+            for k, pts in variants.items():
+                med, p95, _ = distances_mm(pts, ref)
+                row[k] = {"median": med.tolist(), "p95": p95.tolist(), "all5": float(np.isfinite(pts).all(-1).all(-1).mean())}
+        out["rows"].append(row)
+        print(f"demo {'+'.join(names)}: " + ", ".join(f"{k} {np.round(v['median'])}" for k, v in row.items()
+                                                     if isinstance(v, dict) and "median" in v), file=sys.stderr, flush=True)
+    return out
+
+
+def format_demo_section(r: dict, meta: dict) -> str:
+    c = r["calibration"]
+    L = [f"## {DEMO_SECTION}", "",
+         f"`python bench/no_equipment_graph.py --demo-graph --work DIR --write` — {meta['when']}, {meta['machine']}, "
+         f"{meta['load']}; {meta['seconds']:.0f} s. The method: bench.no_equipment_graph.demo_graph's docstring. The "
+         "four cameras calibrated together from the person at the 65 deg default field of view with the lab's "
+         f"cam01-cam02 baseline ({c['focal_note']}): every camera against cam01, rotation "
+         f"{', '.join(f'{x:.2f}' for x in c['rotation_deg'])} deg, baseline direction "
+         f"{', '.join(f'{x:.2f}' for x in c['baseline_dir_deg'])} deg, distance "
+         f"{', '.join(f'{100 * x:+.1f}' for x in c['scale'])} %, focal {', '.join(f'{100 * x:+.1f}' for x in c['focal'])} %, "
+         f"reprojection {', '.join(f'{x:.1f}' for x in c['reprojection_px'])} px. Nothing was tuned on the demo.", "",
+         "Medians per effector (Head, LeftHand, RightHand, LeftFoot, RightFoot), mm, of the graph's character against "
+         "the four lab cameras' triangulation; ratio: the person's over the lab's, the worst effector and the five's "
+         f"mean median; targets {DEMO_TARGET_PAIR:g}x per pair, {DEMO_TARGET_FOUR:g}x all four.", "",
+         "*person*: its world put into the lab's by cam01's pose; *similarity*: by the similarity fitted from the run's "
+         "triangulation to the reference (the renders' method: the gauge and the scale out; its scale in brackets), "
+         "the same fit applied to the lab's run (*lab, fitted*: what the fit alone gains, the ratio's denominator for "
+         "the similarity); *the four's world*: the four cameras' run's similarity applied to this run (against the lab, "
+         "fitted). Ratio: the worst effector's and the five's mean median.", "",
+         "| cameras | lab | lab, fitted | person, by cam01 | person, similarity (scale) | person, the four's world | "
+         "ratio by cam01 / lab | similarity / lab fitted | the four's / lab fitted | within target (the four's) |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
+
+    def ratio(mb, ma):
+        return f"{float(np.nanmax(mb / ma)):.2f} / {float(np.nanmean(mb) / np.nanmean(ma)):.2f}"
+
+    for x in r["rows"]:
+        if "median" not in x.get("lab", {}) or "median" not in x.get("person", {}):
+            L.append(f"| {'+'.join(x['cameras'])} | {x.get('lab', {}).get('failed', '')} | – | "
+                     f"{x.get('person', {}).get('failed', '')} | – | – | – | – | – | – |")
+            continue
+        m = {k: np.array(v["median"]) for k, v in x.items() if isinstance(v, dict) and "median" in v}
+        target = DEMO_TARGET_FOUR if len(x["cameras"]) > 2 else DEMO_TARGET_PAIR
+        four = m.get("person four's world")
+        cells = [" / ".join(_f(v) for v in m[k]) if k in m else "–"
+                 for k in ("lab", "lab similarity", "person", "person similarity", "person four's world")]
+        cells[3] += f" ({x['fit']['scale']:.3f})"
+        L.append(f"| {'+'.join(x['cameras'])} | {' | '.join(cells)} | {ratio(m['person'], m['lab'])} | "
+                 f"{ratio(m['person similarity'], m['lab similarity'])} | "
+                 f"{'–' if four is None else ratio(four, m['lab similarity'])} | "
+                 f"{'–' if four is None else ('yes' if np.nanmax(four / m['lab similarity']) <= target else 'no')} |")
+    if DEMO_FINDINGS:
+        L += ["", *DEMO_FINDINGS]
+    return "\n".join(L) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", default="walk,dance")
@@ -383,7 +476,24 @@ def main(argv=None) -> int:
     ap.add_argument("--report", nargs="+", type=Path, help="only format (and --write) the section from these --json "
                                                            "files (clips run as separate processes), merged")
     ap.add_argument("--demo", action="store_true", help="only the demo's four cameras calibrated together (no graph)")
+    ap.add_argument("--demo-graph", action="store_true", dest="demo_graph",
+                    help="the demo's four cameras calibrated together, every pair and all four through the graph")
+    ap.add_argument("--demo-cache", type=Path, dest="demo_cache", help="the demo's detections kept here")
     a = ap.parse_args(argv)
+    if a.demo_graph:
+        t0, load0 = datetime.datetime.now(), os.getloadavg()[0]
+        if a.report:
+            d = json.loads(a.report[0].read_text())
+        else:
+            a.work.mkdir(parents=True, exist_ok=True)
+            d = demo_graph(a.work, a.demo_cache, a.reuse)
+            d["meta"] = {"when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
+                         "load": f"load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end",
+                         "seconds": (datetime.datetime.now() - t0).total_seconds()}
+            if a.json:
+                a.json.write_text(json.dumps(d, default=str))
+        results.print_and_write(DEMO_SECTION, format_demo_section(d, d["meta"]), a.write)
+        return 0
     if a.demo:
         for label, c in demo_four().items():
             print(f"demo, four cameras together, {label}: rotation {', '.join(f'{x:.2f}' for x in c['rotation_deg'])} "
@@ -395,10 +505,10 @@ def main(argv=None) -> int:
         docs = [json.loads(f.read_text()) for f in a.report]
         r = {"rows": [x for d in docs for x in d["rows"]],
              "calibrations": {k: v for d in docs for k, v in d["calibrations"].items()}}
-        for clip, c in r["calibrations"].items():
-            c.setdefault("height", height_ratios(RENDER / clip))
         meta = {**docs[0]["meta"], "load": "; ".join(d["meta"]["load"] for d in docs),
-                "seconds": sum(d["meta"]["seconds"] for d in docs)}
+                "seconds": sum(d["meta"]["seconds"] for d in docs),
+                "commands": "`python bench/no_equipment_graph.py --work DIR --clips walk --json walk.json`, the same "
+                            "for the dance (run apart), `--report walk.json dance.json --write`"}
         results.print_and_write(SECTION, format_section(r, meta), a.write)
         return 0
     if not (RENDER / "walk" / "truth.csv").exists():
