@@ -67,15 +67,16 @@ _VMC_LIVE = re.compile(r"\[vmc\] INFO live: (\{.*\})")
 _VMC_SENT = re.compile(r"\[vmc\] INFO vmc: (\d+) frame\(s\) sent")
 
 
-def live_graph(work: Path, out_dir: Path, detectors_reliable: bool = False, tree: Path = ROOT) -> Path:
+def live_graph(work: Path, out_dir: Path, detectors_reliable: bool = False, tree: Path = ROOT,
+               graph: str = "live_pose") -> Path:
     """graphs/live_pose.yaml with csv_sink writing `out_dir` in the renderer's place (its video and
     BVH are not what is measured), written to `work`. `detectors_reliable`: the detectors and the
     stages take every frame, none skipped as stale (tests: what comes through then does not depend
     on the machine's speed; the vmc sender and the view keep their newest poses). `tree`: the checkout
-    whose graph it is (bench/live_delay.py compares two)."""
+    whose graph it is (bench/live_delay.py compares two), `graph` its graphs/NAME.yaml."""
     import yaml
 
-    g = yaml.safe_load((tree / "graphs" / "live_pose.yaml").read_text())
+    g = yaml.safe_load((tree / "graphs" / f"{graph}.yaml").read_text())
     for n in g["nodes"]:
         if detectors_reliable and n["type"] not in ("vmc_sender", "live_view") and n.get("inputs"):
             n["inputs"] = {k: v["source"] if isinstance(v, dict) else v for k, v in n["inputs"].items()}

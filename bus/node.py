@@ -40,6 +40,7 @@ import zmq
 from msgs import EndOfStream, Message, MessageError, decode, encode, peek_stamp
 
 from .params import ParamError, parse_value, resolve_params
+from .trace import Trace
 from .transport import LATEST, RELIABLE, RELIABLE_HWM, CurveKeys, InputStats, Publisher, Subscription
 
 STATS_PERIOD_S = 0.5
@@ -188,6 +189,7 @@ class Node:
         self._malformed_logged = 0
         self._error_logged = 0
         self._total: int | None = None
+        self._trace = Trace.from_env(self.id)   # off unless MOCAP_TRACE names a folder (bus.trace)
 
     def publish(self, output: str, msg: Message) -> None:
         """Send `msg` on an output; its seq is set here (per-topic, from 0, no gaps).
@@ -208,6 +210,8 @@ class Node:
                 self._state.set("in", *self._handling)
         if self._publisher is not None:
             self._publisher.send(topic, frames)
+        if self._trace.on:
+            self._trace.published(output, msg)
         self._frames_out[output] += msg.frames()
         self._maybe_report()
 
@@ -411,10 +415,13 @@ class Node:
         if short and not self.stopping:
             self.log.warning("going live without every subscriber: missing %s", short)
 
-    def _handle(self, name: str, sub: Subscription, frames, newest: float | None = None) -> None:
-        """One message of input `name`; `newest`: the stamp of a newer one of it already waiting."""
+    def _handle(self, name: str, sub: Subscription, frames, newest: float | None = None,
+                t_recv: float | None = None) -> None:
+        """One message of input `name`; `newest`: the stamp of a newer one of it already waiting;
+        `t_recv`: when it was taken off its socket (the trace's, bus.trace)."""
         if sub.stats.eos:  # still in flight after end-of-stream (a repeated one on latest): ignore
             return
+        t_start = time.monotonic() if self._trace.on else 0.0
         itype = self._in_types[name][0]
         try:
             msg = decode(frames, itype, sub.topic)
@@ -448,6 +455,8 @@ class Node:
             sub.stats.stale += 1
             if self._state is not None:
                 self._state.set("in", name, msg.seq)
+            if self._trace.on:
+                self._trace.received(name, msg, t_recv or t_start, t_start, time.monotonic(), True)
             return
         sub.stats.frames += msg.frames()
         self._handling = (name, msg.seq)
@@ -461,6 +470,8 @@ class Node:
                 self.log.error("input %s topic %s seq %d: %s: %s%s", name, sub.topic, msg.seq,
                                type(e).__name__, e, detail)
         self._handling = None
+        if self._trace.on:
+            self._trace.received(name, msg, t_recv or t_start, t_start, time.monotonic(), False)
         if self._state is not None:
             self._state.set("in", name, msg.seq)
         self._maybe_report()
@@ -493,9 +504,10 @@ class Node:
             for sock, _ in events:
                 name, sub = by_socket[sock]
                 batch = sub.recv_ready()
+                t_recv = time.monotonic()
                 newest = peek_stamp(batch[-1]) if len(batch) > 1 and name in self._max_lag else None
                 for k, frames in enumerate(batch):
-                    self._handle(name, sub, frames, None if k + 1 == len(batch) else newest)
+                    self._handle(name, sub, frames, None if k + 1 == len(batch) else newest, t_recv)
             self._maybe_report()
 
     def _await_consumers(self) -> None:
@@ -606,6 +618,7 @@ class Node:
         return 0
 
     def close(self) -> None:
+        self._trace.close()
         if self._publisher is not None:
             # Exit only once every consumer has taken its end-of-stream (or gone).
             left = self._publisher.drain(list(self._topics.values()), lambda: self._signals > 1)

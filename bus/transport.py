@@ -58,6 +58,12 @@ def recv_frames(sock: zmq.Socket) -> list:
     return out
 RELIABLE_HWM = 1000  # messages per pipe before back-pressure
 LATEST_HWM = 4
+# A latest input's socket takes up to this many messages off the wire as they come, so the newest is
+# the one waiting when the node looks (Subscription.recv_ready keeps the newest `queue`). With the
+# socket holding only `queue` (1 for a detector), the rest waited in the publisher's pipe (LATEST_HWM)
+# and a detector took each image about 4 of its own frame times late, the newer ones dropped
+# (bench/RESULTS.md "Live: where glass-to-pose goes (issue #28)").
+LATEST_RCVHWM = 8
 LATEST_DRAIN_S = 10.0  # at exit, how long to wait for latest subscribers to take end-of-stream
 
 
@@ -332,7 +338,7 @@ class Subscription:
                  queue: int = 2, keys: CurveKeys | None = None, hwm: int | None = None):
         self.name, self.topic, self.mode = name, topic, mode
         s = ctx.socket(zmq.SUB)
-        s.rcvhwm = hwm if hwm is not None else RELIABLE_HWM if mode == RELIABLE else max(queue, 1)
+        s.rcvhwm = hwm if hwm is not None else RELIABLE_HWM if mode == RELIABLE else max(queue, LATEST_RCVHWM)
         s.linger = 0
         _secure_client(s, keys)
         s.connect(endpoint)

@@ -9,7 +9,9 @@ on how the stream was cut into messages. Live it keeps a sliding window of the l
 seconds and decides a frame once it is `settle` frames behind the newest one (the samples that
 would expose a burst have arrived by then: motion.curves.outliers.settle_lag_samples); detection runs
 every `stride` frames and settles every frame that became due, so each frame leaves between
-`settle` and `settle + stride - 1` frames late, one frame per message.
+`settle` and `settle + stride - 1` frames late, one frame per message. `settle: 0` judges a frame
+from the frames before it and itself (causal: a burst at the newest end is judged against the line
+through the ones before it, graphs/live_fast.yaml).
 No frame is dropped and no value filled: an outlier becomes invalid, NaN, flag OUTLIER.
 Live cost: one detection over a 1 s window is ~30 ms, so 2-3 ms a frame with the default stride;
 a 2 s window found the same outliers on the mocap benchmark at twice the cost.
@@ -46,6 +48,8 @@ class OutlierFilter(Node):
         "live": Param(bool, False, "decide frame by frame from a sliding window"),
         "window_s": Param(float, 1.0, "live: the window's length"),
         "stride": Param(int, 12, "live: run the detection every this many frames"),
+        "settle": Param(int, -1, "live: decide a frame this many frames behind the newest (-1: max_burst + 1, "
+                                 "the samples that would expose a burst come first; 0: on arrival, causal)"),
         "block": BLOCK_PARAM,
     }
 
@@ -56,7 +60,9 @@ class OutlierFilter(Node):
         self.scale, self.source = float("nan"), ""
         self.names = None     # the K point names of a keypoints input (None: the five effectors)
         self.kw = {k: self.p[k] for k in ("max_burst", "n_sigma", "floor_m", "reference_cutoff_hz")}
-        self.settle = settle_lag_samples(self.p["max_burst"])
+        if self.p["settle"] < -1:
+            raise ValueError(f"parameter settle must be -1 (max_burst + 1) or >= 0 frames, got {self.p['settle']}")
+        self.settle = settle_lag_samples(self.p["max_burst"]) if self.p["settle"] < 0 else self.p["settle"]
         self.stride = max(1, self.p["stride"])
         # live: the window, one entry per frame (t, positions, valid, flags, confidence)
         self.window: deque = deque()
