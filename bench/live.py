@@ -90,12 +90,13 @@ def live_graph(work: Path, out_dir: Path, detectors_reliable: bool = False, tree
 
 
 def run_live(work: Path, left: Path, right: Path, calibration: Path, cameras, port: int, sets=(),
-             detectors_reliable: bool = False, kept: dict | None = None):
+             detectors_reliable: bool = False, kept: dict | None = None, graph: str = "live_pose"):
     """Run the live graph (live_graph) on two videos played as cameras, its vmc node sending to
     `port`; returns (exit status, log, the sink's folder). `kept`: filled with the run's capture
-    clock ("clock": Node.share_clock's, read from the run's folder while it runs)."""
+    clock ("clock": Node.share_clock's, read from the run's folder while it runs). `graph`: graphs/NAME.yaml."""
     out = work / "out"
-    cmd = [sys.executable, "launch.py", str(live_graph(work, out, detectors_reliable)), "--no-progress", "--set", "capture.source=video",
+    cmd = [sys.executable, "launch.py", str(live_graph(work, out, detectors_reliable, graph=graph)), "--no-progress",
+           "--set", "capture.source=video",
            "--set", "capture.speed=1", "--set", f"capture.left={left}", "--set", f"capture.right={right}",
            "--set", f"triangulate.calibration={calibration}", "--set", f"triangulate.cameras=[{', '.join(cameras)}]",
            "--set", f"vmc.port={port}", *sets]

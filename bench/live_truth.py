@@ -21,6 +21,11 @@ over all its frames and over the live run's frames only (the same frames). Ratio
 (the issue's target: within 1.5x). Nothing is tuned here; the live graph's settings were chosen on
 the walk (bench/RESULTS.md "Live filter", "Live outlier stage", "Live limit stage"), the dance is held out.
 
+`--graphs live_pose,live_fast --runs 1:10`: those graphs run one after the other at each speed (the
+same offline run beside them), their rows named by the graph. Speed 0 (`--runs 0:2`): every frame
+through every live stage flat out (bench.live.live_graph's detectors_reliable; no capture clock, so
+nothing is dropped or skipped): the live stages' logic on every frame, whatever the machine's load.
+
     python bench/live_truth.py --json live_truth.json     # runs, prints the tables
     python bench/live_truth.py --from-json live_truth.json
 """
@@ -118,17 +123,20 @@ def lagged_scores(pts: np.ndarray, gt: np.ndarray) -> dict:
     return out
 
 
-def run_live_scored(clip_dir: Path, work: Path, speed: float, passes: int) -> dict:
+def run_live_scored(clip_dir: Path, work: Path, speed: float, passes: int, graph: str = "live_pose") -> dict:
     """One live run of the clip's PAIR at `speed`, looped `passes` times (capture.loop), its poses
     scored against the truth (the truth repeated with the passes)."""
     work.mkdir(parents=True)
     log = work / "live.mcap"
     gt = truth.load_truth(clip_dir)
     loop = ("--set", "capture.loop=true", "--set", f"capture.max_frames={passes * len(gt)}") if passes > 1 else ()
+    # speed 0: every frame through every stage as fast as they go (no capture clock: nothing dropped or
+    # skipped), the live stages' logic alone, whatever the machine's load
     code, text, out = run_live(work, clip_dir / "videos" / f"{PAIR[0]}.mp4", clip_dir / "videos" / f"{PAIR[1]}.mp4",
                                clip_dir / "calib.yaml", PAIR, 9,   # vmc to the discard port: nobody listens
                                ("--set", f"capture.speed={speed:g}", *loop, "--record", str(log), "--topics",
-                                ",".join(t for _, t in truth.FULL_STAGES)))
+                                ",".join(t for _, t in truth.FULL_STAGES)), graph=graph,
+                               detectors_reliable=speed == 0)
     tiled = np.concatenate([gt] * passes)
     if code not in (0, 3) or not (out / "summary.json").exists() or not log.exists():
         # a run that failed is reported with its first error, not scored (nothing to score)
@@ -173,14 +181,18 @@ def offline_scored(clip_dir: Path, work: Path, masks: dict) -> dict:
             "posed": float(np.isfinite(pts).all(-1).any(-1).mean()), "status": row["status"]}
 
 
-def bench(render: Path, work: Path, clips=("walk", "dance")) -> list[dict]:
+def bench(render: Path, work: Path, clips=("walk", "dance"), runs=RUNS, graphs=("live_pose",)) -> list[dict]:
     rows = []
     for clip in clips:
         clip_dir = render / clip
         lives = {}
-        for speed, passes in RUNS:
-            lives[speed] = run_live_scored(clip_dir, work / f"{clip}_live_{speed:g}", speed, passes)
-            print(f"{clip} live {speed:g}x: {lives[speed]['posed']:.0%} of frames posed", file=sys.stderr, flush=True)
+        for speed, passes in runs:
+            for g in graphs:
+                key = str(speed) if len(graphs) == 1 else f"{g}:{speed:g}"   # offline's same_frames key
+                lv = run_live_scored(clip_dir, work / f"{clip}_{g}_{speed:g}", speed, passes, g)
+                lives[key] = {**lv, "key": key, **({"graph": g} if len(graphs) > 1 else {})}
+                print(f"{clip} {g} {speed:g}x: {lv['posed']:.0%} of frames posed, live {lv.get('live')}",
+                      file=sys.stderr, flush=True)
         masks = {s: np.isfinite(v["points"]).all(-1).any(-1) for s, v in lives.items()}
         off = offline_scored(clip_dir, work / f"{clip}_offline", masks)
         rows.append({"clip": clip, "pair": list(PAIR), "offline": off,
@@ -195,6 +207,11 @@ def ratios(live: dict, offline: dict) -> dict:
         o = offline.get(j) or {}
         out[j] = tuple(None if v[k] is None or not o.get(k) else v[k] / o[k] for k in ("median_offset", "p95_offset"))
     return out
+
+
+def _label(lv: dict) -> str:
+    """A live run's name in the tables: its speed, and its graph where several were run."""
+    return (f"{lv['graph']} " if lv.get("graph") else "live ") + (f"{lv['speed']:g}x" if lv["speed"] else "every frame")
 
 
 def _f(x, digits=0) -> str:
@@ -222,12 +239,12 @@ def format_tables(rows: list[dict], meta: dict) -> str:
             f"{_f(off['limits'][j]['median_offset'])} / {_f(off['limits'][j]['p95_offset'])}" for j in joints) + " | |")
         for lv in r["live"]:
             looped = lv.get("passes", 1) > 1
-            run = f"live {lv['speed']:g}x" + (f", looped {lv['passes']}x" if looped else "")
+            run = _label(lv) + (f", looped {lv['passes']}x" if looped else "")
             if lv["scores"] is None:
                 lines.append(f"| {r['clip']} | {run} | exit {lv['exit']}: {lv['error'].strip()} |" + " |" * (len(joints) + 1))
                 continue
             rat = ratios(lv["scores"], off["limits"])
-            same = ratios(lv["scores"], off["same_frames"][str(lv["speed"])])
+            same = ratios(lv["scores"], off["same_frames"][lv.get("key", str(lv["speed"]))])
             n_med = sum(1 for a, _ in rat.values() if a is not None and a <= TARGET_RATIO)
             n_p95 = sum(1 for _, b in rat.values() if b is not None and b <= TARGET_RATIO)
             s_med = sum(1 for a, _ in same.values() if a is not None and a <= TARGET_RATIO)
@@ -259,7 +276,7 @@ def format_tables(rows: list[dict], meta: dict) -> str:
                   "largest p95, mm after the per-joint offset; and each run's scale and heading.", "",
                   "| clip | run | " + " | ".join(stages) + " | scale | heading |", "|---|---|" + "---:|" * (len(stages) + 2)]
         for r in rows:
-            runs = [("offline", r["offline"])] + [(f"live {lv['speed']:g}x", lv) for lv in r["live"] if lv["scores"]]
+            runs = [("offline", r["offline"])] + [(_label(lv), lv) for lv in r["live"] if lv["scores"]]
             for label, x in runs:
                 lines.append(f"| {r['clip']} | {label} | " + " | ".join(_pooled(x["budget"].get(n)) for n in stages)
                              + f" | {_f(x.get('scale'), 3)} | {_f(x.get('heading_deg'), 1)} |")
@@ -271,7 +288,7 @@ def format_tables(rows: list[dict], meta: dict) -> str:
                 gap = [(n, _mean_median(lv["budget"].get(n)) - _mean_median(r["offline"]["budget"].get(n))) for n in stages]
                 rise = [(stages[i], gap[i][1] - gap[i - 1][1]) for i in range(1, len(gap))]
                 n, d = max(rise, key=lambda x: x[1])
-                lines.append(f"- {r['clip']} live {lv['speed']:g}x: the mean median {gap[0][1]:+.0f} mm against offline at "
+                lines.append(f"- {r['clip']} {_label(lv)}: the mean median {gap[0][1]:+.0f} mm against offline at "
                              f"triangulate, {gap[-1][1]:+.0f} mm at limits; the largest rise at {n} ({d:+.0f} mm)")
         if all("by_lag" in x for r in rows for x in [r["offline"]] + [lv for lv in r["live"] if lv["scores"]]):
             lines += ["", "Against the truth k frames earlier (limits/body, the mean of the 13 joints' medians after "
@@ -280,7 +297,7 @@ def format_tables(rows: list[dict], meta: dict) -> str:
                       "| clip | run | " + " | ".join(f"k={k} ({k * 1000 / truth.FPS:.0f} ms)" for k in LAGS) + " |",
                       "|---|---|" + "---:|" * len(LAGS)]
             for r in rows:
-                for label, x in [("offline", r["offline"])] + [(f"live {lv['speed']:g}x", lv) for lv in r["live"]
+                for label, x in [("offline", r["offline"])] + [(_label(lv), lv) for lv in r["live"]
                                                                if lv["scores"]]:
                     lines.append(f"| {r['clip']} | {label} | " + " | ".join(_f(x["by_lag"][str(k)]) for k in LAGS) + " |")
         lines += ["", "A causal live filter's output trails the truth by its lag (the One Euro filter, the live "
@@ -293,7 +310,7 @@ def format_tables(rows: list[dict], meta: dict) -> str:
             for lv in r["live"]:
                 if lv["scores"] and "by_lag" in lv:
                     best = min(lv["by_lag"], key=lv["by_lag"].get)
-                    lines.append(f"- {r['clip']} live {lv['speed']:g}x: {_f(lv['by_lag']['0'])} mm at the same instant, "
+                    lines.append(f"- {r['clip']} {_label(lv)}: {_f(lv['by_lag']['0'])} mm at the same instant, "
                                  f"{_f(lv['by_lag'][best])} mm against the truth {best} frame(s) earlier (offline: "
                                  f"{_f(r['offline']['by_lag']['0'])} mm at the same instant)")
     return "\n".join(lines) + "\n"
@@ -368,6 +385,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="keep the figures in this JSON file")
     ap.add_argument("--from-json", help="format this file's figures, run nothing")
     ap.add_argument("--clips", default="walk,dance")
+    ap.add_argument("--runs", default=",".join(f"{s:g}:{n}" for s, n in RUNS), help="speed:passes,...")
+    ap.add_argument("--graphs", default="live_pose", help="graphs/NAME.yaml, comma-separated, run in turn")
     ap.add_argument("--section", nargs=3, metavar=("SOAK", "TRUTH", "LOOPED"),
                     help="format the saved figures (bench/live.py --soak's, this bench's --json, bench/live.py "
                          f"--looped's) as the section {REPORT_SECTION!r}; with --write into bench/RESULTS.md")
@@ -385,7 +404,9 @@ def main(argv=None) -> int:
                 "machine": results.machine("mediapipe 0.10.21"), "command": "python bench/live_truth.py",
                 "load": ", ".join(f"{x:.1f}" for x in os.getloadavg())}
         with tempfile.TemporaryDirectory() as tmp:
-            saved = {"rows": bench(RENDER, Path(tmp), tuple(a.clips.split(","))), "meta": meta}
+            runs = tuple((float(x.split(":")[0]), int(x.split(":")[1])) for x in a.runs.split(","))
+            saved = {"rows": bench(RENDER, Path(tmp), tuple(a.clips.split(",")), runs, tuple(a.graphs.split(","))),
+                     "meta": meta}
         if a.json:
             Path(a.json).write_text(json.dumps(saved, indent=1, default=str))
     print(format_tables(saved["rows"], saved["meta"]))

@@ -6,9 +6,9 @@
 # settle, the spline one frame late, the limit stage's lag_s):
 # - outliers: each frame judged on arrival from the 0.5 s before it (settle 0, stride 1; causal:
 #   a burst at the newest end against the line through the frames before it);
-# - spline: the lagged spline with no lag (lag_s 0): the fit's newest end, 4.5 Hz as live_pose's;
-#   on the walk's logged live run it was nearer the truth at the same instant than every One Euro
-#   setting of no more jitter (bench/RESULTS.md "Live: the live stages against offline (issue #28)");
+# - spline: the lagged spline with no lag (lag_s 0): the fit's newest end, at 6 Hz (4.5 in live_pose;
+#   chosen on the walk); nearer the truth at the same instant than every One Euro setting of no more
+#   jitter (bench/RESULTS.md "Live: the fast graph (issue #28)");
 # - limits: no lag (lag_s 0): a rejected angle re-fitted from the frames before it only;
 # - every stage skips a frame more than 0.1 s behind a newer one already waiting (max_lag_s; 0.25 s
 #   in live_pose): on a loaded machine a stage catches up within 3 frames.
@@ -72,8 +72,9 @@ nodes:
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: spline
     type: spline_fitter
-    # the lagged spline at its newest end: no frame waits for the next (lag_s 0, lag_frames 0)
-    params: {live: true, live_filter: spline, lag_s: 0.0, lag_frames: 0, cutoff_hz: 4.5, pass_short: true}
+    # the lagged spline at its newest end: no frame waits for the next (lag_s 0, lag_frames 0); 6 Hz:
+    # on the walk every frame 29 mm against 30 at 4.5 Hz (the dance held out)
+    params: {live: true, live_filter: spline, lag_s: 0.0, lag_frames: 0, cutoff_hz: 6.0, pass_short: true}
     inputs: {keypoints: {source: lengths/keypoints, max_lag_s: 0.1}}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: ik

@@ -166,7 +166,7 @@ def test_the_fast_graph_is_the_live_graph_with_no_stage_holding_a_frame():
     assert p["limits"]["lag_s"] == 0
     for nid in ("ik", "lengths", "scaler", "spline", "limits"):   # the rest as the live graph
         for k, v in live.nodes[nid].params.items():
-            if k not in ("lag_s", "lag_frames"):
+            if k not in ("lag_s", "lag_frames", "cutoff_hz"):
                 assert p[nid].get(k) == v, (nid, k)
     # every input live_pose bounds at 0.25 s is bounded at 0.1 s; the others (the renderer's) as there
     lags = {(nid, k): (i.max_lag_s, live.nodes[nid].inputs[k].max_lag_s)
