@@ -67,15 +67,16 @@ _VMC_LIVE = re.compile(r"\[vmc\] INFO live: (\{.*\})")
 _VMC_SENT = re.compile(r"\[vmc\] INFO vmc: (\d+) frame\(s\) sent")
 
 
-def live_graph(work: Path, out_dir: Path, detectors_reliable: bool = False, tree: Path = ROOT) -> Path:
+def live_graph(work: Path, out_dir: Path, detectors_reliable: bool = False, tree: Path = ROOT,
+               graph: str = "live_pose") -> Path:
     """graphs/live_pose.yaml with csv_sink writing `out_dir` in the renderer's place (its video and
     BVH are not what is measured), written to `work`. `detectors_reliable`: the detectors and the
     stages take every frame, none skipped as stale (tests: what comes through then does not depend
     on the machine's speed; the vmc sender and the view keep their newest poses). `tree`: the checkout
-    whose graph it is (bench/live_delay.py compares two)."""
+    whose graph it is (bench/live_delay.py compares two), `graph` its graphs/NAME.yaml."""
     import yaml
 
-    g = yaml.safe_load((tree / "graphs" / "live_pose.yaml").read_text())
+    g = yaml.safe_load((tree / "graphs" / f"{graph}.yaml").read_text())
     for n in g["nodes"]:
         if detectors_reliable and n["type"] not in ("vmc_sender", "live_view") and n.get("inputs"):
             n["inputs"] = {k: v["source"] if isinstance(v, dict) else v for k, v in n["inputs"].items()}
@@ -89,12 +90,13 @@ def live_graph(work: Path, out_dir: Path, detectors_reliable: bool = False, tree
 
 
 def run_live(work: Path, left: Path, right: Path, calibration: Path, cameras, port: int, sets=(),
-             detectors_reliable: bool = False, kept: dict | None = None):
+             detectors_reliable: bool = False, kept: dict | None = None, graph: str = "live_pose"):
     """Run the live graph (live_graph) on two videos played as cameras, its vmc node sending to
     `port`; returns (exit status, log, the sink's folder). `kept`: filled with the run's capture
-    clock ("clock": Node.share_clock's, read from the run's folder while it runs)."""
+    clock ("clock": Node.share_clock's, read from the run's folder while it runs). `graph`: graphs/NAME.yaml."""
     out = work / "out"
-    cmd = [sys.executable, "launch.py", str(live_graph(work, out, detectors_reliable)), "--no-progress", "--set", "capture.source=video",
+    cmd = [sys.executable, "launch.py", str(live_graph(work, out, detectors_reliable, graph=graph)), "--no-progress",
+           "--set", "capture.source=video",
            "--set", "capture.speed=1", "--set", f"capture.left={left}", "--set", f"capture.right={right}",
            "--set", f"triangulate.calibration={calibration}", "--set", f"triangulate.cameras=[{', '.join(cameras)}]",
            "--set", f"vmc.port={port}", *sets]
