@@ -66,8 +66,8 @@ nodes:
     # within 45 degrees of the person's left), crossed hips rejected; per frame, so live as offline. Without
     # it a fifth of the walk's frames lost their hips and, past the IK's 0.1 s hold, their pose (replayed:
     # 67 -> 74 % of the frames with a pose, error unchanged; bench/RESULTS.md "Live: the live stages against
-    # offline (issue #28)")
-    params: {facing_widths: true}
+    # offline (issue #28)"); a width off only beyond 6 cm as well (width_tolerance_m, as graphs/video.yaml)
+    params: {facing_widths: true, width_tolerance_m: 0.06}
     inputs: {keypoints: {source: scaler/keypoints, max_lag_s: 0.1}}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: spline
