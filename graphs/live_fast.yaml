@@ -56,8 +56,11 @@ nodes:
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: scaler
     type: scaler
-    # the warm-up measures the actor and the full body's bone lengths, then fixes them
-    params: {live: true, warmup_s: 2.0, heading: auto}
+    # the warm-up measures the actor and the full body's bone lengths, then fixes them; the hips and knees
+    # as the detector gives them (joint_centres exact): with the joint centres, this graph's no-lag limit
+    # stage held a rejected arm while the body moved on (the walk's right hand p95 476 mm, 213 without; the
+    # held-out dance the same either way: bench/RESULTS.md "Live against the truth after this stop's changes together")
+    params: {live: true, warmup_s: 2.0, heading: auto, joint_centres: exact}
     inputs: {keypoints: {source: outliers/keypoints, max_lag_s: 0.1}}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: lengths
