@@ -141,14 +141,14 @@ class Scaler(Node):
         self.theta1 = None        # retarget pose: the IK's θ1 per limb, carried along the stream
         self.ready = False
         self.actor_fields = None  # field -> measured / assumed, once the body is estimated
+        self.centres = None       # the joint-centre model of the points' source, once seen (before _prepare: an actor prepares at setup)
+        self.centres_moved = np.zeros(2, int)   # hip/knee points moved, of those given
         if self.actor is not None or (self.named is not None and self.p["actor_head_height"] > 0):
             self._prepare()
         self.source = ""
         self.estimate_error = None
         self.next_try = -np.inf
         self.flushing = False     # at the end of the stream: the take is all there is
-        self.centres = None       # keypoints in: the joint-centre model of their source, once seen
-        self.centres_moved = np.zeros(2, int)   # hip/knee points moved, of those given
 
     def _prepare(self) -> None:
         """Fix the scale, the retarget and the body text for the take (the actor is known)."""
