@@ -86,6 +86,10 @@ ANGLES = ("knee flexion", "elbow flexion", "hip flexion", "hip abduction", "shou
 # Targets (issue #25)
 TARGET_MEDIAN_MM, TARGET_P95_MM = 30.0, 90.0
 TARGET_FLEXION_DEG, TARGET_TRUNK_DEG, TARGET_BONE, TARGET_COVERAGE = 5.0, 3.0, 0.03, 0.98
+# Targets of 3 and 4 cameras (issue #26): all four cameras every joint's median / p95 after the offset,
+# every angle's RMSE; three and four cameras better than the best of their pairs at every joint.
+SETS_SECTION = "Against the truth: 3 and 4 cameras through the graph (issue #26)"
+TARGET_SET_MEDIAN_MM, TARGET_SET_P95_MM, TARGET_SET_ANGLE_DEG = 20.0, 60.0, 4.0
 _I = {n: k for k, n in enumerate(POINTS)}
 
 
@@ -124,6 +128,17 @@ def camera_pairs(group) -> list[dict]:
         out.append({"pair": (group.names[a], group.names[b]), "apart_deg": apart,
                     "scored": APART_RANGE[0] <= apart <= APART_RANGE[1]})
     return out
+
+
+def camera_sets(group, size: int) -> list[dict]:
+    """Every set of `size` of the group's cameras (issue #26; 2: `camera_pairs`), with the pairs inside it."""
+    if size == 2:
+        return camera_pairs(group)
+    if not 2 <= size <= len(group):
+        raise ValueError(f"--cameras {size}: the clip has {len(group)} cameras (give 2..{len(group)})")
+    return [{"pair": tuple(group.names[k] for k in ks), "apart_deg": None, "scored": True,
+             "pairs": [list(q) for q in itertools.combinations((group.names[k] for k in ks), 2)]}
+            for ks in itertools.combinations(range(len(group)), size)]
 
 
 # ---- scores -------------------------------------------------------------------------------------
@@ -483,30 +498,40 @@ def score_run(clip_dir: Path, pair, graph: str, out: Path, log: Path, status: in
 
 # ---- the bench ----------------------------------------------------------------------------------
 def bench(render: Path, work: Path, clips=CLIPS, pairs=None, graphs=tuple(GRAPHS), sets=(),
-          detections: Path | None = None) -> dict:
-    """Every clip, pair and graph scored; with `detections` (a folder of earlier runs' logs, as --work
-    keeps them) the stages alone are fed those runs' detections instead of running the graph whole."""
-    rows, pair_info = [], {}
+          detections: Path | None = None, sizes=(2,)) -> dict:
+    """Every clip, pair and graph scored, and every set of each of `sizes` cameras (2: the pairs; 3, 4:
+    capture.videos, issue #26); `pairs` names the pairs or sets to run ("cam1+cam2", "cam1+cam2+cam3").
+    With `detections` (a folder of earlier runs' logs, as --work keeps them) the stages alone are fed
+    those runs' detections instead of running the graph whole."""
+    rows, pair_info, set_info = [], {}, {}
     for clip in clips:
         clip_dir = render / clip
         group = load_camera_group(clip_dir / "calib.yaml")
-        info = camera_pairs(group)
-        pair_info[clip] = info
-        for p in info:
-            name = "+".join(p["pair"])
-            if pairs and name not in pairs:
-                continue
-            for graph in graphs:
-                tag = f"{clip}_{p['pair'][0]}_{p['pair'][1]}_{graph}"
-                if detections is not None:
-                    det = detections_of(detections / f"{tag}.mcap", work / f"{tag}_detections.mcap")
-                    row = run_stages(clip_dir, p["pair"], graph, det, work, sets)
-                else:
-                    row = run_pair(clip_dir, p["pair"], graph, work, sets)
-                row.update(apart_deg=p["apart_deg"], scored=p["scored"])
-                rows.append(row)
-                print(f"{clip} {name} {graph}: {_brief(row)}", file=sys.stderr, flush=True)
-    return {"rows": rows, "pairs": pair_info}
+        pair_info[clip] = camera_pairs(group)
+        for size in sizes:
+            info = camera_sets(group, size)
+            if size != 2:
+                set_info.setdefault(clip, []).extend(info)
+            for p in info:
+                cams = p["pair"]
+                name = "+".join(cams)
+                if pairs and name not in pairs:
+                    continue
+                for graph in graphs:
+                    tag = f"{clip}_{'_'.join(cams)}_{graph}"
+                    if detections is not None:
+                        det = detections_of(detections / f"{tag}.mcap", work / f"{tag}_detections.mcap",
+                                            detection_topics(cams), preview_topics(cams))
+                        row = run_stages(clip_dir, cams, graph, det, work, sets)
+                    else:
+                        row = run_pair(clip_dir, cams, graph, work, sets)
+                    row.update(apart_deg=p["apart_deg"], scored=p["scored"])
+                    rows.append(row)
+                    print(f"{clip} {name} {graph}: {_brief(row)}", file=sys.stderr, flush=True)
+    out = {"rows": rows, "pairs": pair_info}
+    if set_info:
+        out["sets"] = set_info
+    return out
 
 
 def rescore(render: Path, work: Path, earlier: dict | None = None) -> dict:
@@ -564,9 +589,142 @@ def targets(row: dict) -> dict:
     return out
 
 
+# ---- 3 and 4 cameras against their pairs ---------------------------------------------------------
+def pair_rows(rows) -> dict:
+    """{(clip, graph, frozenset(pair)): row} of the rows of two cameras."""
+    return {(x["clip"], x["graph"], frozenset(x["pair"])): x for x in rows if len(x["pair"]) == 2}
+
+
+def versus_pairs(row: dict, pairs: dict) -> dict | None:
+    """One row of 3 or more cameras against the best of its pairs (`pair_rows`), per point of the
+    character (the BVH, after the per-point offset): {point: {median, p95, best_median, best_median_pair,
+    best_p95, best_p95_pair, better}}; `better`: both the median and the p95 below the best pair's (each
+    best taken over the pairs separately); None when none of its pairs was scored. "pairs_missing": the
+    pairs not found."""
+    cams = row["pair"]
+    mine, missing = [], []
+    for q in itertools.combinations(cams, 2):
+        x = pairs.get((row["clip"], row["graph"], frozenset(q)))
+        (mine if x is not None else missing).append((q, x))
+    if not mine:
+        return None
+    out = {}
+    for point, v in row["budget"]["bvh"].items():
+        best = {}
+        for stat in ("median", "p95"):
+            cands = [(x["budget"]["bvh"][point][stat + "_offset"], "+".join(q)) for q, x in mine
+                     if x["budget"]["bvh"][point][stat + "_offset"] is not None]
+            best[stat] = min(cands) if cands else (None, None)
+        m, p95 = v["median_offset"], v["p95_offset"]
+        better = (m is not None and p95 is not None
+                  and (best["median"][0] is None or m < best["median"][0])
+                  and (best["p95"][0] is None or p95 < best["p95"][0]))
+        out[point] = {"median": m, "p95": p95, "best_median": best["median"][0], "best_median_pair": best["median"][1],
+                      "best_p95": best["p95"][0], "best_p95_pair": best["p95"][1], "better": bool(better)}
+    return {"points": out, "pairs_missing": ["+".join(q) for q, _ in missing]}
+
+
+def set_targets(row: dict, versus: dict | None) -> dict:
+    """Which of issue #26's targets one full-body row of 3 or 4 cameras meets (True / False), by target."""
+    b = row["budget"]["bvh"]
+    return {
+        "median": all(v["median_offset"] is not None and v["median_offset"] <= TARGET_SET_MEDIAN_MM for v in b.values()),
+        "p95": all(v["p95_offset"] is not None and v["p95_offset"] <= TARGET_SET_P95_MM for v in b.values()),
+        "angles": bool(row["angles"]) and all(v is not None and v <= TARGET_SET_ANGLE_DEG for v in row["angles"].values()),
+        "vs best pair": versus is not None and not versus["pairs_missing"]
+                        and all(v["better"] for v in versus["points"].values()),
+    }
+
+
+def format_sets_section(r: dict, meta: dict, pairs_from: dict | None = None, pairs_note: str = "") -> str:
+    """The section of the rows of 3 and more cameras: the pairs' tables, and each set against the best
+    of its pairs (the pairs' rows of `r`, or of `pairs_from`: another run's scores)."""
+    sets = [x for x in r["rows"] if x["graph"] == "video" and len(x["pair"]) > 2]
+    pairs = pair_rows((pairs_from or r)["rows"])
+    versus = {id(x): versus_pairs(x, pairs) for x in sets}
+
+    def name(x):
+        return "+".join(x["pair"])
+    L = [f"## {SETS_SECTION}", "",
+         f"`{meta.get('command') or 'python bench/truth.py --cameras 3,4 --graphs video --write'}`, {meta['when']}; "
+         f"{meta['machine']}; {meta['seconds']:.0f} s. graphs/video.yaml as a user runs it on 3 and 4 cameras "
+         "(`capture.videos=[...]`, a pose_detector process per camera, MediaPipe live, the true calibration, "
+         "`triangulate.cameras` naming the set) on every set of 3 and all 4 cameras of the rendered clips, scored "
+         f"as the pairs (bench/truth.py's docstring). Settings were chosen on the **{TUNING_CLIP}** (with pairs); "
+         f"the dance is held out. The best pair: {pairs_note or 'the pairs of the same run'}.", "",
+         "### The character's joints (motion.bvh), mm: median / p95 after the per-point offset (raw median)", "",
+         "| clip | cameras | " + " | ".join(POINTS) + " |", "|---|---|" + "---:|" * len(POINTS)]
+    for x in sets:
+        b = x["budget"]["bvh"]
+        L.append(f"| {x['clip']} | {name(x)} | " + " | ".join(
+            f"{_f(b[p]['median_offset'])} / {_f(b[p]['p95_offset'])} ({_f(b[p]['median'])})" for p in POINTS) + " |")
+    L += ["", "### Against the best of its pairs at each joint: median / p95 after the offset, the set's (the best pair's)",
+          "", "| clip | cameras | " + " | ".join(POINTS) + " | joints better (median and p95) |",
+          "|---|---|" + "---:|" * len(POINTS) + "---|"]
+    for x in sets:
+        vs = versus[id(x)]
+        if vs is None:
+            L.append(f"| {x['clip']} | {name(x)} | " + " | ".join("–" for _ in POINTS) + " | no pairs scored |")
+            continue
+        pts = vs["points"]
+        cells = [f"{'' if pts[p]['better'] else '**'}{_f(pts[p]['median'])} / {_f(pts[p]['p95'])} "
+                 f"({_f(pts[p]['best_median'])} / {_f(pts[p]['best_p95'])}){'' if pts[p]['better'] else '**'}"
+                 for p in POINTS]
+        worse = [p for p in POINTS if not pts[p]["better"]]
+        L.append(f"| {x['clip']} | {name(x)} | " + " | ".join(cells) + f" | {len(POINTS) - len(worse)} of {len(POINTS)}"
+                 + (f"; pairs missing: {', '.join(vs['pairs_missing'])}" if vs["pairs_missing"] else "") + " |")
+    L += ["", "Bold: not better than the best pair (the median or the p95 not below the best of its pairs', each "
+          "best over the set's pairs, the facing ones included)."]
+    L += ["", "### Pooled, coverage, the detector", "",
+          "| clip | cameras | plain DLT | triangulate | lengths | spline | BVH | twelve joints pooled, after the offsets "
+          "(plain DLT) | points worse than the DLT | coverage min | detector px per camera |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for x in sets:
+        bud = x["budget"]
+
+        def pooled(stage, d=bud):
+            med = [d[stage][p]["median"] for p in POINTS if d[stage][p]["median"] is not None]
+            p95 = [d[stage][p]["p95"] for p in POINTS if d[stage][p]["p95"] is not None]
+            return f"{_f(float(np.mean(med)) if med else None)} / {_f(max(p95) if p95 else None)}"
+        worse = [p for p in POINTS if bud["bvh"][p]["median"] is None or bud["plain DLT"][p]["median"] is None
+                 or bud["bvh"][p]["median"] > bud["plain DLT"][p]["median"] or bud["bvh"][p]["p95"] > bud["plain DLT"][p]["p95"]]
+        pc, pd = x.get("pooled", {}).get("bvh") or {}, x.get("pooled", {}).get("plain DLT") or {}
+        L.append(f"| {x['clip']} | {name(x)} | " + " | ".join(pooled(st) for st in ("plain DLT", "triangulate", "lengths",
+                                                                                 "spline", "bvh"))
+                 + f" | {_f(pc.get('median_offset'))} / {_f(pc.get('p95_offset'))} ({_f(pd.get('median_offset'))} / "
+                 f"{_f(pd.get('p95_offset'))}) | {', '.join(worse) or 'none'} | {min(x['coverage'].values()):.0%} | "
+                 + ", ".join(_f(x["detector"][c]["median_px"], 1) for c in x["pair"]) + " |")
+    L += ["", "Pooled (stages): the mean of the 13 points' medians / the largest p95, raw. The peer (issue #26): "
+          "Pose2Sim 0.10 on the walk's four cameras, 21 / 56 mm pooled over the twelve joints, elbow flexion 6.0°."]
+    L += ["", "### Angles (RMSE, degrees) and bones (% of the truth's length)", "",
+          "| clip | cameras | " + " | ".join(ANGLES) + " | bones (worst) | bones within 3 % |",
+          "|---|---|" + "---:|" * len(ANGLES) + "---|---:|"]
+    for x in sets:
+        worst = max(x["bones"].items(), key=lambda kv: abs(kv[1])) if x["bones"] else None
+        inside = sum(abs(v) <= TARGET_BONE for v in x["bones"].values())
+        L.append(f"| {x['clip']} | {name(x)} | " + " | ".join(f"{_f(x['angles'][a], 1)} ({_f(x['angles_dlt'][a], 1)})"
+                                                             for a in ANGLES)
+                 + f" | {worst[0] + ' ' + _f(worst[1], 1, pct=True) if worst else '–'} | {inside} of {len(x['bones'])} |")
+    L += ["", "In brackets: the same angles of the plain DLT's points."]
+    L += ["", "### Targets (issue #26)", "", "| target | on | met on | missed on |", "|---|---|---|---|"]
+    four = [x for x in sets if len(x["pair"]) == 4]
+    three = [x for x in sets if len(x["pair"]) == 3]
+    for key, what, on in (("median", f"every joint's median <= {TARGET_SET_MEDIAN_MM:.0f} mm after the offset", four),
+                          ("p95", f"every joint's p95 <= {TARGET_SET_P95_MM:.0f} mm after the offset", four),
+                          ("angles", f"every angle's RMSE <= {TARGET_SET_ANGLE_DEG:.0f}°", four),
+                          ("vs best pair", "better than the best pair at every joint", four),
+                          ("vs best pair", "better than the best pair at every joint", three)):
+        if not on:
+            continue
+        met = [f"{x['clip']} {name(x)}" for x in on if set_targets(x, versus[id(x)])[key]]
+        miss = [f"{x['clip']} {name(x)}" for x in on if not set_targets(x, versus[id(x)])[key]]
+        L.append(f"| {what} | {len(on[0]['pair'])} cameras | {len(met)} of {len(on)} | {', '.join(miss) or '–'} |")
+    return "\n".join(L) + "\n"
+
+
 def format_section(r: dict, meta: dict) -> str:
     rows = r["rows"]
-    full = [x for x in rows if x["graph"] == "video"]
+    full = [x for x in rows if x["graph"] == "video" and len(x["pair"]) == 2]
     seed = {(x["clip"], tuple(x["pair"])): x for x in rows if x["graph"] == "seed"}
     L = [f"## {SECTION}", "",
          f"`python bench/truth.py --write`, {meta['when']}; {meta['machine']}; {meta['seconds']:.0f} s. "
@@ -656,7 +814,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--render", type=Path, default=RENDER)
     ap.add_argument("--clips", default=",".join(CLIPS))
-    ap.add_argument("--pairs", default="", help="e.g. cam1+cam2,cam3+cam4 (default: every pair)")
+    ap.add_argument("--pairs", default="", help="e.g. cam1+cam2,cam3+cam4 (default: every pair); also sets, cam1+cam2+cam3")
+    ap.add_argument("--cameras", default="2",
+                    help="how many cameras per run: 2 (the pairs), 3,4 (every set of 3 and all 4, through "
+                         "capture.videos), 2,3,4 (all of them)")
     ap.add_argument("--graphs", default=",".join(GRAPHS))
     ap.add_argument("--set", action="append", default=[], dest="sets",
                     help="NODE.PARAM=VALUE for every run (exploring a setting; the section is of the graphs as they are)")
@@ -667,8 +828,15 @@ def main(argv=None) -> int:
     ap.add_argument("--rescore", type=Path, default=None,
                     help="score again the runs a --work folder kept (the graphs not run again)")
     ap.add_argument("--from-json", type=Path, default=None, help="format these scores instead of running")
+    ap.add_argument("--pairs-json", type=Path, default=None,
+                    help="the sets of 3 and 4 cameras against the best of their pairs in these scores "
+                         "(default: the pairs' rows of the same run)")
     ap.add_argument("--write", action="store_true", help=f"write the {SECTION!r} section of bench/RESULTS.md")
     args = ap.parse_args(argv)
+    try:
+        sizes = tuple(int(c) for c in args.cameras.split(",") if c)
+    except ValueError:
+        ap.error(f"--cameras {args.cameras!r}: give numbers of cameras, e.g. 3,4")
     if args.from_json:
         r = json.loads(args.from_json.read_text())
     elif args.rescore:
@@ -684,13 +852,19 @@ def main(argv=None) -> int:
             work = args.work or Path(tmp)
             work.mkdir(parents=True, exist_ok=True)
             r = bench(args.render, work, [c for c in args.clips.split(",") if c],
-                      [p for p in args.pairs.split(",") if p] or None, [g for g in args.graphs.split(",") if g], args.sets, args.detections)
+                      [p for p in args.pairs.split(",") if p] or None, [g for g in args.graphs.split(",") if g], args.sets, args.detections,
+                      sizes)
         r["meta"] = {"when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
-                     "seconds": (datetime.datetime.now() - t0).total_seconds()}
+                     "seconds": (datetime.datetime.now() - t0).total_seconds(),
+                     "command": " ".join(["python bench/truth.py", *(sys.argv[1:] if argv is None else argv)])}
         if args.json:
             args.json.write_text(json.dumps(r, indent=1))
-    text = format_section(r, r["meta"])
-    results.print_and_write(SECTION, text, args.write)
+    if any(len(x["pair"]) == 2 for x in r["rows"]):
+        results.print_and_write(SECTION, format_section(r, r["meta"]), args.write)
+    if any(len(x["pair"]) > 2 for x in r["rows"]):
+        earlier = json.loads(args.pairs_json.read_text()) if args.pairs_json else None
+        note = (f"{args.pairs_json.name}'s pairs ({(earlier.get('meta') or {}).get('when', '?')})" if earlier else "")
+        results.print_and_write(SETS_SECTION, format_sets_section(r, r["meta"], earlier, note), args.write)
     return 0
 
 
