@@ -31,10 +31,19 @@ centre (75-105 degrees for neighbours). The targets (issue #25) are on the pairs
 apart; the two facing pairs (170 and 180 degrees) are reported. Settings are chosen on the walk; the dance is
 held out (and the Pose2Sim demo: bench/whole_body.py, bench/video.py).
 
+Sets of 3 and 4 cameras (issue #26, `--cameras 3,4`; 2 is the pairs, the default): the same graph on
+every set of 3 and all 4 cameras (`capture.videos=[...]`, a detector process per camera), the same
+scores, in a section of their own with each set against the best of its pairs at each joint (the
+character's median and p95 after the offset, each best over the set's pairs, facing ones included):
+the pairs' rows of the same run (`--cameras 2,3,4`) or of another run's scores (`--pairs-json`).
+`--work` keeps each run's log (its detectors' topics), which `--detections` feeds to the stages again.
+
     python bench/truth.py                         # every clip, pair and graph; prints the tables
     python bench/truth.py --write                 # ... and writes "Against the truth" in bench/RESULTS.md
     python bench/truth.py --clips walk --pairs cam1+cam2 --graphs video --json run.json
     python bench/truth.py --from-json run.json --write
+    python bench/truth.py --cameras 3,4 --graphs video --work sets/ --json sets.json --pairs-json pairs.json --write
+    python bench/truth.py --cameras 3,4 --graphs video --detections sets/ --work again/   # the stages alone
 """
 from __future__ import annotations
 
@@ -636,6 +645,22 @@ def set_targets(row: dict, versus: dict | None) -> dict:
     }
 
 
+def _why_missed(row: dict, versus: dict | None, key: str) -> str:
+    """` (the joints or angles that miss a set's target)`, for the targets table."""
+    b = row["budget"]["bvh"]
+    if key in ("median", "p95"):
+        limit = TARGET_SET_MEDIAN_MM if key == "median" else TARGET_SET_P95_MM
+        bad = [f"{p} {_f(v[key + '_offset'])}" for p, v in b.items() if v[key + "_offset"] is None or v[key + "_offset"] > limit]
+    elif key == "angles":
+        bad = [f"{a} {_f(v, 1)}" for a, v in row["angles"].items() if v is None or v > TARGET_SET_ANGLE_DEG]
+    elif versus is None:
+        return " (no pairs scored)"
+    else:
+        bad = [p for p, v in versus["points"].items() if not v["better"]] + \
+              [f"pair {q} missing" for q in versus["pairs_missing"]]
+    return f" ({', '.join(bad)})" if bad else ""
+
+
 def format_sets_section(r: dict, meta: dict, pairs_from: dict | None = None, pairs_note: str = "") -> str:
     """The section of the rows of 3 and more cameras: the pairs' tables, and each set against the best
     of its pairs (the pairs' rows of `r`, or of `pairs_from`: another run's scores)."""
@@ -647,7 +672,8 @@ def format_sets_section(r: dict, meta: dict, pairs_from: dict | None = None, pai
         return "+".join(x["pair"])
     L = [f"## {SETS_SECTION}", "",
          f"`{meta.get('command') or 'python bench/truth.py --cameras 3,4 --graphs video --write'}`, {meta['when']}; "
-         f"{meta['machine']}; {meta['seconds']:.0f} s. graphs/video.yaml as a user runs it on 3 and 4 cameras "
+         f"{meta['machine']}{'; ' + meta['load'] if meta.get('load') else ''}; {meta['seconds']:.0f} s. "
+         "graphs/video.yaml as a user runs it on 3 and 4 cameras "
          "(`capture.videos=[...]`, a pose_detector process per camera, MediaPipe live, the true calibration, "
          "`triangulate.cameras` naming the set) on every set of 3 and all 4 cameras of the rendered clips, scored "
          f"as the pairs (bench/truth.py's docstring). Settings were chosen on the **{TUNING_CLIP}** (with pairs); "
@@ -676,8 +702,8 @@ def format_sets_section(r: dict, meta: dict, pairs_from: dict | None = None, pai
     L += ["", "Bold: not better than the best pair (the median or the p95 not below the best of its pairs', each "
           "best over the set's pairs, the facing ones included)."]
     L += ["", "### Pooled, coverage, the detector", "",
-          "| clip | cameras | plain DLT | triangulate | lengths | spline | BVH | twelve joints pooled, after the offsets "
-          "(plain DLT) | points worse than the DLT | coverage min | detector px per camera |",
+          "| clip | cameras | plain DLT | triangulate | lengths | spline | BVH | twelve joints pooled, raw; after the offsets "
+          "(plain DLT's) | points worse than the DLT | coverage min | detector px per camera |",
           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for x in sets:
         bud = x["budget"]
@@ -691,7 +717,8 @@ def format_sets_section(r: dict, meta: dict, pairs_from: dict | None = None, pai
         pc, pd = x.get("pooled", {}).get("bvh") or {}, x.get("pooled", {}).get("plain DLT") or {}
         L.append(f"| {x['clip']} | {name(x)} | " + " | ".join(pooled(st) for st in ("plain DLT", "triangulate", "lengths",
                                                                                  "spline", "bvh"))
-                 + f" | {_f(pc.get('median_offset'))} / {_f(pc.get('p95_offset'))} ({_f(pd.get('median_offset'))} / "
+                 + f" | {_f(pc.get('median'))} / {_f(pc.get('p95'))}; {_f(pc.get('median_offset'))} / "
+                 f"{_f(pc.get('p95_offset'))} ({_f(pd.get('median'))} / {_f(pd.get('p95'))}; {_f(pd.get('median_offset'))} / "
                  f"{_f(pd.get('p95_offset'))}) | {', '.join(worse) or 'none'} | {min(x['coverage'].values()):.0%} | "
                  + ", ".join(_f(x["detector"][c]["median_px"], 1) for c in x["pair"]) + " |")
     L += ["", "Pooled (stages): the mean of the 13 points' medians / the largest p95, raw. The peer (issue #26): "
@@ -717,7 +744,8 @@ def format_sets_section(r: dict, meta: dict, pairs_from: dict | None = None, pai
         if not on:
             continue
         met = [f"{x['clip']} {name(x)}" for x in on if set_targets(x, versus[id(x)])[key]]
-        miss = [f"{x['clip']} {name(x)}" for x in on if not set_targets(x, versus[id(x)])[key]]
+        miss = [f"{x['clip']} {name(x)}{_why_missed(x, versus[id(x)], key)}" for x in on
+                if not set_targets(x, versus[id(x)])[key]]
         L.append(f"| {what} | {len(on[0]['pair'])} cameras | {len(met)} of {len(on)} | {', '.join(miss) or '–'} |")
     return "\n".join(L) + "\n"
 

@@ -77,8 +77,8 @@ def test_the_sets_section_marks_the_joints_not_better_and_counts_the_targets():
     targets = text.split("### Targets (issue #26)")[1]
     # all four: median, p95 and angles met; its pairs with cam4 missing, so not shown better than them
     assert "| every joint's median <= 20 mm after the offset | 4 cameras | 1 of 1 | – |" in targets
-    assert "| better than the best pair at every joint | 4 cameras | 0 of 1 | walk cam1+cam2+cam3+cam4 |" in targets
-    assert "| better than the best pair at every joint | 3 cameras | 0 of 1 | walk cam1+cam2+cam3 |" in targets
+    assert "| better than the best pair at every joint | 4 cameras | 0 of 1 | walk cam1+cam2+cam3+cam4 (pair cam1+cam4 missing, pair cam2+cam4 missing, pair cam3+cam4 missing) |" in targets
+    assert "| better than the best pair at every joint | 3 cameras | 0 of 1 | walk cam1+cam2+cam3 (LeftKnee) |" in targets
 
 
 def test_camera_sets_of_the_render(shared_data):
