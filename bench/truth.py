@@ -887,6 +887,10 @@ def main(argv=None) -> int:
                      "command": " ".join(["python bench/truth.py", *(sys.argv[1:] if argv is None else argv)])}
         if args.json:
             args.json.write_text(json.dumps(r, indent=1))
+    if not r["rows"]:
+        print(f"bench/truth.py: nothing scored: no clip, camera set (--cameras {args.cameras}) and graph matched "
+              f"--pairs {args.pairs!r}", file=sys.stderr)
+        return 2
     if any(len(x["pair"]) == 2 for x in r["rows"]):
         results.print_and_write(SECTION, format_section(r, r["meta"]), args.write)
     if any(len(x["pair"]) > 2 for x in r["rows"]):

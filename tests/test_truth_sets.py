@@ -154,3 +154,12 @@ def test_three_cameras_scored_through_the_stages(shared_data, tmp_path, capsys):
     out = capsys.readouterr().out
     assert f"## {T.SETS_SECTION}" in out and f"## {T.SECTION}\n" not in out
     assert "pairs.json's pairs (made up)" in out
+
+
+def test_nothing_matched_is_an_error(shared_data, tmp_path, capsys):
+    if not (shared_data / "render" / "walk" / "truth.csv").exists():
+        pytest.skip("the rendered walk is not in ../shared/data/render")
+    # a pair's name with --cameras 3 names no set: nothing runs, and the run says so
+    assert T.main(["--clips", "walk", "--cameras", "3", "--pairs", "cam1+cam2", "--graphs", "video",
+                   "--work", str(tmp_path)]) == 2
+    assert "nothing scored" in capsys.readouterr().err
