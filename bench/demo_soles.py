@@ -74,13 +74,17 @@ def run_pair(pair, floor: str, calib: Path, work: Path, reuse: bool) -> Path:
     return out
 
 
-def four_camera_feet(shared: Path) -> dict:
-    """{point: (100, 3)} the four cameras' DLT of each foot's ankle, heel and toe (calibration world)."""
+def four_camera_feet(shared: Path, cameras=None) -> dict:
+    """{point: (100, 3)} the DLT of each foot's ankle, heel and toe from the four cameras (or only
+    `cameras`, a pair's plain DLT: no gate, left/right fix or smoothing), calibration world."""
     from motion.capture.pose import KEYPOINT_NAMES
-    from tests.demo_data import demo_cameras, demo_points
+    from tests.demo_data import DEMO_CAMERAS, demo_cameras, demo_points
 
     group = demo_cameras(shared)
     _, _, kpx, kconf = demo_points(shared)
+    if cameras is not None:
+        views = [DEMO_CAMERAS.index(c) for c in cameras]
+        group, kpx, kconf = group.subset(list(cameras)), kpx[views], kconf[views]
     pts = group.triangulate(kpx, kconf).points           # (100, K, 3), NaN where not found
     out = {}
     for foot in FEET:
@@ -105,7 +109,7 @@ def soles_of(points: dict) -> np.ndarray:
                              points[f + "Toe"][:, 1] - MEDIAPIPE_SOLES.toe_m) for f in FEET], axis=1)
 
 
-def score_run(out: Path, ref_calib_world: dict) -> dict:
+def score_run(out: Path, ref_calib_world: dict, pair_calib_world: dict) -> dict:
     from motion.formats.bvh import bvh_world_positions, parse_bvh
     from motion.formats.trc import parse_trc
     from tests.test_output_agreement import check_outputs_agree
@@ -119,7 +123,7 @@ def score_run(out: Path, ref_calib_world: dict) -> dict:
     # The BVH's ankles by FK in the same world as markers.trc's (the BVH carries no heel or toe).
     bvh = parse_bvh((out / "motion.bvh").read_text(), "motion.bvh")
     fk = bvh_world_positions(bvh, [f + "Foot" for f in FEET])
-    bvh_vs_trc = np.nanmax(np.abs(fk - np.stack([got[f + "Foot"] for f in FEET], axis=1)))
+    bvh_vs_trc = np.nanmedian(np.linalg.norm(fk - np.stack([got[f + "Foot"] for f in FEET], axis=1), axis=-1))
     rows = [line.split(",") for line in (out / "contacts.csv").read_text().splitlines()[1:]]
     planted = np.array([[c == "1" for c in r[1:3]] for r in rows])
     out_soles, ref_soles = soles_of(got), soles_of(ref)
@@ -127,18 +131,25 @@ def score_run(out: Path, ref_calib_world: dict) -> dict:
     for i, f in enumerate(FEET):
         m = planted[:, i] & np.isfinite(out_soles[:, i]) & np.isfinite(ref_soles[:, i])
         hr = np.array([ref[f + "Heel"][m, 1] - ref[f + "Toe"][m, 1], ref[f + "Foot"][m, 1] - ref[f + "Heel"][m, 1]])
+        # the pair's own plain DLT against the four cameras' (Y, heel and toe): what the pair's geometry
+        # puts on the soles before any stage of the graph
+        raw = [float(1e3 * np.nanmedian(pair_calib_world[f + k][frames][m, 1] - ref_calib_world[f + k][frames][m, 1]))
+               for k in ("Heel", "Toe")]
         lvl_out, lvl_ref = float(np.median(out_soles[m, i])), float(np.median(ref_soles[m, i]))
         feet[f] = {"planted": int(m.sum()), "output_mm": 1e3 * lvl_out, "four_mm": 1e3 * lvl_ref,
                    "diff_mm": 1e3 * (lvl_out - lvl_ref),
                    "frame_p95_mm": float(1e3 * np.percentile(np.abs(out_soles[m, i] - ref_soles[m, i]), 95)),
-                   "heel_toe_mm": float(1e3 * np.median(hr[0])), "ankle_heel_mm": float(1e3 * np.median(hr[1]))}
+                   "heel_toe_mm": float(1e3 * np.median(hr[0])), "ankle_heel_mm": float(1e3 * np.median(hr[1])),
+                   # the BVH's own foot (its ankle): its height over the four cameras' ankle, planted frames
+                   "bvh_ankle_mm": float(1e3 * np.nanmedian(fk[m, i, 1] - ref[f + "Foot"][m, 1])),
+                   "pair_dlt_heel_toe_mm": raw}
     try:
         check_outputs_agree(out)
         agree = "agree"
     except AssertionError as e:
         agree = f"disagree: {str(e).splitlines()[0][:200]}"
     floor = summary.get("floor") or {}
-    return {"feet": feet, "agree": agree, "bvh_vs_trc_mm": float(1e3 * bvh_vs_trc / scale * scale),
+    return {"feet": feet, "agree": agree, "bvh_vs_trc_mm": float(1e3 * bvh_vs_trc),
             "floor": {k: floor.get(k) for k in ("from", "offset_m", "tilt_deg", "tilt_fit", "footprints")},
             "heading_deg": summary["heading_deg"]}
 
@@ -152,8 +163,8 @@ def section(scores: dict, stamp: str, command: str) -> str:
              "on render/walk; nothing tuned on the demo). Levels: medians over the run's planted frames "
              "(contacts.csv); target: output minus four cameras within 15 mm.", "",
              "| pair | floor | foot | planted | output sole mm above Y=0 | four cameras' mm | output - four mm | "
-             "per-frame p95 mm | four cameras' heel-toe / ankle-heel mm (model 23 / 62) | floor (offset m, tilt °, fit) | files |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "per-frame p95 mm | BVH ankle - four cameras' mm | the pair's plain DLT - four cameras', heel / toe Y mm | four cameras' heel-toe / ankle-heel mm (model 23 / 62) | floor (offset m, tilt °, fit) | files |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, s in scores.items():
         pair, floor = key.split("/")
         fl = s["floor"]
@@ -161,9 +172,10 @@ def section(scores: dict, stamp: str, command: str) -> str:
                 else "calibration's")
         for f, v in s["feet"].items():
             lines.append(f"| {pair} | {floor} | {f} | {v['planted']} | {v['output_mm']:.0f} | {v['four_mm']:.0f} | "
-                         f"**{v['diff_mm']:+.0f}** | {v['frame_p95_mm']:.0f} | {v['heel_toe_mm']:.0f} / "
-                         f"{v['ankle_heel_mm']:.0f} | {ftxt} | {s['agree']} (BVH ankles vs markers.trc "
-                         f"{s['bvh_vs_trc_mm']:.1f} mm) |")
+                         f"**{v['diff_mm']:+.0f}** | {v['frame_p95_mm']:.0f} | {v['bvh_ankle_mm']:+.0f} | "
+                         f"{v['pair_dlt_heel_toe_mm'][0]:+.0f} / {v['pair_dlt_heel_toe_mm'][1]:+.0f} | {v['heel_toe_mm']:.0f} / "
+                         f"{v['ankle_heel_mm']:.0f} | {ftxt} | {s['agree']} (BVH ankles to markers.trc's: "
+                         f"median {s['bvh_vs_trc_mm']:.0f} mm) |")
     return "\n".join(lines) + "\n"
 
 
@@ -189,9 +201,10 @@ def main(argv=None) -> int:
     scores = {}
     for p in a.pairs.split(","):
         pair = tuple(p.split("+"))
+        raw = four_camera_feet(SHARED, pair)
         for floor in FLOORS:
             out = run_pair(pair, floor, calib, work, a.reuse)
-            scores[f"{'+'.join(pair)}/{floor}"] = s = score_run(out, ref)
+            scores[f"{'+'.join(pair)}/{floor}"] = s = score_run(out, ref, raw)
             print(f"{'+'.join(pair)} floor={floor}: " + "; ".join(
                 f"{f} output {v['output_mm']:.0f} mm, four cameras {v['four_mm']:.0f} mm, diff {v['diff_mm']:+.0f} mm"
                 f" (p95 {v['frame_p95_mm']:.0f}; heel-toe {v['heel_toe_mm']:.0f}, ankle-heel {v['ankle_heel_mm']:.0f})"
