@@ -1,5 +1,5 @@
 """Benchmark of the demo's soles (issue #27): on the Pose2Sim demo (../shared/data/pose2sim_demo, a
-person bowing in place on a platform, the lab's calibration), are a pair's output soles on the platform
+barefoot person stepping on an instrumented platform, the lab's calibration), are a pair's output soles on the platform
 the four cameras see, and do the run's files agree about every frame?
 
 For each pair, graphs/video.yaml as the README's demo command runs it (the four cameras' QCA calibration
@@ -20,7 +20,9 @@ fitted to the videos, tests/demo_data.demo_cameras; `triangulate.cameras=[A, B]`
   (23 and 62 mm: fitted on render/walk), which say whether the model fits this person's shoes;
 - agreement: tests.test_output_agreement.check_outputs_agree on each run's folder.
 
-Nothing is tuned here; the sole model and contact settings were chosen on render/walk.
+Nothing is tuned here; the sole model and contact settings were chosen on render/walk. --write
+rewrites the section's table (the reading under it in RESULTS.md is written by hand: keep it). No unit
+test: a run takes 2-3 minutes here (four pairs twice, and MediaPipe on the four videos).
 
     python bench/demo_soles.py                               # cam01+cam02 and cam03+cam04
     python bench/demo_soles.py --pairs cam01+cam02 --work /tmp/demosole --reuse --write
@@ -155,8 +157,8 @@ def score_run(out: Path, ref_calib_world: dict, pair_calib_world: dict) -> dict:
 
 
 def section(scores: dict, stamp: str, command: str) -> str:
-    lines = [f"## {SECTION}", "", f"`{command}` ({stamp}). The Pose2Sim demo (100 frames at 60 fps, a person bowing in place on "
-             "a platform), graphs/video.yaml on each pair with the lab's four-camera calibration "
+    lines = [f"## {SECTION}", "", f"`{command}` ({stamp}). The Pose2Sim demo (100 frames at 60 fps, a barefoot person stepping on "
+             "an instrumented platform), graphs/video.yaml on each pair with the lab's four-camera calibration "
              "(tests/demo_data.demo_cameras), `scaler.floor=feet` and the default. The reference: a plain DLT of "
              "all four cameras' MediaPipe heels and toes, put in each run's output world by its summary.json "
              "(heading_deg, floor). A sole: the lower of heel - 56 mm and toe - 33 mm (MEDIAPIPE_SOLES, fitted "
