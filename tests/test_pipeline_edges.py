@@ -350,7 +350,7 @@ def test_limit_filter_to_csv_sink_writes_what_it_receives(clip, tmp_path):
     assert s == {"frames_in": n, "frames_out": n, "scale": 0.97, "missing": 1,
                  "rejected": {"outlier": 1, "length": 1, "joint_limit": 1}, "clamped": 0, "character": ch.to_dict(),
                  "actor": None, "noise_m": None, "retarget": None, "heading_deg": None, "floor": None,
-                 "actor_fields": None, "faults": [], "live": None}
+                 "joint_centres": None, "actor_fields": None, "faults": [], "live": None}
 
 
 def test_a_clip_buffer_joins_its_blocks_and_keeps_them_whole():
