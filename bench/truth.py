@@ -579,6 +579,29 @@ def _f(x, digits=0, pct=False) -> str:
     return f"{x * 100:+.{digits}f} %" if pct else f"{x:.{digits}f}"
 
 
+
+def _pooled(budget, stage, names=POINTS) -> str:
+    """A stage's mean of the points' medians / its largest p95 (mm) over `names`, as the tables write it."""
+    med = [budget[stage][p]["median"] for p in names if budget[stage][p]["median"] is not None]
+    p95 = [budget[stage][p]["p95"] for p in names if budget[stage][p]["p95"] is not None]
+    return f"{_f(float(np.mean(med)) if med else None)} / {_f(max(p95) if p95 else None)}"
+
+
+def _worse_than_dlt(budget) -> list:
+    """The points whose character (BVH) is farther from the truth than the plain DLT's, median or p95."""
+    b, d = budget["bvh"], budget["plain DLT"]
+    return [p for p in POINTS if b[p]["median"] is None or d[p]["median"] is None
+            or b[p]["median"] > d[p]["median"] or b[p]["p95"] > d[p]["p95"]]
+
+
+def _angles_bones_cells(x) -> str:
+    """A row's angle cells (the plain DLT's in brackets), its worst bone and how many are within TARGET_BONE."""
+    worst = max(x["bones"].items(), key=lambda kv: abs(kv[1])) if x["bones"] else None
+    inside = sum(abs(v) <= TARGET_BONE for v in x["bones"].values())
+    return (" | ".join(f"{_f(x['angles'][a], 1)} ({_f(x['angles_dlt'][a], 1)})" for a in ANGLES)
+            + f" | {worst[0] + ' ' + _f(worst[1], 1, pct=True) if worst else '–'} | {inside} of {len(x['bones'])} |")
+
+
 def targets(row: dict) -> dict:
     """Which of issue #25's targets one full-body row meets (True / False), by target."""
     b, dlt = row["budget"]["bvh"], row["budget"]["plain DLT"]
@@ -707,16 +730,10 @@ def format_sets_section(r: dict, meta: dict, pairs_from: dict | None = None, pai
           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for x in sets:
         bud = x["budget"]
-
-        def pooled(stage, d=bud):
-            med = [d[stage][p]["median"] for p in POINTS if d[stage][p]["median"] is not None]
-            p95 = [d[stage][p]["p95"] for p in POINTS if d[stage][p]["p95"] is not None]
-            return f"{_f(float(np.mean(med)) if med else None)} / {_f(max(p95) if p95 else None)}"
-        worse = [p for p in POINTS if bud["bvh"][p]["median"] is None or bud["plain DLT"][p]["median"] is None
-                 or bud["bvh"][p]["median"] > bud["plain DLT"][p]["median"] or bud["bvh"][p]["p95"] > bud["plain DLT"][p]["p95"]]
+        worse = _worse_than_dlt(bud)
         pc, pd = x.get("pooled", {}).get("bvh") or {}, x.get("pooled", {}).get("plain DLT") or {}
-        L.append(f"| {x['clip']} | {name(x)} | " + " | ".join(pooled(st) for st in ("plain DLT", "triangulate", "lengths",
-                                                                                 "spline", "bvh"))
+        L.append(f"| {x['clip']} | {name(x)} | " + " | ".join(_pooled(bud, st) for st in ("plain DLT", "triangulate", "lengths",
+                                                                                       "spline", "bvh"))
                  + f" | {_f(pc.get('median'))} / {_f(pc.get('p95'))}; {_f(pc.get('median_offset'))} / "
                  f"{_f(pc.get('p95_offset'))} ({_f(pd.get('median'))} / {_f(pd.get('p95'))}; {_f(pd.get('median_offset'))} / "
                  f"{_f(pd.get('p95_offset'))}) | {', '.join(worse) or 'none'} | {min(x['coverage'].values()):.0%} | "
@@ -727,11 +744,7 @@ def format_sets_section(r: dict, meta: dict, pairs_from: dict | None = None, pai
           "| clip | cameras | " + " | ".join(ANGLES) + " | bones (worst) | bones within 3 % |",
           "|---|---|" + "---:|" * len(ANGLES) + "---|---:|"]
     for x in sets:
-        worst = max(x["bones"].items(), key=lambda kv: abs(kv[1])) if x["bones"] else None
-        inside = sum(abs(v) <= TARGET_BONE for v in x["bones"].values())
-        L.append(f"| {x['clip']} | {name(x)} | " + " | ".join(f"{_f(x['angles'][a], 1)} ({_f(x['angles_dlt'][a], 1)})"
-                                                             for a in ANGLES)
-                 + f" | {worst[0] + ' ' + _f(worst[1], 1, pct=True) if worst else '–'} | {inside} of {len(x['bones'])} |")
+        L.append(f"| {x['clip']} | {name(x)} | " + _angles_bones_cells(x))
     L += ["", "In brackets: the same angles of the plain DLT's points."]
     L += ["", "### Targets (issue #26)", "", "| target | on | met on | missed on |", "|---|---|---|---|"]
     four = [x for x in sets if len(x["pair"]) == 4]
@@ -782,17 +795,12 @@ def format_section(r: dict, meta: dict) -> str:
         bud = x["budget"]
         s = seed.get((x["clip"], tuple(x["pair"])))
 
-        def pooled(stage, d=bud, names=POINTS):
-            med = [d[stage][p]["median"] for p in names if d[stage][p]["median"] is not None]
-            p95 = [d[stage][p]["p95"] for p in names if d[stage][p]["p95"] is not None]
-            return f"{_f(float(np.mean(med)) if med else None)} / {_f(max(p95) if p95 else None)}"
-        worse = [p for p in POINTS if bud["bvh"][p]["median"] is None or bud["plain DLT"][p]["median"] is None
-                 or bud["bvh"][p]["median"] > bud["plain DLT"][p]["median"] or bud["bvh"][p]["p95"] > bud["plain DLT"][p]["p95"]]
+        worse = _worse_than_dlt(bud)
         det = x["detector"]
         L.append(f"| {x['clip']} | {'+'.join(x['pair'])}{'' if x['scored'] else ' *facing*'} | "
-                 + " | ".join(pooled(st) for st in ("plain DLT", "triangulate", "outliers", "lengths", "spline", "ik",
-                                                   "limits", "bvh"))
-                 + f" | {pooled('bvh', s['budget'], EFFECTORS) if s else '–'} | {', '.join(worse) or 'none'} | "
+                 + " | ".join(_pooled(bud, st) for st in ("plain DLT", "triangulate", "outliers", "lengths", "spline",
+                                                         "ik", "limits", "bvh"))
+                 + f" | {_pooled(s['budget'], 'bvh', EFFECTORS) if s else '–'} | {', '.join(worse) or 'none'} | "
                  f"{min(x['coverage'].values()):.0%} | {_f(det[x['pair'][0]]['median_px'], 1)} / "
                  f"{_f(det[x['pair'][1]]['median_px'], 1)} |")
     L += ["", "Pooled: the mean of the 13 points' medians / the largest p95. *seed BVH*: graphs/video_seed.yaml's "
@@ -802,11 +810,7 @@ def format_section(r: dict, meta: dict) -> str:
           "| clip | pair | " + " | ".join(ANGLES) + " | bones (worst) | bones within 3 % |",
           "|---|---|" + "---:|" * len(ANGLES) + "---|---:|"]
     for x in full:
-        worst = max(x["bones"].items(), key=lambda kv: abs(kv[1])) if x["bones"] else None
-        inside = sum(abs(v) <= TARGET_BONE for v in x["bones"].values())
-        L.append(f"| {x['clip']} | {'+'.join(x['pair'])}{'' if x['scored'] else ' *facing*'} | "
-                 + " | ".join(f"{_f(x['angles'][a], 1)} ({_f(x['angles_dlt'][a], 1)})" for a in ANGLES)
-                 + f" | {worst[0] + ' ' + _f(worst[1], 1, pct=True) if worst else '–'} | {inside} of {len(x['bones'])} |")
+        L.append(f"| {x['clip']} | {'+'.join(x['pair'])}{'' if x['scored'] else ' *facing*'} | " + _angles_bones_cells(x))
     L += ["", "In brackets: the same angles of the plain DLT's points."]
     # 4. targets
     scored = [x for x in full if x["scored"]]

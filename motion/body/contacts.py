@@ -257,6 +257,11 @@ def _check_points(name: str, p, n: int | None) -> np.ndarray:
     return np.where(np.isfinite(p).all(axis=-1, keepdims=True), p, np.nan)
 
 
+def _half_span_frames(t: np.ndarray, window_s: float) -> int:
+    """The frames from a speed's span's centre to either end (at least one), at the take's median rate."""
+    return max(1, int(round(0.5 * window_s / float(np.median(np.diff(t))))))
+
+
 def point_speed(times, track, window_s: float = ContactSettings.speed_window_s) -> np.ndarray:
     """(N, ...) speed (m/s) of tracks (N, ..., 3): the distance between the samples half a window before
     and after each frame (at least one frame; shortened at the take's ends) over their time apart;
@@ -266,7 +271,7 @@ def point_speed(times, track, window_s: float = ContactSettings.speed_window_s) 
     n = len(t)
     if n < 2:
         return np.full(p.shape[:-1], np.nan)
-    k = max(1, int(round(0.5 * window_s / float(np.median(np.diff(t))))))
+    k = _half_span_frames(t, window_s)
     i = np.arange(n)
     lo, hi = np.clip(i - k, 0, n - 1), np.clip(i + k, 0, n - 1)
     dt = (t[hi] - t[lo]).reshape((n,) + (1,) * (p.ndim - 2))
@@ -282,7 +287,7 @@ def fitted_speed(times, track, window_s: float = ContactSettings.speed_window_s)
     n = len(t)
     if n < 3:
         return np.full(p.shape[:-1], np.nan)
-    k = max(1, int(round(0.5 * window_s / float(np.median(np.diff(t))))))
+    k = _half_span_frames(t, window_s)
     seen = np.isfinite(p).all(axis=-1)
     q = np.where(seen[..., None], p, 0.0)
     shape = (n,) + (1,) * (p.ndim - 2)

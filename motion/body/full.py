@@ -1219,6 +1219,8 @@ def clamp_twists(rotations, valid, limits: Mapping[str, JointLimit] | None = Non
     FULL_BODY_LIMITS by default) while its swing is within its own (max_swing, the forbidden cones)
     set at the range's end, its swing kept: the segment points where the keypoints put it, and no
     point below it moves (TWIST_CLAMP_JOINTS says why). A swing out of range is left to the check."""
+    from scipy.spatial.transform import Rotation
+
     limits = FULL_BODY_LIMITS if limits is None else limits
     rotations = np.asarray(rotations, dtype=np.float64)
     valid = np.asarray(valid, dtype=bool)
@@ -1242,8 +1244,6 @@ def clamp_twists(rotations, valid, limits: Mapping[str, JointLimit] | None = Non
         idx &= np.abs(target - tw) > _EPS
         if not idx.any():
             continue
-        from scipy.spatial.transform import Rotation
-
         turn = Rotation.from_rotvec(np.radians(target[idx] - tw[idx])[:, None] * r).as_matrix()
         out[idx, j] = _euler_nearest(local[idx] @ turn, rotations[idx, j])
         clamped[idx, j] = True

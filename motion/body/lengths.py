@@ -187,12 +187,12 @@ def check_bone_lengths(points, valid, names, lengths: dict, tolerance: float = 0
     length alone where they are not seen. A width (the shoulders', the hips' where not judged by the
     facing) is off only beyond `width_tolerance_m` (m) as well: a short bone whose two ends each carry
     a landmark's own scatter (WIDTH_TOLERANCE_M says why). Invalid points are never rejected."""
+    if not (np.isfinite(width_tolerance_m) and width_tolerance_m >= 0):
+        raise LengthCheckError(f"width_tolerance_m {width_tolerance_m!r}: expected metres >= 0")
     X = np.asarray(points, dtype=np.float64)
     ok = np.asarray(valid, dtype=bool).copy()
     names = list(names)
     _check_named(X, ok, names, tolerance, tolerance_m)
-    if not (np.isfinite(width_tolerance_m) and width_tolerance_m >= 0):
-        raise LengthCheckError(f"width_tolerance_m {width_tolerance_m!r}: expected metres >= 0")
     idx = {n: i for i, n in enumerate(names)}
     rejected = np.zeros(ok.shape, dtype=bool)
     counts = {}
