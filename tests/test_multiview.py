@@ -517,3 +517,49 @@ def test_a_nodes_inputs_cameras_and_what_its_log_says_of_them(tmp_path):
         "a.mp4, frame 0 (left camera, calibrated as c1): the image is 640x480 px but calib.yaml was calibrated "
         "for c1 at 1080x1920 px; no frame can be triangulated (import the calibration with --image-size or "
         "--video NAME=FILE, python -m tools.calibrate import)")
+
+
+def _walk_wrists(shared_data, cams=("cam1", "cam2", "cam3")):
+    clip = shared_data / "render" / "walk"
+    if not (clip / "truth.csv").is_file():
+        pytest.skip(f"the walk render's truth not found in {clip}")
+    from bench.truth import load_truth
+
+    true = load_truth(clip)
+    return load_camera_group(clip / "calib.yaml").subset(list(cams)), true[:, 1], true[:, 2]
+
+
+def test_a_wrist_on_the_other_arm_is_set_aside_against_the_others_fit(shared_data):
+    """The walk render's cameras see its left wrist (exactly, plus 2 px of scatter); cam2 puts it on
+    the right wrist (a side view's hidden arm) wherever that is 30 px away or more. In a fit of every
+    view the error is shared (with three views, in many frames no view is off by 15 px; the point is
+    cm off); against
+    the others' fit the wrong view stands out: with four views it is set aside in every such frame;
+    with three, two views that happen to agree along their epipolar line may outvote the third, but
+    the wrist is still far nearer."""
+    for cams, share, near_mm in ((("cam1", "cam2", "cam3", "cam4"), 0.99, 20), (("cam1", "cam2", "cam3"), 0.6, 60)):
+        g, left, right = _walk_wrists(shared_data, cams)
+        V = len(cams)
+        px = g.project(left) + np.random.default_rng(3).normal(0, 2.0, (V, len(left), 2))
+        wrong = np.linalg.norm(g.project(right)[1] - g.project(left)[1], axis=-1) > 30
+        px[1, wrong] = g.project(right)[1, wrong]
+        plain = g.triangulate(px, max_reprojection_px=15.0)
+        aside = g.triangulate(px, max_reprojection_px=15.0, set_aside_px=[13.0] * V)
+        off = lambda r: 1000 * np.linalg.norm(r.points - left, axis=-1)                   # noqa: E731
+        assert wrong.sum() >= 10
+        shared = plain.valid & wrong & ~plain.dropped[1]           # the wrong view kept by the 15 px alone
+        if V == 3:
+            assert shared.sum() >= 10 and np.median(off(plain)[shared]) > 40
+        assert aside.dropped[1, wrong].mean() >= share, cams
+        assert np.median(off(aside)[wrong]) < near_mm, cams
+        # where no view is wrong the set-aside leaves (almost) every view in: scatter is not disagreement
+        assert aside.dropped[:, ~wrong].mean() < 0.02, cams
+
+
+def test_set_aside_is_nothing_for_a_pair(shared_data):
+    g, left, right = _walk_wrists(shared_data, ("cam1", "cam2"))
+    px = g.project(left)
+    px[1, ::3] = g.project(right)[1, ::3]
+    a, b = g.triangulate(px, max_reprojection_px=15.0), g.triangulate(px, max_reprojection_px=15.0, set_aside_px=5.0)
+    for f in a._fields:
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))

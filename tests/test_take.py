@@ -127,3 +127,42 @@ def test_the_whole_takes_sentences():
         "effectors both cameras saw are off the epipolar line by more than 4 px; nothing triangulated "
         "(a calibration of other cameras?)")
     assert "(cam01 and cam03)" in take.off_epipolar_text("l", "r", "c.yaml", ["cam01", "cam03"], 30, 40, 4.5)
+
+
+def test_a_view_that_disagrees_is_set_aside_by_the_takes_own_scatter(walk, shared_data, monkeypatch):
+    """Three or more views of a recorded take: each view's threshold is its own scatter over the take
+    times SET_ASIDE_SCATTERS (a pair has none); the effectors a view gave that disagree are set aside
+    and left out of the bone hold too (pose._effectors_used); on the walk's four cameras no effector's
+    p95 is worse for it and their sum is better (the precomputed landmarks, raw errors)."""
+    from bench.truth import load_truth
+    from motion.capture.multiview import load_camera_group
+    from motion.capture.pose import _effectors_used
+    from tests.test_cameras import _render_take
+
+    group, rows = walk
+    views = [take.stack_views(got, CAMERAS) for _, got in rows]
+    px, conf, reason = (np.stack([v[k] for v in views], axis=1) for k in ("px", "conf", "reason"))
+    aside = take.views_set_aside_px(group, px, conf, reason)
+    assert aside.shape == (3,) and (aside > take.SET_ASIDE_SCATTERS * 1.0).all() and (aside < 30).all()
+    assert take.views_set_aside_px(group.stereo(0, 1), px[:2], conf[:2], reason[:2]) is None
+
+    clip = shared_data / "render" / "walk"
+    cams = ("cam1", "cam2", "cam3", "cam4")
+    if not (clip / "mediapipe" / "cam4.npy").is_file():
+        pytest.skip(f"the walk render's cam4 landmarks not found in {clip / 'mediapipe'}")
+    four, rows4 = load_camera_group(clip / "calib.yaml").subset(list(cams)), _render_take(clip, cams)
+    truth = load_truth(clip)[:len(rows4), :5]
+
+    def p95_mm():
+        t = take.triangulate_take(four, rows4, cams, 15.0, 30.0, True)
+        d = 1000 * np.linalg.norm(np.array([r.positions for r in t.results]) - truth, axis=-1)
+        return np.nanpercentile(d, 95, axis=0), t
+
+    with_aside, t = p95_mm()
+    set_aside = np.array([r.set_aside for r in t.results])                       # (T, V, 5)
+    assert set_aside.any()
+    np.testing.assert_array_equal(_effectors_used(t.results), ~set_aside.transpose(1, 0, 2))
+    monkeypatch.setattr(take, "views_set_aside_px", lambda *a: None)
+    without, t0 = p95_mm()
+    assert np.array([r.set_aside for r in t0.results]).sum() < set_aside.sum()
+    assert (with_aside <= without + 2.0).all() and with_aside.sum() < without.sum()

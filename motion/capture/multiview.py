@@ -341,12 +341,13 @@ class CameraGroup:
 
     def triangulate(self, points_px: np.ndarray, confidence: np.ndarray | None = None,
                     max_reprojection_px: float = 20.0, min_views: int = 2,
-                    min_confidence: float = 0.0) -> "MultiViewPoints":
-        """Pixels (V, ..., 2) (NaN: not seen) and confidence (V, ...) -> world points; see triangulate_views."""
+                    min_confidence: float = 0.0, **views_kw) -> "MultiViewPoints":
+        """Pixels (V, ..., 2) (NaN: not seen) and confidence (V, ...) -> world points; see triangulate_views
+        (`views_kw`: its set_aside_px)."""
         pts = np.asarray(points_px, np.float64)
         self._check_views(pts)
         return triangulate_views(self.normalise(pts), self.projections(), self.focal_lengths(), confidence,
-                                 max_reprojection_px, min_views, min_confidence)
+                                 max_reprojection_px, min_views, min_confidence, **views_kw)
 
     def projections(self) -> np.ndarray:
         """(V, 3, 4) world -> normalised coordinates of every camera."""
@@ -580,7 +581,7 @@ def _view_errors(X: np.ndarray, norm: np.ndarray, P: np.ndarray, focal: np.ndarr
 
 def triangulate_views(normalised: np.ndarray, projections: np.ndarray, focal: np.ndarray,
                       confidence: np.ndarray | None = None, max_reprojection_px: float = 20.0,
-                      min_views: int = 2, min_confidence: float = 0.0) -> MultiViewPoints:
+                      min_views: int = 2, min_confidence: float = 0.0, set_aside_px=None) -> MultiViewPoints:
     """Confidence-weighted multi-view DLT that drops the views that disagree.
 
     normalised (V, ..., 2): undistorted normalised image points (NaN: not seen); projections
@@ -590,6 +591,12 @@ def triangulate_views(normalised: np.ndarray, projections: np.ndarray, focal: np
     and more than min_views remain, the view whose removal leaves the smallest worst error is
     dropped. A point still off by more than that, seen by fewer than min_views, or behind a used
     camera is invalid (NaN), never zero.
+
+    set_aside_px (a number or (V,): each view's; three or more views): a view is dropped, too, where
+    its error against the fit of the views left (it left out) exceeds its set_aside_px, the view to
+    leave out being the one whose leaving leaves the fit every view agrees with best (each view's
+    error capped at its set_aside_px, squared, weighted by its confidence: MSAC). None: only by
+    max_reprojection_px, as above (a pair is never dropped from, either way).
     """
     norm = np.asarray(normalised, np.float64)
     P = np.asarray(projections, np.float64)
@@ -615,15 +622,23 @@ def triangulate_views(normalised: np.ndarray, projections: np.ndarray, focal: np
     X = _dlt(n2, P, w)
     err, depth = _view_errors(X, n2, P, focal)
     used = seen.copy()
+    # set_aside_px: a view also goes when its error against the others' fit (it left out) exceeds it
+    # (3 or more views): a wrong keypoint shares its error with the right ones in a fit of all of
+    # them, so that none is off by much; against the others alone it stands out.
+    loo = set_aside_px is not None
+    if loo:
+        aside_px = np.broadcast_to(np.asarray(set_aside_px, np.float64).reshape(-1, 1), (V, 1))  # each view's
+    open_ = np.ones(X.shape[0], bool)
     for _ in range(max(0, V - min_views)):
         worst = np.where(used, err, -np.inf).max(axis=0)
-        todo = (worst > max_reprojection_px) & (used.sum(axis=0) > min_views)
+        todo = open_ & (used.sum(axis=0) > min_views) & ((worst > max_reprojection_px) | loo)
         if not todo.any():
             break
         idx = np.nonzero(todo)[0]
         best_err = np.full(len(idx), np.inf)
         best_v = np.full(len(idx), -1)
         best_X = np.full((len(idx), 3), np.nan)
+        best_out = np.full(len(idx), np.nan)       # the left-out view's own error against the others' fit
         for v in range(V):
             cand = used[v, idx]
             if not cand.any():
@@ -634,12 +649,24 @@ def triangulate_views(normalised: np.ndarray, projections: np.ndarray, focal: np
             ev, _ = _view_errors(Xv, n2[:, idx][:, cand], P, focal)
             m = np.where(wv > 0, ev, -np.inf).max(axis=0)
             m = np.where(np.isfinite(m), m, np.inf)
+            if loo:
+                # which view to leave out: the fit of the rest that every kept view, the left-out one
+                # included, agrees with best, each view's error capped at set_aside_px and weighted
+                # by its confidence (MSAC): two views that happen to agree with each other along
+                # their epipolar line do not outvote a third, surer one
+                wu = w[:, idx][:, cand] * used[:, idx][:, cand]
+                capped = np.minimum(np.where(np.isfinite(ev), ev, np.inf) / aside_px, 1.0) ** 2
+                m = np.where(np.isfinite(m), (wu * np.where(wu > 0, capped, 0.0)).sum(axis=0), np.inf)
             sel = np.nonzero(cand)[0]
             better = m < best_err[sel]
             best_err[sel[better]] = m[better]
             best_v[sel[better]] = v
             best_X[sel[better]] = Xv[better]
+            best_out[sel[better]] = ev[v][better]
         ok = best_v >= 0
+        if loo:
+            ok &= (worst[idx] > max_reprojection_px) | (best_out > aside_px[np.maximum(best_v, 0), 0])
+            open_[idx[~ok]] = False
         used[best_v[ok], idx[ok]] = False
         X[idx[ok]] = best_X[ok]
         e2, d2 = _view_errors(X[idx], n2[:, idx], P, focal)

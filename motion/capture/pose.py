@@ -552,6 +552,21 @@ def _limb_points_of(results) -> tuple[np.ndarray, np.ndarray]:
                        stacked("keypoints_conf"))
 
 
+def _aside(set_aside_px) -> dict:
+    """CameraGroup.triangulate's set_aside_px where one is given (three or more views), else nothing."""
+    return {} if set_aside_px is None else {"set_aside_px": set_aside_px}
+
+
+def _effectors_used(results) -> np.ndarray | None:
+    """(V, T, 5) the effectors' views that T triangulations kept (three or more views: not set aside,
+    motion.capture.take.ViewsTriangulation), None when none was set aside (a pair: every view)."""
+    aside = [getattr(r, "set_aside", None) for r in results]
+    if all(a is None for a in aside):
+        return None
+    V = np.shape(results[0].effectors_px)[0]
+    return ~np.stack([np.zeros((V, 5), bool) if a is None else np.asarray(a, bool) for a in aside], axis=1)
+
+
 def _bone_distances(limb_xyz: np.ndarray) -> np.ndarray:
     """(T, B) HELD_BONES' lengths (m) frame by frame, NaN where an end is not triangulated."""
     X = np.asarray(limb_xyz, np.float64)
@@ -566,15 +581,20 @@ def bone_lengths(limb_xyz: np.ndarray) -> np.ndarray:
     return np.array([np.median(d[ok[:, i], i]) if ok[:, i].any() else np.nan for i in range(len(HELD_BONES))])
 
 
-def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid, max_reprojection_px):
+def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid, max_reprojection_px,
+                        effector_used=None, set_aside_px=None):
     """(limb points (T, 13, 3), used (V, T, 13), recovered (T, 13)): the effectors as triangulated
     (NaN unless valid) and the rest of `limb_points` triangulated here (a view off by more than
     max_reprojection_px dropped). A shoulder, elbow, hip or knee seen by two views or more that the
     gate leaves untriangulated is `recovered`: its plain DLT from every view that sees it, for the
     bone hold to place (`_holding`) and judge (`_judged`) — a partly hidden limb's landmark off by a
-    few tens of px in one view still has its other view and its bones."""
+    few tens of px in one view still has its other view and its bones. effector_used (V, T, 5): the
+    effectors' views their triangulation kept (three or more views: those not set aside; default every
+    view), the only ones the hold fits them to; set_aside_px: motion.capture.multiview.triangulate_views'
+    (three or more views, None: not used)."""
     valid = np.asarray(effector_valid, bool)
-    chain = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=max_reprojection_px)
+    chain = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=max_reprojection_px,
+                              **_aside(set_aside_px))
     seen = (np.isfinite(limb_px[:, :, 5:]).all(-1) & (limb_conf[:, :, 5:] > 0))
     recovered = (seen.sum(axis=0) >= 2) & ~chain.valid
     points, used = chain.points, chain.used
@@ -585,7 +605,8 @@ def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_val
         used = used | (recovered[None] & seen)
     X = np.concatenate([np.where(valid[..., None], np.asarray(effector_points, np.float64), np.nan), points], axis=1)
     none = np.zeros(valid.shape, bool)
-    return (X, np.concatenate([np.ones(limb_px.shape[:2] + (5,), bool), used], axis=2),
+    eff_used = np.ones(limb_px.shape[:2] + (5,), bool) if effector_used is None else np.asarray(effector_used, bool)
+    return (X, np.concatenate([eff_used, used], axis=2),
             np.concatenate([none, recovered], axis=1))
 
 
@@ -653,13 +674,15 @@ def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, e
 
 
 def limbs_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
-                               max_reprojection_px: float = 15.0, block: int = 200) -> tuple[np.ndarray, np.ndarray]:
+                               max_reprojection_px: float = 15.0, block: int = 200,
+                               effector_used=None, set_aside_px=None) -> tuple[np.ndarray, np.ndarray]:
     """`effectors_holding_bone_lengths`' solve, all of it: (`limb_points` triangulated (T, 13, 3), the
     head, hands, shoulders, elbows, hips and knees holding the bones, the recovered ones judged
     (`_limbs_triangulated`, `_judged`; the effectors NaN unless valid, the feet as triangulated; NaN
-    where not triangulated), lengths (B,): HELD_BONES', measured on the gate's points alone)."""
+    where not triangulated), lengths (B,): HELD_BONES', measured on the gate's points alone);
+    effector_used, set_aside_px: `_limbs_triangulated`'s."""
     X, used, recovered = _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid,
-                                             max_reprojection_px)
+                                             max_reprojection_px, effector_used, set_aside_px)
     if lengths is None:
         lengths = bone_lengths(np.where(recovered[..., None], np.nan, X))
     held = _holding(group, limb_px, limb_conf, X, used, lengths, block)
@@ -691,7 +714,8 @@ class BoneLengthHold:
     def hold(self, result: "PoseTriangulation") -> tuple[np.ndarray, np.ndarray]:
         limb_px, limb_conf = _limb_points_of([result])
         eff, valid = result.positions[None], result.valid[None]
-        X, used, recovered = _limbs_triangulated(self.group, limb_px, limb_conf, eff, valid, self.max_reprojection_px)
+        X, used, recovered = _limbs_triangulated(self.group, limb_px, limb_conf, eff, valid, self.max_reprojection_px,
+                                                 _effectors_used([result]))
         for i, d in enumerate(_bone_distances(np.where(recovered[..., None], np.nan, X))[0]):
             if np.isnan(self.lengths[i]) and np.isfinite(d):
                 self._seen[i].append(float(d))
@@ -704,18 +728,20 @@ class BoneLengthHold:
         return _held_effectors(moved, eff, valid)[0], moved[0, list(HELD_LIMB_POINTS)]
 
 
-def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float = 15.0
+def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float = 15.0, set_aside_px=None
                               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A take's frames (`triangulate_pose_views` results, left and right fixed) with the head, the hands,
     the shoulders, elbows, hips and knees holding the take's HELD_BONES lengths, measured over the take
     itself (`limbs_holding_bone_lengths`): (effector positions (T, 5, 3), lengths (B,) m, NaN for a bone
     never seen whole, the shoulders, elbows, hips and knees (T, 8, 3): HELD_LIMB_POINTS, NaN where not
-    triangulated; `body_points_of`'s `held`)."""
+    triangulated; `body_points_of`'s `held`). Three or more views: the effectors fitted to the views
+    their triangulation kept, the chain's views set aside by `set_aside_px` (multiview.triangulate_views)."""
     rs = list(triangulations)
     if not rs:
         return np.zeros((0, 5, 3)), np.full(len(HELD_BONES), np.nan), np.zeros((0, len(HELD_LIMB_POINTS), 3))
     eff, valid = np.stack([r.positions for r in rs]), np.stack([r.valid for r in rs])
-    held, lengths = limbs_holding_bone_lengths(group, *_limb_points_of(rs), eff, valid, None, max_reprojection_px)
+    held, lengths = limbs_holding_bone_lengths(group, *_limb_points_of(rs), eff, valid, None, max_reprojection_px,
+                                               effector_used=_effectors_used(rs), set_aside_px=set_aside_px)
     return _held_effectors(held, eff, valid), lengths, held[:, list(HELD_LIMB_POINTS)]
 
 
@@ -733,8 +759,8 @@ BODY_POINT_KEYPOINTS = {"LeftShoulder": "left_shoulder", "RightShoulder": "right
 _OTHER_BODY_KEYPOINTS = [_K[k] for k in list(BODY_POINT_KEYPOINTS.values())[len(HELD_LIMB_POINTS):]]
 
 
-def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, held: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, held: np.ndarray | None = None,
+                   set_aside_px=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The whole-body points (BODY_POINT_KEYPOINTS) of T `triangulate_pose_views` results, triangulated
     from their views' labels after the left/right fix (a view off by more than max_reprojection_px
     dropped; seen in one view only or off in both: missing, NaN, never zero): (points (T, B, 3),
@@ -742,7 +768,8 @@ def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, hel
     The shoulders, elbows, hips and knees are `limb_points`' chain, which the bone hold triangulates too;
     held (T, 8, 3): them holding the bones (`take_holding_bone_lengths`), used wherever given (the same
     triangulation, moved, and the points the hold recovered from the gate and judged; their
-    confidence the smaller of their views')."""
+    confidence the smaller of their views'). set_aside_px: three or more views, a view set aside where
+    it disagrees with the others' fit (motion.capture.multiview.triangulate_views; None: not used)."""
     rs = list(triangulations)
     nb = len(BODY_POINT_KEYPOINTS)
     if not rs:
@@ -753,7 +780,7 @@ def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, hel
     kconf = np.where(np.isfinite(kpx).all(-1), np.nan_to_num(kconf), 0.0)
     px = np.concatenate([limb_px[:, :, 5:], kpx], axis=2)
     conf = np.concatenate([limb_conf[:, :, 5:], kconf], axis=2)
-    r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px)
+    r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px, **_aside(set_aside_px))
     used_conf = np.where(r.used, conf, np.inf).min(axis=0)
     confidence = np.where(r.valid & np.isfinite(used_conf), used_conf, 0.0).astype(np.float32)
     points = np.where(r.valid[..., None], r.points, np.nan)

@@ -37,6 +37,7 @@ keypoint names), "people" (motion.capture.people.ViewPeople or None).
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -241,14 +242,17 @@ class ViewsTriangulation(PoseTriangulation):
 
 
 def triangulate_views(group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
-                      swapped, max_reprojection_px: float = 15.0, max_epipolar_px: float = 30.0) -> PoseTriangulation:
+                      swapped, max_reprojection_px: float = 15.0, max_epipolar_px: float = 30.0,
+                      set_aside_px=None) -> PoseTriangulation:
     """One instant seen by the V views of `group` (their left/right `swapped` (V, G) decided, e.g. over
     the take): two views, motion.capture.pose.triangulate_pose_views (its epipolar check); three or
     more, every view that saw an effector in one DLT weighted by the detector's score
     (motion.capture.multiview.triangulate_views), a view whose reprojection disagrees with the others'
     set aside per effector and frame (`set_aside`). Not triangulated: seen in fewer than two views
     (status: the first two views' reasons, as the pair's PAIR_STATUS says them) or no fit within
-    max_reprojection_px (status reprojection error). Fields as PoseTriangulation's, V views."""
+    max_reprojection_px (status reprojection error). Fields as PoseTriangulation's, V views.
+    set_aside_px (V,) px (three or more views; `views_set_aside_px`): a view is set aside, too, where its
+    error against the fit of the others exceeds its own (None: only beyond max_reprojection_px)."""
     V = len(group)
     if V == 2:
         return triangulate_pose_views(group, effectors_px, effectors_conf, effectors_reason, keypoints_px,
@@ -267,7 +271,8 @@ def triangulate_views(group, effectors_px, effectors_conf, effectors_reason, key
                 px[v], conf[v], reason[v] = (_swap_rows(a[v], pairs, True) for a in (px, conf, reason))
                 chain = [(_K[a], _K[b]) for a, b in _SWAP_CHAINS[g]]
                 kpx[v], kconf[v] = _swap_rows(kpx[v], chain, True), _swap_rows(kconf[v], chain, True)
-    r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px)
+    r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px,
+                          **({} if set_aside_px is None else {"set_aside_px": set_aside_px}))
     err = np.nanmax(np.where(np.isfinite(r.errors), r.errors, -np.inf), axis=0)
     err = np.where(np.isfinite(err), err, np.nan)
     seen = (reason == OK).sum(axis=0) >= 2
@@ -278,6 +283,33 @@ def triangulate_views(group, effectors_px, effectors_conf, effectors_reason, key
     return ViewsTriangulation(np.where(valid[:, None], r.points, np.nan), valid, out_conf, np.where(seen, err, np.nan),
                               status, px, reason, conf.astype(np.float32), kpx, kconf, swapped,
                               set_aside=np.asarray(r.dropped, bool))
+
+
+# Three or more views of a recorded take: a view is set aside where its error against the other views'
+# fit exceeds this many times its own typical error over the take (its median reprojection error
+# with every view in the fit: the detector's scatter in that camera's pixels, 2 px on the rendered
+# walk's 640 px images, 6-10 px on the dance's 960). Chosen on the walk (4, 5.5, 6.5, 8 tried; 6.5 the
+# best mean p95 over its five sets), the dance held out: bench/RESULTS.md "N views: a view that
+# disagrees set aside (issue #26)".
+SET_ASIDE_SCATTERS = 6.5
+
+
+def views_set_aside_px(group, effectors_px, effectors_conf, effectors_reason) -> np.ndarray | None:
+    """(V,) px: each view's set-aside threshold over a take of three or more views (SET_ASIDE_SCATTERS
+    times its median reprojection error, motion.capture.multiview.median_reprojection_px, of the take's
+    effectors (V, T, 5, 2), their scores and reasons (V, T, 5)); None for a pair, or where a view's
+    scatter cannot be measured (then only max_reprojection_px sets a view aside)."""
+    from .multiview import median_reprojection_px
+
+    if len(group) < 3:
+        return None
+    px, conf = usable_views(effectors_px, effectors_conf, effectors_reason)
+    with warnings.catch_warnings():           # a view that saw nothing: its median NaN, said below
+        warnings.simplefilter("ignore", RuntimeWarning)
+        scatter = median_reprojection_px(group, px, conf)
+    if not (np.isfinite(scatter).all() and (scatter > 0).all()):
+        return None
+    return SET_ASIDE_SCATTERS * scatter
 
 
 def _joined(got: dict, cameras) -> bool:
@@ -318,16 +350,18 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
         stacked = {k: np.stack([v[k] for v in joined], axis=1) for k in joined[0]}      # (V, T, ...)
         swapped = left_right_over_take(group, *(stacked[k] for k in VIEW_FIELDS), max_reprojection_px)
         decided = iter(swapped.transpose(1, 0, 2))                                          # (T, V, G)
+        aside = views_set_aside_px(group, stacked["px"], stacked["conf"], stacked["reason"])
         results = [None if v is None else triangulate_views(
-            group, *(v[k] for k in VIEW_FIELDS), next(decided), max_reprojection_px, max_epipolar_px)
+            group, *(v[k] for k in VIEW_FIELDS), next(decided), max_reprojection_px, max_epipolar_px, aside)
             for v in views]
         if hold_bone_lengths:
             tri = [r for r in results if r is not None]
-            held, lengths, held_limbs = take_holding_bone_lengths(group, tri, max_reprojection_px)
+            held, lengths, held_limbs = take_holding_bone_lengths(group, tri, max_reprojection_px, aside)
             held = iter(held)
             results = [None if r is None else replace(r, positions=next(held)) for r in results]
     seen = [r for r in results if r is not None]
-    body = iter(zip(*body_points_of(group, seen, max_reprojection_px, held=held_limbs))) if seen else iter(())
+    body = iter(zip(*body_points_of(group, seen, max_reprojection_px, held=held_limbs,
+                                    set_aside_px=aside))) if seen else iter(())
     return TakeTriangulation(results, [None if r is None else next(body) for r in results], len(joined), lengths)
 
 
