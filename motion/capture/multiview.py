@@ -579,6 +579,11 @@ def _view_errors(X: np.ndarray, norm: np.ndarray, P: np.ndarray, focal: np.ndarr
     return err, xc[..., 2]
 
 
+# triangulate_views' set-aside: a left-out view's fit off by more than max_reprojection_px ranks
+# after every one within it (an MSAC cost is at most the views' confidences summed: V)
+_OFF_FIT = 1e6
+
+
 def triangulate_views(normalised: np.ndarray, projections: np.ndarray, focal: np.ndarray,
                       confidence: np.ndarray | None = None, max_reprojection_px: float = 20.0,
                       min_views: int = 2, min_confidence: float = 0.0, set_aside_px=None) -> MultiViewPoints:
@@ -656,7 +661,9 @@ def triangulate_views(normalised: np.ndarray, projections: np.ndarray, focal: np
                 # their epipolar line do not outvote a third, surer one
                 wu = w[:, idx][:, cand] * used[:, idx][:, cand]
                 capped = np.minimum(np.where(np.isfinite(ev), ev, np.inf) / aside_px, 1.0) ** 2
-                m = np.where(np.isfinite(m), (wu * np.where(wu > 0, capped, 0.0)).sum(axis=0), np.inf)
+                cost = (wu * np.where(wu > 0, capped, 0.0)).sum(axis=0)
+                # a fit of the rest within max_reprojection_px before any that is not (it would lose the point)
+                m = np.where(m <= max_reprojection_px, cost, np.where(np.isfinite(m), _OFF_FIT + m, np.inf))
             sel = np.nonzero(cand)[0]
             better = m < best_err[sel]
             best_err[sel[better]] = m[better]
