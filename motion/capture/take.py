@@ -556,7 +556,8 @@ class TakeTally:
                 f"{n} {c}/{self.frames}" for n, c in zip(BODY_POINT_KEYPOINTS, self.body_valid))))
         if self.set_aside.any():
             out.append(("info", f"effectors set aside (their view disagreed with the others' by more than "
-                                f"{max_reprojection_px:g} px): " + "; ".join(
+                                f"{max_reprojection_px:g} px, or, over a recorded take, with the others' fit by "
+                                f"more than {SET_ASIDE_SCATTERS:g} times its own scatter): " + "; ".join(
                                     f"{c} " + ", ".join(f"{e} {n}" for e, n in zip(EFFECTORS, row) if n)
                                     for c, row in zip(self.cameras, self.set_aside) if row.any())))
         if any(self.no_partner.values()):
