@@ -8,7 +8,8 @@ and what its log says of them, `calibration_text`, `image_size_text`: the conven
 FileStorage YAML — cameras 1 and 2 as K1, D1, K2, D2, R, T, camera 1 placed in the world by
 R_world, t_world, cameras 3..N as `K<i>`, `D<i>`, `R<i>`, `T<i>` with `camera_count`,
 `camera_names`), confidence-weighted multi-view DLT that drops views whose reprojection
-disagrees (`triangulate_views`: the one triangulation, of markers and of keypoints), the
+disagrees (`triangulate_views`: the one triangulation, of markers and of keypoints; with three
+or more views, also a view off the others' fit: `set_aside_px`), the
 epipolar distance of two views' matches, the undoing of left/right swaps that markerless
 detectors make in single views (`resolve_left_right` on a clip, `LeftRightWindow` frame by frame
 over a trailing window), the person's facing from the nose and the head (`facing_from_views`;
