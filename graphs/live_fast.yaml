@@ -9,7 +9,9 @@
 # - spline: the lagged spline with no lag (lag_s 0): the fit's newest end, at 6 Hz (4.5 in live_pose;
 #   chosen on the walk); nearer the truth at the same instant than every One Euro setting of no more
 #   jitter (bench/RESULTS.md "Live: the fast graph (issue #28)");
-# - limits: no lag (lag_s 0): a rejected angle re-fitted from the frames before it only;
+# - limits: no lag (lag_s 0): a rejected limb set at the nearest pose its range allows (nearest), the
+#   joints under it keeping the IK's world rotations: it stays at its keypoints, where held at its last
+#   kept angles it was left behind as the body moved on;
 # - every stage skips a frame more than 0.1 s behind a newer one already waiting (max_lag_s; 0.25 s
 #   in live_pose): on a loaded machine a stage catches up within 3 frames.
 # Measured against graphs/live_pose.yaml in the same runs: bench/RESULTS.md "Live: the fast graph (issue #28)".
@@ -87,8 +89,10 @@ nodes:
     outputs: {body: BodyPoseFrame}
   - id: limits
     type: limit_filter
-    # no lag: a rejected angle re-fitted from the frames before it
-    params: {live: true, lag_s: 0.0}
+    # no lag: a rejected limb at the nearest pose its range allows, not held (nearest; on the walk the
+    # right hand's p95 213 -> 138 mm; bench/RESULTS.md "Live: a no-lag limit stage that keeps the limb
+    # near its keypoints (issue #28)")
+    params: {live: true, lag_s: 0.0, nearest: true}
     inputs: {body: {source: ik/body, max_lag_s: 0.1}}
     outputs: {body: BodyPoseFrame, checked_body: BodyPoseFrame}
   - id: vmc

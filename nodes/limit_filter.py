@@ -16,6 +16,12 @@ re-fitted with B-splines), on `body` (the final pose) and `checked_body` (the in
 rejected joints flagged JOINT_LIMIT and invalid); the root's position passes unchanged, so live a
 frame that comes with no valid joint (ik_solver's: no pelvis to place it by) leaves with none. `preset`,
 `interval_s` are the seed's (the full body's limits are its own, no interval averaging).
+`nearest` (graphs/live_fast.yaml, lag_s 0: no frame after a rejected one to re-fit it from): a rejected
+joint is set at the nearest rotation its range allows (motion.body.full.nearest_within_limits: a hinge
+clamped or the limb bent the other way, a ball joint's swing and twist brought inside), and the joints
+under one this stage changed keep the IK's world rotations, so the limb stays near its keypoints where
+holding its last kept angles left it behind as the body moved on (bench/RESULTS.md "Live: a no-lag
+limit stage that keeps the limb near its keypoints (issue #28)").
 
 Why the default interval is 1/120 s, not the paper's coarser averaging: the angles come from
 spline-smoothed positions already, and an interval mean is a box filter (a 50 ms box loses 4 %
@@ -53,6 +59,8 @@ class LimitFilter(Node):
         "max_gap_s": Param(float, 0.25, "longest run of rejected or missing angles the re-fit bridges"),
         "hinge_clamp_deg": Param(float, 30.0, "full body: an elbow or knee at most this far past its range is set "
                                               "at its end, the limb's reach kept (0: rejected and re-fitted)"),
+        "nearest": Param(bool, False, "full body: a rejected angle the re-fit cannot bridge set at the nearest one "
+                                      "its range allows, not held (a live stage with no lag; see the docstring)"),
         "live": Param(bool, False, "emit frame by frame with a fixed lag"),
         "lag_s": Param(float, 0.2, "live: output delay"),
         "history_s": Param(float, 0.5, "live: frames kept before the output time"),
@@ -138,7 +146,7 @@ class LimitFilter(Node):
         # live, a frame the IK gave no pose (motion.body.full.solve_live) leaves with none
         fitted, fit_ok, fit_flags = limit_and_refit_full(t, rot, valid, max_gap_s=self.p["max_gap_s"],
                                                          hinge_clamp_deg=self.p["hinge_clamp_deg"], needed=needed,
-                                                         refit_unposed=not self.p["live"])
+                                                         refit_unposed=not self.p["live"], nearest=self.p["nearest"])
         rejected = (np.asarray(fit_flags) == Flag.JOINT_LIMIT) & valid
         flags = flags.copy()
         flags[rejected] = Flag.JOINT_LIMIT

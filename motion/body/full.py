@@ -1077,7 +1077,7 @@ LIMIT_GROUPS = tuple((upper, hinge) for upper, hinge, *_ in LIMB_CHAINS) + (("Sp
 def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLimit] | None = None,
                          max_gap_s: float = 0.25, smoothing=None, cutoff_hz: float | None = None,
                          hinge_clamp_deg: float | None = None, needed=None, hold_world: bool = True,
-                         refit_unposed: bool = True, clamp_twist: bool = True):
+                         refit_unposed: bool = True, clamp_twist: bool = True, nearest: bool = False):
     """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
 
     A hinge bent past its range is first set at its end, the limb's end kept in its direction
@@ -1097,7 +1097,14 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     used (a live window's newest); a joint kept in all of them is not re-fitted (without smoothing
     those frames are the same; the others may then be left unfilled). ``refit_unposed`` False: a frame
     with no valid joint (live, solve_live's: no pelvis to place it by) leaves with none, MISSING: the
-    re-fit would bridge its angles, but its root is where the person was."""
+    re-fit would bridge its angles, but its root is where the person was. ``nearest`` (a live stage with
+    no lag, no frame after a rejected one to re-fit it from): a rejected joint-frame the re-fit does not
+    bridge is set at the nearest rotation its range allows (nearest_within_limits; valid, flag
+    JOINT_LIMIT) instead of holding a kept frame's, a limb's unsolved upper joint or hinge keeps the IK's
+    angles where the IK reached the limb's end (invalid still: the hand or foot the IK placed by them), and
+    every kept joint under one this stage changed
+    (rejected, clamped, held or filled) keeps the IK's world rotation, a clamp's own turn included
+    (_keep_world_rotations' ``moved_by_any``): the IK put the limbs at their keypoints."""
     stamps = np.asarray(stamps, dtype=np.float64)
     rotations = np.asarray(rotations, dtype=np.float64)
     n = stamps.shape[0] if stamps.ndim == 1 else -1
@@ -1143,14 +1150,32 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
         if smooth:
             out[k & fit_ok, j] = fitted[k & fit_ok]
         out[fill, j] = fitted[fill]
-        out[~k & ~fit_ok, j] = wrap180(held[~k & ~fit_ok])
-        holding[~k & ~fit_ok, j] = True
+        hold = ~k & ~fit_ok
+        if nearest and j in _LIMB_ENDS:   # a limb the IK reached its end with, its middle unseen: the IK's angles
+            hold &= ~(valid[:, _LIMB_ENDS[j]] & np.isfinite(ik_rotations[:, j]).all(axis=1)) | valid[:, j]
+        out[hold, j] = wrap180(held[hold])
+        holding[hold, j] = True
         out_valid[fill, j] = True
+    if nearest:
+        which = rejected & ~out_valid
+        unsolved = ~valid & np.isfinite(ik_rotations).all(axis=2) & ~out_valid
+        for group in LIMIT_GROUPS:      # a limb moves whole, as it is rejected whole; its unsolved joint with it
+            idx = [J[g] for g in group]
+            which[:, idx] |= which[:, idx].any(axis=1, keepdims=True) & unsolved[:, idx]
+        near, near_ok = nearest_within_limits(rotations, which, limits)
+        for group in LIMIT_GROUPS:
+            idx = [J[g] for g in group]
+            near_ok[:, idx] = (near_ok[:, idx] | ~which[:, idx]).all(axis=1, keepdims=True) & which[:, idx]
+        out[near_ok], holding[near_ok] = near[near_ok], False
+        out_valid[near_ok & rejected] = True
     holding |= _hold_across_pose_changes(stamps, rotations, keep, out)
     if hold_world:
         _hold_world_rotations(stamps, out, holding)
     changed = rejected | (clamped & keep)
-    _keep_world_rotations(ik_rotations, out, changed, keep & ~changed)
+    if nearest:
+        _keep_world_rotations(ik_rotations, out, changed | ~keep, keep, moved_by_any=True)
+    else:
+        _keep_world_rotations(ik_rotations, out, changed, keep & ~changed)
     if not refit_unposed:
         posed = valid.any(axis=1)
         out_valid, flags = out_valid & posed[:, None], np.where(posed[:, None], flags, Flag.MISSING)
@@ -1250,6 +1275,144 @@ def clamp_twists(rotations, valid, limits: Mapping[str, JointLimit] | None = Non
     return out, clamped
 
 
+def _toward(a, b, deg):
+    """(N, 3) unit vectors: a turned towards b (both unit, (N, 3)) by ``deg`` (N,) along their great circle
+    (away from b where deg < 0); where a and b are parallel, towards any direction across a."""
+    k = _cross(a, b)
+    s = np.linalg.norm(k, axis=1)
+    alt = _cross(a, np.where(np.abs(a[:, :1]) < 0.9, _X, _Y))
+    k = np.where((s > 1e-9)[:, None], k, alt)
+    k = k / np.linalg.norm(k, axis=1, keepdims=True)
+    t = np.radians(deg)[:, None]
+    return np.cos(t) * a + np.sin(t) * _cross(k, a)      # a ⟂ k: Rodrigues about k
+
+
+# Rounds of nearest_within_limits' swing projection (the cones and the swing's cap met one after the other).
+NEAREST_ROUNDS = 4
+
+
+def _nearest_ball(local, limit: JointLimit) -> np.ndarray:
+    """(N, 3, 3) each rotation ``local`` of a ball joint moved to the nearest its ``limit`` allows, its
+    swing and twist apart (the twist-swing split of _twist_deg): the segment's direction out of a
+    forbidden cone onto its edge and within max_swing of rest, along the great circle (the least turn),
+    then its twist about itself clamped to the range."""
+    r = np.asarray(limit.axis, dtype=np.float64)
+    q = _unit(_cross(r, _Z) if abs(r[2]) < 0.5 else _cross(r, _X))
+    n = len(local)
+    rr = np.broadcast_to(r, (n, 3))
+    v0 = local @ r
+    tw = _twist_deg(local, r, q)
+    v = v0.copy()
+    for _ in range(NEAREST_ROUNDS):
+        for cone, half in limit.forbidden:
+            c = np.broadcast_to(_unit(np.asarray(cone, np.float64)), (n, 3))
+            ang = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", v, c), -1.0, 1.0)))
+            inside = ang < half
+            if inside.any():        # from the cone's axis through v, out to its edge
+                v[inside] = _toward(c[inside], v[inside], np.full(int(inside.sum()), half + 1e-6))
+        if limit.max_swing is not None:
+            ang = np.degrees(np.arccos(np.clip(v @ r, -1.0, 1.0)))
+            far = ang > limit.max_swing
+            if far.any():
+                v[far] = _toward(rr[far], v[far], np.full(int(far.sum()), limit.max_swing - 1e-6))
+    if limit.twist is not None:
+        tw = np.clip(tw, *limit.twist)
+    twist = _rot_between(rr, rr)         # identity, (N, 3, 3)
+    c, s_ = np.cos(np.radians(tw)), np.sin(np.radians(tw))
+    rx = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+    twist = twist + s_[:, None, None] * rx + (1.0 - c)[:, None, None] * (rx @ rx)   # about r by tw
+    return _rot_between(rr, _unit(v)) @ twist
+
+
+def nearest_within_limits(rotations, which, limits: Mapping[str, JointLimit] | None = None):
+    """(rotations (N, J, 3), ok (N, J)): the joints ``which`` (N, J) bool set at the nearest rotation
+    their range allows (``limits``, FULL_BODY_LIMITS by default) to the one given, each joint on its own
+    rotation: a hinge's flexion clamped to its range with its limb's upper joint turned by half the change
+    (clamp_hinges, at any distance: the limb's end keeps its direction), then a ball joint's segment
+    turned the least way out of its forbidden cones and within its swing, its twist clamped (_nearest_ball).
+    ``ok``: the joints of ``which`` that are then within their limits (check_full_body_limits); the others
+    are left as given, as is a joint already inside its range (a limb's two joints move together). Where no frame after a rejected one is there to re-fit it from (a live stage with no
+    lag), this keeps a limb near its keypoints, where holding the last kept angles leaves it behind as the
+    body moves on."""
+    limits = FULL_BODY_LIMITS if limits is None else limits
+    rotations = np.asarray(rotations, dtype=np.float64)
+    asked = np.asarray(which, bool) & np.isfinite(rotations).all(axis=2)
+    # a joint inside its range is its own nearest; a limb is moved whole where either of its joints is out
+    which = asked & ~check_full_body_limits(rotations, limits)
+    for upper, hinge, *_ in LIMB_CHAINS:
+        u, h = J[upper], J[hinge]
+        which[:, [u, h]] |= asked[:, [u, h]] & which[:, [u, h]].any(axis=1, keepdims=True)
+    out = rotations.copy()
+    if not which.any():
+        return out, asked
+    hinged, _ = clamp_hinges(rotations, which, limits, max_deg=360.0)
+    for upper, hinge, *_ in LIMB_CHAINS:      # clamp_hinges turns the upper joint too: where it was asked for
+        u, h = J[upper], J[hinge]
+        both, alone = which[:, u] & which[:, h], ~which[:, u] & which[:, h]
+        out[both, u], out[both, h] = hinged[both, u], hinged[both, h]
+        limit = limits.get(hinge)
+        if alone.any() and limit is not None and limit.flexion is not None:
+            channel, sign = HINGE_CHANNEL[hinge]
+            out[alone, h, channel] = sign * np.clip(sign * rotations[alone, h, channel], *limit.flexion)
+    out = _nearest_balls(out, which, limits)
+    # A hinge bent the wrong way is, with its upper joint turned half a turn about itself, the same limb
+    # bent the right way (solve_full_body's two ways to bend): of that and the clamp, the one whose
+    # middle and end stay nearer the given limb's
+    flipped = _nearest_balls(clamp_hinges(_flip_limbs(rotations, which, limits), which, limits, max_deg=360.0)[0],
+                             which, limits)
+    flipped_ok = check_full_body_limits(flipped, limits)
+    for upper, hinge, *_ in LIMB_CHAINS:
+        u, h = J[upper], J[hinge]
+        rows = which[:, u] & which[:, h]
+        if not rows.any() or limits.get(upper) is None or limits[upper].axis is None:
+            continue
+        r = np.asarray(limits[upper].axis, np.float64)
+        given, a, b = (_limb_points(x[rows, u], x[rows, h], r) for x in (rotations, out, flipped))
+        better = (np.linalg.norm(b - given, axis=2).sum(axis=1) < np.linalg.norm(a - given, axis=2).sum(axis=1)) \
+            & flipped_ok[rows, u] & flipped_ok[rows, h]
+        pick = np.flatnonzero(rows)[better]
+        out[pick, u], out[pick, h] = flipped[pick, u], flipped[pick, h]
+    ok = check_full_body_limits(out, limits) & asked
+    out = np.where((asked & ~ok)[..., None], rotations, out)
+    return out, ok
+
+
+def _nearest_balls(rotations, which, limits) -> np.ndarray:
+    """rotations with each ball joint of ``which`` moved to the nearest its limit allows (_nearest_ball)."""
+    out = rotations.copy()
+    for name, limit in limits.items():
+        j = J[name]
+        rows = which[:, j] & np.isfinite(rotations[:, j]).all(axis=1)
+        if limit.axis is None or not rows.any():
+            continue
+        out[rows, j] = _euler_nearest(_nearest_ball(euler_zxy_matrix(rotations[rows, j]), limit), rotations[rows, j])
+    return out
+
+
+def _flip_limbs(rotations, which, limits) -> np.ndarray:
+    """rotations with each limb of ``which`` (its upper joint and hinge both) bent the other way: the hinge's
+    angle negated, the upper joint turned half a turn about its segment (the middle and end unmoved)."""
+    out = rotations.copy()
+    for upper, hinge, *_ in LIMB_CHAINS:
+        u, h = J[upper], J[hinge]
+        rows = which[:, u] & which[:, h] & np.isfinite(rotations[:, u]).all(axis=1)
+        if not rows.any() or limits.get(upper) is None or limits[upper].axis is None:
+            continue
+        r = np.asarray(limits[upper].axis, np.float64)
+        half = 2.0 * np.outer(r, r) - np.eye(3)          # half a turn about r
+        out[rows, u] = _euler_nearest(euler_zxy_matrix(rotations[rows, u]) @ half, rotations[rows, u])
+        channel, _ = HINGE_CHANNEL[hinge]
+        out[rows, h, channel] = -rotations[rows, h, channel]
+    return out
+
+
+def _limb_points(upper, hinge, r) -> np.ndarray:
+    """(N, 2, 3) a limb's middle and end in its upper joint's parent frame, both segments of unit length."""
+    U = euler_zxy_matrix(upper)
+    mid = U @ r
+    return np.stack([mid, mid + U @ euler_zxy_matrix(hinge) @ r], axis=1)
+
+
 def _refit_rotations(stamps, angles, keep, **fit) -> tuple[np.ndarray, np.ndarray]:
     """(Z, X, Y degrees (N, 3), fitted (N,)): a joint's rotations (N, 3) re-fitted from its `keep`
     frames (motion.curves.splines.fit_bspline's `fit` options) as unit quaternions, not as Euler
@@ -1280,13 +1443,23 @@ def _refit_rotations(stamps, angles, keep, **fit) -> tuple[np.ndarray, np.ndarra
     return out, ok
 
 
-def _keep_world_rotations(before, out, rejected, keep) -> None:
+_LIMB_PAIRS = {(J[upper], J[hinge]) for upper, hinge, *_ in LIMB_CHAINS}
+# A limb's upper joint and hinge -> its end's joint (hand, foot).
+_LIMB_ENDS = {J[x]: J[end] for upper, hinge, end, *_ in LIMB_CHAINS for x in (upper, hinge)}
+
+
+def _keep_world_rotations(before, out, rejected, keep, moved_by_any: bool = False) -> None:
     """In place: a kept joint under a rejected one keeps its world rotation, its local rotation
     recomputed under the re-fitted parent. The IK put each limb at its keypoints in the world; a
     trunk re-fitted over a few frames (a Spine twisted past its range by a hip landmark off for a
     moment) would otherwise swing both arms with it: on the rendered walk's cam3 + cam4 a hand the
-    IK held within 3 cm went 0.5 m off (bench/RESULTS.md "Against the truth")."""
+    IK held within 3 cm went 0.5 m off (bench/RESULTS.md "Against the truth"). ``moved_by_any``: every
+    joint of ``rejected`` whose output differs from ``before`` (rejected, clamped, held, filled) moves
+    its kept children, and a child's own change (a clamp's turn, ``out``) is kept under the IK's parent
+    (the live no-lag stage: a clavicle held while its arm was clamped put the walk's hand 0.5 m off)."""
     moved = np.zeros(out.shape[:2], bool)          # frames a joint's world rotation differs from the IK's
+    if moved_by_any:
+        rejected = rejected & (np.abs(wrap180(_finite(out) - _finite(before))) > 1e-6).any(axis=2)
     if not rejected.any():
         return
     L0, L1 = euler_zxy_matrix(_finite(before)), euler_zxy_matrix(_finite(out))
@@ -1299,8 +1472,11 @@ def _keep_world_rotations(before, out, rejected, keep) -> None:
             continue
         W0[:, j] = W0[:, p] @ L0[:, j]
         fix = moved[:, p] & keep[:, j]
+        if moved_by_any and (p, j) in _LIMB_PAIRS:
+            fix = np.zeros_like(fix)      # a hinge clamped with its upper joint: the pair's turns are one (clamp_hinges)
         if fix.any():
-            local = np.swapaxes(W1[fix, p], -1, -2) @ W0[fix, j]
+            own = L1[fix, j] if moved_by_any else L0[fix, j]       # the child's own (clamped) turn kept
+            local = np.swapaxes(W1[fix, p], -1, -2) @ W0[fix, p] @ own
             out[fix, j] = _euler_nearest(local, before[fix, j])
             L1[fix, j] = local
         W1[:, j] = W1[:, p] @ L1[:, j]
