@@ -165,3 +165,27 @@ def test_the_fast_graphs_limit_stage_sets_a_rejected_limb_at_its_nearest_pose(sh
     keep = np.ones(n, bool)
     keep[i] = False
     assert (flags[keep] != Flag.JOINT_LIMIT).all()
+
+
+def test_the_stagger_bench_detects_each_view_on_alternate_frames_and_predicts_the_others(shared_data):
+    """bench/live_stagger.py on the rendered walk's logged landmarks: each view keeps its own detections on
+    its frames; between them, the interpolated view is the midpoint of its detections either side and the
+    linear one extrapolates its last two; staggering costs the triangulation something without delay."""
+    from bench.live_stagger import staggered, triangulated
+    from bench import truth
+    from motion.capture.multiview import load_camera_group
+
+    root = shared_data / "render" / "walk"
+    lm = np.stack([np.load(root / "mediapipe" / f"{v}.npy") for v in ("cam1", "cam2")])
+    mid, lin = staggered(lm, "interpolated"), staggered(lm, "linear")
+    np.testing.assert_array_equal(mid[0, ::2], lm[0, ::2])
+    np.testing.assert_array_equal(mid[1, 1::2], lm[1, 1::2])
+    np.testing.assert_allclose(mid[0, 5, :, :2], 0.5 * (lm[0, 4, :, :2] + lm[0, 6, :, :2]))
+    np.testing.assert_allclose(lin[1, 6, :, :2], lm[1, 5, :, :2] + 0.5 * (lm[1, 5, :, :2] - lm[1, 3, :, :2]))
+    assert np.isnan(mid[1, 0]).all()          # the second view's first frame: nothing detected before it
+    group = load_camera_group(root / "calib.yaml").subset(["cam1", "cam2"])
+    gt = truth.load_truth(root)
+    err = {m: np.mean([s["median_offset"] for s in truth.point_scores(triangulated(group, x), gt,
+                                                                       truth.body_frames(gt)).values()])
+           for m, x in (("every", lm), ("linear", lin), ("hold", staggered(lm, "hold")))}
+    assert err["every"] < err["linear"] < err["hold"]
