@@ -1102,9 +1102,9 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     bridge is set at the nearest rotation its range allows (nearest_within_limits; valid, flag
     JOINT_LIMIT) instead of holding a kept frame's, a limb's unsolved upper joint or hinge keeps the IK's
     angles where the IK reached the limb's end (invalid still: the hand or foot the IK placed by them), and
-    every kept joint under one this stage changed
-    (rejected, clamped, held or filled) keeps the IK's world rotation, a clamp's own turn included
-    (_keep_world_rotations' ``moved_by_any``): the IK put the limbs at their keypoints."""
+    every kept joint under one this stage changed (rejected, clamped, held or filled) keeps the IK's world
+    rotation, a clamp's own turn included (_keep_world_rotations' ``moved_by_any``): the IK put the limbs
+    at their keypoints (bench/RESULTS.md "Live: a no-lag limit stage that keeps the limb near its keypoints")."""
     stamps = np.asarray(stamps, dtype=np.float64)
     rotations = np.asarray(rotations, dtype=np.float64)
     n = stamps.shape[0] if stamps.ndim == 1 else -1
@@ -1300,9 +1300,8 @@ def _nearest_ball(local, limit: JointLimit) -> np.ndarray:
     q = _unit(_cross(r, _Z) if abs(r[2]) < 0.5 else _cross(r, _X))
     n = len(local)
     rr = np.broadcast_to(r, (n, 3))
-    v0 = local @ r
     tw = _twist_deg(local, r, q)
-    v = v0.copy()
+    v = local @ r
     for _ in range(NEAREST_ROUNDS):
         for cone, half in limit.forbidden:
             c = np.broadcast_to(_unit(np.asarray(cone, np.float64)), (n, 3))
@@ -1317,10 +1316,9 @@ def _nearest_ball(local, limit: JointLimit) -> np.ndarray:
                 v[far] = _toward(rr[far], v[far], np.full(int(far.sum()), limit.max_swing - 1e-6))
     if limit.twist is not None:
         tw = np.clip(tw, *limit.twist)
-    twist = _rot_between(rr, rr)         # identity, (N, 3, 3)
     c, s_ = np.cos(np.radians(tw)), np.sin(np.radians(tw))
     rx = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-    twist = twist + s_[:, None, None] * rx + (1.0 - c)[:, None, None] * (rx @ rx)   # about r by tw
+    twist = np.eye(3) + s_[:, None, None] * rx + (1.0 - c)[:, None, None] * (rx @ rx)   # about r by tw (Rodrigues)
     return _rot_between(rr, _unit(v)) @ twist
 
 
@@ -1328,12 +1326,13 @@ def nearest_within_limits(rotations, which, limits: Mapping[str, JointLimit] | N
     """(rotations (N, J, 3), ok (N, J)): the joints ``which`` (N, J) bool set at the nearest rotation
     their range allows (``limits``, FULL_BODY_LIMITS by default) to the one given, each joint on its own
     rotation: a hinge's flexion clamped to its range with its limb's upper joint turned by half the change
-    (clamp_hinges, at any distance: the limb's end keeps its direction), then a ball joint's segment
-    turned the least way out of its forbidden cones and within its swing, its twist clamped (_nearest_ball).
+    (clamp_hinges, at any distance: the limb's end keeps its direction) or the limb bent the other way
+    (_flip_limbs: the same middle and end), whichever keeps them nearer; a ball joint's segment turned
+    the least way out of its forbidden cones and within its swing, its twist clamped (_nearest_ball).
     ``ok``: the joints of ``which`` that are then within their limits (check_full_body_limits); the others
-    are left as given, as is a joint already inside its range (a limb's two joints move together). Where no frame after a rejected one is there to re-fit it from (a live stage with no
-    lag), this keeps a limb near its keypoints, where holding the last kept angles leaves it behind as the
-    body moves on."""
+    are left as given, as is a joint already inside its range (a limb's two joints move together).
+    Where no frame after a rejected one is there to re-fit it from (a live stage with no lag), this keeps
+    a limb near its keypoints, where holding the last kept angles leaves it behind as the body moves on."""
     limits = FULL_BODY_LIMITS if limits is None else limits
     rotations = np.asarray(rotations, dtype=np.float64)
     asked = np.asarray(which, bool) & np.isfinite(rotations).all(axis=2)
@@ -1475,8 +1474,9 @@ def _keep_world_rotations(before, out, rejected, keep, moved_by_any: bool = Fals
         if moved_by_any and (p, j) in _LIMB_PAIRS:
             fix = np.zeros_like(fix)      # a hinge clamped with its upper joint: the pair's turns are one (clamp_hinges)
         if fix.any():
-            own = L1[fix, j] if moved_by_any else L0[fix, j]       # the child's own (clamped) turn kept
-            local = np.swapaxes(W1[fix, p], -1, -2) @ W0[fix, p] @ own
+            # moved_by_any: the child's own (clamped) turn kept under the IK's parent
+            world = W0[fix, p] @ L1[fix, j] if moved_by_any else W0[fix, j]
+            local = np.swapaxes(W1[fix, p], -1, -2) @ world
             out[fix, j] = _euler_nearest(local, before[fix, j])
             L1[fix, j] = local
         W1[:, j] = W1[:, p] @ L1[:, j]
