@@ -502,6 +502,8 @@ def score_run(clip_dir: Path, pair, graph: str, out: Path, log: Path, status: in
             "detector_both_views": both_views,
             "angles": angle_rmse(character, truth[:, :n]) if full else {},
             "angles_dlt": angle_rmse(dlt_points, truth) if full else {},
+            # the angles stage by stage (each over the frames the stage gives): which stage moves an angle
+            "angles_stages": {name: angle_rmse(to_truth(pts), truth) for name, pts in stage_pts.items()} if full else {},
             "bones": bone_errors(summary, truth) if full else {}}
 
 

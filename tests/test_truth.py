@@ -171,4 +171,8 @@ def test_the_video_graph_on_the_walk_against_the_truth(walk_run):
                                 "limits", "bvh"}
     assert all(2.0 < d["median_px"] < 8.0 for d in r["detector"].values()), r["detector"]
     assert r["angles"]["trunk lean"] < 8.0 and r["angles"]["knee flexion"] < 20.0, r["angles"]
+    # the angles stage by stage (bench/angles.py): every stage's, and the stages no worse than the
+    # plain DLT at the elbow (today 8.5° against 15.2)
+    assert set(r["angles_stages"]) == {n for n, _ in T.FULL_STAGES}
+    assert r["angles"]["elbow flexion"] <= r["angles_dlt"]["elbow flexion"] + 2.0, (r["angles"], r["angles_dlt"])
     assert all(abs(v) < 0.2 for v in r["bones"].values()), r["bones"]
