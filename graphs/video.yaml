@@ -83,6 +83,10 @@ nodes:
     outputs: {body: BodyPoseFrame}
   - id: limits
     type: limit_filter
+    # an elbow or knee more than 20 deg past its range is a bend the IK took the wrong way round: rejected
+    # and re-fitted from its neighbours, not clamped (chosen on the rendered dance, bench/RESULTS.md
+    # "Elbow flexion and trunk twist against the truth"; the node's default is 30)
+    params: {hinge_clamp_deg: 20.0}
     inputs: {body: ik/body}
     outputs: {body: BodyPoseFrame, checked_body: BodyPoseFrame}
   - id: renderer

@@ -11,7 +11,7 @@ from motion.body.full import (BODY_POINTS, FULL_BODY_LIMITS, HUMANOID_JOINTS, HU
                               solve_live)
 from motion.body.model import EFFECTORS
 from msgs.types import Flag
-from tests.conftest import clip_tracks
+from tests.conftest import ROOT, clip_tracks
 
 J = {n: i for i, n in enumerate(HUMANOID_JOINTS)}
 BODY = FullBody(hip_half_width=0.1, lumbar=0.11, chest=0.17, upper_chest=0.23, neck=0.19, shoulder_half_width=0.19,
@@ -579,6 +579,38 @@ def test_a_hinge_a_little_past_its_range_is_set_at_its_end_and_the_limb_keeps_it
     # hinge_clamp_deg 0 (limit_filter's `hinge_clamp_deg`): rejected and re-fitted, as the seed does
     _, _, flags = limit_and_refit_full(t, ik, pose.valid, hinge_clamp_deg=0.0)
     assert (flags[30:33, [J["LeftForeArm"], J["LeftArm"], J["LeftLeg"], J["LeftUpLeg"]]] == Flag.JOINT_LIMIT).all()
+
+
+def test_the_video_graphs_hinge_clamp_rejects_a_clear_backward_bend():
+    """graphs/video.yaml's limits.hinge_clamp_deg (20°, chosen on the rendered dance: bench/RESULTS.md
+    "Elbow flexion and trunk twist against the truth"): an elbow bent 40° backwards (25° past its -15°)
+    is a bend the IK took the wrong way, not a near-straight limb's noise: rejected and re-fitted from
+    its neighbours' forward bend, where the function's default 30° clamps it at -15°; 10° past is
+    still clamped."""
+    import yaml
+
+    from motion.body.full import HINGE_CHANNEL
+
+    graph = yaml.safe_load((ROOT / "graphs" / "video.yaml").read_text())
+    clamp = next(n for n in graph["nodes"] if n["id"] == "limits")["params"]["hinge_clamp_deg"]
+    assert clamp == 20.0
+    t, root, rot = synthetic_take(60)
+    kp = full_body_keypoints(root, rot, BODY)
+    pose = solve_full_body(kp, np.ones(kp.shape[:2], bool), BODY)
+    channel, sign = HINGE_CHANNEL["LeftForeArm"]
+    h, u = J["LeftForeArm"], J["LeftArm"]
+    forward = sign * pose.rotations[30:33, h, channel]
+    assert (forward > 5.0).all()                          # the take's elbow is bent forwards there
+    ik = pose.rotations.copy()
+    ik[30:33, h, channel] = sign * -40.0
+    out, valid, flags = limit_and_refit_full(t, ik, pose.valid, hinge_clamp_deg=clamp)
+    assert (flags[30:33, [h, u]] == Flag.JOINT_LIMIT).all() and valid[30:33, h].all()
+    np.testing.assert_allclose(sign * out[30:33, h, channel], forward, atol=3.0)
+    out30, _, flags30 = limit_and_refit_full(t, ik, pose.valid)
+    assert (flags30[30:33, h] == Flag.CLAMPED).all() and np.allclose(sign * out30[30:33, h, channel], -15.0)
+    ik[30:33, h, channel] = sign * -25.0
+    _, _, flags = limit_and_refit_full(t, ik, pose.valid, hinge_clamp_deg=clamp)
+    assert (flags[30:33, h] == Flag.CLAMPED).all()
 
 
 def test_a_held_limb_keeps_its_world_rotation_under_a_turned_pelvis(shared_data):
