@@ -92,6 +92,11 @@ class Triangulate(Node):
                                                "whole take its lengths (left_right_window 0, motion.capture.pose."
                                                "take_holding_bone_lengths), live each bone's median over its "
                                                "first bone_warmup frames (motion.capture.pose.BoneLengthHold)"),
+        "rescue_by_track": Param(bool, False, "pose, a recorded take of two cameras holding its bone lengths: a head, "
+                                              "foot, shoulder, hip or knee the gates refused let back in where its "
+                                              "plain triangulation lies near its own track through the kept frames "
+                                              "and its bones keep the take's lengths (motion.capture.pose."
+                                              "rescued_by_track)"),
         "bone_warmup": Param(int, 30, "pose, live: frames each bone's length is measured over before it is held"),
         "person": Param(str, "", "pose, several people: the actor, an index into the people listed at the start "
                                  "(0: the most central and largest) or 'x,y', a left-image position px"),

@@ -719,6 +719,103 @@ def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float 
     return _held_effectors(held, eff, valid), lengths, held[:, list(HELD_LIMB_POINTS)]
 
 
+# A recorded take of two cameras: a point both views give that the fixed gates refused (off its
+# epipolar line, or reprojecting badly) is let back in when its geometry and its track say it is right
+# (`rescued_by_track`): its plain DLT within TRACK_MAX_M of the straight line through its own kept
+# positions TRACK_HALF_WINDOW frames either side, and every bone to a neighbour known in that frame
+# within BONE_TOLERANCE of the take's length. The dance's keypoints scatter 2-3x the walk's, so right
+# knees and feet fall outside the fixed gates; a wrist one view puts on the other arm lands far from
+# its track and off its forearm's length. Chosen on the dance; the walk held out (bench/RESULTS.md
+# "Coverage: the pair gate's second test by track and bones").
+TRACK_HALF_WINDOW = 3
+TRACK_MAX_M = 0.06
+BONE_TOLERANCE = 0.2
+# The points so judged (`limb_points` order): the head, feet, shoulders, hips and knees. Not the
+# elbows and hands: on the dance a wrist a view puts on the other arm lies as near its track and its
+# forearm's length as a right one (the hands the gate refused: right ones 11-122 mm from their track,
+# wrong ones 35-479 mm, and their forearms 0.8-1.2 of the take's alike), and none of the elbows it
+# refused was right.
+TRACK_POINTS = (0, 3, 4, 5, 6, 9, 10, 11, 12)
+
+
+def rescued_by_track(kept: np.ndarray, candidates: np.ndarray, lengths: np.ndarray,
+                     half_window: int = TRACK_HALF_WINDOW, max_off_track_m: float = TRACK_MAX_M,
+                     bone_tolerance: float = BONE_TOLERANCE, points=TRACK_POINTS) -> np.ndarray:
+    """(T, 13) the `limb_points` a whole take's gate refused that its track and bones let back in.
+
+    kept (T, 13, 3): the points the gate kept (NaN elsewhere); candidates (T, 13, 3): the refused
+    points' plain DLT (NaN where none); lengths (B,): HELD_BONES' lengths over the take (NaN: unknown);
+    points: the indices that may be let in (the others stay refused). A candidate passes where at least two kept (or already let in) frames of its point lie within
+    half_window frames of it, the straight line fitted through them passes within max_off_track_m of
+    it, and at least one of its HELD_BONES has its other end known in that frame, each such bone
+    within bone_tolerance (a share) of its length. Grown from the kept frames inward, round by round
+    (a run of refused frames is judged from its ends), each round against the positions known before it."""
+    X = np.array(kept, np.float64)
+    cand = np.asarray(candidates, np.float64)
+    T, P = X.shape[:2]
+    known = np.isfinite(X).all(-1)
+    open_ = np.isfinite(cand).all(-1) & ~known
+    open_[:, [p for p in range(P) if p not in points]] = False
+    rescued = np.zeros((T, P), bool)
+    lengths = np.asarray(lengths, np.float64)
+    offsets = np.array([d for d in range(-half_window, half_window + 1) if d])
+    while open_.any():
+        passed = np.zeros((T, P), bool)
+        for t, p in zip(*np.nonzero(open_)):
+            s = t + offsets
+            s = s[(s >= 0) & (s < T)]
+            s = s[known[s, p]]
+            if len(s) < 2:
+                continue
+            A = np.stack([np.ones(len(s)), s - t], axis=1)
+            line, *_ = np.linalg.lstsq(A, X[s, p], rcond=None)     # line[0]: the track at frame t
+            if not np.linalg.norm(cand[t, p] - line[0]) <= max_off_track_m:
+                continue
+            judged = [(abs(np.linalg.norm(cand[t, p] - X[t, b + a - p]) / lengths[i] - 1.0) <= bone_tolerance)
+                      for i, (a, b) in enumerate(HELD_BONES) if p in (a, b) and np.isfinite(lengths[i])
+                      and known[t, b + a - p]]
+            passed[t, p] = bool(judged) and all(judged)
+        if not passed.any():
+            break
+        X[passed] = cand[passed]
+        known |= passed
+        rescued |= passed
+        open_ &= ~passed
+    return rescued
+
+
+def take_rescued_by_track(group, triangulations, held_limbs: np.ndarray, lengths: np.ndarray, **track_kw):
+    """A take of two views after the bone hold (`take_holding_bone_lengths`: its results' positions
+    held, `held_limbs` (T, 8, 3), `lengths` (B,)) with the points the gate refused and `rescued_by_track`
+    lets back in (track_kw: its thresholds): (the results, those effectors valid at their plain DLT,
+    status ok, confidence the smaller of the views'; held_limbs with those shoulders, elbows, hips and
+    knees at their plain DLT; rescued (T, 13) in `limb_points` order)."""
+    rs = list(triangulations)
+    if not rs:
+        return rs, held_limbs, np.zeros((0, 13), bool)
+    limb_px, limb_conf = _limb_points_of(rs)                                      # (2, T, 13, ...)
+    eff = np.stack([np.where(r.valid[:, None], r.positions, np.nan) for r in rs])
+    kept = np.concatenate([eff, np.full(eff.shape[:1] + (8, 3), np.nan)], axis=1)
+    kept[:, list(HELD_LIMB_POINTS)] = held_limbs
+    seen = (np.isfinite(limb_px).all(-1) & (limb_conf > 0)).all(axis=0)          # both views give it
+    plain = group.triangulate(limb_px, limb_conf, max_reprojection_px=np.inf)
+    cand = np.where((seen & plain.valid & ~np.isfinite(kept).all(-1))[..., None], plain.points, np.nan)
+    rescued = rescued_by_track(kept, cand, lengths, **track_kw)
+    held = np.where(rescued[:, list(HELD_LIMB_POINTS), None], cand[:, list(HELD_LIMB_POINTS)], held_limbs)
+    err = np.nanmax(np.where(np.isfinite(plain.errors), plain.errors, -np.inf), axis=0)     # (T, 13)
+    conf = limb_conf.min(axis=0)
+    out = []
+    for t, r in enumerate(rs):
+        e = rescued[t, :5]
+        if e.any():
+            r = replace(r, positions=np.where(e[:, None], cand[t, :5], r.positions), valid=r.valid | e,
+                        status=np.where(e, OK, r.status).astype(r.status.dtype),
+                        confidence=np.where(e, conf[t, :5], r.confidence).astype(np.float32),
+                        reprojection_error=np.where(e, err[t, :5], r.reprojection_error))
+        out.append(r)
+    return out, held, rescued
+
+
 # The whole-body points after the five effectors (design/CONVENTIONS.md "The whole body": the order
 # of motion.body.full.BODY_POINTS) by their MediaPipe keypoints: the shoulders, elbows, hips and
 # knees of `limb_points` (the bone hold's), then the nose and ears that fix the head's orientation,

@@ -41,9 +41,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .pose import (_K, _SWAP_CHAINS, BODY_POINT_KEYPOINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
+from .pose import (_K, _SWAP_CHAINS, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
                    PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, _swap_rows, body_points_of, left_right_over_take,
-                   pair_status, take_holding_bone_lengths, triangulate_pose_views, usable_views)
+                   pair_status, take_holding_bone_lengths, take_rescued_by_track, triangulate_pose_views, usable_views)
 
 # A frame's views as the pose functions take them (motion.capture.pose.triangulate_pose_views' order).
 VIEW_FIELDS = ("px", "conf", "reason", "kpx", "kconf")
@@ -289,12 +289,14 @@ def _joined(got: dict, cameras) -> bool:
 class TakeTriangulation:
     """`triangulate_take`'s result: per frame of the take its PoseTriangulation (None: one camera
     alone) and whole-body points (points (15, 3), valid (15,), confidence (15,); None alike); the
-    frames seen by the cameras together; the bone lengths held (B,: HELD_BONES) m, or None when not held."""
+    frames seen by the cameras together; the bone lengths held (B,: HELD_BONES) m, or None when not held;
+    the points the gates refused that their track and bones let back in (T joined, 13: limb_points), or None."""
 
     results: list
     body: list
     joined: int
     lengths: np.ndarray | None
+    rescued: np.ndarray | None = None
 
     def notes(self) -> list[str]:
         """What the log says of the whole-take decision (info lines)."""
@@ -303,16 +305,25 @@ class TakeTriangulation:
             out.append(f"left/right decided over the whole take ({self.joined} frames seen by both cameras)")
         if self.lengths is not None:
             out.append(f"bone lengths over the take: {bone_lengths_text(self.lengths)}")
+        if self.rescued is not None:
+            from motion.body.model import EFFECTORS
+
+            names = (*EFFECTORS, *list(BODY_POINT_KEYPOINTS)[:len(HELD_LIMB_POINTS)])      # limb_points' order
+            n = self.rescued.sum(axis=0)
+            out.append("let back in by their track and bones (refused by the gates), frames: "
+                       + (", ".join(f"{name} {k}" for name, k in zip(names, n) if k) or "none"))
         return out
 
 
 def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipolar_px: float,
-                     hold_bone_lengths: bool) -> TakeTriangulation:
-    """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order."""
+                     hold_bone_lengths: bool, rescue_by_track: bool = False) -> TakeTriangulation:
+    """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order.
+    rescue_by_track (two cameras, holding the bone lengths): the points the gates refused that their
+    track and bones say are right let back in (motion.capture.pose.take_rescued_by_track)."""
     views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
     held_limbs = None                               # the shoulders, elbows, hips and knees holding the bones
-    lengths = None
+    lengths = rescued = None
     joined = [v for v in views if v is not None]
     if joined:
         stacked = {k: np.stack([v[k] for v in joined], axis=1) for k in joined[0]}      # (V, T, ...)
@@ -326,9 +337,15 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
             held, lengths, held_limbs = take_holding_bone_lengths(group, tri, max_reprojection_px)
             held = iter(held)
             results = [None if r is None else replace(r, positions=next(held)) for r in results]
+            if rescue_by_track and len(group) == 2:
+                tri, held_limbs, rescued = take_rescued_by_track(group, [r for r in results if r is not None],
+                                                                 held_limbs, lengths)
+                tri = iter(tri)
+                results = [None if r is None else next(tri) for r in results]
     seen = [r for r in results if r is not None]
     body = iter(zip(*body_points_of(group, seen, max_reprojection_px, held=held_limbs))) if seen else iter(())
-    return TakeTriangulation(results, [None if r is None else next(body) for r in results], len(joined), lengths)
+    return TakeTriangulation(results, [None if r is None else next(body) for r in results], len(joined), lengths,
+                             rescued)
 
 
 def off_epipolar_text(left: str, right: str, calibration: str, cameras, off: int, seen: int,
