@@ -37,7 +37,7 @@ nodes:
     # own scatter, not the calibration's): the marker defaults (3 and 4 px) would reject most.
     # A recorded take: the left/right labels decided over all of it (left_right_window 0), and the
     # head, hands, shoulders and elbows holding its bone lengths (hold_bone_lengths, the node's default: their depth
-    # where the two cameras face each other); a head, foot, shoulder, hip or knee the gates refused let
+    # where the two cameras face each other); a head, foot, hip or knee the gates refused let
     # back in where its track and bones say it is right (rescue_by_track: two cameras).
     params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0,
              left_right_window: 0, hold_bone_lengths: true, rescue_by_track: true}

@@ -93,7 +93,7 @@ class Triangulate(Node):
                                                "take_holding_bone_lengths), live each bone's median over its "
                                                "first bone_warmup frames (motion.capture.pose.BoneLengthHold)"),
         "rescue_by_track": Param(bool, False, "pose, a recorded take of two cameras holding its bone lengths: a head, "
-                                              "foot, shoulder, hip or knee the gates refused let back in where its "
+                                              "foot, hip or knee the gates refused let back in where its "
                                               "plain triangulation lies near its own track through the kept frames "
                                               "and its bones keep the take's lengths (motion.capture.pose."
                                               "rescued_by_track)"),

@@ -730,12 +730,12 @@ def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float 
 TRACK_HALF_WINDOW = 3
 TRACK_MAX_M = 0.06
 BONE_TOLERANCE = 0.2
-# The points so judged (`limb_points` order): the head, feet, shoulders, hips and knees. Not the
-# elbows and hands: on the dance a wrist a view puts on the other arm lies as near its track and its
-# forearm's length as a right one (the hands the gate refused: right ones 11-122 mm from their track,
-# wrong ones 35-479 mm, and their forearms 0.8-1.2 of the take's alike), and none of the elbows it
-# refused was right.
-TRACK_POINTS = (0, 3, 4, 5, 6, 9, 10, 11, 12)
+# The points so judged (`limb_points` order): the head, feet, hips and knees. Not the hands: on the
+# dance a wrist a view puts on the other arm lies as near its track and its forearm's length as a
+# right one (the hands the gate refused: right ones 11-122 mm from their track, wrong ones 35-479 mm,
+# their forearms 0.8-1.2 of the take's alike); not the elbows (none the gate refused was right), nor
+# the shoulders (those let in on the dance's cam2 + cam3 moved its arms: left hand p95 171 -> 191 mm).
+TRACK_POINTS = (0, 3, 4, 9, 10, 11, 12)
 
 
 def rescued_by_track(kept: np.ndarray, candidates: np.ndarray, lengths: np.ndarray,
