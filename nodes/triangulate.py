@@ -14,7 +14,8 @@ is published all missing, "no partner frame"), one actor followed among several 
 one matching no one stops the node, exit 2), left/right label swaps undone (`left_right`) over a
 trailing window (`left_right_window`, live) or, with 0, over the whole take at its end (recorded
 video), the effectors triangulated over every view that saw them (three or more: a view that
-disagrees set aside), holding the bone lengths (`hold_bone_lengths`, `bone_warmup`), and the
+disagrees set aside), holding the bone lengths (`hold_bone_lengths`, `bone_warmup`), a recorded pair's
+refused heads, feet, hips and knees let back in by their track and bones (`rescue_by_track`), and the
 whole-body points. Outputs: `effectors`, `keypoints` (the five and the body points), `detections`
 (PoseDetections: the first two views' labels after the fix and, per effector, why it is not
 triangulated: PAIR_STATUS), `views` (ViewDetections: every view's, with its reprojection errors and set-asides).

@@ -13,7 +13,9 @@ What is here is the node's logic over arrays, so that the node only decodes, cal
 - `triangulate_take`: a recorded take decided whole (left_right_window 0): the left/right labels
   over all of it (motion.capture.pose.left_right_over_take), each frame triangulated with them, the
   head, hands, shoulders, elbows and knees holding the take's bone lengths
-  (motion.capture.pose.take_holding_bone_lengths) and the whole-body points (body_points_of).
+  (motion.capture.pose.take_holding_bone_lengths), with two cameras the points the gates refused
+  that their track and bones say are right let back in (rescue_by_track: motion.capture.pose.
+  take_rescued_by_track), and the whole-body points (body_points_of).
   `off_epipolar_share` tells a take filmed by other cameras than the calibrated ones.
 - `triangulate_views`: one instant over every view: two, the pair's triangulation as before
   (motion.capture.pose.triangulate_pose_views, its epipolar check); three or more, one score-weighted
