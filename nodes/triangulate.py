@@ -14,7 +14,8 @@ is published all missing, "no partner frame"), one actor followed among several 
 one matching no one stops the node, exit 2), left/right label swaps undone (`left_right`) over a
 trailing window (`left_right_window`, live) or, with 0, over the whole take at its end (recorded
 video), the effectors triangulated over every view that saw them (three or more: a view that
-disagrees set aside), holding the bone lengths (`hold_bone_lengths`, `bone_warmup`), and the
+disagrees set aside), holding the bone lengths (`hold_bone_lengths`, `bone_warmup`), a recorded pair's
+refused heads, feet, hips and knees let back in by their track and bones (`rescue_by_track`), and the
 whole-body points. Outputs: `effectors`, `keypoints` (the five and the body points), `detections`
 (PoseDetections: the first two views' labels after the fix and, per effector, why it is not
 triangulated: PAIR_STATUS), `views` (ViewDetections: every view's, with its reprojection errors and set-asides).
@@ -92,6 +93,11 @@ class Triangulate(Node):
                                                "whole take its lengths (left_right_window 0, motion.capture.pose."
                                                "take_holding_bone_lengths), live each bone's median over its "
                                                "first bone_warmup frames (motion.capture.pose.BoneLengthHold)"),
+        "rescue_by_track": Param(bool, False, "pose, a recorded take of two cameras holding its bone lengths: a head, "
+                                              "foot, hip or knee the gates refused let back in where its "
+                                              "plain triangulation lies near its own track through the kept frames "
+                                              "and its bones keep the take's lengths (motion.capture.pose."
+                                              "rescued_by_track)"),
         "bone_warmup": Param(int, 30, "pose, live: frames each bone's length is measured over before it is held"),
         "person": Param(str, "", "pose, several people: the actor, an index into the people listed at the start "
                                  "(0: the most central and largest) or 'x,y', a left-image position px"),
