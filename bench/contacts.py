@@ -142,15 +142,17 @@ def tune(kinds) -> ContactSettings:
     return best[1]
 
 
-def raise_and_tilt() -> tuple[np.ndarray, np.ndarray, FloorPlane]:
-    """(R, lift, floor): a world whose floor is raised by RAISE_M and tilted by TILT_DEG (a point p
-    of the true world is R·p + lift there), and that floor in it."""
-    a = np.radians(TILT_AXIS_DEG)
+def raise_and_tilt(raise_m: float = RAISE_M, tilt_deg: float = TILT_DEG,
+                   axis_deg: float = TILT_AXIS_DEG) -> tuple[np.ndarray, np.ndarray, FloorPlane]:
+    """(R, lift, floor): a world whose floor is raised by `raise_m` and tilted by `tilt_deg` about the
+    horizontal axis `axis_deg` from +X toward +Z (0: about X, 90: about Z; a point p of the true world is
+    R·p + lift there), and that floor in it."""
+    a = np.radians(axis_deg)
     axis = np.array([np.cos(a), 0.0, np.sin(a)])
-    th = np.radians(TILT_DEG)
+    th = np.radians(tilt_deg)
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     R = np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
-    lift = np.array([0.0, RAISE_M, 0.0])
+    lift = np.array([0.0, raise_m, 0.0])
     n = R @ np.array([0.0, 1.0, 0.0])
     return R, lift, FloorPlane(n, float(n @ lift))
 

@@ -62,9 +62,11 @@ PAIRS = (("cam1", "cam2"), ("cam3", "cam4"))
 TUNING_CLIP = "walk"
 
 
-def tilted_calibration(clip_dir: Path, out: Path) -> Path:
-    """The render's calibration in the raised and tilted world (bench.contacts.raise_and_tilt)."""
-    R, lift, _ = raise_and_tilt()
+def tilted_calibration(clip_dir: Path, out: Path, R: np.ndarray | None = None, lift: np.ndarray | None = None) -> Path:
+    """The render's calibration in a world where a true point p is R·p + lift (default: the raised and
+    tilted world of bench.contacts.raise_and_tilt)."""
+    if R is None:
+        R, lift, _ = raise_and_tilt()
     group = load_camera_group(clip_dir / "calib.yaml")
     first = group.cameras[0]
     group.with_world(R @ first.R.T, R @ first.centre() + lift).save(out)
