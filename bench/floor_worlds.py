@@ -118,7 +118,7 @@ def landmark_detections(clip: str, pair, template: Path, out: Path) -> Path:
     return out
 
 
-def bench_run(clip: str, pair, world: str, det: Path, work: Path) -> dict:
+def bench_run(clip: str, pair, world: str, det: Path, work: Path, floor_up: str = "calibration") -> dict:
     clip_dir = RENDER / clip
     raise_m, tilt, axis = WORLDS[world]
     R, lift, floor = raise_and_tilt(raise_m, tilt, axis)
@@ -128,11 +128,12 @@ def bench_run(clip: str, pair, world: str, det: Path, work: Path) -> dict:
     tag = f"w{WORLDS_KEYS.index(world)}"
     calib = tilted_calibration(clip_dir, work / f"{clip}_{tag}_calib.yaml", R, lift)
     t0 = time.time()
+    up = [] if floor_up == "calibration" else [f"scaler.floor_up={calib}"]
     out, log, _ = replay_stages(clip_dir, pair, "video", det, work,
-                                [f"triangulate.calibration={calib}", "scaler.floor=feet", "ik.plant=true"],
-                                name=f"{tag}_plant")
+                                [f"triangulate.calibration={calib}", "scaler.floor=feet", "ik.plant=true", *up],
+                                name=f"{tag}_plant" + ("" if floor_up == "calibration" else "_up"))
     summary = json.loads((out / "summary.json").read_text())
-    row = {"clip": clip, "pair": "+".join(pair), "world": world, "seconds": time.time() - t0,
+    row = {"clip": clip, "pair": "+".join(pair), "world": world, "floor_up": floor_up, "seconds": time.time() - t0,
            "floor": floor_scores(out, log, floor, pts["ankle"] @ R.T + lift, planted),
            "summary_floor": summary.get("floor")}
     on = run_joints(out, summary, len(truth), True)
@@ -157,16 +158,16 @@ def format_section(rows: list[dict], meta: dict) -> str:
              "(bench.planting.replay). Worlds: a true point p at R·p + lift (every camera's extrinsics moved alike). "
              "Nothing tuned here: the floor's and contacts' settings are render/walk's (the earlier sections); "
              "render/dance is held out.", "",
-             "| clip | pair | world | floor error mm (target <= 10) | found offset m, tilt ° (fit, footprints) | "
+             "| clip | pair | world | floor_up | floor error mm (target <= 10) | found offset m, tilt ° (fit, footprints) | "
              "calibration's floor error mm | sink below the floor mm, median / p90: planted (off) | "
              "planted ankle - truth's, mm | travel mm (planted / off) | sink mm, per-point offset (planted / off) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         tag = " (tuning)" if r["clip"] == TUNING_CLIP else " (held out)"
         fl, sf = r["floor"], r["summary_floor"] or {}
         on, off = r["on"], r["off"]
         lines.append(
-            f"| render/{r['clip']}{tag} | {r['pair']} | {r['world']} | **{f(fl['graph_mm'])}** | "
+            f"| render/{r['clip']}{tag} | {r['pair']} | {r['world']} | {r.get('floor_up', 'calibration')} | **{f(fl['graph_mm'])}** | "
             f"{f(sf.get('offset_m'), 3)}, {f(sf.get('tilt_deg'), 2)} ({sf.get('tilt_fit')}, {sf.get('footprints')}) | "
             f"{f(fl['calibration_mm'])} | **{f(on['sink_floor_median'], 1)}** / {f(on['sink_floor_p90'], 1)} "
             f"({f(off['sink_floor_median'], 1)} / {f(off['sink_floor_p90'], 1)}) | {f(on['height_diff_median'], 1)} | "
@@ -184,6 +185,8 @@ def main(argv=None) -> int:
     ap.add_argument("--landmarks", action="store_true",
                     help="the render's precomputed landmarks (mediapipe/camK.npy, with the heels and toes) in the "
                          "place of the logged detections (whose detector may have kept 15 keypoints)")
+    ap.add_argument("--floor-up", default="calibration", choices=("calibration", "cameras"),
+                    help="scaler.floor_up: the calibration's +Y, or the moved calibration's cameras' level")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--from-json", default=None, help="format these scores (comma-separated files)")
     ap.add_argument("--write", action="store_true", help="append the section to bench/RESULTS.md")
@@ -208,7 +211,7 @@ def main(argv=None) -> int:
                 if a.landmarks:
                     det = landmark_detections(clip, pair, det, a.work / f"{tag}_landmarks.mcap")
                 for world in worlds:
-                    r = bench_run(clip, pair, world, det, a.work)
+                    r = bench_run(clip, pair, world, det, a.work, a.floor_up)
                     print(f"{clip} {r['pair']} {world}: floor {r['floor']['graph_mm']:.0f} mm, sink "
                           f"{r['on']['sink_floor_median']:.1f} mm (off {r['off']['sink_floor_median']:.1f}), "
                           f"{r['seconds']:.0f} s", flush=True)

@@ -26,7 +26,8 @@ the body text (`heading_deg`). `keep` (the default) leaves the world as it is.
 keypoints carry heels and toes (MediaPipe 29-32), the plane of the take's footprints, each kind of
 point lowered by its planted height (`soles`: mediapipe, the default, fitted on the walk render;
 vertices: points on the sole), its tilt held near the calibration's up where the footprints do not
-determine it (a person in place); else of the planted ankles lowered by the ankle's height above
+determine it (a person in place; `floor_up`: a calibration file, near the level of its cameras'
+image rows instead, motion.body.contacts.cameras_up, for a world raised or tilted); else of the planted ankles lowered by the ankle's height above
 the sole: the actor file's, else the default character's 0.08 m) and moves the take so that it is
 Y = 0 (offline from the whole take, live from the warm-up, then held), after the heading; where the
 calibration's floor is not the one the person stands on (a platform, a tilted board).
@@ -114,6 +115,9 @@ class Scaler(Node):
                                       "faces +Z", ("keep", "auto")),
         "floor": Param(str, "calibration", "keep the calibration's floor, or feet: put the floor under the planted "
                                            "feet (offset and tilt removed)", ("calibration", "feet")),
+        "floor_up": Param(str, "calibration", "floor feet: where a tilt the feet do not determine is held near: "
+                          "calibration (its +Y), or a calibration file whose cameras' image rows are level "
+                          "(motion.body.contacts.cameras_up: a world raised or tilted)"),
         "soles": SOLES_PARAM,
         "joint_centres": Param(str, "auto", "hips and knees moved from the detector's landmarks to the joint centres: "
                                "auto (mediapipe for the pose detector's points, else exact), mediapipe, exact (as they are)",
@@ -138,6 +142,7 @@ class Scaler(Node):
         self.heading_deg = float("nan")
         self.floor = None         # floor feet: the plane moved to Y = 0, once known (motion.body.contacts.FloorPlane)
         self.floor_text = {"from": "calibration"}
+        self.floor_up = self._cameras_up() if self.p["floor_up"] != "calibration" else None
         self.theta1 = None        # retarget pose: the IK's θ1 per limb, carried along the stream
         self.ready = False
         self.actor_fields = None  # field -> measured / assumed, once the body is estimated
@@ -186,6 +191,16 @@ class Scaler(Node):
         pos = pos if self.R is None else pos @ self.R.T
         return pos if self.floor is None else self.floor.leveled(pos)
 
+    def _cameras_up(self) -> np.ndarray:
+        """floor_up: the up the calibration file's cameras' image rows are level to (every camera of it)."""
+        from motion.body.contacts import cameras_up
+        from motion.capture.multiview import load_camera_group
+
+        try:
+            return cameras_up([c.R[0] for c in load_camera_group(self.p["floor_up"]).cameras])
+        except (OSError, ValueError, KeyError) as e:      # ContactError is a ValueError
+            raise ValueError(f"floor_up: {self.p['floor_up']}: {e}") from e
+
     def _estimate_floor(self, t, pos, valid) -> None:
         """floor feet: the plane of the planted heels and toes of the buffered take where it has them
         (`pos` turned by the heading; motion.body.contacts.find_floor), else of its planted ankles
@@ -201,7 +216,8 @@ class Scaler(Node):
         try:
             feet, heels, toes = foot_points(self.names or EFFECTORS, pos, valid)
             model = SOLE_MODELS[self.p["soles"]]
-            self.floor, _ = find_floor(t, feet, heels, toes, ankle_height_m=max(ankle, 0.0), soles=model)
+            up = None if self.floor_up is None else (self.floor_up if self.R is None else self.R @ self.floor_up)
+            self.floor, _ = find_floor(t, feet, heels, toes, ankle_height_m=max(ankle, 0.0), soles=model, up=up)
         except ContactError as e:
             self.floor = FloorPlane.level()
             self.floor_text = {"from": "calibration", "offset_m": 0.0, "tilt_deg": 0.0}
@@ -210,7 +226,8 @@ class Scaler(Node):
         soles = self.floor.source == "soles"
         self.floor_text = {"from": "feet", **{k: v for k, v in self.floor.to_dict().items() if k != "source"},
                            "sole_points": soles, "soles": model.name if soles else None,
-                           "ankle_height_m": None if soles else float(ankle)}
+                           "ankle_height_m": None if soles else float(ankle),
+                           "up": "calibration" if self.floor_up is None else "cameras"}
         self.log.info("floor: under the planted %s (%d samples, %s): offset %.3f m, tilt %.2f deg%s; the take is moved "
                       "so that it is Y = 0", "heels and toes" if soles else "ankles", self.floor.points,
                       f"{model.name}'s heel {model.heel_m:.3f} m, toe {model.toe_m:.3f} m above the sole" if soles
@@ -218,7 +235,7 @@ class Scaler(Node):
                       self.floor.offset_m, self.floor.tilt_deg,
                       "" if self.floor.tilt_fit == "plane" else
                       f" (fitted: {self.floor.tilt_fit}; a tilt the planted feet do not determine is held near the "
-                      "calibration's up)")
+                      + ("calibration's up)" if self.floor_up is None else "cameras' level)"))
         if self.ready:          # a known actor: only the body text changes
             self._prepare()
 

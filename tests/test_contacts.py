@@ -200,3 +200,85 @@ def test_contacts_csv_writes_planted_not_and_unknown():
     assert format_contacts_csv(np.array([0.0, 1 / 30, 0.1]), planted, known) == (
         f"time,LeftFoot,RightFoot\n0.0,1,0\n{1 / 30!r},,0\n0.1,1,\n")
     assert format_contacts_csv([0.5], None, None) == "time,LeftFoot,RightFoot\n0.5,,\n"
+
+
+def test_a_tilt_the_feet_do_not_determine_is_held_near_the_up_given():
+    """A take in place (two spots along X) on a floor tilted 5° about X: the tilt along Z is refused;
+    held near the calibration's +Y the floor is level there, held near the up given (find_floor's
+    ``up``, e.g. the cameras' level) it is that up's plane."""
+    t = np.arange(100) / 30.0
+    feet = np.zeros((100, 2, 3))
+    feet[:, 0, 0], feet[:, 1, 0] = 0.1, -0.1
+    feet[:, :, 2] = 0.4
+    feet[..., 1] = 0.09
+    R = _rotation([1.0, 0.0, 0.0], 5.0)
+    moved = feet @ R.T + np.array([0.0, 0.3, 0.0])
+    up = R @ np.array([0.0, 1.0, 0.0])
+    kept, _ = find_floor(t, moved, ankle_height_m=0.09)
+    held, c = find_floor(t, moved, ankle_height_m=0.09, up=up)
+    assert c.planted.all() and held.tilt_fit == kept.tilt_fit == "line"
+    assert kept.tilt_deg < 0.05
+    np.testing.assert_allclose(held.normal, up, atol=1e-6)
+    np.testing.assert_allclose(held.height(moved[:, :, :] - 0.09 * up), 0.0, atol=1e-6)   # the soles on it
+    with pytest.raises(ContactError, match="up"):
+        find_floor(t, moved, ankle_height_m=0.09, up=[0.0, -1.0, 0.0])
+
+
+def test_the_cameras_level_is_their_image_rows_up(shared_data):
+    """The renders' four cameras (rolled 0.3-1.0°) give +Y within 1.5°, and in a world raised and
+    tilted 5° that world's up alike; parallel rows give none (a clear error)."""
+    from bench.contacts import raise_and_tilt
+    from motion.body.contacts import cameras_up
+    from motion.capture.multiview import load_camera_group
+
+    group = load_camera_group(shared_data / "render" / "walk" / "calib.yaml")
+    up = cameras_up([c.R[0] for c in group.cameras])
+    assert np.degrees(np.arccos(up[1])) < 1.5
+    R, lift, _ = raise_and_tilt(0.3, 5.0, 90.0)
+    first = group.cameras[0]
+    moved = group.with_world(R @ first.R.T, R @ first.centre() + lift)
+    np.testing.assert_allclose(cameras_up([c.R[0] for c in moved.cameras]), R @ up, atol=1e-9)
+    with pytest.raises(ContactError, match="parallel"):
+        cameras_up([[1.0, 0.0, 0.0], [2.0, 0.0, 0.001]])
+    with pytest.raises(ContactError, match="two or more"):
+        cameras_up([[1.0, 0.0, 0.0]])
+
+
+def test_the_scaler_holds_the_floor_near_the_cameras_level_when_asked(mocap_clips, shared_data, tmp_path):
+    """`--set scaler.floor_up=CALIB`: 16_15 raised 10 cm and tilted 2°, the render's cameras moved alike:
+    the floor found as with the calibration's up (a walk determines its tilt), said in summary.json
+    (`up: cameras`); a file that is not a calibration is named."""
+    import subprocess
+    import sys
+
+    from bench.soles import tilted_calibration
+    from motion.formats.bvh import clip_effector_tracks, parse_bvh
+    from motion.formats.tables import format_positions_csv
+    from tests.conftest import ROOT
+    from tests.test_positions_graph import launch
+
+    path = next(p for p in mocap_clips if p.stem == "16_15")
+    tracks = clip_effector_tracks(parse_bvh(path.read_text(), str(path)), str(path))
+    R, lift = _rotation([1.0, 0.0, 0.3], 2.0), np.array([0.0, 0.10, 0.0])
+    csv_path = tmp_path / "raised.csv"
+    csv_path.write_text(format_positions_csv(tracks.times, tracks.positions @ R.T + lift))
+    calib = tilted_calibration(shared_data / "render" / "walk", tmp_path / "calib.yaml", R, lift)
+    base, _ = find_floor(tracks.times, tracks.positions[:, 3:5])
+    out = launch("positions.yaml", csv_path, tmp_path / "feet", None, "scaler.floor=feet", f"scaler.floor_up={calib}")
+    floor = json.loads((out / "summary.json").read_text())["floor"]
+    assert floor["from"] == "feet" and floor["up"] == "cameras"
+    assert floor["offset_m"] == pytest.approx(base.offset_m + 0.10, abs=0.005)
+    # the ankles of a walk along one line: the tilt across it is the cameras' level's (theirs 1° off +Y)
+    from motion.body.contacts import cameras_up
+    from motion.capture.multiview import load_camera_group
+
+    up = cameras_up([c.R[0] for c in load_camera_group(calib).cameras])
+    alone, _ = find_floor(tracks.times, (tracks.positions @ R.T + lift)[:, 3:5], up=up)
+    assert floor["tilt_deg"] == pytest.approx(alone.tilt_deg, abs=0.05)
+    assert floor["tilt_deg"] == pytest.approx(2.0, abs=1.0)
+    bad = tmp_path / "not_a_calibration.yaml"
+    bad.write_text("cameras: 3\n")
+    res = subprocess.run([sys.executable, "launch.py", "graphs/positions.yaml", "--no-progress", "--set",
+                          f"source.path={csv_path}", "--set", f"sink.dir={tmp_path / 'bad'}", "--set", "scaler.floor=feet",
+                          "--set", f"scaler.floor_up={bad}"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert res.returncode != 0 and "floor_up" in res.stdout + res.stderr

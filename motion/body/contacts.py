@@ -604,9 +604,26 @@ def foot_contacts(times, feet, heels=None, toes=None, settings: ContactSettings 
     return _detect(times, feet, heels, toes, settings, soles, tilt_prior_deg)[4]
 
 
+def cameras_up(image_x_axes) -> np.ndarray:
+    """(3,) the up that cameras' image rows are level to: the unit vector nearest perpendicular to each
+    camera's image x axis in the world (V, 3; V >= 2, not all parallel; least squares), on the world's
+    +Y side. Cameras set up by hand seldom roll their images by more than a degree (the renders':
+    0.3-1.0), so where the world's floor is not the person's (a calibration's world raised, tilted)
+    their rows still say where level is, for a tilt the feet do not determine (find_floor's ``up``)."""
+    x = np.asarray(image_x_axes, np.float64)
+    if x.ndim != 2 or x.shape[1] != 3 or len(x) < 2 or not np.isfinite(x).all():
+        raise ContactError(f"cameras_up: expected two or more cameras' image x axes (V, 3), got shape {x.shape}")
+    x = x / np.linalg.norm(x, axis=1, keepdims=True)
+    _, sv, vt = np.linalg.svd(x)
+    if sv[1] < 0.1:        # the axes (nearly) parallel: any up about them would do
+        raise ContactError("cameras_up: the cameras' image rows are (nearly) parallel; they give no up")
+    up = vt[-1]
+    return up if up[1] > 0 else -up
+
+
 def find_floor(times, feet, heels=None, toes=None, ankle_height_m: float | None = None,
                settings: ContactSettings | None = None, soles: SoleModel | None = MEDIAPIPE_SOLES,
-               tilt_prior_deg: float = TILT_PRIOR_DEG) -> tuple[FloorPlane, Contacts]:
+               tilt_prior_deg: float = TILT_PRIOR_DEG, up=None) -> tuple[FloorPlane, Contacts]:
     """The plane of the planted soles over the take, and the contacts it was found from.
 
     With heels and toes: the plane of their samples in contact that are themselves down (low and
@@ -618,7 +635,21 @@ def find_floor(times, feet, heels=None, toes=None, ankle_height_m: float | None 
     kind's planted height and the plane is fitted to the take's footprints with a tilt prior
     (fit_footprints: "prior" where the feet do not determine a tilt), its samples chosen by the
     model's floor_settings (the steady ones; ``settings`` are the contacts'); ``soles=None``: the plane of
-    the samples themselves lowered by SOLE_POINT_HEIGHT_M (the vertices' rule before the models)."""
+    the samples themselves lowered by SOLE_POINT_HEIGHT_M (the vertices' rule before the models).
+    ``up`` (3,): the direction a tilt the feet do not determine is held near (the tilt prior's centre;
+    default the world's +Y, the calibration's up; cameras_up: the cameras' level): the take turned so
+    that it is +Y, fitted, the plane turned back."""
+    if up is not None:
+        u = np.asarray(up, np.float64).reshape(-1)
+        if u.shape != (3,) or not np.isfinite(u).all() or u[1] <= 0:
+            raise ContactError(f"up: expected a direction (3,) with a positive Y, got {up!r}")
+        Q = FloorPlane(u / np.linalg.norm(u), 0.0).rotation()      # up -> +Y
+
+        def turned(p):
+            return None if p is None else np.asarray(p, np.float64) @ Q.T
+        floor, contacts = find_floor(times, turned(feet), turned(heels), turned(toes), ankle_height_m, settings,
+                                     soles, tilt_prior_deg)
+        return replace(floor, normal=Q.T @ floor.normal), contacts
     t, kinds, speeds, levels, contacts, s, floor = _detect(times, feet, heels, toes, settings, soles, tilt_prior_deg)
     if floor is not None:
         return floor, contacts
