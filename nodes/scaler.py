@@ -27,8 +27,8 @@ keypoints carry heels and toes (MediaPipe 29-32), the plane of the take's footpr
 point lowered by its planted height (`soles`: mediapipe, the default, fitted on the walk render;
 vertices: points on the sole), its tilt held near the calibration's up where the footprints do not
 determine it (a person in place; `floor_up`: a calibration file, near the level of its cameras'
-image rows instead, motion.body.contacts.cameras_up, for a world raised or tilted); else of the planted ankles lowered by the ankle's height above
-the sole: the actor file's, else the default character's 0.08 m) and moves the take so that it is
+image rows instead, motion.body.contacts.cameras_up, by a tighter prior, for a world raised or
+tilted); else of the planted ankles lowered by the ankle's height above the sole: the actor file's, else the default character's 0.08 m) and moves the take so that it is
 Y = 0 (offline from the whole take, live from the warm-up, then held), after the heading; where the
 calibration's floor is not the one the person stands on (a platform, a tilted board).
 `calibration` (the default) keeps the world's floor (bench/RESULTS.md "The floor and contacts from
@@ -206,7 +206,8 @@ class Scaler(Node):
         (`pos` turned by the heading; motion.body.contacts.find_floor), else of its planted ankles
         lowered by the ankle's height; held from then on. A take with no planted foot keeps
         the calibration's floor (a fault)."""
-        from motion.body.contacts import DEFAULT_ANKLE_HEIGHT_M, SOLE_MODELS, ContactError, FloorPlane, find_floor, foot_points
+        from motion.body.contacts import (CAMERAS_TILT_PRIOR_DEG, DEFAULT_ANKLE_HEIGHT_M, SOLE_MODELS, TILT_PRIOR_DEG,
+                                          ContactError, FloorPlane, find_floor, foot_points)
         from motion.body.model import EFFECTORS
 
         if self.p["floor"] != "feet" or self.floor is not None:
@@ -217,7 +218,9 @@ class Scaler(Node):
             feet, heels, toes = foot_points(self.names or EFFECTORS, pos, valid)
             model = SOLE_MODELS[self.p["soles"]]
             up = None if self.floor_up is None else (self.floor_up if self.R is None else self.R @ self.floor_up)
-            self.floor, _ = find_floor(t, feet, heels, toes, ankle_height_m=max(ankle, 0.0), soles=model, up=up)
+            prior = TILT_PRIOR_DEG if up is None else CAMERAS_TILT_PRIOR_DEG
+            self.floor, _ = find_floor(t, feet, heels, toes, ankle_height_m=max(ankle, 0.0), soles=model, up=up,
+                                       tilt_prior_deg=prior)
         except ContactError as e:
             self.floor = FloorPlane.level()
             self.floor_text = {"from": "calibration", "offset_m": 0.0, "tilt_deg": 0.0}

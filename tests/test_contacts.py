@@ -269,11 +269,12 @@ def test_the_scaler_holds_the_floor_near_the_cameras_level_when_asked(mocap_clip
     assert floor["from"] == "feet" and floor["up"] == "cameras"
     assert floor["offset_m"] == pytest.approx(base.offset_m + 0.10, abs=0.005)
     # the ankles of a walk along one line: the tilt across it is the cameras' level's (theirs 1° off +Y)
-    from motion.body.contacts import cameras_up
+    from motion.body.contacts import CAMERAS_TILT_PRIOR_DEG, cameras_up
     from motion.capture.multiview import load_camera_group
 
     up = cameras_up([c.R[0] for c in load_camera_group(calib).cameras])
-    alone, _ = find_floor(tracks.times, (tracks.positions @ R.T + lift)[:, 3:5], up=up)
+    alone, _ = find_floor(tracks.times, (tracks.positions @ R.T + lift)[:, 3:5], up=up,
+                          tilt_prior_deg=CAMERAS_TILT_PRIOR_DEG)
     assert floor["tilt_deg"] == pytest.approx(alone.tilt_deg, abs=0.05)
     assert floor["tilt_deg"] == pytest.approx(2.0, abs=1.0)
     bad = tmp_path / "not_a_calibration.yaml"

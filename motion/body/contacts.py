@@ -149,6 +149,10 @@ SOLE_MODELS = {m.name: m for m in (MEDIAPIPE_SOLES, SOLE_VERTICES)}
 # than this, so a person in place (footprints a few cm apart, each point scattering by 1-3 cm)
 # does not tilt the world by the scatter.
 TILT_PRIOR_DEG = 2.0
+# The cameras' level (cameras_up: cameras set up by hand roll their images by a degree or less) as
+# that prior's centre: held tighter, chosen on render/walk from 0.5-2° (the dance held out; bench/
+# RESULTS.md "The floor when the calibration's is not the person's (issue #27)").
+CAMERAS_TILT_PRIOR_DEG = 0.5
 # A footprint's height is the median of its planted samples; footprints scatter at least this much
 # (a few steps' median residual is no measure of it).
 _MIN_FOOTPRINT_SIGMA_M = 0.005
