@@ -28,13 +28,14 @@ rejected; motion.formats.trc.format_trc) and summary.json:
   heading_deg  the turn about +Y the scaler gave the take to face +Z (heading auto), else null
   floor        where the take's floor came from: {"from": "calibration"} (kept), or {"from": "feet",
                "offset_m", "tilt_deg", "tilt_toward_deg", "sole_points", "soles", "ankle_height_m",
-               "tilt_fit", "tilt_sigma_deg", "footprints"}: the plane under the planted feet (their
+               "tilt_fit", "tilt_sigma_deg", "footprints", "up"}: the plane under the planted feet (their
                heels and toes where the take has them: sole_points true, soles the model of where
                they stand (mediapipe, vertices); else the ankles lowered by ankle_height_m) the
                scaler moved to Y = 0 (its height at the origin and its tilt, before); tilt_fit
                "plane" (the footprints give the tilt), "line" (along one direction only), "prior"
                (none: the feet stand too close together, the calibration's up is kept within
-               tilt_sigma_deg); null when no scaler said
+               tilt_sigma_deg); up "calibration", or "cameras" (scaler floor_up: the level of a
+               calibration file's cameras' image rows held instead); null when no scaler said
   retarget     how the actor was put on the character: auto (the actor is the character), limbs,
                pose or head_height (motion.body.retarget)
   actor_fields per field of the estimated actor: measured, or assumed (a prior scaled by what was
