@@ -152,8 +152,9 @@ def format_section(rows: list[dict], meta: dict) -> str:
 
     lines = [f"## The floor when the calibration's is not the person's: raised 0.3 m, tilted 5° (issue #27)", "",
              f"`{meta['command']}` ({meta['date']}; {meta['machine']}; load {meta['load']}). "
-             "graphs/video.yaml's stages from triangulate on fed the truth bench's logged MediaPipe detections "
-             "(/work/notes/det/final2; triangulate runs again with each world's calibration), `scaler.floor=feet`, "
+             "graphs/video.yaml's stages from triangulate on fed logged MediaPipe detections (`--detections`; "
+             "`--landmarks`: the render's camK.npy in their place; triangulate runs again with each world's calibration), "
+             "`scaler.floor=feet`, "
              "`ik.plant=true`; unplanted: the same run's spline keypoints solved again without planting "
              "(bench.planting.replay). Worlds: a true point p at R·p + lift (every camera's extrinsics moved alike). "
              "Nothing tuned here: the floor's and contacts' settings are render/walk's (the earlier sections); "
