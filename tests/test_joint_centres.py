@@ -7,6 +7,7 @@ import pytest
 
 from motion.body.joint_centres import (EXACT_CENTRES, MEDIAPIPE_CENTRES, JointCentreError, JointCentreModel,
                                        fit_joint_centres, joint_centres, model_for_source, pelvis_frames, shin_frames)
+from nodes.common import keypoint_frame
 from tests.conftest import ROOT
 
 NAMES = ("Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot", "LeftShoulder", "RightShoulder", "LeftElbow",
@@ -174,3 +175,72 @@ def test_the_scaler_moves_the_detectors_hips_and_knees_and_leaves_a_files_alone(
         got, body, _ = run(source, params)
         np.testing.assert_allclose(got, pts, atol=1e-12)
         assert body["joint_centres"] == "exact"
+
+
+def test_a_hip_whose_knee_is_missing_moves_by_the_thigh_given_and_stays_level_with_the_other():
+    """Without the knee the hip's offset has no thigh to scale by: left at its landmark it sits ~7 cm
+    below the other, moved, hip (the pelvis through them tilted). With `thigh` it moves as with the knee."""
+    p, _ = standing(T=2)
+    valid = np.ones(p.shape[:2], bool)
+    valid[1, I["LeftKnee"]] = False
+    p[1, I["LeftKnee"]] = np.nan
+    full, _ = joint_centres(p[:1], valid[:1], NAMES, MEDIAPIPE_CENTRES)
+    out, moved = joint_centres(p, valid, NAMES, MEDIAPIPE_CENTRES)
+    assert moved[1].tolist() == [False, True, False, True]
+    assert out[1, I["RightHip"], 1] - out[1, I["LeftHip"], 1] > 0.06          # the tilt
+    out, moved = joint_centres(p, valid, NAMES, MEDIAPIPE_CENTRES, thigh=[0.4, np.nan])
+    assert moved[1].tolist() == [True, True, False, True]
+    np.testing.assert_allclose(out[1, [I["LeftHip"], I["RightHip"]]], full[0, [I["LeftHip"], I["RightHip"]]], atol=1e-12)
+    assert np.isnan(out[1, I["LeftKnee"]]).all()
+    np.testing.assert_array_equal(joint_centres(p, valid, NAMES, MEDIAPIPE_CENTRES, thigh=[np.nan, np.nan])[0],
+                                  joint_centres(p, valid, NAMES, MEDIAPIPE_CENTRES)[0])
+    with pytest.raises(JointCentreError, match="thigh"):
+        joint_centres(p, valid, NAMES, MEDIAPIPE_CENTRES, thigh=[0.4])
+
+
+def test_the_thigh_track_is_the_median_of_the_frames_seen():
+    from motion.body.joint_centres import ThighTrack
+
+    p, _ = standing(T=3)
+    valid = np.ones(p.shape[:2], bool)
+    track = ThighTrack(frames=4)
+    assert np.isnan(track.update(p[:0], valid[:0], NAMES)).all()
+    np.testing.assert_allclose(track.update(p, valid, NAMES), [0.4, 0.4])
+    q = p.copy()
+    q[:, I["LeftKnee"], 1] = 0.4                     # a longer left thigh, 0.5 m, in the next 3 frames
+    valid[0, I["RightKnee"]] = False
+    np.testing.assert_allclose(track.update(q, valid, NAMES), [0.5, 0.4])   # the last 4 left: 3 of 0.5
+
+
+def test_the_live_scaler_moves_a_hip_whose_knee_is_missing_where_the_offline_one_does_not(shared_data):
+    """graphs/live_fast.yaml's scaler (live) on the walk's two-camera DLT points with a knee knocked out
+    in every 4th frame after the warm-up: those frames' hips are moved by the thigh of the frames
+    before, level with each other as where the knee is seen (offline, graphs/video.yaml's, unchanged)."""
+    from bench.joint_centres import dlt_points
+    from bus.harness import feed_edge
+
+    clip = shared_data / "render" / "walk"
+    if not (clip / "mediapipe").is_dir():
+        pytest.skip(f"the walk render is not at {clip}")
+    pts = dlt_points(clip, ("cam1", "cam2"))[:100]
+    valid = np.isfinite(pts).all(-1)
+    knocked = np.zeros(len(pts), bool)
+    knocked[64::4] = True
+    valid[knocked, I["LeftKnee"]] = False
+    t = np.arange(len(pts)) / 30.0
+    both = valid[:, I["LeftHip"]] & valid[:, I["RightHip"]]
+    msgs = [keypoint_frame(NAMES, t[i:i + 1], pts[i:i + 1], valid[i:i + 1], np.ones((1, len(NAMES))), source="pose")
+            for i in range(len(t))]
+    r = feed_edge(ROOT / "graphs" / "live_fast.yaml", "scaler", {"keypoints": msgs},
+                  params={"heading": "keep", "joint_centres": "auto"})
+    assert r.returncode == 0, r.log
+    out = r.outputs["keypoints"]
+    got = np.concatenate([m.positions for m in out])
+    st = np.round(np.concatenate([m.stamps for m in out]) * 30).astype(int)
+    want, _ = joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)           # offline: knocked frames' left hip unmoved
+    gap = lambda x: np.abs(x[:, I["LeftHip"], 1] - x[:, I["RightHip"], 1])  # noqa: E731
+    k = knocked[st] & both[st]
+    assert k.sum() >= 5
+    assert np.median(gap(want[st][k])) > 0.05                                 # offline's way: the hips ~7 cm apart in height
+    assert np.median(gap(got[k])) < np.median(gap(got[~knocked[st] & both[st]])) + 0.02
+    np.testing.assert_allclose(got[~knocked[st]][:, I["RightHip"]], want[st][~knocked[st]][:, I["RightHip"]], atol=1e-9)

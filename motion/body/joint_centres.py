@@ -127,13 +127,18 @@ def _frames(g: dict, side: str):
             shin_frames(g["LeftHip"], g["RightHip"], knee, ankle, side), thigh)
 
 
-def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCentreModel) -> tuple[np.ndarray, np.ndarray]:
+def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCentreModel,
+                  thigh=None) -> tuple[np.ndarray, np.ndarray]:
     """(points with the hips and knees moved to the model's joint centres, moved (T, 4) bool: LeftHip,
     RightHip, LeftKnee, RightKnee).
 
     points (T, K, 3) named `names` (must include NEEDED), valid (T, K). A hip moves where both hips
     and its knee are valid; a knee where both hips, its hip and its ankle are. Every frame is its own
-    (the same live as offline); the other points, and an invalid point, are as they came."""
+    (the same live as offline); the other points, and an invalid point, are as they came.
+    ``thigh``: (2,) the left and right landmarks' thigh lengths (m, NaN: none) to move a hip by where
+    its knee is not valid (both hips are): without it such a hip stays at its landmark, ~7 cm below
+    the other, moved, hip, and the pelvis through the two tilts by 30-50 degrees (a live scaler's
+    frames: bench/RESULTS.md "Live: the joint centres in the fast graph (issue #28)")."""
     points = np.asarray(points, float)
     valid = np.asarray(valid, bool)
     if points.ndim != 3 or points.shape[-1] != 3 or valid.shape != points.shape[:2]:
@@ -143,11 +148,17 @@ def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCent
     if model.identity or not len(points):
         return out, moved
     names = list(names)
+    known = None if thigh is None else np.asarray(thigh, float).reshape(-1)
+    if known is not None and known.shape != (2,):
+        raise JointCentreError(f"joint centres: thigh must be the left and right lengths, got shape {known.shape}")
     g = _legs(np.where(valid[..., None], points, np.nan), names)
     ok = {n: np.isfinite(g[n]).all(-1) for n in NEEDED}
     for s, side in enumerate(SIDES):
         pelvis, shin, thigh = _frames(g, side)
-        hip_ok = ok["LeftHip"] & ok["RightHip"] & ok[side + "Knee"] & (thigh > 0)
+        if known is not None and np.isfinite(known[s]) and known[s] > 0:
+            # the knee not seen: the hip moved by the thigh the caller knows
+            thigh = np.where(ok[side + "Knee"], thigh, known[s])
+        hip_ok = ok["LeftHip"] & ok["RightHip"] & (thigh > 0)
         knee_ok = hip_ok & ok[side + "Foot"] & np.isfinite(shin).all((1, 2))
         hip_ok &= np.isfinite(pelvis).all((1, 2))
         h, k = names.index(side + "Hip"), names.index(side + "Knee")
@@ -157,6 +168,26 @@ def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCent
         out[knee_ok, k] = points[knee_ok, k] + d_knee[knee_ok]
         moved[:, s], moved[:, 2 + s] = hip_ok, knee_ok
     return out, moved
+
+
+class ThighTrack:
+    """A stream's landmark thigh lengths (hip to knee, each side): ``update`` takes a message's frames
+    and returns (2,) the median over the last ``frames`` frames that saw the side's hip and knee, these
+    included (NaN: none yet) -- joint_centres' ``thigh`` for a live stage's frames whose knee is missing."""
+
+    def __init__(self, frames: int = 150):
+        self.frames = int(frames)
+        self.seen = [np.empty(0), np.empty(0)]
+
+    def update(self, points: np.ndarray, valid: np.ndarray, names) -> np.ndarray:
+        g = _legs(np.where(np.asarray(valid, bool)[..., None], np.asarray(points, float), np.nan), names)
+        out = np.full(2, np.nan)
+        for s, side in enumerate(SIDES):
+            d = np.linalg.norm(g[side + "Knee"] - g[side + "Hip"], axis=-1)
+            self.seen[s] = np.concatenate([self.seen[s], d[np.isfinite(d) & (d > 0)]])[-self.frames:]
+            if len(self.seen[s]):
+                out[s] = float(np.median(self.seen[s]))
+        return out
 
 
 def local_offsets(points: np.ndarray, truth: np.ndarray, names) -> dict:
