@@ -59,11 +59,10 @@ nodes:
   - id: scaler
     type: scaler
     # the warm-up measures the actor and the full body's bone lengths, then fixes them; the hips and knees
-    # as the detector gives them (joint_centres exact): with the joint centres this graph's live IK is worse
-    # on the walk where the trunk goes unsolved (shoulders' p95 97 / 70 mm against 53 / 56, 8 of 13 joints'
-    # p95 within 1.5x of offline against 12; the held-out dance 12 against 13: bench/RESULTS.md "Live: a
-    # no-lag limit stage that keeps the limb near its keypoints (issue #28)")
-    params: {live: true, warmup_s: 2.0, heading: auto, joint_centres: exact}
+    # moved to the joints' centres (joint_centres auto, as every graph: a hip whose knee is missing moved by
+    # the stream's thigh, level with the other; on the walk the knees' medians 52 / 52 -> 45 / 48 mm:
+    # bench/RESULTS.md "Live: the joint centres in the fast graph (issue #28)")
+    params: {live: true, warmup_s: 2.0, heading: auto}
     inputs: {keypoints: {source: outliers/keypoints, max_lag_s: 0.1}}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: lengths

@@ -164,7 +164,7 @@ def test_the_fast_graph_is_the_live_graph_with_no_stage_holding_a_frame():
     assert p["outliers"]["settle"] == 0 and p["outliers"]["stride"] == 1
     assert p["spline"]["live_filter"] == "spline" and p["spline"]["lag_s"] == 0 and p["spline"]["lag_frames"] == 0
     assert p["limits"]["lag_s"] == 0 and p["limits"]["nearest"] is True     # a rejected limb at its nearest pose
-    assert p["scaler"]["joint_centres"] == "exact"     # its live IK's trunk is worse with the centres
+    assert "joint_centres" not in p["scaler"]           # the centres (auto) as every graph: the knees nearer
     for nid in ("ik", "lengths", "scaler", "spline", "limits"):   # the rest as the live graph
         for k, v in live.nodes[nid].params.items():
             if k not in ("lag_s", "lag_frames", "cutoff_hz"):
