@@ -143,7 +143,7 @@ class Scaler(Node):
         self.actor_fields = None  # field -> measured / assumed, once the body is estimated
         self.centres = None       # the joint-centre model of the points' source, once seen (before _prepare: an actor prepares at setup)
         self.centres_moved = np.zeros(2, int)   # hip/knee points moved, of those given
-        self.thighs = None        # live, joint centres: the landmarks' thigh lengths seen (motion.body.joint_centres.ThighTrack)
+        self.legs = None        # live, joint centres: the landmarks' thighs and last shin seen (motion.body.joint_centres.LegTrack)
         if self.actor is not None or (self.named is not None and self.p["actor_head_height"] > 0):
             self._prepare()
         self.source = ""
@@ -305,7 +305,7 @@ class Scaler(Node):
 
     def _joint_centres(self, pos, valid):
         """Keypoints in: the hips and knees moved to the joint centres of the points' source's model."""
-        from motion.body.joint_centres import NEEDED, ThighTrack, joint_centres, model_for_source
+        from motion.body.joint_centres import NEEDED, LegTrack, joint_centres, model_for_source
 
         if self.names is None or not set(NEEDED) <= set(self.names):
             return pos
@@ -317,14 +317,15 @@ class Scaler(Node):
                           "(along the shin, forward, outward) thigh lengths from the landmarks")
             if self.ready:
                 self._prepare()
-        if self.thighs is None:
-            self.thighs = ThighTrack()
-        thigh = None
+        if self.legs is None:
+            self.legs = LegTrack()
+        thigh = shin = None
         if self.p["live"] and not self.centres.identity:
-            # live: a hip whose knee is not seen moved by the median landmark thigh of the frames before
+            # live: a hip whose knee is not seen moved by the median landmark thigh of the frames before,
             # (offline, as before, it stays at its landmark: graphs/video.yaml's figures unchanged)
-            thigh = self.thighs.update(pos, valid, self.names)
-        pos, moved = joint_centres(pos, valid, self.names, self.centres, thigh=thigh)
+            # and a knee whose ankle is missing along its shin of up to 3 frames before
+            thigh, shin = self.legs.update(pos, valid, self.names)
+        pos, moved = joint_centres(pos, valid, self.names, self.centres, thigh=thigh, shin=shin)
         self.centres_moved += [int(moved.sum()), int(valid[:, [self.names.index(n) for n in NEEDED[:4]]].sum())]
         return pos
 

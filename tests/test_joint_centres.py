@@ -198,24 +198,47 @@ def test_a_hip_whose_knee_is_missing_moves_by_the_thigh_given_and_stays_level_wi
         joint_centres(p, valid, NAMES, MEDIAPIPE_CENTRES, thigh=[0.4])
 
 
-def test_the_thigh_track_is_the_median_of_the_frames_seen():
-    from motion.body.joint_centres import ThighTrack
+def test_the_leg_track_gives_the_median_thigh_and_the_last_shin_for_a_few_frames():
+    from motion.body.joint_centres import LegTrack
 
-    p, _ = standing(T=3)
+    p, _ = standing(T=3, knee_bend_deg=20.0)
     valid = np.ones(p.shape[:2], bool)
-    track = ThighTrack(frames=4)
-    assert np.isnan(track.update(p[:0], valid[:0], NAMES)).all()
-    np.testing.assert_allclose(track.update(p, valid, NAMES), [0.4, 0.4])
+    track = LegTrack(frames=4, hold_frames=2)
+    thigh, shin = track.update(p[:0], valid[:0], NAMES)
+    assert np.isnan(thigh).all() and np.isnan(shin).all()
+    thigh, shin = track.update(p, valid, NAMES)
+    np.testing.assert_allclose(thigh, [0.4, 0.4])
     q = p.copy()
     q[:, I["LeftKnee"], 1] = 0.4                     # a longer left thigh, 0.5 m, in the next 3 frames
     valid[0, I["RightKnee"]] = False
-    np.testing.assert_allclose(track.update(q, valid, NAMES), [0.5, 0.4])   # the last 4 left: 3 of 0.5
+    thigh, shin = track.update(q, valid, NAMES)
+    np.testing.assert_allclose(thigh, [0.5, 0.4])   # the last 4 left: 3 of 0.5
+    # the left ankle lost: its shin as last seen for hold_frames frames, then none
+    seen = shin[0].copy()
+    gone = valid.copy()
+    gone[:, I["LeftFoot"]] = False
+    _, shin = track.update(q[:2], gone[:2], NAMES)
+    np.testing.assert_allclose(shin[0], seen, atol=1e-12)
+    assert np.isfinite(shin[1]).all()
+    _, shin = track.update(q[:1], gone[:1], NAMES)
+    assert np.isnan(shin[0]).all()
+    # a knee whose ankle is missing moved along the shin given, as with the ankle
+    want, _ = joint_centres(q[:1], np.ones((1, len(NAMES)), bool), NAMES, MEDIAPIPE_CENTRES)
+    lost = np.ones((1, len(NAMES)), bool)
+    lost[0, I["LeftFoot"]] = False
+    got, moved = joint_centres(q[:1], lost, NAMES, MEDIAPIPE_CENTRES, shin=np.stack([seen, seen]))
+    assert moved[0].all()
+    np.testing.assert_allclose(got[0, I["LeftKnee"]], want[0, I["LeftKnee"]], atol=1e-12)
+    assert not joint_centres(q[:1], lost, NAMES, MEDIAPIPE_CENTRES)[1][0, 2]
+    with pytest.raises(JointCentreError, match="shin"):
+        joint_centres(q[:1], lost, NAMES, MEDIAPIPE_CENTRES, shin=seen)
 
 
 def test_the_live_scaler_moves_a_hip_whose_knee_is_missing_where_the_offline_one_does_not(shared_data):
     """graphs/live_fast.yaml's scaler (live) on the walk's two-camera DLT points with a knee knocked out
     in every 4th frame after the warm-up: those frames' hips are moved by the thigh of the frames
-    before, level with each other as where the knee is seen (offline, graphs/video.yaml's, unchanged)."""
+    before, level with each other as where the knee is seen; an ankle knocked out in every 8th: its
+    knee moved along the shin before (offline, motion.body.joint_centres alone: neither moved)."""
     from bench.joint_centres import dlt_points
     from bus.harness import feed_edge
 
@@ -227,6 +250,9 @@ def test_the_live_scaler_moves_a_hip_whose_knee_is_missing_where_the_offline_one
     knocked = np.zeros(len(pts), bool)
     knocked[64::4] = True
     valid[knocked, I["LeftKnee"]] = False
+    no_ankle = np.zeros(len(pts), bool)
+    no_ankle[66::8] = True
+    valid[no_ankle, I["LeftFoot"]] = False
     t = np.arange(len(pts)) / 30.0
     both = valid[:, I["LeftHip"]] & valid[:, I["RightHip"]]
     msgs = [keypoint_frame(NAMES, t[i:i + 1], pts[i:i + 1], valid[i:i + 1], np.ones((1, len(NAMES))), source="pose")
@@ -244,3 +270,8 @@ def test_the_live_scaler_moves_a_hip_whose_knee_is_missing_where_the_offline_one
     assert np.median(gap(want[st][k])) > 0.05                                 # offline's way: the hips ~7 cm apart in height
     assert np.median(gap(got[k])) < np.median(gap(got[~knocked[st] & both[st]])) + 0.02
     np.testing.assert_allclose(got[~knocked[st]][:, I["RightHip"]], want[st][~knocked[st]][:, I["RightHip"]], atol=1e-9)
+    # a knee whose ankle is missing moved along the shin of the frame before (~7 cm), where offline it is not
+    a = no_ankle[st] & valid[st][:, I["LeftKnee"]] & valid[st - 1][:, I["LeftFoot"]] & both[st]
+    assert a.sum() >= 3
+    np.testing.assert_array_equal(want[st][a][:, I["LeftKnee"]], pts[st][a][:, I["LeftKnee"]])
+    assert (np.linalg.norm(got[a][:, I["LeftKnee"]] - pts[st][a][:, I["LeftKnee"]], axis=-1) > 0.04).all()

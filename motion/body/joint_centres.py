@@ -128,7 +128,7 @@ def _frames(g: dict, side: str):
 
 
 def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCentreModel,
-                  thigh=None) -> tuple[np.ndarray, np.ndarray]:
+                  thigh=None, shin=None) -> tuple[np.ndarray, np.ndarray]:
     """(points with the hips and knees moved to the model's joint centres, moved (T, 4) bool: LeftHip,
     RightHip, LeftKnee, RightKnee).
 
@@ -137,8 +137,10 @@ def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCent
     (the same live as offline); the other points, and an invalid point, are as they came.
     ``thigh``: (2,) the left and right landmarks' thigh lengths (m, NaN: none) to move a hip by where
     its knee is not valid (both hips are): without it such a hip stays at its landmark, ~7 cm below
-    the other, moved, hip, and the pelvis through the two tilts by 30-50 degrees (a live scaler's
-    frames: bench/RESULTS.md "Live: the joint centres in the fast graph (issue #28)")."""
+    the other, moved, hip, and the pelvis through the two tilts by 30-50 degrees. ``shin``: (2, 3, 3)
+    each side's shin frame (shin_frames; NaN: none) to move a knee along where its ankle is not
+    valid. Both from the frames before (LegTrack), for a live scaler; bench/RESULTS.md "Live: the
+    joint centres in the fast graph (issue #28)"."""
     points = np.asarray(points, float)
     valid = np.asarray(valid, bool)
     if points.ndim != 3 or points.shape[-1] != 3 or valid.shape != points.shape[:2]:
@@ -151,43 +153,61 @@ def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCent
     known = None if thigh is None else np.asarray(thigh, float).reshape(-1)
     if known is not None and known.shape != (2,):
         raise JointCentreError(f"joint centres: thigh must be the left and right lengths, got shape {known.shape}")
+    if shin is not None:
+        shin = np.asarray(shin, float)
+        if shin.shape != (2, 3, 3):
+            raise JointCentreError(f"joint centres: shin must be the left and right shin frames (2, 3, 3), got shape {shin.shape}")
     g = _legs(np.where(valid[..., None], points, np.nan), names)
     ok = {n: np.isfinite(g[n]).all(-1) for n in NEEDED}
     for s, side in enumerate(SIDES):
-        pelvis, shin, thigh = _frames(g, side)
+        pelvis, shin_f, thigh = _frames(g, side)
+        if shin is not None and np.isfinite(shin[s]).all():
+            shin_f = np.where(np.isfinite(shin_f).all((1, 2))[:, None, None], shin_f, np.asarray(shin[s], float))
         if known is not None and np.isfinite(known[s]) and known[s] > 0:
             # the knee not seen: the hip moved by the thigh the caller knows
             thigh = np.where(ok[side + "Knee"], thigh, known[s])
         hip_ok = ok["LeftHip"] & ok["RightHip"] & (thigh > 0)
-        knee_ok = hip_ok & ok[side + "Foot"] & np.isfinite(shin).all((1, 2))
+        knee_ok = hip_ok & ok[side + "Knee"] & np.isfinite(shin_f).all((1, 2))
         hip_ok &= np.isfinite(pelvis).all((1, 2))
         h, k = names.index(side + "Hip"), names.index(side + "Knee")
         d_hip = np.einsum("tij,j->ti", pelvis, np.asarray(model.hip, float)) * thigh[:, None]
-        d_knee = np.einsum("tij,j->ti", shin, np.asarray(model.knee, float)) * thigh[:, None]
+        d_knee = np.einsum("tij,j->ti", shin_f, np.asarray(model.knee, float)) * thigh[:, None]
         out[hip_ok, h] = points[hip_ok, h] + d_hip[hip_ok]
         out[knee_ok, k] = points[knee_ok, k] + d_knee[knee_ok]
         moved[:, s], moved[:, 2 + s] = hip_ok, knee_ok
     return out, moved
 
 
-class ThighTrack:
-    """A stream's landmark thigh lengths (hip to knee, each side): ``update`` takes a message's frames
-    and returns (2,) the median over the last ``frames`` frames that saw the side's hip and knee, these
-    included (NaN: none yet) -- joint_centres' ``thigh`` for a live stage's frames whose knee is missing."""
+class LegTrack:
+    """A stream's legs as joint_centres needs them where a point is missing (a live stage's frames):
+    ``update`` takes a message's frames and returns (thigh (2,): the left and right landmark thigh,
+    hip to knee, the median over the last ``frames`` frames that saw the side's hip and knee, these
+    included; shin (2, 3, 3): the side's last shin frame (shin_frames) if seen within ``hold_frames``
+    frames, else NaN) -- joint_centres' ``thigh`` and ``shin``."""
 
-    def __init__(self, frames: int = 150):
-        self.frames = int(frames)
+    def __init__(self, frames: int = 150, hold_frames: int = 3):
+        self.frames, self.hold_frames = int(frames), int(hold_frames)
         self.seen = [np.empty(0), np.empty(0)]
+        self.shin = np.full((2, 3, 3), np.nan)
+        self.shin_age = [np.inf, np.inf]      # frames since each side's shin was last seen
 
-    def update(self, points: np.ndarray, valid: np.ndarray, names) -> np.ndarray:
+    def update(self, points: np.ndarray, valid: np.ndarray, names) -> tuple[np.ndarray, np.ndarray]:
         g = _legs(np.where(np.asarray(valid, bool)[..., None], np.asarray(points, float), np.nan), names)
-        out = np.full(2, np.nan)
+        thigh, shin = np.full(2, np.nan), np.full((2, 3, 3), np.nan)
         for s, side in enumerate(SIDES):
             d = np.linalg.norm(g[side + "Knee"] - g[side + "Hip"], axis=-1)
             self.seen[s] = np.concatenate([self.seen[s], d[np.isfinite(d) & (d > 0)]])[-self.frames:]
             if len(self.seen[s]):
-                out[s] = float(np.median(self.seen[s]))
-        return out
+                thigh[s] = float(np.median(self.seen[s]))
+            f = _frames(g, side)[1]
+            good = np.where(np.isfinite(f).all((1, 2)))[0]
+            if len(good):
+                self.shin[s], self.shin_age[s] = f[good[-1]], len(f) - 1 - good[-1]
+            else:
+                self.shin_age[s] += len(f)
+            if self.shin_age[s] <= self.hold_frames:
+                shin[s] = self.shin[s]
+        return thigh, shin
 
 
 def local_offsets(points: np.ndarray, truth: np.ndarray, names) -> dict:
