@@ -60,7 +60,7 @@ nodes:
     type: scaler
     # the warm-up measures the actor and the full body's bone lengths, then fixes them; the hips and knees
     # moved to the joints' centres (joint_centres auto, as every graph: a hip whose knee is missing moved by
-    # the stream's thigh, level with the other; on the walk the knees' medians 52 / 52 -> 45 / 48 mm:
+    # the stream's thigh, a knee whose ankle is missing along the shin before; the walk's knees 52 / 52 -> 43 / 45 mm:
     # bench/RESULTS.md "Live: the joint centres in the fast graph (issue #28)")
     params: {live: true, warmup_s: 2.0, heading: auto}
     inputs: {keypoints: {source: outliers/keypoints, max_lag_s: 0.1}}

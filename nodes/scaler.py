@@ -51,6 +51,9 @@ knees ~7 cm down the shin; each frame's offsets in the pelvis's and the shin's o
 lengths, fitted on the walk render): the model `mediapipe` for points whose source is the pose
 detector's (triangulate's `pose`), none (`exact`) for any other source (a positions file, markers);
 `mediapipe` or `exact` forces one. The model's name travels in the body text (`joint_centres`).
+Live, a hip whose knee is missing is moved by the stream's median thigh and a knee whose ankle is
+missing along the shin of up to 3 frames before (motion.body.joint_centres.LegTrack): left at its
+landmark, such a hip sat ~7 cm below the other and tilted the pelvis (offline they stay as given).
 bench/RESULTS.md "Joint centres from MediaPipe's landmarks (issue #25)" has the figures.
 
 Whole-body keypoints in (`keypoints`, nodes.common.point_inputs): the heading and the actor come
