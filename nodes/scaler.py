@@ -52,6 +52,9 @@ knees ~7 cm down the shin; each frame's offsets in the pelvis's and the shin's o
 lengths, fitted on the walk render): the model `mediapipe` for points whose source is the pose
 detector's (triangulate's `pose`), none (`exact`) for any other source (a positions file, markers);
 `mediapipe` or `exact` forces one. The model's name travels in the body text (`joint_centres`).
+Live, a hip whose knee is missing is moved by the stream's median thigh and a knee whose ankle is
+missing along the shin of up to 3 frames before (motion.body.joint_centres.LegTrack): left at its
+landmark, such a hip sat ~7 cm below the other and tilted the pelvis (offline they stay as given).
 bench/RESULTS.md "Joint centres from MediaPipe's landmarks (issue #25)" has the figures.
 
 Whole-body keypoints in (`keypoints`, nodes.common.point_inputs): the heading and the actor come
@@ -148,6 +151,7 @@ class Scaler(Node):
         self.actor_fields = None  # field -> measured / assumed, once the body is estimated
         self.centres = None       # the joint-centre model of the points' source, once seen (before _prepare: an actor prepares at setup)
         self.centres_moved = np.zeros(2, int)   # hip/knee points moved, of those given
+        self.legs = None        # live, joint centres: the landmarks' thighs and last shin seen (motion.body.joint_centres.LegTrack)
         if self.actor is not None or (self.named is not None and self.p["actor_head_height"] > 0):
             self._prepare()
         self.source = ""
@@ -324,7 +328,7 @@ class Scaler(Node):
 
     def _joint_centres(self, pos, valid):
         """Keypoints in: the hips and knees moved to the joint centres of the points' source's model."""
-        from motion.body.joint_centres import NEEDED, joint_centres, model_for_source
+        from motion.body.joint_centres import NEEDED, LegTrack, joint_centres, model_for_source
 
         if self.names is None or not set(NEEDED) <= set(self.names):
             return pos
@@ -336,7 +340,15 @@ class Scaler(Node):
                           "(along the shin, forward, outward) thigh lengths from the landmarks")
             if self.ready:
                 self._prepare()
-        pos, moved = joint_centres(pos, valid, self.names, self.centres)
+        if self.legs is None:
+            self.legs = LegTrack()
+        thigh = shin = None
+        if self.p["live"] and not self.centres.identity:
+            # live: a hip whose knee is not seen moved by the median landmark thigh of the frames before,
+            # (offline, as before, it stays at its landmark: graphs/video.yaml's figures unchanged)
+            # and a knee whose ankle is missing along its shin of up to 3 frames before
+            thigh, shin = self.legs.update(pos, valid, self.names)
+        pos, moved = joint_centres(pos, valid, self.names, self.centres, thigh=thigh, shin=shin)
         self.centres_moved += [int(moved.sum()), int(valid[:, [self.names.index(n) for n in NEEDED[:4]]].sum())]
         return pos
 
