@@ -18,7 +18,7 @@ Sources (`source`; what they decide over names, offsets and stamps is motion.cap
   or `devices` (media.cameras.live_frames). A camera that cannot be opened or stops delivering is
   reported (log and a `camera` status event) and reopened every `retry_s` seconds. `sync: motion`
   estimates the two cameras' offset over the first `sync_warmup_s` x `fps` pairs, then holds one
-  camera back by that many frames (motion.capture.streams.WarmedPairs); where it cannot (no
+  camera back by that many frames (motion.capture.streams.LivePairs); where it cannot (no
   person, one standing still) the pairs go out as grabbed, and the fault says so.
 Outputs: `frames` (StereoFrame, both images: not published when the two cameras' sizes differ),
 `left` and `right` (CameraFrame, one camera's image each, the same `frame_index`: a per-camera
@@ -139,22 +139,23 @@ class StereoCapture(Node):
 
     def setup(self) -> None:
         src, sync = self.p["source"], streams.check_params(self.p)
-        self.sizes_differ = False
+        self.cameras = self.stream_names({"params": self.p})
+        self.sources = {cam: src for cam in self.cameras}     # where each camera's frames come from
+        self.sizes_differ, self.videos, self.save, self.stamp0 = False, None, None, 0.0
         if src == "synthetic":
             self._setup_synthetic()
         elif src == "images":
-            self.recording = StereoRecording(self.p["path"], self.p["fps"])
-            self.set_total(self._limit(len(self.recording)))
+            self.take = StereoRecording(self.p["path"], self.p["fps"])
+            self.set_total(self._limit(len(self.take)))
         elif src == "video" and self.p["videos"]:
-            self.cameras = self.stream_names({"params": self.p})
             offsets = self._logged(streams.videos_sync_offsets(sync, self.cameras, self.p["videos"],
                                                                self.p["sync_warmup_s"], video_rate)) if sync else None
             self.videos = VideoSetReader(self.p["videos"], self.cameras, self.p["fps"], offsets)
             if offsets:
                 self.log.info("sync: %s; frames skipped at the start: %s", sync, ", ".join(
                     f"{c} {n}" for c, n in self.videos.skipped.items()))
-            self.sizes_differ = self.videos.sizes_differ
             self.log.info("videos: %s", self.videos.describe())
+            self.sources = {cam: v.path for cam, v in zip(self.cameras, self.videos.videos)}
             n = self.videos.expected_frames()
             self.set_total(self._limit(n) if n else None)
         elif src == "video":
@@ -163,14 +164,14 @@ class StereoCapture(Node):
             self.videos = VideoPairReader(self.p["left"], self.p["right"], self.p["fps"], offset)
             for note in self.videos.notes:
                 self.log.warning("video: %s", note)
-            self.sizes_differ = self.videos.sizes_differ
             self.log.info("video: %s", self.videos.describe())
             n = self.videos.expected_pairs()
-            self.set_total(self._limit(n) if n else None)
-            if self.p["loop"]:
-                self.set_total(self.p["max_frames"] or None)
+            self.set_total((self.p["max_frames"] or None) if self.p["loop"] else (self._limit(n) if n else None))
+            self.sources = {cam: v.path if v.path != cam else src for cam, v in zip(self.cameras, self.videos.videos)}
+        if self.videos is not None:
+            self.sizes_differ = self.videos.sizes_differ
         elif self.p["devices"]:
-            self.cameras = self.stream_names({"params": self.p})
+            self.sources = {cam: str(dev) for cam, dev in zip(self.cameras, self.p["devices"])}
 
     def _logged(self, found: tuple):
         """The offset(s) of a sync found as (offsets, [(log level, sentence)]), its sentences logged."""
@@ -195,193 +196,108 @@ class StereoCapture(Node):
         if self.save and self.save.replaced:
             self.log.info("save_dir %s: replaced an earlier recording (%d images)", self.p["save_dir"],
                           self.save.replaced)
-        self.set_total(self._limit(len(self.take)))
-        self.log.info("synthetic: %d pairs at %.0f fps of %s, calibration in %s", self._limit(len(self.take)),
+        n = self._limit(len(self.take))
+        if self.save:
+            self.save.write_timestamps(self.take.stamps[:n])
+        self.set_total(n)
+        self.log.info("synthetic: %d pairs at %.0f fps of %s, calibration in %s", n,
                       self.p["fps"], self.p["motion"] or "the generated walk", out)
 
     def run(self) -> None:
-        {"synthetic": self._run_synthetic, "images": self._run_images,
-         "video": self._run_videos if self.p["videos"] else self._run_video,
-         "camera": self._run_devices if self.p["devices"] else self._run_camera}[self.p["source"]]()
-
-    def _run_videos(self) -> None:
-        """`videos`: each camera's frame on its own output; `frames` and `preview` the first two cameras'
-        (the renderer's pair). A video that ends before the others is a fault naming it; the take goes
-        on with the cameras left while two do (motion.capture.streams.played_frames)."""
+        """Every source played as motion.capture.streams.Played events: each frame published (file and
+        synthetic sources paced at `speed`; live cameras as fast as they deliver), the rest said."""
         t0: list = []
-        first, second = self.cameras[:2]
-        sources = {cam: v.path for cam, v in zip(self.cameras, self.videos.videos)}
-        try:
-            for ev in streams.played_frames(self.videos, self.cameras, self.p["max_frames"], lambda: self.stopping):
-                if ev.kind == "frame":
-                    self.pace(ev.stamp, self.p["speed"], t0)
-                    self._publish(ev.stamp, ev.images, ev.index, sources, "video",
-                                  first in ev.images and second in ev.images and not self.sizes_differ)
-                else:
-                    self._said(ev)
-        finally:
-            self.videos.close()
-
-    def _said(self, ev) -> None:
-        """A play's line for the log or fault (motion.capture.streams.Played), counted when an error."""
-        self.errors += ev.error
-        if ev.kind == "fault":
-            self.fault(ev.text, **ev.fields)
-        else:
-            getattr(self.log, ev.level)("%s", ev.text)
-
-    def _pair(self, stamp: float, left, right, index: int, names=("left", "right")) -> None:
-        """A pair on `left`, `right` and (a StereoFrame holds two images of one size) `frames`."""
-        src = self.p["source"]
-        self._publish(stamp, {"left": left, "right": right}, index,
-                      {cam: name if name != cam else src for cam, name in zip(("left", "right"), names)},
-                      src, not self.sizes_differ)
-
-    def _publish(self, stamp: float, images: dict, index: int, sources: dict, src: str, stereo: bool) -> None:
-        """Each camera's image on its output (`sources`: where it came from), `stereo`: the first two on
-        `frames`; preview_height > 0: each scaled on `preview_<camera>` (the renderer's tiles, any
-        number of cameras) and, `stereo`, the two on `preview`."""
-        stamp, h = float(stamp), self.p["preview_height"]
-        for cam, img in images.items():
-            self.publish(cam, CameraFrame(stamp=stamp, image=img, frame_index=index, camera=cam, source=sources[cam]))
-        small = {cam: at_most_height(img, h) for cam, img in images.items()} if h > 0 else {}
-        for cam, img in small.items():
-            self.publish(f"preview_{cam}", CameraFrame(stamp=stamp, image=img, frame_index=index, camera=cam,
-                                                      source=self.p["source"]))
-        if stereo:
-            (a, left), (b, right) = list(images.items())[:2]
-            self.publish("frames", StereoFrame(stamp=stamp, left=left, right=right, frame_index=index, source=src))
-            if h > 0:
-                self.publish("preview", StereoFrame(stamp=stamp, left=small[a], right=small[b], frame_index=index,
-                                                    source=src))
-
-    def _run_synthetic(self) -> None:
-        t0: list = []
-        take, n = self.take, self._limit(len(self.take))
-        if self.save:
-            self.save.write_timestamps(take.stamps[:n])
-        for i in range(n):
-            if self.stopping:
-                return
-            self.pace(take.stamps[i] - take.stamps[0], self.p["speed"], t0)
-            left, right = take.pair(i)
-            if self.save:
-                self.save.write(i, left, right)
-            self._pair(take.stamps[i], left, right, i)
-            self.publish("truth", effector_frame(take.stamps[i:i + 1], take.truth[i:i + 1], np.ones((1, 5), bool),
-                                                 source="synthetic truth"))
-            if take.truth_joints is not None:
-                self.publish("truth_joints", joint_frame(take.stamps[i:i + 1], take.truth_joints[i:i + 1],
-                                                         np.ones((1, 15), bool)))
-
-    def _run_images(self) -> None:
-        t0: list = []
-        stamps = self.recording.stamps
-        for i in range(self._limit(len(self.recording))):
-            if self.stopping:
-                return
-            self.pace(stamps[i] - stamps[0], self.p["speed"], t0)
-            try:
-                left, right = self.recording.pair(i)
-            except ValueError as e:     # the file and why; the stream goes on
-                self.errors += 1
-                self.log.error("%s", e)
-                continue
-            self._pair(stamps[i], left, right, i)
-
-    def _run_video(self) -> None:
-        """Two videos paired by time (motion.capture.streams.played_pairs: `loop`, the end said)."""
-        t0: list = []
-        names = tuple(v.path for v in self.videos.videos)
-        played = streams.played_pairs(self.videos, self.p["loop"], self.p["max_frames"], lambda: self.stopping)
+        src, played = self.p["source"], self._played()
         try:
             for ev in played:
                 if ev.kind != "frame":
                     self._said(ev)
                     continue
-                self.pace(ev.stamp, self.p["speed"], t0)
-                if ev.index == 0:   # played in real time: the stamps' clock, for the latency downstream
+                if src != "camera":
+                    self.pace(ev.stamp - self.stamp0, self.p["speed"], t0)
+                if ev.index == 0 and src == "camera" and not self.p["devices"]:
+                    # a stamp is its grab time less the start: the clock for the latency downstream
+                    self.share_clock(self.start, 1.0, 1.0 / self.p["fps"], ev.stamp)
+                elif ev.index == 0 and src == "video" and not self.p["videos"]:   # played in real time: the same
                     self.share_clock(t0[0] if t0 else None, self.p["speed"], 1.0 / self.videos.videos[0].fps, ev.stamp)
-                self._pair(ev.stamp, *ev.images, ev.index, names)
+                if self.save:
+                    self.save.write(ev.index, *ev.images)
+                self._publish(ev)
+                if src == "synthetic":
+                    self._publish_truth(ev.index)
         finally:
             played.close()
-            self.videos.close()
+            if self.videos is not None:
+                self.videos.close()
 
-    # ---- live cameras --------------------------------------------------------------------
-    def _camera_shift(self, warm: list, name: str) -> int:
-        """The frames the right camera's stream is behind the left's (motion.capture.streams over the
-        warm-up pairs); 0, with a fault, where it cannot be estimated."""
-        frames, note, fault = streams.camera_shift(warm, self.p["fps"], name)
-        if fault is not None:
-            self.fault(fault, camera=name)
-        else:
-            self.log.info("%s", note)
-        return frames
-
-    def _run_live(self, devices, name: str, who, emit, unit: str, on_drop=None) -> None:
-        """The live cameras `devices` (media.cameras.live_frames) until stopped or max_frames: each grab's
-        images handed to `emit(stamp, images, index)` -> the next index, a stamp its grab time less the
-        start. A camera that cannot be opened or stops delivering (`who(lost)` names it) is said,
-        counted and reported, and the cameras reopened every retry_s (`on_drop` first)."""
+    def _played(self):
+        """The source's Played events (motion.capture.streams): a take of pairs (synthetic, images), two
+        videos paired by time (`loop`, the end said), N videos in step (a video that ends first: a
+        fault, the take going on with the cameras left while two do), or the live cameras."""
+        stop, n = (lambda: self.stopping), self.p["max_frames"]
+        if self.p["source"] in ("synthetic", "images"):
+            self.stamp0 = self.take.stamps[0] if len(self.take) else 0.0
+            return streams.played_stereo(self.take, self._limit(len(self.take)), stop)
+        if self.p["source"] == "video":
+            return (streams.played_frames(self.videos, self.cameras, n, stop) if self.p["videos"]
+                    else streams.played_pairs(self.videos, self.p["loop"], n, stop))
+        # Live cameras (media.cameras.live_frames), stamped at their grab less the start. A camera that
+        # cannot be opened or stops delivering is said, counted and reported and reopened every retry_s.
         self.start = time.monotonic()
+        if self.p["devices"]:
+            devices, name, pairs, unit = self.p["devices"], "+".join(map(str, self.p["devices"])), None, "frames"
+            who = lambda lost: f"camera(s) {', '.join(self.cameras[k] for k in lost)}"  # noqa: E731
+        else:   # a pair; sync=motion holds the first pairs until the offset is estimated on them
+            (devices, name), unit = pair_devices(self.p["left"], self.p["right"]), "pairs"
+            who = lambda lost: f"camera {name}"  # noqa: E731
+            pairs = self.pairs = streams.LivePairs(name, streams.warmup_pairs(self.p["sync_warmup_s"], self.p["fps"])
+                                                   if self.p["sync"].strip() == "motion" else None, self.p["fps"])
         says = streams.LiveCameraLog("cameras" if self.p["devices"] else "camera", name, self.p["retry_s"], who, unit)
-        i = 0
-        events = live_frames(devices, self.p["fps"], self.p["retry_s"], lambda: self.stopping, self.start)
-        try:
-            for ev in events:
-                if ev.kind == "frames":
-                    i = emit(ev.stamp, ev.images, i)
-                    if 0 < self.p["max_frames"] <= i:
-                        break
-                    continue
-                said = says.of(ev.kind, ev.attempts, ev.lost, i)
-                self.errors += said.error
-                if said.level is not None:
-                    getattr(self.log, said.level)("%s", said.text)
-                self.report("camera", **said.report)
-                if ev.kind == "lost" and on_drop is not None:
-                    on_drop()
-        finally:
-            events.close()
+        return streams.played_live(live_frames(devices, self.p["fps"], self.p["retry_s"], stop, self.start),
+                                   says, n, pairs)
 
-    def _run_devices(self) -> None:
-        """`devices`: every camera grabbed, then decoded, each frame on its camera's output with one
-        frame index; `frames`/`preview` the first two cameras'. A camera that cannot be opened or stops
-        delivering is reported and the cameras reopened every retry_s, as for two."""
-        sources = {cam: str(dev) for cam, dev in zip(self.cameras, self.p["devices"])}
+    def _said(self, ev) -> None:
+        """A play's line for the log or fault, or a live camera's event for the log (level None: not)
+        and the `camera` status event (motion.capture.streams.Played), counted when an error."""
+        self.errors += ev.error
+        if ev.kind == "fault":
+            self.fault(ev.text, **ev.fields)
+        elif ev.level is not None:
+            getattr(self.log, ev.level)("%s", ev.text)
+        if ev.kind == "camera":
+            self.report("camera", **ev.fields)
 
-        def emit(stamp, images, i):
-            self._publish(stamp, dict(zip(self.cameras, images)), i, sources, "camera",
-                          images[0].shape == images[1].shape)
-            return i + 1
+    def _publish(self, ev) -> None:
+        """Each camera's image on its output, the first two on `frames` (a StereoFrame: both present and
+        of one size); preview_height > 0: each scaled on `preview_<camera>` (the renderer's tiles, any
+        number of cameras) and, with `frames`, the two on `preview`."""
+        stamp, index, src, h = float(ev.stamp), ev.index, self.p["source"], self.p["preview_height"]
+        images = ev.images if isinstance(ev.images, dict) else dict(zip(self.cameras, ev.images))
+        for cam, img in images.items():
+            self.publish(cam, CameraFrame(stamp=stamp, image=img, frame_index=index, camera=cam,
+                                          source=self.sources[cam]))
+        small = {cam: at_most_height(img, h) for cam, img in images.items()} if h > 0 else {}
+        for cam, img in small.items():
+            self.publish(f"preview_{cam}", CameraFrame(stamp=stamp, image=img, frame_index=index, camera=cam, source=src))
+        a, b = self.cameras[:2]
+        if src == "camera" and not self.p["devices"]:
+            self.sizes_differ = self.pairs.sizes_differ
+        if not self.sizes_differ and a in images and b in images and images[a].shape == images[b].shape:
+            self.publish("frames", StereoFrame(stamp=stamp, left=images[a], right=images[b], frame_index=index,
+                                               source=src))
+            if h > 0:
+                self.publish("preview", StereoFrame(stamp=stamp, left=small[a], right=small[b], frame_index=index,
+                                                    source=src))
 
-        self._run_live(self.p["devices"], "+".join(map(str, self.p["devices"])),
-                       lambda lost: f"camera(s) {', '.join(self.cameras[k] for k in lost)}", emit, "frames")
+    def _publish_truth(self, i: int) -> None:
+        """The synthetic take's true end-effectors (and joints, the generated walk) of its frame i."""
+        take = self.take
+        self.publish("truth", effector_frame(take.stamps[i:i + 1], take.truth[i:i + 1], np.ones((1, 5), bool),
+                                             source="synthetic truth"))
+        if take.truth_joints is not None:
+            self.publish("truth_joints", joint_frame(take.stamps[i:i + 1], take.truth_joints[i:i + 1],
+                                                     np.ones((1, 15), bool)))
 
-    def _run_camera(self) -> None:
-        devices, name = pair_devices(self.p["left"], self.p["right"])
-        # sync=motion: the first pairs are kept until the offset is estimated on them.
-        pairer = streams.WarmedPairs(streams.warmup_pairs(self.p["sync_warmup_s"], self.p["fps"])
-                                     if self.p["sync"].strip() == "motion" else None,
-                                     lambda warm: self._camera_shift(warm, name))
-
-        def emit(stamp, images, i):
-            left, right = (np.ascontiguousarray(img) for img in
-                           (streams.split_side_by_side(images[0]) if len(images) == 1 else images))
-            if left.shape != right.shape and not self.sizes_differ:
-                # Two different cameras (as two video files may be): each camera's frames go out on
-                # `left` / `right`, which the per-camera detectors take; a StereoFrame holds one size.
-                self.sizes_differ = True
-                self.log.warning("%s", streams.sizes_differ_text(name, left.shape, right.shape))
-            for paired in pairer.push(stamp, left, right):
-                if self.p["max_frames"] <= 0 or i < self.p["max_frames"]:
-                    if i == 0:   # a stamp is its grab time less the start: the clock for the latency downstream
-                        self.share_clock(self.start, 1.0, 1.0 / self.p["fps"], paired[0])
-                    self._pair(*paired, i)
-                    i += 1
-            return i
-
-        self._run_live(devices, name, lambda lost: f"camera {name}", emit, "pairs", pairer.reset)
 
 if __name__ == "__main__":
     raise SystemExit(main(StereoCapture))

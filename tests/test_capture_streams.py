@@ -343,3 +343,106 @@ def test_a_live_shift_that_cannot_be_estimated_is_a_fault_and_no_shift():
     assert (frames, note) == (0, None)
     assert fault.startswith("camera 0+1: sync from motion over the first 6 pairs failed (")
     assert fault.endswith("); the pairs go out as grabbed")
+
+
+# ---- every source played as Played events --------------------------------------------------------
+def _render_frames(shared_data, camera, n, clip="walk"):
+    """The first `n` frames of a render's video (640x480 for the walk)."""
+    import cv2
+
+    path = shared_data / "render" / clip / "videos" / f"{camera}.mp4"
+    if not path.is_file():
+        pytest.skip(f"the {clip} render's video is not at {path}")
+    cap = cv2.VideoCapture(str(path))
+    try:
+        frames = [cap.read()[1] for _ in range(n)]
+    finally:
+        cap.release()
+    assert all(f is not None for f in frames), path
+    return frames
+
+
+def test_a_recording_played_pair_by_pair_says_the_unreadable_pair_and_goes_on(shared_data, tmp_path):
+    """The walk's cam1/cam2 frames written as a stereo recording folder, pair 1's right image damaged:
+    pairs 0 and 2 go out with their stamps and indices, pair 1 is an error line naming the file."""
+    from media.recordings import StereoRecording, StereoRecordingWriter
+
+    a, b = _render_frames(shared_data, "cam1", 3), _render_frames(shared_data, "cam2", 3)
+    rec = StereoRecordingWriter(str(tmp_path))
+    rec.write_timestamps([10.0, 10.04, 10.08])
+    for i in range(3):
+        rec.write(i, a[i], b[i])
+    (tmp_path / "right" / "000001.png").write_bytes(b"not a png")
+    got = list(streams.played_stereo(StereoRecording(str(tmp_path)), 3, lambda: False))
+    assert [e.kind for e in got] == ["frame", "log", "frame"]
+    assert [(e.stamp, e.index) for e in got if e.kind == "frame"] == [(10.0, 0), (10.08, 2)]
+    assert (got[2].images[0] == a[2]).all() and (got[2].images[1] == b[2]).all()       # PNG: lossless
+    assert got[1].error and got[1].level == "error" and "000001.png: unreadable image" in got[1].text
+    assert [e.index for e in streams.played_stereo(StereoRecording(str(tmp_path)), 3, lambda: True)] == []
+
+
+def test_live_cameras_played_their_losses_said_and_max_frames_kept(shared_data):
+    """The walk's cam1 and cam2 frames as a live pair's grabs: not available, open, three pairs, camera 1
+    lost, open again, pairs until max_frames (5): one index a pair across the loss, the loss said
+    with the pairs sent and counted, the cameras' events closed at max_frames."""
+    from media.cameras import CameraEvent
+
+    a, b = _render_frames(shared_data, "cam1", 6), _render_frames(shared_data, "cam2", 6)
+    closed = []
+
+    def events():
+        try:
+            yield CameraEvent("unavailable", 1)
+            yield CameraEvent("open", 1)
+            for i in range(6):
+                if i == 3:
+                    yield CameraEvent("lost", lost=(1,))
+                    yield CameraEvent("open", 0)
+                yield CameraEvent("frames", stamp=i / 30, images=[a[i], b[i]])
+        finally:
+            closed.append(True)
+
+    says = streams.LiveCameraLog("camera", "0+1", 1.0, lambda lost: "camera 0+1", "pairs")
+    pairs = streams.LivePairs("0+1", None, 30.0)
+    got = list(streams.played_live(events(), says, 5, pairs))
+    assert [e.kind for e in got] == ["camera"] * 2 + ["frame"] * 3 + ["camera"] * 2 + ["frame"] * 2
+    assert closed == [True] and not pairs.sizes_differ
+    frames = [e for e in got if e.kind == "frame"]
+    assert [e.index for e in frames] == [0, 1, 2, 3, 4]
+    assert all((e.images[0] == a[e.index]).all() and (e.images[1] == b[e.index]).all() for e in frames)
+    lost = got[5]
+    assert lost.text == "camera 0+1 stopped delivering after 3 pairs (disconnect 1); reopening" and lost.error
+    assert lost.fields == {"state": "disconnected", "camera": "0+1", "pairs": 3, "disconnects": 1}
+    assert got[0].error and got[0].fields["state"] == "unavailable" and not got[1].error
+
+
+def test_a_side_by_side_device_is_split_and_a_pair_of_two_sizes_said_once(shared_data):
+    """One device's side-by-side frame (cam1 | cam2) is the two cameras' halves; grabs of two sizes
+    (cam2 cropped) are said once as a warning, and sizes_differ from then on. Devices (no LivePairs)
+    go out as grabbed."""
+    from media.cameras import CameraEvent
+
+    a, b = _render_frames(shared_data, "cam1", 3), _render_frames(shared_data, "cam2", 3)
+    side = [CameraEvent("frames", stamp=0.0, images=[np.hstack([a[0], b[0]])])]
+    (frame,) = streams.played_live((e for e in side), None, 0, streams.LivePairs("0", None, 30.0))
+    assert (frame.images[0] == a[0]).all() and (frame.images[1] == b[0]).all()
+    pairs = streams.LivePairs("0+1", None, 30.0)
+    odd = [CameraEvent("frames", stamp=i / 30, images=[a[i], b[i][:240]]) for i in range(2)]
+    got = list(streams.played_live((e for e in odd), None, 0, pairs))
+    assert [(e.kind, e.level) for e in got] == [("log", "warning"), ("frame", "info"), ("frame", "info")]
+    assert got[0].text == streams.sizes_differ_text("0+1", a[0].shape, b[0][:240].shape) and pairs.sizes_differ
+    three = [CameraEvent("frames", stamp=0.5, images=[a[0], b[0], a[1]])]
+    assert [(e.index, len(e.images)) for e in streams.played_live((e for e in three), None, 0)] == [(0, 3)]
+
+
+def test_a_live_pair_whose_shift_cannot_be_estimated_goes_out_as_grabbed_after_the_fault():
+    """sync=motion over 3 warm-up pairs of grey images (no person): the fault naming the camera pair,
+    then the held pairs, as grabbed."""
+    from media.cameras import CameraEvent
+
+    grey = np.full((120, 160, 3), 90, np.uint8)
+    grabs = [CameraEvent("frames", stamp=i / 30, images=[grey, grey]) for i in range(4)]
+    got = list(streams.played_live((e for e in grabs), None, 0, streams.LivePairs("0+1", 3, 30.0)))
+    assert [e.kind for e in got] == ["fault"] + ["frame"] * 4
+    assert got[0].fields == {"camera": "0+1"} and got[0].text.startswith("camera 0+1: sync from motion over the first 3")
+    assert [(e.stamp, e.index) for e in got[1:]] == [(i / 30, i) for i in range(4)]

@@ -14,14 +14,16 @@ decides on the way is here, with no bus or message in sight:
 - Which frames went out and when a video stopped: `video_stop_faults` (N videos read in step: each
   camera that stopped, in the take's frames), `unpaired_tail_fault` (two videos paired by time: the
   other video's frames after the last pair), `LoopStamps` (a take played again, its stamps going on);
-  `played_pairs` and `played_frames`: a recorded take played through those, as `Played` events.
+  `played_pairs` and `played_frames`: a recorded take played through those, as `Played` events;
+  `played_stereo`: a recording folder's or a synthetic take's pairs, the unreadable ones said.
 - Live cameras: `ShiftedPairs` (pairs grabbed together re-paired by a fixed frame shift),
   `frame_shift` (that shift from the warm-up pairs' grab times and keypoints, `warm_keypoints`;
   `camera_shift`: it, or the fault where it cannot be estimated), `sizes_differ_text`,
   `WarmedPairs` (the warm-up pairs held until the shift is known, then the stream re-paired),
   `split_side_by_side` (one device's frame as two cameras'), `said_attempt` (which failed
   reopenings the log tells) and `LiveCameraLog` (what is said, counted and reported of the cameras'
-  openings and losses).
+  openings and losses); `LivePairs` (a camera pair's grabs split, checked for two sizes and
+  re-paired) and `played_live` (the live cameras' events as `Played` events, max_frames honoured).
 
 Offsets follow motion.capture.sync: event time in a camera's video minus in the reference's.
 """
@@ -271,15 +273,17 @@ class LoopStamps:
 
 
 class Played(NamedTuple):
-    """What a recorded take's play (`played_pairs`, `played_frames`) gives, in order: "frame" (its
-    `stamp`, `images` (left, right) or {camera: image}, `index`), "log" (`text` at `level`) or
-    "fault" (`text`, the `fields` it is reported with); `error`: it counts as one."""
+    """What a take's play (`played_pairs`, `played_frames`, `played_stereo`, `played_live`) gives, in
+    order: "frame" (its `stamp`, `images` (left, right), {camera: image} or a live grab's list, `index`),
+    "log" (`text` at `level`), "fault" (`text`, the `fields` it is reported with) or "camera" (a live
+    camera's event: `text` at `level`, None: not logged; `fields` the `camera` status event's);
+    `error`: it counts as one."""
     kind: str
     stamp: float = 0.0
     images: tuple | dict = ()
     index: int = 0
     text: str = ""
-    level: str = "info"
+    level: str | None = "info"
     fields: dict = {}
     error: bool = False
 
@@ -342,6 +346,22 @@ def played_frames(reader, cameras, max_frames: int, stopping: Callable[[], bool]
         i += 1
     yield from stops()[0]
     yield Played("log", text=f"videos: {i} frames")
+
+
+def played_stereo(take, n: int, stopping: Callable[[], bool]):
+    """A take of stamped pairs (`take.stamps`, `take.pair(i)`: a media.recordings.StereoRecording, a
+    motion.capture.synthetic.SyntheticTake) played pair by pair, its first `n` until `stopping()`:
+    each pair as a frame; a pair that cannot be read (ValueError: an unreadable image, two sizes, the
+    file and why) as an error line, and the stream goes on."""
+    for i in range(n):
+        if stopping():
+            return
+        try:
+            images = take.pair(i)
+        except ValueError as e:
+            yield Played("log", text=str(e), level="error", error=True)
+            continue
+        yield Played("frame", take.stamps[i], images, i)
 
 
 # ---- live cameras -------------------------------------------------------------------------------
@@ -508,3 +528,67 @@ class WarmedPairs:
     def reset(self) -> None:
         if self.pairer is not None:
             self.pairer.reset()
+
+
+class LivePairs:
+    """A live camera pair's grabs (two devices' images, or one side-by-side device's: split) as the
+    pairs that go out, as `Played` events: `push(stamp, images)` gives the pairs to go out now
+    (WarmedPairs: sync=motion's warm-up pairs held, `warmup` pairs, until the frame shift is known,
+    then re-paired by it; `warmup` None: as grabbed), after what was said on the way (the first pair
+    of two sizes: a warning, and `sizes_differ` from then on; the shift's note, or its fault where it
+    cannot be estimated). `reset()` after a camera was reopened. `name`: the pair as the log names it."""
+
+    def __init__(self, name: str, warmup: int | None, fps: float):
+        self.name, self.fps = name, fps
+        self.sizes_differ = False
+        self.pairer = WarmedPairs(warmup, self._shift)
+        self._said: list = []
+
+    def _shift(self, warm: list) -> int:
+        frames, note, fault = camera_shift(warm, self.fps, self.name)
+        self._said.append(Played("log", text=note) if fault is None
+                          else Played("fault", text=fault, fields={"camera": self.name}))
+        return frames
+
+    def push(self, stamp: float, images) -> list:
+        left, right = (np.ascontiguousarray(img) for img in
+                       (split_side_by_side(images[0]) if len(images) == 1 else images))
+        if left.shape != right.shape and not self.sizes_differ:
+            # Two different cameras (as two video files may be): each camera's frames go out on
+            # `left` / `right`, which the per-camera detectors take; a StereoFrame holds one size.
+            self.sizes_differ = True
+            self._said.append(Played("log", text=sizes_differ_text(self.name, left.shape, right.shape),
+                                     level="warning"))
+        pairs = self.pairer.push(stamp, left, right)
+        said, self._said = self._said, []
+        return said + [Played("frame", s, (a, b)) for s, a, b in pairs]
+
+    def reset(self) -> None:
+        self.pairer.reset()
+
+
+def played_live(events, says: LiveCameraLog, max_frames: int, pairs: LivePairs | None = None):
+    """Live cameras' events (`events`: media.cameras.live_frames' CameraEvents, closed by this) as
+    `Played` events until they end or `max_frames` (0: all) went out: each grab's images as a frame
+    (`pairs`: a camera pair's, through LivePairs, what it says on the way included), one index a
+    frame; the cameras' openings and losses as "camera" events (LiveCameraLog: said, counted and
+    reported), `pairs` reset after a loss."""
+    i = 0
+    try:
+        for ev in events:
+            if ev.kind != "frames":
+                said = says.of(ev.kind, ev.attempts, ev.lost, i)
+                yield Played("camera", text=said.text, level=said.level, fields=said.report, error=said.error)
+                if ev.kind == "lost" and pairs is not None:
+                    pairs.reset()
+                continue
+            for p in ([Played("frame", ev.stamp, ev.images)] if pairs is None else pairs.push(ev.stamp, ev.images)):
+                if p.kind != "frame":
+                    yield p
+                elif max_frames <= 0 or i < max_frames:
+                    yield p._replace(index=i)
+                    i += 1
+            if 0 < max_frames <= i:
+                return
+    finally:
+        events.close()
