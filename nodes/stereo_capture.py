@@ -38,8 +38,7 @@ import numpy as np
 from bus.node import Node, main
 from bus.params import Param
 from media.cameras import live_frames, pair_devices
-from media.recordings import (StereoRecording, StereoRecordingWriter, VideoPairReader, VideoSetReader,
-                              list_recording, video_rate)  # noqa: F401 (list_recording: re-exported)
+from media.recordings import StereoRecording, StereoRecordingWriter, VideoPairReader, VideoSetReader, video_rate
 from media.scaling import at_most_height
 from motion.capture import streams
 from msgs import CameraFrame, EffectorFrame, JointFrame, StereoFrame
@@ -133,8 +132,7 @@ class StereoCapture(Node):
         names = streams.camera_streams(spec_field(spec, "params"))
         if names is not None:       # each camera's own outputs instead of left and right
             del out["left"], out["right"], out["preview_left"], out["preview_right"]
-            out.update({c: CameraFrame for c in names})
-            out.update({f"preview_{c}": CameraFrame for c in names})
+            out.update({n: CameraFrame for c in names for n in (c, f"preview_{c}")})
         return out
 
     def setup(self) -> None:
@@ -192,12 +190,12 @@ class StereoCapture(Node):
             marker_radius_m=self.p["marker_radius_m"], noise_sigma=self.p["noise_sigma"],
             occluders=self.p["occluders"], seed=self.p["seed"])
         out = self.take.rig.calibration.save_whole(self.p["calibration_out"])   # a triangulate node sees all or none
-        self.save = StereoRecordingWriter(self.p["save_dir"]) if self.p["save_dir"] else None
-        if self.save and self.save.replaced:
-            self.log.info("save_dir %s: replaced an earlier recording (%d images)", self.p["save_dir"],
-                          self.save.replaced)
         n = self._limit(len(self.take))
-        if self.save:
+        if self.p["save_dir"]:      # a stereo recording folder of the pairs (written as they go out)
+            self.save = StereoRecordingWriter(self.p["save_dir"])
+            if self.save.replaced:
+                self.log.info("save_dir %s: replaced an earlier recording (%d images)", self.p["save_dir"],
+                              self.save.replaced)
             self.save.write_timestamps(self.take.stamps[:n])
         self.set_total(n)
         self.log.info("synthetic: %d pairs at %.0f fps of %s, calibration in %s", n,
@@ -241,8 +239,7 @@ class StereoCapture(Node):
         if self.p["source"] == "video":
             return (streams.played_frames(self.videos, self.cameras, n, stop) if self.p["videos"]
                     else streams.played_pairs(self.videos, self.p["loop"], n, stop))
-        # Live cameras (media.cameras.live_frames), stamped at their grab less the start. A camera that
-        # cannot be opened or stops delivering is said, counted and reported and reopened every retry_s.
+        # Live cameras (media.cameras.live_frames), stamped at their grab less the start.
         self.start = time.monotonic()
         if self.p["devices"]:
             devices, name, pairs, unit = self.p["devices"], "+".join(map(str, self.p["devices"])), None, "frames"
@@ -278,7 +275,8 @@ class StereoCapture(Node):
                                           source=self.sources[cam]))
         small = {cam: at_most_height(img, h) for cam, img in images.items()} if h > 0 else {}
         for cam, img in small.items():
-            self.publish(f"preview_{cam}", CameraFrame(stamp=stamp, image=img, frame_index=index, camera=cam, source=src))
+            self.publish(f"preview_{cam}", CameraFrame(stamp=stamp, image=img, frame_index=index, camera=cam,
+                                                      source=src))
         a, b = self.cameras[:2]
         if src == "camera" and not self.p["devices"]:
             self.sizes_differ = self.pairs.sizes_differ

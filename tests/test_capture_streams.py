@@ -444,5 +444,6 @@ def test_a_live_pair_whose_shift_cannot_be_estimated_goes_out_as_grabbed_after_t
     grabs = [CameraEvent("frames", stamp=i / 30, images=[grey, grey]) for i in range(4)]
     got = list(streams.played_live((e for e in grabs), None, 0, streams.LivePairs("0+1", 3, 30.0)))
     assert [e.kind for e in got] == ["fault"] + ["frame"] * 4
-    assert got[0].fields == {"camera": "0+1"} and got[0].text.startswith("camera 0+1: sync from motion over the first 3")
+    assert got[0].fields == {"camera": "0+1"}
+    assert got[0].text.startswith("camera 0+1: sync from motion over the first 3 pairs failed")
     assert [(e.stamp, e.index) for e in got[1:]] == [(i / 30, i) for i in range(4)]

@@ -19,11 +19,12 @@ import zmq
 
 from bus.harness import run_isolated
 from bus.transport import RELIABLE, Subscription
+from media.recordings import list_recording
 from motion.body.model import Character
 from motion.capture.multiview import load_camera_group
 from motion.capture.synthetic import SyntheticTake, default_rig, render_stereo_pair
 from msgs import EndOfStream, Flag, StereoFrame, decode
-from nodes.stereo_capture import list_recording, synthetic_motion
+from nodes.stereo_capture import synthetic_motion
 
 ROOT = Path(__file__).resolve().parents[1]
 FPS = 12.0
