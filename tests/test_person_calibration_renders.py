@@ -135,3 +135,55 @@ def test_height_refused_where_the_person_is_never_upright(shared_data):
     truth, lpx, lconf, sizes, kw = render_take("walk", root, CAMERAS)
     walk = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), list(truth.focal_lengths()), height_m=1.7, **kw)
     assert max(abs(x) for x in calib_against_truth(truth, walk.group)["scale"]) < 0.2     # the ear rule: +15-20 %
+
+
+def test_stance_finds_the_walks_planted_ankles(shared_data):
+    """The slowest frames of the truth's ankle tracks (_stance, what the adjustment's floor term takes as
+    planted) are the low ones: near the floor, where the swing frames are not."""
+    from bench.truth import load_truth
+    from motion.capture.self_calibration import FEET, _stance
+
+    points = load_truth(_render(shared_data, "walk") / "walk")
+    for foot in FEET:
+        track = points[:, foot]
+        planted = _stance(track)
+        assert 0.3 < planted.mean() < 0.5
+        # Planted: within 3 cm of the foot's lowest; the others reach higher.
+        low = track[:, 1] - np.min(track[:, 1])
+        assert np.median(low[planted]) < 0.03 < np.percentile(low[~planted], 75), (low[planted], low[~planted])
+
+
+def test_the_floor_term_puts_the_planted_soles_on_one_plane(shared_data):
+    """Started at the true cameras with MediaPipe's keypoints and the heels and toes: the floor term
+    (soles) brings the planted ankles, heels and toes onto one plane each (their spread about it shrinks)
+    while the cameras stay where the keypoints put them."""
+    from motion.capture.pose import left_right_of_views, swap_limb_points
+    from motion.capture.self_calibration import (ADJUST_EXTRA_KEYPOINTS, FEET, FOCAL_SEARCH_SIGMA, _adjust,
+                                                 _extra_keypoints, _group, _stance, pinhole)
+
+    root = _render(shared_data, "walk")
+    truth, lpx, lconf, sizes, kw = render_take("walk", root, CAMERAS)
+    Ks = [pinhole(c.K[0, 0], *sz) for c, sz in zip(truth.cameras, sizes)]
+    Rs, ts = [c.R for c in truth.cameras], [c.t for c in truth.cameras]
+    lr = left_right_of_views(truth, kw["effectors_px"], kw["effectors_conf"], kw["keypoints_px"], kw["keypoints_conf"])
+    px, conf = swap_limb_points(lpx, np.nan_to_num(lconf), lr.swapped)
+    epx, econf = _extra_keypoints(kw["keypoints_px"], kw["keypoints_conf"], lr.swapped)
+    px, conf = np.concatenate([px, epx], axis=2), np.concatenate([conf, econf], axis=2)
+    ok = (conf >= 0.5) & np.isfinite(px).all(-1)
+    kind = {"left_heel": 1, "right_heel": 1, "left_foot_index": 2, "right_foot_index": 2}
+    soles = [(p, 0) for p in FEET] + [(13 + i, kind[n]) for i, (n, _) in enumerate(ADJUST_EXTRA_KEYPOINTS)]
+
+    def spread_and_cameras(soles_):
+        K2, R2, t2, X, *_ = _adjust(px, conf, ok, Ks, Rs, ts, sizes, True, 5.0, 100, FOCAL_SEARCH_SIGMA, soles_)
+        ankles = np.concatenate([X[_stance(X[:, p]), p] for p in FEET])
+        ankles = ankles[np.isfinite(ankles).all(axis=1)]
+        centred = ankles - ankles.mean(axis=0)
+        normal = np.linalg.svd(centred, full_matrices=False)[2][2]
+        spread = float(np.median(np.abs(centred @ normal)))
+        return spread, calib_against_truth(truth, _group(list(CAMERAS), K2, R2, t2, sizes))
+
+    without, cams_without = spread_and_cameras(None)
+    with_floor, cams_with = spread_and_cameras(soles)
+    assert with_floor < 0.7 * without, (with_floor, without)
+    assert np.allclose(cams_with["rotation_deg"], cams_without["rotation_deg"], atol=0.15), (cams_with, cams_without)
+    assert max(cams_with["rotation_deg"]) < 1.2, cams_with

@@ -20,8 +20,10 @@ shoulders, elbows, hips and knees) and
    (motion.capture.pose.left_right_of_views);
 4. bundle-adjusts the cameras (rotation, translation, one focal length each) and every frame's 3D
    keypoints together (scipy.optimize.least_squares, a sparse Jacobian, the soft_l1 loss against
-   the detector's outliers), the person's bones (`PERSON_BONES`) holding one length each over the
-   take — the constraint that ties the frames into one body;
+   the detector's outliers; the heels and toes reprojected too, ADJUST_EXTRA_KEYPOINTS), the
+   person's bones (`PERSON_BONES`) holding one length each over the take — the constraint that ties
+   the frames into one body — and the floor (ADJUST_FLOOR): the planted ankles, heels and toes
+   (`_stance`) each kind at one height above one plane;
 5. scales it: the first two cameras `baseline_m` apart (a tape) or the person `height_m` tall: with
    the silhouette's top above the head in the views (`head_top_px`, motion.capture.pose.head_top_px)
    the top of the head above the floor of the planted soles (`stature_from_silhouette`); without it
@@ -111,6 +113,14 @@ MIN_STATURE_FRAMES = 10
 UPRIGHT_KNEE_DEG, UPRIGHT_TRUNK_DEG, MIN_UPRIGHT_FRAMES = 25.0, 15.0, 3
 # Over limb points: (hip, knee, ankle) of each leg, the shoulders, the hips.
 _LEGS, _SHOULDERS, _HIPS = ((9, 11, 3), (10, 12, 4)), (5, 6), (9, 10)
+# Keypoints beyond the limb points that the bundle adjustment reprojects too (each a point of the
+# frame; no bone holds them), with the limb swap group a view's left/right fix moves them with.
+ADJUST_EXTRA_KEYPOINTS = (("left_heel", 1), ("right_heel", 1), ("left_foot_index", 1), ("right_foot_index", 1))
+# The floor term: a planted sole point off its kind's plane by FLOOR_SIGMA of the median bone costs
+# what FLOOR_PX px of reprojection costs; the slowest FLOOR_STANCE_FRACTION of each foot point's
+# frames are taken as planted.
+FLOOR_SIGMA, FLOOR_PX, FLOOR_STANCE_FRACTION, ADJUST_FLOOR = 0.05, 3.0, 0.4, True
+ADJUST_LOSS = "soft_l1"
 ESSENTIAL_METHOD = cv2.USAC_MAGSAC
 HEAD = 0
 MIN_FOV_DEG, MAX_FOV_DEG = 20.0, 150.0
@@ -187,8 +197,25 @@ def _initial_pair(px, ok, Ks, names, ransac_px, min_inlier_share):
     return R, t.reshape(3), share
 
 
-def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev, focal_sigma=FOCAL_PRIOR_SIGMA):
-    """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths, the final cost)."""
+def _stance(track: np.ndarray, stance_fraction: float = FLOOR_STANCE_FRACTION) -> np.ndarray:
+    """(F,) bool: the frames of a foot point's track (F, 3) (NaN unseen) among its slowest
+    stance_fraction (its least move to the frame before or after): a planted foot barely moves."""
+    d = np.linalg.norm(np.diff(track, axis=0), axis=1)
+    speed = np.full(len(track), np.nan)
+    speed[1:] = d
+    speed[:-1] = np.fmin(speed[:-1], d)
+    ok = np.isfinite(speed)
+    if ok.sum() < 3:
+        return np.zeros(len(track), bool)
+    return ok & (speed <= np.quantile(speed[ok], stance_fraction))
+
+
+def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev, focal_sigma=FOCAL_PRIOR_SIGMA,
+            soles=None):
+    """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths, the final cost).
+
+    soles: [(point index, kind)] of the foot points whose planted positions (_stance of the first
+    triangulation) lie on one plane at one height above it per kind (ankle, heel, toe): the floor term."""
     V, F, P = px.shape[:3]
     views = ok.sum(axis=0)
     used = views >= 2
@@ -215,13 +242,37 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
     L0 = np.where(np.isfinite(L0) & (L0 > 0), L0, 1.0)
     bone_scale = BONE_PX / (BONE_SIGMA * L0)
 
+    # Floor terms: the planted sole points, each at its kind's height above one plane (n . X = h_kind),
+    # n the first triangulation's stance plane's normal tipped by two small angles about it.
+    fl_pt, fl_kind, n_kinds = np.zeros(0, int), np.zeros(0, int), 0
+    if soles:
+        Xfull = np.full((F, P, 3), np.nan)
+        Xfull[used] = np.where(bad[:, None], np.nan, X0)
+        pts, kinds = [], []
+        for p, kind in soles:
+            st = np.nonzero(_stance(Xfull[:, p]) & used[:, p])[0]
+            pts.append(pidx[st, p]); kinds.append(np.full(len(st), kind))
+        fl_pt, fl_kind = np.concatenate(pts).astype(int), np.concatenate(kinds).astype(int)
+        n_kinds = int(fl_kind.max()) + 1 if len(fl_kind) >= 6 else 0
+        if not n_kinds:
+            fl_pt, fl_kind = fl_pt[:0], fl_kind[:0]
+    if n_kinds:
+        P0 = X0[fl_pt]
+        _, _, vt = np.linalg.svd(P0 - P0.mean(axis=0), full_matrices=False)
+        n0, e1, e2 = vt[2], vt[0], vt[1]
+        h0 = np.array([np.median(P0[fl_kind == k] @ n0) if (fl_kind == k).any() else 0.0 for k in range(n_kinds)])
+        floor_scale = FLOOR_PX / (FLOOR_SIGMA * float(np.median(L0)))
+    n_floor = 2 + n_kinds if n_kinds else 0
+
     n_cam = V - 1                      # camera 0 fixed (gauge); the baseline's length fixed below
     nf = V if refine_focal else 0
     off_f = 6 * n_cam
     off_x = off_f + nf
     off_l = off_x + 3 * n_pts
+    off_n = off_l + len(bones)
     x0 = np.concatenate([np.concatenate([np.r_[Rotation.from_matrix(Rs[v]).as_rotvec(), ts[v]] for v in range(1, V)]),
-                         np.log([K[0, 0] for K in Ks]) if refine_focal else np.zeros(0), X0.ravel(), L0])
+                         np.log([K[0, 0] for K in Ks]) if refine_focal else np.zeros(0), X0.ravel(), L0,
+                         np.r_[0.0, 0.0, h0] if n_kinds else np.zeros(0)])
     f_init = np.array([K[0, 0] for K in Ks])
     base_len = float(np.linalg.norm(Rs[1].T @ ts[1] - Rs[0].T @ ts[0]))
     R0, t0 = Rs[0], ts[0]
@@ -231,7 +282,7 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
         tr = [t0] + [x[6 * i + 3:6 * i + 6] for i in range(n_cam)]
         f = np.exp(x[off_f:off_f + V]) if refine_focal else f_init
         X = x[off_x:off_l].reshape(-1, 3)
-        return rot, tr, f, X, x[off_l:]
+        return rot, tr, f, X, x[off_l:off_n]
 
     def residuals(x):
         rot, tr, f, X, L = unpack(x)
@@ -243,8 +294,13 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
         d = np.linalg.norm(X[pidx[bf, bones[bb, 0]]] - X[pidx[bf, bones[bb, 1]]], axis=1)
         c1 = -rot[1].T @ tr[1] + rot[0].T @ tr[0]
         prior = (np.log(f) - np.log(f_init)) * (FOCAL_PRIOR_PX / focal_sigma) if refine_focal else np.zeros(0)
+        floor = np.zeros(0)
+        if n_kinds:
+            a, b, h = x[off_n], x[off_n + 1], x[off_n + 2:]
+            n = n0 + a * e1 + b * e2
+            floor = (X[fl_pt] @ (n / np.linalg.norm(n)) - h[fl_kind]) * floor_scale
         return np.concatenate([u * w_obs, v * w_obs, (d - L[bb]) * bone_scale[bb],
-                               [(np.linalg.norm(c1) - base_len) * 1e3], prior])
+                               [(np.linalg.norm(c1) - base_len) * 1e3], prior, floor])
 
     def sparsity():
         n_obs, n_b = len(obs_v), len(bf)
@@ -268,10 +324,18 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
         rows.append(np.full(6, r_last)); cols.append(np.arange(6))
         if refine_focal:
             rows.append(r_last + 1 + np.arange(V)); cols.append(off_f + np.arange(V))
+        if n_kinds:
+            r = r_last + 1 + nf + np.arange(len(fl_pt))
+            for j in range(3):
+                rows.append(r); cols.append(off_x + 3 * fl_pt + j)
+            for j in range(2):
+                rows.append(r); cols.append(np.full(len(r), off_n + j))
+            rows.append(r); cols.append(off_n + 2 + fl_kind)
         rows, cols = np.concatenate(rows), np.concatenate(cols)
-        return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(r_last + 1 + nf, len(x0))).tocsr()
+        return coo_matrix((np.ones(len(rows)), (rows, cols)),
+                          shape=(r_last + 1 + nf + len(fl_pt), len(x0))).tocsr()
 
-    sol = least_squares(residuals, x0, jac_sparsity=sparsity(), loss="soft_l1", f_scale=f_scale_px,
+    sol = least_squares(residuals, x0, jac_sparsity=sparsity(), loss=ADJUST_LOSS, f_scale=f_scale_px,
                         x_scale="jac", method="trf", max_nfev=max_nfev)
     rot, tr, f, X, L = unpack(sol.x)
     Ks_out = [pinhole(fv, *sizes[v]) for v, fv in enumerate(f)]
@@ -332,6 +396,25 @@ def _initial_cameras(px, conf, ok, Ks, names, sizes, ransac_px, min_inlier_share
         ts.append(tvec.reshape(3))
 
     return Rs, ts, share, parallax
+
+
+def _extra_keypoints(keypoints_px, keypoints_conf, swapped):
+    """ADJUST_EXTRA_KEYPOINTS of keypoints (V, T, K, 2) and (V, T, K) in KEYPOINT_NAMES order, each
+    left/right pair exchanged where its view's limb group was swapped (V, T, 2)."""
+    from motion.capture.pose import KEYPOINT_NAMES
+
+    idx = [KEYPOINT_NAMES.index(n) for n, _ in ADJUST_EXTRA_KEYPOINTS]
+    epx = np.array(np.asarray(keypoints_px, np.float64)[..., idx, :])
+    econf = np.where(np.isfinite(epx).all(-1), np.nan_to_num(np.asarray(keypoints_conf, np.float64)[..., idx]), 0.0)
+    names = [n for n, _ in ADJUST_EXTRA_KEYPOINTS]
+    for i, (n, g) in enumerate(ADJUST_EXTRA_KEYPOINTS):
+        if not n.startswith("left_") or g is None:
+            continue
+        j = names.index("right_" + n[5:])
+        m = np.asarray(swapped, bool)[..., g]
+        epx[m, i], epx[m, j] = epx[m, j].copy(), epx[m, i].copy()
+        econf[m, i], econf[m, j] = econf[m, j].copy(), econf[m, i].copy()
+    return epx, econf
 
 
 class _FurtherCameraRefused(CalibrationError):
@@ -502,14 +585,28 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
         lr = left_right_of_views(g, effectors_px, effectors_conf, keypoints_px, keypoints_conf)
         px, conf = swap_limb_points(px, conf, lr.swapped)
         ok = (conf >= min_confidence) & np.isfinite(px).all(-1)
+        swapped = lr.swapped
+    else:
+        swapped = np.zeros((V, T, 2), bool)
+    n_limb = px.shape[2]
+    if keypoints_px is not None and ADJUST_EXTRA_KEYPOINTS:
+        epx, econf = _extra_keypoints(keypoints_px, keypoints_conf, swapped)
+        px, conf = np.concatenate([px, epx], axis=2), np.concatenate([conf, econf], axis=2)
+        ok = (conf >= min_confidence) & np.isfinite(px).all(-1)
 
-    frames = np.nonzero((ok.sum(axis=0) >= 2).sum(axis=1) >= 6)[0]
+    frames = np.nonzero((ok[:, :, :n_limb].sum(axis=0) >= 2).sum(axis=1) >= 6)[0]
     if len(frames) > max_frames:
         frames = frames[np.linspace(0, len(frames) - 1, max_frames).round().astype(int)]
+    soles = None
+    if ADJUST_FLOOR:
+        kind = {"left_heel": 1, "right_heel": 1, "left_foot_index": 2, "right_foot_index": 2}
+        soles = [(p, 0) for p in FEET] + [(n_limb + i, kind[n]) for i, (n, _) in enumerate(ADJUST_EXTRA_KEYPOINTS)
+                                          if n in kind and px.shape[2] > n_limb]
     Ks, Rs, ts, Xa, L, _ = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes, refine_focal,
-                                   f_scale_px, max_nfev, focal_sigma)
+                                   f_scale_px, max_nfev, focal_sigma, soles)
     if refine_focal:
         _check_focal_determined(Ks, sizes, names)
+    Xa, px, conf, ok = Xa[:, :n_limb], px[:, :, :n_limb], conf[:, :, :n_limb], ok[:, :, :n_limb]
     bones = np.array(PERSON_BONES)
     stretch = float(np.nanmedian(np.abs(np.linalg.norm(Xa[:, bones[:, 0]] - Xa[:, bones[:, 1]], axis=-1) / L - 1)))
     if not stretch <= max_bone_stretch:
