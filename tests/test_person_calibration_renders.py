@@ -158,7 +158,7 @@ def test_the_floor_term_puts_the_planted_soles_on_one_plane(shared_data):
     (soles) brings the planted ankles, heels and toes onto one plane each (their spread about it shrinks)
     while the cameras stay where the keypoints put them."""
     from motion.capture.pose import left_right_of_views, swap_limb_points
-    from motion.capture.self_calibration import (ADJUST_EXTRA_KEYPOINTS, FEET, FOCAL_SEARCH_SIGMA, _adjust,
+    from motion.capture.self_calibration import (FEET, FOCAL_SEARCH_SIGMA, HEELS_AND_TOES, SOLE_KIND, _adjust,
                                                  _extra_keypoints, _group, _stance, pinhole)
 
     root = _render(shared_data, "walk")
@@ -167,11 +167,10 @@ def test_the_floor_term_puts_the_planted_soles_on_one_plane(shared_data):
     Rs, ts = [c.R for c in truth.cameras], [c.t for c in truth.cameras]
     lr = left_right_of_views(truth, kw["effectors_px"], kw["effectors_conf"], kw["keypoints_px"], kw["keypoints_conf"])
     px, conf = swap_limb_points(lpx, np.nan_to_num(lconf), lr.swapped)
-    epx, econf = _extra_keypoints(kw["keypoints_px"], kw["keypoints_conf"], lr.swapped)
+    epx, econf = _extra_keypoints(kw["keypoints_px"], kw["keypoints_conf"], lr.swapped, HEELS_AND_TOES)
     px, conf = np.concatenate([px, epx], axis=2), np.concatenate([conf, econf], axis=2)
     ok = (conf >= 0.5) & np.isfinite(px).all(-1)
-    kind = {"left_heel": 1, "right_heel": 1, "left_foot_index": 2, "right_foot_index": 2}
-    soles = [(p, 0) for p in FEET] + [(13 + i, kind[n]) for i, (n, _) in enumerate(ADJUST_EXTRA_KEYPOINTS)]
+    soles = [(p, 0) for p in FEET] + [(13 + i, SOLE_KIND[n]) for i, (n, _) in enumerate(HEELS_AND_TOES)]
 
     def spread_and_cameras(soles_):
         K2, R2, t2, X, *_ = _adjust(px, conf, ok, Ks, Rs, ts, sizes, True, 5.0, 100, FOCAL_SEARCH_SIGMA, soles_)

@@ -20,9 +20,9 @@ shoulders, elbows, hips and knees) and
    (motion.capture.pose.left_right_of_views);
 4. bundle-adjusts the cameras (rotation, translation, one focal length each) and every frame's 3D
    keypoints together (scipy.optimize.least_squares, a sparse Jacobian, the soft_l1 loss against
-   the detector's outliers; the heels and toes reprojected too, ADJUST_EXTRA_KEYPOINTS), the
+   the detector's outliers; with extra_keypoints the heels and toes reprojected too), the
    person's bones (`PERSON_BONES`) holding one length each over the take — the constraint that ties
-   the frames into one body — and the floor (ADJUST_FLOOR): the planted ankles, heels and toes
+   the frames into one body — and, with floor_term, the floor: the planted ankles, heels and toes
    (`_stance`) each kind at one height above one plane;
 5. scales it: the first two cameras `baseline_m` apart (a tape) or the person `height_m` tall: with
    the silhouette's top above the head in the views (`head_top_px`, motion.capture.pose.head_top_px)
@@ -113,13 +113,23 @@ MIN_STATURE_FRAMES = 10
 UPRIGHT_KNEE_DEG, UPRIGHT_TRUNK_DEG, MIN_UPRIGHT_FRAMES = 25.0, 15.0, 3
 # Over limb points: (hip, knee, ankle) of each leg, the shoulders, the hips.
 _LEGS, _SHOULDERS, _HIPS = ((9, 11, 3), (10, 12, 4)), (5, 6), (9, 10)
-# Keypoints beyond the limb points that the bundle adjustment reprojects too (each a point of the
-# frame; no bone holds them), with the limb swap group a view's left/right fix moves them with.
-ADJUST_EXTRA_KEYPOINTS = (("left_heel", 1), ("right_heel", 1), ("left_foot_index", 1), ("right_foot_index", 1))
-# The floor term: a planted sole point off its kind's plane by FLOOR_SIGMA of the median bone costs
-# what FLOOR_PX px of reprojection costs; the slowest FLOOR_STANCE_FRACTION of each foot point's
-# frames are taken as planted.
-FLOOR_SIGMA, FLOOR_PX, FLOOR_STANCE_FRACTION, ADJUST_FLOOR = 0.05, 3.0, 0.4, True
+# Keypoints beyond the limb points that the bundle adjustment can reproject too (each a point of the
+# frame; no bone holds them), each with the limb swap group a view's left/right fix moves it with,
+# and the floor term's kind of each sole point (the ankles are kind 0).
+HEELS_AND_TOES = (("left_heel", 1), ("right_heel", 1), ("left_foot_index", 1), ("right_foot_index", 1))
+SOLE_KIND = {"left_heel": 1, "right_heel": 1, "left_foot_index": 2, "right_foot_index": 2}
+# None by default: the heels and toes took the walk render's four cameras from 0.73, 0.54, 0.97 deg to
+# 0.74, 0.44, 0.93 (tuning) but the held-out dance's (the true focal lengths given) from 1.35, 5.35,
+# 2.87 to 3.69, 6.29, 2.85 deg: MediaPipe's heels and toes there are 7-29 px off the truth's
+# (bench/RESULTS.md "No equipment: the heels and toes and the floor in the bundle adjustment").
+ADJUST_EXTRA_KEYPOINTS: tuple = ()
+# The floor term (calibrate_from_person's floor_term): a planted sole point off its kind's plane by
+# FLOOR_SIGMA of the median bone costs what FLOOR_PX px of reprojection costs; the slowest
+# FLOOR_STANCE_FRACTION of each foot point's frames are taken as planted. Off by default: on the walk
+# render it moved no camera by more than 0.01 deg (sigma 0.05 or 0.01), on the demo none by more
+# than 0.02 deg: the planted soles already lie on a plane in the cameras the keypoints give
+# (bench/RESULTS.md "No equipment: the heels and toes and the floor in the bundle adjustment").
+FLOOR_SIGMA, FLOOR_PX, FLOOR_STANCE_FRACTION, ADJUST_FLOOR = 0.05, 3.0, 0.4, False
 ADJUST_LOSS = "soft_l1"
 ESSENTIAL_METHOD = cv2.USAC_MAGSAC
 HEAD = 0
@@ -398,16 +408,17 @@ def _initial_cameras(px, conf, ok, Ks, names, sizes, ransac_px, min_inlier_share
     return Rs, ts, share, parallax
 
 
-def _extra_keypoints(keypoints_px, keypoints_conf, swapped):
-    """ADJUST_EXTRA_KEYPOINTS of keypoints (V, T, K, 2) and (V, T, K) in KEYPOINT_NAMES order, each
-    left/right pair exchanged where its view's limb group was swapped (V, T, 2)."""
+def _extra_keypoints(keypoints_px, keypoints_conf, swapped, extra=HEELS_AND_TOES):
+    """The keypoints `extra` ((name, swap group), as HEELS_AND_TOES) of keypoints (V, T, K, 2) and
+    (V, T, K) in KEYPOINT_NAMES order, each left/right pair exchanged where its view's limb group
+    was swapped (V, T, 2)."""
     from motion.capture.pose import KEYPOINT_NAMES
 
-    idx = [KEYPOINT_NAMES.index(n) for n, _ in ADJUST_EXTRA_KEYPOINTS]
+    idx = [KEYPOINT_NAMES.index(n) for n, _ in extra]
     epx = np.array(np.asarray(keypoints_px, np.float64)[..., idx, :])
     econf = np.where(np.isfinite(epx).all(-1), np.nan_to_num(np.asarray(keypoints_conf, np.float64)[..., idx]), 0.0)
-    names = [n for n, _ in ADJUST_EXTRA_KEYPOINTS]
-    for i, (n, g) in enumerate(ADJUST_EXTRA_KEYPOINTS):
+    names = [n for n, _ in extra]
+    for i, (n, g) in enumerate(extra):
         if not n.startswith("left_") or g is None:
             continue
         j = names.index("right_" + n[5:])
@@ -518,7 +529,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
                           max_frames: int = 300, max_nfev: int = 100, max_bone_stretch: float = MAX_BONE_STRETCH, effectors_px=None, effectors_conf=None,
                           keypoints_px=None, keypoints_conf=None, focal_search: Sequence[float] | None = None,
                           head_top_px=None, rate_hz: float | None = None,
-                          require_upright: bool = True) -> PersonCalibration:
+                          require_upright: bool = True, floor_term: bool | None = None,
+                          extra_keypoints=None) -> PersonCalibration:
     """Calibrate V >= 2 cameras from a take of a person; see the module.
 
     limb_px (V, T, 13, 2) and limb_conf (V, T, 13): motion.capture.pose.limb_points of the cameras' keypoint
@@ -532,6 +544,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     the scale from height_m (stature_from_silhouette; needs keypoints_px's soles), rate_hz the take's
     frame rate; without them, or too few tops, the ear rule. With height_m the take must show the person
     upright for a moment (posture; refused otherwise); require_upright=False measures it anyway (benches).
+    floor_term: the floor term in the adjustment (default ADJUST_FLOOR); extra_keypoints: keypoints
+    reprojected too, as HEELS_AND_TOES (default ADJUST_EXTRA_KEYPOINTS; needs keypoints_px).
     """
     px = np.asarray(limb_px, np.float64)
     conf = np.nan_to_num(np.asarray(limb_conf, np.float64))
@@ -589,8 +603,9 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     else:
         swapped = np.zeros((V, T, 2), bool)
     n_limb = px.shape[2]
-    if keypoints_px is not None and ADJUST_EXTRA_KEYPOINTS:
-        epx, econf = _extra_keypoints(keypoints_px, keypoints_conf, swapped)
+    extra = ADJUST_EXTRA_KEYPOINTS if extra_keypoints is None else tuple(extra_keypoints)
+    if keypoints_px is not None and extra:
+        epx, econf = _extra_keypoints(keypoints_px, keypoints_conf, swapped, extra)
         px, conf = np.concatenate([px, epx], axis=2), np.concatenate([conf, econf], axis=2)
         ok = (conf >= min_confidence) & np.isfinite(px).all(-1)
 
@@ -598,10 +613,9 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     if len(frames) > max_frames:
         frames = frames[np.linspace(0, len(frames) - 1, max_frames).round().astype(int)]
     soles = None
-    if ADJUST_FLOOR:
-        kind = {"left_heel": 1, "right_heel": 1, "left_foot_index": 2, "right_foot_index": 2}
-        soles = [(p, 0) for p in FEET] + [(n_limb + i, kind[n]) for i, (n, _) in enumerate(ADJUST_EXTRA_KEYPOINTS)
-                                          if n in kind and px.shape[2] > n_limb]
+    if ADJUST_FLOOR if floor_term is None else floor_term:
+        soles = [(p, 0) for p in FEET] + [(n_limb + i, SOLE_KIND[n]) for i, (n, _) in enumerate(extra)
+                                          if n in SOLE_KIND and px.shape[2] > n_limb]
     Ks, Rs, ts, Xa, L, _ = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes, refine_focal,
                                    f_scale_px, max_nfev, focal_sigma, soles)
     if refine_focal:
