@@ -56,7 +56,7 @@ from scipy.sparse import coo_matrix
 from scipy.spatial.transform import Rotation
 
 from motion.capture.multiview import Camera, CameraGroup, median_reprojection_px
-from motion.capture.stereo import FACING_CAMERA_ROTATION, CalibrationError, world_from_feet
+from motion.capture.stereo import FACING_CAMERA_ROTATION, CalibrationError, stance_frames, world_from_feet
 from motion.capture.sync import motion_extent
 
 # Over motion.capture.pose.limb_points (Head, LeftHand, RightHand, LeftFoot, RightFoot, then the
@@ -208,16 +208,9 @@ def _initial_pair(px, ok, Ks, names, ransac_px, min_inlier_share):
 
 
 def _stance(track: np.ndarray, stance_fraction: float = FLOOR_STANCE_FRACTION) -> np.ndarray:
-    """(F,) bool: the frames of a foot point's track (F, 3) (NaN unseen) among its slowest
-    stance_fraction (its least move to the frame before or after): a planted foot barely moves."""
-    d = np.linalg.norm(np.diff(track, axis=0), axis=1)
-    speed = np.full(len(track), np.nan)
-    speed[1:] = d
-    speed[:-1] = np.fmin(speed[:-1], d)
-    ok = np.isfinite(speed)
-    if ok.sum() < 3:
-        return np.zeros(len(track), bool)
-    return ok & (speed <= np.quantile(speed[ok], stance_fraction))
+    """The planted frames of a foot point's track (F, 3): motion.capture.stereo.stance_frames (the rule
+    world_from_feet places the world by)."""
+    return stance_frames(track, stance_fraction)
 
 
 def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev, focal_sigma=FOCAL_PRIOR_SIGMA,

@@ -157,6 +157,21 @@ def world_from_floor_board(calibration: CameraGroup, object_points: np.ndarray,
     return R_world, t_world, residual
 
 
+def stance_frames(track: np.ndarray, stance_fraction: float = 0.4) -> np.ndarray:
+    """(F,) bool: the frames of a foot's track (F, 3) (NaN unseen) among its slowest stance_fraction
+    (its least move to the frame before or after): a planted foot barely moves. None with fewer than
+    3 frames of speed."""
+    track = np.asarray(track, np.float64)
+    d = np.linalg.norm(np.diff(track, axis=0), axis=1)
+    speed = np.full(len(track), np.nan)
+    speed[1:] = d
+    speed[:-1] = np.fmin(speed[:-1], d)
+    ok = np.isfinite(speed) & np.all(np.isfinite(track), axis=1)
+    if ok.sum() < 3:
+        return np.zeros(len(track), bool)
+    return ok & (speed <= np.quantile(speed[ok], stance_fraction))
+
+
 def world_from_feet(foot_points_camera: np.ndarray, stance_height: float | None = None,
                     stance_fraction: float = 0.4, forward_camera: np.ndarray | None = None,
                     min_travel_m: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
@@ -180,18 +195,7 @@ def world_from_feet(foot_points_camera: np.ndarray, stance_height: float | None 
     if stance_height is None:
         c = Character()
         stance_height = c.head_height - c.hip_drop - c.thigh - c.shin
-    stance = []
-    for k in range(P.shape[1]):
-        track = P[:, k, :]
-        speed = np.full(len(track), np.nan)
-        d = np.linalg.norm(np.diff(track, axis=0), axis=1)
-        speed[1:] = d
-        speed[:-1] = np.where(np.isfinite(speed[:-1]), np.fmin(speed[:-1], d), d)
-        ok = np.isfinite(speed) & np.all(np.isfinite(track), axis=1)
-        if ok.sum() < 3:
-            continue
-        thr = np.quantile(speed[ok], stance_fraction)
-        stance.append(track[ok & (speed <= thr)])
+    stance = [P[stance_frames(P[:, k, :], stance_fraction), k, :] for k in range(P.shape[1])]
     pts = np.concatenate(stance) if stance else np.zeros((0, 3))
     if len(pts) < 6:
         raise CalibrationError(f"world_from_feet: only {len(pts)} stance foot positions (need at least 6)")
