@@ -36,6 +36,7 @@ held out.
 
     python bench/no_equipment.py [--write] [--no-graph]
     python bench/no_equipment.py --parts renders [--write]
+    python bench/no_equipment.py --parts adjust [--clips walk,dance] [--four] [--true-focal] [--heels-toes] [--floor-term]
 """
 from __future__ import annotations
 
@@ -207,6 +208,34 @@ def calib_against_truth(truth, group) -> dict:
         scale.append(float(np.linalg.norm(B.centre() - A.centre()) / np.linalg.norm(b.centre() - a.centre()) - 1))
     return {"rotation_deg": rot, "baseline_dir_deg": bdir, "scale": scale,
             "focal": (group.focal_lengths() / truth.focal_lengths() - 1).tolist()}
+
+
+def adjust_settings(root, clips=("walk",), camera_sets=None, true_focal=False, **adjust) -> list[str]:
+    """One line per clip and camera set: calibrate_from_person on the render's precomputed landmarks
+    (the focal lengths searched, or the true ones given with true_focal), --baseline the true first
+    two cameras' distance, `adjust` its keywords (extra_keypoints, floor_term, f_scale_px); every
+    camera against the first, against calib.yaml (bench/RESULTS.md "No equipment: the heels and toes
+    and the floor in the bundle adjustment")."""
+    from bench.renders import CAMERAS as RCAMS
+    from motion.capture.self_calibration import FOCAL_SEARCH_FOV_DEG
+
+    lines = []
+    for clip in clips:
+        for names in camera_sets or [RCAMS] + list(itertools.combinations(RCAMS, 2)):
+            truth, lpx, lconf, sizes, kw = render_take(clip, root, names)
+            focal = (list(truth.focal_lengths()) if true_focal else [focal_from_fov(DEFAULT_FOV_DEG, *sz) for sz in sizes])
+            try:
+                res = calibrate_from_person(lpx, lconf, sizes, list(names), focal, baseline_m=truth.baseline(0, 1),
+                                            focal_search=None if true_focal else FOCAL_SEARCH_FOV_DEG, **adjust, **kw)
+            except CalibrationError as exc:
+                lines.append(f"{clip} {'+'.join(names)}: refused: {exc}")
+                continue
+            d = calib_against_truth(truth, res.group)
+            lines.append(f"{clip} {'+'.join(names)}: rotation {', '.join(f'{x:.2f}' for x in d['rotation_deg'])} deg, "
+                         f"focal {', '.join(f'{100 * x:+.1f}' for x in d['focal'])} %, reprojection "
+                         f"{', '.join(f'{x:.1f}' for x in res.reprojection_px)} px, bones {res.bone_stretch:.1%}")
+            print(lines[-1], flush=True)
+    return lines
 
 
 def render_calib(root) -> list[dict]:
@@ -633,7 +662,25 @@ def main(argv=None) -> int:
                          "calibration only: what the focal's error costs")
     ap.add_argument("--report", nargs="+", help="only format (and --write) the section from these JSON files")
     ap.add_argument("--render", default=None, help="the renders' folder (default ../shared/data/render)")
+    ap.add_argument("--clips", default="walk", help="--parts adjust: the renders' clips (comma-separated)")
+    ap.add_argument("--four", action="store_true", help="--parts adjust: the four cameras only (default: and every pair)")
+    ap.add_argument("--true-focal", action="store_true", dest="true_focal",
+                    help="--parts adjust: the true focal lengths given (default: searched)")
+    ap.add_argument("--heels-toes", action="store_true", dest="heels_toes",
+                    help="--parts adjust: the heels and toes reprojected too (extra_keypoints=HEELS_AND_TOES)")
+    ap.add_argument("--floor-term", action="store_true", dest="floor_term", help="--parts adjust: the floor term on")
+    ap.add_argument("--f-scale-px", type=float, dest="f_scale_px", help="--parts adjust: the robust loss's scale (px)")
     a = ap.parse_args(argv)
+    if a.parts.strip() == "adjust":
+        from bench.renders import CAMERAS as RCAMS, RENDER
+        from motion.capture.self_calibration import HEELS_AND_TOES
+
+        adjust = {"floor_term": a.floor_term, "extra_keypoints": HEELS_AND_TOES if a.heels_toes else ()}
+        if a.f_scale_px is not None:
+            adjust["f_scale_px"] = a.f_scale_px
+        adjust_settings(Path(a.render) if a.render else RENDER, a.clips.split(","), [RCAMS] if a.four else None,
+                        a.true_focal, **adjust)
+        return 0
     if a.parts.strip() in ("renders", "renders-lib"):
         from bench.renders import RENDER
 

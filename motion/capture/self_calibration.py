@@ -265,7 +265,6 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
         n0, e1, e2 = vt[2], vt[0], vt[1]
         h0 = np.array([np.median(P0[fl_kind == k] @ n0) if (fl_kind == k).any() else 0.0 for k in range(n_kinds)])
         floor_scale = FLOOR_PX / (FLOOR_SIGMA * float(np.median(L0)))
-    n_floor = 2 + n_kinds if n_kinds else 0
 
     n_cam = V - 1                      # camera 0 fixed (gauge); the baseline's length fixed below
     nf = V if refine_focal else 0
