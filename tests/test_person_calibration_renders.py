@@ -77,7 +77,7 @@ def test_tools_calibrate_person_on_the_walks_four_videos(shared_data, tmp_path):
 
 def test_the_adjustment_is_unbiased_and_the_walks_error_is_the_detectors(shared_data):
     """Started at the true cameras: with the truth's own points projected (1 px noise) the adjustment
-    stays within 0.1 deg and 1 %; with MediaPipe's keypoints it runs 0.4-1 deg off, to where it runs from
+    stays within 0.1 deg and 1 % (with the principal points at the image centre 0.5-0.7 deg); with MediaPipe's keypoints it runs 0.4-1 deg off, to where it runs from
     the search (bench/RESULTS.md "No equipment: the whole body with the person's calibration")."""
     from bench.truth import load_truth
     from motion.capture.pose import left_right_of_views, swap_limb_points
@@ -97,6 +97,10 @@ def test_the_adjustment_is_unbiased_and_the_walks_error_is_the_detectors(shared_
     ones = np.ones(tp.shape[:3])
     exact = adjusted(tp, ones, ones.astype(bool), [c.K for c in truth.cameras])
     assert max(exact["rotation_deg"]) < 0.1 and max(abs(f) for f in exact["focal"]) < 0.01, exact
+    # The principal points at the image centre, as the calibration takes them (calib.yaml's are 2-4 px
+    # off it): the exact points' relative rotations run past 0.5 deg (0.56, 0.21, 0.52), the focal stays.
+    centred = adjusted(tp, ones, ones.astype(bool), Ks)
+    assert 0.5 < max(centred["rotation_deg"]) < 0.7 and max(abs(f) for f in centred["focal"]) < 0.01, centred
     lr = left_right_of_views(truth, kw["effectors_px"], kw["effectors_conf"], kw["keypoints_px"], kw["keypoints_conf"])
     px, conf = swap_limb_points(lpx, np.nan_to_num(lconf), lr.swapped)
     detector = adjusted(px, conf, (conf >= 0.5) & np.isfinite(px).all(-1), Ks)
