@@ -77,7 +77,7 @@ def test_tools_calibrate_person_on_the_walks_four_videos(shared_data, tmp_path):
 
 def test_the_adjustment_is_unbiased_and_the_walks_error_is_the_detectors(shared_data):
     """Started at the true cameras: with the truth's own points projected (1 px noise) the adjustment
-    stays within 0.1 deg and 1 %; with MediaPipe's keypoints it runs 0.4-1 deg off, to where it runs from
+    stays within 0.1 deg and 1 % (with the principal points at the image centre 0.5-0.7 deg); with MediaPipe's keypoints it runs 0.4-1 deg off, to where it runs from
     the search (bench/RESULTS.md "No equipment: the whole body with the person's calibration")."""
     from bench.truth import load_truth
     from motion.capture.pose import left_right_of_views, swap_limb_points
@@ -97,6 +97,10 @@ def test_the_adjustment_is_unbiased_and_the_walks_error_is_the_detectors(shared_
     ones = np.ones(tp.shape[:3])
     exact = adjusted(tp, ones, ones.astype(bool), [c.K for c in truth.cameras])
     assert max(exact["rotation_deg"]) < 0.1 and max(abs(f) for f in exact["focal"]) < 0.01, exact
+    # The principal points at the image centre, as the calibration takes them (calib.yaml's are 2-4 px
+    # off it): the exact points' relative rotations run past 0.5 deg (0.56, 0.21, 0.52), the focal stays.
+    centred = adjusted(tp, ones, ones.astype(bool), Ks)
+    assert 0.5 < max(centred["rotation_deg"]) < 0.7 and max(abs(f) for f in centred["focal"]) < 0.01, centred
     lr = left_right_of_views(truth, kw["effectors_px"], kw["effectors_conf"], kw["keypoints_px"], kw["keypoints_conf"])
     px, conf = swap_limb_points(lpx, np.nan_to_num(lconf), lr.swapped)
     detector = adjusted(px, conf, (conf >= 0.5) & np.isfinite(px).all(-1), Ks)
@@ -135,3 +139,54 @@ def test_height_refused_where_the_person_is_never_upright(shared_data):
     truth, lpx, lconf, sizes, kw = render_take("walk", root, CAMERAS)
     walk = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), list(truth.focal_lengths()), height_m=1.7, **kw)
     assert max(abs(x) for x in calib_against_truth(truth, walk.group)["scale"]) < 0.2     # the ear rule: +15-20 %
+
+
+def test_stance_finds_the_walks_planted_ankles(shared_data):
+    """The slowest frames of the truth's ankle tracks (_stance, what the adjustment's floor term takes as
+    planted) are the low ones: near the floor, where the swing frames are not."""
+    from bench.truth import load_truth
+    from motion.capture.self_calibration import FEET, _stance
+
+    points = load_truth(_render(shared_data, "walk") / "walk")
+    for foot in FEET:
+        track = points[:, foot]
+        planted = _stance(track)
+        assert 0.3 < planted.mean() < 0.5
+        # Planted: within 3 cm of the foot's lowest; the others reach higher.
+        low = track[:, 1] - np.min(track[:, 1])
+        assert np.median(low[planted]) < 0.03 < np.percentile(low[~planted], 75), (low[planted], low[~planted])
+
+
+def test_the_floor_term_puts_the_planted_soles_on_one_plane(shared_data):
+    """Started at the true cameras with MediaPipe's keypoints and the heels and toes: the floor term
+    (soles) brings the planted ankles, heels and toes onto one plane each (their spread about it shrinks)
+    while the cameras stay where the keypoints put them."""
+    from motion.capture.pose import left_right_of_views, swap_limb_points
+    from motion.capture.self_calibration import (FEET, FOCAL_SEARCH_SIGMA, HEELS_AND_TOES, SOLE_KIND, _adjust,
+                                                 _extra_keypoints, _group, _stance, pinhole)
+
+    root = _render(shared_data, "walk")
+    truth, lpx, lconf, sizes, kw = render_take("walk", root, CAMERAS)
+    Ks = [pinhole(c.K[0, 0], *sz) for c, sz in zip(truth.cameras, sizes)]
+    Rs, ts = [c.R for c in truth.cameras], [c.t for c in truth.cameras]
+    lr = left_right_of_views(truth, kw["effectors_px"], kw["effectors_conf"], kw["keypoints_px"], kw["keypoints_conf"])
+    px, conf = swap_limb_points(lpx, np.nan_to_num(lconf), lr.swapped)
+    epx, econf = _extra_keypoints(kw["keypoints_px"], kw["keypoints_conf"], lr.swapped, HEELS_AND_TOES)
+    px, conf = np.concatenate([px, epx], axis=2), np.concatenate([conf, econf], axis=2)
+    ok = (conf >= 0.5) & np.isfinite(px).all(-1)
+    soles = [(p, 0) for p in FEET] + [(13 + i, SOLE_KIND[n]) for i, (n, _) in enumerate(HEELS_AND_TOES)]
+
+    def spread_and_cameras(soles_):
+        K2, R2, t2, X, *_ = _adjust(px, conf, ok, Ks, Rs, ts, sizes, True, 5.0, 100, FOCAL_SEARCH_SIGMA, soles_)
+        ankles = np.concatenate([X[_stance(X[:, p]), p] for p in FEET])
+        ankles = ankles[np.isfinite(ankles).all(axis=1)]
+        centred = ankles - ankles.mean(axis=0)
+        normal = np.linalg.svd(centred, full_matrices=False)[2][2]
+        spread = float(np.median(np.abs(centred @ normal)))
+        return spread, calib_against_truth(truth, _group(list(CAMERAS), K2, R2, t2, sizes))
+
+    without, cams_without = spread_and_cameras(None)
+    with_floor, cams_with = spread_and_cameras(soles)
+    assert with_floor < 0.7 * without, (with_floor, without)
+    assert np.allclose(cams_with["rotation_deg"], cams_without["rotation_deg"], atol=0.15), (cams_with, cams_without)
+    assert max(cams_with["rotation_deg"]) < 1.2, cams_with
