@@ -24,19 +24,32 @@ def _dance_pair(shared_data, pair):
             views, *limb_points(*views))
 
 
+def _whole_leg(group, E, C, K, KC, **kw) -> np.ndarray:
+    """(V, T, 2) the left/right decision with each leg whole, its hips with it (motion.capture.pose.
+    LIMB_LEFT_RIGHT, as left_right_of_views decided before the hips were decided apart)."""
+    from motion.capture.multiview import resolve_left_right_offline
+    from motion.capture.pose import KEYPOINT_NAMES, LIMB_ANATOMY_PER_SINE, LIMB_LEFT_RIGHT, limb_points
+
+    nose = KEYPOINT_NAMES.index("nose")
+    return resolve_left_right_offline(group, *limb_points(E, C, K, KC), K[:, :, nose], KC[:, :, nose],
+                                      **{**LIMB_LEFT_RIGHT, "anatomy_per_sine": LIMB_ANATOMY_PER_SINE,
+                                         "track_max_px": 15.0, **kw}).swapped
+
+
 def test_a_back_views_crossed_legs_are_undone(shared_data):
     """Dance, cam2 + cam3 (cam3 sees the dancer from behind): in frames 20-24 MediaPipe crosses cam3's
     hips, knees and ankles, while cam2 sees the legs one behind the other; the geometry fits the
-    crossed legs, and with the anatomy weighed as before (0.02, every frame alike) the legs reached
-    the spline crossed in frames 20-28. Weighed by how well the views fix the facing
-    (LIMB_ANATOMY_PER_SINE), every frame's legs of 15-40 lie on their own side."""
+    crossed legs, and with the leg decided whole and the anatomy weighed as before (0.02, every
+    frame alike) the legs reached the spline crossed in frames 20-28. Weighed by how well the views
+    fix the facing (LIMB_ANATOMY_PER_SINE), and the hips decided apart, every frame's legs of 15-40
+    lie on their own side."""
     from bench.back_views import crossed_limbs
     from motion.capture.pose import left_right_of_views, swap_limb_points
 
     group, truth, (E, C, K, KC), px, conf = _dance_pair(shared_data, ["cam2", "cam3"])
-    before = left_right_of_views(group, E, C, K, KC, track_max_px=15.0, anatomy_per_sine=None)
+    before = _whole_leg(group, E, C, K, KC, anatomy_per_sine=None)
     after = left_right_of_views(group, E, C, K, KC, track_max_px=15.0)
-    crossed_before = crossed_limbs(group, *swap_limb_points(px, conf, before.swapped), truth)[:, 1]
+    crossed_before = crossed_limbs(group, *swap_limb_points(px, conf, before), truth)[:, 1]
     crossed = crossed_limbs(group, *swap_limb_points(px, conf, after.swapped), truth)[:, 1]
     assert crossed_before[15:40].sum() >= 5, np.where(crossed_before)[0]      # the defect is in this data
     assert not crossed[15:40].any(), np.where(crossed)[0]
@@ -64,11 +77,12 @@ def test_views_facing_each_other_give_the_anatomy_nothing(shared_data):
 
 
 def test_hips_crossed_against_the_facing_are_rejected(shared_data):
-    """Dance, cam2 + cam3, labels fixed: in frames 27-31 cam3's knees and ankles collapse onto one leg
-    while its hips are crossed, and the leg decided whole keeps them crossed (28-29 on the graph's
-    run). motion.body.lengths.widths_against_facing (the nose against the ears' midpoint, triangulated)
-    rejects the crossed hips (8 of the dance pair's 9 rejections, 19 the other), and on the walk's
-    pairs at most one right pair of hips each."""
+    """Dance, cam2 + cam3, labels fixed with the leg decided whole (its hips with it): in frames 27-31
+    cam3's knees and ankles collapse onto one leg while its hips are crossed, and the leg decided
+    whole keeps them crossed (28-29 on the graph's run). motion.body.lengths.widths_against_facing
+    (the nose against the ears' midpoint, triangulated) rejects the crossed hips (8 of the dance
+    pair's 9 rejections, 19 the other), and on the walk's pairs at most two right pairs of hips each
+    (left_right_of_views, the hips decided apart: none of the dance's crossed)."""
     from bench.back_views import render_views
     from motion.body.lengths import widths_against_facing
     from motion.capture.multiview import load_camera_group
@@ -86,7 +100,8 @@ def test_hips_crossed_against_the_facing_are_rejected(shared_data):
             group = load_camera_group(render / clip / "calib.yaml", pair)
             E, C, K, KC = render_views(clip, pair, render)
             lr = left_right_of_views(group, E, C, K, KC, track_max_px=15.0)
-            px, conf = swap_limb_points(*limb_points(E, C, K, KC), lr.swapped)
+            px, conf = swap_limb_points(*limb_points(E, C, K, KC), lr.swapped if clip == "walk" else
+                                        _whole_leg(group, E, C, K, KC))
             head_px = K[:, :, [k["nose"], k["left_ear"], k["right_ear"]]]
             X = np.concatenate([group.triangulate(px[:, :, 9:11], conf[:, :, 9:11]).points,
                                 group.triangulate(head_px, KC[:, :, [k["nose"], k["left_ear"], k["right_ear"]]]).points], axis=1)
@@ -96,7 +111,49 @@ def test_hips_crossed_against_the_facing_are_rejected(shared_data):
             own = np.linalg.norm(X[:, 0] - truth[:, L], axis=-1) + np.linalg.norm(X[:, 1] - truth[:, R], axis=-1)
             other = np.linalg.norm(X[:, 0] - truth[:, R], axis=-1) + np.linalg.norm(X[:, 1] - truth[:, L], axis=-1)
             crossed = other < own
-            # the facing is an estimate: at most one right pair of hips rejected per pair of cameras
-            assert (rejected & ~crossed).sum() <= 1, (clip, pair, np.where(rejected & ~crossed)[0])
+            # the facing is an estimate: at most two right pairs of hips rejected per pair of cameras
+            # (walk cam3 + cam4's 96 and 100, right since the hips are decided apart, were crossed before)
+            assert (rejected & ~crossed).sum() <= 2, (clip, pair, np.where(rejected & ~crossed)[0])
             if clip == "dance":     # 26-31 and 43-44 crossed, as the truth says
                 assert (rejected & crossed).sum() >= 6, (np.where(rejected)[0], np.where(crossed)[0])
+
+
+def _hips_crossed(group, px, conf, truth) -> np.ndarray:
+    """(T,) the hips triangulated from limb_points px, conf lie nearer the truth's other hip than their own."""
+    X = group.triangulate(px[:, :, 9:11], conf[:, :, 9:11], max_reprojection_px=np.inf).points
+    own = np.linalg.norm(X[:, 0] - truth[:, 9], axis=-1) + np.linalg.norm(X[:, 1] - truth[:, 10], axis=-1)
+    other = np.linalg.norm(X[:, 0] - truth[:, 10], axis=-1) + np.linalg.norm(X[:, 1] - truth[:, 9], axis=-1)
+    return other < own
+
+
+@pytest.mark.parametrize("clip,pair", [("walk", ["cam2", "cam3"]), ("walk", ["cam3", "cam4"]),
+                                       ("dance", ["cam1", "cam2"]), ("dance", ["cam2", "cam3"])])
+def test_the_hips_keep_their_labels_where_a_view_crosses_the_legs_below_them(shared_data, clip, pair):
+    """In a side view MediaPipe crosses the knees and ankles where the legs pass each other while its
+    hips stay right (walk cam2 + cam3 and cam3 + cam4, frames 96-113; dance cam1 + cam2, 101-109):
+    the leg's swap, applied to the hips too, crossed them in 4-8 frames where the plain DLT's were
+    right. Decided apart (LIMB_SWAP_GROUPS_HIPS_APART), the hips are crossed in no more frames than
+    the DLT's, the dance's back view cam2 + cam3 (cam3 crosses its hips with the legs) in fewer, and
+    the legs below them as before."""
+    from bench.back_views import crossed_limbs, render_views
+    from motion.capture.multiview import load_camera_group
+    from motion.capture.pose import left_right_of_views, limb_points, swap_limb_points
+
+    render = shared_data / "render"
+    if not (render / clip / "truth.csv").exists():
+        pytest.skip(f"the rendered {clip} is not at {render / clip}")
+    group, truth = load_camera_group(render / clip / "calib.yaml", pair), T.load_truth(render / clip)[:, :13]
+    E, C, K, KC = render_views(clip, pair, render)
+    px, conf = limb_points(E, C, K, KC)
+    lr = left_right_of_views(group, E, C, K, KC, track_max_px=15.0)
+    assert lr.swapped.shape == (2, len(truth), 3)
+    dlt = _hips_crossed(group, px, conf, truth)
+    apart = _hips_crossed(group, *swap_limb_points(px, conf, lr.swapped), truth)
+    with_leg = _hips_crossed(group, *swap_limb_points(px, conf, lr.swapped[..., :2]), truth)   # hips with the leg
+    assert apart.sum() <= dlt.sum(), (np.where(apart)[0], np.where(dlt)[0])
+    if clip == "dance" and pair == ["cam2", "cam3"]:
+        assert apart.sum() <= dlt.sum() - 10, (np.where(apart)[0], np.where(dlt)[0])
+    else:
+        assert (with_leg & ~dlt).sum() >= 3, np.where(with_leg)[0]          # the defect is in this data
+    legs = crossed_limbs(group, *swap_limb_points(px, conf, lr.swapped), truth)[:, 1]
+    assert legs.sum() <= 1, np.where(legs)[0]

@@ -173,6 +173,29 @@ def test_limb_points_append_the_chains_keypoints_missing_as_zero_confidence():
     assert (pose.LIMB_LEFT_RIGHT["point_weights"][5:] == pose.LIMB_KEYPOINT_WEIGHT).all()
 
 
+def test_swap_view_labels_moves_the_hips_with_the_leg_or_on_their_own():
+    # Two groups (the live decision): the leg's swap takes its hips, knees, ankles, heels and toes and
+    # the foot effectors. Three (left_right_of_views): the leg below the hip, and the hips on their own.
+    k = len(KEYPOINT_NAMES)
+    px, conf, reason = np.arange(10.0).reshape(5, 2), np.arange(5.0), np.arange(5)
+    kpx, kconf = np.arange(2.0 * k).reshape(k, 2), np.arange(float(k))
+    hips, knees = [K["left_hip"], K["right_hip"]], [K["left_knee"], K["right_knee"]]
+    p2, c2, r2, kp2, kc2 = pose.swap_view_labels([False, True], px, conf, reason, kpx, kconf)
+    np.testing.assert_array_equal(p2[[3, 4]], px[[4, 3]])
+    np.testing.assert_array_equal(r2, [0, 1, 2, 4, 3])
+    np.testing.assert_array_equal(kp2[hips], kpx[hips[::-1]])
+    np.testing.assert_array_equal(kc2[knees], kconf[knees[::-1]])
+    p3, _, _, kp3, _ = pose.swap_view_labels([False, True, False], px, conf, reason, kpx, kconf)
+    np.testing.assert_array_equal(p3, p2)
+    np.testing.assert_array_equal(kp3[hips], kpx[hips])                    # the hips keep their labels
+    np.testing.assert_array_equal(kp3[knees], kpx[knees[::-1]])
+    p4, c4, _, kp4, _ = pose.swap_view_labels([False, False, True], px, conf, reason, kpx, kconf)
+    np.testing.assert_array_equal(p4, px)
+    np.testing.assert_array_equal(c4, conf)
+    np.testing.assert_array_equal(kp4[hips], kpx[hips[::-1]])
+    np.testing.assert_array_equal(np.delete(kp4, hips, 0), np.delete(kpx, hips, 0))
+
+
 def _standing_person(T=30):
     """(T, K, 3) keypoints of a person facing +Z (+X their left), feet 12 cm apart, the left knee bent."""
     body = {"nose": (0, 1.62, 0.1), "left_ear": (0.08, 1.6, 0), "right_ear": (-0.08, 1.6, 0),

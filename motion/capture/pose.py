@@ -469,6 +469,25 @@ LIMB_ANATOMY_PER_SINE = 0.2
 LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
                    "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)],
                    "swap_cost": LIMB_SWAP_COST_M}
+# Over a whole take the hips are decided apart from the rest of the leg (a third group: the arms, the
+# legs below the hips, the hips). In a side view MediaPipe crosses the knees and ankles where the legs
+# pass each other while its hips, 18-38 px apart, stay right: decided whole, the leg's swap crossed
+# the hips (the rendered walk's cam2 + cam3 and cam3 + cam4 in frames 96-113, the dance's cam1 + cam2 in
+# 101-109: the triangulate stage's trunk twist worse than the plain DLT's). The hips keep their own
+# labels unless their geometry, track and the facing say otherwise (the dance's back view cam3 crosses
+# them with the legs). Chosen on the walk, the dance held out: bench/RESULTS.md "The hips' own left
+# and right (issue #25)". The live decision keeps the hips with the leg (LIMB_SWAP_GROUPS).
+LIMB_SWAP_GROUPS_HIPS_APART = (LIMB_SWAP_GROUPS[0], ((3, 4), (11, 12)), ((9, 10),))
+# What a swap of a view's hips alone must earn a frame (m; the arms and legs keep LIMB_SWAP_COST_M): the
+# hips' geometry in two views is weak (their crossing runs near the epipolar lines), so their track and
+# the facing decide, and 5 cm never let a crossed pair of hips be undone. On the walk (where it was
+# chosen) 1-10 mm left 0-4 of the target pairs' hip-frames crossed (the leg's swap: 15); 5 mm taken.
+HIPS_SWAP_COST_M = 0.005
+# Each group's effector pairs (motion.capture.multiview.EFFECTOR_SWAP_GROUPS' hands, feet) and keypoint
+# pairs (KEYPOINT_NAMES), as `swap_view_labels` applies them: with the hips apart the leg's chain starts
+# at the knee.
+_GROUP_EFFECTORS = {2: (((1, 2),), ((3, 4),)), 3: (((1, 2),), ((3, 4),), ())}
+_GROUP_CHAINS = {2: _SWAP_CHAINS, 3: (_SWAP_CHAINS[0], _SWAP_CHAINS[1][1:], _SWAP_CHAINS[1][:1])}
 
 
 def limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf) -> tuple[np.ndarray, np.ndarray]:
@@ -495,25 +514,32 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
 
     effectors_px (V, T, 5, 2) (NaN: not seen), effectors_conf (V, T, 5), keypoints_px (V, T, K, 2)
     and keypoints_conf (V, T, K) in KEYPOINT_NAMES order. motion.capture.multiview.resolve_left_right_offline
-    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE); returns its LeftRight with the
-    effectors alone (points_px (V, T, 5, 2), confidence, swapped (V, T, 2), points (T, 5, 3)).
+    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE), the hips
+    decided apart from the leg (LIMB_SWAP_GROUPS_HIPS_APART); returns its LeftRight with the effectors
+    alone (points_px (V, T, 5, 2), confidence, swapped (V, T, 3): arm, leg below the hip, hips; points (T, 5, 3)).
     """
     from motion.capture.multiview import LeftRight, resolve_left_right_offline
 
     px, conf = limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf)
-    lr = resolve_left_right_offline(group, px, conf, *_nose(keypoints_px, keypoints_conf),
-                                    **{**LIMB_LEFT_RIGHT, "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, **resolve_kw})
-    return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
+    nose = _nose(keypoints_px, keypoints_conf)
+    kw = {**LIMB_LEFT_RIGHT, "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, **resolve_kw}
+    lr = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_HIPS_APART[:2]})
+    hips = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_HIPS_APART[2:],
+                                                                 "swap_cost": HIPS_SWAP_COST_M})
+    return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], np.concatenate([lr.swapped, hips.swapped], -1),
+                     lr.points[:, :5])
 
 
 def swap_limb_points(limb_px, limb_conf, swapped) -> tuple[np.ndarray, np.ndarray]:
-    """`limb_points` (V, T, 13, 2) and (V, T, 13) with each view's swaps (V, T, 2) applied to whole limbs."""
+    """`limb_points` (V, T, 13, 2) and (V, T, 13) with each view's swaps applied to whole limbs:
+    swapped (V, T, 2) (LIMB_SWAP_GROUPS, the hips with the leg) or (V, T, 3) (LIMB_SWAP_GROUPS_HIPS_APART)."""
     from motion.capture.multiview import _swap
 
     px, conf = np.array(limb_px, np.float64), np.array(limb_conf, np.float64)
     sw = np.asarray(swapped, bool)
+    groups = LIMB_SWAP_GROUPS_HIPS_APART if sw.shape[-1] == 3 else LIMB_SWAP_GROUPS
     for v in range(px.shape[0]):
-        for g, pairs in enumerate(LIMB_SWAP_GROUPS):
+        for g, pairs in enumerate(groups):
             px[v], conf[v] = _swap(px[v], pairs, sw[v, :, g]), _swap(conf[v], pairs, sw[v, :, g])
     return px, conf
 
@@ -836,6 +862,19 @@ def _swap_rows(a: np.ndarray, pairs, on: bool) -> np.ndarray:
     return a
 
 
+def swap_view_labels(swapped, px, conf, reason, kpx, kconf) -> tuple[np.ndarray, ...]:
+    """One view's effectors px (5, 2), conf and reason (5,) and keypoints kpx (K, 2), kconf (K,) with
+    its left/right decision swapped (G,) applied: G = 2 (hands, feet; each with its chain, the hips
+    with the leg: the live decision) or 3 (arm, leg below the hip, hips: `left_right_of_views`)."""
+    sw = np.asarray(swapped, bool).reshape(-1)
+    for g, on in enumerate(sw):
+        if on:
+            pairs, chain = _GROUP_EFFECTORS[len(sw)][g], [(_K[a], _K[b]) for a, b in _GROUP_CHAINS[len(sw)][g]]
+            px, conf, reason = (_swap_rows(a, pairs, True) for a in (px, conf, reason))
+            kpx, kconf = _swap_rows(kpx, chain, True), _swap_rows(kconf, chain, True)
+    return px, conf, reason, kpx, kconf
+
+
 def usable_views(effectors_px, effectors_conf, effectors_reason) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (NaN) and confidences (0) of the observations a view's reason rules out; any leading shape."""
     reason = np.asarray(effectors_reason, np.uint8)
@@ -885,8 +924,7 @@ def triangulate_pose_views(group, effectors_px, effectors_conf, effectors_reason
     kconf = np.zeros((2, k), np.float32) if keypoints_conf is None else \
         np.array(keypoints_conf, np.float32).reshape(2, k)
     decided = swapped is not None
-    swapped = np.array(swapped, bool).reshape(2, len(EFFECTOR_SWAP_GROUPS)) if decided else \
-        np.zeros((2, len(EFFECTOR_SWAP_GROUPS)), bool)
+    swapped = np.array(swapped, bool).reshape(2, -1) if decided else np.zeros((2, len(EFFECTOR_SWAP_GROUPS)), bool)
     if not decided and fix_left_right and (conf > 0).any():
         nose, nconf = _nose(kpx[:, None], kconf[:, None])
         facing = facing_from_views(group, px[:, None, 0], conf[:, None, 0], nose, nconf, max_reprojection_px)
@@ -899,15 +937,9 @@ def triangulate_pose_views(group, effectors_px, effectors_conf, effectors_reason
             lr = resolve_left_right(group, lpx[:, None], lconf[:, None], facing=facing, previous=prev,
                                     track_max_px=max_reprojection_px, **LIMB_LEFT_RIGHT)
         swapped = lr.swapped[:, 0]
-    if swapped.any():
-        for v in range(2):
-            for g, pairs in enumerate(EFFECTOR_SWAP_GROUPS):
-                px[v] = _swap_rows(px[v], pairs, swapped[v, g])
-                conf[v] = _swap_rows(conf[v], pairs, swapped[v, g])
-                reason[v] = _swap_rows(reason[v], pairs, swapped[v, g])
-                chain = [(_K[a], _K[b]) for a, b in _SWAP_CHAINS[g]]
-                kpx[v] = _swap_rows(kpx[v], chain, swapped[v, g])
-                kconf[v] = _swap_rows(kconf[v], chain, swapped[v, g])
+    for v in range(2):
+        px[v], conf[v], reason[v], kpx[v], kconf[v] = swap_view_labels(swapped[v], px[v], conf[v], reason[v],
+                                                                       kpx[v], kconf[v])
     both = (reason == OK).all(axis=0)
     epi = group.epipolar_distance(np.where(both[:, None], px[0], np.nan), np.where(both[:, None], px[1], np.nan))
     off_line = both & ~(epi <= max_epipolar_px)

@@ -43,9 +43,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .pose import (_K, _SWAP_CHAINS, BODY_POINT_KEYPOINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
-                   PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, _swap_rows, body_points_of, left_right_over_take,
-                   pair_status, take_holding_bone_lengths, triangulate_pose_views, usable_views)
+from .pose import (_K, BODY_POINT_KEYPOINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
+                   PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, body_points_of, left_right_over_take,
+                   pair_status, swap_view_labels, take_holding_bone_lengths, triangulate_pose_views, usable_views)
 
 # A frame's views as the pose functions take them (motion.capture.pose.triangulate_pose_views' order).
 VIEW_FIELDS = ("px", "conf", "reason", "kpx", "kconf")
@@ -264,14 +264,9 @@ def triangulate_views(group, effectors_px, effectors_conf, effectors_reason, key
     kpx = np.array(keypoints_px, np.float64).reshape(V, k, 2)
     kconf = np.array(keypoints_conf, np.float32).reshape(V, k)
     swapped = np.array(swapped, bool).reshape(V, -1)
-    from motion.capture.multiview import EFFECTOR_SWAP_GROUPS
-
     for v in range(V):
-        for g, pairs in enumerate(EFFECTOR_SWAP_GROUPS):
-            if swapped[v, g]:
-                px[v], conf[v], reason[v] = (_swap_rows(a[v], pairs, True) for a in (px, conf, reason))
-                chain = [(_K[a], _K[b]) for a, b in _SWAP_CHAINS[g]]
-                kpx[v], kconf[v] = _swap_rows(kpx[v], chain, True), _swap_rows(kconf[v], chain, True)
+        px[v], conf[v], reason[v], kpx[v], kconf[v] = swap_view_labels(swapped[v], px[v], conf[v], reason[v],
+                                                                       kpx[v], kconf[v])
     r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px,
                           **({} if set_aside_px is None else {"set_aside_px": set_aside_px}))
     err = np.nanmax(np.where(np.isfinite(r.errors), r.errors, -np.inf), axis=0)
