@@ -132,7 +132,7 @@ def test_the_hips_keep_their_labels_where_a_view_crosses_the_legs_below_them(sha
     """In a side view MediaPipe crosses the knees and ankles where the legs pass each other while its
     hips stay right (walk cam2 + cam3 and cam3 + cam4, frames 96-113; dance cam1 + cam2, 101-109):
     the leg's swap, applied to the hips too, crossed them in 4-8 frames where the plain DLT's were
-    right. Decided apart (LIMB_SWAP_GROUPS_HIPS_APART), the hips are crossed in no more frames than
+    right. Decided apart (LIMB_SWAP_GROUPS_APART), the hips are crossed in no more frames than
     the DLT's, the dance's back view cam2 + cam3 (cam3 crosses its hips with the legs) in fewer, and
     the legs below them as before."""
     from bench.back_views import crossed_limbs, render_views
@@ -146,10 +146,10 @@ def test_the_hips_keep_their_labels_where_a_view_crosses_the_legs_below_them(sha
     E, C, K, KC = render_views(clip, pair, render)
     px, conf = limb_points(E, C, K, KC)
     lr = left_right_of_views(group, E, C, K, KC, track_max_px=15.0)
-    assert lr.swapped.shape == (2, len(truth), 3)
+    assert lr.swapped.shape == (2, len(truth), 4)
     dlt = _hips_crossed(group, px, conf, truth)
     apart = _hips_crossed(group, *swap_limb_points(px, conf, lr.swapped), truth)
-    with_leg = _hips_crossed(group, *swap_limb_points(px, conf, lr.swapped[..., :2]), truth)   # hips with the leg
+    with_leg = _hips_crossed(group, *swap_limb_points(px, conf, lr.swapped[..., :2]), truth)   # each limb whole
     assert apart.sum() <= dlt.sum(), (np.where(apart)[0], np.where(dlt)[0])
     if clip == "dance" and pair == ["cam2", "cam3"]:
         assert apart.sum() <= dlt.sum() - 10, (np.where(apart)[0], np.where(dlt)[0])

@@ -175,21 +175,27 @@ def test_limb_points_append_the_chains_keypoints_missing_as_zero_confidence():
 
 def test_swap_view_labels_moves_the_hips_with_the_leg_or_on_their_own():
     # Two groups (the live decision): the leg's swap takes its hips, knees, ankles, heels and toes and
-    # the foot effectors. Three (left_right_of_views): the leg below the hip, and the hips on their own.
+    # the foot effectors. Four (left_right_of_views): the arm below the shoulder, the leg below the
+    # hip, the shoulders and the hips each on their own.
     k = len(KEYPOINT_NAMES)
     px, conf, reason = np.arange(10.0).reshape(5, 2), np.arange(5.0), np.arange(5)
     kpx, kconf = np.arange(2.0 * k).reshape(k, 2), np.arange(float(k))
     hips, knees = [K["left_hip"], K["right_hip"]], [K["left_knee"], K["right_knee"]]
+    shoulders, elbows = [K["left_shoulder"], K["right_shoulder"]], [K["left_elbow"], K["right_elbow"]]
     p2, c2, r2, kp2, kc2 = pose.swap_view_labels([False, True], px, conf, reason, kpx, kconf)
     np.testing.assert_array_equal(p2[[3, 4]], px[[4, 3]])
     np.testing.assert_array_equal(r2, [0, 1, 2, 4, 3])
     np.testing.assert_array_equal(kp2[hips], kpx[hips[::-1]])
     np.testing.assert_array_equal(kc2[knees], kconf[knees[::-1]])
-    p3, _, _, kp3, _ = pose.swap_view_labels([False, True, False], px, conf, reason, kpx, kconf)
-    np.testing.assert_array_equal(p3, p2)
-    np.testing.assert_array_equal(kp3[hips], kpx[hips])                    # the hips keep their labels
-    np.testing.assert_array_equal(kp3[knees], kpx[knees[::-1]])
-    p4, c4, _, kp4, _ = pose.swap_view_labels([False, False, True], px, conf, reason, kpx, kconf)
+    p4, _, _, kp4, _ = pose.swap_view_labels([False, True, False, False], px, conf, reason, kpx, kconf)
+    np.testing.assert_array_equal(p4, p2)
+    np.testing.assert_array_equal(kp4[hips], kpx[hips])                    # the hips keep their labels
+    np.testing.assert_array_equal(kp4[knees], kpx[knees[::-1]])
+    p4, c4, _, kp4, _ = pose.swap_view_labels([True, False, True, False], px, conf, reason, kpx, kconf)
+    np.testing.assert_array_equal(p4[[1, 2]], px[[2, 1]])
+    np.testing.assert_array_equal(kp4[elbows], kpx[elbows[::-1]])
+    np.testing.assert_array_equal(kp4[shoulders], kpx[shoulders[::-1]])    # the shoulders on their own
+    p4, c4, _, kp4, _ = pose.swap_view_labels([False, False, False, True], px, conf, reason, kpx, kconf)
     np.testing.assert_array_equal(p4, px)
     np.testing.assert_array_equal(c4, conf)
     np.testing.assert_array_equal(kp4[hips], kpx[hips[::-1]])

@@ -110,11 +110,12 @@ def test_pairs_are_classified_by_where_the_cameras_stand(shared_data):
 def test_left_right_fix_keeps_the_detectors_labels_it_should(shared_data):
     """On MediaPipe's landmarks of the walk (where LIMB_SWAP_COST_M was chosen), the left/right fix
     of every pair against the truth's own swaps (which labelling of each view's limb lies nearer the
-    projected truth): with the old 1 mm a swap, 115 limb-frames were decided wrong. The hips, decided
-    apart from the leg (arm 21, leg below the hips 16, hips seen 15 px apart or more 14 view-frames)."""
+    projected truth): with the old 1 mm a swap, 115 limb-frames were decided wrong. The shoulders and
+    hips decided apart from their limbs: the arm below the shoulder 23, the leg below the hip 16, the
+    shoulders and hips where the view sees them 15 px apart or more 10 and 14 view-frames."""
     from bench.renders import render_keypoints
     from motion.capture.multiview import load_camera_group
-    from motion.capture.pose import KEYPOINT_NAMES, LIMB_SWAP_GROUPS_HIPS_APART, left_right_of_views, limb_points
+    from motion.capture.pose import KEYPOINT_NAMES, LIMB_SWAP_GROUPS_APART, left_right_of_views, limb_points
 
     clip = shared_data / "render" / "walk"
     truth = T.load_truth(clip)
@@ -128,7 +129,7 @@ def test_left_right_fix_keeps_the_detectors_labels_it_should(shared_data):
         ec = np.stack([np.minimum(kc[:, k["left_ear"]], kc[:, k["right_ear"]])] +
                       [kc[:, k[n]] for n in ("left_wrist", "right_wrist", "left_ankle", "right_ankle")], axis=1)
         views.append((eff, ec, kp, kc))
-    wrong = np.zeros(3, int)
+    wrong = np.zeros(4, int)
     for a, b in itertools.combinations(range(4), 2):
         g = full.subset([T.CAMERAS[a], T.CAMERAS[b]])
         E, C, K, KC = (np.stack([views[a][f], views[b][f]]) for f in range(4))
@@ -136,17 +137,17 @@ def test_left_right_fix_keeps_the_detectors_labels_it_should(shared_data):
         tp = g.project(truth)
         swapped = left_right_of_views(g, E, C, K, KC, track_max_px=15.0).swapped
         for v in range(2):
-            for gi, grp in enumerate(LIMB_SWAP_GROUPS_HIPS_APART):   # arm, leg below the hip, hips
+            for gi, grp in enumerate(LIMB_SWAP_GROUPS_APART):   # arm, leg below, shoulders, hips
                 left, right = [q[0] for q in grp], [q[1] for q in grp]
                 straight = np.nanmean(np.linalg.norm(px[v][:, left + right] - tp[v][:, left + right], axis=-1), axis=1)
                 crossed = np.nanmean(np.linalg.norm(px[v][:, left + right] - tp[v][:, right + left], axis=-1), axis=1)
-                # the hips' labels in a view that sees them one behind the other (a side view: 2-7 px
-                # apart) are the detector's noise, not a swap: judged where they lie 15 px apart or more
+                # the shoulders' and hips' labels in a view that sees them one behind the other (a side
+                # view: 2-7 px apart) are the detector's noise, not a swap: judged where 15 px apart or more
                 apart = np.linalg.norm(tp[v][:, left] - tp[v][:, right], axis=-1).min(axis=1)
-                seen_apart = apart >= 15 if gi == 2 else True
+                seen_apart = apart >= 15 if gi >= 2 else True
                 wrong[gi] += int((((crossed < straight) != swapped[v, :, gi]) & seen_apart).sum())
-    print("limb-frames decided wrong (arms, legs below the hips, hips):", wrong)
-    assert wrong[:2].sum() <= 60 and wrong[2] <= 20, wrong
+    print("limb-frames decided wrong (arms below the shoulders, legs below the hips, shoulders, hips):", wrong)
+    assert wrong[:2].sum() <= 60 and wrong[2:].sum() <= 40, wrong
 
 
 @pytest.fixture(scope="module")

@@ -469,25 +469,27 @@ LIMB_ANATOMY_PER_SINE = 0.2
 LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
                    "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)],
                    "swap_cost": LIMB_SWAP_COST_M}
-# Over a whole take the hips are decided apart from the rest of the leg (a third group: the arms, the
-# legs below the hips, the hips). In a side view MediaPipe crosses the knees and ankles where the legs
-# pass each other while its hips, 18-38 px apart, stay right: decided whole, the leg's swap crossed
-# the hips (the rendered walk's cam2 + cam3 and cam3 + cam4 in frames 96-113, the dance's cam1 + cam2 in
-# 101-109: the triangulate stage's trunk twist worse than the plain DLT's). The hips keep their own
-# labels unless their geometry, track and the facing say otherwise (the dance's back view cam3 crosses
-# them with the legs). Chosen on the walk, the dance held out: bench/RESULTS.md "The hips' own left
-# and right (issue #25)". The live decision keeps the hips with the leg (LIMB_SWAP_GROUPS).
-LIMB_SWAP_GROUPS_HIPS_APART = (LIMB_SWAP_GROUPS[0], ((3, 4), (11, 12)), ((9, 10),))
-# What a swap of a view's hips alone must earn a frame (m; the arms and legs keep LIMB_SWAP_COST_M): the
-# hips' geometry in two views is weak (their crossing runs near the epipolar lines), so their track and
-# the facing decide, and 5 cm never let a crossed pair of hips be undone. On the walk (where it was
-# chosen) 1-10 mm left 0-4 of the target pairs' hip-frames crossed (the leg's swap: 15); 5 mm taken.
-HIPS_SWAP_COST_M = 0.005
+# Over a whole take the shoulders and the hips are decided apart from the rest of their limbs (four
+# groups: the arm below the shoulder, the leg below the hip, the shoulders, the hips). In a side view
+# MediaPipe crosses the knees and ankles where the legs pass each other (and a hidden arm's elbow and
+# wrist) while its hips and shoulders, 18-38 px apart, stay right: decided whole, the limb's swap
+# crossed them (the rendered walk's cam2 + cam3 and cam3 + cam4 in frames 96-113, the dance's
+# cam1 + cam2 in 101-109: the triangulate stage's trunk twist worse than the plain DLT's). They keep
+# their own labels unless their geometry, track and the facing say otherwise (the dance's back view
+# cam3 crosses its hips with the legs). Chosen on the walk, the dance held out: bench/RESULTS.md
+# "The shoulders' and hips' own left and right (issue #25)". The live decision keeps them with their
+# limbs (LIMB_SWAP_GROUPS).
+LIMB_SWAP_GROUPS_APART = (((1, 2), (7, 8)), ((3, 4), (11, 12)), ((5, 6),), ((9, 10),))
+# What a swap of a view's shoulders or hips alone must earn a frame (m; the limbs below them keep
+# LIMB_SWAP_COST_M): their geometry in two views is weak (the crossing runs near the epipolar lines),
+# so their track and the facing decide, and 5 cm never let a crossed pair be undone. On the walk (where
+# it was chosen) 1-10 mm left 0-4 of the target pairs' hip-frames crossed (with the leg: 15), 5 mm
+# none of the shoulders (with the arm: 3; the facing pair cam2 + cam4 21 -> 0); 5 mm taken.
+TRUNK_SWAP_COST_M = 0.005
 # Each group's effector pairs (motion.capture.multiview.EFFECTOR_SWAP_GROUPS' hands, feet) and keypoint
-# pairs (KEYPOINT_NAMES), as `swap_view_labels` applies them: with the hips apart the leg's chain starts
-# at the knee.
-_GROUP_EFFECTORS = {2: (((1, 2),), ((3, 4),)), 3: (((1, 2),), ((3, 4),), ())}
-_GROUP_CHAINS = {2: _SWAP_CHAINS, 3: (_SWAP_CHAINS[0], _SWAP_CHAINS[1][1:], _SWAP_CHAINS[1][:1])}
+# pairs (KEYPOINT_NAMES), as `swap_view_labels` applies them, by the number of groups decided.
+_GROUP_EFFECTORS = {2: (((1, 2),), ((3, 4),)), 4: (((1, 2),), ((3, 4),), (), ())}
+_GROUP_CHAINS = {2: _SWAP_CHAINS, 4: (_SWAP_CHAINS[0][1:], _SWAP_CHAINS[1][1:], _SWAP_CHAINS[0][:1], _SWAP_CHAINS[1][:1])}
 
 
 def limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf) -> tuple[np.ndarray, np.ndarray]:
@@ -514,30 +516,31 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
 
     effectors_px (V, T, 5, 2) (NaN: not seen), effectors_conf (V, T, 5), keypoints_px (V, T, K, 2)
     and keypoints_conf (V, T, K) in KEYPOINT_NAMES order. motion.capture.multiview.resolve_left_right_offline
-    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE), the hips
-    decided apart from the leg (LIMB_SWAP_GROUPS_HIPS_APART); returns its LeftRight with the effectors
-    alone (points_px (V, T, 5, 2), confidence, swapped (V, T, 3): arm, leg below the hip, hips; points (T, 5, 3)).
+    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE), the
+    shoulders and hips decided apart from their limbs (LIMB_SWAP_GROUPS_APART); returns its LeftRight with
+    the effectors alone (points_px (V, T, 5, 2), confidence, swapped (V, T, 4): the arm below the
+    shoulder, the leg below the hip, the shoulders, the hips; points (T, 5, 3)).
     """
     from motion.capture.multiview import LeftRight, resolve_left_right_offline
 
     px, conf = limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf)
     nose = _nose(keypoints_px, keypoints_conf)
     kw = {**LIMB_LEFT_RIGHT, "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, **resolve_kw}
-    lr = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_HIPS_APART[:2]})
-    hips = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_HIPS_APART[2:],
-                                                                 "swap_cost": HIPS_SWAP_COST_M})
-    return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], np.concatenate([lr.swapped, hips.swapped], -1),
+    lr = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_APART[:2]})
+    trunk = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_APART[2:],
+                                                                  "swap_cost": TRUNK_SWAP_COST_M})
+    return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], np.concatenate([lr.swapped, trunk.swapped], -1),
                      lr.points[:, :5])
 
 
 def swap_limb_points(limb_px, limb_conf, swapped) -> tuple[np.ndarray, np.ndarray]:
     """`limb_points` (V, T, 13, 2) and (V, T, 13) with each view's swaps applied to whole limbs:
-    swapped (V, T, 2) (LIMB_SWAP_GROUPS, the hips with the leg) or (V, T, 3) (LIMB_SWAP_GROUPS_HIPS_APART)."""
+    swapped (V, T, 2) (LIMB_SWAP_GROUPS, each limb whole) or (V, T, 4) (LIMB_SWAP_GROUPS_APART)."""
     from motion.capture.multiview import _swap
 
     px, conf = np.array(limb_px, np.float64), np.array(limb_conf, np.float64)
     sw = np.asarray(swapped, bool)
-    groups = LIMB_SWAP_GROUPS_HIPS_APART if sw.shape[-1] == 3 else LIMB_SWAP_GROUPS
+    groups = LIMB_SWAP_GROUPS_APART if sw.shape[-1] == 4 else LIMB_SWAP_GROUPS
     for v in range(px.shape[0]):
         for g, pairs in enumerate(groups):
             px[v], conf[v] = _swap(px[v], pairs, sw[v, :, g]), _swap(conf[v], pairs, sw[v, :, g])
@@ -864,8 +867,9 @@ def _swap_rows(a: np.ndarray, pairs, on: bool) -> np.ndarray:
 
 def swap_view_labels(swapped, px, conf, reason, kpx, kconf) -> tuple[np.ndarray, ...]:
     """One view's effectors px (5, 2), conf and reason (5,) and keypoints kpx (K, 2), kconf (K,) with
-    its left/right decision swapped (G,) applied: G = 2 (hands, feet; each with its chain, the hips
-    with the leg: the live decision) or 3 (arm, leg below the hip, hips: `left_right_of_views`)."""
+    its left/right decision swapped (G,) applied: G = 2 (hands, feet, each with its whole chain: the
+    live decision) or 4 (the arm below the shoulder, the leg below the hip, the shoulders, the hips:
+    `left_right_of_views`)."""
     sw = np.asarray(swapped, bool).reshape(-1)
     for g, on in enumerate(sw):
         if on:
