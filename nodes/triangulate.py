@@ -98,6 +98,10 @@ class Triangulate(Node):
                                               "plain triangulation lies near its own track through the kept frames "
                                               "and its bones keep the take's lengths (motion.capture.pose."
                                               "rescued_by_track)"),
+        "left_right_trunk_apart": Param(bool, False, "pose, a recorded take (left_right_window 0): the shoulders and "
+                                                     "hips decided left/right apart from their arms and legs "
+                                                     "(motion.capture.pose.left_right_of_views trunk_apart; off: the "
+                                                     "output worse on some pairs, bench/RESULTS.md issue #25)"),
         "bone_warmup": Param(int, 30, "pose, live: frames each bone's length is measured over before it is held"),
         "person": Param(str, "", "pose, several people: the actor, an index into the people listed at the start "
                                  "(0: the most central and largest) or 'x,y', a left-image position px"),

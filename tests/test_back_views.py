@@ -48,7 +48,7 @@ def test_a_back_views_crossed_legs_are_undone(shared_data):
 
     group, truth, (E, C, K, KC), px, conf = _dance_pair(shared_data, ["cam2", "cam3"])
     before = _whole_leg(group, E, C, K, KC, anatomy_per_sine=None)
-    after = left_right_of_views(group, E, C, K, KC, track_max_px=15.0)
+    after = left_right_of_views(group, E, C, K, KC, trunk_apart=True, track_max_px=15.0)
     crossed_before = crossed_limbs(group, *swap_limb_points(px, conf, before), truth)[:, 1]
     crossed = crossed_limbs(group, *swap_limb_points(px, conf, after.swapped), truth)[:, 1]
     assert crossed_before[15:40].sum() >= 5, np.where(crossed_before)[0]      # the defect is in this data
@@ -99,7 +99,7 @@ def test_hips_crossed_against_the_facing_are_rejected(shared_data):
         for pair in pairs:
             group = load_camera_group(render / clip / "calib.yaml", pair)
             E, C, K, KC = render_views(clip, pair, render)
-            lr = left_right_of_views(group, E, C, K, KC, track_max_px=15.0)
+            lr = left_right_of_views(group, E, C, K, KC, trunk_apart=True, track_max_px=15.0)
             px, conf = swap_limb_points(*limb_points(E, C, K, KC), lr.swapped if clip == "walk" else
                                         _whole_leg(group, E, C, K, KC))
             head_px = K[:, :, [k["nose"], k["left_ear"], k["right_ear"]]]
@@ -132,7 +132,7 @@ def test_the_hips_keep_their_labels_where_a_view_crosses_the_legs_below_them(sha
     """In a side view MediaPipe crosses the knees and ankles where the legs pass each other while its
     hips stay right (walk cam2 + cam3 and cam3 + cam4, frames 96-113; dance cam1 + cam2, 101-109):
     the leg's swap, applied to the hips too, crossed them in 4-8 frames where the plain DLT's were
-    right. Decided apart (LIMB_SWAP_GROUPS_APART), the hips are crossed in no more frames than
+    right. Decided apart (LIMB_SWAP_GROUPS_APART, trunk_apart), the hips are crossed in no more frames than
     the DLT's, the dance's back view cam2 + cam3 (cam3 crosses its hips with the legs) in fewer, and
     the legs below them as before."""
     from bench.back_views import crossed_limbs, render_views
@@ -145,8 +145,11 @@ def test_the_hips_keep_their_labels_where_a_view_crosses_the_legs_below_them(sha
     group, truth = load_camera_group(render / clip / "calib.yaml", pair), T.load_truth(render / clip)[:, :13]
     E, C, K, KC = render_views(clip, pair, render)
     px, conf = limb_points(E, C, K, KC)
-    lr = left_right_of_views(group, E, C, K, KC, track_max_px=15.0)
+    lr = left_right_of_views(group, E, C, K, KC, trunk_apart=True, track_max_px=15.0)
     assert lr.swapped.shape == (2, len(truth), 4)
+    # the default (the option off): each limb whole, the hips with the leg, as before the option
+    whole = left_right_of_views(group, E, C, K, KC, track_max_px=15.0).swapped
+    np.testing.assert_array_equal(whole, _whole_leg(group, E, C, K, KC))
     dlt = _hips_crossed(group, px, conf, truth)
     apart = _hips_crossed(group, *swap_limb_points(px, conf, lr.swapped), truth)
     with_leg = _hips_crossed(group, *swap_limb_points(px, conf, lr.swapped[..., :2]), truth)   # each limb whole

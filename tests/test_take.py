@@ -14,7 +14,7 @@ from tests.test_cameras import _render_take
 
 PARAMS = {"max_reprojection_px": 15.0, "max_epipolar_px": 30.0, "cameras": [], "left_right_window": 0,
           "bone_warmup": 30, "max_pending": 60, "left_right": True, "hold_bone_lengths": True,
-          "rescue_by_track": False}
+          "rescue_by_track": False, "left_right_trunk_apart": False}
 CAMERAS = ("cam1", "cam2", "cam3")
 
 

@@ -111,7 +111,7 @@ def test_left_right_fix_keeps_the_detectors_labels_it_should(shared_data):
     """On MediaPipe's landmarks of the walk (where LIMB_SWAP_COST_M was chosen), the left/right fix
     of every pair against the truth's own swaps (which labelling of each view's limb lies nearer the
     projected truth): with the old 1 mm a swap, 115 limb-frames were decided wrong. The shoulders and
-    hips decided apart from their limbs: the arm below the shoulder 23, the leg below the hip 16, the
+    hips decided apart from their limbs (trunk_apart): the arm below the shoulder 23, the leg below the hip 16, the
     shoulders and hips where the view sees them 15 px apart or more 10 and 14 view-frames."""
     from bench.renders import render_keypoints
     from motion.capture.multiview import load_camera_group
@@ -135,7 +135,7 @@ def test_left_right_fix_keeps_the_detectors_labels_it_should(shared_data):
         E, C, K, KC = (np.stack([views[a][f], views[b][f]]) for f in range(4))
         px, _ = limb_points(E, C, K, KC)
         tp = g.project(truth)
-        swapped = left_right_of_views(g, E, C, K, KC, track_max_px=15.0).swapped
+        swapped = left_right_of_views(g, E, C, K, KC, trunk_apart=True, track_max_px=15.0).swapped
         for v in range(2):
             for gi, grp in enumerate(LIMB_SWAP_GROUPS_APART):   # arm, leg below, shoulders, hips
                 left, right = [q[0] for q in grp], [q[1] for q in grp]

@@ -479,8 +479,10 @@ LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
 # cam1 + cam2 in 101-109: the triangulate stage's trunk twist worse than the plain DLT's). They keep
 # their own labels unless their geometry, track and the facing say otherwise (the dance's back view
 # cam3 crosses its hips with the legs). Chosen on the walk, the dance held out: bench/RESULTS.md
-# "The shoulders' and hips' own left and right (issue #25)". The live decision keeps them with their
-# limbs (LIMB_SWAP_GROUPS).
+# "The shoulders' and hips' own left and right (issue #25)". An option (`left_right_of_views(trunk_apart=True)`,
+# the triangulate node's `left_right_trunk_apart`, off by default): the triangulate stage's trunk gains,
+# but the later stages made the output worse on several target pairs (same section). The live decision
+# keeps them with their limbs (LIMB_SWAP_GROUPS).
 LIMB_SWAP_GROUPS_APART = (((1, 2), (7, 8)), ((3, 4), (11, 12)), ((5, 6),), ((9, 10),))
 # What a swap of a view's shoulders or hips alone must earn a frame (m; the limbs below them keep
 # LIMB_SWAP_COST_M): their geometry in two views is weak (the crossing runs near the epipolar lines),
@@ -513,21 +515,26 @@ def _nose(keypoints_px, keypoints_conf) -> tuple[np.ndarray, np.ndarray]:
     return nose, np.where(np.isfinite(nose).all(-1), np.asarray(keypoints_conf, np.float64)[..., _K["nose"]], 0.0)
 
 
-def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypoints_conf, **resolve_kw):
+def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypoints_conf, trunk_apart: bool = False,
+                        **resolve_kw):
     """The left/right fix of a clip seen by the cameras of `group`, each limb decided whole.
 
     effectors_px (V, T, 5, 2) (NaN: not seen), effectors_conf (V, T, 5), keypoints_px (V, T, K, 2)
     and keypoints_conf (V, T, K) in KEYPOINT_NAMES order. motion.capture.multiview.resolve_left_right_offline
-    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE), the
-    shoulders and hips decided apart from their limbs (LIMB_SWAP_GROUPS_APART); returns its LeftRight with
-    the effectors alone (points_px (V, T, 5, 2), confidence, swapped (V, T, 4): the arm below the
-    shoulder, the leg below the hip, the shoulders, the hips; points (T, 5, 3)).
+    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE), each
+    limb whole (LIMB_SWAP_GROUPS) or, trunk_apart, the shoulders and hips decided apart from their limbs
+    (LIMB_SWAP_GROUPS_APART); returns its LeftRight with the effectors alone (points_px (V, T, 5, 2),
+    confidence, swapped (V, T, 2): the hand's limb, the foot's limb; or (V, T, 4) trunk_apart: the arm
+    below the shoulder, the leg below the hip, the shoulders, the hips; points (T, 5, 3)).
     """
     from motion.capture.multiview import LeftRight, resolve_left_right_offline
 
     px, conf = limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf)
     nose = _nose(keypoints_px, keypoints_conf)
     kw = {**LIMB_LEFT_RIGHT, "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, **resolve_kw}
+    if not trunk_apart:
+        lr = resolve_left_right_offline(group, px, conf, *nose, **kw)
+        return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
     lr = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_APART[:2]})
     trunk = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_APART[2:],
                                                                   "swap_cost": TRUNK_SWAP_COST_M})
@@ -987,15 +994,17 @@ def usable_views(effectors_px, effectors_conf, effectors_reason) -> tuple[np.nda
 
 
 def left_right_over_take(group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
-                         max_reprojection_px: float = 15.0) -> np.ndarray:
+                         max_reprojection_px: float = 15.0, trunk_apart: bool = False) -> np.ndarray:
     """(2, T, G) the left/right swaps of two views over a whole take, for `triangulate_pose_views(swapped=...)`.
 
     effectors_px (2, T, 5, 2), effectors_conf and effectors_reason (2, T, 5), keypoints_px
     (2, T, K, 2) and keypoints_conf (2, T, K) in KEYPOINT_NAMES order: `left_right_of_views` of the
-    usable observations, wrong matches judged by max_reprojection_px.
+    usable observations, wrong matches judged by max_reprojection_px (trunk_apart: the shoulders and hips
+    decided apart from their limbs, G = 4).
     """
     px, conf = usable_views(effectors_px, effectors_conf, effectors_reason)
-    return left_right_of_views(group, px, conf, keypoints_px, keypoints_conf, track_max_px=max_reprojection_px).swapped
+    return left_right_of_views(group, px, conf, keypoints_px, keypoints_conf, trunk_apart,
+                               track_max_px=max_reprojection_px).swapped
 
 
 def triangulate_pose_views(group, effectors_px, effectors_conf, effectors_reason, keypoints_px=None,

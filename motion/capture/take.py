@@ -347,10 +347,12 @@ class TakeTriangulation:
 
 
 def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipolar_px: float,
-                     hold_bone_lengths: bool, rescue_by_track: bool = False) -> TakeTriangulation:
+                     hold_bone_lengths: bool, rescue_by_track: bool = False,
+                     trunk_apart: bool = False) -> TakeTriangulation:
     """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order.
     rescue_by_track (two cameras, holding the bone lengths): the points the gates refused that their
-    track and bones say are right let back in (motion.capture.pose.take_rescued_by_track)."""
+    track and bones say are right let back in (motion.capture.pose.take_rescued_by_track). trunk_apart:
+    the shoulders and hips decided left/right apart from their limbs (motion.capture.pose.left_right_of_views)."""
     views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
     held_limbs = None                               # the shoulders, elbows, hips and knees holding the bones
@@ -358,7 +360,8 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
     joined = [v for v in views if v is not None]
     if joined:
         stacked = {k: np.stack([v[k] for v in joined], axis=1) for k in joined[0]}      # (V, T, ...)
-        swapped = left_right_over_take(group, *(stacked[k] for k in VIEW_FIELDS), max_reprojection_px)
+        swapped = left_right_over_take(group, *(stacked[k] for k in VIEW_FIELDS), max_reprojection_px,
+                                       trunk_apart)
         decided = iter(swapped.transpose(1, 0, 2))                                          # (T, V, G)
         aside = views_set_aside_px(group, stacked["px"], stacked["conf"], stacked["reason"])
         results = [None if v is None else triangulate_views(

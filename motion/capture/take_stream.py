@@ -138,7 +138,8 @@ class PoseTakeStream:
         order. A take that does not fit the calibration: "failed", no frame."""
         take, self.take = self.take, None
         t = triangulate_take(self.group, take, self.cameras, self.p["max_reprojection_px"],
-                             self.p["max_epipolar_px"], self.p["hold_bone_lengths"], self.p["rescue_by_track"])
+                             self.p["max_epipolar_px"], self.p["hold_bone_lengths"], self.p["rescue_by_track"],
+                             self.p["left_right_trunk_apart"])
         for line in t.notes():
             yield _log(line)
         misfit = off_epipolar_share(t.results)
