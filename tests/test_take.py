@@ -167,3 +167,23 @@ def test_a_view_that_disagrees_is_set_aside_by_the_takes_own_scatter(walk, share
     without, t0 = p95_mm()
     assert np.array([r.set_aside for r in t0.results]).sum() < set_aside.sum()
     assert (with_aside <= without + 2.0).all() and with_aside.sum() < without.sum()
+
+
+def test_a_take_decides_the_shoulders_and_hips_apart_when_asked(walk, monkeypatch):
+    """trunk_apart (the triangulate node's left_right_trunk_apart, off by default): the take's left/right
+    decision has four groups a view (the arm below the shoulder, the leg below the hip, the shoulders,
+    the hips) and every frame is triangulated with it; off, two (each limb whole)."""
+    group, frames = walk
+    real, shapes = take.left_right_over_take, []
+
+    def recorded(*a, **kw):
+        out = real(*a, **kw)
+        shapes.append(out.shape)
+        return out
+
+    monkeypatch.setattr(take, "left_right_over_take", recorded)
+    off = take.triangulate_take(group, frames, CAMERAS, 15.0, 30.0, True)
+    on = take.triangulate_take(group, frames, CAMERAS, 15.0, 30.0, True, trunk_apart=True)
+    assert shapes == [(3, 60, 2), (3, 60, 4)]
+    assert sum(r is not None for r in on.results) == sum(r is not None for r in off.results) == 60
+    assert all(np.isfinite(r.positions).any() for r in on.results)
