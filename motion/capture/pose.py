@@ -471,6 +471,29 @@ LIMB_ANATOMY_PER_SINE = 0.2
 LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
                    "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)],
                    "swap_cost": LIMB_SWAP_COST_M}
+# Over a whole take the shoulders and the hips are decided apart from the rest of their limbs (four
+# groups: the arm below the shoulder, the leg below the hip, the shoulders, the hips). In a side view
+# MediaPipe crosses the knees and ankles where the legs pass each other (and a hidden arm's elbow and
+# wrist) while its hips and shoulders, 18-38 px apart, stay right: decided whole, the limb's swap
+# crossed them (the rendered walk's cam2 + cam3 and cam3 + cam4 in frames 96-113, the dance's
+# cam1 + cam2 in 101-109: the triangulate stage's trunk twist worse than the plain DLT's). They keep
+# their own labels unless their geometry, track and the facing say otherwise (the dance's back view
+# cam3 crosses its hips with the legs). Chosen on the walk, the dance held out: bench/RESULTS.md
+# "The shoulders' and hips' own left and right (issue #25)". An option (`left_right_of_views(trunk_apart=True)`,
+# the triangulate node's `left_right_trunk_apart`, off by default): the triangulate stage's trunk gains,
+# but the later stages made the output worse on several target pairs (same section). The live decision
+# keeps them with their limbs (LIMB_SWAP_GROUPS).
+LIMB_SWAP_GROUPS_APART = (((1, 2), (7, 8)), ((3, 4), (11, 12)), ((5, 6),), ((9, 10),))
+# What a swap of a view's shoulders or hips alone must earn a frame (m; the limbs below them keep
+# LIMB_SWAP_COST_M): their geometry in two views is weak (the crossing runs near the epipolar lines),
+# so their track and the facing decide, and 5 cm never let a crossed pair be undone. On the walk (where
+# it was chosen) 1-10 mm left 0-4 of the target pairs' hip-frames crossed (with the leg: 15), 5 mm
+# none of the shoulders (with the arm: 3; the facing pair cam2 + cam4 21 -> 0); 5 mm taken.
+TRUNK_SWAP_COST_M = 0.005
+# Each group's effector pairs (motion.capture.multiview.EFFECTOR_SWAP_GROUPS' hands, feet) and keypoint
+# pairs (KEYPOINT_NAMES), as `swap_view_labels` applies them, by the number of groups decided.
+_GROUP_EFFECTORS = {2: (((1, 2),), ((3, 4),)), 4: (((1, 2),), ((3, 4),), (), ())}
+_GROUP_CHAINS = {2: _SWAP_CHAINS, 4: (_SWAP_CHAINS[0][1:], _SWAP_CHAINS[1][1:], _SWAP_CHAINS[0][:1], _SWAP_CHAINS[1][:1])}
 
 
 def limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf) -> tuple[np.ndarray, np.ndarray]:
@@ -492,30 +515,43 @@ def _nose(keypoints_px, keypoints_conf) -> tuple[np.ndarray, np.ndarray]:
     return nose, np.where(np.isfinite(nose).all(-1), np.asarray(keypoints_conf, np.float64)[..., _K["nose"]], 0.0)
 
 
-def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypoints_conf, **resolve_kw):
+def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypoints_conf, trunk_apart: bool = False,
+                        **resolve_kw):
     """The left/right fix of a clip seen by the cameras of `group`, each limb decided whole.
 
     effectors_px (V, T, 5, 2) (NaN: not seen), effectors_conf (V, T, 5), keypoints_px (V, T, K, 2)
     and keypoints_conf (V, T, K) in KEYPOINT_NAMES order. motion.capture.multiview.resolve_left_right_offline
-    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE); returns its LeftRight with the
-    effectors alone (points_px (V, T, 5, 2), confidence, swapped (V, T, 2), points (T, 5, 3)).
+    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE), each
+    limb whole (LIMB_SWAP_GROUPS) or, trunk_apart, the shoulders and hips decided apart from their limbs
+    (LIMB_SWAP_GROUPS_APART); returns its LeftRight with the effectors alone (points_px (V, T, 5, 2),
+    confidence, swapped (V, T, 2): the hand's limb, the foot's limb; or (V, T, 4) trunk_apart: the arm
+    below the shoulder, the leg below the hip, the shoulders, the hips; points (T, 5, 3)).
     """
     from motion.capture.multiview import LeftRight, resolve_left_right_offline
 
     px, conf = limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf)
-    lr = resolve_left_right_offline(group, px, conf, *_nose(keypoints_px, keypoints_conf),
-                                    **{**LIMB_LEFT_RIGHT, "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, **resolve_kw})
-    return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
+    nose = _nose(keypoints_px, keypoints_conf)
+    kw = {**LIMB_LEFT_RIGHT, "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, **resolve_kw}
+    if not trunk_apart:
+        lr = resolve_left_right_offline(group, px, conf, *nose, **kw)
+        return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
+    lr = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_APART[:2]})
+    trunk = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_APART[2:],
+                                                                  "swap_cost": TRUNK_SWAP_COST_M})
+    return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], np.concatenate([lr.swapped, trunk.swapped], -1),
+                     lr.points[:, :5])
 
 
 def swap_limb_points(limb_px, limb_conf, swapped) -> tuple[np.ndarray, np.ndarray]:
-    """`limb_points` (V, T, 13, 2) and (V, T, 13) with each view's swaps (V, T, 2) applied to whole limbs."""
+    """`limb_points` (V, T, 13, 2) and (V, T, 13) with each view's swaps applied to whole limbs:
+    swapped (V, T, 2) (LIMB_SWAP_GROUPS, each limb whole) or (V, T, 4) (LIMB_SWAP_GROUPS_APART)."""
     from motion.capture.multiview import _swap
 
     px, conf = np.array(limb_px, np.float64), np.array(limb_conf, np.float64)
     sw = np.asarray(swapped, bool)
+    groups = LIMB_SWAP_GROUPS_APART if sw.shape[-1] == 4 else LIMB_SWAP_GROUPS
     for v in range(px.shape[0]):
-        for g, pairs in enumerate(LIMB_SWAP_GROUPS):
+        for g, pairs in enumerate(groups):
             px[v], conf[v] = _swap(px[v], pairs, sw[v, :, g]), _swap(conf[v], pairs, sw[v, :, g])
     return px, conf
 
@@ -935,6 +971,20 @@ def _swap_rows(a: np.ndarray, pairs, on: bool) -> np.ndarray:
     return a
 
 
+def swap_view_labels(swapped, px, conf, reason, kpx, kconf) -> tuple[np.ndarray, ...]:
+    """One view's effectors px (5, 2), conf and reason (5,) and keypoints kpx (K, 2), kconf (K,) with
+    its left/right decision swapped (G,) applied: G = 2 (hands, feet, each with its whole chain: the
+    live decision) or 4 (the arm below the shoulder, the leg below the hip, the shoulders, the hips:
+    `left_right_of_views`)."""
+    sw = np.asarray(swapped, bool).reshape(-1)
+    for g, on in enumerate(sw):
+        if on:
+            pairs, chain = _GROUP_EFFECTORS[len(sw)][g], [(_K[a], _K[b]) for a, b in _GROUP_CHAINS[len(sw)][g]]
+            px, conf, reason = (_swap_rows(a, pairs, True) for a in (px, conf, reason))
+            kpx, kconf = _swap_rows(kpx, chain, True), _swap_rows(kconf, chain, True)
+    return px, conf, reason, kpx, kconf
+
+
 def usable_views(effectors_px, effectors_conf, effectors_reason) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (NaN) and confidences (0) of the observations a view's reason rules out; any leading shape."""
     reason = np.asarray(effectors_reason, np.uint8)
@@ -944,15 +994,17 @@ def usable_views(effectors_px, effectors_conf, effectors_reason) -> tuple[np.nda
 
 
 def left_right_over_take(group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
-                         max_reprojection_px: float = 15.0) -> np.ndarray:
+                         max_reprojection_px: float = 15.0, trunk_apart: bool = False) -> np.ndarray:
     """(2, T, G) the left/right swaps of two views over a whole take, for `triangulate_pose_views(swapped=...)`.
 
     effectors_px (2, T, 5, 2), effectors_conf and effectors_reason (2, T, 5), keypoints_px
     (2, T, K, 2) and keypoints_conf (2, T, K) in KEYPOINT_NAMES order: `left_right_of_views` of the
-    usable observations, wrong matches judged by max_reprojection_px.
+    usable observations, wrong matches judged by max_reprojection_px (trunk_apart: the shoulders and hips
+    decided apart from their limbs, G = 4).
     """
     px, conf = usable_views(effectors_px, effectors_conf, effectors_reason)
-    return left_right_of_views(group, px, conf, keypoints_px, keypoints_conf, track_max_px=max_reprojection_px).swapped
+    return left_right_of_views(group, px, conf, keypoints_px, keypoints_conf, trunk_apart,
+                               track_max_px=max_reprojection_px).swapped
 
 
 def triangulate_pose_views(group, effectors_px, effectors_conf, effectors_reason, keypoints_px=None,
@@ -984,8 +1036,7 @@ def triangulate_pose_views(group, effectors_px, effectors_conf, effectors_reason
     kconf = np.zeros((2, k), np.float32) if keypoints_conf is None else \
         np.array(keypoints_conf, np.float32).reshape(2, k)
     decided = swapped is not None
-    swapped = np.array(swapped, bool).reshape(2, len(EFFECTOR_SWAP_GROUPS)) if decided else \
-        np.zeros((2, len(EFFECTOR_SWAP_GROUPS)), bool)
+    swapped = np.array(swapped, bool).reshape(2, -1) if decided else np.zeros((2, len(EFFECTOR_SWAP_GROUPS)), bool)
     if not decided and fix_left_right and (conf > 0).any():
         nose, nconf = _nose(kpx[:, None], kconf[:, None])
         facing = facing_from_views(group, px[:, None, 0], conf[:, None, 0], nose, nconf, max_reprojection_px)
@@ -998,15 +1049,9 @@ def triangulate_pose_views(group, effectors_px, effectors_conf, effectors_reason
             lr = resolve_left_right(group, lpx[:, None], lconf[:, None], facing=facing, previous=prev,
                                     track_max_px=max_reprojection_px, **LIMB_LEFT_RIGHT)
         swapped = lr.swapped[:, 0]
-    if swapped.any():
-        for v in range(2):
-            for g, pairs in enumerate(EFFECTOR_SWAP_GROUPS):
-                px[v] = _swap_rows(px[v], pairs, swapped[v, g])
-                conf[v] = _swap_rows(conf[v], pairs, swapped[v, g])
-                reason[v] = _swap_rows(reason[v], pairs, swapped[v, g])
-                chain = [(_K[a], _K[b]) for a, b in _SWAP_CHAINS[g]]
-                kpx[v] = _swap_rows(kpx[v], chain, swapped[v, g])
-                kconf[v] = _swap_rows(kconf[v], chain, swapped[v, g])
+    for v in range(2):
+        px[v], conf[v], reason[v], kpx[v], kconf[v] = swap_view_labels(swapped[v], px[v], conf[v], reason[v],
+                                                                       kpx[v], kconf[v])
     both = (reason == OK).all(axis=0)
     epi = group.epipolar_distance(np.where(both[:, None], px[0], np.nan), np.where(both[:, None], px[1], np.nan))
     off_line = both & ~(epi <= max_epipolar_px)

@@ -45,9 +45,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .pose import (_K, _SWAP_CHAINS, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
-                   PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, _swap_rows, body_points_of, left_right_over_take,
-                   pair_status, take_holding_bone_lengths, take_rescued_by_track, triangulate_pose_views, usable_views)
+from .pose import (_K, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
+                   PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, body_points_of, left_right_over_take,
+                   pair_status, swap_view_labels, take_holding_bone_lengths, take_rescued_by_track, triangulate_pose_views,
+                   usable_views)
 
 # A frame's views as the pose functions take them (motion.capture.pose.triangulate_pose_views' order).
 VIEW_FIELDS = ("px", "conf", "reason", "kpx", "kconf")
@@ -266,14 +267,9 @@ def triangulate_views(group, effectors_px, effectors_conf, effectors_reason, key
     kpx = np.array(keypoints_px, np.float64).reshape(V, k, 2)
     kconf = np.array(keypoints_conf, np.float32).reshape(V, k)
     swapped = np.array(swapped, bool).reshape(V, -1)
-    from motion.capture.multiview import EFFECTOR_SWAP_GROUPS
-
     for v in range(V):
-        for g, pairs in enumerate(EFFECTOR_SWAP_GROUPS):
-            if swapped[v, g]:
-                px[v], conf[v], reason[v] = (_swap_rows(a[v], pairs, True) for a in (px, conf, reason))
-                chain = [(_K[a], _K[b]) for a, b in _SWAP_CHAINS[g]]
-                kpx[v], kconf[v] = _swap_rows(kpx[v], chain, True), _swap_rows(kconf[v], chain, True)
+        px[v], conf[v], reason[v], kpx[v], kconf[v] = swap_view_labels(swapped[v], px[v], conf[v], reason[v],
+                                                                       kpx[v], kconf[v])
     r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px,
                           **({} if set_aside_px is None else {"set_aside_px": set_aside_px}))
     err = np.nanmax(np.where(np.isfinite(r.errors), r.errors, -np.inf), axis=0)
@@ -351,10 +347,12 @@ class TakeTriangulation:
 
 
 def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipolar_px: float,
-                     hold_bone_lengths: bool, rescue_by_track: bool = False) -> TakeTriangulation:
+                     hold_bone_lengths: bool, rescue_by_track: bool = False,
+                     trunk_apart: bool = False) -> TakeTriangulation:
     """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order.
     rescue_by_track (two cameras, holding the bone lengths): the points the gates refused that their
-    track and bones say are right let back in (motion.capture.pose.take_rescued_by_track)."""
+    track and bones say are right let back in (motion.capture.pose.take_rescued_by_track). trunk_apart:
+    the shoulders and hips decided left/right apart from their limbs (motion.capture.pose.left_right_of_views)."""
     views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
     held_limbs = None                               # the shoulders, elbows, hips and knees holding the bones
@@ -362,7 +360,8 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
     joined = [v for v in views if v is not None]
     if joined:
         stacked = {k: np.stack([v[k] for v in joined], axis=1) for k in joined[0]}      # (V, T, ...)
-        swapped = left_right_over_take(group, *(stacked[k] for k in VIEW_FIELDS), max_reprojection_px)
+        swapped = left_right_over_take(group, *(stacked[k] for k in VIEW_FIELDS), max_reprojection_px,
+                                       trunk_apart)
         decided = iter(swapped.transpose(1, 0, 2))                                          # (T, V, G)
         aside = views_set_aside_px(group, stacked["px"], stacked["conf"], stacked["reason"])
         results = [None if v is None else triangulate_views(
