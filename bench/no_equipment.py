@@ -670,12 +670,15 @@ def main(argv=None) -> int:
                     help="--parts adjust: the heels and toes reprojected too (extra_keypoints=HEELS_AND_TOES)")
     ap.add_argument("--floor-term", action="store_true", dest="floor_term", help="--parts adjust: the floor term on")
     ap.add_argument("--f-scale-px", type=float, dest="f_scale_px", help="--parts adjust: the robust loss's scale (px)")
+    ap.add_argument("--same-cameras", action="store_true", dest="same_cameras",
+                    help="--parts adjust: one focal shared by the cameras of one image size (same_cameras)")
     a = ap.parse_args(argv)
     if a.parts.strip() == "adjust":
         from bench.renders import CAMERAS as RCAMS, RENDER
         from motion.capture.self_calibration import HEELS_AND_TOES
 
-        adjust = {"floor_term": a.floor_term, "extra_keypoints": HEELS_AND_TOES if a.heels_toes else ()}
+        adjust = {"floor_term": a.floor_term, "extra_keypoints": HEELS_AND_TOES if a.heels_toes else (),
+                  "same_cameras": a.same_cameras}
         if a.f_scale_px is not None:
             adjust["f_scale_px"] = a.f_scale_px
         adjust_settings(Path(a.render) if a.render else RENDER, a.clips.split(","), [RCAMS] if a.four else None,

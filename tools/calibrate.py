@@ -21,7 +21,7 @@ Calibrations from other tools (Qualisys QTM .qca.txt XML, Pose2Sim / Anipose TOM
 Two or more cameras calibrated from a take of a person, no board (motion.capture.self_calibration):
 
     python -m tools.calibrate person --video cam01=A.mp4 --video cam02=B.mp4 (--baseline M | --height M) \
-        [--fov DEG | --focal-px F | --focal-px CAM=F ...] [--sync sync.json] --out calib.yaml
+        [--fov DEG | --focal-px F | --focal-px CAM=F ...] [--same-cameras] [--sync sync.json] --out calib.yaml
 
 (without --fov and --focal-px the focal lengths are estimated when the person's distance from the
 cameras varies enough over the take, motion.capture.self_calibration.FOCAL_DEPTH_RATIO; --height is
@@ -567,7 +567,7 @@ def run_person(args) -> int:
     res = calibrate_from_person(lpx, lconf, sizes, names, focal, baseline_m=args.baseline, height_m=args.height,
                                 refine_focal=args.refine_focal, min_confidence=args.min_visibility,
                                 effectors_px=px, effectors_conf=conf, keypoints_px=kpx, keypoints_conf=kconf,
-                                focal_search=search, rate_hz=rates[names[0]],
+                                focal_search=search, rate_hz=rates[names[0]], same_cameras=args.same_cameras,
                                 head_top_px=None if args.height is None else np.stack([tracks[n].head_top_px for n in names]))
     group = res.group
     for cam, f0, err in zip(group.cameras, focal, res.reprojection_px):
@@ -601,6 +601,10 @@ def build_person_parser() -> argparse.ArgumentParser:
                                              "toward and away from the cameras, else 65, a typical phone or webcam)")
     p.add_argument("--focal-px", action="append", default=[], dest="focal_px", metavar="PX | CAMERA=PX",
                    help="or: their focal length, px; per camera, repeated: --focal-px cam01=1450 --focal-px cam02=900")
+    p.add_argument("--same-cameras", action="store_true", dest="same_cameras",
+                   help="the cameras are one model (identical webcams or phones): one focal length shared by those "
+                        "of one image size, refined with the poses (bench/RESULTS.md: the demo's focal -10 %% -> "
+                        "within 0.3 %%)")
     p.add_argument("--refine-focal", action="store_true", dest="refine_focal",
                    help="refine the focal lengths with the poses (default: kept as given; on the demo refining "
                         "drifted them long, bench/RESULTS.md)")

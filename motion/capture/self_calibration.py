@@ -131,6 +131,8 @@ ADJUST_EXTRA_KEYPOINTS: tuple = ()
 # (bench/RESULTS.md "No equipment: the heels and toes and the floor in the bundle adjustment").
 FLOOR_SIGMA, FLOOR_PX, FLOOR_STANCE_FRACTION, ADJUST_FLOOR = 0.05, 3.0, 0.4, False
 ADJUST_LOSS = "soft_l1"
+# Image sides that differ by at most this share are one camera model's (same_cameras).
+SAME_SIZE_SHARE = 0.01
 ESSENTIAL_METHOD = cv2.USAC_MAGSAC
 HEAD = 0
 MIN_FOV_DEG, MAX_FOV_DEG = 20.0, 150.0
@@ -213,9 +215,28 @@ def _stance(track: np.ndarray, stance_fraction: float = FLOOR_STANCE_FRACTION) -
     return stance_frames(track, stance_fraction)
 
 
+def focal_groups(sizes, same_cameras: bool) -> np.ndarray:
+    """Each camera's focal parameter's index: its own, or with same_cameras (the user's word that the
+    cameras are one model) one shared by every camera of the same image size, within SAME_SIZE_SHARE
+    of each side (the demo's one model gives 1080 and 1088 rows: the codec's padding to 16)."""
+    if not same_cameras:
+        return np.arange(len(sizes))
+    heads, out = [], []
+    for sz in sizes:
+        g = next((i for i, h in enumerate(heads)
+                  if all(abs(a - b) <= SAME_SIZE_SHARE * max(a, b) for a, b in zip(sz, h))), None)
+        if g is None:
+            heads.append(tuple(sz)); g = len(heads) - 1
+        out.append(g)
+    return np.array(out)
+
+
 def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev, focal_sigma=FOCAL_PRIOR_SIGMA,
-            soles=None):
+            soles=None, groups=None):
     """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths, the final cost).
+
+    groups: each camera's focal parameter (focal_groups; default its own); cameras of one group
+    start at and keep one focal length (their given ones' geometric mean).
 
     soles: [(point index, kind)] of the foot points whose planted positions (_stance of the first
     triangulation) lie on one plane at one height above it per kind (ankle, heel, toe): the floor term."""
@@ -266,23 +287,27 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
         h0 = np.array([np.median(P0[fl_kind == k] @ n0) if (fl_kind == k).any() else 0.0 for k in range(n_kinds)])
         floor_scale = FLOOR_PX / (FLOOR_SIGMA * float(np.median(L0)))
 
+    groups = np.arange(V) if groups is None else np.asarray(groups, int)
+    n_groups = int(groups.max()) + 1
+    f_group = np.array([np.exp(np.mean(np.log([Ks[v][0, 0] for v in range(V) if groups[v] == g])))
+                        for g in range(n_groups)])
     n_cam = V - 1                      # camera 0 fixed (gauge); the baseline's length fixed below
-    nf = V if refine_focal else 0
+    nf = n_groups if refine_focal else 0
     off_f = 6 * n_cam
     off_x = off_f + nf
     off_l = off_x + 3 * n_pts
     off_n = off_l + len(bones)
     x0 = np.concatenate([np.concatenate([np.r_[Rotation.from_matrix(Rs[v]).as_rotvec(), ts[v]] for v in range(1, V)]),
-                         np.log([K[0, 0] for K in Ks]) if refine_focal else np.zeros(0), X0.ravel(), L0,
+                         np.log(f_group) if refine_focal else np.zeros(0), X0.ravel(), L0,
                          np.r_[0.0, 0.0, h0] if n_kinds else np.zeros(0)])
-    f_init = np.array([K[0, 0] for K in Ks])
+    f_init = f_group
     base_len = float(np.linalg.norm(Rs[1].T @ ts[1] - Rs[0].T @ ts[0]))
     R0, t0 = Rs[0], ts[0]
 
     def unpack(x):
         rot = [R0] + [Rotation.from_rotvec(x[6 * i:6 * i + 3]).as_matrix() for i in range(n_cam)]
         tr = [t0] + [x[6 * i + 3:6 * i + 6] for i in range(n_cam)]
-        f = np.exp(x[off_f:off_f + V]) if refine_focal else f_init
+        f = np.exp(x[off_f:off_f + n_groups]) if refine_focal else f_init
         X = x[off_x:off_l].reshape(-1, 3)
         return rot, tr, f, X, x[off_l:off_n]
 
@@ -291,8 +316,9 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
         Rm, tm = np.stack(rot)[obs_v], np.stack(tr)[obs_v]
         xc = np.einsum("nij,nj->ni", Rm, X[pidx[obs_f, obs_p]]) + tm
         z = np.where(np.abs(xc[:, 2]) < 1e-6, 1e-6, xc[:, 2])
-        u = f[obs_v] * xc[:, 0] / z + cx[obs_v] - uv[:, 0]
-        v = f[obs_v] * xc[:, 1] / z + cy[obs_v] - uv[:, 1]
+        fo = f[groups[obs_v]]
+        u = fo * xc[:, 0] / z + cx[obs_v] - uv[:, 0]
+        v = fo * xc[:, 1] / z + cy[obs_v] - uv[:, 1]
         d = np.linalg.norm(X[pidx[bf, bones[bb, 0]]] - X[pidx[bf, bones[bb, 1]]], axis=1)
         c1 = -rot[1].T @ tr[1] + rot[0].T @ tr[0]
         prior = (np.log(f) - np.log(f_init)) * (FOCAL_PRIOR_PX / focal_sigma) if refine_focal else np.zeros(0)
@@ -314,7 +340,7 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
             for j in range(6):
                 rows.append(r[m]); cols.append(6 * cam[m] + j)
             if refine_focal:
-                rows.append(r); cols.append(off_f + obs_v)
+                rows.append(r); cols.append(off_f + groups[obs_v])
             for j in range(3):
                 rows.append(r); cols.append(off_x + 3 * pidx[obs_f, obs_p] + j)
         r = 2 * n_obs + np.arange(n_b)
@@ -325,7 +351,7 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
         r_last = 2 * n_obs + n_b
         rows.append(np.full(6, r_last)); cols.append(np.arange(6))
         if refine_focal:
-            rows.append(r_last + 1 + np.arange(V)); cols.append(off_f + np.arange(V))
+            rows.append(r_last + 1 + np.arange(nf)); cols.append(off_f + np.arange(nf))
         if n_kinds:
             r = r_last + 1 + nf + np.arange(len(fl_pt))
             for j in range(3):
@@ -340,7 +366,7 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
     sol = least_squares(residuals, x0, jac_sparsity=sparsity(), loss=ADJUST_LOSS, f_scale=f_scale_px,
                         x_scale="jac", method="trf", max_nfev=max_nfev)
     rot, tr, f, X, L = unpack(sol.x)
-    Ks_out = [pinhole(fv, *sizes[v]) for v, fv in enumerate(f)]
+    Ks_out = [pinhole(f[groups[v]], *sizes[v]) for v in range(V)]
     Xf = np.full((F, P, 3), np.nan)
     Xf[used] = X
     return Ks_out, rot, tr, Xf, L, float(sol.cost)
@@ -461,7 +487,7 @@ def _check_focal_determined(Ks, sizes, names) -> None:
 
 
 def _searched_focal(px, conf, ok, sizes, names, fovs, ransac_px, min_inlier_share, min_parallax_deg, f_scale_px,
-                    prior_focal):
+                    prior_focal, groups=None):
     """Every camera's starting focal length when none is known: for each field of view of `fovs`
     (the same for every camera, across its image's longer side) the first poses (_initial_cameras)
     and a short bundle adjustment with the focal lengths free about it (FOCAL_SEARCH_SIGMA); the
@@ -490,7 +516,7 @@ def _searched_focal(px, conf, ok, sizes, names, fovs, ransac_px, min_inlier_shar
             last = e
             continue
         Ks2, *_, cost = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes, True, f_scale_px,
-                                FOCAL_SEARCH_NFEV, FOCAL_SEARCH_SIGMA)
+                                FOCAL_SEARCH_NFEV, FOCAL_SEARCH_SIGMA, groups=groups)
         if best is None or cost < best[0]:
             best = (cost, [K[0, 0] for K in Ks2])
     if best is None:
@@ -522,7 +548,7 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
                           keypoints_px=None, keypoints_conf=None, focal_search: Sequence[float] | None = None,
                           head_top_px=None, rate_hz: float | None = None,
                           require_upright: bool = True, floor_term: bool | None = None,
-                          extra_keypoints=None) -> PersonCalibration:
+                          extra_keypoints=None, same_cameras: bool = False) -> PersonCalibration:
     """Calibrate V >= 2 cameras from a take of a person; see the module.
 
     limb_px (V, T, 13, 2) and limb_conf (V, T, 13): motion.capture.pose.limb_points of the cameras' keypoint
@@ -538,6 +564,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     upright for a moment (posture; refused otherwise); require_upright=False measures it anyway (benches).
     floor_term: the floor term in the adjustment (default ADJUST_FLOOR); extra_keypoints: keypoints
     reprojected too, as HEELS_AND_TOES (default ADJUST_EXTRA_KEYPOINTS; needs keypoints_px).
+    same_cameras: the cameras are one model (the user says so): those of one image size share one
+    focal length (focal_groups), started at their given ones' geometric mean and refined together.
     """
     px = np.asarray(limb_px, np.float64)
     conf = np.nan_to_num(np.asarray(limb_conf, np.float64))
@@ -567,10 +595,16 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
             raise CalibrationError(f"{names[v]}: too little motion (the keypoints spread {ext:.2f} torso lengths, "
                                    f"need {min_motion:g}): the person should walk about and move their arms")
 
+    groups = focal_groups(sizes, same_cameras)
+    shared = same_cameras and len(set(groups.tolist())) < V
+    if shared:
+        refine_focal = True
+        focal_px = [float(np.exp(np.mean(np.log([focal_px[u] for u in range(V) if groups[u] == groups[v]]))))
+                    for v in range(V)]
     focal_sigma, focal_note = FOCAL_PRIOR_SIGMA, "focal lengths as given" + (", refined" if refine_focal else "")
     if focal_search:
         searched, depth_ratio = _searched_focal(px, conf, ok, sizes, names, focal_search, ransac_px, min_inlier_share,
-                                                min_parallax_deg, f_scale_px, focal_px)
+                                                min_parallax_deg, f_scale_px, focal_px, groups)
         if searched is not None:
             focal_px, focal_sigma, refine_focal = searched, FOCAL_SEARCH_SIGMA, True
             focal_note = (f"focal lengths estimated (the person's distance from {names[0]} varies "
@@ -579,6 +613,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
             focal_note = (f"focal lengths NOT estimated: the person's distance from {names[0]} varies only "
                           f"{depth_ratio:.2f}-fold (need {FOCAL_DEPTH_RATIO:g}; a longer focal and a farther person "
                           "fit alike): the given ones kept" + (", refined" if refine_focal else ""))
+    if shared:
+        focal_note += ", one shared by the cameras of each image size (same cameras)"
     Ks = [pinhole(f, *sizes[v]) for v, f in enumerate(focal_px)]
     Rs, ts, share, parallax = _initial_cameras_any_seed(px, conf, ok, Ks, names, sizes, ransac_px, min_inlier_share,
                                                min_parallax_deg)
@@ -609,7 +645,7 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
         soles = [(p, 0) for p in FEET] + [(n_limb + i, SOLE_KIND[n]) for i, (n, _) in enumerate(extra)
                                           if n in SOLE_KIND and px.shape[2] > n_limb]
     Ks, Rs, ts, Xa, L, _ = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes, refine_focal,
-                                   f_scale_px, max_nfev, focal_sigma, soles)
+                                   f_scale_px, max_nfev, focal_sigma, soles, groups)
     if refine_focal:
         _check_focal_determined(Ks, sizes, names)
     Xa, px, conf, ok = Xa[:, :n_limb], px[:, :, :n_limb], conf[:, :, :n_limb], ok[:, :, :n_limb]
