@@ -229,6 +229,7 @@ def adjust_settings(root, clips=("walk",), camera_sets=None, true_focal=False, *
                                             focal_search=None if true_focal else FOCAL_SEARCH_FOV_DEG, **adjust, **kw)
             except CalibrationError as exc:
                 lines.append(f"{clip} {'+'.join(names)}: refused: {exc}")
+                print(lines[-1], flush=True)
                 continue
             d = calib_against_truth(truth, res.group)
             lines.append(f"{clip} {'+'.join(names)}: rotation {', '.join(f'{x:.2f}' for x in d['rotation_deg'])} deg, "
