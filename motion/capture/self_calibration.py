@@ -18,7 +18,7 @@ shoulders, elbows, hips and knees) and
    first two, each other pair seeds them in turn (_initial_cameras_any_seed);
 3. undoes the detector's single-view left/right swaps over the take with that geometry
    (motion.capture.pose.left_right_of_views);
-4. bundle-adjusts the cameras (rotation, translation, one focal length each) and every frame's 3D
+4. bundle-adjusts the cameras (rotation, translation, one focal length each, or with same_cameras one per image size: focal_groups) and every frame's 3D
    keypoints together (scipy.optimize.least_squares, a sparse Jacobian, the soft_l1 loss against
    the detector's outliers; with extra_keypoints the heels and toes reprojected too), the
    person's bones (`PERSON_BONES`) holding one length each over the take — the constraint that ties
