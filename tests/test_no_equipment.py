@@ -283,17 +283,24 @@ def test_demo_calibration_within_loose_bounds(shared_data):
     assert np.degrees(np.arccos(b_lab @ b_est / np.linalg.norm(b_lab) / np.linalg.norm(b_est))) < 4.0
 
 
-def test_demo_four_cameras_calibrate_together(shared_data):
-    """All four demo cameras at once: cam03 fits no pose against cam01 + cam02 (the seed pair), so
-    another pair seeds them (cam01 + cam04); every camera's rotation against cam01 within 2 deg of the
-    lab calibration's (1.1, 0.5, 1.1 deg at the default field of view; pairs alone 0.9-5.2)."""
+def demo_four_calibrated(shared_data, **options):
+    """(the demo's four lab cameras, calibrate_from_person of all four from the 65 deg default and the
+    lab's cam01-cam02 baseline, with `options`)."""
     names = ["cam01", "cam02", "cam03", "cam04"]
     tracks = demo_tracks(shared_data)
     lab = demo_cameras(shared_data).subset(names)
     lpx, lconf, kw = _stacked([tracks[n] for n in names])
     sizes = [tracks[n].image_size for n in names]
-    res = calibrate_from_person(lpx, lconf, sizes, names, [focal_from_fov(65.0, *s) for s in sizes],
-                                baseline_m=float(lab.baseline(0, 1)), **kw)
+    return lab, calibrate_from_person(lpx, lconf, sizes, names, [focal_from_fov(65.0, *s) for s in sizes],
+                                      baseline_m=float(lab.baseline(0, 1)), **kw, **options)
+
+
+def test_demo_four_cameras_calibrate_together(shared_data):
+    """All four demo cameras at once: cam03 fits no pose against cam01 + cam02 (the seed pair), so
+    another pair seeds them (cam01 + cam04); every camera's rotation against cam01 within 2 deg of the
+    lab calibration's (1.1, 0.5, 1.1 deg at the default field of view; pairs alone 0.9-5.2)."""
+    names = ["cam01", "cam02", "cam03", "cam04"]
+    lab, res = demo_four_calibrated(shared_data)
     assert res.group.names == names
     a, A = lab.cameras[0], res.group.cameras[0]
     for b, B in zip(lab.cameras[1:], res.group.cameras[1:]):

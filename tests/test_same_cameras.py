@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from motion.capture.self_calibration import calibrate_from_person, focal_from_fov, focal_groups
-from tests.demo_data import demo_cameras, demo_tracks
-from tests.test_no_equipment import F_TRUE, H, RIG, W, _relative, _rotation_deg, _stacked, synthetic_take  # noqa: F401
+from tests.test_no_equipment import (F_TRUE, H, RIG, W, _relative, _rotation_deg, _stacked, demo_four_calibrated,
+                                     synthetic_take)  # noqa: F401
 
 
 def test_cameras_of_one_image_size_share_a_focal():
@@ -34,13 +34,7 @@ def test_demo_four_cameras_share_one_focal(shared_data):
     """The demo's four cameras are one model (the lab's focal lengths 1674-1682 px): from the 65 deg
     default, 10 % short, the shared focal comes within 2 % of every lab camera's (0.3 % measured),
     which the take alone does not determine for each camera (kept at the default)."""
-    names = ["cam01", "cam02", "cam03", "cam04"]
-    tracks = demo_tracks(shared_data)
-    lab = demo_cameras(shared_data).subset(names)
-    lpx, lconf, kw = _stacked([tracks[n] for n in names])
-    sizes = [tracks[n].image_size for n in names]
-    res = calibrate_from_person(lpx, lconf, sizes, names, [focal_from_fov(65.0, *s) for s in sizes],
-                                baseline_m=float(lab.baseline(0, 1)), same_cameras=True, **kw)
+    lab, res = demo_four_calibrated(shared_data, same_cameras=True)
     f = res.group.focal_lengths()
     assert np.ptp(f) == 0.0
     np.testing.assert_array_less(np.abs(f / lab.focal_lengths() - 1), 0.02)
