@@ -229,6 +229,7 @@ def adjust_settings(root, clips=("walk",), camera_sets=None, true_focal=False, *
                                             focal_search=None if true_focal else FOCAL_SEARCH_FOV_DEG, **adjust, **kw)
             except CalibrationError as exc:
                 lines.append(f"{clip} {'+'.join(names)}: refused: {exc}")
+                print(lines[-1], flush=True)
                 continue
             d = calib_against_truth(truth, res.group)
             lines.append(f"{clip} {'+'.join(names)}: rotation {', '.join(f'{x:.2f}' for x in d['rotation_deg'])} deg, "
@@ -670,12 +671,15 @@ def main(argv=None) -> int:
                     help="--parts adjust: the heels and toes reprojected too (extra_keypoints=HEELS_AND_TOES)")
     ap.add_argument("--floor-term", action="store_true", dest="floor_term", help="--parts adjust: the floor term on")
     ap.add_argument("--f-scale-px", type=float, dest="f_scale_px", help="--parts adjust: the robust loss's scale (px)")
+    ap.add_argument("--same-cameras", action="store_true", dest="same_cameras",
+                    help="--parts adjust: one focal shared by the cameras of one image size (same_cameras)")
     a = ap.parse_args(argv)
     if a.parts.strip() == "adjust":
         from bench.renders import CAMERAS as RCAMS, RENDER
         from motion.capture.self_calibration import HEELS_AND_TOES
 
-        adjust = {"floor_term": a.floor_term, "extra_keypoints": HEELS_AND_TOES if a.heels_toes else ()}
+        adjust = {"floor_term": a.floor_term, "extra_keypoints": HEELS_AND_TOES if a.heels_toes else (),
+                  "same_cameras": a.same_cameras}
         if a.f_scale_px is not None:
             adjust["f_scale_px"] = a.f_scale_px
         adjust_settings(Path(a.render) if a.render else RENDER, a.clips.split(","), [RCAMS] if a.four else None,
