@@ -699,7 +699,10 @@ def format_sets_section(r: dict, meta: dict, pairs_from: dict | None = None, pai
          f"`{meta.get('command') or 'python bench/truth.py --cameras 3,4 --graphs video --write'}`, {meta['when']}; "
          f"{meta['machine']}{'; ' + meta['load'] if meta.get('load') else ''}; {meta['seconds']:.0f} s. "
          "graphs/video.yaml as a user runs it on 3 and 4 cameras "
-         "(`capture.videos=[...]`, a pose_detector process per camera, MediaPipe live, the true calibration, "
+         "(`capture.videos=[...]`, "
+         + ("the logged detections of an earlier run fed to the stages, MediaPipe not run again"
+            if "--detections" in (meta.get("command") or "") else "a pose_detector process per camera, MediaPipe live")
+         + ", the true calibration, "
          "`triangulate.cameras` naming the set) on every set of 3 and all 4 cameras of the rendered clips, scored "
          f"as the pairs (bench/truth.py's docstring). Settings were chosen on the **{TUNING_CLIP}** (with pairs); "
          f"the dance is held out. The best pair: {pairs_note or 'the pairs of the same run'}.", "",
