@@ -342,13 +342,13 @@ class CameraGroup:
 
     def triangulate(self, points_px: np.ndarray, confidence: np.ndarray | None = None,
                     max_reprojection_px: float = 20.0, min_views: int = 2,
-                    min_confidence: float = 0.0, **views_kw) -> "MultiViewPoints":
+                    min_confidence: float = 0.0, set_aside_px=None) -> "MultiViewPoints":
         """Pixels (V, ..., 2) (NaN: not seen) and confidence (V, ...) -> world points; see triangulate_views
-        (`views_kw`: its set_aside_px)."""
+        (set_aside_px: three or more views, None: not used)."""
         pts = np.asarray(points_px, np.float64)
         self._check_views(pts)
         return triangulate_views(self.normalise(pts), self.projections(), self.focal_lengths(), confidence,
-                                 max_reprojection_px, min_views, min_confidence, **views_kw)
+                                 max_reprojection_px, min_views, min_confidence, set_aside_px)
 
     def projections(self) -> np.ndarray:
         """(V, 3, 4) world -> normalised coordinates of every camera."""

@@ -590,11 +590,6 @@ def _limb_points_of(results) -> tuple[np.ndarray, np.ndarray]:
                        stacked("keypoints_conf"))
 
 
-def _aside(set_aside_px) -> dict:
-    """CameraGroup.triangulate's set_aside_px where one is given (three or more views), else nothing."""
-    return {} if set_aside_px is None else {"set_aside_px": set_aside_px}
-
-
 def _effectors_used(results) -> np.ndarray | None:
     """(V, T, 5) the effectors' views that T triangulations kept (three or more views: not set aside,
     motion.capture.take.ViewsTriangulation), None when none was set aside (a pair: every view)."""
@@ -632,7 +627,7 @@ def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_val
     (three or more views, None: not used)."""
     valid = np.asarray(effector_valid, bool)
     chain = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=max_reprojection_px,
-                              **_aside(set_aside_px))
+                              set_aside_px=set_aside_px)
     seen = (np.isfinite(limb_px[:, :, 5:]).all(-1) & (limb_conf[:, :, 5:] > 0))
     recovered = (seen.sum(axis=0) >= 2) & ~chain.valid
     points, used = chain.points, chain.used
@@ -819,7 +814,7 @@ def rescued_by_track(kept: np.ndarray, candidates: np.ndarray, lengths: np.ndarr
     T, P = X.shape[:2]
     known = np.isfinite(X).all(-1)
     open_ = np.isfinite(cand).all(-1) & ~known
-    open_[:, [p for p in range(P) if p not in points]] = False
+    open_ &= np.isin(np.arange(P), points)
     rescued = np.zeros((T, P), bool)
     lengths = np.asarray(lengths, np.float64)
     offsets = np.array([d for d in range(-half_window, half_window + 1) if d])
@@ -915,7 +910,7 @@ def body_points_of(group, triangulations, max_reprojection_px: float = 15.0, hel
     kconf = np.where(np.isfinite(kpx).all(-1), np.nan_to_num(kconf), 0.0)
     px = np.concatenate([limb_px[:, :, 5:], kpx], axis=2)
     conf = np.concatenate([limb_conf[:, :, 5:], kconf], axis=2)
-    r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px, **_aside(set_aside_px))
+    r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px, set_aside_px=set_aside_px)
     used_conf = np.where(r.used, conf, np.inf).min(axis=0)
     confidence = np.where(r.valid & np.isfinite(used_conf), used_conf, 0.0).astype(np.float32)
     points = np.where(r.valid[..., None], r.points, np.nan)

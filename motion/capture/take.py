@@ -270,8 +270,7 @@ def triangulate_views(group, effectors_px, effectors_conf, effectors_reason, key
     for v in range(V):
         px[v], conf[v], reason[v], kpx[v], kconf[v] = swap_view_labels(swapped[v], px[v], conf[v], reason[v],
                                                                        kpx[v], kconf[v])
-    r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px,
-                          **({} if set_aside_px is None else {"set_aside_px": set_aside_px}))
+    r = group.triangulate(px, conf, max_reprojection_px=max_reprojection_px, set_aside_px=set_aside_px)
     err = np.nanmax(np.where(np.isfinite(r.errors), r.errors, -np.inf), axis=0)
     err = np.where(np.isfinite(err), err, np.nan)
     seen = (reason == OK).sum(axis=0) >= 2
