@@ -950,8 +950,9 @@ def fit_limb_angle(m_along, m_across, end_dist, l1, l2, end_weight: float = LIMB
 
 
 def _rot_about(axis, deg):
+    """The rotation (3, 3) about unit ``axis`` by ``deg``, or (N, 3, 3) for deg (N,) (Rodrigues)."""
     axis = np.asarray(axis, dtype=np.float64)
-    a = np.radians(deg)
+    a = np.radians(np.asarray(deg, dtype=np.float64))[..., None, None]
     kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     return np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
 
@@ -1316,10 +1317,7 @@ def _nearest_ball(local, limit: JointLimit) -> np.ndarray:
                 v[far] = _toward(rr[far], v[far], np.full(int(far.sum()), limit.max_swing - 1e-6))
     if limit.twist is not None:
         tw = np.clip(tw, *limit.twist)
-    c, s_ = np.cos(np.radians(tw)), np.sin(np.radians(tw))
-    rx = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-    twist = np.eye(3) + s_[:, None, None] * rx + (1.0 - c)[:, None, None] * (rx @ rx)   # about r by tw (Rodrigues)
-    return _rot_between(rr, _unit(v)) @ twist
+    return _rot_between(rr, _unit(v)) @ _rot_about(r, tw)
 
 
 def nearest_within_limits(rotations, which, limits: Mapping[str, JointLimit] | None = None):
