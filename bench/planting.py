@@ -28,6 +28,9 @@ process with planting off and on (bvh_rows), scored the same way against the cle
 The settings (ik_solver `plant_blend_s`, motion.body.planting.HOLD_SPEED_M_S, motion.body.full.
 PLANT_END_WEIGHT) were chosen on the walk with `--tune` (each run's logged spline keypoints solved
 again in Python by the nodes' own functions, each setting of VARIANTS); the dance is held out.
+`--knees`: where the knees' cost came from (the held place, its ankle's weight, each alone) and the
+ik node's rule since (the held direction at the keypoint's reach, no weight: motion.body.planting.
+keep_reach), on bench/truth.py's logs.
 
     python bench/planting.py                      # runs the graphs; prints the tables
     python bench/planting.py --write              # ... and writes "Planted feet" in bench/RESULTS.md
@@ -37,6 +40,7 @@ again in Python by the nodes' own functions, each setting of VARIANTS); the danc
     python bench/planting.py --from-json run.json --work DIR --contacts   # + the ankles' contacts against the soles'
     python bench/planting.py --from-json run.json --before old.json --write   # the figures before → after
     python bench/planting.py --blends --work DIR --write   # the blend's grid on the logs in DIR (bench/contact_errors.py's)
+    python bench/planting.py --knees --work DIR --json k.json   # the knees' cost: before, its parts, after (bench/truth.py's logs)
 """
 from __future__ import annotations
 
@@ -171,10 +175,10 @@ def bvh_rows(clips=BVH_CLIPS, seeds=BVH_SEEDS) -> list:
             body = estimate_full_body(fitted, ok, names=LIMB_KEYPOINTS)
             row = {"clip": name, "seed": seed, "fps": fps}
             for label in ("off", "on"):
-                pos, weights = fitted, None
-                if label == "on":
-                    pos, weights, _, _ = planted_points(times, fitted, ok, LIMB_KEYPOINTS)
-                pose = solve_full_body(pos, ok, body, names=LIMB_KEYPOINTS, plant_weights=weights)
+                pos = fitted
+                if label == "on":    # as the ik node: the held places at the keypoints' reach, fitted alike
+                    pos = planted_points(times, fitted, ok, LIMB_KEYPOINTS)[0]
+                pose = solve_full_body(pos, ok, body, names=LIMB_KEYPOINTS)
                 rot, _, _ = limit_and_refit_full(times, pose.rotations, pose.valid)
                 X = full_body_fk(pose.root_position, rot, body)
                 pts = np.full(clean.shape, np.nan)
@@ -220,8 +224,11 @@ def run_both(clip: str, pair, work: Path, detections: Path | None = None) -> dic
 # ---- tuning: the logged keypoints solved again ------------------------------------------------------
 def replay(log: Path, clip: str, variant=None, soles: bool = True) -> np.ndarray:
     """(T, 13, 3) the character's points from a run's logged spline keypoints solved again as the ik
-    and limits nodes do (variant (blend_s, hold speed, ankle weight, drift); None: no planting), turned back
-    to the truth's world."""
+    and limits nodes do (variant (blend_s, hold speed, ankle weight, drift[, reach]); None: no planting),
+    turned back to the truth's world. reach: "held" (the default: the held place as it is, the leg's fit
+    weighing its ankle 1 + weight times the plant weight, the rule before REACH), "kept" (the held place
+    at the ankle keypoint's reach from the hip, motion.body.planting.keep_reach, weighed alike: the ik
+    node's), "none" (the ankles not moved, only weighed: the weight's own cost)."""
     import motion.body.full as full
     from bench.truth import logged_keypoints
     from motion.body.contacts import foot_contacts, foot_points
@@ -234,15 +241,19 @@ def replay(log: Path, clip: str, variant=None, soles: bool = True) -> np.ndarray
     if variant is not None:
         blend_s, hold_speed, weight = variant[:3]
         drift = variant[3]
+        reach = variant[4] if len(variant) > 4 else "held"
         k = [names.index("LeftFoot"), names.index("RightFoot")]
+        kh = [names.index("LeftHip"), names.index("RightHip")]
         feet, heels, toes = foot_points(names, pos, valid)    # as planted_points: the soles where given
         c = foot_contacts(t, feet, heels, toes) if soles else foot_contacts(t, feet)    # not: the ankles alone
-        held = plant_feet(t, feet, c.planted, blend_s, hold_speed_m_s=hold_speed, drift_m=drift)
-        pos[:, k] = np.where(valid[:, k, None], held.feet, pos[:, k])
-        weights = held.weight
+        hips = np.where(valid[:, kh, None], pos[:, kh], np.nan) if reach == "kept" else None
+        held = plant_feet(t, feet, c.planted, blend_s, hold_speed_m_s=hold_speed, drift_m=drift, hips=hips)
+        if reach != "none":
+            pos[:, k] = np.where(valid[:, k, None], held.feet, pos[:, k])
+        weights = None if reach == "kept" else held.weight
     default_weight = full.PLANT_END_WEIGHT
     try:    # the ankle's weight is the module's setting: the variant's for this solve only
-        full.PLANT_END_WEIGHT = default_weight if variant is None else variant[2]
+        full.PLANT_END_WEIGHT = default_weight if variant is None else float(variant[2])
         sol = solve_full_body(pos, valid, body, names, plant_weights=weights)
     finally:
         full.PLANT_END_WEIGHT = default_weight
@@ -255,6 +266,13 @@ def replay(log: Path, clip: str, variant=None, soles: bool = True) -> np.ndarray
         if joint in JOINT_KEYPOINTS:
             out[rows, POINTS.index(JOINT_KEYPOINTS[joint])] = X[:, j]
     return (out / (summary.get("scale") or 1.0)) @ rotation_about_y(summary.get("heading_deg") or 0.0)
+
+
+def node_variant(blend_s: float):
+    """replay's variant for the ik node's rule at `blend_s`: the modules' hold speed and drift, the held
+    direction at the keypoint's reach, no ankle weight."""
+    from motion.body.planting import DRIFT_M, HOLD_SPEED_M_S
+    return (blend_s, HOLD_SPEED_M_S, 0.0, DRIFT_M, "kept")
 
 
 def tune(work: Path, clip: str = TUNING_CLIP) -> list:
@@ -278,11 +296,9 @@ def contacts_rows(work: Path, rows) -> list:
     """Per run (--detections: the stages' run with planting on) its logged keypoints solved again at the
     settings with the contacts from the ankles alone (the rule before the sole models) and from the soles
     (the graph's): the same detections and spline, the contacts alone changed."""
-    from motion.body.full import PLANT_END_WEIGHT
-    from motion.body.planting import DRIFT_M, HOLD_SPEED_M_S
     from nodes.ik_solver import IkSolver
 
-    variant = (IkSolver.params["plant_blend_s"].default, HOLD_SPEED_M_S, PLANT_END_WEIGHT, DRIFT_M)
+    variant = node_variant(IkSolver.params["plant_blend_s"].default)
     out = []
     for row in rows:
         log = work / f"{row['clip']}_{row['pair'].replace('+', '_')}_video.mcap"
@@ -300,11 +316,12 @@ BLENDS = (0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)
 
 def _logs(work: Path, clip: str) -> list[tuple[str, Path]]:
     """[(pair, the log of a run of the stages)] in `work`: this bench's (`_on`), bench/contact_errors.py's
-    (`_calibration`, planting off: the spline's keypoints are the same) or a whole run's."""
+    (`_calibration`, planting off: the spline's keypoints are the same), bench/truth.py's (`_stages`) or a
+    whole run's."""
     out = []
     for pair in (("cam1", "cam2"), ("cam3", "cam4"), *scored_pairs(clip)):
         tag = f"{clip}_{pair[0]}_{pair[1]}_video"
-        for name in (f"{tag}_on.mcap", f"{tag}_calibration.mcap", f"{tag}.mcap"):
+        for name in (f"{tag}_on.mcap", f"{tag}_calibration.mcap", f"{tag}_stages.mcap", f"{tag}.mcap"):
             if (work / name).is_file() and "+".join(pair) not in [p for p, _ in out]:
                 out.append(("+".join(pair), work / name))
                 break
@@ -315,8 +332,6 @@ def blend_rows(work: Path, clips=CLIPS) -> list:
     """Per clip and pair with a log in `work`, the logged keypoints solved again (`replay`) unplanted and
     with each blend of BLENDS (the hold speed, the ankle's weight and the drift the modules')."""
     from bench.truth import logged_keypoints
-    from motion.body.full import PLANT_END_WEIGHT
-    from motion.body.planting import DRIFT_M, HOLD_SPEED_M_S
 
     rows = []
     for clip in clips:
@@ -325,7 +340,7 @@ def blend_rows(work: Path, clips=CLIPS) -> list:
             row = {"clip": clip, "pair": pair, "log": log.name, "soles": soles, "off": score(replay(log, clip), clip),
                    "blends": {}}
             for b in BLENDS:
-                row["blends"][str(b)] = score(replay(log, clip, (b, HOLD_SPEED_M_S, PLANT_END_WEIGHT, DRIFT_M)), clip)
+                row["blends"][str(b)] = score(replay(log, clip, node_variant(b)), clip)
             rows.append(row)
             print(f"{clip} {pair}: " + ", ".join(f"{b} s feet jitter {row['blends'][str(b)]['jitter_ratio_feet']:.2f}"
                                                  for b in BLENDS), file=sys.stderr, flush=True)
@@ -394,6 +409,52 @@ BLENDS_SAYS = [
     "was not run again.",
 ]
 
+
+
+# ---- the knees' cost (issue #27: planting no worse than without contacts) ---------------------------
+def knee_variants():
+    """[(label, replay's variant)]: unplanted, the rule before (the held place, its ankle weighed 30x
+    more), its two parts alone, and the ik node's (the held direction at the keypoint's reach)."""
+    from motion.body.planting import BLEND_S, DRIFT_M, HOLD_SPEED_M_S
+    held = (BLEND_S, HOLD_SPEED_M_S)
+    return [("off", None), ("before: the held place, ankle weight 30", (*held, 30.0, DRIFT_M, "held")),
+            ("the weight alone (ankles not moved)", (*held, 30.0, DRIFT_M, "none")),
+            ("the held place alone (weight 0)", (*held, 0.0, DRIFT_M, "held")),
+            ("after: the held direction, the keypoint's reach", (*held, 0.0, DRIFT_M, "kept"))]
+
+
+def knee_rows(work: Path, clips=CLIPS) -> list:
+    """Per clip and pair with a log in `work`, the logged keypoints solved again (`replay`) at each of
+    knee_variants, scored as the section 'Planted feet'."""
+    rows = []
+    for clip in clips:
+        for pair, log in _logs(work, clip):
+            if pair not in ["+".join(p) for p in scored_pairs(clip)]:
+                continue
+            row = {"clip": clip, "pair": pair, "log": log.name,
+                   "variants": {label: score(replay(log, clip, v), clip) for label, v in knee_variants()}}
+            rows.append(row)
+            print(f"{clip} {pair}: done", file=sys.stderr, flush=True)
+    return rows
+
+
+def format_knees(rows) -> str:
+    lines = ["| clip | pair | planting | travel median mm | sink median mm | jitter / truth's: feet | knees median mm "
+             "(L / R) | feet median mm (L / R) | 13 points' mean median mm | the most worse point vs off, mm |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        tag = " (tuning)" if r["clip"] == TUNING_CLIP else " (held out)"
+        off = r["variants"]["off"]["accuracy"]
+        for label, s in r["variants"].items():
+            acc = s["accuracy"]
+            d = {p: acc[p][0] - off[p][0] for p in POINTS}
+            worst = max(d, key=d.get)
+            lines.append(f"| {r['clip']}{tag} | {r['pair']} | {label} | {_f(s['travel_median'])} | {_f(s['sink_median'])} | "
+                         f"{_f(s['jitter_ratio_feet'], 2)} | {_f(acc['LeftKnee'][0])} / {_f(acc['RightKnee'][0])} | "
+                         f"{_f(acc['LeftFoot'][0])} / {_f(acc['RightFoot'][0])} | "
+                         f"{_f(float(np.mean([acc[p][0] for p in POINTS])), 2)} | "
+                         f"{'' if label == 'off' else f'{d[worst]:+.1f} ({worst})'} |")
+    return "\n".join(lines) + "\n"
 
 
 # ---- the section ----------------------------------------------------------------------------------
@@ -548,7 +609,15 @@ def main(argv=None) -> int:
                     help=f"the blend's grid on the logs in --work (walk: chosen; dance: held out); writes {BLENDS_SECTION!r}")
     ap.add_argument("--bvh-only", type=Path, default=None,
                     help="add the BVH clips' rows to this --json's scores (the renders not run again)")
+    ap.add_argument("--knees", action="store_true",
+                    help="the knees' cost: the logs in --work solved again unplanted, planted as before and as the ik node does")
     a = ap.parse_args(argv)
+    if a.knees:
+        rows = json.loads(a.from_json.read_text()) if a.from_json else knee_rows(a.work, [c for c in a.clips.split(",") if c])
+        if a.json:
+            a.json.write_text(json.dumps(rows, indent=1))
+        print(format_knees(rows))
+        return 0
     if a.blends:
         if a.from_json:
             data = json.loads(a.from_json.read_text())
@@ -581,7 +650,6 @@ def main(argv=None) -> int:
             r["contacts"] = contacts_rows(a.work, r["rows"])
             a.from_json.write_text(json.dumps(r, indent=1))
     else:
-        from motion.body.full import PLANT_END_WEIGHT
         from motion.body.planting import DRIFT_M, HOLD_SPEED_M_S
         from nodes.ik_solver import IkSolver
 
@@ -606,7 +674,7 @@ def main(argv=None) -> int:
             "when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
             "seconds": (datetime.datetime.now() - t0).total_seconds(),
             "blend_s": IkSolver.params["plant_blend_s"].default, "hold_speed": HOLD_SPEED_M_S,
-            "end_weight": PLANT_END_WEIGHT, "drift": DRIFT_M}}
+            "end_weight": 0.0, "reach": "kept", "drift": DRIFT_M}}
         if a.json:
             a.json.write_text(json.dumps(r, indent=1))
     before = json.loads(a.before.read_text()) if a.before else None

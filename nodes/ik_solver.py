@@ -25,7 +25,8 @@ invalid: its root would be where the person was; motion.body.full.solve_live).
 ankles (heels and toes where the keypoints carry them) as contacts.csv's are
 (motion.body.contacts.foot_contacts), and a planted foot's ankle is held in place on the floor, never
 below the foot's planted height, eased in and out over `plant_blend_s` (motion.body.planting.
-planted_points); the leg's fit weighs the held ankle (solve_full_body's plant_weights). Live the
+planted_points: the held place's direction from the hip, the ankle keypoint's reach, so the knee keeps
+its keypoint's bend); the leg is fitted to it as to any ankle. Live the
 contacts would need the frames after them: not planted (said once). The seed's 15 DOF are not planted.
 """
 from __future__ import annotations
@@ -79,7 +80,9 @@ class IkSolver(Node):
                        ("fit", "points", "reach")),
         # Off by default: on the Pose2Sim demo (a person bowing in place, the feet planted all the take)
         # the held ankles pulled the knees 2-14 mm (median) from the four cameras' (bench/RESULTS.md
-        # "Planted feet"), against issue #27's "no worse than without contacts".
+        # "Planted feet"), against issue #27's "no worse than without contacts". The held reach's knee
+        # cost is mended (keep_reach), but the held places still put the held-out dance's feet 4 mm
+        # further from the truth on two pairs (bench/RESULTS.md "Planted feet: the knees' cost").
         "plant": Param(bool, False, "full, offline: hold a planted foot in place on the floor during its contacts "
                                     "(motion.body.planting.planted_points)"),
         "plant_blend_s": Param(float, BLEND_S, "plant: seconds the hold eases in and out over, centred on each contact's ends"),
@@ -109,26 +112,26 @@ class IkSolver(Node):
         return self.names is not None and self.p["body"] == "full"
 
     def _planted(self, stamps, pos, valid):
-        """(positions, plant weights (N, 2) or None): the ankles held where their foot is planted
+        """The positions with the ankles held where their foot is planted
         (`plant`, offline; the module docstring), the take unchanged otherwise or where the contacts
         cannot be found (said)."""
         if not self.p["plant"] or self.p["live"] or len(stamps) < 2:
             if self.p["plant"] and self.p["live"] and not self._said_live:
                 self._said_live = True
                 self.log.info("plant: live, the feet are not planted (a contact's hold needs the frames after it)")
-            return pos, None
+            return pos
         from motion.body.contacts import ContactError
         from motion.body.planting import planted_points
 
         names = list(self.names)
         try:
-            out, weights, contacts, held = planted_points(stamps, pos, valid, names, self.p["plant_blend_s"])
+            out, _, contacts, held = planted_points(stamps, pos, valid, names, self.p["plant_blend_s"])
         except ContactError as e:
             self.log.warning("plant: %s; the feet are not planted", e)
-            return pos, None
+            return pos
         self.log.info("plant: the left and right foot held at %d and %d place(s) (contacts in %d and %d frames)",
                       len(held.anchors[0]), len(held.anchors[1]), *contacts.planted.sum(axis=0).tolist())
-        return out, weights
+        return out
 
     # ---- seed -------------------------------------------------------------------------------
     def _solve(self, stamps, pos, valid) -> None:
@@ -161,17 +164,17 @@ class IkSolver(Node):
         from motion.body.full import solve_full_body, solve_live
 
         body = self._full_body(pos, valid)
-        pos, weights = self._planted(stamps, pos, valid)
+        pos = self._planted(stamps, pos, valid)
         # Live, the previous message's pose carries on (a joint not solved here held from it, the
         # limbs' way of bending, the Euler branch): frame by frame as the whole take.
         if self.p["live"]:
             # the previous message's pose carried on while its pelvis is fresh (motion.body.full.solve_live)
             sol, self.root_seen = solve_live(pos, valid, stamps, body, self.names, self.last, self.root_seen,
-                                             self.p["max_hold_s"], limbs=self.p["limbs"], plant_weights=weights)
+                                             self.p["max_hold_s"], limbs=self.p["limbs"])
             if len(stamps):
                 self.last = sol
         else:
-            sol = solve_full_body(pos, valid, body, self.names, limbs=self.p["limbs"], plant_weights=weights)
+            sol = solve_full_body(pos, valid, body, self.names, limbs=self.p["limbs"])
         rot, ok, flags = sol.rotations, np.asarray(sol.valid, bool), np.asarray(sol.flags, np.uint8)
         for sl in blocks(len(stamps), 0 if self.p["live"] else self.p["block"]):
             self.publish("body", body_pose_frame(stamps[sl], sol.root_position[sl], rot[sl], ok[sl], flags[sl],

@@ -90,6 +90,38 @@ def test_an_unseen_ankle_stays_unseen_and_bad_arguments_are_named():
         plant_feet(t, feet, planted, blend_s=-1.0)
 
 
+def test_with_the_hips_a_held_target_keeps_its_ankles_reach_along_the_held_direction():
+    """keep_reach: the held place turns the leg (its direction from the hip) and the ankle keypoint's
+    distance from the hip stays the leg's reach (the knee's bend is the keypoints')."""
+    from motion.body.planting import keep_reach
+
+    t, clean, planted = stepping_feet()
+    rng = np.random.default_rng(3)
+    noisy = clean + rng.normal(0.0, 0.006, clean.shape)
+    hips = clean + np.array([0.0, 0.8, 0.0]) + rng.normal(0.0, 0.01, clean.shape)   # above each ankle, moving
+    c = foot_contacts(t, noisy)
+    plain = plant_feet(t, noisy, c.planted)
+    kept = plant_feet(t, noisy, c.planted, hips=hips)
+    reach = np.linalg.norm(noisy - hips, axis=-1)
+    np.testing.assert_allclose(np.linalg.norm(kept.feet - hips, axis=-1), reach, atol=1e-12)
+    cos = np.einsum("nfi,nfi->nf", kept.feet - hips, plain.feet - hips) / (
+        np.linalg.norm(kept.feet - hips, axis=-1) * np.linalg.norm(plain.feet - hips, axis=-1))
+    assert cos.min() > 1 - 1e-12                              # on the line from the hip to the held place
+    free = plain.feet == noisy
+    np.testing.assert_array_equal(kept.feet[free.all(axis=-1)], noisy[free.all(axis=-1)])   # unmoved: untouched
+    # a leg standing up from its foot: the reach is the height, the place across the floor still held
+    moved = np.linalg.norm((plain.feet - noisy)[..., [0, 2]], axis=-1) > 0.003
+    assert moved.sum() > 20
+    assert np.abs((kept.feet - plain.feet)[..., [0, 2]]).max() < 0.001
+    # an unseen hip keeps the target; shapes are checked
+    hips[5:9, 0] = np.nan
+    np.testing.assert_array_equal(keep_reach(plain.feet, noisy, hips)[5:9, 0], plain.feet[5:9, 0])
+    with pytest.raises(ContactError, match="hips"):
+        plant_feet(t, noisy, c.planted, hips=hips[:, :1])
+    with pytest.raises(ContactError, match="keep_reach"):
+        keep_reach(plain.feet[:, :1], noisy, hips)
+
+
 # ---- the walk render: MediaPipe's landmarks of cam1 + cam2, the true cameras ------------------------
 _MP = {"Head": (7, 8), "LeftHand": (15,), "RightHand": (16,), "LeftFoot": (27,), "RightFoot": (28,),
        "LeftShoulder": (11,), "RightShoulder": (12,), "LeftElbow": (13,), "RightElbow": (14,), "LeftHip": (23,),
@@ -142,12 +174,14 @@ def _render_soles(render, t, clip="walk"):
 
 
 # (clip, without planting at least, with planting at most, by at least): the median over the truth's
-# contacts of the solved ankle's travel beyond the truth ankle's own, metres (measured 34 -> 15 mm on
-# the walk, 7.8 -> 1.5 mm on the dance; with the contacts from the soles, as the video graph finds them
-# since issue #27's sole models, 34 -> 15 and 7.8 -> 1.2 mm). The walk's stance ankle rolls at about
-# 0.3 m/s (its contacts are held in their slowest frames only, motion.body.planting.HOLD_SPEED_M_S);
-# the dancer's feet stand.
-SLIDES = (("walk", 0.025, 0.020, 0.012), ("dance", 0.005, 0.004, 0.004))
+# contacts of the solved ankle's travel beyond the truth ankle's own, metres. With the held reach (the
+# rule before keep_reach) 34 -> 15 mm on the walk, 7.8 -> 1.2-1.5 mm on the dance; with the keypoint's
+# reach kept (the ik node's since) 34 -> 26 and 7.8 -> 7.0-7.5 mm: on these inputs (the landmarks
+# triangulated directly, no graph) the ankle keypoint's distance from the hip scatters by centimetres,
+# and that part of the slide stays (the graph's logged runs: bench/RESULTS.md "Planted feet: the
+# knees' cost"). The walk's stance ankle rolls at about 0.3 m/s (its contacts are held in their slowest
+# frames only, motion.body.planting.HOLD_SPEED_M_S); the dancer's feet stand.
+SLIDES = (("walk", 0.025, 0.028, 0.006), ("dance", 0.005, 0.0078, 0.0002))
 
 
 @pytest.mark.parametrize("soles", (False, True), ids=("ankles", "soles"))
@@ -162,14 +196,16 @@ def test_on_the_renders_a_planted_foot_holds_where_without_planting_it_slides(sh
     # soles: the contacts as the video graph finds them (MediaPipe's heels and toes, MEDIAPIPE_SOLES)
     heels, toes = _render_soles(shared_data / "render", t, clip) if soles else (None, None)
     c = foot_contacts(t, np.where(ok[:, k, None], pts[:, k], np.nan), heels, toes)
-    held = plant_feet(t, pts[:, k], c.planted)
+    hips = np.where(ok[:, [9, 10], None], pts[:, [9, 10]], np.nan)     # LeftHip, RightHip: the leg's reach kept
+    held = plant_feet(t, pts[:, k], c.planted, hips=hips)
     planted_pts = pts.copy()
     planted_pts[:, k] = np.where(ok[:, k, None], held.feet, pts[:, k])
-    ankles = {}
-    for label, p, w in (("off", pts, None), ("on", planted_pts, held.weight)):
-        sol = solve_full_body(p, ok, body, plant_weights=w)
+    ankles, knees = {}, {}
+    for label, p in (("off", pts), ("on", planted_pts)):
+        sol = solve_full_body(p, ok, body)           # as the ik node: the held ankle fitted as any other
         X = full_body_fk(sol.root_position, sol.rotations, body)
         ankles[label] = X[:, [J["LeftFoot"], J["RightFoot"]]]
+        knees[label] = X[:, [J["LeftLeg"], J["RightLeg"]]]
     beyond = {"off": [], "on": []}
     for f in range(2):
         for a, b in contact_stretches(truth_planted[:, f]):
@@ -182,11 +218,17 @@ def test_on_the_renders_a_planted_foot_holds_where_without_planting_it_slides(sh
     assert off > off_at_least, off       # the detector's noise slides the stance foot beyond the truth's own
     assert on < on_at_most, on           # held, it travels less
     assert on < off - by
-    # the held frames: the solved ankle is on the held target (the leg's fit weighs it), within 5 mm
+    # the held frames: the solved ankle is on the held target across the floor (X, Z) within 5 mm
     w1 = (held.weight >= 1.0) & ok[:, k]
     assert w1.sum() >= 10
-    err = np.linalg.norm(ankles["on"] - held.feet, axis=-1)[w1]
+    err = np.linalg.norm((ankles["on"] - held.feet)[..., [0, 2]], axis=-1)[w1]
     assert np.median(err) < 0.005, np.median(err)
+    # and the knees no worse against the truth's than unplanted (issue #27): the held direction at the
+    # keypoint's reach leaves the knee's bend to its keypoint (with the held reach: +1-4 mm on the walk)
+    a = np.genfromtxt(shared_data / "render" / clip / "truth_joints.csv", delimiter=",", names=True)
+    truth_knees = np.stack([np.stack([a[f"{s}Knee{c}"] for c in "XYZ"], axis=1) for s in ("Left", "Right")], axis=1)
+    med = {label: np.nanmedian(np.linalg.norm(knees[label] - truth_knees, axis=-1), axis=0) for label in knees}
+    assert (med["on"] <= med["off"] + 0.001).all(), med
 
 
 def test_the_ik_node_plants_the_feet_unless_told_not_to(shared_data):
@@ -210,7 +252,8 @@ def test_the_ik_node_plants_the_feet_unless_told_not_to(shared_data):
         assert ("plant:" in run.log) == plant
     c = foot_contacts(t, np.where(ok[:, [3, 4], None], pts[:, [3, 4]], np.nan))
     held = plant_feet(t, pts[:, [3, 4]], c.planted)
-    steps = {p: np.linalg.norm(np.diff(feet[p], axis=0), axis=-1)[(held.weight[1:] >= 1) & (held.weight[:-1] >= 1)]
+    # across the floor (X, Z): the leg's reach (mostly up and down in a stance) is the keypoints' (keep_reach)
+    steps = {p: np.linalg.norm(np.diff(feet[p][..., [0, 2]], axis=0), axis=-1)[(held.weight[1:] >= 1) & (held.weight[:-1] >= 1)]
              for p in feet}
     assert np.median(steps[False]) > 0.002          # frame to frame, the unplanted stance ankle wanders
     assert np.median(steps[True]) < 0.5 * np.median(steps[False])

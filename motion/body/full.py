@@ -900,7 +900,9 @@ LIMB_FIT_END_WEIGHT = 1.0
 # A planted foot's ankle weighs this much more (times the plant weight, solve_full_body's plant_weights):
 # chosen on the walk render (bench/planting.py): 30 holds the ankle about as well as 1e4 does (its travel
 # in a contact beyond the truth's 7.4 against 6.9 mm) while the knee stays nearer its keypoint (median
-# error +1.1 mm against planting off, +2.5 with 1e4).
+# error +1.1 mm against planting off, +2.5 with 1e4). The ik node no longer weighs it (the held place
+# at the keypoint's reach, motion.body.planting.keep_reach: the weight alone cost the walk's knees up to
+# 2.5 mm): bench/planting.py --knees measures the two (bench/RESULTS.md "Planted feet: the knees' cost").
 PLANT_END_WEIGHT = 30.0
 _FIT_GRID = 33          # fit_limb_angle's starting grid over [0, pi]
 _FIT_NEWTON_STEPS = 4

@@ -21,10 +21,17 @@ height, and blended in and out so the leg does not snap.
   below the plane its planted samples lie on is the detector's noise (a swing foot passes at least
   that high).
 
-The IK then puts the leg's end on the held target (motion.body.full.solve_full_body's
-``plant_weights``: the limb fit weighs the ankle that much more), so the thigh and shin take the
-difference. Offline only: a contact's anchor and its end need the frames after it. Settings chosen on
-the walk render (bench/planting.py, bench/RESULTS.md "Planted feet").
+- with the hips given (``hips``: the hip keypoints), each moved target is put back at its own ankle
+  keypoint's distance from the hip, on the line from the hip to the held place (``keep_reach``): the
+  hold turns the leg towards its place and the knee and ankle keypoints keep the leg's reach (the
+  knee's bend). Holding the reach too cost the walk's knees 1-4 mm (median, against unplanted): a
+  stance leg is nearly straight, where a few mm of hip-to-ankle distance are centimetres of knee, and
+  the held place's distance is not the person's (bench/RESULTS.md "Planted feet: the knees' cost").
+
+The IK then fits the leg to the knee keypoint and the held target as it fits any other frame
+(motion.body.full.solve_full_body, limbs "fit": both points weighed alike). Offline only: a
+contact's anchor and its end need the frames after it. Settings chosen on the walk render
+(bench/planting.py, bench/RESULTS.md "Planted feet").
 """
 from __future__ import annotations
 
@@ -35,7 +42,7 @@ import numpy as np
 from motion.body.contacts import (Contacts, ContactError, FloorPlane, contact_stretches, fit_plane, foot_contacts,
                                   foot_points, point_speed)
 
-__all__ = ["PlantedFeet", "plant_feet", "planted_points", "held_stretches", "drift_segments", "BLEND_S",
+__all__ = ["PlantedFeet", "plant_feet", "planted_points", "held_stretches", "drift_segments", "keep_reach", "BLEND_S",
            "HOLD_SPEED_M_S", "HOLD_WINDOW_S", "DRIFT_M"]
 
 # The ease in and out of a contact, seconds (centred on its ends): chosen on the walk render
@@ -126,12 +133,32 @@ def _ramps(t, s0, s1, up_at, down_at, blend_s) -> np.ndarray:
     return np.minimum(up, down)
 
 
+def keep_reach(targets, feet, hips) -> np.ndarray:
+    """(N, 2, 3) each target (N, 2, 3) moved along the line from its hip (``hips`` (N, 2, 3), left,
+    right) to the ankle keypoint's own distance from that hip (``feet`` (N, 2, 3)): the target's
+    direction from the hip, the keypoint's reach. A frame whose hip or ankle is unseen (NaN), or
+    whose target is at the hip, keeps its target."""
+    t = np.asarray(targets, np.float64)
+    p, h = np.asarray(feet, np.float64), np.asarray(hips, np.float64)
+    if not (t.shape == p.shape == h.shape) or t.shape[-2:] != (2, 3):
+        raise ContactError(f"keep_reach: targets, feet and hips must be (N, 2, 3) alike, got {t.shape}, {p.shape}, {h.shape}")
+    to_target = t - h
+    dist = np.linalg.norm(to_target, axis=-1, keepdims=True)
+    reach = np.linalg.norm(p - h, axis=-1, keepdims=True)
+    ok = np.isfinite(dist) & np.isfinite(reach) & (dist > 1e-9)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        moved = h + to_target * (reach / dist)
+    return np.where(ok, moved, t)
+
+
 def plant_feet(times, feet, planted, blend_s: float = BLEND_S, floor_clamp: bool = True,
-               hold_speed_m_s: float | None = HOLD_SPEED_M_S, drift_m: float | None = DRIFT_M) -> PlantedFeet:
+               hold_speed_m_s: float | None = HOLD_SPEED_M_S, drift_m: float | None = DRIFT_M,
+               hips=None) -> PlantedFeet:
     """The ankle targets (see the module docstring) of ankles ``feet`` (N, 2, 3) (left, right;
     world metres, +Y up; NaN where unseen) over ``times`` (N,) with contacts ``planted`` (N, 2) bool
-    (motion.body.contacts.Contacts.planted). A frame with no ankle stays NaN (nothing is invented).
-    ContactError names a bad argument."""
+    (motion.body.contacts.Contacts.planted). ``hips`` (N, 2, 3) (left, right hip keypoints; None:
+    not used): each moved target put back at its ankle's reach from the hip (keep_reach). A frame
+    with no ankle stays NaN (nothing is invented). ContactError names a bad argument."""
     t = np.asarray(times, np.float64)
     p = np.asarray(feet, np.float64)
     m = np.asarray(planted)
@@ -179,6 +206,12 @@ def plant_feet(times, feet, planted, blend_s: float = BLEND_S, floor_clamp: bool
         fin = np.isfinite(out).all(axis=-1)
         low = level.height_at(out[..., [0, 2]])
         out[..., 1] = np.where(fin, np.maximum(out[..., 1], np.nan_to_num(low, nan=-np.inf)), out[..., 1])
+    if hips is not None:
+        h = np.asarray(hips, np.float64)
+        if h.shape != p.shape:
+            raise ContactError(f"hips: expected shape {p.shape} to match the feet, got {h.shape}")
+        moved = np.isfinite(out).all(axis=-1) & (np.abs(out - p) > 0).any(axis=-1)
+        out = np.where(moved[..., None], keep_reach(out, p, h), out)
     return PlantedFeet(out, weight, anchors, level)
 
 
@@ -186,8 +219,9 @@ def planted_points(times, positions, valid, names, blend_s: float = BLEND_S):
     """A take's points (N, K, 3) named ``names`` (the conventions' names; LeftFoot and RightFoot
     needed, LeftHeel/RightHeel and LeftToe/RightToe used where given) with validity (N, K): the
     contacts found as contacts.csv's are (motion.body.contacts.foot_contacts on the ankles, the sole
-    points where given) and the ankles held by ``plant_feet``. Returns (points (N, K, 3), the plant
-    weights (N, 2), Contacts, PlantedFeet); invalid points are left as they are. ContactError where
+    points where given) and the ankles held by ``plant_feet`` (their reach kept where the hips
+    LeftHip, RightHip are among the names). Returns (points (N, K, 3), the plant weights (N, 2): how
+    much of each frame's ankle is its held place, Contacts, PlantedFeet); invalid points are left as they are. ContactError where
     the contacts cannot be found (too few planted samples) or the feet are not among the names."""
     names = list(names)
     pos = np.asarray(positions, np.float64)
@@ -200,7 +234,11 @@ def planted_points(times, positions, valid, names, blend_s: float = BLEND_S):
     # the points contacts.csv's contacts are found from (nodes.csv_sink: motion.body.contacts.foot_points)
     feet, heels, toes = foot_points(names, pos, ok)
     contacts: Contacts = foot_contacts(times, feet, heels, toes)
-    held = plant_feet(times, feet, contacts.planted, blend_s)
+    hips = None
+    if "LeftHip" in names and "RightHip" in names:    # the leg's reach kept (keep_reach)
+        kh = [names.index("LeftHip"), names.index("RightHip")]
+        hips = np.where(ok[:, kh, None], pos[:, kh], np.nan)
+    held = plant_feet(times, feet, contacts.planted, blend_s, hips=hips)
     k = [names.index("LeftFoot"), names.index("RightFoot")]
     out = pos.copy()
     out[:, k] = np.where(ok[:, k, None], held.feet, pos[:, k])
