@@ -1,6 +1,6 @@
 """Planted feet held in place (issue #27): where a foot is planted (motion.body.contacts), its ankle
 target is held at one place on the floor for the whole contact, never lower than the foot's planted
-height, and blended in and out so the leg does not snap.
+height (but for the leg's reach, below), and blended in and out so the leg does not snap.
 
 ``plant_feet`` is a pure function over a take's ankle tracks and its contacts:
 
@@ -19,14 +19,14 @@ height, and blended in and out so the leg does not snap.
   averaged by their weights, the hold their sum (at most 1);
 - every frame's ankle is lifted to at least the foot's planted height (``floor_clamp``): a foot
   below the plane its planted samples lie on is the detector's noise (a swing foot passes at least
-  that high).
-
+  that high);
 - with the hips given (``hips``: the hip keypoints), each moved target is put back at its own ankle
   keypoint's distance from the hip, on the line from the hip to the held place (``keep_reach``): the
   hold turns the leg towards its place and the knee and ankle keypoints keep the leg's reach (the
-  knee's bend). Holding the reach too cost the walk's knees 1-4 mm (median, against unplanted): a
-  stance leg is nearly straight, where a few mm of hip-to-ankle distance are centimetres of knee, and
-  the held place's distance is not the person's (bench/RESULTS.md "Planted feet: the knees' cost").
+  knee's bend; its height then follows the keypoints' reach, not the clamp). Holding the reach too
+  cost the walk's knees 0.7-4.4 mm (median, against unplanted): a stance leg is nearly straight,
+  where a few mm of hip-to-ankle distance are centimetres of knee, and the held place's distance is
+  not the person's (bench/RESULTS.md "Planted feet: the knees' cost").
 
 The IK then fits the leg to the knee keypoint and the held target as it fits any other frame
 (motion.body.full.solve_full_body, limbs "fit": both points weighed alike). Offline only: a
