@@ -20,6 +20,9 @@ the facing from the nose and ears are rejected too (motion.body.lengths.widths_a
 flag LENGTH, both), and a hip width off its length is judged by the same facing instead
 (kept while the hips' line lies within `facing_width_deg` of the person's left, both rejected
 beyond it; the hips' width is shorter than two landmarks' scatter: motion.body.lengths' docstring).
+`facing_line_deg` > 0 (with `facing_widths`): the shoulders' and the hips' lines are judged against the
+same facing whatever their length, both points of either rejected where it lies more than that from the
+person's left (motion.body.lengths.widths_against_facing, FACING_LINE_DEG; graphs/video.yaml sets it).
 `width_tolerance_m`: a width (shoulders, hips) is off its length only by more than this as well
 (motion.body.lengths.WIDTH_TOLERANCE_M; graphs/video.yaml sets it).
 Published whole on `keypoints`, the five on `effectors`.
@@ -30,7 +33,7 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
-from motion.body.lengths import HIP_FACING_DEG
+from motion.body.lengths import FACING_LINES, HIP_FACING_DEG
 from msgs import EffectorFrame, Flag
 
 from .common import (POINT_OUTPUTS, CharacterSource, character_param, full_body_of, point_inputs, point_names,
@@ -56,6 +59,10 @@ class LengthCheck(Node):
         "facing_width_deg": Param(float, HIP_FACING_DEG, "keypoints, with facing_widths: a hip width off its "
                                                          "length is kept while the hips' line lies within this "
                                                          "of the person's left (degrees)"),
+        "facing_line_deg": Param(float, 0.0, "keypoints, with facing_widths, > 0: the shoulders' and the hips' line "
+                                              "lying more than this from the person's left of the facing rejects "
+                                              "both its points, whatever its length (motion.body.lengths."
+                                              "FACING_LINE_DEG; 0: the hips alone, crossed beyond 90 degrees)"),
         "width_tolerance_m": Param(float, 0.0, "keypoints: a width (shoulders, hips) is off its length only by "
                                                "more than this as well (m; 0: the fraction alone; motion.body.lengths."
                                                "WIDTH_TOLERANCE_M)"),
@@ -72,9 +79,11 @@ class LengthCheck(Node):
         self.facing_rejections = 0                # frames whose hips lay crossed against the facing
         self.said_no_bones = False
         for k in ("noise_sigmas", "min_tolerance_m", "unknown_noise_tolerance_m", "bone_tolerance", "facing_width_deg",
-                  "width_tolerance_m"):
+                  "width_tolerance_m", "facing_line_deg"):
             if not (np.isfinite(self.p[k]) and self.p[k] >= 0):
                 raise ValueError(f"{k}: expected a number >= 0, got {self.p[k]!r}")
+        if self.p["facing_line_deg"] > 180:
+            raise ValueError(f"facing_line_deg: expected degrees 0-180, got {self.p['facing_line_deg']!r}")
 
     def tolerance_m(self, msg) -> float:
         """The clamp tolerance for `msg` (after self.character.update(msg), which parsed its body once)."""
@@ -130,7 +139,9 @@ class LengthCheck(Node):
             for k, v in counts.items():
                 self.bone_rejections[k] = self.bone_rejections.get(k, 0) + v
         if names is not None and self.p["facing_widths"]:
-            crossed = widths_against_facing(pos, valid, names)
+            line_deg = self.p["facing_line_deg"]
+            crossed = (widths_against_facing(pos, valid, names, FACING_LINES, line_deg) if line_deg > 0
+                       else widths_against_facing(pos, valid, names))
             flags[crossed] = Flag.LENGTH
             valid &= ~crossed
             self.facing_rejections += int(crossed.any(axis=1).sum())
@@ -142,7 +153,9 @@ class LengthCheck(Node):
             self.log.info("bones off their length (far point rejected): %s",
                           ", ".join(f"{k} {v}" for k, v in self.bone_rejections.items()))
         if self.facing_rejections:
-            self.log.info("hips crossed against the facing (both rejected): %d frames", self.facing_rejections)
+            self.log.info("%s against the facing (both rejected): %d frames",
+                          "shoulders or hips turned" if self.p["facing_line_deg"] > 0 else "hips crossed",
+                          self.facing_rejections)
 
 
 if __name__ == "__main__":

@@ -409,3 +409,96 @@ def test_shoulders_within_two_landmarks_scatter_of_their_width_are_kept(shared_d
     gross = (err > 150.0).any(axis=1)
     after, _ = check_bone_lengths(X, valid, names, {"shoulder width": width}, width_tolerance_m=WIDTH_TOLERANCE_M)
     assert gross.sum() >= 5 and after[gross, 0].all()
+
+
+def _trunk(turn_deg, facing_seen=True):
+    """Frames of a person facing +Z (left +X) whose shoulders' and hips' lines have turned by
+    `turn_deg` about the vertical from the person's left: names, points (N, 7, 3), valid (N, 7)."""
+    names = ["LeftShoulder", "RightShoulder", "LeftHip", "RightHip", "Nose", "LeftEar", "RightEar"]
+    a = np.radians(np.asarray(turn_deg, dtype=float))
+    u = np.stack([np.cos(a), np.zeros_like(a), np.sin(a)], axis=1)
+    X = np.zeros((len(a), 7, 3))
+    X[:, 0], X[:, 1] = [0, 1.4, 0] + 0.09 * u, [0, 1.4, 0] - 0.09 * u
+    X[:, 2], X[:, 3] = [0, 0.9, 0] + 0.06 * u, [0, 0.9, 0] - 0.06 * u
+    X[:, 4], X[:, 5], X[:, 6] = [0, 1.6, 0.1], [0.07, 1.6, 0], [-0.07, 1.6, 0]
+    valid = np.ones((len(a), 7), dtype=bool)
+    if not facing_seen:
+        valid[:, 4] = False
+    return names, X, valid
+
+
+def test_the_shoulders_and_hips_lines_turned_from_the_facing_are_rejected():
+    """widths_against_facing: below 90° (max_deg, FACING_LINES) a width whose line lies farther than
+    that from the person's left of the facing is rejected (both points) whatever its length; the
+    default (the hips, beyond 90°) is the crossed test as before; unseen faces and invalid points are
+    never judged; bad degrees are named."""
+    from motion.body.lengths import FACING_LINE_DEG, FACING_LINES, widths_against_facing
+
+    turns = [0, -40, 54, -56, 80, 100, -170]
+    names, X, valid = _trunk(turns)
+    lines = widths_against_facing(X, valid, names, FACING_LINES, FACING_LINE_DEG)
+    assert FACING_LINE_DEG == 55.0
+    assert lines[:, :4].tolist() == [[abs(t) > 55] * 4 for t in turns]
+    assert not lines[:, 4:].any()                                           # the head is never rejected
+    crossed = widths_against_facing(X, valid, names)
+    assert crossed[:, 2].tolist() == [abs(t) > 90 for t in turns] and not crossed[:, :2].any()
+    names, X, valid = _trunk(turns, facing_seen=False)
+    assert not widths_against_facing(X, valid, names, FACING_LINES, 10.0).any()
+    names, X, valid = _trunk(turns)
+    valid[:, 1] = False                                                     # a shoulder not measured
+    out = widths_against_facing(X, valid, names, FACING_LINES, 55.0)
+    assert not out[:, :2].any() and out[:, 2].tolist() == [abs(t) > 55 for t in turns]
+    with pytest.raises(LengthCheckError, match="max_deg"):
+        widths_against_facing(X, valid, names, FACING_LINES, 200.0)
+
+
+def _line_error_deg(X, truth, names, a, b):
+    from bench import truth as T
+
+    d = X[:, names.index(a)] - X[:, names.index(b)]
+    e = truth[:, T.POINTS.index(a)] - truth[:, T.POINTS.index(b)]
+    x = np.degrees(np.arctan2(d[:, 2], d[:, 0]) - np.arctan2(e[:, 2], e[:, 0]))
+    return np.abs((x + 180.0) % 360.0 - 180.0)
+
+
+@pytest.mark.parametrize("apart", [False, True])
+def test_lines_turned_from_the_facing_are_the_farther_from_the_truth(shared_data, apart):
+    """The rendered walk (where FACING_LINE_DEG was chosen) on its four pairs 75-105° apart and the
+    dance's cam3 + cam4 (held out), MediaPipe's precomputed landmarks, left and right decided over the
+    take (the limbs whole, or the shoulders and hips apart: the triangulate node's
+    left_right_trunk_apart): the shoulders' and hips' lines rejected at 55° (and not crossed) lie
+    farther from the truth's line than the kept ones (median), and the walk loses at most 12 of its
+    120 frames of either."""
+    from bench import truth as T
+    from bench.back_views import render_views
+    from motion.body.lengths import FACING_LINE_DEG, FACING_LINES, widths_against_facing
+    from motion.capture.multiview import load_camera_group
+    from motion.capture.pose import KEYPOINT_NAMES, left_right_of_views, limb_points, swap_limb_points
+
+    render = shared_data / "render"
+    k = [KEYPOINT_NAMES.index(n) for n in ("nose", "left_ear", "right_ear")]
+    names = ["LeftShoulder", "RightShoulder", "LeftHip", "RightHip", "Nose", "LeftEar", "RightEar"]
+    for clip, pairs in (("walk", [["cam1", "cam2"], ["cam1", "cam4"], ["cam2", "cam3"], ["cam3", "cam4"]]),
+                        ("dance", [["cam3", "cam4"]])):
+        if not (render / clip / "truth.csv").exists():
+            pytest.skip(f"the rendered {clip} is not at {render / clip}")
+        truth = T.load_truth(render / clip)
+        for pair in pairs:
+            group = load_camera_group(render / clip / "calib.yaml", pair)
+            E, C, K, KC = render_views(clip, pair, render)
+            lr = left_right_of_views(group, E, C, K, KC, trunk_apart=apart, track_max_px=15.0)
+            px, conf = swap_limb_points(*limb_points(E, C, K, KC), lr.swapped)
+            X = np.concatenate([group.triangulate(px[:, :, 5:7], conf[:, :, 5:7]).points,
+                                group.triangulate(px[:, :, 9:11], conf[:, :, 9:11]).points,
+                                group.triangulate(K[:, :, k], KC[:, :, k]).points], axis=1)
+            ok = np.isfinite(X).all(-1)
+            turned = widths_against_facing(X, ok, names, FACING_LINES, FACING_LINE_DEG) & \
+                ~widths_against_facing(X, ok, names)
+            for a, b in FACING_LINES:
+                i, j = names.index(a), names.index(b)
+                err = _line_error_deg(X, truth, names, a, b)
+                out, kept = turned[:, i], ok[:, i] & ok[:, j] & ~turned[:, i]
+                if clip == "walk":
+                    assert out.sum() <= 12, (pair, a, out.sum())
+                if out.sum() >= 3:
+                    assert np.median(err[out]) > np.median(err[kept]), (clip, pair, a, np.where(out)[0])

@@ -54,7 +54,8 @@ _UP = np.array([0.0, 1.0, 0.0])
 
 __all__ = ["LengthCheckError", "limb_reach_ratio", "check_limb_lengths", "clamp_limb_lengths", "BONES",
            "bone_lengths_of_body", "check_bone_lengths", "LIMB_CHAINS", "clamp_limb_reach", "HIP_FACING_DEG",
-           "widths_from_facing_deg", "WIDTH_TOLERANCE_M"]
+           "widths_from_facing_deg", "WIDTH_TOLERANCE_M", "widths_against_facing", "FACING_LINES",
+           "FACING_LINE_DEG"]
 
 
 class LengthCheckError(ValueError):
@@ -257,31 +258,50 @@ def widths_from_facing_deg(points, valid, names, left: str, right: str) -> np.nd
     return out
 
 
-def widths_against_facing(points, valid, names, widths=FACING_WIDTHS) -> np.ndarray:
+def widths_against_facing(points, valid, names, widths=FACING_WIDTHS, max_deg: float = 90.0) -> np.ndarray:
     """(N, K) the points of a width (default the hips) rejected where its left point lies on the
-    person's right: the width's horizontal direction more than 90 degrees from the left of the
+    person's right: the width's horizontal direction more than `max_deg` (90) from the left of the
     facing (motion.body.model.facing_from_head: the nose against the ears' midpoint, which do not
     move when a detector swaps left and right). A frame with its nose or either ear invalid is not judged.
 
     Where one view crosses a leg's hips but not its knees and ankles (the rendered dance's back
     view cam3, frames 27-31, its knees and ankles collapsed onto one leg), a limb's left/right
-    decided whole keeps the hips crossed; the IK then turns the pelvis half round to follow."""
+    decided whole keeps the hips crossed; the IK then turns the pelvis half round to follow.
+
+    Below 90 (`max_deg`; FACING_LINE_DEG, both widths, FACING_LINES): a line turned far from the
+    facing whatever its length. One view's hips or shoulders labelled one way and the other view's
+    the other (the shoulders and hips decided apart from their limbs, the triangulate node's
+    `left_right_trunk_apart`) triangulate as a width of about the right length whose line has turned
+    (the rendered dance's cam3+cam4 frames 95-98, the hips 71-87 deg from the facing; 116-119, the
+    shoulders 60-73 deg) and which no bone's length tells."""
+    if not (np.isfinite(max_deg) and 0.0 <= max_deg <= 180.0):
+        raise LengthCheckError(f"max_deg {max_deg!r}: expected degrees 0-180")
     X = np.asarray(points, dtype=np.float64)
     ok = np.asarray(valid, dtype=bool)
     names = list(names)
     idx = {n: i for i, n in enumerate(names)}
     rejected = np.zeros(ok.shape, dtype=bool)
-    if not all(k in idx for k in ("Nose", "LeftEar", "RightEar")):
-        return rejected
-    seen, left = _facing_left(X, ok, idx)
     for a, b in widths:
         if a not in idx or b not in idx:
             continue
-        i, j = idx[a], idx[b]
         with np.errstate(invalid="ignore"):
-            crossed = seen & ok[:, i] & ok[:, j] & (np.einsum("nc,nc->n", X[:, i] - X[:, j], left) < 0)
-        rejected[crossed, i] = rejected[crossed, j] = True
+            turned = widths_from_facing_deg(X, ok, names, a, b) > max_deg     # NaN (not seen) compares False
+        rejected[turned, idx[a]] = rejected[turned, idx[b]] = True
     return rejected
+
+
+# The widths judged by their line against the facing below 90 degrees (widths_against_facing's max_deg).
+FACING_LINES = (("LeftShoulder", "RightShoulder"), ("LeftHip", "RightHip"))
+# How far (degrees) the shoulders' or hips' line may turn from the person's left of the facing and be
+# kept (graphs/video.yaml's lengths.facing_line_deg; the node's default 0: the hips alone, beyond 90).
+# Chosen on the rendered **walk** (the dance held out), in-process on the logged scaler keypoints of
+# both the default and `left_right_trunk_apart` runs through the lengths stage and the 4.5 Hz spline:
+# the walk's spline twist on its four pairs 60-150 deg apart best at 50-55 (60 gave back cam1+cam4's
+# 11.6 -> 12.1 deg), 50 turned cam1+cam2 11.3 -> 11.8; the facing from the head and the shoulders'
+# line lie within 50 deg of each other in 99 % of the walk's right frames but up to 100 deg on the
+# dance's (its head turns on the trunk), so the middle of the walk's range is taken (bench/RESULTS.md
+# "Trunk twist: the shoulders' and hips' lines against the facing (issue #25)").
+FACING_LINE_DEG = 55.0
 
 
 # How far (m) a width (the shoulders', the hips') may be off its length before its ends are judged
