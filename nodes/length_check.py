@@ -20,9 +20,9 @@ the facing from the nose and ears are rejected too (motion.body.lengths.widths_a
 flag LENGTH, both), and a hip width off its length is judged by the same facing instead
 (kept while the hips' line lies within `facing_width_deg` of the person's left, both rejected
 beyond it; the hips' width is shorter than two landmarks' scatter: motion.body.lengths' docstring).
-`facing_line_deg` > 0 (with `facing_widths`): the shoulders' and the hips' lines are judged against the
-same facing whatever their length, both points of either rejected where it lies more than that from the
-person's left (motion.body.lengths.widths_against_facing, FACING_LINE_DEG; graphs/video.yaml sets it).
+`facing_line_deg` > 0 (with `facing_widths`): the hips' line (`facing_lines` hips; or the shoulders' too) is
+judged against the same facing whatever its length, both points rejected where it lies more than that from
+the person's left (motion.body.lengths.widths_against_facing, FACING_LINE_DEG).
 `width_tolerance_m`: a width (shoulders, hips) is off its length only by more than this as well
 (motion.body.lengths.WIDTH_TOLERANCE_M; graphs/video.yaml sets it).
 Published whole on `keypoints`, the five on `effectors`.
@@ -33,7 +33,7 @@ import numpy as np
 
 from bus.node import Node, main
 from bus.params import Param
-from motion.body.lengths import FACING_LINES, HIP_FACING_DEG
+from motion.body.lengths import FACING_LINES, FACING_WIDTHS, HIP_FACING_DEG
 from msgs import EffectorFrame, Flag
 
 from .common import (POINT_OUTPUTS, CharacterSource, character_param, full_body_of, point_inputs, point_names,
@@ -59,10 +59,12 @@ class LengthCheck(Node):
         "facing_width_deg": Param(float, HIP_FACING_DEG, "keypoints, with facing_widths: a hip width off its "
                                                          "length is kept while the hips' line lies within this "
                                                          "of the person's left (degrees)"),
-        "facing_line_deg": Param(float, 0.0, "keypoints, with facing_widths, > 0: the shoulders' and the hips' line "
-                                              "lying more than this from the person's left of the facing rejects "
-                                              "both its points, whatever its length (motion.body.lengths."
-                                              "FACING_LINE_DEG; 0: the hips alone, crossed beyond 90 degrees)"),
+        "facing_line_deg": Param(float, 0.0, "keypoints, with facing_widths, > 0: a width's line (facing_lines) lying "
+                                              "more than this from the person's left of the facing rejects both its "
+                                              "points, whatever its length (motion.body.lengths.FACING_LINE_DEG; 0: "
+                                              "the hips alone, crossed beyond 90 degrees)"),
+        "facing_lines": Param(str, "hips", "keypoints, with facing_line_deg > 0: the widths whose line is judged",
+                              ("hips", "shoulders,hips")),
         "width_tolerance_m": Param(float, 0.0, "keypoints: a width (shoulders, hips) is off its length only by "
                                                "more than this as well (m; 0: the fraction alone; motion.body.lengths."
                                                "WIDTH_TOLERANCE_M)"),
@@ -82,6 +84,7 @@ class LengthCheck(Node):
                   "width_tolerance_m", "facing_line_deg"):
             if not (np.isfinite(self.p[k]) and self.p[k] >= 0):
                 raise ValueError(f"{k}: expected a number >= 0, got {self.p[k]!r}")
+        self.lines = FACING_LINES if self.p["facing_lines"] == "shoulders,hips" else FACING_WIDTHS
         if self.p["facing_line_deg"] > 180:
             raise ValueError(f"facing_line_deg: expected degrees 0-180, got {self.p['facing_line_deg']!r}")
 
@@ -140,7 +143,7 @@ class LengthCheck(Node):
                 self.bone_rejections[k] = self.bone_rejections.get(k, 0) + v
         if names is not None and self.p["facing_widths"]:
             line_deg = self.p["facing_line_deg"]
-            crossed = (widths_against_facing(pos, valid, names, FACING_LINES, line_deg) if line_deg > 0
+            crossed = (widths_against_facing(pos, valid, names, self.lines, line_deg) if line_deg > 0
                        else widths_against_facing(pos, valid, names))
             flags[crossed] = Flag.LENGTH
             valid &= ~crossed
@@ -154,7 +157,7 @@ class LengthCheck(Node):
                           ", ".join(f"{k} {v}" for k, v in self.bone_rejections.items()))
         if self.facing_rejections:
             self.log.info("%s against the facing (both rejected): %d frames",
-                          "shoulders or hips turned" if self.p["facing_line_deg"] > 0 else "hips crossed",
+                          f"{self.p['facing_lines']} turned" if self.p["facing_line_deg"] > 0 else "hips crossed",
                           self.facing_rejections)
 
 

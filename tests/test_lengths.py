@@ -476,29 +476,28 @@ def test_lines_turned_from_the_facing_are_the_farther_from_the_truth(shared_data
     from motion.capture.pose import KEYPOINT_NAMES, left_right_of_views, limb_points, swap_limb_points
 
     render = shared_data / "render"
-    k = [KEYPOINT_NAMES.index(n) for n in ("nose", "left_ear", "right_ear")]
+    head = [KEYPOINT_NAMES.index(n) for n in ("nose", "left_ear", "right_ear")]
     names = ["LeftShoulder", "RightShoulder", "LeftHip", "RightHip", "Nose", "LeftEar", "RightEar"]
-    for clip, pairs in (("walk", [["cam1", "cam2"], ["cam1", "cam4"], ["cam2", "cam3"], ["cam3", "cam4"]]),
-                        ("dance", [["cam3", "cam4"]])):
+    runs = [("walk", p) for p in (["cam1", "cam2"], ["cam1", "cam4"], ["cam2", "cam3"], ["cam3", "cam4"])]
+    for clip, pair in runs + [("dance", ["cam3", "cam4"])]:
         if not (render / clip / "truth.csv").exists():
             pytest.skip(f"the rendered {clip} is not at {render / clip}")
         truth = T.load_truth(render / clip)
-        for pair in pairs:
-            group = load_camera_group(render / clip / "calib.yaml", pair)
-            E, C, K, KC = render_views(clip, pair, render)
-            lr = left_right_of_views(group, E, C, K, KC, trunk_apart=apart, track_max_px=15.0)
-            px, conf = swap_limb_points(*limb_points(E, C, K, KC), lr.swapped)
-            X = np.concatenate([group.triangulate(px[:, :, 5:7], conf[:, :, 5:7]).points,
-                                group.triangulate(px[:, :, 9:11], conf[:, :, 9:11]).points,
-                                group.triangulate(K[:, :, k], KC[:, :, k]).points], axis=1)
-            ok = np.isfinite(X).all(-1)
-            turned = widths_against_facing(X, ok, names, FACING_LINES, FACING_LINE_DEG) & \
-                ~widths_against_facing(X, ok, names)
-            for a, b in FACING_LINES:
-                i, j = names.index(a), names.index(b)
-                err = _line_error_deg(X, truth, names, a, b)
-                out, kept = turned[:, i], ok[:, i] & ok[:, j] & ~turned[:, i]
-                if clip == "walk":
-                    assert out.sum() <= 12, (pair, a, out.sum())
-                if out.sum() >= 3:
-                    assert np.median(err[out]) > np.median(err[kept]), (clip, pair, a, np.where(out)[0])
+        views = render_views(clip, pair, render)
+        cams = load_camera_group(render / clip / "calib.yaml", pair)
+        px, conf = swap_limb_points(*limb_points(*views), left_right_of_views(
+            cams, *views, trunk_apart=apart, track_max_px=15.0).swapped)
+        parts = [(px[:, :, 5:7], conf[:, :, 5:7]), (px[:, :, 9:11], conf[:, :, 9:11]),
+                 (views[2][:, :, head], views[3][:, :, head])]
+        X = np.concatenate([cams.triangulate(u, c).points for u, c in parts], axis=1)
+        ok = np.isfinite(X).all(-1)
+        turned = widths_against_facing(X, ok, names, FACING_LINES, FACING_LINE_DEG) & \
+            ~widths_against_facing(X, ok, names)
+        for a, b in FACING_LINES:
+            i, j = names.index(a), names.index(b)
+            err = _line_error_deg(X, truth, names, a, b)
+            out, kept = turned[:, i], ok[:, i] & ok[:, j] & ~turned[:, i]
+            if clip == "walk":
+                assert out.sum() <= 12, (pair, a, out.sum())
+            if out.sum() >= 3:
+                assert np.median(err[out]) > np.median(err[kept]), (clip, pair, a, np.where(out)[0])

@@ -168,6 +168,22 @@ def test_length_check_judges_every_bone(scaled, checked):
     assert cat(out, "valid")[:, 5:].mean() > 0.7
 
 
+def test_length_check_judges_the_hips_line_by_the_facing_when_asked(scaled, checked):
+    """length_check's facing_line_deg (off in every graph): the hips whose line lies more than that from
+    the person's left of the facing are rejected (flag LENGTH) on top of graphs/video.yaml's checks, and
+    nothing else changes (motion.body.lengths.widths_against_facing)."""
+    from motion.body.lengths import FACING_WIDTHS, widths_against_facing
+
+    lined = edge("lengths", {"keypoints": scaled.outputs["keypoints"]}, facing_line_deg=30.0)
+    names = list(scaled.outputs["keypoints"][0].names)
+    before, after = cat(checked.outputs["keypoints"], "valid"), cat(lined.outputs["keypoints"], "valid")
+    turned = widths_against_facing(cat(checked.outputs["keypoints"], "positions"), before, names, FACING_WIDTHS, 30.0)
+    assert turned.any(), "the demo has no hips 30 degrees off the facing to judge"
+    np.testing.assert_array_equal(after, before & ~turned)
+    assert (cat(lined.outputs["keypoints"], "flags")[turned] == Flag.LENGTH).all()
+    assert "hips turned against the facing" in lined.log
+
+
 def test_spline_fitter_fits_every_point(checked, fitted):
     from bus.graph import load_graph
     from motion.curves.splines import fit_positions

@@ -268,7 +268,7 @@ def widths_against_facing(points, valid, names, widths=FACING_WIDTHS, max_deg: f
     view cam3, frames 27-31, its knees and ankles collapsed onto one leg), a limb's left/right
     decided whole keeps the hips crossed; the IK then turns the pelvis half round to follow.
 
-    Below 90 (`max_deg`; FACING_LINE_DEG, both widths, FACING_LINES): a line turned far from the
+    Below 90 (`max_deg`, e.g. FACING_LINE_DEG; the hips, or FACING_LINES): a line turned far from the
     facing whatever its length. One view's hips or shoulders labelled one way and the other view's
     the other (the shoulders and hips decided apart from their limbs, the triangulate node's
     `left_right_trunk_apart`) triangulate as a width of about the right length whose line has turned
@@ -292,15 +292,16 @@ def widths_against_facing(points, valid, names, widths=FACING_WIDTHS, max_deg: f
 
 # The widths judged by their line against the facing below 90 degrees (widths_against_facing's max_deg).
 FACING_LINES = (("LeftShoulder", "RightShoulder"), ("LeftHip", "RightHip"))
-# How far (degrees) the shoulders' or hips' line may turn from the person's left of the facing and be
-# kept (graphs/video.yaml's lengths.facing_line_deg; the node's default 0: the hips alone, beyond 90).
-# Chosen on the rendered **walk** (the dance held out), in-process on the logged scaler keypoints of
-# both the default and `left_right_trunk_apart` runs through the lengths stage and the 4.5 Hz spline:
-# the walk's spline twist on its four pairs 60-150 deg apart best at 50-55 (60 gave back cam1+cam4's
-# 11.6 -> 12.1 deg), 50 turned cam1+cam2 11.3 -> 11.8; the facing from the head and the shoulders'
-# line lie within 50 deg of each other in 99 % of the walk's right frames but up to 100 deg on the
-# dance's (its head turns on the trunk), so the middle of the walk's range is taken (bench/RESULTS.md
-# "Trunk twist: the shoulders' and hips' lines against the facing (issue #25)").
+# How far (degrees) the hips' (or shoulders') line may turn from the person's left of the facing and be
+# kept, whatever its width (the length_check node's facing_line_deg; its default 0 leaves the test off,
+# and no graph sets it). Chosen on the rendered **walk** (the dance held out), in-process on the logged
+# scaler keypoints of the default and `left_right_trunk_apart` runs through the lengths stage and the
+# 4.5 Hz spline: the walk's twist on its four pairs 60-150 deg apart best at 55 (50 turned cam1+cam2
+# 11.3 -> 11.8 deg, 60 gave back cam1+cam4's 11.6 -> 12.1). Through the graph the hips alone at 55 turn
+# the twist 0-0.8 deg nearer the truth on all eight such pairs but cost up to 11 points of the hips'
+# coverage (the dance's cam1+cam4 96 -> 85 %), the shoulders too up to 14 (their line lies up to 100 deg
+# from the facing in the dance's right frames: its head turns on the trunk): not adopted (bench/RESULTS.md
+# "Trunk twist: the shoulders' and hips' lines against the facing, and `left_right_trunk_apart` again").
 FACING_LINE_DEG = 55.0
 
 
