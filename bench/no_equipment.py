@@ -199,7 +199,7 @@ def render_take(clip: str, root, cameras):
 def calib_against_truth(truth, group) -> dict:
     """Every camera against the first, the estimate against the truth: relative rotation (deg),
     the baseline's direction in the first camera (deg), the baseline's length (relative error),
-    the focal lengths (relative errors)."""
+    the focal lengths (relative errors), the principal points (px from the truth's, each camera)."""
     rot, bdir, scale = [], [], []
     a, A = truth.cameras[0], group.cameras[0]
     for b, B in zip(truth.cameras[1:], group.cameras[1:]):
@@ -207,7 +207,8 @@ def calib_against_truth(truth, group) -> dict:
         bdir.append(_angle(a.R @ (b.centre() - a.centre()), A.R @ (B.centre() - A.centre())))
         scale.append(float(np.linalg.norm(B.centre() - A.centre()) / np.linalg.norm(b.centre() - a.centre()) - 1))
     return {"rotation_deg": rot, "baseline_dir_deg": bdir, "scale": scale,
-            "focal": (group.focal_lengths() / truth.focal_lengths() - 1).tolist()}
+            "focal": (group.focal_lengths() / truth.focal_lengths() - 1).tolist(),
+            "principal_px": [float(np.linalg.norm(B.K[:2, 2] - b.K[:2, 2])) for b, B in zip(truth.cameras, group.cameras)]}
 
 
 def adjust_settings(root, clips=("walk",), camera_sets=None, true_focal=False, **adjust) -> list[str]:
@@ -233,7 +234,10 @@ def adjust_settings(root, clips=("walk",), camera_sets=None, true_focal=False, *
                 continue
             d = calib_against_truth(truth, res.group)
             lines.append(f"{clip} {'+'.join(names)}: rotation {', '.join(f'{x:.2f}' for x in d['rotation_deg'])} deg, "
-                         f"focal {', '.join(f'{100 * x:+.1f}' for x in d['focal'])} %, reprojection "
+                         f"focal {', '.join(f'{100 * x:+.1f}' for x in d['focal'])} %, baseline direction "
+                         f"{', '.join(f'{x:.2f}' for x in d['baseline_dir_deg'])} deg, scale "
+                         f"{', '.join(f'{100 * x:+.1f}' for x in d['scale'])} %, principal points "
+                         f"{', '.join(f'{x:.1f}' for x in d['principal_px'])} px off, reprojection "
                          f"{', '.join(f'{x:.1f}' for x in res.reprojection_px)} px, bones {res.bone_stretch:.1%}")
             print(lines[-1], flush=True)
     return lines
@@ -671,6 +675,8 @@ def main(argv=None) -> int:
                     help="--parts adjust: the heels and toes reprojected too (extra_keypoints=HEELS_AND_TOES)")
     ap.add_argument("--floor-term", action="store_true", dest="floor_term", help="--parts adjust: the floor term on")
     ap.add_argument("--f-scale-px", type=float, dest="f_scale_px", help="--parts adjust: the robust loss's scale (px)")
+    ap.add_argument("--principal-sigma-px", type=float, dest="principal_sigma_px",
+                    help="--parts adjust: the principal points adjusted about the image centre with this prior (px)")
     ap.add_argument("--same-cameras", action="store_true", dest="same_cameras",
                     help="--parts adjust: one focal shared by the cameras of one image size (same_cameras)")
     a = ap.parse_args(argv)
@@ -682,6 +688,8 @@ def main(argv=None) -> int:
                   "same_cameras": a.same_cameras}
         if a.f_scale_px is not None:
             adjust["f_scale_px"] = a.f_scale_px
+        if a.principal_sigma_px is not None:
+            adjust["principal_sigma_px"] = a.principal_sigma_px
         adjust_settings(Path(a.render) if a.render else RENDER, a.clips.split(","), [RCAMS] if a.four else None,
                         a.true_focal, **adjust)
         return 0

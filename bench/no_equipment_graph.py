@@ -364,10 +364,11 @@ DEMO_FINDINGS = (
 )
 
 
-def demo_graph(work: Path, cache: Path | None = None, reuse: bool = False) -> dict:
+def demo_graph(work: Path, cache: Path | None = None, reuse: bool = False, **calibration) -> dict:
     """The Pose2Sim demo's four cameras calibrated together from the person (calibrate_pair with all
     four: the 65 deg default field of view, which the take does not refine, and the lab's cam01-cam02
-    baseline: --height is refused there, the person never upright), then graphs/video.yaml on every pair
+    baseline: --height is refused there, the person never upright; `calibration`: calibrate_from_person's
+    keywords, as same_cameras=True, principal_sigma_px), then graphs/video.yaml on every pair
     and all four with that calibration and with the lab's (bench.video.run_video_graph, the detectors
     live), each character's effectors against the four lab cameras' triangulation (the reference of
     bench/no_equipment.py); the person's world put into the lab's by cam01's pose in each."""
@@ -378,12 +379,13 @@ def demo_graph(work: Path, cache: Path | None = None, reuse: bool = False) -> di
 
     lab, tracks, _ = demo_tracks(Path(DEMO), cache)
     ref = triangulate(lab, stacked(tracks, DEMO_CAMERAS), fix=True).points
-    res = calibrate_pair(tracks, DEMO_CAMERAS, None, baseline_m=float(lab.baseline(0, 1)))
+    res = calibrate_pair(tracks, DEMO_CAMERAS, None, baseline_m=float(lab.baseline(0, 1)), **calibration)
     person, lab_file = work / "demo_person.yaml", work / "demo_lab.yaml"
     res.group.save(person)
     lab.save(lab_file)
     out = {"calibration": {**calib_against_truth(lab, res.group), "reprojection_px": res.reprojection_px.tolist(),
-                           "focal_note": res.focal_note, "scale_note": res.scale_note}, "rows": []}
+                           "focal_note": res.focal_note, "scale_note": res.scale_note,
+                           "options": {k: v for k, v in calibration.items() if v}}, "rows": []}
     print(f"demo: {out['calibration']}", file=sys.stderr, flush=True)
     four = None          # the four cameras' run's similarity into the lab's world, applied to every set
     for names in [tuple(DEMO_CAMERAS), *itertools.combinations(DEMO_CAMERAS, 2)]:
@@ -421,8 +423,9 @@ def demo_graph(work: Path, cache: Path | None = None, reuse: bool = False) -> di
 
 def format_demo_section(r: dict, meta: dict) -> str:
     c = r["calibration"]
+    opts = "".join(f" --{k.replace('_', '-')}" + ("" if v is True else f" {v}") for k, v in c.get("options", {}).items())
     L = [f"## {DEMO_SECTION}", "",
-         f"`python bench/no_equipment_graph.py --demo-graph --work DIR --write` — {meta['when']}, {meta['machine']}, "
+         f"`python bench/no_equipment_graph.py --demo-graph{opts} --work DIR --write` — {meta['when']}, {meta['machine']}, "
          f"{meta['load']}; {meta['seconds']:.0f} s. The method: bench.no_equipment_graph.demo_graph's docstring. The "
          "four cameras calibrated together from the person at the 65 deg default field of view with the lab's "
          f"cam01-cam02 baseline ({c['focal_note']}): every camera against cam01, rotation "
@@ -479,6 +482,10 @@ def main(argv=None) -> int:
     ap.add_argument("--demo-graph", action="store_true", dest="demo_graph",
                     help="the demo's four cameras calibrated together, every pair and all four through the graph")
     ap.add_argument("--demo-cache", type=Path, dest="demo_cache", help="the demo's detections kept here")
+    ap.add_argument("--same-cameras", action="store_true", dest="same_cameras",
+                    help="--demo-graph: the four calibrated as one camera model (calibrate_from_person's same_cameras)")
+    ap.add_argument("--principal-sigma-px", type=float, dest="principal_sigma_px",
+                    help="--demo-graph: the principal points adjusted about the image centre with this prior (px)")
     a = ap.parse_args(argv)
     if a.demo_graph:
         t0, load0 = datetime.datetime.now(), os.getloadavg()[0]
@@ -486,7 +493,8 @@ def main(argv=None) -> int:
             d = json.loads(a.report[0].read_text())
         else:
             a.work.mkdir(parents=True, exist_ok=True)
-            d = demo_graph(a.work, a.demo_cache, a.reuse)
+            d = demo_graph(a.work, a.demo_cache, a.reuse, same_cameras=a.same_cameras,
+                           principal_sigma_px=a.principal_sigma_px)
             d["meta"] = {"when": t0.strftime("%Y-%m-%d %H:%M"), "machine": results.machine(),
                          "load": f"load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end",
                          "seconds": (datetime.datetime.now() - t0).total_seconds()}

@@ -190,3 +190,40 @@ def test_the_floor_term_puts_the_planted_soles_on_one_plane(shared_data):
     assert with_floor < 0.7 * without, (with_floor, without)
     assert np.allclose(cams_with["rotation_deg"], cams_without["rotation_deg"], atol=0.15), (cams_with, cams_without)
     assert max(cams_with["rotation_deg"]) < 1.2, cams_with
+
+
+def test_principal_points_freed_found_from_exact_points_not_from_the_detectors(shared_data):
+    """The principal points adjusted about the image centre (principal_sigma_px 3), started at the
+    true cameras with the centre: with the truth's own points projected (1 px noise) the walk's motion
+    finds them (nearer calib.yaml's than the centre is, the rotations within 0.3 deg, from 0.56 held at
+    the centre); with MediaPipe's keypoints they run off (a camera's > 8 px from the truth's, where the
+    centre is 2-5 px) and the rotations come out worse than held at the centre: the detector's offsets
+    between views hide them (bench/RESULTS.md "No equipment: the principal points in the bundle
+    adjustment")."""
+    from bench.truth import load_truth
+    from motion.capture.pose import left_right_of_views, swap_limb_points
+    from motion.capture.self_calibration import FOCAL_SEARCH_SIGMA, _adjust, _group, pinhole
+
+    root = _render(shared_data, "walk")
+    truth, lpx, lconf, sizes, kw = render_take("walk", root, CAMERAS)
+    Ks = [pinhole(c.K[0, 0], *sz) for c, sz in zip(truth.cameras, sizes)]
+    Rs, ts = [c.R for c in truth.cameras], [c.t for c in truth.cameras]
+    centre_off = [float(np.linalg.norm(c.K[:2, 2] - np.array(sz) / 2)) for c, sz in zip(truth.cameras, sizes)]
+
+    def adjusted(px, conf, ok, sigma):
+        K2, R2, t2, *_ = _adjust(px, conf, ok, Ks, Rs, ts, sizes, True, 5.0, 100, FOCAL_SEARCH_SIGMA,
+                                 principal_sigma_px=sigma)
+        return calib_against_truth(truth, _group(list(CAMERAS), K2, R2, t2, sizes))
+
+    points = load_truth(root / "walk")
+    tp = truth.project(points) + np.random.default_rng(0).normal(0.0, 1.0, (4,) + points.shape[:2] + (2,))
+    ones = np.ones(tp.shape[:3])
+    exact = adjusted(tp, ones, ones.astype(bool), 3.0)
+    assert max(exact["rotation_deg"]) < 0.3, exact
+    assert np.mean(exact["principal_px"]) < 0.6 * np.mean(centre_off), (exact, centre_off)
+    lr = left_right_of_views(truth, kw["effectors_px"], kw["effectors_conf"], kw["keypoints_px"], kw["keypoints_conf"])
+    px, conf = swap_limb_points(lpx, np.nan_to_num(lconf), lr.swapped)
+    ok = (conf >= 0.5) & np.isfinite(px).all(-1)
+    held, freed = adjusted(px, conf, ok, None), adjusted(px, conf, ok, 3.0)
+    assert max(freed["principal_px"]) > 8.0 and max(centre_off) < 5.0, (freed, centre_off)
+    assert max(freed["rotation_deg"]) > max(held["rotation_deg"]) + 0.1, (freed, held)

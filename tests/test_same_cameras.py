@@ -41,3 +41,27 @@ def test_demo_four_cameras_share_one_focal(shared_data):
     a, A = lab.cameras[0], res.group.cameras[0]
     for b, B in zip(lab.cameras[1:], res.group.cameras[1:]):
         assert _rotation_deg(b.R @ a.R.T, B.R @ A.R.T) < 2.5, b.name
+
+
+def test_principal_points_held_at_the_centre_by_default_and_a_bad_prior_refused(synthetic_take):
+    """Without principal_sigma_px the principal points stay at the image centre; with it they move
+    (within a few px: the prior); a prior that is not a positive number of px is refused by name."""
+    import pytest
+
+    from motion.capture.self_calibration import pinhole
+    from motion.capture.stereo import CalibrationError
+
+    centre = pinhole(F_TRUE, W, H)[:2, 2]
+    lpx, lconf, kw = _stacked(synthetic_take)
+    held = calibrate_from_person(lpx, lconf, [(W, H)] * 2, ["a", "b"], [F_TRUE, F_TRUE], baseline_m=8.0, **kw)
+    for c in held.group.cameras:
+        np.testing.assert_allclose(c.K[:2, 2], centre)
+    freed = calibrate_from_person(lpx, lconf, [(W, H)] * 2, ["a", "b"], [F_TRUE, F_TRUE], baseline_m=8.0,
+                                  principal_sigma_px=2.0, **kw)
+    moved = [float(np.linalg.norm(c.K[:2, 2] - centre)) for c in freed.group.cameras]
+    assert max(moved) > 0.0 and max(moved) < 20.0, moved
+    assert _rotation_deg(_relative(RIG)[0], _relative(freed.group)[0]) < 1.0
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(CalibrationError, match="principal points' prior must be a positive number of px"):
+            calibrate_from_person(lpx, lconf, [(W, H)] * 2, ["a", "b"], [F_TRUE, F_TRUE], baseline_m=8.0,
+                                  principal_sigma_px=bad, **kw)

@@ -131,6 +131,12 @@ ADJUST_EXTRA_KEYPOINTS: tuple = ()
 # (bench/RESULTS.md "No equipment: the heels and toes and the floor in the bundle adjustment").
 FLOOR_SIGMA, FLOOR_PX, FLOOR_STANCE_FRACTION, ADJUST_FLOOR = 0.05, 3.0, 0.4, False
 ADJUST_LOSS = "soft_l1"
+# The principal points (calibrate_from_person's principal_sigma_px): None holds them at the image
+# centre (the default); a number frees each camera's about the centre with a prior of that many px
+# costing what PRINCIPAL_PRIOR_PX px of reprojection costs (bench/RESULTS.md "No equipment: the
+# principal points in the bundle adjustment").
+ADJUST_PRINCIPAL_SIGMA_PX: float | None = None
+PRINCIPAL_PRIOR_PX = 1.0
 # Image sides that differ by at most this share are one camera model's (same_cameras).
 SAME_SIZE_SHARE = 0.01
 ESSENTIAL_METHOD = cv2.USAC_MAGSAC
@@ -232,8 +238,11 @@ def focal_groups(sizes, same_cameras: bool) -> np.ndarray:
 
 
 def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev, focal_sigma=FOCAL_PRIOR_SIGMA,
-            soles=None, groups=None):
+            soles=None, groups=None, principal_sigma_px=None):
     """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths, the final cost).
+
+    principal_sigma_px: each camera's principal point adjusted too, about its given one with a prior
+    of this many px (None: held where given).
 
     groups: each camera's focal parameter (focal_groups; default its own); cameras of one group
     start at and keep one focal length (their given ones' geometric mean).
@@ -297,9 +306,12 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
     off_x = off_f + nf
     off_l = off_x + 3 * n_pts
     off_n = off_l + len(bones)
+    free_c = principal_sigma_px is not None
+    off_c = off_n + (2 + n_kinds if n_kinds else 0)
+    c_init = np.r_[cx, cy]
     x0 = np.concatenate([np.concatenate([np.r_[Rotation.from_matrix(Rs[v]).as_rotvec(), ts[v]] for v in range(1, V)]),
                          np.log(f_group) if refine_focal else np.zeros(0), X0.ravel(), L0,
-                         np.r_[0.0, 0.0, h0] if n_kinds else np.zeros(0)])
+                         np.r_[0.0, 0.0, h0] if n_kinds else np.zeros(0), c_init if free_c else np.zeros(0)])
     f_init = f_group
     base_len = float(np.linalg.norm(Rs[1].T @ ts[1] - Rs[0].T @ ts[0]))
     R0, t0 = Rs[0], ts[0]
@@ -311,14 +323,19 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
         X = x[off_x:off_l].reshape(-1, 3)
         return rot, tr, f, X, x[off_l:off_n]
 
+    def centres(x):
+        c = x[off_c:off_c + 2 * V] if free_c else c_init
+        return c[:V], c[V:]
+
     def residuals(x):
         rot, tr, f, X, L = unpack(x)
+        cxs, cys = centres(x)
         Rm, tm = np.stack(rot)[obs_v], np.stack(tr)[obs_v]
         xc = np.einsum("nij,nj->ni", Rm, X[pidx[obs_f, obs_p]]) + tm
         z = np.where(np.abs(xc[:, 2]) < 1e-6, 1e-6, xc[:, 2])
         fo = f[groups[obs_v]]
-        u = fo * xc[:, 0] / z + cx[obs_v] - uv[:, 0]
-        v = fo * xc[:, 1] / z + cy[obs_v] - uv[:, 1]
+        u = fo * xc[:, 0] / z + cxs[obs_v] - uv[:, 0]
+        v = fo * xc[:, 1] / z + cys[obs_v] - uv[:, 1]
         d = np.linalg.norm(X[pidx[bf, bones[bb, 0]]] - X[pidx[bf, bones[bb, 1]]], axis=1)
         c1 = -rot[1].T @ tr[1] + rot[0].T @ tr[0]
         prior = (np.log(f) - np.log(f_init)) * (FOCAL_PRIOR_PX / focal_sigma) if refine_focal else np.zeros(0)
@@ -327,8 +344,9 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
             a, b, h = x[off_n], x[off_n + 1], x[off_n + 2:]
             n = n0 + a * e1 + b * e2
             floor = (X[fl_pt] @ (n / np.linalg.norm(n)) - h[fl_kind]) * floor_scale
+        centre = (np.r_[cxs, cys] - c_init) * (PRINCIPAL_PRIOR_PX / principal_sigma_px) if free_c else np.zeros(0)
         return np.concatenate([u * w_obs, v * w_obs, (d - L[bb]) * bone_scale[bb],
-                               [(np.linalg.norm(c1) - base_len) * 1e3], prior, floor])
+                               [(np.linalg.norm(c1) - base_len) * 1e3], prior, floor, centre])
 
     def sparsity():
         n_obs, n_b = len(obs_v), len(bf)
@@ -343,6 +361,8 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
                 rows.append(r); cols.append(off_f + groups[obs_v])
             for j in range(3):
                 rows.append(r); cols.append(off_x + 3 * pidx[obs_f, obs_p] + j)
+            if free_c:
+                rows.append(r); cols.append(off_c + k * V + obs_v)
         r = 2 * n_obs + np.arange(n_b)
         for end in (0, 1):
             for j in range(3):
@@ -359,14 +379,20 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
             for j in range(2):
                 rows.append(r); cols.append(np.full(len(r), off_n + j))
             rows.append(r); cols.append(off_n + 2 + fl_kind)
+        n_rows = r_last + 1 + nf + len(fl_pt)
+        if free_c:
+            rows.append(n_rows + np.arange(2 * V)); cols.append(off_c + np.arange(2 * V))
+            n_rows += 2 * V
         rows, cols = np.concatenate(rows), np.concatenate(cols)
-        return coo_matrix((np.ones(len(rows)), (rows, cols)),
-                          shape=(r_last + 1 + nf + len(fl_pt), len(x0))).tocsr()
+        return coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_rows, len(x0))).tocsr()
 
     sol = least_squares(residuals, x0, jac_sparsity=sparsity(), loss=ADJUST_LOSS, f_scale=f_scale_px,
                         x_scale="jac", method="trf", max_nfev=max_nfev)
     rot, tr, f, X, L = unpack(sol.x)
+    cxs, cys = centres(sol.x)
     Ks_out = [pinhole(f[groups[v]], *sizes[v]) for v in range(V)]
+    for v, K in enumerate(Ks_out):
+        K[0, 2], K[1, 2] = cxs[v], cys[v]
     Xf = np.full((F, P, 3), np.nan)
     Xf[used] = X
     return Ks_out, rot, tr, Xf, L, float(sol.cost)
@@ -548,7 +574,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
                           keypoints_px=None, keypoints_conf=None, focal_search: Sequence[float] | None = None,
                           head_top_px=None, rate_hz: float | None = None,
                           require_upright: bool = True, floor_term: bool | None = None,
-                          extra_keypoints=None, same_cameras: bool = False) -> PersonCalibration:
+                          extra_keypoints=None, same_cameras: bool = False,
+                          principal_sigma_px: float | None = None) -> PersonCalibration:
     """Calibrate V >= 2 cameras from a take of a person; see the module.
 
     limb_px (V, T, 13, 2) and limb_conf (V, T, 13): motion.capture.pose.limb_points of the cameras' keypoint
@@ -566,6 +593,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     reprojected too, as HEELS_AND_TOES (default ADJUST_EXTRA_KEYPOINTS; needs keypoints_px).
     same_cameras: the cameras are one model (the user says so): those of one image size share one
     focal length (focal_groups), started at their given ones' geometric mean and refined together.
+    principal_sigma_px: the principal points adjusted in the final adjustment, each about the image
+    centre with a prior of this many px (default ADJUST_PRINCIPAL_SIGMA_PX: held at the centre).
     """
     px = np.asarray(limb_px, np.float64)
     conf = np.nan_to_num(np.asarray(limb_conf, np.float64))
@@ -576,6 +605,10 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     for what, v in (("baseline", baseline_m), ("height", height_m)):
         if v is not None and not (np.isfinite(v) and v > 0):
             raise CalibrationError(f"the {what} must be a positive number of metres, got {v!r}")
+    if principal_sigma_px is None:
+        principal_sigma_px = ADJUST_PRINCIPAL_SIGMA_PX
+    if principal_sigma_px is not None and not (np.isfinite(principal_sigma_px) and principal_sigma_px > 0):
+        raise CalibrationError(f"the principal points' prior must be a positive number of px, got {principal_sigma_px!r}")
     if V < 2 or len(names) != V or len(sizes) != V or len(focal_px) != V:
         raise CalibrationError(f"expected 2 or more cameras with a name, size and focal each, got {V} views, "
                                f"{len(names)} names, {len(sizes)} sizes, {len(focal_px)} focals")
@@ -645,7 +678,7 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
         soles = [(p, 0) for p in FEET] + [(n_limb + i, SOLE_KIND[n]) for i, (n, _) in enumerate(extra)
                                           if n in SOLE_KIND and px.shape[2] > n_limb]
     Ks, Rs, ts, Xa, L, _ = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes, refine_focal,
-                                   f_scale_px, max_nfev, focal_sigma, soles, groups)
+                                   f_scale_px, max_nfev, focal_sigma, soles, groups, principal_sigma_px)
     if refine_focal:
         _check_focal_determined(Ks, sizes, names)
     Xa, px, conf, ok = Xa[:, :n_limb], px[:, :, :n_limb], conf[:, :, :n_limb], ok[:, :, :n_limb]
