@@ -208,7 +208,7 @@ def test_principal_points_freed_found_from_exact_points_not_from_the_detectors(s
     truth, lpx, lconf, sizes, kw = render_take("walk", root, CAMERAS)
     Ks = [pinhole(c.K[0, 0], *sz) for c, sz in zip(truth.cameras, sizes)]
     Rs, ts = [c.R for c in truth.cameras], [c.t for c in truth.cameras]
-    centre_off = [float(np.linalg.norm(c.K[:2, 2] - np.array(sz) / 2)) for c, sz in zip(truth.cameras, sizes)]
+    centre_off = [float(np.linalg.norm(c.K[:2, 2] - K[:2, 2])) for c, K in zip(truth.cameras, Ks)]
 
     def adjusted(px, conf, ok, sigma):
         K2, R2, t2, *_ = _adjust(px, conf, ok, Ks, Rs, ts, sizes, True, 5.0, 100, FOCAL_SEARCH_SIGMA,

@@ -344,7 +344,8 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
             a, b, h = x[off_n], x[off_n + 1], x[off_n + 2:]
             n = n0 + a * e1 + b * e2
             floor = (X[fl_pt] @ (n / np.linalg.norm(n)) - h[fl_kind]) * floor_scale
-        centre = (np.r_[cxs, cys] - c_init) * (PRINCIPAL_PRIOR_PX / principal_sigma_px) if free_c else np.zeros(0)
+        centre = (_quadratic_under_loss((np.r_[cxs, cys] - c_init) * (PRINCIPAL_PRIOR_PX / principal_sigma_px),
+                                        f_scale_px) if free_c else np.zeros(0))
         return np.concatenate([u * w_obs, v * w_obs, (d - L[bb]) * bone_scale[bb],
                                [(np.linalg.norm(c1) - base_len) * 1e3], prior, floor, centre])
 
@@ -399,6 +400,15 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
 
 
 # limb_points' left/right pairs (hands, feet, shoulders, elbows, hips, knees); the head is index 0.
+def _quadratic_under_loss(r: np.ndarray, f_scale: float) -> np.ndarray:
+    """Residuals whose cost under ADJUST_LOSS (soft_l1) is r**2 / 2, as under the linear loss: a prior
+    the robust loss would otherwise let go of where it is pulled far (the dance's principal points ran
+    388 px from a 1 px prior)."""
+    if ADJUST_LOSS != "soft_l1":
+        return r
+    return np.sign(r) * f_scale * np.sqrt((1.0 + 0.5 * (r / f_scale) ** 2) ** 2 - 1.0)
+
+
 LEFT_RIGHT_PAIRS = ((1, 2), (3, 4), (5, 6), (7, 8), (9, 10), (11, 12))
 
 
