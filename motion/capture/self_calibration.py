@@ -23,7 +23,9 @@ shoulders, elbows, hips and knees) and
    the detector's outliers; with extra_keypoints the heels and toes reprojected too), the
    person's bones (`PERSON_BONES`) holding one length each over the take — the constraint that ties
    the frames into one body — and, with floor_term, the floor: the planted ankles, heels and toes
-   (`_stance`) each kind at one height above one plane;
+   (`_stance`) each kind at one height above one plane; with principal_sigma_px the principal points
+   too, about the image centre (off by default: MediaPipe's view-to-view offsets, not the cameras'
+   centres, are what they take up);
 5. scales it: the first two cameras `baseline_m` apart (a tape) or the person `height_m` tall: with
    the silhouette's top above the head in the views (`head_top_px`, motion.capture.pose.head_top_px)
    the top of the head above the floor of the planted soles (`stature_from_silhouette`); without it
@@ -134,7 +136,10 @@ ADJUST_LOSS = "soft_l1"
 # The principal points (calibrate_from_person's principal_sigma_px): None holds them at the image
 # centre (the default); a number frees each camera's about the centre with a prior of that many px
 # costing what PRINCIPAL_PRIOR_PX px of reprojection costs (bench/RESULTS.md "No equipment: the
-# principal points in the bundle adjustment").
+# principal points in the bundle adjustment"). Off: with the truth's own points projected a 3 px prior
+# finds the walk's principal points within 0.7-2.6 px and its rotations within 0.2 deg, but with
+# MediaPipe's keypoints they run 7-23 px off and the worst rotation goes 0.97 -> 0.99-1.37 deg (walk,
+# 0.5-3 px), the held-out dance's 5.36 -> 5.73-8.87, the demo's 2.07 -> 3.44 (3 px).
 ADJUST_PRINCIPAL_SIGMA_PX: float | None = None
 PRINCIPAL_PRIOR_PX = 1.0
 # Image sides that differ by at most this share are one camera model's (same_cameras).
