@@ -463,7 +463,7 @@ def format_demo_section(r: dict, meta: dict) -> str:
                  f"{ratio(m['person similarity'], m['lab similarity'])} | "
                  f"{'–' if four is None else ratio(four, m['lab similarity'])} | "
                  f"{'–' if four is None else ('yes' if np.nanmax(four / m['lab similarity']) <= target else 'no')} |")
-    if DEMO_FINDINGS:
+    if DEMO_FINDINGS and not c.get("options"):      # the findings are of the default calibration's run
         L += ["", *DEMO_FINDINGS]
     return "\n".join(L) + "\n"
 

@@ -69,3 +69,22 @@ def test_the_ratio_is_the_persons_over_the_truths():
            "person similarity": {"pooled_median": 22.0, "pooled_p95": 100.0, "medians": [15.0, 20.0]}}
     q = G.ratios(row)
     assert q == {"median": pytest.approx(1.1), "p95": pytest.approx(1.25), "worst joint median": pytest.approx(1.5)}
+
+
+def test_the_demo_section_names_the_calibrations_options():
+    """A --demo-graph run with --same-cameras says so in its command, and the default run's findings
+    (written of the 65 deg default's calibration) are not put under it."""
+    from bench.no_equipment_graph import DEMO_FINDINGS, format_demo_section
+
+    calib = {"rotation_deg": [1.9, 1.8, 2.1], "baseline_dir_deg": [1.0, 0.8, 1.4], "scale": [0.0, 0.01, 0.02],
+             "focal": [-0.003, 0.001, -0.003, 0.0], "reprojection_px": [6.2, 5.8, 7.3, 6.6],
+             "focal_note": "shared", "scale_note": "baseline"}
+    five = {"median": [10.0, 11.0, 19.0, 24.0, 16.0], "p95": [20.0] * 5, "all5": 1.0}
+    row = {"cameras": ["cam01", "cam02"], "lab": five, "lab similarity": five, "person": five,
+           "person similarity": five, "person four's world": five, "fit": {"scale": 0.99, "rotation_deg": 1.0}}
+    meta = {"when": "now", "machine": "m", "load": "l", "seconds": 1.0}
+    text = format_demo_section({"calibration": {**calib, "options": {"same_cameras": True}}, "rows": [row]}, meta)
+    assert "--demo-graph --same-cameras --work" in text and DEMO_FINDINGS[0] not in text
+    assert "| cam01+cam02 |" in text and "| 1.00 / 1.00 |" in text
+    plain = format_demo_section({"calibration": calib, "rows": [row]}, meta)
+    assert "--demo-graph --work" in plain and DEMO_FINDINGS[0] in plain
