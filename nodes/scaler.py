@@ -125,6 +125,11 @@ class Scaler(Node):
         "joint_centres": Param(str, "auto", "hips and knees moved from the detector's landmarks to the joint centres: "
                                "auto (mediapipe for the pose detector's points, else exact), mediapipe, exact (as they are)",
                                ("auto", "mediapipe", "exact")),
+        "pelvis_window": Param(int, -1, "offline, joint centres: the hips' line the pelvis frame is built on averaged "
+                               "over this many frames (1: each frame's own; -1: motion.body.joint_centres.PELVIS_WINDOW_FRAMES)"),
+        "hip_width": Param(str, "auto", "offline, joint centres: take (the hips set at the take's width along that "
+                           "line), frame (each frame's own); auto: motion.body.joint_centres.RIGID_PELVIS",
+                           ("auto", "take", "frame")),
         "block": BLOCK_PARAM,
     }
 
@@ -327,8 +332,10 @@ class Scaler(Node):
                                 flags, self.scale, self.source, self.body, self.names)
 
     def _joint_centres(self, pos, valid):
-        """Keypoints in: the hips and knees moved to the joint centres of the points' source's model."""
-        from motion.body.joint_centres import NEEDED, LegTrack, joint_centres, model_for_source
+        """Keypoints in: the hips and knees moved to the joint centres of the points' source's model (live:
+        each frame's own; offline: the take's pelvis over the frames given, the whole take where buffered)."""
+        from motion.body.joint_centres import (NEEDED, PELVIS_WINDOW_FRAMES, RIGID_PELVIS, LegTrack, joint_centres,
+                                               model_for_source, take_joint_centres)
 
         if self.names is None or not set(NEEDED) <= set(self.names):
             return pos
@@ -348,7 +355,12 @@ class Scaler(Node):
             # (offline, as before, it stays at its landmark: graphs/video.yaml's figures unchanged)
             # and a knee whose ankle is missing along its shin of up to 3 frames before
             thigh, shin = self.legs.update(pos, valid, self.names)
-        pos, moved = joint_centres(pos, valid, self.names, self.centres, thigh=thigh, shin=shin)
+        if self.p["live"]:
+            pos, moved = joint_centres(pos, valid, self.names, self.centres, thigh=thigh, shin=shin)
+        else:
+            window = self.p["pelvis_window"] if self.p["pelvis_window"] > 0 else PELVIS_WINDOW_FRAMES
+            rigid = RIGID_PELVIS if self.p["hip_width"] == "auto" else self.p["hip_width"] == "take"
+            pos, moved = take_joint_centres(pos, valid, self.names, self.centres, window=window, rigid=rigid)
         self.centres_moved += [int(moved.sum()), int(valid[:, [self.names.index(n) for n in NEEDED[:4]]].sum())]
         return pos
 
@@ -361,7 +373,8 @@ class Scaler(Node):
                 self.ready = False        # the actor file has no full_body: measured with the heading/warm-up
             elif self.ready:
                 self._prepare()           # the body text gains the file's full body
-        pos = self._joint_centres(pos, valid)
+        if self.p["live"] or (self.ready and self._world_known()):
+            pos = self._joint_centres(pos, valid)     # offline, buffered: over the whole take at the flush
         if self.ready and self._world_known():
             self._publish(msg.stamps, self._turn(pos), valid, msg.confidence, flags)
             return
@@ -385,6 +398,8 @@ class Scaler(Node):
 
     def _flush_buffer(self) -> None:
         t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
+        if not self.p["live"]:
+            pos = self._joint_centres(pos, valid)     # the take's own pelvis, over every frame held
         self._estimate_heading(pos, valid)
         self._estimate_floor(t, pos if self.R is None else pos @ self.R.T, valid)
         pos = self._turn(pos)          # turned once, for the estimate and the output both

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from motion.body.joint_centres import (EXACT_CENTRES, MEDIAPIPE_CENTRES, JointCentreError, JointCentreModel,
-                                       fit_joint_centres, joint_centres, model_for_source, pelvis_frames, shin_frames)
+                                       fit_joint_centres, joint_centres, model_for_source, pelvis_frames, shin_frames,
+                                       take_joint_centres)
 from nodes.common import keypoint_frame
 from tests.conftest import ROOT
 
@@ -166,7 +167,8 @@ def test_the_scaler_moves_the_detectors_hips_and_knees_and_leaves_a_files_alone(
         out = r.outputs["keypoints"]
         return np.concatenate([m.positions for m in out]), parse_body(out[0].character), r.log
 
-    want, moved = joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)
+    # offline: the take's pelvis over every frame (the scaler holds the take: heading keep, no actor file)
+    want, moved = take_joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)
     got, body, log = run("pose", {})
     assert moved.mean() > 0.95
     np.testing.assert_allclose(got, want, atol=1e-9)
@@ -275,3 +277,90 @@ def test_the_live_scaler_moves_a_hip_whose_knee_is_missing_where_the_offline_one
     assert a.sum() >= 3
     np.testing.assert_array_equal(want[st][a][:, I["LeftKnee"]], pts[st][a][:, I["LeftKnee"]])
     assert (np.linalg.norm(got[a][:, I["LeftKnee"]] - pts[st][a][:, I["LeftKnee"]], axis=-1) > 0.04).all()
+
+
+def _walk_truth_with_scatter(shared_data, sigma_m=0.02, seed=0):
+    """The rendered walk's true joints (POINTS) and a copy with every coordinate scattered by `sigma_m`."""
+    from bench.truth import load_truth
+
+    clip = shared_data / "render" / "walk"
+    if not (clip / "truth_joints.csv").exists():
+        pytest.skip(f"the walk render is not at {clip}")
+    truth = load_truth(clip)
+    return truth, truth + np.random.default_rng(seed).normal(0.0, sigma_m, truth.shape)
+
+
+def test_the_steady_hips_line_keeps_the_walks_turn_and_averages_the_scatter(shared_data):
+    """On the rendered walk's true hips (a 290-degree circle in 4 s: 2.4 degrees a frame) scattered by 2 cm,
+    the line averaged over 9 frames is 2x nearer the true line than each frame's own, and with no
+    scatter within 2 degrees of it (median; 5 at most, at the ends: the turn kept); window 1 is each frame's own; a frame no window
+    frame saw is NaN."""
+    from motion.body.joint_centres import hips_line, steady_hips_line
+
+    truth, noisy = _walk_truth_with_scatter(shared_data)
+    L, R = I["LeftHip"], I["RightHip"]
+    true_line = hips_line(truth[:, L], truth[:, R])
+    err = lambda u: np.degrees(np.arccos(np.clip(np.einsum("ti,ti->t", u, true_line), -1, 1)))  # noqa: E731
+    one = steady_hips_line(noisy[:, L], noisy[:, R], 1)
+    np.testing.assert_array_equal(one, hips_line(noisy[:, L], noisy[:, R]))
+    nine = steady_hips_line(noisy[:, L], noisy[:, R], 9)
+    assert np.median(err(nine)) < np.median(err(one)) / 2
+    still = err(steady_hips_line(truth[:, L], truth[:, R], 9))
+    assert np.median(still) < 2.0 and still.max() < 5.0     # the most at the take's ends (a one-sided window)
+    gap = noisy.copy()
+    gap[40:60, L] = np.nan
+    u = steady_hips_line(gap[:, L], gap[:, R], 9)
+    assert np.isnan(u[45:55]).all() and np.isfinite(u[:44]).all() and np.isfinite(u[56:]).all()
+    with pytest.raises(JointCentreError, match="window"):
+        steady_hips_line(noisy[:, L], noisy[:, R], 0)
+
+
+def test_the_takes_hip_width_is_not_lengthened_by_the_scatter(shared_data):
+    """The walk's true hips scattered by 2 cm: each frame's |left - right| comes out longer than the
+    truth's width (the scatter square to the line adds in quadrature), the take's width along the
+    steady line within 2 mm of it."""
+    from motion.body.joint_centres import steady_hips_line, take_hip_width
+
+    truth, noisy = _walk_truth_with_scatter(shared_data, sigma_m=0.03)
+    L, R = I["LeftHip"], I["RightHip"]
+    true_w = float(np.median(np.linalg.norm(truth[:, L] - truth[:, R], axis=-1)))
+    per_frame = float(np.median(np.linalg.norm(noisy[:, L] - noisy[:, R], axis=-1)))
+    take = take_hip_width(noisy[:, L], noisy[:, R], steady_hips_line(noisy[:, L], noisy[:, R], 9))
+    assert per_frame - true_w > 0.005
+    assert abs(take - true_w) < 0.002
+    assert np.isnan(take_hip_width(np.full((3, 3), np.nan), noisy[:3, R], np.ones((3, 3))))
+
+
+def test_the_takes_pelvis_steadies_the_hips_of_the_walks_pair(shared_data):
+    """The walk's cam1+cam2 plain DLT of MediaPipe's landmarks: the model on the take's pelvis (the
+    line over 9 frames, the take's width and thighs) against each frame's own: the hips' p95 from the
+    truth after the per-joint offset at least 8 mm lower, their median no higher, the knees within
+    1 mm; a hip whose knee is missing moves too (the take's thigh); window 1 without the rigid width
+    moves the points as each frame's own does but for the thigh (within 5 mm, median; 4 cm at most)."""
+    from bench.joint_centres import dlt_points
+    from bench.truth import body_frames, load_truth, point_scores
+    from motion.body.joint_centres import take_joint_centres
+
+    clip = shared_data / "render" / "walk"
+    if not (clip / "mediapipe").is_dir() or not (clip / "truth_joints.csv").exists():
+        pytest.skip(f"the walk render is not at {clip}")
+    pts = dlt_points(clip, ("cam1", "cam2"))
+    truth = load_truth(clip)
+    valid = np.isfinite(pts).all(-1)
+    frame, _ = joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)
+    take, moved = take_joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES, window=9, rigid=True)
+    s0, s1 = (point_scores(x, truth, body_frames(truth)) for x in (frame, take))
+    hips, knees = ("LeftHip", "RightHip"), ("LeftKnee", "RightKnee")
+    mean = lambda s, js, k: np.mean([s[j][k] for j in js])  # noqa: E731
+    assert mean(s1, hips, "p95_offset") < mean(s0, hips, "p95_offset") - 8
+    assert mean(s1, hips, "median_offset") <= mean(s0, hips, "median_offset")
+    assert abs(mean(s1, knees, "median_offset") - mean(s0, knees, "median_offset")) < 1
+    knocked = valid.copy()
+    knocked[::5, I["LeftKnee"]] = False
+    _, m = take_joint_centres(pts, knocked, NAMES, MEDIAPIPE_CENTRES)
+    both = knocked[:, I["LeftHip"]] & knocked[:, I["RightHip"]]
+    assert (m[::5, 0] == both[::5]).all() and not m[::5, 2].any()
+    plain, _ = take_joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES, window=1, rigid=False)
+    gap = np.linalg.norm(plain - frame, axis=-1)
+    assert np.nanmedian(gap[:, [I[j] for j in hips + knees]]) < 0.005 and np.nanmax(gap) < 0.04
+    np.testing.assert_array_equal(take_joint_centres(pts, valid, NAMES, EXACT_CENTRES)[0], pts)

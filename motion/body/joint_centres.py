@@ -37,6 +37,10 @@ NEEDED = ("LeftHip", "RightHip", "LeftKnee", "RightKnee", "LeftFoot", "RightFoot
 # Fit: a landmark this far from its true joint is a swap or a miss, not the source's bias.
 FIT_MAX_ERROR_M = 0.15
 _UP = np.array([0.0, 1.0, 0.0])
+# Offline, the take's pelvis (take_joint_centres): the hips' line averaged over this many frames, and
+# the hips set at the take's width along it. Chosen on the walk (bench/RESULTS.md "A steadier pelvis").
+PELVIS_WINDOW_FRAMES = 9
+RIGID_PELVIS = True
 
 
 class JointCentreError(ValueError):
@@ -111,6 +115,51 @@ def shin_frames(left_hip: np.ndarray, right_hip: np.ndarray, knee: np.ndarray, a
     return np.stack([v, f, m if side == "Left" else -m], axis=-1)
 
 
+def _frames(g: dict, side: str, line=None):
+    """(pelvis frames, shin frames, thigh lengths) of one side from the landmarks `g` (NaN where a point is
+    missing); ``line``: the hips' line to build the frames on (None: each frame's own)."""
+    hip, knee, ankle = g[side + "Hip"], g[side + "Knee"], g[side + "Foot"]
+    thigh = np.linalg.norm(knee - hip, axis=-1)
+    if line is None:
+        left_hip, right_hip = g["LeftHip"], g["RightHip"]
+    else:   # the frames read only the line's direction: a unit step along it stands for the two hips
+        left_hip, right_hip = np.asarray(line, float), np.zeros_like(line)
+    return (pelvis_frames(left_hip, right_hip, side),
+            shin_frames(left_hip, right_hip, knee, ankle, side), thigh)
+
+
+def steady_hips_line(left_hip: np.ndarray, right_hip: np.ndarray, window: int) -> np.ndarray:
+    """(T, 3) the hips' line (unit, right hip to left) averaged over the ``window`` frames centred on each
+    frame that saw both hips (fewer at the take's ends; NaN where none did). One frame's line turns with
+    both landmarks' scatter (2-3 cm each over a ~0.2 m width: 10-15 degrees); the pelvis turns a few
+    degrees a frame (the walk's circle: 2.4), so a centred window keeps the turn and averages the scatter.
+    ``window`` 1: each frame's own (hips_line)."""
+    u = hips_line(left_hip, right_hip)
+    window = int(window)
+    if window < 1:
+        raise JointCentreError(f"joint centres: the pelvis window must be at least 1 frame, got {window}")
+    if window == 1 or not len(u):
+        return u
+    ok = np.isfinite(u).all(-1)
+    c = np.concatenate([np.zeros((1, 3)), np.cumsum(np.where(ok[:, None], u, 0.0), 0)])
+    n = np.concatenate([[0], np.cumsum(ok)])
+    i = np.arange(len(u))
+    lo, hi = np.clip(i - window // 2, 0, len(u)), np.clip(i + window // 2 + 1, 0, len(u))
+    out = _unit(c[hi] - c[lo])
+    out[n[hi] - n[lo] == 0] = np.nan
+    return out
+
+
+def take_hip_width(left_hip: np.ndarray, right_hip: np.ndarray, line: np.ndarray) -> float:
+    """The landmarks' hip width over the take (m): the median over the frames of the hips' separation
+    along the steady line (steady_hips_line). One frame's width, |left - right|, is lengthened by the
+    scatter square to the line (it adds in quadrature); along a line that does not follow the
+    scatter it averages out. NaN where no frame saw both hips."""
+    d = np.einsum("ti,ti->t", np.asarray(left_hip, float) - np.asarray(right_hip, float), np.asarray(line, float))
+    d = d[np.isfinite(d)]
+    return float(np.median(d)) if len(d) else float("nan")
+
+
 def _legs(points: np.ndarray, names) -> dict:
     names = list(names)
     missing = [n for n in NEEDED if n not in names]
@@ -119,16 +168,9 @@ def _legs(points: np.ndarray, names) -> dict:
     return {n: np.asarray(points[:, names.index(n)], float) for n in NEEDED}
 
 
-def _frames(g: dict, side: str):
-    """(pelvis frames, shin frames, thigh lengths) of one side from the landmarks `g` (NaN where a point is missing)."""
-    hip, knee, ankle = g[side + "Hip"], g[side + "Knee"], g[side + "Foot"]
-    thigh = np.linalg.norm(knee - hip, axis=-1)
-    return (pelvis_frames(g["LeftHip"], g["RightHip"], side),
-            shin_frames(g["LeftHip"], g["RightHip"], knee, ankle, side), thigh)
-
-
 def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCentreModel,
-                  thigh=None, shin=None) -> tuple[np.ndarray, np.ndarray]:
+                  thigh=None, shin=None, *, line=None, take_thigh=None,
+                  hip_width=None) -> tuple[np.ndarray, np.ndarray]:
     """(points with the hips and knees moved to the model's joint centres, moved (T, 4) bool: LeftHip,
     RightHip, LeftKnee, RightKnee).
 
@@ -140,7 +182,13 @@ def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCent
     the other, moved, hip, and the pelvis through the two tilts by 30-50 degrees. ``shin``: (2, 3, 3)
     each side's shin frame (shin_frames; NaN: none) to move a knee along where its ankle is not
     valid. Both from the frames before (LegTrack), for a live scaler; bench/RESULTS.md "Live: the
-    joint centres in the fast graph (issue #28)"."""
+    joint centres in the fast graph (issue #28)".
+
+    The take's own pelvis (take_joint_centres passes these; None: each frame's own): ``line`` (T, 3)
+    the hips' line the pelvis and shin frames are built on (steady_hips_line); ``take_thigh`` (2,)
+    the thighs every frame's offsets are scaled by, its knee seen or not; ``hip_width`` (m, with
+    ``line``): both hips set that far apart along the line about their midpoint before they are
+    moved (a rigid pelvis, its width the take's rather than each frame's)."""
     points = np.asarray(points, float)
     valid = np.asarray(valid, bool)
     if points.ndim != 3 or points.shape[-1] != 3 or valid.shape != points.shape[:2]:
@@ -153,14 +201,31 @@ def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCent
     known = None if thigh is None else np.asarray(thigh, float).reshape(-1)
     if known is not None and known.shape != (2,):
         raise JointCentreError(f"joint centres: thigh must be the left and right lengths, got shape {known.shape}")
+    fixed = None if take_thigh is None else np.asarray(take_thigh, float).reshape(-1)
+    if fixed is not None and fixed.shape != (2,):
+        raise JointCentreError(f"joint centres: take_thigh must be the left and right lengths, got shape {fixed.shape}")
     if shin is not None:
         shin = np.asarray(shin, float)
         if shin.shape != (2, 3, 3):
             raise JointCentreError(f"joint centres: shin must be the left and right shin frames (2, 3, 3), got shape {shin.shape}")
+    if line is not None:
+        line = np.asarray(line, float)
+        if line.shape != (len(points), 3):
+            raise JointCentreError(f"joint centres: line must be ({len(points)}, 3), one per frame, got {line.shape}")
     g = _legs(np.where(valid[..., None], points, np.nan), names)
     ok = {n: np.isfinite(g[n]).all(-1) for n in NEEDED}
+    base = points
+    if line is not None and hip_width is not None and np.isfinite(hip_width) and hip_width > 0:
+        both = ok["LeftHip"] & ok["RightHip"] & np.isfinite(line).all(-1)
+        mid = 0.5 * (g["LeftHip"] + g["RightHip"])
+        base = points.copy()
+        for n, half in (("LeftHip", 0.5), ("RightHip", -0.5)):
+            g[n] = np.where(both[:, None], mid + half * float(hip_width) * line, g[n])
+            base[both, names.index(n)] = g[n][both]
     for s, side in enumerate(SIDES):
-        pelvis, shin_f, thigh = _frames(g, side)
+        pelvis, shin_f, thigh = _frames(g, side, line)
+        if fixed is not None and np.isfinite(fixed[s]) and fixed[s] > 0:
+            thigh = np.full(len(points), fixed[s])
         if shin is not None and np.isfinite(shin[s]).all():
             shin_f = np.where(np.isfinite(shin_f).all((1, 2))[:, None, None], shin_f, np.asarray(shin[s], float))
         if known is not None and np.isfinite(known[s]) and known[s] > 0:
@@ -172,10 +237,35 @@ def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCent
         h, k = names.index(side + "Hip"), names.index(side + "Knee")
         d_hip = np.einsum("tij,j->ti", pelvis, np.asarray(model.hip, float)) * thigh[:, None]
         d_knee = np.einsum("tij,j->ti", shin_f, np.asarray(model.knee, float)) * thigh[:, None]
-        out[hip_ok, h] = points[hip_ok, h] + d_hip[hip_ok]
+        out[hip_ok, h] = base[hip_ok, h] + d_hip[hip_ok]
         out[knee_ok, k] = points[knee_ok, k] + d_knee[knee_ok]
         moved[:, s], moved[:, 2 + s] = hip_ok, knee_ok
     return out, moved
+
+
+def take_joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCentreModel,
+                       window: int = PELVIS_WINDOW_FRAMES, rigid: bool = RIGID_PELVIS) -> tuple[np.ndarray, np.ndarray]:
+    """joint_centres over a whole take (offline) on the take's own pelvis: the frames on the hips'
+    line averaged over ``window`` frames (steady_hips_line), each side's offsets in the take's median
+    landmark thigh (the frames that saw its hip and knee: a hip whose knee is missing moves too), and
+    (``rigid``) the hips set at the take's width along that line (take_hip_width). window 1, rigid
+    False: joint_centres' own per-frame way but for the take's thigh."""
+    points = np.asarray(points, float)
+    valid = np.asarray(valid, bool)
+    if points.ndim != 3 or points.shape[-1] != 3 or valid.shape != points.shape[:2]:
+        raise JointCentreError(f"joint centres: points {points.shape} and valid {valid.shape}: expected (T, K, 3) and (T, K)")
+    if model.identity or not len(points):
+        return points.copy(), np.zeros((len(points), 4), bool)
+    g = _legs(np.where(valid[..., None], points, np.nan), names)
+    line = steady_hips_line(g["LeftHip"], g["RightHip"], window)
+    thigh = np.full(2, np.nan)
+    for s, side in enumerate(SIDES):
+        d = np.linalg.norm(g[side + "Knee"] - g[side + "Hip"], axis=-1)
+        d = d[np.isfinite(d) & (d > 0)]
+        if len(d):
+            thigh[s] = float(np.median(d))
+    width = take_hip_width(g["LeftHip"], g["RightHip"], line) if rigid else None
+    return joint_centres(points, valid, names, model, line=line, take_thigh=thigh, hip_width=width)
 
 
 class LegTrack:
