@@ -127,9 +127,6 @@ class Scaler(Node):
                                ("auto", "mediapipe", "exact")),
         "pelvis_window": Param(int, -1, "offline, joint centres: the hips' line the pelvis frame is built on averaged "
                                "over this many frames (1: each frame's own; -1: motion.body.joint_centres.PELVIS_WINDOW_FRAMES)"),
-        "hip_width": Param(str, "auto", "offline, joint centres: take (the hips set at the take's width along that "
-                           "line), frame (each frame's own); auto: motion.body.joint_centres.RIGID_PELVIS",
-                           ("auto", "take", "frame")),
         "block": BLOCK_PARAM,
     }
 
@@ -334,7 +331,7 @@ class Scaler(Node):
     def _joint_centres(self, pos, valid):
         """Keypoints in: the hips and knees moved to the joint centres of the points' source's model (live:
         each frame's own; offline: the take's pelvis over the frames given, the whole take where buffered)."""
-        from motion.body.joint_centres import (NEEDED, PELVIS_WINDOW_FRAMES, RIGID_PELVIS, LegTrack, joint_centres,
+        from motion.body.joint_centres import (NEEDED, PELVIS_WINDOW_FRAMES, LegTrack, joint_centres,
                                                model_for_source, take_joint_centres)
 
         if self.names is None or not set(NEEDED) <= set(self.names):
@@ -359,8 +356,7 @@ class Scaler(Node):
             pos, moved = joint_centres(pos, valid, self.names, self.centres, thigh=thigh, shin=shin)
         else:
             window = self.p["pelvis_window"] if self.p["pelvis_window"] > 0 else PELVIS_WINDOW_FRAMES
-            rigid = RIGID_PELVIS if self.p["hip_width"] == "auto" else self.p["hip_width"] == "take"
-            pos, moved = take_joint_centres(pos, valid, self.names, self.centres, window=window, rigid=rigid)
+            pos, moved = take_joint_centres(pos, valid, self.names, self.centres, window=window)
         self.centres_moved += [int(moved.sum()), int(valid[:, [self.names.index(n) for n in NEEDED[:4]]].sum())]
         return pos
 

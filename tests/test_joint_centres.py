@@ -315,28 +315,12 @@ def test_the_steady_hips_line_keeps_the_walks_turn_and_averages_the_scatter(shar
         steady_hips_line(noisy[:, L], noisy[:, R], 0)
 
 
-def test_the_takes_hip_width_is_not_lengthened_by_the_scatter(shared_data):
-    """The walk's true hips scattered by 2 cm: each frame's |left - right| comes out longer than the
-    truth's width (the scatter square to the line adds in quadrature), the take's width along the
-    steady line within 2 mm of it."""
-    from motion.body.joint_centres import steady_hips_line, take_hip_width
-
-    truth, noisy = _walk_truth_with_scatter(shared_data, sigma_m=0.03)
-    L, R = I["LeftHip"], I["RightHip"]
-    true_w = float(np.median(np.linalg.norm(truth[:, L] - truth[:, R], axis=-1)))
-    per_frame = float(np.median(np.linalg.norm(noisy[:, L] - noisy[:, R], axis=-1)))
-    take = take_hip_width(noisy[:, L], noisy[:, R], steady_hips_line(noisy[:, L], noisy[:, R], 9))
-    assert per_frame - true_w > 0.005
-    assert abs(take - true_w) < 0.002
-    assert np.isnan(take_hip_width(np.full((3, 3), np.nan), noisy[:3, R], np.ones((3, 3))))
-
-
 def test_the_takes_pelvis_steadies_the_hips_of_the_walks_pair(shared_data):
-    """The walk's cam1+cam2 plain DLT of MediaPipe's landmarks: the model on the take's pelvis (the
-    line over 9 frames, the take's width and thighs) against each frame's own: the hips' p95 from the
-    truth after the per-joint offset at least 8 mm lower, their median no higher, the knees within
-    1 mm; a hip whose knee is missing moves too (the take's thigh); window 1 without the rigid width
-    moves the points as each frame's own does but for the thigh (within 5 mm, median; 4 cm at most)."""
+    """The walk's cam1+cam2 and cam1+cam4 plain DLT of MediaPipe's landmarks: the model on the take's
+    pelvis (the hips' line over 9 frames, the take's thighs) against each frame's own: the hips' p95
+    from the truth after the per-joint offset at least 3 mm lower, their median and the knees' no more
+    than 1 mm higher; a hip whose knee is missing moves too (the take's thigh); window 1 moves the
+    points as each frame's own does but for the thigh (within 5 mm, median; 4 cm at most)."""
     from bench.joint_centres import dlt_points
     from bench.truth import body_frames, load_truth, point_scores
     from motion.body.joint_centres import take_joint_centres
@@ -344,23 +328,24 @@ def test_the_takes_pelvis_steadies_the_hips_of_the_walks_pair(shared_data):
     clip = shared_data / "render" / "walk"
     if not (clip / "mediapipe").is_dir() or not (clip / "truth_joints.csv").exists():
         pytest.skip(f"the walk render is not at {clip}")
-    pts = dlt_points(clip, ("cam1", "cam2"))
     truth = load_truth(clip)
-    valid = np.isfinite(pts).all(-1)
-    frame, _ = joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)
-    take, moved = take_joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES, window=9, rigid=True)
-    s0, s1 = (point_scores(x, truth, body_frames(truth)) for x in (frame, take))
     hips, knees = ("LeftHip", "RightHip"), ("LeftKnee", "RightKnee")
     mean = lambda s, js, k: np.mean([s[j][k] for j in js])  # noqa: E731
-    assert mean(s1, hips, "p95_offset") < mean(s0, hips, "p95_offset") - 8
-    assert mean(s1, hips, "median_offset") <= mean(s0, hips, "median_offset")
-    assert abs(mean(s1, knees, "median_offset") - mean(s0, knees, "median_offset")) < 1
+    for cams in (("cam1", "cam2"), ("cam1", "cam4")):
+        pts = dlt_points(clip, cams)
+        valid = np.isfinite(pts).all(-1)
+        frame, _ = joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)
+        take, moved = take_joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES, window=9)
+        s0, s1 = (point_scores(x, truth, body_frames(truth)) for x in (frame, take))
+        assert mean(s1, hips, "p95_offset") < mean(s0, hips, "p95_offset") - 3
+        assert mean(s1, hips, "median_offset") < mean(s0, hips, "median_offset") + 1
+        assert mean(s1, knees, "median_offset") < mean(s0, knees, "median_offset") + 1
     knocked = valid.copy()
     knocked[::5, I["LeftKnee"]] = False
     _, m = take_joint_centres(pts, knocked, NAMES, MEDIAPIPE_CENTRES)
     both = knocked[:, I["LeftHip"]] & knocked[:, I["RightHip"]]
     assert (m[::5, 0] == both[::5]).all() and not m[::5, 2].any()
-    plain, _ = take_joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES, window=1, rigid=False)
+    plain, _ = take_joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES, window=1)
     gap = np.linalg.norm(plain - frame, axis=-1)
     assert np.nanmedian(gap[:, [I[j] for j in hips + knees]]) < 0.005 and np.nanmax(gap) < 0.04
     np.testing.assert_array_equal(take_joint_centres(pts, valid, NAMES, EXACT_CENTRES)[0], pts)

@@ -128,7 +128,7 @@ def test_outlier_filter_is_detect_outliers_over_every_point(triangulated, outlie
 
 def test_scaler_turns_every_point_and_measures_the_full_body(outliers, scaled):
     from motion.body.full import FullBody, estimate_full_body
-    from motion.body.joint_centres import joint_centres, model_for_source
+    from motion.body.joint_centres import model_for_source, take_joint_centres
     from motion.body.model import rotation_about_y
     from nodes.common import full_body_of, parse_body
 
@@ -136,10 +136,11 @@ def test_scaler_turns_every_point_and_measures_the_full_body(outliers, scaled):
     body = parse_body(out[0].character)
     R = rotation_about_y(body["heading_deg"])
     pos_in, valid = cat(src, "positions"), cat(src, "valid")
-    # the detector's hips and knees moved to the joints' centres first (the scaler's joint_centres: auto)
+    # the detector's hips and knees moved to the joints' centres first (the scaler's joint_centres: auto),
+    # offline on the take's pelvis
     model = model_for_source("auto", src[0].source)
     assert not model.identity and body["joint_centres"] == model.name
-    pos_in, _ = joint_centres(pos_in, valid, list(src[0].names), model)
+    pos_in, _ = take_joint_centres(pos_in, valid, list(src[0].names), model)
     np.testing.assert_allclose(cat(out, "positions")[valid], (pos_in @ R.T)[valid], atol=1e-12)
     full = full_body_of(body)
     assert isinstance(full, FullBody)

@@ -37,10 +37,10 @@ NEEDED = ("LeftHip", "RightHip", "LeftKnee", "RightKnee", "LeftFoot", "RightFoot
 # Fit: a landmark this far from its true joint is a swap or a miss, not the source's bias.
 FIT_MAX_ERROR_M = 0.15
 _UP = np.array([0.0, 1.0, 0.0])
-# Offline, the take's pelvis (take_joint_centres): the hips' line averaged over this many frames, and
-# the hips set at the take's width along it. Chosen on the walk (bench/RESULTS.md "A steadier pelvis").
+# Offline, the take's pelvis (take_joint_centres): the hips' line averaged over this many frames
+# (0.3 s at 30 fps). Chosen on the walk, the dance held out (bench/RESULTS.md "The hips' joint centres
+# on the take's pelvis (issue #25)").
 PELVIS_WINDOW_FRAMES = 9
-RIGID_PELVIS = True
 
 
 class JointCentreError(ValueError):
@@ -150,16 +150,6 @@ def steady_hips_line(left_hip: np.ndarray, right_hip: np.ndarray, window: int) -
     return out
 
 
-def take_hip_width(left_hip: np.ndarray, right_hip: np.ndarray, line: np.ndarray) -> float:
-    """The landmarks' hip width over the take (m): the median over the frames of the hips' separation
-    along the steady line (steady_hips_line). One frame's width, |left - right|, is lengthened by the
-    scatter square to the line (it adds in quadrature); along a line that does not follow the
-    scatter it averages out. NaN where no frame saw both hips."""
-    d = np.einsum("ti,ti->t", np.asarray(left_hip, float) - np.asarray(right_hip, float), np.asarray(line, float))
-    d = d[np.isfinite(d)]
-    return float(np.median(d)) if len(d) else float("nan")
-
-
 def _legs(points: np.ndarray, names) -> dict:
     names = list(names)
     missing = [n for n in NEEDED if n not in names]
@@ -169,8 +159,7 @@ def _legs(points: np.ndarray, names) -> dict:
 
 
 def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCentreModel,
-                  thigh=None, shin=None, *, line=None, take_thigh=None,
-                  hip_width=None) -> tuple[np.ndarray, np.ndarray]:
+                  thigh=None, shin=None, *, line=None, take_thigh=None) -> tuple[np.ndarray, np.ndarray]:
     """(points with the hips and knees moved to the model's joint centres, moved (T, 4) bool: LeftHip,
     RightHip, LeftKnee, RightKnee).
 
@@ -186,9 +175,7 @@ def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCent
 
     The take's own pelvis (take_joint_centres passes these; None: each frame's own): ``line`` (T, 3)
     the hips' line the pelvis and shin frames are built on (steady_hips_line); ``take_thigh`` (2,)
-    the thighs every frame's offsets are scaled by, its knee seen or not; ``hip_width`` (m, with
-    ``line``): both hips set that far apart along the line about their midpoint before they are
-    moved (a rigid pelvis, its width the take's rather than each frame's)."""
+    the thighs every frame's offsets are scaled by, its knee seen or not."""
     points = np.asarray(points, float)
     valid = np.asarray(valid, bool)
     if points.ndim != 3 or points.shape[-1] != 3 or valid.shape != points.shape[:2]:
@@ -214,14 +201,6 @@ def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCent
             raise JointCentreError(f"joint centres: line must be ({len(points)}, 3), one per frame, got {line.shape}")
     g = _legs(np.where(valid[..., None], points, np.nan), names)
     ok = {n: np.isfinite(g[n]).all(-1) for n in NEEDED}
-    base = points
-    if line is not None and hip_width is not None and np.isfinite(hip_width) and hip_width > 0:
-        both = ok["LeftHip"] & ok["RightHip"] & np.isfinite(line).all(-1)
-        mid = 0.5 * (g["LeftHip"] + g["RightHip"])
-        base = points.copy()
-        for n, half in (("LeftHip", 0.5), ("RightHip", -0.5)):
-            g[n] = np.where(both[:, None], mid + half * float(hip_width) * line, g[n])
-            base[both, names.index(n)] = g[n][both]
     for s, side in enumerate(SIDES):
         pelvis, shin_f, thigh = _frames(g, side, line)
         if fixed is not None and np.isfinite(fixed[s]) and fixed[s] > 0:
@@ -237,19 +216,18 @@ def joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCent
         h, k = names.index(side + "Hip"), names.index(side + "Knee")
         d_hip = np.einsum("tij,j->ti", pelvis, np.asarray(model.hip, float)) * thigh[:, None]
         d_knee = np.einsum("tij,j->ti", shin_f, np.asarray(model.knee, float)) * thigh[:, None]
-        out[hip_ok, h] = base[hip_ok, h] + d_hip[hip_ok]
+        out[hip_ok, h] = points[hip_ok, h] + d_hip[hip_ok]
         out[knee_ok, k] = points[knee_ok, k] + d_knee[knee_ok]
         moved[:, s], moved[:, 2 + s] = hip_ok, knee_ok
     return out, moved
 
 
 def take_joint_centres(points: np.ndarray, valid: np.ndarray, names, model: JointCentreModel,
-                       window: int = PELVIS_WINDOW_FRAMES, rigid: bool = RIGID_PELVIS) -> tuple[np.ndarray, np.ndarray]:
-    """joint_centres over a whole take (offline) on the take's own pelvis: the frames on the hips'
-    line averaged over ``window`` frames (steady_hips_line), each side's offsets in the take's median
-    landmark thigh (the frames that saw its hip and knee: a hip whose knee is missing moves too), and
-    (``rigid``) the hips set at the take's width along that line (take_hip_width). window 1, rigid
-    False: joint_centres' own per-frame way but for the take's thigh."""
+                       window: int = PELVIS_WINDOW_FRAMES) -> tuple[np.ndarray, np.ndarray]:
+    """joint_centres over a whole take (offline) on the take's own pelvis: the pelvis and shin frames
+    on the hips' line averaged over ``window`` frames (steady_hips_line), each side's offsets in the
+    take's median landmark thigh (the frames that saw its hip and knee: a hip whose knee is missing
+    moves too, level with the other). window 1: each frame's own frames, the take's thigh."""
     points = np.asarray(points, float)
     valid = np.asarray(valid, bool)
     if points.ndim != 3 or points.shape[-1] != 3 or valid.shape != points.shape[:2]:
@@ -264,8 +242,7 @@ def take_joint_centres(points: np.ndarray, valid: np.ndarray, names, model: Join
         d = d[np.isfinite(d) & (d > 0)]
         if len(d):
             thigh[s] = float(np.median(d))
-    width = take_hip_width(g["LeftHip"], g["RightHip"], line) if rigid else None
-    return joint_centres(points, valid, names, model, line=line, take_thigh=thigh, hip_width=width)
+    return joint_centres(points, valid, names, model, line=line, take_thigh=thigh)
 
 
 class LegTrack:
