@@ -48,14 +48,17 @@ with no frame seeing both hands or both feet keeps the world's heading (a fault 
 `joint_centres: auto` (the default) moves the hip and knee keypoints from the pose detector's
 landmarks to the joints' centres of rotation before anything is measured on them
 (motion.body.joint_centres: MediaPipe's hips lie ~7 cm below and 3 cm in front of the hip joints, its
-knees ~7 cm down the shin; each frame's offsets in the pelvis's and the shin's own frames, in thigh
-lengths, fitted on the walk render): the model `mediapipe` for points whose source is the pose
+knees ~7 cm down the shin; offsets in the pelvis's and the shin's frames, in thigh lengths, fitted
+on the walk render; offline on the take's pelvis, motion.body.joint_centres.take_joint_centres: the
+frames on the hips' line averaged over `pelvis_window` frames, 9, and the take's median thigh; live
+each frame's own): the model `mediapipe` for points whose source is the pose
 detector's (triangulate's `pose`), none (`exact`) for any other source (a positions file, markers);
 `mediapipe` or `exact` forces one. The model's name travels in the body text (`joint_centres`).
 Live, a hip whose knee is missing is moved by the stream's median thigh and a knee whose ankle is
 missing along the shin of up to 3 frames before (motion.body.joint_centres.LegTrack): left at its
-landmark, such a hip sat ~7 cm below the other and tilted the pelvis (offline they stay as given).
-bench/RESULTS.md "Joint centres from MediaPipe's landmarks (issue #25)" has the figures.
+landmark, such a hip sat ~7 cm below the other and tilted the pelvis (offline: by the take's thigh).
+bench/RESULTS.md "Joint centres from MediaPipe's landmarks (issue #25)" and "The hips' joint
+centres on the take's pelvis (issue #25)" have the figures.
 
 Whole-body keypoints in (`keypoints`, nodes.common.point_inputs): the heading and the actor come
 from their five effectors as above, every point is turned alike, and the full body's bone lengths
@@ -348,9 +351,9 @@ class Scaler(Node):
             self.legs = LegTrack()
         thigh = shin = None
         if self.p["live"] and not self.centres.identity:
-            # live: a hip whose knee is not seen moved by the median landmark thigh of the frames before,
-            # (offline, as before, it stays at its landmark: graphs/video.yaml's figures unchanged)
-            # and a knee whose ankle is missing along its shin of up to 3 frames before
+            # live: a hip whose knee is not seen moved by the median landmark thigh of the frames before
+            # (offline by the take's: take_joint_centres) and a knee whose ankle is missing along its
+            # shin of up to 3 frames before
             thigh, shin = self.legs.update(pos, valid, self.names)
         if self.p["live"]:
             pos, moved = joint_centres(pos, valid, self.names, self.centres, thigh=thigh, shin=shin)

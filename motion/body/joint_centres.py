@@ -17,8 +17,15 @@ the shin 14 % short and the knee 6-12 degrees less bent than it is. This module 
     outward, the hips' line square to the shin);
 - the named models (``JOINT_CENTRE_MODELS``): ``mediapipe`` (fitted, below) and ``exact`` (points
   that are joint centres already: a render's rig joints, a BVH's, markers' midpoints);
-- ``joint_centres``: the model applied to a take's points (pure: arrays in, arrays out), and
-  ``fit_joint_centres``: the model's offsets fitted from a take's landmarks and its true joints.
+- ``joint_centres``: the model applied to a take's points frame by frame (pure: arrays in, arrays
+  out; live), ``take_joint_centres``: applied on the take's own pelvis (offline): the frames on the
+  hips' line averaged over ``PELVIS_WINDOW_FRAMES`` (``steady_hips_line``: one frame's line turns
+  10-15 degrees with the two landmarks' scatter) and the offsets in each side's median thigh over
+  the take, and ``fit_joint_centres``: the model's offsets fitted from a take's landmarks and its
+  true joints. Hips set rigidly at the take's width along the steady line (tried on the walk) made
+  its back-view pairs' hips worse (a badly seen hip's error shared with the other through their
+  midpoint, and the length check no longer told a wrong width): not kept (bench/RESULTS.md "The
+  hips' joint centres on the take's pelvis (issue #25)").
 
 The offsets are the mean over the frames (both sides pooled, mirrored) of the true joint in the
 landmarks' frames; frames where a landmark is farther than ``FIT_MAX_ERROR_M`` from its joint (a
