@@ -236,11 +236,11 @@ def test_the_leg_track_gives_the_median_thigh_and_the_last_shin_for_a_few_frames
         joint_centres(q[:1], lost, NAMES, MEDIAPIPE_CENTRES, shin=seen)
 
 
-def test_the_live_scaler_moves_a_hip_whose_knee_is_missing_where_the_offline_one_does_not(shared_data):
+def test_the_live_scaler_moves_a_hip_whose_knee_is_missing_where_the_frame_alone_does_not(shared_data):
     """graphs/live_fast.yaml's scaler (live) on the walk's two-camera DLT points with a knee knocked out
     in every 4th frame after the warm-up: those frames' hips are moved by the thigh of the frames
     before, level with each other as where the knee is seen; an ankle knocked out in every 8th: its
-    knee moved along the shin before (offline, motion.body.joint_centres alone: neither moved)."""
+    knee moved along the shin before (joint_centres by the frame alone: neither moved)."""
     from bench.joint_centres import dlt_points
     from bus.harness import feed_edge
 
@@ -265,11 +265,11 @@ def test_the_live_scaler_moves_a_hip_whose_knee_is_missing_where_the_offline_one
     out = r.outputs["keypoints"]
     got = np.concatenate([m.positions for m in out])
     st = np.round(np.concatenate([m.stamps for m in out]) * 30).astype(int)
-    want, _ = joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)           # offline: knocked frames' left hip unmoved
+    want, _ = joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)           # by the frame alone: knocked frames' left hip unmoved
     gap = lambda x: np.abs(x[:, I["LeftHip"], 1] - x[:, I["RightHip"], 1])  # noqa: E731
     k = knocked[st] & both[st]
     assert k.sum() >= 5
-    assert np.median(gap(want[st][k])) > 0.05                                 # offline's way: the hips ~7 cm apart in height
+    assert np.median(gap(want[st][k])) > 0.05                                 # the frame alone: the hips ~7 cm apart in height
     assert np.median(gap(got[k])) < np.median(gap(got[~knocked[st] & both[st]])) + 0.02
     np.testing.assert_allclose(got[~knocked[st]][:, I["RightHip"]], want[st][~knocked[st]][:, I["RightHip"]], atol=1e-9)
     # a knee whose ankle is missing moved along the shin of the frame before (~7 cm), where offline it is not
