@@ -146,7 +146,8 @@ def test_the_mediapipe_table_is_its_fit_on_the_walk_and_helps_the_held_out_dance
 
 def test_the_scaler_moves_the_detectors_hips_and_knees_and_leaves_a_files_alone(shared_data):
     """graphs/video.yaml's scaler on the walk's DLT points: from the pose detector (source `pose`)
-    the hips and knees leave moved by the mediapipe model and the body text names it; from another
+    the hips and knees leave moved by the mediapipe model on the take's pelvis (pelvis_window 1: each
+    frame's own line) and the body text names it; from another
     source (a positions file) or with joint_centres exact, as they came."""
     from bench.joint_centres import dlt_points
     from bus.harness import feed_edge
@@ -173,6 +174,9 @@ def test_the_scaler_moves_the_detectors_hips_and_knees_and_leaves_a_files_alone(
     assert moved.mean() > 0.95
     np.testing.assert_allclose(got, want, atol=1e-9)
     assert body["joint_centres"] == "mediapipe" and "joint centres: mediapipe" in log
+    got, _, _ = run("pose", {"pelvis_window": 1})                            # each frame's own line
+    np.testing.assert_allclose(got, take_joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES, window=1)[0], atol=1e-9)
+    assert np.abs(got - want).max() > 1e-4
     for source, params in (("walk.csv", {}), ("pose", {"joint_centres": "exact"})):
         got, body, _ = run(source, params)
         np.testing.assert_allclose(got, pts, atol=1e-12)
