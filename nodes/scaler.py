@@ -48,14 +48,17 @@ with no frame seeing both hands or both feet keeps the world's heading (a fault 
 `joint_centres: auto` (the default) moves the hip and knee keypoints from the pose detector's
 landmarks to the joints' centres of rotation before anything is measured on them
 (motion.body.joint_centres: MediaPipe's hips lie ~7 cm below and 3 cm in front of the hip joints, its
-knees ~7 cm down the shin; each frame's offsets in the pelvis's and the shin's own frames, in thigh
-lengths, fitted on the walk render): the model `mediapipe` for points whose source is the pose
+knees ~7 cm down the shin; offsets in the pelvis's and the shin's frames, in thigh lengths, fitted
+on the walk render; offline on the take's pelvis, motion.body.joint_centres.take_joint_centres: the
+frames on the hips' line averaged over `pelvis_window` frames, 9, and the take's median thigh; live
+each frame's own): the model `mediapipe` for points whose source is the pose
 detector's (triangulate's `pose`), none (`exact`) for any other source (a positions file, markers);
 `mediapipe` or `exact` forces one. The model's name travels in the body text (`joint_centres`).
 Live, a hip whose knee is missing is moved by the stream's median thigh and a knee whose ankle is
 missing along the shin of up to 3 frames before (motion.body.joint_centres.LegTrack): left at its
-landmark, such a hip sat ~7 cm below the other and tilted the pelvis (offline they stay as given).
-bench/RESULTS.md "Joint centres from MediaPipe's landmarks (issue #25)" has the figures.
+landmark, such a hip sat ~7 cm below the other and tilted the pelvis (offline: by the take's thigh).
+bench/RESULTS.md "Joint centres from MediaPipe's landmarks (issue #25)" and "The hips' joint
+centres on the take's pelvis (issue #25)" have the figures.
 
 Whole-body keypoints in (`keypoints`, nodes.common.point_inputs): the heading and the actor come
 from their five effectors as above, every point is turned alike, and the full body's bone lengths
@@ -125,6 +128,8 @@ class Scaler(Node):
         "joint_centres": Param(str, "auto", "hips and knees moved from the detector's landmarks to the joint centres: "
                                "auto (mediapipe for the pose detector's points, else exact), mediapipe, exact (as they are)",
                                ("auto", "mediapipe", "exact")),
+        "pelvis_window": Param(int, -1, "offline, joint centres: the hips' line the pelvis frame is built on averaged "
+                               "over this many frames (1: each frame's own; -1: motion.body.joint_centres.PELVIS_WINDOW_FRAMES)"),
         "block": BLOCK_PARAM,
     }
 
@@ -327,8 +332,10 @@ class Scaler(Node):
                                 flags, self.scale, self.source, self.body, self.names)
 
     def _joint_centres(self, pos, valid):
-        """Keypoints in: the hips and knees moved to the joint centres of the points' source's model."""
-        from motion.body.joint_centres import NEEDED, LegTrack, joint_centres, model_for_source
+        """Keypoints in: the hips and knees moved to the joint centres of the points' source's model (live:
+        each frame's own; offline: the take's pelvis over the frames given, the whole take where buffered)."""
+        from motion.body.joint_centres import (NEEDED, PELVIS_WINDOW_FRAMES, LegTrack, joint_centres,
+                                               model_for_source, take_joint_centres)
 
         if self.names is None or not set(NEEDED) <= set(self.names):
             return pos
@@ -344,11 +351,15 @@ class Scaler(Node):
             self.legs = LegTrack()
         thigh = shin = None
         if self.p["live"] and not self.centres.identity:
-            # live: a hip whose knee is not seen moved by the median landmark thigh of the frames before,
-            # (offline, as before, it stays at its landmark: graphs/video.yaml's figures unchanged)
-            # and a knee whose ankle is missing along its shin of up to 3 frames before
+            # live: a hip whose knee is not seen moved by the median landmark thigh of the frames before
+            # (offline by the take's: take_joint_centres) and a knee whose ankle is missing along its
+            # shin of up to 3 frames before
             thigh, shin = self.legs.update(pos, valid, self.names)
-        pos, moved = joint_centres(pos, valid, self.names, self.centres, thigh=thigh, shin=shin)
+        if self.p["live"]:
+            pos, moved = joint_centres(pos, valid, self.names, self.centres, thigh=thigh, shin=shin)
+        else:
+            window = self.p["pelvis_window"] if self.p["pelvis_window"] > 0 else PELVIS_WINDOW_FRAMES
+            pos, moved = take_joint_centres(pos, valid, self.names, self.centres, window=window)
         self.centres_moved += [int(moved.sum()), int(valid[:, [self.names.index(n) for n in NEEDED[:4]]].sum())]
         return pos
 
@@ -361,7 +372,8 @@ class Scaler(Node):
                 self.ready = False        # the actor file has no full_body: measured with the heading/warm-up
             elif self.ready:
                 self._prepare()           # the body text gains the file's full body
-        pos = self._joint_centres(pos, valid)
+        if self.p["live"] or (self.ready and self._world_known()):
+            pos = self._joint_centres(pos, valid)     # offline, buffered: over the whole take at the flush
         if self.ready and self._world_known():
             self._publish(msg.stamps, self._turn(pos), valid, msg.confidence, flags)
             return
@@ -385,6 +397,8 @@ class Scaler(Node):
 
     def _flush_buffer(self) -> None:
         t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
+        if not self.p["live"]:
+            pos = self._joint_centres(pos, valid)     # the take's own pelvis, over every frame held
         self._estimate_heading(pos, valid)
         self._estimate_floor(t, pos if self.R is None else pos @ self.R.T, valid)
         pos = self._turn(pos)          # turned once, for the estimate and the output both

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from motion.body.joint_centres import (EXACT_CENTRES, MEDIAPIPE_CENTRES, JointCentreError, JointCentreModel,
-                                       fit_joint_centres, joint_centres, model_for_source, pelvis_frames, shin_frames)
+                                       fit_joint_centres, joint_centres, model_for_source, pelvis_frames, shin_frames,
+                                       take_joint_centres)
 from nodes.common import keypoint_frame
 from tests.conftest import ROOT
 
@@ -145,7 +146,8 @@ def test_the_mediapipe_table_is_its_fit_on_the_walk_and_helps_the_held_out_dance
 
 def test_the_scaler_moves_the_detectors_hips_and_knees_and_leaves_a_files_alone(shared_data):
     """graphs/video.yaml's scaler on the walk's DLT points: from the pose detector (source `pose`)
-    the hips and knees leave moved by the mediapipe model and the body text names it; from another
+    the hips and knees leave moved by the mediapipe model on the take's pelvis (pelvis_window 1: each
+    frame's own line) and the body text names it; from another
     source (a positions file) or with joint_centres exact, as they came."""
     from bench.joint_centres import dlt_points
     from bus.harness import feed_edge
@@ -166,11 +168,15 @@ def test_the_scaler_moves_the_detectors_hips_and_knees_and_leaves_a_files_alone(
         out = r.outputs["keypoints"]
         return np.concatenate([m.positions for m in out]), parse_body(out[0].character), r.log
 
-    want, moved = joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)
+    # offline: the take's pelvis over every frame (the scaler holds the take: heading keep, no actor file)
+    want, moved = take_joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)
     got, body, log = run("pose", {})
     assert moved.mean() > 0.95
     np.testing.assert_allclose(got, want, atol=1e-9)
     assert body["joint_centres"] == "mediapipe" and "joint centres: mediapipe" in log
+    got, _, _ = run("pose", {"pelvis_window": 1})                            # each frame's own line
+    np.testing.assert_allclose(got, take_joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES, window=1)[0], atol=1e-9)
+    assert np.abs(got - want).max() > 1e-4
     for source, params in (("walk.csv", {}), ("pose", {"joint_centres": "exact"})):
         got, body, _ = run(source, params)
         np.testing.assert_allclose(got, pts, atol=1e-12)
@@ -234,11 +240,11 @@ def test_the_leg_track_gives_the_median_thigh_and_the_last_shin_for_a_few_frames
         joint_centres(q[:1], lost, NAMES, MEDIAPIPE_CENTRES, shin=seen)
 
 
-def test_the_live_scaler_moves_a_hip_whose_knee_is_missing_where_the_offline_one_does_not(shared_data):
+def test_the_live_scaler_moves_a_hip_whose_knee_is_missing_where_the_frame_alone_does_not(shared_data):
     """graphs/live_fast.yaml's scaler (live) on the walk's two-camera DLT points with a knee knocked out
     in every 4th frame after the warm-up: those frames' hips are moved by the thigh of the frames
     before, level with each other as where the knee is seen; an ankle knocked out in every 8th: its
-    knee moved along the shin before (offline, motion.body.joint_centres alone: neither moved)."""
+    knee moved along the shin before (joint_centres by the frame alone: neither moved)."""
     from bench.joint_centres import dlt_points
     from bus.harness import feed_edge
 
@@ -263,11 +269,11 @@ def test_the_live_scaler_moves_a_hip_whose_knee_is_missing_where_the_offline_one
     out = r.outputs["keypoints"]
     got = np.concatenate([m.positions for m in out])
     st = np.round(np.concatenate([m.stamps for m in out]) * 30).astype(int)
-    want, _ = joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)           # offline: knocked frames' left hip unmoved
+    want, _ = joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)           # by the frame alone: knocked frames' left hip unmoved
     gap = lambda x: np.abs(x[:, I["LeftHip"], 1] - x[:, I["RightHip"], 1])  # noqa: E731
     k = knocked[st] & both[st]
     assert k.sum() >= 5
-    assert np.median(gap(want[st][k])) > 0.05                                 # offline's way: the hips ~7 cm apart in height
+    assert np.median(gap(want[st][k])) > 0.05                                 # the frame alone: the hips ~7 cm apart in height
     assert np.median(gap(got[k])) < np.median(gap(got[~knocked[st] & both[st]])) + 0.02
     np.testing.assert_allclose(got[~knocked[st]][:, I["RightHip"]], want[st][~knocked[st]][:, I["RightHip"]], atol=1e-9)
     # a knee whose ankle is missing moved along the shin of the frame before (~7 cm), where offline it is not
@@ -275,3 +281,75 @@ def test_the_live_scaler_moves_a_hip_whose_knee_is_missing_where_the_offline_one
     assert a.sum() >= 3
     np.testing.assert_array_equal(want[st][a][:, I["LeftKnee"]], pts[st][a][:, I["LeftKnee"]])
     assert (np.linalg.norm(got[a][:, I["LeftKnee"]] - pts[st][a][:, I["LeftKnee"]], axis=-1) > 0.04).all()
+
+
+def _walk_truth_with_scatter(shared_data, sigma_m=0.02, seed=0):
+    """The rendered walk's true joints (POINTS) and a copy with every coordinate scattered by `sigma_m`."""
+    from bench.truth import load_truth
+
+    clip = shared_data / "render" / "walk"
+    if not (clip / "truth_joints.csv").exists():
+        pytest.skip(f"the walk render is not at {clip}")
+    truth = load_truth(clip)
+    return truth, truth + np.random.default_rng(seed).normal(0.0, sigma_m, truth.shape)
+
+
+def test_the_steady_hips_line_keeps_the_walks_turn_and_averages_the_scatter(shared_data):
+    """On the rendered walk's true hips (a 290-degree circle in 4 s: 2.4 degrees a frame) scattered by 2 cm,
+    the line averaged over 9 frames is 2x nearer the true line than each frame's own, and with no
+    scatter within 2 degrees of it (median; 5 at most, at the ends: the turn kept); window 1 is each frame's own; a frame no window
+    frame saw is NaN."""
+    from motion.body.joint_centres import hips_line, steady_hips_line
+
+    truth, noisy = _walk_truth_with_scatter(shared_data)
+    L, R = I["LeftHip"], I["RightHip"]
+    true_line = hips_line(truth[:, L], truth[:, R])
+    err = lambda u: np.degrees(np.arccos(np.clip(np.einsum("ti,ti->t", u, true_line), -1, 1)))  # noqa: E731
+    one = steady_hips_line(noisy[:, L], noisy[:, R], 1)
+    np.testing.assert_array_equal(one, hips_line(noisy[:, L], noisy[:, R]))
+    nine = steady_hips_line(noisy[:, L], noisy[:, R], 9)
+    assert np.median(err(nine)) < np.median(err(one)) / 2
+    still = err(steady_hips_line(truth[:, L], truth[:, R], 9))
+    assert np.median(still) < 2.0 and still.max() < 5.0     # the most at the take's ends (a one-sided window)
+    gap = noisy.copy()
+    gap[40:60, L] = np.nan
+    u = steady_hips_line(gap[:, L], gap[:, R], 9)
+    assert np.isnan(u[45:55]).all() and np.isfinite(u[:44]).all() and np.isfinite(u[56:]).all()
+    with pytest.raises(JointCentreError, match="window"):
+        steady_hips_line(noisy[:, L], noisy[:, R], 0)
+
+
+def test_the_takes_pelvis_steadies_the_hips_of_the_walks_pair(shared_data):
+    """The walk's cam1+cam2 and cam1+cam4 plain DLT of MediaPipe's landmarks: the model on the take's
+    pelvis (the hips' line over 9 frames, the take's thighs) against each frame's own: the hips' p95
+    from the truth after the per-joint offset at least 3 mm lower, their median and the knees' no more
+    than 1 mm higher; a hip whose knee is missing moves too (the take's thigh); window 1 moves the
+    points as each frame's own does but for the thigh (within 5 mm, median; 4 cm at most)."""
+    from bench.joint_centres import dlt_points
+    from bench.truth import body_frames, load_truth, point_scores
+    from motion.body.joint_centres import take_joint_centres
+
+    clip = shared_data / "render" / "walk"
+    if not (clip / "mediapipe").is_dir() or not (clip / "truth_joints.csv").exists():
+        pytest.skip(f"the walk render is not at {clip}")
+    truth = load_truth(clip)
+    hips, knees = ("LeftHip", "RightHip"), ("LeftKnee", "RightKnee")
+    mean = lambda s, js, k: np.mean([s[j][k] for j in js])  # noqa: E731
+    for cams in (("cam1", "cam2"), ("cam1", "cam4")):
+        pts = dlt_points(clip, cams)
+        valid = np.isfinite(pts).all(-1)
+        frame, _ = joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES)
+        take, moved = take_joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES, window=9)
+        s0, s1 = (point_scores(x, truth, body_frames(truth)) for x in (frame, take))
+        assert mean(s1, hips, "p95_offset") < mean(s0, hips, "p95_offset") - 3
+        assert mean(s1, hips, "median_offset") < mean(s0, hips, "median_offset") + 1
+        assert mean(s1, knees, "median_offset") < mean(s0, knees, "median_offset") + 1
+    knocked = valid.copy()
+    knocked[::5, I["LeftKnee"]] = False
+    _, m = take_joint_centres(pts, knocked, NAMES, MEDIAPIPE_CENTRES)
+    both = knocked[:, I["LeftHip"]] & knocked[:, I["RightHip"]]
+    assert (m[::5, 0] == both[::5]).all() and not m[::5, 2].any()
+    plain, _ = take_joint_centres(pts, valid, NAMES, MEDIAPIPE_CENTRES, window=1)
+    gap = np.linalg.norm(plain - frame, axis=-1)
+    assert np.nanmedian(gap[:, [I[j] for j in hips + knees]]) < 0.005 and np.nanmax(gap) < 0.04
+    np.testing.assert_array_equal(take_joint_centres(pts, valid, NAMES, EXACT_CENTRES)[0], pts)
