@@ -781,3 +781,43 @@ def test_a_back_views_nose_behind_the_head_leaves_the_head_where_its_ears_are(sh
     assert moved(old)[gap].max() > 0.01 and np.median(moved(old)[gap]) > 0.005
     assert moved(out)[gap].max() < 1e-3
     assert (flags[gap, neck] == Flag.CLAMPED).sum() >= 15 and valid[gap, neck].all()
+
+
+def test_a_limb_whose_ik_changed_its_branch_across_a_gap_is_bridged_not_held(shared_data):
+    """The rendered walk's truth solved; in frames 8-11 the left arm is the IK's other branch (the
+    elbow's angle negated, the upper arm turned half a turn about itself: the same elbow and hand,
+    inside its range here with the upper arm's twist let go round), and in frames 5-7 it is bent 70°
+    backwards (rejected). The gap's two ends differ by half a turn, so the re-fit's frames were held:
+    the nearer end's angles, the hand stepping from frame 4's place to frame 8's in one frame. The two
+    ends are one motion in two branches (bridge_branches, the default): the gap goes from frame 4's pose
+    to frame 8's other branch, the hand within a few mm of the truth's and moving as the truth's does."""
+    from dataclasses import replace
+
+    from motion.body.full import HINGE_CHANNEL, _flip_limbs
+
+    data = np.genfromtxt(shared_data / "render" / "walk" / "truth.csv", delimiter=",", names=True)
+    t = data["time"]
+    kp = np.stack([np.stack([data[f"{n}{c}"] for c in "XYZ"], axis=1) for n in LIMB_KEYPOINTS], axis=1)
+    ok = np.ones(kp.shape[:2], bool)
+    body = estimate_full_body(kp, ok, names=LIMB_KEYPOINTS)
+    pose = solve_full_body(kp, ok, body, names=LIMB_KEYPOINTS)
+    limits = {**FULL_BODY_LIMITS, "LeftArm": replace(FULL_BODY_LIMITS["LeftArm"], twist=(-180.0, 180.0))}
+    arm, elbow, hand = J["LeftArm"], J["LeftForeArm"], J["LeftHand"]
+    which = np.zeros(pose.rotations.shape[:2], bool)
+    which[8:12, [arm, elbow]] = True
+    ik = _flip_limbs(pose.rotations, which, limits)
+    channel, sign = HINGE_CHANNEL["LeftForeArm"]
+    ik[5:8, elbow, channel] = sign * -70.0
+    assert check_full_body_limits(ik[8:12], limits)[:, [arm, elbow]].all()
+    assert rotation_difference_deg(ik[8, [arm]], ik[4, [arm]]).max() > 90.0     # a pose change, as the limit stage sees it
+    truth = full_body_fk(pose.root_position, pose.rotations, body)[:, hand]
+    np.testing.assert_allclose(full_body_fk(pose.root_position, ik, body)[8:12, hand], truth[8:12], atol=1e-9)
+    out, valid, flags = limit_and_refit_full(t, ik, pose.valid, limits=limits)
+    held, _, _ = limit_and_refit_full(t, ik, pose.valid, limits=limits, bridge_branches=False)
+    assert (flags[5:8, [arm, elbow]] == Flag.JOINT_LIMIT).all() and valid[5:8, [arm, elbow]].all()
+    np.testing.assert_allclose(out[[4, 8]], ik[[4, 8]], atol=1e-9)              # the kept ends unchanged
+    X, H = (full_body_fk(pose.root_position, r, body)[:, hand] for r in (out, held))
+    err, err_held = (np.linalg.norm(P[3:10] - truth[3:10], axis=1) for P in (X, H))
+    assert err.max() < 0.005 and err_held.max() > 2 * err.max()
+    step, step_truth = (np.linalg.norm(np.diff(P[3:10], axis=0), axis=1) for P in (X, truth))
+    assert np.all(step <= step_truth + 0.003)

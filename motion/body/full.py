@@ -1078,7 +1078,8 @@ LIMIT_GROUPS = tuple((upper, hinge) for upper, hinge, *_ in LIMB_CHAINS) + (("Sp
 def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLimit] | None = None,
                          max_gap_s: float = 0.25, smoothing=None, cutoff_hz: float | None = None,
                          hinge_clamp_deg: float | None = None, needed=None, hold_world: bool = True,
-                         refit_unposed: bool = True, clamp_twist: bool = True, nearest: bool = False):
+                         refit_unposed: bool = True, clamp_twist: bool = True, nearest: bool = False,
+                         bridge_branches: bool = True):
     """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
 
     A hinge bent past its range is first set at its end, the limb's end kept in its direction
@@ -1169,7 +1170,8 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
             near_ok[:, idx] = (near_ok[:, idx] | ~which[:, idx]).all(axis=1, keepdims=True) & which[:, idx]
         out[near_ok], holding[near_ok] = near[near_ok], False
         out_valid[near_ok & rejected] = True
-    holding |= _hold_across_pose_changes(stamps, rotations, keep, out)
+    holding |= _hold_across_pose_changes(stamps, rotations, keep, out, limits=limits,
+                                         bridged=out_valid if bridge_branches else None)
     if hold_world:
         _hold_world_rotations(stamps, out, holding)
     changed = rejected | (clamped & keep)
@@ -1530,16 +1532,25 @@ def _euler_nearest(r, near) -> np.ndarray:
 POSE_CHANGE_DEG = 90.0
 
 
-def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: float = POSE_CHANGE_DEG) -> np.ndarray:
+def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: float = POSE_CHANGE_DEG,
+                              limits: Mapping[str, JointLimit] | None = None, bridged=None) -> np.ndarray:
     """(N, J) the frames held; in place: across a gap whose two ends' rotations differ by more than ``max_change_deg`` at any joint of
     the joint's group (LIMIT_GROUPS, or the joint alone), the group holds the nearer end's angles
     (motion.body.limits.hold_across_pose_changes' rule: a spline between two poses sweeps the limb
-    through poses neither has)."""
+    through poses neither has). ``bridged`` (N, J) bool (the frames the re-fit filled): a limb whose
+    two ends are one pose once one end is bent the other way (_flip_limbs: the same middle and end,
+    the upper joint half a turn about itself: the IK's other branch) is not two poses but one motion
+    whose branch the IK changed; where the re-fit filled the whole gap, its frames go from the one end
+    to the other's flipped pose by the shorter rotation (_bridge_limb), not held: the held limb stepped
+    from one end's place to the other's in one frame (the rendered dance's cam1 + cam2 left hand, 1.9x
+    the truth's jitter; bench/RESULTS.md "Jitter: the limit stage's holds ...")."""
     grouped = {j for g in LIMIT_GROUPS for j in (J[x] for x in g)}
     groups = [[J[x] for x in g] for g in LIMIT_GROUPS] + [[j] for j in range(len(HUMANOID_JOINTS)) if j not in grouped]
+    limits = FULL_BODY_LIMITS if limits is None else limits
     held = np.zeros(keep.shape, bool)
     for idx in groups:
         ok = np.flatnonzero(keep[:, idx].all(axis=1))
+        limb = len(idx) == 2 and (idx[0], idx[1]) in _LIMB_PAIRS
         for k0, k1 in zip(ok[:-1], ok[1:]):
             if k1 == k0 + 1:
                 continue
@@ -1548,11 +1559,58 @@ def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: floa
             # rotation's Euler triples differ by 180° and near ones by a hundred degrees
             if rotation_difference_deg(b, a).max() <= max_change_deg:
                 continue
+            gap = slice(k0 + 1, k1)
+            if limb and bridged is not None and bridged[gap, idx].all() and \
+                    _bridge_limb(stamps, rotations, keep, out, idx, k0, k1, limits, max_change_deg):
+                continue
             mid = 0.5 * (stamps[k0] + stamps[k1])
             for f in range(k0 + 1, k1):
                 out[f, idx] = a if stamps[f] <= mid else b
-            held[k0 + 1:k1, idx] = True
+            held[gap, idx] = True
     return held
+
+
+def _bridge_limb(stamps, rotations, keep, out, idx, k0, k1, limits, max_change_deg, reach: int = 3) -> bool:
+    """In place: a limb's (upper joint, hinge) frames k0+1 .. k1-1 re-fitted from its kept frames on both
+    sides of the gap (up to ``reach`` + 1 each side, those of one pose with the end's), one side bent the
+    other way (_flip_limbs) so that the gap's ends differ by at most ``max_change_deg`` (the nearer of
+    the two ways): the re-fit's interpolating spline (_refit_rotations) through one branch. False
+    (nothing changed): neither way brings the ends that near."""
+    n = len(stamps)
+    which = np.zeros(rotations.shape[:2], bool)
+    which[:, idx] = True
+    lo, hi = max(0, k0 - reach), min(n, k1 + reach + 1)
+    win = rotations[lo:hi]
+    flipped = _flip_limbs(win, which[lo:hi], limits)
+    a0, b0 = k0 - lo, k1 - lo
+    options = [np.where((np.arange(hi - lo) >= b0)[:, None, None], flipped, win),     # the far side flipped
+               np.where((np.arange(hi - lo) <= a0)[:, None, None], flipped, win)]     # ... or the near side
+    change = [rotation_difference_deg(r[b0, idx], r[a0, idx]).max() for r in options]
+    best = int(np.argmin(change))
+    if not change[best] <= max_change_deg:
+        return False
+    r = options[best]
+    use = np.zeros(hi - lo, bool)
+    for end, side in ((a0, range(a0, -1, -1)), (b0, range(b0, hi - lo))):
+        for f in side:              # the end and its kept neighbours of the same pose
+            if not keep[lo + f, idx].all() or rotation_difference_deg(r[f, idx], r[end, idx]).max() > max_change_deg:
+                break
+            use[f] = True
+    gap = np.arange(a0 + 1, b0)
+    span = float(stamps[hi - 1] - stamps[lo])
+    fits = [_refit_rotations(stamps[lo:hi], r[:, j], use, smoothing=None, max_gap_s=span) for j in idx]
+    if all(ok[gap].all() for _, ok in fits):
+        for j, (fitted, _) in zip(idx, fits):
+            out[lo + gap, j] = fitted[gap]
+        return True
+    # too few frames of one pose beside the gap for the spline: from end to end by the shorter rotation
+    from scipy.spatial.transform import Rotation, Slerp
+
+    s = (stamps[lo + gap] - stamps[k0]) / (stamps[k1] - stamps[k0])
+    for j in idx:
+        turn = Slerp([0.0, 1.0], Rotation.from_matrix(euler_zxy_matrix(r[[a0, b0], j])))(s).as_matrix()
+        out[lo + gap, j] = _euler_nearest(turn, np.broadcast_to(r[a0, j], (len(gap), 3)))
+    return True
 
 
 # The first eight BODY_POINTS are the limbs' bases and middles (motion.body.model's LIMB_BASES and
