@@ -18,6 +18,7 @@ median and p95 mm after one constant offset per point (the mean of the 13 points
    logged detections), their motion.bvh scored.
 
     python bench/smoothing.py --work DIR                           # 1 and 2 on DIR's runs
+    python bench/smoothing.py --work DIR --no-grid --json J        # 1 alone: today's stages (a few seconds)
     python bench/smoothing.py --work DIR --before A --after B --write   # ... and 3, into bench/RESULTS.md
 """
 from __future__ import annotations
@@ -54,6 +55,8 @@ PAIRS = ("cam1_cam2", "cam1_cam4", "cam2_cam3", "cam3_cam4")     # 60-150 degree
 CUTOFFS = (None, 8.0, 6.0, 5.5, 5.0, 4.5, 4.0, 3.5, 3.0)           # None: GCV
 TARGET_JITTER, TARGET_LAG = 1.2, 1.0
 MAX_GAP_S = 0.5            # graphs/video.yaml's spline max_gap_s
+# The limit stage as graphs/video.yaml sets it (its hinge clamp), so the grid's limits are the graph's
+LIMITS = results.graph_params("video.yaml", "limits", ["hinge_clamp_deg"])
 
 
 def _log(work: Path, clip: str, pair: str) -> Path:
@@ -104,7 +107,7 @@ def replay(log: Path, clip: str, cutoff_hz: float | None, hold_world: bool = Tru
     kw = {} if cutoff_hz is None else {"cutoff_hz": cutoff_hz}
     fitted, ok = fit_positions(t, pos, valid, t, max_gap_s=MAX_GAP_S, **kw)
     sol = solve_full_body(fitted, ok, body, names)
-    rot, _, _ = limit_and_refit_full(t, sol.rotations, sol.valid, max_gap_s=0.25, hold_world=hold_world)
+    rot, _, _ = limit_and_refit_full(t, sol.rotations, sol.valid, max_gap_s=0.25, hold_world=hold_world, **LIMITS)
     X = full_body_fk(sol.root_position, rot, body)
     out = np.full((len(load_truth(RENDER / clip)), len(POINTS), 3), np.nan)
     rows = np.rint(t * FPS).astype(int)
@@ -181,12 +184,16 @@ def format_section(r: dict) -> str:
                      f"{_mean(bb, 'median'):.1f} → {_mean(aa, 'median'):.1f} | {_mean(bb, 'p95'):.1f} → {_mean(aa, 'p95'):.1f} |")
         L += [""]
     L += ["### Where the jitter comes from: each stage's points (main's runs), jitter ratio median per pair", "",
-          "| clip | pair | " + " | ".join(n for n, _ in FULL_STAGES) + " | BVH | lag, BVH |",
-          "|---|---|" + "---:|" * (len(FULL_STAGES) + 2)]
+          "| clip | pair | " + " | ".join(n for n, _ in FULL_STAGES) + " | BVH | lag, BVH | worst point, BVH |",
+          "|---|---|" + "---:|" * (len(FULL_STAGES) + 2) + "---|"]
     for clip in (TUNING_CLIP, HELD_OUT):
         for pair, row in r["stages"][clip].items():
+            worst = int(np.nanargmax(row["bvh"]["ratios"]))
             L.append(f"| {clip} | {pair.replace('_', '+')} | " + " | ".join(f"{row[n]['jitter']:.2f}" for n, _ in FULL_STAGES)
-                     + f" | {row['bvh']['jitter']:.2f} | {row['bvh']['lag']:.2f} |")
+                     + f" | {row['bvh']['jitter']:.2f} | {row['bvh']['lag']:.2f} | "
+                     f"{POINTS[worst]} {row['bvh']['ratios'][worst]:.2f} |")
+    if not r.get("grid"):
+        return "\n".join(L) + "\n"
     L += ["", "### The grid: the logged keypoints fitted and solved again (means over the four pairs; lag: the largest)", "",
           "| clip | spline | hold_world | jitter per pair | jitter mean | lag | median mm | p95 mm |",
           "|---|---|---|---|---:|---:|---:|---:|"]
@@ -261,12 +268,16 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write the figures here")
     ap.add_argument("--from-json", type=Path, default=None, help="format these figures instead of computing them")
     ap.add_argument("--write", action="store_true", help=f"write the {SECTION!r} section of bench/RESULTS.md")
+    ap.add_argument("--no-grid", action="store_true", help="the stages (and before/after) only: no grid")
     args = ap.parse_args(argv)
+    if args.write and args.no_grid:
+        ap.error("--write needs the grid (the section's notes are the grid's): drop --no-grid")
     if args.from_json:
         r = json.loads(args.from_json.read_text())
     else:
         t0 = datetime.datetime.now()
-        r = {"stages": {c: stage_rows(args.work, c) for c in (TUNING_CLIP, HELD_OUT)}, "grid": grid_rows(args.work)}
+        r = {"stages": {c: stage_rows(args.work, c) for c in (TUNING_CLIP, HELD_OUT)},
+             "grid": [] if args.no_grid else grid_rows(args.work)}
         r["chosen"] = choose(r["grid"])
         if args.before and args.after:
             r["before"], r["after"] = run_rows(args.before), run_rows(args.after)
