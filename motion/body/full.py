@@ -1171,7 +1171,8 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
         out[near_ok], holding[near_ok] = near[near_ok], False
         out_valid[near_ok & rejected] = True
     holding |= _hold_across_pose_changes(stamps, rotations, keep, out, limits=limits,
-                                         bridged=out_valid if bridge_branches else None)
+                                         bridged=out_valid if bridge_branches else None,
+                                         clamp_deg=HINGE_CLAMP_MAX_DEG if hinge_clamp_deg is None else hinge_clamp_deg)
     if hold_world:
         _hold_world_rotations(stamps, out, holding)
     changed = rejected | (clamped & keep)
@@ -1533,7 +1534,8 @@ POSE_CHANGE_DEG = 90.0
 
 
 def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: float = POSE_CHANGE_DEG,
-                              limits: Mapping[str, JointLimit] | None = None, bridged=None) -> np.ndarray:
+                              limits: Mapping[str, JointLimit] | None = None, bridged=None,
+                              clamp_deg: float = HINGE_CLAMP_MAX_DEG) -> np.ndarray:
     """(N, J) the frames held; in place: across a gap whose two ends' rotations differ by more than ``max_change_deg`` at any joint of
     the joint's group (LIMIT_GROUPS, or the joint alone), the group holds the nearer end's angles
     (motion.body.limits.hold_across_pose_changes' rule: a spline between two poses sweeps the limb
@@ -1541,7 +1543,8 @@ def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: floa
     two ends are one pose once one end is bent the other way (_flip_limbs: the same middle and end,
     the upper joint half a turn about itself: the IK's other branch) is not two poses but one motion
     whose branch the IK changed; where the re-fit filled the whole gap, its frames go from the one end
-    to the other's flipped pose by the shorter rotation (_bridge_limb), not held: the held limb stepped
+    to the other's flipped pose (_bridge_limb; its hinge bent past its range by no more than ``clamp_deg``,
+    what the clamp takes for a near-straight limb's noise), not held: the held limb stepped
     from one end's place to the other's in one frame (the rendered dance's cam1 + cam2 left hand, 1.9x
     the truth's jitter; bench/RESULTS.md "Jitter: the limit stage's holds ...")."""
     grouped = {j for g in LIMIT_GROUPS for j in (J[x] for x in g)}
@@ -1561,7 +1564,7 @@ def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: floa
                 continue
             gap = slice(k0 + 1, k1)
             if limb and bridged is not None and bridged[gap, idx].all() and \
-                    _bridge_limb(stamps, rotations, keep, out, idx, k0, k1, limits, max_change_deg):
+                    _bridge_limb(stamps, rotations, keep, out, idx, k0, k1, limits, max_change_deg, clamp_deg):
                 continue
             mid = 0.5 * (stamps[k0] + stamps[k1])
             for f in range(k0 + 1, k1):
@@ -1570,12 +1573,21 @@ def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: floa
     return held
 
 
-def _bridge_limb(stamps, rotations, keep, out, idx, k0, k1, limits, max_change_deg, reach: int = 3) -> bool:
+# The most a limb's two gap ends may differ, one of them bent the other way, for _bridge_limb to take them
+# for one motion in two branches: the rendered dance's two such gaps (cam1 + cam2, cam3 + cam4, the left
+# arm) differ by 42° and 35°; a thigh turned 120° about itself with its knee bent 40° (a pose change) by 80°.
+BRIDGE_CHANGE_DEG = 45.0
+
+
+def _bridge_limb(stamps, rotations, keep, out, idx, k0, k1, limits, max_change_deg, clamp_deg, reach: int = 3) -> bool:
     """In place: a limb's (upper joint, hinge) frames k0+1 .. k1-1 re-fitted from its kept frames on both
     sides of the gap (up to ``reach`` + 1 each side, those of one pose with the end's), one side bent the
-    other way (_flip_limbs) so that the gap's ends differ by at most ``max_change_deg`` (the nearer of
-    the two ways): the re-fit's interpolating spline (_refit_rotations) through one branch. False
-    (nothing changed): neither way brings the ends that near."""
+    other way (_flip_limbs) so that the gap's ends differ by at most BRIDGE_CHANGE_DEG (the nearer of
+    the two ways): the re-fit's interpolating spline (_refit_rotations) through one branch, or with too
+    few such frames for it, each joint from end to end by the shorter rotation in proportion to time.
+    False (nothing changed): neither way brings the ends that near with the flipped end's hinge at most
+    ``clamp_deg`` past its range (a limb bent the other way by more is not the same limb: a knee bent
+    backwards)."""
     n = len(stamps)
     which = np.zeros(rotations.shape[:2], bool)
     which[:, idx] = True
@@ -1586,8 +1598,16 @@ def _bridge_limb(stamps, rotations, keep, out, idx, k0, k1, limits, max_change_d
     options = [np.where((np.arange(hi - lo) >= b0)[:, None, None], flipped, win),     # the far side flipped
                np.where((np.arange(hi - lo) <= a0)[:, None, None], flipped, win)]     # ... or the near side
     change = [rotation_difference_deg(r[b0, idx], r[a0, idx]).max() for r in options]
+    hinge = HUMANOID_JOINTS[idx[1]]
+    channel, sign = HINGE_CHANNEL[hinge]
+    flexion = limits[hinge].flexion if limits.get(hinge) is not None else None
+    lo_deg, hi_deg = flexion if flexion is not None else (-180.0, 180.0)
+    for c, f in ((0, b0), (1, a0)):        # the flipped end's bend: no farther past its range than the clamp takes
+        flex = sign * options[c][f, idx[1], channel]
+        if not lo_deg - clamp_deg <= flex <= hi_deg + clamp_deg:
+            change[c] = np.inf
     best = int(np.argmin(change))
-    if not change[best] <= max_change_deg:
+    if not change[best] <= BRIDGE_CHANGE_DEG:
         return False
     r = options[best]
     use = np.zeros(hi - lo, bool)
