@@ -613,18 +613,22 @@ def test_the_video_graphs_hinge_clamp_rejects_a_clear_backward_bend():
     assert (flags[30:33, h] == Flag.CLAMPED).all()
 
 
+def _walk_truth_solved(shared_data):
+    """(stamps, FullPose, FullBody) of the rendered walk's true joints solved (motion.body.full)."""
+    data = np.genfromtxt(shared_data / "render" / "walk" / "truth.csv", delimiter=",", names=True)
+    kp = np.stack([np.stack([data[f"{n}{c}"] for c in "XYZ"], axis=1) for n in LIMB_KEYPOINTS], axis=1)
+    ok = np.ones(kp.shape[:2], bool)
+    body = estimate_full_body(kp, ok, names=LIMB_KEYPOINTS)
+    return data["time"], solve_full_body(kp, ok, body, names=LIMB_KEYPOINTS), body
+
+
 def test_a_held_limb_keeps_its_world_rotation_under_a_turned_pelvis(shared_data):
     """The rendered walk's truth solved, then its pelvis turned 130° for 16 frames (the dance's back
     views: the detector's hips swapped) with the left knee bent backwards there (rejected; 0.53 s,
     longer than the re-fit bridges: held). The held thigh keeps the world rotation of the frame it
     holds (hold_world, the default), so the ankle moves with the hip joint only; held in its local
     angles it swings round with the pelvis (the dance's feet: 0.4 m in a frame)."""
-    data = np.genfromtxt(shared_data / "render" / "walk" / "truth.csv", delimiter=",", names=True)
-    t = data["time"]
-    kp = np.stack([np.stack([data[f"{n}{c}"] for c in "XYZ"], axis=1) for n in LIMB_KEYPOINTS], axis=1)
-    ok = np.ones(kp.shape[:2], bool)
-    body = estimate_full_body(kp, ok, names=LIMB_KEYPOINTS)
-    pose = solve_full_body(kp, ok, body, names=LIMB_KEYPOINTS)
+    t, pose, body = _walk_truth_solved(shared_data)
     bad = pose.rotations.copy()
     gap = slice(40, 56)
     bad[gap, J["Hips"], 2] += 130.0
@@ -795,12 +799,7 @@ def test_a_limb_whose_ik_changed_its_branch_across_a_gap_is_bridged_not_held(sha
 
     from motion.body.full import HINGE_CHANNEL, _flip_limbs
 
-    data = np.genfromtxt(shared_data / "render" / "walk" / "truth.csv", delimiter=",", names=True)
-    t = data["time"]
-    kp = np.stack([np.stack([data[f"{n}{c}"] for c in "XYZ"], axis=1) for n in LIMB_KEYPOINTS], axis=1)
-    ok = np.ones(kp.shape[:2], bool)
-    body = estimate_full_body(kp, ok, names=LIMB_KEYPOINTS)
-    pose = solve_full_body(kp, ok, body, names=LIMB_KEYPOINTS)
+    t, pose, body = _walk_truth_solved(shared_data)
     limits = {**FULL_BODY_LIMITS, "LeftArm": replace(FULL_BODY_LIMITS["LeftArm"], twist=(-180.0, 180.0))}
     arm, elbow, hand = J["LeftArm"], J["LeftForeArm"], J["LeftHand"]
     which = np.zeros(pose.rotations.shape[:2], bool)
