@@ -1092,7 +1092,9 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     (motion.curves.splines.fit_bspline, interpolating; the rotations as unit quaternions,
     _refit_rotations) where the gap is at most ``max_gap_s``, and valid again there; longer gaps hold the nearest kept frame's
     angles and stay invalid (``hold_world``: a held limb keeps the world rotation of the frame it holds,
-    _hold_world_rotations, not its local angles under a parent that goes on moving). Kept frames are unchanged, unless ``smoothing`` ("gcv" or a lam) or
+    _hold_world_rotations, not its local angles under a parent that goes on moving). Across a gap whose ends are
+    different poses a limb holds the nearer end's (_hold_across_pose_changes), unless ``bridge_branches`` finds
+    them one motion in the IK's two ways to bend (_bridge_limb: re-fitted through one). Kept frames are unchanged, unless ``smoothing`` ("gcv" or a lam) or
     ``cutoff_hz`` smooths every rotation's curve (fit_bspline's smoothing, as the seed's stage averages
     its angles over intervals before the re-fit). Flags: JOINT_LIMIT where rejected,
     MISSING where the input was invalid, else OK. ``needed`` (N,) bool: the frames whose output is
