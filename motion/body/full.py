@@ -1080,7 +1080,8 @@ LIMIT_GROUPS = tuple((upper, hinge) for upper, hinge, *_ in LIMB_CHAINS) + (("Sp
 def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLimit] | None = None,
                          max_gap_s: float = 0.25, smoothing=None, cutoff_hz: float | None = None,
                          hinge_clamp_deg: float | None = None, needed=None, hold_world: bool = True,
-                         refit_unposed: bool = True, clamp_twist: bool = True, nearest: bool = False):
+                         refit_unposed: bool = True, clamp_twist: bool = True, nearest: bool = False,
+                         bridge_branches: bool = True):
     """The seed's limit stage on the full body: (rotations, valid, flags), each (N, J[, 3]).
 
     A hinge bent past its range is first set at its end, the limb's end kept in its direction
@@ -1093,7 +1094,9 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
     (motion.curves.splines.fit_bspline, interpolating; the rotations as unit quaternions,
     _refit_rotations) where the gap is at most ``max_gap_s``, and valid again there; longer gaps hold the nearest kept frame's
     angles and stay invalid (``hold_world``: a held limb keeps the world rotation of the frame it holds,
-    _hold_world_rotations, not its local angles under a parent that goes on moving). Kept frames are unchanged, unless ``smoothing`` ("gcv" or a lam) or
+    _hold_world_rotations, not its local angles under a parent that goes on moving). Across a gap whose ends are
+    different poses a limb holds the nearer end's (_hold_across_pose_changes), unless ``bridge_branches`` finds
+    them one motion in the IK's two ways to bend (_bridge_limb: re-fitted through one). Kept frames are unchanged, unless ``smoothing`` ("gcv" or a lam) or
     ``cutoff_hz`` smooths every rotation's curve (fit_bspline's smoothing, as the seed's stage averages
     its angles over intervals before the re-fit). Flags: JOINT_LIMIT where rejected,
     MISSING where the input was invalid, else OK. ``needed`` (N,) bool: the frames whose output is
@@ -1171,7 +1174,9 @@ def limit_and_refit_full(stamps, rotations, valid, limits: Mapping[str, JointLim
             near_ok[:, idx] = (near_ok[:, idx] | ~which[:, idx]).all(axis=1, keepdims=True) & which[:, idx]
         out[near_ok], holding[near_ok] = near[near_ok], False
         out_valid[near_ok & rejected] = True
-    holding |= _hold_across_pose_changes(stamps, rotations, keep, out)
+    holding |= _hold_across_pose_changes(stamps, rotations, keep, out, limits=limits,
+                                         bridged=out_valid if bridge_branches else None,
+                                         clamp_deg=HINGE_CLAMP_MAX_DEG if hinge_clamp_deg is None else hinge_clamp_deg)
     if hold_world:
         _hold_world_rotations(stamps, out, holding)
     changed = rejected | (clamped & keep)
@@ -1532,16 +1537,27 @@ def _euler_nearest(r, near) -> np.ndarray:
 POSE_CHANGE_DEG = 90.0
 
 
-def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: float = POSE_CHANGE_DEG) -> np.ndarray:
+def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: float = POSE_CHANGE_DEG,
+                              limits: Mapping[str, JointLimit] | None = None, bridged=None,
+                              clamp_deg: float = HINGE_CLAMP_MAX_DEG) -> np.ndarray:
     """(N, J) the frames held; in place: across a gap whose two ends' rotations differ by more than ``max_change_deg`` at any joint of
     the joint's group (LIMIT_GROUPS, or the joint alone), the group holds the nearer end's angles
     (motion.body.limits.hold_across_pose_changes' rule: a spline between two poses sweeps the limb
-    through poses neither has)."""
+    through poses neither has). ``bridged`` (N, J) bool (the frames the re-fit filled): a limb whose
+    two ends are one pose once one end is bent the other way (_flip_limbs: the same middle and end,
+    the upper joint half a turn about itself: the IK's other branch) is not two poses but one motion
+    whose branch the IK changed; where the re-fit filled the whole gap, its frames go from the one end
+    to the other's flipped pose (_bridge_limb; its hinge bent past its range by no more than ``clamp_deg``,
+    what the clamp takes for a near-straight limb's noise), not held: the held limb stepped
+    from one end's place to the other's in one frame (the rendered dance's cam1 + cam2 left hand, 1.9x
+    the truth's jitter; bench/RESULTS.md "Jitter: the limit stage's holds ...")."""
     grouped = {j for g in LIMIT_GROUPS for j in (J[x] for x in g)}
     groups = [[J[x] for x in g] for g in LIMIT_GROUPS] + [[j] for j in range(len(HUMANOID_JOINTS)) if j not in grouped]
+    limits = FULL_BODY_LIMITS if limits is None else limits
     held = np.zeros(keep.shape, bool)
     for idx in groups:
         ok = np.flatnonzero(keep[:, idx].all(axis=1))
+        limb = len(idx) == 2 and (idx[0], idx[1]) in _LIMB_PAIRS
         for k0, k1 in zip(ok[:-1], ok[1:]):
             if k1 == k0 + 1:
                 continue
@@ -1550,11 +1566,75 @@ def _hold_across_pose_changes(stamps, rotations, keep, out, max_change_deg: floa
             # rotation's Euler triples differ by 180° and near ones by a hundred degrees
             if rotation_difference_deg(b, a).max() <= max_change_deg:
                 continue
+            gap = slice(k0 + 1, k1)
+            if limb and bridged is not None and bridged[gap, idx].all() and \
+                    _bridge_limb(stamps, rotations, keep, out, idx, k0, k1, limits, max_change_deg, clamp_deg):
+                continue
             mid = 0.5 * (stamps[k0] + stamps[k1])
             for f in range(k0 + 1, k1):
                 out[f, idx] = a if stamps[f] <= mid else b
-            held[k0 + 1:k1, idx] = True
+            held[gap, idx] = True
     return held
+
+
+# The most a limb's two gap ends may differ, one of them bent the other way, for _bridge_limb to take them
+# for one motion in two branches: the rendered dance's two such gaps (cam1 + cam2, cam3 + cam4, the left
+# arm) differ by 42° and 35°; a thigh turned 120° about itself with its knee bent 40° (a pose change) by 80°.
+BRIDGE_CHANGE_DEG = 45.0
+
+
+def _bridge_limb(stamps, rotations, keep, out, idx, k0, k1, limits, max_change_deg, clamp_deg, reach: int = 3) -> bool:
+    """In place: a limb's (upper joint, hinge) frames k0+1 .. k1-1 re-fitted from its kept frames on both
+    sides of the gap (up to ``reach`` + 1 each side, those of one pose with the end's), one side bent the
+    other way (_flip_limbs) so that the gap's ends differ by at most BRIDGE_CHANGE_DEG (the nearer of
+    the two ways): the re-fit's interpolating spline (_refit_rotations) through one branch, or with too
+    few such frames for it, each joint from end to end by the shorter rotation in proportion to time.
+    False (nothing changed): neither way brings the ends that near with the flipped end's hinge at most
+    ``clamp_deg`` past its range (a limb bent the other way by more is not the same limb: a knee bent
+    backwards)."""
+    n = len(stamps)
+    which = np.zeros(rotations.shape[:2], bool)
+    which[:, idx] = True
+    lo, hi = max(0, k0 - reach), min(n, k1 + reach + 1)
+    win = rotations[lo:hi]
+    flipped = _flip_limbs(win, which[lo:hi], limits)
+    a0, b0 = k0 - lo, k1 - lo
+    options = [np.where((np.arange(hi - lo) >= b0)[:, None, None], flipped, win),     # the far side flipped
+               np.where((np.arange(hi - lo) <= a0)[:, None, None], flipped, win)]     # ... or the near side
+    change = [rotation_difference_deg(r[b0, idx], r[a0, idx]).max() for r in options]
+    hinge = HUMANOID_JOINTS[idx[1]]
+    channel, sign = HINGE_CHANNEL[hinge]
+    flexion = limits[hinge].flexion if limits.get(hinge) is not None else None
+    lo_deg, hi_deg = flexion if flexion is not None else (-180.0, 180.0)
+    for c, f in ((0, b0), (1, a0)):        # the flipped end's bend: no farther past its range than the clamp takes
+        flex = sign * options[c][f, idx[1], channel]
+        if not lo_deg - clamp_deg <= flex <= hi_deg + clamp_deg:
+            change[c] = np.inf
+    best = int(np.argmin(change))
+    if not change[best] <= BRIDGE_CHANGE_DEG:
+        return False
+    r = options[best]
+    use = np.zeros(hi - lo, bool)
+    for end, side in ((a0, range(a0, -1, -1)), (b0, range(b0, hi - lo))):
+        for f in side:              # the end and its kept neighbours of the same pose
+            if not keep[lo + f, idx].all() or rotation_difference_deg(r[f, idx], r[end, idx]).max() > max_change_deg:
+                break
+            use[f] = True
+    gap = np.arange(a0 + 1, b0)
+    span = float(stamps[hi - 1] - stamps[lo])
+    fits = [_refit_rotations(stamps[lo:hi], r[:, j], use, smoothing=None, max_gap_s=span) for j in idx]
+    if all(ok[gap].all() for _, ok in fits):
+        for j, (fitted, _) in zip(idx, fits):
+            out[lo + gap, j] = fitted[gap]
+        return True
+    # too few frames of one pose beside the gap for the spline: from end to end by the shorter rotation
+    from scipy.spatial.transform import Rotation, Slerp
+
+    s = (stamps[lo + gap] - stamps[k0]) / (stamps[k1] - stamps[k0])
+    for j in idx:
+        turn = Slerp([0.0, 1.0], Rotation.from_matrix(euler_zxy_matrix(r[[a0, b0], j])))(s).as_matrix()
+        out[lo + gap, j] = _euler_nearest(turn, np.broadcast_to(r[a0, j], (len(gap), 3)))
+    return True
 
 
 # The first eight BODY_POINTS are the limbs' bases and middles (motion.body.model's LIMB_BASES and
