@@ -39,6 +39,7 @@ from bench.renders import RENDER  # noqa: E402
 from bench.truth import (_I, _blocks, body_frames, detection_topics, detector_views, load_truth,  # noqa: E402
                          stage_points)
 from motion.body.lengths import BONES  # noqa: E402
+from motion.body.model import rotation_about_y  # noqa: E402
 from motion.capture.multiview import load_camera_group  # noqa: E402
 
 MAD_SIGMA = 1.4826     # a normal scatter's sigma per unit of median absolute deviation
@@ -99,8 +100,6 @@ def run_rows(work: Path, tag: str) -> list[dict]:
         stages[name] = stage_points(_blocks(log, [topic])[topic], T, 13)[0]
     # the scaler's points are turned by its heading: lengths do not see it, the offsets do
     summary = json.loads((work / f"{tag}_video_stages" / "summary.json").read_text())
-    from motion.body.model import rotation_about_y
-
     scaled = (stages["scaler"] / (summary.get("scale") or 1.0)) @ rotation_about_y(summary.get("heading_deg") or 0.0)
     rows = []
     for name, pa, pb, _ in BONES:
