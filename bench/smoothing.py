@@ -100,11 +100,12 @@ def stage_rows(work: Path, clip: str) -> dict:
 
 
 # ---- 2. the grid: the logged keypoints fitted and solved again ---------------------------------------
-def replay(log: Path, clip: str, cutoff_hz: float | None, hold_world: bool = True) -> np.ndarray:
+def replay(log: Path, clip: str, cutoff_hz: float | None, hold_world: bool = True, robust_k: float = 0.0) -> np.ndarray:
     """(T, 13, 3) the character's points from a run's logged lengths/keypoints: the spline at
-    `cutoff_hz` (None: GCV), the full-body solve on the run's body, the limit stage; turned back."""
+    `cutoff_hz` (None: GCV; `robust_k` its Huber weights, 0 none), the full-body solve on the run's body,
+    the limit stage; turned back."""
     names, t, pos, valid, body = logged_keypoints(log, "lengths/keypoints")
-    kw = {} if cutoff_hz is None else {"cutoff_hz": cutoff_hz}
+    kw = {"robust_k": robust_k} if cutoff_hz is None else {"cutoff_hz": cutoff_hz, "robust_k": robust_k}
     fitted, ok = fit_positions(t, pos, valid, t, max_gap_s=MAX_GAP_S, **kw)
     sol = solve_full_body(fitted, ok, body, names)
     rot, _, _ = limit_and_refit_full(t, sol.rotations, sol.valid, max_gap_s=0.25, hold_world=hold_world, **LIMITS)

@@ -73,7 +73,9 @@ nodes:
     # A 4.5 Hz cut-off, not GCV: a detector's error is correlated from frame to frame, which GCV
     # takes for motion (its choice: 7.4 Hz, median; the character's jitter 1.5x the truth's on the walk);
     # chosen on the rendered walk, the dance held out (bench/RESULTS.md "Smooth without lag").
-    params: {max_gap_s: 0.5, cutoff_hz: 4.5}
+    # robust_k 0.7: Huber weights, a sample far off the fit counts less (the detector's error is heavy-tailed);
+    # chosen on the rendered dance, the walk held out (bench/RESULTS.md "Jitter: the spline's robust weights").
+    params: {max_gap_s: 0.5, cutoff_hz: 4.5, robust_k: 0.7}
     inputs: {keypoints: lengths/keypoints}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}
   - id: ik

@@ -12,7 +12,9 @@ few around it for a fit leaves as it came).
 Smoothing: `cutoff_hz` > 0 fixes it by a cut-off frequency; 0 (default) chooses: offline, GCV per
 effector and segment (the most accurate on the mocap clips' white noise, bench/RESULTS.md); live, 6 Hz.
 graphs/video.yaml sets 4.5 Hz: a video detector's error is correlated from frame to frame and GCV
-keeps it as motion (bench/RESULTS.md "Smooth without lag"). GCV in
+keeps it as motion (bench/RESULTS.md "Smooth without lag"), and `robust_k` 0.7: Huber weights, a
+sample far off its neighbours counts less (bench/RESULTS.md "Jitter: the spline's robust weights"; offline
+only: the live form is least squares). GCV in
 every live window is unstable (lam jumps from window to window: on a noisy walk the output moved
 up to 0.39 m from the offline fit, and did not converge as the lag grew), while a fixed lam makes
 the live output converge to the offline fit of the same lam (0.3 mm at lag 0.2 s, 2 um at 0.4 s;
@@ -48,6 +50,8 @@ class SplineFitter(Node):
         "rate_hz": Param(float, 0.0, "offline output rate; 0 = at the input's own times"),
         "cutoff_hz": Param(float, 0.0, "smoothing cut-off (Hz); 0 = GCV offline, LIVE_CUTOFF_HZ live"),
         "max_gap_s": Param(float, 0.25, "longest gap to fill; longer gaps stay invalid"),
+        "robust_k": Param(float, 0.0, "offline: > 0, Huber weights per sample at this many robust sigmas "
+                                      "(motion.curves.splines.robust_smoothing_spline); 0 = least squares"),
         "live": Param(bool, False, "fixed-lag fitting frame by frame"),
         "live_filter": Param(str, "spline", "live: the lagged spline or the One Euro filter", ("spline", "one_euro")),
         "lag_s": Param(float, 0.25, "live spline: output delay"),
@@ -104,7 +108,8 @@ class SplineFitter(Node):
 
         t, pos, valid = self.buf.get("stamps"), self.buf.get("positions"), self.buf.get("valid")
         grid = resample_uniform(t, self.p["rate_hz"]) if self.p["rate_hz"] > 0 and len(t) > 1 else t
-        fitted, ok = fit_positions(t, pos, valid, grid, max_gap_s=self.p["max_gap_s"], **self.smooth)
+        fitted, ok = fit_positions(t, pos, valid, grid, max_gap_s=self.p["max_gap_s"], robust_k=self.p["robust_k"],
+                                   **self.smooth)
         publish_effector_blocks(self, "effectors", self.p["block"], grid, fitted, ok, scale=self.scale,
                                 source=self.source, character=self.character, names=self.names)
 

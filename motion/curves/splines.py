@@ -21,6 +21,13 @@ How ``lam`` is chosen:
   :func:`smoothing_lambda`.
 - ``smoothing=<float>``: that lam; ``smoothing=None``: lam = 0, the interpolating natural spline.
 
+Robust fitting (``robust_k`` > 0, :func:`robust_smoothing_spline`): the same spline with a weight per
+sample, sum_i w_i (y_i - f(t_i))^2 + lam * integral f''^2, the weights Huber's (1 within ``robust_k``
+robust sigmas of the fit, sigma = 1.4826 x the residuals' median; k sigma / |r| beyond) re-chosen
+from the fit ROBUST_ITERATIONS times and scaled to a mean of 1, so that lam keeps its cut-off and only
+a sample far off its neighbours (a detector's bad stretch the earlier stages kept) counts less: a
+video detector's error is heavy-tailed, and one bad sample pulls a least-squares fit into a bump.
+
 Live use (:class:`LaggedSplineFitter`, :func:`fit_lagged`): the output for a sample time t is the
 same kind of fit computed only from the samples in [t - history_s, t + lag_s], so it is available
 ``lag_s`` seconds after t. It differs from the offline fit by (1) the natural end condition
@@ -44,6 +51,7 @@ from scipy.optimize import minimize_scalar
 __all__ = [
     "SplineError", "smoothing_lambda", "fit_bspline", "fit_positions", "resample_uniform",
     "LaggedSplineFitter", "fit_lagged", "valid_segments", "gcv_lambda", "smoothing_spline",
+    "robust_smoothing_spline",
 ]
 
 # Fewest samples a segment needs for a cubic smoothing spline (scipy needs at least 5).
@@ -52,6 +60,11 @@ MIN_SEGMENT_SAMPLES = 5
 GCV_BLOCK_SAMPLES = 600
 # GCV looks at no more than this many blocks of a segment (evenly spread; see gcv_lambda).
 GCV_MAX_BLOCKS = 4
+# Robust fitting: how many times the Huber weights are re-chosen from the fit (its change after the
+# third is small: the weights of a bad sample have settled).
+ROBUST_ITERATIONS = 3
+# ... and the least weight a sample keeps (the banded solve divides by it).
+ROBUST_MIN_WEIGHT = 1e-3
 # Output times this close to a segment's first/last sample still belong to it (float round-off).
 _TIME_TOL = 1e-9
 
@@ -92,7 +105,7 @@ def valid_segments(times: np.ndarray, valid: np.ndarray, max_gap_s: float) -> li
     return np.split(idx, breaks)
 
 
-def smoothing_spline(times, values, lam) -> CubicSpline:
+def smoothing_spline(times, values, lam, weights=None) -> CubicSpline:
     """The cubic smoothing spline of values (n, D) or (n,) at strictly increasing times (n >= 3).
 
     Minimises sum_i (y_i - f(t_i))^2 + lam * integral f''^2, the same problem and solution as
@@ -102,6 +115,9 @@ def smoothing_spline(times, values, lam) -> CubicSpline:
     natural cubic interpolant of g, returned as a CubicSpline (evaluate it like a BSpline).
     lam: a scalar, or one value per column. scipy's version costs ~10x more per call (Python loops),
     which matters for the live fitter that refits a window at every sample.
+    weights (n,) > 0, optional: minimise sum_i w_i (y_i - f(t_i))^2 + lam * integral f''^2 instead
+    (Green and Silverman sec. 3.5: W^-1 in place of the identity, (R + lam Q^T W^-1 Q) gamma = Q^T y,
+    g = y - lam W^-1 Q gamma).
     """
     t = np.asarray(times, dtype=np.float64)
     y = np.asarray(values, dtype=np.float64)
@@ -113,16 +129,23 @@ def smoothing_spline(times, values, lam) -> CubicSpline:
     lam = np.broadcast_to(np.asarray(lam, dtype=np.float64), (y2.shape[1],))
     if np.any(~np.isfinite(lam)) or np.any(lam < 0):
         raise SplineError(f"smoothing_spline: lam must be finite and >= 0, got {lam!r}")
+    if weights is None:
+        inv_w = np.ones(n)
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
+            raise SplineError(f"smoothing_spline: weights must be {n} finite numbers > 0, got shape {w.shape}")
+        inv_w = 1.0 / w
     h = np.diff(t)
     # Columns of Q (second divided differences): rows j, j+1, j+2 hold q0, q1, q2.
     q0, q2 = 1.0 / h[:-1], 1.0 / h[1:]
     q1 = -q0 - q2
     qty = q0[:, None] * y2[:-2] + q1[:, None] * y2[1:-1] + q2[:, None] * y2[2:]     # Q^T y (n-2, D)
     # Upper banded storage of the symmetric pentadiagonal Q^T Q and tridiagonal R.
-    qtq = np.zeros((3, n - 2))
-    qtq[2] = q0 ** 2 + q1 ** 2 + q2 ** 2
-    qtq[1, 1:] = q1[:-1] * q0[1:] + q2[:-1] * q1[1:]
-    qtq[0, 2:] = q2[:-2] * q0[2:]
+    qtq = np.zeros((3, n - 2))    # Q^T W^-1 Q
+    qtq[2] = q0 ** 2 * inv_w[:-2] + q1 ** 2 * inv_w[1:-1] + q2 ** 2 * inv_w[2:]
+    qtq[1, 1:] = q1[:-1] * q0[1:] * inv_w[1:-2] + q2[:-1] * q1[1:] * inv_w[2:-1]
+    qtq[0, 2:] = q2[:-2] * q0[2:] * inv_w[2:-2]
     r = np.zeros((3, n - 2))
     r[2] = (h[:-1] + h[1:]) / 3.0
     r[1, 1:] = h[1:-1] / 6.0
@@ -133,12 +156,37 @@ def smoothing_spline(times, values, lam) -> CubicSpline:
         cols = np.flatnonzero(lam == value)
         gamma = solveh_banded(r + value * qtq, qty[:, cols])
         lq = value * gamma
-        # g = y - lam Q gamma
-        g[:-2, cols] -= q0[:, None] * lq
-        g[1:-1, cols] -= q1[:, None] * lq
-        g[2:, cols] -= q2[:, None] * lq
+        # g = y - lam W^-1 Q gamma
+        g[:-2, cols] -= (q0 * inv_w[:-2])[:, None] * lq
+        g[1:-1, cols] -= (q1 * inv_w[1:-1])[:, None] * lq
+        g[2:, cols] -= (q2 * inv_w[2:])[:, None] * lq
     g = g[:, 0] if one else g.reshape(y.shape)
     return CubicSpline(t, g, axis=0, bc_type="natural")
+
+
+def robust_smoothing_spline(times, values, lam, k: float, iterations: int = ROBUST_ITERATIONS) -> CubicSpline:
+    """smoothing_spline with Huber weights per sample, re-chosen from the fit ``iterations`` times.
+
+    A sample's residual is its row's distance from the fit (values (n, D): the norm over the D
+    columns, one point's coordinates); sigma = 1.4826 x the residuals' median; its weight is 1 within
+    k sigma and k sigma / |r| beyond (Huber), at least ROBUST_MIN_WEIGHT, the weights scaled to a
+    mean of 1 (lam keeps its meaning: the cut-off of smoothing_lambda). k > 0.
+    """
+    if not (np.isfinite(k) and k > 0):
+        raise SplineError(f"robust k: expected a positive number of robust sigmas, got {k!r}")
+    y = np.asarray(values, dtype=np.float64)
+    y2 = y[:, None] if y.ndim == 1 else y.reshape(y.shape[0], -1)
+    t = np.asarray(times, dtype=np.float64)
+    w = np.ones(t.size)
+    for _ in range(int(iterations)):
+        fit = smoothing_spline(t, y2, lam, w)
+        r = np.linalg.norm(y2 - fit(t), axis=1)
+        sigma = 1.4826 * float(np.median(r))
+        if not sigma > 0:
+            break     # an exact fit at half the samples or more: nothing to weigh
+        w = np.maximum(np.minimum(1.0, k * sigma / np.maximum(r, 1e-300)), ROBUST_MIN_WEIGHT)
+        w /= w.mean()
+    return smoothing_spline(t, y, lam, w)
 
 
 def _penalty_eigen(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -240,7 +288,8 @@ def _resolve_lambda(smoothing, cutoff_hz):
     return float(lam) if lam.ndim == 0 else lam
 
 
-def _fit_columns(times, values, valid_rows, out_times, lam_spec, cutoff_hz, max_gap_s, fitted, ok, cols):
+def _fit_columns(times, values, valid_rows, out_times, lam_spec, cutoff_hz, max_gap_s, fitted, ok, cols,
+                 robust_k=0.0):
     """Fit columns ``cols`` that share the validity ``valid_rows``; write into fitted/ok."""
     for seg in valid_segments(times, valid_rows, max_gap_s):
         if seg.size < MIN_SEGMENT_SAMPLES:
@@ -259,18 +308,20 @@ def _fit_columns(times, values, valid_rows, out_times, lam_spec, cutoff_hz, max_
         else:
             lam = lam_spec
         at = np.clip(out_times[inside], t[0], t[-1])
-        fitted[np.ix_(inside, cols)] = smoothing_spline(t, y, lam)(at)
+        spline = robust_smoothing_spline(t, y, lam, robust_k) if robust_k > 0 else smoothing_spline(t, y, lam)
+        fitted[np.ix_(inside, cols)] = spline(at)
         ok[np.ix_(inside, cols)] = True
 
 
-def fit_bspline(times, values, valid, out_times, smoothing="gcv", cutoff_hz=None, max_gap_s=0.25):
+def fit_bspline(times, values, valid, out_times, smoothing="gcv", cutoff_hz=None, max_gap_s=0.25, robust_k=0.0):
     """Fit cubic smoothing B-splines to the valid samples and evaluate them at ``out_times``.
 
     times (N,) s, strictly increasing; values (N, D) or (N,); valid (N,) shared by all columns, or
     (N, D) per column (NaN values count as invalid either way); out_times (M,) s.
     smoothing: "gcv" | lam >= 0 (or one per column, shape (D,)) | None (interpolate); cutoff_hz: choose lam from a cut-off
     frequency instead (see the module docstring). max_gap_s: the longest run without valid
-    samples that the spline may bridge.
+    samples that the spline may bridge. robust_k > 0: Huber weights (robust_smoothing_spline), a
+    sample's residual the norm over the columns fitted together (those of one validity pattern).
 
     Returns (fitted, valid_out): fitted has values' trailing shape with M rows (NaN where
     invalid); valid_out is (M,) when valid was (N,) and (M, D) when it was (N, D). An output time
@@ -294,6 +345,8 @@ def fit_bspline(times, values, valid, out_times, smoothing="gcv", cutoff_hz=None
         raise SplineError(f"valid: expected shape ({n},) or ({n}, {d}), got {valid.shape}")
     if not (np.isfinite(max_gap_s) and max_gap_s >= 0):
         raise SplineError(f"max_gap_s: expected seconds >= 0, got {max_gap_s!r}")
+    if not (np.isfinite(robust_k) and robust_k >= 0):
+        raise SplineError(f"robust_k: expected robust sigmas >= 0 (0: least squares), got {robust_k!r}")
     lam_spec = _resolve_lambda(smoothing, cutoff_hz)
     if np.ndim(lam_spec) == 1 and lam_spec.shape != (d,):
         raise SplineError(f"smoothing: one lam per column needs {d} values, got {lam_spec.shape[0]}")
@@ -310,7 +363,7 @@ def fit_bspline(times, values, valid, out_times, smoothing="gcv", cutoff_hz=None
         patterns.setdefault(np.packbits(per_column[:, c]).tobytes(), []).append(c)
     for cols in patterns.values():
         _fit_columns(times, values, per_column[:, cols[0]], out_times, lam_spec, cutoff_hz, max_gap_s,
-                     fitted, ok, cols)
+                     fitted, ok, cols, robust_k)
 
     if shared:
         # A row is valid only if every column could be fitted there (NaN columns poison it).
@@ -324,10 +377,13 @@ def fit_bspline(times, values, valid, out_times, smoothing="gcv", cutoff_hz=None
     return fitted, ok_out
 
 
-def fit_positions(times, positions, valid, out_times=None, smoothing="gcv", cutoff_hz=None, max_gap_s=0.25):
+def fit_positions(times, positions, valid, out_times=None, smoothing="gcv", cutoff_hz=None, max_gap_s=0.25,
+                  robust_k=0.0):
     """fit_bspline for effector tracks: positions (N, 5, 3), valid (N, 5) -> ((M, 5, 3), (M, 5)).
 
     Each effector's three coordinates share its validity. out_times defaults to ``times``.
+    robust_k > 0: each point fitted with its own Huber weights (robust_smoothing_spline: its residual
+    the distance from its fit), not batched with the points that share its validity.
     """
     positions = np.asarray(positions, dtype=np.float64)
     if positions.ndim != 3 or positions.shape[2] != 3:
@@ -337,6 +393,14 @@ def fit_positions(times, positions, valid, out_times=None, smoothing="gcv", cuto
     if valid.shape != (n, e):
         raise SplineError(f"valid: expected shape ({n}, {e}) to match positions, got {valid.shape}")
     out_times = np.asarray(times if out_times is None else out_times, dtype=np.float64)
+    if robust_k > 0:
+        # one point at a time: its weights are its own (fit_bspline weighs the columns it fits together)
+        parts = [fit_bspline(times, positions[:, k], valid[:, k], out_times, smoothing=smoothing,
+                             cutoff_hz=cutoff_hz, max_gap_s=max_gap_s, robust_k=robust_k) for k in range(e)]
+        fitted = np.stack([f for f, _ in parts], axis=1)
+        ok = np.stack([o for _, o in parts], axis=1)
+        fitted[~ok] = np.nan
+        return fitted, ok
     fitted, ok = fit_bspline(times, positions.reshape(n, 3 * e), np.repeat(valid, 3, axis=1), out_times,
                              smoothing=smoothing, cutoff_hz=cutoff_hz, max_gap_s=max_gap_s)
     ok = ok.reshape(-1, e, 3).all(axis=2)
