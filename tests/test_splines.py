@@ -10,7 +10,7 @@ from motion.curves.noise import corrupt_tracks
 from motion.curves.outliers import detect_outliers
 from motion.curves.splines import (
     LaggedSplineFitter, SplineError, fit_bspline, fit_lagged, fit_positions, gcv_lambda, resample_uniform,
-    smoothing_lambda, smoothing_spline,
+    robust_smoothing_spline, smoothing_lambda, smoothing_spline,
 )
 from tests.conftest import clip_tracks
 
@@ -33,6 +33,52 @@ def test_smoothing_spline_is_scipys_smoothing_spline():
     per = smoothing_spline(t, y, [1e-6, 1e-4, 0.0])
     for c, lam in enumerate([1e-6, 1e-4, 0.0]):
         np.testing.assert_allclose(per(at)[:, c], smoothing_spline(t, y[:, c], lam)(at), atol=1e-12)
+
+
+def test_weighted_smoothing_spline_is_scipys_weighted_spline():
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.004, 0.012, 90))
+    y = rng.standard_normal((90, 3))
+    w = rng.uniform(0.05, 3.0, 90)
+    at = np.linspace(t[0], t[-1], 301)
+    for lam in (1e-6, 1e-4):
+        np.testing.assert_allclose(smoothing_spline(t, y, lam, w)(at), make_smoothing_spline(t, y, w=w, lam=lam)(at),
+                                   atol=1e-8)
+    # unit weights are the unweighted fit
+    np.testing.assert_allclose(smoothing_spline(t, y, 1e-5, np.ones(90))(at), smoothing_spline(t, y, 1e-5)(at),
+                               atol=1e-12)
+    with pytest.raises(SplineError, match="weights"):
+        smoothing_spline(t, y, 1e-5, np.zeros(90))
+    with pytest.raises(SplineError, match="robust k"):
+        robust_smoothing_spline(t, y, 1e-5, 0.0)
+    with pytest.raises(SplineError, match="robust_k"):
+        fit_bspline(t, y, np.ones(90, bool), t, cutoff_hz=4.5, robust_k=-1.0)
+
+
+def test_robust_weights_keep_a_bad_stretch_out_of_a_real_clip(mocap_clips):
+    """Real tracks with a tracker's outlier bursts left in: the Huber-weighted fit at the same cut-off is
+    nearer the truth and jitters less than least squares; with no outliers it is about as accurate."""
+    from motion.curves.tracks import acceleration_rms
+
+    fps_of = lambda tr: 1.0 / float(np.median(np.diff(tr.times)))   # noqa: E731
+    for path in mocap_clips[:2]:
+        tracks = clip_tracks(path)
+        noisy, valid, outliers = corrupt_tracks(tracks.times, tracks.positions, seed=5)
+        assert outliers.any()
+        plain, ok = fit_positions(tracks.times, noisy, valid, cutoff_hz=4.5)
+        robust, rok = fit_positions(tracks.times, noisy, valid, cutoff_hz=4.5, robust_k=0.7)
+        assert np.array_equal(ok, rok)
+        err_plain, err_robust = _rms_mm(plain[ok], tracks.positions[ok]), _rms_mm(robust[ok], tracks.positions[ok])
+        assert err_robust < 0.8 * err_plain, (path.name, err_robust, err_plain)
+        fps = fps_of(tracks)
+        truth_acc = acceleration_rms(tracks.positions, fps)
+        assert np.nanmedian(acceleration_rms(robust, fps) / truth_acc) < np.nanmedian(acceleration_rms(plain, fps) / truth_acc)
+        # Gaussian noise alone (no outliers, no dropouts): the weights' mean of 1 keeps the cut-off
+        clean, cvalid, _ = corrupt_tracks(tracks.times, tracks.positions, seed=6, outlier_rate=0.0, dropout_rate=0.0)
+        a, aok = fit_positions(tracks.times, clean, cvalid, cutoff_hz=4.5)
+        b, _ = fit_positions(tracks.times, clean, cvalid, cutoff_hz=4.5, robust_k=0.7)
+        ea, eb = _rms_mm(a[aok], tracks.positions[aok]), _rms_mm(b[aok], tracks.positions[aok])
+        assert eb < 1.15 * ea, (path.name, eb, ea)
 
 
 @pytest.mark.parametrize("cutoff", [3.0, 6.0])
