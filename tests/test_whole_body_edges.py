@@ -191,9 +191,11 @@ def test_spline_fitter_fits_every_point(checked, fitted):
 
     src, out = checked.outputs["keypoints"], fitted.outputs["keypoints"]
     t = cat(src, "stamps")
-    cutoff = load_graph(GRAPH).nodes["spline"].params.get("cutoff_hz") or None   # the graph's (0: GCV)
+    params = load_graph(GRAPH).nodes["spline"].params
+    cutoff = params.get("cutoff_hz") or None   # the graph's (0: GCV)
+    assert params.get("robust_k", 0) > 0       # the graph's Huber weights (the node passes them on)
     expect, ok = fit_positions(t, cat(src, "positions"), cat(src, "valid"), t, max_gap_s=0.5, smoothing="gcv",
-                               cutoff_hz=cutoff)
+                               cutoff_hz=cutoff, robust_k=params["robust_k"])
     np.testing.assert_array_equal(cat(out, "valid"), ok)
     np.testing.assert_allclose(cat(out, "positions")[ok], expect[ok], atol=1e-9)
     np.testing.assert_array_equal(cat(fitted.outputs["effectors"], "positions"), cat(out, "positions")[:, :5])
