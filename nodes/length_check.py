@@ -84,9 +84,12 @@ class LengthCheck(Node):
                   "width_tolerance_m", "facing_line_deg"):
             if not (np.isfinite(self.p[k]) and self.p[k] >= 0):
                 raise ValueError(f"{k}: expected a number >= 0, got {self.p[k]!r}")
-        self.lines = FACING_LINES if self.p["facing_lines"] == "shoulders,hips" else FACING_WIDTHS
         if self.p["facing_line_deg"] > 180:
             raise ValueError(f"facing_line_deg: expected degrees 0-180, got {self.p['facing_line_deg']!r}")
+        # the widths judged against the facing and how far their line may turn: 0, the hips crossed (90)
+        turned = self.p["facing_line_deg"] > 0
+        self.lines = FACING_LINES if turned and self.p["facing_lines"] == "shoulders,hips" else FACING_WIDTHS
+        self.line_deg = self.p["facing_line_deg"] if turned else 90.0
 
     def tolerance_m(self, msg) -> float:
         """The clamp tolerance for `msg` (after self.character.update(msg), which parsed its body once)."""
@@ -142,9 +145,7 @@ class LengthCheck(Node):
             for k, v in counts.items():
                 self.bone_rejections[k] = self.bone_rejections.get(k, 0) + v
         if names is not None and self.p["facing_widths"]:
-            line_deg = self.p["facing_line_deg"]
-            crossed = (widths_against_facing(pos, valid, names, self.lines, line_deg) if line_deg > 0
-                       else widths_against_facing(pos, valid, names))
+            crossed = widths_against_facing(pos, valid, names, self.lines, self.line_deg)
             flags[crossed] = Flag.LENGTH
             valid &= ~crossed
             self.facing_rejections += int(crossed.any(axis=1).sum())

@@ -347,15 +347,15 @@ class Scaler(Node):
                           "(along the shin, forward, outward) thigh lengths from the landmarks")
             if self.ready:
                 self._prepare()
-        if self.legs is None:
-            self.legs = LegTrack()
-        thigh = shin = None
-        if self.p["live"] and not self.centres.identity:
-            # live: a hip whose knee is not seen moved by the median landmark thigh of the frames before
-            # (offline by the take's: take_joint_centres) and a knee whose ankle is missing along its
-            # shin of up to 3 frames before
-            thigh, shin = self.legs.update(pos, valid, self.names)
         if self.p["live"]:
+            thigh = shin = None
+            if not self.centres.identity:
+                # a hip whose knee is not seen moved by the median landmark thigh of the frames before
+                # (offline by the take's: take_joint_centres) and a knee whose ankle is missing along its
+                # shin of up to 3 frames before
+                if self.legs is None:
+                    self.legs = LegTrack()
+                thigh, shin = self.legs.update(pos, valid, self.names)
             pos, moved = joint_centres(pos, valid, self.names, self.centres, thigh=thigh, shin=shin)
         else:
             window = self.p["pelvis_window"] if self.p["pelvis_window"] > 0 else PELVIS_WINDOW_FRAMES

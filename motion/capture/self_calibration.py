@@ -404,7 +404,6 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
     return Ks_out, rot, tr, Xf, L, float(sol.cost)
 
 
-# limb_points' left/right pairs (hands, feet, shoulders, elbows, hips, knees); the head is index 0.
 def _quadratic_under_loss(r: np.ndarray, f_scale: float) -> np.ndarray:
     """Residuals whose cost under ADJUST_LOSS (soft_l1) is r**2 / 2, as under the linear loss: a prior
     the robust loss would otherwise let go of where it is pulled far (the dance's principal points ran
@@ -414,6 +413,7 @@ def _quadratic_under_loss(r: np.ndarray, f_scale: float) -> np.ndarray:
     return np.sign(r) * f_scale * np.sqrt((1.0 + 0.5 * (r / f_scale) ** 2) ** 2 - 1.0)
 
 
+# limb_points' left/right pairs (hands, feet, shoulders, elbows, hips, knees); the head is index 0.
 LEFT_RIGHT_PAIRS = ((1, 2), (3, 4), (5, 6), (7, 8), (9, 10), (11, 12))
 
 

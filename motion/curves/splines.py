@@ -398,8 +398,7 @@ def fit_positions(times, positions, valid, out_times=None, smoothing="gcv", cuto
         parts = [fit_bspline(times, positions[:, k], valid[:, k], out_times, smoothing=smoothing,
                              cutoff_hz=cutoff_hz, max_gap_s=max_gap_s, robust_k=robust_k) for k in range(e)]
         fitted = np.stack([f for f, _ in parts], axis=1)
-        ok = np.stack([o for _, o in parts], axis=1)
-        fitted[~ok] = np.nan
+        ok = np.stack([o for _, o in parts], axis=1)     # fit_bspline left NaN where not ok
         return fitted, ok
     fitted, ok = fit_bspline(times, positions.reshape(n, 3 * e), np.repeat(valid, 3, axis=1), out_times,
                              smoothing=smoothing, cutoff_hz=cutoff_hz, max_gap_s=max_gap_s)
