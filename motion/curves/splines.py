@@ -27,6 +27,15 @@ robust sigmas of the fit, sigma = 1.4826 x the residuals' median; k sigma / |r| 
 from the fit ROBUST_ITERATIONS times and scaled to a mean of 1, so that lam keeps its cut-off and only
 a sample far off its neighbours (a detector's bad stretch the earlier stages kept) counts less: a
 video detector's error is heavy-tailed, and one bad sample pulls a least-squares fit into a bump.
+The weights judge a sample by its distance from the fit, so they can only tell a bad run from the
+right samples beside it while the run is short against the spline's reach: a run of wrong samples
+as long as the fit's own width (six frames at 4.5 Hz and 30 fps) is followed by the least-squares
+fit, the right samples beside it are then the ones far off, and the weights take *them* for the
+outliers and pull the fit further into the run. Where that happens, the samples in it
+(:func:`ambiguous_stretches`: stretches where most samples within AMBIGUOUS_HALF_WINDOW_S are far
+off, AMBIGUOUS_FAR_WEIGHT, and the weighted fit has left the least-squares one by more than
+AMBIGUOUS_DEPARTURE_SIGMAS robust sigmas) keep weight 1: there the fit is least squares'
+(bench/RESULTS.md "The hands: the robust spline beside a long wrong run (issue #25)").
 
 Live use (:class:`LaggedSplineFitter`, :func:`fit_lagged`): the output for a sample time t is the
 same kind of fit computed only from the samples in [t - history_s, t + lag_s], so it is available
@@ -51,7 +60,7 @@ from scipy.optimize import minimize_scalar
 __all__ = [
     "SplineError", "smoothing_lambda", "fit_bspline", "fit_positions", "resample_uniform",
     "LaggedSplineFitter", "fit_lagged", "valid_segments", "gcv_lambda", "smoothing_spline",
-    "robust_smoothing_spline",
+    "robust_smoothing_spline", "ambiguous_stretches",
 ]
 
 # Fewest samples a segment needs for a cubic smoothing spline (scipy needs at least 5).
@@ -65,6 +74,15 @@ GCV_MAX_BLOCKS = 4
 ROBUST_ITERATIONS = 3
 # ... and the least weight a sample keeps (the banded solve divides by it).
 ROBUST_MIN_WEIGHT = 1e-3
+# A stretch where the weights are not to be trusted (robust_smoothing_spline): more than
+# AMBIGUOUS_FRACTION of the samples within AMBIGUOUS_HALF_WINDOW_S of a sample far off the fit (Huber
+# weight below AMBIGUOUS_FAR_WEIGHT: beyond k / 0.15 robust sigmas, 4.7 at the video graph's k 0.7),
+# and the weighted fit there more than AMBIGUOUS_DEPARTURE_SIGMAS from least squares' (chosen on the
+# rendered walk, the dance held out: bench/RESULTS.md "The hands: the robust spline beside a long wrong run").
+AMBIGUOUS_HALF_WINDOW_S = 0.2
+AMBIGUOUS_FRACTION = 0.4
+AMBIGUOUS_FAR_WEIGHT = 0.15
+AMBIGUOUS_DEPARTURE_SIGMAS = 4.0
 # Output times this close to a segment's first/last sample still belong to it (float round-off).
 _TIME_TOL = 1e-9
 
@@ -164,27 +182,64 @@ def smoothing_spline(times, values, lam, weights=None) -> CubicSpline:
     return CubicSpline(t, g, axis=0, bc_type="natural")
 
 
-def robust_smoothing_spline(times, values, lam, k: float, iterations: int = ROBUST_ITERATIONS) -> CubicSpline:
+def ambiguous_stretches(times, far, half_window_s: float = AMBIGUOUS_HALF_WINDOW_S,
+                        fraction: float = AMBIGUOUS_FRACTION) -> list[np.ndarray]:
+    """Index arrays of the stretches of samples where far-off samples crowd: every sample within
+    ``half_window_s`` of a sample whose window (the samples within half_window_s of it, itself
+    included) holds more than ``fraction`` far ones (``far`` (n,) bool), joined where they touch."""
+    t = np.asarray(times, dtype=np.float64)
+    far = np.asarray(far, dtype=bool)
+    lo = np.searchsorted(t, t - half_window_s - _TIME_TOL, side="left")
+    hi = np.searchsorted(t, t + half_window_s + _TIME_TOL, side="right")
+    count = np.concatenate([[0], np.cumsum(far)])
+    dense = (count[hi] - count[lo]) > fraction * (hi - lo)
+    cover = np.zeros(t.size + 1, dtype=int)
+    np.add.at(cover, lo[dense], 1)
+    np.add.at(cover, hi[dense], -1)
+    idx = np.flatnonzero(np.cumsum(cover)[:-1] > 0)
+    return [] if idx.size == 0 else np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+
+
+def robust_smoothing_spline(times, values, lam, k: float, iterations: int = ROBUST_ITERATIONS,
+                            departure_sigmas: float = AMBIGUOUS_DEPARTURE_SIGMAS) -> CubicSpline:
     """smoothing_spline with Huber weights per sample, re-chosen from the fit ``iterations`` times.
 
     A sample's residual is its row's distance from the fit (values (n, D): the norm over the D
     columns, one point's coordinates); sigma = 1.4826 x the residuals' median; its weight is 1 within
     k sigma and k sigma / |r| beyond (Huber), at least ROBUST_MIN_WEIGHT, the weights scaled to a
     mean of 1 (lam keeps its meaning: the cut-off of smoothing_lambda). k > 0.
+    A stretch where far-off samples crowd (:func:`ambiguous_stretches` of the samples below
+    AMBIGUOUS_FAR_WEIGHT) and the weighted fit has left the least-squares fit by more than
+    ``departure_sigmas`` sigmas keeps weight 1 from then on (a wrong run as long as the fit's width:
+    the weights would take the right samples beside it for the outliers; the module docstring).
+    departure_sigmas 0: no such stretch (Huber's weights alone).
     """
     if not (np.isfinite(k) and k > 0):
         raise SplineError(f"robust k: expected a positive number of robust sigmas, got {k!r}")
+    if not (np.isfinite(departure_sigmas) and departure_sigmas >= 0):
+        raise SplineError(f"departure_sigmas: expected robust sigmas >= 0 (0: off), got {departure_sigmas!r}")
     y = np.asarray(values, dtype=np.float64)
     y2 = y[:, None] if y.ndim == 1 else y.reshape(y.shape[0], -1)
     t = np.asarray(times, dtype=np.float64)
     w = np.ones(t.size)
+    kept = np.zeros(t.size, dtype=bool)     # samples of an ambiguous stretch: weight 1
+    least_squares = None
     for _ in range(int(iterations)):
-        fit = smoothing_spline(t, y2, lam, w)
-        r = np.linalg.norm(y2 - fit(t), axis=1)
+        fit = smoothing_spline(t, y2, lam, w)(t)
+        if least_squares is None:
+            least_squares = fit
+        r = np.linalg.norm(y2 - fit, axis=1)
         sigma = 1.4826 * float(np.median(r))
         if not sigma > 0:
             break     # an exact fit at half the samples or more: nothing to weigh
-        w = np.maximum(np.minimum(1.0, k * sigma / np.maximum(r, 1e-300)), ROBUST_MIN_WEIGHT)
+        huber = np.minimum(1.0, k * sigma / np.maximum(r, 1e-300))
+        if departure_sigmas > 0:
+            departure = np.linalg.norm(fit - least_squares, axis=1)
+            for stretch in ambiguous_stretches(t, huber < AMBIGUOUS_FAR_WEIGHT):
+                if departure[stretch].max() > departure_sigmas * sigma:
+                    kept[stretch] = True
+            huber[kept] = 1.0
+        w = np.maximum(huber, ROBUST_MIN_WEIGHT)
         w /= w.mean()
     return smoothing_spline(t, y, lam, w)
 
