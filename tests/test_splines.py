@@ -9,8 +9,8 @@ from motion.curves.filters import butterworth_zero_phase, hampel_filter
 from motion.curves.noise import corrupt_tracks
 from motion.curves.outliers import detect_outliers
 from motion.curves.splines import (
-    LaggedSplineFitter, SplineError, fit_bspline, fit_lagged, fit_positions, gcv_lambda, resample_uniform,
-    robust_smoothing_spline, smoothing_lambda, smoothing_spline,
+    LaggedSplineFitter, SplineError, ambiguous_stretches, fit_bspline, fit_lagged, fit_positions, gcv_lambda,
+    resample_uniform, robust_smoothing_spline, smoothing_lambda, smoothing_spline,
 )
 from tests.conftest import clip_tracks
 
@@ -79,6 +79,57 @@ def test_robust_weights_keep_a_bad_stretch_out_of_a_real_clip(mocap_clips):
         b, _ = fit_positions(tracks.times, clean, cvalid, cutoff_hz=4.5, robust_k=0.7)
         ea, eb = _rms_mm(a[aok], tracks.positions[aok]), _rms_mm(b[aok], tracks.positions[aok])
         assert eb < 1.15 * ea, (path.name, eb, ea)
+
+
+def test_ambiguous_stretches_are_where_far_samples_crowd():
+    t = np.arange(60) / 30.0
+    far = np.zeros(60, bool)
+    far[[5, 40]] = True                      # lone far samples: no stretch
+    assert ambiguous_stretches(t, far) == []
+    far[20:27] = True                        # seven in a row: the windows (0.2 s = 6 samples each side) crowded
+    (stretch,) = ambiguous_stretches(t, far)
+    assert 20 - 2 * 6 <= stretch[0] <= 20 and 26 <= stretch[-1] <= 26 + 2 * 6
+    np.testing.assert_array_equal(stretch, np.arange(stretch[0], stretch[-1] + 1))
+    with pytest.raises(SplineError, match="departure_sigmas"):
+        robust_smoothing_spline(t, np.sin(t), 1e-5, 0.7, departure_sigmas=-1.0)
+
+
+def test_robust_weights_do_not_pull_the_fit_into_a_long_wrong_run(shared_data):
+    """The rendered walk's cam3+cam4 right wrist (MediaPipe's precomputed landmarks, the true cameras, the
+    outlier stage's detect_outliers): from frame 21 cam4's right wrist is on the left arm and the pair's
+    hand is 0.1-0.47 m off for eight frames. Least squares follows the run; Huber's weights alone took the
+    right samples before it (frames 15-20) for the outliers and pulled the fit into the run there; with the
+    ambiguous stretch kept at weight 1 those frames are least squares' again (bench/RESULTS.md "The hands:
+    the robust spline beside a long wrong run")."""
+    from bench.truth import load_truth
+    from motion.capture.multiview import load_camera_group
+
+    root = shared_data / "render" / "walk"
+    if not (root / "mediapipe" / "cam4.npy").exists():
+        pytest.skip(f"no precomputed MediaPipe landmarks in {root / 'mediapipe'}")
+    group = load_camera_group(root / "calib.yaml").subset(["cam3", "cam4"])
+    lm = np.stack([np.load(root / "mediapipe" / f"{v}.npy") for v in ("cam3", "cam4")])[:, :, [16]]  # right wrist
+    tri = group.triangulate(lm[..., :2], lm[..., 3], max_reprojection_px=15.0)
+    t = np.genfromtxt(root / "truth.csv", delimiter=",", names=True)["time"]
+    truth = load_truth(root, ["RightHand"])[:, 0]
+    pts = np.where(tri.valid[..., None], tri.points, np.nan)
+    valid = (tri.valid & ~detect_outliers(t, pts, tri.valid))[:, 0]
+    err_in = np.linalg.norm(pts[:, 0] - truth, axis=1)
+    assert valid[21:29].all() and np.all(err_in[21:29] > 0.1) and valid[30:40].all()     # the wrong run
+    seg = np.flatnonzero(valid & (t < 2.0))
+    assert seg[0] < 15
+    tt, yy = t[seg], pts[seg, 0]
+    lam = smoothing_lambda(4.5, 1 / 30)
+    err = {name: dict(zip(seg, np.linalg.norm(f(tt) - truth[seg], axis=1)))
+           for name, f in (("least squares", smoothing_spline(tt, yy, lam)),
+                           ("huber alone", robust_smoothing_spline(tt, yy, lam, 0.7, departure_sigmas=0.0)),
+                           ("robust", robust_smoothing_spline(tt, yy, lam, 0.7)))}
+    before = [i for i in seg if 15 <= i <= 20]
+    worst = {name: max(e[i] for i in before) for name, e in err.items()}
+    assert worst["huber alone"] > worst["least squares"] + 0.05, worst       # the defect: pulled in
+    assert worst["robust"] < worst["least squares"] + 0.01, worst
+    after = [i for i in seg if 31 <= i <= 40]                                 # right samples stay right
+    assert max(err["robust"][i] for i in after) < 0.03
 
 
 @pytest.mark.parametrize("cutoff", [3.0, 6.0])
