@@ -74,7 +74,9 @@ nodes:
     # takes for motion (its choice: 7.4 Hz, median; the character's jitter 1.5x the truth's on the walk);
     # chosen on the rendered walk, the dance held out (bench/RESULTS.md "Smooth without lag").
     # robust_k 0.7: Huber weights, a sample far off the fit counts less (the detector's error is heavy-tailed);
-    # chosen on the rendered dance, the walk held out (bench/RESULTS.md "Jitter: the spline's robust weights").
+    # chosen on the rendered dance, the walk held out (bench/RESULTS.md "Jitter: the spline's robust weights");
+    # where far samples crowd and the weighted fit leaves least squares' by > 4 sigmas (a long wrong run) the
+    # weights stay 1 (motion.curves.splines; bench/RESULTS.md "The hands: the robust spline beside a long wrong run").
     params: {max_gap_s: 0.5, cutoff_hz: 4.5, robust_k: 0.7}
     inputs: {keypoints: lengths/keypoints}
     outputs: {keypoints: KeypointFrame, effectors: EffectorFrame}

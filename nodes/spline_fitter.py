@@ -14,7 +14,9 @@ effector and segment (the most accurate on the mocap clips' white noise, bench/R
 graphs/video.yaml sets 4.5 Hz: a video detector's error is correlated from frame to frame and GCV
 keeps it as motion (bench/RESULTS.md "Smooth without lag"), and `robust_k` 0.7: Huber weights, a
 sample far off its neighbours counts less (bench/RESULTS.md "Jitter: the spline's robust weights"; offline
-only: the live form is least squares). GCV in
+only: the live form is least squares); where far-off samples crowd and the weighted fit has left least
+squares' (a wrong run as long as the fit's width) the samples keep weight 1 (bench/RESULTS.md "The hands:
+the robust spline beside a long wrong run"). GCV in
 every live window is unstable (lam jumps from window to window: on a noisy walk the output moved
 up to 0.39 m from the offline fit, and did not converge as the lag grew), while a fixed lam makes
 the live output converge to the offline fit of the same lam (0.3 mm at lag 0.2 s, 2 um at 0.4 s;
