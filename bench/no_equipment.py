@@ -37,6 +37,7 @@ held out.
     python bench/no_equipment.py [--write] [--no-graph]
     python bench/no_equipment.py --parts renders [--write]
     python bench/no_equipment.py --parts adjust [--clips walk,dance] [--four] [--true-focal] [--heels-toes] [--floor-term]
+    python bench/no_equipment.py --parts why [--clips walk,dance]   (the adjustment started at the true cameras)
 """
 from __future__ import annotations
 
@@ -238,9 +239,81 @@ def adjust_settings(root, clips=("walk",), camera_sets=None, true_focal=False, *
                          f"{', '.join(f'{x:.2f}' for x in d['baseline_dir_deg'])} deg, scale "
                          f"{', '.join(f'{100 * x:+.1f}' for x in d['scale'])} %, principal points "
                          f"{', '.join(f'{x:.1f}' for x in d['principal_px'])} px off, reprojection "
-                         f"{', '.join(f'{x:.1f}' for x in res.reprojection_px)} px, bones {res.bone_stretch:.1%}")
+                         f"{', '.join(f'{x:.1f}' for x in res.reprojection_px)} px, bones {res.bone_stretch:.1%}, "
+                         f"rotation spread {', '.join(f'{x:.2f}' for x in res.rotation_spread_deg[1:])} deg")
             print(lines[-1], flush=True)
     return lines
+
+
+def why_from_truth(root, clip: str, seed: int = 0) -> dict:
+    """Why a render's cameras come out where they do: the bundle adjustment (focal lengths and principal
+    points held: the true focal, the image centre) started at calib.yaml's cameras, on the precomputed
+    landmarks after the left/right fix and on keypoints made to isolate one cause each; every camera's
+    rotation against the first, deg, against the truth (bench/RESULTS.md "No equipment: why the dance's
+    cameras are ten times worse"):
+
+    exact: the truth's points projected, 1 px noise (the centred principal points' own cost);
+    detector: MediaPipe's keypoints (and the spread the adjustment reports, _rotation_spread_deg);
+    uncrossed: each keypoint nearer the other side's projected truth than its own moved there (an
+    oracle of a perfect left/right fix); trimmed: the observations more than 20 px off the fit at the
+    true cameras left out (the gross errors soft_l1 lets through); bias: the truth plus only each
+    camera and keypoint's median offset from it; noise: the truth plus only the rest (MediaPipe's
+    frame-to-frame error); iid: the truth plus Gaussian noise of that rms per camera; and the noise's
+    correlation from one frame to the next."""
+    from bench.renders import CAMERAS as RCAMS
+    from bench.truth import load_truth
+    from motion.capture.pose import left_right_of_views, swap_limb_points
+    from motion.capture.self_calibration import LEFT_RIGHT_PAIRS, _adjust, _group, pinhole
+
+    truth, lpx, lconf, sizes, kw = render_take(clip, root, RCAMS)
+    Ks = [pinhole(c.K[0, 0], *sz) for c, sz in zip(truth.cameras, sizes)]
+    Rs, ts = [c.R for c in truth.cameras], [c.t for c in truth.cameras]
+    lr = left_right_of_views(truth, kw["effectors_px"], kw["effectors_conf"], kw["keypoints_px"], kw["keypoints_conf"])
+    px, conf = swap_limb_points(lpx, np.nan_to_num(lconf), lr.swapped)
+    ok = (conf >= 0.5) & np.isfinite(px).all(-1)
+    tp = truth.project(load_truth(Path(root) / clip)[:, :13])
+
+    def fit(p, w=conf, m=ok, spread=False):
+        m = m & np.isfinite(p).all(-1)
+        out = _adjust(np.where(m[..., None], p, np.nan), w, m, Ks, Rs, ts, sizes, False, 5.0, 100, spread=spread)
+        g = _group(list(RCAMS), *out[:3], sizes)
+        return calib_against_truth(truth, g)["rotation_deg"], g, out
+
+    rows = {}
+    rng = np.random.default_rng(seed)
+    rows["exact"] = fit(tp + rng.normal(0.0, 1.0, tp.shape), np.ones(ok.shape), np.ones(ok.shape, bool))[0]
+    rows["detector"], g, out = fit(px, spread=True)
+    spread = out[-1].tolist()
+    res = np.where(ok, np.linalg.norm(g.project(out[3]) - px, axis=-1), np.nan)
+    pairs = np.array(LEFT_RIGHT_PAIRS)
+    mirror = np.arange(13)
+    mirror[pairs[:, 0]], mirror[pairs[:, 1]] = pairs[:, 1], pairs[:, 0]
+    crossed = ok & (np.linalg.norm(px - tp[:, :, mirror], axis=-1) < np.linalg.norm(px - tp, axis=-1))
+    crossed &= np.isfinite(px[:, :, mirror]).all(-1)
+    rows["uncrossed"] = fit(np.where(crossed[..., None], px[:, :, mirror], px))[0]
+    rows["trimmed"] = fit(px, m=ok & ~(res > 20.0))[0]
+    off = np.where(ok[..., None], px - tp, np.nan)
+    bias = np.nanmedian(off, axis=1, keepdims=True)
+    noise = off - bias
+    rows["bias"] = fit(tp + bias)[0]
+    rows["noise"] = fit(tp + noise)[0]
+    sig = np.sqrt(np.nanmean(noise ** 2, axis=(1, 2, 3)))
+    rows["iid"] = fit(tp + rng.normal(0.0, 1.0, tp.shape) * sig[:, None, None, None])[0]
+    lag = np.nanmean(noise[:, 1:] * noise[:, :-1], axis=(1, 2, 3)) / np.nanmean(noise ** 2, axis=(1, 2, 3))
+    return {"clip": clip, "rotation_deg": rows, "spread_deg": spread,
+            "crossed_share": crossed[..., 1:].mean(axis=(1, 2)).tolist(), "trimmed_share": float(np.mean(res[ok] > 20.0)),
+            "bias_rms_px": np.sqrt(np.nanmean(bias ** 2, axis=(1, 2, 3))).tolist(), "noise_rms_px": sig.tolist(),
+            "noise_lag1": lag.tolist()}
+
+
+def format_why(d: dict) -> str:
+    f = lambda xs, n=2: ", ".join(f"{x:.{n}f}" for x in xs)  # noqa: E731
+    lines = [f"{d['clip']}: rotation deg from the true cameras: " +
+             "; ".join(f"{k} {f(v)}" for k, v in d["rotation_deg"].items()),
+             f"{d['clip']}: spread {f(d['spread_deg'])} deg; crossed after the fix {f(d['crossed_share'], 3)}; "
+             f"trimmed {d['trimmed_share']:.3f}; bias rms {f(d['bias_rms_px'], 1)} px, noise rms "
+             f"{f(d['noise_rms_px'], 1)} px, lag-1 correlation {f(d['noise_lag1'])}"]
+    return "\n".join(lines)
 
 
 def render_calib(root) -> list[dict]:
@@ -680,6 +753,12 @@ def main(argv=None) -> int:
     ap.add_argument("--same-cameras", action="store_true", dest="same_cameras",
                     help="--parts adjust: one focal shared by the cameras of one image size (same_cameras)")
     a = ap.parse_args(argv)
+    if a.parts.strip() == "why":
+        from bench.renders import RENDER
+
+        for clip in a.clips.split(","):
+            print(format_why(why_from_truth(Path(a.render) if a.render else RENDER, clip)), flush=True)
+        return 0
     if a.parts.strip() == "adjust":
         from bench.renders import CAMERAS as RCAMS, RENDER
         from motion.capture.self_calibration import HEELS_AND_TOES

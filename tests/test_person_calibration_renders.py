@@ -227,3 +227,29 @@ def test_principal_points_freed_found_from_exact_points_not_from_the_detectors(s
     held, freed = adjusted(px, conf, ok, None), adjusted(px, conf, ok, 3.0)
     assert max(freed["principal_px"]) > 8.0 and max(centre_off) < 5.0, (freed, centre_off)
     assert max(freed["rotation_deg"]) > max(held["rotation_deg"]) + 0.1, (freed, held)
+
+
+def test_the_calibration_says_how_well_the_take_determines_each_camera(shared_data):
+    """The rotation spread (_rotation_spread_deg: the adjustment's covariance, the points marginalised,
+    the residuals' frame-to-frame correlation counted): the walk through the space determines its
+    cameras' rotations to under 1 deg, the dancer in place (a 1 m space, a long lens) only to 2-6 deg,
+    and says so; each take's actual errors against calib.yaml are of the size it says (the true focal
+    lengths given; bench/RESULTS.md "No equipment: why the dance's cameras are ten times worse")."""
+    root = _render(shared_data, "walk")
+    _render(shared_data, "dance")
+    spreads = {}
+    for clip in ("walk", "dance"):
+        truth, lpx, lconf, sizes, kw = render_take(clip, root, CAMERAS)
+        res = calibrate_from_person(lpx, lconf, sizes, list(CAMERAS), list(truth.focal_lengths()),
+                                    baseline_m=truth.baseline(0, 1), **kw)
+        err = np.array(calib_against_truth(truth, res.group)["rotation_deg"])
+        sd = res.rotation_spread_deg
+        assert sd.shape == (4,) and sd[0] == 0.0 and np.all(sd[1:] > 0), sd
+        # The errors are of the size the spread says: none beyond 3 sd, and not all far inside it.
+        assert np.all(err < 3 * sd[1:] + 0.5) and np.sqrt(np.mean(err ** 2)) > 0.3 * np.sqrt(np.mean(sd[1:] ** 2)), (clip, err, sd)
+        spreads[clip] = (sd[1:], res.spread_note)
+    walk, dance = spreads["walk"], spreads["dance"]
+    assert walk[0].max() < 1.0 and walk[1] == "", walk
+    assert dance[0].min() > 2.0 and dance[0].max() < 6.0, dance
+    assert "too small a space" in dance[1] and "walk through the space" in dance[1], dance
+    assert dance[0].min() > 4 * walk[0].max(), (walk, dance)

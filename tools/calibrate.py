@@ -580,6 +580,10 @@ def run_person(args) -> int:
     for i, cam in enumerate(group.cameras[2:], start=2):
         print(f"{cam.name}: {group.baseline(0, i):.3f} m from {a.name}, "
               f"{angle_between_cameras_deg(a, cam):.1f} deg from its axis")
+    print("rotation against " + a.name + " determined to " + ", ".join(
+        f"{cam.name} {sd:.2f}" for cam, sd in zip(group.cameras[1:], res.rotation_spread_deg[1:])) + " deg (1 sd)")
+    if res.spread_note:
+        print(f"warning: {res.spread_note}")
     print(f"{len(res.frames)} frames used; {res.inlier_share:.0%} of the keypoints fit the essential matrix; "
           f"{res.focal_note}; {res.scale_note}; {res.world_note}; RMS reprojection {group.rms:.2f} px; the bones "
           f"stretch {res.bone_stretch:.1%} (median) from frame to frame")

@@ -26,6 +26,9 @@ shoulders, elbows, hips and knees) and
    (`_stance`) each kind at one height above one plane; with principal_sigma_px the principal points
    too, about the image centre (off by default: MediaPipe's view-to-view offsets, not the cameras'
    centres, are what they take up);
+   and says how well the take determines each camera's rotation against the first (rotation_spread_deg:
+   the adjustment's covariance; spread_note where it exceeds MAX_ROTATION_SPREAD_DEG, as for a person
+   who stays in one place, whose cameras' orbits about them only the body's own depth shows);
 5. scales it: the first two cameras `baseline_m` apart (a tape) or the person `height_m` tall: with
    the silhouette's top above the head in the views (`head_top_px`, motion.capture.pose.head_top_px)
    the top of the head above the floor of the planted soles (`stature_from_silhouette`); without it
@@ -142,6 +145,13 @@ ADJUST_LOSS = "soft_l1"
 # 0.5-3 px), the held-out dance's 5.36 -> 5.73-8.87, the demo's 2.07 -> 3.44 (3 px).
 ADJUST_PRINCIPAL_SIGMA_PX: float | None = None
 PRINCIPAL_PRIOR_PX = 1.0
+# How well the take determines each camera's rotation against the first (1 sd, deg: _rotation_spread_deg),
+# above which the calibration says so (spread_note). Started at the true cameras with MediaPipe's keypoints,
+# the walk render's is 0.38-0.56 deg (its errors 0.55-1.03), the dancer in place 3.5-3.9 (errors 1.4-5.1):
+# each camera's orbit about a person who stays in a 1 m space is seen only through the body's own depth,
+# against the detector's 8-17 px (bench/RESULTS.md "No equipment: why the dance's cameras are ten times
+# worse"). Twice the walk's.
+MAX_ROTATION_SPREAD_DEG = 1.0
 # Image sides that differ by at most this share are one camera model's (same_cameras).
 SAME_SIZE_SHARE = 0.01
 ESSENTIAL_METHOD = cv2.USAC_MAGSAC
@@ -162,6 +172,9 @@ class PersonCalibration(NamedTuple):
     bone_lengths_m: np.ndarray     # (len(PERSON_BONES),)
     bone_stretch: float            # median |length / the take's length - 1| of the bones over the frames
     focal_note: str = ""           # how the focal lengths were set
+    rotation_spread_deg: np.ndarray | None = None   # (V,) how well the take determines each camera's
+    #                                 rotation against the first (deg, 1 sd; the first 0): _rotation_spread_deg
+    spread_note: str = ""          # said where a spread exceeds MAX_ROTATION_SPREAD_DEG
 
 
 def focal_from_fov(fov_deg: float, width: int, height: int) -> float:
@@ -243,8 +256,9 @@ def focal_groups(sizes, same_cameras: bool) -> np.ndarray:
 
 
 def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev, focal_sigma=FOCAL_PRIOR_SIGMA,
-            soles=None, groups=None, principal_sigma_px=None):
-    """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths, the final cost).
+            soles=None, groups=None, principal_sigma_px=None, spread=False):
+    """Bundle adjustment; returns (Ks, Rs, ts, X (F, P, 3), bone lengths, the final cost), and with
+    spread a seventh: each camera's rotation spread against the first (deg, _rotation_spread_deg).
 
     principal_sigma_px: each camera's principal point adjusted too, about its given one with a prior
     of this many px (None: held where given).
@@ -401,7 +415,52 @@ def _adjust(px, conf, ok, Ks, Rs, ts, sizes, refine_focal, f_scale_px, max_nfev,
         K[0, 2], K[1, 2] = cxs[v], cys[v]
     Xf = np.full((F, P, 3), np.nan)
     Xf[used] = X
+    if spread:
+        n_obs = len(obs_v)
+        lag = _lag_one_correlation(sol.fun[:2 * n_obs].reshape(2, n_obs), obs_v, obs_f, obs_p)
+        sd = _rotation_spread_deg(sol, n_cam, off_x, off_l, np.nonzero(used)[0], lag)
+        return Ks_out, rot, tr, Xf, L, float(sol.cost), sd
     return Ks_out, rot, tr, Xf, L, float(sol.cost)
+
+
+def _lag_one_correlation(r: np.ndarray, obs_v, obs_f, obs_p) -> float:
+    """The reprojection residuals' correlation from one frame to the next of the same keypoint and
+    view, pooled over u and v (r (2, n_obs), the observations in (view, frame, keypoint) order).
+    MediaPipe's errors follow the body for several frames (0.7-0.9 on both renders), so the take's
+    frames are fewer independent measurements than they are frames."""
+    key = (obs_v * (obs_p.max() + 1) + obs_p) * (obs_f.max() + 2) + obs_f
+    order = np.argsort(key, kind="stable")
+    k, rr = key[order], r[:, order]
+    nxt = np.diff(k) == 1                      # the next frame of the same view and keypoint
+    a, b = rr[:, :-1][:, nxt], rr[:, 1:][:, nxt]
+    den = float(np.sqrt((a * a).sum() * (b * b).sum()))
+    return float(np.clip((a * b).sum() / den, 0.0, 0.95)) if den > 0 else 0.0
+
+
+def _rotation_spread_deg(sol, n_cam: int, off_x: int, off_l: int, point_frames: np.ndarray, lag: float) -> np.ndarray:
+    """How well the take determines each camera's rotation against the first (deg, (n_cam,)): the
+    square root of the trace of its rotation vector's covariance, from the adjustment's Gauss-Newton
+    Hessian (the robust loss's modified Jacobian) with the points marginalised (a Schur complement over
+    each frame's points, which only the frame's own bones couple), the residuals' variance per degree
+    of freedom, and each frame's measurements counted (1 - lag) / (1 + lag) times (AR(1) residuals)."""
+    J = sol.jac.tocsc() if hasattr(sol.jac, "tocsc") else coo_matrix(sol.jac).tocsc()
+    n = J.shape[1]
+    pts = np.arange(off_x, off_l)
+    rest = np.r_[np.arange(off_x), np.arange(off_l, n)]
+    Jc, Jp = J[:, rest], J[:, pts]
+    S = (Jc.T @ Jc).toarray()
+    B = (Jc.T @ Jp).toarray()
+    C = (Jp.T @ Jp).tocsr()
+    cols = np.repeat(point_frames, 3)          # each point parameter's frame
+    for f in np.unique(point_frames):
+        i = np.nonzero(cols == f)[0]
+        Cf = C[i][:, i].toarray()
+        S -= B[:, i] @ np.linalg.pinv(Cf) @ B[:, i].T
+    dof = max(J.shape[0] - n, 1)
+    s2 = 2.0 * float(sol.cost) / dof * (1.0 + lag) / (1.0 - lag)
+    cov = np.linalg.pinv(S) * s2
+    return np.array([np.degrees(np.sqrt(max(np.trace(cov[6 * i:6 * i + 3, 6 * i:6 * i + 3]), 0.0)))
+                     for i in range(n_cam)])
 
 
 def _quadratic_under_loss(r: np.ndarray, f_scale: float) -> np.ndarray:
@@ -692,8 +751,15 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     if ADJUST_FLOOR if floor_term is None else floor_term:
         soles = [(p, 0) for p in FEET] + [(n_limb + i, SOLE_KIND[n]) for i, (n, _) in enumerate(extra)
                                           if n in SOLE_KIND and px.shape[2] > n_limb]
-    Ks, Rs, ts, Xa, L, _ = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes, refine_focal,
-                                   f_scale_px, max_nfev, focal_sigma, soles, groups, principal_sigma_px)
+    Ks, Rs, ts, Xa, L, _, spread = _adjust(px[:, frames], conf[:, frames], ok[:, frames], Ks, Rs, ts, sizes,
+                                           refine_focal, f_scale_px, max_nfev, focal_sigma, soles, groups,
+                                           principal_sigma_px, spread=True)
+    spread = np.r_[0.0, spread]
+    loose = [f"{names[v]} {spread[v]:.1f}" for v in range(1, V) if spread[v] > MAX_ROTATION_SPREAD_DEG]
+    spread_note = ("" if not loose else
+                   f"the take determines the rotations against {names[0]} only to {', '.join(loose)} deg (1 sd; "
+                   f"more than {MAX_ROTATION_SPREAD_DEG:g}): the person stays in too small a space for the detector's "
+                   "error: film a walk through the space the cameras see")
     if refine_focal:
         _check_focal_determined(Ks, sizes, names)
     Xa, px, conf, ok = Xa[:, :n_limb], px[:, :, :n_limb], conf[:, :, :n_limb], ok[:, :, :n_limb]
@@ -763,7 +829,8 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
                                  conf[:, frames] * ok[:, frames])
     errs = np.linalg.norm(group.project(Xw) - px[:, frames], axis=-1)
     group = replace(group, rms=float(np.sqrt(np.nanmean(np.where(ok[:, frames], errs, np.nan) ** 2))))
-    return PersonCalibration(group, rep, Xw, frames, share, parallax, scale_note, world_note, L, stretch, focal_note)
+    return PersonCalibration(group, rep, Xw, frames, share, parallax, scale_note, world_note, L, stretch, focal_note,
+                             spread, spread_note)
 
 
 class Posture(NamedTuple):
