@@ -279,6 +279,15 @@ def why_from_truth(root, clip: str, seed: int = 0) -> dict:
         g = _group(list(RCAMS), *out[:3], sizes)
         return calib_against_truth(truth, g)["rotation_deg"], g, out
 
+    # What of MediaPipe's error is one 3D error (its keypoints triangulated with the true cameras,
+    # projected back: their distance from the projected truth) and what no 3D point explains (their
+    # distance from the keypoints themselves), rms px per camera.
+    tri = truth.triangulate(np.where(ok[..., None], px, np.nan), conf * ok, max_reprojection_px=1e9).points
+    back = truth.project(tri)
+    m = ok & np.isfinite(back).all(-1)
+    rms = lambda e: np.sqrt(np.nanmean(np.where(m, e, np.nan) ** 2, axis=(1, 2))).tolist()  # noqa: E731
+    consistent, inconsistent = rms(np.linalg.norm(back - tp, axis=-1)), rms(np.linalg.norm(back - px, axis=-1))
+    total = rms(np.linalg.norm(px - tp, axis=-1))
     rows = {}
     rng = np.random.default_rng(seed)
     rows["exact"] = fit(tp + rng.normal(0.0, 1.0, tp.shape), np.ones(ok.shape), np.ones(ok.shape, bool))[0]
@@ -303,7 +312,8 @@ def why_from_truth(root, clip: str, seed: int = 0) -> dict:
     return {"clip": clip, "rotation_deg": rows, "spread_deg": spread,
             "crossed_share": crossed[..., 1:].mean(axis=(1, 2)).tolist(), "trimmed_share": float(np.mean(res[ok] > 20.0)),
             "bias_rms_px": np.sqrt(np.nanmean(bias ** 2, axis=(1, 2, 3))).tolist(), "noise_rms_px": sig.tolist(),
-            "noise_lag1": lag.tolist()}
+            "noise_lag1": lag.tolist(), "error_rms_px": total, "in_3d_rms_px": consistent,
+            "not_in_3d_rms_px": inconsistent}
 
 
 def format_why(d: dict) -> str:
@@ -312,7 +322,9 @@ def format_why(d: dict) -> str:
              "; ".join(f"{k} {f(v)}" for k, v in d["rotation_deg"].items()),
              f"{d['clip']}: spread {f(d['spread_deg'])} deg; crossed after the fix {f(d['crossed_share'], 3)}; "
              f"trimmed {d['trimmed_share']:.3f}; bias rms {f(d['bias_rms_px'], 1)} px, noise rms "
-             f"{f(d['noise_rms_px'], 1)} px, lag-1 correlation {f(d['noise_lag1'])}"]
+             f"{f(d['noise_rms_px'], 1)} px, lag-1 correlation {f(d['noise_lag1'])}",
+             f"{d['clip']}: MediaPipe's error rms {f(d['error_rms_px'], 1)} px per camera, of it one 3D point's "
+             f"{f(d['in_3d_rms_px'], 1)}, no 3D point's {f(d['not_in_3d_rms_px'], 1)}"]
     return "\n".join(lines)
 
 

@@ -251,5 +251,5 @@ def test_the_calibration_says_how_well_the_take_determines_each_camera(shared_da
     walk, dance = spreads["walk"], spreads["dance"]
     assert walk[0].max() < 1.0 and walk[1] == "", walk
     assert dance[0].min() > 2.0 and dance[0].max() < 6.0, dance
-    assert "too small a space" in dance[1] and "walk through the space" in dance[1], dance
+    assert "a person in one place" in dance[1] and "walk through the space" in dance[1], dance
     assert dance[0].min() > 4 * walk[0].max(), (walk, dance)

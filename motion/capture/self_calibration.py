@@ -758,8 +758,9 @@ def calibrate_from_person(limb_px: np.ndarray, limb_conf: np.ndarray, sizes: Seq
     loose = [f"{names[v]} {spread[v]:.1f}" for v in range(1, V) if spread[v] > MAX_ROTATION_SPREAD_DEG]
     spread_note = ("" if not loose else
                    f"the take determines the rotations against {names[0]} only to {', '.join(loose)} deg (1 sd; "
-                   f"more than {MAX_ROTATION_SPREAD_DEG:g}): the person stays in too small a space for the detector's "
-                   "error: film a walk through the space the cameras see")
+                   f"more than {MAX_ROTATION_SPREAD_DEG:g}) against the detector's error: a person in one place, or two "
+                   "views, show each camera's orbit about them only through the body's own depth; film a walk "
+                   "through the space the cameras see, or add a camera")
     if refine_focal:
         _check_focal_determined(Ks, sizes, names)
     Xa, px, conf, ok = Xa[:, :n_limb], px[:, :, :n_limb], conf[:, :, :n_limb], ok[:, :, :n_limb]
