@@ -6,8 +6,11 @@ A graph is a list of nodes; each has an `id`, a `type` (a registered node type n
 reliable|latest, queue: N, max_lag_s: S}`; max_lag_s: while the capture runs, a live stage skips a
 message more than S seconds behind the newest one waiting, see bus.node) and `outputs` naming
 each output's message type. The topic of an
-output is `<node id>/<output name>`. `check_graph` finds unknown node types and parameters,
-dangling inputs, type mismatches across an edge and cycles, without starting anything, and names
+output is `<node id>/<output name>`. A node may say `nice: N` (its process at a lower CPU priority,
+0..19) and `process: NAME` (the nodes of one name share one process, their messages to one another
+handed over in it: bus.container). `check_graph` finds unknown node types and parameters,
+dangling inputs, type mismatches across an edge, cycles and a process grouping that cannot work
+(check_processes), without starting anything, and names
 the file and line of each problem.
 
 Node types: the runtime knows none by name. A type name is looked up in the registries that
@@ -39,7 +42,11 @@ from .transport import LATEST, RELIABLE
 ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 TOP_KEYS = {"name", "description", "transport", "bind", "keys", "base_port", "nodes", "each"}
 PLACEHOLDER_RE = re.compile(r"\{([A-Za-z_]\w*)\}")
-NODE_KEYS = {"id", "type", "params", "inputs", "outputs", "host", "port", "respawn", "description"}
+NODE_KEYS = {"id", "type", "params", "inputs", "outputs", "host", "port", "respawn", "description", "nice",
+             "process"}
+# `nice:` a node's process runs at this much lower CPU priority (os.nice; 0 the default, 19 the least):
+# a long-running stage (a detector) niced lets the short ones preempt it instead of queueing behind it.
+MAX_NICE = 19
 INPUT_KEYS = {"source", "mode", "queue", "max_lag_s"}
 
 
@@ -131,6 +138,9 @@ class NodeSpec:
     line: int = 0
     param_lines: dict = field(default_factory=dict)
     type_line: int = 0
+    nice: int = 0
+    process: str | None = None     # the process group it shares with other nodes (bus.container)
+    process_line: int = 0
 
 
 @dataclass
@@ -168,6 +178,18 @@ class Graph:
 
     def sources(self) -> list[str]:
         return [n.id for n in self.nodes.values() if not n.inputs]
+
+    def processes(self) -> dict:
+        """{process name: [node ids, file order]} of the nodes a graph puts in one process (`process:`)."""
+        out: dict = {}
+        for n in self.nodes.values():
+            if n.process:
+                out.setdefault(n.process, []).append(n.id)
+        return out
+
+    def same_process(self, a: str, b: str) -> bool:
+        na, nb = self.nodes.get(a), self.nodes.get(b)
+        return bool(na and nb and na.process and na.process == nb.process)
 
 
 def _lines(node: yaml.Node) -> Any:
@@ -252,6 +274,18 @@ def parse_graph(text: str, path: str = "<graph>") -> tuple[Graph, list[str]]:
         spec = NodeSpec(id=nid, type=str(nd.get("type", "")), params=dict(params), line=line,
                         host=nd.get("host"), port=nd.get("port"), respawn=bool(nd.get("respawn", True)),
                         type_line=at("type"))
+        nice = nd.get("nice", 0)
+        if isinstance(nice, bool) or not isinstance(nice, int) or not 0 <= nice <= MAX_NICE:
+            problems.append(f"{path}:{at('nice')}: node {nid!r}: nice must be a whole number 0..{MAX_NICE} "
+                            f"(a lower CPU priority; 0 the default), got {nice!r}")
+            nice = 0
+        spec.nice = nice
+        proc = nd.get("process")
+        if proc is not None and (not isinstance(proc, str) or not ID_RE.match(proc)):
+            problems.append(f"{path}:{at('process')}: node {nid!r}: process must be a name like stages "
+                            f"(the nodes of one name share a process), got {proc!r}")
+            proc = None
+        spec.process, spec.process_line = proc, at("process")
         pl = nl.get("params", ({}, line))[0] if isinstance(nl, dict) else {}
         spec.param_lines = {k: v[1] for k, v in pl.items() if k != "__line__"} if isinstance(pl, dict) else {}
         if "type" not in nd:
@@ -487,6 +521,48 @@ def check_graph(g: Graph) -> list[str]:
                 problems.append(f"{g.path}:{spec.line}: {edge}: type mismatch, {src.id}/{spec.source_output} "
                                 f"publishes {out_t} but {n.id}.{spec.name} takes {want.TYPE}")
     problems += _cycles(g)
+    problems += check_processes(g)
+    return problems
+
+
+def check_processes(g: Graph) -> list[str]:
+    """The `process:` groups (bus.container): each of two or more nodes, no source among them (a
+    source's loop is its own, and the supervisor stops the sources alone), one host and one nice, and
+    no path between two of its nodes through a node outside it (a message leaving the process and
+    coming back in: under back-pressure the one thread would wait on itself)."""
+    problems: list[str] = []
+    for name, ids in g.processes().items():
+        first = g.nodes[ids[0]]
+        where = f"{g.path}:{first.process_line or first.line}: process {name!r}"
+        if len(ids) < 2:
+            problems.append(f"{where}: only node {ids[0]!r} is in it (a process of its own is the default: "
+                            f"drop `process:` or put another node in it)")
+        for nid in ids:
+            if not g.nodes[nid].inputs:
+                problems.append(f"{g.path}:{g.nodes[nid].process_line}: process {name!r}: node {nid!r} is a "
+                                f"source (no inputs); a source runs in a process of its own")
+        for key in ("host", "nice", "respawn"):
+            values = {getattr(g.nodes[nid], key) for nid in ids}
+            if len(values) > 1:
+                problems.append(f"{where}: its nodes differ in {key} ({', '.join(f'{nid}: {getattr(g.nodes[nid], key)!r}' for nid in ids)}): one process has one")
+        members = set(ids)
+        # outside nodes reachable downstream from the group, then any of them feeding the group again
+        downstream: dict = {}
+        for nid in g.topological_order():
+            n = g.nodes[nid]
+            if nid in members:
+                continue
+            via = [i.source_node for i in n.inputs.values()
+                   if i.source_node in members or i.source_node in downstream]
+            if via:
+                downstream[nid] = via[0]
+        for nid in ids:
+            for i in g.nodes[nid].inputs.values():
+                if i.source_node in downstream:
+                    problems.append(f"{g.path}:{i.line}: process {name!r}: input {nid}.{i.name} comes from "
+                                    f"{i.source_node!r}, which is fed from the process itself: a message would "
+                                    f"leave the process and come back (put {i.source_node!r} in it too, or "
+                                    f"leave {nid!r} out)")
     return problems
 
 
@@ -562,21 +638,29 @@ def node_runtime_spec(g: Graph, node_id: str, run_dir: str, control: str | None,
     for oname in n.outputs:
         expect = {RELIABLE: 0, LATEST: 0}
         consumers: dict = {RELIABLE: [], LATEST: []}
+        local = []
         for cid, spec in g.consumers(node_id, oname):
-            if running is None or cid in running:
+            if g.same_process(node_id, cid):
+                # handed over inside the process (bus.container), not waited for on the wire
+                local.append([cid, spec.name])
+            elif running is None or cid in running:
                 expect[spec.mode] += 1
                 consumers[spec.mode].append(cid)
         for mode, k in (extra_subscribers or {}).get(f"{node_id}/{oname}", {}).items():
             expect[mode] += k
         outputs[oname] = {"topic": f"{node_id}/{oname}", "expect": expect, "consumers": consumers}
+        if local:
+            outputs[oname]["local"] = local
     inputs = {}
     for iname, spec in n.inputs.items():
         ep = endpoints(g, spec.source_node, run_dir)
         inputs[iname] = {"topic": spec.topic, "endpoint": ep[spec.mode], "mode": spec.mode, "queue": spec.queue}
+        if g.same_process(node_id, spec.source_node):
+            inputs[iname]["local"] = True     # handed over by its publisher in this process
         if spec.max_lag_s is not None:
             inputs[iname]["max_lag_s"] = spec.max_lag_s
     return {"id": node_id, "type": n.type, "class": node_target(n.type, g.types), "params": n.params,
-            "inputs": inputs, "outputs": outputs,
+            "inputs": inputs, "outputs": outputs, "nice": n.nice, "process": n.process,
             "endpoints": endpoints(g, node_id, run_dir), "control": control, "keys": keys_dir(g)}
 
 

@@ -41,7 +41,8 @@ from msgs import EndOfStream, Message, MessageError, decode, encode, peek_stamp
 
 from .params import ParamError, parse_value, resolve_params
 from .trace import Trace
-from .transport import LATEST, RELIABLE, RELIABLE_HWM, CurveKeys, InputStats, Publisher, Subscription
+from .transport import (LATEST, RELIABLE, RELIABLE_HWM, CurveKeys, InputStats, LocalSubscription, Publisher,
+                        Subscription)
 
 STATS_PERIOD_S = 0.5
 SUBSCRIBER_WAIT_S = 60.0
@@ -165,9 +166,17 @@ class Node:
         self._subs: dict[str, Subscription] = {}
         self._max_lag = {n: float(i["max_lag_s"]) for n, i in spec.get("inputs", {}).items() if i.get("max_lag_s")}
         resume = spec.get("resume", {})
+        # A node composed with others in one process (bus.container): the container sets these; its
+        # inputs from them have no socket, its outputs to them are handed over in the process.
+        self._container = None
+        self._local_out: dict = {}     # output -> [(consumer Node, input name)]
         for name, ispec in spec.get("inputs", {}).items():
-            sub = self._subs[name] = Subscription(self.ctx, name, ispec["topic"], ispec["endpoint"],
-                                                  ispec.get("mode", RELIABLE), ispec.get("queue", 2), self._keys)
+            if ispec.get("local"):
+                self._subs[name] = sub = LocalSubscription(name, ispec["topic"], ispec.get("mode", RELIABLE))
+            else:
+                sub = self._subs[name] = Subscription(self.ctx, name, ispec["topic"], ispec["endpoint"],
+                                                      ispec.get("mode", RELIABLE), ispec.get("queue", 2),
+                                                      self._keys)
             last = resume.get(name)
             if isinstance(last, int) and last >= 0:  # a respawn: go on from where the last one stopped
                 sub.stats.first_seq = sub.stats.last_seq = last
@@ -213,6 +222,8 @@ class Node:
         if self._trace.on:
             self._trace.published(output, msg)
         self._frames_out[output] += msg.frames()
+        if output in self._local_out:   # consumers in this process: the same frames, decoded there
+            self._container.hand_over(self._local_out[output], frames)
         self._maybe_report()
 
     def set_total(self, frames: int | None) -> None:
@@ -540,6 +551,10 @@ class Node:
                 # bad input (ValueError, OSError) is said plainly; anything else is a bug: with its traceback
                 plain = isinstance(e, (ValueError, OSError))
                 self.log.error("flush failed: %s%s", failed, "" if plain else "\n" + traceback.format_exc())
+        ends = {o: encode(EndOfStream(seq=self._seq[o], stamp=0.0, last_seq=self._seq[o] - 1, reason=reason),
+                          self._topics[o]) for o in self._out_types}
+        for o in self._local_out:       # consumers in this process (bus.container)
+            self._container.hand_over(self._local_out[o], ends[o])
         if self._publisher is None:
             return failed
         # Let end-of-stream through back-pressure; only a second signal gives up on it.
@@ -547,8 +562,7 @@ class Node:
         try:
             self._await_consumers()
             for o in self._out_types:
-                msg = EndOfStream(seq=self._seq[o], stamp=0.0, last_seq=self._seq[o] - 1, reason=reason)
-                self._publisher.send_final(self._topics[o], encode(msg, self._topics[o]))
+                self._publisher.send_final(self._topics[o], ends[o])
         except zmq.Again:
             self.log.warning("stopped again: end-of-stream not sent to every consumer")
         self.stopping = stopping
@@ -571,13 +585,7 @@ class Node:
         """Run the node to the end of its stream; returns the process exit status."""
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
-        try:
-            self.setup()
-        except Exception as e:
-            self.log.error("setup failed: %s: %s", type(e).__name__, e)
-            if not isinstance(e, (ValueError, OSError)):
-                self.log.error("%s", traceback.format_exc())
-            self.report("failed", reason=str(e), phase="setup")
+        if not self._setup():
             # The consumers are told too (end-of-stream, reason "failed"), so they finish instead
             # of waiting for a stream that will never come.
             self._wait_for_subscribers()
@@ -600,10 +608,32 @@ class Node:
         except zmq.Again:
             reason = "stopped"
         except Exception as e:
-            self.log.error("%s: %s\n%s", type(e).__name__, e, traceback.format_exc())
-            self.report("failed", reason=str(e))
-            self._finish("failed")
+            self._crashed(e)
             return 1
+        status = self._end_run(reason)
+        self.close()
+        return status
+
+    def _setup(self) -> bool:
+        """`setup`, a failure logged and reported (phase "setup"); False when it failed."""
+        try:
+            self.setup()
+        except Exception as e:
+            self.log.error("setup failed: %s: %s", type(e).__name__, e)
+            if not isinstance(e, (ValueError, OSError)):
+                self.log.error("%s", traceback.format_exc())
+            self.report("failed", reason=str(e), phase="setup")
+            return False
+        return True
+
+    def _crashed(self, e: Exception) -> None:
+        """The node's loop raised (a bug, not a bad message): logged, reported, end-of-stream "failed"."""
+        self.log.error("%s: %s\n%s", type(e).__name__, e, traceback.format_exc())
+        self.report("failed", reason=str(e))
+        self._finish("failed")
+
+    def _end_run(self, reason: str) -> int:
+        """The end of the node's stream: flush, end-of-stream, its summary and report; the exit status."""
         # An offline stage works at its flush: one that fails there has lost the whole clip, which
         # is a failed node (exit 1), not a counted bad message.
         failed = self._finish(reason)
@@ -611,10 +641,8 @@ class Node:
         self._maybe_report(force=True)
         if failed is not None:
             self.report("failed", reason=failed, phase="flush")
-            self.close()
             return 1
         self.report("done", reason=reason, **self.stats())
-        self.close()
         return 0
 
     def close(self) -> None:

@@ -2,6 +2,8 @@
 
 The spec names the node's class (``"class": "module:Class"``, resolved by whoever wrote it), so a
 node process looks no type name up; a spec with only a ``type`` is resolved as a graph would be.
+A spec with "members" is a process of several nodes (a graph's `process:`, bus.container); "nice"
+lowers the process's CPU priority (a graph's `nice:`).
 """
 from __future__ import annotations
 
@@ -48,12 +50,20 @@ def main(argv=None) -> int:
     with open(argv[0]) as f:
         spec = json.load(f)
     die_with_parent(spec.get("supervisor_pid"))
-    try:
-        cls = load_node_class(spec["class"], spec.get("type", "")) if spec.get("class") else node_class(spec["type"])
-    except Exception as e:
-        print(f"ERROR cannot load node type {spec.get('type')!r}: {type(e).__name__}: {e}", file=sys.stderr)
-        return 2
-    return run_spec(cls, spec)
+    if spec.get("nice"):        # the graph's `nice:`: this process at a lower CPU priority
+        os.nice(int(spec["nice"]))
+    classes = {}
+    for ns in spec.get("members") or [spec]:    # a process of several nodes (bus.container): each one's class
+        try:
+            classes[ns["id"]] = (load_node_class(ns["class"], ns.get("type", "")) if ns.get("class")
+                                 else node_class(ns["type"]))
+        except Exception as e:
+            print(f"ERROR cannot load node type {ns.get('type')!r}: {type(e).__name__}: {e}", file=sys.stderr)
+            return 2
+    if spec.get("members"):
+        from .container import run_container
+        return run_container(spec, classes)
+    return run_spec(classes[spec["id"]], spec)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """The supervisor: one process (and process group) per node, respawn, shutdown, progress, summary.
 
-It starts every node with `python -m bus.run SPEC.json`, prefixes each node's log lines with its
-id, and listens on a control socket for the nodes' reports (ready, stats, first message, done).
+It starts every node with `python -m bus.run SPEC.json` (the nodes of a graph's `process: NAME` in one
+process, `NAME.json`: bus.container; a node's `nice:` applied as its process starts), prefixes each
+node's log lines with its id, and listens on a control socket for the nodes' reports (ready, stats, first message, done).
 - A node that dies is respawned with backoff (0.5 s doubling to 5 s, at most `max_restarts`).
   Each node keeps its seq counters in a small shared file (`bus.node.SeqState`), so even after a
   SIGKILL its outputs continue at the exact next seq and the input messages it lost while down
@@ -79,6 +80,7 @@ class Child:
     last_input_seq: dict = field(default_factory=dict)
     seq_start: dict = field(default_factory=dict)
     reader: threading.Thread | None = None
+    group: str | None = None    # the graph's `process:`: one process for its nodes (bus.container)
 
 
 class Supervisor:
@@ -123,7 +125,9 @@ class Supervisor:
         for nid in ids:
             spec = node_runtime_spec(graph, nid, self.run_dir, self.control_ep, extra_subs, running=awaited)
             spec.update((extra_specs or {}).get(nid, {}))
-            self.children[nid] = Child(nid, spec, respawn=graph.nodes[nid].respawn)
+            group = graph.nodes[nid].process
+            # a process of several nodes is not respawned (bus.container's docstring)
+            self.children[nid] = Child(nid, spec, respawn=graph.nodes[nid].respawn and not group, group=group)
         if record:
             spec = {"id": "_recorder", "type": "recorder", "class": BUS_NODE_TYPES["recorder"], "params": {},
                     "outputs": {}, "endpoints": None,
@@ -146,6 +150,8 @@ class Supervisor:
 
     # ---- processes ----------------------------------------------------------------------
     def _start(self, c: Child) -> None:
+        if c.group:
+            return self._start_group(c.group)
         c.flushing = False
         spec = dict(c.spec)
         if c.restarts:
@@ -163,6 +169,23 @@ class Supervisor:
                                   start_new_session=True)
         c.reader = threading.Thread(target=self._pump, args=(c.id, c.proc), daemon=True)
         c.reader.start()
+
+    def _start_group(self, group: str) -> None:
+        """One process for the nodes of a graph's `process: group` (bus.container), upstream first."""
+        order = self.graph.topological_order()
+        members = sorted((m for m in self.children.values() if m.group == group), key=lambda m: order.index(m.id))
+        spec = {"process": group, "members": [m.spec for m in members], "nice": members[0].spec.get("nice", 0),
+                "supervisor_pid": os.getpid()}
+        path = Path(self.run_dir) / f"{group}.json"
+        path.write_text(json.dumps(spec))
+        argv, env = node_command(str(path))
+        proc = subprocess.Popen(argv, cwd=os.getcwd(), env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True)
+        reader = threading.Thread(target=self._pump, args=(group, proc, True), daemon=True)
+        reader.start()
+        for m in members:
+            m.flushing, m.proc, m.reader = False, proc, reader
 
     def _ended_inputs(self, c: Child) -> dict:
         """Inputs of a respawning node whose publisher has already finished: {input: its last seq}."""
@@ -191,10 +214,12 @@ class Supervisor:
         finally:
             st.close()
 
-    def _pump(self, nid: str, proc: subprocess.Popen) -> None:
+    def _pump(self, nid: str, proc: subprocess.Popen, group: bool = False) -> None:
         for raw in iter(proc.stdout.readline, b""):
             if not self.quiet:
-                say(f"[{nid}] {raw.decode('utf-8', 'replace').rstrip()}")
+                line = raw.decode('utf-8', 'replace').rstrip()
+                # a process of several nodes names the node on each of its log lines itself
+                say(line if group and line.startswith("[") else f"[{nid}] {line}")
         proc.stdout.close()
 
     def _signal_group(self, c: Child, sig) -> None:
@@ -312,7 +337,8 @@ class Supervisor:
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             for c in self.children.values():
-                self._start(c)
+                if c.proc is None:      # a process of several nodes is started with its first
+                    self._start(c)
             self._announce()
             if self.external:
                 say(f"[supervisor] inputs from outside this run: {', '.join(self.external)} "

@@ -382,3 +382,25 @@ class Subscription:
 
     def close(self) -> None:
         self.socket.close(linger=0)
+
+
+class LocalSubscription:
+    """An input whose publisher runs in the same process (bus.container): no socket; its publisher
+    hands each message's frames over (Container.hand_over), and they are decoded and counted as any
+    input's (InputStats)."""
+
+    socket = None
+
+    def __init__(self, name: str, topic: str, mode: str = RELIABLE):
+        self.name, self.topic, self.mode = name, topic, mode
+        self.stats = InputStats(topic, mode)
+        self.discarded = 0
+
+    def recv_ready(self, limit: int = 64) -> list:
+        return []
+
+    def unsubscribe(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,191 @@
+"""Several nodes in one process (a graph's `process:`, bus.container) and a node's `nice:`.
+
+The grouping checked by `--check` (a source in a process, a process of one node, nodes of one process
+differing in nice / host / respawn, a path that leaves the process and comes back, a bad nice);
+what the supervisor hands each node (its in-process consumers not awaited on the wire, the outside
+ones and the recorder still); graphs/positions.yaml on a real clip run composed and uncomposed writing
+identical files, every composed node tracing its messages; a composed node that raises on some
+messages logged and counted as alone, with the same files as the same graph uncomposed; Ctrl-C in
+mid-take flowing through a composed chain to the sink.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from bus.graph import check_graph, load_graph, node_runtime_spec, parse_graph
+from tests.conftest import ROOT
+
+CLIP = "xia_neutral_walk_01"
+STAGES = ("outliers", "scaler", "lengths", "spline", "ik", "limits")
+
+
+def composed(graph: str, tmp: Path, members=STAGES, name: str = "stages", extra=None) -> Path:
+    """graphs/`graph` with `process: name` on `members`; `extra`: nodes inserted after the source."""
+    g = yaml.safe_load((ROOT / "graphs" / graph).read_text())
+    if extra:
+        first = g["nodes"][1]
+        extra["inputs"] = dict(first["inputs"])
+        key = next(iter(first["inputs"]))
+        first["inputs"][key] = f"{extra['id']}/{key}"
+        g["nodes"].insert(1, extra)
+    for n in g["nodes"]:
+        if n["id"] in members:
+            n["process"] = name
+    path = tmp / f"{Path(graph).stem}_{name or 'plain'}.yaml"
+    path.write_text(yaml.safe_dump(g, sort_keys=False))
+    return path
+
+
+def problems(text: str) -> list[str]:
+    g, found = parse_graph(text, "g.yaml")
+    return found + check_graph(g)
+
+
+CHAIN = """
+nodes:
+  - id: source
+    type: positions_source
+    params: {path: x.csv}
+    {src_extra}
+    outputs: {effectors: EffectorFrame}
+  - id: outliers
+    type: outlier_filter
+    {a_extra}
+    inputs: {effectors: source/effectors}
+    outputs: {effectors: EffectorFrame}
+  - id: scaler
+    type: scaler
+    {b_extra}
+    inputs: {effectors: outliers/effectors}
+    outputs: {effectors: EffectorFrame}
+  - id: lengths
+    type: length_check
+    {c_extra}
+    inputs: {effectors: scaler/effectors}
+    outputs: {effectors: EffectorFrame}
+"""
+
+
+def chain(**extra) -> str:
+    text = CHAIN
+    for k in ("src_extra", "a_extra", "b_extra", "c_extra"):
+        text = text.replace("{" + k + "}", extra.get(k, ""))
+    return text
+
+
+def test_a_process_of_stages_passes_the_check():
+    assert problems(chain(a_extra="process: stages", b_extra="process: stages", c_extra="process: stages")) == []
+    assert problems(chain(a_extra="nice: 10")) == []
+
+
+@pytest.mark.parametrize("extra, said", [
+    ({"src_extra": "process: stages", "a_extra": "process: stages"}, "node 'source' is a source"),
+    ({"a_extra": "process: stages", "b_extra": "process: stage"}, "only node 'outliers' is in it"),
+    ({"a_extra": "process: stages\n    nice: 5", "b_extra": "process: stages"}, "differ in nice"),
+    ({"a_extra": "process: [stages]", "b_extra": "process: stages"}, "process must be a name"),
+    ({"a_extra": "nice: -5"}, "nice must be a whole number 0..19"),
+    ({"a_extra": "nice: 20"}, "nice must be a whole number 0..19"),
+    ({"a_extra": "nice: true"}, "nice must be a whole number 0..19"),
+    # outliers and lengths in one process, scaler between them outside: out of the process and back
+    ({"a_extra": "process: stages", "c_extra": "process: stages"}, "would leave the process and come back"),
+])
+def test_the_grouping_is_checked_with_the_file_and_line(extra, said):
+    found = problems(chain(**extra))
+    hits = [p for p in found if said in p]
+    assert hits, found
+    assert all(p.startswith("g.yaml:") and p.split(":")[1].isdigit() for p in hits), hits
+
+
+def test_in_process_consumers_are_handed_over_not_awaited_on_the_wire(tmp_path):
+    g = load_graph(composed("positions.yaml", tmp_path))
+    spec = node_runtime_spec(g, "lengths", "/tmp/x", None, {"lengths/effectors": {"reliable": 1}})
+    out = spec["outputs"]["effectors"]
+    # spline is in the process; the sink (flags) and a recorder outside are still awaited on the wire
+    assert out["local"] == [["spline", "effectors"]]
+    assert out["consumers"]["reliable"] == ["sink"] and out["expect"]["reliable"] == 2
+    assert spec["inputs"]["effectors"]["local"] is True and spec["process"] == "stages"
+    src = node_runtime_spec(g, "source", "/tmp/x", None)
+    assert "local" not in src["outputs"]["effectors"] and src["outputs"]["effectors"]["expect"]["reliable"] == 1
+    assert "local" not in node_runtime_spec(g, "outliers", "/tmp/x", None)["inputs"]["effectors"]
+    # uncomposed: nothing local, every consumer on the wire
+    plain = node_runtime_spec(load_graph(ROOT / "graphs" / "positions.yaml"), "lengths", "/tmp/x", None)
+    assert "local" not in plain["outputs"]["effectors"] and plain["outputs"]["effectors"]["expect"]["reliable"] == 2
+
+
+def launch(graph: Path, source: Path, out: Path, *sets, env=None, timeout=600):
+    cmd = [sys.executable, "launch.py", str(graph), "--no-progress", "--set", f"source.path={source}",
+           "--set", f"sink.dir={out}"]
+    for s in sets:
+        cmd += ["--set", s]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout,
+                          env=env)
+
+
+def files(folder: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def clip(mocap_clips):
+    return next(p for p in mocap_clips if p.stem == CLIP)
+
+
+def test_positions_composed_writes_the_same_files_and_every_node_traces(clip, tmp_path):
+    import os
+
+    plain = launch(ROOT / "graphs" / "positions.yaml", clip, tmp_path / "plain")
+    assert plain.returncode == 0, plain.stdout + plain.stderr
+    env = {**os.environ, "MOCAP_TRACE": str(tmp_path / "trace")}
+    comp = launch(composed("positions.yaml", tmp_path), clip, tmp_path / "comp", env=env)
+    log = comp.stdout + comp.stderr
+    assert comp.returncode == 0, log
+    a, b = files(tmp_path / "plain"), files(tmp_path / "comp")
+    assert "joints.csv" in a and a.keys() == b.keys()
+    assert [k for k in a if a[k] != b[k]] == []
+    # each composed node ends its stream itself, its summary line under its own name
+    for nid in STAGES:
+        assert f"[{nid}] INFO done: in effectors" in log or f"[{nid}] INFO done: in joints" in log, nid
+    # the trace: every composed node took and published the clip's two blocks
+    for nid in STAGES:
+        events = [json.loads(line) for line in (tmp_path / "trace" / f"{nid}.jsonl").read_text().splitlines()]
+        assert sum(e[0] == "in" for e in events) == 2 and sum(e[0] == "out" for e in events) >= 2, nid
+
+
+def test_a_composed_node_that_raises_is_logged_and_counted_as_alone(clip, tmp_path):
+    flaky = {"id": "flaky", "type": "tests.slow_flush_node:SlowFlush", "params": {"pass_s": 0.0, "fail_every": 40},
+             "outputs": {"effectors": "EffectorFrame"}}
+    runs = {}
+    for name, members in (("", ()), ("stages", ("flaky",) + STAGES)):
+        g = composed("positions.yaml", tmp_path, members, name, extra=dict(flaky))
+        res = launch(g, clip, tmp_path / (name or "plain"), "source.block=1")
+        runs[name] = res.stdout + res.stderr
+        assert res.returncode == 0, runs[name]
+    for log in runs.values():
+        # seq 0, 40, ..., 320 of the clip's 327 frames: 9 rejected, named and counted
+        assert log.count("[flaky] ERROR input effectors topic source/effectors seq") == 9, log
+        assert "errors 9" in log and "flaky: 9 message(s) rejected with an error" in log
+        assert "[outliers] INFO done: in effectors (flaky/effectors): received 318" in log, log
+    assert files(tmp_path / "plain") == files(tmp_path / "stages")
+
+
+def test_ctrl_c_mid_take_flows_through_the_composed_chain(clip, tmp_path):
+    g = composed("positions.yaml", tmp_path)
+    cmd = [sys.executable, "launch.py", str(g), "--no-progress", "--set", f"source.path={clip}",
+           "--set", f"sink.dir={tmp_path / 'out'}", "--set", "source.block=1", "--set", "source.speed=0.2"]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    time.sleep(10.0)               # started, and part of the take played (327 frames at 0.2x: ~27 s)
+    p.send_signal(signal.SIGINT)
+    log, _ = p.communicate(timeout=180)
+    assert p.returncode == 130, log
+    for nid in STAGES:
+        assert f"[{nid}] INFO stopped:" in log or f"[{nid}] INFO done:" in log, (nid, log)
+    joints = (tmp_path / "out" / "joints.csv").read_text().splitlines()
+    assert 10 < len(joints) - 1 < 327, len(joints)      # the frames before Ctrl-C, flushed down the chain
