@@ -4,9 +4,10 @@ how many it saw; `message_s` seconds over each message (a stage that falls behin
 machine and works through a backlog after the sources stop); `pass_s` seconds after passing each
 message straight on (a node killed after it sent its output, before it finished the input);
 `fail_every` N: raises ValueError on every Nth message, before passing it on (a node that raises;
-tests/test_container.py)."""
+tests/test_container.py); it logs its process's niceness at setup."""
 from __future__ import annotations
 
+import os
 import time
 
 from bus.node import Node
@@ -25,6 +26,7 @@ class SlowFlush(Node):
 
     def setup(self) -> None:
         self.held = []
+        self.log.info("niceness %d", os.nice(0))     # a graph's `nice:` (tests/test_container.py)
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         if self.p["fail_every"] > 0 and msg.seq % self.p["fail_every"] == 0:

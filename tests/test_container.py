@@ -5,7 +5,8 @@ differing in nice / host / respawn, a path that leaves the process and comes bac
 what the supervisor hands each node (its in-process consumers not awaited on the wire, the outside
 ones and the recorder still); graphs/positions.yaml on a real clip run composed and uncomposed writing
 identical files, every composed node tracing its messages; a composed node that raises on some
-messages logged and counted as alone, with the same files as the same graph uncomposed; Ctrl-C in
+messages logged and counted as alone, with the same files as the same graph uncomposed (and a node's
+and a process's `nice:` applied: the niceness its process runs at); Ctrl-C in
 mid-take flowing through a composed chain to the sink.
 """
 from __future__ import annotations
@@ -14,7 +15,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -27,8 +27,9 @@ CLIP = "xia_neutral_walk_01"
 STAGES = ("outliers", "scaler", "lengths", "spline", "ik", "limits")
 
 
-def composed(graph: str, tmp: Path, members=STAGES, name: str = "stages", extra=None) -> Path:
-    """graphs/`graph` with `process: name` on `members`; `extra`: nodes inserted after the source."""
+def composed(graph: str, tmp: Path, members=STAGES, name: str = "stages", extra=None, nice=None) -> Path:
+    """graphs/`graph` with `process: name` (and `nice: nice`) on `members`; `extra`: a node inserted
+    after the source."""
     g = yaml.safe_load((ROOT / "graphs" / graph).read_text())
     if extra:
         first = g["nodes"][1]
@@ -38,7 +39,10 @@ def composed(graph: str, tmp: Path, members=STAGES, name: str = "stages", extra=
         g["nodes"].insert(1, extra)
     for n in g["nodes"]:
         if n["id"] in members:
-            n["process"] = name
+            if name:
+                n["process"] = name
+            if nice is not None:
+                n["nice"] = nice
     path = tmp / f"{Path(graph).stem}_{name or 'plain'}.yaml"
     path.write_text(yaml.safe_dump(g, sort_keys=False))
     return path
@@ -160,14 +164,16 @@ def test_positions_composed_writes_the_same_files_and_every_node_traces(clip, tm
 
 
 def test_a_composed_node_that_raises_is_logged_and_counted_as_alone(clip, tmp_path):
+    """... and `nice:` applied: flaky alone at nice 7, the process of flaky and the stages at 4."""
     flaky = {"id": "flaky", "type": "tests.slow_flush_node:SlowFlush", "params": {"pass_s": 0.0, "fail_every": 40},
              "outputs": {"effectors": "EffectorFrame"}}
     runs = {}
-    for name, members in (("", ()), ("stages", ("flaky",) + STAGES)):
-        g = composed("positions.yaml", tmp_path, members, name, extra=dict(flaky))
+    for name, members, nice in (("", ("flaky",), 7), ("stages", ("flaky",) + STAGES, 4)):
+        g = composed("positions.yaml", tmp_path, members, name, extra=dict(flaky), nice=nice)
         res = launch(g, clip, tmp_path / (name or "plain"), "source.block=1")
         runs[name] = res.stdout + res.stderr
         assert res.returncode == 0, runs[name]
+        assert f"[flaky] INFO niceness {nice}" in runs[name], runs[name]
     for log in runs.values():
         # seq 0, 40, ..., 320 of the clip's 327 frames: 9 rejected, named and counted
         assert log.count("[flaky] ERROR input effectors topic source/effectors seq") == 9, log
@@ -177,15 +183,19 @@ def test_a_composed_node_that_raises_is_logged_and_counted_as_alone(clip, tmp_pa
 
 
 def test_ctrl_c_mid_take_flows_through_the_composed_chain(clip, tmp_path):
+    from bus.harness import GraphProcess
+
     g = composed("positions.yaml", tmp_path)
-    cmd = [sys.executable, "launch.py", str(g), "--no-progress", "--set", f"source.path={clip}",
-           "--set", f"sink.dir={tmp_path / 'out'}", "--set", "source.block=1", "--set", "source.speed=0.2"]
-    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    time.sleep(10.0)               # started, and part of the take played (327 frames at 0.2x: ~27 s)
-    p.send_signal(signal.SIGINT)
-    log, _ = p.communicate(timeout=180)
-    assert p.returncode == 130, log
+    with GraphProcess(g, "--no-progress", "--set", f"source.path={clip}", "--set", f"sink.dir={tmp_path / 'out'}",
+                      "--set", "source.block=1", "--set", "source.speed=0.2", home=tmp_path / "home") as run:
+        run.wait_announced()
+        # the composed stages have taken part of the take (327 frames at 0.2x: ~27 s)
+        run.wait_until(lambda: run.sent("source", "effectors") >= 30, what="the source's 30th frame")
+        run.proc.send_signal(signal.SIGINT)
+        status = run.wait(180)
+        log = run.output()
+    assert status == 130, log
     for nid in STAGES:
         assert f"[{nid}] INFO stopped:" in log or f"[{nid}] INFO done:" in log, (nid, log)
     joints = (tmp_path / "out" / "joints.csv").read_text().splitlines()
-    assert 10 < len(joints) - 1 < 327, len(joints)      # the frames before Ctrl-C, flushed down the chain
+    assert 30 <= len(joints) - 1 < 327, len(joints)      # the frames before Ctrl-C, flushed down the chain
