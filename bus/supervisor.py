@@ -100,6 +100,11 @@ class Supervisor:
         self._started = time.time()
         ids = only or list(graph.nodes)
         self.only = set(ids)
+        for name, members in graph.processes().items():
+            if self.only & set(members) and not set(members) <= self.only:
+                # their messages to one another are handed over in the process: none go on the wire
+                raise ValueError(f"--only: nodes {members} share process {name!r} ({graph.path}): "
+                                 f"run all of them here or none")
         rec_inputs = {}
         extra_subs: dict = {}
         if record:

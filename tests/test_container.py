@@ -1,7 +1,8 @@
 """Several nodes in one process (a graph's `process:`, bus.container) and a node's `nice:`.
 
 The grouping checked by `--check` (a source in a process, a process of one node, nodes of one process
-differing in nice / host / respawn, a path that leaves the process and comes back, a bad nice);
+differing in nice / host / respawn, a path that leaves the process and comes back, a bad nice) and by
+`--only` (part of a process refused);
 what the supervisor hands each node (its in-process consumers not awaited on the wire, the outside
 ones and the recorder still); graphs/positions.yaml on a real clip run composed and uncomposed writing
 identical files, every composed node tracing its messages; a composed node that raises on some
@@ -199,3 +200,11 @@ def test_ctrl_c_mid_take_flows_through_the_composed_chain(clip, tmp_path):
         assert f"[{nid}] INFO stopped:" in log or f"[{nid}] INFO done:" in log, (nid, log)
     joints = (tmp_path / "out" / "joints.csv").read_text().splitlines()
     assert 30 <= len(joints) - 1 < 327, len(joints)      # the frames before Ctrl-C, flushed down the chain
+
+
+def test_only_part_of_a_process_is_refused(tmp_path):
+    from bus.supervisor import Supervisor
+
+    g = load_graph(composed("positions.yaml", tmp_path))
+    with pytest.raises(ValueError, match="share process 'stages'.*run all of them here or none"):
+        Supervisor(g, only=["source", "outliers"])
