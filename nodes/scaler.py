@@ -1,77 +1,49 @@
 """scaler: the actor's body from the capture (motion.body.actor), and the actor scaled or retargeted
-onto the character (motion.body.scaling, motion.body.retarget).
+onto the character (motion.body.scaling, motion.body.retarget). The node decodes, keeps the take's
+state (the buffer, the warm-up, what is fixed once known) and publishes; the estimates are motion's.
 
-`character: auto` (the default): the character IS the actor: its body is estimated from the
-tracks (offline over the whole clip; live from a warm-up window of `warmup_s` seconds, whose
-frames are held back until the estimate exists, then fixed for the take; `actor: actor.yaml`
-from an earlier take skips the warm-up) and the positions leave unchanged, scale 1.
-A named character (`character: hero.yaml`): scale = character head_height / actor head height
-(the seed), and with `retarget: limbs` (the default) each hand and foot is put at the same
-fraction of the character's limb as it was of the actor's, in the same direction from its base
-(motion.body.retarget); `retarget: pose` puts the actor's joint angles on the character instead (the
-joint limits then judge the same pose; 0.54 % instead of 1.08 % of the clean run 16_36's
-limb-frames rejected on characters/default.yaml, but the IK passes 20-25 % more noise through,
-with heavier tails); `retarget: head_height` is the seed's pure scaling. `actor_head_height` > 0 gives the actor's height instead
-of measuring it (with a named character and no `actor` file, retargeting then falls back to
-head_height scaling: the actor's limbs are not known).
+`character: auto` (the default): the character IS the actor, its body estimated from the tracks
+(offline over the whole clip; live from a warm-up of `warmup_s` seconds, whose frames are held back
+until the estimate exists, then fixed for the take; `actor: actor.yaml` from an earlier take skips
+it); the positions leave unchanged, scale 1. A named character (`character: hero.yaml`): scale =
+character head_height / actor head height, and `retarget` limbs (the default: each hand and foot at
+the same fraction of the character's limb), pose (the actor's joint angles on the character) or
+head_height (the seed's pure scaling) (motion.body.retarget.onto_character). `actor_head_height` > 0
+gives the actor's height instead of measuring it (without an actor file: head_height scaling).
 
-`heading: auto` turns the take about +Y so that the person faces +Z, as the conventions ask of
-every recording (motion.body.model.facing_rotation: the average left-right direction of the hands and
-feet; offline from the whole clip, live from the warm-up, then fixed), before the body is
-estimated: a camera's world seldom has the person facing its +Z, and the model has no root
-rotation (the joint limits judge a knee or elbow by where the body faces). The angle travels in
-the body text (`heading_deg`). `keep` (the default) leaves the world as it is.
+`heading: auto` turns the take about +Y to face +Z (motion.body.model.facing_rotation, from the
+hands' and feet's left-right; offline the whole clip, live the warm-up, then fixed) before the body
+is estimated; `keep` (the default) leaves the world as it is. The angle travels as `heading_deg`.
 
-`floor: feet` puts the floor under the planted feet (motion.body.contacts.find_floor: where the
-keypoints carry heels and toes (MediaPipe 29-32), the plane of the take's footprints, each kind of
-point lowered by its planted height (`soles`: mediapipe, the default, fitted on the walk render;
-vertices: points on the sole), its tilt held near the calibration's up where the footprints do not
-determine it (a person in place; `floor_up`: a calibration file, near the level of its cameras'
-image rows instead, motion.body.contacts.cameras_up, by a tighter prior, for a world raised or
-tilted); else of the planted ankles lowered by the ankle's height above the sole: the actor file's, else the default character's 0.08 m) and moves the take so that it is
-Y = 0 (offline from the whole take, live from the warm-up, then held), after the heading; where the
-calibration's floor is not the one the person stands on (a platform, a tilted board).
-`calibration` (the default) keeps the world's floor (bench/RESULTS.md "The floor and contacts from
-the detector's soles (issue #27)": the figures of both). The body text carries `floor` (from,
-offset_m, tilt_deg: the plane removed, sole_points, soles, tilt_fit, tilt_sigma_deg, footprints),
-which summary.json says.
+`floor: feet` puts the floor under the planted feet (motion.body.contacts.floor_under_feet: the heels
+and toes lowered by the `soles` model where the keypoints have them, else the ankles by the actor's
+ankle height; `floor_up`: a calibration file whose cameras' level holds a tilt the feet do not
+determine, motion.body.contacts.cameras_up) and moves the take so that it is Y = 0, after the
+heading; `calibration` (the default) keeps the world's floor. The body text's `floor`
+(motion.body.contacts.floor_record) says which (bench/RESULTS.md, issue #27).
 
 A take too short or too sparse for part of the body (issue #17) still becomes a character: the
-offline estimate (and a live one at the end of the stream) takes a prior scaled by what was
-measured for what the take has too few frames of (motion.body.actor.estimate_actor, partial),
-each field logged and carried (`actor_fields`, summary.json) as measured or assumed, and reports
-a fault (bus.node.Node.fault: exit status 3) naming the limbs; a hand or foot never seen stays
-missing in every frame (the renderer holds its limb at the rest pose). Only a take with fewer
-than motion.body.actor.min_head_frames frames of the head (10 at 30-60 Hz) has no body. A take
-with no frame seeing both hands or both feet keeps the world's heading (a fault too).
+estimate takes a prior scaled by what was measured (motion.body.actor.estimate_actor, partial), each
+field carried as measured or assumed (`actor_fields`), and a fault (exit status 3) names the limbs; a
+hand or foot never seen stays missing in every frame. Fewer than motion.body.actor.min_head_frames
+frames of the head: no body. No frame seeing both hands or both feet: the world's heading (a fault).
 
 `joint_centres: auto` (the default) moves the hip and knee keypoints from the pose detector's
-landmarks to the joints' centres of rotation before anything is measured on them
-(motion.body.joint_centres: MediaPipe's hips lie ~7 cm below and 3 cm in front of the hip joints, its
-knees ~7 cm down the shin; offsets in the pelvis's and the shin's frames, in thigh lengths, fitted
-on the walk render; offline on the take's pelvis, motion.body.joint_centres.take_joint_centres: the
-frames on the hips' line averaged over `pelvis_window` frames, 9, and the take's median thigh; live
-each frame's own): the model `mediapipe` for points whose source is the pose
-detector's (triangulate's `pose`), none (`exact`) for any other source (a positions file, markers);
-`mediapipe` or `exact` forces one. The model's name travels in the body text (`joint_centres`).
-Live, a hip whose knee is missing is moved by the stream's median thigh and a knee whose ankle is
-missing along the shin of up to 3 frames before (motion.body.joint_centres.LegTrack): left at its
-landmark, such a hip sat ~7 cm below the other and tilted the pelvis (offline: by the take's thigh).
-bench/RESULTS.md "Joint centres from MediaPipe's landmarks (issue #25)" and "The hips' joint
-centres on the take's pelvis (issue #25)" have the figures.
+landmarks to the joints' centres (motion.body.joint_centres: offline on the take's pelvis over
+`pelvis_window` frames, take_joint_centres; live frame by frame, LegTrack.joint_centres) before
+anything is measured on them: `mediapipe` for points from triangulate's `pose`, `exact` (as they
+are) for any other source; either forces one. The model's name travels as `joint_centres`
+(bench/RESULTS.md, issue #25).
 
-Whole-body keypoints in (`keypoints`, nodes.common.point_inputs): the heading and the actor come
-from their five effectors as above, every point is turned alike, and the full body's bone lengths
-are measured with the actor (motion.body.full.estimate_full_body: offline over the take, live over
-the warm-up; a bone never seen from the priors scaled by what was, named in the log), or taken
-from the actor file's `full_body:` section; they travel in the body text (`full_body`) for
-length_check, ik_solver and the sinks. With a named character the points are scaled alike
-(head_height: no per-limb retarget of the full body). Published whole on `keypoints`, the five on
-`effectors`.
+Whole-body keypoints in (`keypoints`, nodes.common.point_inputs): the heading and the actor come from
+their five effectors, every point is turned alike, and the full body's bone lengths are measured with
+the actor (motion.body.full.estimate_full_body) or taken from the actor file's `full_body:`; they
+travel in the body text (`full_body`). With a named character every point is scaled alike. Published
+whole on `keypoints`, the five on `effectors`.
 
-Every message leaves with the body it is on in its `character` field (nodes.common.body_json:
-the character, the actor estimate, the tracks' jitter in the character's metres, the retarget
-mode), which the later stages with `character: auto` use.
+Every message leaves with the body it is on in its `character` field (nodes.common.body_json: the
+character, the actor estimate, the tracks' jitter in the character's metres, the retarget mode),
+which the later stages with `character: auto` use.
 """
 from __future__ import annotations
 
@@ -166,20 +138,14 @@ class Scaler(Node):
 
     def _prepare(self) -> None:
         """Fix the scale, the retarget and the body text for the take (the actor is known)."""
-        from motion.body.retarget import noise_on_character
-        from motion.body.scaling import head_height_scale
+        from motion.body.retarget import noise_on_character, retarget_plan
 
-        if self.named is None:
-            self.character, self.scale, self.mode = self.actor, 1.0, ""
-        else:
-            self.character = self.named
-            actor_h = self.actor.head_height if self.actor is not None else self.p["actor_head_height"]
-            self.scale = head_height_scale(self.named.head_height, actor_h)
-            self.mode = self.p["retarget"] if self.actor is not None and self.names is None else "head_height"
-            if self.mode != self.p["retarget"]:
-                self.log.warning("retarget: %s: head_height scaling", "the whole body's points are scaled alike "
-                                 "(no per-limb retarget of the full body)" if self.names is not None else
-                                 "the actor's limbs are not known (actor_head_height without an actor file)")
+        self.character, self.scale, self.mode = retarget_plan(self.named, self.actor, self.p["actor_head_height"],
+                                                              self.p["retarget"], whole_body=self.names is not None)
+        if self.named is not None and self.mode != self.p["retarget"]:
+            self.log.warning("retarget: %s: head_height scaling", "the whole body's points are scaled alike "
+                             "(no per-limb retarget of the full body)" if self.names is not None else
+                             "the actor's limbs are not known (actor_head_height without an actor file)")
         noise = noise_on_character(self.noise, self.actor, self.named, self.scale, self.mode)
         full = None if self.full_body is None or self.names is None else self.full_body.scaled(self.scale)
         self.body = body_json(self.character, self.actor, noise, self.mode or AUTO, self.heading_deg,
@@ -211,50 +177,33 @@ class Scaler(Node):
             raise ValueError(f"floor_up: {self.p['floor_up']}: {e}") from e
 
     def _estimate_floor(self, t, pos, valid) -> None:
-        """floor feet: the plane of the planted heels and toes of the buffered take where it has them
-        (`pos` turned by the heading; motion.body.contacts.find_floor), else of its planted ankles
-        lowered by the ankle's height; held from then on. A take with no planted foot keeps
-        the calibration's floor (a fault)."""
-        from motion.body.contacts import (CAMERAS_TILT_PRIOR_DEG, DEFAULT_ANKLE_HEIGHT_M, SOLE_MODELS, TILT_PRIOR_DEG,
-                                          ContactError, FloorPlane, find_floor, foot_points)
-        from motion.body.model import EFFECTORS
+        """floor feet: the floor under the buffered take's planted feet (`pos` turned by the heading;
+        motion.body.contacts.floor_under_feet), held from then on; none keeps the calibration's (a fault)."""
+        from motion.body.contacts import (DEFAULT_ANKLE_HEIGHT_M, SOLE_MODELS, ContactError, FloorPlane,
+                                          describe_floor, floor_record, floor_under_feet)
 
         if self.p["floor"] != "feet" or self.floor is not None:
             return
-        a = self.actor
-        ankle = (a.head_height - a.hip_drop - a.thigh - a.shin) if a is not None else DEFAULT_ANKLE_HEIGHT_M
+        ankle = self.actor.ankle_height() if self.actor is not None else DEFAULT_ANKLE_HEIGHT_M
+        model = SOLE_MODELS[self.p["soles"]]
+        up = None if self.floor_up is None else (self.floor_up if self.R is None else self.R @ self.floor_up)
         try:
-            feet, heels, toes = foot_points(self.names or EFFECTORS, pos, valid)
-            model = SOLE_MODELS[self.p["soles"]]
-            up = None if self.floor_up is None else (self.floor_up if self.R is None else self.R @ self.floor_up)
-            prior = TILT_PRIOR_DEG if up is None else CAMERAS_TILT_PRIOR_DEG
-            self.floor, _ = find_floor(t, feet, heels, toes, ankle_height_m=max(ankle, 0.0), soles=model, up=up,
-                                       tilt_prior_deg=prior)
+            self.floor = floor_under_feet(t, pos, valid, self.names or EFFECTORS, ankle, model, up)
         except ContactError as e:
             self.floor = FloorPlane.level()
             self.floor_text = {"from": "calibration", "offset_m": 0.0, "tilt_deg": 0.0}
             self.fault(f"floor: no floor under the feet ({e}); the calibration's floor is kept")
             return
-        soles = self.floor.source == "soles"
-        self.floor_text = {"from": "feet", **{k: v for k, v in self.floor.to_dict().items() if k != "source"},
-                           "sole_points": soles, "soles": model.name if soles else None,
-                           "ankle_height_m": None if soles else float(ankle),
-                           "up": "calibration" if self.floor_up is None else "cameras"}
-        self.log.info("floor: under the planted %s (%d samples, %s): offset %.3f m, tilt %.2f deg%s; the take is moved "
-                      "so that it is Y = 0", "heels and toes" if soles else "ankles", self.floor.points,
-                      f"{model.name}'s heel {model.heel_m:.3f} m, toe {model.toe_m:.3f} m above the sole" if soles
-                      else f"ankle {ankle:.3f} m above the sole",
-                      self.floor.offset_m, self.floor.tilt_deg,
-                      "" if self.floor.tilt_fit == "plane" else
-                      f" (fitted: {self.floor.tilt_fit}; a tilt the planted feet do not determine is held near the "
-                      + ("calibration's up)" if self.floor_up is None else "cameras' level)"))
+        up_from = "calibration" if self.floor_up is None else "cameras"
+        self.floor_text = floor_record(self.floor, model, ankle, up_from)
+        self.log.info("floor: %s", describe_floor(self.floor, model, ankle, up_from))
         if self.ready:          # a known actor: only the body text changes
             self._prepare()
 
     def _estimate_heading(self, pos, valid) -> None:
         """heading auto: the turn that makes the buffered take face +Z (fixed from then on)."""
         from motion.body.actor import ActorError
-        from motion.body.model import facing_rotation
+        from motion.body.model import facing_rotation, heading_deg
 
         if self._heading_known():
             return
@@ -268,7 +217,7 @@ class Scaler(Node):
             self.fault(f"heading: no frame of the take sees both hands or both feet; the world's heading is "
                        f"kept (the person may not face +Z) ({e})")
             return
-        self.heading_deg = float(np.degrees(np.arctan2(self.R[0, 2], self.R[0, 0])))
+        self.heading_deg = heading_deg(self.R)
         self.log.info("heading: the take is turned by %.1f deg about +Y to face +Z", self.heading_deg)
         if self.ready:          # a known actor: only the body text changes
             self._prepare()
@@ -278,7 +227,7 @@ class Scaler(Node):
         warm-up waits for every limb; the whole take (or the end of a live one) takes what it has,
         a prior scaled by what was measured for what it has too few frames of (motion.body.actor);
         with keypoints also the full body's bone lengths (motion.body.full.estimate_full_body)."""
-        from motion.body.actor import ActorError, assumed_fields, estimate_actor
+        from motion.body.actor import ActorError, assumed_fields, body_shortfall, estimate_actor
 
         if self.names is not None and self.full_body is None:
             from motion.body.full import FullBodyError, estimate_full_body
@@ -287,7 +236,7 @@ class Scaler(Node):
                 self.full_body = estimate_full_body(pos, valid, self.names)
             except FullBodyError as e:
                 raise ActorError(f"the full body: {e}") from None
-            assumed = [f for f in self.full_body.length_fields() if f not in self.full_body.measured]
+            assumed = self.full_body.assumed()
             self.log.info("full body: %s%s", ", ".join(f"{k} {getattr(self.full_body, k):.3f}" for k in self.full_body.length_fields()),
                           f"; not seen in the take, from the priors scaled by what was: {', '.join(assumed)}"
                           if assumed else "")
@@ -297,44 +246,29 @@ class Scaler(Node):
         h = self.p["actor_head_height"] if self.p["actor_head_height"] > 0 else None
         est = estimate_actor(t, pos[:, :5], valid[:, :5], head_height=h, partial=self.flushing or not self.p["live"])
         self.actor = est.character
-        assumed = set(assumed_fields(est.measured))
-        self.actor_fields = {k: "assumed" if k in assumed else "measured" for k in est.measured}
-        self.noise = float(np.nanmax(est.noise_m[1:])) if np.isfinite(est.noise_m[1:]).any() else float("nan")
+        self.actor_fields, self.noise = est.fields(), est.jitter_m
         self._prepare()
         self.log.info("actor: %s; jitter %.1f mm -> scale %.4f, retarget %s",
                       ", ".join(f"{k} {v:.3f} ({self.actor_fields[k]})" for k, v in self.actor.to_dict().items()),
                       1000 * self.noise, self.scale, self.mode or "none (character auto)")
         for k in assumed_fields(est.measured):
             self.log.info("actor %s %s", k, est.measured[k])
-        never = [e for i, e in enumerate(EFFECTORS) if i and not valid[:, i].any()]
-        parts = ([f"the take has too few usable frames of the {', '.join(est.short)} ({len(t)} frames): "
-                  f"{', '.join(assumed_fields(est.measured))} assumed (a prior scaled by what was measured)"]
-                 if est.short else [])
-        if never:
-            parts.append(f"never seen, held at the rest pose and flagged missing in all {len(t)} frames: "
-                         f"{', '.join(never)}")
-        if parts:
-            self.fault("body: " + "; ".join(parts), effectors=never)
+        shortfall, never = body_shortfall(est, valid)
+        if shortfall:
+            self.fault("body: " + shortfall, effectors=never)
 
     def _publish(self, t, pos, valid, conf, flags) -> None:
         """Publish the actor's positions (`pos` already turned by the heading) on the character."""
-        from motion.body.retarget import retarget_pose, retarget_positions
+        from motion.body.retarget import onto_character
 
-        if self.named is None:
-            out = pos                     # character auto: the actor is the character
-        elif self.actor is None or self.mode == "head_height":
-            out = pos * self.scale        # only the actor's height is known, or every point alike
-        elif self.mode == "pose":         # the IK's θ1 carried along the stream, as the IK node does
-            out, _, self.theta1 = retarget_pose(pos, self.actor, self.named, self.theta1)
-        else:
-            out, _ = retarget_positions(pos, self.actor, self.named, self.mode)
+        out, self.theta1 = onto_character(pos, self.actor, self.named, self.mode, self.scale, self.theta1)
         publish_effector_blocks(self, "effectors", 1 if self.p["live"] else self.p["block"], t, out, valid, conf,
                                 flags, self.scale, self.source, self.body, self.names)
 
     def _joint_centres(self, pos, valid):
         """Keypoints in: the hips and knees moved to the joint centres of the points' source's model (live:
         each frame's own; offline: the take's pelvis over the frames given, the whole take where buffered)."""
-        from motion.body.joint_centres import (NEEDED, PELVIS_WINDOW_FRAMES, LegTrack, joint_centres,
+        from motion.body.joint_centres import (NEEDED, PELVIS_WINDOW_FRAMES, LegTrack, hips_and_knees_given,
                                                model_for_source, take_joint_centres)
 
         if self.names is None or not set(NEEDED) <= set(self.names):
@@ -348,19 +282,12 @@ class Scaler(Node):
             if self.ready:
                 self._prepare()
         if self.p["live"]:
-            thigh = shin = None
-            if not self.centres.identity:
-                # a hip whose knee is not seen moved by the median landmark thigh of the frames before
-                # (offline by the take's: take_joint_centres) and a knee whose ankle is missing along its
-                # shin of up to 3 frames before
-                if self.legs is None:
-                    self.legs = LegTrack()
-                thigh, shin = self.legs.update(pos, valid, self.names)
-            pos, moved = joint_centres(pos, valid, self.names, self.centres, thigh=thigh, shin=shin)
+            self.legs = self.legs or LegTrack()
+            pos, moved = self.legs.joint_centres(pos, valid, self.names, self.centres)
         else:
             window = self.p["pelvis_window"] if self.p["pelvis_window"] > 0 else PELVIS_WINDOW_FRAMES
             pos, moved = take_joint_centres(pos, valid, self.names, self.centres, window=window)
-        self.centres_moved += [int(moved.sum()), int(valid[:, [self.names.index(n) for n in NEEDED[:4]]].sum())]
+        self.centres_moved += [int(moved.sum()), hips_and_knees_given(valid, self.names)]
         return pos
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:

@@ -123,6 +123,7 @@ from motion.body.scaling import (MIN_HEAD_HEIGHT_SAMPLES, SMOOTH_S, ScalingError
                                  running_statistic)
 
 __all__ = ["ActorError", "ActorEstimate", "estimate_actor", "min_head_frames", "assumed_fields", "noise_per_effector", "character_yaml",
+           "never_seen", "body_shortfall",
            "OFFSET_RATIOS", "SPLIT_RATIOS", "REACH_FRACTION", "ARM_OF_LEG", "TUNED_CLIPS", "HELD_OUT_CLIPS"]
 
 # The shared clips the settings below were chosen on, and the ones held out to report separately.
@@ -178,6 +179,17 @@ class ActorEstimate:
         return {"character": self.character.to_dict(),
                 "noise_m": {e: float(v) for e, v in zip(EFFECTORS, self.noise_m)},
                 "measured": dict(self.measured), "frames": int(self.frames), "short": list(self.short)}
+
+    @property
+    def jitter_m(self) -> float:
+        """The tracks' jitter (m): the largest of the hands' and feet's (noise_m[1:]), NaN where none was measured."""
+        limbs = self.noise_m[1:]
+        return float(np.nanmax(limbs)) if np.isfinite(limbs).any() else float("nan")
+
+    def fields(self) -> dict:
+        """Each field of the body -> "measured", or "assumed" (a prior scaled by what was measured)."""
+        assumed = set(assumed_fields(self.measured))
+        return {k: "assumed" if k in assumed else "measured" for k in self.measured}
 
 
 def _rate(times: np.ndarray, rate_hz) -> float:
@@ -251,6 +263,25 @@ def _median_width(rate: float) -> int:
 def assumed_fields(measured: dict) -> list[str]:
     """The fields of an estimate's `measured` that a prior gave (nothing in the take measured them)."""
     return [k for k, how in measured.items() if how.startswith("assumed")]
+
+
+def never_seen(valid) -> list[str]:
+    """The hands and feet (EFFECTORS names) no frame of `valid` (N, 5 or more) sees."""
+    valid = np.asarray(valid, bool)
+    return [e for i, e in enumerate(EFFECTORS) if i and not valid[:, i].any()]
+
+
+def body_shortfall(estimate: "ActorEstimate", valid) -> tuple[str, list[str]]:
+    """What a partial estimate of a take (`valid` (N, 5 or more) its frames) lacks, said for a fault:
+    ("" where nothing, else the limbs with too few usable frames and the fields assumed for them, and
+    the hands and feet never seen; those never seen)."""
+    frames, never = len(valid), never_seen(valid)
+    assumed = assumed_fields(estimate.measured)
+    parts = ([f"the take has too few usable frames of the {', '.join(estimate.short)} ({frames} frames): "
+              f"{', '.join(assumed)} assumed (a prior scaled by what was measured)"] if estimate.short else [])
+    if never:
+        parts.append(f"never seen, held at the rest pose and flagged missing in all {frames} frames: {', '.join(never)}")
+    return "; ".join(parts), never
 
 
 def estimate_actor(times, positions, valid, *, rate_hz=None, head_height=None, partial=True) -> ActorEstimate:

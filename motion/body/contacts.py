@@ -49,7 +49,7 @@ __all__ = ["ContactError", "ContactSettings", "FloorPlane", "Contacts", "FEET", 
            "foot_contacts", "find_floor", "fit_plane", "sole_contacts", "contact_scores", "contact_stretches",
            "SOLE_POINT_HEIGHT_M", "DEFAULT_ANKLE_HEIGHT_M", "ANKLE_SETTINGS", "SOLE_SETTINGS", "TUNED_CLIPS", "HELD_OUT_CLIPS",
            "SoleModel", "SOLE_VERTICES", "MEDIAPIPE_SOLES", "MEDIAPIPE_SETTINGS", "SOLE_MODELS", "TILT_PRIOR_DEG",
-           "fit_footprints", "footprints"]
+           "fit_footprints", "footprints", "floor_under_feet", "floor_record", "describe_floor"]
 
 FEET = ("Left", "Right")
 # The conventions' names of each foot's points: ankle, heel, toe.
@@ -670,6 +670,43 @@ def find_floor(times, feet, heels=None, toes=None, ankle_height_m: float | None 
         source = "ankles"
     plane = fit_plane(pts)
     return FloorPlane(plane.normal, plane.d - lift, source, plane.points, plane.residual_m, plane.tilt_fit), contacts
+
+
+def floor_under_feet(times, positions, valid, names, ankle_height_m: float, soles: SoleModel | None = MEDIAPIPE_SOLES,
+                     up=None) -> FloorPlane:
+    """find_floor on a take's named points (N, K, 3) in time order (foot_points: the heels and toes where
+    `names` has them, else the ankles lowered by ``ankle_height_m``, a negative one taken as 0), the tilt
+    held near the world's +Y by TILT_PRIOR_DEG or, given a cameras' ``up`` (cameras_up), by the tighter
+    CAMERAS_TILT_PRIOR_DEG. ContactError where the take has no planted foot."""
+    feet, heels, toes = foot_points(names, positions, valid)
+    prior = TILT_PRIOR_DEG if up is None else CAMERAS_TILT_PRIOR_DEG
+    floor, _ = find_floor(times, feet, heels, toes, ankle_height_m=max(ankle_height_m, 0.0), soles=soles, up=up,
+                          tilt_prior_deg=prior)
+    return floor
+
+
+def floor_record(floor: FloorPlane, soles: SoleModel, ankle_height_m: float, up: str) -> dict:
+    """The floor found under the feet as a take's outputs carry it: the plane removed (FloorPlane.to_dict
+    but its source), whether it came from the sole points (``sole_points``, then the sole model's name)
+    or the ankles (then ``ankle_height_m``), and where a tilt the feet do not determine was held (``up``:
+    calibration or cameras)."""
+    from_soles = floor.source == "soles"
+    return {"from": "feet", **{k: v for k, v in floor.to_dict().items() if k != "source"},
+            "sole_points": from_soles, "soles": soles.name if from_soles else None,
+            "ankle_height_m": None if from_soles else float(ankle_height_m), "up": up}
+
+
+def describe_floor(floor: FloorPlane, soles: SoleModel, ankle_height_m: float, up: str) -> str:
+    """One line on a floor found under the feet (floor_under_feet): what it was found from, the plane
+    removed, and where a tilt the feet did not determine was held (``up``: calibration or cameras)."""
+    from_soles = floor.source == "soles"
+    lowered = (f"{soles.name}'s heel {soles.heel_m:.3f} m, toe {soles.toe_m:.3f} m above the sole" if from_soles
+               else f"ankle {ankle_height_m:.3f} m above the sole")
+    held = ("" if floor.tilt_fit == "plane" else f" (fitted: {floor.tilt_fit}; a tilt the planted feet do not "
+            "determine is held near the " + ("calibration's up)" if up == "calibration" else "cameras' level)"))
+    return ("under the planted %s (%d samples, %s): offset %.3f m, tilt %.2f deg%s; the take is moved so that it is "
+            "Y = 0" % ("heels and toes" if from_soles else "ankles", floor.points, lowered, floor.offset_m,
+                       floor.tilt_deg, held))
 
 
 def sole_contacts(times, points, height_m: float = 0.05, speed_m_s: float = 0.5,

@@ -177,6 +177,10 @@ class FullBody:
         if unknown:
             raise FullBodyError(f"FullBody.measured names unknown field(s) {unknown}")
 
+    def assumed(self) -> list[str]:
+        """The length fields not measured from keypoints (priors scaled by what was), in field order."""
+        return [f for f in self.length_fields() if f not in self.measured]
+
     def scaled(self, factor: float) -> "FullBody":
         """Every length times `factor` (the actor's body put on a character by head height)."""
         if factor == 1.0:

@@ -283,6 +283,22 @@ class LegTrack:
                 shin[s] = self.shin[s]
         return thigh, shin
 
+    def joint_centres(self, points: np.ndarray, valid: np.ndarray, names, model: JointCentreModel
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """joint_centres on a stream's next frames: a hip whose knee is not seen moved by the median
+        landmark thigh of the frames before (offline: the take's, take_joint_centres) and a knee whose
+        ankle is missing along its shin of up to ``hold_frames`` frames before (the identity model: as
+        they are, nothing tracked)."""
+        thigh = shin = None
+        if not model.identity:
+            thigh, shin = self.update(points, valid, names)
+        return joint_centres(points, valid, names, model, thigh=thigh, shin=shin)
+
+
+def hips_and_knees_given(valid: np.ndarray, names) -> int:
+    """How many hip and knee points (the four of NEEDED's first) `valid` (N, K) holds: those joint_centres may move."""
+    return int(np.asarray(valid, bool)[:, [list(names).index(n) for n in NEEDED[:4]]].sum())
+
 
 def local_offsets(points: np.ndarray, truth: np.ndarray, names) -> dict:
     """{"hip": (N, 3), "knee": (N, 3)}: the true joints in the landmarks' frames, thigh lengths, both

@@ -65,6 +65,10 @@ class Character:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def ankle_height(self) -> float:
+        """The ankle's height above the sole standing upright (m): the head's less the hip drop, thigh and shin."""
+        return self.head_height - self.hip_drop - self.thigh - self.shin
+
     def limb_offsets(self) -> np.ndarray:
         """(4, 3) offsets from the head to LeftShoulder, RightShoulder, LeftHip, RightHip."""
         s, d = self.shoulder_half_width, self.shoulder_drop
@@ -169,6 +173,12 @@ def rotation_about_y(deg: float) -> np.ndarray:
     phi = np.radians(float(deg))
     c, s = np.cos(phi), np.sin(phi)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def heading_deg(rotation) -> float:
+    """The angle (degrees) of a turn about +Y (rotation_about_y's, facing_rotation's): atan2(R[0, 2], R[0, 0])."""
+    r = np.asarray(rotation, np.float64)
+    return float(np.degrees(np.arctan2(r[0, 2], r[0, 0])))
 
 
 def facing_rotation(positions, valid) -> np.ndarray:

@@ -29,7 +29,7 @@ from motion.body.ik import solve_ik
 from motion.body.lengths import limb_reach_ratio
 from motion.body.scaling import head_height_scale, scale_positions
 
-__all__ = ["RetargetError", "RETARGET_MODES", "retarget_positions", "retarget_pose", "noise_on_character"]
+__all__ = ["RetargetError", "RETARGET_MODES", "retarget_positions", "retarget_pose", "noise_on_character", "onto_character", "retarget_plan"]
 
 RETARGET_MODES = ("limbs", "pose", "head_height")
 
@@ -112,3 +112,33 @@ def noise_on_character(noise_m: float, actor: Character, character: Character | 
         ratio = character.limb_lengths().sum(axis=1) / (scale * actor.limb_lengths().sum(axis=1))
         noise *= float(ratio.max())
     return noise
+
+
+def onto_character(positions, actor: Character | None, character: Character | None, mode: str, scale: float,
+                   theta1_prev=None):
+    """(positions on the character, the IK's θ1 to carry on) for the actor's positions: as they are
+    where there is no named character (the actor is the character), every point times ``scale`` where
+    only the actor's height is known (no ``actor``) or ``mode`` is head_height, else retarget_pose
+    (``pose``: θ1 carried along a stream as the IK carries it) or retarget_positions (``limbs``)."""
+    if character is None:
+        return positions, theta1_prev
+    if actor is None or mode == "head_height":
+        return positions * scale, theta1_prev
+    if mode == "pose":
+        out, _, theta1 = retarget_pose(positions, actor, character, theta1_prev)
+        return out, theta1
+    out, _ = retarget_positions(positions, actor, character, mode)
+    return out, theta1_prev
+
+
+def retarget_plan(character: Character | None, actor: Character | None, actor_head_height: float, retarget: str,
+                  whole_body: bool = False) -> tuple[Character | None, float, str]:
+    """(the body the positions go onto, the scale, the mode onto_character takes): no named ``character``
+    -- the actor itself, scale 1, no mode; else scale = character / actor head height (the actor's, or
+    ``actor_head_height`` where the actor is not known) and ``retarget``, or head_height where the
+    actor's limbs are not known (no ``actor``) or the points are a ``whole_body`` (scaled alike)."""
+    if character is None:
+        return actor, 1.0, ""
+    actor_h = actor.head_height if actor is not None else actor_head_height
+    mode = retarget if actor is not None and not whole_body else "head_height"
+    return character, head_height_scale(character.head_height, actor_h), mode
