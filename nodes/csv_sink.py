@@ -217,8 +217,6 @@ class CsvSink(Node):
         value there, or none), "held" where effectors.csv has none for another reason (a joint of its
         chain not solved: another point driving it missing; the BVH holds a pose there). One word per
         frame and point for every file and the summary; None when `flags` is not wired."""
-        from motion.body.model import EFFECTORS
-
         flags = self.flags_buffer()
         if flags is None:
             return None
@@ -236,16 +234,10 @@ class CsvSink(Node):
         limit = np.zeros_like(lost)
         full, cb, chk = self.final_body(), self.bufs.get("checked_body"), self.bufs.get("checked")
         if full is not None and cb is not None and len(cb):
-            from motion.body.full import HUMANOID_JOINTS, HUMANOID_PARENTS
+            from motion.body.full import effectors_limit_rejected
 
             jl = cb.get("flags").reshape(len(cb), -1) == Flag.JOINT_LIMIT
-            kc = nearest_index(cb.get("stamps"), te[k])
-            trunk = {HUMANOID_JOINTS.index(n) for n in ("Hips", "Spine", "Chest")}
-            for i, e in enumerate(EFFECTORS):     # its own limb's joints (the neck's): the trunk's are the trunk's
-                j = HUMANOID_PARENTS[HUMANOID_JOINTS.index(e)]
-                while j >= 0 and j not in trunk:
-                    limit[:, i] |= jl[kc, j]
-                    j = HUMANOID_PARENTS[j]
+            limit = effectors_limit_rejected(jl[nearest_index(cb.get("stamps"), te[k])])
         elif full is None and chk is not None and len(chk):   # the seed's body: a hand's or foot's limb
             jl = (chk.get("flags").reshape(-1, 15)[:, 3:].reshape(-1, 4, 3) == Flag.JOINT_LIMIT).any(axis=2)
             kc = nearest_index(chk.get("stamps"), te[k])
@@ -259,7 +251,7 @@ class CsvSink(Node):
         """(times, Contacts or None, summary entry) of effectors.csv's feet (motion.body.contacts), computed
         once; None when no frame was animated."""
         if not hasattr(self, "_contacts"):
-            from motion.body.contacts import FEET, SOLE_MODELS, ContactError, foot_contacts
+            from motion.body.contacts import SOLE_MODELS, ContactError, foot_contacts
 
             self._contacts = None
             eff = self.output_effectors()
@@ -270,9 +262,7 @@ class CsvSink(Node):
                     seen = np.isfinite(pos[:, 3:5]).all(axis=-1)[..., None]
                     soles = [None if p is None else np.where(seen, p, np.nan) for p in self.sole_points(t)]
                     c = foot_contacts(t, pos[:, 3:5], *soles, soles=SOLE_MODELS[self.p["soles"]])
-                    entry = {f"{side}Foot": {"planted_frames": int(c.planted[:, k].sum()),
-                                             "stretches": len(c.stretches(k)), "known_frames": int(c.known[:, k].sum())}
-                             for k, side in enumerate(FEET)}
+                    entry = c.summary()
                 except ContactError as e:
                     c, entry = None, {"error": str(e)}
                     self.log.warning("contacts: %s; contacts.csv has no contact", e)

@@ -233,17 +233,9 @@ class Renderer(CsvSink):
         return out
 
     def accuracy(self, t, values, effectors) -> dict:
-        """Accuracy against a wired ground truth (summary.json's "accuracy"; issue #10's definition).
-
-        effector_rmse_mm over the output's valid samples (effector_coverage: their share of
-        frames x effectors). Joint angles pose-matched (motion.body.ik.pose_angle_difference: the two
-        representations of a pose are one), leaving out the limb-frames beside the truth's own
-        elbow/knee side flips (motion.body.ik.beside_side_flips, the frames on either side of each),
-        which the 15-DOF body cannot follow: joint_rmse_deg (the target), with the flips'
-        limb-frames counted and their RMSE reported separately, and joint_rmse_all_deg over every
-        frame. knee_frames_straight_where_bent: knee-frames held within 5° of straight where the
-        truth bends the knee by 15° or more.
-        """
+        """Accuracy against a wired ground truth (summary.json's "accuracy"; issue #10's definition):
+        effector_rmse_mm over the output's valid samples (motion.curves.tracks.effector_accuracy), and
+        the seed's joint angles against the truth's at the output's times (motion.body.ik.joint_angle_accuracy)."""
         acc = {}
         truth = self.bufs.get("truth")
         scale = self.scale if np.isfinite(self.scale) else 1.0
@@ -252,27 +244,10 @@ class Renderer(CsvSink):
             acc.update(effector_accuracy(t, effectors, truth.get("stamps"), truth.get("positions"), scale))
         tj = self.bufs.get("truth_joints")
         if tj is not None and len(tj) and values is not None:     # the seed's 15 angles (not the full body)
-            from motion.body.ik import beside_side_flips, pose_angle_difference
+            from motion.body.ik import joint_angle_accuracy
 
             true = values_at(tj.get("stamps"), np.unwrap(tj.get("values"), period=360, axis=0), t)
-            d = pose_angle_difference(values, true).reshape(len(t), 4, 3)
-            flip = beside_side_flips(true)                         # (N, 4) limb-frames beside a flip
-            sq = d ** 2
-
-            def rms(mask):   # over the limb-frames in mask (N, 4), the three angles of each
-                x = sq[mask]
-                x = x[np.isfinite(x)]
-                return float(np.sqrt(x.mean())) if x.size else None
-
-            for key, mask in (("joint_rmse_deg", ~flip), ("joint_rmse_all_deg", np.ones_like(flip)),
-                              ("joint_rmse_flip_frames_deg", flip)):
-                v = rms(mask)
-                if v is not None:
-                    acc[key] = v
-            acc["joint_flip_limb_frames"] = int(flip.sum())
-            knee = np.abs(values[:, [11, 14]])
-            bent = np.abs(true[:, [11, 14]]) >= 15.0
-            acc["knee_frames_straight_where_bent"] = int((bent & (knee < 5.0)).sum())
+            acc.update(joint_angle_accuracy(values, true))
         return acc
 
     def report_take(self):

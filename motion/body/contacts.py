@@ -243,6 +243,11 @@ class Contacts:
     def stretches(self, foot: int) -> list[tuple[int, int]]:
         return contact_stretches(self.planted[:, foot])
 
+    def summary(self) -> dict:
+        """{LeftFoot, RightFoot: {planted_frames, stretches, known_frames}} (summary.json's contacts)."""
+        return {f"{side}Foot": {"planted_frames": int(self.planted[:, k].sum()), "stretches": len(self.stretches(k)),
+                                "known_frames": int(self.known[:, k].sum())} for k, side in enumerate(FEET)}
+
 
 def _check_times(times, n: int) -> np.ndarray:
     t = np.asarray(times, np.float64)

@@ -507,6 +507,21 @@ def effectors_where_solved(root_position, valid, positions) -> np.ndarray:
     return out
 
 
+def effectors_limit_rejected(rejected) -> np.ndarray:
+    """(N, 5) per end-effector (EFFECTORS), whether the joint limits rejected a joint of its own chain in
+    the frame (`rejected` (N, J) over HUMANOID_JOINTS): a hand's or foot's limb, the head's neck; the
+    trunk's joints (Hips, Spine, Chest) are the trunk's, no effector's."""
+    rejected = np.asarray(rejected, bool)
+    out = np.zeros((len(rejected), len(EFFECTORS)), bool)
+    trunk = {HUMANOID_JOINTS.index(n) for n in ("Hips", "Spine", "Chest")}
+    for i, e in enumerate(EFFECTORS):
+        j = HUMANOID_PARENTS[HUMANOID_JOINTS.index(e)]
+        while j >= 0 and j not in trunk:
+            out[:, i] |= rejected[:, j]
+            j = HUMANOID_PARENTS[j]
+    return out
+
+
 # What the BVH does with a joint in a frame (`joint_behaviour`; summary.json's missing_by_joint, the report).
 JOINT_WORDS = ("solved", "solved straight (points out of reach)", "filled by the spline",
                "held (nearest solved pose)", "at rest (never solved)")

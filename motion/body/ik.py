@@ -274,3 +274,29 @@ def beside_side_flips(joints, half_width_frames: float = 1.0, step_deg: float = 
     for f, limb in zip(*np.nonzero(flips)):
         out[np.abs(frames - (f + 0.5)) <= half_width_frames, limb] = True
     return out
+
+
+def joint_angle_accuracy(joints, truth) -> dict:
+    """The seed's 15 angles (N, 15, degrees) against the truth's (N, 15; time-matched, unwrapped), as
+    summary.json's accuracy gives them: pose-matched (pose_angle_difference), leaving out the
+    limb-frames beside the truth's own elbow/knee side flips (beside_side_flips), which the 15-DOF body
+    cannot follow: joint_rmse_deg, with joint_rmse_all_deg over every frame and
+    joint_rmse_flip_frames_deg over the flips' joint_flip_limb_frames (an RMSE left out where it has no
+    finite sample); knee_frames_straight_where_bent: knee-frames held within 5 degrees of straight where
+    the truth bends the knee by 15 degrees or more."""
+    joints, truth = np.asarray(joints, np.float64), np.asarray(truth, np.float64)
+    d = pose_angle_difference(joints, truth).reshape(len(joints), 4, 3)
+    flip = beside_side_flips(truth)                         # (N, 4) limb-frames beside a flip
+    sq = d ** 2
+    acc = {}
+    for key, mask in (("joint_rmse_deg", ~flip), ("joint_rmse_all_deg", np.ones_like(flip)),
+                      ("joint_rmse_flip_frames_deg", flip)):
+        x = sq[mask]                                        # the three angles of each limb-frame in mask
+        x = x[np.isfinite(x)]
+        if x.size:
+            acc[key] = float(np.sqrt(x.mean()))
+    acc["joint_flip_limb_frames"] = int(flip.sum())
+    knee = np.abs(joints[:, [11, 14]])
+    bent = np.abs(truth[:, [11, 14]]) >= 15.0
+    acc["knee_frames_straight_where_bent"] = int((bent & (knee < 5.0)).sum())
+    return acc
