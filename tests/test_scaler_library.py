@@ -161,3 +161,64 @@ def test_the_live_joint_centres_are_legtracks_thighs_and_shins_applied():
     assert not moved.any() and all(len(s) == 0 for s in track.seen)
     assert hips_and_knees_given(valid, NAMES) == 4 * 12 - 2
     assert hips_and_knees_given(valid[:, [NAMES.index(n) for n in NEEDED]], NEEDED) == 4 * 12 - 2
+
+
+def _clip_angles(mocap_clips, stem="16_36"):
+    """A real clip's seed angles (N, 15): its effectors through the IK on its own fitted body."""
+    from motion.body.ik import solve_ik
+    from motion.formats.bvh import fit_character_to_actor
+
+    tracks = clip_tracks(next(c for c in mocap_clips if c.stem == stem))
+    sol = solve_ik(tracks.positions, np.ones((tracks.n_frames, 5), bool), fit_character_to_actor(tracks))
+    return sol.joints
+
+
+def test_the_joint_angle_accuracy_is_zero_on_the_truth_and_counts_straight_knees(mocap_clips):
+    """The renderer's accuracy (motion.body.ik.joint_angle_accuracy) on 16_36's own angles: zero against
+    themselves; an elbow 4 degrees off everywhere is 4 / sqrt(12) degrees RMSE over the 12 limb angles
+    (where no flip is beside); knees held straight count where the truth bends them by 15 or more."""
+    from motion.body.ik import beside_side_flips, joint_angle_accuracy
+
+    true = _clip_angles(mocap_clips)
+    same = joint_angle_accuracy(true, true)
+    assert same["joint_rmse_deg"] == same["joint_rmse_all_deg"] == 0.0
+    assert same["knee_frames_straight_where_bent"] == 0
+    assert same["joint_flip_limb_frames"] == int(beside_side_flips(true).sum())
+    off = true.copy()
+    off[:, 5] += 4.0                                        # the left elbow
+    flip = beside_side_flips(true)
+    want = np.sqrt(16.0 * (~flip[:, 0]).sum() / (3 * (~flip).sum()))
+    assert joint_angle_accuracy(off, true)["joint_rmse_deg"] == pytest.approx(want, rel=1e-9)
+    straight = true.copy()
+    straight[:, [11, 14]] = 0.0
+    bent = int((np.abs(true[:, [11, 14]]) >= 15.0).sum())
+    assert bent > 0 and joint_angle_accuracy(straight, true)["knee_frames_straight_where_bent"] == bent
+    assert list(same) == ["joint_rmse_deg", "joint_rmse_all_deg", "joint_rmse_flip_frames_deg"][:len(same) - 2] + [
+        "joint_flip_limb_frames", "knee_frames_straight_where_bent"]
+
+
+def test_the_contacts_summary_counts_each_foots_planted_frames_and_stretches(shared_data):
+    from motion.body.contacts import contact_stretches, foot_contacts
+
+    t, pts = _render_feet(shared_data)
+    c = foot_contacts(t, pts[:, :2], pts[:, 2:4], pts[:, 4:6], soles=SOLE_VERTICES)
+    s = c.summary()
+    assert list(s) == ["LeftFoot", "RightFoot"]
+    for k, foot in enumerate(s):
+        assert s[foot] == {"planted_frames": int(c.planted[:, k].sum()),
+                           "stretches": len(contact_stretches(c.planted[:, k])), "known_frames": int(c.known[:, k].sum())}
+        assert s[foot]["stretches"] >= 3 and 0 < s[foot]["planted_frames"] < len(t)
+
+
+def test_an_effector_is_limit_rejected_by_its_own_chains_joints_not_the_trunks():
+    from motion.body.full import HUMANOID_JOINTS, effectors_limit_rejected
+
+    J = len(HUMANOID_JOINTS)
+    rej = np.zeros((4, J), bool)
+    rej[0, HUMANOID_JOINTS.index("Spine")] = True          # the trunk: no effector's
+    rej[1, HUMANOID_JOINTS.index("LeftLeg")] = True        # the left knee: the left foot's
+    rej[2, HUMANOID_JOINTS.index("RightShoulder")] = True  # the right hand's
+    rej[3, HUMANOID_JOINTS.index("Neck")] = True           # the head's
+    out = effectors_limit_rejected(rej)
+    names = ["Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"]
+    assert [[names[i] for i in np.nonzero(r)[0]] for r in out] == [[], ["LeftFoot"], ["RightHand"], ["Head"]]
