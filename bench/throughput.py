@@ -125,7 +125,7 @@ def in_process(times, positions, valid, character, graph: dict, exact=None, acto
     if actor is None:
         est = estimate_actor(times, positions, valid)
         actor = est.character
-        noise = float(np.nanmax(est.noise_m[1:])) if np.isfinite(est.noise_m[1:]).any() else float("nan")
+        noise = est.jitter_m
     if character is None:
         body = actor
     else:

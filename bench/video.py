@@ -303,6 +303,8 @@ def ray_angle_deg(group, a: int, b: int, point: np.ndarray) -> float:
 
 def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = True,
           detector_kw: dict | None = None) -> dict:
+    from motion.body.model import heading_deg
+
     group, notes, tracks, detect_s = load_demo(demo, min_visibility, detector_kw)
     st = stacked(tracks, CAMERAS)
     ref = triangulate(group, st, fix=True)
@@ -317,7 +319,7 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
            "heading": heading, "reference_all5": float(ref.valid.all(axis=1).mean()),
            "reference_swaps": dict(zip(CAMERAS, ref.swaps.tolist())), "pairs": [],
            "detected": {n: np.isfinite(st.px[i]).all(-1).mean(axis=0).tolist() for i, n in enumerate(CAMERAS)},
-           "reference_heading_deg": float(np.degrees(np.arctan2(ref.rotation[0, 2], ref.rotation[0, 0])))}
+           "reference_heading_deg": heading_deg(ref.rotation)}
     ref_pipe, ref_summary, ref_dir = run_pipeline(ref.points, work, "reference", ref.rotation if heading else None)
     med, p95, _ = distances_mm(ref_pipe, ref.points)
     out["reference_pipeline"] = {"median": med.tolist(), "p95": p95.tolist(), "scale": ref_summary.get("scale") or 1.0,
@@ -337,7 +339,7 @@ def bench(demo: Path, work: Path, min_visibility: float = 0.5, heading: bool = T
                                               fixed.rotation if heading else None)
         row = {"pair": names, "swaps": dict(zip(names, fixed.swaps.tolist())),
                "lost": stage_losses(run_dir, summary, fixed.points, pipe), "angle_deg": ray_angle_deg(group, a, b, centre),
-               "heading_deg": float(np.degrees(np.arctan2(fixed.rotation[0, 2], fixed.rotation[0, 0])))}
+               "heading_deg": heading_deg(fixed.rotation)}
         for key, pts, valid in (("raw", raw.points, raw.valid), ("fixed", fixed.points, fixed.valid),
                                 ("pipeline", pipe, None)):
             med, p95, n = distances_mm(pts, ref.points)
