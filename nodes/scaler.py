@@ -236,10 +236,7 @@ class Scaler(Node):
                 self.full_body = estimate_full_body(pos, valid, self.names)
             except FullBodyError as e:
                 raise ActorError(f"the full body: {e}") from None
-            assumed = self.full_body.assumed()
-            self.log.info("full body: %s%s", ", ".join(f"{k} {getattr(self.full_body, k):.3f}" for k in self.full_body.length_fields()),
-                          f"; not seen in the take, from the priors scaled by what was: {', '.join(assumed)}"
-                          if assumed else "")
+            self.log.info("full body: %s", self.full_body.describe())
         if self.actor is not None:       # known (an actor file): only the full body was missing
             self._prepare()
             return

@@ -222,3 +222,15 @@ def test_an_effector_is_limit_rejected_by_its_own_chains_joints_not_the_trunks()
     out = effectors_limit_rejected(rej)
     names = ["Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"]
     assert [[names[i] for i in np.nonzero(r)[0]] for r in out] == [[], ["LeftFoot"], ["RightHand"], ["Head"]]
+
+
+def test_the_full_bodys_line_names_its_lengths_and_what_was_assumed():
+    from motion.body.full import FullBody
+
+    body = FullBody()
+    assert body.assumed() == list(body.length_fields())
+    line = body.describe()
+    assert line.startswith(f"{body.length_fields()[0]} {getattr(body, body.length_fields()[0]):.3f}, ")
+    assert line.endswith("from the priors scaled by what was: " + ", ".join(body.length_fields()))
+    measured = FullBody(measured=body.length_fields())
+    assert measured.assumed() == [] and "not seen" not in measured.describe()

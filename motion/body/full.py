@@ -181,6 +181,12 @@ class FullBody:
         """The length fields not measured from keypoints (priors scaled by what was), in field order."""
         return [f for f in self.length_fields() if f not in self.measured]
 
+    def describe(self) -> str:
+        """One line: every length (m), and those not seen in the take (assumed)."""
+        assumed = self.assumed()
+        return (", ".join(f"{k} {getattr(self, k):.3f}" for k in self.length_fields())
+                + (f"; not seen in the take, from the priors scaled by what was: {', '.join(assumed)}" if assumed else ""))
+
     def scaled(self, factor: float) -> "FullBody":
         """Every length times `factor` (the actor's body put on a character by head height)."""
         if factor == 1.0:
