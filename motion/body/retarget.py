@@ -15,7 +15,9 @@ This module owns the mapping from the actor's body (``motion.body.actor``) to a 
 - ``pose``: the actor's joint angles (the seed's IK on the actor's body) put on the character
   (its FK), the head scaled by s: the same pose, so the joint limits judge the character's frame
   exactly as the actor's; a bent limb's reach fraction and direction then change a little where
-  the two bodies split their limbs differently (upper arm : forearm, thigh : shin).
+  the two bodies split their limbs differently (upper arm : forearm, thigh : shin). On
+  characters/default.yaml it rejects 0.54 % instead of 1.08 % of the clean run 16_36's limb-frames,
+  but the IK passes 20-25 % more noise through, with heavier tails.
 
 Pure and per frame (the same on a clip and on a live window). NaN stays NaN; a frame without
 its head (no bases) falls back to the seed's scaling for its hands and feet.
