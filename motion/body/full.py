@@ -177,6 +177,16 @@ class FullBody:
         if unknown:
             raise FullBodyError(f"FullBody.measured names unknown field(s) {unknown}")
 
+    def assumed(self) -> list[str]:
+        """The length fields not measured from keypoints (priors scaled by what was), in field order."""
+        return [f for f in self.length_fields() if f not in self.measured]
+
+    def describe(self) -> str:
+        """One line: every length (m), and those not seen in the take (assumed)."""
+        assumed = self.assumed()
+        return (", ".join(f"{k} {getattr(self, k):.3f}" for k in self.length_fields())
+                + (f"; not seen in the take, from the priors scaled by what was: {', '.join(assumed)}" if assumed else ""))
+
     def scaled(self, factor: float) -> "FullBody":
         """Every length times `factor` (the actor's body put on a character by head height)."""
         if factor == 1.0:
@@ -500,6 +510,21 @@ def effectors_where_solved(root_position, valid, positions) -> np.ndarray:
             ok &= valid[:, j]
             j = HUMANOID_PARENTS[j]
         out[ok, i] = positions[ok, HUMANOID_JOINTS.index(e)]
+    return out
+
+
+def effectors_limit_rejected(rejected) -> np.ndarray:
+    """(N, 5) per end-effector (EFFECTORS), whether the joint limits rejected a joint of its own chain in
+    the frame (`rejected` (N, J) over HUMANOID_JOINTS): a hand's or foot's limb, the head's neck; the
+    trunk's joints (Hips, Spine, Chest) are the trunk's, no effector's."""
+    rejected = np.asarray(rejected, bool)
+    out = np.zeros((len(rejected), len(EFFECTORS)), bool)
+    trunk = {HUMANOID_JOINTS.index(n) for n in ("Hips", "Spine", "Chest")}
+    for i, e in enumerate(EFFECTORS):
+        j = HUMANOID_PARENTS[HUMANOID_JOINTS.index(e)]
+        while j >= 0 and j not in trunk:
+            out[:, i] |= rejected[:, j]
+            j = HUMANOID_PARENTS[j]
     return out
 
 
