@@ -2,7 +2,7 @@
 """Check, launch, record and replay a node graph.
 
     python launch.py [GRAPH] [--set node.param=value]... [--record FILE.mcap] [--only NODE[,NODE]]
-                     [--replay FILE.mcap] [--speed X] [--check]
+                     [--replay FILE.mcap] [--speed X] [--compose] [--check]
 
 GRAPH defaults to graph.yaml beside this file. Exit status:
   0    a complete take: every node finished cleanly (a replay: outputs identical to its log)
@@ -14,6 +14,10 @@ GRAPH defaults to graph.yaml beside this file. Exit status:
        `[supervisor] faults:` and in the report
   130/143  128 + the signal after a clean shutdown on Ctrl-C or SIGTERM
 "outputs written to" is printed only when an output with frames was written.
+
+`--compose` runs the graph's stages in one process (bus.graph.compose: every node but the sources,
+the detectors and nodes with their own `process:`, `host:` or `nice:`), which costs less CPU
+offline (bench/RESULTS.md); the default is one process a node.
 
 `--only` starts part of a graph; the inputs of those nodes whose publishers are not started are
 fed from outside, e.g. by `python -m tools.bag play LOG.mcap` (the running graph is found through
@@ -40,13 +44,15 @@ def main(argv=None) -> int:
     ap.add_argument("--only", metavar="NODE[,NODE]", help="start only these nodes (with --replay: one node)")
     ap.add_argument("--replay", metavar="FILE.mcap", help="with --only NODE: feed it its logged inputs and compare")
     ap.add_argument("--speed", type=float, help="source / replay speed: 1 = recorded timing, 0 = flat out")
+    ap.add_argument("--compose", action="store_true",
+                    help="the graph's stages (not its sources or detectors) in one process (bus.graph.compose)")
     ap.add_argument("--check", action="store_true", help="check the graph and exit")
     ap.add_argument("--quiet", action="store_true", help="hide the nodes' log lines")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     overrides = list(a.set)
     try:
-        g = load_graph(a.graph, overrides)
+        g = load_graph(a.graph, overrides, composed=a.compose)
         if a.speed is not None and not a.replay:
             from bus.graph import node_class
 
@@ -61,6 +67,8 @@ def main(argv=None) -> int:
     if a.check:
         edges = sum(len(n.inputs) for n in g.nodes.values())
         print(f"{a.graph}: OK ({len(g.nodes)} nodes, {edges} edges, transport {g.transport})")
+        for name, ids in g.processes().items():
+            print(f"  process {name}: {', '.join(ids)}")
         risky = ports_in_ephemeral_range(g)
         if risky:
             low, high = ephemeral_port_range()

@@ -334,10 +334,11 @@ def parse_graph(text: str, path: str = "<graph>") -> tuple[Graph, list[str]]:
 
 
 def load_graph(path: str | Path, overrides: list[str] = (), check: bool = True,
-               types: Mapping | None = None) -> Graph:
+               types: Mapping | None = None, composed: bool = False) -> Graph:
     """Read, apply `--set node.param=value` overrides and check a graph; raises GraphError.
 
-    ``types``: a node type registry (name -> "module:Class") instead of the registered ones."""
+    ``types``: a node type registry (name -> "module:Class") instead of the registered ones.
+    ``composed``: its stages in one process (`compose`, launch.py --compose)."""
     p = Path(path)
     try:
         text = p.read_text()
@@ -351,6 +352,8 @@ def load_graph(path: str | Path, overrides: list[str] = (), check: bool = True,
     problems += apply_overrides(g, early)
     problems += expand_each(g)
     problems += apply_overrides(g, [ov for ov in overrides if ov not in early])
+    if composed and not problems:
+        compose(g)
     if check:
         problems += check_graph(g)
     if problems:
@@ -545,25 +548,56 @@ def check_processes(g: Graph) -> list[str]:
             values = {getattr(g.nodes[nid], key) for nid in ids}
             if len(values) > 1:
                 problems.append(f"{where}: its nodes differ in {key} ({', '.join(f'{nid}: {getattr(g.nodes[nid], key)!r}' for nid in ids)}): one process has one")
-        members = set(ids)
-        # outside nodes reachable downstream from the group, then any of them feeding the group again
-        downstream: dict = {}
-        for nid in g.topological_order():
-            n = g.nodes[nid]
-            if nid in members:
-                continue
-            via = [i.source_node for i in n.inputs.values()
-                   if i.source_node in members or i.source_node in downstream]
-            if via:
-                downstream[nid] = via[0]
-        for nid in ids:
-            for i in g.nodes[nid].inputs.values():
-                if i.source_node in downstream:
-                    problems.append(f"{g.path}:{i.line}: process {name!r}: input {nid}.{i.name} comes from "
-                                    f"{i.source_node!r}, which is fed from the process itself: a message would "
-                                    f"leave the process and come back (put {i.source_node!r} in it too, or "
-                                    f"leave {nid!r} out)")
+        for nid, i in _reentries(g, set(ids)):
+            problems.append(f"{g.path}:{i.line}: process {name!r}: input {nid}.{i.name} comes from "
+                            f"{i.source_node!r}, which is fed from the process itself: a message would "
+                            f"leave the process and come back (put {i.source_node!r} in it too, or "
+                            f"leave {nid!r} out)")
     return problems
+
+
+def _reentries(g: Graph, members: set) -> list:
+    """(node id, InputSpec) of each input of a member fed by a node outside `members` that is itself
+    fed from them (a message leaving the process and coming back in)."""
+    downstream: set = set()     # outside nodes reachable downstream from the members
+    for nid in g.topological_order():
+        if nid not in members and any(i.source_node in members or i.source_node in downstream
+                                      for i in g.nodes[nid].inputs.values()):
+            downstream.add(nid)
+    return [(nid, i) for nid in g.nodes if nid in members
+            for i in g.nodes[nid].inputs.values() if i.source_node in downstream]
+
+
+COMPOSED = "stages"
+
+
+def compose(g: Graph, name: str = COMPOSED) -> list[str]:
+    """`--compose`: every node that may share a process put in one, `name` (bus.container), so that a
+    user need not write `process:` per graph. A node may when it has inputs (a source runs alone),
+    says no `process:`, `host:` or `nice:` of its own, is respawned as by default, and its type does
+    not ask for a process of its own (Node.composable: the pose detector, whose cameras detect in
+    parallel); a node fed by an outside node that the others feed is left out (a message would
+    leave the process and come back: check_processes). The ids put in it (file order); none when
+    fewer than two may be."""
+    members = set()
+    for n in g.nodes.values():
+        try:
+            cls = node_class(n.type, g.types)
+        except Exception:      # named by check_graph
+            continue
+        if n.inputs and not n.process and n.host is None and not n.nice and n.respawn and cls.composable:
+            members.add(n.id)
+    while True:
+        back = {nid for nid, _ in _reentries(g, members)}
+        if not back:
+            break
+        members -= back
+    if len(members) < 2:
+        return []
+    ids = [nid for nid in g.nodes if nid in members]
+    for nid in ids:
+        g.nodes[nid].process = name
+    return ids
 
 
 def _cycles(g: Graph) -> list[str]:

@@ -115,6 +115,8 @@ class Node:
     # Messages a reliable consumer's pipe holds before publish waits for it (a node of large
     # messages, e.g. images, lowers it so a slow consumer holds it back early).
     reliable_hwm: ClassVar[int] = RELIABLE_HWM
+    # `--compose` (bus.graph.compose) may put it in one process with the graph's other stages
+    composable: ClassVar[bool] = True
 
     # ---- declarations (overridable for nodes whose ports depend on the graph) ----------
     @classmethod

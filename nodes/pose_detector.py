@@ -46,6 +46,8 @@ class PoseDetectorNode(Node):
     """Detects one person's body keypoints in one camera's images."""
 
     type_name = "pose_detector"
+    # a process of its own under --compose: each camera's MediaPipe runs beside the others' on its own core
+    composable = False
     inputs = {"image": CameraFrame}
     outputs = {"keypoints": CameraKeypoints}
     params = {

@@ -8,7 +8,10 @@ ones and the recorder still); graphs/positions.yaml on a real clip run composed 
 identical files, every composed node tracing its messages; a composed node that raises on some
 messages logged and counted as alone, with the same files as the same graph uncomposed (and a node's
 and a process's `nice:` applied: the niceness its process runs at); Ctrl-C in
-mid-take flowing through a composed chain to the sink.
+mid-take flowing through a composed chain to the sink. `--compose` (bus.graph.compose): which
+nodes it puts in one process (not the sources, the detectors, a node of another nice or one whose
+message would leave and come back), shown by `--check`, and positions.yaml composed so writing the
+same files; tools.batch passing it on.
 """
 from __future__ import annotations
 
@@ -21,7 +24,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from bus.graph import check_graph, load_graph, node_runtime_spec, parse_graph
+from bus.graph import check_graph, compose, load_graph, node_runtime_spec, parse_graph
 from tests.conftest import ROOT
 
 CLIP = "xia_neutral_walk_01"
@@ -208,3 +211,47 @@ def test_only_part_of_a_process_is_refused(tmp_path):
     g = load_graph(composed("positions.yaml", tmp_path))
     with pytest.raises(ValueError, match="share process 'stages'.*run all of them here or none"):
         Supervisor(g, only=["source", "outliers"])
+
+
+def test_compose_puts_every_stage_but_the_sources_and_detectors_in_one_process():
+    g = load_graph(ROOT / "graphs" / "video.yaml", composed=True)
+    assert g.processes() == {"stages": ["triangulate", "outliers", "scaler", "lengths", "spline", "ik", "limits",
+                                        "renderer"]}
+    assert g.nodes["capture"].process is None and g.nodes["pose_left"].process is None
+    assert load_graph(ROOT / "graphs" / "video.yaml").processes() == {}      # the default: a process a node
+    g = load_graph(ROOT / "graphs" / "positions.yaml", composed=True)
+    assert g.processes() == {"stages": [*STAGES, "sink"]}
+
+
+def test_compose_leaves_out_a_node_of_its_own_nice_and_what_would_come_back_through_it():
+    g, found = parse_graph(chain(c_extra="nice: 5"), "g.yaml")
+    assert compose(g) == ["outliers", "scaler"] and check_graph(g) == []
+    # scaler niced: lengths is fed through it from outliers (out and back), so it stays out too,
+    # and outliers alone makes no process
+    g, found = parse_graph(chain(b_extra="nice: 5"), "g.yaml")
+    assert compose(g) == [] and g.processes() == {} and check_graph(g) == []
+    # a process the graph names is kept as it is
+    g, found = parse_graph(chain(a_extra="process: mine", b_extra="process: mine"), "g.yaml")
+    assert compose(g) == [] and g.processes() == {"mine": ["outliers", "scaler"]}
+
+
+def test_launch_compose_check_names_the_process():
+    r = subprocess.run([sys.executable, "launch.py", "graphs/video.yaml", "--compose", "--check"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "process stages: triangulate, outliers, scaler, lengths, spline, ik, limits, renderer" in r.stdout
+
+
+def test_launch_compose_writes_the_same_files(clip, tmp_path):
+    from tools.batch import launch_argv
+
+    plain = launch(ROOT / "graphs" / "positions.yaml", clip, tmp_path / "plain")
+    assert plain.returncode == 0, plain.stdout + plain.stderr
+    argv = launch_argv("launch.py", "graphs/positions.yaml", [f"source.path={clip}", f"sink.dir={tmp_path / 'comp'}"],
+                       compose=True)
+    assert "--compose" in argv
+    comp = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert comp.returncode == 0, comp.stdout + comp.stderr
+    a, b = files(tmp_path / "plain"), files(tmp_path / "comp")
+    assert "joints.csv" in a and a.keys() == b.keys() and [k for k in a if a[k] != b[k]] == []
+    assert "[sink] INFO done" in comp.stdout + comp.stderr

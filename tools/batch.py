@@ -273,10 +273,10 @@ def content_hash(take: Take) -> str:
 
 
 # ---- one take (runs on a Dask worker) --------------------------------------------------------
-def launch_argv(launch: str, graph: str, sets: list[str]) -> list[str]:
-    """The command that runs one take: `python launch.py GRAPH --no-progress --set ...` (what
-    bench/batch.py's sequential loop runs too, so that both give a take the same settings)."""
-    argv = [sys.executable, str(launch), str(graph), "--no-progress"]
+def launch_argv(launch: str, graph: str, sets: list[str], compose: bool = False) -> list[str]:
+    """The command that runs one take: `python launch.py GRAPH --no-progress [--compose] --set ...`
+    (what bench/batch.py's sequential loop runs too, so that both give a take the same settings)."""
+    argv = [sys.executable, str(launch), str(graph), "--no-progress"] + (["--compose"] if compose else [])
     for s in sets:
         argv += ["--set", s]
     return argv
@@ -316,7 +316,8 @@ def run_take(spec: dict) -> dict:
     final = Path(spec["out"])
     tmp = final.parent / PARTIAL / f"{final.name}-{uuid.uuid4().hex[:10]}"
     tmp.mkdir(parents=True)
-    argv = launch_argv(spec["launch"], spec["graph"], spec["sets"] + [f"{spec['output_param']}={tmp}"])
+    argv = launch_argv(spec["launch"], spec["graph"], spec["sets"] + [f"{spec['output_param']}={tmp}"],
+                       spec.get("compose", False))
     try:
         from distributed import get_worker
 
@@ -504,7 +505,7 @@ def take_cost(take: Take) -> float:
     return cost + STAGES_FRAME_S * longest
 
 
-def run_session(takes: list[Take], out: Path, client, force: bool = False, progress: bool = True,
+def run_session(takes: list[Take], out: Path, client, force: bool = False, progress: bool = True, compose: bool = False,
                 timeout: float | None = None) -> list[dict]:
     """Run the session's takes on `client` (skipping the unchanged ones); the records in session order."""
     from distributed import as_completed
@@ -533,7 +534,7 @@ def run_session(takes: list[Take], out: Path, client, force: bool = False, progr
                       "truth": str(t.truth.resolve()) if t.truth else None,
                       "output_param": OUTPUT_PARAM[t.graph], "out": str((out / t.name).resolve()),
                       "launch": str(ROOT / "launch.py"), "cwd": str(ROOT), "timeout": timeout,
-                      "cost": take_cost(t)})
+                      "cost": take_cost(t), "compose": compose})
     # The costliest takes first (submitted first and at a higher priority), so that a long take
     # does not start last and keep one worker busy alone at the end.
     specs.sort(key=lambda sp: -sp["cost"])
@@ -639,6 +640,8 @@ def main(argv=None) -> int:
                     help="LocalCluster: takes each worker runs at once (default 1; bench/RESULTS.md \"Batch processing\")")
     ap.add_argument("--connect-timeout", type=float, default=5.0, help="seconds to reach --scheduler")
     ap.add_argument("--take-timeout", type=float, default=None, help="seconds before a take is stopped and failed")
+    ap.add_argument("--compose", action=argparse.BooleanOptionalAction, default=False,
+                    help="each take's stages in one process (launch.py --compose; the same outputs)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     session, out = Path(a.session), Path(a.out)
@@ -662,7 +665,8 @@ def main(argv=None) -> int:
         print(e, file=sys.stderr)
         return 2
     try:
-        records = run_session(takes, out, client, force=a.force, progress=not a.no_progress, timeout=a.take_timeout)
+        records = run_session(takes, out, client, force=a.force, progress=not a.no_progress, timeout=a.take_timeout,
+                              compose=a.compose)
     finally:
         cluster = client.cluster
         client.close()
