@@ -41,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
-from tools.batch import OUTPUT_PARAM, LoopbackCluster, find_takes, launch_argv  # noqa: E402
+from tools.batch import COMPOSE, OUTPUT_PARAM, LoopbackCluster, find_takes, launch_argv  # noqa: E402
 
 SECTION = "Batch processing (tools.batch on Dask)"
 ORDER_SECTION = "Batch: longest first against the CPU ceiling (issue #26)"
@@ -199,7 +199,8 @@ def sequential(session: Path, out: Path) -> tuple[float, dict, float]:
     cpu0 = children_cpu_s()
     t0 = time.perf_counter()
     for t in takes:
-        argv = launch_argv(ROOT / "launch.py", ROOT / t.graph, t.sets + [f"{OUTPUT_PARAM[t.graph]}={out / t.name}"])
+        argv = launch_argv(ROOT / "launch.py", ROOT / t.graph, t.sets + [f"{OUTPUT_PARAM[t.graph]}={out / t.name}"],
+                           COMPOSE)
         with open(out.parent / f"seq-{t.name}.log", "wb") as log:
             status[t.name] = subprocess.run(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
     return time.perf_counter() - t0, status, children_cpu_s() - cpu0

@@ -7,9 +7,12 @@ run plain and composed, alternating (the order swapped each round), with the ver
 tools.batch gives it: wall time, CPU seconds of launch.py and every node process (they are reaped,
 so RUSAGE_CHILDREN counts them), and whether every output file is byte-identical to the plain
 run's (all but bench/batch.py's NOT_COMPARED: log, video, images, report). With `--batch`, the same
-session through tools.batch with `--compose` and `--no-compose`, alternating.
+session (or with `--mixed`, bench/batch.py's session of takes of different lengths: BVH clips,
+three demo pairs, the renders' walk with 4 cameras and dance with 3) through tools.batch with
+`--compose` and `--no-compose`, alternating, the outputs compared between the two.
 
     python bench/compose.py --rounds 2 [--batch 2] [--json OUT.json]
+    python bench/compose.py --rounds 0 --batch 1 --mixed
 """
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench.batch import ENV, SHARED, batch, build_session, children_cpu_s, differing  # noqa: E402
+from bench.batch import ENV, SHARED, batch, build_session, children_cpu_s, differing, mixed_session  # noqa: E402
 from tools.batch import OUTPUT_PARAM, find_takes, launch_argv  # noqa: E402
 
 
@@ -58,11 +61,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--batch", type=int, default=0, metavar="ROUNDS", help="tools.batch on and off, this many rounds")
+    ap.add_argument("--mixed", action="store_true", help="--batch on bench/batch.py's session of mixed lengths")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--keep", type=Path, help="a folder for the runs (default: a temporary one)")
     a = ap.parse_args(argv)
     work = a.keep or Path(tempfile.mkdtemp(prefix="compose-bench-"))
-    sess = session(work / "session")
+    sess = mixed_session(work / "session") if a.mixed else session(work / "session")
     takes, _ = find_takes(sess)
     rows, same = [], {}
     for r in range(a.rounds):
@@ -84,7 +88,10 @@ def main(argv=None) -> int:
             cpu0 = children_cpu_s()
             wall, code, _ = batch(sess, out, "--force", "--compose" if compose else "--no-compose")
             row = {"round": r, "composed": compose, "wall": wall, "cpu": children_cpu_s() - cpu0, "exit": code,
-                   "load": load, "differing": differing(work / "r0_plain", out)}
+                   "load": load}
+            other = work / f"batch{r}_{'plain' if compose else 'composed'}"
+            if other.exists():
+                row["differing"] = differing(other, out)
             batches.append(row)
             print(json.dumps(row), flush=True)
     if a.json:

@@ -1,6 +1,6 @@
 """Batch a capture session: every take of a folder through its graph, on Dask.
 
-    python -m tools.batch SESSION_DIR --out OUT_DIR [--set NODE.PARAM=VALUE]... [--force]
+    python -m tools.batch SESSION_DIR --out OUT_DIR [--set NODE.PARAM=VALUE]... [--force] [--no-compose]
                           [--scheduler tcp://HOST:8786 | --workers N [--takes-per-worker K]] [--no-progress]
 
 A take is, directly inside SESSION_DIR (sorted by name; names starting with `.` or `_` and
@@ -25,7 +25,9 @@ ignored and listed. `session.yaml` (optional, yaml.safe_load):
 Settings in force, later winning: the graph's, session.yaml's `set`, the command line's `--set`,
 the take's own `set`.
 
-Each take runs `python launch.py GRAPH ...` (the graph is several processes) as a subprocess of
+Each take runs `python launch.py GRAPH --compose ...` (the graph is several processes: its
+sources and detectors, and its stages in one, launch.py --compose, which costs less CPU for the
+same files: bench/RESULTS.md "Composed offline"; `--no-compose`: a process a node) as a subprocess of
 one Dask task, into OUT_DIR/.partial/, renamed to OUT_DIR/<take>/ when it is done, so a take
 retried elsewhere (its worker died) never leaves half outputs. OUT_DIR/<take>/ holds the graph's
 outputs, log.txt (everything the launch printed) and take.json (its record: status, exit code,
@@ -273,6 +275,10 @@ def content_hash(take: Take) -> str:
 
 
 # ---- one take (runs on a Dask worker) --------------------------------------------------------
+# a take's stages in one process (launch.py --compose) unless --no-compose
+COMPOSE = True
+
+
 def launch_argv(launch: str, graph: str, sets: list[str], compose: bool = False) -> list[str]:
     """The command that runs one take: `python launch.py GRAPH --no-progress [--compose] --set ...`
     (what bench/batch.py's sequential loop runs too, so that both give a take the same settings)."""
@@ -505,7 +511,7 @@ def take_cost(take: Take) -> float:
     return cost + STAGES_FRAME_S * longest
 
 
-def run_session(takes: list[Take], out: Path, client, force: bool = False, progress: bool = True, compose: bool = False,
+def run_session(takes: list[Take], out: Path, client, force: bool = False, progress: bool = True, compose: bool = COMPOSE,
                 timeout: float | None = None) -> list[dict]:
     """Run the session's takes on `client` (skipping the unchanged ones); the records in session order."""
     from distributed import as_completed
@@ -640,8 +646,9 @@ def main(argv=None) -> int:
                     help="LocalCluster: takes each worker runs at once (default 1; bench/RESULTS.md \"Batch processing\")")
     ap.add_argument("--connect-timeout", type=float, default=5.0, help="seconds to reach --scheduler")
     ap.add_argument("--take-timeout", type=float, default=None, help="seconds before a take is stopped and failed")
-    ap.add_argument("--compose", action=argparse.BooleanOptionalAction, default=False,
-                    help="each take's stages in one process (launch.py --compose; the same outputs)")
+    ap.add_argument("--compose", action=argparse.BooleanOptionalAction, default=COMPOSE,
+                    help="each take's stages in one process (launch.py --compose, the default: the same outputs "
+                         "for less CPU); --no-compose: a process a node")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     session, out = Path(a.session), Path(a.out)
