@@ -62,6 +62,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--batch", type=int, default=0, metavar="ROUNDS", help="tools.batch on and off, this many rounds")
     ap.add_argument("--mixed", action="store_true", help="--batch on bench/batch.py's session of mixed lengths")
+    ap.add_argument("--composed-first", action="store_true", help="--batch's first round composed first")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--keep", type=Path, help="a folder for the runs (default: a temporary one)")
     a = ap.parse_args(argv)
@@ -82,7 +83,7 @@ def main(argv=None) -> int:
         print(f"round {r}: files differing from plain: {same[r] or 'none'}", flush=True)
     batches = []
     for r in range(a.batch):
-        for compose in ((False, True) if r % 2 == 0 else (True, False)):
+        for compose in ((False, True) if (r + a.composed_first) % 2 == 0 else (True, False)):
             out = work / f"batch{r}_{'composed' if compose else 'plain'}"
             load = os.getloadavg()[0]
             cpu0 = children_cpu_s()
