@@ -7,7 +7,8 @@ as the README shows (`python -m tools.calibrate import --from qualisys ... --cro
 the video stems pick the pair. Timed, in this order, on the same session:
 
 - sequential: a loop over `python launch.py GRAPH ...`, each take with the very settings
-  tools.batch gives it (tools.batch.find_takes), into its own folder;
+  tools.batch gives it (tools.batch.find_takes; `--compose` as tools.batch.COMPOSE says), into
+  its own folder;
 - `python -m tools.batch SESSION --out OUT --force` on its LocalCluster (the cluster's start
   counted in the wall time, as a user meets it);
 - the same with `--scheduler` to a `dask scheduler` and two `dask worker` processes started
