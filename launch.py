@@ -51,6 +51,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     overrides = list(a.set)
+    if a.compose and a.replay:
+        print("--compose with --replay: a replay runs one node alone", file=sys.stderr)
+        return 2
     try:
         g = load_graph(a.graph, overrides, composed=a.compose)
         if a.speed is not None and not a.replay:
