@@ -240,6 +240,9 @@ def test_launch_compose_check_names_the_process():
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "process stages: triangulate, outliers, scaler, lengths, spline, ik, limits, renderer" in r.stdout
+    r = subprocess.run([sys.executable, "launch.py", "graphs/positions.yaml", "--compose", "--replay", "x.mcap",
+                        "--only", "spline"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--compose with --replay" in r.stderr
 
 
 def test_launch_compose_writes_the_same_files(clip, tmp_path):
