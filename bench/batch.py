@@ -7,7 +7,8 @@ as the README shows (`python -m tools.calibrate import --from qualisys ... --cro
 the video stems pick the pair. Timed, in this order, on the same session:
 
 - sequential: a loop over `python launch.py GRAPH ...`, each take with the very settings
-  tools.batch gives it (tools.batch.find_takes), into its own folder;
+  tools.batch gives it (tools.batch.find_takes; `--compose` as tools.batch.COMPOSE says), into
+  its own folder;
 - `python -m tools.batch SESSION --out OUT --force` on its LocalCluster (the cluster's start
   counted in the wall time, as a user meets it);
 - the same with `--scheduler` to a `dask scheduler` and two `dask worker` processes started
@@ -41,7 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench import results  # noqa: E402
-from tools.batch import OUTPUT_PARAM, LoopbackCluster, find_takes, launch_argv  # noqa: E402
+from tools.batch import COMPOSE, OUTPUT_PARAM, LoopbackCluster, find_takes, launch_argv  # noqa: E402
 
 SECTION = "Batch processing (tools.batch on Dask)"
 ORDER_SECTION = "Batch: longest first against the CPU ceiling (issue #26)"
@@ -199,7 +200,8 @@ def sequential(session: Path, out: Path) -> tuple[float, dict, float]:
     cpu0 = children_cpu_s()
     t0 = time.perf_counter()
     for t in takes:
-        argv = launch_argv(ROOT / "launch.py", ROOT / t.graph, t.sets + [f"{OUTPUT_PARAM[t.graph]}={out / t.name}"])
+        argv = launch_argv(ROOT / "launch.py", ROOT / t.graph, t.sets + [f"{OUTPUT_PARAM[t.graph]}={out / t.name}"],
+                           COMPOSE)
         with open(out.parent / f"seq-{t.name}.log", "wb") as log:
             status[t.name] = subprocess.run(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
     return time.perf_counter() - t0, status, children_cpu_s() - cpu0
