@@ -841,7 +841,7 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
                        reprojection_weight: float = 0.5, anatomy_weight: float = 0.02,
                        up: Sequence[float] = (0.0, 1.0, 0.0), view_continuity_weight: float = 1.0,
                        previous_px: np.ndarray | None = None, track_max_px: float | None = 20.0,
-                       point_weights: np.ndarray | None = None, swap_cost: float = 1e-3) -> LeftRight:
+                       point_weights: np.ndarray | None = None, swap_cost=1e-3) -> LeftRight:
     """Undo left/right swaps of single views, and decide which of the two tracks is the person's left.
 
     points_px (V, T, J, 2) pixels (NaN: not seen), confidence (V, T, J); swap_groups: per group,
@@ -875,8 +875,9 @@ def resolve_left_right(group: CameraGroup, points_px: np.ndarray, confidence: np
       right, along up × facing (`facing` (T, 3): the person's horizontal facing direction, e.g.
       `facing_from_head`), which over many frames decides which track is the person's left
       (anatomy_weight (T,): each frame its own, e.g. as good as the facing: resolve_left_right_offline).
-    A swapped view costs `swap_cost` (m, per frame and view; default 1 mm) more, so ties keep the
-    detector's labels; a larger one asks a swap to earn its place by that much in every frame. point_weights (J,): each
+    A swapped view costs `swap_cost` (m, per frame and view; default 1 mm; or one per swap group) more,
+    so ties keep the detector's labels; a larger one asks a swap to earn its place by that much in every
+    frame. point_weights (J,): each
     point's share of every term (the geometry's sum, the motions' and the anatomy's means; default
     1 — e.g. a limb's other keypoints, grouped with its effector, lighter than the effector:
     motion.capture.pose.LIMB_LEFT_RIGHT).
@@ -911,6 +912,7 @@ def _resolve_left_right(group, points_px, confidence, swap_groups, facing, previ
     if previous_px is not None:
         prev_norm = group.normalise(np.asarray(previous_px, np.float64).reshape(V, 1, J, 2))[:, 0]
     terms = []
+    costs = np.broadcast_to(np.asarray(swap_cost, np.float64), (len(swap_groups),))
     for g, pairs in enumerate(swap_groups):
         joints = [j for p in pairs for j in p]
         local = [(2 * k, 2 * k + 1) for k in range(len(pairs))]
@@ -923,7 +925,7 @@ def _resolve_left_right(group, points_px, confidence, swap_groups, facing, previ
         aw = np.asarray(anatomy_weight, np.float64)           # one weight, or each frame's (T,)
         new = _state_terms(sub_n[:, done:], sub_c[:, done:], P, focal, states, local, jw,
                            None if left_dir is None else left_dir[done:], check_tracks, cap_px,
-                           reprojection_weight, swap_cost, aw[done:] if aw.ndim else aw)
+                           reprojection_weight, costs[g], aw[done:] if aw.ndim else aw)
         if done:
             new = tuple(np.concatenate([old, fresh], axis=1) for old, fresh in zip(known[g], new))
         terms.append(new)

@@ -468,6 +468,18 @@ LIMB_SWAP_COST_M = 0.05
 # pelvis to follow. Chosen on the dance (its legs right from 0.05 up; the facing pair cam1 + cam3
 # goes wrong from 0.7), the walk held out: bench/RESULTS.md "Back views' left and right".
 LIMB_ANATOMY_PER_SINE = 0.2
+# Over a whole take a view's leg (hip, knee, ankle) is taken as swapped where that earns 2 cm a frame
+# (its arm keeps LIMB_SWAP_COST_M; live decisions keep it for both). In a side view MediaPipe can carry
+# both legs' labels across for several frames as the legs pass (the rendered walk's cam4, frames
+# 106-112: its knees and ankles each 45-107 px from their own truth, 1-21 px from the other's) while
+# the two views' geometry fits either labelling within 2-8 px: with 5 cm a frame the crossed legs were
+# kept, the left knee 30-46 cm and its ankle 27-53 cm off the truth, bone lengths and all (the
+# triangulate stage holds them), so no later stage could tell; their jumps in and out of the track
+# then earn the swap. Chosen on the walk (wrong leg-frames of its six pairs' views, 0.5 / 1 / 2 / 3 /
+# 5 / 10 cm: 77 / 59 / 61 / 62 / 68 / 74; 1 cm is next to 0.5 cm's cliff on cam3 + cam4, 7 -> 24), the
+# dance held out (2 cm: 81 against 5 cm's 80): bench/RESULTS.md "Knee and hip flexion: the legs'
+# left and right over the take (issue #25)".
+TAKE_LEG_SWAP_COST_M = 0.02
 LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
                    "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)],
                    "swap_cost": LIMB_SWAP_COST_M}
@@ -531,7 +543,8 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
 
     px, conf = limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf)
     nose = _nose(keypoints_px, keypoints_conf)
-    kw = {**LIMB_LEFT_RIGHT, "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, **resolve_kw}
+    kw = {**LIMB_LEFT_RIGHT, "swap_cost": (LIMB_SWAP_COST_M, TAKE_LEG_SWAP_COST_M),
+          "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, **resolve_kw}
     if not trunk_apart:
         lr = resolve_left_right_offline(group, px, conf, *nose, **kw)
         return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
