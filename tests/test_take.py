@@ -187,3 +187,57 @@ def test_a_take_decides_the_shoulders_and_hips_apart_when_asked(walk, monkeypatc
     assert shapes == [(3, 60, 2), (3, 60, 4)]
     assert sum(r is not None for r in on.results) == sum(r is not None for r in off.results) == 60
     assert all(np.isfinite(r.positions).any() for r in on.results)
+
+
+def _take_views(clip, cams):
+    from motion.capture.multiview import load_camera_group
+    from tests.test_cameras import _render_take
+
+    views = [take.stack_views(got, cams) for _, got in _render_take(clip, cams)]
+    fields = (np.stack([v[k] for v in views], axis=1) for k in ("px", "conf", "reason", "kpx", "kconf"))
+    return load_camera_group(clip / "calib.yaml").subset(list(cams)), *fields
+
+
+def test_the_takes_legs_are_swapped_for_less_than_its_arms(shared_data, monkeypatch):
+    """Over a take a view's leg is taken as swapped where that earns pose.TAKE_LEG_SWAP_COST_M (2 cm) a
+    frame, its arm LIMB_SWAP_COST_M (5 cm): on the rendered dance's cam2 + cam3 (its precomputed
+    landmarks) cam2's legs crossed in frames 21 and 31 with 5 cm are uncrossed with 2 cm (against the
+    truth's projected knees and ankles), the arms' decision the same; a leg's cost past any gain keeps
+    every leg as detected while the arms are decided as before (resolve_left_right's cost per group)."""
+    from bench.truth import load_truth
+    from bench.whole_body import POINTS
+    from motion.capture import pose
+
+    clip = shared_data / "render" / "dance"
+    cams = ("cam2", "cam3")
+    if not all((clip / "mediapipe" / f"{c}.npy").is_file() for c in cams):
+        pytest.skip(f"the dance render's MediaPipe landmarks not found in {clip / 'mediapipe'}")
+    group, px, conf, reason, kpx, kconf = _take_views(clip, cams)
+    at = {n: k for k, n in enumerate(POINTS)}
+    tp = group.project(load_truth(clip))
+
+    def crossed(swapped):
+        out = []
+        for v in range(2):
+            s = swapped[v, :, 1][:, None]
+            ankle = np.where(s, kpx[v][:, pose._K["right_ankle"]], kpx[v][:, pose._K["left_ankle"]])
+            knee = np.where(s, kpx[v][:, pose._K["right_knee"]], kpx[v][:, pose._K["left_knee"]])
+            own = (np.linalg.norm(ankle - tp[v][:, at["LeftFoot"]], axis=-1)
+                   + np.linalg.norm(knee - tp[v][:, at["LeftKnee"]], axis=-1))
+            other = (np.linalg.norm(ankle - tp[v][:, at["RightFoot"]], axis=-1)
+                     + np.linalg.norm(knee - tp[v][:, at["RightKnee"]], axis=-1))
+            apart = np.linalg.norm(tp[v][:, at["LeftFoot"]] - tp[v][:, at["RightFoot"]], axis=-1) > 15
+            out.append(np.flatnonzero((other + 10 < own) & apart).tolist())
+        return out
+
+    assert pose.TAKE_LEG_SWAP_COST_M < pose.LIMB_SWAP_COST_M
+    now = take.left_right_over_take(group, px, conf, reason, kpx, kconf, 15.0)
+    assert now.shape == (2, len(kpx[0]), 2)
+    monkeypatch.setattr(pose, "TAKE_LEG_SWAP_COST_M", pose.LIMB_SWAP_COST_M)
+    before = take.left_right_over_take(group, px, conf, reason, kpx, kconf, 15.0)
+    assert crossed(before) == [[21, 31], []] and crossed(now) == [[], []]
+    np.testing.assert_array_equal(now[:, :, 0], before[:, :, 0])
+    monkeypatch.setattr(pose, "TAKE_LEG_SWAP_COST_M", 100.0)
+    held = take.left_right_over_take(group, px, conf, reason, kpx, kconf, 15.0)
+    assert not held[:, :, 1].any() and before[:, :, 1].any()
+    np.testing.assert_array_equal(held[:, :, 0], before[:, :, 0])
