@@ -471,14 +471,15 @@ LIMB_ANATOMY_PER_SINE = 0.2
 # Over a whole take a view's leg (hip, knee, ankle) is taken as swapped where that earns 2 cm a frame
 # (its arm keeps LIMB_SWAP_COST_M; live decisions keep it for both). In a side view MediaPipe can carry
 # both legs' labels across for several frames as the legs pass (the rendered walk's cam4, frames
-# 106-112: its knees and ankles each 45-107 px from their own truth, 1-21 px from the other's) while
+# 106-112: its knees and ankles each 41-107 px from their own truth, 1-21 px from the other's) while
 # the two views' geometry fits either labelling within 2-8 px: with 5 cm a frame the crossed legs were
 # kept, the left knee 30-46 cm and its ankle 27-53 cm off the truth, bone lengths and all (the
 # triangulate stage holds them), so no later stage could tell; their jumps in and out of the track
 # then earn the swap. Chosen on the walk (wrong leg-frames of its six pairs' views, 0.5 / 1 / 2 / 3 /
 # 5 / 10 cm: 77 / 59 / 61 / 62 / 68 / 74; 1 cm is next to 0.5 cm's cliff on cam3 + cam4, 7 -> 24), the
-# dance held out (2 cm: 81 against 5 cm's 80): bench/RESULTS.md "Knee and hip flexion: the legs'
-# left and right over the take (issue #25)".
+# dance held out (2 cm: 81 against 5 cm's 80; through the graph its cam1 + cam2 worse, hip flexion
+# 6.4 -> 8.3°, where cam1 crosses the ankles alone and the leg's swap crosses its hips): bench/RESULTS.md
+# "Knee and hip flexion: the legs' left and right over the take (issue #25)".
 TAKE_LEG_SWAP_COST_M = 0.02
 LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
                    "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)],
@@ -533,7 +534,8 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
 
     effectors_px (V, T, 5, 2) (NaN: not seen), effectors_conf (V, T, 5), keypoints_px (V, T, K, 2)
     and keypoints_conf (V, T, K) in KEYPOINT_NAMES order. motion.capture.multiview.resolve_left_right_offline
-    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE), each
+    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE; a view's arm
+    swapped where that earns LIMB_SWAP_COST_M a frame, its leg TAKE_LEG_SWAP_COST_M), each
     limb whole (LIMB_SWAP_GROUPS) or, trunk_apart, the shoulders and hips decided apart from their limbs
     (LIMB_SWAP_GROUPS_APART); returns its LeftRight with the effectors alone (points_px (V, T, 5, 2),
     confidence, swapped (V, T, 2): the hand's limb, the foot's limb; or (V, T, 4) trunk_apart: the arm
