@@ -1,8 +1,9 @@
 """motion.capture.take, what the triangulate node (detector pose) decides over arrays: its parameters
 checked together, the live triangulation they set, the joined frames through the actor queue, a
 frame's points and each view's errors, the take's tally (counts, stats, faults, why nothing was
-triangulated) and the sentences of the whole take; on the walk render's precomputed MediaPipe
-landmarks (../shared/data/render/walk, skips without it)."""
+triangulated), the sentences of the whole take and the legs' left/right swap cost; on the walk
+render's precomputed MediaPipe landmarks (../shared/data/render/walk; the legs: the dance's cam2 +
+cam3; skips without them)."""
 from __future__ import annotations
 
 import numpy as np
