@@ -26,14 +26,17 @@ def _dance_pair(shared_data, pair):
 
 def _whole_leg(group, E, C, K, KC, **kw) -> np.ndarray:
     """(V, T, 2) the left/right decision with each leg whole, its hips with it (motion.capture.pose.
-    LIMB_LEFT_RIGHT, as left_right_of_views decided before the hips were decided apart)."""
+    LIMB_LEFT_RIGHT, the take's leg cost TAKE_LEG_SWAP_COST_M, as left_right_of_views decided before the
+    hips were decided apart)."""
     from motion.capture.multiview import resolve_left_right_offline
-    from motion.capture.pose import KEYPOINT_NAMES, LIMB_ANATOMY_PER_SINE, LIMB_LEFT_RIGHT, limb_points
+    from motion.capture.pose import (KEYPOINT_NAMES, LIMB_ANATOMY_PER_SINE, LIMB_LEFT_RIGHT, LIMB_SWAP_COST_M,
+                                     TAKE_LEG_SWAP_COST_M, limb_points)
 
     nose = KEYPOINT_NAMES.index("nose")
     return resolve_left_right_offline(group, *limb_points(E, C, K, KC), K[:, :, nose], KC[:, :, nose],
-                                      **{**LIMB_LEFT_RIGHT, "anatomy_per_sine": LIMB_ANATOMY_PER_SINE,
-                                         "track_max_px": 15.0, **kw}).swapped
+                                      **{**LIMB_LEFT_RIGHT, "swap_cost": (LIMB_SWAP_COST_M, TAKE_LEG_SWAP_COST_M),
+                                         "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, "track_max_px": 15.0,
+                                         **kw}).swapped
 
 
 def test_a_back_views_crossed_legs_are_undone(shared_data):
@@ -44,10 +47,11 @@ def test_a_back_views_crossed_legs_are_undone(shared_data):
     fix the facing (LIMB_ANATOMY_PER_SINE), and the hips decided apart, every frame's legs of 15-40
     lie on their own side."""
     from bench.back_views import crossed_limbs
-    from motion.capture.pose import left_right_of_views, swap_limb_points
+    from motion.capture.pose import LIMB_SWAP_COST_M, left_right_of_views, swap_limb_points
 
     group, truth, (E, C, K, KC), px, conf = _dance_pair(shared_data, ["cam2", "cam3"])
-    before = _whole_leg(group, E, C, K, KC, anatomy_per_sine=None)
+    # as before: the leg's swap cost the arm's (the take's 2 cm alone undoes most of these too)
+    before = _whole_leg(group, E, C, K, KC, anatomy_per_sine=None, swap_cost=LIMB_SWAP_COST_M)
     after = left_right_of_views(group, E, C, K, KC, trunk_apart=True, track_max_px=15.0)
     crossed_before = crossed_limbs(group, *swap_limb_points(px, conf, before), truth)[:, 1]
     crossed = crossed_limbs(group, *swap_limb_points(px, conf, after.swapped), truth)[:, 1]
