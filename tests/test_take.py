@@ -173,7 +173,8 @@ def test_a_view_that_disagrees_is_set_aside_by_the_takes_own_scatter(walk, share
 def test_a_take_decides_the_shoulders_and_hips_apart_when_asked(walk, monkeypatch):
     """trunk_apart (the triangulate node's left_right_trunk_apart, off by default): the take's left/right
     decision has four groups a view (the arm below the shoulder, the leg below the hip, the shoulders,
-    the hips) and every frame is triangulated with it; off, two (each limb whole)."""
+    the hips) and every frame is triangulated with it; off, the same four columns, the shoulders' the
+    arm's (the knees and ankles decided apart from the hips alone: pose.TAKE_KNEE_SWAP_COST_M)."""
     group, frames = walk
     real, shapes = take.left_right_over_take, []
 
@@ -185,7 +186,7 @@ def test_a_take_decides_the_shoulders_and_hips_apart_when_asked(walk, monkeypatc
     monkeypatch.setattr(take, "left_right_over_take", recorded)
     off = take.triangulate_take(group, frames, CAMERAS, 15.0, 30.0, True)
     on = take.triangulate_take(group, frames, CAMERAS, 15.0, 30.0, True, trunk_apart=True)
-    assert shapes == [(3, 60, 2), (3, 60, 4)]
+    assert shapes == [(3, 60, 4), (3, 60, 4)]
     assert sum(r is not None for r in on.results) == sum(r is not None for r in off.results) == 60
     assert all(np.isfinite(r.positions).any() for r in on.results)
 
@@ -199,12 +200,14 @@ def _take_views(clip, cams):
     return load_camera_group(clip / "calib.yaml").subset(list(cams)), *fields
 
 
-def test_the_takes_legs_are_swapped_for_less_than_its_arms(shared_data, monkeypatch):
-    """Over a take a view's leg is taken as swapped where that earns pose.TAKE_LEG_SWAP_COST_M (2 cm) a
-    frame, its arm LIMB_SWAP_COST_M (5 cm): on the rendered dance's cam2 + cam3 (its precomputed
-    landmarks) cam2's legs crossed in frames 21 and 31 with 5 cm are uncrossed with 2 cm (against the
-    truth's projected knees and ankles), the arms' decision the same; a leg's cost past any gain keeps
-    every leg as detected while the arms are decided as before (resolve_left_right's cost per group)."""
+def test_the_takes_knees_and_ankles_are_swapped_without_their_hips(shared_data, monkeypatch):
+    """Over a take a view's knees and ankles are taken as swapped apart from its hips where that earns
+    pose.TAKE_KNEE_SWAP_COST_M (3 cm) a frame, the hips keeping the whole leg's decision
+    (TAKE_LEG_SWAP_COST_M, the arm's 5 cm): on the rendered dance's cam2 + cam3 (its precomputed
+    landmarks) cam2's legs crossed in frames 21 and 31 with the leg whole are crossed in 21 alone
+    (against the truth's projected knees and ankles), the hips' and arms' decisions the leg whole's; a
+    knee cost past any gain swaps no knee without its hip. The whole leg at 2 cm a frame (tried:
+    resolve_left_right's cost per group) uncrosses both, its hips with it."""
     from bench.truth import load_truth
     from bench.whole_body import POINTS
     from motion.capture import pose
@@ -231,14 +234,25 @@ def test_the_takes_legs_are_swapped_for_less_than_its_arms(shared_data, monkeypa
             out.append(np.flatnonzero((other + 10 < own) & apart).tolist())
         return out
 
-    assert pose.TAKE_LEG_SWAP_COST_M < pose.LIMB_SWAP_COST_M
-    now = take.left_right_over_take(group, px, conf, reason, kpx, kconf, 15.0)
-    assert now.shape == (2, len(kpx[0]), 2)
-    monkeypatch.setattr(pose, "TAKE_LEG_SWAP_COST_M", pose.LIMB_SWAP_COST_M)
-    before = take.left_right_over_take(group, px, conf, reason, kpx, kconf, 15.0)
-    assert crossed(before) == [[21, 31], []] and crossed(now) == [[], []]
-    np.testing.assert_array_equal(now[:, :, 0], before[:, :, 0])
-    monkeypatch.setattr(pose, "TAKE_LEG_SWAP_COST_M", 100.0)
-    held = take.left_right_over_take(group, px, conf, reason, kpx, kconf, 15.0)
-    assert not held[:, :, 1].any() and before[:, :, 1].any()
-    np.testing.assert_array_equal(held[:, :, 0], before[:, :, 0])
+    def decided():
+        return take.left_right_over_take(group, px, conf, reason, kpx, kconf, 15.0)
+
+    assert pose.TAKE_LEG_SWAP_COST_M == pose.LIMB_SWAP_COST_M and pose.TAKE_KNEE_SWAP_COST_M < pose.LIMB_SWAP_COST_M
+    now = decided()
+    assert now.shape == (2, len(kpx[0]), 4)                    # arm below the shoulder, knees, shoulders, hips
+    monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", None)
+    whole = decided()
+    assert whole.shape == (2, len(kpx[0]), 2)
+    assert crossed(whole) == [[21, 31], []] and crossed(now) == [[21], []]
+    for col, of_whole in ((0, 0), (2, 0), (3, 1)):
+        np.testing.assert_array_equal(now[:, :, col], whole[:, :, of_whole])
+    assert (now[:, :, 1] != now[:, :, 3]).any()
+    monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", 100.0)
+    held = decided()
+    assert not held[:, :, 1].any() and whole[:, :, 1].any()
+    np.testing.assert_array_equal(held[:, :, 3], whole[:, :, 1])
+    monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", None)
+    monkeypatch.setattr(pose, "TAKE_LEG_SWAP_COST_M", 0.02)
+    cheap = decided()
+    assert crossed(cheap) == [[], []]
+    np.testing.assert_array_equal(cheap[:, :, 0], whole[:, :, 0])

@@ -480,7 +480,12 @@ LIMB_ANATOMY_PER_SINE = 0.2
 # dance held out (2 cm: 81 against 5 cm's 80; through the graph its cam1 + cam2 worse, hip flexion
 # 6.4 -> 8.3°, where cam1 crosses the ankles alone and the leg's swap crosses its hips): bench/RESULTS.md
 # "Knee and hip flexion: the legs' left and right over the take (issue #25)".
-TAKE_LEG_SWAP_COST_M = 0.02
+TAKE_LEG_SWAP_COST_M = LIMB_SWAP_COST_M
+# Over a whole take, a view's knee and ankle (and the foot's keypoints) may be swapped without its hip,
+# where that earns this much a frame (m; None: the leg is decided whole): the hips keep the whole leg's
+# decision at TAKE_LEG_SWAP_COST_M, so a side view that crosses its knees and ankles as the legs pass
+# (its hips, 18-38 px apart, right) has them undone without the hips being carried across.
+TAKE_KNEE_SWAP_COST_M = 0.03
 LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
                    "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)],
                    "swap_cost": LIMB_SWAP_COST_M}
@@ -529,7 +534,7 @@ def _nose(keypoints_px, keypoints_conf) -> tuple[np.ndarray, np.ndarray]:
 
 
 def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypoints_conf, trunk_apart: bool = False,
-                        **resolve_kw):
+                        knee_swap_cost: float | None | str = "take", **resolve_kw):
     """The left/right fix of a clip seen by the cameras of `group`, each limb decided whole.
 
     effectors_px (V, T, 5, 2) (NaN: not seen), effectors_conf (V, T, 5), keypoints_px (V, T, K, 2)
@@ -540,6 +545,9 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
     (LIMB_SWAP_GROUPS_APART); returns its LeftRight with the effectors alone (points_px (V, T, 5, 2),
     confidence, swapped (V, T, 2): the hand's limb, the foot's limb; or (V, T, 4) trunk_apart: the arm
     below the shoulder, the leg below the hip, the shoulders, the hips; points (T, 5, 3)).
+    knee_swap_cost (m a frame; "take": TAKE_KNEE_SWAP_COST_M; None: the leg whole; not with trunk_apart):
+    the knees and ankles decided apart from the hips at that cost, the hips (and the arms) keeping the whole limbs' decision; swapped is then (V, T, 4) in
+    LIMB_SWAP_GROUPS_APART's order, the shoulders' column the arm's.
     """
     from motion.capture.multiview import LeftRight, resolve_left_right_offline
 
@@ -549,7 +557,18 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
           "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, **resolve_kw}
     if not trunk_apart:
         lr = resolve_left_right_offline(group, px, conf, *nose, **kw)
-        return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
+        if knee_swap_cost == "take":
+            knee_swap_cost = TAKE_KNEE_SWAP_COST_M
+        if knee_swap_cost is None:
+            return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
+        below = resolve_left_right_offline(group, px, conf, *nose, **{
+            **kw, "swap_groups": LIMB_SWAP_GROUPS_APART[1:2], "swap_cost": knee_swap_cost})
+        feet = slice(3, 5)                       # the feet's effectors follow the knees' decision
+        points_px, confidence, points = lr.points_px[:, :, :5].copy(), lr.confidence[:, :, :5].copy(), lr.points[:, :5].copy()
+        points_px[:, :, feet], confidence[:, :, feet] = below.points_px[:, :, feet], below.confidence[:, :, feet]
+        points[:, feet] = below.points[:, feet]
+        arm, leg = lr.swapped[..., :1], lr.swapped[..., 1:2]
+        return LeftRight(points_px, confidence, np.concatenate([arm, below.swapped, arm, leg], -1), points)
     lr = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_APART[:2]})
     trunk = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_APART[2:],
                                                                   "swap_cost": TRUNK_SWAP_COST_M})
