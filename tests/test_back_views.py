@@ -151,9 +151,11 @@ def test_the_hips_keep_their_labels_where_a_view_crosses_the_legs_below_them(sha
     px, conf = limb_points(E, C, K, KC)
     lr = left_right_of_views(group, E, C, K, KC, trunk_apart=True, track_max_px=15.0)
     assert lr.swapped.shape == (2, len(truth), 4)
-    # the default (the option off): each limb whole, the hips with the leg, as before the option
-    whole = left_right_of_views(group, E, C, K, KC, track_max_px=15.0).swapped
+    # each limb whole, the hips with the leg, as before the option
+    whole = left_right_of_views(group, E, C, K, KC, track_max_px=15.0, knee_swap_cost=None).swapped
     np.testing.assert_array_equal(whole, _whole_leg(group, E, C, K, KC))
+    # the default (the option off): the arms and hips as decided whole, the knees and ankles on their own
+    np.testing.assert_array_equal(left_right_of_views(group, E, C, K, KC, track_max_px=15.0).swapped[..., [0, 3]], whole)
     dlt = _hips_crossed(group, px, conf, truth)
     apart = _hips_crossed(group, *swap_limb_points(px, conf, lr.swapped), truth)
     with_leg = _hips_crossed(group, *swap_limb_points(px, conf, lr.swapped[..., :2]), truth)   # each limb whole
