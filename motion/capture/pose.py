@@ -468,23 +468,21 @@ LIMB_SWAP_COST_M = 0.05
 # pelvis to follow. Chosen on the dance (its legs right from 0.05 up; the facing pair cam1 + cam3
 # goes wrong from 0.7), the walk held out: bench/RESULTS.md "Back views' left and right".
 LIMB_ANATOMY_PER_SINE = 0.2
-# Over a whole take a view's leg (hip, knee, ankle) is taken as swapped where that earns 2 cm a frame
-# (its arm keeps LIMB_SWAP_COST_M; live decisions keep it for both). In a side view MediaPipe can carry
-# both legs' labels across for several frames as the legs pass (the rendered walk's cam4, frames
-# 106-112: its knees and ankles each 41-107 px from their own truth, 1-21 px from the other's) while
-# the two views' geometry fits either labelling within 2-8 px: with 5 cm a frame the crossed legs were
-# kept, the left knee 30-46 cm and its ankle 27-53 cm off the truth, bone lengths and all (the
-# triangulate stage holds them), so no later stage could tell; their jumps in and out of the track
-# then earn the swap. Chosen on the walk (wrong leg-frames of its six pairs' views, 0.5 / 1 / 2 / 3 /
-# 5 / 10 cm: 77 / 59 / 61 / 62 / 68 / 74; 1 cm is next to 0.5 cm's cliff on cam3 + cam4, 7 -> 24), the
-# dance held out (2 cm: 81 against 5 cm's 80; through the graph its cam1 + cam2 worse, hip flexion
-# 6.4 -> 8.3°, where cam1 crosses the ankles alone and the leg's swap crosses its hips): bench/RESULTS.md
-# "Knee and hip flexion: the legs' left and right over the take (issue #25)".
+# Over a whole take a view's leg (hip, knee, ankle) decided whole is taken as swapped where that earns
+# TAKE_LEG_SWAP_COST_M a frame: the arm's cost (live decisions keep it too). Its hips keep that decision;
+# its knees and ankles (the foot's keypoints with them) are decided again without the hip, swapped where
+# that earns TAKE_KNEE_SWAP_COST_M a frame (None: the leg whole). In a side view MediaPipe can carry both
+# legs' labels across for several frames as the legs pass (the rendered walk's cam4, frames 106-112: its
+# knees and ankles each 41-107 px from their own truth, 1-21 px from the other's) while the two views'
+# geometry fits either labelling within 2-8 px: at 5 cm a frame the crossed legs were kept, the left knee
+# 30-46 cm off the truth, bone lengths and all, so no later stage could tell. Taken whole at 2 cm (tried)
+# the swap undid them but carried across hips that were right (the held-out dance's cam1 + cam2: hip
+# flexion 6.4 -> 8.3°); the knees' own swap leaves the hips as they were. Chosen on the walk (wrong
+# leg-frames of its six pairs' views by the knees' cost 0.5 / 1 / 1.5 / 2 / 3 / 4 / 5 cm: 81 / 81 / 64 /
+# 65 / 65 / 66 / 72, the leg whole at 5 cm 68; 1 cm falls off the cliff on cam3 + cam4, 8 -> 24), the
+# dance held out (80 -> 79, its hips' and arms' decisions unchanged): bench/RESULTS.md "Knee and hip
+# flexion: the legs' left and right over the take (issue #25)".
 TAKE_LEG_SWAP_COST_M = LIMB_SWAP_COST_M
-# Over a whole take, a view's knee and ankle (and the foot's keypoints) may be swapped without its hip,
-# where that earns this much a frame (m; None: the leg is decided whole): the hips keep the whole leg's
-# decision at TAKE_LEG_SWAP_COST_M, so a side view that crosses its knees and ankles as the legs pass
-# (its hips, 18-38 px apart, right) has them undone without the hips being carried across.
 TAKE_KNEE_SWAP_COST_M = 0.03
 LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
                    "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)],
