@@ -50,7 +50,7 @@ def test_a_back_views_crossed_legs_are_undone(shared_data):
     from motion.capture.pose import LIMB_SWAP_COST_M, left_right_of_views, swap_limb_points
 
     group, truth, (E, C, K, KC), px, conf = _dance_pair(shared_data, ["cam2", "cam3"])
-    # as before: the leg's swap cost the arm's (the take's 2 cm alone undoes most of these too)
+    # as before: the leg whole at the arm's cost (the whole leg at 2 cm, tried, undoes most of these too)
     before = _whole_leg(group, E, C, K, KC, anatomy_per_sine=None, swap_cost=LIMB_SWAP_COST_M)
     after = left_right_of_views(group, E, C, K, KC, trunk_apart=True, track_max_px=15.0)
     crossed_before = crossed_limbs(group, *swap_limb_points(px, conf, before), truth)[:, 1]
