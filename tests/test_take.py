@@ -173,8 +173,7 @@ def test_a_view_that_disagrees_is_set_aside_by_the_takes_own_scatter(walk, share
 def test_a_take_decides_the_shoulders_and_hips_apart_when_asked(walk, monkeypatch):
     """trunk_apart (the triangulate node's left_right_trunk_apart, off by default): the take's left/right
     decision has four groups a view (the arm below the shoulder, the leg below the hip, the shoulders,
-    the hips) and every frame is triangulated with it; off, the same four columns, the shoulders' the
-    arm's (the knees and ankles decided apart from the hips alone: pose.TAKE_KNEE_SWAP_COST_M)."""
+    the hips) and every frame is triangulated with it; off, two (each limb whole)."""
     group, frames = walk
     real, shapes = take.left_right_over_take, []
 
@@ -186,7 +185,7 @@ def test_a_take_decides_the_shoulders_and_hips_apart_when_asked(walk, monkeypatc
     monkeypatch.setattr(take, "left_right_over_take", recorded)
     off = take.triangulate_take(group, frames, CAMERAS, 15.0, 30.0, True)
     on = take.triangulate_take(group, frames, CAMERAS, 15.0, 30.0, True, trunk_apart=True)
-    assert shapes == [(3, 60, 4), (3, 60, 4)]
+    assert shapes == [(3, 60, 2), (3, 60, 4)]
     assert sum(r is not None for r in on.results) == sum(r is not None for r in off.results) == 60
     assert all(np.isfinite(r.positions).any() for r in on.results)
 
@@ -202,8 +201,8 @@ def _take_views(clip, cams):
 
 def test_the_takes_knees_and_ankles_are_swapped_without_their_hips(shared_data, monkeypatch):
     """Over a take a view's knees and ankles are taken as swapped apart from its hips where that earns
-    pose.TAKE_KNEE_SWAP_COST_M (3 cm) a frame, the hips keeping the whole leg's decision
-    (TAKE_LEG_SWAP_COST_M, the arm's 5 cm): on the rendered dance's cam2 + cam3 (its precomputed
+    pose.TAKE_KNEE_SWAP_COST_M a frame (3 cm, measured; off by default), the hips keeping the whole leg's
+    decision (TAKE_LEG_SWAP_COST_M, the arm's 5 cm): on the rendered dance's cam2 + cam3 (its precomputed
     landmarks) cam2's legs crossed in frames 21 and 31 with the leg whole are crossed in 21 alone
     (against the truth's projected knees and ankles), the hips' and arms' decisions the leg whole's; a
     knee cost past any gain swaps no knee without its hip. The whole leg at 2 cm a frame (tried:
@@ -237,12 +236,12 @@ def test_the_takes_knees_and_ankles_are_swapped_without_their_hips(shared_data, 
     def decided():
         return take.left_right_over_take(group, px, conf, reason, kpx, kconf, 15.0)
 
-    assert pose.TAKE_LEG_SWAP_COST_M == pose.LIMB_SWAP_COST_M and pose.TAKE_KNEE_SWAP_COST_M < pose.LIMB_SWAP_COST_M
+    assert pose.TAKE_LEG_SWAP_COST_M == pose.LIMB_SWAP_COST_M and pose.TAKE_KNEE_SWAP_COST_M is None
+    whole = decided()                                          # the default: each limb whole (main's)
+    assert whole.shape == (2, len(kpx[0]), 2)
+    monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", 0.03)
     now = decided()
     assert now.shape == (2, len(kpx[0]), 4)                    # arm below the shoulder, knees, shoulders, hips
-    monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", None)
-    whole = decided()
-    assert whole.shape == (2, len(kpx[0]), 2)
     assert crossed(whole) == [[21, 31], []] and crossed(now) == [[21], []]
     for col, of_whole in ((0, 0), (2, 0), (3, 1)):
         np.testing.assert_array_equal(now[:, :, col], whole[:, :, of_whole])

@@ -480,10 +480,13 @@ LIMB_ANATOMY_PER_SINE = 0.2
 # flexion 6.4 -> 8.3°); the knees' own swap leaves the hips as they were. Chosen on the walk (wrong
 # leg-frames of its six pairs' views by the knees' cost 0.5 / 1 / 1.5 / 2 / 3 / 4 / 5 cm: 81 / 81 / 64 /
 # 65 / 65 / 66 / 72, the leg whole at 5 cm 68; 1 cm falls off the cliff on cam3 + cam4, 8 -> 24), the
-# dance held out (80 -> 79, its hips' and arms' decisions unchanged): bench/RESULTS.md "Knee and hip
-# flexion: the legs' left and right over the take (issue #25)".
+# dance held out (80 -> 79, its hips' and arms' decisions unchanged). Not the default: 3 cm took walk
+# cam1 + cam4's knee flexion 13.3 -> 9.7° and left the dance's pairs as they were, but the held-out
+# dance's sets of three cameras lost 1-9 mm of their knees' and feet's p95 (cam1 + cam2 + cam3's right
+# knee 42 -> 51 mm): bench/RESULTS.md "Knee and hip flexion: the legs' left and right over the take
+# (issue #25)", section 5. `left_right_of_views(knee_swap_cost=0.03)` asks for it.
 TAKE_LEG_SWAP_COST_M = LIMB_SWAP_COST_M
-TAKE_KNEE_SWAP_COST_M = 0.03
+TAKE_KNEE_SWAP_COST_M = None
 LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
                    "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)],
                    "swap_cost": LIMB_SWAP_COST_M}
@@ -543,9 +546,10 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
     (LIMB_SWAP_GROUPS_APART); returns its LeftRight with the effectors alone (points_px (V, T, 5, 2),
     confidence, swapped (V, T, 2): the hand's limb, the foot's limb; or (V, T, 4) trunk_apart: the arm
     below the shoulder, the leg below the hip, the shoulders, the hips; points (T, 5, 3)).
-    knee_swap_cost (m a frame; "take": TAKE_KNEE_SWAP_COST_M; None: the leg whole; not with trunk_apart):
-    the knees and ankles decided apart from the hips at that cost, the hips (and the arms) keeping the whole limbs' decision; swapped is then (V, T, 4) in
-    LIMB_SWAP_GROUPS_APART's order, the shoulders' column the arm's.
+    knee_swap_cost (m a frame; "take": TAKE_KNEE_SWAP_COST_M, None by default; None: the leg whole; not with
+    trunk_apart): the knees and ankles decided apart from the hips at that cost, the hips and arms keeping
+    the whole limbs' decision; swapped is then (V, T, 4) in LIMB_SWAP_GROUPS_APART's order, the shoulders'
+    column the arm's.
     """
     from motion.capture.multiview import LeftRight, resolve_left_right_offline
 
