@@ -26,14 +26,17 @@ def _dance_pair(shared_data, pair):
 
 def _whole_leg(group, E, C, K, KC, **kw) -> np.ndarray:
     """(V, T, 2) the left/right decision with each leg whole, its hips with it (motion.capture.pose.
-    LIMB_LEFT_RIGHT, as left_right_of_views decided before the hips were decided apart)."""
+    LIMB_LEFT_RIGHT, the take's leg cost TAKE_LEG_SWAP_COST_M, as left_right_of_views decided before the
+    hips were decided apart)."""
     from motion.capture.multiview import resolve_left_right_offline
-    from motion.capture.pose import KEYPOINT_NAMES, LIMB_ANATOMY_PER_SINE, LIMB_LEFT_RIGHT, limb_points
+    from motion.capture.pose import (KEYPOINT_NAMES, LIMB_ANATOMY_PER_SINE, LIMB_LEFT_RIGHT, LIMB_SWAP_COST_M,
+                                     TAKE_LEG_SWAP_COST_M, limb_points)
 
     nose = KEYPOINT_NAMES.index("nose")
     return resolve_left_right_offline(group, *limb_points(E, C, K, KC), K[:, :, nose], KC[:, :, nose],
-                                      **{**LIMB_LEFT_RIGHT, "anatomy_per_sine": LIMB_ANATOMY_PER_SINE,
-                                         "track_max_px": 15.0, **kw}).swapped
+                                      **{**LIMB_LEFT_RIGHT, "swap_cost": (LIMB_SWAP_COST_M, TAKE_LEG_SWAP_COST_M),
+                                         "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, "track_max_px": 15.0,
+                                         **kw}).swapped
 
 
 def test_a_back_views_crossed_legs_are_undone(shared_data):
@@ -44,10 +47,11 @@ def test_a_back_views_crossed_legs_are_undone(shared_data):
     fix the facing (LIMB_ANATOMY_PER_SINE), and the hips decided apart, every frame's legs of 15-40
     lie on their own side."""
     from bench.back_views import crossed_limbs
-    from motion.capture.pose import left_right_of_views, swap_limb_points
+    from motion.capture.pose import LIMB_SWAP_COST_M, left_right_of_views, swap_limb_points
 
     group, truth, (E, C, K, KC), px, conf = _dance_pair(shared_data, ["cam2", "cam3"])
-    before = _whole_leg(group, E, C, K, KC, anatomy_per_sine=None)
+    # as before: the leg whole at the arm's cost (the whole leg at 2 cm, tried, undoes most of these too)
+    before = _whole_leg(group, E, C, K, KC, anatomy_per_sine=None, swap_cost=LIMB_SWAP_COST_M)
     after = left_right_of_views(group, E, C, K, KC, trunk_apart=True, track_max_px=15.0)
     crossed_before = crossed_limbs(group, *swap_limb_points(px, conf, before), truth)[:, 1]
     crossed = crossed_limbs(group, *swap_limb_points(px, conf, after.swapped), truth)[:, 1]
@@ -147,9 +151,13 @@ def test_the_hips_keep_their_labels_where_a_view_crosses_the_legs_below_them(sha
     px, conf = limb_points(E, C, K, KC)
     lr = left_right_of_views(group, E, C, K, KC, trunk_apart=True, track_max_px=15.0)
     assert lr.swapped.shape == (2, len(truth), 4)
-    # the default (the option off): each limb whole, the hips with the leg, as before the option
-    whole = left_right_of_views(group, E, C, K, KC, track_max_px=15.0).swapped
+    # each limb whole, the hips with the leg, as before the option
+    whole = left_right_of_views(group, E, C, K, KC, track_max_px=15.0, knee_swap_cost=None).swapped
     np.testing.assert_array_equal(whole, _whole_leg(group, E, C, K, KC))
+    np.testing.assert_array_equal(left_right_of_views(group, E, C, K, KC, track_max_px=15.0).swapped, whole)  # default
+    # the knees and ankles on their own (measured, not the default): the arms and hips as decided whole
+    knees_apart = left_right_of_views(group, E, C, K, KC, track_max_px=15.0, knee_swap_cost=0.03).swapped
+    np.testing.assert_array_equal(knees_apart[..., [0, 3]], whole)
     dlt = _hips_crossed(group, px, conf, truth)
     apart = _hips_crossed(group, *swap_limb_points(px, conf, lr.swapped), truth)
     with_leg = _hips_crossed(group, *swap_limb_points(px, conf, lr.swapped[..., :2]), truth)   # each limb whole

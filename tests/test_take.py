@@ -1,8 +1,9 @@
 """motion.capture.take, what the triangulate node (detector pose) decides over arrays: its parameters
 checked together, the live triangulation they set, the joined frames through the actor queue, a
 frame's points and each view's errors, the take's tally (counts, stats, faults, why nothing was
-triangulated) and the sentences of the whole take; on the walk render's precomputed MediaPipe
-landmarks (../shared/data/render/walk, skips without it)."""
+triangulated), the sentences of the whole take and the legs' left/right swap cost; on the walk
+render's precomputed MediaPipe landmarks (../shared/data/render/walk; the legs: the dance's cam2 +
+cam3; skips without them)."""
 from __future__ import annotations
 
 import numpy as np
@@ -187,3 +188,70 @@ def test_a_take_decides_the_shoulders_and_hips_apart_when_asked(walk, monkeypatc
     assert shapes == [(3, 60, 2), (3, 60, 4)]
     assert sum(r is not None for r in on.results) == sum(r is not None for r in off.results) == 60
     assert all(np.isfinite(r.positions).any() for r in on.results)
+
+
+def _take_views(clip, cams):
+    from motion.capture.multiview import load_camera_group
+    from tests.test_cameras import _render_take
+
+    views = [take.stack_views(got, cams) for _, got in _render_take(clip, cams)]
+    fields = (np.stack([v[k] for v in views], axis=1) for k in ("px", "conf", "reason", "kpx", "kconf"))
+    return load_camera_group(clip / "calib.yaml").subset(list(cams)), *fields
+
+
+def test_the_takes_knees_and_ankles_are_swapped_without_their_hips(shared_data, monkeypatch):
+    """Over a take a view's knees and ankles are taken as swapped apart from its hips where that earns
+    pose.TAKE_KNEE_SWAP_COST_M a frame (3 cm, measured; off by default), the hips keeping the whole leg's
+    decision (TAKE_LEG_SWAP_COST_M, the arm's 5 cm): on the rendered dance's cam2 + cam3 (its precomputed
+    landmarks) cam2's legs crossed in frames 21 and 31 with the leg whole are crossed in 21 alone
+    (against the truth's projected knees and ankles), the hips' and arms' decisions the leg whole's; a
+    knee cost past any gain swaps no knee without its hip. The whole leg at 2 cm a frame (tried:
+    resolve_left_right's cost per group) uncrosses both, its hips with it."""
+    from bench.truth import load_truth
+    from bench.whole_body import POINTS
+    from motion.capture import pose
+
+    clip = shared_data / "render" / "dance"
+    cams = ("cam2", "cam3")
+    if not all((clip / "mediapipe" / f"{c}.npy").is_file() for c in cams):
+        pytest.skip(f"the dance render's MediaPipe landmarks not found in {clip / 'mediapipe'}")
+    group, px, conf, reason, kpx, kconf = _take_views(clip, cams)
+    at = {n: k for k, n in enumerate(POINTS)}
+    tp = group.project(load_truth(clip))
+
+    def crossed(swapped):
+        out = []
+        for v in range(2):
+            s = swapped[v, :, 1][:, None]
+            ankle = np.where(s, kpx[v][:, pose._K["right_ankle"]], kpx[v][:, pose._K["left_ankle"]])
+            knee = np.where(s, kpx[v][:, pose._K["right_knee"]], kpx[v][:, pose._K["left_knee"]])
+            own = (np.linalg.norm(ankle - tp[v][:, at["LeftFoot"]], axis=-1)
+                   + np.linalg.norm(knee - tp[v][:, at["LeftKnee"]], axis=-1))
+            other = (np.linalg.norm(ankle - tp[v][:, at["RightFoot"]], axis=-1)
+                     + np.linalg.norm(knee - tp[v][:, at["RightKnee"]], axis=-1))
+            apart = np.linalg.norm(tp[v][:, at["LeftFoot"]] - tp[v][:, at["RightFoot"]], axis=-1) > 15
+            out.append(np.flatnonzero((other + 10 < own) & apart).tolist())
+        return out
+
+    def decided():
+        return take.left_right_over_take(group, px, conf, reason, kpx, kconf, 15.0)
+
+    assert pose.TAKE_LEG_SWAP_COST_M == pose.LIMB_SWAP_COST_M and pose.TAKE_KNEE_SWAP_COST_M is None
+    whole = decided()                                          # the default: each limb whole (main's)
+    assert whole.shape == (2, len(kpx[0]), 2)
+    monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", 0.03)
+    now = decided()
+    assert now.shape == (2, len(kpx[0]), 4)                    # arm below the shoulder, knees, shoulders, hips
+    assert crossed(whole) == [[21, 31], []] and crossed(now) == [[21], []]
+    for col, of_whole in ((0, 0), (2, 0), (3, 1)):
+        np.testing.assert_array_equal(now[:, :, col], whole[:, :, of_whole])
+    assert (now[:, :, 1] != now[:, :, 3]).any()
+    monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", 100.0)
+    held = decided()
+    assert not held[:, :, 1].any() and whole[:, :, 1].any()
+    np.testing.assert_array_equal(held[:, :, 3], whole[:, :, 1])
+    monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", None)
+    monkeypatch.setattr(pose, "TAKE_LEG_SWAP_COST_M", 0.02)
+    cheap = decided()
+    assert crossed(cheap) == [[], []]
+    np.testing.assert_array_equal(cheap[:, :, 0], whole[:, :, 0])

@@ -468,6 +468,25 @@ LIMB_SWAP_COST_M = 0.05
 # pelvis to follow. Chosen on the dance (its legs right from 0.05 up; the facing pair cam1 + cam3
 # goes wrong from 0.7), the walk held out: bench/RESULTS.md "Back views' left and right".
 LIMB_ANATOMY_PER_SINE = 0.2
+# Over a whole take a view's leg (hip, knee, ankle) decided whole is taken as swapped where that earns
+# TAKE_LEG_SWAP_COST_M a frame: the arm's cost (live decisions keep it too). Its hips keep that decision;
+# its knees and ankles (the foot's keypoints with them) are decided again without the hip, swapped where
+# that earns TAKE_KNEE_SWAP_COST_M a frame (None: the leg whole). In a side view MediaPipe can carry both
+# legs' labels across for several frames as the legs pass (the rendered walk's cam4, frames 106-112: its
+# knees and ankles each 41-107 px from their own truth, 1-21 px from the other's) while the two views'
+# geometry fits either labelling within 2-8 px: at 5 cm a frame the crossed legs were kept, the left knee
+# 30-46 cm off the truth, bone lengths and all, so no later stage could tell. Taken whole at 2 cm (tried)
+# the swap undid them but carried across hips that were right (the held-out dance's cam1 + cam2: hip
+# flexion 6.4 -> 8.3°); the knees' own swap leaves the hips as they were. Chosen on the walk (wrong
+# leg-frames of its six pairs' views by the knees' cost 0.5 / 1 / 1.5 / 2 / 3 / 4 / 5 cm: 81 / 81 / 64 /
+# 65 / 65 / 66 / 72, the leg whole at 5 cm 68; 1 cm falls off the cliff on cam3 + cam4, 8 -> 24), the
+# dance held out (80 -> 79, its hips' and arms' decisions unchanged). Not the default: 3 cm took walk
+# cam1 + cam4's knee flexion 13.3 -> 9.7° and left the dance's pairs as they were, but the held-out
+# dance's sets of three cameras lost 1-9 mm of their knees' and feet's p95 (cam1 + cam2 + cam3's right
+# knee 42 -> 51 mm): bench/RESULTS.md "Knee and hip flexion: the legs' left and right over the take
+# (issue #25)", section 5. `left_right_of_views(knee_swap_cost=0.03)` asks for it.
+TAKE_LEG_SWAP_COST_M = LIMB_SWAP_COST_M
+TAKE_KNEE_SWAP_COST_M = None
 LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
                    "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)],
                    "swap_cost": LIMB_SWAP_COST_M}
@@ -516,25 +535,42 @@ def _nose(keypoints_px, keypoints_conf) -> tuple[np.ndarray, np.ndarray]:
 
 
 def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypoints_conf, trunk_apart: bool = False,
-                        **resolve_kw):
+                        knee_swap_cost: float | None | str = "take", **resolve_kw):
     """The left/right fix of a clip seen by the cameras of `group`, each limb decided whole.
 
     effectors_px (V, T, 5, 2) (NaN: not seen), effectors_conf (V, T, 5), keypoints_px (V, T, K, 2)
     and keypoints_conf (V, T, K) in KEYPOINT_NAMES order. motion.capture.multiview.resolve_left_right_offline
-    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE), each
+    over `limb_points` (the facing from the nose and the head, weighed by LIMB_ANATOMY_PER_SINE; a view's arm
+    swapped where that earns LIMB_SWAP_COST_M a frame, its leg TAKE_LEG_SWAP_COST_M), each
     limb whole (LIMB_SWAP_GROUPS) or, trunk_apart, the shoulders and hips decided apart from their limbs
     (LIMB_SWAP_GROUPS_APART); returns its LeftRight with the effectors alone (points_px (V, T, 5, 2),
     confidence, swapped (V, T, 2): the hand's limb, the foot's limb; or (V, T, 4) trunk_apart: the arm
     below the shoulder, the leg below the hip, the shoulders, the hips; points (T, 5, 3)).
+    knee_swap_cost (m a frame; "take": TAKE_KNEE_SWAP_COST_M, None by default; None: the leg whole; not with
+    trunk_apart): the knees and ankles decided apart from the hips at that cost, the hips and arms keeping
+    the whole limbs' decision; swapped is then (V, T, 4) in LIMB_SWAP_GROUPS_APART's order, the shoulders'
+    column the arm's.
     """
     from motion.capture.multiview import LeftRight, resolve_left_right_offline
 
     px, conf = limb_points(effectors_px, effectors_conf, keypoints_px, keypoints_conf)
     nose = _nose(keypoints_px, keypoints_conf)
-    kw = {**LIMB_LEFT_RIGHT, "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, **resolve_kw}
+    kw = {**LIMB_LEFT_RIGHT, "swap_cost": (LIMB_SWAP_COST_M, TAKE_LEG_SWAP_COST_M),
+          "anatomy_per_sine": LIMB_ANATOMY_PER_SINE, **resolve_kw}
     if not trunk_apart:
         lr = resolve_left_right_offline(group, px, conf, *nose, **kw)
-        return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
+        if knee_swap_cost == "take":
+            knee_swap_cost = TAKE_KNEE_SWAP_COST_M
+        if knee_swap_cost is None:
+            return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
+        below = resolve_left_right_offline(group, px, conf, *nose, **{
+            **kw, "swap_groups": LIMB_SWAP_GROUPS_APART[1:2], "swap_cost": knee_swap_cost})
+        feet = slice(3, 5)                       # the feet's effectors follow the knees' decision
+        points_px, confidence, points = lr.points_px[:, :, :5].copy(), lr.confidence[:, :, :5].copy(), lr.points[:, :5].copy()
+        points_px[:, :, feet], confidence[:, :, feet] = below.points_px[:, :, feet], below.confidence[:, :, feet]
+        points[:, feet] = below.points[:, feet]
+        arm, leg = lr.swapped[..., :1], lr.swapped[..., 1:2]
+        return LeftRight(points_px, confidence, np.concatenate([arm, below.swapped, arm, leg], -1), points)
     lr = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_APART[:2]})
     trunk = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_APART[2:],
                                                                   "swap_cost": TRUNK_SWAP_COST_M})
