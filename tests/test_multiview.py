@@ -563,3 +563,67 @@ def test_set_aside_is_nothing_for_a_pair(shared_data):
     a, b = g.triangulate(px, max_reprojection_px=15.0), g.triangulate(px, max_reprojection_px=15.0, set_aside_px=5.0)
     for f in a._fields:
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+
+
+def test_two_views_that_outvote_the_right_two_are_told_by_the_track(shared_data):
+    """The walk render's left ankle seen by its four cameras (2 px of scatter); in eight frames two of
+    them, the surer by their scores, put it on one ghost 0.3 m away (they agree with each other
+    exactly, as two views do along their epipolar line): the reprojection's set-aside keeps the two
+    that agree and their score, and the point is the ghost. The track (the ankle's own line through
+    its neighbours) says where it is, and the right two views' fit is taken there."""
+    from motion.capture.multiview import views_by_track
+
+    clip = shared_data / "render" / "walk"
+    if not (clip / "truth.csv").is_file():
+        pytest.skip(f"the walk render's truth not found in {clip}")
+    from bench.truth import load_truth
+
+    g = load_camera_group(clip / "calib.yaml")
+    ankle = load_truth(clip)[:, 3:4]                                               # (T, 1, 3) LeftFoot
+    T = len(ankle)
+    px = g.project(ankle) + np.random.default_rng(5).normal(0, 2.0, (4, T, 1, 2))
+    conf = np.full((4, T, 1), 0.6)
+    ghost_frames = np.array([10, 11, 30, 47, 48, 49, 80, 101])
+    ghost = ankle[ghost_frames] + np.array([0.3, 0.0, 0.0])
+    px[:2, ghost_frames] = g.project(ghost)[:2]
+    conf[:2, ghost_frames] = 0.95
+    first = g.triangulate(px, conf, max_reprojection_px=15.0, set_aside_px=[13.0] * 4)
+    off = lambda X: 1000 * np.linalg.norm(X - ankle, axis=-1)[:, 0]                # noqa: E731
+    assert (off(first.points)[ghost_frames] > 150).all()                          # the ghost (or near it) won
+    c = views_by_track(g, px, conf, first.points, first.used, 15.0)
+    assert c.chosen[ghost_frames, 0].all()
+    assert (off(c.points)[ghost_frames] < 60).all()                               # two views of 2 px scatter
+    np.testing.assert_array_equal(c.used[:, ghost_frames, 0], np.array([[False, False, True, True]] * 8).T)
+    # elsewhere the track leaves almost every point as it was; where it does not (a foot striking the
+    # floor leaves the line through its neighbours by up to 0.11 m) it takes views that fit as well
+    rest = np.setdiff1d(np.arange(T), ghost_frames)
+    assert c.chosen[rest].mean() < 0.1
+    kept = rest[~c.chosen[rest, 0]]
+    np.testing.assert_array_equal(c.points[kept], first.points[kept])
+    assert (off(c.points)[rest] <= off(first.points)[rest] + 20).all()
+
+
+def test_the_track_chooses_nothing_for_a_pair_and_leaves_a_point_it_cannot_place(shared_data):
+    from motion.capture.multiview import track_prediction, views_by_track
+
+    g, left, right = _walk_wrists(shared_data, ("cam1", "cam2"))
+    px = g.project(left[:, None])
+    px[1, 40] = g.project(right[:, None])[1, 40]
+    r = g.triangulate(px, max_reprojection_px=np.inf)
+    c = views_by_track(g, px, None, r.points, r.used, 15.0)
+    assert not c.chosen.any()
+    np.testing.assert_array_equal(c.points, r.points)
+    # three views, all wrong together in one frame: no set of them near the track, left for the stages after
+    g3, left3, _ = _walk_wrists(shared_data, ("cam1", "cam2", "cam3"))
+    px3 = g3.project(left3[:, None])
+    px3[:, 40] = g3.project(left3[40:41, None] + np.array([0.0, 0.4, 0.0]))[:, 0]
+    r3 = g3.triangulate(px3, max_reprojection_px=15.0)
+    c3 = views_by_track(g3, px3, None, r3.points, r3.used, 15.0)
+    assert not c3.chosen[40].any()
+    np.testing.assert_array_equal(c3.points[40], r3.points[40])
+    # the track: a straight line through the neighbours, not the frame itself; one wrong neighbour set aside
+    line = np.arange(10, dtype=float)[:, None, None] * np.array([0.1, 0.0, 0.0])
+    line[4] += np.array([1.0, 0.0, 0.0])
+    pred = track_prediction(line, window=3, reject_m=0.1)
+    np.testing.assert_allclose(pred[4], line[4] - np.array([1.0, 0.0, 0.0]), atol=1e-9)
+    np.testing.assert_allclose(pred[5], line[5], atol=1e-9)

@@ -29,7 +29,7 @@ from __future__ import annotations
 import inspect
 import os
 from dataclasses import dataclass, field, replace
-from itertools import product
+from itertools import combinations, product
 from pathlib import Path
 from typing import NamedTuple, Sequence
 
@@ -1270,3 +1270,122 @@ def view_reprojection_px(group: CameraGroup, points: np.ndarray, points_px: np.n
     NaN where `used` (V, P) is False or the point is not known (what the report gives per camera)."""
     err = np.linalg.norm(group.project(points) - np.asarray(points_px, np.float64), axis=-1)
     return np.where(np.asarray(used, bool) & np.isfinite(err), err, np.nan)
+
+
+# Three or more views of a recorded take: a point farther than this (m) from its own track (the line
+# through its neighbours' points, TRACK_WINDOW frames either side) has its views chosen again by the
+# track (`views_by_track`; the effectors: motion.capture.take.effectors_by_track, the shoulders, elbows,
+# hips and knees: motion.capture.pose's bone hold). Chosen on the walk (0.06-0.25 tried), the dance held
+# out: bench/RESULTS.md "N views: two views that outvote the right one, told by the track (issue #26)".
+TRACK_JUMP_M = 0.10
+TRACK_WINDOW = 3
+
+
+class TrackChoice(NamedTuple):
+    """`views_by_track`'s result: points (T, P, 3) (NaN unless valid), valid (T, P), used (V, T, P)
+    the views each point is fitted to, and `chosen` (T, P): the points whose views the track chose."""
+
+    points: np.ndarray
+    valid: np.ndarray
+    used: np.ndarray
+    chosen: np.ndarray
+
+
+def track_prediction(points: np.ndarray, window: int = TRACK_WINDOW, trusted: np.ndarray | None = None,
+                     reject_m: float | None = None) -> np.ndarray:
+    """(T, P, 3) each frame's point as its neighbours within `window` frames on either side (not
+    the frame itself, only `trusted` (T, P) frames, default every finite one) put it: a straight
+    line in time fitted to them (one neighbour: its position), NaN with none. reject_m: the
+    line fitted again without the neighbours farther than this from it (one wrong neighbour does
+    not carry the prediction with it)."""
+    X = np.asarray(points, np.float64)
+    T, P = X.shape[:2]
+    ok = np.isfinite(X).all(axis=-1) if trusted is None else np.asarray(trusted, bool) & np.isfinite(X).all(axis=-1)
+    pred = np.full_like(X, np.nan)
+    for t in range(T):
+        lo, hi = max(0, t - window), min(T, t + window + 1)
+        dt = np.arange(lo, hi) - t
+        for p in range(P):
+            m = ok[lo:hi, p] & (dt != 0)
+            if not m.any():
+                continue
+            for _ in range(2 if reject_m is not None else 1):
+                if m.sum() == 1 or np.ptp(dt[m]) == 0:
+                    fit = X[lo:hi, p][m].mean(axis=0)
+                    line = np.broadcast_to(fit, (hi - lo, 3))
+                else:
+                    A = np.stack([np.ones(m.sum()), dt[m]], axis=1)
+                    coef, *_ = np.linalg.lstsq(A, X[lo:hi, p][m], rcond=None)
+                    fit = coef[0]
+                    line = coef[0] + dt[:, None] * coef[1]
+                if reject_m is None:
+                    break
+                keep = m & (np.linalg.norm(X[lo:hi, p] - line, axis=-1) <= reject_m)
+                if keep.sum() == m.sum() or not keep.any():
+                    break
+                m = keep
+            pred[t, p] = fit
+    return pred
+
+
+def views_by_track(group: CameraGroup, points_px: np.ndarray, confidence: np.ndarray | None, points: np.ndarray,
+                   used: np.ndarray, max_reprojection_px: float, jump_m: float = TRACK_JUMP_M, window: int = TRACK_WINDOW,
+                   rounds: int = 2) -> TrackChoice:
+    """Three or more views over a take: where a point leaves its own track, the views it is fitted to
+    chosen again by the track.
+
+    points_px (V, T, P, 2) (NaN: not seen), confidence (V, T, P), points (T, P, 3) and used
+    (V, T, P) a first triangulation's (e.g. `triangulate_views`, its views set aside by their
+    reprojection). Two views that agree with each other along their epipolar line can outvote a
+    third, right one: every view's reprojection is then about as good, and the point they make lies
+    off its track. A point farther than jump_m from its neighbours' line (`track_prediction`, the
+    frames within `window`) is fitted again from every set of two or more of its seen views whose fit
+    is within max_reprojection_px in each of them; the set whose point lies within jump_m of the
+    track is taken, the most views first, then the nearest. None near it: the point is left as it was
+    (a stage after this one judges it). `rounds`: the track predicted again from the points chosen."""
+    pts_px = np.asarray(points_px, np.float64)
+    V, T, P = pts_px.shape[:3]
+    conf = np.ones((V, T, P)) if confidence is None else np.nan_to_num(np.asarray(confidence, np.float64))
+    X = np.array(points, np.float64)
+    used = np.array(used, bool)
+    seen = np.isfinite(pts_px).all(axis=-1) & (conf > 0)
+    chosen = np.zeros((T, P), bool)
+    if V < 3:
+        return TrackChoice(X, np.isfinite(X).all(axis=-1), used, chosen)
+    norm = group.normalise(pts_px)
+    Pm, focal = group.projections(), group.focal_lengths()
+    subsets = [np.array(s) for k in range(V, 1, -1) for s in combinations(range(V), k)]
+    for _ in range(rounds):
+        valid = np.isfinite(X).all(axis=-1)
+        pred = track_prediction(X, window, reject_m=jump_m)
+        off = valid & np.isfinite(pred).all(axis=-1) & (np.linalg.norm(X - pred, axis=-1) > jump_m)
+        if not off.any():
+            break
+        ts, ps = np.nonzero(off)
+        n = norm[:, ts, ps]                                     # (V, M, 2)
+        s_ok = seen[:, ts, ps]
+        w_all = np.where(s_ok, np.maximum(conf[:, ts, ps], 1e-6), 0.0)
+        best_k = np.zeros(len(ts), int)
+        best_d = np.full(len(ts), np.inf)
+        best_X = np.full((len(ts), 3), np.nan)
+        best_used = np.zeros((V, len(ts)), bool)
+        for s in subsets:
+            member = np.zeros(V, bool)
+            member[s] = True
+            have = s_ok[member].all(axis=0)
+            if not have.any():
+                continue
+            w = np.where(member[:, None], w_all, 0.0)
+            Xs = _dlt(n, Pm, w)
+            e, depth = _view_errors(Xs, n, Pm, focal)
+            fits = have & (np.where(member[:, None], e, 0.0).max(axis=0) <= max_reprojection_px) \
+                & (np.where(member[:, None], depth, 1.0) > 0).all(axis=0)
+            d = np.linalg.norm(Xs - pred[ts, ps], axis=-1)
+            take = fits & (d <= jump_m) & ((len(s) > best_k) | ((len(s) == best_k) & (d < best_d)))
+            best_k[take], best_d[take], best_X[take] = len(s), d[take], Xs[take]
+            best_used[:, take] = member[:, None]
+        got = best_k > 0
+        X[ts[got], ps[got]] = best_X[got]
+        used[:, ts[got], ps[got]] = best_used[:, got]
+        chosen[ts[got], ps[got]] = True
+    return TrackChoice(X, np.isfinite(X).all(axis=-1), used, chosen)

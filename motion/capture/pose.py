@@ -615,7 +615,7 @@ def bone_lengths(limb_xyz: np.ndarray) -> np.ndarray:
 
 
 def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid, max_reprojection_px,
-                        effector_used=None, set_aside_px=None):
+                        effector_used=None, set_aside_px=None, track_jump_m=None):
     """(limb points (T, 13, 3), used (V, T, 13), recovered (T, 13)): the effectors as triangulated
     (NaN unless valid) and the rest of `limb_points` triangulated here (a view off by more than
     max_reprojection_px dropped). A shoulder, elbow, hip or knee seen by two views or more that the
@@ -624,13 +624,20 @@ def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_val
     few tens of px in one view still has its other view and its bones. effector_used (V, T, 5): the
     effectors' views their triangulation kept (three or more views: those not set aside; default every
     view), the only ones the hold fits them to; set_aside_px: motion.capture.multiview.triangulate_views'
-    (three or more views, None: not used)."""
+    (three or more views, None: not used); track_jump_m (three or more views): a point that leaves its
+    track has its views chosen again by it (motion.capture.multiview.views_by_track; None: not)."""
     valid = np.asarray(effector_valid, bool)
     chain = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=max_reprojection_px,
                               set_aside_px=set_aside_px)
     seen = (np.isfinite(limb_px[:, :, 5:]).all(-1) & (limb_conf[:, :, 5:] > 0))
-    recovered = (seen.sum(axis=0) >= 2) & ~chain.valid
-    points, used = chain.points, chain.used
+    points, used, chain_valid = chain.points, chain.used, chain.valid
+    if track_jump_m is not None and len(group) >= 3:
+        from motion.capture.multiview import views_by_track
+
+        c = views_by_track(group, limb_px[:, :, 5:], limb_conf[:, :, 5:], points, used, max_reprojection_px,
+                           track_jump_m)
+        points, used = c.points, c.used
+    recovered = (seen.sum(axis=0) >= 2) & ~chain_valid
     if recovered.any():
         plain = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=np.inf)
         recovered &= plain.valid
@@ -708,14 +715,14 @@ def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, e
 
 def limbs_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
                                max_reprojection_px: float = 15.0, block: int = 200,
-                               effector_used=None, set_aside_px=None) -> tuple[np.ndarray, np.ndarray]:
+                               effector_used=None, set_aside_px=None, track_jump_m=None) -> tuple[np.ndarray, np.ndarray]:
     """`effectors_holding_bone_lengths`' solve, all of it: (`limb_points` triangulated (T, 13, 3), the
     head, hands, shoulders, elbows, hips and knees holding the bones, the recovered ones judged
     (`_limbs_triangulated`, `_judged`; the effectors NaN unless valid, the feet as triangulated; NaN
     where not triangulated), lengths (B,): HELD_BONES', measured on the gate's points alone);
-    effector_used, set_aside_px: `_limbs_triangulated`'s."""
+    effector_used, set_aside_px, track_jump_m: `_limbs_triangulated`'s."""
     X, used, recovered = _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid,
-                                             max_reprojection_px, effector_used, set_aside_px)
+                                             max_reprojection_px, effector_used, set_aside_px, track_jump_m)
     if lengths is None:
         lengths = bone_lengths(np.where(recovered[..., None], np.nan, X))
     held = _holding(group, limb_px, limb_conf, X, used, lengths, block)
@@ -761,20 +768,22 @@ class BoneLengthHold:
         return _held_effectors(moved, eff, valid)[0], moved[0, list(HELD_LIMB_POINTS)]
 
 
-def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float = 15.0, set_aside_px=None
-                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float = 15.0, set_aside_px=None,
+                              track_jump_m=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A take's frames (`triangulate_pose_views` results, left and right fixed) with the head, the hands,
     the shoulders, elbows, hips and knees holding the take's HELD_BONES lengths, measured over the take
     itself (`limbs_holding_bone_lengths`): (effector positions (T, 5, 3), lengths (B,) m, NaN for a bone
     never seen whole, the shoulders, elbows, hips and knees (T, 8, 3): HELD_LIMB_POINTS, NaN where not
     triangulated; `body_points_of`'s `held`). Three or more views: the effectors fitted to the views
-    their triangulation kept, the chain's views set aside by `set_aside_px` (multiview.triangulate_views)."""
+    their triangulation kept, the chain's views set aside by `set_aside_px` (multiview.triangulate_views)
+    and, where a point leaves its track, chosen again by it (`track_jump_m`: multiview.views_by_track)."""
     rs = list(triangulations)
     if not rs:
         return np.zeros((0, 5, 3)), np.full(len(HELD_BONES), np.nan), np.zeros((0, len(HELD_LIMB_POINTS), 3))
     eff, valid = np.stack([r.positions for r in rs]), np.stack([r.valid for r in rs])
     held, lengths = limbs_holding_bone_lengths(group, *_limb_points_of(rs), eff, valid, None, max_reprojection_px,
-                                               effector_used=_effectors_used(rs), set_aside_px=set_aside_px)
+                                               effector_used=_effectors_used(rs), set_aside_px=set_aside_px,
+                                               track_jump_m=track_jump_m)
     return _held_effectors(held, eff, valid), lengths, held[:, list(HELD_LIMB_POINTS)]
 
 

@@ -45,6 +45,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .multiview import TRACK_JUMP_M
 from .pose import (_K, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
                    PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, body_points_of, left_right_over_take,
                    pair_status, swap_view_labels, take_holding_bone_lengths, take_rescued_by_track, triangulate_pose_views,
@@ -310,6 +311,40 @@ def views_set_aside_px(group, effectors_px, effectors_conf, effectors_reason) ->
     return SET_ASIDE_SCATTERS * scatter
 
 
+def effectors_by_track(group, results, max_reprojection_px: float, jump_m: float = TRACK_JUMP_M) -> list:
+    """A take's ViewsTriangulations (None: a frame not triangulated) with each effector that leaves its
+    track fitted again to the views the track chooses (motion.capture.multiview.views_by_track): its
+    position, views set aside, reprojection error and confidence (the smallest of its views')."""
+    from .multiview import views_by_track
+
+    idx = [i for i, r in enumerate(results) if r is not None and getattr(r, "set_aside", None) is not None]
+    if not idx:
+        return results
+    rs = [results[i] for i in idx]
+    px = np.stack([np.asarray(r.effectors_px, np.float64) for r in rs], axis=1)            # (V, T, 5, 2)
+    conf = np.stack([np.asarray(r.effectors_conf, np.float64) for r in rs], axis=1)        # (V, T, 5)
+    seen = np.isfinite(px).all(axis=-1) & (conf > 0)
+    valid = np.stack([np.asarray(r.valid, bool) for r in rs])
+    X = np.where(valid[..., None], np.stack([np.asarray(r.positions, np.float64) for r in rs]), np.nan)
+    used = seen & ~np.stack([np.asarray(r.set_aside, bool) for r in rs], axis=1) & valid[None]
+    c = views_by_track(group, px, conf, X, used, max_reprojection_px, jump_m)
+    if not c.chosen.any():
+        return results
+    errors = np.linalg.norm(px - group.project(np.where(c.chosen[..., None], c.points, 0.0)), axis=-1)
+    out = list(results)
+    for k, i in enumerate(idx):
+        ch = c.chosen[k]
+        if not ch.any():
+            continue
+        r = rs[k]
+        u = c.used[:, k]
+        err = np.where(ch, np.where(u, errors[:, k], -np.inf).max(axis=0), r.reprojection_error)
+        cf = np.where(ch, np.where(u, conf[:, k], np.inf).min(axis=0), r.confidence).astype(np.float32)
+        out[i] = replace(r, positions=np.where(ch[:, None], c.points[k], r.positions), reprojection_error=err,
+                         confidence=cf, set_aside=np.where(ch[None], seen[:, k] & ~u, r.set_aside))
+    return out
+
+
 def _joined(got: dict, cameras) -> bool:
     """A frame the cameras saw together: both of a pair, two or more of three or more."""
     return len(got) == len(cameras) if len(cameras) == 2 else len(got) >= 2
@@ -347,7 +382,7 @@ class TakeTriangulation:
 
 def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipolar_px: float,
                      hold_bone_lengths: bool, rescue_by_track: bool = False,
-                     trunk_apart: bool = False) -> TakeTriangulation:
+                     trunk_apart: bool = False, track_jump_m: float | None = TRACK_JUMP_M) -> TakeTriangulation:
     """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order.
     rescue_by_track (two cameras, holding the bone lengths): the points the gates refused that their
     track and bones say are right let back in (motion.capture.pose.take_rescued_by_track). trunk_apart:
@@ -366,9 +401,12 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
         results = [None if v is None else triangulate_views(
             group, *(v[k] for k in VIEW_FIELDS), next(decided), max_reprojection_px, max_epipolar_px, aside)
             for v in views]
+        if len(group) >= 3 and track_jump_m is not None:
+            results = effectors_by_track(group, results, max_reprojection_px, track_jump_m)
         if hold_bone_lengths:
             tri = [r for r in results if r is not None]
-            held, lengths, held_limbs = take_holding_bone_lengths(group, tri, max_reprojection_px, aside)
+            held, lengths, held_limbs = take_holding_bone_lengths(group, tri, max_reprojection_px, aside,
+                                                                  track_jump_m if len(group) >= 3 else None)
             held = iter(held)
             results = [None if r is None else replace(r, positions=next(held)) for r in results]
             if rescue_by_track and len(group) == 2:
