@@ -124,13 +124,13 @@ def _render_take(clip, cameras):
     return sorted(take.items())
 
 
-def _take_error_mm(clip, cameras):
+def _take_error_mm(clip, cameras, **take_kw):
     from bench.cameras import POINTS, truth
     from motion.capture.multiview import load_camera_group
     from motion.capture.take import triangulate_take
 
     group = load_camera_group(clip / "calib.yaml").subset(cameras)
-    t = triangulate_take(group, _render_take(clip, cameras), cameras, 15.0, 30.0, True)
+    t = triangulate_take(group, _render_take(clip, cameras), cameras, 15.0, 30.0, True, **take_kw)
     est = np.array([np.vstack([r.positions, b[0][:len(POINTS) - 5]]) for r, b in zip(t.results, t.body)])  # truth.csv's
     d = est - truth(clip)[:len(est)]
     e = 1000 * np.linalg.norm(d - np.nanmedian(d, axis=0), axis=-1)
@@ -146,6 +146,22 @@ def test_every_view_of_the_walk_beats_its_best_pair(shared_data):
     p95 = lambda e: np.nanpercentile(e, 95)                     # noqa: E731
     assert p95(four) < min(p95(e) for e in pairs)
     assert np.isfinite(four).mean() > max(np.isfinite(e).mean() for e in pairs)
+
+
+def test_three_views_where_two_outvote_the_right_one_the_track_chooses(shared_data):
+    """The walk's cam1+cam2+cam4 (MediaPipe's landmarks): where cam1 and cam4 put the left ankle off
+    together and cam2 alone is right, the reprojection's set-aside leaves cam2 out and the ankle is
+    0.25-0.4 m off (frames 3-12, 35-36, 110-112); its track tells, and the views it chooses are taken
+    (the ankle's p95 257 -> 68 mm); the whole take no worse, its frames the same."""
+    clip = shared_data / "render" / "walk"
+    cams = ("cam1", "cam2", "cam4")
+    before, _ = _take_error_mm(clip, cams, track_jump_m=None)
+    after, _ = _take_error_mm(clip, cams)
+    p95 = lambda e: np.nanpercentile(e, 95, axis=0)                                   # noqa: E731
+    assert p95(before)[3] > 200 and p95(after)[3] < 100                               # LeftFoot
+    assert np.nanpercentile(after[:, :13], 95) < np.nanpercentile(before[:, :13], 95) - 10
+    assert np.nanmedian(after[:, :13]) <= np.nanmedian(before[:, :13]) + 0.5
+    np.testing.assert_array_equal(np.isfinite(after), np.isfinite(before))
 
 
 # ---- the graph on the renders --------------------------------------------------------------------

@@ -9,7 +9,8 @@ FileStorage YAML — cameras 1 and 2 as K1, D1, K2, D2, R, T, camera 1 placed in
 R_world, t_world, cameras 3..N as `K<i>`, `D<i>`, `R<i>`, `T<i>` with `camera_count`,
 `camera_names`), confidence-weighted multi-view DLT that drops views whose reprojection
 disagrees (`triangulate_views`: the one triangulation, of markers and of keypoints; with three
-or more views, also a view off the others' fit: `set_aside_px`), the
+or more views, also a view off the others' fit: `set_aside_px`; over a take, a point that leaves
+its own track fitted again to the views the track chooses: `views_by_track`), the
 epipolar distance of two views' matches, the undoing of left/right swaps that markerless
 detectors make in single views (`resolve_left_right` on a clip, `LeftRightWindow` frame by frame
 over a trailing window), the person's facing from the nose and the head (`facing_from_views`;
@@ -1338,8 +1339,8 @@ def views_by_track(group: CameraGroup, points_px: np.ndarray, confidence: np.nda
     (V, T, P) a first triangulation's (e.g. `triangulate_views`, its views set aside by their
     reprojection). Two views that agree with each other along their epipolar line can outvote a
     third, right one: every view's reprojection is then about as good, and the point they make lies
-    off its track. A point farther than jump_m from its neighbours' line (`track_prediction`, the
-    frames within `window`) is fitted again from every set of two or more of its seen views whose fit
+    off its track. A point that a seen view was left out of, farther than jump_m from its neighbours'
+    line (`track_prediction`, the frames within `window`), is fitted again from every set of two or more of its seen views whose fit
     is within max_reprojection_px in each of them; the set whose point lies within jump_m of the
     track is taken, the most views first, then the nearest. None near it: the point is left as it was
     (a stage after this one judges it). `rounds`: the track predicted again from the points chosen."""
@@ -1358,7 +1359,9 @@ def views_by_track(group: CameraGroup, points_px: np.ndarray, confidence: np.nda
     for _ in range(rounds):
         valid = np.isfinite(X).all(axis=-1)
         pred = track_prediction(X, window, reject_m=jump_m)
-        off = valid & np.isfinite(pred).all(axis=-1) & (np.linalg.norm(X - pred, axis=-1) > jump_m)
+        # only a point some seen view was left out of: where every view agrees the track does not overrule them
+        off = valid & np.isfinite(pred).all(axis=-1) & (np.linalg.norm(X - pred, axis=-1) > jump_m) \
+            & (used.sum(axis=0) < seen.sum(axis=0))
         if not off.any():
             break
         ts, ps = np.nonzero(off)

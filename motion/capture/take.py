@@ -21,7 +21,8 @@ What is here is the node's logic over arrays, so that the node only decodes, cal
   (motion.capture.pose.triangulate_pose_views, its epipolar check); three or more, one score-weighted
   DLT of every view that saw an effector, a view that disagrees set aside per effector and frame
   (`ViewsTriangulation.set_aside`; over a recorded take, against the others' fit by its own scatter:
-  `views_set_aside_px`). A frame two or more of three or more cameras gave is triangulated
+  `views_set_aside_px`, and an effector that leaves its track with a view left out fitted again to
+  the views the track chooses: `effectors_by_track`). A frame two or more of three or more cameras gave is triangulated
   from those (a camera whose video ended or whose detector is down leaves the take to the others).
 - `pose_frame`: one frame's effectors, body points, status and views (a `PoseFrame`), from the whole
   take's result, from the live triangulation (motion.capture.pose.LivePoseTriangulation), or all
