@@ -1273,13 +1273,17 @@ def view_reprojection_px(group: CameraGroup, points: np.ndarray, points_px: np.n
     return np.where(np.asarray(used, bool) & np.isfinite(err), err, np.nan)
 
 
-# Three or more views of a recorded take: a point farther than this (m) from its own track (the line
-# through its neighbours' points, TRACK_WINDOW frames either side) has its views chosen again by the
-# track (`views_by_track`; the effectors: motion.capture.take.effectors_by_track, the shoulders, elbows,
-# hips and knees: motion.capture.pose's bone hold). Chosen on the walk (0.06-0.25 tried), the dance held
-# out: bench/RESULTS.md "N views: two views that outvote the right one, told by the track (issue #26)".
+# Three or more views of a recorded take: a point with a view left out that lies more than
+# OFF_TRACK_JUMPS x TRACK_JUMP_M (m) from its own track (the line through its neighbours' points,
+# TRACK_WINDOW frames either side) has its views chosen again by the track, a set of views whose point
+# lies within TRACK_JUMP_M of it (`views_by_track`; the effectors: motion.capture.take.effectors_by_track,
+# the shoulders, elbows, hips and knees: motion.capture.pose's bone hold). A foot striking the floor
+# leaves the line by up to 0.11 m on the walk, a ghost of two views by 0.25-0.45 m. Chosen on the walk
+# (the jump 0.06-0.25 m on the take alone; 1x and 2x through the graph), the dance held out:
+# bench/RESULTS.md "N views: two views that outvote the right one, told by the track (issue #26)".
 TRACK_JUMP_M = 0.10
 TRACK_WINDOW = 3
+OFF_TRACK_JUMPS = 2.0
 
 
 class TrackChoice(NamedTuple):
@@ -1339,11 +1343,12 @@ def views_by_track(group: CameraGroup, points_px: np.ndarray, confidence: np.nda
     (V, T, P) a first triangulation's (e.g. `triangulate_views`, its views set aside by their
     reprojection). Two views that agree with each other along their epipolar line can outvote a
     third, right one: every view's reprojection is then about as good, and the point they make lies
-    off its track. A point that a seen view was left out of, farther than jump_m from its neighbours'
-    line (`track_prediction`, the frames within `window`), is fitted again from every set of two or more of its seen views whose fit
-    is within max_reprojection_px in each of them; the set whose point lies within jump_m of the
-    track is taken, the most views first, then the nearest. None near it: the point is left as it was
-    (a stage after this one judges it). `rounds`: the track predicted again from the points chosen."""
+    off its track. A point that a seen view was left out of, farther than OFF_TRACK_JUMPS x jump_m
+    from its neighbours' line (`track_prediction`, the frames within `window`; a foot striking the
+    floor leaves that line by ~jump_m, a ghost by more), is fitted again from every set of two or
+    more of its seen views whose fit is within max_reprojection_px in each of them; the set whose
+    point lies within jump_m of the track is taken, the most views first, then the nearest. None near
+    it: the point is left as it was (a stage after this one judges it). `rounds`: the track predicted again from the points chosen."""
     pts_px = np.asarray(points_px, np.float64)
     V, T, P = pts_px.shape[:3]
     conf = np.ones((V, T, P)) if confidence is None else np.nan_to_num(np.asarray(confidence, np.float64))
@@ -1360,7 +1365,7 @@ def views_by_track(group: CameraGroup, points_px: np.ndarray, confidence: np.nda
         valid = np.isfinite(X).all(axis=-1)
         pred = track_prediction(X, window, reject_m=jump_m)
         # only a point some seen view was left out of: where every view agrees the track does not overrule them
-        off = valid & np.isfinite(pred).all(axis=-1) & (np.linalg.norm(X - pred, axis=-1) > jump_m) \
+        off = valid & np.isfinite(pred).all(axis=-1) & (np.linalg.norm(X - pred, axis=-1) > OFF_TRACK_JUMPS * jump_m) \
             & (used.sum(axis=0) < seen.sum(axis=0))
         if not off.any():
             break
