@@ -46,7 +46,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .multiview import TRACK_JUMP_M
+from .multiview import TRACK_JUMP_M, views_by_track
 from .pose import (_K, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
                    PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, body_points_of, left_right_over_take,
                    pair_status, swap_view_labels, take_holding_bone_lengths, take_rescued_by_track, triangulate_pose_views,
@@ -316,8 +316,6 @@ def effectors_by_track(group, results, max_reprojection_px: float, jump_m: float
     """A take's ViewsTriangulations (None: a frame not triangulated) with each effector that leaves its
     track fitted again to the views the track chooses (motion.capture.multiview.views_by_track): its
     position, views set aside, reprojection error and confidence (the smallest of its views')."""
-    from .multiview import views_by_track
-
     idx = [i for i, r in enumerate(results) if r is not None and getattr(r, "set_aside", None) is not None]
     if not idx:
         return results
@@ -387,7 +385,10 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
     """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order.
     rescue_by_track (two cameras, holding the bone lengths): the points the gates refused that their
     track and bones say are right let back in (motion.capture.pose.take_rescued_by_track). trunk_apart:
-    the shoulders and hips decided left/right apart from their limbs (motion.capture.pose.left_right_of_views)."""
+    the shoulders and hips decided left/right apart from their limbs (motion.capture.pose.left_right_of_views).
+    track_jump_m (three or more views): an effector, shoulder, elbow, hip or knee with a view left out
+    that leaves its track has its views chosen again by it (`effectors_by_track`, the bone hold's;
+    motion.capture.multiview.views_by_track); None: not."""
     views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
     held_limbs = None                               # the shoulders, elbows, hips and knees holding the bones
