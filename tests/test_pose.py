@@ -553,3 +553,25 @@ def test_body_points_of_triangulates_the_whole_body_exactly_and_never_zero():
     assert moved_valid[2, e] and np.allclose(moved[2, e], body[2, e]) and 0 < moved_conf[2, e] <= 1
     with pytest.raises(ValueError, match="held must be"):
         body_points_of(group, results, 3.0, held=held[:, :3])
+
+
+def test_bones_refuse_a_track_choice_that_breaks_the_bones_to_its_neighbours(shared_data):
+    """The walk render's exact joints (limb_points' order): a knee the track moved off its hip and ankle
+    (a track fitted to a run of wrong frames next to it) is refused; a knee it moved from a ghost back
+    between them is kept; a point with no neighbour triangulated is not judged."""
+    clip = shared_data / "render" / "walk"
+    if not (clip / "truth.csv").is_file():
+        pytest.skip(f"the walk render's truth not found in {clip}")
+    from bench.truth import load_truth
+
+    truth = load_truth(clip)[:, :13]
+    before, after = truth.copy(), truth.copy()
+    chosen = np.zeros((len(truth), 8), bool)
+    after[50, 12] += np.array([0.0, 0.0, 0.2])          # right knee (limb point 12, the 8th of the limbs)
+    before[60, 12] += np.array([0.3, 0.0, 0.0])         # a ghost the track put back
+    before[70, 11] = after[70, 11] + np.array([0.0, 0.3, 0.0])
+    before[70, [9, 3]] = after[70, [9, 3]] = np.nan     # the left knee's hip and ankle not triangulated
+    chosen[[50, 60, 70], [7, 7, 6]] = True
+    refuse = pose._bones_refuse(before, after, chosen, offset=5)
+    assert refuse[50, 7] and not refuse[60, 7] and not refuse[70, 6]
+    assert not refuse[~chosen].any()

@@ -614,6 +614,24 @@ def bone_lengths(limb_xyz: np.ndarray) -> np.ndarray:
     return np.array([np.median(d[ok[:, i], i]) if ok[:, i].any() else np.nan for i in range(len(HELD_BONES))])
 
 
+def _bones_refuse(before: np.ndarray, after: np.ndarray, chosen: np.ndarray, offset: int = 0) -> np.ndarray:
+    """(T, P) the `chosen` points (T, P: limb_points offset.. offset+P) whose new place fits the
+    HELD_BONES through them worse than their old place did: the summed |length - the take's median
+    length (`bone_lengths` of `before`)| over the bones whose other end is triangulated. before/after
+    (T, 13, 3) `limb_points`. A track through a run of wrong frames next to a right one (the run
+    longer than its window) pulls it onto the run: the bones to its neighbours say which is right
+    (the dance's cam1+cam3+cam4 right knee, frame 119: 21 + 20 mm -> 8 + 82 mm, 81 -> 199 mm from the truth)."""
+    lengths = bone_lengths(before)
+    refuse = np.zeros(chosen.shape, bool)
+    for t, p in zip(*np.nonzero(chosen)):
+        q = offset + p
+        def misfit(X):
+            return np.nansum([abs(np.linalg.norm(X[t, a] - X[t, b]) - lengths[k])
+                              for k, (a, b) in enumerate(HELD_BONES) if q in (a, b)])
+        refuse[t, p] = misfit(after) > misfit(before)
+    return refuse
+
+
 def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid, max_reprojection_px,
                         effector_used=None, set_aside_px=None, track_jump_m=None):
     """(limb points (T, 13, 3), used (V, T, 13), recovered (T, 13)): the effectors as triangulated
@@ -636,7 +654,11 @@ def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_val
 
         c = views_by_track(group, limb_px[:, :, 5:], limb_conf[:, :, 5:], points, used, max_reprojection_px,
                            track_jump_m)
-        points, used = c.points, c.used
+        eff = np.where(valid[..., None], np.asarray(effector_points, np.float64), np.nan)
+        kept = c.chosen & ~_bones_refuse(np.concatenate([eff, points], axis=1),
+                                         np.concatenate([eff, c.points], axis=1), c.chosen, offset=5)
+        points = np.where(kept[..., None], c.points, points)
+        used = np.where(kept[None], c.used, used)
     recovered = (seen.sum(axis=0) >= 2) & ~chain_valid
     if recovered.any():
         plain = group.triangulate(limb_px[:, :, 5:], limb_conf[:, :, 5:], max_reprojection_px=np.inf)
