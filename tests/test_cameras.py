@@ -158,7 +158,17 @@ def test_three_views_where_two_outvote_the_right_one_the_track_chooses(shared_da
     clip = shared_data / "render" / "walk"
     cams = ("cam1", "cam2", "cam4")
     before, _ = _take_error_mm(clip, cams, track_jump_m=None)
-    after, _ = _take_error_mm(clip, cams)
+    after, t = _take_error_mm(clip, cams)
+    # the frames whose views the track chose are said (the take's tally counts them for its status)
+    from motion.capture.take import TakeTally, pose_frame
+    from motion.capture.multiview import load_camera_group
+
+    group = load_camera_group(clip / "calib.yaml").subset(cams)
+    chosen = np.array([r.by_track if r.by_track is not None else np.zeros(5, bool) for r in t.results])
+    tally = TakeTally(cams, False)
+    for i, (r, b) in enumerate(zip(t.results, t.body)):
+        tally.add(i, {c: None for c in cams}, pose_frame(group, {c: None for c in cams}, cams, 15.0, r, b))
+    assert chosen[:, 3].sum() >= 3 and tally.stats(None)["chosen_by_track"]["LeftFoot"] == chosen[:, 3].sum()
     p95 = lambda e: np.nanpercentile(e, 95, axis=0)                                   # noqa: E731
     assert p95(before)[3] > 200 and p95(after)[3] < 100                               # LeftFoot
     assert np.nanpercentile(after[:, :13], 95) < np.nanpercentile(before[:, :13], 95) - 5

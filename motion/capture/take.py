@@ -242,9 +242,11 @@ def followed_frames(join: FrameJoin, actors: ActorQueue, everything: bool = Fals
 @dataclass
 class ViewsTriangulation(PoseTriangulation):
     """A PoseTriangulation of three or more views, with each view's effectors set aside (V, 5): seen,
-    but their reprojection disagreed with the other views' by more than max_reprojection_px."""
+    but their reprojection disagreed with the other views' by more than max_reprojection_px; by_track
+    (5,): the effectors whose views their track chose (`effectors_by_track`), None: none judged."""
 
     set_aside: np.ndarray | None = None
+    by_track: np.ndarray | None = None
 
 
 def triangulate_views(group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
@@ -340,7 +342,7 @@ def effectors_by_track(group, results, max_reprojection_px: float, jump_m: float
         err = np.where(ch, np.where(u, errors[:, k], -np.inf).max(axis=0), r.reprojection_error)
         cf = np.where(ch, np.where(u, conf[:, k], np.inf).min(axis=0), r.confidence).astype(np.float32)
         out[i] = replace(r, positions=np.where(ch[:, None], c.points[k], r.positions), reprojection_error=err,
-                         confidence=cf, set_aside=np.where(ch[None], seen[:, k] & ~u, r.set_aside))
+                         confidence=cf, set_aside=np.where(ch[None], seen[:, k] & ~u, r.set_aside), by_track=ch)
     return out
 
 
@@ -470,6 +472,7 @@ class PoseFrame:
     body: tuple
     swapped: np.ndarray | None
     set_aside: np.ndarray | None = None
+    by_track: np.ndarray | None = None
 
     def points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The effectors then the whole-body points (5 + 15: EFFECTORS, BODY_POINT_KEYPOINTS): positions
@@ -502,7 +505,8 @@ def pose_frame(group, got: dict, cameras, max_reprojection_px: float, result=Non
             body = tuple(a[0] for a in body_points_of(group, [r], max_reprojection_px, held=held))
         return PoseFrame(r.positions, r.valid, r.confidence, r.reprojection_error, r.status,
                          {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px,
-                          "kconf": r.keypoints_conf}, body, r.swapped, getattr(r, "set_aside", None))
+                          "kconf": r.keypoints_conf}, body, r.swapped, getattr(r, "set_aside", None),
+                         getattr(r, "by_track", None))
     nb = len(BODY_POINT_KEYPOINTS)
     return PoseFrame(np.full((5, 3), np.nan), np.zeros(5, bool), np.zeros(5, np.float32), np.full(5, np.nan),
                      np.full(5, NO_PARTNER, np.uint8), stack_views(got, cameras),
@@ -527,6 +531,7 @@ class TakeTally:
         self.whole_views = whole_views
         self.view_missing: list[tuple] = []      # (frame, each camera's whole-view reason or "")
         self.set_aside = np.zeros((len(self.cameras), 5), np.int64)   # three or more views: effectors set aside
+        self.by_track = np.zeros(5, np.int64)                         # ... and their views chosen by the track
 
     def add(self, idx: int, got: dict, f: PoseFrame) -> None:
         self.frames += 1
@@ -546,6 +551,8 @@ class TakeTally:
         self.body_valid += f.body[1]
         if f.set_aside is not None:
             self.set_aside += f.set_aside
+        if f.by_track is not None:
+            self.by_track += f.by_track
 
     def counts(self) -> dict:
         """Per effector: frames valid and not triangulated by reason ({effector: {"valid": n, reason: n}},
@@ -559,7 +566,8 @@ class TakeTally:
     def stats(self, follower) -> dict:
         """The take's figures for the node's status: the actor followed (`follower`: its counts, when
         one is), each camera's frames with labels exchanged and without a partner, and with three or
-        more cameras each camera's effectors set aside."""
+        more cameras each camera's effectors set aside and each effector's frames whose views its track
+        chose (motion.capture.multiview.views_by_track)."""
         from motion.body.model import EFFECTORS
 
         s = {} if follower is None else {"actor": dict(follower.counts)}
@@ -568,6 +576,7 @@ class TakeTally:
         if len(self.cameras) > 2:
             s["set_aside"] = {c: {e: int(n) for e, n in zip(EFFECTORS, row)}
                               for c, row in zip(self.cameras, self.set_aside)}
+            s["chosen_by_track"] = {e: int(n) for e, n in zip(EFFECTORS, self.by_track)}
         return s
 
     def faults(self, names) -> list[str]:
