@@ -21,7 +21,8 @@ What is here is the node's logic over arrays, so that the node only decodes, cal
   (motion.capture.pose.triangulate_pose_views, its epipolar check); three or more, one score-weighted
   DLT of every view that saw an effector, a view that disagrees set aside per effector and frame
   (`ViewsTriangulation.set_aside`; over a recorded take, against the others' fit by its own scatter:
-  `views_set_aside_px`). A frame two or more of three or more cameras gave is triangulated
+  `views_set_aside_px`, and an effector that leaves its track with a view left out fitted again to
+  the views the track chooses: `effectors_by_track`). A frame two or more of three or more cameras gave is triangulated
   from those (a camera whose video ended or whose detector is down leaves the take to the others).
 - `pose_frame`: one frame's effectors, body points, status and views (a `PoseFrame`), from the whole
   take's result, from the live triangulation (motion.capture.pose.LivePoseTriangulation), or all
@@ -45,6 +46,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .multiview import TRACK_JUMP_M, views_by_track
 from .pose import (_K, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
                    PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, body_points_of, left_right_over_take,
                    pair_status, swap_view_labels, take_holding_bone_lengths, take_rescued_by_track, triangulate_pose_views,
@@ -240,9 +242,11 @@ def followed_frames(join: FrameJoin, actors: ActorQueue, everything: bool = Fals
 @dataclass
 class ViewsTriangulation(PoseTriangulation):
     """A PoseTriangulation of three or more views, with each view's effectors set aside (V, 5): seen,
-    but their reprojection disagreed with the other views' by more than max_reprojection_px."""
+    but their reprojection disagreed with the other views' by more than max_reprojection_px; by_track
+    (5,): the effectors whose views their track chose (`effectors_by_track`), None: none judged."""
 
     set_aside: np.ndarray | None = None
+    by_track: np.ndarray | None = None
 
 
 def triangulate_views(group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
@@ -310,6 +314,38 @@ def views_set_aside_px(group, effectors_px, effectors_conf, effectors_reason) ->
     return SET_ASIDE_SCATTERS * scatter
 
 
+def effectors_by_track(group, results, max_reprojection_px: float, jump_m: float = TRACK_JUMP_M) -> list:
+    """A take's ViewsTriangulations (None: a frame not triangulated) with each effector that leaves its
+    track fitted again to the views the track chooses (motion.capture.multiview.views_by_track): its
+    position, views set aside, reprojection error and confidence (the smallest of its views')."""
+    idx = [i for i, r in enumerate(results) if r is not None and getattr(r, "set_aside", None) is not None]
+    if not idx:
+        return results
+    rs = [results[i] for i in idx]
+    px = np.stack([np.asarray(r.effectors_px, np.float64) for r in rs], axis=1)            # (V, T, 5, 2)
+    conf = np.stack([np.asarray(r.effectors_conf, np.float64) for r in rs], axis=1)        # (V, T, 5)
+    seen = np.isfinite(px).all(axis=-1) & (conf > 0)
+    valid = np.stack([np.asarray(r.valid, bool) for r in rs])
+    X = np.where(valid[..., None], np.stack([np.asarray(r.positions, np.float64) for r in rs]), np.nan)
+    used = seen & ~np.stack([np.asarray(r.set_aside, bool) for r in rs], axis=1) & valid[None]
+    c = views_by_track(group, px, conf, X, used, max_reprojection_px, jump_m)
+    if not c.chosen.any():
+        return results
+    errors = np.linalg.norm(px - group.project(np.where(c.chosen[..., None], c.points, 0.0)), axis=-1)
+    out = list(results)
+    for k, i in enumerate(idx):
+        ch = c.chosen[k]
+        if not ch.any():
+            continue
+        r = rs[k]
+        u = c.used[:, k]
+        err = np.where(ch, np.where(u, errors[:, k], -np.inf).max(axis=0), r.reprojection_error)
+        cf = np.where(ch, np.where(u, conf[:, k], np.inf).min(axis=0), r.confidence).astype(np.float32)
+        out[i] = replace(r, positions=np.where(ch[:, None], c.points[k], r.positions), reprojection_error=err,
+                         confidence=cf, set_aside=np.where(ch[None], seen[:, k] & ~u, r.set_aside), by_track=ch)
+    return out
+
+
 def _joined(got: dict, cameras) -> bool:
     """A frame the cameras saw together: both of a pair, two or more of three or more."""
     return len(got) == len(cameras) if len(cameras) == 2 else len(got) >= 2
@@ -347,11 +383,14 @@ class TakeTriangulation:
 
 def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipolar_px: float,
                      hold_bone_lengths: bool, rescue_by_track: bool = False,
-                     trunk_apart: bool = False) -> TakeTriangulation:
+                     trunk_apart: bool = False, track_jump_m: float | None = TRACK_JUMP_M) -> TakeTriangulation:
     """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order.
     rescue_by_track (two cameras, holding the bone lengths): the points the gates refused that their
     track and bones say are right let back in (motion.capture.pose.take_rescued_by_track). trunk_apart:
-    the shoulders and hips decided left/right apart from their limbs (motion.capture.pose.left_right_of_views)."""
+    the shoulders and hips decided left/right apart from their limbs (motion.capture.pose.left_right_of_views).
+    track_jump_m (three or more views): an effector, shoulder, elbow, hip or knee with a view left out
+    that leaves its track has its views chosen again by it (`effectors_by_track`, the bone hold's;
+    motion.capture.multiview.views_by_track); None: not."""
     views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
     held_limbs = None                               # the shoulders, elbows, hips and knees holding the bones
@@ -366,9 +405,12 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
         results = [None if v is None else triangulate_views(
             group, *(v[k] for k in VIEW_FIELDS), next(decided), max_reprojection_px, max_epipolar_px, aside)
             for v in views]
+        if len(group) >= 3 and track_jump_m is not None:
+            results = effectors_by_track(group, results, max_reprojection_px, track_jump_m)
         if hold_bone_lengths:
             tri = [r for r in results if r is not None]
-            held, lengths, held_limbs = take_holding_bone_lengths(group, tri, max_reprojection_px, aside)
+            held, lengths, held_limbs = take_holding_bone_lengths(group, tri, max_reprojection_px, aside,
+                                                                  track_jump_m if len(group) >= 3 else None)
             held = iter(held)
             results = [None if r is None else replace(r, positions=next(held)) for r in results]
             if rescue_by_track and len(group) == 2:
@@ -430,6 +472,7 @@ class PoseFrame:
     body: tuple
     swapped: np.ndarray | None
     set_aside: np.ndarray | None = None
+    by_track: np.ndarray | None = None
 
     def points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The effectors then the whole-body points (5 + 15: EFFECTORS, BODY_POINT_KEYPOINTS): positions
@@ -462,7 +505,8 @@ def pose_frame(group, got: dict, cameras, max_reprojection_px: float, result=Non
             body = tuple(a[0] for a in body_points_of(group, [r], max_reprojection_px, held=held))
         return PoseFrame(r.positions, r.valid, r.confidence, r.reprojection_error, r.status,
                          {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px,
-                          "kconf": r.keypoints_conf}, body, r.swapped, getattr(r, "set_aside", None))
+                          "kconf": r.keypoints_conf}, body, r.swapped, getattr(r, "set_aside", None),
+                         getattr(r, "by_track", None))
     nb = len(BODY_POINT_KEYPOINTS)
     return PoseFrame(np.full((5, 3), np.nan), np.zeros(5, bool), np.zeros(5, np.float32), np.full(5, np.nan),
                      np.full(5, NO_PARTNER, np.uint8), stack_views(got, cameras),
@@ -487,6 +531,7 @@ class TakeTally:
         self.whole_views = whole_views
         self.view_missing: list[tuple] = []      # (frame, each camera's whole-view reason or "")
         self.set_aside = np.zeros((len(self.cameras), 5), np.int64)   # three or more views: effectors set aside
+        self.by_track = np.zeros(5, np.int64)                         # ... and their views chosen by the track
 
     def add(self, idx: int, got: dict, f: PoseFrame) -> None:
         self.frames += 1
@@ -506,6 +551,8 @@ class TakeTally:
         self.body_valid += f.body[1]
         if f.set_aside is not None:
             self.set_aside += f.set_aside
+        if f.by_track is not None:
+            self.by_track += f.by_track
 
     def counts(self) -> dict:
         """Per effector: frames valid and not triangulated by reason ({effector: {"valid": n, reason: n}},
@@ -519,7 +566,8 @@ class TakeTally:
     def stats(self, follower) -> dict:
         """The take's figures for the node's status: the actor followed (`follower`: its counts, when
         one is), each camera's frames with labels exchanged and without a partner, and with three or
-        more cameras each camera's effectors set aside."""
+        more cameras each camera's effectors set aside and each effector's frames whose views its track
+        chose (motion.capture.multiview.views_by_track)."""
         from motion.body.model import EFFECTORS
 
         s = {} if follower is None else {"actor": dict(follower.counts)}
@@ -528,6 +576,7 @@ class TakeTally:
         if len(self.cameras) > 2:
             s["set_aside"] = {c: {e: int(n) for e, n in zip(EFFECTORS, row)}
                               for c, row in zip(self.cameras, self.set_aside)}
+            s["chosen_by_track"] = {e: int(n) for e, n in zip(EFFECTORS, self.by_track)}
         return s
 
     def faults(self, names) -> list[str]:
