@@ -36,6 +36,8 @@ only once it is that far behind the window's newest sample.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from motion.curves.tracks import check_tracks
@@ -58,6 +60,14 @@ def _window_starts(n: int, width: int) -> np.ndarray:
     return np.clip(np.arange(n) - width // 2, 0, max(n - width, 0))
 
 
+@functools.lru_cache(maxsize=64)
+def _others(width: int) -> np.ndarray:
+    """Pairs (i, j) with j != i: for each i, the other width-1 samples of the window (W, W-1)."""
+    out = np.array([[j for j in range(width) if j != i] for i in range(width)], dtype=np.intp)
+    out.flags.writeable = False
+    return out
+
+
 def running_repeated_median(times: np.ndarray, values: np.ndarray, half_width: int) -> np.ndarray:
     """Robust local line through (N, D) ``values``, evaluated at each sample's own time.
 
@@ -73,8 +83,7 @@ def running_repeated_median(times: np.ndarray, values: np.ndarray, half_width: i
     n = times.size
     width = min(2 * half_width + 1, n)
     starts = _window_starts(n, width)
-    # Pairs (i, j) with j != i: for each i, the other width-1 samples of the window.
-    others = np.array([[j for j in range(width) if j != i] for i in range(width)], dtype=np.intp)
+    others = _others(width)
     intercept = np.empty(values.shape, dtype=np.float64)
     # Rows in chunks: the pairwise slopes are (rows, W, W-1, D), so a long clip in one piece would
     # need hundreds of MB; chunks keep them in cache (twice as fast) with the same result.
@@ -85,8 +94,8 @@ def running_repeated_median(times: np.ndarray, values: np.ndarray, half_width: i
         yw = values[idx]                                              # (C, W, D)
         dt = tw[:, others] - tw[:, :, None]                           # (C, W, W-1): t_j - t_i
         dy = yw[:, others, :] - yw[:, :, None, :]                     # (C, W, W-1, D)
-        slope = np.median(np.median(dy / dt[..., None], axis=2), axis=1)   # (C, D)
-        intercept[a:b] = np.median(yw - slope[:, None, :] * tw[..., None], axis=1)
+        slope = _small_median(_small_median(dy / dt[..., None], axis=2), axis=1)   # (C, D)
+        intercept[a:b] = _small_median(yw - slope[:, None, :] * tw[..., None], axis=1)
     return intercept  # the line at t = the sample's own time
 
 
@@ -95,10 +104,23 @@ def settle_lag_samples(max_burst: int = 4) -> int:
     return int(max_burst) + 1
 
 
+def _small_median(a: np.ndarray, axis: int = 0) -> np.ndarray:
+    """np.median(a, axis) of a small array, the same values bit for bit (the middle one, or the two
+    middle ones' sum halved), by one sort instead of np.median's partition and checks (a live window
+    calls it ~100 times a frame; np.median's overhead was most of it). A NaN: np.median's."""
+    s = np.sort(a, axis=axis)
+    k = s.shape[axis]
+    if k == 0 or np.isnan(np.take(s, -1, axis)).any():
+        return np.median(a, axis=axis)
+    if k % 2:
+        return np.take(s, k // 2, axis)
+    return (np.take(s, k // 2 - 1, axis) + np.take(s, k // 2, axis)) / 2
+
+
 def _robust_sigma(residuals: np.ndarray, minimum: float) -> np.ndarray:
     """Per-coordinate noise scale of (K, 3) residuals: 1.4826 * MAD, never below ``minimum``."""
-    med = np.median(residuals, axis=0)
-    sigma = _MAD_TO_SIGMA * np.median(np.abs(residuals - med), axis=0)
+    med = _small_median(residuals)
+    sigma = _MAD_TO_SIGMA * _small_median(np.abs(residuals - med))
     return np.maximum(sigma, minimum)
 
 
@@ -122,7 +144,7 @@ def _reference_spline(t, x, keep, cutoff_hz, max_gap_s, fallback, at=None):
         d = np.maximum(ts[0] - ta, 0.0) + np.maximum(ta - ts[-1], 0.0)
         use = (d < distance) & (d <= max_gap_s)
         if use.any():
-            lam = smoothing_lambda(cutoff_hz, float(np.median(np.diff(ts))))
+            lam = smoothing_lambda(cutoff_hz, float(_small_median(np.diff(ts))))
             reference[use] = smoothing_spline(ts, x[seg], lam)(ta[use])
             distance[use] = d[use]
     return reference
@@ -156,24 +178,31 @@ def _beside_lost_frames(t, edges, max_burst):
     return beside & (near < 2 * max_burst + 1)
 
 
-def _detect_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cutoff_hz, max_iter, max_gap_s,
-                lost_edges=np.empty(0)):
-    """Outlier mask (N,) for one effector's (N, 3) track with validity ``ok`` (N,); ``lost_edges``:
-    the times beside stretches of lost frames (lost_frame_edges)."""
-    n = track.shape[0]
-    mask = np.zeros(n, dtype=bool)
+def _detect_group(times, tracks, ok, max_burst, n_sigma, floor_m, reference_cutoff_hz, max_iter, max_gap_s,
+                  lost_edges=np.empty(0)):
+    """Outlier mask (N, G) for G points' (N, G, 3) tracks seen in the same frames ``ok`` (N,);
+    ``lost_edges``: the times beside stretches of lost frames (lost_frame_edges).
+
+    Each point is judged alone (the module docstring), the G at once: every step is column by column
+    (the line's medians, the spline's banded solves, the noise scale's medians), so a point's mask is
+    the one it gets by itself, bit for bit; the points whose samples set aside agree share each
+    spline fit. A live window of ~20 points seen in the same frames costs one point's Python steps."""
+    n, g = tracks.shape[:2]
+    mask = np.zeros((n, g), dtype=bool)
     idx = np.flatnonzero(ok)
     if idx.size < 2 * max_burst + 3:
         return mask  # too few samples to tell a burst from the motion
-    x = track[idx]
+    x = tracks[idx]                     # (M, G, 3)
     t = times[idx]
+    m = idx.size
     # Tiny scale floor so that a noise-free track does not divide by zero.
     sigma_floor = 1e-4
 
     def classify(residual, inliers):
+        """(M, g) outliers of (M, g, 3) residuals, the g points sharing their inliers (M,)."""
         sigma = _robust_sigma(residual[inliers] if inliers.sum() >= 8 else residual, sigma_floor)
-        scaled = np.linalg.norm(residual / sigma, axis=1)
-        metres = np.linalg.norm(residual, axis=1)
+        scaled = np.linalg.norm(residual / sigma, axis=-1)
+        metres = np.linalg.norm(residual, axis=-1)
         return (scaled > n_sigma) & (metres > floor_m)
 
     # 1. running repeated-median line over the valid samples only (a window wide enough that
@@ -182,29 +211,42 @@ def _detect_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cutoff_
     #    view, a camera or its detector down) joins motion it knows nothing of, and the samples at
     #    the gap's edges would be set aside for not lying on it. A piece too short to tell a burst
     #    in alone keeps the line through its neighbours.
-    reference = running_repeated_median(t, x, 2 * max_burst)
+    flat = x.reshape(m, -1)
+    reference = running_repeated_median(t, flat, 2 * max_burst)
     for seg in valid_segments(t, np.ones(t.size, dtype=bool), max_gap_s):
         if 0 < seg[0] or seg[-1] < t.size - 1:
             if seg.size >= 2 * max_burst + 3:
-                reference[seg] = running_repeated_median(t[seg], x[seg], 2 * max_burst)
-    outlier = classify(x - reference, np.ones(idx.size, dtype=bool))
+                reference[seg] = running_repeated_median(t[seg], flat[seg], 2 * max_burst)
+    reference = reference.reshape(x.shape)
+    outlier = classify(x - reference, np.ones(m, dtype=bool))          # (M, G)
     # the few samples beside lost frames are left to step 2 (module docstring)
     sparse = _beside_lost_frames(t, lost_edges, max_burst)
-    outlier &= ~sparse
+    outlier &= ~sparse[:, None]
 
-    # 2. spline reference from the inliers; re-test every sample.
+    # 2. spline reference from the inliers; re-test every sample; each point until its outliers stop
+    #    changing (at most max_iter fits), the points with the same samples set aside fitted together.
+    active = np.ones(g, dtype=bool)
     for _ in range(max_iter):
-        keep = ~outlier
-        fitted = _reference_spline(t, x, keep, reference_cutoff_hz, max_gap_s, reference)
-        for i in np.flatnonzero(sparse & keep):         # each judged with itself left out
-            alone = keep.copy()
-            alone[i] = False
-            fitted[i] = _reference_spline(t, x, alone, reference_cutoff_hz, max_gap_s, reference, at=[i])[0]
-        new = classify(x - fitted, keep)
-        if np.array_equal(new, outlier):
+        cols = np.flatnonzero(active)
+        if cols.size == 0:
             break
-        outlier = new
-    mask[idx[outlier]] = True
+        patterns: dict = {}
+        for c in cols:
+            patterns.setdefault(outlier[:, c].tobytes(), []).append(c)
+        for members in patterns.values():
+            members = np.array(members)
+            keep = ~outlier[:, members[0]]
+            xs, ref = x[:, members], reference[:, members]
+            fitted = _reference_spline(t, xs, keep, reference_cutoff_hz, max_gap_s, ref)
+            for i in np.flatnonzero(sparse & keep):         # each judged with itself left out
+                alone = keep.copy()
+                alone[i] = False
+                fitted[i] = _reference_spline(t, xs, alone, reference_cutoff_hz, max_gap_s, ref, at=[i])[0]
+            new = classify(xs - fitted, keep)
+            same = (new == outlier[:, members]).all(axis=0)
+            active[members[same]] = False
+            outlier[:, members[~same]] = new[:, ~same]
+    mask[idx] = outlier
     return mask
 
 
@@ -234,7 +276,11 @@ def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float 
     mask = np.zeros((n, e), dtype=bool)
     lost = lost_frame_edges(times, ok, float(max_gap_s))
     points = range(e) if judged is None else np.flatnonzero(ok[np.asarray(judged, bool)].any(axis=0))
+    groups: dict = {}       # the points seen in the same frames, judged together (_detect_group)
     for k in points:
-        mask[:, k] = _detect_one(times, positions[:, k], ok[:, k], int(max_burst), float(n_sigma),
-                                 float(floor_m), float(reference_cutoff_hz), int(max_iter), float(max_gap_s), lost)
+        groups.setdefault(ok[:, k].tobytes(), []).append(k)
+    for members in groups.values():
+        mask[:, members] = _detect_group(times, positions[:, members], ok[:, members[0]], int(max_burst),
+                                         float(n_sigma), float(floor_m), float(reference_cutoff_hz), int(max_iter),
+                                         float(max_gap_s), lost)
     return mask

@@ -1,0 +1,184 @@
+"""The live stages' cheaper arithmetic (issue #28) against the straightforward way, on the rendered walk.
+
+- motion.curves.splines.natural_cubic against scipy's CubicSpline(bc_type="natural"): the same
+  coefficients bit for bit, its errors alike;
+- motion.curves.outliers._small_median against np.median;
+- motion.curves.outliers.detect_outliers (the points seen in the same frames judged together,
+  _detect_group) against each point judged alone (the reference below: the per-point detection as it
+  was written before, step for step), on the render's true keypoints with noise, bursts and missing
+  samples: live as graphs/live_fast.yaml's outlier stage does it (each frame judged from the 0.5 s
+  window before it) and offline (the whole take at once).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+WALK = ROOT.parent / "shared" / "data" / "render" / "walk" / "truth.csv"
+
+pytestmark = pytest.mark.skipif(not WALK.exists(), reason=f"the rendered walk's truth is not there ({WALK})")
+
+
+def _walk():
+    """(t (N,), points (N, K, 3)) the render's true keypoints."""
+    data = np.genfromtxt(WALK, delimiter=",", names=True)
+    t = data["time"]
+    cols = [c for c in data.dtype.names if c != "time"]
+    pts = np.stack([data[c] for c in cols], axis=1).reshape(len(t), -1, 3)
+    return t, pts
+
+
+def _damaged(seed: int):
+    """The walk with 5 mm noise, bursts of 1-3 frames 10-40 cm off and missing samples (some points
+    missing together, as a frame without a partner loses all)."""
+    rng = np.random.default_rng(seed)
+    t, pts = _walk()
+    pts = pts + rng.normal(0.0, 0.005, pts.shape)
+    n, k, _ = pts.shape
+    for _ in range(25):
+        f, p, length = rng.integers(0, n - 3), rng.integers(0, k), rng.integers(1, 4)
+        pts[f:f + length, p] += rng.normal(0.0, 0.25, 3)
+    valid = rng.random((n, k)) > 0.05
+    valid[rng.random(n) < 0.05] = False          # lost frames: every point
+    return t, np.where(valid[..., None], pts, np.nan), valid
+
+
+# ---- the straightforward reference: each point alone (the module's per-point loop before issue #28) ----
+
+def _reference_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cutoff_hz, max_iter, max_gap_s,
+                   lost_edges):
+    from motion.curves.outliers import _beside_lost_frames, _reference_spline, running_repeated_median
+    from motion.curves.splines import valid_segments
+
+    n = track.shape[0]
+    mask = np.zeros(n, dtype=bool)
+    idx = np.flatnonzero(ok)
+    if idx.size < 2 * max_burst + 3:
+        return mask
+    x, t = track[idx], times[idx]
+
+    def classify(residual, inliers):
+        r = residual[inliers] if inliers.sum() >= 8 else residual
+        med = np.median(r, axis=0)
+        sigma = np.maximum(1.4826 * np.median(np.abs(r - med), axis=0), 1e-4)
+        return (np.linalg.norm(residual / sigma, axis=1) > n_sigma) & (np.linalg.norm(residual, axis=1) > floor_m)
+
+    reference = running_repeated_median(t, x, 2 * max_burst)
+    for seg in valid_segments(t, np.ones(t.size, dtype=bool), max_gap_s):
+        if (0 < seg[0] or seg[-1] < t.size - 1) and seg.size >= 2 * max_burst + 3:
+            reference[seg] = running_repeated_median(t[seg], x[seg], 2 * max_burst)
+    outlier = classify(x - reference, np.ones(idx.size, dtype=bool))
+    sparse = _beside_lost_frames(t, lost_edges, max_burst)
+    outlier &= ~sparse
+    for _ in range(max_iter):
+        keep = ~outlier
+        fitted = _reference_spline(t, x, keep, reference_cutoff_hz, max_gap_s, reference)
+        for i in np.flatnonzero(sparse & keep):
+            alone = keep.copy()
+            alone[i] = False
+            fitted[i] = _reference_spline(t, x, alone, reference_cutoff_hz, max_gap_s, reference, at=[i])[0]
+        new = classify(x - fitted, keep)
+        if np.array_equal(new, outlier):
+            break
+        outlier = new
+    mask[idx[outlier]] = True
+    return mask
+
+
+def _reference(times, positions, valid, judged=None, max_burst=4, n_sigma=5.0, floor_m=0.05,
+               reference_cutoff_hz=10.0, max_iter=5, max_gap_s=0.25):
+    from motion.curves.outliers import lost_frame_edges
+
+    positions = np.asarray(positions, np.float64)
+    ok = np.asarray(valid, bool) & np.isfinite(positions).all(axis=-1)
+    mask = np.zeros(ok.shape, bool)
+    lost = lost_frame_edges(times, ok, max_gap_s)
+    points = range(ok.shape[1]) if judged is None else np.flatnonzero(ok[judged].any(axis=0))
+    for k in points:
+        mask[:, k] = _reference_one(times, positions[:, k], ok[:, k], max_burst, n_sigma, floor_m,
+                                    reference_cutoff_hz, max_iter, max_gap_s, lost)
+    return mask
+
+
+# ---- natural_cubic, _small_median ------------------------------------------------------------------------
+
+def test_natural_cubic_is_scipys_bit_for_bit():
+    from scipy.interpolate import CubicSpline
+
+    from motion.curves.splines import natural_cubic
+
+    t, pts = _walk()
+    for a, n in ((0, 15), (30, 3), (40, 4), (0, len(t))):
+        tt = t[a:a + n]
+        for y in (pts[a:a + n, 2, 0], pts[a:a + n, 2], pts[a:a + n, :6]):
+            ours, scipys = natural_cubic(tt, y), CubicSpline(tt, y, axis=0, bc_type="natural")
+            assert type(ours) is type(scipys) and ours.extrapolate == scipys.extrapolate and ours.axis == 0
+            assert np.array_equal(ours.c, scipys.c) and np.array_equal(ours.x, scipys.x)
+            at = np.linspace(tt[0] - 0.05, tt[-1] + 0.05, 41)
+            assert np.array_equal(ours(at), scipys(at)) and np.array_equal(ours(at, 1), scipys(at, 1))
+    bad = pts[:5, 2, 0].copy()
+    bad[2] = np.nan
+    for times, y in ((t[:5], bad), (t[[0, 2, 1, 3, 4]], pts[:5, 2, 0])):    # a NaN; times out of order
+        with pytest.raises(ValueError) as scipys:
+            CubicSpline(times, y, axis=0, bc_type="natural")
+        with pytest.raises(ValueError) as ours:
+            natural_cubic(times, y)
+        assert str(ours.value) == str(scipys.value)
+
+
+def test_small_median_is_numpys():
+    from motion.curves.outliers import _small_median
+
+    _, pts = _walk()
+    for k in (1, 2, 7, 8, 15, 16):
+        a = pts[:k, :4]
+        for axis in range(a.ndim):
+            assert np.array_equal(_small_median(a, axis), np.median(a, axis=axis))
+    a = pts[:9, :2].copy()
+    a[3, 1, 2] = np.nan
+    assert np.array_equal(_small_median(a), np.median(a, axis=0), equal_nan=True)
+
+
+# ---- detect_outliers against each point alone ------------------------------------------------------
+
+def test_outliers_live_windows_as_each_point_alone():
+    """graphs/live_fast.yaml's outlier stage: each frame judged from the window_s before it, the
+    points seen in that frame, max_burst 2; the same masks as each point judged alone, and outliers found."""
+    from motion.curves.outliers import detect_outliers
+
+    g = yaml.safe_load((ROOT / "graphs" / "live_fast.yaml").read_text())
+    p = next(n for n in g["nodes"] if n["id"] == "outliers")["params"]
+    assert p["live"] and p["settle"] == 0 and p["stride"] == 1
+    kw = {"max_burst": p["max_burst"]}
+    found = 0
+    for seed in (0, 1):
+        t, pts, valid = _damaged(seed)
+        for i in range(10, len(t)):
+            a = int(np.searchsorted(t, t[i] - p["window_s"], side="left"))
+            judged = np.zeros(i + 1 - a, bool)
+            judged[-1] = True
+            w = slice(a, i + 1)
+            got = detect_outliers(t[w], pts[w], valid[w], judged=judged, **kw)
+            ref = _reference(t[w], pts[w], valid[w], judged=judged, **kw)
+            assert np.array_equal(got, ref), (seed, i)
+            found += int(got[-1].sum())
+    assert found >= 10
+
+
+def test_outliers_offline_as_each_point_alone():
+    """The whole take at once (graphs/video.yaml's stage, max_burst 4): the same masks."""
+    from motion.curves.outliers import detect_outliers
+
+    for seed in (2, 3):
+        t, pts, valid = _damaged(seed)
+        got = detect_outliers(t, pts, valid)
+        assert np.array_equal(got, _reference(t, pts, valid)) and got.sum() >= 10
+        # every point seen in every frame: one group of all, still each point's own mask
+        full = np.where(np.isfinite(pts), pts, _walk()[1])
+        every = np.ones_like(valid)
+        got = detect_outliers(t, full, every)
+        assert np.array_equal(got, _reference(t, full, every)) and got.sum() >= 10
