@@ -12,7 +12,7 @@ on_message + publish, summed over the take and divided by the messages; the node
 out (once a take). Deterministic in what is done (the same messages, the same work), not in how
 long the machine takes to do it: compare checkouts in one run (`--base TREE`: the same stages of
 another checkout, each in its own process with PYTHONPATH = that tree, alternating --rounds times;
-figures are per-round ratios).
+each stage in a process of its own, the two checkouts' back to back; figures are per-round ratios).
 
 Each node's outputs are compared with the ones logged for its topics (field by field): the
 printout's "same as logged" column says identical, or the largest difference where floats differ. `--profile NODE`: cProfile of that node's
@@ -191,8 +191,12 @@ def main(argv=None) -> int:
     trees = {"head": ROOT} | ({"base": Path(a.base).resolve()} if a.base else {})
     rounds = []
     for r in range(a.rounds):
-        names = list(trees) if r % 2 == 0 else list(trees)[::-1]
-        rounds.append({n: run_tree(trees[n], log, stages, a.profile) for n in names})
+        # stage by stage, the checkouts back to back (their order alternating): the machine's load moves
+        rounds.append({n: {} for n in trees})
+        for k, stage in enumerate(stages):
+            names = list(trees) if (r + k) % 2 == 0 else list(trees)[::-1]
+            for n in names:
+                rounds[-1][n].update(run_tree(trees[n], log, [stage], a.profile))
         rounds[-1]["load"] = os.getloadavg()[0]
     print(f"{'stage':<12} {'msgs':>5} " + " ".join(f"{n + ' ms/msg r' + str(k):>16}" for k in range(len(rounds))
                                                     for n in trees) + "  same as logged (head, base)")

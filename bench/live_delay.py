@@ -5,7 +5,7 @@ vmc's own figures (poses/s of the steady stream, glass-to-pose p50 / p95, the fi
 each process's CPU (cores, over the --seconds after the first pose settled) and each stage's
 messages skipped as stale (an input's max_lag_s) or dropped (latest).
 
-`--base TREE` runs another checkout of the project (its own launch.py and graphs/live_pose.yaml,
+`--base TREE` runs another checkout of the project (its own launch.py and graphs/NAME.yaml, NAME the first of --graphs,
 with csv_sink in the renderer's place: bench.live.live_graph) alternately with this one,
 --rounds times: the machine is shared and its load moves, so the two are compared run by run.
 `--graphs A,B` runs this checkout's graphs/A.yaml and graphs/B.yaml alternately the same way.
@@ -154,7 +154,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     graphs = a.graphs.split(",")
     trees = [(g if len(graphs) > 1 else "head", ROOT, g) for g in graphs]
-    trees += [("base", Path(a.base).resolve(), "live_pose")] if a.base else []
+    # the base runs this checkout's graph by its name (the first of --graphs)
+    trees += [("base", Path(a.base).resolve(), graphs[0])] if a.base else []
     rows = []
     for r in range(a.rounds):
         for name, tree, graph in (trees if r % 2 == 0 else trees[::-1]):
