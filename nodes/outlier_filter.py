@@ -13,8 +13,10 @@ every `stride` frames and settles every frame that became due, so each frame lea
 from the frames before it and itself (causal: a burst at the newest end is judged against the line
 through the ones before it, graphs/live_fast.yaml).
 No frame is dropped and no value filled: an outlier becomes invalid, NaN, flag OUTLIER.
-Live cost: one detection over a 1 s window is ~30 ms, so 2-3 ms a frame with the default stride;
-a 2 s window found the same outliers on the mocap benchmark at twice the cost.
+Live cost: a 2 s window found the same outliers on the mocap benchmark as a 1 s one at twice the cost;
+graphs/live_fast.yaml's 0.5 s window every frame (the points seen in the same frames judged together)
+is ~6 ms of CPU a frame on the rendered walk (bench/RESULTS.md "Live: the Python stages' CPU per
+message, stage by stage on a logged take").
 """
 from __future__ import annotations
 
