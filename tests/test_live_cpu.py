@@ -7,7 +7,8 @@
   _detect_group) against each point judged alone (the reference below: the per-point detection as it
   was written before, step for step), on the render's true keypoints with noise, bursts and missing
   samples: live as graphs/live_fast.yaml's outlier stage does it (each frame judged from the 0.5 s
-  window before it) and offline (the whole take at once).
+  window before it) and offline (the whole take at once); and that node itself (graphs/live_fast.yaml's
+  outliers in its own process) flagging each frame as each point judged alone would.
 """
 from __future__ import annotations
 
@@ -182,3 +183,38 @@ def test_outliers_offline_as_each_point_alone():
         every = np.ones_like(valid)
         got = detect_outliers(t, full, every)
         assert np.array_equal(got, _reference(t, full, every)) and got.sum() >= 10
+
+
+def test_the_live_outlier_node_flags_as_each_point_alone():
+    """graphs/live_fast.yaml's outlier node in its own process, fed the damaged walk frame by frame
+    (bus.harness.feed_edge): each frame's OUTLIER flags are those of each point judged alone over the
+    window the node holds when the frame arrives (the frames within window_s of the one before it)."""
+    from bus.harness import feed_edge
+    from msgs import Flag
+    from nodes.common import keypoint_frame
+
+    data_names = np.genfromtxt(WALK, delimiter=",", names=True, max_rows=1).dtype.names
+    names = [c[:-1] for c in data_names[1::3]]
+    t, pts, valid = _damaged(4)
+    g = yaml.safe_load((ROOT / "graphs" / "live_fast.yaml").read_text())
+    p = next(n for n in g["nodes"] if n["id"] == "outliers")["params"]
+    window_s = p["window_s"]
+    frames = [keypoint_frame(names, t[i:i + 1], pts[i:i + 1], valid[i:i + 1], np.ones((1, len(names))))
+              for i in range(len(t))]
+    run = feed_edge(ROOT / "graphs" / "live_fast.yaml", "outliers", {"keypoints": frames})
+    assert run.returncode == 0, run.log
+    out = run.outputs["keypoints"]
+    assert len(out) == len(t)
+    found = 0
+    for i, m in enumerate(out):
+        a = 0 if i == 0 else int(np.searchsorted(t, t[i - 1] - window_s - 1e-9, side="left"))
+        while a < i and t[i - 1] - t[a] > window_s:
+            a += 1
+        judged = np.zeros(i + 1 - a, bool)
+        judged[-1] = True
+        ref = _reference(t[a:i + 1], pts[a:i + 1], valid[a:i + 1], judged=judged, max_burst=p["max_burst"])[-1]
+        got = np.asarray(m.flags)[0] == Flag.OUTLIER
+        assert np.array_equal(got, ref), i
+        assert np.array_equal(np.asarray(m.valid)[0], valid[i] & ~ref), i
+        found += int(got.sum())
+    assert found >= 10
