@@ -60,7 +60,7 @@ from scipy.optimize import minimize_scalar
 __all__ = [
     "SplineError", "smoothing_lambda", "fit_bspline", "fit_positions", "resample_uniform",
     "LaggedSplineFitter", "fit_lagged", "valid_segments", "gcv_lambda", "smoothing_spline",
-    "robust_smoothing_spline", "ambiguous_stretches",
+    "robust_smoothing_spline", "ambiguous_stretches", "natural_cubic",
 ]
 
 # Fewest samples a segment needs for a cubic smoothing spline (scipy needs at least 5).
@@ -183,12 +183,13 @@ def smoothing_spline(times, values, lam, weights=None) -> CubicSpline:
 
 
 def natural_cubic(t: np.ndarray, y: np.ndarray) -> CubicSpline:
-    """CubicSpline(t, y, axis=0, bc_type="natural") for float64 `t` (n >= 3, strictly increasing) and
-    float64 `y` (n,) or (n, ...): scipy's own arithmetic step for step (the
-    tridiagonal system of the slopes, one solve_banded, the Hermite coefficients), built without its
-    input checks and array-API conversions, which cost ~5x the arithmetic on the live stages' windows
-    of 15 samples (the live outlier stage fits ~25 a frame). The same coefficients bit for bit
-    (tests/test_live_cpu.py checks it against scipy's on the take's data)."""
+    """CubicSpline(t, y, axis=0, bc_type="natural") for `t` (n,) and `y` (n,) or (n, ...): scipy's own
+    arithmetic step for step (the tridiagonal system of the slopes, one solve_banded, the Hermite
+    coefficients), built without its input checks and array-API conversions, which cost ~5x the
+    arithmetic on the live stages' windows of 15 samples (the live outlier stage fitted ~25 a frame).
+    Times out of order or fewer than 3 go to scipy itself; non-finite values raise its error. The
+    same coefficients bit for bit
+    (tests/test_live_cpu.py checks it against scipy's on the rendered walk)."""
     x = np.ascontiguousarray(t, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     n = x.shape[0]
