@@ -1,7 +1,5 @@
 """The live stages' cheaper arithmetic (issue #28) against the straightforward way, on the rendered walk.
 
-- motion.curves.splines.natural_cubic against scipy's CubicSpline(bc_type="natural"): the same
-  coefficients bit for bit, its errors alike;
 - motion.curves.outliers._small_median against np.median;
 - motion.curves.outliers.detect_outliers (the points seen in the same frames judged together,
   _detect_group) against each point judged alone (the reference below: the per-point detection as it
@@ -105,31 +103,7 @@ def _reference(times, positions, valid, judged=None, max_burst=4, n_sigma=5.0, f
     return mask
 
 
-# ---- natural_cubic, _small_median ------------------------------------------------------------------------
-
-def test_natural_cubic_is_scipys_bit_for_bit():
-    from scipy.interpolate import CubicSpline
-
-    from motion.curves.splines import natural_cubic
-
-    t, pts = _walk()
-    for a, n in ((0, 15), (30, 3), (40, 4), (0, len(t))):
-        tt = t[a:a + n]
-        for y in (pts[a:a + n, 2, 0], pts[a:a + n, 2], pts[a:a + n, :6]):
-            ours, scipys = natural_cubic(tt, y), CubicSpline(tt, y, axis=0, bc_type="natural")
-            assert type(ours) is type(scipys) and ours.extrapolate == scipys.extrapolate and ours.axis == 0
-            assert np.array_equal(ours.c, scipys.c) and np.array_equal(ours.x, scipys.x)
-            at = np.linspace(tt[0] - 0.05, tt[-1] + 0.05, 41)
-            assert np.array_equal(ours(at), scipys(at)) and np.array_equal(ours(at, 1), scipys(at, 1))
-    bad = pts[:5, 2, 0].copy()
-    bad[2] = np.nan
-    for times, y in ((t[:5], bad), (t[[0, 2, 1, 3, 4]], pts[:5, 2, 0])):    # a NaN; times out of order
-        with pytest.raises(ValueError) as scipys:
-            CubicSpline(times, y, axis=0, bc_type="natural")
-        with pytest.raises(ValueError) as ours:
-            natural_cubic(times, y)
-        assert str(ours.value) == str(scipys.value)
-
+# ---- _small_median ------------------------------------------------------------------------
 
 def test_small_median_is_numpys():
     from motion.curves.outliers import _small_median

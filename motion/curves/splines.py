@@ -54,13 +54,13 @@ from collections import deque
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.linalg import solve_banded, solveh_banded
+from scipy.linalg import solveh_banded
 from scipy.optimize import minimize_scalar
 
 __all__ = [
     "SplineError", "smoothing_lambda", "fit_bspline", "fit_positions", "resample_uniform",
     "LaggedSplineFitter", "fit_lagged", "valid_segments", "gcv_lambda", "smoothing_spline",
-    "robust_smoothing_spline", "ambiguous_stretches", "natural_cubic",
+    "robust_smoothing_spline", "ambiguous_stretches",
 ]
 
 # Fewest samples a segment needs for a cubic smoothing spline (scipy needs at least 5).
@@ -179,47 +179,7 @@ def smoothing_spline(times, values, lam, weights=None) -> CubicSpline:
         g[1:-1, cols] -= (q1 * inv_w[1:-1])[:, None] * lq
         g[2:, cols] -= (q2 * inv_w[2:])[:, None] * lq
     g = g[:, 0] if one else g.reshape(y.shape)
-    return natural_cubic(t, g)
-
-
-def natural_cubic(t: np.ndarray, y: np.ndarray) -> CubicSpline:
-    """CubicSpline(t, y, axis=0, bc_type="natural") for `t` (n,) and `y` (n,) or (n, ...): scipy's own
-    arithmetic step for step (the tridiagonal system of the slopes, one solve_banded, the Hermite
-    coefficients), built without its input checks and array-API conversions, which cost ~5x the
-    arithmetic on the live stages' windows of 15 samples (the live outlier stage fitted ~25 a frame).
-    Times out of order or fewer than 3 go to scipy itself; non-finite values raise its error. The
-    same coefficients bit for bit
-    (tests/test_live_cpu.py checks it against scipy's on the rendered walk)."""
-    x = np.ascontiguousarray(t, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    n = x.shape[0]
-    dx = np.diff(x)
-    # scipy's checks that cost nothing here, with its messages (a caller may rely on the ValueError)
-    if not (np.isfinite(x).all() and np.isfinite(y).all()):
-        raise ValueError("`x` must contain only finite values." if not np.isfinite(x).all()
-                         else "`y` must contain only finite values.")
-    if n < 3 or y.shape[0] != n or (dx <= 0).any():
-        return CubicSpline(x, y, axis=0, bc_type="natural")     # scipy's own answer or error
-    dxr = dx.reshape([dx.shape[0]] + [1] * (y.ndim - 1))
-    slope = np.diff(y, axis=0) / dxr
-    zero = np.zeros(y.shape[1:])          # the natural end condition: second derivative 0
-    A = np.zeros((3, n))
-    b = np.empty((n,) + y.shape[1:], dtype=y.dtype)
-    A[1, 1:-1] = 2 * (dx[:-1] + dx[1:])
-    A[0, 2:] = dx[:-1]
-    A[-1, :-2] = dx[1:]
-    b[1:-1] = 3 * (dxr[1:] * slope[:-1] + dxr[:-1] * slope[1:])
-    A[1, 0] = 2 * dx[0]
-    A[0, 1] = dx[0]
-    b[0] = -0.5 * zero * dx[0] ** 2 + 3 * (y[1] - y[0])
-    A[1, -1] = 2 * dx[-1]
-    A[-1, -2] = dx[-1]
-    b[-1] = 0.5 * zero * dx[-1] ** 2 + 3 * (y[-1] - y[-2])
-    s = solve_banded((1, 1), A, b.reshape(n, -1), overwrite_ab=True, overwrite_b=True,
-                     check_finite=False).reshape(b.shape)
-    tc = (s[:-1] + s[1:] - 2 * slope) / dxr
-    c = np.stack((tc / dxr, (slope - s[:-1]) / dxr - tc, s[:-1], y[:-1]))
-    return CubicSpline.construct_fast(np.ascontiguousarray(c), x, extrapolate=True, axis=0)
+    return CubicSpline(t, g, axis=0, bc_type="natural")
 
 
 def ambiguous_stretches(times, far, half_window_s: float = AMBIGUOUS_HALF_WINDOW_S,
