@@ -628,3 +628,54 @@ def test_the_track_chooses_nothing_for_a_pair_and_leaves_a_point_it_cannot_place
     pred = track_prediction(line, window=3, reject_m=0.1)
     np.testing.assert_allclose(pred[4], line[4] - np.array([1.0, 0.0, 0.0]), atol=1e-9)
     np.testing.assert_allclose(pred[5], line[5], atol=1e-9)
+
+
+def test_a_run_of_ghost_hands_longer_than_the_track_is_told_by_the_forearm(shared_data):
+    """The walk render's left wrist seen by its four cameras (2 px of scatter); over six frames in a
+    row (longer than the track's window, so its track runs through the ghost) two views, the surer by
+    their scores, put it on one ghost 0.25 m further down the forearm (they agree with each other
+    exactly) and the first fit has them alone. Its elbow (the truth's) says the forearm is 0.47 m
+    there, not 0.22: the views whose fit lies at the forearm's length are taken, the right two. A
+    point with no elbow, a pair, and the frames whose forearm fits are left as they were. (A ghost
+    0.15 m off is not told so: a right view's fit with one ghost view is then within 15 px and 30 %
+    of the forearm, and three views come before two.)"""
+    from motion.capture.multiview import views_by_bone, views_by_track
+
+    clip = shared_data / "render" / "walk"
+    if not (clip / "truth.csv").is_file():
+        pytest.skip(f"the walk render's truth not found in {clip}")
+    from bench.truth import load_truth
+
+    g = load_camera_group(clip / "calib.yaml")
+    truth = load_truth(clip)
+    wrist, elbow = truth[:, 1:2], truth[:, 7:8]                                    # (T, 1, 3) LeftHand, LeftElbow
+    T = len(wrist)
+    px = g.project(wrist) + np.random.default_rng(7).normal(0, 2.0, (4, T, 1, 2))
+    conf = np.full((4, T, 1), 0.6)
+    run = np.arange(40, 46)
+    down = (wrist - elbow) / np.linalg.norm(wrist - elbow, axis=-1, keepdims=True)
+    ghost = wrist[run] + 0.25 * down[run]
+    px[1:3, run] = g.project(ghost)[1:3]
+    conf[1:3, run] = 0.95
+    first = g.triangulate(px, conf, max_reprojection_px=15.0)
+    X, used = first.points.copy(), first.used.copy()
+    X[run] = g.subset(["cam2", "cam3"]).triangulate(px[1:3, run], max_reprojection_px=15.0).points
+    used[:, run] = np.array([False, True, True, False])[:, None, None]
+    off = lambda P: 1000 * np.linalg.norm(P - wrist, axis=-1)[:, 0]                # noqa: E731
+    assert (off(X)[run] > 200).all()
+    # the track through the run's own points does not tell its middle
+    assert not views_by_track(g, px, conf, X, used, 15.0).chosen[run[2:4], 0].any()
+    c = views_by_bone(g, px, conf, X, used, elbow, 15.0)
+    assert c.chosen[run, 0].all()
+    assert (off(c.points)[run] < 40).all()                                         # two views of 2 px scatter
+    np.testing.assert_array_equal(c.used[:, run, 0], np.array([[True, False, False, True]] * len(run)).T)
+    rest = np.setdiff1d(np.arange(T), run)
+    assert not c.chosen[rest].any()
+    np.testing.assert_array_equal(c.points[rest], X[rest])
+    # no elbow: nothing to judge by; a pair: nothing to choose from
+    none = views_by_bone(g, px, conf, X, used, np.full_like(elbow, np.nan), 15.0)
+    assert not none.chosen.any()
+    np.testing.assert_array_equal(none.points, X)
+    g2 = g.subset(["cam2", "cam3"])
+    pair = views_by_bone(g2, px[1:3], conf[1:3], X, used[1:3], elbow, 15.0)
+    assert not pair.chosen.any()

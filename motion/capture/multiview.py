@@ -1362,7 +1362,6 @@ def views_by_track(group: CameraGroup, points_px: np.ndarray, confidence: np.nda
         return TrackChoice(X, np.isfinite(X).all(axis=-1), used, chosen)
     norm = group.normalise(pts_px)
     Pm, focal = group.projections(), group.focal_lengths()
-    subsets = [np.array(s) for k in range(V, 1, -1) for s in combinations(range(V), k)]
     for _ in range(rounds):
         valid = np.isfinite(X).all(axis=-1)
         pred = track_prediction(X, window, reject_m=jump_m)
@@ -1372,30 +1371,93 @@ def views_by_track(group: CameraGroup, points_px: np.ndarray, confidence: np.nda
         if not off.any():
             break
         ts, ps = np.nonzero(off)
-        n = norm[:, ts, ps]                                     # (V, M, 2)
-        s_ok = seen[:, ts, ps]
-        w_all = np.where(s_ok, np.maximum(conf[:, ts, ps], 1e-6), 0.0)
-        best_k = np.zeros(len(ts), int)
-        best_d = np.full(len(ts), np.inf)
-        best_X = np.full((len(ts), 3), np.nan)
-        best_used = np.zeros((V, len(ts)), bool)
-        for s in subsets:
+        got, best_X, best_used = _nearest_subset_fit(norm, seen, conf, Pm, focal, ts, ps, max_reprojection_px,
+                                                     lambda Xs: np.linalg.norm(Xs - pred[ts, ps], axis=-1), jump_m)
+        X[ts[got], ps[got]] = best_X[got]
+        used[:, ts[got], ps[got]] = best_used[:, got]
+        chosen[ts[got], ps[got]] = True
+    return TrackChoice(X, np.isfinite(X).all(axis=-1), used, chosen)
+
+
+def _nearest_subset_fit(norm, seen, conf, Pm, focal, ts, ps, max_reprojection_px, distance, within, by_fit=False):
+    """The points (ts, ps) of a take (norm (V, T, P, 2) normalised views, seen and conf (V, T, P)) each
+    fitted again to every set of two or more of its seen views whose fit is within max_reprojection_px
+    in each of them and in front of them: of the fits whose `distance(X (M, 3)) -> (M,)` is within
+    `within` (m or (M,)), the most views first, then the nearest (by_fit: the one whose views agree
+    best, its worst reprojection error the least). Returns (got (M,), X (M, 3), used (V, M))."""
+    V = norm.shape[0]
+    n = norm[:, ts, ps]                                         # (V, M, 2)
+    s_ok = seen[:, ts, ps]
+    w_all = np.where(s_ok, np.maximum(conf[:, ts, ps], 1e-6), 0.0)
+    best_k = np.zeros(len(ts), int)
+    best_d = np.full(len(ts), np.inf)
+    best_X = np.full((len(ts), 3), np.nan)
+    best_used = np.zeros((V, len(ts)), bool)
+    for k in range(V, 1, -1):
+        for s in combinations(range(V), k):
             member = np.zeros(V, bool)
-            member[s] = True
+            member[list(s)] = True
             have = s_ok[member].all(axis=0)
             if not have.any():
                 continue
             w = np.where(member[:, None], w_all, 0.0)
             Xs = _dlt(n, Pm, w)
             e, depth = _view_errors(Xs, n, Pm, focal)
-            fits = have & (np.where(member[:, None], e, 0.0).max(axis=0) <= max_reprojection_px) \
-                & (np.where(member[:, None], depth, 1.0) > 0).all(axis=0)
-            d = np.linalg.norm(Xs - pred[ts, ps], axis=-1)
-            take = fits & (d <= jump_m) & ((len(s) > best_k) | ((len(s) == best_k) & (d < best_d)))
-            best_k[take], best_d[take], best_X[take] = len(s), d[take], Xs[take]
+            worst = np.where(member[:, None], e, 0.0).max(axis=0)
+            fits = have & (worst <= max_reprojection_px) & (np.where(member[:, None], depth, 1.0) > 0).all(axis=0)
+            d = distance(Xs)
+            rank = worst if by_fit else d
+            take = fits & (d <= within) & ((k > best_k) | ((k == best_k) & (rank < best_d)))
+            best_k[take], best_d[take], best_X[take] = k, rank[take], Xs[take]
             best_used[:, take] = member[:, None]
-        got = best_k > 0
-        X[ts[got], ps[got]] = best_X[got]
-        used[:, ts[got], ps[got]] = best_used[:, got]
-        chosen[ts[got], ps[got]] = True
+    return best_k > 0, best_X, best_used
+
+
+# A hand of three or more views further from its elbow than BONE_CHOICE_TOLERANCE x its forearm's
+# length over the take (two views that agree with each other along their epipolar line, the third
+# right, over a run of frames longer than the track's window) has its views chosen again by the
+# forearm (`views_by_bone`). Chosen on the walk (0.2-0.5 on the take alone: 0.2 and 0.3 mend its
+# cam1+cam2+cam4 left hand, frames 6-10, 0.3 the fewer frames touched, 0.4 not), the dance held out:
+# bench/RESULTS.md "N views: a hand told by its forearm (issue #26)".
+BONE_CHOICE_TOLERANCE = 0.3
+
+
+def views_by_bone(group: CameraGroup, points_px: np.ndarray, confidence: np.ndarray | None, points: np.ndarray,
+                  used: np.ndarray, anchors: np.ndarray, max_reprojection_px: float,
+                  tolerance: float = BONE_CHOICE_TOLERANCE) -> TrackChoice:
+    """Three or more views over a take: where a point lies off its bone to an anchor (a hand from its
+    elbow), the views it is fitted to chosen again by the bone.
+
+    points_px (V, T, P, 2) (NaN: not seen), confidence (V, T, P), points (T, P, 3) and used (V, T, P)
+    a first triangulation's; anchors (T, P, 3) each point's other end of its bone (NaN: unknown). The
+    bone's length is its median over the take. A point seen by three or more views whose distance to
+    its anchor is off that length by more than `tolerance` x it is fitted again from every set of two
+    or more of its seen views whose fit is within max_reprojection_px in each of them; of the sets
+    whose point is within the tolerance, the most views first, then the one whose views agree best (a
+    right view and a ghost's fit at the length by chance, not by agreeing). None: the
+    point is left as it was. A pair is never changed (`views_by_track`'s reasons: with two views
+    there is nothing to choose)."""
+    pts_px = np.asarray(points_px, np.float64)
+    V, T, P = pts_px.shape[:3]
+    conf = np.ones((V, T, P)) if confidence is None else np.nan_to_num(np.asarray(confidence, np.float64))
+    X = np.array(points, np.float64)
+    used = np.array(used, bool)
+    chosen = np.zeros((T, P), bool)
+    A = np.asarray(anchors, np.float64)
+    d = np.linalg.norm(X - A, axis=-1)                          # NaN where either end is unknown
+    ok = np.isfinite(d)
+    if V < 3 or not ok.any():
+        return TrackChoice(X, np.isfinite(X).all(axis=-1), used, chosen)
+    length = np.array([np.median(d[ok[:, p], p]) if ok[:, p].any() else np.nan for p in range(P)])
+    seen = np.isfinite(pts_px).all(axis=-1) & (conf > 0)
+    off = ok & (np.abs(d - length) > tolerance * length) & (seen.sum(axis=0) >= 3)
+    if not off.any():
+        return TrackChoice(X, np.isfinite(X).all(axis=-1), used, chosen)
+    ts, ps = np.nonzero(off)
+    got, best_X, best_used = _nearest_subset_fit(
+        group.normalise(pts_px), seen, conf, group.projections(), group.focal_lengths(), ts, ps, max_reprojection_px,
+        lambda Xs: np.abs(np.linalg.norm(Xs - A[ts, ps], axis=-1) - length[ps]), tolerance * length[ps], by_fit=True)
+    X[ts[got], ps[got]] = best_X[got]
+    used[:, ts[got], ps[got]] = best_used[:, got]
+    chosen[ts[got], ps[got]] = True
     return TrackChoice(X, np.isfinite(X).all(axis=-1), used, chosen)

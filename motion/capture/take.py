@@ -22,7 +22,8 @@ What is here is the node's logic over arrays, so that the node only decodes, cal
   DLT of every view that saw an effector, a view that disagrees set aside per effector and frame
   (`ViewsTriangulation.set_aside`; over a recorded take, against the others' fit by its own scatter:
   `views_set_aside_px`, and an effector that leaves its track with a view left out fitted again to
-  the views the track chooses: `effectors_by_track`). A frame two or more of three or more cameras gave is triangulated
+  the views the track chooses: `effectors_by_track`; a hand off its forearm, to the views the forearm
+  chooses: `effectors_by_bone`). A frame two or more of three or more cameras gave is triangulated
   from those (a camera whose video ended or whose detector is down leaves the take to the others).
 - `pose_frame`: one frame's effectors, body points, status and views (a `PoseFrame`), from the whole
   take's result, from the live triangulation (motion.capture.pose.LivePoseTriangulation), or all
@@ -46,8 +47,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .multiview import TRACK_JUMP_M, views_by_track
-from .pose import (_K, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
+from .multiview import BONE_CHOICE_TOLERANCE, TRACK_JUMP_M, views_by_bone, views_by_track
+from .pose import (_K, _limb_points_of, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
                    PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, body_points_of, left_right_over_take,
                    pair_status, swap_view_labels, take_holding_bone_lengths, take_rescued_by_track, triangulate_pose_views,
                    usable_views)
@@ -322,13 +323,30 @@ def effectors_by_track(group, results, max_reprojection_px: float, jump_m: float
     if not idx:
         return results
     rs = [results[i] for i in idx]
-    px = np.stack([np.asarray(r.effectors_px, np.float64) for r in rs], axis=1)            # (V, T, 5, 2)
-    conf = np.stack([np.asarray(r.effectors_conf, np.float64) for r in rs], axis=1)        # (V, T, 5)
-    seen = np.isfinite(px).all(axis=-1) & (conf > 0)
-    valid = np.stack([np.asarray(r.valid, bool) for r in rs])
-    X = np.where(valid[..., None], np.stack([np.asarray(r.positions, np.float64) for r in rs]), np.nan)
-    used = seen & ~np.stack([np.asarray(r.set_aside, bool) for r in rs], axis=1) & valid[None]
+    px, conf, seen, X, used = _effector_views(rs, _EFFECTORS)
     c = views_by_track(group, px, conf, X, used, max_reprojection_px, jump_m)
+    return _with_choice(group, results, idx, c, px, conf, seen, _EFFECTORS, by_track=True)
+
+
+_EFFECTORS = list(range(5))
+
+
+def _effector_views(rs, which) -> tuple:
+    """ViewsTriangulations' effectors `which` over a take: (px (V, T, E, 2), conf (V, T, E), seen (V, T, E),
+    points (T, E, 3) NaN unless valid, used (V, T, E): seen, valid and not set aside)."""
+    px = np.stack([np.asarray(r.effectors_px, np.float64) for r in rs], axis=1)[:, :, which]
+    conf = np.stack([np.asarray(r.effectors_conf, np.float64) for r in rs], axis=1)[:, :, which]
+    seen = np.isfinite(px).all(axis=-1) & (conf > 0)
+    valid = np.stack([np.asarray(r.valid, bool) for r in rs])[:, which]
+    X = np.where(valid[..., None], np.stack([np.asarray(r.positions, np.float64) for r in rs])[:, which], np.nan)
+    used = seen & ~np.stack([np.asarray(r.set_aside, bool) for r in rs], axis=1)[:, :, which] & valid[None]
+    return px, conf, seen, X, used
+
+
+def _with_choice(group, results, idx, c, px, conf, seen, which, by_track: bool = False) -> list:
+    """`results` with the effectors `which` of frames `idx` that a choice of views `c`
+    (multiview.TrackChoice over `_effector_views`' px, conf, seen) chose: their position, views set
+    aside, reprojection error and confidence (the smallest of its views'); by_track: `by_track` says them."""
     if not c.chosen.any():
         return results
     errors = np.linalg.norm(px - group.project(np.where(c.chosen[..., None], c.points, 0.0)), axis=-1)
@@ -337,13 +355,49 @@ def effectors_by_track(group, results, max_reprojection_px: float, jump_m: float
         ch = c.chosen[k]
         if not ch.any():
             continue
-        r = rs[k]
-        u = c.used[:, k]
-        err = np.where(ch, np.where(u, errors[:, k], -np.inf).max(axis=0), r.reprojection_error)
-        cf = np.where(ch, np.where(u, conf[:, k], np.inf).min(axis=0), r.confidence).astype(np.float32)
-        out[i] = replace(r, positions=np.where(ch[:, None], c.points[k], r.positions), reprojection_error=err,
-                         confidence=cf, set_aside=np.where(ch[None], seen[:, k] & ~u, r.set_aside), by_track=ch)
+        r, u = results[i], c.used[:, k]
+        pos, err = np.array(r.positions, np.float64), np.array(r.reprojection_error, np.float64)
+        cf, aside = np.array(r.confidence, np.float32), np.array(r.set_aside, bool)
+        pos[which] = np.where(ch[:, None], c.points[k], pos[which])
+        err[which] = np.where(ch, np.where(u, errors[:, k], -np.inf).max(axis=0), err[which])
+        cf[which] = np.where(ch, np.where(u, conf[:, k], np.inf).min(axis=0), cf[which])
+        aside[:, which] = np.where(ch[None], seen[:, k] & ~u, aside[:, which])
+        extra = {"by_track": ch} if by_track else {}
+        out[i] = replace(r, positions=pos, reprojection_error=err, confidence=cf, set_aside=aside, **extra)
     return out
+
+
+# The hands (effectors 1, 2), their elbows and shoulders (limb_points 7, 8 and 5, 6): `effectors_by_bone`.
+_HAND_ELBOWS = ((1, 7, 5), (2, 8, 6))
+
+
+def effectors_by_bone(group, results, max_reprojection_px: float, set_aside_px=None) -> list:
+    """A take's ViewsTriangulations (None: a frame not triangulated) with each hand that lies off its
+    forearm (its elbow triangulated from every view, those that disagree set aside by `set_aside_px`
+    as the bone hold's chain is) fitted again to the views the forearm chooses
+    (motion.capture.multiview.views_by_bone): its position, views set aside, reprojection error and
+    confidence (the smallest of its views'). An elbow is an anchor only where three or more views
+    agree on it and on its shoulder, and its upper arm is within the same tolerance of its length
+    (motion.capture.multiview.BONE_CHOICE_TOLERANCE): two views alone can make a ghost elbow, and a
+    hand fitted to it follows the ghost. Three or more views; a pair's results are returned as they are."""
+    idx = [i for i, r in enumerate(results) if r is not None and getattr(r, "set_aside", None) is not None]
+    if not idx or len(group) < 3:
+        return results
+    rs = [results[i] for i in idx]
+    limb_px, limb_conf = _limb_points_of(rs)                                            # (V, T, 13, ...)
+    hands, arm = [h for h, _, _ in _HAND_ELBOWS], [k for _, e, s in _HAND_ELBOWS for k in (e, s)]
+    tri = group.triangulate(limb_px[:, :, arm], limb_conf[:, :, arm], max_reprojection_px=max_reprojection_px,
+                            set_aside_px=set_aside_px)
+    chain = np.where((tri.used.sum(axis=0) >= 3)[..., None], tri.points, np.nan)         # (T, 4, 3)
+    elbow, shoulder = chain[:, 0::2], chain[:, 1::2]
+    upper = np.linalg.norm(elbow - shoulder, axis=-1)                                     # (T, 2), NaN: unknown
+    with warnings.catch_warnings():                                                      # an arm never seen whole
+        warnings.simplefilter("ignore", RuntimeWarning)
+        length = np.nanmedian(upper, axis=0)
+    elbow = np.where((np.abs(upper - length) <= BONE_CHOICE_TOLERANCE * length)[..., None], elbow, np.nan)
+    px, conf, seen, X, used = _effector_views(rs, hands)
+    c = views_by_bone(group, px, conf, X, used, elbow, max_reprojection_px)
+    return _with_choice(group, results, idx, c, px, conf, seen, hands)
 
 
 def _joined(got: dict, cameras) -> bool:
@@ -383,14 +437,16 @@ class TakeTriangulation:
 
 def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipolar_px: float,
                      hold_bone_lengths: bool, rescue_by_track: bool = False,
-                     trunk_apart: bool = False, track_jump_m: float | None = TRACK_JUMP_M) -> TakeTriangulation:
+                     trunk_apart: bool = False, track_jump_m: float | None = TRACK_JUMP_M,
+                     hand_bones: bool = True) -> TakeTriangulation:
     """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order.
     rescue_by_track (two cameras, holding the bone lengths): the points the gates refused that their
     track and bones say are right let back in (motion.capture.pose.take_rescued_by_track). trunk_apart:
     the shoulders and hips decided left/right apart from their limbs (motion.capture.pose.left_right_of_views).
     track_jump_m (three or more views): an effector, shoulder, elbow, hip or knee with a view left out
     that leaves its track has its views chosen again by it (`effectors_by_track`, the bone hold's;
-    motion.capture.multiview.views_by_track); None: not."""
+    motion.capture.multiview.views_by_track); None: not. hand_bones (three or more views): a hand off its
+    forearm has its views chosen again by it (`effectors_by_bone`)."""
     views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
     held_limbs = None                               # the shoulders, elbows, hips and knees holding the bones
@@ -407,6 +463,8 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
             for v in views]
         if len(group) >= 3 and track_jump_m is not None:
             results = effectors_by_track(group, results, max_reprojection_px, track_jump_m)
+        if len(group) >= 3 and hand_bones:
+            results = effectors_by_bone(group, results, max_reprojection_px, aside)
         if hold_bone_lengths:
             tri = [r for r in results if r is not None]
             held, lengths, held_limbs = take_holding_bone_lengths(group, tri, max_reprojection_px, aside,
