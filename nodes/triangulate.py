@@ -102,6 +102,12 @@ class Triangulate(Node):
                                                      "hips decided left/right apart from their arms and legs "
                                                      "(motion.capture.pose.left_right_of_views trunk_apart; off: the "
                                                      "output worse on some pairs, bench/RESULTS.md issue #25)"),
+        "hold_score_floor": Param(float, 0.0, "pose, a recorded take holding its bone lengths: the shoulders', elbows', hips' "
+                                              "and knees' views weigh at least this in the hold (1: alike, by geometry; 0: "
+                                              "by the detector's score; motion.capture.pose; bench/RESULTS.md issue #25)"),
+        "head_bone_sigma_m": Param(float, 0.0, "pose, a recorded take holding its bone lengths: how loosely the head's two "
+                                                "bones (to the shoulders) are held, m (0: as the limbs', 0.03; "
+                                                "motion.capture.pose; bench/RESULTS.md issue #25)"),
         "bone_warmup": Param(int, 30, "pose, live: frames each bone's length is measured over before it is held"),
         "person": Param(str, "", "pose, several people: the actor, an index into the people listed at the start "
                                  "(0: the most central and largest) or 'x,y', a left-image position px"),

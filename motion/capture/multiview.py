@@ -698,7 +698,7 @@ DENSE_BONE_UNKNOWNS = 120
 def refine_with_bone_lengths(group: "CameraGroup", points_px: np.ndarray, confidence: np.ndarray | None,
                              points: np.ndarray, bones: Sequence[tuple[int, int]], lengths: np.ndarray,
                              used: np.ndarray | None = None, reprojection_px: float = 10.0,
-                             length_sigma: float = 0.03) -> np.ndarray:
+                             length_sigma=0.03) -> np.ndarray:
     """Triangulated points moved to agree with known bone lengths as well as with their views.
 
     points_px (V, T, J, 2) (NaN: not seen), confidence (V, T, J) (default 1), points (T, J, 3) their
@@ -707,7 +707,7 @@ def refine_with_bone_lengths(group: "CameraGroup", points_px: np.ndarray, confid
     kept (default: every seen one). Each frame's points minimise, robustly (soft L1, so one bad
     keypoint cannot drag a limb), every used observation's reprojection error in units of
     `reprojection_px` weighted by sqrt(confidence), plus each bone's length error (both ends
-    triangulated) in units of `length_sigma` m. Where two views' rays are near parallel (cameras
+    triangulated) in units of `length_sigma` m (one for every bone, or (B,): each bone's). Where two views' rays are near parallel (cameras
     facing each other) the depth along them costs the views little, and the bones decide it.
     Only points in a bone and seen by two views or more move; other known points hold the bones
     they end. Returns (T, J, 3): the refined points, the others as given (NaN where `points` is).
@@ -735,6 +735,7 @@ def refine_with_bone_lengths(group: "CameraGroup", points_px: np.ndarray, confid
     # Free: in a bone and seen by two views or more; other known points hold the bones they end.
     free = known & in_bone[None] & (obs.sum(axis=0) >= 2)
     a_end, b_end = (np.array([bone[k] for bone in bones], int) for k in (0, 1))
+    sigma = np.broadcast_to(np.asarray(length_sigma, np.float64), lengths.shape)
     # A bone counts in a frame where its length is known, both ends are known and one of them moves.
     counts = np.isfinite(lengths)[None] & known[:, a_end] & known[:, b_end] & (free[:, a_end] | free[:, b_end])
     bt, bi = np.nonzero(counts)                                            # (frame, bone) of each bone term
@@ -755,7 +756,7 @@ def refine_with_bone_lengths(group: "CameraGroup", points_px: np.ndarray, confid
         X[flat] = x.reshape(-1, 3)
         xc = np.einsum("nij,nj->ni", R_obs, X[io]) + t_obs
         r_obs = ((xc[:, :2] / xc[:, 2:3] - seen_obs) * w[:, None]).ravel()
-        r_bone = (np.linalg.norm(X[ia] - X[ib], axis=-1) - lengths[bi]) / length_sigma
+        r_bone = (np.linalg.norm(X[ia] - X[ib], axis=-1) - lengths[bi]) / sigma[bi]
         return np.concatenate([r_obs, r_bone])
 
     # The Jacobian, analytic: an observation's row is its projection's derivative at its own point,
@@ -780,7 +781,7 @@ def refine_with_bone_lengths(group: "CameraGroup", points_px: np.ndarray, confid
         d_obs = (R_obs[:, :2] - uv[:, :, None] * R_obs[:, 2:3]) * (w / xc[:, 2])[:, None, None]
         diff = X[ia] - X[ib]
         dist = np.linalg.norm(diff, axis=-1, keepdims=True)
-        unit = np.divide(diff, dist, out=np.zeros_like(diff), where=dist > 0) / length_sigma
+        unit = np.divide(diff, dist, out=np.zeros_like(diff), where=dist > 0) / sigma[bi, None]
         data = np.concatenate([d_obs.ravel(), unit[moving_a].ravel(), -unit[moving_b].ravel()])
         if dense:
             jac = np.zeros(shape)

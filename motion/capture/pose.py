@@ -614,6 +614,28 @@ _ANCHORS = (3, 4, 9, 10)
 # How far (m) a bone may stretch before it costs what 10 px of reprojection costs; chosen on the
 # tuning pairs cam01 + cam02 and cam03 + cam04 (0.01-0.1 m alike there within a few mm).
 BONE_LENGTH_SIGMA = 0.03
+# Options of the whole take's hold (the triangulate node's hold_score_floor and head_bone_sigma_m), both
+# off by default: tried against the plain DLT's points, not a net gain on the walk (where they were
+# tried) nor on the held-out dance (bench/RESULTS.md "The points the stages make worse than a plain
+# DLT: why, and two options of the bone hold tried (issue #25)").
+# - a score floor: the shoulders', elbows', hips' and knees' views weigh at least this in the hold (1:
+#   alike, by their geometry alone; 0: by the detector's score). MediaPipe scores an elbow the body hides
+#   from one view 0.02-0.09 where that keypoint is often right (the walk's cam1 + cam2 right elbow, frames
+#   34-41: both views within 2-6 px of the plain DLT); at sqrt of that weight the bones turn it about the
+#   other view's ray, 4-12 px off the low-scored keypoint. At 1 the walk's cam1 + cam2 and cam1 + cam4
+#   right elbows came to their DLT's, but elsewhere the low scores were right to be low (walk cam1 + cam4's
+#   left hand, the held-out dance's cam1 + cam2 right elbow p95 110 -> 141 mm).
+# - the head's two "bones" (the ears' midpoint to each shoulder landmark) held more loosely: they are the
+#   neck (the rendered dance's head-left shoulder spans 0.175-0.218 m, sd 12 mm; the walk's sd 1.5 mm);
+#   at 6 cm the dance's heads came nearer their DLT at the triangulate stage, hardly in the character,
+#   and the demo's facing cam01 + cam03 lost half of what the hold gives its head.
+
+
+def _hold_sigmas(head_bone_sigma=None):
+    """HELD_BONES' length_sigma (m): BONE_LENGTH_SIGMA, or (B,) with the head's two at head_bone_sigma."""
+    if not head_bone_sigma:
+        return BONE_LENGTH_SIGMA
+    return np.array([head_bone_sigma if 0 in bone else BONE_LENGTH_SIGMA for bone in HELD_BONES])
 
 
 def _limb_points_of(results) -> tuple[np.ndarray, np.ndarray]:
@@ -708,16 +730,22 @@ def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_val
             np.concatenate([none, recovered], axis=1))
 
 
-def _holding(group, limb_px, limb_conf, X, used, lengths, block) -> np.ndarray:
+def _holding(group, limb_px, limb_conf, X, used, lengths, block, score_floor: float = 0.0,
+             sigmas=BONE_LENGTH_SIGMA) -> np.ndarray:
     """`limb_points` triangulated (`X`, `used`: `_limbs_triangulated`) with the points of HELD_BONES
-    moved to hold `lengths` (T, 13, 3), `block` frames a solve; the feet and hips (_ANCHORS) stay as triangulated."""
+    moved to hold `lengths` (T, 13, 3), `block` frames a solve; the feet and hips (_ANCHORS) stay as triangulated.
+    score_floor: the chain's views weigh at least this (1: alike; 0: by their score); sigmas: the bones'
+    length_sigma (m, one or (B,))."""
     from motion.capture.multiview import refine_with_bone_lengths
 
     used = np.array(used, bool)
     used[:, :, list(_ANCHORS)] = False
-    return np.concatenate([refine_with_bone_lengths(group, limb_px[:, b:b + block], limb_conf[:, b:b + block],
+    conf = np.array(limb_conf, np.float64)
+    if score_floor:                     # the shoulders, elbows, hips and knees; the effectors by their score
+        conf[..., 5:] = np.where(conf[..., 5:] > 0, np.maximum(conf[..., 5:], score_floor), 0.0)
+    return np.concatenate([refine_with_bone_lengths(group, limb_px[:, b:b + block], conf[:, b:b + block],
                                                     X[b:b + block], HELD_BONES, lengths,
-                                                    used=used[:, b:b + block], length_sigma=BONE_LENGTH_SIGMA)
+                                                    used=used[:, b:b + block], length_sigma=sigmas)
                            for b in range(0, len(X), block)]) if len(X) else X
 
 
@@ -773,17 +801,19 @@ def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, e
 
 def limbs_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
                                max_reprojection_px: float = 15.0, block: int = 200,
-                               effector_used=None, set_aside_px=None, track_jump_m=None) -> tuple[np.ndarray, np.ndarray]:
+                               effector_used=None, set_aside_px=None, track_jump_m=None, score_floor: float = 0.0,
+                               head_bone_sigma=None) -> tuple[np.ndarray, np.ndarray]:
     """`effectors_holding_bone_lengths`' solve, all of it: (`limb_points` triangulated (T, 13, 3), the
     head, hands, shoulders, elbows, hips and knees holding the bones, the recovered ones judged
     (`_limbs_triangulated`, `_judged`; the effectors NaN unless valid, the feet as triangulated; NaN
     where not triangulated), lengths (B,): HELD_BONES', measured on the gate's points alone);
-    effector_used, set_aside_px, track_jump_m: `_limbs_triangulated`'s."""
+    effector_used, set_aside_px, track_jump_m: `_limbs_triangulated`'s; score_floor, head_bone_sigma (m,
+    None: BONE_LENGTH_SIGMA): the options above `_hold_sigmas` (off by default)."""
     X, used, recovered = _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid,
                                              max_reprojection_px, effector_used, set_aside_px, track_jump_m)
     if lengths is None:
         lengths = bone_lengths(np.where(recovered[..., None], np.nan, X))
-    held = _holding(group, limb_px, limb_conf, X, used, lengths, block)
+    held = _holding(group, limb_px, limb_conf, X, used, lengths, block, score_floor, _hold_sigmas(head_bone_sigma))
     return (_judged(group, limb_px, limb_conf, held, recovered, max_reprojection_px),
             np.asarray(lengths, np.float64))
 
@@ -827,21 +857,24 @@ class BoneLengthHold:
 
 
 def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float = 15.0, set_aside_px=None,
-                              track_jump_m=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                              track_jump_m=None, score_floor: float = 0.0,
+                              head_bone_sigma=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A take's frames (`triangulate_pose_views` results, left and right fixed) with the head, the hands,
     the shoulders, elbows, hips and knees holding the take's HELD_BONES lengths, measured over the take
     itself (`limbs_holding_bone_lengths`): (effector positions (T, 5, 3), lengths (B,) m, NaN for a bone
     never seen whole, the shoulders, elbows, hips and knees (T, 8, 3): HELD_LIMB_POINTS, NaN where not
     triangulated; `body_points_of`'s `held`). Three or more views: the effectors fitted to the views
     their triangulation kept, the chain's views set aside by `set_aside_px` (multiview.triangulate_views)
-    and, where a point leaves its track, chosen again by it (`track_jump_m`: multiview.views_by_track)."""
+    and, where a point leaves its track, chosen again by it (`track_jump_m`: multiview.views_by_track).
+    score_floor, head_bone_sigma: `limbs_holding_bone_lengths`' options (off by default)."""
     rs = list(triangulations)
     if not rs:
         return np.zeros((0, 5, 3)), np.full(len(HELD_BONES), np.nan), np.zeros((0, len(HELD_LIMB_POINTS), 3))
     eff, valid = np.stack([r.positions for r in rs]), np.stack([r.valid for r in rs])
     held, lengths = limbs_holding_bone_lengths(group, *_limb_points_of(rs), eff, valid, None, max_reprojection_px,
                                                effector_used=_effectors_used(rs), set_aside_px=set_aside_px,
-                                               track_jump_m=track_jump_m)
+                                               track_jump_m=track_jump_m, score_floor=score_floor,
+                                               head_bone_sigma=head_bone_sigma)
     return _held_effectors(held, eff, valid), lengths, held[:, list(HELD_LIMB_POINTS)]
 
 
