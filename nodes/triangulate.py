@@ -105,6 +105,9 @@ class Triangulate(Node):
         "hold_score_floor": Param(float, 0.0, "pose, a recorded take holding its bone lengths: the shoulders', elbows', hips' "
                                               "and knees' views weigh at least this in the hold (1: alike, by geometry; 0: "
                                               "by the detector's score; motion.capture.pose; bench/RESULTS.md issue #25)"),
+        "hold_floor_bone_tolerance": Param(float, 0.0, "pose, with hold_score_floor: the floor only where the "
+                                                        "keypoint's plain DLT keeps its bones within this share of "
+                                                        "the take's lengths (0: everywhere)"),
         "head_bone_sigma_m": Param(float, 0.0, "pose, a recorded take holding its bone lengths: how loosely the head's two "
                                                 "bones (to the shoulders) are held, m (0: as the limbs', 0.03; "
                                                 "motion.capture.pose; bench/RESULTS.md issue #25)"),

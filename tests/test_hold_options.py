@@ -77,3 +77,24 @@ def test_the_score_floor_weighs_a_low_scored_view_as_much_as_the_other(shared_da
         held = np.array([b[0][chain] for b in t.body])                      # (T, 2, 3)
         errs.append(np.linalg.norm(group.project(held) - limb_px[:, :, [7, 8]], axis=-1)[low])
     assert np.nanmedian(errs[1]) < np.nanmedian(errs[0]), (np.nanmedian(errs[0]), np.nanmedian(errs[1]))
+
+
+def test_the_score_floor_judged_by_the_bones_only_where_the_plain_dlt_keeps_them(shared_data):
+    # hold_floor_bone_tolerance: the floor where the keypoint's plain DLT keeps its bones within that
+    # share of the take's lengths. No bone is kept within a millionth: the score's weights (the default);
+    # every bone within 10 times its length: the floor everywhere; 5 % between the two.
+    render = shared_data / "render" / "walk"
+    cams = ("cam1", "cam2")
+    group = load_camera_group(render / "calib.yaml").subset(cams)
+    take = _render_take(render, cams)
+
+    def elbows(**kw):
+        t = triangulate_take(group, take, cams, 15.0, 30.0, True, False, **kw)
+        return np.array([b[0][[2, 3]] for b in t.body])
+
+    score, floor = elbows(), elbows(hold_score_floor=1.0)
+    np.testing.assert_allclose(elbows(hold_score_floor=1.0, hold_floor_bone_tolerance=1e-6), score, atol=1e-9)
+    np.testing.assert_allclose(elbows(hold_score_floor=1.0, hold_floor_bone_tolerance=10.0), floor, atol=1e-9)
+    judged = elbows(hold_score_floor=1.0, hold_floor_bone_tolerance=0.05)
+    moved = lambda a, b: np.nanmax(np.linalg.norm(a - b, axis=-1), axis=-1) > 1e-6     # noqa: E731
+    assert moved(floor, score).sum() > moved(judged, score).sum() > 0

@@ -614,7 +614,8 @@ _ANCHORS = (3, 4, 9, 10)
 # How far (m) a bone may stretch before it costs what 10 px of reprojection costs; chosen on the
 # tuning pairs cam01 + cam02 and cam03 + cam04 (0.01-0.1 m alike there within a few mm).
 BONE_LENGTH_SIGMA = 0.03
-# Options of the whole take's hold (the triangulate node's hold_score_floor and head_bone_sigma_m), both
+# Options of the whole take's hold (the triangulate node's hold_score_floor, hold_floor_bone_tolerance and
+# head_bone_sigma_m), all
 # off by default: tried against the plain DLT's points, not a net gain on the walk (where they were
 # tried) nor on the held-out dance (bench/RESULTS.md "The points the stages make worse than a plain
 # DLT: why, and two options of the bone hold tried (issue #25)").
@@ -624,7 +625,11 @@ BONE_LENGTH_SIGMA = 0.03
 #   34-41: both views within 2-6 px of the plain DLT); at sqrt of that weight the bones turn it about the
 #   other view's ray, 4-12 px off the low-scored keypoint. At 1 the walk's cam1 + cam2 and cam1 + cam4
 #   right elbows came to their DLT's, but elsewhere the low scores were right to be low (walk cam1 + cam4's
-#   left hand, the held-out dance's cam1 + cam2 right elbow p95 110 -> 141 mm).
+#   left hand, the held-out dance's cam1 + cam2 right elbow p95 110 -> 141 mm). Judged by the bones
+#   (hold_floor_bone_tolerance 0.05: the floor only where the keypoint's plain DLT keeps its bones within
+#   5 % of the take's) the walk's cam1 + cam2 elbow still came to its DLT and the held-out dance stayed as
+#   it was, but the walk's cam3 + cam4 right hand, beside a long wrong run, went 140 -> 285 mm p95 (the
+#   outlier stage's bursts fell elsewhere).
 # - the head's two "bones" (the ears' midpoint to each shoulder landmark) held more loosely: they are the
 #   neck (the rendered dance's head-left shoulder spans 0.175-0.218 m, sd 12 mm; the walk's sd 1.5 mm);
 #   at 6 cm the dance's heads came nearer their DLT at the triangulate stage, hardly in the character,
@@ -731,22 +736,46 @@ def _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_val
 
 
 def _holding(group, limb_px, limb_conf, X, used, lengths, block, score_floor: float = 0.0,
-             sigmas=BONE_LENGTH_SIGMA) -> np.ndarray:
+             sigmas=BONE_LENGTH_SIGMA, floor_bone_tolerance: float = 0.0) -> np.ndarray:
     """`limb_points` triangulated (`X`, `used`: `_limbs_triangulated`) with the points of HELD_BONES
     moved to hold `lengths` (T, 13, 3), `block` frames a solve; the feet and hips (_ANCHORS) stay as triangulated.
-    score_floor: the chain's views weigh at least this (1: alike; 0: by their score); sigmas: the bones'
-    length_sigma (m, one or (B,))."""
+    score_floor: the chain's views weigh at least this (1: alike; 0: by their score), where
+    floor_bone_tolerance > 0 only where their plain DLT keeps its bones within it (`_plain_keeps_bones`);
+    sigmas: the bones' length_sigma (m, one or (B,))."""
     from motion.capture.multiview import refine_with_bone_lengths
 
     used = np.array(used, bool)
     used[:, :, list(_ANCHORS)] = False
     conf = np.array(limb_conf, np.float64)
     if score_floor:                     # the shoulders, elbows, hips and knees; the effectors by their score
-        conf[..., 5:] = np.where(conf[..., 5:] > 0, np.maximum(conf[..., 5:], score_floor), 0.0)
+        floor = np.where(conf[..., 5:] > 0, np.maximum(conf[..., 5:], score_floor), 0.0)
+        if floor_bone_tolerance:        # only where the plain DLT keeps the point's bones
+            ok = _plain_keeps_bones(group, limb_px, lengths, floor_bone_tolerance)[None, :, 5:]
+            floor = np.where(ok, floor, conf[..., 5:])
+        conf[..., 5:] = floor
     return np.concatenate([refine_with_bone_lengths(group, limb_px[:, b:b + block], conf[:, b:b + block],
                                                     X[b:b + block], HELD_BONES, lengths,
                                                     used=used[:, b:b + block], length_sigma=sigmas)
                            for b in range(0, len(X), block)]) if len(X) else X
+
+
+def _plain_keeps_bones(group, limb_px, lengths, tolerance: float, max_reprojection_px: float = 15.0) -> np.ndarray:
+    """(T, 13) the `limb_points` whose plain DLT (every view alike, within max_reprojection_px) keeps each of
+    its HELD_BONES with a known length and a triangulated other end within `tolerance` (a share) of it,
+    and has at least one such bone: a keypoint the geometry and the bones say is right, whatever its score."""
+    plain = group.triangulate(limb_px, None, max_reprojection_px=max_reprojection_px)
+    X = np.where(plain.valid[..., None], plain.points, np.nan)
+    ok = plain.valid.copy()
+    judged = np.zeros_like(ok)
+    for i, (a, b) in enumerate(HELD_BONES):
+        if not np.isfinite(lengths[i]):
+            continue
+        d = np.linalg.norm(X[:, a] - X[:, b], axis=-1)
+        known = np.isfinite(d)
+        for q in (a, b):
+            ok[:, q] &= ~known | (np.abs(d / lengths[i] - 1.0) <= tolerance)
+            judged[:, q] |= known
+    return ok & judged
 
 
 def _judged(group, limb_px, limb_conf, held, recovered, max_reprojection_px) -> np.ndarray:
@@ -802,18 +831,19 @@ def effectors_holding_bone_lengths(group, limb_px, limb_conf, effector_points, e
 def limbs_holding_bone_lengths(group, limb_px, limb_conf, effector_points, effector_valid, lengths=None,
                                max_reprojection_px: float = 15.0, block: int = 200,
                                effector_used=None, set_aside_px=None, track_jump_m=None, score_floor: float = 0.0,
-                               head_bone_sigma=None) -> tuple[np.ndarray, np.ndarray]:
+                               head_bone_sigma=None, floor_bone_tolerance: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """`effectors_holding_bone_lengths`' solve, all of it: (`limb_points` triangulated (T, 13, 3), the
     head, hands, shoulders, elbows, hips and knees holding the bones, the recovered ones judged
     (`_limbs_triangulated`, `_judged`; the effectors NaN unless valid, the feet as triangulated; NaN
     where not triangulated), lengths (B,): HELD_BONES', measured on the gate's points alone);
-    effector_used, set_aside_px, track_jump_m: `_limbs_triangulated`'s; score_floor, head_bone_sigma (m,
+    effector_used, set_aside_px, track_jump_m: `_limbs_triangulated`'s; score_floor, floor_bone_tolerance, head_bone_sigma (m,
     None: BONE_LENGTH_SIGMA): the options above `_hold_sigmas` (off by default)."""
     X, used, recovered = _limbs_triangulated(group, limb_px, limb_conf, effector_points, effector_valid,
                                              max_reprojection_px, effector_used, set_aside_px, track_jump_m)
     if lengths is None:
         lengths = bone_lengths(np.where(recovered[..., None], np.nan, X))
-    held = _holding(group, limb_px, limb_conf, X, used, lengths, block, score_floor, _hold_sigmas(head_bone_sigma))
+    held = _holding(group, limb_px, limb_conf, X, used, lengths, block, score_floor, _hold_sigmas(head_bone_sigma),
+                    floor_bone_tolerance)
     return (_judged(group, limb_px, limb_conf, held, recovered, max_reprojection_px),
             np.asarray(lengths, np.float64))
 
@@ -858,7 +888,7 @@ class BoneLengthHold:
 
 def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float = 15.0, set_aside_px=None,
                               track_jump_m=None, score_floor: float = 0.0,
-                              head_bone_sigma=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                              head_bone_sigma=None, floor_bone_tolerance: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A take's frames (`triangulate_pose_views` results, left and right fixed) with the head, the hands,
     the shoulders, elbows, hips and knees holding the take's HELD_BONES lengths, measured over the take
     itself (`limbs_holding_bone_lengths`): (effector positions (T, 5, 3), lengths (B,) m, NaN for a bone
@@ -866,7 +896,7 @@ def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float 
     triangulated; `body_points_of`'s `held`). Three or more views: the effectors fitted to the views
     their triangulation kept, the chain's views set aside by `set_aside_px` (multiview.triangulate_views)
     and, where a point leaves its track, chosen again by it (`track_jump_m`: multiview.views_by_track).
-    score_floor, head_bone_sigma: `limbs_holding_bone_lengths`' options (off by default)."""
+    score_floor, head_bone_sigma, floor_bone_tolerance: `limbs_holding_bone_lengths`' options (off by default)."""
     rs = list(triangulations)
     if not rs:
         return np.zeros((0, 5, 3)), np.full(len(HELD_BONES), np.nan), np.zeros((0, len(HELD_LIMB_POINTS), 3))
@@ -874,7 +904,8 @@ def take_holding_bone_lengths(group, triangulations, max_reprojection_px: float 
     held, lengths = limbs_holding_bone_lengths(group, *_limb_points_of(rs), eff, valid, None, max_reprojection_px,
                                                effector_used=_effectors_used(rs), set_aside_px=set_aside_px,
                                                track_jump_m=track_jump_m, score_floor=score_floor,
-                                               head_bone_sigma=head_bone_sigma)
+                                               head_bone_sigma=head_bone_sigma,
+                                               floor_bone_tolerance=floor_bone_tolerance)
     return _held_effectors(held, eff, valid), lengths, held[:, list(HELD_LIMB_POINTS)]
 
 

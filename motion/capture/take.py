@@ -384,15 +384,17 @@ class TakeTriangulation:
 def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipolar_px: float,
                      hold_bone_lengths: bool, rescue_by_track: bool = False,
                      trunk_apart: bool = False, track_jump_m: float | None = TRACK_JUMP_M,
-                     hold_score_floor: float = 0.0, head_bone_sigma: float | None = None) -> TakeTriangulation:
+                     hold_score_floor: float = 0.0, head_bone_sigma: float | None = None,
+                     hold_floor_bone_tolerance: float = 0.0) -> TakeTriangulation:
     """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order.
     rescue_by_track (two cameras, holding the bone lengths): the points the gates refused that their
     track and bones say are right let back in (motion.capture.pose.take_rescued_by_track). trunk_apart:
     the shoulders and hips decided left/right apart from their limbs (motion.capture.pose.left_right_of_views).
     track_jump_m (three or more views): an effector, shoulder, elbow, hip or knee with a view left out
     that leaves its track has its views chosen again by it (`effectors_by_track`, the bone hold's;
-    motion.capture.multiview.views_by_track); None: not. hold_score_floor, head_bone_sigma (m): the bone
-    hold's options, off by default (motion.capture.pose.limbs_holding_bone_lengths' score_floor, head_bone_sigma)."""
+    motion.capture.multiview.views_by_track); None: not. hold_score_floor, head_bone_sigma (m),
+    hold_floor_bone_tolerance: the bone hold's options, off by default (motion.capture.pose.
+    limbs_holding_bone_lengths' score_floor, head_bone_sigma, floor_bone_tolerance)."""
     views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
     held_limbs = None                               # the shoulders, elbows, hips and knees holding the bones
@@ -413,7 +415,8 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
             tri = [r for r in results if r is not None]
             held, lengths, held_limbs = take_holding_bone_lengths(group, tri, max_reprojection_px, aside,
                                                                   track_jump_m if len(group) >= 3 else None,
-                                                                  hold_score_floor, head_bone_sigma)
+                                                                  hold_score_floor, head_bone_sigma,
+                                                                  hold_floor_bone_tolerance)
             held = iter(held)
             results = [None if r is None else replace(r, positions=next(held)) for r in results]
             if rescue_by_track and len(group) == 2:
