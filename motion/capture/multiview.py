@@ -707,8 +707,9 @@ def refine_with_bone_lengths(group: "CameraGroup", points_px: np.ndarray, confid
     kept (default: every seen one). Each frame's points minimise, robustly (soft L1, so one bad
     keypoint cannot drag a limb), every used observation's reprojection error in units of
     `reprojection_px` weighted by sqrt(confidence), plus each bone's length error (both ends
-    triangulated) in units of `length_sigma` m (one for every bone, or (B,): each bone's). Where two views' rays are near parallel (cameras
-    facing each other) the depth along them costs the views little, and the bones decide it.
+    triangulated) in units of `length_sigma` m (one for every bone, or (B,): each bone's). Where two
+    views' rays are near parallel (cameras facing each other) the depth along them costs the views
+    little, and the bones decide it.
     Only points in a bone and seen by two views or more move; other known points hold the bones
     they end. Returns (T, J, 3): the refined points, the others as given (NaN where `points` is).
     Frames are independent, so a clip, a window or one frame (T = 1) are the same call.

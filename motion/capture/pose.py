@@ -615,10 +615,9 @@ _ANCHORS = (3, 4, 9, 10)
 # tuning pairs cam01 + cam02 and cam03 + cam04 (0.01-0.1 m alike there within a few mm).
 BONE_LENGTH_SIGMA = 0.03
 # Options of the whole take's hold (the triangulate node's hold_score_floor, hold_floor_bone_tolerance and
-# head_bone_sigma_m), all
-# off by default: tried against the plain DLT's points, not a net gain on the walk (where they were
-# tried) nor on the held-out dance (bench/RESULTS.md "The points the stages make worse than a plain
-# DLT: why, and two options of the bone hold tried (issue #25)").
+# head_bone_sigma_m), all off by default: tried against the plain DLT's points, not a net gain on the walk
+# (where they were tried) nor on the held-out dance (bench/RESULTS.md "The points the stages make worse
+# than a plain DLT: why, and options of the bone hold tried (issue #25)").
 # - a score floor: the shoulders', elbows', hips' and knees' views weigh at least this in the hold (1:
 #   alike, by their geometry alone; 0: by the detector's score). MediaPipe scores an elbow the body hides
 #   from one view 0.02-0.09 where that keypoint is often right (the walk's cam1 + cam2 right elbow, frames
