@@ -461,3 +461,29 @@ def test_live_capture_of_three_devices_publishes_each_camera(shared_data, tmp_pa
     for cam in ("cam1", "cam2", "cam3"):
         assert f"out capture/{cam}: sent 30" in done, done
     assert "[triangulate] INFO done:" in text and "in cam3 (pose_cam3/keypoints): received" in text
+
+
+def test_the_hands_whose_views_the_forearm_chose_are_counted(shared_data):
+    """The dance's four cameras (MediaPipe's landmarks): the frames where a hand's views were chosen
+    again by its forearm (motion.capture.take.effectors_by_bone) are said per frame (by_bone) and the
+    take's tally counts them for its status (chosen_by_forearm); without hand_bones none is."""
+    from motion.capture.multiview import load_camera_group
+    from motion.capture.take import TakeTally, pose_frame
+
+    clip = shared_data / "render" / "dance"
+    cams = ("cam1", "cam2", "cam3", "cam4")
+    group = load_camera_group(clip / "calib.yaml").subset(cams)
+
+    def tallied(**kw):
+        _, t = _take_error_mm(clip, cams, **kw)
+        chosen = np.array([r.by_bone if r.by_bone is not None else np.zeros(5, bool) for r in t.results])
+        tally = TakeTally(cams, False)
+        for i, (r, b) in enumerate(zip(t.results, t.body)):
+            tally.add(i, {c: None for c in cams}, pose_frame(group, {c: None for c in cams}, cams, 15.0, r, b))
+        return chosen, tally.stats(None)["chosen_by_forearm"]
+
+    chosen, said = tallied()
+    assert chosen[:, 1:3].sum() >= 1 and not chosen[:, [0, 3, 4]].any()           # the hands only
+    assert said == {"LeftHand": int(chosen[:, 1].sum()), "RightHand": int(chosen[:, 2].sum())}
+    chosen, said = tallied(hand_bones=False)
+    assert not chosen.any() and said == {"LeftHand": 0, "RightHand": 0}

@@ -98,8 +98,9 @@ def test_a_take_tallied_frame_by_frame(walk):
     assert all(sum(c.values()) == 60 for c in counts.values())          # every frame valid or a reason
     assert tally.valid.min() >= 40           # most frames valid (47 of 60 for the left hand, the worst)
     stats = tally.stats(None)
-    assert list(stats) == ["left_right_swaps", "no_partner", "set_aside", "chosen_by_track"]
+    assert list(stats) == ["left_right_swaps", "no_partner", "set_aside", "chosen_by_track", "chosen_by_forearm"]
     assert set(stats["set_aside"]) == set(CAMERAS) and list(stats["chosen_by_track"]) == list(EFFECTORS)
+    assert list(stats["chosen_by_forearm"]) == ["LeftHand", "RightHand"]
     names = [f"{c}.mp4 ({c} camera)" for c in CAMERAS]
     assert tally.faults(names) == ["cam3.mp4 (cam3 camera): no frame in frames 20-29 (10 frames) while other "
                                    "cameras saw the person"]

@@ -244,10 +244,12 @@ def followed_frames(join: FrameJoin, actors: ActorQueue, everything: bool = Fals
 class ViewsTriangulation(PoseTriangulation):
     """A PoseTriangulation of three or more views, with each view's effectors set aside (V, 5): seen,
     but their reprojection disagreed with the other views' by more than max_reprojection_px; by_track
-    (5,): the effectors whose views their track chose (`effectors_by_track`), None: none judged."""
+    (5,): the effectors whose views their track chose (`effectors_by_track`), by_bone (5,): the hands
+    whose views their forearm chose (`effectors_by_bone`); None: none judged."""
 
     set_aside: np.ndarray | None = None
     by_track: np.ndarray | None = None
+    by_bone: np.ndarray | None = None
 
 
 def triangulate_views(group, effectors_px, effectors_conf, effectors_reason, keypoints_px, keypoints_conf,
@@ -325,7 +327,7 @@ def effectors_by_track(group, results, max_reprojection_px: float, jump_m: float
     rs = [results[i] for i in idx]
     px, conf, seen, X, used = _effector_views(rs, _EFFECTORS)
     c = views_by_track(group, px, conf, X, used, max_reprojection_px, jump_m)
-    return _with_choice(group, results, idx, c, px, conf, seen, _EFFECTORS, by_track=True)
+    return _with_choice(group, results, idx, c, px, conf, seen, _EFFECTORS, said_by="by_track")
 
 
 _EFFECTORS = list(range(5))
@@ -343,10 +345,11 @@ def _effector_views(rs, which) -> tuple:
     return px, conf, seen, X, used
 
 
-def _with_choice(group, results, idx, c, px, conf, seen, which, by_track: bool = False) -> list:
+def _with_choice(group, results, idx, c, px, conf, seen, which, said_by: str) -> list:
     """`results` with the effectors `which` of frames `idx` that a choice of views `c`
     (multiview.TrackChoice over `_effector_views`' px, conf, seen) chose: their position, views set
-    aside, reprojection error and confidence (the smallest of its views'); by_track: `by_track` says them."""
+    aside, reprojection error and confidence (the smallest of its views'); `said_by` (a ViewsTriangulation
+    field, (5,)): the effectors chosen, added to those it already says."""
     if not c.chosen.any():
         return results
     errors = np.linalg.norm(px - group.project(np.where(c.chosen[..., None], c.points, 0.0)), axis=-1)
@@ -362,8 +365,9 @@ def _with_choice(group, results, idx, c, px, conf, seen, which, by_track: bool =
         err[which] = np.where(ch, np.where(u, errors[:, k], -np.inf).max(axis=0), err[which])
         cf[which] = np.where(ch, np.where(u, conf[:, k], np.inf).min(axis=0), cf[which])
         aside[:, which] = np.where(ch[None], seen[:, k] & ~u, aside[:, which])
-        extra = {"by_track": ch} if by_track else {}
-        out[i] = replace(r, positions=pos, reprojection_error=err, confidence=cf, set_aside=aside, **extra)
+        said = np.zeros(len(pos), bool) if getattr(r, said_by) is None else np.array(getattr(r, said_by), bool)
+        said[which] |= ch
+        out[i] = replace(r, positions=pos, reprojection_error=err, confidence=cf, set_aside=aside, **{said_by: said})
     return out
 
 
@@ -397,7 +401,7 @@ def effectors_by_bone(group, results, max_reprojection_px: float, set_aside_px=N
     elbow = np.where((np.abs(upper - length) <= BONE_CHOICE_TOLERANCE * length)[..., None], elbow, np.nan)
     px, conf, seen, X, used = _effector_views(rs, hands)
     c = views_by_bone(group, px, conf, X, used, elbow, max_reprojection_px)
-    return _with_choice(group, results, idx, c, px, conf, seen, hands)
+    return _with_choice(group, results, idx, c, px, conf, seen, hands, said_by="by_bone")
 
 
 def _joined(got: dict, cameras) -> bool:
@@ -536,6 +540,7 @@ class PoseFrame:
     swapped: np.ndarray | None
     set_aside: np.ndarray | None = None
     by_track: np.ndarray | None = None
+    by_bone: np.ndarray | None = None
 
     def points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The effectors then the whole-body points (5 + 15: EFFECTORS, BODY_POINT_KEYPOINTS): positions
@@ -569,7 +574,7 @@ def pose_frame(group, got: dict, cameras, max_reprojection_px: float, result=Non
         return PoseFrame(r.positions, r.valid, r.confidence, r.reprojection_error, r.status,
                          {"px": r.effectors_px, "reason": r.effectors_reason, "kpx": r.keypoints_px,
                           "kconf": r.keypoints_conf}, body, r.swapped, getattr(r, "set_aside", None),
-                         getattr(r, "by_track", None))
+                         getattr(r, "by_track", None), getattr(r, "by_bone", None))
     nb = len(BODY_POINT_KEYPOINTS)
     return PoseFrame(np.full((5, 3), np.nan), np.zeros(5, bool), np.zeros(5, np.float32), np.full(5, np.nan),
                      np.full(5, NO_PARTNER, np.uint8), stack_views(got, cameras),
@@ -595,6 +600,7 @@ class TakeTally:
         self.view_missing: list[tuple] = []      # (frame, each camera's whole-view reason or "")
         self.set_aside = np.zeros((len(self.cameras), 5), np.int64)   # three or more views: effectors set aside
         self.by_track = np.zeros(5, np.int64)                         # ... and their views chosen by the track
+        self.by_bone = np.zeros(5, np.int64)                          # ... or, the hands, by the forearm
 
     def add(self, idx: int, got: dict, f: PoseFrame) -> None:
         self.frames += 1
@@ -616,6 +622,8 @@ class TakeTally:
             self.set_aside += f.set_aside
         if f.by_track is not None:
             self.by_track += f.by_track
+        if f.by_bone is not None:
+            self.by_bone += f.by_bone
 
     def counts(self) -> dict:
         """Per effector: frames valid and not triangulated by reason ({effector: {"valid": n, reason: n}},
@@ -630,7 +638,8 @@ class TakeTally:
         """The take's figures for the node's status: the actor followed (`follower`: its counts, when
         one is), each camera's frames with labels exchanged and without a partner, and with three or
         more cameras each camera's effectors set aside and each effector's frames whose views its track
-        chose (motion.capture.multiview.views_by_track)."""
+        chose (motion.capture.multiview.views_by_track) and each hand's whose views its forearm chose
+        (motion.capture.multiview.views_by_bone)."""
         from motion.body.model import EFFECTORS
 
         s = {} if follower is None else {"actor": dict(follower.counts)}
@@ -640,6 +649,7 @@ class TakeTally:
             s["set_aside"] = {c: {e: int(n) for e, n in zip(EFFECTORS, row)}
                               for c, row in zip(self.cameras, self.set_aside)}
             s["chosen_by_track"] = {e: int(n) for e, n in zip(EFFECTORS, self.by_track)}
+            s["chosen_by_forearm"] = {e: int(n) for e, n in zip(EFFECTORS[1:3], self.by_bone[1:3])}
         return s
 
     def faults(self, names) -> list[str]:
