@@ -362,8 +362,9 @@ def test_three_cameras_each_a_tile_of_the_video_and_a_row_of_the_report(shared_d
 
 def _assert_same_numbers(a: str, b: str, name: str) -> None:
     """Two output files the same line by line and word by word, their numbers equal to 1e-12 (relative):
-    the sink's last digit can differ between runs of identical stage outputs (seen 1 run in ~6: a
-    race in the sink about which of its inputs' messages came last, not yet found)."""
+    the IK's rotations differ run to run by up to ~3e-13 degrees on the same input (its numpy
+    arithmetic is not bit-reproducible between processes), which joints.csv's 17 digits show in about
+    1 run in 6 (the BVH's fewer digits do not)."""
     la, lb = a.splitlines(), b.splitlines()
     assert len(la) == len(lb), f"{name}: {len(la)} lines against {len(lb)}"
     for i, (x, y) in enumerate(zip(la, lb)):
@@ -380,8 +381,7 @@ def _assert_same_numbers(a: str, b: str, name: str) -> None:
 def test_three_cameras_logged_and_replayed_give_the_same_files(shared_data, tmp_path):
     """The MCAP log of a three-camera run (each camera's detections and preview on its own topic) fed
     to the stages alone (launch --only, tools.bag play): the graph's own four files, the same to the
-    12th digit (`_assert_same_numbers`; the stages' own outputs are identical), and the video with
-    every camera's tile."""
+    12th digit (`_assert_same_numbers`), and the video with every camera's tile."""
     import os
 
     import cv2
