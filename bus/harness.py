@@ -35,6 +35,7 @@ import copy
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -403,6 +404,15 @@ class GraphProcess:
             if time.monotonic() > deadline:
                 raise TimeoutError(f"no {what} within {timeout_s} s:\n{self.output()}")
             time.sleep(0.02)
+
+    def wait_sent(self, node_id: str, output: str, n: int, timeout_s: float = 60.0) -> None:
+        """Wait until a node has published n messages on an output."""
+        self.wait_until(lambda: self.sent(node_id, output) >= n, timeout_s, f"{node_id}'s {n}th message on {output}")
+
+    def interrupt(self, timeout_s: float = 120.0) -> int:
+        """Ctrl-C the run (SIGINT to launch.py, as a terminal does) and wait for its exit status."""
+        self.proc.send_signal(signal.SIGINT)
+        return self.wait(timeout_s)
 
     def wait(self, timeout_s: float = 120.0) -> int:
         try:

@@ -16,7 +16,6 @@ same files; tools.batch passing it on.
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -194,9 +193,8 @@ def test_ctrl_c_mid_take_flows_through_the_composed_chain(clip, tmp_path):
                       "--set", "source.block=1", "--set", "source.speed=0.2", home=tmp_path / "home") as run:
         run.wait_announced()
         # the composed stages have taken part of the take (327 frames at 0.2x: ~27 s)
-        run.wait_until(lambda: run.sent("source", "effectors") >= 30, what="the source's 30th frame")
-        run.proc.send_signal(signal.SIGINT)
-        status = run.wait(180)
+        run.wait_sent("source", "effectors", 30)
+        status = run.interrupt(180)
         log = run.output()
     assert status == 130, log
     for nid in STAGES:

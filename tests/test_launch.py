@@ -193,9 +193,8 @@ def test_ctrl_c_waits_for_a_long_flush_and_loses_nothing(tmp_path):
     log = tmp_path / "run.mcap"
     with GraphProcess(graph, "--record", str(log), "--no-progress", home=tmp_path / "home") as g:
         g.wait_announced()
-        g.wait_until(lambda: g.sent("src", "effectors") >= 10, what="src's 10th message")
-        g.proc.send_signal(signal.SIGINT)
-        status = g.wait(90)
+        g.wait_sent("src", "effectors", 10)
+        status = g.interrupt(90)
         out = g.output()
     assert status == 130, out
     assert "[supervisor] waiting for slow to flush the take" in out
@@ -213,9 +212,8 @@ def test_ctrl_c_waits_while_a_stage_works_through_its_backlog(tmp_path):
     log = tmp_path / "run.mcap"
     with GraphProcess(graph, "--record", str(log), "--no-progress", home=tmp_path / "home") as g:
         g.wait_announced()
-        g.wait_until(lambda: g.sent("src", "effectors") >= 200, what="src's 200th message")
-        g.proc.send_signal(signal.SIGINT)
-        status = g.wait(120)
+        g.wait_sent("src", "effectors", 200)
+        status = g.interrupt(120)
         out = g.output()
     assert status == 130, out
     assert "SIGKILL" not in out and "[slow] INFO done" in out and "[b] INFO done" in out, out
