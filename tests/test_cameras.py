@@ -6,7 +6,6 @@ refactor and by `capture.videos`, four cameras nearer the truth than a pair, a c
 ends early degrading the take to the cameras left."""
 from __future__ import annotations
 
-import re
 import subprocess
 import sys
 
@@ -360,28 +359,11 @@ def test_three_cameras_each_a_tile_of_the_video_and_a_row_of_the_report(shared_d
         assert 0 < median < 15.0 and median <= p95, (c, cells)
 
 
-def _assert_same_numbers(a: str, b: str, name: str) -> None:
-    """Two output files the same line by line and word by word, their numbers equal to 1e-12 (relative):
-    the IK's rotations differ run to run by up to ~3e-13 degrees on the same input (its numpy
-    arithmetic is not bit-reproducible between processes), which joints.csv's 17 digits show in about
-    1 run in 6 (the BVH's fewer digits do not)."""
-    la, lb = a.splitlines(), b.splitlines()
-    assert len(la) == len(lb), f"{name}: {len(la)} lines against {len(lb)}"
-    for i, (x, y) in enumerate(zip(la, lb)):
-        if x == y:
-            continue
-        wa, wb = re.split(r"([,\s]+)", x), re.split(r"([,\s]+)", y)
-        assert len(wa) == len(wb), f"{name} line {i + 1}: {x!r} against {y!r}"
-        for u, v in zip(wa, wb):
-            if u != v:
-                fu, fv = float(u), float(v)        # a word that differs must be a number
-                assert abs(fu - fv) <= 1e-12 * max(1.0, abs(fu)), f"{name} line {i + 1}: {u} against {v}"
-
-
 def test_three_cameras_logged_and_replayed_give_the_same_files(shared_data, tmp_path):
     """The MCAP log of a three-camera run (each camera's detections and preview on its own topic) fed
-    to the stages alone (launch --only, tools.bag play): the graph's own four files, the same to the
-    12th digit (`_assert_same_numbers`), and the video with every camera's tile."""
+    to the stages alone (launch --only, tools.bag play): the graph's own four files byte for byte
+    (the IK's last bits once varied with the heap: tests/test_full_body.py's same-bits test), and the
+    video with every camera's tile."""
     import os
 
     import cv2
@@ -412,7 +394,7 @@ def test_three_cameras_logged_and_replayed_give_the_same_files(shared_data, tmp_
         assert play.returncode == 0, play.stderr[-2000:]
         assert g.wait(600) == 0, g.output()[-3000:]
     for name in OUTPUTS:
-        _assert_same_numbers((tmp_path / "run" / name).read_text(), (out / name).read_text(), name)
+        assert (tmp_path / "run" / name).read_bytes() == (out / name).read_bytes(), name
     cap = cv2.VideoCapture(str(out / "video.mp4"))
     assert (cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT)) == (480 + 2 * 320, 480)
     cap.release()

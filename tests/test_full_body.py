@@ -820,3 +820,29 @@ def test_a_limb_whose_ik_changed_its_branch_across_a_gap_is_bridged_not_held(sha
     assert err.max() < 0.005 and err_held.max() > 2 * err.max()
     step, step_truth = (np.linalg.norm(np.diff(P[3:10], axis=0), axis=1) for P in (X, truth))
     assert np.all(step <= step_truth + 0.003)
+
+
+def test_the_live_solve_gives_the_same_bits_whatever_the_heap():
+    """solve_live frame by frame, twice, with other allocations between the frames (as a node's
+    messages make them): the same rotations to the bit. numpy's arctan2 takes its SIMD or its scalar
+    loop (which differ in the last bit) by where its output lies against a strided input's span, so a
+    rotation matrix's elements read as views of the pose made the IK's output differ run to run."""
+    t, root, rot = synthetic_take(n=60)
+    kp = full_body_keypoints(root, rot, BODY) + np.random.default_rng(3).normal(0.0, 0.01, (60, len(KEYPOINTS), 3))
+    valid = np.random.default_rng(4).random(kp.shape[:2]) > 0.05
+
+    def solve(seed):
+        churn, held = np.random.default_rng(seed), []
+        prev, seen, out = None, None, []
+        for i in range(len(t)):
+            held.extend(np.empty(int(churn.integers(1, 200))) for _ in range(int(churn.integers(0, 6))))
+            pose, seen = solve_live(kp[i:i + 1].copy(), valid[i:i + 1].copy(), t[i:i + 1], BODY, KEYPOINTS,
+                                    prev, seen)
+            prev = pose
+            out.append(np.asarray(pose.rotations).copy())
+        return np.concatenate(out)
+
+    first = solve(0)
+    for seed in (1, 2, 3):
+        again = solve(seed)
+        assert np.array_equal(again, first, equal_nan=True), np.nanmax(np.abs(again - first))

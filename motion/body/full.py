@@ -358,10 +358,12 @@ def matrix_euler_zxy(r, previous=None) -> np.ndarray:
     Euler triples of a rotation, (z, x, y) and (z + 180, 180 - x, y + 180), each frame takes the
     one nearer the previous frame's (the first frame: ``previous`` if given, else |x| <= 90), so
     a pose passing beyond x = ±90° does not jump; angles wrapped to (-180, 180]."""
-    r = np.asarray(r, dtype=np.float64)
-    x = np.degrees(np.arcsin(np.clip(r[:, 2, 1], -1.0, 1.0)))
-    z = np.degrees(np.arctan2(-r[:, 0, 1], r[:, 1, 1]))
-    y = np.degrees(np.arctan2(-r[:, 2, 0], r[:, 2, 2]))
+    # Each element copied out: numpy's arctan2 picks its SIMD or scalar loop (their last bits differ)
+    # by where its output lies against a strided input's span, so on a view it varied run to run.
+    e = [np.array(r[:, i, j], dtype=np.float64) for i, j in ((2, 1), (0, 1), (1, 1), (2, 0), (2, 2))]
+    x = np.degrees(np.arcsin(np.clip(e[0], -1.0, 1.0)))
+    z = np.degrees(np.arctan2(-e[1], e[2]))
+    y = np.degrees(np.arctan2(-e[3], e[4]))
     a = np.stack([z, x, y], axis=1)
     b = wrap180(np.stack([z + 180.0, 180.0 - x, y + 180.0], axis=1))
     if previous is None and not (np.abs(x) >= 80.0).any():
