@@ -154,9 +154,9 @@ def test_the_hips_keep_their_labels_where_a_view_crosses_the_legs_below_them(sha
     # each limb whole, the hips with the leg, as before the option
     whole = left_right_of_views(group, E, C, K, KC, track_max_px=15.0, knee_swap_cost=None).swapped
     np.testing.assert_array_equal(whole, _whole_leg(group, E, C, K, KC))
-    np.testing.assert_array_equal(left_right_of_views(group, E, C, K, KC, track_max_px=15.0).swapped, whole)  # default
-    # the knees and ankles on their own (measured, not the default): the arms and hips as decided whole
-    knees_apart = left_right_of_views(group, E, C, K, KC, track_max_px=15.0, knee_swap_cost=0.03).swapped
+    # the default: the knees and ankles on their own where every view sees the legs apart, the arms and
+    # hips as decided whole
+    knees_apart = left_right_of_views(group, E, C, K, KC, track_max_px=15.0).swapped
     np.testing.assert_array_equal(knees_apart[..., [0, 3]], whole)
     dlt = _hips_crossed(group, px, conf, truth)
     apart = _hips_crossed(group, *swap_limb_points(px, conf, lr.swapped), truth)

@@ -6,6 +6,9 @@ render's precomputed MediaPipe landmarks (../shared/data/render/walk; the legs: 
 cam3; skips without them)."""
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -175,7 +178,8 @@ def test_a_view_that_disagrees_is_set_aside_by_the_takes_own_scatter(walk, share
 def test_a_take_decides_the_shoulders_and_hips_apart_when_asked(walk, monkeypatch):
     """trunk_apart (the triangulate node's left_right_trunk_apart, off by default): the take's left/right
     decision has four groups a view (the arm below the shoulder, the leg below the hip, the shoulders,
-    the hips) and every frame is triangulated with it; off, two (each limb whole)."""
+    the hips) and every frame is triangulated with it; off, four too (the knees decided apart from the hips,
+    the shoulders with the arm: motion.capture.pose.TAKE_KNEE_SWAP_COST_M)."""
     group, frames = walk
     real, shapes = take.left_right_over_take, []
 
@@ -187,7 +191,7 @@ def test_a_take_decides_the_shoulders_and_hips_apart_when_asked(walk, monkeypatc
     monkeypatch.setattr(take, "left_right_over_take", recorded)
     off = take.triangulate_take(group, frames, CAMERAS, 15.0, 30.0, True)
     on = take.triangulate_take(group, frames, CAMERAS, 15.0, 30.0, True, trunk_apart=True)
-    assert shapes == [(3, 60, 2), (3, 60, 4)]
+    assert shapes == [(3, 60, 4), (3, 60, 4)]       # the knees decided apart by default, the trunk when asked
     assert sum(r is not None for r in on.results) == sum(r is not None for r in off.results) == 60
     assert all(np.isfinite(r.positions).any() for r in on.results)
 
@@ -201,16 +205,36 @@ def _take_views(clip, cams):
     return load_camera_group(clip / "calib.yaml").subset(list(cams)), *fields
 
 
+def _left_leg_crossed(swapped, kpx, truth_px, v) -> set:
+    """The frames where view v's decided left knee and ankle (its leg's column of swapped (V, T, G)
+    applied to keypoints kpx (V, T, K, 2)) lie nearer the truth's projected right leg (truth_px
+    (V, T, 13, 2), bench.whole_body.POINTS) by 10 px, where its feet are 15 px apart in that view."""
+    from bench.whole_body import POINTS
+    from motion.capture.pose import _K
+
+    at = {n: k for k, n in enumerate(POINTS)}
+    s, tp = swapped[v, :, 1][:, None], truth_px[v]
+    ankle = np.where(s, kpx[v][:, _K["right_ankle"]], kpx[v][:, _K["left_ankle"]])
+    knee = np.where(s, kpx[v][:, _K["right_knee"]], kpx[v][:, _K["left_knee"]])
+    own = (np.linalg.norm(ankle - tp[:, at["LeftFoot"]], axis=-1)
+           + np.linalg.norm(knee - tp[:, at["LeftKnee"]], axis=-1))
+    other = (np.linalg.norm(ankle - tp[:, at["RightFoot"]], axis=-1)
+             + np.linalg.norm(knee - tp[:, at["RightKnee"]], axis=-1))
+    apart = np.linalg.norm(tp[:, at["LeftFoot"]] - tp[:, at["RightFoot"]], axis=-1) > 15
+    return set(np.flatnonzero((other + 10 < own) & apart).tolist())
+
+
 def test_the_takes_knees_and_ankles_are_swapped_without_their_hips(shared_data, monkeypatch):
     """Over a take a view's knees and ankles are taken as swapped apart from its hips where that earns
-    pose.TAKE_KNEE_SWAP_COST_M a frame (3 cm, measured; off by default), the hips keeping the whole leg's
-    decision (TAKE_LEG_SWAP_COST_M, the arm's 5 cm): on the rendered dance's cam2 + cam3 (its precomputed
-    landmarks) cam2's legs crossed in frames 21 and 31 with the leg whole are crossed in 21 alone
-    (against the truth's projected knees and ankles), the hips' and arms' decisions the leg whole's; a
-    knee cost past any gain swaps no knee without its hip. The whole leg at 2 cm a frame (tried:
+    pose.TAKE_KNEE_SWAP_COST_M a frame (3 cm, the default), in the frames where every view sees its legs
+    apart, the hips keeping the whole leg's decision (TAKE_LEG_SWAP_COST_M, the arm's 5 cm): on the
+    rendered dance's cam2 + cam3 (its precomputed landmarks) cam2's legs crossed in frames 21 and 31 with
+    the leg whole (knee_swap_cost None) are crossed in 21 alone with the knees' own decision in every
+    frame (against the truth's projected knees and ankles) and in both by default (in frame 31 a view's legs
+    lie within a fifth of its torso of each other), the hips' and arms' decisions the leg whole's; a knee
+    cost past any gain swaps no knee without its hip. The whole leg at 2 cm a frame (tried:
     resolve_left_right's cost per group) uncrosses both, its hips with it."""
     from bench.truth import load_truth
-    from bench.whole_body import POINTS
     from motion.capture import pose
 
     clip = shared_data / "render" / "dance"
@@ -218,38 +242,31 @@ def test_the_takes_knees_and_ankles_are_swapped_without_their_hips(shared_data, 
     if not all((clip / "mediapipe" / f"{c}.npy").is_file() for c in cams):
         pytest.skip(f"the dance render's MediaPipe landmarks not found in {clip / 'mediapipe'}")
     group, px, conf, reason, kpx, kconf = _take_views(clip, cams)
-    at = {n: k for k, n in enumerate(POINTS)}
     tp = group.project(load_truth(clip))
 
     def crossed(swapped):
-        out = []
-        for v in range(2):
-            s = swapped[v, :, 1][:, None]
-            ankle = np.where(s, kpx[v][:, pose._K["right_ankle"]], kpx[v][:, pose._K["left_ankle"]])
-            knee = np.where(s, kpx[v][:, pose._K["right_knee"]], kpx[v][:, pose._K["left_knee"]])
-            own = (np.linalg.norm(ankle - tp[v][:, at["LeftFoot"]], axis=-1)
-                   + np.linalg.norm(knee - tp[v][:, at["LeftKnee"]], axis=-1))
-            other = (np.linalg.norm(ankle - tp[v][:, at["RightFoot"]], axis=-1)
-                     + np.linalg.norm(knee - tp[v][:, at["RightKnee"]], axis=-1))
-            apart = np.linalg.norm(tp[v][:, at["LeftFoot"]] - tp[v][:, at["RightFoot"]], axis=-1) > 15
-            out.append(np.flatnonzero((other + 10 < own) & apart).tolist())
-        return out
+        return [sorted(_left_leg_crossed(swapped, kpx, tp, v)) for v in range(2)]
 
     def decided():
         return take.left_right_over_take(group, px, conf, reason, kpx, kconf, 15.0)
 
-    assert pose.TAKE_LEG_SWAP_COST_M == pose.LIMB_SWAP_COST_M and pose.TAKE_KNEE_SWAP_COST_M is None
-    whole = decided()                                          # the default: each limb whole (main's)
+    assert pose.TAKE_LEG_SWAP_COST_M == pose.LIMB_SWAP_COST_M and pose.TAKE_KNEE_SWAP_COST_M == 0.03
+    now = decided()                                            # the default: the knees apart
+    monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", None)
+    whole = decided()                                          # each limb whole (main's before)
     assert whole.shape == (2, len(kpx[0]), 2)
     monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", 0.03)
-    now = decided()
     assert now.shape == (2, len(kpx[0]), 4)                    # arm below the shoulder, knees, shoulders, hips
-    assert crossed(whole) == [[21, 31], []] and crossed(now) == [[21], []]
+    assert crossed(whole) == [[21, 31], []] and crossed(now) == [[21, 31], []]
+    monkeypatch.setattr(pose, "KNEES_APART_TORSO", 0.0)       # the knees' own decision in every frame
+    everywhere = decided()
+    assert crossed(everywhere) == [[21], []]                   # frame 31: a view's legs under a fifth of its torso apart
+    assert (everywhere[:, :, 1] != everywhere[:, :, 3]).any()
     for col, of_whole in ((0, 0), (2, 0), (3, 1)):
         np.testing.assert_array_equal(now[:, :, col], whole[:, :, of_whole])
-    assert (now[:, :, 1] != now[:, :, 3]).any()
+        np.testing.assert_array_equal(everywhere[:, :, col], whole[:, :, of_whole])
     monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", 100.0)
-    held = decided()
+    held = decided()                                           # (the knees' own decision in every frame)
     assert not held[:, :, 1].any() and whole[:, :, 1].any()
     np.testing.assert_array_equal(held[:, :, 3], whole[:, :, 1])
     monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", None)
@@ -257,3 +274,86 @@ def test_the_takes_knees_and_ankles_are_swapped_without_their_hips(shared_data, 
     cheap = decided()
     assert crossed(cheap) == [[], []]
     np.testing.assert_array_equal(cheap[:, :, 0], whole[:, :, 0])
+
+
+# The rendered walk's MediaPipe detections as the graph logged them (bench/truth.py's --work of the walk's
+# pair cam1 + cam4, graph video: pose_left/keypoints, pose_right/keypoints): the graph's own MediaPipe run,
+# whose leg labels differ from the render's precomputed landmarks in the frames below.
+LOGGED_DETECTIONS = Path(os.environ.get("MOCAP_LOGGED_DETECTIONS", "/work/notes/det/pairs"))
+
+
+def _logged_take(log, cams, frames):
+    from bench.truth import _blocks, _rows
+
+    blocks = _blocks(log, ("pose_left/keypoints", "pose_right/keypoints"))
+    got = {}
+    for cam, topic in zip(cams, ("pose_left/keypoints", "pose_right/keypoints")):
+        for m in blocks[topic]:
+            rows, inside = _rows(m.stamps, frames)
+            for i in np.flatnonzero(inside):
+                got.setdefault(int(rows[i]), {})[cam] = {
+                    "stamp": rows[i] / 30, "px": np.asarray(m.effectors_px)[i], "conf": np.asarray(m.effectors_conf)[i],
+                    "reason": np.asarray(m.effectors_reason)[i], "kpx": np.asarray(m.keypoints_px)[i],
+                    "kconf": np.asarray(m.keypoints_conf)[i], "names": list(m.keypoint_names), "people": None}
+    return sorted(got.items())
+
+
+def test_a_pairs_crossed_legs_are_uncrossed_where_both_views_see_the_legs_apart(shared_data, monkeypatch):
+    """The rendered walk's cam1 + cam4 as the graph's MediaPipe saw it (its logged detections): in frames
+    107-112 cam4 carries both legs' labels across (each knee and ankle label on the other leg, the legs
+    39-106 px apart in its image) and the pair's geometry fits either labelling; decided whole (knee_swap_cost
+    None: the hips with them) they stay crossed and the take's left ankle is 27-53 cm off the truth. The
+    knees' own decision (the default) uncrosses them where both views see the legs apart (107-109 and 112:
+    the ankle within 3 cm in 107-109); in 110-111 cam1's own leg labels lie on each other and the whole
+    leg's decision is kept. In frames 2-12 cam1 puts both its leg labels on one leg (its knee or ankle labels
+    under a fifth of its torso apart): it says nothing of which leg is which, and there the knees keep the
+    whole leg's decision too (the knees' own, taken in every frame, crossed cam4's right labels in 8-10 to
+    fit cam1's)."""
+    from bench.truth import load_truth
+    from bench.whole_body import POINTS
+    from motion.capture import pose
+    from motion.capture.multiview import load_camera_group
+
+    clip, cams = shared_data / "render" / "walk", ("cam1", "cam4")
+    log = LOGGED_DETECTIONS / "walk_cam1_cam4_video.mcap"
+    if not (clip / "truth.csv").is_file() or not log.is_file():
+        pytest.skip(f"the rendered walk ({clip}) or its logged detections of cam1 + cam4 ({log}) not found")
+    truth = load_truth(clip)
+    frames = _logged_take(log, cams, len(truth))
+    group = load_camera_group(clip / "calib.yaml").subset(list(cams))
+    views = [take.stack_views(got, cams) for _, got in frames]
+    px, conf, reason, kpx, kconf = (np.stack([v[k] for v in views], axis=1) for k in take.VIEW_FIELDS)
+    at = {n: k for k, n in enumerate(POINTS)}
+    tp = group.project(truth)
+
+    def crossed(swapped, v):
+        return _left_leg_crossed(swapped, kpx, tp, v)
+
+    def left_ankle_cm():
+        t = take.triangulate_take(group, frames, cams, 15.0, 30.0, True)
+        est = np.array([r.positions[3] for r in t.results])
+        return 100 * np.linalg.norm(est - truth[:, at["LeftFoot"]], axis=-1)
+
+    def decided():
+        return take.left_right_over_take(group, px, conf, reason, kpx, kconf, 15.0)
+
+    crossing, collapsed = set(range(107, 113)), np.arange(2, 12)
+    default = decided()
+    assert default.shape == (2, len(truth), 4)
+    # 110-111: cam1's own leg labels on each other (under a fifth of its torso apart), the whole leg's kept
+    assert crossed(default, 1) & crossing == {110, 111} and not crossed(default, 1) & {8, 9, 10}
+    assert not pose.legs_apart_in_view(kpx[0, [110, 111]]).any()
+    assert (~pose.legs_apart_in_view(kpx[0, collapsed])).sum() >= 6        # cam1's labels on one leg
+    np.testing.assert_array_equal(default[..., 0], default[..., 2])       # the arms as decided whole
+    now = left_ankle_cm()
+    monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", None)
+    whole = decided()
+    assert crossed(whole, 1) >= crossing                                   # the defect is in this data
+    np.testing.assert_array_equal(default[..., 3], whole[..., 1])          # the hips as decided whole
+    before = left_ankle_cm()
+    fixed = [107, 108, 109, 112]               # 112: cam4's left ankle label 30 px from either leg's truth
+    assert np.nanmin(before[fixed]) > 25 and np.nanmax(now[fixed[:3]]) < 10 and now[112] < before[112] - 10, \
+        (before[fixed].round(), now[fixed].round())
+    monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", 0.03)
+    monkeypatch.setattr(pose, "KNEES_APART_TORSO", 0.0)                   # the knees' own in every frame
+    assert crossed(decided(), 1) & {8, 9, 10}

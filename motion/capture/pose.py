@@ -471,22 +471,28 @@ LIMB_ANATOMY_PER_SINE = 0.2
 # Over a whole take a view's leg (hip, knee, ankle) decided whole is taken as swapped where that earns
 # TAKE_LEG_SWAP_COST_M a frame: the arm's cost (live decisions keep it too). Its hips keep that decision;
 # its knees and ankles (the foot's keypoints with them) are decided again without the hip, swapped where
-# that earns TAKE_KNEE_SWAP_COST_M a frame (None: the leg whole). In a side view MediaPipe can carry both
-# legs' labels across for several frames as the legs pass (the rendered walk's cam4, frames 106-112: its
-# knees and ankles each 41-107 px from their own truth, 1-21 px from the other's) while the two views'
-# geometry fits either labelling within 2-8 px: at 5 cm a frame the crossed legs were kept, the left knee
-# 30-46 cm off the truth, bone lengths and all, so no later stage could tell. Taken whole at 2 cm (tried)
-# the swap undid them but carried across hips that were right (the held-out dance's cam1 + cam2: hip
-# flexion 6.4 -> 8.3°); the knees' own swap leaves the hips as they were. Chosen on the walk (wrong
-# leg-frames of its six pairs' views by the knees' cost 0.5 / 1 / 1.5 / 2 / 3 / 4 / 5 cm: 81 / 81 / 64 /
-# 65 / 65 / 66 / 72, the leg whole at 5 cm 68; 1 cm falls off the cliff on cam3 + cam4, 8 -> 24), the
-# dance held out (80 -> 79, its hips' and arms' decisions unchanged). Not the default: 3 cm took walk
-# cam1 + cam4's knee flexion 13.3 -> 9.7° and left the dance's pairs as they were, but the held-out
-# dance's sets of three cameras lost 1-9 mm of their knees' and feet's p95 (cam1 + cam2 + cam3's right
-# knee 42 -> 51 mm): bench/RESULTS.md "Knee and hip flexion: the legs' left and right over the take
-# (issue #25)", section 5. `left_right_of_views(knee_swap_cost=0.03)` asks for it.
+# that earns TAKE_KNEE_SWAP_COST_M a frame (None: the leg whole), and that decision is taken in the frames
+# where every view sees its legs apart (`legs_apart_in_view`: its two knee labels and its two ankle labels
+# each at least KNEES_APART_TORSO of its torso's length apart in the image); elsewhere the knees keep the
+# whole leg's. In a side view MediaPipe can carry both legs' labels across for several frames as the legs
+# pass (the rendered walk's cam4, frames 107-112: its knees and ankles each 41-107 px from their own truth,
+# 1-21 px from the other's) while the two views' geometry fits either labelling within 2-8 px: at 5 cm a
+# frame the crossed legs were kept, the left knee 30-46 cm off the truth, bone lengths and all, so no later
+# stage could tell. Taken whole at 2 cm (tried) the swap undid them but carried across hips that were right
+# (the held-out dance's cam1 + cam2: hip flexion 6.4 -> 8.3°); the knees' own swap leaves the hips as they
+# were. Taken in every frame (tried, 3 cm) it also swapped where a view's two labels lie on each other or on
+# one leg and tell nothing of left and right (the walk's cam1 in frames 2-12, both its knee and ankle labels
+# on the right leg, so the right-leg labels of cam4 fit them unswapped; the held-out dance's cam1 in
+# 100-107, its knee labels 2-11 px apart): the dance's sets of three lost 1-9 mm of their legs' p95. Chosen
+# on the walk: the knees' cost 3 cm (wrong leg-frames of its six pairs by 0.5-5 cm, flat over 1.5-4 cm);
+# the legs apart by 0.1 / 0.15 / 0.2 / 0.3 of the torso (every view), walk cam1 + cam4's knees' p95
+# 224 / 118 mm -> 96 / 114, 69 / 63, 69 / 63, 107 / 69 (in this view alone at 0.3: 96 / 114), the walk's
+# other pairs as before; the dance held out: bench/RESULTS.md "The legs' left and right in a pair: the
+# knees' own swap where every view sees the legs apart (issue #25)". `left_right_of_views(knee_swap_cost=None)`
+# asks for the leg whole.
 TAKE_LEG_SWAP_COST_M = LIMB_SWAP_COST_M
-TAKE_KNEE_SWAP_COST_M = None
+TAKE_KNEE_SWAP_COST_M = 0.03
+KNEES_APART_TORSO = 0.2
 LIMB_LEFT_RIGHT = {"swap_groups": LIMB_SWAP_GROUPS,
                    "point_weights": np.r_[np.ones(5), np.full(len(_LIMB_KEYPOINTS), LIMB_KEYPOINT_WEIGHT)],
                    "swap_cost": LIMB_SWAP_COST_M}
@@ -534,6 +540,21 @@ def _nose(keypoints_px, keypoints_conf) -> tuple[np.ndarray, np.ndarray]:
     return nose, np.where(np.isfinite(nose).all(-1), np.asarray(keypoints_conf, np.float64)[..., _K["nose"]], 0.0)
 
 
+def legs_apart_in_view(keypoints_px, apart_torso: float | None = None) -> np.ndarray:
+    """(...) bool: where a view's two knee labels and its two ankle labels each lie at least apart_torso
+    (default KNEES_APART_TORSO) of its torso's length (the shoulders' midpoint to the hips') apart in the
+    image, so that its labels can say which leg is which. keypoints_px (..., K, 2) in KEYPOINT_NAMES order, any leading shape (views,
+    frames); False where a knee, an ankle or the torso is missing."""
+    k = np.asarray(keypoints_px, np.float64)
+    share = KNEES_APART_TORSO if apart_torso is None else float(apart_torso)
+    torso = np.linalg.norm(k[..., [_K["left_shoulder"], _K["right_shoulder"]], :].mean(-2)
+                           - k[..., [_K["left_hip"], _K["right_hip"]], :].mean(-2), axis=-1)
+    gap = np.fmin(*(np.linalg.norm(k[..., _K[f"left_{j}"], :] - k[..., _K[f"right_{j}"], :], axis=-1)
+                    for j in ("knee", "ankle")))
+    with np.errstate(invalid="ignore"):
+        return gap >= share * torso
+
+
 def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypoints_conf, trunk_apart: bool = False,
                         knee_swap_cost: float | None | str = "take", **resolve_kw):
     """The left/right fix of a clip seen by the cameras of `group`, each limb decided whole.
@@ -546,10 +567,11 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
     (LIMB_SWAP_GROUPS_APART); returns its LeftRight with the effectors alone (points_px (V, T, 5, 2),
     confidence, swapped (V, T, 2): the hand's limb, the foot's limb; or (V, T, 4) trunk_apart: the arm
     below the shoulder, the leg below the hip, the shoulders, the hips; points (T, 5, 3)).
-    knee_swap_cost (m a frame; "take": TAKE_KNEE_SWAP_COST_M, None by default; None: the leg whole; not with
-    trunk_apart): the knees and ankles decided apart from the hips at that cost, the hips and arms keeping
-    the whole limbs' decision; swapped is then (V, T, 4) in LIMB_SWAP_GROUPS_APART's order, the shoulders'
-    column the arm's.
+    knee_swap_cost (m a frame; "take": TAKE_KNEE_SWAP_COST_M; None: the leg whole; not with trunk_apart):
+    the knees and ankles decided apart from the hips at that cost, taken in the frames where every view
+    sees its legs apart (`legs_apart_in_view`) and the whole leg's decision elsewhere, the hips and arms
+    keeping the whole limbs' decision; swapped is then (V, T, 4) in LIMB_SWAP_GROUPS_APART's order, the
+    shoulders' column the arm's.
     """
     from motion.capture.multiview import LeftRight, resolve_left_right_offline
 
@@ -565,12 +587,15 @@ def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypo
             return LeftRight(lr.points_px[:, :, :5], lr.confidence[:, :, :5], lr.swapped, lr.points[:, :5])
         below = resolve_left_right_offline(group, px, conf, *nose, **{
             **kw, "swap_groups": LIMB_SWAP_GROUPS_APART[1:2], "swap_cost": knee_swap_cost})
+        arm, leg = lr.swapped[..., :1], lr.swapped[..., 1:2]
+        apart = legs_apart_in_view(keypoints_px).all(0)               # (T,) every view tells its legs apart
+        knees = np.where(apart[None, :, None], below.swapped, leg)
         feet = slice(3, 5)                       # the feet's effectors follow the knees' decision
         points_px, confidence, points = lr.points_px[:, :, :5].copy(), lr.confidence[:, :, :5].copy(), lr.points[:, :5].copy()
-        points_px[:, :, feet], confidence[:, :, feet] = below.points_px[:, :, feet], below.confidence[:, :, feet]
-        points[:, feet] = below.points[:, feet]
-        arm, leg = lr.swapped[..., :1], lr.swapped[..., 1:2]
-        return LeftRight(points_px, confidence, np.concatenate([arm, below.swapped, arm, leg], -1), points)
+        points_px[:, apart, feet] = below.points_px[:, apart, feet]
+        confidence[:, apart, feet] = below.confidence[:, apart, feet]
+        points[apart, feet] = below.points[apart, feet]
+        return LeftRight(points_px, confidence, np.concatenate([arm, knees, arm, leg], -1), points)
     lr = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_APART[:2]})
     trunk = resolve_left_right_offline(group, px, conf, *nose, **{**kw, "swap_groups": LIMB_SWAP_GROUPS_APART[2:],
                                                                   "swap_cost": TRUNK_SWAP_COST_M})
