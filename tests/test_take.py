@@ -6,9 +6,6 @@ render's precomputed MediaPipe landmarks (../shared/data/render/walk; the legs: 
 cam3; skips without them)."""
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -276,30 +273,27 @@ def test_the_takes_knees_and_ankles_are_swapped_without_their_hips(shared_data, 
     np.testing.assert_array_equal(cheap[:, :, 0], whole[:, :, 0])
 
 
-# The rendered walk's MediaPipe detections as the graph logged them (bench/truth.py's --work of the walk's
-# pair cam1 + cam4, graph video: pose_left/keypoints, pose_right/keypoints): the graph's own MediaPipe run,
-# whose leg labels differ from the render's precomputed landmarks in the frames below.
-LOGGED_DETECTIONS = Path(os.environ.get("MOCAP_LOGGED_DETECTIONS", "/work/notes/det/pairs"))
+def _detected_take(clip, cams):
+    """The render's videos through the graph's own detector (motion.capture.pose.detect_video with
+    pose_detector's defaults: the same keypoints to the pixel as graphs/video.yaml's run logs; the
+    render's precomputed landmarks differ from them in the legs' labels of the frames tested below),
+    as the triangulate node's take [(frame, {camera: row})]."""
+    from motion.capture.pose import PoseDetector, detect_video
 
-
-def _logged_take(log, cams, frames):
-    from bench.truth import _blocks, _rows
-
-    blocks = _blocks(log, ("pose_left/keypoints", "pose_right/keypoints"))
     got = {}
-    for cam, topic in zip(cams, ("pose_left/keypoints", "pose_right/keypoints")):
-        for m in blocks[topic]:
-            rows, inside = _rows(m.stamps, frames)
-            for i in np.flatnonzero(inside):
-                got.setdefault(int(rows[i]), {})[cam] = {
-                    "stamp": rows[i] / 30, "px": np.asarray(m.effectors_px)[i], "conf": np.asarray(m.effectors_conf)[i],
-                    "reason": np.asarray(m.effectors_reason)[i], "kpx": np.asarray(m.keypoints_px)[i],
-                    "kconf": np.asarray(m.keypoints_conf)[i], "names": list(m.keypoint_names), "people": None}
+    for cam in cams:
+        track = detect_video(str(clip / "videos" / f"{cam}.mp4"),
+                             PoseDetector(min_visibility=0.0, smooth=False, max_jump=1.5, reacquire_frames=5))
+        for i in range(len(track)):
+            got.setdefault(i, {})[cam] = {
+                "stamp": i / 30, "px": track.effectors_px[i], "conf": track.effectors_conf[i],
+                "reason": track.effectors_reason[i], "kpx": track.keypoints_px[i], "kconf": track.keypoints_conf[i],
+                "names": list(track.keypoint_names), "people": None}
     return sorted(got.items())
 
 
 def test_a_pairs_crossed_legs_are_uncrossed_where_both_views_see_the_legs_apart(shared_data, monkeypatch):
-    """The rendered walk's cam1 + cam4 as the graph's MediaPipe saw it (its logged detections): in frames
+    """The rendered walk's cam1 + cam4 as the graph's MediaPipe sees it (_detected_take): in frames
     107-112 cam4 carries both legs' labels across (each knee and ankle label on the other leg, the legs
     39-106 px apart in its image) and the pair's geometry fits either labelling; decided whole (knee_swap_cost
     None: the hips with them) they stay crossed and the take's left ankle is 27-53 cm off the truth. The
@@ -315,11 +309,11 @@ def test_a_pairs_crossed_legs_are_uncrossed_where_both_views_see_the_legs_apart(
     from motion.capture.multiview import load_camera_group
 
     clip, cams = shared_data / "render" / "walk", ("cam1", "cam4")
-    log = LOGGED_DETECTIONS / "walk_cam1_cam4_video.mcap"
-    if not (clip / "truth.csv").is_file() or not log.is_file():
-        pytest.skip(f"the rendered walk ({clip}) or its logged detections of cam1 + cam4 ({log}) not found")
+    if not all((clip / "videos" / f"{c}.mp4").is_file() for c in cams) or not (clip / "truth.csv").is_file():
+        pytest.skip(f"the rendered walk's videos of cam1 + cam4 or its truth not found in {clip}")
+    pytest.importorskip("mediapipe", reason="the graph's pose detector (MediaPipe) is not installed")
     truth = load_truth(clip)
-    frames = _logged_take(log, cams, len(truth))
+    frames = _detected_take(clip, cams)[:len(truth)]
     group = load_camera_group(clip / "calib.yaml").subset(list(cams))
     views = [take.stack_views(got, cams) for _, got in frames]
     px, conf, reason, kpx, kconf = (np.stack([v[k] for v in views], axis=1) for k in take.VIEW_FIELDS)
