@@ -555,6 +555,50 @@ def legs_apart_in_view(keypoints_px, apart_torso: float | None = None) -> np.nda
         return gap >= share * torso
 
 
+# A foot both of whose views say nothing of left and right (some view's legs together, not
+# `legs_apart_in_view`) may be triangulated from wrong labels in both (walk cam1 + cam4's 2-12: one view's
+# labels on one leg, the other's two ankles on each other between the legs: the foot 250-460 mm off,
+# its bones right). Such a foot is refused where it also leaves its own track: a robust quadratic in time
+# (Tukey-weighted, FOOT_TRACK_SCALE_M) through the foot's other points within FOOT_TRACK_HALF_WINDOW
+# frames (those whose views all tell the legs apart weighing twice the others) passes more than
+# FOOT_OFF_TRACK_M from it. Chosen on the walk; the dance held out (bench/RESULTS.md "A foot both of
+# whose views are wrong, refused by its own track").
+FOOT_TRACK_HALF_WINDOW = 6
+FOOT_TRACK_SCALE_M = 0.1
+FOOT_OFF_TRACK_M = 0.15
+
+
+def feet_off_their_track(points, valid, told, half_window: int = FOOT_TRACK_HALF_WINDOW,
+                         scale_m: float = FOOT_TRACK_SCALE_M, max_off_m: float = FOOT_OFF_TRACK_M,
+                         iterations: int = 5) -> np.ndarray:
+    """(T,) bool: the frames whose point (a foot) is refused: valid, not `told` (some view's legs together),
+    and more than max_off_m from its track at that frame — the quadratic in time fitted, Tukey-reweighted
+    at scale_m, through the point's other valid frames within half_window (at least four; `told` ones
+    weighing 1, the others 0.5). points (T, 3) m, valid and told (T,) bool."""
+    X = np.asarray(points, np.float64)
+    valid = np.asarray(valid, bool) & np.isfinite(X).all(-1)
+    told = np.asarray(told, bool)
+    T = len(X)
+    out = np.zeros(T, bool)
+    for t in np.nonzero(valid & ~told)[0]:
+        s = np.arange(max(0, t - half_window), min(T, t + half_window + 1))
+        s = s[(s != t) & valid[s]]
+        if len(s) < 4:
+            continue
+        A = np.vander(s - t, 3, increasing=True).astype(np.float64)     # coef[0]: the track at frame t
+        w = np.where(told[s], 1.0, 0.5)
+        wi = w
+        for _ in range(iterations):
+            root = np.sqrt(wi)[:, None]
+            coef, *_ = np.linalg.lstsq(A * root, X[s] * root, rcond=None)
+            r = np.linalg.norm(A @ coef - X[s], axis=1)
+            wi = w * np.clip(1.0 - (r / scale_m) ** 2, 0.0, None) ** 2
+            if np.count_nonzero(wi) < 3:
+                break
+        out[t] = np.linalg.norm(coef[0] - X[t]) > max_off_m
+    return out
+
+
 def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypoints_conf, trunk_apart: bool = False,
                         knee_swap_cost: float | None | str = "take", **resolve_kw):
     """The left/right fix of a clip seen by the cameras of `group`, each limb decided whole.

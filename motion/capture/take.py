@@ -48,10 +48,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .multiview import BONE_CHOICE_TOLERANCE, TRACK_JUMP_M, views_by_bone, views_by_track
-from .pose import (_K, _limb_points_of, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
+from .pose import (_K, _VIEW_CODES, AMBIGUOUS, feet_off_their_track, legs_apart_in_view, _limb_points_of, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
                    PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, body_points_of, left_right_over_take,
                    pair_status, swap_view_labels, take_holding_bone_lengths, take_rescued_by_track, triangulate_pose_views,
                    usable_views)
+
+FOOT_EFFECTORS = (3, 4)          # the effectors' left and right foot (motion.capture.pose's order)
 
 # A frame's views as the pose functions take them (motion.capture.pose.triangulate_pose_views' order).
 VIEW_FIELDS = ("px", "conf", "reason", "kpx", "kconf")
@@ -443,7 +445,7 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
                      hold_bone_lengths: bool, rescue_by_track: bool = False,
                      trunk_apart: bool = False, track_jump_m: float | None = TRACK_JUMP_M,
                      hand_bones: bool = True, hold_score_floor: float = 0.0, head_bone_sigma: float | None = None,
-                     hold_floor_bone_tolerance: float = 0.0) -> TakeTriangulation:
+                     hold_floor_bone_tolerance: float = 0.0, feet_track: bool = True) -> TakeTriangulation:
     """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order.
     rescue_by_track (two cameras, holding the bone lengths): the points the gates refused that their
     track and bones say are right let back in (motion.capture.pose.take_rescued_by_track). trunk_apart:
@@ -453,7 +455,9 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
     motion.capture.multiview.views_by_track); None: not. hand_bones (three or more views): a hand off its
     forearm has its views chosen again by it (`effectors_by_bone`). hold_score_floor, head_bone_sigma (m),
     hold_floor_bone_tolerance: the bone hold's options, off by default (motion.capture.pose.
-    limbs_holding_bone_lengths' score_floor, head_bone_sigma, floor_bone_tolerance)."""
+    limbs_holding_bone_lengths' score_floor, head_bone_sigma, floor_bone_tolerance). feet_track (two cameras):
+    a foot whose views say nothing of left and right there and that leaves its own track refused
+    (`feet_refused_by_track`)."""
     views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
     held_limbs = None                               # the shoulders, elbows, hips and knees holding the bones
@@ -485,11 +489,38 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
                                                                  held_limbs, lengths)
                 tri = iter(tri)
                 results = [None if r is None else next(tri) for r in results]
+    if joined and len(group) == 2 and feet_track:
+        results = feet_refused_by_track(results, views)
     seen = [r for r in results if r is not None]
     body = iter(zip(*body_points_of(group, seen, max_reprojection_px, held=held_limbs,
                                     set_aside_px=aside))) if seen else iter(())
     return TakeTriangulation(results, [None if r is None else next(body) for r in results], len(joined), lengths,
                              rescued)
+
+
+def feet_refused_by_track(results, views) -> list:
+    """`results` (a pair's take, None where not joined) with each foot refused where some view's legs lie
+    together (motion.capture.pose.legs_apart_in_view) and the foot leaves its own track
+    (motion.capture.pose.feet_off_their_track); status "left: ambiguous" (or the right's: the first view whose
+    legs lie together). views: the frames' stacked views (`stack_views`, None where not joined)."""
+    at = [i for i, r in enumerate(results) if r is not None]
+    if not at:
+        return results
+    apart = legs_apart_in_view(np.stack([views[i]["kpx"] for i in at], axis=1))      # (V, T)
+    told = apart.all(0)
+    X = np.stack([results[i].positions for i in at])                                  # (T, 5, 3)
+    ok = np.stack([results[i].valid for i in at])
+    out = list(results)
+    for e in FOOT_EFFECTORS:
+        refuse = feet_off_their_track(X[:, e], ok[:, e], told)
+        for j in np.nonzero(refuse)[0]:
+            r = out[at[j]]
+            valid, positions, status = r.valid.copy(), r.positions.copy(), r.status.copy()
+            valid[e], positions[e] = False, np.nan
+            status[e] = AMBIGUOUS if not apart[0, j] else _VIEW_CODES + AMBIGUOUS
+            out[at[j]] = replace(r, positions=positions, valid=valid, status=status,
+                                 confidence=np.where(valid, r.confidence, 0.0).astype(r.confidence.dtype))
+    return out
 
 
 def off_epipolar_text(left: str, right: str, calibration: str, cameras, off: int, seen: int,
