@@ -6,6 +6,8 @@ render's precomputed MediaPipe landmarks (../shared/data/render/walk; the legs: 
 cam3; skips without them)."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -273,6 +275,7 @@ def test_the_takes_knees_and_ankles_are_swapped_without_their_hips(shared_data, 
     np.testing.assert_array_equal(cheap[:, :, 0], whole[:, :, 0])
 
 
+@functools.lru_cache(maxsize=2)
 def _detected_take(clip, cams):
     """The render's videos through the graph's own detector (motion.capture.pose.detect_video with
     pose_detector's defaults: the same keypoints to the pixel as graphs/video.yaml's run logs; the
@@ -351,3 +354,62 @@ def test_a_pairs_crossed_legs_are_uncrossed_where_both_views_see_the_legs_apart(
     monkeypatch.setattr(pose, "TAKE_KNEE_SWAP_COST_M", 0.03)
     monkeypatch.setattr(pose, "KNEES_APART_TORSO", 0.0)                   # the knees' own in every frame
     assert crossed(decided(), 1) & {8, 9, 10}
+
+
+def test_a_foot_both_of_whose_views_say_nothing_is_refused_where_it_leaves_its_track(shared_data):
+    """The rendered walk's cam1 + cam4 as the graph's MediaPipe sees it (_detected_take): in frames 2-12
+    cam1 puts both leg labels on the right leg and in 3-4, 7 and 11-12 cam4's two ankle labels lie on each
+    other between the legs, so no labelling is right and the left ankle triangulates 26-46 cm off with its
+    bones right. Refused where some view's legs lie together and the foot leaves its own track
+    (motion.capture.take.feet_refused_by_track, the default): none of those frames is kept, the right ones
+    of the stretch (1-2, 10, 13) are, and every refused foot is in a frame where some view's legs lie together."""
+    from bench.truth import load_truth
+    from bench.whole_body import POINTS
+    from motion.capture import pose
+    from motion.capture.multiview import load_camera_group
+
+    clip, cams = shared_data / "render" / "walk", ("cam1", "cam4")
+    if not all((clip / "videos" / f"{c}.mp4").is_file() for c in cams) or not (clip / "truth.csv").is_file():
+        pytest.skip(f"the rendered walk's videos of cam1 + cam4 or its truth not found in {clip}")
+    pytest.importorskip("mediapipe", reason="the graph's pose detector (MediaPipe) is not installed")
+    truth = load_truth(clip)
+    frames = _detected_take(clip, cams)[:len(truth)]
+    group = load_camera_group(clip / "calib.yaml").subset(list(cams))
+    feet = [POINTS.index("LeftFoot"), POINTS.index("RightFoot")]
+
+    def feet_cm(**kw):
+        t = take.triangulate_take(group, frames, cams, 15.0, 30.0, True, **kw)
+        est = np.array([r.positions[3:5] for r in t.results])
+        return 100 * np.linalg.norm(est - truth[:, feet], axis=-1), t
+
+    before, _ = feet_cm(feet_track=False)
+    after, t = feet_cm()
+    wrong, right = [3, 4, 7, 11, 12], [1, 2, 10, 13]
+    assert (before[wrong, 0] > 20).sum() >= 4, before[:14, 0].round()       # the defect is in this data
+    assert not np.isfinite(after[wrong, 0]).any(), after[:14, 0].round()
+    assert np.isfinite(after[right, 0]).all() and np.nanmax(after[right, 0]) < 10, after[:14, 0].round()
+    refused = np.isfinite(before) & ~np.isfinite(after)                      # (T, 2)
+    kpx = np.stack([take.stack_views(got, cams)["kpx"] for _, got in frames], axis=1)
+    assert not pose.legs_apart_in_view(kpx).all(0)[refused.any(1)].any()
+    assert refused.sum() <= 0.1 * np.isfinite(before).sum()                  # a few frames, not a stretch
+    assert np.nanpercentile(after[:, 0], 95) < 0.5 * np.nanpercentile(before[:, 0], 95)
+    lost = refused.any(1)
+    assert all(pose.PAIR_STATUS[r.status[e]].endswith("ambiguous")
+               for r, m in zip(t.results, refused) for e, x in zip((3, 4), m) if x)
+    assert lost.any()
+
+
+def test_a_foot_off_its_track_where_its_views_say_nothing():
+    """motion.capture.pose.feet_off_their_track on a foot planted then swinging: a point 30 cm off in a
+    frame whose views say nothing is refused; the same point where every view tells the legs apart, and a
+    right point where they say nothing, are kept."""
+    from motion.capture import pose
+
+    t = np.arange(40)
+    X = np.stack([np.clip(t - 20, 0, None) * 0.1, np.zeros(40), 0.1 + 0.002 * np.sin(t)], axis=1)
+    X[10, 1] += 0.3
+    X[30, 1] += 0.3
+    told = np.ones(40, bool)
+    told[[10, 25]] = False
+    out = pose.feet_off_their_track(X, np.ones(40, bool), told)
+    assert out.tolist() == [i == 10 for i in t]

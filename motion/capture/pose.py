@@ -566,15 +566,16 @@ def legs_apart_in_view(keypoints_px, apart_torso: float | None = None) -> np.nda
 FOOT_TRACK_HALF_WINDOW = 6
 FOOT_TRACK_SCALE_M = 0.1
 FOOT_OFF_TRACK_M = 0.15
+FOOT_TRACK_EACH_SIDE = 2
 
 
 def feet_off_their_track(points, valid, told, half_window: int = FOOT_TRACK_HALF_WINDOW,
                          scale_m: float = FOOT_TRACK_SCALE_M, max_off_m: float = FOOT_OFF_TRACK_M,
-                         iterations: int = 5) -> np.ndarray:
+                         min_each_side: int = FOOT_TRACK_EACH_SIDE, iterations: int = 5) -> np.ndarray:
     """(T,) bool: the frames whose point (a foot) is refused: valid, not `told` (some view's legs together),
     and more than max_off_m from its track at that frame — the quadratic in time fitted, Tukey-reweighted
-    at scale_m, through the point's other valid frames within half_window (at least four; `told` ones
-    weighing 1, the others 0.5). points (T, 3) m, valid and told (T,) bool."""
+    at scale_m, through the point's other valid frames within half_window (at least four, min_each_side
+    of them on each side of the frame: the track bridges, never extrapolates; `told` ones weighing 1, the others 0.5). points (T, 3) m, valid and told (T,) bool."""
     X = np.asarray(points, np.float64)
     valid = np.asarray(valid, bool) & np.isfinite(X).all(-1)
     told = np.asarray(told, bool)
@@ -583,8 +584,8 @@ def feet_off_their_track(points, valid, told, half_window: int = FOOT_TRACK_HALF
     for t in np.nonzero(valid & ~told)[0]:
         s = np.arange(max(0, t - half_window), min(T, t + half_window + 1))
         s = s[(s != t) & valid[s]]
-        if len(s) < 4:
-            continue
+        if len(s) < 4 or min((s < t).sum(), (s > t).sum()) < min_each_side:
+            continue                                   # the track bridges, never extrapolates
         A = np.vander(s - t, 3, increasing=True).astype(np.float64)     # coef[0]: the track at frame t
         w = np.where(told[s], 1.0, 0.5)
         wi = w
