@@ -567,6 +567,9 @@ FOOT_TRACK_HALF_WINDOW = 6
 FOOT_TRACK_SCALE_M = 0.1
 FOOT_OFF_TRACK_M = 0.15
 FOOT_TRACK_EACH_SIDE = 2
+# Nor within FOOT_TRACK_EDGE valid frames of the take's ends (the outlier filter's longest burst and one:
+# a shorter run left at the take's start is set aside downstream, and the feet there are then extrapolated).
+FOOT_TRACK_EDGE = 5
 
 
 def feet_off_their_track(points, valid, told, half_window: int = FOOT_TRACK_HALF_WINDOW,
@@ -575,7 +578,8 @@ def feet_off_their_track(points, valid, told, half_window: int = FOOT_TRACK_HALF
     """(T,) bool: the frames whose point (a foot) is refused: valid, not `told` (some view's legs together),
     and more than max_off_m from its track at that frame — the quadratic in time fitted, Tukey-reweighted
     at scale_m, through the point's other valid frames within half_window (at least four, min_each_side
-    of them on each side of the frame: the track bridges, never extrapolates; `told` ones weighing 1, the others 0.5). points (T, 3) m, valid and told (T,) bool."""
+    of them on each side of the frame, one of them `told` on each side, and FOOT_TRACK_EDGE valid frames
+    from either end of the take: the track bridges, never extrapolates; `told` ones weighing 1, the others 0.5). points (T, 3) m, valid and told (T,) bool."""
     X = np.asarray(points, np.float64)
     valid = np.asarray(valid, bool) & np.isfinite(X).all(-1)
     told = np.asarray(told, bool)
@@ -584,7 +588,9 @@ def feet_off_their_track(points, valid, told, half_window: int = FOOT_TRACK_HALF
     for t in np.nonzero(valid & ~told)[0]:
         s = np.arange(max(0, t - half_window), min(T, t + half_window + 1))
         s = s[(s != t) & valid[s]]
-        if len(s) < 4 or min((s < t).sum(), (s > t).sum()) < min_each_side:
+        if len(s) < 4 or min((s < t).sum(), (s > t).sum()) < min_each_side \
+                or not (told[s] & (s < t)).any() or not (told[s] & (s > t)).any() \
+                or min(valid[:t].sum(), valid[t + 1:].sum()) < FOOT_TRACK_EDGE:
             continue                                   # the track bridges, never extrapolates
         A = np.vander(s - t, 3, increasing=True).astype(np.float64)     # coef[0]: the track at frame t
         w = np.where(told[s], 1.0, 0.5)
