@@ -38,9 +38,11 @@ nodes:
     # A recorded take: the left/right labels decided over all of it (left_right_window 0), and the
     # head, hands, shoulders and elbows holding its bone lengths (hold_bone_lengths, the node's default: their depth
     # where the two cameras face each other); a head, foot, hip or knee the gates refused let
-    # back in where its track and bones say it is right (rescue_by_track: two cameras).
+    # back in where its track and bones say it is right (rescue_by_track: two cameras); a hand one view
+    # puts on the other arm refused (refuse_other_hand: two cameras; bench/RESULTS.md "The hands: a wrist
+    # on the other arm refused at the triangulate stage").
     params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0,
-             left_right_window: 0, hold_bone_lengths: true, rescue_by_track: true}
+             left_right_window: 0, hold_bone_lengths: true, rescue_by_track: true, refuse_other_hand: true}
     inputs: {"{camera}": "pose_{camera}/keypoints"}
     outputs: {effectors: EffectorFrame, keypoints: KeypointFrame, detections: PoseDetections,
               views: ViewDetections}

@@ -411,9 +411,11 @@ def detect_video(path: str, detector: PoseDetector | None = None, max_frames: in
 # Why an effector of a pair is not triangulated (PoseDetections.status), in the order checked: each
 # view's MISSING_REASONS but ok, the left's then the right's, then the pair's own.
 PAIR_STATUS = ("ok", *(f"{side}: {why.replace('_', ' ')}" for side in ("left", "right") for why in MISSING_REASONS[1:]),
-               "no partner frame", "off epipolar line", "reprojection error")
+               "no partner frame", "off epipolar line", "reprojection error", "on the other hand")
 _VIEW_CODES = len(MISSING_REASONS) - 1
 NO_PARTNER, OFF_EPIPOLAR, REPROJECTION = 1 + 2 * _VIEW_CODES, 2 + 2 * _VIEW_CODES, 3 + 2 * _VIEW_CODES
+# A hand a view put on the other arm over a take (`hands_on_other_hand`; motion.capture.take.triangulate_take).
+OTHER_HAND = 4 + 2 * _VIEW_CODES
 
 
 def pair_status(left_reason: np.ndarray, right_reason: np.ndarray, off_epipolar: np.ndarray,
@@ -590,6 +592,70 @@ def swap_limb_points(limb_px, limb_conf, swapped) -> tuple[np.ndarray, np.ndarra
         for g, pairs in enumerate(groups):
             px[v], conf[v] = _swap(px[v], pairs, sw[v, :, g]), _swap(conf[v], pairs, sw[v, :, g])
     return px, conf
+
+
+# A hand one view puts on the other arm (a side view that gives one arm where the body has two: both its
+# wrists on the one arm) triangulates at the other hand, on the other hand's side of the body: over a
+# take of two views such a hand is refused (status OTHER_HAND), the run it starts with it.
+# - the seed: the hand within OTHER_HAND_M of the other hand, and beyond the shoulders' midpoint on the
+#   other hand's side by OTHER_SIDE half shoulder widths (the rendered walk's true hands are never
+#   within 0.37 m of each other, the dance's 0.18; a hand that crosses to the other side, as the dance's
+#   often do, is not near the other hand as well);
+# - the run: the frames either side of a seed (the hand valid) in which the view that put its two wrists
+#   nearest each other at the seed still puts them within OTHER_WRISTS_TORSO of its torso's length (px):
+#   the view still gives one wrist for two.
+# Chosen on the rendered walk (its cam3 + cam4: cam4's right wrist on the left arm from frame 21), the
+# dance held out: bench/RESULTS.md "The hands: a wrist on the other arm refused at the triangulate stage
+# (issue #25)".
+OTHER_HAND_M = 0.15
+OTHER_SIDE = 0.0
+OTHER_WRISTS_TORSO = 0.2
+
+
+def _torso_px(keypoints_px) -> np.ndarray:
+    """(...) the shoulders' midpoint to the hips' midpoint in a view's image (px; NaN where not seen)."""
+    k = np.asarray(keypoints_px, np.float64)
+    sh = (k[..., _K["left_shoulder"], :] + k[..., _K["right_shoulder"], :]) / 2
+    hip = (k[..., _K["left_hip"], :] + k[..., _K["right_hip"], :]) / 2
+    return np.linalg.norm(sh - hip, axis=-1)
+
+
+def hands_on_other_hand(hands, shoulders, wrists_px, torso_px, near_m: float = OTHER_HAND_M,
+                        side: float = OTHER_SIDE, wrists_torso: float = OTHER_WRISTS_TORSO) -> np.ndarray:
+    """(T, 2) the left and right hands of a take to refuse as put on the other arm (see OTHER_HAND_M).
+
+    hands (T, 2, 3): the triangulated left and right hands (NaN where not); shoulders (T, 2, 3): the left
+    and right shoulders (NaN where not); wrists_px (V, T, 2, 2): each view's left and right wrist (px,
+    after the left/right fix; NaN where not seen); torso_px (V, T): each view's torso length (px)."""
+    X = np.asarray(hands, np.float64)
+    S = np.asarray(shoulders, np.float64)
+    W = np.asarray(wrists_px, np.float64)
+    T = len(X)
+    refused = np.zeros((T, 2), bool)
+    if not T:
+        return refused
+    with np.errstate(invalid="ignore", divide="ignore"):
+        axis = S[:, 0] - S[:, 1]                                             # towards the person's left
+        half = np.linalg.norm(axis, axis=-1) / 2
+        mid = S.mean(axis=1)
+        lateral = np.einsum("thi,ti->th", X - mid[:, None], axis / (2 * half[:, None])) / half[:, None]
+        apart = np.linalg.norm(X[:, 0] - X[:, 1], axis=-1)
+        wrists = np.linalg.norm(W[:, :, 0] - W[:, :, 1], axis=-1) / np.asarray(torso_px, np.float64)   # (V, T)
+    on_other_side = np.stack([lateral[:, 0] < -side, lateral[:, 1] > side], axis=1)
+    seeds = (apart < near_m)[:, None] & on_other_side
+    valid = np.isfinite(X).all(-1)
+    for t, h in zip(*np.nonzero(seeds)):
+        refused[t, h] = True
+        w = wrists[:, t]
+        if not np.isfinite(w).any():
+            continue
+        v = int(np.nanargmin(w))
+        for step in (-1, 1):
+            s = t + step
+            while 0 <= s < T and valid[s, h] and wrists[v, s] <= wrists_torso:
+                refused[s, h] = True
+                s += step
+    return refused
 
 
 # The bones over `limb_points` whose lengths over a take hold the head and the hands where two views

@@ -48,7 +48,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .multiview import BONE_CHOICE_TOLERANCE, TRACK_JUMP_M, views_by_bone, views_by_track
-from .pose import (_K, _limb_points_of, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
+from .pose import (_K, _limb_points_of, _torso_px, OTHER_HAND, hands_on_other_hand, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
                    PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, body_points_of, left_right_over_take,
                    pair_status, swap_view_labels, take_holding_bone_lengths, take_rescued_by_track, triangulate_pose_views,
                    usable_views)
@@ -404,6 +404,31 @@ def effectors_by_bone(group, results, max_reprojection_px: float, set_aside_px=N
     return _with_choice(group, results, idx, c, px, conf, seen, hands, said_by="by_bone")
 
 
+def hands_refused(group, results, max_reprojection_px: float) -> list:
+    """A take's results (None: a frame not joined) with the hands a view put on the other arm
+    (motion.capture.pose.hands_on_other_hand, over the hands as triangulated, the shoulders' DLT within
+    max_reprojection_px and each view's wrists and torso) not triangulated: status OTHER_HAND."""
+    rs = [r for r in results if r is not None]
+    if not rs:
+        return results
+    limb_px, limb_conf = _limb_points_of(rs)                                      # (V, T, 13, ...)
+    hands = np.stack([np.where(r.valid[1:3, None], r.positions[1:3], np.nan) for r in rs])
+    sh = group.triangulate(limb_px[:, :, 5:7], limb_conf[:, :, 5:7], max_reprojection_px=max_reprojection_px)
+    shoulders = np.where(sh.valid[..., None], sh.points, np.nan)
+    torso = _torso_px(np.stack([r.keypoints_px for r in rs], axis=1))
+    refused = iter(hands_on_other_hand(hands, shoulders, limb_px[:, :, 1:3], torso))
+    out = []
+    for r in results:
+        if r is not None:
+            off = np.r_[False, next(refused), False, False]
+            if off.any():
+                r = replace(r, positions=np.where(off[:, None], np.nan, r.positions), valid=r.valid & ~off,
+                            confidence=np.where(off, 0.0, r.confidence).astype(np.float32),
+                            status=np.where(off, OTHER_HAND, r.status).astype(r.status.dtype))
+        out.append(r)
+    return out
+
+
 def _joined(got: dict, cameras) -> bool:
     """A frame the cameras saw together: both of a pair, two or more of three or more."""
     return len(got) == len(cameras) if len(cameras) == 2 else len(got) >= 2
@@ -443,7 +468,7 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
                      hold_bone_lengths: bool, rescue_by_track: bool = False,
                      trunk_apart: bool = False, track_jump_m: float | None = TRACK_JUMP_M,
                      hand_bones: bool = True, hold_score_floor: float = 0.0, head_bone_sigma: float | None = None,
-                     hold_floor_bone_tolerance: float = 0.0) -> TakeTriangulation:
+                     hold_floor_bone_tolerance: float = 0.0, other_hand: bool = False) -> TakeTriangulation:
     """A recorded take decided whole (see the module docstring): take [(index, got)] in frame order.
     rescue_by_track (two cameras, holding the bone lengths): the points the gates refused that their
     track and bones say are right let back in (motion.capture.pose.take_rescued_by_track). trunk_apart:
@@ -453,7 +478,8 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
     motion.capture.multiview.views_by_track); None: not. hand_bones (three or more views): a hand off its
     forearm has its views chosen again by it (`effectors_by_bone`). hold_score_floor, head_bone_sigma (m),
     hold_floor_bone_tolerance: the bone hold's options, off by default (motion.capture.pose.
-    limbs_holding_bone_lengths' score_floor, head_bone_sigma, floor_bone_tolerance)."""
+    limbs_holding_bone_lengths' score_floor, head_bone_sigma, floor_bone_tolerance). other_hand (two cameras):
+    a hand a view put on the other arm refused before the hold (status "on the other hand": `hands_refused`)."""
     views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
     held_limbs = None                               # the shoulders, elbows, hips and knees holding the bones
@@ -468,6 +494,8 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
         results = [None if v is None else triangulate_views(
             group, *(v[k] for k in VIEW_FIELDS), next(decided), max_reprojection_px, max_epipolar_px, aside)
             for v in views]
+        if other_hand and len(group) == 2:
+            results = hands_refused(group, results, max_reprojection_px)
         if len(group) >= 3 and track_jump_m is not None:
             results = effectors_by_track(group, results, max_reprojection_px, track_jump_m)
         if len(group) >= 3 and hand_bones:

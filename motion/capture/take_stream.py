@@ -141,7 +141,8 @@ class PoseTakeStream:
                              self.p["max_epipolar_px"], self.p["hold_bone_lengths"], self.p["rescue_by_track"],
                              self.p["left_right_trunk_apart"], hold_score_floor=self.p.get("hold_score_floor", 0.0),
                              head_bone_sigma=self.p.get("head_bone_sigma_m") or None,
-                             hold_floor_bone_tolerance=self.p.get("hold_floor_bone_tolerance", 0.0))
+                             hold_floor_bone_tolerance=self.p.get("hold_floor_bone_tolerance", 0.0),
+                             other_hand=self.p.get("refuse_other_hand", False))
         for line in t.notes():
             yield _log(line)
         misfit = off_epipolar_share(t.results)
