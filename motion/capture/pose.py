@@ -601,9 +601,9 @@ def swap_limb_points(limb_px, limb_conf, swapped) -> tuple[np.ndarray, np.ndarra
 #   other hand's side by OTHER_SIDE half shoulder widths (the rendered walk's true hands are never
 #   within 0.37 m of each other, the dance's 0.18; a hand that crosses to the other side, as the dance's
 #   often do, is not near the other hand as well);
-# - the run: the frames either side of a seed (the hand valid) in which the view that put its two wrists
-#   nearest each other at the seed still puts them within OTHER_WRISTS_TORSO of its torso's length (px):
-#   the view still gives one wrist for two.
+# - the run: the frames either side of a seed in which the view that put its two wrists nearest each
+#   other at the seed still puts them within OTHER_WRISTS_TORSO of its torso's length (px): the view
+#   still gives one wrist for two (across frames where the hand is not triangulated).
 # Chosen on the rendered walk (its cam3 + cam4: cam4's right wrist on the left arm from frame 21), the
 # dance held out: bench/RESULTS.md "The hands: a wrist on the other arm refused at the triangulate stage
 # (issue #25)".
@@ -652,8 +652,8 @@ def hands_on_other_hand(hands, shoulders, wrists_px, torso_px, near_m: float = O
         v = int(np.nanargmin(w))
         for step in (-1, 1):
             s = t + step
-            while 0 <= s < T and valid[s, h] and wrists[v, s] <= wrists_torso:
-                refused[s, h] = True
+            while 0 <= s < T and wrists[v, s] <= wrists_torso:       # across frames the hand is not given
+                refused[s, h] |= valid[s, h]
                 s += step
     return refused
 
