@@ -658,23 +658,6 @@ def hands_on_other_hand(hands, shoulders, wrists_px, torso_px, near_m: float = O
     return refused
 
 
-# The elbows of the refused hands' arms where a view puts its two elbows together too (the whole arm on the
-# other arm); False: the elbows kept. Chosen on the walk: bench/RESULTS.md (as OTHER_HAND_M).
-OTHER_HAND_ELBOWS = True
-
-
-def elbows_with_hands(hands_refused, elbows_px, torso_px, wrists_torso: float = OTHER_WRISTS_TORSO) -> np.ndarray:
-    """(T, 2) the left and right elbows refused with their hands (`hands_on_other_hand`'s (T, 2)): where a
-    view's two elbows (elbows_px (V, T, 2, 2)) lie within wrists_torso of its torso (torso_px (V, T))."""
-    if not OTHER_HAND_ELBOWS:
-        return np.zeros(np.shape(hands_refused), bool)
-    E = np.asarray(elbows_px, np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        together = (np.linalg.norm(E[:, :, 0] - E[:, :, 1], axis=-1) / np.asarray(torso_px, np.float64)
-                    <= wrists_torso).any(axis=0)
-    return np.asarray(hands_refused, bool) & together[:, None]
-
-
 # The bones over `limb_points` whose lengths over a take hold the head and the hands where two views
 # see their depth poorly (cameras facing each other: on the demo's cam02 + cam04 the right hand went
 # from 52 / 129 to 32 / 73 mm after the pipeline, on cam01 + cam03 the head from 39 / 132 to 25 / 117

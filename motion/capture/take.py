@@ -48,7 +48,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .multiview import BONE_CHOICE_TOLERANCE, TRACK_JUMP_M, views_by_bone, views_by_track
-from .pose import (_K, _limb_points_of, _torso_px, OTHER_HAND, elbows_with_hands, hands_on_other_hand, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
+from .pose import (_K, _limb_points_of, _torso_px, OTHER_HAND, hands_on_other_hand, BODY_POINT_KEYPOINTS, HELD_LIMB_POINTS, KEYPOINT_NAMES, NO_PARTNER, NO_PERSON, OFF_EPIPOLAR, OK,
                    PAIR_STATUS, REPROJECTION, LivePoseTriangulation, PoseTriangulation, body_points_of, left_right_over_take,
                    pair_status, swap_view_labels, take_holding_bone_lengths, take_rescued_by_track, triangulate_pose_views,
                    usable_views)
@@ -405,22 +405,18 @@ def effectors_by_bone(group, results, max_reprojection_px: float, set_aside_px=N
 
 
 def hands_refused(group, results, max_reprojection_px: float) -> list:
-    """(A take's results (None: a frame not joined) with the hands a view put on the other arm
+    """A take's results (None: a frame not joined) with the hands a view put on the other arm
     (motion.capture.pose.hands_on_other_hand, over the hands as triangulated, the shoulders' DLT within
-    max_reprojection_px and each view's wrists and torso) not triangulated: status OTHER_HAND; (joined
-    frames, 2) the left and right elbows refused with them: where a view puts its two elbows together too
-    (motion.capture.pose.elbows_with_hands))."""
+    max_reprojection_px and each view's wrists and torso) not triangulated: status OTHER_HAND."""
     rs = [r for r in results if r is not None]
     if not rs:
-        return results, np.zeros((0, 2), bool)
+        return results
     limb_px, limb_conf = _limb_points_of(rs)                                      # (V, T, 13, ...)
     hands = np.stack([np.where(r.valid[1:3, None], r.positions[1:3], np.nan) for r in rs])
     sh = group.triangulate(limb_px[:, :, 5:7], limb_conf[:, :, 5:7], max_reprojection_px=max_reprojection_px)
     shoulders = np.where(sh.valid[..., None], sh.points, np.nan)
     torso = _torso_px(np.stack([r.keypoints_px for r in rs], axis=1))
-    hands_off = hands_on_other_hand(hands, shoulders, limb_px[:, :, 1:3], torso)
-    elbows_off = elbows_with_hands(hands_off, limb_px[:, :, 7:9], torso)
-    refused = iter(hands_off)
+    refused = iter(hands_on_other_hand(hands, shoulders, limb_px[:, :, 1:3], torso))
     out = []
     for r in results:
         if r is not None:
@@ -430,7 +426,7 @@ def hands_refused(group, results, max_reprojection_px: float) -> list:
                             confidence=np.where(off, 0.0, r.confidence).astype(np.float32),
                             status=np.where(off, OTHER_HAND, r.status).astype(r.status.dtype))
         out.append(r)
-    return out, elbows_off
+    return out
 
 
 def _joined(got: dict, cameras) -> bool:
@@ -487,7 +483,6 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
     views = [stack_views(got, cameras) if _joined(got, cameras) else None for _, got in take]
     results = [None] * len(take)
     held_limbs = None                               # the shoulders, elbows, hips and knees holding the bones
-    elbows_off = None                               # (joined, 2) the elbows refused with their hands
     lengths = rescued = None
     joined = [v for v in views if v is not None]
     if joined:
@@ -500,7 +495,7 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
             group, *(v[k] for k in VIEW_FIELDS), next(decided), max_reprojection_px, max_epipolar_px, aside)
             for v in views]
         if other_hand and len(group) == 2:
-            results, elbows_off = hands_refused(group, results, max_reprojection_px)
+            results = hands_refused(group, results, max_reprojection_px)
         if len(group) >= 3 and track_jump_m is not None:
             results = effectors_by_track(group, results, max_reprojection_px, track_jump_m)
         if len(group) >= 3 and hand_bones:
@@ -519,13 +514,8 @@ def triangulate_take(group, take, cameras, max_reprojection_px: float, max_epipo
                 tri = iter(tri)
                 results = [None if r is None else next(tri) for r in results]
     seen = [r for r in results if r is not None]
-    points = body_points_of(group, seen, max_reprojection_px, held=held_limbs, set_aside_px=aside) if seen else None
-    if points is not None and elbows_off is not None:
-        elbows = [list(BODY_POINT_KEYPOINTS).index(n) for n in ("LeftElbow", "RightElbow")]
-        valid = points[1].copy()
-        valid[:, elbows] &= ~elbows_off
-        points = (np.where(valid[..., None], points[0], np.nan), valid, np.where(valid, points[2], 0.0).astype(np.float32))
-    body = iter(zip(*points)) if points is not None else iter(())
+    body = iter(zip(*body_points_of(group, seen, max_reprojection_px, held=held_limbs,
+                                    set_aside_px=aside))) if seen else iter(())
     return TakeTriangulation(results, [None if r is None else next(body) for r in results], len(joined), lengths,
                              rescued)
 
