@@ -40,9 +40,13 @@ nodes:
     # where the two cameras face each other); a head, foot, hip or knee the gates refused let
     # back in where its track and bones say it is right (rescue_by_track: two cameras); a hand one view
     # puts on the other arm refused (refuse_other_hand: two cameras; bench/RESULTS.md "The hands: a wrist
-    # on the other arm refused at the triangulate stage").
+    # on the other arm refused at the triangulate stage"); in the hold a shoulder's, elbow's, hip's or knee's
+    # views weigh alike (hold_score_floor 1: by their geometry, not the detector's score) where their plain
+    # DLT keeps the point's bones within 5 % of the take's (hold_floor_bone_tolerance; chosen on the walk,
+    # the dance held out: the same section).
     params: {calibration: calib.yaml, detector: pose, max_reprojection_px: 15.0, max_epipolar_px: 30.0,
-             left_right_window: 0, hold_bone_lengths: true, rescue_by_track: true, refuse_other_hand: true}
+             left_right_window: 0, hold_bone_lengths: true, rescue_by_track: true, refuse_other_hand: true,
+             hold_score_floor: 1.0, hold_floor_bone_tolerance: 0.05}
     inputs: {"{camera}": "pose_{camera}/keypoints"}
     outputs: {effectors: EffectorFrame, keypoints: KeypointFrame, detections: PoseDetections,
               views: ViewDetections}

@@ -1,7 +1,7 @@
 """A hand one view puts on the other arm, refused at the triangulate stage over a take of two cameras
 (issue #25; motion.capture.pose.hands_on_other_hand, motion.capture.take.hands_refused, the triangulate
-node's refuse_other_hand, on in graphs/video.yaml; bench/RESULTS.md "The hands: a wrist on the other arm
-refused at the triangulate stage")."""
+node's refuse_other_hand, on in graphs/video.yaml with the bone hold's score floor judged by the bones;
+bench/RESULTS.md "The hands: a wrist on the other arm refused at the triangulate stage")."""
 import numpy as np
 
 from motion.capture.pose import _K, OTHER_HAND, PAIR_STATUS, hands_on_other_hand
@@ -89,10 +89,14 @@ def test_the_walks_wrong_right_wrist_run_is_refused_and_nothing_else(shared_data
         np.testing.assert_allclose(ra.positions, rb.positions, equal_nan=True)
 
 
-def test_the_video_graph_refuses_a_hand_on_the_other_arm_by_default():
+def test_the_video_graph_refuses_a_hand_on_the_other_arm_and_weighs_the_chain_by_its_bones():
     from bus.graph import load_graph
     from nodes.triangulate import Triangulate
 
-    g = load_graph(ROOT / "graphs" / "video.yaml")
-    assert g.nodes["triangulate"].params["refuse_other_hand"] is True
-    assert Triangulate.params["refuse_other_hand"].default is False      # other graphs: as they were
+    p = load_graph(ROOT / "graphs" / "video.yaml").nodes["triangulate"].params
+    assert p["refuse_other_hand"] is True
+    # With the run refused, the bone hold's score floor where the plain DLT keeps the bones (issue #25).
+    assert (p["hold_score_floor"], p["hold_floor_bone_tolerance"]) == (1.0, 0.05)
+    # The node's own defaults (other graphs, live): as they were.
+    assert Triangulate.params["refuse_other_hand"].default is False
+    assert (Triangulate.params["hold_score_floor"].default, Triangulate.params["hold_floor_bone_tolerance"].default) == (0.0, 0.0)

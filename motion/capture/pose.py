@@ -681,9 +681,12 @@ _ANCHORS = (3, 4, 9, 10)
 # tuning pairs cam01 + cam02 and cam03 + cam04 (0.01-0.1 m alike there within a few mm).
 BONE_LENGTH_SIGMA = 0.03
 # Options of the whole take's hold (the triangulate node's hold_score_floor, hold_floor_bone_tolerance and
-# head_bone_sigma_m), all off by default: tried against the plain DLT's points, not a net gain on the walk
-# (where they were tried) nor on the held-out dance (bench/RESULTS.md "The points the stages make worse
-# than a plain DLT: why, and options of the bone hold tried (issue #25)").
+# head_bone_sigma_m), all off by the node's default: tried against the plain DLT's points, not a net gain on
+# the walk (where they were tried) nor on the held-out dance (bench/RESULTS.md "The points the stages make
+# worse than a plain DLT: why, and options of the bone hold tried (issue #25)"). With a hand one view puts on
+# the other arm refused (`hands_on_other_hand`) the floor judged by the bones (1, 0.05) is a gain on the walk
+# and graphs/video.yaml sets it (bench/RESULTS.md "The hands: a wrist on the other arm refused at the
+# triangulate stage (issue #25)").
 # - a score floor: the shoulders', elbows', hips' and knees' views weigh at least this in the hold (1:
 #   alike, by their geometry alone; 0: by the detector's score). MediaPipe scores an elbow the body hides
 #   from one view 0.02-0.09 where that keypoint is often right (the walk's cam1 + cam2 right elbow, frames
