@@ -33,7 +33,8 @@ over a clip `left_right_of_views`) and triangulates the effectors (motion.captur
 confidence-weighted DLT, with an epipolar check); the head, hands, shoulders, elbows and knees can hold the
 body's bone lengths (a limb's point the reprojection gate drops placed by them and judged), over a take its own (`take_holding_bone_lengths`), live each bone's from its first frames
 (`BoneLengthHold`); over a take of two views, a head, foot, hip or knee the gates refused is let back in
-where its track and bones say it is right (`rescued_by_track`, `take_rescued_by_track`);
+where its track and bones say it is right (`rescued_by_track`, `take_rescued_by_track`), and a hand one view puts
+on the other arm is refused (`hands_on_other_hand`: status "on the other hand");
 `LivePoseTriangulation` carries all of it from frame to frame; `PAIR_STATUS` names why an effector is not
 triangulated (which view did not see it and why, no partner frame, epipolar, reprojection).
 """

@@ -11,7 +11,8 @@ What is here is the node's logic over arrays, so that the node only decodes, cal
   the frames before the actor is chosen wait here and come out in order once it is
   (`followed_frames`: the joined frames through it).
 - `triangulate_take`: a recorded take decided whole (left_right_window 0): the left/right labels
-  over all of it (motion.capture.pose.left_right_over_take), each frame triangulated with them, the
+  over all of it (motion.capture.pose.left_right_over_take), each frame triangulated with them (two
+  cameras, other_hand: a hand one view puts on the other arm refused, `hands_refused`), the
   head, hands, shoulders, elbows and knees holding the take's bone lengths
   (motion.capture.pose.take_holding_bone_lengths), with two cameras the points the gates refused
   that their track and bones say are right let back in (rescue_by_track: motion.capture.pose.
