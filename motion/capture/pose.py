@@ -601,7 +601,11 @@ def swap_limb_points(limb_px, limb_conf, swapped) -> tuple[np.ndarray, np.ndarra
 # - the seed: the hand within OTHER_HAND_M of the other hand, and beyond the shoulders' midpoint on the
 #   other hand's side by OTHER_SIDE half shoulder widths (the rendered walk's true hands are never
 #   within 0.37 m of each other, the dance's 0.18; a hand that crosses to the other side, as the dance's
-#   often do, is not near the other hand as well);
+#   often do, is not near the other hand as well), and come there by a jump: farther than
+#   OTHER_HAND_JUMP_M a frame from where it was triangulated last (within OTHER_HAND_BACK frames). A
+#   label that moves to the other wrist jumps the hands' distance at once; hands brought together (a
+#   clap, a clasp, holding something) come continuously, and are not refused. The walk's wrong seeds
+#   jump 0.19-0.5 m, its facing pairs' ambiguous ones 0.05-0.13;
 # - the run: the frames either side of a seed in which the view that put its two wrists nearest each
 #   other at the seed still puts them within OTHER_WRISTS_TORSO of its torso's length (px): the view
 #   still gives one wrist for two (across frames where the hand is not triangulated).
@@ -611,6 +615,8 @@ def swap_limb_points(limb_px, limb_conf, swapped) -> tuple[np.ndarray, np.ndarra
 OTHER_HAND_M = 0.15
 OTHER_SIDE = 0.0
 OTHER_WRISTS_TORSO = 0.2
+OTHER_HAND_JUMP_M = 0.15
+OTHER_HAND_BACK = 5
 
 
 def _torso_px(keypoints_px) -> np.ndarray:
@@ -622,7 +628,8 @@ def _torso_px(keypoints_px) -> np.ndarray:
 
 
 def hands_on_other_hand(hands, shoulders, wrists_px, torso_px, near_m: float = OTHER_HAND_M,
-                        side: float = OTHER_SIDE, wrists_torso: float = OTHER_WRISTS_TORSO) -> np.ndarray:
+                        side: float = OTHER_SIDE, wrists_torso: float = OTHER_WRISTS_TORSO,
+                        jump_m: float = OTHER_HAND_JUMP_M) -> np.ndarray:
     """(T, 2) the left and right hands of a take to refuse as put on the other arm (see OTHER_HAND_M).
 
     hands (T, 2, 3): the triangulated left and right hands (NaN where not); shoulders (T, 2, 3): the left
@@ -646,6 +653,9 @@ def hands_on_other_hand(hands, shoulders, wrists_px, torso_px, near_m: float = O
     seeds = (apart < near_m)[:, None] & on_other_side
     valid = np.isfinite(X).all(-1)
     for t, h in zip(*np.nonzero(seeds)):
+        before = [s for s in range(t - 1, max(-1, t - 1 - OTHER_HAND_BACK), -1) if valid[s, h]]
+        if not before or np.linalg.norm(X[t, h] - X[before[0], h]) <= jump_m * (t - before[0]):
+            continue                                                      # came there, not jumped there
         refused[t, h] = True
         w = wrists[:, t]
         if not np.isfinite(w).any():
