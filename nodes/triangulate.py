@@ -103,7 +103,7 @@ class Triangulate(Node):
                                                      "(motion.capture.pose.left_right_of_views trunk_apart; off: the "
                                                      "output worse on some pairs, bench/RESULTS.md issue #25)"),
         "refuse_other_hand": Param(bool, False, "pose, a recorded take of two cameras: a hand one view puts on the "
-                                                 "other arm (near the other hand, on its side of the body) and the run "
+                                                 "other arm (jumped to near the other hand, on its side of the body) and the run "
                                                  "that view's two wrists stay together refused, status 'on the other "
                                                  "hand' (motion.capture.pose.hands_on_other_hand; bench/RESULTS.md issue #25)"),
         "hold_score_floor": Param(float, 0.0, "pose, a recorded take holding its bone lengths: the shoulders', elbows', hips' "
