@@ -413,3 +413,26 @@ def test_a_foot_off_its_track_where_its_views_say_nothing():
     told[[10, 25]] = False
     out = pose.feet_off_their_track(X, np.ones(40, bool), told)
     assert out.tolist() == [i == 10 for i in t]
+
+
+def test_refusals_that_would_leave_a_short_piece_between_them_are_not_made():
+    """motion.capture.pose.feet_off_their_track on a foot whose views say nothing in 7, 11 and 12 near the
+    take's start, each 30 cm off: refusing the three would leave the right 8-10 alone between holes (a
+    piece the later outlier filter's line reaches past: walk cam3 + cam4's start), so none of them is
+    refused (stretches_leaving_short_runs); a burst of two (24-25) and a lone point (33) still are.
+    Kept frames between refusals count, frames already invalid do not."""
+    from motion.capture import pose
+
+    t = np.arange(40)
+    X = np.stack([np.clip(t - 20, 0, None) * 0.1, np.zeros(40), 0.1 + 0.002 * np.sin(t)], axis=1)
+    wrong = [7, 11, 12, 24, 25, 33]
+    X[wrong, 1] += 0.3
+    told = np.ones(40, bool)
+    told[wrong] = False
+    out = pose.feet_off_their_track(X, np.ones(40, bool), told)
+    assert np.flatnonzero(out).tolist() == [24, 25, 33]
+
+    refused = np.isin(t, wrong)
+    assert np.flatnonzero(pose.stretches_leaving_short_runs(np.ones(40, bool), refused)).tolist() == [7, 11, 12]
+    valid = ~np.isin(t, [8, 9, 10])                 # nothing kept between 7 and 11: no piece left
+    assert not pose.stretches_leaving_short_runs(valid, refused).any()

@@ -606,6 +606,34 @@ def feet_off_their_track(points, valid, told, half_window: int = FOOT_TRACK_HALF
             if np.count_nonzero(wi) < 3:
                 break
         out[t] = np.linalg.norm(coef[0] - X[t]) > max_off_m
+    return out & ~stretches_leaving_short_runs(valid, out)
+
+
+def stretches_leaving_short_runs(valid, refused, min_run: int = FOOT_TRACK_EDGE) -> np.ndarray:
+    """(T,) bool: the `refused` frames of the stretches that would leave a short run kept inside them —
+    refused frames chained by runs of fewer than min_run valid, unrefused frames (adjacent ones: a run of
+    none) where one such run has a frame at least. Such a stretch is refused nowhere: its refusals thin the
+    foot's track there to a few points between holes (walk cam3 + cam4's 7, 11 and 12 around a kept 8-10;
+    a refused burst, 87-89, leaves no run and stays refused), and the outlier filter's first reference
+    (motion.curves.outliers: a line through the 4 * max_burst + 1 valid samples around, its window shifted
+    inward at the take's ends) then reaches past them: at walk cam3 + cam4's start it set aside the foot's
+    frames 0-4 that it had kept (0-2 right), and the spline could not take them back (bench/RESULTS.md
+    "A foot both of whose views are wrong, refused by its own track"). min_run: the edge rule's
+    FOOT_TRACK_EDGE, the outlier filter's longest burst and one. valid, refused (T,) bool."""
+    valid, refused = np.asarray(valid, bool), np.asarray(refused, bool)
+    at = np.flatnonzero(refused)
+    out = np.zeros(len(valid), bool)
+    if at.size < 2:
+        return out
+    kept = np.cumsum(valid & ~refused)                  # kept frames up to and including each frame
+    between = kept[at[1:]] - kept[at[:-1]]              # kept frames between consecutive refused ones
+    link = between < min_run                            # the two refusals are one stretch
+    start = 0
+    for i in range(len(at)):                            # the chains of linked refusals
+        if i == len(link) or not link[i]:
+            if (between[start:i] > 0).any():            # a short run left inside the stretch
+                out[at[start:i + 1]] = True
+            start = i + 1
     return out
 
 
