@@ -582,7 +582,9 @@ def feet_off_their_track(points, valid, told, half_window: int = FOOT_TRACK_HALF
     and more than max_off_m from its track at that frame — the quadratic in time fitted, Tukey-reweighted
     at scale_m, through the point's other valid frames within half_window (at least four, min_each_side
     of them on each side of the frame, one of them `told` on each side, and FOOT_TRACK_EDGE valid frames
-    from either end of the take: the track bridges, never extrapolates; `told` ones weighing 1, the others 0.5). points (T, 3) m, valid and told (T,) bool."""
+    from either end of the take: the track bridges, never extrapolates; `told` ones weighing 1, the others 0.5),
+    no refusal made in a stretch that would leave a short piece kept between refusals
+    (`stretches_leaving_short_runs`). points (T, 3) m, valid and told (T,) bool."""
     X = np.asarray(points, np.float64)
     valid = np.asarray(valid, bool) & np.isfinite(X).all(-1)
     told = np.asarray(told, bool)
@@ -616,8 +618,9 @@ def stretches_leaving_short_runs(valid, refused, min_run: int = FOOT_TRACK_EDGE)
     foot's track there to a few points between holes (walk cam3 + cam4's 7, 11 and 12 around a kept 8-10;
     a refused burst, 87-89, leaves no run and stays refused), and the outlier filter's first reference
     (motion.curves.outliers: a line through the 4 * max_burst + 1 valid samples around, its window shifted
-    inward at the take's ends) then reaches past them: at walk cam3 + cam4's start it set aside the foot's
-    frames 0-4 that it had kept (0-2 right), and the spline could not take them back (bench/RESULTS.md
+    inward at the take's ends) then reaches past them: at walk cam3 + cam4's start it set aside all of the
+    foot's frames 0-4 (0-2 right; without the refusals 0 and 4 only), and its spline, extrapolated back over
+    a swinging foot, could not take them back (bench/RESULTS.md
     "A foot both of whose views are wrong, refused by its own track"). min_run: the edge rule's
     FOOT_TRACK_EDGE, the outlier filter's longest burst and one. valid, refused (T,) bool."""
     valid, refused = np.asarray(valid, bool), np.asarray(refused, bool)
