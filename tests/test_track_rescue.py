@@ -12,12 +12,13 @@ LEGS = (3, 4, 11, 12)           # the feet and knees, limb_points order
 ARMS = (1, 2, 7, 8)             # the hands and elbows: never let in
 
 
-def _take_points(clip, cameras, rescue):
-    """(valid (T, 13), error mm (T, 13) after each point's constant offset, the TakeTriangulation)."""
+def _take_points(clip, cameras, rescue, **kw):
+    """(valid (T, 13), error mm (T, 13) after each point's constant offset, the TakeTriangulation);
+    kw: triangulate_take's options."""
     from bench.cameras import truth
 
     group = load_camera_group(clip / "calib.yaml").subset(cameras)
-    t = triangulate_take(group, _render_take(clip, cameras), cameras, 15.0, 30.0, True, rescue)
+    t = triangulate_take(group, _render_take(clip, cameras), cameras, 15.0, 30.0, True, rescue, **kw)
     est = np.array([np.vstack([r.positions, b[0][:8]]) for r, b in zip(t.results, t.body)])
     valid = np.array([np.concatenate([r.valid, b[1][:8]]) for r, b in zip(t.results, t.body)])
     d = np.where(valid[..., None], est, np.nan) - truth(clip)[:len(est), :13]
@@ -73,8 +74,11 @@ def test_the_dance_gets_its_right_legs_back_and_its_arms_are_untouched(shared_da
 
 def test_the_walk_whose_gate_refuses_wrong_keypoints_lets_few_in(shared_data):
     walk = shared_data / "render" / "walk"
-    v0, e0, _ = _take_points(walk, ("cam1", "cam2"), False)
-    v1, e1, _ = _take_points(walk, ("cam1", "cam2"), True)
+    # the rescue alone against the gates alone: the feet's track refusals (feet_track) left out of both,
+    # as they are no part of what is tested (they move the gates' own left foot p95 by 1 mm, the margin
+    # below being the rescue's)
+    v0, e0, _ = _take_points(walk, ("cam1", "cam2"), False, feet_track=False)
+    v1, e1, _ = _take_points(walk, ("cam1", "cam2"), True, feet_track=False)
     new = v1 & ~v0
     assert not (v0 & ~v1).any() and not new[:, list(ARMS)].any()
     assert (new & (e1 > 100)).sum() <= 2

@@ -567,7 +567,11 @@ def legs_apart_in_view(keypoints_px, apart_torso: float | None = None) -> np.nda
 # FOOT_OFF_TRACK_M from it. Chosen on the walk; the dance held out (bench/RESULTS.md "A foot both of
 # whose views are wrong, refused by its own track").
 FOOT_TRACK_HALF_WINDOW = 6
-FOOT_TRACK_SCALE_M = 0.1
+# 0.2 m, not 0.1: a quadratic over 13 frames misses a walking foot's swing by 0.1-0.2 m, and at 0.1 the
+# Tukey weights threw out the right trusted frames beside the point (walk cam3 + cam4's 85-86 and 33-36),
+# the track bent away and right points were refused (its 30, 88, 89; cam1 + cam4's 60). At 0.2 every foot
+# refused on the walk and the dance is 154-694 mm off the truth (bench/RESULTS.md, the section's amendment).
+FOOT_TRACK_SCALE_M = 0.2
 FOOT_OFF_TRACK_M = 0.15
 FOOT_TRACK_EACH_SIDE = 2
 # Nor within FOOT_TRACK_EDGE valid frames of the take's ends (the outlier filter's longest burst and one:
