@@ -558,6 +558,92 @@ def legs_apart_in_view(keypoints_px, apart_torso: float | None = None) -> np.nda
         return gap >= share * torso
 
 
+# A foot both of whose views say nothing of left and right (some view's legs together, not
+# `legs_apart_in_view`) may be triangulated from wrong labels in both (walk cam1 + cam4's 2-12: one view's
+# labels on one leg, the other's two ankles on each other between the legs: the foot 250-460 mm off,
+# its bones right). Such a foot is refused where it also leaves its own track: a robust quadratic in time
+# (Tukey-weighted, FOOT_TRACK_SCALE_M) through the foot's other points within FOOT_TRACK_HALF_WINDOW
+# frames (those whose views all tell the legs apart weighing twice the others) passes more than
+# FOOT_OFF_TRACK_M from it. Chosen on the walk; the dance held out (bench/RESULTS.md "A foot both of
+# whose views are wrong, refused by its own track").
+FOOT_TRACK_HALF_WINDOW = 6
+# 0.2 m, not 0.1: a quadratic over 13 frames misses a walking foot's swing by 0.1-0.2 m, and at 0.1 the
+# Tukey weights threw out the right trusted frames beside the point (walk cam3 + cam4's 85-86 and 33-36),
+# the track bent away and right points were refused (its 30, 88, 89; cam1 + cam4's 60). At 0.2 every foot
+# refused on the walk and the dance is 154-694 mm off the truth (bench/RESULTS.md, the section's amendment).
+FOOT_TRACK_SCALE_M = 0.2
+FOOT_OFF_TRACK_M = 0.15
+FOOT_TRACK_EACH_SIDE = 2
+# Nor within FOOT_TRACK_EDGE valid frames of the take's ends (the outlier filter's longest burst and one:
+# a shorter run left at the take's start is set aside downstream, and the feet there are then extrapolated).
+FOOT_TRACK_EDGE = 5
+
+
+def feet_off_their_track(points, valid, told, half_window: int = FOOT_TRACK_HALF_WINDOW,
+                         scale_m: float = FOOT_TRACK_SCALE_M, max_off_m: float = FOOT_OFF_TRACK_M,
+                         min_each_side: int = FOOT_TRACK_EACH_SIDE, iterations: int = 5) -> np.ndarray:
+    """(T,) bool: the frames whose point (a foot) is refused: valid, not `told` (some view's legs together),
+    and more than max_off_m from its track at that frame — the quadratic in time fitted, Tukey-reweighted
+    at scale_m, through the point's other valid frames within half_window (at least four, min_each_side
+    of them on each side of the frame, one of them `told` on each side, and FOOT_TRACK_EDGE valid frames
+    from either end of the take: the track bridges, never extrapolates; `told` ones weighing 1, the others 0.5),
+    no refusal made in a stretch that would leave a short piece kept between refusals
+    (`stretches_leaving_short_runs`). points (T, 3) m, valid and told (T,) bool."""
+    X = np.asarray(points, np.float64)
+    valid = np.asarray(valid, bool) & np.isfinite(X).all(-1)
+    told = np.asarray(told, bool)
+    T = len(X)
+    out = np.zeros(T, bool)
+    for t in np.nonzero(valid & ~told)[0]:
+        s = np.arange(max(0, t - half_window), min(T, t + half_window + 1))
+        s = s[(s != t) & valid[s]]
+        if len(s) < 4 or min((s < t).sum(), (s > t).sum()) < min_each_side \
+                or not (told[s] & (s < t)).any() or not (told[s] & (s > t)).any() \
+                or min(valid[:t].sum(), valid[t + 1:].sum()) < FOOT_TRACK_EDGE:
+            continue                                   # the track bridges, never extrapolates
+        A = np.vander(s - t, 3, increasing=True).astype(np.float64)     # coef[0]: the track at frame t
+        w = np.where(told[s], 1.0, 0.5)
+        wi = w
+        for _ in range(iterations):
+            root = np.sqrt(wi)[:, None]
+            coef, *_ = np.linalg.lstsq(A * root, X[s] * root, rcond=None)
+            r = np.linalg.norm(A @ coef - X[s], axis=1)
+            wi = w * np.clip(1.0 - (r / scale_m) ** 2, 0.0, None) ** 2
+            if np.count_nonzero(wi) < 3:
+                break
+        out[t] = np.linalg.norm(coef[0] - X[t]) > max_off_m
+    return out & ~stretches_leaving_short_runs(valid, out)
+
+
+def stretches_leaving_short_runs(valid, refused, min_run: int = FOOT_TRACK_EDGE) -> np.ndarray:
+    """(T,) bool: the `refused` frames of the stretches that would leave a short run kept inside them —
+    refused frames chained by runs of fewer than min_run valid, unrefused frames (adjacent ones: a run of
+    none) where one such run has a frame at least. Such a stretch is refused nowhere: its refusals thin the
+    foot's track there to a few points between holes (walk cam3 + cam4's 7, 11 and 12 around a kept 8-10;
+    a refused burst, 87-89, leaves no run and stays refused), and the outlier filter's first reference
+    (motion.curves.outliers: a line through the 4 * max_burst + 1 valid samples around, its window shifted
+    inward at the take's ends) then reaches past them: at walk cam3 + cam4's start it set aside all of the
+    foot's frames 0-4 (0-2 right; without the refusals 0 and 4 only), and its spline, extrapolated back over
+    a swinging foot, could not take them back (bench/RESULTS.md
+    "A foot both of whose views are wrong, refused by its own track"). min_run: the edge rule's
+    FOOT_TRACK_EDGE, the outlier filter's longest burst and one. valid, refused (T,) bool."""
+    valid, refused = np.asarray(valid, bool), np.asarray(refused, bool)
+    at = np.flatnonzero(refused)
+    out = np.zeros(len(valid), bool)
+    if at.size < 2:
+        return out
+    kept = np.cumsum(valid & ~refused)                  # kept frames up to and including each frame
+    between = kept[at[1:]] - kept[at[:-1]]              # kept frames between consecutive refused ones
+    link = between < min_run                            # the two refusals are one stretch
+    start = 0
+    for i in range(len(at)):                            # the chains of linked refusals
+        if i == len(link) or not link[i]:
+            if (between[start:i] > 0).any():            # a short run left inside the stretch
+                out[at[start:i + 1]] = True
+            start = i + 1
+    return out
+
+
 def left_right_of_views(group, effectors_px, effectors_conf, keypoints_px, keypoints_conf, trunk_apart: bool = False,
                         knee_swap_cost: float | None | str = "take", **resolve_kw):
     """The left/right fix of a clip seen by the cameras of `group`, each limb decided whole.
