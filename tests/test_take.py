@@ -295,6 +295,21 @@ def _detected_take(clip, cams):
     return sorted(got.items())
 
 
+
+def _detected_walk_cam1_cam4(shared_data):
+    """(truth, the take's frames as the graph's detector gives them, the pair's camera group) of the rendered
+    walk's cam1 + cam4; skips without its videos, truth or MediaPipe."""
+    from bench.truth import load_truth
+    from motion.capture.multiview import load_camera_group
+
+    clip, cams = shared_data / "render" / "walk", ("cam1", "cam4")
+    if not all((clip / "videos" / f"{c}.mp4").is_file() for c in cams) or not (clip / "truth.csv").is_file():
+        pytest.skip(f"the rendered walk's videos of cam1 + cam4 or its truth not found in {clip}")
+    pytest.importorskip("mediapipe", reason="the graph's pose detector (MediaPipe) is not installed")
+    truth = load_truth(clip)
+    return truth, _detected_take(clip, cams)[:len(truth)], load_camera_group(clip / "calib.yaml").subset(list(cams))
+
+
 def test_a_pairs_crossed_legs_are_uncrossed_where_both_views_see_the_legs_apart(shared_data, monkeypatch):
     """The rendered walk's cam1 + cam4 as the graph's MediaPipe sees it (_detected_take): in frames
     107-112 cam4 carries both legs' labels across (each knee and ankle label on the other leg, the legs
@@ -306,18 +321,11 @@ def test_a_pairs_crossed_legs_are_uncrossed_where_both_views_see_the_legs_apart(
     under a fifth of its torso apart): it says nothing of which leg is which, and there the knees keep the
     whole leg's decision too (the knees' own, taken in every frame, crossed cam4's right labels in 8-10 to
     fit cam1's)."""
-    from bench.truth import load_truth
     from bench.whole_body import POINTS
     from motion.capture import pose
-    from motion.capture.multiview import load_camera_group
 
-    clip, cams = shared_data / "render" / "walk", ("cam1", "cam4")
-    if not all((clip / "videos" / f"{c}.mp4").is_file() for c in cams) or not (clip / "truth.csv").is_file():
-        pytest.skip(f"the rendered walk's videos of cam1 + cam4 or its truth not found in {clip}")
-    pytest.importorskip("mediapipe", reason="the graph's pose detector (MediaPipe) is not installed")
-    truth = load_truth(clip)
-    frames = _detected_take(clip, cams)[:len(truth)]
-    group = load_camera_group(clip / "calib.yaml").subset(list(cams))
+    cams = ("cam1", "cam4")
+    truth, frames, group = _detected_walk_cam1_cam4(shared_data)
     views = [take.stack_views(got, cams) for _, got in frames]
     px, conf, reason, kpx, kconf = (np.stack([v[k] for v in views], axis=1) for k in take.VIEW_FIELDS)
     at = {n: k for k, n in enumerate(POINTS)}
@@ -365,18 +373,11 @@ def test_a_foot_both_of_whose_views_say_nothing_is_refused_where_it_leaves_its_t
     side: 1 and 13) is; the right frames around it (1-2, 5, 10, 13) are kept; every refused foot lies in a
     frame where some view's legs lie together, reason "ambiguous", few are and nearly all of them wrong (the take's
     110-111)."""
-    from bench.truth import load_truth
     from bench.whole_body import POINTS
     from motion.capture import pose
-    from motion.capture.multiview import load_camera_group
 
-    clip, cams = shared_data / "render" / "walk", ("cam1", "cam4")
-    if not all((clip / "videos" / f"{c}.mp4").is_file() for c in cams) or not (clip / "truth.csv").is_file():
-        pytest.skip(f"the rendered walk's videos of cam1 + cam4 or its truth not found in {clip}")
-    pytest.importorskip("mediapipe", reason="the graph's pose detector (MediaPipe) is not installed")
-    truth = load_truth(clip)
-    frames = _detected_take(clip, cams)[:len(truth)]
-    group = load_camera_group(clip / "calib.yaml").subset(list(cams))
+    cams = ("cam1", "cam4")
+    truth, frames, group = _detected_walk_cam1_cam4(shared_data)
     feet = [POINTS.index("LeftFoot"), POINTS.index("RightFoot")]
 
     def feet_cm(**kw):
