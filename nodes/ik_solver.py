@@ -16,7 +16,8 @@ segment with the bone lengths held, publishing BodyPoseFrame on `body`. The bone
 full body the scaler measured (in the messages' body text); with none there (no scaler upstream)
 they are estimated here, over the take offline or over the first `warmup_s` live
 (motion.body.full.estimate_full_body). A point missing in a frame holds the joint it drives
-(flagged): offline from the nearest solved frame, live from the last message's pose
+(flagged): offline from the nearest solved frame (the pelvis of a frame whose hips are not seen, between two
+that see them: interpolated between those two), live from the last message's pose
 (motion.body.full.solve_full_body's `previous`) while it is fresh: a frame whose hips are not seen
 holds the pelvis `max_hold_s` from the last frame that saw them, then has no pose (every joint
 invalid: its root would be where the person was; motion.body.full.solve_live).
@@ -75,9 +76,10 @@ class IkSolver(Node):
         "hold_radius": Param(float, 0.0, "seed: hold θ1 while the target is this close to the base's vertical (m)"),
         "live": Param(bool, False, "solve each message as it comes (offline: the whole clip at its end)"),
         "limbs": Param(str, "fit", "full: each limb's middle joint and end nearest its middle and end keypoints, the "
-                                   "lengths held (fit, least squares), its segments pointing at them (points), or "
-                                   "reaching the end keypoint exactly (reach): motion.body.full.solve_full_body",
-                       ("fit", "points", "reach")),
+                                   "lengths held (fit, least squares), its segments pointing at them (points), "
+                                   "reaching the end keypoint exactly (reach), or bent as the keypoints are, turned to "
+                                   "fit them (bend): motion.body.full.solve_full_body",
+                       ("fit", "points", "reach", "bend")),
         # Off by default: on the Pose2Sim demo (a person bowing in place, the feet planted all the take)
         # the held ankles pulled the knees 2-14 mm (median) from the four cameras' (bench/RESULTS.md
         # "Planted feet"), against issue #27's "no worse than without contacts". The held reach's knee

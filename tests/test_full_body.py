@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.body.full import (BODY_POINTS, FULL_BODY_LIMITS, HUMANOID_JOINTS, HUMANOID_PARENTS, KEYPOINTS,
+from motion.body.full import (BODY_POINTS, bend_limb_turn, FULL_BODY_LIMITS, HUMANOID_JOINTS, HUMANOID_PARENTS, KEYPOINTS,
                               LIMB_KEYPOINTS, FullBody, FullBodyError, check_full_body_limits,
                               estimate_full_body, euler_zxy_matrix, full_body_fk, full_body_keypoints, keypoints_from_limbs,
                               fit_limb_angle, limit_and_refit_full, rotation_difference_deg, solve_full_body,
@@ -46,7 +46,7 @@ def synthetic_take(n=80, fps=30.0):
     return t, root, rot
 
 
-@pytest.mark.parametrize("limbs", ["points", "reach", "fit"])
+@pytest.mark.parametrize("limbs", ["points", "reach", "fit", "bend"])
 def test_synthetic_body_round_trips_exactly(limbs):
     _, root, rot = synthetic_take()
     kp = full_body_keypoints(root, rot, BODY)
@@ -201,12 +201,98 @@ def test_missing_points_hold_the_joint_and_flag_it_never_zero():
         assert not pose.valid[frames, J[joint]].any(), joint
     held = pose.rotations[gone, J["LeftForeArm"]]
     assert np.allclose(held[:3], pose.rotations[19, J["LeftForeArm"]]) and np.allclose(held[3:], pose.rotations[26, J["LeftForeArm"]])
-    assert np.allclose(pose.root_position[40], pose.root_position[39])
+    # the pelvis of a frame between two that see their hips: between those two (not held from one)
+    assert np.allclose(pose.root_position[40], (pose.root_position[39] + pose.root_position[41]) / 2)
     # the right leg still reaches its seen ankle; the knee is where the held swivel puts it
     pos = full_body_fk(pose.root_position, pose.rotations, BODY)
     assert np.abs(pos[gone, J["RightFoot"]] - kp[gone, KEYPOINTS.index("RightFoot")]).max() < 1e-9
     # other joints in those frames are solved as usual
     assert pose.valid[gone, J["RightForeArm"]].all() and pose.valid[40, J["LeftForeArm"]]
+
+
+def test_a_pelvis_unseen_between_two_seen_frames_is_interpolated_not_held():
+    """The walk's cam1+cam3 lost both hips for 18 frames (0.6 s) while the knees and ankles were seen:
+    the pelvis held from the nearer seen frame put the legs solved from those knees and ankles on a
+    pelvis 0.2-0.4 m behind the walker (knee flexion 27 degrees RMSE there against 9 elsewhere).
+    Between two frames that see the hips the pelvis is interpolated (still invalid, flagged)."""
+    _, root, rot = synthetic_take()                      # walking 1.2 m/s
+    kp = full_body_keypoints(root, rot, BODY)
+    valid = np.ones(kp.shape[:2], bool)
+    gap = slice(30, 48)
+    valid[gap, [KEYPOINTS.index("LeftHip"), KEYPOINTS.index("RightHip")]] = False
+    pose = solve_full_body(np.where(valid[..., None], kp, np.nan), valid, BODY)
+    assert not pose.valid[gap, J["Hips"]].any() and (pose.flags[gap, J["Hips"]] == Flag.MISSING).all()
+    assert pose.valid[gap, J["LeftLeg"]].all() and pose.valid[gap, J["RightLeg"]].all()
+    got, truth = full_body_fk(pose.root_position, pose.rotations, BODY), full_body_fk(root, rot, BODY)
+    off = {j: np.linalg.norm(got[gap, J[j]] - truth[gap, J[j]], axis=-1).max()
+           for j in ("Hips", "LeftLeg", "RightLeg", "LeftFoot", "RightFoot")}
+    # held: the pelvis 0.37 m off, the knees 0.24 and 0.22 m, the left foot 0.23 m, the knees' flexion 53 and 35 degrees
+    assert off["Hips"] < 0.05 and off["LeftLeg"] < 0.05 and off["RightLeg"] < 0.05, off
+    assert off["LeftFoot"] < 0.03 and off["RightFoot"] < 0.03, off
+    for knee in ("LeftLeg", "RightLeg"):
+        assert np.abs(pose.rotations[gap, J[knee], 1] - rot[gap, J[knee], 1]).max() < 10.0, knee
+    # the frames that see the hips: the pelvis and legs exactly
+    seen, legs = np.r_[0:30, 48:len(kp)], [J[j] for j in ("Hips", "LeftLeg", "RightLeg", "LeftFoot", "RightFoot")]
+    assert np.abs(got[seen][:, legs] - truth[seen][:, legs]).max() < 1e-9
+
+
+def test_bend_keeps_the_keypoints_bend_where_they_are_shorter_than_the_lengths():
+    """limbs="bend" (bend_limb_turn): the knee's flexion is the keypoints' own angle at the knee
+    keypoint, the leg turned about the hip to fit the knee and the ankle; "fit" bends a leg whose
+    keypoints are shorter than its lengths further, to meet them (the walk: a thigh 2 cm short or a
+    shin 4 cm short in a frame cost 3-5 degrees of knee flexion there). Keypoints that fit the lengths
+    are met exactly."""
+    l1, l2 = 0.45, 0.43
+    rng = np.random.default_rng(11)
+    n = 200
+    flex = np.radians(rng.uniform(2.0, 70.0, n))         # the true bend
+    hip_ang = rng.uniform(-0.6, 0.6, n)                  # the thigh's angle in the plane
+    along_t = np.stack([np.sin(hip_ang), -np.cos(hip_ang), np.zeros(n)], axis=1)
+    knee = l1 * along_t
+    shin_dir = np.stack([np.sin(hip_ang - flex), -np.cos(hip_ang - flex), np.zeros(n)], axis=1)
+    ankle = knee + l2 * shin_dir
+
+    def solve(knee_kp, ankle_kp, end_weight=1.0):
+        d = ankle_kp
+        dist = np.linalg.norm(d, axis=1)
+        dhat = d / dist[:, None]
+        m = knee_kp - np.einsum("ni,ni->n", knee_kp, dhat)[:, None] * dhat
+        across = m / np.linalg.norm(m, axis=1)[:, None]
+        phi, turn, reach = bend_limb_turn(knee_kp, ankle_kp - knee_kp, dist, dhat, across, l1, l2, end_weight)
+        k = l1 * (np.cos(phi)[:, None] * dhat + np.sin(phi)[:, None] * across)
+        e = reach[:, None] * (np.cos(turn)[:, None] * dhat + np.sin(turn)[:, None] * across)
+        return k, e, dist, dhat, across
+
+    def flexion(k, e):
+        return np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", k / np.linalg.norm(k, axis=1)[:, None],
+                                                          (e - k) / np.linalg.norm(e - k, axis=1)[:, None]), -1, 1)))
+
+    # keypoints that fit the lengths: met exactly
+    k, e, *_ = solve(knee, ankle)
+    assert np.abs(k - knee).max() < 1e-9 and np.abs(e - ankle).max() < 1e-9
+    # the lengths held, the bend the keypoints': the knee keypoint 3 cm up its thigh, the ankle 2 cm up its shin
+    knee_kp, ankle_kp = knee - 0.03 * along_t, ankle - 0.02 * shin_dir - 0.03 * along_t
+    k, e, dist, dhat, across = solve(knee_kp, ankle_kp)
+    assert np.allclose(np.linalg.norm(k, axis=1), l1) and np.allclose(np.linalg.norm(e - k, axis=1), l2)
+    assert np.abs(flexion(k, e) - np.degrees(flex)).max() < 1e-6
+    # the turn is the least-squares one: no turn of the same shape about the hip fits the two keypoints better
+    def cost(kk, ee):
+        return np.sum((kk - knee_kp) ** 2, axis=1) + np.sum((ee - ankle_kp) ** 2, axis=1)
+
+    best = cost(k, e)
+    for dpsi in (-1e-3, 1e-3, -0.05, 0.05):
+        c, s_ = np.cos(dpsi), np.sin(dpsi)
+        rot2 = lambda v: (np.einsum("ni,ni->n", v, dhat) * c - np.einsum("ni,ni->n", v, across) * s_)[:, None] * dhat \
+            + (np.einsum("ni,ni->n", v, dhat) * s_ + np.einsum("ni,ni->n", v, across) * c)[:, None] * across
+        assert (cost(rot2(k), rot2(e)) >= best - 1e-12).all()
+    # "fit" on the same keypoints bends the knee further than the keypoints do
+    m_e = np.einsum("ni,ni->n", knee_kp, dhat)
+    m_p = np.einsum("ni,ni->n", knee_kp, across)
+    phi_fit = fit_limb_angle(m_e, m_p, dist, l1, l2)
+    k_fit = l1 * (np.cos(phi_fit)[:, None] * dhat + np.sin(phi_fit)[:, None] * across)
+    e_fit = k_fit + l2 * (ankle_kp - k_fit) / np.linalg.norm(ankle_kp - k_fit, axis=1)[:, None]
+    extra = flexion(k_fit, e_fit) - np.degrees(flex)
+    assert np.median(extra) > 2.0, np.median(extra)
 
 
 @pytest.mark.parametrize("call, message", [
