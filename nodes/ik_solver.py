@@ -76,10 +76,9 @@ class IkSolver(Node):
         "hold_radius": Param(float, 0.0, "seed: hold θ1 while the target is this close to the base's vertical (m)"),
         "live": Param(bool, False, "solve each message as it comes (offline: the whole clip at its end)"),
         "limbs": Param(str, "fit", "full: each limb's middle joint and end nearest its middle and end keypoints, the "
-                                   "lengths held (fit, least squares), its segments pointing at them (points), "
-                                   "reaching the end keypoint exactly (reach), or bent as the keypoints are, turned to "
-                                   "fit them (bend): motion.body.full.solve_full_body",
-                       ("fit", "points", "reach", "bend")),
+                                   "lengths held (fit, least squares), its segments pointing at them (points), or "
+                                   "reaching the end keypoint exactly (reach): motion.body.full.solve_full_body",
+                       ("fit", "points", "reach")),
         # Off by default: on the Pose2Sim demo (a person bowing in place, the feet planted all the take)
         # the held ankles pulled the knees 2-14 mm (median) from the four cameras' (bench/RESULTS.md
         # "Planted feet"), against issue #27's "no worse than without contacts". The held reach's knee

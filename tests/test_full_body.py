@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.body.full import (BODY_POINTS, bend_limb_turn, FULL_BODY_LIMITS, HUMANOID_JOINTS, HUMANOID_PARENTS, KEYPOINTS,
+from motion.body.full import (BODY_POINTS, FULL_BODY_LIMITS, HUMANOID_JOINTS, HUMANOID_PARENTS, KEYPOINTS,
                               LIMB_KEYPOINTS, FullBody, FullBodyError, check_full_body_limits,
                               estimate_full_body, euler_zxy_matrix, full_body_fk, full_body_keypoints, keypoints_from_limbs,
                               fit_limb_angle, limit_and_refit_full, rotation_difference_deg, solve_full_body,
@@ -46,7 +46,7 @@ def synthetic_take(n=80, fps=30.0):
     return t, root, rot
 
 
-@pytest.mark.parametrize("limbs", ["points", "reach", "fit", "bend"])
+@pytest.mark.parametrize("limbs", ["points", "reach", "fit"])
 def test_synthetic_body_round_trips_exactly(limbs):
     _, root, rot = synthetic_take()
     kp = full_body_keypoints(root, rot, BODY)
@@ -234,65 +234,6 @@ def test_a_pelvis_unseen_between_two_seen_frames_is_interpolated_not_held():
     # the frames that see the hips: the pelvis and legs exactly
     seen, legs = np.r_[0:30, 48:len(kp)], [J[j] for j in ("Hips", "LeftLeg", "RightLeg", "LeftFoot", "RightFoot")]
     assert np.abs(got[seen][:, legs] - truth[seen][:, legs]).max() < 1e-9
-
-
-def test_bend_keeps_the_keypoints_bend_where_they_are_shorter_than_the_lengths():
-    """limbs="bend" (bend_limb_turn): the knee's flexion is the keypoints' own angle at the knee
-    keypoint, the leg turned about the hip to fit the knee and the ankle; "fit" bends a leg whose
-    keypoints are shorter than its lengths further, to meet them (the walk: a thigh 2 cm short or a
-    shin 4 cm short in a frame cost 3-5 degrees of knee flexion there). Keypoints that fit the lengths
-    are met exactly."""
-    l1, l2 = 0.45, 0.43
-    rng = np.random.default_rng(11)
-    n = 200
-    flex = np.radians(rng.uniform(2.0, 70.0, n))         # the true bend
-    hip_ang = rng.uniform(-0.6, 0.6, n)                  # the thigh's angle in the plane
-    along_t = np.stack([np.sin(hip_ang), -np.cos(hip_ang), np.zeros(n)], axis=1)
-    knee = l1 * along_t
-    shin_dir = np.stack([np.sin(hip_ang - flex), -np.cos(hip_ang - flex), np.zeros(n)], axis=1)
-    ankle = knee + l2 * shin_dir
-
-    def solve(knee_kp, ankle_kp, end_weight=1.0):
-        d = ankle_kp
-        dist = np.linalg.norm(d, axis=1)
-        dhat = d / dist[:, None]
-        m = knee_kp - np.einsum("ni,ni->n", knee_kp, dhat)[:, None] * dhat
-        across = m / np.linalg.norm(m, axis=1)[:, None]
-        phi, turn, reach = bend_limb_turn(knee_kp, ankle_kp - knee_kp, dist, dhat, across, l1, l2, end_weight)
-        k = l1 * (np.cos(phi)[:, None] * dhat + np.sin(phi)[:, None] * across)
-        e = reach[:, None] * (np.cos(turn)[:, None] * dhat + np.sin(turn)[:, None] * across)
-        return k, e, dist, dhat, across
-
-    def flexion(k, e):
-        return np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", k / np.linalg.norm(k, axis=1)[:, None],
-                                                          (e - k) / np.linalg.norm(e - k, axis=1)[:, None]), -1, 1)))
-
-    # keypoints that fit the lengths: met exactly
-    k, e, *_ = solve(knee, ankle)
-    assert np.abs(k - knee).max() < 1e-9 and np.abs(e - ankle).max() < 1e-9
-    # the lengths held, the bend the keypoints': the knee keypoint 3 cm up its thigh, the ankle 2 cm up its shin
-    knee_kp, ankle_kp = knee - 0.03 * along_t, ankle - 0.02 * shin_dir - 0.03 * along_t
-    k, e, dist, dhat, across = solve(knee_kp, ankle_kp)
-    assert np.allclose(np.linalg.norm(k, axis=1), l1) and np.allclose(np.linalg.norm(e - k, axis=1), l2)
-    assert np.abs(flexion(k, e) - np.degrees(flex)).max() < 1e-6
-    # the turn is the least-squares one: no turn of the same shape about the hip fits the two keypoints better
-    def cost(kk, ee):
-        return np.sum((kk - knee_kp) ** 2, axis=1) + np.sum((ee - ankle_kp) ** 2, axis=1)
-
-    best = cost(k, e)
-    for dpsi in (-1e-3, 1e-3, -0.05, 0.05):
-        c, s_ = np.cos(dpsi), np.sin(dpsi)
-        rot2 = lambda v: (np.einsum("ni,ni->n", v, dhat) * c - np.einsum("ni,ni->n", v, across) * s_)[:, None] * dhat \
-            + (np.einsum("ni,ni->n", v, dhat) * s_ + np.einsum("ni,ni->n", v, across) * c)[:, None] * across
-        assert (cost(rot2(k), rot2(e)) >= best - 1e-12).all()
-    # "fit" on the same keypoints bends the knee further than the keypoints do
-    m_e = np.einsum("ni,ni->n", knee_kp, dhat)
-    m_p = np.einsum("ni,ni->n", knee_kp, across)
-    phi_fit = fit_limb_angle(m_e, m_p, dist, l1, l2)
-    k_fit = l1 * (np.cos(phi_fit)[:, None] * dhat + np.sin(phi_fit)[:, None] * across)
-    e_fit = k_fit + l2 * (ankle_kp - k_fit) / np.linalg.norm(ankle_kp - k_fit, axis=1)[:, None]
-    extra = flexion(k_fit, e_fit) - np.degrees(flex)
-    assert np.median(extra) > 2.0, np.median(extra)
 
 
 @pytest.mark.parametrize("call, message", [

@@ -28,8 +28,7 @@ The solver (``solve_full_body``), per segment, the lengths held:
   fit_limb_angle: the elbow on its sphere about the shoulder, the wrist the forearm's length from it
   towards the wrist keypoint); ``"points"``: the upper segment towards the elbow keypoint, the lower
   one towards the wrist; ``"reach"``: a two-link chain reaching the wrist exactly; without the
-  elbow keypoint, the reach with the plane held; ``"bend"``: the keypoints' own bend at the elbow
-  (knee) keypoint, the limb turned about the shoulder (hip) to fit both keypoints (bend_limb_turn). The shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion moves the forearm
+  elbow keypoint, the reach with the plane held. The shoulder (hip) has 3 DOF, the elbow (knee) 1 (a hinge: flexion moves the forearm
   towards +Z in the rest pose, the shin towards -Z). Below ``SWIVEL_FULL_BEND_DEG`` of bend the
   limb's plane is turned towards the zero-twist one (the plane of a straight limb is noise). Of
   the two ways to bend a hinge into that plane (flexion θ, or -θ with the upper segment turned
@@ -123,7 +122,7 @@ TWIST_HYSTERESIS_DEG = 30.0
 # Below this bend (degrees, at the middle keypoint) a limb's bend plane is turned towards the
 # zero-twist one in proportion (_solve_limb): the plane of a straight limb is noise.
 SWIVEL_FULL_BEND_DEG = 6.0
-LIMB_MODES = ("reach", "points", "fit", "bend")
+LIMB_MODES = ("reach", "points", "fit")
 # The chest's bend below about this (degrees) is shrunk (solve_full_body): measured on 07_03 and
 # 16_15 with the bench's noise, the Spine/Chest rotation errors 2.0/2.6° -> 1.2/1.1° (16_15) at no
 # cost in position (< 0.1 mm); larger values shrink real bends too (a 12° bend shown as 10.8°
@@ -620,12 +619,9 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     middle keypoint is seen, the middle joint and the end nearest the middle and end keypoints, the
     summed squared distances least, fit_limb_angle), "points" (the upper segment points at the
     middle keypoint and the lower one at the end keypoint, each missing by its own length's
-    mismatch only: the end carries the middle's and its own), "reach" (each limb reaches its end
+    mismatch only: the end carries the middle's and its own) or "reach" (each limb reaches its end
     keypoint exactly, the middle joint on its circle: near straight, a base-to-end distance a few mm
-    short of the two lengths puts a knee centimetres out of line) or "bend" (the keypoints' own bend
-    at the middle keypoint, the limb turned about its base to fit both keypoints: bend_limb_turn; a
-    frame whose keypoints are shorter than the lengths is not bent further to meet them, as "fit"
-    bends it, and its end misses by the difference instead). bench/whole_body.py and
+    short of the two lengths puts a knee centimetres out of line). bench/whole_body.py and
     bench/whole_body_clips.py measure the three (bench/RESULTS.md, "Whole body").
     ``spine_soft_bend_deg``: the chest's bend below about this is shrunk (0: the exact reach;
     SPINE_SOFT_BEND_DEG). ``previous``: the previous window's pose (a live node's state): its last
@@ -915,24 +911,12 @@ def _solve_limb(pts, ok, body, upper, hinge, kp_mid, kp_end, r, q, n, wrot, wpos
         cos_b = np.where(p_known & np.isfinite(phi), np.cos(_finite(phi)), cos_b)
         unreachable &= ~p_known
     u_tip = cos_b[:, None] * dhat + np.sqrt(1.0 - cos_b ** 2)[:, None] * p
-    end_at = tip       # where the distal segment points from the middle joint
-    if limbs == "bend":
-        # Where the middle keypoint is seen: the keypoints' own bend at the middle keypoint, the limb
-        # with the lengths held turned about the base in the bend plane (bend_limb_turn).
-        phi, turn, reach_b = bend_limb_turn(mid - base, tip - mid, dist, dhat, _finite(p), l1, l2,
-                                            LIMB_FIT_END_WEIGHT if end_weight is None else end_weight)
-        use = p_known & np.isfinite(phi) & np.isfinite(turn)
-        u_tip = np.where(use[:, None], np.cos(_finite(phi))[:, None] * dhat + np.sin(_finite(phi))[:, None] * _finite(p),
-                         u_tip)
-        end_at = np.where(use[:, None], base + (reach_b * np.cos(_finite(turn)))[:, None] * dhat
-                          + (reach_b * np.sin(_finite(turn)))[:, None] * _finite(p), tip)
-        unreachable &= ~p_known
     # Without the tip, the upper segment points at the middle keypoint.
     u_mid = _unit(mid - base)
     u = np.where(tip_ok[:, None], u_tip, u_mid)
     upper_ok = (tip_ok | mid_ok) & np.isfinite(u).all(axis=1)
     elbow = base + l1 * u
-    f = _unit(end_at - elbow)
+    f = _unit(tip - elbow)
     q_w = _orth(f, u)
     cos_t = np.einsum("ni,ni->n", f, u)
     theta = np.degrees(np.arctan2(np.einsum("ni,ni->n", f, q_w), cos_t))
@@ -1024,34 +1008,6 @@ def fit_limb_angle(m_along, m_across, end_dist, l1, l2, end_weight: float = LIMB
         phi, best = np.where(better, trial, phi), np.where(better, tc, best)
     bad = ~(np.isfinite(m_along) & np.isfinite(m_across) & np.isfinite(end_dist))
     return np.where(bad, np.nan, phi)
-
-
-def bend_limb_turn(mid_rel, lower, end_dist, along, across, l1, l2, end_weight: float = LIMB_FIT_END_WEIGHT):
-    """limbs="bend": a two-link limb bent as its keypoints are, turned about its base to fit them.
-
-    The bend theta is the keypoints' own: the angle at the middle keypoint between the upper
-    segment's keypoints (base to middle, ``mid_rel`` (N, 3)) and the lower one's (middle to end,
-    ``lower`` (N, 3)). With the lengths l1, l2 held that bend is a rigid shape, the end at
-    reach = sqrt(l1² + l2² + 2·l1·l2·cos theta) from the base; it is turned about the base in the
-    bend plane (unit ``along`` the base-end line, unit ``across`` it towards the middle keypoint,
-    (N, 3) each; ``end_dist`` (N,) the end keypoint's distance) to be nearest both keypoints in the
-    least-squares sense (weights 1 and ``end_weight``): a rotation about a fixed point fitted to
-    two points, in closed form (the 2D Procrustes angle). Returns (phi, turn, reach) (N,) each: the
-    upper segment's angle from the base-end line towards ``across`` (radians), the end's angle
-    from it, and the end's distance from the base; the middle joint's flexion is theta exactly."""
-    mid_rel, lower = np.asarray(mid_rel, np.float64), np.asarray(lower, np.float64)
-    cos_t = np.einsum("ni,ni->n", _unit(mid_rel), _unit(lower))
-    theta = np.arccos(np.clip(cos_t, -1.0, 1.0))
-    reach = np.sqrt(np.maximum(l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * np.cos(theta), 0.0))
-    # the shape, end on the base-end line: the middle joint at phi0 from it (the law of cosines)
-    phi0 = np.arccos(np.clip((l1 * l1 + reach ** 2 - l2 * l2) / np.maximum(2.0 * l1 * reach, _EPS), -1.0, 1.0))
-    kx, ky = l1 * np.cos(phi0), l1 * np.sin(phi0)
-    m_e = np.einsum("ni,ni->n", mid_rel, along)
-    m_p = np.einsum("ni,ni->n", mid_rel, across)
-    w = np.asarray(end_weight, dtype=np.float64)
-    # turn minimising |R k - m|² + w |R (reach, 0) - (end_dist, 0)|²: atan2(sum of crosses, sum of dots)
-    turn = np.arctan2(kx * m_p - ky * m_e, kx * m_e + ky * m_p + w * reach * np.asarray(end_dist, np.float64))
-    return phi0 + turn, turn, reach
 
 
 def _rot_about(axis, deg):
