@@ -16,7 +16,8 @@ segment with the bone lengths held, publishing BodyPoseFrame on `body`. The bone
 full body the scaler measured (in the messages' body text); with none there (no scaler upstream)
 they are estimated here, over the take offline or over the first `warmup_s` live
 (motion.body.full.estimate_full_body). A point missing in a frame holds the joint it drives
-(flagged): offline from the nearest solved frame, live from the last message's pose
+(flagged): offline from the nearest solved frame (the pelvis of a frame whose hips are not seen, between two
+that see them: interpolated between those two), live from the last message's pose
 (motion.body.full.solve_full_body's `previous`) while it is fresh: a frame whose hips are not seen
 holds the pelvis `max_hold_s` from the last frame that saw them, then has no pose (every joint
 invalid: its root would be where the person was; motion.body.full.solve_live).

@@ -201,12 +201,39 @@ def test_missing_points_hold_the_joint_and_flag_it_never_zero():
         assert not pose.valid[frames, J[joint]].any(), joint
     held = pose.rotations[gone, J["LeftForeArm"]]
     assert np.allclose(held[:3], pose.rotations[19, J["LeftForeArm"]]) and np.allclose(held[3:], pose.rotations[26, J["LeftForeArm"]])
-    assert np.allclose(pose.root_position[40], pose.root_position[39])
+    # the pelvis of a frame between two that see their hips: between those two (not held from one)
+    assert np.allclose(pose.root_position[40], (pose.root_position[39] + pose.root_position[41]) / 2)
     # the right leg still reaches its seen ankle; the knee is where the held swivel puts it
     pos = full_body_fk(pose.root_position, pose.rotations, BODY)
     assert np.abs(pos[gone, J["RightFoot"]] - kp[gone, KEYPOINTS.index("RightFoot")]).max() < 1e-9
     # other joints in those frames are solved as usual
     assert pose.valid[gone, J["RightForeArm"]].all() and pose.valid[40, J["LeftForeArm"]]
+
+
+def test_a_pelvis_unseen_between_two_seen_frames_is_interpolated_not_held():
+    """The walk's cam1+cam3 lost both hips for 18 frames (0.6 s) while the knees and ankles were seen:
+    the pelvis held from the nearer seen frame put the legs solved from those knees and ankles on a
+    pelvis 0.2-0.4 m behind the walker (knee flexion 27 degrees RMSE there against 9 elsewhere).
+    Between two frames that see the hips the pelvis is interpolated (still invalid, flagged)."""
+    _, root, rot = synthetic_take()                      # walking 1.2 m/s
+    kp = full_body_keypoints(root, rot, BODY)
+    valid = np.ones(kp.shape[:2], bool)
+    gap = slice(30, 48)
+    valid[gap, [KEYPOINTS.index("LeftHip"), KEYPOINTS.index("RightHip")]] = False
+    pose = solve_full_body(np.where(valid[..., None], kp, np.nan), valid, BODY)
+    assert not pose.valid[gap, J["Hips"]].any() and (pose.flags[gap, J["Hips"]] == Flag.MISSING).all()
+    assert pose.valid[gap, J["LeftLeg"]].all() and pose.valid[gap, J["RightLeg"]].all()
+    got, truth = full_body_fk(pose.root_position, pose.rotations, BODY), full_body_fk(root, rot, BODY)
+    off = {j: np.linalg.norm(got[gap, J[j]] - truth[gap, J[j]], axis=-1).max()
+           for j in ("Hips", "LeftLeg", "RightLeg", "LeftFoot", "RightFoot")}
+    # held: the pelvis 0.37 m off, the knees 0.24 and 0.22 m, the left foot 0.23 m, the knees' flexion 53 and 35 degrees
+    assert off["Hips"] < 0.05 and off["LeftLeg"] < 0.05 and off["RightLeg"] < 0.05, off
+    assert off["LeftFoot"] < 0.03 and off["RightFoot"] < 0.03, off
+    for knee in ("LeftLeg", "RightLeg"):
+        assert np.abs(pose.rotations[gap, J[knee], 1] - rot[gap, J[knee], 1]).max() < 10.0, knee
+    # the frames that see the hips: the pelvis and legs exactly
+    seen, legs = np.r_[0:30, 48:len(kp)], [J[j] for j in ("Hips", "LeftLeg", "RightLeg", "LeftFoot", "RightFoot")]
+    assert np.abs(got[seen][:, legs] - truth[seen][:, legs]).max() < 1e-9
 
 
 @pytest.mark.parametrize("call, message", [

@@ -41,7 +41,9 @@ The solver (``solve_full_body``), per segment, the lengths held:
 
 A point missing in a frame: the joint it drives keeps its local rotation from the nearest frame
 where it was solved (the rest pose where never), is invalid and flagged ``Flag.MISSING``; its
-children are still solved from their own points where those are seen.
+children are still solved from their own points where those are seen. The pelvis of a frame whose
+hips are not seen, between two frames that see them, is interpolated between those two (its place
+and axes, linearly in time), not held: every joint's world place hangs on it.
 
 Limits (``FULL_BODY_LIMITS``, ``check_full_body_limits``) are judged on the rotation, not on its
 Euler triple: hinges by their flexion (-15°…165°: a few degrees of hyperextension, the Xia clip's
@@ -458,6 +460,21 @@ def _nearest_fill(values, ok, default):
     return out
 
 
+def _linear_fill(values, ok, default):
+    """values (N, C) with the rows where ~ok filled: inside a gap (an ok row before and after it)
+    linearly in the row index between the gap's two ends; before the first and after the last ok
+    row the nearest ok row's (``default`` where none is ok), as _nearest_fill."""
+    out = _nearest_fill(values, ok, default)
+    idx = np.flatnonzero(ok)
+    if idx.size < 2:
+        return out
+    rows = np.arange(len(ok))
+    inside = ~ok & (rows > idx[0]) & (rows < idx[-1])
+    for c in range(out.shape[1]) if inside.any() else ():
+        out[inside, c] = np.interp(rows[inside], idx, out[idx, c])
+    return out
+
+
 # ---- forward kinematics ----------------------------------------------------------------------
 
 def _world_from_local(root_position, local, body: FullBody):
@@ -673,9 +690,24 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     y_p = _orth(up, np.where(hips_ok[:, None], x_p, _X))
     r_hips = np.stack([x_p, y_p, _cross(x_p, y_p)], axis=2)
     hips_ok &= np.isfinite(r_hips).all(axis=(1, 2))
-    root = _nearest_fill(np.where(hips_ok[:, None], mid_h, np.nan), hips_ok, 0.0 if prev_root is None else prev_root)
+    # A frame whose hips are not seen, between two that see them: the pelvis interpolated between
+    # those two (its place, its hips' line and its up, linearly in time; still invalid, flagged
+    # MISSING), not held from the nearer: the pelvis carries every joint's world place, and the
+    # walk's hips unseen for 0.6 s (cam1+cam3) put the legs solved from their seen knees and ankles
+    # on a pelvis 0.2-0.4 m behind (knee flexion 27 degrees RMSE there; bench/RESULTS.md "The IK's
+    # knee against the points it is given (issue #25)"). Before the first and after the last seen frame: held.
+    root = _linear_fill(np.where(hips_ok[:, None], mid_h, np.nan), hips_ok, 0.0 if prev_root is None else prev_root)
     wpos[:, J["Hips"]] = root
     place("Hips", np.where(hips_ok[:, None, None], r_hips, eye), hips_ok)
+    seen = np.flatnonzero(hips_ok)
+    between = (~hips_ok & (np.arange(n) > seen[0]) & (np.arange(n) < seen[-1])) if seen.size else np.zeros(n, bool)
+    if between.any():
+        x_i = _unit(_linear_fill(np.where(hips_ok[:, None], x_p, np.nan), hips_ok, _X))
+        y_i = _orth(_linear_fill(np.where(hips_ok[:, None], y_p, np.nan), hips_ok, _Y), x_i)
+        r_i = np.stack([x_i, y_i, _cross(x_i, y_i)], axis=2)
+        between &= np.isfinite(r_i).all(axis=(1, 2))
+        local[between, J["Hips"]] = r_i[between]
+        wrot[between, J["Hips"]] = r_i[between]
 
     # Spine -> Chest -> Neck reaching the shoulders' midpoint.
     rp = wrot[:, J["Hips"]]
