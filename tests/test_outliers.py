@@ -278,3 +278,7 @@ def test_a_foot_swinging_at_the_takes_end_keeps_its_right_samples(reverse):
     mask = detect_outliers(t, pos, np.ones((t.size, 5), dtype=bool))
     assert np.flatnonzero(mask[:, 0]).tolist() == [wrong]
     assert not mask[:, 1:].any()
+    # off (a causal live window, whose newest end is no end of the take): the extrapolation at its own scale
+    off = detect_outliers(t, pos, np.ones((t.size, 5), dtype=bool), ends_at_line_scale=False)
+    ends = slice(85, None) if reverse else slice(0, 5)
+    assert off[wrong, 0] and off[ends, 0].any()

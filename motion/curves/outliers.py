@@ -198,7 +198,7 @@ def _beside_lost_frames(t, edges, max_burst):
 
 
 def _detect_group(times, tracks, ok, max_burst, n_sigma, floor_m, reference_cutoff_hz, max_iter, max_gap_s,
-                  lost_edges=np.empty(0)):
+                  lost_edges=np.empty(0), ends_at_line_scale=True):
     """Outlier mask (N, G) for G points' (N, G, 3) tracks seen in the same frames ``ok`` (N,);
     ``lost_edges``: the times beside stretches of lost frames (lost_frame_edges).
 
@@ -266,7 +266,7 @@ def _detect_group(times, tracks, ok, max_burst, n_sigma, floor_m, reference_cuto
                 alone[i] = False
                 fitted[i] = _reference_spline(t, xs, alone, reference_cutoff_hz, max_gap_s, ref, at=[i])[0]
             # the samples the spline extrapolates to are judged at the line's scale too (module docstring)
-            beyond = ~_spanned(t, keep, max_gap_s)
+            beyond = ~_spanned(t, keep, max_gap_s) if ends_at_line_scale else None
             new = classify(xs - fitted, keep, beyond, line_sigma[members])
             same = (new == outlier[:, members]).all(axis=0)
             active[members[same]] = False
@@ -277,7 +277,7 @@ def _detect_group(times, tracks, ok, max_burst, n_sigma, floor_m, reference_cuto
 
 def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float = 5.0,
                     floor_m: float = 0.05, reference_cutoff_hz: float = 10.0, max_iter: int = 5,
-                    max_gap_s: float = 0.25, judged=None) -> np.ndarray:
+                    max_gap_s: float = 0.25, judged=None, ends_at_line_scale: bool = True) -> np.ndarray:
     """Mask (N, 5) of gross outliers among the valid samples of effector tracks.
 
     times (N,) s strictly increasing; positions (N, E, 3) m (NaN where missing); valid (N, E).
@@ -287,6 +287,9 @@ def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float 
     max_gap_s: gaps the reference spline may bridge. Invalid samples are never marked.
     judged (N,) bool: the frames whose mask is used (a live window's frames being decided); a
     point with no valid sample there is not judged (its mask there is all False anyway).
+    ends_at_line_scale: the samples the reference spline extrapolates to judged at no less than the
+    first reference's scale (the module docstring); a live window whose frames are decided before the
+    samples that would expose a burst have come (its newest end no end of the take) turns it off.
     """
     times, positions, valid = check_tracks(times, positions, valid, OutlierError)
     n, e, _ = positions.shape
@@ -307,5 +310,5 @@ def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float 
     for members in groups.values():
         mask[:, members] = _detect_group(times, positions[:, members], ok[:, members[0]], int(max_burst),
                                          float(n_sigma), float(floor_m), float(reference_cutoff_hz), int(max_iter),
-                                         float(max_gap_s), lost)
+                                         float(max_gap_s), lost, bool(ends_at_line_scale))
     return mask
