@@ -470,7 +470,7 @@ def _linear_fill(values, ok, default):
         return out
     rows = np.arange(len(ok))
     inside = ~ok & (rows > idx[0]) & (rows < idx[-1])
-    for c in range(out.shape[1]) if inside.any() else ():
+    for c in range(out.shape[1]):
         out[inside, c] = np.interp(rows[inside], idx, out[idx, c])
     return out
 

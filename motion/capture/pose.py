@@ -550,8 +550,7 @@ def legs_apart_in_view(keypoints_px, apart_torso: float | None = None) -> np.nda
     frames); False where a knee, an ankle or the torso is missing."""
     k = np.asarray(keypoints_px, np.float64)
     share = KNEES_APART_TORSO if apart_torso is None else float(apart_torso)
-    torso = np.linalg.norm(k[..., [_K["left_shoulder"], _K["right_shoulder"]], :].mean(-2)
-                           - k[..., [_K["left_hip"], _K["right_hip"]], :].mean(-2), axis=-1)
+    torso = _torso_px(k)
     gap = np.fmin(*(np.linalg.norm(k[..., _K[f"left_{j}"], :] - k[..., _K[f"right_{j}"], :], axis=-1)
                     for j in ("knee", "ankle")))
     with np.errstate(invalid="ignore"):
