@@ -465,14 +465,20 @@ def _linear_fill(values, ok, default):
     linearly in the row index between the gap's two ends; before the first and after the last ok
     row the nearest ok row's (``default`` where none is ok), as _nearest_fill."""
     out = _nearest_fill(values, ok, default)
-    idx = np.flatnonzero(ok)
-    if idx.size < 2:
+    inside = _between_seen(ok)
+    if not inside.any():
         return out
-    rows = np.arange(len(ok))
-    inside = ~ok & (rows > idx[0]) & (rows < idx[-1])
+    rows, idx = np.arange(len(ok)), np.flatnonzero(ok)
     for c in range(out.shape[1]):
         out[inside, c] = np.interp(rows[inside], idx, out[idx, c])
     return out
+
+
+def _between_seen(ok):
+    """(N,) the rows not ok with an ok row before and after them (a gap inside the seen span)."""
+    idx = np.flatnonzero(ok)
+    rows = np.arange(len(ok))
+    return (~ok & (rows > idx[0]) & (rows < idx[-1])) if idx.size else np.zeros(len(ok), bool)
 
 
 # ---- forward kinematics ----------------------------------------------------------------------
@@ -699,8 +705,7 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     root = _linear_fill(np.where(hips_ok[:, None], mid_h, np.nan), hips_ok, 0.0 if prev_root is None else prev_root)
     wpos[:, J["Hips"]] = root
     place("Hips", np.where(hips_ok[:, None, None], r_hips, eye), hips_ok)
-    seen = np.flatnonzero(hips_ok)
-    between = (~hips_ok & (np.arange(n) > seen[0]) & (np.arange(n) < seen[-1])) if seen.size else np.zeros(n, bool)
+    between = _between_seen(hips_ok)
     if between.any():
         x_i = _unit(_linear_fill(np.where(hips_ok[:, None], x_p, np.nan), hips_ok, _X))
         y_i = _orth(_linear_fill(np.where(hips_ok[:, None], y_p, np.nan), hips_ok, _Y), x_i)

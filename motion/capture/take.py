@@ -421,16 +421,18 @@ def hands_refused(group, results, max_reprojection_px: float) -> list:
     shoulders = np.where(sh.valid[..., None], sh.points, np.nan)
     torso = _torso_px(np.stack([r.keypoints_px for r in rs], axis=1))
     refused = iter(hands_on_other_hand(hands, shoulders, limb_px[:, :, 1:3], torso))
-    out = []
-    for r in results:
-        if r is not None:
-            off = np.r_[False, next(refused), False, False]
-            if off.any():
-                r = replace(r, positions=np.where(off[:, None], np.nan, r.positions), valid=r.valid & ~off,
-                            confidence=np.where(off, 0.0, r.confidence).astype(np.float32),
-                            status=np.where(off, OTHER_HAND, r.status).astype(r.status.dtype))
-        out.append(r)
-    return out
+    return [None if r is None else _refused(r, np.r_[False, next(refused), False, False], OTHER_HAND)
+            for r in results]
+
+
+def _refused(r, off: np.ndarray, status):
+    """The frame's result `r` with its effectors `off` (5,) not triangulated: no position, not valid, no
+    confidence, `status` (a code, or (5,) codes) there; `r` itself where none is off."""
+    if not off.any():
+        return r
+    return replace(r, positions=np.where(off[:, None], np.nan, r.positions), valid=r.valid & ~off,
+                   confidence=np.where(off, 0.0, r.confidence).astype(r.confidence.dtype),
+                   status=np.where(off, status, r.status).astype(r.status.dtype))
 
 
 def _joined(got: dict, cameras) -> bool:
@@ -545,12 +547,8 @@ def feet_refused_by_track(results, views) -> list:
     for e in FOOT_EFFECTORS:
         refuse = feet_off_their_track(X[:, e], ok[:, e], told)
         for j in np.nonzero(refuse)[0]:
-            r = out[at[j]]
-            valid, positions, status = r.valid.copy(), r.positions.copy(), r.status.copy()
-            valid[e], positions[e] = False, np.nan
-            status[e] = AMBIGUOUS if not apart[0, j] else _VIEW_CODES + AMBIGUOUS
-            out[at[j]] = replace(r, positions=positions, valid=valid, status=status,
-                                 confidence=np.where(valid, r.confidence, 0.0).astype(r.confidence.dtype))
+            out[at[j]] = _refused(out[at[j]], np.arange(len(ok[j])) == e,
+                                  AMBIGUOUS if not apart[0, j] else _VIEW_CODES + AMBIGUOUS)
     return out
 
 
