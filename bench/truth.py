@@ -847,6 +847,62 @@ def format_section(r: dict, meta: dict) -> str:
     return "\n".join(L) + "\n"
 
 
+# A change worth naming in a comparison: a joint's median moved this much (mm), or its p95 this much.
+COMPARE_MEDIAN_MM, COMPARE_P95_MM = 1.0, 5.0
+
+
+def _row_figures(row: dict) -> dict:
+    """The comparison's columns of one scored row (the character's BVH; mm after the offset, degrees)."""
+    b = row["budget"]["bvh"]
+    med = [v["median_offset"] for v in b.values() if v["median_offset"] is not None]
+    p95 = [v["p95_offset"] for v in b.values() if v["p95_offset"] is not None]
+    pooled = (row.get("pooled") or {}).get("bvh") or {}
+    out = {"mean of medians": float(np.mean(med)) if med else None, "worst median": max(med, default=None),
+           "worst p95": max(p95, default=None), "pooled median": pooled.get("median_offset"),
+           "pooled p95": pooled.get("p95_offset"), "least coverage": min(row["coverage"].values(), default=None)}
+    out.update({k: row["angles"].get(k) for k in ANGLES})
+    out["worse than DLT"] = len(_worse_than_dlt(row["budget"]))
+    return out
+
+
+def _moved(a, b, digits: int, pct: bool = False) -> str:
+    """`a -> b` in bold where they differ as written, else the one figure."""
+    fa, fb = (f"{x * 100:.{digits}f} %" if pct and x is not None else _f(x, digits) for x in (a, b))
+    return fa if fa == fb else f"**{fa} → {fb}**"
+
+
+def format_comparison(base: dict, head: dict) -> str:
+    """Two bench runs' scores (this module's --json) side by side, base → head: every row the two share
+    (clip, cameras, graph) with the figures that moved in bold, then each joint whose median (after the
+    offset) moved by COMPARE_MEDIAN_MM or more or its p95 by COMPARE_P95_MM; the rows only one has said."""
+    key = lambda r: (r["clip"], "+".join(r["pair"]), r["graph"])                          # noqa: E731
+    old, new = {key(r): r for r in base["rows"]}, {key(r): r for r in head["rows"]}
+    cols = ["mean of medians", "worst median", "worst p95", "pooled median", "pooled p95", "least coverage",
+            *ANGLES, "worse than DLT"]
+    digits = {k: 1 for k in ANGLES} | {"least coverage": 1, "worse than DLT": 0} | {
+        k: 1 for k in ("mean of medians", "worst median")}
+    L = ["| clip | cameras | graph | " + " | ".join(cols) + " |", "|" + "---|" * (len(cols) + 3)]
+    joints = []
+    for k in [k for k in new if k in old]:
+        a, b = _row_figures(old[k]), _row_figures(new[k])
+        L.append(f"| {k[0]} | {k[1]} | {k[2]} | " + " | ".join(
+            _moved(a[c], b[c], digits.get(c, 0), pct=c == "least coverage") for c in cols) + " |")
+        ba, bb = old[k]["budget"]["bvh"], new[k]["budget"]["bvh"]
+        for p in bb:
+            x, y = ba.get(p, {}), bb[p]
+            dm = abs((y["median_offset"] or 0) - (x.get("median_offset") or 0))
+            dp = abs((y["p95_offset"] or 0) - (x.get("p95_offset") or 0))
+            if (y["median_offset"] is None) != (x.get("median_offset") is None) or dm >= COMPARE_MEDIAN_MM \
+                    or dp >= COMPARE_P95_MM:
+                joints.append(f"- {k[0]} {k[1]} {p}: {_f(x.get('median_offset'))} / {_f(x.get('p95_offset'))} → "
+                              f"{_f(y['median_offset'])} / {_f(y['p95_offset'])} mm")
+    only = [f"- only in the base: {' '.join(k)}" for k in old if k not in new]
+    only += [f"- only in the head: {' '.join(k)}" for k in new if k not in old]
+    L += ["", f"Joints that moved (median / p95 mm after the offset; median by {COMPARE_MEDIAN_MM:g} mm or p95 by "
+          f"{COMPARE_P95_MM:g} mm or more):", *(joints or ["- none"]), *([""] + only if only else [])]
+    return "\n".join(L) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--render", type=Path, default=RENDER)
@@ -869,13 +925,19 @@ def main(argv=None) -> int:
                     help="the sets of 3 and 4 cameras against the best of their pairs in these scores "
                          "(default: the pairs' rows of the same run)")
     ap.add_argument("--write", action="store_true", help=f"write the {SECTION!r} section of bench/RESULTS.md")
+    ap.add_argument("--against", type=Path, default=None,
+                    help="an earlier run's --json: print base (it) -> head (this run, or --from-json) side by side")
     args = ap.parse_args(argv)
     try:
         sizes = tuple(int(c) for c in args.cameras.split(",") if c)
     except ValueError:
         ap.error(f"--cameras {args.cameras!r}: give numbers of cameras, e.g. 3,4")
     if args.from_json:
-        r = json.loads(args.from_json.read_text())
+        try:
+            r = json.loads(args.from_json.read_text())
+        except (OSError, ValueError) as e:
+            print(f"bench/truth.py: --from-json {args.from_json}: {e}", file=sys.stderr)
+            return 2
     elif args.rescore:
         r = rescore(args.render, args.rescore, json.loads(args.json.read_text()) if args.json and args.json.exists() else None)
         if args.json:
@@ -900,6 +962,14 @@ def main(argv=None) -> int:
         print(f"bench/truth.py: nothing scored: no clip, camera set (--cameras {args.cameras}) and graph matched "
               f"--pairs {args.pairs!r}", file=sys.stderr)
         return 2
+    if args.against:
+        try:
+            base = json.loads(args.against.read_text())
+        except (OSError, ValueError) as e:
+            print(f"bench/truth.py: --against {args.against}: {e}", file=sys.stderr)
+            return 2
+        print(format_comparison(base, r))
+        return 0
     if any(len(x["pair"]) == 2 for x in r["rows"]):
         results.print_and_write(SECTION, format_section(r, r["meta"]), args.write)
     if any(len(x["pair"]) > 2 for x in r["rows"]):

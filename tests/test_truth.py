@@ -7,6 +7,7 @@ what it gives today and far from what it gave before the detector's score stoppe
 from __future__ import annotations
 
 import itertools
+import json
 
 import numpy as np
 import pytest
@@ -95,6 +96,40 @@ def test_a_constant_offset_in_the_body_frame_is_removed_and_nothing_else():
     missing = points.copy()
     missing[:10, 2] = np.nan
     assert T.point_scores(missing, truth, frames)["RightHand"]["given"] == pytest.approx(0.8)
+
+
+def _scored_row(clip, pair, median_mm, knee_deg, coverage=1.0):
+    """A bench row as bench.truth's --json holds it, every point at `median_mm` (p95 three times it)."""
+    pts = lambda m: {p: {"median": m, "p95": 3 * m, "median_offset": m, "p95_offset": 3 * m, "given": 1.0}  # noqa: E731
+                     for p in POINTS}
+    return {"clip": clip, "pair": pair, "graph": "video", "coverage": {p: coverage for p in POINTS},
+            "angles": {a: knee_deg if a == "knee flexion" else 5.0 for a in T.ANGLES},
+            "budget": {"bvh": pts(median_mm), "plain DLT": pts(30.0)}, "pooled": {}}
+
+
+def test_two_runs_compared_say_what_moved_and_nothing_else(tmp_path, capsys):
+    base = {"rows": [_scored_row("walk", ["cam1", "cam2"], 25.0, 8.3), _scored_row("walk", ["cam3", "cam4"], 25.0, 7.9),
+                     _scored_row("dance", ["cam1", "cam2"], 25.0, 6.0)], "meta": {}}
+    head = {"rows": [_scored_row("walk", ["cam1", "cam2"], 25.0, 8.3), _scored_row("walk", ["cam3", "cam4"], 25.0, 7.9),
+                     _scored_row("walk", ["cam1", "cam4"], 20.0, 6.0)], "meta": {}}
+    head["rows"][1]["budget"]["bvh"]["LeftKnee"]["median_offset"] = 40.0           # one joint moved
+    head["rows"][1]["angles"]["knee flexion"] = 7.4
+    text = T.format_comparison(base, head)
+    lines = text.splitlines()
+    same = next(x for x in lines if x.startswith("| walk | cam1+cam2 "))
+    moved = next(x for x in lines if x.startswith("| walk | cam3+cam4 "))
+    assert "**" not in same and "8.3" in same
+    assert "**7.9 → 7.4**" in moved and "**25.0 → 26.2**" in moved and "**25.0 → 40.0**" in moved
+    assert [x for x in lines if x.startswith("- walk")] == ["- walk cam3+cam4 LeftKnee: 25 / 75 → 40 / 75 mm"]
+    assert "- only in the base: dance cam1+cam2 video" in lines and "- only in the head: walk cam1+cam4 video" in lines
+    # from the command line, and a base that is not a bench's json named plainly
+    (tmp_path / "b.json").write_text(json.dumps(base))
+    (tmp_path / "h.json").write_text(json.dumps(head))
+    assert T.main(["--from-json", str(tmp_path / "h.json"), "--against", str(tmp_path / "b.json")]) == 0
+    assert "**7.9 → 7.4**" in capsys.readouterr().out
+    (tmp_path / "bad.json").write_text("{ not json")
+    assert T.main(["--from-json", str(tmp_path / "h.json"), "--against", str(tmp_path / "bad.json")]) == 2
+    assert "bad.json" in capsys.readouterr().err
 
 
 def test_pairs_are_classified_by_where_the_cameras_stand(shared_data):
