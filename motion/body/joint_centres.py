@@ -31,6 +31,10 @@ The offsets are the mean over the frames (both sides pooled, mirrored) of the tr
 landmarks' frames; frames where a landmark is farther than ``FIT_MAX_ERROR_M`` from its joint (a
 left/right swap) are left out. Offsets that change with the knee's bend (terms in the flexion in
 either frame) were tried on the walk and gained under 0.1 degrees of knee flexion there: not kept.
+Knee offsets fitted per take from the take's own geometry (the thigh and shin lengths kept constant over the bend,
+no truth) were checked on the twelve pairs: the landmarks' 1-2 cm scatter, not the offset, sets those lengths' variance,
+and the fits landed 2-5 times farther from the truth's offsets than this fixed model: not built (bench/RESULTS.md
+"Knee joint centres fitted per take (issue #25)").
 """
 from __future__ import annotations
 
