@@ -75,7 +75,12 @@ class OutlierFilter(Node):
     def _detect(self, t, pos, valid, judged=None):
         from motion.curves.outliers import detect_outliers
 
-        return detect_outliers(t, pos, valid, judged=judged, **self.kw)
+        # live, a frame decided less than max_burst + 1 frames behind the newest (settle 0: causal) is judged
+        # where the window ends, which is no end of the take: the spline's extrapolation there is held to its
+        # own scale, not the line's (a wrong newest sample caught on arrival; bench/RESULTS.md "The outlier
+        # filter at a take's ends")
+        ends = not self.p["live"] or self.settle > self.p["max_burst"]
+        return detect_outliers(t, pos, valid, judged=judged, ends_at_line_scale=ends, **self.kw)
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, flags = sanitize_effectors(msg)

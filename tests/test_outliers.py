@@ -246,3 +246,39 @@ def test_the_reference_at_a_few_samples_is_the_whole_reference_there():
     whole = _reference_spline(t, x, keep, 10.0, 0.25, fallback)
     at = np.array([0, 199, 230, 261, 402, 899])
     assert np.allclose(_reference_spline(t, x, keep, 10.0, 0.25, fallback, at=at), whole[at], rtol=0, atol=1e-12)
+
+
+def _walking_foot(n=90, rate=30.0, seed=0, phase=0.15):
+    """Five copies of a walking foot at 30 fps (stride 1.4 m every 1.1 s, 40 % of it a swing that eases
+    into the stance), 10 mm of noise each; the take starts `phase` of a step in, mid-swing (5-6 m/s)."""
+    t = np.arange(n) / rate
+    steps = t / 1.1 + phase
+    u = np.clip((steps % 1.0) / 0.4, 0, 1)                    # through the swing 0 -> 1, 1 in stance
+    ease = u ** 3 * (10 - 15 * u + 6 * u ** 2)
+    pos = np.zeros((n, 5, 3))
+    pos[..., 0] = 0.1 * np.arange(5)
+    pos[..., 1] = (0.08 + 0.12 * np.sin(np.pi * u))[:, None]
+    pos[..., 2] = (1.4 * (np.floor(steps) + ease))[:, None]
+    return t, pos + np.random.default_rng(seed).normal(0, 0.01, pos.shape)
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_a_foot_swinging_at_the_takes_end_keeps_its_right_samples(reverse):
+    """A foot swinging at the take's start (or, reversed, its end) is no line over the 17 samples of the
+    first reference, whose window is shifted inward there: the line set the right first samples aside
+    (0-4 here; walk cam1 + cam2's and cam1 + cam4's left foot 0-1, 30-59 mm from the truth) and the
+    spline, extrapolated over the swing, missed them by far more than its own noise scale. Judged at
+    the line's scale where the spline extrapolates, they are kept; a wrong sample in mid-take is still
+    caught."""
+    t, pos = _walking_foot()
+    if reverse:
+        pos = pos[::-1].copy()
+    wrong = 40 if reverse else 50
+    pos[wrong, 0] += [0.0, 0.1, 0.25]
+    mask = detect_outliers(t, pos, np.ones((t.size, 5), dtype=bool))
+    assert np.flatnonzero(mask[:, 0]).tolist() == [wrong]
+    assert not mask[:, 1:].any()
+    # off (a causal live window, whose newest end is no end of the take): the extrapolation at its own scale
+    off = detect_outliers(t, pos, np.ones((t.size, 5), dtype=bool), ends_at_line_scale=False)
+    ends = slice(85, None) if reverse else slice(0, 5)
+    assert off[wrong, 0] and off[ends, 0].any()

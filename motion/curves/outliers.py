@@ -14,6 +14,14 @@ blob produces bursts of several consecutive wrong frames, so the reference must 
    to the samples not set aside and every valid sample is tested against it again, so samples
    the first reference set aside wrongly come back, and bursts it missed show up.
    This repeats until the set of outliers stops changing (at most ``max_iter`` times).
+   A sample outside the span of the kept samples (before the first or after the last of its
+   piece: a take's first or last frames, the edge of a long gap) is *extrapolated* there, and the
+   spline's own noise scale, which measures how closely it passes through the samples it was fitted
+   to (a few millimetres at 30 fps), says nothing of how far it misses beyond them: such a sample is
+   judged at the larger of that scale and the first reference's (the line's residuals, how far a
+   local model misses this track). (At a take's start a foot swinging at 5 m/s and slowing to its
+   stance is no line over 17 samples: the line set its right first frames aside and the spline,
+   extrapolated one or two frames over the swing, missed them by 0.1-0.15 m, far beyond its 3-5 mm.)
 
 Beside a stretch of *lost frames* (longer than ``max_gap_s`` in which no point at all was seen: a
 camera or its detector down, the person out of view), a point often has only a few samples before
@@ -150,6 +158,17 @@ def _reference_spline(t, x, keep, cutoff_hz, max_gap_s, fallback, at=None):
     return reference
 
 
+def _spanned(t: np.ndarray, keep: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """(M,) the samples (at times ``t``) within the time span of a piece of the ``keep`` samples that
+    _reference_spline fits (its gaps no longer than max_gap_s, at least MIN_SEGMENT_SAMPLES): where the
+    spline interpolates; elsewhere it is extrapolated (or not fitted)."""
+    inside = np.zeros(t.size, dtype=bool)
+    for seg in valid_segments(t, keep, max_gap_s):
+        if seg.size >= MIN_SEGMENT_SAMPLES:
+            inside |= (t >= t[seg[0]]) & (t <= t[seg[-1]])
+    return inside
+
+
 def lost_frame_edges(times: np.ndarray, valid: np.ndarray, max_gap_s: float) -> np.ndarray:
     """Times of the frames beside each stretch of lost frames: the last frame seen before and the
     first seen after a stretch longer than ``max_gap_s`` in which no point of ``valid`` (N, E) was
@@ -179,7 +198,7 @@ def _beside_lost_frames(t, edges, max_burst):
 
 
 def _detect_group(times, tracks, ok, max_burst, n_sigma, floor_m, reference_cutoff_hz, max_iter, max_gap_s,
-                  lost_edges=np.empty(0)):
+                  lost_edges=np.empty(0), ends_at_line_scale=True):
     """Outlier mask (N, G) for G points' (N, G, 3) tracks seen in the same frames ``ok`` (N,);
     ``lost_edges``: the times beside stretches of lost frames (lost_frame_edges).
 
@@ -198,9 +217,12 @@ def _detect_group(times, tracks, ok, max_burst, n_sigma, floor_m, reference_cuto
     # Tiny scale floor so that a noise-free track does not divide by zero.
     sigma_floor = 1e-4
 
-    def classify(residual, inliers):
-        """(M, g) outliers of (M, g, 3) residuals, the g points sharing their inliers (M,)."""
+    def classify(residual, inliers, beyond=None, sigma_beyond=None):
+        """(M, g) outliers of (M, g, 3) residuals, the g points sharing their inliers (M,); the samples
+        `beyond` (M,) judged at no less than the (g, 3) scale `sigma_beyond`."""
         sigma = _robust_sigma(residual[inliers] if inliers.sum() >= 8 else residual, sigma_floor)
+        if beyond is not None:
+            sigma = np.where(beyond[:, None, None], np.maximum(sigma, sigma_beyond), sigma)
         scaled = np.linalg.norm(residual / sigma, axis=-1)
         metres = np.linalg.norm(residual, axis=-1)
         return (scaled > n_sigma) & (metres > floor_m)
@@ -219,6 +241,7 @@ def _detect_group(times, tracks, ok, max_burst, n_sigma, floor_m, reference_cuto
                 reference[seg] = running_repeated_median(t[seg], flat[seg], 2 * max_burst)
     reference = reference.reshape(x.shape)
     outlier = classify(x - reference, np.ones(m, dtype=bool))          # (M, G)
+    line_sigma = _robust_sigma(x - reference, sigma_floor)              # (G, 3): how far the line misses
     # the few samples beside lost frames are left to step 2 (module docstring)
     sparse = _beside_lost_frames(t, lost_edges, max_burst)
     outlier &= ~sparse[:, None]
@@ -242,7 +265,9 @@ def _detect_group(times, tracks, ok, max_burst, n_sigma, floor_m, reference_cuto
                 alone = keep.copy()
                 alone[i] = False
                 fitted[i] = _reference_spline(t, xs, alone, reference_cutoff_hz, max_gap_s, ref, at=[i])[0]
-            new = classify(xs - fitted, keep)
+            # the samples the spline extrapolates to are judged at the line's scale too (module docstring)
+            beyond = ~_spanned(t, keep, max_gap_s) if ends_at_line_scale else None
+            new = classify(xs - fitted, keep, beyond, line_sigma[members])
             same = (new == outlier[:, members]).all(axis=0)
             active[members[same]] = False
             outlier[:, members[~same]] = new[:, ~same]
@@ -252,7 +277,7 @@ def _detect_group(times, tracks, ok, max_burst, n_sigma, floor_m, reference_cuto
 
 def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float = 5.0,
                     floor_m: float = 0.05, reference_cutoff_hz: float = 10.0, max_iter: int = 5,
-                    max_gap_s: float = 0.25, judged=None) -> np.ndarray:
+                    max_gap_s: float = 0.25, judged=None, ends_at_line_scale: bool = True) -> np.ndarray:
     """Mask (N, 5) of gross outliers among the valid samples of effector tracks.
 
     times (N,) s strictly increasing; positions (N, E, 3) m (NaN where missing); valid (N, E).
@@ -262,6 +287,9 @@ def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float 
     max_gap_s: gaps the reference spline may bridge. Invalid samples are never marked.
     judged (N,) bool: the frames whose mask is used (a live window's frames being decided); a
     point with no valid sample there is not judged (its mask there is all False anyway).
+    ends_at_line_scale: the samples the reference spline extrapolates to judged at no less than the
+    first reference's scale (the module docstring); a live window whose frames are decided before the
+    samples that would expose a burst have come (its newest end no end of the take) turns it off.
     """
     times, positions, valid = check_tracks(times, positions, valid, OutlierError)
     n, e, _ = positions.shape
@@ -282,5 +310,5 @@ def detect_outliers(times, positions, valid, max_burst: int = 4, n_sigma: float 
     for members in groups.values():
         mask[:, members] = _detect_group(times, positions[:, members], ok[:, members[0]], int(max_burst),
                                          float(n_sigma), float(floor_m), float(reference_cutoff_hz), int(max_iter),
-                                         float(max_gap_s), lost)
+                                         float(max_gap_s), lost, bool(ends_at_line_scale))
     return mask
