@@ -49,9 +49,9 @@ def _damaged(seed: int):
 # ---- the straightforward reference: each point alone (the module's per-point loop before issue #28) ----
 
 def _reference_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cutoff_hz, max_iter, max_gap_s,
-                   lost_edges):
+                   lost_edges, ends_at_line_scale=True):
     from motion.curves.outliers import _beside_lost_frames, _reference_spline, running_repeated_median
-    from motion.curves.splines import valid_segments
+    from motion.curves.splines import MIN_SEGMENT_SAMPLES, valid_segments
 
     n = track.shape[0]
     mask = np.zeros(n, dtype=bool)
@@ -60,17 +60,30 @@ def _reference_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cuto
         return mask
     x, t = track[idx], times[idx]
 
-    def classify(residual, inliers):
-        r = residual[inliers] if inliers.sum() >= 8 else residual
+    def scale(r):
         med = np.median(r, axis=0)
-        sigma = np.maximum(1.4826 * np.median(np.abs(r - med), axis=0), 1e-4)
+        return np.maximum(1.4826 * np.median(np.abs(r - med), axis=0), 1e-4)
+
+    def classify(residual, inliers, beyond=None, sigma_beyond=None):
+        sigma = np.broadcast_to(scale(residual[inliers] if inliers.sum() >= 8 else residual), residual.shape)
+        if beyond is not None:      # the samples the spline extrapolates to: at no less than the line's scale
+            sigma = np.where(beyond[:, None], np.maximum(sigma, sigma_beyond), sigma)
         return (np.linalg.norm(residual / sigma, axis=1) > n_sigma) & (np.linalg.norm(residual, axis=1) > floor_m)
+
+    def extrapolated(keep):
+        """The samples outside the time span of every piece of the kept samples the spline fits."""
+        inside = np.zeros(t.size, dtype=bool)
+        for seg in valid_segments(t, keep, max_gap_s):
+            if seg.size >= MIN_SEGMENT_SAMPLES:
+                inside[(t >= t[seg[0]]) & (t <= t[seg[-1]])] = True
+        return ~inside
 
     reference = running_repeated_median(t, x, 2 * max_burst)
     for seg in valid_segments(t, np.ones(t.size, dtype=bool), max_gap_s):
         if (0 < seg[0] or seg[-1] < t.size - 1) and seg.size >= 2 * max_burst + 3:
             reference[seg] = running_repeated_median(t[seg], x[seg], 2 * max_burst)
     outlier = classify(x - reference, np.ones(idx.size, dtype=bool))
+    line_sigma = scale(x - reference)
     sparse = _beside_lost_frames(t, lost_edges, max_burst)
     outlier &= ~sparse
     for _ in range(max_iter):
@@ -80,7 +93,10 @@ def _reference_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cuto
             alone = keep.copy()
             alone[i] = False
             fitted[i] = _reference_spline(t, x, alone, reference_cutoff_hz, max_gap_s, reference, at=[i])[0]
-        new = classify(x - fitted, keep)
+        if ends_at_line_scale:
+            new = classify(x - fitted, keep, extrapolated(keep), line_sigma)
+        else:
+            new = classify(x - fitted, keep)
         if np.array_equal(new, outlier):
             break
         outlier = new
@@ -89,7 +105,7 @@ def _reference_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cuto
 
 
 def _reference(times, positions, valid, judged=None, max_burst=4, n_sigma=5.0, floor_m=0.05,
-               reference_cutoff_hz=10.0, max_iter=5, max_gap_s=0.25):
+               reference_cutoff_hz=10.0, max_iter=5, max_gap_s=0.25, ends_at_line_scale=True):
     from motion.curves.outliers import lost_frame_edges
 
     positions = np.asarray(positions, np.float64)
@@ -99,8 +115,15 @@ def _reference(times, positions, valid, judged=None, max_burst=4, n_sigma=5.0, f
     points = range(ok.shape[1]) if judged is None else np.flatnonzero(ok[judged].any(axis=0))
     for k in points:
         mask[:, k] = _reference_one(times, positions[:, k], ok[:, k], max_burst, n_sigma, floor_m,
-                                    reference_cutoff_hz, max_iter, max_gap_s, lost)
+                                    reference_cutoff_hz, max_iter, max_gap_s, lost, ends_at_line_scale)
     return mask
+
+
+def _node_ends(p) -> bool:
+    """The outlier node's ends_at_line_scale for its params (nodes/outlier_filter.py: off live where a frame
+    is decided no more than max_burst frames behind the newest, the window's newest end no end of the take)."""
+    settle = p["max_burst"] + 1 if p.get("settle", -1) < 0 else p["settle"]
+    return not p.get("live", False) or settle > p["max_burst"]
 
 
 # ---- _small_median ------------------------------------------------------------------------
@@ -122,36 +145,43 @@ def test_small_median_is_numpys():
 
 def test_outliers_live_windows_as_each_point_alone():
     """graphs/live_fast.yaml's outlier stage: each frame judged from the window_s before it, the
-    points seen in that frame, max_burst 2; the same masks as each point judged alone, and outliers found."""
+    points seen in that frame, max_burst 2, the extrapolated samples at the spline's scale as the node
+    judges them (settle 0: ends_at_line_scale off); the same masks as each point judged alone, and
+    outliers found; with the rule on too (the offline stage's), the same as each point alone."""
     from motion.curves.outliers import detect_outliers
 
     g = yaml.safe_load((ROOT / "graphs" / "live_fast.yaml").read_text())
     p = next(n for n in g["nodes"] if n["id"] == "outliers")["params"]
     assert p["live"] and p["settle"] == 0 and p["stride"] == 1
-    kw = {"max_burst": p["max_burst"]}
-    found = 0
-    for seed in (0, 1):
-        t, pts, valid = _damaged(seed)
-        for i in range(10, len(t)):
-            a = int(np.searchsorted(t, t[i] - p["window_s"], side="left"))
-            judged = np.zeros(i + 1 - a, bool)
-            judged[-1] = True
-            w = slice(a, i + 1)
-            got = detect_outliers(t[w], pts[w], valid[w], judged=judged, **kw)
-            ref = _reference(t[w], pts[w], valid[w], judged=judged, **kw)
-            assert np.array_equal(got, ref), (seed, i)
-            found += int(got[-1].sum())
-    assert found >= 10
+    assert _node_ends(p) is False
+    found = {False: 0, True: 0}
+    for ends in (False, True):
+        kw = {"max_burst": p["max_burst"], "ends_at_line_scale": ends}
+        for seed in (0, 1):
+            t, pts, valid = _damaged(seed)
+            for i in range(10, len(t)):
+                a = int(np.searchsorted(t, t[i] - p["window_s"], side="left"))
+                judged = np.zeros(i + 1 - a, bool)
+                judged[-1] = True
+                w = slice(a, i + 1)
+                got = detect_outliers(t[w], pts[w], valid[w], judged=judged, **kw)
+                ref = _reference(t[w], pts[w], valid[w], judged=judged, **kw)
+                assert np.array_equal(got, ref), (ends, seed, i)
+                found[ends] += int(got[-1].sum())
+    assert found[False] >= 10 and found[True] >= 10, found
 
 
 def test_outliers_offline_as_each_point_alone():
-    """The whole take at once (graphs/video.yaml's stage, max_burst 4): the same masks."""
+    """The whole take at once (graphs/video.yaml's stage, max_burst 4, the extrapolated samples at no less
+    than the line's scale): the same masks; the rule off, too."""
     from motion.curves.outliers import detect_outliers
 
     for seed in (2, 3):
         t, pts, valid = _damaged(seed)
         got = detect_outliers(t, pts, valid)
         assert np.array_equal(got, _reference(t, pts, valid)) and got.sum() >= 10
+        off = detect_outliers(t, pts, valid, ends_at_line_scale=False)
+        assert np.array_equal(off, _reference(t, pts, valid, ends_at_line_scale=False)) and off.sum() >= 10
         # every point seen in every frame: one group of all, still each point's own mask
         full = np.where(np.isfinite(pts), pts, _walk()[1])
         every = np.ones_like(valid)
@@ -162,7 +192,8 @@ def test_outliers_offline_as_each_point_alone():
 def test_the_live_outlier_node_flags_as_each_point_alone():
     """graphs/live_fast.yaml's outlier node in its own process, fed the damaged walk frame by frame
     (bus.harness.feed_edge): each frame's OUTLIER flags are those of each point judged alone over the
-    window the node holds when the frame arrives (the frames within window_s of the one before it)."""
+    window the node holds when the frame arrives (the frames within window_s of the one before it), the
+    extrapolated samples judged as the node judges them (settle 0: at the spline's own scale)."""
     from bus.harness import feed_edge
     from msgs import Flag
     from nodes.common import keypoint_frame
@@ -186,7 +217,8 @@ def test_the_live_outlier_node_flags_as_each_point_alone():
             a += 1
         judged = np.zeros(i + 1 - a, bool)
         judged[-1] = True
-        ref = _reference(t[a:i + 1], pts[a:i + 1], valid[a:i + 1], judged=judged, max_burst=p["max_burst"])[-1]
+        ref = _reference(t[a:i + 1], pts[a:i + 1], valid[a:i + 1], judged=judged, max_burst=p["max_burst"],
+                         ends_at_line_scale=_node_ends(p))[-1]
         got = np.asarray(m.flags)[0] == Flag.OUTLIER
         assert np.array_equal(got, ref), i
         assert np.array_equal(np.asarray(m.valid)[0], valid[i] & ~ref), i
