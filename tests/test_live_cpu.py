@@ -83,7 +83,7 @@ def _reference_one(times, track, ok, max_burst, n_sigma, floor_m, reference_cuto
         if (0 < seg[0] or seg[-1] < t.size - 1) and seg.size >= 2 * max_burst + 3:
             reference[seg] = running_repeated_median(t[seg], x[seg], 2 * max_burst)
     outlier = classify(x - reference, np.ones(idx.size, dtype=bool))
-    line_sigma = scale((x - reference)[~outlier] if (~outlier).sum() >= 8 else x - reference)
+    line_sigma = scale(x - reference)
     sparse = _beside_lost_frames(t, lost_edges, max_burst)
     outlier &= ~sparse
     for _ in range(max_iter):

@@ -241,10 +241,7 @@ def _detect_group(times, tracks, ok, max_burst, n_sigma, floor_m, reference_cuto
                 reference[seg] = running_repeated_median(t[seg], flat[seg], 2 * max_burst)
     reference = reference.reshape(x.shape)
     outlier = classify(x - reference, np.ones(m, dtype=bool))          # (M, G)
-    # (G, 3): how far the line misses this track, over the samples it kept (as the spline's scale is
-    # over its own): the wrong ones it set aside (bursts, a foot's left/right swaps) do not inflate it
-    line_sigma = np.stack([_robust_sigma((x - reference)[~outlier[:, j], j] if (~outlier[:, j]).sum() >= 8
-                                         else (x - reference)[:, j], sigma_floor) for j in range(g)])
+    line_sigma = _robust_sigma(x - reference, sigma_floor)              # (G, 3): how far the line misses
     # the few samples beside lost frames are left to step 2 (module docstring)
     sparse = _beside_lost_frames(t, lost_edges, max_burst)
     outlier &= ~sparse[:, None]
