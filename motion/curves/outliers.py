@@ -22,6 +22,14 @@ blob produces bursts of several consecutive wrong frames, so the reference must 
    local model misses this track). (At a take's start a foot swinging at 5 m/s and slowing to its
    stance is no line over 17 samples: the line set its right first frames aside and the spline,
    extrapolated one or two frames over the swing, missed them by 0.1-0.15 m, far beyond its 3-5 mm.)
+   The line's scale is the whole track's, over all its samples: a scale over the line's own kept
+   samples (or its window's near the end) was tried and is wrong both ways: the right swinging
+   samples the line sets aside are exactly what it cannot follow, so leaving them out shrinks the
+   scale that judges them, and a window's scale near a swing or burst grows with it and lets the
+   burst through. A live window whose newest frame is decided on arrival (settle 0) turns the rule
+   off (``ends_at_line_scale``): its newest end is no end of the take. A right sample kept at a
+   gap's edge can make the gap short enough for the output spline to bridge (bench/RESULTS.md,
+   "The outlier filter at a take's ends, landed").
 
 Beside a stretch of *lost frames* (longer than ``max_gap_s`` in which no point at all was seen: a
 camera or its detector down, the person out of view), a point often has only a few samples before
