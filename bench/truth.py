@@ -903,6 +903,15 @@ def format_comparison(base: dict, head: dict) -> str:
     return "\n".join(L) + "\n"
 
 
+def _scores_file(flag: str, path: Path) -> dict | None:
+    """An earlier run's scores (its --json), or None with why said on stderr (a missing or broken file)."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        print(f"bench/truth.py: {flag} {path}: {e}", file=sys.stderr)
+        return None
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--render", type=Path, default=RENDER)
@@ -933,10 +942,8 @@ def main(argv=None) -> int:
     except ValueError:
         ap.error(f"--cameras {args.cameras!r}: give numbers of cameras, e.g. 3,4")
     if args.from_json:
-        try:
-            r = json.loads(args.from_json.read_text())
-        except (OSError, ValueError) as e:
-            print(f"bench/truth.py: --from-json {args.from_json}: {e}", file=sys.stderr)
+        r = _scores_file("--from-json", args.from_json)
+        if r is None:
             return 2
     elif args.rescore:
         r = rescore(args.render, args.rescore, json.loads(args.json.read_text()) if args.json and args.json.exists() else None)
@@ -963,10 +970,8 @@ def main(argv=None) -> int:
               f"--pairs {args.pairs!r}", file=sys.stderr)
         return 2
     if args.against:
-        try:
-            base = json.loads(args.against.read_text())
-        except (OSError, ValueError) as e:
-            print(f"bench/truth.py: --against {args.against}: {e}", file=sys.stderr)
+        base = _scores_file("--against", args.against)
+        if base is None:
             return 2
         print(format_comparison(base, r))
         return 0
