@@ -568,11 +568,9 @@ def rescore(render: Path, work: Path, earlier: dict | None = None) -> dict:
 
 
 def _brief(row: dict) -> str:
-    b = row["budget"]["bvh"]
-    med = [v["median_offset"] for v in b.values() if v["median_offset"] is not None]
-    p95 = [v["p95_offset"] for v in b.values() if v["p95_offset"] is not None]
-    return (f"worst median {max(med):.0f} mm, worst p95 {max(p95):.0f} mm (offset), "
-            f"coverage min {min(row['coverage'].values()):.0%}")
+    f = _row_figures(row)
+    return (f"worst median {f['worst median']:.0f} mm, worst p95 {f['worst p95']:.0f} mm (offset), "
+            f"coverage min {f['least coverage']:.0%}")
 
 
 def _f(x, digits=0, pct=False) -> str:
@@ -879,14 +877,13 @@ def format_comparison(base: dict, head: dict) -> str:
     old, new = {key(r): r for r in base["rows"]}, {key(r): r for r in head["rows"]}
     cols = ["mean of medians", "worst median", "worst p95", "pooled median", "pooled p95", "least coverage",
             *ANGLES, "worse than DLT"]
-    digits = {k: 1 for k in ANGLES} | {"least coverage": 1, "worse than DLT": 0} | {
-        k: 1 for k in ("mean of medians", "worst median")}
+    whole = {"worst p95", "pooled median", "pooled p95", "worse than DLT"}     # the rest to one decimal
     L = ["| clip | cameras | graph | " + " | ".join(cols) + " |", "|" + "---|" * (len(cols) + 3)]
     joints = []
     for k in [k for k in new if k in old]:
         a, b = _row_figures(old[k]), _row_figures(new[k])
         L.append(f"| {k[0]} | {k[1]} | {k[2]} | " + " | ".join(
-            _moved(a[c], b[c], digits.get(c, 0), pct=c == "least coverage") for c in cols) + " |")
+            _moved(a[c], b[c], 0 if c in whole else 1, pct=c == "least coverage") for c in cols) + " |")
         ba, bb = old[k]["budget"]["bvh"], new[k]["budget"]["bvh"]
         for p in bb:
             x, y = ba.get(p, {}), bb[p]

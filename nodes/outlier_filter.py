@@ -65,6 +65,11 @@ class OutlierFilter(Node):
         if self.p["settle"] < -1:
             raise ValueError(f"parameter settle must be -1 (max_burst + 1) or >= 0 frames, got {self.p['settle']}")
         self.settle = settle_lag_samples(self.p["max_burst"]) if self.p["settle"] < 0 else self.p["settle"]
+        # live, a frame decided less than max_burst + 1 frames behind the newest (settle 0: causal) is judged
+        # where the window ends, which is no end of the take: the spline's extrapolation there is held to its
+        # own scale, not the line's (a wrong newest sample caught on arrival; bench/RESULTS.md "The outlier
+        # filter at a take's ends")
+        self.kw["ends_at_line_scale"] = not self.p["live"] or self.settle > self.p["max_burst"]
         self.stride = max(1, self.p["stride"])
         # live: the window, one entry per frame (t, positions, valid, flags, confidence)
         self.window: deque = deque()
@@ -75,12 +80,7 @@ class OutlierFilter(Node):
     def _detect(self, t, pos, valid, judged=None):
         from motion.curves.outliers import detect_outliers
 
-        # live, a frame decided less than max_burst + 1 frames behind the newest (settle 0: causal) is judged
-        # where the window ends, which is no end of the take: the spline's extrapolation there is held to its
-        # own scale, not the line's (a wrong newest sample caught on arrival; bench/RESULTS.md "The outlier
-        # filter at a take's ends")
-        ends = not self.p["live"] or self.settle > self.p["max_burst"]
-        return detect_outliers(t, pos, valid, judged=judged, ends_at_line_scale=ends, **self.kw)
+        return detect_outliers(t, pos, valid, judged=judged, **self.kw)
 
     def on_message(self, input_name: str, msg: EffectorFrame) -> None:
         pos, valid, flags = sanitize_effectors(msg)

@@ -670,12 +670,14 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     flags = np.zeros((n, nj), np.uint8)
     offsets = body.rest_offsets()
 
-    def place(name, rot_local, solved, default=None):
-        """Set joint ``name``'s local rotation where solved, held from the nearest solved frame elsewhere."""
+    def place(name, rot_local, solved, default=None, given=None):
+        """Set joint ``name``'s local rotation where solved (valid) and where ``given`` (N,; default:
+        solved) holds one anyway, held from the nearest of those frames elsewhere."""
         j = J[name]
-        if default is None and not solved.all():     # only a frame not solved holds the default
+        given = solved if given is None else given
+        if default is None and not given.all():      # only a frame given none holds the default
             default = np.eye(3).ravel() if prev_rot is None else euler_zxy_matrix(prev_rot[j]).ravel()
-        filled = _nearest_fill(rot_local.reshape(n, 9), solved, default)
+        filled = _nearest_fill(rot_local.reshape(n, 9), given, default)
         local[:, j] = filled.reshape(n, 3, 3)
         jvalid[:, j] = solved
         flags[:, j] = np.where(solved, Flag.OK, Flag.MISSING)
@@ -704,15 +706,15 @@ def solve_full_body(points, valid, body: FullBody, names=KEYPOINTS, *,
     # knee against the points it is given (issue #25)"). Before the first and after the last seen frame: held.
     root = _linear_fill(np.where(hips_ok[:, None], mid_h, np.nan), hips_ok, 0.0 if prev_root is None else prev_root)
     wpos[:, J["Hips"]] = root
-    place("Hips", np.where(hips_ok[:, None, None], r_hips, eye), hips_ok)
+    r_pelvis = np.where(hips_ok[:, None, None], r_hips, eye)
     between = _between_seen(hips_ok)
     if between.any():
         x_i = _unit(_linear_fill(np.where(hips_ok[:, None], x_p, np.nan), hips_ok, _X))
         y_i = _orth(_linear_fill(np.where(hips_ok[:, None], y_p, np.nan), hips_ok, _Y), x_i)
         r_i = np.stack([x_i, y_i, _cross(x_i, y_i)], axis=2)
         between &= np.isfinite(r_i).all(axis=(1, 2))
-        local[between, J["Hips"]] = r_i[between]
-        wrot[between, J["Hips"]] = r_i[between]
+        r_pelvis = np.where(between[:, None, None], r_i, r_pelvis)
+    place("Hips", r_pelvis, hips_ok, given=hips_ok | between)
 
     # Spine -> Chest -> Neck reaching the shoulders' midpoint.
     rp = wrot[:, J["Hips"]]

@@ -546,9 +546,9 @@ def feet_refused_by_track(results, views) -> list:
     out = list(results)
     for e in FOOT_EFFECTORS:
         refuse = feet_off_their_track(X[:, e], ok[:, e], told)
+        foot = np.arange(ok.shape[1]) == e
         for j in np.nonzero(refuse)[0]:
-            out[at[j]] = _refused(out[at[j]], np.arange(len(ok[j])) == e,
-                                  AMBIGUOUS if not apart[0, j] else _VIEW_CODES + AMBIGUOUS)
+            out[at[j]] = _refused(out[at[j]], foot, AMBIGUOUS if not apart[0, j] else _VIEW_CODES + AMBIGUOUS)
     return out
 
 
